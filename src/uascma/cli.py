@@ -15,8 +15,6 @@ import sys
 from collections.abc import Sequence
 from pathlib import Path
 
-import numpy as np
-
 from uascma import __version__
 from uascma.errors import UascmaError
 
@@ -243,6 +241,8 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
 # --- export ----------------------------------------------------------------------------------
 
 def _cmd_export_model(args: argparse.Namespace) -> int:
+    import numpy as np
+
     from uascma.io import atomic_write
     from uascma.model.mdp import load_cma_mdp
 
@@ -431,7 +431,7 @@ def _add_sarsop_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_tmat(sub: argparse._SubParsersAction) -> None:
-    from uascma.policies import POLICY_NAMES
+    from uascma.names import POLICY_NAMES
 
     tmat = sub.add_parser("tmat", help="transition-matrix simulations of the policies")
     tsub = tmat.add_subparsers(dest="tmat_command", required=True, metavar="COMMAND")

@@ -12,8 +12,6 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from uascma.cli import CLIError, _add_config_arg, _print_json
 
 BATTERY_HEALTHS = ("G", "M", "P")
@@ -84,7 +82,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
 def add_verify(sub: argparse._SubParsersAction) -> None:
     """Register ``uascma verify``."""
-    from uascma.verify import VERIFIABLE_POLICIES
+    from uascma.names import VERIFIABLE_POLICIES
 
     verify = sub.add_parser(
         "verify", help="exact outcome probabilities of a policy (the chain it induces)",
@@ -116,6 +114,8 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
 # --- solve cmdp ------------------------------------------------------------------------------
 
 def _tradeoff(args: argparse.Namespace, config) -> None:
+    import numpy as np
+
     from uascma.report.verify import tradeoff_figure
     from uascma.verify import failure_bounds, tradeoff_curve, verify_policy
 

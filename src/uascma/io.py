@@ -10,6 +10,15 @@ from pathlib import Path
 from typing import Any
 
 
+def default_cache_dir() -> Path:
+    """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
+    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions)."""
+    if "UASCMA_CACHE_DIR" in os.environ:
+        return Path(os.environ["UASCMA_CACHE_DIR"])
+    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    return base / "uascma"
+
+
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
     """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``.
 

@@ -53,14 +53,13 @@ from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import OBSERVATION_NAMES, build_cma_pomdp, initial_belief
 from uascma.model.states import ACTION_INDEX, N_TRANSIENT, STATE_INDEX, STATE_NAMES
+from uascma.names import VERIFIABLE_POLICIES  # the one source; re-exported here
 from uascma.pomdp import markov
 from uascma.pomdp.tabular import TabularMDP
 
 #: The outcome states of a verification chain, after the (state, memory) pairs.
 OUTCOMES: tuple[str, ...] = ("C_original", "C_landing", "T", "FL", "E")
 
-#: Policies whose chain is finite and so can be verified exactly.
-VERIFIABLE_POLICIES: tuple[str, ...] = ("true-mdp", "noop", "constrained-mdp", "obs-mdp")
 
 #: Why the belief-based policies are refused.
 BELIEF_POLICY_REASON = (

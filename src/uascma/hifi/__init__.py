@@ -17,20 +17,46 @@ Layers (no back-edges; nothing here knows of MDPs or solvers):
 See ``docs/hifi.md``.
 """
 
-from uascma.hifi.airframe import Airframe, load_airframe
-from uascma.hifi.battery import Battery, PackParams, reachability_margin
-from uascma.hifi.control import ControlGains
-from uascma.hifi.flight import (
-    ExitStatus,
-    FlightRecord,
-    FlightSettings,
-    FlightSim,
-    HeightMap,
-    Hook,
-    PeriodicHook,
-)
-from uascma.hifi.trajectory import Trajectory, time_parametrize
-from uascma.hifi.wind import WindParams, generate_wind
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: public name -> module that defines it (imported on first use, so that ``import
+#: uascma.hifi.cli_fly`` while the command line builds its parser costs no numba compilation)
+_EXPORTS = {
+    "Airframe": "uascma.hifi.airframe",
+    "load_airframe": "uascma.hifi.airframe",
+    "Battery": "uascma.hifi.battery",
+    "PackParams": "uascma.hifi.battery",
+    "reachability_margin": "uascma.hifi.battery",
+    "ControlGains": "uascma.hifi.control",
+    "ExitStatus": "uascma.hifi.flight",
+    "FlightRecord": "uascma.hifi.flight",
+    "FlightSettings": "uascma.hifi.flight",
+    "FlightSim": "uascma.hifi.flight",
+    "HeightMap": "uascma.hifi.flight",
+    "Hook": "uascma.hifi.flight",
+    "PeriodicHook": "uascma.hifi.flight",
+    "Trajectory": "uascma.hifi.trajectory",
+    "time_parametrize": "uascma.hifi.trajectory",
+    "WindParams": "uascma.hifi.wind",
+    "generate_wind": "uascma.hifi.wind",
+}
+
+
+def __getattr__(name: str) -> Any:
+    module = _EXPORTS.get(name)
+    if module is None:
+        raise AttributeError(f"module 'uascma.hifi' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))
+
 
 __all__ = [
     "Airframe",

@@ -31,8 +31,6 @@ import json
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
             jam_time_s=179.0, paris_c_scale=0.05, policy="true-mdp", p_obs=1.0)
@@ -150,6 +148,7 @@ def _vlines(ax, marks) -> None:
 
 def figure_eod(rec, ex, path) -> Path:
     """EOD and remaining flight time (paper, fig. EODPolicy), with RM below."""
+    import numpy as np
     from matplotlib.figure import Figure
 
     fig = Figure(figsize=(9, 6))
@@ -174,6 +173,7 @@ def figure_eod(rec, ex, path) -> Path:
 
 def figure_currents(rec, mon, ex, path) -> Path:
     """Motor currents (paper, fig. CurrPolicy) and the battery current."""
+    import numpy as np
     from matplotlib.figure import Figure
 
     cur = np.asarray(mon.motor_current_log)
@@ -198,6 +198,7 @@ def figure_currents(rec, mon, ex, path) -> Path:
 def figure_actions(rec, ex, path) -> Path:
     """The CMA action timeline (paper, fig. OptPolicy) over the abstract state's features: the
     whole flight on the left, the seconds around the first contingency action on the right."""
+    import numpy as np
     from matplotlib.figure import Figure
 
     from uascma.model.states import ACTIONS
@@ -235,6 +236,7 @@ def figure_actions(rec, ex, path) -> Path:
 def figure_flight_3d(rec, ex, mission, path) -> Path:
     """3-D flight over the buildings (paper, fig. LandPracPolicy): actual and nominal plan,
     checkpoints (red stars), the landing site."""
+    import numpy as np
     import shapely
     from matplotlib.figure import Figure
 

@@ -38,7 +38,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -405,8 +405,14 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
     """Usable sites (Castagno + flat roofs), the LandPract database (from ``cache_dir`` or built
     once, ~16 s) and the mission's city planner; cached per process."""
     from uascma.hifi.landing_config import LandingConfig, load_landing_config
-    from uascma.hifi.landing_sites import CastagnoSites, RoofSites, usable_sites
+    from uascma.hifi.landing_sites import (
+        CastagnoSites,
+        RoofSites,
+        default_castagno_path,
+        usable_sites,
+    )
     from uascma.hifi.landpract import load_or_build
+    from uascma.hifi.mission_cache import cached_sites, file_sha256
 
     lc = (landing_config if isinstance(landing_config, LandingConfig)
           else load_landing_config(landing_config))
@@ -415,9 +421,13 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
     if key in _CONTEXTS:
         return _CONTEXTS[key]
     city = mission.city
-    sites = usable_sites(CastagnoSites(mission.frame, city).sites()
-                         + RoofSites(city, lc.roof_sites).sites(), city, lc.sites,
-                         cfg.planner.clearance_m, cfg.planner.vertical_clearance_m)
+    rules = {"castagno_sha256": file_sha256(default_castagno_path()),
+             "roof_sites": asdict(lc.roof_sites), "sites": asdict(lc.sites),
+             "clearance_m": cfg.planner.clearance_m,
+             "vertical_clearance_m": cfg.planner.vertical_clearance_m}
+    sites = cached_sites(mission, rules, lambda: usable_sites(
+        CastagnoSites(mission.frame, city).sites() + RoofSites(city, lc.roof_sites).sites(),
+        city, lc.sites, cfg.planner.clearance_m, cfg.planner.vertical_clearance_m))
     db = load_or_build(Path(cache_dir) / "landpract", mission.plan, sites,
                        lambda: mission.city_planner, cfg.airframe, lc.landpract, lc.sites,
                        cfg.planner, cfg.wind.mean_m_s)

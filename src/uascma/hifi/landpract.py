@@ -309,7 +309,10 @@ def database_key(plan: Trajectory, sites: list[LandingSite], settings: LandPract
     h.update(f"landpract v{FORMAT_VERSION}".encode())
     h.update(np.ascontiguousarray(plan.samples, dtype=np.float64).tobytes())
     h.update(repr(float(plan.dt_s)).encode())
-    h.update(json.dumps([dataclasses.asdict(s) for s in sites], sort_keys=True).encode())
+    # the fields as dataclasses.asdict gives them (same JSON), without its deep copies
+    names = [f.name for f in dataclasses.fields(LandingSite)]
+    h.update(json.dumps([{n: getattr(s, n) for n in names} for s in sites],
+                        sort_keys=True).encode())
     for st in (settings, site_settings, planner_settings):
         h.update(json.dumps(dataclasses.asdict(st), sort_keys=True).encode())
     af = airframe

@@ -43,20 +43,44 @@ class Mission:
     start_m: np.ndarray
     destination_m: np.ndarray
     planner: PlannerSettings
+    #: the key of its entry in the mission cache (:mod:`uascma.hifi.mission_cache`), if cached
+    cache_key: str | None = None
 
     @cached_property
     def city_planner(self) -> CityPlanner:
-        """A :class:`CityPlanner` over the route's box plus 500 m, built on first use (a few
-        seconds), for emergency trajectories from anywhere along the route."""
+        """A :class:`CityPlanner` over the route's box plus 500 m, built on first use, for
+        emergency trajectories from anywhere along the route. Its fence raster is kept in the
+        mission cache; its lattice graph is built on the first query (about a second)."""
+        from uascma.hifi.mission_cache import cached_fence
+
         pos = self.plan.positions
         lo = pos[:, :2].min(axis=0) - 500.0
         hi = pos[:, :2].max(axis=0) + 500.0
-        return CityPlanner(self.city, self.planner, (lo[0], lo[1], hi[0], hi[1]))
+        bbox = (lo[0], lo[1], hi[0], hi[1])
+        m = self.planner.planning_margin_m
+        fence = cached_fence(self, bbox, lambda: self.city.raster(
+            bbox, self.planner.raster_m, self.planner.clearance_m + m,
+            self.planner.vertical_clearance_m + m))
+        return CityPlanner(self.city, self.planner, bbox, fence=fence)
 
 
 @lru_cache(maxsize=8)
 def _mission_cached(map_path: str, height_property: str, route: tuple, planner: PlannerSettings
                     ) -> Mission:
+    """The mission of a map, route and planner: from the on-disk mission cache (built and
+    stored the first time, seconds), then kept in this process."""
+    from uascma.hifi.city import default_map_path
+    from uascma.hifi.mission_cache import cached_mission
+
+    path = Path(map_path) if map_path else default_map_path()
+    if not path.is_file():  # let City.from_geojson say what is wrong with it
+        return _plan_mission(map_path, height_property, route, planner)
+    return cached_mission(path, height_property, route, planner,
+                          lambda: _plan_mission(map_path, height_property, route, planner))
+
+
+def _plan_mission(map_path: str, height_property: str, route: tuple, planner: PlannerSettings
+                  ) -> Mission:
     slon, slat, salt, dlon, dlat, dalt = route
     frame = LocalFrame(0.5 * (slat + dlat), 0.5 * (slon + dlon))
     sx, sy = frame.to_local(slon, slat)

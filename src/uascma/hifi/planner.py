@@ -79,10 +79,13 @@ class CityPlanner:
     ``bbox_m`` (x0, y0, x1, y1) m local: the region searched. Queries (:meth:`plan`) cost a
     Dijkstra, the shortcutting and the smoothing; the fence raster and the graph are shared, so
     pre-planning many emergency trajectories (checkpoints x landing sites) stays cheap.
+    ``fence``: the inflated-geofence raster of this city, settings and box, if already made
+    (:mod:`uascma.hifi.mission_cache` keeps it on disk); else it is rasterised here.
     """
 
     def __init__(self, city: City, settings: PlannerSettings | None = None,
-                 bbox_m: tuple[float, float, float, float] | None = None):
+                 bbox_m: tuple[float, float, float, float] | None = None,
+                 fence: HeightMap | None = None):
         self.city = city
         self.settings = st = settings or PlannerSettings()
         if bbox_m is None:
@@ -92,25 +95,50 @@ class CityPlanner:
         hi = np.array(bbox_m[2:], dtype=float)
         self.lo, self.hi = lo, hi
         m = st.planning_margin_m
-        self.fence = fence = city.raster((lo[0], lo[1], hi[0], hi[1]), st.raster_m,
-                                         st.clearance_m + m, st.vertical_clearance_m + m)
+        if fence is None:  # the inflated geofences on a raster (the slow part: seconds)
+            fence = city.raster((lo[0], lo[1], hi[0], hi[1]), st.raster_m,
+                                st.clearance_m + m, st.vertical_clearance_m + m)
+        self.fence = fence
         g = st.grid_m
         nx = int((hi[0] - lo[0]) // g)
         ny = int((hi[1] - lo[1]) // g)
         self.zs = zs = np.arange(st.min_altitude_m, st.ceiling_m + 1e-9, st.layer_m)
         nz = len(zs)
-        # max fence height over a square of half-width 0.75 g around each node
-        k = math.ceil(0.75 * g / st.raster_m)
-        fmax = ndimage.maximum_filter(fence.heights_m, size=2 * k + 1, mode="nearest")
-        self.xs = xs = lo[0] + g * np.arange(nx)
-        self.ys = ys = lo[1] + g * np.arange(ny)
-        gx, gy = np.meshgrid(xs, ys, indexing="ij")
-        ix = np.clip(((gx - fence.x0_m) / fence.res_m).astype(int), 0, fmax.shape[0] - 1)
-        iy = np.clip(((gy - fence.y0_m) / fence.res_m).astype(int), 0, fmax.shape[1] - 1)
-        top = fmax[ix, iy]  # (nx, ny)
-        self.free = free = zs[None, None, :] >= top[:, :, None]  # (nx, ny, nz)
-        self.idx = idx = np.arange(nx * ny * nz).reshape(nx, ny, nz)
+        self.xs = lo[0] + g * np.arange(nx)
+        self.ys = lo[1] + g * np.arange(ny)
+        self.idx = np.arange(nx * ny * nz).reshape(nx, ny, nz)
         self.shape = (nx, ny, nz)
+        self._free: np.ndarray | None = None
+        self._graph = None
+
+    @property
+    def free(self) -> np.ndarray:
+        """(nx, ny, nz) bool: the lattice nodes clear of the inflated geofences (on first use)."""
+        if self._free is None:
+            st, fence = self.settings, self.fence
+            # max fence height over a square of half-width 0.75 g around each node
+            k = math.ceil(0.75 * st.grid_m / st.raster_m)
+            fmax = ndimage.maximum_filter(fence.heights_m, size=2 * k + 1, mode="nearest")
+            gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
+            ix = np.clip(((gx - fence.x0_m) / fence.res_m).astype(int), 0, fmax.shape[0] - 1)
+            iy = np.clip(((gy - fence.y0_m) / fence.res_m).astype(int), 0, fmax.shape[1] - 1)
+            top = fmax[ix, iy]  # (nx, ny)
+            self._free = self.zs[None, None, :] >= top[:, :, None]
+        return self._free
+
+    @property
+    def graph(self):
+        """The lattice's edges as a CSR matrix (both directions), built on the first query: a
+        planner made for its fence alone (LandPract database loaded from its cache) never
+        pays for it."""
+        if self._graph is None:
+            self._graph = self._build_graph()
+        return self._graph
+
+    def _build_graph(self):
+        st, free, idx = self.settings, self.free, self.idx
+        g = st.grid_m
+        nx, ny, nz = self.shape
         rows, cols, wts = [], [], []
         for di, dj, dk in ((1, 0, 0), (0, 1, 0), (1, 1, 0), (1, -1, 0), (0, 0, 1)):
             sa = (slice(max(0, -di), nx - max(0, di)), slice(max(0, -dj), ny - max(0, dj)),
@@ -125,9 +153,9 @@ class CityPlanner:
         r = np.concatenate(rows)
         c = np.concatenate(cols)
         w = np.concatenate(wts)
-        self.graph = coo_matrix((np.concatenate([w, w]),
-                                 (np.concatenate([r, c]), np.concatenate([c, r]))),
-                                shape=(idx.size, idx.size)).tocsr()
+        return coo_matrix((np.concatenate([w, w]),
+                           (np.concatenate([r, c]), np.concatenate([c, r]))),
+                          shape=(idx.size, idx.size)).tocsr()
 
     def _node_position(self, node: int) -> np.ndarray:
         """The (x, y, z) m of a lattice node."""

@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -19,9 +18,11 @@ from pathlib import Path
 from uascma import __version__
 from uascma.errors import UascmaError
 from uascma.io import atomic_write_json
+from uascma.io import default_cache_dir as default_cache_dir  # re-exported (one source)
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import build_cma_pomdp
+from uascma.names import POLICY_NAMES  # the one source; re-exported here
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
 from uascma.policies.policies import (
     AlphaVectorBeliefPolicy,
@@ -33,11 +34,6 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
-
-#: The policies, in the order the figures show them; ``constrained-mdp`` (not in the paper) is
-#: the safety-constrained policy of :mod:`uascma.policies.constrained`.
-POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop",
-                                 "constrained-mdp")
 
 
 @dataclass(frozen=True)
@@ -57,14 +53,6 @@ class PolicySettings:
     cache_dir: Path | None = None
     verbose: bool = False
     max_failure: float = DEFAULT_MAX_FAILURE
-
-
-def default_cache_dir() -> Path:
-    """``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else ``~/.cache/uascma``."""
-    if "UASCMA_CACHE_DIR" in os.environ:
-        return Path(os.environ["UASCMA_CACHE_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return base / "uascma"
 
 
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,

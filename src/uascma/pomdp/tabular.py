@@ -18,13 +18,17 @@ Shapes and conventions
 
 from __future__ import annotations
 
+import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
 
 from uascma.errors import ModelConsistencyError
+
+if TYPE_CHECKING:  # SciPy is imported by the code that builds sparse models, not here: the
+    from scipy import sparse  # MDP (``uascma model info``) needs none of it
 
 #: Tolerance on probability sums used by every consistency check.
 PROBABILITY_TOLERANCE = 1e-9
@@ -159,8 +163,16 @@ def _check_rows(name: str, rows_min: np.ndarray, row_sums: np.ndarray, labels: S
         problems.append(f"{name}: {extra} more bad rows")
 
 
+def _issparse(matrix: object) -> bool:
+    """Whether ``matrix`` is a SciPy sparse array; no SciPy import if none was ever made."""
+    sp = sys.modules.get("scipy.sparse")
+    return sp is not None and sp.issparse(matrix)
+
+
 def _row_stats(matrix: np.ndarray | sparse.sparray) -> tuple[np.ndarray, np.ndarray]:
-    if sparse.issparse(matrix):
+    if _issparse(matrix):
+        from scipy import sparse
+
         m = sparse.csr_array(matrix)
         sums = np.asarray(m.sum(axis=1)).ravel()
         # min over each row including its implicit zeros: only negatives matter here
@@ -233,7 +245,7 @@ def _check_common(transitions: Sequence, rewards: np.ndarray, discount: float,
             return []
         mins, sums = _row_stats(t)
         _check_rows(f"T[{actions[a]}]", mins, sums, states, problems)
-        diag = t.diagonal() if sparse.issparse(t) else np.diagonal(t)
+        diag = t.diagonal() if _issparse(t) else np.diagonal(t)
         absorbing_sets.append(np.abs(np.asarray(diag) - 1.0) <= PROBABILITY_TOLERANCE)
     absorbing = np.logical_and.reduce(absorbing_sets)
     for i in terminal:

@@ -1,0 +1,72 @@
+"""Whole-process time of the commands a user types, against ``python -c pass`` in the same run.
+
+    python benchmarks/bench_startup.py [--repeat 7] [--fly] [--tmat] [--cmd "model info --json"]
+
+Each command runs ``--repeat`` times as a fresh process (``uascma`` beside this interpreter, or
+``python -m uascma.cli``), interleaved with the baseline so that load changes hit both; it
+prints the median, min and max wall time and the median minus the baseline's. ``--fly`` adds
+``uascma fly --battery G --seed 1 --json`` (warm: run it once first so that the numba kernels
+and the mission cache exist), ``--tmat`` adds the 60 000 x 100 map-mdp ``tmat run`` of the
+paper's design. Also prints the load average before and after. Targets (issue 15): ``--help``
+under 0.3 s, ``model info`` under 0.8 s, warm ``fly`` under 1.0 s, the ``tmat run`` under 2.5 s.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+FLY = "fly --battery G --seed 1 --json"
+TMAT = "tmat run --policy map-mdp --p-obs 0.8 --battery G --runs 60000 --steps 100 --json"
+
+
+def uascma_command() -> list[str]:
+    """The ``uascma`` console script of this interpreter's environment, else ``-m uascma.cli``."""
+    script = Path(sys.executable).with_name("uascma")
+    return [str(script)] if script.exists() else [sys.executable, "-m", "uascma.cli"]
+
+
+def wall(cmd: list[str]) -> float:
+    """Wall time (s) of one run of ``cmd``; its output is discarded, a failure raises."""
+    start = time.perf_counter()
+    subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument("--fly", action="store_true", help=f"also time 'uascma {FLY}'")
+    parser.add_argument("--tmat", action="store_true", help=f"also time 'uascma {TMAT}'")
+    parser.add_argument("--cmd", action="append", default=[], metavar="ARGS",
+                        help="another uascma command line to time (repeatable)")
+    args = parser.parse_args()
+
+    base = uascma_command()
+    commands = {"python -c pass": [sys.executable, "-c", "pass"]}
+    for line in ["--help", "model info", *([FLY] if args.fly else []),
+                 *([TMAT] if args.tmat else []), *args.cmd]:
+        commands[f"uascma {line}"] = base + shlex.split(line)
+    for cmd in commands.values():  # warm the OS file cache and the .pyc files
+        wall(cmd)
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    times: dict[str, list[float]] = {name: [] for name in commands}
+    for _ in range(args.repeat):
+        for name, cmd in commands.items():
+            times[name].append(wall(cmd))
+    baseline = statistics.median(times["python -c pass"])
+    print(f"{'command':<72}{'median':>8}{'min':>8}{'max':>8}{'- base':>8}  (s, {args.repeat} runs)")
+    for name, ts in times.items():
+        med = statistics.median(ts)
+        print(f"{name:<72}{med:8.3f}{min(ts):8.3f}{max(ts):8.3f}{med - baseline:8.3f}")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,295 @@
+"""The planned mission on disk: built once (seconds), then loaded (milliseconds).
+
+Three kinds of entry, each one ``.npz`` file (read with ``allow_pickle=False``; a JSON header
+inside holds the scalars and the key):
+
+- ``mission-<key>.npz``: what :func:`uascma.hifi.mission.build_mission` computes: the city
+  (footprints as coordinate arrays, roof heights, names, local frame, map extent), the delivery
+  plan (samples and meta), the 1 m collision raster, the start and destination;
+- ``fence-<key>.npz``: the inflated-geofence raster of the mission's city planner (the lattice
+  of :attr:`uascma.hifi.mission.Mission.city_planner` is derived from it);
+- ``sites-<key>.npz``: the usable landing sites of the mission (Castagno's pads and flat roofs
+  that pass the landing config's rules).
+
+The key is the SHA-256 of everything the entry is computed from: the map file's bytes, the
+settings read from the configs (route, planner, landing-site rules; the Castagno file's bytes),
+the package version, the source of the modules that compute it, and :data:`FORMAT`. A changed
+input is a new key, so a new entry. An entry that cannot be read (truncated, corrupt, another
+key) is never trusted: it is rebuilt and rewritten, with one line on stderr. Writes go to a
+temporary file renamed into place (:func:`uascma.io.atomic_write`), so concurrent campaign
+workers read the old file or the new one, never half of one; a cache folder that cannot be
+written costs the speed-up, not the flight.
+
+Where: ``$UASCMA_MISSION_CACHE`` if set (``off`` disables the cache), else ``missions/`` in the
+user's uascma cache (:func:`uascma.io.default_cache_dir`: ``$UASCMA_CACHE_DIR``,
+``$XDG_CACHE_HOME/uascma`` or ``~/.cache/uascma``). Timings in BENCHMARKS.md ("Mission cache").
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import sys
+import zipfile
+import zlib
+from collections.abc import Callable
+from dataclasses import asdict
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from uascma import __version__
+from uascma.io import atomic_write, default_cache_dir
+
+if TYPE_CHECKING:
+    from uascma.hifi.flight import HeightMap
+    from uascma.hifi.landing_sites import LandingSite
+    from uascma.hifi.mission import Mission
+    from uascma.hifi.planner import PlannerSettings
+
+#: Version of the entries' layout; bump it when the encoding below changes.
+FORMAT = 1
+ENV = "UASCMA_MISSION_CACHE"
+
+#: Modules whose code computes the entries: their source is part of the key.
+_MISSION_CODE = ("uascma.hifi.city", "uascma.hifi.planner", "uascma.hifi.trajectory",
+                 "uascma.hifi.mission", "uascma.hifi.mission_cache")
+_SITES_CODE = (*_MISSION_CODE, "uascma.hifi.landing_sites")
+
+#: What reading an entry can raise when the file is damaged (a damaged zip member fails its
+#: CRC check: BadZipFile; a truncated header: ValueError).
+_DAMAGED = (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile, zlib.error)
+
+_file_hashes: dict[tuple[str, int, int], str] = {}
+
+
+def cache_folder() -> Path | None:
+    """The folder of the entries, or ``None`` when ``$UASCMA_MISSION_CACHE`` is ``off``."""
+    value = os.environ.get(ENV)
+    if value == "off":
+        return None
+    return Path(value) if value else default_cache_dir() / "missions"
+
+
+def file_sha256(path: str | Path) -> str:
+    """SHA-256 of a file's bytes (remembered per path, size and mtime in this process)."""
+    p = Path(path)
+    st = p.stat()
+    memo = (str(p.resolve()), st.st_size, st.st_mtime_ns)
+    if memo not in _file_hashes:
+        _file_hashes[memo] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return _file_hashes[memo]
+
+
+def _code_sha256(modules: tuple[str, ...]) -> str:
+    h = hashlib.sha256()
+    for name in modules:
+        h.update(file_sha256(sys.modules[name].__file__ or "").encode())
+    return h.hexdigest()
+
+
+def digest(parts: dict[str, Any]) -> str:
+    """The key of an entry: SHA-256 of ``parts`` (JSON) with the format and package version."""
+    doc = {"format": FORMAT, "version": __version__, **parts}
+    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+
+
+def mission_key(map_path: Path, height_property: str, route: tuple, planner: PlannerSettings
+                ) -> str:
+    """The key of a mission entry."""
+    import uascma.hifi.mission  # noqa: F401  (its source is part of the key)
+
+    return digest({"kind": "mission", "map_sha256": file_sha256(map_path),
+                   "height_property": height_property, "route": [float(x) for x in route],
+                   "planner": asdict(planner), "code": _code_sha256(_MISSION_CODE)})
+
+
+def _entry_path(kind: str, key: str) -> Path | None:
+    folder = cache_folder()
+    return None if folder is None else folder / f"{kind}-{key[:32]}.npz"
+
+
+def _read(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] | None:
+    """The header and arrays of an entry, or ``None`` when there is none (no notice)."""
+    if not path.exists():
+        return None
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {k: z[k] for k in z.files}
+    header = json.loads(str(arrays.pop("header")[()]))
+    if header.get("key") != key or header.get("format") != FORMAT:
+        raise ValueError("the entry's key does not match its name")
+    return header, arrays
+
+
+def _write(path: Path, key: str, header: dict, arrays: dict[str, np.ndarray]) -> None:
+    doc = json.dumps({**header, "key": key, "format": FORMAT})
+
+    def write(tmp: Path) -> None:
+        with tmp.open("wb") as fh:
+            np.savez(fh, header=np.array(doc), **arrays)
+
+    try:
+        atomic_write(path, write)
+    except OSError as exc:  # a read-only or full cache: fly anyway, uncached
+        print(f"uascma: could not write the mission cache {path} ({exc.strerror or exc}); "
+              "continuing without it", file=sys.stderr)
+
+
+def load_or_build(kind: str, key: str, build: Callable[[], Any],
+                  encode: Callable[[Any], tuple[dict, dict[str, np.ndarray]]],
+                  decode: Callable[[dict, dict[str, np.ndarray]], Any]) -> Any:
+    """The value of entry ``kind-key``: decoded from the cache if a good entry is there, else
+    ``build()`` (then encoded and written). A damaged entry is reported and rebuilt."""
+    path = _entry_path(kind, key)
+    if path is None:
+        return build()
+    try:
+        found = _read(path, key)
+        if found is not None:
+            return decode(*found)
+    except _DAMAGED as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        print(f"uascma: mission cache entry {path} is damaged ({reason}); rebuilding it",
+              file=sys.stderr)
+    value = build()
+    _write(path, key, *encode(value))
+    return value
+
+
+# --- rasters: few distinct heights (one per building), so a table and a small index -----------
+
+def _pack_raster(name: str, heights: np.ndarray) -> dict[str, np.ndarray]:
+    values, index = np.unique(heights, return_inverse=True)
+    dtype = np.uint16 if len(values) <= 1 << 16 else np.uint32
+    return {f"{name}.values": values, f"{name}.index": index.reshape(heights.shape).astype(dtype)}
+
+
+def _unpack_raster(name: str, a: dict[str, np.ndarray]) -> np.ndarray:
+    values, index = a[f"{name}.values"], a[f"{name}.index"]
+    if index.ndim != 2 or (index.size and int(index.max()) >= len(values)):
+        raise ValueError(f"raster {name!r} indexes past its table of heights")
+    return values[index]
+
+
+# --- missions -------------------------------------------------------------------------------
+
+def _encode_mission(m: Mission) -> tuple[dict, dict[str, np.ndarray]]:
+    import shapely
+
+    kinds = set(shapely.get_type_id(m.city.polygons).tolist())
+    if kinds != {shapely.GeometryType.POLYGON.value}:
+        raise ValueError(f"city footprints must all be polygons, got type ids {kinds}")
+    _, coords, (ring_offsets, polygon_offsets) = shapely.to_ragged_array(m.city.polygons)
+    meta_arrays = {f"plan_meta.{k}": v for k, v in m.plan.meta.items()
+                   if isinstance(v, np.ndarray)}
+    meta_rest = {k: (list(v) if isinstance(v, tuple) else v) for k, v in m.plan.meta.items()
+                 if not isinstance(v, np.ndarray)}
+    header = {"frame": [m.frame.lat0_deg, m.frame.lon0_deg],
+              "map_bounds_m": list(m.city.map_bounds_m) if m.city.map_bounds_m else None,
+              "plan": {"dt_s": m.plan.dt_s, "kind": m.plan.kind, "meta": meta_rest,
+                       "meta_tuples": [k for k, v in m.plan.meta.items()
+                                       if isinstance(v, tuple)]},
+              "heightmap": [m.heightmap.x0_m, m.heightmap.y0_m, m.heightmap.res_m]}
+    arrays = {"coords": coords, "ring_offsets": ring_offsets, "polygon_offsets": polygon_offsets,
+              "heights_m": m.city.heights_m, "names": np.array(m.city.names, dtype=str),
+              "plan_samples": m.plan.samples, **_pack_raster("heightmap", m.heightmap.heights_m),
+              "start_m": m.start_m, "destination_m": m.destination_m, **meta_arrays}
+    return header, arrays
+
+
+def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
+                    planner: PlannerSettings, key: str) -> Mission:
+    import shapely
+
+    from uascma.hifi.city import City, LocalFrame
+    from uascma.hifi.flight import HeightMap
+    from uascma.hifi.mission import Mission
+    from uascma.hifi.trajectory import Trajectory
+
+    frame = LocalFrame(*header["frame"])
+    polygons = list(shapely.from_ragged_array(
+        shapely.GeometryType.POLYGON, a["coords"], (a["ring_offsets"], a["polygon_offsets"])))
+    if len(polygons) != len(a["heights_m"]) or len(a["names"]) != len(polygons):
+        raise ValueError("footprints, heights and names differ in number")
+    bounds = header["map_bounds_m"]
+    city = City(polygons, a["heights_m"], [str(n) for n in a["names"]], frame, source=source,
+                map_bounds_m=tuple(bounds) if bounds is not None else None)
+    p = header["plan"]
+    meta = {k: (tuple(v) if k in p["meta_tuples"] else v) for k, v in p["meta"].items()}
+    meta.update({k.removeprefix("plan_meta."): v for k, v in a.items()
+                 if k.startswith("plan_meta.")})
+    plan = Trajectory(a["plan_samples"], p["dt_s"], p["kind"], meta)
+    hm = HeightMap(_unpack_raster("heightmap", a), *header["heightmap"])
+    return Mission(frame, city, plan, hm, a["start_m"], a["destination_m"], planner,
+                   cache_key=key)
+
+
+def cached_mission(map_path: Path, height_property: str, route: tuple,
+                   planner: PlannerSettings, build: Callable[[], Mission]) -> Mission:
+    """The mission of this map, route and planner: from the cache, else ``build()``."""
+    key = mission_key(map_path, height_property, route, planner)
+
+    def built() -> Mission:
+        from dataclasses import replace
+
+        return replace(build(), cache_key=key)
+
+    return load_or_build("mission", key, built, _encode_mission,
+                         lambda h, a: _decode_mission(h, a, source=str(map_path),
+                                                      planner=planner, key=key))
+
+
+# --- the city planner's fence raster --------------------------------------------------------
+
+def cached_fence(mission: Mission, bbox_m: tuple[float, float, float, float],
+                 build: Callable[[], HeightMap]) -> HeightMap:
+    """The inflated-geofence raster of the mission's city planner over ``bbox_m``."""
+    from uascma.hifi.flight import HeightMap
+
+    if mission.cache_key is None:
+        return build()
+    key = digest({"kind": "fence", "mission": mission.cache_key,
+                  "bbox_m": [float(x) for x in bbox_m]})
+    return load_or_build(
+        "fence", key, build,
+        lambda f: ({"grid": [f.x0_m, f.y0_m, f.res_m]}, _pack_raster("fence", f.heights_m)),
+        lambda h, a: HeightMap(_unpack_raster("fence", a), *h["grid"]))
+
+
+# --- landing sites --------------------------------------------------------------------------
+
+_SITE_FLOATS = ("x_m", "y_m", "altitude_m", "radius_m", "risk")
+
+
+def cached_sites(mission: Mission, settings: dict[str, Any],
+                 build: Callable[[], list[LandingSite]]) -> list[LandingSite]:
+    """The mission's usable landing sites for these ``settings`` (everything else they are
+    computed from, as JSON-able values: the site rules, the clearances, the sites file's
+    SHA-256); from the cache, else ``build()``."""
+    import uascma.hifi.landing_sites as ls
+
+    if mission.cache_key is None:
+        return build()
+    key = digest({"kind": "sites", "mission": mission.cache_key, "settings": settings,
+                  "code": _code_sha256(_SITES_CODE)})
+
+    def encode(sites: list[LandingSite]) -> tuple[dict, dict[str, np.ndarray]]:
+        arrays = {f: np.array([getattr(s, f) for s in sites], dtype=float) for f in _SITE_FLOATS}
+        arrays["building"] = np.array([-1 if s.building is None else s.building for s in sites],
+                                      dtype=np.int64)
+        arrays["id"] = np.array([s.id for s in sites], dtype=str)
+        arrays["source"] = np.array([s.source for s in sites], dtype=str)
+        return {"n": len(sites)}, arrays
+
+    def decode(header: dict, a: dict[str, np.ndarray]) -> list[LandingSite]:
+        n = header["n"]
+        if any(len(a[f]) != n for f in (*_SITE_FLOATS, "building", "id", "source")):
+            raise ValueError("the site columns differ in length")
+        cols = {f: a[f].tolist() for f in _SITE_FLOATS}
+        return [ls.LandingSite(str(a["id"][i]), *(cols[f][i] for f in _SITE_FLOATS),
+                               None if a["building"][i] < 0 else int(a["building"][i]),
+                               str(a["source"][i])) for i in range(n)]
+
+    return load_or_build("sites", key, build, encode, decode)
