@@ -15,6 +15,19 @@ REPO = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("UASCMA_SHARED", REPO.parent / "shared"))
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _mission_cache_of_the_session(tmp_path_factory):
+    """The suite caches its planned missions in a folder of its own, not the user's cache (the
+    default mission is planned once per session; uascma.hifi.mission_cache)."""
+    old = os.environ.get("UASCMA_MISSION_CACHE")
+    os.environ["UASCMA_MISSION_CACHE"] = str(tmp_path_factory.mktemp("missions"))
+    yield
+    if old is None:
+        os.environ.pop("UASCMA_MISSION_CACHE", None)
+    else:
+        os.environ["UASCMA_MISSION_CACHE"] = old
+
+
 @pytest.fixture(scope="session")
 def paper_config():
     return load_model_config()

@@ -229,6 +229,8 @@ def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
 def cached_mission(map_path: Path, height_property: str, route: tuple,
                    planner: PlannerSettings, build: Callable[[], Mission]) -> Mission:
     """The mission of this map, route and planner: from the cache, else ``build()``."""
+    if cache_folder() is None:
+        return build()
     key = mission_key(map_path, height_property, route, planner)
 
     def built() -> Mission:
