@@ -27,7 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import optimize, sparse
+from scipy import sparse  # scipy.optimize (HiGHS) is imported where a linear program runs
 
 from uascma.errors import UascmaError
 
@@ -143,11 +143,13 @@ class OccupationMeasureLP:
                                    np.einsum("ksa,sa->k", costs, x), randomised)
 
     def _linprog(self, c, a_ub, b_ub, a_eq, b_eq):
+        from scipy.optimize import linprog
+
         tol = self.feasibility_tolerance
-        return optimize.linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq,
-                                bounds=(0, None), method="highs",
-                                options={"primal_feasibility_tolerance": tol,
-                                         "dual_feasibility_tolerance": tol})
+        return linprog(c, A_ub=a_ub, b_ub=b_ub, A_eq=a_eq, b_eq=b_eq,
+                       bounds=(0, None), method="highs",
+                       options={"primal_feasibility_tolerance": tol,
+                                "dual_feasibility_tolerance": tol})
 
     @staticmethod
     def _flow_matrix(t: np.ndarray, q: np.ndarray, s_idx: np.ndarray, a_idx: np.ndarray
@@ -162,3 +164,4 @@ class OccupationMeasureLP:
         own = sparse.coo_array((np.ones(len(s_idx)), (position[s_idx], np.arange(len(s_idx)))),
                                shape=(len(q), len(s_idx))).tocsr()
         return (out + own).tocsr()
+

@@ -11,7 +11,7 @@ import time
 from dataclasses import asdict, dataclass
 
 import numpy as np
-from scipy import optimize, sparse
+from scipy import sparse  # scipy.optimize (HiGHS) is imported where a linear program runs
 
 from uascma.errors import UascmaError
 from uascma.pomdp.tabular import TabularMDP
@@ -203,6 +203,8 @@ class LinearProgram:
 
     def solve_info(self, mdp: TabularMDP) -> tuple[MDPPolicy, SolveInfo]:
         """The optimal policy and the solve's diagnostics."""
+        from scipy.optimize import linprog
+
         _check_available(mdp)
         start = time.perf_counter()
         n = mdp.n_states
@@ -210,7 +212,7 @@ class LinearProgram:
         # gamma T V - V <= -R   for each available (s, a)
         a_ub = mdp.discount * mdp.transitions[a_idx, s_idx, :]
         a_ub[np.arange(len(s_idx)), s_idx] -= 1.0
-        res = optimize.linprog(
+        res = linprog(
             c=np.ones(n), A_ub=sparse.csr_array(a_ub), b_ub=-mdp.rewards[s_idx, a_idx],
             bounds=[(None, None)] * n, method="highs",
             options={"primal_feasibility_tolerance": 1e-10, "dual_feasibility_tolerance": 1e-10},
@@ -221,3 +223,4 @@ class LinearProgram:
         loss = 2 * mdp.discount * residual / (1 - mdp.discount)
         return policy, SolveInfo("linear_program", int(res.nit), residual, loss,
                                  time.perf_counter() - start)
+
