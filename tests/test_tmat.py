@@ -117,3 +117,50 @@ def test_runs_may_start_anywhere_the_initial_distribution_says():
     began_done = r.steps == 0
     assert 150 < began_done.sum() < 250
     assert np.all(r.final_state[began_done] == STATE_INDEX["C"])
+
+
+#: Outcomes of 2000 seeded runs (seed 11, 100 steps) by the simulator before its compiled run
+#: loop (commit e78fb7a, the array path): completed, emergency landings, terminated, failed,
+#: total steps, sum of rewards, sum of P_MinMax, belief fallbacks. The run loop must give them
+#: exactly (same draws, same arithmetic).
+REFERENCE_RUNS = [
+    ("map-mdp", 0.8, "G", 1001, 24, 0, 2, 142583, 52541.74699999996, 1928.4585941022704, 662),
+    ("map-mdp", 0.6, "P", 886, 233, 14, 113, 133230, 35350.859000000026, 1520.0782091710753, 822),
+    ("obs-mdp", 0.7, "M", 28, 594, 1376, 2, 24648, 7730.040000000001, 1982.1737934532357, 1804),
+    ("true-mdp", 0.9, "P", 858, 293, 110, 6, 129959, 37106.66500000004, 1684.050682401742, 862),
+    ("noop", 1.0, "G", 1011, 0, 0, 8, 142806, 52418.45499999996, 1994.6941555713634, 660),
+]
+
+
+@pytest.mark.parametrize("row", REFERENCE_RUNS, ids=lambda r: f"{r[0]}-{r[1]}-{r[2]}")
+def test_seeded_runs_equal_the_previous_implementation(row):
+    name, p, bh, *expected = row
+    r = TransitionMatrixSimulator(build_cma_pomdp(p_obs=p, battery=bh)).simulate(
+        make_policy(name, p_obs=p, battery=bh), runs=2000, steps=100, seed=11)
+    got = [int(r.completed_original.sum()), int(r.landed_emergency.sum()),
+           int(r.terminated.sum()), int(r.failed.sum()), int(r.steps.sum()),
+           float(r.reward.sum()), float(r.p_minmax.sum()), r.belief_fallbacks]
+    assert got == expected
+
+
+@pytest.mark.parametrize("parallel", [False, True])
+@pytest.mark.parametrize("name, p, bh", [("map-mdp", 0.7, "P"), ("obs-mdp", 0.9, "G"),
+                                         ("true-mdp", 0.6, "M"), ("noop", 0.8, "P")])
+def test_run_loop_equals_the_array_path(monkeypatch, name, p, bh, parallel):
+    import uascma.tmat.simulator as simulator
+
+    monkeypatch.setattr(simulator, "PARALLEL_RUNS", 1 if parallel else 10**9)
+    start = build_cma_pomdp(p_obs=p, battery=bh).initial_belief * 0.9
+    start[STATE_INDEX["C"]] = 0.1  # some runs begin at an end state
+    sim = TransitionMatrixSimulator(build_cma_pomdp(p_obs=p, battery=bh),
+                                    initial_distribution=start)
+    policy = make_policy(name, p_obs=p, battery=bh)
+    runs = np.arange(900) + 1234
+    key = simulator.master_key(8)
+    loop = sim._simulate_batch(policy, runs, 70, key)
+    arrays = sim._simulate_arrays(policy, runs, 70, key)
+    assert simulator._policy_table(policy, 112) is not None
+    for field, col in arrays.columns().items():
+        assert np.array_equal(loop.columns()[field], col), field
+    assert loop.belief_fallbacks == arrays.belief_fallbacks
+    assert (loop.steps == 0).sum() > 50

@@ -123,6 +123,76 @@ except ImportError:  # pragma: no cover
     _prange = range
 
 
+def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, pred, touched,
+                       lo, hi):
+    """Update ``belief[r]`` in place after action ``a`` and observation ``o``; returns
+    ``(p_max, argmax, fell_back, lo, hi)``. The row's non-zero entries must lie in ``lo..hi``
+    (``0, S - 1`` if unknown); the returned ``lo..hi`` bounds the updated row's (a belief
+    tracked from update to update scans its few states, not all S). ``pred`` (S,) zeros and
+    ``touched`` (S,) are scratch space (``pred`` is left all zeros again). One source for every
+    compiled belief update: the batch kernel below and the transition-matrix simulator's run
+    loop call it."""
+    n_s = belief.shape[1]
+    n_touched = 0
+    for s in range(lo, hi + 1):  # predict from the belief's non-zero entries, clearing them
+        b = belief[r, s]
+        if b != 0.0:
+            belief[r, s] = 0.0
+            base = a * n_s + s
+            for k in range(indptr[base], indptr[base + 1]):
+                j = indices[k]
+                if pred[j] == 0.0:
+                    touched[n_touched] = j
+                    n_touched += 1
+                pred[j] += b * data[k]
+    total = 0.0
+    for m in range(n_touched):
+        j = touched[m]
+        total += pred[j] * obs_prob[a, j, o]
+    best = -1.0
+    best_j = 0
+    use_keep = True
+    fell_back = False
+    lo = belief.shape[1]
+    hi = -1
+    if total <= 0.0:  # impossible observation: keep the predicted belief
+        fell_back = True
+        total = 0.0
+        for m in range(n_touched):
+            total += pred[touched[m]] * keep[touched[m]]
+        if total <= 0.0:  # nothing left in the kept states: the plain prediction
+            use_keep = False
+            for m in range(n_touched):
+                total += pred[touched[m]]
+    for m in range(n_touched):
+        j = touched[m]
+        if not fell_back:
+            v = pred[j] * obs_prob[a, j, o] / total
+        elif use_keep:
+            v = pred[j] * keep[j] / total
+        else:
+            v = pred[j] / total
+        belief[r, j] = v
+        pred[j] = 0.0
+        if v != 0.0:
+            lo = min(lo, j)
+            hi = max(hi, j)
+        if v > best or (v == best and j < best_j):
+            best = v
+            best_j = j
+    return best, best_j, fell_back, lo, hi
+
+
+if _numba is not None:
+    # numba's cache of a kernel is stamped with its own file only, not with the functions it
+    # calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
+    # (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
+    # writes every file anew, which invalidates them all
+    _update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
+else:  # pragma: no cover
+    _update_row = _update_row_python
+
+
 def _update_rows_python(belief, rows, actions, observations, indptr, indices, data, obs_prob,
                         keep, p_max, argmax, fallback):
     """Reference loop of :meth:`CompiledUpdater.update_rows` (the kernel numba compiles)."""
@@ -133,50 +203,9 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
         pred = np.zeros(n_s)
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
-            r, a, o = rows[i], actions[i], observations[i]
-            n_touched = 0
-            for s in range(n_s):  # predict from the belief's non-zero entries, clearing them
-                b = belief[r, s]
-                if b != 0.0:
-                    belief[r, s] = 0.0
-                    base = a * n_s + s
-                    for k in range(indptr[base], indptr[base + 1]):
-                        j = indices[k]
-                        if pred[j] == 0.0:
-                            touched[n_touched] = j
-                            n_touched += 1
-                        pred[j] += b * data[k]
-            total = 0.0
-            for m in range(n_touched):
-                j = touched[m]
-                total += pred[j] * obs_prob[a, j, o]
-            best = -1.0
-            best_j = 0
-            use_keep = True
-            if total <= 0.0:  # impossible observation: keep the predicted belief
-                fallback[i] = True
-                total = 0.0
-                for m in range(n_touched):
-                    total += pred[touched[m]] * keep[touched[m]]
-                if total <= 0.0:  # nothing left in the kept states: the plain prediction
-                    use_keep = False
-                    for m in range(n_touched):
-                        total += pred[touched[m]]
-            for m in range(n_touched):
-                j = touched[m]
-                if not fallback[i]:
-                    v = pred[j] * obs_prob[a, j, o] / total
-                elif use_keep:
-                    v = pred[j] * keep[j] / total
-                else:
-                    v = pred[j] / total
-                belief[r, j] = v
-                pred[j] = 0.0
-                if v > best or (v == best and j < best_j):
-                    best = v
-                    best_j = j
-            p_max[i] = best
-            argmax[i] = best_j
+            p_max[i], argmax[i], fallback[i], _, _ = _update_row(
+                belief, rows[i], actions[i], observations[i], indptr, indices, data, obs_prob,
+                keep, pred, touched, 0, n_s - 1)
 
 
 if _numba is not None:

@@ -39,9 +39,15 @@ from dataclasses import dataclass
 import numpy as np
 
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
-from uascma.policies.policies import Policy
+from uascma.policies.policies import (
+    MAPMDPPolicy,
+    NoOpPolicy,
+    ObsMDPPolicy,
+    Policy,
+    TrueMDPPolicy,
+)
 from uascma.pomdp.tabular import TabularPOMDP
-from uascma.pomdp.updater import CompiledUpdater
+from uascma.pomdp.updater import CompiledUpdater, _update_row
 
 C, T, FL, E = (STATE_INDEX[n] for n in END_STATES)
 NOOP = ACTION_INDEX["NoOp"]
@@ -106,22 +112,162 @@ class _CompactRows:
         return self.index[rows, np.minimum(k, self.index.shape[1] - 1)]
 
 
-def _sample_rows(index, cum, rows, u, out):
-    """First entry whose cumulative probability exceeds ``u`` (the last column's is inf)."""
-    for i in range(rows.shape[0]):
-        r = rows[i]
-        k = 0
-        while cum[r, k] <= u[i]:
-            k += 1
-        out[i] = index[r, k]
-
-
 try:
     import numba as _numba
-
-    _sample_compiled = _numba.njit(cache=True, nogil=True)(_sample_rows)
 except ImportError:  # pragma: no cover - numba is a dependency
-    _sample_compiled = None
+    _numba = None
+
+
+def _jit(fn, **options):
+    """``fn`` compiled by numba (cached on disk), or ``fn`` itself without numba."""
+    return fn if _numba is None else _numba.njit(cache=True, nogil=True, **options)(fn)
+
+
+@_jit
+def _draw(index, cum, r, u):
+    """Inverse CDF: the entry of row ``r`` whose cumulative probability first exceeds ``u``
+    (the last column's is inf)."""
+    k = 0
+    while cum[r, k] <= u:
+        k += 1
+    return index[r, k]
+
+
+def _sample_rows(index, cum, rows, u, out):
+    """:func:`_draw` for each row ``rows[i]`` and uniform ``u[i]``."""
+    for i in range(rows.shape[0]):
+        out[i] = _draw(index, cum, rows[i], u[i])
+
+
+_sample_compiled = None if _numba is None else _jit(_sample_rows)
+
+# --- the compiled run loop: every run from start to end in one kernel -------------------------
+# The same draws and the same arithmetic as the array path (_simulate_arrays), run by run: the
+# counter-based uniforms make a run's draws independent of the others, the inverse-CDF sample
+# and the belief update (uascma.pomdp.updater._update_row) are the very same code, so the
+# results are equal bit for bit (tests/test_tmat.py compares the two paths).
+
+if _numba is not None:
+    from numba import prange as _prange
+else:  # pragma: no cover
+    _prange = range
+
+_MASK32 = np.uint64(32)
+_INV_2_53 = 1.0 / (1 << 53)
+#: policy sources of the run loop: the action is table[state], table[MAP state] or
+#: table[obs_table[last observation]] (``first`` before any observation)
+_TRUE, _MAP, _OBS = 0, 1, 2
+
+
+@_jit
+def _uniform_one(key, run, t, purpose):
+    """``uniforms`` for one run (the same bits)."""
+    z = ((np.uint64(run) << _MASK32) + np.uint64(4 * t + purpose)) ^ key
+    for _ in range(2):
+        z = z + _GOLDEN
+        z = (z ^ (z >> np.uint64(30))) * _MIX1
+        z = (z ^ (z >> np.uint64(27))) * _MIX2
+        z = z ^ (z >> np.uint64(31))
+    return np.float64(z >> np.uint64(11)) * _INV_2_53
+
+
+def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_index, o_cum,
+              indptr, indices, data, obs_prob, keep, b0, rewards, available, source, table,
+              obs_table, first, ends, nominal, noop, c_state, final, reward, p_minmax,
+              completed, n_steps, fallbacks, bad):
+    n = run_ids.shape[0]
+    n_s = b0.shape[0]
+    b0_max = -1.0
+    b0_arg = 0
+    b0_lo = n_s
+    b0_hi = -1
+    for j in range(n_s):
+        if b0[j] > b0_max:
+            b0_max = b0[j]
+            b0_arg = j
+        if b0[j] != 0.0:
+            b0_lo = min(b0_lo, j)
+            b0_hi = max(b0_hi, j)
+    n_chunks = min(n, 64)
+    for c in _prange(n_chunks):  # chunks run in parallel when compiled, one scratch each
+        belief = np.zeros((1, n_s))
+        pred = np.zeros(n_s)
+        touched = np.zeros(n_s, dtype=np.int64)
+        for i in range(c * n // n_chunks, (c + 1) * n // n_chunks):
+            run = run_ids[i]
+            s = _draw(start_index, start_cum, 0, _uniform_one(key, run, 0, _INITIAL))
+            total = 0.0
+            pmm = b0_max
+            ms = b0_arg
+            done_ok = False
+            k = 0
+            if not ends[s]:
+                belief[0, :] = b0
+                lo, hi = b0_lo, b0_hi
+                last = -1
+                for t in range(steps):
+                    if source == _TRUE:
+                        a = table[s]
+                    elif source == _MAP:
+                        a = table[ms]
+                    elif last < 0:
+                        a = first
+                    else:
+                        a = table[obs_table[last]]
+                    if not available[s, a]:
+                        bad[i] = True
+                        break
+                    total += rewards[s, a]
+                    s2 = _draw(t_index, t_cum, a * n_s + s, _uniform_one(key, run, t, _TRANSITION))
+                    o2 = _draw(o_index, o_cum, a * n_s + s2,
+                               _uniform_one(key, run, t, _OBSERVATION))
+                    p_max, ms, fell_back, lo, hi = _update_row(
+                        belief, 0, a, o2, indptr, indices, data, obs_prob, keep, pred, touched,
+                        lo, hi)
+                    if fell_back:
+                        fallbacks[i] += 1
+                    k = t + 1
+                    if ends[s2]:
+                        total += rewards[s2, 0]
+                        done_ok = s2 == c_state and nominal[s] and a == noop
+                        s = s2
+                        break
+                    if t + 1 < steps:
+                        pmm = min(pmm, p_max)
+                    s = s2
+                    last = o2
+                belief[0, :] = 0.0
+            final[i] = s
+            reward[i] = total
+            p_minmax[i] = pmm
+            completed[i] = done_ok
+            n_steps[i] = k
+
+
+if _numba is not None:
+    _run_loop_serial = _jit(_run_loop)
+    _run_loop_parallel = _jit(_run_loop, parallel=True)
+else:  # pragma: no cover
+    _run_loop_serial = _run_loop_parallel = None
+
+#: batches of at least this many runs use the parallel run loop
+PARALLEL_RUNS = 2048
+
+
+def _policy_table(policy: Policy, n_states: int):
+    """``(source, table, obs_table, first)`` of a policy the run loop can evaluate, else None."""
+    kind = type(policy)
+    none = np.zeros(1, dtype=np.int64)
+    if kind is TrueMDPPolicy or kind is MAPMDPPolicy:
+        source = _TRUE if kind is TrueMDPPolicy else _MAP
+        return source, np.asarray(policy.mdp_policy.actions, dtype=np.int64), none, 0
+    if kind is NoOpPolicy:
+        return _TRUE, np.full(n_states, NOOP, dtype=np.int64), none, 0
+    if kind is ObsMDPPolicy:
+        table = np.asarray(policy.mdp_policy.actions, dtype=np.int64)
+        obs = np.asarray(policy._table, dtype=np.int64)  # type: ignore[attr-defined]
+        return _OBS, table, obs, int(table[policy._first])  # type: ignore[attr-defined]
+    return None
 
 
 @dataclass
@@ -233,6 +379,45 @@ class TransitionMatrixSimulator:
 
     def _simulate_batch(self, policy: Policy, run_ids: np.ndarray, steps: int,
                         key: np.uint64, record_transitions: bool = False) -> RunRecords:
+        table = _policy_table(policy, self.pomdp.n_states)
+        if (table is None or record_transitions or not self.use_numba
+                or _run_loop_serial is None):
+            return self._simulate_arrays(policy, run_ids, steps, key, record_transitions)
+        return self._simulate_compiled(policy, run_ids, steps, key, table)
+
+    def _simulate_compiled(self, policy: Policy, run_ids: np.ndarray, steps: int,
+                           key: np.uint64, table) -> RunRecords:
+        """The compiled run loop (policies whose action is a table lookup)."""
+        pomdp = self.pomdp
+        n = len(run_ids)
+        updater = CompiledUpdater(self._t, self._o, _FLYING)  # type: ignore[attr-defined]
+        final = np.empty(n, dtype=np.int64)
+        reward, p_minmax = np.empty(n), np.empty(n)
+        completed = np.zeros(n, dtype=np.bool_)
+        n_steps = np.zeros(n, dtype=np.int64)
+        fallbacks = np.zeros(n, dtype=np.int64)
+        bad = np.zeros(n, dtype=np.bool_)
+        source, actions, obs_table, first = table
+        kernel = _run_loop_parallel if n >= PARALLEL_RUNS else _run_loop_serial
+        rows = (self._start, self._t_rows, self._o_rows)  # type: ignore[attr-defined]
+        kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.uint64(key),
+               rows[0].index, rows[0].cum, rows[1].index, rows[1].cum, rows[2].index,
+               rows[2].cum, updater._indptr, updater._indices, updater._data, updater._obs,
+               updater._keep, np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
+               np.ascontiguousarray(pomdp.rewards, dtype=np.float64),
+               np.ascontiguousarray(pomdp.available, dtype=np.bool_), source, actions,
+               obs_table, first, np.isin(np.arange(pomdp.n_states), _ENDS), _NOMINAL, NOOP, C,
+               final, reward, p_minmax, completed, n_steps, fallbacks, bad)
+        if bad.any():  # the array path raises the error, naming the action and the state
+            return self._simulate_arrays(policy, run_ids, steps, key)
+        return RunRecords(run=run_ids, completed_original=completed,
+                          landed_emergency=(final == C) & ~completed, terminated=final == T,
+                          failed=final == FL, steps=n_steps, reward=reward, p_minmax=p_minmax,
+                          final_state=final, belief_fallbacks=int(fallbacks.sum()))
+
+    def _simulate_arrays(self, policy: Policy, run_ids: np.ndarray, steps: int,
+                         key: np.uint64, record_transitions: bool = False) -> RunRecords:
+        """The array path: all runs advanced together, step by step (any policy)."""
         pomdp = self.pomdp
         n, n_s = len(run_ids), pomdp.n_states
         rewards, available = pomdp.rewards, pomdp.available
