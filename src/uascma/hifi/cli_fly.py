@@ -56,7 +56,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
         return _cmd_fly_cma(args)
     from uascma.hifi.faults import FAULT_SUMMARY_KEYS, fly_with_faults
     from uascma.hifi.mission import summary_json
+    from uascma.jitcache import announce_compilation
 
+    announce_compilation("fly")  # the first flight of an install compiles its kernels
     rec, _ = fly_with_faults(args.config, battery=args.battery, seed=args.seed,
                              wind_speed_m_s=args.wind_speed, out_dir=args.out,
                              spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
@@ -86,11 +88,13 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     from uascma.hifi.cma import fly_with_cma, summary_document
     from uascma.hifi.config import load_config
     from uascma.hifi.degradation import FADE_CHOICES, BatteryFade
+    from uascma.jitcache import announce_compilation
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
     from uascma.policies import make_policy
     from uascma.policies.build import POLICY_NAMES, PolicySettings, default_cache_dir
 
+    announce_compilation("fly")
     if args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
     p_obs = 1.0 if args.p_obs is None else args.p_obs

@@ -38,6 +38,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uascma.jitcache import announce_compilation
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
 from uascma.policies.policies import (
     MAPMDPPolicy,
@@ -371,6 +372,8 @@ class TransitionMatrixSimulator:
         """
         if runs <= 0 or steps <= 0:
             raise ValueError(f"runs and steps must be > 0, got {runs} and {steps}")
+        if self.use_numba:
+            announce_compilation("tmat")  # the first simulation of an install compiles
         batch = runs if batch_size is None else max(1, int(batch_size))
         parts = [self._simulate_batch(policy, np.arange(lo, min(lo + batch, runs)) + first_run,
                                       steps, master_key(seed), record_transitions)

@@ -17,6 +17,7 @@ from typing import Protocol, TextIO
 import numpy as np
 
 from uascma.errors import UascmaError
+from uascma.jitcache import announce_compilation
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
@@ -118,6 +119,8 @@ class SARSOPSolver:
             use_numba = HAVE_NUMBA
         else:
             use_numba = self.use_numba
+        if use_numba:
+            announce_compilation("sarsop")  # the first solve of an install compiles
 
         lower_init = np.atleast_2d(self.init_lower.vectors(model))
         upper_init = np.atleast_2d(self._upper_vectors(model, use_numba))

@@ -1,0 +1,69 @@
+"""Say so when numba compiles uascma's kernels (the first command of a new install).
+
+The kernels are compiled with ``cache=True``: the first run writes them to ``__pycache__`` (or
+``$NUMBA_CACHE_DIR``) and every later process loads them in milliseconds. That first run takes
+seconds to half a minute, so the commands that use kernels call :func:`announce_compilation`
+before they start; then, the moment numba actually compiles a uascma kernel (its cache held no
+usable entry: none written yet, or one for another version of the source), one line goes to
+stderr::
+
+    uascma: compiling kernels, once (about 15 s)
+
+at most once per process, and never when every kernel loads from the cache (numba's
+``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
+``UASCMA_COMPILE_NOTICE=1`` shows it always, ``=0`` never. The figures are the commands' cold
+starts on the 2-core reference machine (BENCHMARKS.md, "Cold start").
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+ENV = "UASCMA_COMPILE_NOTICE"
+
+#: seconds of compilation of each command's kernels (BENCHMARKS.md, "Cold start")
+COMPILE_SECONDS = {"fly": 15.0, "tmat": 6.0, "sarsop": 10.0}
+
+_state = {"listening": False, "announced": False, "about_s": 10.0}
+
+
+def _wanted() -> bool:
+    value = os.environ.get(ENV)
+    if value is not None:
+        return value not in ("", "0")
+    return sys.stderr is not None and sys.stderr.isatty()
+
+
+def _is_ours(event) -> bool:
+    dispatcher = (event.data or {}).get("dispatcher")
+    module = getattr(getattr(dispatcher, "py_func", None), "__module__", "") or ""
+    return module == "uascma" or module.startswith("uascma.")
+
+
+def _notice(about_s: float) -> str:
+    return f"uascma: compiling kernels, once (about {about_s:.0f} s)"
+
+
+def announce_compilation(what: str) -> None:
+    """From now on in this process, the first compilation of a uascma kernel prints the notice,
+    with the figure of ``what`` (a key of :data:`COMPILE_SECONDS`)."""
+    _state["about_s"] = COMPILE_SECONDS.get(what, 10.0)
+    if _state["listening"] or not _wanted():
+        return
+    try:
+        from numba.core import event
+    except ImportError:  # pragma: no cover - numba is a dependency
+        return
+
+    class _FirstCompile(event.Listener):
+        def on_start(self, ev) -> None:
+            if not _state["announced"] and _is_ours(ev):
+                _state["announced"] = True
+                print(_notice(_state["about_s"]), file=sys.stderr, flush=True)
+
+        def on_end(self, ev) -> None:
+            pass
+
+    event.register("numba:compile", _FirstCompile())
+    _state["listening"] = True

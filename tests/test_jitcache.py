@@ -1,0 +1,51 @@
+"""The cold-start notice: one line when numba compiles a uascma kernel, none when the kernel
+loads from numba's cache or when the code compiled is not uascma's."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+PROBE = """
+import importlib.util, sys
+import numba
+from uascma.jitcache import announce_compilation
+
+spec = importlib.util.spec_from_file_location(sys.argv[2], sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+sys.modules[sys.argv[2]] = module
+spec.loader.exec_module(module)
+announce_compilation("tmat")
+print(module.twice(21))
+"""
+
+KERNEL = """
+import numba
+
+@numba.njit(cache=True)
+def twice(x):
+    return 2 * x
+"""
+
+
+def run(tmp_path, module_name, notice="1"):
+    env = dict(os.environ, UASCMA_COMPILE_NOTICE=notice, NUMBA_CACHE_DIR=str(tmp_path / "nb"))
+    done = subprocess.run([sys.executable, "-c", PROBE, str(tmp_path / "kernel.py"),
+                           module_name], env=env, capture_output=True, text=True, check=True)
+    assert done.stdout.split() == ["42"]
+    return done.stderr.strip().splitlines()
+
+
+def test_notice_once_when_compiling_then_silent(tmp_path):
+    (tmp_path / "kernel.py").write_text(KERNEL)
+    assert run(tmp_path, "uascma._probe_kernel") == ["uascma: compiling kernels, once "
+                                                     "(about 6 s)"]
+    assert run(tmp_path, "uascma._probe_kernel") == []  # loaded from numba's cache
+
+
+def test_no_notice_for_other_code_or_when_silenced(tmp_path):
+    (tmp_path / "kernel.py").write_text(KERNEL)
+    assert run(tmp_path, "someone_else", notice="1") == []
+    (tmp_path / "kernel.py").write_text(KERNEL + "\n# a new version of the source\n")
+    assert run(tmp_path, "uascma._probe_kernel", notice="0") == []
