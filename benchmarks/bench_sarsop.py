@@ -89,7 +89,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--only", nargs="*", default=None, help="model file names to run")
     parser.add_argument("--cma", action="store_true",
                         help="also solve the CMA POMDP at P_o = 1.0, 0.9, 0.8, 0.7, 0.6")
+    parser.add_argument("--export", action="store_true",
+                        help="only the exported CMA POMDPs of issue 15 (battery P): P_o 1.0 to "
+                             "1e-3, P_o 0.6 bounds at 10, 30 and 120 s (--marks)")
+    parser.add_argument("--marks", default="10,30,120", help="with --export: seconds")
     args = parser.parse_args(argv)
+    if args.export:
+        return _bench_export([float(x) for x in args.marks.split(",")])
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
@@ -163,6 +169,90 @@ def _bench_cma(timeout: float, with_numpy: bool) -> None:
                   f"{info.stopped_by} | {info.lower:.5f} | {info.upper:.5f} | {info.gap:.2g} | "
                   f"{'' if guide is None else guide} | {ratio} | {met} | {info.iterations} | "
                   f"{info.alpha_vectors} | {info.beliefs} |", flush=True)
+
+
+FIRST_SOLVE = """
+import sys, time
+start = time.perf_counter()
+from uascma.pomdp.cassandra import read_pomdp
+from uascma.pomdp.sarsop import SARSOPSolver
+pomdp = read_pomdp(sys.argv[1])
+loaded = time.perf_counter()
+_, info = SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)
+print(loaded - start, info.time_s, info.gap)
+"""
+
+
+def _export(folder: Path, p_obs: float, battery: str) -> Path:
+    """The file ``uascma export pomdp --p-obs P --battery B`` writes."""
+    from uascma.model.pomdp import build_cma_pomdp, for_cassandra
+    from uascma.pomdp.cassandra import write_pomdp
+
+    path = folder / f"cma_p{p_obs:g}_{battery}.pomdp"
+    write_pomdp(for_cassandra(build_cma_pomdp(p_obs=p_obs, battery=battery)), path)
+    return path
+
+
+def _pomdpsol(path: Path, precision: float, timeout: float) -> str:
+    """The last lines ``pomdpsol`` prints on ``path`` (``$APPL_POMDPSOL``), or why not."""
+    import subprocess
+    import tempfile
+
+    exe = os.environ.get("APPL_POMDPSOL")
+    if not exe:
+        return "skipped: APPL_POMDPSOL is not set (APPL's pomdpsol is not installable here)"
+    with tempfile.TemporaryDirectory() as tmp:
+        done = subprocess.run([exe, "--precision", f"{precision:g}", "--timeout",
+                               f"{timeout:g}", "-o", str(Path(tmp) / "out.policy"), str(path)],
+                              capture_output=True, text=True)
+    return "\n    ".join((done.stdout + done.stderr).strip().splitlines()[-6:])
+
+
+def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float, float]]:
+    """(mark, time, lower, upper) of the last progress row at or before each mark."""
+    rows = []
+    for line in table.splitlines():
+        cells = line.split()
+        if len(cells) == 8 and cells[0].replace(".", "", 1).isdigit():
+            rows.append((float(cells[0]), float(cells[3]), float(cells[4])))
+    return [(m, *max((r for r in rows if r[0] <= m), default=(float("nan"),) * 3))
+            for m in marks]
+
+
+def _bench_export(marks: list[float]) -> int:
+    import io
+    import subprocess
+    import tempfile
+
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    with tempfile.TemporaryDirectory() as tmp:
+        p10, p06 = _export(Path(tmp), 1.0, "P"), _export(Path(tmp), 0.6, "P")
+        pomdp = read_pomdp(p10)
+        SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)  # load the kernels
+        times = sorted(SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)[1].time_s
+                       for _ in range(5))
+        first = subprocess.run([sys.executable, "-c", FIRST_SOLVE, str(p10)], check=True,
+                               capture_output=True, text=True).stdout.split()
+        print("\n## exported CMA POMDP, P_o 1.0, battery P, to precision 1e-3\n")
+        print(f"  solve, kernels loaded (median of 5)        {times[2]:.3f} s  "
+              f"[{times[0]:.3f}, {times[-1]:.3f}]")
+        print(f"  first solve of a fresh process             {float(first[1]):.3f} s  "
+              f"(gap {float(first[2]):.2g}; numba loads its kernels; imports and reading "
+              f"the file before it: {float(first[0]):.3f} s)")
+        print(f"  pomdpsol: {_pomdpsol(p10, 1e-3, 60)}")
+        table = io.StringIO()
+        _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), stream=table).solve_info(
+            read_pomdp(p06))
+        print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
+              f"{max(marks):g} s (stopped by {info.stopped_by} at {info.time_s:.1f} s)\n")
+        print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
+        for mark, t, lower, upper in _bounds_at(table.getvalue(), marks):
+            print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | {upper - lower:.5f} |")
+        print(f"| end | {info.time_s:.2f} | {info.lower:.5f} | {info.upper:.5f} | "
+              f"{info.gap:.5f} |")
+        print(f"\n  pomdpsol: {_pomdpsol(p06, 1e-3, max(marks))}")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return 0
 
 
 if __name__ == "__main__":
