@@ -241,7 +241,8 @@ def _bench_export(marks: list[float]) -> int:
               f"the file before it: {float(first[0]):.3f} s)")
         print(f"  pomdpsol: {_pomdpsol(p10, 1e-3, 60)}")
         table = io.StringIO()
-        _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), stream=table).solve_info(
+        _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True,
+                               stream=table).solve_info(
             read_pomdp(p06))
         print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
               f"{max(marks):g} s (stopped by {info.stopped_by} at {info.time_s:.1f} s)\n")
