@@ -9,6 +9,7 @@ prints the median, min and max wall time and the median minus the baseline's. ``
 and the mission cache exist), ``--tmat`` adds the 60 000 x 100 map-mdp ``tmat run`` of the
 paper's design. Also prints the load average before and after. Targets (issue 15): ``--help``
 under 0.3 s, ``model info`` under 0.8 s, warm ``fly`` under 1.0 s, the ``tmat run`` under 2.5 s.
+``--baseline-src DIR`` adds the same commands of another version of the package, same run.
 """
 
 from __future__ import annotations
@@ -46,6 +47,10 @@ def main() -> None:
     parser.add_argument("--tmat", action="store_true", help=f"also time 'uascma {TMAT}'")
     parser.add_argument("--cmd", action="append", default=[], metavar="ARGS",
                         help="another uascma command line to time (repeatable)")
+    parser.add_argument("--baseline-src", metavar="DIR", type=Path,
+                        help="also time --help and model info of the uascma package in DIR "
+                             "(e.g. an older checkout's src/, by 'git archive REV src'), "
+                             "PYTHONPATH=DIR python -m uascma.cli, in the same run")
     args = parser.parse_args()
 
     base = uascma_command()
@@ -53,6 +58,11 @@ def main() -> None:
     for line in ["--help", "model info", *([FLY] if args.fly else []),
                  *([TMAT] if args.tmat else []), *args.cmd]:
         commands[f"uascma {line}"] = base + shlex.split(line)
+    if args.baseline_src is not None:
+        old = ["env", f"PYTHONPATH={args.baseline_src.resolve()}", sys.executable, "-m",
+               "uascma.cli"]
+        for line in ("--help", "model info"):
+            commands[f"baseline {line}"] = old + shlex.split(line)
     for cmd in commands.values():  # warm the OS file cache and the .pyc files
         wall(cmd)
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

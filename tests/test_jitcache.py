@@ -40,7 +40,7 @@ def run(tmp_path, module_name, notice="1"):
 def test_notice_once_when_compiling_then_silent(tmp_path):
     (tmp_path / "kernel.py").write_text(KERNEL)
     assert run(tmp_path, "uascma._probe_kernel") == ["uascma: compiling kernels, once "
-                                                     "(about 6 s)"]
+                                                     "(about 8 s)"]
     assert run(tmp_path, "uascma._probe_kernel") == []  # loaded from numba's cache
 
 
