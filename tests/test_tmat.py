@@ -143,13 +143,10 @@ def test_seeded_runs_equal_the_previous_implementation(row):
     assert got == expected
 
 
-@pytest.mark.parametrize("parallel", [False, True])
-@pytest.mark.parametrize("name, p, bh", [("map-mdp", 0.7, "P"), ("obs-mdp", 0.9, "G"),
-                                         ("true-mdp", 0.6, "M"), ("noop", 0.8, "P")])
-def test_run_loop_equals_the_array_path(monkeypatch, name, p, bh, parallel):
+def _loop_equals_arrays(name: str, p: float, bh: str, parallel: bool) -> None:
     import uascma.tmat.simulator as simulator
 
-    monkeypatch.setattr(simulator, "PARALLEL_RUNS", 1 if parallel else 10**9)
+    simulator.PARALLEL_RUNS = 1 if parallel else 10**9
     start = build_cma_pomdp(p_obs=p, battery=bh).initial_belief * 0.9
     start[STATE_INDEX["C"]] = 0.1  # some runs begin at an end state
     sim = TransitionMatrixSimulator(build_cma_pomdp(p_obs=p, battery=bh),
@@ -164,3 +161,25 @@ def test_run_loop_equals_the_array_path(monkeypatch, name, p, bh, parallel):
         assert np.array_equal(loop.columns()[field], col), field
     assert loop.belief_fallbacks == arrays.belief_fallbacks
     assert (loop.steps == 0).sum() > 50
+
+
+@pytest.mark.parametrize("name, p, bh", [("map-mdp", 0.7, "P"), ("obs-mdp", 0.9, "G"),
+                                         ("true-mdp", 0.6, "M"), ("noop", 0.8, "P")])
+def test_run_loop_equals_the_array_path(name, p, bh):
+    _loop_equals_arrays(name, p, bh, parallel=False)
+
+
+def test_parallel_run_loop_equals_the_array_path():
+    """In a subprocess: numba's OpenMP threads would make a later fork() of the test process
+    (the campaign tests' workers) abort."""
+    import subprocess
+    import sys
+
+    code = ("import sys; sys.path.insert(0, sys.argv[1]); import test_tmat as t\n"
+            "for args in [('map-mdp', 0.7, 'P'), ('obs-mdp', 0.9, 'G'), ('noop', 0.8, 'P')]:\n"
+            "    t._loop_equals_arrays(*args, parallel=True)\nprint('ok')")
+    from pathlib import Path
+
+    out = subprocess.run([sys.executable, "-c", code, str(Path(__file__).parent)],
+                         capture_output=True, text=True, check=True).stdout
+    assert out.split() == ["ok"]

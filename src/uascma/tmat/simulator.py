@@ -251,8 +251,10 @@ if _numba is not None:
 else:  # pragma: no cover
     _run_loop_serial = _run_loop_parallel = None
 
-#: batches of at least this many runs use the parallel run loop
-PARALLEL_RUNS = 2048
+#: batches of at least this many runs use the parallel run loop (as the belief kernel's rows:
+#: numba's GNU OpenMP threads make a later fork() abort, and campaigns fork their workers, so
+#: their tasks, smaller than this, stay serial)
+PARALLEL_RUNS = 16_384
 
 
 def _policy_table(policy: Policy, n_states: int):
