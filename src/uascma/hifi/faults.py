@@ -32,6 +32,7 @@ from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi import _kernels as K
 from uascma.hifi import abstraction as ab
+from uascma.hifi import kernels as kernel_paths
 from uascma.hifi.degradation import LowVoltageEvent
 from uascma.hifi.imm import (
     IMM,
@@ -218,10 +219,17 @@ class FaultMonitor:
     ``battery_health``: BH of the flight; ``p_obs``: observation accuracy (default the
     config's); ``seed``: an int or the flight's ``SeedSequence`` (spawned into sensor and
     observation streams); ``reconfigure``: switch to the quadrotor allocation on a declared jam;
-    ``compiled_imm``: the numba IMM kernel (False: the NumPy path); ``imm_input``: the IMM's
-    input, ``motor-model`` (default: the mean over the filter step of the thrust each rotor gives
-    if it follows the GNC's motor model, accumulated by the compiled loop) or ``command`` (the
-    thrusts commanded at the start of the step, held over it).
+    ``imm_input``: the IMM's input, ``motor-model`` (default: the mean over the filter step of
+    the thrust each rotor gives if it follows the GNC's motor model, accumulated by the compiled
+    loop) or ``command`` (the thrusts commanded at the start of the step, held over it).
+
+    ``compiled`` (default True): the monitor runs inside the compiled flight loop
+    (:mod:`uascma.hifi.diagnosis.loop`; :meth:`compiled_layer`), which leaves compiled code only
+    when Python must act. ``compiled=False`` is the **reference path**: the monitor is a Python
+    hook the flight calls between 0.05 s compiled chunks (:meth:`__call__`), as before the
+    compiled layer; the benchmark times the two and the tests check they agree flight for
+    flight. The reference path is also what runs with the plain-Python flight kernels
+    (``pure=True``) and with ``imm_input="command"``.
     """
 
     cfg: FaultConfig
@@ -230,8 +238,8 @@ class FaultMonitor:
     p_obs: float | None = None
     seed: int | np.random.SeedSequence = 0
     reconfigure: bool = True
-    compiled_imm: bool = True
     imm_input: str = "motor-model"
+    compiled: bool = True
     period_s: float = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
@@ -298,15 +306,7 @@ class FaultMonitor:
             acc[:] = 0.0
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
-            self.jam_detected_s = t_s
-            self.detected_rotor = imm.declared_mode
-            sim.events.append((t_s, f"IMM declares rotor {imm.declared_mode} failed"))
-            if self.reconfigure:
-                wk = sim.working.copy()
-                j = imm.declared_mode - 1
-                wk[j] = False
-                wk[opposite_rotor(j, af.n_rotors)] = False
-                sim.set_working_rotors(wk)
+            self._declared(sim, t_s)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
@@ -320,18 +320,48 @@ class FaultMonitor:
         if not self._use_model:
             self._u = commanded_thrusts_n(sim)
 
-    def _start(self, sim) -> None:
-        mdl = RotorFailureModel.from_airframe(sim.airframe, self.period_s)
-        self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x), compiled=self.compiled_imm)
+    def _declared(self, sim, t_s: float) -> None:
+        """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
+        without the failed rotor and its opposite."""
+        k = self.imm.declared_mode
+        self.jam_detected_s = t_s
+        self.detected_rotor = k
+        sim.events.append((t_s, f"IMM declares rotor {k} failed"))
+        if self.reconfigure:
+            wk = sim.working.copy()
+            j = k - 1
+            wk[j] = False
+            wk[opposite_rotor(j, sim.airframe.n_rotors)] = False
+            sim.set_working_rotors(wk)
+
+    def _check(self, sim) -> None:
         if self.imm_input not in ("motor-model", "command"):
             raise ValueError(f"imm_input must be 'motor-model' or 'command', not "
                              f"{self.imm_input!r}")
-        self._use_model = (self.imm_input == "motor-model"
-                           and getattr(sim, "thrust_model_acc", None) is not None)
-        self._u = commanded_thrusts_n(sim)
         if self.cfg.bearing.healthy_rul_s < 10.0 * sim.plan.duration_s:
             raise ConfigError("a healthy motor must have t_RUL >= 10 x the flight time (paper)",
                               key="bearing.healthy_rul_s", path=self.cfg.path)
+
+    def _start(self, sim) -> None:
+        mdl = RotorFailureModel.from_airframe(sim.airframe, self.period_s)
+        self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x))
+        self._use_model = (self.imm_input == "motor-model"
+                           and getattr(sim, "thrust_model_acc", None) is not None)
+        self._u = commanded_thrusts_n(sim)
+        self._check(sim)
+
+    def compiled_layer(self, sim):
+        """The :class:`uascma.hifi.diagnosis.loop.CompiledFaultLayer` that flies ``sim`` with
+        this monitor inside the compiled loop, or None when the reference path must run
+        (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
+        already run)."""
+        if (not self.compiled or self.imm is not None or self.imm_input != "motor-model"
+                or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
+            return None
+        from uascma.hifi.diagnosis.loop import CompiledFaultLayer
+
+        self._check(sim)
+        return CompiledFaultLayer(self, sim)
 
     # ---- prognosis and abstraction at the epoch ----
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
@@ -598,10 +628,13 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
                          wind_speed_m_s: float | None = None, spall_time_s: float | None = None,
                          spall_rotor: int | None = None, random_faults: bool = False,
                          battery_fade: str | None = None, p_obs: float | None = None,
-                         fault_config=None, pure: bool = False) -> FaultFlight:
+                         fault_config=None, pure: bool = False,
+                         reference_path: bool = False) -> FaultFlight:
     """Build the flight :func:`fly_with_faults` flies, without flying it (same arguments).
 
     Returns a :class:`FaultFlight`; bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``reference_path``: run the fault monitor as a Python hook between 0.05 s chunks (the path
+    before the compiled fault layer; :class:`FaultMonitor` ``compiled=False``).
     """
     from uascma.errors import UascmaError
     from uascma.hifi.config import HifiConfig, load_config
@@ -647,7 +680,8 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
                               np.random.default_rng(streams[1]))
     else:
         plan = FaultPlan(low_voltage=_low_voltage(fc))
-    mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2], compiled_imm=not pure)
+    mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2],
+                       compiled=not (pure or reference_path))
     sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
     if fade is not None:
         fade.apply(sim.battery)
@@ -659,7 +693,7 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                     spall_time_s: float | None = None, spall_rotor: int | None = None,
                     random_faults: bool = False, battery_fade: str | None = None,
                     p_obs: float | None = None, fault_config=None, pure: bool = False,
-                    setup=None):
+                    setup=None, reference_path: bool = False):
     """Fly the config's delivery with the fault layer: what ``uascma fly`` runs.
 
     ``spall_time_s`` / ``spall_rotor`` (1-based, default 1): a spall at that time on that rotor;
@@ -677,7 +711,8 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                                   wind_speed_m_s=wind_speed_m_s, spall_time_s=spall_time_s,
                                   spall_rotor=spall_rotor, random_faults=random_faults,
                                   battery_fade=battery_fade, p_obs=p_obs,
-                                  fault_config=fault_config, pure=pure)
+                                  fault_config=fault_config, pure=pure,
+                                  reference_path=reference_path)
     sim, mon, mission = flight.sim, flight.monitor, flight.mission
     if setup is not None:
         setup(sim, mon, mission)

@@ -373,8 +373,26 @@ class FlightSim:
         ``run`` is this generator driven to its end with nothing done at the pauses. The
         record's ``wall_s`` includes the time the caller spends between pauses.
         """
-        st = self.settings
         wall0 = time.perf_counter()
+        layer = None
+        for h in self.hooks:
+            make = getattr(h, "compiled_layer", None)
+            if make is not None:
+                layer = make(self)
+                break
+        if layer is not None:
+            # the fault monitor inside the compiled loop (uascma.hifi.diagnosis.loop)
+            status, exit_status, reason, log, stats, seconds = yield from layer.steps(max_time_s)
+            return self._finish(wall0, status, exit_status, reason, log, stats, seconds,
+                                max_time_s)
+        return (yield from self._steps_reference(wall0, max_time_s))
+
+    def _steps_reference(self, wall0: float, max_time_s: float | None
+                         ) -> Generator[float, None, FlightRecord]:
+        """The loop of :meth:`steps` with every hook called from Python between chunks: the
+        reference path of the compiled fault layer, and the only path for the plain-Python
+        kernels and for flights without a compiled-capable monitor."""
+        st = self.settings
         n = self.airframe.n_rotors
         steps_per_log = max(round(st.gnc_rate_hz / st.log_rate_hz), 1)
         eod_steps = max(round(st.gnc_rate_hz / st.eod_rate_hz), 1)
@@ -439,6 +457,37 @@ class FlightSim:
         wall = time.perf_counter() - wall0
         if len(seconds) == 0 or seconds[-1][0] != self.t_s:
             seconds.append(self._second_row())
+        return self._record(wall, exit_status, reason, log, stats, np.asarray(seconds,
+                                                                               dtype=float))
+
+    def _finish(self, wall0: float, status: int, exit_status: str | None, reason: str | None,
+                log: np.ndarray, stats: np.ndarray, seconds: np.ndarray,
+                max_time_s: float | None) -> FlightRecord:
+        """The record of a flight the compiled fault layer flew (the same exits as
+        :meth:`_steps_reference`)."""
+        if exit_status == "terminated":
+            es, why = ExitStatus.TERMINATED, reason or ""
+        elif status != K.ST_RUNNING:
+            if status == K.ST_COMPLETED:
+                es = (ExitStatus.COMPLETED if self.plan.kind == "delivery"
+                      else ExitStatus.LANDED)
+                why = f"{self.plan.kind} plan flown to its end"
+            else:
+                es, why = _STATUS[status]
+            self.events.append((self.t_s, why))
+        elif max_time_s is not None:
+            es, why = ExitStatus.RUNNING, "time limit of the run reached"
+        else:
+            es = ExitStatus.FAILED_UNSTABLE
+            why = "plan not flown to its end within its duration plus margin"
+        wall = time.perf_counter() - wall0
+        if seconds[-1, 0] != self.t_s:
+            seconds = np.vstack([seconds, np.asarray([self._second_row()], dtype=float)])
+        return self._record(wall, es, why, log, stats, seconds)
+
+    def _record(self, wall: float, exit_status: ExitStatus, reason: str, log: np.ndarray,
+                stats: np.ndarray, seconds: np.ndarray) -> FlightRecord:
+        n = self.airframe.n_rotors
         return FlightRecord(
             exit_status=exit_status,
             reason=reason,
@@ -452,7 +501,7 @@ class FlightSim:
             wall_s=wall,
             n_rotors=n,
             log=log[: int(stats[1])].copy(),
-            seconds=np.asarray(seconds, dtype=float),
+            seconds=seconds,
             events=list(self.events),
             plans=list(self.plans),
         )

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from uascma.hifi import _kernels as K
+from uascma.hifi.diagnosis import imm_kernels as IK
 
 N_STATE = 12
 N_MEAS = 9
@@ -202,251 +202,19 @@ class RotorFailureModel:
         return f, g, c
 
 
-try:
-    from numba import njit as _njit
-    NUMBA_ACTIVE = True
-except ImportError:  # pragma: no cover - numba is a core dependency
-    NUMBA_ACTIVE = False
-
-    def _njit(*a, **k):
-        return lambda f: f
-
-
-@_njit(cache=True, nogil=True)
-def _wrap1(a: float) -> float:
-    return (a + np.pi) % (2.0 * np.pi) - np.pi
-
-
-@_njit(cache=True, nogil=True)
-def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out):
-    """Compiled IMM cycle (same equations as :meth:`IMM.step`): updates ``x`` (M, 12), ``p``
-    (M, 12, 12), ``mu`` (M,) in place and writes the log-likelihoods ``ll_out`` (M,)."""
-    m = x.shape[0]
-    ns = x.shape[1]
-    nz = z.shape[0]
-    nr = u.shape[0]
-    cbar = np.zeros(m)
-    for j in range(m):
-        for i in range(m):
-            cbar[j] += pi[i, j] * mu[i]
-    x0 = np.zeros((m, ns))
-    p0 = np.zeros((m, ns, ns))
-    d = np.zeros(ns)
-    for j in range(m):
-        cj = max(cbar[j], 1e-300)
-        for i in range(m):
-            wij = pi[i, j] * mu[i] / cj
-            for a in range(ns):
-                x0[j, a] += wij * x[i, a]
-        for i in range(m):
-            wij = pi[i, j] * mu[i] / cj
-            if wij < 1e-15:
-                continue  # a mode this improbable changes P0 by < 1e-15 of its spread
-            for a in range(ns):
-                d[a] = x[i, a] - x0[j, a]
-            d[8] = _wrap1(d[8])
-            for a in range(ns):
-                for b in range(ns):
-                    p0[j, a, b] += wij * (p[i, a, b] + d[a] * d[b])
-    hu = np.zeros((m, ns))
-    for j in range(m):
-        for a in range(ns):
-            acc = c[a]
-            for k in range(nr):
-                acc += g[a, k] * mask[j, k] * u[k]
-            hu[j, a] = acc
-    lw = np.zeros(m)
-    xp = np.zeros(ns)
-    pp = np.zeros((ns, ns))
-    tmp = np.zeros((ns, ns))
-    s = np.zeros((nz, nz))
-    y = np.zeros(nz)
-    kg = np.zeros((ns, nz))
-    lch = np.zeros((nz, nz))
-    linv = np.zeros((nz, nz))
-    s_inv = np.zeros((nz, nz))
-    for j in range(m):
-        for a in range(ns):
-            acc = hu[j, a]
-            for b in range(ns):
-                acc += f[a, b] * x0[j, b]
-            xp[a] = acc
-        # pp = f p0 f^T + q
-        # F is the identity plus a few kinematic entries: skip its zeros
-        for a in range(ns):
-            for b in range(ns):
-                tmp[a, b] = 0.0
-            for k in range(ns):
-                fak = f[a, k]
-                if fak != 0.0:
-                    for b in range(ns):
-                        tmp[a, b] += fak * p0[j, k, b]
-        for a in range(ns):
-            for b in range(ns):
-                pp[a, b] = 0.0
-        for b in range(ns):
-            for k in range(ns):
-                fbk = f[b, k]
-                if fbk != 0.0:
-                    for a in range(ns):
-                        pp[a, b] += tmp[a, k] * fbk
-        for a in range(ns):
-            pp[a, a] += q_diag[a]
-        for a in range(nz):
-            y[a] = z[a] - xp[meas_index[a]]
-            for b in range(nz):
-                s[a, b] = pp[meas_index[a], meas_index[b]]
-            s[a, a] += r_diag[a]
-        y[5] = _wrap1(y[5])
-        # Cholesky S = L L^T by hand (no allocation, no LAPACK call per mode), then S^-1
-        for a in range(nz):
-            for b in range(a + 1):
-                acc = s[a, b]
-                for k in range(b):
-                    acc -= lch[a, k] * lch[b, k]
-                if a == b:
-                    lch[a, a] = np.sqrt(max(acc, 1e-300))
-                else:
-                    lch[a, b] = acc / lch[b, b]
-        # L^-1 (lower triangular), then S^-1 = L^-T L^-1
-        for b in range(nz):
-            for a in range(nz):
-                if a < b:
-                    linv[a, b] = 0.0
-                    continue
-                acc = 1.0 if a == b else 0.0
-                for k in range(b, a):
-                    acc -= lch[a, k] * linv[k, b]
-                linv[a, b] = acc / lch[a, a]
-        for a in range(nz):
-            for b in range(a, nz):
-                acc = 0.0
-                for k in range(b, nz):
-                    acc += linv[k, a] * linv[k, b]
-                s_inv[a, b] = acc
-                s_inv[b, a] = acc
-        logdet = 0.0
-        for a in range(nz):
-            logdet += 2.0 * np.log(lch[a, a])
-        maha = 0.0
-        for a in range(nz):
-            for b in range(nz):
-                maha += y[a] * s_inv[a, b] * y[b]
-        ll_out[j] = -0.5 * (maha + logdet + nz * np.log(2.0 * np.pi))
-        for a in range(ns):
-            for b in range(nz):
-                acc = 0.0
-                for k in range(nz):
-                    acc += pp[a, meas_index[k]] * s_inv[k, b]
-                kg[a, b] = acc
-        for a in range(ns):
-            acc = xp[a]
-            for b in range(nz):
-                acc += kg[a, b] * y[b]
-            x[j, a] = acc
-        x[j, 8] = _wrap1(x[j, 8])
-        # Joseph form (I - K H) P (I - K H)^T + K R K^T with H a selection: A = P - K P[idx, :],
-        # then A - A[:, idx] K^T
-        for a in range(ns):
-            for b in range(ns):
-                acc = pp[a, b]
-                for k in range(nz):
-                    acc -= kg[a, k] * pp[meas_index[k], b]
-                tmp[a, b] = acc
-        for a in range(ns):
-            for b in range(a, ns):
-                acc = tmp[a, b]
-                for k in range(nz):
-                    acc += (kg[a, k] * r_diag[k] - tmp[a, meas_index[k]]) * kg[b, k]
-                p[j, a, b] = acc
-                p[j, b, a] = acc
-        lw[j] = ll_out[j] + np.log(max(cbar[j], 1e-300))
-    mx = lw.max()
-    tot = 0.0
-    for j in range(m):
-        mu[j] = np.exp(lw[j] - mx)
-        tot += mu[j]
-    for j in range(m):
-        mu[j] /= tot
-
-
-@_njit(cache=True, nogil=True)
-def model_matrices_kernel(euler, v_air, mass, inv_j, alloc, drag, grav, dt, f, g, c):
-    """Compiled :meth:`RotorFailureModel.matrices`: fills ``f`` (12, 12), ``g`` (12, n), ``c``."""
-    phi, theta, psi = euler[0], euler[1], euler[2]
-    cf, sf = np.cos(phi), np.sin(phi)
-    ct0, st = np.cos(theta), np.sin(theta)
-    cp, sp = np.cos(psi), np.sin(psi)
-    r = np.empty((3, 3))
-    r[0, 0] = cp * ct0
-    r[0, 1] = cp * st * sf - sp * cf
-    r[0, 2] = cp * st * cf + sp * sf
-    r[1, 0] = sp * ct0
-    r[1, 1] = sp * st * sf + cp * cf
-    r[1, 2] = sp * st * cf - cp * sf
-    r[2, 0] = -st
-    r[2, 1] = ct0 * sf
-    r[2, 2] = ct0 * cf
-    ct = ct0
-    if abs(ct) < 1e-3:
-        ct = 1e-3 if ct >= 0 else -1e-3
-    tm = np.empty((3, 3))
-    tm[0, 0] = 1.0
-    tm[0, 1] = sf * st / ct
-    tm[0, 2] = cf * st / ct
-    tm[1, 0] = 0.0
-    tm[1, 1] = cf
-    tm[1, 2] = -sf
-    tm[2, 0] = 0.0
-    tm[2, 1] = sf / ct
-    tm[2, 2] = cf / ct
-    n = alloc.shape[1]
-    for a in range(12):
-        for b in range(12):
-            f[a, b] = 1.0 if a == b else 0.0
-    for a in range(3):
-        f[a, 3 + a] = dt
-        for b in range(3):
-            f[6 + a, 9 + b] = dt * tm[a, b]
-    for k in range(n):
-        for a in range(3):
-            lin = r[a, 2] * alloc[0, k] / mass
-            g[a, k] = 0.5 * dt * dt * lin
-            g[3 + a, k] = dt * lin
-            g[9 + a, k] = dt * inv_j[a] * alloc[1 + a, k]
-        for a in range(3):
-            acc = 0.0
-            for b in range(3):
-                acc += tm[a, b] * inv_j[b] * alloc[1 + b, k]
-            g[6 + a, k] = 0.5 * dt * dt * acc
-    vb = np.empty(3)
-    for a in range(3):
-        vb[a] = r[0, a] * v_air[0] + r[1, a] * v_air[1] + r[2, a] * v_air[2]
-    sp_ = np.sqrt(vb[0] * vb[0] + vb[1] * vb[1] + vb[2] * vb[2])
-    for a in range(12):
-        c[a] = 0.0
-    for a in range(3):
-        acc = 0.0
-        for b in range(3):
-            acc += r[a, b] * (-drag[b] * sp_ * vb[b])
-        acc /= mass
-        if a == 2:
-            acc -= grav
-        c[a] = 0.5 * dt * dt * acc
-        c[3 + a] = dt * acc
-
-
 class IMM:
-    """The IMM over the modes of a :class:`RotorFailureModel`, vectorised over the modes.
+    """The IMM over the modes of a :class:`RotorFailureModel`.
 
     Arrays: ``x`` (M, 12) per-mode means, ``p`` (M, 12, 12) covariances, ``mu`` (M,) mode
-    probabilities. :meth:`step` runs one interaction / prediction / update cycle.
+    probabilities, ``dstate`` the declaration rule's counters
+    (:mod:`uascma.hifi.diagnosis.imm_kernels` ``DS_*``). :meth:`step` runs one interaction /
+    prediction / update cycle: the compiled :func:`~uascma.hifi.diagnosis.imm_kernels.imm_cycle`,
+    the same code the compiled flight loop runs on these arrays.
     """
 
     def __init__(self, model: RotorFailureModel, params: ImmParams | None = None,
-                 x0: np.ndarray | None = None, compiled: bool = True):
+                 x0: np.ndarray | None = None):
         self.model = model
-        self.compiled = compiled and NUMBA_ACTIVE
         self.params = params or ImmParams()
         pr = self.params
         m = model.n_modes
@@ -468,11 +236,8 @@ class IMM:
         self.mu = np.zeros(m)
         self.mu[0] = 1.0
         self.log_likelihood = np.zeros(m)
-        self._map_run = 0
-        self._map_last = 0
-        self.declared_mode = 0  # 0: none; k: rotor k out (latched)
-        self.n_steps = 0
-        self.z_last: np.ndarray | None = None
+        self.dstate = np.zeros(IK.DS_LEN, dtype=np.int64)
+        self._z_last = np.zeros(N_MEAS)
         self._f = np.zeros((N_STATE, N_STATE))
         self._g = np.zeros((N_STATE, model.n_rotors))
         self._c = np.zeros(N_STATE)
@@ -486,6 +251,29 @@ class IMM:
         return int(np.argmax(self.mu))
 
     @property
+    def declared_mode(self) -> int:
+        """0 while no failure is declared; k once rotor k is (latched)."""
+        return int(self.dstate[IK.DS_DECLARED])
+
+    @property
+    def n_steps(self) -> int:
+        """Filter cycles run."""
+        return int(self.dstate[IK.DS_N_STEPS])
+
+    @property
+    def z_last(self) -> np.ndarray | None:
+        """The last measurement (9), None before the first step."""
+        return self._z_last.copy() if self.dstate[IK.DS_HAS_ZLAST] else None
+
+    @z_last.setter
+    def z_last(self, z: np.ndarray | None) -> None:
+        if z is None:
+            self.dstate[IK.DS_HAS_ZLAST] = 0
+        else:
+            self._z_last[:] = z
+            self.dstate[IK.DS_HAS_ZLAST] = 1
+
+    @property
     def estimate(self) -> np.ndarray:
         """The mode-probability-weighted state estimate (12,)."""
         return self.mu @ self.x
@@ -497,94 +285,36 @@ class IMM:
         MAP mode.
 
         The model is linearised about the attitude measured at the start of the step (the
-        previous ``z``; the combined estimate on the first step). ``compiled=True`` runs
-        :func:`imm_step_kernel`, otherwise the NumPy code below (vectorised over the modes).
+        previous ``z``; the combined estimate on the first step).
         """
-        if self.compiled:
-            return self._step_compiled(u_n, z, wind_mean_m_s)
         mdl = self.model
-        mu, pi = self.mu, self.pi
-        # --- interaction (mixing) ---
-        cbar = mu @ pi  # (M,) predicted mode probabilities
-        w = pi * mu[:, None] / np.maximum(cbar[None, :], 1e-300)  # w[i, j] = P(i | j)
-        x0 = w.T @ self.x  # (M, 12)
-        dx = self.x[:, None, :] - x0[None, :, :]  # (i, j, 12)
-        dx[..., _YAW_STATE] = _wrap(dx[..., _YAW_STATE])
-        m = mu.shape[0]
-        p0 = (w.T @ self.p.reshape(m, -1)).reshape(self.p.shape)
-        p0 += np.matmul((dx * w[:, :, None]).transpose(1, 2, 0), dx.transpose(1, 0, 2))
-        # --- prediction: the same F for every mode, the input with the mode's rotor removed ---
-        est = cbar @ x0
-        wind = np.zeros(3) if wind_mean_m_s is None else wind_mean_m_s
-        att = est[6:9] if self.z_last is None else self.z_last[3:6]
-        f, g, c = mdl.matrices(att, est[3:6] - wind)
-        xp = x0 @ f.T + (mdl.mask * u_n[None, :]) @ g.T + c
-        pp = f @ p0 @ f.T + self.q  # matmul broadcasts over the modes
-        # --- update ---
-        hi = MEAS_INDEX
-        y = z[None, :] - xp[:, hi]
-        y[:, _YAW_MEAS] = _wrap(y[:, _YAW_MEAS])
-        s = pp[:, hi][:, :, hi] + self.r
-        s_inv = np.linalg.inv(s)
-        ph = pp[:, :, hi]  # P H^T, (M, 12, 9)
-        kg = ph @ s_inv
-        self.x = xp + (kg @ y[:, :, None])[:, :, 0]
-        self.x[:, _YAW_STATE] = _wrap(self.x[:, _YAW_STATE])
-        # Joseph form, symmetrised: keeps P positive definite over long flights
-        ikh = np.broadcast_to(np.eye(N_STATE), pp.shape).copy()
-        ikh[:, :, hi] -= kg
-        pn = ikh @ pp @ np.swapaxes(ikh, 1, 2) + kg @ self.r @ np.swapaxes(kg, 1, 2)
-        self.p = 0.5 * (pn + np.swapaxes(pn, 1, 2))
-        _, logdet = np.linalg.slogdet(s)
-        maha = ((s_inv @ y[:, :, None])[:, :, 0] * y).sum(axis=1)
-        self.innovation = y
-        self.innovation_std = np.sqrt(np.diagonal(s, axis1=1, axis2=2))
-        ll = -0.5 * (maha + logdet + N_MEAS * math.log(2.0 * math.pi))
-        self.log_likelihood = ll
-        lw = ll + np.log(np.maximum(cbar, 1e-300))
-        lw -= lw.max()
-        mu_new = np.exp(lw)
-        self.mu = mu_new / mu_new.sum()
-        self.n_steps += 1
-        self.z_last = np.array(z, dtype=float)
-        return self._declare()
-
-    def _step_compiled(self, u_n, z, wind_mean_m_s) -> int:
-        mdl = self.model
-        est = self.mu @ self.x  # = the mixed estimate sum_j cbar_j x0_j (rows of pi sum to 1)
-        att = est[6:9] if self.z_last is None else self.z_last[3:6]
-        v_air = est[3:6] if wind_mean_m_s is None else est[3:6] - wind_mean_m_s
-        f, g, c = self._f, self._g, self._c
-        model_matrices_kernel(att, v_air, mdl.mass_kg, mdl.inv_j, self._alloc, mdl.drag, mdl.g,
-                              mdl.dt, f, g, c)
-        imm_step_kernel(self.x, self.p, self.mu, self.pi, f, g, c, mdl.mask,
-                        np.asarray(u_n, dtype=float), z, self._r_diag, self._q_diag, MEAS_INDEX,
-                        self.log_likelihood)
-        self.n_steps += 1
-        self.z_last = z
-        return self._declare()
+        wind = np.zeros(3) if wind_mean_m_s is None else np.asarray(wind_mean_m_s, dtype=float)
+        return int(IK.imm_cycle(self.x, self.p, self.mu, self.pi, mdl.mask,
+                                np.asarray(u_n, dtype=float), np.asarray(z, dtype=float),
+                                self._z_last, self.dstate, wind, mdl.mass_kg, mdl.inv_j,
+                                self._alloc, mdl.drag, mdl.g, mdl.dt, self._f, self._g,
+                                self._c, self._r_diag, self._q_diag, MEAS_INDEX,
+                                self.log_likelihood, self.params.confirm_steps))
 
     def _declare(self) -> int:
-        mu = self.mu
-        k = 0
-        for j in range(1, mu.shape[0]):
-            if mu[j] > mu[k]:
-                k = j
-        if k != 0 and k == self._map_last:
-            self._map_run += 1
+        """The declaration rule after an oracle step (:func:`imm_step_per_mode`)."""
+        d = self.dstate
+        k = self.map_mode
+        if k != 0 and k == d[IK.DS_MAP_LAST]:
+            d[IK.DS_MAP_RUN] += 1
         else:
-            self._map_run = 1 if k != 0 else 0
-        self._map_last = k
-        if self.declared_mode == 0 and k != 0 and self._map_run >= self.params.confirm_steps:
-            self.declared_mode = k
+            d[IK.DS_MAP_RUN] = 1 if k != 0 else 0
+        d[IK.DS_MAP_LAST] = k
+        if d[IK.DS_DECLARED] == 0 and k != 0 and d[IK.DS_MAP_RUN] >= self.params.confirm_steps:
+            d[IK.DS_DECLARED] = k
         return k
 
 
 def imm_step_per_mode(imm: IMM, u_n: np.ndarray, z: np.ndarray,
                       wind_mean_m_s: np.ndarray | None = None) -> int:
-    """Reference implementation of :meth:`IMM.step`: a plain loop over the modes (Bar-Shalom,
-    Li and Kirubarajan 2001, ch. 11.6), one Kalman filter at a time. Same result, slower; the
-    benchmark's baseline and the tests' cross-check."""
+    """Test oracle of :meth:`IMM.step`: a plain NumPy loop over the modes (Bar-Shalom, Li and
+    Kirubarajan 2001, ch. 11.6), one Kalman filter at a time, written independently of the
+    compiled cycle. Same result, slower; the tests' cross-check and the benchmark's baseline."""
     mdl = imm.model
     m = mdl.n_modes
     mu, pi = imm.mu, imm.pi
@@ -626,7 +356,7 @@ def imm_step_per_mode(imm: IMM, u_n: np.ndarray, z: np.ndarray,
     lw -= lw.max()
     mu_new = np.exp(lw)
     imm.mu = mu_new / mu_new.sum()
-    imm.n_steps += 1
+    imm.dstate[IK.DS_N_STEPS] += 1
     imm.z_last = z.copy()
     return imm._declare()
 
@@ -651,52 +381,6 @@ def initial_state(x: np.ndarray) -> np.ndarray:
     return s
 
 
-@_njit(cache=True, nogil=True)
-def commanded_thrusts_kernel(x, integ, ref, ref_dt, t_plan, dt, vp, cg, mixer, working,
-                             rotor_xy, rotor_yaw, f_out):
-    """The GNC's rotor-thrust command (N) at state ``x`` (the compiled loop's control law and
-    allocation on a copy of its controller state ``integ``; nothing is changed)."""
-    nref = ref.shape[0]
-    tp = max(t_plan, 0.0) / ref_dt
-    i0 = int(tp)
-    if i0 >= nref - 1:
-        i0 = nref - 1
-        fr = 0.0
-    else:
-        fr = tp - i0
-    i1 = min(i0 + 1, nref - 1)
-    pref = np.empty(3)
-    vref = np.empty(3)
-    aref = np.empty(3)
-    for c in range(3):
-        pref[c] = ref[i0, c] * (1.0 - fr) + ref[i1, c] * fr
-        vref[c] = ref[i0, 3 + c] * (1.0 - fr) + ref[i1, 3 + c] * fr
-        aref[c] = ref[i0, 6 + c] * (1.0 - fr) + ref[i1, 6 + c] * fr
-    yaw_ref = ref[i0, 9]
-    s = x[:13].copy()
-    ig = integ.copy()
-    r = np.zeros((3, 3))
-    wrench = np.zeros(4)
-    K.position_attitude_control(s, pref, vref, aref, yaw_ref, ig, dt, vp, cg, r, wrench)
-    n = rotor_xy.shape[0]
-    kt = vp[K.VP_KT]
-    if cg.shape[0] > _CG_RFB and cg[_CG_RFB] > 0.5 and ig.shape[0] >= 3 + n:
-        # the GNC's rotor-speed feedback: the wrench the rotors fail to deliver against the
-        # motor model is added to the demand (the same terms as the compiled loop)
-        for i in range(n):
-            df = kt * (ig[3 + i] * ig[3 + i] - x[13 + i] * x[13 + i])
-            wrench[0] += df
-            wrench[1] += rotor_xy[i, 1] * df
-            wrench[2] -= rotor_xy[i, 0] * df
-            wrench[3] += rotor_yaw[i] * vp[K.VP_KQ] / kt * df
-    fmin = kt * vp[K.VP_WMIN] * vp[K.VP_WMIN]
-    fmax = kt * vp[K.VP_WMAX] * vp[K.VP_WMAX]
-    K.allocate(wrench, mixer, working, fmin, fmax, f_out)
-
-
-_CG_RFB = getattr(K, "CG_RFB", 10**6)
-
-
 def commanded_thrusts_n(sim) -> np.ndarray:
     """The rotor thrusts (n, N) the GNC commands at the current state of a ``FlightSim``.
 
@@ -704,7 +388,7 @@ def commanded_thrusts_n(sim) -> np.ndarray:
     a copy of its controller state (nothing of the simulation changes).
     """
     f = np.zeros(sim.airframe.n_rotors)
-    commanded_thrusts_kernel(sim.x, sim._integ, sim._ref, sim.plan.dt_s, sim.t_s - sim.plan_t0_s,
+    IK.commanded_thrusts_kernel(sim.x, sim._integ, sim._ref, sim.plan.dt_s, sim.t_s - sim.plan_t0_s,
                              sim.dt_s, sim._vp, sim._cg, sim._mixer, sim.working.astype(float),
                              sim._rotor_xy, sim._rotor_yaw, f)
     return f

@@ -1,0 +1,357 @@
+"""Compiled kernels of the IMM (numba): the one source of the filter cycle.
+
+:func:`imm_cycle` is the whole cycle of :meth:`uascma.hifi.imm.IMM.step` - the combined
+estimate, the model linearised about the measured attitude (:func:`model_matrices_kernel`), the
+interaction / prediction / update of every mode (:func:`imm_step_kernel`) and the MAP
+declaration rule - over flat arrays, so that both the Python-level filter object and the
+compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`) run the same code. The per-mode loop
+:func:`uascma.hifi.imm.imm_step_per_mode` is the independent NumPy oracle the tests check it
+against. Equations and array layouts: :mod:`uascma.hifi.imm`.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from uascma.hifi import _kernels as K
+
+try:
+    from numba import njit as _njit
+    NUMBA_ACTIVE = True
+except ImportError:  # pragma: no cover - numba is a core dependency
+    NUMBA_ACTIVE = False
+
+    def _njit(*a, **k):
+        return lambda f: f
+
+#: indices of the filter's integer state (``IMM.dstate``)
+DS_MAP_RUN = 0  # consecutive steps the MAP mode has been the same failure mode
+DS_MAP_LAST = 1  # MAP mode of the last step
+DS_DECLARED = 2  # 0: none; k: rotor k out (latched)
+DS_N_STEPS = 3  # filter steps so far
+DS_HAS_ZLAST = 4  # 1 once a measurement has been taken (z_last is valid)
+DS_LEN = 5
+
+
+@_njit(cache=True, nogil=True)
+def _wrap1(a: float) -> float:
+    return (a + np.pi) % (2.0 * np.pi) - np.pi
+
+
+@_njit(cache=True, nogil=True)
+def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out):
+    """Compiled IMM cycle (same equations as :meth:`IMM.step`): updates ``x`` (M, 12), ``p``
+    (M, 12, 12), ``mu`` (M,) in place and writes the log-likelihoods ``ll_out`` (M,)."""
+    m = x.shape[0]
+    ns = x.shape[1]
+    nz = z.shape[0]
+    nr = u.shape[0]
+    cbar = np.zeros(m)
+    for j in range(m):
+        for i in range(m):
+            cbar[j] += pi[i, j] * mu[i]
+    x0 = np.zeros((m, ns))
+    p0 = np.zeros((m, ns, ns))
+    d = np.zeros(ns)
+    for j in range(m):
+        cj = max(cbar[j], 1e-300)
+        for i in range(m):
+            wij = pi[i, j] * mu[i] / cj
+            for a in range(ns):
+                x0[j, a] += wij * x[i, a]
+        for i in range(m):
+            wij = pi[i, j] * mu[i] / cj
+            if wij < 1e-15:
+                continue  # a mode this improbable changes P0 by < 1e-15 of its spread
+            for a in range(ns):
+                d[a] = x[i, a] - x0[j, a]
+            d[8] = _wrap1(d[8])
+            for a in range(ns):
+                for b in range(ns):
+                    p0[j, a, b] += wij * (p[i, a, b] + d[a] * d[b])
+    hu = np.zeros((m, ns))
+    for j in range(m):
+        for a in range(ns):
+            acc = c[a]
+            for k in range(nr):
+                acc += g[a, k] * mask[j, k] * u[k]
+            hu[j, a] = acc
+    lw = np.zeros(m)
+    xp = np.zeros(ns)
+    pp = np.zeros((ns, ns))
+    tmp = np.zeros((ns, ns))
+    s = np.zeros((nz, nz))
+    y = np.zeros(nz)
+    kg = np.zeros((ns, nz))
+    lch = np.zeros((nz, nz))
+    linv = np.zeros((nz, nz))
+    s_inv = np.zeros((nz, nz))
+    for j in range(m):
+        for a in range(ns):
+            acc = hu[j, a]
+            for b in range(ns):
+                acc += f[a, b] * x0[j, b]
+            xp[a] = acc
+        # pp = f p0 f^T + q
+        # F is the identity plus a few kinematic entries: skip its zeros
+        for a in range(ns):
+            for b in range(ns):
+                tmp[a, b] = 0.0
+            for k in range(ns):
+                fak = f[a, k]
+                if fak != 0.0:
+                    for b in range(ns):
+                        tmp[a, b] += fak * p0[j, k, b]
+        for a in range(ns):
+            for b in range(ns):
+                pp[a, b] = 0.0
+        for b in range(ns):
+            for k in range(ns):
+                fbk = f[b, k]
+                if fbk != 0.0:
+                    for a in range(ns):
+                        pp[a, b] += tmp[a, k] * fbk
+        for a in range(ns):
+            pp[a, a] += q_diag[a]
+        for a in range(nz):
+            y[a] = z[a] - xp[meas_index[a]]
+            for b in range(nz):
+                s[a, b] = pp[meas_index[a], meas_index[b]]
+            s[a, a] += r_diag[a]
+        y[5] = _wrap1(y[5])
+        # Cholesky S = L L^T by hand (no allocation, no LAPACK call per mode), then S^-1
+        for a in range(nz):
+            for b in range(a + 1):
+                acc = s[a, b]
+                for k in range(b):
+                    acc -= lch[a, k] * lch[b, k]
+                if a == b:
+                    lch[a, a] = np.sqrt(max(acc, 1e-300))
+                else:
+                    lch[a, b] = acc / lch[b, b]
+        # L^-1 (lower triangular), then S^-1 = L^-T L^-1
+        for b in range(nz):
+            for a in range(nz):
+                if a < b:
+                    linv[a, b] = 0.0
+                    continue
+                acc = 1.0 if a == b else 0.0
+                for k in range(b, a):
+                    acc -= lch[a, k] * linv[k, b]
+                linv[a, b] = acc / lch[a, a]
+        for a in range(nz):
+            for b in range(a, nz):
+                acc = 0.0
+                for k in range(b, nz):
+                    acc += linv[k, a] * linv[k, b]
+                s_inv[a, b] = acc
+                s_inv[b, a] = acc
+        logdet = 0.0
+        for a in range(nz):
+            logdet += 2.0 * np.log(lch[a, a])
+        maha = 0.0
+        for a in range(nz):
+            for b in range(nz):
+                maha += y[a] * s_inv[a, b] * y[b]
+        ll_out[j] = -0.5 * (maha + logdet + nz * np.log(2.0 * np.pi))
+        for a in range(ns):
+            for b in range(nz):
+                acc = 0.0
+                for k in range(nz):
+                    acc += pp[a, meas_index[k]] * s_inv[k, b]
+                kg[a, b] = acc
+        for a in range(ns):
+            acc = xp[a]
+            for b in range(nz):
+                acc += kg[a, b] * y[b]
+            x[j, a] = acc
+        x[j, 8] = _wrap1(x[j, 8])
+        # Joseph form (I - K H) P (I - K H)^T + K R K^T with H a selection: A = P - K P[idx, :],
+        # then A - A[:, idx] K^T
+        for a in range(ns):
+            for b in range(ns):
+                acc = pp[a, b]
+                for k in range(nz):
+                    acc -= kg[a, k] * pp[meas_index[k], b]
+                tmp[a, b] = acc
+        for a in range(ns):
+            for b in range(a, ns):
+                acc = tmp[a, b]
+                for k in range(nz):
+                    acc += (kg[a, k] * r_diag[k] - tmp[a, meas_index[k]]) * kg[b, k]
+                p[j, a, b] = acc
+                p[j, b, a] = acc
+        lw[j] = ll_out[j] + np.log(max(cbar[j], 1e-300))
+    mx = lw.max()
+    tot = 0.0
+    for j in range(m):
+        mu[j] = np.exp(lw[j] - mx)
+        tot += mu[j]
+    for j in range(m):
+        mu[j] /= tot
+
+
+@_njit(cache=True, nogil=True)
+def model_matrices_kernel(euler, v_air, mass, inv_j, alloc, drag, grav, dt, f, g, c):
+    """Compiled :meth:`RotorFailureModel.matrices`: fills ``f`` (12, 12), ``g`` (12, n), ``c``."""
+    phi, theta, psi = euler[0], euler[1], euler[2]
+    cf, sf = np.cos(phi), np.sin(phi)
+    ct0, st = np.cos(theta), np.sin(theta)
+    cp, sp = np.cos(psi), np.sin(psi)
+    r = np.empty((3, 3))
+    r[0, 0] = cp * ct0
+    r[0, 1] = cp * st * sf - sp * cf
+    r[0, 2] = cp * st * cf + sp * sf
+    r[1, 0] = sp * ct0
+    r[1, 1] = sp * st * sf + cp * cf
+    r[1, 2] = sp * st * cf - cp * sf
+    r[2, 0] = -st
+    r[2, 1] = ct0 * sf
+    r[2, 2] = ct0 * cf
+    ct = ct0
+    if abs(ct) < 1e-3:
+        ct = 1e-3 if ct >= 0 else -1e-3
+    tm = np.empty((3, 3))
+    tm[0, 0] = 1.0
+    tm[0, 1] = sf * st / ct
+    tm[0, 2] = cf * st / ct
+    tm[1, 0] = 0.0
+    tm[1, 1] = cf
+    tm[1, 2] = -sf
+    tm[2, 0] = 0.0
+    tm[2, 1] = sf / ct
+    tm[2, 2] = cf / ct
+    n = alloc.shape[1]
+    for a in range(12):
+        for b in range(12):
+            f[a, b] = 1.0 if a == b else 0.0
+    for a in range(3):
+        f[a, 3 + a] = dt
+        for b in range(3):
+            f[6 + a, 9 + b] = dt * tm[a, b]
+    for k in range(n):
+        for a in range(3):
+            lin = r[a, 2] * alloc[0, k] / mass
+            g[a, k] = 0.5 * dt * dt * lin
+            g[3 + a, k] = dt * lin
+            g[9 + a, k] = dt * inv_j[a] * alloc[1 + a, k]
+        for a in range(3):
+            acc = 0.0
+            for b in range(3):
+                acc += tm[a, b] * inv_j[b] * alloc[1 + b, k]
+            g[6 + a, k] = 0.5 * dt * dt * acc
+    vb = np.empty(3)
+    for a in range(3):
+        vb[a] = r[0, a] * v_air[0] + r[1, a] * v_air[1] + r[2, a] * v_air[2]
+    sp_ = np.sqrt(vb[0] * vb[0] + vb[1] * vb[1] + vb[2] * vb[2])
+    for a in range(12):
+        c[a] = 0.0
+    for a in range(3):
+        acc = 0.0
+        for b in range(3):
+            acc += r[a, b] * (-drag[b] * sp_ * vb[b])
+        acc /= mass
+        if a == 2:
+            acc -= grav
+        c[a] = 0.5 * dt * dt * acc
+        c[3 + a] = dt * acc
+
+
+@_njit(cache=True, nogil=True)
+def commanded_thrusts_kernel(x, integ, ref, ref_dt, t_plan, dt, vp, cg, mixer, working,
+                             rotor_xy, rotor_yaw, f_out):
+    """The GNC's rotor-thrust command (N) at state ``x`` (the compiled loop's control law and
+    allocation on a copy of its controller state ``integ``; nothing is changed)."""
+    nref = ref.shape[0]
+    tp = max(t_plan, 0.0) / ref_dt
+    i0 = int(tp)
+    if i0 >= nref - 1:
+        i0 = nref - 1
+        fr = 0.0
+    else:
+        fr = tp - i0
+    i1 = min(i0 + 1, nref - 1)
+    pref = np.empty(3)
+    vref = np.empty(3)
+    aref = np.empty(3)
+    for c in range(3):
+        pref[c] = ref[i0, c] * (1.0 - fr) + ref[i1, c] * fr
+        vref[c] = ref[i0, 3 + c] * (1.0 - fr) + ref[i1, 3 + c] * fr
+        aref[c] = ref[i0, 6 + c] * (1.0 - fr) + ref[i1, 6 + c] * fr
+    yaw_ref = ref[i0, 9]
+    s = x[:13].copy()
+    ig = integ.copy()
+    r = np.zeros((3, 3))
+    wrench = np.zeros(4)
+    K.position_attitude_control(s, pref, vref, aref, yaw_ref, ig, dt, vp, cg, r, wrench)
+    n = rotor_xy.shape[0]
+    kt = vp[K.VP_KT]
+    if cg[K.CG_RFB] > 0.5 and ig.shape[0] >= 3 + n:
+        # the GNC's rotor-speed feedback: the wrench the rotors fail to deliver against the
+        # motor model is added to the demand (the same terms as the compiled loop)
+        for i in range(n):
+            df = kt * (ig[3 + i] * ig[3 + i] - x[13 + i] * x[13 + i])
+            wrench[0] += df
+            wrench[1] += rotor_xy[i, 1] * df
+            wrench[2] -= rotor_xy[i, 0] * df
+            wrench[3] += rotor_yaw[i] * vp[K.VP_KQ] / kt * df
+    fmin = kt * vp[K.VP_WMIN] * vp[K.VP_WMIN]
+    fmax = kt * vp[K.VP_WMAX] * vp[K.VP_WMAX]
+    K.allocate(wrench, mixer, working, fmin, fmax, f_out)
+
+
+@_njit(cache=True, nogil=True)
+def quat_to_euler_kernel(q0: float, q1: float, q2: float, q3: float, out: np.ndarray) -> None:
+    """ZYX Euler angles (roll, pitch, yaw) rad of the unit quaternion (w, x, y, z) into ``out``
+    (the same operations as :func:`uascma.hifi.imm.quat_to_euler`)."""
+    out[0] = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
+    out[1] = math.asin(max(-1.0, min(1.0, 2.0 * (q0 * q2 - q3 * q1))))
+    out[2] = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
+
+
+@_njit(cache=True, nogil=True)
+def imm_cycle(x, p, mu, pi, mask, u, z, z_last, dstate, wind, mass, inv_j, alloc, drag, grav,
+              dt, f, g, c, r_diag, q_diag, meas_index, ll_out, confirm_steps) -> int:
+    """One IMM cycle (:meth:`uascma.hifi.imm.IMM.step`) on flat arrays, in place.
+
+    ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) the filter state; ``u`` (n, N) the rotor
+    thrusts over the step just ended, ``z`` (9) the measurement at its end; ``z_last`` (9) the
+    previous measurement (valid when ``dstate[DS_HAS_ZLAST]``), overwritten with ``z``;
+    ``dstate`` (DS_LEN, int64) the declaration rule's counters; ``wind`` (3) the forecast
+    wind the drag is evaluated against; ``f``, ``g``, ``c`` scratch for the model matrices.
+    Returns the MAP mode (0 nominal, k rotor k out).
+    """
+    m = x.shape[0]
+    ns = x.shape[1]
+    # the combined estimate (= sum_j cbar_j x0_j, the rows of pi summing to 1): the
+    # linearisation point on the first step, and the velocity the drag is evaluated at
+    est = np.zeros(ns)
+    for j in range(m):
+        for a in range(ns):
+            est[a] += mu[j] * x[j, a]
+    att = np.empty(3)
+    v_air = np.empty(3)
+    for a in range(3):
+        att[a] = z_last[3 + a] if dstate[DS_HAS_ZLAST] else est[6 + a]
+        v_air[a] = est[3 + a] - wind[a]
+    model_matrices_kernel(att, v_air, mass, inv_j, alloc, drag, grav, dt, f, g, c)
+    imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out)
+    for a in range(z.shape[0]):
+        z_last[a] = z[a]
+    dstate[DS_HAS_ZLAST] = 1
+    dstate[DS_N_STEPS] += 1
+    # declaration: the MAP mode the same failure mode on confirm_steps consecutive steps
+    k = 0
+    for j in range(1, m):
+        if mu[j] > mu[k]:
+            k = j
+    if k != 0 and k == dstate[DS_MAP_LAST]:
+        dstate[DS_MAP_RUN] += 1
+    else:
+        dstate[DS_MAP_RUN] = 1 if k != 0 else 0
+    dstate[DS_MAP_LAST] = k
+    if dstate[DS_DECLARED] == 0 and k != 0 and dstate[DS_MAP_RUN] >= confirm_steps:
+        dstate[DS_DECLARED] = k
+    return k
