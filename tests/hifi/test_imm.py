@@ -75,19 +75,41 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
     return xs, out
 
 
-def test_compiled_numpy_and_per_mode_loop_agree(model):
+def test_compiled_cycle_and_per_mode_loop_agree(model):
     xs, seq = _random_sequence(model)
-    a = IMM(model, x0=initial_state(xs), compiled=True)
-    b = IMM(model, x0=initial_state(xs), compiled=False)
-    c = IMM(model, x0=initial_state(xs), compiled=False)
+    a = IMM(model, x0=initial_state(xs))
+    c = IMM(model, x0=initial_state(xs))
     for u, z in seq:
         a.step(u, z)
-        b.step(u, z)
         imm_step_per_mode(c, u, z)
-        assert np.allclose(a.mu, b.mu, atol=1e-9) and np.allclose(c.mu, b.mu, atol=1e-9)
-        assert np.allclose(a.x, b.x, atol=1e-8) and np.allclose(c.x, b.x, atol=1e-8)
-        assert np.allclose(a.p, b.p, atol=1e-10) and np.allclose(c.p, b.p, atol=1e-10)
-    assert a.map_mode == 3 and a.declared_mode == 3 and b.declared_mode == 3
+        assert np.allclose(a.mu, c.mu, atol=1e-9)
+        assert np.allclose(a.x, c.x, atol=1e-8)
+        assert np.allclose(a.p, c.p, atol=1e-10)
+    assert a.map_mode == 3 and a.declared_mode == 3 and c.declared_mode == 3
+
+
+def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model):
+    # mode probabilities spread over several modes: every mode has its own mixed covariance
+    # (no sharing of the covariance update between modes), through the yaw wrap-around
+    rng = np.random.default_rng(11)
+    for _ in range(20):
+        a = IMM(model)
+        a.x[:] = rng.standard_normal(a.x.shape)
+        a.x[:, 8] = rng.uniform(3.0, 3.14, a.x.shape[0]) * rng.choice([-1, 1], a.x.shape[0])
+        q = rng.standard_normal(a.p.shape)
+        a.p[:] = 0.05 * q @ np.swapaxes(q, 1, 2) + 0.01 * np.eye(12)
+        a.mu[:] = rng.dirichlet(np.ones(a.mu.shape[0]))
+        c = IMM(model)
+        c.x[:], c.p[:], c.mu[:] = a.x, a.p, a.mu
+        u = np.full(6, 3.0) + rng.standard_normal(6)
+        z = rng.standard_normal(9)
+        z[5] = 3.1
+        a.step(u, z, np.array([2.0, -1.0, 0.0]))
+        imm_step_per_mode(c, u, z, np.array([2.0, -1.0, 0.0]))
+        assert np.allclose(a.mu, c.mu, rtol=1e-9, atol=1e-12)
+        assert np.allclose(a.x, c.x, rtol=1e-9, atol=1e-9)
+        assert np.allclose(a.p, c.p, rtol=1e-9, atol=1e-12)
+        assert np.allclose(a.log_likelihood, c.log_likelihood, rtol=1e-9)
 
 
 def test_filterpy_imm_cross_check(model):
@@ -102,7 +124,7 @@ def test_filterpy_imm_cross_check(model):
     wide = SensorNoise(position_xy_m=5.0, position_z_m=5.0, attitude_rp_rad=2.0,
                        attitude_yaw_rad=2.0, gyro_rad_s=20.0)
     xs, seq = _random_sequence(model, seed=4, noise=wide, n=12)
-    ours = IMM(model, ImmParams(noise=wide), x0=initial_state(xs), compiled=True)
+    ours = IMM(model, ImmParams(noise=wide), x0=initial_state(xs))
     # freeze the linearisation point so both filters run the same LTI model
     f, g, c = model.matrices(np.zeros(3), np.zeros(3))
     ours.z_last = None
@@ -123,10 +145,10 @@ def test_filterpy_imm_cross_check(model):
     for u, z in seq:
         z = z.copy()
         z[5] = 0.0  # no yaw wrap-around in this comparison
-        # our filter with the same frozen matrices: the NumPy path with matrices patched
+        # our filter's equations with the same frozen matrices: the per-mode oracle with the
+        # model's matrices patched
         ours.model.matrices = lambda e, v, _f=f, _g=g, _c=c: (_f, _g, _c)
-        ours.compiled = False
-        ours.step(u, z)
+        imm_step_per_mode(ours, u, z)
         est.predict(u=np.append(u, 1.0).reshape(7, 1))
         est.update(z.reshape(9, 1))
         assert np.allclose(est.mu, ours.mu, atol=1e-6)

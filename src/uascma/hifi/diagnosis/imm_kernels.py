@@ -40,10 +40,16 @@ def _wrap1(a: float) -> float:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@_njit(cache=True, nogil=True)
+@_njit(cache=True, nogil=True, boundscheck=False)
 def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out):
-    """Compiled IMM cycle (same equations as :meth:`IMM.step`): updates ``x`` (M, 12), ``p``
-    (M, 12, 12), ``mu`` (M,) in place and writes the log-likelihoods ``ll_out`` (M,)."""
+    """Interaction, per-mode prediction and update, and the new mode probabilities: updates
+    ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) in place and writes the log-likelihoods
+    ``ll_out`` (M,).
+
+    Every sum runs in a fixed order; the loops are nested so that the innermost one runs over
+    independent entries (the CPU overlaps them), and the symmetric mixed covariance is formed
+    on its upper triangle and mirrored (each entry the same sum as the full product).
+    """
     m = x.shape[0]
     ns = x.shape[1]
     nz = z.shape[0]
@@ -69,8 +75,12 @@ def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_inde
                 d[a] = x[i, a] - x0[j, a]
             d[8] = _wrap1(d[8])
             for a in range(ns):
-                for b in range(ns):
-                    p0[j, a, b] += wij * (p[i, a, b] + d[a] * d[b])
+                da = d[a]
+                for b in range(a, ns):
+                    p0[j, a, b] += wij * (p[i, a, b] + da * d[b])
+        for a in range(ns):
+            for b in range(a + 1, ns):
+                p0[j, b, a] = p0[j, a, b]
     hu = np.zeros((m, ns))
     for j in range(m):
         for a in range(ns):
@@ -84,105 +94,167 @@ def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_inde
     tmp = np.zeros((ns, ns))
     s = np.zeros((nz, nz))
     y = np.zeros(nz)
-    kg = np.zeros((ns, nz))
+    kgt = np.zeros((nz, ns))
+    ph = np.zeros((ns, nz))
+    ppi = np.zeros((nz, ns))
+    coef = np.zeros(nz)
     lch = np.zeros((nz, nz))
     linv = np.zeros((nz, nz))
-    s_inv = np.zeros((nz, nz))
+    f_nnz = np.zeros(ns, dtype=np.int64)
+    f_col = np.zeros((ns, ns), dtype=np.int64)
+    for a in range(ns):
+        for b in range(ns):
+            if f[a, b] != 0.0:
+                f_col[a, f_nnz[a]] = b
+                f_nnz[a] += 1
+    # per mode: the covariance part of the update (it depends on the mode through P0 only)
+    kg_m = np.zeros((m, ns, nz))
+    s_inv_m = np.zeros((m, nz, nz))
+    logdet_m = np.zeros(m)
+    rep = np.zeros(m, dtype=np.int64)
     for j in range(m):
+        # a mode whose mixed covariance is the same (bit for bit) as an earlier mode's has the
+        # same predicted covariance, S, gain and updated covariance: reuse them. In nominal
+        # flight the failure modes' probabilities underflow to 0 and all seven P0 are equal
+        rj = j
+        for jj in range(j):
+            if rep[jj] != jj:
+                continue
+            same = True
+            for a in range(ns):
+                for b in range(ns):
+                    if p0[j, a, b] != p0[jj, a, b]:
+                        same = False
+                        break
+                if not same:
+                    break
+            if same:
+                rj = jj
+                break
+        rep[j] = rj
+        if rj == j:
+            # pp = f p0 f^T + q
+            # F is the identity plus a few kinematic entries: skip its zeros
+            for a in range(ns):
+                for b in range(ns):
+                    tmp[a, b] = 0.0
+                for k in range(ns):
+                    fak = f[a, k]
+                    if fak != 0.0:
+                        for b in range(ns):
+                            tmp[a, b] += fak * p0[j, k, b]
+            for a in range(ns):
+                for b in range(ns):
+                    pp[a, b] = 0.0
+            for b in range(ns):
+                for k in range(ns):
+                    fbk = f[b, k]
+                    if fbk != 0.0:
+                        for a in range(ns):
+                            pp[a, b] += tmp[a, k] * fbk
+            for a in range(ns):
+                pp[a, a] += q_diag[a]
+            for a in range(nz):
+                for b in range(nz):
+                    s[a, b] = pp[meas_index[a], meas_index[b]]
+                s[a, a] += r_diag[a]
+            # Cholesky S = L L^T by hand (no allocation, no LAPACK call per mode), then S^-1
+            for a in range(nz):
+                for b in range(a + 1):
+                    acc = s[a, b]
+                    for k in range(b):
+                        acc -= lch[a, k] * lch[b, k]
+                    if a == b:
+                        lch[a, a] = np.sqrt(max(acc, 1e-300))
+                    else:
+                        lch[a, b] = acc / lch[b, b]
+            # L^-1 (lower triangular), then S^-1 = L^-T L^-1
+            for b in range(nz):
+                for a in range(nz):
+                    if a < b:
+                        linv[a, b] = 0.0
+                        continue
+                    acc = 1.0 if a == b else 0.0
+                    for k in range(b, a):
+                        acc -= lch[a, k] * linv[k, b]
+                    linv[a, b] = acc / lch[a, a]
+            s_inv = s_inv_m[j]
+            for a in range(nz):
+                for b in range(a, nz):
+                    acc = 0.0
+                    for k in range(b, nz):
+                        acc += linv[k, a] * linv[k, b]
+                    s_inv[a, b] = acc
+                    s_inv[b, a] = acc
+            logdet = 0.0
+            for a in range(nz):
+                logdet += 2.0 * np.log(lch[a, a])
+            logdet_m[j] = logdet
+            # K = P H^T S^-1, each entry summed over k in order
+            kg = kg_m[j]
+            for a in range(ns):
+                for k in range(nz):
+                    ph[a, k] = pp[a, meas_index[k]]
+                for b in range(nz):
+                    kg[a, b] = 0.0
+                for k in range(nz):
+                    pak = ph[a, k]
+                    for b in range(nz):
+                        kg[a, b] += pak * s_inv[k, b]
+            # Joseph form (I - K H) P (I - K H)^T + K R K^T with H a selection:
+            # A = P - K P[idx, :], then A - A[:, idx] K^T
+            for k in range(nz):
+                for b in range(ns):
+                    ppi[k, b] = pp[meas_index[k], b]
+            for a in range(ns):
+                for b in range(ns):
+                    tmp[a, b] = pp[a, b]
+                for k in range(nz):
+                    kak = kg[a, k]
+                    for b in range(ns):
+                        tmp[a, b] -= kak * ppi[k, b]
+            for a in range(ns):
+                for k in range(nz):
+                    kgt[k, a] = kg[a, k]
+            for a in range(ns):
+                for k in range(nz):
+                    coef[k] = kg[a, k] * r_diag[k] - tmp[a, meas_index[k]]
+                for b in range(a, ns):
+                    p[j, a, b] = tmp[a, b]
+                for k in range(nz):
+                    ck = coef[k]
+                    for b in range(a, ns):
+                        p[j, a, b] += ck * kgt[k, b]
+                for b in range(a, ns):
+                    p[j, b, a] = p[j, a, b]
+        else:
+            for a in range(ns):
+                for b in range(ns):
+                    p[j, a, b] = p[rj, a, b]
+        s_inv = s_inv_m[rj]
+        kg = kg_m[rj]
+        # the mode's own state: prediction (F's zeros skipped: adding 0 x changes no sum),
+        # innovation, likelihood, update
         for a in range(ns):
             acc = hu[j, a]
-            for b in range(ns):
+            for q in range(f_nnz[a]):
+                b = f_col[a, q]
                 acc += f[a, b] * x0[j, b]
             xp[a] = acc
-        # pp = f p0 f^T + q
-        # F is the identity plus a few kinematic entries: skip its zeros
-        for a in range(ns):
-            for b in range(ns):
-                tmp[a, b] = 0.0
-            for k in range(ns):
-                fak = f[a, k]
-                if fak != 0.0:
-                    for b in range(ns):
-                        tmp[a, b] += fak * p0[j, k, b]
-        for a in range(ns):
-            for b in range(ns):
-                pp[a, b] = 0.0
-        for b in range(ns):
-            for k in range(ns):
-                fbk = f[b, k]
-                if fbk != 0.0:
-                    for a in range(ns):
-                        pp[a, b] += tmp[a, k] * fbk
-        for a in range(ns):
-            pp[a, a] += q_diag[a]
         for a in range(nz):
             y[a] = z[a] - xp[meas_index[a]]
-            for b in range(nz):
-                s[a, b] = pp[meas_index[a], meas_index[b]]
-            s[a, a] += r_diag[a]
         y[5] = _wrap1(y[5])
-        # Cholesky S = L L^T by hand (no allocation, no LAPACK call per mode), then S^-1
-        for a in range(nz):
-            for b in range(a + 1):
-                acc = s[a, b]
-                for k in range(b):
-                    acc -= lch[a, k] * lch[b, k]
-                if a == b:
-                    lch[a, a] = np.sqrt(max(acc, 1e-300))
-                else:
-                    lch[a, b] = acc / lch[b, b]
-        # L^-1 (lower triangular), then S^-1 = L^-T L^-1
-        for b in range(nz):
-            for a in range(nz):
-                if a < b:
-                    linv[a, b] = 0.0
-                    continue
-                acc = 1.0 if a == b else 0.0
-                for k in range(b, a):
-                    acc -= lch[a, k] * linv[k, b]
-                linv[a, b] = acc / lch[a, a]
-        for a in range(nz):
-            for b in range(a, nz):
-                acc = 0.0
-                for k in range(b, nz):
-                    acc += linv[k, a] * linv[k, b]
-                s_inv[a, b] = acc
-                s_inv[b, a] = acc
-        logdet = 0.0
-        for a in range(nz):
-            logdet += 2.0 * np.log(lch[a, a])
         maha = 0.0
         for a in range(nz):
             for b in range(nz):
                 maha += y[a] * s_inv[a, b] * y[b]
-        ll_out[j] = -0.5 * (maha + logdet + nz * np.log(2.0 * np.pi))
-        for a in range(ns):
-            for b in range(nz):
-                acc = 0.0
-                for k in range(nz):
-                    acc += pp[a, meas_index[k]] * s_inv[k, b]
-                kg[a, b] = acc
+        ll_out[j] = -0.5 * (maha + logdet_m[rj] + nz * np.log(2.0 * np.pi))
         for a in range(ns):
             acc = xp[a]
             for b in range(nz):
                 acc += kg[a, b] * y[b]
             x[j, a] = acc
         x[j, 8] = _wrap1(x[j, 8])
-        # Joseph form (I - K H) P (I - K H)^T + K R K^T with H a selection: A = P - K P[idx, :],
-        # then A - A[:, idx] K^T
-        for a in range(ns):
-            for b in range(ns):
-                acc = pp[a, b]
-                for k in range(nz):
-                    acc -= kg[a, k] * pp[meas_index[k], b]
-                tmp[a, b] = acc
-        for a in range(ns):
-            for b in range(a, ns):
-                acc = tmp[a, b]
-                for k in range(nz):
-                    acc += (kg[a, k] * r_diag[k] - tmp[a, meas_index[k]]) * kg[b, k]
-                p[j, a, b] = acc
-                p[j, b, a] = acc
         lw[j] = ll_out[j] + np.log(max(cbar[j], 1e-300))
     mx = lw.max()
     tot = 0.0

@@ -1,0 +1,172 @@
+"""The fault layer inside the compiled flight loop against the reference path, flight for flight.
+
+The reference path is the fault monitor as a Python hook between 0.05 s compiled chunks
+(``FaultMonitor(compiled=False)``, ``reference_path=True``): what every flight ran before
+:mod:`uascma.hifi.diagnosis.loop`. Both run the same compiled IMM cycle, so the two must give the
+same flight: the same exit, times, events, detection, abstraction and CMA decisions, and the
+same time histories (checked to 1e-7 here; they agree bit for bit on this machine).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+
+from uascma.hifi.config import load_config
+from uascma.hifi.diagnosis import prognosis as PG
+from uascma.hifi.faults import fly_with_faults, load_fault_config
+from uascma.hifi.motor import BearingSpallModel
+
+
+def _same_rows(a: list, b: list) -> bool:
+    """Rows equal, NaN equal to NaN."""
+    if len(a) != len(b):
+        return False
+    for ra, rb in zip(a, b, strict=True):
+        for va, vb in zip(ra, rb, strict=True):
+            if isinstance(va, float) and isinstance(vb, float):
+                if not (va == vb or (math.isnan(va) and math.isnan(vb))):
+                    return False
+            elif va != vb:
+                return False
+    return True
+
+
+def assert_same_flight(ref, new, mon_ref=None, mon_new=None, ex_ref=None, ex_new=None):
+    """The outcome identical, the histories to 1e-7."""
+    assert new.exit_status == ref.exit_status
+    assert new.reason == ref.reason
+    assert new.flight_time_s == ref.flight_time_s
+    assert new.events == ref.events
+    for k in ("jam_time_s", "jam_detected_s", "detected_rotor", "spall_time_s"):
+        assert new.extra.get(k) == ref.extra.get(k), k
+    assert new.log.shape == ref.log.shape and new.seconds.shape == ref.seconds.shape
+    assert np.allclose(new.log, ref.log, rtol=1e-7, atol=1e-7)
+    assert np.allclose(new.seconds, ref.seconds, rtol=1e-7, atol=1e-7, equal_nan=True)
+    if mon_ref is not None:
+        assert _same_rows(mon_new.abstract_log.rows, mon_ref.abstract_log.rows)
+        assert np.allclose(np.asarray(mon_new.imm_log), np.asarray(mon_ref.imm_log),
+                           rtol=1e-7, atol=1e-9)
+        assert np.allclose(np.asarray(mon_new.second_log), np.asarray(mon_ref.second_log),
+                           rtol=1e-7, atol=1e-9, equal_nan=True)
+        assert np.allclose(np.asarray(mon_new.motor_current_log),
+                           np.asarray(mon_ref.motor_current_log), rtol=1e-7, atol=1e-9)
+        assert mon_new.t_rul_s == mon_ref.t_rul_s
+    if ex_ref is not None:
+        assert [(d.t_s, d.state, d.observation, d.executed) for d in ex_new.decisions] == [
+            (d.t_s, d.state, d.observation, d.executed) for d in ex_ref.decisions]
+
+
+@pytest.fixture(scope="module")
+def hc():
+    return load_config()
+
+
+@pytest.mark.parametrize("kw", [dict(spall_time_s=161.0, spall_rotor=2),
+                                dict(battery="P", seed=3, random_faults=True)],
+                         ids=["case-study", "random-faults-P-3"])
+def test_compiled_fault_layer_flies_the_reference_flight(hc, kw):
+    ref, mon_ref = fly_with_faults(hc, reference_path=True, **kw)
+    new, mon_new = fly_with_faults(hc, **kw)
+    assert not mon_ref.compiled and mon_new.compiled
+    assert_same_flight(ref, new, mon_ref, mon_new)
+
+
+def test_case_study_jam_and_detection(hc):
+    rec, _ = fly_with_faults(hc, spall_time_s=161.0, spall_rotor=2)
+    assert rec.extra["jam_time_s"] == pytest.approx(178.95)
+    assert rec.extra["jam_detected_s"] == pytest.approx(179.0)
+    assert rec.extra["detected_rotor"] == 2
+
+
+def test_low_voltage_event_and_python_hooks_between_segments(hc):
+    # a short flight with the low-voltage event, a spall that jams within it, and a Python hook
+    # at 4 Hz: the compiled loop returns for the hook, the event and the declaration
+    from uascma.hifi.battery import Battery
+    from uascma.hifi.degradation import LowVoltageEvent
+    from uascma.hifi.faults import FaultMonitor, FaultPlan
+    from uascma.hifi.flight import FlightSim, PeriodicHook
+    from uascma.hifi.trajectory import time_parametrize
+
+    fc = load_fault_config()
+    fc = dataclasses.replace(fc, bearing=dataclasses.replace(fc.bearing, paris_c=4e-11))
+    plan = time_parametrize(np.array([[0, 0, 1.0], [0, 0, 20.0], [200, 0, 20.0]]), 9.0, 3.0,
+                            2.0, 2.0, 3.0)
+    out = []
+    for compiled in (False, True):
+        seen: list[float] = []
+        mon = FaultMonitor(fc, FaultPlan(3, 6.0, LowVoltageEvent(5.0, 1, 5.0)), "G", seed=4,
+                           compiled=compiled)
+        hook = PeriodicHook(lambda sim, t, seen=seen: seen.append(round(t, 6)), 0.25)
+        sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon, hook])
+        rec = sim.run(max_time_s=20.0)
+        mon.finish(rec)
+        out.append((rec, mon, seen))
+    (ref, mon_ref, seen_ref), (new, mon_new, seen_new) = out
+    assert any("low-voltage event on pack 2" in e for _, e in new.events)
+    assert any("seized" in e for _, e in new.events)
+    assert new.extra == {} and mon_new.jam_detected_s is not None
+    assert seen_new == seen_ref == pytest.approx(np.arange(1, 81) * 0.25)
+    assert_same_flight(ref, new, mon_ref, mon_new)
+
+
+def test_compiled_prognosis_matches_the_bearing_model():
+    bp = load_fault_config().bearing
+    model = BearingSpallModel(bp)
+    br = PG.bearing_vector(bp)
+    rng = np.random.default_rng(2)
+    for _ in range(50):
+        a = rng.uniform(bp.initial_spall_m, bp.threshold_spall_m)
+        w, f = rng.uniform(200.0, 900.0), rng.uniform(0.0, 12.0)
+        assert PG.spall_step(br, a, w, f, 0.05) == model.next_state(a, (w, f), 0.05)
+        n = int(rng.integers(1, 400))
+        ws = rng.uniform(200.0, 900.0, n)
+        fs = rng.uniform(0.0, 12.0, n)
+        expect = model.time_of_event(a, ws, fs, 1.0)
+        assert PG.time_to_jam_s(br, a, ws, fs, 1.0, bp.healthy_rul_s) == pytest.approx(
+            expect, rel=1e-12)
+    # at the threshold, and a load that never jams within the horizon
+    assert PG.time_to_jam_s(br, bp.threshold_spall_m, ws, fs, 1.0, bp.healthy_rul_s) == 0.0
+    zero = np.zeros(5)
+    assert PG.time_to_jam_s(br, bp.initial_spall_m, zero, zero, 1.0, 1e6) == 1e6
+
+
+@pytest.mark.slow
+def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_factory):
+    """200 campaign-like flights (scenarios drawn as a campaign draws them, map-mdp at P_o 0.8
+    in the loop): exit status, flight time, detection and every CMA decision identical."""
+    from uascma.hifi.cma import fly_with_cma
+    from uascma.hifi.montecarlo import ScenarioDistribution, draw_scenario, scenario_config
+    from uascma.model.config import load_model_config
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import make_policy
+    from uascma.policies.build import PolicySettings
+
+    cache = tmp_path_factory.getbasetemp() / "cma_cache"
+    hc = load_config()
+    fc = load_fault_config()
+    mc = load_model_config()
+    dist = ScenarioDistribution()
+    p_obs = 0.8
+    policies, pomdps = {}, {}
+    for bh in "GMP":
+        pomdps[bh] = build_cma_pomdp(mc, p_obs=p_obs, battery=bh)
+        policies[bh] = make_policy("map-mdp", p_obs=p_obs, battery=bh, config=mc,
+                                   settings=PolicySettings(cache_dir=cache))
+    duration = 336.955
+    for k in range(200):
+        bh = "GMP"[k % 3]
+        sc = draw_scenario(dist, bh, np.random.default_rng([2023, k]),
+                           plan_duration_s=duration, n_rotors=6)
+        runs = []
+        for ref in (True, False):
+            runs.append(fly_with_cma(
+                policies[bh], pomdps[bh], cache_dir=cache, config=scenario_config(hc, sc),
+                forecast_config=hc, fault_config=fc, seed=sc.seed, p_obs=p_obs,
+                battery_fade=sc.battery_fade, spall_time_s=sc.spall_time_s,
+                spall_rotor=sc.spall_rotor, reference_path=ref))
+        (r0, m0, e0, _), (r1, m1, e1, _) = runs
+        assert_same_flight(r0, r1, m0, m1, e0, e1)
