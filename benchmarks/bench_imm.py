@@ -2,18 +2,23 @@
 
 Measured in one process (the machine is shared; ratios are steadier than absolute times):
 
-1. one IMM cycle (7 modes, 12 states, 9 measurements): the numba kernel, the NumPy code
-   vectorised over the modes, and the plain per-mode loop (one Kalman filter at a time);
+1. one IMM cycle (7 modes, 12 states, 9 measurements): the compiled cycle (the one the flights
+   run) against the plain per-mode NumPy loop (one Kalman filter at a time, the tests' oracle),
+   with the mode probabilities of nominal flight (all on the nominal mode: the modes share one
+   covariance update) and spread over the modes (every mode its own);
 2. one motor prognosis (t_RUL under the predicted load of the rest of the plan);
-3. the whole default delivery flight (2.6 km over Manhattan, default wind, seed 0) with the
-   fault hook (IMM at 20 Hz, spall growth, 1 Hz prognosis and abstraction) and the paper's case
-   study (spall on rotor 2 at 161 s): the fast path (numba flight kernels + compiled IMM) against
-   the same flight without the fault hook, and against the pure path (plain-Python flight
-   kernels + NumPy IMM) over its first ``--pure-seconds``.
+3. whole delivery flights (2.6 km over Manhattan, default wind) with the fault layer (IMM at
+   20 Hz, spall growth, 1 Hz prognosis and abstraction): the paper's case study (seed 0, spall on
+   rotor 2 at 161 s) and the typical ``uascma fly --battery G --seed 1`` flight, each with the
+   fault layer inside the compiled loop (``uascma.hifi.diagnosis.loop``) and on the reference
+   path (the fault monitor as a Python hook between 0.05 s compiled chunks), in the same
+   process, checked to give the same flight; and the same flight without the fault layer;
+4. the pure path (plain-Python flight kernels, the monitor as a hook) over its first
+   ``--pure-seconds``.
 
 Usage::
 
-    python benchmarks/bench_imm.py [--repeats 3] [--pure-seconds 30]
+    python benchmarks/bench_imm.py [--repeats 3] [--pure-seconds 10]
     python benchmarks/bench_imm.py --detection 210 100 [--imm-rate 20] [--no-rotor-feedback]
 
 ``--detection F N`` prints instead the detection statistics of docs/faults.md: F windy jams
@@ -24,6 +29,7 @@ detection-delay distribution and the confusion matrix.
 from __future__ import annotations
 
 import argparse
+import os
 import platform
 import statistics
 import time
@@ -32,7 +38,7 @@ import numpy as np
 
 from uascma.hifi.airframe import load_airframe
 from uascma.hifi.config import load_config
-from uascma.hifi.faults import FaultMonitor, FaultPlan, load_fault_config
+from uascma.hifi.faults import load_fault_config, prepare_fault_flight
 from uascma.hifi.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
 from uascma.hifi.imm import initial_state as imm_initial
 from uascma.hifi.mission import build_flight, build_mission
@@ -53,19 +59,27 @@ def bench_imm_step() -> None:
     rng = np.random.default_rng(0)
     x = np.zeros(19)
     x[6] = 1.0
-    z = measure(x, ImmParams().noise, rng)
+    zs = [measure(x, ImmParams().noise, rng) for _ in range(64)]
     u = np.full(6, af.weight_n / 6)
-    fast = IMM(model, x0=imm_initial(x), compiled=True)
-    vec = IMM(model, x0=imm_initial(x), compiled=False)
-    loop = IMM(model, x0=imm_initial(x), compiled=False)
-    t_fast = _time(lambda: fast.step(u, z), 4000)
-    t_vec = _time(lambda: vec.step(u, z), 1000)
-    t_loop = _time(lambda: imm_step_per_mode(loop, u, z), 200)
     print("| IMM cycle (7 modes) | us per cycle | vs per-mode loop |")
     print("|---|---|---|")
-    for name, t in (("numba kernel", t_fast), ("NumPy, vectorised over the modes", t_vec),
-                    ("plain loop over the modes", t_loop)):
-        print(f"| {name} | {t * 1e6:.0f} | {t_loop / t:.1f}x |")
+    for label, spread in (("nominal flight (mode probabilities on the nominal mode)", False),
+                          ("mode probabilities spread over the modes", True)):
+        def make(spread=spread):
+            imm = IMM(model, x0=imm_initial(x))
+            if spread:
+                imm.mu[:] = 1.0 / imm.mu.shape[0]
+            return imm
+
+        def run(step, imm_factory=make):
+            imm = imm_factory()
+            for z in zs:
+                step(imm, z)
+
+        t_fast = _time(lambda: run(lambda imm, z: imm.step(u, z)), 20) / len(zs)
+        t_loop = _time(lambda: run(lambda imm, z: imm_step_per_mode(imm, u, z)), 2) / len(zs)
+        print(f"| compiled cycle, {label} | {t_fast * 1e6:.1f} | {t_loop / t_fast:.0f}x |")
+        print(f"| per-mode NumPy loop (oracle), {label} | {t_loop * 1e6:.0f} | 1x |")
     print()
 
 
@@ -85,47 +99,60 @@ def bench_prognosis() -> None:
     print()
 
 
-def _flight(cfg, fc, hook: bool, pure: bool, max_time_s: float | None):
-    mon = FaultMonitor(fc, FaultPlan(spall_rotor=1, spall_onset_s=161.0), cfg.battery_health,
-                       seed=0)
-    if pure:
-        mon.compiled_imm = False
-    sim = build_flight(cfg, hooks=(mon,) if hook else (), pure=pure)
-    t0 = time.perf_counter()
-    rec = sim.run(max_time_s=max_time_s)
-    wall = time.perf_counter() - t0
-    return rec, wall, mon
+def _fault_flight(cfg, reference: bool, pure: bool = False, max_time_s: float | None = None,
+                  **kw):
+    flight = prepare_fault_flight(cfg, reference_path=reference, pure=pure, **kw)
+    rec = flight.sim.run(max_time_s=max_time_s)
+    flight.finish(rec)
+    return rec, flight.monitor
 
 
 def bench_flight(repeats: int, pure_seconds: float) -> None:
-    cfg = load_config().with_overrides(seed=0)
-    fc = load_fault_config()
-    build_mission(cfg)  # plan once (cached)
-    _flight(cfg, fc, True, False, 5.0)  # numba first calls
-    fast = [_flight(cfg, fc, True, False, None) for _ in range(repeats)]
-    base = [_flight(cfg, fc, False, False, None) for _ in range(repeats)]
-    rec, _, mon = fast[0]
-    t_fast = statistics.median(w for _, w, _ in fast)
-    t_base = statistics.median(w for _, w, _ in base)
-    sim_s = rec.flight_time_s
-    _, t_pure, _ = _flight(cfg, fc, True, True, pure_seconds)
-    extra = mon.finish(rec)
-    print(f"whole flight: {rec.exit_status.value}, {sim_s:.1f} s simulated; spall at "
-          f"{extra['spall_time_s']} s, jam at {extra['jam_time_s']} s, declared at "
-          f"{extra['jam_detected_s']} s (rotor {extra['detected_rotor']})")
+    base_cfg = load_config()
+    flights = (("case study (seed 0, spall on rotor 2 at 161 s)",
+                dict(seed=0, spall_time_s=161.0, spall_rotor=2)),
+               ("`uascma fly --battery G --seed 1`", dict(seed=1, battery="G")))
+    build_mission(base_cfg)  # plan once (cached)
+    _fault_flight(base_cfg, False, max_time_s=5.0)  # numba first calls
+    _fault_flight(base_cfg, True, max_time_s=5.0)
+    print("| flight | path | wall time (median) | real-time factor |")
+    print("|---|---|---|---|")
+    same_all = True
+    for label, kw in flights:
+        cfg = base_cfg.with_overrides(seed=kw["seed"], battery=kw.get("battery"))
+        new, ref, base = [], [], []
+        for _ in range(repeats):  # interleaved, so that a change of load hits both paths
+            new.append(_fault_flight(base_cfg, False, **kw))
+            ref.append(_fault_flight(base_cfg, True, **kw))
+            base.append(build_flight(cfg).run())
+        rec, mon = new[0]
+        rr, rm = ref[0]
+        same = (rec.exit_status == rr.exit_status and rec.flight_time_s == rr.flight_time_s
+                and rec.events == rr.events and np.allclose(rec.log, rr.log, rtol=1e-7,
+                                                              atol=1e-7)
+                and np.allclose(np.asarray(mon.imm_log), np.asarray(rm.imm_log), rtol=1e-7,
+                                atol=1e-9))
+        same_all &= same
+        sim_s = rec.flight_time_s
+        t_new = statistics.median(r.wall_s for r, _ in new)
+        t_ref = statistics.median(r.wall_s for r, _ in ref)
+        t_base = statistics.median(r.wall_s for r in base)
+        x = rec.extra
+        print(f"| {label}: {rec.exit_status.value}, {sim_s:.1f} s; jam {x['jam_time_s']} s, "
+              f"declared {x['jam_detected_s']} s (rotor {x['detected_rotor']}) | fault layer in "
+              f"the compiled loop | {t_new * 1e3:.0f} ms | **{sim_s / t_new:.0f}x** |")
+        print(f"| | reference path (fault hook in Python, 0.05 s chunks) | {t_ref * 1e3:.0f} ms "
+              f"| {sim_s / t_ref:.0f}x |")
+        print(f"| | **ratio compiled / reference** | | **{t_ref / t_new:.2f}x** |")
+        print(f"| | without the fault layer (`build_flight(cfg).run()`) | {t_base * 1e3:.0f} ms "
+              f"| {base[0].flight_time_s / t_base:.0f}x |")
+    rec_p, _ = _fault_flight(base_cfg, True, pure=True, max_time_s=pure_seconds,
+                             **flights[0][1])
+    print(f"| case study, first {pure_seconds:.0f} s | pure path (plain-Python flight kernels, "
+          f"fault hook) | {rec_p.wall_s:.2f} s | {pure_seconds / rec_p.wall_s:.1f}x |")
     print()
-    print("| path | wall time | real-time factor |")
-    print("|---|---|---|")
-    print(f"| flight + faults + IMM + prognosis, numba (median of {repeats}) | "
-          f"{t_fast * 1e3:.0f} ms | {sim_s / t_fast:.0f}x |")
-    print(f"| same flight without the fault hook (median of {repeats}) | {t_base * 1e3:.0f} ms | "
-          f"{sim_s / t_base:.0f}x |")
-    print(f"| fault layer alone (difference) | {(t_fast - t_base) * 1e3:.0f} ms | "
-          f"{sim_s / max(t_fast - t_base, 1e-9):.0f}x |")
-    print(f"| pure path (plain-Python kernels + NumPy IMM), first {pure_seconds:.0f} s | "
-          f"{t_pure:.2f} s | {pure_seconds / t_pure:.1f}x |")
-    print(f"| **ratio fast / pure (per simulated second)** | | "
-          f"**{(t_pure / pure_seconds) / (t_fast / sim_s):.0f}x** |")
+    print(f"compiled and reference paths give the same flights (outcome, events, histories to "
+          f"1e-7): {same_all}; load average {os.getloadavg()[0]:.1f}")
 
 
 def detection(n_fail: int, n_nominal: int, rate_hz: float | None, feedback: bool) -> None:
@@ -177,7 +204,7 @@ def detection(n_fail: int, n_nominal: int, rate_hz: float | None, feedback: bool
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=3)
-    ap.add_argument("--pure-seconds", type=float, default=30.0)
+    ap.add_argument("--pure-seconds", type=float, default=10.0)
     ap.add_argument("--detection", type=int, nargs=2, metavar=("FAILURES", "NOMINAL"))
     ap.add_argument("--imm-rate", type=float, default=None)
     ap.add_argument("--no-rotor-feedback", action="store_true")

@@ -672,21 +672,75 @@ def run_chunk(
     Returns an exit code ST_*.
     """
     n = rotor_xy.shape[0]
-    s = x[:13].copy()
-    w = x[13:].copy()
-    r = np.zeros((3, 3))
-    ds1 = np.zeros(13)
-    ds2 = np.zeros(13)
-    ds3 = np.zeros(13)
-    ds4 = np.zeros(13)
-    st = np.zeros(13)
-    tau = np.zeros(3)
-    wrench = np.zeros(4)
-    fcmd = np.zeros(n)
-    pref = np.zeros(3)
-    vref = np.zeros(3)
-    aref = np.zeros(3)
-    wv = np.zeros(3)
+    return run_steps(
+        x, integ, step0, n_steps, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working, thrust_scale,
+        power_scale, jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs, bo, hmap, hmap_x0,
+        hmap_y0, hmap_res, err_max_m, done_tol_m, log, log_every, log_i0, stats, thrust_acc,
+        np.zeros(13), np.zeros(n), np.zeros((3, 3)), np.zeros((5, 13)), np.zeros(3),
+        np.zeros(4), np.zeros(n), np.zeros((4, 3)))
+
+
+@jit
+def run_steps(
+    x: np.ndarray,
+    integ: np.ndarray,
+    step0: int,
+    n_steps: int,
+    dt: float,
+    vp: np.ndarray,
+    cg: np.ndarray,
+    rotor_xy: np.ndarray,
+    rotor_yaw: np.ndarray,
+    mixer: np.ndarray,
+    working: np.ndarray,
+    thrust_scale: np.ndarray,
+    power_scale: np.ndarray,
+    jammed: np.ndarray,
+    ref: np.ndarray,
+    ref_dt: float,
+    ref_t0: float,
+    wind: np.ndarray,
+    wind_dt: float,
+    bp: np.ndarray,
+    bs: np.ndarray,
+    bo: np.ndarray,
+    hmap: np.ndarray,
+    hmap_x0: float,
+    hmap_y0: float,
+    hmap_res: float,
+    err_max_m: float,
+    done_tol_m: float,
+    log: np.ndarray,
+    log_every: int,
+    log_i0: int,
+    stats: np.ndarray,
+    thrust_acc: np.ndarray,
+    s: np.ndarray,
+    w: np.ndarray,
+    r: np.ndarray,
+    ds: np.ndarray,
+    tau: np.ndarray,
+    wrench: np.ndarray,
+    fcmd: np.ndarray,
+    ref3: np.ndarray,
+) -> int:
+    """:func:`run_chunk` with its work arrays given (a loop that calls it often, as the
+    compiled fault layer does every filter step, allocates them once): ``s`` (13), ``w`` (n),
+    ``r`` (3, 3), ``ds`` (5, 13), ``tau`` (3), ``wrench`` (4), ``fcmd`` (n), ``ref3`` (4, 3)."""
+    n = rotor_xy.shape[0]
+    for c in range(13):
+        s[c] = x[c]
+    for i in range(n):
+        w[i] = x[13 + i]
+    ds1 = ds[0]
+    ds2 = ds[1]
+    ds3 = ds[2]
+    ds4 = ds[3]
+    st = ds[4]
+    pref = ref3[0]
+    vref = ref3[1]
+    aref = ref3[2]
+    wv = ref3[3]
     nref = ref.shape[0]
     nw = wind.shape[0]
     kt = vp[VP_KT]

@@ -270,6 +270,7 @@ class FaultMonitor:
         self._load: tuple[np.ndarray, np.ndarray] = (np.zeros(1), np.zeros(1))
         self.t_rul_s = self.cfg.bearing.healthy_rul_s
         self.motor_margin = 1.0
+        self._layer = None
 
     # ---- the hook ----
     def __call__(self, sim, t_s: float) -> None:
@@ -355,13 +356,27 @@ class FaultMonitor:
         this monitor inside the compiled loop, or None when the reference path must run
         (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
         already run)."""
-        if (not self.compiled or self.imm is not None or self.imm_input != "motor-model"
+        if (not self.compiled or self.imm_input != "motor-model"
                 or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
             return None
+        layer = self._layer
+        if layer is not None and layer.sim is sim and not layer.used:
+            return layer
+        if self.imm is not None:
+            return None  # this monitor has flown already
         from uascma.hifi.diagnosis.loop import CompiledFaultLayer
 
         self._check(sim)
-        return CompiledFaultLayer(self, sim)
+        self._layer = CompiledFaultLayer(self, sim)
+        return self._layer
+
+    def load_kernels(self, sim) -> None:
+        """Build the compiled layer of ``sim`` and have numba load its kernels now (see
+        :meth:`uascma.hifi.diagnosis.loop.CompiledFaultLayer.load_kernels`); nothing when the
+        reference path will run."""
+        layer = self.compiled_layer(sim)
+        if layer is not None:
+            layer.load_kernels()
 
     # ---- prognosis and abstraction at the epoch ----
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
@@ -685,6 +700,7 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
     if fade is not None:
         fade.apply(sim.battery)
+    mon.load_kernels(sim)
     return FaultFlight(sim, mon, mission, cfg, fade)
 
 

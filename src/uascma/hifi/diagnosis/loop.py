@@ -123,6 +123,14 @@ def fault_segment(
     z = np.zeros(9)
     u = np.zeros(n)
     eul = np.zeros(3)
+    w_s = np.zeros(13)
+    w_w = np.zeros(n)
+    w_r = np.zeros((3, 3))
+    w_ds = np.zeros((5, 13))
+    w_tau = np.zeros(3)
+    w_wrench = np.zeros(4)
+    w_fcmd = np.zeros(n)
+    w_ref3 = np.zeros((4, 3))
     while True:
         phase = fi[FI_PHASE]
         step = fi[FI_STEP]
@@ -136,11 +144,12 @@ def fault_segment(
                     or fi[FI_EP_N] + 1 >= ep_buf.shape[0]
                     or fi[FI_NOISE] >= noise.shape[0]):
                 return RET_BUFFER
-            status = K.run_chunk(
+            status = K.run_steps(
                 x, integ, step, chunk_steps, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working,
                 thrust_scale, power_scale, jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs,
                 bo, hmap, hmap_x0, hmap_y0, hmap_res, err_max_m, done_tol_m, log, log_every,
-                int(stats[1]), stats, thrust_acc)
+                int(stats[1]), stats, thrust_acc, w_s, w_w, w_r, w_ds, w_tau, w_wrench, w_fcmd,
+                w_ref3)
             step = int(stats[2])
             fi[FI_STEP] = step
             t = step * dt
@@ -334,6 +343,7 @@ class CompiledFaultLayer:
         self._load_key: tuple | None = None
         self._fs_key: int | None = None
         self._fs = "N"
+        self.used = False
 
     # ---- buffers ----
     def _size_for(self, seconds: float) -> None:
@@ -404,6 +414,40 @@ class CompiledFaultLayer:
             self._load_key = key
         return self._w_full, self._f_full
 
+    def _args(self, log, stats, steps_per_log, chunk_steps, eod_steps, py_steps, t_limit):
+        sim, mon, imm = self.sim, self.mon, self.imm
+        st = sim.settings
+        mdl = imm.model
+        w_load, f_load = self._rotor_load()
+        return (
+            sim.x, sim._integ, sim.dt_s, sim._vp, sim._cg, sim._rotor_xy, sim._rotor_yaw,
+            sim._mixer, sim.working.astype(float), sim.thrust_scale, sim.power_scale,
+            sim.jammed, sim._ref, sim.plan.dt_s, sim.plan_t0_s, sim.wind, sim.wind_dt_s,
+            sim.battery.params, sim.battery.state, sim.battery.out, sim._hmap,
+            float(sim.heightmap.x0_m), float(sim.heightmap.y0_m), float(sim.heightmap.res_m),
+            float(st.unstable_error_m), float(st.complete_tolerance_m), log, steps_per_log,
+            stats, sim.thrust_model_acc,
+            chunk_steps, eod_steps, self.imm_steps, py_steps, float(t_limit),
+            sim._load_1hz, sim.plan.duration_s, float(st.eod_step_s), float(st.eod_horizon_s),
+            self.sec_buf, self.fi, self.ff,
+            imm.x, imm.p, imm.mu, imm.pi, mdl.mask, imm._z_last, imm.dstate,
+            np.asarray(sim.wind_mean_m_s, dtype=float), mdl.mass_kg, mdl.inv_j,
+            imm._alloc, mdl.drag, mdl.g, mdl.dt, imm._f, imm._g, imm._c, imm._r_diag,
+            imm._q_diag, self.meas_index, imm.log_likelihood, int(mon.cfg.imm.confirm_steps),
+            self.sigmas, self.noise, self.imm_buf,
+            self.br, self.spall_rotor, float(self.spall_onset_s), float(sim.airframe.kt),
+            float(mon.cfg.spall.friction_power_at_threshold),
+            w_load, f_load, float(self.lv_time_s), int(mon._steps_per_epoch), self.ep_buf)
+
+    def load_kernels(self) -> None:
+        """Make numba load (or compile) the compiled loop for this flight's argument types now,
+        with a call that returns at once (time limit already reached) and changes nothing: the
+        one-off cost of a process's first flight then falls on building the flight, not on
+        its wall-clock time."""
+        n = self.sim.airframe.n_rotors
+        log = np.zeros((4, K.LG_W + n))
+        fault_segment(*self._args(log, np.zeros(6), 1, 1, 1, 0, -math.inf))
+
     # ---- the flight ----
     def steps(self, max_time_s: float | None) -> Generator[float, None, tuple]:
         """The loop of ``FlightSim.steps`` with the fault layer compiled; returns ``(status,
@@ -411,6 +455,7 @@ class CompiledFaultLayer:
         from uascma.hifi.abstraction import flight_status_of_plan
 
         sim, mon = self.sim, self.mon
+        self.used = True
         st = sim.settings
         n = sim.airframe.n_rotors
         steps_per_log = max(round(st.gnc_rate_hz / st.log_rate_hz), 1)
@@ -434,10 +479,6 @@ class CompiledFaultLayer:
         if not py_hooks:
             self._size_for(limit + 10.0)
         self._refill_noise(limit + 10.0 if not py_hooks else 60.0)
-        imm = self.imm
-        mdl = imm.model
-        spe = mon._steps_per_epoch
-        fric = mon.cfg.spall.friction_power_at_threshold
         exit_status = reason = None
         status = K.ST_RUNNING
         while True:
@@ -446,25 +487,8 @@ class CompiledFaultLayer:
             if id(sim.plan) != self._fs_key:
                 self._fs = flight_status_of_plan(sim.plan.kind)
                 self._fs_key = id(sim.plan)
-            w_load, f_load = self._rotor_load()
-            code = fault_segment(
-                sim.x, sim._integ, sim.dt_s, sim._vp, sim._cg, sim._rotor_xy, sim._rotor_yaw,
-                sim._mixer, sim.working.astype(float), sim.thrust_scale, sim.power_scale,
-                sim.jammed, sim._ref, sim.plan.dt_s, sim.plan_t0_s, sim.wind, sim.wind_dt_s,
-                sim.battery.params, sim.battery.state, sim.battery.out, sim._hmap,
-                sim.heightmap.x0_m, sim.heightmap.y0_m, sim.heightmap.res_m,
-                st.unstable_error_m, st.complete_tolerance_m, log, steps_per_log, stats,
-                sim.thrust_model_acc,
-                chunk_steps, eod_steps, self.imm_steps, py_steps, t_limit,
-                sim._load_1hz, sim.plan.duration_s, st.eod_step_s, st.eod_horizon_s,
-                self.sec_buf, self.fi, self.ff,
-                imm.x, imm.p, imm.mu, imm.pi, mdl.mask, imm._z_last, imm.dstate,
-                np.asarray(sim.wind_mean_m_s, dtype=float), mdl.mass_kg, mdl.inv_j,
-                imm._alloc, mdl.drag, mdl.g, mdl.dt, imm._f, imm._g, imm._c, imm._r_diag,
-                imm._q_diag, self.meas_index, imm.log_likelihood, mon.cfg.imm.confirm_steps,
-                self.sigmas, self.noise, self.imm_buf,
-                self.br, self.spall_rotor, self.spall_onset_s, sim.airframe.kt, fric,
-                w_load, f_load, self.lv_time_s, spe, self.ep_buf)
+            code = fault_segment(*self._args(log, stats, steps_per_log, chunk_steps, eod_steps,
+                                             py_steps, t_limit))
             sim._step = int(self.fi[FI_STEP])
             sim.t_s = sim._step * sim.dt_s
             sim.t_eod_s = float(self.ff[FF_T_EOD])
