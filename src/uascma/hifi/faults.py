@@ -1,8 +1,9 @@
 """Faults in a high-fidelity flight: config (``configs/faults.toml``) and the flight hook.
 
 :func:`load_fault_config` validates the file (one :class:`uascma.errors.ConfigError` naming the
-file and the dotted key). :class:`FaultMonitor` is a :class:`uascma.hifi.flight.Hook` that runs at
-the IMM rate (20 Hz) and, between chunks of the compiled loop:
+file and the dotted key). :class:`FaultMonitor` does, at the IMM rate (20 Hz), inside the
+compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, as a
+:class:`uascma.hifi.flight.Hook` between chunks of the compiled loop):
 
 1. grows the spall of the faulty motor at its actual load (:mod:`uascma.hifi.motor`), raises its
    shaft power with the friction of the spall, and seizes it (``set_rotor_health(jammed=...)``)

@@ -7,6 +7,12 @@ e.g. an emergency landing trajectory), :meth:`FlightSim.set_working_rotors` (rec
 allocation, e.g. rotors k and k+3 off), :meth:`FlightSim.set_rotor_health` (thrust scale, power
 scale and jam per rotor), :attr:`FlightSim.battery` (:meth:`Battery.apply_fade`), and
 :meth:`FlightSim.terminate`. The simulator knows nothing of MDPs or solvers.
+
+A hook that offers ``compiled_layer(sim)`` (the fault monitor,
+:class:`uascma.hifi.faults.FaultMonitor`) runs inside the compiled loop instead
+(:mod:`uascma.hifi.diagnosis.loop`), which returns to Python only for the other hooks that are
+due and for the events that need it; :meth:`FlightSim._steps_reference` is the loop that calls
+every hook from Python, the reference path.
 """
 
 from __future__ import annotations
