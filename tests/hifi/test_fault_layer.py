@@ -170,3 +170,36 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
                 spall_rotor=sc.spall_rotor, reference_path=ref))
         (r0, m0, e0, _), (r1, m1, e1, _) = runs
         assert_same_flight(r0, r1, m0, m1, e0, e1)
+
+
+def test_eod_prediction_is_the_battery_step_integration(hc):
+    """The Thevenin fast path of predict_eod against stepping the battery (battery_step, plain
+    Python) until the cut-off, the crossing interpolated in the last step."""
+    from uascma.hifi import _kernels as K
+    from uascma.hifi import kernels
+    from uascma.hifi.battery import Battery
+
+    pure = kernels.get(True)
+    rng = np.random.default_rng(5)
+    for bh in "GP":
+        cfg = hc.with_overrides(battery=bh)
+        for _ in range(6):
+            bat = Battery(list(cfg.packs))
+            bat.state[:, 0] = rng.uniform(0.0, 0.6) * bat.params[:, K.BP_Q]
+            bat.state[:, 1] = rng.uniform(0.0, 0.05)
+            load = rng.uniform(150.0, 900.0, int(rng.integers(5, 400)))
+            t_fast = K.predict_eod(bat.params, bat.state, load, 1.0, 1.0, 7200.0)
+            st = bat.state.copy()
+            bo = np.zeros(K.BO_LEN)
+            vcut = bat.cutoff_v
+            t, v_prev, expect = 0.0, -1.0, 7200.0
+            while t < 7200.0:
+                pure.battery_step(float(load[min(int(t), len(load) - 1)]), 1.0, bat.params, st,
+                                  bo)
+                v = bo[K.BO_V]
+                if v < vcut or bo[K.BO_COLLAPSE] > 0.5:
+                    expect = t + (v_prev - vcut) / (v_prev - v) if v_prev > vcut > v else t
+                    break
+                v_prev = v
+                t += 1.0
+            assert t_fast == pytest.approx(expect, rel=1e-12, abs=1e-9)

@@ -592,6 +592,8 @@ def predict_eod(
     is interpolated linearly inside the last step.
     Returns ``horizon_s`` if cut-off is not reached within it.
     """
+    if bp[0, BP_MODEL] < 0.5:
+        return _predict_eod_thevenin(bp, bs, load_w, dt_load, dt_pred, horizon_s)
     bsc = bs.copy()
     bo = np.zeros(BO_LEN)
     t = 0.0
@@ -608,6 +610,65 @@ def predict_eod(
         battery_step(p, dt_pred, bp, bsc, bo)
         v = bo[BO_V]
         if v < vcut or bo[BO_COLLAPSE] > 0.5:
+            if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
+                return t + dt_pred * (v_prev - vcut) / (v_prev - v)
+            return t
+        v_prev = v
+        t += dt_pred
+    return horizon_s
+
+
+@jit
+def _predict_eod_thevenin(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt_load: float,
+                          dt_pred: float, horizon_s: float) -> float:
+    """:func:`predict_eod` for Thevenin cells: :func:`thevenin_step`'s voltage equations with
+    what is constant over the prediction (the RC pairs' decay over a step, the cut-off) computed
+    once and each pack's EMF and resistance once per step (the same expressions in the same
+    order, so the same numbers); the energy and filter outputs nothing here reads are skipped."""
+    npk = bp.shape[0]
+    bsc = bs.copy()
+    a_rc = np.empty(npk)
+    e_j = np.empty(npk)
+    r_j = np.empty(npk)
+    vcut = 0.0
+    for j in range(npk):
+        vcut = max(vcut, bp[j, BP_NS] * bp[j, BP_VCUT])
+        a_rc[j] = math.exp(-dt_pred / (bp[j, BP_R1] * bp[j, BP_C1]))
+    t = 0.0
+    nl = load_w.shape[0]
+    v_prev = -1.0
+    while t < horizon_s:
+        k = int(t / dt_load)
+        if k >= nl:
+            k = nl - 1
+        p = load_w[k] if nl > 0 else 0.0
+        g_sum = 0.0
+        e_sum = 0.0
+        for j in range(npk):
+            soc = bp[j, BP_SOC0] - bsc[j, 0] / bp[j, BP_Q]
+            ns = bp[j, BP_NS]
+            e = ns * (ocv_cell(bp, j, soc) - bsc[j, 1])
+            rj = ns * r0_cell(bp, j, soc)
+            e_j[j] = e
+            r_j[j] = rj
+            g_sum += 1.0 / rj
+            e_sum += e / rj
+        e_eq = e_sum / g_sum
+        r_eq = 1.0 / g_sum
+        disc = e_eq * e_eq - 4.0 * r_eq * p
+        collapse = False
+        if disc < 0.0:
+            disc = 0.0
+            collapse = True
+        i_tot = (e_eq - math.sqrt(disc)) / (2.0 * r_eq)
+        v = e_eq - r_eq * i_tot
+        for j in range(npk):
+            ij = (e_j[j] - v) / r_j[j]
+            r1 = bp[j, BP_R1]
+            a = a_rc[j]
+            bsc[j, 1] = bsc[j, 1] * a + r1 * ij * (1.0 - a)
+            bsc[j, 0] += ij * dt_pred
+        if v < vcut or collapse:
             if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
                 return t + dt_pred * (v_prev - vcut) / (v_prev - v)
             return t
