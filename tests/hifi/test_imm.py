@@ -89,8 +89,9 @@ def test_compiled_cycle_and_per_mode_loop_agree(model):
 
 
 def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model):
-    # mode probabilities spread over several modes: every mode has its own mixed covariance
-    # (no sharing of the covariance update between modes), through the yaw wrap-around
+    # mode probabilities spread over several modes (every mode its own mixed covariance), on
+    # the nominal mode alone and on three modes (modes sharing the covariance update), through
+    # the yaw wrap-around
     rng = np.random.default_rng(11)
     for _ in range(20):
         a = IMM(model)
@@ -99,6 +100,11 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
         q = rng.standard_normal(a.p.shape)
         a.p[:] = 0.05 * q @ np.swapaxes(q, 1, 2) + 0.01 * np.eye(12)
         a.mu[:] = rng.dirichlet(np.ones(a.mu.shape[0]))
+        if _ % 4 == 1:  # nominal flight: failure modes at probability 0 share one update
+            a.mu[:] = np.eye(a.mu.shape[0])[0]
+        elif _ % 4 == 2:  # after a reconfiguration: some modes at 0, sharing their weights
+            a.mu[[1, 3, 4, 6]] = 0.0
+            a.mu /= a.mu.sum()
         c = IMM(model)
         c.x[:], c.p[:], c.mu[:] = a.x, a.p, a.mu
         u = np.full(6, 3.0) + rng.standard_normal(6)

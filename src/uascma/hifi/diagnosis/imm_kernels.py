@@ -58,17 +58,42 @@ def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_inde
     for j in range(m):
         for i in range(m):
             cbar[j] += pi[i, j] * mu[i]
+    # mixing weights w[i, j] = P(mode i before | mode j now); modes with the same column of
+    # weights (bit for bit) have the same mixed mean and covariance: mix once, share
+    w = np.zeros((m, m))
+    for j in range(m):
+        cj = max(cbar[j], 1e-300)
+        for i in range(m):
+            w[i, j] = pi[i, j] * mu[i] / cj
+    wrep = np.zeros(m, dtype=np.int64)
+    for j in range(m):
+        wrep[j] = j
+        for jj in range(j):
+            if wrep[jj] != jj:
+                continue
+            same = True
+            for i in range(m):
+                if w[i, j] != w[i, jj]:
+                    same = False
+                    break
+            if same:
+                wrep[j] = jj
+                break
     x0 = np.zeros((m, ns))
     p0 = np.zeros((m, ns, ns))
     d = np.zeros(ns)
     for j in range(m):
-        cj = max(cbar[j], 1e-300)
+        if wrep[j] != j:
+            jj = wrep[j]
+            for a in range(ns):
+                x0[j, a] = x0[jj, a]
+            continue
         for i in range(m):
-            wij = pi[i, j] * mu[i] / cj
+            wij = w[i, j]
             for a in range(ns):
                 x0[j, a] += wij * x[i, a]
         for i in range(m):
-            wij = pi[i, j] * mu[i] / cj
+            wij = w[i, j]
             if wij < 1e-15:
                 continue  # a mode this improbable changes P0 by < 1e-15 of its spread
             for a in range(ns):
@@ -118,6 +143,9 @@ def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_inde
         # flight the failure modes' probabilities underflow to 0 and all seven P0 are equal
         rj = j
         for jj in range(j):
+            if wrep[j] != j:
+                rj = rep[wrep[j]]  # the same mixing weights: the same P0 (not formed for j)
+                break
             if rep[jj] != jj:
                 continue
             same = True
