@@ -102,9 +102,19 @@ def bench_prognosis() -> None:
 def _fault_flight(cfg, reference: bool, pure: bool = False, max_time_s: float | None = None,
                   **kw):
     flight = prepare_fault_flight(cfg, reference_path=reference, pure=pure, **kw)
+    c0 = time.process_time()
     rec = flight.sim.run(max_time_s=max_time_s)
+    rec.extra["cpu_s"] = time.process_time() - c0
     flight.finish(rec)
     return rec, flight.monitor
+
+
+def _base_flight(cfg):
+    sim = build_flight(cfg)
+    c0 = time.process_time()
+    rec = sim.run()
+    rec.extra["cpu_s"] = time.process_time() - c0
+    return rec
 
 
 def bench_flight(repeats: int, pure_seconds: float) -> None:
@@ -115,8 +125,9 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
     build_mission(base_cfg)  # plan once (cached)
     _fault_flight(base_cfg, False, max_time_s=5.0)  # numba first calls
     _fault_flight(base_cfg, True, max_time_s=5.0)
-    print("| flight | path | wall time (median) | real-time factor |")
-    print("|---|---|---|---|")
+    print("| flight | path | wall time (median) | real-time factor | CPU time (median) | "
+          "real-time factor per CPU second |")
+    print("|---|---|---|---|---|---|")
     same_all = True
     for label, kw in flights:
         cfg = base_cfg.with_overrides(seed=kw["seed"], battery=kw.get("battery"))
@@ -124,7 +135,7 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
         for _ in range(repeats):  # interleaved, so that a change of load hits both paths
             new.append(_fault_flight(base_cfg, False, **kw))
             ref.append(_fault_flight(base_cfg, True, **kw))
-            base.append(build_flight(cfg).run())
+            base.append(_base_flight(cfg))
         rec, mon = new[0]
         rr, rm = ref[0]
         same = (rec.exit_status == rr.exit_status and rec.flight_time_s == rr.flight_time_s
@@ -137,19 +148,26 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
         t_new = statistics.median(r.wall_s for r, _ in new)
         t_ref = statistics.median(r.wall_s for r, _ in ref)
         t_base = statistics.median(r.wall_s for r in base)
+        c_new = statistics.median(r.extra["cpu_s"] for r, _ in new)
+        c_ref = statistics.median(r.extra["cpu_s"] for r, _ in ref)
+        c_base = statistics.median(r.extra["cpu_s"] for r in base)
         x = rec.extra
         print(f"| {label}: {rec.exit_status.value}, {sim_s:.1f} s; jam {x['jam_time_s']} s, "
               f"declared {x['jam_detected_s']} s (rotor {x['detected_rotor']}) | fault layer in "
-              f"the compiled loop | {t_new * 1e3:.0f} ms | **{sim_s / t_new:.0f}x** |")
+              f"the compiled loop | {t_new * 1e3:.0f} ms | **{sim_s / t_new:.0f}x** | "
+              f"{c_new * 1e3:.0f} ms | **{sim_s / c_new:.0f}x** |")
         print(f"| | reference path (fault hook in Python, 0.05 s chunks) | {t_ref * 1e3:.0f} ms "
-              f"| {sim_s / t_ref:.0f}x |")
-        print(f"| | **ratio compiled / reference** | | **{t_ref / t_new:.2f}x** |")
+              f"| {sim_s / t_ref:.0f}x | {c_ref * 1e3:.0f} ms | {sim_s / c_ref:.0f}x |")
+        print(f"| | **ratio compiled / reference** | | **{t_ref / t_new:.2f}x** | | "
+              f"**{c_ref / c_new:.2f}x** |")
         print(f"| | without the fault layer (`build_flight(cfg).run()`) | {t_base * 1e3:.0f} ms "
-              f"| {base[0].flight_time_s / t_base:.0f}x |")
+              f"| {base[0].flight_time_s / t_base:.0f}x | {c_base * 1e3:.0f} ms | "
+              f"{base[0].flight_time_s / c_base:.0f}x |")
     rec_p, _ = _fault_flight(base_cfg, True, pure=True, max_time_s=pure_seconds,
                              **flights[0][1])
     print(f"| case study, first {pure_seconds:.0f} s | pure path (plain-Python flight kernels, "
-          f"fault hook) | {rec_p.wall_s:.2f} s | {pure_seconds / rec_p.wall_s:.1f}x |")
+          f"fault hook) | {rec_p.wall_s:.2f} s | {pure_seconds / rec_p.wall_s:.1f}x | "
+          f"{rec_p.extra['cpu_s']:.2f} s | {pure_seconds / rec_p.extra['cpu_s']:.1f}x |")
     print()
     print(f"compiled and reference paths give the same flights (outcome, events, histories to "
           f"1e-7): {same_all}; load average {os.getloadavg()[0]:.1f}")
