@@ -10,6 +10,12 @@ ratios. The POMDP policies are solved once before the timed runs (into a shared 
 SARSOP precision 1e-3 or 60 s, as configs/paper-hifi.toml) and the LandPract database built once,
 so the times are those of the flights: what a campaign costs once its policies exist.
 ``--runs-per-cell 35`` with ``--simulator hifi`` is the paper's campaign (2100 flights).
+
+``--flight-cpu N`` prints instead the CPU time of N campaign flights (scenarios drawn as the
+campaign draws them, the five policies' MDP ones and ``noop`` in the loop, batteries G/M/P in
+turn) with the fault layer in the compiled loop and on the reference path, flown interleaved in
+one process (the machine is shared: CPU time is what one core does), and what that makes of the
+paper-size campaign's 2100 flights on two cores.
 """
 
 from __future__ import annotations
@@ -26,6 +32,69 @@ EXECUTORS = {"1": ("1 worker", {"workers": 1}), "2": ("2 workers", {"workers": 2
              "dask": ("Dask LocalCluster, 2 workers", {"dask_local": 2})}
 
 
+def flight_cpu(n: int, cache: Path) -> None:
+    """CPU time per campaign flight, compiled fault layer against the reference path."""
+    import numpy as np
+
+    from uascma.hifi.cma import fly_with_cma
+    from uascma.hifi.config import load_config
+    from uascma.hifi.faults import load_fault_config
+    from uascma.hifi.mission import build_mission
+    from uascma.hifi.montecarlo import ScenarioDistribution, draw_scenario, scenario_config
+    from uascma.model.config import load_model_config
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import make_policy
+    from uascma.policies.build import PolicySettings
+
+    hc, fc, mc = load_config(), load_fault_config(), load_model_config()
+    duration = build_mission(hc).plan.duration_s
+    names = ("true-mdp", "obs-mdp", "map-mdp", "noop")
+    models = {}
+    for bh in "GMP":
+        pomdp = build_cma_pomdp(mc, p_obs=0.8, battery=bh)
+        models[bh] = (pomdp, {nm: make_policy(nm, p_obs=0.8, battery=bh, config=mc,
+                                              settings=PolicySettings(cache_dir=cache))
+                              for nm in names})
+
+    def fly(k: int, reference: bool):
+        bh = "GMP"[k % 3]
+        pomdp, pols = models[bh]
+        sc = draw_scenario(ScenarioDistribution(), bh, np.random.default_rng([2023, k]),
+                           plan_duration_s=duration, n_rotors=hc.airframe.n_rotors)
+        c0 = time.process_time()
+        rec, _, ex, _ = fly_with_cma(
+            pols[names[k % len(names)]], pomdp, cache_dir=cache,
+            config=scenario_config(hc, sc), forecast_config=hc, fault_config=fc, seed=sc.seed,
+            p_obs=0.8, battery_fade=sc.battery_fade, spall_time_s=sc.spall_time_s,
+            spall_rotor=sc.spall_rotor, reference_path=reference)
+        return time.process_time() - c0, rec, [(d.t_s, d.executed) for d in ex.decisions]
+
+    fly(0, False)
+    fly(0, True)  # LandPract database, policies, numba kernels: once
+    cpu = {False: 0.0, True: 0.0}
+    sim_s = 0.0
+    same = True
+    for k in range(1, n + 1):
+        a = fly(k, False)
+        b = fly(k, True)
+        cpu[False] += a[0]
+        cpu[True] += b[0]
+        sim_s += a[1].flight_time_s
+        same &= (a[1].exit_status == b[1].exit_status
+                 and a[1].flight_time_s == b[1].flight_time_s and a[2] == b[2])
+    per = {k: v / n for k, v in cpu.items()}
+    print(f"{n} campaign flights ({sim_s / n:.0f} s simulated on average), CPU time per flight "
+          f"(load average {os.getloadavg()[0]:.1f}):")
+    print(f"  fault layer in the compiled loop  {per[False] * 1e3:7.0f} ms "
+          f"({sim_s / cpu[False]:.0f}x real time per CPU second)")
+    print(f"  reference path                    {per[True] * 1e3:7.0f} ms "
+          f"({sim_s / cpu[True]:.0f}x)")
+    print(f"  ratio                             {per[True] / per[False]:7.2f} x")
+    print(f"  2100 flights on two cores at that CPU time: {2100 * per[False] / 2 / 60:.1f} min "
+          f"(reference path {2100 * per[True] / 2 / 60:.1f} min), worker set-up not included")
+    print(f"  same outcomes and CMA decisions on both paths: {same}")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--simulator", choices=("tmat", "hifi"), default="tmat")
@@ -38,7 +107,12 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None,
                         help="keep the campaign folders here (run_1, run_2, run_dask)")
     parser.add_argument("--master-seed", type=int, default=1)
+    parser.add_argument("--flight-cpu", type=int, default=None, metavar="N",
+                        help="CPU time of N campaign flights, compiled fault layer vs reference")
     args = parser.parse_args()
+    if args.flight_cpu:
+        flight_cpu(args.flight_cpu, args.policy_cache or Path(tempfile.mkdtemp()))
+        return
     hifi = args.simulator == "hifi"
     runs = args.runs_per_cell or (5 if hifi else 2000)
     data = {"name": "bench", "simulator": args.simulator,
