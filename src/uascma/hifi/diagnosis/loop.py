@@ -530,3 +530,30 @@ class CompiledFaultLayer:
                 break
         seconds = np.vstack([first, *self.sec_rows]) if self.sec_rows else first
         return status, exit_status, reason, log, stats, seconds
+
+
+def drop_stale_cache(dispatcher, *modules) -> bool:
+    """Flush numba's on-disk cache of ``dispatcher`` if a module whose compiled functions it
+    calls has changed since the cache was written.
+
+    numba keys a cached function by its own source file only, and a cached caller carries the
+    machine code of the callees it was compiled with: after an edit of ``_kernels.py`` alone, a
+    cached :func:`fault_segment` would go on flying the old physics. Returns True if flushed.
+    """
+    import os
+
+    try:
+        index = dispatcher._cache._cache_file._index_path
+        if not os.path.exists(index):
+            return False
+        newest = max(os.path.getmtime(m.__file__) for m in modules)
+        if newest <= os.path.getmtime(index):
+            return False
+        dispatcher._cache.flush()
+        return True
+    except (AttributeError, OSError):  # pragma: no cover - numba without a file cache
+        return False
+
+
+drop_stale_cache(fault_segment, K, IK, PG)
+drop_stale_cache(IK.commanded_thrusts_kernel, K)
