@@ -64,6 +64,34 @@ def sizing() -> None:
               f"{r.second('reachability_margin')[i]:.2f} ({r.exit_status.value}) |")
 
 
+def _stepped_eod():
+    """predict_eod's loop over ``battery_step`` (compiled here): the general path."""
+    from numba import njit
+
+    from uascma.hifi import _kernels as K
+
+    @njit(cache=False)
+    def eod(bp, bs, load_w, dt_load, dt_pred, horizon_s):
+        bsc = bs.copy()
+        bo = np.zeros(K.BO_LEN)
+        vcut = 0.0
+        for j in range(bp.shape[0]):
+            vcut = max(vcut, bp[j, K.BP_NS] * bp[j, K.BP_VCUT])
+        t, v_prev, nl = 0.0, -1.0, load_w.shape[0]
+        while t < horizon_s:
+            K.battery_step(load_w[min(int(t / dt_load), nl - 1)], dt_pred, bp, bsc, bo)
+            v = bo[K.BO_V]
+            if v < vcut or bo[K.BO_COLLAPSE] > 0.5:
+                if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
+                    return t + dt_pred * (v_prev - vcut) / (v_prev - v)
+                return t
+            v_prev = v
+            t += dt_pred
+        return horizon_s
+
+    return eod
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -123,6 +151,23 @@ def main() -> None:
             sim.battery.time_to_eod_s(load, 1.0, 1.0, 7200.0, kernels=k)
         eod[name] = (time.perf_counter() - t0) / n
 
+    # the general path: predict_eod before its Thevenin fast path (issue 15), battery_step
+    # stepped; the same numbers (tests/hifi/test_fault_layer.py)
+    # (best of 10 interleaved batches of 20: the machine is shared)
+    step_eod = _stepped_eod()
+    fast_eod = kernels.get(False).predict_eod
+    eod_args = (sim.battery.params, sim.battery.state, np.ascontiguousarray(load), 1.0, 1.0,
+                7200.0)
+    step_eod(*eod_args)
+    best = {"fast": np.inf, "stepped": np.inf}
+    for _ in range(10):
+        for name, fn in (("fast", fast_eod), ("stepped", step_eod)):
+            t0 = time.perf_counter()
+            for _ in range(20):
+                fn(*eod_args)
+            best[name] = min(best[name], (time.perf_counter() - t0) / 20)
+    eod.update(best)
+
     rt_fast = sim_s / fast_wall
     rt_pure = pure_sim_s / pure_wall
     print(f"machine: {platform.processor() or platform.machine()}, python "
@@ -138,7 +183,9 @@ def main() -> None:
           f"pure Python | {pure_wall:.2f} s | {rt_pure:.1f}x |")
     print(f"| **ratio numba / pure** | | **{rt_fast / rt_pure:.0f}x** |")
     print(f"| one EOD prediction (t_EOD ~ {rec.second('t_eod_s')[0]:.0f} s at 1 s steps), numba "
-          f"| {eod['fast'] * 1e6:.0f} us | |")
+          f"(best batch) | {eod['fast'] * 1e6:.0f} us | |")
+    print(f"| one EOD prediction, numba, stepping `battery_step` (the path before the Thevenin "
+          f"fast path; best batch) | {eod['stepped'] * 1e6:.0f} us | |")
     print(f"| one EOD prediction, pure Python | {eod['pure'] * 1e3:.1f} ms | |")
     print(f"| map load + 3-D graph search + smoothing (once per route) | {t_plan:.2f} s | |")
     print(f"| wind field + battery + sim setup (per flight, median) | {t_build * 1e3:.0f} ms | |")
