@@ -1,0 +1,108 @@
+"""The claim record and the registry of the paper's findings.
+
+A :class:`ClaimDef` is one finding the paper states: an id, the paper's section, the statement in
+our words, the metric, the test kind (:data:`uascma.claims.decide.TEST_KINDS`), the data it needs
+and the function that decides it. Evaluating it gives a :class:`Claim`: the same fields plus the
+verdict, the numbers it was decided on, the runs per cell that would settle an inconclusive one,
+and, for one not reproduced, the mechanism of our system that makes the difference with the
+evidence computed for it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, replace
+from typing import Any
+
+from uascma.claims.decide import TEST_KINDS, VERDICTS, Decision
+
+#: what a claim is decided on
+SOURCES: tuple[str, ...] = ("tmat", "hifi", "tmat+hifi", "mdp", "case-study")
+
+
+@dataclass(frozen=True)
+class Claim:
+    """One evaluated finding of the paper."""
+
+    id: str
+    section: str
+    statement: str
+    metric: str
+    test: str
+    source: str
+    verdict: str
+    numbers: dict[str, Any]
+    runs_needed: int | None = None
+    mechanism: str | None = None
+    evidence: dict[str, Any] | None = None
+    model: str = "paper"
+    note: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.verdict not in VERDICTS:
+            raise ValueError(f"{self.id}: verdict {self.verdict!r} not in {VERDICTS}")
+        if self.test not in TEST_KINDS:
+            raise ValueError(f"{self.id}: test {self.test!r} not in {TEST_KINDS}")
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready (``uascma claims --json``)."""
+        return _jsonable(asdict(self))
+
+    def with_mechanism(self, mechanism: str, evidence: dict[str, Any]) -> Claim:
+        return replace(self, mechanism=mechanism, evidence=_jsonable(evidence))
+
+
+@dataclass(frozen=True)
+class ClaimDef:
+    """A finding of the paper and the function that decides it from its data (``decide`` takes
+    the data named by ``source``: a :class:`~uascma.claims.table.CellTable` for ``tmat`` or
+    ``hifi``, both tables for ``tmat+hifi``, a :class:`~uascma.claims.ledger.MDPFacts` for
+    ``mdp``, the case study's flight document for ``case-study``)."""
+
+    id: str
+    section: str
+    statement: str
+    metric: str
+    test: str
+    source: str
+    decide: Callable[..., Decision]
+    note: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.test not in TEST_KINDS:
+            raise ValueError(f"{self.id}: test {self.test!r} not in {TEST_KINDS}")
+        if self.source not in SOURCES:
+            raise ValueError(f"{self.id}: source {self.source!r} not in {SOURCES}")
+
+    def evaluate(self, *data: Any, model: str = "paper") -> Claim:
+        d = self.decide(*data)
+        return Claim(self.id, self.section, self.statement, self.metric, self.test, self.source,
+                     d.verdict, _jsonable(d.numbers), d.runs_needed, model=model, note=self.note)
+
+
+def _jsonable(x: Any) -> Any:
+    """Plain JSON types (numpy scalars, tuples, infinities as strings)."""
+    import math
+
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, list | tuple):
+        return [_jsonable(v) for v in x]
+    if hasattr(x, "item") and not isinstance(x, str | bytes):
+        x = x.item()
+    if isinstance(x, float) and not math.isfinite(x):
+        return "inf" if x > 0 else "-inf" if x < 0 else "nan"
+    return x
+
+
+def registry(*defs: ClaimDef) -> dict[str, ClaimDef]:
+    """``{id: def}``, refusing duplicate ids."""
+    out: dict[str, ClaimDef] = {}
+    for d in defs:
+        if d.id in out:
+            raise ValueError(f"duplicate claim id {d.id!r}")
+        out[d.id] = d
+    return out
+
+
+__all__ = ["SOURCES", "Claim", "ClaimDef", "registry"]

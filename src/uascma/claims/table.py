@@ -1,0 +1,158 @@
+"""The per-cell summary table the claim predicates read: policy x P_o x battery health ->
+completion, safety, reward (mean, SEM), P_MinMax and run counts.
+
+Any model's results fit: a campaign store (:meth:`CellTable.from_campaign`), the summaries of a
+transition-matrix sweep or of :func:`uascma.campaign.summary.cell_summaries` (same dict form,
+:meth:`CellTable.from_summaries`), or exact values (``runs=None``: an absorbing-chain
+probability has no sampling error).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from uascma.claims.decide import Estimate
+
+
+@dataclass(frozen=True)
+class PMinMax:
+    """P_MinMax over a cell's runs (the paper's Eq. 10): mean, sample std, minimum."""
+
+    mean: float
+    std: float
+    min: float
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One cell's summary. ``runs`` is ``None`` for exact values (then ``completed`` and
+    ``safe`` hold the probabilities, not counts, and ``reward_sem`` is 0)."""
+
+    policy: str
+    p_obs: float
+    battery: str
+    runs: int | None
+    completed: float
+    safe: float
+    reward_mean: float
+    reward_sem: float
+    p_minmax: PMinMax | None = None
+
+    @property
+    def completion(self) -> Estimate:
+        """The original-plan completion rate with its 95 % Wilson interval."""
+        if self.runs is None:
+            return Estimate.exactly(self.completed)
+        return Estimate.rate(round(self.completed), self.runs)
+
+    @property
+    def safety(self) -> Estimate:
+        """The safe-flight rate with its 95 % Wilson interval."""
+        if self.runs is None:
+            return Estimate.exactly(self.safe)
+        return Estimate.rate(round(self.safe), self.runs)
+
+    def reward(self, k: float = 2.0) -> Estimate:
+        """Mean undiscounted reward with ``k`` SEM either side."""
+        if self.runs is None:
+            return Estimate.exactly(self.reward_mean)
+        return Estimate.mean(self.reward_mean, self.reward_sem, self.runs, k)
+
+    def as_dict(self) -> dict[str, Any]:
+        c, s = self.completion, self.safety
+        return {"policy": self.policy, "p_obs": self.p_obs, "battery": self.battery,
+                "runs": self.runs, "completion": c.value, "completion_ci": [c.low, c.high],
+                "safety": s.value, "safety_ci": [s.low, s.high],
+                "reward_mean": self.reward_mean, "reward_sem": self.reward_sem,
+                "p_minmax": None if self.p_minmax is None else vars(self.p_minmax)}
+
+
+def _key(policy: str, p_obs: float, battery: str) -> tuple[str, float, str]:
+    return policy, round(float(p_obs), 9), battery
+
+
+class CellTable:
+    """Cells keyed by (policy, P_o, battery). P_o values match to 9 decimals."""
+
+    def __init__(self, cells: Iterable[Cell]):
+        self._cells: dict[tuple[str, float, str], Cell] = {}
+        for c in cells:
+            self._cells[_key(c.policy, c.p_obs, c.battery)] = c
+
+    def __len__(self) -> int:
+        return len(self._cells)
+
+    def __iter__(self):
+        return iter(self._cells.values())
+
+    def get(self, policy: str, p_obs: float, battery: str) -> Cell | None:
+        """The cell, or ``None`` when the table does not hold it (or it has no runs)."""
+        return self._cells.get(_key(policy, p_obs, battery))
+
+    @property
+    def policies(self) -> tuple[str, ...]:
+        return tuple(sorted({k[0] for k in self._cells}))
+
+    @property
+    def p_obs(self) -> tuple[float, ...]:
+        """The P_o values, highest first."""
+        return tuple(sorted({k[1] for k in self._cells}, reverse=True))
+
+    @property
+    def batteries(self) -> tuple[str, ...]:
+        return tuple(b for b in "GMP" if any(k[2] == b for k in self._cells))
+
+    def total_runs(self) -> int:
+        return sum(c.runs or 0 for c in self)
+
+    @classmethod
+    def from_summaries(cls, rows: Sequence[Mapping[str, Any]]) -> CellTable:
+        """From per-cell summary dicts (``cell_summaries``, ``uascma tmat run --json``): keys
+        ``policy, p_obs, battery, runs, completion_rate, safety_rate, mean_reward,
+        reward_sem`` and optionally ``p_minmax`` ``{mean, std, min}``. Cells without runs are
+        left out."""
+        cells = []
+        for r in rows:
+            n = int(r["runs"])
+            if n <= 0:
+                continue
+            pmm = r.get("p_minmax")
+            cells.append(Cell(
+                policy=r["policy"], p_obs=float(r["p_obs"]), battery=r["battery"], runs=n,
+                completed=round(float(r["completion_rate"]) * n),
+                safe=round(float(r["safety_rate"]) * n),
+                reward_mean=float(r["mean_reward"]), reward_sem=float(r["reward_sem"]),
+                p_minmax=None if pmm is None else PMinMax(float(pmm["mean"]), float(pmm["std"]),
+                                                          float(pmm["min"]))))
+        return cls(cells)
+
+    @classmethod
+    def from_campaign(cls, folder: str | Path) -> CellTable:
+        """From a campaign folder's ``results.sqlite`` (:func:`~uascma.campaign.store.open_existing`
+        raises a one-line error for a folder that is not one)."""
+        from uascma.campaign.store import open_existing
+        from uascma.campaign.summary import cell_summaries
+
+        with open_existing(folder) as store:
+            return cls.from_summaries(cell_summaries(store))
+
+
+def pooled_p_minmax(cells: Sequence[Cell]) -> tuple[PMinMax, int] | None:
+    """P_MinMax over the union of the cells' runs, from each cell's (n, mean, std, min): the
+    pooled mean, the pooled sample standard deviation (exact: within-cell plus between-cell sums
+    of squares) and the smallest minimum; with the total run count. ``None`` without data."""
+    data = [(c.runs, c.p_minmax) for c in cells if c.runs and c.p_minmax is not None]
+    if not data:
+        return None
+    n_total = sum(n for n, _ in data)
+    mean = sum(n * p.mean for n, p in data) / n_total
+    ss = sum((n - 1) * p.std ** 2 + n * (p.mean - mean) ** 2 for n, p in data)
+    std = math.sqrt(ss / (n_total - 1)) if n_total > 1 else 0.0
+    return PMinMax(mean, std, min(p.min for _, p in data)), n_total
+
+
+__all__ = ["Cell", "CellTable", "PMinMax", "pooled_p_minmax"]

@@ -1,0 +1,290 @@
+"""The paper's transition-matrix findings as pure predicates over a per-cell table.
+
+Section "Transition Matrix Simulations" (Fig. tmat: poor battery health, 5000 runs of 100 steps
+per cell) and the discussion's P_MinMax statistics (60 000 MAP MDP runs: 5000 per battery health
+and P_o in {1.0, 0.9, 0.8, 0.6}). Every predicate takes a :class:`~uascma.claims.table.CellTable`
+of any model (a campaign, a sweep, exact absorbing-chain values) and returns a
+:class:`~uascma.claims.decide.Decision`; :func:`evaluate_tmat_claims` turns them into
+:class:`~uascma.claims.core.Claim` records labelled with the model.
+
+The numbers the tests are decided on are the module constants below; each decision carries them.
+A cell the table does not hold makes its part ``inconclusive`` (listed under ``missing``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+
+from uascma.claims.core import Claim, ClaimDef, registry
+from uascma.claims.decide import (
+    INCONCLUSIVE,
+    Decision,
+    Estimate,
+    all_of,
+    any_of,
+    interval_overlap,
+    mean_difference,
+    rate_difference,
+    sign,
+    threshold,
+    within_k_sem,
+)
+from uascma.claims.table import Cell, CellTable, pooled_p_minmax
+
+#: the battery health of the paper's transition-matrix figure
+FIGURE_BATTERIES: tuple[str, ...] = ("P",)
+#: reward bounds: the paper plots 2-sigma standard-error bounds
+K_SEM = 2.0
+#: rewards closer than this fraction of |True MDP's mean reward| (same battery) are comparable
+#: even when k SEM are smaller (a practical-equivalence margin; at 5000 runs the SEM is tiny)
+REWARD_TOLERANCE_FRACTION = 0.02
+#: a rate interval wider than this half-width (95 %) cannot refute comparability
+RATE_RESOLUTION = 0.05
+#: the smallest rate difference that matters (strict signs: below it, "not reproduced")
+RATE_MARGIN = 0.01
+#: P_MinMax design and targets (paper: mean 0.991, std 0.031, min 0.5073; tolerances of issue 14)
+PMINMAX_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.6)
+PMINMAX_BATTERIES: tuple[str, ...] = ("G", "M", "P")
+PMINMAX_PAPER = {"mean": 0.991, "std": 0.031, "min": 0.5073, "runs": 60000}
+PMINMAX_BANDS = {"mean": (0.986, 0.996), "std": (0.016, 0.046), "min": (0.40, 0.62)}
+
+
+class _Missing(Exception):
+    pass
+
+
+def _cell(table: CellTable, policy: str, p_obs: float, battery: str) -> Cell:
+    c = table.get(policy, p_obs, battery)
+    if c is None:
+        raise _Missing(f"{policy} P_o {p_obs:g} {battery}")
+    return c
+
+
+def _part(label: str, fn: Callable[[], Decision]) -> tuple[str, Decision]:
+    """A part of a claim; a missing cell makes it inconclusive instead of raising."""
+    try:
+        return label, fn()
+    except _Missing as exc:
+        return label, Decision(INCONCLUSIVE, {"missing": str(exc)})
+
+
+def _reward_tolerance(table: CellTable, battery: str) -> float:
+    ref = [c for c in table if c.policy == "true-mdp" and c.battery == battery]
+    return REWARD_TOLERANCE_FRACTION * abs(ref[0].reward_mean) if ref else 0.0
+
+
+def _reward_pair(table: CellTable, a: tuple[str, float], b: tuple[str, float],
+                 battery: str) -> Decision:
+    ca, cb = _cell(table, a[0], a[1], battery), _cell(table, b[0], b[1], battery)
+    return within_k_sem(ca.reward(K_SEM), cb.reward(K_SEM), k=K_SEM,
+                        tolerance=_reward_tolerance(table, battery))
+
+
+def _partial_p_obs(table: CellTable) -> tuple[float, ...]:
+    return tuple(p for p in table.p_obs if p < 1.0)
+
+
+# -- the predicates ---------------------------------------------------------------------------
+
+def map_pomdp_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """MAP MDP and POMDP: mean reward within k SEM (or the tolerance) at every P_o."""
+    return all_of([_part(f"{b} P_o {p:g}",
+                         lambda p=p, b=b: _reward_pair(table, ("map-mdp", p), ("pomdp", p), b))
+                   for b in batteries for p in table.p_obs])
+
+
+def map_pomdp_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """MAP MDP and POMDP: completion and safety intervals overlap at every P_o."""
+    parts = []
+    for b in batteries:
+        for p in table.p_obs:
+            for metric in ("completion", "safety"):
+                parts.append(_part(f"{b} P_o {p:g} {metric}", lambda p=p, b=b, m=metric:
+                                   interval_overlap(getattr(_cell(table, "map-mdp", p, b), m),
+                                                    getattr(_cell(table, "pomdp", p, b), m),
+                                                    resolution=RATE_RESOLUTION)))
+    return all_of(parts)
+
+
+def pomdp_more_conservative(table: CellTable,
+                            batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """Where MAP MDP and POMDP differ, the POMDP completes fewer and is at least as safe: some
+    cell shows it (MAP completes more, POMDP not less safe), and no cell shows the POMDP
+    completing significantly more."""
+    exists, against = [], []
+    for b in batteries:
+        for p in table.p_obs:
+            def conservative(p=p, b=b) -> Decision:
+                m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
+                return all_of([
+                    ("MAP completes more", sign(rate_difference(m.completion, q.completion),
+                                                margin=RATE_MARGIN)),
+                    ("POMDP at least as safe", sign(rate_difference(q.safety, m.safety),
+                                                    strict=False, margin=RATE_MARGIN))])
+
+            def aggressive(p=p, b=b) -> Decision:
+                m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
+                return sign(rate_difference(q.completion, m.completion), margin=RATE_MARGIN)
+            exists.append(_part(f"{b} P_o {p:g}", conservative))
+            against.append(_part(f"{b} P_o {p:g}", aggressive))
+    found = any_of(exists)
+    contrary = [label for label, d in against if d.verdict == "reproduced"]
+    numbers = {"cells": found.numbers, "pomdp_completes_more_in": contrary}
+    if contrary:
+        return Decision("not reproduced", numbers)
+    return Decision(found.verdict, numbers, found.runs_needed)
+
+
+def obs_safe_inefficient(table: CellTable,
+                         batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """At every P_o < 1 the Obs MDP completes fewer missions than the MAP MDP and is at least
+    as safe."""
+    parts = []
+    for b in batteries:
+        for p in _partial_p_obs(table):
+            def one(p=p, b=b) -> Decision:
+                o, m = _cell(table, "obs-mdp", p, b), _cell(table, "map-mdp", p, b)
+                return all_of([
+                    ("completes fewer", sign(rate_difference(m.completion, o.completion),
+                                             margin=RATE_MARGIN)),
+                    ("at least as safe", sign(rate_difference(o.safety, m.safety),
+                                              strict=False, margin=RATE_MARGIN))])
+            parts.append(_part(f"{b} P_o {p:g}", one))
+    return all_of(parts)
+
+
+def near_optimal_full_obs(table: CellTable,
+                          batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """At P_o 1 the MAP MDP and POMDP earn the reward of the True MDP and of NoOp (within k SEM
+    or the tolerance)."""
+    parts = []
+    for b in batteries:
+        for pol in ("map-mdp", "pomdp"):
+            for ref in ("true-mdp", "noop"):
+                parts.append(_part(f"{b} {pol} vs {ref}", lambda pol=pol, ref=ref, b=b:
+                                   _reward_pair(table, (pol, 1.0), (ref, 1.0), b)))
+    return all_of(parts)
+
+
+def beat_obs_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
+    """At every P_o < 1 the MAP MDP and POMDP earn more reward than the Obs MDP (by more than
+    the tolerance: "substantially")."""
+    parts = []
+    for b in batteries:
+        for p in _partial_p_obs(table):
+            for pol in ("map-mdp", "pomdp"):
+                def one(p=p, b=b, pol=pol) -> Decision:
+                    d = mean_difference(_cell(table, pol, p, b).reward(K_SEM),
+                                        _cell(table, "obs-mdp", p, b).reward(K_SEM))
+                    return sign(d, margin=_reward_tolerance(table, b))
+                parts.append(_part(f"{b} P_o {p:g} {pol}", one))
+    return all_of(parts)
+
+
+def _pooled(table: CellTable) -> tuple[dict, tuple | None]:
+    cells = [table.get("map-mdp", p, b) for p in PMINMAX_P_OBS for b in PMINMAX_BATTERIES]
+    have = [c for c in cells if c is not None]
+    pooled = pooled_p_minmax(have)
+    info = {"cells": len(have), "cells_expected": len(cells), "paper": PMINMAX_PAPER}
+    return info, pooled
+
+
+def _pminmax(table: CellTable, stat: str) -> Decision:
+    info, pooled = _pooled(table)
+    if pooled is None:
+        return Decision(INCONCLUSIVE, dict(info, missing="no MAP MDP cell with P_MinMax"))
+    p, n = pooled
+    low, high = PMINMAX_BANDS[stat]
+    if stat == "mean":
+        e = Estimate.mean(p.mean, p.std / n ** 0.5, n, K_SEM)
+    elif stat == "std":  # normal-theory SE of a sample std: s / sqrt(2 (n - 1))
+        se = p.std / (2 * (n - 1)) ** 0.5 if n > 1 else float("inf")
+        e = Estimate.mean(p.std, se, n, K_SEM)
+    else:  # a sample minimum has no symmetric interval: decided as is
+        e = Estimate(p.min, p.min, p.min, None)
+    d = threshold(e, low=low, high=high)
+    numbers = dict(d.numbers, **info, runs=n, pooled={"mean": p.mean, "std": p.std,
+                                                       "min": p.min})
+    if d.verdict != INCONCLUSIVE and info["cells"] < info["cells_expected"]:
+        return Decision(INCONCLUSIVE, numbers, None)
+    return Decision(d.verdict, numbers, d.runs_needed)
+
+
+def pminmax_mean(table: CellTable) -> Decision:
+    return _pminmax(table, "mean")
+
+
+def pminmax_std(table: CellTable) -> Decision:
+    return _pminmax(table, "std")
+
+
+def pminmax_min(table: CellTable) -> Decision:
+    return _pminmax(table, "min")
+
+
+S_TMAT = "Results: Transition Matrix Simulations (Fig. tmat)"
+S_PMM = "Discussion: Policy Evaluation using Transition Matrix Simulations (Eq. 10)"
+
+TMAT_CLAIMS: dict[str, ClaimDef] = registry(
+    ClaimDef("tmat.map-pomdp-reward", S_TMAT,
+             "MAP MDP and POMDP earn comparable mean reward at every P_o (poor battery)",
+             "mean undiscounted reward", "within k SEM", "tmat", map_pomdp_reward),
+    ClaimDef("tmat.map-pomdp-rates", S_TMAT,
+             "MAP MDP and POMDP achieve similar completion and safety at every P_o "
+             "(poor battery)", "completion and safety rates", "interval overlap", "tmat",
+             map_pomdp_rates),
+    ClaimDef("tmat.pomdp-conservative", S_TMAT,
+             "Where MAP MDP and POMDP differ, the POMDP is more conservative: fewer completions, "
+             "at least as safe", "completion and safety rates", "sign", "tmat",
+             pomdp_more_conservative),
+    ClaimDef("tmat.obs-safe-inefficient", S_TMAT,
+             "Below full observability the Obs MDP is safe but inefficient: it completes fewer "
+             "missions than the MAP MDP and is at least as safe", "completion and safety rates",
+             "sign", "tmat", obs_safe_inefficient),
+    ClaimDef("tmat.near-optimal", S_TMAT,
+             "At full observability MAP MDP and POMDP earn the reward of the True MDP and of "
+             "NoOp (near-optimal)", "mean undiscounted reward", "within k SEM", "tmat",
+             near_optimal_full_obs),
+    ClaimDef("tmat.beat-obs-reward", S_TMAT,
+             "Below full observability MAP MDP and POMDP earn substantially more reward than "
+             "the Obs MDP", "mean undiscounted reward", "sign", "tmat", beat_obs_reward),
+    ClaimDef("tmat.pminmax-mean", S_PMM,
+             "P_MinMax over the 60 000 MAP MDP runs has mean 0.991", "P_MinMax mean",
+             "threshold", "tmat", pminmax_mean),
+    ClaimDef("tmat.pminmax-std", S_PMM,
+             "P_MinMax over the 60 000 MAP MDP runs has standard deviation 0.031",
+             "P_MinMax standard deviation", "threshold", "tmat", pminmax_std),
+    ClaimDef("tmat.pminmax-min", S_PMM,
+             "P_MinMax over the 60 000 MAP MDP runs has minimum 0.5073", "P_MinMax minimum",
+             "threshold", "tmat", pminmax_min),
+)
+
+
+def evaluate_tmat_claims(table: CellTable, model: str = "paper",
+                         ids: Sequence[str] | None = None) -> list[Claim]:
+    """Every transition-matrix claim (or those of ``ids``) on ``table``, labelled ``model``."""
+    return [TMAT_CLAIMS[i].evaluate(table, model=model) for i in (ids or TMAT_CLAIMS)]
+
+
+__all__ = [
+    "FIGURE_BATTERIES",
+    "K_SEM",
+    "PMINMAX_BANDS",
+    "PMINMAX_BATTERIES",
+    "PMINMAX_PAPER",
+    "PMINMAX_P_OBS",
+    "RATE_MARGIN",
+    "RATE_RESOLUTION",
+    "REWARD_TOLERANCE_FRACTION",
+    "TMAT_CLAIMS",
+    "beat_obs_reward",
+    "evaluate_tmat_claims",
+    "map_pomdp_rates",
+    "map_pomdp_reward",
+    "near_optimal_full_obs",
+    "obs_safe_inefficient",
+    "pminmax_mean",
+    "pminmax_min",
+    "pminmax_std",
+    "pomdp_more_conservative",
+]
