@@ -693,6 +693,9 @@ def build_parser() -> argparse.ArgumentParser:
     cli_analysis.add_solve_cmdp(solve_sub)
     cli_analysis.add_verify(sub)
     cli_analysis.add_calibrate(sub)
+    from uascma import cli_fit  # fit, robustness
+
+    cli_fit.add_fit(sub)
     return parser
 
 

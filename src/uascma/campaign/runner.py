@@ -19,6 +19,7 @@ import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -307,19 +308,30 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
 
 def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,
              scheduler: str | None, dask_local: int | None) -> Iterator[tuple[Task, list]]:
+    yield from execute_tasks(partial(run_task, spec, str(folder)), tasks, workers=workers,
+                             scheduler=scheduler, dask_local=dask_local)
+
+
+def execute_tasks(fn: Callable[[Any], Any], tasks: list, *, workers: int = 1,
+                  scheduler: str | None = None, dask_local: int | None = None
+                  ) -> Iterator[tuple[Any, Any]]:
+    """Yield ``(task, fn(task))`` as tasks finish: in this process (``workers`` 1), in a local
+    process pool, or on Dask (an existing ``scheduler`` or a LocalCluster of ``dask_local``
+    workers). ``fn`` must be picklable (a module-level function or a ``partial`` of one); any
+    campaign-like job (the robustness sweep) runs through here."""
     if not tasks:
         return
     if scheduler or dask_local:
-        yield from _execute_dask(spec, folder, tasks, scheduler, dask_local)
+        yield from _execute_dask(fn, tasks, scheduler, dask_local)
     elif workers <= 1:
         for task in tasks:
-            yield task, run_task(spec, str(folder), task)
+            yield task, fn(task)
     else:
         with ProcessPoolExecutor(max_workers=workers) as pool:
-            pending: dict[Future, Task] = {}
+            pending: dict[Future, Any] = {}
             queue = iter(tasks)
             for task in queue:  # keep a bounded number of tasks in flight
-                pending[pool.submit(run_task, spec, str(folder), task)] = task
+                pending[pool.submit(fn, task)] = task
                 if len(pending) >= 2 * workers:
                     break
             while pending:
@@ -329,10 +341,10 @@ def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,
                     yield task, future.result()
                     nxt = next(queue, None)
                     if nxt is not None:
-                        pending[pool.submit(run_task, spec, str(folder), nxt)] = nxt
+                        pending[pool.submit(fn, nxt)] = nxt
 
 
-def _execute_dask(spec, folder, tasks, scheduler, dask_local):
+def _execute_dask(fn, tasks, scheduler, dask_local):
     try:
         from dask.distributed import Client, LocalCluster, as_completed
     except ImportError:
@@ -347,7 +359,7 @@ def _execute_dask(spec, folder, tasks, scheduler, dask_local):
         client = Client(cluster)
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
     try:
-        futures = {client.submit(run_task, spec, str(folder), t, pure=False): t for t in tasks}
+        futures = {client.submit(fn, t, pure=False): t for t in tasks}
         for future in as_completed(futures):
             yield futures[future], future.result()
     finally:

@@ -24,6 +24,8 @@ from uascma.model.states import ACTIONS, END_STATES, FEATURES, FLIGHT_ACTIONS
 
 #: Name of the default config shipped with the package.
 DEFAULT_CONFIG = "paper.toml"
+#: Model configs shipped with the package, selectable by name (``--config paper-fit``).
+PACKAGED_MODEL_CONFIGS: tuple[str, ...] = ("paper", "paper-fit")
 
 #: Domains of the variables a factor may have as parent.
 VARIABLE_DOMAINS: dict[str, tuple[str, ...]] = {
@@ -95,6 +97,18 @@ def default_config_path() -> Path:
     return packaged_config_path(DEFAULT_CONFIG)
 
 
+def resolve_config_path(path: str | Path) -> Path:
+    """``path`` itself, or the packaged config it names (``paper-fit``, ``paper-fit.toml``) when
+    no such file exists and the name has no folder part."""
+    path = Path(path)
+    if path.exists() or path.parent != Path("."):
+        return path
+    name = path.name[:-5] if path.name.endswith(".toml") else path.name
+    if name in PACKAGED_MODEL_CONFIGS:
+        return packaged_config_path(f"{name}.toml")
+    return path
+
+
 def load_model_config(path: str | Path | None = None) -> ModelConfig:
     """Load and validate a model config; the paper's when ``path`` is ``None``.
 
@@ -102,7 +116,7 @@ def load_model_config(path: str | Path | None = None) -> ModelConfig:
         ConfigError: the file is missing, is not TOML, or fails validation; the message names the
             file and the dotted key.
     """
-    path = default_config_path() if path is None else Path(path)
+    path = default_config_path() if path is None else resolve_config_path(path)
     data, raw_bytes = read_toml_bytes(path)
     return parse_model_config(data, path=str(path),
                               sha256=hashlib.sha256(raw_bytes).hexdigest())

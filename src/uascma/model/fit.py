@@ -1,0 +1,543 @@
+"""Inferring the open numbers of the model from the paper's own evidence (its "fingerprints").
+
+The paper leaves the numbers of :data:`uascma.model.open_params.OPEN_PARAMETERS` open but
+publishes consequences of them. :func:`fingerprints` measures those consequences for a config,
+:func:`objective` turns them into one number, and :func:`fit` searches the open parameters with
+``scipy.optimize.differential_evolution`` inside the bounds of :data:`FIT_BOUNDS`.
+
+**The fingerprints** (each a residual; docs/fit.md shows them per config):
+
+- ``pmm.mean``, ``pmm.std``, ``pmm.min``: P_MinMax (paper Eq. 10) of the MAP MDP over the paper's
+  design, 5000 runs per battery health and ``P_o`` in {1.0, 0.9, 0.8, 0.6}, 100 steps; the paper
+  reports mean 0.991, std 0.031, min 0.5073 ("Policy Evaluation using Transition Matrix
+  Simulations"). Residuals ``(mean - 0.991) / 0.002``, ``(std - 0.031) / 0.005`` and the distance
+  of the min outside [0.45, 0.58] over 0.03. Inside the objective the runs per cell are fewer
+  and every cell has a fixed seed (common random numbers: two parameter vectors meet the same
+  uniforms, so the objective is a deterministic function of the parameters).
+- ``worked_example``: ``N|NF|MM0|G|RM0`` picks LandPract (paper "Optimal MDP Solution"), and its
+  four Q-values keep paper.toml's order (the paper's figure of it is not in the source we have;
+  paper.toml's order is LandPract > NoOp > LandASAP > Terminate). One unit per wrong pair.
+- ``sensitivity``: the quadrant actions of the sensitivity figure (``uascma sensitivity``) for a
+  healthy or spalling motor, every battery health, equal to paper.toml's (which the paper's
+  text fixes: NoOp in the safe quadrant, LandPract in the hazardous quadrant with a good or medium
+  battery and LandASAP with a poor one, a landing in the critical quadrant). One unit per cell.
+- ``jam_lands``: the policies "aggressively execute emergency landing in scenarios where MM < 0,
+  i.e. a single motor is about to fail or has already failed and RM > 0" (paper, "CMA Performance
+  based on Battery Health"): ``N|JF|MM0|<BH>|RM1`` must pick LandPract or LandASAP, for every
+  battery health. One unit per state.
+- ``case_study``: the case study's decisions (spall found, NoOp; jam found, LandPract; the
+  landing flown to touchdown): ``N|SF|MM1|G|RM1`` -> NoOp, ``N|JF|MM0|G|RM0`` -> LandPract,
+  ``ELPract|JF|MM0|G|RM1`` and ``ELPract|JF|MM0|G|RM0`` not Terminate. One unit per state.
+- ``shape``: qualitative results the transition-matrix model decides exactly (absorbing-chain
+  propagation, :mod:`uascma.tmat.exact`, 100 steps from ``N|NF|MM1|<BH>|RM1``): the True MDP's
+  completion falls with battery health (G > M > P), NoOp completes at least as much as the True
+  MDP and is at most as safe, for every battery health. One unit per violated inequality.
+
+NoOp's high-fidelity rates are a fingerprint of the high-fidelity simulator, not of this model
+(NoOp reads no model), so they are outside the objective (docs/fit.md).
+
+**The objective** is ``sum(residual**2)`` with weight 1 on the three P_MinMax residuals and 25
+(per unit) on the discrete fingerprints, plus a weak prior ``0.2 sum(((z - z0) / (hi - lo))**2)``
+in the search coordinates ``z`` (log10 of the rate for the per-second probabilities), which
+keeps the parameters the fingerprints do not pin down at paper.toml's values instead of letting
+them drift.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uascma.configio import read_toml
+from uascma.io import atomic_write_json, atomic_write_text
+from uascma.model.config import (
+    ModelConfig,
+    default_config_path,
+    parse_model_config,
+    resolve_config_path,
+)
+from uascma.model.mdp import build_cma_mdp
+from uascma.model.open_params import PARAMETER_INDEX, parameter_values, with_parameters
+from uascma.model.pomdp import build_cma_pomdp, initial_belief
+from uascma.model.states import FEATURES, REGIONS
+from uascma.pomdp.mdpsolvers import MDPPolicy, ValueIteration
+
+#: The paper's P_MinMax over 60 000 MAP MDP runs (section "Policy Evaluation using Transition
+#: Matrix Simulations").
+PAPER_PMM = {"mean": 0.991, "std": 0.031, "min": 0.5073}
+#: The paper's design: P_o and battery health of the 12 cells, 5000 runs each, 100 steps.
+PAPER_DESIGN_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.6)
+PAPER_DESIGN_RUNS = 5000
+PAPER_STEPS = 100
+#: Band the fit aims the pooled minimum at (inside the target [0.40, 0.62]).
+MIN_BAND = (0.45, 0.58)
+
+WORKED_EXAMPLE = "N|NF|MM0|G|RM0"
+LANDINGS = ("LandPract", "LandASAP")
+
+#: The parameters the search moves and their bounds; ``log`` bounds are searched in log10.
+#: The other open parameters stay at the base config's values (the local sensitivity in
+#: docs/fit.md shows the fingerprints are flat or nearly flat in them).
+FIT_BOUNDS: dict[str, tuple[float, float, bool]] = {
+    "rm.noop.loss.G": (1e-6, 2e-3, True),
+    "rm.noop.loss.M": (1e-6, 5e-3, True),
+    "rm.noop.loss.P": (1e-6, 1e-2, True),
+    "rm.noop.jam_loss.G": (1e-3, 0.9, True),
+    "rm.noop.jam_loss.M": (1e-3, 0.9, True),
+    "rm.noop.jam_loss.P": (1e-3, 0.9, True),
+    "rm.noop.recover": (1e-4, 0.1, True),
+    "mm.landpract.sf_regain": (0.05, 0.95, False),
+    "mm.landasap.sf_regain": (0.05, 0.95, False),
+    "completion.N": (1 / 600, 1 / 60, True),
+    "completion.ELPract": (1 / 180, 1 / 20, True),
+    "completion.ELASAP": (1 / 90, 1 / 10, True),
+    "cf.jam.N": (1e-4, 0.05, True),
+    "cf.jam.landing": (1e-4, 0.05, True),
+    "discount": (0.9, 0.995, False),
+}
+
+DISCRETE_WEIGHT = 25.0
+PRIOR_WEIGHT = 0.2
+
+
+@dataclass(frozen=True)
+class FingerprintSettings:
+    """How the P_MinMax fingerprint is simulated."""
+
+    runs_per_cell: int = PAPER_DESIGN_RUNS
+    steps: int = PAPER_STEPS
+    seed: int = 0
+    p_obs: tuple[float, ...] = PAPER_DESIGN_P_OBS
+    batteries: tuple[str, ...] = ("G", "M", "P")
+
+
+@dataclass
+class Fingerprints:
+    """What a config shows of each fingerprint, and its residuals."""
+
+    p_minmax: dict[str, float]
+    worked_example: list[dict]
+    sensitivity: dict[str, str]
+    sensitivity_mismatches: list[str]
+    jam_actions: dict[str, str]
+    case_study: dict[str, str]
+    case_study_mismatches: list[str]
+    shape: dict[str, dict[str, float]]
+    shape_violations: list[str]
+    residuals: dict[str, float] = field(default_factory=dict)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k) for k in (
+            "p_minmax", "worked_example", "sensitivity", "sensitivity_mismatches", "jam_actions",
+            "case_study", "case_study_mismatches", "shape", "shape_violations", "residuals")}
+
+
+def _policy(config: ModelConfig) -> tuple[Any, MDPPolicy]:
+    mdp = build_cma_mdp(config, check=False)
+    return mdp, ValueIteration().solve(mdp)
+
+
+def _reference_policy() -> MDPPolicy:
+    global _REFERENCE
+    if _REFERENCE is None:
+        _REFERENCE = _policy(parse_model_config(read_toml(default_config_path())))[1]
+    return _REFERENCE
+
+
+_REFERENCE: MDPPolicy | None = None
+
+
+def q_order(mdp, policy: MDPPolicy, state: str) -> list[dict]:
+    """The available actions of ``state``, best Q-value first."""
+    from uascma.report.mdp import explain_state
+
+    return explain_state(policy, mdp.available, state)
+
+
+def pooled_p_minmax(config: ModelConfig, policy: MDPPolicy,
+                    settings: FingerprintSettings) -> tuple[dict[str, float], np.ndarray]:
+    """P_MinMax of the MAP MDP pooled over the design's cells; also every run's value."""
+    from uascma.policies.policies import MAPMDPPolicy
+    from uascma.tmat.simulator import TransitionMatrixSimulator
+
+    values = []
+    map_policy = MAPMDPPolicy(policy)
+    for p_obs in settings.p_obs:
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery="G", check=False)
+        for bh in settings.batteries:
+            cell = replace(pomdp, initial_belief=initial_belief(config, bh))
+            records = TransitionMatrixSimulator(cell).simulate(
+                map_policy, runs=settings.runs_per_cell, steps=settings.steps,
+                seed=settings.seed, batch_size=20_000)
+            values.append(records.p_minmax)
+    pmm = np.concatenate(values)
+    return ({"runs": int(pmm.size), "mean": float(pmm.mean()),
+             "std": float(pmm.std(ddof=1)), "min": float(pmm.min())}, pmm)
+
+
+def _exact_shape(mdp, policy: MDPPolicy, config: ModelConfig, steps: int) -> dict:
+    from uascma.tmat.exact import exact_outcomes
+
+    noop = np.zeros(mdp.n_states, dtype=np.int64)
+    out = {}
+    for bh in FEATURES["BH"]:
+        b0 = initial_belief(config, bh)
+        t = exact_outcomes(mdp, policy.actions, b0, steps)
+        n = exact_outcomes(mdp, noop, b0, steps)
+        out[bh] = {"true_mdp_completion": t.completed_original, "true_mdp_safety": 1 - t.failed,
+                   "noop_completion": n.completed_original, "noop_safety": 1 - n.failed}
+    return out
+
+
+def fingerprints(config: ModelConfig, settings: FingerprintSettings | None = None
+                 ) -> Fingerprints:
+    """Measure every fingerprint of ``config`` (see the module docstring)."""
+    settings = FingerprintSettings() if settings is None else settings
+    mdp, policy = _policy(config)
+    reference = _reference_policy()
+    pmm, _ = pooled_p_minmax(config, policy, settings)
+
+    worked = q_order(mdp, policy, WORKED_EXAMPLE)
+    ref_order = [r["action"] for r in q_order(mdp, reference, WORKED_EXAMPLE)]
+    order = [r["action"] for r in worked]
+    inversions = sum(1 for i in range(len(order)) for j in range(i + 1, len(order))
+                     if ref_order.index(order[i]) > ref_order.index(order[j]))
+    worked_res = inversions + (0 if order[0] == "LandPract" else 1)
+
+    grid, mismatches = {}, []
+    for bh in FEATURES["BH"]:
+        for mh in ("NF", "SF"):
+            for mm, rm in REGIONS:
+                s = f"N|{mh}|{mm}|{bh}|{rm}"
+                grid[s] = policy.action_name(s)
+                if grid[s] != reference.action_name(s):
+                    mismatches.append(s)
+    jam = {f"N|JF|MM0|{bh}|RM1": policy.action_name(f"N|JF|MM0|{bh}|RM1")
+           for bh in FEATURES["BH"]}
+    jam_res = sum(1 for a in jam.values() if a not in LANDINGS)
+
+    case_expect = {"N|SF|MM1|G|RM1": ("NoOp",), "N|JF|MM0|G|RM0": ("LandPract",),
+                   "ELPract|JF|MM0|G|RM1": ("NoOp", "LandASAP"),
+                   "ELPract|JF|MM0|G|RM0": ("NoOp", "LandASAP")}
+    case = {s: policy.action_name(s) for s in case_expect}
+    case_bad = [s for s, a in case.items() if a not in case_expect[s]]
+
+    shape = _exact_shape(mdp, policy, config, settings.steps)
+    violations = []
+    c = {bh: shape[bh]["true_mdp_completion"] for bh in shape}
+    if not c["G"] > c["M"]:
+        violations.append("true-mdp completion G > M")
+    if not c["M"] > c["P"]:
+        violations.append("true-mdp completion M > P")
+    for bh, v in shape.items():
+        if v["noop_completion"] < v["true_mdp_completion"] - 1e-12:
+            violations.append(f"noop completes at least as much as true-mdp ({bh})")
+        if v["noop_safety"] > v["true_mdp_safety"] + 1e-12:
+            violations.append(f"noop at most as safe as true-mdp ({bh})")
+
+    lo, hi = MIN_BAND
+    residuals = {
+        "pmm.mean": (pmm["mean"] - PAPER_PMM["mean"]) / 0.002,
+        "pmm.std": (pmm["std"] - PAPER_PMM["std"]) / 0.005,
+        "pmm.min": max(lo - pmm["min"], pmm["min"] - hi, 0.0) / 0.03,
+        "worked_example": float(worked_res),
+        "sensitivity": float(len(mismatches)),
+        "jam_lands": float(jam_res),
+        "case_study": float(len(case_bad)),
+        "shape": float(len(violations)),
+    }
+    return Fingerprints(pmm, worked, grid, mismatches, jam, case, case_bad, shape, violations,
+                        residuals)
+
+
+def objective_value(residuals: Mapping[str, float]) -> float:
+    """``sum(residual**2)``, the discrete fingerprints weighted (see the module docstring)."""
+    total = 0.0
+    for k, r in residuals.items():
+        w = 1.0 if k.startswith("pmm.") else DISCRETE_WEIGHT
+        total += w * r * r
+    return total
+
+
+def _to_z(name: str, value: float) -> float:
+    _lo, _hi, log = FIT_BOUNDS[name]
+    return math.log10(value) if log else value
+
+
+def _from_z(name: str, z: float) -> float:
+    lo, hi, log = FIT_BOUNDS[name]
+    v = 10.0 ** z if log else z
+    return float(min(max(v, lo), hi))
+
+
+def z_bounds() -> list[tuple[float, float]]:
+    return [(math.log10(lo), math.log10(hi)) if log else (lo, hi)
+            for lo, hi, log in FIT_BOUNDS.values()]
+
+
+class Objective:
+    """The fit's objective over the search coordinates ``z`` (one per :data:`FIT_BOUNDS` key).
+
+    Every evaluation is appended to ``log_path`` (JSON lines) when given, and an evaluation
+    already in it is read back instead of simulated, so a killed fit resumes where it stopped
+    (the search is deterministic for a seed, so it asks for the same points again).
+    """
+
+    def __init__(self, base: Mapping[str, Any], settings: FingerprintSettings,
+                 log_path: Path | None = None):
+        self.base = base
+        self.settings = settings
+        self.names = list(FIT_BOUNDS)
+        self.z0 = np.array([_to_z(n, parameter_values(base)[n]) for n in self.names])
+        self.span = np.array([hi - lo for lo, hi in z_bounds()])
+        self.log_path = log_path
+        self.cache: dict[str, dict] = {}
+        self.evaluations = 0
+        if log_path is not None and log_path.exists():
+            for line in log_path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                except json.JSONDecodeError:  # a line cut by a kill: recomputed
+                    continue
+                self.cache[rec["key"]] = rec
+
+    def values(self, z: Sequence[float]) -> dict[str, float]:
+        return {n: _from_z(n, float(v)) for n, v in zip(self.names, z, strict=True)}
+
+    def config(self, z: Sequence[float]) -> ModelConfig:
+        return parse_model_config(with_parameters(self.base, self.values(z)), path="<fit>")
+
+    def prior(self, z: Sequence[float]) -> float:
+        return float(PRIOR_WEIGHT * np.sum(((np.asarray(z) - self.z0) / self.span) ** 2))
+
+    def evaluate(self, z: Sequence[float]) -> dict:
+        key = json.dumps([round(float(v), 12) for v in z])
+        if key in self.cache:
+            return self.cache[key]
+        fp = fingerprints(self.config(z), self.settings)
+        rec = {"key": key, "values": self.values(z), "residuals": fp.residuals,
+               "p_minmax": fp.p_minmax, "objective": objective_value(fp.residuals),
+               "prior": self.prior(z)}
+        rec["total"] = rec["objective"] + rec["prior"]
+        self.cache[key] = rec
+        self.evaluations += 1
+        if self.log_path is not None:
+            with self.log_path.open("a") as fh:
+                fh.write(json.dumps(rec) + "\n")
+        return rec
+
+    def __call__(self, z: np.ndarray) -> float:
+        return float(self.evaluate(z)["total"])
+
+
+@dataclass(frozen=True)
+class FitSettings:
+    """The search's settings (``uascma fit run``)."""
+
+    runs_per_cell: int = 300
+    popsize: int = 3
+    maxiter: int = 10
+    seed: int = 0
+
+
+def fit(out_dir: str | Path, *, base_path: str | Path | None = None,
+        settings: FitSettings | None = None,
+        progress: Callable[[str], None] | None = None) -> dict:
+    """Search the open parameters of :data:`FIT_BOUNDS` against the fingerprints.
+
+    Writes ``out_dir/evaluations.jsonl`` (every evaluation, for resuming), ``out_dir/fit.json``
+    (the best point, its residuals at the search's size and at the paper's size) and
+    ``out_dir/paper-fit.toml``. Returns the content of ``fit.json``.
+    """
+    from scipy.optimize import differential_evolution
+
+    settings = FitSettings() if settings is None else settings
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    base_path = default_config_path() if base_path is None else resolve_config_path(base_path)
+    base = read_toml(base_path)
+    parse_model_config(base, path=str(base_path))
+    fps = FingerprintSettings(runs_per_cell=settings.runs_per_cell, seed=settings.seed)
+    obj = Objective(base, fps, out / "evaluations.jsonl")
+    say = progress or (lambda _m: None)
+    start = time.perf_counter()
+    generation = [0]
+
+    def callback(xk, convergence=None):
+        generation[0] += 1
+        best = obj.evaluate(xk)
+        say(f"generation {generation[0]}/{settings.maxiter}: best {best['total']:.3f} "
+            f"(P_MinMax mean {best['p_minmax']['mean']:.4f}, std {best['p_minmax']['std']:.4f}, "
+            f"min {best['p_minmax']['min']:.4f}); {obj.evaluations} new evaluations, "
+            f"{time.perf_counter() - start:.0f} s")
+
+    result = differential_evolution(
+        obj, z_bounds(), x0=obj.z0, popsize=settings.popsize, maxiter=settings.maxiter,
+        seed=settings.seed, polish=False, init="sobol", updating="immediate", tol=0.0,
+        callback=callback)
+    best = obj.evaluate(result.x)
+    values = obj.values(result.x)
+    doc = {"base": str(base_path), "settings": settings.__dict__, "search_runs_per_cell":
+           settings.runs_per_cell, "values": values,
+           "base_values": {n: parameter_values(base)[n] for n in values},
+           "search": best, "evaluations": len(obj.cache),
+           "elapsed_s": time.perf_counter() - start, "message": str(result.message)}
+    atomic_write_json(out / "fit.json", doc)
+    write_fit_config(base_path, values, out / "paper-fit.toml", doc)
+    return doc
+
+
+def fit_note(name: str) -> str:
+    """What a fitted number was fitted to (the source comment of its row)."""
+    targets = {
+        "rm": "P_MinMax mean/std (0.991/0.031) and the jam -> landing fingerprint",
+        "mm": "P_MinMax and the critical-quadrant landing actions",
+        "completion": "P_MinMax, the worked example's Q-order and the results' shape",
+        "cf": "the jam -> landing fingerprint (paper: land whether the motor is about to fail "
+              "or has failed) and P_MinMax",
+        "discount": "the worked example's Q-order, the sensitivity quadrants and the jam -> "
+                    "landing fingerprint",
+    }
+    return targets[name.split(".")[0]]
+
+
+def write_fit_config(base_path: Path, values: Mapping[str, float], out: Path,
+                     doc: Mapping[str, Any]) -> Path:
+    """Write the fitted config: the base config's text with each fitted row replaced and a
+    ``# fitted`` comment on it naming what it was fitted to and the base value, the factors'
+    ``source`` strings saying which of their rows were fitted. Validated before it is written."""
+    import re
+
+    text = Path(base_path).read_text()
+    base = read_toml(base_path)
+    text = text.replace('name = "paper"', 'name = "paper-fit"', 1)
+    text = re.sub(r'^description = ".*"$',
+                  'description = "The paper\'s CMA MDP with the open numbers fitted to the '
+                  'paper\'s fingerprints (uascma fit; docs/fit.md)"', text, count=1, flags=re.M)
+    header = ("# FITTED: this is paper.toml with the open numbers marked '# fitted' inferred from "
+              "the paper's\n# fingerprints by `uascma fit run` (src/uascma/model/fit.py; "
+              "docs/fit.md shows the objective,\n# the residual per fingerprint and which "
+              "numbers the fingerprints leave undetermined).\n")
+    text = header + text
+    appended: dict[str, list[str]] = {}
+    fitted_by_factor: dict[str, list[str]] = {}
+    for name, value in values.items():
+        p = PARAMETER_INDEX[name]
+        old = p.value(base)
+        note = f"# fitted (uascma fit) to {fit_note(name)}; paper.toml: {old:.6g}"
+        if p.factor == "discount":
+            text = re.sub(r"^(\[discount\]\nvalue = )[^\n]*", rf"\g<1>{value:.6g}  {note}", text,
+                          count=1, flags=re.M)
+            text = text.replace('source = """assumption: the paper does not give it.',
+                                'source = """fitted (uascma fit, docs/fit.md) to '
+                                f'{fit_note(name)}; paper.toml had {old:g}. Original reason: '
+                                'assumption: the paper does not give it.', 1)
+            continue
+        fitted_by_factor.setdefault(p.factor, []).append(name)
+        for key in p.rows:
+            if p.child is None:
+                row_text = f"{value:.6g}"
+            else:
+                other = {"RM0": "RM1", "RM1": "RM0", "MM0": "MM1", "MM1": "MM0"}[p.child]
+                first, second = sorted([p.child, other])
+                vals = {p.child: value, other: 1.0 - value}
+                row_text = f"{{ {first} = {vals[first]:.6g}, {second} = {vals[second]:.6g} }}"
+            line = f'"{key}" = {row_text}  {note}'
+            pattern = re.compile(rf'^(?:"{re.escape(key)}"|{re.escape(key)}) = [^\n]*$', re.M)
+            section = _section_span(text, p.factor)
+            found = pattern.search(text, *section)
+            if found:
+                text = text[:found.start()] + line + text[found.end():]
+            else:
+                appended.setdefault(p.factor, []).append(line)
+    for factor, lines in appended.items():
+        _start, end = _section_span(text, factor)
+        block = ("# rows added by the fit (they override the '*' rows above):\n"
+                 + "\n".join(lines) + "\n")
+        text = text[:end] + block + text[end:]
+    for factor, names in fitted_by_factor.items():
+        marker = f"[factors.{factor}]\nsource = \"\"\""
+        text = text.replace(marker, marker + "FITTED rows (uascma fit, docs/fit.md): "
+                            + ", ".join(names) + " (marked '# fitted' below). Original reason: ",
+                            1)
+    data = __import__("tomllib").loads(text)
+    parse_model_config(data, path=str(out))
+    got = parameter_values(data)
+    for name, value in values.items():
+        if not math.isclose(got[name], float(f"{value:.6g}"), rel_tol=1e-9, abs_tol=1e-15):
+            raise RuntimeError(f"internal error: {name} written as {got[name]}, not {value}")
+    return atomic_write_text(out, text)
+
+
+def _section_span(text: str, factor: str) -> tuple[int, int]:
+    """Character span of ``[factors.<factor>.rows]``'s rows (to the next section header)."""
+    import re
+
+    head = re.search(rf"^\[factors\.{factor}\.rows\]\n", text, re.M)
+    if head is None:
+        raise RuntimeError(f"internal error: no rows section for {factor}")
+    nxt = re.search(r"^\[", text[head.end():], re.M)
+    end = head.end() + (nxt.start() if nxt else len(text) - head.end())
+    # stop before the blank line and comments that lead into the next section
+    block = text[head.end():end]
+    trimmed = block.rstrip("\n")
+    last_row = max(trimmed.rfind("\n\"") , 0)
+    tail = trimmed.find("\n", last_row + 1)
+    stop = head.end() + (len(trimmed) if tail < 0 else tail) + 1
+    return head.end(), min(stop, end)
+
+
+def _perturbed(name: str, value: float) -> list[float]:
+    """The two neighbours of ``value`` the local sensitivity evaluates (see
+    :func:`local_sensitivity`), inside the parameter's domain."""
+    lo, hi = PARAMETER_INDEX[name].domain
+    if name == "discount":
+        steps = [value - 0.01, value + 0.01]
+    elif name.startswith(("rm.land", "mm.landpract.sf_regain", "mm.landasap.sf_regain")):
+        steps = [value - 0.05, value + 0.05]
+    else:  # a per-second rate: halve and double it
+        steps = [value / 2.0, value * 2.0] if value > 0 else [0.0, 1e-6]
+    return [min(max(v, lo), min(hi, 1.0 - 1e-9) if hi >= 1.0 else hi) for v in steps]
+
+
+def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
+                      progress: Callable[[str], None] | None = None) -> dict:
+    """Identifiability at a config: each open parameter moved to its two neighbours (rates
+    halved and doubled, probabilities of a replanned margin +- 0.05, the discount +- 0.01), all
+    others held, with the same random numbers; the change of every residual and of the
+    objective. A parameter whose moves change the objective by less than 0.05 and no discrete
+    fingerprint is *flat*: the fingerprints do not pin it down."""
+    from uascma.model.open_params import OPEN_PARAMETERS
+
+    say = progress or (lambda _m: None)
+    base_fp = fingerprints(parse_model_config(data, path="<base>"), settings)
+    base_obj = objective_value(base_fp.residuals)
+    rows = []
+    for i, p in enumerate(OPEN_PARAMETERS, 1):
+        value = p.value(data)
+        moves = []
+        for v in _perturbed(p.name, value):
+            fp = fingerprints(parse_model_config(with_parameters(data, {p.name: v}),
+                                                 path="<move>"), settings)
+            moves.append({"value": v, "objective": objective_value(fp.residuals),
+                          "residuals": fp.residuals})
+        d_obj = max(abs(m["objective"] - base_obj) for m in moves)
+        discrete = sorted({k for m in moves for k, r in m["residuals"].items()
+                           if not k.startswith("pmm.") and r != base_fp.residuals[k]})
+        d_res = {k: max(abs(m["residuals"][k] - base_fp.residuals[k]) for m in moves)
+                 for k in base_fp.residuals}
+        verdict = ("pinned" if d_obj >= 1.0 or discrete else
+                   "weak" if d_obj >= 0.05 else "flat")
+        rows.append({"parameter": p.name, "value": value, "moves": moves,
+                     "objective_change": d_obj, "residual_change": d_res,
+                     "discrete_changed": discrete, "verdict": verdict})
+        say(f"{i}/{len(OPEN_PARAMETERS)} {p.name}: {verdict} (objective change {d_obj:.3g})")
+    return {"objective": base_obj, "residuals": base_fp.residuals,
+            "p_minmax": base_fp.p_minmax, "parameters": rows}
