@@ -696,6 +696,7 @@ def build_parser() -> argparse.ArgumentParser:
     from uascma import cli_fit  # fit, robustness
 
     cli_fit.add_fit(sub)
+    cli_fit.add_robustness(sub)
     return parser
 
 

@@ -128,3 +128,49 @@ def add_fit(sub: argparse._SubParsersAction) -> None:
     ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N")
     ident.add_argument("--seed", type=int, default=0)
     ident.set_defaults(handler=_cmd_fit_identify)
+
+
+# --- robustness ------------------------------------------------------------------------------
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from uascma.analysis.robustness import load_robustness_spec, run_robustness, write_report
+    from uascma.campaign.runner import default_workers
+    from uascma.cli import _campaign_progress_bar, _check_executor_args
+
+    _check_executor_args(args)
+    spec = load_robustness_spec(args.spec)
+    if not args.report_only:
+        bar, progress = _campaign_progress_bar(f"robustness {spec.name}")
+        bar.unit = "model"
+        try:
+            counts = run_robustness(spec, args.out, workers=args.workers or default_workers(),
+                                    scheduler=args.scheduler, dask_local=args.dask_local,
+                                    force_new=args.force_new, progress=progress)
+        finally:
+            bar.close()
+        print(f"{counts['run']} models evaluated, {counts['skipped']} already stored "
+              f"(of {counts['models']})")
+    doc = write_report(spec, args.out)
+    print(f"wrote {Path(args.out) / 'robustness.md'} ({doc['models_done']} of "
+          f"{doc['models_expected']} models" + (", with the heat map" if doc["sobol"] else
+                                                 "; Sobol indices once every model is done")
+          + ")")
+    return 0
+
+
+def add_robustness(sub: argparse._SubParsersAction) -> None:
+    """``uascma robustness SPEC --out DIR``."""
+    from uascma.cli import _add_executor_args
+
+    rob = sub.add_parser("robustness", help="how often each transition-matrix claim holds over "
+                                            "the open numbers' plausible ranges (resumable)")
+    rob.add_argument("spec", type=Path, metavar="SPEC.toml",
+                     help="ranges spec (e.g. configs/robustness.toml)")
+    rob.add_argument("--out", type=Path, required=True, metavar="DIR",
+                     help="folder for the sweep (DIR/campaign) and its report; a rerun resumes")
+    _add_executor_args(rob)
+    rob.add_argument("--force-new", action="store_true",
+                     help="discard the models DIR holds and start again")
+    rob.add_argument("--report-only", action="store_true",
+                     help="write the report from the models stored so far, run nothing")
+    rob.set_defaults(handler=_cmd_robustness)

@@ -1,0 +1,614 @@
+"""How robust is each finding of the paper to the numbers it left open?
+
+A *ranges spec* (TOML, ``configs/robustness.toml``) declares a plausible range and its reason for
+every open parameter of :data:`uascma.model.open_params.OPEN_PARAMETERS`. The sweep draws models
+from the box of ranges with Saltelli's scheme (``SALib.sample.sobol``, first-order and total
+indices: ``N (D + 2)`` models for ``N`` base samples and ``D`` parameters; a range marked
+``log = true`` is sampled uniformly in log10), and on each model:
+
+- solves the MDP (value iteration) and, for the POMDP policy, runs SARSOP with a small time
+  budget at each ``P_o`` of the figure cells, recording its bounds and gap at b0;
+- the True MDP and NoOp (state-feedback policies) are evaluated *exactly* by absorbing-chain
+  propagation (:mod:`uascma.tmat.exact`), the belief policies (Obs MDP, MAP MDP, POMDP) by the
+  transition-matrix simulator with a fixed seed (common random numbers across models);
+- evaluates the transition-matrix claims of the ledger (:mod:`uascma.claims.tmat`, the same
+  predicates ``uascma claims`` uses) on those cells: the figure claims on the figure's battery
+  (``P``), the P_MinMax claims on the MAP MDP cells of the P_MinMax design.
+
+The sweep is a campaign: each task is a handful of models, run by
+:func:`uascma.campaign.runner.execute_tasks` (in process, local pool or Dask) and stored by the
+coordinating process in a :class:`~uascma.campaign.store.ResultStore` (``DIR/campaign``), one row
+per model with its verdicts and outputs in ``extra``; a rerun skips stored models, so a killed
+sweep resumes. :func:`analyse` then gives, per claim, the fraction of models where it holds with a
+Wilson interval, and the first-order and total Sobol indices (``SALib.analyze.sobol``) of the
+MAP MDP's completion and safety, the POMDP-minus-MAP-MDP reward gap and the pooled P_MinMax mean,
+and of each claim's verdict (1 if reproduced), drawn as a heat map (claims x parameters).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import asdict, dataclass, replace
+from functools import partial
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uascma.configio import read_toml
+from uascma.errors import ConfigError, UascmaError
+from uascma.io import atomic_write, atomic_write_json, atomic_write_text
+from uascma.model.open_params import OPEN_PARAMETERS, PARAMETER_INDEX, with_parameters
+
+CELL = "robustness"
+STORE_DIR = "campaign"
+
+
+@dataclass(frozen=True)
+class Range:
+    """A parameter's plausible range and why."""
+
+    name: str
+    lo: float
+    hi: float
+    log: bool
+    reason: str
+
+
+@dataclass(frozen=True)
+class RobustnessSpec:
+    """A validated ranges spec."""
+
+    name: str
+    base_config: str
+    seed: int
+    sobol_base_samples: int
+    models_per_task: int
+    battery: str
+    p_obs: tuple[float, ...]
+    pminmax_p_obs: tuple[float, ...]
+    pminmax_batteries: tuple[str, ...]
+    runs_per_cell: int
+    steps: int
+    sarsop_timeout_s: float
+    sarsop_precision: float
+    ranges: tuple[Range, ...]
+    path: str = "<spec>"
+
+    @property
+    def models(self) -> int:
+        """Number of models: Saltelli's ``N (D + 2)`` without second-order terms."""
+        return self.sobol_base_samples * (len(self.ranges) + 2)
+
+    def as_dict(self) -> dict[str, Any]:
+        d = asdict(self)
+        d.pop("path")
+        d["ranges"] = [asdict(r) for r in self.ranges]
+        return d
+
+    @property
+    def digest(self) -> str:
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+
+    def problem(self) -> dict[str, Any]:
+        """The SALib problem: bounds in the sampling coordinates (log10 for ``log`` ranges)."""
+        return {"num_vars": len(self.ranges), "names": [r.name for r in self.ranges],
+                "bounds": [[math.log10(r.lo), math.log10(r.hi)] if r.log else [r.lo, r.hi]
+                           for r in self.ranges]}
+
+    def samples(self) -> np.ndarray:
+        """The models' sampling coordinates ``(models, D)`` (deterministic for the seed)."""
+        from SALib.sample import sobol as sobol_sample
+
+        return sobol_sample.sample(self.problem(), self.sobol_base_samples,
+                                   calc_second_order=False, scramble=True, seed=self.seed)
+
+    def values(self, z: Sequence[float]) -> dict[str, float]:
+        """Parameter values of one model from its sampling coordinates."""
+        out = {}
+        for r, v in zip(self.ranges, z, strict=True):
+            x = 10.0 ** float(v) if r.log else float(v)
+            out[r.name] = min(max(x, r.lo), r.hi)
+        return out
+
+
+def load_robustness_spec(path: str | Path) -> RobustnessSpec:
+    """Load and validate a ranges spec; :class:`ConfigError` naming the file and key."""
+    return parse_robustness_spec(read_toml(path), path=str(path))
+
+
+def parse_robustness_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> RobustnessSpec:
+    """Validate a parsed ranges spec (see the module docstring and configs/robustness.toml)."""
+    def err(msg: str, key: str) -> ConfigError:
+        return ConfigError(msg, key=key, path=path)
+
+    allowed = {"name", "base_config", "seed", "sobol_base_samples", "models_per_task",
+               "evaluation", "ranges"}
+    for k in data:
+        if k not in allowed:
+            raise err(f"unknown key (expected one of: {', '.join(sorted(allowed))})", k)
+    for k in ("name", "evaluation", "ranges", "sobol_base_samples"):
+        if k not in data:
+            raise err("missing", k)
+
+    def integer(table, key, where, default=None, low=1):
+        if key not in table:
+            if default is None:
+                raise err("missing", f"{where}{key}")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, int) or v < low:
+            raise err(f"must be an integer >= {low}, not {v!r}", f"{where}{key}")
+        return v
+
+    def number(table, key, where, default=None):
+        if key not in table:
+            if default is None:
+                raise err("missing", f"{where}{key}")
+            return default
+        v = table[key]
+        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
+            raise err(f"must be a finite number, not {v!r}", f"{where}{key}")
+        return float(v)
+
+    def string(table, key, where, default=None):
+        if key not in table and default is not None:
+            return default
+        v = table.get(key)
+        if not isinstance(v, str) or not v.strip():
+            raise err(f"must be a non-empty string, not {v!r}", f"{where}{key}")
+        return v
+
+    name = string(data, "name", "")
+    base = string(data, "base_config", "", default="paper")
+    seed = integer(data, "seed", "", default=0, low=0)
+    base_samples = integer(data, "sobol_base_samples", "")
+    if base_samples & (base_samples - 1):
+        raise err(f"must be a power of 2 (Sobol' sequence), not {base_samples}",
+                  "sobol_base_samples")
+    per_task = integer(data, "models_per_task", "", default=2)
+
+    ev = data["evaluation"]
+    if not isinstance(ev, Mapping):
+        raise err("must be a table", "evaluation")
+    ev_allowed = {"battery", "p_obs", "pminmax_p_obs", "pminmax_batteries", "runs_per_cell",
+                  "steps", "sarsop_timeout_s", "sarsop_precision"}
+    for k in ev:
+        if k not in ev_allowed:
+            raise err(f"unknown key (expected one of: {', '.join(sorted(ev_allowed))})",
+                      f"evaluation.{k}")
+
+    def p_list(key, default):
+        v = ev.get(key, default)
+        if (not isinstance(v, list) or not v or any(
+                isinstance(x, bool) or not isinstance(x, int | float) or not 0.5 < x <= 1.0
+                for x in v)):
+            raise err(f"must be a non-empty list of P_o in (0.5, 1], not {v!r}",
+                      f"evaluation.{key}")
+        return tuple(sorted({float(x) for x in v}, reverse=True))
+
+    battery = ev.get("battery", "P")
+    if battery not in ("G", "M", "P"):
+        raise err(f"must be G, M or P, not {battery!r}", "evaluation.battery")
+    p_obs = p_list("p_obs", [1.0, 0.8, 0.6])
+    if 1.0 not in p_obs:
+        raise err("must include 1.0 (the full-observability claims)", "evaluation.p_obs")
+    pmm_p_obs = p_list("pminmax_p_obs", [1.0, 0.9, 0.8, 0.6])
+    pmm_b = ev.get("pminmax_batteries", ["G", "M", "P"])
+    if not isinstance(pmm_b, list) or not pmm_b or any(b not in ("G", "M", "P") for b in pmm_b):
+        raise err(f"must be a non-empty list of G, M, P, not {pmm_b!r}",
+                  "evaluation.pminmax_batteries")
+    runs = integer(ev, "runs_per_cell", "evaluation.", default=400)
+    steps = integer(ev, "steps", "evaluation.", default=100)
+    timeout = number(ev, "sarsop_timeout_s", "evaluation.", default=2.0)
+    precision = number(ev, "sarsop_precision", "evaluation.", default=1e-3)
+    if timeout <= 0:
+        raise err("must be > 0 seconds", "evaluation.sarsop_timeout_s")
+    if precision <= 0:
+        raise err("must be > 0", "evaluation.sarsop_precision")
+
+    table = data["ranges"]
+    if not isinstance(table, Mapping):
+        raise err("must be a table", "ranges")
+    for k in table:
+        if k not in PARAMETER_INDEX:
+            raise err(f"unknown open parameter (expected one of: {', '.join(PARAMETER_INDEX)})",
+                      f"ranges.{k}")
+    ranges = []
+    for p in OPEN_PARAMETERS:
+        where = f"ranges.{p.name}"
+        if p.name not in table:
+            raise err("missing: every open parameter needs a range and its reason", where)
+        r = table[p.name]
+        if not isinstance(r, Mapping):
+            raise err("must be a table { lo = .., hi = .., log = .., reason = .. }", where)
+        for k in r:
+            if k not in ("lo", "hi", "log", "reason"):
+                raise err("unknown key (expected lo, hi, log, reason)", f"{where}.{k}")
+        lo, hi = number(r, "lo", f"{where}."), number(r, "hi", f"{where}.")
+        log = r.get("log", False)
+        if not isinstance(log, bool):
+            raise err(f"must be true or false, not {log!r}", f"{where}.log")
+        reason = string(r, "reason", f"{where}.")
+        d_lo, d_hi = p.domain
+        for key, v in (("lo", lo), ("hi", hi)):
+            if not d_lo <= v <= d_hi:
+                raise err(f"{v!r} is outside the parameter's domain [{d_lo:g}, {d_hi:g}]",
+                          f"{where}.{key}")
+        if lo > hi:
+            raise err(f"lo {lo!r} is above hi {hi!r}", where)
+        if log and lo <= 0:
+            raise err("a log range needs lo > 0", f"{where}.lo")
+        ranges.append(Range(p.name, lo, hi, log, reason))
+    return RobustnessSpec(name, base, seed, base_samples, per_task, battery, p_obs, pmm_p_obs,
+                          tuple(pmm_b), runs, steps, timeout, precision, tuple(ranges), path)
+
+
+# -- one model ---------------------------------------------------------------------------------
+
+FIGURE_POLICIES = ("obs-mdp", "map-mdp", "pomdp")
+
+
+def _cell_summary(records, policy: str, p_obs: float, battery: str, steps: int) -> dict:
+    from uascma.tmat.sweep import summarise
+
+    return summarise(records, policy=policy, p_obs=p_obs, battery=battery, steps=steps,
+                     elapsed_s=0.0)
+
+
+def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mapping[str, float]
+                   ) -> dict[str, Any]:
+    """Every claim and output of one model (see the module docstring)."""
+    from uascma.claims import Cell, CellTable, evaluate_tmat_claims
+    from uascma.claims.tmat import TMAT_CLAIMS
+    from uascma.model.config import parse_model_config
+    from uascma.model.mdp import build_cma_mdp
+    from uascma.model.pomdp import build_cma_pomdp, initial_belief
+    from uascma.policies.policies import (
+        AlphaVectorBeliefPolicy,
+        MAPMDPPolicy,
+        ObsMDPPolicy,
+    )
+    from uascma.pomdp.mdpsolvers import ValueIteration
+    from uascma.pomdp.sarsop import SARSOPSolver
+    from uascma.tmat.exact import exact_outcomes
+    from uascma.tmat.simulator import TransitionMatrixSimulator
+
+    start = time.perf_counter()
+    config = parse_model_config(with_parameters(base, values), path="<robustness model>")
+    mdp = build_cma_mdp(config, check=False)
+    policy = ValueIteration().solve(mdp)
+    b = spec.battery
+    cells: list[dict] = []
+    exact_cells = []
+    b0 = initial_belief(config, b)
+    for name, actions in (("true-mdp", policy.actions),
+                          ("noop", np.zeros(mdp.n_states, dtype=np.int64))):
+        e = exact_outcomes(mdp, actions, b0, spec.steps)
+        exact_cells.append(Cell(policy=name, p_obs=1.0, battery=b, runs=None,
+                                completed=e.completed_original, safe=1.0 - e.failed,
+                                reward_mean=e.expected_reward, reward_sem=0.0))
+    sarsop = []
+    map_policy = MAPMDPPolicy(policy)
+    pmm_cells = []
+    for p in sorted(set(spec.p_obs) | set(spec.pminmax_p_obs), reverse=True):
+        pomdp = build_cma_pomdp(config, p_obs=p, battery=b, check=False)
+        batteries = [x for x in spec.pminmax_batteries if p in spec.pminmax_p_obs]
+        if p in spec.p_obs and b not in batteries:
+            batteries.append(b)
+        for bh in batteries:
+            cell_pomdp = pomdp if bh == b else replace(pomdp,
+                                                       initial_belief=initial_belief(config, bh))
+            r = TransitionMatrixSimulator(cell_pomdp).simulate(
+                map_policy, runs=spec.runs_per_cell, steps=spec.steps, seed=spec.seed)
+            s = _cell_summary(r, "map-mdp", p, bh, spec.steps)
+            if p in spec.pminmax_p_obs and bh in spec.pminmax_batteries:
+                pmm_cells.append(s)
+            if p in spec.p_obs and bh == b:
+                cells.append(s)
+        if p not in spec.p_obs:
+            continue
+        sim = TransitionMatrixSimulator(pomdp)
+        obs = ObsMDPPolicy(policy, pomdp.initial_belief)
+        r = sim.simulate(obs, runs=spec.runs_per_cell, steps=spec.steps, seed=spec.seed)
+        cells.append(_cell_summary(r, "obs-mdp", p, b, spec.steps))
+        alpha, info = SARSOPSolver(precision=spec.sarsop_precision,
+                                   timeout=spec.sarsop_timeout_s).solve_info(pomdp)
+        sarsop.append({"p_obs": p, "lower": info.lower, "upper": info.upper,
+                       "gap": info.upper - info.lower, "stopped_by": info.stopped_by,
+                       "time_s": info.time_s})
+        pol = AlphaVectorBeliefPolicy(alpha, pomdp.available, name="pomdp")
+        r = sim.simulate(pol, runs=spec.runs_per_cell, steps=spec.steps, seed=spec.seed)
+        cells.append(_cell_summary(r, "pomdp", p, b, spec.steps))
+
+    figure = CellTable([*CellTable.from_summaries(cells), *exact_cells])
+    pmm_table = CellTable.from_summaries(pmm_cells)
+    pmm_ids = [i for i in TMAT_CLAIMS if i.startswith("tmat.pminmax")]
+    fig_ids = [i for i in TMAT_CLAIMS if i not in pmm_ids]
+    claims = (evaluate_tmat_claims(figure, model="robustness", ids=fig_ids)
+              + evaluate_tmat_claims(pmm_table, model="robustness", ids=pmm_ids))
+
+    def at(policy_name: str, key: str) -> float:
+        return float(np.mean([c[key] for c in cells if c["policy"] == policy_name]))
+
+    gaps = [next(c["mean_reward"] for c in cells if c["policy"] == "pomdp" and c["p_obs"] == p)
+            - next(c["mean_reward"] for c in cells if c["policy"] == "map-mdp"
+                   and c["p_obs"] == p) for p in spec.p_obs]
+    n = np.array([c["runs"] for c in pmm_cells], dtype=float)
+    pmm_mean = float((n * np.array([c["p_minmax"]["mean"] for c in pmm_cells])).sum() / n.sum())
+    outputs = {"completion": at("map-mdp", "completion_rate"),
+               "safety": at("map-mdp", "safety_rate"),
+               "reward_gap": float(np.mean(gaps)),
+               "p_minmax": pmm_mean}
+    return {"values": dict(values), "outputs": outputs,
+            "claims": {c.id: c.verdict for c in claims},
+            "runs_needed": {c.id: c.runs_needed for c in claims if c.runs_needed},
+            "sarsop": sarsop, "cells": cells,
+            "exact": [c.as_dict() for c in exact_cells],
+            "elapsed_s": time.perf_counter() - start}
+
+
+#: Output names and what they are (the Sobol table's rows).
+OUTPUTS = {
+    "completion": "MAP MDP original-plan completion, figure battery, mean over P_o",
+    "safety": "MAP MDP safe-flight rate, figure battery, mean over P_o",
+    "reward_gap": "POMDP minus MAP MDP mean reward, figure battery, mean over P_o",
+    "p_minmax": "P_MinMax mean of the MAP MDP over the P_MinMax design",
+}
+
+
+def run_models(spec: RobustnessSpec, base: Mapping[str, Any], samples: np.ndarray,
+               indices: Sequence[int]) -> list[dict[str, Any]]:
+    """One store row per model index (status ``error`` with the traceback if it raised)."""
+    import traceback
+
+    from threadpoolctl import threadpool_limits
+
+    rows = []
+    for i in indices:
+        try:
+            with threadpool_limits(limits=1, user_api="blas"):
+                extra = evaluate_model(spec, base, spec.values(samples[i]))
+            rows.append({"run": int(i), "policy": CELL, "p_obs": 0.0, "battery": spec.battery,
+                         "status": "ok", "error": None, "extra": extra})
+        except Exception:  # recorded, and the sweep goes on
+            rows.append({"run": int(i), "policy": CELL, "p_obs": 0.0, "battery": spec.battery,
+                         "status": "error", "error": traceback.format_exc(), "extra": None})
+    return rows
+
+
+def _task(spec: RobustnessSpec, base: Mapping[str, Any], samples: np.ndarray,
+          indices: tuple[int, ...]) -> list[dict[str, Any]]:
+    return run_models(spec, base, samples, indices)
+
+
+def _base_data(spec: RobustnessSpec) -> dict[str, Any]:
+    from uascma.model.config import load_model_config, resolve_config_path
+
+    path = resolve_config_path(spec.base_config)
+    load_model_config(path)  # one-line error for a bad base config
+    return read_toml(path)
+
+
+def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 1,
+                   scheduler: str | None = None, dask_local: int | None = None,
+                   force_new: bool = False,
+                   progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
+    """Run or resume the sweep into ``out_dir/campaign``; returns task counts."""
+    from uascma.campaign.runner import execute_tasks
+    from uascma.campaign.store import ResultStore
+
+    base = _base_data(spec)
+    samples = spec.samples()
+    store = ResultStore(Path(out_dir) / STORE_DIR)
+    try:
+        meta = store.meta()
+        if meta and not force_new and meta.get("spec_digest") != spec.digest:
+            raise UascmaError(f"{out_dir} holds a robustness sweep of a different spec "
+                              f"({meta.get('spec', {}).get('name', '?')!r}); use --force-new "
+                              "to discard it, or another --out folder")
+        if force_new:
+            store.clear()
+        store.set_meta({"kind": "robustness", "spec": spec.as_dict(),
+                        "spec_digest": spec.digest})
+        done = {run for cell, run in store.done_runs() if cell == CELL}
+        todo = [i for i in range(spec.models) if i not in done]
+        chunks = [tuple(todo[k:k + spec.models_per_task])
+                  for k in range(0, len(todo), spec.models_per_task)]
+        total = math.ceil(spec.models / spec.models_per_task)
+        skipped = total - len(chunks)
+        count = skipped
+        if progress:
+            progress(len(done), spec.models)
+        fn = partial(_task, spec, base, samples)
+        finished = len(done)
+        for _chunk, rows in execute_tasks(fn, chunks, workers=workers, scheduler=scheduler,
+                                          dask_local=dask_local):
+            store.add_runs(CELL, rows)
+            count += 1
+            finished += len(rows)
+            if progress:
+                progress(finished, spec.models)
+        return {"models": spec.models, "run": len(todo), "skipped": len(done)}
+    finally:
+        store.close()
+
+
+# -- analysis ----------------------------------------------------------------------------------
+
+def _wilson(k: int, n: int) -> list[float]:
+    from uascma.metrics import wilson_interval
+
+    return wilson_interval(k, n).as_list() if n else [0.0, 1.0]
+
+
+def analyse(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
+    """Claim fractions and Sobol indices from the stored models (what has finished)."""
+    from uascma.campaign.store import open_existing
+    from uascma.claims.tmat import TMAT_CLAIMS
+
+    with open_existing(Path(out_dir) / STORE_DIR) as store:
+        meta = store.meta()
+        if meta.get("spec_digest") != spec.digest:
+            raise UascmaError(f"{out_dir}: the stored sweep is of a different spec")
+        rows = [r for r in store.rows() if r["cell"] == CELL]
+    ok = {r["run"]: r["extra"] for r in rows if r["status"] == "ok"}
+    errors = [r["run"] for r in rows if r["status"] != "ok"]
+    claim_ids = list(TMAT_CLAIMS)
+    fractions = {}
+    for cid in claim_ids:
+        verdicts = [m["claims"].get(cid) for m in ok.values()]
+        n = len(verdicts)
+        k = sum(v == "reproduced" for v in verdicts)
+        k_not = sum(v == "not reproduced" for v in verdicts)
+        fractions[cid] = {"models": n, "reproduced": k, "not_reproduced": k_not,
+                          "inconclusive": n - k - k_not,
+                          "fraction": k / n if n else float("nan"), "ci95": _wilson(k, n),
+                          "statement": TMAT_CLAIMS[cid].statement}
+    gaps = [s["gap"] for m in ok.values() for s in m["sarsop"]]
+    doc: dict[str, Any] = {
+        "spec": spec.as_dict(), "models_expected": spec.models, "models_done": len(ok),
+        "models_failed": errors, "claims": fractions,
+        "sarsop_gap": ({"median": float(np.median(gaps)), "p90": float(np.quantile(gaps, 0.9)),
+                        "max": float(np.max(gaps)),
+                        "timeouts": sum(s["stopped_by"] == "timeout" for m in ok.values()
+                                        for s in m["sarsop"]), "solves": len(gaps)}
+                       if gaps else None),
+        "mean_model_s": float(np.mean([m["elapsed_s"] for m in ok.values()])) if ok else None,
+        "sobol": None}
+    if len(ok) == spec.models:
+        doc["sobol"] = sobol_indices(spec, ok, claim_ids)
+    return doc
+
+
+def sobol_indices(spec: RobustnessSpec, models: Mapping[int, Mapping[str, Any]],
+                  claim_ids: Sequence[str]) -> dict[str, Any]:
+    """First-order and total Sobol indices (SALib, Saltelli's estimators, 95 % bootstrap
+    half-widths) of every output and of every claim's verdict indicator."""
+    from SALib.analyze import sobol as sobol_analyze
+
+    problem = spec.problem()
+    order = range(spec.models)
+    targets = {f"output.{k}": np.array([models[i]["outputs"][k] for i in order])
+               for k in OUTPUTS}
+    targets.update({f"claim.{c}": np.array([float(models[i]["claims"].get(c) == "reproduced")
+                                            for i in order]) for c in claim_ids})
+    out = {}
+    for name, y in targets.items():
+        if not np.all(np.isfinite(y)):
+            out[name] = None
+            continue
+        if np.ptp(y) == 0.0:  # constant: no parameter matters
+            zeros = [0.0] * problem["num_vars"]
+            out[name] = {"S1": zeros, "ST": zeros, "S1_conf": zeros, "ST_conf": zeros,
+                         "constant": float(y[0])}
+            continue
+        r = sobol_analyze.analyze(problem, y, calc_second_order=False, seed=spec.seed)
+        out[name] = {k: [float(v) for v in r[k]] for k in ("S1", "ST", "S1_conf", "ST_conf")}
+    return {"parameters": problem["names"], "indices": out}
+
+
+# -- report ------------------------------------------------------------------------------------
+
+def heatmap_figure(doc: Mapping[str, Any]):
+    """Claims x parameters: total Sobol index of each claim's verdict (1 = reproduced)."""
+    from matplotlib.figure import Figure
+
+    sob = doc["sobol"]
+    names = sob["parameters"]
+    claims = [k for k in sob["indices"] if k.startswith("claim.")]
+    mat = np.array([[0.0 if sob["indices"][c] is None else max(0.0, v)
+                     for v in (sob["indices"][c] or {"ST": [0] * len(names)})["ST"]]
+                    for c in claims])
+    fig = Figure(figsize=(max(10, 0.32 * len(names) + 4), 0.45 * len(claims) + 3))
+    ax = fig.add_subplot(1, 1, 1)
+    im = ax.imshow(np.clip(mat, 0, 1), aspect="auto", cmap="viridis", vmin=0, vmax=1)
+    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
+    frac = doc["claims"]
+    ax.set_yticks(range(len(claims)),
+                  [f"{c[6:]} ({frac[c[6:]]['fraction']:.0%})" for c in claims], fontsize=8)
+    fig.colorbar(im, ax=ax, label="total Sobol index of the verdict")
+    ax.set_title("Which open number decides each claim (label: share of models where it holds)")
+    fig.tight_layout()
+    return fig
+
+
+def outputs_figure(doc: Mapping[str, Any]):
+    """First-order and total Sobol indices of the four outputs, one panel each."""
+    from matplotlib.figure import Figure
+
+    sob = doc["sobol"]
+    names = sob["parameters"]
+    fig = Figure(figsize=(12, 10))
+    x = np.arange(len(names))
+    for k, out in enumerate(OUTPUTS, 1):
+        ax = fig.add_subplot(len(OUTPUTS), 1, k)
+        ind = sob["indices"][f"output.{out}"]
+        if ind is None:
+            continue
+        ax.bar(x - 0.2, ind["S1"], 0.4, yerr=ind["S1_conf"], label="first order", capsize=1)
+        ax.bar(x + 0.2, ind["ST"], 0.4, yerr=ind["ST_conf"], label="total", capsize=1)
+        ax.set_ylabel(out, fontsize=8)
+        ax.set_xticks(x, names if k == len(OUTPUTS) else [""] * len(names), rotation=90,
+                      fontsize=7)
+        if k == 1:
+            ax.legend(fontsize=8)
+    fig.suptitle("Sobol indices of the outputs per open parameter")
+    fig.tight_layout()
+    return fig
+
+
+def markdown(doc: Mapping[str, Any]) -> str:
+    """The result as Markdown: the claims' fractions, the SARSOP gaps, the Sobol tables."""
+    lines = [f"Models: {doc['models_done']} of {doc['models_expected']} evaluated"
+             + (f", {len(doc['models_failed'])} raised" if doc["models_failed"] else "") + ".",
+             "", "| claim | holds in | 95 % interval | not reproduced | inconclusive |",
+             "|---|---:|---|---:|---:|"]
+    for cid, f in doc["claims"].items():
+        lines.append(f"| `{cid}`: {f['statement']} | {f['reproduced']}/{f['models']} "
+                     f"({f['fraction']:.0%}) | [{f['ci95'][0]:.2f}, {f['ci95'][1]:.2f}] | "
+                     f"{f['not_reproduced']} | {f['inconclusive']} |")
+    g = doc.get("sarsop_gap")
+    if g:
+        lines += ["", f"SARSOP at b0 ({g['solves']} solves): gap median {g['median']:.3g}, "
+                      f"90th percentile {g['p90']:.3g}, max {g['max']:.3g}; "
+                      f"{g['timeouts']} stopped by the time budget."]
+    sob = doc.get("sobol")
+    if sob is None:
+        lines += ["", "Sobol indices: not computed (they need every model of the design; "
+                      "rerun the same command to resume the sweep)."]
+        return "\n".join(lines) + "\n"
+    names = sob["parameters"]
+    lines += ["", "Total Sobol index (first-order in brackets) of each output, parameters with "
+                  "a total index >= 0.05 in any output:", ""]
+    keep = [j for j, _ in enumerate(names)
+            if any(sob["indices"][f"output.{o}"] and sob["indices"][f"output.{o}"]["ST"][j]
+                   >= 0.05 for o in OUTPUTS)]
+    lines.append("| parameter | " + " | ".join(OUTPUTS) + " |")
+    lines.append("|---|" + "---:|" * len(OUTPUTS))
+    for j in keep:
+        cells = []
+        for o in OUTPUTS:
+            ind = sob["indices"][f"output.{o}"]
+            cells.append("-" if ind is None else f"{ind['ST'][j]:.2f} ({ind['S1'][j]:.2f})")
+        lines.append(f"| `{names[j]}` | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def write_report(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
+    """Analyse and write ``robustness.json``, ``robustness.md`` and, when the design is
+    complete, ``heatmap.png`` and ``sobol.png`` into ``out_dir``."""
+    out = Path(out_dir)
+    doc = analyse(spec, out)
+    atomic_write_json(out / "robustness.json", doc)
+    atomic_write_text(out / "robustness.md", markdown(doc))
+    if doc["sobol"] is not None:
+        for name, fig in (("heatmap.png", heatmap_figure(doc)), ("sobol.png",
+                                                                  outputs_figure(doc))):
+            atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(tmp, format="png",
+                                                                      dpi=110))
+    return doc
