@@ -27,6 +27,8 @@ SLOW_OR_EXTERNAL = {
     "solve pomdp --p-obs 0.8 --battery P": "a SARSOP solve of tens of seconds",
     "calibrate quick-hifi/": "needs the campaign above (test_calibrate calibrates a store)",
     "compare quick/": "needs two campaigns (test_campaign compares two)",
+    "fit run": "a search of minutes (test_fit checks what it wrote: configs/paper-fit.toml)",
+    "robustness configs/": "a sweep of ~40 min (test_robustness runs a tiny one)",
 }
 
 

@@ -102,7 +102,7 @@ class RobustnessSpec:
 
     def samples(self) -> np.ndarray:
         """The models' sampling coordinates ``(models, D)`` (deterministic for the seed)."""
-        from SALib.sample import sobol as sobol_sample
+        sobol_sample = _salib("sample")
 
         return sobol_sample.sample(self.problem(), self.sobol_base_samples,
                                    calc_second_order=False, scramble=True, seed=self.seed)
@@ -246,6 +246,18 @@ def parse_robustness_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> R
         ranges.append(Range(p.name, lo, hi, log, reason))
     return RobustnessSpec(name, base, seed, base_samples, per_task, battery, p_obs, pmm_p_obs,
                           tuple(pmm_b), runs, steps, timeout, precision, tuple(ranges), path)
+
+
+def _salib(part: str):
+    """SALib's Sobol sampler or analyser, or a one-line error naming the extra to install."""
+    try:
+        if part == "sample":
+            from SALib.sample import sobol
+        else:
+            from SALib.analyze import sobol
+    except ImportError:
+        raise UascmaError("SALib is not installed: pip install 'uascma[robustness]'") from None
+    return sobol
 
 
 # -- one model ---------------------------------------------------------------------------------
@@ -489,7 +501,7 @@ def sobol_indices(spec: RobustnessSpec, models: Mapping[int, Mapping[str, Any]],
                   claim_ids: Sequence[str]) -> dict[str, Any]:
     """First-order and total Sobol indices (SALib, Saltelli's estimators, 95 % bootstrap
     half-widths) of every output and of every claim's verdict indicator."""
-    from SALib.analyze import sobol as sobol_analyze
+    sobol_analyze = _salib("analyze")
 
     problem = spec.problem()
     order = range(spec.models)

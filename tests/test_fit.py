@@ -1,0 +1,145 @@
+"""The fitted config (configs/paper-fit.toml): it loads by path and by name, every number that
+differs from paper.toml says it was fitted and to what, and it meets the paper's fingerprints
+(P_MinMax at a reduced size here, at the paper's size in the slow test; the worked example, the
+quadrants, the jam landing). Also the open-parameter plumbing the fit and the sweep share."""
+
+from __future__ import annotations
+
+import re
+import tomllib
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from uascma.configio import packaged_config_path, read_toml
+from uascma.errors import UascmaError
+from uascma.model.config import default_config_path, load_model_config, parse_model_config
+from uascma.model.fit import FingerprintSettings, fingerprints, write_fit_config
+from uascma.model.mdp import build_cma_mdp
+from uascma.model.open_params import OPEN_PARAMETERS, parameter, parameter_values, with_parameters
+from uascma.model.states import FEATURES, REGIONS
+from uascma.pomdp.mdpsolvers import ValueIteration
+
+FIT_PATH = packaged_config_path("paper-fit.toml")
+FIT_TEXT = FIT_PATH.read_text()
+PAPER = read_toml(default_config_path())
+FIT = tomllib.loads(FIT_TEXT)
+TARGET = {"mean": (0.986, 0.996), "std": (0.016, 0.046), "min": (0.40, 0.62)}
+
+
+@pytest.fixture(scope="module")
+def fit_policy():
+    return ValueIteration().solve(build_cma_mdp(load_model_config(FIT_PATH)))
+
+
+def test_fitted_config_loads_by_path_and_by_name():
+    by_path = load_model_config(FIT_PATH)
+    assert by_path.name == "paper-fit"
+    for name in ("paper-fit", "paper-fit.toml"):
+        assert load_model_config(name).sha256 == by_path.sha256
+    assert load_model_config().name == "paper"  # paper.toml stays the default
+
+
+def test_paper_fixed_numbers_are_untouched():
+    assert FIT["reward"] == PAPER["reward"]
+    assert FIT["factors"]["motor_health"] == PAPER["factors"]["motor_health"]
+    noop_rows = {k: v for k, v in FIT["factors"]["motor_margin"]["rows"].items()
+                 if k.startswith("NoOp|")}
+    assert noop_rows == {k: v for k, v in PAPER["factors"]["motor_margin"]["rows"].items()
+                         if k.startswith("NoOp|")}
+
+
+def test_every_changed_number_is_marked_fitted_with_its_target():
+    paper, fit = parameter_values(PAPER), parameter_values(FIT)
+    changed = [n for n in paper if abs(paper[n] - fit[n]) > 1e-15]
+    assert changed, "the fit changed nothing"
+    for name in changed:
+        p = parameter(name)
+        keys = ["value"] if p.factor == "discount" else list(p.rows)
+        for key in keys:
+            pattern = (r"^value = [^\n]*$" if key == "value" else
+                       rf'^(?:"{re.escape(key)}"|{re.escape(key)}) = [^\n]*$')
+            lines = [m.group(0) for m in re.finditer(pattern, FIT_TEXT, flags=re.M)]
+            assert lines, (name, key)
+            line = lines[-1]
+            assert "# fitted (uascma fit) to " in line and f"paper.toml: {paper[name]:.6g}" \
+                in line, line
+    # and nothing is marked fitted that is not changed
+    assert FIT_TEXT.count("# fitted (uascma fit)") == sum(
+        1 if parameter(n).factor == "discount" else len(parameter(n).rows) for n in changed)
+
+
+def test_worked_example_still_lands_when_practical(fit_policy):
+    assert fit_policy.action_name("N|NF|MM0|G|RM0") == "LandPract"
+
+
+def test_quadrants_unchanged_and_a_jammed_motor_lands(fit_policy, paper_policy):
+    for bh in FEATURES["BH"]:
+        for mh in ("NF", "SF"):
+            for mm, rm in REGIONS:
+                s = f"N|{mh}|{mm}|{bh}|{rm}"
+                assert fit_policy.action_name(s) == paper_policy.action_name(s), s
+        # paper: land when MM < 0 and RM > 0, "about to fail or has already failed"
+        assert fit_policy.action_name(f"N|JF|MM0|{bh}|RM1") in ("LandPract", "LandASAP")
+
+
+def test_p_minmax_meets_the_target_at_a_reduced_size():
+    fp = fingerprints(load_model_config(FIT_PATH), FingerprintSettings(runs_per_cell=500))
+    for stat, (lo, hi) in TARGET.items():
+        assert lo <= fp.p_minmax[stat] <= hi, (stat, fp.p_minmax)
+    assert fp.residuals["worked_example"] == 0 and fp.residuals["sensitivity"] == 0
+    assert fp.residuals["jam_lands"] == 0
+
+
+@pytest.mark.slow
+def test_p_minmax_meets_the_target_at_the_papers_size():
+    # the paper's design: map-mdp, 5000 runs per battery health and P_o in {1, 0.9, 0.8, 0.6}
+    fp = fingerprints(load_model_config(FIT_PATH), FingerprintSettings())
+    assert fp.p_minmax["runs"] == 60_000
+    for stat, (lo, hi) in TARGET.items():
+        assert lo <= fp.p_minmax[stat] <= hi, (stat, fp.p_minmax)
+
+
+def test_fit_check_cli(capsys):
+    from uascma.cli import main
+
+    assert main(["fit", "check", "--config", "paper-fit", "--runs-per-cell", "50",
+                 "--json"]) == 0
+    doc = __import__("json").loads(capsys.readouterr().out)
+    assert doc["worked_example"][0]["action"] == "LandPract"
+    assert set(doc["residuals"]) >= {"pmm.mean", "pmm.std", "pmm.min", "jam_lands"}
+
+
+def test_fit_check_bad_config_is_one_line(cli_error, tmp_path):
+    cli_error(["fit", "check", "--config", str(tmp_path / "none.toml")], "config file not found")
+
+
+# -- the open parameters --------------------------------------------------------------------
+
+@settings(max_examples=40, deadline=None)
+@given(st.sampled_from(OPEN_PARAMETERS), st.floats(0.0, 1.0))
+def test_setting_a_parameter_reads_back_and_validates(p, u):
+    lo, hi = p.domain
+    v = lo + u * (min(hi, 0.99) - lo) if p.factor == "discount" else lo + u * (hi - lo)
+    data = with_parameters(PAPER, {p.name: v})
+    assert parameter_values(data)[p.name] == pytest.approx(v, abs=1e-12)
+    parse_model_config(data)  # rows still sum to 1, probabilities in [0, 1]
+    others = {k: x for k, x in parameter_values(data).items() if k != p.name}
+    assert others == {k: x for k, x in parameter_values(PAPER).items() if k != p.name}
+
+
+@pytest.mark.parametrize("name, value", [("rm.noop.loss.G", 1.5), ("cf.jam.N", -0.1),
+                                         ("discount", 1.0)])
+def test_out_of_domain_value_is_refused(name, value):
+    with pytest.raises(UascmaError, match=name):
+        with_parameters(PAPER, {name: value})
+
+
+def test_written_config_round_trips(tmp_path):
+    values = {"rm.noop.loss.M": 3.3e-4, "cf.jam.landing": 0.0012, "discount": 0.97,
+              "completion.N": 0.0065, "mm.landasap.sf_regain": 0.8}
+    out = write_fit_config(default_config_path(), values, tmp_path / "f.toml", {})
+    got = parameter_values(read_toml(out))
+    for k, v in values.items():
+        assert got[k] == pytest.approx(v, rel=1e-5)
