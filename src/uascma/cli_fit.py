@@ -128,6 +128,7 @@ def add_fit(sub: argparse._SubParsersAction) -> None:
     ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N")
     ident.add_argument("--seed", type=int, default=0)
     ident.set_defaults(handler=_cmd_fit_identify)
+    add_fit_claims(fsub)
 
 
 # --- robustness ------------------------------------------------------------------------------
@@ -174,3 +175,39 @@ def add_robustness(sub: argparse._SubParsersAction) -> None:
     rob.add_argument("--report-only", action="store_true",
                      help="write the report from the models stored so far, run nothing")
     rob.set_defaults(handler=_cmd_robustness)
+
+
+def _cmd_fit_claims(args: argparse.Namespace) -> int:
+    from uascma.analysis.robustness import claims_at_config, load_robustness_spec
+
+    _positive("--runs-per-cell", args.runs_per_cell)
+    if not args.sarsop_timeout > 0:
+        raise CLIError(f"--sarsop-timeout {args.sarsop_timeout}: must be > 0 seconds")
+    spec = load_robustness_spec(args.spec)
+    configs = args.config or [None]
+    docs = [claims_at_config(spec, c, runs_per_cell=args.runs_per_cell,
+                             sarsop_timeout_s=args.sarsop_timeout) for c in configs]
+    if args.json:
+        _print_json(docs)
+        return 0
+    names = [d["config_name"] for d in docs]
+    print("| claim | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for cid, statement in docs[0]["statements"].items():
+        print(f"| `{cid}`: {statement} | " + " | ".join(d["claims"][cid] for d in docs) + " |")
+    return 0
+
+
+def add_fit_claims(fsub: argparse._SubParsersAction) -> None:
+    claims = fsub.add_parser("claims", help="the ledger's transition-matrix claims of one or "
+                                            "more configs, side by side")
+    claims.add_argument("--config", action="append", type=Path, metavar="F",
+                        help="model config or packaged name; repeat for a side-by-side table "
+                             "(default: the paper's)")
+    claims.add_argument("--spec", type=Path, default=Path("configs/robustness.toml"),
+                        metavar="SPEC.toml", help="where the cells are defined (its "
+                        "[evaluation] table; default configs/robustness.toml)")
+    claims.add_argument("--runs-per-cell", type=int, default=2000, metavar="N")
+    claims.add_argument("--sarsop-timeout", type=float, default=20.0, metavar="S")
+    claims.add_argument("--json", action="store_true")
+    claims.set_defaults(handler=_cmd_fit_claims)

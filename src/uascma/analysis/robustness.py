@@ -624,3 +624,29 @@ def write_report(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
             atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(tmp, format="png",
                                                                       dpi=110))
     return doc
+
+
+def claims_at_config(spec: RobustnessSpec, config: str | Path | None, *,
+                     runs_per_cell: int | None = None, sarsop_timeout_s: float | None = None
+                     ) -> dict[str, Any]:
+    """The transition-matrix claims of one config (its own numbers, nothing sampled), evaluated
+    exactly as each model of the sweep is, optionally with more runs and a longer SARSOP
+    budget: the ledger's transition-matrix part for that config."""
+    from uascma.claims.tmat import TMAT_CLAIMS
+    from uascma.model.config import default_config_path, load_model_config, resolve_config_path
+    from uascma.model.open_params import parameter_values
+
+    path = default_config_path() if config is None else resolve_config_path(config)
+    cfg = load_model_config(path)
+    base = read_toml(path)
+    s = replace(spec, runs_per_cell=runs_per_cell or spec.runs_per_cell,
+                sarsop_timeout_s=sarsop_timeout_s or spec.sarsop_timeout_s)
+    out = evaluate_model(s, base, parameter_values(base))
+    out["config"] = str(path)
+    out["config_name"] = cfg.name
+    out["statements"] = {k: TMAT_CLAIMS[k].statement for k in out["claims"]}
+    out["settings"] = {"runs_per_cell": s.runs_per_cell, "sarsop_timeout_s": s.sarsop_timeout_s,
+                       "battery": s.battery, "p_obs": list(s.p_obs),
+                       "pminmax_p_obs": list(s.pminmax_p_obs), "steps": s.steps,
+                       "seed": s.seed}
+    return out

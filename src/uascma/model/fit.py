@@ -491,3 +491,52 @@ def _section_span(text: str, factor: str) -> tuple[int, int]:
     for m in re.finditer(r"^[^#\s\n][^\n]*\n", text[head.end():end], re.M):
         stop = head.end() + m.end()
     return head.end(), stop
+
+
+def _perturbed(name: str, value: float) -> list[float]:
+    """The two neighbours of ``value`` the local sensitivity evaluates (see
+    :func:`local_sensitivity`), inside the parameter's domain."""
+    lo, hi = PARAMETER_INDEX[name].domain
+    if name == "discount":
+        steps = [value - 0.01, value + 0.01]
+    elif name.startswith(("rm.land", "mm.landpract.sf_regain", "mm.landasap.sf_regain")):
+        steps = [value - 0.05, value + 0.05]
+    else:  # a per-second rate: halve and double it
+        steps = [value / 2.0, value * 2.0] if value > 0 else [0.0, 1e-6]
+    return [min(max(v, lo), min(hi, 1.0 - 1e-9) if hi >= 1.0 else hi) for v in steps]
+
+
+def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
+                      progress: Callable[[str], None] | None = None) -> dict:
+    """Identifiability at a config: each open parameter moved to its two neighbours (rates
+    halved and doubled, probabilities of a replanned margin +- 0.05, the discount +- 0.01), all
+    others held, with the same random numbers; the change of every residual and of the
+    objective. A parameter whose moves change the objective by less than 0.05 and no discrete
+    fingerprint is *flat*: the fingerprints do not pin it down."""
+    from uascma.model.open_params import OPEN_PARAMETERS
+
+    say = progress or (lambda _m: None)
+    base_fp = fingerprints(parse_model_config(data, path="<base>"), settings)
+    base_obj = objective_value(base_fp.residuals)
+    rows = []
+    for i, p in enumerate(OPEN_PARAMETERS, 1):
+        value = p.value(data)
+        moves = []
+        for v in _perturbed(p.name, value):
+            fp = fingerprints(parse_model_config(with_parameters(data, {p.name: v}),
+                                                 path="<move>"), settings)
+            moves.append({"value": v, "objective": objective_value(fp.residuals),
+                          "residuals": fp.residuals})
+        d_obj = max(abs(m["objective"] - base_obj) for m in moves)
+        discrete = sorted({k for m in moves for k, r in m["residuals"].items()
+                           if not k.startswith("pmm.") and r != base_fp.residuals[k]})
+        d_res = {k: max(abs(m["residuals"][k] - base_fp.residuals[k]) for m in moves)
+                 for k in base_fp.residuals}
+        verdict = ("pinned" if d_obj >= 1.0 or discrete else
+                   "weak" if d_obj >= 0.05 else "flat")
+        rows.append({"parameter": p.name, "value": value, "moves": moves,
+                     "objective_change": d_obj, "residual_change": d_res,
+                     "discrete_changed": discrete, "verdict": verdict})
+        say(f"{i}/{len(OPEN_PARAMETERS)} {p.name}: {verdict} (objective change {d_obj:.3g})")
+    return {"objective": base_obj, "residuals": base_fp.residuals,
+            "p_minmax": base_fp.p_minmax, "parameters": rows}
