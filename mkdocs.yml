@@ -62,6 +62,8 @@ nav:
   - The CMA in the loop: cma.md
   - Campaigns and reproduce: campaigns.md
   - Verification, constrained MDP, calibration: verify.md
+  - The open numbers, fitted: fit.md
+  - Robustness of the findings: robustness.md
   - Gymnasium environments: envs.md
   - Command line: cli.md
   - Examples:

@@ -17,9 +17,8 @@ from uascma.analysis.robustness import (
 )
 from uascma.claims.decide import VERDICTS
 from uascma.claims.tmat import TMAT_CLAIMS
-from uascma.configio import read_toml
+from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
-from uascma.model.config import default_config_path
 from uascma.model.open_params import OPEN_PARAMETERS, parameter_values
 
 REPO = Path(__file__).resolve().parents[1]
@@ -35,11 +34,12 @@ def test_spec_declares_every_open_parameter_with_a_reason():
     assert spec.models >= 256
 
 
-def test_paper_values_lie_inside_every_range():
-    # the spec's header says so; the sweep is then centred on the paper's model
-    paper = parameter_values(read_toml(default_config_path()))
+@pytest.mark.parametrize("config", ["paper.toml", "paper-fit.toml"])
+def test_both_configs_lie_inside_every_range(config):
+    # the spec's header says so: the sweep spans our choices and the fitted ones
+    values = parameter_values(read_toml(packaged_config_path(config)))
     for r in load_robustness_spec(SPEC).ranges:
-        assert r.lo <= paper[r.name] <= r.hi, r.name
+        assert r.lo <= values[r.name] <= r.hi, r.name
 
 
 def test_samples_cover_the_ranges_and_respect_log_scales():
@@ -68,7 +68,7 @@ def _variant(tmp_path, old, new):
 @pytest.mark.parametrize("old, new, fragment", [
     ('"rm.landpract.regain.G" = { lo = 0.7, hi = 0.99',
      '"rm.landpract.regain.G" = { lo = 0.7, hi = 1.2', "outside the parameter's domain"),
-    ('"cf.jam.N" = { lo = 3e-4,', '"cf.jam.N" = { lo = -1e-3,', "outside the parameter's domain"),
+    ('"cf.jam.N" = { lo = 1e-4,', '"cf.jam.N" = { lo = -1e-3,', "outside the parameter's domain"),
     ('"discount" = { lo = 0.9, hi = 0.99', '"discount" = { lo = 0.9, hi = 1.0',
      "outside the parameter's domain"),
     ('"ef.N" = { lo = 0.005, hi = 0.03', '"ef.N" = { lo = 0.05, hi = 0.03', "is above hi"),
