@@ -143,3 +143,21 @@ def test_written_config_round_trips(tmp_path):
     got = parameter_values(read_toml(out))
     for k, v in values.items():
         assert got[k] == pytest.approx(v, rel=1e-5)
+
+
+@pytest.mark.slow
+def test_fit_run_writes_a_valid_config_and_resumes(tmp_path):
+    from uascma.model.fit import FitSettings, fit
+
+    settings = FitSettings(runs_per_cell=20, popsize=1, maxiter=1, seed=3)
+    first = fit(tmp_path, settings=settings)
+    lines = (tmp_path / "evaluations.jsonl").read_text().splitlines()
+    config = load_model_config(tmp_path / "paper-fit.toml")
+    assert config.name == "paper-fit"
+    got = parameter_values(read_toml(tmp_path / "paper-fit.toml"))
+    for name, value in first["values"].items():
+        assert got[name] == pytest.approx(value, rel=1e-5)
+    # a rerun asks for the same points and reads every one back
+    again = fit(tmp_path, settings=settings)
+    assert (tmp_path / "evaluations.jsonl").read_text().splitlines() == lines
+    assert again["values"] == first["values"]
