@@ -199,6 +199,7 @@ def _cmd_fit_claims(args: argparse.Namespace) -> int:
 
 
 def add_fit_claims(fsub: argparse._SubParsersAction) -> None:
+    """``uascma fit claims``."""
     claims = fsub.add_parser("claims", help="the ledger's transition-matrix claims of one or "
                                             "more configs, side by side")
     claims.add_argument("--config", action="append", type=Path, metavar="F",

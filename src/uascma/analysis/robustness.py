@@ -85,6 +85,7 @@ class RobustnessSpec:
         return self.sobol_base_samples * (len(self.ranges) + 2)
 
     def as_dict(self) -> dict[str, Any]:
+        """The spec as JSON-ready values (what the digest and the store's metadata hold)."""
         d = asdict(self)
         d.pop("path")
         d["ranges"] = [asdict(r) for r in self.ranges]
@@ -92,6 +93,7 @@ class RobustnessSpec:
 
     @property
     def digest(self) -> str:
+        """SHA-256 of the content: a changed spec has a different digest."""
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
 
     def problem(self) -> dict[str, Any]:

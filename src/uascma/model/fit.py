@@ -134,6 +134,7 @@ class Fingerprints:
     residuals: dict[str, float] = field(default_factory=dict)
 
     def as_dict(self) -> dict:
+        """JSON-ready values (``uascma fit check --json``)."""
         return {k: getattr(self, k) for k in (
             "p_minmax", "worked_example", "sensitivity", "sensitivity_mismatches", "jam_actions",
             "case_study", "case_study_mismatches", "shape", "shape_violations", "residuals")}
@@ -278,6 +279,7 @@ def _from_z(name: str, z: float) -> float:
 
 
 def z_bounds() -> list[tuple[float, float]]:
+    """The search's bounds in its coordinates (log10 for the rates), in FIT_BOUNDS order."""
     return [(math.log10(lo), math.log10(hi)) if log else (lo, hi)
             for lo, hi, log in FIT_BOUNDS.values()]
 
@@ -309,15 +311,19 @@ class Objective:
                 self.cache[rec["key"]] = rec
 
     def values(self, z: Sequence[float]) -> dict[str, float]:
+        """Parameter values of a point of the search."""
         return {n: _from_z(n, float(v)) for n, v in zip(self.names, z, strict=True)}
 
     def config(self, z: Sequence[float]) -> ModelConfig:
+        """The validated model config of a point of the search."""
         return parse_model_config(with_parameters(self.base, self.values(z)), path="<fit>")
 
     def prior(self, z: Sequence[float]) -> float:
+        """The weak prior's penalty: squared distance from the base config, per full range."""
         return float(PRIOR_WEIGHT * np.sum(((np.asarray(z) - self.z0) / self.span) ** 2))
 
     def evaluate(self, z: Sequence[float]) -> dict:
+        """Fingerprints, residuals and objective of a point (from the log when it has it)."""
         key = json.dumps([round(float(v), 12) for v in z])
         if key in self.cache:
             return self.cache[key]
