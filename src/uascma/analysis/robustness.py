@@ -597,8 +597,9 @@ def markdown(doc: Mapping[str, Any]) -> str:
                       "rerun the same command to resume the sweep)."]
         return "\n".join(lines) + "\n"
     names = sob["parameters"]
-    lines += ["", "Total Sobol index (first-order in brackets) of each output, parameters with "
-                  "a total index >= 0.05 in any output:", ""]
+    lines += ["", "Total Sobol index +- its 95 % bootstrap half-width (first-order index in "
+                  "brackets) of each output, for the parameters with a total index >= 0.05 in "
+                  "any output:", ""]
     keep = [j for j, _ in enumerate(names)
             if any(sob["indices"][f"output.{o}"] and sob["indices"][f"output.{o}"]["ST"][j]
                    >= 0.05 for o in OUTPUTS)]
@@ -608,7 +609,8 @@ def markdown(doc: Mapping[str, Any]) -> str:
         cells = []
         for o in OUTPUTS:
             ind = sob["indices"][f"output.{o}"]
-            cells.append("-" if ind is None else f"{ind['ST'][j]:.2f} ({ind['S1'][j]:.2f})")
+            cells.append("-" if ind is None else
+                         f"{ind['ST'][j]:.2f} +- {ind['ST_conf'][j]:.2f} ({ind['S1'][j]:.2f})")
         lines.append(f"| `{names[j]}` | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
