@@ -148,3 +148,20 @@ def test_tiny_sweep_runs_resumes_and_reports(tmp_path):
 
     counts = run_robustness(load_robustness_spec(TINY), out, workers=1)
     assert counts == {"models": 36, "run": 0, "skipped": 36}
+
+
+def test_alpha_policy_flies_noop_when_every_vector_is_unavailable(paper_mdp):
+    # a budgeted SARSOP's lower bound can hold only vectors whose actions are unavailable at a
+    # belief it never explored (the sweep met one: LandPract vectors during an ELPract landing)
+    from uascma.model.states import ACTION_INDEX, STATE_INDEX
+    from uascma.policies.policies import AlphaVectorBeliefPolicy
+    from uascma.pomdp.policy import AlphaVectorPolicy
+
+    n = paper_mdp.n_states
+    alpha = AlphaVectorPolicy(np.ones((2, n)), np.array([ACTION_INDEX["LandPract"]] * 2))
+    policy = AlphaVectorBeliefPolicy(alpha, paper_mdp.available)
+    beliefs = np.zeros((2, n))
+    beliefs[0, STATE_INDEX["ELPract|NF|MM1|P|RM1"]] = 1.0  # LandPract unavailable here
+    beliefs[1, STATE_INDEX["N|NF|MM1|P|RM1"]] = 1.0         # available here
+    got = policy.actions(np.zeros(2, dtype=np.int64), beliefs, None)
+    assert list(got) == [ACTION_INDEX["NoOp"], ACTION_INDEX["LandPract"]]

@@ -19,7 +19,8 @@ The sweep is a campaign: each task is a handful of models, run by
 :func:`uascma.campaign.runner.execute_tasks` (in process, local pool or Dask) and stored by the
 coordinating process in a :class:`~uascma.campaign.store.ResultStore` (``DIR/campaign``), one row
 per model with its verdicts and outputs in ``extra``; a rerun skips stored models, so a killed
-sweep resumes. :func:`analyse` then gives, per claim, the fraction of models where it holds with a
+sweep resumes (a model that raised is stored with its traceback and evaluated again on the
+next run). :func:`analyse` then gives, per claim, the fraction of models where it holds with a
 Wilson interval, and the first-order and total Sobol indices (``SALib.analyze.sobol``) of the
 MAP MDP's completion and safety, the POMDP-minus-MAP-MDP reward gap and the pooled P_MinMax mean,
 and of each claim's verdict (1 if reproduced), drawn as a heat map (claims x parameters).
@@ -429,6 +430,8 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
             store.clear()
         store.set_meta({"kind": "robustness", "spec": spec.as_dict(),
                         "spec_digest": spec.digest})
+        failed = [r["run"] for r in store.rows("WHERE cell = ? AND status != 'ok'", (CELL,))]
+        store.remove_runs(CELL, failed)  # a model that raised is evaluated again on a rerun
         done = {run for cell, run in store.done_runs() if cell == CELL}
         todo = [i for i in range(spec.models) if i not in done]
         chunks = [tuple(todo[k:k + spec.models_per_task])

@@ -137,6 +137,14 @@ class ResultStore:
                 "INSERT INTO transitions (cell, run, s, a, s2, n) VALUES (?, ?, ?, ?, ?, ?)",
                 counts)
 
+    def remove_runs(self, cell: str, runs: Sequence[int]) -> None:
+        """Delete these runs of ``cell`` (and their transitions) in one transaction, so that a
+        resumed job can evaluate them again (the robustness sweep retries models that raised)."""
+        keys = [(cell, int(r)) for r in runs]
+        with self._db:
+            self._db.executemany("DELETE FROM transitions WHERE cell = ? AND run = ?", keys)
+            self._db.executemany("DELETE FROM runs WHERE cell = ? AND run = ?", keys)
+
     def done_runs(self) -> set[tuple[str, int]]:
         """The (cell, run) pairs already stored."""
         return set(self._db.execute("SELECT cell, run FROM runs").fetchall())

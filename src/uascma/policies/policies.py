@@ -101,6 +101,10 @@ class AlphaVectorBeliefPolicy:
             unavailable = (~self.available[support]).astype(float)
             blocked = (beliefs[:, support] > 0).astype(float) @ unavailable > 0  # (N, A)
             scores = np.where(blocked[:, self.alpha.alpha_actions], -np.inf, scores)
+            chosen = self.alpha.alpha_actions[np.argmax(scores, axis=1)]
+            # every vector blocked (a budgeted solve without a vector for any action available
+            # here): fly NoOp, available in every flight status, as the executive would
+            return np.where(np.isneginf(scores).all(axis=1), ACTION_INDEX["NoOp"], chosen)
         return self.alpha.alpha_actions[np.argmax(scores, axis=1)]
 
 
