@@ -17,7 +17,7 @@ from typing import Any
 from uascma.claims.decide import TEST_KINDS, VERDICTS, Decision
 
 #: what a claim is decided on
-SOURCES: tuple[str, ...] = ("tmat", "hifi", "tmat+hifi", "mdp", "case-study")
+SOURCES: tuple[str, ...] = ("tmat", "hifi", "tmat+hifi", "hifi+mdp", "mdp", "case-study")
 
 
 @dataclass(frozen=True)

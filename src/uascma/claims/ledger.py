@@ -1,0 +1,350 @@
+"""The claims ledger of a ``uascma reproduce`` folder: every finding the paper states, decided
+on the folder's campaigns, the solved MDP and the case study.
+
+:func:`evaluate_folder` reads ``DIR/tmat`` and ``DIR/hifi`` (campaign stores), solves the model
+config's MDP (the one the campaigns used unless ``config`` is given) and reads
+``DIR/case-study/flight.json``; a single campaign folder works too (its simulator's claims are
+decided, the others are inconclusive for want of data). Every claim not reproduced gets the
+mechanism of our system that makes the difference, with evidence computed here
+(:mod:`uascma.claims.mechanisms`).
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import json
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uascma.claims.core import Claim, ClaimDef, registry
+from uascma.claims.decide import (
+    INCONCLUSIVE,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    VERDICTS,
+    Decision,
+    Estimate,
+    all_of,
+    match,
+    rate_difference,
+    sign,
+    threshold,
+)
+from uascma.claims.hifi import HIFI_CLAIMS, MARGIN
+from uascma.claims.table import CellTable
+from uascma.claims.tmat import TMAT_CLAIMS, _part
+from uascma.errors import UascmaError
+
+LANDINGS = ("LandPract", "LandASAP")
+#: the paper's worked example (Fig. oneStateOptim)
+WORKED_STATE = "N|NF|MM0|G|RM0"
+#: the case study's times (paper: spall detected at ~161 s, motor failure at ~179 s)
+CASE_SPALL_S, CASE_JAM_S, CASE_TOLERANCE_S = 161.0, 179.0, 5.0
+
+
+@dataclass(frozen=True)
+class MDPFacts:
+    """The solved MDP of a model config: its policy (actions, values, Q-values) and arrays."""
+
+    label: str
+    config: Any
+    mdp: Any
+    policy: Any
+
+    def action(self, state: str) -> str:
+        return self.policy.action_name(state)
+
+    def q_values(self, state: str) -> dict[str, float]:
+        s = self.policy.states.index(state)
+        return {self.policy.action_names[a]: float(self.policy.q_values[s, a])
+                for a in np.flatnonzero(self.mdp.available[s])}
+
+
+def mdp_facts(config: str | Path | None = None) -> MDPFacts:
+    """Solve a model config's MDP (the paper's when ``None``) by value iteration."""
+    from uascma.model.config import load_model_config
+    from uascma.model.mdp import build_cma_mdp
+    from uascma.pomdp.mdpsolvers import ValueIteration
+
+    cfg = load_model_config(config)
+    mdp = build_cma_mdp(cfg)
+    return MDPFacts(cfg.name, cfg, mdp, ValueIteration().solve(mdp))
+
+
+def _landing_in(facts: MDPFacts, state: str) -> Decision:
+    action = facts.action(state)
+    q = facts.q_values(state)
+    return Decision(REPRODUCED if action in LANDINGS else NOT_REPRODUCED,
+                    {"state": state, "action": action, "expected": list(LANDINGS),
+                     "q_values": q})
+
+
+def _action_is(facts: MDPFacts, state: str, expected: str) -> Decision:
+    d = match(facts.action(state), expected)
+    return Decision(d.verdict, dict(d.numbers, state=state, q_values=facts.q_values(state)))
+
+
+def worked_example(facts: MDPFacts) -> Decision:
+    """N|NF|MM0|G|RM0 -> LandPract, with the Q-value gap to the runner-up."""
+    d = _action_is(facts, WORKED_STATE, "LandPract")
+    q = sorted(d.numbers["q_values"].values(), reverse=True)
+    return Decision(d.verdict, dict(d.numbers, q_gap=q[0] - q[1] if len(q) > 1 else None))
+
+
+def sensitivity_quadrants(facts: MDPFacts) -> Decision:
+    """The sensitivity figure's statements: safe quadrant (MM1, RM1) -> NoOp; hazardous (MM1,
+    RM0) -> LandPract with a good or medium battery, LandASAP with a poor one (NF or SF motor,
+    nominal flight)."""
+    parts = []
+    for mh in ("NF", "SF"):
+        for bh in "GMP":
+            parts.append((f"safe {mh} {bh}", _action_is(facts, f"N|{mh}|MM1|{bh}|RM1", "NoOp")))
+            parts.append((f"hazardous {mh} {bh}", _action_is(
+                facts, f"N|{mh}|MM1|{bh}|RM0", "LandASAP" if bh == "P" else "LandPract")))
+    return all_of(parts)
+
+
+def land_when_motor_lost(facts: MDPFacts) -> Decision:
+    """MM0 with RM1, the motor about to fail (SF) or failed (JF): a landing action, every
+    battery health."""
+    return all_of([(f"{mh} {bh}", _landing_in(facts, f"N|{mh}|MM0|{bh}|RM1"))
+                   for mh in ("SF", "JF") for bh in "GMP"])
+
+
+def case_sequence(doc: dict | None) -> Decision:
+    """The case study: spall detected (~161 s), NoOp until the jam, jam detected by the IMM
+    (~179 s), then LandPract, a safe landing."""
+    if doc is None:
+        return Decision(INCONCLUSIVE, {"missing": "case-study/flight.json"})
+    actions = [(float(t), a) for t, a in doc.get("actions", [])]
+    spall, jam_det = doc.get("spall_time_s"), doc.get("jam_detected_s")
+    first = next(((t, a) for t, a in actions if a != "NoOp"), None)
+    parts: list[tuple[str, Decision]] = [
+        ("spall at ~161 s", threshold(Estimate.exactly(-1.0 if spall is None else spall),
+                                      low=CASE_SPALL_S - CASE_TOLERANCE_S,
+                                      high=CASE_SPALL_S + CASE_TOLERANCE_S)),
+        ("jam detected by the IMM at ~179 s", threshold(
+            Estimate.exactly(-1.0 if jam_det is None else jam_det),
+            low=CASE_JAM_S - CASE_TOLERANCE_S, high=CASE_JAM_S + CASE_TOLERANCE_S)),
+        ("NoOp until the jam is detected", match(
+            first is None or jam_det is None or first[0] >= jam_det - 1e-9, True)),
+        ("first contingency action", match(None if first is None else first[1], "LandPract")),
+        ("landed", match(doc.get("exit_status"), "landed")),
+        ("safe", match(bool(doc.get("safe")), True)),
+    ]
+    d = all_of(parts)
+    return Decision(d.verdict, dict(d.numbers, first_contingency=first,
+                                    spall_time_s=spall, jam_detected_s=jam_det))
+
+
+def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
+    """The transition-matrix simulator completes more and is safer than the high-fidelity one
+    (MAP MDP and POMDP, poor battery, pooled over the P_o both hold)."""
+    tmat, hifi = tables
+    parts = []
+    for pol in ("map-mdp", "pomdp"):
+        for metric in ("completion", "safety"):
+            def one(pol=pol, metric=metric) -> Decision:
+                est = []
+                for table in (tmat, hifi):
+                    cells = [c for c in table if c.policy == pol and c.battery == "P" and c.runs
+                             and any(abs(c.p_obs - p) < 1e-9 for p in hifi.p_obs)
+                             and any(abs(c.p_obs - p) < 1e-9 for p in tmat.p_obs)]
+                    if not cells:
+                        return Decision(INCONCLUSIVE, {"missing": f"{pol} P cells"})
+                    k = sum(round(c.completed if metric == "completion" else c.safe)
+                            for c in cells)
+                    est.append(Estimate.rate(k, sum(c.runs for c in cells)))  # type: ignore
+                return sign(rate_difference(est[0], est[1]), margin=MARGIN)
+            parts.append(_part(f"{pol} {metric}", one))
+    return all_of(parts)
+
+
+def unsupported_transitions(data: tuple[np.ndarray, MDPFacts]) -> Decision:
+    """The high-fidelity flights went through abstract transitions the MDP gives probability
+    zero (the paper: "directly from no fault to a jam fault")."""
+    counts, facts = data
+    t = facts.mdp.transitions
+    zero = counts * (t == 0.0)
+    total, unsupported = int(counts.sum()), int(zero.sum())
+    from uascma.model.states import STATE_NAMES
+
+    def mh(s: int) -> str | None:
+        parts = STATE_NAMES[s].split("|")
+        return parts[1] if len(parts) == 5 else None
+
+    nf_jf = sum(int(zero[a, s, s2]) for a, s, s2 in zip(*np.nonzero(zero), strict=True)
+                if mh(s) == "NF" and mh(s2) == "JF")
+    top = sorted(((int(zero[a, s, s2]), facts.mdp.actions[a], STATE_NAMES[s], STATE_NAMES[s2])
+                  for a, s, s2 in zip(*np.nonzero(zero), strict=True)), reverse=True)[:5]
+    d = threshold(Estimate.exactly(float(unsupported)), low=1.0)
+    return Decision(d.verdict, dict(d.numbers, transitions=total, unsupported=unsupported,
+                                    no_fault_to_jam=nf_jf,
+                                    top=[{"count": n, "action": a, "from": s, "to": s2}
+                                         for n, a, s, s2 in top]))
+
+
+S_MDP = "Contingency Planning Models: Optimal MDP Solution (Fig. oneStateOptim)"
+S_SEN = "Contingency Planning Models: Reward Function (Fig. RewSen)"
+S_CASE = "Results: CMA Case Study (Figs. ECPolicy, CMAPolicy)"
+
+OTHER_CLAIMS: dict[str, ClaimDef] = registry(
+    ClaimDef("mdp.worked-example", S_MDP, "From N|NF|MM0|G|RM0 the optimal action is "
+             "LandPract", "optimal action and Q-values", "match", "mdp", worked_example),
+    ClaimDef("mdp.sensitivity-quadrants", S_SEN, "Safe quadrant: NoOp; hazardous quadrant: "
+             "LandPract with a good or medium battery, LandASAP with a poor one",
+             "optimal action per quadrant", "match", "mdp", sensitivity_quadrants),
+    ClaimDef("mdp.land-when-motor-lost", "Results: CMA Performance based on Battery Health",
+             "With MM < 0 and RM > 0 the policy lands, whether the motor is about to fail (SF) "
+             "or has failed (JF), every battery health", "optimal action", "match", "mdp",
+             land_when_motor_lost),
+    ClaimDef("case.sequence", S_CASE, "Case study: spall detected at ~161 s, NoOp, jam "
+             "detected by the IMM at ~179 s, LandPract, safe landing",
+             "events and actions of the flight", "match", "case-study", case_sequence,
+             note="the spall and jam times are the scenario's inputs (docs/cma.md); the "
+             "detection, the actions and the outcome are the system's"),
+    ClaimDef("tmat-vs-hifi.rates", "Results: Transition Matrix Simulations",
+             "The transition-matrix simulations complete more missions and fly more safely "
+             "than the high-fidelity ones (the dynamics mismatch)",
+             "completion and safety rates", "sign", "tmat+hifi", tmat_rates_above_hifi),
+    ClaimDef("hifi.unsupported-transitions", "Discussion: Policy Evaluation using High "
+             "Fidelity Simulations", "The high-fidelity simulator produces abstract "
+             "transitions the MDP's transition matrix does not allow (e.g. no fault to jam)",
+             "transition counts", "threshold", "hifi+mdp", unsupported_transitions),
+)
+
+#: every claim, in ledger order
+ALL_CLAIMS: dict[str, ClaimDef] = {**OTHER_CLAIMS, **TMAT_CLAIMS, **HIFI_CLAIMS}
+ORDER: tuple[str, ...] = (
+    *[k for k in OTHER_CLAIMS if k.startswith("mdp.")], *TMAT_CLAIMS,
+    "tmat-vs-hifi.rates", *HIFI_CLAIMS, "hifi.unsupported-transitions", "case.sequence")
+
+
+@dataclass
+class Ledger:
+    """The evaluated claims of one folder under one model config."""
+
+    model: str
+    folder: str
+    claims: list[Claim]
+    meta: dict[str, Any] = field(default_factory=dict)
+
+    def counts(self) -> dict[str, int]:
+        return {v: sum(c.verdict == v for c in self.claims) for v in VERDICTS}
+
+    def as_json(self) -> dict[str, Any]:
+        return {"model": self.model, "folder": self.folder, "meta": self.meta,
+                "counts": self.counts(), "claims": [c.as_dict() for c in self.claims]}
+
+    def markdown(self, heading: str = "##") -> str:
+        from uascma.claims.render import ledger_markdown
+
+        return ledger_markdown(self, heading)
+
+    def html(self) -> str:
+        from uascma.claims.render import ledger_html
+
+        return ledger_html(self)
+
+
+def _missing(defn: ClaimDef, what: str, model: str) -> Claim:
+    return Claim(defn.id, defn.section, defn.statement, defn.metric, defn.test, defn.source,
+                 INCONCLUSIVE, {"missing": what}, None, model=model, note=defn.note)
+
+
+def _campaign_folders(folder: Path) -> dict[str, Path]:
+    """``{"tmat": path, "hifi": path}`` of the campaign stores a folder holds (a reproduce
+    folder, or one campaign folder); raises a one-line error for anything else."""
+    from uascma.campaign.store import ResultStore, open_existing
+
+    if not folder.is_dir():
+        raise UascmaError(f"{folder}: no such folder")
+    found: dict[str, Path] = {}
+    for sim in ("tmat", "hifi"):
+        if (folder / sim / ResultStore.FILE).exists():
+            found[sim] = folder / sim
+    if not found and (folder / ResultStore.FILE).exists():
+        with open_existing(folder) as store:
+            sim = store.meta().get("spec", {}).get("simulator")
+        if sim not in ("tmat", "hifi"):
+            raise UascmaError(f"{folder}: campaign store without a simulator in its metadata")
+        found[sim] = folder
+    if not found:
+        raise UascmaError(f"{folder}: not a reproduce or campaign folder (no tmat/, hifi/ or "
+                          "results.sqlite with runs)")
+    return found
+
+
+def evaluate_folder(folder: str | Path, model: str | None = None,
+                    config: str | Path | None = None,
+                    ids: Sequence[str] | None = None) -> Ledger:
+    """Evaluate every claim (or ``ids``) on a reproduce folder (or one campaign folder).
+
+    ``config``: the model config whose MDP the MDP claims and the mechanisms read (default: the
+    campaigns' ``model_config``, else the paper's); ``model``: the label written on every claim
+    (default: the config's name).
+    """
+    from uascma.campaign.store import open_existing
+    from uascma.claims.mechanisms import explain
+
+    folder = Path(folder)
+    stores = _campaign_folders(folder)
+    tables: dict[str, CellTable] = {}
+    meta: dict[str, Any] = {"evaluated": _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d %H:%M UTC")}
+    spec_config = None
+    counts = None
+    for sim, path in stores.items():
+        with open_existing(path) as store:
+            from uascma.campaign.summary import cell_summaries
+
+            m = store.meta()
+            tables[sim] = CellTable.from_summaries(cell_summaries(store))
+            if sim == "hifi":
+                from uascma.model.states import ACTIONS, STATE_NAMES
+
+                counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS))
+        spec = m.get("spec", {})
+        spec_config = spec_config or spec.get("model_config")
+        meta[sim] = {"campaign": spec.get("name"), "runs": tables[sim].total_runs(),
+                     "cells": len(tables[sim]), "config_sha256": m.get("config_sha256"),
+                     "version": m.get("version")}
+    if all(len(t) == 0 for t in tables.values()):
+        raise UascmaError(f"{folder}: the campaigns hold no finished runs")
+    facts = mdp_facts(config if config is not None else spec_config)
+    label = model or facts.label
+    meta["config"] = str(config or spec_config or "paper.toml (packaged)")
+    case_path = folder / "case-study" / "flight.json"
+    case = json.loads(case_path.read_text()) if case_path.exists() else None
+
+    claims = []
+    for cid in (ids or ORDER):
+        d = ALL_CLAIMS[cid]
+        if d.source in ("tmat", "hifi"):
+            t = tables.get(d.source)
+            c = (d.evaluate(t, model=label) if t is not None and len(t)
+                 else _missing(d, f"no {d.source} campaign in {folder}", label))
+        elif d.source == "tmat+hifi":
+            c = (d.evaluate((tables["tmat"], tables["hifi"]), model=label)
+                 if "tmat" in tables and "hifi" in tables
+                 else _missing(d, "needs both campaigns", label))
+        elif d.source == "hifi+mdp":
+            c = (d.evaluate((counts, facts), model=label) if counts is not None
+                 else _missing(d, f"no hifi campaign in {folder}", label))
+        elif d.source == "mdp":
+            c = d.evaluate(facts, model=label)
+        else:
+            c = d.evaluate(case, model=label)
+        if c.verdict == NOT_REPRODUCED:
+            found = explain(c, folder=folder, stores=stores, tables=tables, facts=facts)
+            if found is not None:
+                c = c.with_mechanism(*found)
+        claims.append(c)
+    return Ledger(label, str(folder), claims, meta)
+
+
+__all__ = ["ALL_CLAIMS", "LANDINGS", "ORDER", "OTHER_CLAIMS", "WORKED_STATE", "Ledger",
+           "MDPFacts", "evaluate_folder", "mdp_facts"]

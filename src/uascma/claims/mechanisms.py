@@ -1,0 +1,428 @@
+"""Why a claim is not reproduced: the mechanism of our system, with the evidence computed here.
+
+Each function reads what it needs (the solved MDP, the cached SARSOP policies of the folder, the
+campaign stores, a short belief-filter simulation of the model) and returns the mechanism as one
+sentence built from the numbers it computed, and those numbers. :func:`explain` picks the
+function for a claim; a claim without one gets the parts that failed as its evidence.
+"""
+
+from __future__ import annotations
+
+import json
+from collections import Counter
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uascma.model.states import ACTIONS, END_STATES, FEATURES, STATE_INDEX, STATE_NAMES
+
+_FLYING = np.array([n not in END_STATES for n in STATE_NAMES])
+
+
+def _failed_parts(claim) -> list[str]:
+    return [k for k, v in claim.numbers.items()
+            if isinstance(v, dict) and v.get("verdict") == "not reproduced"]
+
+
+# -- the MDP ----------------------------------------------------------------------------------
+
+def one_step(facts, state: str, action: str) -> dict[str, Any]:
+    """What ``action`` does in ``state`` over one second: reward, P(fail), P(complete), the
+    expected value of the state reached, and Q."""
+    s, a = STATE_INDEX[state], ACTIONS.index(action)
+    row = facts.mdp.transitions[a][s]
+    v = facts.policy.values
+    return {"reward": float(facts.mdp.rewards[s, a]),
+            "p_fail": float(row[STATE_INDEX["FL"]]),
+            "p_complete": float(row[STATE_INDEX["C"]]),
+            "p_terminate": float(row[STATE_INDEX["T"]]),
+            "expected_next_value": float(row @ v),
+            "q": float(facts.policy.q_values[s, a])}
+
+
+def _mdp_states(claim, facts, **_: Any) -> tuple[str, dict] | None:
+    bad = [v for v in claim.numbers.values() if isinstance(v, dict)
+           and v.get("verdict") == "not reproduced" and "state" in v]
+    if not bad and "state" in claim.numbers:
+        bad = [claim.numbers]
+    if not bad:
+        return None
+    evidence, sentences = {}, []
+    for part in bad:
+        state, got = part["state"], part.get("action", part.get("observed"))
+        q = part["q_values"]
+        wanted = [a for a in (part.get("expected") if isinstance(part.get("expected"), list)
+                              else [part.get("expected")]) if a in q]
+        best_wanted = max(wanted, key=lambda a: q[a]) if wanted else None
+        e = {"action": got, "q_values": q, got: one_step(facts, state, got)}
+        if best_wanted:
+            e[best_wanted] = one_step(facts, state, best_wanted)
+            e["q_gap"] = q[got] - q[best_wanted]
+        evidence[state] = e
+        if best_wanted:
+            g, w = e[got], e[best_wanted]
+            sentences.append(
+                f"in {state} Q({got}) = {g['q']:.4f} beats Q({best_wanted}) = {w['q']:.4f} by "
+                f"{e['q_gap']:.4f}: {got} pays {g['reward']:.3f} now and fails with "
+                f"{g['p_fail']:.4f}/s, {best_wanted} pays {w['reward']:.3f} and fails with "
+                f"{w['p_fail']:.4f}/s; the values reached are {g['expected_next_value']:.3f} "
+                f"against {w['expected_next_value']:.3f}")
+    text = ("The solved MDP (value iteration on the config's rewards and factors) prefers "
+            "another action: " + "; ".join(sentences[:3])
+            + (f" (and {len(sentences) - 3} more states)" if len(sentences) > 3 else "") + ".")
+    return text, evidence
+
+
+# -- beliefs ----------------------------------------------------------------------------------
+
+_SPREAD_CACHE: dict[tuple, dict[str, Any]] = {}
+
+
+def belief_spread(facts, *, battery: str, p_obs: float, runs: int = 1000, steps: int = 100,
+                  seed: int = 14) -> dict[str, Any]:
+    """Simulate the MAP MDP on the model itself (the transition-matrix simulator's dynamics and
+    observation model, the flying-conditioned Bayes filter) and report where the belief is
+    least concentrated: P_MinMax's mean and minimum, and at each run's least concentrated
+    decision the two most likely states, the feature they differ in, and how often each pair
+    occurs (over the runs with P_MinMax < 0.9)."""
+    key = (facts.config.sha256, battery, p_obs, runs, steps, seed)
+    if key not in _SPREAD_CACHE:
+        _SPREAD_CACHE[key] = _belief_spread(facts, battery, p_obs, runs, steps, seed)
+    return _SPREAD_CACHE[key]
+
+
+def _belief_spread(facts, battery: str, p_obs: float, runs: int, steps: int, seed: int
+                   ) -> dict[str, Any]:
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.pomdp.updater import DiscreteUpdater
+
+    pomdp = build_cma_pomdp(facts.config, p_obs=p_obs, battery=battery)
+    upd = DiscreteUpdater.for_pomdp(pomdp, flying=_FLYING)
+    t, o = upd.transitions, upd.observations
+    rng = np.random.default_rng(seed)
+    b = np.tile(pomdp.initial_belief, (runs, 1))
+    state = np.array([rng.choice(len(STATE_NAMES), p=pomdp.initial_belief) for _ in range(runs)])
+    live = np.ones(runs, dtype=bool)
+    pmin = np.ones(runs)
+    at_min = np.zeros((runs, 2), dtype=int)
+    actions = facts.policy.actions
+    for _ in range(steps):
+        idx = np.flatnonzero(live)
+        if not idx.size:
+            break
+        pmax = b[idx].max(axis=1)
+        lower = pmax < pmin[idx]
+        pmin[idx[lower]] = pmax[lower]
+        top2 = np.argsort(b[idx[lower]], axis=1)[:, -2:][:, ::-1]
+        at_min[idx[lower]] = top2
+        a = actions[np.argmax(b[idx], axis=1)]
+        cum = np.cumsum(t[a, state[idx]], axis=1)
+        s2 = (cum < rng.random((idx.size, 1))).sum(axis=1).clip(max=len(STATE_NAMES) - 1)
+        cum_o = np.cumsum(o[a, s2], axis=1)
+        obs = (cum_o < rng.random((idx.size, 1))).sum(axis=1).clip(max=o.shape[2] - 1)
+        state[idx] = s2
+        ended = ~_FLYING[s2]
+        for j, i in enumerate(idx):
+            if not ended[j]:
+                b[i] = upd.update(b[i], a[j], obs[j])
+        live[idx[ended]] = False
+    spread = pmin < 0.9
+    pairs = Counter((STATE_NAMES[i], STATE_NAMES[j]) for i, j in at_min[spread])
+    features = Counter(_differing(i, j) for i, j in at_min[spread])
+    return {"battery": battery, "p_obs": p_obs, "runs": runs, "steps": steps, "seed": seed,
+            "p_minmax_mean": float(pmin.mean()), "p_minmax_min": float(pmin.min()),
+            "share_below_0.9": float(spread.mean()),
+            "pairs": [{"states": list(k), "runs": n} for k, n in pairs.most_common(3)],
+            "differing_feature": dict(features.most_common())}
+
+
+def _differing(i: int, j: int) -> str:
+    a, b = STATE_NAMES[i].split("|"), STATE_NAMES[j].split("|")
+    if len(a) != 5 or len(b) != 5:
+        return "end state"
+    diff = [f for f, x, y in zip(FEATURES, a, b, strict=True) if x != y]
+    return "+".join(diff) or "none"
+
+
+def _factor_rows(facts, feature: str, battery: str) -> dict[str, Any]:
+    """The NoOp rows of the factor that moves ``feature``, for a healthy motor."""
+    f = facts.config.factors
+    if feature == "RM":
+        rm = f["reachability_margin"]
+        return {f"NoOp|NF|{battery}|{r}": dict(zip(rm.child_values,
+                                                  map(float, rm.lookup(A="NoOp", MH="NF",
+                                                                       BH=battery, RM=r)),
+                                                  strict=True)) for r in FEATURES["RM"]}
+    if feature in ("MM", "MH", "MH+MM"):
+        mm = f["motor_margin"]
+        return {f"NoOp|{mh}|{m}": dict(zip(mm.child_values, map(float, mm.lookup(
+            A="NoOp", MH=mh, MM=m)), strict=True)) for mh in ("NF", "SF") for m in FEATURES["MM"]}
+    return {}
+
+
+def _pminmax(claim, facts, **_: Any) -> tuple[str, dict]:
+    worst = None
+    evidence = {}
+    for bh in "GMP":
+        e = belief_spread(facts, battery=bh, p_obs=0.9, runs=400)
+        evidence[f"{bh} P_o 0.9"] = e
+        if worst is None or e["p_minmax_mean"] < worst["p_minmax_mean"]:
+            worst = e
+    feature = max(worst["differing_feature"], key=worst["differing_feature"].get,
+                  default="none")
+    rows = _factor_rows(facts, feature.split("+")[0], worst["battery"])
+    evidence["factor_rows"] = rows
+    pair = worst["pairs"][0]["states"] if worst["pairs"] else ["?", "?"]
+    share = worst["share_below_0.9"]
+    nfeat = worst["differing_feature"].get(feature, 0)
+    below = max(1, round(share * worst["runs"]))
+    rows_txt = "; ".join(f"{k}: " + ", ".join(f"{c} {p:g}" for c, p in v.items())
+                         for k, v in list(rows.items())[:2])
+    text = (f"The belief does not stay concentrated: simulating the MAP MDP on the model "
+            f"(battery {worst['battery']}, P_o 0.9, {worst['runs']} runs) gives P_MinMax mean "
+            f"{worst['p_minmax_mean']:.3f}, {share:.0%} of runs below 0.9; at their least "
+            f"concentrated decision the two most likely states differ in {feature} in "
+            f"{nfeat} of {below} runs (most often {pair[0]} vs {pair[1]}). The {feature} "
+            f"factor moves by itself under NoOp ({rows_txt}), so a wrong {feature} observation "
+            f"is as plausible as a real change and the belief splits; the paper's 0.991 needs "
+            f"nearly deterministic rows there (an open number of paper.toml).")
+    return text, evidence
+
+
+# -- the POMDP policies -----------------------------------------------------------------------
+
+def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str):
+    """The folder's cached SARSOP policy for this config, P_o and battery, with its solve info
+    (``None`` when the folder holds none)."""
+    from uascma.pomdp.policy import AlphaVectorPolicy
+
+    for info_path in sorted((folder / "policies").glob("sarsop-*.json")):
+        info = json.loads(info_path.read_text())
+        if (info.get("config_sha256") == config_sha256 and info.get("battery") == battery
+                and abs(float(info.get("p_obs", -1)) - p_obs) < 1e-9):
+            return AlphaVectorPolicy.load(info_path.with_suffix(".npz")), info
+    return None
+
+
+def expected_visits(facts, battery: str) -> np.ndarray:
+    """Expected number of decisions in each state of a flight from ``N|NF|MM1|<battery>|RM1``
+    under the MDP's policy (the absorbing chain's fundamental matrix, ``b0 (I - Q)^-1``)."""
+    n = len(STATE_NAMES)
+    p = facts.mdp.transitions[facts.policy.actions, np.arange(n)]
+    flying = np.flatnonzero(_FLYING)
+    q = p[np.ix_(flying, flying)]
+    b0 = np.zeros(len(flying))
+    b0[list(flying).index(STATE_INDEX[f"N|NF|MM1|{battery}|RM1"])] = 1.0
+    out = np.zeros(n)
+    out[flying] = np.linalg.solve((np.eye(len(flying)) - q).T, b0)
+    return out
+
+
+def pomdp_vs_mdp_actions(folder: Path, facts, p_obs: float, battery: str
+                         ) -> dict[str, Any] | None:
+    """The states where the SARSOP policy, at the belief concentrated on the state, picks
+    another action than the MDP, with the MDP's Q-value loss of that action."""
+    from uascma.policies.policies import AlphaVectorBeliefPolicy
+
+    found = cached_sarsop(folder, facts.config.sha256, p_obs, battery)
+    if found is None:
+        return None
+    alpha, info = found
+    pol = AlphaVectorBeliefPolicy(alpha, facts.mdp.available)
+    states = [s for s, n in enumerate(STATE_NAMES) if n not in END_STATES
+              and n.split("|")[3] == battery]
+    beliefs = np.zeros((len(states), len(STATE_NAMES)))
+    beliefs[np.arange(len(states)), states] = 1.0
+    chosen = pol.actions(np.array(states), beliefs, None)
+    diffs = []
+    for s, a in zip(states, chosen, strict=True):
+        m = facts.policy.actions[s]
+        if a != m:
+            q = facts.policy.q_values[s]
+            diffs.append({"state": STATE_NAMES[s], "mdp": ACTIONS[m], "pomdp": ACTIONS[a],
+                          "q_loss": float(q[m] - q[a])})
+    visits = expected_visits(facts, battery)
+    for d in diffs:
+        d["expected_visits"] = float(visits[STATE_INDEX[d["state"]]])
+        d["loss_at_b0"] = d["expected_visits"] * d["q_loss"]
+    diffs.sort(key=lambda d: -d["loss_at_b0"])
+    return {"p_obs": p_obs, "battery": battery, "states": len(states), "differ": diffs,
+            "sarsop": {k: info.get(k) for k in ("lower", "upper", "gap", "stopped_by",
+                                               "time_s", "alpha_vectors")}}
+
+
+def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
+    e = pomdp_vs_mdp_actions(folder, facts, 1.0, "P")
+    spread = belief_spread(facts, battery="P", p_obs=0.9, runs=400)
+    parts = _failed_parts(claim)
+    evidence = {"failed": parts, "pomdp_at_full_observability": e, "belief_P_0.9": spread}
+    bits = []
+    contrary = claim.numbers.get("pomdp_completes_more_in")
+    if contrary:
+        bits.append("the POMDP completes significantly more than the MAP MDP in "
+                    + ", ".join(contrary) + " (it is the less conservative one)")
+    if e is not None and e["differ"]:
+        d0 = e["differ"][0]
+        bits.append(f"at P_o 1 (beliefs are point masses) the SARSOP policy differs from the "
+                    f"MDP in {len(e['differ'])} of {e['states']} poor-battery states; the one "
+                    f"that costs most at b0 is {d0['state']} ({d0['expected_visits']:.3f} "
+                    f"expected visits per flight under the MDP policy): {d0['pomdp']} instead "
+                    f"of {d0['mdp']}, MDP Q loss {d0['q_loss']:.4f}; SARSOP stopped by "
+                    f"{e['sarsop']['stopped_by']} with gap {e['sarsop']['gap']:.4f} at b0")
+    elif e is not None:
+        bits.append("at P_o 1 the SARSOP policy picks the MDP's action in every state")
+    bits.append(f"below P_o 1 the belief is not concentrated (P_MinMax mean "
+                f"{spread['p_minmax_mean']:.3f} at P_o 0.9, battery P, the MAP MDP on the "
+                f"model), so the MAP state throws away belief mass the POMDP uses")
+    head = f"Failing parts {', '.join(parts[:5])}: " if parts else ""
+    return (head + "; ".join(bits) + ".", evidence)
+
+
+def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None:
+    """Reward gaps to NoOp at P_o 1: the end-state part of the gap from the outcome rates."""
+    from uascma.campaign.store import open_existing
+    from uascma.campaign.summary import cell_summaries
+
+    if "tmat" not in stores:
+        return None
+    with open_existing(stores["tmat"]) as store:
+        rows = {(r["policy"], round(r["p_obs"], 9), r["battery"]): r
+                for r in cell_summaries(store) if r["runs"]}
+    cfg = facts.config.reward
+    end = {k: cfg.w_E[k] * cfg.f_E[k] for k in ("C", "T", "FL")}
+    evidence = {"end_rewards": end}
+    sentences = []
+    for part in _failed_parts(claim):
+        bh, rest = part.split(" ", 1)
+        pol, ref = rest.split(" vs ")
+        a, b = rows.get((pol, 1.0, bh)), rows.get((ref, 1.0, bh))
+        if a is None or b is None:
+            continue
+        ends = {}
+        for name, r in ((pol, a), (ref, b)):
+            c = r["completion_rate"] + r["emergency_landing_rate"]
+            ends[name] = c * end["C"] + r["termination_rate"] * end["T"] \
+                + r["failure_rate"] * end["FL"]
+        gap = a["mean_reward"] - b["mean_reward"]
+        from_ends = ends[pol] - ends[ref]
+        evidence[part] = {"reward_gap": gap, "from_end_states": from_ends,
+                          "from_flying_seconds": gap - from_ends,
+                          pol: {k: a[k] for k in ("completion_rate", "emergency_landing_rate",
+                                                  "failure_rate", "termination_rate")},
+                          ref: {k: b[k] for k in ("completion_rate", "emergency_landing_rate",
+                                                  "failure_rate", "termination_rate")}}
+        sentences.append(
+            f"{part}: the reward gap {gap:.3f} is {from_ends:.3f} from end states "
+            f"(emergency landings {a['emergency_landing_rate']:.3f} vs "
+            f"{b['emergency_landing_rate']:.3f}, failures {a['failure_rate']:.3f} vs "
+            f"{b['failure_rate']:.3f}) and {gap - from_ends:.3f} from the seconds flown, "
+            "which the reward pays per state (landing early ends the payments of a good "
+            "state, flying on into RM0 costs them)")
+    if not sentences:
+        return None
+    return ("; ".join(sentences) + ".", evidence)
+
+
+# -- the high-fidelity store ------------------------------------------------------------------
+
+def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str, Any]:
+    """Per cell: exit statuses, failure reasons, jams, first contingency actions and the true
+    abstract states the contingency actions were taken in (from the store's transitions)."""
+    from uascma.campaign.store import open_existing
+
+    out = {}
+    with open_existing(folder) as store:
+        for pol, p, bh in cells:
+            rows = store.rows("WHERE policy = ? AND abs(p_obs - ?) < 1e-9 AND battery = ? "
+                              "AND status = 'ok'", (pol, p, bh))
+            if not rows:
+                continue
+            counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS), policy=pol,
+                                             battery=bh, p_obs=p)
+            acted = Counter()
+            for a in range(1, len(ACTIONS)):
+                for s in np.flatnonzero(counts[a].sum(axis=1)):
+                    acted[f"{ACTIONS[a]} in {STATE_NAMES[s]}"] += int(counts[a, s].sum())
+            x = [r["extra"] or {} for r in rows]
+            jammed = [r for r, e in zip(rows, x, strict=True) if e.get("jam_time_s") is not None]
+            out[f"{pol} P_o {p:g} {bh}"] = {
+                "flights": len(rows),
+                "exit_status": dict(Counter(e.get("exit_status") for e in x)),
+                "failure_reasons": dict(Counter(e.get("reason") for r, e in zip(rows, x,
+                                                                                strict=True)
+                                                if not r["safe"]).most_common(3)),
+                "jammed": len(jammed), "jammed_safe": sum(r["safe"] for r in jammed),
+                "first_contingency": dict(Counter(
+                    (e.get("first_contingency") or [None, "none"])[1] for e in x)),
+                "contingency_decisions": dict(acted.most_common(4)),
+            }
+    return out
+
+
+def _cells_of_parts(claim, default_policies=("map-mdp", "pomdp")) -> list[tuple[str, float, str]]:
+    """The (policy, P_o, battery) cells named by a hifi claim's failing parts."""
+    cells = []
+    for part in _failed_parts(claim):
+        words = part.replace(" vs ", " ").replace(" ~ ", " ").replace(" > ", " ").split()
+        bh = next((w for w in words if w in ("G", "M", "P")), None)
+        p = next((float(words[i + 1]) for i, w in enumerate(words[:-1]) if w == "P_o"), None)
+        pols = [w for w in words if w in ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop")]
+        for pol in pols or default_policies:
+            for b in ([bh] if bh else ["G", "M", "P"]):
+                for q in ([p] if p is not None else [1.0, 0.6]):
+                    if (pol, q, b) not in cells:
+                        cells.append((pol, q, b))
+    return cells[:8]
+
+
+def _hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
+    if "hifi" not in stores:
+        return None
+    cells = _cells_of_parts(claim)
+    if claim.id in ("hifi.pomdp-beats-noop-good",):
+        cells = [("pomdp", 1.0, "G"), ("noop", 1.0, "G"), ("pomdp", 0.6, "G")]
+    if claim.id in ("hifi.poor-low-obs-40", "hifi.safety-like-noop-low-obs"):
+        cells = [("map-mdp", 0.6, "P"), ("pomdp", 0.6, "P"), ("noop", 0.6, "P")]
+    ev = hifi_outcomes(stores["hifi"], cells)
+    if not ev:
+        return None
+    sentences = []
+    for label, e in list(ev.items())[:4]:
+        status = ", ".join(f"{k} {v}" for k, v in sorted(e["exit_status"].items(),
+                                                         key=lambda kv: -kv[1]))
+        acted = next(iter(e["contingency_decisions"]), "none")
+        sentences.append(f"{label}: {status} of {e['flights']} flights; {e['jammed']} jammed "
+                         f"({e['jammed_safe']} of them safe); most contingency decisions: "
+                         f"{acted}")
+    return ("In the high-fidelity flights " + "; ".join(sentences) + ".",
+            {"failed": _failed_parts(claim), "cells": ev})
+
+
+_MECHANISMS = {
+    "mdp.": _mdp_states,
+    "tmat.pminmax": _pminmax,
+    "tmat.map-pomdp": _tmat_pomdp,
+    "tmat.pomdp-conservative": _tmat_pomdp,
+    "tmat.near-optimal": _tmat_noop_reward,
+    "hifi.": _hifi,
+    "tmat-vs-hifi": _hifi,
+}
+
+
+def explain(claim, **ctx: Any) -> tuple[str, dict] | None:
+    """The mechanism and evidence of a claim not reproduced (``None`` if nothing applies).
+    ``ctx``: ``folder``, ``stores`` ({sim: campaign folder}), ``tables``, ``facts``."""
+    for prefix, fn in _MECHANISMS.items():
+        if claim.id.startswith(prefix):
+            found = fn(claim, **ctx)
+            if found is not None:
+                return found
+    parts = _failed_parts(claim)
+    if parts:
+        return ("Not every part holds: " + ", ".join(parts[:6]) + ".", {"failed": parts})
+    return None
+
+
+__all__ = ["belief_spread", "cached_sarsop", "explain", "hifi_outcomes", "one_step",
+           "pomdp_vs_mdp_actions"]

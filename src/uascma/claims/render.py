@@ -1,0 +1,102 @@
+"""The ledger as Markdown (summary.md, docs) and HTML (report.html)."""
+
+from __future__ import annotations
+
+import html
+from typing import Any
+
+from uascma.claims.core import Claim
+
+
+def headline(c: Claim) -> str:
+    """The numbers a claim was decided on, in one short line."""
+    n = c.numbers
+    if "missing" in n:
+        return f"missing: {n['missing']}"
+    if c.source == "mdp" or c.id == "case.sequence":
+        return _parts_line(n, lambda p: p.get("action", p.get("observed")))
+    if c.id.startswith("tmat.pminmax"):
+        pooled = n.get("pooled", {})
+        stat = c.id.rsplit("-", 1)[1]
+        band = n.get("band", ["?", "?"])
+        return (f"{stat} {pooled.get(stat, float('nan')):.4f} over {n.get('runs')} runs "
+                f"(paper {n['paper'][stat]}; band [{band[0]}, {band[1]}])")
+    if c.id == "hifi.unsupported-transitions":
+        return (f"{n['unsupported']} of {n['transitions']} transitions have model probability "
+                f"0; no fault -> jam: {n['no_fault_to_jam']}")
+    bad = [k for k, v in n.items() if isinstance(v, dict) and v.get("verdict") == "not reproduced"]
+    open_ = [k for k, v in n.items() if isinstance(v, dict) and v.get("verdict") == "inconclusive"]
+    parts = [k for k, v in n.items() if isinstance(v, dict) and "verdict" in v]
+    if parts:
+        out = f"{len(parts) - len(bad) - len(open_)}/{len(parts)} parts hold"
+        if bad:
+            out += f"; fails: {', '.join(bad[:4])}{' ...' if len(bad) > 4 else ''}"
+        if open_:
+            out += f"; open: {', '.join(open_[:3])}{' ...' if len(open_) > 3 else ''}"
+        return out
+    return ""
+
+
+def _parts_line(n: dict[str, Any], value) -> str:
+    parts = [(k, v) for k, v in n.items() if isinstance(v, dict) and "verdict" in v]
+    if not parts:
+        return f"{n.get('state', '')}: {value(n)}"
+    bad = [f"{k}: {value(v)}" for k, v in parts if v["verdict"] != "reproduced"]
+    return f"{len(parts) - len(bad)}/{len(parts)} hold" + (f"; {'; '.join(bad[:4])}"
+                                                           if bad else "")
+
+
+def ledger_markdown(ledger, heading: str = "##") -> str:
+    """The ledger: counts, the table (id, section, statement, verdict, numbers), then the
+    mechanism of each claim not reproduced."""
+    counts = ledger.counts()
+    out = [f"{heading} Claims ledger (model {ledger.model})", "",
+           f"{len(ledger.claims)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items())
+           + ". Tests and the numbers they were decided on: `uascma claims DIR --json`.", "",
+           "| id | paper section | statement | test | verdict | decided on |",
+           "|---|---|---|---|---|---|"]
+    for c in ledger.claims:
+        verdict = c.verdict + (f" (~{c.runs_needed} runs per cell needed)"
+                               if c.verdict == "inconclusive" and c.runs_needed else "")
+        out.append(f"| `{c.id}` | {c.section} | {c.statement} | {c.test} | **{verdict}** | "
+                   f"{_md(headline(c))} |")
+    explained = [c for c in ledger.claims if c.mechanism]
+    if explained:
+        out += ["", f"{heading}# Why not reproduced", ""]
+        for c in explained:
+            out.append(f"- `{c.id}`: {c.mechanism}")
+    return "\n".join(out) + "\n"
+
+
+def _md(text: str) -> str:
+    return text.replace("|", "\\|")
+
+
+def ledger_html(ledger) -> str:
+    """The ledger as an HTML section."""
+    counts = ledger.counts()
+    rows = []
+    for c in ledger.claims:
+        verdict = c.verdict + (f" (~{c.runs_needed} runs per cell)"
+                               if c.verdict == "inconclusive" and c.runs_needed else "")
+        colour = {"reproduced": "#d8f0d8", "not reproduced": "#f6d5d5",
+                  "inconclusive": "#f3efcf"}[c.verdict]
+        rows.append(f"<tr><td><code>{html.escape(c.id)}</code></td><td>{html.escape(c.section)}"
+                    f"</td><td>{html.escape(c.statement)}</td><td>{html.escape(c.test)}</td>"
+                    f"<td style='background:{colour}'><b>{html.escape(verdict)}</b></td>"
+                    f"<td>{html.escape(headline(c))}</td></tr>")
+    body = [f"<h2 id='claims'>Claims ledger (model {html.escape(ledger.model)})</h2>",
+            f"<p>{len(ledger.claims)} claims: " + html.escape(", ".join(
+                f"{n} {v}" for v, n in counts.items())) + ". The numbers each was decided on: "
+            "<code>uascma claims DIR --json</code>.</p>",
+            "<table><tr><th>id</th><th>paper section</th><th>statement</th><th>test</th>"
+            "<th>verdict</th><th>decided on</th></tr>" + "".join(rows) + "</table>"]
+    explained = [c for c in ledger.claims if c.mechanism]
+    if explained:
+        body.append("<h3>Why not reproduced</h3><ul>" + "".join(
+            f"<li><code>{html.escape(c.id)}</code>: {html.escape(c.mechanism or '')}</li>"
+            for c in explained) + "</ul>")
+    return "\n".join(body)
+
+
+__all__ = ["headline", "ledger_html", "ledger_markdown"]
