@@ -693,6 +693,9 @@ def build_parser() -> argparse.ArgumentParser:
     cli_analysis.add_solve_cmdp(solve_sub)
     cli_analysis.add_verify(sub)
     cli_analysis.add_calibrate(sub)
+    from uascma.claims.cli import add_claims_parser  # the claims ledger (issue 14)
+
+    add_claims_parser(sub)
     return parser
 
 

@@ -9,6 +9,9 @@ The steps, in order (each can be resumed: a killed run picks up where it stopped
     DIR/tmat/         the transition-matrix campaign and its report
     DIR/hifi/         the high-fidelity campaign and its report
     DIR/case-study/   the paper's case study: flight.json, the flight's files and figures
+    DIR/model/        the Bayes net, the decomposed DDN and the system diagram, drawn from the
+                      config's factors and the executive's source (report step)
+    DIR/claims.json   the claims ledger: every finding of the paper, decided (report step)
     DIR/report.html   the index: every figure next to the paper's figure it corresponds to, the
     DIR/summary.md    transition-matrix vs high-fidelity table, the campaign specs
 

@@ -1,5 +1,8 @@
 """The index of a ``uascma reproduce`` folder: ``report.html`` and ``summary.md``.
 
+With them: ``model/`` (the structure figures, :mod:`uascma.report.model_figures`) and
+``claims.json`` (the claims ledger, :mod:`uascma.claims`), a section of both pages.
+
 Every figure of the paper our system covers is listed with the paper's figure it corresponds to
 (:data:`PAPER_FIGURES`), embedded in the page (self-contained: it can be mailed or archived), next
 to the table of transition-matrix against high-fidelity rates per cell (the gap the paper's
@@ -55,12 +58,16 @@ PAPER_FIGURES: tuple[tuple[str, str, tuple[str, ...]], ...] = (
     ("fig:tmat2", "Transition matrix: average undiscounted reward, 2-sigma bounds",
      ("tmat/report/reward_vs_pobs_P.png", "tmat/report/reward_vs_pobs_M.png",
       "tmat/report/reward_vs_pobs_G.png")),
+    # drawn from the config's factor graph and the executive's source (report/model_figures.py)
+    ("fig:BayesNet", "State transition graph of the CMA MDP: state factors at t and t+1, the "
+     "action, the end states", ("model/bayes_net.png",)),
+    ("fig:DecompDDN", "Decomposed DDN: battery health and RM, motor health and MM, completion, "
+     "failure", ("model/ddn.png",)),
+    ("fig:systemDiag", "System diagram: what the CMA executive calls each second",
+     ("model/system_diagram.png",)),
 )
 #: figures of the paper that are not results of our system, and why
 NOT_COVERED = (
-    ("fig:BayesNet, fig:DecompDDN", "diagrams of the model's structure (docs/model.md describes "
-     "every factor)"),
-    ("fig:systemDiag", "the system diagram (docs/cma.md describes the loop)"),
     ("fig:oneStateOptim", "a diagram; its Q-values are in mdp/explain.json and below"),
 )
 OSM_NOTICE = ("Map data (c) OpenStreetMap contributors, available under the Open Database "
@@ -82,6 +89,7 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
     from uascma.report.campaign import markdown_table_html
 
     folder = Path(folder)
+    ledger = _model_figures_and_ledger(folder)
     missing = missing_figures(folder)
     tmat, tmat_meta = campaign_summaries(folder / "tmat")
     hifi, hifi_meta = campaign_summaries(folder / "hifi")
@@ -113,7 +121,7 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
            f"{case['exit_status']} after {case['flight_time_s']:.1f} s; safe: {case['safe']}; "
            f"actions: " + ", ".join(f"{a} at {t:g} s" for t, a in _changes(case["actions"])), "",
            "## Transition matrix vs high fidelity (rates with 95 % Wilson intervals)", "", table,
-           "## Steps", ""]
+           ledger.markdown("##") if ledger is not None else "", "## Steps", ""]
     md += [f"- {name}: {info.get('seconds', '?')} s" for name, info in steps.items()]
     md += ["", OSM_NOTICE, ""]
     atomic_write_text(folder / "summary.md", "\n".join(md))
@@ -143,6 +151,8 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
         f"{' (optimal)' if q['optimal'] else ''}</li>" for q in explain["q_values"]) + "</ul>")
     body.append("<h2>Transition matrix vs high fidelity</h2><p>Rates with 95 % Wilson "
                 "intervals, per cell present in both campaigns.</p>" + markdown_table_html(table))
+    if ledger is not None:
+        body.append(ledger.html())
     body.append("<h2>Campaign specs</h2><pre>" + html.escape(json.dumps(
         {"tmat": tmat_meta["spec"], "hifi": hifi_meta["spec"]}, indent=2)) + "</pre>")
     body.append(f"<footer><p>{html.escape(OSM_NOTICE)}</p></footer>")
@@ -152,6 +162,19 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
             "td,th{border:1px solid #ccc;padding:2px 6px}</style></head><body>"
             + "\n".join(body) + "</body></html>\n")
     return atomic_write_text(folder / "report.html", page)
+
+
+def _model_figures_and_ledger(folder: Path):
+    """Draw the structure figures (``model/``, from the paper's config and the executive's
+    source) and evaluate the claims ledger, written to ``claims.json``; returns the ledger."""
+    from uascma.claims.ledger import evaluate_folder
+    from uascma.io import atomic_write_json
+    from uascma.report.model_figures import write_model_figures
+
+    write_model_figures(folder / "model")
+    ledger = evaluate_folder(folder)
+    atomic_write_json(folder / "claims.json", ledger.as_json())
+    return ledger
 
 
 def _changes(actions: Sequence[Sequence]) -> list[tuple[float, str]]:

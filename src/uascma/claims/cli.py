@@ -1,0 +1,47 @@
+"""``uascma claims DIR``: the paper's findings decided on a reproduce (or campaign) folder."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def cmd_claims(args: argparse.Namespace) -> int:
+    from uascma.claims.ledger import evaluate_folder
+    from uascma.io import atomic_write_json, atomic_write_text
+
+    ledger = evaluate_folder(args.dir, model=args.model, config=args.config)
+    if args.json:
+        print(json.dumps(ledger.as_json(), indent=2))
+    else:
+        print(ledger.markdown(), end="")
+    if args.write is not None:
+        args.write.mkdir(parents=True, exist_ok=True)
+        stem = f"claims-{ledger.model}"
+        atomic_write_json(args.write / f"{stem}.json", ledger.as_json())
+        atomic_write_text(args.write / f"{stem}.md", ledger.markdown("#"))
+        print(f"wrote {args.write / stem}.json and .md", file=sys.stderr)
+    return 0
+
+
+def add_claims_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    p = sub.add_parser("claims", help="the paper's findings, each decided on the campaigns of a "
+                                      "reproduce folder: reproduced, not reproduced (and why) "
+                                      "or inconclusive")
+    p.add_argument("dir", type=Path, metavar="DIR",
+                   help="a `uascma reproduce` output folder (or one campaign folder)")
+    p.add_argument("--json", action="store_true", help="the ledger as JSON")
+    p.add_argument("--config", type=Path, metavar="F",
+                   help="model config of the MDP claims and the mechanisms (default: the "
+                        "campaigns' model_config, else the paper's)")
+    p.add_argument("--model", metavar="LABEL",
+                   help="label written on every claim (default: the config's name)")
+    p.add_argument("--write", type=Path, metavar="OUT",
+                   help="also write OUT/claims-LABEL.json and OUT/claims-LABEL.md")
+    p.set_defaults(handler=cmd_claims)
+    return p
+
+
+__all__ = ["add_claims_parser", "cmd_claims"]
