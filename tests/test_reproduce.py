@@ -158,3 +158,15 @@ def test_report_renders_in_headless_chromium(reproduced, tmp_path, which):
     if which == "index":  # every figure file of the paper's list is on the page
         files = {f for _, _, fs in PAPER_FIGURES for f in fs}
         assert {alt for alt, _ in images} == files
+
+
+def test_the_index_holds_the_claims_ledger_and_the_structure_figures(reproduced):
+    out, page, _, _ = reproduced
+    doc = json.loads((out / "claims.json").read_text())
+    assert len(doc["claims"]) >= 15
+    assert {c["verdict"] for c in doc["claims"]} <= {"reproduced", "not reproduced",
+                                                      "inconclusive"}
+    assert "## Claims ledger" in (out / "summary.md").read_text()
+    assert "id='claims'" in page.read_text()
+    for name in ("bayes_net.png", "ddn.png", "system_diagram.png"):
+        assert (out / "model" / name).exists()

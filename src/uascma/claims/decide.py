@@ -49,6 +49,9 @@ class Estimate:
     low: float
     high: float
     runs: int | None = None
+    #: ``"rate"`` for a Wilson interval (its width is found at other run counts exactly),
+    #: ``"mean"`` for anything whose half-width scales as ``1/sqrt(runs)``
+    kind: str = "mean"
 
     @property
     def half_width(self) -> float:
@@ -63,7 +66,7 @@ class Estimate:
         """A binomial rate with its 95 % Wilson interval
         (:func:`uascma.metrics.wilson_interval`)."""
         r = wilson_interval(successes, trials)
-        return cls(r.rate, r.low, r.high, trials)
+        return cls(r.rate, r.low, r.high, trials, "rate")
 
     @classmethod
     def mean(cls, mean: float, sem: float, runs: int, k: float = 2.0) -> Estimate:
@@ -75,7 +78,8 @@ class Estimate:
         return cls(value, value, value, None)
 
     def as_dict(self) -> dict[str, Any]:
-        return {"value": self.value, "interval": [self.low, self.high], "runs": self.runs}
+        return {"value": self.value, "interval": [self.low, self.high], "runs": self.runs,
+                "kind": self.kind}
 
 
 @dataclass(frozen=True)
@@ -92,11 +96,32 @@ class Decision:
             raise ValueError(f"verdict must be one of {VERDICTS}, not {self.verdict!r}")
 
 
-def _runs_to_shrink(runs: int | None, half_width: float, target: float) -> int | None:
-    """Runs per cell for an interval of ``half_width`` at ``runs`` to shrink to ``target``."""
+def _runs_to_shrink(runs: int | None, half_width: float, target: float,
+                    rate: float | None = None) -> int | None:
+    """Runs per cell for an interval of ``half_width`` at ``runs`` to shrink to ``target``:
+    ``1/sqrt(n)`` scaling, or, for a rate, the smallest ``n`` whose Wilson interval at the same
+    rate is that narrow (bisection)."""
     if runs is None or target <= 0 or not math.isfinite(half_width):
         return None
-    return max(runs + 1, math.ceil(runs * (half_width / target) ** 2))
+    if rate is None:
+        return max(runs + 1, math.ceil(runs * (half_width / target) ** 2))
+
+    def hw(n: int) -> float:
+        r = wilson_interval(round(rate * n), n)
+        return max(r.rate - r.low, r.high - r.rate)
+
+    lo, hi = runs, max(runs + 1, 2 * runs)
+    while hw(hi) > target and hi < 10**9:
+        lo, hi = hi, 2 * hi
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if hw(mid) > target else (lo, mid)
+    return hi
+
+
+def _shrink(e: Estimate, target: float) -> int | None:
+    return _runs_to_shrink(e.runs, e.half_width, target,
+                           e.value if e.kind == "rate" else None)
 
 
 def rate_difference(a: Estimate, b: Estimate) -> Estimate:
@@ -129,8 +154,7 @@ def interval_overlap(a: Estimate, b: Estimate, *, resolution: float) -> Decision
         return Decision(NOT_REPRODUCED, numbers)
     widest = max((a, b), key=lambda e: e.half_width)
     if widest.half_width > resolution:
-        return Decision(INCONCLUSIVE, numbers,
-                        _runs_to_shrink(widest.runs, widest.half_width, resolution))
+        return Decision(INCONCLUSIVE, numbers, _shrink(widest, resolution))
     return Decision(REPRODUCED, numbers)
 
 
@@ -197,7 +221,7 @@ def threshold(e: Estimate, *, low: float = -math.inf, high: float = math.inf) ->
         return Decision(NOT_REPRODUCED, numbers)
     # shrink the interval until it falls inside the band or clears it
     edge = min(abs(e.value - low), abs(e.value - high))
-    return Decision(INCONCLUSIVE, numbers, _runs_to_shrink(e.runs, e.half_width, edge))
+    return Decision(INCONCLUSIVE, numbers, _shrink(e, edge))
 
 
 def match(observed: Any, expected: Any) -> Decision:

@@ -31,8 +31,9 @@ RESOLUTION = 0.2
 MARGIN = 0.1
 #: "nearly zero flights": at most this completion rate
 NEARLY_ZERO = 0.1
-#: "roughly 40 %": this band
-ABOUT_40 = (0.25, 0.55)
+#: "roughly 40 %": this band (wide enough for 35 flights at 0.4, whose 95 % interval is
+#: [0.26, 0.56], to decide)
+ABOUT_40 = (0.2, 0.6)
 CMA = ("true-mdp", "obs-mdp", "map-mdp", "pomdp")
 BELIEF = ("map-mdp", "pomdp")
 

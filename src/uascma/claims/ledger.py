@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import json
+import sqlite3
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -168,6 +169,8 @@ def unsupported_transitions(data: tuple[np.ndarray, MDPFacts]) -> Decision:
     """The high-fidelity flights went through abstract transitions the MDP gives probability
     zero (the paper: "directly from no fault to a jam fault")."""
     counts, facts = data
+    if not counts.sum():
+        return Decision(INCONCLUSIVE, {"missing": "the flights recorded no abstract transitions"})
     t = facts.mdp.transitions
     zero = counts * (t == 0.0)
     total, unsupported = int(counts.sum()), int(zero.sum())
@@ -268,8 +271,12 @@ def _campaign_folders(folder: Path) -> dict[str, Path]:
         if (folder / sim / ResultStore.FILE).exists():
             found[sim] = folder / sim
     if not found and (folder / ResultStore.FILE).exists():
-        with open_existing(folder) as store:
-            sim = store.meta().get("spec", {}).get("simulator")
+        try:
+            with open_existing(folder) as store:
+                sim = store.meta().get("spec", {}).get("simulator")
+        except sqlite3.DatabaseError as exc:
+            raise UascmaError(f"{folder / ResultStore.FILE}: not a readable campaign store "
+                              f"({exc})") from None
         if sim not in ("tmat", "hifi"):
             raise UascmaError(f"{folder}: campaign store without a simulator in its metadata")
         found[sim] = folder
@@ -298,15 +305,19 @@ def evaluate_folder(folder: str | Path, model: str | None = None,
     spec_config = None
     counts = None
     for sim, path in stores.items():
-        with open_existing(path) as store:
-            from uascma.campaign.summary import cell_summaries
+        try:
+            with open_existing(path) as store:
+                from uascma.campaign.summary import cell_summaries
 
-            m = store.meta()
-            tables[sim] = CellTable.from_summaries(cell_summaries(store))
-            if sim == "hifi":
-                from uascma.model.states import ACTIONS, STATE_NAMES
+                m = store.meta()
+                tables[sim] = CellTable.from_summaries(cell_summaries(store))
+                if sim == "hifi":
+                    from uascma.model.states import ACTIONS, STATE_NAMES
 
-                counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS))
+                    counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS))
+        except sqlite3.DatabaseError as exc:
+            raise UascmaError(f"{path / 'results.sqlite'}: not a readable campaign store "
+                              f"({exc})") from None
         spec = m.get("spec", {})
         spec_config = spec_config or spec.get("model_config")
         meta[sim] = {"campaign": spec.get("name"), "runs": tables[sim].total_runs(),

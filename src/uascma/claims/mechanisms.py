@@ -399,7 +399,16 @@ def _hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
             {"failed": _failed_parts(claim), "cells": ev})
 
 
+def _transitions(claim, **_: Any) -> tuple[str, dict]:
+    n = claim.numbers
+    return (f"Every one of the {n['transitions']} abstract transitions the high-fidelity flights "
+            "went through (the fault monitor's abstraction, one per second) has a nonzero "
+            "probability in the model's transition matrix: the abstraction never produced a "
+            "transition the factors forbid.", {"transitions": n["transitions"]})
+
+
 _MECHANISMS = {
+    "hifi.unsupported-transitions": _transitions,
     "mdp.": _mdp_states,
     "tmat.pminmax": _pminmax,
     "tmat.map-pomdp": _tmat_pomdp,

@@ -1,0 +1,330 @@
+"""The claims ledger: each decision test against hand-made estimates and tables whose verdict is
+known, the transition-matrix and high-fidelity predicates, the MDP claims on the paper's model,
+and ``uascma claims`` on a small folder of hand-made campaign stores."""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from uascma.claims import Cell, CellTable, Estimate, PMinMax, pooled_p_minmax
+from uascma.claims.decide import (
+    INCONCLUSIVE,
+    NOT_REPRODUCED,
+    REPRODUCED,
+    all_of,
+    any_of,
+    interval_overlap,
+    match,
+    ordering,
+    rate_difference,
+    sign,
+    threshold,
+    within_k_sem,
+)
+from uascma.claims.hifi import evaluate_hifi_claims
+from uascma.claims.tmat import TMAT_CLAIMS, evaluate_tmat_claims
+
+POLICIES = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop")
+
+
+# -- the decision tests -----------------------------------------------------------------------
+
+def test_newcombe_interval_matches_the_published_example():
+    # Newcombe (1998), Stat. Med. 17:873, example (a): 56/70 - 48/80, method 10 (hybrid score)
+    d = rate_difference(Estimate.rate(56, 70), Estimate.rate(48, 80))
+    assert d.value == pytest.approx(0.2)
+    assert (d.low, d.high) == pytest.approx((0.0524, 0.3339), abs=1e-4)
+
+
+def test_interval_overlap_verdicts():
+    a = Estimate.rate(4000, 5000)
+    assert interval_overlap(a, Estimate.rate(4010, 5000), resolution=0.05).verdict == REPRODUCED
+    assert interval_overlap(a, Estimate.rate(3000, 5000),
+                            resolution=0.05).verdict == NOT_REPRODUCED
+    wide = interval_overlap(Estimate.rate(2, 3), Estimate.rate(1, 3), resolution=0.05)
+    assert wide.verdict == INCONCLUSIVE
+    # the runs it asks for do shrink the interval to the resolution (Wilson ~ 1/sqrt(n))
+    n = wide.runs_needed
+    assert Estimate.rate(round(2 * n / 3), n).half_width == pytest.approx(0.05, rel=0.1)
+
+
+def test_within_k_sem_uses_the_combined_sem_and_the_tolerance():
+    a, b = Estimate.mean(10.0, 0.1, 5000), Estimate.mean(10.25, 0.1, 5000)
+    # 2 combined SEM = 2 * sqrt(0.02) = 0.283 > 0.25
+    assert within_k_sem(a, b).verdict == REPRODUCED
+    far = Estimate.mean(10.5, 0.1, 5000)
+    assert within_k_sem(a, far).verdict == NOT_REPRODUCED
+    assert within_k_sem(a, far, tolerance=0.6).verdict == REPRODUCED
+    noisy = within_k_sem(Estimate.mean(10, 2, 20), Estimate.mean(11, 2, 20), resolution=0.5)
+    assert noisy.verdict == INCONCLUSIVE and noisy.runs_needed > 20
+
+
+@pytest.mark.parametrize("k1, k2, n, strict, expected", [
+    (2500, 2000, 5000, True, REPRODUCED),       # +0.1, interval +-0.02
+    (2000, 2500, 5000, True, NOT_REPRODUCED),   # the other way round
+    (2000, 2000, 5000, True, INCONCLUSIVE),     # equal: +-0.02 exceeds the 0.01 margin
+    (2000, 2000, 50000, True, NOT_REPRODUCED),  # equal, +-0.006: no effect of 0.01
+    (2000, 2000, 5000, False, INCONCLUSIVE),    # non-strict: -0.02 below -margin
+    (2000, 2000, 50000, False, REPRODUCED),
+    (1500, 2000, 5000, False, NOT_REPRODUCED),
+])
+def test_sign_verdicts(k1, k2, n, strict, expected):
+    d = sign(rate_difference(Estimate.rate(k1, n), Estimate.rate(k2, n)), strict=strict,
+             margin=0.01)
+    assert d.verdict == expected
+    if expected == INCONCLUSIVE:
+        assert d.runs_needed is not None and d.runs_needed > n
+
+
+def test_sign_on_exact_values_is_never_inconclusive():
+    assert sign(Estimate.exactly(0.1)).verdict == REPRODUCED
+    assert sign(Estimate.exactly(0.0)).verdict == NOT_REPRODUCED
+
+
+def test_ordering_needs_every_consecutive_pair():
+    chain = [("G", Estimate.rate(30, 35)), ("M", Estimate.rate(18, 35)),
+             ("P", Estimate.rate(4, 35))]
+    assert ordering(chain).verdict == REPRODUCED
+    flipped = [chain[0], chain[2], chain[1]]
+    assert ordering(flipped).verdict == NOT_REPRODUCED
+    close = [("G", Estimate.rate(20, 35)), ("M", Estimate.rate(18, 35))]
+    assert ordering(close).verdict == INCONCLUSIVE
+
+
+def test_threshold_verdicts():
+    assert threshold(Estimate.mean(0.991, 0.0001, 60000), low=0.986,
+                     high=0.996).verdict == REPRODUCED
+    assert threshold(Estimate.mean(0.91, 0.0005, 60000), low=0.986,
+                     high=0.996).verdict == NOT_REPRODUCED
+    edge = threshold(Estimate.mean(0.987, 0.004, 100), low=0.986, high=0.996)
+    assert edge.verdict == INCONCLUSIVE and edge.runs_needed > 100
+    assert threshold(Estimate.exactly(0.3773), low=0.40, high=0.62).verdict == NOT_REPRODUCED
+    assert threshold(Estimate.rate(0, 35), low=0.0, high=0.1).verdict == REPRODUCED
+
+
+def test_match_and_combinators():
+    ok, bad = match("LandPract", "LandPract"), match("NoOp", "LandPract")
+    assert (ok.verdict, bad.verdict) == (REPRODUCED, NOT_REPRODUCED)
+    unsure = interval_overlap(Estimate.rate(1, 3), Estimate.rate(2, 3), resolution=0.05)
+    assert all_of([("a", ok), ("b", unsure)]).verdict == INCONCLUSIVE
+    assert all_of([("a", ok), ("b", bad), ("c", unsure)]).verdict == NOT_REPRODUCED
+    assert any_of([("a", bad), ("b", ok)]).verdict == REPRODUCED
+    assert any_of([("a", bad), ("b", bad)]).verdict == NOT_REPRODUCED
+    assert all_of([]).verdict == INCONCLUSIVE
+
+
+@given(st.lists(st.lists(st.floats(0.3, 1.0), min_size=2, max_size=30), min_size=1,
+                max_size=6))
+def test_pooled_p_minmax_equals_the_statistics_of_all_runs(groups):
+    cells = [Cell("map-mdp", 1.0, "G", len(g), 0, 0, 0.0, 0.0,
+                  PMinMax(float(np.mean(g)), float(np.std(g, ddof=1)), float(np.min(g))))
+             for g in groups]
+    pooled, n = pooled_p_minmax(cells)
+    everything = np.concatenate(groups)
+    assert n == everything.size
+    assert pooled.mean == pytest.approx(everything.mean(), abs=1e-9)
+    assert pooled.std == pytest.approx(everything.std(ddof=1), abs=1e-7)
+    assert pooled.min == everything.min()
+
+
+# -- the predicates on hand-made tables -------------------------------------------------------
+
+def paper_like_table(*, runs=5000, pomdp_reward=18.5, pomdp_completed=2200, pmm=(0.991, 0.031,
+                                                                                0.5073),
+                     p_obs=(1.0, 0.9, 0.8, 0.6)) -> CellTable:
+    """A transition-matrix table shaped like the paper's findings (MAP MDP = POMDP, Obs MDP
+    safe and inefficient below P_o 1, P_MinMax at the paper's values)."""
+    cells = []
+    for pol, p, b in itertools.product(POLICIES, p_obs, "GMP"):
+        completed, safe, reward = 2200, 4900, 18.5
+        if pol == "obs-mdp" and p < 1:
+            completed, safe, reward = 100, 4990, 4.0
+        if pol == "pomdp":
+            completed, reward = pomdp_completed, pomdp_reward
+        sem = 0.14 * math.sqrt(5000 / runs)
+        cells.append(Cell(pol, p, b, runs, round(completed * runs / 5000),
+                          round(safe * runs / 5000), reward, sem,
+                          PMinMax(*pmm) if pol == "map-mdp" else None))
+    return CellTable(cells)
+
+
+def test_tmat_claims_on_a_table_like_the_paper():
+    claims = {c.id: c for c in evaluate_tmat_claims(paper_like_table(), model="hand-made")}
+    assert set(claims) == set(TMAT_CLAIMS)
+    for cid in ("tmat.map-pomdp-reward", "tmat.map-pomdp-rates", "tmat.obs-safe-inefficient",
+                "tmat.near-optimal", "tmat.beat-obs-reward", "tmat.pminmax-mean",
+                "tmat.pminmax-std", "tmat.pminmax-min"):
+        assert claims[cid].verdict == REPRODUCED, (cid, claims[cid].numbers)
+    assert claims["tmat.map-pomdp-reward"].model == "hand-made"
+    # MAP = POMDP exactly: "where they differ the POMDP is more conservative" cannot be told
+    assert claims["tmat.pomdp-conservative"].verdict == INCONCLUSIVE
+
+
+def test_tmat_claims_refuted_where_the_table_contradicts_them():
+    t = paper_like_table(pomdp_reward=17.0, pomdp_completed=2600, pmm=(0.91, 0.135, 0.377))
+    claims = {c.id: c.verdict for c in evaluate_tmat_claims(t)}
+    assert claims["tmat.map-pomdp-reward"] == NOT_REPRODUCED      # 1.5 >> 2 SEM and 2 %
+    assert claims["tmat.pomdp-conservative"] == NOT_REPRODUCED    # the POMDP completes more
+    for stat in ("mean", "std", "min"):
+        assert claims[f"tmat.pminmax-{stat}"] == NOT_REPRODUCED
+
+
+def test_tmat_claims_with_few_runs_ask_for_more():
+    claims = {c.id: c for c in evaluate_tmat_claims(paper_like_table(runs=40))}
+    c = claims["tmat.map-pomdp-rates"]
+    assert c.verdict == INCONCLUSIVE and c.runs_needed > 40
+
+
+def test_a_missing_cell_makes_a_claim_inconclusive_not_an_error():
+    t = CellTable([c for c in paper_like_table() if c.policy != "pomdp"])
+    c = {c.id: c for c in evaluate_tmat_claims(t)}["tmat.map-pomdp-reward"]
+    assert c.verdict == INCONCLUSIVE
+    assert "missing" in json.dumps(c.numbers)
+
+
+def test_exact_cells_decide_without_sampling_error():
+    t = CellTable([Cell(pol, p, "P", None, 0.4, 0.97, 18.5, 0.0)
+                   for pol in POLICIES for p in (1.0, 0.9, 0.8, 0.6)])
+    claims = {c.id: c.verdict for c in evaluate_tmat_claims(t)}
+    assert claims["tmat.map-pomdp-reward"] == REPRODUCED
+    assert claims["tmat.pomdp-conservative"] == NOT_REPRODUCED  # equal: no difference at all
+
+
+def hifi_table(noop_safe=20, belief_completed=14, belief_safe=14) -> CellTable:
+    """35 flights per cell; NoOp completes most and is least safe; MAP MDP and POMDP at
+    P_o 0.6 with a poor battery near 40 %."""
+    cells = []
+    for pol, p, b in itertools.product(POLICIES, (1.0, 0.9, 0.8, 0.6), "GMP"):
+        completed = {"G": 25, "M": 15, "P": 5}[b]
+        safe = 34
+        if pol == "noop":
+            completed, safe = {"G": 32, "M": 24, "P": 12}[b], noop_safe
+        if pol == "obs-mdp" and p < 1:
+            completed, safe = 0, 35
+        if pol in ("map-mdp", "pomdp") and p == 0.6 and b == "P":
+            completed, safe = belief_completed, belief_safe
+        cells.append(Cell(pol, p, b, 35, completed, safe, 0.0, 0.0))
+    return CellTable(cells)
+
+
+def test_hifi_claims_on_a_table_like_the_paper():
+    claims = {c.id: c.verdict for c in evaluate_hifi_claims(hifi_table())}
+    assert claims["hifi.obs-nearly-zero"] == REPRODUCED
+    assert claims["hifi.completion-falls-with-battery"] == REPRODUCED
+    assert claims["hifi.poor-low-obs-40"] == REPRODUCED
+    assert claims["hifi.true-below-noop"] == REPRODUCED
+    # every CMA policy safe in every cell (the issue's finding): the 40 % claim fails
+    safe = {c.id: c.verdict for c in evaluate_hifi_claims(hifi_table(belief_completed=0,
+                                                                     belief_safe=35))}
+    assert safe["hifi.poor-low-obs-40"] == NOT_REPRODUCED
+
+
+# -- the MDP claims on the paper's model ------------------------------------------------------
+
+def test_mdp_claims_on_the_paper_model(paper_mdp, paper_policy, paper_config):
+    from uascma.claims.ledger import OTHER_CLAIMS, MDPFacts
+    from uascma.claims.mechanisms import explain
+
+    facts = MDPFacts("paper", paper_config, paper_mdp, paper_policy)
+    worked = OTHER_CLAIMS["mdp.worked-example"].evaluate(facts)
+    assert worked.verdict == REPRODUCED and worked.numbers["q_gap"] > 0
+    assert OTHER_CLAIMS["mdp.sensitivity-quadrants"].evaluate(facts).verdict == REPRODUCED
+    lost = OTHER_CLAIMS["mdp.land-when-motor-lost"].evaluate(facts)
+    # issue 14: N|JF|MM0|G|RM1 and N|JF|MM0|M|RM1 give NoOp under paper.toml
+    assert lost.verdict == NOT_REPRODUCED
+    text, evidence = explain(lost, facts=facts, folder=None, stores={}, tables={})
+    assert "N|JF|MM0|G|RM1" in text
+    gap = evidence["N|JF|MM0|G|RM1"]["q_gap"]
+    q = paper_policy.q_values[paper_policy.states.index("N|JF|MM0|G|RM1")]
+    assert gap == pytest.approx(q[0] - q[3])  # Q(NoOp) - Q(LandPract), straight from the solver
+
+
+def test_case_study_sequence():
+    from uascma.claims.ledger import case_sequence
+
+    doc = {"spall_time_s": 161.0, "jam_detected_s": 179.4, "exit_status": "landed", "safe": True,
+           "actions": [[0.0, "NoOp"], [179.0, "NoOp"], [180.0, "LandPract"]]}
+    assert case_sequence(doc).verdict == REPRODUCED
+    early = dict(doc, actions=[[0.0, "NoOp"], [170.0, "LandPract"]])
+    assert case_sequence(early).verdict == NOT_REPRODUCED
+    assert case_sequence(None).verdict == INCONCLUSIVE
+
+
+# -- the CLI on a folder of hand-made campaign stores ----------------------------------------
+
+def _write_store(folder, simulator, table: CellTable, p_minmax=0.99):
+    from uascma.campaign.store import ResultStore
+
+    with ResultStore(folder) as store:
+        store.set_meta({"spec": {"name": f"hand-{simulator}", "simulator": simulator}})
+        for c in table:
+            rows = []
+            for i in range(c.runs):
+                done, safe = i < c.completed, i < c.safe
+                rows.append({"run": i, "policy": c.policy, "p_obs": c.p_obs,
+                             "battery": c.battery, "status": "ok",
+                             "completed_original": int(done), "landed_emergency": 0,
+                             "terminated": 0, "failed": int(not safe), "safe": int(safe),
+                             "steps": 10, "reward": c.reward_mean + (i % 2 - 0.5),
+                             "p_minmax": p_minmax, "extra": {"exit_status": "completed"}})
+            store.add_runs(f"{c.policy}|{c.p_obs}|{c.battery}", rows)
+
+
+@pytest.fixture(scope="module")
+def claims_folder(tmp_path_factory):
+    base = tmp_path_factory.mktemp("claims")
+    small = CellTable(c for c in paper_like_table(runs=40) if c.battery == "P")
+    _write_store(base / "tmat", "tmat", small)
+    _write_store(base / "hifi", "hifi", CellTable(c for c in hifi_table() if c.battery == "P"))
+    return base
+
+
+def test_claims_cli_json_lists_every_claim(claims_folder, capsys):
+    from uascma.cli import main
+
+    assert main(["claims", str(claims_folder), "--json", "--model", "hand"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["model"] == "hand" and len(doc["claims"]) >= 15
+    for c in doc["claims"]:
+        assert {"id", "section", "statement", "verdict", "numbers", "test"} <= set(c)
+        assert c["verdict"] in ("reproduced", "not reproduced", "inconclusive")
+        assert c["model"] == "hand"
+        if c["verdict"] == "not reproduced":
+            assert c["mechanism"], c["id"]
+    ids = {c["id"] for c in doc["claims"]}
+    assert {"mdp.worked-example", "mdp.sensitivity-quadrants", "case.sequence",
+            "tmat.pminmax-mean", "hifi.poor-low-obs-40"} <= ids
+    by_id = {c["id"]: c for c in doc["claims"]}
+    assert by_id["case.sequence"]["verdict"] == "inconclusive"  # no case study in the folder
+    assert math.isclose(by_id["tmat.pminmax-mean"]["numbers"]["pooled"]["mean"], 0.99)
+
+
+def test_claims_cli_writes_markdown_and_json(claims_folder, tmp_path, capsys):
+    from uascma.cli import main
+
+    assert main(["claims", str(claims_folder), "--write", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "| `mdp.worked-example` |" in out
+    assert json.loads((tmp_path / "claims-paper.json").read_text())["counts"]
+    assert (tmp_path / "claims-paper.md").read_text().startswith("# Claims ledger")
+
+
+def test_claims_cli_bad_folders_are_one_error(tmp_path, cli_error):
+    cli_error(["claims", str(tmp_path / "nowhere")], "no such folder")
+    (tmp_path / "empty").mkdir()
+    cli_error(["claims", str(tmp_path / "empty")], "not a reproduce or campaign folder")
+    from uascma.campaign.store import ResultStore
+
+    with ResultStore(tmp_path / "norun" / "tmat") as store:
+        store.set_meta({"spec": {"name": "x", "simulator": "tmat"}})
+    cli_error(["claims", str(tmp_path / "norun")], "no finished runs")
+    (tmp_path / "bad" / "hifi").mkdir(parents=True)
+    (tmp_path / "bad" / "hifi" / "results.sqlite").write_text("not a database")
+    cli_error(["claims", str(tmp_path / "bad")], "results.sqlite")
