@@ -41,6 +41,7 @@ plugins:
 # outputs of the calibration experiment (docs/verify.md), built but not in the navigation
 not_in_nav: |
   /calibration/
+  /results/
 
 validation:
   nav:
@@ -61,6 +62,7 @@ nav:
   - Emergency landing: landing.md
   - The CMA in the loop: cma.md
   - Campaigns and reproduce: campaigns.md
+  - The paper's results (full size): paper-results.md
   - Verification, constrained MDP, calibration: verify.md
   - Gymnasium environments: envs.md
   - Command line: cli.md

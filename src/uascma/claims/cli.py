@@ -9,6 +9,7 @@ from pathlib import Path
 
 
 def cmd_claims(args: argparse.Namespace) -> int:
+    """Evaluate the ledger of ``args.dir`` and print it (Markdown or JSON)."""
     from uascma.claims.ledger import evaluate_folder
     from uascma.io import atomic_write_json, atomic_write_text
 
@@ -27,6 +28,7 @@ def cmd_claims(args: argparse.Namespace) -> int:
 
 
 def add_claims_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Add ``uascma claims`` to the CLI's subcommands."""
     p = sub.add_parser("claims", help="the paper's findings, each decided on the campaigns of a "
                                       "reproduce folder: reproduced, not reproduced (and why) "
                                       "or inconclusive")

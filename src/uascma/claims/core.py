@@ -49,6 +49,7 @@ class Claim:
         return _jsonable(asdict(self))
 
     def with_mechanism(self, mechanism: str, evidence: dict[str, Any]) -> Claim:
+        """A copy carrying the mechanism of a claim not reproduced and its evidence."""
         return replace(self, mechanism=mechanism, evidence=_jsonable(evidence))
 
 
@@ -75,6 +76,7 @@ class ClaimDef:
             raise ValueError(f"{self.id}: source {self.source!r} not in {SOURCES}")
 
     def evaluate(self, *data: Any, model: str = "paper") -> Claim:
+        """Decide the claim on ``data`` (see the class docstring); label it ``model``."""
         d = self.decide(*data)
         return Claim(self.id, self.section, self.statement, self.metric, self.test, self.source,
                      d.verdict, _jsonable(d.numbers), d.runs_needed, model=model, note=self.note)

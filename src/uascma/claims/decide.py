@@ -78,6 +78,7 @@ class Estimate:
         return cls(value, value, value, None)
 
     def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: value, interval, runs, kind."""
         return {"value": self.value, "interval": [self.low, self.high], "runs": self.runs,
                 "kind": self.kind}
 

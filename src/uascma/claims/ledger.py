@@ -57,9 +57,11 @@ class MDPFacts:
     policy: Any
 
     def action(self, state: str) -> str:
+        """The optimal action in ``state``."""
         return self.policy.action_name(state)
 
     def q_values(self, state: str) -> dict[str, float]:
+        """Q-value of every action available in ``state``."""
         s = self.policy.states.index(state)
         return {self.policy.action_names[a]: float(self.policy.q_values[s, a])
                 for a in np.flatnonzero(self.mdp.available[s])}
@@ -237,18 +239,22 @@ class Ledger:
     meta: dict[str, Any] = field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
+        """How many claims have each verdict."""
         return {v: sum(c.verdict == v for c in self.claims) for v in VERDICTS}
 
     def as_json(self) -> dict[str, Any]:
+        """The ledger as JSON (``uascma claims --json``)."""
         return {"model": self.model, "folder": self.folder, "meta": self.meta,
                 "counts": self.counts(), "claims": [c.as_dict() for c in self.claims]}
 
     def markdown(self, heading: str = "##") -> str:
+        """The ledger as Markdown (:func:`uascma.claims.render.ledger_markdown`)."""
         from uascma.claims.render import ledger_markdown
 
         return ledger_markdown(self, heading)
 
     def html(self) -> str:
+        """The ledger as an HTML section."""
         from uascma.claims.render import ledger_html
 
         return ledger_html(self)

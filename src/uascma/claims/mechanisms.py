@@ -347,7 +347,8 @@ def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str
             x = [r["extra"] or {} for r in rows]
             jammed = [r for r, e in zip(rows, x, strict=True) if e.get("jam_time_s") is not None]
             out[f"{pol} P_o {p:g} {bh}"] = {
-                "flights": len(rows),
+                "flights": len(rows), "safe": sum(r["safe"] for r in rows),
+                "completed": sum(r["completed_original"] for r in rows),
                 "exit_status": dict(Counter(e.get("exit_status") for e in x)),
                 "failure_reasons": dict(Counter(e.get("reason") for r, e in zip(rows, x,
                                                                                 strict=True)
@@ -392,9 +393,9 @@ def _hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
         status = ", ".join(f"{k} {v}" for k, v in sorted(e["exit_status"].items(),
                                                          key=lambda kv: -kv[1]))
         acted = next(iter(e["contingency_decisions"]), "none")
-        sentences.append(f"{label}: {status} of {e['flights']} flights; {e['jammed']} jammed "
-                         f"({e['jammed_safe']} of them safe); most contingency decisions: "
-                         f"{acted}")
+        sentences.append(f"{label}: safe {e['safe']}/{e['flights']}, exits {status}; "
+                         f"{e['jammed']} jammed ({e['jammed_safe']} of them safe); most "
+                         f"contingency decisions: {acted}")
     return ("In the high-fidelity flights " + "; ".join(sentences) + ".",
             {"failed": _failed_parts(claim), "cells": ev})
 

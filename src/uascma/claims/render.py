@@ -58,17 +58,18 @@ def ledger_markdown(ledger, heading: str = "##") -> str:
     for c in ledger.claims:
         verdict = c.verdict + (f" (~{c.runs_needed} runs per cell needed)"
                                if c.verdict == "inconclusive" and c.runs_needed else "")
-        out.append(f"| `{c.id}` | {c.section} | {c.statement} | {c.test} | **{verdict}** | "
-                   f"{_md(headline(c))} |")
+        out.append(f"| `{c.id}` | {_md(c.section)} | {_md(c.statement)} | {c.test} | "
+                   f"**{verdict}** | {_md(headline(c))} |")
     explained = [c for c in ledger.claims if c.mechanism]
     if explained:
         out += ["", f"{heading}# Why not reproduced", ""]
         for c in explained:
-            out.append(f"- `{c.id}`: {c.mechanism}")
+            out.append(f"- `{c.id}`: {_md(c.mechanism or '')}")
     return "\n".join(out) + "\n"
 
 
 def _md(text: str) -> str:
+    """Markdown-safe: a state name's ``|`` would split a table cell."""
     return text.replace("|", "\\|")
 
 

@@ -63,6 +63,7 @@ class Cell:
         return Estimate.mean(self.reward_mean, self.reward_sem, self.runs, k)
 
     def as_dict(self) -> dict[str, Any]:
+        """JSON-ready: the rates with their intervals, reward, P_MinMax."""
         c, s = self.completion, self.safety
         return {"policy": self.policy, "p_obs": self.p_obs, "battery": self.battery,
                 "runs": self.runs, "completion": c.value, "completion_ci": [c.low, c.high],
@@ -107,6 +108,7 @@ class CellTable:
         return tuple(b for b in "GMP" if any(k[2] == b for k in self._cells))
 
     def total_runs(self) -> int:
+        """Runs over every sampled cell."""
         return sum(c.runs or 0 for c in self)
 
     @classmethod

@@ -211,14 +211,17 @@ def _pminmax(table: CellTable, stat: str) -> Decision:
 
 
 def pminmax_mean(table: CellTable) -> Decision:
+    """P_MinMax mean over the paper's design in 0.991 +- 0.005."""
     return _pminmax(table, "mean")
 
 
 def pminmax_std(table: CellTable) -> Decision:
+    """P_MinMax standard deviation in 0.031 +- 0.015."""
     return _pminmax(table, "std")
 
 
 def pminmax_min(table: CellTable) -> Decision:
+    """P_MinMax minimum in [0.40, 0.62] (the paper: 0.5073)."""
     return _pminmax(table, "min")
 
 
