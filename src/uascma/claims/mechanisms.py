@@ -253,12 +253,19 @@ def pomdp_vs_mdp_actions(folder: Path, facts, p_obs: float, battery: str
 
 
 def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
-    e = pomdp_vs_mdp_actions(folder, facts, 1.0, "P")
-    spread = belief_spread(facts, battery="P", p_obs=0.9, runs=400)
     parts = _failed_parts(claim)
+    contrary = claim.numbers.get("pomdp_completes_more_in") or []
+    at_full = any("P_o 1 " in p + " " for p in parts)
+    below = contrary or any("P_o 1 " not in p + " " for p in parts)
+    e = pomdp_vs_mdp_actions(folder, facts, 1.0, "P") if at_full else None
+    spread = belief_spread(facts, battery="P", p_obs=0.9, runs=400) if below else None
     evidence = {"failed": parts, "pomdp_at_full_observability": e, "belief_P_0.9": spread}
     bits = []
-    contrary = claim.numbers.get("pomdp_completes_more_in")
+    gaps = [(p, claim.numbers[p]["difference"], claim.numbers[p]["k_sem"]) for p in parts
+            if isinstance(claim.numbers.get(p), dict) and "k_sem" in claim.numbers[p]]
+    if gaps:
+        bits.append("MAP MDP minus POMDP reward: " + ", ".join(
+            f"{p} {d:+.3f} ({d / (k / 2):+.1f} SEM)" for p, d, k in gaps if k > 0))
     if contrary:
         bits.append("the POMDP completes significantly more than the MAP MDP in "
                     + ", ".join(contrary) + " (it is the less conservative one)")
@@ -268,13 +275,19 @@ def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
                     f"MDP in {len(e['differ'])} of {e['states']} poor-battery states; the one "
                     f"that costs most at b0 is {d0['state']} ({d0['expected_visits']:.3f} "
                     f"expected visits per flight under the MDP policy): {d0['pomdp']} instead "
-                    f"of {d0['mdp']}, MDP Q loss {d0['q_loss']:.4f}; SARSOP stopped by "
+                    f"of {d0['mdp']} ({d0['pomdp']} there fails with "
+                    f"{one_step(facts, d0['state'], d0['pomdp'])['p_fail']:.4f}/s), MDP Q loss "
+                    f"{d0['q_loss']:.4f}; SARSOP stopped by "
                     f"{e['sarsop']['stopped_by']} with gap {e['sarsop']['gap']:.4f} at b0")
     elif e is not None:
         bits.append("at P_o 1 the SARSOP policy picks the MDP's action in every state")
-    bits.append(f"below P_o 1 the belief is not concentrated (P_MinMax mean "
-                f"{spread['p_minmax_mean']:.3f} at P_o 0.9, battery P, the MAP MDP on the "
-                f"model), so the MAP state throws away belief mass the POMDP uses")
+    elif at_full:
+        bits.append("no cached SARSOP policy for P_o 1 in the folder to compare with the MDP")
+    if spread is not None:
+        bits.append(f"below P_o 1 the belief is not concentrated (P_MinMax mean "
+                    f"{spread['p_minmax_mean']:.3f} at P_o 0.9, battery P, the MAP MDP on the "
+                    f"model; see tmat.pminmax-mean), so the MAP state throws away belief mass "
+                    f"the POMDP uses")
     head = f"Failing parts {', '.join(parts[:5])}: " if parts else ""
     return (head + "; ".join(bits) + ".", evidence)
 

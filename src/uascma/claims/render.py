@@ -21,6 +21,8 @@ def headline(c: Claim) -> str:
         band = n.get("band", ["?", "?"])
         return (f"{stat} {pooled.get(stat, float('nan')):.4f} over {n.get('runs')} runs "
                 f"(paper {n['paper'][stat]}; band [{band[0]}, {band[1]}])")
+    if n.get("pomdp_completes_more_in"):
+        return "POMDP completes significantly more in " + ", ".join(n["pomdp_completes_more_in"])
     if c.id == "hifi.unsupported-transitions":
         return (f"{n['unsupported']} of {n['transitions']} transitions have model probability "
                 f"0; no fault -> jam: {n['no_fault_to_jam']}")
