@@ -151,10 +151,13 @@ def ddn_figure(config=None):
         for j, c in enumerate(kids):
             pos[c] = (3.0, -1.1 * j - 0.5 * (len(parents) - len(kids)))
         _draw_graph(ax, pos, mine, title)
-        for p, c, label in mine:
+        labels: dict[tuple[str, str], list[str]] = {}
+        for p, c, label in mine:  # one label per arrow: the factors (or rule) behind it
+            labels.setdefault((p, c), []).append(label)
+        for (p, c), names in labels.items():
             (x0, y0), (x1, y1) = pos[p], pos[c]
-            ax.text(0.35 * x0 + 0.65 * x1, 0.35 * y0 + 0.65 * y1 + 0.12, label, fontsize=6.5,
-                    color="#666", ha="center")
+            ax.text(0.35 * x0 + 0.65 * x1, 0.35 * y0 + 0.65 * y1 + 0.12, ", ".join(names),
+                    fontsize=6.5, color="#666", ha="center")
     fig.suptitle("Decomposed DDN of the transition model (from the config's factors)")
     fig.tight_layout()
     return fig
