@@ -697,6 +697,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     cli_fit.add_fit(sub)
     cli_fit.add_robustness(sub)
+    from uascma.claims.cli import add_claims_parser  # the claims ledger (issue 14)
+
+    add_claims_parser(sub)
     return parser
 
 
