@@ -42,6 +42,8 @@ plugins:
 not_in_nav: |
   /calibration/
   /results/
+  /fit/
+  /robustness/
 
 validation:
   nav:
