@@ -693,6 +693,13 @@ def build_parser() -> argparse.ArgumentParser:
     cli_analysis.add_solve_cmdp(solve_sub)
     cli_analysis.add_verify(sub)
     cli_analysis.add_calibrate(sub)
+    from uascma import cli_fit  # fit, robustness
+
+    cli_fit.add_fit(sub)
+    cli_fit.add_robustness(sub)
+    from uascma.claims.cli import add_claims_parser  # the claims ledger (issue 14)
+
+    add_claims_parser(sub)
     return parser
 
 
