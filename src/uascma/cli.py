@@ -341,9 +341,11 @@ def _policy_settings(args: argparse.Namespace, cache_dir: Path | None, *, verbos
         raise CLIError(f"--sarsop-precision {args.sarsop_precision}: must be > 0")
     if args.sarsop_timeout is not None and not args.sarsop_timeout > 0:
         raise CLIError(f"--sarsop-timeout {args.sarsop_timeout}: must be > 0 seconds")
+    from uascma.policies.online import pomcp_options
+
     return PolicySettings(sarsop_precision=args.sarsop_precision,
                           sarsop_timeout=args.sarsop_timeout, cache_dir=cache_dir,
-                          verbose=verbose)
+                          verbose=verbose, **pomcp_options(args))
 
 
 def _cmd_tmat_run(args: argparse.Namespace) -> int:
@@ -430,6 +432,12 @@ def _add_sarsop_args(parser: argparse.ArgumentParser) -> None:
                         help="time limit of each SARSOP solve in seconds (default 60)")
 
 
+def _add_pomcp_args(parser: argparse.ArgumentParser) -> None:
+    from uascma.policies.online import add_pomcp_arguments
+
+    add_pomcp_arguments(parser)
+
+
 def _add_tmat(sub: argparse._SubParsersAction) -> None:
     from uascma.policies import POLICY_NAMES
 
@@ -449,6 +457,7 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
                      help="solve the POMDP policy afresh (default: cache it in "
                           "$UASCMA_CACHE_DIR or ~/.cache/uascma)")
     _add_sarsop_args(run)
+    _add_pomcp_args(run)
     _add_config_arg(run)
     run.set_defaults(handler=_cmd_tmat_run)
 
@@ -462,6 +471,7 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
     sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
     _add_sarsop_args(sweep)
+    _add_pomcp_args(sweep)
     _add_config_arg(sweep)
     sweep.set_defaults(handler=_cmd_tmat_sweep)
 

@@ -61,8 +61,9 @@ def _policy_settings(spec: CampaignSpec, folder: Path):
     """How the campaign's POMDP policies are solved; ``folder`` keeps them (``policies/``)."""
     from uascma.policies import PolicySettings
 
+    pomcp = {} if spec.pomcp is None else spec.pomcp.policy_settings()
     return PolicySettings(sarsop_precision=spec.sarsop_precision,
-                          sarsop_timeout=spec.sarsop_timeout_s, cache_dir=folder)
+                          sarsop_timeout=spec.sarsop_timeout_s, cache_dir=folder, **pomcp)
 
 
 def run_task(spec: CampaignSpec, folder: str, task: Task) -> list[dict[str, Any]]:

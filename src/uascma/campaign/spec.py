@@ -33,6 +33,14 @@ the distributions each run's scenario is drawn from (:class:`HifiCampaign`; ever
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
 
+A campaign with the online planner ``pomcp`` may set its budget in a ``[pomcp]`` table (every
+key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
+
+    [pomcp]
+    simulations = 1000                 # per decision (> 0, whole)
+    seconds = 0.1                      # per decision (> 0); with simulations: whichever first
+    exploration = 0.776                # UCB constant (>= 0)
+
 A problem raises :class:`~uascma.errors.ConfigError` naming the file and the key.
 """
 
@@ -96,6 +104,25 @@ class HifiCampaign:
 
 
 @dataclass(frozen=True)
+class PomcpCampaign:
+    """The ``[pomcp]`` table: the online planner's budget (``None``: the default)."""
+
+    simulations: int | None = None
+    seconds: float | None = None
+    exploration: float | None = None
+
+    def policy_settings(self) -> dict[str, Any]:
+        """The :class:`uascma.policies.PolicySettings` fields this table sets."""
+        out: dict[str, Any] = {}
+        if self.simulations is not None or self.seconds is not None:
+            out["pomcp_simulations"] = self.simulations
+            out["pomcp_seconds"] = self.seconds
+        if self.exploration is not None:
+            out["pomcp_exploration"] = self.exploration
+        return out
+
+
+@dataclass(frozen=True)
 class CampaignSpec:
     """A validated campaign spec."""
 
@@ -113,6 +140,7 @@ class CampaignSpec:
     model_config: str | None
     path: str = "<spec>"
     hifi: HifiCampaign | None = None
+    pomcp: PomcpCampaign | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The spec's content (without where it was read from)."""
@@ -120,6 +148,8 @@ class CampaignSpec:
         d.pop("path")
         if d["hifi"] is None:  # a transition-matrix spec's digest is what it always was
             d.pop("hifi")
+        if d["pomcp"] is None:  # so is a spec's without a [pomcp] table
+            d.pop("pomcp")
         return d
 
     @property
@@ -142,6 +172,8 @@ class CampaignSpec:
             out["hifi"] = self.hifi.to_mapping()
         if self.model_config is not None:
             out["model_config"] = self.model_config
+        if self.pomcp is not None:
+            out["pomcp"] = {k: v for k, v in asdict(self.pomcp).items() if v is not None}
         return out
 
     @property
@@ -162,7 +194,7 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
         return ConfigError(message, key=key, path=path)
 
     top = {"name", "simulator", "policies", "p_obs", "batteries", "runs_per_cell",
-           "master_seed", "tmat", "hifi", "solver", "model_config"}
+           "master_seed", "tmat", "hifi", "solver", "model_config", "pomcp"}
     for key in data:
         if key not in top:
             raise err(f"unknown key (expected one of: {', '.join(sorted(top))})", key)
@@ -222,8 +254,29 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     if model_config is not None and not Path(model_config).is_absolute():
         model_config = str((Path(path).parent / model_config).resolve())
     hifi = _parse_hifi(data.get("hifi", {}), path, err) if simulator == "hifi" else None
+    pomcp = _parse_pomcp(data["pomcp"], err) if "pomcp" in data else None
     return CampaignSpec(name, simulator, policies, tuple(values), batteries, runs, seed, steps,
-                        per_task, precision, timeout, model_config, path, hifi)
+                        per_task, precision, timeout, model_config, path, hifi, pomcp)
+
+
+def _parse_pomcp(tab: Any, err) -> PomcpCampaign:
+    if not isinstance(tab, Mapping):
+        raise err("must be a table", "pomcp")
+    for key in tab:
+        if key not in ("simulations", "seconds", "exploration"):
+            raise err("unknown key (expected one of: exploration, seconds, simulations)",
+                      f"pomcp.{key}")
+    sims = tab.get("simulations")
+    if sims is not None:
+        sims = _positive_int(sims, "pomcp.simulations", err)
+    seconds = tab.get("seconds")
+    if seconds is not None:
+        seconds = _positive_float(seconds, "pomcp.seconds", err)
+    c = tab.get("exploration")
+    if c is not None and (isinstance(c, bool) or not isinstance(c, int | float)
+                          or not math.isfinite(c) or c < 0):
+        raise err(f"must be a finite number >= 0, not {c!r}", "pomcp.exploration")
+    return PomcpCampaign(sims, seconds, None if c is None else float(c))
 
 
 def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:

@@ -40,12 +40,16 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="observation accuracy P_o of the logged MDP observations")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
-                          "pomdp, qmdp or noop (uascma.hifi.cma); --p-obs in (0.5, 1]")
+                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.hifi.cma); "
+                          "--p-obs in (0.5, 1]")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
     fly.add_argument("--out", metavar="DIR", type=Path, default=None,
                      help="write time histories and figures into DIR")
+    from uascma.policies.online import add_pomcp_arguments
+
+    add_pomcp_arguments(fly)
     fly.set_defaults(handler=cmd_fly)
     return fly
 
@@ -90,6 +94,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     from uascma.model.pomdp import build_cma_pomdp
     from uascma.policies import make_policy
     from uascma.policies.build import POLICY_NAMES, PolicySettings, default_cache_dir
+    from uascma.policies.online import pomcp_options
 
     if args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
@@ -108,7 +113,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     cache = default_cache_dir()
     mc = load_model_config()
     policy = make_policy(args.policy, p_obs=p_obs, battery=health, config=mc,
-                         settings=PolicySettings(cache_dir=cache))
+                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)))
     pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health)
     rec, _, _, _ = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg, out_dir=args.out,
                                 battery=args.battery, seed=args.seed,

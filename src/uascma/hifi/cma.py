@@ -171,6 +171,9 @@ class CMAExecutive:
         self._failed_at: dict[int, float] = {}
         self._done = False
         self._eod_kernels = kernel_paths.get(False)
+        reset = getattr(self.policy, "reset", None)
+        if callable(reset):  # a policy that keeps state per flight (pomcp) starts afresh
+            reset()
 
     # ---- the hook ----
     def __call__(self, sim, t_s: float) -> None:

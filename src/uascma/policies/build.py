@@ -33,11 +33,18 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
+from uascma.pomdp.pomcp import POMCPSettings
+
+#: ``pomcp``'s default budget: simulations per decision
+DEFAULT_POMCP_SIMULATIONS = 1000
+#: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each
+DEFAULT_POMCP_PRIOR_VISITS = 5
 
 #: The policies, in the order the figures show them; ``constrained-mdp`` (not in the paper) is
-#: the safety-constrained policy of :mod:`uascma.policies.constrained`.
+#: the safety-constrained policy of :mod:`uascma.policies.constrained`, ``pomcp`` (not in the
+#: paper) the online planner of :mod:`uascma.policies.online`.
 POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop",
-                                 "constrained-mdp")
+                                 "constrained-mdp", "pomcp")
 
 
 @dataclass(frozen=True)
@@ -50,6 +57,14 @@ class PolicySettings:
         cache_dir: folder of solved policies; ``None`` disables the cache.
         verbose: show SARSOP's progress table on stderr.
         max_failure: ``constrained-mdp``'s bound on P(failure) over the whole flight.
+        pomcp_simulations, pomcp_seconds: ``pomcp``'s budget per decision (simulations, or
+            seconds with ``pomcp_simulations=None``; both: whichever comes first).
+        pomcp_exploration: ``pomcp``'s UCB constant (``None``: the one-step reward range).
+        pomcp_rollout: ``mdp`` or ``random`` default policy of the rollouts.
+        pomcp_belief: ``particle`` or ``exact``.
+        pomcp_particles: size of the particle belief.
+        pomcp_prior_visits: new tree nodes start at the MDP's Q-values as if tried this often.
+        pomcp_seed: seed of the searches (each run and decision derives its own).
     """
 
     sarsop_precision: float = 1e-3
@@ -57,6 +72,24 @@ class PolicySettings:
     cache_dir: Path | None = None
     verbose: bool = False
     max_failure: float = DEFAULT_MAX_FAILURE
+    pomcp_simulations: int | None = DEFAULT_POMCP_SIMULATIONS
+    pomcp_seconds: float | None = None
+    pomcp_exploration: float | None = None
+    pomcp_rollout: str = "mdp"
+    pomcp_belief: str = "particle"
+    pomcp_particles: int = 1000
+    pomcp_prior_visits: int = DEFAULT_POMCP_PRIOR_VISITS
+    pomcp_seed: int = 0
+
+    def __post_init__(self) -> None:
+        self.pomcp_settings()  # a bad budget is an error when the settings are made
+
+    def pomcp_settings(self) -> POMCPSettings:
+        """The :class:`uascma.pomdp.pomcp.POMCPSettings` of ``pomcp`` (validated)."""
+        return POMCPSettings(simulations=self.pomcp_simulations, seconds=self.pomcp_seconds,
+                             exploration=self.pomcp_exploration, rollout=self.pomcp_rollout,
+                             belief=self.pomcp_belief, particles=self.pomcp_particles,
+                             prior_visits=self.pomcp_prior_visits, seed=self.pomcp_seed)
 
 
 def default_cache_dir() -> Path:
@@ -113,6 +146,14 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
         return NoOpPolicy()
     if name == "constrained-mdp":
         return make_constrained_policy(config, battery=battery, max_failure=settings.max_failure)
+    if name == "pomcp":
+        from uascma.policies.online import POMCPPolicy
+        from uascma.pomdp.pomcp import POMCPPlanner
+
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
+        rollout = ValueIteration().solve(build_cma_mdp(config)).actions
+        return POMCPPolicy(POMCPPlanner(pomdp, settings.pomcp_settings(), rollout),
+                           seed=settings.pomcp_seed)
     if name in ("pomdp", "qmdp"):
         pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
         if name == "qmdp":

@@ -1,0 +1,178 @@
+"""``pomcp``: the online POMCP planner (:mod:`uascma.pomdp.pomcp`) behind the batch interface.
+
+The simulators call ``actions(states, beliefs, observations, map_states, uniforms=...)`` for a
+batch of runs; POMCP plans one run at a time, so the call loops over the runs, each with its own
+search tree and its own seed. A run's seed at a decision is derived from the uniform the caller
+passes for it (the transition-matrix simulator's counter-based ``u(run, t, policy)``, the
+high-fidelity executive's policy stream), so a run's choices depend on the master seed, the run
+and the decision only: not on the batch, the other runs or the number of workers. The policy
+never reads the true state.
+
+Beliefs (``POMCPSettings.belief``):
+
+- ``"exact"``: the root states of every search are drawn from the belief the caller passes (the
+  simulators' Bayes filter, conditioned on the flight going on). Stateless.
+- ``"particle"``: each run keeps its own particle set, updated after every step from the tree's
+  particles for the action taken and the observation received, with the reinvigoration of
+  :meth:`uascma.pomdp.pomcp.ParticleBelief.update`, and conditioned on the flight going on (no
+  particle in C, T, FL or E). A run is told apart by the ``run_ids`` the transition-matrix
+  simulator passes (else by its row in the batch) and starts afresh at its first decision
+  (``observations is None``), on :meth:`POMCPPolicy.reset`, or when its particle set shares no
+  state with the caller's belief (a new flight through a reused policy, or an action the caller
+  replaced: then the particles are drawn anew from that belief, counted in ``resyncs``).
+
+The unknown battery-health prior (``battery="unknown"``) needs nothing special: the root belief
+is the model's ``b0`` spread over G, M and P, and the tree's simulations draw the battery health
+from it, where an offline policy needs a solve per prior.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from uascma.errors import UascmaError
+from uascma.model.states import END_STATES, STATE_NAMES
+from uascma.pomdp.pomcp import (
+    BeliefUpdateInfo,
+    ParticleBelief,
+    POMCPPlanner,
+    SearchResult,
+    stream_seed,
+)
+
+_FLYING = np.array([name not in END_STATES for name in STATE_NAMES])
+
+
+@dataclass
+class _Run:
+    particles: ParticleBelief
+    action: int = -1
+    result: SearchResult | None = None
+
+
+@dataclass(eq=False)
+class POMCPPolicy:
+    """POMCP over the CMA POMDP, one tree per run and decision (see the module docstring).
+
+    Attributes:
+        planner: the planner (model, budget, exploration, rollouts, belief).
+        seed: seed of the decisions when a caller passes no uniforms.
+    """
+
+    planner: POMCPPlanner
+    seed: int = 0
+    name: str = "pomcp"
+    uses_belief: bool = True
+    uses_random_stream: bool = True
+    uses_run_ids: bool = True
+    #: the last search of each call (``(N,)`` root value estimates, simulations per decision)
+    last_values: np.ndarray = field(init=False, repr=False)
+    resyncs: int = field(init=False, default=0)
+    updates: list[BeliefUpdateInfo] = field(init=False, default_factory=list, repr=False)
+    _runs: dict[int, _Run] = field(init=False, default_factory=dict, repr=False)
+    _rng: np.random.Generator = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._rng = np.random.default_rng(np.random.SeedSequence(self.seed))
+        self.last_values = np.zeros(0)
+        n_s = self.planner.pomdp.n_states
+        self._keep = _FLYING if len(_FLYING) == n_s else np.ones(n_s, dtype=bool)
+
+    def reset(self) -> None:
+        """Forget every run's particle set (a new batch of flights starts)."""
+        self._runs.clear()
+
+    def _root(self, key: int, belief: np.ndarray, observation: int | None, seed: int
+              ) -> ParticleBelief:
+        planner = self.planner
+        run = self._runs.get(key)
+        if observation is None or run is None or run.action < 0:
+            particles = planner.initial_particles(belief, stream_seed(seed, 2))
+        else:
+            particles, info = run.particles.update(planner, run.result, run.action,
+                                                   int(observation), stream_seed(seed, 1),
+                                                   self._keep)
+            self.updates.append(info)
+            if not np.any(belief[particles.particles] > 0):
+                self.resyncs += 1
+                particles = planner.initial_particles(belief, stream_seed(seed, 2))
+        self._runs[key] = _Run(particles)
+        return particles
+
+    def actions(self, states, beliefs, observations, map_states=None, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.policies.Policy`. ``uniforms`` ``(N,)``
+        seed each run's search; ``run_ids`` ``(N,)`` tell the runs apart (particle belief)."""
+        beliefs = np.asarray(beliefs, dtype=float)
+        n = beliefs.shape[0]
+        u = self._rng.random(n) if uniforms is None else np.asarray(uniforms, dtype=float)
+        keys = np.arange(n) if run_ids is None else np.asarray(run_ids)
+        particle = self.planner.settings.belief == "particle"
+        out = np.zeros(n, dtype=np.int64)
+        values = np.zeros(n)
+        base = self.planner.settings.seed
+        for i in range(n):
+            seed = stream_seed(base, int(u[i] * 2.0**53))
+            if particle:
+                obs = None if observations is None else int(observations[i])
+                root = self._root(int(keys[i]), beliefs[i], obs, seed)
+                result = self.planner.search(root, seed)
+                run = self._runs[int(keys[i])]
+                run.action, run.result = result.action, result
+            else:
+                result = self.planner.search(beliefs[i], seed)
+            out[i] = result.action
+            values[i] = result.value
+        self.last_values = values
+        return out
+
+
+__all__ = ["POMCPPolicy"]
+
+
+# ---- command-line options (shared by the commands that take --policy) ----
+
+def add_pomcp_arguments(parser) -> None:
+    """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
+    and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
+    from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
+
+    group = parser.add_argument_group("pomcp (online planner)")
+    group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
+                       help=f"simulations per decision (default {DEFAULT_POMCP_SIMULATIONS}; "
+                            "with --pomcp-seconds: a cap)")
+    group.add_argument("--pomcp-seconds", metavar="S", type=float, default=None,
+                       help="seconds per decision instead of a number of simulations")
+    group.add_argument("--pomcp-exploration", metavar="C", type=float, default=None,
+                       help="UCB exploration constant (default: the one-step reward range)")
+    group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default="mdp",
+                       help="default policy of the rollouts (default mdp)")
+    group.add_argument("--pomcp-belief", choices=("particle", "exact"), default="particle",
+                       help="particle belief, or the simulator's exact belief at the root")
+
+
+def pomcp_options(args) -> dict:
+    """The :class:`uascma.policies.PolicySettings` fields the ``--pomcp-*`` options set."""
+    from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
+
+    sims, seconds = getattr(args, "pomcp_sims", None), getattr(args, "pomcp_seconds", None)
+    from uascma.pomdp.pomcp import check_budget
+
+    if sims is not None:
+        check_budget(sims, "--pomcp-sims", integer=True)
+        sims = int(sims)
+    if seconds is not None:
+        check_budget(seconds, "--pomcp-seconds")
+    if sims is None and seconds is None:
+        sims = DEFAULT_POMCP_SIMULATIONS
+    c = getattr(args, "pomcp_exploration", None)
+    if c is not None and not (math.isfinite(c) and c >= 0):
+        raise UascmaError(f"--pomcp-exploration must be a finite number >= 0, not {c!r}")
+    out = {"pomcp_simulations": sims, "pomcp_seconds": seconds,
+           "pomcp_exploration": getattr(args, "pomcp_exploration", None),
+           "pomcp_rollout": getattr(args, "pomcp_rollout", "mdp"),
+           "pomcp_belief": getattr(args, "pomcp_belief", "particle")}
+    return out
