@@ -26,8 +26,9 @@ global index, the decision and the purpose; a run's trajectory therefore does no
 batch size, on which other runs share its batch or on the number of workers. A randomised policy
 (one with ``uses_random_stream = True``, such as ``constrained-mdp``) is passed its own uniform
 ``u(run, t, policy)`` per run and decision as ``actions(..., uniforms=u)``, so its choices are
-reproducible in the same way; a policy that keeps state per run (``uses_run_ids = True``, such as
-``pomcp`` with a particle belief) is also passed the runs' global indices as ``run_ids``.
+reproducible in the same way; a policy that plans per run (``uses_run_ids = True``: ``pomcp``) is
+called for the runs still flying only, with their uniforms and their global indices as
+``run_ids``.
 
 ``simulate(..., record_transitions=True)`` also returns every abstract transition ``(run, s, a,
 s')`` the runs went through (``RunRecords.transitions``), the counts a calibration reads.
@@ -266,15 +267,19 @@ class TransitionMatrixSimulator:
                     x[keep] for x in (pos, state, belief, observation, total, p_minmax,
                                       map_state, alive))
             last = None if t == 0 else observation
-            if random_policy:
-                extra = ({"run_ids": run_ids[pos]} if getattr(policy, "uses_run_ids", False)
-                         else {})
+            live = np.flatnonzero(alive)
+            if getattr(policy, "uses_run_ids", False):  # a per-run planner: live runs only
+                a = np.zeros(len(alive), dtype=np.int64)
+                a[live] = np.asarray(policy.actions(  # type: ignore[call-arg]
+                    state[live], belief[live], None if last is None else last[live],
+                    map_state[live], uniforms=uniforms(key, run_ids[pos[live]], t, _POLICY),
+                    run_ids=run_ids[pos[live]]), dtype=np.int64)
+            elif random_policy:
                 a = np.asarray(policy.actions(  # type: ignore[call-arg]
                     state, belief, last, map_state,
-                    uniforms=uniforms(key, run_ids[pos], t, _POLICY), **extra), dtype=np.int64)
+                    uniforms=uniforms(key, run_ids[pos], t, _POLICY)), dtype=np.int64)
             else:
                 a = np.asarray(policy.actions(state, belief, last, map_state), dtype=np.int64)
-            live = np.flatnonzero(alive)
             s, a_live = state[live], a[live]
             if not available[s, a_live].all():
                 bad = np.flatnonzero(~available[s, a_live])[0]
