@@ -283,3 +283,26 @@ def test_unknown_battery_prior_is_the_root_belief(paper_config):
 def test_stream_seed_differs_by_word():
     assert stream_seed(1, 2) != stream_seed(2, 1)
     assert stream_seed(0, 5) == stream_seed(0, 5)
+
+
+def test_pomcp_agent_flies_the_gymnasium_env(paper_config):
+    """The generic agent drives ``CMATransitionMatrixEnv`` with its own particle belief, never
+    choosing an action the env's mask forbids."""
+    pytest.importorskip("gymnasium")
+    from uascma.envs import CMATransitionMatrixEnv
+
+    env = CMATransitionMatrixEnv(p_obs=0.8, battery="P", max_steps=40, config=paper_config)
+    flying = np.array(["|" in name for name in env.pomdp.states])
+    agent = POMCPAgent(POMCPPlanner(env.pomdp, POMCPSettings(simulations=200, prior_visits=5)),
+                       keep=flying)
+    for seed in range(3):
+        _, info = env.reset(seed=seed)
+        agent.reset()
+        done = False
+        while not done:
+            a = agent.act()
+            assert info["action_mask"][a], (env.pomdp.actions[a], info)
+            obs, _, terminated, truncated, info = env.step(a)
+            agent.update(a, obs)
+            done = terminated or truncated
+        assert agent.belief_vector()[~flying].sum() == 0  # conditioned on still flying

@@ -39,6 +39,13 @@ from uascma.pomdp.pomcp import POMCPSettings
 DEFAULT_POMCP_SIMULATIONS = 1000
 #: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each
 DEFAULT_POMCP_PRIOR_VISITS = 5
+#: ``pomcp``'s UCB constant on the CMA model. The one-step reward range (0.78, the generic
+#: default of uascma.pomdp.pomcp) starves NoOp once a landing's optimistic rollout value is
+#: ahead: from 400 beliefs of flights at P_o 0.8, battery P, 1000 simulations disagreed with
+#: SARSOP in 6 (all NoOp -> landing) with c = 0.78, in 1 with c = 2 and in none with c = 4;
+#: 300 transition-matrix runs then gave a mean reward of 17.41 against SARSOP's 17.64
+#: (docs/pomcp.md)
+DEFAULT_POMCP_EXPLORATION = 4.0
 
 #: The policies, in the order the figures show them; ``constrained-mdp`` (not in the paper) is
 #: the safety-constrained policy of :mod:`uascma.policies.constrained`, ``pomcp`` (not in the
@@ -64,6 +71,7 @@ class PolicySettings:
         pomcp_belief: ``particle`` or ``exact``.
         pomcp_particles: size of the particle belief.
         pomcp_prior_visits: new tree nodes start at the MDP's Q-values as if tried this often.
+        pomcp_choose: ``value`` (largest root Q) or ``visits`` (most simulated root action).
         pomcp_seed: seed of the searches (each run and decision derives its own).
     """
 
@@ -74,11 +82,12 @@ class PolicySettings:
     max_failure: float = DEFAULT_MAX_FAILURE
     pomcp_simulations: int | None = DEFAULT_POMCP_SIMULATIONS
     pomcp_seconds: float | None = None
-    pomcp_exploration: float | None = None
+    pomcp_exploration: float | None = DEFAULT_POMCP_EXPLORATION
     pomcp_rollout: str = "mdp"
     pomcp_belief: str = "particle"
     pomcp_particles: int = 1000
     pomcp_prior_visits: int = DEFAULT_POMCP_PRIOR_VISITS
+    pomcp_choose: str = "value"
     pomcp_seed: int = 0
 
     def __post_init__(self) -> None:
@@ -89,7 +98,8 @@ class PolicySettings:
         return POMCPSettings(simulations=self.pomcp_simulations, seconds=self.pomcp_seconds,
                              exploration=self.pomcp_exploration, rollout=self.pomcp_rollout,
                              belief=self.pomcp_belief, particles=self.pomcp_particles,
-                             prior_visits=self.pomcp_prior_visits, seed=self.pomcp_seed)
+                             prior_visits=self.pomcp_prior_visits, choose=self.pomcp_choose,
+                             seed=self.pomcp_seed)
 
 
 def default_cache_dir() -> Path:

@@ -138,7 +138,7 @@ __all__ = ["POMCPPolicy"]
 def add_pomcp_arguments(parser) -> None:
     """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
     and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
-    from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
+    from uascma.policies.build import DEFAULT_POMCP_EXPLORATION, DEFAULT_POMCP_SIMULATIONS
 
     group = parser.add_argument_group("pomcp (online planner)")
     group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
@@ -147,11 +147,12 @@ def add_pomcp_arguments(parser) -> None:
     group.add_argument("--pomcp-seconds", metavar="S", type=float, default=None,
                        help="seconds per decision instead of a number of simulations")
     group.add_argument("--pomcp-exploration", metavar="C", type=float, default=None,
-                       help="UCB exploration constant (default: the one-step reward range)")
-    group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default="mdp",
+                       help=f"UCB exploration constant (default {DEFAULT_POMCP_EXPLORATION})")
+    group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default=None,
                        help="default policy of the rollouts (default mdp)")
-    group.add_argument("--pomcp-belief", choices=("particle", "exact"), default="particle",
-                       help="particle belief, or the simulator's exact belief at the root")
+    group.add_argument("--pomcp-belief", choices=("particle", "exact"), default=None,
+                       help="particle belief (default), or the simulator's exact belief at "
+                            "the root")
 
 
 def pomcp_options(args) -> dict:
@@ -171,8 +172,9 @@ def pomcp_options(args) -> dict:
     c = getattr(args, "pomcp_exploration", None)
     if c is not None and not (math.isfinite(c) and c >= 0):
         raise UascmaError(f"--pomcp-exploration must be a finite number >= 0, not {c!r}")
-    out = {"pomcp_simulations": sims, "pomcp_seconds": seconds,
-           "pomcp_exploration": getattr(args, "pomcp_exploration", None),
-           "pomcp_rollout": getattr(args, "pomcp_rollout", "mdp"),
-           "pomcp_belief": getattr(args, "pomcp_belief", "particle")}
+    out = {"pomcp_simulations": sims, "pomcp_seconds": seconds}
+    for key in ("exploration", "rollout", "belief"):
+        value = getattr(args, f"pomcp_{key}", None)
+        if value is not None:
+            out[f"pomcp_{key}"] = value
     return out

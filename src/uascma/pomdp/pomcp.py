@@ -97,6 +97,8 @@ class POMCPSettings:
         reinvigoration_draws: rejection draws per missing particle before importance resampling.
         prior_visits: a new node starts each action at the underlying MDP's ``Q(s, a)`` as if
             tried this many times (0: untried actions are tried first, plain POMCP).
+        choose: the action taken: ``"value"`` (largest root ``Q``, Silver and Veness) or
+            ``"visits"`` (most simulated at the root, the "robust child" of MCTS).
         seed: seed of the searches (each decision derives its own stream from it).
         use_numba: run the compiled loops (``False``: the same loops interpreted, slow).
     """
@@ -110,6 +112,7 @@ class POMCPSettings:
     depth_tolerance: float = 1e-3
     reinvigoration_draws: int = 20
     prior_visits: int = 0
+    choose: str = "value"
     seed: int = 0
     use_numba: bool = True
 
@@ -138,6 +141,8 @@ class POMCPSettings:
         if not (isinstance(self.prior_visits, int) and self.prior_visits >= 0):
             raise UascmaError(f"POMCP prior visits must be a whole number >= 0, not "
                               f"{self.prior_visits!r}")
+        if self.choose not in ("value", "visits"):
+            raise UascmaError(f"POMCP choose {self.choose!r}: expected value or visits")
         if not 0.0 < self.depth_tolerance < 1.0:
             raise UascmaError(f"POMCP depth tolerance must be in (0, 1), not "
                               f"{self.depth_tolerance!r}")
@@ -148,7 +153,7 @@ class POMCPSettings:
                 "exploration": self.exploration, "rollout": self.rollout,
                 "belief": self.belief, "particles": self.particles,
                 "depth_tolerance": self.depth_tolerance, "prior_visits": self.prior_visits,
-                "seed": self.seed}
+                "choose": self.choose, "seed": self.seed}
 
 
 def _csr_cumulative(rows: np.ndarray | sparse.sparray) -> tuple[np.ndarray, np.ndarray,
@@ -387,8 +392,11 @@ class POMCPPlanner:
         tried = allowed & (visits > 0)
         if tried.any():
             scores = np.where(tried, tree.q_value[0], -np.inf)
-            action = int(np.argmax(scores))
-            value = float(scores[action])
+            if self.settings.choose == "visits":
+                action = int(np.argmax(np.where(tried, visits, -1)))
+            else:
+                action = int(np.argmax(scores))
+            value = float(scores.max())
         else:  # the root is terminal (or the search ran no simulation): no estimate
             action = int(np.flatnonzero(allowed)[0])
             value = 0.0

@@ -113,7 +113,12 @@ def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
                      steps=steps, elapsed_s=elapsed), records
 
 
-def sweep_cells(policies: Sequence[str] = POLICY_NAMES, p_obs: Sequence[float] = PAPER_P_OBS,
+#: the sweep's default policies: all but the online planner ``pomcp`` (a search per run and
+#: decision; ask for it with ``--policies``)
+SWEEP_POLICIES: tuple[str, ...] = tuple(p for p in POLICY_NAMES if p != "pomcp")
+
+
+def sweep_cells(policies: Sequence[str] = SWEEP_POLICIES, p_obs: Sequence[float] = PAPER_P_OBS,
                 batteries: Sequence[str] = BATTERIES) -> list[CellSpec]:
     """Every cell of the sweep, batteries outermost, then P_o, then policies."""
     return [CellSpec(pol, float(p), bh) for bh in batteries for p in p_obs for pol in policies]
