@@ -306,3 +306,99 @@ def test_pomcp_agent_flies_the_gymnasium_env(paper_config):
             agent.update(a, obs)
             done = terminated or truncated
         assert agent.belief_vector()[~flying].sum() == 0  # conditioned on still flying
+
+
+# ---- against SARSOP ----------------------------------------------------------------------------
+
+def paired_rewards(config, p_obs: float, battery: str, runs: int, steps: int, tmp_path,
+                   precision: float = 1e-3):
+    """Per-run rewards of ``pomcp`` (default budget) and ``pomdp`` (SARSOP) on the same seeds
+    of the transition-matrix simulator (common random numbers: the same master seed)."""
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import PolicySettings, make_policy
+    from uascma.tmat.simulator import TransitionMatrixSimulator
+
+    sim = TransitionMatrixSimulator(build_cma_pomdp(config, p_obs=p_obs, battery=battery))
+    settings = PolicySettings(cache_dir=tmp_path, sarsop_precision=precision)
+    out = {}
+    for name in ("pomcp", "pomdp"):
+        policy = make_policy(name, p_obs=p_obs, battery=battery, config=config,
+                             settings=settings)
+        out[name] = sim.simulate(policy, runs=runs, steps=steps, seed=2023).reward
+    return out["pomcp"], out["pomdp"]
+
+
+def no_worse_beyond_noise(pomcp: np.ndarray, pomdp: np.ndarray, z: float = 3.0) -> tuple:
+    """One-sided paired test: mean(pomcp - pomdp) >= -z * its standard error."""
+    d = pomcp - pomdp
+    se = float(np.std(d, ddof=1) / math.sqrt(len(d)))
+    return float(d.mean()) >= -z * se - 1e-12, float(d.mean()), se
+
+
+def test_tmat_mean_reward_no_worse_than_sarsop_at_one_cell(paper_config, tmp_path):
+    pomcp, pomdp = paired_rewards(paper_config, 0.8, "P", runs=40, steps=60, tmp_path=tmp_path,
+                                  precision=1e-2)
+    ok, mean, se = no_worse_beyond_noise(pomcp, pomdp)
+    assert ok, f"pomcp - pomdp = {mean:.4f} +- {se:.4f} per run"
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("battery", ["G", "M", "P"])
+@pytest.mark.parametrize("p_obs", [1.0, 0.9, 0.8, 0.6])
+def test_tmat_mean_reward_no_worse_than_sarsop_on_the_paper_grid(paper_config, tmp_path, p_obs,
+                                                                 battery):
+    pomcp, pomdp = paired_rewards(paper_config, p_obs, battery, runs=300, steps=100,
+                                  tmp_path=tmp_path)
+    ok, mean, se = no_worse_beyond_noise(pomcp, pomdp)
+    assert ok, f"P_o {p_obs} {battery}: pomcp - pomdp = {mean:.4f} +- {se:.4f} per run"
+
+
+def tiger_returns(simulations: int, episodes: int, seed: int) -> np.ndarray:
+    """Discounted returns of POMCP agent episodes on Tiger (until discount**t < 1e-3)."""
+    model = tiger_pomdp()
+    agent = POMCPAgent(POMCPPlanner(model, POMCPSettings(simulations=simulations,
+                                                         exploration=20.0, seed=seed)))
+    rng = np.random.default_rng(seed)
+    horizon = math.ceil(math.log(1e-3) / math.log(model.discount))
+    out = []
+    for _ in range(episodes):
+        agent.reset()
+        s, g, w = int(rng.integers(2)), 0.0, 1.0
+        for _ in range(horizon):
+            a = agent.act()
+            g += w * model.rewards[s, a]
+            w *= model.discount
+            if a == 0:
+                o = s if rng.random() < 0.85 else 1 - s
+            else:
+                s, o = int(rng.integers(2)), int(rng.integers(2))
+            agent.update(a, o)
+        out.append(g)
+    return np.array(out)
+
+
+@pytest.mark.slow
+def test_tiger_monte_carlo_return_reaches_sarsop_bounds():
+    """SARSOP's bounds at b0 for Tiger: [19.3713, 19.3721] (BENCHMARKS.md, SARSOP section).
+    With 3000 simulations per decision POMCP's Monte Carlo return is not below the lower bound
+    beyond 3 standard errors, and not above the upper bound beyond them either (it cannot be:
+    the upper bound holds for every policy)."""
+    lower, upper = 19.3713, 19.3721
+    returns = tiger_returns(3000, 120, seed=5)
+    mean, se = returns.mean(), returns.std(ddof=1) / math.sqrt(len(returns))
+    assert mean >= lower - 3 * se, (mean, se)
+    assert mean <= upper + 3 * se, (mean, se)
+
+
+def test_tiger_root_value_falls_towards_sarsop_with_the_budget():
+    """MDP rollouts are optimistic on Tiger (they know where the tiger is), so the root value
+    estimate sits above SARSOP's upper bound and falls towards it as the budget grows (mean of
+    5 seeds; differences far beyond their standard errors)."""
+    model = tiger_pomdp()
+    upper = 19.3721
+    means = []
+    for n in (100, 1000, 10_000):
+        planner = POMCPPlanner(model, POMCPSettings(simulations=n, exploration=20.0))
+        means.append(np.mean([planner.search(model.initial_belief, seed=k).value
+                              for k in range(5)]))
+    assert means[0] > means[1] > means[2] > upper
