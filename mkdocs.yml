@@ -62,6 +62,7 @@ nav:
   - The CMA in the loop: cma.md
   - Campaigns and reproduce: campaigns.md
   - Verification, constrained MDP, calibration: verify.md
+  - "POMCP: an online planner": pomcp.md
   - Gymnasium environments: envs.md
   - Command line: cli.md
   - Examples:

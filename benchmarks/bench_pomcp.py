@@ -2,6 +2,7 @@
 
     python benchmarks/bench_pomcp.py [--speed-only] [--seeds 20] [--episodes 60]
                                      [--figure docs/figures/pomcp_convergence.png]
+    python benchmarks/bench_pomcp.py --agreement-only
 
 1. Speed. One decision from the initial belief and from beliefs met along a simulated flight of
    the CMA POMDP (P_o 0.8, battery P), 1000 simulations, the default settings of ``pomcp``:
@@ -14,6 +15,9 @@
    episodes played by the POMCP agent (particle belief, the model's own dynamics, until a
    terminal state or ``discount**t < 1e-3``), with SARSOP's [lower, upper] bound at ``b0``
    (precision 1e-3, timeout 60 s) as a band. The figure goes to ``--figure``.
+3. ``--agreement-only``: on the CMA model (P_o 0.8, battery P), the root Q-values at ``b0``
+   with and without the MDP prior, and how many of POMCP's decisions over beliefs met in
+   flights differ from SARSOP's for three exploration constants (the choice of the default).
 """
 
 from __future__ import annotations
@@ -206,6 +210,46 @@ def figure(results: dict, path: Path) -> None:
     print(f"wrote {path}")
 
 
+def agreement(args) -> None:
+    """How the prior and ``c`` change POMCP's choices on the CMA model (P_o 0.8, battery P):
+    the root ``Q`` at ``b0``, and the decisions that differ from SARSOP's over beliefs met in
+    flights (and the sum of SARSOP's value lost by them, from its alpha vectors)."""
+    from uascma.policies.policies import AlphaVectorBeliefPolicy
+    from uascma.pomdp.sarsop import SARSOPSolver
+
+    model = cma_model(0.8, "P")
+    alpha = SARSOPSolver(precision=1e-3, timeout=60.0).solve(model)
+    sarsop = AlphaVectorBeliefPolicy(alpha, model.available)
+
+    def action_values(b: np.ndarray) -> np.ndarray:
+        return np.array([(alpha.alphas[alpha.alpha_actions == a] @ b).max()
+                         if (alpha.alpha_actions == a).any() else -np.inf
+                         for a in range(model.n_actions)])
+
+    print(f"SARSOP at b0: {np.round(action_values(model.initial_belief), 3)} "
+          f"({', '.join(model.actions)})")
+    for prior in (0, DEFAULT_POMCP_PRIOR_VISITS):
+        for n in (1000, 10_000):
+            r = POMCPPlanner(model, POMCPSettings(simulations=n, prior_visits=prior,
+                                                  exploration=None)).search(
+                model.initial_belief, seed=3)
+            print(f"root Q at b0, prior {prior}, c 0.78, {n} simulations: "
+                  f"{np.round(r.q_values, 3)}")
+    beliefs = flight_beliefs(model, args.agreement_beliefs, seed=4)
+    chosen = [int(sarsop.actions(None, b[None], None)[0]) for b in beliefs]
+    for c in (None, 2.0, DEFAULT_POMCP_EXPLORATION):
+        planner = POMCPPlanner(model, settings_for(model, exploration=c))
+        differ, lost = 0, 0.0
+        for k, b in enumerate(beliefs):
+            a = planner.search(b, seed=k).action
+            if a != chosen[k]:
+                v = action_values(b)
+                differ += 1
+                lost += float(v.max() - v[a])
+        print(f"c = {planner.exploration:.3g}: {differ} of {len(beliefs)} decisions differ from "
+              f"SARSOP's (SARSOP value lost {lost:.3f})", flush=True)
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--speed-only", action="store_true")
@@ -219,8 +263,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--max-episode-budget", type=int, default=3000,
                         help="largest budget that also plays episodes")
     parser.add_argument("--figure", type=Path, default=Path("docs/figures/pomcp_convergence.png"))
+    parser.add_argument("--agreement-only", action="store_true",
+                        help="only the prior / exploration comparison with SARSOP")
+    parser.add_argument("--agreement-beliefs", type=int, default=400)
     args = parser.parse_args(argv)
     print(time.strftime("%Y-%m-%d %H:%M UTC", time.gmtime()), f"python {sys.version.split()[0]}")
+    if args.agreement_only:
+        agreement(args)
+        return 0
     speed(args)
     if args.speed_only:
         return 0
