@@ -402,3 +402,16 @@ def test_tiger_root_value_falls_towards_sarsop_with_the_budget():
         means.append(np.mean([planner.search(model.initial_belief, seed=k).value
                               for k in range(5)]))
     assert means[0] > means[1] > means[2] > upper
+
+
+def test_cli_tmat_run_pomcp_with_the_unknown_battery_prior(capsys):
+    import json
+
+    from uascma.cli import main
+
+    assert main(["tmat", "run", "--policy", "pomcp", "--p-obs", "0.8", "--battery", "unknown",
+                 "--runs", "6", "--steps", "15", "--pomcp-sims", "200", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["battery"] == "unknown" and out["runs"] == 6
+    # b0 spreads over the three battery healths: no belief is sure of the state
+    assert out["p_minmax"]["mean"] < 0.9

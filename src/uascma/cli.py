@@ -354,7 +354,8 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
     from uascma.tmat.sweep import CellSpec, run_cell, validate_cell_arguments
 
     try:
-        validate_cell_arguments(args.policy, args.p_obs, args.battery, args.runs, args.steps)
+        validate_cell_arguments(args.policy, args.p_obs, args.battery, args.runs, args.steps,
+                                allow_unknown=True)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
     config = load_model_config(args.config)
@@ -448,7 +449,9 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
                      help=f"one of {', '.join(POLICY_NAMES)}")
     run.add_argument("--p-obs", type=float, required=True, metavar="P",
                      help="observation accuracy in (0.5, 1]")
-    run.add_argument("--battery", default="G", metavar="G|M|P")
+    run.add_argument("--battery", default="G", metavar="G|M|P|unknown",
+                     help="battery health (unknown: drawn from the config's prior, which is "
+                          "also the policies' initial belief)")
     run.add_argument("--runs", type=int, default=5000, metavar="N")
     run.add_argument("--steps", type=int, default=100, metavar="K")
     run.add_argument("--seed", type=int, default=0, metavar="S")

@@ -37,15 +37,17 @@ PAPER_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.7, 0.6)
 BATTERIES: tuple[str, ...] = ("G", "M", "P")
 
 
-def validate_cell_arguments(policy: str, p_obs: float, battery: str, runs: int, steps: int
-                            ) -> None:
-    """Raise :class:`UascmaError` naming the first bad argument of a cell."""
+def validate_cell_arguments(policy: str, p_obs: float, battery: str, runs: int, steps: int,
+                            *, allow_unknown: bool = False) -> None:
+    """Raise :class:`UascmaError` naming the first bad argument of a cell (``allow_unknown``:
+    the battery health may also be ``unknown``, the config's prior, as for ``tmat run``)."""
     if policy not in POLICY_NAMES:
         raise UascmaError(f"unknown policy {policy!r} (expected one of {', '.join(POLICY_NAMES)})")
     if not 0.5 < p_obs <= 1.0:
         raise UascmaError(f"P_o = {p_obs} is outside (0.5, 1]")
-    if battery not in BATTERIES:
-        raise UascmaError(f"battery health must be one of {', '.join(BATTERIES)}, not {battery!r}")
+    allowed = (*BATTERIES, "unknown") if allow_unknown else BATTERIES
+    if battery not in allowed:
+        raise UascmaError(f"battery health must be one of {', '.join(allowed)}, not {battery!r}")
     if runs <= 0:
         raise UascmaError(f"runs must be > 0, got {runs}")
     if steps <= 0:
@@ -100,7 +102,8 @@ def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
              config: ModelConfig | None = None, settings: PolicySettings | None = None,
              batch_size: int | None = 20_000) -> tuple[dict, RunRecords]:
     """Simulate one cell; returns its summary and the per-run records."""
-    validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps)
+    validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps,
+                            allow_unknown=True)
     config = load_model_config() if config is None else config
     policy = make_policy(cell.policy, p_obs=cell.p_obs, battery=cell.battery, config=config,
                          settings=settings)
