@@ -415,3 +415,24 @@ def test_cli_tmat_run_pomcp_with_the_unknown_battery_prior(capsys):
     assert out["battery"] == "unknown" and out["runs"] == 6
     # b0 spreads over the three battery healths: no belief is sure of the state
     assert out["p_minmax"]["mean"] < 0.9
+
+
+def test_campaign_runs_pomcp_with_its_budget_and_the_same_rows_on_two_workers(tmp_path):
+    from uascma.campaign.runner import run_campaign
+    from uascma.campaign.spec import parse_spec
+    from uascma.campaign.store import ResultStore
+
+    spec = parse_spec({"simulator": "tmat", "policies": ["pomcp"], "p_obs": [0.8],
+                       "batteries": ["P"], "runs_per_cell": 6, "master_seed": 4,
+                       "tmat": {"steps": 12, "runs_per_task": 2},
+                       "pomcp": {"simulations": 100}})
+
+    def rows(folder):
+        with ResultStore(folder) as store:
+            return sorted((r["run"], r["reward"], r["status"]) for r in store.rows())
+
+    run_campaign(spec, tmp_path / "one", workers=1)
+    run_campaign(spec, tmp_path / "two", workers=2)
+    one = rows(tmp_path / "one")
+    assert len(one) == 6 and {r[2] for r in one} == {"ok"}
+    assert rows(tmp_path / "two") == one
