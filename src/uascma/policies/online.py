@@ -39,7 +39,6 @@ from uascma.pomdp.pomcp import (
     BeliefUpdateInfo,
     ParticleBelief,
     POMCPPlanner,
-    SearchResult,
     stream_seed,
 )
 
@@ -50,7 +49,8 @@ _FLYING = np.array([name not in END_STATES for name in STATE_NAMES])
 class _Run:
     particles: ParticleBelief
     action: int = -1
-    result: SearchResult | None = None
+    #: the search's first steps ``(a, o, s')`` for the action taken (int32: a run's memory)
+    steps: np.ndarray | None = None
 
 
 @dataclass(eq=False)
@@ -71,12 +71,16 @@ class POMCPPolicy:
     #: the last search of each call (``(N,)`` root value estimates, simulations per decision)
     last_values: np.ndarray = field(init=False, repr=False)
     resyncs: int = field(init=False, default=0)
-    updates: list[BeliefUpdateInfo] = field(init=False, default_factory=list, repr=False)
+    #: how the particle updates went: ``{"from_tree", "rejection", "importance",
+    #: "ignored_observation"}`` counts of updates that took each route
+    update_counts: dict[str, int] = field(init=False, repr=False)
     _runs: dict[int, _Run] = field(init=False, default_factory=dict, repr=False)
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         self._rng = np.random.default_rng(np.random.SeedSequence(self.seed))
+        self.update_counts = dict.fromkeys(("from_tree", "rejection", "importance",
+                                            "ignored_observation"), 0)
         self.last_values = np.zeros(0)
         n_s = self.planner.pomdp.n_states
         self._keep = _FLYING if len(_FLYING) == n_s else np.ones(n_s, dtype=bool)
@@ -85,6 +89,17 @@ class POMCPPolicy:
         """Forget every run's particle set (a new batch of flights starts)."""
         self._runs.clear()
 
+    def _count(self, info: BeliefUpdateInfo) -> None:
+        c = self.update_counts
+        if info.ignored_observation:
+            c["ignored_observation"] += 1
+        elif info.importance:
+            c["importance"] += 1
+        elif info.rejection:
+            c["rejection"] += 1
+        else:
+            c["from_tree"] += 1
+
     def _root(self, key: int, belief: np.ndarray, observation: int | None, seed: int
               ) -> ParticleBelief:
         planner = self.planner
@@ -92,10 +107,10 @@ class POMCPPolicy:
         if observation is None or run is None or run.action < 0:
             particles = planner.initial_particles(belief, stream_seed(seed, 2))
         else:
-            particles, info = run.particles.update(planner, run.result, run.action,
+            particles, info = run.particles.update(planner, run.steps, run.action,
                                                    int(observation), stream_seed(seed, 1),
                                                    self._keep)
-            self.updates.append(info)
+            self._count(info)
             if not np.any(belief[particles.particles] > 0):
                 self.resyncs += 1
                 particles = planner.initial_particles(belief, stream_seed(seed, 2))
@@ -121,11 +136,17 @@ class POMCPPolicy:
                 root = self._root(int(keys[i]), beliefs[i], obs, seed)
                 result = self.planner.search(root, seed)
                 run = self._runs[int(keys[i])]
-                run.action, run.result = result.action, result
+                steps = result.first_steps
+                run.action = result.action
+                run.steps = steps[steps[:, 0] == result.action].astype(np.int32)
             else:
                 result = self.planner.search(beliefs[i], seed)
             out[i] = result.action
             values[i] = result.value
+        if particle and run_ids is not None:  # runs not asked about have ended: forget them
+            alive = {int(k) for k in keys}
+            for k in [k for k in self._runs if k not in alive]:
+                del self._runs[k]
         self.last_values = values
         return out
 

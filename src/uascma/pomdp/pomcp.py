@@ -433,7 +433,8 @@ class ParticleBelief:
         """The empirical distribution ``(S,)``."""
         return np.bincount(self.particles, minlength=n_states) / len(self.particles)
 
-    def update(self, planner: POMCPPlanner, result: SearchResult | None, action: int,
+    def update(self, planner: POMCPPlanner, result: SearchResult | np.ndarray | None,
+               action: int,
                observation: int, seed: int, keep: np.ndarray | None = None
                ) -> tuple[ParticleBelief, BeliefUpdateInfo]:
         """The particle belief after the real ``action`` and ``observation``.
@@ -441,7 +442,8 @@ class ParticleBelief:
         Args:
             planner: the planner (its model and settings).
             result: the search that chose ``action`` (its first steps are the tree's particles
-                for the real ``(a, o)``); ``None`` uses rejection only.
+                for the real ``(a, o)``), or those first steps as a ``(K, 3)`` array of
+                ``(a, o, s')``; ``None`` uses rejection only.
             seed: 64-bit seed of the reinvigoration draws.
             keep: optional ``(S,)`` bool: states the real system can be in now (a state
                 outside is never kept; e.g. "the episode has not ended").
@@ -454,8 +456,8 @@ class ParticleBelief:
                      else np.asarray(keep, dtype=np.bool_))
         out = np.zeros(n, dtype=np.int64)
         have = 0
-        if result is not None and len(result.first_steps):
-            steps = result.first_steps
+        steps = result.first_steps if isinstance(result, SearchResult) else result
+        if steps is not None and len(steps):
             match = steps[(steps[:, 0] == action) & (steps[:, 1] == observation), 2]
             match = match[keep_mask[match]]
             have = min(len(match), n)
