@@ -68,7 +68,7 @@ class POMCPPolicy:
     uses_belief: bool = True
     uses_random_stream: bool = True
     uses_run_ids: bool = True
-    #: the last search of each call (``(N,)`` root value estimates, simulations per decision)
+    #: the root value estimates ``(N,)`` of the last call's searches
     last_values: np.ndarray = field(init=False, repr=False)
     resyncs: int = field(init=False, default=0)
     #: how the particle updates went: ``{"from_tree", "rejection", "importance",
