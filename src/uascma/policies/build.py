@@ -33,7 +33,6 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
-from uascma.pomdp.pomcp import POMCPSettings
 
 #: ``pomcp``'s default budget: simulations per decision
 DEFAULT_POMCP_SIMULATIONS = 1000
@@ -93,8 +92,10 @@ class PolicySettings:
     def __post_init__(self) -> None:
         self.pomcp_settings()  # a bad budget is an error when the settings are made
 
-    def pomcp_settings(self) -> POMCPSettings:
+    def pomcp_settings(self):
         """The :class:`uascma.pomdp.pomcp.POMCPSettings` of ``pomcp`` (validated)."""
+        from uascma.pomdp.pomcp import POMCPSettings
+
         return POMCPSettings(simulations=self.pomcp_simulations, seconds=self.pomcp_seconds,
                              exploration=self.pomcp_exploration, rollout=self.pomcp_rollout,
                              belief=self.pomcp_belief, particles=self.pomcp_particles,
