@@ -18,7 +18,9 @@ The policies, by name:
 - ``noop``: NoOp always (the paper's Baseline NoOp);
 - ``constrained-mdp`` (not in the paper): the most original-plan completions subject to
   P(failure) <= delta (``PolicySettings.max_failure``), a possibly randomised policy on the true
-  state from the constrained-MDP linear program (:mod:`uascma.policies.constrained`).
+  state from the constrained-MDP linear program (:mod:`uascma.policies.constrained`);
+- ``pomcp`` (not in the paper): the online Monte Carlo tree search planner POMCP, one search per
+  run and decision from the belief (:mod:`uascma.policies.online`, :mod:`uascma.pomdp.pomcp`).
 """
 
 from uascma.policies.build import POLICY_NAMES, PolicySettings, make_policy
