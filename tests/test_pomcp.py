@@ -205,7 +205,8 @@ def test_bad_budget_is_an_error(bad):
 @pytest.mark.parametrize("flag,value", [("--pomcp-sims", "0"), ("--pomcp-sims", "-5"),
                                         ("--pomcp-sims", "nan"), ("--pomcp-seconds", "0"),
                                         ("--pomcp-seconds", "inf"),
-                                        ("--pomcp-exploration", "nan")])
+                                        ("--pomcp-exploration", "nan"),
+                                        ("--pomcp-prior-visits", "-1")])
 def test_cli_bad_budget_exits_2_with_one_line(cli_error, flag, value):
     cli_error(["tmat", "run", "--policy", "pomcp", "--p-obs", "0.8", "--battery", "P",
                "--runs", "2", "--steps", "2", flag, value], flag)

@@ -159,7 +159,11 @@ __all__ = ["POMCPPolicy"]
 def add_pomcp_arguments(parser) -> None:
     """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
     and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
-    from uascma.policies.build import DEFAULT_POMCP_EXPLORATION, DEFAULT_POMCP_SIMULATIONS
+    from uascma.policies.build import (
+        DEFAULT_POMCP_EXPLORATION,
+        DEFAULT_POMCP_PRIOR_VISITS,
+        DEFAULT_POMCP_SIMULATIONS,
+    )
 
     group = parser.add_argument_group("pomcp (online planner)")
     group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
@@ -171,6 +175,9 @@ def add_pomcp_arguments(parser) -> None:
                        help=f"UCB exploration constant (default {DEFAULT_POMCP_EXPLORATION})")
     group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default=None,
                        help="default policy of the rollouts (default mdp)")
+    group.add_argument("--pomcp-prior-visits", metavar="K", type=int, default=None,
+                       help=f"new nodes start at the MDP's Q-values as if tried K times "
+                            f"(default {DEFAULT_POMCP_PRIOR_VISITS}; 0: plain POMCP)")
     group.add_argument("--pomcp-belief", choices=("particle", "exact"), default=None,
                        help="particle belief (default), or the simulator's exact belief at "
                             "the root")
@@ -194,7 +201,10 @@ def pomcp_options(args) -> dict:
     if c is not None and not (math.isfinite(c) and c >= 0):
         raise UascmaError(f"--pomcp-exploration must be a finite number >= 0, not {c!r}")
     out = {"pomcp_simulations": sims, "pomcp_seconds": seconds}
-    for key in ("exploration", "rollout", "belief"):
+    k = getattr(args, "pomcp_prior_visits", None)
+    if k is not None and k < 0:
+        raise UascmaError(f"--pomcp-prior-visits must be a whole number >= 0, not {k!r}")
+    for key in ("exploration", "rollout", "belief", "prior_visits"):
         value = getattr(args, f"pomcp_{key}", None)
         if value is not None:
             out[f"pomcp_{key}"] = value
