@@ -68,6 +68,7 @@ nav:
   - Verification, constrained MDP, calibration: verify.md
   - The open numbers, fitted: fit.md
   - Robustness of the findings: robustness.md
+  - "POMCP: an online planner": pomcp.md
   - Gymnasium environments: envs.md
   - Command line: cli.md
   - Examples:
