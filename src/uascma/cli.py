@@ -434,7 +434,7 @@ def _add_sarsop_args(parser: argparse.ArgumentParser) -> None:
 
 
 def _add_pomcp_args(parser: argparse.ArgumentParser) -> None:
-    from uascma.policies.online import add_pomcp_arguments
+    from uascma.cli_pomcp import add_pomcp_arguments
 
     add_pomcp_arguments(parser)
 

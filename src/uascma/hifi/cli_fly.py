@@ -47,7 +47,7 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
     fly.add_argument("--out", metavar="DIR", type=Path, default=None,
                      help="write time histories and figures into DIR")
-    from uascma.policies.online import add_pomcp_arguments
+    from uascma.cli_pomcp import add_pomcp_arguments
 
     add_pomcp_arguments(fly)
     fly.set_defaults(handler=cmd_fly)

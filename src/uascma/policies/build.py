@@ -22,7 +22,12 @@ from uascma.io import default_cache_dir as default_cache_dir  # re-exported (one
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import build_cma_pomdp
-from uascma.names import POLICY_NAMES  # the one source; re-exported here
+from uascma.names import (  # the one source; re-exported here
+    DEFAULT_POMCP_EXPLORATION,
+    DEFAULT_POMCP_PRIOR_VISITS,
+    DEFAULT_POMCP_SIMULATIONS,
+    POLICY_NAMES,
+)
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
 from uascma.policies.policies import (
     AlphaVectorBeliefPolicy,
@@ -34,18 +39,6 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
-
-#: ``pomcp``'s default budget: simulations per decision
-DEFAULT_POMCP_SIMULATIONS = 1000
-#: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each
-DEFAULT_POMCP_PRIOR_VISITS = 5
-#: ``pomcp``'s UCB constant on the CMA model. The one-step reward range (0.78, the generic
-#: default of uascma.pomdp.pomcp) starves NoOp once a landing's optimistic rollout value is
-#: ahead: from 400 beliefs of flights at P_o 0.8, battery P, 1000 simulations disagreed with
-#: SARSOP in 6 (all NoOp -> landing) with c = 0.78, in 1 with c = 2 and in none with c = 4;
-#: 300 transition-matrix runs then gave a mean reward of 17.41 against SARSOP's 17.64
-#: (docs/pomcp.md)
-DEFAULT_POMCP_EXPLORATION = 4.0
 
 
 @dataclass(frozen=True)

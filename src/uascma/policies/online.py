@@ -154,34 +154,7 @@ class POMCPPolicy:
 __all__ = ["POMCPPolicy"]
 
 
-# ---- command-line options (shared by the commands that take --policy) ----
-
-def add_pomcp_arguments(parser) -> None:
-    """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
-    and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
-    from uascma.policies.build import (
-        DEFAULT_POMCP_EXPLORATION,
-        DEFAULT_POMCP_PRIOR_VISITS,
-        DEFAULT_POMCP_SIMULATIONS,
-    )
-
-    group = parser.add_argument_group("pomcp (online planner)")
-    group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
-                       help=f"simulations per decision (default {DEFAULT_POMCP_SIMULATIONS}; "
-                            "with --pomcp-seconds: a cap)")
-    group.add_argument("--pomcp-seconds", metavar="S", type=float, default=None,
-                       help="seconds per decision instead of a number of simulations")
-    group.add_argument("--pomcp-exploration", metavar="C", type=float, default=None,
-                       help=f"UCB exploration constant (default {DEFAULT_POMCP_EXPLORATION})")
-    group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default=None,
-                       help="default policy of the rollouts (default mdp)")
-    group.add_argument("--pomcp-prior-visits", metavar="K", type=int, default=None,
-                       help=f"new nodes start at the MDP's Q-values as if tried K times "
-                            f"(default {DEFAULT_POMCP_PRIOR_VISITS}; 0: plain POMCP)")
-    group.add_argument("--pomcp-belief", choices=("particle", "exact"), default=None,
-                       help="particle belief (default), or the simulator's exact belief at "
-                            "the root")
-
+# ---- command-line options (the parser's half: uascma.cli_pomcp, which imports nothing heavy)
 
 def pomcp_options(args) -> dict:
     """The :class:`uascma.policies.PolicySettings` fields the ``--pomcp-*`` options set."""

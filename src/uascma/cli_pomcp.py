@@ -1,0 +1,35 @@
+"""The ``--pomcp-*`` options of the commands that take ``--policy`` (``tmat run``, ``tmat sweep``,
+``fly``), in a module that imports nothing heavy: the parser is built before any command runs.
+:func:`uascma.policies.online.pomcp_options` turns the parsed values into policy settings.
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from uascma.names import (
+    DEFAULT_POMCP_EXPLORATION,
+    DEFAULT_POMCP_PRIOR_VISITS,
+    DEFAULT_POMCP_SIMULATIONS,
+)
+
+
+def add_pomcp_arguments(parser: argparse.ArgumentParser) -> None:
+    """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
+    and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
+    group = parser.add_argument_group("pomcp (online planner)")
+    group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
+                       help=f"simulations per decision (default {DEFAULT_POMCP_SIMULATIONS}; "
+                            "with --pomcp-seconds: a cap)")
+    group.add_argument("--pomcp-seconds", metavar="S", type=float, default=None,
+                       help="seconds per decision instead of a number of simulations")
+    group.add_argument("--pomcp-exploration", metavar="C", type=float, default=None,
+                       help=f"UCB exploration constant (default {DEFAULT_POMCP_EXPLORATION})")
+    group.add_argument("--pomcp-rollout", choices=("mdp", "random"), default=None,
+                       help="default policy of the rollouts (default mdp)")
+    group.add_argument("--pomcp-prior-visits", metavar="K", type=int, default=None,
+                       help=f"new nodes start at the MDP's Q-values as if tried K times "
+                            f"(default {DEFAULT_POMCP_PRIOR_VISITS}; 0: plain POMCP)")
+    group.add_argument("--pomcp-belief", choices=("particle", "exact"), default=None,
+                       help="particle belief (default), or the simulator's exact belief at "
+                            "the root")
