@@ -40,12 +40,12 @@ from __future__ import annotations
 
 import hashlib
 import json
-import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
+from uascma import validate
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
 from uascma.policies import POLICY_NAMES
@@ -185,15 +185,12 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
         raise err("must be a non-empty list of numbers", "p_obs")
     values = []
     for i, p in enumerate(p_obs):
-        if isinstance(p, bool) or not isinstance(p, int | float) or not 0.5 < p <= 1.0:
-            raise err(f"P_o {p!r} is not a number in (0.5, 1]", f"p_obs[{i}]")
-        values.append(float(p))
+        values.append(validate.number(p, f"p_obs[{i}]", path=path, lo=0.5, hi=1.0,
+                                      lo_open=True))
     if len(set(values)) != len(values):
         raise err("lists a value twice", "p_obs")
-    runs = _positive_int(data["runs_per_cell"], "runs_per_cell", err)
-    seed = data["master_seed"]
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise err(f"must be an integer >= 0, not {seed!r}", "master_seed")
+    runs = _positive_int(data["runs_per_cell"], "runs_per_cell", path)
+    seed = validate.integer(data["master_seed"], "master_seed", path=path, lo=0, hi=2**63 - 1)
 
     tmat = data.get("tmat", {})
     if not isinstance(tmat, Mapping):
@@ -201,8 +198,8 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     for key in tmat:
         if key not in ("steps", "runs_per_task"):
             raise err("unknown key (expected one of: runs_per_task, steps)", f"tmat.{key}")
-    steps = _positive_int(tmat.get("steps", 100), "tmat.steps", err)
-    per_task = _positive_int(tmat.get("runs_per_task", 100), "tmat.runs_per_task", err)
+    steps = _positive_int(tmat.get("steps", 100), "tmat.steps", path)
+    per_task = _positive_int(tmat.get("runs_per_task", 100), "tmat.runs_per_task", path)
 
     solver = data.get("solver", {})
     if not isinstance(solver, Mapping):
@@ -212,10 +209,10 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
             raise err("unknown key (expected one of: sarsop_precision, sarsop_timeout_s)",
                       f"solver.{key}")
     precision = _positive_float(solver.get("sarsop_precision", 1e-3), "solver.sarsop_precision",
-                                err)
+                                path)
     timeout = solver.get("sarsop_timeout_s", 60.0)
     if timeout is not None:
-        timeout = _positive_float(timeout, "solver.sarsop_timeout_s", err)
+        timeout = _positive_float(timeout, "solver.sarsop_timeout_s", path)
     model_config = data.get("model_config")
     if model_config is not None and not isinstance(model_config, str):
         raise err("must be a path string", "model_config")
@@ -237,11 +234,11 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
 
     def interval(key: str, lo: float, hi: float) -> tuple[float, float]:
         value = tab.get(key, list(getattr(d, key)))
-        if (not isinstance(value, list) or len(value) != 2
-                or any(isinstance(v, bool) or not isinstance(v, int | float) for v in value)):
+        if not isinstance(value, list) or len(value) != 2:
             raise err("must be a list [min, max] of two numbers", f"hifi.{key}")
-        a, b = float(value[0]), float(value[1])
-        if not lo <= a <= b <= hi:
+        a, b = (validate.number(v, f"hifi.{key}[{i}]", path=path, lo=lo, hi=hi)
+                for i, v in enumerate(value))
+        if not a <= b:
             raise err(f"[{a:g}, {b:g}] is not an interval inside [{lo:g}, {hi:g}] with "
                       "min <= max", f"hifi.{key}")
         return a, b
@@ -253,9 +250,8 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         if value and not Path(value).is_absolute():
             value = str((Path(path).parent / value).resolve())
         return value or None
-    p = tab.get("spall_probability", d.spall_probability)
-    if isinstance(p, bool) or not isinstance(p, int | float) or not 0.0 <= p <= 1.0:
-        raise err(f"must be a probability in [0, 1], not {p!r}", "hifi.spall_probability")
+    p = validate.number(tab.get("spall_probability", d.spall_probability),
+                        "hifi.spall_probability", path=path, lo=0.0, hi=1.0)
     fades = _string_list(tab.get("medium_fades", list(d.medium_fades)), "hifi.medium_fades",
                          MEDIUM_FADES, err)
     return HifiCampaign(
@@ -267,7 +263,7 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         spall_onset_fraction=interval("spall_onset_fraction", 0.0, 1.0),
         medium_fades=fades,
         runs_per_task=_positive_int(tab.get("runs_per_task", d.runs_per_task),
-                                    "hifi.runs_per_task", err))
+                                    "hifi.runs_per_task", path))
 
 
 def _string_list(value, key, allowed, err) -> tuple[str, ...]:
@@ -281,14 +277,16 @@ def _string_list(value, key, allowed, err) -> tuple[str, ...]:
     return tuple(value)
 
 
-def _positive_int(value, key, err) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value <= 0:
-        raise err(f"must be an integer > 0, not {value!r}", key)
-    return value
+#: Largest count (runs per cell, steps, runs per task) a spec may ask for; the campaign's total
+#: is also checked against the memory budget when it starts (``runner.check_campaign_size``).
+MAX_COUNT = 10**12
 
 
-def _positive_float(value, key, err) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not value > 0 \
-            or not math.isfinite(value):
-        raise err(f"must be a number > 0, not {value!r}", key)
-    return float(value)
+def _positive_int(value, key, path) -> int:
+    if isinstance(value, int) and not isinstance(value, bool) and value <= 0:
+        raise ConfigError(f"must be an integer > 0, not {value!r}", key=key, path=path)
+    return validate.integer(value, key, path=path, lo=1, hi=MAX_COUNT)
+
+
+def _positive_float(value, key, path) -> float:
+    return validate.number(value, key, path=path, lo=0.0, lo_open=True)

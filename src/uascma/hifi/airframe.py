@@ -7,7 +7,6 @@ The rotor count is the length of ``rotor_azimuth_deg``; nothing assumes four or 
 from __future__ import annotations
 
 import math
-import tomllib
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
@@ -15,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from uascma import validate
+from uascma.configio import read_toml
 from uascma.errors import ConfigError
 from uascma.hifi import _kernels as K
 
@@ -174,13 +175,7 @@ class Airframe:
 
 
 def _num(tab: dict[str, Any], key: str, path: str | None, lo: float, hi: float) -> float:
-    v = tab[key]
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ConfigError(f"must be a number, got {v!r}", key=f"airframe.{key}", path=path)
-    v = float(v)
-    if not (lo <= v <= hi):
-        raise ConfigError(f"{v} is outside [{lo}, {hi}]", key=f"airframe.{key}", path=path)
-    return v
+    return validate.number(tab[key], f"airframe.{key}", path=path, lo=lo, hi=hi)
 
 
 def airframe_from_dict(data: dict[str, Any], path: str | None = None) -> Airframe:
@@ -196,8 +191,10 @@ def airframe_from_dict(data: dict[str, Any], path: str | None = None) -> Airfram
             raise ConfigError("missing key", key=f"airframe.{k}", path=path)
     az = tab["rotor_azimuth_deg"]
     ys = tab["rotor_yaw_sign"]
-    if not isinstance(az, list) or len(az) < 3:
-        raise ConfigError("needs at least 3 rotors", key="airframe.rotor_azimuth_deg", path=path)
+    if not isinstance(az, list) or not 3 <= len(az) <= 64:
+        raise ConfigError("needs 3 to 64 rotors", key="airframe.rotor_azimuth_deg", path=path)
+    for i, e in enumerate(az):
+        validate.number(e, f"airframe.rotor_azimuth_deg[{i}]", path=path, lo=-360.0, hi=360.0)
     signs_ok = isinstance(ys, list) and all(s in (1, -1) for s in ys)
     if not signs_ok or len(ys) != len(az):
         raise ConfigError(
@@ -206,11 +203,11 @@ def airframe_from_dict(data: dict[str, Any], path: str | None = None) -> Airfram
         )
     for key, ln in (("inertia_kg_m2", 3), ("drag_coefficient_kg_per_m", 3)):
         v = tab[key]
-        if not isinstance(v, list) or len(v) != ln or any(
-            not isinstance(e, int | float) or e < 0 for e in v
-        ):
+        if not isinstance(v, list) or len(v) != ln:
             raise ConfigError(f"must be {ln} non-negative numbers", key=f"airframe.{key}",
                               path=path)
+        for i, e in enumerate(v):
+            validate.number(e, f"airframe.{key}[{i}]", path=path, lo=0.0)
     if any(e <= 0 for e in tab["inertia_kg_m2"]):
         raise ConfigError("inertias must be positive", key="airframe.inertia_kg_m2", path=path)
     arm = _num(tab, "arm_length_m", path, 1e-3, 10.0)
@@ -248,10 +245,4 @@ def airframe_from_dict(data: dict[str, Any], path: str | None = None) -> Airfram
 def load_airframe(path: str | Path | None = None) -> Airframe:
     """Load an airframe params file (TOML); default: the packaged hexacopter."""
     p = Path(path) if path is not None else default_airframe_path()
-    try:
-        data = tomllib.loads(p.read_text())
-    except FileNotFoundError:
-        raise ConfigError("file not found", path=str(p)) from None
-    except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"not valid TOML: {e}", path=str(p)) from None
-    return airframe_from_dict(data, str(p))
+    return airframe_from_dict(read_toml(p), str(p))

@@ -13,6 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from uascma import validate
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.airframe import Airframe, load_airframe
@@ -77,9 +78,11 @@ class HifiConfig:
                 raise ConfigError(f"seed must be >= 0, got {seed}", key="simulation.seed")
             cfg = dataclasses.replace(cfg, seed=int(seed))
         if wind_speed_m_s is not None:
-            if not wind_speed_m_s >= 0.0:
-                raise ConfigError(f"wind speed must be >= 0 m/s, got {wind_speed_m_s}",
-                                  key="wind.speed_m_s")
+            try:
+                validate.number(wind_speed_m_s, "wind.speed_m_s", lo=0.0, hi=60.0)
+            except ConfigError as exc:
+                raise ConfigError(f"wind speed must be a number in [0, 60] m/s, got "
+                                  f"{wind_speed_m_s!r}", key="wind.speed_m_s") from exc
             cfg = dataclasses.replace(cfg, wind=dataclasses.replace(cfg.wind,
                                                                     speed_m_s=float(wind_speed_m_s)))
         return cfg
@@ -114,14 +117,7 @@ def _number(tab: dict, key: str, prefix: str, path: str, lo: float = -float("inf
             raise ConfigError("missing key", key=f"{prefix}.{key}", path=path)
         assert default is not None
         return default
-    v = tab[key]
-    if isinstance(v, bool) or not isinstance(v, int | float):
-        raise ConfigError(f"must be a number, got {v!r}", key=f"{prefix}.{key}", path=path)
-    v = float(v)
-    if v < lo or v > hi or (lo_open and v == lo):
-        rng = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
-        raise ConfigError(f"{v} is outside {rng}", key=f"{prefix}.{key}", path=path)
-    return v
+    return validate.number(tab[key], f"{prefix}.{key}", path=path, lo=lo, hi=hi, lo_open=lo_open)
 
 
 def _packs(base: dict[str, Any], fade: dict[str, Any], health: str, path: str
@@ -150,9 +146,7 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
         if t not in data:
             data[t] = {}
     sim = _check_keys(data["simulation"], _SIM_KEYS, "simulation", ps)
-    seed = sim.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise ConfigError(f"must be an integer >= 0, got {seed!r}", key="simulation.seed", path=ps)
+    seed = validate.integer(sim.get("seed", 0), "simulation.seed", path=ps, lo=0, hi=2**63 - 1)
     d = FlightSettings()
     settings = FlightSettings(
         gnc_rate_hz=_number(sim, "gnc_rate_hz", "simulation", ps, 10.0, 2000.0, required=False,
@@ -199,14 +193,9 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
     if health not in BATTERY_HEALTHS:
         raise ConfigError(f"unknown battery health {health!r}; expected one of G, M, P",
                           key="battery.health", path=ps)
-    n_packs = bat.get("packs", 2)
-    if isinstance(n_packs, bool) or not isinstance(n_packs, int) or not 1 <= n_packs <= 16:
-        raise ConfigError(f"must be an integer in [1, 16], got {n_packs!r}", key="battery.packs",
-                          path=ps)
-    ns = bat.get("cells_in_series", 4)
-    if isinstance(ns, bool) or not isinstance(ns, int) or not 1 <= ns <= 24:
-        raise ConfigError(f"must be an integer in [1, 24], got {ns!r}",
-                          key="battery.cells_in_series", path=ps)
+    n_packs = validate.integer(bat.get("packs", 2), "battery.packs", path=ps, lo=1, hi=16)
+    ns = validate.integer(bat.get("cells_in_series", 4), "battery.cells_in_series", path=ps,
+                          lo=1, hi=24)
     base = dict(
         cells_in_series=ns,
         cell_capacity_ah=_number(bat, "cell_capacity_ah", "battery", ps, 0.0, 1000.0, lo_open=True),

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from uascma import validate
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi import _kernels as K
@@ -120,13 +121,10 @@ def _nums(tab: dict, spec: dict[str, tuple[float, float]], prefix: str, path: st
         if k not in tab:
             continue
         v = tab[k]
-        if isinstance(v, bool) or not isinstance(v, int | float):
-            raise ConfigError(f"must be a number, got {v!r}", key=f"{prefix}.{k}", path=path)
-        if k in _INTS and (not isinstance(v, int)):
-            raise ConfigError(f"must be an integer, got {v!r}", key=f"{prefix}.{k}", path=path)
-        if not lo <= v <= hi:
-            raise ConfigError(f"{v} is outside [{lo}, {hi}]", key=f"{prefix}.{k}", path=path)
-        out[k] = int(v) if k in _INTS else float(v)
+        if k in _INTS:
+            out[k] = validate.integer(v, f"{prefix}.{k}", path=path, lo=int(lo), hi=int(hi))
+        else:
+            out[k] = validate.number(v, f"{prefix}.{k}", path=path, lo=lo, hi=hi)
     return out
 
 

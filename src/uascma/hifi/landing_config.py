@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from uascma import validate
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 
@@ -135,15 +136,11 @@ def _table(data: dict[str, Any], name: str, path: str) -> Any:
         if k not in tab:
             raise ConfigError("missing key", key=f"{name}.{k}", path=path)
         v = tab[k]
-        want_int = types[k] in (int, "int")
-        if isinstance(v, bool) or not isinstance(v, int | float) or (want_int and
-                                                                     not isinstance(v, int)):
-            kind = "an integer" if want_int else "a number"
-            raise ConfigError(f"must be {kind}, got {v!r}", key=f"{name}.{k}", path=path)
-        if not (lo <= v <= hi) or (lo_open and v == lo):
-            rng = f"({lo}, {hi}]" if lo_open else f"[{lo}, {hi}]"
-            raise ConfigError(f"{v} is outside {rng}", key=f"{name}.{k}", path=path)
-        kw[k] = int(v) if want_int else float(v)
+        if types[k] in (int, "int"):
+            kw[k] = validate.integer(v, f"{name}.{k}", path=path, lo=int(lo) + int(lo_open),
+                                     hi=int(hi))
+        else:
+            kw[k] = validate.number(v, f"{name}.{k}", path=path, lo=lo, hi=hi, lo_open=lo_open)
     return cls(**kw)
 
 

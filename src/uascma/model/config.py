@@ -11,12 +11,12 @@ problem; nothing is partially loaded.
 from __future__ import annotations
 
 import hashlib
-import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from uascma import validate
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import ConfigError
 from uascma.model.factors import Factor, FactorError
@@ -240,12 +240,7 @@ class _Validator:
         return value
 
     def number(self, data: Mapping[str, Any], key: str, where: str) -> float:
-        value = data[key]
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise self.error(f"must be a number, not {value!r}", self._join(where, key))
-        if not math.isfinite(value):
-            raise self.error(f"must be finite, not {value!r}", self._join(where, key))
-        return float(value)
+        return validate.number(data[key], self._join(where, key), path=self.path)
 
     def number_map(self, data: Mapping[str, Any], key: str, where: str,
                    names: tuple[str, ...]) -> dict[str, float]:

@@ -65,6 +65,7 @@ from scipy import sparse
 
 from uascma.errors import ModelConsistencyError, ModelFileError
 from uascma.pomdp.tabular import PROBABILITY_TOLERANCE, TabularPOMDP
+from uascma.validate import check_size
 
 __all__ = [
     "MAX_ELEMENTS",
@@ -240,6 +241,13 @@ class _RowTable:
               source: str, eof_line: int) -> tuple[sparse.csr_array, ...]:
         """Resolve the entries into one CSR matrix per action, checking every row sums to 1."""
         n_cols = self.n_cols
+        dense_rows = sum(1 for a in range(self.n_actions) for b in self.base[a].values()
+                         if not (isinstance(b, float) and b == 0.0))
+        # a dense row (a number for every column, e.g. 'T: * uniform') is built as Python lists
+        # of about 80 bytes per entry before it becomes a CSR matrix: refuse what cannot fit
+        check_size(f"{source}: {what} with {dense_rows:,} dense rows of {n_cols:,} entries "
+                   f"({self.n_actions} actions x {self.n_rows} rows x {n_cols} columns)",
+                   dense_rows * n_cols, 80)
         result = []
         for a in range(self.n_actions):
             base, extra, lines = self.base[a], self.extra[a], self.line[a]

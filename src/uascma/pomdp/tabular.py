@@ -25,6 +25,7 @@ import numpy as np
 from scipy import sparse
 
 from uascma.errors import ModelConsistencyError
+from uascma.validate import check_size
 
 #: Tolerance on probability sums used by every consistency check.
 PROBABILITY_TOLERANCE = 1e-9
@@ -127,10 +128,17 @@ class TabularPOMDP:
 
     def dense_transitions(self) -> np.ndarray:
         """``T`` as a dense ``(A, S, S)`` array (only for small models)."""
+        n_s = self.n_states
+        check_size(f"dense transitions ({self.n_actions} actions x {n_s} x {n_s} states)",
+                   self.n_actions * n_s * n_s, 8)
         return np.stack([t.toarray() for t in self.transitions])
 
     def dense_observations(self) -> np.ndarray:
         """``O`` as a dense ``(A, S, O)`` array (only for small models)."""
+        n_s = self.n_states
+        check_size(f"dense observations ({self.n_actions} actions x {n_s} states x "
+                   f"{self.n_observations} observations)",
+                   self.n_actions * n_s * self.n_observations, 8)
         return np.stack([o.toarray() for o in self.observations])
 
     def underlying_mdp(self) -> TabularMDP:

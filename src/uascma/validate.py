@@ -1,0 +1,221 @@
+"""One place that checks numbers and sizes, for every config loader and the command line.
+
+Three kinds of check, each raising one error whose message names the culprit:
+
+* :func:`number` / :func:`integer`: a config value is a real number (not a bool, not a string),
+  finite, and inside its domain; the :class:`~uascma.errors.ConfigError` names the file and the
+  dotted key. Every loader (``model/config.py``, ``hifi/config.py``, ``hifi/faults.py``,
+  ``hifi/landing_config.py``, ``campaign/spec.py``) reads its numbers through these two.
+* :func:`arg_float` / :func:`arg_int`: the same for a command-line argument, as an ``argparse``
+  ``type=`` (a bad value is a usage error naming the option).
+* :func:`check_size`: a count about to be allocated (runs, steps, states x actions x states,
+  lattice or raster cells) fits the memory budget, before anything is allocated; the
+  :class:`SizeLimitError` says how big the request was and what the limit is.
+
+The memory budget is a fraction (:data:`DEFAULT_BUDGET_FRACTION`) of the machine's physical
+memory, or ``UASCMA_MEMORY_BUDGET`` (bytes, with an optional K/M/G/T suffix: ``4G``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from typing import Any
+
+from uascma.errors import ConfigError, UascmaError
+
+#: Fraction of physical memory one uascma process may plan to allocate by default.
+DEFAULT_BUDGET_FRACTION = 0.5
+#: Environment variable that sets the memory budget (bytes; K, M, G, T suffixes accepted).
+BUDGET_ENV = "UASCMA_MEMORY_BUDGET"
+
+_INF = float("inf")
+
+
+class SizeLimitError(UascmaError):
+    """A requested size (a count times its bytes) exceeds the memory budget."""
+
+
+# --- numbers in configs ----------------------------------------------------------------------
+
+def _range_text(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
+    def fmt(x: float) -> str:
+        return f"{x:g}" if isinstance(x, float) else str(x)
+    return f"{'(' if lo_open else '['}{fmt(lo)}, {fmt(hi)}{')' if hi_open else ']'}"
+
+
+def number(value: Any, key: str, *, path: str | None = None, lo: float = -_INF,
+           hi: float = _INF, lo_open: bool = False, hi_open: bool = False) -> float:
+    """``value`` as a float, checked: a real number (int or float, not bool), finite, and in
+    ``[lo, hi]`` (``lo_open``/``hi_open`` exclude an end).
+
+    Raises:
+        ConfigError: naming ``path`` and the dotted ``key``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int | float):
+        raise ConfigError(f"must be a number, got {value!r}", key=key, path=path)
+    try:
+        v = float(value)
+    except OverflowError:  # an int too large for a float
+        raise ConfigError(f"must be a finite number, got {value!r}", key=key, path=path) from None
+    if not math.isfinite(v):
+        raise ConfigError(f"must be a finite number, got {value!r}", key=key, path=path)
+    if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+        raise ConfigError(f"{value!r} is outside {_range_text(lo, hi, lo_open, hi_open)}",
+                          key=key, path=path)
+    return v
+
+
+def integer(value: Any, key: str, *, path: str | None = None, lo: int | None = None,
+            hi: int | None = None) -> int:
+    """``value`` as an int, checked: an integer (not bool, not float) in ``[lo, hi]``.
+
+    Raises:
+        ConfigError: naming ``path`` and the dotted ``key``.
+    """
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise ConfigError(f"must be an integer, got {value!r}", key=key, path=path)
+    if (lo is not None and value < lo) or (hi is not None and value > hi):
+        lo_t = "-inf" if lo is None else str(lo)
+        hi_t = "inf" if hi is None else str(hi)
+        raise ConfigError(f"{value!r} is outside [{lo_t}, {hi_t}]", key=key, path=path)
+    return value
+
+
+def finite_array(values: Any, what: str) -> None:
+    """Raise :class:`UascmaError` if the array ``values`` holds a NaN or an infinity."""
+    import numpy as np
+
+    arr = np.asarray(values)
+    if arr.dtype.kind in "fc" and not np.isfinite(arr).all():
+        bad = np.argwhere(~np.isfinite(arr))[0]
+        raise UascmaError(f"{what} holds a non-finite value ({arr[tuple(bad)]!r} at index "
+                          f"{tuple(int(i) for i in bad)})")
+
+
+# --- numbers on the command line -------------------------------------------------------------
+
+def arg_float(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False,
+              hi_open: bool = False):
+    """An ``argparse`` ``type=`` for a finite float in a range (a usage error otherwise)."""
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+        if not math.isfinite(v):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a finite number")
+        if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
+            raise argparse.ArgumentTypeError(
+                f"{text} is outside {_range_text(lo, hi, lo_open, hi_open)}")
+        return v
+    parse.__name__ = "number"
+    return parse
+
+
+def arg_int(lo: int | None = None, hi: int | None = None):
+    """An ``argparse`` ``type=`` for an integer in ``[lo, hi]`` (a usage error otherwise)."""
+    def parse(text: str) -> int:
+        try:
+            v = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+        if (lo is not None and v < lo) or (hi is not None and v > hi):
+            lo_t = "-inf" if lo is None else str(lo)
+            hi_t = "inf" if hi is None else str(hi)
+            raise argparse.ArgumentTypeError(f"{text} is outside [{lo_t}, {hi_t}]")
+        return v
+    parse.__name__ = "integer"
+    return parse
+
+
+def arg_float_list(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False):
+    """An ``argparse`` ``type=`` for a comma-separated list of finite floats in a range."""
+    one = arg_float(lo, hi, lo_open=lo_open)
+
+    def parse(text: str) -> list[float]:
+        parts = text.split(",")
+        if not text or any(not p.strip() for p in parts):
+            raise argparse.ArgumentTypeError(f"{text!r} is not a comma-separated list of numbers")
+        values = [one(p.strip()) for p in parts]
+        if len(set(values)) != len(values):
+            raise argparse.ArgumentTypeError(f"{text!r} lists a value twice")
+        return values
+    parse.__name__ = "list"
+    return parse
+
+
+# --- sizes -----------------------------------------------------------------------------------
+
+def _parse_bytes(text: str) -> int:
+    t = text.strip().upper().removesuffix("B").removesuffix("I")
+    scale = 1
+    for suffix, factor in (("K", 2**10), ("M", 2**20), ("G", 2**30), ("T", 2**40)):
+        if t.endswith(suffix):
+            t, scale = t[:-1], factor
+            break
+    try:
+        value = float(t) * scale
+    except ValueError:
+        value = float("nan")
+    if not math.isfinite(value) or value <= 0:
+        raise UascmaError(f"{BUDGET_ENV}={text!r}: expected a positive size in bytes such as "
+                          "'4G' or '500M'")
+    return int(value)
+
+
+def physical_memory_bytes() -> int:
+    """The machine's physical memory (bytes); 8 GiB if the system does not say."""
+    try:
+        return int(os.sysconf("SC_PHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - not POSIX
+        return 8 * 2**30
+
+
+def memory_budget_bytes() -> int:
+    """The memory budget: ``$UASCMA_MEMORY_BUDGET``, else half the physical memory."""
+    env = os.environ.get(BUDGET_ENV)
+    if env:
+        return _parse_bytes(env)
+    return int(physical_memory_bytes() * DEFAULT_BUDGET_FRACTION)
+
+
+def _human(n: float) -> str:
+    for unit, factor in (("TiB", 2**40), ("GiB", 2**30), ("MiB", 2**20), ("KiB", 2**10)):
+        if n >= factor:
+            return f"{n / factor:.3g} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_size(what: str, count: int | float, bytes_each: float, *,
+               budget: int | None = None) -> None:
+    """Refuse ``count`` items of ``bytes_each`` bytes if they exceed the memory budget.
+
+    Raises:
+        SizeLimitError: saying what was asked (``what``), how much memory it needs, and the limit.
+    """
+    budget = memory_budget_bytes() if budget is None else budget
+    need = float(count) * float(bytes_each)
+    if not math.isfinite(need) or need > budget:
+        limit = int(budget // max(bytes_each, 1e-300))
+        raise SizeLimitError(
+            f"{what}: {count:,} x {bytes_each:g} bytes = {_human(need)} exceeds the memory budget "
+            f"{_human(budget)} (at most {limit:,}; set {BUDGET_ENV} to change the budget)")
+
+
+def worker_count(requested: int | None, *, tasks: int | None = None) -> int:
+    """Worker processes: the core count by default (and at most the number of tasks); an
+    explicit request above the core count is honoured with a warning."""
+    cores = max(1, os.cpu_count() or 1)
+    if requested is None:
+        n = cores
+    else:
+        n = requested
+        if n > cores:
+            print(f"uascma: warning: --workers {n} is more than the {cores} cores of this "
+                  "machine; the workers will share them", file=sys.stderr)
+    if tasks is not None:
+        n = min(n, max(1, tasks))
+    return max(1, n)
