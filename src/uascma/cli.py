@@ -10,7 +10,6 @@ takes the parsed arguments and returns the process exit code.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Sequence
 from pathlib import Path
@@ -35,7 +34,9 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _print_json(data: object) -> None:
-    print(json.dumps(data, indent=2))
+    from uascma.io import dumps
+
+    print(dumps(data, indent=2))
 
 
 def _add_config_arg(parser: argparse.ArgumentParser) -> None:
@@ -493,7 +494,7 @@ def _cmd_campaign_status(args: argparse.Namespace) -> int:
     from uascma.campaign.store import open_existing
 
     with open_existing(args.dir) as store:
-        meta = store.meta()
+        meta = store.campaign_meta()
         spec = parse_spec(meta["spec"])
         counts = store.counts()
     cells = sorted({t.cell for t in campaign_tasks(spec)}, key=lambda c: c)

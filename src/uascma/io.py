@@ -40,5 +40,41 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
 
 
 def atomic_write_json(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as indented JSON to ``path`` atomically."""
-    return atomic_write_text(path, json.dumps(data, indent=2) + "\n")
+    """Write ``data`` as indented, strict JSON to ``path`` atomically (see :func:`dumps`)."""
+    return atomic_write_text(path, dumps(data, indent=2, what=str(path)) + "\n")
+
+
+def dumps(data: Any, *, what: str = "JSON output", **kwargs: Any) -> str:
+    """``json.dumps`` that refuses NaN and infinity (they are not JSON).
+
+    Raises:
+        UascmaError: naming ``what`` and where in ``data`` the first non-finite number is.
+    """
+    try:
+        return json.dumps(data, allow_nan=False, **kwargs)
+    except ValueError as exc:
+        from uascma.errors import UascmaError
+
+        where = _non_finite_at(data)
+        if where is None:
+            raise
+        raise UascmaError(f"{what}: a non-finite number ({where[1]}) at {where[0] or 'the top'}; "
+                          "refusing to write it as JSON") from exc
+
+
+def _non_finite_at(data: Any, where: str = "") -> tuple[str, float] | None:
+    import math
+
+    if isinstance(data, float) and not math.isfinite(data):
+        return where, data
+    if isinstance(data, dict):
+        items = data.items()
+    elif isinstance(data, list | tuple):
+        items = enumerate(data)
+    else:
+        return None
+    for k, v in items:
+        found = _non_finite_at(v, f"{where}.{k}" if where else str(k))
+        if found is not None:
+            return found
+    return None

@@ -28,6 +28,8 @@ from uascma import __version__
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore
 from uascma.errors import UascmaError
+from uascma.lock import FolderLock
+from uascma.validate import check_size
 
 
 @dataclass(frozen=True)
@@ -284,6 +286,29 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
     """
     folder = Path(folder)
     policy_dir = Path(policy_cache) if policy_cache is not None else folder
+    check_campaign_size(spec)
+    # one writing run per folder: held until this function returns or the process dies
+    with FolderLock(folder, what="campaign folder"):
+        return _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new,
+                           progress, log)
+
+
+def check_campaign_size(spec: CampaignSpec) -> None:
+    """Refuse a campaign whose bookkeeping cannot fit the memory budget: its task list (about
+    200 bytes a task) and the set of stored runs a resume reads (about 120 bytes a run)."""
+    cells = len(spec.policies) * len(spec.p_obs) * len(spec.batteries)
+    tasks = cells * -(-spec.runs_per_cell // spec.task_size)
+    check_size(f"campaign {spec.name!r}: {tasks:,} tasks", tasks, 200)
+    check_size(f"campaign {spec.name!r}: {cells} cells x {spec.runs_per_cell:,} runs",
+               cells * spec.runs_per_cell, 120)
+    if spec.simulator == "tmat":
+        # a task keeps its runs' records and per-step working arrays: ~100 bytes a run-step
+        check_size(f"campaign {spec.name!r}: a task of {spec.task_size:,} runs x "
+                   f"{spec.steps:,} steps", spec.task_size * min(spec.steps, 1000), 100)
+
+
+def _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new, progress,
+                log) -> dict[str, int]:
     store = open_campaign(spec, folder, force_new=force_new)
     try:
         done = store.done_runs()
@@ -311,7 +336,9 @@ def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,
         return
     if scheduler or dask_local:
         yield from _execute_dask(spec, folder, tasks, scheduler, dask_local)
-    elif workers <= 1:
+        return
+    workers = min(workers, len(tasks))  # never more processes than tasks
+    if workers <= 1:
         for task in tasks:
             yield task, run_task(spec, str(folder), task)
     else:
@@ -342,7 +369,7 @@ def _execute_dask(spec, folder, tasks, scheduler, dask_local):
         client = Client(scheduler, timeout="10s")
     else:
         cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1,
-                               host="127.0.0.1", dashboard_address=":0",
+                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
                                processes=True)
         client = Client(cluster)
         print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)

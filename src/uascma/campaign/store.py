@@ -24,6 +24,8 @@ from typing import Any
 
 import numpy as np
 
+from uascma.errors import UascmaError
+
 #: Per-run columns, in table order (after ``cell`` and ``run``).
 RUN_COLUMNS: tuple[str, ...] = (
     "policy", "p_obs", "battery", "status", "completed_original", "landed_emergency",
@@ -72,14 +74,24 @@ class ResultStore:
         self.folder = Path(folder)
         self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / self.FILE
-        self._db = sqlite3.connect(self.path, timeout=30.0)
-        self._db.execute("PRAGMA journal_mode=WAL")
-        self._db.execute("PRAGMA synchronous=NORMAL")
-        self._db.executescript(_SCHEMA)
-        columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
-        if "extra" not in columns:  # a store written before runs had details
-            self._db.execute("ALTER TABLE runs ADD COLUMN extra TEXT")
-        self._db.commit()
+        if self.path.exists() and not self.path.is_file():
+            raise StoreError(f"{self.path}: is not a file (a campaign's result store is)")
+        try:
+            self._db = sqlite3.connect(self.path, timeout=30.0)
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: cannot open the result store: {exc}") from None
+        try:
+            self._db.execute("PRAGMA journal_mode=WAL")
+            self._db.execute("PRAGMA synchronous=NORMAL")
+            self._db.executescript(_SCHEMA)
+            columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
+            if "extra" not in columns:  # a store written before runs had details
+                self._db.execute("ALTER TABLE runs ADD COLUMN extra TEXT")
+            self._db.commit()
+        except sqlite3.Error as exc:
+            self._db.close()
+            raise StoreError(f"{self.path}: not a usable campaign result store ({exc}); move it "
+                             "away or use another --out folder") from None
 
     def close(self) -> None:
         """Close the database connection."""
@@ -95,14 +107,26 @@ class ResultStore:
 
     def meta(self) -> dict[str, Any]:
         """The campaign's stored metadata (empty for a new folder)."""
-        rows = self._db.execute("SELECT key, value FROM meta").fetchall()
-        return {k: json.loads(v) for k, v in rows}
+        try:
+            rows = self._db.execute("SELECT key, value FROM meta").fetchall()
+            return {k: json.loads(v) for k, v in rows}
+        except (sqlite3.Error, ValueError, TypeError) as exc:
+            raise StoreError(f"{self.path}: the campaign metadata is corrupt ({exc})") from None
+
+    def campaign_meta(self) -> dict[str, Any]:
+        """The metadata of a started campaign (with its ``spec``), or :class:`StoreError`."""
+        meta = self.meta()
+        if not isinstance(meta.get("spec"), dict):
+            raise StoreError(f"{self.path}: holds no campaign (no spec stored; an empty or "
+                             "foreign database)")
+        return meta
 
     def set_meta(self, values: dict[str, Any]) -> None:
         """Store metadata entries (JSON values), replacing existing keys, in one transaction."""
         with self._db:
             self._db.executemany("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)",
-                                 [(k, json.dumps(v)) for k, v in values.items()])
+                                 [(k, json.dumps(v, allow_nan=False))
+                                  for k, v in values.items()])
 
     def clear(self) -> None:
         """Forget every run and the metadata (``--force-new``)."""
@@ -126,7 +150,8 @@ class ResultStore:
             run = int(r["run"])
             extra = r.get("extra")
             values.append((cell, run, *(r.get(c) for c in RUN_COLUMNS[:-1]),
-                           None if extra is None else json.dumps(extra, sort_keys=True)))
+                           None if extra is None else json.dumps(extra, sort_keys=True,
+                                                                 allow_nan=False)))
             counts.extend((cell, run, int(s), int(a), int(s2), int(n))
                           for s, a, s2, n in r.get("transitions") or ())
         placeholders = ", ".join("?" for _ in columns)
@@ -150,7 +175,11 @@ class ResultStore:
         out = [dict(zip(names, row, strict=True)) for row in cur.fetchall()]
         for row in out:
             if row["extra"] is not None:
-                row["extra"] = json.loads(row["extra"])
+                try:
+                    row["extra"] = json.loads(row["extra"])
+                except ValueError as exc:
+                    raise StoreError(f"{self.path}: run {row['cell']}#{row['run']} has corrupt "
+                                     f"details ({exc})") from None
         return out
 
     def transitions(self) -> list[tuple[str, int, int, int, int, int]]:
@@ -185,10 +214,14 @@ class ResultStore:
         return out
 
 
+class StoreError(UascmaError):
+    """A campaign folder's result store is missing, corrupt or not a campaign's."""
+
+
 def open_existing(folder: str | Path) -> ResultStore:
     """Open a campaign folder that must already hold a store."""
-    from uascma.errors import UascmaError
-
+    if not Path(folder).is_dir():
+        raise StoreError(f"{folder}: not a campaign folder (no such folder)")
     if not (Path(folder) / ResultStore.FILE).exists():
-        raise UascmaError(f"{folder}: not a campaign folder (no {ResultStore.FILE})")
+        raise StoreError(f"{folder}: not a campaign folder (no {ResultStore.FILE})")
     return ResultStore(folder)

@@ -27,11 +27,12 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from uascma.io import dumps  # strict JSON (no NaN)
 
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
@@ -120,7 +121,7 @@ def run_case_study(out_dir=None, *, cache_dir=None, policy: str | None = None,
         doc = dict(summary_document(rec), reason=rec.reason,
                    events=[[round(t, 3), e] for t, e in rec.events], case_study=rec.extra[
                        "case_study"])
-        (d / "flight.json").write_text(json.dumps(doc, indent=2) + "\n")
+        (d / "flight.json").write_text(dumps(doc, indent=2, what=str(d / "flight.json")) + "\n")
         if figures:
             write_case_figures(rec, mon, ex, mission, d)
     return rec, mon, ex, mission

@@ -12,8 +12,10 @@ ConfigError, which the CLI turns into one line on stderr and exit code 2.
 from __future__ import annotations
 
 import argparse
-import json
 from pathlib import Path
+
+from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.validate import arg_float, arg_int
 
 
 def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -24,19 +26,19 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--battery", metavar="G|M|P", default=None,
                      help="battery health: G (good), M (one fade), P (both fades); "
                           "default: the config's")
-    fly.add_argument("--seed", metavar="S", type=int, default=None,
+    fly.add_argument("--seed", metavar="S", type=arg_int(0, 2**63 - 1), default=None,
                      help="seed of the run (wind); default: the config's")
-    fly.add_argument("--wind-speed", metavar="V", type=float, default=None,
+    fly.add_argument("--wind-speed", metavar="V", type=arg_float(0.0, 60.0), default=None,
                      help="steady wind speed (m/s, >= 0); default: the config's")
-    fly.add_argument("--spall-time", metavar="T", type=float, default=None,
+    fly.add_argument("--spall-time", metavar="T", type=arg_float(0.0, 1e6), default=None,
                      help="a motor-bearing spall appears at T s (grows to a jam; issue 5)")
-    fly.add_argument("--spall-rotor", metavar="K", type=int, default=None,
+    fly.add_argument("--spall-rotor", metavar="K", type=arg_int(1, 64), default=None,
                      help="the rotor (1-6) with the spall; default 1")
     fly.add_argument("--random-faults", action="store_true",
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=float, default=None,
+    fly.add_argument("--p-obs", metavar="P", type=arg_float(0.0, 1.0), default=None,
                      help="observation accuracy P_o of the logged MDP observations")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
@@ -62,10 +64,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
                              spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                              random_faults=args.random_faults, battery_fade=args.battery_fade,
                              p_obs=args.p_obs, fault_config=args.faults_config)
+    _refuse_non_finite(rec)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     if args.json:
-        print(json.dumps(s, indent=2))
+        print(dumps(s, indent=2))
     else:
         print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s, {s['distance_m']:.0f} m, "
               f"{s['energy_wh']:.2f} Wh, min voltage {s['min_voltage_v']:.2f} V, max tracking "
@@ -78,6 +81,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if args.out is not None:
             print(f"wrote {args.out}")
     return 0
+
+
+def _refuse_non_finite(rec) -> None:
+    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
+    from uascma.errors import UascmaError
+
+    if rec.exit_status.value == "error-non-finite":
+        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
+                          "check the config's numbers")
 
 
 def _cmd_fly_cma(args: argparse.Namespace) -> int:
@@ -116,9 +128,10 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
                                 spall_rotor=args.spall_rotor, random_faults=args.random_faults,
                                 battery_fade=args.battery_fade, p_obs=p_obs,
                                 fault_config=args.faults_config)
+    _refuse_non_finite(rec)
     s = summary_document(rec)
     if args.json:
-        print(json.dumps(s, indent=2))
+        print(dumps(s, indent=2))
     else:
         changes = [f"{t:g} s {a}" for (t, a), prev in zip(s["actions"], [None] + s["actions"],
                                                           strict=False)

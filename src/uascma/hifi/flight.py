@@ -12,7 +12,6 @@ scale and jam per rotor), :attr:`FlightSim.battery` (:meth:`Battery.apply_fade`)
 from __future__ import annotations
 
 import enum
-import json
 import math
 import time
 from collections.abc import Callable, Generator, Sequence
@@ -28,6 +27,7 @@ from uascma.hifi.airframe import Airframe
 from uascma.hifi.battery import Battery, reachability_margin
 from uascma.hifi.control import ControlGains
 from uascma.hifi.trajectory import Trajectory
+from uascma.io import dumps  # strict JSON (no NaN)
 
 
 class ExitStatus(enum.Enum):
@@ -40,6 +40,7 @@ class ExitStatus(enum.Enum):
     FAILED_UNSTABLE = "failed-unstable"  # tracking error above the threshold, or non-finite state
     FAILED_BATTERY = "failed-battery"  # terminal voltage at cut-off or power not deliverable
     COLLISION = "collision"  # below a roof inside a building footprint, or below the ground
+    ERROR_NON_FINITE = "error-non-finite"  # the physics produced a NaN or an infinity
 
 
 @dataclass(frozen=True)
@@ -165,7 +166,8 @@ class FlightRecord:
             "max_tracking_error_m": round(self.max_tracking_error_m, 4),
             "final_soc": round(self.final_soc, 5),
             "wall_s": round(self.wall_s, 4),
-            "realtime_factor": round(self.realtime_factor, 2),
+            "realtime_factor": (round(self.realtime_factor, 2)
+                                if math.isfinite(self.realtime_factor) else None),
             **self.extra,
         }
 
@@ -176,7 +178,7 @@ class FlightRecord:
         cols = LOG_COLUMNS + [f"rotor_speed_{k + 1}_rad_s" for k in range(self.n_rotors)]
         paths = [d / "flight.json", d / "log.csv", d / "seconds.csv"]
         doc = dict(self.summary(), reason=self.reason, events=[[t, e] for t, e in self.events])
-        paths[0].write_text(json.dumps(doc, indent=2) + "\n")
+        paths[0].write_text(dumps(doc, indent=2, what=str(paths[0])) + "\n")
         np.savetxt(paths[1], self.log, delimiter=",", header=",".join(cols), comments="",
                    fmt="%.6g")
         np.savetxt(paths[2], self.seconds, delimiter=",", header=",".join(SECOND_COLUMNS),
@@ -191,6 +193,15 @@ _STATUS = {
                    "terminal voltage (1 s filtered) at cut-off, or power not deliverable"),
     K.ST_COLLISION: (ExitStatus.COLLISION, "hit a building or the ground"),
 }
+
+
+def _non_finite(sim: FlightSim, stats: np.ndarray) -> str | None:
+    """Which of the state arrays a chunk left holds a NaN or infinity (``None``: all finite)."""
+    for name, arr in (("vehicle state", sim.x), ("battery state", sim.battery.state),
+                      ("battery output", sim.battery.out), ("flight statistics", stats[[0, 4]])):
+        if not np.isfinite(arr).all():
+            return name
+    return None
 
 
 class FlightSim:
@@ -417,6 +428,12 @@ class FlightSim:
             self._step = int(stats[2])
             step = self._step
             self.t_s = step * self.dt_s
+            bad = _non_finite(self, stats)
+            if bad is not None:  # never report a flight whose numbers are NaN as flown
+                exit_status = ExitStatus.ERROR_NON_FINITE
+                reason = f"non-finite value in the simulation ({bad})"
+                self.events.append((self.t_s, reason))
+                break
             if status != K.ST_RUNNING:
                 if status == K.ST_COMPLETED:
                     exit_status = (ExitStatus.COMPLETED if self.plan.kind == "delivery"

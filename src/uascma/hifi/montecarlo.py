@@ -127,6 +127,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
         spall_rotor=scenario.spall_rotor)
+    if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
+        raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
     transitions = abstract_transitions(monitor, executive)
     rewards = pomdp.rewards

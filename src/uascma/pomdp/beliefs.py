@@ -12,7 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import sparse
 
-from uascma.pomdp.tabular import TabularPOMDP
+from uascma.pomdp.tabular import SolverError, TabularPOMDP, check_solvable
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,6 +66,9 @@ def compile_pomdp(pomdp: TabularPOMDP) -> CompiledPOMDP:
     observations = np.stack([np.asarray(o.toarray() if sparse.issparse(o) else o, dtype=float)
                              for o in pomdp.observations])
     b0 = np.asarray(pomdp.initial_belief, dtype=float)
+    check_solvable(pomdp.rewards, transitions, float(pomdp.discount), "POMDP")
+    if not np.isfinite(observations).all():
+        raise SolverError("POMDP: the observation probabilities hold NaN or infinity")
     return CompiledPOMDP(transitions=transitions, stacked_transposed=stacked,
                          observations=observations,
                          rewards=np.asarray(pomdp.rewards, dtype=float),

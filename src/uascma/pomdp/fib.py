@@ -16,7 +16,7 @@ from uascma.pomdp.beliefs import CompiledPOMDP
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.qmdp import bound_solve_info, qmdp_vectors
 from uascma.pomdp.solve_info import SolveInfo
-from uascma.pomdp.tabular import TabularPOMDP
+from uascma.pomdp.tabular import TabularPOMDP, check_residual
 
 #: Models with at most this many ``A * O * S * S`` entries use dense arrays in the sweeps.
 _DENSE_ENTRIES = 2_000_000
@@ -70,6 +70,7 @@ def fib_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
         residual = float(np.max(np.abs(new_q - q)))
         q = new_q
         sweeps += 1
+        check_residual(residual, "FIB iteration", sweeps)
         margin = gamma * residual / (1.0 - gamma)
         if margin <= tolerance or (max_sweeps is not None and sweeps >= max_sweeps):
             break

@@ -30,6 +30,7 @@ from scipy import sparse
 from scipy.sparse import linalg as splinalg
 
 from uascma.errors import UascmaError
+from uascma.validate import check_size
 
 #: Tolerance on row sums of a chain's matrix.
 ROW_SUM_TOLERANCE = 1e-9
@@ -131,6 +132,8 @@ def propagate(P, initial: np.ndarray, steps: int) -> np.ndarray:
     if steps < 0:
         raise ChainError(f"steps must be >= 0, got {steps}")
     P = as_csr(P)
+    check_size(f"{steps + 1:,} steps x {P.shape[0]:,} states of distributions",
+               (steps + 1) * P.shape[0], 8)
     pt = sparse.csr_array(P.T)
     out = np.empty((steps + 1, P.shape[0]))
     out[0] = np.asarray(initial, dtype=float)

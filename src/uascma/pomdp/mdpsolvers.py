@@ -14,7 +14,7 @@ import numpy as np
 from scipy import optimize, sparse
 
 from uascma.errors import UascmaError
-from uascma.pomdp.tabular import TabularMDP
+from uascma.pomdp.tabular import TabularMDP, check_residual, check_solvable
 
 #: Ties between Q-values closer than this are broken towards the lower action index, so that
 #: every solver returns the same policy on the same model.
@@ -106,6 +106,7 @@ def _result(mdp: TabularMDP, values: np.ndarray, actions: np.ndarray | None = No
 def _check_available(mdp: TabularMDP) -> None:
     if not mdp.available.any(axis=1).all():
         raise UascmaError("every state needs at least one available action")
+    check_solvable(mdp.rewards, mdp.transitions, mdp.discount, "MDP")
 
 
 @dataclass(frozen=True)
@@ -137,9 +138,10 @@ class ValueIteration:
         threshold = self.epsilon * (1 - gamma) / (2 * gamma) if gamma > 0 else np.inf
         values = np.zeros(mdp.n_states)
         residual = np.inf
-        for iteration in range(1, self.max_iterations + 1):  # noqa: B007 (used after)
+        for iteration in range(1, self.max_iterations + 1):
             new = q_values(mdp, values).max(axis=1)
             residual = float(np.max(np.abs(new - values)))
+            check_residual(residual, "value iteration", iteration)
             values = new
             if residual < threshold:
                 break

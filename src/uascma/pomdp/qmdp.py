@@ -15,7 +15,7 @@ import numpy as np
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.solve_info import SolveInfo
-from uascma.pomdp.tabular import TabularPOMDP
+from uascma.pomdp.tabular import TabularPOMDP, check_residual
 
 #: Models with at most this many ``A * S * S`` entries use a dense array in the sweeps.
 _DENSE_ENTRIES = 2_000_000
@@ -51,6 +51,7 @@ def qmdp_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
         residual = float(np.max(np.abs(new_value - value)))
         value = new_value
         sweeps += 1
+        check_residual(residual, "QMDP value iteration", sweeps)
         margin = gamma * residual / (1.0 - gamma)
         if margin <= tolerance or (max_sweeps is not None and sweeps >= max_sweeps):
             break

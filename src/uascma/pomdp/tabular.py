@@ -24,7 +24,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import sparse
 
-from uascma.errors import ModelConsistencyError
+from uascma.errors import ModelConsistencyError, UascmaError
 from uascma.validate import check_size
 
 #: Tolerance on probability sums used by every consistency check.
@@ -304,3 +304,44 @@ def check_pomdp(pomdp: TabularPOMDP) -> ConsistencyReport:
             problems.append(f"initial belief sums to {b0.sum():.12g}, not 1")
     return ConsistencyReport(tuple(problems), n_s, pomdp.n_actions, n_o,
                              absorbing_states=tuple(pomdp.states[i] for i in absorbing))
+
+
+class SolverError(UascmaError):
+    """A model a solver cannot work with (non-finite numbers), or a solve that diverged."""
+
+
+#: Largest ``max |R| / (1 - discount)`` accepted: beyond it a Bellman backup may overflow.
+MAX_VALUE_SCALE = 1e300
+
+
+def check_solvable(rewards: np.ndarray, transitions: Sequence, discount: float,
+                   what: str = "model") -> None:
+    """Refuse a model whose values cannot be computed in floating point: a non-finite reward
+    or transition probability, or a reward scale whose discounted sum overflows.
+
+    Raises:
+        SolverError: naming what is wrong and the largest reward.
+    """
+    rewards = np.asarray(rewards, dtype=float)
+    if not np.isfinite(rewards).all():
+        raise SolverError(f"{what}: the rewards hold NaN or infinity")
+    for a, t in enumerate(transitions):
+        data = t.data if sparse.issparse(t) else np.asarray(t)
+        if not np.isfinite(data).all():
+            raise SolverError(f"{what}: the transition probabilities of action {a} hold NaN "
+                              "or infinity")
+    if not 0.0 <= discount < 1.0:
+        raise SolverError(f"{what}: discount {discount} is not in [0, 1)")
+    scale = float(np.abs(rewards).max(initial=0.0)) / (1.0 - discount)
+    if not scale <= MAX_VALUE_SCALE:
+        raise SolverError(f"{what}: rewards up to {np.abs(rewards).max():.3g} with discount "
+                          f"{discount} give values up to {scale:.3g}, beyond what a double can "
+                          "sum; scale the reward weights down")
+
+
+def check_residual(residual: float, algorithm: str, iteration: int) -> None:
+    """Stop a solve whose residual became NaN or infinite (it diverged in floating point)."""
+    if not np.isfinite(residual):
+        raise SolverError(f"{algorithm} diverged: the residual is {residual} at iteration "
+                          f"{iteration} (non-finite values); check the model's rewards")
+

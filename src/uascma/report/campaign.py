@@ -95,7 +95,7 @@ def make_report(folder: str | Path) -> Path:
     """Write the figures, ``summary.md`` and ``report.html``; returns the HTML's path."""
     folder = Path(folder)
     with open_existing(folder) as store:
-        meta = store.meta()
+        meta = store.campaign_meta()
         summaries = cell_summaries(store)
     spec = parse_spec(meta["spec"])
     out = folder / "report"

@@ -20,7 +20,7 @@ def campaign_summaries(folder: str | Path) -> tuple[list[dict], dict]:
     from uascma.campaign.summary import cell_summaries
 
     with open_existing(folder) as store:
-        return cell_summaries(store), store.meta()
+        return cell_summaries(store), store.campaign_meta()
 
 
 def comparison_rows(a: Sequence[dict], b: Sequence[dict]) -> list[dict]:

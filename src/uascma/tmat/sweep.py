@@ -26,12 +26,14 @@ import numpy as np
 from uascma import __version__
 from uascma.errors import UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
+from uascma.lock import FolderLock
 from uascma.metrics import mean_with_sem, wilson_interval
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
 from uascma.policies.build import settings_dict
 from uascma.tmat.simulator import RunRecords, TransitionMatrixSimulator
+from uascma.validate import check_size
 
 PAPER_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.7, 0.6)
 BATTERIES: tuple[str, ...] = ("G", "M", "P")
@@ -98,19 +100,95 @@ class CellSpec:
 
 def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
              config: ModelConfig | None = None, settings: PolicySettings | None = None,
-             batch_size: int | None = 20_000) -> tuple[dict, RunRecords]:
-    """Simulate one cell; returns its summary and the per-run records."""
+             batch_size: int | None = 20_000) -> tuple[dict, RunRecords | None]:
+    """Simulate one cell; returns its summary and the per-run records (``None`` above
+    :data:`STREAM_ABOVE_RUNS` runs, whose statistics are accumulated batch by batch)."""
     validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps)
     config = load_model_config() if config is None else config
     policy = make_policy(cell.policy, p_obs=cell.p_obs, battery=cell.battery, config=config,
                          settings=settings)
     pomdp = build_cma_pomdp(config, p_obs=cell.p_obs, battery=cell.battery)
+    sim = TransitionMatrixSimulator(pomdp)
     start = time.perf_counter()
-    records = TransitionMatrixSimulator(pomdp).simulate(policy, runs=runs, steps=steps,
-                                                        seed=seed, batch_size=batch_size)
+    if runs > STREAM_ABOVE_RUNS:  # too many to keep: fold each batch into running statistics
+        batch = min(batch_size or 20_000, runs)
+        check_size(f"a batch of {batch:,} runs", batch, RUN_BYTES)
+        stats = RunningSummary()
+        for lo in range(0, runs, batch):
+            stats.add(sim.simulate(policy, runs=min(batch, runs - lo), steps=steps, seed=seed,
+                                   first_run=lo))
+        return stats.summary(policy=cell.policy, p_obs=cell.p_obs, battery=cell.battery,
+                             steps=steps, elapsed_s=time.perf_counter() - start), None
+    check_size(f"{runs:,} runs kept in memory", runs, RUN_BYTES)
+    records = sim.simulate(policy, runs=runs, steps=steps, seed=seed, batch_size=batch_size)
     elapsed = time.perf_counter() - start
     return summarise(records, policy=cell.policy, p_obs=cell.p_obs, battery=cell.battery,
                      steps=steps, elapsed_s=elapsed), records
+
+
+#: Above this many runs, :func:`run_cell` keeps running statistics instead of every run's record
+#: (a record takes :data:`RUN_BYTES`); below it the summary is the one of the kept records.
+STREAM_ABOVE_RUNS = 1_000_000
+#: Bytes one run's record and its share of the simulator's working arrays take (measured order).
+RUN_BYTES = 200
+
+
+class RunningSummary:
+    """The statistics :func:`summarise` reports, accumulated batch by batch (counts exactly;
+    means and variances merged with Chan et al.'s pairwise update)."""
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.counts = {"completed": 0, "safe": 0, "landed": 0, "terminated": 0, "failed": 0}
+        self.steps_total = 0
+        self.fallbacks = 0
+        self.reward = (0, 0.0, 0.0)  # n, mean, M2
+        self.pmm = (0, 0.0, 0.0)
+        self.pmm_min = float("inf")
+
+    @staticmethod
+    def _merge(acc: tuple[int, float, float], x: np.ndarray) -> tuple[int, float, float]:
+        n_a, mean_a, m2_a = acc
+        n_b = len(x)
+        mean_b = float(x.mean())
+        m2_b = float(((x - mean_b) ** 2).sum())
+        n = n_a + n_b
+        delta = mean_b - mean_a
+        return n, mean_a + delta * n_b / n, m2_a + m2_b + delta * delta * n_a * n_b / n
+
+    def add(self, records: RunRecords) -> None:
+        self.n += len(records)
+        for key, column in (("completed", records.completed_original), ("safe", records.safe),
+                            ("landed", records.landed_emergency),
+                            ("terminated", records.terminated), ("failed", records.failed)):
+            self.counts[key] += int(column.sum())
+        self.steps_total += int(records.steps.sum())
+        self.fallbacks += int(records.belief_fallbacks)
+        self.reward = self._merge(self.reward, records.reward)
+        self.pmm = self._merge(self.pmm, records.p_minmax)
+        self.pmm_min = min(self.pmm_min, float(records.p_minmax.min()))
+
+    def summary(self, *, policy: str, p_obs: float, battery: str, steps: int,
+                elapsed_s: float) -> dict:
+        n = self.n
+        completion = wilson_interval(self.counts["completed"], n)
+        safety = wilson_interval(self.counts["safe"], n)
+        reward_std = (self.reward[2] / (n - 1)) ** 0.5 if n > 1 else 0.0
+        return {
+            "policy": policy, "p_obs": p_obs, "battery": battery, "runs": n, "steps": steps,
+            "completion_rate": completion.rate, "completion_ci": completion.as_list(),
+            "safety_rate": safety.rate, "safety_ci": safety.as_list(),
+            "mean_reward": self.reward[1], "reward_sem": reward_std / n**0.5,
+            "p_minmax": {"mean": self.pmm[1],
+                         "std": (self.pmm[2] / (n - 1)) ** 0.5 if n > 1 else 0.0,
+                         "min": self.pmm_min},
+            "elapsed_s": elapsed_s,
+            "emergency_landing_rate": self.counts["landed"] / n,
+            "termination_rate": self.counts["terminated"] / n,
+            "failure_rate": self.counts["failed"] / n,
+            "mean_steps": self.steps_total / n,
+            "belief_fallbacks": self.fallbacks,
+        }
 
 
 def sweep_cells(policies: Sequence[str] = POLICY_NAMES, p_obs: Sequence[float] = PAPER_P_OBS,
@@ -154,6 +232,26 @@ def run_sweep(out_dir: str | Path, *, runs: int = 5000, steps: int = 100, seed: 
         validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps)
     out = Path(out_dir)
     (out / "cells").mkdir(parents=True, exist_ok=True)
+    with FolderLock(out, what="sweep folder"):  # one writing sweep per folder
+        return _run_sweep_locked(out, runs, steps, seed, cells, config, settings, progress)
+
+
+def _read_cell(path: Path) -> dict:
+    """A stored cell file, or :class:`UascmaError` naming it if it is not one."""
+    try:
+        stored = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UascmaError(f"{path}: corrupt sweep cell file ({exc}); delete it to run the "
+                          "cell again") from None
+    if not isinstance(stored, dict) or not isinstance(stored.get("summary"), dict):
+        raise UascmaError(f"{path}: not a sweep cell file (no summary); delete it to run the "
+                          "cell again")
+    return stored
+
+
+def _run_sweep_locked(out: Path, runs: int, steps: int, seed: int, cells: list[CellSpec],
+                      config: ModelConfig, settings: PolicySettings,
+                      progress: Callable[[CellSpec, bool], None] | None) -> list[dict]:
     meta = {"runs": runs, "steps": steps, "seed": seed, "config_sha256": config.sha256,
             "config": config.path, "version": __version__, "policy_settings":
             {k: v for k, v in settings_dict(settings).items() if k != "cache_dir"}}
@@ -161,7 +259,7 @@ def run_sweep(out_dir: str | Path, *, runs: int = 5000, steps: int = 100, seed: 
     for cell in cells:
         path = out / "cells" / f"{cell.name}.json"
         if path.exists():
-            stored = json.loads(path.read_text())
+            stored = _read_cell(path)
             if stored.get("settings") == meta:
                 summaries.append(stored["summary"])
                 if progress:

@@ -1,0 +1,94 @@
+"""An exclusive lock on a result folder (a campaign, a sweep): one writing run at a time.
+
+The lock is ``fcntl.flock`` on ``DIR/.lock``, held by the open file for the whole run. The
+kernel drops it when the process exits, however it exits (a crash, ``kill -9``), so a stale
+lock cannot outlive its holder; the file's content (pid, host, start time) only serves to name
+the holder in the error a second run gets. Status-only commands do not take it.
+"""
+
+from __future__ import annotations
+
+import fcntl
+import json
+import os
+import socket
+import time
+from pathlib import Path
+from types import TracebackType
+
+from uascma.errors import UascmaError
+
+
+class FolderBusyError(UascmaError):
+    """Another process holds the folder's lock."""
+
+
+class FolderLock:
+    """``with FolderLock(folder):`` holds the exclusive lock of ``folder`` (created if needed).
+
+    Raises:
+        FolderBusyError: another process holds it; the message names its pid, host and start
+            time.
+    """
+
+    FILE = ".lock"
+
+    def __init__(self, folder: str | Path, *, what: str = "folder"):
+        self.folder = Path(folder)
+        self.path = self.folder / self.FILE
+        self.what = what
+        self._fd: int | None = None
+
+    def acquire(self) -> FolderLock:
+        self.folder.mkdir(parents=True, exist_ok=True)
+        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            holder = _describe(_read_holder(fd))
+            os.close(fd)
+            raise FolderBusyError(f"{self.folder}: this {self.what} is in use by {holder}; "
+                                  "wait for it to finish (or stop it) and run again") from None
+        except BaseException:
+            os.close(fd)
+            raise
+        info = {"pid": os.getpid(), "host": socket.gethostname(),
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z")}
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
+        self._fd = fd
+        return self
+
+    def release(self) -> None:
+        if self._fd is not None:
+            try:
+                os.ftruncate(self._fd, 0)
+            except OSError:  # pragma: no cover - the file system went away
+                pass
+            os.close(self._fd)  # closing the descriptor releases the flock
+            self._fd = None
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def __enter__(self) -> FolderLock:
+        return self.acquire()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.release()
+
+
+def _read_holder(fd: int) -> dict:
+    try:
+        return json.loads(os.pread(fd, 4096, 0).decode() or "{}")
+    except (OSError, ValueError):
+        return {}
+
+
+def _describe(info: dict) -> str:
+    if not info:
+        return "another process (it has not written its name yet)"
+    return (f"pid {info.get('pid', '?')} on {info.get('host', '?')}, started "
+            f"{info.get('started', '?')}")
