@@ -18,8 +18,23 @@ import numpy as np
 
 from uascma import __version__
 from uascma.errors import UascmaError
+from uascma.validate import (
+    arg_float,
+    arg_float_list,
+    arg_int,
+    out_dir,
+    out_file,
+    prepare_outputs,
+    worker_count,
+)
 
 EXIT_USAGE = 2
+#: Largest run or step count the command line accepts (the memory budget may refuse less).
+MAX_COUNT = 10**12
+#: Largest seed (the simulators' seeds are unsigned 64-bit; 63 bits keep every platform happy).
+MAX_SEED = 2**63 - 1
+#: Largest --workers / --dask-local accepted at all (above the core count a warning is printed).
+MAX_WORKERS = 1024
 
 
 class CLIError(UascmaError):
@@ -152,7 +167,7 @@ def _add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     mdp.add_argument("--algorithm", choices=MDP_SOLVERS, default="vi",
                      help="vi: value iteration, pi: policy iteration, lp: linear program (HiGHS)")
     mdp.add_argument("--json", action="store_true", help="print the policy as JSON")
-    mdp.add_argument("--out", metavar="FILE", type=Path, help="also write the JSON to FILE")
+    mdp.add_argument("--out", metavar="FILE", type=out_file, help="also write the JSON to FILE")
     mdp.add_argument("--explain", metavar="STATE",
                      help="print the Q-value of every available action in STATE "
                           "(e.g. 'N|NF|MM0|G|RM0')")
@@ -163,13 +178,13 @@ def _add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
                        help="a Cassandra .pomdp file (.gz accepted); or use --p-obs")
     _add_cma_pomdp_args(pomdp, required=False)
     pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop")
-    pomdp.add_argument("--precision", metavar="E", type=float, default=1e-3,
+    pomdp.add_argument("--precision", metavar="E", type=arg_float(), default=1e-3,
                        help="SARSOP: stop when upper - lower <= E at b0 (default 1e-3)")
-    pomdp.add_argument("--timeout", metavar="S", type=float, default=None,
+    pomdp.add_argument("--timeout", metavar="S", type=arg_float(), default=None,
                        help="SARSOP: stop after S seconds (default: none)")
     pomdp.add_argument("--json", action="store_true", help="print the bounds as JSON")
     pomdp.add_argument("--quiet", action="store_true", help="no progress table")
-    pomdp.add_argument("--out", metavar="POLICY", type=Path,
+    pomdp.add_argument("--out", metavar="POLICY", type=out_file,
                        help="write the policy: .npz (uascma) or .policy/.xml (APPL)")
     pomdp.set_defaults(handler=_cmd_solve_pomdp)
     return ssub
@@ -179,7 +194,7 @@ POMDP_SOLVERS = ("sarsop", "qmdp", "fib")
 
 
 def _add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
-    parser.add_argument("--p-obs", metavar="P", type=float, required=required,
+    parser.add_argument("--p-obs", metavar="P", type=arg_float(), required=required,
                         help="build the CMA POMDP with observation accuracy P in [0.5, 1]")
     parser.add_argument("--battery", choices=("G", "M", "P", "unknown"), default="G",
                         help="battery health of the CMA POMDP's initial belief (default G)")
@@ -269,11 +284,11 @@ def _add_export(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     model = esub.add_parser("model", help="the MDP as .npz: T (AxSxS), R (SxA), available, "
                                           "discount, states, actions")
     _add_config_arg(model)
-    model.add_argument("--out", metavar="FILE.npz", type=Path, required=True)
+    model.add_argument("--out", metavar="FILE.npz", type=out_file, required=True)
     model.set_defaults(handler=_cmd_export_model)
     pomdp = esub.add_parser("pomdp", help="the CMA POMDP as a Cassandra .pomdp file")
     _add_cma_pomdp_args(pomdp, required=True)
-    pomdp.add_argument("--out", metavar="FILE.pomdp", type=Path, required=True)
+    pomdp.add_argument("--out", metavar="FILE.pomdp", type=out_file, required=True)
     pomdp.set_defaults(handler=_cmd_export_pomdp)
     return esub
 
@@ -312,7 +327,7 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
 def _add_sensitivity(sub: argparse._SubParsersAction) -> None:
     sens = sub.add_parser("sensitivity", help="the paper's reward-sensitivity picture")
     _add_config_arg(sens)
-    sens.add_argument("--out", metavar="FIG.png", type=Path, required=True)
+    sens.add_argument("--out", metavar="FIG.png", type=out_file, required=True)
     sens.add_argument("--flight-status", choices=("N", "ELPract", "ELASAP"), default="N")
     sens.set_defaults(handler=_cmd_sensitivity)
 
@@ -392,7 +407,7 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
     )
 
     policies = args.policies.split(",") if args.policies else None
-    p_obs = [float(p) for p in args.p_obs.split(",")] if args.p_obs else None
+    p_obs = args.p_obs  # a list of floats in (0.5, 1] (arg_float_list), or None
     batteries = args.battery.split(",") if args.battery else None
     kwargs = {k: v for k, v in (("policies", policies), ("p_obs", p_obs),
                                 ("batteries", batteries)) if v}
@@ -425,9 +440,9 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
 
 
 def _add_sarsop_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--sarsop-precision", type=float, default=1e-3, metavar="E",
+    parser.add_argument("--sarsop-precision", type=arg_float(), default=1e-3, metavar="E",
                         help="target gap of the SARSOP solves (default 1e-3)")
-    parser.add_argument("--sarsop-timeout", type=float, default=60.0, metavar="S",
+    parser.add_argument("--sarsop-timeout", type=arg_float(), default=60.0, metavar="S",
                         help="time limit of each SARSOP solve in seconds (default 60)")
 
 
@@ -439,12 +454,12 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
     run = tsub.add_parser("run", help="simulate one policy at one P_o and battery health")
     run.add_argument("--policy", required=True, metavar="NAME",
                      help=f"one of {', '.join(POLICY_NAMES)}")
-    run.add_argument("--p-obs", type=float, required=True, metavar="P",
+    run.add_argument("--p-obs", type=arg_float(), required=True, metavar="P",
                      help="observation accuracy in (0.5, 1]")
     run.add_argument("--battery", default="G", metavar="G|M|P")
-    run.add_argument("--runs", type=int, default=5000, metavar="N")
-    run.add_argument("--steps", type=int, default=100, metavar="K")
-    run.add_argument("--seed", type=int, default=0, metavar="S")
+    run.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
+    run.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
+    run.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
     run.add_argument("--json", action="store_true")
     run.add_argument("--no-cache", action="store_true",
                      help="solve the POMDP policy afresh (default: cache it in "
@@ -454,12 +469,13 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
     run.set_defaults(handler=_cmd_tmat_run)
 
     sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health; table and figures")
-    sweep.add_argument("--out", type=Path, required=True, metavar="DIR")
-    sweep.add_argument("--runs", type=int, default=5000, metavar="N")
-    sweep.add_argument("--steps", type=int, default=100, metavar="K")
-    sweep.add_argument("--seed", type=int, default=0, metavar="S")
+    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR")
+    sweep.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
+    sweep.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
+    sweep.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
     sweep.add_argument("--policies", metavar="A,B", help="comma-separated subset of policies")
-    sweep.add_argument("--p-obs", metavar="P,Q", help="comma-separated P_o values "
+    sweep.add_argument("--p-obs", metavar="P,Q", type=arg_float_list(0.5, 1.0, lo_open=True),
+                       help="comma-separated P_o values "
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
     sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
     _add_sarsop_args(sweep)
@@ -471,13 +487,12 @@ def _add_tmat(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_campaign_run(args: argparse.Namespace) -> int:
     from uascma.campaign import load_spec, run_campaign
-    from uascma.campaign.runner import default_workers
 
     spec = load_spec(args.spec)
     _check_executor_args(args)
     bar, progress = _campaign_progress_bar(f"campaign {spec.name}")
     try:
-        counts = run_campaign(spec, args.out, workers=args.workers or default_workers(),
+        counts = run_campaign(spec, args.out, workers=worker_count(args.workers),
                               scheduler=args.scheduler, dask_local=args.dask_local,
                               force_new=args.force_new, progress=progress, log=bar.write,
                               policy_cache=args.policy_cache)
@@ -541,11 +556,11 @@ def _check_executor_args(args: argparse.Namespace) -> None:
 
 
 def _add_executor_args(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--workers", type=int, default=None, metavar="N",
+    parser.add_argument("--workers", type=arg_int(1, MAX_WORKERS), default=None, metavar="N",
                         help="local worker processes (default: one per core)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="an existing Dask scheduler")
-    parser.add_argument("--dask-local", type=int, metavar="N",
+    parser.add_argument("--dask-local", type=arg_int(1, MAX_WORKERS), metavar="N",
                         help="start a Dask LocalCluster with N workers (dashboard link printed)")
 
 
@@ -554,11 +569,11 @@ def _add_campaign(sub: argparse._SubParsersAction) -> None:
     csub = campaign.add_subparsers(dest="campaign_command", required=True, metavar="COMMAND")
     run = csub.add_parser("run", help="run or resume a campaign into a folder")
     run.add_argument("spec", type=Path, metavar="SPEC.toml")
-    run.add_argument("--out", type=Path, required=True, metavar="DIR")
+    run.add_argument("--out", type=out_dir, required=True, metavar="DIR")
     _add_executor_args(run)
     run.add_argument("--force-new", action="store_true",
                      help="discard what DIR holds and start again")
-    run.add_argument("--policy-cache", type=Path, metavar="DIR2",
+    run.add_argument("--policy-cache", type=out_dir, metavar="DIR2",
                      help="keep the solved POMDP policies in DIR2/policies (shared between "
                           "campaigns) instead of DIR/policies")
     run.set_defaults(handler=_cmd_campaign_run)
@@ -616,7 +631,7 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
     cmp.add_argument("a", type=Path, metavar="DIR_A")
     cmp.add_argument("b", type=Path, metavar="DIR_B")
     cmp.add_argument("--labels", metavar="A,B", help="column names (default: the folders')")
-    cmp.add_argument("--out", type=Path, metavar="FILE.md", help="also write the table")
+    cmp.add_argument("--out", type=out_file, metavar="FILE.md", help="also write the table")
     cmp.add_argument("--json", action="store_true")
     cmp.set_defaults(handler=_cmd_compare)
 
@@ -624,7 +639,6 @@ def _add_compare(sub: argparse._SubParsersAction) -> None:
 # --- reproduce (the paper's results end to end) ----------------------------------------------
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
-    from uascma.campaign.runner import default_workers
     from uascma.reproduce import reproduce
 
     _check_executor_args(args)
@@ -642,7 +656,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         print(line, file=sys.stderr, flush=True)
 
     try:
-        page = reproduce(args.out, quick=args.quick, workers=args.workers or default_workers(),
+        page = reproduce(args.out, quick=args.quick, workers=worker_count(args.workers),
                          scheduler=args.scheduler, dask_local=args.dask_local, log=log,
                          progress=progress,
                          specs={"tmat": args.tmat_spec, "hifi": args.hifi_spec})
@@ -656,7 +670,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 def _add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep = sub.add_parser("reproduce", help="the paper's results end to end: MDP, POMDPs, both "
                                            "campaigns, the case study and the report")
-    rep.add_argument("--out", type=Path, required=True, metavar="DIR",
+    rep.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                      help="folder for every result (a rerun resumes)")
     rep.add_argument("--quick", action="store_true",
                      help="small campaigns (minutes) instead of the paper's sizes (hours)")
@@ -697,18 +711,68 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _expected_failure(exc: BaseException) -> str | None:
+    """The one-line message of an expected failure (a path, a store, a decode error), or
+    ``None`` for a bug (which keeps its traceback)."""
+    if isinstance(exc, UascmaError):
+        return str(exc)
+    if isinstance(exc, BrokenPipeError):
+        return "the output was closed before everything was written (broken pipe)"
+    if isinstance(exc, OSError):
+        where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        return f"{where + ': ' if where else ''}{exc.strerror or exc}"
+    if isinstance(exc, UnicodeError):
+        return f"not valid text: {exc}"
+    if isinstance(exc, RecursionError):
+        return "the input is nested too deeply"
+    if isinstance(exc, MemoryError):
+        return "out of memory (set UASCMA_MEMORY_BUDGET lower to be refused earlier)"
+    json = sys.modules.get("json")
+    if json is not None and isinstance(exc, json.JSONDecodeError):
+        return f"not valid JSON: {exc}"
+    sqlite3 = sys.modules.get("sqlite3")
+    if sqlite3 is not None and isinstance(exc, sqlite3.Error):
+        return f"result store (SQLite): {exc}"
+    zipfile = sys.modules.get("zipfile")
+    if zipfile is not None and isinstance(exc, zipfile.BadZipFile):
+        return f"not a valid .npz/zip file: {exc}"
+    return None
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: send what is left of stdout to /dev/null (no error at exit)."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - stdout is not a file
+        pass
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the CLI; returns the exit code (0 ok, 1 a check failed, 2 bad input)."""
+    """Run the CLI; returns the exit code (0 ok, 1 a check failed, 2 bad input).
+
+    Every expected failure (bad argument or config, a path that cannot be read or written, a
+    corrupt store or file, a broken pipe) is one line ``uascma: error: ...`` on stderr and exit
+    code 2; output locations are checked before the work starts.
+    """
     parser = build_parser()
     args = parser.parse_args(argv)
     try:
+        prepare_outputs(args)
         return int(args.handler(args))
-    except UascmaError as exc:
-        print(f"uascma: error: {exc}", file=sys.stderr)
-        return EXIT_USAGE
     except KeyboardInterrupt:
         print("uascma: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:
+        message = _expected_failure(exc)
+        if message is None:
+            raise
+        if isinstance(exc, BrokenPipeError):
+            _quiet_stdout()
+        print(f"uascma: error: {' '.join(message.split())}", file=sys.stderr)
+        return EXIT_USAGE
 
 
 if __name__ == "__main__":  # pragma: no cover

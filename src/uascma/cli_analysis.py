@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from uascma.cli import CLIError, _add_config_arg, _print_json
+from uascma.validate import arg_float, arg_int, out_file
 
 BATTERY_HEALTHS = ("G", "M", "P")
 
@@ -97,12 +98,12 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
                         help=f"one of {', '.join(VERIFIABLE_POLICIES)}")
     verify.add_argument("--battery", choices=BATTERY_HEALTHS, default="G",
                         help="battery health of the initial state (default G)")
-    verify.add_argument("--p-obs", type=float, metavar="P", default=None,
+    verify.add_argument("--p-obs", type=arg_float(), metavar="P", default=None,
                         help="observation accuracy (obs-mdp only)")
-    verify.add_argument("--steps", type=int, metavar="K", default=None,
+    verify.add_argument("--steps", type=arg_int(1, 10**12), metavar="K", default=None,
                         help="also within K decisions (the tmat step limit; the text output "
                              "shows 100 by default); with --json, print the K-step numbers")
-    verify.add_argument("--max-failure", type=float, metavar="D", default=None,
+    verify.add_argument("--max-failure", type=arg_float(), metavar="D", default=None,
                         help="constrained-mdp's bound on P(failure) (default 1e-3)")
     verify.add_argument("--storm", action="store_true",
                         help="also compute the numbers with Storm (pip install 'uascma[verify]')")
@@ -236,19 +237,19 @@ def add_solve_cmdp(solve_subparsers: argparse._SubParsersAction) -> None:
                     "the whole flight, by the occupation-measure linear program of constrained "
                     "MDPs (HiGHS). The policy may randomise; it is verified on the chain it "
                     "induces. Used by the simulators as policy 'constrained-mdp'.")
-    cmdp.add_argument("--max-failure", type=float, metavar="DELTA", default=None,
+    cmdp.add_argument("--max-failure", type=arg_float(), metavar="DELTA", default=None,
                       help="bound on P(failure), in [0, 1]")
     cmdp.add_argument("--battery", choices=BATTERY_HEALTHS, default="G",
                       help="battery health of the initial state (default G)")
     cmdp.add_argument("--json", action="store_true", help="print the solution as JSON")
-    cmdp.add_argument("--out", type=Path, metavar="FILE", help="also write the JSON to FILE")
-    cmdp.add_argument("--tradeoff-figure", type=Path, metavar="FILE",
+    cmdp.add_argument("--out", type=out_file, metavar="FILE", help="also write the JSON to FILE")
+    cmdp.add_argument("--tradeoff-figure", type=out_file, metavar="FILE",
                       help="draw completion vs failure as DELTA varies, with the paper's "
                            "policies, into FILE (.png, .svg, .pdf)")
-    cmdp.add_argument("--monte-carlo-runs", type=int, default=0, metavar="N",
+    cmdp.add_argument("--monte-carlo-runs", type=arg_int(0, 10**12), default=0, metavar="N",
                       help="with --tradeoff-figure: also show map-mdp and pomdp (not "
                            "verifiable exactly) from N transition-matrix runs (default 0: none)")
-    cmdp.add_argument("--monte-carlo-steps", type=int, default=2000, metavar="K",
+    cmdp.add_argument("--monte-carlo-steps", type=arg_int(1, 10**12), default=2000, metavar="K",
                       help="step limit of those runs (default 2000, the whole flight in "
                            "practice)")
     _add_config_arg(cmdp)
@@ -296,13 +297,13 @@ def add_calibrate(sub: argparse._SubParsersAction) -> None:
                     "the config's rows, write the calibrated model as an ordinary config, and "
                     "report per factor the transitions the config forbids or under-weights.")
     cal.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder (results.sqlite)")
-    cal.add_argument("--out", type=Path, required=True, metavar="MODEL.toml")
-    cal.add_argument("--prior-strength", type=float, default=100.0, metavar="K",
+    cal.add_argument("--out", type=out_file, required=True, metavar="MODEL.toml")
+    cal.add_argument("--prior-strength", type=arg_float(), default=100.0, metavar="K",
                      help="pseudo-counts of the prior per factor row (default 100)")
     cal.add_argument("--policy", default=None, metavar="NAME", help="only runs of this policy")
     cal.add_argument("--battery", choices=BATTERY_HEALTHS, default=None,
                      help="only runs with this battery health")
-    cal.add_argument("--p-obs", type=float, default=None, metavar="P",
+    cal.add_argument("--p-obs", type=arg_float(), default=None, metavar="P",
                      help="only runs at this observation accuracy")
     cal.add_argument("--json", action="store_true", help="print the mismatch report as JSON")
     _add_config_arg(cal)

@@ -22,6 +22,7 @@ import argparse
 import math
 import os
 import sys
+from pathlib import Path
 from typing import Any
 
 from uascma.errors import ConfigError, UascmaError
@@ -219,3 +220,87 @@ def worker_count(requested: int | None, *, tasks: int | None = None) -> int:
     if tasks is not None:
         n = min(n, max(1, tasks))
     return max(1, n)
+
+
+# --- output locations ------------------------------------------------------------------------
+
+class OutFile(type(Path())):  # type: ignore[misc]
+    """An ``--out FILE`` argument (checked by :func:`prepare_outputs` before any work)."""
+
+
+class OutDir(type(Path())):  # type: ignore[misc]
+    """An ``--out DIR`` argument (created and checked by :func:`prepare_outputs`)."""
+
+
+def _out_text(text: str) -> str:
+    if not text.strip():
+        raise argparse.ArgumentTypeError("an empty path is not an output location")
+    if "\0" in text:
+        raise argparse.ArgumentTypeError(f"{text!r} holds a NUL character")
+    return text
+
+
+def out_file(text: str) -> OutFile:
+    """``argparse`` ``type=`` of an output file."""
+    return OutFile(_out_text(text))
+
+
+def out_dir(text: str) -> OutDir:
+    """``argparse`` ``type=`` of an output folder."""
+    return OutDir(_out_text(text))
+
+
+def _probe_writable(folder: Path, shown: str) -> None:
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".uascma-probe-", dir=folder)
+    except OSError as exc:
+        raise UascmaError(f"{shown}: cannot write in {folder}: {exc.strerror or exc}") from None
+    os.close(fd)
+    os.unlink(name)
+
+
+def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
+    """Check an output location before the work starts: a folder is created (with its parents)
+    and must be writable; a file's folder likewise, and the file, if it exists, must be a
+    regular file (it is replaced atomically at the end).
+
+    Raises:
+        UascmaError: naming the option and the path.
+    """
+    import stat
+
+    shown = f"{option} {path}"
+    target = path if folder else path.parent
+    try:
+        st = path.stat()
+    except FileNotFoundError:
+        st = None
+    except OSError as exc:
+        raise UascmaError(f"{shown}: {exc.strerror or exc}") from None
+    if st is not None:
+        if folder and not stat.S_ISDIR(st.st_mode):
+            raise UascmaError(f"{shown}: exists and is not a folder")
+        if not folder and stat.S_ISDIR(st.st_mode):
+            raise UascmaError(f"{shown}: is a folder, not a file")
+        if not folder and not stat.S_ISREG(st.st_mode):
+            raise UascmaError(f"{shown}: exists and is not a regular file")
+    try:
+        target.mkdir(parents=True, exist_ok=True)
+    except FileExistsError:
+        raise UascmaError(f"{shown}: {target} exists and is not a folder") from None
+    except OSError as exc:
+        raise UascmaError(f"{shown}: cannot create the folder {target}: "
+                          f"{exc.strerror or exc}") from None
+    _probe_writable(target, shown)
+
+
+def prepare_outputs(args: argparse.Namespace) -> None:
+    """:func:`prepare_output` on every :class:`OutFile`/:class:`OutDir` argument of ``args``,
+    which are then plain paths."""
+    for name, value in vars(args).items():
+        if isinstance(value, OutFile | OutDir):
+            option = "--" + name.replace("_", "-")
+            prepare_output(Path(value), folder=isinstance(value, OutDir), option=option)
+            setattr(args, name, Path(value))

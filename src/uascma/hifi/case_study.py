@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.validate import out_dir
 
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
@@ -311,7 +312,7 @@ def write_case_figures(rec, mon, ex, mission, out_dir) -> list[Path]:
 def add_case_study_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``case-study``; the handler is :func:`cmd_case_study`."""
     p = sub.add_parser("case-study", help="the paper's CMA case study (spall, jam, LandPract)")
-    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+    p.add_argument("--out", metavar="DIR", type=out_dir, required=True,
                    help="folder for flight.json, the flight's files and the figures")
     p.add_argument("--policy", metavar="NAME", default=None,
                    help="policy (default true-mdp, the paper's CMA MDP)")

@@ -15,7 +15,7 @@ import argparse
 from pathlib import Path
 
 from uascma.io import dumps  # strict JSON (no NaN)
-from uascma.validate import arg_float, arg_int
+from uascma.validate import arg_float, arg_int, out_dir
 
 
 def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -46,7 +46,7 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
-    fly.add_argument("--out", metavar="DIR", type=Path, default=None,
+    fly.add_argument("--out", metavar="DIR", type=out_dir, default=None,
                      help="write time histories and figures into DIR")
     fly.set_defaults(handler=cmd_fly)
     return fly

@@ -381,7 +381,12 @@ def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSi
     key = database_key(plan, sites, st, ss, planner_settings, airframe, wind_mean_m_s)
     path = Path(cache_dir) / f"landpract-{key[:16]}.npz"
     if path.exists():
-        return LandPractDatabase.load(path, expected_key=key)
+        try:
+            return LandPractDatabase.load(path, expected_key=key)
+        except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
+            import sys
+
+            print(f"uascma: warning: {exc}; building the database again", file=sys.stderr)
     planner = planner_factory()
     if planner.settings != planner_settings:
         raise ValueError("planner_factory's planner settings differ from planner_settings")

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from uascma import __version__
-from uascma.errors import UascmaError
+from uascma.errors import ModelFileError, UascmaError
 from uascma.io import atomic_write_json
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
@@ -79,7 +79,10 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
         digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
         path = Path(settings.cache_dir) / "policies" / f"sarsop-{digest}.npz"
         if path.exists():
-            return AlphaVectorPolicy.load(path)
+            try:
+                return AlphaVectorPolicy.load(path)
+            except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
+                print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
     pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
     solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
                           verbose=settings.verbose)

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import xml.etree.ElementTree as ET
+import zipfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -124,10 +125,14 @@ class AlphaVectorPolicy:
                 if "format" not in data or str(data["format"]) != _FORMAT_TAG:
                     raise ModelFileError("not a uascma alpha-vector policy file",
                                          path=str(path))
-                return cls(alphas=data["alphas"], alpha_actions=data["alpha_actions"],
+                alphas = data["alphas"]
+                if alphas.dtype.kind != "f" or not np.isfinite(alphas).all():
+                    raise ModelFileError("the alpha vectors are not finite numbers",
+                                         path=str(path))
+                return cls(alphas=alphas, alpha_actions=data["alpha_actions"],
                            action_names=tuple(str(x) for x in data["action_names"]),
                            state_names=tuple(str(x) for x in data["state_names"]))
-        except (OSError, ValueError, KeyError) as exc:
+        except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise ModelFileError(f"cannot read policy: {exc}", path=str(path)) from None
 
     # ------------------------------------------------------------------ APPL XML
