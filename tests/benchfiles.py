@@ -1,4 +1,5 @@
-"""The benchmark .pomdp files of the shared folder, for the solver tests."""
+"""The benchmark .pomdp files: the vendored copies in ``tests/data`` first, then the shared
+folder (``../shared`` or ``$UASCMA_SHARED``) for those that are not redistributed here."""
 
 from __future__ import annotations
 
@@ -8,16 +9,27 @@ from pathlib import Path
 
 import pytest
 
+#: the redistributable benchmark files, copied into the repository (tests/data/SOURCES.md)
+VENDORED = Path(__file__).resolve().parent / "data"
+#: the full shared set (may be absent in a fresh clone)
 BENCHMARKS = Path(os.environ.get("UASCMA_SHARED",
                                  Path(__file__).resolve().parents[1].parent / "shared")) \
     / "benchmarks" / "pomdp"
 
 
+def benchmark_path(name: str) -> Path:
+    """Where the benchmark file ``name`` is: vendored, else in the shared folder (which may not
+    exist)."""
+    vendored = VENDORED / name
+    return vendored if vendored.is_file() else BENCHMARKS / name
+
+
 def read_benchmark(name: str):
-    """A benchmark model from the shared folder, or skip when the folder or reader is absent."""
-    path = BENCHMARKS / name
+    """A benchmark model, or skip when neither copy exists (or the reader is absent)."""
+    path = benchmark_path(name)
     if not path.exists():
-        pytest.skip(f"benchmark file {path} not found (set UASCMA_SHARED to the shared folder)")
+        pytest.skip(f"benchmark file {name} is not vendored in tests/data and {path} is not "
+                    "found (set UASCMA_SHARED to the shared folder)")
     cassandra = pytest.importorskip("uascma.pomdp.cassandra",
                                     reason="the .pomdp reader is not available")
     with warnings.catch_warnings():

@@ -15,6 +15,7 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import sparse
 
+from benchfiles import VENDORED, benchmark_path
 from uascma.errors import ModelConsistencyError, ModelFileError
 from uascma.pomdp.cassandra import (
     ROUNDING_TOLERANCE,
@@ -28,10 +29,11 @@ from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
 
 
 def _benchmark_dir() -> Path:
+    """The full shared benchmark set if it is there, else the vendored copies (tests/data)."""
     shared = os.environ.get("UASCMA_SHARED")
-    if shared:
-        return Path(shared) / "benchmarks" / "pomdp"
-    return Path(__file__).resolve().parents[1].parent / "shared" / "benchmarks" / "pomdp"
+    folder = (Path(shared) if shared else Path(__file__).resolve().parents[1].parent / "shared") \
+        / "benchmarks" / "pomdp"
+    return folder if (folder / "SOURCES.md").is_file() else VENDORED
 
 
 BENCHMARKS = _benchmark_dir()
@@ -60,7 +62,7 @@ FILES = sorted(SOURCES) or ["<no benchmark files>"]
 def _read(name: str) -> TabularPOMDP:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ModelFileWarning)
-        return read_pomdp(BENCHMARKS / name)
+        return read_pomdp(benchmark_path(name))
 
 
 def assert_same_model(a: TabularPOMDP, b: TabularPOMDP) -> None:
@@ -84,7 +86,7 @@ def assert_same_model(a: TabularPOMDP, b: TabularPOMDP) -> None:
 
 @needs_benchmarks
 def test_sources_table_lists_every_file():
-    on_disk = {p.name for p in BENCHMARKS.iterdir() if p.name != "SOURCES.md"}
+    on_disk = {p.name for p in BENCHMARKS.iterdir() if p.name != "SOURCES.md" and p.is_file()}
     assert on_disk == set(SOURCES)
 
 
@@ -113,18 +115,22 @@ def test_benchmark_file_round_trips_exactly(name):
 @needs_benchmarks
 def test_start_belief_off_by_rounding_warns_and_is_normalised():
     with pytest.warns(ModelFileWarning, match=r"4x4\.95\.POMDP:7: start belief sums to 1\.000005"):
-        model = read_pomdp(BENCHMARKS / "4x4.95.POMDP")
+        model = read_pomdp(benchmark_path("4x4.95.POMDP"))
     assert abs(model.initial_belief.sum() - 1.0) < 1e-12
     assert model.initial_belief[-1] == 0.0
 
 
 @needs_benchmarks
 def test_tiger_file_equals_hand_written_model():
+    if not benchmark_path("Tiger.pomdp").is_file():
+        pytest.skip("Tiger.pomdp (GPL-2.0 sarsop copy) is only in the shared folder")
     assert_same_model(_read("Tiger.pomdp"), _tiger_by_hand())
 
 
 @needs_benchmarks
 def test_rocksample_7_8_is_sparse():
+    if not benchmark_path("RockSample_7_8.pomdp.gz").is_file():
+        pytest.skip("RockSample_7_8.pomdp.gz (1.4 MB) is only in the shared folder")
     model = _read("RockSample_7_8.pomdp.gz")
     assert all(sparse.issparse(t) for t in model.transitions)
     assert max(t.nnz for t in model.transitions) <= 2 * model.n_states

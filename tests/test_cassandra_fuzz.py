@@ -19,6 +19,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from benchfiles import benchmark_path
 from uascma.errors import ModelFileError
 from uascma.pomdp.cassandra import ModelFileWarning, format_pomdp, parse_pomdp, read_pomdp
 from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
@@ -73,8 +74,11 @@ def _corpus() -> list[str]:
     texts = [SEED]
     folder = _benchmark_dir()
     for name in SMALL_FILES:
-        if (folder / name).is_file():
-            texts.append((folder / name).read_bytes().decode("latin-1"))
+        path = benchmark_path(name)  # the vendored copy first (tests/data)
+        if not path.is_file():
+            path = folder / name
+        if path.is_file():
+            texts.append(path.read_bytes().decode("latin-1"))
     return texts
 
 

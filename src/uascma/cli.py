@@ -419,15 +419,20 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
         raise CLIError(str(exc)) from None
     config = load_model_config(args.config)
     settings = _policy_settings(args, args.out, verbose=False)
-    bar = tqdm(total=len(cells), unit="cell", desc="tmat sweep", file=sys.stderr)
+    bars = []  # the bar appears with the first cell (a refused sweep prints one error line)
 
     def progress(cell, skipped):
-        bar.set_postfix_str(f"{cell.name}{' (done before)' if skipped else ''}")
-        bar.update(1)
+        if not bars:
+            bars.append(tqdm(total=len(cells), unit="cell", desc="tmat sweep", file=sys.stderr))
+        bars[0].set_postfix_str(f"{cell.name}{' (done before)' if skipped else ''}")
+        bars[0].update(1)
 
-    summaries = run_sweep(args.out, runs=args.runs, steps=args.steps, seed=args.seed,
-                          cells=cells, config=config, settings=settings, progress=progress)
-    bar.close()
+    try:
+        summaries = run_sweep(args.out, runs=args.runs, steps=args.steps, seed=args.seed,
+                              cells=cells, config=config, settings=settings, progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
     for battery in sorted({c.battery for c in cells}, key="GMP".index):
         completion_vs_safety(summaries, battery, args.out / f"completion_vs_safety_{battery}.png")
         reward_vs_pobs(summaries, battery, args.out / f"reward_vs_pobs_{battery}.png")
@@ -533,17 +538,36 @@ def _cmd_campaign_status(args: argparse.Namespace) -> int:
 
 def _campaign_progress_bar(desc: str):
     """A tqdm bar on stderr (tasks, with the ETA) and the ``progress(done, total)`` that
-    drives it."""
-    from tqdm import tqdm
+    drives it. The bar appears at the first progress call, so that a run refused before it
+    starts (a locked folder, a bad spec) prints its one error line only."""
+    bar = _LazyBar(desc)
+    return bar, bar
 
-    bar = tqdm(unit="task", desc=desc, file=sys.stderr)
 
-    def progress(done: int, total: int) -> None:
+class _LazyBar:
+    def __init__(self, desc: str):
+        self.desc = desc
+        self._bar = None
+
+    def _get(self):
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(unit="task", desc=self.desc, file=sys.stderr)
+        return self._bar
+
+    def __call__(self, done: int, total: int) -> None:
+        bar = self._get()
         bar.total = total
         bar.n = done
         bar.refresh()
 
-    return bar, progress
+    def write(self, line: str) -> None:
+        self._get().write(line)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
 
 
 def _check_executor_args(args: argparse.Namespace) -> None:

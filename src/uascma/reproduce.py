@@ -68,8 +68,7 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     manifest_path = out / "steps.json"
-    manifest: dict[str, Any] = (json.loads(manifest_path.read_text())
-                                if manifest_path.exists() else {})
+    manifest: dict[str, Any] = read_manifest(manifest_path)
     mode = "quick" if quick else "full"
     if manifest.get("mode", mode) != mode:
         from uascma.errors import UascmaError
@@ -147,3 +146,21 @@ def solve_mdp_step(folder: Path) -> dict[str, Any]:
 
 
 __all__ = ["SPECS", "STEPS", "campaign_spec_path", "reproduce", "solve_mdp_step"]
+
+
+def read_manifest(path: Path) -> dict[str, Any]:
+    """The steps a reproduction finished (``DIR/steps.json``; empty if absent), or one
+    :class:`~uascma.errors.UascmaError` naming the file if it is corrupt."""
+    from uascma.errors import UascmaError
+
+    if not path.exists():
+        return {}
+    try:
+        manifest = json.loads(path.read_text(encoding="utf-8"))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise UascmaError(f"{path}: corrupt reproduction manifest ({exc}); delete it to redo "
+                          "the steps (the campaigns resume from their stores)") from None
+    if not isinstance(manifest, dict) or not isinstance(manifest.get("steps", {}), dict):
+        raise UascmaError(f"{path}: not a reproduction manifest (expected an object with "
+                          "'steps')")
+    return manifest

@@ -87,8 +87,9 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
     hifi, hifi_meta = campaign_summaries(folder / "hifi")
     table = comparison_markdown(comparison_rows(tmat, hifi),
                                 ("matrix", "high fidelity"))
-    steps = json.loads((folder / "steps.json").read_text()).get("steps", {}) \
-        if (folder / "steps.json").exists() else {}
+    from uascma.reproduce import read_manifest
+
+    steps = read_manifest(folder / "steps.json").get("steps", {})
     explain = json.loads((folder / "mdp" / "explain.json").read_text())
     case = json.loads((folder / "case-study" / "flight.json").read_text())
     mode = "quick" if quick else "full (the paper's sizes)"
