@@ -64,6 +64,7 @@ nav:
   - Verification, constrained MDP, calibration: verify.md
   - Gymnasium environments: envs.md
   - Command line: cli.md
+  - Reliability: reliability.md
   - Examples:
       - examples/index.md
       - Solve the MDP: examples/solve_mdp.md

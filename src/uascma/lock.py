@@ -1,8 +1,8 @@
 """An exclusive lock on a result folder (a campaign, a sweep): one writing run at a time.
 
-The lock is ``fcntl.flock`` on ``DIR/.lock``, held by the open file for the whole run. The
-kernel drops it when the process exits, however it exits (a crash, ``kill -9``), so a stale
-lock cannot outlive its holder; the file's content (pid, host, start time) only serves to name
+The lock is ``fcntl.flock`` on ``DIR/.lock``, held by the open file for the whole run (worker
+processes forked by the run close their copy). The kernel drops it when the process exits,
+however it exits (a crash, ``kill -9``), so a stale lock cannot outlive its holder; the file's content (pid, host, start time) only serves to name
 the holder in the error a second run gets. Status-only commands do not take it.
 """
 
@@ -17,6 +17,24 @@ from pathlib import Path
 from types import TracebackType
 
 from uascma.errors import UascmaError
+
+
+#: descriptors of the locks this process holds; a forked child (a worker of the process pool)
+#: closes its copies at once, so that only the run itself holds the lock and a killed run's
+#: orphaned workers cannot keep the folder locked
+_HELD: set[int] = set()
+
+
+def _close_in_child() -> None:
+    for fd in list(_HELD):
+        try:
+            os.close(fd)  # the parent's descriptor still holds the lock
+        except OSError:  # pragma: no cover
+            pass
+    _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_close_in_child)
 
 
 class FolderBusyError(UascmaError):
@@ -57,6 +75,7 @@ class FolderLock:
         os.ftruncate(fd, 0)
         os.pwrite(fd, (json.dumps(info) + "\n").encode(), 0)
         self._fd = fd
+        _HELD.add(fd)
         return self
 
     def release(self) -> None:
@@ -65,6 +84,7 @@ class FolderLock:
                 os.ftruncate(self._fd, 0)
             except OSError:  # pragma: no cover - the file system went away
                 pass
+            _HELD.discard(self._fd)
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
 

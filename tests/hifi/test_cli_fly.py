@@ -39,7 +39,7 @@ def test_fly_out_writes_histories_and_figures(tmp_path, capsys):
     ("args", "needle"),
     [
         (["--battery", "X"], "battery health"),
-        (["--wind-speed", "-1"], "wind speed must be >= 0"),
+        (["--wind-speed", "-1"], "--wind-speed: -1 is outside [0, 60]"),
     ],
 )
 def test_fly_bad_input_exit_2(args, needle, capsys):

@@ -1,0 +1,313 @@
+"""Fuzzing the command line and every config kind with hostile inputs (docs/reliability.md).
+
+Property: whatever the arguments or the config values (NaN, infinities, huge, negative, empty,
+wrong type, paths to folders, FIFOs, devices, files used as folders, deeply nested TOML), a run
+ends with exit code 0 (or 1 where a command reports a failed check) or with exit code 2 and
+exactly one line ``uascma: error: ...`` on stderr, never a traceback; and a config that loads
+holds only finite numbers.
+
+The default suite runs a few dozen inputs per property; the ``slow`` variants run
+``UASCMA_FUZZ_EXAMPLES`` (default 20 000) per property, over 10^5 in all (BENCHMARKS.md).
+Everything runs in-process through ``main(argv)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+import math
+import os
+import re
+import time
+import tomllib
+from contextlib import redirect_stderr, redirect_stdout
+from pathlib import Path
+
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from uascma.cli import main
+from uascma.errors import UascmaError
+
+REPO = Path(__file__).resolve().parents[1]
+CONFIGS = REPO / "src" / "uascma" / "configs"
+ONE_ERROR = re.compile(r"\Auascma(?: [a-z -]+)?: error: [^\n]+\n\Z")
+SLOW_EXAMPLES = int(os.environ.get("UASCMA_FUZZ_EXAMPLES", "20000"))
+FAST = settings(max_examples=25, deadline=None, derandomize=True,
+                suppress_health_check=list(HealthCheck))
+SLOW = settings(max_examples=SLOW_EXAMPLES, deadline=None, derandomize=True,
+                suppress_health_check=list(HealthCheck))
+
+#: inputs the properties saw (the slow run reports them: UASCMA_FUZZ_LOG)
+COUNTS: dict[str, int] = {}
+
+
+def _count(name: str) -> None:
+    COUNTS[name] = COUNTS.get(name, 0) + 1
+
+
+@pytest.fixture(scope="module")
+def places(tmp_path_factory):
+    """Hostile paths: a folder, a FIFO, devices, a file used as a folder, bad TOML files."""
+    d = tmp_path_factory.mktemp("fuzz")
+    fifo = d / "fifo"
+    os.mkfifo(fifo)
+    a_file = d / "file.txt"
+    a_file.write_text("just text\n")
+    (d / "deep.toml").write_text("a = " + "[" * 2000 + "]" * 2000 + "\n")
+    (d / "binary.toml").write_bytes(b"\xff\xfe\x00\x01" * 64)
+    (d / "nan.toml").write_text((CONFIGS / "paper.toml").read_text().replace(
+        "FL = 0.408", "FL = nan", 1))
+    (d / "empty.toml").write_text("")
+    corrupt = d / "camp"
+    corrupt.mkdir()
+    (corrupt / "results.sqlite").write_bytes(b"garbage" * 100)
+    bad_outs = [str(a_file), str(a_file / "below"), "/proc/uascma-fuzz/x", "", "/dev/null",
+                str(fifo), "/dev/zero"]
+    return {"dir": d, "bad_outs": bad_outs, "paths": [str(d), str(fifo), "/dev/zero", "/dev/null", str(a_file),
+                                str(a_file / "below"), str(d / "missing.toml"),
+                                str(d / "deep.toml"), str(d / "binary.toml"),
+                                str(d / "nan.toml"), str(d / "empty.toml"), str(corrupt), "",
+                                "/proc/uascma-fuzz/x", str(d / "new" / "out")]}
+
+
+NUMBERS = st.one_of(
+    st.sampled_from(["nan", "NaN", "inf", "-inf", "+inf", "1e308", "-1e308", "1e999", "-1",
+                     "0", "-0", "0.5", "0.9", "1", "1.0", "2", "1e15", "99999999999999999999",
+                     "", " ", "abc", "0x10", "1_000", "true", "[]", "--", "-x", "1,2", "٣"]),
+    st.floats(allow_nan=True, allow_infinity=True).map(repr),
+    st.integers(-(2**70), 2**70).map(str),
+    st.text(max_size=6),
+)
+#: counts that are cheap when valid (the fuzz must not start hour-long runs)
+SMALL = st.one_of(st.integers(-3, 40).map(str),
+                  st.sampled_from(["nan", "inf", "-1", "0", "1e3", "", "x", "10**9",
+                                   "1000000000000000000000"]))
+POLICIES = st.sampled_from(["noop", "true-mdp", "obs-mdp", "map-mdp", "qmdp", "constrained-mdp",
+                            "bogus", "", "POMDP"])
+BATTERIES = st.sampled_from(["G", "M", "P", "unknown", "X", ""])
+
+
+def _paths(places):
+    return st.sampled_from(places["paths"])
+
+
+def _argv(places):
+    """Argument lists of every command, with hostile values in the slots."""
+    p = _paths(places)
+    bad_out = st.sampled_from(places["bad_outs"])
+    pomdp_files = st.sampled_from([*places["paths"], str(REPO / "tests" / "data" / "1d.pomdp")])
+    lists = st.one_of(st.lists(NUMBERS, max_size=4).map(",".join), NUMBERS)
+    return st.one_of(
+        st.tuples(st.just(["model", "info", "--config"]), p).map(lambda t: [*t[0], t[1]]),
+        st.builds(lambda c, a: ["solve", "mdp", "--algorithm", a, "--config", c],
+                  p, st.sampled_from(["vi", "pi", "lp", "x"])),
+        st.builds(lambda f, s, e: ["solve", "pomdp", f, "--solver", s, "--precision", e],
+                  pomdp_files, st.sampled_from(["qmdp", "fib"]), NUMBERS),
+        st.builds(lambda n, s, b: ["solve", "pomdp", "--p-obs", n, "--solver", s,
+                                   "--battery", b], NUMBERS, st.sampled_from(["qmdp", "fib"]),
+                  st.sampled_from(["G", "M", "Z"])),
+        st.builds(lambda pol, po, r, k, seed, b: ["tmat", "run", "--policy", pol, "--p-obs", po,
+                                                  "--runs", r, "--steps", k, "--seed", seed,
+                                                  "--battery", b, "--no-cache"],
+                  POLICIES, NUMBERS, SMALL, SMALL, NUMBERS, BATTERIES),
+        st.builds(lambda o, po, r, seed: ["tmat", "sweep", "--out", o, "--p-obs", po, "--runs",
+                                          r, "--seed", seed, "--policies", "noop"],
+                  st.sampled_from([str(places["paths"][4]), "/proc/uascma-fuzz", ""]), lists,
+                  SMALL, NUMBERS),
+        st.builds(lambda pol, k, po, d: ["verify", "--policy", pol, "--steps", k, "--p-obs", po,
+                                         "--max-failure", d],
+                  POLICIES, SMALL, NUMBERS, NUMBERS),
+        st.builds(lambda d, b: ["solve", "cmdp", "--max-failure", d, "--battery", b],
+                  NUMBERS, st.sampled_from(["G", "P", "Q"])),
+        st.builds(lambda o, c: ["export", "model", "--out", o, "--config", c],
+                  st.one_of(p, st.just(str(places["dir"] / "m.npz"))), p),
+        st.builds(lambda o, po: ["export", "pomdp", "--out", o, "--p-obs", po],
+                  st.one_of(p, st.just(str(places["dir"] / "m.pomdp"))), NUMBERS),
+        st.builds(lambda d: ["campaign", "status", d], p),
+        st.builds(lambda d: ["report", d], p),
+        st.builds(lambda a, b: ["compare", a, b], p, p),
+        st.builds(lambda d, o, k: ["calibrate", d, "--out", o, "--prior-strength", k],
+                  p, p, NUMBERS),
+        st.builds(lambda s, o, w: ["campaign", "run", s, "--out", o, "--workers", w],
+                  p, p, SMALL),
+        st.builds(lambda c, w, seed, t: ["fly", "--config", c, "--wind-speed", w, "--seed", seed,
+                                         "--spall-time", t],
+                  p, NUMBERS, NUMBERS, NUMBERS),
+        st.builds(lambda o, f: ["sensitivity", "--out", o, "--flight-status", f],
+                  p, st.sampled_from(["N", "ELASAP", "Q"])),
+        # (a writable folder would start the 40 s case study or an hour-long reproduction)
+        st.builds(lambda o: ["case-study", "--out", o], bad_out),
+        st.builds(lambda o, q: ["reproduce", "--out", o, q], bad_out,
+                  st.sampled_from(["--quick", "--bogus"])),
+        st.lists(st.one_of(NUMBERS, p), max_size=4),
+    )
+
+
+def run_main(argv: list[str]) -> tuple[int, str, str]:
+    out, err = io.StringIO(), io.StringIO()
+    with redirect_stdout(out), redirect_stderr(err):
+        try:
+            code = main(argv)
+        except SystemExit as exc:  # argparse's usage errors and --help/--version
+            code = exc.code if isinstance(exc.code, int) else 2
+    return code, out.getvalue(), err.getvalue()
+
+
+def check_cli(argv: list[str]) -> None:
+    _count("cli")
+    t0 = time.perf_counter()
+    code, _, err = run_main(argv)
+    assert "Traceback" not in err, (argv, err)
+    if code == 2:
+        assert ONE_ERROR.match(err), (argv, err)
+    else:
+        assert code in (0, 1), (argv, code, err)
+        assert "error" not in err.lower() or "uascma: warning" in err, (argv, err)
+    if os.environ.get("UASCMA_FUZZ_TIMES"):
+        with open(os.environ["UASCMA_FUZZ_TIMES"], "a", encoding="utf-8") as fh:
+            fh.write(f"{time.perf_counter() - t0:.3f} {code} {argv}\n")
+
+
+def _cli_property(places, config):
+    @config
+    @given(argv=_argv(places))
+    def prop(argv):
+        check_cli(argv)
+
+    prop()
+
+
+def test_fuzz_cli(places):
+    _cli_property(places, FAST)
+
+
+@pytest.mark.slow
+def test_fuzz_cli_slow(places):
+    _cli_property(places, SLOW)
+    _report("cli")
+
+
+# --- config kinds ----------------------------------------------------------------------------
+
+#: (file, loader): every config kind and the function that reads it
+KINDS = {
+    "model": ("paper.toml", "uascma.model.config:load_model_config"),
+    "hifi": ("hifi.toml", "uascma.hifi.config:load_config"),
+    "faults": ("faults.toml", "uascma.hifi.faults:load_fault_config"),
+    "landing": ("landing.toml", "uascma.hifi.landing_config:load_landing_config"),
+    "airframe": ("hexacopter.toml", "uascma.hifi.airframe:load_airframe"),
+    "campaign-tmat": ("campaigns/quick-tmat.toml", "uascma.campaign.spec:load_spec"),
+    "campaign-hifi": ("campaigns/quick-hifi.toml", "uascma.campaign.spec:load_spec"),
+}
+TOML_VALUES = st.one_of(
+    st.sampled_from(["nan", "inf", "-inf", "+nan", "1e308", "-1e308", "1e999", "-1", "0", "-0.0",
+                     "1e15", "9223372036854775807", "99999999999999999999999", "''", '"x"',
+                     '"/dev/zero"', "[]", "{}", "true", "false", "[1, 2]", "[nan, inf]",
+                     "[[1]]", "1979-05-27", "{a = 1}", "[" * 300 + "]" * 300, "=", ""]),
+    st.floats(allow_nan=True, allow_infinity=True).map(
+        lambda x: "nan" if math.isnan(x) else ("inf" if x == math.inf else
+                                                "-inf" if x == -math.inf else repr(x))),
+    st.integers(-(2**63), 2**63 - 1).map(str),
+    st.text(alphabet="abc123.-_", max_size=5).map(lambda s: json.dumps(s)),
+)
+_ASSIGNMENT = re.compile(r"(?m)^(\s*[A-Za-z_][\w-]*\s*=\s*)(.*)$")
+
+
+def _loader(dotted: str):
+    import importlib
+
+    module, name = dotted.split(":")
+    return getattr(importlib.import_module(module), name)
+
+
+def _assert_finite(obj, where="config") -> None:
+    """Every float reachable from a loaded config is finite."""
+    if isinstance(obj, float):
+        assert math.isfinite(obj), where
+    elif dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        for f in dataclasses.fields(obj):
+            _assert_finite(getattr(obj, f.name), f"{where}.{f.name}")
+    elif isinstance(obj, dict):
+        for k, v in obj.items():
+            _assert_finite(v, f"{where}.{k}")
+    elif isinstance(obj, list | tuple):
+        for i, v in enumerate(obj):
+            _assert_finite(v, f"{where}[{i}]")
+
+
+def _config_property(kind: str, folder: Path, config):
+    file, loader_name = KINDS[kind]
+    source = (CONFIGS / file).read_text()
+    lines = [m for m in _ASSIGNMENT.finditer(source)]
+    load = _loader(loader_name)
+    target = folder / Path(file).name
+    if kind == "hifi":  # its airframe file is looked up next to it
+        (folder / "hexacopter.toml").write_text((CONFIGS / "hexacopter.toml").read_text())
+
+    @config
+    @given(picks=st.lists(st.tuples(st.integers(0, len(lines) - 1), TOML_VALUES),
+                          min_size=1, max_size=3))
+    def prop(picks):
+        _count(f"config-{kind}")
+        text = source
+        for index, value in sorted(picks, reverse=True):  # later lines first: offsets hold
+            m = _ASSIGNMENT.search(text, lines[index].start()) if index < len(lines) else None
+            if m is None:
+                continue
+            text = text[:m.start(2)] + value + text[m.end(2):]
+        target.write_text(text)
+        try:
+            cfg = load(target)
+        except UascmaError as exc:
+            assert str(exc).strip(), kind  # a message naming the culprit
+            return
+        _assert_finite(cfg)
+        try:  # the mapping itself parsed, so its numbers were TOML numbers
+            tomllib.loads(text)
+        except tomllib.TOMLDecodeError:  # pragma: no cover - the loader would have refused
+            pytest.fail("a config that is not TOML loaded")
+
+    prop()
+
+
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_fuzz_config(kind, tmp_path):
+    _config_property(kind, tmp_path, FAST)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind", sorted(KINDS))
+def test_fuzz_config_slow(kind, tmp_path):
+    _config_property(kind, tmp_path, settings(SLOW, max_examples=max(SLOW_EXAMPLES // 2, 1)))
+    _report(f"config-{kind}")
+
+
+def test_fuzz_model_config_through_the_cli(places, tmp_path):
+    """The model config through ``uascma model info``: exit 0 or one error line."""
+    source = (CONFIGS / "paper.toml").read_text()
+    lines = list(_ASSIGNMENT.finditer(source))
+    target = tmp_path / "model.toml"
+
+    @FAST
+    @given(index=st.integers(0, len(lines) - 1), value=TOML_VALUES)
+    def prop(index, value):
+        m = lines[index]
+        target.write_text(source[:m.start(2)] + value + source[m.end(2):])
+        check_cli(["model", "info", "--config", str(target)])
+
+    prop()
+
+
+_STARTED = time.perf_counter()
+
+
+def _report(name: str) -> None:
+    """Append the number of inputs and the wall time to ``$UASCMA_FUZZ_LOG`` (slow runs)."""
+    log = os.environ.get("UASCMA_FUZZ_LOG")
+    if log:
+        with open(log, "a", encoding="utf-8") as fh:
+            fh.write(json.dumps({"property": name, "inputs": COUNTS.get(name, 0),
+                                 "elapsed_s": round(time.perf_counter() - _STARTED, 1)}) + "\n")
