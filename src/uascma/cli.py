@@ -782,7 +782,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     code 2; output locations are checked before the work starts.
     """
     parser = build_parser()
-    args = parser.parse_args(argv)
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (one line, already printed), --help, --version
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         prepare_outputs(args)
         return int(args.handler(args))
