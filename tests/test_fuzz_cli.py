@@ -7,7 +7,8 @@ exactly one line ``uascma: error: ...`` on stderr, never a traceback; and a conf
 holds only finite numbers.
 
 The default suite runs a few dozen inputs per property; the ``slow`` variants run
-``UASCMA_FUZZ_EXAMPLES`` (default 20 000) per property, over 10^5 in all (BENCHMARKS.md).
+``UASCMA_FUZZ_CLI_EXAMPLES`` (default 10 000) argument lists and ``UASCMA_FUZZ_EXAMPLES``
+(default 13 000) edits of each of the seven config kinds, over 10^5 in all (BENCHMARKS.md).
 Everything runs in-process through ``main(argv)``.
 """
 
@@ -34,7 +35,8 @@ from uascma.errors import UascmaError
 REPO = Path(__file__).resolve().parents[1]
 CONFIGS = REPO / "src" / "uascma" / "configs"
 ONE_ERROR = re.compile(r"\Auascma(?: [a-z -]+)?: error: [^\n]+\n\Z")
-SLOW_EXAMPLES = int(os.environ.get("UASCMA_FUZZ_EXAMPLES", "20000"))
+SLOW_EXAMPLES = int(os.environ.get("UASCMA_FUZZ_EXAMPLES", "13000"))  # per config kind
+SLOW_CLI_EXAMPLES = int(os.environ.get("UASCMA_FUZZ_CLI_EXAMPLES", "10000"))
 FAST = settings(max_examples=25, deadline=None, derandomize=True,
                 suppress_health_check=list(HealthCheck))
 SLOW = settings(max_examples=SLOW_EXAMPLES, deadline=None, derandomize=True,
@@ -66,7 +68,8 @@ def places(tmp_path_factory):
     (corrupt / "results.sqlite").write_bytes(b"garbage" * 100)
     bad_outs = [str(a_file), str(a_file / "below"), "/proc/uascma-fuzz/x", "", "/dev/null",
                 str(fifo), "/dev/zero"]
-    return {"dir": d, "bad_outs": bad_outs, "paths": [str(d), str(fifo), "/dev/zero", "/dev/null", str(a_file),
+    return {"dir": d, "bad_outs": bad_outs,
+            "paths": [str(d), str(fifo), "/dev/zero", "/dev/null", str(a_file),
                                 str(a_file / "below"), str(d / "missing.toml"),
                                 str(d / "deep.toml"), str(d / "binary.toml"),
                                 str(d / "nan.toml"), str(d / "empty.toml"), str(corrupt), "",
@@ -186,7 +189,7 @@ def test_fuzz_cli(places):
 
 @pytest.mark.slow
 def test_fuzz_cli_slow(places):
-    _cli_property(places, SLOW)
+    _cli_property(places, settings(SLOW, max_examples=SLOW_CLI_EXAMPLES))
     _report("cli")
 
 
@@ -281,7 +284,7 @@ def test_fuzz_config(kind, tmp_path):
 @pytest.mark.slow
 @pytest.mark.parametrize("kind", sorted(KINDS))
 def test_fuzz_config_slow(kind, tmp_path):
-    _config_property(kind, tmp_path, settings(SLOW, max_examples=max(SLOW_EXAMPLES // 2, 1)))
+    _config_property(kind, tmp_path, SLOW)
     _report(f"config-{kind}")
 
 

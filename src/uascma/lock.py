@@ -2,8 +2,9 @@
 
 The lock is ``fcntl.flock`` on ``DIR/.lock``, held by the open file for the whole run (worker
 processes forked by the run close their copy). The kernel drops it when the process exits,
-however it exits (a crash, ``kill -9``), so a stale lock cannot outlive its holder; the file's content (pid, host, start time) only serves to name
-the holder in the error a second run gets. Status-only commands do not take it.
+however it exits (a crash, ``kill -9``), so a stale lock cannot outlive its holder; the file's
+content (pid, host, start time) only serves to name the holder in the error a second run gets.
+Status-only commands do not take it.
 """
 
 from __future__ import annotations
@@ -17,7 +18,6 @@ from pathlib import Path
 from types import TracebackType
 
 from uascma.errors import UascmaError
-
 
 #: descriptors of the locks this process holds; a forked child (a worker of the process pool)
 #: closes its copies at once, so that only the run itself holds the lock and a killed run's

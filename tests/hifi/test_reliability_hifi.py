@@ -35,3 +35,28 @@ def test_montecarlo_stores_a_non_finite_flight_as_an_error(monkeypatch):
                                                            "spall_rotor": 0})(),
                                 p_obs=1.0, config=None, fault_config=None, landing_config=None,
                                 cache_dir=None)
+
+
+def _one_building_city():
+    import shapely
+
+    from uascma.hifi.city import City, LocalFrame
+
+    return City([shapely.box(0.0, 0.0, 20.0, 20.0)], np.array([30.0]), ["b"],
+                LocalFrame(40.75, -73.99))
+
+
+def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
+    from uascma.hifi.planner import CityPlanner, PlannerSettings
+    from uascma.validate import SizeLimitError
+
+    city = _one_building_city()
+    # 1 cm over 10 km: 10^12 raster cells
+    with pytest.raises(SizeLimitError, match=r"height raster of 1,000,000 x 1,000,000 cells"):
+        city.raster((0.0, 0.0, 10_000.0, 10_000.0), 0.01, 0.0, 0.0)
+    # a 1 cm lattice spacing (the planner config)
+    with pytest.raises(SizeLimitError, match=r"planner lattice of .* nodes \(grid_m 0.01 m"):
+        CityPlanner(city, PlannerSettings(grid_m=0.01), bbox_m=(0.0, 0.0, 3000.0, 3000.0))
+    # the default spacing over the same area is fine
+    planner = CityPlanner(city, PlannerSettings(), bbox_m=(0.0, 0.0, 300.0, 300.0))
+    assert planner.shape[0] == 30

@@ -27,6 +27,7 @@ from shapely.geometry import shape
 
 from uascma.errors import ConfigError
 from uascma.hifi.flight import HeightMap
+from uascma.validate import check_size
 
 WGS84_A_M = 6378137.0
 WGS84_E2 = 6.69437999014e-3
@@ -186,6 +187,9 @@ class City:
         x0, y0, x1, y1 = bbox_m
         nx = math.ceil((x1 - x0) / res_m)
         ny = math.ceil((y1 - y0) / res_m)
+        # the raster and the planner's maximum-filtered copy of it (8 bytes each a cell)
+        check_size(f"height raster of {nx:,} x {ny:,} cells ({res_m:g} m over "
+                   f"{x1 - x0:.0f} x {y1 - y0:.0f} m)", nx * ny, 16)
         hm = np.zeros((nx, ny))
         if clearance_m > 0:
             _, polys = self._fences(clearance_m, vertical_clearance_m)

@@ -30,6 +30,7 @@ from uascma.errors import ConfigError
 from uascma.hifi.city import City
 from uascma.hifi.flight import HeightMap
 from uascma.hifi.trajectory import Trajectory, time_parametrize
+from uascma.validate import check_size
 
 
 @dataclass(frozen=True)
@@ -92,9 +93,16 @@ class CityPlanner:
         hi = np.array(bbox_m[2:], dtype=float)
         self.lo, self.hi = lo, hi
         m = st.planning_margin_m
+        g = st.grid_m
+        n_nodes = (max(int((hi[0] - lo[0]) // g), 0) * max(int((hi[1] - lo[1]) // g), 0)
+                   * len(np.arange(st.min_altitude_m, st.ceiling_m + 1e-9, st.layer_m)))
+        # a node costs its flags and index and its share of the edge lists (up to 26
+        # neighbours, three arrays each) and of Dijkstra's work arrays: ~700 bytes
+        check_size(f"planner lattice of {n_nodes:,} nodes (grid_m {g:g} m over "
+                   f"{hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} m, layer_m {st.layer_m:g} m)",
+                   n_nodes, 700)
         self.fence = fence = city.raster((lo[0], lo[1], hi[0], hi[1]), st.raster_m,
                                          st.clearance_m + m, st.vertical_clearance_m + m)
-        g = st.grid_m
         nx = int((hi[0] - lo[0]) // g)
         ny = int((hi[1] - lo[1]) // g)
         self.zs = zs = np.arange(st.min_altitude_m, st.ceiling_m + 1e-9, st.layer_m)
