@@ -374,8 +374,13 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
     config = load_model_config(args.config)
     settings = _policy_settings(args, None if args.no_cache else default_cache_dir(),
                                 verbose=not args.json)
-    summary, _ = run_cell(CellSpec(args.policy, args.p_obs, args.battery), runs=args.runs,
-                          steps=args.steps, seed=args.seed, config=config, settings=settings)
+    bar = _LazyBar(f"tmat run {args.policy}", unit="run")  # shown for streamed runs only
+    try:
+        summary, _ = run_cell(CellSpec(args.policy, args.p_obs, args.battery), runs=args.runs,
+                              steps=args.steps, seed=args.seed, config=config,
+                              settings=settings, progress=bar)
+    finally:
+        bar.close()
     if args.json:
         _print_json(summary)
     else:
@@ -545,15 +550,16 @@ def _campaign_progress_bar(desc: str):
 
 
 class _LazyBar:
-    def __init__(self, desc: str):
+    def __init__(self, desc: str, unit: str = "task"):
         self.desc = desc
+        self.unit = unit
         self._bar = None
 
     def _get(self):
         if self._bar is None:
             from tqdm import tqdm
 
-            self._bar = tqdm(unit="task", desc=self.desc, file=sys.stderr)
+            self._bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr)
         return self._bar
 
     def __call__(self, done: int, total: int) -> None:

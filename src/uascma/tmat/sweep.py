@@ -100,9 +100,11 @@ class CellSpec:
 
 def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
              config: ModelConfig | None = None, settings: PolicySettings | None = None,
-             batch_size: int | None = 20_000) -> tuple[dict, RunRecords | None]:
+             batch_size: int | None = 20_000,
+             progress: Callable[[int, int], None] | None = None) -> tuple[dict, RunRecords | None]:
     """Simulate one cell; returns its summary and the per-run records (``None`` above
-    :data:`STREAM_ABOVE_RUNS` runs, whose statistics are accumulated batch by batch)."""
+    :data:`STREAM_ABOVE_RUNS` runs, whose statistics are accumulated batch by batch, calling
+    ``progress(runs_done, runs)`` after each batch)."""
     validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps)
     config = load_model_config() if config is None else config
     policy = make_policy(cell.policy, p_obs=cell.p_obs, battery=cell.battery, config=config,
@@ -117,6 +119,8 @@ def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
         for lo in range(0, runs, batch):
             stats.add(sim.simulate(policy, runs=min(batch, runs - lo), steps=steps, seed=seed,
                                    first_run=lo))
+            if progress is not None:
+                progress(min(lo + batch, runs), runs)
         return stats.summary(policy=cell.policy, p_obs=cell.p_obs, battery=cell.battery,
                              steps=steps, elapsed_s=time.perf_counter() - start), None
     check_size(f"{runs:,} runs kept in memory", runs, RUN_BYTES)
