@@ -147,7 +147,8 @@ class CampaignSpec:
     @property
     def digest(self) -> str:
         """SHA-256 of the content: a changed spec has a different digest."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True,
+                                         allow_nan=False).encode()).hexdigest()
 
 
 def load_spec(path: str | Path) -> CampaignSpec:

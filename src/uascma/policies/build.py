@@ -76,7 +76,8 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
            "version": __version__}
     path = None
     if settings.cache_dir is not None:
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True).encode()).hexdigest()[:20]
+        digest = hashlib.sha256(json.dumps(key, sort_keys=True, allow_nan=False)
+                                .encode()).hexdigest()[:20]
         path = Path(settings.cache_dir) / "policies" / f"sarsop-{digest}.npz"
         if path.exists():
             try:
