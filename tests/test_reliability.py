@@ -91,22 +91,23 @@ def test_a_campaign_folder_is_locked_by_its_run(tmp_path):
                               stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
     try:
         assert holder.stdout.readline().strip() == "holding"
-        # a second run of the same spec: refused, naming the holder
-        second = uascma("campaign", "run", str(same), "--out", str(folder), "--workers", "1")
-        assert second.returncode == 2, second.stderr
-        assert ONE_ERROR.match(second.stderr), second.stderr
-        assert f"in use by pid {holder.pid} on " in second.stderr and "started" in second.stderr
+        # this process is the second one: a run of the same spec is refused, naming the holder
+        code, _, err = run_main(["campaign", "run", str(same), "--out", str(folder),
+                                 "--workers", "1"])
+        assert code == 2 and ONE_ERROR.match(err), err
+        assert f"in use by pid {holder.pid} on " in err and "started" in err
         # a different spec with --force-new must not wipe the folder in use
-        forced = uascma("campaign", "run", str(other), "--out", str(folder), "--force-new")
-        assert forced.returncode == 2 and f"pid {holder.pid}" in forced.stderr, forced.stderr
+        code, _, err = run_main(["campaign", "run", str(other), "--out", str(folder),
+                                 "--force-new"])
+        assert code == 2 and f"pid {holder.pid}" in err, err
         # status only reads: allowed while the run holds the folder
-        status = uascma("campaign", "status", str(folder), "--json")
-        assert status.returncode == 0, status.stderr
-        assert json.loads(status.stdout)["name"] == "same"
+        code, out, err = run_main(["campaign", "status", str(folder), "--json"])
+        assert code == 0, err
+        assert json.loads(out)["name"] == "same"
     finally:
         holder.kill()  # a crash: the kernel drops the lock with the process
         holder.wait()
-    # after the crash the folder is free; the resumed run completes the campaign
+    # after the crash the folder is free; the resumed run (a third process) completes it
     resumed = uascma("campaign", "run", str(same), "--out", str(folder), "--workers", "1")
     assert resumed.returncode == 0, resumed.stderr
     with sqlite3.connect(folder / "results.sqlite") as db:
