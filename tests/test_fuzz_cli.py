@@ -48,6 +48,8 @@ COUNTS: dict[str, int] = {}
 
 def _count(name: str) -> None:
     COUNTS[name] = COUNTS.get(name, 0) + 1
+    if COUNTS[name] % 1000 == 0:  # progress of a slow run
+        _report(name)
 
 
 @pytest.fixture(scope="module")
