@@ -58,6 +58,7 @@ class FolderLock:
         self._fd: int | None = None
 
     def acquire(self) -> FolderLock:
+        """Take the lock (creating the folder); :class:`FolderBusyError` if it is held."""
         self.folder.mkdir(parents=True, exist_ok=True)
         fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
@@ -79,6 +80,7 @@ class FolderLock:
         return self
 
     def release(self) -> None:
+        """Give the lock back (a no-op if it is not held)."""
         if self._fd is not None:
             try:
                 os.ftruncate(self._fd, 0)
@@ -90,6 +92,7 @@ class FolderLock:
 
     @property
     def held(self) -> bool:
+        """Whether this object holds the lock."""
         return self._fd is not None
 
     def __enter__(self) -> FolderLock:

@@ -161,6 +161,7 @@ class RunningSummary:
         return n, mean_a + delta * n_b / n, m2_a + m2_b + delta * delta * n_a * n_b / n
 
     def add(self, records: RunRecords) -> None:
+        """Fold one batch of runs into the statistics."""
         self.n += len(records)
         for key, column in (("completed", records.completed_original), ("safe", records.safe),
                             ("landed", records.landed_emergency),
@@ -174,6 +175,7 @@ class RunningSummary:
 
     def summary(self, *, policy: str, p_obs: float, battery: str, steps: int,
                 elapsed_s: float) -> dict:
+        """The cell's summary, with the keys of :func:`summarise`."""
         n = self.n
         completion = wilson_interval(self.counts["completed"], n)
         safety = wilson_interval(self.counts["safe"], n)
