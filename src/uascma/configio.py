@@ -52,7 +52,7 @@ def read_regular_file(path: str | Path, max_bytes: int, *, what: str = "file") -
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
     except FileNotFoundError:
-        raise ConfigError(f"{what} file not found", path=str(path)) from None
+        raise ConfigError(f"{what} file not found, cannot read it", path=str(path)) from None
     except OSError as exc:
         raise ConfigError(f"cannot read {what}: {exc.strerror or exc}", path=str(path)) from None
     try:

@@ -845,11 +845,17 @@ def read_pomdp(path: str | os.PathLike[str]) -> TabularPOMDP:
     Raises:
         ModelFileError: the file cannot be read or is malformed.
     """
+    from uascma.configio import read_regular_file
+    from uascma.errors import ConfigError
+    from uascma.validate import memory_budget_bytes
+
     source = str(path)
+    # a parse takes many times the text's size: a file above 1/20 of the memory budget is
+    # refused before reading, and a folder, FIFO or device (/dev/zero) is not read at all
     try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise ModelFileError(f"cannot read the file: {exc.strerror or exc}", path=source) from exc
+        data = read_regular_file(path, memory_budget_bytes() // 20, what=".pomdp")
+    except ConfigError as exc:
+        raise ModelFileError(str(exc).removeprefix(f"{source}: "), path=source) from None
     if data[:2] == b"\x1f\x8b":
         try:
             data = gzip.decompress(data)
