@@ -417,10 +417,13 @@ def special_paths(tmp_path):
 @pytest.mark.parametrize("kind", ["folder", "fifo", "zero", "deep", "latin", "missing"])
 @pytest.mark.parametrize("command", [["model", "info", "--config"],
                                      ["campaign", "run", "--out", "OUT"],
-                                     ["fly", "--config"], ["fly", "--faults-config"]])
+                                     ["fly", "--config"], ["fly", "--faults-config"],
+                                     ["solve", "pomdp"]])
 def test_bad_config_paths_are_one_error(special_paths, kind, command):
     path = str(special_paths[kind])
-    if command[0] == "campaign":
+    if command[0] == "solve":
+        argv = ["solve", "pomdp", path, "--solver", "qmdp"]
+    elif command[0] == "campaign":
         argv = ["campaign", "run", path, "--out", str(special_paths["folder"] / "out")]
     else:
         argv = [*command, path]
