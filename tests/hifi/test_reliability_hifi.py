@@ -60,3 +60,32 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
     # the default spacing over the same area is fine
     planner = CityPlanner(city, PlannerSettings(), bbox_m=(0.0, 0.0, 300.0, 300.0))
     assert planner.shape[0] == 30
+
+
+def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, airframe):
+    """load_or_build reports a corrupt cached database in one warning line and builds it again
+    (the build itself is replaced by a stand-in: it takes ~16 s and is tested elsewhere)."""
+    from uascma.hifi import landpract
+    from uascma.hifi.landing_config import LandPractSettings, SiteSettings
+    from uascma.hifi.planner import PlannerSettings
+
+    plan = hover_plan()
+    key = landpract.database_key(plan, [], LandPractSettings(), SiteSettings(),
+                                 PlannerSettings(), airframe)
+    cached = tmp_path / f"landpract-{key[:16]}.npz"
+    cached.write_bytes(b"PK\x03\x04 truncated")
+    built = []
+
+    class Stand:
+        def save(self, path):
+            built.append(path)
+
+    class Planner:
+        settings = PlannerSettings()
+
+    monkeypatch.setattr(landpract, "build_landpract", lambda *a, **k: Stand())
+    db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe)
+    assert isinstance(db, Stand) and built == [cached]
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"uascma: warning: {cached}" in err
+    assert "building the database again" in err
