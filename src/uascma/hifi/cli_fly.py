@@ -32,13 +32,13 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="steady wind speed (m/s, >= 0); default: the config's")
     fly.add_argument("--spall-time", metavar="T", type=arg_float(0.0, 1e6), default=None,
                      help="a motor-bearing spall appears at T s (grows to a jam; issue 5)")
-    fly.add_argument("--spall-rotor", metavar="K", type=arg_int(1, 64), default=None,
+    fly.add_argument("--spall-rotor", metavar="K", type=int, default=None,
                      help="the rotor (1-6) with the spall; default 1")
     fly.add_argument("--random-faults", action="store_true",
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=arg_float(0.0, 1.0), default=None,
+    fly.add_argument("--p-obs", metavar="P", type=float,  # NaN refused by the checks default=None,
                      help="observation accuracy P_o of the logged MDP observations")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
