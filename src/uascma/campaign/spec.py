@@ -237,9 +237,8 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         value = tab.get(key, list(getattr(d, key)))
         if not isinstance(value, list) or len(value) != 2:
             raise err("must be a list [min, max] of two numbers", f"hifi.{key}")
-        a, b = (validate.number(v, f"hifi.{key}[{i}]", path=path, lo=lo, hi=hi)
-                for i, v in enumerate(value))
-        if not a <= b:
+        a, b = (validate.number(v, f"hifi.{key}", path=path) for v in value)  # finite
+        if not lo <= a <= b <= hi:
             raise err(f"[{a:g}, {b:g}] is not an interval inside [{lo:g}, {hi:g}] with "
                       "min <= max", f"hifi.{key}")
         return a, b
