@@ -262,9 +262,12 @@ def _probe_writable(folder: Path, shown: str) -> None:
 
 
 def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
-    """Check an output location before the work starts: a folder is created (with its parents)
-    and must be writable; a file's folder likewise, and the file, if it exists, must be a
-    regular file (it is replaced atomically at the end).
+    """Check an output location before the work starts, without leaving anything behind: a
+    folder (or a file's folder) that exists must be a writable folder; one that does not must be
+    creatable, i.e. its nearest existing ancestor is a writable folder; a file that exists must
+    be a regular file (it is replaced atomically at the end). A file's folder is created here;
+    an output folder is created by the command when it starts writing (so that a run refused
+    for another reason leaves no empty folder behind).
 
     Raises:
         UascmaError: naming the option and the path.
@@ -272,12 +275,11 @@ def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
     import stat
 
     shown = f"{option} {path}"
-    target = path if folder else path.parent
     try:
         st = path.stat()
     except FileNotFoundError:
         st = None
-    except OSError as exc:
+    except OSError as exc:  # e.g. a component is a file (Not a directory)
         raise UascmaError(f"{shown}: {exc.strerror or exc}") from None
     if st is not None:
         if folder and not stat.S_ISDIR(st.st_mode):
@@ -286,14 +288,22 @@ def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
             raise UascmaError(f"{shown}: is a folder, not a file")
         if not folder and not stat.S_ISREG(st.st_mode):
             raise UascmaError(f"{shown}: exists and is not a regular file")
-    try:
-        target.mkdir(parents=True, exist_ok=True)
-    except FileExistsError:
-        raise UascmaError(f"{shown}: {target} exists and is not a folder") from None
-    except OSError as exc:
-        raise UascmaError(f"{shown}: cannot create the folder {target}: "
-                          f"{exc.strerror or exc}") from None
-    _probe_writable(target, shown)
+    target = path if folder else path.parent
+    existing = target
+    while not existing.exists():  # the nearest existing ancestor
+        if existing.parent == existing:
+            break
+        existing = existing.parent
+    if not existing.is_dir():
+        raise UascmaError(f"{shown}: cannot create a folder under {existing}, which is not a "
+                          "folder")
+    _probe_writable(existing, shown)
+    if not folder:  # not every writer of a file creates its folder (matplotlib's savefig)
+        try:
+            target.mkdir(parents=True, exist_ok=True)
+        except OSError as exc:
+            raise UascmaError(f"{shown}: cannot create the folder {target}: "
+                              f"{exc.strerror or exc}") from None
 
 
 def prepare_outputs(args: argparse.Namespace) -> None:
