@@ -428,8 +428,10 @@ class FlightSim:
             self._step = int(stats[2])
             step = self._step
             self.t_s = step * self.dt_s
-            bad = _non_finite(self, stats)
-            if bad is not None:  # never report a flight whose numbers are NaN as flown
+            # the kernel ends a flight whose vehicle state diverged (ST_NAN: failed-unstable);
+            # any other non-finite number is an error, never a flight flown or completed
+            bad = _non_finite(self, stats) if status in (K.ST_RUNNING, K.ST_COMPLETED) else None
+            if bad is not None:
                 exit_status = ExitStatus.ERROR_NON_FINITE
                 reason = f"non-finite value in the simulation ({bad})"
                 self.events.append((self.t_s, reason))
