@@ -71,6 +71,7 @@ nav:
   - "POMCP: an online planner": pomcp.md
   - Gymnasium environments: envs.md
   - Command line: cli.md
+  - Reliability: reliability.md
   - Examples:
       - examples/index.md
       - Solve the MDP: examples/solve_mdp.md

@@ -27,9 +27,11 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 from typing import Any
+
+from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.validate import out_dir
 
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
@@ -118,7 +120,7 @@ def run_case_study(out_dir=None, *, cache_dir=None, policy: str | None = None,
         doc = dict(summary_document(rec), reason=rec.reason,
                    events=[[round(t, 3), e] for t, e in rec.events], case_study=rec.extra[
                        "case_study"])
-        (d / "flight.json").write_text(json.dumps(doc, indent=2) + "\n")
+        (d / "flight.json").write_text(dumps(doc, indent=2, what=str(d / "flight.json")) + "\n")
         if figures:
             write_case_figures(rec, mon, ex, mission, d)
     return rec, mon, ex, mission
@@ -312,7 +314,7 @@ def write_case_figures(rec, mon, ex, mission, out_dir) -> list[Path]:
 def add_case_study_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     """Register ``case-study``; the handler is :func:`cmd_case_study`."""
     p = sub.add_parser("case-study", help="the paper's CMA case study (spall, jam, LandPract)")
-    p.add_argument("--out", metavar="DIR", type=Path, required=True,
+    p.add_argument("--out", metavar="DIR", type=out_dir, required=True,
                    help="folder for flight.json, the flight's files and the figures")
     p.add_argument("--policy", metavar="NAME", default=None,
                    help="policy (default true-mdp, the paper's CMA MDP)")

@@ -1,0 +1,91 @@
+"""A flight whose physics produce a NaN or an infinity ends as an error (docs/reliability.md)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hifi_helpers import hover_plan, make_battery
+
+from uascma.hifi.flight import ExitStatus, FlightSim
+
+
+def test_a_flight_whose_physics_go_non_finite_is_an_error(airframe):
+    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=4.0))
+    sim.battery.state[:] = np.nan  # what a NaN capacity or resistance leads to
+    rec = sim.run()
+    assert rec.exit_status is ExitStatus.ERROR_NON_FINITE
+    assert "battery state" in rec.reason
+    assert rec.flight_time_s <= 1.0  # stopped after the first chunk, not flown on
+
+
+def test_montecarlo_stores_a_non_finite_flight_as_an_error(monkeypatch):
+    """fly_scenario raises on such a flight, so the campaign runner stores an error row."""
+    from uascma.hifi import montecarlo
+
+    class Rec:
+        exit_status = ExitStatus.ERROR_NON_FINITE
+        flight_time_s = 1.25
+        reason = "non-finite value in the simulation (battery state)"
+
+    monkeypatch.setattr("uascma.hifi.cma.fly_with_cma", lambda *a, **k: (Rec(), None, None, None))
+    monkeypatch.setattr(montecarlo, "scenario_config", lambda config, scenario: config)
+    with pytest.raises(RuntimeError, match=r"t = 1.250 s: non-finite value"):
+        montecarlo.fly_scenario(None, None, type("S", (), {"seed": 0, "battery_fade": None,
+                                                           "spall_time_s": None,
+                                                           "spall_rotor": 0})(),
+                                p_obs=1.0, config=None, fault_config=None, landing_config=None,
+                                cache_dir=None)
+
+
+def _one_building_city():
+    import shapely
+
+    from uascma.hifi.city import City, LocalFrame
+
+    return City([shapely.box(0.0, 0.0, 20.0, 20.0)], np.array([30.0]), ["b"],
+                LocalFrame(40.75, -73.99))
+
+
+def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
+    from uascma.hifi.planner import CityPlanner, PlannerSettings
+    from uascma.validate import SizeLimitError
+
+    city = _one_building_city()
+    # 1 cm over 10 km: 10^12 raster cells
+    with pytest.raises(SizeLimitError, match=r"height raster of 1,000,000 x 1,000,000 cells"):
+        city.raster((0.0, 0.0, 10_000.0, 10_000.0), 0.01, 0.0, 0.0)
+    # a 1 cm lattice spacing (the issue's planner config)
+    with pytest.raises(SizeLimitError, match=r"planner lattice of .* nodes \(grid_m 0.01 m"):
+        CityPlanner(city, PlannerSettings(grid_m=0.01), bbox_m=(0.0, 0.0, 3000.0, 3000.0))
+    # the default spacing over the same area is fine
+    planner = CityPlanner(city, PlannerSettings(), bbox_m=(0.0, 0.0, 300.0, 300.0))
+    assert planner.shape[0] == 30
+
+
+def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, airframe):
+    """load_or_build reports a corrupt cached database in one warning line and builds it again
+    (the build itself is replaced by a stand-in: it takes ~16 s and is tested elsewhere)."""
+    from uascma.hifi import landpract
+    from uascma.hifi.landing_config import LandPractSettings, SiteSettings
+    from uascma.hifi.planner import PlannerSettings
+
+    plan = hover_plan()
+    key = landpract.database_key(plan, [], LandPractSettings(), SiteSettings(),
+                                 PlannerSettings(), airframe)
+    cached = tmp_path / f"landpract-{key[:16]}.npz"
+    cached.write_bytes(b"PK\x03\x04 truncated")
+    built = []
+
+    class Stand:
+        def save(self, path):
+            built.append(path)
+
+    class Planner:
+        settings = PlannerSettings()
+
+    monkeypatch.setattr(landpract, "build_landpract", lambda *a, **k: Stand())
+    db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe)
+    assert isinstance(db, Stand) and built == [cached]
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and f"uascma: warning: {cached}" in err
+    assert "building the database again" in err
