@@ -89,3 +89,16 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"uascma: warning: {cached}" in err
     assert "building the database again" in err
+
+
+@pytest.mark.parametrize("reference_path", [False, True])
+def test_a_non_finite_delivery_is_an_error_on_both_fault_layer_paths(reference_path):
+    """The fault layer inside the compiled loop (uascma.hifi.diagnosis) ends such a flight as an
+    error too, like its reference path: never as completed."""
+    from uascma.hifi.faults import prepare_fault_flight
+
+    ff = prepare_fault_flight(battery="G", seed=1, reference_path=reference_path)
+    ff.sim.battery.state[:] = np.nan
+    rec = ff.sim.run(max_time_s=3.0)
+    assert rec.exit_status is ExitStatus.ERROR_NON_FINITE
+    assert "non-finite value" in rec.reason

@@ -490,7 +490,15 @@ class FlightSim:
                 max_time_s: float | None) -> FlightRecord:
         """The record of a flight the compiled fault layer flew (the same exits as
         :meth:`_steps_reference`)."""
-        if exit_status == "terminated":
+        # as in the reference path: a NaN or infinity left in the state is an error, never a
+        # flight flown or completed (the compiled loop carries it to the end of the flight)
+        bad = (_non_finite(self, stats)
+               if exit_status != "terminated" and status in (K.ST_RUNNING, K.ST_COMPLETED)
+               else None)
+        if bad is not None:
+            es, why = ExitStatus.ERROR_NON_FINITE, f"non-finite value in the simulation ({bad})"
+            self.events.append((self.t_s, why))
+        elif exit_status == "terminated":
             es, why = ExitStatus.TERMINATED, reason or ""
         elif status != K.ST_RUNNING:
             if status == K.ST_COMPLETED:
