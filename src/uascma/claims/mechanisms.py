@@ -354,9 +354,12 @@ def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str
             counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS), policy=pol,
                                              battery=bh, p_obs=p)
             acted = Counter()
+            in_jam = 0
             for a in range(1, len(ACTIONS)):
                 for s in np.flatnonzero(counts[a].sum(axis=1)):
                     acted[f"{ACTIONS[a]} in {STATE_NAMES[s]}"] += int(counts[a, s].sum())
+                    if "|JF|" in STATE_NAMES[s]:
+                        in_jam += int(counts[a, s].sum())
             x = [r["extra"] or {} for r in rows]
             jammed = [r for r, e in zip(rows, x, strict=True) if e.get("jam_time_s") is not None]
             out[f"{pol} P_o {p:g} {bh}"] = {
@@ -370,11 +373,14 @@ def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str
                 "first_contingency": dict(Counter(
                     (e.get("first_contingency") or [None, "none"])[1] for e in x)),
                 "contingency_decisions": dict(acted.most_common(4)),
+                "contingency_decisions_in_jam": in_jam,
+                "contingency_decisions_total": sum(acted.values()),
             }
     return out
 
 
-def _cells_of_parts(claim, default_policies=("map-mdp", "pomdp")) -> list[tuple[str, float, str]]:
+def _cells_of_parts(claim, default_policies=("map-mdp", "pomdp"),
+                    default_p_obs=(1.0, 0.6)) -> list[tuple[str, float, str]]:
     """The (policy, P_o, battery) cells named by a hifi claim's failing parts."""
     cells = []
     for part in _failed_parts(claim):
@@ -384,20 +390,24 @@ def _cells_of_parts(claim, default_policies=("map-mdp", "pomdp")) -> list[tuple[
         pols = [w for w in words if w in ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop")]
         for pol in pols or default_policies:
             for b in ([bh] if bh else ["G", "M", "P"]):
-                for q in ([p] if p is not None else [1.0, 0.6]):
+                for q in ([p] if p is not None else default_p_obs):
                     if (pol, q, b) not in cells:
                         cells.append((pol, q, b))
     return cells[:8]
 
 
-def _hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
+def _hifi(claim, stores, facts=None, **_: Any) -> tuple[str, dict] | None:
     if "hifi" not in stores:
         return None
-    cells = _cells_of_parts(claim)
+    p_obs = (1.0,) if "full-obs" in claim.id else (0.6,) if "low-obs" in claim.id else (1.0, 0.6)
+    cells = _cells_of_parts(claim, default_p_obs=p_obs)
     if claim.id in ("hifi.pomdp-beats-noop-good",):
         cells = [("pomdp", 1.0, "G"), ("noop", 1.0, "G"), ("pomdp", 0.6, "G")]
-    if claim.id in ("hifi.poor-low-obs-40", "hifi.safety-like-noop-low-obs"):
-        cells = [("map-mdp", 0.6, "P"), ("pomdp", 0.6, "P"), ("noop", 0.6, "P")]
+    if claim.id in ("hifi.poor-low-obs-40", "hifi.safety-like-noop-low-obs",
+                    "hifi.safety-like-true-full-obs"):
+        batteries = sorted({b for _, _, b in cells} or {"P"}, key="GMP".index)
+        cells = [(pol, p_obs[0], b) for b in batteries
+                 for pol in ("map-mdp", "pomdp", "noop")]
     ev = hifi_outcomes(stores["hifi"], cells)
     if not ev:
         return None
@@ -409,8 +419,34 @@ def _hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
         sentences.append(f"{label}: safe {e['safe']}/{e['flights']}, exits {status}; "
                          f"{e['jammed']} jammed ({e['jammed_safe']} of them safe); most "
                          f"contingency decisions: {acted}")
-    return ("In the high-fidelity flights " + "; ".join(sentences) + ".",
-            {"failed": _failed_parts(claim), "cells": ev})
+    text = "In the high-fidelity flights " + "; ".join(sentences) + "."
+    for label, e in ev.items():
+        if label.startswith("noop") and e["jammed"] and e["jammed_safe"] == e["jammed"]:
+            text += (f" NoOp ({label}): all {e['jammed']} jammed flights stayed safe and "
+                     f"{e['completed']} of {e['flights']} completed: in our simulator a jam does "
+                     "not bring this flight down (the quadrotor keeps control and the battery "
+                     "its margin), so a contingency landing can only cost completions.")
+            break
+    jam = sum(e["contingency_decisions_in_jam"] for e in ev.values())
+    total = sum(e["contingency_decisions_total"] for e in ev.values())
+    low = [k for k in ev if " P_o 1 " not in k + " "]
+    if total and low and jam / total > 0.5:
+        from uascma.model.pomdp import build_cma_pomdp
+
+        p = min(float(k.split("P_o ")[1].split()[0]) for k in low)
+        obs = build_cma_pomdp(None if facts is None else facts.config, p_obs=p,
+                              battery="G").dense_observations()[0]
+        from uascma.model.pomdp import OBSERVATION_NAMES
+
+        jf_obs = [i for i, o in enumerate(OBSERVATION_NAMES) if "|JF|" in o]
+        p_jf = float(obs[STATE_INDEX["N|JF|MM0|G|RM1"], jf_obs].sum())
+        text += (f" {jam} of the {total} contingency decisions in these cells were taken in a "
+                 f"jam state, and the observation model shows a jam exactly at every P_o "
+                 f"(P(JF observed | JF) = {p_jf:g} at P_o {p:g}): a jammed flight lands or "
+                 f"terminates whatever P_o, so the policies do not turn aggressive at low P_o "
+                 f"as in the paper.")
+    return (text, {"failed": _failed_parts(claim), "cells": ev,
+                   "contingency_decisions_in_jam": jam, "contingency_decisions": total})
 
 
 def _transitions(claim, **_: Any) -> tuple[str, dict]:
