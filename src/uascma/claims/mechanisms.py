@@ -457,7 +457,34 @@ def _transitions(claim, **_: Any) -> tuple[str, dict]:
             "transition the factors forbid.", {"transitions": n["transitions"]})
 
 
+def _tmat_vs_hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
+    """The pooled poor-battery rates of both simulators, and what the flights did."""
+    parts = _failed_parts(claim)
+    if not parts or "hifi" not in stores:
+        return None
+    gaps = []
+    for part in parts:
+        d = claim.numbers[part]["difference"]
+        gaps.append(f"{part}: matrix minus high fidelity {d['value']:+.3f} "
+                    f"[{d['interval'][0]:+.3f}, {d['interval'][1]:+.3f}]")
+    pols = sorted({p.split()[0] for p in parts})
+    ev = hifi_outcomes(stores["hifi"], [(pol, q, "P") for pol in pols for q in (1.0, 0.6)])
+    jam = sum(e["jammed"] for e in ev.values())
+    jam_safe = sum(e["jammed_safe"] for e in ev.values())
+    fails = Counter()
+    for e in ev.values():
+        fails.update(e["failure_reasons"])
+    text = ("; ".join(gaps) + f". In the poor-battery flights of {', '.join(pols)} at P_o 1 and "
+            f"0.6, {jam_safe} of {jam} jammed flights stayed safe"
+            + (f" (failures: {dict(fails)})" if fails else " and none failed")
+            + ": the high-fidelity vehicle survives what the model's factors make dangerous "
+            "(control_failure after a jam, energy_failure in RM0), so the dynamics mismatch "
+            "runs the other way for safety.")
+    return text, {"failed": parts, "cells": ev}
+
+
 _MECHANISMS = {
+    "tmat-vs-hifi": _tmat_vs_hifi,
     "hifi.unsupported-transitions": _transitions,
     "mdp.": _mdp_states,
     "tmat.pminmax": _pminmax,
@@ -465,7 +492,6 @@ _MECHANISMS = {
     "tmat.pomdp-conservative": _tmat_pomdp,
     "tmat.near-optimal": _tmat_noop_reward,
     "hifi.": _hifi,
-    "tmat-vs-hifi": _hifi,
 }
 
 
