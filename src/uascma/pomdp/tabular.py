@@ -338,7 +338,7 @@ def check_solvable(rewards: np.ndarray, transitions: Sequence, discount: float,
     if not np.isfinite(rewards).all():
         raise SolverError(f"{what}: the rewards hold NaN or infinity")
     for a, t in enumerate(transitions):
-        data = t.data if sparse.issparse(t) else np.asarray(t)
+        data = t.data if _issparse(t) else np.asarray(t)
         if not np.isfinite(data).all():
             raise SolverError(f"{what}: the transition probabilities of action {a} hold NaN "
                               "or infinity")
