@@ -9,17 +9,24 @@
 See ``CLAIMS_API.md`` for what a robustness sweep calls.
 """
 
-from uascma.claims.core import Claim, ClaimDef
-from uascma.claims.decide import (
-    INCONCLUSIVE,
-    NOT_REPRODUCED,
-    REPRODUCED,
-    VERDICTS,
-    Decision,
-    Estimate,
-)
-from uascma.claims.table import Cell, CellTable, PMinMax, pooled_p_minmax
-from uascma.claims.tmat import TMAT_CLAIMS, evaluate_tmat_claims
+# The names are loaded on first use (module ``__getattr__``), so that building the command line's
+# parser, which imports :mod:`uascma.claims.cli`, imports no NumPy (tests/test_startup.py).
+_EXPORTS = {
+    "Claim": "core", "ClaimDef": "core",
+    "INCONCLUSIVE": "decide", "NOT_REPRODUCED": "decide", "REPRODUCED": "decide",
+    "VERDICTS": "decide", "Decision": "decide", "Estimate": "decide",
+    "Cell": "table", "CellTable": "table", "PMinMax": "table", "pooled_p_minmax": "table",
+    "TMAT_CLAIMS": "tmat", "evaluate_tmat_claims": "tmat",
+}
+
+
+def __getattr__(name: str):
+    if name in _EXPORTS:
+        import importlib
+
+        return getattr(importlib.import_module(f"uascma.claims.{_EXPORTS[name]}"), name)
+    raise AttributeError(f"module 'uascma.claims' has no attribute {name!r}")
+
 
 __all__ = ["INCONCLUSIVE", "NOT_REPRODUCED", "REPRODUCED", "TMAT_CLAIMS", "VERDICTS", "Cell",
            "CellTable", "Claim", "ClaimDef", "Decision", "Estimate", "PMinMax",

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from pathlib import Path
 
@@ -11,11 +10,11 @@ from pathlib import Path
 def cmd_claims(args: argparse.Namespace) -> int:
     """Evaluate the ledger of ``args.dir`` and print it (Markdown or JSON)."""
     from uascma.claims.ledger import evaluate_folder
-    from uascma.io import atomic_write_json, atomic_write_text
+    from uascma.io import atomic_write_json, atomic_write_text, dumps
 
     ledger = evaluate_folder(args.dir, model=args.model, config=args.config)
     if args.json:
-        print(json.dumps(ledger.as_json(), indent=2))
+        print(dumps(ledger.as_json(), indent=2))
     else:
         print(ledger.markdown(), end="")
     if args.write is not None:
