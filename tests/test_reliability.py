@@ -463,7 +463,7 @@ def test_dask_local_binds_loopback(monkeypatch):
 
     monkeypatch.setattr(distributed, "LocalCluster", FakeCluster)
     with pytest.raises(RuntimeError, match="stop here"):
-        list(runner._execute_dask(None, Path("."), [None], None, 1))
+        list(runner._execute_dask(None, [None], None, 1))  # (fn, tasks, scheduler, dask_local)
     assert seen["host"] == "127.0.0.1"
     assert seen["dashboard_address"].startswith("127.0.0.1:")
 
