@@ -80,7 +80,12 @@ def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
         + (f". {note}" if note else "."),
         "",
         "The quick run's report (`uascma reproduce --quick`) is described in "
-        "[Campaigns and reproduce](campaigns.md); this page is the full one.",
+        "[Campaigns and reproduce](campaigns.md); this page is the full one. The same "
+        "transition-matrix claims decided on `paper.toml` and on the fitted `paper-fit.toml`, "
+        "side by side, are in [the open numbers, fitted]"
+        "(fit.md#the-ledgers-transition-matrix-claims-both-configs); how often each claim holds "
+        "across the plausible range of the open numbers is in "
+        "[robustness of the findings](robustness.md).",
         "",
         f"## Claims ledger: {counts['reproduced']} reproduced, {counts['not reproduced']} not "
         f"reproduced, {counts['inconclusive']} inconclusive",
