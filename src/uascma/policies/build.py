@@ -36,8 +36,11 @@ from uascma.pomdp.policy import AlphaVectorPolicy
 
 #: ``pomcp``'s default budget: simulations per decision
 DEFAULT_POMCP_SIMULATIONS = 1000
-#: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each
-DEFAULT_POMCP_PRIOR_VISITS = 5
+#: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each.
+#: With 5, POMCP fell short of SARSOP at P_o 1.0, battery G (-2.47 +- 0.37 per run over 300
+#: transition-matrix runs: unnecessary emergency landings); 20 ties it there (docs/pomcp.md,
+#: the slow grid test checks all 12 cells of the paper)
+DEFAULT_POMCP_PRIOR_VISITS = 20
 #: ``pomcp``'s UCB constant on the CMA model. The one-step reward range (0.78, the generic
 #: default of uascma.pomdp.pomcp) starves NoOp once a landing's optimistic rollout value is
 #: ahead: from 400 beliefs of flights at P_o 0.8, battery P, 1000 simulations disagreed with
