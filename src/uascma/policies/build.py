@@ -43,10 +43,10 @@ DEFAULT_POMCP_SIMULATIONS = 1000
 DEFAULT_POMCP_PRIOR_VISITS = 20
 #: ``pomcp``'s UCB constant on the CMA model. The one-step reward range (0.78, the generic
 #: default of uascma.pomdp.pomcp) starves NoOp once a landing's optimistic rollout value is
-#: ahead: from 400 beliefs of flights at P_o 0.8, battery P, 1000 simulations disagreed with
-#: SARSOP in 6 (all NoOp -> landing) with c = 0.78, in 1 with c = 2 and in none with c = 4;
-#: 300 transition-matrix runs then gave a mean reward of 17.41 against SARSOP's 17.64
-#: (docs/pomcp.md)
+#: ahead: from 400 beliefs of flights at P_o 0.8, battery P, 1000 simulations with the default
+#: 20 prior visits disagreed with SARSOP in 3 with c = 0.78, in 2 with c = 2 and in 1 with c = 4
+#: (with 5 prior visits: 6, 1, 0); the slow grid test checks the mean reward against SARSOP's
+#: at the paper's 12 cells (docs/pomcp.md)
 DEFAULT_POMCP_EXPLORATION = 4.0
 
 #: The policies, in the order the figures show them; ``constrained-mdp`` (not in the paper) is
