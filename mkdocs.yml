@@ -65,6 +65,7 @@ nav:
   - The CMA in the loop: cma.md
   - Campaigns and reproduce: campaigns.md
   - The paper's results (full size): paper-results.md
+  - "The claims API": claims-api.md
   - Verification, constrained MDP, calibration: verify.md
   - The open numbers, fitted: fit.md
   - Robustness of the findings: robustness.md

@@ -6,7 +6,7 @@
 - :mod:`uascma.claims.tmat`: the transition-matrix findings as predicates over that table;
 - :mod:`uascma.claims.core`: the :class:`Claim` record and the claim definitions' registry.
 
-See ``CLAIMS_API.md`` for what a robustness sweep calls.
+See ``docs/claims-api.md`` for what a robustness sweep calls.
 """
 
 # The names are loaded on first use (module ``__getattr__``), so that building the command line's
