@@ -64,34 +64,6 @@ def sizing() -> None:
               f"{r.second('reachability_margin')[i]:.2f} ({r.exit_status.value}) |")
 
 
-def _stepped_eod():
-    """predict_eod's loop over ``battery_step`` (compiled here): the general path."""
-    from numba import njit
-
-    from uascma.hifi import _kernels as K
-
-    @njit(cache=False)
-    def eod(bp, bs, load_w, dt_load, dt_pred, horizon_s):
-        bsc = bs.copy()
-        bo = np.zeros(K.BO_LEN)
-        vcut = 0.0
-        for j in range(bp.shape[0]):
-            vcut = max(vcut, bp[j, K.BP_NS] * bp[j, K.BP_VCUT])
-        t, v_prev, nl = 0.0, -1.0, load_w.shape[0]
-        while t < horizon_s:
-            K.battery_step(load_w[min(int(t / dt_load), nl - 1)], dt_pred, bp, bsc, bo)
-            v = bo[K.BO_V]
-            if v < vcut or bo[K.BO_COLLAPSE] > 0.5:
-                if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
-                    return t + dt_pred * (v_prev - vcut) / (v_prev - v)
-                return t
-            v_prev = v
-            t += dt_pred
-        return horizon_s
-
-    return eod
-
-
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeats", type=int, default=5)
@@ -154,7 +126,7 @@ def main() -> None:
     # the general path: predict_eod before its Thevenin fast path (issue 15), battery_step
     # stepped; the same numbers (tests/hifi/test_fault_layer.py)
     # (best of 10 interleaved batches of 20: the machine is shared)
-    step_eod = _stepped_eod()
+    step_eod = kernels.get(False).predict_eod_stepped
     fast_eod = kernels.get(False).predict_eod
     eod_args = (sim.battery.params, sim.battery.state, np.ascontiguousarray(load), 1.0, 1.0,
                 7200.0)

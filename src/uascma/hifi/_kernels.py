@@ -594,6 +594,15 @@ def predict_eod(
     """
     if bp[0, BP_MODEL] < 0.5:
         return _predict_eod_thevenin(bp, bs, load_w, dt_load, dt_pred, horizon_s)
+    return predict_eod_stepped(bp, bs, load_w, dt_load, dt_pred, horizon_s)
+
+
+@jit
+def predict_eod_stepped(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt_load: float,
+                        dt_pred: float, horizon_s: float) -> float:
+    """:func:`predict_eod`'s general path for any cell model: :func:`battery_step` stepped on a
+    copy of ``bs`` (the Thevenin fast path gives the same numbers; ``benchmarks/bench_hifi.py``
+    times the two)."""
     bsc = bs.copy()
     bo = np.zeros(BO_LEN)
     t = 0.0
