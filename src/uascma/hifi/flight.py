@@ -452,21 +452,9 @@ class FlightSim:
             self._step = int(stats[2])
             step = self._step
             self.t_s = step * self.dt_s
-            # the kernel ends a flight whose vehicle state diverged (ST_NAN: failed-unstable);
-            # any other non-finite number is an error, never a flight flown or completed
-            bad = _non_finite(self, stats) if status in (K.ST_RUNNING, K.ST_COMPLETED) else None
-            if bad is not None:
-                exit_status = ExitStatus.ERROR_NON_FINITE
-                reason = f"non-finite value in the simulation ({bad})"
-                self.events.append((self.t_s, reason))
-                break
-            if status != K.ST_RUNNING:
-                if status == K.ST_COMPLETED:
-                    exit_status = (ExitStatus.COMPLETED if self.plan.kind == "delivery"
-                                   else ExitStatus.LANDED)
-                    reason = f"{self.plan.kind} plan flown to its end"
-                else:
-                    exit_status, reason = _STATUS[status]
+            end = self._kernel_exit(status, stats)
+            if end is not None:
+                exit_status, reason = end
                 self.events.append((self.t_s, reason))
                 break
             if step % eod_steps == 0:
@@ -485,29 +473,34 @@ class FlightSim:
         return self._record(wall, exit_status, reason, log, stats, np.asarray(seconds,
                                                                                dtype=float))
 
+    def _kernel_exit(self, status: int, stats: np.ndarray) -> tuple[ExitStatus, str] | None:
+        """How the flight ends after the kernel returned ``status`` (``None``: it flies on).
+
+        The kernel ends a flight whose vehicle state diverged (ST_NAN: failed-unstable); any
+        other non-finite number is an error, never a flight flown or completed.
+        """
+        bad = _non_finite(self, stats) if status in (K.ST_RUNNING, K.ST_COMPLETED) else None
+        if bad is not None:
+            return ExitStatus.ERROR_NON_FINITE, f"non-finite value in the simulation ({bad})"
+        if status == K.ST_RUNNING:
+            return None
+        if status == K.ST_COMPLETED:
+            return ((ExitStatus.COMPLETED if self.plan.kind == "delivery" else ExitStatus.LANDED),
+                    f"{self.plan.kind} plan flown to its end")
+        return _STATUS[status]
+
     def _finish(self, wall0: float, status: int, exit_status: str | None, reason: str | None,
                 log: np.ndarray, stats: np.ndarray, seconds: np.ndarray,
                 max_time_s: float | None) -> FlightRecord:
         """The record of a flight the compiled fault layer flew (the same exits as
         :meth:`_steps_reference`)."""
-        # as in the reference path: a NaN or infinity left in the state is an error, never a
-        # flight flown or completed (the compiled loop carries it to the end of the flight)
-        bad = (_non_finite(self, stats)
-               if exit_status != "terminated" and status in (K.ST_RUNNING, K.ST_COMPLETED)
-               else None)
-        if bad is not None:
-            es, why = ExitStatus.ERROR_NON_FINITE, f"non-finite value in the simulation ({bad})"
+        # as in the reference path (the compiled loop carries a NaN to the end of the flight)
+        end = self._kernel_exit(status, stats) if exit_status != "terminated" else None
+        if end is not None:
+            es, why = end
             self.events.append((self.t_s, why))
         elif exit_status == "terminated":
             es, why = ExitStatus.TERMINATED, reason or ""
-        elif status != K.ST_RUNNING:
-            if status == K.ST_COMPLETED:
-                es = (ExitStatus.COMPLETED if self.plan.kind == "delivery"
-                      else ExitStatus.LANDED)
-                why = f"{self.plan.kind} plan flown to its end"
-            else:
-                es, why = _STATUS[status]
-            self.events.append((self.t_s, why))
         elif max_time_s is not None:
             es, why = ExitStatus.RUNNING, "time limit of the run reached"
         else:
