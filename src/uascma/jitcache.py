@@ -63,7 +63,7 @@ def announce_compilation(what: str) -> None:
                 print(_notice(_state["about_s"]), file=sys.stderr, flush=True)
 
         def on_end(self, ev) -> None:
-            pass
+            """Nothing to do when a compilation ends (the notice is printed once, at a start)."""
 
     event.register("numba:compile", _FirstCompile())
     _state["listening"] = True

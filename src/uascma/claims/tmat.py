@@ -50,7 +50,7 @@ PMINMAX_BANDS = {"mean": (0.986, 0.996), "std": (0.016, 0.046), "min": (0.40, 0.
 
 
 class _Missing(Exception):
-    pass
+    """A cell a claim needs is not in the table (the claim is then inconclusive)."""
 
 
 def _cell(table: CellTable, policy: str, p_obs: float, battery: str) -> Cell:
