@@ -36,11 +36,11 @@ def flight_cpu(n: int, cache: Path) -> None:
     """CPU time per campaign flight, compiled fault layer against the reference path."""
     import numpy as np
 
-    from uascma.hifi.cma import fly_with_cma
+    from uascma.cma.executive import fly_with_cma
+    from uascma.cma.scenarios import ScenarioDistribution, draw_scenario, scenario_config
     from uascma.hifi.config import load_config
-    from uascma.hifi.faults import load_fault_config
+    from uascma.hifi.diagnosis.faults import load_fault_config
     from uascma.hifi.mission import build_mission
-    from uascma.hifi.montecarlo import ScenarioDistribution, draw_scenario, scenario_config
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
     from uascma.policies import make_policy

@@ -33,9 +33,9 @@ import time
 
 import numpy as np
 
-from uascma.hifi.case_study import run_case_study
-from uascma.hifi.cma import fly_with_cma
-from uascma.hifi.faults import fly_with_faults
+from uascma.cma.case_study import run_case_study
+from uascma.cma.executive import fly_with_cma
+from uascma.hifi.diagnosis.faults import fly_with_faults
 from uascma.model.config import load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import make_policy

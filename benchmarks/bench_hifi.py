@@ -2,7 +2,7 @@
 
 The flight is the default config's (hexacopter, 2.6 km delivery over Manhattan, default wind with
 Dryden turbulence and gusts, EOD at 1 Hz, 1 Hz decision hook slot): vehicle, GNC at 200 Hz,
-battery, EOD prediction, wind. Both paths run the same source (``uascma/hifi/_kernels.py``):
+battery, EOD prediction, wind. Both paths run the same source (``uascma/hifi/vehicle/kernels.py``):
 ``fast`` compiled by numba, ``pure`` executed as plain Python, in the same process. Reported:
 wall time, real-time factor (simulated s per wall s) and the ratio between the two.
 Planning (map load, graph search) and the numba first-call overhead are timed separately; they
@@ -28,10 +28,10 @@ import time
 
 import numpy as np
 
-from uascma.hifi import kernels
 from uascma.hifi.config import load_config
-from uascma.hifi.flight import PeriodicHook
 from uascma.hifi.mission import _mission_cached, build_flight, build_mission, fly
+from uascma.hifi.vehicle import kernel_paths as kernels
+from uascma.hifi.vehicle.flight import PeriodicHook
 
 
 def sizing() -> None:

@@ -36,13 +36,13 @@ import time
 
 import numpy as np
 
-from uascma.hifi.airframe import load_airframe
 from uascma.hifi.config import load_config
-from uascma.hifi.faults import load_fault_config, prepare_fault_flight
-from uascma.hifi.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
-from uascma.hifi.imm import initial_state as imm_initial
+from uascma.hifi.diagnosis.faults import load_fault_config, prepare_fault_flight
+from uascma.hifi.diagnosis.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
+from uascma.hifi.diagnosis.imm import initial_state as imm_initial
 from uascma.hifi.mission import build_flight, build_mission
-from uascma.hifi.motor import BearingSpallModel
+from uascma.hifi.vehicle.airframe import load_airframe
+from uascma.hifi.vehicle.motor import BearingSpallModel
 
 
 def _time(fn, n: int) -> float:
@@ -176,7 +176,7 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
 def detection(n_fail: int, n_nominal: int, rate_hz: float | None, feedback: bool) -> None:
     import dataclasses
 
-    from uascma.hifi.faults import detection_trial
+    from uascma.hifi.diagnosis.faults import detection_trial
 
     fc = load_fault_config()
     if rate_hz is not None:

@@ -26,12 +26,12 @@ import time
 import numpy as np
 
 from uascma.hifi.config import load_config
-from uascma.hifi.footprint import ReachLimits, footprint, plan_landasap
-from uascma.hifi.landing_config import load_landing_config
-from uascma.hifi.landing_sites import CastagnoSites, RoofSites, usable_sites
-from uascma.hifi.landpract import build_landpract
+from uascma.hifi.contingency.config import load_landing_config
+from uascma.hifi.contingency.footprint import ReachLimits, footprint, plan_landasap
+from uascma.hifi.contingency.landpract import build_landpract
+from uascma.hifi.contingency.parachute import parachute_descent
 from uascma.hifi.mission import build_mission
-from uascma.hifi.parachute import parachute_descent
+from uascma.hifi.world.landing_sites import CastagnoSites, RoofSites, usable_sites
 
 
 def _median_time(fn, repeats: int) -> float:

@@ -36,7 +36,7 @@ import sys, time
 t0 = time.perf_counter()
 from uascma.campaign.runner import Task, _cell_policy, _hifi_setup, _landpract_cache
 from uascma.campaign.spec import load_spec
-from uascma.hifi.cma import landing_context
+from uascma.cma.executive import landing_context
 spec = load_spec(sys.argv[1])
 cfg, faults, landing, dist, mission = _hifi_setup(spec)
 _cell_policy(spec, None, Task("map-mdp", spec.p_obs[0], spec.batteries[0], 0, 1))
@@ -52,10 +52,10 @@ def timed(fn):
 
 
 def in_process() -> None:
+    from uascma.cma.executive import landing_context
     from uascma.hifi import mission as mission_module
-    from uascma.hifi.cma import landing_context
     from uascma.hifi.config import load_config
-    from uascma.hifi.landing_config import load_landing_config
+    from uascma.hifi.contingency.config import load_landing_config
     from uascma.io import default_cache_dir
 
     cfg = load_config()

@@ -11,8 +11,8 @@ import pytest
 
 from uascma.campaign import ResultStore, load_spec, parse_spec, run_campaign
 from uascma.campaign import runner as runner_module
+from uascma.cma.scenarios import ScenarioDistribution, draw_scenario
 from uascma.errors import ConfigError
-from uascma.hifi.montecarlo import ScenarioDistribution, draw_scenario
 from uascma.model.states import ACTION_INDEX, STATE_INDEX, STATE_NAMES
 
 SPEC = """
@@ -163,7 +163,7 @@ def test_every_flight_stores_its_abstract_path(spec_path, tmp_path):
 
 
 def test_a_flight_that_raises_is_recorded_and_the_others_fly(spec_path, tmp_path, monkeypatch):
-    import uascma.hifi.montecarlo as mc
+    import uascma.cma.scenarios as mc
 
     real = mc.fly_scenario
 

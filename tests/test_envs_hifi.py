@@ -146,7 +146,7 @@ def test_rewards_and_observations_are_the_flights(make):
 def test_the_env_flies_the_executives_flight(make, cma_cache):
     """The MDP policy chosen from outside, on the env's true state, is the flight
     ``fly_with_cma`` flies with that policy: same decisions, same end, same time."""
-    from uascma.hifi.cma import fly_with_cma
+    from uascma.cma.executive import fly_with_cma
     from uascma.policies import make_policy
 
     env = make(p_obs=1.0, battery="G", observe_state=True).unwrapped

@@ -201,9 +201,9 @@ def test_fuzz_cli_slow(places):
 KINDS = {
     "model": ("paper.toml", "uascma.model.config:load_model_config"),
     "hifi": ("hifi.toml", "uascma.hifi.config:load_config"),
-    "faults": ("faults.toml", "uascma.hifi.faults:load_fault_config"),
-    "landing": ("landing.toml", "uascma.hifi.landing_config:load_landing_config"),
-    "airframe": ("hexacopter.toml", "uascma.hifi.airframe:load_airframe"),
+    "faults": ("faults.toml", "uascma.hifi.diagnosis.faults:load_fault_config"),
+    "landing": ("landing.toml", "uascma.hifi.contingency.config:load_landing_config"),
+    "airframe": ("hexacopter.toml", "uascma.hifi.vehicle.airframe:load_airframe"),
     "campaign-tmat": ("campaigns/quick-tmat.toml", "uascma.campaign.spec:load_spec"),
     "campaign-hifi": ("campaigns/quick-hifi.toml", "uascma.campaign.spec:load_spec"),
 }

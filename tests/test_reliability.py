@@ -252,8 +252,8 @@ def _edit(text: str, key: str, value: str) -> str:
 @pytest.mark.parametrize("loader, file, key", [
     ("uascma.hifi.config:load_config", "hifi.toml", "cell_capacity_ah"),
     ("uascma.hifi.config:load_config", "hifi.toml", "start_lat_deg"),
-    ("uascma.hifi.faults:load_fault_config", "faults.toml", "paris_m"),
-    ("uascma.hifi.landing_config:load_landing_config", "landing.toml", "min_pad_radius_m"),
+    ("uascma.hifi.diagnosis.faults:load_fault_config", "faults.toml", "paris_m"),
+    ("uascma.hifi.contingency.config:load_landing_config", "landing.toml", "min_pad_radius_m"),
     ("uascma.model.config:load_model_config", "paper.toml", "C"),
 ])
 def test_non_finite_config_numbers_are_refused(tmp_path, loader, file, key, value):

@@ -12,7 +12,7 @@ import sys
 
 import pytest
 
-HEAVY = ("numpy", "scipy", "numba", "matplotlib", "shapely", "uascma.hifi.flight",
+HEAVY = ("numpy", "scipy", "numba", "matplotlib", "shapely", "uascma.hifi.vehicle.flight",
          "uascma.pomdp.sarsop")
 
 _PROBE = """
@@ -57,8 +57,8 @@ def test_lazy_packages_still_export_their_names():
     assert callable(uascma.fly) and callable(uascma.hifi.generate_wind)
     from uascma.hifi import FlightSim, Trajectory
 
-    assert FlightSim.__module__ == "uascma.hifi.flight"
-    assert Trajectory.__module__ == "uascma.hifi.trajectory"
+    assert FlightSim.__module__ == "uascma.hifi.vehicle.flight"
+    assert Trajectory.__module__ == "uascma.hifi.vehicle.trajectory"
     with pytest.raises(AttributeError):
         uascma.hifi.no_such_name  # noqa: B018
     from uascma.names import POLICY_NAMES, VERIFIABLE_POLICIES

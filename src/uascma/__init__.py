@@ -61,9 +61,9 @@ _EXPORTS = {
     "calibrate_from_counts": "uascma.model.calibrate",
     "OccupationMeasureLP": "uascma.pomdp.cmdp",
     "fly": "uascma.hifi.mission",
-    "fly_with_faults": "uascma.hifi.faults",
-    "fly_with_cma": "uascma.hifi.cma",
-    "run_case_study": "uascma.hifi.case_study",
+    "fly_with_faults": "uascma.hifi.diagnosis.faults",
+    "fly_with_cma": "uascma.cma.executive",
+    "run_case_study": "uascma.cma.case_study",
     "CMATransitionMatrixEnv": "uascma.envs",
     "CMAHighFidelityEnv": "uascma.envs",
 }

@@ -106,7 +106,7 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
             finish(step, t0, spec=spec.name, tasks=counts["tasks"])
     t0 = time.perf_counter()
     if "case-study" not in manifest["steps"]:
-        from uascma.hifi.case_study import run_case_study
+        from uascma.cma.case_study import run_case_study
 
         log(f"[4/{len(STEPS)}] case-study: the paper's spall, jam and LandPract flight")
         rec, _mon, _ex, _ = run_case_study(out / "case-study")

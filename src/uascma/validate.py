@@ -4,8 +4,8 @@ Three kinds of check, each raising one error whose message names the culprit:
 
 * :func:`number` / :func:`integer`: a config value is a real number (not a bool, not a string),
   finite, and inside its domain; the :class:`~uascma.errors.ConfigError` names the file and the
-  dotted key. Every loader (``model/config.py``, ``hifi/config.py``, ``hifi/faults.py``,
-  ``hifi/landing_config.py``, ``campaign/spec.py``) reads its numbers through these two.
+  dotted key. Every loader (``model/config.py``, ``hifi/config.py``, ``hifi/diagnosis/faults.py``,
+  ``hifi/contingency/config.py``, ``campaign/spec.py``) reads its numbers through these two.
 * :func:`arg_float` / :func:`arg_int`: the same for a command-line argument, as an ``argparse``
   ``type=`` (a bad value is a usage error naming the option).
 * :func:`check_size`: a count about to be allocated (runs, steps, states x actions x states,

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import pytest
 
-from uascma.hifi.airframe import load_airframe
 from uascma.hifi.config import load_config
 from uascma.hifi.mission import build_mission
+from uascma.hifi.vehicle.airframe import load_airframe
 
 
 @pytest.fixture(scope="session")

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from uascma.hifi.battery import Battery, PackParams
-from uascma.hifi.trajectory import Trajectory, time_parametrize
+from uascma.hifi.vehicle.battery import Battery, PackParams
+from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
 
 
 def make_battery(cfg=None) -> Battery:

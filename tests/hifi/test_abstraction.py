@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from uascma.hifi.abstraction import (
+from uascma.cma.abstraction import (
     AbstractionLog,
     ObservationSampler,
     abstract_state,
@@ -18,12 +18,12 @@ from uascma.hifi.abstraction import (
     record_end,
     terminal_state,
 )
-from uascma.hifi.battery import Battery
 from uascma.hifi.config import load_config
-from uascma.hifi.faults import FaultMonitor, FaultPlan, load_fault_config
-from uascma.hifi.flight import FlightSim
-from uascma.hifi.trajectory import time_parametrize
-from uascma.hifi.wind import generate_wind
+from uascma.hifi.diagnosis.faults import FaultMonitor, FaultPlan, load_fault_config
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.flight import FlightSim
+from uascma.hifi.vehicle.trajectory import time_parametrize
+from uascma.hifi.vehicle.wind import generate_wind
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX
 
@@ -172,7 +172,7 @@ def test_record_end_emits_terminal_observation():
 
 def test_fly_with_faults_arguments_are_checked():
     from uascma.errors import UascmaError
-    from uascma.hifi.faults import fly_with_faults
+    from uascma.hifi.diagnosis.faults import fly_with_faults
 
     for kw, msg in (({"spall_time_s": 10.0, "spall_rotor": 7}, "numbered 1 to 6"),
                     ({"spall_rotor": 2}, "needs --spall-time"),
@@ -187,7 +187,7 @@ def test_fly_with_faults_arguments_are_checked():
 def test_fly_with_faults_case_study(tmp_path):
     """The paper's case study on the default delivery: spall at 161 s on rotor 2, jam ~18 s
     later, IMM declaration within 1 s, the JSON keys and the --out files."""
-    from uascma.hifi.faults import fly_with_faults
+    from uascma.hifi.diagnosis.faults import fly_with_faults
 
     rec, _ = fly_with_faults(spall_time_s=161.0, spall_rotor=2, battery_fade="capacity",
                              p_obs=0.9, out_dir=tmp_path)

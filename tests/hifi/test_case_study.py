@@ -1,4 +1,4 @@
-"""The paper's CMA case study (uascma.hifi.case_study, ``uascma case-study``)."""
+"""The paper's CMA case study (uascma.cma.case_study, ``uascma case-study``)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from uascma.cli import main
-from uascma.hifi.case_study import CASE, run_case_study
+from uascma.cma.case_study import CASE, run_case_study
 
 FIGURES = ("eod_remaining_time.png", "motor_currents.png", "cma_actions.png", "flight_3d.png",
            "map_landing_sites.png", "footprint_cone.png")

@@ -1,4 +1,5 @@
-"""The CMA executive in the high-fidelity loop (uascma.hifi.cma) and ``uascma fly --policy``."""
+"""The CMA executive in the high-fidelity loop (uascma.cma.executive) and ``uascma fly
+--policy``."""
 
 from __future__ import annotations
 
@@ -8,15 +9,15 @@ import numpy as np
 import pytest
 
 from uascma.cli import main
-from uascma.hifi.abstraction import terminal_state
-from uascma.hifi.cma import (
+from uascma.cma.abstraction import terminal_state
+from uascma.cma.executive import (
     CMA_SUMMARY_KEYS,
     FLYING_MASK,
     fly_with_cma,
     outcome_flags,
     summary_document,
 )
-from uascma.hifi.flight import ExitStatus
+from uascma.hifi.vehicle.flight import ExitStatus
 from uascma.model.config import load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.model.states import ACTION_INDEX, AVAILABLE_ACTIONS
@@ -155,7 +156,7 @@ def test_belief_is_the_bayes_filter_of_executed_actions_and_observations(model, 
     pol = make_policy("map-mdp", p_obs=P_OBS, battery=BATTERY, config=mc)
     _rec, _mon, ex, _ = _fly(pol, pomdp, cma_cache, spall_time_s=100.0, spall_rotor=1)
     up = DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK)
-    from uascma.hifi.cma import OBSERVATION_INDEX
+    from uascma.cma.executive import OBSERVATION_INDEX
 
     b = pomdp.initial_belief.copy()
     prev = ACTION_INDEX["NoOp"]

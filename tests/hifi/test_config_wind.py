@@ -10,7 +10,7 @@ import pytest
 from uascma.errors import ConfigError
 from uascma.hifi.config import default_config_path, load_config
 from uascma.hifi.mission import fly
-from uascma.hifi.wind import (
+from uascma.hifi.vehicle.wind import (
     WindParams,
     dryden_filter,
     dryden_sigmas_lengths,

@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from uascma.errors import ConfigError
-from uascma.hifi import _kernels as K
-from uascma.hifi.battery import Battery
 from uascma.hifi.config import load_config
-from uascma.hifi.degradation import BatteryFade, LowVoltageEvent
-from uascma.hifi.faults import load_fault_config
+from uascma.hifi.diagnosis.faults import load_fault_config
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.degradation import BatteryFade, LowVoltageEvent
 
 
 def _battery():
@@ -122,7 +122,7 @@ def test_fault_config_missing_and_malformed(tmp_path):
 def test_random_fault_draw_follows_the_config():
     from scipy import stats
 
-    from uascma.hifi.faults import FaultPlan
+    from uascma.hifi.diagnosis.faults import FaultPlan
 
     cfg = load_fault_config()
     rng = np.random.default_rng(11)
@@ -138,9 +138,9 @@ def test_random_fault_draw_follows_the_config():
 def test_low_voltage_event_in_a_flight():
     import dataclasses
 
-    from uascma.hifi.faults import FaultMonitor, FaultPlan
-    from uascma.hifi.flight import FlightSim
-    from uascma.hifi.trajectory import time_parametrize
+    from uascma.hifi.diagnosis.faults import FaultMonitor, FaultPlan
+    from uascma.hifi.vehicle.flight import FlightSim
+    from uascma.hifi.vehicle.trajectory import time_parametrize
 
     hc = load_config()
     fc = load_fault_config()

@@ -17,8 +17,8 @@ import pytest
 
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis import prognosis as PG
-from uascma.hifi.faults import fly_with_faults, load_fault_config
-from uascma.hifi.motor import BearingSpallModel
+from uascma.hifi.diagnosis.faults import fly_with_faults, load_fault_config
+from uascma.hifi.vehicle.motor import BearingSpallModel
 
 
 def _same_rows(a: list, b: list) -> bool:
@@ -85,11 +85,11 @@ def test_case_study_jam_and_detection(hc):
 def test_low_voltage_event_and_python_hooks_between_segments(hc):
     # a short flight with the low-voltage event, a spall that jams within it, and a Python hook
     # at 4 Hz: the compiled loop returns for the hook, the event and the declaration
-    from uascma.hifi.battery import Battery
-    from uascma.hifi.degradation import LowVoltageEvent
-    from uascma.hifi.faults import FaultMonitor, FaultPlan
-    from uascma.hifi.flight import FlightSim, PeriodicHook
-    from uascma.hifi.trajectory import time_parametrize
+    from uascma.hifi.diagnosis.faults import FaultMonitor, FaultPlan
+    from uascma.hifi.vehicle.battery import Battery
+    from uascma.hifi.vehicle.degradation import LowVoltageEvent
+    from uascma.hifi.vehicle.flight import FlightSim, PeriodicHook
+    from uascma.hifi.vehicle.trajectory import time_parametrize
 
     fc = load_fault_config()
     fc = dataclasses.replace(fc, bearing=dataclasses.replace(fc.bearing, paris_c=4e-11))
@@ -138,8 +138,8 @@ def test_compiled_prognosis_matches_the_bearing_model():
 def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_factory):
     """200 campaign-like flights (scenarios drawn as a campaign draws them, map-mdp at P_o 0.8
     in the loop): exit status, flight time, detection and every CMA decision identical."""
-    from uascma.hifi.cma import fly_with_cma
-    from uascma.hifi.montecarlo import ScenarioDistribution, draw_scenario, scenario_config
+    from uascma.cma.executive import fly_with_cma
+    from uascma.cma.scenarios import ScenarioDistribution, draw_scenario, scenario_config
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
     from uascma.policies import make_policy
@@ -175,9 +175,9 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
 def test_eod_prediction_is_the_battery_step_integration(hc):
     """The Thevenin fast path of predict_eod against stepping the battery (battery_step, plain
     Python) until the cut-off, the crossing interpolated in the last step."""
-    from uascma.hifi import _kernels as K
-    from uascma.hifi import kernels
-    from uascma.hifi.battery import Battery
+    from uascma.hifi.vehicle import kernel_paths as kernels
+    from uascma.hifi.vehicle import kernels as K
+    from uascma.hifi.vehicle.battery import Battery
 
     pure = kernels.get(True)
     rng = np.random.default_rng(5)

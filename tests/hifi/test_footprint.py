@@ -12,7 +12,8 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from uascma.hifi.footprint import (
+from uascma.hifi.contingency.config import FootprintSettings, load_landing_config
+from uascma.hifi.contingency.footprint import (
     ReachLimits,
     footprint,
     landing_time_s,
@@ -23,8 +24,7 @@ from uascma.hifi.footprint import (
     reach_1d,
     reach_curve,
 )
-from uascma.hifi.landing_config import FootprintSettings, load_landing_config
-from uascma.hifi.landing_sites import CastagnoSites, LandingSite, RoofSites, usable_sites
+from uascma.hifi.world.landing_sites import CastagnoSites, LandingSite, RoofSites, usable_sites
 
 LIM = ReachLimits(2.0, 3.0, 9.0, 2.0, 3.0)
 
@@ -237,7 +237,7 @@ def test_landasap_with_the_city_planner_clears_the_geofences(mission):
 
 
 def test_figures_are_written(tmp_path, mission):
-    from uascma.hifi.landing_figures import figure_footprint_cone, figure_landasap_map
+    from uascma.report.landing import figure_footprint_cone, figure_landasap_map
 
     p = figure_footprint_cone(tmp_path / "cone.png", 9.0, (1.0, 10.0, 20.0), LIM)
     assert p.stat().st_size > 10_000
@@ -256,8 +256,8 @@ def test_figures_are_written(tmp_path, mission):
 def test_landasap_in_a_flight_lands_on_the_chosen_roof(mission, cfg):
     """A 1 Hz decision hook at 200 s runs LandASAP from the vehicle's state with the flight's
     own EOD, swaps the plan in; the flight ends LANDED on the chosen roof."""
-    from uascma.hifi.flight import ExitStatus
     from uascma.hifi.mission import build_flight
+    from uascma.hifi.vehicle.flight import ExitStatus
 
     lc = load_landing_config()
     city = mission.city

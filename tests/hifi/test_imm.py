@@ -7,9 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from uascma.hifi.airframe import load_airframe
-from uascma.hifi.faults import detection_trial, load_fault_config
-from uascma.hifi.imm import (
+from uascma.hifi.diagnosis.faults import detection_trial, load_fault_config
+from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
     RotorFailureModel,
@@ -20,6 +19,7 @@ from uascma.hifi.imm import (
     mode_transition_matrix,
     quat_to_euler,
 )
+from uascma.hifi.vehicle.airframe import load_airframe
 
 
 @pytest.fixture(scope="module")

@@ -13,9 +13,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.city import City, LocalFrame
-from uascma.hifi.landing_config import RoofSiteSettings, SiteSettings, load_landing_config
-from uascma.hifi.landing_sites import (
+from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings, load_landing_config
+from uascma.hifi.world.city import City, LocalFrame
+from uascma.hifi.world.landing_sites import (
     CASTAGNO_COLUMNS,
     CastagnoSites,
     RoofSites,

@@ -10,16 +10,16 @@ import pytest
 import shapely
 
 from uascma.errors import ModelFileError
-from uascma.hifi.landing_config import LandPractSettings, load_landing_config
-from uascma.hifi.landing_sites import CastagnoSites, RoofSites, usable_sites
-from uascma.hifi.landpract import (
+from uascma.hifi.contingency.config import LandPractSettings, load_landing_config
+from uascma.hifi.contingency.landpract import (
     LandPractDatabase,
     build_landpract,
     checkpoints,
     load_or_build,
     trajectory_energy_wh,
 )
-from uascma.hifi.trajectory import Trajectory, time_parametrize
+from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
+from uascma.hifi.world.landing_sites import CastagnoSites, RoofSites, usable_sites
 
 SMALL = LandPractSettings(n_segments=4, max_site_distance_m=400.0, sites_per_checkpoint=2)
 
@@ -182,9 +182,9 @@ def test_corrupt_database_is_a_model_file_error(tmp_path):
 def test_a_stored_landing_is_flown_onto_its_roof(db, mission, cfg):
     """In a 1 Hz decision hook, 15 s before a checkpoint: the query's landing, spliced onto the
     rest of the nominal plan, is swapped in; the flight ends LANDED on that site's roof."""
-    from uascma.hifi.flight import ExitStatus
-    from uascma.hifi.landpract import splice
+    from uascma.hifi.contingency.landpract import splice
     from uascma.hifi.mission import build_flight
+    from uascma.hifi.vehicle.flight import ExitStatus
 
     cp = next(c for c in db.checkpoints[1:] if db.entries_from(c.index))
     t_switch = float(math.floor(cp.plan_time_s) - 15.0)
@@ -212,7 +212,7 @@ def test_a_stored_landing_is_flown_onto_its_roof(db, mission, cfg):
     late = splice(mission.plan, cp.plan_time_s + 5.0, got["choice"])
     assert late is None
     # the stored energy model against the simulated battery power over the stored landing
-    from uascma.hifi.landpract import load_profile_w
+    from uascma.hifi.contingency.landpract import load_profile_w
 
     stored = got["choice"].entry.trajectory
     t0 = t_switch + (len(got["plan"].samples) - len(stored.samples)) * stored.dt_s
@@ -242,7 +242,7 @@ def test_the_docs_example_runs(tmp_path, monkeypatch):
 
 
 def test_mission_map_figure_is_written(db, mission, sites, tmp_path):
-    from uascma.hifi.landing_figures import figure_landpract_map
+    from uascma.report.landing import figure_landpract_map
 
     p = figure_landpract_map(tmp_path / "map.png", mission.city, mission.plan.positions[:, :2],
                              sites, db)

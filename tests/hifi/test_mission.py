@@ -5,9 +5,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uascma.hifi.flight import ExitStatus, PeriodicHook
 from uascma.hifi.mission import build_flight, fly
-from uascma.hifi.trajectory import time_parametrize
+from uascma.hifi.vehicle.flight import ExitStatus, PeriodicHook
+from uascma.hifi.vehicle.trajectory import time_parametrize
 
 # Documented bound (docs/hifi.md): tracking error with the default wind (5 m/s steady, Dryden
 # turbulence, 1-cosine gusts of up to 3 m/s).

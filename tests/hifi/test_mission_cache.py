@@ -17,8 +17,8 @@ import pytest
 from uascma.hifi import mission as mission_module
 from uascma.hifi import mission_cache
 from uascma.hifi.config import default_config_path, load_config
-from uascma.hifi.landing_sites import LandingSite
 from uascma.hifi.mission import build_mission
+from uascma.hifi.world.landing_sites import LandingSite
 
 START = (-74.0000, 40.7500)
 DESTINATION = (-73.9965, 40.7510)

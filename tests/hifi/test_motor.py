@@ -8,12 +8,12 @@ import math
 import numpy as np
 import pytest
 
-from uascma.hifi import _kernels as K
-from uascma.hifi.airframe import load_airframe
-from uascma.hifi.battery import Battery
 from uascma.hifi.config import load_config
-from uascma.hifi.flight import FlightSim
-from uascma.hifi.motor import (
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.airframe import load_airframe
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.flight import FlightSim
+from uascma.hifi.vehicle.motor import (
     BearingParams,
     BearingSpallModel,
     SpallFault,
@@ -26,7 +26,7 @@ from uascma.hifi.motor import (
     spall_after_cycles,
     stress_range_mpa,
 )
-from uascma.hifi.trajectory import Trajectory
+from uascma.hifi.vehicle.trajectory import Trajectory
 
 P = BearingParams()
 
@@ -203,7 +203,7 @@ def test_healthy_rul_below_ten_flight_times_is_refused():
     import dataclasses
 
     from uascma.errors import ConfigError
-    from uascma.hifi.faults import FaultMonitor, FaultPlan, load_fault_config
+    from uascma.hifi.diagnosis.faults import FaultMonitor, FaultPlan, load_fault_config
 
     fc = load_fault_config()
     fc = dataclasses.replace(fc, bearing=dataclasses.replace(fc.bearing, healthy_rul_s=50.0))

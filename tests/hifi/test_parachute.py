@@ -7,14 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from uascma.hifi.flight import HeightMap
-from uascma.hifi.landing_config import ParachuteSettings, load_landing_config
-from uascma.hifi.parachute import (
+from uascma.hifi.contingency.config import ParachuteSettings, load_landing_config
+from uascma.hifi.contingency.parachute import (
     canopy_drag_kg_per_m,
     parachute_descent,
     terminal_velocity_m_s,
     touchdown_kinetic_energy_j,
 )
+from uascma.hifi.vehicle.flight import HeightMap
 
 ST = load_landing_config().parachute
 
@@ -78,8 +78,8 @@ def test_touchdown_on_a_roof_and_from_cruise(airframe):
 def test_terminate_in_a_flight_and_the_touchdown(mission, cfg):
     """A 1 Hz hook terminates the flight at 150 s; the descent from the vehicle's state drifts
     with the mean wind and lands on the ground or a roof of the flight's height map."""
-    from uascma.hifi.flight import ExitStatus
     from uascma.hifi.mission import build_flight
+    from uascma.hifi.vehicle.flight import ExitStatus
 
     got = {}
 

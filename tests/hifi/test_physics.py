@@ -9,10 +9,10 @@ import pytest
 from hifi_helpers import hover_plan, make_battery, square_plan
 from scipy.integrate import quad
 
-from uascma.hifi import _kernels as K
-from uascma.hifi import kernels
-from uascma.hifi.battery import Battery, PackParams, ocv_cell_v
-from uascma.hifi.flight import FlightSim
+from uascma.hifi.vehicle import kernel_paths as kernels
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.battery import Battery, PackParams, ocv_cell_v
+from uascma.hifi.vehicle.flight import FlightSim
 
 
 def test_hover_thrust_equals_weight(airframe):
@@ -140,7 +140,7 @@ def test_pure_and_compiled_paths_agree(airframe):
 def test_other_rotor_counts_fly_from_the_params_file(tmp_path, azimuths, signs):
     """Nothing assumes six rotors: a quadrotor and an octocopter from their params files hover
     with thrust = weight and fly the square."""
-    from uascma.hifi.airframe import default_airframe_path, load_airframe
+    from uascma.hifi.vehicle.airframe import default_airframe_path, load_airframe
 
     text = default_airframe_path().read_text()
     text = text.replace("rotor_azimuth_deg = [30.0, 90.0, 150.0, 210.0, 270.0, 330.0]",

@@ -1,7 +1,8 @@
 """Optional cross-check of the battery kernels against NASA ProgPy (``pip install uascma[oracle]``).
 
 The kernels carry a second cell model with the equations of ProgPy's BatteryCircuit
-(:class:`uascma.hifi.battery.CircuitPackParams`); under the same constant-power load, ProgPy's own
+(:class:`uascma.hifi.vehicle.battery.CircuitPackParams`); under the same constant-power load,
+ProgPy's own
 model and ours must give the same voltage curve and the same end-of-discharge time. The LiPo
 model used in flights shares the state-space shape and the EOD machinery (``predict_eod``).
 Skipped, loudly, when progpy is not installed.
@@ -12,8 +13,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from uascma.hifi import _kernels as K
-from uascma.hifi.battery import Battery, CircuitPackParams
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.battery import Battery, CircuitPackParams
 
 progpy = pytest.importorskip("progpy", reason="progpy not installed (optional oracle extra)")
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from hifi_helpers import hover_plan, make_battery
 
-from uascma.hifi.flight import ExitStatus, FlightSim
+from uascma.hifi.vehicle.flight import ExitStatus, FlightSim
 
 
 def test_a_flight_whose_physics_go_non_finite_is_an_error(airframe):
@@ -20,14 +20,15 @@ def test_a_flight_whose_physics_go_non_finite_is_an_error(airframe):
 
 def test_montecarlo_stores_a_non_finite_flight_as_an_error(monkeypatch):
     """fly_scenario raises on such a flight, so the campaign runner stores an error row."""
-    from uascma.hifi import montecarlo
+    from uascma.cma import scenarios as montecarlo
 
     class Rec:
         exit_status = ExitStatus.ERROR_NON_FINITE
         flight_time_s = 1.25
         reason = "non-finite value in the simulation (battery state)"
 
-    monkeypatch.setattr("uascma.hifi.cma.fly_with_cma", lambda *a, **k: (Rec(), None, None, None))
+    monkeypatch.setattr("uascma.cma.executive.fly_with_cma",
+                        lambda *a, **k: (Rec(), None, None, None))
     monkeypatch.setattr(montecarlo, "scenario_config", lambda config, scenario: config)
     with pytest.raises(RuntimeError, match=r"t = 1.250 s: non-finite value"):
         montecarlo.fly_scenario(None, None, type("S", (), {"seed": 0, "battery_fade": None,
@@ -40,14 +41,14 @@ def test_montecarlo_stores_a_non_finite_flight_as_an_error(monkeypatch):
 def _one_building_city():
     import shapely
 
-    from uascma.hifi.city import City, LocalFrame
+    from uascma.hifi.world.city import City, LocalFrame
 
     return City([shapely.box(0.0, 0.0, 20.0, 20.0)], np.array([30.0]), ["b"],
                 LocalFrame(40.75, -73.99))
 
 
 def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
-    from uascma.hifi.planner import CityPlanner, PlannerSettings
+    from uascma.hifi.world.planner import CityPlanner, PlannerSettings
     from uascma.validate import SizeLimitError
 
     city = _one_building_city()
@@ -65,9 +66,9 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
 def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, airframe):
     """load_or_build reports a corrupt cached database in one warning line and builds it again
     (the build itself is replaced by a stand-in: it takes ~16 s and is tested elsewhere)."""
-    from uascma.hifi import landpract
-    from uascma.hifi.landing_config import LandPractSettings, SiteSettings
-    from uascma.hifi.planner import PlannerSettings
+    from uascma.hifi.contingency import landpract
+    from uascma.hifi.contingency.config import LandPractSettings, SiteSettings
+    from uascma.hifi.world.planner import PlannerSettings
 
     plan = hover_plan()
     key = landpract.database_key(plan, [], LandPractSettings(), SiteSettings(),
@@ -95,7 +96,7 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
 def test_a_non_finite_delivery_is_an_error_on_both_fault_layer_paths(reference_path):
     """The fault layer inside the compiled loop (uascma.hifi.diagnosis) ends such a flight as an
     error too, like its reference path: never as completed."""
-    from uascma.hifi.faults import prepare_fault_flight
+    from uascma.hifi.diagnosis.faults import prepare_fault_flight
 
     ff = prepare_fault_flight(battery="G", seed=1, reference_path=reference_path)
     ff.sim.battery.state[:] = np.nan

@@ -139,11 +139,11 @@ def _hifi_setup(spec: CampaignSpec):
     process)."""
     key = (spec.digest,)
     if key not in _HIFI:
+        from uascma.cma.scenarios import ScenarioDistribution
         from uascma.hifi.config import load_config
-        from uascma.hifi.faults import load_fault_config
-        from uascma.hifi.landing_config import load_landing_config
+        from uascma.hifi.contingency.config import load_landing_config
+        from uascma.hifi.diagnosis.faults import load_fault_config
         from uascma.hifi.mission import build_mission
-        from uascma.hifi.montecarlo import ScenarioDistribution
 
         h = spec.hifi
         cfg = load_config(h.config)
@@ -156,7 +156,7 @@ def _hifi_setup(spec: CampaignSpec):
 
 
 def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
-    from uascma.hifi.montecarlo import draw_scenario, fly_scenario
+    from uascma.cma.scenarios import draw_scenario, fly_scenario
 
     cfg, faults, landing, dist, mission = _hifi_setup(spec)
     policy, pomdp = _cell_policy(spec, folder, task)
@@ -209,7 +209,7 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
     from uascma.policies import make_policy
 
     if spec.simulator == "hifi":
-        from uascma.hifi.cma import landing_context
+        from uascma.cma.executive import landing_context
 
         cfg, _, landing, _, mission = _hifi_setup(spec)
         log(f"LandPract database (cached in {_landpract_cache()})")

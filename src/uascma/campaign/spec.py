@@ -60,7 +60,7 @@ from uascma.policies import POLICY_NAMES
 
 SIMULATORS = ("tmat", "hifi")
 BATTERIES = ("G", "M", "P")
-#: the single fades battery health M may mean (``uascma.hifi.degradation``)
+#: the single fades battery health M may mean (``uascma.hifi.vehicle.degradation``)
 MEDIUM_FADES = ("capacity", "power")
 
 

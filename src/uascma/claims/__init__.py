@@ -10,7 +10,7 @@ See ``docs/claims-api.md`` for what a robustness sweep calls.
 """
 
 # The names are loaded on first use (module ``__getattr__``), so that building the command line's
-# parser, which imports :mod:`uascma.claims.cli`, imports no NumPy (tests/test_startup.py).
+# parser, which imports :mod:`uascma.cli.claims`, imports no NumPy (tests/test_startup.py).
 _EXPORTS = {
     "Claim": "core", "ClaimDef": "core",
     "INCONCLUSIVE": "decide", "NOT_REPRODUCED": "decide", "REPRODUCED": "decide",

@@ -1,13 +1,13 @@
 """The high-fidelity delivery flight as a Gymnasium environment, at the CMA's 1 Hz decision rate.
 
-One step is one decision of the CMA executive (:mod:`uascma.hifi.cma`) in a whole simulated
+One step is one decision of the CMA executive (:mod:`uascma.cma.executive`) in a whole simulated
 flight: the hexacopter delivery over Midtown Manhattan with the fault layer (200 Hz GNC, battery
 and EOD, wind, bearing spall and jam, the 7-mode IMM and the quadrotor reconfiguration). Each
 second the fault layer maps the flight to the CMA state and draws the paper's observation
 (accuracy ``p_obs``); the agent picks one of the four actions and the executive carries it out
 exactly as it does for a policy (NoOp keeps the plan; LandPract flies the stored trajectory from
 the nearest checkpoint ahead; LandASAP the footprint planner's landing; Terminate the parachute).
-The flight then runs for one more second (:meth:`uascma.hifi.flight.FlightSim.steps`).
+The flight then runs for one more second (:meth:`uascma.hifi.vehicle.flight.FlightSim.steps`).
 
 - **Actions**: ``Discrete(4)`` in the order of ``uascma.model.states.ACTIONS`` (NoOp,
   Terminate, LandASAP, LandPract). ``info["action_mask"]`` (``int8``) marks the actions of the
@@ -37,7 +37,7 @@ The flight then runs for one more second (:meth:`uascma.hifi.flight.FlightSim.st
 Randomness: ``reset(seed=...)`` seeds the env's generator, which draws the flight's seed (or
 ``reset(options={"flight_seed": n})`` flies seed ``n``); the flight's seed drives the wind, the
 random spall (``random_faults``: with the fault config's probability 0.5, a random rotor and
-onset), the sensor noise and the observations (:mod:`uascma.hifi.faults`). Same seed, same
+onset), the sensor noise and the observations (:mod:`uascma.hifi.diagnosis.faults`). Same seed, same
 episode. The LandPract database is built once (about 16 s) and kept in ``cache_dir``.
 """
 
@@ -57,8 +57,8 @@ from uascma.model.states import ACTION_INDEX, ACTIONS, FEATURES, STATE_INDEX, ST
 
 if TYPE_CHECKING:
     from uascma.hifi.config import HifiConfig
-    from uascma.hifi.faults import FaultConfig
-    from uascma.hifi.landing_config import LandingConfig
+    from uascma.hifi.contingency.config import LandingConfig
+    from uascma.hifi.diagnosis.faults import FaultConfig
 
 _FS_INDEX = {fs: i for i, fs in enumerate(FEATURES["FS"])}
 _MARGIN_RANGE = (-10.0, 1.0)
@@ -114,9 +114,9 @@ class CMAHighFidelityEnv(gym.Env):
                  model_config: ModelConfig | None = None,
                  render_mode: str | None = None):
         from uascma.hifi.config import HifiConfig, load_config
-        from uascma.hifi.degradation import BatteryFade
-        from uascma.hifi.faults import FaultConfig, load_fault_config
-        from uascma.hifi.landing_config import LandingConfig, load_landing_config
+        from uascma.hifi.contingency.config import LandingConfig, load_landing_config
+        from uascma.hifi.diagnosis.faults import FaultConfig, load_fault_config
+        from uascma.hifi.vehicle.degradation import BatteryFade
         from uascma.policies.build import default_cache_dir
 
         if not 0.5 < p_obs <= 1.0:
@@ -156,8 +156,8 @@ class CMAHighFidelityEnv(gym.Env):
             observe_state, dict_observation, max_steps,
             {k: spaces.Box(lo, hi, shape, dtype=np.float32)
              for k, (shape, lo, hi) in TELEMETRY.items()})
-        #: the flight being flown (:class:`uascma.hifi.cma.CMAFlight`) and, once it has
-        #: ended, its :class:`uascma.hifi.flight.FlightRecord`
+        #: the flight being flown (:class:`uascma.cma.executive.CMAFlight`) and, once it has
+        #: ended, its :class:`uascma.hifi.vehicle.flight.FlightRecord`
         self.flight: Any = None
         self.record: Any = None
         self._steps_gen: Any = None
@@ -229,7 +229,7 @@ class CMAHighFidelityEnv(gym.Env):
         ``options={"flight_seed": n}`` flies the flight of seed ``n`` (otherwise drawn from the
         env's generator). Returns ``(observation, info)``.
         """
-        from uascma.hifi.cma import prepare_cma_flight
+        from uascma.cma.executive import prepare_cma_flight
 
         super().reset(seed=seed)
         self.close()

@@ -2,17 +2,18 @@
 
 Layers (no back-edges; nothing here knows of MDPs or solvers):
 
-- :mod:`~uascma.hifi.airframe` airframe params and control allocation over working rotors;
-- :mod:`~uascma.hifi.control` GNC gains; :mod:`~uascma.hifi._kernels` the 200 Hz loop
+- :mod:`~uascma.hifi.vehicle.airframe` airframe params and control allocation over working rotors;
+- :mod:`~uascma.hifi.vehicle.control` GNC gains; :mod:`~uascma.hifi.vehicle.kernels` the 200 Hz loop
   (rigid body, motors, geometric control, allocation, battery), compiled by numba, with the
-  plain-Python path of the same source in :mod:`~uascma.hifi.kernels`;
-- :mod:`~uascma.hifi.battery` LiPo packs, EOD prediction, reachability margin;
-- :mod:`~uascma.hifi.wind` steady wind, Dryden turbulence, discrete gusts;
-- :mod:`~uascma.hifi.city` buildings, local frame, geofences; :mod:`~uascma.hifi.planner`
-  3-D graph search and smoothing; :mod:`~uascma.hifi.trajectory` reference trajectories;
-- :mod:`~uascma.hifi.flight` the multi-rate loop, hooks, exit status and flight record;
+  plain-Python path of the same source in :mod:`~uascma.hifi.vehicle.kernel_paths`;
+- :mod:`~uascma.hifi.vehicle.battery` LiPo packs, EOD prediction, reachability margin;
+- :mod:`~uascma.hifi.vehicle.wind` steady wind, Dryden turbulence, discrete gusts;
+- :mod:`~uascma.hifi.world.city` buildings, local frame, geofences;
+  :mod:`~uascma.hifi.world.planner`
+  3-D graph search and smoothing; :mod:`~uascma.hifi.vehicle.trajectory` reference trajectories;
+- :mod:`~uascma.hifi.vehicle.flight` the multi-rate loop, hooks, exit status and flight record;
 - :mod:`~uascma.hifi.config` the validated config; :mod:`~uascma.hifi.mission` config to
-  flight (``fly``); :mod:`~uascma.hifi.figures` figures.
+  flight (``fly``); :mod:`~uascma.report.flight` figures.
 
 See ``docs/hifi.md``.
 """
@@ -23,25 +24,25 @@ import importlib
 from typing import Any
 
 #: public name -> module that defines it (imported on first use, so that ``import
-#: uascma.hifi.cli_fly`` while the command line builds its parser costs no numba compilation)
+#: uascma.cli.fly`` while the command line builds its parser costs no numba compilation)
 _EXPORTS = {
-    "Airframe": "uascma.hifi.airframe",
-    "load_airframe": "uascma.hifi.airframe",
-    "Battery": "uascma.hifi.battery",
-    "PackParams": "uascma.hifi.battery",
-    "reachability_margin": "uascma.hifi.battery",
-    "ControlGains": "uascma.hifi.control",
-    "ExitStatus": "uascma.hifi.flight",
-    "FlightRecord": "uascma.hifi.flight",
-    "FlightSettings": "uascma.hifi.flight",
-    "FlightSim": "uascma.hifi.flight",
-    "HeightMap": "uascma.hifi.flight",
-    "Hook": "uascma.hifi.flight",
-    "PeriodicHook": "uascma.hifi.flight",
-    "Trajectory": "uascma.hifi.trajectory",
-    "time_parametrize": "uascma.hifi.trajectory",
-    "WindParams": "uascma.hifi.wind",
-    "generate_wind": "uascma.hifi.wind",
+    "Airframe": "uascma.hifi.vehicle.airframe",
+    "load_airframe": "uascma.hifi.vehicle.airframe",
+    "Battery": "uascma.hifi.vehicle.battery",
+    "PackParams": "uascma.hifi.vehicle.battery",
+    "reachability_margin": "uascma.hifi.vehicle.battery",
+    "ControlGains": "uascma.hifi.vehicle.control",
+    "ExitStatus": "uascma.hifi.vehicle.flight",
+    "FlightRecord": "uascma.hifi.vehicle.flight",
+    "FlightSettings": "uascma.hifi.vehicle.flight",
+    "FlightSim": "uascma.hifi.vehicle.flight",
+    "HeightMap": "uascma.hifi.vehicle.flight",
+    "Hook": "uascma.hifi.vehicle.flight",
+    "PeriodicHook": "uascma.hifi.vehicle.flight",
+    "Trajectory": "uascma.hifi.vehicle.trajectory",
+    "time_parametrize": "uascma.hifi.vehicle.trajectory",
+    "WindParams": "uascma.hifi.vehicle.wind",
+    "generate_wind": "uascma.hifi.vehicle.wind",
 }
 
 

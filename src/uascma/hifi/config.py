@@ -16,12 +16,12 @@ from typing import Any
 from uascma import validate
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
-from uascma.hifi.airframe import Airframe, load_airframe
-from uascma.hifi.battery import PackParams
-from uascma.hifi.control import ControlGains
-from uascma.hifi.flight import FlightSettings
-from uascma.hifi.planner import PlannerSettings
-from uascma.hifi.wind import WindParams
+from uascma.hifi.vehicle.airframe import Airframe, load_airframe
+from uascma.hifi.vehicle.battery import PackParams
+from uascma.hifi.vehicle.control import ControlGains
+from uascma.hifi.vehicle.flight import FlightSettings
+from uascma.hifi.vehicle.wind import WindParams
+from uascma.hifi.world.planner import PlannerSettings
 
 BATTERY_HEALTHS = ("G", "M", "P")
 

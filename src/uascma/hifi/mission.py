@@ -16,13 +16,13 @@ from typing import Any
 
 import numpy as np
 
-from uascma.hifi.battery import Battery
-from uascma.hifi.city import City, LocalFrame
 from uascma.hifi.config import HifiConfig, load_config
-from uascma.hifi.flight import FlightRecord, FlightSim, HeightMap, Hook, PeriodicHook
-from uascma.hifi.planner import CityPlanner, PlannerSettings, plan_delivery
-from uascma.hifi.trajectory import Trajectory
-from uascma.hifi.wind import generate_wind
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.flight import FlightRecord, FlightSim, HeightMap, Hook, PeriodicHook
+from uascma.hifi.vehicle.trajectory import Trajectory
+from uascma.hifi.vehicle.wind import generate_wind
+from uascma.hifi.world.city import City, LocalFrame
+from uascma.hifi.world.planner import CityPlanner, PlannerSettings, plan_delivery
 
 N_STREAMS = 8
 
@@ -69,8 +69,8 @@ def _mission_cached(map_path: str, height_property: str, route: tuple, planner: 
                     ) -> Mission:
     """The mission of a map, route and planner: from the on-disk mission cache (built and
     stored the first time, seconds), then kept in this process."""
-    from uascma.hifi.city import default_map_path
     from uascma.hifi.mission_cache import cached_mission
+    from uascma.hifi.world.city import default_map_path
 
     path = Path(map_path) if map_path else default_map_path()
     if not path.is_file():  # let City.from_geojson say what is wrong with it
@@ -145,7 +145,7 @@ def fly(config: str | Path | HifiConfig | None = None, *, battery: str | None = 
                      wind_speed_m_s=cfg.wind.speed_m_s)
     if out_dir is not None:
         rec.save(out_dir)
-        from uascma.hifi.figures import write_figures
+        from uascma.report.flight import write_figures
 
         write_figures(rec, m, out_dir)
     return rec

@@ -44,19 +44,20 @@ from uascma import __version__
 from uascma.io import atomic_write, default_cache_dir
 
 if TYPE_CHECKING:
-    from uascma.hifi.flight import HeightMap
-    from uascma.hifi.landing_sites import LandingSite
     from uascma.hifi.mission import Mission
-    from uascma.hifi.planner import PlannerSettings
+    from uascma.hifi.vehicle.flight import HeightMap
+    from uascma.hifi.world.landing_sites import LandingSite
+    from uascma.hifi.world.planner import PlannerSettings
 
 #: Version of the entries' layout; bump it when the encoding below changes.
 FORMAT = 1
 ENV = "UASCMA_MISSION_CACHE"
 
 #: Modules whose code computes the entries: their source is part of the key.
-_MISSION_CODE = ("uascma.hifi.city", "uascma.hifi.planner", "uascma.hifi.trajectory",
-                 "uascma.hifi.mission", "uascma.hifi.mission_cache")
-_SITES_CODE = (*_MISSION_CODE, "uascma.hifi.landing_sites")
+_MISSION_CODE = ("uascma.hifi.world.city", "uascma.hifi.world.planner",
+                 "uascma.hifi.vehicle.trajectory", "uascma.hifi.mission",
+                 "uascma.hifi.mission_cache")
+_SITES_CODE = (*_MISSION_CODE, "uascma.hifi.world.landing_sites")
 
 #: What reading an entry can raise when the file is damaged (a damaged zip member fails its
 #: CRC check: BadZipFile; a truncated header: ValueError).
@@ -203,10 +204,10 @@ def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
                     planner: PlannerSettings, key: str) -> Mission:
     import shapely
 
-    from uascma.hifi.city import City, LocalFrame
-    from uascma.hifi.flight import HeightMap
     from uascma.hifi.mission import Mission
-    from uascma.hifi.trajectory import Trajectory
+    from uascma.hifi.vehicle.flight import HeightMap
+    from uascma.hifi.vehicle.trajectory import Trajectory
+    from uascma.hifi.world.city import City, LocalFrame
 
     frame = LocalFrame(*header["frame"])
     polygons = list(shapely.from_ragged_array(
@@ -248,7 +249,7 @@ def cached_mission(map_path: Path, height_property: str, route: tuple,
 def cached_fence(mission: Mission, bbox_m: tuple[float, float, float, float],
                  build: Callable[[], HeightMap]) -> HeightMap:
     """The inflated-geofence raster of the mission's city planner over ``bbox_m``."""
-    from uascma.hifi.flight import HeightMap
+    from uascma.hifi.vehicle.flight import HeightMap
 
     if mission.cache_key is None:
         return build()
@@ -270,7 +271,7 @@ def cached_sites(mission: Mission, settings: dict[str, Any],
     """The mission's usable landing sites for these ``settings`` (everything else they are
     computed from, as JSON-able values: the site rules, the clearances, the sites file's
     SHA-256); from the cache, else ``build()``."""
-    import uascma.hifi.landing_sites as ls
+    import uascma.hifi.world.landing_sites as ls
 
     if mission.cache_key is None:
         return build()

@@ -154,7 +154,7 @@ class POMCPPolicy:
 __all__ = ["POMCPPolicy"]
 
 
-# ---- command-line options (the parser's half: uascma.cli_pomcp, which imports nothing heavy)
+# ---- command-line options (the parser's half: uascma.cli.pomcp, which imports nothing heavy)
 
 def pomcp_options(args) -> dict:
     """The :class:`uascma.policies.PolicySettings` fields the ``--pomcp-*`` options set."""

@@ -7,7 +7,7 @@ the state feature whose domain is the factor's child domain, or, for an event fa
 state the MDP builder (:func:`uascma.model.mdp._flight_step`) sends its probability to. The
 flight status and the battery health move by the builder's own rules (``NEXT_FLIGHT_STATUS``,
 the battery is constant in a flight), drawn as such. The system diagram is read from the
-executive's source (:func:`executive_calls`): what :class:`uascma.hifi.cma.CMAExecutive` calls
+executive's source (:func:`executive_calls`): what :class:`uascma.cma.executive.CMAExecutive` calls
 each second, found by walking its methods' syntax trees, so neither picture can drift from the
 code. Figures are :class:`matplotlib.figure.Figure` objects (no pyplot state).
 """
@@ -206,7 +206,7 @@ _NOISE = ("time.", "np.", "math.", "int", "float", "str", "len", "max", "min", "
 def executive_calls() -> dict[str, list[str]]:
     """``{method: [calls]}`` reachable from :meth:`CMAExecutive.__call__`, following the
     executive's own methods (``self.x``) and listing every other call once per method."""
-    from uascma.hifi.cma import CMAExecutive
+    from uascma.cma.executive import CMAExecutive
 
     graph: dict[str, list[str]] = {}
     todo = ["__call__"]
@@ -269,7 +269,7 @@ def system_figure():
     ax.set_xlim(0.5, max(xs) + 3.5)
     ax.set_ylim(min(ys) - 3.2, top + 1.4)
     ax.set_title("System diagram: the CMA executive's loop each second (calls read from "
-                 "uascma.hifi.cma)", fontsize=10)
+                 "uascma.cma.executive)", fontsize=10)
     return fig
 
 

@@ -1,12 +1,13 @@
 """Compiled kernels of the IMM (numba): the one source of the filter cycle.
 
-:func:`imm_cycle` is the whole cycle of :meth:`uascma.hifi.imm.IMM.step` - the combined
+:func:`imm_cycle` is the whole cycle of :meth:`uascma.hifi.diagnosis.imm.IMM.step` - the combined
 estimate, the model linearised about the measured attitude (:func:`model_matrices_kernel`), the
 interaction / prediction / update of every mode (:func:`imm_step_kernel`) and the MAP
 declaration rule - over flat arrays, so that both the Python-level filter object and the
 compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`) run the same code. The per-mode loop
-:func:`uascma.hifi.imm.imm_step_per_mode` is the independent NumPy oracle the tests check it
-against. Equations and array layouts: :mod:`uascma.hifi.imm`.
+:func:`uascma.hifi.diagnosis.imm.imm_step_per_mode` is the independent NumPy oracle the tests check
+it
+against. Equations and array layouts: :mod:`uascma.hifi.diagnosis.imm`.
 """
 
 from __future__ import annotations
@@ -15,7 +16,7 @@ import math
 
 import numpy as np
 
-from uascma.hifi import _kernels as K
+from uascma.hifi.vehicle import kernels as K
 
 try:
     from numba import njit as _njit
@@ -405,7 +406,7 @@ def commanded_thrusts_kernel(x, integ, ref, ref_dt, t_plan, dt, vp, cg, mixer, w
 @_njit(cache=True, nogil=True)
 def quat_to_euler_kernel(q0: float, q1: float, q2: float, q3: float, out: np.ndarray) -> None:
     """ZYX Euler angles (roll, pitch, yaw) rad of the unit quaternion (w, x, y, z) into ``out``
-    (the same operations as :func:`uascma.hifi.imm.quat_to_euler`)."""
+    (the same operations as :func:`uascma.hifi.diagnosis.imm.quat_to_euler`)."""
     out[0] = math.atan2(2.0 * (q0 * q1 + q2 * q3), 1.0 - 2.0 * (q1 * q1 + q2 * q2))
     out[1] = math.asin(max(-1.0, min(1.0, 2.0 * (q0 * q2 - q3 * q1))))
     out[2] = math.atan2(2.0 * (q0 * q3 + q1 * q2), 1.0 - 2.0 * (q2 * q2 + q3 * q3))
@@ -414,7 +415,7 @@ def quat_to_euler_kernel(q0: float, q1: float, q2: float, q3: float, out: np.nda
 @_njit(cache=True, nogil=True)
 def imm_cycle(x, p, mu, pi, mask, u, z, z_last, dstate, wind, mass, inv_j, alloc, drag, grav,
               dt, f, g, c, r_diag, q_diag, meas_index, ll_out, confirm_steps) -> int:
-    """One IMM cycle (:meth:`uascma.hifi.imm.IMM.step`) on flat arrays, in place.
+    """One IMM cycle (:meth:`uascma.hifi.diagnosis.imm.IMM.step`) on flat arrays, in place.
 
     ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) the filter state; ``u`` (n, N) the rotor
     thrusts over the step just ended, ``z`` (9) the measurement at its end; ``z_last`` (9) the

@@ -1,9 +1,10 @@
 """The fault layer inside the compiled flight loop.
 
-:func:`fault_segment` (numba) flies the closed loop of :func:`uascma.hifi._kernels.run_chunk`
+:func:`fault_segment` (numba) flies the closed loop of :func:`uascma.hifi.vehicle.kernels.run_chunk`
 and, at their instants, does what the Python hooks of the reference path do between chunks:
 the EOD update and its 1 Hz row (``FlightSim.update_eod``), and everything of
-:class:`uascma.hifi.faults.FaultMonitor` - the spall grows at the faulty rotor's load and seizes
+:class:`uascma.hifi.diagnosis.faults.FaultMonitor` - the spall grows at the faulty rotor's load and
+seizes
 it at the threshold, the IMM steps on the simulated measurement and the thrusts of the GNC's
 motor model (:func:`uascma.hifi.diagnosis.imm_kernels.imm_cycle`), and every MDP epoch the
 prognosis (t_RUL, motor margin) and the abstraction's numbers are recorded. It returns to
@@ -13,7 +14,7 @@ a buffer needs room, the flight ended or its time limit is reached.
 
 :class:`CompiledFaultLayer` is the Python side: it holds the arrays, turns what the kernel
 recorded into the monitor's logs (the same rows, in the same order, as the reference path),
-and drives :meth:`uascma.hifi.flight.FlightSim.steps` when the monitor runs compiled. The
+and drives :meth:`uascma.hifi.vehicle.flight.FlightSim.steps` when the monitor runs compiled. The
 reference path (the monitor as a Python hook every 0.05 s) stays selectable:
 ``FaultMonitor(compiled=False)``, ``prepare_fault_flight(reference_path=True)``.
 """
@@ -25,9 +26,9 @@ from collections.abc import Generator
 
 import numpy as np
 
-from uascma.hifi import _kernels as K
 from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
+from uascma.hifi.vehicle import kernels as K
 
 try:
     from numba import njit as _njit
@@ -110,7 +111,7 @@ def fault_segment(
 ) -> int:
     """Fly until Python must act; returns a ``RET_*`` code (see the module docstring).
 
-    Array layouts are those of :func:`uascma.hifi._kernels.run_chunk` (the loop) and
+    Array layouts are those of :func:`uascma.hifi.vehicle.kernels.run_chunk` (the loop) and
     :func:`uascma.hifi.diagnosis.imm_kernels.imm_cycle` (the IMM); ``fi`` / ``ff`` hold the
     layer's state (``FI_*``, ``FF_*``); ``sec_buf``, ``imm_buf``, ``ep_buf`` receive the 1 Hz
     EOD rows, the IMM rows and the epoch rows (``EP_*``); ``noise`` (N, 9) the standard-normal
@@ -300,12 +301,13 @@ def fault_segment(
 class CompiledFaultLayer:
     """The Python side of :func:`fault_segment` for one flight (see the module docstring).
 
-    Built by :meth:`uascma.hifi.faults.FaultMonitor.compiled_layer` at the start of the flight;
-    :meth:`steps` is what :meth:`uascma.hifi.flight.FlightSim.steps` runs then.
+    Built by :meth:`uascma.hifi.diagnosis.faults.FaultMonitor.compiled_layer` at the start of the
+    flight;
+    :meth:`steps` is what :meth:`uascma.hifi.vehicle.flight.FlightSim.steps` runs then.
     """
 
     def __init__(self, monitor, sim):
-        from uascma.hifi.imm import IMM, MEAS_INDEX, RotorFailureModel
+        from uascma.hifi.diagnosis.imm import IMM, MEAS_INDEX, RotorFailureModel
 
         self.mon = monitor
         self.sim = sim
@@ -390,7 +392,7 @@ class CompiledFaultLayer:
             fi[FI_SEC_N] = 0
         ne = int(fi[FI_EP_N])
         if ne:
-            from uascma.hifi import abstraction as ab
+            from uascma.cma import abstraction as ab
 
             for row in self.ep_buf[:ne]:
                 t_s = round(int(row[EP_STEP]) * dt, 9)
@@ -452,7 +454,7 @@ class CompiledFaultLayer:
     def steps(self, max_time_s: float | None) -> Generator[float, None, tuple]:
         """The loop of ``FlightSim.steps`` with the fault layer compiled; returns ``(status,
         exit_status, reason, log, stats, seconds)`` for ``FlightSim`` to build its record."""
-        from uascma.hifi.abstraction import flight_status_of_plan
+        from uascma.cma.abstraction import flight_status_of_plan
 
         sim, mon = self.sim, self.mon
         self.used = True

@@ -1,8 +1,9 @@
 """Compiled prognosis: bearing-spall growth over a step and the time to the jam (numba).
 
-The same closed forms, in the same order of operations, as :mod:`uascma.hifi.motor`
-(:meth:`~uascma.hifi.motor.BearingSpallModel.next_state` and
-:meth:`~uascma.hifi.motor.BearingSpallModel.time_of_event` for one value of C), which stays the
+The same closed forms, in the same order of operations, as :mod:`uascma.hifi.vehicle.motor`
+(:meth:`~uascma.hifi.vehicle.motor.BearingSpallModel.next_state` and
+:meth:`~uascma.hifi.vehicle.motor.BearingSpallModel.time_of_event` for one value of C), which stays
+the
 readable ProgPy-shaped model; the tests check the two agree. Bearing constants are passed as the
 flat array :func:`bearing_vector` builds (``BR_*`` indices).
 """
@@ -32,7 +33,7 @@ BR_LEN = 9
 
 
 def bearing_vector(params) -> np.ndarray:
-    """The ``BR_*`` array of a :class:`uascma.hifi.motor.BearingParams`."""
+    """The ``BR_*`` array of a :class:`uascma.hifi.vehicle.motor.BearingParams`."""
     v = np.zeros(BR_LEN)
     v[BR_CPR] = params.cycles_per_revolution
     v[BR_C] = params.paris_c

@@ -1,0 +1,140 @@
+"""The campaign commands: ``campaign run|status``, ``report``, ``compare``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from uascma.cli.common import (
+    CLIError,
+    add_executor_args,
+    campaign_progress_bar,
+    check_executor_args,
+    print_json,
+)
+from uascma.errors import UascmaError
+from uascma.validate import (
+    out_dir,
+    out_file,
+    worker_count,
+)
+
+
+def _cmd_campaign_run(args: argparse.Namespace) -> int:
+    from uascma.campaign import load_spec, run_campaign
+
+    spec = load_spec(args.spec)
+    check_executor_args(args)
+    bar, progress = campaign_progress_bar(f"campaign {spec.name}")
+    try:
+        counts = run_campaign(spec, args.out, workers=worker_count(args.workers),
+                              scheduler=args.scheduler, dask_local=args.dask_local,
+                              force_new=args.force_new, progress=progress, log=bar.write,
+                              policy_cache=args.policy_cache)
+    finally:
+        bar.close()
+    print(f"{args.out}: {counts['run']} tasks run, {counts['skipped']} already done "
+          f"({counts['tasks']} in all)")
+    return 0
+
+
+def _cmd_campaign_status(args: argparse.Namespace) -> int:
+    from uascma.campaign.runner import campaign_tasks
+    from uascma.campaign.spec import parse_spec
+    from uascma.campaign.store import open_existing
+
+    with open_existing(args.dir) as store:
+        meta = store.campaign_meta()
+        spec = parse_spec(meta["spec"])
+        counts = store.counts()
+    cells = sorted({t.cell for t in campaign_tasks(spec)}, key=lambda c: c)
+    total = done = 0
+    rows = []
+    for cell in cells:
+        c = counts.get(cell, {"runs": 0, "errors": 0})
+        total += spec.runs_per_cell
+        done += c["runs"]
+        rows.append({"cell": cell, "runs": c["runs"], "of": spec.runs_per_cell,
+                     "errors": c["errors"]})
+    if args.json:
+        print_json({"name": spec.name, "runs": done, "of": total, "cells": rows})
+    else:
+        print(f"campaign {spec.name!r} ({spec.simulator}): {done}/{total} runs")
+        for r in rows:
+            mark = f", {r['errors']} errors" if r["errors"] else ""
+            print(f"  {r['cell']:<24} {r['runs']:>6}/{r['of']}{mark}")
+    return 0
+
+
+def add_campaign(sub: argparse._SubParsersAction) -> None:
+    campaign = sub.add_parser("campaign", help="Monte Carlo campaigns (resumable)")
+    csub = campaign.add_subparsers(dest="campaign_command", required=True, metavar="COMMAND")
+    run = csub.add_parser("run", help="run or resume a campaign into a folder")
+    run.add_argument("spec", type=Path, metavar="SPEC.toml")
+    run.add_argument("--out", type=out_dir, required=True, metavar="DIR")
+    add_executor_args(run)
+    run.add_argument("--force-new", action="store_true",
+                     help="discard what DIR holds and start again")
+    run.add_argument("--policy-cache", type=out_dir, metavar="DIR2",
+                     help="keep the solved POMDP policies in DIR2/policies (shared between "
+                          "campaigns) instead of DIR/policies")
+    run.set_defaults(handler=_cmd_campaign_run)
+    status = csub.add_parser("status", help="progress per cell of a campaign folder")
+    status.add_argument("dir", type=Path, metavar="DIR")
+    status.add_argument("--json", action="store_true")
+    status.set_defaults(handler=_cmd_campaign_status)
+
+
+def _cmd_report(args: argparse.Namespace) -> int:
+    from uascma.report.campaign import make_report
+
+    path = make_report(args.dir)
+    print(f"wrote {path} and {path.parent / 'summary.md'}")
+    return 0
+
+
+def add_report(sub: argparse._SubParsersAction) -> None:
+    report = sub.add_parser("report", help="figures, tables and an HTML report of a campaign")
+    report.add_argument("dir", type=Path, metavar="DIR")
+    report.set_defaults(handler=_cmd_report)
+
+
+def _cmd_compare(args: argparse.Namespace) -> int:
+    from uascma.io import atomic_write_text
+    from uascma.report.compare import (
+        campaign_summaries,
+        comparison_markdown,
+        comparison_rows,
+        gap_summary,
+    )
+
+    labels = tuple(args.labels.split(",")) if args.labels else (args.a.name, args.b.name)
+    if len(labels) != 2 or not all(labels):
+        raise CLIError(f"--labels {args.labels!r}: expected two names, A,B")
+    a, _ = campaign_summaries(args.a)
+    b, _ = campaign_summaries(args.b)
+    rows = comparison_rows(a, b)
+    if not rows:
+        raise UascmaError(f"{args.a} and {args.b} have no cell (battery, policy, P_o) in common")
+    if args.json:
+        print_json({"labels": list(labels), "cells": rows, "gaps": gap_summary(rows)})
+    else:
+        table = comparison_markdown(rows, labels)
+        print(table, end="")
+        if args.out is not None:
+            atomic_write_text(args.out, table)
+            print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
+def add_compare(sub: argparse._SubParsersAction) -> None:
+    cmp = sub.add_parser("compare", help="two campaigns side by side: rates per cell with 95 %% "
+                                         "intervals and the gaps")
+    cmp.add_argument("a", type=Path, metavar="DIR_A")
+    cmp.add_argument("b", type=Path, metavar="DIR_B")
+    cmp.add_argument("--labels", metavar="A,B", help="column names (default: the folders')")
+    cmp.add_argument("--out", type=out_file, metavar="FILE.md", help="also write the table")
+    cmp.add_argument("--json", action="store_true")
+    cmp.set_defaults(handler=_cmd_compare)
+

@@ -1,0 +1,150 @@
+"""What every command group shares: the parser class, exit codes and limits, the common
+arguments (config, SARSOP, POMCP, executors) and the progress bar."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from uascma.errors import UascmaError
+from uascma.validate import (
+    arg_float,
+    arg_int,
+)
+
+EXIT_USAGE = 2
+
+
+#: Largest run or step count the command line accepts (the memory budget may refuse less).
+MAX_COUNT = 10**12
+
+
+#: Largest seed (the simulators' seeds are unsigned 64-bit; 63 bits keep every platform happy).
+MAX_SEED = 2**63 - 1
+
+
+#: Largest --workers / --dask-local accepted at all (above the core count a warning is printed).
+MAX_WORKERS = 1024
+
+
+class CLIError(UascmaError):
+    """A bad command-line argument."""
+
+
+class Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+
+def print_json(data: object) -> None:
+    from uascma.io import dumps
+
+    print(dumps(data, indent=2))
+
+
+def add_config_arg(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--config", metavar="F", type=Path, default=None,
+                        help="model config (TOML); default: the paper's "
+                             "(uascma/configs/paper.toml)")
+
+
+def policy_settings(args: argparse.Namespace, cache_dir: Path | None, *, verbose: bool):
+    from uascma.policies import PolicySettings
+
+    if not args.sarsop_precision > 0:
+        raise CLIError(f"--sarsop-precision {args.sarsop_precision}: must be > 0")
+    if args.sarsop_timeout is not None and not args.sarsop_timeout > 0:
+        raise CLIError(f"--sarsop-timeout {args.sarsop_timeout}: must be > 0 seconds")
+    from uascma.policies.online import pomcp_options
+
+    return PolicySettings(sarsop_precision=args.sarsop_precision,
+                          sarsop_timeout=args.sarsop_timeout, cache_dir=cache_dir,
+                          verbose=verbose, **pomcp_options(args))
+
+
+def add_sarsop_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--sarsop-precision", type=arg_float(), default=1e-3, metavar="E",
+                        help="target gap of the SARSOP solves (default 1e-3)")
+    parser.add_argument("--sarsop-timeout", type=arg_float(), default=60.0, metavar="S",
+                        help="time limit of each SARSOP solve in seconds (default 60)")
+
+
+def add_pomcp_args(parser: argparse.ArgumentParser) -> None:
+    from uascma.cli.pomcp import add_pomcp_arguments
+
+    add_pomcp_arguments(parser)
+
+
+def campaign_progress_bar(desc: str):
+    """A tqdm bar on stderr (tasks, with the ETA) and the ``progress(done, total)`` that
+    drives it. The bar appears at the first progress call, so that a run refused before it
+    starts (a locked folder, a bad spec) prints its one error line only."""
+    bar = LazyBar(desc)
+    return bar, bar
+
+
+class LazyBar:
+    def __init__(self, desc: str, unit: str = "task"):
+        self.desc = desc
+        self.unit = unit
+        self._bar = None
+
+    def _get(self):
+        if self._bar is None:
+            from tqdm import tqdm
+
+            self._bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr)
+        return self._bar
+
+    def __call__(self, done: int, total: int) -> None:
+        bar = self._get()
+        bar.total = total
+        bar.n = done
+        bar.refresh()
+
+    def write(self, line: str) -> None:
+        self._get().write(line)
+
+    def close(self) -> None:
+        if self._bar is not None:
+            self._bar.close()
+
+
+def check_executor_args(args: argparse.Namespace) -> None:
+    if args.workers is not None and args.workers < 1:
+        raise CLIError(f"--workers {args.workers}: must be >= 1")
+    if args.dask_local is not None and args.dask_local < 1:
+        raise CLIError(f"--dask-local {args.dask_local}: must be >= 1")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://")):
+        raise CLIError(f"--scheduler {args.scheduler}: expected tcp://HOST:PORT")
+
+
+def add_executor_args(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--workers", type=arg_int(1, MAX_WORKERS), default=None, metavar="N",
+                        help="local worker processes (default: one per core)")
+    parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="an existing Dask scheduler")
+    parser.add_argument("--dask-local", type=arg_int(1, MAX_WORKERS), metavar="N",
+                        help="start a Dask LocalCluster with N workers (dashboard link printed)")
+
+
+def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
+    parser.add_argument("--p-obs", metavar="P", type=arg_float(), required=required,
+                        help="build the CMA POMDP with observation accuracy P in [0.5, 1]")
+    parser.add_argument("--battery", choices=("G", "M", "P", "unknown"), default="G",
+                        help="battery health of the CMA POMDP's initial belief (default G)")
+    add_config_arg(parser)
+
+
+def cma_pomdp_from_args(args: argparse.Namespace):
+    from uascma.model.config import load_model_config
+    from uascma.model.pomdp import build_cma_pomdp
+
+    if not 0.5 <= args.p_obs <= 1.0:
+        raise CLIError(f"--p-obs {args.p_obs}: the observation accuracy must be in [0.5, 1]")
+    return build_cma_pomdp(load_model_config(args.config), p_obs=args.p_obs,
+                           battery=args.battery)
+

@@ -1,0 +1,214 @@
+"""The ``uascma fit`` and ``uascma robustness`` subcommands (registered by
+:func:`uascma.cli.build_parser`): fitting the open numbers to the paper's fingerprints
+(:mod:`uascma.model.fit`) and sweeping them over their plausible ranges
+(:mod:`uascma.analysis.robustness`). Same conventions as the rest of the CLI: a user error is one
+line and exit code 2, ``--json`` prints JSON, files are written atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from uascma.cli.common import CLIError, add_config_arg, print_json
+
+
+def _positive(flag: str, value: int) -> None:
+    if value < 1:
+        raise CLIError(f"{flag} {value}: must be >= 1")
+
+
+# --- fit -------------------------------------------------------------------------------------
+
+def _cmd_fit_run(args: argparse.Namespace) -> int:
+    from uascma.model.fit import FitSettings, fit
+
+    for flag, value in (("--runs-per-cell", args.runs_per_cell), ("--popsize", args.popsize),
+                        ("--maxiter", args.maxiter)):
+        _positive(flag, value)
+    settings = FitSettings(runs_per_cell=args.runs_per_cell, popsize=args.popsize,
+                           maxiter=args.maxiter, seed=args.seed)
+    doc = fit(args.out, base_path=args.config, settings=settings,
+              progress=lambda line: print(line, file=sys.stderr, flush=True))
+    print(f"best objective {doc['search']['total']:.4f} after {doc['evaluations']} evaluations "
+          f"({doc['elapsed_s']:.0f} s); wrote {Path(args.out) / 'paper-fit.toml'} and "
+          f"{Path(args.out) / 'fit.json'}")
+    return 0
+
+
+def _fingerprint_settings(args: argparse.Namespace):
+    from uascma.model.fit import FingerprintSettings
+
+    _positive("--runs-per-cell", args.runs_per_cell)
+    return FingerprintSettings(runs_per_cell=args.runs_per_cell, seed=args.seed)
+
+
+def _cmd_fit_check(args: argparse.Namespace) -> int:
+    from uascma.model.config import load_model_config
+    from uascma.model.fit import PAPER_PMM, fingerprints, objective_value
+
+    config = load_model_config(args.config)
+    fp = fingerprints(config, _fingerprint_settings(args))
+    doc = {"config": config.path, "config_sha256": config.sha256, **fp.as_dict(),
+           "objective": objective_value(fp.residuals)}
+    if args.json:
+        print_json(doc)
+        return 0
+    pmm = fp.p_minmax
+    print(f"model {config.name!r} from {config.path}")
+    print(f"P_MinMax (map-mdp, {pmm['runs']} runs, seed {args.seed}): mean {pmm['mean']:.4f}, "
+          f"std {pmm['std']:.4f}, min {pmm['min']:.4f} (paper {PAPER_PMM['mean']}, "
+          f"{PAPER_PMM['std']}, {PAPER_PMM['min']})")
+    order = ", ".join(f"{r['action']} {r['q_value']:.4f}" for r in fp.worked_example)
+    print(f"worked example N|NF|MM0|G|RM0: {order}")
+    print("jam with MM0, RM1: " + ", ".join(f"{s} -> {a}" for s, a in fp.jam_actions.items()))
+    print(f"sensitivity quadrants differing from paper.toml: {fp.sensitivity_mismatches or 'none'}")
+    print(f"case-study decisions wrong: {fp.case_study_mismatches or 'none'}")
+    print(f"results-shape violations: {fp.shape_violations or 'none'}")
+    print("residuals: " + ", ".join(f"{k} {v:.3g}" for k, v in fp.residuals.items()))
+    print(f"objective {doc['objective']:.4f}")
+    return 0
+
+
+def _cmd_fit_identify(args: argparse.Namespace) -> int:
+    from uascma.configio import read_toml
+    from uascma.io import atomic_write_json
+    from uascma.model.config import default_config_path, load_model_config, resolve_config_path
+    from uascma.model.fit import local_sensitivity
+
+    if args.out.suffix.lower() != ".json":
+        raise CLIError(f"--out {args.out}: the file name must end in .json")
+    path = default_config_path() if args.config is None else resolve_config_path(args.config)
+    load_model_config(path)  # one-line error for a bad config
+    doc = local_sensitivity(read_toml(path), _fingerprint_settings(args),
+                            progress=lambda line: print(line, file=sys.stderr, flush=True))
+    doc["config"] = str(path)
+    atomic_write_json(args.out, doc)
+    for row in doc["parameters"]:
+        print(f"{row['parameter']:<28} {row['value']:<12.6g} {row['verdict']:<7} "
+              f"objective change {row['objective_change']:.3g}"
+              + (f"; changes {', '.join(row['discrete_changed'])}" if row["discrete_changed"]
+                 else ""))
+    print(f"wrote {args.out}")
+    return 0
+
+
+def add_fit(sub: argparse._SubParsersAction) -> None:
+    """``uascma fit run|check|identify``."""
+    fit = sub.add_parser("fit", help="infer the paper's open numbers from its fingerprints")
+    fsub = fit.add_subparsers(dest="fit_command", required=True, metavar="SUBCOMMAND",
+                              parser_class=type(fit))
+    run = fsub.add_parser("run", help="search the open numbers (differential evolution); "
+                                      "writes DIR/paper-fit.toml, fit.json, evaluations.jsonl")
+    add_config_arg(run)
+    run.add_argument("--out", type=Path, required=True, metavar="DIR",
+                     help="folder for the results (a rerun resumes from evaluations.jsonl)")
+    run.add_argument("--runs-per-cell", type=int, default=300, metavar="N",
+                     help="map-mdp runs per (battery, P_o) cell inside the objective "
+                          "(default 300)")
+    run.add_argument("--popsize", type=int, default=3, help="differential evolution's "
+                     "population multiplier (default 3)")
+    run.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
+    run.add_argument("--seed", type=int, default=0)
+    run.set_defaults(handler=_cmd_fit_run)
+
+    check = fsub.add_parser("check", help="every fingerprint of a config and its residual")
+    add_config_arg(check)
+    check.add_argument("--runs-per-cell", type=int, default=5000, metavar="N",
+                       help="map-mdp runs per cell for P_MinMax (default 5000, the paper's)")
+    check.add_argument("--seed", type=int, default=0)
+    check.add_argument("--json", action="store_true")
+    check.set_defaults(handler=_cmd_fit_check)
+
+    ident = fsub.add_parser("identify", help="local sensitivity of the fingerprints to every "
+                                             "open parameter (which ones they pin down)")
+    add_config_arg(ident)
+    ident.add_argument("--out", type=Path, required=True, metavar="FILE.json")
+    ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N")
+    ident.add_argument("--seed", type=int, default=0)
+    ident.set_defaults(handler=_cmd_fit_identify)
+    add_fit_claims(fsub)
+
+
+# --- robustness ------------------------------------------------------------------------------
+
+def _cmd_robustness(args: argparse.Namespace) -> int:
+    from uascma.analysis.robustness import load_robustness_spec, run_robustness, write_report
+    from uascma.campaign.runner import default_workers
+    from uascma.cli.common import campaign_progress_bar, check_executor_args
+
+    check_executor_args(args)
+    spec = load_robustness_spec(args.spec)
+    if not args.report_only:
+        bar, progress = campaign_progress_bar(f"robustness {spec.name}")
+        bar.unit = "model"
+        try:
+            counts = run_robustness(spec, args.out, workers=args.workers or default_workers(),
+                                    scheduler=args.scheduler, dask_local=args.dask_local,
+                                    force_new=args.force_new, progress=progress)
+        finally:
+            bar.close()
+        print(f"{counts['run']} models evaluated, {counts['skipped']} already stored "
+              f"(of {counts['models']})")
+    doc = write_report(spec, args.out)
+    print(f"wrote {Path(args.out) / 'robustness.md'} ({doc['models_done']} of "
+          f"{doc['models_expected']} models" + (", with the heat map" if doc["sobol"] else
+                                                 "; Sobol indices once every model is done")
+          + ")")
+    return 0
+
+
+def add_robustness(sub: argparse._SubParsersAction) -> None:
+    """``uascma robustness SPEC --out DIR``."""
+    from uascma.cli.common import add_executor_args
+
+    rob = sub.add_parser("robustness", help="how often each transition-matrix claim holds over "
+                                            "the open numbers' plausible ranges (resumable)")
+    rob.add_argument("spec", type=Path, metavar="SPEC.toml",
+                     help="ranges spec (e.g. configs/robustness.toml)")
+    rob.add_argument("--out", type=Path, required=True, metavar="DIR",
+                     help="folder for the sweep (DIR/campaign) and its report; a rerun resumes")
+    add_executor_args(rob)
+    rob.add_argument("--force-new", action="store_true",
+                     help="discard the models DIR holds and start again")
+    rob.add_argument("--report-only", action="store_true",
+                     help="write the report from the models stored so far, run nothing")
+    rob.set_defaults(handler=_cmd_robustness)
+
+
+def _cmd_fit_claims(args: argparse.Namespace) -> int:
+    from uascma.analysis.robustness import claims_at_config, load_robustness_spec
+
+    _positive("--runs-per-cell", args.runs_per_cell)
+    if not args.sarsop_timeout > 0:
+        raise CLIError(f"--sarsop-timeout {args.sarsop_timeout}: must be > 0 seconds")
+    spec = load_robustness_spec(args.spec)
+    configs = args.config or [None]
+    docs = [claims_at_config(spec, c, runs_per_cell=args.runs_per_cell,
+                             sarsop_timeout_s=args.sarsop_timeout) for c in configs]
+    if args.json:
+        print_json(docs)
+        return 0
+    names = [d["config_name"] for d in docs]
+    print("| claim | " + " | ".join(names) + " |")
+    print("|---|" + "---|" * len(names))
+    for cid, statement in docs[0]["statements"].items():
+        print(f"| `{cid}`: {statement} | " + " | ".join(d["claims"][cid] for d in docs) + " |")
+    return 0
+
+
+def add_fit_claims(fsub: argparse._SubParsersAction) -> None:
+    """``uascma fit claims``."""
+    claims = fsub.add_parser("claims", help="the ledger's transition-matrix claims of one or "
+                                            "more configs, side by side")
+    claims.add_argument("--config", action="append", type=Path, metavar="F",
+                        help="model config or packaged name; repeat for a side-by-side table "
+                             "(default: the paper's)")
+    claims.add_argument("--spec", type=Path, default=Path("configs/robustness.toml"),
+                        metavar="SPEC.toml", help="where the cells are defined (its "
+                        "[evaluation] table; default configs/robustness.toml)")
+    claims.add_argument("--runs-per-cell", type=int, default=2000, metavar="N")
+    claims.add_argument("--sarsop-timeout", type=float, default=20.0, metavar="S")
+    claims.add_argument("--json", action="store_true")
+    claims.set_defaults(handler=_cmd_fit_claims)

@@ -1,0 +1,156 @@
+"""The ``uascma fly`` subcommand: one high-fidelity delivery flight.
+
+``uascma fly [--config F] [--battery G|M|P] [--seed S] [--wind-speed V] [--json] [--out DIR]``
+and the fault flags ``[--spall-time T --spall-rotor K] [--random-faults]
+[--battery-fade none|power|capacity|both] [--p-obs P] [--faults-config F]`` (every flight runs
+the fault layer of :mod:`uascma.hifi.diagnosis.faults`: IMM, prognosis, 1 Hz MDP abstraction).
+``--json`` prints the flight summary; ``--out`` writes ``flight.json``, ``log.csv`` (10 Hz),
+``seconds.csv`` (1 Hz: EOD, remaining flight time, RM) and the figures. Bad input raises a
+ConfigError, which the CLI turns into one line on stderr and exit code 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.validate import arg_float, arg_int, out_dir
+
+
+def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
+    """Register ``fly`` on a subparsers object; the handler is :func:`cmd_fly`."""
+    fly = sub.add_parser("fly", help="fly the high-fidelity package-delivery simulation")
+    fly.add_argument("--config", metavar="F", type=Path, default=None,
+                     help="simulator config (TOML); default: uascma/configs/hifi.toml")
+    fly.add_argument("--battery", metavar="G|M|P", default=None,
+                     help="battery health: G (good), M (one fade), P (both fades); "
+                          "default: the config's")
+    fly.add_argument("--seed", metavar="S", type=arg_int(0, 2**63 - 1), default=None,
+                     help="seed of the run (wind); default: the config's")
+    fly.add_argument("--wind-speed", metavar="V", type=arg_float(0.0, 60.0), default=None,
+                     help="steady wind speed (m/s, >= 0); default: the config's")
+    fly.add_argument("--spall-time", metavar="T", type=arg_float(0.0, 1e6), default=None,
+                     help="a motor-bearing spall appears at T s (grows to a jam; issue 5)")
+    fly.add_argument("--spall-rotor", metavar="K", type=int, default=None,
+                     help="the rotor (1-6) with the spall; default 1")
+    fly.add_argument("--random-faults", action="store_true",
+                     help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
+    fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
+                     help="battery fades (sets BH: none G, one M, both P); not with --battery")
+    fly.add_argument("--p-obs", metavar="P", type=float,  # NaN refused by the checks default=None,
+                     help="observation accuracy P_o of the logged MDP observations")
+    fly.add_argument("--policy", metavar="NAME", default=None,
+                     help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
+                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive); "
+                          "--p-obs in (0.5, 1]")
+    fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
+                     help="fault config (TOML); default: uascma/configs/faults.toml")
+    fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
+    fly.add_argument("--out", metavar="DIR", type=out_dir, default=None,
+                     help="write time histories and figures into DIR")
+    from uascma.cli.pomcp import add_pomcp_arguments
+
+    add_pomcp_arguments(fly)
+    fly.set_defaults(handler=cmd_fly)
+    return fly
+
+
+def cmd_fly(args: argparse.Namespace) -> int:
+    """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
+    if args.policy is not None:
+        return _cmd_fly_cma(args)
+    from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS, fly_with_faults
+    from uascma.hifi.mission import summary_json
+    from uascma.jitcache import announce_compilation
+
+    announce_compilation("fly")  # the first flight of an install compiles its kernels
+    rec, _ = fly_with_faults(args.config, battery=args.battery, seed=args.seed,
+                             wind_speed_m_s=args.wind_speed, out_dir=args.out,
+                             spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
+                             random_faults=args.random_faults, battery_fade=args.battery_fade,
+                             p_obs=args.p_obs, fault_config=args.faults_config)
+    _refuse_non_finite(rec)
+    s = summary_json(rec)
+    s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
+    if args.json:
+        print(dumps(s, indent=2))
+    else:
+        print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s, {s['distance_m']:.0f} m, "
+              f"{s['energy_wh']:.2f} Wh, min voltage {s['min_voltage_v']:.2f} V, max tracking "
+              f"error {s['max_tracking_error_m']:.2f} m, final SoC {s['final_soc']:.3f} "
+              f"({s['realtime_factor']:.0f}x real time)")
+        if s["jam_time_s"] is not None:
+            print(f"spall on rotor {rec.extra['spall_rotor']} at {s['spall_time_s']} s, jam at "
+                  f"{s['jam_time_s']} s, IMM declared rotor {s['detected_rotor']} at "
+                  f"{s['jam_detected_s']} s")
+        if args.out is not None:
+            print(f"wrote {args.out}")
+    return 0
+
+
+def _refuse_non_finite(rec) -> None:
+    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
+    from uascma.errors import UascmaError
+
+    if rec.exit_status.value == "error-non-finite":
+        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
+                          "check the config's numbers")
+
+
+def _cmd_fly_cma(args: argparse.Namespace) -> int:
+    """``uascma fly --policy NAME``: the flight with the CMA executive (uascma.cma.executive)."""
+    from uascma.cma.executive import fly_with_cma, summary_document
+    from uascma.errors import UascmaError
+    from uascma.hifi.config import load_config
+    from uascma.hifi.vehicle.degradation import FADE_CHOICES, BatteryFade
+    from uascma.jitcache import announce_compilation
+    from uascma.model.config import load_model_config
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import make_policy
+    from uascma.policies.build import POLICY_NAMES, PolicySettings, default_cache_dir
+    from uascma.policies.online import pomcp_options
+
+    announce_compilation("fly")
+    if args.policy not in POLICY_NAMES:
+        raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
+    p_obs = 1.0 if args.p_obs is None else args.p_obs
+    if not 0.5 < p_obs <= 1.0:
+        raise UascmaError(f"--p-obs {p_obs}: with --policy the observation accuracy must be in "
+                          "(0.5, 1]")
+    cfg = load_config(args.config)
+    if args.battery_fade is not None:
+        if args.battery_fade not in FADE_CHOICES:
+            raise UascmaError(f"--battery-fade must be one of {', '.join(FADE_CHOICES)}, "
+                              f"not {args.battery_fade!r}")
+        health = BatteryFade.from_name(args.battery_fade).battery_health
+    else:
+        health = cfg.with_overrides(battery=args.battery).battery_health
+    cache = default_cache_dir()
+    mc = load_model_config()
+    policy = make_policy(args.policy, p_obs=p_obs, battery=health, config=mc,
+                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)))
+    pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health)
+    rec, _, _, _ = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg, out_dir=args.out,
+                                battery=args.battery, seed=args.seed,
+                                wind_speed_m_s=args.wind_speed, spall_time_s=args.spall_time,
+                                spall_rotor=args.spall_rotor, random_faults=args.random_faults,
+                                battery_fade=args.battery_fade, p_obs=p_obs,
+                                fault_config=args.faults_config)
+    _refuse_non_finite(rec)
+    s = summary_document(rec)
+    if args.json:
+        print(dumps(s, indent=2))
+    else:
+        changes = [f"{t:g} s {a}" for (t, a), prev in zip(s["actions"], [None] + s["actions"],
+                                                          strict=False)
+                   if prev is None or prev[1] != a]
+        site = s["landing_site"]
+        print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s with policy {s['policy']} "
+              f"(P_o {p_obs:g}); original plan completed: {s['original_plan_completed']}, safe: "
+              f"{s['safe']}" + (f", landing site {site['id']}" if site and s["landed_emergency"]
+                               else ""))
+        print("actions: " + ", ".join(changes))
+        if args.out is not None:
+            print(f"wrote {args.out}")
+    return 0

@@ -1,0 +1,119 @@
+"""The ``uascma`` command line: the parser of every command group, and :func:`main`.
+
+Every error a user can cause (bad config, bad model file, bad argument) prints one line
+``uascma: error: ...`` on stderr and exits with code 2, with no traceback.
+
+Each command group is one module of :mod:`uascma.cli` with an ``add_*`` function that registers
+its subcommands; each subcommand's handler takes the parsed arguments and returns the process
+exit code. The parser imports no numerical library (``uascma --help`` starts fast).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from uascma import __version__
+from uascma.cli import analysis, campaign, case_study, claims, fit, fly, model, reproduce, tmat
+from uascma.cli.common import EXIT_USAGE, Parser
+from uascma.errors import UascmaError
+from uascma.validate import prepare_outputs
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The full argument parser."""
+    parser = Parser(prog="uascma", description="Risk-aware MDP and POMDP contingency management "
+                    "autonomy for multirotor UAS.")
+    parser.add_argument("--version", action="version", version=f"uascma {__version__}")
+    sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
+                                parser_class=Parser)
+    model.add_model(sub)
+    solve_sub = model.add_solve(sub)
+    model.add_export(sub)
+    model.add_sensitivity(sub)
+    fly.add_fly_parser(sub)
+    case_study.add_case_study_parser(sub)
+    tmat.add_tmat(sub)
+    campaign.add_campaign(sub)
+    campaign.add_report(sub)
+    campaign.add_compare(sub)
+    reproduce.add_reproduce(sub)
+    analysis.add_solve_cmdp(solve_sub)  # verify, solve cmdp, calibrate
+    analysis.add_verify(sub)
+    analysis.add_calibrate(sub)
+    fit.add_fit(sub)  # fit, robustness
+    fit.add_robustness(sub)
+    claims.add_claims_parser(sub)  # the claims ledger
+    return parser
+
+
+def _expected_failure(exc: BaseException) -> str | None:
+    """The one-line message of an expected failure (a path, a store, a decode error), or
+    ``None`` for a bug (which keeps its traceback)."""
+    if isinstance(exc, UascmaError):
+        return str(exc)
+    if isinstance(exc, BrokenPipeError):
+        return "the output was closed before everything was written (broken pipe)"
+    if isinstance(exc, OSError):
+        where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
+        return f"{where + ': ' if where else ''}{exc.strerror or exc}"
+    if isinstance(exc, UnicodeError):
+        return f"not valid text: {exc}"
+    if isinstance(exc, RecursionError):
+        return "the input is nested too deeply"
+    if isinstance(exc, MemoryError):
+        return "out of memory (set UASCMA_MEMORY_BUDGET lower to be refused earlier)"
+    json = sys.modules.get("json")
+    if json is not None and isinstance(exc, json.JSONDecodeError):
+        return f"not valid JSON: {exc}"
+    sqlite3 = sys.modules.get("sqlite3")
+    if sqlite3 is not None and isinstance(exc, sqlite3.Error):
+        return f"result store (SQLite): {exc}"
+    zipfile = sys.modules.get("zipfile")
+    if zipfile is not None and isinstance(exc, zipfile.BadZipFile):
+        return f"not a valid .npz/zip file: {exc}"
+    return None
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: send what is left of stdout to /dev/null (no error at exit)."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):  # pragma: no cover - stdout is not a file
+        pass
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the CLI; returns the exit code (0 ok, 1 a check failed, 2 bad input).
+
+    Every expected failure (bad argument or config, a path that cannot be read or written, a
+    corrupt store or file, a broken pipe) is one line ``uascma: error: ...`` on stderr and exit
+    code 2; output locations are checked before the work starts.
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as exc:  # a usage error (one line, already printed), --help, --version
+        return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    try:
+        prepare_outputs(args)
+        return int(args.handler(args))
+    except KeyboardInterrupt:
+        print("uascma: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:
+        message = _expected_failure(exc)
+        if message is None:
+            raise
+        if isinstance(exc, BrokenPipeError):
+            _quiet_stdout()
+        print(f"uascma: error: {' '.join(message.split())}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,64 @@
+"""``uascma reproduce``: the paper's results end to end."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+from uascma.cli.common import (
+    add_executor_args,
+    campaign_progress_bar,
+    check_executor_args,
+)
+from uascma.validate import (
+    out_dir,
+    worker_count,
+)
+
+
+def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from uascma.reproduce import reproduce
+
+    check_executor_args(args)
+    bars: dict[str, tuple] = {}
+
+    def progress(step: str, done: int, total: int) -> None:
+        if step not in bars:
+            bars[step] = campaign_progress_bar(f"{step} campaign")
+        bars[step][1](done, total)
+
+    def log(line: str) -> None:
+        for bar, _ in bars.values():
+            bar.close()
+        bars.clear()
+        print(line, file=sys.stderr, flush=True)
+
+    try:
+        page = reproduce(args.out, quick=args.quick, workers=worker_count(args.workers),
+                         scheduler=args.scheduler, dask_local=args.dask_local, log=log,
+                         progress=progress,
+                         specs={"tmat": args.tmat_spec, "hifi": args.hifi_spec})
+    finally:
+        for bar, _ in bars.values():
+            bar.close()
+    print(f"wrote {page} (and {page.parent / 'summary.md'})")
+    return 0
+
+
+def add_reproduce(sub: argparse._SubParsersAction) -> None:
+    rep = sub.add_parser("reproduce", help="the paper's results end to end: MDP, POMDPs, both "
+                                           "campaigns, the case study and the report")
+    rep.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                     help="folder for every result (a rerun resumes)")
+    rep.add_argument("--quick", action="store_true",
+                     help="small campaigns (minutes) instead of the paper's sizes (hours)")
+    rep.add_argument("--tmat-spec", type=Path, metavar="F",
+                     help="transition-matrix campaign spec instead of configs/paper-tmat.toml "
+                          "(quick-tmat.toml with --quick)")
+    rep.add_argument("--hifi-spec", type=Path, metavar="F",
+                     help="high-fidelity campaign spec instead of configs/paper-hifi.toml "
+                          "(quick-hifi.toml with --quick)")
+    add_executor_args(rep)
+    rep.set_defaults(handler=_cmd_reproduce)
+

@@ -1,0 +1,155 @@
+"""The transition-matrix simulator's commands: ``tmat run`` and ``tmat sweep``."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from uascma.cli.common import (
+    MAX_COUNT,
+    MAX_SEED,
+    CLIError,
+    LazyBar,
+    add_config_arg,
+    add_pomcp_args,
+    add_sarsop_args,
+    policy_settings,
+    print_json,
+)
+from uascma.errors import UascmaError
+from uascma.validate import (
+    arg_float,
+    arg_float_list,
+    arg_int,
+    out_dir,
+)
+
+
+def _cmd_tmat_run(args: argparse.Namespace) -> int:
+    from uascma.model.config import load_model_config
+    from uascma.policies.build import default_cache_dir
+    from uascma.tmat.sweep import CellSpec, run_cell, validate_cell_arguments
+
+    try:
+        validate_cell_arguments(args.policy, args.p_obs, args.battery, args.runs, args.steps,
+                                allow_unknown=True)
+    except UascmaError as exc:
+        raise CLIError(str(exc)) from None
+    config = load_model_config(args.config)
+    settings = policy_settings(args, None if args.no_cache else default_cache_dir(),
+                                verbose=not args.json)
+    bar = LazyBar(f"tmat run {args.policy}", unit="run")  # shown for streamed runs only
+    try:
+        summary, _ = run_cell(CellSpec(args.policy, args.p_obs, args.battery), runs=args.runs,
+                              steps=args.steps, seed=args.seed, config=config,
+                              settings=settings, progress=bar)
+    finally:
+        bar.close()
+    if args.json:
+        print_json(summary)
+    else:
+        s = summary
+        print(f"{s['policy']} P_o={s['p_obs']} battery={s['battery']}: {s['runs']} runs x "
+              f"{s['steps']} steps in {s['elapsed_s']:.2f} s")
+        print(f"  original plan completed  {s['completion_rate']:.4f}  95% "
+              f"[{s['completion_ci'][0]:.4f}, {s['completion_ci'][1]:.4f}]")
+        print(f"  safe flights             {s['safety_rate']:.4f}  95% "
+              f"[{s['safety_ci'][0]:.4f}, {s['safety_ci'][1]:.4f}]")
+        print(f"  emergency landings {s['emergency_landing_rate']:.4f}, terminations "
+              f"{s['termination_rate']:.4f}, failures {s['failure_rate']:.4f}")
+        print(f"  mean reward {s['mean_reward']:.4f} +- {2 * s['reward_sem']:.4f} (2 SEM)")
+        p = s["p_minmax"]
+        print(f"  P_MinMax mean {p['mean']:.4f}, std {p['std']:.4f}, min {p['min']:.4f}")
+    return 0
+
+
+def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from uascma.model.config import load_model_config
+    from uascma.report.tmat import completion_vs_safety, reward_vs_pobs
+    from uascma.tmat.sweep import (
+        pooled_p_minmax,
+        run_sweep,
+        sweep_cells,
+        validate_cell_arguments,
+    )
+
+    policies = args.policies.split(",") if args.policies else None
+    p_obs = args.p_obs  # a list of floats in (0.5, 1] (arg_float_list), or None
+    batteries = args.battery.split(",") if args.battery else None
+    kwargs = {k: v for k, v in (("policies", policies), ("p_obs", p_obs),
+                                ("batteries", batteries)) if v}
+    cells = sweep_cells(**kwargs)
+    try:
+        for cell in cells:
+            validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, args.runs, args.steps)
+    except UascmaError as exc:
+        raise CLIError(str(exc)) from None
+    config = load_model_config(args.config)
+    settings = policy_settings(args, args.out, verbose=False)
+    bars = []  # the bar appears with the first cell (a refused sweep prints one error line)
+
+    def progress(cell, skipped):
+        if not bars:
+            bars.append(tqdm(total=len(cells), unit="cell", desc="tmat sweep", file=sys.stderr))
+        bars[0].set_postfix_str(f"{cell.name}{' (done before)' if skipped else ''}")
+        bars[0].update(1)
+
+    try:
+        summaries = run_sweep(args.out, runs=args.runs, steps=args.steps, seed=args.seed,
+                              cells=cells, config=config, settings=settings, progress=progress)
+    finally:
+        for bar in bars:
+            bar.close()
+    for battery in sorted({c.battery for c in cells}, key="GMP".index):
+        completion_vs_safety(summaries, battery, args.out / f"completion_vs_safety_{battery}.png")
+        reward_vs_pobs(summaries, battery, args.out / f"reward_vs_pobs_{battery}.png")
+    print(f"wrote {args.out / 'results.csv'} and the figures ({len(summaries)} cells)")
+    if any(c.policy == "map-mdp" for c in cells):
+        p = pooled_p_minmax(summaries)
+        print(f"map-mdp P_MinMax over {p['runs']} runs: mean {p['mean']:.4f}, std {p['std']:.4f}, "
+              f"min {p['min']:.4f} (paper: 0.991, 0.031, 0.5073)")
+    return 0
+
+
+def add_tmat(sub: argparse._SubParsersAction) -> None:
+    from uascma.names import POLICY_NAMES
+
+    tmat = sub.add_parser("tmat", help="transition-matrix simulations of the policies")
+    tsub = tmat.add_subparsers(dest="tmat_command", required=True, metavar="COMMAND")
+    run = tsub.add_parser("run", help="simulate one policy at one P_o and battery health")
+    run.add_argument("--policy", required=True, metavar="NAME",
+                     help=f"one of {', '.join(POLICY_NAMES)}")
+    run.add_argument("--p-obs", type=arg_float(), required=True, metavar="P",
+                     help="observation accuracy in (0.5, 1]")
+    run.add_argument("--battery", default="G", metavar="G|M|P|unknown",
+                     help="battery health (unknown: drawn from the config's prior, which is "
+                          "also the policies' initial belief)")
+    run.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
+    run.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
+    run.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
+    run.add_argument("--json", action="store_true")
+    run.add_argument("--no-cache", action="store_true",
+                     help="solve the POMDP policy afresh (default: cache it in "
+                          "$UASCMA_CACHE_DIR or ~/.cache/uascma)")
+    add_sarsop_args(run)
+    add_pomcp_args(run)
+    add_config_arg(run)
+    run.set_defaults(handler=_cmd_tmat_run)
+
+    sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health; table and figures")
+    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR")
+    sweep.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
+    sweep.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
+    sweep.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
+    sweep.add_argument("--policies", metavar="A,B", help="comma-separated subset of policies")
+    sweep.add_argument("--p-obs", metavar="P,Q", type=arg_float_list(0.5, 1.0, lo_open=True),
+                       help="comma-separated P_o values "
+                                                       "(default 1.0,0.9,0.8,0.7,0.6)")
+    sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
+    add_sarsop_args(sweep)
+    add_pomcp_args(sweep)
+    add_config_arg(sweep)
+    sweep.set_defaults(handler=_cmd_tmat_sweep)
+

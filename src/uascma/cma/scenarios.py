@@ -1,0 +1,173 @@
+"""One Monte Carlo flight of a high-fidelity campaign: its scenario draw and its outcome.
+
+A *scenario* is what varies from run to run in the paper's high-fidelity evaluation ("Results":
+wind speed and direction, battery health, the failed motor, the observation noise): the steady
+wind, whether and when a bearing spall starts and on which rotor, which fade a pack of medium
+health has, and the seed of the flight's own streams (turbulence and gusts, sensors, the
+observations drawn at accuracy ``P_o``). :func:`draw_scenario` draws one from a generator;
+:func:`fly_scenario` flies it with a given policy in the loop
+(:func:`uascma.cma.executive.fly_with_cma`)
+and returns the run's outcome in the transition-matrix simulator's terms, with the abstract
+transitions ``(s, a, s')`` the flight went through (the input of ``uascma calibrate``).
+
+This module knows nothing of campaigns: the caller (``uascma.campaign.runner``) chooses the
+generator of each run from the master seed and the run index, so a run's scenario is the same
+for every policy and P_o (common random numbers: the policies are compared on the same flights).
+
+The LandPract database is planned before the flight for the *forecast* wind (the simulator
+config's steady wind), not the wind the run draws: the stored landings are computed once per
+route, as the paper's are, and flown in whatever wind the day brings.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import Counter
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from uascma.model.states import ACTION_INDEX, STATE_INDEX
+
+#: fades by battery health (M: one of the campaign's ``medium_fades``)
+_FADES = {"G": ("none",), "P": ("both",)}
+
+
+@dataclass(frozen=True)
+class ScenarioDistribution:
+    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions)."""
+
+    wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
+    wind_from_deg: tuple[float, float] = (0.0, 360.0)
+    spall_probability: float = 0.5
+    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
+    medium_fades: tuple[str, ...] = ("capacity", "power")
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One run's draw: ``spall_rotor`` is 1-based (None: no spall); ``battery_fade`` one of
+    ``none | power | capacity | both``."""
+
+    seed: int
+    wind_speed_m_s: float
+    wind_from_deg: float
+    spall_rotor: int | None
+    spall_time_s: float | None
+    battery_fade: str
+
+    def as_dict(self) -> dict[str, Any]:
+        """The scenario as plain JSON values."""
+        return dataclasses.asdict(self)
+
+
+def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Generator, *,
+                  plan_duration_s: float, n_rotors: int) -> Scenario:
+    """Draw one scenario for a flight of battery health ``battery`` (G, M or P).
+
+    The draws are made in a fixed order and all of them every time (a spall's time and rotor are
+    drawn even when no spall occurs; the fade even for G and P), so that a run's wind, spall and
+    seed do not depend on the battery health or on the distribution of the other variables.
+    """
+    if battery not in ("G", "M", "P"):
+        raise ValueError(f"battery health must be G, M or P, not {battery!r}")
+    seed = int(rng.integers(2**31 - 1))
+    speed = float(rng.uniform(*dist.wind_speed_m_s))
+    direction = float(rng.uniform(*dist.wind_from_deg)) % 360.0
+    occurs = bool(rng.random() < dist.spall_probability)
+    onset = float(plan_duration_s * rng.uniform(*dist.spall_onset_fraction))
+    rotor = int(rng.integers(n_rotors)) + 1
+    medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
+    fade = medium if battery == "M" else _FADES[battery][0]
+    return Scenario(seed, speed, direction, rotor if occurs else None,
+                    round(onset, 3) if occurs else None, fade)
+
+
+def scenario_config(config, scenario: Scenario):
+    """The simulator config with the scenario's steady wind."""
+    wind = dataclasses.replace(config.wind, speed_m_s=scenario.wind_speed_m_s,
+                               from_deg=scenario.wind_from_deg)
+    return dataclasses.replace(config, wind=wind)
+
+
+def abstract_transitions(monitor, executive) -> list[tuple[int, int, int, int]]:
+    """The flight's abstract transitions as ``(s, a, s2, count)``: the state logged each second,
+    the action executed in it, and the state logged a second later (the last one the end state
+    C, T or FL the flight ended in)."""
+    rows = monitor.abstract_log.rows
+    decisions = executive.decisions
+    counts: Counter = Counter()
+    for k, d in enumerate(decisions[: len(rows) - 1]):
+        if abs(rows[k][0] - d.t_s) > 1e-6 or rows[k][1] != d.state:
+            raise RuntimeError(f"decision {k} at {d.t_s} s does not match the abstraction's row "
+                               f"at {rows[k][0]} s")
+        counts[(STATE_INDEX[d.state], ACTION_INDEX[d.executed], STATE_INDEX[rows[k + 1][1]])] += 1
+    return [(s, a, s2, n) for (s, a, s2), n in sorted(counts.items())]
+
+
+def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
+                 landing_config, cache_dir) -> dict[str, Any]:
+    """Fly one scenario with ``policy`` in the loop; returns the run's outcome.
+
+    ``pomdp``: the CMA POMDP the policy was made for (its rewards score the run, as the
+    transition-matrix simulator scores one: the undiscounted sum of ``R(s_t, a_t)`` over the
+    decisions plus the reward of the end state reached). ``config``: the simulator config
+    (:class:`uascma.hifi.config.HifiConfig`; its wind is the forecast the LandPract database is
+    planned for). Keys of the result: the outcome flags ``completed_original``,
+    ``landed_emergency``, ``terminated``, ``failed``, ``safe`` (0/1), ``steps`` (decisions),
+    ``reward``, ``p_minmax`` (the smallest probability of the belief's most likely state over the
+    decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
+    exit status and reason, flight time, landing site, actions taken).
+    """
+    from uascma.cma.executive import fly_with_cma
+
+    flight_cfg = scenario_config(config, scenario)
+    rec, monitor, executive, _ = fly_with_cma(
+        policy, pomdp, cache_dir=cache_dir, config=flight_cfg, forecast_config=config,
+        landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
+        p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
+        spall_rotor=scenario.spall_rotor)
+    if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
+        raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
+    x = rec.extra
+    transitions = abstract_transitions(monitor, executive)
+    rewards = pomdp.rewards
+    reward = sum(n * float(rewards[s, a]) for s, a, _, n in transitions)
+    end = STATE_INDEX[monitor.abstract_log.rows[-1][1]] if monitor.abstract_log.rows else None
+    if end in _END_INDICES:
+        reward += float(rewards[end, 0])
+    p_map = [float(np.max(pomdp.initial_belief))] + [d.p_map for d in executive.decisions]
+    actions = Counter(d.executed for d in executive.decisions)
+    extra = {
+        "scenario": scenario.as_dict(),
+        "exit_status": rec.exit_status.value,
+        "reason": rec.reason,
+        "flight_time_s": round(float(rec.flight_time_s), 3),
+        "landing_site": None if x.get("landing_site") is None else x["landing_site"].get("id"),
+        "jam_time_s": x.get("jam_time_s"),
+        "jam_detected_s": x.get("jam_detected_s"),
+        "masked_actions": int(x.get("masked_actions", 0)),
+        "first_contingency": next(([round(d.t_s, 3), d.executed] for d in executive.decisions
+                                   if d.executed != "NoOp"), None),
+        "action_counts": dict(sorted(actions.items())),
+    }
+    safe = bool(x["safe"])
+    return {
+        "completed_original": int(bool(x["original_plan_completed"])),
+        "landed_emergency": int(bool(x["landed_emergency"])),
+        "terminated": int(bool(x["terminated"])),
+        "failed": int(not safe),
+        "safe": int(safe),
+        "steps": len(executive.decisions),
+        "reward": reward,
+        "p_minmax": min(p_map),
+        "transitions": transitions,
+        "extra": extra,
+    }
+
+
+_END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
+
+__all__ = ["Scenario", "ScenarioDistribution", "abstract_transitions", "draw_scenario",
+           "fly_scenario", "scenario_config"]

@@ -1,0 +1,745 @@
+"""Faults in a high-fidelity flight: config (``configs/faults.toml``) and the flight hook.
+
+:func:`load_fault_config` validates the file (one :class:`uascma.errors.ConfigError` naming the
+file and the dotted key). :class:`FaultMonitor` does, at the IMM rate (20 Hz), inside the
+compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, as a
+:class:`uascma.hifi.vehicle.flight.Hook` between chunks of the compiled loop):
+
+1. grows the spall of the faulty motor at its actual load (:mod:`uascma.hifi.vehicle.motor`),
+   raises its
+   shaft power with the friction of the spall, and seizes it (``set_rotor_health(jammed=...)``)
+   when the spall reaches the threshold;
+2. steps the IMM (:mod:`uascma.hifi.diagnosis.imm`) on simulated GNSS / AHRS / gyro measurements
+   and the
+   rotor thrusts the GNC's motor model expects; on the first failure declaration it
+   reconfigures the allocation to the quadrotor without the failed rotor and its opposite
+   (``set_working_rotors``);
+3. injects the optional sudden low-voltage event (:mod:`uascma.hifi.vehicle.degradation`);
+4. every MDP epoch (1 s) computes t_RUL under the predicted load of the plan being flown, the
+   motor margin, and logs the abstract state and an observation (:mod:`uascma.cma.abstraction`).
+
+Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
+draw, the sensor noise and the observations, so changing ``P_o`` changes no physics.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from uascma import validate
+from uascma.cma import abstraction as ab
+from uascma.configio import packaged_config_path, read_toml
+from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.imm import (
+    IMM,
+    ImmParams,
+    RotorFailureModel,
+    SensorNoise,
+    commanded_thrusts_n,
+    measure,
+)
+from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
+from uascma.hifi.vehicle import kernel_paths
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.degradation import LowVoltageEvent
+from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
+
+
+def default_fault_config_path() -> Path:
+    """Path of the packaged fault config."""
+    return packaged_config_path("faults.toml")
+
+
+@dataclass(frozen=True)
+class SpallSettings:
+    """``[spall]``: probability of a spall in a flight, onset window, friction of the spall."""
+
+    probability_per_flight: float = 0.5
+    onset_min_fraction: float = 0.15
+    onset_max_fraction: float = 0.65
+    friction_power_at_threshold: float = 0.10
+
+
+@dataclass(frozen=True)
+class LowVoltageSettings:
+    """``[low_voltage_event]``."""
+
+    enabled: bool = False
+    time_s: float = 120.0
+    pack: int = 1
+    resistance_scale: float = 5.0
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """A validated fault config."""
+
+    path: str
+    spall: SpallSettings
+    bearing: BearingParams
+    imm: ImmParams
+    low_voltage: LowVoltageSettings
+    abstraction_rate_hz: float
+    p_obs: float
+
+
+_SPALL = {"probability_per_flight": (0.0, 1.0), "onset_min_fraction": (0.0, 1.0),
+          "onset_max_fraction": (0.0, 1.0), "friction_power_at_threshold": (0.0, 10.0)}
+_BEARING = {"paris_c": (1e-30, 1.0), "paris_m": (0.5, 10.0), "paris_c_log_sigma": (0.0, 5.0),
+            "geometry_factor": (1e-3, 10.0), "stress_ref_mpa": (1.0, 1e5),
+            "load_ref_n": (1e-6, 1e5), "n_balls": (1, 100), "ball_to_pitch_ratio": (0.0, 0.99),
+            "contact_angle_deg": (0.0, 90.0), "initial_spall_m": (1e-9, 1.0),
+            "threshold_spall_m": (1e-9, 1.0), "healthy_rul_s": (1.0, 1e12)}
+_IMM_NUM = {"rate_hz": (0.5, 200.0), "p_nominal_stay": (0.0, 1.0),
+            "p_nominal_to_failure": (0.0, 1.0), "p_failure_stay": (0.0, 1.0),
+            "p_failure_to_failure": (0.0, 1.0), "accel_noise_m_s2": (1e-6, 1e3),
+            "angular_accel_noise_rad_s2": (1e-6, 1e4), "euler_noise_rad_s": (0.0, 10.0),
+            "confirm_steps": (1, 100)}
+_NOISE = {"position_xy_m": (1e-6, 100.0), "position_z_m": (1e-6, 100.0),
+          "attitude_rp_rad": (1e-6, 1.0), "attitude_yaw_rad": (1e-6, 3.0),
+          "gyro_rad_s": (1e-7, 10.0)}
+_LV = {"time_s": (0.0, 1e6), "pack": (1, 16), "resistance_scale": (1.0, 1e4)}
+_ABS = {"rate_hz": (0.01, 10.0), "p_obs": (0.0, 1.0)}
+_TOP = {"spall", "bearing", "imm", "low_voltage_event", "abstraction"}
+_INTS = {"n_balls", "confirm_steps", "pack"}
+
+
+def _table(data: dict, name: str, allowed: set[str], path: str) -> dict:
+    tab = data.get(name, {})
+    if not isinstance(tab, dict):
+        raise ConfigError("must be a table", key=name, path=path)
+    for k in tab:
+        if k not in allowed:
+            raise ConfigError(f"unknown key {k!r}", key=f"{name}.{k}", path=path)
+    return tab
+
+
+def _nums(tab: dict, spec: dict[str, tuple[float, float]], prefix: str, path: str) -> dict:
+    out: dict[str, Any] = {}
+    for k, (lo, hi) in spec.items():
+        if k not in tab:
+            continue
+        v = tab[k]
+        if k in _INTS:
+            out[k] = validate.integer(v, f"{prefix}.{k}", path=path, lo=int(lo), hi=int(hi))
+        else:
+            out[k] = validate.number(v, f"{prefix}.{k}", path=path, lo=lo, hi=hi)
+    return out
+
+
+def load_fault_config(path: str | Path | None = None) -> FaultConfig:
+    """Load and validate a fault config (default: the packaged ``configs/faults.toml``)."""
+    p = Path(path) if path is not None else default_fault_config_path()
+    ps = str(p)
+    data = read_toml(p)
+    for k in data:
+        if k not in _TOP:
+            raise ConfigError(f"unknown table {k!r}", key=k, path=ps)
+    sp = _nums(_table(data, "spall", set(_SPALL), ps), _SPALL, "spall", ps)
+    spall = SpallSettings(**sp)
+    if spall.onset_max_fraction < spall.onset_min_fraction:
+        raise ConfigError("must be at least onset_min_fraction", key="spall.onset_max_fraction",
+                          path=ps)
+    be = _nums(_table(data, "bearing", set(_BEARING), ps), _BEARING, "bearing", ps)
+    if "contact_angle_deg" in be:
+        be["contact_angle_rad"] = math.radians(be.pop("contact_angle_deg"))
+    bearing = BearingParams(**be)
+    if bearing.threshold_spall_m <= bearing.initial_spall_m:
+        raise ConfigError("must exceed initial_spall_m", key="bearing.threshold_spall_m", path=ps)
+    it = _table(data, "imm", set(_IMM_NUM) | set(_NOISE), ps)
+    im = _nums(it, _IMM_NUM, "imm", ps)
+    noise = SensorNoise(**_nums(it, _NOISE, "imm", ps))
+    imm = ImmParams(noise=noise, **im)
+    if imm.p_nominal_stay + imm.p_nominal_to_failure <= 0.0:
+        raise ConfigError("the nominal row of the mode-transition matrix is all zero",
+                          key="imm.p_nominal_stay", path=ps)
+    lt = _table(data, "low_voltage_event", set(_LV) | {"enabled"}, ps)
+    en = lt.get("enabled", False)
+    if not isinstance(en, bool):
+        raise ConfigError(f"must be true or false, got {en!r}", key="low_voltage_event.enabled",
+                          path=ps)
+    low = LowVoltageSettings(enabled=en, **_nums(lt, _LV, "low_voltage_event", ps))
+    at = _nums(_table(data, "abstraction", set(_ABS), ps), _ABS, "abstraction", ps)
+    return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
+                       abstraction_rate_hz=at.get("rate_hz", 1.0), p_obs=at.get("p_obs", 1.0))
+
+
+@dataclass(frozen=True)
+class FaultPlan:
+    """What happens in one flight: a spall (0-based rotor, onset time) or none, and whether a
+    sudden low-voltage event is injected."""
+
+    spall_rotor: int | None = None
+    spall_onset_s: float | None = None
+    low_voltage: LowVoltageEvent | None = None
+
+    @staticmethod
+    def draw(cfg: FaultConfig, plan_duration_s: float, n_rotors: int,
+             rng: np.random.Generator) -> FaultPlan:
+        """Random faults (``--random-faults``): a spall with the config's probability, on a
+        uniformly chosen rotor, at a time uniform in the onset window of the plan."""
+        sp = cfg.spall
+        low = _low_voltage(cfg)
+        # the same three draws whether or not a spall occurs
+        occurs = rng.random() < sp.probability_per_flight
+        t = plan_duration_s * rng.uniform(sp.onset_min_fraction, sp.onset_max_fraction)
+        rotor = int(rng.integers(n_rotors))
+        if not occurs:
+            return FaultPlan(low_voltage=low)
+        return FaultPlan(rotor, float(t), low)
+
+
+def _low_voltage(cfg: FaultConfig) -> LowVoltageEvent | None:
+    lv = cfg.low_voltage
+    if not lv.enabled:
+        return None
+    return LowVoltageEvent(lv.time_s, lv.pack - 1, lv.resistance_scale)
+
+
+def opposite_rotor(k: int, n_rotors: int) -> int:
+    """The rotor opposite rotor ``k`` (0-based) on an even rotor count."""
+    return (k + n_rotors // 2) % n_rotors
+
+
+IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
+#: what ``uascma fly --json`` adds to the flight summary (issue 5)
+FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
+SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
+                        "t_eod_s")
+
+
+@dataclass
+class FaultMonitor:
+    """The fault hook of a flight (see the module docstring). Call :meth:`finish` at the end.
+
+    ``battery_health``: BH of the flight; ``p_obs``: observation accuracy (default the
+    config's); ``seed``: an int or the flight's ``SeedSequence`` (spawned into sensor and
+    observation streams); ``reconfigure``: switch to the quadrotor allocation on a declared jam;
+    ``imm_input``: the IMM's input, ``motor-model`` (default: the mean over the filter step of
+    the thrust each rotor gives if it follows the GNC's motor model, accumulated by the compiled
+    loop) or ``command`` (the thrusts commanded at the start of the step, held over it).
+
+    ``compiled`` (default True): the monitor runs inside the compiled flight loop
+    (:mod:`uascma.hifi.diagnosis.loop`; :meth:`compiled_layer`), which leaves compiled code only
+    when Python must act. ``compiled=False`` is the **reference path**: the monitor is a Python
+    hook the flight calls between 0.05 s compiled chunks (:meth:`__call__`), as before the
+    compiled layer; the benchmark times the two and the tests check they agree flight for
+    flight. The reference path is also what runs with the plain-Python flight kernels
+    (``pure=True``) and with ``imm_input="command"``.
+    """
+
+    cfg: FaultConfig
+    faults: FaultPlan
+    battery_health: str = "G"
+    p_obs: float | None = None
+    seed: int | np.random.SeedSequence = 0
+    reconfigure: bool = True
+    imm_input: str = "motor-model"
+    compiled: bool = True
+    period_s: float = field(init=False)
+    spall: SpallFault | None = field(init=False, default=None)
+    imm: IMM | None = field(init=False, default=None)
+    jam_detected_s: float | None = field(init=False, default=None)
+    detected_rotor: int | None = field(init=False, default=None)  # 1-based
+    imm_log: list[list[float]] = field(init=False, default_factory=list)
+    second_log: list[list[float]] = field(init=False, default_factory=list)
+    motor_current_log: list[list[float]] = field(init=False, default_factory=list)
+    abstract_log: ab.AbstractionLog = field(init=False, default_factory=ab.AbstractionLog)
+
+    def __post_init__(self) -> None:
+        self.period_s = 1.0 / self.cfg.imm.rate_hz
+        ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else (
+            np.random.SeedSequence(self.seed))
+        s_sensor, s_obs = ss.spawn(2)
+        self._rng_sensor = np.random.default_rng(s_sensor)
+        p_obs = self.cfg.p_obs if self.p_obs is None else self.p_obs
+        self.sampler = ab.ObservationSampler(p_obs, np.random.default_rng(s_obs))
+        if self.faults.spall_rotor is not None:
+            self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
+                                    BearingSpallModel(self.cfg.bearing))
+        self._lv_done = False
+        self._u: np.ndarray | None = None
+        self._steps_per_epoch = max(round(self.cfg.imm.rate_hz
+                                              / self.cfg.abstraction_rate_hz), 1)
+        self._n = 0
+        self._load_key: tuple | None = None
+        self._load: tuple[np.ndarray, np.ndarray] = (np.zeros(1), np.zeros(1))
+        self.t_rul_s = self.cfg.bearing.healthy_rul_s
+        self.motor_margin = 1.0
+        self._layer = None
+
+    # ---- the hook ----
+    def __call__(self, sim, t_s: float) -> None:
+        t_s = round(t_s, 9)
+        if self.imm is None:
+            self._start(sim)
+        af = sim.airframe
+        dt = self.period_s
+        # 1. the spall grows at the faulty rotor's load over the step that just ended
+        if self.spall is not None:
+            k = self.spall.rotor
+            w = float(sim.x[13 + k])
+            if self.spall.advance(t_s, dt, w, af.kt * w * w):
+                jam = sim.jammed.copy()
+                jam[k] = 1.0
+                sim.set_rotor_health(jammed=jam)
+                sim.events.append((t_s, f"motor {k + 1} seized (spall at threshold)"))
+            elif self.spall.active and self.spall.jam_time_s is None:
+                ps = sim.power_scale.copy()
+                frac = self.spall.spall_m / self.cfg.bearing.threshold_spall_m
+                ps[k] = 1.0 + self.cfg.spall.friction_power_at_threshold * frac
+                sim.set_rotor_health(power_scale=ps)
+        # 2. the IMM on this step's measurements and the thrusts commanded over it
+        z = measure(sim.x, self.cfg.imm.noise, self._rng_sensor)
+        imm = self.imm
+        acc = getattr(sim, "thrust_model_acc", None)
+        if self._use_model and acc is not None and acc[-1] > 0.0:
+            u = acc[:-1] / acc[-1]
+        else:
+            u = self._u
+        assert imm is not None and u is not None
+        imm.step(u, z, sim.wind_mean_m_s)
+        if acc is not None:
+            acc[:] = 0.0
+        self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
+        if imm.declared_mode and self.jam_detected_s is None:
+            self._declared(sim, t_s)
+        # 3. sudden low-voltage event
+        lv = self.faults.low_voltage
+        if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
+            lv.apply(sim.battery)
+            self._lv_done = True
+            sim.events.append((t_s, f"sudden low-voltage event on pack {lv.pack + 1}"))
+        # 4. the MDP epoch
+        self._n += 1
+        if self._n % self._steps_per_epoch == 0:
+            self._epoch(sim, t_s)
+        if not self._use_model:
+            self._u = commanded_thrusts_n(sim)
+
+    def _declared(self, sim, t_s: float) -> None:
+        """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
+        without the failed rotor and its opposite."""
+        k = self.imm.declared_mode
+        self.jam_detected_s = t_s
+        self.detected_rotor = k
+        sim.events.append((t_s, f"IMM declares rotor {k} failed"))
+        if self.reconfigure:
+            wk = sim.working.copy()
+            j = k - 1
+            wk[j] = False
+            wk[opposite_rotor(j, sim.airframe.n_rotors)] = False
+            sim.set_working_rotors(wk)
+
+    def _check(self, sim) -> None:
+        if self.imm_input not in ("motor-model", "command"):
+            raise ValueError(f"imm_input must be 'motor-model' or 'command', not "
+                             f"{self.imm_input!r}")
+        if self.cfg.bearing.healthy_rul_s < 10.0 * sim.plan.duration_s:
+            raise ConfigError("a healthy motor must have t_RUL >= 10 x the flight time (paper)",
+                              key="bearing.healthy_rul_s", path=self.cfg.path)
+
+    def _start(self, sim) -> None:
+        mdl = RotorFailureModel.from_airframe(sim.airframe, self.period_s)
+        self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x))
+        self._use_model = (self.imm_input == "motor-model"
+                           and getattr(sim, "thrust_model_acc", None) is not None)
+        self._u = commanded_thrusts_n(sim)
+        self._check(sim)
+
+    def compiled_layer(self, sim):
+        """The :class:`uascma.hifi.diagnosis.loop.CompiledFaultLayer` that flies ``sim`` with
+        this monitor inside the compiled loop, or None when the reference path must run
+        (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
+        already run)."""
+        if (not self.compiled or self.imm_input != "motor-model"
+                or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
+            return None
+        layer = self._layer
+        if layer is not None and layer.sim is sim and not layer.used:
+            return layer
+        if self.imm is not None:
+            return None  # this monitor has flown already
+        from uascma.hifi.diagnosis.loop import CompiledFaultLayer
+
+        self._check(sim)
+        self._layer = CompiledFaultLayer(self, sim)
+        return self._layer
+
+    def load_kernels(self, sim) -> None:
+        """Build the compiled layer of ``sim`` and have numba load its kernels now (see
+        :meth:`uascma.hifi.diagnosis.loop.CompiledFaultLayer.load_kernels`); nothing when the
+        reference path will run."""
+        layer = self.compiled_layer(sim)
+        if layer is not None:
+            layer.load_kernels()
+
+    # ---- prognosis and abstraction at the epoch ----
+    def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """Per-second (speed rad/s, thrust N) of one working rotor for the rest of the plan."""
+        af = sim.airframe
+        nw = int(sim.working.sum())
+        key = (id(sim.plan), nw)
+        if key != self._load_key:
+            th = sim.plan.rotor_thrust_profile_n(af.mass_kg, af.gravity_m_s2,
+                                                 af.drag_coefficient_kg_per_m, sim.wind_mean_m_s)
+            per_s = max(round(1.0 / sim.plan.dt_s), 1)
+            m = math.ceil(len(th) / per_s)
+            pad = np.full(m * per_s, th[-1])
+            pad[: len(th)] = th
+            f = pad.reshape(m, per_s).mean(axis=1) / nw
+            self._load = (np.sqrt(f / af.kt), f)
+            self._load_key = key
+        k = int(max(sim.plan_time_s, 0.0))
+        w, f = self._load
+        k = min(k, len(w) - 1)
+        return w[k:], f[k:]
+
+    def _epoch(self, sim, t_s: float) -> None:
+        sp = self.spall
+        if sp is None or not sp.active:
+            t_rul = self.cfg.bearing.healthy_rul_s
+            mh = "NF"
+            spall_m = 0.0
+        else:
+            w, f = self.predicted_rotor_load(sim)
+            t_rul = sp.rul_s(w, f)
+            mh = "SF"
+            spall_m = sp.spall_m
+        if self.jam_detected_s is not None:
+            mh = "JF"
+            t_rul = 0.0
+        t_rem = sim.t_remaining_s if math.isfinite(sim.t_remaining_s) else sim.plan.duration_s
+        mm = motor_margin(t_rem, t_rul)
+        self.t_rul_s, self.motor_margin = t_rul, mm
+        rm = sim.reachability_margin
+        rm = rm if math.isfinite(rm) or rm == float("-inf") else 1.0
+        fs = ab.flight_status_of_plan(sim.plan.kind)
+        ab.record_epoch(self.abstract_log, self.sampler, t_s, fs, mh, mm, self.battery_health,
+                        rm, t_rul, sim.t_eod_s, t_rem)
+        self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
+        self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
+
+    def finish(self, record) -> dict[str, Any]:
+        """Log the end state and return the JSON additions of ``uascma fly``."""
+        ab.record_end(self.abstract_log, self.sampler, record.flight_time_s,
+                      record.exit_status.value)
+        sp = self.spall
+        return {
+            "spall_time_s": None if sp is None or not sp.active else round(sp.onset_s, 3),
+            "spall_rotor": None if sp is None else sp.rotor + 1,
+            "jam_time_s": None if sp is None or sp.jam_time_s is None else round(sp.jam_time_s, 3),
+            "jam_detected_s": None if self.jam_detected_s is None else round(
+                self.jam_detected_s, 3),
+            "detected_rotor": self.detected_rotor,
+            "battery_health": self.battery_health,
+            "p_obs": self.sampler.p_obs,
+        }
+
+    def save(self, out_dir) -> list[Path]:
+        """Write ``faults_1hz.csv`` (spall, t_RUL, MM, RM, EOD, motor currents), ``imm.csv``
+        (mode probabilities at the IMM rate) and ``abstract.csv`` (state and observation)."""
+        d = Path(out_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        n = len(self.motor_current_log[0]) - 1 if self.motor_current_log else 0
+        sec = np.hstack([np.asarray(self.second_log), np.asarray(self.motor_current_log)[:, 1:]])
+        cols = list(SECOND_FAULT_COLUMNS) + [f"motor_current_{k + 1}_a" for k in range(n)]
+        p1 = d / "faults_1hz.csv"
+        np.savetxt(p1, sec, delimiter=",", header=",".join(cols), comments="", fmt="%.6g")
+        nm = len(self.imm_log[0]) - 2 if self.imm_log else 0
+        p2 = d / "imm.csv"
+        icols = ["t_s", "map_mode", "p_nominal"] + [f"p_rotor_{k}_out" for k in range(1, nm)]
+        np.savetxt(p2, np.asarray(self.imm_log).reshape(-1, nm + 2), delimiter=",",
+                   header=",".join(icols), comments="", fmt="%.6g")
+        p3 = d / "abstract.csv"
+        self.abstract_log.to_csv(p3)
+        return [p1, p2, p3]
+
+
+def motor_currents_a(sim) -> np.ndarray:
+    """Per-motor current (n, A) drawn from the battery bus: shaft power / efficiency / voltage."""
+    vp = sim._vp
+    w = sim.x[13:]
+    p = sim.power_scale * vp[K.VP_KP] * w**3 / vp[K.VP_ETA]
+    v = max(float(sim.battery.out[K.BO_V]), 1e-6)
+    return p / v
+
+
+@dataclass(frozen=True)
+class DetectionTrial:
+    """The outcome of one IMM trial flight (rotors 1-based; ``None``: no jam / no declaration)."""
+
+    seed: int
+    jammed_rotor: int | None
+    jam_time_s: float | None
+    detected_rotor: int | None
+    detected_s: float | None
+    exit_status: str
+
+    @property
+    def delay_s(self) -> float | None:
+        """Detection delay (s) when a jam was injected and declared."""
+        if self.jam_time_s is None or self.detected_s is None:
+            return None
+        return self.detected_s - self.jam_time_s
+
+    def correct_within(self, limit_s: float = 1.0) -> bool:
+        """The jammed rotor was declared no later than ``limit_s`` after the jam."""
+        d = self.delay_s
+        return d is not None and self.detected_rotor == self.jammed_rotor and -1e-9 <= d <= limit_s
+
+
+@dataclass
+class _JamAt:
+    """A hook that seizes a rotor at a given time (period = the injection resolution)."""
+
+    rotor: int
+    time_s: float
+    period_s: float = 0.02
+    done: bool = False
+
+    def __call__(self, sim, t_s: float) -> None:
+        if not self.done and t_s + 1e-9 >= self.time_s:
+            jam = sim.jammed.copy()
+            jam[self.rotor] = 1.0
+            sim.set_rotor_health(jammed=jam)
+            self.done = True
+            self.time_s = t_s
+
+
+def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
+                    fault_cfg: FaultConfig | None = None, duration_s: float = 30.0,
+                    after_jam_s: float = 2.0, wind_speed_m_s: float | None = None,
+                    imm_input: str = "motor-model") -> DetectionTrial:
+    """Fly one windy straight-line trial and report what the IMM declared.
+
+    The vehicle climbs to 30 m and cruises at 9 m/s in a random direction through the config's
+    wind (Dryden turbulence and gusts). ``jammed_rotor`` (1-based) seizes at a random time in
+    8-20 s, at a random phase of the IMM step (a fifth of its period); the flight goes on for
+    ``after_jam_s``. ``None``: a nominal flight of ``duration_s``.
+    """
+    from uascma.hifi.config import load_config
+    from uascma.hifi.vehicle.battery import Battery
+    from uascma.hifi.vehicle.flight import FlightSim
+    from uascma.hifi.vehicle.trajectory import time_parametrize
+    from uascma.hifi.vehicle.wind import generate_wind
+
+    hc = hifi_cfg or load_config()
+    if wind_speed_m_s is not None:
+        hc = hc.with_overrides(wind_speed_m_s=wind_speed_m_s)
+    fc = fault_cfg or load_fault_config()
+    ss = np.random.SeedSequence([seed, 5])
+    s_route, s_wind, s_mon = ss.spawn(3)
+    rr = np.random.default_rng(s_route)
+    heading = rr.uniform(0.0, 2.0 * math.pi)
+    length = 9.0 * (duration_s + 10.0)
+    pts = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 30.0],
+                    [length * math.cos(heading), length * math.sin(heading), 30.0]])
+    pl = hc.planner
+    plan = time_parametrize(pts, pl.cruise_speed_m_s, pl.climb_speed_m_s, pl.descent_speed_m_s,
+                            pl.accel_m_s2, pl.lateral_accel_m_s2, yaw_rad=heading)
+    t_jam = float(rr.uniform(8.0, 20.0)) if jammed_rotor is not None else None
+    t_end = (t_jam + after_jam_s) if t_jam is not None else duration_s
+    wind = generate_wind(hc.wind, t_end + 5.0, hc.wind_sample_dt_s, np.random.default_rng(s_wind))
+    mon = FaultMonitor(fc, FaultPlan(), hc.battery_health, seed=s_mon, imm_input=imm_input)
+    hooks: list = [mon]
+    jam_hook = None
+    if jammed_rotor is not None:
+        # the injection hook's period divides the IMM's, so that the flight loop's chunks
+        # (its smallest hook period) still end on every IMM step
+        jam_hook = _JamAt(jammed_rotor - 1, t_jam, period_s=fc.imm.dt_s / 5.0)
+        hooks.insert(0, jam_hook)
+    sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, wind_m_s=wind,
+                    wind_dt_s=hc.wind_sample_dt_s, wind_mean_m_s=hc.wind.mean_m_s,
+                    settings=hc.settings, gains=hc.gains, hooks=hooks)
+    rec = sim.run(max_time_s=t_end)
+    return DetectionTrial(seed, jammed_rotor, None if jam_hook is None else jam_hook.time_s,
+                          mon.detected_rotor, mon.jam_detected_s, rec.exit_status.value)
+
+
+def write_fault_figure(mon: FaultMonitor, path) -> Path:
+    """The case-study figure: spall size and t_RUL, motor currents, t_EOD and RM, IMM mode
+    probabilities and the abstract state over the flight (PNG)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sec = np.asarray(mon.second_log)
+    cur = np.asarray(mon.motor_current_log)
+    imm = np.asarray(mon.imm_log)
+    fig, ax = plt.subplots(5, 1, figsize=(9, 12), sharex=True)
+    t = sec[:, 0]
+    ax[0].plot(t, sec[:, 1] * 1e3, color="tab:brown")
+    ax[0].set_ylabel("spall size (mm)")
+    a0 = ax[0].twinx()
+    rul = np.where(sec[:, 2] < mon.cfg.bearing.healthy_rul_s, sec[:, 2], np.nan)
+    a0.plot(t, rul, color="tab:gray", ls="--")
+    a0.set_ylabel("t_RUL (s)")
+    for k in range(cur.shape[1] - 1):
+        ax[1].plot(cur[:, 0], cur[:, 1 + k], label=f"motor {k + 1}")
+    ax[1].set_ylabel("motor current (A)")
+    ax[1].legend(ncol=6, fontsize=7)
+    ax[2].plot(t, sec[:, 5], color="tab:blue")
+    ax[2].set_ylabel("t_EOD (s)")
+    a2 = ax[2].twinx()
+    a2.plot(t, sec[:, 4], color="tab:red")
+    a2.plot(t, np.clip(sec[:, 3], -2.0, 1.0), color="tab:purple", ls=":")
+    a2.set_ylabel("RM (red), MM (purple, clipped)")
+    for k in range(imm.shape[1] - 2):
+        ax[3].plot(imm[:, 0], imm[:, 2 + k], label="nominal" if k == 0 else f"rotor {k} out")
+    ax[3].set_ylabel("IMM mode probability")
+    ax[3].legend(ncol=4, fontsize=7)
+    rows = [r for r in mon.abstract_log.rows if r[4]]
+    names = sorted({r[1] for r in rows})
+    ax[4].step([r[0] for r in rows], [names.index(r[1]) for r in rows], where="post")
+    ax[4].set_yticks(range(len(names)), names, fontsize=7)
+    ax[4].set_xlabel("time (s)")
+    marks = (mon.spall.onset_s if mon.spall and mon.spall.active else None,
+             mon.spall.jam_time_s if mon.spall else None, mon.jam_detected_s)
+    for a in ax:
+        for tt in marks:  # spall onset, jam, IMM declaration
+            if tt is not None:
+                a.axvline(tt, color="k", lw=0.6, ls="--")
+    fig.tight_layout()
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(p, dpi=90)
+    plt.close(fig)
+    return p
+
+
+@dataclass
+class FaultFlight:
+    """A delivery flight with the fault layer, built and not yet flown.
+
+    ``sim``: the :class:`uascma.hifi.vehicle.flight.FlightSim` (the monitor is its first hook);
+    ``monitor``: its :class:`FaultMonitor`; ``mission``: the
+    :class:`uascma.hifi.mission.Mission`; ``config``: the flight's
+    :class:`uascma.hifi.config.HifiConfig` (overrides applied); ``fade``: the battery fade
+    applied, or None. Fly it with ``sim.run()`` (or step it with ``sim.steps()``), then call
+    :meth:`finish` on the record.
+    """
+
+    sim: Any
+    monitor: FaultMonitor
+    mission: Any
+    config: Any
+    fade: Any = None
+
+    def finish(self, record) -> None:
+        """Log the end state and add the fault layer's JSON additions to ``record.extra``."""
+        extra = self.monitor.finish(record)
+        record.extra.update(seed=self.config.seed, wind_speed_m_s=self.config.wind.speed_m_s,
+                            battery_fade=self.fade.name if self.fade is not None else None,
+                            **extra)
+
+
+def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int | None = None,
+                         wind_speed_m_s: float | None = None, spall_time_s: float | None = None,
+                         spall_rotor: int | None = None, random_faults: bool = False,
+                         battery_fade: str | None = None, p_obs: float | None = None,
+                         fault_config=None, pure: bool = False,
+                         reference_path: bool = False) -> FaultFlight:
+    """Build the flight :func:`fly_with_faults` flies, without flying it (same arguments).
+
+    Returns a :class:`FaultFlight`; bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``reference_path``: run the fault monitor as a Python hook between 0.05 s chunks (the path
+    before the compiled fault layer; :class:`FaultMonitor` ``compiled=False``).
+    """
+    from uascma.errors import UascmaError
+    from uascma.hifi.config import HifiConfig, load_config
+    from uascma.hifi.mission import N_STREAMS, build_flight, build_mission
+    from uascma.hifi.vehicle.degradation import FADE_CHOICES, BatteryFade
+
+    cfg = config if isinstance(config, HifiConfig) else load_config(config)
+    fc = fault_config if isinstance(fault_config, FaultConfig) else load_fault_config(
+        fault_config)
+    if battery_fade is not None:
+        if battery is not None:
+            raise UascmaError("give either --battery or --battery-fade, not both")
+        if battery_fade not in FADE_CHOICES:
+            raise UascmaError(f"--battery-fade must be one of {', '.join(FADE_CHOICES)}, "
+                              f"not {battery_fade!r}")
+    if spall_time_s is not None and random_faults:
+        raise UascmaError("give either --spall-time or --random-faults, not both")
+    if spall_rotor is not None and spall_time_s is None:
+        raise UascmaError("--spall-rotor needs --spall-time")
+    if p_obs is not None and not 0.0 <= p_obs <= 1.0:
+        raise UascmaError(f"--p-obs {p_obs}: the observation accuracy must be in [0, 1]")
+    n_rotors = cfg.airframe.n_rotors
+    if spall_time_s is not None:
+        if not spall_time_s >= 0.0:
+            raise UascmaError(f"--spall-time {spall_time_s}: must be >= 0 s")
+        rotor = 1 if spall_rotor is None else spall_rotor
+        if not 1 <= rotor <= n_rotors:
+            raise UascmaError(f"--spall-rotor {rotor}: rotors are numbered 1 to {n_rotors}")
+    fade = None
+    if battery_fade is not None:
+        fade = BatteryFade.from_name(battery_fade, cfg.fade["power_fade_resistance_scale"],
+                                     cfg.fade["capacity_fade_scale"])
+        cfg = cfg.with_overrides(battery="G", seed=seed, wind_speed_m_s=wind_speed_m_s)
+    else:
+        cfg = cfg.with_overrides(battery=battery, seed=seed, wind_speed_m_s=wind_speed_m_s)
+    health = fade.battery_health if fade is not None else cfg.battery_health
+    mission = build_mission(cfg)
+    streams = np.random.SeedSequence(cfg.seed).spawn(N_STREAMS)
+    if spall_time_s is not None:
+        plan = FaultPlan(rotor - 1, float(spall_time_s), _low_voltage(fc))
+    elif random_faults:
+        plan = FaultPlan.draw(fc, mission.plan.duration_s, n_rotors,
+                              np.random.default_rng(streams[1]))
+    else:
+        plan = FaultPlan(low_voltage=_low_voltage(fc))
+    mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2],
+                       compiled=not (pure or reference_path))
+    sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
+    if fade is not None:
+        fade.apply(sim.battery)
+    mon.load_kernels(sim)
+    return FaultFlight(sim, mon, mission, cfg, fade)
+
+
+def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None = None,
+                    wind_speed_m_s: float | None = None, out_dir=None,
+                    spall_time_s: float | None = None, spall_rotor: int | None = None,
+                    random_faults: bool = False, battery_fade: str | None = None,
+                    p_obs: float | None = None, fault_config=None, pure: bool = False,
+                    setup=None, reference_path: bool = False):
+    """Fly the config's delivery with the fault layer: what ``uascma fly`` runs.
+
+    ``spall_time_s`` / ``spall_rotor`` (1-based, default 1): a spall at that time on that rotor;
+    ``random_faults``: draw the spall from the fault config (probability, rotor, onset window;
+    not with ``spall_time_s``); ``battery_fade``: ``none | power | capacity | both`` (sets BH;
+    not with ``battery``); ``p_obs``: observation accuracy of the logged observations.
+    Randomness: the run's seed streams 1 (fault draw) and 2 (sensors, observations), stream 0
+    being the wind (``uascma.hifi.mission``). Returns ``(record, monitor)``; the record's
+    ``extra`` holds the JSON additions. ``out_dir`` also gets ``faults_1hz.csv``, ``imm.csv``,
+    ``abstract.csv`` and ``faults.png``. Bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
+    flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
+    """
+    flight = prepare_fault_flight(config, battery=battery, seed=seed,
+                                  wind_speed_m_s=wind_speed_m_s, spall_time_s=spall_time_s,
+                                  spall_rotor=spall_rotor, random_faults=random_faults,
+                                  battery_fade=battery_fade, p_obs=p_obs,
+                                  fault_config=fault_config, pure=pure,
+                                  reference_path=reference_path)
+    sim, mon, mission = flight.sim, flight.monitor, flight.mission
+    if setup is not None:
+        setup(sim, mon, mission)
+    rec = sim.run()
+    flight.finish(rec)
+    if out_dir is not None:
+        rec.save(out_dir)
+        from uascma.report.flight import write_figures
+
+        write_figures(rec, mission, out_dir)
+        mon.save(out_dir)
+        write_fault_figure(mon, Path(out_dir) / "faults.png")
+    return rec, mon

@@ -1,0 +1,155 @@
+"""Wind: steady wind, Dryden turbulence (MIL-F-8785C low altitude), discrete 1-cosine gusts.
+
+The whole field is drawn before the flight from the run's generator and sampled every
+``dt_s`` (the turbulence bandwidth V/L is well under 1 rad/s at these altitudes, so 20 Hz with
+linear interpolation in the hot loop loses nothing).
+
+Dryden, MIL-F-8785C (and MIL-HDBK-1797) for altitudes below 1000 ft, h and L in ft:
+L_w = h, L_u = L_v = h / (0.177 + 0.000823 h)^1.2, sigma_w = 0.1 W20,
+sigma_u = sigma_v = sigma_w / (0.177 + 0.000823 h)^0.4;
+H_u(s) = sigma_u sqrt(2 L_u / (pi V)) / (1 + L_u s / V),
+H_v,w(s) = sigma sqrt(L / (pi V)) (1 + sqrt(3) L s / V) / (1 + L s / V)^2.
+The filters are realised in state space and discretised exactly (matrix exponential for the
+transition, Van Loan's method for the discrete noise covariance), so the statistics do not depend
+on the time step. u is along the mean wind, v across it, w vertical.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import expm
+
+from uascma.hifi.vehicle import kernels as _kernels
+
+FT = 0.3048
+
+
+@dataclass(frozen=True)
+class WindParams:
+    """Wind settings (SI units).
+
+    ``speed_m_s`` steady wind speed (also W20, the 20 ft wind that sets the turbulence
+    intensity); ``from_deg`` direction it blows from, clockwise from north; ``turbulence`` on/off;
+    ``turbulence_altitude_m`` and ``turbulence_airspeed_m_s`` set the Dryden scale lengths and
+    time constants; gusts arrive as a Poisson process of ``gust_rate_per_min`` with amplitude
+    uniform in [0.5, 1] x ``gust_amplitude_m_s``, horizontal direction uniform, length
+    ``gust_length_m`` (duration 2 L / V).
+    """
+
+    speed_m_s: float = 0.0
+    from_deg: float = 270.0
+    turbulence: bool = True
+    turbulence_altitude_m: float = 60.0
+    turbulence_airspeed_m_s: float = 9.0
+    gust_rate_per_min: float = 0.0
+    gust_amplitude_m_s: float = 0.0
+    gust_length_m: float = 30.0
+
+    @property
+    def mean_m_s(self) -> np.ndarray:
+        """Steady wind velocity (3,) m/s in ENU."""
+        a = math.radians(self.from_deg)
+        return np.array([-self.speed_m_s * math.sin(a), -self.speed_m_s * math.cos(a), 0.0])
+
+
+def dryden_sigmas_lengths(w20_m_s: float, h_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """Dryden intensities (sigma_u, sigma_v, sigma_w) m/s and scale lengths (L_u, L_v, L_w) m.
+
+    MIL-F-8785C low-altitude model; ``w20_m_s`` the wind at 20 ft, ``h_m`` the altitude.
+    """
+    h = max(h_m / FT, 10.0)
+    f = 0.177 + 0.000823 * h
+    lw = h
+    luv = h / f**1.2
+    sw = 0.1 * w20_m_s
+    suv = sw / f**0.4
+    return np.array([suv, suv, sw]), np.array([luv, luv, lw]) * FT
+
+
+def _discretize(a: np.ndarray, b: np.ndarray, q: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact discretisation of dx = A x dt + B dW (two-sided intensity q): (Phi, Qd) by Van Loan."""
+    n = a.shape[0]
+    m = np.zeros((2 * n, 2 * n))
+    m[:n, :n] = -a
+    m[:n, n:] = q * (b @ b.T)
+    m[n:, n:] = a.T
+    e = expm(m * dt)
+    phi = e[n:, n:].T
+    qd = phi @ e[:n, n:]
+    return phi, 0.5 * (qd + qd.T)
+
+
+def dryden_filter(sigma: float, length_m: float, airspeed_m_s: float, order: int,
+                  dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Discrete Dryden filter: x' = Phi x + chol(Qd) n, output c . x (n ~ N(0, I)).
+
+    ``order`` 1 for u, 2 for v and w. Returns (Phi, chol(Qd), c).
+    """
+    tc = length_m / airspeed_m_s
+    if order == 1:
+        a = np.array([[-1.0 / tc]])
+        b = np.array([[1.0]])
+        c = np.array([sigma * math.sqrt(2.0 * tc / math.pi) / tc])
+    else:
+        # H = K (1 + sqrt3 T s) / (1 + T s)^2 = (K/T^2)(1 + sqrt3 T s) / (s^2 + 2 s / T + 1/T^2)
+        k = sigma * math.sqrt(tc / math.pi)
+        a = np.array([[0.0, 1.0], [-1.0 / tc**2, -2.0 / tc]])
+        b = np.array([[0.0], [1.0]])
+        c = np.array([k / tc**2, k * math.sqrt(3.0) / tc])
+    # white noise of two-sided intensity pi gives the one-sided-PSD normalisation of MIL-F-8785C
+    phi, qd = _discretize(a, b, math.pi, dt_s)
+    lq = np.linalg.cholesky(qd + 1e-300 * np.eye(qd.shape[0]))
+    return phi, lq, c
+
+
+def stationary_std(phi: np.ndarray, lq: np.ndarray, c: np.ndarray) -> float:
+    """Stationary output standard deviation of a discrete filter (solves the Lyapunov equation)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
+    p = solve_discrete_lyapunov(phi, lq @ lq.T)
+    return float(math.sqrt(c @ p @ c))
+
+
+def generate_wind(params: WindParams, duration_s: float, dt_s: float,
+                  rng: np.random.Generator) -> np.ndarray:
+    """Wind velocity samples (K, 3) m/s in ENU every ``dt_s`` over ``duration_s`` (K = T/dt + 1)."""
+    k = math.ceil(duration_s / dt_s) + 1
+    out = np.tile(params.mean_m_s, (k, 1))
+    if params.turbulence and params.speed_m_s > 0.0:
+        sig, ln = dryden_sigmas_lengths(params.speed_m_s, params.turbulence_altitude_m)
+        va = max(params.turbulence_airspeed_m_s, 0.5)
+        turb = np.zeros((k, 3))
+        for axis, order in ((0, 1), (1, 2), (2, 2)):
+            phi, lq, c = dryden_filter(sig[axis], ln[axis], va, order, dt_s)
+            nst = phi.shape[0]
+            # start in the stationary distribution
+            from scipy.linalg import solve_discrete_lyapunov
+
+            p0 = solve_discrete_lyapunov(phi, lq @ lq.T)
+            x = np.linalg.cholesky(p0 + 1e-300 * np.eye(nst)) @ rng.standard_normal(nst)
+            noise = rng.standard_normal((k, nst))
+            y = np.empty(k)
+            _kernels.linear_filter_run(phi, lq, c, x, noise, y)
+            turb[:, axis] = y
+        a = math.radians(params.from_deg)
+        e_u = np.array([-math.sin(a), -math.cos(a)])  # along the mean wind
+        e_v = np.array([-e_u[1], e_u[0]])
+        out[:, 0] += turb[:, 0] * e_u[0] + turb[:, 1] * e_v[0]
+        out[:, 1] += turb[:, 0] * e_u[1] + turb[:, 1] * e_v[1]
+        out[:, 2] += turb[:, 2]
+    if params.gust_rate_per_min > 0.0 and params.gust_amplitude_m_s > 0.0:
+        t = np.arange(k) * dt_s
+        n_g = rng.poisson(params.gust_rate_per_min * duration_s / 60.0)
+        starts = rng.uniform(0.0, duration_s, n_g)
+        amps = rng.uniform(0.5, 1.0, n_g) * params.gust_amplitude_m_s
+        dirs = rng.uniform(0.0, 2 * math.pi, n_g)
+        tg = 2.0 * params.gust_length_m / max(params.turbulence_airspeed_m_s, 0.5)
+        for t0, am, d in zip(starts, amps, dirs, strict=True):
+            m = (t >= t0) & (t <= t0 + tg)
+            shape = 0.5 * am * (1.0 - np.cos(2.0 * math.pi * (t[m] - t0) / tg))
+            out[m, 0] += shape * math.cos(d)
+            out[m, 1] += shape * math.sin(d)
+    return out

@@ -1,0 +1,302 @@
+"""Flight plans over the city: 3-D graph search, line-of-sight shortcutting, smoothing.
+
+:class:`CityPlanner` builds the lattice once for a region and answers many queries (delivery,
+or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is the one-off.
+
+1. A lattice of nodes every ``grid_m`` horizontally on altitude layers every ``layer_m`` from
+   ``min_altitude_m`` to the ceiling ``ceiling_m``; a node is free if it clears the geofences
+   (buildings buffered by clearance + planning margin, roofs + vertical clearance + margin) over a
+   square of half-width 0.75 grid around it.
+2. Dijkstra (scipy.sparse.csgraph) over the 8-connected layers plus vertical edges, cost =
+   horizontal length + ``climb_cost_factor`` x vertical length.
+3. The path is start (-> a straight braking leg when the plan starts mid-flight) -> straight
+   up or down to the first free layer -> lattice path -> straight down to the destination; then
+   greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
+   :func:`uascma.hifi.vehicle.trajectory.time_parametrize` (corner smoothing, speed profile at the
+   cruise speed), and a final exact check against the geofences.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import ndimage
+from scipy.sparse import coo_matrix
+from scipy.sparse.csgraph import dijkstra
+
+from uascma.errors import ConfigError
+from uascma.hifi.vehicle.flight import HeightMap
+from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
+from uascma.hifi.world.city import City
+from uascma.validate import check_size
+
+
+@dataclass(frozen=True)
+class PlannerSettings:
+    """Planner settings (units in the names); defaults documented in ``configs/hifi.toml``."""
+
+    grid_m: float = 10.0
+    layer_m: float = 10.0
+    min_altitude_m: float = 30.0
+    ceiling_m: float = 120.0
+    clearance_m: float = 5.0
+    vertical_clearance_m: float = 5.0
+    planning_margin_m: float = 3.0
+    climb_cost_factor: float = 2.0
+    cruise_speed_m_s: float = 9.0
+    climb_speed_m_s: float = 3.0
+    descent_speed_m_s: float = 2.0
+    accel_m_s2: float = 2.0
+    lateral_accel_m_s2: float = 3.0
+    smoothing_m: float = 3.0
+    raster_m: float = 2.0
+
+
+def _los_free(a: np.ndarray, b: np.ndarray, fence: HeightMap, step_m: float = 1.0) -> bool:
+    n = max(math.ceil(np.linalg.norm(b - a) / step_m), 1)
+    s = np.linspace(0.0, 1.0, n + 1)
+    p = a[None, :] * (1 - s[:, None]) + b[None, :] * s[:, None]
+    return bool(np.all(p[:, 2] >= fence.height_at(p[:, 0], p[:, 1])))
+
+
+def _shortcut(path: np.ndarray, fence: HeightMap) -> np.ndarray:
+    out = [path[0]]
+    i = 0
+    n = len(path)
+    while i < n - 1:
+        j = n - 1
+        while j > i + 1 and not _los_free(path[i], path[j], fence):
+            j -= 1
+        out.append(path[j])
+        i = j
+    return np.array(out)
+
+
+class CityPlanner:
+    """Reusable 3-D planner over one region of a city (the lattice and graph are built once).
+
+    ``bbox_m`` (x0, y0, x1, y1) m local: the region searched. Queries (:meth:`plan`) cost a
+    Dijkstra, the shortcutting and the smoothing; the fence raster and the graph are shared, so
+    pre-planning many emergency trajectories (checkpoints x landing sites) stays cheap.
+    ``fence``: the inflated-geofence raster of this city, settings and box, if already made
+    (:mod:`uascma.hifi.mission_cache` keeps it on disk); else it is rasterised here.
+    """
+
+    def __init__(self, city: City, settings: PlannerSettings | None = None,
+                 bbox_m: tuple[float, float, float, float] | None = None,
+                 fence: HeightMap | None = None):
+        self.city = city
+        self.settings = st = settings or PlannerSettings()
+        if bbox_m is None:
+            b = np.array([p.bounds for p in city.polygons])
+            bbox_m = (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
+        lo = np.array(bbox_m[:2], dtype=float)
+        hi = np.array(bbox_m[2:], dtype=float)
+        self.lo, self.hi = lo, hi
+        m = st.planning_margin_m
+        g = st.grid_m
+        n_nodes = (max(int((hi[0] - lo[0]) // g), 0) * max(int((hi[1] - lo[1]) // g), 0)
+                   * len(np.arange(st.min_altitude_m, st.ceiling_m + 1e-9, st.layer_m)))
+        # a node costs its flags and index and its share of the edge lists (up to 26
+        # neighbours, three arrays each) and of Dijkstra's work arrays: ~700 bytes
+        check_size(f"planner lattice of {n_nodes:,} nodes (grid_m {g:g} m over "
+                   f"{hi[0] - lo[0]:.0f} x {hi[1] - lo[1]:.0f} m, layer_m {st.layer_m:g} m)",
+                   n_nodes, 700)
+        if fence is None:  # the inflated geofences on a raster (the slow part: seconds)
+            fence = city.raster((lo[0], lo[1], hi[0], hi[1]), st.raster_m,
+                                st.clearance_m + m, st.vertical_clearance_m + m)
+        self.fence = fence
+        nx = int((hi[0] - lo[0]) // g)
+        ny = int((hi[1] - lo[1]) // g)
+        self.zs = zs = np.arange(st.min_altitude_m, st.ceiling_m + 1e-9, st.layer_m)
+        nz = len(zs)
+        self.xs = lo[0] + g * np.arange(nx)
+        self.ys = lo[1] + g * np.arange(ny)
+        self.idx = np.arange(nx * ny * nz).reshape(nx, ny, nz)
+        self.shape = (nx, ny, nz)
+        self._free: np.ndarray | None = None
+        self._graph = None
+
+    @property
+    def free(self) -> np.ndarray:
+        """(nx, ny, nz) bool: the lattice nodes clear of the inflated geofences (on first use)."""
+        if self._free is None:
+            st, fence = self.settings, self.fence
+            # max fence height over a square of half-width 0.75 g around each node
+            k = math.ceil(0.75 * st.grid_m / st.raster_m)
+            fmax = ndimage.maximum_filter(fence.heights_m, size=2 * k + 1, mode="nearest")
+            gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
+            ix = np.clip(((gx - fence.x0_m) / fence.res_m).astype(int), 0, fmax.shape[0] - 1)
+            iy = np.clip(((gy - fence.y0_m) / fence.res_m).astype(int), 0, fmax.shape[1] - 1)
+            top = fmax[ix, iy]  # (nx, ny)
+            self._free = self.zs[None, None, :] >= top[:, :, None]
+        return self._free
+
+    @property
+    def graph(self):
+        """The lattice's edges as a CSR matrix (both directions), built on the first query: a
+        planner made for its fence alone (LandPract database loaded from its cache) never
+        pays for it."""
+        if self._graph is None:
+            self._graph = self._build_graph()
+        return self._graph
+
+    def _build_graph(self):
+        st, free, idx = self.settings, self.free, self.idx
+        g = st.grid_m
+        nx, ny, nz = self.shape
+        rows, cols, wts = [], [], []
+        for di, dj, dk in ((1, 0, 0), (0, 1, 0), (1, 1, 0), (1, -1, 0), (0, 0, 1)):
+            sa = (slice(max(0, -di), nx - max(0, di)), slice(max(0, -dj), ny - max(0, dj)),
+                  slice(0, nz - dk))
+            sb = (slice(max(0, di), nx - max(0, -di) or None),
+                  slice(max(0, dj), ny - max(0, -dj) or None), slice(dk, None))
+            ok = free[sa] & free[sb]
+            w = (g * math.hypot(di, dj)) if dk == 0 else st.layer_m * st.climb_cost_factor
+            rows.append(idx[sa][ok])
+            cols.append(idx[sb][ok])
+            wts.append(np.full(int(ok.sum()), w))
+        r = np.concatenate(rows)
+        c = np.concatenate(cols)
+        w = np.concatenate(wts)
+        return coo_matrix((np.concatenate([w, w]),
+                           (np.concatenate([r, c]), np.concatenate([c, r]))),
+                          shape=(idx.size, idx.size)).tocsr()
+
+    def _node_position(self, node: int) -> np.ndarray:
+        """The (x, y, z) m of a lattice node."""
+        i, j, k = np.unravel_index(node, self.shape)
+        return np.array([self.xs[i], self.ys[j], self.zs[k]])
+
+    def _entry(self, p: np.ndarray, key: str) -> int:
+        st = self.settings
+        nx, ny, nz = self.shape
+        i = int(np.clip(round((p[0] - self.lo[0]) / st.grid_m), 0, nx - 1))
+        j = int(np.clip(round((p[1] - self.lo[1]) / st.grid_m), 0, ny - 1))
+        col = self.fence.height_at(np.array([p[0]]), np.array([p[1]]))[0]
+        for kz in range(nz):
+            if self.free[i, j, kz] and self.zs[kz] >= col:
+                return int(self.idx[i, j, kz])
+        raise ConfigError(f"no free altitude under the ceiling {st.ceiling_m} m above "
+                          f"({p[0]:.1f}, {p[1]:.1f})", key=key)
+
+    def _check_end(self, p: np.ndarray, key: str, exempt: tuple[int, ...]) -> None:
+        st = self.settings
+        city = self.city
+        mb = city.map_bounds_m
+        if mb is not None and not (mb[0] <= p[0] <= mb[2] and mb[1] <= p[1] <= mb[3]):
+            lon, lat = city.frame.to_lonlat(p[0], p[1])
+            raise ConfigError(f"point (lon {float(lon):.6f}, lat {float(lat):.6f}) is outside the "
+                              f"map's coverage ({city.source})", key=key)
+        if not (self.lo[0] <= p[0] <= self.hi[0] and self.lo[1] <= p[1] <= self.hi[1]):
+            raise ConfigError(f"point ({p[0]:.1f}, {p[1]:.1f}) m is outside the planning region",
+                              key=key)
+        b = city.building_at(p[0], p[1], p[2])
+        if b is not None:
+            raise ConfigError(f"point ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) m is inside building "
+                              f"{city.names[b]!r} ({city.heights_m[b]:.1f} m tall)", key=key)
+        b = city.nearest_fence(p[0], p[1], p[2], st.clearance_m, st.vertical_clearance_m,
+                               exempt=exempt)
+        if b is not None:
+            raise ConfigError(f"point ({p[0]:.1f}, {p[1]:.1f}, {p[2]:.1f}) m is within the "
+                              f"{st.clearance_m} m geofence clearance of building "
+                              f"{city.names[b]!r}", key=key)
+        if p[2] > st.ceiling_m:
+            raise ConfigError(f"altitude {p[2]} m is above the ceiling {st.ceiling_m} m", key=key)
+
+    def plan(self, start_m: np.ndarray, destination_m: np.ndarray, *,
+             exempt_buildings: tuple[int, ...] = (), initial_velocity_m_s: np.ndarray | None = None,
+             kind: str = "delivery", yaw_rad: float | None = None,
+             key_prefix: str = "route") -> Trajectory:
+        """A trajectory from ``start_m`` to ``destination_m`` (3,) m that clears the geofences.
+
+        ``exempt_buildings``: indices of buildings whose geofence does not apply (the building a
+        rooftop landing site is on; the final descent goes straight down onto it).
+        ``initial_velocity_m_s`` (3,): the vehicle's velocity when the plan starts mid-flight; the
+        plan first brakes straight ahead (distance v^2 / 2a + 2 m) at that speed. ``kind`` is the
+        trajectory's kind ("delivery", "emergency", ...). Errors are ConfigError with keys
+        ``<key_prefix>.start`` / ``<key_prefix>.destination``.
+        """
+        st = self.settings
+        city = self.city
+        start = np.asarray(start_m, dtype=float)
+        dest = np.asarray(destination_m, dtype=float)
+        ks, kd = f"{key_prefix}.start", f"{key_prefix}.destination"
+        self._check_end(start, ks, ())
+        self._check_end(dest, kd, tuple(exempt_buildings))
+        head = [start]
+        speed = 0.0
+        if initial_velocity_m_s is not None:
+            v = np.asarray(initial_velocity_m_s, dtype=float)
+            speed = float(np.linalg.norm(v))
+            if speed > 0.5:
+                brake = start + v / speed * (speed**2 / (2.0 * st.accel_m_s2) + 2.0)
+                if not _los_free(start, brake, self.fence):
+                    raise ConfigError("no room to brake straight ahead clear of the geofences",
+                                      key=ks)
+                head.append(brake)
+            else:
+                speed = 0.0
+        first = head[-1]
+        s_node = self._entry(first, ks)
+        d_node = self._entry(dest, kd)
+        # The graph holds both directions of every edge, so the directed search is the
+        # undirected one (same distances and predecessors) without scipy's transposed copy.
+        # A shortest path is rarely much longer than the straight line: search within a
+        # generous bound first (Dijkstra settles nodes in the same order below the bound, so
+        # the path found is the same), and over the whole lattice only if that fails.
+        span = float(np.linalg.norm(self._node_position(d_node) - self._node_position(s_node)))
+        dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
+                              return_predecessors=True, limit=3.0 * span + 500.0)
+        if not np.isfinite(dist[d_node]):
+            dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
+                                  return_predecessors=True)
+        if not np.isfinite(dist[d_node]):
+            raise ConfigError("destination unreachable: no path clears the geofences under the "
+                              f"ceiling {st.ceiling_m} m", key=kd)
+        chain = [d_node]
+        while chain[-1] != s_node:
+            chain.append(int(pred[chain[-1]]))
+        chain.reverse()
+        ii, jj, kk = np.unravel_index(np.array(chain), self.shape)
+        lattice = np.column_stack([self.xs[ii], self.ys[jj], self.zs[kk]])
+        path = np.vstack([first, [first[0], first[1], lattice[0, 2]], lattice,
+                          [dest[0], dest[1], lattice[-1, 2]], dest])
+        # keep the braking, vertical take-off and landing legs; shortcut the rest
+        mid = _shortcut(path[1:-1], self.fence)
+        pts = np.vstack([*head, mid, dest])
+        if yaw_rad is None:
+            yaw_rad = math.atan2(dest[1] - start[1], dest[0] - start[0])
+        for smooth in (st.smoothing_m, st.smoothing_m / 2, 0.0):
+            traj = time_parametrize(pts, st.cruise_speed_m_s, st.climb_speed_m_s,
+                                    st.descent_speed_m_s, st.accel_m_s2, st.lateral_accel_m_s2,
+                                    smooth_m=smooth, yaw_rad=yaw_rad, initial_speed_m_s=speed)
+            bad = city.geofence_violations(traj.positions, st.clearance_m,
+                                           st.vertical_clearance_m, exempt=exempt_buildings)
+            if len(bad) == 0:
+                break
+        else:
+            raise ConfigError("could not smooth the path clear of the geofences", key=kd)
+        traj.kind = kind
+        traj.meta.update(waypoints_m=pts, lattice_m=lattice, clearance_m=st.clearance_m,
+                         vertical_clearance_m=st.vertical_clearance_m,
+                         exempt_buildings=tuple(exempt_buildings))
+        return traj
+
+
+def plan_delivery(city: City, start_m: np.ndarray, destination_m: np.ndarray,
+                  settings: PlannerSettings | None = None) -> Trajectory:
+    """A collision-free delivery trajectory from ``start_m`` to ``destination_m`` (3,) m local,
+    searched over the box around them plus 600 m (a one-off :class:`CityPlanner`).
+
+    Raises ConfigError (key ``route.start`` / ``route.destination``) if an end point is inside a
+    building or its geofence, or if no path exists under the ceiling.
+    """
+    start = np.asarray(start_m, dtype=float)
+    dest = np.asarray(destination_m, dtype=float)
+    lo = np.minimum(start[:2], dest[:2]) - 600.0
+    hi = np.maximum(start[:2], dest[:2]) + 600.0
+    planner = CityPlanner(city, settings, (lo[0], lo[1], hi[0], hi[1]))
+    return planner.plan(start, dest)
