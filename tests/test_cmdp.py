@@ -5,12 +5,12 @@ import json
 import numpy as np
 import pytest
 
+from uascma.analysis.verify import failure_bounds, verify_policy
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.constrained import ConstrainedMDPPolicy, solve_constrained
 from uascma.pomdp.cmdp import CMDPInfeasibleError, OccupationMeasureLP
 from uascma.tmat import TransitionMatrixSimulator
-from uascma.verify import failure_bounds, verify_policy
 
 
 def toy():

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from uascma.analysis.fit import FingerprintSettings, fingerprints, write_fit_config
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import UascmaError
 from uascma.model.config import default_config_path, load_model_config, parse_model_config
-from uascma.model.fit import FingerprintSettings, fingerprints, write_fit_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.open_params import OPEN_PARAMETERS, parameter, parameter_values, with_parameters
 from uascma.model.states import FEATURES, REGIONS
@@ -147,7 +147,7 @@ def test_written_config_round_trips(tmp_path):
 
 @pytest.mark.slow
 def test_fit_run_writes_a_valid_config_and_resumes(tmp_path):
-    from uascma.model.fit import FitSettings, fit
+    from uascma.analysis.fit import FitSettings, fit
 
     settings = FitSettings(runs_per_cell=20, popsize=1, maxiter=1, seed=3)
     first = fit(tmp_path, settings=settings)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from uascma.report.reproduce import PAPER_FIGURES, missing_figures
+from uascma.report.paper_figures import PAPER_FIGURES, missing_figures
 from uascma.reproduce import SPECS, campaign_spec_path, reproduce
 
 TMAT = """
@@ -96,7 +96,7 @@ def test_a_rerun_resumes_instead_of_redoing(reproduced):
 
 
 def test_index_marks_figures_a_campaign_did_not_produce(reproduced, tmp_path):
-    from uascma.report.reproduce import write_index
+    from uascma.reproduce.index import write_index
 
     copy = tmp_path / "copy"
     shutil.copytree(reproduced[0], copy)

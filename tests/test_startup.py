@@ -61,9 +61,9 @@ def test_lazy_packages_still_export_their_names():
     assert Trajectory.__module__ == "uascma.hifi.vehicle.trajectory"
     with pytest.raises(AttributeError):
         uascma.hifi.no_such_name  # noqa: B018
+    from uascma.analysis.verify import VERIFIABLE_POLICIES as FROM_VERIFY
     from uascma.names import POLICY_NAMES, VERIFIABLE_POLICIES
     from uascma.policies import POLICY_NAMES as FROM_POLICIES
-    from uascma.verify import VERIFIABLE_POLICIES as FROM_VERIFY
 
     assert FROM_POLICIES is POLICY_NAMES and FROM_VERIFY is VERIFIABLE_POLICIES
     assert set(VERIFIABLE_POLICIES) < set(POLICY_NAMES)

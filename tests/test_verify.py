@@ -4,6 +4,11 @@ import numpy as np
 import pytest
 from scipy import sparse
 
+from uascma.analysis.verify import (
+    NotVerifiableError,
+    failure_bounds,
+    verify_policy,
+)
 from uascma.errors import UascmaError
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
@@ -11,11 +16,6 @@ from uascma.policies import make_policy
 from uascma.pomdp import markov
 from uascma.tmat import TransitionMatrixSimulator
 from uascma.tmat.exact import exact_outcomes
-from uascma.verify import (
-    NotVerifiableError,
-    failure_bounds,
-    verify_policy,
-)
 
 # --- the generic kernels on a chain with a closed form ------------------------------------------
 
@@ -190,7 +190,7 @@ def test_failure_bounds_bracket_every_policy(paper_config):
 
 
 def test_chain_is_sparse_and_small(paper_config):
-    from uascma.verify import controller_for, induced_chain
+    from uascma.analysis.verify import controller_for, induced_chain
 
     mdp = build_cma_mdp(paper_config)
     pomdp = build_cma_pomdp(paper_config, p_obs=0.7, battery="G")

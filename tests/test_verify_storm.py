@@ -19,7 +19,7 @@ needs_storm = pytest.mark.skipif(not HAS_STORMPY, reason="stormpy not installed:
     ("true-mdp", "G", None), ("true-mdp", "P", None), ("noop", "P", None),
     ("constrained-mdp", "M", None), ("obs-mdp", "P", 0.7)])
 def test_policy_chain_matches_storm(name, battery, p_obs, paper_config):
-    from uascma.verify import storm_verification, verify_policy
+    from uascma.analysis.verify import storm_verification, verify_policy
 
     ours = verify_policy(name, battery=battery, p_obs=p_obs, config=paper_config)
     storm = storm_verification(name, battery=battery, p_obs=p_obs, config=paper_config)
@@ -30,7 +30,7 @@ def test_policy_chain_matches_storm(name, battery, p_obs, paper_config):
 @needs_storm
 @pytest.mark.parametrize("battery", ["G", "M", "P"])
 def test_pmin_pmax_of_failure_match_storm(battery, paper_config):
-    from uascma.verify import failure_bounds, storm_verification
+    from uascma.analysis.verify import failure_bounds, storm_verification
 
     ours = failure_bounds(battery=battery, config=paper_config)
     storm = storm_verification("noop", battery=battery, config=paper_config)

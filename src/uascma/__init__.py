@@ -57,7 +57,7 @@ _EXPORTS = {
     "TransitionMatrixSimulator": "uascma.tmat",
     "load_spec": "uascma.campaign",
     "run_campaign": "uascma.campaign",
-    "verify_policy": "uascma.verify",
+    "verify_policy": "uascma.analysis.verify",
     "calibrate_from_counts": "uascma.model.calibrate",
     "OccupationMeasureLP": "uascma.pomdp.cmdp",
     "fly": "uascma.hifi.mission",

@@ -1,7 +1,8 @@
 """Names the command line offers as choices, in a module that imports nothing heavy.
 
 The parser of ``uascma`` is built before any command runs, so its help texts take these from
-here rather than from :mod:`uascma.policies` or :mod:`uascma.verify` (which import NumPy, SciPy
+here rather than from :mod:`uascma.policies` or :mod:`uascma.analysis.verify` (which import NumPy,
+SciPy
 and numba); those modules re-export them, so each name has this one source.
 """
 
@@ -13,7 +14,7 @@ from __future__ import annotations
 POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop",
                                  "constrained-mdp", "pomcp")
 
-#: Policies whose chain is finite and so can be verified exactly (:mod:`uascma.verify`).
+#: Policies whose chain is finite and so can be verified exactly (:mod:`uascma.analysis.verify`).
 VERIFIABLE_POLICIES: tuple[str, ...] = ("true-mdp", "noop", "constrained-mdp", "obs-mdp")
 
 #: ``pomcp``'s default budget: simulations per decision

@@ -34,8 +34,8 @@ def _check_max_failure(value: float | None, flag: str = "--max-failure") -> None
 # --- verify ----------------------------------------------------------------------------------
 
 def _cmd_verify(args: argparse.Namespace) -> int:
+    from uascma.analysis.verify import storm_verification, verify_policy
     from uascma.model.config import load_model_config
-    from uascma.verify import storm_verification, verify_policy
 
     _check_p_obs(args.p_obs)
     _check_max_failure(args.max_failure)
@@ -117,8 +117,8 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
 def _tradeoff(args: argparse.Namespace, config) -> None:
     import numpy as np
 
+    from uascma.analysis.verify import failure_bounds, tradeoff_curve, verify_policy
     from uascma.report.verify import tradeoff_figure
-    from uascma.verify import failure_bounds, tradeoff_curve, verify_policy
 
     bounds = failure_bounds(battery=args.battery, config=config)
     top = max(bounds.p_failure_max, 1e-6)
@@ -164,12 +164,12 @@ def _monte_carlo_points(args: argparse.Namespace, config) -> list[dict]:
 
 
 def _cmd_solve_cmdp(args: argparse.Namespace) -> int:
+    from uascma.analysis.verify import verify_policy
     from uascma.io import atomic_write_json
     from uascma.model.config import load_model_config
     from uascma.model.states import ACTIONS, STATE_NAMES
     from uascma.policies.constrained import ConstrainedMDPPolicy, solve_constrained
     from uascma.pomdp.cmdp import CMDPInfeasibleError
-    from uascma.verify import verify_policy
 
     if args.max_failure is None and args.tradeoff_figure is None:
         raise CLIError("give --max-failure DELTA (and/or --tradeoff-figure FILE)")

@@ -1,6 +1,6 @@
 """The ``uascma fit`` and ``uascma robustness`` subcommands (registered by
 :func:`uascma.cli.build_parser`): fitting the open numbers to the paper's fingerprints
-(:mod:`uascma.model.fit`) and sweeping them over their plausible ranges
+(:mod:`uascma.analysis.fit`) and sweeping them over their plausible ranges
 (:mod:`uascma.analysis.robustness`). Same conventions as the rest of the CLI: a user error is one
 line and exit code 2, ``--json`` prints JSON, files are written atomically.
 """
@@ -22,7 +22,7 @@ def _positive(flag: str, value: int) -> None:
 # --- fit -------------------------------------------------------------------------------------
 
 def _cmd_fit_run(args: argparse.Namespace) -> int:
-    from uascma.model.fit import FitSettings, fit
+    from uascma.analysis.fit import FitSettings, fit
 
     for flag, value in (("--runs-per-cell", args.runs_per_cell), ("--popsize", args.popsize),
                         ("--maxiter", args.maxiter)):
@@ -38,15 +38,15 @@ def _cmd_fit_run(args: argparse.Namespace) -> int:
 
 
 def _fingerprint_settings(args: argparse.Namespace):
-    from uascma.model.fit import FingerprintSettings
+    from uascma.analysis.fit import FingerprintSettings
 
     _positive("--runs-per-cell", args.runs_per_cell)
     return FingerprintSettings(runs_per_cell=args.runs_per_cell, seed=args.seed)
 
 
 def _cmd_fit_check(args: argparse.Namespace) -> int:
+    from uascma.analysis.fit import PAPER_PMM, fingerprints, objective_value
     from uascma.model.config import load_model_config
-    from uascma.model.fit import PAPER_PMM, fingerprints, objective_value
 
     config = load_model_config(args.config)
     fp = fingerprints(config, _fingerprint_settings(args))
@@ -72,10 +72,10 @@ def _cmd_fit_check(args: argparse.Namespace) -> int:
 
 
 def _cmd_fit_identify(args: argparse.Namespace) -> int:
+    from uascma.analysis.fit import local_sensitivity
     from uascma.configio import read_toml
     from uascma.io import atomic_write_json
     from uascma.model.config import default_config_path, load_model_config, resolve_config_path
-    from uascma.model.fit import local_sensitivity
 
     if args.out.suffix.lower() != ".json":
         raise CLIError(f"--out {args.out}: the file name must end in .json")

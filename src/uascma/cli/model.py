@@ -82,7 +82,8 @@ def _mdp_solver(name: str):
 def _cmd_solve_mdp(args: argparse.Namespace) -> int:
     from uascma.io import atomic_write_json
     from uascma.model.mdp import load_cma_mdp
-    from uascma.report.mdp import explain_state, policy_document, policy_table
+    from uascma.pomdp.mdpsolvers import explain_state
+    from uascma.report.mdp import policy_document, policy_table
 
     mdp = load_cma_mdp(args.config)
     if args.explain is not None and args.explain not in mdp.states:

@@ -226,3 +226,13 @@ class LinearProgram:
         return policy, SolveInfo("linear_program", int(res.nit), residual, loss,
                                  time.perf_counter() - start)
 
+
+def explain_state(policy: MDPPolicy, available: np.ndarray, state: str) -> list[dict]:
+    """Q-value of every available action in ``state``, best first."""
+    s = policy.states.index(state)
+    rows = [
+        {"action": policy.action_names[a], "q_value": float(policy.q_values[s, a]),
+         "optimal": bool(a == policy.actions[s])}
+        for a in np.flatnonzero(available[s])
+    ]
+    return sorted(rows, key=lambda r: -r["q_value"])

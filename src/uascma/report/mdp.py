@@ -4,8 +4,6 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import numpy as np
-
 from uascma.io import atomic_write
 from uascma.model.states import END_STATES, FEATURES, REGIONS, STATE_INDEX
 from uascma.pomdp.mdpsolvers import MDPPolicy
@@ -117,14 +115,3 @@ def sensitivity_figure(policy: MDPPolicy, out: str | Path, *, flight_status: str
     atomic_write(out, lambda tmp: fig.savefig(tmp, format=fmt, dpi=130))
     plt.close(fig)
     return out
-
-
-def explain_state(policy: MDPPolicy, available: np.ndarray, state: str) -> list[dict]:
-    """Q-value of every available action in ``state``, best first."""
-    s = policy.states.index(state)
-    rows = [
-        {"action": policy.action_names[a], "q_value": float(policy.q_values[s, a]),
-         "optimal": bool(a == policy.actions[s])}
-        for a in np.flatnonzero(available[s])
-    ]
-    return sorted(rows, key=lambda r: -r["q_value"])

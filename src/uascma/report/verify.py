@@ -21,7 +21,7 @@ def tradeoff_figure(curve: Sequence[dict], points: Sequence[dict], out: str | Pa
     """Draw the trade-off into ``out`` (.png, .svg or .pdf).
 
     Args:
-        curve: :func:`uascma.verify.tradeoff_curve`'s rows.
+        curve: :func:`uascma.analysis.verify.tradeoff_curve`'s rows.
         points: one dict per policy point: ``policy``, ``p_failure``, ``p_complete``, optional
             ``p_obs``, ``monte_carlo`` (bool) and, for Monte Carlo points, ``failure_ci`` and
             ``completion_ci`` (``[low, high]``).

@@ -157,7 +157,7 @@ _REFERENCE: MDPPolicy | None = None
 
 def q_order(mdp, policy: MDPPolicy, state: str) -> list[dict]:
     """The available actions of ``state``, best Q-value first."""
-    from uascma.report.mdp import explain_state
+    from uascma.pomdp.mdpsolvers import explain_state
 
     return explain_state(policy, mdp.available, state)
 
@@ -428,7 +428,7 @@ def write_fit_config(base_path: Path, values: Mapping[str, float], out: Path,
                   'description = "The paper\'s CMA MDP with the open numbers fitted to the '
                   'paper\'s fingerprints (uascma fit; docs/fit.md)"', text, count=1, flags=re.M)
     header = ("# FITTED: this is paper.toml with the open numbers marked '# fitted' inferred from "
-              "the paper's\n# fingerprints by `uascma fit run` (src/uascma/model/fit.py; "
+              "the paper's\n# fingerprints by `uascma fit run` (src/uascma/analysis/fit.py; "
               "docs/fit.md shows the objective,\n# the residual per fingerprint and which "
               "numbers the fingerprints leave undetermined).\n")
     text = header + text

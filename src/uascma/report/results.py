@@ -2,7 +2,7 @@
 ``docs/results/`` (the figures that correspond to the paper's, the claims ledger as Markdown and
 JSON, the transition-matrix vs high-fidelity table), with the command, the commit and the date.
 
-``python -m uascma.claims.publish paper-run docs`` (the databases stay in the folder).
+``python -m uascma.report.results paper-run docs`` (the databases stay in the folder).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
     """Write the results page and its files; returns the page's path."""
     from uascma.claims.ledger import evaluate_folder
     from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
-    from uascma.report.reproduce import PAPER_FIGURES
+    from uascma.report.paper_figures import PAPER_FIGURES
 
     folder, docs = Path(folder), Path(docs)
     results = docs / "results"
@@ -72,7 +72,7 @@ def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
         "",
         f"Made by `{command}` (the paper's sizes: 5000 transition-matrix runs of at most 100 "
         f"steps per cell, 35 high-fidelity flights per cell) at commit `{commit}`, published on "
-        f"{date} by `python -m uascma.claims.publish paper-run docs`. "
+        f"{date} by `python -m uascma.report.results paper-run docs`. "
         f"{runs['tmat']} transition-matrix runs (campaign `{tmat_meta['spec']['name']}`), "
         f"{runs['hifi']} high-fidelity flights (campaign `{hifi_meta['spec']['name']}`). Step "
         "times on the shared 2-core machine: "
@@ -112,10 +112,10 @@ def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
 
 
 def main(argv: list[str] | None = None) -> int:
-    """``python -m uascma.claims.publish FOLDER DOCS [NOTE]``."""
+    """``python -m uascma.report.results FOLDER DOCS [NOTE]``."""
     args = sys.argv[1:] if argv is None else argv
     if len(args) not in (2, 3):
-        print("usage: python -m uascma.claims.publish FOLDER DOCS [NOTE]", file=sys.stderr)
+        print("usage: python -m uascma.report.results FOLDER DOCS [NOTE]", file=sys.stderr)
         return 2
     from uascma.errors import UascmaError
 

@@ -114,7 +114,7 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
                flight_time_s=round(rec.flight_time_s, 1))
     t0 = time.perf_counter()
     from uascma.report.campaign import make_report
-    from uascma.report.reproduce import write_index
+    from uascma.reproduce.index import write_index
 
     log(f"[5/{len(STEPS)}] report: figures, tables, report.html")
     for step in ("tmat", "hifi"):
@@ -128,9 +128,8 @@ def solve_mdp_step(folder: Path) -> dict[str, Any]:
     """Solve the paper's MDP; write ``policy.json``, ``policy.txt``, ``sensitivity.png`` and
     ``explain.json`` into ``folder``."""
     from uascma.model.mdp import load_cma_mdp
-    from uascma.pomdp.mdpsolvers import ValueIteration
+    from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
     from uascma.report.mdp import (
-        explain_state,
         policy_document,
         policy_table,
         sensitivity_figure,
