@@ -2,6 +2,6 @@
 
 import sys
 
-from uascma.cli.main import main
+from uascma.cli.app import main
 
 sys.exit(main())
