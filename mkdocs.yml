@@ -71,6 +71,7 @@ nav:
   - Robustness of the findings: robustness.md
   - "POMCP: an online planner": pomcp.md
   - Gymnasium environments: envs.md
+  - Architecture: architecture.md
   - Command line: cli.md
   - Reliability: reliability.md
   - Examples:
@@ -88,5 +89,6 @@ nav:
       - uascma.tmat: api/tmat.md
       - uascma.campaign: api/campaign.md
       - uascma.hifi: api/hifi.md
+      - uascma.cma: api/cma.md
       - uascma.envs: api/envs.md
       - verify, reproduce, report: api/analysis.md
