@@ -68,6 +68,7 @@ def _cmd_campaign_status(args: argparse.Namespace) -> int:
 
 
 def add_campaign(sub: argparse._SubParsersAction) -> None:
+    """Register ``campaign run`` and ``campaign status``."""
     campaign = sub.add_parser("campaign", help="Monte Carlo campaigns (resumable)")
     csub = campaign.add_subparsers(dest="campaign_command", required=True, metavar="COMMAND")
     run = csub.add_parser("run", help="run or resume a campaign into a folder")
@@ -95,6 +96,7 @@ def _cmd_report(args: argparse.Namespace) -> int:
 
 
 def add_report(sub: argparse._SubParsersAction) -> None:
+    """Register ``report``: figures, tables and the HTML report of a campaign."""
     report = sub.add_parser("report", help="figures, tables and an HTML report of a campaign")
     report.add_argument("dir", type=Path, metavar="DIR")
     report.set_defaults(handler=_cmd_report)
@@ -129,6 +131,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
 
 
 def add_compare(sub: argparse._SubParsersAction) -> None:
+    """Register ``compare``: two campaigns side by side."""
     cmp = sub.add_parser("compare", help="two campaigns side by side: rates per cell with 95 %% "
                                          "intervals and the gaps")
     cmp.add_argument("a", type=Path, metavar="DIR_A")

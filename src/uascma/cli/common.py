@@ -36,22 +36,27 @@ class Parser(argparse.ArgumentParser):
     """An ArgumentParser whose errors are one line and exit code 2."""
 
     def error(self, message: str) -> None:  # type: ignore[override]
+        """Print the one-line usage error and exit with code 2."""
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
 
 def print_json(data: object) -> None:
+    """Print ``data`` as strict JSON (no NaN), indented."""
     from uascma.io import dumps
 
     print(dumps(data, indent=2))
 
 
 def add_config_arg(parser: argparse.ArgumentParser) -> None:
+    """Add ``--config F``, the decision-model config."""
     parser.add_argument("--config", metavar="F", type=Path, default=None,
                         help="model config (TOML); default: the paper's "
                              "(uascma/configs/paper.toml)")
 
 
 def policy_settings(args: argparse.Namespace, cache_dir: Path | None, *, verbose: bool):
+    """The :class:`~uascma.policies.PolicySettings` of the SARSOP and POMCP arguments
+    (checked)."""
     from uascma.policies import PolicySettings
 
     if not args.sarsop_precision > 0:
@@ -66,6 +71,7 @@ def policy_settings(args: argparse.Namespace, cache_dir: Path | None, *, verbose
 
 
 def add_sarsop_args(parser: argparse.ArgumentParser) -> None:
+    """Add ``--sarsop-precision`` and ``--sarsop-timeout``."""
     parser.add_argument("--sarsop-precision", type=arg_float(), default=1e-3, metavar="E",
                         help="target gap of the SARSOP solves (default 1e-3)")
     parser.add_argument("--sarsop-timeout", type=arg_float(), default=60.0, metavar="S",
@@ -73,6 +79,7 @@ def add_sarsop_args(parser: argparse.ArgumentParser) -> None:
 
 
 def add_pomcp_args(parser: argparse.ArgumentParser) -> None:
+    """Add the POMCP planner's arguments (:mod:`uascma.cli.pomcp`)."""
     from uascma.cli.pomcp import add_pomcp_arguments
 
     add_pomcp_arguments(parser)
@@ -87,6 +94,8 @@ def campaign_progress_bar(desc: str):
 
 
 class LazyBar:
+    """A tqdm progress bar on stderr created at its first update (``bar(done, total)``)."""
+
     def __init__(self, desc: str, unit: str = "task"):
         self.desc = desc
         self.unit = unit
@@ -106,14 +115,17 @@ class LazyBar:
         bar.refresh()
 
     def write(self, line: str) -> None:
+        """Print a line above the bar."""
         self._get().write(line)
 
     def close(self) -> None:
+        """Close the bar if it was shown."""
         if self._bar is not None:
             self._bar.close()
 
 
 def check_executor_args(args: argparse.Namespace) -> None:
+    """Refuse bad ``--workers``, ``--dask-local`` and ``--scheduler`` values."""
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers {args.workers}: must be >= 1")
     if args.dask_local is not None and args.dask_local < 1:
@@ -123,6 +135,7 @@ def check_executor_args(args: argparse.Namespace) -> None:
 
 
 def add_executor_args(parser: argparse.ArgumentParser) -> None:
+    """Add ``--workers``, ``--scheduler`` and ``--dask-local``."""
     parser.add_argument("--workers", type=arg_int(1, MAX_WORKERS), default=None, metavar="N",
                         help="local worker processes (default: one per core)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
@@ -132,6 +145,7 @@ def add_executor_args(parser: argparse.ArgumentParser) -> None:
 
 
 def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
+    """Add ``--p-obs`` and ``--battery``, which select one CMA POMDP."""
     parser.add_argument("--p-obs", metavar="P", type=arg_float(), required=required,
                         help="build the CMA POMDP with observation accuracy P in [0.5, 1]")
     parser.add_argument("--battery", choices=("G", "M", "P", "unknown"), default="G",
@@ -140,6 +154,7 @@ def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> No
 
 
 def cma_pomdp_from_args(args: argparse.Namespace):
+    """The CMA POMDP that ``--config``, ``--p-obs`` and ``--battery`` name."""
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
 

@@ -62,6 +62,7 @@ def _cmd_model_info(args: argparse.Namespace) -> int:
 
 
 def add_model(sub: argparse._SubParsersAction) -> None:
+    """Register ``model info``."""
     model = sub.add_parser("model", help="inspect the CMA decision model")
     msub = model.add_subparsers(dest="model_command", required=True, metavar="COMMAND")
     info = msub.add_parser("info", help="counts, names, discount and the consistency check")
@@ -117,6 +118,8 @@ def _cmd_solve_mdp(args: argparse.Namespace) -> int:
 
 
 def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
+    """Register ``solve mdp`` and ``solve pomdp``; returns the ``solve`` subparsers (``solve
+    cmdp`` joins them)."""
     solve = sub.add_parser("solve", help="solve the MDP or a POMDP")
     ssub = solve.add_subparsers(dest="solve_command", required=True, metavar="MODEL")
     mdp = ssub.add_parser("mdp", help="optimal MDP policy (value iteration by default)")
@@ -218,6 +221,7 @@ def _cmd_export_model(args: argparse.Namespace) -> int:
 
 
 def add_export(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
+    """Register ``export model`` and ``export pomdp``."""
     export = sub.add_parser("export", help="export a model as plain arrays or a file format")
     esub = export.add_subparsers(dest="export_command", required=True, metavar="WHAT")
     model = esub.add_parser("model", help="the MDP as .npz: T (AxSxS), R (SxA), available, "
@@ -262,6 +266,7 @@ def _cmd_sensitivity(args: argparse.Namespace) -> int:
 
 
 def add_sensitivity(sub: argparse._SubParsersAction) -> None:
+    """Register ``sensitivity``: the paper's reward-sensitivity picture."""
     sens = sub.add_parser("sensitivity", help="the paper's reward-sensitivity picture")
     add_config_arg(sens)
     sens.add_argument("--out", metavar="FIG.png", type=out_file, required=True)

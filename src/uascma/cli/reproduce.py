@@ -47,6 +47,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
 
 
 def add_reproduce(sub: argparse._SubParsersAction) -> None:
+    """Register ``reproduce``: the paper's results end to end."""
     rep = sub.add_parser("reproduce", help="the paper's results end to end: MDP, POMDPs, both "
                                            "campaigns, the case study and the report")
     rep.add_argument("--out", type=out_dir, required=True, metavar="DIR",

@@ -114,6 +114,7 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
 
 
 def add_tmat(sub: argparse._SubParsersAction) -> None:
+    """Register ``tmat run`` and ``tmat sweep``."""
     from uascma.names import POLICY_NAMES
 
     tmat = sub.add_parser("tmat", help="transition-matrix simulations of the policies")
