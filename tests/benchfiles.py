@@ -9,6 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from uascma.pomdp.cassandra import read_pomdp
+
 #: the redistributable benchmark files, copied into the repository (tests/data/SOURCES.md)
 VENDORED = Path(__file__).resolve().parent / "data"
 #: the full shared set (may be absent in a fresh clone)
@@ -25,13 +27,11 @@ def benchmark_path(name: str) -> Path:
 
 
 def read_benchmark(name: str):
-    """A benchmark model, or skip when neither copy exists (or the reader is absent)."""
+    """A benchmark model, or skip when neither copy exists."""
     path = benchmark_path(name)
     if not path.exists():
         pytest.skip(f"benchmark file {name} is not vendored in tests/data and {path} is not "
                     "found (set UASCMA_SHARED to the shared folder)")
-    cassandra = pytest.importorskip("uascma.pomdp.cassandra",
-                                    reason="the .pomdp reader is not available")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        return cassandra.read_pomdp(path)
+        return read_pomdp(path)

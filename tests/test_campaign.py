@@ -75,7 +75,6 @@ def test_one_worker_two_workers_and_dask_give_the_same_table(tmp_path):
     reference = table(tmp_path / "one")
     assert len(reference) == 6 * 300
     assert table(tmp_path / "two") == reference
-    pytest.importorskip("dask.distributed", reason="dask[distributed] is not installed")
     run_campaign(spec, tmp_path / "dask", dask_local=2)
     assert table(tmp_path / "dask") == reference
 

@@ -112,7 +112,6 @@ def test_one_worker_two_workers_and_dask_fly_the_same_table(spec_path, tmp_path)
     assert len(rows) == 4 * 2 and all(r["status"] == "ok" for r in rows), rows
     run_campaign(spec, tmp_path / "two", workers=2)
     assert table(tmp_path / "two") == reference
-    pytest.importorskip("dask.distributed", reason="dask[distributed] is not installed")
     run_campaign(spec, tmp_path / "dask", dask_local=2)
     assert table(tmp_path / "dask") == reference
 

@@ -26,9 +26,6 @@ def load_hooks():
 @pytest.fixture(scope="module")
 def site(tmp_path_factory):
     """``mkdocs build --strict`` into a temporary folder; the built site's path."""
-    if importlib.util.find_spec("mkdocs") is None or importlib.util.find_spec(
-            "mkdocstrings_handlers.python") is None:
-        pytest.skip("mkdocs or mkdocstrings[python] is not installed (the 'docs' extra)")
     out = tmp_path_factory.mktemp("site")
     env = dict(os.environ, NO_MKDOCS_2_WARNING="1",
                PYTHONPATH=os.pathsep.join([str(REPO / "src"), os.environ.get("PYTHONPATH", "")]))
@@ -87,7 +84,6 @@ def python_blocks(page: Path) -> list[str]:
 @pytest.fixture
 def docs_scratch(tmp_path, tmp_path_factory, monkeypatch):
     """Run page code in a scratch folder, with the LandPract database the CMA tests share."""
-    pytest.importorskip("gymnasium")
     cache = tmp_path_factory.getbasetemp() / "cma_cache"
     cache.mkdir(exist_ok=True)
     monkeypatch.chdir(tmp_path)

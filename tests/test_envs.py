@@ -1,14 +1,12 @@
 """The transition-matrix Gymnasium environment: env checker, determinism, mask, dynamics."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
-gym = pytest.importorskip("gymnasium", reason="gymnasium (the 'envs' extra) is not installed")
-
-from gymnasium.utils.env_checker import check_env  # noqa: E402
-
-import uascma.envs  # noqa: E402, F401
-from uascma.model.states import ACTIONS, STATE_INDEX  # noqa: E402
+import uascma.envs  # noqa: F401
+from uascma.model.states import ACTIONS, STATE_INDEX
 
 
 @pytest.mark.parametrize("kwargs", [{}, {"observe_state": True}, {"dict_observation": True},

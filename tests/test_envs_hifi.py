@@ -1,15 +1,13 @@
 """The high-fidelity Gymnasium environment: env checker, determinism, mask, rewards, and that it
 flies exactly the flight the CMA executive flies for a policy."""
 
+import gymnasium as gym
 import numpy as np
 import pytest
+from gymnasium.utils.env_checker import check_env
 
-gym = pytest.importorskip("gymnasium", reason="gymnasium (the 'envs' extra) is not installed")
-
-from gymnasium.utils.env_checker import check_env  # noqa: E402
-
-import uascma.envs  # noqa: E402, F401
-from uascma.model.states import ACTION_INDEX, ACTIONS, STATE_INDEX, STATE_NAMES  # noqa: E402
+import uascma.envs  # noqa: F401
+from uascma.model.states import ACTION_INDEX, ACTIONS, STATE_INDEX, STATE_NAMES
 
 NOOP, TERMINATE = ACTION_INDEX["NoOp"], ACTION_INDEX["Terminate"]
 LANDASAP, LANDPRACT = ACTION_INDEX["LandASAP"], ACTION_INDEX["LandPract"]

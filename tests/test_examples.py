@@ -30,12 +30,10 @@ def test_compare_policies(capsys):
 
 
 def test_q_learning_agrees_with_value_iteration():
-    pytest.importorskip("gymnasium")
     assert load("q_learning").main(["--episodes", "800"]) >= 0.95
 
 
 def test_campaign_on_dask(tmp_path):
-    pytest.importorskip("dask.distributed")
     cells = load("campaign_dask").main(["--out", str(tmp_path / "c"), "--runs", "100"])
     assert len(cells) == 6 and all(c["runs"] == 100 for c in cells)
 

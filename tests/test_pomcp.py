@@ -289,7 +289,6 @@ def test_stream_seed_differs_by_word():
 def test_pomcp_agent_flies_the_gymnasium_env(paper_config):
     """The generic agent drives ``CMATransitionMatrixEnv`` with its own particle belief, never
     choosing an action the env's mask forbids."""
-    pytest.importorskip("gymnasium")
     from uascma.envs import CMATransitionMatrixEnv
 
     env = CMATransitionMatrixEnv(p_obs=0.8, battery="P", max_steps=40, config=paper_config)

@@ -451,7 +451,8 @@ def test_a_broken_pipe_is_one_line_not_a_traceback():
 
 
 def test_dask_local_binds_loopback(monkeypatch):
-    distributed = pytest.importorskip("dask.distributed")
+    from dask import distributed
+
     from uascma.campaign import runner
 
     seen = {}

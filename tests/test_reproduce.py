@@ -120,8 +120,7 @@ def test_quick_and_full_do_not_mix_in_one_folder(reproduced, tmp_path, cli_error
 def render(report: Path, shot: Path) -> tuple[list[str], list]:
     """Open ``report`` in headless Chromium; returns the console errors and, per image, its alt
     text and whether it decoded; writes a full-page screenshot to ``shot``."""
-    sync_api = pytest.importorskip("playwright.sync_api",
-                                   reason="playwright is not installed (the test extra has it)")
+    from playwright import sync_api
     errors: list[str] = []
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(

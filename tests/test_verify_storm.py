@@ -1,17 +1,23 @@
-"""Our linear solves against Storm (stormpy), to 1e-6; skipped, loudly, without stormpy."""
+"""Our linear solves against Storm (stormpy), to 1e-6. stormpy is in the test extra where it has
+wheels (tests/oracles.py: elsewhere these skip, and under CI's UASCMA_REQUIRE_ORACLES they fail)."""
 
-import importlib.util
-import warnings
+import builtins
 
 import numpy as np
 import pytest
 
-HAS_STORMPY = importlib.util.find_spec("stormpy") is not None
-if not HAS_STORMPY:
-    warnings.warn("stormpy is not installed: the Storm cross-checks of tests/test_verify_storm.py "
-                  "are skipped (pip install 'uascma[verify]')", stacklevel=1)
-needs_storm = pytest.mark.skipif(not HAS_STORMPY, reason="stormpy not installed: "
-                                 "pip install 'uascma[verify]' to check our solves against Storm")
+from oracles import oracle
+from uascma.errors import UascmaError
+from uascma.pomdp import storm
+from uascma.verify import failure_bounds, storm_verification, verify_policy
+
+
+@pytest.fixture(scope="module")
+def stormpy():
+    return oracle("stormpy", "the cross-check of `uascma verify` against Storm")
+
+
+needs_storm = pytest.mark.usefixtures("stormpy")
 
 
 @needs_storm
@@ -19,40 +25,29 @@ needs_storm = pytest.mark.skipif(not HAS_STORMPY, reason="stormpy not installed:
     ("true-mdp", "G", None), ("true-mdp", "P", None), ("noop", "P", None),
     ("constrained-mdp", "M", None), ("obs-mdp", "P", 0.7)])
 def test_policy_chain_matches_storm(name, battery, p_obs, paper_config):
-    from uascma.verify import storm_verification, verify_policy
-
     ours = verify_policy(name, battery=battery, p_obs=p_obs, config=paper_config)
-    storm = storm_verification(name, battery=battery, p_obs=p_obs, config=paper_config)
+    theirs = storm_verification(name, battery=battery, p_obs=p_obs, config=paper_config)
     for key, value in ours.as_json().items():
-        assert storm[key] == pytest.approx(value, abs=1e-6), key
+        assert theirs[key] == pytest.approx(value, abs=1e-6), key
 
 
 @needs_storm
 @pytest.mark.parametrize("battery", ["G", "M", "P"])
 def test_pmin_pmax_of_failure_match_storm(battery, paper_config):
-    from uascma.verify import failure_bounds, storm_verification
-
     ours = failure_bounds(battery=battery, config=paper_config)
-    storm = storm_verification("noop", battery=battery, config=paper_config)
-    assert storm["p_failure_max"] == pytest.approx(ours.p_failure_max, abs=1e-6)
-    assert storm["p_failure_min"] == pytest.approx(ours.p_failure_min, abs=1e-6)
+    theirs = storm_verification("noop", battery=battery, config=paper_config)
+    assert theirs["p_failure_max"] == pytest.approx(ours.p_failure_max, abs=1e-6)
+    assert theirs["p_failure_min"] == pytest.approx(ours.p_failure_min, abs=1e-6)
 
 
 @needs_storm
 def test_storm_dtmc_of_a_toy_chain():
-    from uascma.pomdp import storm
-
     P = np.array([[0.0, 0.3, 0.7], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
     model = storm.build_dtmc(P, {"bad": np.array([False, True, False])}, 0)
     assert storm.check(model, 'P=? [F "bad"]') == pytest.approx(0.3, abs=1e-12)
 
 
 def test_missing_stormpy_is_one_clear_error(monkeypatch):
-    import builtins
-
-    from uascma.errors import UascmaError
-    from uascma.pomdp import storm
-
     real_import = builtins.__import__
 
     def fake(name, *args, **kwargs):

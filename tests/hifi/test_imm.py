@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+from filterpy.kalman import IMMEstimator, KalmanFilter
 
 from uascma.hifi.airframe import load_airframe
 from uascma.hifi.faults import detection_trial, load_fault_config
@@ -118,13 +119,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
         assert np.allclose(a.log_likelihood, c.log_likelihood, rtol=1e-9)
 
 
-def test_filterpy_imm_cross_check(model):
-    filterpy = pytest.importorskip(
-        "filterpy", reason="filterpy not installed: the IMM cross-check against "
-        "filterpy.kalman.IMMEstimator is SKIPPED (pip install uascma[crosscheck])")
-    from filterpy.kalman import IMMEstimator, KalmanFilter
-
-    assert filterpy
+def test_filterpy_imm_cross_check(model, monkeypatch):
     # wide sensor noise and a small fault so that no mode likelihood underflows: filterpy clamps
     # each likelihood to the smallest float, our filter works with log-likelihoods
     wide = SensorNoise(position_xy_m=5.0, position_z_m=5.0, attitude_rp_rad=2.0,
@@ -148,19 +143,21 @@ def test_filterpy_imm_cross_check(model):
         kf.H = h
         filters.append(kf)
     est = IMMEstimator(filters, ours.mu.copy(), ours.pi.copy())
+    # our filter's equations with the same frozen matrices: the per-mode oracle with the model's
+    # matrices patched (undone after the test: the model is shared by the module)
+    monkeypatch.setattr(ours.model, "matrices", lambda e, v: (f, g, c))
     for u, z in seq:
         z = z.copy()
         z[5] = 0.0  # no yaw wrap-around in this comparison
-        # our filter's equations with the same frozen matrices: the per-mode oracle with the
-        # model's matrices patched
-        ours.model.matrices = lambda e, v, _f=f, _g=g, _c=c: (_f, _g, _c)
         imm_step_per_mode(ours, u, z)
         est.predict(u=np.append(u, 1.0).reshape(7, 1))
         est.update(z.reshape(9, 1))
-        assert np.allclose(est.mu, ours.mu, atol=1e-6)
+        # the same equations in another order: measured 7e-15 (mu), 3e-13 (x), 1e-12 (P)
+        assert np.allclose(est.mu, ours.mu, rtol=0, atol=1e-9)
         for j, kf in enumerate(est.filters):
-            assert np.allclose(kf.x[:, 0], ours.x[j], atol=1e-6)
-    del ours.model.matrices
+            assert np.allclose(kf.x[:, 0], ours.x[j], rtol=0, atol=1e-9)
+            assert np.allclose(kf.P, ours.p[j], rtol=0, atol=1e-9)
+    assert ours.mu[0] < 0.5  # the two rotor-3-out steps moved the probability off nominal
 
 
 def test_measurement_noise_is_as_documented():

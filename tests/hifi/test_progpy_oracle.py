@@ -1,10 +1,11 @@
-"""Optional cross-check of the battery kernels against NASA ProgPy (``pip install uascma[oracle]``).
+"""Cross-check of the battery kernels against NASA ProgPy (in the test extra; ``uascma[oracle]``).
 
 The kernels carry a second cell model with the equations of ProgPy's BatteryCircuit
 (:class:`uascma.hifi.battery.CircuitPackParams`); under the same constant-power load, ProgPy's own
 model and ours must give the same voltage curve and the same end-of-discharge time. The LiPo
 model used in flights shares the state-space shape and the EOD machinery (``predict_eod``).
-Skipped, loudly, when progpy is not installed.
+progpy supports Python < 3.15: on a newer Python this skips with the reason (tests/oracles.py),
+and under CI's UASCMA_REQUIRE_ORACLES it fails instead.
 """
 
 from __future__ import annotations
@@ -12,18 +13,15 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from oracles import oracle
 from uascma.hifi import _kernels as K
 from uascma.hifi.battery import Battery, CircuitPackParams
-
-progpy = pytest.importorskip("progpy", reason="progpy not installed (optional oracle extra)")
 
 POWER_W = 12.0  # about 3 A from one 18650-size cell: EOD after roughly 40 minutes
 
 
 def _progpy_run(dt_s: float):
-    from progpy.models import BatteryCircuit
-
-    m = BatteryCircuit()
+    m = oracle("progpy.models", "the battery cross-check against ProgPy").BatteryCircuit()
 
     def load(t, x=None):
         v = 4.0 if x is None else float(m.output(x)["v"])
