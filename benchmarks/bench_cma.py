@@ -33,6 +33,7 @@ import time
 
 import numpy as np
 
+from uascma.cma.abstraction import attach_abstraction
 from uascma.cma.case_study import run_case_study
 from uascma.cma.executive import fly_with_cma
 from uascma.hifi.diagnosis.faults import fly_with_faults
@@ -90,7 +91,9 @@ def main() -> None:
                 dec = [t for e in exs for t in e.timings_s["decide"]]
                 per_decision.append((name, statistics.median(dec), float(np.percentile(dec, 99))))
             print(_row(f"{name}, {'jam' if jam else 'no fault'}", recs, exs))
-    base = [fly_with_faults(None, battery="M", seed=0, p_obs=0.9)[0] for _ in range(args.repeats)]
+    base = [fly_with_faults(None, battery="M", seed=0, p_obs=0.9,
+                            setup=lambda sim, mon, mission: attach_abstraction(mon))[0]
+            for _ in range(args.repeats)]
     print(_row("fault layer only (no executive)", base, []))
     print()
     print("| policy | belief update + policy per decision, median (us) | 99th percentile (us) |")

@@ -36,6 +36,7 @@ import time
 
 import numpy as np
 
+from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis.faults import load_fault_config, prepare_fault_flight
 from uascma.hifi.diagnosis.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
@@ -102,6 +103,7 @@ def bench_prognosis() -> None:
 def _fault_flight(cfg, reference: bool, pure: bool = False, max_time_s: float | None = None,
                   **kw):
     flight = prepare_fault_flight(cfg, reference_path=reference, pure=pure, **kw)
+    attach_abstraction(flight.monitor)  # the MDP state and observation each second, as flown
     c0 = time.process_time()
     rec = flight.sim.run(max_time_s=max_time_s)
     rec.extra["cpu_s"] = time.process_time() - c0

@@ -136,7 +136,7 @@ def test_rewards_and_observations_are_the_flights(make):
         obs, reward, *_ = env.step(NOOP)
         rewards.append(reward)
         observations.append(obs)
-    rows = env.flight.monitor.abstract_log.rows
+    rows = env.flight.abstraction.log.rows
     states = [STATE_INDEX[r[1]] for r in rows[:20]]
     np.testing.assert_allclose(rewards, env.pomdp.rewards[states, NOOP])
     names = [env.observation_names[o] for o in observations]

@@ -10,9 +10,11 @@ import pytest
 from scipy import stats
 
 from uascma.cma.abstraction import (
+    ABSTRACT_COLUMNS,
     AbstractionLog,
     ObservationSampler,
     abstract_state,
+    attach_abstraction,
     flight_status_of_plan,
     margin_level,
     record_end,
@@ -70,6 +72,7 @@ def _spall_flight(p_obs: float, seed: int = 5, battery: str = "G"):
                          np.random.default_rng(seed))
     mon = FaultMonitor(fc, FaultPlan(spall_rotor=1, spall_onset_s=10.0), battery, p_obs,
                        seed=seed)
+    attach_abstraction(mon)
     sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, wind_m_s=wind,
                     wind_dt_s=hc.wind_sample_dt_s, wind_mean_m_s=hc.wind.mean_m_s,
                     settings=hc.settings, gains=hc.gains, hooks=[mon])
@@ -85,7 +88,7 @@ def spall_flight():
 
 def test_spall_flight_goes_nf_sf_jf_with_margins(spall_flight):
     rec, mon, extra = spall_flight
-    log = mon.abstract_log
+    log = mon.observer.log
     mh = [m for m in log.column("MH") if m]
     # NF -> SF -> JF in this order, each at least once
     firsts = [mh.index(v) for v in ("NF", "SF", "JF")]
@@ -139,7 +142,7 @@ def test_logged_observations_match_the_model_statistically():
     rm_right = rm_n = 0
     for seed in range(4):
         _, mon, _ = _spall_flight(p_obs, seed=seed)
-        for r in mon.abstract_log.rows:
+        for r in mon.observer.log.rows:
             s, ob = r[1], r[2]
             counts[idx[ob]] += 1
             expected += o[STATE_INDEX[s]]
@@ -190,7 +193,8 @@ def test_fly_with_faults_case_study(tmp_path):
     from uascma.hifi.diagnosis.faults import fly_with_faults
 
     rec, _ = fly_with_faults(spall_time_s=161.0, spall_rotor=2, battery_fade="capacity",
-                             p_obs=0.9, out_dir=tmp_path)
+                             p_obs=0.9, out_dir=tmp_path,
+                             setup=lambda sim, mon, mission: attach_abstraction(mon))
     s = rec.summary()
     assert s["spall_time_s"] == 161.0 and s["battery_health"] == "M"
     assert 175.0 < s["jam_time_s"] < 185.0
@@ -202,7 +206,7 @@ def test_fly_with_faults_case_study(tmp_path):
 def test_same_seed_same_fault_flight():
     a = _spall_flight(0.7, seed=9)[1]
     b = _spall_flight(0.7, seed=9)[1]
-    assert repr(a.abstract_log.rows) == repr(b.abstract_log.rows)  # NaN-safe
+    assert repr(a.observer.log.rows) == repr(b.observer.log.rows)  # NaN-safe
     assert np.array_equal(np.asarray(a.imm_log), np.asarray(b.imm_log))
 
 
@@ -237,3 +241,86 @@ def test_cli_fly_bad_fault_flags_exit_2(args, needle, capsys):
     assert main(["fly", "--seed", "0", *args]) == 2
     err = capsys.readouterr().err
     assert needle in err and err.count("\n") == 1
+
+
+def test_abstract_csv_columns_are_the_records_fields(tmp_path, spall_flight):
+    """The row record's fields are the CSV's columns, in the order ``abstract.csv`` had."""
+    _, mon, _ = spall_flight
+    expected = ("t_s", "state", "observation", "FS", "MH", "MM", "BH", "RM", "motor_margin",
+                "reachability_margin", "t_rul_s", "t_eod_s", "t_flight_remaining_s")
+    assert ABSTRACT_COLUMNS == expected
+    mon.observer.save(tmp_path)
+    lines = (tmp_path / "abstract.csv").read_text().splitlines()
+    assert lines[0] == ",".join(expected) and len(lines) == len(mon.observer.log.rows) + 1
+    first = mon.observer.log.rows[0]
+    assert lines[1].split(",")[:3] == [f"{first.t_s:.6g}", first.state, first.observation]
+    assert lines[-1].split(",")[3:8] == ["", "", "", "", ""]  # the terminal row
+    assert mon.observer.log.rows[-1].terminal and not first.terminal
+
+
+def test_observations_are_drawn_on_the_monitors_observation_stream(spall_flight):
+    """The observer's draws are those of P(o | s') on the stream spawned second from the
+    flight's seed (the derivation the monitor used before the cut), one draw per row."""
+    _, mon, _ = spall_flight
+    rows = mon.observer.log.rows
+    _, s_obs = np.random.SeedSequence(5).spawn(2)
+    again = ObservationSampler(0.7, np.random.default_rng(s_obs))
+    assert [again.draw(r.state) for r in rows] == [r.observation for r in rows]
+
+
+class _Perfect:
+    """An observation source that reads the state exactly (the P_o = 1 observation)."""
+
+    def __init__(self) -> None:
+        self.epochs = []
+        self.o = observation_matrix(1.0)
+
+    def draw(self, state, epoch=None):
+        self.epochs.append(epoch)
+        return OBSERVATION_NAMES[int(np.argmax(self.o[STATE_INDEX[state]]))]
+
+
+def test_a_second_observation_source_plugs_in_and_changes_no_physics(spall_flight):
+    """Another source at the seam: the states are the same, the observations its own, each
+    draw got the epoch's physics, and the flight's physics are those of the default source."""
+    _, ref, _ = spall_flight
+    hc = load_config()
+    fc = load_fault_config()
+    pl = hc.planner
+    plan = time_parametrize(np.array([[0, 0, 1.0], [0, 0, 30.0], [400, 200, 30.0],
+                                      [400, 200, 1.0]]), pl.cruise_speed_m_s, pl.climb_speed_m_s,
+                            pl.descent_speed_m_s, pl.accel_m_s2, pl.lateral_accel_m_s2)
+    wind = generate_wind(hc.wind, plan.duration_s + 70, hc.wind_sample_dt_s,
+                         np.random.default_rng(5))
+    mon = FaultMonitor(fc, FaultPlan(spall_rotor=1, spall_onset_s=10.0), "G", 0.7, seed=5)
+    src = _Perfect()
+    ab = attach_abstraction(mon, source=src)
+    with pytest.raises(ValueError, match="observer already"):
+        attach_abstraction(mon)
+    sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, wind_m_s=wind,
+                    wind_dt_s=hc.wind_sample_dt_s, wind_mean_m_s=hc.wind.mean_m_s,
+                    settings=hc.settings, gains=hc.gains, hooks=[mon])
+    mon.finish(sim.run())
+    assert [r.state for r in ab.log.rows] == [r.state for r in ref.observer.log.rows]
+    o1 = observation_matrix(1.0)
+    assert all(o1[STATE_INDEX[r.state], OBSERVATION_NAMES.index(r.observation)] == 1.0
+               for r in ab.log.rows if not r.terminal)
+    assert [e.t_s for e in src.epochs[:-1]] == [r.t_s for r in ab.log.rows[:-1]]
+    assert src.epochs[-1] is None  # the end state
+    assert np.array_equal(np.asarray(mon.imm_log), np.asarray(ref.imm_log))
+    assert np.array_equal(np.asarray(mon.second_log), np.asarray(ref.second_log))
+
+
+def test_the_simulator_imports_no_decision_layer():
+    """hifi's fault layer, flown without an observer, loads neither cma nor the model."""
+    import subprocess
+    import sys
+
+    code = ("import sys\n"
+            "import uascma.hifi.diagnosis.faults, uascma.hifi.diagnosis.loop\n"
+            "bad = [m for m in sys.modules if m.startswith(('uascma.cma', 'uascma.model', "
+            "'uascma.policies', 'uascma.pomdp'))]\n"
+            "print(bad)\n")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True)
+    assert out.stdout.strip() == "[]"

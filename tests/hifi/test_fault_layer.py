@@ -15,6 +15,7 @@ import math
 import numpy as np
 import pytest
 
+from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.faults import fly_with_faults, load_fault_config
@@ -35,6 +36,10 @@ def _same_rows(a: list, b: list) -> bool:
     return True
 
 
+def _abstraction(sim, mon, mission) -> None:
+    attach_abstraction(mon)  # the MDP state and observation of each second, to compare
+
+
 def assert_same_flight(ref, new, mon_ref=None, mon_new=None, ex_ref=None, ex_new=None):
     """The outcome identical, the histories to 1e-7."""
     assert new.exit_status == ref.exit_status
@@ -47,7 +52,7 @@ def assert_same_flight(ref, new, mon_ref=None, mon_new=None, ex_ref=None, ex_new
     assert np.allclose(new.log, ref.log, rtol=1e-7, atol=1e-7)
     assert np.allclose(new.seconds, ref.seconds, rtol=1e-7, atol=1e-7, equal_nan=True)
     if mon_ref is not None:
-        assert _same_rows(mon_new.abstract_log.rows, mon_ref.abstract_log.rows)
+        assert _same_rows(mon_new.observer.log.rows, mon_ref.observer.log.rows)
         assert np.allclose(np.asarray(mon_new.imm_log), np.asarray(mon_ref.imm_log),
                            rtol=1e-7, atol=1e-9)
         assert np.allclose(np.asarray(mon_new.second_log), np.asarray(mon_ref.second_log),
@@ -69,8 +74,8 @@ def hc():
                                 dict(battery="P", seed=3, random_faults=True)],
                          ids=["case-study", "random-faults-P-3"])
 def test_compiled_fault_layer_flies_the_reference_flight(hc, kw):
-    ref, mon_ref = fly_with_faults(hc, reference_path=True, **kw)
-    new, mon_new = fly_with_faults(hc, **kw)
+    ref, mon_ref = fly_with_faults(hc, reference_path=True, setup=_abstraction, **kw)
+    new, mon_new = fly_with_faults(hc, setup=_abstraction, **kw)
     assert not mon_ref.compiled and mon_new.compiled
     assert_same_flight(ref, new, mon_ref, mon_new)
 
@@ -100,6 +105,7 @@ def test_low_voltage_event_and_python_hooks_between_segments(hc):
         seen: list[float] = []
         mon = FaultMonitor(fc, FaultPlan(3, 6.0, LowVoltageEvent(5.0, 1, 5.0)), "G", seed=4,
                            compiled=compiled)
+        attach_abstraction(mon)
         hook = PeriodicHook(lambda sim, t, seen=seen: seen.append(round(t, 6)), 0.25)
         sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon, hook])
         rec = sim.run(max_time_s=20.0)

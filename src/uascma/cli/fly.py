@@ -60,6 +60,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
     if args.policy is not None:
         return _cmd_fly_cma(args)
+    from uascma.cma.abstraction import attach_abstraction
     from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS, fly_with_faults
     from uascma.hifi.mission import summary_json
     from uascma.jitcache import announce_compilation
@@ -69,7 +70,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
                              wind_speed_m_s=args.wind_speed, out_dir=args.out,
                              spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                              random_faults=args.random_faults, battery_fade=args.battery_fade,
-                             p_obs=args.p_obs, fault_config=args.faults_config)
+                             p_obs=args.p_obs, fault_config=args.faults_config,
+                             # the MDP state and observation of each second: abstract.csv
+                             setup=lambda sim, mon, mission: attach_abstraction(mon))
     _refuse_non_finite(rec)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})

@@ -19,14 +19,38 @@ C (plan flown: completed or landed), T (terminated) or FL (failed: unstable, bat
 The observation is drawn from ``uascma.model.pomdp.observation_matrix(P_o)`` - the very array
 the POMDP is built from - for the state, so the logged observations follow the POMDP's model by
 construction (the tests check it statistically).
+
+**The seam with the simulator.** The fault monitor (``uascma.hifi``, which knows nothing of the
+MDP) computes the physics of every epoch - plan kind, motor health label, MM, RM, t_RUL,
+t_EOD, remaining plan time, BH: one :class:`uascma.hifi.diagnosis.epochs.Epoch` - and hands it
+to the :class:`~uascma.hifi.diagnosis.epochs.EpochObserver` it was given. :class:`Abstraction`
+is that observer here: :func:`attach_abstraction` builds one for a monitor and attaches it
+before the flight; its observations are drawn from the stream the monitor reserves for them
+(``FaultMonitor.observation_seed``, spawned from the flight's seed as before the cut, so the
+draws are the same). At each epoch it maps the physics to the abstract state
+(:func:`abstract_state`), asks its :class:`ObservationSource` for the observation and appends
+one :class:`AbstractionRow` to its :class:`AbstractionLog`, at the same instant, before the
+CMA executive's hook of that second reads it (:meth:`Abstraction.latest`).
+
+**A second observation source** plugs in at :class:`ObservationSource`: an object with
+``draw(state, epoch)`` returning an observation name. :class:`ObservationSampler` flips the true
+state with the POMDP's ``P(o | s')`` (it ignores the epoch); an estimated source would build the
+observation from the epoch's estimated quantities instead (the monitor then puts its
+estimators' outputs in the :class:`~uascma.hifi.diagnosis.epochs.Epoch`). Pass it as
+``attach_abstraction(monitor, source=...)``: the state, the log, the CSV and the executive are
+unchanged. An observer that needs more than a different draw implements the
+:class:`~uascma.hifi.diagnosis.epochs.EpochObserver` protocol itself.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import NamedTuple, Protocol
 
 import numpy as np
 
+from uascma.hifi.diagnosis.epochs import Epoch
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
 
@@ -62,9 +86,19 @@ def terminal_state(exit_status: str) -> str:
     return "FL"
 
 
+class ObservationSource(Protocol):
+    """Where the observation of an epoch comes from (see the module docstring)."""
+
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """The observation name for the true state name ``state`` at ``epoch`` (None: the
+        terminal state the flight ended in)."""
+        ...
+
+
 @dataclass
 class ObservationSampler:
-    """Draws observations from the POMDP's observation model ``P(o | s')`` at accuracy ``p_obs``."""
+    """Draws observations from the POMDP's observation model ``P(o | s')`` at accuracy ``p_obs``
+    (the :class:`ObservationSource` of the paper: the true state, flipped)."""
 
     p_obs: float
     rng: np.random.Generator
@@ -74,41 +108,65 @@ class ObservationSampler:
         self.matrix = observation_matrix(self.p_obs)
         self._cum = np.cumsum(self.matrix, axis=1)
 
-    def draw(self, state: str) -> str:
-        """One observation name for the state name ``state``."""
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """One observation name for the state name ``state`` (``epoch`` is not used)."""
         row = self._cum[STATE_INDEX[state]]
         k = int(np.searchsorted(row, self.rng.random() * row[-1], side="right"))
         return OBSERVATION_NAMES[min(k, len(OBSERVATION_NAMES) - 1)]
 
 
-ABSTRACT_COLUMNS = ("t_s", "state", "observation", "FS", "MH", "MM", "BH", "RM",
-                    "motor_margin", "reachability_margin", "t_rul_s", "t_eod_s",
-                    "t_flight_remaining_s")
+class AbstractionRow(NamedTuple):
+    """One epoch's row of the abstraction (the columns of ``abstract.csv``): time, state and
+    observation names, the state's five features (empty strings in the terminal row), the
+    margins and times behind them (NaN in the terminal row)."""
+
+    t_s: float
+    state: str
+    observation: str
+    FS: str
+    MH: str
+    MM: str
+    BH: str
+    RM: str
+    motor_margin: float
+    reachability_margin: float
+    t_rul_s: float
+    t_eod_s: float
+    t_flight_remaining_s: float
+
+    @property
+    def terminal(self) -> bool:
+        """Whether this is the row of the end state (C, T or FL)."""
+        return not self.FS
+
+
+ABSTRACT_COLUMNS = AbstractionRow._fields
 
 
 @dataclass
 class AbstractionLog:
-    """Per-epoch rows (``ABSTRACT_COLUMNS``) of the abstract state and the observation drawn."""
+    """Per-epoch :class:`AbstractionRow` records of the abstract state and the observation."""
 
-    rows: list[tuple] = field(default_factory=list)
+    rows: list[AbstractionRow] = field(default_factory=list)
 
-    def append(self, row: tuple) -> None:
-        """Add one second's row (in the order of ``ABSTRACT_COLUMNS``)."""
+    def append(self, row: AbstractionRow) -> None:
+        """Add one epoch's row."""
         self.rows.append(row)
 
     def column(self, name: str) -> list:
-        """A column by name."""
-        i = ABSTRACT_COLUMNS.index(name)
-        return [r[i] for r in self.rows]
+        """A column by name (one of ``ABSTRACT_COLUMNS``)."""
+        if name not in ABSTRACT_COLUMNS:
+            raise KeyError(f"no column {name!r}; columns: {', '.join(ABSTRACT_COLUMNS)}")
+        return [getattr(r, name) for r in self.rows]
 
     def state_indices(self) -> np.ndarray:
         """State indices (``uascma.model.states.STATE_INDEX``) of the rows."""
-        return np.array([STATE_INDEX[s] for s in self.column("state")], dtype=int)
+        return np.array([STATE_INDEX[r.state] for r in self.rows], dtype=int)
 
     def observation_indices(self) -> np.ndarray:
         """Observation indices (``OBSERVATION_NAMES`` order) of the rows."""
         idx = {o: i for i, o in enumerate(OBSERVATION_NAMES)}
-        return np.array([idx[o] for o in self.column("observation")], dtype=int)
+        return np.array([idx[r.observation] for r in self.rows], dtype=int)
 
     def to_csv(self, path) -> None:
         """Write the rows as CSV with a header."""
@@ -119,28 +177,81 @@ class AbstractionLog:
                          + "\n")
 
 
-def record_epoch(log: AbstractionLog, sampler: ObservationSampler, t_s: float, fs: str, mh: str,
-                 mm: float, bh: str, rm: float, t_rul_s: float, t_eod_s: float,
-                 t_remaining_s: float) -> str:
+def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -> str:
     """Map one epoch to the abstract state, draw its observation, log both; returns the state."""
-    s = abstract_state(fs, mh, mm, bh, rm)
-    o = sampler.draw(s)
-    f = s.split("|")
-    log.append((t_s, s, o, f[0], f[1], f[2], f[3], f[4], float(mm), float(rm), float(t_rul_s),
-                float(t_eod_s), float(t_remaining_s)))
+    fs = flight_status_of_plan(epoch.plan_kind)
+    mm, rm = epoch.motor_margin, epoch.reachability_margin
+    mm_level, rm_level = margin_level(mm, "MM"), margin_level(rm, "RM")
+    s = abstract_state(fs, epoch.motor_health, mm, epoch.battery_health, rm)
+    o = source.draw(s, epoch)
+    log.append(AbstractionRow(epoch.t_s, s, o, fs, epoch.motor_health, mm_level,
+                              epoch.battery_health, rm_level, float(mm), float(rm),
+                              float(epoch.t_rul_s), float(epoch.t_eod_s),
+                              float(epoch.t_remaining_s)))
     return s
 
 
-def record_end(log: AbstractionLog, sampler: ObservationSampler, t_s: float, exit_status: str
+def record_end(log: AbstractionLog, source: ObservationSource, t_s: float, exit_status: str
                ) -> str:
     """Log the terminal-path state the flight ended in (C, T or FL) and its observation."""
     s = terminal_state(exit_status)
-    o = sampler.draw(s)
+    o = source.draw(s, None)
     nan = float("nan")
-    log.append((t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan))
+    log.append(AbstractionRow(t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan))
     return s
 
 
-__all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "AbstractionLog", "ObservationSampler",
-           "abstract_state", "flight_status_of_plan", "margin_level", "record_end",
-           "record_epoch", "terminal_state"]
+@dataclass
+class Abstraction:
+    """The decision layer's observer of a flight's fault monitor
+    (:class:`uascma.hifi.diagnosis.epochs.EpochObserver`): each epoch's abstract state and
+    observation, in :attr:`log` (see the module docstring). Build it with
+    :func:`attach_abstraction`."""
+
+    source: ObservationSource
+    log: AbstractionLog = field(default_factory=AbstractionLog)
+
+    def on_epoch(self, epoch: Epoch) -> None:
+        """Log the epoch's state and observation."""
+        record_epoch(self.log, self.source, epoch)
+
+    def on_end(self, t_s: float, exit_status: str) -> None:
+        """Log the end state (C, T or FL) and its observation."""
+        record_end(self.log, self.source, t_s, exit_status)
+
+    def latest(self) -> AbstractionRow | None:
+        """The last row logged (None before the first epoch)."""
+        return self.log.rows[-1] if self.log.rows else None
+
+    def epoch_states(self) -> list[tuple[float, str]]:
+        """``(t_s, state)`` of every epoch of the flight (not the end state)."""
+        return [(r.t_s, r.state) for r in self.log.rows if not r.terminal]
+
+    def save(self, out_dir) -> list[Path]:
+        """Write ``abstract.csv`` (the columns ``ABSTRACT_COLUMNS``)."""
+        p = Path(out_dir) / "abstract.csv"
+        self.log.to_csv(p)
+        return [p]
+
+
+def attach_abstraction(monitor, source: ObservationSource | None = None) -> Abstraction:
+    """Attach a new :class:`Abstraction` to a fault monitor
+    (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`) before its flight; returns it.
+
+    ``source`` (default: an :class:`ObservationSampler` at the monitor's ``p_obs`` on the
+    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``).
+    """
+    if monitor.observer is not None:
+        raise ValueError("the fault monitor has an observer already")
+    if source is None:
+        source = ObservationSampler(monitor.p_obs,
+                                    np.random.default_rng(monitor.observation_seed))
+    ab = Abstraction(source)
+    monitor.observer = ab
+    return ab
+
+
+__all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "Abstraction", "AbstractionLog", "AbstractionRow",
+           "ObservationSampler", "ObservationSource", "abstract_state", "attach_abstraction",
+           "flight_status_of_plan", "margin_level", "record_end", "record_epoch",
+           "terminal_state"]

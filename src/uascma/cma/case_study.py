@@ -295,7 +295,7 @@ def write_case_figures(rec, mon, ex, mission, out_dir) -> list[Path]:
     return [
         figure_map(rec, mission, d / "map_top.png"),
         figure_timeseries(rec, d / "timeseries.png"),
-        write_fault_figure(mon, d / "faults.png"),
+        write_fault_figure(mon, d / "faults.png", ex.abstraction.epoch_states()),
         figure_eod(rec, ex, d / "eod_remaining_time.png"),
         figure_currents(rec, mon, ex, d / "motor_currents.png"),
         figure_actions(rec, ex, d / "cma_actions.png"),

@@ -2,17 +2,18 @@
 
 Every second (the MDP epoch, paper "System Architecture") :class:`CMAExecutive`
 
-1. reads the abstraction's true state and observation of that second from the fault monitor
-   (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`, which logs them at the same instant, just
+1. reads the true state and observation of that second from the flight's abstraction
+   (:class:`uascma.cma.abstraction.Abstraction`, the observer of the fault monitor
+   :class:`uascma.hifi.diagnosis.faults.FaultMonitor`, which logs them at the same instant, just
    before);
 2. updates the belief with the action executed a second ago and this observation
    (:class:`uascma.pomdp.updater.DiscreteUpdater`, conditioned on the flight still going, as the
    transition-matrix simulator does);
-3. asks the policy (any object with the ``actions(states, beliefs, observations, map_states)``
-   batch interface of :mod:`uascma.policies`; the executive never builds or solves one) for an
-   action, and checks it against the action set of the current flight status (N: all four;
-   ELPract: NoOp, Terminate, LandASAP; ELASAP: NoOp, Terminate). An unavailable choice is
-   replaced by NoOp and counted (``masked``);
+3. asks the policy (a :class:`uascma.policies.policies.Policy`: the
+   ``actions(states, beliefs, observations, map_states)`` batch interface; the executive never
+   builds or solves one) for an action, and checks it against the action set of the current
+   flight status (N: all four; ELPract: NoOp, Terminate, LandASAP; ELASAP: NoOp, Terminate). An
+   unavailable choice is replaced by NoOp and counted (``masked``);
 4. executes it: NoOp keeps the plan; LandPract takes the nearest checkpoint not yet passed, the
    stored trajectory of largest RM under the EOD predicted for it, and hands the rest of the
    nominal plan to that checkpoint followed by the stored landing to the GNC
@@ -21,7 +22,13 @@ Every second (the MDP epoch, paper "System Architecture") :class:`CMAExecutive`
    ``landasap``: ELASAP); Terminate computes the parachute descent and ends the flight.
 
 A landing action that cannot be carried out (no stored trajectory ahead and no re-plan, no site in
-the footprint) is executed as NoOp, noted, and not retried for ``retry_after_s``.
+the footprint) is executed as NoOp, noted, and not retried for ``retry_after_s``. Every action
+handler returns an :class:`ActionResult`.
+
+What the executive drives is typed by three protocols: the :class:`Simulator` (the part of
+:class:`uascma.hifi.vehicle.flight.FlightSim` it reads and commands), the policy
+(:class:`uascma.policies.policies.Policy`) and the :class:`AbstractionSource` (the state and
+observation of the latest epoch).
 
 Definitions of the outcome flags (the transition-matrix simulator's, :mod:`uascma.tmat.simulator`):
 *original flight plan completed*: the flight reached C on the nominal (delivery) plan, never
@@ -41,13 +48,17 @@ import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
+from uascma.cma.abstraction import Abstraction, AbstractionRow, attach_abstraction
 from uascma.errors import ConfigError
 from uascma.hifi.mission import N_STREAMS
 from uascma.hifi.vehicle import kernel_paths
+from uascma.hifi.vehicle.airframe import Airframe
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.flight import FlightSettings, HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import (
@@ -58,6 +69,7 @@ from uascma.model.states import (
     STATE_INDEX,
     STATE_NAMES,
 )
+from uascma.policies.policies import Policy
 from uascma.pomdp.updater import DiscreteUpdater
 
 NOOP = ACTION_INDEX["NoOp"]
@@ -85,6 +97,69 @@ def outcome_flags(exit_status: str) -> dict[str, bool]:
         "terminated": exit_status == "terminated",
         "safe": exit_status in ("completed", "landed", "terminated", "running"),
     }
+
+
+class Simulator(Protocol):
+    """What the executive reads of and commands to the flight
+    (:class:`uascma.hifi.vehicle.flight.FlightSim` is one)."""
+
+    airframe: Airframe
+    battery: Battery
+    settings: FlightSettings
+    heightmap: HeightMap | None
+    plan: Trajectory
+    working: np.ndarray
+    wind_mean_m_s: np.ndarray
+    t_eod_s: float
+    events: list[tuple[float, str]]
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """(3,) position, m."""
+        ...
+
+    @property
+    def velocity_m_s(self) -> np.ndarray:
+        """(3,) velocity, m/s."""
+        ...
+
+    @property
+    def plan_time_s(self) -> float:
+        """Time along the plan being flown, s."""
+        ...
+
+    def predicted_load_w(self) -> np.ndarray:
+        """Predicted battery power each second of the rest of the plan, W."""
+        ...
+
+    def set_plan(self, plan: Trajectory) -> None:
+        """Hand a new plan to the GNC."""
+        ...
+
+    def terminate(self, reason: str = ...) -> None:
+        """End the flight (flight termination)."""
+        ...
+
+
+class AbstractionSource(Protocol):
+    """Where the executive reads each second's true state and observation
+    (:class:`uascma.cma.abstraction.Abstraction` is one)."""
+
+    def latest(self) -> AbstractionRow | None:
+        """The row of the latest epoch (None before the first)."""
+        ...
+
+
+@dataclass(frozen=True)
+class ActionResult:
+    """What an action handler did: the action executed (index into ``ACTIONS``: the one asked,
+    or NoOp when it could not be carried out), the note saying why not (empty when it was), and
+    for a landing the plan handed to the GNC and the site's record."""
+
+    executed: int
+    note: str = ""
+    plan: Trajectory | None = None
+    site: dict[str, Any] | None = None
 
 
 @dataclass
@@ -126,7 +201,7 @@ class PendingDecision:
     map_state: int
 
 
-def plan_load_w(sim, traj: Trajectory) -> np.ndarray:
+def plan_load_w(sim: Simulator, traj: Trajectory) -> np.ndarray:
     """Predicted battery power (W) each second of ``traj`` flown with the sim's working rotors
     (the model ``FlightSim`` predicts its EOD with)."""
     from uascma.hifi.contingency.landpract import load_profile_w, per_second_mean
@@ -142,18 +217,19 @@ class CMAExecutive:
     ``policy``: a policy object, or None for decisions taken from outside (each second the hook
     only calls :meth:`observe` and leaves the decision :attr:`pending`; the caller, between two
     chunks of ``FlightSim.steps``, calls :meth:`act`); ``updater``: the Bayes filter of the
-    POMDP the policy was made for; ``initial_belief`` (S,); ``monitor``: the flight's fault
-    monitor (its ``abstract_log`` gives the true state and observation each second);
+    POMDP the policy was made for; ``initial_belief`` (S,); ``abstraction``: where the true
+    state and observation of each second are read (:func:`prepare_cma_flight` passes the
+    :class:`uascma.cma.abstraction.Abstraction` attached to the flight's fault monitor);
     ``landing``: a :class:`LandingContext`; ``policy_rng``: where a randomised policy (one with
     ``uses_random_stream``, such as ``constrained-mdp``) gets its uniform each decision, so that
     its choices depend on the flight's seed only (:func:`prepare_cma_flight` passes a stream of
     the flight's seed).
     """
 
-    policy: Any
+    policy: Policy | None
     updater: DiscreteUpdater
     initial_belief: np.ndarray
-    monitor: Any
+    abstraction: AbstractionSource
     landing: LandingContext
     policy_rng: np.random.Generator | None = None
     retry_after_s: float = 10.0
@@ -177,7 +253,7 @@ class CMAExecutive:
             reset()
 
     # ---- the hook ----
-    def __call__(self, sim, t_s: float) -> None:
+    def __call__(self, sim: Simulator, t_s: float) -> None:
         if self._done:
             return
         t0 = time.perf_counter()
@@ -194,21 +270,19 @@ class CMAExecutive:
         self.act(sim, a)
 
     def observe(self, t_s: float) -> PendingDecision:
-        """Read the monitor's abstraction of ``t_s`` and update the belief with the action
-        executed a second ago; the decision of ``t_s`` is then :attr:`pending` until
-        :meth:`act`."""
-        rows = self.monitor.abstract_log.rows
-        if not rows or abs(rows[-1][0] - t_s) > 1e-6 or not rows[-1][3]:
+        """Read the abstraction of ``t_s`` and update the belief with the action executed a
+        second ago; the decision of ``t_s`` is then :attr:`pending` until :meth:`act`."""
+        row = self.abstraction.latest()
+        if row is None or abs(row.t_s - t_s) > 1e-6 or row.terminal:
             raise RuntimeError(f"CMA executive at {t_s} s: no abstraction for this second (the "
                                "fault monitor must run before the executive at the same instant)")
-        row = rows[-1]
-        s, o, fs = STATE_INDEX[row[1]], OBSERVATION_INDEX[row[2]], row[3]
+        s, o, fs = STATE_INDEX[row.state], OBSERVATION_INDEX[row.observation], row.FS
         self.belief = self.updater.update(self.belief, self._prev, o)
         m = int(np.argmax(self.belief))
         self.pending = PendingDecision(float(t_s), s, o, fs, m)
         return self.pending
 
-    def act(self, sim, action: int) -> Decision:
+    def act(self, sim: Simulator, action: int) -> Decision:
         """Carry out ``action`` (index into ``ACTIONS``) for the :attr:`pending` decision.
 
         A choice outside the flight status's action set is replaced by NoOp and counted in
@@ -227,41 +301,46 @@ class CMAExecutive:
             self.masked += 1
             note = f"{chosen} not available in {p.flight_status}: NoOp"
             a = NOOP
-        executed, why = self._execute(sim, p.t_s, a)
-        note = note or why
+        r = self._execute(sim, p.t_s, a)
+        note = note or r.note
         d = Decision(p.t_s, STATE_NAMES[p.state], OBSERVATION_NAMES[p.observation],
                      STATE_NAMES[p.map_state], float(self.belief[p.map_state]), chosen,
-                     ACTIONS[executed], note)
+                     ACTIONS[r.executed], note)
         self.decisions.append(d)
-        assert ACTIONS[executed] in AVAILABLE_ACTIONS[p.flight_status]
-        self._prev = executed
+        assert ACTIONS[r.executed] in AVAILABLE_ACTIONS[p.flight_status]
+        self._prev = r.executed
         return d
 
     # ---- the actions ----
-    def _execute(self, sim, t_s: float, a: int) -> tuple[int, str]:
+    def _execute(self, sim: Simulator, t_s: float, a: int) -> ActionResult:
         if a == NOOP:
-            return NOOP, ""
+            return ActionResult(NOOP)
         last = self._failed_at.get(a)
         if last is not None and t_s - last < self.retry_after_s:
-            return NOOP, f"{ACTIONS[a]} failed at {last:g} s, not retried yet: NoOp"
+            return ActionResult(NOOP, f"{ACTIONS[a]} failed at {last:g} s, not retried yet: NoOp")
         if a == TERMINATE:
-            self._terminate(sim, t_s)
-            return TERMINATE, ""
+            return self._terminate(sim, t_s)
         fn = self._landpract if a == LANDPRACT else self._landasap
         t0 = time.perf_counter()
-        got = fn(sim, t_s)
+        r = fn(sim, t_s)
         self.timings_s.setdefault(ACTIONS[a], []).append(time.perf_counter() - t0)
-        if isinstance(got, str):
+        if r.plan is None:
             self._failed_at[a] = t_s
-            return NOOP, f"{ACTIONS[a]}: {got}: NoOp"
-        traj, info = got
-        sim.set_plan(traj)
+            return r
+        info = r.site
+        assert info is not None
+        sim.set_plan(r.plan)
         self.landing_choice = info
         sim.events.append((t_s, f"CMA {ACTIONS[a]}: to site {info['id']} ({info['how']}, "
                                 f"RM {info['planned_rm']:.3f})"))
-        return a, ""
+        return r
 
-    def _terminate(self, sim, t_s: float) -> None:
+    @staticmethod
+    def _cannot(a: int, why: str) -> ActionResult:
+        """The result of a landing action ``a`` that cannot be carried out: NoOp."""
+        return ActionResult(NOOP, f"{ACTIONS[a]}: {why}: NoOp")
+
+    def _terminate(self, sim: Simulator, t_s: float) -> ActionResult:
         from uascma.hifi.contingency.parachute import parachute_descent
 
         d = parachute_descent(sim.position_m, sim.velocity_m_s, sim.airframe,
@@ -272,8 +351,9 @@ class CMAExecutive:
         sim.terminate(f"CMA Terminate: parachute, touchdown at "
                       f"({d.touchdown_m[0]:.1f}, {d.touchdown_m[1]:.1f}, {d.touchdown_m[2]:.1f}) m "
                       f"after {d.descent_time_s:.1f} s")
+        return ActionResult(TERMINATE)
 
-    def _eod_s(self, sim, load_w: np.ndarray) -> float:
+    def _eod_s(self, sim: Simulator, load_w: np.ndarray) -> float:
         st = sim.settings
         return sim.battery.time_to_eod_s(load_w, 1.0, st.eod_step_s, st.eod_horizon_s,
                                          kernels=self._eod_kernels)
@@ -287,7 +367,7 @@ class CMAExecutive:
                     planned_rm=round(1.0 - traj.duration_s / t_eod, 4) if t_eod > 0
                     else float("-inf"), **extra)
 
-    def _landpract(self, sim, t_s: float):
+    def _landpract(self, sim: Simulator, t_s: float) -> ActionResult:
         from uascma.hifi.contingency.landpract import splice
 
         db = self.landing.database
@@ -296,7 +376,7 @@ class CMAExecutive:
         cp = db.nearest_checkpoint(sim.position_m, t_plan)
         entries = db.entries_from(cp.index)
         if not entries:
-            return f"no stored trajectory from checkpoint {cp.index}"
+            return self._cannot(LANDPRACT, f"no stored trajectory from checkpoint {cp.index}")
         lead = cp.plan_time_s - t_plan
         dist = float(np.linalg.norm(cp.position_m - sim.position_m))
         if lead >= -sim.plan.dt_s:
@@ -312,18 +392,18 @@ class CMAExecutive:
                 traj = Trajectory(traj.samples, traj.dt_s, kind=LANDPRACT_KIND,
                                   meta=dict(traj.meta))
                 t_eod = self._eod_s(sim, plan_load_w(sim, traj))
-                return traj, self._site_info(
+                return ActionResult(LANDPRACT, plan=traj, site=self._site_info(
                     choice.entry.site, "stored trajectory from the checkpoint ahead",
                     "LandPract", traj, t_eod, checkpoint=cp.index,
                     checkpoint_m=[round(float(v), 2) for v in cp.position_m],
                     distance_to_checkpoint_m=round(dist, 2), lead_s=round(lead, 2),
                     stored_flight_time_s=round(choice.entry.flight_time_s, 2),
-                    stored_rm_at_checkpoint=round(choice.reachability_margin, 4))
+                    stored_rm_at_checkpoint=round(choice.reachability_margin, 4)))
         # every checkpoint is behind: fly from here to the best stored site of the nearest one
         choice = db.query(sim.position_m, lambda e: self._eod_s(sim, e.load_w[n_off]))
         planner = self.landing.planner
         if planner is None:
-            return "past the last checkpoint and no planner to re-plan"
+            return self._cannot(LANDPRACT, "past the last checkpoint and no planner to re-plan")
         site = choice.entry.site
         tgt = site.position_m + np.array([0.0, 0.0, self.landing.config.sites.touchdown_height_m])
         try:
@@ -333,31 +413,31 @@ class CMAExecutive:
                                 initial_velocity_m_s=sim.velocity_m_s, kind=LANDPRACT_KIND,
                                 key_prefix="landpract")
         except ConfigError as e:
-            return f"re-plan to site {site.id} failed ({e})"
+            return self._cannot(LANDPRACT, f"re-plan to site {site.id} failed ({e})")
         t_eod = self._eod_s(sim, plan_load_w(sim, traj))
-        return traj, self._site_info(site, "re-planned to the nearest checkpoint's best site",
-                                     "LandPract", traj, t_eod, checkpoint=cp.index,
-                                     checkpoint_m=[round(float(v), 2) for v in cp.position_m],
-                                     distance_to_checkpoint_m=round(dist, 2))
+        return ActionResult(LANDPRACT, plan=traj, site=self._site_info(
+            site, "re-planned to the nearest checkpoint's best site", "LandPract", traj, t_eod,
+            checkpoint=cp.index, checkpoint_m=[round(float(v), 2) for v in cp.position_m],
+            distance_to_checkpoint_m=round(dist, 2)))
 
-    def _landasap(self, sim, t_s: float):
+    def _landasap(self, sim: Simulator, t_s: float) -> ActionResult:
         from uascma.hifi.contingency.footprint import plan_landasap
 
         lc = self.landing.config
         t_eod = float(sim.t_eod_s)
         if not t_eod > 0:
-            return "no energy left (t_EOD <= 0)"
+            return self._cannot(LANDASAP, "no energy left (t_EOD <= 0)")
         ch = plan_landasap(sim.position_m, sim.velocity_m_s, t_eod, self.landing.sites,
                            lc.footprint, planner=self.landing.planner,
                            touchdown_height_m=lc.sites.touchdown_height_m)
         if ch is None:
-            return "no plannable landing site inside the footprint"
+            return self._cannot(LANDASAP, "no plannable landing site inside the footprint")
         traj = Trajectory(ch.trajectory.samples, ch.trajectory.dt_s, kind=LANDASAP_KIND,
                           meta=dict(ch.trajectory.meta))
         t_eod2 = self._eod_s(sim, plan_load_w(sim, traj))
-        return traj, self._site_info(ch.site, "footprint planner", "LandASAP", traj, t_eod2,
-                                     sites_in_footprint=len(ch.candidates),
-                                     footprint_t_eod_s=round(t_eod, 2))
+        return ActionResult(LANDASAP, plan=traj, site=self._site_info(
+            ch.site, "footprint planner", "LandASAP", traj, t_eod2,
+            sites_in_footprint=len(ch.candidates), footprint_t_eod_s=round(t_eod, 2)))
 
     # ---- results ----
     def summary(self, record) -> dict[str, Any]:
@@ -445,12 +525,14 @@ class CMAFlight:
     """A delivery flight with the fault layer and the CMA executive, built and not yet flown.
 
     ``faults``: the :class:`uascma.hifi.diagnosis.faults.FaultFlight` (its ``sim``, ``monitor``,
-    ``mission``, ``config``); ``executive``: the :class:`CMAExecutive`, the sim's last hook.
+    ``mission``, ``config``); ``executive``: the :class:`CMAExecutive`, the sim's last hook;
+    ``abstraction``: the monitor's observer the executive reads.
     Fly it with ``sim.run()`` or step it with ``sim.steps()``, then :meth:`finish` the record.
     """
 
     faults: Any
     executive: CMAExecutive
+    abstraction: Abstraction
 
     @property
     def sim(self):
@@ -490,12 +572,13 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
     # wind, faults, sensors, ...: uascma.hifi.mission.rng_streams)
     policy_rng = np.random.default_rng(
         np.random.SeedSequence(ff.config.seed, spawn_key=(N_STREAMS,)))
+    abstraction = attach_abstraction(ff.monitor)
     ex = CMAExecutive(policy, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK),
-                      pomdp.initial_belief, ff.monitor, ctx, policy_rng=policy_rng)
-    ff.sim.hooks.append(ex)  # after the monitor: it reads the monitor's row of the instant
+                      pomdp.initial_belief, abstraction, ctx, policy_rng=policy_rng)
+    ff.sim.hooks.append(ex)  # after the monitor: it reads the abstraction's row of the instant
     if setup is not None:
         setup(ff.sim, ff.monitor, ff.mission)
-    return CMAFlight(ff, ex)
+    return CMAFlight(ff, ex, abstraction)
 
 
 def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
@@ -531,7 +614,8 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
         ex.save(out_dir)
         if flight_figures:
             write_figures(rec, flight.mission, out_dir)
-            write_fault_figure(mon, Path(out_dir) / "faults.png")
+            write_fault_figure(mon, Path(out_dir) / "faults.png",
+                               flight.abstraction.epoch_states())
     return rec, mon, ex, flight.mission
 
 
@@ -550,11 +634,14 @@ def summary_document(rec) -> dict[str, Any]:
 __all__ = [
     "CMA_SUMMARY_KEYS",
     "FLYING_MASK",
+    "AbstractionSource",
+    "ActionResult",
     "CMAExecutive",
     "CMAFlight",
     "Decision",
     "LandingContext",
     "PendingDecision",
+    "Simulator",
     "fly_with_cma",
     "landing_context",
     "outcome_flags",

@@ -23,12 +23,17 @@ from __future__ import annotations
 
 import dataclasses
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from uascma.cma.abstraction import AbstractionLog
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
+
+if TYPE_CHECKING:
+    from uascma.cma.executive import Decision
 
 #: fades by battery health (M: one of the campaign's ``medium_fades``)
 _FADES = {"G": ("none",), "P": ("both",)}
@@ -91,18 +96,20 @@ def scenario_config(config, scenario: Scenario):
     return dataclasses.replace(config, wind=wind)
 
 
-def abstract_transitions(monitor, executive) -> list[tuple[int, int, int, int]]:
-    """The flight's abstract transitions as ``(s, a, s2, count)``: the state logged each second,
-    the action executed in it, and the state logged a second later (the last one the end state
-    C, T or FL the flight ended in)."""
-    rows = monitor.abstract_log.rows
-    decisions = executive.decisions
+def abstract_transitions(log: AbstractionLog, decisions: Sequence[Decision]
+                         ) -> list[tuple[int, int, int, int]]:
+    """The flight's abstract transitions as ``(s, a, s2, count)``: the state logged each second
+    (``log``: the flight's :class:`uascma.cma.abstraction.AbstractionLog`), the action executed
+    in it (the executive's ``decisions``), and the state logged a second later (the last one the
+    end state C, T or FL the flight ended in)."""
+    rows = log.rows
     counts: Counter = Counter()
     for k, d in enumerate(decisions[: len(rows) - 1]):
-        if abs(rows[k][0] - d.t_s) > 1e-6 or rows[k][1] != d.state:
+        if abs(rows[k].t_s - d.t_s) > 1e-6 or rows[k].state != d.state:
             raise RuntimeError(f"decision {k} at {d.t_s} s does not match the abstraction's row "
-                               f"at {rows[k][0]} s")
-        counts[(STATE_INDEX[d.state], ACTION_INDEX[d.executed], STATE_INDEX[rows[k + 1][1]])] += 1
+                               f"at {rows[k].t_s} s")
+        counts[(STATE_INDEX[d.state], ACTION_INDEX[d.executed],
+                STATE_INDEX[rows[k + 1].state])] += 1
     return [(s, a, s2, n) for (s, a, s2), n in sorted(counts.items())]
 
 
@@ -123,7 +130,7 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     from uascma.cma.executive import fly_with_cma
 
     flight_cfg = scenario_config(config, scenario)
-    rec, monitor, executive, _ = fly_with_cma(
+    rec, _, executive, _ = fly_with_cma(
         policy, pomdp, cache_dir=cache_dir, config=flight_cfg, forecast_config=config,
         landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
@@ -131,10 +138,11 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
-    transitions = abstract_transitions(monitor, executive)
+    log = executive.abstraction.log
+    transitions = abstract_transitions(log, executive.decisions)
     rewards = pomdp.rewards
     reward = sum(n * float(rewards[s, a]) for s, a, _, n in transitions)
-    end = STATE_INDEX[monitor.abstract_log.rows[-1][1]] if monitor.abstract_log.rows else None
+    end = STATE_INDEX[log.rows[-1].state] if log.rows else None
     if end in _END_INDICES:
         reward += float(rewards[end, 0])
     p_map = [float(np.max(pomdp.initial_belief))] + [d.p_map for d in executive.decisions]

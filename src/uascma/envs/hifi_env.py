@@ -186,9 +186,10 @@ class CMAHighFidelityEnv(gym.Env):
         return True
 
     def _end(self) -> None:
-        row = self.flight.monitor.abstract_log.rows[-1]  # the end state the monitor logged
-        self._state = STATE_INDEX[row[1]]
-        self._obs = OBSERVATION_NAMES.index(row[2])
+        row = self.flight.abstraction.latest()  # the end state the abstraction logged
+        assert row is not None and row.terminal
+        self._state = STATE_INDEX[row.state]
+        self._obs = OBSERVATION_NAMES.index(row.observation)
         self._t_s = float(self.record.flight_time_s)
         self._done = True
 

@@ -15,11 +15,14 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    reconfigures the allocation to the quadrotor without the failed rotor and its opposite
    (``set_working_rotors``);
 3. injects the optional sudden low-voltage event (:mod:`uascma.hifi.vehicle.degradation`);
-4. every MDP epoch (1 s) computes t_RUL under the predicted load of the plan being flown, the
-   motor margin, and logs the abstract state and an observation (:mod:`uascma.cma.abstraction`).
+4. every decision epoch (1 s) computes t_RUL under the predicted load of the plan being flown,
+   the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
+   to its observer, if it has one (the decision layer's abstraction to the MDP state and
+   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
-draw, the sensor noise and the observations, so changing ``P_o`` changes no physics.
+draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
+so changing ``P_o`` changes no physics.
 """
 
 from __future__ import annotations
@@ -32,9 +35,9 @@ from typing import Any
 import numpy as np
 
 from uascma import validate
-from uascma.cma import abstraction as ab
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.epochs import Epoch, EpochObserver
 from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
@@ -217,9 +220,13 @@ SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachabili
 class FaultMonitor:
     """The fault hook of a flight (see the module docstring). Call :meth:`finish` at the end.
 
-    ``battery_health``: BH of the flight; ``p_obs``: observation accuracy (default the
-    config's); ``seed``: an int or the flight's ``SeedSequence`` (spawned into sensor and
-    observation streams); ``reconfigure``: switch to the quadrotor allocation on a declared jam;
+    ``battery_health``: BH of the flight; ``p_obs``: observation accuracy of the flight
+    (default the config's; the monitor only carries it for its observer and the summary);
+    ``seed``: an int or the flight's ``SeedSequence`` (spawned into the sensor stream and
+    :attr:`observation_seed`); ``observer``: an
+    :class:`uascma.hifi.diagnosis.epochs.EpochObserver` that receives every epoch and the end
+    (None: nobody; may be set until the flight starts); ``reconfigure``: switch to the
+    quadrotor allocation on a declared jam;
     ``imm_input``: the IMM's input, ``motor-model`` (default: the mean over the filter step of
     the thrust each rotor gives if it follows the GNC's motor model, accumulated by the compiled
     loop) or ``command`` (the thrusts commanded at the start of the step, held over it).
@@ -241,7 +248,9 @@ class FaultMonitor:
     reconfigure: bool = True
     imm_input: str = "motor-model"
     compiled: bool = True
+    observer: EpochObserver | None = None
     period_s: float = field(init=False)
+    observation_seed: np.random.SeedSequence = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
     jam_detected_s: float | None = field(init=False, default=None)
@@ -249,16 +258,15 @@ class FaultMonitor:
     imm_log: list[list[float]] = field(init=False, default_factory=list)
     second_log: list[list[float]] = field(init=False, default_factory=list)
     motor_current_log: list[list[float]] = field(init=False, default_factory=list)
-    abstract_log: ab.AbstractionLog = field(init=False, default_factory=ab.AbstractionLog)
 
     def __post_init__(self) -> None:
         self.period_s = 1.0 / self.cfg.imm.rate_hz
         ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else (
             np.random.SeedSequence(self.seed))
-        s_sensor, s_obs = ss.spawn(2)
+        s_sensor, self.observation_seed = ss.spawn(2)
         self._rng_sensor = np.random.default_rng(s_sensor)
-        p_obs = self.cfg.p_obs if self.p_obs is None else self.p_obs
-        self.sampler = ab.ObservationSampler(p_obs, np.random.default_rng(s_obs))
+        if self.p_obs is None:
+            self.p_obs = self.cfg.p_obs
         if self.faults.spall_rotor is not None:
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
                                     BearingSpallModel(self.cfg.bearing))
@@ -379,7 +387,7 @@ class FaultMonitor:
         if layer is not None:
             layer.load_kernels()
 
-    # ---- prognosis and abstraction at the epoch ----
+    # ---- prognosis at the epoch ----
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """Per-second (speed rad/s, thrust N) of one working rotor for the rest of the plan."""
         af = sim.airframe
@@ -419,16 +427,18 @@ class FaultMonitor:
         self.t_rul_s, self.motor_margin = t_rul, mm
         rm = sim.reachability_margin
         rm = rm if math.isfinite(rm) or rm == float("-inf") else 1.0
-        fs = ab.flight_status_of_plan(sim.plan.kind)
-        ab.record_epoch(self.abstract_log, self.sampler, t_s, fs, mh, mm, self.battery_health,
-                        rm, t_rul, sim.t_eod_s, t_rem)
+        if self.observer is not None:
+            self.observer.on_epoch(Epoch(t_s, sim.plan.kind, mh, float(mm), float(rm),
+                                         float(t_rul), float(sim.t_eod_s), float(t_rem),
+                                         self.battery_health))
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
         self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
 
     def finish(self, record) -> dict[str, Any]:
-        """Log the end state and return the JSON additions of ``uascma fly``."""
-        ab.record_end(self.abstract_log, self.sampler, record.flight_time_s,
-                      record.exit_status.value)
+        """Tell the observer how the flight ended; return the JSON additions of ``uascma
+        fly``."""
+        if self.observer is not None:
+            self.observer.on_end(record.flight_time_s, record.exit_status.value)
         sp = self.spall
         return {
             "spall_time_s": None if sp is None or not sp.active else round(sp.onset_s, 3),
@@ -438,12 +448,13 @@ class FaultMonitor:
                 self.jam_detected_s, 3),
             "detected_rotor": self.detected_rotor,
             "battery_health": self.battery_health,
-            "p_obs": self.sampler.p_obs,
+            "p_obs": self.p_obs,
         }
 
     def save(self, out_dir) -> list[Path]:
         """Write ``faults_1hz.csv`` (spall, t_RUL, MM, RM, EOD, motor currents), ``imm.csv``
-        (mode probabilities at the IMM rate) and ``abstract.csv`` (state and observation)."""
+        (mode probabilities at the IMM rate) and the observer's files (the abstraction's
+        ``abstract.csv``: state and observation); returns their paths."""
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         n = len(self.motor_current_log[0]) - 1 if self.motor_current_log else 0
@@ -456,9 +467,7 @@ class FaultMonitor:
         icols = ["t_s", "map_mode", "p_nominal"] + [f"p_rotor_{k}_out" for k in range(1, nm)]
         np.savetxt(p2, np.asarray(self.imm_log).reshape(-1, nm + 2), delimiter=",",
                    header=",".join(icols), comments="", fmt="%.6g")
-        p3 = d / "abstract.csv"
-        self.abstract_log.to_csv(p3)
-        return [p1, p2, p3]
+        return [p1, p2, *(self.observer.save(d) if self.observer is not None else [])]
 
 
 def motor_currents_a(sim) -> np.ndarray:
@@ -562,9 +571,10 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
                           mon.detected_rotor, mon.jam_detected_s, rec.exit_status.value)
 
 
-def write_fault_figure(mon: FaultMonitor, path) -> Path:
+def write_fault_figure(mon: FaultMonitor, path, states=None) -> Path:
     """The case-study figure: spall size and t_RUL, motor currents, t_EOD and RM, IMM mode
-    probabilities and the abstract state over the flight (PNG)."""
+    probabilities and, given ``states`` ((t_s, name) of each epoch), the abstract state over
+    the flight (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -595,7 +605,7 @@ def write_fault_figure(mon: FaultMonitor, path) -> Path:
         ax[3].plot(imm[:, 0], imm[:, 2 + k], label="nominal" if k == 0 else f"rotor {k} out")
     ax[3].set_ylabel("IMM mode probability")
     ax[3].legend(ncol=4, fontsize=7)
-    rows = [r for r in mon.abstract_log.rows if r[4]]
+    rows = list(states or ())
     names = sorted({r[1] for r in rows})
     ax[4].step([r[0] for r in rows], [names.index(r[1]) for r in rows], where="post")
     ax[4].set_yticks(range(len(names)), names, fontsize=7)
@@ -720,7 +730,9 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     Randomness: the run's seed streams 1 (fault draw) and 2 (sensors, observations), stream 0
     being the wind (``uascma.hifi.mission``). Returns ``(record, monitor)``; the record's
     ``extra`` holds the JSON additions. ``out_dir`` also gets ``faults_1hz.csv``, ``imm.csv``,
-    ``abstract.csv`` and ``faults.png``. Bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``faults.png`` and the files of the monitor's observer (``abstract.csv`` when ``setup``
+    attached the abstraction, :func:`uascma.cma.abstraction.attach_abstraction`). Bad
+    arguments raise :class:`uascma.errors.UascmaError`.
     ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
     flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
     """
@@ -741,5 +753,7 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
 
         write_figures(rec, mission, out_dir)
         mon.save(out_dir)
-        write_fault_figure(mon, Path(out_dir) / "faults.png")
+        # the abstract-state panel when the observer is the decision layer's abstraction
+        states = getattr(mon.observer, "epoch_states", None)
+        write_fault_figure(mon, Path(out_dir) / "faults.png", states() if states else None)
     return rec, mon

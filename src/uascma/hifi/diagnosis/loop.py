@@ -6,14 +6,15 @@ the EOD update and its 1 Hz row (``FlightSim.update_eod``), and everything of
 :class:`uascma.hifi.diagnosis.faults.FaultMonitor` - the spall grows at the faulty rotor's load and
 seizes
 it at the threshold, the IMM steps on the simulated measurement and the thrusts of the GNC's
-motor model (:func:`uascma.hifi.diagnosis.imm_kernels.imm_cycle`), and every MDP epoch the
-prognosis (t_RUL, motor margin) and the abstraction's numbers are recorded. It returns to
+motor model (:func:`uascma.hifi.diagnosis.imm_kernels.imm_cycle`), and every decision epoch
+the prognosis (t_RUL, motor margin) and the epoch's margins are recorded. It returns to
 Python only when Python must act (``RET_*``): a Python hook is due (the CMA's 1 Hz decision),
 the IMM has declared a failure (the quadrotor reconfiguration), the low-voltage event is due,
 a buffer needs room, the flight ended or its time limit is reached.
 
 :class:`CompiledFaultLayer` is the Python side: it holds the arrays, turns what the kernel
-recorded into the monitor's logs (the same rows, in the same order, as the reference path),
+recorded into the monitor's logs and its observer's epochs (the same rows and
+:class:`uascma.hifi.diagnosis.epochs.Epoch` records, in the same order, as the reference path),
 and drives :meth:`uascma.hifi.vehicle.flight.FlightSim.steps` when the monitor runs compiled. The
 reference path (the monitor as a Python hook every 0.05 s) stays selectable:
 ``FaultMonitor(compiled=False)``, ``prepare_fault_flight(reference_path=True)``.
@@ -28,6 +29,7 @@ import numpy as np
 
 from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
+from uascma.hifi.diagnosis.epochs import MOTOR_HEALTH, Epoch
 from uascma.hifi.vehicle import kernels as K
 
 try:
@@ -80,7 +82,7 @@ EP_T_REM = 6
 EP_MH = 7  # 0 NF, 1 SF, 2 JF
 EP_CUR = 8  # n motor currents follow
 
-MH_NAMES = ("NF", "SF", "JF")
+MH_NAMES = MOTOR_HEALTH  # EP_MH indexes it
 
 
 @_njit(cache=True, nogil=True)
@@ -343,8 +345,7 @@ class CompiledFaultLayer:
         self.imm_buf = np.zeros((rows * 20, 2 + mdl.n_modes))
         self.ep_buf = np.zeros((rows, EP_CUR + n))
         self._load_key: tuple | None = None
-        self._fs_key: int | None = None
-        self._fs = "N"
+        self._kind = sim.plan.kind  # of the plan flown in the current segment
         self.used = False
 
     # ---- buffers ----
@@ -392,15 +393,14 @@ class CompiledFaultLayer:
             fi[FI_SEC_N] = 0
         ne = int(fi[FI_EP_N])
         if ne:
-            from uascma.cma import abstraction as ab
-
+            obs = mon.observer
             for row in self.ep_buf[:ne]:
                 t_s = round(int(row[EP_STEP]) * dt, 9)
                 mm, rm, t_rul = float(row[EP_MM]), float(row[EP_RM]), float(row[EP_T_RUL])
                 t_eod, t_rem = float(row[EP_T_EOD]), float(row[EP_T_REM])
-                ab.record_epoch(mon.abstract_log, mon.sampler, t_s, self._fs,
-                                MH_NAMES[int(row[EP_MH])], mm, mon.battery_health, rm, t_rul,
-                                t_eod, t_rem)
+                if obs is not None:
+                    obs.on_epoch(Epoch(t_s, self._kind, MH_NAMES[int(row[EP_MH])], mm, rm,
+                                       t_rul, t_eod, t_rem, mon.battery_health))
                 mon.second_log.append([t_s, float(row[EP_SPALL]), t_rul, mm, rm, t_eod])
                 mon.motor_current_log.append([t_s, *row[EP_CUR:].tolist()])
             fi[FI_EP_N] = 0
@@ -454,8 +454,6 @@ class CompiledFaultLayer:
     def steps(self, max_time_s: float | None) -> Generator[float, None, tuple]:
         """The loop of ``FlightSim.steps`` with the fault layer compiled; returns ``(status,
         exit_status, reason, log, stats, seconds)`` for ``FlightSim`` to build its record."""
-        from uascma.cma.abstraction import flight_status_of_plan
-
         sim, mon = self.sim, self.mon
         self.used = True
         st = sim.settings
@@ -486,9 +484,7 @@ class CompiledFaultLayer:
         while True:
             t_limit = (max_time_s if max_time_s is not None
                        else sim.plan_t0_s + sim.plan.duration_s + st.time_limit_margin_s)
-            if id(sim.plan) != self._fs_key:
-                self._fs = flight_status_of_plan(sim.plan.kind)
-                self._fs_key = id(sim.plan)
+            self._kind = sim.plan.kind  # a plan changes only between segments
             code = fault_segment(*self._args(log, stats, steps_per_log, chunk_steps, eod_steps,
                                              py_steps, t_limit))
             sim._step = int(self.fi[FI_STEP])
