@@ -9,10 +9,12 @@ import numpy as np
 import pytest
 
 from uascma.cli import main
-from uascma.cma.abstraction import terminal_state
+from uascma.cma.abstraction import AbstractionRow, terminal_state
 from uascma.cma.executive import (
     CMA_SUMMARY_KEYS,
     FLYING_MASK,
+    CMAExecutive,
+    LandingContext,
     fly_with_cma,
     outcome_flags,
     summary_document,
@@ -171,6 +173,57 @@ def test_belief_is_the_bayes_filter_of_executed_actions_and_observations(model, 
             pol.mdp_policy.actions[m]]
         prev = ACTION_INDEX[d.executed]
     np.testing.assert_allclose(b, ex.belief, atol=1e-12)
+
+
+class _Abstraction:
+    """An abstraction source the test writes the rows of."""
+
+    def __init__(self):
+        self.rows = []
+
+    def latest(self):
+        return self.rows[-1] if self.rows else None
+
+    def at(self, t_s, state, observation):
+        nan = float("nan")
+        f = state.split("|")
+        self.rows.append(AbstractionRow(t_s, state, observation, *f, nan, nan, nan, nan, nan))
+
+
+class _NoEnergy:
+    """A simulator at the end of its energy (t_EOD = 0): LandASAP cannot plan."""
+
+    def __init__(self):
+        self.t_eod_s = 0.0
+        self.events = []
+
+
+def test_a_landing_that_cannot_be_carried_out_is_noop_and_not_retried_at_once(model):
+    """The executive's rules without a flight: an impossible LandASAP is executed as NoOp with
+    its reason, not retried within ``retry_after_s``, retried after; a choice outside the flight
+    status's set is masked; the row of another second is refused."""
+    _mc, pomdp = model
+    ab = _Abstraction()
+    ex = CMAExecutive(None, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK), pomdp.initial_belief,
+                      ab, LandingContext([], None, None, None), retry_after_s=10.0)
+    sim = _NoEnergy()
+    notes = []
+    for t in (1.0, 2.0, 11.0):
+        ab.at(t, "N|SF|MM0|M|RM1", "N|MM0|RM1")
+        ex.observe(t)
+        d = ex.act(sim, ACTION_INDEX["LandASAP"])
+        assert (d.chosen, d.executed, d.t_s) == ("LandASAP", "NoOp", t)
+        notes.append(d.note)
+    assert notes == ["LandASAP: no energy left (t_EOD <= 0): NoOp",
+                     "LandASAP failed at 1 s, not retried yet: NoOp",
+                     "LandASAP: no energy left (t_EOD <= 0): NoOp"]
+    ab.at(12.0, "ELASAP|SF|MM0|M|RM1", "ELASAP|MM0|RM1")
+    ex.observe(12.0)
+    d = ex.act(sim, ACTION_INDEX["LandPract"])
+    assert d.executed == "NoOp" and d.note == "LandPract not available in ELASAP: NoOp"
+    assert ex.masked == 1 and ex.landing_choice is None and sim.events == []
+    with pytest.raises(RuntimeError, match="no abstraction for this second"):
+        ex.observe(13.0)
 
 
 def test_outcome_flags_are_the_transition_matrix_definitions():
