@@ -44,6 +44,7 @@ unchanged. An observer that needs more than a different draw implements the
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import NamedTuple, Protocol
@@ -55,6 +56,7 @@ from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
 
 
+@functools.cache
 def flight_status_of_plan(kind: str) -> str:
     """FS of a plan kind: ``delivery`` -> N; a kind naming ASAP -> ELASAP; any other (an
     emergency landing when practical) -> ELPract."""
@@ -179,13 +181,11 @@ class AbstractionLog:
 
 def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -> str:
     """Map one epoch to the abstract state, draw its observation, log both; returns the state."""
-    fs = flight_status_of_plan(epoch.plan_kind)
     mm, rm = epoch.motor_margin, epoch.reachability_margin
-    mm_level, rm_level = margin_level(mm, "MM"), margin_level(rm, "RM")
-    s = abstract_state(fs, epoch.motor_health, mm, epoch.battery_health, rm)
+    s = abstract_state(flight_status_of_plan(epoch.plan_kind), epoch.motor_health, mm,
+                       epoch.battery_health, rm)
     o = source.draw(s, epoch)
-    log.append(AbstractionRow(epoch.t_s, s, o, fs, epoch.motor_health, mm_level,
-                              epoch.battery_health, rm_level, float(mm), float(rm),
+    log.append(AbstractionRow(epoch.t_s, s, o, *s.split("|"), float(mm), float(rm),
                               float(epoch.t_rul_s), float(epoch.t_eod_s),
                               float(epoch.t_remaining_s)))
     return s

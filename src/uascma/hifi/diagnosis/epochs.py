@@ -17,17 +17,16 @@ stream, so that whatever the observer draws changes no physics.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 #: the motor health labels of :attr:`Epoch.motor_health`
 MOTOR_HEALTH = ("NF", "SF", "JF")
 
 
-@dataclass(frozen=True)
-class Epoch:
-    """The physics of one epoch (SI units).
+class Epoch(NamedTuple):
+    """The physics of one epoch (SI units; a record, built once a second on the compiled
+    layer's return to Python, hence a light one).
 
     ``plan_kind``: :attr:`uascma.hifi.vehicle.trajectory.Trajectory.kind` of the plan flown
     (``delivery`` or an emergency landing's kind); ``motor_health``: ``NF`` no fault, ``SF`` a
