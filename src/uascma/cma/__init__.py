@@ -1,7 +1,7 @@
 """Where the high-fidelity simulator meets the decision model.
 
 - :mod:`~uascma.cma.abstraction` the continuous flight to the MDP's abstract state and the
-  POMDP's observation (1 Hz);
+  POMDP's observation (1 Hz): the observer the fault monitor hands each epoch's physics to;
 - :mod:`~uascma.cma.executive` the CMA executive, a 1 Hz decision hook of the flight loop that
   asks a policy and flies its action;
 - :mod:`~uascma.cma.scenarios` one Monte Carlo flight of a campaign: its scenario draw and its
