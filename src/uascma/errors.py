@@ -15,7 +15,8 @@ class UascmaError(Exception):
 class ConfigError(UascmaError):
     """A config file is missing, unreadable, or fails validation.
 
-    The message names the file and the dotted key that is wrong, and why.
+    The message names the file and the dotted key that is wrong, and why, in one format:
+    ``configs/hifi.toml: battery.cell_capacity_ah: must be a finite number in (0, 1000], got nan``.
     """
 
     def __init__(self, message: str, *, key: str | None = None, path: str | None = None):
@@ -25,7 +26,7 @@ class ConfigError(UascmaError):
         if path is not None:
             where += f"{path}: "
         if key is not None:
-            where += f"[{key}] "
+            where += f"{key}: "
         super().__init__(f"{where}{message}")
 
 

@@ -1,19 +1,21 @@
 """Loading and validating the high-fidelity simulator config (``configs/hifi.toml``).
 
-Every user error becomes one :class:`uascma.errors.ConfigError` naming the file and the dotted
-key: unknown keys, wrong types, out-of-range values, an unknown battery health, a negative wind
-speed. (Start inside a building and unreachable destination are found by the planner.)
+The file is checked against :data:`SCHEMA` (:mod:`uascma.schema`, the one config layer): every
+key required, unknown keys, wrong types, non-finite and out-of-range values are one
+:class:`uascma.errors.ConfigError` naming the file and the dotted key. (Start inside a building
+and unreachable destination are found by the planner.)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from uascma import validate
+from uascma import schema, validate
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle.airframe import Airframe, load_airframe
@@ -88,36 +90,126 @@ class HifiConfig:
         return cfg
 
 
-_SIM_KEYS = {f.name for f in dataclasses.fields(FlightSettings)} | {"seed"}
-_BAT_KEYS = {"health", "packs", "cells_in_series", "cell_capacity_ah", "cell_r0_ohm",
-             "cell_r1_ohm", "cell_rc_time_constant_s", "cutoff_v_per_cell", "soc_initial", "fade"}
-_FADE_KEYS = {"capacity_fade_scale", "power_fade_resistance_scale", "medium"}
-_WIND_KEYS = {f.name for f in dataclasses.fields(WindParams)} | {"sample_dt_s"}
-_CITY_KEYS = {"map", "height_property"}
-_ROUTE_KEYS = {f.name for f in dataclasses.fields(Route)}
-_PLANNER_KEYS = {f.name for f in dataclasses.fields(PlannerSettings)}
-_CONTROL_KEYS = {f.name for f in dataclasses.fields(ControlGains)}
-_TOP = {"simulation", "airframe", "battery", "wind", "city", "route", "planner", "control"}
+def _table(fields: dict[str, schema.Field], doc: str = "") -> schema.Table:
+    return schema.Table(doc=doc, fields=fields)
 
 
-def _check_keys(tab: Any, allowed: set[str], prefix: str, path: str) -> dict:
-    if not isinstance(tab, dict):
-        raise ConfigError("must be a table", key=prefix, path=path)
-    for k in tab:
-        if k not in allowed:
-            raise ConfigError(f"unknown key {k!r}", key=f"{prefix}.{k}" if prefix else k, path=path)
-    return tab
+def _m(doc: str, lo: float, hi: float, *, unit: str = "m", lo_open: bool = False) -> schema.Num:
+    return schema.Num(doc=doc, unit=unit, gt=lo if lo_open else None,
+                      ge=None if lo_open else lo, le=hi)
 
 
-def _number(tab: dict, key: str, prefix: str, path: str, lo: float = -float("inf"),
-            hi: float = float("inf"), *, required: bool = True, default: float | None = None,
-            lo_open: bool = False) -> float:
-    if key not in tab:
-        if required:
-            raise ConfigError("missing key", key=f"{prefix}.{key}", path=path)
-        assert default is not None
-        return default
-    return validate.number(tab[key], f"{prefix}.{key}", path=path, lo=lo, hi=hi, lo_open=lo_open)
+#: The schema of ``hifi.toml`` (every key required; the sources of the numbers are the comments
+#: of the packaged file).
+SCHEMA = _table({
+    "simulation": _table({
+        "seed": schema.Int(doc="master seed of a flight", ge=0, le=2**63 - 1),
+        "gnc_rate_hz": _m("GNC loop rate", 10.0, 2000.0, unit="Hz"),
+        "eod_rate_hz": _m("EOD prediction rate (GNC rate / this is whole)", 0.01, 10.0,
+                          unit="Hz"),
+        "decision_rate_hz": _m("rate of the decision hook", 0.01, 10.0, unit="Hz"),
+        "log_rate_hz": _m("rate of the logged time histories", 0.1, 2000.0, unit="Hz"),
+        "unstable_error_m": _m("tracking error that counts as the 'unstable' failure", 0.1,
+                               1000.0),
+        "complete_tolerance_m": _m("distance to the plan's end at which it counts as flown",
+                                   0.01, 100.0),
+        "eod_step_s": _m("step of the EOD prediction", 0.001, 10.0, unit="s"),
+        "eod_horizon_s": _m("cap of the EOD predictions", 1.0, 1e6, unit="s"),
+        "time_limit_margin_s": _m("time after the plan's duration at which a flight fails", 0.0,
+                                  1e5, unit="s"),
+    }),
+    "airframe": _table({
+        "file": schema.Str(doc="airframe params file, relative to this file or packaged",
+                           nonempty=True),
+    }),
+    "battery": _table({
+        "health": schema.Str(doc="battery health BH: G no fade, M one fade, P both",
+                             choices=BATTERY_HEALTHS),
+        "packs": schema.Int(doc="packs in parallel", unit="-", ge=1, le=16),
+        "cells_in_series": schema.Int(doc="cells in series per pack", unit="-", ge=1, le=24),
+        "cell_capacity_ah": _m("capacity of a cell", 0.0, 1000.0, unit="A h", lo_open=True),
+        "cell_r0_ohm": _m("series resistance of a cell", 0.0, 10.0, unit="ohm", lo_open=True),
+        "cell_r1_ohm": _m("polarisation resistance of a cell", 0.0, 10.0, unit="ohm",
+                          lo_open=True),
+        "cell_rc_time_constant_s": _m("time constant of the polarisation RC pair", 0.0, 1e5,
+                                      unit="s", lo_open=True),
+        "cutoff_v_per_cell": _m("cut-off voltage of a cell under load", 2.5, 4.1, unit="V"),
+        "soc_initial": _m("state of charge at take-off", 0.0, 1.0, unit="-", lo_open=True),
+        "fade": _table({
+            "capacity_fade_scale": _m("capacity after capacity fade, fraction of new", 0.0, 1.0,
+                                      unit="-", lo_open=True),
+            "power_fade_resistance_scale": _m("resistances after power fade, multiple of new",
+                                              1.0, 100.0, unit="-"),
+            "medium": schema.Str(doc="the single fade BH = M means",
+                                 choices=("capacity", "power")),
+        }),
+    }),
+    "wind": _table({
+        "speed_m_s": _m("steady wind speed (also W20 of the Dryden intensity)", 0.0, 60.0,
+                        unit="m/s"),
+        "from_deg": _m("direction the wind blows from, clockwise from north", 0.0, 360.0,
+                       unit="deg"),
+        "turbulence": schema.Bool(doc="Dryden turbulence on"),
+        "turbulence_altitude_m": _m("altitude of the Dryden scale lengths", 1.0, 300.0),
+        "turbulence_airspeed_m_s": _m("airspeed of the Dryden time constants", 0.5, 100.0,
+                                      unit="m/s"),
+        "gust_rate_per_min": _m("Poisson rate of discrete gusts", 0.0, 60.0, unit="1/min"),
+        "gust_amplitude_m_s": _m("peak gust speed", 0.0, 60.0, unit="m/s"),
+        "gust_length_m": _m("gust half-length", 1.0, 1000.0),
+        "sample_dt_s": _m("sampling step of the wind field", 0.001, 1.0, unit="s"),
+    }),
+    "city": _table({
+        "map": schema.Str(doc="GeoJSON of building footprints; '' = the packaged Manhattan map"),
+        "height_property": schema.Str(doc="feature property with the roof height (m)",
+                                      nonempty=True),
+    }),
+    "route": _table({
+        "start_lon_deg": _m("start longitude (WGS84)", -180.0, 180.0, unit="deg"),
+        "start_lat_deg": _m("start latitude (WGS84)", -85.0, 85.0, unit="deg"),
+        "start_altitude_m": _m("start altitude above ground", 0.0, 1000.0, lo_open=True),
+        "destination_lon_deg": _m("destination longitude (WGS84)", -180.0, 180.0, unit="deg"),
+        "destination_lat_deg": _m("destination latitude (WGS84)", -85.0, 85.0, unit="deg"),
+        "destination_altitude_m": _m("destination altitude above ground", 0.0, 1000.0,
+                                     lo_open=True),
+    }),
+    "planner": _table({
+        "grid_m": _m("lattice spacing", 0.0, 1e4, lo_open=True),
+        "layer_m": _m("altitude layer spacing", 0.0, 1e4, lo_open=True),
+        "min_altitude_m": _m("lowest cruise layer", 0.0, 1e4, lo_open=True),
+        "ceiling_m": _m("highest cruise layer (>= min_altitude_m)", 0.0, 1e4, lo_open=True),
+        "clearance_m": _m("horizontal geofence clearance around buildings", 0.0, 1e4),
+        "vertical_clearance_m": _m("geofence height above roofs", 0.0, 1e4),
+        "planning_margin_m": _m("extra inflation while planning", 0.0, 1e4),
+        "climb_cost_factor": _m("cost of a metre of climb over one of level flight", 0.0, 1e4,
+                                unit="-", lo_open=True),
+        "cruise_speed_m_s": _m("cruise speed", 0.0, 1e4, unit="m/s", lo_open=True),
+        "climb_speed_m_s": _m("climb speed", 0.0, 1e4, unit="m/s", lo_open=True),
+        "descent_speed_m_s": _m("descent speed", 0.0, 1e4, unit="m/s", lo_open=True),
+        "accel_m_s2": _m("along-path acceleration limit", 0.0, 1e4, unit="m/s^2", lo_open=True),
+        "lateral_accel_m_s2": _m("turn acceleration limit", 0.0, 1e4, unit="m/s^2",
+                                 lo_open=True),
+        "smoothing_m": _m("corner smoothing kernel (Gaussian sigma)", 0.0, 1e4),
+        "raster_m": _m("resolution of the geofence raster", 0.0, 1e4, lo_open=True),
+    }),
+    "control": _table({
+        "kp_xy_per_s2": _m("horizontal position gain", 0.0, 1e5, unit="1/s^2"),
+        "kp_z_per_s2": _m("vertical position gain", 0.0, 1e5, unit="1/s^2"),
+        "kd_xy_per_s": _m("horizontal velocity gain", 0.0, 1e5, unit="1/s"),
+        "kd_z_per_s": _m("vertical velocity gain", 0.0, 1e5, unit="1/s"),
+        "ki_xy_per_s3": _m("horizontal integral gain", 0.0, 1e5, unit="1/s^3"),
+        "ki_z_per_s3": _m("vertical integral gain", 0.0, 1e5, unit="1/s^3"),
+        "integral_limit_m_s": _m("anti-windup limit of the integrators", 0.0, 1e5, unit="m/s"),
+        "accel_limit_xy_m_s2": _m("horizontal acceleration command limit", 0.0, 1e5,
+                                  unit="m/s^2"),
+        "accel_limit_z_m_s2": _m("vertical acceleration command limit", 0.0, 1e5, unit="m/s^2"),
+        "tilt_limit_deg": _m("tilt command limit", 0.0, 90.0, unit="deg"),
+        "k_att_xy_per_s2": _m("roll/pitch attitude gain", 0.0, 1e5, unit="1/s^2"),
+        "k_att_z_per_s2": _m("yaw attitude gain", 0.0, 1e5, unit="1/s^2"),
+        "k_rate_xy_per_s": _m("roll/pitch rate gain", 0.0, 1e5, unit="1/s"),
+        "k_rate_z_per_s": _m("yaw rate gain", 0.0, 1e5, unit="1/s"),
+        "rotor_speed_feedback": schema.Bool(doc="INDI-type rotor-speed feedback"),
+    }),
+})
 
 
 def _packs(base: dict[str, Any], fade: dict[str, Any], health: str, path: str
@@ -137,49 +229,24 @@ def _packs(base: dict[str, Any], fade: dict[str, Any], health: str, path: str
 
 
 def load_config(path: str | Path | None = None) -> HifiConfig:
-    """Load and validate a simulator config (default: the packaged ``configs/hifi.toml``)."""
+    """Load and validate a simulator config (default: the packaged ``configs/hifi.toml``).
+
+    Raises:
+        ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
+    """
     p = Path(path) if path is not None else default_config_path()
     ps = str(p)
-    data = read_toml(p)
-    _check_keys(data, _TOP, "", ps)
-    for t in _TOP:
-        if t not in data:
-            data[t] = {}
-    sim = _check_keys(data["simulation"], _SIM_KEYS, "simulation", ps)
-    seed = validate.integer(sim.get("seed", 0), "simulation.seed", path=ps, lo=0, hi=2**63 - 1)
-    d = FlightSettings()
-    settings = FlightSettings(
-        gnc_rate_hz=_number(sim, "gnc_rate_hz", "simulation", ps, 10.0, 2000.0, required=False,
-                            default=d.gnc_rate_hz),
-        eod_rate_hz=_number(sim, "eod_rate_hz", "simulation", ps, 0.01, 10.0, required=False,
-                            default=d.eod_rate_hz),
-        decision_rate_hz=_number(sim, "decision_rate_hz", "simulation", ps, 0.01, 10.0,
-                                 required=False, default=d.decision_rate_hz),
-        log_rate_hz=_number(sim, "log_rate_hz", "simulation", ps, 0.1, 2000.0, required=False,
-                            default=d.log_rate_hz),
-        unstable_error_m=_number(sim, "unstable_error_m", "simulation", ps, 0.1, 1000.0,
-                                 required=False, default=d.unstable_error_m),
-        complete_tolerance_m=_number(sim, "complete_tolerance_m", "simulation", ps, 0.01, 100.0,
-                                     required=False, default=d.complete_tolerance_m),
-        eod_step_s=_number(sim, "eod_step_s", "simulation", ps, 0.001, 10.0, required=False,
-                           default=d.eod_step_s),
-        eod_horizon_s=_number(sim, "eod_horizon_s", "simulation", ps, 1.0, 1e6, required=False,
-                              default=d.eod_horizon_s),
-        time_limit_margin_s=_number(sim, "time_limit_margin_s", "simulation", ps, 0.0, 1e5,
-                                    required=False, default=d.time_limit_margin_s),
-    )
-    for key, hz in (("eod_rate_hz", settings.eod_rate_hz),
-                    ("decision_rate_hz", settings.decision_rate_hz),
-                    ("log_rate_hz", settings.log_rate_hz)):
-        ratio = settings.gnc_rate_hz / hz
+    data = schema.check(SCHEMA, read_toml(p), ps)
+    sim = data["simulation"]
+    seed = sim.pop("seed")
+    settings = FlightSettings(**sim)
+    for key in ("eod_rate_hz", "decision_rate_hz", "log_rate_hz"):
+        ratio = settings.gnc_rate_hz / sim[key]
         if abs(ratio - round(ratio)) > 1e-9:
             raise ConfigError(f"gnc_rate_hz / {key} must be an integer", key=f"simulation.{key}",
                               path=ps)
     # airframe
-    af_tab = _check_keys(data["airframe"], {"file"}, "airframe", ps)
-    af_file = af_tab.get("file", "hexacopter.toml")
-    if not isinstance(af_file, str):
-        raise ConfigError("must be a file name", key="airframe.file", path=ps)
+    af_file = data["airframe"]["file"]
     cand = p.parent / af_file
     if not cand.exists():
         cand = Path(str(resources.files("uascma") / "configs" / af_file))
@@ -188,70 +255,18 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
                           key="airframe.file", path=ps)
     airframe = load_airframe(cand)
     # battery
-    bat = _check_keys(data["battery"], _BAT_KEYS, "battery", ps)
-    health = bat.get("health", "G")
-    if health not in BATTERY_HEALTHS:
-        raise ConfigError(f"unknown battery health {health!r}; expected one of G, M, P",
-                          key="battery.health", path=ps)
-    n_packs = validate.integer(bat.get("packs", 2), "battery.packs", path=ps, lo=1, hi=16)
-    ns = validate.integer(bat.get("cells_in_series", 4), "battery.cells_in_series", path=ps,
-                          lo=1, hi=24)
-    base = dict(
-        cells_in_series=ns,
-        cell_capacity_ah=_number(bat, "cell_capacity_ah", "battery", ps, 0.0, 1000.0, lo_open=True),
-        cell_r0_ohm=_number(bat, "cell_r0_ohm", "battery", ps, 0.0, 10.0, lo_open=True),
-        cell_r1_ohm=_number(bat, "cell_r1_ohm", "battery", ps, 0.0, 10.0, lo_open=True),
-        cell_rc_time_constant_s=_number(bat, "cell_rc_time_constant_s", "battery", ps, 0.0, 1e5,
-                                        lo_open=True),
-        cutoff_v_per_cell=_number(bat, "cutoff_v_per_cell", "battery", ps, 2.5, 4.1),
-        soc_initial=_number(bat, "soc_initial", "battery", ps, 0.0, 1.0, lo_open=True,
-                            required=False, default=1.0),
-    )
-    fade_tab = _check_keys(bat.get("fade", {}), _FADE_KEYS, "battery.fade", ps)
-    medium = fade_tab.get("medium", "capacity")
-    if medium not in ("capacity", "power"):
-        raise ConfigError(f"must be 'capacity' or 'power', got {medium!r}",
-                          key="battery.fade.medium", path=ps)
-    fade = dict(
-        capacity_fade_scale=_number(fade_tab, "capacity_fade_scale", "battery.fade", ps, 0.0, 1.0,
-                                    lo_open=True, required=False, default=0.75),
-        power_fade_resistance_scale=_number(fade_tab, "power_fade_resistance_scale",
-                                            "battery.fade", ps, 1.0, 100.0, required=False,
-                                            default=2.0),
-        medium=medium,
-        n_packs=n_packs,
-    )
+    bat = data["battery"]
+    health = bat["health"]
+    base = {k: bat[k] for k in ("cells_in_series", "cell_capacity_ah", "cell_r0_ohm",
+                                "cell_r1_ohm", "cell_rc_time_constant_s", "cutoff_v_per_cell",
+                                "soc_initial")}
+    fade = dict(bat["fade"], n_packs=bat["packs"])
     # wind
-    wt = _check_keys(data["wind"], _WIND_KEYS, "wind", ps)
-    wd = WindParams()
-    turb = wt.get("turbulence", wd.turbulence)
-    if not isinstance(turb, bool):
-        raise ConfigError(f"must be true or false, got {turb!r}", key="wind.turbulence", path=ps)
-    if "speed_m_s" in wt and isinstance(wt["speed_m_s"], int | float) and wt["speed_m_s"] < 0:
-        raise ConfigError(f"wind speed must be >= 0 m/s, got {wt['speed_m_s']}",
-                          key="wind.speed_m_s", path=ps)
-    wind = WindParams(
-        speed_m_s=_number(wt, "speed_m_s", "wind", ps, 0.0, 60.0, required=False, default=0.0),
-        from_deg=_number(wt, "from_deg", "wind", ps, 0.0, 360.0, required=False,
-                         default=wd.from_deg),
-        turbulence=turb,
-        turbulence_altitude_m=_number(wt, "turbulence_altitude_m", "wind", ps, 1.0, 300.0,
-                                      required=False, default=wd.turbulence_altitude_m),
-        turbulence_airspeed_m_s=_number(wt, "turbulence_airspeed_m_s", "wind", ps, 0.5, 100.0,
-                                        required=False, default=wd.turbulence_airspeed_m_s),
-        gust_rate_per_min=_number(wt, "gust_rate_per_min", "wind", ps, 0.0, 60.0, required=False,
-                                  default=0.0),
-        gust_amplitude_m_s=_number(wt, "gust_amplitude_m_s", "wind", ps, 0.0, 60.0,
-                                   required=False, default=0.0),
-        gust_length_m=_number(wt, "gust_length_m", "wind", ps, 1.0, 1000.0, required=False,
-                              default=wd.gust_length_m),
-    )
-    wdt = _number(wt, "sample_dt_s", "wind", ps, 0.001, 1.0, required=False, default=0.05)
+    wt = data["wind"]
+    wdt = wt.pop("sample_dt_s")
+    wind = WindParams(**wt)
     # city
-    ct = _check_keys(data["city"], _CITY_KEYS, "city", ps)
-    cmap = ct.get("map", "")
-    if not isinstance(cmap, str):
-        raise ConfigError("must be a path string", key="city.map", path=ps)
+    cmap = data["city"]["map"]
     if cmap:
         mp = Path(cmap)
         if not mp.is_absolute():
@@ -259,51 +274,17 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
         if not mp.exists():
             raise ConfigError(f"map file {cmap!r} not found", key="city.map", path=ps)
         cmap = str(mp)
-    hprop = ct.get("height_property", "height_m")
-    if not isinstance(hprop, str):
-        raise ConfigError("must be a string", key="city.height_property", path=ps)
-    # route
-    rt = _check_keys(data["route"], _ROUTE_KEYS, "route", ps)
-    route = Route(
-        start_lon_deg=_number(rt, "start_lon_deg", "route", ps, -180.0, 180.0),
-        start_lat_deg=_number(rt, "start_lat_deg", "route", ps, -85.0, 85.0),
-        start_altitude_m=_number(rt, "start_altitude_m", "route", ps, 0.0, 1000.0, lo_open=True),
-        destination_lon_deg=_number(rt, "destination_lon_deg", "route", ps, -180.0, 180.0),
-        destination_lat_deg=_number(rt, "destination_lat_deg", "route", ps, -85.0, 85.0),
-        destination_altitude_m=_number(rt, "destination_altitude_m", "route", ps, 0.0, 1000.0,
-                                       lo_open=True),
-    )
-    # planner
-    pt = _check_keys(data["planner"], _PLANNER_KEYS, "planner", ps)
-    pd = PlannerSettings()
-    pk = {}
-    for f in dataclasses.fields(PlannerSettings):
-        pk[f.name] = _number(pt, f.name, "planner", ps, 0.0, 1e4, required=False,
-                             default=getattr(pd, f.name),
-                             lo_open=f.name not in ("planning_margin_m", "smoothing_m",
-                                                    "clearance_m", "vertical_clearance_m"))
-    planner = PlannerSettings(**pk)
+    route = Route(**data["route"])
+    planner = PlannerSettings(**data["planner"])
     if planner.ceiling_m < planner.min_altitude_m:
         raise ConfigError("ceiling_m must be at least min_altitude_m", key="planner.ceiling_m",
                           path=ps)
-    # control
-    cgt = _check_keys(data["control"], _CONTROL_KEYS, "control", ps)
-    cd = ControlGains()
-    gk: dict[str, Any] = {}
-    for f in dataclasses.fields(ControlGains):
-        if isinstance(getattr(cd, f.name), bool):
-            v = cgt.get(f.name, getattr(cd, f.name))
-            if not isinstance(v, bool):
-                raise ConfigError(f"must be true or false, got {v!r}", key=f"control.{f.name}",
-                                  path=ps)
-            gk[f.name] = v
-        else:
-            gk[f.name] = _number(cgt, f.name, "control", ps, 0.0, 1e5, required=False,
-                                 default=getattr(cd, f.name))
-    gains = ControlGains(**gk)
+    ct = data["control"]
+    ct["tilt_limit_rad"] = math.radians(ct.pop("tilt_limit_deg"))
+    gains = ControlGains(**ct)
     return HifiConfig(
         path=ps, seed=seed, settings=settings, airframe=airframe, battery_health=health,
         packs=_packs(base, fade, health, ps), fade=fade, pack_base=base, wind=wind,
-        wind_sample_dt_s=wdt, city_map=cmap, height_property=hprop, route=route,
-        planner=planner, gains=gains,
+        wind_sample_dt_s=wdt, city_map=cmap, height_property=data["city"]["height_property"],
+        route=route, planner=planner, gains=gains,
     )

@@ -1,17 +1,16 @@
 """Loading and validating the emergency-landing config (``configs/landing.toml``).
 
-Every user error is one :class:`uascma.errors.ConfigError` naming the file and the dotted key:
-unknown keys, missing keys, wrong types, values out of range.
+The file is checked against :data:`SCHEMA` (:mod:`uascma.schema`): unknown keys, missing keys,
+wrong types, non-finite and out-of-range values are one :class:`uascma.errors.ConfigError`
+naming the file and the dotted key.
 """
 
 from __future__ import annotations
 
-import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
-from uascma import validate
+from uascma import schema
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 
@@ -85,74 +84,72 @@ class LandingConfig:
     parachute: ParachuteSettings
 
 
-# (table, class, {key: (lo, hi, lo_open)}); integers are the int-typed fields
-_RANGES: dict[str, tuple[type, dict[str, tuple[float, float, bool]]]] = {
-    "sites": (SiteSettings, {
-        "max_risk": (0.0, 1.0, False),
-        "max_altitude_m": (0.0, 1000.0, True),
-        "castagno_datum_offset_m": (-100.0, 500.0, False),
-        "touchdown_height_m": (0.0, 10.0, False),
-    }),
-    "roof_sites": (RoofSiteSettings, {
-        "min_height_m": (0.0, 1000.0, False),
-        "min_pad_radius_m": (0.0, 100.0, True),
-        "max_pad_radius_m": (0.0, 1000.0, True),
-        "risk_at_min_pad": (0.0, 1.0, False),
-    }),
-    "landpract": (LandPractSettings, {
-        "n_segments": (1, 1000, False),
-        "max_site_distance_m": (0.0, 1e5, True),
-        "sites_per_checkpoint": (1, 1000, False),
-    }),
-    "footprint": (FootprintSettings, {
-        "longitudinal_accel_m_s2": (0.0, 100.0, True),
-        "lateral_accel_m_s2": (0.0, 100.0, True),
-        "max_speed_m_s": (0.0, 100.0, True),
-        "descent_speed_m_s": (0.0, 50.0, True),
-        "climb_speed_m_s": (0.0, 50.0, True),
-        "n_directions": (8, 10000, False),
-        "candidates_planned": (1, 1000, False),
-    }),
-    "parachute": (ParachuteSettings, {
-        "canopy_diameter_m": (0.0, 100.0, True),
-        "canopy_drag_coefficient": (0.0, 5.0, True),
-        "deployment_delay_s": (0.0, 60.0, False),
-        "integration_step_s": (0.0, 1.0, True),
-    }),
-}
+def _n(doc: str, unit: str, lo: float, hi: float, lo_open: bool = False) -> schema.Num:
+    return schema.Num(doc=doc, unit=unit, ge=None if lo_open else lo, gt=lo if lo_open else None,
+                      le=hi)
 
 
-def _table(data: dict[str, Any], name: str, path: str) -> Any:
-    cls, ranges = _RANGES[name]
-    tab = data.get(name, {})
-    if not isinstance(tab, dict):
-        raise ConfigError("must be a table", key=name, path=path)
-    for k in tab:
-        if k not in ranges:
-            raise ConfigError(f"unknown key {k!r}", key=f"{name}.{k}", path=path)
-    kw: dict[str, Any] = {}
-    types = {f.name: f.type for f in dataclasses.fields(cls)}
-    for k, (lo, hi, lo_open) in ranges.items():
-        if k not in tab:
-            raise ConfigError("missing key", key=f"{name}.{k}", path=path)
-        v = tab[k]
-        if types[k] in (int, "int"):
-            kw[k] = validate.integer(v, f"{name}.{k}", path=path, lo=int(lo) + int(lo_open),
-                                     hi=int(hi))
-        else:
-            kw[k] = validate.number(v, f"{name}.{k}", path=path, lo=lo, hi=hi, lo_open=lo_open)
-    return cls(**kw)
+#: The schema of ``landing.toml`` (every key required; sources in the packaged file's comments).
+SCHEMA = schema.Table(fields={
+    "sites": schema.Table(fields={
+        "max_risk": schema.Prob(doc="highest risk of a usable landing site"),
+        "max_altitude_m": _n("highest usable site above ground", "m", 0.0, 1000.0, True),
+        "castagno_datum_offset_m": _n("Castagno gps.alt minus the roof height below it", "m",
+                                      -100.0, 500.0),
+        "touchdown_height_m": _n("height above the roof where a landing plan ends", "m", 0.0,
+                                 10.0),
+    }),
+    "roof_sites": schema.Table(fields={
+        "min_height_m": _n("lowest roof used", "m", 0.0, 1000.0),
+        "min_pad_radius_m": _n("smallest pad radius", "m", 0.0, 100.0, True),
+        "max_pad_radius_m": _n("largest pad radius (>= min_pad_radius_m)", "m", 0.0, 1000.0,
+                               True),
+        "risk_at_min_pad": schema.Prob(doc="risk of a pad of the minimum radius"),
+    }),
+    "landpract": schema.Table(fields={
+        "n_segments": schema.Int(doc="equal-length segments (checkpoints) of the nominal plan",
+                                 unit="-", ge=1, le=1000),
+        "max_site_distance_m": _n("horizontal distance from a checkpoint to a candidate", "m",
+                                  0.0, 1e5, True),
+        "sites_per_checkpoint": schema.Int(doc="nearest candidates planned per checkpoint",
+                                           unit="-", ge=1, le=1000),
+    }),
+    "footprint": schema.Table(fields={
+        "longitudinal_accel_m_s2": _n("along-velocity acceleration limit", "m/s^2", 0.0, 100.0,
+                                      True),
+        "lateral_accel_m_s2": _n("across-velocity acceleration limit", "m/s^2", 0.0, 100.0,
+                                 True),
+        "max_speed_m_s": _n("speed limit", "m/s", 0.0, 100.0, True),
+        "descent_speed_m_s": _n("descent speed", "m/s", 0.0, 50.0, True),
+        "climb_speed_m_s": _n("climb speed", "m/s", 0.0, 50.0, True),
+        "n_directions": schema.Int(doc="boundary points of the footprint polygon", unit="-",
+                                   ge=8, le=10000),
+        "candidates_planned": schema.Int(doc="best sites re-planned around the buildings",
+                                         unit="-", ge=1, le=1000),
+    }),
+    "parachute": schema.Table(fields={
+        "canopy_diameter_m": _n("nominal canopy diameter", "m", 0.0, 100.0, True),
+        "canopy_drag_coefficient": _n("canopy drag coefficient Cd", "-", 0.0, 5.0, True),
+        "deployment_delay_s": _n("trigger to full inflation", "s", 0.0, 60.0),
+        "integration_step_s": _n("RK4 step of the descent", "s", 0.0, 1.0, True),
+    }),
+})
+
+_CLASSES: dict[str, type] = {"sites": SiteSettings, "roof_sites": RoofSiteSettings,
+                             "landpract": LandPractSettings, "footprint": FootprintSettings,
+                             "parachute": ParachuteSettings}
 
 
 def load_landing_config(path: str | Path | None = None) -> LandingConfig:
-    """Load and validate a landing config (default: the packaged ``configs/landing.toml``)."""
+    """Load and validate a landing config (default: the packaged ``configs/landing.toml``).
+
+    Raises:
+        ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
+    """
     p = Path(path) if path is not None else default_landing_config_path()
     ps = str(p)
-    data = read_toml(p)
-    for k in data:
-        if k not in _RANGES:
-            raise ConfigError(f"unknown key {k!r}", key=k, path=ps)
-    cfg = LandingConfig(path=ps, **{name: _table(data, name, ps) for name in _RANGES})
+    data = schema.check(SCHEMA, read_toml(p), ps)
+    cfg = LandingConfig(path=ps, **{name: cls(**data[name]) for name, cls in _CLASSES.items()})
     if cfg.roof_sites.max_pad_radius_m < cfg.roof_sites.min_pad_radius_m:
         raise ConfigError("must be at least min_pad_radius_m", key="roof_sites.max_pad_radius_m",
                           path=ps)

@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from uascma import validate
+from uascma import schema
 from uascma.cma import abstraction as ab
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
@@ -88,85 +88,103 @@ class FaultConfig:
     p_obs: float
 
 
-_SPALL = {"probability_per_flight": (0.0, 1.0), "onset_min_fraction": (0.0, 1.0),
-          "onset_max_fraction": (0.0, 1.0), "friction_power_at_threshold": (0.0, 10.0)}
-_BEARING = {"paris_c": (1e-30, 1.0), "paris_m": (0.5, 10.0), "paris_c_log_sigma": (0.0, 5.0),
-            "geometry_factor": (1e-3, 10.0), "stress_ref_mpa": (1.0, 1e5),
-            "load_ref_n": (1e-6, 1e5), "n_balls": (1, 100), "ball_to_pitch_ratio": (0.0, 0.99),
-            "contact_angle_deg": (0.0, 90.0), "initial_spall_m": (1e-9, 1.0),
-            "threshold_spall_m": (1e-9, 1.0), "healthy_rul_s": (1.0, 1e12)}
-_IMM_NUM = {"rate_hz": (0.5, 200.0), "p_nominal_stay": (0.0, 1.0),
-            "p_nominal_to_failure": (0.0, 1.0), "p_failure_stay": (0.0, 1.0),
-            "p_failure_to_failure": (0.0, 1.0), "accel_noise_m_s2": (1e-6, 1e3),
-            "angular_accel_noise_rad_s2": (1e-6, 1e4), "euler_noise_rad_s": (0.0, 10.0),
-            "confirm_steps": (1, 100)}
-_NOISE = {"position_xy_m": (1e-6, 100.0), "position_z_m": (1e-6, 100.0),
-          "attitude_rp_rad": (1e-6, 1.0), "attitude_yaw_rad": (1e-6, 3.0),
-          "gyro_rad_s": (1e-7, 10.0)}
-_LV = {"time_s": (0.0, 1e6), "pack": (1, 16), "resistance_scale": (1.0, 1e4)}
-_ABS = {"rate_hz": (0.01, 10.0), "p_obs": (0.0, 1.0)}
-_TOP = {"spall", "bearing", "imm", "low_voltage_event", "abstraction"}
-_INTS = {"n_balls", "confirm_steps", "pack"}
+def _n(doc: str, unit: str, lo: float, hi: float) -> schema.Num:
+    return schema.Num(doc=doc, unit=unit, ge=lo, le=hi)
 
 
-def _table(data: dict, name: str, allowed: set[str], path: str) -> dict:
-    tab = data.get(name, {})
-    if not isinstance(tab, dict):
-        raise ConfigError("must be a table", key=name, path=path)
-    for k in tab:
-        if k not in allowed:
-            raise ConfigError(f"unknown key {k!r}", key=f"{name}.{k}", path=path)
-    return tab
+def _p(doc: str) -> schema.Num:
+    return schema.Prob(doc=doc)
 
 
-def _nums(tab: dict, spec: dict[str, tuple[float, float]], prefix: str, path: str) -> dict:
-    out: dict[str, Any] = {}
-    for k, (lo, hi) in spec.items():
-        if k not in tab:
-            continue
-        v = tab[k]
-        if k in _INTS:
-            out[k] = validate.integer(v, f"{prefix}.{k}", path=path, lo=int(lo), hi=int(hi))
-        else:
-            out[k] = validate.number(v, f"{prefix}.{k}", path=path, lo=lo, hi=hi)
-    return out
+#: Measurement noise keys of ``[imm]`` (fields of :class:`SensorNoise`).
+NOISE_FIELDS: dict[str, schema.Field] = {
+    "position_xy_m": _n("GNSS horizontal white noise (standard deviation)", "m", 1e-6, 100.0),
+    "position_z_m": _n("GNSS vertical white noise", "m", 1e-6, 100.0),
+    "attitude_rp_rad": _n("AHRS roll/pitch noise", "rad", 1e-6, 1.0),
+    "attitude_yaw_rad": _n("AHRS heading noise", "rad", 1e-6, 3.0),
+    "gyro_rad_s": _n("gyroscope noise", "rad/s", 1e-7, 10.0),
+}
+
+#: The schema of ``faults.toml`` (every key required; sources in the packaged file's comments).
+SCHEMA = schema.Table(fields={
+    "spall": schema.Table(fields={
+        "probability_per_flight": _p("P(a bearing spall occurs in a flight)"),
+        "onset_min_fraction": _n("earliest onset, fraction of the plan's duration", "-", 0.0,
+                                 1.0),
+        "onset_max_fraction": _n("latest onset (>= onset_min_fraction)", "-", 0.0, 1.0),
+        "friction_power_at_threshold": _n("shaft power added by the spall at the jam size, "
+                                          "fraction", "-", 0.0, 10.0),
+    }),
+    "bearing": schema.Table(fields={
+        "paris_c": _n("Paris' C", "(m/cycle)/(MPa sqrt m)^m", 1e-30, 1.0),
+        "paris_m": _n("Paris' exponent m", "-", 0.5, 10.0),
+        "paris_c_log_sigma": _n("standard deviation of ln C", "-", 0.0, 5.0),
+        "geometry_factor": _n("Y of the surface defect", "-", 1e-3, 10.0),
+        "stress_ref_mpa": _n("contact-stress range at load_ref_n", "MPa", 1.0, 1e5),
+        "load_ref_n": _n("rotor thrust of the reference stress", "N", 1e-6, 1e5),
+        "n_balls": schema.Int(doc="balls of the bearing", unit="-", ge=1, le=100),
+        "ball_to_pitch_ratio": _n("ball to pitch diameter d/D", "-", 0.0, 0.99),
+        "contact_angle_deg": _n("contact angle", "deg", 0.0, 90.0),
+        "initial_spall_m": _n("spall size at onset", "m", 1e-9, 1.0),
+        "threshold_spall_m": _n("spall size at which the motor seizes (> initial_spall_m)", "m",
+                                1e-9, 1.0),
+        "healthy_rul_s": _n("t_RUL of a healthy motor", "s", 1.0, 1e12),
+    }),
+    "imm": schema.Table(fields={
+        "rate_hz": _n("filter rate", "Hz", 0.5, 200.0),
+        "p_nominal_stay": _p("mode transition nominal -> nominal"),
+        "p_nominal_to_failure": _p("mode transition nominal -> each failure"),
+        "p_failure_stay": _p("mode transition failure -> same failure"),
+        "p_failure_to_failure": _p("mode transition failure -> each other failure"),
+        "accel_noise_m_s2": _n("process noise, white acceleration", "m/s^2", 1e-6, 1e3),
+        "angular_accel_noise_rad_s2": _n("process noise, white angular acceleration",
+                                         "rad/s^2", 1e-6, 1e4),
+        "euler_noise_rad_s": _n("process noise on the attitude kinematics", "rad/s", 0.0, 10.0),
+        "confirm_steps": schema.Int(doc="consecutive failure MAP steps that declare a jam",
+                                    unit="-", ge=1, le=100),
+        **NOISE_FIELDS,
+    }),
+    "low_voltage_event": schema.Table(fields={
+        "enabled": schema.Bool(doc="inject the sudden low-voltage event"),
+        "time_s": _n("when it happens", "s", 0.0, 1e6),
+        "pack": schema.Int(doc="which pack (1-based)", unit="-", ge=1, le=16),
+        "resistance_scale": _n("factor on the pack's internal resistance", "-", 1.0, 1e4),
+    }),
+    "abstraction": schema.Table(fields={
+        "rate_hz": _n("rate of the MDP abstraction (the decision epoch)", "Hz", 0.01, 10.0),
+        "p_obs": _p("observation accuracy P_o of the logged observations"),
+    }),
+})
 
 
 def load_fault_config(path: str | Path | None = None) -> FaultConfig:
-    """Load and validate a fault config (default: the packaged ``configs/faults.toml``)."""
+    """Load and validate a fault config (default: the packaged ``configs/faults.toml``).
+
+    Raises:
+        ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
+    """
     p = Path(path) if path is not None else default_fault_config_path()
     ps = str(p)
-    data = read_toml(p)
-    for k in data:
-        if k not in _TOP:
-            raise ConfigError(f"unknown table {k!r}", key=k, path=ps)
-    sp = _nums(_table(data, "spall", set(_SPALL), ps), _SPALL, "spall", ps)
-    spall = SpallSettings(**sp)
+    data = schema.check(SCHEMA, read_toml(p), ps)
+    spall = SpallSettings(**data["spall"])
     if spall.onset_max_fraction < spall.onset_min_fraction:
         raise ConfigError("must be at least onset_min_fraction", key="spall.onset_max_fraction",
                           path=ps)
-    be = _nums(_table(data, "bearing", set(_BEARING), ps), _BEARING, "bearing", ps)
-    if "contact_angle_deg" in be:
-        be["contact_angle_rad"] = math.radians(be.pop("contact_angle_deg"))
+    be = data["bearing"]
+    be["contact_angle_rad"] = math.radians(be.pop("contact_angle_deg"))
     bearing = BearingParams(**be)
     if bearing.threshold_spall_m <= bearing.initial_spall_m:
         raise ConfigError("must exceed initial_spall_m", key="bearing.threshold_spall_m", path=ps)
-    it = _table(data, "imm", set(_IMM_NUM) | set(_NOISE), ps)
-    im = _nums(it, _IMM_NUM, "imm", ps)
-    noise = SensorNoise(**_nums(it, _NOISE, "imm", ps))
+    im = data["imm"]
+    noise = SensorNoise(**{k: im.pop(k) for k in NOISE_FIELDS})
     imm = ImmParams(noise=noise, **im)
     if imm.p_nominal_stay + imm.p_nominal_to_failure <= 0.0:
         raise ConfigError("the nominal row of the mode-transition matrix is all zero",
                           key="imm.p_nominal_stay", path=ps)
-    lt = _table(data, "low_voltage_event", set(_LV) | {"enabled"}, ps)
-    en = lt.get("enabled", False)
-    if not isinstance(en, bool):
-        raise ConfigError(f"must be true or false, got {en!r}", key="low_voltage_event.enabled",
-                          path=ps)
-    low = LowVoltageSettings(enabled=en, **_nums(lt, _LV, "low_voltage_event", ps))
-    at = _nums(_table(data, "abstraction", set(_ABS), ps), _ABS, "abstraction", ps)
+    low = LowVoltageSettings(**data["low_voltage_event"])
+    at = data["abstraction"]
     return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
-                       abstraction_rate_hz=at.get("rate_hz", 1.0), p_obs=at.get("p_obs", 1.0))
+                       abstraction_rate_hz=at["rate_hz"], p_obs=at["p_obs"])
 
 
 @dataclass(frozen=True)
