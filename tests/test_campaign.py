@@ -44,12 +44,13 @@ def table(folder):
     [
         ({"wrong": 1}, "wrong", "unknown key"),
         ({"p_obs": [0.9, 1.2]}, "p_obs[1]", "(0.5, 1]"),
-        ({"runs_per_cell": 0}, "runs_per_cell", "> 0"),
-        ({"policies": ["map-mdp", "greedy"]}, "policies[1]", "not one of"),
+        ({"runs_per_cell": 0}, "runs_per_cell", "integer in [1, "),
+        ({"policies": ["map-mdp", "greedy"]}, "policies[1]", "must be one of"),
         ({"simulator": "hifi"}, "tmat", "a 'hifi' campaign has no [tmat] table"),
         ({"hifi": {"runs_per_task": 2}}, "hifi", "a 'tmat' campaign has no [hifi] table"),
         ({"simulator": "gazebo"}, "simulator", "must be one of"),
-        ({"tmat": {"steps": -1}}, "tmat.steps", "> 0"),
+        ({"tmat": {"steps": -1, "runs_per_task": 5}}, "tmat.steps", "got -1"),
+        ({"tmat": {"steps": 5}}, "tmat.runs_per_task", "missing"),
         ({"master_seed": "x"}, "master_seed", "integer"),
     ],
 )
@@ -60,7 +61,7 @@ def test_spec_validation_names_the_key(tmp_path, edit, key, problem):
     base.update(edit)
     with pytest.raises(ConfigError) as info:
         parse_spec(base, path="s.toml")
-    assert f"[{key}]" in str(info.value) and problem in str(info.value)
+    assert f": {key}: " in str(info.value) and problem in str(info.value)
 
 
 def test_spec_round_trips_through_its_mapping(tmp_path):

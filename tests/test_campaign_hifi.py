@@ -25,6 +25,9 @@ runs_per_cell = 2
 master_seed = 11
 
 [hifi]
+wind_speed_m_s = [2.0, 8.0]
+wind_from_deg = [0.0, 360.0]
+medium_fades = ["capacity", "power"]
 runs_per_task = 1
 """
 
@@ -45,13 +48,14 @@ def table(folder):
 @pytest.mark.parametrize(
     "edit, key, problem",
     [
-        ({"wind_speed_m_s": [8.0, 2.0]}, "hifi.wind_speed_m_s", "min <= max"),
-        ({"wind_speed_m_s": [2.0]}, "hifi.wind_speed_m_s", "[min, max]"),
-        ({"wind_from_deg": [0, 400]}, "hifi.wind_from_deg", "inside [0, 360]"),
-        ({"spall_probability": 1.5}, "hifi.spall_probability", "probability"),
-        ({"medium_fades": ["both"]}, "hifi.medium_fades[0]", "not one of"),
-        ({"runs_per_task": 0}, "hifi.runs_per_task", "> 0"),
-        ({"config": 3}, "hifi.config", "path string"),
+        ({"wind_speed_m_s": [8.0, 2.0]}, "hifi.wind_speed_m_s", "min > max"),
+        ({"wind_speed_m_s": [2.0]}, "hifi.wind_speed_m_s", "a list of 2 items"),
+        ({"wind_from_deg": [0, 400]}, "hifi.wind_from_deg[1]", "in [0, 360], got 400"),
+        ({"spall_probability": 1.5}, "hifi.spall_probability", "in [0, 1], got 1.5"),
+        ({"spall_probability": float("nan")}, "hifi.spall_probability", "got nan"),
+        ({"medium_fades": ["both"]}, "hifi.medium_fades[0]", "must be one of"),
+        ({"runs_per_task": 0}, "hifi.runs_per_task", "integer in [1, "),
+        ({"config": 3}, "hifi.config", "a string"),
         ({"wind": 3}, "hifi.wind", "unknown key"),
     ],
 )
@@ -60,7 +64,7 @@ def test_hifi_spec_validation_names_the_key(edit, key, problem):
     data["hifi"].update(edit)
     with pytest.raises(ConfigError) as info:
         parse_spec(data, path="s.toml")
-    assert f"[{key}]" in str(info.value) and problem in str(info.value)
+    assert f": {key}: " in str(info.value) and problem in str(info.value)
 
 
 def test_hifi_spec_round_trips_and_the_paper_campaign_loads():

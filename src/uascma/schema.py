@@ -12,7 +12,8 @@ a list item as ``rotor_azimuth_deg[2]``; a key that is not a bare TOML key in do
   config file is complete and each number lives in it, with its source in the comment. A field
   declared ``optional`` may be absent and then reads as ``None``, which means "not set here":
   the value comes from somewhere else that is named in the field's doc (another config, the
-  command line), never from a number typed in the schema;
+  solver's own settings), never from a number typed in the schema (a ``None`` value, which TOML
+  cannot write but a mapping built in Python can, reads as absent);
 * a number that is a bool, a string, ``nan`` or ``inf``, or outside its range;
 * a value of the wrong type (a table where a number goes, a number where a list goes ...).
 
@@ -226,12 +227,16 @@ class Table(Field):
                 allowed = ", ".join(sorted(self.fields))
                 raise ConfigError(f"unknown key (expected one of: {allowed})", key=join(key, k),
                                   path=path)
-        for k, f in self.fields.items():
-            if k not in value and not f.optional:
-                raise ConfigError(f"missing (expected {f.describe()})", key=join(key, k),
-                                  path=path)
-        return {k: (f.check(value[k], join(key, k), path) if k in value else None)
-                for k, f in self.fields.items()}
+        out: dict[str, Any] = {}
+        for k, f in self.fields.items():  # in the declared order: missing or bad, the first
+            if k not in value or (f.optional and value[k] is None):
+                if not f.optional:
+                    raise ConfigError(f"missing (expected {f.describe()})", key=join(key, k),
+                                      path=path)
+                out[k] = None
+            else:
+                out[k] = f.check(value[k], join(key, k), path)
+        return out
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,8 @@ on one simulator, from one master seed. Example::
     sarsop_timeout_s = 60
 
 A high-fidelity campaign (``simulator = "hifi"``) has a ``[hifi]`` table instead of ``[tmat]``:
-the distributions each run's scenario is drawn from (:class:`HifiCampaign`; every key optional)::
+the distributions each run's scenario is drawn from (:class:`HifiCampaign`; the three config
+paths optional, ``spall_*`` optional: absent, the fault config's ``[spall]``)::
 
     [hifi]
     config = ""                        # simulator config (TOML); "" = the packaged hifi.toml
@@ -41,7 +42,9 @@ key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
     seconds = 0.1                      # per decision (> 0); with simulations: whichever first
     exploration = 0.776                # UCB constant (>= 0)
 
-A problem raises :class:`~uascma.errors.ConfigError` naming the file and the key.
+Every number is required (:data:`SCHEMA`, :mod:`uascma.schema`: the schema holds no defaults,
+docs/reliability.md "Configuration"); the ``[solver]`` and ``[pomcp]`` keys may be left out
+for the solvers' own settings. A problem raises :class:`~uascma.errors.ConfigError` naming the file and the dotted key.
 """
 
 from __future__ import annotations
@@ -53,10 +56,10 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
-from uascma import validate
+from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
-from uascma.policies import POLICY_NAMES
+from uascma.policies import POLICY_NAMES, PolicySettings
 
 SIMULATORS = ("tmat", "hifi")
 BATTERIES = ("G", "M", "P")
@@ -79,15 +82,15 @@ class HifiCampaign:
     window is the fault config's (``configs/faults.toml``).
     """
 
-    config: str | None = None
-    fault_config: str | None = None
-    landing_config: str | None = None
-    wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
-    wind_from_deg: tuple[float, float] = (0.0, 360.0)
-    spall_probability: float = 0.5
-    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
-    medium_fades: tuple[str, ...] = MEDIUM_FADES
-    runs_per_task: int = 1
+    config: str | None
+    fault_config: str | None
+    landing_config: str | None
+    wind_speed_m_s: tuple[float, float]
+    wind_from_deg: tuple[float, float]
+    spall_probability: float
+    spall_onset_fraction: tuple[float, float]
+    medium_fades: tuple[str, ...]
+    runs_per_task: int
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``[hifi]`` table."""
@@ -188,157 +191,141 @@ def load_spec(path: str | Path) -> CampaignSpec:
     return parse_spec(read_toml(path), path=str(path))
 
 
-def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec:
-    """Validate a parsed spec mapping."""
-
-    def err(message: str, key: str) -> ConfigError:
-        return ConfigError(message, key=key, path=path)
-
-    top = {"name", "simulator", "policies", "p_obs", "batteries", "runs_per_cell",
-           "master_seed", "tmat", "hifi", "solver", "model_config", "pomcp"}
-    for key in data:
-        if key not in top:
-            raise err(f"unknown key (expected one of: {', '.join(sorted(top))})", key)
-    for key in ("simulator", "policies", "p_obs", "batteries", "runs_per_cell", "master_seed"):
-        if key not in data:
-            raise err("missing", key)
-    name = data.get("name", Path(path).stem)
-    if not isinstance(name, str) or not name:
-        raise err("must be a non-empty string", "name")
-    simulator = data["simulator"]
-    if simulator not in SIMULATORS:
-        raise err(f"must be one of {', '.join(SIMULATORS)}, not {simulator!r}", "simulator")
-    other = "tmat" if simulator == "hifi" else "hifi"
-    if other in data:
-        raise err(f"a {simulator!r} campaign has no [{other}] table", other)
-    policies = _string_list(data["policies"], "policies", POLICY_NAMES, err)
-    batteries = _string_list(data["batteries"], "batteries", BATTERIES, err)
-    p_obs = data["p_obs"]
-    if not isinstance(p_obs, list) or not p_obs:
-        raise err("must be a non-empty list of numbers", "p_obs")
-    values = []
-    for i, p in enumerate(p_obs):
-        values.append(validate.number(p, f"p_obs[{i}]", path=path, lo=0.5, hi=1.0,
-                                      lo_open=True))
-    if len(set(values)) != len(values):
-        raise err("lists a value twice", "p_obs")
-    runs = _positive_int(data["runs_per_cell"], "runs_per_cell", path)
-    seed = validate.integer(data["master_seed"], "master_seed", path=path, lo=0, hi=2**63 - 1)
-
-    tmat = data.get("tmat", {})
-    if not isinstance(tmat, Mapping):
-        raise err("must be a table", "tmat")
-    for key in tmat:
-        if key not in ("steps", "runs_per_task"):
-            raise err("unknown key (expected one of: runs_per_task, steps)", f"tmat.{key}")
-    steps = _positive_int(tmat.get("steps", 100), "tmat.steps", path)
-    per_task = _positive_int(tmat.get("runs_per_task", 100), "tmat.runs_per_task", path)
-
-    solver = data.get("solver", {})
-    if not isinstance(solver, Mapping):
-        raise err("must be a table", "solver")
-    for key in solver:
-        if key not in ("sarsop_precision", "sarsop_timeout_s"):
-            raise err("unknown key (expected one of: sarsop_precision, sarsop_timeout_s)",
-                      f"solver.{key}")
-    precision = _positive_float(solver.get("sarsop_precision", 1e-3), "solver.sarsop_precision",
-                                path)
-    timeout = solver.get("sarsop_timeout_s", 60.0)
-    if timeout is not None:
-        timeout = _positive_float(timeout, "solver.sarsop_timeout_s", path)
-    model_config = data.get("model_config")
-    if model_config is not None and not isinstance(model_config, str):
-        raise err("must be a path string", "model_config")
-    if model_config is not None and not Path(model_config).is_absolute():
-        model_config = str((Path(path).parent / model_config).resolve())
-    hifi = _parse_hifi(data.get("hifi", {}), path, err) if simulator == "hifi" else None
-    pomcp = _parse_pomcp(data["pomcp"], path, err) if "pomcp" in data else None
-    return CampaignSpec(name, simulator, policies, tuple(values), batteries, runs, seed, steps,
-                        per_task, precision, timeout, model_config, path, hifi, pomcp)
-
-
-def _parse_pomcp(tab: Any, path: str, err) -> PomcpCampaign:
-    if not isinstance(tab, Mapping):
-        raise err("must be a table", "pomcp")
-    for key in tab:
-        if key not in ("simulations", "seconds", "exploration"):
-            raise err("unknown key (expected one of: exploration, seconds, simulations)",
-                      f"pomcp.{key}")
-    sims = tab.get("simulations")
-    if sims is not None:
-        sims = _positive_int(sims, "pomcp.simulations", path)
-    seconds = tab.get("seconds")
-    if seconds is not None:
-        seconds = _positive_float(seconds, "pomcp.seconds", path)
-    c = tab.get("exploration")
-    if c is not None:
-        c = validate.number(c, "pomcp.exploration", path=path, lo=0.0)
-    return PomcpCampaign(sims, seconds, c)
-
-
-def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
-    if not isinstance(tab, Mapping):
-        raise err("must be a table", "hifi")
-    keys = {f for f in HifiCampaign.__dataclass_fields__}
-    for key in tab:
-        if key not in keys:
-            raise err(f"unknown key (expected one of: {', '.join(sorted(keys))})", f"hifi.{key}")
-    d = HifiCampaign()
-
-    def interval(key: str, lo: float, hi: float) -> tuple[float, float]:
-        value = tab.get(key, list(getattr(d, key)))
-        if not isinstance(value, list) or len(value) != 2:
-            raise err("must be a list [min, max] of two numbers", f"hifi.{key}")
-        a, b = (validate.number(v, f"hifi.{key}", path=path) for v in value)  # finite
-        if not lo <= a <= b <= hi:
-            raise err(f"[{a:g}, {b:g}] is not an interval inside [{lo:g}, {hi:g}] with "
-                      "min <= max", f"hifi.{key}")
-        return a, b
-
-    def config_path(key: str) -> str | None:
-        value = tab.get(key, "")
-        if not isinstance(value, str):
-            raise err("must be a path string", f"hifi.{key}")
-        if value and not Path(value).is_absolute():
-            value = str((Path(path).parent / value).resolve())
-        return value or None
-    p = validate.number(tab.get("spall_probability", d.spall_probability),
-                        "hifi.spall_probability", path=path, lo=0.0, hi=1.0)
-    fades = _string_list(tab.get("medium_fades", list(d.medium_fades)), "hifi.medium_fades",
-                         MEDIUM_FADES, err)
-    return HifiCampaign(
-        config=config_path("config"), fault_config=config_path("fault_config"),
-        landing_config=config_path("landing_config"),
-        wind_speed_m_s=interval("wind_speed_m_s", 0.0, 30.0),
-        wind_from_deg=interval("wind_from_deg", 0.0, 360.0),
-        spall_probability=float(p),
-        spall_onset_fraction=interval("spall_onset_fraction", 0.0, 1.0),
-        medium_fades=fades,
-        runs_per_task=_positive_int(tab.get("runs_per_task", d.runs_per_task),
-                                    "hifi.runs_per_task", path))
-
-
-def _string_list(value, key, allowed, err) -> tuple[str, ...]:
-    if not isinstance(value, list) or not value:
-        raise err("must be a non-empty list", key)
-    for i, v in enumerate(value):
-        if v not in allowed:
-            raise err(f"{v!r} is not one of {', '.join(allowed)}", f"{key}[{i}]")
-    if len(set(value)) != len(value):
-        raise err("lists a value twice", key)
-    return tuple(value)
-
-
 #: Largest count (runs per cell, steps, runs per task) a spec may ask for; the campaign's total
 #: is also checked against the memory budget when it starts (``runner.check_campaign_size``).
 MAX_COUNT = 10**12
 
 
-def _positive_int(value, key, path) -> int:
-    if isinstance(value, int) and not isinstance(value, bool) and value <= 0:
-        raise ConfigError(f"must be an integer > 0, not {value!r}", key=key, path=path)
-    return validate.integer(value, key, path=path, lo=1, hi=MAX_COUNT)
+def _count(doc: str) -> schema.Int:
+    return schema.Int(doc=doc, unit="-", ge=1, le=MAX_COUNT)
 
 
-def _positive_float(value, key, path) -> float:
-    return validate.number(value, key, path=path, lo=0.0, lo_open=True)
+def _pair(doc: str, unit: str, lo: float, hi: float, **kw: Any) -> schema.List:
+    return schema.List(doc=doc + " [min, max], uniform", min_len=2, max_len=2,
+                       item=schema.Num(unit=unit, ge=lo, le=hi), **kw)
+
+
+def _path(doc: str) -> schema.Str:
+    return schema.Str(doc=doc + "; relative to the spec; absent or '': the packaged one",
+                      optional=True)
+
+
+#: The schema of a campaign spec. Every number is required; the optional keys name no number
+#: of their own: ``name`` (absent: the file's stem), ``model_config`` and the ``[hifi]`` config
+#: paths (absent: the packaged files), ``[solver]`` and ``[pomcp]`` keys (absent: the solvers'
+#: own settings, :class:`uascma.policies.PolicySettings`) and ``hifi.spall_probability`` / ``hifi.spall_onset_fraction`` (absent: the fault
+#: config's ``[spall]``).
+SCHEMA = schema.Table(fields={
+    "name": schema.Str(doc="the campaign's name; absent: the file's stem", optional=True,
+                       nonempty=True),
+    "simulator": schema.Str(doc="tmat (transition matrix) or hifi (high fidelity)",
+                            choices=SIMULATORS),
+    "policies": schema.List(doc="policies of the grid", min_len=1, unique=True,
+                            item=schema.Str(choices=POLICY_NAMES)),
+    "p_obs": schema.List(doc="observation accuracies P_o of the grid", min_len=1, unique=True,
+                         item=schema.Num(unit="-", gt=0.5, le=1.0)),
+    "batteries": schema.List(doc="battery healths of the grid", min_len=1, unique=True,
+                             item=schema.Str(choices=BATTERIES)),
+    "runs_per_cell": _count("runs per cell"),
+    "master_seed": schema.Int(doc="master seed of every run's stream", ge=0, le=2**63 - 1),
+    "model_config": _path("decision-model config (TOML or a packaged name)"),
+    "tmat": schema.Table(doc="a 'tmat' campaign's simulation", optional=True, fields={
+        "steps": _count("decisions per run (paper: 100)"),
+        "runs_per_task": _count("runs simulated together in one task"),
+    }),
+    "hifi": schema.Table(doc="a 'hifi' campaign's scenario distributions", optional=True,
+                         fields={
+        "config": _path("simulator config"),
+        "fault_config": _path("fault config"),
+        "landing_config": _path("landing config"),
+        "wind_speed_m_s": _pair("steady wind speed", "m/s", 0.0, 30.0),
+        "wind_from_deg": _pair("direction the wind blows from", "deg", 0.0, 360.0),
+        "spall_probability": schema.Prob(doc="P(a spall occurs in a flight); absent: the "
+                                         "fault config's", optional=True),
+        "spall_onset_fraction": _pair("spall onset, fraction of the plan's duration", "-", 0.0,
+                                      1.0, optional=True),
+        "medium_fades": schema.List(doc="what BH = M means, one drawn uniformly", min_len=1,
+                                    unique=True, item=schema.Str(choices=MEDIUM_FADES)),
+        "runs_per_task": _count("flights per task"),
+    }),
+    "solver": schema.Table(doc="how the POMDP policies are solved; absent: the solver's own "
+                           "settings (uascma.policies.PolicySettings)", optional=True, fields={
+        "sarsop_precision": schema.Num(doc="SARSOP's target gap at the root", unit="reward",
+                                       gt=0.0, optional=True),
+        "sarsop_timeout_s": schema.Num(doc="SARSOP's time limit", unit="s", gt=0.0,
+                                       optional=True),
+    }),
+    "pomcp": schema.Table(doc="the online planner's budget; absent: its defaults",
+                          optional=True, fields={
+        "simulations": schema.Int(doc="simulations per decision", unit="-", ge=1, le=MAX_COUNT,
+                                  optional=True),
+        "seconds": schema.Num(doc="seconds per decision", unit="s", gt=0.0, optional=True),
+        "exploration": schema.Num(doc="UCB exploration constant", unit="-", ge=0.0,
+                                  optional=True),
+    }),
+})
+
+#: ``steps`` and ``runs_per_task`` of a 'hifi' spec, which has no ``[tmat]``: not used by its
+#: runs, kept in the spec's digest as they always were (so stores written before resume).
+_HIFI_TMAT_FIELDS = (100, 100)
+
+
+def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec:
+    """Validate a parsed spec mapping (:data:`SCHEMA`)."""
+
+    def err(message: str, key: str) -> ConfigError:
+        return ConfigError(message, key=key, path=path)
+
+    simulator = data.get("simulator") if isinstance(data, Mapping) else None
+    if simulator in SIMULATORS:  # the wrong table is named before anything inside it
+        other = "tmat" if simulator == "hifi" else "hifi"
+        if other in data:
+            raise err(f"a {simulator!r} campaign has no [{other}] table", other)
+    d = schema.check(SCHEMA, data, path)
+    simulator = d["simulator"]
+    if d[simulator] is None:
+        raise err(f"missing (a {simulator!r} campaign has a [{simulator}] table)", simulator)
+    name = d["name"] if d["name"] is not None else Path(path).stem
+    if simulator == "tmat":
+        steps, per_task = d["tmat"]["steps"], d["tmat"]["runs_per_task"]
+    else:
+        steps, per_task = _HIFI_TMAT_FIELDS
+    model_config = d["model_config"]
+    if model_config is not None and not Path(model_config).is_absolute():
+        model_config = str((Path(path).parent / model_config).resolve())
+    hifi = _parse_hifi(d["hifi"], path) if simulator == "hifi" else None
+    pomcp = PomcpCampaign(**d["pomcp"]) if d["pomcp"] is not None else None
+    solver = d["solver"] or {}
+    own = PolicySettings()
+    precision = solver.get("sarsop_precision") or own.sarsop_precision
+    timeout = solver.get("sarsop_timeout_s") or own.sarsop_timeout
+    return CampaignSpec(name, simulator, tuple(d["policies"]), tuple(d["p_obs"]),
+                        tuple(d["batteries"]), d["runs_per_cell"], d["master_seed"], steps,
+                        per_task, precision, timeout,
+                        model_config, path, hifi, pomcp)
+
+
+def _parse_hifi(tab: dict[str, Any], path: str) -> HifiCampaign:
+    def config_path(key: str) -> str | None:
+        value = tab[key] or ""
+        if value and not Path(value).is_absolute():
+            value = str((Path(path).parent / value).resolve())
+        return value or None
+
+    fault_config = config_path("fault_config")
+    p, onset = tab["spall_probability"], tab["spall_onset_fraction"]
+    if p is None or onset is None:  # the fault config's [spall] (one home for the numbers)
+        from uascma.hifi.diagnosis.faults import load_fault_config
+
+        spall = load_fault_config(fault_config).spall
+        p = spall.probability_per_flight if p is None else p
+        onset = [spall.onset_min_fraction, spall.onset_max_fraction] if onset is None else onset
+    return HifiCampaign(
+        config=config_path("config"), fault_config=fault_config,
+        landing_config=config_path("landing_config"),
+        wind_speed_m_s=schema.interval(tab["wind_speed_m_s"], "hifi.wind_speed_m_s", path),
+        wind_from_deg=schema.interval(tab["wind_from_deg"], "hifi.wind_from_deg", path),
+        spall_probability=p,
+        spall_onset_fraction=schema.interval(onset, "hifi.spall_onset_fraction", path),
+        medium_fades=tuple(tab["medium_fades"]),
+        runs_per_task=tab["runs_per_task"])

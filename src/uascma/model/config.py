@@ -1,9 +1,9 @@
 """Loading and validating the CMA model config (TOML).
 
 The default config is the paper's model, shipped with the package
-(``uascma/configs/paper.toml``). :func:`load_model_config` validates everything on load: unknown
-or missing keys, numbers of the wrong type, probabilities outside [0, 1], distributions that do
-not sum to 1, factor rows that name unknown values or leave a parent combination uncovered. A
+(``uascma/configs/paper.toml``). :func:`load_model_config` validates everything on load (the file
+against :data:`SCHEMA`, :mod:`uascma.schema`): unknown or missing keys, numbers of the wrong type
+or not finite, probabilities outside [0, 1], distributions that do not sum to 1, factor rows that name unknown values or leave a parent combination uncovered. A
 problem raises :class:`~uascma.errors.ConfigError` naming the file, the dotted key and the
 problem; nothing is partially loaded.
 """
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from uascma import validate
+from uascma import schema
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import ConfigError
 from uascma.model.factors import Factor, FactorError
@@ -122,143 +122,111 @@ def load_model_config(path: str | Path | None = None) -> ModelConfig:
                               sha256=hashlib.sha256(raw_bytes).hexdigest())
 
 
+def _numbers(names: tuple[str, ...], doc: str, field: schema.Field | None = None
+             ) -> schema.Table:
+    return schema.Table(doc=doc, fields={n: field or schema.Num(unit="-") for n in names})
+
+
+def _factor_schema(name: str) -> schema.Table:
+    parents, child = FACTOR_SPECS[name]
+    row = schema.Prob(doc="event probability per step") if child is None else schema.Map(
+        doc="distribution over " + ", ".join(child), value=schema.Prob(), min_len=1)
+    return schema.Table(fields={
+        "source": schema.Str(doc="where the numbers come from", nonempty=True),
+        "parents": schema.List(doc=f"the model's structure: {list(parents)}",
+                               item=schema.Str()),
+        "rows": schema.Map(doc="rows keyed by the parents' values joined with '|'", value=row,
+                           min_len=1),
+    })
+
+
+#: The schema of a model config (every key required but ``name`` and ``description``).
+SCHEMA = schema.Table(fields={
+    "name": schema.Str(doc="the model's name; absent: the file's stem", optional=True,
+                       nonempty=True),
+    "description": schema.Str(doc="one line about the model; absent: none", optional=True),
+    "discount": schema.Table(fields={
+        "value": schema.Num(doc="discount factor", unit="-", ge=0.0, lt=1.0),
+        "source": schema.Str(doc="where it comes from", nonempty=True),
+    }),
+    "reward": schema.Table(fields={
+        "source": schema.Str(doc="where the weights come from", nonempty=True),
+        "unavailable_action_penalty": schema.Num(
+            doc="subtracted from R(s, NoOp) for an unavailable action", unit="reward", gt=0.0),
+        "f_E": _numbers(END_STATES, "f_E(S) per end state"),
+        "w_E": _numbers(END_STATES, "final weight w_E(S) per end state"),
+        "f_A": _numbers(ACTIONS, "f_A(A) per action"),
+        "w_A": _numbers(ACTIONS, "final weight w_A(A) per action"),
+        "w_S": _numbers(tuple(FEATURES), "weight w_S per state feature"),
+        "f_S": schema.Table(fields={f: _numbers(values, f"f_S per value of {f}")
+                                    for f, values in FEATURES.items()}),
+    }),
+    "factors": schema.Table(fields={name: _factor_schema(name) for name in FACTOR_SPECS}),
+    "initial": schema.Table(fields={
+        "source": schema.Str(doc="where it comes from", nonempty=True),
+        "state": schema.Str(doc="transient state pattern with '*' for the battery health"),
+        "battery_health_prior": _numbers(FEATURES["BH"], "prior of the battery health",
+                                         schema.Prob()),
+    }),
+})
+
+
 def parse_model_config(data: Mapping[str, Any], *, path: str = "<config>",
                        sha256: str = "") -> ModelConfig:
     """Validate an already-parsed config mapping (see :func:`load_model_config`)."""
-    v = _Validator(path)
-    v.keys(data, "", required={"discount", "reward", "factors", "initial"},
-           optional={"name", "description"})
-    name = v.string(data, "name", "", default=Path(path).stem)
-    description = v.string(data, "description", "", default="")
+    d = schema.check(SCHEMA, data, path)
 
-    disc = v.table(data, "discount", "")
-    v.keys(disc, "discount", required={"value", "source"})
-    discount = v.number(disc, "value", "discount")
-    if not 0.0 <= discount < 1.0:
-        raise v.error("discount must be in [0, 1)", "discount.value")
-    discount_source = v.string(disc, "source", "discount")
+    def error(message: str, key: str) -> ConfigError:
+        return ConfigError(message, key=key, path=path)
 
-    reward = _parse_reward(v, v.table(data, "reward", ""))
-    factors = _parse_factors(v, v.table(data, "factors", ""))
-    initial = _parse_initial(v, v.table(data, "initial", ""))
-    return ModelConfig(name, description, discount, discount_source, reward, factors, initial,
-                       path, sha256)
+    name = d["name"] if d["name"] is not None else Path(path).stem
+    description = d["description"] if d["description"] is not None else ""
+    reward = _parse_reward(d["reward"], error)
+    factors = _parse_factors(d["factors"], error)
+    initial = _parse_initial(d["initial"], error)
+    return ModelConfig(name, description, d["discount"]["value"], d["discount"]["source"],
+                       reward, factors, initial, path, sha256)
 
 
-def _parse_reward(v: _Validator, table: Mapping[str, Any]) -> RewardConfig:
-    v.keys(table, "reward", required={"source", "unavailable_action_penalty", "f_E", "w_E",
-                                      "f_A", "w_A", "w_S", "f_S"})
-    source = v.string(table, "source", "reward")
-    penalty = v.number(table, "unavailable_action_penalty", "reward")
-    if penalty <= 0.0:
-        raise v.error("must be > 0 (an unavailable action must earn strictly less than NoOp)",
-                      "reward.unavailable_action_penalty")
-    f_E = v.number_map(table, "f_E", "reward", END_STATES)
-    w_E = v.number_map(table, "w_E", "reward", END_STATES)
-    if f_E["E"] * w_E["E"] != 0.0:
-        raise v.error("E is absorbing and must pay zero reward (f_E.E * w_E.E = 0)", "reward.w_E.E")
-    f_A = v.number_map(table, "f_A", "reward", ACTIONS)
-    w_A = v.number_map(table, "w_A", "reward", ACTIONS)
-    w_S = v.number_map(table, "w_S", "reward", tuple(FEATURES))
-    f_S_table = v.table(table, "f_S", "reward")
-    v.keys(f_S_table, "reward.f_S", required=set(FEATURES))
-    f_S = {feature: v.number_map(f_S_table, feature, "reward.f_S", values)
-           for feature, values in FEATURES.items()}
-    return RewardConfig(f_E, w_E, f_A, w_A, w_S, f_S, penalty, source)
+def _parse_reward(t: dict[str, Any], error) -> RewardConfig:
+    if t["f_E"]["E"] * t["w_E"]["E"] != 0.0:
+        raise error("E is absorbing and must pay zero reward (f_E.E * w_E.E = 0)", "reward.w_E.E")
+    return RewardConfig(t["f_E"], t["w_E"], t["f_A"], t["w_A"], t["w_S"], t["f_S"],
+                        t["unavailable_action_penalty"], t["source"])
 
 
-def _parse_factors(v: _Validator, table: Mapping[str, Any]) -> dict[str, Factor]:
-    v.keys(table, "factors", required=set(FACTOR_SPECS))
+def _parse_factors(table: dict[str, Any], error) -> dict[str, Factor]:
     factors = {}
     for name, (parents, child) in FACTOR_SPECS.items():
         where = f"factors.{name}"
-        spec = v.table(table, name, "factors")
-        v.keys(spec, where, required={"source", "parents", "rows"})
-        source = v.string(spec, "source", where)
-        given = spec["parents"]
-        if not isinstance(given, list) or list(given) != list(parents):
-            raise v.error(f"parents must be {list(parents)} (the model's structure), "
-                          f"not {given!r}", f"{where}.parents")
-        rows = v.table(spec, "rows", where)
+        spec = table[name]
+        if spec["parents"] != list(parents):
+            raise error(f"parents must be {list(parents)} (the model's structure), "
+                        f"not {spec['parents']!r}", f"{where}.parents")
         try:
             factors[name] = Factor.from_rows(
-                name, parents, [VARIABLE_DOMAINS[p] for p in parents], child, rows, source)
+                name, parents, [VARIABLE_DOMAINS[p] for p in parents], child, spec["rows"],
+                spec["source"])
         except FactorError as exc:
-            key = f"{where}.rows" + (f".{exc.row_key!r}" if exc.row_key else "")
-            raise v.error(str(exc), key) from None
+            key = f"{where}.rows"
+            raise error(str(exc), schema.join(key, exc.row_key) if exc.row_key else key) from None
     return factors
 
 
-def _parse_initial(v: _Validator, table: Mapping[str, Any]) -> InitialConfig:
-    v.keys(table, "initial", required={"source", "state", "battery_health_prior"})
-    source = v.string(table, "source", "initial")
-    state = v.string(table, "state", "initial")
+def _parse_initial(t: dict[str, Any], error) -> InitialConfig:
+    state = t["state"]
     parts = state.split("|")
     expected = ("N", "NF", "MM1", "*", "RM1")
     if len(parts) != len(FEATURES) or any(
         part != "*" and part not in values for part, values in zip(parts, FEATURES.values(),
                                                                    strict=False)
     ):
-        raise v.error(f"must be a transient state pattern such as {'|'.join(expected)!r}, "
-                      f"not {state!r}", "initial.state")
+        raise error(f"must be a transient state pattern such as {'|'.join(expected)!r}, "
+                    f"not {state!r}", "initial.state")
     if parts[3] != "*" or "*" in parts[:3] + parts[4:]:
-        raise v.error("the battery health (4th feature) must be '*' and the others given; the "
-                      "battery health comes from the run or the prior", "initial.state")
-    prior = v.number_map(table, "battery_health_prior", "initial", FEATURES["BH"])
-    for k, p in prior.items():
-        if not 0.0 <= p <= 1.0:
-            raise v.error(f"probability {p!r} is outside [0, 1]",
-                          f"initial.battery_health_prior.{k}")
+        raise error("the battery health (4th feature) must be '*' and the others given; the "
+                    "battery health comes from the run or the prior", "initial.state")
+    prior = t["battery_health_prior"]
     if abs(sum(prior.values()) - 1.0) > 1e-9:
-        raise v.error(f"sums to {sum(prior.values()):.12g}, not 1", "initial.battery_health_prior")
-    return InitialConfig(state, prior, source)
-
-
-class _Validator:
-    """Small helpers that raise one :class:`ConfigError` naming the file and the dotted key."""
-
-    def __init__(self, path: str):
-        self.path = path
-
-    def error(self, message: str, key: str) -> ConfigError:
-        return ConfigError(message, key=key, path=self.path)
-
-    @staticmethod
-    def _join(where: str, key: str) -> str:
-        return f"{where}.{key}" if where else key
-
-    def keys(self, table: Mapping[str, Any], where: str, *, required: set[str],
-             optional: frozenset[str] | set[str] = frozenset()) -> None:
-        for key in table:
-            if key not in required and key not in optional:
-                allowed = ", ".join(sorted(required | set(optional)))
-                raise self.error(f"unknown key (expected one of: {allowed})",
-                                 self._join(where, key))
-        for key in sorted(required):
-            if key not in table:
-                raise self.error("missing", self._join(where, key))
-
-    def table(self, data: Mapping[str, Any], key: str, where: str) -> Mapping[str, Any]:
-        value = data[key]
-        if not isinstance(value, Mapping):
-            raise self.error(f"must be a table, not {type(value).__name__}", self._join(where, key))
-        return value
-
-    def string(self, data: Mapping[str, Any], key: str, where: str, default: str | None = None
-               ) -> str:
-        if key not in data and default is not None:
-            return default
-        value = data[key]
-        if not isinstance(value, str):
-            raise self.error(f"must be a string, not {value!r}", self._join(where, key))
-        return value
-
-    def number(self, data: Mapping[str, Any], key: str, where: str) -> float:
-        return validate.number(data[key], self._join(where, key), path=self.path)
-
-    def number_map(self, data: Mapping[str, Any], key: str, where: str,
-                   names: tuple[str, ...]) -> dict[str, float]:
-        table = self.table(data, key, where)
-        here = self._join(where, key)
-        self.keys(table, here, required=set(names))
-        return {name: self.number(table, name, here) for name in names}
+        raise error(f"sums to {sum(prior.values()):.12g}, not 1", "initial.battery_health_prior")
+    return InitialConfig(state, prior, t["source"])

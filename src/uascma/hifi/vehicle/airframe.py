@@ -1,6 +1,7 @@
 """Multirotor airframe: mass properties, rotor geometry, aerodynamics, and control allocation.
 
-One params file per airframe (``configs/hexacopter.toml``), every number with its unit in the key.
+One params file per airframe (``configs/hexacopter.toml``), every number with its unit in the key,
+checked against :data:`SCHEMA` (:mod:`uascma.schema`; every key required).
 The rotor count is the length of ``rotor_azimuth_deg``; nothing assumes four or six rotors.
 """
 
@@ -14,31 +15,45 @@ from typing import Any
 
 import numpy as np
 
-from uascma import validate
+from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle import kernels as K
 
-_REQUIRED = {
-    "name": str,
-    "mass_kg": float,
-    "inertia_kg_m2": list,
-    "arm_length_m": float,
-    "thrust_coefficient_n_per_rad2_s2": float,
-    "torque_coefficient_nm_per_rad2_s2": float,
-    "rotor_azimuth_deg": list,
-    "rotor_yaw_sign": list,
-    "motor_time_constant_s": float,
-    "rotor_speed_min_rad_s": float,
-    "rotor_speed_max_rad_s": float,
-    "drag_coefficient_kg_per_m": list,
-    "rotor_radius_m": float,
-    "figure_of_merit": float,
-    "air_density_kg_m3": float,
-    "motor_esc_efficiency": float,
-    "avionics_power_w": float,
-    "gravity_m_s2": float,
-}
+def _n(doc: str, unit: str, lo: float, hi: float) -> schema.Num:
+    return schema.Num(doc=doc, unit=unit, ge=lo, le=hi)
+
+
+#: The schema of an airframe params file (every key required; sources in the file's comments).
+SCHEMA = schema.Table(fields={"airframe": schema.Table(fields={
+    "name": schema.Str(doc="name of the airframe", nonempty=True),
+    "mass_kg": _n("take-off mass", "kg", 1e-3, 1e3),
+    "inertia_kg_m2": schema.List(doc="diagonal inertia Jx, Jy, Jz", min_len=3, max_len=3,
+                                 item=schema.Num(unit="kg m^2", gt=0.0)),
+    "arm_length_m": _n("hub to rotor axis", "m", 1e-3, 10.0),
+    "thrust_coefficient_n_per_rad2_s2": _n("kT, f = kT w^2", "N/(rad/s)^2", 1e-12, 1.0),
+    "torque_coefficient_nm_per_rad2_s2": _n("kQ, reaction torque q = kQ w^2", "N m/(rad/s)^2",
+                                            1e-14, 1.0),
+    "rotor_azimuth_deg": schema.List(doc="rotor azimuths from body +x towards +y; the rotor "
+                                     "count is the length", min_len=3, max_len=64,
+                                     item=schema.Num(unit="deg", ge=-360.0, le=360.0)),
+    "rotor_yaw_sign": schema.List(doc="sign of each rotor's reaction torque about +z_b, one per "
+                                  "rotor", min_len=3, max_len=64,
+                                  item=schema.Num(unit="-", ge=-1.0, le=1.0)),
+    "motor_time_constant_s": _n("first-order motor lag", "s", 1e-4, 5.0),
+    "rotor_speed_min_rad_s": _n("lowest rotor speed", "rad/s", 0.0, 1e4),
+    "rotor_speed_max_rad_s": _n("highest rotor speed (> rotor_speed_min_rad_s)", "rad/s", 1.0,
+                                1e4),
+    "drag_coefficient_kg_per_m": schema.List(doc="quadratic body drag 0.5 rho Cd A along body "
+                                             "x, y, z", min_len=3, max_len=3,
+                                             item=schema.Num(unit="kg/m", ge=0.0)),
+    "rotor_radius_m": _n("rotor radius", "m", 1e-3, 10.0),
+    "figure_of_merit": _n("rotor figure of merit", "-", 0.05, 1.0),
+    "air_density_kg_m3": _n("air density", "kg/m^3", 0.1, 2.0),
+    "motor_esc_efficiency": _n("motor times ESC efficiency", "-", 0.05, 1.0),
+    "avionics_power_w": _n("avionics and payload power", "W", 0.0, 1e4),
+    "gravity_m_s2": _n("gravity", "m/s^2", 0.1, 100.0),
+})})
 
 
 def default_airframe_path() -> Path:
@@ -174,67 +189,41 @@ class Airframe:
         return m, yaw_free
 
 
-def _num(tab: dict[str, Any], key: str, path: str | None, lo: float, hi: float) -> float:
-    return validate.number(tab[key], f"airframe.{key}", path=path, lo=lo, hi=hi)
-
-
 def airframe_from_dict(data: dict[str, Any], path: str | None = None) -> Airframe:
     """Validate an ``[airframe]`` table and build the :class:`Airframe`; ConfigError if bad."""
-    tab = data.get("airframe")
-    if not isinstance(tab, dict):
-        raise ConfigError("missing [airframe] table", key="airframe", path=path)
-    for k in tab:
-        if k not in _REQUIRED:
-            raise ConfigError(f"unknown key {k!r}", key=f"airframe.{k}", path=path)
-    for k in _REQUIRED:
-        if k not in tab:
-            raise ConfigError("missing key", key=f"airframe.{k}", path=path)
+    tab = schema.check(SCHEMA, data, path)["airframe"]
     az = tab["rotor_azimuth_deg"]
     ys = tab["rotor_yaw_sign"]
-    if not isinstance(az, list) or not 3 <= len(az) <= 64:
-        raise ConfigError("needs 3 to 64 rotors", key="airframe.rotor_azimuth_deg", path=path)
-    for i, e in enumerate(az):
-        validate.number(e, f"airframe.rotor_azimuth_deg[{i}]", path=path, lo=-360.0, hi=360.0)
-    signs_ok = isinstance(ys, list) and all(s in (1, -1) for s in ys)
-    if not signs_ok or len(ys) != len(az):
+    if len(ys) != len(az) or any(s not in (1.0, -1.0) for s in ys):
         raise ConfigError(
             f"must list +1 or -1 for each of the {len(az)} rotors", key="airframe.rotor_yaw_sign",
             path=path,
         )
-    for key, ln in (("inertia_kg_m2", 3), ("drag_coefficient_kg_per_m", 3)):
-        v = tab[key]
-        if not isinstance(v, list) or len(v) != ln:
-            raise ConfigError(f"must be {ln} non-negative numbers", key=f"airframe.{key}",
-                              path=path)
-        for i, e in enumerate(v):
-            validate.number(e, f"airframe.{key}[{i}]", path=path, lo=0.0)
-    if any(e <= 0 for e in tab["inertia_kg_m2"]):
-        raise ConfigError("inertias must be positive", key="airframe.inertia_kg_m2", path=path)
-    arm = _num(tab, "arm_length_m", path, 1e-3, 10.0)
+    arm = tab["arm_length_m"]
     azr = np.radians(np.asarray(az, dtype=float))
-    wmin = _num(tab, "rotor_speed_min_rad_s", path, 0.0, 1e4)
-    wmax = _num(tab, "rotor_speed_max_rad_s", path, 1.0, 1e4)
+    wmin = tab["rotor_speed_min_rad_s"]
+    wmax = tab["rotor_speed_max_rad_s"]
     if wmax <= wmin:
         raise ConfigError("must exceed rotor_speed_min_rad_s", key="airframe.rotor_speed_max_rad_s",
                           path=path)
     af = Airframe(
-        name=str(tab["name"]),
-        mass_kg=_num(tab, "mass_kg", path, 1e-3, 1e3),
+        name=tab["name"],
+        mass_kg=tab["mass_kg"],
         inertia_kg_m2=np.asarray(tab["inertia_kg_m2"], dtype=float),
         rotor_xy_m=np.column_stack([arm * np.cos(azr), arm * np.sin(azr)]),
         rotor_yaw_sign=np.asarray(ys, dtype=float),
-        kt=_num(tab, "thrust_coefficient_n_per_rad2_s2", path, 1e-12, 1.0),
-        kq=_num(tab, "torque_coefficient_nm_per_rad2_s2", path, 1e-14, 1.0),
-        motor_time_constant_s=_num(tab, "motor_time_constant_s", path, 1e-4, 5.0),
+        kt=tab["thrust_coefficient_n_per_rad2_s2"],
+        kq=tab["torque_coefficient_nm_per_rad2_s2"],
+        motor_time_constant_s=tab["motor_time_constant_s"],
         rotor_speed_min_rad_s=wmin,
         rotor_speed_max_rad_s=wmax,
         drag_coefficient_kg_per_m=np.asarray(tab["drag_coefficient_kg_per_m"], dtype=float),
-        rotor_radius_m=_num(tab, "rotor_radius_m", path, 1e-3, 10.0),
-        figure_of_merit=_num(tab, "figure_of_merit", path, 0.05, 1.0),
-        air_density_kg_m3=_num(tab, "air_density_kg_m3", path, 0.1, 2.0),
-        motor_esc_efficiency=_num(tab, "motor_esc_efficiency", path, 0.05, 1.0),
-        avionics_power_w=_num(tab, "avionics_power_w", path, 0.0, 1e4),
-        gravity_m_s2=_num(tab, "gravity_m_s2", path, 0.1, 100.0),
+        rotor_radius_m=tab["rotor_radius_m"],
+        figure_of_merit=tab["figure_of_merit"],
+        air_density_kg_m3=tab["air_density_kg_m3"],
+        motor_esc_efficiency=tab["motor_esc_efficiency"],
+        avionics_power_w=tab["avionics_power_w"],
+        gravity_m_s2=tab["gravity_m_s2"],
     )
     if af.n_rotors * af.kt * wmax**2 <= af.weight_n:
         raise ConfigError("rotors cannot lift the weight at full speed",
