@@ -236,7 +236,8 @@ def test_campaign_spec_pomcp_table_round_trips_and_sets_the_budget():
     from uascma.campaign.spec import parse_spec
 
     data = {"simulator": "tmat", "policies": ["pomcp"], "p_obs": [0.8], "batteries": ["P"],
-            "runs_per_cell": 2, "master_seed": 0, "pomcp": {"seconds": 0.05}}
+            "runs_per_cell": 2, "master_seed": 0, "tmat": {"steps": 100, "runs_per_task": 100},
+            "pomcp": {"seconds": 0.05}}
     spec = parse_spec(data)
     assert parse_spec(spec.to_mapping()) == spec
     settings = _policy_settings(spec, None)

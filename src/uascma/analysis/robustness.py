@@ -40,6 +40,7 @@ from typing import Any
 
 import numpy as np
 
+from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write, atomic_write_json, atomic_write_text
@@ -124,131 +125,84 @@ def load_robustness_spec(path: str | Path) -> RobustnessSpec:
     return parse_robustness_spec(read_toml(path), path=str(path))
 
 
+def _p_list(doc: str) -> schema.List:
+    return schema.List(doc=doc, min_len=1, item=schema.Num(unit="-", gt=0.5, le=1.0))
+
+
+def _range_key(name: str) -> str | None:
+    if name in PARAMETER_INDEX:
+        return None
+    return f"unknown open parameter (expected one of: {', '.join(PARAMETER_INDEX)})"
+
+
+#: The schema of a ranges spec (every key required).
+SCHEMA = schema.Table(fields={
+    "name": schema.Str(doc="the study's name", nonempty=True),
+    "base_config": schema.Str(doc="model config whose open numbers vary (a file or a packaged "
+                              "name)", nonempty=True),
+    "seed": schema.Int(doc="seed of the Sobol' design", ge=0),
+    "sobol_base_samples": schema.Int(doc="Saltelli's N (a power of 2)", unit="-", ge=1),
+    "models_per_task": schema.Int(doc="models evaluated in one task", unit="-", ge=1),
+    "evaluation": schema.Table(fields={
+        "battery": schema.Str(doc="battery health of the figure cells", choices=("G", "M", "P")),
+        "p_obs": _p_list("P_o of the figure cells (must include 1.0)"),
+        "pminmax_p_obs": _p_list("P_o of the P_MinMax design"),
+        "pminmax_batteries": schema.List(doc="battery healths of the P_MinMax design",
+                                         min_len=1,
+                                         item=schema.Str(choices=("G", "M", "P"))),
+        "runs_per_cell": schema.Int(doc="runs per cell", unit="-", ge=1),
+        "steps": schema.Int(doc="decisions per run", unit="-", ge=1),
+        "sarsop_timeout_s": schema.Num(doc="SARSOP's time limit per model", unit="s", gt=0.0),
+        "sarsop_precision": schema.Num(doc="SARSOP's target gap", unit="reward", gt=0.0),
+    }),
+    "ranges": schema.Map(doc="a range for every open parameter", keys=_range_key,
+                         value=schema.Table(fields={
+                             "lo": schema.Num(doc="lower end (in the parameter's domain)"),
+                             "hi": schema.Num(doc="upper end (>= lo)"),
+                             "log": schema.Bool(doc="sample uniformly in log10"),
+                             "reason": schema.Str(doc="why this range", nonempty=True),
+                         })),
+})
+
+
 def parse_robustness_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> RobustnessSpec:
-    """Validate a parsed ranges spec (see the module docstring and configs/robustness.toml)."""
+    """Validate a parsed ranges spec (:data:`SCHEMA`; see the module docstring and
+    configs/robustness.toml)."""
     def err(msg: str, key: str) -> ConfigError:
         return ConfigError(msg, key=key, path=path)
 
-    allowed = {"name", "base_config", "seed", "sobol_base_samples", "models_per_task",
-               "evaluation", "ranges"}
-    for k in data:
-        if k not in allowed:
-            raise err(f"unknown key (expected one of: {', '.join(sorted(allowed))})", k)
-    for k in ("name", "evaluation", "ranges", "sobol_base_samples"):
-        if k not in data:
-            raise err("missing", k)
-
-    def integer(table, key, where, default=None, low=1):
-        if key not in table:
-            if default is None:
-                raise err("missing", f"{where}{key}")
-            return default
-        v = table[key]
-        if isinstance(v, bool) or not isinstance(v, int) or v < low:
-            raise err(f"must be an integer >= {low}, not {v!r}", f"{where}{key}")
-        return v
-
-    def number(table, key, where, default=None):
-        if key not in table:
-            if default is None:
-                raise err("missing", f"{where}{key}")
-            return default
-        v = table[key]
-        if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-            raise err(f"must be a finite number, not {v!r}", f"{where}{key}")
-        return float(v)
-
-    def string(table, key, where, default=None):
-        if key not in table and default is not None:
-            return default
-        v = table.get(key)
-        if not isinstance(v, str) or not v.strip():
-            raise err(f"must be a non-empty string, not {v!r}", f"{where}{key}")
-        return v
-
-    name = string(data, "name", "")
-    base = string(data, "base_config", "", default="paper")
-    seed = integer(data, "seed", "", default=0, low=0)
-    base_samples = integer(data, "sobol_base_samples", "")
+    d = schema.check(SCHEMA, data, path)
+    base_samples = d["sobol_base_samples"]
     if base_samples & (base_samples - 1):
         raise err(f"must be a power of 2 (Sobol' sequence), not {base_samples}",
                   "sobol_base_samples")
-    per_task = integer(data, "models_per_task", "", default=2)
-
-    ev = data["evaluation"]
-    if not isinstance(ev, Mapping):
-        raise err("must be a table", "evaluation")
-    ev_allowed = {"battery", "p_obs", "pminmax_p_obs", "pminmax_batteries", "runs_per_cell",
-                  "steps", "sarsop_timeout_s", "sarsop_precision"}
-    for k in ev:
-        if k not in ev_allowed:
-            raise err(f"unknown key (expected one of: {', '.join(sorted(ev_allowed))})",
-                      f"evaluation.{k}")
-
-    def p_list(key, default):
-        v = ev.get(key, default)
-        if (not isinstance(v, list) or not v or any(
-                isinstance(x, bool) or not isinstance(x, int | float) or not 0.5 < x <= 1.0
-                for x in v)):
-            raise err(f"must be a non-empty list of P_o in (0.5, 1], not {v!r}",
-                      f"evaluation.{key}")
-        return tuple(sorted({float(x) for x in v}, reverse=True))
-
-    battery = ev.get("battery", "P")
-    if battery not in ("G", "M", "P"):
-        raise err(f"must be G, M or P, not {battery!r}", "evaluation.battery")
-    p_obs = p_list("p_obs", [1.0, 0.8, 0.6])
+    ev = d["evaluation"]
+    p_obs = tuple(sorted(set(ev["p_obs"]), reverse=True))
     if 1.0 not in p_obs:
         raise err("must include 1.0 (the full-observability claims)", "evaluation.p_obs")
-    pmm_p_obs = p_list("pminmax_p_obs", [1.0, 0.9, 0.8, 0.6])
-    pmm_b = ev.get("pminmax_batteries", ["G", "M", "P"])
-    if not isinstance(pmm_b, list) or not pmm_b or any(b not in ("G", "M", "P") for b in pmm_b):
-        raise err(f"must be a non-empty list of G, M, P, not {pmm_b!r}",
-                  "evaluation.pminmax_batteries")
-    runs = integer(ev, "runs_per_cell", "evaluation.", default=400)
-    steps = integer(ev, "steps", "evaluation.", default=100)
-    timeout = number(ev, "sarsop_timeout_s", "evaluation.", default=2.0)
-    precision = number(ev, "sarsop_precision", "evaluation.", default=1e-3)
-    if timeout <= 0:
-        raise err("must be > 0 seconds", "evaluation.sarsop_timeout_s")
-    if precision <= 0:
-        raise err("must be > 0", "evaluation.sarsop_precision")
-
-    table = data["ranges"]
-    if not isinstance(table, Mapping):
-        raise err("must be a table", "ranges")
-    for k in table:
-        if k not in PARAMETER_INDEX:
-            raise err(f"unknown open parameter (expected one of: {', '.join(PARAMETER_INDEX)})",
-                      f"ranges.{k}")
+    pmm_p_obs = tuple(sorted(set(ev["pminmax_p_obs"]), reverse=True))
+    table = d["ranges"]
     ranges = []
     for p in OPEN_PARAMETERS:
-        where = f"ranges.{p.name}"
+        where = schema.join("ranges", p.name)
         if p.name not in table:
             raise err("missing: every open parameter needs a range and its reason", where)
         r = table[p.name]
-        if not isinstance(r, Mapping):
-            raise err("must be a table { lo = .., hi = .., log = .., reason = .. }", where)
-        for k in r:
-            if k not in ("lo", "hi", "log", "reason"):
-                raise err("unknown key (expected lo, hi, log, reason)", f"{where}.{k}")
-        lo, hi = number(r, "lo", f"{where}."), number(r, "hi", f"{where}.")
-        log = r.get("log", False)
-        if not isinstance(log, bool):
-            raise err(f"must be true or false, not {log!r}", f"{where}.log")
-        reason = string(r, "reason", f"{where}.")
+        lo, hi, log = r["lo"], r["hi"], r["log"]
         d_lo, d_hi = p.domain
         for key, v in (("lo", lo), ("hi", hi)):
             if not d_lo <= v <= d_hi:
                 raise err(f"{v!r} is outside the parameter's domain [{d_lo:g}, {d_hi:g}]",
                           f"{where}.{key}")
         if lo > hi:
-            raise err(f"lo {lo!r} is above hi {hi!r}", where)
+            raise err(f"lo {lo!r} is above hi {hi!r}", f"{where}.hi")
         if log and lo <= 0:
             raise err("a log range needs lo > 0", f"{where}.lo")
-        ranges.append(Range(p.name, lo, hi, log, reason))
-    return RobustnessSpec(name, base, seed, base_samples, per_task, battery, p_obs, pmm_p_obs,
-                          tuple(pmm_b), runs, steps, timeout, precision, tuple(ranges), path)
+        ranges.append(Range(p.name, lo, hi, log, r["reason"]))
+    return RobustnessSpec(d["name"], d["base_config"], d["seed"], base_samples,
+                          d["models_per_task"], ev["battery"], p_obs, pmm_p_obs,
+                          tuple(ev["pminmax_batteries"]), ev["runs_per_cell"], ev["steps"],
+                          ev["sarsop_timeout_s"], ev["sarsop_precision"], tuple(ranges), path)
 
 
 def _salib(part: str):

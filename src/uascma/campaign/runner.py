@@ -289,10 +289,28 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
     folder = Path(folder)
     policy_dir = Path(policy_cache) if policy_cache is not None else folder
     check_campaign_size(spec)
+    check_configs(spec)
     # one writing run per folder: held until this function returns or the process dies
     with FolderLock(folder, what="campaign folder"):
         return _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new,
                            progress, log)
+
+
+def check_configs(spec: CampaignSpec) -> None:
+    """Load every config the campaign's runs read (the model config; for a high-fidelity
+    campaign the simulator, fault and landing configs), so that a bad one is one
+    :class:`~uascma.errors.ConfigError` before anything is written in the campaign folder."""
+    from uascma.model.config import load_model_config
+
+    load_model_config(spec.model_config)
+    if spec.hifi is not None:
+        from uascma.hifi.config import load_config
+        from uascma.hifi.contingency.config import load_landing_config
+        from uascma.hifi.diagnosis.faults import load_fault_config
+
+        load_config(spec.hifi.config)
+        load_fault_config(spec.hifi.fault_config)
+        load_landing_config(spec.hifi.landing_config)
 
 
 def check_campaign_size(spec: CampaignSpec) -> None:
