@@ -194,3 +194,119 @@ def test_a_mutated_config_loads_or_names_a_key_of_the_file(kind):
                 assert "\n" not in str(exc)
 
     check()
+
+
+# ---- the must-show: every config kind the commands read, three defects, one line, exit 2 -------
+
+def _edit(text: str, key: str, value: str) -> str:
+    """``text`` with the first line ``key = ...`` set to ``key = value`` (comment kept)."""
+    pattern = re.compile(rf"^({re.escape(key)}\s*=\s*)([^#\n]*?)(\s*(#.*)?)$", re.M)
+    new, n = pattern.subn(lambda m: m.group(1) + value + m.group(3), text, count=1)
+    assert n == 1, key
+    return new
+
+
+def _add(text: str, table: str, line: str) -> str:
+    """``text`` with ``line`` added at the start of ``[table]``."""
+    header = f"[{table}]\n"
+    assert header in text, table
+    return text.replace(header, header + line + "\n", 1)
+
+
+#: kind -> (file, the three defects as (edit, dotted key))
+DEFECTS = {
+    "hifi.toml": [
+        (lambda t: _edit(t, "cell_capacity_ah", "nan"), "battery.cell_capacity_ah"),
+        (lambda t: _add(t, "battery", "cell_capacity_mah = 1200"), "battery.cell_capacity_mah"),
+        (lambda t: _edit(t, "soc_initial", "-0.5"), "battery.soc_initial"),
+    ],
+    "hexacopter.toml": [
+        (lambda t: _edit(t, "mass_kg", "nan"), "airframe.mass_kg"),
+        (lambda t: _add(t, "airframe", "propellers = 6"), "airframe.propellers"),
+        (lambda t: _edit(t, "figure_of_merit", "-0.6"), "airframe.figure_of_merit"),
+    ],
+    "faults.toml": [
+        (lambda t: _edit(t, "paris_m", "nan"), "bearing.paris_m"),
+        (lambda t: _add(t, "spall", "probability = 0.5"), "spall.probability"),
+        (lambda t: _edit(t, "probability_per_flight", "-0.5"), "spall.probability_per_flight"),
+    ],
+    "landing.toml": [
+        (lambda t: _edit(t, "canopy_diameter_m", "nan"), "parachute.canopy_diameter_m"),
+        (lambda t: _add(t, "sites", "max_slope_deg = 5.0"), "sites.max_slope_deg"),
+        (lambda t: _edit(t, "max_risk", "-0.1"), "sites.max_risk"),
+    ],
+    "paper.toml": [
+        (lambda t: _edit(t, "C", "nan"), "reward.f_E.C"),
+        (lambda t: _add(t, "discount", "horizon = 20"), "discount.horizon"),
+        (lambda t: _edit(t, '"N|RM0"', "-0.0102"), 'factors.energy_failure.rows."N|RM0"'),
+    ],
+    "campaigns/quick-hifi.toml": [
+        (lambda t: _edit(t, "spall_probability", "nan"), "hifi.spall_probability"),
+        (lambda t: _add(t, "hifi", "wind_gusts = true"), "hifi.wind_gusts"),
+        (lambda t: _edit(t, "spall_probability", "-0.5"), "hifi.spall_probability"),
+    ],
+    "campaigns/quick.toml": [
+        (lambda t: _edit(t, "sarsop_precision", "nan"), "solver.sarsop_precision"),
+        (lambda t: _add(t, "tmat", "horizon = 100"), "tmat.horizon"),
+        (lambda t: _edit(t, "p_obs", "[1.0, -0.8]"), "p_obs[1]"),
+    ],
+    "campaigns/robustness.toml": [
+        (lambda t: _edit(t, "sarsop_timeout_s", "nan"), "evaluation.sarsop_timeout_s"),
+        (lambda t: _add(t, "evaluation", "workers = 2"), "evaluation.workers"),
+        (lambda t: _edit(t, "p_obs", "[1.0, -0.8]"), "evaluation.p_obs[1]"),
+    ],
+}
+
+_HIFI_SPEC = (CONFIGS / "campaigns" / "quick-hifi.toml").read_text()
+
+
+def _commands(kind: str, bad: Path, out: Path) -> list[list[str]]:
+    """The commands that read a config of this kind, given the bad file."""
+    folder = bad.parent
+
+    def hifi_spec(key: str) -> str:
+        spec = folder / f"spec-{key}.toml"
+        spec.write_text(_add(_HIFI_SPEC, "hifi", f'{key} = "{bad.name}"'))
+        return str(spec)
+
+    if kind == "hifi.toml":
+        return [["fly", "--config", str(bad), "--json", "--out", str(out)],
+                ["campaign", "run", hifi_spec("config"), "--out", str(out)]]
+    if kind == "hexacopter.toml":
+        hifi = folder / "hifi-with-bad-airframe.toml"
+        hifi.write_text(_edit((CONFIGS / "hifi.toml").read_text(), "file", f'"{bad.name}"'))
+        return [["fly", "--config", str(hifi), "--json", "--out", str(out)]]
+    if kind == "faults.toml":
+        return [["fly", "--faults-config", str(bad), "--random-faults", "--json", "--out",
+                 str(out)],
+                ["campaign", "run", hifi_spec("fault_config"), "--out", str(out)]]
+    if kind == "landing.toml":
+        return [["campaign", "run", hifi_spec("landing_config"), "--out", str(out)]]
+    if kind == "paper.toml":
+        spec = folder / "spec-model.toml"
+        spec.write_text(f'model_config = "{bad.name}"\n'
+                        + (CONFIGS / "campaigns" / "quick.toml").read_text())
+        return [["model", "info", "--config", str(bad)],
+                ["campaign", "run", str(spec), "--out", str(out)]]
+    if kind == "campaigns/robustness.toml":
+        return [["robustness", str(bad), "--out", str(out)]]
+    return [["campaign", "run", str(bad), "--out", str(out)]]
+
+
+@pytest.mark.parametrize("kind,which", [(k, i) for k in DEFECTS for i in range(3)],
+                         ids=lambda v: str(v))
+def test_a_bad_config_of_any_kind_is_one_line_naming_the_key_and_exit_2(tmp_path, capsys,
+                                                                       kind, which):
+    from uascma.cli.main import main
+
+    edit, key = DEFECTS[kind][which]
+    bad = tmp_path / ("bad-" + Path(kind).name)
+    bad.write_text(edit((CONFIGS / kind).read_text()))
+    out = tmp_path / "out"
+    for argv in _commands(kind, bad, out):
+        capsys.readouterr()
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert err.count("\n") == 1 and err.startswith("uascma: error: "), (argv, err)
+        assert f"{bad}: {key}: " in err, (argv, err)
+        assert not out.exists() or not any(out.iterdir()), (argv, sorted(out.iterdir()))

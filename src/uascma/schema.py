@@ -4,8 +4,9 @@ Every loader (``hifi/config.py``, ``hifi/vehicle/airframe.py``, ``hifi/diagnosis
 ``hifi/contingency/config.py``, ``model/config.py``, ``campaign/spec.py``,
 ``analysis/robustness.py``) declares its file as a :class:`Table` of fields and calls
 :func:`check` on the parsed TOML before building its dataclasses. :func:`check` rejects, with one
-:class:`~uascma.errors.ConfigError` naming the file and the dotted key (``battery.cell_capacity_ah``;
-a list item as ``rotor_azimuth_deg[2]``; a key that is not a bare TOML key in double quotes):
+:class:`~uascma.errors.ConfigError` naming the file and the dotted key
+(``battery.cell_capacity_ah``; a list item as ``rotor_azimuth_deg[2]``; a key that is not a
+bare TOML key in double quotes):
 
 * an unknown key (checked before the missing ones, so a misspelt key is named as written);
 * a missing key: **the schema holds no defaults** (docs/reliability.md, "Configuration"): a
@@ -120,7 +121,7 @@ class Num(Field):
         return v
 
 
-def Prob(doc: str = "", **kw: Any) -> Num:  # noqa: N802 - reads as a type
+def Prob(doc: str = "", **kw: Any) -> Num:
     """A probability: a finite number in [0, 1]."""
     return Num(doc=doc, unit="-", ge=0.0, le=1.0, **kw)
 

@@ -1,13 +1,11 @@
-"""One place that checks numbers and sizes, for every config loader and the command line.
+"""One place that checks the numbers and sizes of the command line and of allocations.
 
-Three kinds of check, each raising one error whose message names the culprit:
+The numbers of config files are checked by :mod:`uascma.schema` (the one config layer: a real
+number, finite, inside its domain, or one :class:`~uascma.errors.ConfigError` naming the file
+and the dotted key). Here, each raising one error whose message names the culprit:
 
-* :func:`number` / :func:`integer`: a config value is a real number (not a bool, not a string),
-  finite, and inside its domain; the :class:`~uascma.errors.ConfigError` names the file and the
-  dotted key. Every loader (``model/config.py``, ``hifi/config.py``, ``hifi/diagnosis/faults.py``,
-  ``hifi/contingency/config.py``, ``campaign/spec.py``) reads its numbers through these two.
-* :func:`arg_float` / :func:`arg_int`: the same for a command-line argument, as an ``argparse``
-  ``type=`` (a bad value is a usage error naming the option).
+* :func:`arg_float` / :func:`arg_int`: a finite number in its domain on the command line, as
+  an ``argparse`` ``type=`` (a bad value is a usage error naming the option).
 * :func:`check_size`: a count about to be allocated (runs, steps, states x actions x states,
   lattice or raster cells) fits the memory budget, before anything is allocated; the
   :class:`SizeLimitError` says how big the request was and what the limit is.
@@ -25,7 +23,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from uascma.errors import ConfigError, UascmaError
+from uascma.errors import UascmaError
 
 #: Fraction of physical memory one uascma process may plan to allocate by default.
 DEFAULT_BUDGET_FRACTION = 0.5
@@ -39,50 +37,12 @@ class SizeLimitError(UascmaError):
     """A requested size (a count times its bytes) exceeds the memory budget."""
 
 
-# --- numbers in configs ----------------------------------------------------------------------
+# --- numbers in configs: uascma.schema (Num, Int) -------------------------------------------
 
 def _range_text(lo: float, hi: float, lo_open: bool, hi_open: bool) -> str:
     def fmt(x: float) -> str:
         return f"{x:g}" if isinstance(x, float) else str(x)
     return f"{'(' if lo_open else '['}{fmt(lo)}, {fmt(hi)}{')' if hi_open else ']'}"
-
-
-def number(value: Any, key: str, *, path: str | None = None, lo: float = -_INF,
-           hi: float = _INF, lo_open: bool = False, hi_open: bool = False) -> float:
-    """``value`` as a float, checked: a real number (int or float, not bool), finite, and in
-    ``[lo, hi]`` (``lo_open``/``hi_open`` exclude an end).
-
-    Raises:
-        ConfigError: naming ``path`` and the dotted ``key``.
-    """
-    if isinstance(value, bool) or not isinstance(value, int | float):
-        raise ConfigError(f"must be a number, got {value!r}", key=key, path=path)
-    try:
-        v = float(value)
-    except OverflowError:  # an int too large for a float
-        raise ConfigError(f"must be a finite number, got {value!r}", key=key, path=path) from None
-    if not math.isfinite(v):
-        raise ConfigError(f"must be a finite number, got {value!r}", key=key, path=path)
-    if v < lo or v > hi or (lo_open and v == lo) or (hi_open and v == hi):
-        raise ConfigError(f"{value!r} is outside {_range_text(lo, hi, lo_open, hi_open)}",
-                          key=key, path=path)
-    return v
-
-
-def integer(value: Any, key: str, *, path: str | None = None, lo: int | None = None,
-            hi: int | None = None) -> int:
-    """``value`` as an int, checked: an integer (not bool, not float) in ``[lo, hi]``.
-
-    Raises:
-        ConfigError: naming ``path`` and the dotted ``key``.
-    """
-    if isinstance(value, bool) or not isinstance(value, int):
-        raise ConfigError(f"must be an integer, got {value!r}", key=key, path=path)
-    if (lo is not None and value < lo) or (hi is not None and value > hi):
-        lo_t = "-inf" if lo is None else str(lo)
-        hi_t = "inf" if hi is None else str(hi)
-        raise ConfigError(f"{value!r} is outside [{lo_t}, {hi_t}]", key=key, path=path)
-    return value
 
 
 def finite_array(values: Any, what: str) -> None:

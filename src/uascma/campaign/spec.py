@@ -44,7 +44,8 @@ key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
 
 Every number is required (:data:`SCHEMA`, :mod:`uascma.schema`: the schema holds no defaults,
 docs/reliability.md "Configuration"); the ``[solver]`` and ``[pomcp]`` keys may be left out
-for the solvers' own settings. A problem raises :class:`~uascma.errors.ConfigError` naming the file and the dotted key.
+for the solvers' own settings. A problem raises :class:`~uascma.errors.ConfigError` naming the
+file and the dotted key.
 """
 
 from __future__ import annotations
@@ -213,8 +214,8 @@ def _path(doc: str) -> schema.Str:
 #: The schema of a campaign spec. Every number is required; the optional keys name no number
 #: of their own: ``name`` (absent: the file's stem), ``model_config`` and the ``[hifi]`` config
 #: paths (absent: the packaged files), ``[solver]`` and ``[pomcp]`` keys (absent: the solvers'
-#: own settings, :class:`uascma.policies.PolicySettings`) and ``hifi.spall_probability`` / ``hifi.spall_onset_fraction`` (absent: the fault
-#: config's ``[spall]``).
+#: own settings, :class:`uascma.policies.PolicySettings`) and ``hifi.spall_probability`` /
+#: ``hifi.spall_onset_fraction`` (absent: the fault config's ``[spall]``).
 SCHEMA = schema.Table(fields={
     "name": schema.Str(doc="the campaign's name; absent: the file's stem", optional=True,
                        nonempty=True),

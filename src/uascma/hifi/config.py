@@ -15,7 +15,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from uascma import schema, validate
+from uascma import schema
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle.airframe import Airframe, load_airframe
@@ -80,13 +80,9 @@ class HifiConfig:
                 raise ConfigError(f"seed must be >= 0, got {seed}", key="simulation.seed")
             cfg = dataclasses.replace(cfg, seed=int(seed))
         if wind_speed_m_s is not None:
-            try:
-                validate.number(wind_speed_m_s, "wind.speed_m_s", lo=0.0, hi=60.0)
-            except ConfigError as exc:
-                raise ConfigError(f"wind speed must be a number in [0, 60] m/s, got "
-                                  f"{wind_speed_m_s!r}", key="wind.speed_m_s") from exc
-            cfg = dataclasses.replace(cfg, wind=dataclasses.replace(cfg.wind,
-                                                                    speed_m_s=float(wind_speed_m_s)))
+            speed = SCHEMA.fields["wind"].fields["speed_m_s"].check(  # type: ignore[attr-defined]
+                wind_speed_m_s, "wind.speed_m_s", None)
+            cfg = dataclasses.replace(cfg, wind=dataclasses.replace(cfg.wind, speed_m_s=speed))
         return cfg
 
 

@@ -3,9 +3,10 @@
 The default config is the paper's model, shipped with the package
 (``uascma/configs/paper.toml``). :func:`load_model_config` validates everything on load (the file
 against :data:`SCHEMA`, :mod:`uascma.schema`): unknown or missing keys, numbers of the wrong type
-or not finite, probabilities outside [0, 1], distributions that do not sum to 1, factor rows that name unknown values or leave a parent combination uncovered. A
-problem raises :class:`~uascma.errors.ConfigError` naming the file, the dotted key and the
-problem; nothing is partially loaded.
+or not finite, probabilities outside [0, 1], distributions that do not sum to 1, factor rows
+that name unknown values or leave a parent combination uncovered. A problem raises
+:class:`~uascma.errors.ConfigError` naming the file, the dotted key and the problem; nothing is
+partially loaded.
 """
 
 from __future__ import annotations

@@ -20,6 +20,7 @@ from uascma.configio import read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle import kernels as K
 
+
 def _n(doc: str, unit: str, lo: float, hi: float) -> schema.Num:
     return schema.Num(doc=doc, unit=unit, ge=lo, le=hi)
 
