@@ -120,7 +120,10 @@ def main() -> None:
             "p_obs": [1.0, 0.9, 0.8, 0.6], "batteries": ["G", "M", "P"],
             "runs_per_cell": runs, "master_seed": args.master_seed,
             "solver": {"sarsop_precision": 1e-3, "sarsop_timeout_s": 60}}
-    data["hifi" if hifi else "tmat"] = ({"runs_per_task": 5} if hifi
+    data["hifi" if hifi else "tmat"] = ({"wind_speed_m_s": [2.0, 8.0],
+                                         "wind_from_deg": [0.0, 360.0],
+                                         "medium_fades": ["capacity", "power"],
+                                         "runs_per_task": 5} if hifi
                                         else {"steps": 100, "runs_per_task": 1000})
     spec = parse_spec(data)
     times, tables = {}, {}

@@ -310,3 +310,52 @@ def test_a_bad_config_of_any_kind_is_one_line_naming_the_key_and_exit_2(tmp_path
         assert err.count("\n") == 1 and err.startswith("uascma: error: "), (argv, err)
         assert f"{bad}: {key}: " in err, (argv, err)
         assert not out.exists() or not any(out.iterdir()), (argv, sorted(out.iterdir()))
+
+
+def _schemas():
+    from uascma.analysis.robustness import SCHEMA as ranges
+    from uascma.campaign.spec import SCHEMA as campaign
+    from uascma.hifi.config import SCHEMA as hifi
+    from uascma.hifi.contingency.config import SCHEMA as landing
+    from uascma.hifi.diagnosis.faults import SCHEMA as faults
+    from uascma.hifi.vehicle.airframe import SCHEMA as airframe
+    from uascma.model.config import SCHEMA as model
+
+    return {"hifi": hifi, "airframe": airframe, "faults": faults, "landing": landing,
+            "model": model, "campaign": campaign, "ranges": ranges}
+
+
+@pytest.mark.parametrize("name", ["hifi", "airframe", "faults", "landing", "campaign"])
+def test_every_number_of_a_schema_has_a_unit_and_a_doc(name):
+    rows = schema.reference(_schemas()[name])
+    assert rows
+    for key, what, unit, doc in rows:
+        assert doc, key
+        if "number" in what or "integer" in what:
+            assert unit or key.endswith("seed"), key
+
+
+def test_the_schemas_hold_no_number():
+    """The rule of docs/reliability.md "Configuration": no field of a schema has a default (the
+    fields have none to give); an optional field reads as None when absent."""
+    import dataclasses
+
+    for kind in (schema.Num, schema.Int, schema.Bool, schema.Str, schema.List, schema.Table,
+                 schema.Map, schema.Either):
+        assert "default" not in {f.name for f in dataclasses.fields(kind)}, kind
+    table = schema.Table(fields={"a": schema.Num(optional=True), "b": schema.Num()})
+    assert schema.check(table, {"b": 1}, "f") == {"a": None, "b": 1.0}
+    with pytest.raises(ConfigError, match="^f: b: missing"):
+        schema.check(table, {"a": 1}, "f")
+
+
+@pytest.mark.parametrize("value, message", [
+    (math.nan, "must be a finite number in (0, 1], got nan"),
+    (math.inf, "got inf"), (0, "got 0"), (True, "got True"), ("1", "got '1'"),
+    ({"x": 1}, "got a table"), (10**400, "must be a finite number"),
+])
+def test_a_number_field_refuses_with_one_message(value, message):
+    with pytest.raises(ConfigError) as info:
+        schema.check(schema.Table(fields={"t": schema.Table(fields={
+            "p": schema.Num(gt=0.0, le=1.0)})}), {"t": {"p": value}}, "c.toml")
+    assert str(info.value).startswith("c.toml: t.p: ") and message in str(info.value)

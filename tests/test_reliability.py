@@ -267,7 +267,7 @@ def test_non_finite_config_numbers_are_refused(tmp_path, loader, file, key, valu
     path.write_text(text)
     if file == "hifi.toml":
         (tmp_path / "hexacopter.toml").write_text((src / "hexacopter.toml").read_text())
-    with pytest.raises(ConfigError, match=rf"{re.escape(str(path))}: \[[\w.]*{key}\]"):
+    with pytest.raises(ConfigError, match=rf"{re.escape(str(path))}: [\w.]*{key}: "):
         load(path)
 
 
@@ -360,7 +360,7 @@ def test_counts_are_checked_against_the_budget(tmp_path, monkeypatch):
     spec.write_text(TMAT_SPEC.format(name="huge").replace("runs_per_cell = 400",
                                                           "runs_per_cell = 1000000000000000"))
     assert_one_error(["campaign", "run", str(spec), "--out", str(tmp_path / "c")],
-                     "[runs_per_cell]")
+                     ": runs_per_cell: ")
 
 
 def test_workers_default_to_and_warn_above_the_cores(capsys):

@@ -34,6 +34,9 @@ batteries = ["G", "M", "P"]
 runs_per_cell = 1
 master_seed = 3
 [hifi]
+wind_speed_m_s = [2.0, 8.0]
+wind_from_deg = [0.0, 360.0]
+medium_fades = ["capacity", "power"]
 runs_per_task = 1
 """
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")

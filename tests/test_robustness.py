@@ -86,7 +86,7 @@ def test_bad_spec_is_one_line_error_exit_2(tmp_path, cli_error, old, new, fragme
 
 def test_missing_parameter_is_named(tmp_path):
     text = re.sub(r'^"mm\.landasap\.sf_loss" = .*\n', "", SPEC_TEXT, flags=re.M)
-    with pytest.raises(ConfigError, match=r"ranges\.mm\.landasap\.sf_loss.*missing"):
+    with pytest.raises(ConfigError, match=r'ranges\."mm\.landasap\.sf_loss": missing'):
         parse_robustness_spec(__import__("tomllib").loads(text))
 
 

@@ -312,5 +312,6 @@ def reference(schema: Table, where: str = "") -> list[tuple[str, str, str, str]]
             rows.extend(reference(f, name))
             continue
         what = f.describe() + (" (optional)" if f.optional else "")
-        rows.append((name, what, getattr(f, "unit", ""), f.doc))
+        unit = getattr(f.item if isinstance(f, List) else f, "unit", "")
+        rows.append((name, what, unit, f.doc))
     return rows

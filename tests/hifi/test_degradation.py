@@ -91,19 +91,25 @@ def test_fault_config_loads_with_sources():
             assert "#" in line, f"number without a source or reason: {line}"
 
 
-@pytest.mark.parametrize(("body", "key"), [
-    ("[spall]\nprobability_per_flight = 1.5\n", "spall.probability_per_flight"),
-    ("[spall]\nbogus = 1\n", "spall.bogus"),
-    ("[bearing]\nparis_m = 'three'\n", "bearing.paris_m"),
-    ("[bearing]\nthreshold_spall_m = 1e-4\n", "bearing.threshold_spall_m"),
-    ("[imm]\nconfirm_steps = 1.5\n", "imm.confirm_steps"),
-    ("[low_voltage_event]\nenabled = 'yes'\n", "low_voltage_event.enabled"),
-    ("[nonsense]\n", "nonsense"),
-    ("[abstraction]\np_obs = -0.1\n", "abstraction.p_obs"),
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ("probability_per_flight = 0.5", "probability_per_flight = 1.5",
+     "spall.probability_per_flight"),
+    ("[spall]\n", "[spall]\nbogus = 1\n", "spall.bogus"),
+    ("paris_m = 3.0", "paris_m = 'three'", "bearing.paris_m"),
+    ("threshold_spall_m = 2.0e-3", "threshold_spall_m = 1e-4", "bearing.threshold_spall_m"),
+    ("confirm_steps = 1", "confirm_steps = 1.5", "imm.confirm_steps"),
+    ("enabled = false", "enabled = 'yes'", "low_voltage_event.enabled"),
+    ("[spall]\n", "[nonsense]\n[spall]\n", "nonsense"),
+    ("p_obs = 1.0", "p_obs = -0.1", "abstraction.p_obs"),
+    ("gyro_rad_s = 0.005", "", "imm.gyro_rad_s"),  # every key required
 ])
-def test_fault_config_errors_name_the_key(tmp_path, body, key):
+def test_fault_config_errors_name_the_key(tmp_path, old, new, key):
+    from uascma.hifi.diagnosis.faults import default_fault_config_path
+
+    text = default_fault_config_path().read_text()
+    assert old in text
     p = tmp_path / "faults.toml"
-    p.write_text(body)
+    p.write_text(text.replace(old, new, 1))
     with pytest.raises(ConfigError) as e:
         load_fault_config(p)
     assert e.value.key == key and e.value.path == str(p)

@@ -57,22 +57,23 @@ def default_fault_config_path() -> Path:
 
 @dataclass(frozen=True)
 class SpallSettings:
-    """``[spall]``: probability of a spall in a flight, onset window, friction of the spall."""
+    """``[spall]``: probability of a spall in a flight, onset window, friction of the spall
+    (the numbers live in ``configs/faults.toml``)."""
 
-    probability_per_flight: float = 0.5
-    onset_min_fraction: float = 0.15
-    onset_max_fraction: float = 0.65
-    friction_power_at_threshold: float = 0.10
+    probability_per_flight: float
+    onset_min_fraction: float
+    onset_max_fraction: float
+    friction_power_at_threshold: float
 
 
 @dataclass(frozen=True)
 class LowVoltageSettings:
-    """``[low_voltage_event]``."""
+    """``[low_voltage_event]`` (the numbers live in ``configs/faults.toml``)."""
 
-    enabled: bool = False
-    time_s: float = 120.0
-    pack: int = 1
-    resistance_scale: float = 5.0
+    enabled: bool
+    time_s: float
+    pack: int
+    resistance_scale: float
 
 
 @dataclass(frozen=True)
