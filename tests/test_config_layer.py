@@ -345,7 +345,7 @@ def test_the_schemas_hold_no_number():
         assert "default" not in {f.name for f in dataclasses.fields(kind)}, kind
     table = schema.Table(fields={"a": schema.Num(optional=True), "b": schema.Num()})
     assert schema.check(table, {"b": 1}, "f") == {"a": None, "b": 1.0}
-    with pytest.raises(ConfigError, match="^f: b: missing"):
+    with pytest.raises(ConfigError, match=r"^f: b: missing"):
         schema.check(table, {"a": 1}, "f")
 
 

@@ -70,9 +70,11 @@ class Field:
     optional: bool = False
 
     def describe(self) -> str:  # pragma: no cover - every node overrides it
+        """What the field takes, for the messages ("a finite number in (0, 1000]")."""
         raise NotImplementedError
 
     def check(self, value: Any, key: str, path: str | None) -> Any:  # pragma: no cover
+        """The checked value, or one ConfigError naming ``path`` and the dotted ``key``."""
         raise NotImplementedError
 
     def fail(self, value: Any, key: str, path: str | None) -> ConfigError:
@@ -105,9 +107,11 @@ class Num(Field):
     lt: float | None = None
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return "a finite number" + _range(self.ge, self.gt, self.le, self.lt)
 
     def check(self, value: Any, key: str, path: str | None) -> float:
+        """The checked value (see :meth:`Field.check`)."""
         if isinstance(value, bool) or not isinstance(value, int | float):
             raise self.fail(value, key, path)
         try:
@@ -135,9 +139,11 @@ class Int(Field):
     le: int | None = None
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return "an integer" + _range(self.ge, None, self.le, None)
 
     def check(self, value: Any, key: str, path: str | None) -> int:
+        """The checked value (see :meth:`Field.check`)."""
         if (isinstance(value, bool) or not isinstance(value, int)
                 or (self.ge is not None and value < self.ge)
                 or (self.le is not None and value > self.le)):
@@ -150,9 +156,11 @@ class Bool(Field):
     """``true`` or ``false``."""
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return "true or false"
 
     def check(self, value: Any, key: str, path: str | None) -> bool:
+        """The checked value (see :meth:`Field.check`)."""
         if not isinstance(value, bool):
             raise self.fail(value, key, path)
         return value
@@ -166,11 +174,13 @@ class Str(Field):
     nonempty: bool = False
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         if self.choices is not None:
             return "one of " + ", ".join(repr(c) for c in self.choices)
         return "a non-empty string" if self.nonempty else "a string"
 
     def check(self, value: Any, key: str, path: str | None) -> str:
+        """The checked value (see :meth:`Field.check`)."""
         if (not isinstance(value, str) or (self.choices is not None and value not in self.choices)
                 or (self.nonempty and not value)):
             raise self.fail(value, key, path)
@@ -187,6 +197,7 @@ class List(Field):
     unique: bool = False
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         if self.max_len is not None and self.max_len == self.min_len:
             n = f"{self.min_len} "
         elif self.max_len is not None:
@@ -198,6 +209,7 @@ class List(Field):
         return f"a list of {n}items, each {self.item.describe()}"
 
     def check(self, value: Any, key: str, path: str | None) -> list[Any]:
+        """The checked value (see :meth:`Field.check`)."""
         if (not isinstance(value, list) or len(value) < self.min_len
                 or (self.max_len is not None and len(value) > self.max_len)):
             raise self.fail(value, key, path)
@@ -218,9 +230,11 @@ class Table(Field):
     fields: Mapping[str, Field] = field(default_factory=dict)
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return "a table"
 
     def check(self, value: Any, key: str, path: str | None) -> dict[str, Any]:
+        """The checked value (see :meth:`Field.check`)."""
         if not isinstance(value, Mapping):
             raise self.fail(value, key, path)
         for k in value:
@@ -250,9 +264,11 @@ class Map(Field):
     min_len: int = 0
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return f"a table of {self.value.describe()}"
 
     def check(self, value: Any, key: str, path: str | None) -> dict[str, Any]:
+        """The checked value (see :meth:`Field.check`)."""
         if not isinstance(value, Mapping) or len(value) < self.min_len:
             raise self.fail(value, key, path)
         out = {}
@@ -273,9 +289,11 @@ class Either(Field):
     second: Field = field(default_factory=Num)
 
     def describe(self) -> str:
+        """What the field takes (see :meth:`Field.describe`)."""
         return f"{self.first.describe()}, or {self.second.describe()}"
 
     def check(self, value: Any, key: str, path: str | None) -> Any:
+        """The checked value (see :meth:`Field.check`)."""
         table_kinds = (Table, Map)
         if isinstance(value, Mapping) == isinstance(self.first, table_kinds):
             return self.first.check(value, key, path)

@@ -57,7 +57,8 @@ def test_overrides_are_validated():
     cfg = load_config()
     with pytest.raises(ConfigError, match="battery health"):
         cfg.with_overrides(battery="Q")
-    with pytest.raises(ConfigError, match="wind speed"):
+    with pytest.raises(ConfigError, match=r"wind\.speed_m_s: must be a finite number in \[0, 60\], "
+                                          r"got -2\.0"):
         cfg.with_overrides(wind_speed_m_s=-2.0)
 
 
