@@ -6,8 +6,12 @@ Whole-process wall times (fresh interpreters, interleaved so that load changes h
 command alike; median of ``--repeat``): ``python -c pass``; importing :mod:`uascma.schema`;
 importing pydantic (if installed: ``pip install 'pydantic>=2.6'``); ``uascma fly --battery G
 --seed 1 --json`` (warm: run it once before) as is and with ``import pydantic`` first, which is
-what a pydantic config layer would add to it. Then, in this process, the time to load every
-shipped config through the layer. Prints the load average before and after.
+what a pydantic config layer would add to it. Because a fly's own spread under load hides a few
+tenths of a second, also: in fresh interpreters that have already imported numpy and the config
+loaders, the time of ``from pydantic import BaseModel, ConfigDict, Field`` plus two small strict
+models (the least a pydantic layer costs), against :func:`uascma.schema.check` of hifi.toml.
+Then, in this process, the time to load every shipped config through the layer. Prints the load
+average before and after.
 """
 
 from __future__ import annotations
@@ -29,6 +33,41 @@ def wall(code: str) -> float:
     subprocess.run([sys.executable, "-c", code], check=True, stdout=subprocess.DEVNULL,
                    stderr=subprocess.DEVNULL)
     return time.perf_counter() - start
+
+
+INCREMENT = """
+import time, tomllib
+import numpy
+import uascma.hifi.config, uascma.model.config
+from uascma import schema
+from uascma.configio import packaged_config_path
+t = time.perf_counter()
+from pydantic import BaseModel, ConfigDict, Field
+class Battery(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+    cell_capacity_ah: float = Field(gt=0, le=1000)
+    soc_initial: float = Field(gt=0, le=1)
+class Hifi(BaseModel):
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, strict=True)
+    battery: Battery
+Hifi.model_validate({"battery": {"cell_capacity_ah": 1.2, "soc_initial": 1.0}})
+t1 = time.perf_counter()
+d = tomllib.loads(packaged_config_path("hifi.toml").read_text())
+t2 = time.perf_counter()
+schema.check(uascma.hifi.config.SCHEMA, d, "hifi.toml")
+print(t1 - t, time.perf_counter() - t2)
+"""
+
+
+def increments(repeat: int) -> tuple[float, float]:
+    """Median seconds of pydantic's import with two models, and of one schema check."""
+    a, b = [], []
+    for _ in range(repeat):
+        out = subprocess.run([sys.executable, "-c", INCREMENT], check=True, capture_output=True,
+                             text=True).stdout.split()
+        a.append(float(out[0]))
+        b.append(float(out[1]))
+    return statistics.median(a), statistics.median(b)
 
 
 def load_all_configs() -> None:
@@ -78,6 +117,10 @@ def main() -> None:
         fly = statistics.median(times["uascma fly --battery G --seed 1 --json"])
         both = statistics.median(times["import pydantic; uascma fly ..."])
         print(f"pydantic's import adds {both - fly:+.3f} s to fly ({both / fly:.2f}x)")
+    if have_pydantic:
+        pyd, ours = increments(args.repeat)
+        print(f"after numpy and the loaders: pydantic import + 2 models {pyd:.3f} s; "
+              f"uascma.schema.check(hifi.toml) {ours * 1e3:.2f} ms")
     load_all_configs()  # imports
     start = time.perf_counter()
     n = 20

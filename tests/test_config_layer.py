@@ -341,7 +341,7 @@ def test_the_schemas_hold_no_number():
     import dataclasses
 
     for kind in (schema.Num, schema.Int, schema.Bool, schema.Str, schema.List, schema.Table,
-                 schema.Map, schema.Either):
+                 schema.Map):
         assert "default" not in {f.name for f in dataclasses.fields(kind)}, kind
     table = schema.Table(fields={"a": schema.Num(optional=True), "b": schema.Num()})
     assert schema.check(table, {"b": 1}, "f") == {"a": None, "b": 1.0}

@@ -21,10 +21,11 @@ bare TOML key in double quotes):
 Each field carries its unit (``unit``) and what it means (``doc``); the sources of the numbers
 stay in the shipped TOML's comments. :func:`reference` renders a schema as a Markdown table.
 
-Why not pydantic: it would do the same checks, but importing it costs about as much as the
-whole rest of ``uascma fly``'s start-up (measured in docs/reliability.md, "Configuration"), and
-its errors would still have to be rewritten into the one-line format. This module is only
-what the configs need.
+Why not pydantic: it would do the same checks, but importing it and building two small models
+costs about 0.3 s in a process that already holds numpy and the loaders, a third of the 1 s
+target of a warm ``uascma fly``, where this module checks ``hifi.toml`` in 0.2 ms
+(``benchmarks/bench_config.py``; BENCHMARKS.md, "Config layer"); and its errors would still have
+to be rewritten into the one-line format. This module is only what the configs need.
 """
 
 from __future__ import annotations
@@ -278,28 +279,6 @@ class Map(Field):
                 raise ConfigError(problem, key=join(key, k), path=path)
             out[k] = self.value.check(v, join(key, k), path)
         return out
-
-
-@dataclass(frozen=True)
-class Either(Field):
-    """One of two kinds (a factor row: an event probability, or a distribution table): the one
-    whose type matches (``first`` when the value is a table and ``first`` is a table kind)."""
-
-    first: Field = field(default_factory=Num)
-    second: Field = field(default_factory=Num)
-
-    def describe(self) -> str:
-        """What the field takes (see :meth:`Field.describe`)."""
-        return f"{self.first.describe()}, or {self.second.describe()}"
-
-    def check(self, value: Any, key: str, path: str | None) -> Any:
-        """The checked value (see :meth:`Field.check`)."""
-        table_kinds = (Table, Map)
-        if isinstance(value, Mapping) == isinstance(self.first, table_kinds):
-            return self.first.check(value, key, path)
-        if isinstance(value, Mapping) == isinstance(self.second, table_kinds):
-            return self.second.check(value, key, path)
-        raise self.fail(value, key, path)
 
 
 def check(schema: Table, data: Any, path: str | None) -> dict[str, Any]:
