@@ -298,8 +298,10 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     pomcp = PomcpCampaign(**d["pomcp"]) if d["pomcp"] is not None else None
     solver = d["solver"] or {}
     own = PolicySettings()
-    precision = solver.get("sarsop_precision") or own.sarsop_precision
-    timeout = solver.get("sarsop_timeout_s") or own.sarsop_timeout
+    precision = solver.get("sarsop_precision")
+    precision = own.sarsop_precision if precision is None else precision
+    timeout = solver.get("sarsop_timeout_s")
+    timeout = own.sarsop_timeout if timeout is None else timeout
     return CampaignSpec(name, simulator, tuple(d["policies"]), tuple(d["p_obs"]),
                         tuple(d["batteries"]), d["runs_per_cell"], d["master_seed"], steps,
                         per_task, precision, timeout,
