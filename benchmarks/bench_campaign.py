@@ -60,7 +60,8 @@ def flight_cpu(n: int, cache: Path) -> None:
         bh = "GMP"[k % 3]
         pomdp, pols = models[bh]
         sc = draw_scenario(ScenarioDistribution(), bh, np.random.default_rng([2023, k]),
-                           plan_duration_s=duration, n_rotors=hc.airframe.n_rotors)
+                           plan_duration_s=duration, n_rotors=hc.airframe.n_rotors,
+                           fault_config=fc)
         c0 = time.process_time()
         rec, _, ex, _ = fly_with_cma(
             pols[names[k % len(names)]], pomdp, cache_dir=cache,

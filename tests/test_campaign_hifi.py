@@ -13,6 +13,7 @@ from uascma.campaign import ResultStore, load_spec, parse_spec, run_campaign
 from uascma.campaign import runner as runner_module
 from uascma.cma.scenarios import ScenarioDistribution, draw_scenario
 from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.model.states import ACTION_INDEX, STATE_INDEX, STATE_NAMES
 
 SPEC = """
@@ -80,7 +81,8 @@ def test_scenario_draws_follow_their_distributions():
     dist = ScenarioDistribution(wind_speed_m_s=(3.0, 6.0), spall_probability=0.5,
                                 spall_onset_fraction=(0.2, 0.4))
     rng = np.random.default_rng(5)
-    draws = [draw_scenario(dist, "M", rng, plan_duration_s=300.0, n_rotors=6)
+    fc = load_fault_config()
+    draws = [draw_scenario(dist, "M", rng, plan_duration_s=300.0, n_rotors=6, fault_config=fc)
              for _ in range(4000)]
     speeds = np.array([d.wind_speed_m_s for d in draws])
     assert speeds.min() >= 3.0 and speeds.max() <= 6.0
@@ -97,7 +99,8 @@ def test_scenario_draws_follow_their_distributions():
 def test_a_runs_scenario_is_the_same_for_every_battery_except_its_fade():
     dist = ScenarioDistribution()
     by_battery = {b: draw_scenario(dist, b, np.random.default_rng(3), plan_duration_s=337.0,
-                                   n_rotors=6) for b in "GMP"}
+                                   n_rotors=6, fault_config=load_fault_config())
+                  for b in "GMP"}
     assert by_battery["G"].battery_fade == "none" and by_battery["P"].battery_fade == "both"
     strip = [{k: v for k, v in s.as_dict().items() if k != "battery_fade"}
              for s in by_battery.values()]

@@ -160,7 +160,7 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
     for k in range(200):
         bh = "GMP"[k % 3]
         sc = draw_scenario(dist, bh, np.random.default_rng([2023, k]),
-                           plan_duration_s=duration, n_rotors=6)
+                           plan_duration_s=duration, n_rotors=6, fault_config=fc)
         runs = []
         for ref in (True, False):
             runs.append(fly_with_cma(

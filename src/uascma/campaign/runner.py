@@ -164,7 +164,7 @@ def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
     for run in range(task.first_run, task.first_run + task.runs):
         scenario = draw_scenario(dist, task.battery, run_generator(spec, run),
                                  plan_duration_s=mission.plan.duration_s,
-                                 n_rotors=cfg.airframe.n_rotors)
+                                 n_rotors=cfg.airframe.n_rotors, fault_config=faults)
         try:
             out = fly_scenario(policy, pomdp, scenario, p_obs=task.p_obs, config=cfg,
                                fault_config=faults, landing_config=landing,

@@ -28,8 +28,9 @@ the distributions each run's scenario is drawn from (:class:`HifiCampaign`; ever
     landing_config = ""                # landing config; "" = the packaged landing.toml
     wind_speed_m_s = [2.0, 8.0]        # steady wind speed, uniform in [min, max]
     wind_from_deg = [0.0, 360.0]       # direction it blows from, uniform in [min, max]
-    spall_probability = 0.5            # P(a spall occurs in a flight) (paper: 0.5)
+    spall_probability = 0.5            # P(a spall occurs in a flight); default the fault config's
     spall_onset_fraction = [0.15, 0.65]  # onset uniform in this fraction of the plan duration
+                                       # (default the fault config's [spall] onset window)
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
 
@@ -72,11 +73,12 @@ class HifiCampaign:
     direction it blows from (degrees clockwise from north), each uniform in its range; whether a
     bearing spall occurs (``spall_probability``), its onset (uniform in ``spall_onset_fraction``
     of the nominal plan's duration) and its rotor (uniform); for battery health M which single
-    fade the pack has (uniform over ``medium_fades``; G has none, P both). Defaults: the paper
-    gives P(spall) = 0.5 ("Policies and Policy Evaluation") and says wind speed and direction
-    were varied without giving their ranges; 2-8 m/s from any direction is our assumption (a
-    light-to-fresh breeze the 2.4 kg hexacopter flies in; ``docs/campaigns.md``). The onset
-    window is the fault config's (``configs/faults.toml``).
+    fade the pack has (uniform over ``medium_fades``; G has none, P both). Defaults: the spall
+    probability and onset window are the fault config's (``configs/faults.toml`` ``[spall]``,
+    P(spall) = 0.5 from the paper's "Policies and Policy Evaluation"): ``None`` here, set only
+    where a spec overrides them. The paper says wind speed and direction were varied without
+    giving their ranges; 2-8 m/s from any direction is our assumption (a light-to-fresh breeze
+    the 2.4 kg hexacopter flies in; ``docs/campaigns.md``).
     """
 
     config: str | None = None
@@ -84,8 +86,8 @@ class HifiCampaign:
     landing_config: str | None = None
     wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
     wind_from_deg: tuple[float, float] = (0.0, 360.0)
-    spall_probability: float = 0.5
-    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
+    spall_probability: float | None = None
+    spall_onset_fraction: tuple[float, float] | None = None
     medium_fades: tuple[str, ...] = MEDIUM_FADES
     runs_per_task: int = 1
 
@@ -94,9 +96,11 @@ class HifiCampaign:
         out: dict[str, Any] = {
             "wind_speed_m_s": list(self.wind_speed_m_s),
             "wind_from_deg": list(self.wind_from_deg),
-            "spall_probability": self.spall_probability,
-            "spall_onset_fraction": list(self.spall_onset_fraction),
             "medium_fades": list(self.medium_fades), "runs_per_task": self.runs_per_task}
+        if self.spall_probability is not None:  # else the fault config's
+            out["spall_probability"] = self.spall_probability
+        if self.spall_onset_fraction is not None:
+            out["spall_onset_fraction"] = list(self.spall_onset_fraction)
         for key in ("config", "fault_config", "landing_config"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
@@ -286,7 +290,7 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
     d = HifiCampaign()
 
     def interval(key: str, lo: float, hi: float) -> tuple[float, float]:
-        value = tab.get(key, list(getattr(d, key)))
+        value = tab[key] if key in tab else list(getattr(d, key))
         if not isinstance(value, list) or len(value) != 2:
             raise err("must be a list [min, max] of two numbers", f"hifi.{key}")
         a, b = (validate.number(v, f"hifi.{key}", path=path) for v in value)  # finite
@@ -302,8 +306,9 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         if value and not Path(value).is_absolute():
             value = str((Path(path).parent / value).resolve())
         return value or None
-    p = validate.number(tab.get("spall_probability", d.spall_probability),
-                        "hifi.spall_probability", path=path, lo=0.0, hi=1.0)
+    p = tab.get("spall_probability")  # None: the fault config's
+    if p is not None:
+        p = float(validate.number(p, "hifi.spall_probability", path=path, lo=0.0, hi=1.0))
     fades = _string_list(tab.get("medium_fades", list(d.medium_fades)), "hifi.medium_fades",
                          MEDIUM_FADES, err)
     return HifiCampaign(
@@ -311,8 +316,9 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         landing_config=config_path("landing_config"),
         wind_speed_m_s=interval("wind_speed_m_s", 0.0, 30.0),
         wind_from_deg=interval("wind_from_deg", 0.0, 360.0),
-        spall_probability=float(p),
-        spall_onset_fraction=interval("spall_onset_fraction", 0.0, 1.0),
+        spall_probability=p,
+        spall_onset_fraction=(interval("spall_onset_fraction", 0.0, 1.0)
+                              if "spall_onset_fraction" in tab else None),
         medium_fades=fades,
         runs_per_task=_positive_int(tab.get("runs_per_task", d.runs_per_task),
                                     "hifi.runs_per_task", path))

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 
 #: fades by battery health (M: one of the campaign's ``medium_fades``)
@@ -36,12 +37,16 @@ _FADES = {"G": ("none",), "P": ("both",)}
 
 @dataclass(frozen=True)
 class ScenarioDistribution:
-    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions)."""
+    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions).
+
+    ``spall_probability`` and ``spall_onset_fraction``: ``None`` is the fault config's
+    (``configs/faults.toml`` ``[spall]``, the one source of their defaults; a campaign spec's
+    ``[hifi]`` table overrides them)."""
 
     wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
     wind_from_deg: tuple[float, float] = (0.0, 360.0)
-    spall_probability: float = 0.5
-    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
+    spall_probability: float | None = None
+    spall_onset_fraction: tuple[float, float] | None = None
     medium_fades: tuple[str, ...] = ("capacity", "power")
 
 
@@ -63,25 +68,30 @@ class Scenario:
 
 
 def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Generator, *,
-                  plan_duration_s: float, n_rotors: int) -> Scenario:
+                  plan_duration_s: float, n_rotors: int, fault_config: FaultConfig) -> Scenario:
     """Draw one scenario for a flight of battery health ``battery`` (G, M or P).
 
-    The draws are made in a fixed order and all of them every time (a spall's time and rotor are
-    drawn even when no spall occurs; the fade even for G and P), so that a run's wind, spall and
-    seed do not depend on the battery health or on the distribution of the other variables.
+    The draws are made in a fixed order and all of them every time (the flight's seed, the
+    wind, the fault draw :meth:`~uascma.hifi.diagnosis.faults.FaultPlan.draw` with the
+    distribution's spall probability and onset window or ``fault_config``'s, then the fade even
+    for G and P), so that a run's wind, spall and seed do not depend on the battery health or on
+    the distribution of the other variables. The scenario numbers its rotor 1..n, as users see
+    it (the fault draw's is 0-based).
     """
     if battery not in ("G", "M", "P"):
         raise ValueError(f"battery health must be G, M or P, not {battery!r}")
     seed = int(rng.integers(2**31 - 1))
     speed = float(rng.uniform(*dist.wind_speed_m_s))
     direction = float(rng.uniform(*dist.wind_from_deg)) % 360.0
-    occurs = bool(rng.random() < dist.spall_probability)
-    onset = float(plan_duration_s * rng.uniform(*dist.spall_onset_fraction))
-    rotor = int(rng.integers(n_rotors)) + 1
+    plan = FaultPlan.draw(fault_config, plan_duration_s, n_rotors, rng,
+                          probability=dist.spall_probability,
+                          onset_fraction=dist.spall_onset_fraction)
     medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
     fade = medium if battery == "M" else _FADES[battery][0]
-    return Scenario(seed, speed, direction, rotor if occurs else None,
-                    round(onset, 3) if occurs else None, fade)
+    if plan.spall_rotor is None:
+        return Scenario(seed, speed, direction, None, None, fade)
+    return Scenario(seed, speed, direction, plan.spall_rotor + 1,
+                    round(float(plan.spall_onset_s), 3), fade)
 
 
 def scenario_config(config, scenario: Scenario):

@@ -180,15 +180,25 @@ class FaultPlan:
 
     @staticmethod
     def draw(cfg: FaultConfig, plan_duration_s: float, n_rotors: int,
-             rng: np.random.Generator) -> FaultPlan:
-        """Random faults (``--random-faults``): a spall with the config's probability, on a
-        uniformly chosen rotor, at a time uniform in the onset window of the plan."""
+             rng: np.random.Generator, *, probability: float | None = None,
+             onset_fraction: tuple[float, float] | None = None) -> FaultPlan:
+        """The random fault draw, the one of ``uascma fly --random-faults`` and of a campaign's
+        scenarios (:func:`uascma.cma.scenarios.draw_scenario`): a spall with ``probability``, at
+        a time uniform in ``onset_fraction`` of the plan's duration, on a uniformly chosen rotor
+        (0-based). Both default to the fault config's ``[spall]`` (``probability_per_flight``,
+        ``onset_min_fraction``, ``onset_max_fraction``); a campaign spec overrides them.
+
+        Three draws in this order whether or not a spall occurs (``rng.random()``,
+        ``rng.uniform``, ``rng.integers``), so that what the caller draws next does not depend
+        on the outcome."""
         sp = cfg.spall
-        low = _low_voltage(cfg)
-        # the same three draws whether or not a spall occurs
-        occurs = rng.random() < sp.probability_per_flight
-        t = plan_duration_s * rng.uniform(sp.onset_min_fraction, sp.onset_max_fraction)
+        p = sp.probability_per_flight if probability is None else probability
+        lo, hi = ((sp.onset_min_fraction, sp.onset_max_fraction) if onset_fraction is None
+                  else onset_fraction)
+        occurs = rng.random() < p
+        t = plan_duration_s * rng.uniform(lo, hi)
         rotor = int(rng.integers(n_rotors))
+        low = _low_voltage(cfg)
         if not occurs:
             return FaultPlan(low_voltage=low)
         return FaultPlan(rotor, float(t), low)
