@@ -1,11 +1,13 @@
-"""`uascma tmat run` and `uascma tmat sweep`: JSON, resumable sweep, figures, exit codes."""
+"""`uascma tmat run` and `uascma tmat sweep`: JSON, the sweep as a resumable campaign, figures,
+exit codes."""
 
 import json
 
 import pytest
 
+from uascma.campaign import ResultStore
+from uascma.campaign.tmat_sweep import read_table
 from uascma.cli import main
-from uascma.tmat.sweep import read_table
 
 
 @pytest.fixture(autouse=True)
@@ -44,24 +46,36 @@ def test_tmat_run_pomdp_uses_the_cache(capsys, tmp_path):
     assert json.loads(capsys.readouterr().out)["mean_reward"] == first["mean_reward"]
 
 
-def test_tmat_sweep_writes_table_figures_and_resumes(capsys, tmp_path):
+def test_tmat_sweep_writes_table_figures_and_resumes(capsys, cli_error, tmp_path):
     out = tmp_path / "sweep"
     args = ["tmat", "sweep", "--out", str(out), "--runs", "300", "--steps", "40",
             "--policies", "map-mdp,noop,obs-mdp", "--p-obs", "0.9,0.6", "--battery", "P"]
     assert main(args) == 0
+    assert "P_MinMax" in capsys.readouterr().out
     rows = read_table(out / "results.csv")
     assert len(rows) == 6 and {r["policy"] for r in rows} == {"map-mdp", "noop", "obs-mdp"}
     for name in ("completion_vs_safety_P.png", "reward_vs_pobs_P.png"):
         assert (out / name).read_bytes()[:4] == b"\x89PNG"
-    cells = sorted((out / "cells").glob("*.json"))
-    stamps = [c.stat().st_mtime_ns for c in cells]
-    assert main(args) == 0  # resume: nothing recomputed
-    assert [c.stat().st_mtime_ns for c in cells] == stamps
+    # a cell's numbers are those of `tmat run` on the cell with the same seed
+    assert main(["tmat", "run", "--policy", "map-mdp", "--p-obs", "0.6", "--battery", "P",
+                 "--runs", "300", "--steps", "40", "--json"]) == 0
+    single = json.loads(capsys.readouterr().out)
+    (row,) = [r for r in rows if r["policy"] == "map-mdp" and r["p_obs"] == 0.6]
+    for key in ("completion_rate", "safety_rate", "mean_reward", "reward_sem", "mean_steps",
+                "emergency_landing_rate", "termination_rate", "failure_rate"):
+        assert row[key] == single[key], key
+    assert row["p_minmax_std"] == single["p_minmax"]["std"]
+    # the folder is a campaign store: a rerun resumes it (nothing left to run)
+    with ResultStore(out) as store:
+        assert len(store.rows()) == 6 * 300
+    assert main(args) == 0
     assert read_table(out / "results.csv") == rows
-    # a changed setting recomputes the cells
-    assert main([*args[:5], "400", *args[6:]]) == 0
+    # a changed setting is refused (the stored runs kept) unless --force-new
+    capsys.readouterr()
+    cli_error([*args[:5], "400", *args[6:]], "--force-new")
+    assert read_table(out / "results.csv") == rows
+    assert main([*args[:5], "400", *args[6:], "--force-new"]) == 0
     assert read_table(out / "results.csv")[0]["runs"] == 400
-    assert "P_MinMax" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize(

@@ -120,11 +120,11 @@ def test_a_campaign_folder_is_locked_by_its_run(tmp_path):
 def test_two_sweeps_cannot_share_a_folder(tmp_path):
     from uascma.lock import FolderLock
 
-    with FolderLock(tmp_path / "sweep", what="sweep folder"):
+    with FolderLock(tmp_path / "sweep", what="campaign folder"):  # a sweep is a campaign
         err = uascma("tmat", "sweep", "--out", str(tmp_path / "sweep"), "--runs", "10",
                      "--policies", "noop", "--p-obs", "0.9", "--battery", "G")
     assert err.returncode == 2 and ONE_ERROR.match(err.stderr), err.stderr
-    assert f"sweep folder is in use by pid {os.getpid()}" in err.stderr
+    assert f"campaign folder is in use by pid {os.getpid()}" in err.stderr
 
 
 def test_the_lock_is_released_on_exit_and_on_error(tmp_path):
@@ -143,7 +143,7 @@ def test_the_lock_is_released_on_exit_and_on_error(tmp_path):
 
 @pytest.mark.parametrize("content", [b"", b"not a database at all" * 100,
                                      b"SQLite format 3\x00" + b"\xff" * 4000])
-@pytest.mark.parametrize("command", ["status", "report", "compare", "calibrate", "run"])
+@pytest.mark.parametrize("command", ["status", "report", "compare", "calibrate", "run", "sweep"])
 def test_a_corrupt_or_empty_store_is_one_error(tmp_path, content, command):
     folder = tmp_path / "camp"
     folder.mkdir()
@@ -154,23 +154,13 @@ def test_a_corrupt_or_empty_store_is_one_error(tmp_path, content, command):
             "report": ["report", str(folder)],
             "compare": ["compare", str(folder), str(folder)],
             "calibrate": ["calibrate", str(folder), "--out", str(tmp_path / "m.toml")],
-            "run": ["campaign", "run", str(spec), "--out", str(folder), "--workers", "1"]}
-    if command == "run" and content == b"":
+            "run": ["campaign", "run", str(spec), "--out", str(folder), "--workers", "1"],
+            "sweep": ["tmat", "sweep", "--out", str(folder), "--runs", "20", "--steps", "10",
+                      "--policies", "noop", "--p-obs", "0.9", "--battery", "G"]}
+    if command in ("run", "sweep") and content == b"":
         assert run_main(argv[command])[0] == 0  # an empty file is a new, empty store
         return
     assert_one_error(argv[command], str(folder))
-
-
-def test_a_corrupt_sweep_cell_file_is_one_error(tmp_path):
-    out = tmp_path / "sweep"
-    argv = ["tmat", "sweep", "--out", str(out), "--runs", "20", "--steps", "10",
-            "--policies", "noop", "--p-obs", "0.9", "--battery", "G"]
-    assert run_main(argv)[0] == 0
-    (cell,) = (out / "cells").iterdir()
-    cell.write_text('{"settings": {"runs": 20')
-    assert_one_error(argv, str(cell))
-    cell.write_text("[]")
-    assert_one_error(argv, "not a sweep cell file")
 
 
 def test_a_corrupt_reproduction_manifest_is_one_error(tmp_path):
@@ -376,7 +366,7 @@ def test_workers_default_to_and_warn_above_the_cores(capsys):
 
 def test_large_runs_stream_into_the_same_statistics(monkeypatch):
     from uascma.model.config import load_model_config
-    from uascma.tmat import sweep
+    from uascma.tmat import cell as sweep
 
     cell = sweep.CellSpec("obs-mdp", 0.8, "M")
     config = load_model_config()

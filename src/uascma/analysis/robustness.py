@@ -269,7 +269,7 @@ FIGURE_POLICIES = ("obs-mdp", "map-mdp", "pomdp")
 
 
 def _cell_summary(records, policy: str, p_obs: float, battery: str, steps: int) -> dict:
-    from uascma.tmat.sweep import summarise
+    from uascma.tmat.cell import summarise
 
     return summarise(records, policy=policy, p_obs=p_obs, battery=battery, steps=steps,
                      elapsed_s=0.0)

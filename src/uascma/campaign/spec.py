@@ -41,6 +41,9 @@ key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
     simulations = 1000                 # per decision (> 0, whole)
     seconds = 0.1                      # per decision (> 0); with simulations: whichever first
     exploration = 0.776                # UCB constant (>= 0)
+    rollout = "mdp"                    # default policy of the rollouts: "mdp" or "random"
+    belief = "particle"                # "particle", or "exact" (the simulator's belief at the root)
+    prior_visits = 20                  # new nodes start at the MDP's Q-values as if tried K times
 
 A problem raises :class:`~uascma.errors.ConfigError` naming the file and the key.
 """
@@ -109,11 +112,14 @@ class HifiCampaign:
 
 @dataclass(frozen=True)
 class PomcpCampaign:
-    """The ``[pomcp]`` table: the online planner's budget (``None``: the default)."""
+    """The ``[pomcp]`` table: the online planner's budget and search (``None``: the default)."""
 
     simulations: int | None = None
     seconds: float | None = None
     exploration: float | None = None
+    rollout: str | None = None
+    belief: str | None = None
+    prior_visits: int | None = None
 
     def policy_settings(self) -> dict[str, Any]:
         """The :class:`uascma.policies.PolicySettings` fields this table sets."""
@@ -121,8 +127,9 @@ class PomcpCampaign:
         if self.simulations is not None or self.seconds is not None:
             out["pomcp_simulations"] = self.simulations
             out["pomcp_seconds"] = self.seconds
-        if self.exploration is not None:
-            out["pomcp_exploration"] = self.exploration
+        for key in ("exploration", "rollout", "belief", "prior_visits"):
+            if getattr(self, key) is not None:
+                out[f"pomcp_{key}"] = getattr(self, key)
         return out
 
 
@@ -264,10 +271,10 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
 def _parse_pomcp(tab: Any, path: str, err) -> PomcpCampaign:
     if not isinstance(tab, Mapping):
         raise err("must be a table", "pomcp")
+    known = ("belief", "exploration", "prior_visits", "rollout", "seconds", "simulations")
     for key in tab:
-        if key not in ("simulations", "seconds", "exploration"):
-            raise err("unknown key (expected one of: exploration, seconds, simulations)",
-                      f"pomcp.{key}")
+        if key not in known:
+            raise err(f"unknown key (expected one of: {', '.join(known)})", f"pomcp.{key}")
     sims = tab.get("simulations")
     if sims is not None:
         sims = _positive_int(sims, "pomcp.simulations", path)
@@ -277,7 +284,14 @@ def _parse_pomcp(tab: Any, path: str, err) -> PomcpCampaign:
     c = tab.get("exploration")
     if c is not None:
         c = validate.number(c, "pomcp.exploration", path=path, lo=0.0)
-    return PomcpCampaign(sims, seconds, c)
+    choices = {"rollout": ("mdp", "random"), "belief": ("particle", "exact")}
+    for key, allowed in choices.items():
+        if key in tab and tab[key] not in allowed:
+            raise err(f"must be one of {', '.join(allowed)}, not {tab[key]!r}", f"pomcp.{key}")
+    k = tab.get("prior_visits")
+    if k is not None:
+        k = validate.integer(k, "pomcp.prior_visits", path=path, lo=0, hi=MAX_COUNT)
+    return PomcpCampaign(sims, seconds, c, tab.get("rollout"), tab.get("belief"), k)
 
 
 def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import sys
 
 from uascma.cli.common import (
     MAX_COUNT,
@@ -13,6 +12,7 @@ from uascma.cli.common import (
     add_config_arg,
     add_pomcp_args,
     add_sarsop_args,
+    campaign_progress_bar,
     policy_settings,
     print_json,
 )
@@ -28,7 +28,7 @@ from uascma.validate import (
 def _cmd_tmat_run(args: argparse.Namespace) -> int:
     from uascma.model.config import load_model_config
     from uascma.policies.build import default_cache_dir
-    from uascma.tmat.sweep import CellSpec, run_cell, validate_cell_arguments
+    from uascma.tmat.cell import CellSpec, run_cell, validate_cell_arguments
 
     try:
         validate_cell_arguments(args.policy, args.p_obs, args.battery, args.runs, args.steps,
@@ -64,49 +64,50 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
 
 
 def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
-    from tqdm import tqdm
-
-    from uascma.model.config import load_model_config
-    from uascma.report.tmat import completion_vs_safety, reward_vs_pobs
-    from uascma.tmat.sweep import (
+    from uascma.campaign.tmat_sweep import (
+        SWEEP_POLICIES,
         pooled_p_minmax,
         run_sweep,
-        sweep_cells,
-        validate_cell_arguments,
+        sweep_spec,
     )
+    from uascma.model.config import load_model_config
+    from uascma.report.tmat import completion_vs_safety, reward_vs_pobs
+    from uascma.tmat.cell import BATTERIES, PAPER_P_OBS, validate_cell_arguments
 
-    policies = args.policies.split(",") if args.policies else None
-    p_obs = args.p_obs  # a list of floats in (0.5, 1] (arg_float_list), or None
-    batteries = args.battery.split(",") if args.battery else None
-    kwargs = {k: v for k, v in (("policies", policies), ("p_obs", p_obs),
-                                ("batteries", batteries)) if v}
-    cells = sweep_cells(**kwargs)
+    policies = args.policies.split(",") if args.policies else SWEEP_POLICIES
+    p_obs = args.p_obs or PAPER_P_OBS  # a list of floats in (0.5, 1] (arg_float_list)
+    batteries = args.battery.split(",") if args.battery else BATTERIES
     try:
-        for cell in cells:
-            validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, args.runs, args.steps)
+        for battery in batteries:  # the cells' order: batteries, then P_o, then policies
+            for p in p_obs:
+                for policy in policies:
+                    validate_cell_arguments(policy, p, battery, args.runs, args.steps)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
     config = load_model_config(args.config)
-    settings = policy_settings(args, args.out, verbose=False)
-    bars = []  # the bar appears with the first cell (a refused sweep prints one error line)
-
-    def progress(cell, skipped):
-        if not bars:
-            bars.append(tqdm(total=len(cells), unit="cell", desc="tmat sweep", file=sys.stderr))
-        bars[0].set_postfix_str(f"{cell.name}{' (done before)' if skipped else ''}")
-        bars[0].update(1)
-
+    policy_settings(args, None, verbose=False)  # the --sarsop-* and --pomcp-* checks
+    pomcp = {key: getattr(args, f"pomcp_{name}") for key, name in (
+        ("simulations", "sims"), ("seconds", "seconds"), ("exploration", "exploration"),
+        ("rollout", "rollout"), ("belief", "belief"), ("prior_visits", "prior_visits"))
+        if getattr(args, f"pomcp_{name}") is not None}
+    if "simulations" in pomcp:
+        pomcp["simulations"] = int(pomcp["simulations"])  # checked integral above
+    spec = sweep_spec(runs=args.runs, steps=args.steps, seed=args.seed,
+                      model_config=None if args.config is None else config.path,
+                      sarsop_precision=args.sarsop_precision,
+                      sarsop_timeout_s=args.sarsop_timeout, pomcp=pomcp, policies=policies,
+                      p_obs=p_obs, batteries=batteries)
+    bar, progress = campaign_progress_bar("tmat sweep")
     try:
-        summaries = run_sweep(args.out, runs=args.runs, steps=args.steps, seed=args.seed,
-                              cells=cells, config=config, settings=settings, progress=progress)
+        summaries = run_sweep(spec, args.out, force_new=args.force_new, progress=progress,
+                              log=bar.write)
     finally:
-        for bar in bars:
-            bar.close()
-    for battery in sorted({c.battery for c in cells}, key="GMP".index):
+        bar.close()
+    for battery in spec.batteries:
         completion_vs_safety(summaries, battery, args.out / f"completion_vs_safety_{battery}.png")
         reward_vs_pobs(summaries, battery, args.out / f"reward_vs_pobs_{battery}.png")
     print(f"wrote {args.out / 'results.csv'} and the figures ({len(summaries)} cells)")
-    if any(c.policy == "map-mdp" for c in cells):
+    if "map-mdp" in spec.policies:
         p = pooled_p_minmax(summaries)
         print(f"map-mdp P_MinMax over {p['runs']} runs: mean {p['mean']:.4f}, std {p['std']:.4f}, "
               f"min {p['min']:.4f} (paper: 0.991, 0.031, 0.5073)")
@@ -138,7 +139,8 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
     add_config_arg(run)
     run.set_defaults(handler=_cmd_tmat_run)
 
-    sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health; table and figures")
+    sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health (a campaign); "
+                                          "table and figures")
     sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR")
     sweep.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
     sweep.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
@@ -148,6 +150,8 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
                        help="comma-separated P_o values "
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
     sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
+    sweep.add_argument("--force-new", action="store_true",
+                       help="discard a sweep of other settings in --out and start again")
     add_sarsop_args(sweep)
     add_pomcp_args(sweep)
     add_config_arg(sweep)
