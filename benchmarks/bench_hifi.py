@@ -26,6 +26,7 @@ import platform
 import statistics
 import time
 
+import numba
 import numpy as np
 
 from uascma.hifi.config import load_config
@@ -143,7 +144,7 @@ def main() -> None:
     rt_fast = sim_s / fast_wall
     rt_pure = pure_sim_s / pure_wall
     print(f"machine: {platform.processor() or platform.machine()}, python "
-          f"{platform.python_version()}, numba active: {kernels.numba_active()}")
+          f"{platform.python_version()}, numba {numba.__version__}")
     print(f"flight: {rec.exit_status.value}, {sim_s:.1f} s simulated, {rec.distance_m:.0f} m, "
           f"{round(sim_s * cfg.settings.gnc_rate_hz)} GNC steps, wind {cfg.wind.speed_m_s} m/s")
     print()

@@ -3,9 +3,9 @@
 Measured in one process (the machine is shared; ratios are steadier than absolute times):
 
 1. one IMM cycle (7 modes, 12 states, 9 measurements): the compiled cycle (the one the flights
-   run) against the plain per-mode NumPy loop (one Kalman filter at a time, the tests' oracle),
-   with the mode probabilities of nominal flight (all on the nominal mode: the modes share one
-   covariance update) and spread over the modes (every mode its own);
+   run) against the same source interpreted (``IMM(pure=True)``, as ``kernel_paths`` runs the
+   flight kernels), with the mode probabilities of nominal flight (all on the nominal mode: the
+   modes share one covariance update) and spread over the modes (every mode its own);
 2. one motor prognosis (t_RUL under the predicted load of the rest of the plan);
 3. whole delivery flights (2.6 km over Manhattan, default wind) with the fault layer (IMM at
    20 Hz, spall growth, 1 Hz prognosis and abstraction): the paper's case study (seed 0, spall on
@@ -18,7 +18,7 @@ Measured in one process (the machine is shared; ratios are steadier than absolut
 
 Usage::
 
-    python benchmarks/bench_imm.py [--repeats 3] [--pure-seconds 10]
+    python benchmarks/bench_imm.py [--repeats 3] [--pure-seconds 10] [--cycle-only]
     python benchmarks/bench_imm.py --detection 210 100 [--imm-rate 20] [--no-rotor-feedback]
 
 ``--detection F N`` prints instead the detection statistics of docs/faults.md: F windy jams
@@ -38,7 +38,7 @@ import numpy as np
 
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis.faults import load_fault_config, prepare_fault_flight
-from uascma.hifi.diagnosis.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
+from uascma.hifi.diagnosis.imm import IMM, ImmParams, RotorFailureModel, measure
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial
 from uascma.hifi.mission import build_flight, build_mission
 from uascma.hifi.vehicle.airframe import load_airframe
@@ -61,12 +61,12 @@ def bench_imm_step() -> None:
     x[6] = 1.0
     zs = [measure(x, ImmParams().noise, rng) for _ in range(64)]
     u = np.full(6, af.weight_n / 6)
-    print("| IMM cycle (7 modes) | us per cycle | vs per-mode loop |")
+    print("| IMM cycle (7 modes) | us per cycle | vs interpreted |")
     print("|---|---|---|")
     for label, spread in (("nominal flight (mode probabilities on the nominal mode)", False),
                           ("mode probabilities spread over the modes", True)):
-        def make(spread=spread):
-            imm = IMM(model, x0=imm_initial(x))
+        def make(spread=spread, pure=False):
+            imm = IMM(model, x0=imm_initial(x), pure=pure)
             if spread:
                 imm.mu[:] = 1.0 / imm.mu.shape[0]
             return imm
@@ -77,9 +77,10 @@ def bench_imm_step() -> None:
                 step(imm, z)
 
         t_fast = _time(lambda: run(lambda imm, z: imm.step(u, z)), 20) / len(zs)
-        t_loop = _time(lambda: run(lambda imm, z: imm_step_per_mode(imm, u, z)), 2) / len(zs)
+        t_loop = _time(lambda: run(lambda imm, z: imm.step(u, z),
+                                   lambda make=make: make(pure=True)), 1) / len(zs)
         print(f"| compiled cycle, {label} | {t_fast * 1e6:.1f} | {t_loop / t_fast:.0f}x |")
-        print(f"| per-mode NumPy loop (oracle), {label} | {t_loop * 1e6:.0f} | 1x |")
+        print(f"| the same source interpreted, {label} | {t_loop * 1e6:.0f} | 1x |")
     print()
 
 
@@ -226,6 +227,7 @@ def main() -> None:
     ap.add_argument("--detection", type=int, nargs=2, metavar=("FAILURES", "NOMINAL"))
     ap.add_argument("--imm-rate", type=float, default=None)
     ap.add_argument("--no-rotor-feedback", action="store_true")
+    ap.add_argument("--cycle-only", action="store_true", help="only the IMM cycle (part 1)")
     args = ap.parse_args()
     if args.detection:
         detection(*args.detection, args.imm_rate, not args.no_rotor_feedback)
@@ -236,6 +238,8 @@ def main() -> None:
           f"{numba.__version__}, {platform.machine()}")
     print()
     bench_imm_step()
+    if args.cycle_only:
+        return
     bench_prognosis()
     bench_flight(args.repeats, args.pure_seconds)
 

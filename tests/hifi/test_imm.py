@@ -1,4 +1,5 @@
-"""The 7-mode IMM: its matrices, its three implementations, filterpy, and detection statistics."""
+"""The 7-mode IMM: its matrices, its one source (compiled and interpreted) against an independent
+per-mode NumPy oracle and filterpy, and detection statistics."""
 
 from __future__ import annotations
 
@@ -7,19 +8,128 @@ import math
 import numpy as np
 import pytest
 
+from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis.faults import detection_trial, load_fault_config
 from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
     RotorFailureModel,
     SensorNoise,
-    imm_step_per_mode,
     initial_state,
     measure,
     mode_transition_matrix,
     quat_to_euler,
 )
 from uascma.hifi.vehicle.airframe import load_airframe
+
+# ---- the oracle: the IMM cycle written independently of imm_kernels, one mode at a time ----
+
+_YAW_STATE, _YAW_MEAS = 8, 5
+MEAS = [0, 1, 2, 6, 7, 8, 9, 10, 11]
+
+
+def _wrap(a):
+    return (np.asarray(a) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def numpy_matrices(model, euler, v_air_m_s):
+    """The model's F, G, c in NumPy (the equations of uascma.hifi.diagnosis.imm's docstring),
+    written apart from imm_kernels.model_matrices_kernel."""
+    dt = model.dt
+    phi, theta, psi = euler
+    cf, sf = math.cos(phi), math.sin(phi)
+    ct, st = math.cos(theta), math.sin(theta)
+    cp, sp = math.cos(psi), math.sin(psi)
+    # third column of R = Rz Ry Rx: body z axis in world
+    b3 = np.array([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf])
+    ct = ct if abs(ct) > 1e-3 else math.copysign(1e-3, ct)
+    tm = np.array([[1.0, sf * st / ct, cf * st / ct],
+                   [0.0, cf, -sf],
+                   [0.0, sf / ct, cf / ct]])
+    f = np.eye(12)
+    f[0:3, 3:6] = dt * np.eye(3)
+    f[6:9, 9:12] = dt * tm
+    ang = model.inv_j[:, None] * model.alloc[1:4]  # (3, n): angular acceleration per N
+    lin = np.outer(b3, model.alloc[0]) / model.mass_kg  # (3, n): acceleration per N
+    g = np.zeros((12, model.n_rotors))
+    g[0:3] = 0.5 * dt * dt * lin
+    g[3:6] = dt * lin
+    g[6:9] = 0.5 * dt * dt * (tm @ ang)
+    g[9:12] = dt * ang
+    # body-frame quadratic drag at the air-relative velocity, as a known acceleration
+    # the rotation with the true cos(pitch): the guard above is the Euler-rate matrix's only
+    # (the NumPy model of 47d94c1 used the guarded value here, a 1e-3 error within 0.06 deg of
+    # +-90 deg pitch that the compiled kernel never had)
+    c0 = math.cos(theta)
+    r = np.array([[cp * c0, cp * st * sf - sp * cf, b3[0]],
+                  [sp * c0, sp * st * sf + cp * cf, b3[1]],
+                  [-st, c0 * sf, b3[2]]])
+    vb = r.T @ v_air_m_s
+    a = r @ (-model.drag * np.linalg.norm(vb) * vb) / model.mass_kg
+    a[2] -= model.g
+    c = np.zeros(12)
+    c[0:3] = 0.5 * dt * dt * a
+    c[3:6] = dt * a
+    return f, g, c
+
+
+def per_mode_step(imm, u_n, z, wind_mean_m_s=None, matrices=numpy_matrices):
+    """Test oracle of :meth:`IMM.step`: a plain NumPy loop over the modes (Bar-Shalom, Li and
+    Kirubarajan 2001, ch. 11.6), one Kalman filter at a time, then the MAP declaration rule."""
+    mdl = imm.model
+    m = mdl.n_modes
+    mu, pi = imm.mu, imm.pi
+    cbar = np.array([sum(pi[i, j] * mu[i] for i in range(m)) for j in range(m)])
+    x0 = np.zeros_like(imm.x)
+    p0 = np.zeros_like(imm.p)
+    for j in range(m):
+        for i in range(m):
+            wij = pi[i, j] * mu[i] / max(cbar[j], 1e-300)
+            x0[j] += wij * imm.x[i]
+        for i in range(m):
+            wij = pi[i, j] * mu[i] / max(cbar[j], 1e-300)
+            d = imm.x[i] - x0[j]
+            d[_YAW_STATE] = _wrap(d[_YAW_STATE])
+            p0[j] += wij * (imm.p[i] + np.outer(d, d))
+    est = sum(cbar[j] * x0[j] for j in range(m))
+    wind = np.zeros(3) if wind_mean_m_s is None else wind_mean_m_s
+    att = est[6:9] if imm.z_last is None else imm.z_last[3:6]
+    f, g, c = matrices(mdl, att, est[3:6] - wind)
+    h = np.zeros((9, 12))
+    h[np.arange(9), MEAS] = 1.0
+    ll = np.zeros(m)
+    for j in range(m):
+        xp = f @ x0[j] + g @ (mdl.mask[j] * u_n) + c
+        pp = f @ p0[j] @ f.T + imm.q
+        y = z - h @ xp
+        y[_YAW_MEAS] = _wrap(y[_YAW_MEAS])
+        s = h @ pp @ h.T + imm.r
+        kg = pp @ h.T @ np.linalg.inv(s)
+        imm.x[j] = xp + kg @ y
+        imm.x[j, _YAW_STATE] = _wrap(imm.x[j, _YAW_STATE])
+        ikh = np.eye(12) - kg @ h
+        pn = ikh @ pp @ ikh.T + kg @ imm.r @ kg.T
+        imm.p[j] = 0.5 * (pn + pn.T)
+        ll[j] = -0.5 * (y @ np.linalg.solve(s, y) + np.linalg.slogdet(s)[1]
+                        + 9 * math.log(2.0 * math.pi))
+    imm.log_likelihood = ll
+    lw = ll + np.log(np.maximum(cbar, 1e-300))
+    lw -= lw.max()
+    mu_new = np.exp(lw)
+    imm.mu = mu_new / mu_new.sum()
+    imm.dstate[IK.DS_N_STEPS] += 1
+    imm.z_last = z.copy()
+    # the declaration rule: the same failure mode MAP on confirm_steps consecutive steps
+    d = imm.dstate
+    k = imm.map_mode
+    if k != 0 and k == d[IK.DS_MAP_LAST]:
+        d[IK.DS_MAP_RUN] += 1
+    else:
+        d[IK.DS_MAP_RUN] = 1 if k != 0 else 0
+    d[IK.DS_MAP_LAST] = k
+    if d[IK.DS_DECLARED] == 0 and k != 0 and d[IK.DS_MAP_RUN] >= imm.params.confirm_steps:
+        d[IK.DS_DECLARED] = k
+    return k
 
 
 @pytest.fixture(scope="module")
@@ -54,6 +164,33 @@ def test_model_matrices_predict_a_rotor_out_torque(model):
     assert x1[5] == pytest.approx(-dt * u[0] / af.mass_kg)
 
 
+def test_model_matrices_are_the_numpy_equations(model):
+    # the kernel's F, G, c (the one build) against the NumPy oracle at tilted, yawed attitudes
+    # and air speeds up to cruise, through the Euler-rate matrix's near-singular pitch guard
+    rng = np.random.default_rng(3)
+    for k in range(50):
+        euler = rng.uniform(-0.6, 0.6, 3) * [1, 1, 5]
+        if k == 0:
+            euler[1] = math.pi / 2 - 1e-5
+        v = rng.uniform(-12.0, 12.0, 3)
+        for ours, oracle in zip(model.matrices(euler, v), numpy_matrices(model, euler, v),
+                                strict=True):
+            np.testing.assert_allclose(ours, oracle, rtol=1e-12, atol=1e-15)
+
+
+def test_the_interpreted_cycle_is_the_compiled_one(model):
+    # one source, two paths (kernel_paths.pure_twin): the same steps to rounding
+    xs, seq = _random_sequence(model)
+    a = IMM(model, x0=initial_state(xs))
+    b = IMM(model, x0=initial_state(xs), pure=True)
+    for u, z in seq:
+        assert a.step(u, z) == b.step(u, z)
+        np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-15)
+        np.testing.assert_allclose(a.x, b.x, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(a.p, b.p, rtol=1e-10, atol=1e-15)
+    assert a.declared_mode == b.declared_mode == 3
+
+
 def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
     """Measurements of the linear model itself: nominal, then 2 steps of mode ``failed_mode``
     (rotor 3 out by default); inputs near hover."""
@@ -81,7 +218,7 @@ def test_compiled_cycle_and_per_mode_loop_agree(model):
     c = IMM(model, x0=initial_state(xs))
     for u, z in seq:
         a.step(u, z)
-        imm_step_per_mode(c, u, z)
+        per_mode_step(c, u, z)
         assert np.allclose(a.mu, c.mu, atol=1e-9)
         assert np.allclose(a.x, c.x, atol=1e-8)
         assert np.allclose(a.p, c.p, atol=1e-10)
@@ -111,7 +248,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
         z = rng.standard_normal(9)
         z[5] = 3.1
         a.step(u, z, np.array([2.0, -1.0, 0.0]))
-        imm_step_per_mode(c, u, z, np.array([2.0, -1.0, 0.0]))
+        per_mode_step(c, u, z, np.array([2.0, -1.0, 0.0]))
         assert np.allclose(a.mu, c.mu, rtol=1e-9, atol=1e-12)
         assert np.allclose(a.x, c.x, rtol=1e-9, atol=1e-9)
         assert np.allclose(a.p, c.p, rtol=1e-9, atol=1e-12)
@@ -151,16 +288,13 @@ def test_filterpy_imm_cross_check(model):
     for u, z in seq:
         z = z.copy()
         z[5] = 0.0  # no yaw wrap-around in this comparison
-        # our filter's equations with the same frozen matrices: the per-mode oracle with the
-        # model's matrices patched
-        ours.model.matrices = lambda e, v, _f=f, _g=g, _c=c: (_f, _g, _c)
-        imm_step_per_mode(ours, u, z)
+        # our filter's equations with the same frozen matrices: the per-mode oracle
+        per_mode_step(ours, u, z, matrices=lambda mdl, e, v, _f=f, _g=g, _c=c: (_f, _g, _c))
         est.predict(u=np.append(u, 1.0).reshape(7, 1))
         est.update(z.reshape(9, 1))
         assert np.allclose(est.mu, ours.mu, atol=1e-6)
         for j, kf in enumerate(est.filters):
             assert np.allclose(kf.x[:, 0], ours.x[j], atol=1e-6)
-    del ours.model.matrices
 
 
 def test_measurement_noise_is_as_documented():

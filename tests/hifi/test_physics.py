@@ -9,7 +9,6 @@ import pytest
 from hifi_helpers import hover_plan, make_battery, square_plan
 from scipy.integrate import quad
 
-from uascma.hifi.vehicle import kernel_paths as kernels
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.battery import Battery, PackParams, ocv_cell_v
 from uascma.hifi.vehicle.flight import FlightSim
@@ -125,8 +124,7 @@ def test_pure_and_compiled_paths_agree(airframe):
     for pure in (False, True):
         sim = FlightSim(airframe, make_battery(), plan, pure=pure)
         recs.append(sim.run(max_time_s=3.0))
-    if kernels.numba_active():
-        assert recs[0].log.shape == recs[1].log.shape
+    assert recs[0].log.shape == recs[1].log.shape
     np.testing.assert_allclose(recs[0].log, recs[1].log, rtol=1e-7, atol=1e-8)
 
 

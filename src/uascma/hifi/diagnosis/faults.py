@@ -40,11 +40,9 @@ from uascma.hifi.diagnosis.imm import (
     ImmParams,
     RotorFailureModel,
     SensorNoise,
-    commanded_thrusts_n,
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
-from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
@@ -330,7 +328,7 @@ class FaultMonitor:
         if self._n % self._steps_per_epoch == 0:
             self._epoch(sim, t_s)
         if not self._use_model:
-            self._u = commanded_thrusts_n(sim)
+            self._u = sim.commanded_thrusts_n()
 
     def _declared(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
@@ -359,7 +357,7 @@ class FaultMonitor:
         self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x))
         self._use_model = (self.imm_input == "motor-model"
                            and getattr(sim, "thrust_model_acc", None) is not None)
-        self._u = commanded_thrusts_n(sim)
+        self._u = sim.commanded_thrusts_n()
         self._check(sim)
 
     def compiled_layer(self, sim):
@@ -368,7 +366,7 @@ class FaultMonitor:
         (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
         already run)."""
         if (not self.compiled or self.imm_input != "motor-model"
-                or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
+                or sim.pure):
             return None
         layer = self._layer
         if layer is not None and layer.sim is sim and not layer.used:

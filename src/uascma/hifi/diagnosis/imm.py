@@ -12,7 +12,7 @@ Model (one linear Kalman filter per mode, all modes advanced together as stacked
   GNC's motor model (accumulated by the compiled loop: ``FlightSim.thrust_model_acc``, the
   default of :class:`uascma.hifi.diagnosis.faults.FaultMonitor`) or the thrusts commanded at the
   start of
-  the step, held over it (:func:`commanded_thrusts_n`); mode 0 uses all of them, mode k
+  the step, held over it (``FlightSim.commanded_thrusts_n``); mode 0 uses all of them, mode k
   (k = 1..n) the same with rotor k producing nothing;
 - discrete model at ``dt`` (default 0.05 s; PMPC_IMM uses 0.1 s, see docs/faults.md for why
   we run twice as fast), linearised about the measured
@@ -41,13 +41,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from uascma.hifi.diagnosis import imm_kernels as IK
+from uascma.hifi.vehicle import kernel_paths
 
 N_STATE = 12
 N_MEAS = 9
 #: indices of the measured components in the state: p, eta, omega
 MEAS_INDEX = np.array([0, 1, 2, 6, 7, 8, 9, 10, 11])
 _YAW_MEAS = 5  # yaw is the 6th measured component (angle wrap)
-_YAW_STATE = 8
 
 
 @dataclass(frozen=True)
@@ -166,40 +166,17 @@ class RotorFailureModel:
         """F (12, 12), the nominal input matrix G (12, n) and the constant term c (12,).
 
         Linearised about attitude ``euler`` (rad); the drag is evaluated at the air-relative
-        velocity ``v_air_m_s`` (3, m/s, world) and enters as a known acceleration.
+        velocity ``v_air_m_s`` (3, m/s, world) and enters as a known acceleration. Built by
+        :func:`uascma.hifi.diagnosis.imm_kernels.model_matrices_kernel`, the code the filter
+        cycle runs.
         """
-        dt = self.dt
-        phi, theta, psi = euler
-        cf, sf = math.cos(phi), math.sin(phi)
-        ct, st = math.cos(theta), math.sin(theta)
-        cp, sp = math.cos(psi), math.sin(psi)
-        # third column of R = Rz Ry Rx: body z axis in world
-        b3 = np.array([cp * st * cf + sp * sf, sp * st * cf - cp * sf, ct * cf])
-        ct = ct if abs(ct) > 1e-3 else math.copysign(1e-3, ct)
-        tm = np.array([[1.0, sf * st / ct, cf * st / ct],
-                       [0.0, cf, -sf],
-                       [0.0, sf / ct, cf / ct]])
-        f = np.eye(N_STATE)
-        f[0:3, 3:6] = dt * np.eye(3)
-        f[6:9, 9:12] = dt * tm
-        ang = self.inv_j[:, None] * self.alloc[1:4]  # (3, n): angular acceleration per N
-        lin = np.outer(b3, self.alloc[0]) / self.mass_kg  # (3, n): acceleration per N
+        f = np.zeros((N_STATE, N_STATE))
         g = np.zeros((N_STATE, self.n_rotors))
-        g[0:3] = 0.5 * dt * dt * lin
-        g[3:6] = dt * lin
-        g[6:9] = 0.5 * dt * dt * (tm @ ang)
-        g[9:12] = dt * ang
-        # body-frame quadratic drag at the air-relative velocity, as a known acceleration
-        r = np.array([[cp * ct, cp * st * sf - sp * cf, b3[0]],
-                      [sp * ct, sp * st * sf + cp * cf, b3[1]],
-                      [-st, math.cos(theta) * sf, b3[2]]])
-        r[:, 2] = b3
-        vb = r.T @ v_air_m_s
-        a = r @ (-self.drag * np.linalg.norm(vb) * vb) / self.mass_kg
-        a[2] -= self.g
         c = np.zeros(N_STATE)
-        c[0:3] = 0.5 * dt * dt * a
-        c[3:6] = dt * a
+        IK.model_matrices_kernel(np.asarray(euler, dtype=float),
+                                 np.asarray(v_air_m_s, dtype=float), self.mass_kg, self.inv_j,
+                                 np.ascontiguousarray(self.alloc), self.drag, self.g, self.dt,
+                                 f, g, c)
         return f, g, c
 
 
@@ -210,12 +187,14 @@ class IMM:
     probabilities, ``dstate`` the declaration rule's counters
     (:mod:`uascma.hifi.diagnosis.imm_kernels` ``DS_*``). :meth:`step` runs one interaction /
     prediction / update cycle: the compiled :func:`~uascma.hifi.diagnosis.imm_kernels.imm_cycle`,
-    the same code the compiled flight loop runs on these arrays.
+    the same code the compiled flight loop runs on these arrays (``pure=True``: the same source
+    interpreted, :func:`uascma.hifi.vehicle.kernel_paths.pure_twin`).
     """
 
     def __init__(self, model: RotorFailureModel, params: ImmParams | None = None,
-                 x0: np.ndarray | None = None):
+                 x0: np.ndarray | None = None, *, pure: bool = False):
         self.model = model
+        self._ik = kernel_paths.pure_twin(IK) if pure else IK
         self.params = params or ImmParams()
         pr = self.params
         m = model.n_modes
@@ -290,76 +269,12 @@ class IMM:
         """
         mdl = self.model
         wind = np.zeros(3) if wind_mean_m_s is None else np.asarray(wind_mean_m_s, dtype=float)
-        return int(IK.imm_cycle(self.x, self.p, self.mu, self.pi, mdl.mask,
-                                np.asarray(u_n, dtype=float), np.asarray(z, dtype=float),
-                                self._z_last, self.dstate, wind, mdl.mass_kg, mdl.inv_j,
-                                self._alloc, mdl.drag, mdl.g, mdl.dt, self._f, self._g,
-                                self._c, self._r_diag, self._q_diag, MEAS_INDEX,
-                                self.log_likelihood, self.params.confirm_steps))
-
-    def _declare(self) -> int:
-        """The declaration rule after an oracle step (:func:`imm_step_per_mode`)."""
-        d = self.dstate
-        k = self.map_mode
-        if k != 0 and k == d[IK.DS_MAP_LAST]:
-            d[IK.DS_MAP_RUN] += 1
-        else:
-            d[IK.DS_MAP_RUN] = 1 if k != 0 else 0
-        d[IK.DS_MAP_LAST] = k
-        if d[IK.DS_DECLARED] == 0 and k != 0 and d[IK.DS_MAP_RUN] >= self.params.confirm_steps:
-            d[IK.DS_DECLARED] = k
-        return k
-
-
-def imm_step_per_mode(imm: IMM, u_n: np.ndarray, z: np.ndarray,
-                      wind_mean_m_s: np.ndarray | None = None) -> int:
-    """Test oracle of :meth:`IMM.step`: a plain NumPy loop over the modes (Bar-Shalom, Li and
-    Kirubarajan 2001, ch. 11.6), one Kalman filter at a time, written independently of the
-    compiled cycle. Same result, slower; the tests' cross-check and the benchmark's baseline."""
-    mdl = imm.model
-    m = mdl.n_modes
-    mu, pi = imm.mu, imm.pi
-    cbar = np.array([sum(pi[i, j] * mu[i] for i in range(m)) for j in range(m)])
-    x0 = np.zeros_like(imm.x)
-    p0 = np.zeros_like(imm.p)
-    for j in range(m):
-        for i in range(m):
-            wij = pi[i, j] * mu[i] / max(cbar[j], 1e-300)
-            x0[j] += wij * imm.x[i]
-        for i in range(m):
-            wij = pi[i, j] * mu[i] / max(cbar[j], 1e-300)
-            d = imm.x[i] - x0[j]
-            d[_YAW_STATE] = _wrap(d[_YAW_STATE])
-            p0[j] += wij * (imm.p[i] + np.outer(d, d))
-    est = sum(cbar[j] * x0[j] for j in range(m))
-    wind = np.zeros(3) if wind_mean_m_s is None else wind_mean_m_s
-    att = est[6:9] if imm.z_last is None else imm.z_last[3:6]
-    f, g, c = mdl.matrices(att, est[3:6] - wind)
-    h = np.zeros((N_MEAS, N_STATE))
-    h[np.arange(N_MEAS), MEAS_INDEX] = 1.0
-    ll = np.zeros(m)
-    for j in range(m):
-        xp = f @ x0[j] + g @ (mdl.mask[j] * u_n) + c
-        pp = f @ p0[j] @ f.T + imm.q
-        y = z - h @ xp
-        y[_YAW_MEAS] = _wrap(y[_YAW_MEAS])
-        s = h @ pp @ h.T + imm.r
-        kg = pp @ h.T @ np.linalg.inv(s)
-        imm.x[j] = xp + kg @ y
-        imm.x[j, _YAW_STATE] = _wrap(imm.x[j, _YAW_STATE])
-        ikh = np.eye(N_STATE) - kg @ h
-        pn = ikh @ pp @ ikh.T + kg @ imm.r @ kg.T
-        imm.p[j] = 0.5 * (pn + pn.T)
-        ll[j] = -0.5 * (y @ np.linalg.solve(s, y) + np.linalg.slogdet(s)[1]
-                        + N_MEAS * math.log(2.0 * math.pi))
-    imm.log_likelihood = ll
-    lw = ll + np.log(np.maximum(cbar, 1e-300))
-    lw -= lw.max()
-    mu_new = np.exp(lw)
-    imm.mu = mu_new / mu_new.sum()
-    imm.dstate[IK.DS_N_STEPS] += 1
-    imm.z_last = z.copy()
-    return imm._declare()
+        return int(self._ik.imm_cycle(self.x, self.p, self.mu, self.pi, mdl.mask,
+                                      np.asarray(u_n, dtype=float), np.asarray(z, dtype=float),
+                                      self._z_last, self.dstate, wind, mdl.mass_kg, mdl.inv_j,
+                                      self._alloc, mdl.drag, mdl.g, mdl.dt, self._f, self._g,
+                                      self._c, self._r_diag, self._q_diag, MEAS_INDEX,
+                                      self.log_likelihood, self.params.confirm_steps))
 
 
 def measure(x: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
@@ -380,16 +295,3 @@ def initial_state(x: np.ndarray) -> np.ndarray:
     s[6:9] = quat_to_euler(x[6:10])
     s[9:12] = x[10:13]
     return s
-
-
-def commanded_thrusts_n(sim) -> np.ndarray:
-    """The rotor thrusts (n, N) the GNC commands at the current state of a ``FlightSim``.
-
-    Evaluates the same control law, rotor-speed feedback and allocation as the compiled loop on
-    a copy of its controller state (nothing of the simulation changes).
-    """
-    f = np.zeros(sim.airframe.n_rotors)
-    IK.commanded_thrusts_kernel(sim.x, sim._integ, sim._ref, sim.plan.dt_s, sim.t_s - sim.plan_t0_s,
-                             sim.dt_s, sim._vp, sim._cg, sim._mixer, sim.working.astype(float),
-                             sim._rotor_xy, sim._rotor_yaw, f)
-    return f

@@ -1,13 +1,14 @@
-"""Compiled kernels of the IMM (numba): the one source of the filter cycle.
+"""The IMM's kernels: the one source of the filter cycle and of the model matrices.
 
 :func:`imm_cycle` is the whole cycle of :meth:`uascma.hifi.diagnosis.imm.IMM.step` - the combined
-estimate, the model linearised about the measured attitude (:func:`model_matrices_kernel`), the
-interaction / prediction / update of every mode (:func:`imm_step_kernel`) and the MAP
-declaration rule - over flat arrays, so that both the Python-level filter object and the
-compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`) run the same code. The per-mode loop
-:func:`uascma.hifi.diagnosis.imm.imm_step_per_mode` is the independent NumPy oracle the tests check
-it
-against. Equations and array layouts: :mod:`uascma.hifi.diagnosis.imm`.
+estimate, the model linearised about the measured attitude (:func:`model_matrices_kernel`, also
+what :meth:`~uascma.hifi.diagnosis.imm.RotorFailureModel.matrices` returns), the interaction /
+prediction / update of every mode (:func:`imm_step_kernel`) and the MAP declaration rule - over
+flat arrays, so that both the Python-level filter object and the compiled flight loop
+(:mod:`uascma.hifi.diagnosis.loop`) run the same code. Like the flight kernels, this file runs
+compiled by numba or, loaded by :func:`uascma.hifi.vehicle.kernel_paths.pure_twin`, as plain
+Python (``_USE_NUMBA``). The tests check it against an independent per-mode NumPy loop
+(``tests/hifi/test_imm.py``). Equations and array layouts: :mod:`uascma.hifi.diagnosis.imm`.
 """
 
 from __future__ import annotations
@@ -16,13 +17,11 @@ import math
 
 import numpy as np
 
-from uascma.hifi.vehicle import kernels as K
+_USE_NUMBA = globals().get("_USE_NUMBA", True)
 
-try:
+if _USE_NUMBA:
     from numba import njit as _njit
-    NUMBA_ACTIVE = True
-except ImportError:  # pragma: no cover - numba is a core dependency
-    NUMBA_ACTIVE = False
+else:  # executed as plain Python (uascma.hifi.vehicle.kernel_paths.imm_kernels(pure=True))
 
     def _njit(*a, **k):
         return lambda f: f
@@ -296,7 +295,8 @@ def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_inde
 
 @_njit(cache=True, nogil=True)
 def model_matrices_kernel(euler, v_air, mass, inv_j, alloc, drag, grav, dt, f, g, c):
-    """Compiled :meth:`RotorFailureModel.matrices`: fills ``f`` (12, 12), ``g`` (12, n), ``c``."""
+    """The model matrices of :meth:`RotorFailureModel.matrices`: fills ``f`` (12, 12), ``g``
+    (12, n), ``c`` (12) for the attitude ``euler`` and the air-relative velocity ``v_air``."""
     phi, theta, psi = euler[0], euler[1], euler[2]
     cf, sf = np.cos(phi), np.sin(phi)
     ct0, st = np.cos(theta), np.sin(theta)
@@ -358,49 +358,6 @@ def model_matrices_kernel(euler, v_air, mass, inv_j, alloc, drag, grav, dt, f, g
             acc -= grav
         c[a] = 0.5 * dt * dt * acc
         c[3 + a] = dt * acc
-
-
-@_njit(cache=True, nogil=True)
-def commanded_thrusts_kernel(x, integ, ref, ref_dt, t_plan, dt, vp, cg, mixer, working,
-                             rotor_xy, rotor_yaw, f_out):
-    """The GNC's rotor-thrust command (N) at state ``x`` (the compiled loop's control law and
-    allocation on a copy of its controller state ``integ``; nothing is changed)."""
-    nref = ref.shape[0]
-    tp = max(t_plan, 0.0) / ref_dt
-    i0 = int(tp)
-    if i0 >= nref - 1:
-        i0 = nref - 1
-        fr = 0.0
-    else:
-        fr = tp - i0
-    i1 = min(i0 + 1, nref - 1)
-    pref = np.empty(3)
-    vref = np.empty(3)
-    aref = np.empty(3)
-    for c in range(3):
-        pref[c] = ref[i0, c] * (1.0 - fr) + ref[i1, c] * fr
-        vref[c] = ref[i0, 3 + c] * (1.0 - fr) + ref[i1, 3 + c] * fr
-        aref[c] = ref[i0, 6 + c] * (1.0 - fr) + ref[i1, 6 + c] * fr
-    yaw_ref = ref[i0, 9]
-    s = x[:13].copy()
-    ig = integ.copy()
-    r = np.zeros((3, 3))
-    wrench = np.zeros(4)
-    K.position_attitude_control(s, pref, vref, aref, yaw_ref, ig, dt, vp, cg, r, wrench)
-    n = rotor_xy.shape[0]
-    kt = vp[K.VP_KT]
-    if cg[K.CG_RFB] > 0.5 and ig.shape[0] >= 3 + n:
-        # the GNC's rotor-speed feedback: the wrench the rotors fail to deliver against the
-        # motor model is added to the demand (the same terms as the compiled loop)
-        for i in range(n):
-            df = kt * (ig[3 + i] * ig[3 + i] - x[13 + i] * x[13 + i])
-            wrench[0] += df
-            wrench[1] += rotor_xy[i, 1] * df
-            wrench[2] -= rotor_xy[i, 0] * df
-            wrench[3] += rotor_yaw[i] * vp[K.VP_KQ] / kt * df
-    fmin = kt * vp[K.VP_WMIN] * vp[K.VP_WMIN]
-    fmax = kt * vp[K.VP_WMAX] * vp[K.VP_WMAX]
-    K.allocate(wrench, mixer, working, fmin, fmax, f_out)
 
 
 @_njit(cache=True, nogil=True)

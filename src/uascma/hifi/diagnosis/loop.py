@@ -25,16 +25,11 @@ import math
 from collections.abc import Generator
 
 import numpy as np
+from numba import njit as _njit
 
 from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.vehicle import kernels as K
-
-try:
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba is a core dependency
-    def _njit(*a, **k):
-        return lambda f: f
 
 # ---- why fault_segment returned ----
 RET_STATUS = 1  # the closed loop ended the flight (status in FI_STATUS)
@@ -558,4 +553,3 @@ def drop_stale_cache(dispatcher, *modules) -> bool:
 
 
 drop_stale_cache(fault_segment, K, IK, PG)
-drop_stale_cache(IK.commanded_thrusts_kernel, K)

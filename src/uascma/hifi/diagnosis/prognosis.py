@@ -13,12 +13,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
-
-try:
-    from numba import njit as _njit
-except ImportError:  # pragma: no cover - numba is a core dependency
-    def _njit(*a, **k):
-        return lambda f: f
+from numba import njit as _njit
 
 BR_CPR = 0  # load cycles per shaft revolution (BPFO / f_r)
 BR_C = 1  # Paris C

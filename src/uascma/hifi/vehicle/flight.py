@@ -231,6 +231,7 @@ class FlightSim:
         self.gains = gains or ControlGains()
         self.hooks = list(hooks)
         self._k = kernel_paths.get(pure)
+        self._pure = pure
         n = airframe.n_rotors
         self.dt_s = 1.0 / self.settings.gnc_rate_hz
         self._vp = airframe.vehicle_params()
@@ -344,6 +345,21 @@ class FlightSim:
     def plan_time_s(self) -> float:
         """Time since the current plan started (s)."""
         return self.t_s - self.plan_t0_s
+
+    @property
+    def pure(self) -> bool:
+        """True when the flight runs the plain-Python kernels (``FlightSim(pure=True)``)."""
+        return self._pure
+
+    def commanded_thrusts_n(self) -> np.ndarray:
+        """The rotor thrusts (n,) N the GNC commands at the current state: the control law,
+        rotor-speed feedback and allocation of the flight loop, evaluated on a copy of the
+        controller state (nothing of the flight changes)."""
+        f = np.zeros(self.airframe.n_rotors)
+        self._k.commanded_thrusts(self.x, self._integ, self._ref, self.plan.dt_s,
+                                  self.plan_time_s, self.dt_s, self._vp, self._cg, self._mixer,
+                                  self.working.astype(float), self._rotor_xy, self._rotor_yaw, f)
+        return f
 
     def predicted_load_w(self) -> np.ndarray:
         """Predicted battery power (W) each second for the rest of the current plan."""

@@ -1,8 +1,13 @@
-"""The two paths of the hot loop: compiled (numba) and plain Python, from one source file.
+"""The two paths of the hot loops: compiled (numba) and plain Python, each from one source file.
 
-``fast`` is :mod:`uascma.hifi.vehicle.kernels` compiled with numba (``cache=True``); ``pure`` is the
-same file executed as plain Python, for tests that check the two agree and for the benchmark's
-ratio. Pick one with :func:`get`.
+``fast`` is :mod:`uascma.hifi.vehicle.kernels` compiled with numba (``cache=True``); ``pure`` is
+the same file executed as plain Python, for tests that check the two agree and for the
+benchmark's ratio. Pick one with :func:`get`. The IMM's kernels
+(:mod:`uascma.hifi.diagnosis.imm_kernels`) are written the same way (:func:`pure_twin`).
+
+The trick: a kernel file decorates its functions according to a module global ``_USE_NUMBA``
+(True when imported normally); the loader here executes the file again under another module
+name with ``_USE_NUMBA = False``, so the decorators leave the functions as plain Python.
 """
 
 from __future__ import annotations
@@ -14,29 +19,25 @@ from types import ModuleType
 
 from uascma.hifi.vehicle import kernels as fast
 
-_pure: ModuleType | None = None
+_pure: dict[str, ModuleType] = {}
 
 
-def _load_pure() -> ModuleType:
-    global _pure
-    if _pure is None:
-        path = Path(fast.__file__)
-        name = "uascma.hifi._kernels_pure"
-        spec = importlib.util.spec_from_file_location(name, path)
+def pure_twin(module: ModuleType) -> ModuleType:
+    """A kernel module's source executed as plain Python (once), as ``<module>_pure``."""
+    name = f"{module.__name__}_pure"
+    if name not in _pure:
+        spec = importlib.util.spec_from_file_location(name, Path(module.__file__))
         assert spec is not None and spec.loader is not None
         mod = importlib.util.module_from_spec(spec)
         mod.__dict__["_USE_NUMBA"] = False
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
-        _pure = mod
-    return _pure
+        _pure[name] = mod
+    return _pure[name]
 
 
 def get(pure: bool = False) -> ModuleType:
-    """Return the kernel module: the numba-compiled one, or with ``pure=True`` plain Python."""
-    return _load_pure() if pure else fast
+    """Return the flight kernel module: the numba-compiled one, or with ``pure=True`` plain
+    Python."""
+    return pure_twin(fast) if pure else fast
 
-
-def numba_active() -> bool:
-    """True when the fast path is really compiled (numba importable)."""
-    return bool(fast.NUMBA_ACTIVE)

@@ -34,24 +34,14 @@ import numpy as np
 _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
-    try:
-        from numba import njit as _njit
+    from numba import njit as _njit
 
-        def jit(f):
-            return _njit(cache=True, nogil=True)(f)
-
-        NUMBA_ACTIVE = True
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        def jit(f):
-            return f
-
-        NUMBA_ACTIVE = False
+    def jit(f):
+        return _njit(cache=True, nogil=True)(f)
 else:
 
     def jit(f):
         return f
-
-    NUMBA_ACTIVE = False
 
 # ---- vehicle parameter indices (vp) ----
 VP_MASS = 0  # kg
@@ -688,6 +678,71 @@ def _predict_eod_thevenin(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt
 
 
 @jit
+def reference_at(ref: np.ndarray, ref_dt: float, t_plan: float, pref: np.ndarray,
+                 vref: np.ndarray, aref: np.ndarray) -> float:
+    """The plan's reference at plan time ``t_plan`` (s; held at the first sample before the plan
+    starts and at the last after it ends): position, velocity and acceleration linearly
+    interpolated between the samples ``ref`` (every ``ref_dt`` s) into ``pref``, ``vref``,
+    ``aref``; returns the yaw of the sample before (held, not interpolated)."""
+    nref = ref.shape[0]
+    tp = t_plan / ref_dt
+    if tp < 0.0:
+        tp = 0.0
+    i0 = int(tp)
+    if i0 >= nref - 1:
+        i0 = nref - 1
+        fr = 0.0
+    else:
+        fr = tp - i0
+    i1 = min(i0 + 1, nref - 1)
+    for c in range(3):
+        pref[c] = ref[i0, c] * (1.0 - fr) + ref[i1, c] * fr
+        vref[c] = ref[i0, 3 + c] * (1.0 - fr) + ref[i1, 3 + c] * fr
+        aref[c] = ref[i0, 6 + c] * (1.0 - fr) + ref[i1, 6 + c] * fr
+    return ref[i0, 9]
+
+
+@jit
+def rotor_speed_feedback(wrench: np.ndarray, integ: np.ndarray, w: np.ndarray, vp: np.ndarray,
+                         rotor_xy: np.ndarray, rotor_yaw: np.ndarray) -> None:
+    """Rotor-speed feedback (ESC telemetry): a rotor slower than the motor model says (e.g.
+    seized) leaves a wrench deficit; add it to the demand ``wrench`` so the other rotors make it
+    up, like incremental (INDI-type) allocation. ``integ[3:]``: the modelled rotor speeds,
+    ``w``: the measured ones (rad/s). Zero when every motor follows its model, so nominal flight
+    is unchanged."""
+    kt = vp[VP_KT]
+    for i in range(rotor_xy.shape[0]):
+        df = kt * (integ[3 + i] * integ[3 + i] - w[i] * w[i])
+        wrench[0] += df
+        wrench[1] += rotor_xy[i, 1] * df
+        wrench[2] -= rotor_xy[i, 0] * df
+        wrench[3] += rotor_yaw[i] * vp[VP_KQ] / kt * df
+
+
+@jit
+def commanded_thrusts(x: np.ndarray, integ: np.ndarray, ref: np.ndarray, ref_dt: float,
+                      t_plan: float, dt: float, vp: np.ndarray, cg: np.ndarray,
+                      mixer: np.ndarray, working: np.ndarray, rotor_xy: np.ndarray,
+                      rotor_yaw: np.ndarray, f_out: np.ndarray) -> None:
+    """The GNC's rotor-thrust command (N) at state ``x`` and plan time ``t_plan`` into
+    ``f_out``: the control law, rotor-speed feedback and allocation of :func:`run_steps` on a
+    copy of the controller state ``integ`` (nothing is changed)."""
+    ref3 = np.empty((3, 3))
+    yaw_ref = reference_at(ref, ref_dt, t_plan, ref3[0], ref3[1], ref3[2])
+    s = x[:13].copy()
+    ig = integ.copy()
+    r = np.zeros((3, 3))
+    wrench = np.zeros(4)
+    position_attitude_control(s, ref3[0], ref3[1], ref3[2], yaw_ref, ig, dt, vp, cg, r, wrench)
+    n = rotor_xy.shape[0]
+    if cg[CG_RFB] > 0.5 and ig.shape[0] >= 3 + n:
+        rotor_speed_feedback(wrench, ig, x[13:], vp, rotor_xy, rotor_yaw)
+    kt = vp[VP_KT]
+    allocate(wrench, mixer, working, kt * vp[VP_WMIN] * vp[VP_WMIN],
+             kt * vp[VP_WMAX] * vp[VP_WMAX], f_out)
+
+
+@jit
 def run_chunk(
     x: np.ndarray,
     integ: np.ndarray,
@@ -826,22 +881,7 @@ def run_steps(
     li = log_i0
     steps = step0
     for k in range(n_steps):
-        # --- reference (linear interpolation in plan time) ---
-        tp = (t - ref_t0) / ref_dt
-        if tp < 0.0:
-            tp = 0.0
-        i0 = int(tp)
-        if i0 >= nref - 1:
-            i0 = nref - 1
-            fr = 0.0
-        else:
-            fr = tp - i0
-        i1 = min(i0 + 1, nref - 1)
-        for c in range(3):
-            pref[c] = ref[i0, c] * (1.0 - fr) + ref[i1, c] * fr
-            vref[c] = ref[i0, 3 + c] * (1.0 - fr) + ref[i1, 3 + c] * fr
-            aref[c] = ref[i0, 6 + c] * (1.0 - fr) + ref[i1, 6 + c] * fr
-        yaw_ref = ref[i0, 9]
+        yaw_ref = reference_at(ref, ref_dt, t - ref_t0, pref, vref, aref)
         # --- wind ---
         tw = t / wind_dt
         j0 = int(tw)
@@ -856,16 +896,7 @@ def run_steps(
         # --- GNC (200 Hz): position/attitude control and allocation over working rotors ---
         position_attitude_control(s, pref, vref, aref, yaw_ref, integ, dt, vp, cg, r, wrench)
         if cg[CG_RFB] > 0.5:
-            # Rotor-speed feedback (ESC telemetry): a rotor slower than the motor model says
-            # (e.g. seized) leaves a wrench deficit; add it to the demand so the other rotors
-            # make it up, like incremental (INDI-type) allocation. Zero when every motor follows
-            # its model, so nominal flight is unchanged.
-            for i in range(n):
-                df = kt * (integ[3 + i] * integ[3 + i] - w[i] * w[i])
-                wrench[0] += df
-                wrench[1] += rotor_xy[i, 1] * df
-                wrench[2] -= rotor_xy[i, 0] * df
-                wrench[3] += rotor_yaw[i] * vp[VP_KQ] / kt * df
+            rotor_speed_feedback(wrench, integ, w, vp, rotor_xy, rotor_yaw)
         allocate(wrench, mixer, working, fmin, fmax, fcmd)
         # --- motors: first-order lag towards the commanded speed, exact over the step ---
         pmech = 0.0
