@@ -35,7 +35,6 @@ from pathlib import Path
 
 from uascma.pomdp.cassandra import read_pomdp
 from uascma.pomdp.sarsop import SARSOPSolver
-from uascma.pomdp.sarsop.bounds import HAVE_NUMBA
 from uascma.pomdp.toy_models import tiger_pomdp
 
 REPO = Path(__file__).resolve().parents[1]
@@ -74,10 +73,7 @@ def _load(name: str):
 
 
 def _kernels(with_numpy: bool) -> list[bool]:
-    kernels = [True] if HAVE_NUMBA else [False]
-    if with_numpy and HAVE_NUMBA:
-        kernels.append(False)
-    return kernels
+    return [True, False] if with_numpy else [True]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -99,7 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
-    SARSOPSolver(use_numba=HAVE_NUMBA).solve(tiger_pomdp())  # warm-up: load the kernels
+    SARSOPSolver(use_numba=True).solve(tiger_pomdp())  # warm-up: load the kernels
 
     def wanted(name: str) -> bool:
         return args.only is None or name in args.only

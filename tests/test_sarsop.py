@@ -14,7 +14,6 @@ from uascma.pomdp.exact import ExactValueIteration
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.sarsop import SARSOPSolver
-from uascma.pomdp.sarsop.bounds import HAVE_NUMBA
 from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
 #: Tiger's optimal value at b0, bracketed by exact value iteration to [19.371353, 19.371451].
@@ -36,9 +35,7 @@ CPP_BOUNDS = {
 # RockSample_4_4's C++ bounds are printed to 4 decimals; allow that rounding
 CPP_ROUNDING = 5e-4
 
-KERNELS = [pytest.param(False, id="numpy"),
-           pytest.param(True, id="numba",
-                        marks=pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed"))]
+KERNELS = [pytest.param(False, id="numpy"), pytest.param(True, id="numba")]
 
 
 @pytest.mark.parametrize("use_numba", KERNELS)
@@ -57,7 +54,6 @@ def test_tiger_converges_to_precision_around_the_optimum(use_numba):
     assert d["alpha_vectors"] == policy.n_vectors and d["beliefs"] >= 1
 
 
-needs_numba = pytest.mark.skipif(not HAVE_NUMBA, reason="numba not installed")
 
 
 def _same_search(a, b):
@@ -70,7 +66,6 @@ def _same_search(a, b):
     assert a.extra["corner_sweeps"] == b.extra["corner_sweeps"]
 
 
-@needs_numba
 def test_numpy_and_numba_kernels_agree():
     pomdp = random_pomdp(np.random.default_rng(7), n_states=6, n_actions=3, n_observations=3,
                          discount=0.9)
@@ -80,7 +75,6 @@ def test_numpy_and_numba_kernels_agree():
     _same_search(a, b)
 
 
-@needs_numba
 @pytest.mark.parametrize("seed, shape, settings", [
     (11, (2, 3, 2), {"precision": 1e-4}),
     (12, (8, 4, 3), {"max_trials": 60}),
@@ -100,7 +94,6 @@ def test_compiled_search_is_the_numpy_search(seed, shape, settings):
         assert a[0].value(belief) == pytest.approx(b[0].value(belief), abs=1e-9)
 
 
-@needs_numba
 @pytest.mark.parametrize("name", ["Tiger.pomdp", "4x3.95.POMDP", "cheese.95.POMDP",
                                   "RockSample_4_4.pomdp"])
 def test_compiled_search_is_the_numpy_search_on_benchmark_files(name):
@@ -110,7 +103,6 @@ def test_compiled_search_is_the_numpy_search_on_benchmark_files(name):
     _same_search(a, b)
 
 
-@needs_numba
 def test_compiled_search_grows_its_arrays(monkeypatch):
     from uascma.pomdp.sarsop import engine
 
@@ -123,7 +115,6 @@ def test_compiled_search_grows_its_arrays(monkeypatch):
     _same_search(roomy, tight)
 
 
-@needs_numba
 @pytest.mark.parametrize("name", ["Tiger.pomdp", "4x3.95.POMDP", "network.POMDP",
                                   "Hallway.pomdp"])
 def test_compiled_fib_is_the_numpy_fib(name):

@@ -1,4 +1,4 @@
-"""Per-cell metrics of a stored campaign, in the same form as the transition-matrix sweep."""
+"""Per-cell metrics of a stored campaign, in the form of ``uascma tmat run``'s summary."""
 
 from __future__ import annotations
 

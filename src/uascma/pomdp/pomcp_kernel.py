@@ -22,6 +22,7 @@ from __future__ import annotations
 import math
 import types
 
+import numba as _numba
 import numpy as np
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -215,20 +216,13 @@ def predict(prev, action, n_states, t_ptr, t_idx, t_cum, rng, out):
         out[i] = sample_row(t_ptr, t_idx, t_cum, action * n_states + prev[i], next_uniform(rng))
 
 
-try:
-    import numba as _numba
-except ImportError:  # pragma: no cover - numba is a dependency; this keeps the module importable
-    _numba = None
-
 #: the functions that call each other, in the order they are compiled
 _NAMES = ("next_uniform", "sample_row", "sample_row_dense", "_select", "_random_action",
           "rollout", "simulate", "propagate", "predict")
 
 
-def _compile() -> dict | None:
+def _compile() -> dict:
     """Compiled copies of the loops, each calling the compiled copies of the others."""
-    if _numba is None:  # pragma: no cover
-        return None
     namespace = dict(globals())
     for name in _NAMES:
         f = globals()[name]
@@ -239,5 +233,5 @@ def _compile() -> dict | None:
     return {name: namespace[name] for name in _NAMES}
 
 
-#: ``{name: compiled function}``, ``None`` without numba
+#: ``{name: compiled function}``
 COMPILED = _compile()

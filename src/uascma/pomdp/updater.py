@@ -27,7 +27,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba as _numba
 import numpy as np
+from numba import prange as _prange  # behaves as range when not compiled
 
 from uascma.pomdp.tabular import TabularPOMDP
 
@@ -115,12 +117,6 @@ class DiscreteUpdater:
         return out
 
 
-try:
-    import numba as _numba
-    from numba import prange as _prange  # behaves as range when not compiled
-except ImportError:  # pragma: no cover
-    _numba = None
-    _prange = range
 
 
 def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, pred, touched,
@@ -183,14 +179,11 @@ def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, p
     return best, best_j, fell_back, lo, hi
 
 
-if _numba is not None:
-    # numba's cache of a kernel is stamped with its own file only, not with the functions it
-    # calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
-    # (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
-    # writes every file anew, which invalidates them all
-    _update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
-else:  # pragma: no cover
-    _update_row = _update_row_python
+# numba's cache of a kernel is stamped with its own file only, not with the functions it
+# calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
+# (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
+# writes every file anew, which invalidates them all
+_update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
 def _update_rows_python(belief, rows, actions, observations, indptr, indices, data, obs_prob,
@@ -208,15 +201,11 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
                 keep, pred, touched, 0, n_s - 1)
 
 
-if _numba is not None:
-    # rows are independent: for large batches the compiled kernel spreads them over the cores;
-    # small batches run serially, where a parallel region per step costs more than it saves
-    # (and stalls whenever another process holds a core)
-    _update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(
-        _update_rows_python)
-    _update_rows_serial = _numba.njit(cache=True, nogil=True)(_update_rows_python)
-else:  # pragma: no cover - numba is a dependency; this keeps the module importable
-    _update_rows_parallel = _update_rows_serial = None
+# rows are independent: for large batches the compiled kernel spreads them over the cores;
+# small batches run serially, where a parallel region per step costs more than it saves
+# (and stalls whenever another process holds a core)
+_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(_update_rows_python)
+_update_rows_serial = _numba.njit(cache=True, nogil=True)(_update_rows_python)
 
 #: batches of at least this many rows use the parallel kernel
 PARALLEL_ROWS = 16_384
@@ -254,8 +243,6 @@ class CompiledUpdater:
                       else np.asarray(self.flying, dtype=np.float64))
         self._obs = np.ascontiguousarray(self.observations * self._keep[None, :, None],
                                          dtype=np.float64)
-        if self.use_numba and _update_rows_serial is None:
-            self.use_numba = False
 
     def update_rows(self, belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
                     observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -38,7 +38,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba as _numba
 import numpy as np
+from numba import prange as _prange
 
 from uascma.jitcache import announce_compilation
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
@@ -107,23 +109,14 @@ class _CompactRows:
 
     def sample(self, rows: np.ndarray, u: np.ndarray) -> np.ndarray:
         """Index drawn from each row ``rows[i]`` with the uniform ``u[i]`` (inverse CDF)."""
-        if _sample_compiled is not None:
-            out = np.empty(len(rows), dtype=np.int64)
-            _sample_compiled(self.index, self.cum, np.asarray(rows, dtype=np.int64), u, out)
-            return out
-        k = (self.cum[rows] <= u[:, None]).sum(axis=1)
-        return self.index[rows, np.minimum(k, self.index.shape[1] - 1)]
-
-
-try:
-    import numba as _numba
-except ImportError:  # pragma: no cover - numba is a dependency
-    _numba = None
+        out = np.empty(len(rows), dtype=np.int64)
+        _sample_compiled(self.index, self.cum, np.asarray(rows, dtype=np.int64), u, out)
+        return out
 
 
 def _jit(fn, **options):
-    """``fn`` compiled by numba (cached on disk), or ``fn`` itself without numba."""
-    return fn if _numba is None else _numba.njit(cache=True, nogil=True, **options)(fn)
+    """``fn`` compiled by numba (cached on disk)."""
+    return _numba.njit(cache=True, nogil=True, **options)(fn)
 
 
 @_jit
@@ -142,7 +135,7 @@ def _sample_rows(index, cum, rows, u, out):
         out[i] = _draw(index, cum, rows[i], u[i])
 
 
-_sample_compiled = None if _numba is None else _jit(_sample_rows)
+_sample_compiled = _jit(_sample_rows)
 
 # --- the compiled run loop: every run from start to end in one kernel -------------------------
 # The same draws and the same arithmetic as the array path (_simulate_arrays), run by run: the
@@ -150,10 +143,6 @@ _sample_compiled = None if _numba is None else _jit(_sample_rows)
 # and the belief update (uascma.pomdp.updater._update_row) are the very same code, so the
 # results are equal bit for bit (tests/test_tmat.py compares the two paths).
 
-if _numba is not None:
-    from numba import prange as _prange
-else:  # pragma: no cover
-    _prange = range
 
 _MASK32 = np.uint64(32)
 _INV_2_53 = 1.0 / (1 << 53)
@@ -247,11 +236,8 @@ def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_ind
             n_steps[i] = k
 
 
-if _numba is not None:
-    _run_loop_serial = _jit(_run_loop)
-    _run_loop_parallel = _jit(_run_loop, parallel=True)
-else:  # pragma: no cover
-    _run_loop_serial = _run_loop_parallel = None
+_run_loop_serial = _jit(_run_loop)
+_run_loop_parallel = _jit(_run_loop, parallel=True)
 
 #: batches of at least this many runs use the parallel run loop (as the belief kernel's rows:
 #: numba's GNU OpenMP threads make a later fork() abort, and campaigns fork their workers, so
@@ -346,7 +332,7 @@ class TransitionMatrixSimulator:
         pomdp: the model that drives the simulation (its T, O, R and b0).
         initial_distribution: where true states start; ``None`` draws them from ``b0``.
         use_numba: update beliefs with the compiled kernel (``False``: the same loop in pure
-            Python, slow, for tests and for machines without numba).
+            Python, slow: the reference the tests check the compiled kernel against).
     """
 
     pomdp: TabularPOMDP
@@ -387,8 +373,7 @@ class TransitionMatrixSimulator:
     def _simulate_batch(self, policy: Policy, run_ids: np.ndarray, steps: int,
                         key: np.uint64, record_transitions: bool = False) -> RunRecords:
         table = _policy_table(policy, self.pomdp.n_states)
-        if (table is None or record_transitions or not self.use_numba
-                or _run_loop_serial is None):
+        if table is None or record_transitions or not self.use_numba:
             return self._simulate_arrays(policy, run_ids, steps, key, record_transitions)
         return self._simulate_compiled(policy, run_ids, steps, key, table)
 

@@ -15,15 +15,8 @@ unnormalised joint vectors ``P(s', o | b, a)`` and give ``P(o | b, a) * V_U(b_ao
 
 from __future__ import annotations
 
+import numba as _numba
 import numpy as np
-
-try:  # optional compiled kernel (extra "fast"); the NumPy path below is always available
-    import numba as _numba
-except ImportError:  # pragma: no cover - exercised when numba is absent
-    _numba = None
-
-#: Whether the compiled sawtooth kernel can be used.
-HAVE_NUMBA = _numba is not None
 
 #: Entries of one dense block in the NumPy sawtooth kernel (memory bound per chunk).
 _CHUNK_ENTRIES = 2_000_000
@@ -91,11 +84,7 @@ def _sawtooth_correction_loops(queries, indptr, indices, data, delta, masks):  #
     return out
 
 
-if HAVE_NUMBA:
-    _sawtooth_correction_compiled = _numba.njit(cache=True, nogil=True)(
-        _sawtooth_correction_loops)
-else:  # pragma: no cover
-    _sawtooth_correction_compiled = None
+_sawtooth_correction_compiled = _numba.njit(cache=True, nogil=True)(_sawtooth_correction_loops)
 
 
 class AlphaVectorSet:
@@ -158,15 +147,12 @@ class SawtoothUpperBound:
     Args:
         upper_vectors: ``(A', S)`` vectors whose upper envelope bounds ``V*`` from above; the
             corner values are their maximum per state.
-        use_numba: use the compiled kernel (needs numba); ``False`` for the NumPy kernel.
+        use_numba: use the compiled kernel; ``False`` for the NumPy kernel.
     """
 
     def __init__(self, upper_vectors: np.ndarray, use_numba: bool = False):
         self.upper_vectors = np.atleast_2d(np.asarray(upper_vectors, dtype=float))
         self.corners = self.upper_vectors.max(axis=0)
-        if use_numba and not HAVE_NUMBA:
-            raise RuntimeError("use_numba=True but numba is not installed (pip install "
-                               "'uascma[fast]')")
         self.use_numba = use_numba
         self._indptr_buf = np.zeros(1, dtype=np.int64)
         self._indices_buf = np.zeros(0, dtype=np.int64)

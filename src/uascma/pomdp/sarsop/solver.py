@@ -23,7 +23,7 @@ from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, backup, backup_corners
-from uascma.pomdp.sarsop.bounds import HAVE_NUMBA, AlphaVectorSet, SawtoothUpperBound
+from uascma.pomdp.sarsop.bounds import AlphaVectorSet, SawtoothUpperBound
 from uascma.pomdp.sarsop.prune import prune_alpha_vectors, prune_due
 from uascma.pomdp.sarsop.sample import sample_trial
 from uascma.pomdp.sarsop.tree import BeliefTree
@@ -69,8 +69,7 @@ class SARSOPSolver:
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
         use_numba: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
             tree and pruning in numba, and the default FIB initialiser too); ``False`` runs
-            the NumPy path, the same algorithm step for step; ``None`` compiles when numba is
-            installed.
+            the NumPy path, the same algorithm step for step.
         verbose: print a progress table to ``stream`` (default stderr) while solving.
         progress_interval: seconds between progress rows.
         max_trials: stop after this many trials (``None``: no limit; ``stopped_by`` is then
@@ -86,7 +85,7 @@ class SARSOPSolver:
     corner_stall_trials: int | None = 25
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
-    use_numba: bool | None = None
+    use_numba: bool = True
     verbose: bool = False
     progress_interval: float = 1.0
     max_trials: int | None = None
@@ -101,9 +100,6 @@ class SARSOPSolver:
             raise SolverSettingsError(f"epsilon must be in (0, 1], got {self.epsilon}")
         if not 0 < self.kappa <= 1:
             raise SolverSettingsError(f"kappa must be in (0, 1], got {self.kappa}")
-        if self.use_numba and not HAVE_NUMBA:
-            raise SolverSettingsError("use_numba=True but numba is not installed "
-                                      "(pip install 'uascma[fast]')")
 
     def solve(self, pomdp: TabularPOMDP) -> AlphaVectorPolicy:
         """The alpha-vector policy of the lower bound."""
@@ -115,10 +111,7 @@ class SARSOPSolver:
         deadline = None if self.timeout is None else start + self.timeout
         stream = self.stream if self.stream is not None else sys.stderr
         model = compile_pomdp(pomdp)
-        if self.use_numba is None:
-            use_numba = HAVE_NUMBA
-        else:
-            use_numba = self.use_numba
+        use_numba = self.use_numba
         if use_numba:
             announce_compilation("sarsop")  # the first solve of an install compiles
 
