@@ -115,6 +115,7 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
 
 
 def add_tmat(sub: argparse._SubParsersAction) -> None:
+    """Add ``tmat run`` and ``tmat sweep`` to the command parser."""
     from uascma.names import POLICY_NAMES
 
     tmat = sub.add_parser("tmat", help="transition-matrix simulations of the policies")

@@ -37,10 +37,12 @@ if _USE_NUMBA:
     from numba import njit as _njit
 
     def jit(f):
+        """``f`` compiled by numba (cached on disk)."""
         return _njit(cache=True, nogil=True)(f)
 else:
 
     def jit(f):
+        """``f`` as it is: this copy of the file runs as plain Python."""
         return f
 
 # ---- vehicle parameter indices (vp) ----
