@@ -43,7 +43,6 @@ from uascma.hifi.diagnosis.imm import (
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
-from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
 
@@ -431,7 +430,7 @@ class FaultMonitor:
         ab.record_epoch(self.abstract_log, self.sampler, t_s, fs, mh, mm, self.battery_health,
                         rm, t_rul, sim.t_eod_s, t_rem)
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
-        self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
+        self.motor_current_log.append([t_s, *sim.motor_currents_a().tolist()])
 
     def finish(self, record) -> dict[str, Any]:
         """Log the end state and return the JSON additions of ``uascma fly``."""
@@ -467,15 +466,6 @@ class FaultMonitor:
         p3 = d / "abstract.csv"
         self.abstract_log.to_csv(p3)
         return [p1, p2, p3]
-
-
-def motor_currents_a(sim) -> np.ndarray:
-    """Per-motor current (n, A) drawn from the battery bus: shaft power / efficiency / voltage."""
-    vp = sim._vp
-    w = sim.x[13:]
-    p = sim.power_scale * vp[K.VP_KP] * w**3 / vp[K.VP_ETA]
-    v = max(float(sim.battery.out[K.BO_V]), 1e-6)
-    return p / v
 
 
 @dataclass(frozen=True)

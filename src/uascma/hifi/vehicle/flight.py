@@ -351,6 +351,15 @@ class FlightSim:
         """True when the flight runs the plain-Python kernels (``FlightSim(pure=True)``)."""
         return self._pure
 
+    def motor_currents_a(self) -> np.ndarray:
+        """Per-motor current (n,) A drawn from the battery bus: shaft power / efficiency /
+        voltage."""
+        vp = self._vp
+        w = self.x[13:]
+        p = self.power_scale * vp[K.VP_KP] * w**3 / vp[K.VP_ETA]
+        v = max(float(self.battery.out[K.BO_V]), 1e-6)
+        return p / v
+
     def commanded_thrusts_n(self) -> np.ndarray:
         """The rotor thrusts (n,) N the GNC commands at the current state: the control law,
         rotor-speed feedback and allocation of the flight loop, evaluated on a copy of the
