@@ -29,8 +29,9 @@ paths optional, ``spall_*`` optional: absent, the fault config's ``[spall]``)::
     landing_config = ""                # landing config; "" = the packaged landing.toml
     wind_speed_m_s = [2.0, 8.0]        # steady wind speed, uniform in [min, max]
     wind_from_deg = [0.0, 360.0]       # direction it blows from, uniform in [min, max]
-    spall_probability = 0.5            # P(a spall occurs in a flight) (paper: 0.5)
+    spall_probability = 0.5            # P(a spall occurs in a flight); default the fault config's
     spall_onset_fraction = [0.15, 0.65]  # onset uniform in this fraction of the plan duration
+                                       # (default the fault config's [spall] onset window)
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
 
@@ -41,6 +42,9 @@ key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
     simulations = 1000                 # per decision (> 0, whole)
     seconds = 0.1                      # per decision (> 0); with simulations: whichever first
     exploration = 0.776                # UCB constant (>= 0)
+    rollout = "mdp"                    # default policy of the rollouts: "mdp" or "random"
+    belief = "particle"                # "particle", or "exact" (the simulator's belief at the root)
+    prior_visits = 20                  # new nodes start at the MDP's Q-values as if tried K times
 
 Every number is required (:data:`SCHEMA`, :mod:`uascma.schema`: the schema holds no defaults,
 docs/reliability.md "Configuration"); the ``[solver]`` and ``[pomcp]`` keys may be left out
@@ -76,11 +80,12 @@ class HifiCampaign:
     direction it blows from (degrees clockwise from north), each uniform in its range; whether a
     bearing spall occurs (``spall_probability``), its onset (uniform in ``spall_onset_fraction``
     of the nominal plan's duration) and its rotor (uniform); for battery health M which single
-    fade the pack has (uniform over ``medium_fades``; G has none, P both). Defaults: the paper
-    gives P(spall) = 0.5 ("Policies and Policy Evaluation") and says wind speed and direction
-    were varied without giving their ranges; 2-8 m/s from any direction is our assumption (a
-    light-to-fresh breeze the 2.4 kg hexacopter flies in; ``docs/campaigns.md``). The onset
-    window is the fault config's (``configs/faults.toml``).
+    fade the pack has (uniform over ``medium_fades``; G has none, P both). Defaults: the spall
+    probability and onset window are the fault config's (``configs/faults.toml`` ``[spall]``,
+    P(spall) = 0.5 from the paper's "Policies and Policy Evaluation"): ``None`` here, set only
+    where a spec overrides them. The paper says wind speed and direction were varied without
+    giving their ranges; 2-8 m/s from any direction is our assumption (a light-to-fresh breeze
+    the 2.4 kg hexacopter flies in; ``docs/campaigns.md``).
     """
 
     config: str | None
@@ -98,9 +103,11 @@ class HifiCampaign:
         out: dict[str, Any] = {
             "wind_speed_m_s": list(self.wind_speed_m_s),
             "wind_from_deg": list(self.wind_from_deg),
-            "spall_probability": self.spall_probability,
-            "spall_onset_fraction": list(self.spall_onset_fraction),
             "medium_fades": list(self.medium_fades), "runs_per_task": self.runs_per_task}
+        if self.spall_probability is not None:  # else the fault config's
+            out["spall_probability"] = self.spall_probability
+        if self.spall_onset_fraction is not None:
+            out["spall_onset_fraction"] = list(self.spall_onset_fraction)
         for key in ("config", "fault_config", "landing_config"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
@@ -109,11 +116,14 @@ class HifiCampaign:
 
 @dataclass(frozen=True)
 class PomcpCampaign:
-    """The ``[pomcp]`` table: the online planner's budget (``None``: the default)."""
+    """The ``[pomcp]`` table: the online planner's budget and search (``None``: the default)."""
 
     simulations: int | None = None
     seconds: float | None = None
     exploration: float | None = None
+    rollout: str | None = None
+    belief: str | None = None
+    prior_visits: int | None = None
 
     def policy_settings(self) -> dict[str, Any]:
         """The :class:`uascma.policies.PolicySettings` fields this table sets."""
@@ -121,8 +131,9 @@ class PomcpCampaign:
         if self.simulations is not None or self.seconds is not None:
             out["pomcp_simulations"] = self.simulations
             out["pomcp_seconds"] = self.seconds
-        if self.exploration is not None:
-            out["pomcp_exploration"] = self.exploration
+        for key in ("exploration", "rollout", "belief", "prior_visits"):
+            if getattr(self, key) is not None:
+                out[f"pomcp_{key}"] = getattr(self, key)
         return out
 
 
@@ -263,6 +274,12 @@ SCHEMA = schema.Table(fields={
         "seconds": schema.Num(doc="seconds per decision", unit="s", gt=0.0, optional=True),
         "exploration": schema.Num(doc="UCB exploration constant", unit="-", ge=0.0,
                                   optional=True),
+        "rollout": schema.Str(doc="default policy of the rollouts", choices=("mdp", "random"),
+                              optional=True),
+        "belief": schema.Str(doc="the root's belief: particles, or the simulator's exact one",
+                             choices=("particle", "exact"), optional=True),
+        "prior_visits": schema.Int(doc="new nodes start at the MDP's Q-values as if tried K "
+                                   "times", unit="-", ge=0, le=MAX_COUNT, optional=True),
     }),
 })
 
