@@ -36,11 +36,10 @@ import sys, time
 t0 = time.perf_counter()
 from uascma.campaign.runner import Task, _cell_policy, _hifi_setup, _landpract_cache
 from uascma.campaign.spec import load_spec
-from uascma.cma.executive import landing_context
 spec = load_spec(sys.argv[1])
-cfg, faults, landing, dist, mission = _hifi_setup(spec)
+flights = _hifi_setup(spec)
 _cell_policy(spec, None, Task("map-mdp", spec.p_obs[0], spec.batteries[0], 0, 1))
-landing_context(cfg, mission, _landpract_cache(), landing)
+flights.prepare(_landpract_cache())
 print(time.perf_counter() - t0)
 """
 

@@ -135,40 +135,26 @@ _HIFI: dict[tuple, Any] = {}
 
 
 def _hifi_setup(spec: CampaignSpec):
-    """The simulator, fault and landing configs and the scenario distribution (once per
-    process)."""
+    """The configs, scenario distribution and mission every flight shares
+    (:class:`uascma.cma.scenarios.CampaignFlights`), loaded once per process."""
     key = (spec.digest,)
     if key not in _HIFI:
-        from uascma.cma.scenarios import ScenarioDistribution
-        from uascma.hifi.config import load_config
-        from uascma.hifi.contingency.config import load_landing_config
-        from uascma.hifi.diagnosis.faults import load_fault_config
-        from uascma.hifi.mission import build_mission
+        from uascma.cma.scenarios import CampaignFlights
 
-        h = spec.hifi
-        cfg = load_config(h.config)
-        dist = ScenarioDistribution(h.wind_speed_m_s, h.wind_from_deg, h.spall_probability,
-                                    h.spall_onset_fraction, h.medium_fades)
         _HIFI.clear()
-        _HIFI[key] = (cfg, load_fault_config(h.fault_config),
-                      load_landing_config(h.landing_config), dist, build_mission(cfg))
+        _HIFI[key] = CampaignFlights.load(spec.hifi)
     return _HIFI[key]
 
 
 def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
-    from uascma.cma.scenarios import draw_scenario, fly_scenario
-
-    cfg, faults, landing, dist, mission = _hifi_setup(spec)
+    flights = _hifi_setup(spec)
     policy, pomdp = _cell_policy(spec, folder, task)
     rows = []
     for run in range(task.first_run, task.first_run + task.runs):
-        scenario = draw_scenario(dist, task.battery, run_generator(spec, run),
-                                 plan_duration_s=mission.plan.duration_s,
-                                 n_rotors=cfg.airframe.n_rotors, fault_config=faults)
+        scenario = flights.draw(task.battery, run_generator(spec, run))
         try:
-            out = fly_scenario(policy, pomdp, scenario, p_obs=task.p_obs, config=cfg,
-                               fault_config=faults, landing_config=landing,
-                               cache_dir=_landpract_cache())
+            out = flights.fly(policy, pomdp, scenario, p_obs=task.p_obs,
+                              cache_dir=_landpract_cache())
         except Exception:  # this flight raised: record it, fly the task's other runs
             out = {"status": "error", "error": traceback.format_exc(),
                    "extra": {"scenario": scenario.as_dict()}}
@@ -209,11 +195,8 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
     from uascma.policies import make_policy
 
     if spec.simulator == "hifi":
-        from uascma.cma.executive import landing_context
-
-        cfg, _, landing, _, mission = _hifi_setup(spec)
         log(f"LandPract database (cached in {_landpract_cache()})")
-        landing_context(cfg, mission, _landpract_cache(), landing)
+        _hifi_setup(spec).prepare(_landpract_cache())
     if "pomdp" not in spec.policies:
         return
     config = load_model_config(spec.model_config)
@@ -304,13 +287,9 @@ def check_configs(spec: CampaignSpec) -> None:
 
     load_model_config(spec.model_config)
     if spec.hifi is not None:
-        from uascma.hifi.config import load_config
-        from uascma.hifi.contingency.config import load_landing_config
-        from uascma.hifi.diagnosis.faults import load_fault_config
+        from uascma.cma.scenarios import check_campaign_configs
 
-        load_config(spec.hifi.config)
-        load_fault_config(spec.hifi.fault_config)
-        load_landing_config(spec.hifi.landing_config)
+        check_campaign_configs(spec.hifi)
 
 
 def check_campaign_size(spec: CampaignSpec) -> None:

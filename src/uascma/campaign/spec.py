@@ -93,8 +93,8 @@ class HifiCampaign:
     landing_config: str | None
     wind_speed_m_s: tuple[float, float]
     wind_from_deg: tuple[float, float]
-    spall_probability: float
-    spall_onset_fraction: tuple[float, float]
+    spall_probability: float | None
+    spall_onset_fraction: tuple[float, float] | None
     medium_fades: tuple[str, ...]
     runs_per_task: int
 
@@ -333,19 +333,16 @@ def _parse_hifi(tab: dict[str, Any], path: str) -> HifiCampaign:
         return value or None
 
     fault_config = config_path("fault_config")
-    p, onset = tab["spall_probability"], tab["spall_onset_fraction"]
-    if p is None or onset is None:  # the fault config's [spall] (one home for the numbers)
-        from uascma.hifi.diagnosis.faults import load_fault_config
-
-        spall = load_fault_config(fault_config).spall
-        p = spall.probability_per_flight if p is None else p
-        onset = [spall.onset_min_fraction, spall.onset_max_fraction] if onset is None else onset
+    # absent spall keys stay None: the draw takes the fault config's [spall] (one home for the
+    # numbers; uascma.hifi.diagnosis.faults.FaultPlan.draw)
+    onset = tab["spall_onset_fraction"]
     return HifiCampaign(
         config=config_path("config"), fault_config=fault_config,
         landing_config=config_path("landing_config"),
         wind_speed_m_s=schema.interval(tab["wind_speed_m_s"], "hifi.wind_speed_m_s", path),
         wind_from_deg=schema.interval(tab["wind_from_deg"], "hifi.wind_from_deg", path),
-        spall_probability=p,
-        spall_onset_fraction=schema.interval(onset, "hifi.spall_onset_fraction", path),
+        spall_probability=tab["spall_probability"],
+        spall_onset_fraction=(None if onset is None else
+                              schema.interval(onset, "hifi.spall_onset_fraction", path)),
         medium_fades=tuple(tab["medium_fades"]),
         runs_per_task=tab["runs_per_task"])

@@ -189,3 +189,68 @@ _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
 __all__ = ["Scenario", "ScenarioDistribution", "abstract_transitions", "draw_scenario",
            "fly_scenario", "scenario_config"]
+
+
+@dataclass
+class CampaignFlights:
+    """What every flight of a high-fidelity campaign shares, loaded once per worker: the
+    simulator, fault and landing configs, the scenario distribution and the planned mission.
+
+    This is the campaign layer's one door to the simulator (:mod:`uascma.campaign` imports no
+    physics): it draws a run's scenario (:meth:`draw`), flies it (:meth:`fly`) and builds the
+    LandPract database before the runs start (:meth:`prepare`). ``hifi`` in :meth:`load` is
+    any object with the fields of a campaign spec's ``[hifi]`` table
+    (:class:`uascma.campaign.spec.HifiCampaign`)."""
+
+    config: Any
+    fault_config: FaultConfig
+    landing_config: Any
+    distribution: ScenarioDistribution
+    mission: Any
+
+    @classmethod
+    def load(cls, hifi: Any) -> CampaignFlights:
+        """Load the configs a ``[hifi]`` table names and plan the mission (cached on disk)."""
+        from uascma.hifi.config import load_config
+        from uascma.hifi.contingency.config import load_landing_config
+        from uascma.hifi.diagnosis.faults import load_fault_config
+        from uascma.hifi.mission import build_mission
+
+        cfg = load_config(hifi.config)
+        dist = ScenarioDistribution(hifi.wind_speed_m_s, hifi.wind_from_deg,
+                                    hifi.spall_probability, hifi.spall_onset_fraction,
+                                    hifi.medium_fades)
+        return cls(cfg, load_fault_config(hifi.fault_config),
+                   load_landing_config(hifi.landing_config), dist, build_mission(cfg))
+
+    def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
+        """Run's scenario for battery health ``battery`` from the run's generator."""
+        return draw_scenario(self.distribution, battery, rng,
+                             plan_duration_s=self.mission.plan.duration_s,
+                             n_rotors=self.config.airframe.n_rotors,
+                             fault_config=self.fault_config)
+
+    def fly(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir
+            ) -> dict[str, Any]:
+        """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
+        return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
+                            fault_config=self.fault_config, landing_config=self.landing_config,
+                            cache_dir=cache_dir)
+
+    def prepare(self, cache_dir) -> None:
+        """Build (or load) the LandPract database the flights share, before the runs start."""
+        from uascma.cma.executive import landing_context
+
+        landing_context(self.config, self.mission, cache_dir, self.landing_config)
+
+
+def check_campaign_configs(hifi: Any) -> None:
+    """Load the simulator, fault and landing configs a ``[hifi]`` table names, so that a bad one
+    is one :class:`~uascma.errors.ConfigError` before a campaign writes anything."""
+    from uascma.hifi.config import load_config
+    from uascma.hifi.contingency.config import load_landing_config
+    from uascma.hifi.diagnosis.faults import load_fault_config
+
+    load_config(hifi.config)
+    load_fault_config(hifi.fault_config)
+    load_landing_config(hifi.landing_config)
