@@ -38,8 +38,12 @@ import numpy as np
 
 from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
-from uascma.hifi.diagnosis.faults import load_fault_config, prepare_fault_flight
-from uascma.hifi.diagnosis.imm import IMM, ImmParams, RotorFailureModel, imm_step_per_mode, measure
+from uascma.hifi.diagnosis.faults import (
+    default_fault_config,
+    load_fault_config,
+    prepare_fault_flight,
+)
+from uascma.hifi.diagnosis.imm import IMM, RotorFailureModel, imm_step_per_mode, measure
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial
 from uascma.hifi.mission import build_flight, build_mission
 from uascma.hifi.vehicle.airframe import load_airframe
@@ -56,11 +60,12 @@ def _time(fn, n: int) -> float:
 
 def bench_imm_step() -> None:
     af = load_airframe()
-    model = RotorFailureModel.from_airframe(af, ImmParams().dt_s)
+    params = default_fault_config().imm  # the packaged [imm]
+    model = RotorFailureModel.from_airframe(af, params.dt_s)
     rng = np.random.default_rng(0)
     x = np.zeros(19)
     x[6] = 1.0
-    zs = [measure(x, ImmParams().noise, rng) for _ in range(64)]
+    zs = [measure(x, params.noise, rng) for _ in range(64)]
     u = np.full(6, af.weight_n / 6)
     print("| IMM cycle (7 modes) | us per cycle | vs per-mode loop |")
     print("|---|---|---|")

@@ -17,6 +17,11 @@ POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmd
 #: Policies whose chain is finite and so can be verified exactly (:mod:`uascma.analysis.verify`).
 VERIFIABLE_POLICIES: tuple[str, ...] = ("true-mdp", "noop", "constrained-mdp", "obs-mdp")
 
+#: SARSOP's default target gap at b0 (reward units) and time limit per solve (s): the policies'
+#: settings (:class:`uascma.policies.PolicySettings`), ``--sarsop-precision`` /
+#: ``--sarsop-timeout`` and a campaign's absent ``[solver]`` keys
+DEFAULT_SARSOP_PRECISION = 1e-3
+DEFAULT_SARSOP_TIMEOUT_S = 60.0
 #: ``pomcp``'s default budget: simulations per decision
 DEFAULT_POMCP_SIMULATIONS = 1000
 #: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each.

@@ -4,14 +4,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from uascma.hifi.vehicle.battery import Battery, PackParams
+from uascma.hifi.config import default_config
+from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
 
 
 def make_battery(cfg=None) -> Battery:
-    if cfg is None:
-        return Battery([PackParams(4, 1.2, 0.012, 0.006, 30.0, 3.3)] * 2)
-    return Battery(list(cfg.packs))
+    """The packs of ``cfg`` (default: the packaged hifi.toml's, battery health G)."""
+    return Battery(list((cfg or default_config()).packs))
 
 
 def hover_plan(z_m: float = 20.0, duration_s: float = 10.0, dt_s: float = 0.05) -> Trajectory:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 
 import numpy as np
@@ -99,21 +100,29 @@ def test_dryden_low_altitude_numbers():
     assert sig[0] == pytest.approx(1.0 / (0.177 + 0.0823) ** 0.4)
 
 
+#: steady wind and Dryden turbulence only (no gusts); the tests set the rest
+TURBULENT = WindParams(speed_m_s=6.0, from_deg=270.0, turbulence=True, turbulence_altitude_m=80.0,
+                       turbulence_airspeed_m_s=9.0, gust_rate_per_min=0.0,
+                       gust_amplitude_m_s=0.0, gust_length_m=30.0)
+
+
 def test_generated_wind_statistics():
-    wp = WindParams(speed_m_s=6.0, from_deg=270.0, turbulence=True, turbulence_altitude_m=80.0)
+    wp = TURBULENT
     w = generate_wind(wp, 20000.0, 0.1, np.random.default_rng(0))
     mean = w.mean(axis=0)
     assert mean[0] == pytest.approx(6.0, abs=0.3)  # from the west: blowing east
     assert abs(mean[1]) < 0.3
     sig, _ = dryden_sigmas_lengths(6.0, 80.0)
     assert np.std(w[:, 2]) == pytest.approx(sig[2], rel=0.1)
-    calm = generate_wind(WindParams(speed_m_s=0.0), 10.0, 0.05, np.random.default_rng(0))
+    calm = generate_wind(dataclasses.replace(wp, speed_m_s=0.0), 10.0, 0.05,
+                         np.random.default_rng(0))
     assert np.all(calm == 0.0)
 
 
 def test_gusts_are_one_minus_cosine():
-    wp = WindParams(speed_m_s=0.0, turbulence=False, gust_rate_per_min=6.0,
-                    gust_amplitude_m_s=4.0, gust_length_m=30.0, turbulence_airspeed_m_s=10.0)
+    wp = dataclasses.replace(TURBULENT, speed_m_s=0.0, turbulence=False, gust_rate_per_min=6.0,
+                             gust_amplitude_m_s=4.0, gust_length_m=30.0,
+                             turbulence_airspeed_m_s=10.0)
     w = generate_wind(wp, 600.0, 0.05, np.random.default_rng(2))
     sp = np.linalg.norm(w, axis=1)
     assert 2.0 <= sp.max() <= 8.0 + 1e-9

@@ -12,7 +12,7 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 from scipy.optimize import linprog
 
-from uascma.hifi.contingency.config import FootprintSettings, load_landing_config
+from uascma.hifi.contingency.config import default_landing_config, load_landing_config
 from uascma.hifi.contingency.footprint import (
     ReachLimits,
     footprint,
@@ -199,7 +199,7 @@ def test_landasap_picks_the_largest_rm_inside_the_footprint():
     sites = [_site(i, *rng.uniform(-300, 300, 2), alt=rng.uniform(10, 60)) for i in range(300)]
     p = np.array([0.0, 0.0, 80.0])
     v = np.array([9.0, 0.0, 0.0])
-    st = FootprintSettings()
+    st = default_landing_config().footprint
     for t_eod in (8.0, 30.0, 90.0):
         ch = plan_landasap(p, v, t_eod, sites, st)
         fp = footprint(p, v, t_eod, ReachLimits.from_settings(st))

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
 import pytest
 from filterpy.kalman import IMMEstimator, KalmanFilter
 
-from uascma.hifi.diagnosis.faults import detection_trial, load_fault_config
+from uascma.hifi.diagnosis.faults import default_fault_config, detection_trial, load_fault_config
 from uascma.hifi.diagnosis.imm import (
     IMM,
-    ImmParams,
     RotorFailureModel,
     SensorNoise,
     imm_step_per_mode,
@@ -25,7 +25,7 @@ from uascma.hifi.vehicle.airframe import load_airframe
 
 @pytest.fixture(scope="module")
 def model():
-    return RotorFailureModel.from_airframe(load_airframe(), ImmParams().dt_s)
+    return RotorFailureModel.from_airframe(load_airframe(), default_fault_config().imm.dt_s)
 
 
 def test_mode_transition_matrix_is_pmpc_imm_normalised():
@@ -60,7 +60,7 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
     (rotor 3 out by default); inputs near hover."""
     rng = np.random.default_rng(seed)
     af = load_airframe()
-    noise = noise or SensorNoise()
+    noise = noise or default_fault_config().imm.noise
     xs = np.zeros(19)
     xs[6] = 1.0
     xs[2] = 30.0
@@ -125,7 +125,8 @@ def test_filterpy_imm_cross_check(model, monkeypatch):
     wide = SensorNoise(position_xy_m=5.0, position_z_m=5.0, attitude_rp_rad=2.0,
                        attitude_yaw_rad=2.0, gyro_rad_s=20.0)
     xs, seq = _random_sequence(model, seed=4, noise=wide, n=12)
-    ours = IMM(model, ImmParams(noise=wide), x0=initial_state(xs))
+    params = dataclasses.replace(default_fault_config().imm, noise=wide)
+    ours = IMM(model, params, x0=initial_state(xs))
     # freeze the linearisation point so both filters run the same LTI model
     f, g, c = model.matrices(np.zeros(3), np.zeros(3))
     ours.z_last = None
@@ -162,7 +163,7 @@ def test_filterpy_imm_cross_check(model, monkeypatch):
 
 def test_measurement_noise_is_as_documented():
     rng = np.random.default_rng(0)
-    noise = SensorNoise()
+    noise = default_fault_config().imm.noise
     x = np.zeros(19)
     x[6] = 1.0
     z = np.array([measure(x, noise, rng) for _ in range(4000)])
@@ -178,7 +179,7 @@ def test_nominal_hover_keeps_nominal_mode(model):
     xs[6] = 1.0
     imm = IMM(model, x0=initial_state(xs))
     for _ in range(200):
-        imm.step(np.full(6, af.weight_n / 6), measure(xs, SensorNoise(), rng))
+        imm.step(np.full(6, af.weight_n / 6), measure(xs, default_fault_config().imm.noise, rng))
         assert imm.map_mode == 0
     assert imm.declared_mode == 0 and imm.mu[0] > 0.99
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import json
 import math
@@ -13,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings, load_landing_config
+from uascma.hifi.contingency.config import RoofSiteSettings, load_landing_config
 from uascma.hifi.world.city import City, LocalFrame
 from uascma.hifi.world.landing_sites import (
     CASTAGNO_COLUMNS,
@@ -199,7 +200,7 @@ def test_usable_sites_are_clear_of_other_geofences(mission):
         bad = city.geofence_violations(np.array([[s.x_m, s.y_m, z]]), 5.0, 5.0,
                                        exempt=(s.building,))
         assert len(bad) == 0
-    strict = usable_sites(all_sites, city, SiteSettings(max_risk=0.2), 5.0, 5.0)
+    strict = usable_sites(all_sites, city, dataclasses.replace(cfg.sites, max_risk=0.2), 5.0, 5.0)
     assert all(s.risk <= 0.2 for s in strict) and len(strict) < len(ok)
 
 

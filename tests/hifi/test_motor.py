@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
@@ -9,12 +10,12 @@ import numpy as np
 import pytest
 
 from uascma.hifi.config import load_config
+from uascma.hifi.diagnosis.faults import default_fault_config
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.airframe import load_airframe
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightSim
 from uascma.hifi.vehicle.motor import (
-    BearingParams,
     BearingSpallModel,
     SpallFault,
     cycles_to_size,
@@ -28,12 +29,12 @@ from uascma.hifi.vehicle.motor import (
 )
 from uascma.hifi.vehicle.trajectory import Trajectory
 
-P = BearingParams()
+P = default_fault_config().bearing  # the packaged [bearing]
 
 
 @pytest.mark.parametrize("m", [2.0, 2.5, 3.0, 4.0])
 def test_numerical_integration_matches_closed_form_constant_load(m):
-    p = BearingParams(paris_m=m, paris_c=1e-12 * 80.0 ** (3.0 - m))
+    p = dataclasses.replace(P, paris_m=m, paris_c=1e-12 * 80.0 ** (3.0 - m))
     a0 = p.initial_spall_m
     n_f = float(cycles_to_size(p, a0, p.threshold_spall_m, p.stress_ref_mpa))
     for frac in (0.25, 0.5, 0.9, 1.0):

@@ -45,7 +45,7 @@ def test_battery_energy_balance():
     """Energy at the terminals (integral of V I dt) equals the chemical energy released
     (integral of OCV dq, by quadrature of the OCV curve) minus resistive losses minus the energy
     left in the RC capacitors, within 0.5 %."""
-    pack = PackParams(4, 1.2, 0.012, 0.006, 30.0, 3.3)
+    pack = PackParams(4, 1.2, 0.012, 0.006, 30.0, 3.3, 1.0)
     bat = Battery([pack, pack])
     rng = np.random.default_rng(1)
     dt = 0.005
@@ -67,7 +67,7 @@ def test_battery_energy_balance():
 @pytest.mark.parametrize("power_w", [200.0, 300.0])
 def test_eod_prediction_matches_simulated_cutoff(power_w):
     """EOD predicted at 1 s steps under a constant load matches the 200 Hz time to cut-off (2 %)."""
-    bat = Battery([PackParams(4, 1.2, 0.012, 0.006, 30.0, 3.3)] * 2)
+    bat = Battery([PackParams(4, 1.2, 0.012, 0.006, 30.0, 3.3, 1.0)] * 2)
     bat.step(power_w, 0.005)
     t_pred = bat.time_to_eod_s(np.array([power_w]), 1.0, 1.0, 7200.0) + 0.005
     dt = 0.005

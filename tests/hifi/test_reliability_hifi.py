@@ -48,7 +48,10 @@ def _one_building_city():
 
 
 def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
-    from uascma.hifi.world.planner import CityPlanner, PlannerSettings
+    import dataclasses
+
+    from uascma.hifi.config import default_config
+    from uascma.hifi.world.planner import CityPlanner
     from uascma.validate import SizeLimitError
 
     city = _one_building_city()
@@ -56,23 +59,25 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
     with pytest.raises(SizeLimitError, match=r"height raster of 1,000,000 x 1,000,000 cells"):
         city.raster((0.0, 0.0, 10_000.0, 10_000.0), 0.01, 0.0, 0.0)
     # a 1 cm lattice spacing (the issue's planner config)
+    fine = dataclasses.replace(default_config().planner, grid_m=0.01)
     with pytest.raises(SizeLimitError, match=r"planner lattice of .* nodes \(grid_m 0.01 m"):
-        CityPlanner(city, PlannerSettings(grid_m=0.01), bbox_m=(0.0, 0.0, 3000.0, 3000.0))
+        CityPlanner(city, fine, bbox_m=(0.0, 0.0, 3000.0, 3000.0))
     # the default spacing over the same area is fine
-    planner = CityPlanner(city, PlannerSettings(), bbox_m=(0.0, 0.0, 300.0, 300.0))
+    planner = CityPlanner(city, bbox_m=(0.0, 0.0, 300.0, 300.0))  # the packaged [planner]
     assert planner.shape[0] == 30
 
 
 def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, airframe):
     """load_or_build reports a corrupt cached database in one warning line and builds it again
     (the build itself is replaced by a stand-in: it takes ~16 s and is tested elsewhere)."""
+    from uascma.hifi.config import default_config
     from uascma.hifi.contingency import landpract
-    from uascma.hifi.contingency.config import LandPractSettings, SiteSettings
-    from uascma.hifi.world.planner import PlannerSettings
+    from uascma.hifi.contingency.config import default_landing_config
 
-    plan = hover_plan()
-    key = landpract.database_key(plan, [], LandPractSettings(), SiteSettings(),
-                                 PlannerSettings(), airframe)
+    plan = hover_plan()  # load_or_build's defaults: the packaged configs
+    landing = default_landing_config()
+    key = landpract.database_key(plan, [], landing.landpract, landing.sites,
+                                 default_config().planner, airframe)
     cached = tmp_path / f"landpract-{key[:16]}.npz"
     cached.write_bytes(b"PK\x03\x04 truncated")
     built = []
@@ -82,7 +87,7 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
             built.append(path)
 
     class Planner:
-        settings = PlannerSettings()
+        settings = default_config().planner
 
     monkeypatch.setattr(landpract, "build_landpract", lambda *a, **k: Stand())
     db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe)

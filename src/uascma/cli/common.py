@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from uascma.errors import UascmaError
+from uascma.names import DEFAULT_SARSOP_PRECISION, DEFAULT_SARSOP_TIMEOUT_S
 from uascma.validate import (
     arg_float,
     arg_int,
@@ -72,10 +73,12 @@ def policy_settings(args: argparse.Namespace, cache_dir: Path | None, *, verbose
 
 def add_sarsop_args(parser: argparse.ArgumentParser) -> None:
     """Add ``--sarsop-precision`` and ``--sarsop-timeout``."""
-    parser.add_argument("--sarsop-precision", type=arg_float(), default=1e-3, metavar="E",
-                        help="target gap of the SARSOP solves (default 1e-3)")
-    parser.add_argument("--sarsop-timeout", type=arg_float(), default=60.0, metavar="S",
-                        help="time limit of each SARSOP solve in seconds (default 60)")
+    parser.add_argument("--sarsop-precision", type=arg_float(), default=DEFAULT_SARSOP_PRECISION,
+                        metavar="E", help="target gap of the SARSOP solves "
+                        f"(default {DEFAULT_SARSOP_PRECISION:g})")
+    parser.add_argument("--sarsop-timeout", type=arg_float(), default=DEFAULT_SARSOP_TIMEOUT_S,
+                        metavar="S", help="time limit of each SARSOP solve in seconds "
+                        f"(default {DEFAULT_SARSOP_TIMEOUT_S:g})")
 
 
 def add_pomcp_args(parser: argparse.ArgumentParser) -> None:

@@ -14,6 +14,7 @@ from uascma.cli.common import (
     cma_pomdp_from_args,
     print_json,
 )
+from uascma.names import DEFAULT_SARSOP_PRECISION
 from uascma.validate import (
     arg_float,
     out_file,
@@ -138,8 +139,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
                        help="a Cassandra .pomdp file (.gz accepted); or use --p-obs")
     add_cma_pomdp_args(pomdp, required=False)
     pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop")
-    pomdp.add_argument("--precision", metavar="E", type=arg_float(), default=1e-3,
-                       help="SARSOP: stop when upper - lower <= E at b0 (default 1e-3)")
+    pomdp.add_argument("--precision", metavar="E", type=arg_float(),
+                       default=DEFAULT_SARSOP_PRECISION, help="SARSOP: stop when upper - lower "
+                       f"<= E at b0 (default {DEFAULT_SARSOP_PRECISION:g})")
     pomdp.add_argument("--timeout", metavar="S", type=arg_float(), default=None,
                        help="SARSOP: stop after S seconds (default: none)")
     pomdp.add_argument("--json", action="store_true", help="print the bounds as JSON")

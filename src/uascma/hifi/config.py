@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from dataclasses import dataclass
+from functools import cache
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -284,3 +285,11 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
         wind_sample_dt_s=wdt, city_map=cmap, height_property=data["city"]["height_property"],
         route=route, planner=planner, gains=gains,
     )
+
+
+@cache
+def default_config() -> HifiConfig:
+    """The packaged ``configs/hifi.toml``, loaded once (shared: do not mutate its ``fade`` or
+    ``pack_base``): the defaults of code that is given no settings, gains or wind (the numbers
+    live only in that file)."""
+    return load_config()

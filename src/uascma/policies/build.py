@@ -26,6 +26,8 @@ from uascma.names import (  # the one source; re-exported here
     DEFAULT_POMCP_EXPLORATION,
     DEFAULT_POMCP_PRIOR_VISITS,
     DEFAULT_POMCP_SIMULATIONS,
+    DEFAULT_SARSOP_PRECISION,
+    DEFAULT_SARSOP_TIMEOUT_S,
     POLICY_NAMES,
 )
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
@@ -62,8 +64,8 @@ class PolicySettings:
         pomcp_seed: seed of the searches (each run and decision derives its own).
     """
 
-    sarsop_precision: float = 1e-3
-    sarsop_timeout: float | None = 60.0
+    sarsop_precision: float = DEFAULT_SARSOP_PRECISION
+    sarsop_timeout: float | None = DEFAULT_SARSOP_TIMEOUT_S
     cache_dir: Path | None = None
     verbose: bool = False
     max_failure: float = DEFAULT_MAX_FAILURE

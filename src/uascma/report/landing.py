@@ -32,7 +32,7 @@ def figure_footprint_cone(path: str | Path, speed_m_s: float = 9.0,
     """The paper's footprint figure: footprints for several EOD values at ``speed_m_s`` along
     +x, as a cone (x, y, EOD) on the left, cross-sections at the smallest and largest EOD on the
     right. Pure geometry (no map)."""
-    lim = limits or ReachLimits()
+    lim = limits or ReachLimits.default()
     path = Path(path)
     fig = Figure(figsize=(12, 6))
     gs = fig.add_gridspec(2, 2, width_ratios=(1.3, 1.0))

@@ -8,6 +8,7 @@ naming the file and the dotted key.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 from pathlib import Path
 
 from uascma import schema
@@ -24,52 +25,52 @@ def default_landing_config_path() -> Path:
 class SiteSettings:
     """Which landing sites are usable (``[sites]``)."""
 
-    max_risk: float = 0.6
-    max_altitude_m: float = 100.0
-    castagno_datum_offset_m: float = 11.7
-    touchdown_height_m: float = 1.0
+    max_risk: float
+    max_altitude_m: float
+    castagno_datum_offset_m: float
+    touchdown_height_m: float
 
 
 @dataclass(frozen=True)
 class RoofSiteSettings:
     """The flat-roof extraction rule (``[roof_sites]``)."""
 
-    min_height_m: float = 8.0
-    min_pad_radius_m: float = 3.0
-    max_pad_radius_m: float = 16.0
-    risk_at_min_pad: float = 0.6
+    min_height_m: float
+    min_pad_radius_m: float
+    max_pad_radius_m: float
+    risk_at_min_pad: float
 
 
 @dataclass(frozen=True)
 class LandPractSettings:
     """Checkpoints and the pre-flight database (``[landpract]``)."""
 
-    n_segments: int = 10
-    max_site_distance_m: float = 500.0
-    sites_per_checkpoint: int = 6
+    n_segments: int
+    max_site_distance_m: float
+    sites_per_checkpoint: int
 
 
 @dataclass(frozen=True)
 class FootprintSettings:
     """Limits of the LandASAP reachable footprint (``[footprint]``)."""
 
-    longitudinal_accel_m_s2: float = 2.0
-    lateral_accel_m_s2: float = 3.0
-    max_speed_m_s: float = 9.0
-    descent_speed_m_s: float = 2.0
-    climb_speed_m_s: float = 3.0
-    n_directions: int = 72
-    candidates_planned: int = 3
+    longitudinal_accel_m_s2: float
+    lateral_accel_m_s2: float
+    max_speed_m_s: float
+    descent_speed_m_s: float
+    climb_speed_m_s: float
+    n_directions: int
+    candidates_planned: int
 
 
 @dataclass(frozen=True)
 class ParachuteSettings:
     """Terminate's parachute (``[parachute]``)."""
 
-    canopy_diameter_m: float = 1.5
-    canopy_drag_coefficient: float = 0.85
-    deployment_delay_s: float = 1.0
-    integration_step_s: float = 0.01
+    canopy_diameter_m: float
+    canopy_drag_coefficient: float
+    deployment_delay_s: float
+    integration_step_s: float
 
 
 @dataclass(frozen=True)
@@ -154,3 +155,10 @@ def load_landing_config(path: str | Path | None = None) -> LandingConfig:
         raise ConfigError("must be at least min_pad_radius_m", key="roof_sites.max_pad_radius_m",
                           path=ps)
     return cfg
+
+
+@cache
+def default_landing_config() -> LandingConfig:
+    """The packaged ``configs/landing.toml``, loaded once: the defaults of code that is given
+    no landing settings (the numbers live only in that file)."""
+    return load_landing_config()

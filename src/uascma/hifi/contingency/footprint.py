@@ -31,7 +31,7 @@ import numpy as np
 import shapely
 
 from uascma.errors import ConfigError
-from uascma.hifi.contingency.config import FootprintSettings
+from uascma.hifi.contingency.config import FootprintSettings, default_landing_config
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite
 
@@ -40,17 +40,22 @@ from uascma.hifi.world.landing_sites import LandingSite
 class ReachLimits:
     """Acceleration (m/s^2) and speed (m/s) limits of the footprint model."""
 
-    longitudinal_accel_m_s2: float = 2.0
-    lateral_accel_m_s2: float = 3.0
-    max_speed_m_s: float = 9.0
-    descent_speed_m_s: float = 2.0
-    climb_speed_m_s: float = 3.0
+    longitudinal_accel_m_s2: float
+    lateral_accel_m_s2: float
+    max_speed_m_s: float
+    descent_speed_m_s: float
+    climb_speed_m_s: float
 
     @staticmethod
     def from_settings(st: FootprintSettings) -> ReachLimits:
         """The limits of a ``[footprint]`` config table."""
         return ReachLimits(st.longitudinal_accel_m_s2, st.lateral_accel_m_s2, st.max_speed_m_s,
                            st.descent_speed_m_s, st.climb_speed_m_s)
+
+    @staticmethod
+    def default() -> ReachLimits:
+        """The limits of the packaged landing config's ``[footprint]``."""
+        return ReachLimits.from_settings(default_landing_config().footprint)
 
 
 END_HOLD_S = 3.0  # every plan ends with a 3 s hold on its end point (trajectory.time_parametrize)
@@ -180,7 +185,7 @@ def reach_curve(velocity_m_s: np.ndarray, t_s: float, limits: ReachLimits | None
     p1 + v_max [(tau - ln((1 + u1^2) / (1 + u^2)) / k) a_hat + ((theta1 - theta) / k) n_hat]
     with k = |a| / v_max, u = tan(theta / 2), tau = t - t1.
     """
-    lim = limits or ReachLimits()
+    lim = limits or ReachLimits.default()
     vm = lim.max_speed_m_s
     sp, e_lon, e_lat = _heading(velocity_m_s)
     sp = min(sp, vm)
@@ -248,7 +253,7 @@ def footprint(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: float,
     The reachable set at a fixed time of a linear system under convex input and state
     constraints is convex, so the hull is the natural closure of the sampled curve.
     """
-    lim = limits or ReachLimits()
+    lim = limits or ReachLimits.default()
     if not t_eod_s > 0.0 or not math.isfinite(t_eod_s):
         raise ValueError(f"t_eod_s must be positive and finite, got {t_eod_s}")
     p0 = np.asarray(position_m, dtype=float)[:2]
@@ -266,7 +271,7 @@ def landing_time_s(position_m: np.ndarray, velocity_m_s: np.ndarray, target_m: n
     climb) to it, ignoring obstacles: max of the per-axis minimum times, plus the vertical leg,
     plus ``hold_s`` (the settling hold at the end of every plan, :data:`END_HOLD_S`, to compare
     with trajectory durations)."""
-    lim = limits or ReachLimits()
+    lim = limits or ReachLimits.default()
     p = np.asarray(position_m, dtype=float)
     q = np.asarray(target_m, dtype=float)
     sp, e_lon, e_lat = _heading(velocity_m_s)
@@ -285,7 +290,7 @@ def min_time_trajectory(position_m: np.ndarray, velocity_m_s: np.ndarray, target
     """The obstacle-free minimum-time landing (kind ``emergency``): per-axis bang-coast-bang to
     rest above ``target_m`` (the faster axis slowed to arrive with the slower), then straight
     down (or up) at the descent (climb) speed, then a 3 s hold on the pad."""
-    lim = limits or ReachLimits()
+    lim = limits or ReachLimits.default()
     p = np.asarray(position_m, dtype=float)
     q = np.asarray(target_m, dtype=float)
     sp, e_lon, e_lat = _heading(velocity_m_s)
@@ -349,7 +354,7 @@ def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: flo
     (an optimistic estimate), and the largest RM on the planned duration wins; sites the planner
     cannot reach are skipped. None if no site is inside the footprint (or none can be planned).
     """
-    st = settings or FootprintSettings()
+    st = settings or default_landing_config().footprint
     lim = ReachLimits.from_settings(st)
     p = np.asarray(position_m, dtype=float)
     v = np.asarray(velocity_m_s, dtype=float)

@@ -43,7 +43,8 @@ from pathlib import Path
 import numpy as np
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.contingency.config import LandPractSettings, SiteSettings
+from uascma.hifi.config import default_config
+from uascma.hifi.contingency.config import LandPractSettings, SiteSettings, default_landing_config
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite
@@ -331,8 +332,8 @@ def build_landpract(plan: Trajectory, sites: list[LandingSite], planner, airfram
                     wind_mean_m_s: np.ndarray | None = None) -> LandPractDatabase:
     """Plan the database before flight (``planner``: a :class:`CityPlanner` over the route;
     ``sites``: usable sites, see :func:`uascma.hifi.world.landing_sites.usable_sites`)."""
-    st = settings or LandPractSettings()
-    ss = site_settings or SiteSettings()
+    st = settings or default_landing_config().landpract
+    ss = site_settings or default_landing_config().sites
     cps = checkpoints(plan, st.n_segments)
     xy = np.array([[s.x_m, s.y_m] for s in sites]).reshape(-1, 2)
     n_off = 2 if airframe.n_rotors > 4 else 0
@@ -375,12 +376,10 @@ def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSi
     """The database for this route and these sites from ``cache_dir`` if built before, else
     built (``planner_factory()`` gives the :class:`CityPlanner`, called only then) and saved as
     ``cache_dir/landpract-<key[:16]>.npz``."""
-    st = settings or LandPractSettings()
-    ss = site_settings or SiteSettings()
+    st = settings or default_landing_config().landpract
+    ss = site_settings or default_landing_config().sites
     if planner_settings is None:
-        from uascma.hifi.world.planner import PlannerSettings
-
-        planner_settings = PlannerSettings()
+        planner_settings = default_config().planner
     key = database_key(plan, sites, st, ss, planner_settings, airframe, wind_mean_m_s)
     path = Path(cache_dir) / f"landpract-{key[:16]}.npz"
     if path.exists():

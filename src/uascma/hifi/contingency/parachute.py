@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from uascma.hifi.contingency.config import ParachuteSettings
+from uascma.hifi.contingency.config import ParachuteSettings, default_landing_config
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.flight import HeightMap
 
@@ -78,7 +78,7 @@ def parachute_descent(position_m: np.ndarray, velocity_m_s: np.ndarray, airframe
     ``wind_m_s``: a constant (3,) m/s or a function ``(t_s, position_m) -> (3,)``; None is calm.
     ``heightmap``: the ground / roof heights below (None: flat ground at z = 0).
     """
-    st = settings or ParachuteSettings()
+    st = settings or default_landing_config().parachute
     af = airframe
     m = af.mass_kg
     g = af.gravity_m_s2

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from functools import cache
 from pathlib import Path
 from typing import Any
 
@@ -189,6 +190,13 @@ def load_fault_config(path: str | Path | None = None) -> FaultConfig:
     at = data["abstraction"]
     return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
                        abstraction_rate_hz=at["rate_hz"], p_obs=at["p_obs"])
+
+
+@cache
+def default_fault_config() -> FaultConfig:
+    """The packaged ``configs/faults.toml``, loaded once: the defaults of code that is given no
+    fault, bearing or filter settings (the numbers live only in that file)."""
+    return load_fault_config()
 
 
 @dataclass(frozen=True)

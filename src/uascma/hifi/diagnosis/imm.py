@@ -36,7 +36,7 @@ Users see rotors numbered 1..n; the arrays here index mode 0 = nominal, mode k =
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -62,11 +62,11 @@ class SensorNoise:
     figure here is seven times that, to cover vibration).
     """
 
-    position_xy_m: float = 0.3
-    position_z_m: float = 0.5
-    attitude_rp_rad: float = 0.01
-    attitude_yaw_rad: float = 0.03
-    gyro_rad_s: float = 0.005
+    position_xy_m: float
+    position_z_m: float
+    attitude_rp_rad: float
+    attitude_yaw_rad: float
+    gyro_rad_s: float
 
     def sigmas(self) -> np.ndarray:
         """The 9 measurement standard deviations in the order of ``z``."""
@@ -87,16 +87,16 @@ class ImmParams:
     consecutive steps (1 = the plain MAP rule).
     """
 
-    rate_hz: float = 20.0
-    p_nominal_stay: float = 0.88
-    p_nominal_to_failure: float = 0.03
-    p_failure_stay: float = 0.97
-    p_failure_to_failure: float = 0.005
-    accel_noise_m_s2: float = 1.0
-    angular_accel_noise_rad_s2: float = 4.0
-    euler_noise_rad_s: float = 0.02
-    confirm_steps: int = 2
-    noise: SensorNoise = field(default_factory=SensorNoise)
+    rate_hz: float
+    p_nominal_stay: float
+    p_nominal_to_failure: float
+    p_failure_stay: float
+    p_failure_to_failure: float
+    accel_noise_m_s2: float
+    angular_accel_noise_rad_s2: float
+    euler_noise_rad_s: float
+    confirm_steps: int
+    noise: SensorNoise
 
     @property
     def dt_s(self) -> float:
@@ -104,9 +104,16 @@ class ImmParams:
         return 1.0 / self.rate_hz
 
 
+def _default_params() -> ImmParams:
+    """The packaged ``faults.toml``'s ``[imm]`` (that module imports this one: imported here)."""
+    from uascma.hifi.diagnosis.faults import default_fault_config
+
+    return default_fault_config().imm
+
+
 def mode_transition_matrix(n_rotors: int, params: ImmParams | None = None) -> np.ndarray:
     """The (n+1, n+1) Markov matrix between modes (0 nominal, k rotor k out), rows normalised."""
-    p = params or ImmParams()
+    p = params or _default_params()
     m = n_rotors + 1
     pi = np.full((m, m), p.p_failure_to_failure)
     pi[0, :] = p.p_nominal_to_failure
@@ -216,7 +223,7 @@ class IMM:
     def __init__(self, model: RotorFailureModel, params: ImmParams | None = None,
                  x0: np.ndarray | None = None):
         self.model = model
-        self.params = params or ImmParams()
+        self.params = params or _default_params()
         pr = self.params
         m = model.n_modes
         self.pi = mode_transition_matrix(model.n_rotors, pr)

@@ -47,8 +47,8 @@ class PackParams:
     cell_r1_ohm: float
     cell_rc_time_constant_s: float
     cutoff_v_per_cell: float
-    soc_initial: float = 1.0
-    capacity_scale: float = 1.0
+    soc_initial: float
+    capacity_scale: float = 1.0  # 1: no fade (a flight's fades: [battery.fade] of hifi.toml)
     resistance_scale: float = 1.0
 
     def row(self) -> np.ndarray:

@@ -10,7 +10,6 @@ loop), and the allocation over the working rotors with prioritised saturation is
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +19,7 @@ from uascma.hifi.vehicle import kernels as K
 
 @dataclass(frozen=True)
 class ControlGains:
-    """Gains and limits of the GNC loops (units in the names; defaults tuned for the hexacopter).
+    """Gains and limits of the GNC loops (units in the names; ``[control]`` of ``hifi.toml``).
 
     Position loop natural frequency 1.6 rad/s horizontally (2.0 vertically), damping ~1; the
     attitude loop at 12 rad/s is ~5x faster than the position loop and ~2.4x slower than the
@@ -33,21 +32,21 @@ class ControlGains:
     the allocation is reconfigured (docs/hifi.md, "Jam before detection").
     """
 
-    kp_xy_per_s2: float = 2.6
-    kp_z_per_s2: float = 4.0
-    kd_xy_per_s: float = 3.4
-    kd_z_per_s: float = 4.0
-    ki_xy_per_s3: float = 0.6
-    ki_z_per_s3: float = 1.0
-    integral_limit_m_s: float = 5.0
-    accel_limit_xy_m_s2: float = 6.0
-    accel_limit_z_m_s2: float = 5.0
-    tilt_limit_rad: float = math.radians(35.0)
-    k_att_xy_per_s2: float = 144.0
-    k_att_z_per_s2: float = 16.0
-    k_rate_xy_per_s: float = 24.0
-    k_rate_z_per_s: float = 8.0
-    rotor_speed_feedback: bool = True
+    kp_xy_per_s2: float
+    kp_z_per_s2: float
+    kd_xy_per_s: float
+    kd_z_per_s: float
+    ki_xy_per_s3: float
+    ki_z_per_s3: float
+    integral_limit_m_s: float
+    accel_limit_xy_m_s2: float
+    accel_limit_z_m_s2: float
+    tilt_limit_rad: float
+    k_att_xy_per_s2: float
+    k_att_z_per_s2: float
+    k_rate_xy_per_s: float
+    k_rate_z_per_s: float
+    rotor_speed_feedback: bool
 
     def vector(self, yaw_free: bool = False) -> np.ndarray:
         """The flat gain vector ``cg`` of the kernels (layout ``_kernels.CG_*``)."""

@@ -59,15 +59,15 @@ class FlightSettings:
     ``time_limit_margin_s``: a plan not flown by its duration plus this fails as unstable.
     """
 
-    gnc_rate_hz: float = 200.0
-    eod_rate_hz: float = 1.0
-    decision_rate_hz: float = 1.0
-    log_rate_hz: float = 10.0
-    unstable_error_m: float = 5.0
-    complete_tolerance_m: float = 1.0
-    eod_step_s: float = 1.0
-    eod_horizon_s: float = 7200.0
-    time_limit_margin_s: float = 60.0
+    gnc_rate_hz: float
+    eod_rate_hz: float
+    decision_rate_hz: float
+    log_rate_hz: float
+    unstable_error_m: float
+    complete_tolerance_m: float
+    eod_step_s: float
+    eod_horizon_s: float
+    time_limit_margin_s: float
 
 
 class Hook(Protocol):
@@ -227,8 +227,13 @@ class FlightSim:
                  hooks: Sequence[Hook] = (), pure: bool = False):
         self.airframe = airframe
         self.battery = battery
-        self.settings = settings or FlightSettings()
-        self.gains = gains or ControlGains()
+        if settings is None or gains is None:  # the packaged hifi.toml's (that module builds
+            from uascma.hifi.config import default_config  # these classes: imported here)
+
+            settings = settings or default_config().settings
+            gains = gains or default_config().gains
+        self.settings = settings
+        self.gains = gains
         self.hooks = list(hooks)
         self._k = kernel_paths.get(pure)
         n = airframe.n_rotors

@@ -47,18 +47,18 @@ class BearingParams:
     motor; ``paris_c_log_sigma``: standard deviation of ln C for the RUL distribution.
     """
 
-    paris_c: float = 1.0e-12
-    paris_m: float = 3.0
-    geometry_factor: float = 1.0
-    stress_ref_mpa: float = 1434.0
-    load_ref_n: float = 3.923
-    n_balls: int = 7
-    ball_to_pitch_ratio: float = 0.25
-    contact_angle_rad: float = 0.0
-    initial_spall_m: float = 0.5e-3
-    threshold_spall_m: float = 2.0e-3
-    healthy_rul_s: float = 3.6e6
-    paris_c_log_sigma: float = 0.2
+    paris_c: float
+    paris_m: float
+    geometry_factor: float
+    stress_ref_mpa: float
+    load_ref_n: float
+    n_balls: int
+    ball_to_pitch_ratio: float
+    contact_angle_rad: float
+    initial_spall_m: float
+    threshold_spall_m: float
+    healthy_rul_s: float
+    paris_c_log_sigma: float
 
     @property
     def cycles_per_revolution(self) -> float:

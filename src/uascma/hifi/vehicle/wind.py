@@ -39,14 +39,14 @@ class WindParams:
     ``gust_length_m`` (duration 2 L / V).
     """
 
-    speed_m_s: float = 0.0
-    from_deg: float = 270.0
-    turbulence: bool = True
-    turbulence_altitude_m: float = 60.0
-    turbulence_airspeed_m_s: float = 9.0
-    gust_rate_per_min: float = 0.0
-    gust_amplitude_m_s: float = 0.0
-    gust_length_m: float = 30.0
+    speed_m_s: float
+    from_deg: float
+    turbulence: bool
+    turbulence_altitude_m: float
+    turbulence_airspeed_m_s: float
+    gust_rate_per_min: float
+    gust_amplitude_m_s: float
+    gust_length_m: float
 
     @property
     def mean_m_s(self) -> np.ndarray:

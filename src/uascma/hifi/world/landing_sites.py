@@ -34,7 +34,7 @@ import numpy as np
 import shapely
 
 from uascma.errors import ModelFileError
-from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings
+from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings, default_landing_config
 from uascma.hifi.world.city import City, LocalFrame
 
 CASTAGNO_COLUMNS = ("osm_id", "gps.lat", "gps.lon", "gps.alt", "landing_site_risk", "radius")
@@ -226,7 +226,7 @@ class RoofSites:
     def __init__(self, city: City, settings: RoofSiteSettings | None = None,
                  bbox_m: tuple[float, float, float, float] | None = None):
         self.city = city
-        self.settings = settings or RoofSiteSettings()
+        self.settings = settings or default_landing_config().roof_sites
         self.bbox_m = bbox_m
         self._sites: list[LandingSite] | None = None
 

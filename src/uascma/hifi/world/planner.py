@@ -35,23 +35,24 @@ from uascma.validate import check_size
 
 @dataclass(frozen=True)
 class PlannerSettings:
-    """Planner settings (units in the names); defaults documented in ``configs/hifi.toml``."""
+    """Planner settings (units in the names): ``[planner]`` of ``configs/hifi.toml``, where the
+    numbers and their sources are."""
 
-    grid_m: float = 10.0
-    layer_m: float = 10.0
-    min_altitude_m: float = 30.0
-    ceiling_m: float = 120.0
-    clearance_m: float = 5.0
-    vertical_clearance_m: float = 5.0
-    planning_margin_m: float = 3.0
-    climb_cost_factor: float = 2.0
-    cruise_speed_m_s: float = 9.0
-    climb_speed_m_s: float = 3.0
-    descent_speed_m_s: float = 2.0
-    accel_m_s2: float = 2.0
-    lateral_accel_m_s2: float = 3.0
-    smoothing_m: float = 3.0
-    raster_m: float = 2.0
+    grid_m: float
+    layer_m: float
+    min_altitude_m: float
+    ceiling_m: float
+    clearance_m: float
+    vertical_clearance_m: float
+    planning_margin_m: float
+    climb_cost_factor: float
+    cruise_speed_m_s: float
+    climb_speed_m_s: float
+    descent_speed_m_s: float
+    accel_m_s2: float
+    lateral_accel_m_s2: float
+    smoothing_m: float
+    raster_m: float
 
 
 def _los_free(a: np.ndarray, b: np.ndarray, fence: HeightMap, step_m: float = 1.0) -> bool:
@@ -88,7 +89,11 @@ class CityPlanner:
                  bbox_m: tuple[float, float, float, float] | None = None,
                  fence: HeightMap | None = None):
         self.city = city
-        self.settings = st = settings or PlannerSettings()
+        if settings is None:  # the packaged hifi.toml's [planner] (that module imports this one)
+            from uascma.hifi.config import default_config
+
+            settings = default_config().planner
+        self.settings = st = settings
         if bbox_m is None:
             b = np.array([p.bounds for p in city.polygons])
             bbox_m = (b[:, 0].min(), b[:, 1].min(), b[:, 2].max(), b[:, 3].max())
