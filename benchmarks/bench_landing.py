@@ -54,7 +54,8 @@ def main() -> None:
     t_mission = time.perf_counter() - t0
     t0 = time.perf_counter()
     city = m.city
-    sites = usable_sites(CastagnoSites(m.frame, city).sites()
+    off = lc.sites.castagno_datum_offset_m
+    sites = usable_sites(CastagnoSites(m.frame, city, datum_offset_m=off).sites()
                          + RoofSites(city, lc.roof_sites).sites(), city, lc.sites,
                          cfg.planner.clearance_m, cfg.planner.vertical_clearance_m)
     t_sites = time.perf_counter() - t0

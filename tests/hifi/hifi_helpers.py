@@ -14,6 +14,12 @@ def make_battery(cfg=None) -> Battery:
     return Battery(list((cfg or default_config()).packs))
 
 
+def gnc(cfg=None) -> dict:
+    """``settings=`` and ``gains=`` of a FlightSim: ``cfg``'s (default: the packaged config's)."""
+    c = cfg or default_config()
+    return {"settings": c.settings, "gains": c.gains}
+
+
 def hover_plan(z_m: float = 20.0, duration_s: float = 10.0, dt_s: float = 0.05) -> Trajectory:
     n = int(duration_s / dt_s) + 1
     s = np.zeros((n, 10))

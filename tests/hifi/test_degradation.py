@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from hifi_helpers import gnc
 
 from uascma.errors import ConfigError
 from uascma.hifi.config import load_config
@@ -17,6 +18,10 @@ def _battery():
     return Battery(list(load_config().with_overrides(battery="G").packs))
 
 
+FADE = load_config().fade  # the packaged [battery.fade]
+SIZES = (FADE["power_fade_resistance_scale"], FADE["capacity_fade_scale"])
+
+
 def _eod(fade: BatteryFade, load_w: float = 400.0) -> float:
     b = _battery()
     fade.apply(b)
@@ -26,26 +31,26 @@ def _eod(fade: BatteryFade, load_w: float = 400.0) -> float:
 @pytest.mark.parametrize(("name", "bh"), [("none", "G"), ("power", "M"), ("capacity", "M"),
                                           ("both", "P")])
 def test_battery_health_of_the_fades(name, bh):
-    f = BatteryFade.from_name(name)
+    f = BatteryFade.from_name(name, *SIZES)
     assert f.battery_health == bh and f.name == name
 
 
 def test_health_to_fade_round_trip():
-    assert BatteryFade.from_health("M", medium="power").name == "power"
-    assert BatteryFade.from_health("M").name == "capacity"
-    assert BatteryFade.from_health("P").name == "both"
+    assert BatteryFade.from_health("M", "power", *SIZES).name == "power"
+    assert BatteryFade.from_health("M", FADE["medium"], *SIZES).name == "capacity"
+    assert BatteryFade.from_health("P", "capacity", *SIZES).name == "both"
     with pytest.raises(ValueError, match="G, M or P"):
-        BatteryFade.from_health("X")
+        BatteryFade.from_health("X", "capacity", *SIZES)
     with pytest.raises(ValueError, match="none, power"):
-        BatteryFade.from_name("half")
+        BatteryFade.from_name("half", *SIZES)
     with pytest.raises(ValueError):
-        BatteryFade(resistance_scale=0.5)
+        BatteryFade(power=True, capacity=False, resistance_scale=0.5, capacity_scale=1.0)
 
 
 def test_capacity_fade_lowers_capacity():
     b = _battery()
     q0 = b.params[:, K.BP_Q].copy()
-    BatteryFade.from_name("capacity", capacity_scale=0.8).apply(b)
+    BatteryFade.from_name("capacity", resistance_scale=2.0, capacity_scale=0.8).apply(b)
     assert np.allclose(b.params[:, K.BP_Q], 0.8 * q0)
     assert b.soc == pytest.approx(1.0)
 
@@ -53,7 +58,7 @@ def test_capacity_fade_lowers_capacity():
 def test_power_fade_raises_resistance_and_current():
     healthy, faded = _battery(), _battery()
     r0 = healthy.params[:, K.BP_R0C].copy()
-    BatteryFade.from_name("power", resistance_scale=2.0).apply(faded)
+    BatteryFade.from_name("power", resistance_scale=2.0, capacity_scale=0.75).apply(faded)
     assert np.allclose(faded.params[:, K.BP_R0C], 2.0 * r0)
     for b in (healthy, faded):
         b.step(400.0, 1.0)
@@ -63,7 +68,7 @@ def test_power_fade_raises_resistance_and_current():
 
 
 def test_end_of_discharge_orders_with_health():
-    t = {n: _eod(BatteryFade.from_name(n)) for n in ("none", "power", "capacity", "both")}
+    t = {n: _eod(BatteryFade.from_name(n, *SIZES)) for n in ("none", "power", "capacity", "both")}
     assert t["none"] > t["power"] and t["none"] > t["capacity"]
     assert t["both"] < min(t["power"], t["capacity"])
 
@@ -77,7 +82,7 @@ def test_low_voltage_event_sags_the_voltage():
     b.step(400.0, 0.1)
     assert b.out[K.BO_V] < a.out[K.BO_V] - 0.05
     with pytest.raises(ValueError, match="pack 3"):
-        LowVoltageEvent(time_s=0.0, pack=2).apply(b)
+        LowVoltageEvent(time_s=0.0, pack=2, resistance_scale=5.0).apply(b)
 
 
 def test_fault_config_loads_with_sources():
@@ -155,7 +160,7 @@ def test_low_voltage_event_in_a_flight():
     plan = time_parametrize(np.array([[0, 0, 1.0], [0, 0, 20.0], [60, 0, 20.0]]), 9.0, 3.0,
                             2.0, 2.0, 3.0)
     mon = FaultMonitor(fc, FaultPlan(low_voltage=LowVoltageEvent(5.0, 1, 5.0)), "G", seed=1)
-    sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon])
+    sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon], **gnc(hc))
     rec = sim.run(max_time_s=10.0)
     assert any("low-voltage event on pack 2" in e for _, e in rec.events)
     v = rec.column("voltage_v")

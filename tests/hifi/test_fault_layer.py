@@ -14,6 +14,7 @@ import math
 
 import numpy as np
 import pytest
+from hifi_helpers import gnc
 
 from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
@@ -107,7 +108,7 @@ def test_low_voltage_event_and_python_hooks_between_segments(hc):
                            compiled=compiled)
         attach_abstraction(mon)
         hook = PeriodicHook(lambda sim, t, seen=seen: seen.append(round(t, 6)), 0.25)
-        sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon, hook])
+        sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon, hook], **gnc(hc))
         rec = sim.run(max_time_s=20.0)
         mon.finish(rec)
         out.append((rec, mon, seen))

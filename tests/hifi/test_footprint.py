@@ -220,7 +220,8 @@ def test_landasap_picks_the_largest_rm_inside_the_footprint():
 def test_landasap_with_the_city_planner_clears_the_geofences(mission):
     cfg = load_landing_config()
     city = mission.city
-    sites = usable_sites(CastagnoSites(mission.frame, city).sites()
+    off = cfg.sites.castagno_datum_offset_m
+    sites = usable_sites(CastagnoSites(mission.frame, city, datum_offset_m=off).sites()
                          + RoofSites(city, cfg.roof_sites).sites(), city, cfg.sites, 5.0, 5.0)
     plan = mission.plan
     k = int(200.0 / plan.dt_s)  # cruise, 200 s into the delivery
@@ -261,7 +262,8 @@ def test_landasap_in_a_flight_lands_on_the_chosen_roof(mission, cfg):
 
     lc = load_landing_config()
     city = mission.city
-    sites = usable_sites(CastagnoSites(mission.frame, city).sites()
+    off = lc.sites.castagno_datum_offset_m
+    sites = usable_sites(CastagnoSites(mission.frame, city, datum_offset_m=off).sites()
                          + RoofSites(city, lc.roof_sites).sites(), city, lc.sites, 5.0, 5.0)
     got = {}
 

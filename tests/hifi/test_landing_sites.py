@@ -41,7 +41,9 @@ def test_packaged_csv_is_the_upstream_file_and_parses():
 
 
 def test_castagno_sites_in_the_map_frame(mission):
-    src = CastagnoSites(mission.frame, mission.city)
+    cfg = load_landing_config()
+    src = CastagnoSites(mission.frame, mission.city,
+                        datum_offset_m=cfg.sites.castagno_datum_offset_m)
     sites = src.sites()
     rows = load_castagno_csv()
     assert len(sites) == len(rows)
@@ -59,7 +61,6 @@ def test_castagno_sites_in_the_map_frame(mission):
     # gps.alt is a datum altitude: it sits above the OSM roof by Midtown's ground elevation
     off = np.median([r.alt_m - s.altitude_m for s, r in on_roof])
     assert 5.0 < off < 20.0
-    cfg = load_landing_config()
     assert cfg.sites.castagno_datum_offset_m == pytest.approx(off, abs=0.5)
 
 
@@ -191,7 +192,9 @@ def test_roof_pads_lie_on_their_roofs(mission):
 def test_usable_sites_are_clear_of_other_geofences(mission):
     cfg = load_landing_config()
     city = mission.city
-    all_sites = CastagnoSites(mission.frame, city).sites() + RoofSites(city, cfg.roof_sites).sites()
+    all_sites = (CastagnoSites(mission.frame, city,
+                               datum_offset_m=cfg.sites.castagno_datum_offset_m).sites()
+                 + RoofSites(city, cfg.roof_sites).sites())
     ok = usable_sites(all_sites, city, cfg.sites, 5.0, 5.0)
     assert 100 < len(ok) < len(all_sites)
     for s in ok:

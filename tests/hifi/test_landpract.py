@@ -28,7 +28,8 @@ SMALL = LandPractSettings(n_segments=4, max_site_distance_m=400.0, sites_per_che
 def sites(mission):
     lc = load_landing_config()
     city = mission.city
-    return usable_sites(CastagnoSites(mission.frame, city).sites()
+    off = lc.sites.castagno_datum_offset_m
+    return usable_sites(CastagnoSites(mission.frame, city, datum_offset_m=off).sites()
                         + RoofSites(city, lc.roof_sites).sites(), city, lc.sites, 5.0, 5.0)
 
 

@@ -8,6 +8,7 @@ import math
 
 import numpy as np
 import pytest
+from hifi_helpers import gnc
 
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis.faults import default_fault_config
@@ -186,7 +187,7 @@ def test_jammed_rotor_gives_no_thrust():
     samples = np.zeros((200, 10))
     samples[:, 2] = 20.0
     plan = Trajectory(samples=samples, dt_s=0.05, kind="delivery")
-    sim = FlightSim(af, Battery(list(cfg.packs)), plan)
+    sim = FlightSim(af, Battery(list(cfg.packs)), plan, **gnc(cfg))
     sim.x[2] = 20.0
     jam = np.zeros(af.n_rotors)
     jam[3] = 1.0
@@ -212,7 +213,8 @@ def test_healthy_rul_below_ten_flight_times_is_refused():
     samples = np.zeros((200, 10))
     samples[:, 2] = 20.0
     sim = FlightSim(cfg.airframe, Battery(list(cfg.packs)),
-                    Trajectory(samples=samples, dt_s=0.05), hooks=[FaultMonitor(fc, FaultPlan())])
+                    Trajectory(samples=samples, dt_s=0.05), hooks=[FaultMonitor(fc, FaultPlan())],
+                    **gnc(cfg))
     with pytest.raises(ConfigError, match="10 x the flight time") as e:
         sim.run(max_time_s=1.0)
     assert e.value.key == "bearing.healthy_rul_s"

@@ -6,7 +6,7 @@ import math
 
 import numpy as np
 import pytest
-from hifi_helpers import hover_plan, make_battery, square_plan
+from hifi_helpers import gnc, hover_plan, make_battery, square_plan
 from scipy.integrate import quad
 
 from uascma.hifi.vehicle import kernel_paths as kernels
@@ -16,7 +16,7 @@ from uascma.hifi.vehicle.flight import FlightSim
 
 
 def test_hover_thrust_equals_weight(airframe):
-    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=8.0))
+    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=8.0), **gnc())
     rec = sim.run(max_time_s=8.0)
     w = sim.rotor_speeds_rad_s
     assert w.shape == (airframe.n_rotors,)
@@ -29,7 +29,7 @@ def test_hover_thrust_equals_weight(airframe):
 def test_hover_power_matches_momentum_theory(airframe):
     """Ideal momentum-theory power n (W/n)^1.5 / sqrt(2 rho A) equals FM x the simulated shaft
     power within 1 % (the figure of merit is the documented non-ideality, 0.6 here)."""
-    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=8.0))
+    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=8.0), **gnc())
     rec = sim.run(max_time_s=8.0)
     p_el = rec.column("power_w")[-20:].mean()
     p_shaft = (p_el - airframe.avionics_power_w) * airframe.motor_esc_efficiency
@@ -81,7 +81,7 @@ def test_eod_prediction_matches_simulated_cutoff(power_w):
 
 def test_eod_prediction_in_flight_is_consistent(airframe):
     """In a hover the EOD falls by about one second per second."""
-    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=30.0))
+    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=30.0), **gnc())
     rec = sim.run(max_time_s=30.0)
     eod = rec.second("t_eod_s")
     slope = np.polyfit(rec.second("t_s")[5:], eod[5:], 1)[0]
@@ -92,7 +92,7 @@ def test_eod_prediction_in_flight_is_consistent(airframe):
 def test_quadrotor_with_rotors_k_and_k_plus_3_off_tracks(airframe, k):
     """Rotors k and k+3 jammed and switched off from the start: the remaining four fly the route."""
     plan = square_plan()
-    sim = FlightSim(airframe, make_battery(), plan)
+    sim = FlightSim(airframe, make_battery(), plan, **gnc())
     working = np.ones(airframe.n_rotors, dtype=bool)
     working[[k, k + 3]] = False
     sim.set_rotor_health(jammed=~working)
@@ -107,7 +107,7 @@ def test_quadrotor_draws_more_current_than_hexacopter(airframe):
     """The paper's mechanism: after reconfiguration the same flight needs more current."""
     runs = []
     for quadrotor in (False, True):
-        sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=10.0))
+        sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=10.0), **gnc())
         if quadrotor:
             w = np.ones(airframe.n_rotors, dtype=bool)
             w[[1, 4]] = False
@@ -123,7 +123,7 @@ def test_pure_and_compiled_paths_agree(airframe):
     plan = square_plan(side_m=20.0, z_m=10.0)
     recs = []
     for pure in (False, True):
-        sim = FlightSim(airframe, make_battery(), plan, pure=pure)
+        sim = FlightSim(airframe, make_battery(), plan, pure=pure, **gnc())
         recs.append(sim.run(max_time_s=3.0))
     if kernels.numba_active():
         assert recs[0].log.shape == recs[1].log.shape
@@ -151,11 +151,11 @@ def test_other_rotor_counts_fly_from_the_params_file(tmp_path, azimuths, signs):
     p.write_text(text)
     af = load_airframe(p)
     assert af.n_rotors == len(azimuths)
-    sim = FlightSim(af, make_battery(), hover_plan(duration_s=8.0))
+    sim = FlightSim(af, make_battery(), hover_plan(duration_s=8.0), **gnc())
     sim.run(max_time_s=8.0)
     w = sim.rotor_speeds_rad_s
     assert af.kt * np.sum(w**2) == pytest.approx(af.weight_n, rel=0.01)
-    rec = FlightSim(af, make_battery(), square_plan()).run()
+    rec = FlightSim(af, make_battery(), square_plan(), **gnc()).run()
     assert rec.exit_status.value == "completed", rec.reason
     assert rec.max_tracking_error_m < 1.0
     assert rec.log.shape[1] == 22 + af.n_rotors

@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hifi_helpers import hover_plan, make_battery
+from hifi_helpers import gnc, hover_plan, make_battery
 
 from uascma.hifi.vehicle.flight import ExitStatus, FlightSim
 
 
 def test_a_flight_whose_physics_go_non_finite_is_an_error(airframe):
-    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=4.0))
+    sim = FlightSim(airframe, make_battery(), hover_plan(duration_s=4.0), **gnc())
     sim.battery.state[:] = np.nan  # what a NaN capacity or resistance leads to
     rec = sim.run()
     assert rec.exit_status is ExitStatus.ERROR_NON_FINITE
@@ -63,7 +63,7 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
     with pytest.raises(SizeLimitError, match=r"planner lattice of .* nodes \(grid_m 0.01 m"):
         CityPlanner(city, fine, bbox_m=(0.0, 0.0, 3000.0, 3000.0))
     # the default spacing over the same area is fine
-    planner = CityPlanner(city, bbox_m=(0.0, 0.0, 300.0, 300.0))  # the packaged [planner]
+    planner = CityPlanner(city, default_config().planner, bbox_m=(0.0, 0.0, 300.0, 300.0))
     assert planner.shape[0] == 30
 
 
@@ -74,7 +74,7 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
     from uascma.hifi.contingency import landpract
     from uascma.hifi.contingency.config import default_landing_config
 
-    plan = hover_plan()  # load_or_build's defaults: the packaged configs
+    plan = hover_plan()
     landing = default_landing_config()
     key = landpract.database_key(plan, [], landing.landpract, landing.sites,
                                  default_config().planner, airframe)
@@ -90,7 +90,8 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
         settings = default_config().planner
 
     monkeypatch.setattr(landpract, "build_landpract", lambda *a, **k: Stand())
-    db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe)
+    db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe, landing.landpract,
+                                 landing.sites, default_config().planner)
     assert isinstance(db, Stand) and built == [cached]
     err = capsys.readouterr().err
     assert err.count("\n") == 1 and f"uascma: warning: {cached}" in err

@@ -126,7 +126,8 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         if args.battery_fade not in FADE_CHOICES:
             raise UascmaError(f"--battery-fade must be one of {', '.join(FADE_CHOICES)}, "
                               f"not {args.battery_fade!r}")
-        health = BatteryFade.from_name(args.battery_fade).battery_health
+        health = BatteryFade.from_name(args.battery_fade, cfg.fade["power_fade_resistance_scale"],
+                                       cfg.fade["capacity_fade_scale"]).battery_health
     else:
         health = cfg.with_overrides(battery=args.battery).battery_health
     cache = default_cache_dir()

@@ -510,7 +510,8 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
              "clearance_m": cfg.planner.clearance_m,
              "vertical_clearance_m": cfg.planner.vertical_clearance_m}
     sites = cached_sites(mission, rules, lambda: usable_sites(
-        CastagnoSites(mission.frame, city).sites() + RoofSites(city, lc.roof_sites).sites(),
+        CastagnoSites(mission.frame, city, datum_offset_m=lc.sites.castagno_datum_offset_m
+                      ).sites() + RoofSites(city, lc.roof_sites).sites(),
         city, lc.sites, cfg.planner.clearance_m, cfg.planner.vertical_clearance_m))
     db = load_or_build(Path(cache_dir) / "landpract", mission.plan, sites,
                        lambda: mission.city_planner, cfg.airframe, lc.landpract, lc.sites,

@@ -132,7 +132,8 @@ class CMAHighFidelityEnv(gym.Env):
         hc = hifi_config if isinstance(hifi_config, HifiConfig) else load_config(hifi_config)
         hc = hc.with_overrides(battery=battery, wind_speed_m_s=wind_speed_m_s)  # validates
         if battery_fade is not None:
-            health = BatteryFade.from_name(battery_fade).battery_health
+            health = BatteryFade.from_name(battery_fade, hc.fade["power_fade_resistance_scale"],
+                                           hc.fade["capacity_fade_scale"]).battery_health
         else:
             health = hc.battery_health
         self.hifi_config = hc

@@ -41,6 +41,7 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
+from uascma.pomdp.pomcp import POMCPSettings
 
 
 @dataclass(frozen=True)
@@ -72,20 +73,19 @@ class PolicySettings:
     pomcp_simulations: int | None = DEFAULT_POMCP_SIMULATIONS
     pomcp_seconds: float | None = None
     pomcp_exploration: float | None = DEFAULT_POMCP_EXPLORATION
-    pomcp_rollout: str = "mdp"
-    pomcp_belief: str = "particle"
-    pomcp_particles: int = 1000
+    # the generic planner's own defaults (uascma.pomdp.pomcp.POMCPSettings: one source)
+    pomcp_rollout: str = POMCPSettings.rollout
+    pomcp_belief: str = POMCPSettings.belief
+    pomcp_particles: int = POMCPSettings.particles
     pomcp_prior_visits: int = DEFAULT_POMCP_PRIOR_VISITS
-    pomcp_choose: str = "value"
-    pomcp_seed: int = 0
+    pomcp_choose: str = POMCPSettings.choose
+    pomcp_seed: int = POMCPSettings.seed
 
     def __post_init__(self) -> None:
         self.pomcp_settings()  # a bad budget is an error when the settings are made
 
-    def pomcp_settings(self):
+    def pomcp_settings(self) -> POMCPSettings:
         """The :class:`uascma.pomdp.pomcp.POMCPSettings` of ``pomcp`` (validated)."""
-        from uascma.pomdp.pomcp import POMCPSettings
-
         return POMCPSettings(simulations=self.pomcp_simulations, seconds=self.pomcp_seconds,
                              exploration=self.pomcp_exploration, rollout=self.pomcp_rollout,
                              belief=self.pomcp_belief, particles=self.pomcp_particles,

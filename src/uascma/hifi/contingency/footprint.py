@@ -172,7 +172,7 @@ def _heading(v_xy: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
 
 
 def reach_curve(velocity_m_s: np.ndarray, t_s: float, limits: ReachLimits | None = None,
-                n_directions: int = 72) -> np.ndarray:
+                n_directions: int | None = None) -> np.ndarray:
     """The reach curve C(t): horizontal positions (n_directions, 2) m, relative to the vehicle,
     reached at time ``t_s`` under the constant thrust directions phi = 2 pi k / n.
 
@@ -189,6 +189,8 @@ def reach_curve(velocity_m_s: np.ndarray, t_s: float, limits: ReachLimits | None
     vm = lim.max_speed_m_s
     sp, e_lon, e_lat = _heading(velocity_m_s)
     sp = min(sp, vm)
+    if n_directions is None:
+        n_directions = default_landing_config().footprint.n_directions
     phi = 2.0 * np.pi * np.arange(n_directions) / n_directions
     a = np.column_stack([lim.longitudinal_accel_m_s2 * np.cos(phi),
                          lim.lateral_accel_m_s2 * np.sin(phi)])  # (n, 2) lon/lat frame
@@ -246,7 +248,7 @@ class Footprint:
 
 
 def footprint(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: float,
-              limits: ReachLimits | None = None, n_directions: int = 72) -> Footprint:
+              limits: ReachLimits | None = None, n_directions: int | None = None) -> Footprint:
     """The footprint for an EOD time ``t_eod_s`` (s) from the current position and velocity:
     the convex hull of the reach curve C(t_EOD), in the local frame.
 
@@ -343,7 +345,8 @@ class LandASAPChoice:
 
 def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: float,
                   sites: list[LandingSite], settings: FootprintSettings | None = None, *,
-                  planner=None, touchdown_height_m: float = 1.0) -> LandASAPChoice | None:
+                  planner=None, touchdown_height_m: float | None = None
+                  ) -> LandASAPChoice | None:
     """LandASAP from the vehicle's state and the battery's EOD time (s).
 
     The sites inside the footprint are ranked by RM = 1 - t / t_EOD with ``t`` the obstacle-free
@@ -355,6 +358,8 @@ def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: flo
     cannot reach are skipped. None if no site is inside the footprint (or none can be planned).
     """
     st = settings or default_landing_config().footprint
+    if touchdown_height_m is None:
+        touchdown_height_m = default_landing_config().sites.touchdown_height_m
     lim = ReachLimits.from_settings(st)
     p = np.asarray(position_m, dtype=float)
     v = np.asarray(velocity_m_s, dtype=float)

@@ -43,7 +43,6 @@ from pathlib import Path
 import numpy as np
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.config import default_config
 from uascma.hifi.contingency.config import LandPractSettings, SiteSettings, default_landing_config
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
@@ -370,16 +369,12 @@ def build_landpract(plan: Trajectory, sites: list[LandingSite], planner, airfram
 
 def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSite],
                   planner_factory: Callable[[], object], airframe: Airframe,
-                  settings: LandPractSettings | None = None,
-                  site_settings: SiteSettings | None = None, planner_settings=None,
+                  settings: LandPractSettings, site_settings: SiteSettings, planner_settings,
                   wind_mean_m_s: np.ndarray | None = None) -> LandPractDatabase:
     """The database for this route and these sites from ``cache_dir`` if built before, else
     built (``planner_factory()`` gives the :class:`CityPlanner`, called only then) and saved as
     ``cache_dir/landpract-<key[:16]>.npz``."""
-    st = settings or default_landing_config().landpract
-    ss = site_settings or default_landing_config().sites
-    if planner_settings is None:
-        planner_settings = default_config().planner
+    st, ss = settings, site_settings
     key = database_key(plan, sites, st, ss, planner_settings, airframe, wind_mean_m_s)
     path = Path(cache_dir) / f"landpract-{key[:16]}.npz"
     if path.exists():

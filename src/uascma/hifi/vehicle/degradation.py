@@ -30,10 +30,10 @@ class BatteryFade:
     (>= 1, multiple of new) and ``capacity_scale`` (in (0, 1], fraction of new) their sizes.
     """
 
-    power: bool = False
-    capacity: bool = False
-    resistance_scale: float = 2.0
-    capacity_scale: float = 0.75
+    power: bool
+    capacity: bool
+    resistance_scale: float
+    capacity_scale: float
 
     def __post_init__(self) -> None:
         if not self.resistance_scale >= 1.0:
@@ -60,18 +60,20 @@ class BatteryFade:
                 self.resistance_scale if self.power else 1.0)
 
     @classmethod
-    def from_name(cls, name: str, resistance_scale: float = 2.0, capacity_scale: float = 0.75
+    def from_name(cls, name: str, resistance_scale: float, capacity_scale: float
                   ) -> BatteryFade:
-        """From ``none | power | capacity | both``; ``ValueError`` otherwise."""
+        """From ``none | power | capacity | both`` and the sizes (a config's
+        ``[battery.fade]``); ``ValueError`` otherwise."""
         if name not in FADE_CHOICES:
             raise ValueError(f"battery fade must be one of {', '.join(FADE_CHOICES)}, not {name!r}")
         return cls(power=name in ("power", "both"), capacity=name in ("capacity", "both"),
                    resistance_scale=resistance_scale, capacity_scale=capacity_scale)
 
     @classmethod
-    def from_health(cls, health: str, medium: str = "capacity", resistance_scale: float = 2.0,
-                    capacity_scale: float = 0.75) -> BatteryFade:
-        """The fade that BH = ``G | M | P`` stands for; ``medium`` says which single fade M is."""
+    def from_health(cls, health: str, medium: str, resistance_scale: float,
+                    capacity_scale: float) -> BatteryFade:
+        """The fade that BH = ``G | M | P`` stands for; ``medium`` says which single fade M is
+        (the sizes and ``medium``: a config's ``[battery.fade]``)."""
         if health not in ("G", "M", "P"):
             raise ValueError(f"battery health must be G, M or P, not {health!r}")
         if medium not in ("capacity", "power"):
@@ -92,8 +94,8 @@ class LowVoltageEvent:
     multiplied by ``resistance_scale``."""
 
     time_s: float
-    pack: int = 0
-    resistance_scale: float = 5.0
+    pack: int
+    resistance_scale: float
 
     def apply(self, battery) -> None:
         """Inject the fault into a :class:`uascma.hifi.vehicle.battery.Battery` now."""

@@ -223,15 +223,10 @@ class FlightSim:
     def __init__(self, airframe: Airframe, battery: Battery, plan: Trajectory, *,
                  wind_m_s: np.ndarray | None = None, wind_dt_s: float = 0.05,
                  wind_mean_m_s: np.ndarray | None = None, heightmap: HeightMap | None = None,
-                 settings: FlightSettings | None = None, gains: ControlGains | None = None,
+                 settings: FlightSettings, gains: ControlGains,
                  hooks: Sequence[Hook] = (), pure: bool = False):
         self.airframe = airframe
         self.battery = battery
-        if settings is None or gains is None:  # the packaged hifi.toml's (that module builds
-            from uascma.hifi.config import default_config  # these classes: imported here)
-
-            settings = settings or default_config().settings
-            gains = gains or default_config().gains
         self.settings = settings
         self.gains = gains
         self.hooks = list(hooks)

@@ -30,7 +30,7 @@ Motor margin (paper Eq. 1, one fault type): ``MM = 1 - t_FlightTime / t_RUL``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -162,7 +162,7 @@ class BearingSpallModel:
     size and area. Event ``jam``: the spall reaches the threshold.
     """
 
-    params: BearingParams = field(default_factory=BearingParams)
+    params: BearingParams
 
     inputs = ("rotor_speed_rad_s", "rotor_thrust_n")
     states = ("spall_m",)
@@ -264,7 +264,7 @@ class SpallFault:
 
     rotor: int
     onset_s: float
-    model: BearingSpallModel = field(default_factory=BearingSpallModel)
+    model: BearingSpallModel
     spall_m: float = 0.0
     jam_time_s: float | None = None
     active: bool = False

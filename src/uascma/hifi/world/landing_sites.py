@@ -34,7 +34,7 @@ import numpy as np
 import shapely
 
 from uascma.errors import ModelFileError
-from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings, default_landing_config
+from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings
 from uascma.hifi.world.city import City, LocalFrame
 
 CASTAGNO_COLUMNS = ("osm_id", "gps.lat", "gps.lon", "gps.alt", "landing_site_risk", "radius")
@@ -179,7 +179,7 @@ class CastagnoSites:
     name = "castagno"
 
     def __init__(self, frame: LocalFrame, city: City | None = None,
-                 path: str | Path | None = None, datum_offset_m: float = 11.7):
+                 path: str | Path | None = None, *, datum_offset_m: float):
         self.frame = frame
         self.city = city
         self.path = path
@@ -223,10 +223,10 @@ class RoofSites:
 
     name = "roofs"
 
-    def __init__(self, city: City, settings: RoofSiteSettings | None = None,
+    def __init__(self, city: City, settings: RoofSiteSettings,
                  bbox_m: tuple[float, float, float, float] | None = None):
         self.city = city
-        self.settings = settings or default_landing_config().roof_sites
+        self.settings = settings
         self.bbox_m = bbox_m
         self._sites: list[LandingSite] | None = None
 

@@ -85,14 +85,10 @@ class CityPlanner:
     (:mod:`uascma.hifi.mission_cache` keeps it on disk); else it is rasterised here.
     """
 
-    def __init__(self, city: City, settings: PlannerSettings | None = None,
+    def __init__(self, city: City, settings: PlannerSettings,
                  bbox_m: tuple[float, float, float, float] | None = None,
                  fence: HeightMap | None = None):
         self.city = city
-        if settings is None:  # the packaged hifi.toml's [planner] (that module imports this one)
-            from uascma.hifi.config import default_config
-
-            settings = default_config().planner
         self.settings = st = settings
         if bbox_m is None:
             b = np.array([p.bounds for p in city.polygons])
@@ -292,7 +288,7 @@ class CityPlanner:
 
 
 def plan_delivery(city: City, start_m: np.ndarray, destination_m: np.ndarray,
-                  settings: PlannerSettings | None = None) -> Trajectory:
+                  settings: PlannerSettings) -> Trajectory:
     """A collision-free delivery trajectory from ``start_m`` to ``destination_m`` (3,) m local,
     searched over the box around them plus 600 m (a one-off :class:`CityPlanner`).
 
