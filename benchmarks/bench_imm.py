@@ -72,7 +72,7 @@ def bench_imm_step() -> None:
     for label, spread in (("nominal flight (mode probabilities on the nominal mode)", False),
                           ("mode probabilities spread over the modes", True)):
         def make(spread=spread):
-            imm = IMM(model, x0=imm_initial(x))
+            imm = IMM(model, params, x0=imm_initial(x))
             if spread:
                 imm.mu[:] = 1.0 / imm.mu.shape[0]
             return imm

@@ -22,14 +22,16 @@ from uascma.hifi.diagnosis.imm import (
 )
 from uascma.hifi.vehicle.airframe import load_airframe
 
+PARAMS = default_fault_config().imm  # the packaged [imm]
+
 
 @pytest.fixture(scope="module")
 def model():
-    return RotorFailureModel.from_airframe(load_airframe(), default_fault_config().imm.dt_s)
+    return RotorFailureModel.from_airframe(load_airframe(), PARAMS.dt_s)
 
 
 def test_mode_transition_matrix_is_pmpc_imm_normalised():
-    pi = mode_transition_matrix(6)
+    pi = mode_transition_matrix(6, PARAMS)
     assert pi.shape == (7, 7)
     assert np.allclose(pi.sum(axis=1), 1.0) and np.all(pi >= 0)
     # PMPC_IMM's nominal row (0.88, 6 x 0.03) sums to 1.06 and is normalised
@@ -60,7 +62,7 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
     (rotor 3 out by default); inputs near hover."""
     rng = np.random.default_rng(seed)
     af = load_airframe()
-    noise = noise or default_fault_config().imm.noise
+    noise = noise or PARAMS.noise
     xs = np.zeros(19)
     xs[6] = 1.0
     xs[2] = 30.0
@@ -78,8 +80,8 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
 
 def test_compiled_cycle_and_per_mode_loop_agree(model):
     xs, seq = _random_sequence(model)
-    a = IMM(model, x0=initial_state(xs))
-    c = IMM(model, x0=initial_state(xs))
+    a = IMM(model, PARAMS, x0=initial_state(xs))
+    c = IMM(model, PARAMS, x0=initial_state(xs))
     for u, z in seq:
         a.step(u, z)
         imm_step_per_mode(c, u, z)
@@ -95,7 +97,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
     # the yaw wrap-around
     rng = np.random.default_rng(11)
     for _ in range(20):
-        a = IMM(model)
+        a = IMM(model, PARAMS)
         a.x[:] = rng.standard_normal(a.x.shape)
         a.x[:, 8] = rng.uniform(3.0, 3.14, a.x.shape[0]) * rng.choice([-1, 1], a.x.shape[0])
         q = rng.standard_normal(a.p.shape)
@@ -106,7 +108,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
         elif _ % 4 == 2:  # after a reconfiguration: some modes at 0, sharing their weights
             a.mu[[1, 3, 4, 6]] = 0.0
             a.mu /= a.mu.sum()
-        c = IMM(model)
+        c = IMM(model, PARAMS)
         c.x[:], c.p[:], c.mu[:] = a.x, a.p, a.mu
         u = np.full(6, 3.0) + rng.standard_normal(6)
         z = rng.standard_normal(9)
@@ -125,7 +127,7 @@ def test_filterpy_imm_cross_check(model, monkeypatch):
     wide = SensorNoise(position_xy_m=5.0, position_z_m=5.0, attitude_rp_rad=2.0,
                        attitude_yaw_rad=2.0, gyro_rad_s=20.0)
     xs, seq = _random_sequence(model, seed=4, noise=wide, n=12)
-    params = dataclasses.replace(default_fault_config().imm, noise=wide)
+    params = dataclasses.replace(PARAMS, noise=wide)
     ours = IMM(model, params, x0=initial_state(xs))
     # freeze the linearisation point so both filters run the same LTI model
     f, g, c = model.matrices(np.zeros(3), np.zeros(3))
@@ -163,7 +165,7 @@ def test_filterpy_imm_cross_check(model, monkeypatch):
 
 def test_measurement_noise_is_as_documented():
     rng = np.random.default_rng(0)
-    noise = default_fault_config().imm.noise
+    noise = PARAMS.noise
     x = np.zeros(19)
     x[6] = 1.0
     z = np.array([measure(x, noise, rng) for _ in range(4000)])
@@ -177,9 +179,9 @@ def test_nominal_hover_keeps_nominal_mode(model):
     rng = np.random.default_rng(2)
     xs = np.zeros(19)
     xs[6] = 1.0
-    imm = IMM(model, x0=initial_state(xs))
+    imm = IMM(model, PARAMS, x0=initial_state(xs))
     for _ in range(200):
-        imm.step(np.full(6, af.weight_n / 6), measure(xs, default_fault_config().imm.noise, rng))
+        imm.step(np.full(6, af.weight_n / 6), measure(xs, PARAMS.noise, rng))
         assert imm.map_mode == 0
     assert imm.declared_mode == 0 and imm.mu[0] > 0.99
 

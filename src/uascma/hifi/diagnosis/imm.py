@@ -104,16 +104,9 @@ class ImmParams:
         return 1.0 / self.rate_hz
 
 
-def _default_params() -> ImmParams:
-    """The packaged ``faults.toml``'s ``[imm]`` (that module imports this one: imported here)."""
-    from uascma.hifi.diagnosis.faults import default_fault_config
-
-    return default_fault_config().imm
-
-
-def mode_transition_matrix(n_rotors: int, params: ImmParams | None = None) -> np.ndarray:
+def mode_transition_matrix(n_rotors: int, params: ImmParams) -> np.ndarray:
     """The (n+1, n+1) Markov matrix between modes (0 nominal, k rotor k out), rows normalised."""
-    p = params or _default_params()
+    p = params
     m = n_rotors + 1
     pi = np.full((m, m), p.p_failure_to_failure)
     pi[0, :] = p.p_nominal_to_failure
@@ -220,10 +213,10 @@ class IMM:
     the same code the compiled flight loop runs on these arrays.
     """
 
-    def __init__(self, model: RotorFailureModel, params: ImmParams | None = None,
+    def __init__(self, model: RotorFailureModel, params: ImmParams,
                  x0: np.ndarray | None = None):
         self.model = model
-        self.params = params or _default_params()
+        self.params = params
         pr = self.params
         m = model.n_modes
         self.pi = mode_transition_matrix(model.n_rotors, pr)
