@@ -3,6 +3,7 @@ per-mode NumPy oracle and filterpy, and detection statistics."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -10,10 +11,9 @@ import pytest
 from filterpy.kalman import IMMEstimator, KalmanFilter
 
 from uascma.hifi.diagnosis import imm_kernels as IK
-from uascma.hifi.diagnosis.faults import detection_trial, load_fault_config
+from uascma.hifi.diagnosis.faults import default_fault_config, detection_trial, load_fault_config
 from uascma.hifi.diagnosis.imm import (
     IMM,
-    ImmParams,
     RotorFailureModel,
     SensorNoise,
     initial_state,
@@ -133,13 +133,16 @@ def per_mode_step(imm, u_n, z, wind_mean_m_s=None, matrices=numpy_matrices):
     return k
 
 
+PARAMS = default_fault_config().imm  # the packaged [imm]
+
+
 @pytest.fixture(scope="module")
 def model():
-    return RotorFailureModel.from_airframe(load_airframe(), ImmParams().dt_s)
+    return RotorFailureModel.from_airframe(load_airframe(), PARAMS.dt_s)
 
 
 def test_mode_transition_matrix_is_pmpc_imm_normalised():
-    pi = mode_transition_matrix(6)
+    pi = mode_transition_matrix(6, PARAMS)
     assert pi.shape == (7, 7)
     assert np.allclose(pi.sum(axis=1), 1.0) and np.all(pi >= 0)
     # PMPC_IMM's nominal row (0.88, 6 x 0.03) sums to 1.06 and is normalised
@@ -182,8 +185,8 @@ def test_model_matrices_are_the_numpy_equations(model):
 def test_the_interpreted_cycle_is_the_compiled_one(model):
     # one source, two paths (kernel_paths.pure_twin): the same steps to rounding
     xs, seq = _random_sequence(model)
-    a = IMM(model, x0=initial_state(xs))
-    b = IMM(model, x0=initial_state(xs), pure=True)
+    a = IMM(model, PARAMS, x0=initial_state(xs))
+    b = IMM(model, PARAMS, x0=initial_state(xs), pure=True)
     for u, z in seq:
         assert a.step(u, z) == b.step(u, z)
         np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-15)
@@ -197,7 +200,7 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
     (rotor 3 out by default); inputs near hover."""
     rng = np.random.default_rng(seed)
     af = load_airframe()
-    noise = noise or SensorNoise()
+    noise = noise or PARAMS.noise
     xs = np.zeros(19)
     xs[6] = 1.0
     xs[2] = 30.0
@@ -215,8 +218,8 @@ def _random_sequence(model, n=40, seed=0, noise=None, failed_mode=3):
 
 def test_compiled_cycle_and_per_mode_loop_agree(model):
     xs, seq = _random_sequence(model)
-    a = IMM(model, x0=initial_state(xs))
-    c = IMM(model, x0=initial_state(xs))
+    a = IMM(model, PARAMS, x0=initial_state(xs))
+    c = IMM(model, PARAMS, x0=initial_state(xs))
     for u, z in seq:
         a.step(u, z)
         per_mode_step(c, u, z)
@@ -232,7 +235,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
     # the yaw wrap-around
     rng = np.random.default_rng(11)
     for _ in range(20):
-        a = IMM(model)
+        a = IMM(model, PARAMS)
         a.x[:] = rng.standard_normal(a.x.shape)
         a.x[:, 8] = rng.uniform(3.0, 3.14, a.x.shape[0]) * rng.choice([-1, 1], a.x.shape[0])
         q = rng.standard_normal(a.p.shape)
@@ -243,7 +246,7 @@ def test_compiled_cycle_matches_the_oracle_with_spread_mode_probabilities(model)
         elif _ % 4 == 2:  # after a reconfiguration: some modes at 0, sharing their weights
             a.mu[[1, 3, 4, 6]] = 0.0
             a.mu /= a.mu.sum()
-        c = IMM(model)
+        c = IMM(model, PARAMS)
         c.x[:], c.p[:], c.mu[:] = a.x, a.p, a.mu
         u = np.full(6, 3.0) + rng.standard_normal(6)
         z = rng.standard_normal(9)
@@ -262,7 +265,8 @@ def test_filterpy_imm_cross_check(model):
     wide = SensorNoise(position_xy_m=5.0, position_z_m=5.0, attitude_rp_rad=2.0,
                        attitude_yaw_rad=2.0, gyro_rad_s=20.0)
     xs, seq = _random_sequence(model, seed=4, noise=wide, n=12)
-    ours = IMM(model, ImmParams(noise=wide), x0=initial_state(xs))
+    params = dataclasses.replace(PARAMS, noise=wide)
+    ours = IMM(model, params, x0=initial_state(xs))
     # freeze the linearisation point so both filters run the same LTI model
     f, g, c = model.matrices(np.zeros(3), np.zeros(3))
     ours.z_last = None
@@ -297,7 +301,7 @@ def test_filterpy_imm_cross_check(model):
 
 def test_measurement_noise_is_as_documented():
     rng = np.random.default_rng(0)
-    noise = SensorNoise()
+    noise = PARAMS.noise
     x = np.zeros(19)
     x[6] = 1.0
     z = np.array([measure(x, noise, rng) for _ in range(4000)])
@@ -311,9 +315,9 @@ def test_nominal_hover_keeps_nominal_mode(model):
     rng = np.random.default_rng(2)
     xs = np.zeros(19)
     xs[6] = 1.0
-    imm = IMM(model, x0=initial_state(xs))
+    imm = IMM(model, PARAMS, x0=initial_state(xs))
     for _ in range(200):
-        imm.step(np.full(6, af.weight_n / 6), measure(xs, SensorNoise(), rng))
+        imm.step(np.full(6, af.weight_n / 6), measure(xs, PARAMS.noise, rng))
         assert imm.map_mode == 0
     assert imm.declared_mode == 0 and imm.mu[0] > 0.99
 

@@ -2,19 +2,21 @@
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 import math
 
 import numpy as np
 import pytest
+from hifi_helpers import gnc
 
 from uascma.hifi.config import load_config
+from uascma.hifi.diagnosis.faults import default_fault_config
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.airframe import load_airframe
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightSim
 from uascma.hifi.vehicle.motor import (
-    BearingParams,
     BearingSpallModel,
     SpallFault,
     cycles_to_size,
@@ -28,12 +30,12 @@ from uascma.hifi.vehicle.motor import (
 )
 from uascma.hifi.vehicle.trajectory import Trajectory
 
-P = BearingParams()
+P = default_fault_config().bearing  # the packaged [bearing]
 
 
 @pytest.mark.parametrize("m", [2.0, 2.5, 3.0, 4.0])
 def test_numerical_integration_matches_closed_form_constant_load(m):
-    p = BearingParams(paris_m=m, paris_c=1e-12 * 80.0 ** (3.0 - m))
+    p = dataclasses.replace(P, paris_m=m, paris_c=1e-12 * 80.0 ** (3.0 - m))
     a0 = p.initial_spall_m
     n_f = float(cycles_to_size(p, a0, p.threshold_spall_m, p.stress_ref_mpa))
     for frac in (0.25, 0.5, 0.9, 1.0):
@@ -185,7 +187,7 @@ def test_jammed_rotor_gives_no_thrust():
     samples = np.zeros((200, 10))
     samples[:, 2] = 20.0
     plan = Trajectory(samples=samples, dt_s=0.05, kind="delivery")
-    sim = FlightSim(af, Battery(list(cfg.packs)), plan)
+    sim = FlightSim(af, Battery(list(cfg.packs)), plan, **gnc(cfg))
     sim.x[2] = 20.0
     jam = np.zeros(af.n_rotors)
     jam[3] = 1.0
@@ -211,7 +213,8 @@ def test_healthy_rul_below_ten_flight_times_is_refused():
     samples = np.zeros((200, 10))
     samples[:, 2] = 20.0
     sim = FlightSim(cfg.airframe, Battery(list(cfg.packs)),
-                    Trajectory(samples=samples, dt_s=0.05), hooks=[FaultMonitor(fc, FaultPlan())])
+                    Trajectory(samples=samples, dt_s=0.05), hooks=[FaultMonitor(fc, FaultPlan())],
+                    **gnc(cfg))
     with pytest.raises(ConfigError, match="10 x the flight time") as e:
         sim.run(max_time_s=1.0)
     assert e.value.key == "bearing.healthy_rul_s"

@@ -59,15 +59,15 @@ class FlightSettings:
     ``time_limit_margin_s``: a plan not flown by its duration plus this fails as unstable.
     """
 
-    gnc_rate_hz: float = 200.0
-    eod_rate_hz: float = 1.0
-    decision_rate_hz: float = 1.0
-    log_rate_hz: float = 10.0
-    unstable_error_m: float = 5.0
-    complete_tolerance_m: float = 1.0
-    eod_step_s: float = 1.0
-    eod_horizon_s: float = 7200.0
-    time_limit_margin_s: float = 60.0
+    gnc_rate_hz: float
+    eod_rate_hz: float
+    decision_rate_hz: float
+    log_rate_hz: float
+    unstable_error_m: float
+    complete_tolerance_m: float
+    eod_step_s: float
+    eod_horizon_s: float
+    time_limit_margin_s: float
 
 
 class Hook(Protocol):
@@ -223,12 +223,12 @@ class FlightSim:
     def __init__(self, airframe: Airframe, battery: Battery, plan: Trajectory, *,
                  wind_m_s: np.ndarray | None = None, wind_dt_s: float = 0.05,
                  wind_mean_m_s: np.ndarray | None = None, heightmap: HeightMap | None = None,
-                 settings: FlightSettings | None = None, gains: ControlGains | None = None,
+                 settings: FlightSettings, gains: ControlGains,
                  hooks: Sequence[Hook] = (), pure: bool = False):
         self.airframe = airframe
         self.battery = battery
-        self.settings = settings or FlightSettings()
-        self.gains = gains or ControlGains()
+        self.settings = settings
+        self.gains = gains
         self.hooks = list(hooks)
         self._k = kernel_paths.get(pure)
         self._pure = pure

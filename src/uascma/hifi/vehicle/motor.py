@@ -30,7 +30,7 @@ Motor margin (paper Eq. 1, one fault type): ``MM = 1 - t_FlightTime / t_RUL``.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -47,18 +47,18 @@ class BearingParams:
     motor; ``paris_c_log_sigma``: standard deviation of ln C for the RUL distribution.
     """
 
-    paris_c: float = 1.0e-12
-    paris_m: float = 3.0
-    geometry_factor: float = 1.0
-    stress_ref_mpa: float = 1434.0
-    load_ref_n: float = 3.923
-    n_balls: int = 7
-    ball_to_pitch_ratio: float = 0.25
-    contact_angle_rad: float = 0.0
-    initial_spall_m: float = 0.5e-3
-    threshold_spall_m: float = 2.0e-3
-    healthy_rul_s: float = 3.6e6
-    paris_c_log_sigma: float = 0.2
+    paris_c: float
+    paris_m: float
+    geometry_factor: float
+    stress_ref_mpa: float
+    load_ref_n: float
+    n_balls: int
+    ball_to_pitch_ratio: float
+    contact_angle_rad: float
+    initial_spall_m: float
+    threshold_spall_m: float
+    healthy_rul_s: float
+    paris_c_log_sigma: float
 
     @property
     def cycles_per_revolution(self) -> float:
@@ -162,7 +162,7 @@ class BearingSpallModel:
     size and area. Event ``jam``: the spall reaches the threshold.
     """
 
-    params: BearingParams = field(default_factory=BearingParams)
+    params: BearingParams
 
     inputs = ("rotor_speed_rad_s", "rotor_thrust_n")
     states = ("spall_m",)
@@ -264,7 +264,7 @@ class SpallFault:
 
     rotor: int
     onset_s: float
-    model: BearingSpallModel = field(default_factory=BearingSpallModel)
+    model: BearingSpallModel
     spall_m: float = 0.0
     jam_time_s: float | None = None
     active: bool = False
