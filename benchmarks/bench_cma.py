@@ -63,13 +63,13 @@ def main() -> None:
     mc = load_model_config()
     print(f"Python {platform.python_version()}, numpy {np.__version__}, "
           f"{time.strftime('%Y-%m-%d %H:%M UTC', time.gmtime())}")
-    run_case_study(None, cache_dir=cache, figures=False)  # warm-up: map, route, database, jit
+    run_case_study(None, cache_dir=cache)  # warm-up: map, route, database, jit
     print("| flight | simulated s | wall s (median) | real-time factor (min - max) | LandPract "
           "ms | LandASAP ms | outcome |")
     print("|---|---:|---:|---|---:|---:|---|")
     recs, exs = [], []
     for _ in range(args.repeats):
-        r, _, e, _ = run_case_study(None, cache_dir=cache, figures=False)
+        r, _, e, _ = run_case_study(None, cache_dir=cache)
         recs.append(r)
         exs.append(e)
     print(_row("case study (true-mdp)", recs, exs))

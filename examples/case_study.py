@@ -16,6 +16,7 @@ import argparse
 from pathlib import Path
 
 import uascma
+from uascma.report.case_study import write_case_figures
 
 
 def main(argv=None) -> dict:
@@ -27,8 +28,10 @@ def main(argv=None) -> dict:
                         help="LandPract database and solved policies (default ~/.cache/uascma)")
     parser.add_argument("--no-figures", action="store_true")
     args = parser.parse_args(argv)
-    record, _monitor, executive, _mission = uascma.run_case_study(
-        args.out, cache_dir=args.cache_dir, policy=args.policy, figures=not args.no_figures)
+    record, monitor, executive, mission = uascma.run_case_study(
+        args.out, cache_dir=args.cache_dir, policy=args.policy)
+    if not args.no_figures:  # drawn from what the flight returned (uascma.report.case_study)
+        write_case_figures(record, monitor, executive, mission, args.out)
     s = record.extra
     print(f"spall on rotor {s['spall_rotor']} at {s['spall_time_s']} s, motor seized at "
           f"{s['jam_time_s']} s, IMM declared rotor {s['detected_rotor']} at "

@@ -107,9 +107,11 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
     t0 = time.perf_counter()
     if "case-study" not in manifest["steps"]:
         from uascma.cma.case_study import run_case_study
+        from uascma.report.case_study import write_case_figures
 
         log(f"[4/{len(STEPS)}] case-study: the paper's spall, jam and LandPract flight")
-        rec, _mon, _ex, _ = run_case_study(out / "case-study")
+        rec, mon, ex, mission = run_case_study(out / "case-study")
+        write_case_figures(rec, mon, ex, mission, out / "case-study")
         finish("case-study", t0, exit_status=rec.exit_status.value,
                flight_time_s=round(rec.flight_time_s, 1))
     t0 = time.perf_counter()

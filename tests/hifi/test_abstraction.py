@@ -195,8 +195,9 @@ def test_fly_with_faults_case_study(tmp_path):
     assert s["spall_time_s"] == 161.0 and s["battery_health"] == "M"
     assert 175.0 < s["jam_time_s"] < 185.0
     assert s["detected_rotor"] == 2 and 0.0 <= s["jam_detected_s"] - s["jam_time_s"] <= 1.0
-    for name in ("faults_1hz.csv", "imm.csv", "abstract.csv", "faults.png", "flight.json"):
+    for name in ("faults_1hz.csv", "imm.csv", "abstract.csv", "flight.json"):
         assert (tmp_path / name).exists()
+    assert not list(tmp_path.glob("*.png"))  # figures are drawn above hifi (uascma.report)
 
 
 def test_same_seed_same_fault_flight():

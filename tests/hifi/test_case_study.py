@@ -9,6 +9,7 @@ import pytest
 
 from uascma.cli import main
 from uascma.cma.case_study import CASE, run_case_study
+from uascma.report.case_study import write_case_figures
 
 FIGURES = ("eod_remaining_time.png", "motor_currents.png", "cma_actions.png", "flight_3d.png",
            "map_landing_sites.png", "footprint_cone.png")
@@ -22,7 +23,8 @@ def cma_cache(tmp_path_factory):
 @pytest.fixture(scope="module")
 def case(tmp_path_factory, cma_cache):
     out = tmp_path_factory.mktemp("case_study")
-    rec, _mon, ex, _mission = run_case_study(out, cache_dir=cma_cache)
+    rec, mon, ex, mission = run_case_study(out, cache_dir=cma_cache)
+    write_case_figures(rec, mon, ex, mission, out)
     return out, json.loads((out / "flight.json").read_text()), rec, ex
 
 
@@ -71,7 +73,7 @@ def test_case_study_json_shows_the_papers_sequence(case):
 
 
 def test_without_the_cma_the_same_flight_runs_out_of_battery(cma_cache):
-    rec, _, ex, _ = run_case_study(None, cache_dir=cma_cache, policy="noop", figures=False)
+    rec, _, ex, _ = run_case_study(None, cache_dir=cma_cache, policy="noop")
     assert {d.executed for d in ex.decisions} == {"NoOp"}
     assert rec.exit_status.value == "failed-battery"
     assert rec.extra["safe"] is False
@@ -84,4 +86,5 @@ def test_case_study_command(tmp_path, cma_cache, monkeypatch, capsys):
     assert "LandPract" in out and "landed" in out
     doc = json.loads((tmp_path / "flight.json").read_text())
     assert doc["case_study"]["jam_time_s"] == 179.0
+    assert not list(tmp_path.glob("*.png"))  # the flight writes data; figures are drawn after
     assert main(["case-study", "--out", str(tmp_path), "--policy", "nope"]) == 2

@@ -28,7 +28,7 @@ def test_fly_out_writes_histories_and_figures(tmp_path, capsys):
     out = tmp_path / "run"
     assert main(["fly", "--battery", "M", "--seed", "0", "--out", str(out)]) == 0
     for name in ("flight.json", "log.csv", "seconds.csv", "path_3d.png", "map_top.png",
-                 "timeseries.png"):
+                 "timeseries.png", "faults.png"):
         assert (out / name).stat().st_size > 0, name
     header = (out / "seconds.csv").read_text().splitlines()[0]
     assert "t_eod_s" in header and "t_remaining_s" in header

@@ -193,10 +193,14 @@ def test_fly_policy_bad_input_is_one_line_and_exit_2(argv, capsys):
     assert len(err) == 1 and err[0].startswith("uascma: error: --p")
 
 
-def test_fly_policy_json(cma_cache, monkeypatch, capsys):
+def test_fly_policy_json(cma_cache, monkeypatch, capsys, tmp_path):
     monkeypatch.setenv("UASCMA_CACHE_DIR", str(cma_cache))
     assert main(["fly", "--policy", "true-mdp", "--p-obs", "1", "--battery", "M",
-                 "--spall-time", "150", "--spall-rotor", "2", "--json"]) == 0
+                 "--spall-time", "150", "--spall-rotor", "2", "--json",
+                 "--out", str(tmp_path)]) == 0
+    for name in ("flight.json", "cma.csv", "abstract.csv", "path_3d.png", "map_top.png",
+                 "timeseries.png", "faults.png"):  # the files of `fly --out`, figures included
+        assert (tmp_path / name).stat().st_size > 0, name
     doc = json.loads(capsys.readouterr().out)
     for k in ("exit_status", "flight_time_s", "jam_time_s", "original_plan_completed", "safe",
               "landing_site", "actions"):

@@ -27,7 +27,11 @@ def cmd_case_study(args: argparse.Namespace) -> int:
 
     if args.policy is not None and args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
-    rec, _mon, ex, _ = run_case_study(args.out, policy=args.policy, figures=not args.no_figures)
+    rec, mon, ex, mission = run_case_study(args.out, policy=args.policy)
+    if not args.no_figures:
+        from uascma.report.case_study import write_case_figures
+
+        write_case_figures(rec, mon, ex, mission, args.out)
     s = rec.extra
     print(f"spall on rotor {s['spall_rotor']} at {s['spall_time_s']} s, jam at "
           f"{s['jam_time_s']} s, IMM declared rotor {s['detected_rotor']} at "

@@ -65,12 +65,16 @@ def cmd_fly(args: argparse.Namespace) -> int:
     from uascma.jitcache import announce_compilation
 
     announce_compilation("fly")  # the first flight of an install compiles its kernels
-    rec, _ = fly_with_faults(args.config, battery=args.battery, seed=args.seed,
-                             wind_speed_m_s=args.wind_speed, out_dir=args.out,
-                             spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
-                             random_faults=args.random_faults, battery_fade=args.battery_fade,
-                             p_obs=args.p_obs, fault_config=args.faults_config)
+    flown = {}
+    rec, mon = fly_with_faults(args.config, battery=args.battery, seed=args.seed,
+                               wind_speed_m_s=args.wind_speed, out_dir=args.out,
+                               spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
+                               random_faults=args.random_faults, battery_fade=args.battery_fade,
+                               p_obs=args.p_obs, fault_config=args.faults_config,
+                               setup=lambda _sim, _mon, mission: flown.update(mission=mission))
     _refuse_non_finite(rec)
+    if args.out is not None:
+        _write_figures(rec, flown["mission"], mon, args.out)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     if args.json:
@@ -87,6 +91,14 @@ def cmd_fly(args: argparse.Namespace) -> int:
         if args.out is not None:
             print(f"wrote {args.out}")
     return 0
+
+
+def _write_figures(rec, mission, monitor, out: Path) -> None:
+    """The figures of ``--out`` (:func:`uascma.report.flight.write_figures`), drawn after the
+    flight from its record, mission and fault monitor."""
+    from uascma.report.flight import write_figures
+
+    write_figures(rec, mission, out, monitor=monitor)
 
 
 def _refuse_non_finite(rec) -> None:
@@ -131,13 +143,17 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     policy = make_policy(args.policy, p_obs=p_obs, battery=health, config=mc,
                          settings=PolicySettings(cache_dir=cache, **pomcp_options(args)))
     pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health)
-    rec, _, _, _ = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg, out_dir=args.out,
-                                battery=args.battery, seed=args.seed,
-                                wind_speed_m_s=args.wind_speed, spall_time_s=args.spall_time,
-                                spall_rotor=args.spall_rotor, random_faults=args.random_faults,
-                                battery_fade=args.battery_fade, p_obs=p_obs,
-                                fault_config=args.faults_config)
+    rec, mon, _, mission = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg,
+                                        out_dir=args.out, battery=args.battery, seed=args.seed,
+                                        wind_speed_m_s=args.wind_speed,
+                                        spall_time_s=args.spall_time,
+                                        spall_rotor=args.spall_rotor,
+                                        random_faults=args.random_faults,
+                                        battery_fade=args.battery_fade, p_obs=p_obs,
+                                        fault_config=args.faults_config)
     _refuse_non_finite(rec)
+    if args.out is not None:
+        _write_figures(rec, mission, mon, args.out)
     s = summary_document(rec)
     if args.json:
         print(dumps(s, indent=2))

@@ -500,7 +500,7 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
 
 def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
                  landing_config=None, setup: Callable | None = None,
-                 flight_figures: bool = True, forecast_config=None, **fault_kwargs):
+                 forecast_config=None, **fault_kwargs):
     """Fly the delivery with the fault layer and the CMA executive in the loop.
 
     ``policy``: a policy object (:func:`uascma.policies.make_policy`); ``pomdp``: the CMA POMDP
@@ -508,17 +508,15 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
     must be the flight's ``p_obs``); ``cache_dir``: where the LandPract database is kept;
     ``fault_kwargs``: :func:`uascma.hifi.diagnosis.faults.fly_with_faults` arguments (battery, seed,
     spall_time_s, p_obs, ...); ``setup(sim, monitor, mission)``: runs before the flight (after
-    the executive is attached); ``flight_figures``: with ``out_dir``, also draw the figures of
-    ``uascma fly --out`` (``figures.write_figures``, ``faults.png``); ``forecast_config``: the
+    the executive is attached); ``out_dir``: where to write the flight's, the monitor's and the
+    executive's files (no figures: :func:`uascma.report.flight.write_figures` draws those of
+    ``uascma fly --out``); ``forecast_config``: the
     config whose steady wind the LandPract database is planned for (default: the flight's own,
     overrides included; a Monte Carlo campaign passes the forecast so that one database serves
     flights in every wind it draws). Returns ``(record,
     monitor, executive, mission)``; the record's ``extra`` holds the JSON additions of the
     fault layer and of the executive.
     """
-    from uascma.hifi.diagnosis.faults import write_fault_figure
-    from uascma.report.flight import write_figures
-
     flight = prepare_cma_flight(policy, pomdp, cache_dir=cache_dir, config=config,
                                 landing_config=landing_config, setup=setup,
                                 forecast_config=forecast_config, **fault_kwargs)
@@ -529,9 +527,6 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
         rec.save(out_dir)
         mon.save(out_dir)
         ex.save(out_dir)
-        if flight_figures:
-            write_figures(rec, flight.mission, out_dir)
-            write_fault_figure(mon, Path(out_dir) / "faults.png")
     return rec, mon, ex, flight.mission
 
 

@@ -13,7 +13,8 @@ Layers (no back-edges; nothing here knows of MDPs or solvers):
   3-D graph search and smoothing; :mod:`~uascma.hifi.vehicle.trajectory` reference trajectories;
 - :mod:`~uascma.hifi.vehicle.flight` the multi-rate loop, hooks, exit status and flight record;
 - :mod:`~uascma.hifi.config` the validated config; :mod:`~uascma.hifi.mission` config to
-  flight (``fly``); :mod:`~uascma.report.flight` figures.
+  flight (``fly``). The figures of a flight are drawn above this package, by
+  :mod:`uascma.report.flight` and :mod:`uascma.report.faults`.
 
 See ``docs/hifi.md``.
 """

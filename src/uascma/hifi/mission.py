@@ -131,7 +131,8 @@ def fly(config: str | Path | HifiConfig | None = None, *, battery: str | None = 
         out_dir: str | Path | None = None, hooks: tuple[Hook, ...] = (),
         pure: bool = False,
         decision: Callable[[FlightSim, float], None] | None = None) -> FlightRecord:
-    """Fly the delivery of a config; with ``out_dir`` write the time histories and figures.
+    """Fly the delivery of a config; with ``out_dir`` write the time histories (``flight.json``,
+    ``log.csv``, ``seconds.csv``; the figures are :func:`uascma.report.flight.write_figures`'s).
 
     ``battery`` G/M/P, ``seed`` and ``wind_speed_m_s`` override the config. Raises ConfigError
     (a UascmaError) on bad input.
@@ -145,9 +146,6 @@ def fly(config: str | Path | HifiConfig | None = None, *, battery: str | None = 
                      wind_speed_m_s=cfg.wind.speed_m_s)
     if out_dir is not None:
         rec.save(out_dir)
-        from uascma.report.flight import write_figures
-
-        write_figures(rec, m, out_dir)
     return rec
 
 

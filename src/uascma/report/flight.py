@@ -18,8 +18,10 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from uascma.hifi.vehicle.flight import FlightRecord
 from uascma.hifi.world.city import OSM_ATTRIBUTION
+from uascma.report.faults import figure_faults
 
 if TYPE_CHECKING:
+    from uascma.hifi.diagnosis.faults import FaultMonitor
     from uascma.hifi.mission import Mission
 
 
@@ -161,9 +163,16 @@ def figure_timeseries(rec: FlightRecord, path: Path) -> Path:
     return path
 
 
-def write_figures(rec: FlightRecord, mission: Mission, out_dir: str | Path) -> list[Path]:
-    """Write ``path_3d.png``, ``map_top.png`` and ``timeseries.png`` into ``out_dir``."""
+def write_figures(rec: FlightRecord, mission: Mission, out_dir: str | Path, *,
+                  monitor: FaultMonitor | None = None) -> list[Path]:
+    """The figures of ``uascma fly --out``: ``path_3d.png``, ``map_top.png`` and
+    ``timeseries.png`` into ``out_dir``, and with the flight's fault ``monitor`` also
+    ``faults.png`` (:func:`uascma.report.faults.figure_faults`)."""
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
-    return [figure_3d(rec, mission, d / "path_3d.png"), figure_map(rec, mission, d / "map_top.png"),
-            figure_timeseries(rec, d / "timeseries.png")]
+    paths = [figure_3d(rec, mission, d / "path_3d.png"),
+             figure_map(rec, mission, d / "map_top.png"),
+             figure_timeseries(rec, d / "timeseries.png")]
+    if monitor is not None:
+        paths.append(figure_faults(monitor, d / "faults.png"))
+    return paths

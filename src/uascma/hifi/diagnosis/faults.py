@@ -562,58 +562,6 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
                           mon.detected_rotor, mon.jam_detected_s, rec.exit_status.value)
 
 
-def write_fault_figure(mon: FaultMonitor, path) -> Path:
-    """The case-study figure: spall size and t_RUL, motor currents, t_EOD and RM, IMM mode
-    probabilities and the abstract state over the flight (PNG)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sec = np.asarray(mon.second_log)
-    cur = np.asarray(mon.motor_current_log)
-    imm = np.asarray(mon.imm_log)
-    fig, ax = plt.subplots(5, 1, figsize=(9, 12), sharex=True)
-    t = sec[:, 0]
-    ax[0].plot(t, sec[:, 1] * 1e3, color="tab:brown")
-    ax[0].set_ylabel("spall size (mm)")
-    a0 = ax[0].twinx()
-    rul = np.where(sec[:, 2] < mon.cfg.bearing.healthy_rul_s, sec[:, 2], np.nan)
-    a0.plot(t, rul, color="tab:gray", ls="--")
-    a0.set_ylabel("t_RUL (s)")
-    for k in range(cur.shape[1] - 1):
-        ax[1].plot(cur[:, 0], cur[:, 1 + k], label=f"motor {k + 1}")
-    ax[1].set_ylabel("motor current (A)")
-    ax[1].legend(ncol=6, fontsize=7)
-    ax[2].plot(t, sec[:, 5], color="tab:blue")
-    ax[2].set_ylabel("t_EOD (s)")
-    a2 = ax[2].twinx()
-    a2.plot(t, sec[:, 4], color="tab:red")
-    a2.plot(t, np.clip(sec[:, 3], -2.0, 1.0), color="tab:purple", ls=":")
-    a2.set_ylabel("RM (red), MM (purple, clipped)")
-    for k in range(imm.shape[1] - 2):
-        ax[3].plot(imm[:, 0], imm[:, 2 + k], label="nominal" if k == 0 else f"rotor {k} out")
-    ax[3].set_ylabel("IMM mode probability")
-    ax[3].legend(ncol=4, fontsize=7)
-    rows = [r for r in mon.abstract_log.rows if r[4]]
-    names = sorted({r[1] for r in rows})
-    ax[4].step([r[0] for r in rows], [names.index(r[1]) for r in rows], where="post")
-    ax[4].set_yticks(range(len(names)), names, fontsize=7)
-    ax[4].set_xlabel("time (s)")
-    marks = (mon.spall.onset_s if mon.spall and mon.spall.active else None,
-             mon.spall.jam_time_s if mon.spall else None, mon.jam_detected_s)
-    for a in ax:
-        for tt in marks:  # spall onset, jam, IMM declaration
-            if tt is not None:
-                a.axvline(tt, color="k", lw=0.6, ls="--")
-    fig.tight_layout()
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=90)
-    plt.close(fig)
-    return p
-
-
 @dataclass
 class FaultFlight:
     """A delivery flight with the fault layer, built and not yet flown.
@@ -719,8 +667,10 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     not with ``battery``); ``p_obs``: observation accuracy of the logged observations.
     Randomness: the run's seed streams 1 (fault draw) and 2 (sensors, observations), stream 0
     being the wind (``uascma.hifi.mission``). Returns ``(record, monitor)``; the record's
-    ``extra`` holds the JSON additions. ``out_dir`` also gets ``faults_1hz.csv``, ``imm.csv``,
-    ``abstract.csv`` and ``faults.png``. Bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``extra`` holds the JSON additions. ``out_dir`` gets the flight's files (``flight.json``,
+    ``log.csv``, ``seconds.csv``) and the monitor's (``faults_1hz.csv``, ``imm.csv``,
+    ``abstract.csv``), no figures: :func:`uascma.report.flight.write_figures` draws those of
+    ``uascma fly --out``. Bad arguments raise :class:`uascma.errors.UascmaError`.
     ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
     flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
     """
@@ -737,9 +687,5 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     flight.finish(rec)
     if out_dir is not None:
         rec.save(out_dir)
-        from uascma.report.flight import write_figures
-
-        write_figures(rec, mission, out_dir)
         mon.save(out_dir)
-        write_fault_figure(mon, Path(out_dir) / "faults.png")
     return rec, mon
