@@ -44,6 +44,7 @@ from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write, atomic_write_json, atomic_write_text
 from uascma.model.open_params import OPEN_PARAMETERS, PARAMETER_INDEX, with_parameters
+from uascma.report.robustness import heatmap_figure, outputs_figure
 
 CELL = "robustness"
 STORE_DIR = "campaign"
@@ -531,54 +532,6 @@ def sobol_indices(spec: RobustnessSpec, models: Mapping[int, Mapping[str, Any]],
 
 # -- report ------------------------------------------------------------------------------------
 
-def heatmap_figure(doc: Mapping[str, Any]):
-    """Claims x parameters: total Sobol index of each claim's verdict (1 = reproduced)."""
-    from matplotlib.figure import Figure
-
-    sob = doc["sobol"]
-    names = sob["parameters"]
-    claims = [k for k in sob["indices"] if k.startswith("claim.")]
-    mat = np.array([[0.0 if sob["indices"][c] is None else max(0.0, v)
-                     for v in (sob["indices"][c] or {"ST": [0] * len(names)})["ST"]]
-                    for c in claims])
-    fig = Figure(figsize=(max(10, 0.32 * len(names) + 4), 0.45 * len(claims) + 3))
-    ax = fig.add_subplot(1, 1, 1)
-    im = ax.imshow(np.clip(mat, 0, 1), aspect="auto", cmap="viridis", vmin=0, vmax=1)
-    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
-    frac = doc["claims"]
-    ax.set_yticks(range(len(claims)),
-                  [f"{c[6:]} ({frac[c[6:]]['fraction']:.0%})" for c in claims], fontsize=8)
-    fig.colorbar(im, ax=ax, label="total Sobol index of the verdict")
-    ax.set_title("Which open number decides each claim (label: share of models where it holds)")
-    fig.tight_layout()
-    return fig
-
-
-def outputs_figure(doc: Mapping[str, Any]):
-    """First-order and total Sobol indices of the four outputs, one panel each."""
-    from matplotlib.figure import Figure
-
-    sob = doc["sobol"]
-    names = sob["parameters"]
-    fig = Figure(figsize=(12, 10))
-    x = np.arange(len(names))
-    for k, out in enumerate(OUTPUTS, 1):
-        ax = fig.add_subplot(len(OUTPUTS), 1, k)
-        ind = sob["indices"][f"output.{out}"]
-        if ind is None:
-            continue
-        ax.bar(x - 0.2, ind["S1"], 0.4, yerr=ind["S1_conf"], label="first order", capsize=1)
-        ax.bar(x + 0.2, ind["ST"], 0.4, yerr=ind["ST_conf"], label="total", capsize=1)
-        ax.set_ylabel(out, fontsize=8)
-        ax.set_xticks(x, names if k == len(OUTPUTS) else [""] * len(names), rotation=90,
-                      fontsize=7)
-        if k == 1:
-            ax.legend(fontsize=8)
-    fig.suptitle("Sobol indices of the outputs per open parameter")
-    fig.tight_layout()
-    return fig
-
-
 def markdown(doc: Mapping[str, Any]) -> str:
     """The result as Markdown: the claims' fractions, the SARSOP gaps, the Sobol tables."""
     lines = [f"Models: {doc['models_done']} of {doc['models_expected']} evaluated"
@@ -626,8 +579,8 @@ def write_report(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
     atomic_write_json(out / "robustness.json", doc)
     atomic_write_text(out / "robustness.md", markdown(doc))
     if doc["sobol"] is not None:
-        for name, fig in (("heatmap.png", heatmap_figure(doc)), ("sobol.png",
-                                                                  outputs_figure(doc))):
+        for name, fig in (("heatmap.png", heatmap_figure(doc)),
+                          ("sobol.png", outputs_figure(doc))):
             atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(tmp, format="png",
                                                                       dpi=110))
     return doc

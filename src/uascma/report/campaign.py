@@ -15,6 +15,8 @@ import json
 from collections.abc import Sequence
 from pathlib import Path
 
+from matplotlib.figure import Figure
+
 from uascma.campaign.spec import parse_spec
 from uascma.campaign.store import open_existing
 from uascma.campaign.summary import cell_summaries
@@ -35,15 +37,11 @@ def rates_by_battery(summaries: Sequence[dict], p_obs: float, out: Path, *,
                      simulator: str = "") -> Path:
     """Completion and safety rate per battery health and policy at one P_o, 95 % bounds
     (``simulator`` names the runs in the title)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
     cells = [s for s in summaries if abs(s["p_obs"] - p_obs) < 1e-9 and s["runs"]]
     batteries = [b for b in "GMP" if any(s["battery"] == b for s in cells)]
     policies = [p for p in POLICY_STYLE if any(s["policy"] == p for s in cells)]
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.2), sharey=True)
+    fig = Figure(figsize=(11, 4.2))
+    axes = fig.subplots(1, 2, sharey=True)
     width = 0.8 / max(1, len(policies))
     for ax, metric, title in ((axes[0], "completion", "original flight plan completion rate"),
                               (axes[1], "safety", "safety rate")):
@@ -70,7 +68,6 @@ def rates_by_battery(summaries: Sequence[dict], p_obs: float, out: Path, *,
                  "(95 % Wilson bounds)")
     fig.tight_layout()
     atomic_write(out, lambda tmp: fig.savefig(tmp, format="png", dpi=120))
-    plt.close(fig)
     return out
 
 

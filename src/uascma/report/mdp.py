@@ -79,16 +79,14 @@ def sensitivity_figure(policy: MDPPolicy, out: str | Path, *, flight_status: str
     grid of MM x RM quadrants coloured safe / hazardous / critical / hyper-critical, with the
     optimal action written in each quadrant.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
+    from matplotlib.figure import Figure  # here: the policy tables need no matplotlib
     from matplotlib.patches import Patch, Rectangle
 
     grid = sensitivity_grid(policy, flight_status)
     bhs, mhs = FEATURES["BH"], FEATURES["MH"]
     names = {"G": "good", "M": "medium", "P": "poor"}
-    fig, axes = plt.subplots(len(mhs), len(bhs), figsize=(9.5, 8.5), squeeze=False)
+    fig = Figure(figsize=(9.5, 8.5))
+    axes = fig.subplots(len(mhs), len(bhs), squeeze=False)
     for col, bh in enumerate(bhs):
         for row, mh in enumerate(mhs):
             ax = axes[row][col]
@@ -115,7 +113,6 @@ def sensitivity_figure(policy: MDPPolicy, out: str | Path, *, flight_status: str
     out = Path(out)
     fmt = out.suffix.lstrip(".").lower() or "png"
     atomic_write(out, lambda tmp: fig.savefig(tmp, format=fmt, dpi=130))
-    plt.close(fig)
     return out
 
 

@@ -10,6 +10,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from matplotlib.figure import Figure
+
 from uascma.io import atomic_write
 
 POLICY_STYLE = {
@@ -39,14 +41,10 @@ def completion_vs_safety(summaries: Sequence[dict], battery: str, out: str | Pat
                          simulator: str = "Transition-matrix simulation") -> Path:
     """Completion rate against safe-flight rate, 95 % bounds, for one battery health
     (``simulator`` names the runs in the title)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
     cells = _cells(summaries, battery)
     top = max(s["p_obs"] for s in cells)
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig = Figure(figsize=(7.5, 5.5))
+    ax = fig.subplots()
     for s in cells:
         if s["policy"] in STATE_POLICIES and s["p_obs"] != top:
             continue
@@ -70,23 +68,17 @@ def completion_vs_safety(summaries: Sequence[dict], battery: str, out: str | Pat
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = _save(fig, Path(out))
-    plt.close(fig)
-    return path
+    return _save(fig, Path(out))
 
 
 def reward_vs_pobs(summaries: Sequence[dict], battery: str, out: str | Path, *,
                    simulator: str = "transition matrix") -> Path:
     """Mean undiscounted reward against P_o with 2-sigma bounds, for one battery health
     (``simulator`` names the runs in the title)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
     cells = _cells(summaries, battery)
     top = max(s["p_obs"] for s in cells)
-    fig, ax = plt.subplots(figsize=(7.5, 5.0))
+    fig = Figure(figsize=(7.5, 5.0))
+    ax = fig.subplots()
     policies = [p for p in POLICY_STYLE if any(s["policy"] == p for s in cells)]
     offsets = {p: (i - (len(policies) - 1) / 2) * 0.006 for i, p in enumerate(policies)}
     for policy in policies:
@@ -107,6 +99,4 @@ def reward_vs_pobs(summaries: Sequence[dict], battery: str, out: str | Path, *,
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    path = _save(fig, Path(out))
-    plt.close(fig)
-    return path
+    return _save(fig, Path(out))

@@ -13,6 +13,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from pathlib import Path
 
+from matplotlib.figure import Figure
+
 from uascma.report.tmat import BATTERY_NAMES, POLICY_STYLE, _save
 
 
@@ -28,12 +30,8 @@ def tradeoff_figure(curve: Sequence[dict], points: Sequence[dict], out: str | Pa
         battery: the battery health, for the title.
         horizon: what the probabilities cover, for the axis labels.
     """
-    import matplotlib
-
-    matplotlib.use("Agg")
-    from matplotlib import pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(7.5, 5.5))
+    fig = Figure(figsize=(7.5, 5.5))
+    ax = fig.subplots()
     xs = [c["p_failure"] for c in curve]
     ys = [c["p_complete"] for c in curve]
     ax.plot(xs, ys, "-", color="black", lw=1.8, label="constrained MDP (max completion s.t. "
@@ -72,5 +70,4 @@ def tradeoff_figure(curve: Sequence[dict], points: Sequence[dict], out: str | Pa
     ax.legend(fontsize=8, loc="center right")  # the lower corners hold Obs MDP points
     fig.tight_layout()
     _save(fig, Path(out))
-    plt.close(fig)
     return Path(out)

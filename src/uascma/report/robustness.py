@@ -1,0 +1,63 @@
+"""The figures of a robustness sweep (:mod:`uascma.analysis.robustness`), from its result
+document: which open parameter decides each claim (a heat map of total Sobol indices) and the
+Sobol indices of each output.
+
+Drawn on :class:`matplotlib.figure.Figure` objects (no pyplot state, no backend switch); the
+caller saves them (``fig.savefig``).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from matplotlib.figure import Figure
+
+
+def heatmap_figure(doc: Mapping[str, Any]) -> Figure:
+    """Claims x parameters: total Sobol index of each claim's verdict (1 = reproduced)."""
+    sob = doc["sobol"]
+    names = sob["parameters"]
+    claims = [k for k in sob["indices"] if k.startswith("claim.")]
+    mat = np.array([[0.0 if sob["indices"][c] is None else max(0.0, v)
+                     for v in (sob["indices"][c] or {"ST": [0] * len(names)})["ST"]]
+                    for c in claims])
+    fig = Figure(figsize=(max(10, 0.32 * len(names) + 4), 0.45 * len(claims) + 3))
+    ax = fig.add_subplot(1, 1, 1)
+    im = ax.imshow(np.clip(mat, 0, 1), aspect="auto", cmap="viridis", vmin=0, vmax=1)
+    ax.set_xticks(range(len(names)), names, rotation=90, fontsize=7)
+    frac = doc["claims"]
+    ax.set_yticks(range(len(claims)),
+                  [f"{c[6:]} ({frac[c[6:]]['fraction']:.0%})" for c in claims], fontsize=8)
+    fig.colorbar(im, ax=ax, label="total Sobol index of the verdict")
+    ax.set_title("Which open number decides each claim (label: share of models where it holds)")
+    fig.tight_layout()
+    return fig
+
+
+def outputs_figure(doc: Mapping[str, Any]) -> Figure:
+    """First-order and total Sobol indices of the four outputs, one panel each."""
+    sob = doc["sobol"]
+    names = sob["parameters"]
+    outputs = [k.removeprefix("output.") for k in sob["indices"] if k.startswith("output.")]
+    fig = Figure(figsize=(12, 10))
+    x = np.arange(len(names))
+    for k, out in enumerate(outputs, 1):
+        ax = fig.add_subplot(len(outputs), 1, k)
+        ind = sob["indices"][f"output.{out}"]
+        if ind is None:
+            continue
+        ax.bar(x - 0.2, ind["S1"], 0.4, yerr=ind["S1_conf"], label="first order", capsize=1)
+        ax.bar(x + 0.2, ind["ST"], 0.4, yerr=ind["ST_conf"], label="total", capsize=1)
+        ax.set_ylabel(out, fontsize=8)
+        ax.set_xticks(x, names if k == len(outputs) else [""] * len(names), rotation=90,
+                      fontsize=7)
+        if k == 1:
+            ax.legend(fontsize=8)
+    fig.suptitle("Sobol indices of the outputs per open parameter")
+    fig.tight_layout()
+    return fig
+
+
+__all__ = ["heatmap_figure", "outputs_figure"]
