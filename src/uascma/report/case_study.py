@@ -4,7 +4,7 @@ the motor currents, the action timeline over the abstract state, the 3-D flight 
 checkpoints and the landing site, and the flight's own map, time series, fault and landing
 figures.
 
-Drawn on :class:`matplotlib.figure.Figure` objects (no pyplot state, no backend switch).
+Drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 study): spall size and t_RUL, motor currents, t_EOD with the margins, IMM mode probabilities and
 the abstract state, from a :class:`uascma.hifi.diagnosis.faults.FaultMonitor`'s logs.
 
-Drawn on a :class:`matplotlib.figure.Figure` (no pyplot state, no backend switch).
+Drawn on a :class:`matplotlib.figure.Figure` (no global figure state, no backend switch).
 """
 
 from __future__ import annotations

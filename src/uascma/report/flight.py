@@ -1,7 +1,7 @@
 """Figures of a flight: 3-D path over the buildings, top-down map, time series.
 
 Every map figure carries the OpenStreetMap attribution (ODbL) of the default map. Figures are
-drawn on :class:`matplotlib.figure.Figure` objects (no pyplot state, no backend switch).
+drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch).
 """
 
 from __future__ import annotations

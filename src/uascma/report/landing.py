@@ -2,8 +2,9 @@
 figure), a map of one LandASAP decision, and the mission map with every landing site, the
 LandPract checkpoints and the stored landings.
 
-Drawn on :class:`matplotlib.figure.Figure` objects (no pyplot state). Every figure that shows the
-map carries the OpenStreetMap attribution (ODbL) when the map is the OSM extract.
+Drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch).
+Every figure that shows the map carries the OpenStreetMap attribution (ODbL) when the map is the
+OSM extract.
 """
 
 from __future__ import annotations

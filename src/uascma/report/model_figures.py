@@ -9,7 +9,8 @@ flight status and the battery health move by the builder's own rules (``NEXT_FLI
 the battery is constant in a flight), drawn as such. The system diagram is read from the
 executive's source (:func:`executive_calls`): what :class:`uascma.cma.executive.CMAExecutive` calls
 each second, found by walking its methods' syntax trees, so neither picture can drift from the
-code. Figures are :class:`matplotlib.figure.Figure` objects (no pyplot state).
+code. Figures are :class:`matplotlib.figure.Figure` objects (no global figure state, no backend
+switch).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 document: which open parameter decides each claim (a heat map of total Sobol indices) and the
 Sobol indices of each output.
 
-Drawn on :class:`matplotlib.figure.Figure` objects (no pyplot state, no backend switch); the
+Drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch); the
 caller saves them (``fig.savefig``).
 """
 
