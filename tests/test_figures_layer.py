@@ -85,7 +85,7 @@ out = Path(sys.argv[1])
 for m in pkgutil.walk_packages(uascma.report.__path__, "uascma.report."):
     importlib.import_module(m.name)
 from uascma.report.campaign import rates_by_battery
-from uascma.report.robustness import heatmap_figure
+from uascma.report.robustness import write_figures
 from uascma.report.tmat import POLICY_STYLE, completion_vs_safety, reward_vs_pobs
 from uascma.report.verify import tradeoff_figure
 
@@ -99,11 +99,11 @@ paths = [completion_vs_safety(cells, "G", out / "cvs.png"),
                                                                     p_complete=0.9)],
                          [dict(policy="noop", p_failure=0.2, p_complete=0.1)], out / "t.png",
                          battery="G")]
-doc = {"sobol": {"parameters": ["a", "b"], "indices": {"claim.c": {"ST": [0.2, 0.7]},
+ind = {"S1": [0.1, 0.2], "ST": [0.2, 0.7], "S1_conf": [0.01, 0.01], "ST_conf": [0.02, 0.02]}
+doc = {"sobol": {"parameters": ["a", "b"], "indices": {"output.completion": ind, "claim.c": ind,
                                                         "claim.d": {"ST": [0.9, 0.0]}}},
        "claims": {"c": {"fraction": 0.5}, "d": {"fraction": 1.0}}}
-heatmap_figure(doc).savefig(out / "heat.png", dpi=110)
-paths.append(out / "heat.png")
+paths += write_figures(doc, out)
 sizes = {p.name: list(struct.unpack(">II", p.read_bytes()[16:24])) for p in paths}
 print(json.dumps({"pyplot": "matplotlib.pyplot" in sys.modules,
                   "backend": matplotlib.get_backend(), "sizes": sizes}))
@@ -118,7 +118,7 @@ def test_drawing_keeps_the_users_backend_and_the_figure_sizes(tmp_path):
     assert doc["pyplot"] is False
     assert doc["backend"] == "svg"
     # figsize (inches) x dpi of each figure: (7.5, 5.5) and (7.5, 5.0) at 130, (11, 4.2) at 120,
-    # the trade-off (7.5, 5.5) at 130, the heat map (10, 3.9) at 110
+    # the trade-off (7.5, 5.5) at 130, the heat map (10, 3.9) and the Sobol bars (12, 10) at 110
     assert doc["sizes"] == {"cvs.png": [975, 715], "rvp.png": [975, 650],
                             "rbb.png": [1320, 504], "t.png": [975, 715],
-                            "heat.png": [1100, 429]}
+                            "heatmap.png": [1100, 429], "sobol.png": [1320, 1100]}

@@ -42,9 +42,8 @@ import numpy as np
 
 from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
-from uascma.io import atomic_write, atomic_write_json, atomic_write_text
+from uascma.io import atomic_write_json, atomic_write_text
 from uascma.model.open_params import OPEN_PARAMETERS, PARAMETER_INDEX, with_parameters
-from uascma.report.robustness import heatmap_figure, outputs_figure
 
 CELL = "robustness"
 STORE_DIR = "campaign"
@@ -572,17 +571,13 @@ def markdown(doc: Mapping[str, Any]) -> str:
 
 
 def write_report(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
-    """Analyse and write ``robustness.json``, ``robustness.md`` and, when the design is
-    complete, ``heatmap.png`` and ``sobol.png`` into ``out_dir``."""
+    """Analyse and write ``robustness.json`` and ``robustness.md`` into ``out_dir``; returns
+    the document, from which :func:`uascma.report.robustness.write_figures` draws
+    ``heatmap.png`` and ``sobol.png`` (``uascma robustness`` does)."""
     out = Path(out_dir)
     doc = analyse(spec, out)
     atomic_write_json(out / "robustness.json", doc)
     atomic_write_text(out / "robustness.md", markdown(doc))
-    if doc["sobol"] is not None:
-        for name, fig in (("heatmap.png", heatmap_figure(doc)),
-                          ("sobol.png", outputs_figure(doc))):
-            atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(tmp, format="png",
-                                                                      dpi=110))
     return doc
 
 

@@ -137,6 +137,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     from uascma.analysis.robustness import load_robustness_spec, run_robustness, write_report
     from uascma.campaign.runner import default_workers
     from uascma.cli.common import campaign_progress_bar, check_executor_args
+    from uascma.report.robustness import write_figures
 
     check_executor_args(args)
     spec = load_robustness_spec(args.spec)
@@ -152,6 +153,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
         print(f"{counts['run']} models evaluated, {counts['skipped']} already stored "
               f"(of {counts['models']})")
     doc = write_report(spec, args.out)
+    write_figures(doc, args.out)  # drawn from the document (uascma.report is above analysis)
     print(f"wrote {Path(args.out) / 'robustness.md'} ({doc['models_done']} of "
           f"{doc['models_expected']} models" + (", with the heat map" if doc["sobol"] else
                                                  "; Sobol indices once every model is done")

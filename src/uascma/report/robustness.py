@@ -2,17 +2,19 @@
 document: which open parameter decides each claim (a heat map of total Sobol indices) and the
 Sobol indices of each output.
 
-Drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch); the
-caller saves them (``fig.savefig``).
+Drawn on :class:`matplotlib.figure.Figure` objects (no global figure state, no backend switch).
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+
+from uascma.io import atomic_write
 
 
 def heatmap_figure(doc: Mapping[str, Any]) -> Figure:
@@ -37,7 +39,7 @@ def heatmap_figure(doc: Mapping[str, Any]) -> Figure:
 
 
 def outputs_figure(doc: Mapping[str, Any]) -> Figure:
-    """First-order and total Sobol indices of the four outputs, one panel each."""
+    """First-order and total Sobol indices of each output, one panel each."""
     sob = doc["sobol"]
     names = sob["parameters"]
     outputs = [k.removeprefix("output.") for k in sob["indices"] if k.startswith("output.")]
@@ -60,4 +62,17 @@ def outputs_figure(doc: Mapping[str, Any]) -> Figure:
     return fig
 
 
-__all__ = ["heatmap_figure", "outputs_figure"]
+def write_figures(doc: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
+    """``heatmap.png`` and ``sobol.png`` (PNG, 110 dpi, each written atomically) into
+    ``out_dir`` when the document has its Sobol indices (a complete design), else nothing."""
+    if doc.get("sobol") is None:
+        return []
+    out = Path(out_dir)
+    paths = []
+    for name, fig in (("heatmap.png", heatmap_figure(doc)), ("sobol.png", outputs_figure(doc))):
+        paths.append(atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(
+            tmp, format="png", dpi=110)))
+    return paths
+
+
+__all__ = ["heatmap_figure", "outputs_figure", "write_figures"]
