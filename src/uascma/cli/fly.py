@@ -60,18 +60,23 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
     if args.policy is not None:
         return _cmd_fly_cma(args)
+    from uascma.cma.abstraction import attach_abstraction
     from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS, fly_with_faults
     from uascma.hifi.mission import summary_json
     from uascma.jitcache import announce_compilation
 
     announce_compilation("fly")  # the first flight of an install compiles its kernels
     flown = {}
+
+    def setup(_sim, mon, mission) -> None:
+        attach_abstraction(mon)  # the MDP state and observation of each second: abstract.csv
+        flown["mission"] = mission  # for the figures of --out, drawn after the flight
+
     rec, mon = fly_with_faults(args.config, battery=args.battery, seed=args.seed,
                                wind_speed_m_s=args.wind_speed, out_dir=args.out,
                                spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                                random_faults=args.random_faults, battery_fade=args.battery_fade,
-                               p_obs=args.p_obs, fault_config=args.faults_config,
-                               setup=lambda _sim, _mon, mission: flown.update(mission=mission))
+                               p_obs=args.p_obs, fault_config=args.faults_config, setup=setup)
     _refuse_non_finite(rec)
     if args.out is not None:
         _write_figures(rec, flown["mission"], mon, args.out)

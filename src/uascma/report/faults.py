@@ -1,26 +1,37 @@
 """The fault layer's figure of a flight (``faults.png`` of ``uascma fly --out`` and of the case
 study): spall size and t_RUL, motor currents, t_EOD with the margins, IMM mode probabilities and
-the abstract state, from a :class:`uascma.hifi.diagnosis.faults.FaultMonitor`'s logs.
+the abstract state, from a :class:`uascma.hifi.diagnosis.faults.FaultMonitor`'s logs and the
+states of its observer (:class:`uascma.cma.abstraction.Abstraction`).
 
 Drawn on a :class:`matplotlib.figure.Figure` (no global figure state, no backend switch).
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 from matplotlib.figure import Figure
 
+from uascma.cma.abstraction import Abstraction
+
 if TYPE_CHECKING:
     from uascma.hifi.diagnosis.faults import FaultMonitor
 
 
-def figure_faults(mon: FaultMonitor, path: str | Path) -> Path:
+def figure_faults(mon: FaultMonitor, path: str | Path,
+                  states: Iterable[tuple[float, str]] | None = None) -> Path:
     """Spall size and t_RUL, motor currents, t_EOD and RM, IMM mode probabilities and the
     abstract state over the flight, with the spall onset, the jam and the IMM's declaration
-    marked; written to ``path`` (PNG, 90 dpi). Returns the path."""
+    marked; written to ``path`` (PNG, 90 dpi). Returns the path.
+
+    ``states``: ``(t_s, state)`` of each epoch for the abstract-state panel; by default those of
+    the monitor's observer when it is the decision layer's :class:`Abstraction`, else none.
+    """
+    if states is None and isinstance(mon.observer, Abstraction):
+        states = mon.observer.epoch_states()
     sec = np.asarray(mon.second_log)
     cur = np.asarray(mon.motor_current_log)
     imm = np.asarray(mon.imm_log)
@@ -47,7 +58,7 @@ def figure_faults(mon: FaultMonitor, path: str | Path) -> Path:
         ax[3].plot(imm[:, 0], imm[:, 2 + k], label="nominal" if k == 0 else f"rotor {k} out")
     ax[3].set_ylabel("IMM mode probability")
     ax[3].legend(ncol=4, fontsize=7)
-    rows = [r for r in mon.abstract_log.rows if r[4]]
+    rows = list(states or ())
     names = sorted({r[1] for r in rows})
     ax[4].step([r[0] for r in rows], [names.index(r[1]) for r in rows], where="post")
     ax[4].set_yticks(range(len(names)), names, fontsize=7)
