@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uascma.cma.abstraction import AbstractionLog
+from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 
 if TYPE_CHECKING:
@@ -41,12 +42,16 @@ _FADES = {"G": ("none",), "P": ("both",)}
 
 @dataclass(frozen=True)
 class ScenarioDistribution:
-    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions)."""
+    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions).
+
+    ``spall_probability`` and ``spall_onset_fraction``: ``None`` is the fault config's
+    (``configs/faults.toml`` ``[spall]``, the one source of their defaults; a campaign spec's
+    ``[hifi]`` table overrides them)."""
 
     wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
     wind_from_deg: tuple[float, float] = (0.0, 360.0)
-    spall_probability: float = 0.5
-    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
+    spall_probability: float | None = None
+    spall_onset_fraction: tuple[float, float] | None = None
     medium_fades: tuple[str, ...] = ("capacity", "power")
 
 
@@ -68,25 +73,30 @@ class Scenario:
 
 
 def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Generator, *,
-                  plan_duration_s: float, n_rotors: int) -> Scenario:
+                  plan_duration_s: float, n_rotors: int, fault_config: FaultConfig) -> Scenario:
     """Draw one scenario for a flight of battery health ``battery`` (G, M or P).
 
-    The draws are made in a fixed order and all of them every time (a spall's time and rotor are
-    drawn even when no spall occurs; the fade even for G and P), so that a run's wind, spall and
-    seed do not depend on the battery health or on the distribution of the other variables.
+    The draws are made in a fixed order and all of them every time (the flight's seed, the
+    wind, the fault draw :meth:`~uascma.hifi.diagnosis.faults.FaultPlan.draw` with the
+    distribution's spall probability and onset window or ``fault_config``'s, then the fade even
+    for G and P), so that a run's wind, spall and seed do not depend on the battery health or on
+    the distribution of the other variables. The scenario numbers its rotor 1..n, as users see
+    it (the fault draw's is 0-based).
     """
     if battery not in ("G", "M", "P"):
         raise ValueError(f"battery health must be G, M or P, not {battery!r}")
     seed = int(rng.integers(2**31 - 1))
     speed = float(rng.uniform(*dist.wind_speed_m_s))
     direction = float(rng.uniform(*dist.wind_from_deg)) % 360.0
-    occurs = bool(rng.random() < dist.spall_probability)
-    onset = float(plan_duration_s * rng.uniform(*dist.spall_onset_fraction))
-    rotor = int(rng.integers(n_rotors)) + 1
+    plan = FaultPlan.draw(fault_config, plan_duration_s, n_rotors, rng,
+                          probability=dist.spall_probability,
+                          onset_fraction=dist.spall_onset_fraction)
     medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
     fade = medium if battery == "M" else _FADES[battery][0]
-    return Scenario(seed, speed, direction, rotor if occurs else None,
-                    round(onset, 3) if occurs else None, fade)
+    if plan.spall_rotor is None:
+        return Scenario(seed, speed, direction, None, None, fade)
+    return Scenario(seed, speed, direction, plan.spall_rotor + 1,
+                    round(float(plan.spall_onset_s), 3), fade)
 
 
 def scenario_config(config, scenario: Scenario):
@@ -179,3 +189,68 @@ _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
 __all__ = ["Scenario", "ScenarioDistribution", "abstract_transitions", "draw_scenario",
            "fly_scenario", "scenario_config"]
+
+
+@dataclass
+class CampaignFlights:
+    """What every flight of a high-fidelity campaign shares, loaded once per worker: the
+    simulator, fault and landing configs, the scenario distribution and the planned mission.
+
+    This is the campaign layer's one door to the simulator (:mod:`uascma.campaign` imports no
+    physics): it draws a run's scenario (:meth:`draw`), flies it (:meth:`fly`) and builds the
+    LandPract database before the runs start (:meth:`prepare`). ``hifi`` in :meth:`load` is
+    any object with the fields of a campaign spec's ``[hifi]`` table
+    (:class:`uascma.campaign.spec.HifiCampaign`)."""
+
+    config: Any
+    fault_config: FaultConfig
+    landing_config: Any
+    distribution: ScenarioDistribution
+    mission: Any
+
+    @classmethod
+    def load(cls, hifi: Any) -> CampaignFlights:
+        """Load the configs a ``[hifi]`` table names and plan the mission (cached on disk)."""
+        from uascma.hifi.config import load_config
+        from uascma.hifi.contingency.config import load_landing_config
+        from uascma.hifi.diagnosis.faults import load_fault_config
+        from uascma.hifi.mission import build_mission
+
+        cfg = load_config(hifi.config)
+        dist = ScenarioDistribution(hifi.wind_speed_m_s, hifi.wind_from_deg,
+                                    hifi.spall_probability, hifi.spall_onset_fraction,
+                                    hifi.medium_fades)
+        return cls(cfg, load_fault_config(hifi.fault_config),
+                   load_landing_config(hifi.landing_config), dist, build_mission(cfg))
+
+    def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
+        """Run's scenario for battery health ``battery`` from the run's generator."""
+        return draw_scenario(self.distribution, battery, rng,
+                             plan_duration_s=self.mission.plan.duration_s,
+                             n_rotors=self.config.airframe.n_rotors,
+                             fault_config=self.fault_config)
+
+    def fly(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir
+            ) -> dict[str, Any]:
+        """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
+        return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
+                            fault_config=self.fault_config, landing_config=self.landing_config,
+                            cache_dir=cache_dir)
+
+    def prepare(self, cache_dir) -> None:
+        """Build (or load) the LandPract database the flights share, before the runs start."""
+        from uascma.cma.executive import landing_context
+
+        landing_context(self.config, self.mission, cache_dir, self.landing_config)
+
+
+def check_campaign_configs(hifi: Any) -> None:
+    """Load the simulator, fault and landing configs a ``[hifi]`` table names, so that a bad one
+    is one :class:`~uascma.errors.ConfigError` before a campaign writes anything."""
+    from uascma.hifi.config import load_config
+    from uascma.hifi.contingency.config import load_landing_config
+    from uascma.hifi.diagnosis.faults import load_fault_config
+
+    load_config(hifi.config)
+    load_fault_config(hifi.fault_config)
+    load_landing_config(hifi.landing_config)

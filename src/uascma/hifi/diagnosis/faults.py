@@ -43,12 +43,9 @@ from uascma.hifi.diagnosis.imm import (
     ImmParams,
     RotorFailureModel,
     SensorNoise,
-    commanded_thrusts_n,
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
-from uascma.hifi.vehicle import kernel_paths
-from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
 
@@ -202,15 +199,25 @@ class FaultPlan:
 
     @staticmethod
     def draw(cfg: FaultConfig, plan_duration_s: float, n_rotors: int,
-             rng: np.random.Generator) -> FaultPlan:
-        """Random faults (``--random-faults``): a spall with the config's probability, on a
-        uniformly chosen rotor, at a time uniform in the onset window of the plan."""
+             rng: np.random.Generator, *, probability: float | None = None,
+             onset_fraction: tuple[float, float] | None = None) -> FaultPlan:
+        """The random fault draw, the one of ``uascma fly --random-faults`` and of a campaign's
+        scenarios (:func:`uascma.cma.scenarios.draw_scenario`): a spall with ``probability``, at
+        a time uniform in ``onset_fraction`` of the plan's duration, on a uniformly chosen rotor
+        (0-based). Both default to the fault config's ``[spall]`` (``probability_per_flight``,
+        ``onset_min_fraction``, ``onset_max_fraction``); a campaign spec overrides them.
+
+        Three draws in this order whether or not a spall occurs (``rng.random()``,
+        ``rng.uniform``, ``rng.integers``), so that what the caller draws next does not depend
+        on the outcome."""
         sp = cfg.spall
-        low = _low_voltage(cfg)
-        # the same three draws whether or not a spall occurs
-        occurs = rng.random() < sp.probability_per_flight
-        t = plan_duration_s * rng.uniform(sp.onset_min_fraction, sp.onset_max_fraction)
+        p = sp.probability_per_flight if probability is None else probability
+        lo, hi = ((sp.onset_min_fraction, sp.onset_max_fraction) if onset_fraction is None
+                  else onset_fraction)
+        occurs = rng.random() < p
+        t = plan_duration_s * rng.uniform(lo, hi)
         rotor = int(rng.integers(n_rotors))
+        low = _low_voltage(cfg)
         if not occurs:
             return FaultPlan(low_voltage=low)
         return FaultPlan(rotor, float(t), low)
@@ -347,7 +354,7 @@ class FaultMonitor:
         if self._n % self._steps_per_epoch == 0:
             self._epoch(sim, t_s)
         if not self._use_model:
-            self._u = commanded_thrusts_n(sim)
+            self._u = sim.commanded_thrusts_n()
 
     def _declared(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
@@ -376,7 +383,7 @@ class FaultMonitor:
         self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x))
         self._use_model = (self.imm_input == "motor-model"
                            and getattr(sim, "thrust_model_acc", None) is not None)
-        self._u = commanded_thrusts_n(sim)
+        self._u = sim.commanded_thrusts_n()
         self._check(sim)
 
     def compiled_layer(self, sim):
@@ -385,7 +392,7 @@ class FaultMonitor:
         (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
         already run)."""
         if (not self.compiled or self.imm_input != "motor-model"
-                or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
+                or sim.pure):
             return None
         layer = self._layer
         if layer is not None and layer.sim is sim and not layer.used:
@@ -451,7 +458,7 @@ class FaultMonitor:
                                          float(t_rul), float(sim.t_eod_s), float(t_rem),
                                          self.battery_health))
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
-        self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
+        self.motor_current_log.append([t_s, *sim.motor_currents_a().tolist()])
 
     def finish(self, record) -> dict[str, Any]:
         """Tell the observer how the flight ended; return the JSON additions of ``uascma
@@ -487,15 +494,6 @@ class FaultMonitor:
         np.savetxt(p2, np.asarray(self.imm_log).reshape(-1, nm + 2), delimiter=",",
                    header=",".join(icols), comments="", fmt="%.6g")
         return [p1, p2, *(self.observer.save(d) if self.observer is not None else [])]
-
-
-def motor_currents_a(sim) -> np.ndarray:
-    """Per-motor current (n, A) drawn from the battery bus: shaft power / efficiency / voltage."""
-    vp = sim._vp
-    w = sim.x[13:]
-    p = sim.power_scale * vp[K.VP_KP] * w**3 / vp[K.VP_ETA]
-    v = max(float(sim.battery.out[K.BO_V]), 1e-6)
-    return p / v
 
 
 @dataclass(frozen=True)
