@@ -14,12 +14,13 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.contingency.config import RoofSiteSettings, load_landing_config
+from uascma.hifi.contingency.config import load_landing_config
 from uascma.hifi.world.city import City, LocalFrame
 from uascma.hifi.world.landing_sites import (
     CASTAGNO_COLUMNS,
     CastagnoSites,
     RoofSites,
+    RoofSiteSettings,
     default_castagno_path,
     load_castagno_csv,
     parse_castagno_csv,

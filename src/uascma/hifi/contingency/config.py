@@ -14,31 +14,12 @@ from pathlib import Path
 from uascma import schema
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
+from uascma.hifi.world.landing_sites import RoofSiteSettings, SiteSettings
 
 
 def default_landing_config_path() -> Path:
     """Path of the packaged landing config."""
     return packaged_config_path("landing.toml")
-
-
-@dataclass(frozen=True)
-class SiteSettings:
-    """Which landing sites are usable (``[sites]``)."""
-
-    max_risk: float
-    max_altitude_m: float
-    castagno_datum_offset_m: float
-    touchdown_height_m: float
-
-
-@dataclass(frozen=True)
-class RoofSiteSettings:
-    """The flat-roof extraction rule (``[roof_sites]``)."""
-
-    min_height_m: float
-    min_pad_radius_m: float
-    max_pad_radius_m: float
-    risk_at_min_pad: float
 
 
 @dataclass(frozen=True)

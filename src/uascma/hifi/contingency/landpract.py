@@ -43,10 +43,10 @@ from pathlib import Path
 import numpy as np
 
 from uascma.errors import ConfigError, ModelFileError
-from uascma.hifi.contingency.config import LandPractSettings, SiteSettings, default_landing_config
+from uascma.hifi.contingency.config import LandPractSettings, default_landing_config
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
-from uascma.hifi.world.landing_sites import LandingSite
+from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
 from uascma.io import atomic_write
 
 FORMAT_VERSION = 1

@@ -34,8 +34,29 @@ import numpy as np
 import shapely
 
 from uascma.errors import ModelFileError
-from uascma.hifi.contingency.config import RoofSiteSettings, SiteSettings
 from uascma.hifi.world.city import City, LocalFrame
+
+
+@dataclass(frozen=True)
+class SiteSettings:
+    """Which landing sites are usable (``[sites]`` of ``configs/landing.toml``, loaded by
+    :func:`uascma.hifi.contingency.config.load_landing_config`)."""
+
+    max_risk: float
+    max_altitude_m: float
+    castagno_datum_offset_m: float
+    touchdown_height_m: float
+
+
+@dataclass(frozen=True)
+class RoofSiteSettings:
+    """The flat-roof extraction rule (``[roof_sites]`` of ``configs/landing.toml``)."""
+
+    min_height_m: float
+    min_pad_radius_m: float
+    max_pad_radius_m: float
+    risk_at_min_pad: float
+
 
 CASTAGNO_COLUMNS = ("osm_id", "gps.lat", "gps.lon", "gps.alt", "landing_site_risk", "radius")
 
