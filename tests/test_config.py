@@ -59,6 +59,9 @@ def test_every_section_has_a_source(paper_config):
          "sums to"),
         ('JF = { NF = 0.0, SF = 0.0, JF = 1.0 }\n', "", "factors.motor_health.rows",
          "no row covers 'JF'"),
+        # a '*' row removed: the rows table is named, not a combination the file never wrote
+        ('"NoOp|*|*|RM0" = { RM0 = 0.99, RM1 = 0.01 }\n', "", "factors.reachability_margin.rows",
+         "no row covers 'NoOp|NF|G|RM0'"),
         ("value = 0.95", "value = 1.0", "discount.value", "[0, 1)"),
         ("value = 0.95", 'value = "high"', "discount.value", "must be a finite number"),
         ("MM = 0.082", "", "reward.w_S.MM", "missing"),
@@ -80,6 +83,9 @@ def test_bad_config_names_the_key(tmp_path, capsys, old, new, key_fragment, prob
         load_model_config(path)
     message = str(info.value)
     assert str(path) in message and key_fragment in message and problem in message
+    assert info.value.key is not None and info.value.key.startswith(key_fragment)
+    if "no row covers" in problem:  # the table the row is missing from, not an unwritten row
+        assert info.value.key == key_fragment
     # the CLI prints exactly one line and exits 2
     assert main(["model", "info", "--config", str(path)]) == 2
     err = capsys.readouterr().err.strip().splitlines()

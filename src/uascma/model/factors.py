@@ -121,7 +121,7 @@ class Factor:
             raise FactorError(
                 f"no row covers {combo!r} ({n_missing} parent combination(s) uncovered; "
                 f"add a row for it or a '*' row)",
-                key=combo,
+                key=None,  # the rows table is at fault, not a row of it (none names this combo)
             )
         return cls(name, parents, domains, child, table, source, tuple(rows.items()))
 
