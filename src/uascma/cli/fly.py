@@ -46,6 +46,13 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                           "--p-obs in (0.5, 1]")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
+    fly.add_argument("--observation", choices=("synthetic", "estimated"), default=None,
+                     help="the CMA's observations: synthetic (the paper's flips at P_o) or "
+                          "estimated (from the flight's estimators, issue 17; reference path); "
+                          "default: the fault config's")
+    fly.add_argument("--sensor-quality", metavar="Q", type=arg_float(1e-3, 1e3), default=None,
+                     help="estimated mode: divide every sensor noise level by Q; default: the "
+                          "fault config's [sensors] sensor_quality")
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
     fly.add_argument("--out", metavar="DIR", type=out_dir, default=None,
                      help="write time histories and figures into DIR")
@@ -60,7 +67,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
     if args.policy is not None:
         return _cmd_fly_cma(args)
-    from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS, fly_with_faults
+    from uascma.hifi.diagnosis.faults import (
+        ESTIMATED_SUMMARY_KEYS,
+        FAULT_SUMMARY_KEYS,
+        fly_with_faults,
+    )
     from uascma.hifi.mission import summary_json
     from uascma.jitcache import announce_compilation
 
@@ -69,10 +80,12 @@ def cmd_fly(args: argparse.Namespace) -> int:
                              wind_speed_m_s=args.wind_speed, out_dir=args.out,
                              spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                              random_faults=args.random_faults, battery_fade=args.battery_fade,
-                             p_obs=args.p_obs, fault_config=args.faults_config)
+                             p_obs=args.p_obs, fault_config=args.faults_config,
+                             observation=args.observation, sensor_quality=args.sensor_quality)
     _refuse_non_finite(rec)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
+    s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
     if args.json:
         print(dumps(s, indent=2))
     else:

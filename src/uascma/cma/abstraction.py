@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from uascma.cma import estimated
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
 
@@ -91,6 +92,9 @@ class AbstractionLog:
     """Per-epoch rows (``ABSTRACT_COLUMNS``) of the abstract state and the observation drawn."""
 
     rows: list[tuple] = field(default_factory=list)
+    #: ``ABSTRACT_COLUMNS``, plus ``uascma.cma.estimated.ESTIMATED_COLUMNS`` in the estimated
+    #: observation mode (:func:`observation_log`)
+    columns: tuple[str, ...] = ABSTRACT_COLUMNS
 
     def append(self, row: tuple) -> None:
         """Add one second's row (in the order of ``ABSTRACT_COLUMNS``)."""
@@ -98,7 +102,7 @@ class AbstractionLog:
 
     def column(self, name: str) -> list:
         """A column by name."""
-        i = ABSTRACT_COLUMNS.index(name)
+        i = self.columns.index(name)
         return [r[i] for r in self.rows]
 
     def state_indices(self) -> np.ndarray:
@@ -113,7 +117,7 @@ class AbstractionLog:
     def to_csv(self, path) -> None:
         """Write the rows as CSV with a header."""
         with open(path, "w") as fh:
-            fh.write(",".join(ABSTRACT_COLUMNS) + "\n")
+            fh.write(",".join(self.columns) + "\n")
             for r in self.rows:
                 fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in r)
                          + "\n")
@@ -121,13 +125,23 @@ class AbstractionLog:
 
 def record_epoch(log: AbstractionLog, sampler: ObservationSampler, t_s: float, fs: str, mh: str,
                  mm: float, bh: str, rm: float, t_rul_s: float, t_eod_s: float,
-                 t_remaining_s: float) -> str:
-    """Map one epoch to the abstract state, draw its observation, log both; returns the state."""
+                 t_remaining_s: float, estimate=None) -> str:
+    """Map one epoch to the abstract state, draw its observation, log both; returns the state.
+
+    ``estimate``: in the estimated observation mode, the epoch's
+    :class:`uascma.hifi.diagnosis.estimators.EpochEstimate`; the observation is then read off it
+    (:func:`uascma.cma.estimated.estimated_observation`) and the row gets the estimated columns.
+    """
     s = abstract_state(fs, mh, mm, bh, rm)
-    o = sampler.draw(s)
+    extra: tuple = ()
+    if estimate is None:
+        o = sampler.draw(s)
+    else:
+        o = estimated.estimated_observation(fs, estimate)
+        extra = estimated.estimate_columns(s, estimate)
     f = s.split("|")
     log.append((t_s, s, o, f[0], f[1], f[2], f[3], f[4], float(mm), float(rm), float(t_rul_s),
-                float(t_eod_s), float(t_remaining_s)))
+                float(t_eod_s), float(t_remaining_s), *extra))
     return s
 
 
@@ -137,10 +151,31 @@ def record_end(log: AbstractionLog, sampler: ObservationSampler, t_s: float, exi
     s = terminal_state(exit_status)
     o = sampler.draw(s)
     nan = float("nan")
-    log.append((t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan))
+    log.append((t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan)
+               + ("",) * (len(log.columns) - len(ABSTRACT_COLUMNS)))
     return s
 
 
-__all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "AbstractionLog", "ObservationSampler",
-           "abstract_state", "flight_status_of_plan", "margin_level", "record_end",
-           "record_epoch", "terminal_state"]
+OBSERVATION_MODES = ("synthetic", "estimated")
+
+
+def observation_log(mode: str) -> AbstractionLog:
+    """An empty log for observation mode ``synthetic`` (the paper's flips) or ``estimated``."""
+    if mode == "synthetic":
+        return AbstractionLog()
+    if mode == "estimated":
+        return AbstractionLog(columns=ABSTRACT_COLUMNS + estimated.ESTIMATED_COLUMNS)
+    raise ValueError(f"observation mode must be one of {', '.join(OBSERVATION_MODES)}, "
+                     f"not {mode!r}")
+
+
+def observation_accuracy(log: AbstractionLog) -> dict:
+    """Per factor (FS, MotorObs, RM, and all three), the fraction of the flight's epochs whose
+    observation equals the true one (an estimated-mode log)."""
+    return estimated.factor_accuracy(log.column("observation"), log.column("true_observation"))
+
+
+__all__ = ["ABSTRACT_COLUMNS", "OBSERVATION_MODES", "STATE_NAMES", "AbstractionLog",
+           "ObservationSampler", "abstract_state", "flight_status_of_plan", "margin_level",
+           "observation_accuracy", "observation_log", "record_end", "record_epoch",
+           "terminal_state"]

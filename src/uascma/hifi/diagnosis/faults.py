@@ -25,7 +25,7 @@ draw, the sensor noise and the observations, so changing ``P_o`` changes no phys
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -35,6 +35,7 @@ from uascma import validate
 from uascma.cma import abstraction as ab
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.estimators import FlightEstimators, SensorParams
 from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
@@ -86,6 +87,8 @@ class FaultConfig:
     low_voltage: LowVoltageSettings
     abstraction_rate_hz: float
     p_obs: float
+    sensors: SensorParams = field(default_factory=SensorParams)
+    observation: str = "synthetic"
 
 
 _SPALL = {"probability_per_flight": (0.0, 1.0), "onset_min_fraction": (0.0, 1.0),
@@ -105,8 +108,16 @@ _NOISE = {"position_xy_m": (1e-6, 100.0), "position_z_m": (1e-6, 100.0),
           "gyro_rad_s": (1e-7, 10.0)}
 _LV = {"time_s": (0.0, 1e6), "pack": (1, 16), "resistance_scale": (1.0, 1e4)}
 _ABS = {"rate_hz": (0.01, 10.0), "p_obs": (0.0, 1.0)}
-_TOP = {"spall", "bearing", "imm", "low_voltage_event", "abstraction"}
-_INTS = {"n_balls", "confirm_steps", "pack"}
+#: observation modes (``[abstraction] observation``): the paper's flips, or the estimators'
+OBSERVATION_MODES = ("synthetic", "estimated")
+_SENSORS = {"current_noise_a": (0.0, 100.0), "voltage_noise_v": (0.0, 10.0),
+            "accel_noise_density_ug_rthz": (0.0, 1e5), "vibration_band_hz": (1e-3, 1e5),
+            "vibration_background_m_s2": (0.0, 1e3), "defect_accel_m_s2_per_mm": (1e-6, 1e6),
+            "spall_false_alarm_rate": (1e-9, 0.5), "soc_initial_sigma": (1e-6, 0.5),
+            "soc_model_sigma_per_s": (0.0, 1.0), "rul_samples": (1, 100000),
+            "rul_quantile": (0.0, 1.0), "sensor_quality": (1e-3, 1e3)}
+_TOP = {"spall", "bearing", "imm", "low_voltage_event", "abstraction", "sensors"}
+_INTS = {"n_balls", "confirm_steps", "pack", "rul_samples"}
 
 
 def _table(data: dict, name: str, allowed: set[str], path: str) -> dict:
@@ -164,9 +175,17 @@ def load_fault_config(path: str | Path | None = None) -> FaultConfig:
         raise ConfigError(f"must be true or false, got {en!r}", key="low_voltage_event.enabled",
                           path=ps)
     low = LowVoltageSettings(enabled=en, **_nums(lt, _LV, "low_voltage_event", ps))
-    at = _nums(_table(data, "abstraction", set(_ABS), ps), _ABS, "abstraction", ps)
+    atab = _table(data, "abstraction", set(_ABS) | {"observation"}, ps)
+    at = _nums(atab, _ABS, "abstraction", ps)
+    mode = atab.get("observation", "synthetic")
+    if mode not in OBSERVATION_MODES:
+        raise ConfigError(f"must be one of {', '.join(OBSERVATION_MODES)}, got {mode!r}",
+                          key="abstraction.observation", path=ps)
+    sensors = SensorParams(**_nums(_table(data, "sensors", set(_SENSORS), ps), _SENSORS,
+                                   "sensors", ps))
     return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
-                       abstraction_rate_hz=at.get("rate_hz", 1.0), p_obs=at.get("p_obs", 1.0))
+                       abstraction_rate_hz=at.get("rate_hz", 1.0), p_obs=at.get("p_obs", 1.0),
+                       sensors=sensors, observation=mode)
 
 
 @dataclass(frozen=True)
@@ -209,6 +228,8 @@ def opposite_rotor(k: int, n_rotors: int) -> int:
 IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
 #: what ``uascma fly --json`` adds to the flight summary (issue 5)
 FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
+#: what it adds in the estimated observation mode (issue 17)
+ESTIMATED_SUMMARY_KEYS = ("observation", "observation_accuracy", "sensor_quality")
 SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
                         "t_eod_s")
 
@@ -231,6 +252,11 @@ class FaultMonitor:
     compiled layer; the benchmark times the two and the tests check they agree flight for
     flight. The reference path is also what runs with the plain-Python flight kernels
     (``pure=True``) and with ``imm_input="command"``.
+
+    ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
+    paper's observations (the true state's, flipped with ``1 - P_o``), or ``estimated``, read
+    off the flight's estimators (:mod:`uascma.hifi.diagnosis.estimators`, issue 17), which run
+    on the reference path only (``compiled`` is forced to False).
     """
 
     cfg: FaultConfig
@@ -241,6 +267,7 @@ class FaultMonitor:
     reconfigure: bool = True
     imm_input: str = "motor-model"
     compiled: bool = True
+    observation: str | None = None
     period_s: float = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
@@ -259,6 +286,19 @@ class FaultMonitor:
         self._rng_sensor = np.random.default_rng(s_sensor)
         p_obs = self.cfg.p_obs if self.p_obs is None else self.p_obs
         self.sampler = ab.ObservationSampler(p_obs, np.random.default_rng(s_obs))
+        if self.observation is None:
+            self.observation = self.cfg.observation
+        if self.observation not in OBSERVATION_MODES:
+            raise ValueError(f"observation must be one of {', '.join(OBSERVATION_MODES)}, not "
+                             f"{self.observation!r}")
+        self._est: FlightEstimators | None = None
+        if self.observation == "estimated":
+            # a third stream, spawned after the two above: the synthetic mode's are unchanged
+            (s_est,) = ss.spawn(1)
+            self._est = FlightEstimators(self.cfg.sensors, self.cfg.bearing,
+                                         np.random.default_rng(s_est))
+            self.abstract_log = ab.observation_log("estimated")
+            self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
                                     BearingSpallModel(self.cfg.bearing))
@@ -309,6 +349,8 @@ class FaultMonitor:
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
             self._declared(sim, t_s)
+        if self._est is not None:
+            self._est.step(sim.battery, dt)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
@@ -420,8 +462,17 @@ class FaultMonitor:
         rm = sim.reachability_margin
         rm = rm if math.isfinite(rm) or rm == float("-inf") else 1.0
         fs = ab.flight_status_of_plan(sim.plan.kind)
+        est = None
+        if self._est is not None:
+            w, f = self.predicted_rotor_load(sim)
+            st = sim.settings
+            est = self._est.epoch(battery=sim.battery, kernels=sim._k,
+                                  load_w=sim.predicted_load_w(), eod_step_s=st.eod_step_s,
+                                  eod_horizon_s=st.eod_horizon_s, t_remaining_s=t_rem,
+                                  spall_m=spall_m, rotor_speed_rad_s=w, rotor_thrust_n=f,
+                                  jam_declared=self.jam_detected_s is not None)
         ab.record_epoch(self.abstract_log, self.sampler, t_s, fs, mh, mm, self.battery_health,
-                        rm, t_rul, sim.t_eod_s, t_rem)
+                        rm, t_rul, sim.t_eod_s, t_rem, estimate=est)
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
         self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
 
@@ -430,7 +481,12 @@ class FaultMonitor:
         ab.record_end(self.abstract_log, self.sampler, record.flight_time_s,
                       record.exit_status.value)
         sp = self.spall
-        return {
+        out: dict[str, Any] = {}
+        if self.observation == "estimated":
+            out = {"observation": self.observation,
+                   "observation_accuracy": ab.observation_accuracy(self.abstract_log),
+                   "sensor_quality": self.cfg.sensors.sensor_quality}
+        return out | {
             "spall_time_s": None if sp is None or not sp.active else round(sp.onset_s, 3),
             "spall_rotor": None if sp is None else sp.rotor + 1,
             "jam_time_s": None if sp is None or sp.jam_time_s is None else round(sp.jam_time_s, 3),
@@ -645,12 +701,15 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
                          spall_rotor: int | None = None, random_faults: bool = False,
                          battery_fade: str | None = None, p_obs: float | None = None,
                          fault_config=None, pure: bool = False,
-                         reference_path: bool = False) -> FaultFlight:
+                         reference_path: bool = False, observation: str | None = None,
+                         sensor_quality: float | None = None) -> FaultFlight:
     """Build the flight :func:`fly_with_faults` flies, without flying it (same arguments).
 
     Returns a :class:`FaultFlight`; bad arguments raise :class:`uascma.errors.UascmaError`.
     ``reference_path``: run the fault monitor as a Python hook between 0.05 s chunks (the path
     before the compiled fault layer; :class:`FaultMonitor` ``compiled=False``).
+    ``observation``: ``synthetic`` or ``estimated`` (default: the fault config's);
+    ``sensor_quality``: overrides ``[sensors] sensor_quality``.
     """
     from uascma.errors import UascmaError
     from uascma.hifi.config import HifiConfig, load_config
@@ -672,6 +731,13 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
         raise UascmaError("--spall-rotor needs --spall-time")
     if p_obs is not None and not 0.0 <= p_obs <= 1.0:
         raise UascmaError(f"--p-obs {p_obs}: the observation accuracy must be in [0, 1]")
+    if observation is not None and observation not in OBSERVATION_MODES:
+        raise UascmaError(f"--observation must be one of {', '.join(OBSERVATION_MODES)}, not "
+                          f"{observation!r}")
+    if sensor_quality is not None:
+        if not 1e-3 <= sensor_quality <= 1e3:
+            raise UascmaError(f"--sensor-quality {sensor_quality}: must be in [0.001, 1000]")
+        fc = replace(fc, sensors=replace(fc.sensors, sensor_quality=float(sensor_quality)))
     n_rotors = cfg.airframe.n_rotors
     if spall_time_s is not None:
         if not spall_time_s >= 0.0:
@@ -697,7 +763,7 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     else:
         plan = FaultPlan(low_voltage=_low_voltage(fc))
     mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2],
-                       compiled=not (pure or reference_path))
+                       compiled=not (pure or reference_path), observation=observation)
     sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
     if fade is not None:
         fade.apply(sim.battery)
@@ -710,7 +776,8 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                     spall_time_s: float | None = None, spall_rotor: int | None = None,
                     random_faults: bool = False, battery_fade: str | None = None,
                     p_obs: float | None = None, fault_config=None, pure: bool = False,
-                    setup=None, reference_path: bool = False):
+                    setup=None, reference_path: bool = False, observation: str | None = None,
+                    sensor_quality: float | None = None):
     """Fly the config's delivery with the fault layer: what ``uascma fly`` runs.
 
     ``spall_time_s`` / ``spall_rotor`` (1-based, default 1): a spall at that time on that rotor;
@@ -723,13 +790,15 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     ``abstract.csv`` and ``faults.png``. Bad arguments raise :class:`uascma.errors.UascmaError`.
     ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
     flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
+    ``observation`` / ``sensor_quality``: see :func:`prepare_fault_flight`.
     """
     flight = prepare_fault_flight(config, battery=battery, seed=seed,
                                   wind_speed_m_s=wind_speed_m_s, spall_time_s=spall_time_s,
                                   spall_rotor=spall_rotor, random_faults=random_faults,
                                   battery_fade=battery_fade, p_obs=p_obs,
                                   fault_config=fault_config, pure=pure,
-                                  reference_path=reference_path)
+                                  reference_path=reference_path, observation=observation,
+                                  sensor_quality=sensor_quality)
     sim, mon, mission = flight.sim, flight.monitor, flight.mission
     if setup is not None:
         setup(sim, mon, mission)

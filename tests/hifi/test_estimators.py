@@ -1,0 +1,189 @@
+"""The estimated observation mode (issue 17): the flight's estimators and their observations."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from uascma.cma import estimated
+from uascma.errors import ConfigError
+from uascma.hifi.config import load_config
+from uascma.hifi.diagnosis.estimators import SensorParams, SocEKF, SpallIndicator
+from uascma.hifi.diagnosis.faults import load_fault_config
+from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.motor import BearingParams
+from uascma.model.pomdp import OBSERVATION_INDEX, observation_matrix
+from uascma.model.states import END_STATES, STATE_INDEX, STATE_NAMES
+
+DATA = Path(__file__).resolve().parents[1] / "data" / "observations"
+
+
+def _ekf_run(seed: int, sensors: SensorParams, duration_s: float = 120.0, dt_s: float = 0.1,
+             soc0: float = 0.9, sigma0: float = 0.03):
+    """A battery of the hifi config flown under a random load; the EKF on noisy readings.
+    Returns (times, true SoC, estimate, sigma) at each second."""
+    rng = np.random.default_rng(seed)
+    packs = [replace(p, soc_initial=soc0) for p in load_config().packs]
+    bat = Battery(packs)
+    guess = soc0 + sigma0 * rng.standard_normal()  # the prior the filter is told
+    ekf = SocEKF(bat.params, guess, sigma0, sensors)
+    n = round(duration_s / dt_s)
+    per_s = round(1.0 / dt_s)
+    out = []
+    power = 300.0
+    for k in range(1, n + 1):
+        power = float(np.clip(power + 20.0 * rng.standard_normal(), 150.0, 450.0))
+        bat.step(power, dt_s)
+        i_m = bat.out[K.BO_I] + ekf.sigma_i * rng.standard_normal()
+        v_m = bat.out[K.BO_V] + ekf.sigma_v * rng.standard_normal()
+        ekf.predict(i_m, dt_s)
+        ekf.update(v_m, i_m)
+        if k % per_s == 0:
+            out.append((k * dt_s, bat.soc, ekf.soc, ekf.soc_sigma))
+    return np.array(out)
+
+
+def test_soc_ekf_error_lies_within_its_own_covariance():
+    """NEES test (Bar-Shalom, Li & Kirubarajan 2001, ch. 5.4): over M independent runs the mean
+    of e^2 / P at a time is chi2(M) / M when the filter is consistent."""
+    sensors = SensorParams(soc_model_sigma_per_s=0.0)
+    m = 24
+    runs = np.stack([_ekf_run(seed, sensors) for seed in range(m)])  # (m, T, 4)
+    err = runs[:, :, 1] - runs[:, :, 2]
+    nees = err**2 / runs[:, :, 3] ** 2
+    lo, hi = stats.chi2.ppf([0.0005, 0.9995], m) / m
+    for t in (0, 9, 59, 119):  # 1 s, 10 s, 60 s, 120 s
+        assert lo <= nees[:, t].mean() <= hi, (t, nees[:, t].mean())
+    # and the filter learns: the spread falls well below the prior's 3 %
+    assert runs[:, -1, 3].max() < 0.01
+    assert np.abs(err[:, -1]).max() < 0.01
+
+
+def test_spall_indicator_false_alarms_and_detections_match_its_closed_form():
+    sensors = SensorParams()
+    bearing = BearingParams()
+    ind = SpallIndicator(sensors, bearing)
+    rng = np.random.default_rng(0)
+    n = 20000
+    fa = sum(ind.read(0.0, rng)[1] for _ in range(n))
+    assert stats.binomtest(fa, n, sensors.spall_false_alarm_rate).pvalue > 1e-3
+    a = bearing.initial_spall_m
+    det = sum(ind.read(a, rng)[1] for _ in range(n))
+    p = ind.detection_probability(a)
+    assert 0.5 < p < 0.9  # the config's documented calibration (~70 % at onset)
+    assert stats.binomtest(det, n, p).pvalue > 1e-3
+    # better sensors: fewer missed detections at the same false-alarm rate
+    better = SpallIndicator(replace(sensors, sensor_quality=2.0), bearing)
+    assert better.detection_probability(a) > p
+
+
+class _Est:
+    def __init__(self, **kw):
+        self.__dict__.update(kw)
+
+
+@pytest.mark.parametrize("state", [s for s in STATE_NAMES if s not in END_STATES])
+def test_perfect_estimates_give_the_observation_of_p_o_1(state):
+    """Estimates equal to the truth map to the observation the paper's model emits with
+    probability 1 at P_o = 1 (an independent construction: model.pomdp.observation_matrix)."""
+    fs, mh, mm, _bh, rm = state.split("|")
+    est = _Est(jam_declared=mh == "JF", spall_detected=mh == "SF",
+               motor_margin=-0.5 if mm == "MM0" else 0.5,
+               reachability_margin=-0.5 if rm == "RM0" else 0.5)
+    o = estimated.estimated_observation(fs, est)
+    row = observation_matrix(1.0)[STATE_INDEX[state]]
+    assert row[OBSERVATION_INDEX[o]] == 1.0
+    assert estimated.true_observation(state) == o
+
+
+def test_factor_accuracy_counts_each_factor():
+    obs = ["N|MM1|RM1", "N|MM0|RM1", "N|MM1|RM0", "N|JF|RM1"]
+    true = ["N|MM1|RM1", "N|MM1|RM1", "N|MM1|RM1", ""]
+    acc = estimated.factor_accuracy(obs, true)
+    assert acc == {"FS": 1.0, "MotorObs": 2 / 3, "RM": 2 / 3, "all": 1 / 3, "epochs": 3}
+
+
+@pytest.mark.parametrize(("text", "key"), [
+    ("[sensors]\nbogus = 1\n", "sensors.bogus"),
+    ("[sensors]\ncurrent_noise_a = -1\n", "sensors.current_noise_a"),
+    ("[sensors]\nrul_samples = 1.5\n", "sensors.rul_samples"),
+    ("[abstraction]\nobservation = \"psychic\"\n", "abstraction.observation"),
+])
+def test_bad_sensor_config_names_the_key(tmp_path, text, key):
+    p = tmp_path / "f.toml"
+    p.write_text(text)
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        load_fault_config(p)
+
+
+def test_packaged_config_defaults_are_the_dataclass_defaults():
+    fc = load_fault_config()
+    assert fc.observation == "synthetic"
+    assert fc.sensors == SensorParams()
+
+
+def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys):
+    """``uascma fly --random-faults --battery M --seed 3``: the abstraction CSV and the JSON
+    summary are those the base commit of issue 17 (47d94c1) wrote."""
+    from uascma.cli import main
+
+    out = tmp_path / "run"
+    assert main(["fly", "--random-faults", "--battery", "M", "--seed", "3", "--json", "--out",
+                 str(out)]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    doc.pop("wall_s")
+    doc.pop("realtime_factor")
+    assert doc == json.loads((DATA / "synthetic_M_seed3_summary.json").read_text())
+    assert (out / "abstract.csv").read_text() == (
+        DATA / "synthetic_M_seed3_abstract.csv").read_text()
+
+
+@pytest.fixture(scope="module")
+def estimated_flight(tmp_path_factory):
+    from uascma.cli import main
+
+    out = tmp_path_factory.mktemp("est") / "run"
+    import contextlib
+    import io
+
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["fly", "--observation", "estimated", "--spall-time", "60", "--battery", "M",
+                     "--seed", "3", "--json", "--out", str(out)]) == 0
+    return json.loads(buf.getvalue()), out
+
+
+def test_estimated_flight_logs_observed_and_true(estimated_flight):
+    doc, out = estimated_flight
+    lines = (out / "abstract.csv").read_text().splitlines()
+    head = lines[0].split(",")
+    assert head[: len(estimated.ESTIMATED_COLUMNS)] != list(estimated.ESTIMATED_COLUMNS)
+    assert head[-len(estimated.ESTIMATED_COLUMNS):] == list(estimated.ESTIMATED_COLUMNS)
+    rows = [dict(zip(head, line.split(","), strict=True)) for line in lines[1:]]
+    flying = [r for r in rows if r["FS"]]
+    for r in flying:
+        assert r["true_observation"] == estimated.true_observation(r["state"])
+        fs, motor, rm = r["observation"].split("|")
+        assert fs == r["FS"]  # FS is observed exactly
+        assert (motor == "JF") == (r["MH"] == "JF")  # the IMM's declaration is the jam's state
+        assert rm == ("RM0" if float(r["reachability_margin_est"]) < 0 else "RM1")
+    acc = doc["observation_accuracy"]
+    assert doc["observation"] == "estimated" and acc["epochs"] == len(flying)
+    assert acc["FS"] == 1.0
+    for f in ("MotorObs", "RM"):
+        k = estimated.FACTORS.index(f)
+        hits = sum(r["observation"].split("|")[k] == r["true_observation"].split("|")[k]
+                   for r in flying)
+        assert acc[f] == pytest.approx(hits / len(flying))
+    # the SoC estimate follows the pack's (seconds.csv), within a few of its own sigmas
+    sec = np.genfromtxt(out / "seconds.csv", delimiter=",", names=True)
+    soc_true = dict(zip(sec["t_s"], sec["soc"], strict=True))
+    z = [(float(r["soc_est"]) - soc_true[float(r["t_s"])]) / float(r["soc_sigma"])
+         for r in flying if float(r["t_s"]) in soc_true]
+    assert len(z) > 100 and np.mean(np.square(z)) < 4.0
