@@ -168,7 +168,7 @@ def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
         try:
             out = fly_scenario(policy, pomdp, scenario, p_obs=task.p_obs, config=cfg,
                                fault_config=faults, landing_config=landing,
-                               cache_dir=_landpract_cache())
+                               cache_dir=_landpract_cache(), observation=spec.hifi.observation)
         except Exception:  # this flight raised: record it, fly the task's other runs
             out = {"status": "error", "error": traceback.format_exc(),
                    "extra": {"scenario": scenario.as_dict()}}
@@ -196,10 +196,21 @@ def _cell_policy(spec: CampaignSpec, folder: Path, task: Task):
         if len(_CACHE) >= _CACHE_CELLS:
             _CACHE.pop(next(iter(_CACHE)))
         config = load_model_config(spec.model_config)
+        om = _observation_model(spec)
         policy = make_policy(task.policy, p_obs=task.p_obs, battery=task.battery, config=config,
-                             settings=_policy_settings(spec, folder))
-        _CACHE[key] = (policy, build_cma_pomdp(config, p_obs=task.p_obs, battery=task.battery))
+                             settings=_policy_settings(spec, folder), observation_model=om)
+        _CACHE[key] = (policy, build_cma_pomdp(config, p_obs=task.p_obs, battery=task.battery,
+                                               observation_model=om))
     return _CACHE[key]
+
+
+def _observation_model(spec: CampaignSpec):
+    """The learned observation matrix of a hifi spec's ``observation_model``, or None."""
+    if spec.hifi is None or spec.hifi.observation_model is None:
+        return None
+    from uascma.model.observations import load_observation_model
+
+    return load_observation_model(spec.hifi.observation_model)
 
 
 def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> None:
@@ -222,7 +233,8 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
         log(f"POMDP policy {i}/{len(cells)}: SARSOP at P_o {p:g}, battery {battery} (solved "
             f"once, cached in {folder / 'policies'})")
         make_policy("pomdp", p_obs=p, battery=battery, config=config,
-                    settings=_policy_settings(spec, folder))
+                    settings=_policy_settings(spec, folder),
+                    observation_model=_observation_model(spec))
 
 
 def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = False
@@ -266,6 +278,12 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     for path, default in ((spec.hifi.config, "hifi.toml"), (spec.hifi.fault_config, "faults.toml"),
                           (spec.hifi.landing_config, "landing.toml")):
         h.update(read_toml_bytes(path or packaged_config_path(default))[1])
+    if spec.hifi.observation_model is not None:  # a changed learned model is a changed setup
+        try:
+            h.update(Path(spec.hifi.observation_model).read_bytes())
+        except OSError as exc:
+            raise UascmaError(f"{spec.hifi.observation_model}: cannot read the observation "
+                              f"model ({exc.strerror})") from None
     return h.hexdigest()
 
 

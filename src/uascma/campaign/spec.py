@@ -32,6 +32,9 @@ the distributions each run's scenario is drawn from (:class:`HifiCampaign`; ever
     spall_onset_fraction = [0.15, 0.65]  # onset uniform in this fraction of the plan duration
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
+    observation = "synthetic"          # or "estimated": the CMA observes its estimators (issue 17)
+    observation_model = ""             # a learned observation model (.npz of `uascma calibrate
+                                       # --observations`) the cells' policies are made for
 
 A campaign with the online planner ``pomcp`` may set its budget in a ``[pomcp]`` table (every
 key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
@@ -62,6 +65,8 @@ SIMULATORS = ("tmat", "hifi")
 BATTERIES = ("G", "M", "P")
 #: the single fades battery health M may mean (``uascma.hifi.vehicle.degradation``)
 MEDIUM_FADES = ("capacity", "power")
+#: what the CMA observes in a hifi flight (``uascma.hifi.diagnosis.faults.OBSERVATION_MODES``)
+OBSERVATION_MODES = ("synthetic", "estimated")
 
 
 @dataclass(frozen=True)
@@ -88,6 +93,8 @@ class HifiCampaign:
     spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
     medium_fades: tuple[str, ...] = MEDIUM_FADES
     runs_per_task: int = 1
+    observation: str = "synthetic"
+    observation_model: str | None = None
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``[hifi]`` table."""
@@ -97,7 +104,9 @@ class HifiCampaign:
             "spall_probability": self.spall_probability,
             "spall_onset_fraction": list(self.spall_onset_fraction),
             "medium_fades": list(self.medium_fades), "runs_per_task": self.runs_per_task}
-        for key in ("config", "fault_config", "landing_config"):
+        if self.observation != "synthetic":
+            out["observation"] = self.observation
+        for key in ("config", "fault_config", "landing_config", "observation_model"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
         return out
@@ -148,6 +157,11 @@ class CampaignSpec:
         d.pop("path")
         if d["hifi"] is None:  # a transition-matrix spec's digest is what it always was
             d.pop("hifi")
+        else:  # so is a synthetic-observation hifi spec's (issue 17 added the two keys)
+            if d["hifi"]["observation"] == "synthetic":
+                d["hifi"].pop("observation")
+            if d["hifi"]["observation_model"] is None:
+                d["hifi"].pop("observation_model")
         if d["pomcp"] is None:  # so is a spec's without a [pomcp] table
             d.pop("pomcp")
         return d
@@ -306,7 +320,12 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
                         "hifi.spall_probability", path=path, lo=0.0, hi=1.0)
     fades = _string_list(tab.get("medium_fades", list(d.medium_fades)), "hifi.medium_fades",
                          MEDIUM_FADES, err)
+    mode = tab.get("observation", d.observation)
+    if mode not in OBSERVATION_MODES:
+        raise err(f"must be one of {', '.join(OBSERVATION_MODES)}, not {mode!r}",
+                  "hifi.observation")
     return HifiCampaign(
+        observation=mode, observation_model=config_path("observation_model"),
         config=config_path("config"), fault_config=config_path("fault_config"),
         landing_config=config_path("landing_config"),
         wind_speed_m_s=interval("wind_speed_m_s", 0.0, 30.0),

@@ -62,6 +62,14 @@ CREATE TABLE IF NOT EXISTS transitions (
     n INTEGER NOT NULL,            -- how many times the run went s -a-> s2
     PRIMARY KEY (cell, run, s, a, s2)
 );
+CREATE TABLE IF NOT EXISTS observations (
+    cell TEXT NOT NULL,
+    run INTEGER NOT NULL,
+    s INTEGER NOT NULL,            -- state index the observation was made in
+    o INTEGER NOT NULL,            -- observation index (uascma.model.pomdp.OBSERVATION_NAMES)
+    n INTEGER NOT NULL,            -- how many times (estimated-mode hifi flights; issue 17)
+    PRIMARY KEY (cell, run, s, o)
+);
 """
 
 
@@ -133,6 +141,7 @@ class ResultStore:
         with self._db:
             self._db.execute("DELETE FROM runs")
             self._db.execute("DELETE FROM transitions")
+            self._db.execute("DELETE FROM observations")
             self._db.execute("DELETE FROM meta")
 
     # -- runs -----------------------------------------------------------------------------
@@ -141,11 +150,13 @@ class ResultStore:
         """Insert one task's runs in a single transaction (all or nothing).
 
         A row's ``extra`` (a dict) is stored as JSON; its ``transitions`` (optional, a list of
-        ``(s, a, s2, n)``) go to the ``transitions`` table.
+        ``(s, a, s2, n)``) go to the ``transitions`` table, its ``observations`` (optional, a
+        list of ``(s, o, n)``: the observation made in each state) to the ``observations`` table.
         """
         columns = ("cell", "run", *RUN_COLUMNS)
         values = []
         counts = []
+        seen = []
         for r in rows:
             run = int(r["run"])
             extra = r.get("extra")
@@ -154,6 +165,8 @@ class ResultStore:
                                                                  allow_nan=False)))
             counts.extend((cell, run, int(s), int(a), int(s2), int(n))
                           for s, a, s2, n in r.get("transitions") or ())
+            seen.extend((cell, run, int(s), int(o), int(n))
+                        for s, o, n in r.get("observations") or ())
         placeholders = ", ".join("?" for _ in columns)
         with self._db:
             self._db.executemany(
@@ -161,6 +174,8 @@ class ResultStore:
             self._db.executemany(
                 "INSERT INTO transitions (cell, run, s, a, s2, n) VALUES (?, ?, ?, ?, ?, ?)",
                 counts)
+            self._db.executemany(
+                "INSERT INTO observations (cell, run, s, o, n) VALUES (?, ?, ?, ?, ?)", seen)
 
     def remove_runs(self, cell: str, runs: Sequence[int]) -> None:
         """Delete these runs of ``cell`` (and their transitions) in one transaction, so that a
@@ -168,6 +183,7 @@ class ResultStore:
         keys = [(cell, int(r)) for r in runs]
         with self._db:
             self._db.executemany("DELETE FROM transitions WHERE cell = ? AND run = ?", keys)
+            self._db.executemany("DELETE FROM observations WHERE cell = ? AND run = ?", keys)
             self._db.executemany("DELETE FROM runs WHERE cell = ? AND run = ?", keys)
 
     def done_runs(self) -> set[tuple[str, int]]:
@@ -211,6 +227,25 @@ class ResultStore:
             + " GROUP BY t.a, t.s, t.s2", params)
         for a, s, s2, n in cur:
             counts[a, s, s2] = n
+        return counts
+
+    def observation_counts(self, n_states: int, n_observations: int, *,
+                           policy: str | None = None, battery: str | None = None
+                           ) -> np.ndarray:
+        """Counts ``C[s, o]`` of the observations made in each state, summed over the stored
+        runs (status ``ok``), optionally of one policy or battery health only."""
+        where, params = ["r.status = 'ok'"], []
+        for column, value in (("policy", policy), ("battery", battery)):
+            if value is not None:
+                where.append(f"r.{column} = ?")
+                params.append(value)
+        counts = np.zeros((n_states, n_observations), dtype=np.int64)
+        cur = self._db.execute(
+            "SELECT t.s, t.o, SUM(t.n) FROM observations t JOIN runs r "
+            "ON r.cell = t.cell AND r.run = t.run WHERE " + " AND ".join(where)
+            + " GROUP BY t.s, t.o", params)
+        for s, o, n in cur:
+            counts[s, o] = n
         return counts
 
     def counts(self) -> dict[str, dict[str, int]]:

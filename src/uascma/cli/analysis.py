@@ -258,7 +258,53 @@ def add_solve_cmdp(solve_subparsers: argparse._SubParsersAction) -> None:
 
 # --- calibrate -------------------------------------------------------------------------------
 
+def _cmd_calibrate_observations(args: argparse.Namespace) -> int:
+    """``uascma calibrate --observations DIR --out F.npz``: the observation model (issue 17)."""
+    from uascma.campaign.store import open_existing
+    from uascma.model.observations import ObservationModel
+    from uascma.model.pomdp import OBSERVATION_NAMES
+    from uascma.model.states import STATE_NAMES
+
+    k = 2.0 if args.prior_strength is None else args.prior_strength
+    if not k > 0:
+        raise CLIError(f"--prior-strength {k}: must be > 0")
+    if not 0.0 <= args.prior_p_obs <= 1.0:
+        raise CLIError(f"--prior-p-obs {args.prior_p_obs}: must be in [0, 1]")
+    if args.out.suffix.lower() != ".npz":
+        raise CLIError(f"--out {args.out}: the observation model is a .npz file")
+    with open_existing(args.dir) as store:
+        counts = store.observation_counts(len(STATE_NAMES), len(OBSERVATION_NAMES),
+                                          policy=args.policy, battery=args.battery)
+    if counts.sum() == 0:
+        raise CLIError(f"{args.dir}: the store holds no observations"
+                       + (" for that selection" if (args.policy or args.battery) else
+                          " (only hifi campaigns with [hifi] observation = \"estimated\" "
+                          "record them)"))
+    model = ObservationModel.from_counts(counts, prior_strength=k, prior_p_obs=args.prior_p_obs,
+                                         source=str(args.dir))
+    model.save(args.out)
+    acc = model.effective_accuracies()
+    if args.json:
+        print_json({"observations": int(counts.sum()), "prior_strength": k,
+                    "prior_p_obs": args.prior_p_obs, "factors": acc})
+    else:
+        print(f"{int(counts.sum())} observations; prior: the paper's rows at P_o "
+              f"{args.prior_p_obs:g}, {k:g} pseudo-counts per row")
+        print(f"{'factor | true condition':<24} {'n':>7}  {'P(right)':>8}  95 % interval     "
+              "readings")
+        for key, v in acc.items():
+            lo, hi = v["interval"]
+            reads = ", ".join(f"{r} {p:.4f}" for r, p in v["readings"].items())
+            print(f"{key:<24} {v['n']:>7}  {v['p_right']:>8.4f}  [{lo:.4f}, {hi:.4f}]  {reads}")
+    print(f"wrote {args.out}", file=sys.stderr)
+    return 0
+
+
 def _cmd_calibrate(args: argparse.Namespace) -> int:
+    if args.observations:
+        return _cmd_calibrate_observations(args)
+    if args.prior_strength is None:
+        args.prior_strength = 100.0
     from uascma.campaign.store import open_existing
     from uascma.model.calibrate import calibrate_from_counts, write_calibrated_config
     from uascma.model.config import load_model_config
@@ -297,9 +343,19 @@ def add_calibrate(sub: argparse._SubParsersAction) -> None:
                     "the config's rows, write the calibrated model as an ordinary config, and "
                     "report per factor the transitions the config forbids or under-weights.")
     cal.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder (results.sqlite)")
-    cal.add_argument("--out", type=out_file, required=True, metavar="MODEL.toml")
-    cal.add_argument("--prior-strength", type=arg_float(), default=100.0, metavar="K",
-                     help="pseudo-counts of the prior per factor row (default 100)")
+    cal.add_argument("--out", type=out_file, required=True, metavar="MODEL.toml",
+                     help="the calibrated model config (.toml); with --observations the "
+                          "observation model (.npz)")
+    cal.add_argument("--observations", action="store_true",
+                     help="estimate the observation model P(o | s') per factor instead, from "
+                          "the observations of a hifi campaign in the estimated observation "
+                          "mode (issue 17); solvers take it with --observation-model")
+    cal.add_argument("--prior-p-obs", type=arg_float(), default=0.9, metavar="P",
+                     help="with --observations: the prior rows are the paper's at this P_o "
+                          "(default 0.9)")
+    cal.add_argument("--prior-strength", type=arg_float(), default=None, metavar="K",
+                     help="pseudo-counts of the prior per factor row (default 100; with "
+                          "--observations 2)")
     cal.add_argument("--policy", default=None, metavar="NAME", help="only runs of this policy")
     cal.add_argument("--battery", choices=BATTERY_HEALTHS, default=None,
                      help="only runs with this battery health")

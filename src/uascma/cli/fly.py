@@ -50,6 +50,9 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="the CMA's observations: synthetic (the paper's flips at P_o) or "
                           "estimated (from the flight's estimators, issue 17; reference path); "
                           "default: the fault config's")
+    fly.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
+                     help="with --policy: make the policy for this learned observation model "
+                          "(uascma calibrate --observations) instead of the paper's at --p-obs")
     fly.add_argument("--sensor-quality", metavar="Q", type=arg_float(1e-3, 1e3), default=None,
                      help="estimated mode: divide every sensor noise level by Q; default: the "
                           "fault config's [sensors] sensor_quality")
@@ -141,15 +144,22 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         health = cfg.with_overrides(battery=args.battery).battery_health
     cache = default_cache_dir()
     mc = load_model_config()
+    om = None
+    if args.observation_model is not None:
+        from uascma.model.observations import load_observation_model
+
+        om = load_observation_model(args.observation_model)
     policy = make_policy(args.policy, p_obs=p_obs, battery=health, config=mc,
-                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)))
-    pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health)
+                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)),
+                         observation_model=om)
+    pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health, observation_model=om)
     rec, _, _, _ = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg, out_dir=args.out,
                                 battery=args.battery, seed=args.seed,
                                 wind_speed_m_s=args.wind_speed, spall_time_s=args.spall_time,
                                 spall_rotor=args.spall_rotor, random_faults=args.random_faults,
                                 battery_fade=args.battery_fade, p_obs=p_obs,
-                                fault_config=args.faults_config)
+                                fault_config=args.faults_config, observation=args.observation,
+                                sensor_quality=args.sensor_quality)
     _refuse_non_finite(rec)
     s = summary_document(rec)
     if args.json:

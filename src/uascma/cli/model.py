@@ -133,6 +133,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     pomdp.add_argument("file", nargs="?", metavar="FILE.pomdp", type=Path,
                        help="a Cassandra .pomdp file (.gz accepted); or use --p-obs")
     add_cma_pomdp_args(pomdp, required=False)
+    pomdp.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
+                       help="the CMA POMDP with this learned observation model (uascma "
+                            "calibrate --observations) instead of the paper's at --p-obs")
     pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop")
     pomdp.add_argument("--precision", metavar="E", type=arg_float(), default=1e-3,
                        help="SARSOP: stop when upper - lower <= E at b0 (default 1e-3)")
@@ -150,7 +153,17 @@ POMDP_SOLVERS = ("sarsop", "qmdp", "fib")
 
 
 def _pomdp_from_args(args: argparse.Namespace):
-    """The model to solve: a .pomdp file, or the CMA POMDP built from --p-obs."""
+    """The model to solve: a .pomdp file, or the CMA POMDP built from --p-obs (or with a learned
+    observation model)."""
+    if args.observation_model is not None:
+        from uascma.model.config import load_model_config
+        from uascma.model.observations import load_observation_model
+        from uascma.model.pomdp import build_cma_pomdp
+
+        if args.file is not None or args.p_obs is not None:
+            raise CLIError("--observation-model builds the CMA POMDP: no FILE.pomdp or --p-obs")
+        return build_cma_pomdp(load_model_config(args.config), p_obs=1.0, battery=args.battery,
+                               observation_model=load_observation_model(args.observation_model))
     if (args.file is None) == (args.p_obs is None):
         raise CLIError("give either FILE.pomdp or --p-obs P (not both)")
     if args.file is not None:

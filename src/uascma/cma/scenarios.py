@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 
 #: fades by battery health (M: one of the campaign's ``medium_fades``)
@@ -106,8 +107,22 @@ def abstract_transitions(monitor, executive) -> list[tuple[int, int, int, int]]:
     return [(s, a, s2, n) for (s, a, s2), n in sorted(counts.items())]
 
 
+def abstract_observations(monitor) -> list[tuple[int, int, int]]:
+    """The flight's ``(s, o, count)``: the observation made in each in-flight state (rows of an
+    estimated-mode log only; the end states' are not observations of the estimators)."""
+    log = monitor.abstract_log
+    if "true_observation" not in log.columns:
+        return []
+    counts: Counter = Counter()
+    for s, o, t in zip(log.column("state"), log.column("observation"),
+                       log.column("true_observation"), strict=True):
+        if t:
+            counts[(STATE_INDEX[s], OBSERVATION_INDEX[o])] += 1
+    return [(s, o, n) for (s, o), n in sorted(counts.items())]
+
+
 def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
-                 landing_config, cache_dir) -> dict[str, Any]:
+                 landing_config, cache_dir, observation: str | None = None) -> dict[str, Any]:
     """Fly one scenario with ``policy`` in the loop; returns the run's outcome.
 
     ``pomdp``: the CMA POMDP the policy was made for (its rewards score the run, as the
@@ -118,7 +133,10 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     ``landed_emergency``, ``terminated``, ``failed``, ``safe`` (0/1), ``steps`` (decisions),
     ``reward``, ``p_minmax`` (the smallest probability of the belief's most likely state over the
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
-    exit status and reason, flight time, landing site, actions taken).
+    exit status and reason, flight time, landing site, actions taken); in the estimated
+    observation mode (``observation="estimated"``, issue 17) also ``observations``
+    (:func:`abstract_observations`) and the flight's per-factor observation accuracy in
+    ``extra``.
     """
     from uascma.cma.executive import fly_with_cma
 
@@ -127,7 +145,7 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         policy, pomdp, cache_dir=cache_dir, config=flight_cfg, forecast_config=config,
         landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor)
+        spall_rotor=scenario.spall_rotor, observation=observation)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
@@ -152,6 +170,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
                                    if d.executed != "NoOp"), None),
         "action_counts": dict(sorted(actions.items())),
     }
+    if "observation_accuracy" in x:
+        extra["observation_accuracy"] = x["observation_accuracy"]
     safe = bool(x["safe"])
     return {
         "completed_original": int(bool(x["original_plan_completed"])),
@@ -163,11 +183,13 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         "reward": reward,
         "p_minmax": min(p_map),
         "transitions": transitions,
+        "observations": abstract_observations(monitor),
         "extra": extra,
     }
 
 
 _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
-__all__ = ["Scenario", "ScenarioDistribution", "abstract_transitions", "draw_scenario",
+__all__ = ["Scenario", "ScenarioDistribution", "abstract_observations", "abstract_transitions",
+           "draw_scenario",
            "fly_scenario", "scenario_config"]

@@ -117,7 +117,8 @@ def initial_belief(config: ModelConfig, battery: str) -> np.ndarray:
 
 def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery: str = "G",
                     terminal_observation: str | np.ndarray = DEFAULT_TERMINAL_OBSERVATION,
-                    check: bool = True) -> TabularPOMDP:
+                    check: bool = True, observation_model: np.ndarray | None = None
+                    ) -> TabularPOMDP:
     """Build the CMA POMDP (112 states, 4 actions, 18 observations).
 
     Args:
@@ -126,10 +127,15 @@ def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery:
         battery: ``G``, ``M``, ``P`` (known battery health) or ``unknown`` (the config's prior).
         terminal_observation: what C, T, FL and E emit (see the module docstring).
         check: run :func:`~uascma.pomdp.tabular.check_pomdp` and raise on any problem.
+        observation_model: a ``(112, 18)`` ``P(o | s')`` to use instead of the paper's model at
+            ``p_obs`` (a learned one: :func:`uascma.model.observations.load_observation_model`;
+            issue 17).
     """
     config = load_model_config() if config is None else config
     mdp = build_cma_mdp(config, check=check)
-    obs = sparse.csr_array(observation_matrix(p_obs, terminal_observation))
+    obs = sparse.csr_array(observation_matrix(p_obs, terminal_observation)
+                           if observation_model is None else np.asarray(observation_model,
+                                                                        dtype=float))
     pomdp = TabularPOMDP(
         transitions=tuple(sparse.csr_array(t) for t in mdp.transitions),
         observations=tuple(obs.copy() for _ in mdp.actions),

@@ -15,6 +15,8 @@ import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
+import numpy as np
+
 from uascma import __version__
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import atomic_write_json
@@ -92,12 +94,15 @@ class PolicySettings:
 
 
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
-                  settings: PolicySettings) -> AlphaVectorPolicy:
+                  settings: PolicySettings, observation_model=None) -> AlphaVectorPolicy:
     from uascma.pomdp.sarsop import SARSOPSolver
 
     key = {"config_sha256": config.sha256, "p_obs": p_obs, "battery": battery,
            "precision": settings.sarsop_precision, "timeout": settings.sarsop_timeout,
            "version": __version__}
+    if observation_model is not None:  # a learned observation model (issue 17)
+        key["observation_model_sha256"] = hashlib.sha256(
+            np.ascontiguousarray(observation_model, dtype=float).tobytes()).hexdigest()
     path = None
     if settings.cache_dir is not None:
         digest = hashlib.sha256(json.dumps(key, sort_keys=True, allow_nan=False)
@@ -108,7 +113,8 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                 return AlphaVectorPolicy.load(path)
             except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
                 print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
-    pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
+    pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
+                            observation_model=observation_model)
     solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
                           verbose=settings.verbose)
     policy, info = solver.solve_info(pomdp)
@@ -123,7 +129,7 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
 
 
 def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | None = None,
-                settings: PolicySettings | None = None) -> Policy:
+                settings: PolicySettings | None = None, observation_model=None) -> Policy:
     """Build the policy called ``name`` (one of :data:`POLICY_NAMES`).
 
     Args:
@@ -132,7 +138,10 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
         battery: ``G``, ``M``, ``P`` or ``unknown``: the initial belief's battery health.
         config: the model config (the paper's when ``None``).
         settings: how to solve the POMDP policies.
+        observation_model: a ``(112, 18)`` observation matrix to make the belief-based policies
+            for instead of the paper's model at ``p_obs`` (a learned one, issue 17).
     """
+    om = observation_model
     if name not in POLICY_NAMES:
         raise UascmaError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})")
     config = load_model_config() if config is None else config
@@ -145,25 +154,25 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
         from uascma.policies.online import POMCPPolicy
         from uascma.pomdp.pomcp import POMCPPlanner
 
-        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
         rollout = ValueIteration().solve(build_cma_mdp(config)).actions
         return POMCPPolicy(POMCPPlanner(pomdp, settings.pomcp_settings(), rollout),
                            seed=settings.pomcp_seed)
     if name in ("pomdp", "qmdp"):
-        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
         if name == "qmdp":
             from uascma.pomdp.qmdp import QMDPSolver
 
             alpha = QMDPSolver().solve(pomdp)
         else:
-            alpha = _solve_sarsop(config, p_obs, battery, settings)
+            alpha = _solve_sarsop(config, p_obs, battery, settings, om)
         return AlphaVectorBeliefPolicy(alpha, pomdp.available, name=name)
     mdp_policy = ValueIteration().solve(build_cma_mdp(config))
     if name == "true-mdp":
         return TrueMDPPolicy(mdp_policy)
     if name == "map-mdp":
         return MAPMDPPolicy(mdp_policy)
-    pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery)
+    pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
     return ObsMDPPolicy(mdp_policy, pomdp.initial_belief)
 
 
