@@ -161,3 +161,30 @@ def test_cli_calibrate_observations_errors(tmp_path, capsys):
     assert main(["calibrate", "--observations", str(tmp_path / "empty"), "--out",
                  str(tmp_path / "o.toml")]) == 2
     assert ".npz" in capsys.readouterr().err
+
+
+def test_campaign_spec_observation_keys(tmp_path):
+    from uascma.campaign.spec import load_spec, parse_spec
+    from uascma.configio import packaged_config_path
+    from uascma.errors import ConfigError
+
+    base = {"simulator": "hifi", "policies": ["noop"], "p_obs": [1.0], "batteries": ["G"],
+            "runs_per_cell": 1, "master_seed": 1}
+    plain = parse_spec(base)
+    assert plain.hifi.observation == "synthetic" and plain.observation_model is None
+    # a spec without the new keys keeps its digest: the keys are absent from its content
+    assert "observation" not in plain.as_dict()["hifi"]
+    assert "observation_model" not in plain.as_dict()
+    est = parse_spec({**base, "hifi": {"observation": "estimated"},
+                      "observation_model": "m.npz"}, path=str(tmp_path / "s.toml"))
+    assert est.hifi.observation == "estimated"
+    assert est.observation_model == str(tmp_path / "m.npz")
+    assert est.digest != plain.digest
+    assert parse_spec(est.to_mapping(), path=str(tmp_path / "s.toml")) == est
+    for bad, key in (({"hifi": {"observation": "noisy"}}, "hifi.observation"),
+                     ({"observation_model": 3}, "observation_model")):
+        with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+            parse_spec({**base, **bad})
+    for name in ("observations-synthetic", "observations-learned", "observations-calibration"):
+        spec = load_spec(packaged_config_path(f"campaigns/{name}.toml"))
+        assert spec.hifi.observation == "estimated"

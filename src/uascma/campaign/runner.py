@@ -107,10 +107,12 @@ def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
         if len(_CACHE) >= _CACHE_CELLS:
             _CACHE.pop(next(iter(_CACHE)))
         config = load_model_config(spec.model_config)
+        om = _observation_model(spec)
         policy = make_policy(task.policy, p_obs=task.p_obs, battery=task.battery, config=config,
-                             settings=_policy_settings(spec, folder))
+                             settings=_policy_settings(spec, folder), observation_model=om)
         sim = TransitionMatrixSimulator(build_cma_pomdp(config, p_obs=task.p_obs,
-                                                        battery=task.battery))
+                                                        battery=task.battery,
+                                                        observation_model=om))
         _CACHE[key] = (policy, sim)
     policy, sim = _CACHE[key]
     r = sim.simulate(policy, runs=task.runs, steps=spec.steps, seed=spec.master_seed,
@@ -205,12 +207,12 @@ def _cell_policy(spec: CampaignSpec, folder: Path, task: Task):
 
 
 def _observation_model(spec: CampaignSpec):
-    """The learned observation matrix of a hifi spec's ``observation_model``, or None."""
-    if spec.hifi is None or spec.hifi.observation_model is None:
+    """The learned observation matrix of the spec's ``observation_model``, or None."""
+    if spec.observation_model is None:
         return None
     from uascma.model.observations import load_observation_model
 
-    return load_observation_model(spec.hifi.observation_model)
+    return load_observation_model(spec.observation_model)
 
 
 def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> None:
@@ -259,11 +261,32 @@ def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = F
         store.close()
         raise UascmaError(f"{folder}: the simulator's configs (hifi, faults, landing) changed "
                           "since the campaign started; use --force-new to start again")
+    om_sha = _observation_model_sha256(spec)
+    if meta and not force_new and meta.get("observation_model_sha256") != om_sha:
+        store.close()
+        raise UascmaError(f"{folder}: the observation model {spec.observation_model} changed "
+                          "since the campaign started; use --force-new to start again")
     if force_new:
         store.clear()
-    store.set_meta({"spec": spec.to_mapping(), "spec_digest": spec.digest, "version": __version__,
-                    "config_sha256": config.sha256, "simulator_configs_sha256": simulator_sha})
+    meta_new = {"spec": spec.to_mapping(), "spec_digest": spec.digest, "version": __version__,
+                "config_sha256": config.sha256, "simulator_configs_sha256": simulator_sha}
+    if om_sha is not None:
+        meta_new["observation_model_sha256"] = om_sha
+    store.set_meta(meta_new)
     return store
+
+
+def _observation_model_sha256(spec: CampaignSpec) -> str | None:
+    """SHA-256 of the spec's observation model file (None without one)."""
+    import hashlib
+
+    if spec.observation_model is None:
+        return None
+    try:
+        return hashlib.sha256(Path(spec.observation_model).read_bytes()).hexdigest()
+    except OSError as exc:
+        raise UascmaError(f"{spec.observation_model}: cannot read the observation model "
+                          f"({exc.strerror})") from None
 
 
 def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
@@ -278,12 +301,6 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     for path, default in ((spec.hifi.config, "hifi.toml"), (spec.hifi.fault_config, "faults.toml"),
                           (spec.hifi.landing_config, "landing.toml")):
         h.update(read_toml_bytes(path or packaged_config_path(default))[1])
-    if spec.hifi.observation_model is not None:  # a changed learned model is a changed setup
-        try:
-            h.update(Path(spec.hifi.observation_model).read_bytes())
-        except OSError as exc:
-            raise UascmaError(f"{spec.hifi.observation_model}: cannot read the observation "
-                              f"model ({exc.strerror})") from None
     return h.hexdigest()
 
 

@@ -33,8 +33,11 @@ the distributions each run's scenario is drawn from (:class:`HifiCampaign`; ever
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
     observation = "synthetic"          # or "estimated": the CMA observes its estimators (issue 17)
-    observation_model = ""             # a learned observation model (.npz of `uascma calibrate
-                                       # --observations`) the cells' policies are made for
+
+Either simulator's spec may name, at the top level, ``observation_model = "F.npz"``: a learned
+observation model (``uascma calibrate --observations``, issue 17) that the cells' policies are
+made for and, in a transition-matrix campaign, that the simulator draws observations from, in
+place of the paper's model at the cell's P_o (which then only labels the cell).
 
 A campaign with the online planner ``pomcp`` may set its budget in a ``[pomcp]`` table (every
 key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
@@ -94,7 +97,6 @@ class HifiCampaign:
     medium_fades: tuple[str, ...] = MEDIUM_FADES
     runs_per_task: int = 1
     observation: str = "synthetic"
-    observation_model: str | None = None
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``[hifi]`` table."""
@@ -106,7 +108,7 @@ class HifiCampaign:
             "medium_fades": list(self.medium_fades), "runs_per_task": self.runs_per_task}
         if self.observation != "synthetic":
             out["observation"] = self.observation
-        for key in ("config", "fault_config", "landing_config", "observation_model"):
+        for key in ("config", "fault_config", "landing_config"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
         return out
@@ -150,6 +152,7 @@ class CampaignSpec:
     path: str = "<spec>"
     hifi: HifiCampaign | None = None
     pomcp: PomcpCampaign | None = None
+    observation_model: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The spec's content (without where it was read from)."""
@@ -157,11 +160,10 @@ class CampaignSpec:
         d.pop("path")
         if d["hifi"] is None:  # a transition-matrix spec's digest is what it always was
             d.pop("hifi")
-        else:  # so is a synthetic-observation hifi spec's (issue 17 added the two keys)
-            if d["hifi"]["observation"] == "synthetic":
-                d["hifi"].pop("observation")
-            if d["hifi"]["observation_model"] is None:
-                d["hifi"].pop("observation_model")
+        elif d["hifi"]["observation"] == "synthetic":  # so is a synthetic hifi spec's (issue 17)
+            d["hifi"].pop("observation")
+        if d["observation_model"] is None:
+            d.pop("observation_model")
         if d["pomcp"] is None:  # so is a spec's without a [pomcp] table
             d.pop("pomcp")
         return d
@@ -188,6 +190,8 @@ class CampaignSpec:
             out["model_config"] = self.model_config
         if self.pomcp is not None:
             out["pomcp"] = {k: v for k, v in asdict(self.pomcp).items() if v is not None}
+        if self.observation_model is not None:
+            out["observation_model"] = self.observation_model
         return out
 
     @property
@@ -209,7 +213,8 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
         return ConfigError(message, key=key, path=path)
 
     top = {"name", "simulator", "policies", "p_obs", "batteries", "runs_per_cell",
-           "master_seed", "tmat", "hifi", "solver", "model_config", "pomcp"}
+           "master_seed", "tmat", "hifi", "solver", "model_config", "pomcp",
+           "observation_model"}
     for key in data:
         if key not in top:
             raise err(f"unknown key (expected one of: {', '.join(sorted(top))})", key)
@@ -267,8 +272,15 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
         model_config = str((Path(path).parent / model_config).resolve())
     hifi = _parse_hifi(data.get("hifi", {}), path, err) if simulator == "hifi" else None
     pomcp = _parse_pomcp(data["pomcp"], path, err) if "pomcp" in data else None
+    obs_model = data.get("observation_model")
+    if obs_model is not None and (not isinstance(obs_model, str) or not obs_model):
+        raise err("must be a path string (an .npz of uascma calibrate --observations)",
+                  "observation_model")
+    if obs_model is not None and not Path(obs_model).is_absolute():
+        obs_model = str((Path(path).parent / obs_model).resolve())
     return CampaignSpec(name, simulator, policies, tuple(values), batteries, runs, seed, steps,
-                        per_task, precision, timeout, model_config, path, hifi, pomcp)
+                        per_task, precision, timeout, model_config, path, hifi, pomcp,
+                        obs_model)
 
 
 def _parse_pomcp(tab: Any, path: str, err) -> PomcpCampaign:
@@ -325,7 +337,7 @@ def _parse_hifi(tab: Any, path: str, err) -> HifiCampaign:
         raise err(f"must be one of {', '.join(OBSERVATION_MODES)}, not {mode!r}",
                   "hifi.observation")
     return HifiCampaign(
-        observation=mode, observation_model=config_path("observation_model"),
+        observation=mode,
         config=config_path("config"), fault_config=config_path("fault_config"),
         landing_config=config_path("landing_config"),
         wind_speed_m_s=interval("wind_speed_m_s", 0.0, 30.0),
