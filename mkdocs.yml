@@ -67,6 +67,7 @@ nav:
   - The paper's results (full size): paper-results.md
   - "The claims API": claims-api.md
   - Verification, constrained MDP, calibration: verify.md
+  - "Observations from estimators": observations.md
   - The open numbers, fitted: fit.md
   - Robustness of the findings: robustness.md
   - "POMCP: an online planner": pomcp.md
