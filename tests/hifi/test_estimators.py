@@ -187,3 +187,40 @@ def test_estimated_flight_logs_observed_and_true(estimated_flight):
     z = [(float(r["soc_est"]) - soc_true[float(r["t_s"])]) / float(r["soc_sigma"])
          for r in flying if float(r["t_s"]) in soc_true]
     assert len(z) > 100 and np.mean(np.square(z)) < 4.0
+
+
+@pytest.mark.slow
+def test_an_estimated_campaign_stores_its_observations_and_calibrates(tmp_path, uascma_cache,
+                                                                      monkeypatch, capsys):
+    """A hifi campaign in the estimated mode stores one observation per in-flight state of each
+    flight, the same pairs as the flight's abstract log; ``calibrate --observations`` learns a
+    model from them that ``fly --policy --observation-model`` flies with."""
+    from uascma.campaign import ResultStore, load_spec, run_campaign
+    from uascma.cli import main
+    from uascma.model.pomdp import OBSERVATION_NAMES
+
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    spec_path = tmp_path / "s.toml"
+    spec_path.write_text('name = "est"\nsimulator = "hifi"\npolicies = ["noop", "true-mdp"]\n'
+                         'p_obs = [1.0]\nbatteries = ["P"]\nruns_per_cell = 1\n'
+                         'master_seed = 5\n[hifi]\nobservation = "estimated"\n'
+                         'spall_probability = 1.0\n')
+    run_campaign(load_spec(spec_path), tmp_path / "c", workers=1)
+    with ResultStore(tmp_path / "c") as store:
+        rows = store.rows()
+        counts = store.observation_counts(len(STATE_NAMES), len(OBSERVATION_NAMES))
+        n_noop = store.observation_counts(len(STATE_NAMES), len(OBSERVATION_NAMES),
+                                          policy="noop").sum()
+    assert all(r["status"] == "ok" for r in rows)
+    # one observation per decision (each decision reads the observation of its second)
+    assert counts.sum() == sum(r["steps"] for r in rows)
+    assert n_noop == next(r["steps"] for r in rows if r["policy"] == "noop")
+    assert all(0.0 <= r["extra"]["observation_accuracy"]["MotorObs"] <= 1.0 for r in rows)
+    out = tmp_path / "obs.npz"
+    assert main(["calibrate", "--observations", str(tmp_path / "c"), "--out", str(out)]) == 0
+    capsys.readouterr()
+    assert main(["fly", "--policy", "qmdp", "--observation", "estimated", "--observation-model",
+                 str(out), "--spall-time", "100", "--battery", "G", "--seed", "2",
+                 "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["observation"] == "estimated" and doc["observation_accuracy"]["FS"] == 1.0

@@ -538,11 +538,12 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
 def summary_document(rec) -> dict[str, Any]:
     """The ``uascma fly --policy --json`` document: the flight summary, the fault keys and the
     CMA keys."""
-    from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS
+    from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
     from uascma.hifi.mission import summary_json
 
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
+    s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
     s.update({k: rec.extra[k] for k in CMA_SUMMARY_KEYS})
     return json.loads(json.dumps(s, default=float))
 
