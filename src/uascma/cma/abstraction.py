@@ -24,6 +24,7 @@ construction (the tests check it statistically).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -125,7 +126,7 @@ class AbstractionLog:
 
 def record_epoch(log: AbstractionLog, sampler: ObservationSampler, t_s: float, fs: str, mh: str,
                  mm: float, bh: str, rm: float, t_rul_s: float, t_eod_s: float,
-                 t_remaining_s: float, estimate=None) -> str:
+                 t_remaining_s: float, estimate: Any = None) -> str:
     """Map one epoch to the abstract state, draw its observation, log both; returns the state.
 
     ``estimate``: in the estimated observation mode, the epoch's

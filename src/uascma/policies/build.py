@@ -94,7 +94,8 @@ class PolicySettings:
 
 
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
-                  settings: PolicySettings, observation_model=None) -> AlphaVectorPolicy:
+                  settings: PolicySettings, observation_model: np.ndarray | None = None
+                  ) -> AlphaVectorPolicy:
     from uascma.pomdp.sarsop import SARSOPSolver
 
     key = {"config_sha256": config.sha256, "p_obs": p_obs, "battery": battery,
@@ -129,7 +130,8 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
 
 
 def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | None = None,
-                settings: PolicySettings | None = None, observation_model=None) -> Policy:
+                settings: PolicySettings | None = None,
+                observation_model: np.ndarray | None = None) -> Policy:
     """Build the policy called ``name`` (one of :data:`POLICY_NAMES`).
 
     Args:
