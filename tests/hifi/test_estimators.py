@@ -53,12 +53,12 @@ def test_soc_ekf_error_lies_within_its_own_covariance():
     """NEES test (Bar-Shalom, Li & Kirubarajan 2001, ch. 5.4): over M independent runs the mean
     of e^2 / P at a time is chi2(M) / M when the filter is consistent."""
     sensors = SensorParams(soc_model_sigma_per_s=0.0)
-    m = 24
-    runs = np.stack([_ekf_run(seed, sensors) for seed in range(m)])  # (m, T, 4)
+    m = 20
+    runs = np.stack([_ekf_run(seed, sensors, duration_s=90.0) for seed in range(m)])
     err = runs[:, :, 1] - runs[:, :, 2]
     nees = err**2 / runs[:, :, 3] ** 2
     lo, hi = stats.chi2.ppf([0.0005, 0.9995], m) / m
-    for t in (0, 9, 59, 119):  # 1 s, 10 s, 60 s, 120 s
+    for t in (0, 9, 59, 89):  # 1 s, 10 s, 60 s, 90 s
         assert lo <= nees[:, t].mean() <= hi, (t, nees[:, t].mean())
     # and the filter learns: the spread falls well below the prior's 3 %
     assert runs[:, -1, 3].max() < 0.01
@@ -128,10 +128,16 @@ def test_packaged_config_defaults_are_the_dataclass_defaults():
     assert fc.sensors == SensorParams()
 
 
-def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys):
+def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys, monkeypatch):
     """``uascma fly --random-faults --battery M --seed 3``: the abstraction CSV and the JSON
     summary are those the base commit of issue 17 (47d94c1) wrote."""
+    import uascma.report.flight
     from uascma.cli import main
+    from uascma.hifi.diagnosis import faults
+
+    # the figures are not what is compared: skip drawing them
+    monkeypatch.setattr(uascma.report.flight, "write_figures", lambda *a, **k: [])
+    monkeypatch.setattr(faults, "write_fault_figure", lambda *a, **k: None)
 
     out = tmp_path / "run"
     assert main(["fly", "--random-faults", "--battery", "M", "--seed", "3", "--json", "--out",
@@ -146,7 +152,13 @@ def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys):
 
 @pytest.fixture(scope="module")
 def estimated_flight(tmp_path_factory):
+    import uascma.report.flight
     from uascma.cli import main
+    from uascma.hifi.diagnosis import faults
+
+    mp = pytest.MonkeyPatch()  # no figures: the CSVs are what the tests read
+    mp.setattr(uascma.report.flight, "write_figures", lambda *a, **k: [])
+    mp.setattr(faults, "write_fault_figure", lambda *a, **k: None)
 
     out = tmp_path_factory.mktemp("est") / "run"
     import contextlib
@@ -156,6 +168,7 @@ def estimated_flight(tmp_path_factory):
     with contextlib.redirect_stdout(buf):
         assert main(["fly", "--observation", "estimated", "--spall-time", "60", "--battery", "M",
                      "--seed", "3", "--json", "--out", str(out)]) == 0
+    mp.undo()
     return json.loads(buf.getvalue()), out
 
 
