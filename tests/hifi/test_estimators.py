@@ -237,3 +237,54 @@ def test_an_estimated_campaign_stores_its_observations_and_calibrates(tmp_path, 
                  "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["observation"] == "estimated" and doc["observation_accuracy"]["FS"] == 1.0
+
+
+def test_soc_ekf_agrees_with_filterpys_unscented_filter():
+    """A second method: filterpy's unscented Kalman filter (sigma points instead of the
+    Jacobians) on the same model and the same measurements lands on the same SoC, well inside
+    the EKF's own standard deviation."""
+    kalman = pytest.importorskip(
+        "filterpy.kalman", reason="filterpy not installed: the EKF cross-check against "
+        "filterpy's UKF is SKIPPED (pip install uascma[crosscheck])")
+    sensors = SensorParams(soc_model_sigma_per_s=0.0)
+    rng = np.random.default_rng(7)
+    packs = [replace(p, soc_initial=0.9) for p in load_config().packs]
+    bat = Battery(packs)
+    ekf = SocEKF(bat.params, 0.87, 0.03, sensors)
+    bp, n = ekf.bp, ekf.n_packs
+    dt = 0.1
+    tau = bp[0, K.BP_R1] * bp[0, K.BP_C1]
+    e = np.exp(-dt / tau)
+    b = np.array([-dt / bp[0, K.BP_Q], bp[0, K.BP_R1] * (1.0 - e)])
+
+    def fx(x, _dt, i):
+        return np.array([x[0] + b[0] * i / n, e * x[1] + b[1] * i / n])
+
+    def hx(x, i):
+        ocv, _, r0, _ = ekf._ocv_r0(float(x[0]))
+        return np.array([bp[0, K.BP_NS] * (ocv - x[1] - r0 * i / n)])
+
+    pts = kalman.MerweScaledSigmaPoints(2, alpha=1e-2, beta=2.0, kappa=0.0)
+    ukf = kalman.UnscentedKalmanFilter(dim_x=2, dim_z=1, dt=dt, hx=hx, fx=fx, points=pts)
+    ukf.x = ekf.x.copy()
+    ukf.P = ekf.P.copy()
+    si = ekf.sigma_i / n
+    ukf.Q = np.outer(b, b) * si * si
+    worst = 0.0
+    power = 300.0
+    for k in range(1, 1201):
+        power = float(np.clip(power + 20.0 * rng.standard_normal(), 150.0, 450.0))
+        bat.step(power, dt)
+        i_m = bat.out[K.BO_I] + ekf.sigma_i * rng.standard_normal()
+        v_m = bat.out[K.BO_V] + ekf.sigma_v * rng.standard_normal()
+        ekf.predict(i_m, dt)
+        ekf.update(v_m, i_m)
+        ukf.predict(i=i_m)
+        _, _, r0, _ = ekf._ocv_r0(float(ukf.x[0]))
+        ukf.R = np.array([[ekf.sigma_v**2 + (bp[0, K.BP_NS] * r0 * si) ** 2]])
+        ukf.update(np.array([v_m]), i=i_m)
+        if k >= 50:
+            worst = max(worst, abs(ukf.x[0] - ekf.soc) / ekf.soc_sigma)
+            assert 0.5 < np.sqrt(ukf.P[0, 0]) / ekf.soc_sigma < 2.0
+    assert worst < 0.1, worst
+    assert abs(ekf.soc - bat.soc) < 3 * ekf.soc_sigma
