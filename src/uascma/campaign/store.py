@@ -230,12 +230,12 @@ class ResultStore:
         return counts
 
     def observation_counts(self, n_states: int, n_observations: int, *,
-                           policy: str | None = None, battery: str | None = None
-                           ) -> np.ndarray:
+                           policy: str | None = None, battery: str | None = None,
+                           p_obs: float | None = None) -> np.ndarray:
         """Counts ``C[s, o]`` of the observations made in each state, summed over the stored
-        runs (status ``ok``), optionally of one policy or battery health only."""
+        runs (status ``ok``), optionally of one policy, battery health or P_o only."""
         where, params = ["r.status = 'ok'"], []
-        for column, value in (("policy", policy), ("battery", battery)):
+        for column, value in (("policy", policy), ("battery", battery), ("p_obs", p_obs)):
             if value is not None:
                 where.append(f"r.{column} = ?")
                 params.append(value)

@@ -274,10 +274,12 @@ def _cmd_calibrate_observations(args: argparse.Namespace) -> int:
         raise CLIError(f"--out {args.out}: the observation model is a .npz file")
     with open_existing(args.dir) as store:
         counts = store.observation_counts(len(STATE_NAMES), len(OBSERVATION_NAMES),
-                                          policy=args.policy, battery=args.battery)
+                                          policy=args.policy, battery=args.battery,
+                                          p_obs=args.p_obs)
     if counts.sum() == 0:
         raise CLIError(f"{args.dir}: the store holds no observations"
-                       + (" for that selection" if (args.policy or args.battery) else
+                       + (" for that selection" if (args.policy or args.battery or args.p_obs)
+                          else
                           " (only hifi campaigns with [hifi] observation = \"estimated\" "
                           "record them)"))
     model = ObservationModel.from_counts(counts, prior_strength=k, prior_p_obs=args.prior_p_obs,
