@@ -62,14 +62,13 @@ from typing import Any
 from uascma import validate
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
+from uascma.names import OBSERVATION_MODES
 from uascma.policies import POLICY_NAMES
 
 SIMULATORS = ("tmat", "hifi")
 BATTERIES = ("G", "M", "P")
 #: the single fades battery health M may mean (``uascma.hifi.vehicle.degradation``)
 MEDIUM_FADES = ("capacity", "power")
-#: what the CMA observes in a hifi flight (``uascma.hifi.diagnosis.faults.OBSERVATION_MODES``)
-OBSERVATION_MODES = ("synthetic", "estimated")
 
 
 @dataclass(frozen=True)

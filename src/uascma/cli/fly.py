@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.names import OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
 
@@ -46,7 +47,7 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                           "--p-obs in (0.5, 1]")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
-    fly.add_argument("--observation", choices=("synthetic", "estimated"), default=None,
+    fly.add_argument("--observation", choices=OBSERVATION_MODES, default=None,
                      help="the CMA's observations: synthetic (the paper's flips at P_o) or "
                           "estimated (from the flight's estimators, issue 17; reference path); "
                           "default: the fault config's")

@@ -31,6 +31,7 @@ import numpy as np
 from uascma.cma import estimated
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
+from uascma.names import OBSERVATION_MODES
 
 
 def flight_status_of_plan(kind: str) -> str:
@@ -155,9 +156,6 @@ def record_end(log: AbstractionLog, sampler: ObservationSampler, t_s: float, exi
     log.append((t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan)
                + ("",) * (len(log.columns) - len(ABSTRACT_COLUMNS)))
     return s
-
-
-OBSERVATION_MODES = ("synthetic", "estimated")
 
 
 def observation_log(mode: str) -> AbstractionLog:

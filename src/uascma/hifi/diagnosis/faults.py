@@ -49,6 +49,7 @@ from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
+from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
 
 
 def default_fault_config_path() -> Path:
@@ -108,8 +109,6 @@ _NOISE = {"position_xy_m": (1e-6, 100.0), "position_z_m": (1e-6, 100.0),
           "gyro_rad_s": (1e-7, 10.0)}
 _LV = {"time_s": (0.0, 1e6), "pack": (1, 16), "resistance_scale": (1.0, 1e4)}
 _ABS = {"rate_hz": (0.01, 10.0), "p_obs": (0.0, 1.0)}
-#: observation modes (``[abstraction] observation``): the paper's flips, or the estimators'
-OBSERVATION_MODES = ("synthetic", "estimated")
 _SENSORS = {"current_noise_a": (0.0, 100.0), "voltage_noise_v": (0.0, 10.0),
             "accel_noise_density_ug_rthz": (0.0, 1e5), "vibration_band_hz": (1e-3, 1e5),
             "vibration_background_m_s2": (0.0, 1e3), "defect_accel_m_s2_per_mm": (1e-6, 1e6),
