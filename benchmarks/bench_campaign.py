@@ -60,7 +60,8 @@ def flight_cpu(n: int, cache: Path) -> None:
         bh = "GMP"[k % 3]
         pomdp, pols = models[bh]
         sc = draw_scenario(ScenarioDistribution(), bh, np.random.default_rng([2023, k]),
-                           plan_duration_s=duration, n_rotors=hc.airframe.n_rotors)
+                           plan_duration_s=duration, n_rotors=hc.airframe.n_rotors,
+                           fault_config=fc)
         c0 = time.process_time()
         rec, _, ex, _ = fly_with_cma(
             pols[names[k % len(names)]], pomdp, cache_dir=cache,
@@ -120,7 +121,10 @@ def main() -> None:
             "p_obs": [1.0, 0.9, 0.8, 0.6], "batteries": ["G", "M", "P"],
             "runs_per_cell": runs, "master_seed": args.master_seed,
             "solver": {"sarsop_precision": 1e-3, "sarsop_timeout_s": 60}}
-    data["hifi" if hifi else "tmat"] = ({"runs_per_task": 5} if hifi
+    data["hifi" if hifi else "tmat"] = ({"wind_speed_m_s": [2.0, 8.0],
+                                         "wind_from_deg": [0.0, 360.0],
+                                         "medium_fades": ["capacity", "power"],
+                                         "runs_per_task": 5} if hifi
                                         else {"steps": 100, "runs_per_task": 1000})
     spec = parse_spec(data)
     times, tables = {}, {}

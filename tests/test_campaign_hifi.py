@@ -13,6 +13,7 @@ from uascma.campaign import ResultStore, load_spec, parse_spec, run_campaign
 from uascma.campaign import runner as runner_module
 from uascma.cma.scenarios import ScenarioDistribution, draw_scenario
 from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.model.states import ACTION_INDEX, STATE_INDEX, STATE_NAMES
 
 SPEC = """
@@ -25,6 +26,9 @@ runs_per_cell = 2
 master_seed = 11
 
 [hifi]
+wind_speed_m_s = [2.0, 8.0]
+wind_from_deg = [0.0, 360.0]
+medium_fades = ["capacity", "power"]
 runs_per_task = 1
 """
 
@@ -45,13 +49,14 @@ def table(folder):
 @pytest.mark.parametrize(
     "edit, key, problem",
     [
-        ({"wind_speed_m_s": [8.0, 2.0]}, "hifi.wind_speed_m_s", "min <= max"),
-        ({"wind_speed_m_s": [2.0]}, "hifi.wind_speed_m_s", "[min, max]"),
-        ({"wind_from_deg": [0, 400]}, "hifi.wind_from_deg", "inside [0, 360]"),
-        ({"spall_probability": 1.5}, "hifi.spall_probability", "probability"),
-        ({"medium_fades": ["both"]}, "hifi.medium_fades[0]", "not one of"),
-        ({"runs_per_task": 0}, "hifi.runs_per_task", "> 0"),
-        ({"config": 3}, "hifi.config", "path string"),
+        ({"wind_speed_m_s": [8.0, 2.0]}, "hifi.wind_speed_m_s", "min > max"),
+        ({"wind_speed_m_s": [2.0]}, "hifi.wind_speed_m_s", "a list of 2 items"),
+        ({"wind_from_deg": [0, 400]}, "hifi.wind_from_deg[1]", "in [0, 360], got 400"),
+        ({"spall_probability": 1.5}, "hifi.spall_probability", "in [0, 1], got 1.5"),
+        ({"spall_probability": float("nan")}, "hifi.spall_probability", "got nan"),
+        ({"medium_fades": ["both"]}, "hifi.medium_fades[0]", "must be one of"),
+        ({"runs_per_task": 0}, "hifi.runs_per_task", "integer in [1, "),
+        ({"config": 3}, "hifi.config", "a string"),
         ({"wind": 3}, "hifi.wind", "unknown key"),
     ],
 )
@@ -60,7 +65,7 @@ def test_hifi_spec_validation_names_the_key(edit, key, problem):
     data["hifi"].update(edit)
     with pytest.raises(ConfigError) as info:
         parse_spec(data, path="s.toml")
-    assert f"[{key}]" in str(info.value) and problem in str(info.value)
+    assert f": {key}: " in str(info.value) and problem in str(info.value)
 
 
 def test_hifi_spec_round_trips_and_the_paper_campaign_loads():
@@ -80,7 +85,8 @@ def test_scenario_draws_follow_their_distributions():
     dist = ScenarioDistribution(wind_speed_m_s=(3.0, 6.0), spall_probability=0.5,
                                 spall_onset_fraction=(0.2, 0.4))
     rng = np.random.default_rng(5)
-    draws = [draw_scenario(dist, "M", rng, plan_duration_s=300.0, n_rotors=6)
+    fc = load_fault_config()
+    draws = [draw_scenario(dist, "M", rng, plan_duration_s=300.0, n_rotors=6, fault_config=fc)
              for _ in range(4000)]
     speeds = np.array([d.wind_speed_m_s for d in draws])
     assert speeds.min() >= 3.0 and speeds.max() <= 6.0
@@ -97,7 +103,8 @@ def test_scenario_draws_follow_their_distributions():
 def test_a_runs_scenario_is_the_same_for_every_battery_except_its_fade():
     dist = ScenarioDistribution()
     by_battery = {b: draw_scenario(dist, b, np.random.default_rng(3), plan_duration_s=337.0,
-                                   n_rotors=6) for b in "GMP"}
+                                   n_rotors=6, fault_config=load_fault_config())
+                  for b in "GMP"}
     assert by_battery["G"].battery_fade == "none" and by_battery["P"].battery_fade == "both"
     strip = [{k: v for k, v in s.as_dict().items() if k != "battery_fade"}
              for s in by_battery.values()]
@@ -112,7 +119,6 @@ def test_one_worker_two_workers_and_dask_fly_the_same_table(spec_path, tmp_path)
     assert len(rows) == 4 * 2 and all(r["status"] == "ok" for r in rows), rows
     run_campaign(spec, tmp_path / "two", workers=2)
     assert table(tmp_path / "two") == reference
-    pytest.importorskip("dask.distributed", reason="dask[distributed] is not installed")
     run_campaign(spec, tmp_path / "dask", dask_local=2)
     assert table(tmp_path / "dask") == reference
 

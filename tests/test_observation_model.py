@@ -168,20 +168,23 @@ def test_campaign_spec_observation_keys(tmp_path):
     from uascma.configio import packaged_config_path
     from uascma.errors import ConfigError
 
+    hifi = {"wind_speed_m_s": [2.0, 8.0], "wind_from_deg": [0.0, 360.0],
+            "medium_fades": ["capacity", "power"], "runs_per_task": 1}
     base = {"simulator": "hifi", "policies": ["noop"], "p_obs": [1.0], "batteries": ["G"],
-            "runs_per_cell": 1, "master_seed": 1}
+            "runs_per_cell": 1, "master_seed": 1, "hifi": hifi}
     plain = parse_spec(base)
-    assert plain.hifi.observation == "synthetic" and plain.observation_model is None
+    # absent: the fault config's [abstraction] observation (synthetic in the packaged one)
+    assert plain.hifi.observation is None and plain.observation_model is None
     # a spec without the new keys keeps its digest: the keys are absent from its content
     assert "observation" not in plain.as_dict()["hifi"]
     assert "observation_model" not in plain.as_dict()
-    est = parse_spec({**base, "hifi": {"observation": "estimated"},
+    est = parse_spec({**base, "hifi": {**hifi, "observation": "estimated"},
                       "observation_model": "m.npz"}, path=str(tmp_path / "s.toml"))
     assert est.hifi.observation == "estimated"
     assert est.observation_model == str(tmp_path / "m.npz")
     assert est.digest != plain.digest
     assert parse_spec(est.to_mapping(), path=str(tmp_path / "s.toml")) == est
-    for bad, key in (({"hifi": {"observation": "noisy"}}, "hifi.observation"),
+    for bad, key in (({"hifi": {**hifi, "observation": "noisy"}}, "hifi.observation"),
                      ({"observation_model": 3}, "observation_model")):
         with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
             parse_spec({**base, **bad})

@@ -236,7 +236,8 @@ def test_campaign_spec_pomcp_table_round_trips_and_sets_the_budget():
     from uascma.campaign.spec import parse_spec
 
     data = {"simulator": "tmat", "policies": ["pomcp"], "p_obs": [0.8], "batteries": ["P"],
-            "runs_per_cell": 2, "master_seed": 0, "pomcp": {"seconds": 0.05}}
+            "runs_per_cell": 2, "master_seed": 0, "tmat": {"steps": 100, "runs_per_task": 100},
+            "pomcp": {"seconds": 0.05}}
     spec = parse_spec(data)
     assert parse_spec(spec.to_mapping()) == spec
     settings = _policy_settings(spec, None)
@@ -289,7 +290,6 @@ def test_stream_seed_differs_by_word():
 def test_pomcp_agent_flies_the_gymnasium_env(paper_config):
     """The generic agent drives ``CMATransitionMatrixEnv`` with its own particle belief, never
     choosing an action the env's mask forbids."""
-    pytest.importorskip("gymnasium")
     from uascma.envs import CMATransitionMatrixEnv
 
     env = CMATransitionMatrixEnv(p_obs=0.8, battery="P", max_steps=40, config=paper_config)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from uascma.report.reproduce import PAPER_FIGURES, missing_figures
+from uascma.report.paper_figures import PAPER_FIGURES, missing_figures
 from uascma.reproduce import SPECS, campaign_spec_path, reproduce
 
 TMAT = """
@@ -34,6 +34,9 @@ batteries = ["G", "M", "P"]
 runs_per_cell = 1
 master_seed = 3
 [hifi]
+wind_speed_m_s = [2.0, 8.0]
+wind_from_deg = [0.0, 360.0]
+medium_fades = ["capacity", "power"]
 runs_per_task = 1
 """
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -96,7 +99,7 @@ def test_a_rerun_resumes_instead_of_redoing(reproduced):
 
 
 def test_index_marks_figures_a_campaign_did_not_produce(reproduced, tmp_path):
-    from uascma.report.reproduce import write_index
+    from uascma.reproduce.index import write_index
 
     copy = tmp_path / "copy"
     shutil.copytree(reproduced[0], copy)
@@ -120,8 +123,7 @@ def test_quick_and_full_do_not_mix_in_one_folder(reproduced, tmp_path, cli_error
 def render(report: Path, shot: Path) -> tuple[list[str], list]:
     """Open ``report`` in headless Chromium; returns the console errors and, per image, its alt
     text and whether it decoded; writes a full-page screenshot to ``shot``."""
-    sync_api = pytest.importorskip("playwright.sync_api",
-                                   reason="playwright is not installed (the test extra has it)")
+    from playwright import sync_api
     errors: list[str] = []
     with sync_api.sync_playwright() as pw:
         browser = pw.chromium.launch(

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from oracles import oracle
 from uascma.cma import estimated
 from uascma.errors import ConfigError
 from uascma.hifi.config import load_config
@@ -109,15 +110,20 @@ def test_factor_accuracy_counts_each_factor():
     assert acc == {"FS": 1.0, "MotorObs": 2 / 3, "RM": 2 / 3, "all": 1 / 3, "epochs": 3}
 
 
-@pytest.mark.parametrize(("text", "key"), [
-    ("[sensors]\nbogus = 1\n", "sensors.bogus"),
-    ("[sensors]\ncurrent_noise_a = -1\n", "sensors.current_noise_a"),
-    ("[sensors]\nrul_samples = 1.5\n", "sensors.rul_samples"),
-    ("[abstraction]\nobservation = \"psychic\"\n", "abstraction.observation"),
+@pytest.mark.parametrize(("old", "new", "key"), [
+    ("[sensors]\n", "[sensors]\nbogus = 1\n", "sensors.bogus"),
+    ("current_noise_a = 0.25", "current_noise_a = -1", "sensors.current_noise_a"),
+    ("rul_samples = 50", "rul_samples = 1.5", "sensors.rul_samples"),
+    ("rul_samples = 50", "", "sensors.rul_samples"),  # every key is required
+    ('observation = "synthetic"', 'observation = "psychic"', "abstraction.observation"),
 ])
-def test_bad_sensor_config_names_the_key(tmp_path, text, key):
+def test_bad_sensor_config_names_the_key(tmp_path, old, new, key):
+    from uascma.hifi.diagnosis.faults import default_fault_config_path
+
+    text = default_fault_config_path().read_text()
+    assert text.count(old) == 1
     p = tmp_path / "f.toml"
-    p.write_text(text)
+    p.write_text(text.replace(old, new))
     with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
         load_fault_config(p)
 
@@ -243,9 +249,7 @@ def test_soc_ekf_agrees_with_filterpys_unscented_filter():
     """A second method: filterpy's unscented Kalman filter (sigma points instead of the
     Jacobians) on the same model and the same measurements lands on the same SoC, well inside
     the EKF's own standard deviation."""
-    kalman = pytest.importorskip(
-        "filterpy.kalman", reason="filterpy not installed: the EKF cross-check against "
-        "filterpy's UKF is SKIPPED (pip install uascma[crosscheck])")
+    kalman = oracle("filterpy.kalman", "the SoC EKF's cross-check against filterpy's UKF")
     sensors = SensorParams(soc_model_sigma_per_s=0.0)
     rng = np.random.default_rng(7)
     packs = [replace(p, soc_initial=0.9) for p in load_config().packs]
@@ -288,3 +292,32 @@ def test_soc_ekf_agrees_with_filterpys_unscented_filter():
             assert 0.5 < np.sqrt(ukf.P[0, 0]) / ekf.soc_sigma < 2.0
     assert worst < 0.1, worst
     assert abs(ekf.soc - bat.soc) < 3 * ekf.soc_sigma
+
+
+def test_the_estimated_mode_plugs_in_at_the_abstractions_observation_source():
+    """The seam (issue 16): the monitor of an estimated flight hands its estimators' reading in
+    the epoch; the abstraction it gets reads the observation from it (and logs the estimates);
+    a synthetic monitor's abstraction is the paper's sampler with the paper's columns."""
+    from uascma.cma.abstraction import ABSTRACT_COLUMNS, ObservationSampler, attach_abstraction
+    from uascma.hifi.diagnosis.epochs import Epoch
+    from uascma.hifi.diagnosis.estimators import EpochEstimate
+    from uascma.hifi.diagnosis.faults import FaultMonitor, FaultPlan
+
+    fc = load_fault_config()
+    syn = attach_abstraction(FaultMonitor(fc, FaultPlan()))
+    assert isinstance(syn.source, ObservationSampler) and syn.log.columns == ABSTRACT_COLUMNS
+    mon = FaultMonitor(fc, FaultPlan(), observation="estimated")
+    assert mon.estimators is not None and not mon.compiled
+    ab = attach_abstraction(mon)
+    assert isinstance(ab.source, estimated.EstimatedObservation)
+    assert ab.log.columns == ABSTRACT_COLUMNS + estimated.ESTIMATED_COLUMNS
+    # the true state has RM1; the estimate says RM < 0 and a spall with MM < 0: the observation
+    # is the estimate's, the true one is logged next to it
+    est = EpochEstimate(0.5, 0.01, 100.0, -0.2, 3.0, True, 1e-3, 50.0, -1.0, False)
+    ab.on_epoch(Epoch(1.0, "delivery", "NF", 0.9, 0.3, 3.6e6, 400.0, 300.0, "G", est))
+    row = ab.latest()
+    assert row.state == "N|NF|MM1|G|RM1" and row.observation == "N|MM0|RM0"
+    assert ab.log.column("true_observation") == ["N|MM1|RM1"]
+    assert ab.summary()["observation_accuracy"]["all"] == 0.0
+    with pytest.raises(ValueError, match="estimate"):
+        ab.on_epoch(Epoch(2.0, "delivery", "NF", 0.9, 0.3, 3.6e6, 400.0, 300.0, "G"))

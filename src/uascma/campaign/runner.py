@@ -137,40 +137,26 @@ _HIFI: dict[tuple, Any] = {}
 
 
 def _hifi_setup(spec: CampaignSpec):
-    """The simulator, fault and landing configs and the scenario distribution (once per
-    process)."""
+    """The configs, scenario distribution and mission every flight shares
+    (:class:`uascma.cma.scenarios.CampaignFlights`), loaded once per process."""
     key = (spec.digest,)
     if key not in _HIFI:
-        from uascma.cma.scenarios import ScenarioDistribution
-        from uascma.hifi.config import load_config
-        from uascma.hifi.contingency.config import load_landing_config
-        from uascma.hifi.diagnosis.faults import load_fault_config
-        from uascma.hifi.mission import build_mission
+        from uascma.cma.scenarios import CampaignFlights
 
-        h = spec.hifi
-        cfg = load_config(h.config)
-        dist = ScenarioDistribution(h.wind_speed_m_s, h.wind_from_deg, h.spall_probability,
-                                    h.spall_onset_fraction, h.medium_fades)
         _HIFI.clear()
-        _HIFI[key] = (cfg, load_fault_config(h.fault_config),
-                      load_landing_config(h.landing_config), dist, build_mission(cfg))
+        _HIFI[key] = CampaignFlights.load(spec.hifi)
     return _HIFI[key]
 
 
 def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
-    from uascma.cma.scenarios import draw_scenario, fly_scenario
-
-    cfg, faults, landing, dist, mission = _hifi_setup(spec)
+    flights = _hifi_setup(spec)
     policy, pomdp = _cell_policy(spec, folder, task)
     rows = []
     for run in range(task.first_run, task.first_run + task.runs):
-        scenario = draw_scenario(dist, task.battery, run_generator(spec, run),
-                                 plan_duration_s=mission.plan.duration_s,
-                                 n_rotors=cfg.airframe.n_rotors)
+        scenario = flights.draw(task.battery, run_generator(spec, run))
         try:
-            out = fly_scenario(policy, pomdp, scenario, p_obs=task.p_obs, config=cfg,
-                               fault_config=faults, landing_config=landing,
-                               cache_dir=_landpract_cache(), observation=spec.hifi.observation)
+            out = flights.fly(policy, pomdp, scenario, p_obs=task.p_obs,
+                              cache_dir=_landpract_cache())
         except Exception:  # this flight raised: record it, fly the task's other runs
             out = {"status": "error", "error": traceback.format_exc(),
                    "extra": {"scenario": scenario.as_dict()}}
@@ -222,11 +208,8 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
     from uascma.policies import make_policy
 
     if spec.simulator == "hifi":
-        from uascma.cma.executive import landing_context
-
-        cfg, _, landing, _, mission = _hifi_setup(spec)
         log(f"LandPract database (cached in {_landpract_cache()})")
-        landing_context(cfg, mission, _landpract_cache(), landing)
+        _hifi_setup(spec).prepare(_landpract_cache())
     if "pomdp" not in spec.policies:
         return
     config = load_model_config(spec.model_config)
@@ -324,10 +307,24 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
     folder = Path(folder)
     policy_dir = Path(policy_cache) if policy_cache is not None else folder
     check_campaign_size(spec)
+    check_configs(spec)
     # one writing run per folder: held until this function returns or the process dies
     with FolderLock(folder, what="campaign folder"):
         return _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new,
                            progress, log)
+
+
+def check_configs(spec: CampaignSpec) -> None:
+    """Load every config the campaign's runs read (the model config; for a high-fidelity
+    campaign the simulator, fault and landing configs), so that a bad one is one
+    :class:`~uascma.errors.ConfigError` before anything is written in the campaign folder."""
+    from uascma.model.config import load_model_config
+
+    load_model_config(spec.model_config)
+    if spec.hifi is not None:
+        from uascma.cma.scenarios import check_campaign_configs
+
+        check_campaign_configs(spec.hifi)
 
 
 def check_campaign_size(spec: CampaignSpec) -> None:

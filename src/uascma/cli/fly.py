@@ -71,6 +71,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
     if args.policy is not None:
         return _cmd_fly_cma(args)
+    from uascma.cma.abstraction import attach_abstraction
     from uascma.hifi.diagnosis.faults import (
         ESTIMATED_SUMMARY_KEYS,
         FAULT_SUMMARY_KEYS,
@@ -85,7 +86,9 @@ def cmd_fly(args: argparse.Namespace) -> int:
                              spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                              random_faults=args.random_faults, battery_fade=args.battery_fade,
                              p_obs=args.p_obs, fault_config=args.faults_config,
-                             observation=args.observation, sensor_quality=args.sensor_quality)
+                             observation=args.observation, sensor_quality=args.sensor_quality,
+                             # the MDP state and observation of each second: abstract.csv
+                             setup=lambda sim, mon, mission: attach_abstraction(mon))
     _refuse_non_finite(rec)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})

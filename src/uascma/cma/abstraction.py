@@ -19,21 +19,54 @@ C (plan flown: completed or landed), T (terminated) or FL (failed: unstable, bat
 The observation is drawn from ``uascma.model.pomdp.observation_matrix(P_o)`` - the very array
 the POMDP is built from - for the state, so the logged observations follow the POMDP's model by
 construction (the tests check it statistically).
+
+**The seam with the simulator.** The fault monitor (``uascma.hifi``, which knows nothing of the
+MDP) computes the physics of every epoch - plan kind, motor health label, MM, RM, t_RUL,
+t_EOD, remaining plan time, BH: one :class:`uascma.hifi.diagnosis.epochs.Epoch` - and hands it
+to the :class:`~uascma.hifi.diagnosis.epochs.EpochObserver` it was given. :class:`Abstraction`
+is that observer here: :func:`attach_abstraction` builds one for a monitor and attaches it
+before the flight; its observations are drawn from the stream the monitor reserves for them
+(``FaultMonitor.observation_seed``, spawned from the flight's seed as before the cut, so the
+draws are the same). At each epoch it maps the physics to the abstract state
+(:func:`abstract_state`), asks its :class:`ObservationSource` for the observation and appends
+one :class:`AbstractionRow` to its :class:`AbstractionLog`, at the same instant, before the
+CMA executive's hook of that second reads it (:meth:`Abstraction.latest`).
+
+**A second observation source** plugs in at :class:`ObservationSource`: an object with
+``draw(state, epoch)`` returning an observation name. :class:`ObservationSampler` flips the true
+state with the POMDP's ``P(o | s')`` (it ignores the epoch); an estimated source would build the
+observation from the epoch's estimated quantities instead (the monitor then puts its
+estimators' outputs in the :class:`~uascma.hifi.diagnosis.epochs.Epoch`). Pass it as
+``attach_abstraction(monitor, source=...)``: the state, the log, the CSV and the executive are
+unchanged. An observer that needs more than a different draw implements the
+:class:`~uascma.hifi.diagnosis.epochs.EpochObserver` protocol itself.
+
+**The estimated observation mode** (issue 17) is that second source:
+:class:`uascma.cma.estimated.EstimatedObservation` reads the observation off the estimates the
+monitor puts in each epoch (``Epoch.estimate``, from :mod:`uascma.hifi.diagnosis.estimators`).
+A source with ``columns`` (a :class:`RecordingSource`) also logs per epoch what it read
+(``record(state, epoch)``): the log's extra columns after ``ABSTRACT_COLUMNS``
+(:attr:`AbstractionLog.columns`), the true observation among them, from which
+:func:`observation_accuracy` scores the flight. :func:`attach_abstraction` picks it for a
+monitor whose ``observation`` is ``estimated``.
 """
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
-from typing import Any
+from pathlib import Path
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
 from uascma.cma import estimated
+from uascma.hifi.diagnosis.epochs import Epoch
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
-from uascma.names import OBSERVATION_MODES
 
 
+@functools.cache
 def flight_status_of_plan(kind: str) -> str:
     """FS of a plan kind: ``delivery`` -> N; a kind naming ASAP -> ELASAP; any other (an
     emergency landing when practical) -> ELPract."""
@@ -65,9 +98,31 @@ def terminal_state(exit_status: str) -> str:
     return "FL"
 
 
+class ObservationSource(Protocol):
+    """Where the observation of an epoch comes from (see the module docstring)."""
+
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """The observation name for the true state name ``state`` at ``epoch`` (None: the
+        terminal state the flight ended in)."""
+        ...
+
+
+class RecordingSource(ObservationSource, Protocol):
+    """An :class:`ObservationSource` that also records, per epoch, the values behind its
+    observation (the estimated mode's :class:`uascma.cma.estimated.EstimatedObservation`)."""
+
+    #: the names of what :meth:`record` returns (the log's extra columns)
+    columns: tuple[str, ...]
+
+    def record(self, state: str, epoch: Epoch) -> tuple:
+        """The ``columns`` values of the epoch whose true state name is ``state``."""
+        ...
+
+
 @dataclass
 class ObservationSampler:
-    """Draws observations from the POMDP's observation model ``P(o | s')`` at accuracy ``p_obs``."""
+    """Draws observations from the POMDP's observation model ``P(o | s')`` at accuracy ``p_obs``
+    (the :class:`ObservationSource` of the paper: the true state, flipped)."""
 
     p_obs: float
     rng: np.random.Generator
@@ -77,104 +132,194 @@ class ObservationSampler:
         self.matrix = observation_matrix(self.p_obs)
         self._cum = np.cumsum(self.matrix, axis=1)
 
-    def draw(self, state: str) -> str:
-        """One observation name for the state name ``state``."""
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """One observation name for the state name ``state`` (``epoch`` is not used)."""
         row = self._cum[STATE_INDEX[state]]
         k = int(np.searchsorted(row, self.rng.random() * row[-1], side="right"))
         return OBSERVATION_NAMES[min(k, len(OBSERVATION_NAMES) - 1)]
 
 
-ABSTRACT_COLUMNS = ("t_s", "state", "observation", "FS", "MH", "MM", "BH", "RM",
-                    "motor_margin", "reachability_margin", "t_rul_s", "t_eod_s",
-                    "t_flight_remaining_s")
+class AbstractionRow(NamedTuple):
+    """One epoch's row of the abstraction (the columns of ``abstract.csv``): time, state and
+    observation names, the state's five features (empty strings in the terminal row), the
+    margins and times behind them (NaN in the terminal row)."""
+
+    t_s: float
+    state: str
+    observation: str
+    FS: str
+    MH: str
+    MM: str
+    BH: str
+    RM: str
+    motor_margin: float
+    reachability_margin: float
+    t_rul_s: float
+    t_eod_s: float
+    t_flight_remaining_s: float
+
+    @property
+    def terminal(self) -> bool:
+        """Whether this is the row of the end state (C, T or FL)."""
+        return not self.FS
+
+
+ABSTRACT_COLUMNS = AbstractionRow._fields
 
 
 @dataclass
 class AbstractionLog:
-    """Per-epoch rows (``ABSTRACT_COLUMNS``) of the abstract state and the observation drawn."""
+    """Per-epoch :class:`AbstractionRow` records of the abstract state and the observation;
+    with ``extra_columns`` (a :class:`RecordingSource`'s), each row's values of those in
+    :attr:`extra` (the same length as :attr:`rows`)."""
 
-    rows: list[tuple] = field(default_factory=list)
-    #: ``ABSTRACT_COLUMNS``, plus ``uascma.cma.estimated.ESTIMATED_COLUMNS`` in the estimated
-    #: observation mode (:func:`observation_log`)
-    columns: tuple[str, ...] = ABSTRACT_COLUMNS
+    rows: list[AbstractionRow] = field(default_factory=list)
+    extra_columns: tuple[str, ...] = ()
+    extra: list[tuple] = field(default_factory=list)
 
-    def append(self, row: tuple) -> None:
-        """Add one second's row (in the order of ``ABSTRACT_COLUMNS``)."""
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """``ABSTRACT_COLUMNS`` then the extra columns (the header of ``abstract.csv``)."""
+        return ABSTRACT_COLUMNS + self.extra_columns
+
+    def append(self, row: AbstractionRow, extra: tuple = ()) -> None:
+        """Add one epoch's row (and its ``extra_columns`` values)."""
+        if len(extra) != len(self.extra_columns):
+            raise ValueError(f"{len(extra)} extra values for the columns {self.extra_columns}")
         self.rows.append(row)
+        if self.extra_columns:
+            self.extra.append(tuple(extra))
 
     def column(self, name: str) -> list:
-        """A column by name."""
-        i = self.columns.index(name)
-        return [r[i] for r in self.rows]
+        """A column by name (one of :attr:`columns`)."""
+        if name in ABSTRACT_COLUMNS:
+            return [getattr(r, name) for r in self.rows]
+        if name in self.extra_columns:
+            i = self.extra_columns.index(name)
+            return [e[i] for e in self.extra]
+        raise KeyError(f"no column {name!r}; columns: {', '.join(self.columns)}")
 
     def state_indices(self) -> np.ndarray:
         """State indices (``uascma.model.states.STATE_INDEX``) of the rows."""
-        return np.array([STATE_INDEX[s] for s in self.column("state")], dtype=int)
+        return np.array([STATE_INDEX[r.state] for r in self.rows], dtype=int)
 
     def observation_indices(self) -> np.ndarray:
         """Observation indices (``OBSERVATION_NAMES`` order) of the rows."""
         idx = {o: i for i, o in enumerate(OBSERVATION_NAMES)}
-        return np.array([idx[o] for o in self.column("observation")], dtype=int)
+        return np.array([idx[r.observation] for r in self.rows], dtype=int)
 
     def to_csv(self, path) -> None:
         """Write the rows as CSV with a header."""
         with open(path, "w") as fh:
             fh.write(",".join(self.columns) + "\n")
-            for r in self.rows:
-                fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in r)
-                         + "\n")
+            extra = self.extra if self.extra_columns else [()] * len(self.rows)
+            for r, e in zip(self.rows, extra, strict=True):
+                fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v)
+                                  for v in (*r, *e)) + "\n")
 
 
-def record_epoch(log: AbstractionLog, sampler: ObservationSampler, t_s: float, fs: str, mh: str,
-                 mm: float, bh: str, rm: float, t_rul_s: float, t_eod_s: float,
-                 t_remaining_s: float, estimate: Any = None) -> str:
-    """Map one epoch to the abstract state, draw its observation, log both; returns the state.
-
-    ``estimate``: in the estimated observation mode, the epoch's
-    :class:`uascma.hifi.diagnosis.estimators.EpochEstimate`; the observation is then read off it
-    (:func:`uascma.cma.estimated.estimated_observation`) and the row gets the estimated columns.
-    """
-    s = abstract_state(fs, mh, mm, bh, rm)
-    extra: tuple = ()
-    if estimate is None:
-        o = sampler.draw(s)
-    else:
-        o = estimated.estimated_observation(fs, estimate)
-        extra = estimated.estimate_columns(s, estimate)
-    f = s.split("|")
-    log.append((t_s, s, o, f[0], f[1], f[2], f[3], f[4], float(mm), float(rm), float(t_rul_s),
-                float(t_eod_s), float(t_remaining_s), *extra))
+def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -> str:
+    """Map one epoch to the abstract state, draw its observation, log both; returns the state."""
+    mm, rm = epoch.motor_margin, epoch.reachability_margin
+    s = abstract_state(flight_status_of_plan(epoch.plan_kind), epoch.motor_health, mm,
+                       epoch.battery_health, rm)
+    o = source.draw(s, epoch)
+    log.append(AbstractionRow(epoch.t_s, s, o, *s.split("|"), float(mm), float(rm),
+                              float(epoch.t_rul_s), float(epoch.t_eod_s),
+                              float(epoch.t_remaining_s)),
+               source.record(s, epoch) if log.extra_columns else ())  # a RecordingSource
     return s
 
 
-def record_end(log: AbstractionLog, sampler: ObservationSampler, t_s: float, exit_status: str
+def record_end(log: AbstractionLog, source: ObservationSource, t_s: float, exit_status: str
                ) -> str:
     """Log the terminal-path state the flight ended in (C, T or FL) and its observation."""
     s = terminal_state(exit_status)
-    o = sampler.draw(s)
+    o = source.draw(s, None)
     nan = float("nan")
-    log.append((t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan)
-               + ("",) * (len(log.columns) - len(ABSTRACT_COLUMNS)))
+    log.append(AbstractionRow(t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan),
+               ("",) * len(log.extra_columns))
     return s
 
 
-def observation_log(mode: str) -> AbstractionLog:
-    """An empty log for observation mode ``synthetic`` (the paper's flips) or ``estimated``."""
-    if mode == "synthetic":
-        return AbstractionLog()
-    if mode == "estimated":
-        return AbstractionLog(columns=ABSTRACT_COLUMNS + estimated.ESTIMATED_COLUMNS)
-    raise ValueError(f"observation mode must be one of {', '.join(OBSERVATION_MODES)}, "
-                     f"not {mode!r}")
-
-
-def observation_accuracy(log: AbstractionLog) -> dict:
+def observation_accuracy(log: AbstractionLog) -> dict[str, Any]:
     """Per factor (FS, MotorObs, RM, and all three), the fraction of the flight's epochs whose
-    observation equals the true one (an estimated-mode log)."""
+    observation equals the true one (a log with the ``true_observation`` column: the estimated
+    mode's; :func:`uascma.cma.estimated.factor_accuracy`)."""
     return estimated.factor_accuracy(log.column("observation"), log.column("true_observation"))
 
 
-__all__ = ["ABSTRACT_COLUMNS", "OBSERVATION_MODES", "STATE_NAMES", "AbstractionLog",
-           "ObservationSampler", "abstract_state", "flight_status_of_plan", "margin_level",
-           "observation_accuracy", "observation_log", "record_end", "record_epoch",
-           "terminal_state"]
+@dataclass
+class Abstraction:
+    """The decision layer's observer of a flight's fault monitor
+    (:class:`uascma.hifi.diagnosis.epochs.EpochObserver`): each epoch's abstract state and
+    observation, in :attr:`log` (see the module docstring). Build it with
+    :func:`attach_abstraction`."""
+
+    source: ObservationSource
+    log: AbstractionLog = field(default_factory=AbstractionLog)
+
+    def __post_init__(self) -> None:
+        columns = tuple(getattr(self.source, "columns", ()))  # a RecordingSource's
+        if columns and not self.log.extra_columns:
+            if self.log.rows:
+                raise ValueError("a recording source needs a log without rows")
+            self.log.extra_columns = columns
+
+    def on_epoch(self, epoch: Epoch) -> None:
+        """Log the epoch's state and observation."""
+        record_epoch(self.log, self.source, epoch)
+
+    def on_end(self, t_s: float, exit_status: str) -> None:
+        """Log the end state (C, T or FL) and its observation."""
+        record_end(self.log, self.source, t_s, exit_status)
+
+    def latest(self) -> AbstractionRow | None:
+        """The last row logged (None before the first epoch)."""
+        return self.log.rows[-1] if self.log.rows else None
+
+    def epoch_states(self) -> list[tuple[float, str]]:
+        """``(t_s, state)`` of every epoch of the flight (not the end state)."""
+        return [(r.t_s, r.state) for r in self.log.rows if not r.terminal]
+
+    def save(self, out_dir) -> list[Path]:
+        """Write ``abstract.csv`` (the log's :attr:`~AbstractionLog.columns`)."""
+        p = Path(out_dir) / "abstract.csv"
+        self.log.to_csv(p)
+        return [p]
+
+    def summary(self) -> dict[str, Any]:
+        """The flight summary's additions: ``observation_accuracy``
+        (:func:`observation_accuracy`) when the log has the true observation (the estimated
+        mode), else nothing."""
+        if "true_observation" not in self.log.extra_columns:
+            return {}
+        return {"observation_accuracy": observation_accuracy(self.log)}
+
+
+def attach_abstraction(monitor, source: ObservationSource | None = None) -> Abstraction:
+    """Attach a new :class:`Abstraction` to a fault monitor
+    (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`) before its flight; returns it.
+
+    ``source`` (default: an :class:`ObservationSampler` at the monitor's ``p_obs`` on the
+    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``; when the
+    monitor runs its estimators, ``observation`` ``estimated``, an
+    :class:`uascma.cma.estimated.EstimatedObservation` reading them, with that sampler for the
+    end state).
+    """
+    if monitor.observer is not None:
+        raise ValueError("the fault monitor has an observer already")
+    if source is None:
+        source = ObservationSampler(monitor.p_obs,
+                                    np.random.default_rng(monitor.observation_seed))
+        if getattr(monitor, "observation", "synthetic") == "estimated":
+            source = estimated.EstimatedObservation(terminal=source)
+    ab = Abstraction(source)
+    monitor.observer = ab
+    return ab
+
+
+__all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "Abstraction", "AbstractionLog", "AbstractionRow",
+           "ObservationSampler", "ObservationSource", "RecordingSource", "abstract_state",
+           "attach_abstraction", "flight_status_of_plan", "margin_level",
+           "observation_accuracy", "record_end", "record_epoch", "terminal_state"]

@@ -3,8 +3,10 @@
 In the paper's (synthetic) mode the observation is the true abstract state's observation
 flipped at random with probability ``1 - P_o`` (:class:`uascma.cma.abstraction.
 ObservationSampler`). In the estimated mode it is the POMDP observation ``FS|MotorObs|RM`` read
-off the estimators of :mod:`uascma.hifi.diagnosis.estimators` with the same thresholds the
-abstraction applies to the truth:
+off the estimators of :mod:`uascma.hifi.diagnosis.estimators` (their
+:class:`~uascma.hifi.diagnosis.estimators.EpochEstimate`, which the fault monitor puts in each
+:class:`~uascma.hifi.diagnosis.epochs.Epoch` as ``Epoch.estimate``) with the same thresholds
+the abstraction applies to the truth:
 
 - FS: the plan being flown (known to the vehicle; exact, as in the paper);
 - MotorObs: ``JF`` once the IMM has declared the jam; otherwise ``MM0`` if the spall indicator
@@ -15,15 +17,24 @@ abstraction applies to the truth:
   is negative, else ``RM1``.
 
 :func:`true_observation` is the observation a perfect sensor gives (the synthetic mode at
-``P_o = 1``); :func:`observation_accuracy` compares the two per factor over a flight's log.
+``P_o = 1``); :func:`factor_accuracy` compares the two per factor over a flight's log
+(:func:`uascma.cma.abstraction.observation_accuracy`). :class:`EstimatedObservation` is the
+abstraction's :class:`~uascma.cma.abstraction.ObservationSource` of this mode (chosen by
+:func:`uascma.cma.abstraction.attach_abstraction` for a monitor whose ``observation`` is
+``estimated``); it records :data:`ESTIMATED_COLUMNS` each epoch.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
-from typing import Any
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Any
 
 from uascma.model.states import END_STATES
+
+if TYPE_CHECKING:
+    from uascma.cma.abstraction import ObservationSource
+    from uascma.hifi.diagnosis.epochs import Epoch
 
 #: the columns the estimated mode adds to ``abstract.csv`` (after ``ABSTRACT_COLUMNS``)
 ESTIMATED_COLUMNS = ("true_observation", "soc_est", "soc_sigma", "t_eod_est_s",
@@ -68,6 +79,31 @@ def estimate_columns(state: str, est: Any) -> tuple:
             float(est.motor_margin))
 
 
+@dataclass
+class EstimatedObservation:
+    """The estimated mode's observation source (:class:`uascma.cma.abstraction.
+    RecordingSource`): each epoch's observation is :func:`estimated_observation` of the epoch's
+    estimate; the end state's (which the estimators do not observe) is ``terminal``'s draw
+    (the paper's sampler on the monitor's observation stream, as in the synthetic mode)."""
+
+    terminal: ObservationSource
+    columns: tuple[str, ...] = ESTIMATED_COLUMNS
+
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """The observation of ``epoch`` (its ``estimate`` is required); ``epoch`` None: the
+        end state's."""
+        if epoch is None:
+            return self.terminal.draw(state, None)
+        if epoch.estimate is None:
+            raise ValueError("the estimated observation needs the epoch's estimate (a fault "
+                             "monitor with observation = 'estimated')")
+        return estimated_observation(state.split("|", 1)[0], epoch.estimate)
+
+    def record(self, state: str, epoch: Epoch) -> tuple:
+        """The :data:`ESTIMATED_COLUMNS` values of ``epoch`` (:func:`estimate_columns`)."""
+        return estimate_columns(state, epoch.estimate)
+
+
 def factor_accuracy(observed: Sequence[str], true: Sequence[str]) -> dict[str, float | None]:
     """Fraction of epochs each factor of ``observed`` equals that of ``true`` (pairs whose true
     observation is ``""``, the end states, are skipped); None without any epoch."""
@@ -80,5 +116,5 @@ def factor_accuracy(observed: Sequence[str], true: Sequence[str]) -> dict[str, f
     return out
 
 
-__all__ = ["ESTIMATED_COLUMNS", "FACTORS", "estimate_columns", "estimated_observation",
-           "factor_accuracy", "true_observation"]
+__all__ = ["ESTIMATED_COLUMNS", "FACTORS", "EstimatedObservation", "estimate_columns",
+           "estimated_observation", "factor_accuracy", "true_observation"]

@@ -23,13 +23,19 @@ from __future__ import annotations
 
 import dataclasses
 from collections import Counter
+from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from uascma.cma.abstraction import AbstractionLog
+from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan
 from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
+
+if TYPE_CHECKING:
+    from uascma.cma.executive import Decision
 
 #: fades by battery health (M: one of the campaign's ``medium_fades``)
 _FADES = {"G": ("none",), "P": ("both",)}
@@ -37,12 +43,16 @@ _FADES = {"G": ("none",), "P": ("both",)}
 
 @dataclass(frozen=True)
 class ScenarioDistribution:
-    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions)."""
+    """Where scenarios are drawn from (SI units; degrees clockwise from north for directions).
+
+    ``spall_probability`` and ``spall_onset_fraction``: ``None`` is the fault config's
+    (``configs/faults.toml`` ``[spall]``, the one source of their defaults; a campaign spec's
+    ``[hifi]`` table overrides them)."""
 
     wind_speed_m_s: tuple[float, float] = (2.0, 8.0)
     wind_from_deg: tuple[float, float] = (0.0, 360.0)
-    spall_probability: float = 0.5
-    spall_onset_fraction: tuple[float, float] = (0.15, 0.65)
+    spall_probability: float | None = None
+    spall_onset_fraction: tuple[float, float] | None = None
     medium_fades: tuple[str, ...] = ("capacity", "power")
 
 
@@ -64,25 +74,30 @@ class Scenario:
 
 
 def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Generator, *,
-                  plan_duration_s: float, n_rotors: int) -> Scenario:
+                  plan_duration_s: float, n_rotors: int, fault_config: FaultConfig) -> Scenario:
     """Draw one scenario for a flight of battery health ``battery`` (G, M or P).
 
-    The draws are made in a fixed order and all of them every time (a spall's time and rotor are
-    drawn even when no spall occurs; the fade even for G and P), so that a run's wind, spall and
-    seed do not depend on the battery health or on the distribution of the other variables.
+    The draws are made in a fixed order and all of them every time (the flight's seed, the
+    wind, the fault draw :meth:`~uascma.hifi.diagnosis.faults.FaultPlan.draw` with the
+    distribution's spall probability and onset window or ``fault_config``'s, then the fade even
+    for G and P), so that a run's wind, spall and seed do not depend on the battery health or on
+    the distribution of the other variables. The scenario numbers its rotor 1..n, as users see
+    it (the fault draw's is 0-based).
     """
     if battery not in ("G", "M", "P"):
         raise ValueError(f"battery health must be G, M or P, not {battery!r}")
     seed = int(rng.integers(2**31 - 1))
     speed = float(rng.uniform(*dist.wind_speed_m_s))
     direction = float(rng.uniform(*dist.wind_from_deg)) % 360.0
-    occurs = bool(rng.random() < dist.spall_probability)
-    onset = float(plan_duration_s * rng.uniform(*dist.spall_onset_fraction))
-    rotor = int(rng.integers(n_rotors)) + 1
+    plan = FaultPlan.draw(fault_config, plan_duration_s, n_rotors, rng,
+                          probability=dist.spall_probability,
+                          onset_fraction=dist.spall_onset_fraction)
     medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
     fade = medium if battery == "M" else _FADES[battery][0]
-    return Scenario(seed, speed, direction, rotor if occurs else None,
-                    round(onset, 3) if occurs else None, fade)
+    if plan.spall_rotor is None:
+        return Scenario(seed, speed, direction, None, None, fade)
+    return Scenario(seed, speed, direction, plan.spall_rotor + 1,
+                    round(float(plan.spall_onset_s), 3), fade)
 
 
 def scenario_config(config, scenario: Scenario):
@@ -92,25 +107,27 @@ def scenario_config(config, scenario: Scenario):
     return dataclasses.replace(config, wind=wind)
 
 
-def abstract_transitions(monitor, executive) -> list[tuple[int, int, int, int]]:
-    """The flight's abstract transitions as ``(s, a, s2, count)``: the state logged each second,
-    the action executed in it, and the state logged a second later (the last one the end state
-    C, T or FL the flight ended in)."""
-    rows = monitor.abstract_log.rows
-    decisions = executive.decisions
+def abstract_transitions(log: AbstractionLog, decisions: Sequence[Decision]
+                         ) -> list[tuple[int, int, int, int]]:
+    """The flight's abstract transitions as ``(s, a, s2, count)``: the state logged each second
+    (``log``: the flight's :class:`uascma.cma.abstraction.AbstractionLog`), the action executed
+    in it (the executive's ``decisions``), and the state logged a second later (the last one the
+    end state C, T or FL the flight ended in)."""
+    rows = log.rows
     counts: Counter = Counter()
     for k, d in enumerate(decisions[: len(rows) - 1]):
-        if abs(rows[k][0] - d.t_s) > 1e-6 or rows[k][1] != d.state:
+        if abs(rows[k].t_s - d.t_s) > 1e-6 or rows[k].state != d.state:
             raise RuntimeError(f"decision {k} at {d.t_s} s does not match the abstraction's row "
-                               f"at {rows[k][0]} s")
-        counts[(STATE_INDEX[d.state], ACTION_INDEX[d.executed], STATE_INDEX[rows[k + 1][1]])] += 1
+                               f"at {rows[k].t_s} s")
+        counts[(STATE_INDEX[d.state], ACTION_INDEX[d.executed],
+                STATE_INDEX[rows[k + 1].state])] += 1
     return [(s, a, s2, n) for (s, a, s2), n in sorted(counts.items())]
 
 
-def abstract_observations(monitor) -> list[tuple[int, int, int]]:
+def abstract_observations(log: AbstractionLog) -> list[tuple[int, int, int]]:
     """The flight's ``(s, o, count)``: the observation made in each in-flight state (rows of an
-    estimated-mode log only; the end states' are not observations of the estimators)."""
-    log = monitor.abstract_log
+    estimated-mode log only, the one with the ``true_observation`` column; the end states' are
+    not observations of the estimators)."""
     if "true_observation" not in log.columns:
         return []
     counts: Counter = Counter()
@@ -133,15 +150,15 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     ``landed_emergency``, ``terminated``, ``failed``, ``safe`` (0/1), ``steps`` (decisions),
     ``reward``, ``p_minmax`` (the smallest probability of the belief's most likely state over the
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
-    exit status and reason, flight time, landing site, actions taken); in the estimated
-    observation mode (``observation="estimated"``, issue 17) also ``observations``
-    (:func:`abstract_observations`) and the flight's per-factor observation accuracy in
-    ``extra``.
+    exit status and reason, flight time, landing site, actions taken); ``observations``
+    (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
+    observation mode (``observation="estimated"``, issue 17; None: the fault config's), the
+    flight's per-factor observation accuracy in ``extra``.
     """
     from uascma.cma.executive import fly_with_cma
 
     flight_cfg = scenario_config(config, scenario)
-    rec, monitor, executive, _ = fly_with_cma(
+    rec, _, executive, _ = fly_with_cma(
         policy, pomdp, cache_dir=cache_dir, config=flight_cfg, forecast_config=config,
         landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
@@ -149,10 +166,11 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
-    transitions = abstract_transitions(monitor, executive)
+    log = executive.abstraction.log
+    transitions = abstract_transitions(log, executive.decisions)
     rewards = pomdp.rewards
     reward = sum(n * float(rewards[s, a]) for s, a, _, n in transitions)
-    end = STATE_INDEX[monitor.abstract_log.rows[-1][1]] if monitor.abstract_log.rows else None
+    end = STATE_INDEX[log.rows[-1].state] if log.rows else None
     if end in _END_INDICES:
         reward += float(rewards[end, 0])
     p_map = [float(np.max(pomdp.initial_belief))] + [d.p_map for d in executive.decisions]
@@ -183,13 +201,81 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         "reward": reward,
         "p_minmax": min(p_map),
         "transitions": transitions,
-        "observations": abstract_observations(monitor),
+        "observations": abstract_observations(log),
         "extra": extra,
     }
 
 
 _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
-__all__ = ["Scenario", "ScenarioDistribution", "abstract_observations", "abstract_transitions",
-           "draw_scenario",
-           "fly_scenario", "scenario_config"]
+__all__ = ["CampaignFlights", "Scenario", "ScenarioDistribution", "abstract_observations",
+           "abstract_transitions", "check_campaign_configs", "draw_scenario", "fly_scenario",
+           "scenario_config"]
+
+
+@dataclass
+class CampaignFlights:
+    """What every flight of a high-fidelity campaign shares, loaded once per worker: the
+    simulator, fault and landing configs, the scenario distribution and the planned mission.
+
+    This is the campaign layer's one door to the simulator (:mod:`uascma.campaign` imports no
+    physics): it draws a run's scenario (:meth:`draw`), flies it (:meth:`fly`) and builds the
+    LandPract database before the runs start (:meth:`prepare`). ``hifi`` in :meth:`load` is
+    any object with the fields of a campaign spec's ``[hifi]`` table
+    (:class:`uascma.campaign.spec.HifiCampaign`). ``observation``: the flights' observation
+    mode (``synthetic`` or ``estimated``, issue 17; None: the fault config's)."""
+
+    config: Any
+    fault_config: FaultConfig
+    landing_config: Any
+    distribution: ScenarioDistribution
+    mission: Any
+    observation: str | None = None
+
+    @classmethod
+    def load(cls, hifi: Any) -> CampaignFlights:
+        """Load the configs a ``[hifi]`` table names and plan the mission (cached on disk)."""
+        from uascma.hifi.config import load_config
+        from uascma.hifi.contingency.config import load_landing_config
+        from uascma.hifi.diagnosis.faults import load_fault_config
+        from uascma.hifi.mission import build_mission
+
+        cfg = load_config(hifi.config)
+        dist = ScenarioDistribution(hifi.wind_speed_m_s, hifi.wind_from_deg,
+                                    hifi.spall_probability, hifi.spall_onset_fraction,
+                                    hifi.medium_fades)
+        return cls(cfg, load_fault_config(hifi.fault_config),
+                   load_landing_config(hifi.landing_config), dist, build_mission(cfg),
+                   getattr(hifi, "observation", None))
+
+    def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
+        """Run's scenario for battery health ``battery`` from the run's generator."""
+        return draw_scenario(self.distribution, battery, rng,
+                             plan_duration_s=self.mission.plan.duration_s,
+                             n_rotors=self.config.airframe.n_rotors,
+                             fault_config=self.fault_config)
+
+    def fly(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir
+            ) -> dict[str, Any]:
+        """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
+        return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
+                            fault_config=self.fault_config, landing_config=self.landing_config,
+                            cache_dir=cache_dir, observation=self.observation)
+
+    def prepare(self, cache_dir) -> None:
+        """Build (or load) the LandPract database the flights share, before the runs start."""
+        from uascma.cma.executive import landing_context
+
+        landing_context(self.config, self.mission, cache_dir, self.landing_config)
+
+
+def check_campaign_configs(hifi: Any) -> None:
+    """Load the simulator, fault and landing configs a ``[hifi]`` table names, so that a bad one
+    is one :class:`~uascma.errors.ConfigError` before a campaign writes anything."""
+    from uascma.hifi.config import load_config
+    from uascma.hifi.contingency.config import load_landing_config
+    from uascma.hifi.diagnosis.faults import load_fault_config
+
+    load_config(hifi.config)
+    load_fault_config(hifi.fault_config)
+    load_landing_config(hifi.landing_config)

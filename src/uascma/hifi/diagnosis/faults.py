@@ -15,11 +15,16 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    reconfigures the allocation to the quadrotor without the failed rotor and its opposite
    (``set_working_rotors``);
 3. injects the optional sudden low-voltage event (:mod:`uascma.hifi.vehicle.degradation`);
-4. every MDP epoch (1 s) computes t_RUL under the predicted load of the plan being flown, the
-   motor margin, and logs the abstract state and an observation (:mod:`uascma.cma.abstraction`).
+4. every decision epoch (1 s) computes t_RUL under the predicted load of the plan being flown,
+   the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
+   to its observer, if it has one (the decision layer's abstraction to the MDP state and
+   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); with
+   ``estimators`` on (the ``estimated`` observation mode, issue 17), the epoch also carries what
+   the flight's own estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
-draw, the sensor noise and the observations, so changing ``P_o`` changes no physics.
+draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
+so changing ``P_o`` changes no physics.
 """
 
 from __future__ import annotations
@@ -31,22 +36,20 @@ from typing import Any
 
 import numpy as np
 
-from uascma import validate
-from uascma.cma import abstraction as ab
+from uascma import schema
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
+from uascma.hifi.diagnosis.epochs import Epoch, EpochObserver
 from uascma.hifi.diagnosis.estimators import FlightEstimators, SensorParams
 from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
     RotorFailureModel,
     SensorNoise,
-    commanded_thrusts_n,
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
 from uascma.hifi.vehicle import kernel_paths
-from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
 from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
@@ -59,22 +62,23 @@ def default_fault_config_path() -> Path:
 
 @dataclass(frozen=True)
 class SpallSettings:
-    """``[spall]``: probability of a spall in a flight, onset window, friction of the spall."""
+    """``[spall]``: probability of a spall in a flight, onset window, friction of the spall
+    (the numbers live in ``configs/faults.toml``)."""
 
-    probability_per_flight: float = 0.5
-    onset_min_fraction: float = 0.15
-    onset_max_fraction: float = 0.65
-    friction_power_at_threshold: float = 0.10
+    probability_per_flight: float
+    onset_min_fraction: float
+    onset_max_fraction: float
+    friction_power_at_threshold: float
 
 
 @dataclass(frozen=True)
 class LowVoltageSettings:
-    """``[low_voltage_event]``."""
+    """``[low_voltage_event]`` (the numbers live in ``configs/faults.toml``)."""
 
-    enabled: bool = False
-    time_s: float = 120.0
-    pack: int = 1
-    resistance_scale: float = 5.0
+    enabled: bool
+    time_s: float
+    pack: int
+    resistance_scale: float
 
 
 @dataclass(frozen=True)
@@ -88,103 +92,133 @@ class FaultConfig:
     low_voltage: LowVoltageSettings
     abstraction_rate_hz: float
     p_obs: float
-    sensors: SensorParams = field(default_factory=SensorParams)
-    observation: str = "synthetic"
+    sensors: SensorParams
+    observation: str
 
 
-_SPALL = {"probability_per_flight": (0.0, 1.0), "onset_min_fraction": (0.0, 1.0),
-          "onset_max_fraction": (0.0, 1.0), "friction_power_at_threshold": (0.0, 10.0)}
-_BEARING = {"paris_c": (1e-30, 1.0), "paris_m": (0.5, 10.0), "paris_c_log_sigma": (0.0, 5.0),
-            "geometry_factor": (1e-3, 10.0), "stress_ref_mpa": (1.0, 1e5),
-            "load_ref_n": (1e-6, 1e5), "n_balls": (1, 100), "ball_to_pitch_ratio": (0.0, 0.99),
-            "contact_angle_deg": (0.0, 90.0), "initial_spall_m": (1e-9, 1.0),
-            "threshold_spall_m": (1e-9, 1.0), "healthy_rul_s": (1.0, 1e12)}
-_IMM_NUM = {"rate_hz": (0.5, 200.0), "p_nominal_stay": (0.0, 1.0),
-            "p_nominal_to_failure": (0.0, 1.0), "p_failure_stay": (0.0, 1.0),
-            "p_failure_to_failure": (0.0, 1.0), "accel_noise_m_s2": (1e-6, 1e3),
-            "angular_accel_noise_rad_s2": (1e-6, 1e4), "euler_noise_rad_s": (0.0, 10.0),
-            "confirm_steps": (1, 100)}
-_NOISE = {"position_xy_m": (1e-6, 100.0), "position_z_m": (1e-6, 100.0),
-          "attitude_rp_rad": (1e-6, 1.0), "attitude_yaw_rad": (1e-6, 3.0),
-          "gyro_rad_s": (1e-7, 10.0)}
-_LV = {"time_s": (0.0, 1e6), "pack": (1, 16), "resistance_scale": (1.0, 1e4)}
-_ABS = {"rate_hz": (0.01, 10.0), "p_obs": (0.0, 1.0)}
-_SENSORS = {"current_noise_a": (0.0, 100.0), "voltage_noise_v": (0.0, 10.0),
-            "accel_noise_density_ug_rthz": (0.0, 1e5), "vibration_band_hz": (1e-3, 1e5),
-            "vibration_background_m_s2": (0.0, 1e3), "defect_accel_m_s2_per_mm": (1e-6, 1e6),
-            "spall_false_alarm_rate": (1e-9, 0.5), "soc_initial_sigma": (1e-6, 0.5),
-            "soc_model_sigma_per_s": (0.0, 1.0), "rul_samples": (1, 100000),
-            "rul_quantile": (0.0, 1.0), "sensor_quality": (1e-3, 1e3)}
-_TOP = {"spall", "bearing", "imm", "low_voltage_event", "abstraction", "sensors"}
-_INTS = {"n_balls", "confirm_steps", "pack", "rul_samples"}
+def _n(doc: str, unit: str, lo: float, hi: float) -> schema.Num:
+    return schema.Num(doc=doc, unit=unit, ge=lo, le=hi)
 
 
-def _table(data: dict, name: str, allowed: set[str], path: str) -> dict:
-    tab = data.get(name, {})
-    if not isinstance(tab, dict):
-        raise ConfigError("must be a table", key=name, path=path)
-    for k in tab:
-        if k not in allowed:
-            raise ConfigError(f"unknown key {k!r}", key=f"{name}.{k}", path=path)
-    return tab
+def _p(doc: str) -> schema.Num:
+    return schema.Prob(doc=doc)
 
 
-def _nums(tab: dict, spec: dict[str, tuple[float, float]], prefix: str, path: str) -> dict:
-    out: dict[str, Any] = {}
-    for k, (lo, hi) in spec.items():
-        if k not in tab:
-            continue
-        v = tab[k]
-        if k in _INTS:
-            out[k] = validate.integer(v, f"{prefix}.{k}", path=path, lo=int(lo), hi=int(hi))
-        else:
-            out[k] = validate.number(v, f"{prefix}.{k}", path=path, lo=lo, hi=hi)
-    return out
+#: Measurement noise keys of ``[imm]`` (fields of :class:`SensorNoise`).
+NOISE_FIELDS: dict[str, schema.Field] = {
+    "position_xy_m": _n("GNSS horizontal white noise (standard deviation)", "m", 1e-6, 100.0),
+    "position_z_m": _n("GNSS vertical white noise", "m", 1e-6, 100.0),
+    "attitude_rp_rad": _n("AHRS roll/pitch noise", "rad", 1e-6, 1.0),
+    "attitude_yaw_rad": _n("AHRS heading noise", "rad", 1e-6, 3.0),
+    "gyro_rad_s": _n("gyroscope noise", "rad/s", 1e-7, 10.0),
+}
+
+#: ``[sensors]`` keys (fields of :class:`uascma.hifi.diagnosis.estimators.SensorParams`).
+SENSOR_FIELDS: dict[str, schema.Field] = {
+    "current_noise_a": _n("bus current sensor noise (standard deviation)", "A", 0.0, 100.0),
+    "voltage_noise_v": _n("bus voltage sensor noise", "V", 0.0, 10.0),
+    "accel_noise_density_ug_rthz": _n("accelerometer noise density", "ug/sqrt(Hz)", 0.0, 1e5),
+    "vibration_band_hz": _n("band around the bearing defect frequency", "Hz", 1e-3, 1e5),
+    "vibration_background_m_s2": _n("frame vibration inside that band (rms)", "m/s^2", 0.0,
+                                    1e3),
+    "defect_accel_m_s2_per_mm": _n("defect-band amplitude per mm of spall", "m/s^2/mm", 1e-6,
+                                   1e6),
+    "spall_false_alarm_rate": _n("false-alarm probability of the spall indicator per epoch",
+                                 "-", 1e-9, 0.5),
+    "soc_initial_sigma": _n("spread of the SoC filter's initial estimate", "-", 1e-6, 0.5),
+    "soc_model_sigma_per_s": _n("SoC filter process noise", "1/sqrt(s)", 0.0, 1.0),
+    "rul_samples": schema.Int(doc="Paris-law RUL samples per epoch once a spall is detected",
+                              unit="-", ge=1, le=100000),
+    "rul_quantile": _n("quantile of the RUL samples taken as the estimate", "-", 0.0, 1.0),
+    "sensor_quality": _n("divides every noise level above", "-", 1e-3, 1e3),
+}
+
+#: The schema of ``faults.toml`` (every key required; sources in the packaged file's comments).
+SCHEMA = schema.Table(fields={
+    "spall": schema.Table(fields={
+        "probability_per_flight": _p("P(a bearing spall occurs in a flight)"),
+        "onset_min_fraction": _n("earliest onset, fraction of the plan's duration", "-", 0.0,
+                                 1.0),
+        "onset_max_fraction": _n("latest onset (>= onset_min_fraction)", "-", 0.0, 1.0),
+        "friction_power_at_threshold": _n("shaft power added by the spall at the jam size, "
+                                          "fraction", "-", 0.0, 10.0),
+    }),
+    "bearing": schema.Table(fields={
+        "paris_c": _n("Paris' C", "(m/cycle)/(MPa sqrt m)^m", 1e-30, 1.0),
+        "paris_m": _n("Paris' exponent m", "-", 0.5, 10.0),
+        "paris_c_log_sigma": _n("standard deviation of ln C", "-", 0.0, 5.0),
+        "geometry_factor": _n("Y of the surface defect", "-", 1e-3, 10.0),
+        "stress_ref_mpa": _n("contact-stress range at load_ref_n", "MPa", 1.0, 1e5),
+        "load_ref_n": _n("rotor thrust of the reference stress", "N", 1e-6, 1e5),
+        "n_balls": schema.Int(doc="balls of the bearing", unit="-", ge=1, le=100),
+        "ball_to_pitch_ratio": _n("ball to pitch diameter d/D", "-", 0.0, 0.99),
+        "contact_angle_deg": _n("contact angle", "deg", 0.0, 90.0),
+        "initial_spall_m": _n("spall size at onset", "m", 1e-9, 1.0),
+        "threshold_spall_m": _n("spall size at which the motor seizes (> initial_spall_m)", "m",
+                                1e-9, 1.0),
+        "healthy_rul_s": _n("t_RUL of a healthy motor", "s", 1.0, 1e12),
+    }),
+    "imm": schema.Table(fields={
+        "rate_hz": _n("filter rate", "Hz", 0.5, 200.0),
+        "p_nominal_stay": _p("mode transition nominal -> nominal"),
+        "p_nominal_to_failure": _p("mode transition nominal -> each failure"),
+        "p_failure_stay": _p("mode transition failure -> same failure"),
+        "p_failure_to_failure": _p("mode transition failure -> each other failure"),
+        "accel_noise_m_s2": _n("process noise, white acceleration", "m/s^2", 1e-6, 1e3),
+        "angular_accel_noise_rad_s2": _n("process noise, white angular acceleration",
+                                         "rad/s^2", 1e-6, 1e4),
+        "euler_noise_rad_s": _n("process noise on the attitude kinematics", "rad/s", 0.0, 10.0),
+        "confirm_steps": schema.Int(doc="consecutive failure MAP steps that declare a jam",
+                                    unit="-", ge=1, le=100),
+        **NOISE_FIELDS,
+    }),
+    "low_voltage_event": schema.Table(fields={
+        "enabled": schema.Bool(doc="inject the sudden low-voltage event"),
+        "time_s": _n("when it happens", "s", 0.0, 1e6),
+        "pack": schema.Int(doc="which pack (1-based)", unit="-", ge=1, le=16),
+        "resistance_scale": _n("factor on the pack's internal resistance", "-", 1.0, 1e4),
+    }),
+    "abstraction": schema.Table(fields={
+        "rate_hz": _n("rate of the MDP abstraction (the decision epoch)", "Hz", 0.01, 10.0),
+        "p_obs": _p("observation accuracy P_o of the logged observations"),
+        "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips at "
+                                  "P_o) or estimated (the flight's estimators, [sensors])",
+                                  choices=OBSERVATION_MODES),
+    }),
+    "sensors": schema.Table(doc="the estimated observation mode's sensors and estimators "
+                            "(uascma.hifi.diagnosis.estimators)", fields=SENSOR_FIELDS),
+})
 
 
 def load_fault_config(path: str | Path | None = None) -> FaultConfig:
-    """Load and validate a fault config (default: the packaged ``configs/faults.toml``)."""
+    """Load and validate a fault config (default: the packaged ``configs/faults.toml``).
+
+    Raises:
+        ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
+    """
     p = Path(path) if path is not None else default_fault_config_path()
     ps = str(p)
-    data = read_toml(p)
-    for k in data:
-        if k not in _TOP:
-            raise ConfigError(f"unknown table {k!r}", key=k, path=ps)
-    sp = _nums(_table(data, "spall", set(_SPALL), ps), _SPALL, "spall", ps)
-    spall = SpallSettings(**sp)
+    data = schema.check(SCHEMA, read_toml(p), ps)
+    spall = SpallSettings(**data["spall"])
     if spall.onset_max_fraction < spall.onset_min_fraction:
         raise ConfigError("must be at least onset_min_fraction", key="spall.onset_max_fraction",
                           path=ps)
-    be = _nums(_table(data, "bearing", set(_BEARING), ps), _BEARING, "bearing", ps)
-    if "contact_angle_deg" in be:
-        be["contact_angle_rad"] = math.radians(be.pop("contact_angle_deg"))
+    be = data["bearing"]
+    be["contact_angle_rad"] = math.radians(be.pop("contact_angle_deg"))
     bearing = BearingParams(**be)
     if bearing.threshold_spall_m <= bearing.initial_spall_m:
         raise ConfigError("must exceed initial_spall_m", key="bearing.threshold_spall_m", path=ps)
-    it = _table(data, "imm", set(_IMM_NUM) | set(_NOISE), ps)
-    im = _nums(it, _IMM_NUM, "imm", ps)
-    noise = SensorNoise(**_nums(it, _NOISE, "imm", ps))
+    im = data["imm"]
+    noise = SensorNoise(**{k: im.pop(k) for k in NOISE_FIELDS})
     imm = ImmParams(noise=noise, **im)
     if imm.p_nominal_stay + imm.p_nominal_to_failure <= 0.0:
         raise ConfigError("the nominal row of the mode-transition matrix is all zero",
                           key="imm.p_nominal_stay", path=ps)
-    lt = _table(data, "low_voltage_event", set(_LV) | {"enabled"}, ps)
-    en = lt.get("enabled", False)
-    if not isinstance(en, bool):
-        raise ConfigError(f"must be true or false, got {en!r}", key="low_voltage_event.enabled",
-                          path=ps)
-    low = LowVoltageSettings(enabled=en, **_nums(lt, _LV, "low_voltage_event", ps))
-    atab = _table(data, "abstraction", set(_ABS) | {"observation"}, ps)
-    at = _nums(atab, _ABS, "abstraction", ps)
-    mode = atab.get("observation", "synthetic")
-    if mode not in OBSERVATION_MODES:
-        raise ConfigError(f"must be one of {', '.join(OBSERVATION_MODES)}, got {mode!r}",
-                          key="abstraction.observation", path=ps)
-    sensors = SensorParams(**_nums(_table(data, "sensors", set(_SENSORS), ps), _SENSORS,
-                                   "sensors", ps))
+    low = LowVoltageSettings(**data["low_voltage_event"])
+    at = data["abstraction"]
     return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
-                       abstraction_rate_hz=at.get("rate_hz", 1.0), p_obs=at.get("p_obs", 1.0),
-                       sensors=sensors, observation=mode)
+                       abstraction_rate_hz=at["rate_hz"], p_obs=at["p_obs"],
+                       sensors=SensorParams(**data["sensors"]), observation=at["observation"])
 
 
 @dataclass(frozen=True)
@@ -198,15 +232,25 @@ class FaultPlan:
 
     @staticmethod
     def draw(cfg: FaultConfig, plan_duration_s: float, n_rotors: int,
-             rng: np.random.Generator) -> FaultPlan:
-        """Random faults (``--random-faults``): a spall with the config's probability, on a
-        uniformly chosen rotor, at a time uniform in the onset window of the plan."""
+             rng: np.random.Generator, *, probability: float | None = None,
+             onset_fraction: tuple[float, float] | None = None) -> FaultPlan:
+        """The random fault draw, the one of ``uascma fly --random-faults`` and of a campaign's
+        scenarios (:func:`uascma.cma.scenarios.draw_scenario`): a spall with ``probability``, at
+        a time uniform in ``onset_fraction`` of the plan's duration, on a uniformly chosen rotor
+        (0-based). Both default to the fault config's ``[spall]`` (``probability_per_flight``,
+        ``onset_min_fraction``, ``onset_max_fraction``); a campaign spec overrides them.
+
+        Three draws in this order whether or not a spall occurs (``rng.random()``,
+        ``rng.uniform``, ``rng.integers``), so that what the caller draws next does not depend
+        on the outcome."""
         sp = cfg.spall
-        low = _low_voltage(cfg)
-        # the same three draws whether or not a spall occurs
-        occurs = rng.random() < sp.probability_per_flight
-        t = plan_duration_s * rng.uniform(sp.onset_min_fraction, sp.onset_max_fraction)
+        p = sp.probability_per_flight if probability is None else probability
+        lo, hi = ((sp.onset_min_fraction, sp.onset_max_fraction) if onset_fraction is None
+                  else onset_fraction)
+        occurs = rng.random() < p
+        t = plan_duration_s * rng.uniform(lo, hi)
         rotor = int(rng.integers(n_rotors))
+        low = _low_voltage(cfg)
         if not occurs:
             return FaultPlan(low_voltage=low)
         return FaultPlan(rotor, float(t), low)
@@ -227,7 +271,8 @@ def opposite_rotor(k: int, n_rotors: int) -> int:
 IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
 #: what ``uascma fly --json`` adds to the flight summary (issue 5)
 FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
-#: what it adds in the estimated observation mode (issue 17)
+#: what it adds in the estimated observation mode (issue 17): the mode and sensor quality (the
+#: monitor's) and the per-factor accuracy (the observer's, ``EpochObserver.summary``)
 ESTIMATED_SUMMARY_KEYS = ("observation", "observation_accuracy", "sensor_quality")
 SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
                         "t_eod_s")
@@ -237,9 +282,13 @@ SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachabili
 class FaultMonitor:
     """The fault hook of a flight (see the module docstring). Call :meth:`finish` at the end.
 
-    ``battery_health``: BH of the flight; ``p_obs``: observation accuracy (default the
-    config's); ``seed``: an int or the flight's ``SeedSequence`` (spawned into sensor and
-    observation streams); ``reconfigure``: switch to the quadrotor allocation on a declared jam;
+    ``battery_health``: BH of the flight; ``p_obs``: observation accuracy of the flight
+    (default the config's; the monitor only carries it for its observer and the summary);
+    ``seed``: an int or the flight's ``SeedSequence`` (spawned into the sensor stream and
+    :attr:`observation_seed`); ``observer``: an
+    :class:`uascma.hifi.diagnosis.epochs.EpochObserver` that receives every epoch and the end
+    (None: nobody; may be set until the flight starts); ``reconfigure``: switch to the
+    quadrotor allocation on a declared jam;
     ``imm_input``: the IMM's input, ``motor-model`` (default: the mean over the filter step of
     the thrust each rotor gives if it follows the GNC's motor model, accumulated by the compiled
     loop) or ``command`` (the thrusts commanded at the start of the step, held over it).
@@ -253,9 +302,13 @@ class FaultMonitor:
     (``pure=True``) and with ``imm_input="command"``.
 
     ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
-    paper's observations (the true state's, flipped with ``1 - P_o``), or ``estimated``, read
-    off the flight's estimators (:mod:`uascma.hifi.diagnosis.estimators`, issue 17), which run
-    on the reference path only (``compiled`` is forced to False).
+    paper's observations (the observer flips the true state with ``1 - P_o``), or
+    ``estimated``: the monitor also runs the flight's estimators
+    (:mod:`uascma.hifi.diagnosis.estimators`, issue 17) on their own random stream and puts
+    their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
+    :class:`~uascma.hifi.diagnosis.epochs.Epoch` (``Epoch.estimate``), from which the observer
+    reads the observation (:class:`uascma.cma.estimated.EstimatedObservation`). The estimators
+    run on the reference path only (``compiled`` is forced to False).
     """
 
     cfg: FaultConfig
@@ -266,8 +319,10 @@ class FaultMonitor:
     reconfigure: bool = True
     imm_input: str = "motor-model"
     compiled: bool = True
+    observer: EpochObserver | None = None
     observation: str | None = None
     period_s: float = field(init=False)
+    observation_seed: np.random.SeedSequence = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
     jam_detected_s: float | None = field(init=False, default=None)
@@ -275,28 +330,26 @@ class FaultMonitor:
     imm_log: list[list[float]] = field(init=False, default_factory=list)
     second_log: list[list[float]] = field(init=False, default_factory=list)
     motor_current_log: list[list[float]] = field(init=False, default_factory=list)
-    abstract_log: ab.AbstractionLog = field(init=False, default_factory=ab.AbstractionLog)
 
     def __post_init__(self) -> None:
         self.period_s = 1.0 / self.cfg.imm.rate_hz
         ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else (
             np.random.SeedSequence(self.seed))
-        s_sensor, s_obs = ss.spawn(2)
+        s_sensor, self.observation_seed = ss.spawn(2)
         self._rng_sensor = np.random.default_rng(s_sensor)
-        p_obs = self.cfg.p_obs if self.p_obs is None else self.p_obs
-        self.sampler = ab.ObservationSampler(p_obs, np.random.default_rng(s_obs))
+        if self.p_obs is None:
+            self.p_obs = self.cfg.p_obs
         if self.observation is None:
             self.observation = self.cfg.observation
         if self.observation not in OBSERVATION_MODES:
             raise ValueError(f"observation must be one of {', '.join(OBSERVATION_MODES)}, not "
                              f"{self.observation!r}")
-        self._est: FlightEstimators | None = None
+        self.estimators: FlightEstimators | None = None
         if self.observation == "estimated":
             # a third stream, spawned after the two above: the synthetic mode's are unchanged
             (s_est,) = ss.spawn(1)
-            self._est = FlightEstimators(self.cfg.sensors, self.cfg.bearing,
-                                         np.random.default_rng(s_est))
-            self.abstract_log = ab.observation_log("estimated")
+            self.estimators = FlightEstimators(self.cfg.sensors, self.cfg.bearing,
+                                               np.random.default_rng(s_est))
             self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
@@ -348,8 +401,8 @@ class FaultMonitor:
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
             self._declared(sim, t_s)
-        if self._est is not None:
-            self._est.step(sim.battery, dt)
+        if self.estimators is not None:
+            self.estimators.step(sim.battery, dt)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
@@ -361,7 +414,7 @@ class FaultMonitor:
         if self._n % self._steps_per_epoch == 0:
             self._epoch(sim, t_s)
         if not self._use_model:
-            self._u = commanded_thrusts_n(sim)
+            self._u = sim.commanded_thrusts_n()
 
     def _declared(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
@@ -390,7 +443,7 @@ class FaultMonitor:
         self.imm = IMM(mdl, self.cfg.imm, imm_initial_state(sim.x))
         self._use_model = (self.imm_input == "motor-model"
                            and getattr(sim, "thrust_model_acc", None) is not None)
-        self._u = commanded_thrusts_n(sim)
+        self._u = sim.commanded_thrusts_n()
         self._check(sim)
 
     def compiled_layer(self, sim):
@@ -399,7 +452,7 @@ class FaultMonitor:
         (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
         already run)."""
         if (not self.compiled or self.imm_input != "motor-model"
-                or not kernel_paths.numba_active() or sim._k is not kernel_paths.get(False)):
+                or sim.pure):
             return None
         layer = self._layer
         if layer is not None and layer.sim is sim and not layer.used:
@@ -420,7 +473,7 @@ class FaultMonitor:
         if layer is not None:
             layer.load_kernels()
 
-    # ---- prognosis and abstraction at the epoch ----
+    # ---- prognosis at the epoch ----
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """Per-second (speed rad/s, thrust N) of one working rotor for the rest of the plan."""
         af = sim.airframe
@@ -460,31 +513,35 @@ class FaultMonitor:
         self.t_rul_s, self.motor_margin = t_rul, mm
         rm = sim.reachability_margin
         rm = rm if math.isfinite(rm) or rm == float("-inf") else 1.0
-        fs = ab.flight_status_of_plan(sim.plan.kind)
-        est = None
-        if self._est is not None:
-            w, f = self.predicted_rotor_load(sim)
-            st = sim.settings
-            est = self._est.epoch(battery=sim.battery, kernels=sim._k,
-                                  load_w=sim.predicted_load_w(), eod_step_s=st.eod_step_s,
-                                  eod_horizon_s=st.eod_horizon_s, t_remaining_s=t_rem,
-                                  spall_m=spall_m, rotor_speed_rad_s=w, rotor_thrust_n=f,
-                                  jam_declared=self.jam_detected_s is not None)
-        ab.record_epoch(self.abstract_log, self.sampler, t_s, fs, mh, mm, self.battery_health,
-                        rm, t_rul, sim.t_eod_s, t_rem, estimate=est)
+        if self.observer is not None:
+            est = None
+            if self.estimators is not None:
+                w, f = self.predicted_rotor_load(sim)
+                st = sim.settings
+                est = self.estimators.epoch(
+                    battery=sim.battery, kernels=kernel_paths.get(sim.pure),
+                    load_w=sim.predicted_load_w(), eod_step_s=st.eod_step_s,
+                    eod_horizon_s=st.eod_horizon_s, t_remaining_s=t_rem, spall_m=spall_m,
+                    rotor_speed_rad_s=w, rotor_thrust_n=f,
+                    jam_declared=self.jam_detected_s is not None)
+            self.observer.on_epoch(Epoch(t_s, sim.plan.kind, mh, float(mm), float(rm),
+                                         float(t_rul), float(sim.t_eod_s), float(t_rem),
+                                         self.battery_health, est))
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
-        self.motor_current_log.append([t_s, *motor_currents_a(sim).tolist()])
+        self.motor_current_log.append([t_s, *sim.motor_currents_a().tolist()])
 
     def finish(self, record) -> dict[str, Any]:
-        """Log the end state and return the JSON additions of ``uascma fly``."""
-        ab.record_end(self.abstract_log, self.sampler, record.flight_time_s,
-                      record.exit_status.value)
-        sp = self.spall
+        """Tell the observer how the flight ended; return the JSON additions of ``uascma
+        fly``."""
         out: dict[str, Any] = {}
+        if self.observer is not None:
+            self.observer.on_end(record.flight_time_s, record.exit_status.value)
         if self.observation == "estimated":
-            out = {"observation": self.observation,
-                   "observation_accuracy": ab.observation_accuracy(self.abstract_log),
-                   "sensor_quality": self.cfg.sensors.sensor_quality}
+            out = {"observation": self.observation, "sensor_quality":
+                   self.cfg.sensors.sensor_quality}
+        if self.observer is not None:
+            out.update(self.observer.summary())
+        sp = self.spall
         return out | {
             "spall_time_s": None if sp is None or not sp.active else round(sp.onset_s, 3),
             "spall_rotor": None if sp is None else sp.rotor + 1,
@@ -493,12 +550,13 @@ class FaultMonitor:
                 self.jam_detected_s, 3),
             "detected_rotor": self.detected_rotor,
             "battery_health": self.battery_health,
-            "p_obs": self.sampler.p_obs,
+            "p_obs": self.p_obs,
         }
 
     def save(self, out_dir) -> list[Path]:
         """Write ``faults_1hz.csv`` (spall, t_RUL, MM, RM, EOD, motor currents), ``imm.csv``
-        (mode probabilities at the IMM rate) and ``abstract.csv`` (state and observation)."""
+        (mode probabilities at the IMM rate) and the observer's files (the abstraction's
+        ``abstract.csv``: state and observation); returns their paths."""
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         n = len(self.motor_current_log[0]) - 1 if self.motor_current_log else 0
@@ -511,18 +569,7 @@ class FaultMonitor:
         icols = ["t_s", "map_mode", "p_nominal"] + [f"p_rotor_{k}_out" for k in range(1, nm)]
         np.savetxt(p2, np.asarray(self.imm_log).reshape(-1, nm + 2), delimiter=",",
                    header=",".join(icols), comments="", fmt="%.6g")
-        p3 = d / "abstract.csv"
-        self.abstract_log.to_csv(p3)
-        return [p1, p2, p3]
-
-
-def motor_currents_a(sim) -> np.ndarray:
-    """Per-motor current (n, A) drawn from the battery bus: shaft power / efficiency / voltage."""
-    vp = sim._vp
-    w = sim.x[13:]
-    p = sim.power_scale * vp[K.VP_KP] * w**3 / vp[K.VP_ETA]
-    v = max(float(sim.battery.out[K.BO_V]), 1e-6)
-    return p / v
+        return [p1, p2, *(self.observer.save(d) if self.observer is not None else [])]
 
 
 @dataclass(frozen=True)
@@ -617,9 +664,10 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
                           mon.detected_rotor, mon.jam_detected_s, rec.exit_status.value)
 
 
-def write_fault_figure(mon: FaultMonitor, path) -> Path:
+def write_fault_figure(mon: FaultMonitor, path, states=None) -> Path:
     """The case-study figure: spall size and t_RUL, motor currents, t_EOD and RM, IMM mode
-    probabilities and the abstract state over the flight (PNG)."""
+    probabilities and, given ``states`` ((t_s, name) of each epoch), the abstract state over
+    the flight (PNG)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -650,7 +698,7 @@ def write_fault_figure(mon: FaultMonitor, path) -> Path:
         ax[3].plot(imm[:, 0], imm[:, 2 + k], label="nominal" if k == 0 else f"rotor {k} out")
     ax[3].set_ylabel("IMM mode probability")
     ax[3].legend(ncol=4, fontsize=7)
-    rows = [r for r in mon.abstract_log.rows if r[4]]
+    rows = list(states or ())
     names = sorted({r[1] for r in rows})
     ax[4].step([r[0] for r in rows], [names.index(r[1]) for r in rows], where="post")
     ax[4].set_yticks(range(len(names)), names, fontsize=7)
@@ -786,7 +834,9 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     Randomness: the run's seed streams 1 (fault draw) and 2 (sensors, observations), stream 0
     being the wind (``uascma.hifi.mission``). Returns ``(record, monitor)``; the record's
     ``extra`` holds the JSON additions. ``out_dir`` also gets ``faults_1hz.csv``, ``imm.csv``,
-    ``abstract.csv`` and ``faults.png``. Bad arguments raise :class:`uascma.errors.UascmaError`.
+    ``faults.png`` and the files of the monitor's observer (``abstract.csv`` when ``setup``
+    attached the abstraction, :func:`uascma.cma.abstraction.attach_abstraction`). Bad
+    arguments raise :class:`uascma.errors.UascmaError`.
     ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
     flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
     ``observation`` / ``sensor_quality``: see :func:`prepare_fault_flight`.
@@ -809,5 +859,7 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
 
         write_figures(rec, mission, out_dir)
         mon.save(out_dir)
-        write_fault_figure(mon, Path(out_dir) / "faults.png")
+        # the abstract-state panel when the observer is the decision layer's abstraction
+        states = getattr(mon.observer, "epoch_states", None)
+        write_fault_figure(mon, Path(out_dir) / "faults.png", states() if states else None)
     return rec, mon
