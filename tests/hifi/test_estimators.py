@@ -223,7 +223,9 @@ def test_an_estimated_campaign_stores_its_observations_and_calibrates(tmp_path, 
     spec_path.write_text('name = "est"\nsimulator = "hifi"\npolicies = ["noop", "true-mdp"]\n'
                          'p_obs = [1.0]\nbatteries = ["P"]\nruns_per_cell = 1\n'
                          'master_seed = 5\n[hifi]\nobservation = "estimated"\n'
-                         'spall_probability = 1.0\n')
+                         'spall_probability = 1.0\nwind_speed_m_s = [2.0, 8.0]\n'
+                         'wind_from_deg = [0.0, 360.0]\nmedium_fades = ["capacity", "power"]\n'
+                         'runs_per_task = 1\n')
     run_campaign(load_spec(spec_path), tmp_path / "c", workers=1)
     with ResultStore(tmp_path / "c") as store:
         rows = store.rows()

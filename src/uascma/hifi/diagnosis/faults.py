@@ -18,9 +18,9 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
 4. every decision epoch (1 s) computes t_RUL under the predicted load of the plan being flown,
    the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
    to its observer, if it has one (the decision layer's abstraction to the MDP state and
-   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); with
-   ``estimators`` on (the ``estimated`` observation mode, issue 17), the epoch also carries what
-   the flight's own estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
+   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); in the
+   ``estimated`` observation mode (issue 17) the epoch also carries what the flight's own
+   estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
 draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
