@@ -28,7 +28,7 @@ def plain(obj: Any) -> Any:
             v = getattr(obj, f.name)
             if f.name == "path" and isinstance(v, str):
                 v = Path(v).name  # where it was read from, not the machine's folder
-            if f.name in ("city_map",) and isinstance(v, str):
+            if f.name in ("city_map", "observation_model") and isinstance(v, str):
                 v = Path(v).name
             if f.name == "sha256":
                 continue  # a comment edit changes the bytes, not the model
@@ -71,7 +71,10 @@ def snapshot() -> dict[str, Any]:
             out[f"campaigns/{f.name}"] = plain(load_robustness_spec(f))
         else:
             spec = load_spec(f)
-            out[f"campaigns/{f.name}"] = {"spec": plain(spec), "digest": spec.digest}
+            # a spec naming a file holds its absolute path, so its digest depends on the folder
+            # of the checkout (issue 17's observation_model)
+            digest = spec.digest if spec.observation_model is None else "(folder-dependent)"
+            out[f"campaigns/{f.name}"] = {"spec": plain(spec), "digest": digest}
     return out
 
 

@@ -34,6 +34,13 @@ paths optional, ``spall_*`` optional: absent, the fault config's ``[spall]``)::
                                        # (default the fault config's [spall] onset window)
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
+    observation = "synthetic"          # or "estimated": the CMA observes its estimators (issue 17);
+                                       # optional, default the fault config's [abstraction] one
+
+Either simulator's spec may name, at the top level, ``observation_model = "F.npz"``: a learned
+observation model (``uascma calibrate --observations``, issue 17) that the cells' policies are
+made for and, in a transition-matrix campaign, that the simulator draws observations from, in
+place of the paper's model at the cell's P_o (which then only labels the cell).
 
 A campaign with the online planner ``pomcp`` may set its budget in a ``[pomcp]`` table (every
 key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
@@ -64,6 +71,7 @@ from typing import Any
 from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
+from uascma.names import OBSERVATION_MODES
 from uascma.policies import POLICY_NAMES, PolicySettings
 
 SIMULATORS = ("tmat", "hifi")
@@ -97,6 +105,7 @@ class HifiCampaign:
     spall_onset_fraction: tuple[float, float] | None
     medium_fades: tuple[str, ...]
     runs_per_task: int
+    observation: str | None
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``[hifi]`` table."""
@@ -108,6 +117,8 @@ class HifiCampaign:
             out["spall_probability"] = self.spall_probability
         if self.spall_onset_fraction is not None:
             out["spall_onset_fraction"] = list(self.spall_onset_fraction)
+        if self.observation is not None:  # else the fault config's
+            out["observation"] = self.observation
         for key in ("config", "fault_config", "landing_config"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
@@ -156,6 +167,7 @@ class CampaignSpec:
     path: str = "<spec>"
     hifi: HifiCampaign | None = None
     pomcp: PomcpCampaign | None = None
+    observation_model: str | None = None
 
     def as_dict(self) -> dict[str, Any]:
         """The spec's content (without where it was read from)."""
@@ -163,6 +175,10 @@ class CampaignSpec:
         d.pop("path")
         if d["hifi"] is None:  # a transition-matrix spec's digest is what it always was
             d.pop("hifi")
+        elif d["hifi"]["observation"] is None:  # so is a hifi spec's without it (issue 17)
+            d["hifi"].pop("observation")
+        if d["observation_model"] is None:
+            d.pop("observation_model")
         if d["pomcp"] is None:  # so is a spec's without a [pomcp] table
             d.pop("pomcp")
         return d
@@ -189,6 +205,8 @@ class CampaignSpec:
             out["model_config"] = self.model_config
         if self.pomcp is not None:
             out["pomcp"] = {k: v for k, v in asdict(self.pomcp).items() if v is not None}
+        if self.observation_model is not None:
+            out["observation_model"] = self.observation_model
         return out
 
     @property
@@ -241,6 +259,10 @@ SCHEMA = schema.Table(fields={
     "runs_per_cell": _count("runs per cell"),
     "master_seed": schema.Int(doc="master seed of every run's stream", ge=0, le=2**63 - 1),
     "model_config": _path("decision-model config (TOML or a packaged name)"),
+    "observation_model": schema.Str(doc="a learned observation model (.npz of uascma calibrate "
+                                    "--observations) the cells' policies are made for; "
+                                    "relative to the spec; absent: the paper's at the cell's "
+                                    "P_o", optional=True, nonempty=True),
     "tmat": schema.Table(doc="a 'tmat' campaign's simulation", optional=True, fields={
         "steps": _count("decisions per run (paper: 100)"),
         "runs_per_task": _count("runs simulated together in one task"),
@@ -259,6 +281,9 @@ SCHEMA = schema.Table(fields={
         "medium_fades": schema.List(doc="what BH = M means, one drawn uniformly", min_len=1,
                                     unique=True, item=schema.Str(choices=MEDIUM_FADES)),
         "runs_per_task": _count("flights per task"),
+        "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips) or "
+                                  "estimated (the flight's estimators, issue 17); absent: the "
+                                  "fault config's", choices=OBSERVATION_MODES, optional=True),
     }),
     "solver": schema.Table(doc="how the POMDP policies are solved; absent: the solver's own "
                            "settings (uascma.policies.PolicySettings)", optional=True, fields={
@@ -319,10 +344,13 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     precision = own.sarsop_precision if precision is None else precision
     timeout = solver.get("sarsop_timeout_s")
     timeout = own.sarsop_timeout if timeout is None else timeout
+    obs_model = d["observation_model"]
+    if obs_model is not None and not Path(obs_model).is_absolute():
+        obs_model = str((Path(path).parent / obs_model).resolve())
     return CampaignSpec(name, simulator, tuple(d["policies"]), tuple(d["p_obs"]),
                         tuple(d["batteries"]), d["runs_per_cell"], d["master_seed"], steps,
                         per_task, precision, timeout,
-                        model_config, path, hifi, pomcp)
+                        model_config, path, hifi, pomcp, obs_model)
 
 
 def _parse_hifi(tab: dict[str, Any], path: str) -> HifiCampaign:
@@ -345,4 +373,4 @@ def _parse_hifi(tab: dict[str, Any], path: str) -> HifiCampaign:
         spall_onset_fraction=(None if onset is None else
                               schema.interval(onset, "hifi.spall_onset_fraction", path)),
         medium_fades=tuple(tab["medium_fades"]),
-        runs_per_task=tab["runs_per_task"])
+        runs_per_task=tab["runs_per_task"], observation=tab["observation"])

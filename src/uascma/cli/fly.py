@@ -15,6 +15,7 @@ import argparse
 from pathlib import Path
 
 from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.names import OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
 
@@ -46,6 +47,16 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                           "--p-obs in (0.5, 1]")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
+    fly.add_argument("--observation", choices=OBSERVATION_MODES, default=None,
+                     help="the CMA's observations: synthetic (the paper's flips at P_o) or "
+                          "estimated (from the flight's estimators, issue 17; reference path); "
+                          "default: the fault config's")
+    fly.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
+                     help="with --policy: make the policy for this learned observation model "
+                          "(uascma calibrate --observations) instead of the paper's at --p-obs")
+    fly.add_argument("--sensor-quality", metavar="Q", type=arg_float(1e-3, 1e3), default=None,
+                     help="estimated mode: divide every sensor noise level by Q; default: the "
+                          "fault config's [sensors] sensor_quality")
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
     fly.add_argument("--out", metavar="DIR", type=out_dir, default=None,
                      help="write time histories and figures into DIR")
@@ -61,7 +72,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.policy is not None:
         return _cmd_fly_cma(args)
     from uascma.cma.abstraction import attach_abstraction
-    from uascma.hifi.diagnosis.faults import FAULT_SUMMARY_KEYS, fly_with_faults
+    from uascma.hifi.diagnosis.faults import (
+        ESTIMATED_SUMMARY_KEYS,
+        FAULT_SUMMARY_KEYS,
+        fly_with_faults,
+    )
     from uascma.hifi.mission import summary_json
     from uascma.jitcache import announce_compilation
 
@@ -76,12 +91,15 @@ def cmd_fly(args: argparse.Namespace) -> int:
                                wind_speed_m_s=args.wind_speed, out_dir=args.out,
                                spall_time_s=args.spall_time, spall_rotor=args.spall_rotor,
                                random_faults=args.random_faults, battery_fade=args.battery_fade,
-                               p_obs=args.p_obs, fault_config=args.faults_config, setup=setup)
+                               p_obs=args.p_obs, fault_config=args.faults_config,
+                               observation=args.observation,
+                               sensor_quality=args.sensor_quality, setup=setup)
     _refuse_non_finite(rec)
     if args.out is not None:
         _write_figures(rec, flown["mission"], mon, args.out)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
+    s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
     if args.json:
         print(dumps(s, indent=2))
     else:
@@ -146,9 +164,15 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         health = cfg.with_overrides(battery=args.battery).battery_health
     cache = default_cache_dir()
     mc = load_model_config()
+    om = None
+    if args.observation_model is not None:
+        from uascma.model.observations import load_observation_model
+
+        om = load_observation_model(args.observation_model)
     policy = make_policy(args.policy, p_obs=p_obs, battery=health, config=mc,
-                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)))
-    pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health)
+                         settings=PolicySettings(cache_dir=cache, **pomcp_options(args)),
+                         observation_model=om)
+    pomdp = build_cma_pomdp(mc, p_obs=p_obs, battery=health, observation_model=om)
     rec, mon, _, mission = fly_with_cma(policy, pomdp, cache_dir=cache, config=cfg,
                                         out_dir=args.out, battery=args.battery, seed=args.seed,
                                         wind_speed_m_s=args.wind_speed,
@@ -156,7 +180,9 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
                                         spall_rotor=args.spall_rotor,
                                         random_faults=args.random_faults,
                                         battery_fade=args.battery_fade, p_obs=p_obs,
-                                        fault_config=args.faults_config)
+                                        fault_config=args.faults_config,
+                                        observation=args.observation,
+                                        sensor_quality=args.sensor_quality)
     _refuse_non_finite(rec)
     if args.out is not None:
         _write_figures(rec, mission, mon, args.out)

@@ -40,6 +40,15 @@ estimators' outputs in the :class:`~uascma.hifi.diagnosis.epochs.Epoch`). Pass i
 ``attach_abstraction(monitor, source=...)``: the state, the log, the CSV and the executive are
 unchanged. An observer that needs more than a different draw implements the
 :class:`~uascma.hifi.diagnosis.epochs.EpochObserver` protocol itself.
+
+**The estimated observation mode** (issue 17) is that second source:
+:class:`uascma.cma.estimated.EstimatedObservation` reads the observation off the estimates the
+monitor puts in each epoch (``Epoch.estimate``, from :mod:`uascma.hifi.diagnosis.estimators`).
+A source with ``columns`` (a :class:`RecordingSource`) also logs per epoch what it read
+(``record(state, epoch)``): the log's extra columns after ``ABSTRACT_COLUMNS``
+(:attr:`AbstractionLog.columns`), the true observation among them, from which
+:func:`observation_accuracy` scores the flight. :func:`attach_abstraction` picks it for a
+monitor whose ``observation`` is ``estimated``.
 """
 
 from __future__ import annotations
@@ -47,10 +56,11 @@ from __future__ import annotations
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from uascma.cma import estimated
 from uascma.hifi.diagnosis.epochs import Epoch
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
@@ -94,6 +104,18 @@ class ObservationSource(Protocol):
     def draw(self, state: str, epoch: Epoch | None = None) -> str:
         """The observation name for the true state name ``state`` at ``epoch`` (None: the
         terminal state the flight ended in)."""
+        ...
+
+
+class RecordingSource(ObservationSource, Protocol):
+    """An :class:`ObservationSource` that also records, per epoch, the values behind its
+    observation (the estimated mode's :class:`uascma.cma.estimated.EstimatedObservation`)."""
+
+    #: the names of what :meth:`record` returns (the log's extra columns)
+    columns: tuple[str, ...]
+
+    def record(self, state: str, epoch: Epoch) -> tuple:
+        """The ``columns`` values of the epoch whose true state name is ``state``."""
         ...
 
 
@@ -147,19 +169,35 @@ ABSTRACT_COLUMNS = AbstractionRow._fields
 
 @dataclass
 class AbstractionLog:
-    """Per-epoch :class:`AbstractionRow` records of the abstract state and the observation."""
+    """Per-epoch :class:`AbstractionRow` records of the abstract state and the observation;
+    with ``extra_columns`` (a :class:`RecordingSource`'s), each row's values of those in
+    :attr:`extra` (the same length as :attr:`rows`)."""
 
     rows: list[AbstractionRow] = field(default_factory=list)
+    extra_columns: tuple[str, ...] = ()
+    extra: list[tuple] = field(default_factory=list)
 
-    def append(self, row: AbstractionRow) -> None:
-        """Add one epoch's row."""
+    @property
+    def columns(self) -> tuple[str, ...]:
+        """``ABSTRACT_COLUMNS`` then the extra columns (the header of ``abstract.csv``)."""
+        return ABSTRACT_COLUMNS + self.extra_columns
+
+    def append(self, row: AbstractionRow, extra: tuple = ()) -> None:
+        """Add one epoch's row (and its ``extra_columns`` values)."""
+        if len(extra) != len(self.extra_columns):
+            raise ValueError(f"{len(extra)} extra values for the columns {self.extra_columns}")
         self.rows.append(row)
+        if self.extra_columns:
+            self.extra.append(tuple(extra))
 
     def column(self, name: str) -> list:
-        """A column by name (one of ``ABSTRACT_COLUMNS``)."""
-        if name not in ABSTRACT_COLUMNS:
-            raise KeyError(f"no column {name!r}; columns: {', '.join(ABSTRACT_COLUMNS)}")
-        return [getattr(r, name) for r in self.rows]
+        """A column by name (one of :attr:`columns`)."""
+        if name in ABSTRACT_COLUMNS:
+            return [getattr(r, name) for r in self.rows]
+        if name in self.extra_columns:
+            i = self.extra_columns.index(name)
+            return [e[i] for e in self.extra]
+        raise KeyError(f"no column {name!r}; columns: {', '.join(self.columns)}")
 
     def state_indices(self) -> np.ndarray:
         """State indices (``uascma.model.states.STATE_INDEX``) of the rows."""
@@ -173,10 +211,11 @@ class AbstractionLog:
     def to_csv(self, path) -> None:
         """Write the rows as CSV with a header."""
         with open(path, "w") as fh:
-            fh.write(",".join(ABSTRACT_COLUMNS) + "\n")
-            for r in self.rows:
-                fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v) for v in r)
-                         + "\n")
+            fh.write(",".join(self.columns) + "\n")
+            extra = self.extra if self.extra_columns else [()] * len(self.rows)
+            for r, e in zip(self.rows, extra, strict=True):
+                fh.write(",".join(f"{v:.6g}" if isinstance(v, float) else str(v)
+                                  for v in (*r, *e)) + "\n")
 
 
 def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -> str:
@@ -187,7 +226,8 @@ def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -
     o = source.draw(s, epoch)
     log.append(AbstractionRow(epoch.t_s, s, o, *s.split("|"), float(mm), float(rm),
                               float(epoch.t_rul_s), float(epoch.t_eod_s),
-                              float(epoch.t_remaining_s)))
+                              float(epoch.t_remaining_s)),
+               source.record(s, epoch) if log.extra_columns else ())  # a RecordingSource
     return s
 
 
@@ -197,8 +237,16 @@ def record_end(log: AbstractionLog, source: ObservationSource, t_s: float, exit_
     s = terminal_state(exit_status)
     o = source.draw(s, None)
     nan = float("nan")
-    log.append(AbstractionRow(t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan))
+    log.append(AbstractionRow(t_s, s, o, "", "", "", "", "", nan, nan, nan, nan, nan),
+               ("",) * len(log.extra_columns))
     return s
+
+
+def observation_accuracy(log: AbstractionLog) -> dict[str, Any]:
+    """Per factor (FS, MotorObs, RM, and all three), the fraction of the flight's epochs whose
+    observation equals the true one (a log with the ``true_observation`` column: the estimated
+    mode's; :func:`uascma.cma.estimated.factor_accuracy`)."""
+    return estimated.factor_accuracy(log.column("observation"), log.column("true_observation"))
 
 
 @dataclass
@@ -210,6 +258,13 @@ class Abstraction:
 
     source: ObservationSource
     log: AbstractionLog = field(default_factory=AbstractionLog)
+
+    def __post_init__(self) -> None:
+        columns = tuple(getattr(self.source, "columns", ()))  # a RecordingSource's
+        if columns and not self.log.extra_columns:
+            if self.log.rows:
+                raise ValueError("a recording source needs a log without rows")
+            self.log.extra_columns = columns
 
     def on_epoch(self, epoch: Epoch) -> None:
         """Log the epoch's state and observation."""
@@ -228,10 +283,18 @@ class Abstraction:
         return [(r.t_s, r.state) for r in self.log.rows if not r.terminal]
 
     def save(self, out_dir) -> list[Path]:
-        """Write ``abstract.csv`` (the columns ``ABSTRACT_COLUMNS``)."""
+        """Write ``abstract.csv`` (the log's :attr:`~AbstractionLog.columns`)."""
         p = Path(out_dir) / "abstract.csv"
         self.log.to_csv(p)
         return [p]
+
+    def summary(self) -> dict[str, Any]:
+        """The flight summary's additions: ``observation_accuracy``
+        (:func:`observation_accuracy`) when the log has the true observation (the estimated
+        mode), else nothing."""
+        if "true_observation" not in self.log.extra_columns:
+            return {}
+        return {"observation_accuracy": observation_accuracy(self.log)}
 
 
 def attach_abstraction(monitor, source: ObservationSource | None = None) -> Abstraction:
@@ -239,19 +302,24 @@ def attach_abstraction(monitor, source: ObservationSource | None = None) -> Abst
     (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`) before its flight; returns it.
 
     ``source`` (default: an :class:`ObservationSampler` at the monitor's ``p_obs`` on the
-    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``).
+    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``; when the
+    monitor runs its estimators, ``observation`` ``estimated``, an
+    :class:`uascma.cma.estimated.EstimatedObservation` reading them, with that sampler for the
+    end state).
     """
     if monitor.observer is not None:
         raise ValueError("the fault monitor has an observer already")
     if source is None:
         source = ObservationSampler(monitor.p_obs,
                                     np.random.default_rng(monitor.observation_seed))
+        if getattr(monitor, "observation", "synthetic") == "estimated":
+            source = estimated.EstimatedObservation(terminal=source)
     ab = Abstraction(source)
     monitor.observer = ab
     return ab
 
 
 __all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "Abstraction", "AbstractionLog", "AbstractionRow",
-           "ObservationSampler", "ObservationSource", "abstract_state", "attach_abstraction",
-           "flight_status_of_plan", "margin_level", "record_end", "record_epoch",
-           "terminal_state"]
+           "ObservationSampler", "ObservationSource", "RecordingSource", "abstract_state",
+           "attach_abstraction", "flight_status_of_plan", "margin_level",
+           "observation_accuracy", "record_end", "record_epoch", "terminal_state"]

@@ -31,6 +31,7 @@ import numpy as np
 
 from uascma.cma.abstraction import AbstractionLog
 from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan
+from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 
 if TYPE_CHECKING:
@@ -123,8 +124,22 @@ def abstract_transitions(log: AbstractionLog, decisions: Sequence[Decision]
     return [(s, a, s2, n) for (s, a, s2), n in sorted(counts.items())]
 
 
+def abstract_observations(log: AbstractionLog) -> list[tuple[int, int, int]]:
+    """The flight's ``(s, o, count)``: the observation made in each in-flight state (rows of an
+    estimated-mode log only, the one with the ``true_observation`` column; the end states' are
+    not observations of the estimators)."""
+    if "true_observation" not in log.columns:
+        return []
+    counts: Counter = Counter()
+    for s, o, t in zip(log.column("state"), log.column("observation"),
+                       log.column("true_observation"), strict=True):
+        if t:
+            counts[(STATE_INDEX[s], OBSERVATION_INDEX[o])] += 1
+    return [(s, o, n) for (s, o), n in sorted(counts.items())]
+
+
 def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
-                 landing_config, cache_dir) -> dict[str, Any]:
+                 landing_config, cache_dir, observation: str | None = None) -> dict[str, Any]:
     """Fly one scenario with ``policy`` in the loop; returns the run's outcome.
 
     ``pomdp``: the CMA POMDP the policy was made for (its rewards score the run, as the
@@ -135,7 +150,10 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     ``landed_emergency``, ``terminated``, ``failed``, ``safe`` (0/1), ``steps`` (decisions),
     ``reward``, ``p_minmax`` (the smallest probability of the belief's most likely state over the
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
-    exit status and reason, flight time, landing site, actions taken).
+    exit status and reason, flight time, landing site, actions taken); ``observations``
+    (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
+    observation mode (``observation="estimated"``, issue 17; None: the fault config's), the
+    flight's per-factor observation accuracy in ``extra``.
     """
     from uascma.cma.executive import fly_with_cma
 
@@ -144,7 +162,7 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         policy, pomdp, cache_dir=cache_dir, config=flight_cfg, forecast_config=config,
         landing_config=landing_config, fault_config=fault_config, seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor)
+        spall_rotor=scenario.spall_rotor, observation=observation)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
@@ -170,6 +188,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
                                    if d.executed != "NoOp"), None),
         "action_counts": dict(sorted(actions.items())),
     }
+    if "observation_accuracy" in x:
+        extra["observation_accuracy"] = x["observation_accuracy"]
     safe = bool(x["safe"])
     return {
         "completed_original": int(bool(x["original_plan_completed"])),
@@ -181,14 +201,16 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         "reward": reward,
         "p_minmax": min(p_map),
         "transitions": transitions,
+        "observations": abstract_observations(log),
         "extra": extra,
     }
 
 
 _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
-__all__ = ["Scenario", "ScenarioDistribution", "abstract_transitions", "draw_scenario",
-           "fly_scenario", "scenario_config"]
+__all__ = ["CampaignFlights", "Scenario", "ScenarioDistribution", "abstract_observations",
+           "abstract_transitions", "check_campaign_configs", "draw_scenario", "fly_scenario",
+           "scenario_config"]
 
 
 @dataclass
@@ -200,13 +222,15 @@ class CampaignFlights:
     physics): it draws a run's scenario (:meth:`draw`), flies it (:meth:`fly`) and builds the
     LandPract database before the runs start (:meth:`prepare`). ``hifi`` in :meth:`load` is
     any object with the fields of a campaign spec's ``[hifi]`` table
-    (:class:`uascma.campaign.spec.HifiCampaign`)."""
+    (:class:`uascma.campaign.spec.HifiCampaign`). ``observation``: the flights' observation
+    mode (``synthetic`` or ``estimated``, issue 17; None: the fault config's)."""
 
     config: Any
     fault_config: FaultConfig
     landing_config: Any
     distribution: ScenarioDistribution
     mission: Any
+    observation: str | None = None
 
     @classmethod
     def load(cls, hifi: Any) -> CampaignFlights:
@@ -221,7 +245,8 @@ class CampaignFlights:
                                     hifi.spall_probability, hifi.spall_onset_fraction,
                                     hifi.medium_fades)
         return cls(cfg, load_fault_config(hifi.fault_config),
-                   load_landing_config(hifi.landing_config), dist, build_mission(cfg))
+                   load_landing_config(hifi.landing_config), dist, build_mission(cfg),
+                   getattr(hifi, "observation", None))
 
     def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
         """Run's scenario for battery health ``battery`` from the run's generator."""
@@ -235,7 +260,7 @@ class CampaignFlights:
         """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
         return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                             fault_config=self.fault_config, landing_config=self.landing_config,
-                            cache_dir=cache_dir)
+                            cache_dir=cache_dir, observation=self.observation)
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract database the flights share, before the runs start."""

@@ -13,12 +13,20 @@ nothing of MDP states or observations; an observer (the decision layer's,
 the observation. The monitor reserves one random stream for its observer,
 :attr:`~uascma.hifi.diagnosis.faults.FaultMonitor.observation_seed`, independent of the sensor
 stream, so that whatever the observer draws changes no physics.
+
+In the ``estimated`` observation mode (issue 17) the monitor also runs the flight's own
+estimators (:mod:`uascma.hifi.diagnosis.estimators`) and the epoch carries their reading,
+:attr:`Epoch.estimate` (None in the paper's synthetic mode): the observer builds the observation
+from it instead of flipping the true state.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import NamedTuple, Protocol
+from typing import TYPE_CHECKING, Any, NamedTuple, Protocol
+
+if TYPE_CHECKING:
+    from uascma.hifi.diagnosis.estimators import EpochEstimate
 
 #: the motor health labels of :attr:`Epoch.motor_health`
 MOTOR_HEALTH = ("NF", "SF", "JF")
@@ -35,7 +43,10 @@ class Epoch(NamedTuple):
     ``reachability_margin`` 1 - t_remaining / t_EOD (-inf without energy); ``t_rul_s`` the
     prognosis of the faulty motor's remaining life under the plan's predicted load (the healthy
     life without a spall, 0 once declared); ``t_eod_s`` the predicted time to end of discharge;
-    ``t_remaining_s`` the plan's remaining time; ``battery_health`` G, M or P.
+    ``t_remaining_s`` the plan's remaining time; ``battery_health`` G, M or P; ``estimate``
+    what the flight's estimators say at this epoch
+    (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`, the estimated observation mode),
+    None when they do not run.
     """
 
     t_s: float
@@ -47,6 +58,7 @@ class Epoch(NamedTuple):
     t_eod_s: float
     t_remaining_s: float
     battery_health: str
+    estimate: EpochEstimate | None = None
 
 
 class EpochObserver(Protocol):
@@ -64,6 +76,11 @@ class EpochObserver(Protocol):
 
     def save(self, out_dir: Path) -> list[Path]:
         """Write what it recorded into ``out_dir`` (the monitor's :meth:`save` calls it)."""
+        ...
+
+    def summary(self) -> dict[str, Any]:
+        """What it adds to the flight's JSON summary once the flight has ended (the monitor's
+        :meth:`~uascma.hifi.diagnosis.faults.FaultMonitor.finish` merges it; may be empty)."""
         ...
 
 

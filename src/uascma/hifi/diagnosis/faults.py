@@ -18,7 +18,9 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
 4. every decision epoch (1 s) computes t_RUL under the predicted load of the plan being flown,
    the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
    to its observer, if it has one (the decision layer's abstraction to the MDP state and
-   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller).
+   observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); in the
+   ``estimated`` observation mode (issue 17) the epoch also carries what the flight's own
+   estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
 draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
@@ -28,7 +30,7 @@ so changing ``P_o`` changes no physics.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cache
 from pathlib import Path
 from typing import Any
@@ -39,6 +41,7 @@ from uascma import schema
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.diagnosis.epochs import Epoch, EpochObserver
+from uascma.hifi.diagnosis.estimators import FlightEstimators, SensorParams
 from uascma.hifi.diagnosis.imm import (
     IMM,
     ImmParams,
@@ -47,8 +50,10 @@ from uascma.hifi.diagnosis.imm import (
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
+from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
+from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
 
 
 def default_fault_config_path() -> Path:
@@ -88,6 +93,8 @@ class FaultConfig:
     low_voltage: LowVoltageSettings
     abstraction_rate_hz: float
     p_obs: float
+    sensors: SensorParams
+    observation: str
 
 
 def _n(doc: str, unit: str, lo: float, hi: float) -> schema.Num:
@@ -105,6 +112,26 @@ NOISE_FIELDS: dict[str, schema.Field] = {
     "attitude_rp_rad": _n("AHRS roll/pitch noise", "rad", 1e-6, 1.0),
     "attitude_yaw_rad": _n("AHRS heading noise", "rad", 1e-6, 3.0),
     "gyro_rad_s": _n("gyroscope noise", "rad/s", 1e-7, 10.0),
+}
+
+#: ``[sensors]`` keys (fields of :class:`uascma.hifi.diagnosis.estimators.SensorParams`).
+SENSOR_FIELDS: dict[str, schema.Field] = {
+    "current_noise_a": _n("bus current sensor noise (standard deviation)", "A", 0.0, 100.0),
+    "voltage_noise_v": _n("bus voltage sensor noise", "V", 0.0, 10.0),
+    "accel_noise_density_ug_rthz": _n("accelerometer noise density", "ug/sqrt(Hz)", 0.0, 1e5),
+    "vibration_band_hz": _n("band around the bearing defect frequency", "Hz", 1e-3, 1e5),
+    "vibration_background_m_s2": _n("frame vibration inside that band (rms)", "m/s^2", 0.0,
+                                    1e3),
+    "defect_accel_m_s2_per_mm": _n("defect-band amplitude per mm of spall", "m/s^2/mm", 1e-6,
+                                   1e6),
+    "spall_false_alarm_rate": _n("false-alarm probability of the spall indicator per epoch",
+                                 "-", 1e-9, 0.5),
+    "soc_initial_sigma": _n("spread of the SoC filter's initial estimate", "-", 1e-6, 0.5),
+    "soc_model_sigma_per_s": _n("SoC filter process noise", "1/sqrt(s)", 0.0, 1.0),
+    "rul_samples": schema.Int(doc="Paris-law RUL samples per epoch once a spall is detected",
+                              unit="-", ge=1, le=100000),
+    "rul_quantile": _n("quantile of the RUL samples taken as the estimate", "-", 0.0, 1.0),
+    "sensor_quality": _n("divides every noise level above", "-", 1e-3, 1e3),
 }
 
 #: The schema of ``faults.toml`` (every key required; sources in the packaged file's comments).
@@ -155,7 +182,12 @@ SCHEMA = schema.Table(fields={
     "abstraction": schema.Table(fields={
         "rate_hz": _n("rate of the MDP abstraction (the decision epoch)", "Hz", 0.01, 10.0),
         "p_obs": _p("observation accuracy P_o of the logged observations"),
+        "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips at "
+                                  "P_o) or estimated (the flight's estimators, [sensors])",
+                                  choices=OBSERVATION_MODES),
     }),
+    "sensors": schema.Table(doc="the estimated observation mode's sensors and estimators "
+                            "(uascma.hifi.diagnosis.estimators)", fields=SENSOR_FIELDS),
 })
 
 
@@ -186,7 +218,8 @@ def load_fault_config(path: str | Path | None = None) -> FaultConfig:
     low = LowVoltageSettings(**data["low_voltage_event"])
     at = data["abstraction"]
     return FaultConfig(path=ps, spall=spall, bearing=bearing, imm=imm, low_voltage=low,
-                       abstraction_rate_hz=at["rate_hz"], p_obs=at["p_obs"])
+                       abstraction_rate_hz=at["rate_hz"], p_obs=at["p_obs"],
+                       sensors=SensorParams(**data["sensors"]), observation=at["observation"])
 
 
 @cache
@@ -246,6 +279,9 @@ def opposite_rotor(k: int, n_rotors: int) -> int:
 IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
 #: what ``uascma fly --json`` adds to the flight summary (issue 5)
 FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
+#: what it adds in the estimated observation mode (issue 17): the mode and sensor quality (the
+#: monitor's) and the per-factor accuracy (the observer's, ``EpochObserver.summary``)
+ESTIMATED_SUMMARY_KEYS = ("observation", "observation_accuracy", "sensor_quality")
 SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
                         "t_eod_s")
 
@@ -272,6 +308,15 @@ class FaultMonitor:
     compiled layer; the benchmark times the two and the tests check they agree flight for
     flight. The reference path is also what runs with the plain-Python flight kernels
     (``pure=True``) and with ``imm_input="command"``.
+
+    ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
+    paper's observations (the observer flips the true state with ``1 - P_o``), or
+    ``estimated``: the monitor also runs the flight's estimators
+    (:mod:`uascma.hifi.diagnosis.estimators`, issue 17) on their own random stream and puts
+    their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
+    :class:`~uascma.hifi.diagnosis.epochs.Epoch` (``Epoch.estimate``), from which the observer
+    reads the observation (:class:`uascma.cma.estimated.EstimatedObservation`). The estimators
+    run on the reference path only (``compiled`` is forced to False).
     """
 
     cfg: FaultConfig
@@ -283,6 +328,7 @@ class FaultMonitor:
     imm_input: str = "motor-model"
     compiled: bool = True
     observer: EpochObserver | None = None
+    observation: str | None = None
     period_s: float = field(init=False)
     observation_seed: np.random.SeedSequence = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
@@ -301,6 +347,18 @@ class FaultMonitor:
         self._rng_sensor = np.random.default_rng(s_sensor)
         if self.p_obs is None:
             self.p_obs = self.cfg.p_obs
+        if self.observation is None:
+            self.observation = self.cfg.observation
+        if self.observation not in OBSERVATION_MODES:
+            raise ValueError(f"observation must be one of {', '.join(OBSERVATION_MODES)}, not "
+                             f"{self.observation!r}")
+        self.estimators: FlightEstimators | None = None
+        if self.observation == "estimated":
+            # a third stream, spawned after the two above: the synthetic mode's are unchanged
+            (s_est,) = ss.spawn(1)
+            self.estimators = FlightEstimators(self.cfg.sensors, self.cfg.bearing,
+                                               np.random.default_rng(s_est))
+            self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
                                     BearingSpallModel(self.cfg.bearing))
@@ -351,6 +409,8 @@ class FaultMonitor:
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
             self._declared(sim, t_s)
+        if self.estimators is not None:
+            self.estimators.step(sim.battery, dt)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
@@ -462,19 +522,35 @@ class FaultMonitor:
         rm = sim.reachability_margin
         rm = rm if math.isfinite(rm) or rm == float("-inf") else 1.0
         if self.observer is not None:
+            est = None
+            if self.estimators is not None:
+                w, f = self.predicted_rotor_load(sim)
+                st = sim.settings
+                est = self.estimators.epoch(
+                    battery=sim.battery, kernels=kernel_paths.get(sim.pure),
+                    load_w=sim.predicted_load_w(), eod_step_s=st.eod_step_s,
+                    eod_horizon_s=st.eod_horizon_s, t_remaining_s=t_rem, spall_m=spall_m,
+                    rotor_speed_rad_s=w, rotor_thrust_n=f,
+                    jam_declared=self.jam_detected_s is not None)
             self.observer.on_epoch(Epoch(t_s, sim.plan.kind, mh, float(mm), float(rm),
                                          float(t_rul), float(sim.t_eod_s), float(t_rem),
-                                         self.battery_health))
+                                         self.battery_health, est))
         self.second_log.append([t_s, spall_m, t_rul, mm, rm, sim.t_eod_s])
         self.motor_current_log.append([t_s, *sim.motor_currents_a().tolist()])
 
     def finish(self, record) -> dict[str, Any]:
         """Tell the observer how the flight ended; return the JSON additions of ``uascma
         fly``."""
+        out: dict[str, Any] = {}
         if self.observer is not None:
             self.observer.on_end(record.flight_time_s, record.exit_status.value)
+        if self.observation == "estimated":
+            out = {"observation": self.observation, "sensor_quality":
+                   self.cfg.sensors.sensor_quality}
+        if self.observer is not None:
+            out.update(self.observer.summary())
         sp = self.spall
-        return {
+        return out | {
             "spall_time_s": None if sp is None or not sp.active else round(sp.onset_s, 3),
             "spall_rotor": None if sp is None else sp.rotor + 1,
             "jam_time_s": None if sp is None or sp.jam_time_s is None else round(sp.jam_time_s, 3),
@@ -627,12 +703,15 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
                          spall_rotor: int | None = None, random_faults: bool = False,
                          battery_fade: str | None = None, p_obs: float | None = None,
                          fault_config=None, pure: bool = False,
-                         reference_path: bool = False) -> FaultFlight:
+                         reference_path: bool = False, observation: str | None = None,
+                         sensor_quality: float | None = None) -> FaultFlight:
     """Build the flight :func:`fly_with_faults` flies, without flying it (same arguments).
 
     Returns a :class:`FaultFlight`; bad arguments raise :class:`uascma.errors.UascmaError`.
     ``reference_path``: run the fault monitor as a Python hook between 0.05 s chunks (the path
     before the compiled fault layer; :class:`FaultMonitor` ``compiled=False``).
+    ``observation``: ``synthetic`` or ``estimated`` (default: the fault config's);
+    ``sensor_quality``: overrides ``[sensors] sensor_quality``.
     """
     from uascma.errors import UascmaError
     from uascma.hifi.config import HifiConfig, load_config
@@ -654,6 +733,13 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
         raise UascmaError("--spall-rotor needs --spall-time")
     if p_obs is not None and not 0.0 <= p_obs <= 1.0:
         raise UascmaError(f"--p-obs {p_obs}: the observation accuracy must be in [0, 1]")
+    if observation is not None and observation not in OBSERVATION_MODES:
+        raise UascmaError(f"--observation must be one of {', '.join(OBSERVATION_MODES)}, not "
+                          f"{observation!r}")
+    if sensor_quality is not None:
+        if not 1e-3 <= sensor_quality <= 1e3:
+            raise UascmaError(f"--sensor-quality {sensor_quality}: must be in [0.001, 1000]")
+        fc = replace(fc, sensors=replace(fc.sensors, sensor_quality=float(sensor_quality)))
     n_rotors = cfg.airframe.n_rotors
     if spall_time_s is not None:
         if not spall_time_s >= 0.0:
@@ -679,7 +765,7 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     else:
         plan = FaultPlan(low_voltage=_low_voltage(fc))
     mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2],
-                       compiled=not (pure or reference_path))
+                       compiled=not (pure or reference_path), observation=observation)
     sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
     if fade is not None:
         fade.apply(sim.battery)
@@ -692,7 +778,8 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                     spall_time_s: float | None = None, spall_rotor: int | None = None,
                     random_faults: bool = False, battery_fade: str | None = None,
                     p_obs: float | None = None, fault_config=None, pure: bool = False,
-                    setup=None, reference_path: bool = False):
+                    setup=None, reference_path: bool = False, observation: str | None = None,
+                    sensor_quality: float | None = None):
     """Fly the config's delivery with the fault layer: what ``uascma fly`` runs.
 
     ``spall_time_s`` / ``spall_rotor`` (1-based, default 1): a spall at that time on that rotor;
@@ -709,13 +796,15 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     arguments raise :class:`uascma.errors.UascmaError`.
     ``setup(sim, monitor, mission)``, if given, runs after the flight is built and before it
     flies (the CMA executive of :mod:`uascma.cma.executive` adds its 1 Hz hook there).
+    ``observation`` / ``sensor_quality``: see :func:`prepare_fault_flight`.
     """
     flight = prepare_fault_flight(config, battery=battery, seed=seed,
                                   wind_speed_m_s=wind_speed_m_s, spall_time_s=spall_time_s,
                                   spall_rotor=spall_rotor, random_faults=random_faults,
                                   battery_fade=battery_fade, p_obs=p_obs,
                                   fault_config=fault_config, pure=pure,
-                                  reference_path=reference_path)
+                                  reference_path=reference_path, observation=observation,
+                                  sensor_quality=sensor_quality)
     sim, mon, mission = flight.sim, flight.monitor, flight.mission
     if setup is not None:
         setup(sim, mon, mission)
