@@ -36,7 +36,7 @@ import numpy as np
 from uascma.cma.abstraction import attach_abstraction
 from uascma.cma.case_study import run_case_study
 from uascma.cma.executive import fly_with_cma
-from uascma.hifi.diagnosis.faults import fly_with_faults
+from uascma.hifi.fault_flights import fly_with_faults
 from uascma.model.config import load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import make_policy

@@ -38,13 +38,10 @@ import numpy as np
 
 from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
-from uascma.hifi.diagnosis.faults import (
-    default_fault_config,
-    load_fault_config,
-    prepare_fault_flight,
-)
+from uascma.hifi.diagnosis.faults import default_fault_config, load_fault_config
 from uascma.hifi.diagnosis.imm import IMM, RotorFailureModel, measure
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial
+from uascma.hifi.fault_flights import prepare_fault_flight
 from uascma.hifi.mission import build_flight, build_mission
 from uascma.hifi.vehicle.airframe import load_airframe
 from uascma.hifi.vehicle.motor import BearingSpallModel
@@ -184,7 +181,7 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
 def detection(n_fail: int, n_nominal: int, rate_hz: float | None, feedback: bool) -> None:
     import dataclasses
 
-    from uascma.hifi.diagnosis.faults import detection_trial
+    from uascma.hifi.fault_flights import detection_trial
 
     fc = load_fault_config()
     if rate_hz is not None:

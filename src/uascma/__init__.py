@@ -61,7 +61,7 @@ _EXPORTS = {
     "calibrate_from_counts": "uascma.model.calibrate",
     "OccupationMeasureLP": "uascma.pomdp.cmdp",
     "fly": "uascma.hifi.mission",
-    "fly_with_faults": "uascma.hifi.diagnosis.faults",
+    "fly_with_faults": "uascma.hifi.fault_flights",
     "fly_with_cma": "uascma.cma.executive",
     "run_case_study": "uascma.cma.case_study",
     "CMATransitionMatrixEnv": "uascma.envs",

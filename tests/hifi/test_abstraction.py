@@ -175,7 +175,7 @@ def test_record_end_emits_terminal_observation():
 
 def test_fly_with_faults_arguments_are_checked():
     from uascma.errors import UascmaError
-    from uascma.hifi.diagnosis.faults import fly_with_faults
+    from uascma.hifi.fault_flights import fly_with_faults
 
     for kw, msg in (({"spall_time_s": 10.0, "spall_rotor": 7}, "numbered 1 to 6"),
                     ({"spall_rotor": 2}, "needs --spall-time"),
@@ -190,7 +190,7 @@ def test_fly_with_faults_arguments_are_checked():
 def test_fly_with_faults_case_study(tmp_path):
     """The paper's case study on the default delivery: spall at 161 s on rotor 2, jam ~18 s
     later, IMM declaration within 1 s, the JSON keys and the --out files."""
-    from uascma.hifi.diagnosis.faults import fly_with_faults
+    from uascma.hifi.fault_flights import fly_with_faults
 
     rec, _ = fly_with_faults(spall_time_s=161.0, spall_rotor=2, battery_fade="capacity",
                              p_obs=0.9, out_dir=tmp_path,

@@ -19,7 +19,8 @@ from hifi_helpers import gnc
 from uascma.cma.abstraction import attach_abstraction
 from uascma.hifi.config import load_config
 from uascma.hifi.diagnosis import prognosis as PG
-from uascma.hifi.diagnosis.faults import fly_with_faults, load_fault_config
+from uascma.hifi.diagnosis.faults import load_fault_config
+from uascma.hifi.fault_flights import fly_with_faults
 from uascma.hifi.vehicle.motor import BearingSpallModel
 
 

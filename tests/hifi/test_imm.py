@@ -11,7 +11,7 @@ import pytest
 from filterpy.kalman import IMMEstimator, KalmanFilter
 
 from uascma.hifi.diagnosis import imm_kernels as IK
-from uascma.hifi.diagnosis.faults import default_fault_config, detection_trial, load_fault_config
+from uascma.hifi.diagnosis.faults import default_fault_config, load_fault_config
 from uascma.hifi.diagnosis.imm import (
     IMM,
     RotorFailureModel,
@@ -21,6 +21,7 @@ from uascma.hifi.diagnosis.imm import (
     mode_transition_matrix,
     quat_to_euler,
 )
+from uascma.hifi.fault_flights import detection_trial
 from uascma.hifi.vehicle.airframe import load_airframe
 
 # ---- the oracle: the IMM cycle written independently of imm_kernels, one mode at a time ----

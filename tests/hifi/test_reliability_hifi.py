@@ -102,7 +102,7 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
 def test_a_non_finite_delivery_is_an_error_on_both_fault_layer_paths(reference_path):
     """The fault layer inside the compiled loop (uascma.hifi.diagnosis) ends such a flight as an
     error too, like its reference path: never as completed."""
-    from uascma.hifi.diagnosis.faults import prepare_fault_flight
+    from uascma.hifi.fault_flights import prepare_fault_flight
 
     ff = prepare_fault_flight(battery="G", seed=1, reference_path=reference_path)
     ff.sim.battery.state[:] = np.nan

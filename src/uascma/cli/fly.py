@@ -72,11 +72,8 @@ def cmd_fly(args: argparse.Namespace) -> int:
     if args.policy is not None:
         return _cmd_fly_cma(args)
     from uascma.cma.abstraction import attach_abstraction
-    from uascma.hifi.diagnosis.faults import (
-        ESTIMATED_SUMMARY_KEYS,
-        FAULT_SUMMARY_KEYS,
-        fly_with_faults,
-    )
+    from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
+    from uascma.hifi.fault_flights import fly_with_faults
     from uascma.hifi.mission import summary_json
     from uascma.jitcache import announce_compilation
 

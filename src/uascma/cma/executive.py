@@ -37,7 +37,7 @@ plan (``landed``); *terminated*: T; *safe*: the flight did not reach FL (unstabl
 collision).
 
 :func:`fly_with_cma` is the thin runner ``uascma fly --policy`` uses: the fault layer's flight
-(:func:`uascma.hifi.diagnosis.faults.fly_with_faults`) with the executive added.
+(:func:`uascma.hifi.fault_flights.fly_with_faults`) with the executive added.
 """
 
 from __future__ import annotations
@@ -525,7 +525,7 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
 class CMAFlight:
     """A delivery flight with the fault layer and the CMA executive, built and not yet flown.
 
-    ``faults``: the :class:`uascma.hifi.diagnosis.faults.FaultFlight` (its ``sim``, ``monitor``,
+    ``faults``: the :class:`uascma.hifi.fault_flights.FaultFlight` (its ``sim``, ``monitor``,
     ``mission``, ``config``); ``executive``: the :class:`CMAExecutive`, the sim's last hook;
     ``abstraction``: the monitor's observer the executive reads.
     Fly it with ``sim.run()`` or step it with ``sim.steps()``, then :meth:`finish` the record.
@@ -564,7 +564,7 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
     ``policy=None`` leaves every decision to the caller (:meth:`CMAExecutive.act` between the
     chunks of ``sim.steps()``): the loop of :class:`uascma.envs.CMAHighFidelityEnv`.
     """
-    from uascma.hifi.diagnosis.faults import prepare_fault_flight
+    from uascma.hifi.fault_flights import prepare_fault_flight
 
     ff = prepare_fault_flight(config, **fault_kwargs)
     ctx = landing_context(ff.config if forecast_config is None else forecast_config, ff.mission,
@@ -590,7 +590,7 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
     ``policy``: a policy object (:func:`uascma.policies.make_policy`); ``pomdp``: the CMA POMDP
     it was made for (its transitions, observations and initial belief drive the belief; its P_o
     must be the flight's ``p_obs``); ``cache_dir``: where the LandPract database is kept;
-    ``fault_kwargs``: :func:`uascma.hifi.diagnosis.faults.fly_with_faults` arguments (battery, seed,
+    ``fault_kwargs``: :func:`uascma.hifi.fault_flights.fly_with_faults` arguments (battery, seed,
     spall_time_s, p_obs, ...); ``setup(sim, monitor, mission)``: runs before the flight (after
     the executive is attached); ``out_dir``: where to write the flight's, the monitor's and the
     executive's files (no figures: :func:`uascma.report.flight.write_figures` draws those of

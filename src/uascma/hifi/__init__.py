@@ -1,20 +1,16 @@
-"""High-fidelity flight simulator: a multirotor delivering a package over a city.
+"""High-fidelity flight simulator: a multirotor delivering a package over a city (physics only).
 
-Layers (no back-edges; nothing here knows of MDPs or solvers):
+Subpackages, bottom to top (``docs/architecture.md``; nothing here knows of MDPs or solvers):
 
-- :mod:`~uascma.hifi.vehicle.airframe` airframe params and control allocation over working rotors;
-- :mod:`~uascma.hifi.vehicle.control` GNC gains; :mod:`~uascma.hifi.vehicle.kernels` the 200 Hz loop
-  (rigid body, motors, geometric control, allocation, battery), compiled by numba, with the
-  plain-Python path of the same source in :mod:`~uascma.hifi.vehicle.kernel_paths`;
-- :mod:`~uascma.hifi.vehicle.battery` LiPo packs, EOD prediction, reachability margin;
-- :mod:`~uascma.hifi.vehicle.wind` steady wind, Dryden turbulence, discrete gusts;
-- :mod:`~uascma.hifi.world.city` buildings, local frame, geofences;
-  :mod:`~uascma.hifi.world.planner`
-  3-D graph search and smoothing; :mod:`~uascma.hifi.vehicle.trajectory` reference trajectories;
-- :mod:`~uascma.hifi.vehicle.flight` the multi-rate loop, hooks, exit status and flight record;
-- :mod:`~uascma.hifi.config` the validated config; :mod:`~uascma.hifi.mission` config to
-  flight (``fly``). The figures of a flight are drawn above this package, by
-  :mod:`uascma.report.flight` and :mod:`uascma.report.faults`.
+- :mod:`~uascma.hifi.vehicle` airframe, GNC, the 200 Hz loop's kernels, battery, motor, wind,
+  trajectories, the flight loop;
+- :mod:`~uascma.hifi.world` the city map, the planner, the landing sites, the data;
+- :mod:`~uascma.hifi.contingency` LandPract, the LandASAP footprint, the parachute;
+- :mod:`~uascma.hifi.diagnosis` the fault monitor, the IMM, prognosis, the estimators, the
+  compiled fault layer;
+- :mod:`~uascma.hifi.config` the validated config, :mod:`~uascma.hifi.mission` config to flight
+  (``fly``), :mod:`~uascma.hifi.mission_cache` the planned mission on disk,
+  :mod:`~uascma.hifi.fault_flights` a flight with the fault layer (``fly_with_faults``).
 
 See ``docs/hifi.md``.
 """
