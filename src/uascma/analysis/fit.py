@@ -64,10 +64,18 @@ from uascma.model.config import (
     resolve_config_path,
 )
 from uascma.model.mdp import build_cma_mdp
-from uascma.model.open_params import PARAMETER_INDEX, parameter_values, with_parameters
+from uascma.model.open_params import (
+    OPEN_PARAMETERS,
+    PARAMETER_INDEX,
+    parameter_values,
+    with_parameters,
+)
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
 from uascma.model.states import FEATURES, REGIONS
-from uascma.pomdp.mdpsolvers import MDPPolicy, ValueIteration
+from uascma.policies.policies import MAPMDPPolicy
+from uascma.pomdp.mdpsolvers import MDPPolicy, ValueIteration, explain_state
+from uascma.tmat.exact import exact_outcomes
+from uascma.tmat.simulator import TransitionMatrixSimulator
 
 #: The paper's P_MinMax over 60 000 MAP MDP runs (section "Policy Evaluation using Transition
 #: Matrix Simulations").
@@ -157,7 +165,6 @@ _REFERENCE: MDPPolicy | None = None
 
 def q_order(mdp, policy: MDPPolicy, state: str) -> list[dict]:
     """The available actions of ``state``, best Q-value first."""
-    from uascma.pomdp.mdpsolvers import explain_state
 
     return explain_state(policy, mdp.available, state)
 
@@ -165,8 +172,6 @@ def q_order(mdp, policy: MDPPolicy, state: str) -> list[dict]:
 def pooled_p_minmax(config: ModelConfig, policy: MDPPolicy,
                     settings: FingerprintSettings) -> tuple[dict[str, float], np.ndarray]:
     """P_MinMax of the MAP MDP pooled over the design's cells; also every run's value."""
-    from uascma.policies.policies import MAPMDPPolicy
-    from uascma.tmat.simulator import TransitionMatrixSimulator
 
     values = []
     map_policy = MAPMDPPolicy(policy)
@@ -184,8 +189,6 @@ def pooled_p_minmax(config: ModelConfig, policy: MDPPolicy,
 
 
 def _exact_shape(mdp, policy: MDPPolicy, config: ModelConfig, steps: int) -> dict:
-    from uascma.tmat.exact import exact_outcomes
-
     noop = np.zeros(mdp.n_states, dtype=np.int64)
     out = {}
     for bh in FEATURES["BH"]:
@@ -519,7 +522,6 @@ def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
     others held, with the same random numbers; the change of every residual and of the
     objective. A parameter whose moves change the objective by less than 0.05 and no discrete
     fingerprint is *flat*: the fingerprints do not pin it down."""
-    from uascma.model.open_params import OPEN_PARAMETERS
 
     say = progress or (lambda _m: None)
     base_fp = fingerprints(parse_model_config(data, path="<base>"), settings)

@@ -41,10 +41,34 @@ from typing import Any
 import numpy as np
 
 from uascma import schema
+from uascma.campaign.runner import execute_tasks
+from uascma.campaign.store import ResultStore, open_existing
+from uascma.claims import Cell, CellTable, evaluate_tmat_claims
+from uascma.claims.tmat import TMAT_CLAIMS
 from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
-from uascma.model.open_params import OPEN_PARAMETERS, PARAMETER_INDEX, with_parameters
+from uascma.metrics import wilson_interval
+from uascma.model.config import (
+    default_config_path,
+    load_model_config,
+    parse_model_config,
+    resolve_config_path,
+)
+from uascma.model.mdp import build_cma_mdp
+from uascma.model.open_params import (
+    OPEN_PARAMETERS,
+    PARAMETER_INDEX,
+    parameter_values,
+    with_parameters,
+)
+from uascma.model.pomdp import build_cma_pomdp, initial_belief
+from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
+from uascma.pomdp.mdpsolvers import ValueIteration
+from uascma.pomdp.sarsop import SARSOPSolver
+from uascma.tmat.cell import summarise
+from uascma.tmat.exact import exact_outcomes
+from uascma.tmat.simulator import TransitionMatrixSimulator
 
 CELL = "robustness"
 STORE_DIR = "campaign"
@@ -223,8 +247,6 @@ FIGURE_POLICIES = ("obs-mdp", "map-mdp", "pomdp")
 
 
 def _cell_summary(records, policy: str, p_obs: float, battery: str, steps: int) -> dict:
-    from uascma.tmat.cell import summarise
-
     return summarise(records, policy=policy, p_obs=p_obs, battery=battery, steps=steps,
                      elapsed_s=0.0)
 
@@ -232,20 +254,6 @@ def _cell_summary(records, policy: str, p_obs: float, battery: str, steps: int) 
 def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mapping[str, float]
                    ) -> dict[str, Any]:
     """Every claim and output of one model (see the module docstring)."""
-    from uascma.claims import Cell, CellTable, evaluate_tmat_claims
-    from uascma.claims.tmat import TMAT_CLAIMS
-    from uascma.model.config import parse_model_config
-    from uascma.model.mdp import build_cma_mdp
-    from uascma.model.pomdp import build_cma_pomdp, initial_belief
-    from uascma.policies.policies import (
-        AlphaVectorBeliefPolicy,
-        MAPMDPPolicy,
-        ObsMDPPolicy,
-    )
-    from uascma.pomdp.mdpsolvers import ValueIteration
-    from uascma.pomdp.sarsop import SARSOPSolver
-    from uascma.tmat.exact import exact_outcomes
-    from uascma.tmat.simulator import TransitionMatrixSimulator
 
     start = time.perf_counter()
     config = parse_model_config(with_parameters(base, values), path="<robustness model>")
@@ -356,8 +364,6 @@ def _task(spec: RobustnessSpec, base: Mapping[str, Any], samples: np.ndarray,
 
 
 def _base_data(spec: RobustnessSpec) -> dict[str, Any]:
-    from uascma.model.config import load_model_config, resolve_config_path
-
     path = resolve_config_path(spec.base_config)
     load_model_config(path)  # one-line error for a bad base config
     return read_toml(path)
@@ -368,8 +374,6 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
                    force_new: bool = False,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
     """Run or resume the sweep into ``out_dir/campaign``; returns task counts."""
-    from uascma.campaign.runner import execute_tasks
-    from uascma.campaign.store import ResultStore
 
     base = _base_data(spec)
     samples = spec.samples()
@@ -412,15 +416,11 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
 # -- analysis ----------------------------------------------------------------------------------
 
 def _wilson(k: int, n: int) -> list[float]:
-    from uascma.metrics import wilson_interval
-
     return wilson_interval(k, n).as_list() if n else [0.0, 1.0]
 
 
 def analyse(spec: RobustnessSpec, out_dir: str | Path) -> dict[str, Any]:
     """Claim fractions and Sobol indices from the stored models (what has finished)."""
-    from uascma.campaign.store import open_existing
-    from uascma.claims.tmat import TMAT_CLAIMS
 
     with open_existing(Path(out_dir) / STORE_DIR) as store:
         meta = store.meta()
@@ -541,9 +541,6 @@ def claims_at_config(spec: RobustnessSpec, config: str | Path | None, *,
     """The transition-matrix claims of one config (its own numbers, nothing sampled), evaluated
     exactly as each model of the sweep is, optionally with more runs and a longer SARSOP
     budget: the ledger's transition-matrix part for that config."""
-    from uascma.claims.tmat import TMAT_CLAIMS
-    from uascma.model.config import default_config_path, load_model_config, resolve_config_path
-    from uascma.model.open_params import parameter_values
 
     path = default_config_path() if config is None else resolve_config_path(config)
     cfg = load_model_config(path)

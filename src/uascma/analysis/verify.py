@@ -54,7 +54,17 @@ from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import OBSERVATION_NAMES, build_cma_pomdp, initial_belief
 from uascma.model.states import ACTION_INDEX, N_TRANSIENT, STATE_INDEX, STATE_NAMES
 from uascma.names import VERIFIABLE_POLICIES  # the one source; re-exported here
-from uascma.pomdp import markov
+from uascma.policies import (
+    POLICY_NAMES,
+    ConstrainedMDPPolicy,
+    NoOpPolicy,
+    ObsMDPPolicy,
+    PolicySettings,
+    TrueMDPPolicy,
+    make_policy,
+)
+from uascma.policies.constrained import solve_constrained
+from uascma.pomdp import markov, storm
 from uascma.pomdp.tabular import TabularMDP
 
 #: The outcome states of a verification chain, after the (state, memory) pairs.
@@ -301,7 +311,6 @@ def controller_for(policy, p_obs: float | None = None) -> tuple[FiniteMemoryCont
     Raises:
         NotVerifiableError: the policy acts on the belief (see the module docstring).
     """
-    from uascma.policies import ConstrainedMDPPolicy, NoOpPolicy, ObsMDPPolicy, TrueMDPPolicy
 
     n_s = len(STATE_NAMES)
     if isinstance(policy, TrueMDPPolicy):
@@ -337,7 +346,6 @@ def verify_policy(name: str, *, battery: str = "G", p_obs: float | None = None,
         max_failure: ``constrained-mdp``'s bound (default: the policies' default).
         policy: an already made policy object to verify instead of making ``name``.
     """
-    from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
 
     if name not in POLICY_NAMES:
         raise UascmaError(f"unknown policy {name!r} (expected one of {', '.join(POLICY_NAMES)})")
@@ -415,8 +423,6 @@ def storm_verification(name: str, *, battery: str = "G", p_obs: float | None = N
 
     Needs stormpy (``pip install 'uascma[verify]'``); :class:`UascmaError` otherwise.
     """
-    from uascma.policies import make_policy
-    from uascma.pomdp import storm
 
     storm.stormpy_module()
     config = load_model_config() if config is None else config
@@ -455,7 +461,6 @@ def tradeoff_curve(deltas: Sequence[float], *, battery: str = "G",
     :meth:`Verification.as_json`, over ``steps`` decisions or the whole flight) and the states
     where the policy randomises.
     """
-    from uascma.policies.constrained import ConstrainedMDPPolicy, solve_constrained
 
     config = load_model_config() if config is None else config
     out = []

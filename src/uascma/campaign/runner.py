@@ -28,8 +28,15 @@ import numpy as np
 from uascma import __version__
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore
+from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import UascmaError
 from uascma.lock import FolderLock
+from uascma.model.config import load_model_config
+from uascma.model.observations import load_observation_model
+from uascma.model.pomdp import build_cma_pomdp
+from uascma.policies import PolicySettings, make_policy
+from uascma.policies.build import default_cache_dir
+from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
 
 
@@ -62,7 +69,6 @@ def campaign_tasks(spec: CampaignSpec) -> list[Task]:
 
 def _policy_settings(spec: CampaignSpec, folder: Path):
     """How the campaign's POMDP policies are solved; ``folder`` keeps them (``policies/``)."""
-    from uascma.policies import PolicySettings
 
     pomcp = {} if spec.pomcp is None else spec.pomcp.policy_settings()
     return PolicySettings(sarsop_precision=spec.sarsop_precision,
@@ -97,11 +103,6 @@ _CACHE_CELLS = 128
 
 
 def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
-    from uascma.model.config import load_model_config
-    from uascma.model.pomdp import build_cma_pomdp
-    from uascma.policies import make_policy
-    from uascma.tmat.simulator import TransitionMatrixSimulator
-
     key = (spec.digest, task.policy, task.p_obs, task.battery)
     if key not in _CACHE:  # a worker builds each cell's model and policy once
         if len(_CACHE) >= _CACHE_CELLS:
@@ -168,16 +169,12 @@ def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
 def _landpract_cache() -> Path:
     """Where LandPract databases are kept: the user's uascma cache (``$UASCMA_CACHE_DIR``). A
     database is named by the hash of everything it is built from, so campaigns share it."""
-    from uascma.policies.build import default_cache_dir
 
     return default_cache_dir()
 
 
 def _cell_policy(spec: CampaignSpec, folder: Path, task: Task):
     """The cell's policy and the POMDP it was made for (built once per worker)."""
-    from uascma.model.config import load_model_config
-    from uascma.model.pomdp import build_cma_pomdp
-    from uascma.policies import make_policy
 
     key = ("hifi", spec.digest, task.policy, task.p_obs, task.battery)
     if key not in _CACHE:
@@ -196,7 +193,6 @@ def _observation_model(spec: CampaignSpec):
     """The learned observation matrix of the spec's ``observation_model``, or None."""
     if spec.observation_model is None:
         return None
-    from uascma.model.observations import load_observation_model
 
     return load_observation_model(spec.observation_model)
 
@@ -204,8 +200,6 @@ def _observation_model(spec: CampaignSpec):
 def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> None:
     """Solve the POMDP policies once, here, so that workers only load them from the cache; for a
     high-fidelity campaign also build the LandPract database (the first time, ~16 s)."""
-    from uascma.model.config import load_model_config
-    from uascma.policies import make_policy
 
     if spec.simulator == "hifi":
         log(f"LandPract database (cached in {_landpract_cache()})")
@@ -225,7 +219,6 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
 def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = False
                   ) -> ResultStore:
     """Open (or create) the campaign folder; refuse a changed spec unless ``force_new``."""
-    from uascma.model.config import load_model_config
 
     store = ResultStore(folder)
     meta = store.meta()
@@ -276,7 +269,6 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     """SHA-256 over the bytes of the high-fidelity simulator's three configs (None for tmat)."""
     import hashlib
 
-    from uascma.configio import packaged_config_path, read_toml_bytes
 
     if spec.hifi is None:
         return None
@@ -318,7 +310,6 @@ def check_configs(spec: CampaignSpec) -> None:
     """Load every config the campaign's runs read (the model config; for a high-fidelity
     campaign the simulator, fault and landing configs), so that a bad one is one
     :class:`~uascma.errors.ConfigError` before anything is written in the campaign folder."""
-    from uascma.model.config import load_model_config
 
     load_model_config(spec.model_config)
     if spec.hifi is not None:

@@ -17,6 +17,7 @@ from uascma.claims.decide import (
     all_of,
     any_of,
     interval_overlap,
+    ordering,
     rate_difference,
     sign,
     threshold,
@@ -89,7 +90,6 @@ def noop_least_safe(table: CellTable) -> Decision:
 def completion_falls_with_battery(table: CellTable) -> Decision:
     """At full observability every policy completes fewer flights as the battery degrades:
     G > M > P (strict orderings)."""
-    from uascma.claims.decide import ordering
 
     parts = []
     for pol in (*CMA, "noop"):

@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from uascma.campaign.store import ResultStore, open_existing
 from uascma.claims.core import Claim, ClaimDef, registry
 from uascma.claims.decide import (
     INCONCLUSIVE,
@@ -36,9 +37,15 @@ from uascma.claims.decide import (
     threshold,
 )
 from uascma.claims.hifi import HIFI_CLAIMS, MARGIN
+from uascma.claims.mechanisms import explain
+from uascma.claims.render import ledger_html, ledger_markdown
 from uascma.claims.table import CellTable
 from uascma.claims.tmat import TMAT_CLAIMS, _part
 from uascma.errors import UascmaError
+from uascma.model.config import load_model_config
+from uascma.model.mdp import build_cma_mdp
+from uascma.model.states import STATE_NAMES
+from uascma.pomdp.mdpsolvers import ValueIteration
 
 LANDINGS = ("LandPract", "LandASAP")
 #: the paper's worked example (Fig. oneStateOptim)
@@ -69,9 +76,6 @@ class MDPFacts:
 
 def mdp_facts(config: str | Path | None = None) -> MDPFacts:
     """Solve a model config's MDP (the paper's when ``None``) by value iteration."""
-    from uascma.model.config import load_model_config
-    from uascma.model.mdp import build_cma_mdp
-    from uascma.pomdp.mdpsolvers import ValueIteration
 
     cfg = load_model_config(config)
     mdp = build_cma_mdp(cfg)
@@ -176,7 +180,6 @@ def unsupported_transitions(data: tuple[np.ndarray, MDPFacts]) -> Decision:
     t = facts.mdp.transitions
     zero = counts * (t == 0.0)
     total, unsupported = int(counts.sum()), int(zero.sum())
-    from uascma.model.states import STATE_NAMES
 
     def mh(s: int) -> str | None:
         parts = STATE_NAMES[s].split("|")
@@ -249,13 +252,11 @@ class Ledger:
 
     def markdown(self, heading: str = "##") -> str:
         """The ledger as Markdown (:func:`uascma.claims.render.ledger_markdown`)."""
-        from uascma.claims.render import ledger_markdown
 
         return ledger_markdown(self, heading)
 
     def html(self) -> str:
         """The ledger as an HTML section."""
-        from uascma.claims.render import ledger_html
 
         return ledger_html(self)
 
@@ -268,7 +269,6 @@ def _missing(defn: ClaimDef, what: str, model: str) -> Claim:
 def _campaign_folders(folder: Path) -> dict[str, Path]:
     """``{"tmat": path, "hifi": path}`` of the campaign stores a folder holds (a reproduce
     folder, or one campaign folder); raises a one-line error for anything else."""
-    from uascma.campaign.store import ResultStore, open_existing
 
     if not folder.is_dir():
         raise UascmaError(f"{folder}: no such folder")
@@ -301,8 +301,6 @@ def evaluate_folder(folder: str | Path, model: str | None = None,
     campaigns' ``model_config``, else the paper's); ``model``: the label written on every claim
     (default: the config's name).
     """
-    from uascma.campaign.store import open_existing
-    from uascma.claims.mechanisms import explain
 
     folder = Path(folder)
     stores = _campaign_folders(folder)

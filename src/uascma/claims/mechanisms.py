@@ -15,7 +15,13 @@ from typing import Any
 
 import numpy as np
 
+from uascma.campaign.store import open_existing
+from uascma.campaign.summary import cell_summaries
+from uascma.model.pomdp import build_cma_pomdp
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, STATE_INDEX, STATE_NAMES
+from uascma.policies.policies import AlphaVectorBeliefPolicy
+from uascma.pomdp.policy import AlphaVectorPolicy
+from uascma.pomdp.updater import DiscreteUpdater
 
 _FLYING = np.array([n not in END_STATES for n in STATE_NAMES])
 
@@ -94,9 +100,6 @@ def belief_spread(facts, *, battery: str, p_obs: float, runs: int = 1000, steps:
 
 def _belief_spread(facts, battery: str, p_obs: float, runs: int, steps: int, seed: int
                    ) -> dict[str, Any]:
-    from uascma.model.pomdp import build_cma_pomdp
-    from uascma.pomdp.updater import DiscreteUpdater
-
     pomdp = build_cma_pomdp(facts.config, p_obs=p_obs, battery=battery)
     upd = DiscreteUpdater.for_pomdp(pomdp, flying=_FLYING)
     t, o = upd.transitions, upd.observations
@@ -195,7 +198,6 @@ def _pminmax(claim, facts, **_: Any) -> tuple[str, dict]:
 def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str):
     """The folder's cached SARSOP policy for this config, P_o and battery, with its solve info
     (``None`` when the folder holds none)."""
-    from uascma.pomdp.policy import AlphaVectorPolicy
 
     for info_path in sorted((folder / "policies").glob("sarsop-*.json")):
         info = json.loads(info_path.read_text())
@@ -223,7 +225,6 @@ def pomdp_vs_mdp_actions(folder: Path, facts, p_obs: float, battery: str
                          ) -> dict[str, Any] | None:
     """The states where the SARSOP policy, at the belief concentrated on the state, picks
     another action than the MDP, with the MDP's Q-value loss of that action."""
-    from uascma.policies.policies import AlphaVectorBeliefPolicy
 
     found = cached_sarsop(folder, facts.config.sha256, p_obs, battery)
     if found is None:
@@ -294,8 +295,6 @@ def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
 
 def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None:
     """Reward gaps to NoOp at P_o 1: the end-state part of the gap from the outcome rates."""
-    from uascma.campaign.store import open_existing
-    from uascma.campaign.summary import cell_summaries
 
     if "tmat" not in stores:
         return None
@@ -342,7 +341,6 @@ def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None
 def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str, Any]:
     """Per cell: exit statuses, failure reasons, jams, first contingency actions and the true
     abstract states the contingency actions were taken in (from the store's transitions)."""
-    from uascma.campaign.store import open_existing
 
     out = {}
     with open_existing(folder) as store:

@@ -15,6 +15,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+from uascma.campaign.store import open_existing
+from uascma.campaign.summary import cell_summaries
 from uascma.claims.decide import Estimate
 
 
@@ -136,8 +138,6 @@ class CellTable:
     def from_campaign(cls, folder: str | Path) -> CellTable:
         """From a campaign folder's ``results.sqlite`` (:func:`~uascma.campaign.store.open_existing`
         raises a one-line error for a folder that is not one)."""
-        from uascma.campaign.store import open_existing
-        from uascma.campaign.summary import cell_summaries
 
         with open_existing(folder) as store:
             return cls.from_summaries(cell_summaries(store))

@@ -54,12 +54,25 @@ import numpy as np
 
 from uascma.cma.abstraction import Abstraction, AbstractionRow, attach_abstraction
 from uascma.errors import ConfigError
-from uascma.hifi.mission import N_STREAMS
+from uascma.hifi.contingency.config import LandingConfig, load_landing_config
+from uascma.hifi.contingency.footprint import plan_landasap
+from uascma.hifi.contingency.landpract import load_or_build, load_profile_w, per_second_mean, splice
+from uascma.hifi.contingency.parachute import parachute_descent
+from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
+from uascma.hifi.fault_flights import prepare_fault_flight
+from uascma.hifi.mission import N_STREAMS, summary_json
+from uascma.hifi.mission_cache import cached_sites, file_sha256
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightSettings, HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
+from uascma.hifi.world.landing_sites import (
+    CastagnoSites,
+    RoofSites,
+    default_castagno_path,
+    usable_sites,
+)
 from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import (
     ACTION_INDEX,
@@ -204,7 +217,6 @@ class PendingDecision:
 def plan_load_w(sim: Simulator, traj: Trajectory) -> np.ndarray:
     """Predicted battery power (W) each second of ``traj`` flown with the sim's working rotors
     (the model ``FlightSim`` predicts its EOD with)."""
-    from uascma.hifi.contingency.landpract import load_profile_w, per_second_mean
 
     return per_second_mean(load_profile_w(traj, sim.airframe, int(sim.working.sum()),
                                           sim.wind_mean_m_s), traj.dt_s)
@@ -341,8 +353,6 @@ class CMAExecutive:
         return ActionResult(NOOP, f"{ACTIONS[a]}: {why}: NoOp")
 
     def _terminate(self, sim: Simulator, t_s: float) -> ActionResult:
-        from uascma.hifi.contingency.parachute import parachute_descent
-
         d = parachute_descent(sim.position_m, sim.velocity_m_s, sim.airframe,
                               self.landing.config.parachute, wind_m_s=sim.wind_mean_m_s,
                               heightmap=sim.heightmap)
@@ -368,8 +378,6 @@ class CMAExecutive:
                     else float("-inf"), **extra)
 
     def _landpract(self, sim: Simulator, t_s: float) -> ActionResult:
-        from uascma.hifi.contingency.landpract import splice
-
         db = self.landing.database
         n_off = 0 if bool(sim.working.all()) else 1
         t_plan = sim.plan_time_s
@@ -421,8 +429,6 @@ class CMAExecutive:
             distance_to_checkpoint_m=round(dist, 2)))
 
     def _landasap(self, sim: Simulator, t_s: float) -> ActionResult:
-        from uascma.hifi.contingency.footprint import plan_landasap
-
         lc = self.landing.config
         t_eod = float(sim.t_eod_s)
         if not t_eod > 0:
@@ -488,15 +494,6 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
                     with_planner: bool = True) -> LandingContext:
     """Usable sites (Castagno + flat roofs), the LandPract database (from ``cache_dir`` or built
     once, ~16 s) and the mission's city planner; cached per process."""
-    from uascma.hifi.contingency.config import LandingConfig, load_landing_config
-    from uascma.hifi.contingency.landpract import load_or_build
-    from uascma.hifi.mission_cache import cached_sites, file_sha256
-    from uascma.hifi.world.landing_sites import (
-        CastagnoSites,
-        RoofSites,
-        default_castagno_path,
-        usable_sites,
-    )
 
     lc = (landing_config if isinstance(landing_config, LandingConfig)
           else load_landing_config(landing_config))
@@ -564,7 +561,6 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
     ``policy=None`` leaves every decision to the caller (:meth:`CMAExecutive.act` between the
     chunks of ``sim.steps()``): the loop of :class:`uascma.envs.CMAHighFidelityEnv`.
     """
-    from uascma.hifi.fault_flights import prepare_fault_flight
 
     ff = prepare_fault_flight(config, **fault_kwargs)
     ctx = landing_context(ff.config if forecast_config is None else forecast_config, ff.mission,
@@ -617,8 +613,6 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
 def summary_document(rec) -> dict[str, Any]:
     """The ``uascma fly --policy --json`` document: the flight summary, the fault keys and the
     CMA keys."""
-    from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
-    from uascma.hifi.mission import summary_json
 
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})

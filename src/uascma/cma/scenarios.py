@@ -30,7 +30,11 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from uascma.cma.abstraction import AbstractionLog
-from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan
+from uascma.cma.executive import fly_with_cma, landing_context
+from uascma.hifi.config import load_config
+from uascma.hifi.contingency.config import load_landing_config
+from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan, load_fault_config
+from uascma.hifi.mission import build_mission
 from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 
@@ -155,7 +159,6 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     observation mode (``observation="estimated"``, issue 17; None: the fault config's), the
     flight's per-factor observation accuracy in ``extra``.
     """
-    from uascma.cma.executive import fly_with_cma
 
     flight_cfg = scenario_config(config, scenario)
     rec, _, executive, _ = fly_with_cma(
@@ -235,10 +238,6 @@ class CampaignFlights:
     @classmethod
     def load(cls, hifi: Any) -> CampaignFlights:
         """Load the configs a ``[hifi]`` table names and plan the mission (cached on disk)."""
-        from uascma.hifi.config import load_config
-        from uascma.hifi.contingency.config import load_landing_config
-        from uascma.hifi.diagnosis.faults import load_fault_config
-        from uascma.hifi.mission import build_mission
 
         cfg = load_config(hifi.config)
         dist = ScenarioDistribution(hifi.wind_speed_m_s, hifi.wind_from_deg,
@@ -264,7 +263,6 @@ class CampaignFlights:
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract database the flights share, before the runs start."""
-        from uascma.cma.executive import landing_context
 
         landing_context(self.config, self.mission, cache_dir, self.landing_config)
 
@@ -272,9 +270,6 @@ class CampaignFlights:
 def check_campaign_configs(hifi: Any) -> None:
     """Load the simulator, fault and landing configs a ``[hifi]`` table names, so that a bad one
     is one :class:`~uascma.errors.ConfigError` before a campaign writes anything."""
-    from uascma.hifi.config import load_config
-    from uascma.hifi.contingency.config import load_landing_config
-    from uascma.hifi.diagnosis.faults import load_fault_config
 
     load_config(hifi.config)
     load_fault_config(hifi.fault_config)

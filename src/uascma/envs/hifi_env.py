@@ -50,10 +50,16 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from uascma.cma.executive import prepare_cma_flight
 from uascma.envs.tmat_env import cma_spaces
+from uascma.hifi.config import HifiConfig, load_config
+from uascma.hifi.contingency.config import LandingConfig, load_landing_config
+from uascma.hifi.diagnosis.faults import FaultConfig, load_fault_config
+from uascma.hifi.vehicle.degradation import BatteryFade
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import OBSERVATION_NAMES, build_cma_pomdp
 from uascma.model.states import ACTION_INDEX, ACTIONS, FEATURES, STATE_INDEX, STATE_NAMES
+from uascma.policies.build import default_cache_dir
 
 if TYPE_CHECKING:
     from uascma.hifi.config import HifiConfig
@@ -113,12 +119,6 @@ class CMAHighFidelityEnv(gym.Env):
                  landing_config: str | Path | LandingConfig | None = None,
                  model_config: ModelConfig | None = None,
                  render_mode: str | None = None):
-        from uascma.hifi.config import HifiConfig, load_config
-        from uascma.hifi.contingency.config import LandingConfig, load_landing_config
-        from uascma.hifi.diagnosis.faults import FaultConfig, load_fault_config
-        from uascma.hifi.vehicle.degradation import BatteryFade
-        from uascma.policies.build import default_cache_dir
-
         if not 0.5 < p_obs <= 1.0:
             raise ValueError(f"p_obs = {p_obs} is outside (0.5, 1]")
         if max_steps <= 0:
@@ -231,7 +231,6 @@ class CMAHighFidelityEnv(gym.Env):
         ``options={"flight_seed": n}`` flies the flight of seed ``n`` (otherwise drawn from the
         env's generator). Returns ``(observation, info)``.
         """
-        from uascma.cma.executive import prepare_cma_flight
 
         super().reset(seed=seed)
         self.close()

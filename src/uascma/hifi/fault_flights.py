@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from uascma.errors import UascmaError
+from uascma.hifi.config import HifiConfig, load_config
 from uascma.hifi.diagnosis.faults import (
     FaultConfig,
     FaultMonitor,
@@ -22,6 +24,12 @@ from uascma.hifi.diagnosis.faults import (
     load_fault_config,
     low_voltage_event,
 )
+from uascma.hifi.mission import N_STREAMS, build_flight, build_mission
+from uascma.hifi.vehicle.battery import Battery
+from uascma.hifi.vehicle.degradation import FADE_CHOICES, BatteryFade
+from uascma.hifi.vehicle.flight import FlightSim
+from uascma.hifi.vehicle.trajectory import time_parametrize
+from uascma.hifi.vehicle.wind import generate_wind
 from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
 
 
@@ -78,11 +86,6 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
     8-20 s, at a random phase of the IMM step (a fifth of its period); the flight goes on for
     ``after_jam_s``. ``None``: a nominal flight of ``duration_s``.
     """
-    from uascma.hifi.config import load_config
-    from uascma.hifi.vehicle.battery import Battery
-    from uascma.hifi.vehicle.flight import FlightSim
-    from uascma.hifi.vehicle.trajectory import time_parametrize
-    from uascma.hifi.vehicle.wind import generate_wind
 
     hc = hifi_cfg or load_config()
     if wind_speed_m_s is not None:
@@ -158,10 +161,6 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     ``observation``: ``synthetic`` or ``estimated`` (default: the fault config's);
     ``sensor_quality``: overrides ``[sensors] sensor_quality``.
     """
-    from uascma.errors import UascmaError
-    from uascma.hifi.config import HifiConfig, load_config
-    from uascma.hifi.mission import N_STREAMS, build_flight, build_mission
-    from uascma.hifi.vehicle.degradation import FADE_CHOICES, BatteryFade
 
     cfg = config if isinstance(config, HifiConfig) else load_config(config)
     fc = fault_config if isinstance(fault_config, FaultConfig) else load_fault_config(

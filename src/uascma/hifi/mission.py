@@ -17,11 +17,12 @@ from typing import Any
 import numpy as np
 
 from uascma.hifi.config import HifiConfig, load_config
+from uascma.hifi.mission_cache import cached_fence, cached_mission
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightRecord, FlightSim, HeightMap, Hook, PeriodicHook
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.vehicle.wind import generate_wind
-from uascma.hifi.world.city import City, LocalFrame
+from uascma.hifi.world.city import City, LocalFrame, default_map_path
 from uascma.hifi.world.planner import CityPlanner, PlannerSettings, plan_delivery
 
 N_STREAMS = 8
@@ -51,7 +52,6 @@ class Mission:
         """A :class:`CityPlanner` over the route's box plus 500 m, built on first use, for
         emergency trajectories from anywhere along the route. Its fence raster is kept in the
         mission cache; its lattice graph is built on the first query (about a second)."""
-        from uascma.hifi.mission_cache import cached_fence
 
         pos = self.plan.positions
         lo = pos[:, :2].min(axis=0) - 500.0
@@ -69,8 +69,6 @@ def _mission_cached(map_path: str, height_property: str, route: tuple, planner: 
                     ) -> Mission:
     """The mission of a map, route and planner: from the on-disk mission cache (built and
     stored the first time, seconds), then kept in this process."""
-    from uascma.hifi.mission_cache import cached_mission
-    from uascma.hifi.world.city import default_map_path
 
     path = Path(map_path) if map_path else default_map_path()
     if not path.is_file():  # let City.from_geojson say what is wrong with it

@@ -40,7 +40,11 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+import uascma.hifi.world.landing_sites as ls
 from uascma import __version__
+from uascma.hifi.vehicle.flight import HeightMap
+from uascma.hifi.vehicle.trajectory import Trajectory
+from uascma.hifi.world.city import City, LocalFrame
 from uascma.io import atomic_write, default_cache_dir
 
 if TYPE_CHECKING:
@@ -205,9 +209,6 @@ def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
     import shapely
 
     from uascma.hifi.mission import Mission
-    from uascma.hifi.vehicle.flight import HeightMap
-    from uascma.hifi.vehicle.trajectory import Trajectory
-    from uascma.hifi.world.city import City, LocalFrame
 
     frame = LocalFrame(*header["frame"])
     polygons = list(shapely.from_ragged_array(
@@ -249,7 +250,6 @@ def cached_mission(map_path: Path, height_property: str, route: tuple,
 def cached_fence(mission: Mission, bbox_m: tuple[float, float, float, float],
                  build: Callable[[], HeightMap]) -> HeightMap:
     """The inflated-geofence raster of the mission's city planner over ``bbox_m``."""
-    from uascma.hifi.vehicle.flight import HeightMap
 
     if mission.cache_key is None:
         return build()
@@ -271,7 +271,6 @@ def cached_sites(mission: Mission, settings: dict[str, Any],
     """The mission's usable landing sites for these ``settings`` (everything else they are
     computed from, as JSON-able values: the site rules, the clearances, the sites file's
     SHA-256); from the cache, else ``build()``."""
-    import uascma.hifi.world.landing_sites as ls
 
     if mission.cache_key is None:
         return build()

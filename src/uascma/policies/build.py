@@ -44,6 +44,7 @@ from uascma.policies.policies import (
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
+from uascma.pomdp.sarsop import SARSOPSolver
 
 
 @dataclass(frozen=True)
@@ -98,8 +99,6 @@ class PolicySettings:
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                   settings: PolicySettings, observation_model: np.ndarray | None = None
                   ) -> AlphaVectorPolicy:
-    from uascma.pomdp.sarsop import SARSOPSolver
-
     key = {"config_sha256": config.sha256, "p_obs": p_obs, "battery": battery,
            "precision": settings.sarsop_precision, "timeout": settings.sarsop_timeout,
            "version": __version__}

@@ -35,10 +35,12 @@ import numpy as np
 
 from uascma.errors import UascmaError
 from uascma.model.states import END_STATES, STATE_NAMES
+from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
 from uascma.pomdp.pomcp import (
     BeliefUpdateInfo,
     ParticleBelief,
     POMCPPlanner,
+    check_budget,
     stream_seed,
 )
 
@@ -158,10 +160,8 @@ __all__ = ["POMCPPolicy"]
 
 def pomcp_options(args) -> dict:
     """The :class:`uascma.policies.PolicySettings` fields the ``--pomcp-*`` options set."""
-    from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
 
     sims, seconds = getattr(args, "pomcp_sims", None), getattr(args, "pomcp_seconds", None)
-    from uascma.pomdp.pomcp import check_budget
 
     if sims is not None:
         check_budget(sims, "--pomcp-sims", integer=True)

@@ -15,6 +15,7 @@ from scipy.sparse import linalg as sparse_linalg
 
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.policy import AlphaVectorPolicy
+from uascma.pomdp.qmdp import qmdp_vectors
 from uascma.pomdp.solve_info import SolveInfo
 from uascma.pomdp.tabular import TabularPOMDP
 
@@ -55,7 +56,6 @@ class BlindLowerBound:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[AlphaVectorPolicy, SolveInfo]:
         """Policy and info; ``info.upper`` is the QMDP upper bound at ``b0``."""
-        from uascma.pomdp.qmdp import qmdp_vectors
 
         start = time.perf_counter()
         model = compile_pomdp(pomdp)

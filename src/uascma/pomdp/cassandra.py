@@ -63,9 +63,10 @@ from pathlib import Path
 import numpy as np
 from scipy import sparse
 
-from uascma.errors import ModelConsistencyError, ModelFileError
+from uascma.configio import read_regular_file
+from uascma.errors import ConfigError, ModelConsistencyError, ModelFileError
 from uascma.pomdp.tabular import PROBABILITY_TOLERANCE, TabularPOMDP
-from uascma.validate import check_size
+from uascma.validate import check_size, memory_budget_bytes
 
 __all__ = [
     "MAX_ELEMENTS",
@@ -845,9 +846,6 @@ def read_pomdp(path: str | os.PathLike[str]) -> TabularPOMDP:
     Raises:
         ModelFileError: the file cannot be read or is malformed.
     """
-    from uascma.configio import read_regular_file
-    from uascma.errors import ConfigError
-    from uascma.validate import memory_budget_bytes
 
     source = str(path)
     # a parse takes many times the text's size: a file above 1/20 of the memory budget is

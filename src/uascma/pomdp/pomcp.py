@@ -59,6 +59,7 @@ import numpy as np
 from scipy import sparse
 
 from uascma.errors import UascmaError
+from uascma.pomdp import pomcp_kernel as _kernel
 from uascma.pomdp.tabular import TabularPOMDP
 
 #: first chunk of simulations when the budget is in seconds (it doubles while time remains)
@@ -308,7 +309,6 @@ class POMCPPlanner:
             raise ValueError("the rollout policy takes an unavailable action")
         self._obs_dense = None
         self._n_a = n_a
-        from uascma.pomdp import pomcp_kernel as _kernel  # numba: imported when planning
 
         funcs = _kernel.COMPILED if s.use_numba else None
         self._f = funcs if funcs is not None else {n: getattr(_kernel, n) for n in _kernel._NAMES}

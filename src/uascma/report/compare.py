@@ -13,11 +13,12 @@ from pathlib import Path
 
 import numpy as np
 
+from uascma.campaign.store import open_existing
+from uascma.campaign.summary import cell_summaries
+
 
 def campaign_summaries(folder: str | Path) -> tuple[list[dict], dict]:
     """The per-cell summaries and the metadata of a campaign folder."""
-    from uascma.campaign.store import open_existing
-    from uascma.campaign.summary import cell_summaries
 
     with open_existing(folder) as store:
         return cell_summaries(store), store.campaign_meta()

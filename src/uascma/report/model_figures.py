@@ -21,7 +21,9 @@ import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
+from uascma.cma.executive import CMAExecutive
 from uascma.io import atomic_write
+from uascma.model.config import load_model_config
 from uascma.model.states import FEATURES
 
 #: where the MDP builder sends an event factor's probability
@@ -54,7 +56,6 @@ def factor_child(factor) -> str:
 def factor_edges(config=None) -> dict[str, tuple[str, tuple[str, ...]]]:
     """``{factor name: (child node, parent nodes)}`` of a model config (the paper's when
     ``None``); nodes of slice t+1 carry a prime."""
-    from uascma.model.config import load_model_config
 
     config = load_model_config() if config is None else config
     return {name: (factor_child(f), tuple(_node(p) for p in f.parents))
@@ -207,7 +208,6 @@ _NOISE = ("time.", "np.", "math.", "int", "float", "str", "len", "max", "min", "
 def executive_calls() -> dict[str, list[str]]:
     """``{method: [calls]}`` reachable from :meth:`CMAExecutive.__call__`, following the
     executive's own methods (``self.x``) and listing every other call once per method."""
-    from uascma.cma.executive import CMAExecutive
 
     graph: dict[str, list[str]] = {}
     todo = ["__call__"]

@@ -14,7 +14,11 @@ import subprocess
 import sys
 from pathlib import Path
 
+from uascma.claims.ledger import evaluate_folder
+from uascma.errors import UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
+from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
+from uascma.report.paper_figures import PAPER_FIGURES
 
 #: the command that made the folder (written on the page)
 COMMAND = "uascma reproduce --out paper-run"
@@ -32,9 +36,6 @@ def _commit(repo: Path) -> str:
 def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
             commit: str | None = None, note: str = "") -> Path:
     """Write the results page and its files; returns the page's path."""
-    from uascma.claims.ledger import evaluate_folder
-    from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
-    from uascma.report.paper_figures import PAPER_FIGURES
 
     folder, docs = Path(folder), Path(docs)
     results = docs / "results"
@@ -117,7 +118,6 @@ def main(argv: list[str] | None = None) -> int:
     if len(args) not in (2, 3):
         print("usage: python -m uascma.report.results FOLDER DOCS [NOTE]", file=sys.stderr)
         return 2
-    from uascma.errors import UascmaError
 
     try:
         print(publish(args[0], args[1], note=args[2] if len(args) == 3 else ""))

@@ -19,9 +19,13 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from uascma import __version__
-from uascma.io import atomic_write_text
+from uascma.claims.ledger import evaluate_folder
+from uascma.io import atomic_write_json, atomic_write_text
+from uascma.report.campaign import markdown_table_html
 from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
+from uascma.report.model_figures import write_model_figures
 from uascma.report.paper_figures import NOT_COVERED, OSM_NOTICE, PAPER_FIGURES, missing_figures
+from uascma.reproduce.pipeline import read_manifest
 
 
 def write_index(folder: str | Path, *, quick: bool) -> Path:
@@ -29,7 +33,6 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
 
     Figures a step did not produce (see :func:`missing_figures`) are listed as missing.
     """
-    from uascma.report.campaign import markdown_table_html
 
     folder = Path(folder)
     ledger = _model_figures_and_ledger(folder)
@@ -38,7 +41,6 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
     hifi, hifi_meta = campaign_summaries(folder / "hifi")
     table = comparison_markdown(comparison_rows(tmat, hifi),
                                 ("matrix", "high fidelity"))
-    from uascma.reproduce.pipeline import read_manifest
 
     steps = read_manifest(folder / "steps.json").get("steps", {})
     explain = json.loads((folder / "mdp" / "explain.json").read_text())
@@ -111,9 +113,6 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
 def _model_figures_and_ledger(folder: Path):
     """Draw the structure figures (``model/``, from the paper's config and the executive's
     source) and evaluate the claims ledger, written to ``claims.json``; returns the ledger."""
-    from uascma.claims.ledger import evaluate_folder
-    from uascma.io import atomic_write_json
-    from uascma.report.model_figures import write_model_figures
 
     write_model_figures(folder / "model")
     ledger = evaluate_folder(folder)

@@ -29,8 +29,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from uascma.campaign import load_spec, run_campaign
 from uascma.configio import packaged_config_path
+from uascma.errors import UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
+from uascma.model.mdp import load_cma_mdp
+from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
+from uascma.report.campaign import make_report
+from uascma.report.mdp import policy_document, policy_table, sensitivity_figure
 
 STEPS = ("mdp", "tmat", "hifi", "case-study", "report")
 #: the campaign specs of each mode (in ``uascma/configs/campaigns``, linked as ``configs/``)
@@ -57,7 +63,6 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
     done, total)`` is called as the campaigns' tasks finish; ``specs``: campaign spec files
     to use instead of the packaged ones (keys ``tmat``, ``hifi``; their simulators must match).
     """
-    from uascma.campaign import load_spec, run_campaign
 
     campaigns = {}
     for step in ("tmat", "hifi"):  # every spec is checked before anything runs
@@ -115,7 +120,6 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
         finish("case-study", t0, exit_status=rec.exit_status.value,
                flight_time_s=round(rec.flight_time_s, 1))
     t0 = time.perf_counter()
-    from uascma.report.campaign import make_report
     from uascma.reproduce.index import write_index
 
     log(f"[5/{len(STEPS)}] report: figures, tables, report.html")
@@ -129,13 +133,6 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
 def solve_mdp_step(folder: Path) -> dict[str, Any]:
     """Solve the paper's MDP; write ``policy.json``, ``policy.txt``, ``sensitivity.png`` and
     ``explain.json`` into ``folder``."""
-    from uascma.model.mdp import load_cma_mdp
-    from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
-    from uascma.report.mdp import (
-        policy_document,
-        policy_table,
-        sensitivity_figure,
-    )
 
     folder.mkdir(parents=True, exist_ok=True)
     mdp = load_cma_mdp(None)
@@ -155,7 +152,6 @@ __all__ = ["SPECS", "STEPS", "campaign_spec_path", "reproduce", "solve_mdp_step"
 def read_manifest(path: Path) -> dict[str, Any]:
     """The steps a reproduction finished (``DIR/steps.json``; empty if absent), or one
     :class:`~uascma.errors.UascmaError` naming the file if it is corrupt."""
-    from uascma.errors import UascmaError
 
     if not path.exists():
         return {}

@@ -50,6 +50,7 @@ from uascma.hifi.diagnosis.imm import (
     measure,
 )
 from uascma.hifi.diagnosis.imm import initial_state as imm_initial_state
+from uascma.hifi.diagnosis.loop import CompiledFaultLayer
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
@@ -468,7 +469,6 @@ class FaultMonitor:
             return layer
         if self.imm is not None:
             return None  # this monitor has flown already
-        from uascma.hifi.diagnosis.loop import CompiledFaultLayer
 
         self._check(sim)
         self._layer = CompiledFaultLayer(self, sim)

@@ -31,6 +31,7 @@ from numba import njit as _njit
 from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.epochs import MOTOR_HEALTH, Epoch
+from uascma.hifi.diagnosis.imm import IMM, MEAS_INDEX, RotorFailureModel
 from uascma.hifi.vehicle import kernels as K
 
 # ---- why fault_segment returned ----
@@ -304,8 +305,6 @@ class CompiledFaultLayer:
     """
 
     def __init__(self, monitor, sim):
-        from uascma.hifi.diagnosis.imm import IMM, MEAS_INDEX, RotorFailureModel
-
         self.mon = monitor
         self.sim = sim
         cfg = monitor.cfg
