@@ -27,7 +27,7 @@ def test_montecarlo_stores_a_non_finite_flight_as_an_error(monkeypatch):
         flight_time_s = 1.25
         reason = "non-finite value in the simulation (battery state)"
 
-    monkeypatch.setattr("uascma.cma.executive.fly_with_cma",
+    monkeypatch.setattr(montecarlo, "fly_with_cma",
                         lambda *a, **k: (Rec(), None, None, None))
     monkeypatch.setattr(montecarlo, "scenario_config", lambda config, scenario: config)
     with pytest.raises(RuntimeError, match=r"t = 1.250 s: non-finite value"):
