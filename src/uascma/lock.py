@@ -9,6 +9,7 @@ Status-only commands do not take it.
 
 from __future__ import annotations
 
+import contextlib
 import fcntl
 import json
 import os
@@ -27,10 +28,8 @@ _HELD: set[int] = set()
 
 def _close_in_child() -> None:
     for fd in list(_HELD):
-        try:
+        with contextlib.suppress(OSError):
             os.close(fd)  # the parent's descriptor still holds the lock
-        except OSError:  # pragma: no cover
-            pass
     _HELD.clear()
 
 
@@ -82,10 +81,8 @@ class FolderLock:
     def release(self) -> None:
         """Give the lock back (a no-op if it is not held)."""
         if self._fd is not None:
-            try:
+            with contextlib.suppress(OSError):  # the file system went away
                 os.ftruncate(self._fd, 0)
-            except OSError:  # pragma: no cover - the file system went away
-                pass
             _HELD.discard(self._fd)
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None

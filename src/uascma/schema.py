@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import math
 import re
+from abc import ABC, abstractmethod
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from typing import Any
@@ -64,19 +65,19 @@ def _shown(value: Any) -> str:
 
 
 @dataclass(frozen=True)
-class Field:
+class Field(ABC):
     """Base of every schema node: what it means, and whether it may be absent."""
 
     doc: str = ""
     optional: bool = False
 
-    def describe(self) -> str:  # pragma: no cover - every node overrides it
+    @abstractmethod
+    def describe(self) -> str:
         """What the field takes, for the messages ("a finite number in (0, 1000]")."""
-        raise NotImplementedError
 
-    def check(self, value: Any, key: str, path: str | None) -> Any:  # pragma: no cover
+    @abstractmethod
+    def check(self, value: Any, key: str, path: str | None) -> Any:
         """The checked value, or one ConfigError naming ``path`` and the dotted ``key``."""
-        raise NotImplementedError
 
     def fail(self, value: Any, key: str, path: str | None) -> ConfigError:
         """The one error of a value that is not what this field takes."""

@@ -78,13 +78,12 @@ def _expected_failure(exc: BaseException) -> str | None:
 
 def _quiet_stdout() -> None:
     """After a broken pipe: send what is left of stdout to /dev/null (no error at exit)."""
+    import contextlib
     import os
 
-    try:
+    with contextlib.suppress(OSError, ValueError):  # stdout is not a file
         devnull = os.open(os.devnull, os.O_WRONLY)
         os.dup2(devnull, sys.stdout.fileno())
-    except (OSError, ValueError):  # pragma: no cover - stdout is not a file
-        pass
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -162,7 +162,7 @@ def figure_flight_3d(rec, ex, mission, path) -> Path:
     ax.set_box_aspect((np.ptp(plan[:, 0]) + 200.0, np.ptp(plan[:, 1]) + 200.0, 600.0))
     ax.legend(loc="upper left", fontsize=8)
     ax.view_init(elev=32, azim=-125)
-    add_map_attribution(fig, mission)
+    add_map_attribution(fig, mission.city)
     fig.savefig(path, dpi=120)
     return Path(path)
 

@@ -17,7 +17,7 @@ from matplotlib.figure import Figure
 from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from uascma.hifi.vehicle.flight import FlightRecord
-from uascma.hifi.world.city import OSM_ATTRIBUTION
+from uascma.hifi.world.city import OSM_ATTRIBUTION, City
 from uascma.report.faults import figure_faults
 
 if TYPE_CHECKING:
@@ -32,9 +32,10 @@ def _near_route(mission: Mission, route_xy: np.ndarray, dist_m: float) -> list[i
     return sorted(int(i) for i in idx)
 
 
-def add_map_attribution(fig: Figure, mission: Mission) -> None:
-    """Write the OpenStreetMap (ODbL) notice on a figure of an OSM map."""
-    if "osm" in mission.city.source.lower() or "openstreetmap" in mission.city.source.lower():
+def add_map_attribution(fig: Figure, city: City) -> None:
+    """Write the OpenStreetMap (ODbL) notice on a figure of ``city`` when its map is OSM's."""
+    source = city.source.lower()
+    if "osm" in source or "openstreetmap" in source:
         fig.text(0.99, 0.005, f"Map data {OSM_ATTRIBUTION}", ha="right", va="bottom", fontsize=7,
                  color="0.3")
 
@@ -88,7 +89,7 @@ def figure_map(rec: FlightRecord, mission: Mission, path: Path) -> Path:
     pad = 150.0
     ax.set_xlim(plan[:, 0].min() - pad, plan[:, 0].max() + pad)
     ax.set_ylim(plan[:, 1].min() - pad, plan[:, 1].max() + pad)
-    add_map_attribution(fig, mission)
+    add_map_attribution(fig, mission.city)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     return path
@@ -118,7 +119,7 @@ def figure_3d(rec: FlightRecord, mission: Mission, path: Path) -> Path:
     ax.set_box_aspect((xr, yr, 3.0 * 200.0))  # altitude exaggerated 3x
     ax.legend(loc="upper left")
     ax.view_init(elev=30, azim=-125)
-    add_map_attribution(fig, mission)
+    add_map_attribution(fig, mission.city)
     fig.savefig(path, dpi=120)
     return path
 

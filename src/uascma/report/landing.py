@@ -18,7 +18,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from uascma.hifi.contingency.footprint import ReachLimits, footprint
-from uascma.hifi.world.city import OSM_ATTRIBUTION
+from uascma.report.flight import add_map_attribution
 
 if TYPE_CHECKING:
     from uascma.hifi.contingency.footprint import LandASAPChoice
@@ -121,16 +121,7 @@ def figure_landasap_map(path: str | Path, city: City, sites: list[LandingSite],
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.legend(loc="upper left", fontsize=8)
-    src = city.source.lower()
-    if "osm" in src or "openstreetmap" in src:
-        fig.text(0.99, 0.005, f"Map data {OSM_ATTRIBUTION}", ha="right", va="bottom",
-                 fontsize=7, color="0.3")
-    fig.text(0.01, 0.005, "Landing sites: Castagno & Atkins (MIT, pymultiastar) and flat roofs",
-             ha="left", va="bottom", fontsize=7, color="0.3")
-    fig.tight_layout()
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
-    return path
+    return _save_site_map(fig, city, path)
 
 
 def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
@@ -179,10 +170,12 @@ def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
     ax.set_ylabel("north (m)")
     ax.legend(loc="upper left", fontsize=8)
     ax.set_title("Route, landing sites and the LandPract database")
-    src = city.source.lower()
-    if "osm" in src or "openstreetmap" in src:
-        fig.text(0.99, 0.005, f"Map data {OSM_ATTRIBUTION}", ha="right", va="bottom",
-                 fontsize=7, color="0.3")
+    return _save_site_map(fig, city, path)
+
+
+def _save_site_map(fig: Figure, city: City, path: Path) -> Path:
+    """The credits of a map with landing sites (the map's licence, the sites' sources), saved."""
+    add_map_attribution(fig, city)
     fig.text(0.01, 0.005, "Landing sites: Castagno & Atkins (MIT, pymultiastar) and flat roofs",
              ha="left", va="bottom", fontsize=7, color="0.3")
     fig.tight_layout()

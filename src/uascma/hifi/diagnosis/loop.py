@@ -529,7 +529,7 @@ def drop_stale_cache(dispatcher, *modules) -> bool:
     calls has changed since the cache was written.
 
     numba keys a cached function by its own source file only, and a cached caller carries the
-    machine code of the callees it was compiled with: after an edit of ``_kernels.py`` alone, a
+    machine code of the callees it was compiled with: after an edit of ``kernels.py`` alone, a
     cached :func:`fault_segment` would go on flying the old physics. Returns True if flushed.
     """
     import os

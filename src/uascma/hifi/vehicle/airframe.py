@@ -134,7 +134,7 @@ class Airframe:
         return math.sqrt(self.weight_n / (nw * self.kt))
 
     def vehicle_params(self) -> np.ndarray:
-        """The flat parameter vector ``vp`` of the kernels (layout ``_kernels.VP_*``)."""
+        """The flat parameter vector ``vp`` of the kernels (layout ``kernels.VP_*``)."""
         vp = np.zeros(K.VP_LEN)
         vp[K.VP_MASS] = self.mass_kg
         vp[K.VP_JX : K.VP_JZ + 1] = self.inertia_kg_m2

@@ -52,7 +52,7 @@ class PackParams:
     resistance_scale: float = 1.0
 
     def row(self) -> np.ndarray:
-        """The kernel parameter row (layout ``_kernels.BP_*``)."""
+        """The kernel parameter row (layout ``kernels.BP_*``)."""
         rs = self.resistance_scale
         r = np.zeros(K.BP_LEN)
         r[K.BP_NS] = self.cells_in_series
@@ -107,7 +107,7 @@ class CircuitPackParams:
     resistance_scale: float = 1.0
 
     def row(self) -> np.ndarray:
-        """The kernel parameter row (layout ``_kernels.BP_*``, model 1)."""
+        """The kernel parameter row (layout ``kernels.BP_*``, model 1)."""
         c = self.capacity_scale
         rs = self.resistance_scale
         r = np.zeros(K.BP_LEN)
