@@ -7,6 +7,7 @@ heavy packages ended up in ``sys.modules`` (``benchmarks/bench_startup.py`` time
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 
@@ -29,9 +30,10 @@ print(json.dumps(sorted({m for m in sys.modules for h in heavy
 """
 
 
-def imported_heavy(*argv: str) -> list[str]:
-    out = subprocess.run([sys.executable, "-c", _PROBE % (HEAVY,), *argv], check=True,
-                         capture_output=True, text=True).stdout
+def imported_heavy(*argv: str, heavy: tuple[str, ...] = HEAVY,
+                   env: dict[str, str] | None = None) -> list[str]:
+    out = subprocess.run([sys.executable, "-c", _PROBE % (heavy,), *argv], check=True,
+                         capture_output=True, text=True, env=env).stdout
     return json.loads(out.splitlines()[-1])
 
 
@@ -67,3 +69,15 @@ def test_lazy_packages_still_export_their_names():
 
     assert FROM_POLICIES is POLICY_NAMES and FROM_VERIFY is VERIFIABLE_POLICIES
     assert set(VERIFIABLE_POLICIES) < set(POLICY_NAMES)
+
+
+def test_a_flight_of_a_cached_mission_imports_no_planner_stats_or_sparse(uascma_cache):
+    """A flight of a cached mission never plans, so SciPy's ndimage, sparse and csgraph (the
+    planner's) and scipy.stats stay out of it: together they were 0.6 s of the warm ``fly``'s
+    1.9 s (BENCHMARKS.md, start-up). numba itself imports scipy.linalg at its first call."""
+    env = dict(os.environ, UASCMA_CACHE_DIR=str(uascma_cache))
+    argv = ("fly", "--battery", "G", "--seed", "1", "--json")
+    heavy = ("scipy.stats", "scipy.sparse", "scipy.ndimage", "matplotlib", "uascma.pomdp.sarsop",
+             "uascma.hifi.vehicle.flight")
+    imported_heavy(*argv, heavy=heavy, env=env)  # plans the mission into the cache if need be
+    assert imported_heavy(*argv, heavy=heavy, env=env) == ["uascma.hifi.vehicle.flight"]

@@ -40,7 +40,6 @@ import itertools
 from dataclasses import replace
 
 import numpy as np
-from scipy import sparse
 
 from uascma.errors import UascmaError
 from uascma.model.config import ModelConfig, load_model_config
@@ -131,6 +130,8 @@ def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery:
             ``p_obs`` (a learned one: :func:`uascma.model.observations.load_observation_model`;
             issue 17).
     """
+    from scipy import sparse  # here, not at module top: a flight's abstraction imports this module
+
     config = load_model_config() if config is None else config
     mdp = build_cma_mdp(config, check=check)
     obs = sparse.csr_array(observation_matrix(p_obs, terminal_observation)

@@ -33,15 +33,16 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from statistics import NormalDist
 
 import numpy as np
-from scipy.stats import norm
 
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.battery import reachability_margin
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, motor_margin
 
 G0 = 9.80665  # m/s^2 per g
+_STD_NORMAL = NormalDist()
 
 
 @dataclass(frozen=True)
@@ -173,12 +174,15 @@ class SpallIndicator:
     def __init__(self, sensors: SensorParams, bearing: BearingParams):
         self.sigma = sensors.vibration_sigma_m_s2
         self.gain = sensors.defect_accel_m_s2_per_mm * 1e3  # m/s^2 per m of spall
-        self.threshold = self.sigma * float(norm.isf(sensors.spall_false_alarm_rate))
+        # the standard normal's inverse survival function: the stdlib's inverse CDF (Wichura's
+        # AS 241, full double precision) keeps the flight's import free of scipy.stats (0.5 s)
+        self.threshold = self.sigma * -_STD_NORMAL.inv_cdf(sensors.spall_false_alarm_rate)
         self.a0 = bearing.initial_spall_m
 
     def detection_probability(self, spall_m: float) -> float:
         """P(detection in one epoch) at spall size ``spall_m`` (the indicator's closed form)."""
-        return float(norm.sf((self.threshold - self.gain * spall_m) / self.sigma))
+        z = (self.threshold - self.gain * spall_m) / self.sigma
+        return 0.5 * math.erfc(z / math.sqrt(2.0))  # the standard normal's survival function
 
     def read(self, spall_m: float, rng: np.random.Generator) -> tuple[float, bool, float]:
         """One epoch: (amplitude m/s^2, detected, estimated spall size m or 0)."""

@@ -14,6 +14,10 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
    :func:`uascma.hifi.vehicle.trajectory.time_parametrize` (corner smoothing, speed profile at the
    cruise speed), and a final exact check against the geofences.
+
+SciPy (``ndimage``, ``sparse``, ``csgraph``) is imported where the planner first plans, not at
+module top: a flight that flies a cached mission never plans, and SciPy's imports were a quarter
+of its whole-process time (BENCHMARKS.md, start-up).
 """
 
 from __future__ import annotations
@@ -22,9 +26,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import ndimage
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import dijkstra
 
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle.flight import HeightMap
@@ -124,6 +125,8 @@ class CityPlanner:
     def free(self) -> np.ndarray:
         """(nx, ny, nz) bool: the lattice nodes clear of the inflated geofences (on first use)."""
         if self._free is None:
+            from scipy import ndimage  # imported here, not at top: the module docstring
+
             st, fence = self.settings, self.fence
             # max fence height over a square of half-width 0.75 g around each node
             k = math.ceil(0.75 * st.grid_m / st.raster_m)
@@ -162,6 +165,8 @@ class CityPlanner:
         r = np.concatenate(rows)
         c = np.concatenate(cols)
         w = np.concatenate(wts)
+        from scipy.sparse import coo_matrix
+
         return coo_matrix((np.concatenate([w, w]),
                            (np.concatenate([r, c]), np.concatenate([c, r]))),
                           shape=(idx.size, idx.size)).tocsr()
@@ -248,6 +253,8 @@ class CityPlanner:
         # A shortest path is rarely much longer than the straight line: search within a
         # generous bound first (Dijkstra settles nodes in the same order below the bound, so
         # the path found is the same), and over the whole lattice only if that fails.
+        from scipy.sparse.csgraph import dijkstra
+
         span = float(np.linalg.norm(self._node_position(d_node) - self._node_position(s_node)))
         dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
                               return_predecessors=True, limit=3.0 * span + 500.0)
