@@ -90,6 +90,21 @@ def test_dryden_variance_does_not_depend_on_the_step(dt, axis):
     assert stationary_std(phi, lq, c) == pytest.approx(sig[axis], rel=1e-6)
 
 
+@pytest.mark.parametrize("order", [1, 2])
+def test_the_dryden_state_filter_is_shared_across_intensities(order):
+    """The wind speed scales the filter's output only (H is proportional to sigma): winds of two
+    speeds share Phi and chol(Qd), which a worker therefore discretises once; and what a caller
+    does to the returned arrays does not reach the next flight's filter."""
+    phi1, lq1, c1 = dryden_filter(0.7, 120.0, 9.0, order, 0.05)
+    phi1[:] = 0.0
+    lq1[:] = 0.0
+    phi2, lq2, c2 = dryden_filter(2.1, 120.0, 9.0, order, 0.05)
+    phi3, lq3, _ = dryden_filter(0.7, 120.0, 9.0, order, 0.05)
+    assert np.array_equal(phi2, phi3) and np.array_equal(lq2, lq3)
+    assert np.abs(phi2).max() > 0.5 and np.abs(lq2).max() > 0.0
+    np.testing.assert_allclose(c2, 3.0 * c1, rtol=1e-15)
+
+
 def test_dryden_low_altitude_numbers():
     """MIL-F-8785C at h = 100 ft: L_w = 100 ft, L_u = 100 / (0.177 + 0.0823)^1.2 ft,
     sigma_w = 0.1 W20."""

@@ -16,11 +16,12 @@ on the time step. u is along the mean wind, v across it, w vertical.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm
+from scipy.linalg import expm, solve_discrete_lyapunov
 
 from uascma.hifi.vehicle import kernels as _kernels
 
@@ -89,26 +90,49 @@ def dryden_filter(sigma: float, length_m: float, airspeed_m_s: float, order: int
     ``order`` 1 for u, 2 for v and w. Returns (Phi, chol(Qd), c).
     """
     tc = length_m / airspeed_m_s
+    phi, lq, _ = _state_filter(tc, order, dt_s)
+    return phi, lq, _output_row(sigma, tc, order)
+
+
+def _output_row(sigma: float, tc: float, order: int) -> np.ndarray:
+    """The output row c of the Dryden filter of time constant ``tc`` s: the intensity enters
+    only here."""
+    if order == 1:
+        return np.array([sigma * math.sqrt(2.0 * tc / math.pi) / tc])
+    k = sigma * math.sqrt(tc / math.pi)
+    return np.array([k / tc**2, k * math.sqrt(3.0) / tc])
+
+
+def _state_filter(tc: float, order: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(Phi, chol(Qd), chol(P0)) of the Dryden state filter, P0 its stationary covariance; copies
+    of :func:`_state_filter_cached`'s arrays."""
+    return tuple(m.copy() for m in _state_filter_cached(tc, order, dt_s))  # type: ignore[return-value]
+
+
+@functools.lru_cache(maxsize=64)
+def _state_filter_cached(tc: float, order: int, dt_s: float
+                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The state filter depends on the time constant L/V, the order and the step, not on the
+    wind's intensity: the flights of a config (whatever their wind speed) share it, so a
+    campaign worker discretises each axis once (two matrix exponentials and a Lyapunov solve
+    were 6 % of a campaign flight's CPU)."""
     if order == 1:
         a = np.array([[-1.0 / tc]])
         b = np.array([[1.0]])
-        c = np.array([sigma * math.sqrt(2.0 * tc / math.pi) / tc])
     else:
         # H = K (1 + sqrt3 T s) / (1 + T s)^2 = (K/T^2)(1 + sqrt3 T s) / (s^2 + 2 s / T + 1/T^2)
-        k = sigma * math.sqrt(tc / math.pi)
         a = np.array([[0.0, 1.0], [-1.0 / tc**2, -2.0 / tc]])
         b = np.array([[0.0], [1.0]])
-        c = np.array([k / tc**2, k * math.sqrt(3.0) / tc])
     # white noise of two-sided intensity pi gives the one-sided-PSD normalisation of MIL-F-8785C
     phi, qd = _discretize(a, b, math.pi, dt_s)
-    lq = np.linalg.cholesky(qd + 1e-300 * np.eye(qd.shape[0]))
-    return phi, lq, c
+    n = qd.shape[0]
+    lq = np.linalg.cholesky(qd + 1e-300 * np.eye(n))
+    p0 = solve_discrete_lyapunov(phi, lq @ lq.T)  # start in the stationary distribution
+    return phi, lq, np.linalg.cholesky(p0 + 1e-300 * np.eye(n))
 
 
 def stationary_std(phi: np.ndarray, lq: np.ndarray, c: np.ndarray) -> float:
     """Stationary output standard deviation of a discrete filter (solves the Lyapunov equation)."""
-    from scipy.linalg import solve_discrete_lyapunov
-
     p = solve_discrete_lyapunov(phi, lq @ lq.T)
     return float(math.sqrt(c @ p @ c))
 
@@ -123,13 +147,11 @@ def generate_wind(params: WindParams, duration_s: float, dt_s: float,
         va = max(params.turbulence_airspeed_m_s, 0.5)
         turb = np.zeros((k, 3))
         for axis, order in ((0, 1), (1, 2), (2, 2)):
-            phi, lq, c = dryden_filter(sig[axis], ln[axis], va, order, dt_s)
+            tc = ln[axis] / va
+            phi, lq, l0 = _state_filter(tc, order, dt_s)
+            c = _output_row(sig[axis], tc, order)
             nst = phi.shape[0]
-            # start in the stationary distribution
-            from scipy.linalg import solve_discrete_lyapunov
-
-            p0 = solve_discrete_lyapunov(phi, lq @ lq.T)
-            x = np.linalg.cholesky(p0 + 1e-300 * np.eye(nst)) @ rng.standard_normal(nst)
+            x = l0 @ rng.standard_normal(nst)  # start in the stationary distribution
             noise = rng.standard_normal((k, nst))
             y = np.empty(k)
             _kernels.linear_filter_run(phi, lq, c, x, noise, y)
