@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 
-from uascma.cma.case_study import run_case_study
 from uascma.validate import out_dir
 
 
@@ -22,6 +21,7 @@ def add_case_study_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentP
 
 def cmd_case_study(args: argparse.Namespace) -> int:
     """Run the case study and print its sequence."""
+    from uascma.cma.case_study import run_case_study
     from uascma.errors import UascmaError
     from uascma.policies.build import POLICY_NAMES
 
