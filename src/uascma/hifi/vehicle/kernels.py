@@ -989,8 +989,12 @@ def run_steps(
             if sp < 0.5:
                 status = ST_COMPLETED
                 break
-    x[:13] = s
-    x[13:] = w
+    # element loops, not slice assignments: numba compiles a slice assignment's shape-mismatch
+    # error path (string formatting), a tenth of this kernel's first compile
+    for c in range(13):
+        x[c] = s[c]
+    for i in range(n):
+        x[13 + i] = w[i]
     stats[1] = li
     stats[2] = steps
     return status
