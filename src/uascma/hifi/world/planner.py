@@ -16,8 +16,8 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    cruise speed), and a final exact check against the geofences.
 
 SciPy (``ndimage``, ``sparse``, ``csgraph``) is imported where the planner first plans, not at
-module top: a flight that flies a cached mission never plans, and SciPy's imports were a quarter
-of its whole-process time (BENCHMARKS.md, start-up).
+module top: a flight that flies a cached mission never plans, and need not import them
+(BENCHMARKS.md, start-up).
 """
 
 from __future__ import annotations
