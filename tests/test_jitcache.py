@@ -49,3 +49,34 @@ def test_no_notice_for_other_code_or_when_silenced(tmp_path):
     assert run(tmp_path, "someone_else", notice="1") == []
     (tmp_path / "kernel.py").write_text(KERNEL + "\n# a new version of the source\n")
     assert run(tmp_path, "uascma._probe_kernel", notice="0") == []
+
+
+OPT_PROBE = """
+import contextlib, io, sys
+from uascma.cli import main
+with contextlib.redirect_stdout(io.StringIO()):
+    main(["model", "info", "--json"])
+from numba.core import config
+print(int(config.OPT))
+"""
+
+
+def _cli_opt_level(**env_extra: str) -> int:
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_OPT"} | env_extra
+    done = subprocess.run([sys.executable, "-c", OPT_PROBE], env=env, capture_output=True,
+                          text=True, check=True)
+    return int(done.stdout.split()[-1])
+
+
+def test_the_command_line_compiles_at_level_2_unless_the_user_says_otherwise():
+    assert _cli_opt_level() == 2
+    assert _cli_opt_level(NUMBA_OPT="3") == 3
+    assert _cli_opt_level(NUMBA_OPT="1") == 1
+
+
+def test_a_program_that_imports_uascma_keeps_numbas_default():
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_OPT"}
+    done = subprocess.run([sys.executable, "-c", "import uascma.hifi.vehicle.kernels\n"
+                           "from numba.core import config; print(int(config.OPT))"],
+                          env=env, capture_output=True, text=True, check=True)
+    assert int(done.stdout.split()[-1]) == 3

@@ -13,6 +13,11 @@ at most once per process, and never when every kernel loads from the cache (numb
 ``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
 ``UASCMA_COMPILE_NOTICE=1`` shows it always, ``=0`` never. The figures are the commands' cold
 starts on the 2-core reference machine (BENCHMARKS.md, "Cold start").
+
+The command line compiles at LLVM optimisation level 2 (:func:`use_cli_opt_level`, numba's
+``NUMBA_OPT``, unless the user has set it): a fifth less compilation than numba's default 3,
+kernels as fast, and results bit for bit the same (no fast-math at either level; BENCHMARKS.md,
+"Cold start"). A program that imports uascma keeps numba's default.
 """
 
 from __future__ import annotations
@@ -25,7 +30,17 @@ ENV = "UASCMA_COMPILE_NOTICE"
 #: seconds of compilation of each command's kernels (BENCHMARKS.md, "Cold start")
 COMPILE_SECONDS = {"fly": 20.0, "tmat": 8.0, "sarsop": 45.0}
 
+#: the command line's LLVM optimisation level (``NUMBA_OPT``) unless the user has set one
+CLI_OPT_LEVEL = "2"
+
 _state = {"listening": False, "announced": False, "about_s": 10.0}
+
+
+def use_cli_opt_level() -> None:
+    """Set ``NUMBA_OPT`` to :data:`CLI_OPT_LEVEL` for this process and its workers, unless it is
+    set or numba is already imported (numba reads it once, at import)."""
+    if "numba" not in sys.modules:
+        os.environ.setdefault("NUMBA_OPT", CLI_OPT_LEVEL)
 
 
 def _wanted() -> bool:
