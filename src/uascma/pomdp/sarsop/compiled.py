@@ -34,11 +34,13 @@ _jit = numba.njit(cache=True, nogil=True)
 # counters (int64 array ``cnt``)
 N_NODES, NODE_NNZ, N_ALPHA, N_POINTS, POINT_NNZ = 0, 1, 2, 3, 4
 TRIALS, BACKUPS, LAST_PRUNE, STALL_SINCE, MAX_PATH, N_GROUPS = 5, 6, 7, 8, 9, 10
-N_COUNTERS = 11
+LAST_CORNERS = 11  # backups at the last corner sweep
+N_COUNTERS = 12
 
 # float parameters (``par``)
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
-N_PARAMETERS = 8
+CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
+N_PARAMETERS = 9
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
@@ -763,6 +765,8 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
             cnt[STALL_SINCE] = cnt[TRIALS]
         elif stall_trials >= 0 and cnt[TRIALS] - cnt[STALL_SINCE] >= stall_trials:
             corners_due = True
+        if par[CORNER_PERIOD] > 0.0 and cnt[BACKUPS] - cnt[LAST_CORNERS] >= par[CORNER_PERIOD]:
+            corners_due = True  # the periodic sweep (as the NumPy path)
         if corners_due:
             return STATUS_CORNERS  # the caller sweeps, then calls maybe_prune
         maybe_prune(lower, tree, cnt, par)

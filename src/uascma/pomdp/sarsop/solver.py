@@ -65,6 +65,13 @@ class SARSOPSolver:
             (:func:`.prune.prune_due`).
         corner_stall_trials: back up the corner beliefs of the upper bound when the root's
             upper bound has not moved for this many trials (``None``: never).
+        corner_period: also back up the corner beliefs after every ``corner_period * |S|``
+            backups (``None``: only on a stall). A sweep queries the sawtooth at the
+            ``|A| |O|`` successors of each of the ``|S|`` corners, about the upper-bound work
+            of ``|S|`` backups, so ``1.0`` spends at most about half of the time on the
+            corners. The corners start at the FIB values and are never sampled; as the
+            sawtooth points come down, the corners' own backups come down with them, and every
+            interpolated value (``c . b`` plus one point's correction) with the corners.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
         use_numba: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
@@ -84,6 +91,7 @@ class SARSOPSolver:
     max_depth: int = 1000
     prune_growth: float = 0.1
     corner_stall_trials: int | None = 25
+    corner_period: float | None = 1.0
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     use_numba: bool | None = None
@@ -101,6 +109,9 @@ class SARSOPSolver:
             raise SolverSettingsError(f"epsilon must be in (0, 1], got {self.epsilon}")
         if not 0 < self.kappa <= 1:
             raise SolverSettingsError(f"kappa must be in (0, 1], got {self.kappa}")
+        if self.corner_period is not None and not self.corner_period > 0:
+            raise SolverSettingsError(f"corner_period must be > 0 (or None), "
+                                      f"got {self.corner_period}")
         if self.use_numba and not HAVE_NUMBA:
             raise SolverSettingsError("use_numba=True but numba is not installed "
                                       "(pip install 'uascma[fast]')")
@@ -166,7 +177,8 @@ class SARSOPSolver:
                                 epsilon=self.epsilon, kappa=self.kappa,
                                 precision=self.precision, improvement=_IMPROVEMENT_TOLERANCE,
                                 prune_growth=self.prune_growth, max_depth=self.max_depth,
-                                corner_stall_trials=self.corner_stall_trials)
+                                corner_stall_trials=self.corner_stall_trials,
+                                corner_period=self.corner_period)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -204,6 +216,10 @@ class SARSOPSolver:
         trials = backups = 0
         corner_sweeps = 0
         stall_upper, stall_since = root.upper, 0
+        # as the compiled path: a count of backups, compared as a float
+        corner_period = None if self.corner_period is None else \
+            self.corner_period * model.n_states
+        last_corners = 0
         last_prune_size = lower.size
         last_print = -np.inf
         if self.verbose:
@@ -227,16 +243,22 @@ class SARSOPSolver:
                 backup(model, tree.nodes[index], lower, upper, scale)
                 backups += 1
             trials += 1
+            corners_due = False
             if root.upper < stall_upper - 1e-3 * self.precision:
                 stall_upper, stall_since = root.upper, trials
             elif self.corner_stall_trials is not None and \
                     trials - stall_since >= self.corner_stall_trials:
+                corners_due = True
+            if corner_period is not None and backups - last_corners >= corner_period:
+                corners_due = True
+            if corners_due:
                 # sweep the corners until they settle (a few sweeps, like value iteration)
                 for _ in range(_MAX_CORNER_SWEEPS):
                     corner_sweeps += 1
                     if backup_corners(model, upper, out_of_time) <= self.precision or out_of_time():
                         break
                 stall_upper, stall_since = root.upper, trials
+                last_corners = backups
             if prune_due(lower.size, last_prune_size, self.prune_growth, tree.entries,
                          model.n_actions * model.n_observations):
                 prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
