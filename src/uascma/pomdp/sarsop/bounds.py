@@ -256,6 +256,60 @@ class SawtoothUpperBound:
             self._delta[:] = self._values - corner_values
         return int(improved.sum())
 
+    def prune_dominated(self, margin: float) -> np.ndarray:
+        """Drop the points that cannot lower the bound anywhere; the old -> new index map.
+
+        A point with ``delta_i >= 0`` never corrects. A point whose ``delta_i`` another point's
+        correction at ``b_i`` undercuts by more than ``margin`` is undercut by it at every
+        belief, because ``phi_j(b) >= phi_i(b) phi_j(b_i)`` (HSVI2's pruning of dominated
+        upper-bound points, Smith & Simmons 2005): the bound is the same function without it.
+        Dropped points map to -1.
+        """
+        self._flush()
+        n = self.n_points
+        mapping = np.full(n, -1, dtype=np.int64)
+        if n == 0:
+            return mapping
+        delta = self._delta
+        keep = delta < 0.0
+        beliefs = np.zeros((n, self.corners.shape[0]))
+        rows = np.repeat(np.arange(n), np.diff(self._indptr))
+        beliefs[rows, self._indices] = self._data
+        inverse = 1.0 / self._data
+        starts = self._indptr[:-1]
+        rows_per_chunk = max(1, _CHUNK_ENTRIES // max(self._indices.shape[0], 1))
+        for lo in range(0, n, rows_per_chunk):
+            hi = min(lo + rows_per_chunk, n)
+            ratios = np.minimum.reduceat(beliefs[lo:hi][:, self._indices] * inverse, starts,
+                                         axis=1)  # (m, n): phi_j(b_i)
+            corrections = ratios * delta
+            corrections[np.arange(hi - lo), np.arange(lo, hi)] = np.inf  # not itself
+            keep[lo:hi] &= ~(corrections.min(axis=1) < delta[lo:hi] - margin)
+        kept = np.flatnonzero(keep)
+        mapping[kept] = np.arange(kept.shape[0])
+        if kept.shape[0] == n:
+            return mapping
+        sizes = np.diff(self._indptr)[kept]
+        entries = np.concatenate([np.arange(self._indptr[i], self._indptr[i + 1])
+                                  for i in kept]) if kept.shape[0] else np.zeros(0, np.int64)
+        nnz = int(sizes.sum())
+        self._indices_buf[:nnz] = self._indices[entries]
+        self._data_buf[:nnz] = self._data[entries]
+        self._indptr_buf[0] = 0
+        self._indptr_buf[1:kept.shape[0] + 1] = np.cumsum(sizes)
+        m = kept.shape[0]
+        self._values_buf[:m] = self._values[kept]
+        self._delta_buf[:m] = self._delta[kept]
+        self._masks_buf[:m] = self._masks[kept]
+        self.n_points = m
+        self._indptr = self._indptr_buf[:m + 1]
+        self._indices = self._indices_buf[:nnz]
+        self._data = self._data_buf[:nnz]
+        self._values = self._values_buf[:m]
+        self._delta = self._delta_buf[:m]
+        self._masks = self._masks_buf[:m]
+        return mapping
+
     def values(self, queries: np.ndarray) -> np.ndarray:
         """Upper bound for each row of ``queries`` ``(M, S)`` (beliefs or joint vectors)."""
         self._flush()

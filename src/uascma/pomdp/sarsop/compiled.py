@@ -35,12 +35,14 @@ _jit = numba.njit(cache=True, nogil=True)
 N_NODES, NODE_NNZ, N_ALPHA, N_POINTS, POINT_NNZ = 0, 1, 2, 3, 4
 TRIALS, BACKUPS, LAST_PRUNE, STALL_SINCE, MAX_PATH, N_GROUPS = 5, 6, 7, 8, 9, 10
 LAST_CORNERS = 11  # backups at the last corner sweep
-N_COUNTERS = 12
+LAST_POINT_PRUNE = 12  # sawtooth points left by the last point prune
+N_COUNTERS = 13
 
 # float parameters (``par``)
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
 CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
-N_PARAMETERS = 9
+POINT_PRUNE_GROWTH = 9  # prune dominated points when their number grew by this (< 0: never)
+N_PARAMETERS = 10
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
@@ -769,12 +771,13 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
             corners_due = True  # the periodic sweep (as the NumPy path)
         if corners_due:
             return STATUS_CORNERS  # the caller sweeps, then calls maybe_prune
-        maybe_prune(lower, tree, cnt, par)
+        maybe_prune(lower, upper, tree, cnt, par, scratch)
 
 
 @_jit
-def maybe_prune(lower, tree, cnt, par):
-    """Prune when due (as :func:`.prune.prune_due`)."""
+def maybe_prune(lower, upper, tree, cnt, par, scratch):
+    """Prune the vectors when due (as :func:`.prune.prune_due`), then the sawtooth points
+    (as :func:`.prune.points_due`)."""
     size, last = cnt[N_ALPHA], cnt[LAST_PRUNE]
     surplus = size - last
     pairs = tree[8].shape[1] * tree[8].shape[2]
@@ -782,6 +785,97 @@ def maybe_prune(lower, tree, cnt, par):
             surplus * surplus * pairs * _ENTRIES_PER_QUERY >= cnt[NODE_NNZ] * size:
         prune(lower, tree, cnt, par)
         cnt[LAST_PRUNE] = cnt[N_ALPHA]
+    if par[POINT_PRUNE_GROWTH] >= 0.0 and \
+            cnt[N_POINTS] > (1.0 + par[POINT_PRUNE_GROWTH]) * cnt[LAST_POINT_PRUNE]:
+        prune_points(upper, tree, cnt, par, scratch)
+        cnt[LAST_POINT_PRUNE] = cnt[N_POINTS]
+
+
+@_jit
+def _dominated(upper, cnt, i, dense, qmask, margin):
+    """Whether another point's correction at ``b_i`` is below ``delta_i - margin``."""
+    p_ptr, p_idx, p_val, p_delta = upper[2], upper[3], upper[4], upper[6]
+    g_mask, g_head, p_next = upper[8], upper[9], upper[11]
+    one = np.uint64(1)
+    total = 0.0
+    for k in range(p_ptr[i], p_ptr[i + 1]):
+        s = p_idx[k]
+        dense[s] = p_val[k]
+        qmask[s >> 6] |= one << np.uint64(s & 63)
+        total += p_val[k]
+    reach = total * (1.0 + 1e-9)
+    target = p_delta[i] - margin
+    best = target
+    n_words = qmask.shape[0]
+    for g in range(cnt[N_GROUPS]):
+        inside = True
+        for w in range(n_words):
+            if g_mask[g, w] & ~qmask[w]:
+                inside = False
+                break
+        if not inside:
+            continue
+        j = g_head[g]
+        while j >= 0:
+            d = p_delta[j]
+            if j != i and d < 0.0 and d * reach < best:
+                best = _point_correction(upper, j, dense, best)
+                if best < target:
+                    break
+            j = p_next[j]
+        if best < target:
+            break
+    for k in range(p_ptr[i], p_ptr[i + 1]):
+        dense[p_idx[k]] = 0.0
+    qmask[:] = 0
+    return best < target
+
+
+@_jit
+def prune_points(upper, tree, cnt, par, scratch):
+    """Drop the sawtooth points that cannot lower the bound anywhere (as
+    :meth:`.bounds.SawtoothUpperBound.prune_dominated`); returns how many.
+
+    A point with ``delta_i >= 0`` never corrects. A point whose ``delta_i`` another point's
+    correction at ``b_i`` undercuts is undercut by it at every belief, since
+    ``phi_j(b) >= phi_i(b) phi_j(b_i)``: the bound is the same function without it.
+    ``n_point`` of the nodes whose point went is set to -1.
+    """
+    p_ptr, p_idx, p_val, p_value, p_delta, p_mask = (
+        upper[2], upper[3], upper[4], upper[5], upper[6], upper[7])
+    n_point = tree[6]
+    dense, qmask = scratch[6], scratch[7]
+    margin = par[IMPROVE] * par[SCALE]
+    n = cnt[N_POINTS]
+    keep = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        keep[i] = p_delta[i] < 0.0 and not _dominated(upper, cnt, i, dense, qmask, margin)
+    new_index = np.full(n, -1, dtype=np.int64)
+    kept = 0
+    nnz = 0
+    for i in range(n):
+        if not keep[i]:
+            continue
+        lo, hi = p_ptr[i], p_ptr[i + 1]
+        for k in range(lo, hi):
+            p_idx[nnz + k - lo] = p_idx[k]
+            p_val[nnz + k - lo] = p_val[k]
+        nnz += hi - lo
+        p_ptr[kept + 1] = nnz
+        p_value[kept] = p_value[i]
+        p_delta[kept] = p_delta[i]
+        p_mask[kept, :] = p_mask[i, :]
+        new_index[i] = kept
+        kept += 1
+    if kept == n:
+        return 0
+    cnt[N_POINTS] = kept
+    cnt[POINT_NNZ] = nnz
+    regroup(upper, cnt)
+    for node in range(cnt[N_NODES]):
+        if n_point[node] >= 0:
+            n_point[node] = new_index[n_point[node]]
+    return n - kept
 
 
 @_jit

@@ -13,7 +13,7 @@ import numpy as np
 from scipy import sparse
 
 from uascma.pomdp.sarsop.backup import first_best
-from uascma.pomdp.sarsop.bounds import AlphaVectorSet
+from uascma.pomdp.sarsop.bounds import AlphaVectorSet, SawtoothUpperBound
 from uascma.pomdp.sarsop.tree import BeliefTree
 
 
@@ -58,3 +58,15 @@ def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.
     if dropped > 0:
         lower.keep(witnesses)
     return int(dropped)
+
+
+def prune_points(upper: SawtoothUpperBound, tree: BeliefTree, margin: float) -> int:
+    """Drop the dominated sawtooth points (:meth:`.SawtoothUpperBound.prune_dominated`);
+    nodes whose point went no longer have one. Returns how many were dropped."""
+    before = upper.n_points
+    mapping = upper.prune_dominated(margin)
+    if upper.n_points != before:
+        for node in tree.nodes:
+            if node.point >= 0:
+                node.point = int(mapping[node.point])
+    return before - upper.n_points

@@ -24,7 +24,7 @@ from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, backup, backup_corners
 from uascma.pomdp.sarsop.bounds import HAVE_NUMBA, AlphaVectorSet, SawtoothUpperBound
-from uascma.pomdp.sarsop.prune import prune_alpha_vectors, prune_due
+from uascma.pomdp.sarsop.prune import prune_alpha_vectors, prune_due, prune_points
 from uascma.pomdp.sarsop.sample import sample_trial
 from uascma.pomdp.sarsop.tree import BeliefTree
 from uascma.pomdp.solve_info import SolveInfo
@@ -63,6 +63,10 @@ class SARSOPSolver:
         prune_growth: prune alpha vectors when their number grew by at least this fraction
             and the backups since the last prune cost about as much as a prune
             (:func:`.prune.prune_due`).
+        point_prune_growth: drop the dominated sawtooth points when their number grew by
+            this fraction since the last time (:func:`.prune.prune_points`; ``None``: never).
+            The bound is the same function without them, so the search takes the same
+            steps; each query scans fewer points.
         corner_stall_trials: back up the corner beliefs of the upper bound when the root's
             upper bound has not moved for this many trials (``None``: never).
         corner_period: also back up the corner beliefs after every ``corner_period * |S|``
@@ -92,6 +96,7 @@ class SARSOPSolver:
     prune_growth: float = 0.1
     corner_stall_trials: int | None = 25
     corner_period: float | None = 1.0
+    point_prune_growth: float | None = 0.2
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     use_numba: bool | None = None
@@ -178,7 +183,8 @@ class SARSOPSolver:
                                 precision=self.precision, improvement=_IMPROVEMENT_TOLERANCE,
                                 prune_growth=self.prune_growth, max_depth=self.max_depth,
                                 corner_stall_trials=self.corner_stall_trials,
-                                corner_period=self.corner_period)
+                                corner_period=self.corner_period,
+                                point_prune_growth=self.point_prune_growth)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -220,6 +226,7 @@ class SARSOPSolver:
         corner_period = None if self.corner_period is None else \
             self.corner_period * model.n_states
         last_corners = 0
+        last_point_prune = 0
         last_prune_size = lower.size
         last_print = -np.inf
         if self.verbose:
@@ -263,6 +270,10 @@ class SARSOPSolver:
                          model.n_actions * model.n_observations):
                 prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
                 last_prune_size = lower.size
+            if self.point_prune_growth is not None and \
+                    upper.n_points > (1.0 + self.point_prune_growth) * last_point_prune:
+                prune_points(upper, tree, _IMPROVEMENT_TOLERANCE * scale)
+                last_point_prune = upper.n_points
         prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
         if self.verbose:
             self._print_row(stream, time.perf_counter() - start, trials, backups, root.lower,
