@@ -93,9 +93,13 @@ def main(argv: list[str] | None = None) -> int:
                         help="only the exported CMA POMDPs of issue 15 (battery P): P_o 1.0 to "
                              "1e-3, P_o 0.6 bounds at 10, 30 and 120 s (--marks)")
     parser.add_argument("--marks", default="10,30,120", help="with --export: seconds")
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="with --export: skip the same-process run with the previous "
+                             "settings (PREVIOUS_SETTINGS)")
     args = parser.parse_args(argv)
     if args.export:
-        return _bench_export([float(x) for x in args.marks.split(",")])
+        return _bench_export([float(x) for x in args.marks.split(",")],
+                             baseline=not args.no_baseline)
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
@@ -219,38 +223,65 @@ def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float
             for m in marks]
 
 
-def _bench_export(marks: list[float]) -> int:
+#: The solver as it was before issue 15's changes, for the same-process baseline of
+#: ``--export``: no periodic corner sweeps, no pruning of dominated sawtooth points.
+PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None}
+
+
+def _bounds_table(pomdp, marks: list[float], settings: dict):
+    """Solve to precision 1e-3 for ``max(marks)`` seconds; the bounds at each mark and info."""
     import io
+
+    table = io.StringIO()
+    _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True, stream=table,
+                           **settings).solve_info(pomdp)
+    return _bounds_at(table.getvalue(), marks), info
+
+
+def _bench_export(marks: list[float], baseline: bool = True) -> int:
     import subprocess
     import tempfile
 
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    runs = [("this solver", {})] + ([("previous settings", PREVIOUS_SETTINGS)] if baseline
+                                    else [])
     with tempfile.TemporaryDirectory() as tmp:
         p10, p06 = _export(Path(tmp), 1.0, "P"), _export(Path(tmp), 0.6, "P")
         pomdp = read_pomdp(p10)
         SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)  # load the kernels
-        times = sorted(SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)[1].time_s
-                       for _ in range(5))
         first = subprocess.run([sys.executable, "-c", FIRST_SOLVE, str(p10)], check=True,
                                capture_output=True, text=True).stdout.split()
         print("\n## exported CMA POMDP, P_o 1.0, battery P, to precision 1e-3\n")
-        print(f"  solve, kernels loaded (median of 5)        {times[2]:.3f} s  "
-              f"[{times[0]:.3f}, {times[-1]:.3f}]")
-        print(f"  first solve of a fresh process             {float(first[1]):.3f} s  "
+        for label, settings in runs:
+            times = sorted(SARSOPSolver(precision=1e-3, verbose=False, **settings)
+                           .solve_info(pomdp)[1].time_s for _ in range(5))
+            print(f"  {label + ', solve, kernels loaded (median of 5)':<52} {times[2]:.3f} s  "
+                  f"[{times[0]:.3f}, {times[-1]:.3f}]")
+        print(f"  first solve of a fresh process                       {float(first[1]):.3f} s  "
               f"(gap {float(first[2]):.2g}; numba loads its kernels; imports and reading "
               f"the file before it: {float(first[0]):.3f} s)")
         print(f"  pomdpsol: {_pomdpsol(p10, 1e-3, 60)}")
-        table = io.StringIO()
-        _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True,
-                               stream=table).solve_info(
-            read_pomdp(p06))
-        print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
-              f"{max(marks):g} s (stopped by {info.stopped_by} at {info.time_s:.1f} s)\n")
-        print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
-        for mark, t, lower, upper in _bounds_at(table.getvalue(), marks):
-            print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | {upper - lower:.5f} |")
-        print(f"| end | {info.time_s:.2f} | {info.lower:.5f} | {info.upper:.5f} | "
-              f"{info.gap:.5f} |")
+        pomdp = read_pomdp(p06)
+        results = []
+        for label, settings in runs:
+            rows, info = _bounds_table(pomdp, marks, settings)
+            results.append(rows)
+            print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
+                  f"{max(marks):g} s, {label} (stopped by {info.stopped_by} at "
+                  f"{info.time_s:.1f} s; load {os.getloadavg()[0]:.2f})\n")
+            print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
+            for mark, t, lower, upper in rows:
+                print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | "
+                      f"{upper - lower:.5f} |")
+            print(f"| end | {info.time_s:.2f} | {info.lower:.5f} | {info.upper:.5f} | "
+                  f"{info.gap:.5f} |")
+            print(f"  trials {info.iterations}, backups {info.backups}, alpha vectors "
+                  f"{info.alpha_vectors}, sawtooth points {info.extra['sawtooth_points']}, "
+                  f"beliefs {info.beliefs}, corner sweeps {info.extra['corner_sweeps']}")
+        if baseline:
+            print("\n  gap ratio, previous settings / this solver, at each mark: " + ", ".join(
+                f"{new[0]:g} s {(old[3] - old[2]) / (new[3] - new[2]):.2f}x"
+                for new, old in zip(results[0], results[1], strict=True)))
         print(f"\n  pomdpsol: {_pomdpsol(p06, 1e-3, max(marks))}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0

@@ -208,10 +208,92 @@ def test_timeout_setting_is_honoured():
 
 
 @pytest.mark.parametrize("kwargs", [{"precision": 0}, {"timeout": -1}, {"epsilon": 2},
-                                    {"kappa": 0}])
+                                    {"kappa": 0}, {"corner_period": 0},
+                                    {"point_prune_growth": -0.1}])
 def test_bad_settings_are_user_errors(kwargs):
     with pytest.raises(UascmaError):
         SARSOPSolver(**kwargs)
+
+
+# ------------------------------------------------- issue 15: corner sweeps, point pruning
+
+#: The solver before issue 15: corner sweeps only on a stall, every sawtooth point kept.
+PREVIOUS = {"corner_period": None, "point_prune_growth": None}
+
+
+def _random_sawtooth(rng, n_states=5, n_points=60):
+    """A sawtooth bound over random points, some of them dominated by others."""
+    from uascma.pomdp.sarsop.bounds import SawtoothUpperBound
+
+    upper = SawtoothUpperBound(rng.uniform(5.0, 10.0, size=(2, n_states)))
+    for _ in range(n_points):
+        size = int(rng.integers(1, n_states + 1))
+        support = np.sort(rng.choice(n_states, size=size, replace=False))
+        probabilities = rng.dirichlet(np.ones(size))
+        belief = np.zeros(n_states)
+        belief[support] = probabilities
+        # anywhere from well below the current bound to above it (useless points too)
+        value = float(upper.values(belief[None, :])[0]) - rng.uniform(-0.5, 2.0)
+        upper.add_point(support, probabilities, value)
+    return upper
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_dropping_dominated_points_leaves_the_sawtooth_unchanged(seed):
+    rng = np.random.default_rng(300 + seed)
+    upper = _random_sawtooth(rng)
+    n_states = upper.corners.shape[0]
+    queries = np.vstack([rng.dirichlet(np.ones(n_states), size=200),
+                         rng.dirichlet(0.2 * np.ones(n_states), size=200),  # near faces
+                         np.eye(n_states)])
+    before = upper.values(queries)
+    n_before = upper.n_points
+    mapping = upper.prune_dominated(1e-12)
+    assert 0 < upper.n_points < n_before
+    assert mapping.shape == (n_before,) and np.sum(mapping >= 0) == upper.n_points
+    np.testing.assert_allclose(upper.values(queries), before, rtol=0, atol=1e-12)
+    # the kept points are mutually undominated: a second prune drops nothing
+    assert np.all(upper.prune_dominated(1e-12) == np.arange(upper.n_points))
+
+
+@pytest.mark.parametrize("use_numba", KERNELS)
+def test_point_pruning_does_not_change_the_search(use_numba):
+    pomdp = random_pomdp(np.random.default_rng(31), n_states=12, n_actions=3,
+                         n_observations=3, discount=0.95)
+    kept = SARSOPSolver(max_trials=80, point_prune_growth=None, use_numba=use_numba)
+    pruned = SARSOPSolver(max_trials=80, point_prune_growth=0.0, use_numba=use_numba)
+    a, b = kept.solve_info(pomdp)[1], pruned.solve_info(pomdp)[1]
+    assert a.lower == pytest.approx(b.lower, abs=1e-9)
+    assert a.upper == pytest.approx(b.upper, abs=1e-9)
+    assert (a.beliefs, a.iterations, a.backups) == (b.beliefs, b.iterations, b.backups)
+    assert b.extra["sawtooth_points"] < a.extra["sawtooth_points"]
+
+
+@pytest.mark.parametrize("use_numba", KERNELS)
+@pytest.mark.parametrize("seed", range(4))
+def test_periodic_corner_sweeps_bracket_the_exact_value(seed, use_numba):
+    pomdp = random_pomdp(np.random.default_rng(400 + seed), n_states=3, n_actions=3,
+                         n_observations=2, discount=0.9)
+    _, exact = ExactValueIteration(precision=1e-6).solve_info(pomdp)
+    # a sweep after every 0.1 |S| backups: many sweeps, each must keep the bound valid
+    for settings in ({"corner_period": 0.1}, PREVIOUS):
+        _, info = SARSOPSolver(precision=1e-4, use_numba=use_numba,
+                               **settings).solve_info(pomdp)
+        assert info.stopped_by == "precision" and info.gap <= 1e-4
+        assert info.lower <= exact.upper + 1e-9
+        assert info.upper >= exact.lower - 1e-9
+    with_sweeps = SARSOPSolver(max_trials=30, corner_period=0.1, corner_stall_trials=None,
+                               use_numba=use_numba).solve_info(pomdp)[1]
+    assert with_sweeps.extra["corner_sweeps"] > 0
+
+
+@pytest.mark.parametrize("name", ["4x3.95.POMDP", "RockSample_4_4.pomdp", "Tiger.pomdp"])
+def test_new_and_previous_settings_bracket_the_same_value(name):
+    pomdp = read_benchmark(name)
+    new = SARSOPSolver(precision=1e-3).solve_info(pomdp)[1]
+    old = SARSOPSolver(precision=1e-3, **PREVIOUS).solve_info(pomdp)[1]
+    assert new.gap <= 1e-3 and old.gap <= 1e-3
+    assert new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
 
 
 # ----------------------------------------------------------------------------- benchmarks

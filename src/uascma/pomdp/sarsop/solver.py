@@ -117,6 +117,9 @@ class SARSOPSolver:
         if self.corner_period is not None and not self.corner_period > 0:
             raise SolverSettingsError(f"corner_period must be > 0 (or None), "
                                       f"got {self.corner_period}")
+        if self.point_prune_growth is not None and not self.point_prune_growth >= 0:
+            raise SolverSettingsError(f"point_prune_growth must be >= 0 (or None), "
+                                      f"got {self.point_prune_growth}")
         if self.use_numba and not HAVE_NUMBA:
             raise SolverSettingsError("use_numba=True but numba is not installed "
                                       "(pip install 'uascma[fast]')")
