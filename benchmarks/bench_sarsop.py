@@ -224,8 +224,9 @@ def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float
 
 
 #: The solver as it was before issue 15's changes, for the same-process baseline of
-#: ``--export``: no periodic corner sweeps, no pruning of dominated sawtooth points.
-PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None}
+#: ``--export``: no periodic corner sweeps, no pruning of dominated sawtooth points, every
+#: action's lower bound backed up.
+PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
 
 
 def _bounds_table(pomdp, marks: list[float], settings: dict):

@@ -217,8 +217,9 @@ def test_bad_settings_are_user_errors(kwargs):
 
 # ------------------------------------------------- issue 15: corner sweeps, point pruning
 
-#: The solver before issue 15: corner sweeps only on a stall, every sawtooth point kept.
-PREVIOUS = {"corner_period": None, "point_prune_growth": None}
+#: The solver before issue 15: corner sweeps only on a stall, every sawtooth point kept,
+#: every action's lower bound backed up.
+PREVIOUS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
 
 
 def _random_sawtooth(rng, n_states=5, n_points=60):

@@ -31,11 +31,24 @@ def first_best(values: np.ndarray, tie: float, axis: int | None = None):
     return np.argmax(values >= values.max(axis=axis, keepdims=True) - tie, axis=axis)
 
 
+def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray:
+    """The actions whose upper bound ``Q_U(b, a)`` is below the lower bound ``V_L(b)``.
+
+    Such an action is not optimal at ``b`` (``Q*(b, a) <= Q_U(b, a) < V_L(b) <= V*(b)``), so
+    backing up its lower bound can neither raise ``V_L(b)`` nor change the trial's choice
+    (the action of the largest ``Q_U``, never skipped). Its lower ``Q`` becomes ``-inf``,
+    a valid bound.
+    """
+    return (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
+
+
 def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
-           upper: SawtoothUpperBound, scale: float) -> None:
+           upper: SawtoothUpperBound, scale: float, skip_actions: bool = False) -> None:
     """Back up ``node``'s lower and upper bound, adding an alpha vector and a sawtooth point.
 
     ``scale`` is the reward range ``(Rmax - Rmin) / (1 - gamma)``, used for tolerances.
+    ``skip_actions``: no lower-bound backup of the :func:`skipped_actions` (their lower ``Q``
+    is ``-inf``).
     """
     n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
     gamma = model.discount
@@ -58,6 +71,10 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     child_upper = upper.values(queries).reshape(n_a, n_o)
     q_upper = rewards + gamma * child_upper.sum(axis=1)
 
+    if skip_actions:
+        skipped = skipped_actions(q_upper, node.lower, tie)
+        child_lower[skipped] = -np.inf
+        q_lower[skipped] = -np.inf
     a_best = first_best(q_lower, tie)
     if q_lower[a_best] > node.lower + _IMPROVEMENT_TOLERANCE * scale or not node.expanded:
         chosen = best.reshape(n_a, n_o)[a_best].copy()

@@ -42,7 +42,8 @@ N_COUNTERS = 13
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
 CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
 POINT_PRUNE_GROWTH = 9  # prune dominated points when their number grew by this (< 0: never)
-N_PARAMETERS = 10
+SKIP_ACTIONS = 10  # > 0: no lower-bound backup of actions whose upper Q is below the lower bound
+N_PARAMETERS = 11
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
@@ -485,22 +486,16 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
             cnt[POINT_NNZ] + (hi - lo) > upper[3].shape[0]:
         return False
     _predict(model, tree, node, scratch)
+    top_upper = -np.inf
     for a in range(n_a):
         r = 0.0
         for k in range(lo, hi):
             r += n_val[k] * rewards[n_idx[k], a]
         n_rew[node, a] = r
-        child_lower_sum = 0.0
         child_upper_sum = 0.0
         for o in range(n_o):
             n, total = _joint(model, scratch, a, o, q_idx, q_val)
             n_prob[node, a, o] = total
-            best, arg = 0.0, 0
-            if n > 0:
-                _, arg, best = _lower_value(lower, cnt, q_idx, q_val, 0, n, tie)
-            best_k[a, o] = arg
-            n_cl[node, a, o] = best
-            child_lower_sum += best
             cu = 0.0
             if n > 0:
                 child = n_child[node, a, o]
@@ -508,8 +503,27 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
                 cu = _upper_value(upper, cnt, q_idx, q_val, n, dense, qmask, hint)
             n_cu[node, a, o] = cu
             child_upper_sum += cu
-        n_ql[node, a] = r + gamma * child_lower_sum
         n_qu[node, a] = r + gamma * child_upper_sum
+        top_upper = max(top_upper, n_qu[node, a])
+    for a in range(n_a):
+        if par[SKIP_ACTIONS] > 0.0 and n_qu[node, a] < n_lower[node] - tie and \
+                n_qu[node, a] < top_upper - tie:
+            # suboptimal here (as :func:`.backup.skipped_actions`): no lower-bound backup
+            n_ql[node, a] = -np.inf
+            for o in range(n_o):
+                n_cl[node, a, o] = -np.inf
+                best_k[a, o] = 0
+            continue
+        child_lower_sum = 0.0
+        for o in range(n_o):
+            n, total = _joint(model, scratch, a, o, q_idx, q_val)
+            best, arg = 0.0, 0
+            if n > 0:
+                _, arg, best = _lower_value(lower, cnt, q_idx, q_val, 0, n, tie)
+            best_k[a, o] = arg
+            n_cl[node, a, o] = best
+            child_lower_sum += best
+        n_ql[node, a] = n_rew[node, a] + gamma * child_lower_sum
     _clear_prediction(scratch)
 
     a_best = _first_best(n_ql[node], n_a, tie)

@@ -32,7 +32,8 @@ def refresh(model: CompiledPOMDP, tree: BeliefTree, index: int, lower: AlphaVect
 
 def sample_trial(model: CompiledPOMDP, tree: BeliefTree, lower: AlphaVectorSet,
                  upper: SawtoothUpperBound, epsilon: float, kappa: float, max_depth: int,
-                 scale: float, out_of_time: Callable[[], bool]) -> tuple[list[int], int]:
+                 scale: float, out_of_time: Callable[[], bool],
+                 skip_actions: bool = False) -> tuple[list[int], int]:
     """Run one trial from the root; returns the visited node indices (root first), backups done.
 
     ``epsilon`` is the target gap at the root (reward units); ``scale`` the reward range.
@@ -48,7 +49,7 @@ def sample_trial(model: CompiledPOMDP, tree: BeliefTree, lower: AlphaVectorSet,
     while depth <= max_depth and not out_of_time():
         node = tree.nodes[index]
         if not node.expanded:
-            backup(model, node, lower, upper, scale)
+            backup(model, node, lower, upper, scale, skip_actions)
             backups += 1
         elif depth > 0:
             refresh(model, tree, index, lower, upper)

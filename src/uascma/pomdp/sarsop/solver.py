@@ -67,6 +67,9 @@ class SARSOPSolver:
             this fraction since the last time (:func:`.prune.prune_points`; ``None``: never).
             The bound is the same function without them, so the search takes the same
             steps; each query scans fewer points.
+        skip_actions: at a backup, leave out the lower-bound backup of the actions whose
+            upper bound ``Q_U(b, a)`` is below the node's lower bound (not optimal there:
+            :func:`.backup.skipped_actions`); their lower ``Q`` is ``-inf``.
         corner_stall_trials: back up the corner beliefs of the upper bound when the root's
             upper bound has not moved for this many trials (``None``: never).
         corner_period: also back up the corner beliefs after every ``corner_period * |S|``
@@ -97,6 +100,7 @@ class SARSOPSolver:
     corner_stall_trials: int | None = 25
     corner_period: float | None = 1.0
     point_prune_growth: float | None = 0.2
+    skip_actions: bool = True
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     use_numba: bool | None = None
@@ -187,7 +191,8 @@ class SARSOPSolver:
                                 prune_growth=self.prune_growth, max_depth=self.max_depth,
                                 corner_stall_trials=self.corner_stall_trials,
                                 corner_period=self.corner_period,
-                                point_prune_growth=self.point_prune_growth)
+                                point_prune_growth=self.point_prune_growth,
+                                skip_actions=self.skip_actions)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -247,10 +252,10 @@ class SARSOPSolver:
                 break
             target = self.epsilon * (root.upper - root.lower)
             path, done = sample_trial(model, tree, lower, upper, target, self.kappa,
-                                      self.max_depth, scale, out_of_time)
+                                      self.max_depth, scale, out_of_time, self.skip_actions)
             backups += done
             for index in reversed(path):
-                backup(model, tree.nodes[index], lower, upper, scale)
+                backup(model, tree.nodes[index], lower, upper, scale, self.skip_actions)
                 backups += 1
             trials += 1
             corners_due = False
