@@ -25,6 +25,10 @@ except ImportError:  # pragma: no cover - exercised when numba is absent
 #: Whether the compiled sawtooth kernel can be used.
 HAVE_NUMBA = _numba is not None
 
+#: A point is tested for domination by the newest this many points only (the later points
+#: are the tighter ones): the test costs ``n_points * POINT_PRUNE_WINDOW``, not the square.
+POINT_PRUNE_WINDOW = 1024
+
 #: Entries of one dense block in the NumPy sawtooth kernel (memory bound per chunk).
 _CHUNK_ENTRIES = 2_000_000
 
@@ -263,7 +267,8 @@ class SawtoothUpperBound:
         correction at ``b_i`` undercuts by more than ``margin`` is undercut by it at every
         belief, because ``phi_j(b) >= phi_i(b) phi_j(b_i)`` (HSVI2's pruning of dominated
         upper-bound points, Smith & Simmons 2005): the bound is the same function without it.
-        Dropped points map to -1.
+        The candidates ``j`` are the :data:`POINT_PRUNE_WINDOW` newest points. Dropped points
+        map to -1.
         """
         self._flush()
         n = self.n_points
@@ -275,15 +280,19 @@ class SawtoothUpperBound:
         beliefs = np.zeros((n, self.corners.shape[0]))
         rows = np.repeat(np.arange(n), np.diff(self._indptr))
         beliefs[rows, self._indices] = self._data
-        inverse = 1.0 / self._data
-        starts = self._indptr[:-1]
-        rows_per_chunk = max(1, _CHUNK_ENTRIES // max(self._indices.shape[0], 1))
+        first = max(0, n - POINT_PRUNE_WINDOW)  # the candidates: points first..n-1
+        entries = slice(self._indptr[first], self._indptr[-1])
+        indices = self._indices[entries]
+        inverse = 1.0 / self._data[entries]
+        starts = self._indptr[first:-1] - self._indptr[first]
+        rows_per_chunk = max(1, _CHUNK_ENTRIES // max(indices.shape[0], 1))
         for lo in range(0, n, rows_per_chunk):
             hi = min(lo + rows_per_chunk, n)
-            ratios = np.minimum.reduceat(beliefs[lo:hi][:, self._indices] * inverse, starts,
-                                         axis=1)  # (m, n): phi_j(b_i)
-            corrections = ratios * delta
-            corrections[np.arange(hi - lo), np.arange(lo, hi)] = np.inf  # not itself
+            ratios = np.minimum.reduceat(beliefs[lo:hi][:, indices] * inverse, starts,
+                                         axis=1)  # (m, n - first): phi_j(b_i)
+            corrections = ratios * delta[first:]
+            rows = np.arange(max(lo, first), hi)
+            corrections[rows - lo, rows - first] = np.inf  # not itself
             keep[lo:hi] &= ~(corrections.min(axis=1) < delta[lo:hi] - margin)
         kept = np.flatnonzero(keep)
         mapping[kept] = np.arange(kept.shape[0])

@@ -51,6 +51,9 @@ STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
 #: as :data:`.prune._ENTRIES_PER_QUERY`
 _ENTRIES_PER_QUERY = 8
 
+#: as :data:`.bounds.POINT_PRUNE_WINDOW`
+POINT_PRUNE_WINDOW = 1024
+
 #: belief entries agreeing to this many decimals are the same node (as :mod:`.tree`)
 _KEY_SCALE = 1e12
 
@@ -807,9 +810,9 @@ def maybe_prune(lower, upper, tree, cnt, par, scratch):
 
 @_jit
 def _dominated(upper, cnt, i, dense, qmask, margin):
-    """Whether another point's correction at ``b_i`` is below ``delta_i - margin``."""
-    p_ptr, p_idx, p_val, p_delta = upper[2], upper[3], upper[4], upper[6]
-    g_mask, g_head, p_next = upper[8], upper[9], upper[11]
+    """Whether one of the :data:`POINT_PRUNE_WINDOW` newest points has a correction at ``b_i``
+    below ``delta_i - margin`` (as :meth:`.bounds.SawtoothUpperBound.prune_dominated`)."""
+    p_ptr, p_idx, p_val, p_delta, p_mask = upper[2], upper[3], upper[4], upper[6], upper[7]
     one = np.uint64(1)
     total = 0.0
     for k in range(p_ptr[i], p_ptr[i + 1]):
@@ -821,24 +824,20 @@ def _dominated(upper, cnt, i, dense, qmask, margin):
     target = p_delta[i] - margin
     best = target
     n_words = qmask.shape[0]
-    for g in range(cnt[N_GROUPS]):
+    n = cnt[N_POINTS]
+    for j in range(max(0, n - POINT_PRUNE_WINDOW), n):
+        d = p_delta[j]
+        if j == i or not d < 0.0 or not d * reach < best:
+            continue
         inside = True
         for w in range(n_words):
-            if g_mask[g, w] & ~qmask[w]:
+            if p_mask[j, w] & ~qmask[w]:
                 inside = False
                 break
-        if not inside:
-            continue
-        j = g_head[g]
-        while j >= 0:
-            d = p_delta[j]
-            if j != i and d < 0.0 and d * reach < best:
-                best = _point_correction(upper, j, dense, best)
-                if best < target:
-                    break
-            j = p_next[j]
-        if best < target:
-            break
+        if inside:
+            best = _point_correction(upper, j, dense, best)
+            if best < target:
+                break
     for k in range(p_ptr[i], p_ptr[i + 1]):
         dense[p_idx[k]] = 0.0
     qmask[:] = 0
