@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -279,6 +280,14 @@ def _bench_export(marks: list[float], baseline: bool = True) -> int:
             print(f"  trials {info.iterations}, backups {info.backups}, alpha vectors "
                   f"{info.alpha_vectors}, sawtooth points {info.extra['sawtooth_points']}, "
                   f"beliefs {info.beliefs}, corner sweeps {info.extra['corner_sweeps']}")
+        # the target is on one core: CPU seconds of this process, which the load of a shared
+        # machine stretches less than the wall clock
+        cpu = time.process_time()
+        _, info = SARSOPSolver(precision=1e-3, timeout=10 * max(marks)).solve_info(pomdp)
+        cpu = time.process_time() - cpu
+        print(f"\n  this solver to precision 1e-3 (stopped by {info.stopped_by}): {cpu:.1f} s CPU "
+              f"(process time), {info.time_s:.1f} s wall at load {os.getloadavg()[0]:.2f}; "
+              f"bounds [{info.lower:.5f}, {info.upper:.5f}], gap {info.gap:.5f}")
         if baseline:
             print("\n  gap ratio, previous settings / this solver, at each mark: " + ", ".join(
                 f"{new[0]:g} s {(old[3] - old[2]) / (new[3] - new[2]):.2f}x"
