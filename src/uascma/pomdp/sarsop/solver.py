@@ -1,10 +1,12 @@
 """SARSOP (Kurniawati, Hsu & Lee 2008): point-based POMDP solving with anytime bounds at ``b0``.
 
 Each iteration samples one path of the belief tree toward the optimally reachable belief space
-(:mod:`.sample`), backs up both bounds along it from the leaf up (:mod:`.backup`), and
-occasionally prunes alpha vectors (:mod:`.prune`). The lower bound is initialised by a
-lower-bound solver (blind policy), the upper bound by an upper-bound solver (FIB) whose vectors
-give the sawtooth corners (:mod:`.bounds`); both are swappable.
+(:mod:`.sample`), backs up both bounds along it from the leaf up (:mod:`.backup`; the lower
+bound only for the actions not ruled out by their upper bound), backs up the sawtooth's corners
+every ``corner_period * |S|`` backups, and occasionally prunes alpha vectors and dominated
+sawtooth points (:mod:`.prune`). The lower bound is initialised by a lower-bound solver (blind
+policy), the upper bound by an upper-bound solver (FIB) whose vectors give the sawtooth corners
+(:mod:`.bounds`); both are swappable.
 """
 
 from __future__ import annotations
@@ -75,9 +77,9 @@ class SARSOPSolver:
         corner_period: also back up the corner beliefs after every ``corner_period * |S|``
             backups (``None``: only on a stall). A sweep queries the sawtooth at the
             ``|A| |O|`` successors of each of the ``|S|`` corners, about the upper-bound work
-            of ``|S|`` backups, so ``1.0`` spends at most about half of the time on the
-            corners. The corners start at the FIB values and are never sampled; as the
-            sawtooth points come down, the corners' own backups come down with them, and every
+            of ``|S|`` backups (on the CMA export, P_o 0.6, the sweeps take 2-5 % of the
+            time). The corners start at the FIB values and are never sampled; as the sawtooth
+            points come down, the corners' own backups come down with them, and every
             interpolated value (``c . b`` plus one point's correction) with the corners.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
