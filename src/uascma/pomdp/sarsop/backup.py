@@ -42,6 +42,19 @@ def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray
     return (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
 
 
+def stale_actions(node: BeliefNode, n_actions: int, tie: float) -> np.ndarray:
+    """The actions an earlier backup's ``Q_U(b, a)`` already put below ``V_L(b)``.
+
+    The sawtooth only comes down, so the stored ``Q_U`` still bounds ``Q*(b, a)`` and the
+    action is still not optimal: neither bound of it needs a backup (none are skipped if all
+    would be, which valid bounds rule out but round-off might not).
+    """
+    if not node.expanded:
+        return np.zeros(n_actions, dtype=bool)
+    stale = node.q_upper < node.lower - tie
+    return stale if not stale.all() else np.zeros(n_actions, dtype=bool)
+
+
 def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
            upper: SawtoothUpperBound, scale: float, skip_actions: bool = False) -> None:
     """Back up ``node``'s lower and upper bound, adding an alpha vector and a sawtooth point.
@@ -72,7 +85,11 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     q_upper = rewards + gamma * child_upper.sum(axis=1)
 
     if skip_actions:
-        skipped = skipped_actions(q_upper, node.lower, tie)
+        stale = stale_actions(node, n_a, tie)
+        if stale.any():  # their upper bounds stay as they were (the compiled path skips them)
+            child_upper[stale] = node.child_upper[stale]
+            q_upper[stale] = node.q_upper[stale]
+        skipped = stale | skipped_actions(q_upper, node.lower, tie)
         child_lower[skipped] = -np.inf
         q_lower[skipped] = -np.inf
     a_best = first_best(q_lower, tie)

@@ -489,8 +489,20 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
             cnt[POINT_NNZ] + (hi - lo) > upper[3].shape[0]:
         return False
     _predict(model, tree, node, scratch)
+    # actions already ruled out by an earlier upper bound (as :func:`.backup.stale_actions`)
+    stale = np.zeros(n_a, dtype=np.bool_)
+    if par[SKIP_ACTIONS] > 0.0 and n_expanded[node] != 0:
+        n_stale = 0
+        for a in range(n_a):
+            stale[a] = n_qu[node, a] < n_lower[node] - tie
+            n_stale += stale[a]
+        if n_stale == n_a:
+            stale[:] = False
     top_upper = -np.inf
     for a in range(n_a):
+        if stale[a]:
+            top_upper = max(top_upper, n_qu[node, a])
+            continue
         r = 0.0
         for k in range(lo, hi):
             r += n_val[k] * rewards[n_idx[k], a]
@@ -509,8 +521,8 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
         n_qu[node, a] = r + gamma * child_upper_sum
         top_upper = max(top_upper, n_qu[node, a])
     for a in range(n_a):
-        if par[SKIP_ACTIONS] > 0.0 and n_qu[node, a] < n_lower[node] - tie and \
-                n_qu[node, a] < top_upper - tie:
+        if stale[a] or (par[SKIP_ACTIONS] > 0.0 and n_qu[node, a] < n_lower[node] - tie
+                        and n_qu[node, a] < top_upper - tie):
             # suboptimal here (as :func:`.backup.skipped_actions`): no lower-bound backup
             n_ql[node, a] = -np.inf
             for o in range(n_o):
