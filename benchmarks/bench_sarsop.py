@@ -16,6 +16,8 @@ cache so that JIT loading is not charged to the first model.
 Usage::
 
     .venv/bin/python benchmarks/bench_sarsop.py [--timeout 60] [--numpy] [--only NAME ...]
+    .venv/bin/python benchmarks/bench_sarsop.py --export        # issue 15: P_o 1.0 and 0.6, P
+    .venv/bin/python benchmarks/bench_sarsop.py --export-all --timeout 20  # every export
 
 "numba" is the compiled search (:mod:`uascma.pomdp.sarsop.compiled`), "numpy" the NumPy
 path; ``--numpy`` also runs the NumPy path on every model, in the same process. ``--cma``
@@ -97,7 +99,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--no-baseline", action="store_true",
                         help="with --export: skip the same-process run with the previous "
                              "settings (PREVIOUS_SETTINGS)")
+    parser.add_argument("--export-all", action="store_true",
+                        help="every exported CMA POMDP, this solver against the previous "
+                             "settings within --timeout s each (use e.g. --timeout 20)")
     args = parser.parse_args(argv)
+    if args.export_all:
+        return _bench_export_all(args.timeout)
     if args.export:
         return _bench_export([float(x) for x in args.marks.split(",")],
                              baseline=not args.no_baseline)
@@ -295,6 +302,32 @@ def _bench_export(marks: list[float], baseline: bool = True) -> int:
         print(f"\n  pomdpsol: {_pomdpsol(p06, 1e-3, max(marks))}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
+
+
+def _bench_export_all(timeout: float) -> int:
+    """Every exported file (P_o 0.6-1.0, batteries G, M, P): this solver against the previous
+    settings, precision 1e-3 within ``timeout`` s each; the two intervals must overlap."""
+    import tempfile
+
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print("| file | lower | upper | gap | s | previous lower | upper | gap | s | overlap |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    SARSOPSolver(precision=1e-3).solve(tiger_pomdp())  # load the kernels
+    bad = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for p_obs in (0.6, 0.8, 0.9, 1.0):
+            for battery in "GMP":
+                pomdp = read_pomdp(_export(Path(tmp), p_obs, battery))
+                new, old = (SARSOPSolver(precision=1e-3, timeout=timeout, **settings)
+                            .solve_info(pomdp)[1] for settings in ({}, PREVIOUS_SETTINGS))
+                overlap = new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
+                bad += not overlap
+                print(f"| P_o {p_obs:g} {battery} | {new.lower:.5f} | {new.upper:.5f} | "
+                      f"{new.gap:.5f} | {new.time_s:.2f} | {old.lower:.5f} | {old.upper:.5f} | "
+                      f"{old.gap:.5f} | {old.time_s:.2f} | {'yes' if overlap else 'NO'} |",
+                      flush=True)
+    print(f"\nload average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":
