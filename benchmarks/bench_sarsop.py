@@ -16,6 +16,8 @@ cache so that JIT loading is not charged to the first model.
 Usage::
 
     .venv/bin/python benchmarks/bench_sarsop.py [--timeout 60] [--numpy] [--only NAME ...]
+    .venv/bin/python benchmarks/bench_sarsop.py --export        # issue 15: P_o 1.0 and 0.6, P
+    .venv/bin/python benchmarks/bench_sarsop.py --export-all --timeout 20  # every export
 
 "numba" is the compiled search (:mod:`uascma.pomdp.sarsop.compiled`), "numpy" the NumPy
 path; ``--numpy`` also runs the NumPy path on every model, in the same process. ``--cma``
@@ -30,6 +32,7 @@ from __future__ import annotations
 import argparse
 import os
 import sys
+import time
 import warnings
 from pathlib import Path
 
@@ -89,9 +92,18 @@ def main(argv: list[str] | None = None) -> int:
                         help="only the exported CMA POMDPs of issue 15 (battery P): P_o 1.0 to "
                              "1e-3, P_o 0.6 bounds at 10, 30 and 120 s (--marks)")
     parser.add_argument("--marks", default="10,30,120", help="with --export: seconds")
+    parser.add_argument("--no-baseline", action="store_true",
+                        help="with --export: skip the same-process run with the previous "
+                             "settings (PREVIOUS_SETTINGS)")
+    parser.add_argument("--export-all", action="store_true",
+                        help="every exported CMA POMDP, this solver against the previous "
+                             "settings within --timeout s each (use e.g. --timeout 20)")
     args = parser.parse_args(argv)
+    if args.export_all:
+        return _bench_export_all(args.timeout)
     if args.export:
-        return _bench_export([float(x) for x in args.marks.split(",")])
+        return _bench_export([float(x) for x in args.marks.split(",")],
+                             baseline=not args.no_baseline)
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
@@ -215,41 +227,103 @@ def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float
             for m in marks]
 
 
-def _bench_export(marks: list[float]) -> int:
+#: The solver as it was before issue 15's changes, for the same-process baseline of
+#: ``--export``: no periodic corner sweeps, no pruning of dominated sawtooth points, every
+#: action's lower bound backed up.
+PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
+
+
+def _bounds_table(pomdp, marks: list[float], settings: dict):
+    """Solve to precision 1e-3 for ``max(marks)`` seconds; the bounds at each mark and info."""
     import io
+
+    table = io.StringIO()
+    _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True, stream=table,
+                           **settings).solve_info(pomdp)
+    return _bounds_at(table.getvalue(), marks), info
+
+
+def _bench_export(marks: list[float], baseline: bool = True) -> int:
     import subprocess
     import tempfile
 
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    runs = [("this solver", {})] + ([("previous settings", PREVIOUS_SETTINGS)] if baseline
+                                    else [])
     with tempfile.TemporaryDirectory() as tmp:
         p10, p06 = _export(Path(tmp), 1.0, "P"), _export(Path(tmp), 0.6, "P")
         pomdp = read_pomdp(p10)
         SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)  # load the kernels
-        times = sorted(SARSOPSolver(precision=1e-3, verbose=False).solve_info(pomdp)[1].time_s
-                       for _ in range(5))
         first = subprocess.run([sys.executable, "-c", FIRST_SOLVE, str(p10)], check=True,
                                capture_output=True, text=True).stdout.split()
         print("\n## exported CMA POMDP, P_o 1.0, battery P, to precision 1e-3\n")
-        print(f"  solve, kernels loaded (median of 5)        {times[2]:.3f} s  "
-              f"[{times[0]:.3f}, {times[-1]:.3f}]")
-        print(f"  first solve of a fresh process             {float(first[1]):.3f} s  "
+        for label, settings in runs:
+            times = sorted(SARSOPSolver(precision=1e-3, verbose=False, **settings)
+                           .solve_info(pomdp)[1].time_s for _ in range(5))
+            print(f"  {label + ', solve, kernels loaded (median of 5)':<52} {times[2]:.3f} s  "
+                  f"[{times[0]:.3f}, {times[-1]:.3f}]")
+        print(f"  first solve of a fresh process                       {float(first[1]):.3f} s  "
               f"(gap {float(first[2]):.2g}; numba loads its kernels; imports and reading "
               f"the file before it: {float(first[0]):.3f} s)")
         print(f"  pomdpsol: {_pomdpsol(p10, 1e-3, 60)}")
-        table = io.StringIO()
-        _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True,
-                               stream=table).solve_info(
-            read_pomdp(p06))
-        print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
-              f"{max(marks):g} s (stopped by {info.stopped_by} at {info.time_s:.1f} s)\n")
-        print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
-        for mark, t, lower, upper in _bounds_at(table.getvalue(), marks):
-            print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | {upper - lower:.5f} |")
-        print(f"| end | {info.time_s:.2f} | {info.lower:.5f} | {info.upper:.5f} | "
-              f"{info.gap:.5f} |")
+        pomdp = read_pomdp(p06)
+        results = []
+        for label, settings in runs:
+            rows, info = _bounds_table(pomdp, marks, settings)
+            results.append(rows)
+            print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
+                  f"{max(marks):g} s, {label} (stopped by {info.stopped_by} at "
+                  f"{info.time_s:.1f} s; load {os.getloadavg()[0]:.2f})\n")
+            print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
+            for mark, t, lower, upper in rows:
+                print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | "
+                      f"{upper - lower:.5f} |")
+            print(f"| end | {info.time_s:.2f} | {info.lower:.5f} | {info.upper:.5f} | "
+                  f"{info.gap:.5f} |")
+            print(f"  trials {info.iterations}, backups {info.backups}, alpha vectors "
+                  f"{info.alpha_vectors}, sawtooth points {info.extra['sawtooth_points']}, "
+                  f"beliefs {info.beliefs}, corner sweeps {info.extra['corner_sweeps']}")
+        # the target is on one core: CPU seconds of this process, which the load of a shared
+        # machine stretches less than the wall clock
+        cpu = time.process_time()
+        _, info = SARSOPSolver(precision=1e-3, timeout=10 * max(marks)).solve_info(pomdp)
+        cpu = time.process_time() - cpu
+        print(f"\n  this solver to precision 1e-3 (stopped by {info.stopped_by}): {cpu:.1f} s CPU "
+              f"(process time), {info.time_s:.1f} s wall at load {os.getloadavg()[0]:.2f}; "
+              f"bounds [{info.lower:.5f}, {info.upper:.5f}], gap {info.gap:.5f}")
+        if baseline:
+            print("\n  gap ratio, previous settings / this solver, at each mark: " + ", ".join(
+                f"{new[0]:g} s {(old[3] - old[2]) / (new[3] - new[2]):.2f}x"
+                for new, old in zip(results[0], results[1], strict=True)))
         print(f"\n  pomdpsol: {_pomdpsol(p06, 1e-3, max(marks))}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
+
+
+def _bench_export_all(timeout: float) -> int:
+    """Every exported file (P_o 0.6-1.0, batteries G, M, P): this solver against the previous
+    settings, precision 1e-3 within ``timeout`` s each; the two intervals must overlap."""
+    import tempfile
+
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print("| file | lower | upper | gap | s | previous lower | upper | gap | s | overlap |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|---:|---|")
+    SARSOPSolver(precision=1e-3).solve(tiger_pomdp())  # load the kernels
+    bad = 0
+    with tempfile.TemporaryDirectory() as tmp:
+        for p_obs in (0.6, 0.8, 0.9, 1.0):
+            for battery in "GMP":
+                pomdp = read_pomdp(_export(Path(tmp), p_obs, battery))
+                new, old = (SARSOPSolver(precision=1e-3, timeout=timeout, **settings)
+                            .solve_info(pomdp)[1] for settings in ({}, PREVIOUS_SETTINGS))
+                overlap = new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
+                bad += not overlap
+                print(f"| P_o {p_obs:g} {battery} | {new.lower:.5f} | {new.upper:.5f} | "
+                      f"{new.gap:.5f} | {new.time_s:.2f} | {old.lower:.5f} | {old.upper:.5f} | "
+                      f"{old.gap:.5f} | {old.time_s:.2f} | {'yes' if overlap else 'NO'} |",
+                      flush=True)
+    print(f"\nload average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return 1 if bad else 0
 
 
 if __name__ == "__main__":

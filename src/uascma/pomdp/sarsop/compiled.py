@@ -34,17 +34,25 @@ _jit = numba.njit(cache=True, nogil=True)
 # counters (int64 array ``cnt``)
 N_NODES, NODE_NNZ, N_ALPHA, N_POINTS, POINT_NNZ = 0, 1, 2, 3, 4
 TRIALS, BACKUPS, LAST_PRUNE, STALL_SINCE, MAX_PATH, N_GROUPS = 5, 6, 7, 8, 9, 10
-N_COUNTERS = 11
+LAST_CORNERS = 11  # backups at the last corner sweep
+LAST_POINT_PRUNE = 12  # sawtooth points left by the last point prune
+N_COUNTERS = 13
 
 # float parameters (``par``)
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
-N_PARAMETERS = 8
+CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
+POINT_PRUNE_GROWTH = 9  # prune dominated points when their number grew by this (< 0: never)
+SKIP_ACTIONS = 10  # > 0: no lower-bound backup of actions whose upper Q is below the lower bound
+N_PARAMETERS = 11
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
 
 #: as :data:`.prune._ENTRIES_PER_QUERY`
 _ENTRIES_PER_QUERY = 8
+
+#: as :data:`.bounds.POINT_PRUNE_WINDOW`
+POINT_PRUNE_WINDOW = 1024
 
 #: belief entries agreeing to this many decimals are the same node (as :mod:`.tree`)
 _KEY_SCALE = 1e12
@@ -481,22 +489,28 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
             cnt[POINT_NNZ] + (hi - lo) > upper[3].shape[0]:
         return False
     _predict(model, tree, node, scratch)
+    # actions already ruled out by an earlier upper bound (as :func:`.backup.stale_actions`)
+    stale = np.zeros(n_a, dtype=np.bool_)
+    if par[SKIP_ACTIONS] > 0.0 and n_expanded[node] != 0:
+        n_stale = 0
+        for a in range(n_a):
+            stale[a] = n_qu[node, a] < n_lower[node] - tie
+            n_stale += stale[a]
+        if n_stale == n_a:
+            stale[:] = False
+    top_upper = -np.inf
     for a in range(n_a):
+        if stale[a]:
+            top_upper = max(top_upper, n_qu[node, a])
+            continue
         r = 0.0
         for k in range(lo, hi):
             r += n_val[k] * rewards[n_idx[k], a]
         n_rew[node, a] = r
-        child_lower_sum = 0.0
         child_upper_sum = 0.0
         for o in range(n_o):
             n, total = _joint(model, scratch, a, o, q_idx, q_val)
             n_prob[node, a, o] = total
-            best, arg = 0.0, 0
-            if n > 0:
-                _, arg, best = _lower_value(lower, cnt, q_idx, q_val, 0, n, tie)
-            best_k[a, o] = arg
-            n_cl[node, a, o] = best
-            child_lower_sum += best
             cu = 0.0
             if n > 0:
                 child = n_child[node, a, o]
@@ -504,8 +518,27 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
                 cu = _upper_value(upper, cnt, q_idx, q_val, n, dense, qmask, hint)
             n_cu[node, a, o] = cu
             child_upper_sum += cu
-        n_ql[node, a] = r + gamma * child_lower_sum
         n_qu[node, a] = r + gamma * child_upper_sum
+        top_upper = max(top_upper, n_qu[node, a])
+    for a in range(n_a):
+        if stale[a] or (par[SKIP_ACTIONS] > 0.0 and n_qu[node, a] < n_lower[node] - tie
+                        and n_qu[node, a] < top_upper - tie):
+            # suboptimal here (as :func:`.backup.skipped_actions`): no lower-bound backup
+            n_ql[node, a] = -np.inf
+            for o in range(n_o):
+                n_cl[node, a, o] = -np.inf
+                best_k[a, o] = 0
+            continue
+        child_lower_sum = 0.0
+        for o in range(n_o):
+            n, total = _joint(model, scratch, a, o, q_idx, q_val)
+            best, arg = 0.0, 0
+            if n > 0:
+                _, arg, best = _lower_value(lower, cnt, q_idx, q_val, 0, n, tie)
+            best_k[a, o] = arg
+            n_cl[node, a, o] = best
+            child_lower_sum += best
+        n_ql[node, a] = n_rew[node, a] + gamma * child_lower_sum
     _clear_prediction(scratch)
 
     a_best = _first_best(n_ql[node], n_a, tie)
@@ -763,14 +796,17 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
             cnt[STALL_SINCE] = cnt[TRIALS]
         elif stall_trials >= 0 and cnt[TRIALS] - cnt[STALL_SINCE] >= stall_trials:
             corners_due = True
+        if par[CORNER_PERIOD] > 0.0 and cnt[BACKUPS] - cnt[LAST_CORNERS] >= par[CORNER_PERIOD]:
+            corners_due = True  # the periodic sweep (as the NumPy path)
         if corners_due:
             return STATUS_CORNERS  # the caller sweeps, then calls maybe_prune
-        maybe_prune(lower, tree, cnt, par)
+        maybe_prune(lower, upper, tree, cnt, par, scratch)
 
 
 @_jit
-def maybe_prune(lower, tree, cnt, par):
-    """Prune when due (as :func:`.prune.prune_due`)."""
+def maybe_prune(lower, upper, tree, cnt, par, scratch):
+    """Prune the vectors when due (as :func:`.prune.prune_due`), then the sawtooth points
+    (as :func:`.prune.points_due`)."""
     size, last = cnt[N_ALPHA], cnt[LAST_PRUNE]
     surplus = size - last
     pairs = tree[8].shape[1] * tree[8].shape[2]
@@ -778,6 +814,93 @@ def maybe_prune(lower, tree, cnt, par):
             surplus * surplus * pairs * _ENTRIES_PER_QUERY >= cnt[NODE_NNZ] * size:
         prune(lower, tree, cnt, par)
         cnt[LAST_PRUNE] = cnt[N_ALPHA]
+    if par[POINT_PRUNE_GROWTH] >= 0.0 and \
+            cnt[N_POINTS] > (1.0 + par[POINT_PRUNE_GROWTH]) * cnt[LAST_POINT_PRUNE]:
+        prune_points(upper, tree, cnt, par, scratch)
+        cnt[LAST_POINT_PRUNE] = cnt[N_POINTS]
+
+
+@_jit
+def _dominated(upper, cnt, i, dense, qmask, margin):
+    """Whether one of the :data:`POINT_PRUNE_WINDOW` newest points has a correction at ``b_i``
+    below ``delta_i - margin`` (as :meth:`.bounds.SawtoothUpperBound.prune_dominated`)."""
+    p_ptr, p_idx, p_val, p_delta, p_mask = upper[2], upper[3], upper[4], upper[6], upper[7]
+    one = np.uint64(1)
+    total = 0.0
+    for k in range(p_ptr[i], p_ptr[i + 1]):
+        s = p_idx[k]
+        dense[s] = p_val[k]
+        qmask[s >> 6] |= one << np.uint64(s & 63)
+        total += p_val[k]
+    reach = total * (1.0 + 1e-9)
+    target = p_delta[i] - margin
+    best = target
+    n_words = qmask.shape[0]
+    n = cnt[N_POINTS]
+    for j in range(max(0, n - POINT_PRUNE_WINDOW), n):
+        d = p_delta[j]
+        if j == i or not d < 0.0 or not d * reach < best:
+            continue
+        inside = True
+        for w in range(n_words):
+            if p_mask[j, w] & ~qmask[w]:
+                inside = False
+                break
+        if inside:
+            best = _point_correction(upper, j, dense, best)
+            if best < target:
+                break
+    for k in range(p_ptr[i], p_ptr[i + 1]):
+        dense[p_idx[k]] = 0.0
+    qmask[:] = 0
+    return best < target
+
+
+@_jit
+def prune_points(upper, tree, cnt, par, scratch):
+    """Drop the sawtooth points that cannot lower the bound anywhere (as
+    :meth:`.bounds.SawtoothUpperBound.prune_dominated`); returns how many.
+
+    A point with ``delta_i >= 0`` never corrects. A point whose ``delta_i`` another point's
+    correction at ``b_i`` undercuts is undercut by it at every belief, since
+    ``phi_j(b) >= phi_i(b) phi_j(b_i)``: the bound is the same function without it.
+    ``n_point`` of the nodes whose point went is set to -1.
+    """
+    p_ptr, p_idx, p_val, p_value, p_delta, p_mask = (
+        upper[2], upper[3], upper[4], upper[5], upper[6], upper[7])
+    n_point = tree[6]
+    dense, qmask = scratch[6], scratch[7]
+    margin = par[IMPROVE] * par[SCALE]
+    n = cnt[N_POINTS]
+    keep = np.zeros(n, dtype=np.bool_)
+    for i in range(n):
+        keep[i] = p_delta[i] < 0.0 and not _dominated(upper, cnt, i, dense, qmask, margin)
+    new_index = np.full(n, -1, dtype=np.int64)
+    kept = 0
+    nnz = 0
+    for i in range(n):
+        if not keep[i]:
+            continue
+        lo, hi = p_ptr[i], p_ptr[i + 1]
+        for k in range(lo, hi):
+            p_idx[nnz + k - lo] = p_idx[k]
+            p_val[nnz + k - lo] = p_val[k]
+        nnz += hi - lo
+        p_ptr[kept + 1] = nnz
+        p_value[kept] = p_value[i]
+        p_delta[kept] = p_delta[i]
+        p_mask[kept, :] = p_mask[i, :]
+        new_index[i] = kept
+        kept += 1
+    if kept == n:
+        return 0
+    cnt[N_POINTS] = kept
+    cnt[POINT_NNZ] = nnz
+    regroup(upper, cnt)
+    for node in range(cnt[N_NODES]):
+        if n_point[node] >= 0:
+            n_point[node] = new_index[n_point[node]]
+    return n - kept
 
 
 @_jit
