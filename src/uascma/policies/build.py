@@ -2,9 +2,10 @@
 
 SARSOP solves are the slow part (seconds to a minute at low observability), so a solved POMDP
 policy is cached as an ``.npz`` keyed by everything it depends on: the config's SHA-256, the
-observation accuracy, the battery health of the initial belief, the solver settings and the
-package version. A policy solved with a timeout depends on the machine's speed; the cache makes
-a campaign reproducible once it has been solved.
+observation accuracy, the battery health of the initial belief, the solver's settings and
+search revision (:meth:`uascma.pomdp.sarsop.SARSOPSolver.cache_key`) and the package version.
+A policy solved with a timeout depends on the machine's speed; the cache makes a campaign
+reproducible once it has been solved.
 """
 
 from __future__ import annotations
@@ -99,9 +100,11 @@ class PolicySettings:
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                   settings: PolicySettings, observation_model: np.ndarray | None = None
                   ) -> AlphaVectorPolicy:
+    solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
+                          verbose=settings.verbose)
+    # the solver's settings and search revision: a policy of another search is not this one's
     key = {"config_sha256": config.sha256, "p_obs": p_obs, "battery": battery,
-           "precision": settings.sarsop_precision, "timeout": settings.sarsop_timeout,
-           "version": __version__}
+           "sarsop": solver.cache_key(), "version": __version__}
     if observation_model is not None:  # a learned observation model (issue 17)
         key["observation_model_sha256"] = hashlib.sha256(
             np.ascontiguousarray(observation_model, dtype=float).tobytes()).hexdigest()
@@ -117,8 +120,6 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                 print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
     pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
                             observation_model=observation_model)
-    solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
-                          verbose=settings.verbose)
     policy, info = solver.solve_info(pomdp)
     if settings.verbose:
         print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "

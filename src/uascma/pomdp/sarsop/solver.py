@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Protocol, TextIO
 
 import numpy as np
@@ -44,6 +44,15 @@ class BoundInitialiser(Protocol):
         """Bounding alpha vectors ``(K, S)`` of a compiled model."""
         ...
 
+
+#: Revision of the search. Bump it with every change to this package that changes the
+#: policies a solve returns: the policy cache (:mod:`uascma.policies.build`) keys on it, so
+#: that a policy solved by an older search is not served as this one's. 1: the search before
+#: issue 15; 2: periodic corner sweeps, skipped and stale actions, dominated points pruned.
+SARSOP_REVISION = 2
+
+#: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
+_OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
 
 #: Corner sweeps in a row when the upper bound stalls.
 _MAX_CORNER_SWEEPS = 20
@@ -125,6 +134,22 @@ class SARSOPSolver:
         if self.point_prune_growth is not None and not self.point_prune_growth >= 0:
             raise SolverSettingsError(f"point_prune_growth must be >= 0 (or None), "
                                       f"got {self.point_prune_growth}")
+
+    def cache_key(self) -> dict:
+        """What a solve's policy depends on besides the model, JSON-ready: every setting that
+        steers the search (the initialisers by class and fields) and :data:`SARSOP_REVISION`."""
+        key: dict = {"revision": SARSOP_REVISION}
+        for f in fields(self):
+            if f.name in _OUTPUT_ONLY:
+                continue
+            value = getattr(self, f.name)
+            if f.name.startswith("init_"):
+                # a non-dataclass initialiser's repr names its address: a miss, never a
+                # wrong hit
+                value = {"class": f"{type(value).__module__}.{type(value).__qualname__}",
+                         **(asdict(value) if is_dataclass(value) else {"repr": repr(value)})}
+            key[f.name] = value
+        return key
 
     def solve(self, pomdp: TabularPOMDP) -> AlphaVectorPolicy:
         """The alpha-vector policy of the lower bound."""
