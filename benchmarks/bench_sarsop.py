@@ -258,10 +258,15 @@ def _bench_export(marks: list[float], baseline: bool = True) -> int:
                                capture_output=True, text=True).stdout.split()
         print("\n## exported CMA POMDP, P_o 1.0, battery P, to precision 1e-3\n")
         for label, settings in runs:
-            times = sorted(SARSOPSolver(precision=1e-3, verbose=False, **settings)
-                           .solve_info(pomdp)[1].time_s for _ in range(5))
+            times, cpus = [], []
+            for _ in range(5):
+                cpu = time.process_time()
+                times.append(SARSOPSolver(precision=1e-3, verbose=False, **settings)
+                             .solve_info(pomdp)[1].time_s)
+                cpus.append(time.process_time() - cpu)
+            times.sort()
             print(f"  {label + ', solve, kernels loaded (median of 5)':<52} {times[2]:.3f} s  "
-                  f"[{times[0]:.3f}, {times[-1]:.3f}]")
+                  f"[{times[0]:.3f}, {times[-1]:.3f}] wall, {sorted(cpus)[2]:.3f} s CPU")
         print(f"  first solve of a fresh process                       {float(first[1]):.3f} s  "
               f"(gap {float(first[2]):.2g}; numba loads its kernels; imports and reading "
               f"the file before it: {float(first[0]):.3f} s)")

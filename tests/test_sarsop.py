@@ -18,6 +18,7 @@ from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
 #: Tiger's optimal value at b0, bracketed by exact value iteration to [19.371353, 19.371451].
 TIGER_VALUE = 19.3714
+TIGER_EXACT = (19.371353, 19.371451)
 
 #: The C++ APPL pomdpsol figures of issue 10 (this machine, precision 1e-3, 60 s timeout):
 #: (lower, upper) at b0. The truth lies in each interval, so ours must overlap it.
@@ -261,11 +262,15 @@ def test_point_pruning_does_not_change_the_search(use_numba):
     assert b.extra["sawtooth_points"] < a.extra["sawtooth_points"]
 
 
-@pytest.mark.parametrize("seed", range(3))
+@pytest.mark.parametrize("seed", range(4))
 def test_periodic_corner_sweeps_bracket_the_exact_value(seed):
     pomdp = random_pomdp(np.random.default_rng(400 + seed), n_states=2, n_actions=3,
                          n_observations=2, discount=0.8)
-    _, exact = ExactValueIteration(precision=1e-6).solve_info(pomdp)
+    # the bracket holds after any number of steps; seed 403 is the slow one, for exact value
+    # iteration and not for SARSOP (which needs 20 trials): its vectors grow ~1.45x and its
+    # time ~3x a step, and its bracket shrinks by 0.8 a step (width 5e-3 after 8 steps, 1 s;
+    # 1e-6 would take ~50 steps). The cap is what made this case run for minutes before.
+    _, exact = ExactValueIteration(precision=1e-6, max_horizon=8).solve_info(pomdp)
     # a sweep after every 0.1 |S| backups: many sweeps, each must keep the bound valid
     for use_numba in (False, True):
         for settings in ({"corner_period": 0.1}, PREVIOUS):
@@ -274,6 +279,54 @@ def test_periodic_corner_sweeps_bracket_the_exact_value(seed):
             assert info.stopped_by == "precision" and info.gap <= 1e-4
             assert info.lower <= exact.upper + 1e-9
             assert info.upper >= exact.lower - 1e-9
+
+
+#: The 8-state model of issue 15's hang: dense random beliefs, on which the sawtooth upper
+#: bound converges slowly under any settings (gap about 3e-3 after 1500 trials, the previous
+#: settings 4e-3); a solve asked for 1e-4 without a budget runs for a very long time, which a
+#: budget must bound.
+EIGHT_STATES = {"n_states": 8, "n_actions": 2, "n_observations": 4, "discount": 0.8}
+
+
+def _eight_states():
+    return random_pomdp(np.random.default_rng(0), **EIGHT_STATES)
+
+
+@pytest.mark.parametrize("use_numba", KERNELS)
+def test_the_eight_state_model_honours_its_budgets(use_numba):
+    pomdp = _eight_states()
+    b0 = np.asarray(pomdp.initial_belief)
+    fib = FIBSolver().solve(pomdp).value(b0)
+    for budget in ({"max_trials": 40}, {"timeout": 0.05}):
+        _, info = SARSOPSolver(precision=1e-4, use_numba=use_numba, **budget).solve_info(pomdp)
+        assert info.stopped_by == "timeout" and info.lower <= info.upper <= fib + 1e-9
+        if "max_trials" in budget:
+            assert info.iterations == 40
+
+
+def test_the_eight_state_model_is_the_same_search_in_both_engines():
+    pomdp = _eight_states()
+    a = SARSOPSolver(max_trials=150, use_numba=False).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=150, use_numba=True).solve_info(pomdp)[1]
+    _same_search(a, b)
+    assert a.extra["corner_sweeps"] > 0  # the periodic sweeps ran
+
+
+def test_the_eight_state_model_reaches_a_coarse_precision_with_both_settings():
+    pomdp = _eight_states()
+    new = SARSOPSolver(precision=1e-2).solve_info(pomdp)[1]
+    old = SARSOPSolver(precision=1e-2, **PREVIOUS).solve_info(pomdp)[1]
+    assert new.stopped_by == old.stopped_by == "precision"
+    assert new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
+
+
+@pytest.mark.parametrize("use_numba", KERNELS)
+def test_a_tiny_timeout_returns_bounds_around_the_exact_value(use_numba):
+    # Tiger's value is bracketed by exact value iteration (TIGER_EXACT)
+    _, info = SARSOPSolver(precision=1e-9, timeout=1e-3,
+                           use_numba=use_numba).solve_info(tiger_pomdp())
+    assert info.stopped_by == "timeout"
+    assert info.lower <= TIGER_EXACT[1] and info.upper >= TIGER_EXACT[0]
 
 
 @pytest.mark.parametrize("name", ["4x3.95.POMDP", "RockSample_4_4.pomdp", "Tiger.pomdp"])

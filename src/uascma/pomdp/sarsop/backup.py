@@ -34,10 +34,13 @@ def first_best(values: np.ndarray, tie: float, axis: int | None = None):
 def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray:
     """The actions whose upper bound ``Q_U(b, a)`` is below the lower bound ``V_L(b)``.
 
-    Such an action is not optimal at ``b`` (``Q*(b, a) <= Q_U(b, a) < V_L(b) <= V*(b)``), so
-    backing up its lower bound can neither raise ``V_L(b)`` nor change the trial's choice
-    (the action of the largest ``Q_U``, never skipped). Its lower ``Q`` becomes ``-inf``,
-    a valid bound.
+    Soundness. ``V_L(b)`` is a valid lower bound (the node's stored value, or at a first
+    backup the best alpha vector at ``b``), and ``Q_U`` is computed from the sawtooth, a valid
+    upper bound, so ``Q*(b, a) <= Q_U(b, a) < V_L(b) <= V*(b)``: the action is not optimal at
+    ``b``, and its backed-up lower ``Q_L(b, a) <= Q*(b, a) < V_L(b)`` could not raise the
+    node's bound, so leaving it out changes no bound. Its lower ``Q`` becomes ``-inf``, a
+    valid bound, and both bounds stay monotone. The trial follows the action of the largest
+    ``Q_U``, which the second condition never skips (``tie`` keeps round-off from deciding).
     """
     return (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
 
@@ -45,9 +48,13 @@ def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray
 def stale_actions(node: BeliefNode, n_actions: int, tie: float) -> np.ndarray:
     """The actions an earlier backup's ``Q_U(b, a)`` already put below ``V_L(b)``.
 
-    The sawtooth only comes down, so the stored ``Q_U`` still bounds ``Q*(b, a)`` and the
-    action is still not optimal: neither bound of it needs a backup (none are skipped if all
-    would be, which valid bounds rule out but round-off might not).
+    Soundness. The stored ``Q_U(b, a)`` was computed from a valid upper bound and ``Q*`` does
+    not change, so it still bounds ``Q*(b, a)``; ``V_L(b)`` only rises. So once
+    ``Q_U(b, a) < V_L(b)`` the action stays not optimal at ``b`` for the rest of the solve:
+    a fresh ``Q_U(b, a)`` could only be lower, and the node's upper bound ``max_a Q_U`` is
+    taken over the others (whose maximum is at least ``V*(b) >= V_L(b)``), so neither bound
+    of it needs a backup. None are skipped if all would be, which valid bounds rule out but
+    round-off might not. Progress: every backup still backs up the action the trial follows.
     """
     if not node.expanded:
         return np.zeros(n_actions, dtype=bool)
@@ -133,11 +140,13 @@ def backup_corners(model: CompiledPOMDP, upper: SawtoothUpperBound,
                    out_of_time: Callable[[], bool] = lambda: False) -> float:
     """Back up the upper bound at every corner belief ``e_s``; returns the largest decrease.
 
-    ``U(e_s) <= max_a R(s, a) + gamma sum_o P(o | s, a) U(b_aso)``: the corners start at the
-    initialiser's values (FIB) and are never sampled, so without this sweep a loose
-    initialiser (QMDP) would cap how far the sawtooth can come down near them. States are
-    done in chunks, each complete over all actions before it is applied, so stopping early
-    on ``out_of_time`` leaves a valid bound.
+    ``U(e_s) <= max_a R(s, a) + gamma sum_o P(o | s, a) U(b_aso)``: the Bellman operator is
+    monotone with fixed point ``V*``, so from an upper bound ``U >= V*`` it gives
+    ``HU >= V*``, and ``min(U(e_s), HU(e_s))`` is a valid corner (a sweep never raises one).
+    The corners start at the initialiser's values (FIB) and are never sampled, so without
+    this sweep a loose initialiser (QMDP) would cap how far the sawtooth can come down near
+    them. States are done in chunks, each complete over all actions before it is applied, so
+    stopping early on ``out_of_time`` leaves a valid bound.
     """
     n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
     gamma = model.discount

@@ -253,8 +253,17 @@ class SawtoothUpperBound:
         correction at ``b_i`` undercuts by more than ``margin`` is undercut by it at every
         belief, because ``phi_j(b) >= phi_i(b) phi_j(b_i)`` (HSVI2's pruning of dominated
         upper-bound points, Smith & Simmons 2005): the bound is the same function without it.
-        The candidates ``j`` are the :data:`POINT_PRUNE_WINDOW` newest points. Dropped points
-        map to -1.
+        The candidates ``j`` are the :data:`POINT_PRUNE_WINDOW` newest points (fewer
+        candidates prune less, never wrongly). Dropped points map to -1.
+
+        Soundness over the rest of the solve. Proof of the inequality: ``b >= phi_i(b) b_i``
+        entrywise, so ``b(s) / b_j(s) >= phi_i(b) b_i(s) / b_j(s) >= phi_i(b) phi_j(b_i)``.
+        The domination lasts: a value only comes down (``delta_j`` falls); lowering the
+        corners by ``d >= 0`` adds ``d . b_j`` to ``delta_j`` and ``d . b_i`` to ``delta_i``,
+        and ``phi_j(b_i) d . b_j <= d . b_i`` since ``b_i >= phi_j(b_i) b_j``; a ``delta_i``
+        that is ``>= 0`` stays so for the same reason; and if ``j`` is dropped later, the
+        point that dominates ``j`` dominates ``i`` (apply the inequality twice). So no later
+        change makes a dropped point useful again.
         """
         self._flush()
         n = self.n_points
