@@ -17,7 +17,9 @@ Usage::
 
     .venv/bin/python benchmarks/bench_sarsop.py [--timeout 60] [--numpy] [--only NAME ...]
     .venv/bin/python benchmarks/bench_sarsop.py --export        # issue 15: P_o 1.0 and 0.6, P
+    .venv/bin/python benchmarks/bench_sarsop.py --export --marks-precision 1e-4  # run to 120 s
     .venv/bin/python benchmarks/bench_sarsop.py --export-all --timeout 20  # every export
+    .venv/bin/python benchmarks/bench_sarsop.py --random-models 60 [--numpy]  # no solve hangs
 
 "numba" is the compiled search (:mod:`uascma.pomdp.sarsop.compiled`), "numpy" the NumPy
 path; ``--numpy`` also runs the NumPy path on every model, in the same process. ``--cma``
@@ -35,6 +37,8 @@ import sys
 import time
 import warnings
 from pathlib import Path
+
+import numpy as np
 
 from uascma.pomdp.cassandra import read_pomdp
 from uascma.pomdp.sarsop import SARSOPSolver
@@ -92,18 +96,28 @@ def main(argv: list[str] | None = None) -> int:
                         help="only the exported CMA POMDPs of issue 15 (battery P): P_o 1.0 to "
                              "1e-3, P_o 0.6 bounds at 10, 30 and 120 s (--marks)")
     parser.add_argument("--marks", default="10,30,120", help="with --export: seconds")
+    parser.add_argument("--marks-precision", type=float, default=1e-3,
+                        help="with --export: the precision of the runs read at the marks "
+                             "(below 1e-3, e.g. 1e-4, they run on to the last mark)")
     parser.add_argument("--no-baseline", action="store_true",
                         help="with --export: skip the same-process run with the previous "
                              "settings (PREVIOUS_SETTINGS)")
     parser.add_argument("--export-all", action="store_true",
                         help="every exported CMA POMDP, this solver against the previous "
                              "settings within --timeout s each (use e.g. --timeout 20)")
+    parser.add_argument("--random-models", type=int, default=0, metavar="N",
+                        help="only N random models (2-10 states): this solver against the "
+                             "previous settings at equal trials (--trials), precision 1e-3")
+    parser.add_argument("--trials", type=int, default=1500,
+                        help="with --random-models: the trial budget of each solve")
     args = parser.parse_args(argv)
+    if args.random_models:
+        return _bench_random(args.random_models, args.trials, args.numpy)
     if args.export_all:
         return _bench_export_all(args.timeout)
     if args.export:
         return _bench_export([float(x) for x in args.marks.split(",")],
-                             baseline=not args.no_baseline)
+                             baseline=not args.no_baseline, precision=args.marks_precision)
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
@@ -233,17 +247,17 @@ def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float
 PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
 
 
-def _bounds_table(pomdp, marks: list[float], settings: dict):
-    """Solve to precision 1e-3 for ``max(marks)`` seconds; the bounds at each mark and info."""
+def _bounds_table(pomdp, marks: list[float], settings: dict, precision: float = 1e-3):
+    """Solve to ``precision`` for ``max(marks)`` seconds; the bounds at each mark and info."""
     import io
 
     table = io.StringIO()
-    _, info = SARSOPSolver(precision=1e-3, timeout=max(marks), verbose=True, stream=table,
+    _, info = SARSOPSolver(precision=precision, timeout=max(marks), verbose=True, stream=table,
                            **settings).solve_info(pomdp)
     return _bounds_at(table.getvalue(), marks), info
 
 
-def _bench_export(marks: list[float], baseline: bool = True) -> int:
+def _bench_export(marks: list[float], baseline: bool = True, precision: float = 1e-3) -> int:
     import subprocess
     import tempfile
 
@@ -274,11 +288,13 @@ def _bench_export(marks: list[float], baseline: bool = True) -> int:
         pomdp = read_pomdp(p06)
         results = []
         for label, settings in runs:
-            rows, info = _bounds_table(pomdp, marks, settings)
+            cpu = time.process_time()
+            rows, info = _bounds_table(pomdp, marks, settings, precision)
+            cpu = time.process_time() - cpu
             results.append(rows)
-            print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision 1e-3, timeout "
+            print(f"\n## exported CMA POMDP, P_o 0.6, battery P, precision {precision:g}, timeout "
                   f"{max(marks):g} s, {label} (stopped by {info.stopped_by} at "
-                  f"{info.time_s:.1f} s; load {os.getloadavg()[0]:.2f})\n")
+                  f"{info.time_s:.1f} s wall, {cpu:.1f} s CPU; load {os.getloadavg()[0]:.2f})\n")
             print("| at s | row at s | lower | upper | gap |\n|---:|---:|---:|---:|---:|")
             for mark, t, lower, upper in rows:
                 print(f"| {mark:g} | {t:.2f} | {lower:.5f} | {upper:.5f} | "
@@ -300,7 +316,7 @@ def _bench_export(marks: list[float], baseline: bool = True) -> int:
             print("\n  gap ratio, previous settings / this solver, at each mark: " + ", ".join(
                 f"{new[0]:g} s {(old[3] - old[2]) / (new[3] - new[2]):.2f}x"
                 for new, old in zip(results[0], results[1], strict=True)))
-        print(f"\n  pomdpsol: {_pomdpsol(p06, 1e-3, max(marks))}")
+        print(f"\n  pomdpsol: {_pomdpsol(p06, precision, max(marks))}")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
@@ -329,6 +345,64 @@ def _bench_export_all(timeout: float) -> int:
                       flush=True)
     print(f"\nload average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 1 if bad else 0
+
+
+def _random_shapes(n_models: int):
+    """``(seed, n_states, n_actions, n_observations, discount)`` of the random models."""
+    rng = np.random.default_rng(12345)
+    for seed in range(n_models):
+        yield (seed, int(rng.integers(2, 11)), int(rng.integers(2, 5)), int(rng.integers(2, 5)),
+               float(rng.choice([0.8, 0.9, 0.95])))
+
+
+def _bench_random(n_models: int, trials: int, with_numpy: bool) -> int:
+    """Random models (:func:`uascma.pomdp.toy_models.random_pomdp`), precision 1e-3, a trial
+    budget and a 60 s timeout per solve (the hunt for a solve that does not end, issue 15):
+    the models that stop on the budget, with the previous settings at the same trials.
+    Counts at the end; exit 1 if an interval misses the other or a timeout is overrun."""
+    from uascma.pomdp.toy_models import random_pomdp
+
+    timeout = 60.0
+    print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}\n")
+    print("| seed | S, A, O, discount | kernel | lower | upper | gap | CPU s | previous gap | "
+          "CPU s | gap ratio |")
+    print("|---:|---|---|---:|---:|---:|---:|---:|---:|---:|")
+    SARSOPSolver(precision=1e-3).solve(tiger_pomdp())  # load the kernels
+    counts = {"models": 0, "precision": 0, "budget": 0, "worse": 0, "bad": 0}
+    for seed, n_s, n_a, n_o, gamma in _random_shapes(n_models):
+        pomdp = random_pomdp(np.random.default_rng(seed), n_states=n_s, n_actions=n_a,
+                             n_observations=n_o, discount=gamma)
+        for use_numba in _kernels(with_numpy):
+            counts["models"] += 1
+            infos, cpus = [], []
+            for settings in ({}, PREVIOUS_SETTINGS):
+                cpu = time.process_time()
+                infos.append(SARSOPSolver(precision=1e-3, timeout=timeout, max_trials=trials,
+                                          use_numba=use_numba, **settings)
+                             .solve_info(pomdp)[1])
+                cpus.append(time.process_time() - cpu)
+                if infos[0].stopped_by == "precision":
+                    break
+            new = infos[0]
+            late = any(info.time_s > timeout + 1.0 for info in infos)
+            if new.stopped_by == "precision" and not late:
+                counts["precision"] += 1
+                continue
+            counts["budget"] += 1
+            old = infos[-1]
+            overlap = new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
+            counts["bad"] += late or not overlap
+            counts["worse"] += new.gap > old.gap
+            print(f"| {seed} | {n_s}, {n_a}, {n_o}, {gamma:g} | "
+                  f"{'numba' if use_numba else 'numpy'} | {new.lower:.5f} | {new.upper:.5f} | "
+                  f"{new.gap:.2e} | {cpus[0]:.2f} | {old.gap:.2e} | {cpus[-1]:.2f} | "
+                  f"{old.gap / new.gap:.2f}x{'' if overlap else ' NO OVERLAP'}"
+                  f"{' LATE' if late else ''} |", flush=True)
+    print(f"\n{counts['models']} solves: {counts['precision']} reached 1e-3 within {trials} "
+          f"trials; {counts['budget']} stopped on the budget, of which {counts['worse']} with a "
+          f"wider gap than the previous settings; {counts['bad']} disjoint or late")
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    return 1 if counts["bad"] else 0
 
 
 if __name__ == "__main__":
