@@ -31,11 +31,44 @@ def first_best(values: np.ndarray, tie: float, axis: int | None = None):
     return np.argmax(values >= values.max(axis=axis, keepdims=True) - tie, axis=axis)
 
 
+def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray:
+    """The actions whose upper bound ``Q_U(b, a)`` is below the lower bound ``V_L(b)``.
+
+    Soundness. ``V_L(b)`` is a valid lower bound (the node's stored value, or at a first
+    backup the best alpha vector at ``b``), and ``Q_U`` is computed from the sawtooth, a valid
+    upper bound, so ``Q*(b, a) <= Q_U(b, a) < V_L(b) <= V*(b)``: the action is not optimal at
+    ``b``, and its backed-up lower ``Q_L(b, a) <= Q*(b, a) < V_L(b)`` could not raise the
+    node's bound, so leaving it out changes no bound. Its lower ``Q`` becomes ``-inf``, a
+    valid bound, and both bounds stay monotone. The trial follows the action of the largest
+    ``Q_U``, which the second condition never skips (``tie`` keeps round-off from deciding).
+    """
+    return (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
+
+
+def stale_actions(node: BeliefNode, n_actions: int, tie: float) -> np.ndarray:
+    """The actions an earlier backup's ``Q_U(b, a)`` already put below ``V_L(b)``.
+
+    Soundness. The stored ``Q_U(b, a)`` was computed from a valid upper bound and ``Q*`` does
+    not change, so it still bounds ``Q*(b, a)``; ``V_L(b)`` only rises. So once
+    ``Q_U(b, a) < V_L(b)`` the action stays not optimal at ``b`` for the rest of the solve:
+    a fresh ``Q_U(b, a)`` could only be lower, and the node's upper bound ``max_a Q_U`` is
+    taken over the others (whose maximum is at least ``V*(b) >= V_L(b)``), so neither bound
+    of it needs a backup. None are skipped if all would be, which valid bounds rule out but
+    round-off might not. Progress: every backup still backs up the action the trial follows.
+    """
+    if not node.expanded:
+        return np.zeros(n_actions, dtype=bool)
+    stale = node.q_upper < node.lower - tie
+    return stale if not stale.all() else np.zeros(n_actions, dtype=bool)
+
+
 def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
-           upper: SawtoothUpperBound, scale: float) -> None:
+           upper: SawtoothUpperBound, scale: float, skip_actions: bool = False) -> None:
     """Back up ``node``'s lower and upper bound, adding an alpha vector and a sawtooth point.
 
     ``scale`` is the reward range ``(Rmax - Rmin) / (1 - gamma)``, used for tolerances.
+    ``skip_actions``: no lower-bound backup of the :func:`skipped_actions` (their lower ``Q``
+    is ``-inf``).
     """
     n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
     gamma = model.discount
@@ -58,6 +91,14 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     child_upper = upper.values(queries).reshape(n_a, n_o)
     q_upper = rewards + gamma * child_upper.sum(axis=1)
 
+    if skip_actions:
+        stale = stale_actions(node, n_a, tie)
+        if stale.any():  # their upper bounds stay as they were (the compiled path skips them)
+            child_upper[stale] = node.child_upper[stale]
+            q_upper[stale] = node.q_upper[stale]
+        skipped = stale | skipped_actions(q_upper, node.lower, tie)
+        child_lower[skipped] = -np.inf
+        q_lower[skipped] = -np.inf
     a_best = first_best(q_lower, tie)
     if q_lower[a_best] > node.lower + _IMPROVEMENT_TOLERANCE * scale or not node.expanded:
         chosen = best.reshape(n_a, n_o)[a_best].copy()
@@ -99,11 +140,13 @@ def backup_corners(model: CompiledPOMDP, upper: SawtoothUpperBound,
                    out_of_time: Callable[[], bool] = lambda: False) -> float:
     """Back up the upper bound at every corner belief ``e_s``; returns the largest decrease.
 
-    ``U(e_s) <= max_a R(s, a) + gamma sum_o P(o | s, a) U(b_aso)``: the corners start at the
-    initialiser's values (FIB) and are never sampled, so without this sweep a loose
-    initialiser (QMDP) would cap how far the sawtooth can come down near them. States are
-    done in chunks, each complete over all actions before it is applied, so stopping early
-    on ``out_of_time`` leaves a valid bound.
+    ``U(e_s) <= max_a R(s, a) + gamma sum_o P(o | s, a) U(b_aso)``: the Bellman operator is
+    monotone with fixed point ``V*``, so from an upper bound ``U >= V*`` it gives
+    ``HU >= V*``, and ``min(U(e_s), HU(e_s))`` is a valid corner (a sweep never raises one).
+    The corners start at the initialiser's values (FIB) and are never sampled, so without
+    this sweep a loose initialiser (QMDP) would cap how far the sawtooth can come down near
+    them. States are done in chunks, each complete over all actions before it is applied, so
+    stopping early on ``out_of_time`` leaves a valid bound.
     """
     n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
     gamma = model.discount

@@ -1,17 +1,19 @@
 """SARSOP (Kurniawati, Hsu & Lee 2008): point-based POMDP solving with anytime bounds at ``b0``.
 
 Each iteration samples one path of the belief tree toward the optimally reachable belief space
-(:mod:`.sample`), backs up both bounds along it from the leaf up (:mod:`.backup`), and
-occasionally prunes alpha vectors (:mod:`.prune`). The lower bound is initialised by a
-lower-bound solver (blind policy), the upper bound by an upper-bound solver (FIB) whose vectors
-give the sawtooth corners (:mod:`.bounds`); both are swappable.
+(:mod:`.sample`), backs up both bounds along it from the leaf up (:mod:`.backup`; the lower
+bound only for the actions not ruled out by their upper bound), backs up the sawtooth's corners
+every ``corner_period * |S|`` backups, and occasionally prunes alpha vectors and dominated
+sawtooth points (:mod:`.prune`). The lower bound is initialised by a lower-bound solver (blind
+policy), the upper bound by an upper-bound solver (FIB) whose vectors give the sawtooth corners
+(:mod:`.bounds`); both are swappable.
 """
 
 from __future__ import annotations
 
 import sys
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, fields, is_dataclass
 from typing import Protocol, TextIO
 
 import numpy as np
@@ -24,7 +26,7 @@ from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, backup, backup_corners
 from uascma.pomdp.sarsop.bounds import AlphaVectorSet, SawtoothUpperBound
-from uascma.pomdp.sarsop.prune import prune_alpha_vectors, prune_due
+from uascma.pomdp.sarsop.prune import prune_alpha_vectors, prune_due, prune_points
 from uascma.pomdp.sarsop.sample import sample_trial
 from uascma.pomdp.sarsop.tree import BeliefTree
 from uascma.pomdp.solve_info import SolveInfo
@@ -42,6 +44,15 @@ class BoundInitialiser(Protocol):
         """Bounding alpha vectors ``(K, S)`` of a compiled model."""
         ...
 
+
+#: Revision of the search. Bump it with every change to this package that changes the
+#: policies a solve returns: the policy cache (:mod:`uascma.policies.build`) keys on it, so
+#: that a policy solved by an older search is not served as this one's. 1: the search before
+#: issue 15; 2: periodic corner sweeps, skipped and stale actions, dominated points pruned.
+SARSOP_REVISION = 2
+
+#: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
+_OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
 
 #: Corner sweeps in a row when the upper bound stalls.
 _MAX_CORNER_SWEEPS = 20
@@ -63,8 +74,22 @@ class SARSOPSolver:
         prune_growth: prune alpha vectors when their number grew by at least this fraction
             and the backups since the last prune cost about as much as a prune
             (:func:`.prune.prune_due`).
+        point_prune_growth: drop the dominated sawtooth points when their number grew by
+            this fraction since the last time (:func:`.prune.prune_points`; ``None``: never).
+            The bound is the same function without them, so the search takes the same
+            steps; each query scans fewer points.
+        skip_actions: at a backup, leave out the lower-bound backup of the actions whose
+            upper bound ``Q_U(b, a)`` is below the node's lower bound (not optimal there:
+            :func:`.backup.skipped_actions`); their lower ``Q`` is ``-inf``.
         corner_stall_trials: back up the corner beliefs of the upper bound when the root's
             upper bound has not moved for this many trials (``None``: never).
+        corner_period: also back up the corner beliefs after every ``corner_period * |S|``
+            backups (``None``: only on a stall). A sweep queries the sawtooth at the
+            ``|A| |O|`` successors of each of the ``|S|`` corners, about the upper-bound work
+            of ``|S|`` backups (on the CMA export, P_o 0.6, the sweeps take 2-5 % of the
+            time). The corners start at the FIB values and are never sampled; as the sawtooth
+            points come down, the corners' own backups come down with them, and every
+            interpolated value (``c . b`` plus one point's correction) with the corners.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
         use_numba: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
@@ -83,6 +108,9 @@ class SARSOPSolver:
     max_depth: int = 1000
     prune_growth: float = 0.1
     corner_stall_trials: int | None = 25
+    corner_period: float | None = 1.0
+    point_prune_growth: float | None = 0.2
+    skip_actions: bool = True
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     use_numba: bool = True
@@ -100,6 +128,28 @@ class SARSOPSolver:
             raise SolverSettingsError(f"epsilon must be in (0, 1], got {self.epsilon}")
         if not 0 < self.kappa <= 1:
             raise SolverSettingsError(f"kappa must be in (0, 1], got {self.kappa}")
+        if self.corner_period is not None and not self.corner_period > 0:
+            raise SolverSettingsError(f"corner_period must be > 0 (or None), "
+                                      f"got {self.corner_period}")
+        if self.point_prune_growth is not None and not self.point_prune_growth >= 0:
+            raise SolverSettingsError(f"point_prune_growth must be >= 0 (or None), "
+                                      f"got {self.point_prune_growth}")
+
+    def cache_key(self) -> dict:
+        """What a solve's policy depends on besides the model, JSON-ready: every setting that
+        steers the search (the initialisers by class and fields) and :data:`SARSOP_REVISION`."""
+        key: dict = {"revision": SARSOP_REVISION}
+        for f in fields(self):
+            if f.name in _OUTPUT_ONLY:
+                continue
+            value = getattr(self, f.name)
+            if f.name.startswith("init_"):
+                # a non-dataclass initialiser's repr names its address: a miss, never a
+                # wrong hit
+                value = {"class": f"{type(value).__module__}.{type(value).__qualname__}",
+                         **(asdict(value) if is_dataclass(value) else {"repr": repr(value)})}
+            key[f.name] = value
+        return key
 
     def solve(self, pomdp: TabularPOMDP) -> AlphaVectorPolicy:
         """The alpha-vector policy of the lower bound."""
@@ -159,7 +209,10 @@ class SARSOPSolver:
                                 epsilon=self.epsilon, kappa=self.kappa,
                                 precision=self.precision, improvement=_IMPROVEMENT_TOLERANCE,
                                 prune_growth=self.prune_growth, max_depth=self.max_depth,
-                                corner_stall_trials=self.corner_stall_trials)
+                                corner_stall_trials=self.corner_stall_trials,
+                                corner_period=self.corner_period,
+                                point_prune_growth=self.point_prune_growth,
+                                skip_actions=self.skip_actions)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -197,6 +250,11 @@ class SARSOPSolver:
         trials = backups = 0
         corner_sweeps = 0
         stall_upper, stall_since = root.upper, 0
+        # as the compiled path: a count of backups, compared as a float
+        corner_period = None if self.corner_period is None else \
+            self.corner_period * model.n_states
+        last_corners = 0
+        last_point_prune = 0
         last_prune_size = lower.size
         last_print = -np.inf
         if self.verbose:
@@ -214,26 +272,36 @@ class SARSOPSolver:
                 break
             target = self.epsilon * (root.upper - root.lower)
             path, done = sample_trial(model, tree, lower, upper, target, self.kappa,
-                                      self.max_depth, scale, out_of_time)
+                                      self.max_depth, scale, out_of_time, self.skip_actions)
             backups += done
             for index in reversed(path):
-                backup(model, tree.nodes[index], lower, upper, scale)
+                backup(model, tree.nodes[index], lower, upper, scale, self.skip_actions)
                 backups += 1
             trials += 1
+            corners_due = False
             if root.upper < stall_upper - 1e-3 * self.precision:
                 stall_upper, stall_since = root.upper, trials
             elif self.corner_stall_trials is not None and \
                     trials - stall_since >= self.corner_stall_trials:
+                corners_due = True
+            if corner_period is not None and backups - last_corners >= corner_period:
+                corners_due = True
+            if corners_due:
                 # sweep the corners until they settle (a few sweeps, like value iteration)
                 for _ in range(_MAX_CORNER_SWEEPS):
                     corner_sweeps += 1
                     if backup_corners(model, upper, out_of_time) <= self.precision or out_of_time():
                         break
                 stall_upper, stall_since = root.upper, trials
+                last_corners = backups
             if prune_due(lower.size, last_prune_size, self.prune_growth, tree.entries,
                          model.n_actions * model.n_observations):
                 prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
                 last_prune_size = lower.size
+            if self.point_prune_growth is not None and \
+                    upper.n_points > (1.0 + self.point_prune_growth) * last_point_prune:
+                prune_points(upper, tree, _IMPROVEMENT_TOLERANCE * scale)
+                last_point_prune = upper.n_points
         prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
         if self.verbose:
             self._print_row(stream, time.perf_counter() - start, trials, backups, root.lower,
