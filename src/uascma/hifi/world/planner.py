@@ -8,12 +8,23 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    (buildings buffered by clearance + planning margin, roofs + vertical clearance + margin) over a
    square of half-width 0.75 grid around it.
 2. Dijkstra (scipy.sparse.csgraph) over the 8-connected layers plus vertical edges, cost =
-   horizontal length + ``climb_cost_factor`` x vertical length.
+   horizontal length + ``climb_cost_factor`` x vertical length. The search is bounded
+   (``limit``): first by the lattice distance's lower bound (octile horizontally, climb cost
+   vertically: :meth:`CityPlanner.lower_bound`), which is the distance itself whenever the
+   straight lattice route is free, as it is for nearly every emergency landing; then by
+   3 x the straight-line span + 500 m; then unbounded. Below its bound Dijkstra settles the
+   same nodes in the same order, so every bound that reaches the destination returns the same
+   path (a test checks it against the unbounded search).
 3. The path is start (-> a straight braking leg when the plan starts mid-flight) -> straight
    up or down to the first free layer -> lattice path -> straight down to the destination; then
    greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
    :func:`uascma.hifi.vehicle.trajectory.time_parametrize` (corner smoothing, speed profile at the
    cruise speed), and a final exact check against the geofences.
+
+A planner remembers its latest answers (:data:`MEMO_SIZE`, keyed by the exact query): the
+flights of a Monte Carlo campaign share their scenarios across policies and P_o (common random
+numbers), so the same LandASAP query from the same state recurs, and is answered from memory
+with the trajectory (a copy) or the error of the first time.
 
 SciPy (``ndimage``, ``sparse``, ``csgraph``) is imported where the planner first plans, not at
 module top: a flight that flies a cached mission never plans, and SciPy's imports were a quarter
@@ -23,6 +34,7 @@ of its whole-process time (BENCHMARKS.md, start-up).
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 
 import numpy as np
@@ -32,6 +44,9 @@ from uascma.hifi.vehicle.flight import HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
 from uascma.hifi.world.city import City
 from uascma.validate import check_size
+
+#: answers a :class:`CityPlanner` keeps (a trajectory is ~0.1 MB: a minute at 20 Hz)
+MEMO_SIZE = 256
 
 
 @dataclass(frozen=True)
@@ -120,6 +135,8 @@ class CityPlanner:
         self.shape = (nx, ny, nz)
         self._free: np.ndarray | None = None
         self._graph = None
+        self._memo: OrderedDict[tuple, Trajectory | ConfigError] = OrderedDict()
+        self.memo_hits = 0
 
     @property
     def free(self) -> np.ndarray:
@@ -176,6 +193,18 @@ class CityPlanner:
         i, j, k = np.unravel_index(node, self.shape)
         return np.array([self.xs[i], self.ys[j], self.zs[k]])
 
+    def lower_bound(self, a: int, b: int) -> float:
+        """A lower bound of the lattice distance between nodes ``a`` and ``b`` (cost units, m):
+        the octile distance of their columns (straight edges ``grid_m``, diagonal ones
+        ``grid_m`` sqrt 2) plus the climb cost of their layers; the distance itself when the
+        straight lattice route between them is free."""
+        st = self.settings
+        ia, ja, ka = np.unravel_index(a, self.shape)
+        ib, jb, kb = np.unravel_index(b, self.shape)
+        lo, hi = sorted((abs(int(ia) - int(ib)), abs(int(ja) - int(jb))))
+        return (st.grid_m * (hi - lo) + st.grid_m * math.hypot(1, 1) * lo
+                + st.layer_m * st.climb_cost_factor * abs(int(ka) - int(kb)))
+
     def _entry(self, p: np.ndarray, key: str) -> int:
         st = self.settings
         nx, ny, nz = self.shape
@@ -216,6 +245,38 @@ class CityPlanner:
              exempt_buildings: tuple[int, ...] = (), initial_velocity_m_s: np.ndarray | None = None,
              kind: str = "delivery", yaw_rad: float | None = None,
              key_prefix: str = "route") -> Trajectory:
+        """A trajectory from ``start_m`` to ``destination_m`` (3,) m that clears the geofences
+        (:meth:`plan_uncached`), answered from the planner's memory when the same query was
+        made before (a copy of the same trajectory, or the same error)."""
+        start = np.asarray(start_m, dtype=float)
+        dest = np.asarray(destination_m, dtype=float)
+        vel = (None if initial_velocity_m_s is None
+               else np.asarray(initial_velocity_m_s, dtype=float))
+        key = (start.tobytes(), dest.tobytes(), tuple(int(b) for b in exempt_buildings),
+               None if vel is None else vel.tobytes(), kind,
+               None if yaw_rad is None else float(yaw_rad), key_prefix)
+        got = self._memo.get(key)
+        if got is None:
+            try:
+                got = self.plan_uncached(start, dest, exempt_buildings=exempt_buildings,
+                                         initial_velocity_m_s=vel, kind=kind, yaw_rad=yaw_rad,
+                                         key_prefix=key_prefix)
+            except ConfigError as e:
+                got = e
+            self._memo[key] = got
+            if len(self._memo) > MEMO_SIZE:
+                self._memo.popitem(last=False)
+        else:
+            self.memo_hits += 1
+            self._memo.move_to_end(key)
+        if isinstance(got, ConfigError):
+            raise got.with_traceback(None)
+        return Trajectory(got.samples.copy(), got.dt_s, got.kind, dict(got.meta))
+
+    def plan_uncached(self, start_m: np.ndarray, destination_m: np.ndarray, *,
+                      exempt_buildings: tuple[int, ...] = (),
+                      initial_velocity_m_s: np.ndarray | None = None, kind: str = "delivery",
+                      yaw_rad: float | None = None, key_prefix: str = "route") -> Trajectory:
         """A trajectory from ``start_m`` to ``destination_m`` (3,) m that clears the geofences.
 
         ``exempt_buildings``: indices of buildings whose geofence does not apply (the building a
@@ -250,17 +311,20 @@ class CityPlanner:
         d_node = self._entry(dest, kd)
         # The graph holds both directions of every edge, so the directed search is the
         # undirected one (same distances and predecessors) without scipy's transposed copy.
-        # A shortest path is rarely much longer than the straight line: search within a
-        # generous bound first (Dijkstra settles nodes in the same order below the bound, so
-        # the path found is the same), and over the whole lattice only if that fails.
+        # A shortest path is rarely longer than the lattice's lower bound, and rarely much
+        # longer than the straight line: search within the lower bound first (plus rounding),
+        # then within a generous bound, and over the whole lattice only if both fail
+        # (Dijkstra settles nodes in the same order below a bound, so the path found is the
+        # same: the module docstring).
         from scipy.sparse.csgraph import dijkstra
 
         span = float(np.linalg.norm(self._node_position(d_node) - self._node_position(s_node)))
-        dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
-                              return_predecessors=True, limit=3.0 * span + 500.0)
-        if not np.isfinite(dist[d_node]):
+        tight = self.lower_bound(s_node, d_node) * (1.0 + 1e-9) + 1e-6
+        for limit in sorted({tight, max(3.0 * span + 500.0, tight), np.inf}):
             dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
-                                  return_predecessors=True)
+                                  return_predecessors=True, limit=limit)
+            if np.isfinite(dist[d_node]):
+                break
         if not np.isfinite(dist[d_node]):
             raise ConfigError("destination unreachable: no path clears the geofences under the "
                               f"ceiling {st.ceiling_m} m", key=kd)
