@@ -101,3 +101,63 @@ def test_terminate_in_a_flight_and_the_touchdown(mission, cfg):
     w = cfg.wind.mean_m_s[:2]
     assert np.dot(drift, w) > 0  # carried downwind
     assert d.touchdown_speed_m_s < 8.0
+
+
+def _numpy_descent(p, v, af, st, wind, heightmap):
+    """An independent form of the descent: RK4 on NumPy 3-vectors (the module's loop before it
+    was compiled), stopping at the interpolated crossing of the height map."""
+    m, g = af.mass_kg, af.gravity_m_s2
+    k_chute = canopy_drag_kg_per_m(st, af.air_density_kg_m3)
+    c = np.asarray(af.drag_coefficient_kg_per_m, dtype=float)
+
+    def ground(q):
+        return float(heightmap.height_at(np.array([q[0]]), np.array([q[1]]))[0])
+
+    def accel(u, k):
+        rel = u - wind
+        return np.array([0.0, 0.0, -g]) - (c + k) * float(np.linalg.norm(rel)) * rel / m
+
+    dt = st.integration_step_s
+    p, v = np.array(p, dtype=float), np.array(v, dtype=float)
+    ts, ps = [0.0], [p]
+    for i in range(10**6):
+        t = i * dt
+        k = k_chute if t >= st.deployment_delay_s - 1e-9 else 0.0
+        k1v = accel(v, k)
+        k2v = accel(v + dt / 2 * k1v, k)
+        k3v = accel(v + dt / 2 * k2v, k)
+        k4v = accel(v + dt * k3v, k)
+        p_new = p + dt / 6 * (v + 2 * (v + dt / 2 * k1v) + 2 * (v + dt / 2 * k2v) + (v + dt * k3v))
+        v_new = v + dt / 6 * (k1v + 2 * k2v + 2 * k3v + k4v)
+        h_old, h_new = p[2] - ground(p), p_new[2] - ground(p_new)
+        if h_new <= 0.0:
+            fr = h_old / (h_old - h_new) if h_old > h_new else 1.0
+            td = p + fr * (p_new - p)
+            td[2] = ground(td)
+            return np.array([*ts, t + fr * dt]), np.array([*ps, td])
+        p, v = p_new, v_new
+        ts.append(t + dt)
+        ps.append(p)
+    raise AssertionError("no touchdown")
+
+
+def test_compiled_descent_is_the_numpy_descent_and_its_own_python_source(mission, airframe):
+    rng = np.random.default_rng(11)
+    b0 = mission.heightmap
+    lo = np.array([b0.x0_m, b0.y0_m])
+    hi = lo + b0.res_m * np.array(b0.heights_m.shape)
+    for k in range(6):
+        p = np.array([*rng.uniform(lo, hi), rng.uniform(60.0, 120.0)])
+        v = rng.normal(size=3) * 4.0
+        w = np.array([*rng.normal(size=2) * 4.0, 0.0])
+        t_ref, p_ref = _numpy_descent(p, v, airframe, ST, w, b0)
+        d = parachute_descent(p, v, airframe, ST, wind_m_s=w, heightmap=b0)
+        np.testing.assert_allclose(d.t_s, t_ref, rtol=0, atol=1e-12)
+        np.testing.assert_allclose(d.positions_m, p_ref, rtol=1e-12, atol=1e-12)
+        if k < 2:  # the same source run as plain Python (slow): the same numbers, bit for bit
+            dp = parachute_descent(p, v, airframe, ST, wind_m_s=w, heightmap=b0, pure=True)
+            np.testing.assert_array_equal(dp.positions_m, d.positions_m)
+            np.testing.assert_array_equal(dp.velocities_m_s, d.velocities_m_s)
+    # calm, on flat ground, starting on it: one row
+    d = parachute_descent([0.0, 0.0, 0.0], [1.0, 0.0, 0.0], airframe, ST)
+    assert len(d.t_s) == 1 and d.descent_time_s == 0.0

@@ -5,7 +5,8 @@
 - :mod:`~uascma.hifi.contingency.landpract` checkpoints on the plan and the pre-flight
   emergency-landing database;
 - :mod:`~uascma.hifi.contingency.footprint` the LandASAP reachable footprint and best landing;
-- :mod:`~uascma.hifi.contingency.parachute` the Terminate descent under a parachute.
+- :mod:`~uascma.hifi.contingency.parachute` the Terminate descent under a parachute
+  (its loop compiled: :mod:`~uascma.hifi.contingency.parachute_kernels`).
 
 Each is physics of a landing; which one is flown, and when, is decided above (:mod:`uascma.cma`).
 """
