@@ -61,6 +61,21 @@ def test_sampled_observations_follow_the_pomdp_model(p_obs):
             assert stats.chisquare(counts[support], expected[support]).pvalue > 1e-3
 
 
+def test_a_draw_is_the_inverse_cdf_of_its_uniform():
+    """Each draw is the first observation whose cumulative probability exceeds the stream's
+    uniform times the row total (``searchsorted(side="right")`` on the cumulative row): the same
+    observations, uniform for uniform, as an array search on a twin stream."""
+    sampler = ObservationSampler(0.7, np.random.default_rng(21))
+    twin = np.random.default_rng(21)
+    cum = np.cumsum(observation_matrix(0.7), axis=1)
+    states = list(STATE_INDEX)
+    for k in range(3000):
+        s = states[k % len(states)]
+        row = cum[STATE_INDEX[s]]
+        j = int(np.searchsorted(row, twin.random() * row[-1], side="right"))
+        assert sampler.draw(s) == OBSERVATION_NAMES[min(j, len(OBSERVATION_NAMES) - 1)]
+
+
 def _spall_flight(p_obs: float, seed: int = 5, battery: str = "G"):
     hc = load_config().with_overrides(battery=battery)
     fc = load_fault_config()

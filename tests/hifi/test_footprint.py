@@ -217,6 +217,32 @@ def test_landasap_picks_the_largest_rm_inside_the_footprint():
     assert plan_landasap(p, v, 1.0, [_site(0, -20.0, 0.0)], st) is None  # behind: not reachable
 
 
+def test_landasap_ranks_every_candidate_by_rm_then_risk_then_input_order():
+    rng = np.random.default_rng(5)
+    sites = [_site(i, *rng.uniform(-200, 200, 2), alt=rng.uniform(10, 60)) for i in range(200)]
+    # copies on the same pads with other risks: equal RM, ranked by risk, then input order
+    sites += [LandingSite(f"r{i}", s.x_m, s.y_m, s.altitude_m, s.radius_m, float(risk), None,
+                          "test")
+              for i, (s, risk) in enumerate(zip(sites[:40], rng.choice([0.1, 0.9], 40),
+                                                strict=True))]
+    sites += [LandingSite(f"d{i}", s.x_m, s.y_m, s.altitude_m, s.radius_m, s.risk, None, "test")
+              for i, s in enumerate(sites[:20])]
+    p, v = np.array([0.0, 0.0, 80.0]), np.array([6.0, 2.0, 0.0])
+    st = default_landing_config().footprint
+    ch = plan_landasap(p, v, 60.0, sites, st)
+    up = np.array([0, 0, default_landing_config().sites.touchdown_height_m])
+    ref = []
+    for k, s in enumerate(sites):  # one site at a time, Python's sort on (-RM, risk, index)
+        if ch.footprint.contains(np.array([s.x_m]), np.array([s.y_m]))[0]:
+            t = landing_time_s(p, v, s.position_m + up, hold_s=3.0)
+            ref.append((-(1.0 - t / 60.0), s.risk, k, s, t))
+    ref.sort(key=lambda r: r[:3])
+    assert len(ref) > 100
+    assert [c[0] for c in ch.candidates] == [r[3] for r in ref]
+    np.testing.assert_allclose([c[1] for c in ch.candidates], [r[4] for r in ref], rtol=1e-12)
+    np.testing.assert_allclose([c[2] for c in ch.candidates], [-r[0] for r in ref], rtol=1e-12)
+
+
 def test_landasap_with_the_city_planner_clears_the_geofences(mission):
     cfg = load_landing_config()
     city = mission.city

@@ -53,6 +53,7 @@ monitor whose ``observation`` is ``estimated``.
 
 from __future__ import annotations
 
+import bisect
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -130,12 +131,14 @@ class ObservationSampler:
 
     def __post_init__(self) -> None:
         self.matrix = observation_matrix(self.p_obs)
-        self._cum = np.cumsum(self.matrix, axis=1)
+        # each state's cumulative row as a list: bisect_right on it is searchsorted(side="right")
+        # on the array, without NumPy's per-call overhead (one draw per second of flight)
+        self._cum = np.cumsum(self.matrix, axis=1).tolist()
 
     def draw(self, state: str, epoch: Epoch | None = None) -> str:
         """One observation name for the state name ``state`` (``epoch`` is not used)."""
         row = self._cum[STATE_INDEX[state]]
-        k = int(np.searchsorted(row, self.rng.random() * row[-1], side="right"))
+        k = bisect.bisect_right(row, self.rng.random() * row[-1])
         return OBSERVATION_NAMES[min(k, len(OBSERVATION_NAMES) - 1)]
 
 

@@ -369,15 +369,19 @@ def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: flo
     xs = np.array([s.x_m for s in sites])
     ys = np.array([s.y_m for s in sites])
     inside = np.flatnonzero(fp.contains(xs, ys))
-    tgt = np.array([[sites[i].x_m, sites[i].y_m, sites[i].altitude_m + touchdown_height_m]
-                    for i in inside]).reshape(-1, 3)
-    # on the same footing as trajectory durations (RM of a plan = 1 - duration / t_EOD)
-    times = landing_time_s(p, v, tgt, lim, END_HOLD_S) if len(inside) else np.zeros(0)
-    cands = [(sites[i], float(t), 1.0 - float(t) / t_eod_s)
-             for i, t in zip(inside, np.atleast_1d(times), strict=True)]
-    cands.sort(key=lambda c: (-c[2], c[0].risk))
-    if not cands:
+    if not len(inside):
         return None
+    alt = np.array([sites[i].altitude_m for i in inside])
+    risk = np.array([sites[i].risk for i in inside], dtype=float)
+    tgt = np.column_stack([xs[inside], ys[inside], alt + touchdown_height_m])
+    # on the same footing as trajectory durations (RM of a plan = 1 - duration / t_EOD)
+    times = np.atleast_1d(landing_time_s(p, v, tgt, lim, END_HOLD_S))
+    rms = 1.0 - times / t_eod_s
+    # best RM first, then lowest risk, then the sites' order (a stable sort)
+    order = np.lexsort((risk, -rms))
+    cands = [(sites[inside[k]], t, r)
+             for k, t, r in zip(order.tolist(), times[order].tolist(), rms[order].tolist(),
+                                strict=True)]
     if planner is None:
         s, _, _ = cands[0]
         tgt = s.position_m + np.array([0.0, 0.0, touchdown_height_m])
