@@ -11,6 +11,17 @@ SARSOP precision 1e-3 or 60 s, as configs/paper-hifi.toml) and the LandPract dat
 so the times are those of the flights: what a campaign costs once its policies exist.
 ``--runs-per-cell 35`` with ``--simulator hifi`` is the paper's campaign (2100 flights).
 
+``--campaign-cpu R`` prints instead the CPU time per flight of the paper campaign's own flights
+(``configs/paper-hifi.toml``: every cell, runs 0..R-1, flown in this process through the
+campaign's ``run_task`` as a worker flies them, so the policies, P_o and common random numbers
+are the campaign's), split into the compiled flight loop, the CMA's contingency actions and the
+rest; then the same flights with the city planner's memory cleared before each task (a worker
+that never meets a query twice across tasks: the bound below what two workers share), the
+worker's set-up CPU (start, imports, configs, mission, LandPract database, the 60 cells'
+policies, the first flight) and what that makes of the 2100 flights on two cores.
+``--sarsop-precision`` / ``--sarsop-timeout`` choose the POMDP policies (default the paper
+campaign's 1e-3 / 60 s; a ``--policy-cache`` solved at other settings is reused only at those).
+
 ``--flight-cpu N`` prints instead the CPU time of N campaign flights (scenarios drawn as the
 campaign draws them, the five policies' MDP ones and ``noop`` in the loop, batteries G/M/P in
 turn) with the fault layer in the compiled loop and on the reference path, flown interleaved in
@@ -96,6 +107,84 @@ def flight_cpu(n: int, cache: Path) -> None:
     print(f"  same outcomes and CMA decisions on both paths: {same}")
 
 
+def campaign_cpu(runs: int, cache: Path, precision: float, timeout: float) -> None:
+    """CPU time per flight of the paper campaign's cells, runs 0..runs-1, and the projection."""
+    import collections
+    import tomllib
+
+    from uascma.campaign import runner
+    from uascma.cma import executive
+    from uascma.hifi.diagnosis import loop
+
+    with open(Path(__file__).resolve().parents[1] / "configs" / "paper-hifi.toml", "rb") as fh:
+        data = tomllib.load(fh)
+    data.update(runs_per_cell=runs, solver={"sarsop_precision": precision,
+                                            "sarsop_timeout_s": timeout})
+    spec = parse_spec(data)
+    cpu: collections.Counter = collections.Counter()
+
+    def timed(owner, name: str, label: str) -> None:
+        fn = getattr(owner, name)
+
+        def wrapper(*a, **k):
+            t0 = time.process_time()
+            try:
+                return fn(*a, **k)
+            finally:
+                cpu[label] += time.process_time() - t0
+
+        setattr(owner, name, wrapper)
+
+    phases = [("start and imports", time.process_time())]
+    timed(loop, "fault_segment", "compiled flight loop")
+    for name in ("_landasap", "_landpract", "_terminate"):
+        timed(executive.CMAExecutive, name, "contingency actions (LandASAP, LandPract, Terminate)")
+    flights = runner._hifi_setup(spec)
+    flights.prepare(runner._landpract_cache())
+    phases.append(("configs, mission, sites, LandPract database", time.process_time()))
+    tasks = runner.campaign_tasks(spec)
+    for t in tasks:
+        runner._cell_policy(spec, cache, t)
+    phases.append(("the cells' policies and POMDPs", time.process_time()))
+    runner.run_task(spec, str(cache), runner.Task("pomdp", 0.6, "P", runs, 1))  # warm: kernels
+    setup = time.process_time()  # everything this process has spent so far: a worker's set-up
+    phases.append(("first flight (kernels loaded, planner graph)", setup))
+    planner = flights.mission.city_planner
+    per = {}
+    for shared in (True, False):
+        cpu.clear()
+        planner.forget()
+        t0 = time.process_time()
+        rows = []
+        for t in tasks:
+            if not shared:
+                planner.forget()
+            rows += runner.run_task(spec, str(cache), t)
+        n = len(rows)
+        per[shared] = (time.process_time() - t0) / n
+        errors = sum(r["status"] != "ok" for r in rows)
+        print(f"{n} flights of the paper campaign (runs 0..{runs - 1} of its 60 cells, "
+              f"{errors} raised), CPU time per flight (load average "
+              f"{os.getloadavg()[0]:.1f}), planner memory "
+              f"{'shared across tasks' if shared else 'cleared before each task'}:")
+        print(f"  all                                  {per[shared] * 1e3:7.1f} ms")
+        for label, v in cpu.items():
+            print(f"  {label:<36} {v / n * 1e3:7.1f} ms")
+        print(f"  the rest (1 Hz decision, loop I/O, set-up of each flight) "
+              f"{(per[shared] - sum(cpu.values()) / n) * 1e3:5.1f} ms")
+    print(f"worker set-up {setup:.1f} s CPU (a forked worker inherits the first two parts "
+          "from the campaign's process):")
+    last = 0.0
+    for label, t in phases:
+        print(f"  {label:<46} {t - last:5.2f} s")
+        last = t
+    for shared in (True, False):
+        total = (2100 * per[shared] + 2 * setup) / 2
+        print(f"  2100 flights on two busy cores, set-up included, memory "
+              f"{'shared' if shared else 'per task'}: {total / 60:.2f} min "
+              f"({(2100 * per[shared] + 2 * setup) / 2100 * 1e3:.0f} ms per flight)")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--simulator", choices=("tmat", "hifi"), default="tmat")
@@ -110,7 +199,15 @@ def main() -> None:
     parser.add_argument("--master-seed", type=int, default=1)
     parser.add_argument("--flight-cpu", type=int, default=None, metavar="N",
                         help="CPU time of N campaign flights, compiled fault layer vs reference")
+    parser.add_argument("--campaign-cpu", type=int, default=None, metavar="R",
+                        help="CPU time per flight of the paper campaign's runs 0..R-1, in-process")
+    parser.add_argument("--sarsop-precision", type=float, default=1e-3)
+    parser.add_argument("--sarsop-timeout", type=float, default=60.0)
     args = parser.parse_args()
+    if args.campaign_cpu:
+        campaign_cpu(args.campaign_cpu, args.policy_cache or Path(tempfile.mkdtemp()),
+                     args.sarsop_precision, args.sarsop_timeout)
+        return
     if args.flight_cpu:
         flight_cpu(args.flight_cpu, args.policy_cache or Path(tempfile.mkdtemp()))
         return
@@ -120,7 +217,8 @@ def main() -> None:
             "policies": ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"],
             "p_obs": [1.0, 0.9, 0.8, 0.6], "batteries": ["G", "M", "P"],
             "runs_per_cell": runs, "master_seed": args.master_seed,
-            "solver": {"sarsop_precision": 1e-3, "sarsop_timeout_s": 60}}
+            "solver": {"sarsop_precision": args.sarsop_precision,
+                       "sarsop_timeout_s": args.sarsop_timeout}}
     data["hifi" if hifi else "tmat"] = ({"wind_speed_m_s": [2.0, 8.0],
                                          "wind_from_deg": [0.0, 360.0],
                                          "medium_fades": ["capacity", "power"],

@@ -193,6 +193,10 @@ class CityPlanner:
         i, j, k = np.unravel_index(node, self.shape)
         return np.array([self.xs[i], self.ys[j], self.zs[k]])
 
+    def forget(self) -> None:
+        """Empty the memory of answers (:meth:`plan` then searches every query afresh)."""
+        self._memo.clear()
+
     def lower_bound(self, a: int, b: int) -> float:
         """A lower bound of the lattice distance between nodes ``a`` and ``b`` (cost units, m):
         the octile distance of their columns (straight edges ``grid_m``, diagonal ones
