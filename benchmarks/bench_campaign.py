@@ -149,16 +149,17 @@ def campaign_cpu(runs: int, cache: Path, precision: float, timeout: float) -> No
     runner.run_task(spec, str(cache), runner.Task("pomdp", 0.6, "P", runs, 1))  # warm: kernels
     setup = time.process_time()  # everything this process has spent so far: a worker's set-up
     phases.append(("first flight (kernels loaded, planner graph)", setup))
-    planner = flights.mission.city_planner
+    # the code before the planner had a memory (a baseline run with PYTHONPATH=<older src>)
+    forget = getattr(flights.mission.city_planner, "forget", lambda: None)
     per = {}
     for shared in (True, False):
         cpu.clear()
-        planner.forget()
+        forget()
         t0 = time.process_time()
         rows = []
         for t in tasks:
             if not shared:
-                planner.forget()
+                forget()
             rows += runner.run_task(spec, str(cache), t)
         n = len(rows)
         per[shared] = (time.process_time() - t0) / n
