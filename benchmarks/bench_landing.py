@@ -77,6 +77,7 @@ def main() -> None:
                              args.repeats) for p, v in states]
         planned, n_in = [], []
         for p, v in states:
+            planner.forget()  # each query searched afresh, not answered from the memory
             t1 = time.perf_counter()
             ch = plan_landasap(p, v, t_eod, sites, lc.footprint, planner=planner)
             planned.append(time.perf_counter() - t1)
@@ -115,7 +116,7 @@ def main() -> None:
     print(f"| LandPract database build ({len(db.checkpoints)} checkpoints, "
           f"{len(db.entries)} trajectories; once per route) | {t_build:.1f} s |")
     print(f"| parachute descent from cruise (RK4 at "
-          f"{lc.parachute.integration_step_s} s) | {t_chute * 1e3:.0f} ms |")
+          f"{lc.parachute.integration_step_s} s) | {t_chute * 1e3:.2f} ms |")
     print(f"| mission build / site lists / CityPlanner lattice (once per process) | "
           f"{t_mission:.1f} s / {t_sites:.1f} s / {t_planner:.1f} s |")
 
