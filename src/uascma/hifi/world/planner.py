@@ -14,7 +14,8 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    straight lattice route is free, as it is for nearly every emergency landing; then by
    3 x the straight-line span + 500 m; then unbounded. Below its bound Dijkstra settles the
    same nodes in the same order, so every bound that reaches the destination returns the same
-   path (a test checks it against the unbounded search).
+   path (nodes at exactly equal distances are ordered by scipy's heap, whose structure a bound
+   could change in principle: a test checks the paths against the unbounded search).
 3. The path is start (-> a straight braking leg when the plan starts mid-flight) -> straight
    up or down to the first free layer -> lattice path -> straight down to the destination; then
    greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
@@ -45,8 +46,11 @@ from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
 from uascma.hifi.world.city import City
 from uascma.validate import check_size
 
-#: answers a :class:`CityPlanner` keeps (a trajectory is ~0.1 MB: a minute at 20 Hz)
-MEMO_SIZE = 256
+#: answers a :class:`CityPlanner` keeps: a paper-size campaign (2100 flights) asks about 1,250
+#: distinct queries, 400 or so per battery health, whose flights share scenarios; an answer
+#: holds about 66 kB on average (a landing trajectory at 20 Hz), so the memory stays under
+#: ~70 MB per process
+MEMO_SIZE = 1024
 
 
 @dataclass(frozen=True)
