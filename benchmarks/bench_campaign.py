@@ -9,7 +9,9 @@ simulator, the stored transitions) are checked identical and the wall times prin
 ratios. The POMDP policies are solved once before the timed runs (into a shared policy folder,
 SARSOP precision 1e-3 or 60 s, as configs/paper-hifi.toml) and the LandPract database built once,
 so the times are those of the flights: what a campaign costs once its policies exist.
-``--runs-per-cell 35`` with ``--simulator hifi`` is the paper's campaign (2100 flights).
+``--runs-per-cell 35`` with ``--simulator hifi`` is the paper's grid at its size (2100 flights);
+``--spec configs/paper-hifi.toml`` times the paper's campaign itself (its seed and settings), so
+that its table can be compared with another version's ``uascma campaign run`` of the same spec.
 
 ``--campaign-cpu R`` prints instead the CPU time per flight of the paper campaign's own flights
 (``configs/paper-hifi.toml``: every cell, runs 0..R-1, flown in this process through the
@@ -35,6 +37,7 @@ import argparse
 import os
 import tempfile
 import time
+import tomllib
 from pathlib import Path
 
 from uascma.campaign import ResultStore, parse_spec, run_campaign
@@ -198,6 +201,10 @@ def main() -> None:
     parser.add_argument("--out", type=Path, default=None,
                         help="keep the campaign folders here (run_1, run_2, run_dask)")
     parser.add_argument("--master-seed", type=int, default=1)
+    parser.add_argument("--spec", type=Path, default=None, metavar="TOML",
+                        help="time this campaign spec as it is (e.g. configs/paper-hifi.toml: "
+                             "the paper's campaign, its seed and settings) instead of the "
+                             "built-in grid; --runs-per-cell overrides its runs")
     parser.add_argument("--flight-cpu", type=int, default=None, metavar="N",
                         help="CPU time of N campaign flights, compiled fault layer vs reference")
     parser.add_argument("--campaign-cpu", type=int, default=None, metavar="R",
@@ -212,19 +219,26 @@ def main() -> None:
     if args.flight_cpu:
         flight_cpu(args.flight_cpu, args.policy_cache or Path(tempfile.mkdtemp()))
         return
-    hifi = args.simulator == "hifi"
-    runs = args.runs_per_cell or (5 if hifi else 2000)
-    data = {"name": "bench", "simulator": args.simulator,
-            "policies": ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"],
-            "p_obs": [1.0, 0.9, 0.8, 0.6], "batteries": ["G", "M", "P"],
-            "runs_per_cell": runs, "master_seed": args.master_seed,
-            "solver": {"sarsop_precision": args.sarsop_precision,
-                       "sarsop_timeout_s": args.sarsop_timeout}}
-    data["hifi" if hifi else "tmat"] = ({"wind_speed_m_s": [2.0, 8.0],
-                                         "wind_from_deg": [0.0, 360.0],
-                                         "medium_fades": ["capacity", "power"],
-                                         "runs_per_task": 5} if hifi
-                                        else {"steps": 100, "runs_per_task": 1000})
+    if args.spec is not None:  # a campaign spec as it is (its seed, cells and settings)
+        with args.spec.open("rb") as f:
+            data = tomllib.load(f)
+        if args.runs_per_cell is not None:
+            data["runs_per_cell"] = args.runs_per_cell
+        hifi = data.get("simulator") == "hifi"
+    else:
+        hifi = args.simulator == "hifi"
+        runs = args.runs_per_cell or (5 if hifi else 2000)
+        data = {"name": "bench", "simulator": args.simulator,
+                "policies": ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"],
+                "p_obs": [1.0, 0.9, 0.8, 0.6], "batteries": ["G", "M", "P"],
+                "runs_per_cell": runs, "master_seed": args.master_seed,
+                "solver": {"sarsop_precision": args.sarsop_precision,
+                           "sarsop_timeout_s": args.sarsop_timeout}}
+        data["hifi" if hifi else "tmat"] = ({"wind_speed_m_s": [2.0, 8.0],
+                                             "wind_from_deg": [0.0, 360.0],
+                                             "medium_fades": ["capacity", "power"],
+                                             "runs_per_task": 5} if hifi
+                                            else {"steps": 100, "runs_per_task": 1000})
     spec = parse_spec(data)
     times, tables = {}, {}
     with tempfile.TemporaryDirectory() as scratch:
