@@ -7,7 +7,7 @@ before they start; then, the moment numba actually compiles a uascma kernel (its
 usable entry: none written yet, or one for another version of the source), one line goes to
 stderr::
 
-    uascma: compiling kernels, once (about 20 s)
+    uascma: compiling kernels, once (about 30 s)
 
 at most once per process, and never when every kernel loads from the cache (numba's
 ``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
@@ -28,7 +28,7 @@ import sys
 ENV = "UASCMA_COMPILE_NOTICE"
 
 #: seconds of compilation of each command's kernels (BENCHMARKS.md, "Cold start")
-COMPILE_SECONDS = {"fly": 20.0, "tmat": 8.0, "sarsop": 45.0}
+COMPILE_SECONDS = {"fly": 30.0, "tmat": 7.0, "sarsop": 50.0}
 
 #: the command line's LLVM optimisation level (``NUMBA_OPT``) unless the user has set one
 CLI_OPT_LEVEL = "2"
