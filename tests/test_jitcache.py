@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+from uascma.jitcache import COMPILE_SECONDS
+
 PROBE = """
 import importlib.util, sys
 import numba
@@ -39,8 +41,9 @@ def run(tmp_path, module_name, notice="1"):
 
 def test_notice_once_when_compiling_then_silent(tmp_path):
     (tmp_path / "kernel.py").write_text(KERNEL)
+    about = COMPILE_SECONDS["tmat"]  # the figure the probe's announce_compilation("tmat") names
     assert run(tmp_path, "uascma._probe_kernel") == ["uascma: compiling kernels, once "
-                                                     "(about 8 s)"]
+                                                     f"(about {about:.0f} s)"]
     assert run(tmp_path, "uascma._probe_kernel") == []  # loaded from numba's cache
 
 
