@@ -21,10 +21,12 @@ POLICY_STYLE = {
     "pomdp": ("#d62728", "D", "POMDP (SARSOP)"),
     "qmdp": ("#9467bd", "v", "QMDP"),
     "noop": ("#7f7f7f", "x", "Baseline NoOp"),
+    "constrained-mdp": ("#8c564b", "P", "Constrained MDP"),
+    "pomcp": ("#17becf", "*", "POMCP"),
 }
 BATTERY_NAMES = {"G": "good", "M": "medium", "P": "poor"}
 #: policies that do not depend on the observations: shown once (at the highest P_o), as the paper
-STATE_POLICIES = ("true-mdp", "noop")
+STATE_POLICIES = ("true-mdp", "noop", "constrained-mdp")
 
 
 def _save(fig, out: Path) -> Path:
