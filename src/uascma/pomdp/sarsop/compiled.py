@@ -159,6 +159,16 @@ def _point_correction(upper, i, dense, best):
 
 
 @_jit
+def _within(masks, row, qmask) -> bool:
+    """Whether the support bitmask ``masks[row]`` lies within the query's ``qmask`` (W words):
+    a sawtooth point (or group) corrects only queries whose support holds its own."""
+    for w in range(qmask.shape[0]):
+        if masks[row, w] & ~qmask[w]:
+            return False
+    return True
+
+
+@_jit
 def _upper_value(upper, cnt, q_idx, q_val, n, dense, qmask, hint=-1):
     """Sawtooth upper bound of the (unnormalised) sparse query ``(q_idx[:n], q_val[:n])``.
 
@@ -189,27 +199,15 @@ def _upper_value(upper, cnt, q_idx, q_val, n, dense, qmask, hint=-1):
         if q_val[k] > 0.0:
             dense[s] = q_val[k]
             qmask[s >> 6] |= one << np.uint64(s & 63)
-    n_words = qmask.shape[0]
     # phi_i(q) <= sum(q) for a normalised b_i, so a point with delta_i * sum(q) >= best cannot
     # improve on best (the factor absorbs the rounding of sum(b_i))
     reach = total * (1.0 + 1e-9)
     p_mask = upper[7]
     best = 0.0
-    if hint >= 0 and p_delta[hint] < 0.0:
-        inside = True
-        for w in range(n_words):
-            if p_mask[hint, w] & ~qmask[w]:
-                inside = False
-                break
-        if inside:
-            best = _point_correction(upper, hint, dense, best)
+    if hint >= 0 and p_delta[hint] < 0.0 and _within(p_mask, hint, qmask):
+        best = _point_correction(upper, hint, dense, best)
     for g in range(cnt[N_GROUPS]):
-        inside = True
-        for w in range(n_words):
-            if g_mask[g, w] & ~qmask[w]:
-                inside = False
-                break
-        if not inside:
+        if not _within(g_mask, g, qmask):
             continue
         i = g_head[g]
         while i >= 0:
@@ -835,18 +833,12 @@ def _dominated(upper, cnt, i, dense, qmask, margin):
     reach = total * (1.0 + 1e-9)
     target = p_delta[i] - margin
     best = target
-    n_words = qmask.shape[0]
     n = cnt[N_POINTS]
     for j in range(max(0, n - POINT_PRUNE_WINDOW), n):
         d = p_delta[j]
         if j == i or not d < 0.0 or not d * reach < best:
             continue
-        inside = True
-        for w in range(n_words):
-            if p_mask[j, w] & ~qmask[w]:
-                inside = False
-                break
-        if inside:
+        if _within(p_mask, j, qmask):
             best = _point_correction(upper, j, dense, best)
             if best < target:
                 break
