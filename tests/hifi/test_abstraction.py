@@ -76,7 +76,9 @@ def test_a_draw_is_the_inverse_cdf_of_its_uniform():
         assert sampler.draw(s) == OBSERVATION_NAMES[min(j, len(OBSERVATION_NAMES) - 1)]
 
 
-def _spall_flight(p_obs: float, seed: int = 5, battery: str = "G"):
+def _spall_flight(p_obs: float, seed: int = 5, battery: str = "G", source=None):
+    """A short seeded flight whose rotor 1 spalls at 10 s, the abstraction attached (with
+    ``source`` for its observations if given); (record, monitor, summary)."""
     hc = load_config().with_overrides(battery=battery)
     fc = load_fault_config()
     pl = hc.planner
@@ -87,7 +89,7 @@ def _spall_flight(p_obs: float, seed: int = 5, battery: str = "G"):
                          np.random.default_rng(seed))
     mon = FaultMonitor(fc, FaultPlan(spall_rotor=1, spall_onset_s=10.0), battery, p_obs,
                        seed=seed)
-    attach_abstraction(mon)
+    attach_abstraction(mon, source=source)
     sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, wind_m_s=wind,
                     wind_dt_s=hc.wind_sample_dt_s, wind_mean_m_s=hc.wind.mean_m_s,
                     settings=hc.settings, gains=hc.gains, hooks=[mon])
@@ -300,23 +302,11 @@ def test_a_second_observation_source_plugs_in_and_changes_no_physics(spall_fligh
     """Another source at the seam: the states are the same, the observations its own, each
     draw got the epoch's physics, and the flight's physics are those of the default source."""
     _, ref, _ = spall_flight
-    hc = load_config()
-    fc = load_fault_config()
-    pl = hc.planner
-    plan = time_parametrize(np.array([[0, 0, 1.0], [0, 0, 30.0], [400, 200, 30.0],
-                                      [400, 200, 1.0]]), pl.cruise_speed_m_s, pl.climb_speed_m_s,
-                            pl.descent_speed_m_s, pl.accel_m_s2, pl.lateral_accel_m_s2)
-    wind = generate_wind(hc.wind, plan.duration_s + 70, hc.wind_sample_dt_s,
-                         np.random.default_rng(5))
-    mon = FaultMonitor(fc, FaultPlan(spall_rotor=1, spall_onset_s=10.0), "G", 0.7, seed=5)
     src = _Perfect()
-    ab = attach_abstraction(mon, source=src)
+    _, mon, _ = _spall_flight(0.7, source=src)
+    ab = mon.observer
     with pytest.raises(ValueError, match="observer already"):
         attach_abstraction(mon)
-    sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, wind_m_s=wind,
-                    wind_dt_s=hc.wind_sample_dt_s, wind_mean_m_s=hc.wind.mean_m_s,
-                    settings=hc.settings, gains=hc.gains, hooks=[mon])
-    mon.finish(sim.run())
     assert [r.state for r in ab.log.rows] == [r.state for r in ref.observer.log.rows]
     o1 = observation_matrix(1.0)
     assert all(o1[STATE_INDEX[r.state], OBSERVATION_NAMES.index(r.observation)] == 1.0
