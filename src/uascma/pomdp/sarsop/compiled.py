@@ -29,6 +29,9 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+# the NumPy path's window (one number for both engines)
+from uascma.pomdp.sarsop.bounds import POINT_PRUNE_WINDOW
+
 _jit = numba.njit(cache=True, nogil=True)
 
 # counters (int64 array ``cnt``)
@@ -51,8 +54,6 @@ STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
 #: as :data:`.prune._ENTRIES_PER_QUERY`
 _ENTRIES_PER_QUERY = 8
 
-#: as :data:`.bounds.POINT_PRUNE_WINDOW`
-POINT_PRUNE_WINDOW = 1024
 
 #: belief entries agreeing to this many decimals are the same node (as :mod:`.tree`)
 _KEY_SCALE = 1e12
