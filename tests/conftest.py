@@ -28,6 +28,22 @@ def _mission_cache_of_the_session(tmp_path_factory):
         os.environ["UASCMA_MISSION_CACHE"] = old
 
 
+@pytest.fixture(scope="session", autouse=True)
+def _kernels_of_the_session(tmp_path_factory):
+    """The suite runs the kernels with numba's JIT (``UASCMA_AOT=0``, which the command line
+    keeps when it is set) and keeps any compiled-kernel build in a folder of its own; the tests
+    of the built kernels (tests/test_aot.py, tests/hifi/test_aot.py) turn them on themselves."""
+    saved = {k: os.environ.get(k) for k in ("UASCMA_AOT", "UASCMA_KERNEL_CACHE")}
+    os.environ.setdefault("UASCMA_AOT", "0")
+    os.environ.setdefault("UASCMA_KERNEL_CACHE", str(tmp_path_factory.mktemp("kernels")))
+    yield
+    for k, v in saved.items():
+        if v is None:
+            os.environ.pop(k, None)
+        else:
+            os.environ[k] = v
+
+
 @pytest.fixture(scope="session")
 def paper_config():
     return load_model_config()

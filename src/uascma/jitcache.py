@@ -62,9 +62,25 @@ def _notice(about_s: float) -> str:
 
 def announce_compilation(what: str) -> None:
     """From now on in this process, the first compilation of a uascma kernel prints the notice,
-    with the figure of ``what`` (a key of :data:`COMPILE_SECONDS`)."""
+    with the figure of ``what`` (a key of :data:`COMPILE_SECONDS`). numba is not imported for
+    this: if it is not loaded yet, the listener is registered when it is (:func:`numba_ready`),
+    and a build of compiled kernels (:mod:`uascma.aot`) prints it too (:func:`announce_build`)."""
     _state["about_s"] = COMPILE_SECONDS.get(what, 10.0)
-    if _state["listening"] or not _wanted():
+    _state["wanted"] = True
+    if "numba" in sys.modules:
+        numba_ready()
+
+
+def announce_build() -> None:
+    """A build of compiled kernels starts (:mod:`uascma.aot`): the notice, once, if wanted."""
+    if _wanted() and not _state["announced"]:
+        _state["announced"] = True
+        print(_notice(_state["about_s"]), file=sys.stderr, flush=True)
+
+
+def numba_ready() -> None:
+    """numba is imported: listen for compilations if :func:`announce_compilation` asked to."""
+    if _state["listening"] or not _state.get("wanted") or not _wanted():
         return
     try:
         from numba.core import event

@@ -14,7 +14,7 @@ import argparse
 import sys
 from collections.abc import Sequence
 
-from uascma import __version__, jitcache
+from uascma import __version__, aot, jitcache
 from uascma.cli import analysis, campaign, case_study, claims, fit, fly, model, reproduce, tmat
 from uascma.cli.common import EXIT_USAGE, Parser
 from uascma.errors import UascmaError
@@ -94,6 +94,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     code 2; output locations are checked before the work starts.
     """
     jitcache.use_cli_opt_level()
+    aot.use_cli_default()
     parser = build_parser()
     try:
         args = parser.parse_args(argv)

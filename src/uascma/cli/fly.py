@@ -69,6 +69,9 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
+    from uascma.hifi import compiled_flight
+
+    compiled_flight.prebuild()  # a first flight compiles its kernels while it plans the mission
     if args.policy is not None:
         return _cmd_fly_cma(args)
     from uascma.cma.abstraction import attach_abstraction

@@ -20,7 +20,7 @@ import numpy as np
 _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
-    from numba import njit as _njit
+    from uascma.hifi.compiled_flight import jit as _njit
 else:  # executed as plain Python (uascma.hifi.vehicle.kernel_paths.imm_kernels(pure=True))
 
     def _njit(*a, **k):

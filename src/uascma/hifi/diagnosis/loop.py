@@ -26,8 +26,9 @@ import math
 from collections.abc import Generator
 
 import numpy as np
-from numba import njit as _njit
 
+from uascma.aot import drop_stale_cache
+from uascma.hifi.compiled_flight import jit as _njit
 from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.epochs import MOTOR_HEALTH, Epoch
@@ -86,7 +87,9 @@ def _wrap(a: float) -> float:
     return (a + np.pi) % (2.0 * np.pi) - np.pi
 
 
-@_njit(cache=True, nogil=True)
+# numba's cache of fault_segment carries the machine code of its callees' files: flushed when
+# one of them is newer (aot.drop_stale_cache)
+@_njit(cache=True, nogil=True, on_dispatcher=lambda d: drop_stale_cache(d, K, IK, PG))
 def fault_segment(
     # the closed loop (run_chunk's arguments)
     x, integ, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working, thrust_scale, power_scale,
@@ -522,29 +525,3 @@ class CompiledFaultLayer:
                 break
         seconds = np.vstack([first, *self.sec_rows]) if self.sec_rows else first
         return status, exit_status, reason, log, stats, seconds
-
-
-def drop_stale_cache(dispatcher, *modules) -> bool:
-    """Flush numba's on-disk cache of ``dispatcher`` if a module whose compiled functions it
-    calls has changed since the cache was written.
-
-    numba keys a cached function by its own source file only, and a cached caller carries the
-    machine code of the callees it was compiled with: after an edit of ``kernels.py`` alone, a
-    cached :func:`fault_segment` would go on flying the old physics. Returns True if flushed.
-    """
-    import os
-
-    try:
-        index = dispatcher._cache._cache_file._index_path
-        if not os.path.exists(index):
-            return False
-        newest = max(os.path.getmtime(m.__file__) for m in modules)
-        if newest <= os.path.getmtime(index):
-            return False
-        dispatcher._cache.flush()
-        return True
-    except (AttributeError, OSError):  # pragma: no cover - numba without a file cache
-        return False
-
-
-drop_stale_cache(fault_segment, K, IK, PG)

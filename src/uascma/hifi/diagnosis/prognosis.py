@@ -13,7 +13,8 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from numba import njit as _njit
+
+from uascma.hifi.compiled_flight import jit as _njit
 
 BR_CPR = 0  # load cycles per shaft revolution (BPFO / f_r)
 BR_C = 1  # Paris C

@@ -34,11 +34,7 @@ import numpy as np
 _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
-    from numba import njit as _njit
-
-    def jit(f):
-        """``f`` compiled by numba (cached on disk)."""
-        return _njit(cache=True, nogil=True)(f)
+    from uascma.hifi.compiled_flight import jit  # numba (cached on disk), or the built entries
 else:
 
     def jit(f):

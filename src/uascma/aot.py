@@ -1,0 +1,589 @@
+"""Kernels compiled ahead of time: a process that runs them need not import numba.
+
+numba's JIT charges every process about 0.8 s before the first kernel runs, even when every
+kernel is in its on-disk cache: numba's import, its type registries (which import
+``scipy.linalg``) and loading the machine code. For a one-flight command that is most of the
+wall time (BENCHMARKS.md, "Where issue 15 stands"). So the kernels a command calls from Python
+are also built, once, into a CPython extension module (``numba.pycc``), which a later process
+imports in a millisecond with NumPy alone.
+
+A *bundle* is a module that lists its entry kernels and their exact signatures (``ENTRIES``)
+and the modules whose source they are compiled from (``MODULES``); the flight's is
+:mod:`uascma.hifi.compiled_flight`. Its extension module lives under the user cache
+(``kernels/``, :func:`kernel_folder`), keyed by the SHA-256 of those sources, this file, numba's
+and llvmlite's versions, NumPy's, Python's, the platform and the CPU: a changed input means
+another key, so a stale build is never loaded. A manifest beside it records the module's own
+SHA-256; a file that does not match it (truncated, damaged) is reported in one line, removed
+and rebuilt, never imported.
+
+Kernel functions are decorated with :func:`kernel_decorator` of their bundle. A decorated
+function is a :class:`Kernel`; on its first call it becomes
+
+- the bundle's compiled entry, when the bundle is on (``UASCMA_AOT=1``; the command line sets it
+  unless the user has set ``0``), the function is an entry, and the call's arguments have the
+  entry's exact types (arrays: dtype, dimensions, C order, writeable); a call with other types
+  goes to numba, as below, so a result never depends on which path ran;
+- otherwise the numba dispatcher ``njit(cache=True, nogil=True, **options)``, created then:
+  numba is imported by the first call that needs it, not at import. Compiled code that calls a
+  :class:`Kernel` sees its dispatcher (numba's ``typeof`` is taught the class).
+
+The two paths give the same numbers bit for bit: the entries are the same numba compilation of
+the same source, called through a C wrapper instead of the dispatcher
+(``tests/hifi/test_aot.py`` flies both). When the bundle is on but not built, the first call
+builds it in a child process (``python -m uascma.aot BUNDLE DIR``, under a lock, so two
+processes never build the same key) and then loads it; :func:`prebuild` starts that child early,
+so that a command can do other work while it compiles. A build that fails (no C compiler, say)
+is recorded beside the folder with its error, reported once, and the JIT is used from then on.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import hashlib
+import importlib
+import importlib.machinery
+import importlib.util
+import json
+import os
+import platform
+import shutil
+import subprocess
+import sys
+import sysconfig
+import tempfile
+import time
+from collections.abc import Callable
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+from uascma.io import default_cache_dir
+
+ENV = "UASCMA_AOT"
+#: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
+FOLDER_ENV = "UASCMA_KERNEL_CACHE"
+#: the manifest's layout; bump it when the manifest or the module naming changes
+FORMAT = 1
+
+_OPTIONS_DEFAULT = {"cache": True, "nogil": True}
+
+
+def enabled() -> bool:
+    """Whether kernels use their bundle's compiled entries (``UASCMA_AOT`` set and not ``0``)."""
+    return os.environ.get(ENV, "0") not in ("", "0")
+
+
+def use_cli_default() -> None:
+    """The command line's default: bundles on (``UASCMA_AOT=1``) unless the user set it, for
+    this process and the worker processes it starts."""
+    os.environ.setdefault(ENV, "1")
+
+
+def kernel_folder() -> Path:
+    """Where built bundles live (``$UASCMA_KERNEL_CACHE``, else the user cache's ``kernels``)."""
+    value = os.environ.get(FOLDER_ENV)
+    return Path(value) if value else default_cache_dir() / "kernels"
+
+
+# ---- signatures ----
+
+_SCALARS = {"float64": float, "int64": int}
+
+
+def parse_signature(sig: str) -> tuple[str, list[tuple[str, int]]]:
+    """``"int64(float64[::1], float64, int64[:, ::1])"`` -> ``("int64", [("float64", 1),
+    ("float64", 0), ("int64", 2)])``: the return type and each argument's dtype and dimensions
+    (0 for a scalar). Arrays are C-ordered (``[:, ::1]``); scalars and dtypes are float64 or
+    int64; a return type is also ``none`` or ``UniTuple(float64, N)``."""
+    sig = sig.replace(" ", "")
+    head, _, rest = sig.partition("(")
+    if not head or not rest.endswith(")"):
+        raise ValueError(f"signature {sig!r}: expected RETURN(ARG, ...)")
+    body = rest[:-1]
+    args: list[tuple[str, int]] = []
+    for tok in _split_args(body):
+        dtype, _, dims = tok.partition("[")
+        if dtype not in _SCALARS:
+            raise ValueError(f"signature {sig!r}: argument type {tok!r} is not float64 or int64")
+        if not dims:
+            args.append((dtype, 0))
+            continue
+        parts = dims.rstrip("]").split(",")
+        if parts[-1] != "::1" or any(p != ":" for p in parts[:-1]):
+            raise ValueError(f"signature {sig!r}: array {tok!r} is not C-ordered ([:, ::1])")
+        args.append((dtype, len(parts)))
+    return head, args
+
+
+def _split_args(body: str) -> list[str]:
+    out, depth, cur = [], 0, ""
+    for ch in body:
+        depth += ch == "["
+        depth -= ch == "]"
+        if ch == "," and depth == 0:
+            out.append(cur)
+            cur = ""
+        else:
+            cur += ch
+    if cur:
+        out.append(cur)
+    return out
+
+
+def _checker(dtype: str, ndim: int) -> Callable[[Any], bool]:
+    """Whether a value is typed by numba exactly as ``dtype``/``ndim`` (a scalar for 0)."""
+    import numpy as np
+
+    if ndim == 0:
+        exact = (_SCALARS[dtype], getattr(np, dtype))
+        return lambda v: type(v) in exact
+    want = np.dtype(dtype)
+
+    def ok(a: Any) -> bool:
+        if type(a) is not np.ndarray or a.dtype != want or a.ndim != ndim:
+            return False
+        f = a.flags
+        return f.c_contiguous and f.writeable and f.aligned
+
+    return ok
+
+
+def guarded(entry: Callable, sig: str, fallback: Callable[[], Callable]) -> Callable:
+    """``entry`` (a compiled entry of signature ``sig``) for calls whose arguments have exactly
+    its types; any other call goes to ``fallback()`` (the numba dispatcher)."""
+    checks = tuple(_checker(d, n) for d, n in parse_signature(sig)[1])
+    n = len(checks)
+
+    def call(*args):
+        if len(args) == n and all(ok(a) for ok, a in zip(checks, args, strict=True)):
+            return entry(*args)
+        return fallback()(*args)
+
+    call.__wrapped__ = entry
+    return call
+
+
+def mangle(module: str, name: str) -> str:
+    """The exported name of kernel ``module.name`` in a bundle's extension module."""
+    return f"{module.replace('.', '_')}__{name}"
+
+
+# ---- the kernels ----
+
+
+class Kernel:
+    """A kernel function; on its first call it binds to its bundle's compiled entry or to its
+    numba dispatcher (module docstring). ``py_func`` is the plain function."""
+
+    _typeof_registered = False
+
+    def __init__(self, py_func: Callable, bundle: str, options: dict[str, Any],
+                 on_dispatcher: Callable[[Any], None] | None = None) -> None:
+        self.py_func = py_func
+        self.bundle = bundle
+        self.options = {**_OPTIONS_DEFAULT, **options}
+        self.on_dispatcher = on_dispatcher
+        self.__name__ = py_func.__name__
+        self.__qualname__ = py_func.__qualname__
+        self.__module__ = py_func.__module__
+        self.__doc__ = py_func.__doc__
+        self.__wrapped__ = py_func
+        self._dispatcher = None
+        self._call: Callable = self._first_call
+
+    def __repr__(self) -> str:
+        return f"<uascma kernel {self.__module__}.{self.__name__}>"
+
+    def __call__(self, *args):
+        return self._call(*args)
+
+    def _first_call(self, *args):
+        entry = bundle_entry(self.bundle, self.__module__, self.__name__) if enabled() else None
+        if entry is None:
+            self._call = self.dispatcher()
+        else:
+            self._call = guarded(entry[0], entry[1], self.dispatcher)
+        return self._call(*args)
+
+    def dispatcher(self):
+        """The numba dispatcher of this kernel (numba is imported now if it was not)."""
+        if self._dispatcher is None:
+            import numba
+
+            _register_typeof()
+            from uascma import jitcache
+
+            jitcache.numba_ready()
+            self._dispatcher = numba.njit(**self.options)(self.py_func)
+            if self.on_dispatcher is not None:
+                self.on_dispatcher(self._dispatcher)
+        return self._dispatcher
+
+
+def _register_typeof() -> None:
+    if Kernel._typeof_registered:
+        return
+    from numba.core import types
+    from numba.extending import typeof_impl
+
+    @typeof_impl.register(Kernel)
+    def _typeof_kernel(val: Kernel, c) -> types.Type:
+        return types.Dispatcher(val.dispatcher())
+
+    Kernel._typeof_registered = True
+
+
+def kernel_decorator(bundle: str) -> Callable:
+    """The decorator of the kernels of ``bundle`` (a module name): ``@jit`` or
+    ``@jit(boundscheck=False, ...)`` with numba's options; ``on_dispatcher=f`` calls ``f`` with
+    the dispatcher when it is created."""
+
+    def jit(fn: Callable | None = None, /, *, on_dispatcher=None, **options):
+        def wrap(f: Callable) -> Kernel:
+            return Kernel(f, bundle, options, on_dispatcher)
+
+        return wrap if fn is None else wrap(fn)
+
+    return jit
+
+
+def drop_stale_cache(dispatcher, *modules: ModuleType) -> bool:
+    """Flush numba's on-disk cache of ``dispatcher`` if a module whose compiled functions it
+    calls has changed since the cache was written.
+
+    numba keys a cached function by its own source file only, and a cached caller carries the
+    machine code of the callees it was compiled with: after an edit of a callee's file alone, a
+    cached caller would go on running the old code. Returns True if flushed.
+    """
+    try:
+        index = dispatcher._cache._cache_file._index_path
+        if not os.path.exists(index):
+            return False
+        newest = max(os.path.getmtime(m.__file__) for m in modules)
+        if newest <= os.path.getmtime(index):
+            return False
+        dispatcher._cache.flush()
+        return True
+    except (AttributeError, OSError):  # pragma: no cover - numba without a file cache
+        return False
+
+
+# ---- bundles: key, load, build ----
+
+_loaded: dict[str, dict[str, tuple[Callable, str]] | None] = {}
+#: the build children this process started (:func:`prebuild`); a forked worker has none (it
+#: waits on the build lock instead)
+_building: dict[str, subprocess.Popen] = {}
+os.register_at_fork(after_in_child=_building.clear)
+
+
+def _source_path(module: str) -> Path:
+    spec = importlib.util.find_spec(module)
+    if spec is None or spec.origin is None:
+        raise ImportError(f"no module {module}")
+    return Path(spec.origin)
+
+
+def _package_version_file(package: str) -> bytes:
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        return b"absent"
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    found = folder / "_version.py"
+    return found.read_bytes() if found.exists() else str(folder).encode()
+
+
+def _cpu_identity() -> str:
+    """The CPU's model and feature flags (Linux ``/proc/cpuinfo``), else ``platform``'s name."""
+    with contextlib.suppress(OSError):
+        wanted = {}
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            name, _, value = line.partition(":")
+            name = name.strip()
+            if name in ("model name", "flags", "Features", "CPU part") and name not in wanted:
+                wanted[name] = value.strip()
+            if not line.strip() and wanted:
+                break
+        if wanted:
+            return json.dumps(wanted, sort_keys=True)
+    return f"{platform.processor()} {platform.machine()}"
+
+
+def bundle_key(bundle: str) -> str:
+    """The content key of a bundle's build (module docstring)."""
+    import numpy as np
+
+    spec = importlib.import_module(bundle)
+    h = hashlib.sha256(f"format {FORMAT}\n".encode())
+    for module in (bundle, __name__, *spec.MODULES):
+        h.update(module.encode())
+        h.update(hashlib.sha256(_source_path(module).read_bytes()).digest())
+    for package in ("numba", "llvmlite"):
+        h.update(hashlib.sha256(_package_version_file(package)).digest())
+    for part in (np.__version__, sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
+                 platform.system(), platform.machine(), _cpu_identity()):
+        h.update(str(part).encode() + b"\0")
+    return h.hexdigest()
+
+
+def _module_name(bundle: str, key: str) -> str:
+    return f"_uascma_{importlib.import_module(bundle).NAME}_{key[:16]}"
+
+
+def bundle_folder(bundle: str, key: str | None = None) -> Path:
+    """The folder of a bundle's build for ``key`` (today's key by default)."""
+    key = key or bundle_key(bundle)
+    return kernel_folder() / f"{importlib.import_module(bundle).NAME}-{key[:24]}"
+
+
+def _failure_file(folder: Path) -> Path:
+    return folder.with_name(folder.name + ".failed")
+
+
+def _sha256_file(path: Path) -> str:
+    return hashlib.sha256(path.read_bytes()).hexdigest()
+
+
+def _notice(text: str) -> None:
+    print(f"uascma: {text}", file=sys.stderr, flush=True)
+
+
+def _load(bundle: str, key: str) -> dict[str, tuple[Callable, str]] | None:
+    """The entries of the built module of ``key``, or None when there is none; a damaged one
+    is reported and removed."""
+    folder = bundle_folder(bundle, key)
+    manifest_path = folder / "manifest.json"
+    if not folder.exists():
+        return None
+    try:
+        manifest = json.loads(manifest_path.read_text())
+        name = manifest["module"]
+        so = folder / manifest["file"]
+        if manifest.get("key") != key or manifest.get("format") != FORMAT:
+            raise ValueError("its manifest is for another key")
+        if _sha256_file(so) != manifest["sha256"]:
+            raise ValueError(f"{so.name} does not match its manifest's SHA-256")
+        loader = importlib.machinery.ExtensionFileLoader(name, str(so))
+        spec = importlib.util.spec_from_file_location(name, so, loader=loader)
+        assert spec is not None
+        module = importlib.util.module_from_spec(spec)
+        loader.exec_module(module)
+        spec_module = importlib.import_module(bundle)
+        return {mangle(*k): (getattr(module, mangle(*k)), sig)
+                for k, sig in spec_module.ENTRIES.items()}
+    except (OSError, ValueError, KeyError, TypeError, ImportError, AttributeError) as exc:
+        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+        _notice(f"the compiled kernels in {folder} are damaged ({reason}); rebuilding them")
+        shutil.rmtree(folder, ignore_errors=True)
+        return None
+
+
+@contextlib.contextmanager
+def _build_lock(bundle: str):
+    folder = kernel_folder()
+    folder.mkdir(parents=True, exist_ok=True)
+    name = importlib.import_module(bundle).NAME
+    with open(folder / f"{name}.lock", "a+") as fh:
+        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+
+
+def _child_env() -> dict[str, str]:
+    env = dict(os.environ)
+    env[ENV] = "0"  # the child builds with the JIT
+    return env
+
+
+def prebuild(bundle: str) -> None:
+    """Start building ``bundle`` in a child process now if it is on, not built and not known to
+    fail; the first call of one of its kernels waits for it. Does nothing otherwise."""
+    if not enabled() or bundle in _loaded or bundle in _building:
+        return
+    folder = bundle_folder(bundle)
+    if folder.exists() or _failure_file(folder).exists():
+        return
+    _announce()
+    _building[bundle] = _spawn(bundle, holding_lock=False)
+
+
+def _spawn(bundle: str, *, holding_lock: bool) -> subprocess.Popen:
+    """The child that builds ``bundle``; it takes the build lock unless this process holds it."""
+    log = tempfile.TemporaryFile()
+    cmd = [sys.executable, "-m", "uascma.aot", bundle, *(["--no-lock"] if holding_lock else [])]
+    proc = subprocess.Popen(cmd, env=_child_env(), stdin=subprocess.DEVNULL, stdout=log,
+                            stderr=log)
+    proc.log = log  # type: ignore[attr-defined]
+    return proc
+
+
+def _announce() -> None:
+    from uascma import jitcache
+
+    jitcache.announce_build()
+
+
+def _wait(bundle: str, proc: subprocess.Popen) -> None:
+    code = proc.wait()
+    log = proc.log  # type: ignore[attr-defined]
+    log.seek(0)
+    text = log.read().decode(errors="replace")
+    log.close()
+    if code != 0:
+        _record_failure(bundle, text or f"exit code {code}")
+
+
+def _record_failure(bundle: str, text: str) -> None:
+    folder = bundle_folder(bundle)
+    with contextlib.suppress(OSError):
+        _failure_file(folder).write_text(text)
+    last = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["unknown error"]
+    _notice(f"could not build the compiled kernels ({last[0][:200]}); using numba's JIT "
+            f"(details: {_failure_file(folder)})")
+
+
+def bundle_entry(bundle: str, module: str, name: str) -> tuple[Callable, str] | None:
+    """The compiled entry of kernel ``module.name`` of ``bundle`` and its signature: loaded
+    (built first if needed) once per process; None when the bundle cannot be had or the kernel
+    is not one of its entries."""
+    if bundle not in _loaded:
+        _loaded[bundle] = _obtain(bundle)
+    entries = _loaded[bundle]
+    return None if entries is None else entries.get(mangle(module, name))
+
+
+def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
+    try:
+        key = bundle_key(bundle)
+    except (OSError, ImportError) as exc:  # pragma: no cover - an unreadable installation
+        _notice(f"cannot key the compiled kernels ({exc}); using numba's JIT")
+        return None
+    proc = _building.pop(bundle, None)
+    if proc is not None:
+        _wait(bundle, proc)
+    entries = _load(bundle, key)
+    if entries is not None:
+        return entries
+    folder = bundle_folder(bundle, key)
+    if _failure_file(folder).exists():
+        return None
+    try:
+        with _build_lock(bundle):
+            entries = _load(bundle, key)  # another process may have built it meanwhile
+            if entries is not None or _failure_file(folder).exists():
+                return entries
+            if proc is None:
+                _announce()
+            _wait(bundle, _spawn(bundle, holding_lock=True))
+    except OSError as exc:  # a read-only or full cache
+        _notice(f"cannot build the compiled kernels in {kernel_folder()} "
+                f"({exc.strerror or exc}); using numba's JIT")
+        return None
+    return _load(bundle, key)
+
+
+def build(bundle: str, *, locked: bool = True) -> Path:
+    """Build ``bundle``'s extension module into its folder (this process compiles: numba, the
+    JIT path of every kernel, and a C compiler); returns the folder. Written in a temporary
+    folder and renamed into place, so a killed build leaves nothing a reader would load."""
+    key = bundle_key(bundle)
+    final = bundle_folder(bundle, key)
+    ctx = _build_lock(bundle) if locked else contextlib.nullcontext()
+    with ctx:
+        if (final / "manifest.json").exists():
+            return final
+        spec = importlib.import_module(bundle)
+        name = _module_name(bundle, key)
+        kernel_folder().mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=kernel_folder()))
+        try:
+            start = time.perf_counter()
+            stale = _compile(spec, name, tmp)
+            files = [p for p in tmp.iterdir() if p.name.startswith(name)]
+            if len(files) != 1:
+                raise RuntimeError(f"numba.pycc wrote {[p.name for p in tmp.iterdir()]}")
+            so = files[0]
+            manifest = {"format": FORMAT, "key": key, "module": name, "file": so.name,
+                        "sha256": _sha256_file(so), "entries": [".".join(k) for k in
+                                                               spec.ENTRIES],
+                        "build_s": round(time.perf_counter() - start, 1), "warm_unused": stale}
+            (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
+            shutil.rmtree(final, ignore_errors=True)
+            os.replace(tmp, final)
+        finally:
+            shutil.rmtree(tmp, ignore_errors=True)
+    return final
+
+
+def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
+    """Compile ``spec``'s entries into extension module ``name`` in ``out``; returns the
+    ``WARM`` kernels that the entries did not use as warmed (their signature is stale)."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+        from llvmlite import binding
+        from numba.pycc import CC
+
+    warm = list(getattr(spec, "WARM", {}))
+    helpers = [subprocess.Popen([sys.executable, "-m", "uascma.aot", spec.__name__, "--warm",
+                                 ":".join(k)], env=_child_env(), stdin=subprocess.DEVNULL,
+                                stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+               for k in warm[1:]]
+    if warm:
+        _warm(spec, warm[0])
+    for proc in helpers:  # a helper that failed only costs time: the entries compile it
+        proc.wait()
+    cc = CC(name)
+    cc.output_dir = str(out)
+    cc.target_cpu = binding.get_host_cpu_name()  # as the JIT compiles (the key has the CPU)
+    for (module, fn), sig in spec.ENTRIES.items():
+        cc.export(mangle(module, fn), sig)(_kernel(module, fn).py_func)
+    cc.compile()
+    return [".".join(k) for k in warm if _args(spec.WARM[k]) not in
+            _kernel(*k).dispatcher().overloads]
+
+
+def _kernel(module: str, name: str) -> Kernel:
+    kernel = getattr(importlib.import_module(module), name)
+    if not isinstance(kernel, Kernel):
+        raise TypeError(f"{module}.{name} is not a uascma kernel")
+    kernel.dispatcher()  # numba knows Kernel objects from now on
+    return kernel
+
+
+def _args(sig: str) -> tuple:
+    from numba.core import sigutils
+
+    return tuple(sigutils.normalize_signature(sig)[0])
+
+
+def _warm(spec: ModuleType, key: tuple[str, str]) -> None:
+    """Compile (or load) kernel ``key`` of ``spec.WARM`` into numba's cache."""
+    _kernel(*key).dispatcher().compile(_args(spec.WARM[key]))
+
+
+def _main(argv: list[str]) -> int:
+    """``python -m uascma.aot BUNDLE [--no-lock | --warm MODULE:KERNEL]``: build the bundle (the
+    child that :func:`prebuild` and a first call start; ``--no-lock`` when its parent holds the
+    lock), or compile one of its ``WARM`` kernels into numba's cache (a build's helper)."""
+    os.environ[ENV] = "0"
+    if len(argv) == 3 and argv[1] == "--warm":
+        spec = importlib.import_module(argv[0])
+        _warm(spec, tuple(argv[2].split(":")))  # type: ignore[arg-type]
+        return 0
+    if not argv or argv[1:] not in ([], ["--no-lock"]):
+        print("usage: python -m uascma.aot BUNDLE [--no-lock | --warm MODULE:KERNEL]",
+              file=sys.stderr)
+        return 2
+    build(argv[0], locked=argv[1:] != ["--no-lock"])
+    return 0
+
+
+if __name__ == "__main__":
+    from uascma.aot import _main as _real_main
+
+    sys.exit(_real_main(sys.argv[1:]))

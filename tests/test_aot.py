@@ -1,0 +1,215 @@
+"""Kernels compiled ahead of time (uascma.aot): signatures, the guard that sends a call of other
+types to numba, and a probe bundle built, loaded without numba, damaged, re-keyed and failed."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from uascma import aot
+
+# ---- signatures ----
+
+
+def test_parse_signature_examples():
+    assert aot.parse_signature("int64(float64[::1], float64, int64[:, ::1])") == (
+        "int64", [("float64", 1), ("float64", 0), ("int64", 2)])
+    assert aot.parse_signature("none(float64[:, :, ::1])") == ("none", [("float64", 3)])
+    assert aot.parse_signature("float64()") == ("float64", [])
+
+
+@pytest.mark.parametrize("bad", ["float64", "int64(float32)", "none(float64[:, :])",
+                                 "none(float64[::1, :])", "(float64)", "none(complex128[::1])"])
+def test_parse_signature_refuses(bad):
+    with pytest.raises(ValueError, match="signature"):
+        aot.parse_signature(bad)
+
+
+ARG = st.tuples(st.sampled_from(["float64", "int64"]), st.integers(0, 3))
+
+
+def _text(dtype: str, ndim: int) -> str:
+    return dtype if ndim == 0 else f"{dtype}[{', '.join([':'] * (ndim - 1) + ['::1'])}]"
+
+
+@given(st.sampled_from(["none", "int64", "float64"]), st.lists(ARG, max_size=12))
+def test_parse_signature_round_trip(ret, args):
+    sig = f"{ret}({', '.join(_text(d, n) for d, n in args)})"
+    assert aot.parse_signature(sig) == (ret, args)
+
+
+# ---- the guard ----
+
+
+def test_guard_sends_only_exact_types_to_the_entry():
+    calls = []
+    call = aot.guarded(lambda *a: calls.append("entry") or "entry",
+                       "float64(float64[:, ::1], float64, int64, int64[::1])",
+                       lambda: (lambda *a: calls.append("jit") or "jit"))
+    a2, i1 = np.zeros((2, 3)), np.zeros(4, dtype=np.int64)
+    assert call(a2, 1.0, 2, i1) == "entry"
+    assert call(a2, np.float64(1.0), np.int64(2), i1) == "entry"
+    readonly = a2.copy()
+    readonly.flags.writeable = False
+    for args in [(a2, 1, 2, i1),  # an int where numba would type a float: another signature
+                 (a2, 1.0, 2.0, i1), (a2, 1.0, True, i1),
+                 (np.zeros((3, 2)).T, 1.0, 2, i1),  # not C-ordered
+                 (readonly, 1.0, 2, i1),
+                 (a2.astype(np.float32), 1.0, 2, i1), (a2, 1.0, 2, i1.astype(np.float64)),
+                 (a2[0], 1.0, 2, i1), (a2, 1.0, 2), (list(a2), 1.0, 2, i1)]:
+        calls.clear()
+        assert call(*args) == "jit", args
+    assert calls == ["jit"]
+
+
+# ---- a probe bundle, built and loaded in child processes ----
+
+KERNELS = '''
+import numpy as np
+from uascma import aot
+
+jit = aot.kernel_decorator("probe_bundle")
+
+
+@jit
+def _scale(x, k):
+    return k * x
+
+
+@jit(boundscheck=False)
+def weighted_sum(a, w):
+    s = 0.0
+    for i in range(a.shape[0]):
+        s += _scale(a[i], w)
+    return s
+'''
+
+BUNDLE = '''
+NAME = "probe"
+MODULES = ("probe_kernels",)
+ENTRIES = {("probe_kernels", "weighted_sum"): "float64(float64[::1], float64)"}
+'''
+
+RUN = '''
+import sys
+import numpy as np
+import probe_kernels
+a = np.arange(5.0) if sys.argv[1] == "float" else np.arange(5)
+print(probe_kernels.weighted_sum(a, 2.0), "numba" in sys.modules)
+'''
+
+
+def _probe(tmp_path: Path, *, aot_on: bool = True, kind: str = "float",
+           extra_env: dict[str, str] | None = None) -> tuple[list[str], list[str]]:
+    env = dict(os.environ, PYTHONPATH=str(tmp_path), UASCMA_AOT="1" if aot_on else "0",
+               UASCMA_KERNEL_CACHE=str(tmp_path / "kernels"), NUMBA_CACHE_DIR=str(
+                   tmp_path / "numba"), UASCMA_COMPILE_NOTICE="1", **(extra_env or {}))
+    done = subprocess.run([sys.executable, "-c", RUN, kind], env=env, capture_output=True,
+                          text=True, cwd=tmp_path)
+    assert done.returncode == 0, done.stderr
+    return done.stdout.split(), done.stderr.strip().splitlines()
+
+
+def _folders(tmp_path: Path) -> list[Path]:
+    return sorted(p for p in (tmp_path / "kernels").glob("probe-*") if p.is_dir())
+
+
+@pytest.fixture
+def probe(tmp_path):
+    (tmp_path / "probe_kernels.py").write_text(KERNELS)
+    (tmp_path / "probe_bundle.py").write_text(BUNDLE)
+    return tmp_path
+
+
+def test_built_once_then_loaded_without_numba(probe):
+    out, err = _probe(probe)
+    assert out == ["20.0", "False"]  # the first run builds in a child, then loads the module
+    assert [ln for ln in err if "compiling kernels, once" in ln] == err and len(err) == 1
+    (folder,) = _folders(probe)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    assert manifest["entries"] == ["probe_kernels.weighted_sum"]
+    assert not list((probe / "kernels").glob(".probe-*"))  # no temporary folder left
+    out, err = _probe(probe)
+    assert out == ["20.0", "False"] and err == []  # loaded: no build, no notice
+    out, err = _probe(probe, aot_on=False)
+    assert out == ["20.0", "True"] and err == []  # the JIT path: the same number
+
+
+def test_a_call_of_other_types_goes_to_numba(probe):
+    _probe(probe)
+    out, _ = _probe(probe, kind="int")  # int64 array: not the entry's signature
+    assert out == ["20.0", "True"]
+
+
+def test_a_damaged_build_is_reported_and_rebuilt(probe):
+    _probe(probe)
+    (folder,) = _folders(probe)
+    manifest = json.loads((folder / "manifest.json").read_text())
+    so = folder / manifest["file"]
+    so.write_bytes(so.read_bytes()[: so.stat().st_size // 2])  # truncated
+    out, err = _probe(probe)
+    assert out == ["20.0", "False"]
+    assert len([ln for ln in err if "damaged" in ln and str(folder) in ln]) == 1
+    rebuilt = json.loads((folder / "manifest.json").read_text())
+    assert aot._sha256_file(folder / rebuilt["file"]) == rebuilt["sha256"]  # a whole module
+    (folder / "manifest.json").write_text("{not json")
+    out, err = _probe(probe)
+    assert out == ["20.0", "False"] and any("damaged" in ln for ln in err)
+    assert _probe(probe) == (["20.0", "False"], [])
+
+
+def test_a_changed_source_is_another_build(probe):
+    _probe(probe)
+    (old,) = _folders(probe)
+    (probe / "probe_kernels.py").write_text(KERNELS.replace("return k * x", "return 3.0 * x"))
+    out, _ = _probe(probe)
+    assert out == ["30.0", "False"]  # the new source, built anew: never the old module
+    assert old in _folders(probe) and len(_folders(probe)) == 2
+
+
+def test_a_failed_build_falls_back_to_the_jit_and_is_not_retried(probe):
+    env = {"CC": str(probe / "no-such-compiler")}
+    out, err = _probe(probe, extra_env=env)
+    assert out == ["20.0", "True"]
+    assert any("could not build the compiled kernels" in ln for ln in err)
+    (failed,) = (probe / "kernels").glob("probe-*.failed")
+    assert failed.read_text()
+    assert not _folders(probe)
+    out, err = _probe(probe, extra_env=env)
+    assert out == ["20.0", "True"] and err == []  # recorded: no second attempt, no notice
+
+
+def test_two_processes_at_once_share_one_build(probe):
+    env = dict(os.environ, PYTHONPATH=str(probe), UASCMA_AOT="1",
+               UASCMA_KERNEL_CACHE=str(probe / "kernels"), NUMBA_CACHE_DIR=str(probe / "nb"))
+    procs = [subprocess.Popen([sys.executable, "-c", RUN, "float"], env=env, cwd=probe,
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+             for _ in range(2)]
+    outs = [p.communicate()[0].split() for p in procs]
+    assert [o[0] for o in outs] == ["20.0", "20.0"]
+    assert len(_folders(probe)) == 1 and not list((probe / "kernels").glob(".probe-*"))
+
+
+def test_cli_default_and_the_folder(monkeypatch, tmp_path):
+    monkeypatch.delenv(aot.ENV, raising=False)
+    assert not aot.enabled()
+    aot.use_cli_default()
+    assert aot.enabled()
+    monkeypatch.setenv(aot.ENV, "0")
+    aot.use_cli_default()
+    assert not aot.enabled()  # the user's choice stands
+    monkeypatch.setenv(aot.FOLDER_ENV, str(tmp_path))
+    assert aot.kernel_folder() == tmp_path
+
+
+def test_build_command_usage():
+    done = subprocess.run([sys.executable, "-m", "uascma.aot"], capture_output=True, text=True)
+    assert done.returncode == 2 and "usage" in done.stderr
