@@ -5,9 +5,10 @@
 Each command runs ``--repeat`` times as a fresh process (``uascma`` beside this interpreter, or
 ``python -m uascma.cli``), interleaved with the baseline so that load changes hit both; it
 prints the median, min and max wall time and the median minus the baseline's. ``--fly`` adds
-``uascma fly --battery G --seed 1 --json`` (warm: run it once first so that the numba kernels
-and the mission cache exist), ``--tmat`` adds the 60 000 x 100 map-mdp ``tmat run`` of the
-paper's design. Also prints the load average before and after. Targets (issue 15): ``--help``
+``uascma fly --battery G --seed 1 --json`` (warm: run it once first so that the compiled kernels
+and the mission cache exist) and the same flight with numba's JIT (``UASCMA_AOT=0``, the path
+before the compiled kernels, same run); ``--tmat`` adds the 60 000 x 100 map-mdp ``tmat run`` of
+the paper's design. Also prints the load average before and after. Targets (issue 15): ``--help``
 under 0.3 s, ``model info`` under 0.8 s, warm ``fly`` under 1.0 s, the ``tmat run`` under 2.5 s.
 ``--baseline-src DIR`` adds the same commands of another version of the package, same run.
 ``--floor`` adds the least a process that flies can take: import NumPy and numba and make the
@@ -77,6 +78,8 @@ def main() -> None:
     for line in ["--help", "model info", *([FLY] if args.fly else []),
                  *([TMAT] if args.tmat else []), *args.cmd]:
         commands[f"uascma {line}"] = base + shlex.split(line)
+    if args.fly:  # the same flight with numba's JIT instead of the compiled kernels (uascma.aot)
+        commands[f"UASCMA_AOT=0 uascma {FLY}"] = ["env", "UASCMA_AOT=0", *base, *shlex.split(FLY)]
     if args.baseline_src is not None:
         old = ["env", f"PYTHONPATH={args.baseline_src.resolve()}", sys.executable, "-m",
                "uascma.cli"]

@@ -39,3 +39,16 @@ def oracle(name: str, what: str) -> ModuleType:
     if REQUIRE:
         pytest.fail(f"UASCMA_REQUIRE_ORACLES is set but {message}", pytrace=False)
     pytest.skip(message)
+
+
+def require_c_compiler(what: str) -> None:
+    """Skip (fail under UASCMA_REQUIRE_ORACLES) when no C compiler is on the PATH: building
+    compiled kernels (uascma.aot, numba.pycc) needs one."""
+    import shutil
+
+    if shutil.which("cc") or shutil.which("gcc"):
+        return
+    message = f"no C compiler (cc, gcc) on the PATH: {what} did not run"
+    if REQUIRE:
+        pytest.fail(f"UASCMA_REQUIRE_ORACLES is set but {message}", pytrace=False)
+    pytest.skip(message)

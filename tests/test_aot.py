@@ -14,6 +14,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
+from oracles import require_c_compiler
 from uascma import aot
 
 # ---- signatures ----
@@ -64,10 +65,44 @@ def test_guard_sends_only_exact_types_to_the_entry():
                  (np.zeros((3, 2)).T, 1.0, 2, i1),  # not C-ordered
                  (readonly, 1.0, 2, i1),
                  (a2.astype(np.float32), 1.0, 2, i1), (a2, 1.0, 2, i1.astype(np.float64)),
+                 (a2.astype(">f8"), 1.0, 2, i1),  # another byte order
+                 # misaligned:
+                 (np.zeros(49, np.uint8)[1:].view(np.float64).reshape(2, 3), 1.0, 2, i1),
                  (a2[0], 1.0, 2, i1), (a2, 1.0, 2), (list(a2), 1.0, 2, i1)]:
         calls.clear()
         assert call(*args) == "jit", args
     assert calls == ["jit"]
+
+
+def _value(kind, dtype, shape, order, step, writeable):
+    if kind == "py":
+        return {"float64": 1.5, "int64": 3, "float32": True}[dtype]
+    if kind == "np":
+        return np.dtype(dtype).type(1)
+    a = np.zeros(tuple(s * step for s in shape), dtype=dtype, order=order)
+    a = a[tuple(slice(None, None, step) for _ in shape)]
+    a.flags.writeable = writeable
+    return a
+
+
+@given(st.sampled_from(["py", "np", "array"]), st.sampled_from(["float64", "int64", "float32",
+                                                                 ">f8"]),
+       st.lists(st.integers(1, 3), min_size=1, max_size=3), st.sampled_from("CF"),
+       st.sampled_from([1, 2]), st.booleans(), st.sampled_from(["float64", "int64"]),
+       st.integers(0, 3))
+def test_accepts_agrees_with_numbas_own_typing(kind, dtype, shape, order, step, writeable,
+                                               want_dtype, want_ndim):
+    """The guard's check against an independent oracle: numba's typeof of the value equals the
+    signature's type exactly when the guard lets the value through to the entry."""
+    import numba
+    from numba.core import sigutils
+
+    if kind != "array" and dtype == ">f8":
+        dtype = "float64"
+    value = _value(kind, dtype, shape, order, step, writeable)
+    sig = f"none({_text(want_dtype, want_ndim)})"
+    (want,), _ = sigutils.normalize_signature(sig)
+    assert aot._accepts(sig)(value) == (numba.typeof(value) == want), (value, sig)
 
 
 # ---- a probe bundle, built and loaded in child processes ----
@@ -124,6 +159,7 @@ def _folders(tmp_path: Path) -> list[Path]:
 
 @pytest.fixture
 def probe(tmp_path):
+    require_c_compiler("the compiled-kernel build tests")
     (tmp_path / "probe_kernels.py").write_text(KERNELS)
     (tmp_path / "probe_bundle.py").write_text(BUNDLE)
     return tmp_path
@@ -196,6 +232,14 @@ def test_two_processes_at_once_share_one_build(probe):
     outs = [p.communicate()[0].split() for p in procs]
     assert [o[0] for o in outs] == ["20.0", "20.0"]
     assert len(_folders(probe)) == 1 and not list((probe / "kernels").glob(".probe-*"))
+
+
+def test_a_kernel_pickles_by_name():
+    import pickle
+
+    from uascma.hifi.vehicle import kernels as K
+
+    assert pickle.loads(pickle.dumps(K.predict_eod)) is K.predict_eod
 
 
 def test_cli_default_and_the_folder(monkeypatch, tmp_path):

@@ -58,7 +58,7 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
-from uascma.io import default_cache_dir
+from uascma.io import default_cache_dir, package_version_bytes
 
 ENV = "UASCMA_AOT"
 #: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
@@ -131,32 +131,45 @@ def _split_args(body: str) -> list[str]:
     return out
 
 
-def _checker(dtype: str, ndim: int) -> Callable[[Any], bool]:
-    """Whether a value is typed by numba exactly as ``dtype``/``ndim`` (a scalar for 0)."""
+#: ``ndarray.flags.num`` bits an entry's array needs: C-contiguous, aligned, writeable
+_FLAGS = 0x1 | 0x100 | 0x400
+
+
+def _accepts(sig: str) -> Callable[..., bool]:
+    """A function of the arguments of a call: whether numba would type them exactly as ``sig``
+    (scalars: Python's or NumPy's float64/int64, not bool; arrays: exactly ``ndarray``, the
+    dtype, the dimensions, C-ordered, aligned, writeable). Generated as one expression, since
+    it runs at every call of an entry (a flight's fault layer: 77 arguments, about 17 us)."""
     import numpy as np
 
-    if ndim == 0:
-        exact = (_SCALARS[dtype], getattr(np, dtype))
-        return lambda v: type(v) in exact
-    want = np.dtype(dtype)
-
-    def ok(a: Any) -> bool:
-        if type(a) is not np.ndarray or a.dtype != want or a.ndim != ndim:
-            return False
-        f = a.flags
-        return f.c_contiguous and f.writeable and f.aligned
-
-    return ok
+    args = parse_signature(sig)[1]
+    names = [f"a{i}" for i in range(len(args))]
+    terms = []
+    for a, (dtype, ndim) in zip(names, args, strict=True):
+        if ndim == 0:
+            py = "float" if dtype == "float64" else "int"
+            terms.append(f"(type({a}) is {py} or type({a}) is np_{dtype})")
+        else:
+            terms.append(f"(type({a}) is ndarray and {a}.dtype is dt_{dtype} and {a}.ndim == "
+                         f"{ndim} and {a}.flags.num & FLAGS == FLAGS)")
+    source = (f"def accepts({', '.join(names)}):\n"
+              f"    return {' and '.join(terms) or 'True'}\n")
+    namespace: dict[str, Any] = {
+        "ndarray": np.ndarray, "FLAGS": _FLAGS, "np_float64": np.float64, "np_int64": np.int64,
+        "dt_float64": np.dtype(np.float64), "dt_int64": np.dtype(np.int64)}
+    exec(compile(source, f"<uascma.aot accepts {sig}>", "exec"), namespace)
+    return namespace["accepts"]
 
 
 def guarded(entry: Callable, sig: str, fallback: Callable[[], Callable]) -> Callable:
     """``entry`` (a compiled entry of signature ``sig``) for calls whose arguments have exactly
-    its types; any other call goes to ``fallback()`` (the numba dispatcher)."""
-    checks = tuple(_checker(d, n) for d, n in parse_signature(sig)[1])
-    n = len(checks)
+    its types; any other call goes to ``fallback()`` (the numba dispatcher). A dtype that is
+    not NumPy's own float64/int64 object (another byte order, say) goes to numba too."""
+    accepts = _accepts(sig)
+    n = len(parse_signature(sig)[1])
 
     def call(*args):
-        if len(args) == n and all(ok(a) for ok, a in zip(checks, args, strict=True)):
+        if len(args) == n and accepts(*args):
             return entry(*args)
         return fallback()(*args)
 
@@ -195,6 +208,10 @@ class Kernel:
     def __repr__(self) -> str:
         return f"<uascma kernel {self.__module__}.{self.__name__}>"
 
+    def __reduce__(self) -> tuple:
+        """Pickled by name, like a function: the other process binds its own copy."""
+        return (_kernel_named, (self.__module__, self.__qualname__))
+
     def __call__(self, *args):
         return self._call(*args)
 
@@ -219,6 +236,10 @@ class Kernel:
             if self.on_dispatcher is not None:
                 self.on_dispatcher(self._dispatcher)
         return self._dispatcher
+
+
+def _kernel_named(module: str, qualname: str) -> Kernel:
+    return getattr(importlib.import_module(module), qualname)
 
 
 def _register_typeof() -> None:
@@ -285,15 +306,6 @@ def _source_path(module: str) -> Path:
     return Path(spec.origin)
 
 
-def _package_version_file(package: str) -> bytes:
-    spec = importlib.util.find_spec(package)
-    if spec is None or not spec.submodule_search_locations:
-        return b"absent"
-    folder = Path(next(iter(spec.submodule_search_locations)))
-    found = folder / "_version.py"
-    return found.read_bytes() if found.exists() else str(folder).encode()
-
-
 def _cpu_identity() -> str:
     """The CPU's model and feature flags (Linux ``/proc/cpuinfo``), else ``platform``'s name."""
     with contextlib.suppress(OSError):
@@ -320,7 +332,7 @@ def bundle_key(bundle: str) -> str:
         h.update(module.encode())
         h.update(hashlib.sha256(_source_path(module).read_bytes()).digest())
     for package in ("numba", "llvmlite"):
-        h.update(hashlib.sha256(_package_version_file(package)).digest())
+        h.update(hashlib.sha256(package_version_bytes(package)).digest())
     for part in (np.__version__, sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
                  platform.system(), platform.machine(), _cpu_identity()):
         h.update(str(part).encode() + b"\0")

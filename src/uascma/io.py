@@ -87,3 +87,18 @@ def _non_finite_at(data: Any, where: str = "") -> tuple[str, float] | None:
         if found is not None:
             return found
     return None
+
+
+def package_version_bytes(package: str) -> bytes:
+    """The bytes of an installed package's ``_version.py`` or ``version.py`` (numba, llvmlite,
+    SciPy), found without importing it: a cache key's fingerprint of that package's version."""
+    import importlib.util
+
+    spec = importlib.util.find_spec(package)
+    if spec is None or not spec.submodule_search_locations:
+        return b"absent"
+    folder = Path(next(iter(spec.submodule_search_locations)))
+    for name in ("_version.py", "version.py"):
+        if (folder / name).exists():
+            return (folder / name).read_bytes()
+    return str(folder).encode()

@@ -227,3 +227,34 @@ def test_sites_round_trip(cache, small):
     assert len(calls) == 3  # no key, no cache
     assert mission_cache.cached_sites(m, {"none": 1}, lambda: []) == []
     assert mission_cache.cached_sites(m, {"none": 1}, build) == []
+
+
+def test_wind_filters_from_the_cache_are_scipys_bit_for_bit(cache, monkeypatch, capsys):
+    """The Dryden state filters loaded from the cache are the computed arrays to the last bit, so
+    the wind is the same; a damaged entry is rebuilt with one line."""
+    from uascma.hifi.vehicle import wind
+
+    params = load_config().wind
+    keys = wind.state_filter_keys(params, 0.05)
+    assert len(keys) == 3
+    computed = {k: wind._compute_state_filter(*k) for k in keys}
+    monkeypatch.setattr(wind, "_FILTERS", {})
+    mission_cache.cached_wind_filters(params, 0.05)  # computes and stores
+    (entry,) = cache.glob("wind-*.npz")
+    monkeypatch.setattr(wind, "_FILTERS", {})
+    mission_cache.cached_wind_filters(params, 0.05)  # loads
+    for k in keys:
+        for got, want in zip(wind._FILTERS[k], computed[k], strict=True):
+            assert got.tobytes() == want.tobytes() and got.shape == want.shape
+    w1 = wind.generate_wind(params, 30.0, 0.05, np.random.default_rng(4))
+    monkeypatch.setattr(wind, "_FILTERS", {})
+    w2 = wind.generate_wind(params, 30.0, 0.05, np.random.default_rng(4))  # computed anew
+    assert w1.tobytes() == w2.tobytes()
+    entry.write_bytes(entry.read_bytes()[:100])
+    monkeypatch.setattr(wind, "_FILTERS", {})
+    capsys.readouterr()
+    mission_cache.cached_wind_filters(params, 0.05)
+    assert capsys.readouterr().err.count("damaged") == 1
+    assert wind._FILTERS[keys[0]][0].tobytes() == computed[keys[0]][0].tobytes()
+    calm = replace(params, turbulence=False)
+    assert wind.state_filter_keys(calm, 0.05) == []

@@ -26,6 +26,10 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
 
     spec = load_spec(args.spec)
     check_executor_args(args)
+    if spec.simulator == "hifi":
+        from uascma.hifi import compiled_flight
+
+        compiled_flight.prebuild()  # compiled while the policies are solved
     bar, progress = campaign_progress_bar(f"campaign {spec.name}")
     try:
         counts = run_campaign(spec, args.out, workers=worker_count(args.workers),

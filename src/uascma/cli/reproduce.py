@@ -18,7 +18,10 @@ from uascma.validate import (
 
 
 def _cmd_reproduce(args: argparse.Namespace) -> int:
+    from uascma.hifi import compiled_flight
     from uascma.reproduce import reproduce
+
+    compiled_flight.prebuild()  # the flights' kernels compile while the first steps run
 
     check_executor_args(args)
     bars: dict[str, tuple] = {}

@@ -17,7 +17,7 @@ from typing import Any
 import numpy as np
 
 from uascma.hifi.config import HifiConfig, load_config
-from uascma.hifi.mission_cache import cached_fence, cached_mission
+from uascma.hifi.mission_cache import cached_fence, cached_mission, cached_wind_filters
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightRecord, FlightSim, HeightMap, Hook, PeriodicHook
 from uascma.hifi.vehicle.trajectory import Trajectory
@@ -117,6 +117,7 @@ def build_flight(cfg: HifiConfig, mission: Mission | None = None, hooks: tuple[H
         hooks = (*hooks, PeriodicHook(decision, 1.0 / cfg.settings.decision_rate_hz))
     streams = rng_streams(cfg.seed)
     duration = m.plan.duration_s + cfg.settings.time_limit_margin_s + 120.0
+    cached_wind_filters(cfg.wind, cfg.wind_sample_dt_s)  # no SciPy when they are cached
     wind = generate_wind(cfg.wind, duration, cfg.wind_sample_dt_s, streams[0])
     battery = Battery(list(cfg.packs))
     return FlightSim(cfg.airframe, battery, m.plan, wind_m_s=wind, wind_dt_s=cfg.wind_sample_dt_s,

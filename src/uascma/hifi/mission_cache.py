@@ -1,6 +1,6 @@
 """The planned mission on disk: built once (seconds), then loaded (milliseconds).
 
-Three kinds of entry, each one ``.npz`` file (read with ``allow_pickle=False``; a JSON header
+Four kinds of entry, each one ``.npz`` file (read with ``allow_pickle=False``; a JSON header
 inside holds the scalars and the key):
 
 - ``mission-<key>.npz``: what :func:`uascma.hifi.mission.build_mission` computes: the city
@@ -9,7 +9,9 @@ inside holds the scalars and the key):
 - ``fence-<key>.npz``: the inflated-geofence raster of the mission's city planner (the lattice
   of :attr:`uascma.hifi.mission.Mission.city_planner` is derived from it);
 - ``sites-<key>.npz``: the usable landing sites of the mission (Castagno's pads and flat roofs
-  that pass the landing config's rules).
+  that pass the landing config's rules);
+- ``wind-<key>.npz``: the wind model's Dryden state filters of a config's turbulence (SciPy's
+  matrix exponential and Lyapunov solution, bit for bit; the key has SciPy's version).
 
 The key is the SHA-256 of everything the entry is computed from: the map file's bytes, the
 settings read from the configs (route, planner, landing-site rules; the Castagno file's bytes),
@@ -42,10 +44,11 @@ import numpy as np
 
 import uascma.hifi.world.landing_sites as ls
 from uascma import __version__
+from uascma.hifi.vehicle import wind as _wind
 from uascma.hifi.vehicle.flight import HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.city import City, LocalFrame
-from uascma.io import atomic_write, default_cache_dir
+from uascma.io import atomic_write, default_cache_dir, package_version_bytes
 
 if TYPE_CHECKING:
     from uascma.hifi.mission import Mission
@@ -62,6 +65,7 @@ _MISSION_CODE = ("uascma.hifi.world.city", "uascma.hifi.world.planner",
                  "uascma.hifi.vehicle.trajectory", "uascma.hifi.mission",
                  "uascma.hifi.mission_cache")
 _SITES_CODE = (*_MISSION_CODE, "uascma.hifi.world.landing_sites")
+_WIND_CODE = ("uascma.hifi.vehicle.wind", "uascma.hifi.mission_cache")
 
 #: What reading an entry can raise when the file is damaged (a damaged zip member fails its
 #: CRC check: BadZipFile; a truncated header: ValueError).
@@ -243,6 +247,34 @@ def cached_mission(map_path: Path, height_property: str, route: tuple,
     return load_or_build("mission", key, built, _encode_mission,
                          lambda h, a: _decode_mission(h, a, source=str(map_path),
                                                       planner=planner, key=key))
+
+
+# --- the wind's Dryden state filters ----------------------------------------------------------
+
+def cached_wind_filters(params: _wind.WindParams, dt_s: float) -> None:
+    """Make the Dryden state filters of ``params`` at step ``dt_s`` known to the wind model
+    (:func:`uascma.hifi.vehicle.wind.state_filter`): from the cache, else computed (SciPy's
+    matrix exponential and Lyapunov solve) and stored. They are stored bit for bit, so the
+    wind is the same either way, and a flight of a cached mission does not import SciPy."""
+    keys = _wind.state_filter_keys(params, dt_s)
+    if cache_folder() is None or not keys or all(k in _wind._FILTERS for k in keys):
+        return
+    key = digest({"kind": "wind", "filters": keys, "code": _code_sha256(_WIND_CODE),
+                  "scipy": hashlib.sha256(package_version_bytes("scipy")).hexdigest()})
+
+    def encode(filters: dict) -> tuple[dict, dict[str, np.ndarray]]:
+        arrays = {f"{name}_{i}": a for i, k in enumerate(keys)
+                  for name, a in zip(("phi", "lq", "l0"), filters[k], strict=True)}
+        return {"filters": [list(k) for k in keys]}, arrays
+
+    def decode(header: dict, a: dict[str, np.ndarray]) -> dict:
+        if [tuple(k) for k in header["filters"]] != keys:
+            raise ValueError("the entry is for other filters")
+        return {k: tuple(a[f"{name}_{i}"] for name in ("phi", "lq", "l0"))
+                for i, k in enumerate(keys)}
+
+    _wind.remember_state_filters(load_or_build(
+        "wind", key, lambda: {k: _wind.state_filter(*k) for k in keys}, encode, decode))
 
 
 # --- the city planner's fence raster --------------------------------------------------------

@@ -16,12 +16,10 @@ on the time step. u is along the mean wind, v across it, w vertical.
 
 from __future__ import annotations
 
-import functools
 import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_lyapunov
 
 from uascma.hifi.vehicle import kernels as _kernels
 
@@ -72,6 +70,8 @@ def dryden_sigmas_lengths(w20_m_s: float, h_m: float) -> tuple[np.ndarray, np.nd
 
 def _discretize(a: np.ndarray, b: np.ndarray, q: float, dt: float) -> tuple[np.ndarray, np.ndarray]:
     """Exact discretisation of dx = A x dt + B dW (two-sided intensity q): (Phi, Qd) by Van Loan."""
+    from scipy.linalg import expm  # here: a flight of a cached mission loads the filters
+
     n = a.shape[0]
     m = np.zeros((2 * n, 2 * n))
     m[:n, :n] = -a
@@ -105,17 +105,53 @@ def _output_row(sigma: float, tc: float, order: int) -> np.ndarray:
 
 def _state_filter(tc: float, order: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Phi, chol(Qd), chol(P0)) of the Dryden state filter, P0 its stationary covariance; copies
-    of :func:`_state_filter_cached`'s arrays."""
-    return tuple(m.copy() for m in _state_filter_cached(tc, order, dt_s))  # type: ignore[return-value]
+    of the remembered arrays (:func:`state_filter`)."""
+    return tuple(m.copy() for m in state_filter(tc, order, dt_s))  # type: ignore[return-value]
 
 
-@functools.lru_cache(maxsize=64)
-def _state_filter_cached(tc: float, order: int, dt_s: float
-                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The state filter depends on the time constant L/V, the order and the step, not on the
-    wind's intensity: the flights of a config (whatever their wind speed) share it, so a
-    campaign worker discretises each axis once (two matrix exponentials and a Lyapunov solve
-    were 6 % of a campaign flight's CPU)."""
+#: the state filters computed or loaded in this process, by (time constant, order, step)
+_FILTERS: dict[tuple[float, int, float], tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+
+
+def state_filter(tc: float, order: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The Dryden state filter of time constant L/V ``tc``, ``order`` and step ``dt_s``:
+    (Phi, chol(Qd), chol(P0)), remembered. It does not depend on the wind's intensity: the
+    flights of a config (whatever their wind speed) share it, so a campaign worker discretises
+    each axis once (two matrix exponentials and a Lyapunov solve were 6 % of a campaign flight's
+    CPU), and :func:`uascma.hifi.mission_cache.cached_wind_filters` keeps them on disk with the
+    mission (SciPy's import was a fifth of a one-flight process). The arrays are shared: do not
+    write into them."""
+    key = (float(tc), int(order), float(dt_s))
+    if key not in _FILTERS:
+        _FILTERS[key] = _compute_state_filter(*key)
+    return _FILTERS[key]
+
+
+def remember_state_filters(filters: dict[tuple[float, int, float], tuple]) -> None:
+    """Take state filters computed elsewhere (loaded from the mission cache) as this process's."""
+    for (tc, order, dt_s), arrays in filters.items():
+        _FILTERS[(float(tc), int(order), float(dt_s))] = tuple(
+            np.ascontiguousarray(a, dtype=float) for a in arrays)  # type: ignore[assignment]
+
+
+def state_filter_keys(params: WindParams, dt_s: float) -> list[tuple[float, int, float]]:
+    """The (time constant, order, step) of the state filters :func:`generate_wind` uses for
+    ``params`` (none without turbulence)."""
+    if not (params.turbulence and params.speed_m_s > 0.0):
+        return []
+    _, ln = dryden_sigmas_lengths(params.speed_m_s, params.turbulence_altitude_m)
+    va = max(params.turbulence_airspeed_m_s, 0.5)
+    return [(float(ln[axis] / va), order, float(dt_s)) for axis, order in _AXES]
+
+
+#: (axis, filter order) of the turbulence: u first order, v and w second
+_AXES = ((0, 1), (1, 2), (2, 2))
+
+
+def _compute_state_filter(tc: float, order: int, dt_s: float
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    from scipy.linalg import solve_discrete_lyapunov
+
     if order == 1:
         a = np.array([[-1.0 / tc]])
         b = np.array([[1.0]])
@@ -133,6 +169,8 @@ def _state_filter_cached(tc: float, order: int, dt_s: float
 
 def stationary_std(phi: np.ndarray, lq: np.ndarray, c: np.ndarray) -> float:
     """Stationary output standard deviation of a discrete filter (solves the Lyapunov equation)."""
+    from scipy.linalg import solve_discrete_lyapunov
+
     p = solve_discrete_lyapunov(phi, lq @ lq.T)
     return float(math.sqrt(c @ p @ c))
 
@@ -146,7 +184,7 @@ def generate_wind(params: WindParams, duration_s: float, dt_s: float,
         sig, ln = dryden_sigmas_lengths(params.speed_m_s, params.turbulence_altitude_m)
         va = max(params.turbulence_airspeed_m_s, 0.5)
         turb = np.zeros((k, 3))
-        for axis, order in ((0, 1), (1, 2), (2, 2)):
+        for axis, order in _AXES:
             tc = ln[axis] / va
             phi, lq, l0 = _state_filter(tc, order, dt_s)
             c = _output_row(sig[axis], tc, order)
