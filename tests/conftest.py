@@ -32,7 +32,7 @@ def _mission_cache_of_the_session(tmp_path_factory):
 def _kernels_of_the_session(tmp_path_factory):
     """The suite runs the kernels with numba's JIT (``UASCMA_AOT=0``, which the command line
     keeps when it is set) and keeps any compiled-kernel build in a folder of its own; the tests
-    of the built kernels (tests/test_aot.py, tests/hifi/test_aot.py) turn them on themselves."""
+    of the built kernels (tests/test_aot.py, tests/hifi/test_compiled_flight.py) turn them on."""
     saved = {k: os.environ.get(k) for k in ("UASCMA_AOT", "UASCMA_KERNEL_CACHE")}
     os.environ.setdefault("UASCMA_AOT", "0")
     os.environ.setdefault("UASCMA_KERNEL_CACHE", str(tmp_path_factory.mktemp("kernels")))

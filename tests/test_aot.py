@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from hypothesis import given
+from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from oracles import require_c_compiler
@@ -28,7 +28,8 @@ def test_parse_signature_examples():
 
 
 @pytest.mark.parametrize("bad", ["float64", "int64(float32)", "none(float64[:, :])",
-                                 "none(float64[::1, :])", "(float64)", "none(complex128[::1])"])
+                                 "none(float64[::1, :])", "(float64)", "none(complex128[::1])",
+                                 "float32(float64)", "int64(float64"])
 def test_parse_signature_refuses(bad):
     with pytest.raises(ValueError, match="signature"):
         aot.parse_signature(bad)
@@ -90,6 +91,7 @@ def _value(kind, dtype, shape, order, step, writeable):
        st.lists(st.integers(1, 3), min_size=1, max_size=3), st.sampled_from("CF"),
        st.sampled_from([1, 2]), st.booleans(), st.sampled_from(["float64", "int64"]),
        st.integers(0, 3))
+@settings(deadline=None)  # the first example imports numba
 def test_accepts_agrees_with_numbas_own_typing(kind, dtype, shape, order, step, writeable,
                                                want_dtype, want_ndim):
     """The guard's check against an independent oracle: numba's typeof of the value equals the
@@ -102,7 +104,11 @@ def test_accepts_agrees_with_numbas_own_typing(kind, dtype, shape, order, step, 
     value = _value(kind, dtype, shape, order, step, writeable)
     sig = f"none({_text(want_dtype, want_ndim)})"
     (want,), _ = sigutils.normalize_signature(sig)
-    assert aot._accepts(sig)(value) == (numba.typeof(value) == want), (value, sig)
+    try:
+        typed = numba.typeof(value)
+    except (ValueError, numba.core.errors.NumbaError):  # numba has no type for it (">f8")
+        typed = None
+    assert aot._accepts(sig)(value) == (typed == want), (value, sig)
 
 
 # ---- a probe bundle, built and loaded in child processes ----
@@ -205,10 +211,12 @@ def test_a_damaged_build_is_reported_and_rebuilt(probe):
 def test_a_changed_source_is_another_build(probe):
     _probe(probe)
     (old,) = _folders(probe)
+    (probe / "kernels" / ".probe-0123-killed").mkdir()  # a killed build's temporary folder
     (probe / "probe_kernels.py").write_text(KERNELS.replace("return k * x", "return 3.0 * x"))
     out, _ = _probe(probe)
     assert out == ["30.0", "False"]  # the new source, built anew: never the old module
     assert old in _folders(probe) and len(_folders(probe)) == 2
+    assert not list((probe / "kernels").glob(".probe-*"))  # a new build clears a killed one's
 
 
 def test_a_failed_build_falls_back_to_the_jit_and_is_not_retried(probe):

@@ -29,8 +29,8 @@ function is a :class:`Kernel`; on its first call it becomes
 
 The two paths give the same numbers bit for bit: the entries are the same numba compilation of
 the same source, called through a C wrapper instead of the dispatcher
-(``tests/hifi/test_aot.py`` flies both). When the bundle is on but not built, the first call
-builds it in a child process (``python -m uascma.aot BUNDLE DIR``, under a lock, so two
+(``tests/hifi/test_compiled_flight.py`` flies both). When the bundle is on but not built, the
+first call builds it in a child process (``python -m uascma.aot BUNDLE DIR``, under a lock, so two
 processes never build the same key) and then loads it; :func:`prebuild` starts that child early,
 so that a command can do other work while it compiles. A build that fails (no C compiler, say)
 is recorded beside the folder with its error, reported once, and the JIT is used from then on.
@@ -88,18 +88,20 @@ def kernel_folder() -> Path:
 
 # ---- signatures ----
 
-_SCALARS = {"float64": float, "int64": int}
+_SCALARS = ("float64", "int64")
+_RETURNS = ("none", *_SCALARS)
 
 
 def parse_signature(sig: str) -> tuple[str, list[tuple[str, int]]]:
     """``"int64(float64[::1], float64, int64[:, ::1])"`` -> ``("int64", [("float64", 1),
     ("float64", 0), ("int64", 2)])``: the return type and each argument's dtype and dimensions
     (0 for a scalar). Arrays are C-ordered (``[:, ::1]``); scalars and dtypes are float64 or
-    int64; a return type is also ``none`` or ``UniTuple(float64, N)``."""
+    int64; the return type is one of them or ``none``."""
     sig = sig.replace(" ", "")
     head, _, rest = sig.partition("(")
-    if not head or not rest.endswith(")"):
-        raise ValueError(f"signature {sig!r}: expected RETURN(ARG, ...)")
+    if head not in _RETURNS or not rest.endswith(")"):
+        raise ValueError(f"signature {sig!r}: expected RETURN(ARG, ...), RETURN one of "
+                         f"{', '.join(_RETURNS)}")
     body = rest[:-1]
     args: list[tuple[str, int]] = []
     for tok in _split_args(body):
@@ -139,7 +141,8 @@ def _accepts(sig: str) -> Callable[..., bool]:
     """A function of the arguments of a call: whether numba would type them exactly as ``sig``
     (scalars: Python's or NumPy's float64/int64, not bool; arrays: exactly ``ndarray``, the
     dtype, the dimensions, C-ordered, aligned, writeable). Generated as one expression, since
-    it runs at every call of an entry (a flight's fault layer: 77 arguments, about 17 us)."""
+    it runs at every call of an entry (a flight's fault layer has 77 arguments): half the time
+    of a loop over one check per argument."""
     import numpy as np
 
     args = parse_signature(sig)[1]
@@ -418,12 +421,13 @@ def prebuild(bundle: str) -> None:
     folder = bundle_folder(bundle)
     if folder.exists() or _failure_file(folder).exists():
         return
-    _announce()
+    _announce(bundle)
     _building[bundle] = _spawn(bundle, holding_lock=False)
 
 
 def _spawn(bundle: str, *, holding_lock: bool) -> subprocess.Popen:
-    """The child that builds ``bundle``; it takes the build lock unless this process holds it."""
+    """The child that builds ``bundle``; it takes the build lock unless this process holds it.
+    Its output goes to a temporary file (a failure is recorded by the child itself)."""
     log = tempfile.TemporaryFile()
     cmd = [sys.executable, "-m", "uascma.aot", bundle, *(["--no-lock"] if holding_lock else [])]
     proc = subprocess.Popen(cmd, env=_child_env(), stdin=subprocess.DEVNULL, stdout=log,
@@ -432,29 +436,25 @@ def _spawn(bundle: str, *, holding_lock: bool) -> subprocess.Popen:
     return proc
 
 
-def _announce() -> None:
+def _announce(bundle: str) -> None:
+    """The cold-start notice of a build, with the figure its bundle names (``NOTICE``, a key of
+    :data:`uascma.jitcache.COMPILE_SECONDS`)."""
     from uascma import jitcache
 
-    jitcache.announce_build()
+    jitcache.announce_build(getattr(importlib.import_module(bundle), "NOTICE", ""))
 
 
 def _wait(bundle: str, proc: subprocess.Popen) -> None:
-    code = proc.wait()
-    log = proc.log  # type: ignore[attr-defined]
-    log.seek(0)
-    text = log.read().decode(errors="replace")
-    log.close()
-    if code != 0:
-        _record_failure(bundle, text or f"exit code {code}")
-
-
-def _record_failure(bundle: str, text: str) -> None:
-    folder = bundle_folder(bundle)
-    with contextlib.suppress(OSError):
-        _failure_file(folder).write_text(text)
-    last = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["unknown error"]
-    _notice(f"could not build the compiled kernels ({last[0][:200]}); using numba's JIT "
-            f"(details: {_failure_file(folder)})")
+    """Wait for a build child; report its failure if it recorded one (a child that was killed or
+    interrupted records none: the next command builds again)."""
+    proc.wait()
+    proc.log.close()  # type: ignore[attr-defined]
+    failed = _failure_file(bundle_folder(bundle))
+    if failed.exists():
+        text = failed.read_text(errors="replace")
+        last = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["unknown error"]
+        _notice(f"could not build the compiled kernels ({last[0][:200]}); using numba's JIT "
+                f"(details: {failed})")
 
 
 def bundle_entry(bundle: str, module: str, name: str) -> tuple[Callable, str] | None:
@@ -488,7 +488,7 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
             if entries is not None or _failure_file(folder).exists():
                 return entries
             if proc is None:
-                _announce()
+                _announce(bundle)
             _wait(bundle, _spawn(bundle, holding_lock=True))
     except OSError as exc:  # a read-only or full cache
         _notice(f"cannot build the compiled kernels in {kernel_folder()} "
@@ -510,6 +510,8 @@ def build(bundle: str, *, locked: bool = True) -> Path:
         spec = importlib.import_module(bundle)
         name = _module_name(bundle, key)
         kernel_folder().mkdir(parents=True, exist_ok=True)
+        for left in kernel_folder().glob(f".{spec.NAME}-*"):  # a killed build's (we hold the lock)
+            shutil.rmtree(left, ignore_errors=True)
         tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=kernel_folder()))
         try:
             start = time.perf_counter()
@@ -591,7 +593,16 @@ def _main(argv: list[str]) -> int:
         print("usage: python -m uascma.aot BUNDLE [--no-lock | --warm MODULE:KERNEL]",
               file=sys.stderr)
         return 2
-    build(argv[0], locked=argv[1:] != ["--no-lock"])
+    try:
+        build(argv[0], locked=argv[1:] != ["--no-lock"])
+    except Exception:  # a build error (no C compiler, say), not an interruption: recorded
+        import traceback
+
+        text = traceback.format_exc()
+        with contextlib.suppress(OSError):
+            _failure_file(bundle_folder(argv[0])).write_text(text)
+        print(text, file=sys.stderr)
+        return 1
     return 0
 
 

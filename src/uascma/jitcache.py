@@ -71,8 +71,10 @@ def announce_compilation(what: str) -> None:
         numba_ready()
 
 
-def announce_build() -> None:
-    """A build of compiled kernels starts (:mod:`uascma.aot`): the notice, once, if wanted."""
+def announce_build(what: str) -> None:
+    """A build of compiled kernels starts (:mod:`uascma.aot`): the notice, once, if wanted, with
+    the figure of ``what`` (a key of :data:`COMPILE_SECONDS`)."""
+    _state["about_s"] = COMPILE_SECONDS.get(what, _state["about_s"])
     if _wanted() and not _state["announced"]:
         _state["announced"] = True
         print(_notice(_state["about_s"]), file=sys.stderr, flush=True)

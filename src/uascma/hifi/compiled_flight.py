@@ -4,11 +4,11 @@ numba.
 
 ``ENTRIES`` names each entry kernel and its one signature, the types a flight passes: float64
 and int64 scalars (Python floats and ints) and C-ordered arrays of them. The parameters are
-listed by name, and ``tests/hifi/test_aot.py`` checks the names against each function and the
-types against what numba itself compiles for the command line's flights, so a new call site or
-a changed argument cannot silently leave the compiled path (it would not be wrong, only slower:
-a call whose types differ goes to numba). ``MODULES`` are the files the entries are compiled
-from; their source is part of the build's key.
+listed by name, and ``tests/hifi/test_compiled_flight.py`` checks the names against each
+function and the types against what numba itself types for the command line's flights, so a new
+call site or a changed argument cannot silently leave the compiled path (it would not be wrong,
+only slower: a call whose types differ goes to numba). ``MODULES`` are the files the entries
+are compiled from; their source is part of the build's key.
 """
 
 from __future__ import annotations
@@ -16,6 +16,8 @@ from __future__ import annotations
 from uascma import aot
 
 NAME = "flight"
+#: the cold-start notice's figure (:data:`uascma.jitcache.COMPILE_SECONDS`)
+NOTICE = "fly"
 
 MODULES = (
     "uascma.hifi.vehicle.kernels",
