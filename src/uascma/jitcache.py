@@ -12,7 +12,8 @@ stderr::
 at most once per process, and never when every kernel loads from the cache (numba's
 ``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
 ``UASCMA_COMPILE_NOTICE=1`` shows it always, ``=0`` never. The figures are the commands' cold
-starts on the 2-core reference machine (BENCHMARKS.md, "Cold start").
+starts on the 2-core reference machine (BENCHMARKS.md: ``fly``'s in "Where issue 15 stands",
+where its build of the compiled flight kernels is timed; the others in "Cold start").
 
 The command line compiles at LLVM optimisation level 2 (:func:`use_cli_opt_level`, numba's
 ``NUMBA_OPT``, unless the user has set it): a fifth less compilation than numba's default 3,
@@ -28,7 +29,7 @@ import sys
 ENV = "UASCMA_COMPILE_NOTICE"
 
 #: seconds of compilation of each command's kernels (BENCHMARKS.md, "Cold start")
-COMPILE_SECONDS = {"fly": 30.0, "tmat": 7.0, "sarsop": 50.0}
+COMPILE_SECONDS = {"fly": 25.0, "tmat": 7.0, "sarsop": 50.0}
 
 #: the command line's LLVM optimisation level (``NUMBA_OPT``) unless the user has set one
 CLI_OPT_LEVEL = "2"
