@@ -65,8 +65,8 @@ PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, str], ...]]] = {
 }
 
 #: the two largest callees of ``fault_segment``, as it calls them: a build compiles them into
-#: numba's cache in two processes at once before it compiles the entries, which then load them
-#: (on two cores the build takes about a third less; BENCHMARKS.md, "Cold start")
+#: numba's cache in two processes at once (two cores compile where the JIT used one) before it
+#: compiles the entries, which then load them (BENCHMARKS.md, "Where issue 15 stands")
 WARM_PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, str], ...]]] = {
     ("uascma.hifi.vehicle.kernels", "run_steps"): (I, (
         ("x", F1), ("integ", F1), ("step0", I), ("n_steps", I), ("dt", F), ("vp", F1),

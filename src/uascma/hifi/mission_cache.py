@@ -257,7 +257,7 @@ def cached_wind_filters(params: _wind.WindParams, dt_s: float) -> None:
     matrix exponential and Lyapunov solve) and stored. They are stored bit for bit, so the
     wind is the same either way, and a flight of a cached mission does not import SciPy."""
     keys = _wind.state_filter_keys(params, dt_s)
-    if cache_folder() is None or not keys or all(k in _wind._FILTERS for k in keys):
+    if cache_folder() is None or not keys or all(map(_wind.knows_state_filter, keys)):
         return
     key = digest({"kind": "wind", "filters": keys, "code": _code_sha256(_WIND_CODE),
                   "scipy": hashlib.sha256(package_version_bytes("scipy")).hexdigest()})

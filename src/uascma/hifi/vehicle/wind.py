@@ -127,6 +127,11 @@ def state_filter(tc: float, order: int, dt_s: float) -> tuple[np.ndarray, np.nda
     return _FILTERS[key]
 
 
+def knows_state_filter(key: tuple[float, int, float]) -> bool:
+    """Whether the state filter of ``key`` (:func:`state_filter_keys`) is in this process."""
+    return key in _FILTERS
+
+
 def remember_state_filters(filters: dict[tuple[float, int, float], tuple]) -> None:
     """Take state filters computed elsewhere (loaded from the mission cache) as this process's."""
     for (tc, order, dt_s), arrays in filters.items():
