@@ -1,11 +1,11 @@
 """Kernels compiled ahead of time: a process that runs them need not import numba.
 
-numba's JIT charges every process about 0.8 s before the first kernel runs, even when every
+numba's JIT charges every process about 0.75 s before the first kernel runs, even when every
 kernel is in its on-disk cache: numba's import, its type registries (which import
 ``scipy.linalg``) and loading the machine code. For a one-flight command that is most of the
 wall time (BENCHMARKS.md, "Where issue 15 stands"). So the kernels a command calls from Python
 are also built, once, into a CPython extension module (``numba.pycc``), which a later process
-imports in a millisecond with NumPy alone.
+imports with NumPy alone.
 
 A *bundle* is a module that lists its entry kernels and their exact signatures (``ENTRIES``)
 and the modules whose source they are compiled from (``MODULES``); the flight's is
@@ -21,7 +21,7 @@ function is a :class:`Kernel`; on its first call it becomes
 
 - the bundle's compiled entry, when the bundle is on (``UASCMA_AOT=1``; the command line sets it
   unless the user has set ``0``), the function is an entry, and the call's arguments have the
-  entry's exact types (arrays: dtype, dimensions, C order, writeable); a call with other types
+  entry's exact types (arrays: dtype, dimensions, C order, aligned, writeable); any other call
   goes to numba, as below, so a result never depends on which path ran;
 - otherwise the numba dispatcher ``njit(cache=True, nogil=True, **options)``, created then:
   numba is imported by the first call that needs it, not at import. Compiled code that calls a
@@ -30,8 +30,8 @@ function is a :class:`Kernel`; on its first call it becomes
 The two paths give the same numbers bit for bit: the entries are the same numba compilation of
 the same source, called through a C wrapper instead of the dispatcher
 (``tests/hifi/test_compiled_flight.py`` flies both). When the bundle is on but not built, the
-first call builds it in a child process (``python -m uascma.aot BUNDLE DIR``, under a lock, so two
-processes never build the same key) and then loads it; :func:`prebuild` starts that child early,
+first call builds it in a child process (``python -m uascma.aot BUNDLE``, under a lock, so
+two processes never build the same key) and then loads it; :func:`prebuild` starts that child early,
 so that a command can do other work while it compiles. A build that fails (no C compiler, say)
 is recorded beside the folder with its error, reported once, and the JIT is used from then on.
 """
