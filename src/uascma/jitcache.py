@@ -34,7 +34,7 @@ COMPILE_SECONDS = {"fly": 25.0, "tmat": 7.0, "sarsop": 50.0}
 #: the command line's LLVM optimisation level (``NUMBA_OPT``) unless the user has set one
 CLI_OPT_LEVEL = "2"
 
-_state = {"listening": False, "announced": False, "about_s": 10.0}
+_state = {"listening": False, "announced": False, "wanted": False, "about_s": 10.0}
 
 
 def use_cli_opt_level() -> None:
@@ -83,7 +83,7 @@ def announce_build(what: str) -> None:
 
 def numba_ready() -> None:
     """numba is imported: listen for compilations if :func:`announce_compilation` asked to."""
-    if _state["listening"] or not _state.get("wanted") or not _wanted():
+    if _state["listening"] or not _state["wanted"] or not _wanted():
         return
     try:
         from numba.core import event

@@ -163,16 +163,20 @@ class SawtoothUpperBound:
         self._data_buf = np.zeros(0)
         self._values_buf = np.zeros(0)
         self._delta_buf = np.zeros(0)
-        self._indptr = self._indptr_buf
-        self._indices = self._indices_buf
-        self._data = self._data_buf
-        self._values = self._values_buf
-        self._delta = self._delta_buf
         self._n_words = (len(self.corners) + 63) // 64
         self._masks_buf = np.zeros((0, self._n_words), dtype=np.uint64)
-        self._masks = self._masks_buf
+        self._set_views(0, 0)
         self._pending: list[tuple[np.ndarray, np.ndarray, float]] = []
         self.n_points = 0
+
+    def _set_views(self, n: int, nnz: int) -> None:
+        """Point the working arrays at the first ``n`` points (``nnz`` entries) of the buffers."""
+        self._indptr = self._indptr_buf[:n + 1]
+        self._indices = self._indices_buf[:nnz]
+        self._data = self._data_buf[:nnz]
+        self._values = self._values_buf[:n]
+        self._delta = self._delta_buf[:n]
+        self._masks = self._masks_buf[:n]
 
     def add_point(self, support: np.ndarray, probabilities: np.ndarray, value: float) -> int:
         """Add the point ``(b, value)`` given by its support and probabilities; its index."""
@@ -223,12 +227,7 @@ class SawtoothUpperBound:
         self._values_buf[n_old:n_new] = values
         self._delta_buf[n_old:n_new] = values - corner_values
         self._pending.clear()
-        self._indptr = self._indptr_buf[:n_new + 1]
-        self._indices = self._indices_buf[:nnz_new]
-        self._data = self._data_buf[:nnz_new]
-        self._values = self._values_buf[:n_new]
-        self._delta = self._delta_buf[:n_new]
-        self._masks = self._masks_buf[:n_new]
+        self._set_views(n_new, nnz_new)
 
     def lower_corners(self, corners: np.ndarray) -> int:
         """Replace the corner values by ``min(old, corners)``; returns how many decreased.
@@ -306,12 +305,7 @@ class SawtoothUpperBound:
         self._delta_buf[:m] = self._delta[kept]
         self._masks_buf[:m] = self._masks[kept]
         self.n_points = m
-        self._indptr = self._indptr_buf[:m + 1]
-        self._indices = self._indices_buf[:nnz]
-        self._data = self._data_buf[:nnz]
-        self._values = self._values_buf[:m]
-        self._delta = self._delta_buf[:m]
-        self._masks = self._masks_buf[:m]
+        self._set_views(m, nnz)
         return mapping
 
     def values(self, queries: np.ndarray) -> np.ndarray:
