@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from uascma.errors import ConfigError
+from uascma.io import read_bytes
 
 
 def packaged_config_path(name: str) -> Path:
@@ -39,42 +40,14 @@ MAX_CONFIG_BYTES = 16 * 2**20
 
 
 def read_regular_file(path: str | Path, max_bytes: int, *, what: str = "file") -> bytes:
-    """The bytes of ``path``, which must be a regular file of at most ``max_bytes``.
+    """The bytes of ``path``, which must be a regular file of at most ``max_bytes`` (and of the
+    memory budget): :func:`uascma.io.read_bytes` with a :class:`ConfigError`.
 
     Raises:
-        ConfigError: missing, a folder, a FIFO or device, unreadable, or too large; the message
-            names the file.
+        ConfigError: missing, a folder, a FIFO, socket or device, unreadable, or too large; the
+            message names the file.
     """
-    import os
-    import stat
-
-    path = Path(path)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK)
-    except FileNotFoundError:
-        raise ConfigError(f"{what} file not found, cannot read it", path=str(path)) from None
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what}: {exc.strerror or exc}", path=str(path)) from None
-    try:
-        st = os.fstat(fd)
-        if stat.S_ISDIR(st.st_mode):
-            raise ConfigError(f"cannot read {what}: is a folder", path=str(path))
-        if not stat.S_ISREG(st.st_mode):
-            raise ConfigError(f"cannot read {what}: not a regular file (a FIFO, socket or device)",
-                              path=str(path))
-        if st.st_size > max_bytes:
-            raise ConfigError(f"is {st.st_size:,} bytes, more than the {max_bytes:,} a {what} "
-                              "file may have", path=str(path))
-        with os.fdopen(fd, "rb", closefd=False) as fh:
-            raw = fh.read(max_bytes + 1)
-    except OSError as exc:
-        raise ConfigError(f"cannot read {what}: {exc.strerror or exc}", path=str(path)) from None
-    finally:
-        os.close(fd)
-    if len(raw) > max_bytes:
-        raise ConfigError(f"is more than the {max_bytes:,} bytes a {what} file may have",
-                          path=str(path))
-    return raw
+    return read_bytes(path, max_bytes=max_bytes, what=what, error=ConfigError)
 
 
 def read_toml(path: str | Path) -> dict[str, Any]:

@@ -1,14 +1,44 @@
-"""Small file helpers: atomic writes, so that an interrupted command leaves nothing half-written."""
+"""Every file the project reads or writes goes through here: the safe readers and the checked
+atomic writers.
+
+Reading: :func:`read_bytes` (and :func:`read_text`, :func:`read_json`, :func:`read_maybe_gzip`,
+:func:`load_npz`, :func:`file_sha256`) opens the file without blocking (a FIFO never hangs a
+command), refuses anything that is not a regular file (a folder, FIFO, socket or device, named
+in the message), and refuses a file larger than the limit before reading it and again while
+reading it (a file that grows, a ``/proc`` file that claims size 0). The limit is the memory
+budget (:func:`uascma.validate.memory_budget_bytes`, ``UASCMA_MEMORY_BUDGET``) unless the caller
+gives a tighter one; for a gzip file it applies to the decompressed bytes, decompressed in
+chunks, so a gzip bomb is refused after at most the limit.
+
+Writing: :func:`atomic_write` (and :func:`atomic_open`, :func:`atomic_write_bytes`,
+:func:`atomic_write_text`, :func:`atomic_write_json`) writes a fresh temporary file beside the
+target (``mkstemp``: a unique name, created exclusively) and renames it onto the target, so an
+interrupted or failed write (a full disk) leaves the old file or nothing, never a truncated file
+under the final name. A target that exists and is a symbolic link, folder, FIFO, socket or
+device is refused. :func:`open_append` opens a log for appending without following a symbolic
+link, and only if it is a regular file.
+"""
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
 import os
+import stat
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
+from uascma.errors import ConfigError, ModelFileError, UascmaError
+
+#: the error a reader raises: :class:`ConfigError` (configs, maps) or :class:`ModelFileError`
+#: (model files, policies, stores' manifests), or any subclass of either
+ReadError = type[ConfigError] | type[ModelFileError]
+
+#: bytes read or decompressed at a time
+_CHUNK = 1 << 20
 
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
@@ -19,38 +49,371 @@ def default_cache_dir() -> Path:
     return base / "uascma"
 
 
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a temporary file beside ``path``, then rename it onto ``path``.
+def _kind(mode: int) -> str:
+    """What a file that is not a regular file is, for an error message."""
+    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
+                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
+                       (stat.S_ISBLK, "a block device"), (stat.S_ISLNK, "a symbolic link")):
+        if test(mode):
+            return name
+    return "not a regular file"
 
-    The rename is atomic on POSIX file systems: readers see the old file or the new one, never a
-    partial one. On any error the temporary file is removed and ``path`` is left untouched.
+
+def _fail(error: ReadError, message: str, path: Path, key: str | None) -> UascmaError:
+    if issubclass(error, ConfigError):
+        return error(message, path=str(path), key=key)
+    return error(message, path=str(path))
+
+
+def read_limit(max_bytes: int | None = None) -> int:
+    """The most bytes a reader takes: the memory budget, or ``max_bytes`` if it is tighter."""
+    from uascma.validate import memory_budget_bytes
+
+    budget = memory_budget_bytes()
+    return budget if max_bytes is None else min(int(max_bytes), budget)
+
+
+def _limit_text(limit: int, max_bytes: int | None) -> str:
+    from uascma.validate import BUDGET_ENV
+
+    if max_bytes is not None and limit == max_bytes:
+        return f"the {limit:,} bytes"
+    return f"the memory budget of {limit:,} bytes ({BUDGET_ENV})"
+
+
+@contextlib.contextmanager
+def open_regular(path: str | os.PathLike[str], *, what: str = "file",
+                 error: ReadError = ConfigError, key: str | None = None,
+                 max_bytes: int | None = None) -> Iterator[tuple[IO[bytes], int]]:
+    """``with open_regular(path) as (fh, size):`` a binary handle on ``path`` and its size.
+
+    The file is opened with ``O_NONBLOCK`` (opening a FIFO does not wait for a writer), then
+    checked on the open descriptor: it must be a regular file of at most :func:`read_limit`
+    bytes. A symbolic link is followed (a config may be a link); a dangling one is "not found".
+
+    Raises:
+        ConfigError or ModelFileError (``error``): missing, not a regular file (which kind it is),
+            unreadable, or too large; the message names the file (and ``key``).
     """
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    os.close(fd)
+    limit = read_limit(max_bytes)
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | os.O_CLOEXEC)
+    except FileNotFoundError:
+        raise _fail(error, f"{what} file not found, cannot read it", path, key) from None
+    except OSError as exc:
+        reason = exc.strerror or str(exc)
+        if exc.errno == errno.ENXIO:  # a socket (or a device without its driver)
+            with contextlib.suppress(OSError):
+                reason = _kind(os.stat(path).st_mode)
+        raise _fail(error, f"cannot read {what}: {reason}", path, key) from None
+    try:
+        st = os.fstat(fd)
+        if stat.S_ISDIR(st.st_mode):
+            raise _fail(error, f"cannot read {what}: is a folder", path, key)
+        if not stat.S_ISREG(st.st_mode):
+            raise _fail(error, f"cannot read {what}: not a regular file ({_kind(st.st_mode)})",
+                        path, key)
+        if st.st_size > limit:
+            raise _fail(error, f"is {st.st_size:,} bytes, more than "
+                        f"{_limit_text(limit, max_bytes)} a {what} file may have", path, key)
+        os.set_blocking(fd, True)
+        fh = os.fdopen(fd, "rb", closefd=True)
+    except BaseException:
+        os.close(fd)
+        raise
+    with fh:
+        try:
+            yield fh, st.st_size
+        except OSError as exc:
+            raise _fail(error, f"cannot read {what}: {exc.strerror or exc}", path, key) from None
+
+
+def read_bytes(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+               what: str = "file", error: ReadError = ConfigError,
+               key: str | None = None) -> bytes:
+    """The bytes of the regular file ``path``, at most :func:`read_limit` of them (see
+    :func:`open_regular` for the checks and the errors)."""
+    limit = read_limit(max_bytes)
+    with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
+        raw = fh.read(limit + 1)
+    if len(raw) > limit:  # it grew, or claims a size it does not have (/proc)
+        raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file may "
+                    "have", Path(path), key)
+    return raw
+
+
+def read_text(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+              what: str = "file", error: ReadError = ConfigError,
+              key: str | None = None) -> str:
+    """:func:`read_bytes` decoded as UTF-8 (an error naming the file if it is not)."""
+    raw = read_bytes(path, max_bytes=max_bytes, what=what, error=error, key=key)
+    try:
+        return raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise _fail(error, f"{what} file is not UTF-8 text ({exc.reason} at byte {exc.start})",
+                    Path(path), key) from None
+
+
+def read_json(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+              what: str = "file", error: ReadError = ConfigError,
+              key: str | None = None) -> Any:
+    """:func:`read_text` parsed as JSON (an error naming the file if it is not JSON)."""
+    text = read_text(path, max_bytes=max_bytes, what=what, error=error, key=key)
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise _fail(error, f"{what} file is not valid JSON: {exc}", Path(path), key) from None
+    except RecursionError:
+        raise _fail(error, f"{what} file is not valid JSON: nested too deeply", Path(path),
+                    key) from None
+
+
+def read_maybe_gzip(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+                    what: str = "file", error: ReadError = ConfigError,
+                    key: str | None = None) -> bytes:
+    """The bytes of ``path``, decompressed if it is gzip data (recognised by its magic bytes).
+
+    The limit (:func:`read_limit`) applies to the compressed file and to the **decompressed**
+    bytes, which are produced a chunk at a time: a gzip bomb is refused once the limit is
+    passed, having used about the limit's memory.
+    """
+    import gzip
+    import zlib
+
+    limit = read_limit(max_bytes)
+    path = Path(path)
+    with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
+        magic = fh.read(2)
+        fh.seek(0)
+        if magic != b"\x1f\x8b":
+            raw = fh.read(limit + 1)
+            if len(raw) > limit:
+                raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file "
+                            "may have", path, key)
+            return raw
+        parts: list[bytes] = []
+        total = 0
+        try:
+            with gzip.GzipFile(fileobj=fh, mode="rb") as gz:
+                while chunk := gz.read(min(_CHUNK, limit + 1 - total)):
+                    parts.append(chunk)
+                    total += len(chunk)
+                    if total > limit:
+                        raise _fail(error, f"gzip data decompressed to more than "
+                                    f"{_limit_text(limit, max_bytes)} a {what} file may have; "
+                                    "refusing the rest", path, key)
+        except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
+            raise _fail(error, f"corrupt gzip data: {exc}", path, key) from None
+    return b"".join(parts)
+
+
+def file_sha256(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+                what: str = "file", error: ReadError = ConfigError,
+                key: str | None = None) -> str:
+    """The SHA-256 (hex) of the regular file ``path``, read a chunk at a time (for cache and
+    store keys); the same checks and errors as :func:`open_regular`."""
+    import hashlib
+
+    limit = read_limit(max_bytes)
+    h = hashlib.sha256()
+    total = 0
+    with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
+        while chunk := fh.read(_CHUNK):
+            total += len(chunk)
+            if total > limit:
+                raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file "
+                            "may have", Path(path), key)
+            h.update(chunk)
+    return h.hexdigest()
+
+
+def load_npz(path: str | os.PathLike[str], *, max_bytes: int | None = None,
+             what: str = ".npz", error: ReadError = ModelFileError) -> dict[str, Any]:
+    """The arrays of the ``.npz`` file ``path`` (``allow_pickle=False``), as a dict.
+
+    The file is checked as by :func:`open_regular`, and the sizes its members declare once
+    decompressed are added up and refused above :func:`read_limit` before any is unpacked
+    (the zip reader stops at the declared size, so a member cannot expand further).
+
+    Raises:
+        ModelFileError (``error``): not a regular file, too large, not an ``.npz`` archive, or
+            a member that is not a plain array.
+    """
+    import zipfile
+
+    import numpy as np
+
+    limit = read_limit(max_bytes)
+    path = Path(path)
+    with open_regular(path, what=what, error=error, max_bytes=max_bytes) as (fh, _):
+        try:
+            loaded = np.load(fh, allow_pickle=False)
+        except (ValueError, EOFError, OSError, zipfile.BadZipFile) as exc:
+            raise _fail(error, f"not a valid {what} file: {exc}", path, None) from None
+        if not isinstance(loaded, np.lib.npyio.NpzFile):
+            raise _fail(error, f"not a {what} archive (a single array)", path, None)
+        with loaded as z:
+            declared = sum(info.file_size for info in z.zip.infolist())
+            if declared > limit:
+                raise _fail(error, f"its arrays unpack to {declared:,} bytes, more than "
+                            f"{_limit_text(limit, max_bytes)} a {what} file may have", path,
+                            None)
+            try:
+                return {name: z[name] for name in z.files}
+            except (ValueError, EOFError, OSError, zipfile.BadZipFile) as exc:
+                raise _fail(error, f"not a valid {what} file: {exc}", path, None) from None
+
+
+# --- writing ---------------------------------------------------------------------------------
+
+class FileWriteError(UascmaError, OSError):
+    """A file cannot be written (its target is refused, or the write failed: a full disk, no
+    permission); also an :class:`OSError`, so that a caller that tolerates a failed cache write
+    (``except OSError``) still does."""
+
+
+def check_write_target(path: str | os.PathLike[str]) -> int | None:
+    """Refuse to write onto ``path`` if it exists and is not a regular file (a symbolic link,
+    folder, FIFO, socket or device); returns the mode bits of the regular file it replaces
+    (``None`` if there is none).
+
+    Raises:
+        FileWriteError: naming the path and what it is.
+    """
+    path = Path(path)
+    try:
+        st = os.lstat(path)
+    except FileNotFoundError:
+        return None
+    except OSError as exc:
+        raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}") from None
+    if stat.S_ISLNK(st.st_mode):
+        raise FileWriteError(f"{path}: exists and is a symbolic link; refusing to write through "
+                          "it (remove it or write elsewhere)")
+    if not stat.S_ISREG(st.st_mode):
+        raise FileWriteError(f"{path}: exists and is {_kind(st.st_mode)}, not a regular file; "
+                             "refusing to replace it")
+    return stat.S_IMODE(st.st_mode)
+
+
+def _default_mode() -> int:
+    umask = os.umask(0)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+@contextlib.contextmanager
+def _atomic_target(path: str | os.PathLike[str]) -> Iterator[tuple[int, Path]]:
+    """A fresh temporary file beside ``path`` (descriptor, path), renamed onto ``path`` when the
+    ``with`` body ends normally and removed if it raises."""
+    path = Path(path)
+    mode = check_write_target(path)
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        # mkstemp: a unique name, O_CREAT | O_EXCL (never an existing file or a planted link)
+        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
+    except OSError as exc:
+        raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}") from None
     tmp = Path(tmp_name)
     try:
-        write(tmp)
-        # mkstemp creates 0600; give the file the permissions a plain open() would
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
+        try:
+            yield fd, tmp
+        finally:
+            with contextlib.suppress(OSError):
+                os.close(fd)
+        # mkstemp creates 0600; give the file the mode of the one it replaces, else the mode a
+        # plain open() would
+        os.chmod(tmp, _default_mode() if mode is None else mode)
+        check_write_target(path)  # nothing was planted there meanwhile
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         tmp.unlink(missing_ok=True)
+        if isinstance(exc, OSError) and not isinstance(exc, FileWriteError):
+            raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}; the "
+                                 "file was left as it was") from exc
         raise
-    return path
+
+
+def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
+    """Call ``write(tmp)`` on a fresh temporary file beside ``path``, then rename it onto
+    ``path``.
+
+    The rename is atomic on POSIX file systems: readers see the old file or the new one, never a
+    partial one. On any error (a full disk) the temporary file is removed and ``path`` is left
+    untouched. A ``path`` that exists and is not a regular file is refused
+    (:func:`check_write_target`).
+    """
+    with _atomic_target(path) as (_fd, tmp):
+        write(tmp)
+    return Path(path)
+
+
+@contextlib.contextmanager
+def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
+    """``with atomic_open(path, "w") as fh:`` a handle on a fresh temporary file (text, UTF-8,
+    or ``"wb"``) that replaces ``path`` when the block ends normally, flushed to disk first;
+    the same guarantees and checks as :func:`atomic_write`."""
+    if mode not in ("w", "wb"):
+        raise ValueError(f"atomic_open: mode {mode!r} is not 'w' or 'wb'")
+    with _atomic_target(path) as (fd, _tmp):
+        fh = (os.fdopen(os.dup(fd), "wb") if mode == "wb"
+              else os.fdopen(os.dup(fd), "w", encoding="utf-8", newline=""))
+        with fh:
+            yield fh
+            fh.flush()
+            os.fsync(fh.fileno())
+
+
+def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
+    """Write ``data`` to ``path`` atomically."""
+    with atomic_open(path, "wb") as fh:
+        fh.write(data)
+    return Path(path)
 
 
 def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
-    return atomic_write(path, lambda tmp: tmp.write_text(text, encoding="utf-8"))
+    with atomic_open(path, "w") as fh:
+        fh.write(text)
+    return Path(path)
 
 
 def atomic_write_json(path: str | Path, data: Any) -> Path:
     """Write ``data`` as indented, strict JSON to ``path`` atomically (see :func:`dumps`)."""
     return atomic_write_text(path, dumps(data, indent=2, what=str(path)) + "\n")
+
+
+def open_append(path: str | os.PathLike[str]) -> IO[str]:
+    """A text handle appending to the log ``path`` (created if missing), opened without
+    following a symbolic link and only if it is a regular file.
+
+    Raises:
+        UascmaError: ``path`` is a symbolic link, folder, FIFO, socket or device.
+    """
+    path = Path(path)
+    try:
+        fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT | os.O_NOFOLLOW
+                     | os.O_NONBLOCK | os.O_CLOEXEC, 0o666)
+    except OSError as exc:
+        if exc.errno in (errno.ELOOP, errno.EMLINK):
+            raise UascmaError(f"{path}: is a symbolic link; refusing to append through it") \
+                from None
+        if exc.errno in (errno.ENXIO, errno.EISDIR):
+            with contextlib.suppress(OSError):
+                raise UascmaError(f"{path}: is {_kind(os.lstat(path).st_mode)}, not a regular "
+                                  "file; refusing to append to it") from None
+        raise
+    try:
+        st = os.fstat(fd)
+        if not stat.S_ISREG(st.st_mode):
+            raise UascmaError(f"{path}: is {_kind(st.st_mode)}, not a regular file; refusing "
+                              "to append to it")
+        os.set_blocking(fd, True)
+        return os.fdopen(fd, "a", encoding="utf-8")
+    except BaseException:
+        os.close(fd)
+        raise
 
 
 def dumps(data: Any, *, what: str = "JSON output", **kwargs: Any) -> str:
@@ -62,8 +425,6 @@ def dumps(data: Any, *, what: str = "JSON output", **kwargs: Any) -> str:
     try:
         return json.dumps(data, allow_nan=False, **kwargs)
     except ValueError as exc:
-        from uascma.errors import UascmaError
-
         where = _non_finite_at(data)
         if where is None:
             raise

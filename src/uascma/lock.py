@@ -4,16 +4,20 @@ The lock is ``fcntl.flock`` on ``DIR/.lock``, held by the open file for the whol
 processes forked by the run close their copy). The kernel drops it when the process exits,
 however it exits (a crash, ``kill -9``), so a stale lock cannot outlive its holder; the file's
 content (pid, host, start time) only serves to name the holder in the error a second run gets.
-Status-only commands do not take it.
+Status-only commands do not take it. The lock file is opened without following a symbolic link
+and used only if it is a regular file with no other name, so a planted ``.lock`` can never make
+a run truncate someone else's file.
 """
 
 from __future__ import annotations
 
 import contextlib
+import errno
 import fcntl
 import json
 import os
 import socket
+import stat
 import time
 from pathlib import Path
 from types import TracebackType
@@ -40,12 +44,32 @@ class FolderBusyError(UascmaError):
     """Another process holds the folder's lock."""
 
 
+class LockFileError(UascmaError):
+    """The folder's ``.lock`` is a symbolic link or not a regular file (or cannot be opened)."""
+
+
+def _kind_of(path: Path) -> str | None:
+    """What ``path`` is when it is not a regular file ("a symbolic link", "a folder", ...)."""
+    try:
+        mode = os.lstat(path).st_mode
+    except OSError:
+        return None
+    for test, name in ((stat.S_ISLNK, "a symbolic link"), (stat.S_ISDIR, "a folder"),
+                       (stat.S_ISFIFO, "a FIFO (named pipe)"), (stat.S_ISSOCK, "a socket"),
+                       (stat.S_ISCHR, "a character device"), (stat.S_ISBLK, "a block device")):
+        if test(mode):
+            return name
+    return None
+
+
 class FolderLock:
     """``with FolderLock(folder):`` holds the exclusive lock of ``folder`` (created if needed).
 
     Raises:
         FolderBusyError: another process holds it; the message names its pid, host and start
             time.
+        LockFileError: ``DIR/.lock`` is a symbolic link, a folder, a FIFO, a socket or a device
+            (it is never followed nor truncated), or a hard link to another file.
     """
 
     FILE = ".lock"
@@ -59,7 +83,7 @@ class FolderLock:
     def acquire(self) -> FolderLock:
         """Take the lock (creating the folder); :class:`FolderBusyError` if it is held."""
         self.folder.mkdir(parents=True, exist_ok=True)
-        fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        fd = self._open()
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
@@ -77,6 +101,39 @@ class FolderLock:
         self._fd = fd
         _HELD.add(fd)
         return self
+
+    def _open(self) -> int:
+        """The lock file's descriptor: created if missing, never through a symbolic link (a
+        planted ``.lock -> victim`` is refused, not truncated), and only a regular file."""
+        try:
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_NONBLOCK
+                         | os.O_CLOEXEC, 0o644)
+        except OSError as exc:
+            if exc.errno == errno.ELOOP:
+                raise LockFileError(f"{self.path}: the lock file of this {self.what} is a "
+                                    "symbolic link; refusing to use it (remove it and run "
+                                    "again)") from None
+            kind = _kind_of(self.path)
+            if kind is not None:
+                raise LockFileError(f"{self.path}: the lock file of this {self.what} is {kind}, "
+                                    "not a regular file; refusing to use it") from None
+            raise LockFileError(f"{self.path}: cannot open the lock file of this {self.what}: "
+                                f"{exc.strerror or exc}") from None
+        try:
+            st = os.fstat(fd)
+            if not stat.S_ISREG(st.st_mode):
+                raise LockFileError(f"{self.path}: the lock file of this {self.what} is "
+                                    f"{_kind_of(self.path) or 'not a regular file'}, not a "
+                                    "regular file; refusing to use it")
+            if st.st_nlink > 1:  # a hard link to some other file, which the lock would clear
+                raise LockFileError(f"{self.path}: the lock file of this {self.what} has "
+                                    f"{st.st_nlink} names (a hard link to another file); "
+                                    "refusing to use it (remove it and run again)")
+            os.set_blocking(fd, True)
+        except BaseException:
+            os.close(fd)
+            raise
+        return fd
 
     def release(self) -> None:
         """Give the lock back (a no-op if it is not held)."""
