@@ -18,7 +18,7 @@ settings read from the configs (route, planner, landing-site rules; the Castagno
 the package version, the source of the modules that compute it, and :data:`FORMAT`. A changed
 input is a new key, so a new entry. An entry that cannot be read (truncated, corrupt, another
 key) is never trusted: it is rebuilt and rewritten, with one line on stderr. Writes go to a
-temporary file renamed into place (:func:`uascma.io.atomic_write`), so concurrent campaign
+temporary file renamed into place (:func:`uascma.io.atomic_open`), so concurrent campaign
 workers read the old file or the new one, never half of one; a cache folder that cannot be
 written costs the speed-up, not the flight.
 
@@ -44,11 +44,13 @@ import numpy as np
 
 import uascma.hifi.world.landing_sites as ls
 from uascma import __version__
+from uascma.errors import ConfigError, ModelFileError
 from uascma.hifi.vehicle import wind as _wind
 from uascma.hifi.vehicle.flight import HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.city import City, LocalFrame
-from uascma.io import atomic_write, default_cache_dir, package_version_bytes
+from uascma.io import atomic_open, default_cache_dir, load_npz, package_version_bytes
+from uascma.io import file_sha256 as _sha256_of_file
 
 if TYPE_CHECKING:
     from uascma.hifi.mission import Mission
@@ -69,7 +71,9 @@ _WIND_CODE = ("uascma.hifi.vehicle.wind", "uascma.hifi.mission_cache")
 
 #: What reading an entry can raise when the file is damaged (a damaged zip member fails its
 #: CRC check: BadZipFile; a truncated header: ValueError).
-_DAMAGED = (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile, zlib.error)
+#: A file planted in its place (a FIFO, a device, an oversized file) is a ModelFileError.
+_DAMAGED = (OSError, ValueError, KeyError, IndexError, EOFError, zipfile.BadZipFile, zlib.error,
+            ModelFileError)
 
 _file_hashes: dict[tuple[str, int, int], str] = {}
 
@@ -82,13 +86,21 @@ def cache_folder() -> Path | None:
     return Path(value) if value else default_cache_dir() / "missions"
 
 
-def file_sha256(path: str | Path) -> str:
-    """SHA-256 of a file's bytes (remembered per path, size and mtime in this process)."""
+def file_sha256(path: str | Path, *, what: str = "input") -> str:
+    """SHA-256 of a file's bytes (remembered per path, size and mtime in this process), read
+    a chunk at a time by :func:`uascma.io.file_sha256`: a FIFO, device or folder is refused
+    with a :class:`~uascma.errors.ConfigError` naming the file (``what`` says what it is)."""
     p = Path(path)
-    st = p.stat()
-    memo = (str(p.resolve()), st.st_size, st.st_mtime_ns)
-    if memo not in _file_hashes:
-        _file_hashes[memo] = hashlib.sha256(p.read_bytes()).hexdigest()
+    try:
+        st = p.stat()
+    except OSError:  # missing, a dangling link: the reader says so
+        st = None
+    memo = (str(p.resolve()), st.st_size, st.st_mtime_ns) if st is not None else None
+    if memo is None or memo not in _file_hashes:
+        digest_ = _sha256_of_file(p, what=what, error=ConfigError)
+        if memo is None:
+            return digest_
+        _file_hashes[memo] = digest_
     return _file_hashes[memo]
 
 
@@ -110,7 +122,7 @@ def mission_key(map_path: Path, height_property: str, route: tuple, planner: Pla
     """The key of a mission entry."""
     import uascma.hifi.mission  # noqa: F401  (its source is part of the key)
 
-    return digest({"kind": "mission", "map_sha256": file_sha256(map_path),
+    return digest({"kind": "mission", "map_sha256": file_sha256(map_path, what="map"),
                    "height_property": height_property, "route": [float(x) for x in route],
                    "planner": asdict(planner), "code": _code_sha256(_MISSION_CODE)})
 
@@ -124,8 +136,7 @@ def _read(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] | None:
     """The header and arrays of an entry, or ``None`` when there is none (no notice)."""
     if not path.exists():
         return None
-    with np.load(path, allow_pickle=False) as z:
-        arrays = {k: z[k] for k in z.files}
+    arrays = load_npz(path, what="mission cache entry")  # a regular file, sizes checked
     header = json.loads(str(arrays.pop("header")[()]))
     if header.get("key") != key or header.get("format") != FORMAT:
         raise ValueError("the entry's key does not match its name")
@@ -135,12 +146,9 @@ def _read(path: Path, key: str) -> tuple[dict, dict[str, np.ndarray]] | None:
 def _write(path: Path, key: str, header: dict, arrays: dict[str, np.ndarray]) -> None:
     doc = json.dumps({**header, "key": key, "format": FORMAT})
 
-    def write(tmp: Path) -> None:
-        with tmp.open("wb") as fh:
-            np.savez(fh, header=np.array(doc), **arrays)
-
     try:
-        atomic_write(path, write)
+        with atomic_open(path, "wb") as fh:
+            np.savez(fh, header=np.array(doc), **arrays)
     except OSError as exc:  # a read-only or full cache: fly anyway, uncached
         print(f"uascma: could not write the mission cache {path} ({exc.strerror or exc}); "
               "continuing without it", file=sys.stderr)

@@ -31,7 +31,8 @@ from typing import Any
 
 import numpy as np
 
-from uascma.errors import UascmaError
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import atomic_write_bytes, load_npz
 from uascma.model.calibrate import FactorEstimate
 from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import END_STATES, STATE_NAMES
@@ -45,6 +46,11 @@ FORMAT = "uascma-observation-model-1"
 
 class ObservationModelError(UascmaError):
     """An observation model file that is missing, corrupt or not one."""
+
+
+class ObservationModelFileError(ModelFileError, ObservationModelError):
+    """The observation model file cannot be read: missing, not a regular file (a FIFO, a
+    device), too large (:func:`uascma.io.load_npz`) or not an ``.npz`` archive."""
 
 
 def motor_condition(state: str) -> str:
@@ -163,22 +169,18 @@ class ObservationModel:
                  prior_strength=np.array(self.motor.prior_strength),
                  prior_p_obs=np.array(self.prior_p_obs), matrix=self.matrix(),
                  source=np.array(self.source))
-        tmp = p.with_name(p.name + ".tmp")
-        p.parent.mkdir(parents=True, exist_ok=True)
-        tmp.write_bytes(buf.getvalue())
-        tmp.replace(p)
-        return p
+        return atomic_write_bytes(p, buf.getvalue())
 
 
 def load_observation_model(path: str | Path) -> np.ndarray:
     """The ``(112, 18)`` matrix of an observation model file, checked (each row a
     distribution); a bad file raises :class:`ObservationModelError` naming it."""
     p = Path(path)
-    try:
-        with np.load(p, allow_pickle=False) as z:
-            if str(z["format"]) != FORMAT:
-                raise ObservationModelError(f"{p}: not an observation model ({z['format']})")
-            obs = np.asarray(z["matrix"], dtype=float)
+    try:  # a regular file whose arrays fit the memory budget (never /dev/zero nor a FIFO)
+        z = load_npz(p, what="observation model", error=ObservationModelFileError)
+        if str(z["format"]) != FORMAT:
+            raise ObservationModelError(f"{p}: not an observation model ({z['format']})")
+        obs = np.asarray(z["matrix"], dtype=float)
     except ObservationModelError:
         raise
     except (OSError, ValueError, KeyError) as exc:

@@ -54,17 +54,15 @@ import gzip
 import math
 import os
 import re
-import tempfile
 import warnings
-import zlib
 from collections.abc import Iterator, Sequence
 from pathlib import Path
 
 import numpy as np
 from scipy import sparse
 
-from uascma.configio import read_regular_file
-from uascma.errors import ConfigError, ModelConsistencyError, ModelFileError
+from uascma.errors import ModelConsistencyError, ModelFileError
+from uascma.io import FileWriteError, atomic_write_bytes, read_maybe_gzip
 from uascma.pomdp.tabular import PROBABILITY_TOLERANCE, TabularPOMDP
 from uascma.validate import check_size, memory_budget_bytes
 
@@ -849,16 +847,11 @@ def read_pomdp(path: str | os.PathLike[str]) -> TabularPOMDP:
 
     source = str(path)
     # a parse takes many times the text's size: a file above 1/20 of the memory budget is
-    # refused before reading, and a folder, FIFO or device (/dev/zero) is not read at all
-    try:
-        data = read_regular_file(path, memory_budget_bytes() // 20, what=".pomdp")
-    except ConfigError as exc:
-        raise ModelFileError(str(exc).removeprefix(f"{source}: "), path=source) from None
-    if data[:2] == b"\x1f\x8b":
-        try:
-            data = gzip.decompress(data)
-        except (OSError, EOFError, zlib.error) as exc:
-            raise ModelFileError(f"corrupt gzip data: {exc}", path=source) from exc
+    # refused before reading, a gzip file once 1/20 of the budget has been decompressed (a
+    # chunk at a time: a gzip bomb is never unpacked whole), and a folder, FIFO or device
+    # (/dev/zero) is not read at all
+    data = read_maybe_gzip(path, max_bytes=memory_budget_bytes() // 20, what=".pomdp",
+                           error=ModelFileError)
     # latin-1 never fails; a non-ASCII byte outside a comment is then refused as a bad token
     return parse_pomdp(data.decode("latin-1"), source=source)
 
@@ -1001,30 +994,10 @@ def write_pomdp(pomdp: TabularPOMDP, path: str | os.PathLike[str]) -> None:
         ModelConsistencyError: the model cannot be written.
         ModelFileError: the file cannot be written.
     """
-    target = Path(path)
     data = format_pomdp(pomdp).encode("ascii")
-    if target.suffix == ".gz":
+    if Path(path).suffix == ".gz":
         data = gzip.compress(data, mtime=0)
-    folder = target.parent if str(target.parent) else Path(".")
     try:
-        mode = target.stat().st_mode & 0o777 if target.exists() else 0o644
-        fd, tmp_name = tempfile.mkstemp(dir=folder, prefix=f".{target.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise ModelFileError(f"cannot write the file: {exc.strerror or exc}",
-                             path=str(path)) from exc
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            handle.write(data)
-            handle.flush()
-            os.fsync(handle.fileno())
-        os.chmod(tmp_name, mode)
-        os.replace(tmp_name, target)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp_name)
-        except OSError:
-            pass
-        if isinstance(exc, OSError):
-            raise ModelFileError(f"cannot write the file: {exc.strerror or exc}",
-                                 path=str(path)) from exc
-        raise
+        atomic_write_bytes(path, data)
+    except FileWriteError as exc:  # a refused target, a full disk: the file is left as it was
+        raise ModelFileError(str(exc).removeprefix(f"{path}: "), path=str(path)) from exc

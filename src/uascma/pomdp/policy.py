@@ -17,19 +17,15 @@ from pathlib import Path
 import numpy as np
 
 from uascma.errors import ModelFileError
-from uascma.io import atomic_write
+from uascma.io import atomic_open, load_npz, read_bytes
 
 _FORMAT_TAG = "uascma-alpha-vector-policy-1"
 
 
 def _atomic_write_bytes(path: Path, write) -> None:
     """Write ``write(binary handle)`` to ``path`` atomically (see :mod:`uascma.io`)."""
-
-    def into(tmp: Path) -> None:
-        with tmp.open("wb") as handle:
-            write(handle)
-
-    atomic_write(path, into)
+    with atomic_open(path, "wb") as handle:
+        write(handle)
 
 
 @dataclass(frozen=True, eq=False)
@@ -120,18 +116,16 @@ class AlphaVectorPolicy:
     @classmethod
     def load(cls, path: str | os.PathLike) -> AlphaVectorPolicy:
         """Load a policy written by :meth:`save`; raises ``ModelFileError`` if it is not one."""
-        try:
-            with np.load(path, allow_pickle=False) as data:
-                if "format" not in data or str(data["format"]) != _FORMAT_TAG:
-                    raise ModelFileError("not a uascma alpha-vector policy file",
-                                         path=str(path))
-                alphas = data["alphas"]
-                if alphas.dtype.kind != "f" or not np.isfinite(alphas).all():
-                    raise ModelFileError("the alpha vectors are not finite numbers",
-                                         path=str(path))
-                return cls(alphas=alphas, alpha_actions=data["alpha_actions"],
-                           action_names=tuple(str(x) for x in data["action_names"]),
-                           state_names=tuple(str(x) for x in data["state_names"]))
+        try:  # a regular file whose arrays fit the memory budget (uascma.io.load_npz)
+            data = load_npz(path, what="policy")
+            if "format" not in data or str(data["format"]) != _FORMAT_TAG:
+                raise ModelFileError("not a uascma alpha-vector policy file", path=str(path))
+            alphas = data["alphas"]
+            if alphas.dtype.kind != "f" or not np.isfinite(alphas).all():
+                raise ModelFileError("the alpha vectors are not finite numbers", path=str(path))
+            return cls(alphas=alphas, alpha_actions=data["alpha_actions"],
+                       action_names=tuple(str(x) for x in data["action_names"]),
+                       state_names=tuple(str(x) for x in data["state_names"]))
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise ModelFileError(f"cannot read policy: {exc}", path=str(path)) from None
 
@@ -162,9 +156,10 @@ class AlphaVectorPolicy:
     def load_appl(cls, path: str | os.PathLike, action_names: Sequence[str] = (),
                   state_names: Sequence[str] = ()) -> AlphaVectorPolicy:
         """Read an APPL ``.policy`` file (dense ``Vector`` or ``SparseVector`` entries)."""
+        raw = read_bytes(path, what="APPL policy", error=ModelFileError)  # regular, bounded
         try:
-            root = ET.parse(path).getroot()
-        except (OSError, ET.ParseError) as exc:
+            root = ET.fromstring(raw)
+        except ET.ParseError as exc:
             raise ModelFileError(f"cannot parse APPL policy XML: {exc}", path=str(path)) from None
         return cls._from_appl_root(root, str(path), action_names, state_names)
 

@@ -47,7 +47,7 @@ from uascma.hifi.contingency.config import LandPractSettings, default_landing_co
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
-from uascma.io import atomic_write
+from uascma.io import atomic_open, load_npz
 
 FORMAT_VERSION = 1
 
@@ -217,22 +217,19 @@ class LandPractDatabase:
                    else np.zeros((2, 0))),
         )
 
-        def write(tmp: Path) -> None:
-            with open(tmp, "wb") as f:
-                np.savez(f, **arrays)
-
-        return atomic_write(path, write)
+        with atomic_open(path, "wb") as f:
+            np.savez(f, **arrays)
+        return Path(path)
 
     @staticmethod
     def load(path: str | Path, expected_key: str | None = None) -> LandPractDatabase:
         """Read a database written by :meth:`save`; ModelFileError if it is malformed or its
         key is not ``expected_key``."""
         p = str(path)
-        try:
-            with np.load(path, allow_pickle=False) as z:
-                d = {k: z[k] for k in z.files}
-        except FileNotFoundError:
-            raise ModelFileError("LandPract database not found", path=p) from None
+        try:  # a regular file whose arrays fit the memory budget (uascma.io.load_npz)
+            d = load_npz(path, what="LandPract database")
+        except ModelFileError:
+            raise
         except Exception as e:  # zip or npy errors of a corrupt file
             raise ModelFileError(f"not a LandPract database: {e}", path=p) from None
         need = ("meta", "checkpoints", "entry_checkpoint", "entry_site", "entry_flight_time_s",

@@ -15,18 +15,20 @@ footprint and below that height (Kim & Atkins 2022 build geofences around buildi
 
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass
 from importlib import resources
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import shapely
+from shapely.errors import GEOSException
 from shapely.geometry import shape
 
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle.flight import HeightMap
+from uascma.io import read_json
 from uascma.validate import check_size
 
 WGS84_A_M = 6378137.0
@@ -69,6 +71,74 @@ class LocalFrame:
         return (self.lon0_deg + np.asarray(x_m) / sx, self.lat0_deg + np.asarray(y_m) / sy)
 
 
+#: Largest map file read (the packaged Manhattan map is 3.7 MB); the memory budget
+#: (:func:`uascma.io.read_limit`) may set a lower limit. Checked before the file is read.
+MAX_MAP_BYTES = 256 * 2**20
+
+
+def read_map(path: str | Path) -> dict[str, Any]:
+    """The GeoJSON FeatureCollection of the map file ``path``, checked: a regular file of at
+    most :data:`MAX_MAP_BYTES` and the memory budget (never a FIFO or a device), JSON, a
+    ``features`` list whose Polygon and MultiPolygon geometries have well-formed, finite,
+    numeric coordinates.
+
+    Raises:
+        ConfigError: naming the file (key ``city.map``), the feature and what is wrong.
+    """
+    p = Path(path)
+    doc = read_json(p, max_bytes=MAX_MAP_BYTES, what="map", error=ConfigError, key="city.map")
+
+    def bad(message: str) -> ConfigError:
+        return ConfigError(message, key="city.map", path=str(p))
+
+    if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
+        raise bad("map must be a GeoJSON FeatureCollection")
+    features = doc.get("features")
+    if not isinstance(features, list):
+        raise bad("a FeatureCollection needs a 'features' list" if features is None else
+                  f"'features' must be a list, not {type(features).__name__}")
+    for k, f in enumerate(features):
+        if not isinstance(f, dict):
+            raise bad(f"feature {k}: must be a GeoJSON Feature (an object), not "
+                      f"{type(f).__name__}")
+        g = f.get("geometry")
+        if g is not None and not isinstance(g, dict):
+            raise bad(f"feature {k}: 'geometry' must be an object or null, not "
+                      f"{type(g).__name__}")
+        props = f.get("properties")
+        if props is not None and not isinstance(props, dict):
+            raise bad(f"feature {k}: 'properties' must be an object or null, not "
+                      f"{type(props).__name__}")
+        if g is None or g.get("type") not in ("Polygon", "MultiPolygon"):
+            continue
+        problem = _coordinates_problem(g.get("coordinates"), g["type"])
+        if problem is not None:
+            raise bad(f"feature {k}: {g['type']} coordinates {problem}")
+    return doc
+
+
+def _coordinates_problem(coords: Any, kind: str) -> str | None:
+    """What is wrong with a Polygon's or MultiPolygon's ``coordinates`` (``None``: nothing)."""
+    polygons = coords if kind == "MultiPolygon" else [coords]
+    if not isinstance(coords, list):
+        return f"must be a list, not {type(coords).__name__}"
+    for i, rings in enumerate(polygons):
+        where = f"[{i}]" if kind == "MultiPolygon" else ""
+        if not isinstance(rings, list) or not rings:
+            return f"{where}: a polygon must be a non-empty list of rings"
+        for j, ring in enumerate(rings):
+            if not isinstance(ring, list) or len(ring) < 4:
+                return f"{where}[{j}]: a ring must be a list of at least 4 positions"
+            for n, pos in enumerate(ring):
+                if not isinstance(pos, list) or not 2 <= len(pos) <= 3:
+                    return f"{where}[{j}][{n}]: a position must be [lon, lat] or [lon, lat, alt]"
+                for x in pos:
+                    if isinstance(x, bool) or not isinstance(x, int | float) \
+                            or not math.isfinite(x):
+                        return f"{where}[{j}][{n}]: {x!r} is not a finite number"
+    return None
+
+
 class City:
     """Buildings as prisms (footprint polygon in local metres, roof height m).
 
@@ -98,16 +168,7 @@ class City:
         ``bbox_local_m``: (x0, y0, x1, y1) m in ``frame``; None keeps all.
         """
         p = Path(path) if path is not None else default_map_path()
-        try:
-            doc = json.loads(p.read_text())
-        except FileNotFoundError:
-            raise ConfigError("map file not found", key="city.map", path=str(p)) from None
-        except json.JSONDecodeError as e:
-            raise ConfigError(f"map file is not valid JSON: {e}", key="city.map",
-                              path=str(p)) from None
-        if not isinstance(doc, dict) or doc.get("type") != "FeatureCollection":
-            raise ConfigError("map must be a GeoJSON FeatureCollection", key="city.map",
-                              path=str(p))
+        doc = read_map(p)
         sx, sy = frame._scales
         polys, hs, names = [], [], []
         ext = [np.inf, np.inf, -np.inf, -np.inf]
@@ -118,9 +179,14 @@ class City:
                 continue
             props = f.get("properties") or {}
             h = props.get(height_key)
-            if not isinstance(h, int | float) or h <= 0:
+            if not isinstance(h, int | float) or isinstance(h, bool) or not math.isfinite(h) \
+                    or h <= 0:
                 continue
-            geom = shape(g)
+            try:
+                geom = shape(g)
+            except (ValueError, TypeError, GEOSException) as exc:
+                raise ConfigError(f"feature {k}: not a valid {g['type']}: {exc}",
+                                  key="city.map", path=str(p)) from None
             geom = shapely.transform(
                 geom, lambda c: np.column_stack([(c[:, 0] - frame.lon0_deg) * sx,
                                                  (c[:, 1] - frame.lat0_deg) * sy]))

@@ -23,7 +23,6 @@ from __future__ import annotations
 
 import csv
 import io
-import json
 import math
 from dataclasses import dataclass
 from importlib import resources
@@ -34,7 +33,8 @@ import numpy as np
 import shapely
 
 from uascma.errors import ModelFileError
-from uascma.hifi.world.city import City, LocalFrame
+from uascma.hifi.world.city import City, LocalFrame, read_map
+from uascma.io import read_text
 
 
 @dataclass(frozen=True)
@@ -180,13 +180,13 @@ def parse_castagno_csv(text: str, path: str = "<string>") -> list[CastagnoRow]:
 def load_castagno_csv(path: str | Path | None = None) -> list[CastagnoRow]:
     """Read and validate a Castagno-format CSV (default: the packaged file)."""
     p = Path(path) if path is not None else default_castagno_path()
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise ModelFileError("landing-site file not found", path=str(p)) from None
-    except UnicodeDecodeError as e:
-        raise ModelFileError(f"not UTF-8 text: {e}", path=str(p)) from None
+    text = read_text(p, max_bytes=MAX_SITES_BYTES, what="landing-site", error=ModelFileError)
     return parse_castagno_csv(text, str(p))
+
+
+#: Largest landing-site file read (the packaged one is 108 kB); the memory budget may set a
+#: lower limit
+MAX_SITES_BYTES = 64 * 2**20
 
 
 class CastagnoSites:
@@ -257,10 +257,7 @@ class RoofSites:
         src = Path(self.city.source) if self.city.source else None
         if src is None or not src.exists():
             return out
-        try:
-            doc = json.loads(src.read_text())
-        except (OSError, json.JSONDecodeError):
-            return out
+        doc = read_map(src)  # the map the city was read from, checked the same way
         fr = self.city.frame
         pts = []
         for f in doc.get("features", []):
