@@ -27,7 +27,7 @@ import json
 import os
 import stat
 import tempfile
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
@@ -39,6 +39,8 @@ ReadError = type[ConfigError] | type[ModelFileError]
 
 #: bytes read or decompressed at a time
 _CHUNK = 1 << 20
+#: Largest JSON document (a manifest, a flight summary, a solve record) read back
+MAX_DOCUMENT_BYTES = 64 * 2**20
 
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
@@ -376,6 +378,23 @@ def atomic_write_text(path: str | Path, text: str) -> Path:
     """Write ``text`` (UTF-8) to ``path`` atomically."""
     with atomic_open(path, "w") as fh:
         fh.write(text)
+    return Path(path)
+
+
+def save_figure(fig: Any, path: str | Path, *, dpi: float = 110) -> Path:
+    """Write a matplotlib Figure to ``path`` atomically, in the format of its suffix (PNG by
+    default)."""
+    fmt = Path(path).suffix.lstrip(".").lower() or "png"
+    return atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=dpi))
+
+
+def save_csv(path: str | Path, rows: Any, columns: Sequence[str], *, fmt: str = "%.6g") -> Path:
+    """Write the 2-D array ``rows`` as CSV with the header ``columns``, atomically (the flight
+    folder's time histories)."""
+    import numpy as np
+
+    with atomic_open(path, "w") as fh:
+        np.savetxt(fh, rows, delimiter=",", header=",".join(columns), comments="", fmt=fmt)
     return Path(path)
 
 

@@ -55,8 +55,9 @@ from typing import Any
 
 import numpy as np
 
-from uascma.configio import read_toml
-from uascma.io import atomic_write_json, atomic_write_text
+from uascma.configio import read_toml, read_toml_bytes
+from uascma.errors import ModelFileError
+from uascma.io import atomic_write_json, atomic_write_text, open_append, read_text
 from uascma.model.config import (
     ModelConfig,
     default_config_path,
@@ -306,7 +307,8 @@ class Objective:
         self.cache: dict[str, dict] = {}
         self.evaluations = 0
         if log_path is not None and log_path.exists():
-            for line in log_path.read_text().splitlines():
+            text = read_text(log_path, what="evaluation log", error=ModelFileError)
+            for line in text.splitlines():
                 try:
                     rec = json.loads(line)
                 except json.JSONDecodeError:  # a line cut by a kill: recomputed
@@ -337,8 +339,8 @@ class Objective:
         rec["total"] = rec["objective"] + rec["prior"]
         self.cache[key] = rec
         self.evaluations += 1
-        if self.log_path is not None:
-            with self.log_path.open("a") as fh:
+        if self.log_path is not None:  # never through a link, only onto a regular file
+            with open_append(self.log_path) as fh:
                 fh.write(json.dumps(rec) + "\n")
         return rec
 
@@ -424,8 +426,8 @@ def write_fit_config(base_path: Path, values: Mapping[str, float], out: Path,
     ``source`` strings saying which of their rows were fitted. Validated before it is written."""
     import re
 
-    text = Path(base_path).read_text()
-    base = read_toml(base_path)
+    base, raw = read_toml_bytes(base_path)  # a regular file, checked (uascma.configio)
+    text = raw.decode("utf-8")
     text = text.replace('name = "paper"', 'name = "paper-fit"', 1)
     text = re.sub(r'^description = ".*"$',
                   'description = "The paper\'s CMA MDP with the open numbers fitted to the '

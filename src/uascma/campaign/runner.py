@@ -253,16 +253,14 @@ def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = F
 
 
 def _observation_model_sha256(spec: CampaignSpec) -> str | None:
-    """SHA-256 of the spec's observation model file (None without one)."""
-    import hashlib
+    """SHA-256 of the spec's observation model file (None without one), read a chunk at a
+    time; a FIFO, device or folder is refused (:func:`uascma.io.file_sha256`)."""
+    from uascma.errors import ModelFileError
+    from uascma.io import file_sha256
 
     if spec.observation_model is None:
         return None
-    try:
-        return hashlib.sha256(Path(spec.observation_model).read_bytes()).hexdigest()
-    except OSError as exc:
-        raise UascmaError(f"{spec.observation_model}: cannot read the observation model "
-                          f"({exc.strerror})") from None
+    return file_sha256(spec.observation_model, what="observation model", error=ModelFileError)
 
 
 def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:

@@ -12,7 +12,6 @@ mechanism of our system that makes the difference, with evidence computed here
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import sqlite3
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -41,7 +40,8 @@ from uascma.claims.mechanisms import explain
 from uascma.claims.render import ledger_html, ledger_markdown
 from uascma.claims.table import CellTable
 from uascma.claims.tmat import TMAT_CLAIMS, _part
-from uascma.errors import UascmaError
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import MAX_DOCUMENT_BYTES, read_json
 from uascma.model.config import load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.states import STATE_NAMES
@@ -333,7 +333,8 @@ def evaluate_folder(folder: str | Path, model: str | None = None,
     label = model or facts.label
     meta["config"] = str(config or spec_config or "paper.toml (packaged)")
     case_path = folder / "case-study" / "flight.json"
-    case = json.loads(case_path.read_text()) if case_path.exists() else None
+    case = (read_json(case_path, max_bytes=MAX_DOCUMENT_BYTES, what="flight summary",
+                      error=ModelFileError) if case_path.exists() else None)
 
     claims = []
     for cid in (ids or ORDER):

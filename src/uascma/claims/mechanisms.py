@@ -8,7 +8,6 @@ function for a claim; a claim without one gets the parts that failed as its evid
 
 from __future__ import annotations
 
-import json
 from collections import Counter
 from pathlib import Path
 from typing import Any
@@ -17,6 +16,8 @@ import numpy as np
 
 from uascma.campaign.store import open_existing
 from uascma.campaign.summary import cell_summaries
+from uascma.errors import ModelFileError
+from uascma.io import MAX_DOCUMENT_BYTES, read_json
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, STATE_INDEX, STATE_NAMES
 from uascma.policies.policies import AlphaVectorBeliefPolicy
@@ -200,7 +201,8 @@ def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str):
     (``None`` when the folder holds none)."""
 
     for info_path in sorted((folder / "policies").glob("sarsop-*.json")):
-        info = json.loads(info_path.read_text())
+        info = read_json(info_path, max_bytes=MAX_DOCUMENT_BYTES, what="solve record",
+                         error=ModelFileError)
         if (info.get("config_sha256") == config_sha256 and info.get("battery") == battery
                 and abs(float(info.get("p_obs", -1)) - p_obs) < 1e-9):
             return AlphaVectorPolicy.load(info_path.with_suffix(".npz")), info

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from uascma.cli.common import CLIError, add_config_arg, print_json
+from uascma.validate import out_dir, out_file
 
 
 def _positive(flag: str, value: int) -> None:
@@ -102,7 +103,7 @@ def add_fit(sub: argparse._SubParsersAction) -> None:
     run = fsub.add_parser("run", help="search the open numbers (differential evolution); "
                                       "writes DIR/paper-fit.toml, fit.json, evaluations.jsonl")
     add_config_arg(run)
-    run.add_argument("--out", type=Path, required=True, metavar="DIR",
+    run.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                      help="folder for the results (a rerun resumes from evaluations.jsonl)")
     run.add_argument("--runs-per-cell", type=int, default=300, metavar="N",
                      help="map-mdp runs per (battery, P_o) cell inside the objective "
@@ -124,7 +125,9 @@ def add_fit(sub: argparse._SubParsersAction) -> None:
     ident = fsub.add_parser("identify", help="local sensitivity of the fingerprints to every "
                                              "open parameter (which ones they pin down)")
     add_config_arg(ident)
-    ident.add_argument("--out", type=Path, required=True, metavar="FILE.json")
+    ident.add_argument("--out", type=out_file, required=True, metavar="FILE.json",
+                       help="the sensitivity table (JSON); an existing file is replaced "
+                            "atomically, anything else there (a folder, FIFO, device) refused")
     ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N")
     ident.add_argument("--seed", type=int, default=0)
     ident.set_defaults(handler=_cmd_fit_identify)
@@ -169,7 +172,7 @@ def add_robustness(sub: argparse._SubParsersAction) -> None:
                                             "the open numbers' plausible ranges (resumable)")
     rob.add_argument("spec", type=Path, metavar="SPEC.toml",
                      help="ranges spec (e.g. configs/robustness.toml)")
-    rob.add_argument("--out", type=Path, required=True, metavar="DIR",
+    rob.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                      help="folder for the sweep (DIR/campaign) and its report; a rerun resumes")
     add_executor_args(rob)
     rob.add_argument("--force-new", action="store_true",

@@ -216,20 +216,16 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
 def _cmd_export_model(args: argparse.Namespace) -> int:
     import numpy as np
 
-    from uascma.io import atomic_write
+    from uascma.io import atomic_open
     from uascma.model.mdp import load_cma_mdp
 
     if args.out.suffix != ".npz":
         raise CLIError(f"--out {args.out}: the file name must end in .npz")
     mdp = load_cma_mdp(args.config)
-
-    def write(tmp: Path) -> None:
-        with tmp.open("wb") as fh:
-            np.savez(fh, T=mdp.transitions, R=mdp.rewards, available=mdp.available,
-                     discount=np.float64(mdp.discount), states=np.array(mdp.states, dtype=str),
-                     actions=np.array(mdp.actions, dtype=str))
-
-    atomic_write(args.out, write)
+    with atomic_open(args.out, "wb") as fh:
+        np.savez(fh, T=mdp.transitions, R=mdp.rewards, available=mdp.available,
+                 discount=np.float64(mdp.discount), states=np.array(mdp.states, dtype=str),
+                 actions=np.array(mdp.actions, dtype=str))
     print(f"wrote {args.out}: T {mdp.transitions.shape}, R {mdp.rewards.shape}, "
           f"discount {mdp.discount}")
     return 0

@@ -63,6 +63,7 @@ import numpy as np
 
 from uascma.cma import estimated
 from uascma.hifi.diagnosis.epochs import Epoch
+from uascma.io import atomic_open
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX, STATE_NAMES
 
@@ -212,8 +213,8 @@ class AbstractionLog:
         return np.array([idx[r.observation] for r in self.rows], dtype=int)
 
     def to_csv(self, path) -> None:
-        """Write the rows as CSV with a header."""
-        with open(path, "w") as fh:
+        """Write the rows as CSV with a header (atomically: :func:`uascma.io.atomic_open`)."""
+        with atomic_open(path, "w") as fh:
             fh.write(",".join(self.columns) + "\n")
             extra = self.extra if self.extra_columns else [()] * len(self.rows)
             for r, e in zip(self.rows, extra, strict=True):

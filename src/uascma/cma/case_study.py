@@ -29,7 +29,7 @@ import dataclasses
 from pathlib import Path
 from typing import Any
 
-from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.io import atomic_write_json
 
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
@@ -118,5 +118,5 @@ def run_case_study(out_dir=None, *, cache_dir=None, policy: str | None = None,
         doc = dict(summary_document(rec), reason=rec.reason,
                    events=[[round(t, 3), e] for t, e in rec.events], case_study=rec.extra[
                        "case_study"])
-        (d / "flight.json").write_text(dumps(doc, indent=2, what=str(d / "flight.json")) + "\n")
+        atomic_write_json(d / "flight.json", doc)
     return rec, mon, ex, mission

@@ -73,6 +73,7 @@ from uascma.hifi.world.landing_sites import (
     default_castagno_path,
     usable_sites,
 )
+from uascma.io import atomic_open
 from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import (
     ACTION_INDEX,
@@ -476,8 +477,7 @@ class CMAExecutive:
         """Write ``cma.csv``: every decision (time, state, observation, MAP state and its
         probability, chosen and executed action, note)."""
         p = Path(out_dir) / "cma.csv"
-        p.parent.mkdir(parents=True, exist_ok=True)
-        with open(p, "w") as fh:
+        with atomic_open(p, "w") as fh:  # no truncated file under its name on a full disk
             fh.write("t_s,state,observation,map_state,p_map,chosen,executed,note\n")
             for d in self.decisions:
                 fh.write(f"{d.t_s:g},{d.state},{d.observation},{d.map_state},{d.p_map:.6g},"

@@ -20,7 +20,8 @@ from matplotlib.figure import Figure
 from uascma.campaign.spec import parse_spec
 from uascma.campaign.store import open_existing
 from uascma.campaign.summary import cell_summaries
-from uascma.io import atomic_write, atomic_write_text
+from uascma.errors import ModelFileError
+from uascma.io import atomic_write, atomic_write_text, read_bytes
 from uascma.report.tmat import BATTERY_NAMES, POLICY_STYLE, completion_vs_safety, reward_vs_pobs
 
 #: The paper's figures each of ours corresponds to.
@@ -126,7 +127,7 @@ def make_report(folder: str | Path) -> Path:
     body = [f"<h1>Campaign {html.escape(spec.name)} ({html.escape(spec.simulator)})</h1>",
             f"<p>{sum(s['runs'] for s in summaries)} runs in {len(summaries)} cells.</p>"]
     for kind, path in figures:
-        data = base64.b64encode(path.read_bytes()).decode()
+        data = base64.b64encode(read_bytes(path, what="figure", error=ModelFileError)).decode()
         body.append(f"<figure><img alt='{html.escape(path.stem)}' src='data:image/png;base64,"
                     f"{data}'><figcaption>{html.escape(path.name)}: "
                     f"{html.escape(PAPER_FIGURES[kind])}</figcaption></figure>")

@@ -15,6 +15,7 @@ import numpy as np
 import shapely
 from matplotlib.figure import Figure
 
+from uascma.io import save_figure
 from uascma.model.states import ACTIONS
 from uascma.report.faults import figure_faults
 from uascma.report.flight import (
@@ -64,7 +65,7 @@ def figure_eod(rec, ex, path) -> Path:
         a.grid(alpha=0.3)
     fig.suptitle("EOD and remaining flight time")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return Path(path)
 
 
@@ -85,7 +86,7 @@ def figure_currents(rec, mon, ex, path) -> Path:
     ax.grid(alpha=0.3)
     fig.suptitle("Motor currents (reconfiguration to a quadrotor after the jam)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return Path(path)
 
 
@@ -119,7 +120,7 @@ def figure_actions(rec, ex, path) -> Path:
     axs[0, 1].set_xlim(t_c - 25.0, t_c + 15.0)
     fig.suptitle(f"CMA policy ({rec.extra.get('policy')}): executed action and the abstract state")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return Path(path)
 
 
@@ -163,7 +164,7 @@ def figure_flight_3d(rec, ex, mission, path) -> Path:
     ax.legend(loc="upper left", fontsize=8)
     ax.view_init(elev=32, azim=-125)
     add_map_attribution(fig, mission.city)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return Path(path)
 
 

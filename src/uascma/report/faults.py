@@ -16,6 +16,7 @@ import numpy as np
 from matplotlib.figure import Figure
 
 from uascma.cma.abstraction import Abstraction
+from uascma.io import save_figure
 
 if TYPE_CHECKING:
     from uascma.hifi.diagnosis.faults import FaultMonitor
@@ -72,7 +73,7 @@ def figure_faults(mon: FaultMonitor, path: str | Path,
     fig.tight_layout()
     p = Path(path)
     p.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(p, dpi=90)
+    save_figure(fig, p, dpi=90)
     return p
 
 

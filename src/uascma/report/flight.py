@@ -18,6 +18,7 @@ from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
 from uascma.hifi.vehicle.flight import FlightRecord
 from uascma.hifi.world.city import OSM_ATTRIBUTION, City
+from uascma.io import save_figure
 from uascma.report.faults import figure_faults
 
 if TYPE_CHECKING:
@@ -91,7 +92,7 @@ def figure_map(rec: FlightRecord, mission: Mission, path: Path) -> Path:
     ax.set_ylim(plan[:, 1].min() - pad, plan[:, 1].max() + pad)
     add_map_attribution(fig, mission.city)
     fig.tight_layout()
-    fig.savefig(path, dpi=130)
+    save_figure(fig, path, dpi=130)
     return path
 
 
@@ -120,7 +121,7 @@ def figure_3d(rec: FlightRecord, mission: Mission, path: Path) -> Path:
     ax.legend(loc="upper left")
     ax.view_init(elev=30, azim=-125)
     add_map_attribution(fig, mission.city)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return path
 
 
@@ -160,7 +161,7 @@ def figure_timeseries(rec: FlightRecord, path: Path) -> Path:
         a.grid(alpha=0.3)
     fig.suptitle(f"{rec.exit_status.value}: {rec.flight_time_s:.1f} s, {rec.energy_wh:.2f} Wh")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     return path
 
 

@@ -18,6 +18,7 @@ from matplotlib.collections import PolyCollection
 from matplotlib.figure import Figure
 
 from uascma.hifi.contingency.footprint import ReachLimits, footprint
+from uascma.io import save_figure
 from uascma.report.flight import add_map_attribution
 
 if TYPE_CHECKING:
@@ -70,7 +71,7 @@ def figure_footprint_cone(path: str | Path, speed_m_s: float = 9.0,
              "one thrust direction per curve)", fontsize=7, color="0.3")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return path
 
 
@@ -180,5 +181,5 @@ def _save_site_map(fig: Figure, city: City, path: Path) -> Path:
              ha="left", va="bottom", fontsize=7, color="0.3")
     fig.tight_layout()
     path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=120)
+    save_figure(fig, path, dpi=120)
     return path

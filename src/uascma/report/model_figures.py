@@ -22,7 +22,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from uascma.cma.executive import CMAExecutive
-from uascma.io import atomic_write
+from uascma.io import save_figure as _save_figure
 from uascma.model.config import load_model_config
 from uascma.model.states import FEATURES
 
@@ -275,10 +275,8 @@ def system_figure():
 
 
 def save_figure(fig, path: str | Path) -> Path:
-    """Write a Figure atomically (format from the suffix)."""
-    path = Path(path)
-    fmt = path.suffix.lstrip(".").lower() or "png"
-    return atomic_write(path, lambda tmp: fig.savefig(tmp, format=fmt, dpi=110))
+    """Write a Figure atomically (format from the suffix; :func:`uascma.io.save_figure`)."""
+    return _save_figure(fig, path, dpi=110)
 
 
 #: the files of :func:`write_model_figures`, relative to its folder

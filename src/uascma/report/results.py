@@ -8,15 +8,14 @@ JSON, the transition-matrix vs high-fidelity table), with the command, the commi
 from __future__ import annotations
 
 import datetime as _dt
-import json
 import shutil
 import subprocess
 import sys
 from pathlib import Path
 
 from uascma.claims.ledger import evaluate_folder
-from uascma.errors import UascmaError
-from uascma.io import atomic_write_json, atomic_write_text
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_json
 from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
 from uascma.report.paper_figures import PAPER_FIGURES
 
@@ -48,7 +47,8 @@ def publish(folder: str | Path, docs: str | Path, *, command: str = COMMAND,
     hifi, hifi_meta = campaign_summaries(folder / "hifi")
     table = comparison_markdown(comparison_rows(tmat, hifi), ("matrix", "high fidelity"))
     atomic_write_text(results / "tmat-vs-hifi.md", table)
-    steps = json.loads((folder / "steps.json").read_text())
+    steps = read_json(folder / "steps.json", max_bytes=MAX_DOCUMENT_BYTES,
+                      what="reproduction manifest", error=ModelFileError)
     commit = commit or _commit(docs.resolve().parent)
     date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d")
     counts = ledger.counts()

@@ -20,7 +20,14 @@ from pathlib import Path
 
 from uascma import __version__
 from uascma.claims.ledger import evaluate_folder
-from uascma.io import atomic_write_json, atomic_write_text
+from uascma.errors import ModelFileError
+from uascma.io import (
+    MAX_DOCUMENT_BYTES,
+    atomic_write_json,
+    atomic_write_text,
+    read_bytes,
+    read_json,
+)
 from uascma.report.campaign import markdown_table_html
 from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
 from uascma.report.model_figures import write_model_figures
@@ -43,8 +50,10 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
                                 ("matrix", "high fidelity"))
 
     steps = read_manifest(folder / "steps.json").get("steps", {})
-    explain = json.loads((folder / "mdp" / "explain.json").read_text())
-    case = json.loads((folder / "case-study" / "flight.json").read_text())
+    explain = read_json(folder / "mdp" / "explain.json", max_bytes=MAX_DOCUMENT_BYTES,
+                        what="MDP explanation", error=ModelFileError)
+    case = read_json(folder / "case-study" / "flight.json", max_bytes=MAX_DOCUMENT_BYTES,
+                     what="flight summary", error=ModelFileError)
     mode = "quick" if quick else "full (the paper's sizes)"
     hifi_runs = sum(s["runs"] for s in hifi)
     tmat_runs = sum(s["runs"] for s in tmat)
@@ -85,7 +94,8 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
                 body.append(f"<p class='missing'>{html.escape(f)}: not produced by this run's "
                             "campaigns</p>")
                 continue
-            data = base64.b64encode((folder / f).read_bytes()).decode()
+            data = base64.b64encode(read_bytes(folder / f, what="figure",
+                                               error=ModelFileError)).decode()
             body.append(f"<figure><img alt='{html.escape(f)}' src='data:image/png;base64,{data}'>"
                         f"<figcaption>{html.escape(f)}</figcaption></figure>")
         body.append("</section>")

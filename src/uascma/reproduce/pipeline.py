@@ -31,8 +31,8 @@ from typing import Any
 
 from uascma.campaign import load_spec, run_campaign
 from uascma.configio import packaged_config_path
-from uascma.errors import UascmaError
-from uascma.io import atomic_write_json, atomic_write_text
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_text
 from uascma.model.mdp import load_cma_mdp
 from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
 from uascma.report.campaign import make_report
@@ -156,7 +156,8 @@ def read_manifest(path: Path) -> dict[str, Any]:
     if not path.exists():
         return {}
     try:
-        manifest = json.loads(path.read_text(encoding="utf-8"))
+        manifest = json.loads(read_text(path, max_bytes=MAX_DOCUMENT_BYTES,
+                                        what="reproduction manifest", error=ModelFileError))
     except (ValueError, UnicodeDecodeError) as exc:
         raise UascmaError(f"{path}: corrupt reproduction manifest ({exc}); delete it to redo "
                           "the steps (the campaigns resume from their stores)") from None

@@ -54,6 +54,7 @@ from uascma.hifi.diagnosis.loop import CompiledFaultLayer
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.degradation import LowVoltageEvent
 from uascma.hifi.vehicle.motor import BearingParams, BearingSpallModel, SpallFault, motor_margin
+from uascma.io import save_csv
 from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
 
 
@@ -571,11 +572,8 @@ class FaultMonitor:
         n = len(self.motor_current_log[0]) - 1 if self.motor_current_log else 0
         sec = np.hstack([np.asarray(self.second_log), np.asarray(self.motor_current_log)[:, 1:]])
         cols = list(SECOND_FAULT_COLUMNS) + [f"motor_current_{k + 1}_a" for k in range(n)]
-        p1 = d / "faults_1hz.csv"
-        np.savetxt(p1, sec, delimiter=",", header=",".join(cols), comments="", fmt="%.6g")
+        p1 = save_csv(d / "faults_1hz.csv", sec, cols)  # atomically, as every flight file
         nm = len(self.imm_log[0]) - 2 if self.imm_log else 0
-        p2 = d / "imm.csv"
         icols = ["t_s", "map_mode", "p_nominal"] + [f"p_rotor_{k}_out" for k in range(1, nm)]
-        np.savetxt(p2, np.asarray(self.imm_log).reshape(-1, nm + 2), delimiter=",",
-                   header=",".join(icols), comments="", fmt="%.6g")
+        p2 = save_csv(d / "imm.csv", np.asarray(self.imm_log).reshape(-1, nm + 2), icols)
         return [p1, p2, *(self.observer.save(d) if self.observer is not None else [])]

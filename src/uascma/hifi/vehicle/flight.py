@@ -33,7 +33,7 @@ from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.battery import Battery, reachability_margin
 from uascma.hifi.vehicle.control import ControlGains
 from uascma.hifi.vehicle.trajectory import Trajectory
-from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.io import atomic_write_json, save_csv
 
 
 class ExitStatus(enum.Enum):
@@ -178,17 +178,17 @@ class FlightRecord:
         }
 
     def save(self, out_dir: str | Path) -> list[Path]:
-        """Write ``flight.json`` (summary, reason, events), ``log.csv`` and ``seconds.csv``."""
+        """Write ``flight.json`` (summary, reason, events), ``log.csv`` and ``seconds.csv``, each
+        atomically (:func:`uascma.io.atomic_open`: a failed write, a full disk, leaves no
+        truncated file under its name)."""
         d = Path(out_dir)
         d.mkdir(parents=True, exist_ok=True)
         cols = LOG_COLUMNS + [f"rotor_speed_{k + 1}_rad_s" for k in range(self.n_rotors)]
         paths = [d / "flight.json", d / "log.csv", d / "seconds.csv"]
         doc = dict(self.summary(), reason=self.reason, events=[[t, e] for t, e in self.events])
-        paths[0].write_text(dumps(doc, indent=2, what=str(paths[0])) + "\n")
-        np.savetxt(paths[1], self.log, delimiter=",", header=",".join(cols), comments="",
-                   fmt="%.6g")
-        np.savetxt(paths[2], self.seconds, delimiter=",", header=",".join(SECOND_COLUMNS),
-                   comments="", fmt="%.6g")
+        atomic_write_json(paths[0], doc)
+        save_csv(paths[1], self.log, cols)
+        save_csv(paths[2], self.seconds, SECOND_COLUMNS)
         return paths
 
 
