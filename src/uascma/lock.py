@@ -19,6 +19,7 @@ import os
 import socket
 import stat
 import time
+from collections.abc import Iterator
 from pathlib import Path
 from types import TracebackType
 
@@ -169,3 +170,30 @@ def _describe(info: dict) -> str:
         return "another process (it has not written its name yet)"
     return (f"pid {info.get('pid', '?')} on {info.get('host', '?')}, started "
             f"{info.get('started', '?')}")
+
+
+@contextlib.contextmanager
+def locked_output(folder: str | Path | None, *, what: str = "folder") -> Iterator[None]:
+    """``with locked_output(DIR, what="flight folder"):`` hold ``DIR``'s lock for a command that
+    writes into it (a no-op for ``None``: the command writes no folder). A second run on the
+    same folder is refused at once (:class:`FolderBusyError`, naming the holder). If the run
+    fails and the folder did not exist before, the folder the lock created is removed again
+    when nothing but the lock file is in it (a refused run leaves nothing behind)."""
+    if folder is None:
+        yield
+        return
+    folder = Path(folder)
+    existed = folder.exists()
+    lock = FolderLock(folder, what=what)
+    lock.acquire()
+    ok = False
+    try:
+        yield
+        ok = True
+    finally:
+        lock.release()
+        if not ok and not existed:
+            with contextlib.suppress(OSError):
+                if [p.name for p in folder.iterdir()] == [FolderLock.FILE]:
+                    lock.path.unlink()
+                    folder.rmdir()

@@ -20,18 +20,22 @@ def add_case_study_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentP
 
 
 def cmd_case_study(args: argparse.Namespace) -> int:
-    """Run the case study and print its sequence."""
+    """Run the case study and print its sequence. The run holds the folder lock of ``--out``
+    (:func:`uascma.lock.locked_output`) until its last file is written: a second run on the
+    same folder is refused, naming the first."""
     from uascma.cma.case_study import run_case_study
     from uascma.errors import UascmaError
+    from uascma.lock import locked_output
     from uascma.policies.build import POLICY_NAMES
 
     if args.policy is not None and args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
-    rec, mon, ex, mission = run_case_study(args.out, policy=args.policy)
-    if not args.no_figures:
-        from uascma.report.case_study import write_case_figures
+    with locked_output(args.out, what="case-study folder"):
+        rec, mon, ex, mission = run_case_study(args.out, policy=args.policy)
+        if not args.no_figures:
+            from uascma.report.case_study import write_case_figures
 
-        write_case_figures(rec, mon, ex, mission, args.out)
+            write_case_figures(rec, mon, ex, mission, args.out)
     s = rec.extra
     print(f"spall on rotor {s['spall_rotor']} at {s['spall_time_s']} s, jam at "
           f"{s['jam_time_s']} s, IMM declared rotor {s['detected_rotor']} at "

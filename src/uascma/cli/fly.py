@@ -68,7 +68,19 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 
 def cmd_fly(args: argparse.Namespace) -> int:
-    """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
+    """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary).
+
+    With ``--out DIR`` the run holds ``DIR``'s folder lock (:func:`uascma.lock.locked_output`)
+    from before the flight until its last file is written: a second run on the same folder is
+    refused at once, naming the first, instead of mixing two flights' rows in one log.
+    """
+    from uascma.lock import locked_output
+
+    with locked_output(args.out, what="flight folder"):
+        return _cmd_fly(args)
+
+
+def _cmd_fly(args: argparse.Namespace) -> int:
     from uascma.hifi import compiled_flight
 
     compiled_flight.prebuild()  # a first flight compiles its kernels while it plans the mission
