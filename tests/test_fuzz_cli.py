@@ -6,10 +6,19 @@ ends with exit code 0 (or 1 where a command reports a failed check) or with exit
 exactly one line ``uascma: error: ...`` on stderr, never a traceback; and a config that loads
 holds only finite numbers.
 
+File attacks: every option or config key that names an input file (configs, ``--config``,
+``.pomdp`` files, ``--observation-model``, the city map, campaign specs and their
+``observation_model``, store folders) gets a device (``/dev/zero``, ``/dev/urandom``,
+``/dev/null``), a FIFO, a Unix socket, a dangling symbolic link, a link loop, a folder, a gzip
+bomb or a sparse file claiming 1 TiB; every ``--out`` gets a symbolic link to a victim file, a
+FIFO, a device, or a file where a folder is expected. Beyond the property above, nothing may be
+written outside the target folder: a sentinel tree and the victim are checked after each input.
+
 The default suite runs a few dozen inputs per property; the ``slow`` variants run
-``UASCMA_FUZZ_CLI_EXAMPLES`` (default 10 000) argument lists and ``UASCMA_FUZZ_EXAMPLES``
-(default 13 000) edits of each of the seven config kinds, over 10^5 in all (BENCHMARKS.md).
-Everything runs in-process through ``main(argv)``.
+``UASCMA_FUZZ_CLI_EXAMPLES`` (default 10 000) argument lists, ``UASCMA_FUZZ_EXAMPLES``
+(default 13 000) edits of each of the seven config kinds, over 10^5 in all (BENCHMARKS.md), and
+``UASCMA_FUZZ_FILE_EXAMPLES`` (default 3 000) file attacks. Everything runs in-process through
+``main(argv)``.
 """
 
 from __future__ import annotations
@@ -304,6 +313,182 @@ def test_fuzz_model_config_through_the_cli(places, tmp_path):
         check_cli(["model", "info", "--config", str(target)])
 
     prop()
+
+
+# --- file attacks: devices, FIFOs, sockets, links, bombs where a file is read or written -----
+
+SLOW_FILE_EXAMPLES = int(os.environ.get("UASCMA_FUZZ_FILE_EXAMPLES", "3000"))
+#: the memory budget of the file attacks: small enough that the gzip bomb and the sparse file
+#: are refused at once, large enough for every command the fuzz may complete
+FILE_BUDGET = "256M"
+TINY_SPEC = """
+name = "fuzz-files"
+simulator = "tmat"
+policies = ["noop"]
+p_obs = [0.9]
+batteries = ["G"]
+runs_per_cell = 2
+master_seed = 3
+{extra}
+[tmat]
+steps = 5
+runs_per_task = 2
+"""
+
+
+@pytest.fixture(scope="module")
+def arena(tmp_path_factory):
+    """Hostile inputs and outputs around a target folder, and what must never change: a
+    sentinel tree and a victim file outside the target, whose checksums each example checks."""
+    import gzip
+    import socket
+
+    root = tmp_path_factory.mktemp("files")
+    target = root / "target"  # the only folder a command may write into
+    target.mkdir()
+    sentinel = root / "sentinel"
+    (sentinel / "sub").mkdir(parents=True)
+    (sentinel / "a.txt").write_text("sentinel a\n")
+    (sentinel / "sub" / "b.bin").write_bytes(bytes(range(256)) * 4)
+    victim = root / "victim.txt"
+    victim.write_text("victim: must survive every example\n")
+    hostile = root / "hostile"
+    hostile.mkdir()
+    fifo = hostile / "fifo"
+    os.mkfifo(fifo)
+    sock_path = hostile / "sock"
+    sock = socket.socket(socket.AF_UNIX)
+    sock.bind(str(sock_path))
+    (hostile / "dangling").symlink_to(root / "nowhere")
+    (hostile / "loop").symlink_to(hostile / "loop")
+    (hostile / "folder").mkdir()
+    bomb = hostile / "bomb.gz"
+    with gzip.open(bomb, "wb", compresslevel=9) as gz:
+        for _ in range(32):  # 32 MiB of newlines, ~32 KiB compressed
+            gz.write(b"\n" * 2**20)
+    sparse = hostile / "sparse"
+    with open(sparse, "wb") as fh:
+        fh.truncate(2**40)  # claims 1 TiB, holds nothing
+    (hostile / "victim-link").symlink_to(victim)
+    inputs = ["/dev/zero", "/dev/urandom", "/dev/null", str(fifo), str(sock_path),
+              str(hostile / "dangling"), str(hostile / "loop"), str(hostile / "folder"),
+              str(bomb), str(sparse)]
+    out_files = [str(hostile / "victim-link"), str(fifo), "/dev/null", "/dev/zero",
+                 str(hostile / "folder"), str(target / "new.out")]
+    out_dirs = [str(hostile / "victim-link"), str(fifo), "/dev/null", str(victim),
+                str(target / "new-dir")]
+    spec = root / "tiny.toml"
+    spec.write_text(TINY_SPEC.format(extra=""))
+    hifi = (CONFIGS / "hifi.toml").read_text()
+    assert 'map = ""' in hifi
+    map_configs, om_specs = {}, {}  # a hifi config naming each input as its map; a spec, as
+    for k, f in enumerate(inputs):  # its observation model
+        map_configs[f] = root / f"map-{k}.toml"
+        map_configs[f].write_text(hifi.replace('map = ""', f'map = "{f}"', 1))
+        om_specs[f] = root / f"spec-om-{k}.toml"
+        om_specs[f].write_text(TINY_SPEC.format(extra=f'observation_model = "{f}"\n'))
+    saved = os.environ.get("UASCMA_MEMORY_BUDGET")
+    os.environ["UASCMA_MEMORY_BUDGET"] = FILE_BUDGET
+    try:
+        yield {"root": root, "target": target, "inputs": inputs, "out_files": out_files,
+               "out_dirs": out_dirs, "spec": spec, "map_configs": map_configs,
+               "om_specs": om_specs, "before": _snapshot(root)}
+    finally:
+        sock.close()
+        if saved is None:
+            os.environ.pop("UASCMA_MEMORY_BUDGET", None)
+        else:
+            os.environ["UASCMA_MEMORY_BUDGET"] = saved
+
+
+def _snapshot(root: Path) -> dict[str, tuple]:
+    """Every entry under ``root`` but the target folder: its kind and content (a checksum of a
+    small regular file, the size of a large one, a link's target)."""
+    import hashlib
+    import stat
+
+    seen: dict[str, tuple] = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        here = Path(dirpath)
+        if here == root:
+            dirnames[:] = [d for d in dirnames if d != "target"]
+        for name in [*dirnames, *filenames]:
+            path = here / name
+            st_ = os.lstat(path)
+            if stat.S_ISLNK(st_.st_mode):
+                seen[str(path)] = ("link", os.readlink(path))
+            elif stat.S_ISREG(st_.st_mode):
+                if st_.st_size <= 2**20:
+                    seen[str(path)] = ("file", hashlib.sha256(path.read_bytes()).hexdigest())
+                else:
+                    seen[str(path)] = ("file", st_.st_size, st_.st_mtime_ns)
+            else:
+                seen[str(path)] = ("other", stat.S_IFMT(st_.st_mode))
+    return seen
+
+
+def _file_argv(arena):
+    """Commands with a hostile file in an input slot, or a hostile output location."""
+    src = st.sampled_from(arena["inputs"])
+    out_file = st.sampled_from(arena["out_files"])
+    out_dir = st.sampled_from(arena["out_dirs"])
+    spec, camp = str(arena["spec"]), str(arena["target"] / "camp")
+
+    def with_map(f: str) -> list[str]:
+        return ["fly", "--config", str(arena["map_configs"][f]), "--json"]
+
+    def spec_with_model(f: str) -> list[str]:
+        return ["campaign", "run", str(arena["om_specs"][f]), "--out", camp + "-om"]
+
+    return st.one_of(
+        src.map(lambda f: ["model", "info", "--config", f]),
+        src.map(lambda f: ["solve", "mdp", "--config", f]),
+        src.map(lambda f: ["solve", "pomdp", f, "--solver", "qmdp"]),
+        src.map(lambda f: ["solve", "pomdp", "--p-obs", "0.9", "--solver", "qmdp",
+                           "--observation-model", f]),
+        src.map(lambda f: ["fly", "--config", f]),
+        src.map(lambda f: ["fly", "--faults-config", f, "--json"]),
+        src.map(lambda f: ["fly", "--policy", "true-mdp", "--observation-model", f]),
+        src.map(with_map),
+        src.map(lambda f: ["campaign", "run", f, "--out", camp]),
+        src.map(spec_with_model),
+        src.map(lambda f: ["campaign", "status", f]),
+        src.map(lambda f: ["report", f]),
+        src.map(lambda f: ["calibrate", f, "--out", str(arena["target"] / "cal.toml")]),
+        out_file.map(lambda o: ["export", "model", "--out", o]),
+        out_file.map(lambda o: ["export", "pomdp", "--p-obs", "0.9", "--out", o]),
+        out_file.map(lambda o: ["solve", "mdp", "--out", o]),
+        out_file.map(lambda o: ["fit", "identify", "--out", o, "--config", "/dev/zero"]),
+        out_dir.map(lambda o: ["campaign", "run", spec, "--out", o]),
+        out_dir.map(lambda o: ["case-study", "--out", o, "--policy", "bogus"]),
+        out_dir.map(lambda o: ["fly", "--out", o, "--config", "/dev/zero"]),
+        out_dir.map(lambda o: ["tmat", "sweep", "--out", o, "--p-obs", "0.9", "--runs", "2",
+                               "--policies", "noop"]),
+    )
+
+
+def _file_property(arena, config):
+    @config
+    @given(argv=_file_argv(arena))
+    def prop(argv):
+        _count("files")
+        check_cli(argv)
+        after = _snapshot(arena["root"])
+        assert after == arena["before"], (argv, set(after.items()) ^ set(arena["before"].items()))
+
+    prop()
+
+
+def test_fuzz_file_attacks(arena):
+    """A few dozen file attacks (derandomized): no traceback, one error line or success, and
+    nothing outside the target folder written (the sentinel tree and the victim unchanged)."""
+    _file_property(arena, settings(FAST, max_examples=40))
+
+
+@pytest.mark.slow
+def test_fuzz_file_attacks_slow(arena):
+    _file_property(arena, settings(SLOW, max_examples=SLOW_FILE_EXAMPLES))
+    _report("files")
 
 
 _STARTED = time.perf_counter()

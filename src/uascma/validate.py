@@ -225,7 +225,7 @@ def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
     """Check an output location before the work starts, without leaving anything behind: a
     folder (or a file's folder) that exists must be a writable folder; one that does not must be
     creatable, i.e. its nearest existing ancestor is a writable folder; a file that exists must
-    be a regular file (it is replaced atomically at the end). A file's folder is created here;
+    be a regular file, not a symbolic link (it is replaced atomically at the end). A file's folder is created here;
     an output folder is created by the command when it starts writing (so that a run refused
     for another reason leaves no empty folder behind).
 
@@ -248,6 +248,8 @@ def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
             raise UascmaError(f"{shown}: is a folder, not a file")
         if not folder and not stat.S_ISREG(st.st_mode):
             raise UascmaError(f"{shown}: exists and is not a regular file")
+        if not folder and path.is_symlink():  # uascma.io.atomic_write never writes through one
+            raise UascmaError(f"{shown}: exists and is a symbolic link, not a regular file")
     target = path if folder else path.parent
     existing = target
     while not existing.exists():  # the nearest existing ancestor
