@@ -392,7 +392,7 @@ def arena(tmp_path_factory):
     try:
         yield {"root": root, "target": target, "inputs": inputs, "out_files": out_files,
                "out_dirs": out_dirs, "spec": spec, "map_configs": map_configs,
-               "om_specs": om_specs, "before": _snapshot(root)}
+               "om_specs": om_specs, "hifi": hifi, "before": _snapshot(root)}
     finally:
         sock.close()
         if saved is None:
@@ -440,7 +440,91 @@ def _file_argv(arena):
     def spec_with_model(f: str) -> list[str]:
         return ["campaign", "run", str(arena["om_specs"][f]), "--out", camp + "-om"]
 
+    target = arena["target"]
+    gen = target / "gen"  # generated inputs live in the target folder (the one writable place)
+    counter = iter(range(10**9))
+
+    def made(kind: str, payload) -> str:
+        """Write a generated hostile input and return its path."""
+        import gzip
+
+        gen.mkdir(exist_ok=True)
+        path = gen / f"{next(counter)}.{kind}"
+        if kind == "sparse":
+            with open(path, "wb") as fh:
+                fh.truncate(payload)
+        elif kind == "bomb.gz":
+            size, byte = payload
+            with gzip.open(path, "wb", compresslevel=1) as gz:
+                for _ in range(size // 2**20):
+                    gz.write(byte * 2**20)
+                gz.write(byte * (size % 2**20))
+        elif kind == "json":
+            path.write_text(json.dumps(payload))
+        elif kind == "chain":  # a chain of symbolic links ending in a hostile input
+            depth, end = payload
+            previous = Path(end)
+            for k in range(depth):
+                link = gen / f"{path.name}-{k}"
+                link.symlink_to(previous)
+                previous = link
+            return str(previous)
+        else:  # raw bytes under a name (.pomdp, .npz, .toml, .gz)
+            path.write_bytes(payload)
+        return str(path)
+
+    json_value = st.recursive(
+        st.one_of(st.none(), st.booleans(), st.integers(-10, 10**12), st.text(max_size=4),
+                  st.floats(allow_nan=False, allow_infinity=False)),
+        lambda inner: st.one_of(st.lists(inner, max_size=5),
+                                st.dictionaries(st.sampled_from(
+                                    ["type", "features", "geometry", "coordinates",
+                                     "properties", "height_m", "name"]), inner, max_size=4)),
+        max_leaves=30)
+    ring = st.lists(st.lists(st.one_of(st.floats(-180, 180), st.text(max_size=3), st.none()),
+                             min_size=1, max_size=4), max_size=6)
+    feature = st.fixed_dictionaries({
+        "type": st.just("Feature"),
+        "geometry": st.one_of(json_value, st.fixed_dictionaries({
+            "type": st.sampled_from(["Polygon", "MultiPolygon", "Point"]),
+            "coordinates": st.one_of(st.lists(ring, max_size=3), json_value)})),
+        "properties": st.one_of(json_value, st.fixed_dictionaries(
+            {"height_m": st.one_of(st.floats(), st.integers(), st.text(max_size=3))}))})
+    maps = st.one_of(
+        json_value,
+        st.fixed_dictionaries({"type": st.just("FeatureCollection"),
+                               "features": st.one_of(st.lists(feature, max_size=4),
+                                                     json_value)}))
+    generated = st.one_of(
+        st.integers(1, 2**50).map(lambda n: made("sparse", n)),
+        st.tuples(st.integers(2**16, 24 * 2**20), st.sampled_from([b"\n", b"0", b" "])).map(
+            lambda t: made("bomb.gz", t)),
+        st.binary(max_size=512).map(lambda b: made("pomdp", b)),
+        st.binary(max_size=512).map(lambda b: made("npz", b)),
+        st.binary(max_size=64).map(lambda b: made("gz", b"\x1f\x8b" + b)),
+        st.tuples(st.integers(1, 45), src).map(lambda t: made("chain", t)),
+    )
+    any_input = st.one_of(src, generated)
+
+    def generated_map(doc) -> list[str]:
+        path = made("json", doc)
+        config = gen / f"{Path(path).stem}-hifi.toml"
+        config.write_text(arena["hifi"].replace('map = ""', f'map = "{path}"', 1))
+        return ["fly", "--config", str(config), "--json"]
+
     return st.one_of(
+        maps.map(generated_map),
+        st.builds(lambda f, o: ["solve", "mdp", "--config", f, "--out", o], any_input,
+                  out_file),
+        st.builds(lambda f, o: ["export", "model", "--config", f, "--out", o], any_input,
+                  out_file),
+        st.builds(lambda f, o: ["campaign", "run", f, "--out", o], any_input, out_dir),
+        st.builds(lambda f, o: ["fly", "--config", f, "--out", o], any_input, out_dir),
+        st.builds(lambda f, s_: ["solve", "pomdp", f, "--solver", s_], any_input,
+                  st.sampled_from(["qmdp", "fib"])),
+        any_input.map(lambda f: ["solve", "pomdp", "--p-obs", "0.9", "--solver", "qmdp",
+                                 "--observation-model", f]),
+        any_input.map(lambda f: ["calibrate", f, "--out", str(target / "cal.toml")]),
         src.map(lambda f: ["model", "info", "--config", f]),
         src.map(lambda f: ["solve", "mdp", "--config", f]),
         src.map(lambda f: ["solve", "pomdp", f, "--solver", "qmdp"]),
@@ -471,10 +555,16 @@ def _file_property(arena, config):
     @config
     @given(argv=_file_argv(arena))
     def prop(argv):
+        import shutil
+
         _count("files")
-        check_cli(argv)
-        after = _snapshot(arena["root"])
-        assert after == arena["before"], (argv, set(after.items()) ^ set(arena["before"].items()))
+        try:
+            check_cli(argv)
+            after = _snapshot(arena["root"])
+            assert after == arena["before"], (argv, set(after.items())
+                                              ^ set(arena["before"].items()))
+        finally:  # the generated inputs of this example
+            shutil.rmtree(arena["target"] / "gen", ignore_errors=True)
 
     prop()
 

@@ -225,9 +225,9 @@ def prepare_output(path: Path, *, folder: bool, option: str = "--out") -> None:
     """Check an output location before the work starts, without leaving anything behind: a
     folder (or a file's folder) that exists must be a writable folder; one that does not must be
     creatable, i.e. its nearest existing ancestor is a writable folder; a file that exists must
-    be a regular file, not a symbolic link (it is replaced atomically at the end). A file's folder is created here;
-    an output folder is created by the command when it starts writing (so that a run refused
-    for another reason leaves no empty folder behind).
+    be a regular file, not a symbolic link (it is replaced atomically at the end). A file's
+    folder is created here; an output folder is created by the command when it starts writing
+    (so that a run refused for another reason leaves no empty folder behind).
 
     Raises:
         UascmaError: naming the option and the path.

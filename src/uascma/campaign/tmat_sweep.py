@@ -27,8 +27,8 @@ from uascma.campaign.runner import campaign_tasks, run_campaign
 from uascma.campaign.spec import CampaignSpec, parse_spec
 from uascma.campaign.store import ResultStore
 from uascma.campaign.summary import cell_summaries
-from uascma.errors import UascmaError
-from uascma.io import atomic_write_text
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_text, read_text
 from uascma.names import POLICY_NAMES
 from uascma.tmat.cell import BATTERIES, PAPER_P_OBS
 
@@ -159,8 +159,9 @@ def write_table(path: Path, summaries: Sequence[dict]) -> None:
 
 def read_table(path: str | Path) -> list[dict]:
     """Read a sweep's ``results.csv`` back (numbers as floats)."""
-    with Path(path).open(newline="") as fh:
-        rows = list(csv.DictReader(fh))
+    text = read_text(path, max_bytes=MAX_DOCUMENT_BYTES, what="sweep table",
+                     error=ModelFileError)  # a regular file, bounded (uascma.io)
+    rows = list(csv.DictReader(io.StringIO(text, newline="")))
     for row in rows:
         for key, value in row.items():
             if key not in ("policy", "battery"):
