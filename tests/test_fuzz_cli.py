@@ -496,7 +496,7 @@ def _file_argv(arena):
                                "features": st.one_of(st.lists(feature, max_size=4),
                                                      json_value)}))
     generated = st.one_of(
-        st.integers(1, 2**50).map(lambda n: made("sparse", n)),
+        st.integers(1, 2**43).map(lambda n: made("sparse", n)),
         st.tuples(st.integers(2**16, 24 * 2**20), st.sampled_from([b"\n", b"0", b" "])).map(
             lambda t: made("bomb.gz", t)),
         st.binary(max_size=512).map(lambda b: made("pomdp", b)),
@@ -522,14 +522,13 @@ def _file_argv(arena):
         st.builds(lambda f, o: ["fly", "--config", f, "--out", o], any_input, out_dir),
         st.builds(lambda f, s_: ["solve", "pomdp", f, "--solver", s_], any_input,
                   st.sampled_from(["qmdp", "fib"])),
-        any_input.map(lambda f: ["solve", "pomdp", "--p-obs", "0.9", "--solver", "qmdp",
+        any_input.map(lambda f: ["solve", "pomdp", "--solver", "qmdp",
                                  "--observation-model", f]),
         any_input.map(lambda f: ["calibrate", f, "--out", str(target / "cal.toml")]),
         src.map(lambda f: ["model", "info", "--config", f]),
         src.map(lambda f: ["solve", "mdp", "--config", f]),
         src.map(lambda f: ["solve", "pomdp", f, "--solver", "qmdp"]),
-        src.map(lambda f: ["solve", "pomdp", "--p-obs", "0.9", "--solver", "qmdp",
-                           "--observation-model", f]),
+        src.map(lambda f: ["solve", "pomdp", "--solver", "qmdp", "--observation-model", f]),
         src.map(lambda f: ["fly", "--config", f]),
         src.map(lambda f: ["fly", "--faults-config", f, "--json"]),
         src.map(lambda f: ["fly", "--policy", "true-mdp", "--observation-model", f]),

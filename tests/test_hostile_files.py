@@ -392,5 +392,5 @@ def test_an_npz_whose_members_unpack_beyond_the_limit_is_refused(tmp_path):
     assert load_npz(path)["a"].shape == (2**20,)
     single = tmp_path / "one.npy"
     np.save(single, np.zeros(3))
-    with pytest.raises(ModelFileError, match="a single array"):
+    with pytest.raises(ModelFileError, match="zip archive"):
         load_npz(single)

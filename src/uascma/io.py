@@ -58,7 +58,7 @@ def _kind(mode: int) -> str:
                        (stat.S_ISBLK, "a block device"), (stat.S_ISLNK, "a symbolic link")):
         if test(mode):
             return name
-    return "not a regular file"
+    return "of an unknown kind"
 
 
 def _fail(error: ReadError, message: str, path: Path, key: str | None) -> UascmaError:
@@ -114,8 +114,8 @@ def open_regular(path: str | os.PathLike[str], *, what: str = "file",
         if stat.S_ISDIR(st.st_mode):
             raise _fail(error, f"cannot read {what}: is a folder", path, key)
         if not stat.S_ISREG(st.st_mode):
-            raise _fail(error, f"cannot read {what}: not a regular file ({_kind(st.st_mode)})",
-                        path, key)
+            raise _fail(error, f"cannot read {what}: not a regular file but "
+                        f"{_kind(st.st_mode)}", path, key)
         if st.st_size > limit:
             raise _fail(error, f"is {st.st_size:,} bytes, more than "
                         f"{_limit_text(limit, max_bytes)} a {what} file may have", path, key)
@@ -249,12 +249,17 @@ def load_npz(path: str | os.PathLike[str], *, max_bytes: int | None = None,
     limit = read_limit(max_bytes)
     path = Path(path)
     with open_regular(path, what=what, error=error, max_bytes=max_bytes) as (fh, _):
+        magic = fh.read(4)
+        fh.seek(0)
+        if magic not in (b"PK\x03\x04", b"PK\x05\x06"):  # a zip archive (an empty one)
+            raise _fail(error, f"not a {what} file (an .npz is a zip archive; this file does "
+                        "not start like one)", path, None)
         try:
             loaded = np.load(fh, allow_pickle=False)
         except (ValueError, EOFError, OSError, zipfile.BadZipFile) as exc:
             raise _fail(error, f"not a valid {what} file: {exc}", path, None) from None
-        if not isinstance(loaded, np.lib.npyio.NpzFile):
-            raise _fail(error, f"not a {what} archive (a single array)", path, None)
+        if not isinstance(loaded, np.lib.npyio.NpzFile):  # pragma: no cover - zip magic
+            raise _fail(error, f"not a {what} archive", path, None)
         with loaded as z:
             declared = sum(info.file_size for info in z.zip.infolist())
             if declared > limit:
