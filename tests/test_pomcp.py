@@ -19,6 +19,9 @@ from uascma.pomdp.pomcp import (
 from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
 from uascma.pomdp.toy_models import tiger_pomdp
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 
 def one_step_pomdp(rewards: np.ndarray, belief: np.ndarray, available=None) -> TabularPOMDP:
     """States 0..n-1 and an absorbing, zero-reward end state n: every action ends the episode

@@ -16,6 +16,9 @@ from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 #: Tiger's optimal value at b0, bracketed by exact value iteration to [19.371353, 19.371451].
 TIGER_VALUE = 19.3714
 TIGER_EXACT = (19.371353, 19.371451)

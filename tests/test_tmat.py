@@ -11,6 +11,9 @@ from uascma.policies.policies import observation_to_state_table
 from uascma.tmat import TransitionMatrixSimulator
 from uascma.tmat.exact import exact_outcomes
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 RUNS = 20_000
 
 

@@ -32,6 +32,12 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+from uascma import numerics as _numerics
+
+# NumPy's CPU dispatch capped before anything imports NumPy, so that results do not depend on
+# which CPU computed them (uascma.numerics; UASCMA_NUMERICS=native keeps NumPy's own choice)
+_numerics.apply()
+
 __version__ = "0.1.0"
 
 #: public name -> module that defines it

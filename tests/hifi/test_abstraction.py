@@ -29,6 +29,9 @@ from uascma.hifi.vehicle.wind import generate_wind
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 
 def test_discretisation_is_the_papers():
     assert margin_level(-1e-9, "MM") == "MM0"

@@ -17,6 +17,9 @@ from oracles import require_c_compiler
 from uascma import aot
 from uascma.hifi import compiled_flight as CF
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 
 def _kernel(module: str, name: str) -> aot.Kernel:
     import importlib

@@ -22,6 +22,9 @@ from uascma.hifi.vehicle.battery import Battery
 from uascma.model.pomdp import OBSERVATION_INDEX, observation_matrix
 from uascma.model.states import END_STATES, STATE_INDEX, STATE_NAMES
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 DATA = Path(__file__).resolve().parents[1] / "data" / "observations"
 
 

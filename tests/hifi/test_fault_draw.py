@@ -20,6 +20,9 @@ import pytest
 from uascma.cma.scenarios import ScenarioDistribution, draw_scenario
 from uascma.hifi.diagnosis.faults import FaultPlan, load_fault_config
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 RECORDED = json.loads((Path(__file__).parents[1] / "data" / "fault_draws.json").read_text())
 CUSTOM = ScenarioDistribution(wind_speed_m_s=(0.5, 12.0), wind_from_deg=(90.0, 180.0),
                               spall_probability=0.8, spall_onset_fraction=(0.3, 0.4),

@@ -3,8 +3,18 @@
 The reference path is the fault monitor as a Python hook between 0.05 s compiled chunks
 (``FaultMonitor(compiled=False)``, ``reference_path=True``): what every flight ran before
 :mod:`uascma.hifi.diagnosis.loop`. Both run the same compiled IMM cycle, so the two must give the
-same flight: the same exit, times, events, detection, abstraction and CMA decisions, and the
-same time histories (checked to 1e-7 here; they agree bit for bit on this machine).
+same flight: the same exit, times, events, detection, abstraction and CMA decisions exactly
+(discrete outcomes and the times they happen at), and the same time histories to a stated
+tolerance.
+
+The tolerances: the two paths run the same compiled kernels, but the reference path also computes
+in NumPy, whose math functions (``cbrt``, ``power``) are dispatched by CPU. In the portable
+numerics mode (uascma.numerics, the default) both agree bit for bit on x86-64; with NumPy's native
+AVX-512 dispatch (``UASCMA_NUMERICS=native``, which CI also runs) they differ by a few units in the
+last place: measured worst 1.2e-15 relative in the abstraction's per-second values and 2.4e-15
+in the flight log over the case-study flight. ``ROW_RTOL`` (1e-12) leaves three orders of
+magnitude for error growth over a flight and still fails on any modelling difference (a changed
+formula moves these values by 1e-6 or more).
 """
 
 from __future__ import annotations
@@ -23,15 +33,28 @@ from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.hifi.fault_flights import fly_with_faults
 from uascma.hifi.vehicle.motor import BearingSpallModel
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
 
-def _same_rows(a: list, b: list) -> bool:
-    """Rows equal, NaN equal to NaN."""
+
+#: relative tolerance of the per-second abstraction values (module docstring)
+ROW_RTOL = 1e-12
+#: relative tolerance of one closed-form Paris-law step: a pow and a cbrt, each within a few
+#: units in the last place of the C library's (measured worst 3.3 ulp, 7.4e-16 relative)
+STEP_RTOL = 1e-14
+
+
+def _same_rows(a: list, b: list, rtol: float = ROW_RTOL) -> bool:
+    """Rows equal: discrete fields exactly, floats to ``rtol`` (NaN equal to NaN)."""
     if len(a) != len(b):
         return False
     for ra, rb in zip(a, b, strict=True):
+        if len(ra) != len(rb):
+            return False
         for va, vb in zip(ra, rb, strict=True):
             if isinstance(va, float) and isinstance(vb, float):
-                if not (va == vb or (math.isnan(va) and math.isnan(vb))):
+                if not (math.isclose(va, vb, rel_tol=rtol, abs_tol=0.0)
+                        or (math.isnan(va) and math.isnan(vb))):
                     return False
             elif va != vb:
                 return False
@@ -129,7 +152,8 @@ def test_compiled_prognosis_matches_the_bearing_model():
     for _ in range(50):
         a = rng.uniform(bp.initial_spall_m, bp.threshold_spall_m)
         w, f = rng.uniform(200.0, 900.0), rng.uniform(0.0, 12.0)
-        assert PG.spall_step(br, a, w, f, 0.05) == model.next_state(a, (w, f), 0.05)
+        assert PG.spall_step(br, a, w, f, 0.05) == pytest.approx(
+            model.next_state(a, (w, f), 0.05), rel=STEP_RTOL, abs=0.0)
         n = int(rng.integers(1, 400))
         ws = rng.uniform(200.0, 900.0, n)
         fs = rng.uniform(0.0, 12.0, n)

@@ -24,6 +24,9 @@ from uascma.hifi.diagnosis.imm import (
 from uascma.hifi.fault_flights import detection_trial
 from uascma.hifi.vehicle.airframe import load_airframe
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 # ---- the oracle: the IMM cycle written independently of imm_kernels, one mode at a time ----
 
 _YAW_STATE, _YAW_MEAS = 8, 5

@@ -16,6 +16,9 @@ from uascma.hifi.contingency.parachute import (
 )
 from uascma.hifi.vehicle.flight import HeightMap
 
+#: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
+pytestmark = pytest.mark.cross_cpu
+
 ST = load_landing_config().parachute
 
 

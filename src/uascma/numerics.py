@@ -1,0 +1,182 @@
+"""Which CPU a result was computed on must not change it: the portable numerics switch.
+
+Two kinds of code compute uascma's results, and they depend on the CPU differently (measured on
+an AMD EPYC Zen 5 with AVX-512, NumPy 2.4, numba 0.6x; docs/reproducibility.md):
+
+* **numba kernels** (the flight loop, the IMM, the prognosis, the transition-matrix simulator,
+  SARSOP) compile to IEEE-754 arithmetic without fast-math (no reassociation, no FMA
+  contraction) and call the C library's ``exp``/``pow``/``cbrt``/...: the same bits whatever CPU
+  model numba targets (``NUMBA_CPU_NAME=generic`` and the host give identical flights).
+* **NumPy** picks, when it is imported, SIMD implementations of its math functions for the
+  features the CPU has. On a CPU with AVX-512 its ``cbrt``, ``power``, ``exp``, ``log``, ...
+  come from vectorised code that rounds differently in the last bit from the C library (47 % of
+  ``cbrt`` values and 5 % of ``x**0.37`` values differ by one unit in the last place). Likewise
+  OpenBLAS chooses its kernels (summation order) by CPU model.
+
+So without a switch, a flight computed partly in NumPy (mission planning, the reference path,
+the Python side of the policies) differs in the last bit between a CPU with AVX-512 and one
+without, and a last-bit difference can, rarely, move a discrete decision.
+
+The **portable** mode (the default) caps NumPy's dispatch at the x86-64-v3 level (AVX2 + FMA,
+every x86-64 server since 2013-2015) by disabling its AVX-512 targets, and on such CPUs fixes
+OpenBLAS to its Haswell kernels. Both must be set before NumPy is imported, so
+:func:`apply` runs when :mod:`uascma` is imported: a process that imports NumPy first keeps
+NumPy's native dispatch, and its :func:`fingerprint` says so. ``UASCMA_NUMERICS=native`` keeps
+NumPy's and OpenBLAS's own choice (slightly faster NumPy math on AVX-512 CPUs, results tied to the
+CPU). A setting of ``NPY_DISABLE_CPU_FEATURES`` or ``OPENBLAS_CORETYPE`` by the user is kept.
+
+:func:`fingerprint` is what a result depends on beyond its inputs: the architecture, the C
+library, the versions of NumPy, numba and llvmlite, and NumPy's active dispatch targets and
+OpenBLAS's kernel. A campaign records it in its store and refuses to mix runs computed under
+different fingerprints (:mod:`uascma.campaign.store`).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import platform
+import sys
+from functools import cache
+from typing import Any
+
+#: ``portable`` (default) or ``native``
+ENV = "UASCMA_NUMERICS"
+MODES = ("portable", "native")
+
+#: NumPy's dispatch targets above x86-64-v3, under the names of NumPy 2.4 and later (the
+#: ``X86_V4`` group) and of earlier releases (one name per AVX-512 generation); names a NumPy
+#: release does not know are ignored by it
+_X86_ABOVE_V3 = ("X86_V4", "AVX512F", "AVX512CD", "AVX512_KNL", "AVX512_KNM", "AVX512_SKX",
+                 "AVX512_CLX", "AVX512_CNL", "AVX512_ICL", "AVX512_SPR", "AVX512FP16")
+#: on 64-bit Arm: the scalable vector extension, which only some cores have
+_ARM_ABOVE_BASE = ("SVE",)
+#: OpenBLAS's kernel set for x86-64-v3 CPUs
+_OPENBLAS_V3_CORE = "Haswell"
+
+
+def mode() -> str:
+    """``UASCMA_NUMERICS``: ``portable`` (also when unset or empty) or ``native``.
+
+    Raises:
+        UascmaError: any other value, naming the variable.
+    """
+    value = os.environ.get(ENV, "").strip().lower() or "portable"
+    if value not in MODES:
+        from uascma.errors import UascmaError
+
+        raise UascmaError(f"{ENV}={os.environ[ENV]!r}: expected one of {', '.join(MODES)}")
+    return value
+
+
+def _cpu_flags() -> set[str]:
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
+            for line in fh:
+                name, _, value = line.partition(":")
+                if name.strip() in ("flags", "Features"):
+                    return set(value.split())
+    except OSError:
+        pass
+    return set()
+
+
+def settings_for(machine: str, flags: set[str]) -> dict[str, str]:
+    """The environment variables the portable mode sets on a CPU of this architecture and
+    these feature flags (``/proc/cpuinfo``)."""
+    machine = machine.lower()
+    if machine in ("x86_64", "amd64"):
+        env = {"NPY_DISABLE_CPU_FEATURES": " ".join(_X86_ABOVE_V3)}
+        if {"avx2", "fma"} <= flags:
+            env["OPENBLAS_CORETYPE"] = _OPENBLAS_V3_CORE
+        return env
+    if machine in ("aarch64", "arm64"):
+        return {"NPY_DISABLE_CPU_FEATURES": " ".join(_ARM_ABOVE_BASE)}
+    return {}
+
+
+def apply() -> bool:
+    """Set the portable mode's variables for this process and the processes it starts, unless
+    the mode is ``native``, NumPy is already imported, or the user set them. Returns whether
+    NumPy will be imported under the portable settings. Never raises: a bad ``UASCMA_NUMERICS``
+    is reported by :func:`mode` where the command line checks its environment."""
+    try:
+        if mode() == "native":
+            return False
+    except Exception:
+        return False
+    if "numpy" in sys.modules:
+        return False
+    for key, value in settings_for(platform.machine(), _cpu_flags()).items():
+        os.environ.setdefault(key, value)
+    return True
+
+
+def _numpy_dispatch() -> list[str]:
+    """NumPy's dispatch targets active in this process (the features it found and kept)."""
+    import numpy as np
+
+    try:
+        from numpy._core import _multiarray_umath as umath
+    except ImportError:  # NumPy 1.x
+        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+    features = getattr(umath, "__cpu_features__", {})
+    dispatch = getattr(umath, "__cpu_dispatch__", [])
+    del np
+    return sorted(name for name in dispatch if features.get(name, False))
+
+
+def _openblas_core() -> str:
+    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told)."""
+    try:
+        from threadpoolctl import threadpool_info
+
+        for info in threadpool_info():
+            if info.get("internal_api") == "openblas" and "numpy" in info.get("filepath", ""):
+                return str(info.get("architecture") or "unknown")
+            if info.get("user_api") == "blas":
+                return f"{info.get('internal_api')}:{info.get('architecture')}"
+    except Exception:
+        pass
+    return "unknown"
+
+
+@cache
+def fingerprint() -> dict[str, Any]:
+    """What this process's results depend on besides their inputs (module docstring)."""
+    import numpy as np
+
+    def version(package: str) -> str:
+        from importlib.metadata import PackageNotFoundError
+        from importlib.metadata import version as v
+
+        try:
+            return v(package)
+        except PackageNotFoundError:
+            return "absent"
+
+    return {
+        "machine": platform.machine(),
+        "libc": "-".join(platform.libc_ver()) or "unknown",
+        "python": platform.python_version(),
+        "numpy": np.__version__,
+        "numba": version("numba"),
+        "llvmlite": version("llvmlite"),
+        "numpy_dispatch": _numpy_dispatch(),
+        "blas_core": _openblas_core(),
+    }
+
+
+def fingerprint_digest(fp: dict[str, Any] | None = None) -> str:
+    """A short, stable digest of a :func:`fingerprint` (16 hex digits)."""
+    text = json.dumps(fingerprint() if fp is None else fp, sort_keys=True)
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+def describe_difference(a: dict[str, Any], b: dict[str, Any]) -> str:
+    """``"numpy_dispatch: [...] vs [...]; numba: 0.60 vs 0.61"``: the keys where two
+    fingerprints differ."""
+    keys = sorted(set(a) | set(b))
+    parts = [f"{k}: {a.get(k)!r} vs {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
+    return "; ".join(parts) or "none"
