@@ -1,4 +1,6 @@
-"""Shared fixtures: the paper's model, solved once per session, and the shared data folder."""
+"""Shared fixtures: the paper's model, solved once per session, and the project's shared folder
+(``$UASCMA_SHARED`` or ``../shared``: data the repository does not carry; a fresh clone has none,
+and the tests that need it skip saying what is missing and why; ``tests/benchfiles.py``)."""
 
 from __future__ import annotations
 
@@ -7,12 +9,12 @@ from pathlib import Path
 
 import pytest
 
+from benchfiles import missing_reason, shared_folder, shared_location
 from uascma.model.config import load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.pomdp.mdpsolvers import ValueIteration
 
 REPO = Path(__file__).resolve().parents[1]
-SHARED = Path(os.environ.get("UASCMA_SHARED", REPO.parent / "shared"))
 
 
 @pytest.fixture(scope="session", autouse=True)
@@ -61,8 +63,12 @@ def paper_policy(paper_mdp):
 
 @pytest.fixture(scope="session")
 def shared_dir() -> Path:
-    """The shared data folder (``../shared`` or ``$UASCMA_SHARED``); may be absent."""
-    return SHARED
+    """The shared folder (``$UASCMA_SHARED`` or ``../shared``); skips the test when it is absent."""
+    folder = shared_folder()
+    if folder is None:
+        pytest.skip(missing_reason(str(shared_location()), "the project's data kept outside the "
+                                   "repository: GPL or too large to vendor"))
+    return folder
 
 
 @pytest.fixture

@@ -15,7 +15,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from scipy import sparse
 
-from benchfiles import VENDORED, benchmark_path
+from benchfiles import (
+    NOT_VENDORED,
+    REPO,
+    VENDORED,
+    benchmark_path,
+    missing_reason,
+    require_benchmark,
+    shared_path,
+)
 from uascma.errors import ModelConsistencyError, ModelFileError
 from uascma.pomdp.cassandra import (
     ROUNDING_TOLERANCE,
@@ -28,34 +36,21 @@ from uascma.pomdp.cassandra import (
 from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
 
 
-def _benchmark_dir() -> Path:
-    """The full shared benchmark set if it is there, else the vendored copies (tests/data)."""
-    shared = os.environ.get("UASCMA_SHARED")
-    folder = (Path(shared) if shared else Path(__file__).resolve().parents[1].parent / "shared") \
-        / "benchmarks" / "pomdp"
-    return folder if (folder / "SOURCES.md").is_file() else VENDORED
-
-
-BENCHMARKS = _benchmark_dir()
-needs_benchmarks = pytest.mark.skipif(
-    not (BENCHMARKS / "SOURCES.md").is_file(),
-    reason=f"benchmark POMDP files not found at {BENCHMARKS} (set UASCMA_SHARED)")
-
-
-def _sources_table() -> dict[str, tuple[int, int, int, float]]:
-    """``file -> (|S|, |A|, |O|, gamma)`` from the table in SOURCES.md."""
-    if not (BENCHMARKS / "SOURCES.md").is_file():
-        return {}
+def _table(sources_md: Path) -> dict[str, tuple[int, int, int, float]]:
+    """``file -> (|S|, |A|, |O|, gamma)`` from the benchmark table of a SOURCES.md."""
     rows = {}
-    for line in (BENCHMARKS / "SOURCES.md").read_text().splitlines():
+    for line in sources_md.read_text().splitlines():
         cells = [c.strip() for c in line.strip().strip("|").split("|")]
         if len(cells) == 7 and re.fullmatch(r"\d+", cells[2]):
             rows[cells[0]] = (int(cells[2]), int(cells[3]), int(cells[4]), float(cells[5]))
     return rows
 
 
-SOURCES = _sources_table()
-FILES = sorted(SOURCES) or ["<no benchmark files>"]
+#: the shared benchmark set's SOURCES.md, when the shared folder is there
+SHARED_SOURCES = shared_path("benchmarks/pomdp/SOURCES.md")
+#: every benchmark file the tests can read: the repository's, and the shared set's if present
+SOURCES = {**(_table(SHARED_SOURCES) if SHARED_SOURCES else {}), **_table(VENDORED / "SOURCES.md")}
+FILES = sorted(SOURCES)
 
 
 @functools.cache
@@ -84,13 +79,39 @@ def assert_same_model(a: TabularPOMDP, b: TabularPOMDP) -> None:
 # ---- benchmark files ---------------------------------------------------------------------------
 
 
-@needs_benchmarks
+def _first_cells(sources_md: Path) -> set[str]:
+    """The first cell of every table row of a SOURCES.md (a file name)."""
+    return {line.split("|")[1].strip() for line in sources_md.read_text().splitlines()
+            if line.startswith("| ") and not line.startswith("| file ")}
+
+
 def test_sources_table_lists_every_file():
-    on_disk = {p.name for p in BENCHMARKS.iterdir() if p.name != "SOURCES.md" and p.is_file()}
-    assert on_disk == set(SOURCES)
+    """tests/data/SOURCES.md names every file of tests/data (with its origin and licence), and
+    every row names a file that is there."""
+    on_disk = {p.relative_to(VENDORED).as_posix() for p in VENDORED.rglob("*")
+               if p.is_file() and p.name != "SOURCES.md"}
+    assert on_disk == _first_cells(VENDORED / "SOURCES.md")
+    benchmark_files = {n for n in on_disk if n.lower().endswith((".pomdp", ".pomdp.gz"))}
+    assert benchmark_files == set(_table(VENDORED / "SOURCES.md"))
 
 
-@needs_benchmarks
+def test_files_not_vendored_are_named_with_their_reason():
+    text = (VENDORED / "SOURCES.md").read_text()
+    for name in NOT_VENDORED:
+        assert f"`{name}`" in text, name
+        assert not (VENDORED / name).exists(), name
+
+
+def test_shared_sources_table_lists_every_shared_file():
+    if SHARED_SOURCES is None:
+        pytest.skip(missing_reason("benchmarks/pomdp/SOURCES.md", "the index of the benchmark "
+                                   "files that are GPL or too large to vendor"))
+    folder = SHARED_SOURCES.parent
+    on_disk = {p.name for p in folder.iterdir() if p.name != "SOURCES.md" and p.is_file()}
+    assert on_disk == set(_table(SHARED_SOURCES))
+    assert on_disk <= {p.name for p in VENDORED.iterdir()} | set(NOT_VENDORED)
+
+
 @pytest.mark.parametrize("name", FILES)
 def test_benchmark_file_parses_with_header_sizes(name):
     model = _read(name)
@@ -101,7 +122,6 @@ def test_benchmark_file_parses_with_header_sizes(name):
     assert report.ok, report.problems
 
 
-@needs_benchmarks
 @pytest.mark.parametrize("name", FILES)
 def test_benchmark_file_round_trips_exactly(name):
     model = _read(name)
@@ -112,7 +132,6 @@ def test_benchmark_file_round_trips_exactly(name):
         assert format_pomdp(again) == text
 
 
-@needs_benchmarks
 def test_start_belief_off_by_rounding_warns_and_is_normalised():
     with pytest.warns(ModelFileWarning, match=r"4x4\.95\.POMDP:7: start belief sums to 1\.000005"):
         model = read_pomdp(benchmark_path("4x4.95.POMDP"))
@@ -120,18 +139,23 @@ def test_start_belief_off_by_rounding_warns_and_is_normalised():
     assert model.initial_belief[-1] == 0.0
 
 
-@needs_benchmarks
-def test_tiger_file_equals_hand_written_model():
-    if not benchmark_path("Tiger.pomdp").is_file():
-        pytest.skip("Tiger.pomdp (GPL-2.0 sarsop copy) is only in the shared folder")
-    assert_same_model(_read("Tiger.pomdp"), _tiger_by_hand())
+def test_our_tiger_file_equals_hand_written_model():
+    """The project's own tiger.pomdp (the README's example) is the 1998 paper's Tiger."""
+    ours = VENDORED / "tiger.pomdp"
+    assert (REPO / "examples" / "tiger.pomdp").read_bytes() == ours.read_bytes()
+    assert_same_model(read_pomdp(ours), _tiger_by_hand())
 
 
-@needs_benchmarks
+def test_sarsop_tiger_file_equals_hand_written_model():
+    """sarsop's Tiger.pomdp is the same model (so the tests may read ours in its place)."""
+    path = shared_path("benchmarks/pomdp/Tiger.pomdp")
+    if path is None:
+        pytest.skip(missing_reason("benchmarks/pomdp/Tiger.pomdp", NOT_VENDORED["Tiger.pomdp"]))
+    assert_same_model(read_pomdp(path), _tiger_by_hand())
+
+
 def test_rocksample_7_8_is_sparse():
-    if not benchmark_path("RockSample_7_8.pomdp.gz").is_file():
-        pytest.skip("RockSample_7_8.pomdp.gz (1.4 MB) is only in the shared folder")
-    model = _read("RockSample_7_8.pomdp.gz")
+    model = _read(require_benchmark("RockSample_7_8.pomdp.gz").name)
     assert all(sparse.issparse(t) for t in model.transitions)
     assert max(t.nnz for t in model.transitions) <= 2 * model.n_states
 

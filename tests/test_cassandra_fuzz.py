@@ -9,10 +9,8 @@ same oracle for minutes instead of a few hundred examples.
 from __future__ import annotations
 
 import gzip
-import os
 import re
 import warnings
-from pathlib import Path
 
 import numpy as np
 import pytest
@@ -23,14 +21,6 @@ from benchfiles import benchmark_path
 from uascma.errors import ModelFileError
 from uascma.pomdp.cassandra import ModelFileWarning, format_pomdp, parse_pomdp, read_pomdp
 from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
-
-
-def _benchmark_dir() -> Path:
-    shared = os.environ.get("UASCMA_SHARED")
-    if shared:
-        return Path(shared) / "benchmarks" / "pomdp"
-    return Path(__file__).resolve().parents[1].parent / "shared" / "benchmarks" / "pomdp"
-
 
 # A seed that exercises every grammar form, so the fuzz runs even without the benchmark files.
 SEED = """\
@@ -72,11 +62,8 @@ SMALL_FILES = ("Tiger.pomdp", "1d.pomdp", "paint.95.POMDP", "network.POMDP", "pa
 
 def _corpus() -> list[str]:
     texts = [SEED]
-    folder = _benchmark_dir()
     for name in SMALL_FILES:
-        path = benchmark_path(name)  # the vendored copy first (tests/data)
-        if not path.is_file():
-            path = folder / name
+        path = benchmark_path(name)  # the repository's copy first (tests/data), then shared
         if path.is_file():
             texts.append(path.read_bytes().decode("latin-1"))
     return texts

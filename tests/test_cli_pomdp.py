@@ -1,6 +1,7 @@
 """`uascma export pomdp` and `uascma solve pomdp`."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -36,16 +37,20 @@ def test_solve_cma_pomdp_json(capsys, tmp_path):
     assert data["lower"] <= data["upper"] and out.exists()
 
 
-def test_solve_file(capsys, shared_dir):
-    tiger = shared_dir / "benchmarks" / "pomdp" / "Tiger.pomdp"
-    if not tiger.exists():
-        pytest.skip(f"benchmark file {tiger} is absent")
+def test_solve_file(capsys):
+    tiger = Path(__file__).resolve().parents[1] / "examples" / "tiger.pomdp"  # the README's file
     assert main(["solve", "pomdp", str(tiger), "--json", "--quiet"]) == 0
     data = json.loads(capsys.readouterr().out)
     # APPL pomdpsol: 19.3711 / 19.3721 (issue 10)
     assert data["lower"] <= 19.3721 + 1e-9 and data["upper"] >= 19.3711 - 1e-9
     assert main(["solve", "pomdp", str(tiger), "--solver", "qmdp", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["upper"] >= data["upper"] - 1e-9
+    # Tiger's optimal value at b0, 19.3714 (exact value iteration: [19.371353, 19.371451]), lies
+    # within SARSOP's bounds and under FIB's upper bound, itself under QMDP's
+    assert data["lower"] <= 19.371451 and data["upper"] >= 19.371353
+    assert main(["solve", "pomdp", str(tiger), "--solver", "fib", "--json"]) == 0
+    fib = json.loads(capsys.readouterr().out)
+    assert fib["lower"] <= 19.371353 and 19.371451 <= fib["upper"] <= 10.0 / 0.05 - 11.0
 
 
 @pytest.mark.parametrize(

@@ -465,7 +465,8 @@ def test_vendored_benchmark_files_are_the_shared_ones():
     from benchfiles import BENCHMARKS, VENDORED
 
     table = (VENDORED / "SOURCES.md").read_text()
-    vendored = sorted(p.name for p in VENDORED.iterdir() if p.suffix.lower() == ".pomdp")
+    vendored = sorted(p.name for p in VENDORED.iterdir() if p.suffix.lower() == ".pomdp"
+                      and p.name != "tiger.pomdp")  # tiger.pomdp is the project's own
     assert len(vendored) == 13
     for name in vendored:
         assert f"| {name} |" in table, name  # every vendored file has its source and licence
