@@ -56,7 +56,8 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
     rep.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                      help="folder for every result (a rerun resumes)")
     rep.add_argument("--quick", action="store_true",
-                     help="small campaigns (minutes) instead of the paper's sizes (hours)")
+                     help="small campaigns instead of the paper's sizes (a paper-size run took "
+                          "4.5 min on a quiet 2-core machine: docs/paper-results.md)")
     rep.add_argument("--tmat-spec", type=Path, metavar="F",
                      help="transition-matrix campaign spec instead of configs/paper-tmat.toml "
                           "(quick-tmat.toml with --quick)")

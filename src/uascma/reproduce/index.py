@@ -3,11 +3,12 @@
 With them: ``model/`` (the structure figures, :mod:`uascma.report.model_figures`) and
 ``claims.json`` (the claims ledger, :mod:`uascma.claims`), a section of both pages.
 
-Every figure of the paper our system covers is listed with the paper's figure it corresponds to
-(:data:`uascma.report.paper_figures.PAPER_FIGURES`), embedded in the page (self-contained: it can
-be mailed or archived), next
-to the table of transition-matrix against high-fidelity rates per cell (the gap the paper's
-discussion attributes to the abstracted transition model) and the MDP's headline results.
+Every figure of the paper our system covers is shown under the label and caption of the paper's
+figure it corresponds to (:data:`uascma.report.paper_figures.PAPER_FIGURES`; the page does not
+reproduce the paper's own figure), embedded in the page (self-contained: it can be mailed or
+archived), next to the table of transition-matrix against high-fidelity rates per cell (the gap
+the paper's discussion attributes to the abstracted transition model) and the MDP's headline
+results.
 """
 
 from __future__ import annotations
@@ -54,7 +55,8 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
           f"uascma {__version__}. Transition-matrix campaign {tmat_meta['spec']['name']!r}: "
           f"{tmat_runs} runs; high-fidelity campaign {hifi_meta['spec']['name']!r}: "
           f"{hifi_runs} flights; {errors} runs raised (see the campaigns' reports).", "",
-          "## The paper's figures and ours", "", "| paper | what | our files |", "|---|---|---|"]
+          "## Our figures, under the paper's figure labels and captions", "",
+          "| paper | what | our files |", "|---|---|---|"]
     for label, what, files in PAPER_FIGURES:
         cells = ", ".join(f"`{f}`" + (" (missing)" if f in missing else "") for f in files)
         md.append(f"| {label} | {what} | {cells} |")
@@ -77,7 +79,7 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
             f"{hifi_runs} high-fidelity flights, {errors} runs raised. Campaign reports: "
             "<a href='tmat/report/report.html'>transition matrix</a>, "
             "<a href='hifi/report/report.html'>high fidelity</a>.</p>",
-            "<h2>The paper's figures and ours</h2>"]
+            "<h2>Our figures, under the paper's figure labels and captions</h2>"]
     for label, what, files in PAPER_FIGURES:
         body.append(f"<section><h3>{html.escape(label)}: {html.escape(what)}</h3>")
         for f in files:

@@ -12,7 +12,7 @@ The steps, in order (each can be resumed: a killed run picks up where it stopped
     DIR/model/        the Bayes net, the decomposed DDN and the system diagram, drawn from the
                       config's factors and the executive's source (report step)
     DIR/claims.json   the claims ledger: every finding of the paper, decided (report step)
-    DIR/report.html   the index: every figure next to the paper's figure it corresponds to, the
+    DIR/report.html   the index: every figure under the label and caption of the paper's figure, the
     DIR/summary.md    transition-matrix vs high-fidelity table, the campaign specs
 
 ``quick`` uses ``configs/quick-tmat.toml`` and ``configs/quick-hifi.toml`` (1000 runs per cell,
