@@ -1,4 +1,5 @@
-"""The layering of DESIGN.md, enforced: the import-linter contracts and no module-level cycle.
+"""The layering of docs/architecture.md ("The layers"), enforced: the import-linter contracts and
+no module-level cycle.
 
 The contracts live in ``pyproject.toml`` (``[tool.importlinter]``); ``docs/architecture.md``
 describes them. The cycle check reads every module's top-level imports (not those inside

@@ -1,9 +1,9 @@
 """The numbers the paper leaves open, as named parameters of a model config.
 
 The paper fixes the reward, Tables 1-2 (NoOp's motor-margin rows and the motor-health chain) and
-the observation model; every other number of ``paper.toml`` is ours (DESIGN.md, "What the paper
-leaves open"). :data:`OPEN_PARAMETERS` names each of them, says which config rows it sets and what
-its domain is, so the fit (:mod:`uascma.analysis.fit`) and the robustness sweep
+the observation model; every other number of ``paper.toml`` is ours (docs/architecture.md, "What
+the paper leaves open"). :data:`OPEN_PARAMETERS` names each of them, says which config rows it
+sets and what its domain is, so the fit (:mod:`uascma.analysis.fit`) and the robustness sweep
 (:mod:`uascma.analysis.robustness`) move the same numbers through the same code.
 
 A parameter is one probability (or the discount). For a two-valued distribution row it is the

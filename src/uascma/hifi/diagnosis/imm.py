@@ -26,9 +26,10 @@ Model (one linear Kalman filter per mode, all modes advanced together as stacked
 - measurement ``z`` (9): position (GNSS), Euler angles (the attitude estimate of the autopilot's
   AHRS) and body rates (gyroscope), with the noise of :class:`SensorNoise`.
 
-Mode-transition matrix (PMPC_IMM, DESIGN.md): nominal stays nominal with 0.88 and goes to each
-failure with 0.03 (that row sums to 1.06 and is normalised here); a failure mode stays with 0.97
-and goes to each other failure with 0.005; every row is normalised to sum to 1.
+Mode-transition matrix (PMPC_IMM; docs/architecture.md, "What the paper leaves open"): nominal
+stays nominal with 0.88 and goes to each failure with 0.03 (that row sums to 1.06 and is
+normalised here); a failure mode stays with 0.97 and goes to each other failure with 0.005; every
+row is normalised to sum to 1.
 
 Users see rotors numbered 1..n; the arrays here index mode 0 = nominal, mode k = rotor k out.
 """
