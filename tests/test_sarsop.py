@@ -420,3 +420,19 @@ def test_exact_oracle_on_benchmark_parr95():
     _, exact = ExactValueIteration(precision=1e-2).solve_info(pomdp)
     _, info = SARSOPSolver(precision=1e-3).solve_info(pomdp)
     assert info.lower <= exact.upper and info.upper >= exact.lower
+
+
+def test_the_policy_does_not_depend_on_how_the_search_is_sliced():
+    # the compiled search runs in slices sized by its measured backup rate (which follows the
+    # machine and its load) when it has a time limit or prints progress; a solve that ends at
+    # its precision must return the same vectors however it was sliced
+    from uascma.model.pomdp import build_cma_pomdp
+
+    pomdp = build_cma_pomdp(p_obs=0.8, battery="P")
+    runs = [SARSOPSolver(precision=1e-2, timeout=None).solve(pomdp),
+            SARSOPSolver(precision=1e-2, timeout=3600).solve(pomdp),
+            SARSOPSolver(precision=1e-2, timeout=3600, verbose=True, progress_interval=1e-4,
+                         stream=io.StringIO()).solve(pomdp)]
+    for other in runs[1:]:
+        np.testing.assert_array_equal(other.alphas, runs[0].alphas)
+        np.testing.assert_array_equal(other.alpha_actions, runs[0].alpha_actions)

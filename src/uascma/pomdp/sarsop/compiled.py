@@ -53,6 +53,8 @@ STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
 
 #: as :data:`.prune._ENTRIES_PER_QUERY`
 _ENTRIES_PER_QUERY = 8
+#: a backup budget no trial reaches (a trial ends by its own tests, :func:`run`)
+_NO_BACKUP_LIMIT = np.iinfo(np.int64).max // 4
 
 
 #: belief entries agreeing to this many decimals are the same node (as :mod:`.tree`)
@@ -760,7 +762,9 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
         backup_limit, trial_limit, headroom_nodes, headroom_nnz):
     """Trials until the root gap reaches the precision or a limit; returns a ``STATUS_*``.
 
-    ``backup_limit`` and ``trial_limit`` are absolute values of the counters; the loop also
+    ``backup_limit`` and ``trial_limit`` are absolute values of the counters, checked between
+    trials (a trial is never cut short, so the slices a caller asks for leave the result
+    unchanged; a slice may end up to one trial's backups past ``backup_limit``); the loop also
     stops before a trial when fewer than ``headroom_*`` free slots remain (``STATUS_GROW``),
     and when the corners are due a sweep (``STATUS_CORNERS``, done by the caller).
     """
@@ -780,8 +784,11 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
                 cnt[POINT_NNZ] + headroom_nnz > p_idx.shape[0]:
             return STATUS_GROW
         target = par[EPSILON] * (n_upper[0] - n_lower[0])
+        # a trial always runs to its end: the budget is checked between trials only, so that
+        # where the caller cuts the search into slices (by a measured backup rate, which
+        # depends on the machine and its load) never changes the result
         length = _trial(model, lower, upper, tree, cnt, par, scratch, path, target, max_depth,
-                        backup_limit)
+                        _NO_BACKUP_LIMIT)
         if length < 0:
             return STATUS_GROW
         cnt[MAX_PATH] = max(cnt[MAX_PATH], length)

@@ -47,9 +47,11 @@ class BoundInitialiser(Protocol):
 
 #: Revision of the search. Bump it with every change to this package that changes the
 #: policies a solve returns: the policy cache (:mod:`uascma.policies.build`) keys on it, so
-#: that a policy solved by an older search is not served as this one's. 1: the search before
-#: issue 15; 2: periodic corner sweeps, skipped and stale actions, dominated points pruned.
-SARSOP_REVISION = 2
+#: that a policy solved by an older search is not served as this one's. 1: the first search;
+#: 2: periodic corner sweeps, skipped and stale actions, dominated points pruned; 3: a trial is
+#: never cut short by the time slices of the compiled search (whose sizes follow the measured
+#: speed), so a solve that ends at its precision gives the same policy on any machine and load.
+SARSOP_REVISION = 3
 
 #: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
 _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
