@@ -58,11 +58,12 @@ from pathlib import Path
 from types import ModuleType
 from typing import Any
 
+from uascma import envvars
 from uascma.io import default_cache_dir, package_version_bytes
 
-ENV = "UASCMA_AOT"
+ENV = envvars.AOT
 #: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
-FOLDER_ENV = "UASCMA_KERNEL_CACHE"
+FOLDER_ENV = envvars.KERNEL_CACHE
 #: the manifest's layout; bump it when the manifest or the module naming changes
 FORMAT = 1
 
@@ -70,20 +71,21 @@ _OPTIONS_DEFAULT = {"cache": True, "nogil": True}
 
 
 def enabled() -> bool:
-    """Whether kernels use their bundle's compiled entries (``UASCMA_AOT`` set and not ``0``)."""
-    return os.environ.get(ENV, "0") not in ("", "0")
+    """Whether kernels use their bundle's compiled entries (``UASCMA_AOT`` on; unset or empty:
+    off)."""
+    return bool(envvars.flag(ENV, default=False))
 
 
 def use_cli_default() -> None:
     """The command line's default: bundles on (``UASCMA_AOT=1``) unless the user set it, for
-    this process and the worker processes it starts."""
-    os.environ.setdefault(ENV, "1")
+    this process and the worker processes it starts (an empty value counts as unset)."""
+    envvars.set_default(ENV, "1")
 
 
 def kernel_folder() -> Path:
     """Where built bundles live (``$UASCMA_KERNEL_CACHE``, else the user cache's ``kernels``)."""
-    value = os.environ.get(FOLDER_ENV)
-    return Path(value) if value else default_cache_dir() / "kernels"
+    folder = envvars.path(FOLDER_ENV)
+    return default_cache_dir() / "kernels" if folder is None else folder
 
 
 # ---- signatures ----

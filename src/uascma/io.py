@@ -9,14 +9,14 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from uascma import envvars
+
 
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
-    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions)."""
-    if "UASCMA_CACHE_DIR" in os.environ:
-        return Path(os.environ["UASCMA_CACHE_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return base / "uascma"
+    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions); read by
+    :func:`uascma.envvars.cache_dir` (empty is unset, ``~`` expanded, a bad value an error)."""
+    return envvars.cache_dir()
 
 
 def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:

@@ -23,10 +23,11 @@ kernels as fast, and results bit for bit the same (no fast-math at either level;
 
 from __future__ import annotations
 
-import os
 import sys
 
-ENV = "UASCMA_COMPILE_NOTICE"
+from uascma import envvars
+
+ENV = envvars.COMPILE_NOTICE
 
 #: seconds of compilation of each command's kernels (BENCHMARKS.md, "Cold start")
 COMPILE_SECONDS = {"fly": 25.0, "tmat": 7.0, "sarsop": 50.0}
@@ -41,13 +42,13 @@ def use_cli_opt_level() -> None:
     """Set ``NUMBA_OPT`` to :data:`CLI_OPT_LEVEL` for this process and its workers, unless it is
     set or numba is already imported (numba reads it once, at import)."""
     if "numba" not in sys.modules:
-        os.environ.setdefault("NUMBA_OPT", CLI_OPT_LEVEL)
+        envvars.set_default("NUMBA_OPT", CLI_OPT_LEVEL)
 
 
 def _wanted() -> bool:
-    value = os.environ.get(ENV)
+    value = envvars.flag(ENV)
     if value is not None:
-        return value not in ("", "0")
+        return value
     return sys.stderr is not None and sys.stderr.isatty()
 
 

@@ -23,12 +23,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from uascma import envvars
 from uascma.errors import UascmaError
 
 #: Fraction of physical memory one uascma process may plan to allocate by default.
 DEFAULT_BUDGET_FRACTION = 0.5
 #: Environment variable that sets the memory budget (bytes; K, M, G, T suffixes accepted).
-BUDGET_ENV = "UASCMA_MEMORY_BUDGET"
+BUDGET_ENV = envvars.MEMORY_BUDGET
 
 _INF = float("inf")
 
@@ -110,23 +111,6 @@ def arg_float_list(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False
 
 # --- sizes -----------------------------------------------------------------------------------
 
-def _parse_bytes(text: str) -> int:
-    t = text.strip().upper().removesuffix("B").removesuffix("I")
-    scale = 1
-    for suffix, factor in (("K", 2**10), ("M", 2**20), ("G", 2**30), ("T", 2**40)):
-        if t.endswith(suffix):
-            t, scale = t[:-1], factor
-            break
-    try:
-        value = float(t) * scale
-    except ValueError:
-        value = float("nan")
-    if not math.isfinite(value) or value <= 0:
-        raise UascmaError(f"{BUDGET_ENV}={text!r}: expected a positive size in bytes such as "
-                          "'4G' or '500M'")
-    return int(value)
-
-
 def physical_memory_bytes() -> int:
     """The machine's physical memory (bytes); 8 GiB if the system does not say."""
     try:
@@ -136,10 +120,11 @@ def physical_memory_bytes() -> int:
 
 
 def memory_budget_bytes() -> int:
-    """The memory budget: ``$UASCMA_MEMORY_BUDGET``, else half the physical memory."""
-    env = os.environ.get(BUDGET_ENV)
-    if env:
-        return _parse_bytes(env)
+    """The memory budget: ``$UASCMA_MEMORY_BUDGET`` (:func:`uascma.envvars.size_bytes`), else
+    half the physical memory."""
+    budget = envvars.size_bytes(BUDGET_ENV)
+    if budget is not None:
+        return budget
     return int(physical_memory_bytes() * DEFAULT_BUDGET_FRACTION)
 
 

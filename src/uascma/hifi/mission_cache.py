@@ -31,7 +31,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import sys
 import zipfile
 import zlib
@@ -43,12 +42,13 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 import uascma.hifi.world.landing_sites as ls
-from uascma import __version__
+from uascma import __version__, envvars
 from uascma.hifi.vehicle import wind as _wind
 from uascma.hifi.vehicle.flight import HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.city import City, LocalFrame
 from uascma.io import atomic_write, default_cache_dir, package_version_bytes
+from uascma.validate import check_size
 
 if TYPE_CHECKING:
     from uascma.hifi.mission import Mission
@@ -58,7 +58,7 @@ if TYPE_CHECKING:
 
 #: Version of the entries' layout; bump it when the encoding below changes.
 FORMAT = 1
-ENV = "UASCMA_MISSION_CACHE"
+ENV = envvars.MISSION_CACHE
 
 #: Modules whose code computes the entries: their source is part of the key.
 _MISSION_CODE = ("uascma.hifi.world.city", "uascma.hifi.world.planner",
@@ -75,11 +75,12 @@ _file_hashes: dict[tuple[str, int, int], str] = {}
 
 
 def cache_folder() -> Path | None:
-    """The folder of the entries, or ``None`` when ``$UASCMA_MISSION_CACHE`` is ``off``."""
-    value = os.environ.get(ENV)
+    """The folder of the entries, or ``None`` when ``$UASCMA_MISSION_CACHE`` is ``off``
+    (:func:`uascma.envvars.mission_cache`)."""
+    value = envvars.mission_cache()
     if value == "off":
         return None
-    return Path(value) if value else default_cache_dir() / "missions"
+    return default_cache_dir() / "missions" if value is None else Path(value)
 
 
 def file_sha256(path: str | Path) -> str:
@@ -179,6 +180,9 @@ def _unpack_raster(name: str, a: dict[str, np.ndarray]) -> np.ndarray:
     values, index = a[f"{name}.values"], a[f"{name}.index"]
     if index.ndim != 2 or (index.size and int(index.max()) >= len(values)):
         raise ValueError(f"raster {name!r} indexes past its table of heights")
+    # the raster as built (float64), as the planner's own check counts it (uascma.hifi.world)
+    check_size(f"{name} raster of {index.shape[0]:,} x {index.shape[1]:,} cells (from the "
+               "mission cache)", index.size, 8)
     return values[index]
 
 

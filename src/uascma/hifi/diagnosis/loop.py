@@ -34,6 +34,7 @@ from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.epochs import MOTOR_HEALTH, Epoch
 from uascma.hifi.diagnosis.imm import IMM, MEAS_INDEX, RotorFailureModel
 from uascma.hifi.vehicle import kernels as K
+from uascma.hifi.vehicle.flight import new_log
 
 # ---- why fault_segment returned ----
 RET_STATUS = 1  # the closed loop ended the flight (status in FI_STATUS)
@@ -464,7 +465,7 @@ class CompiledFaultLayer:
         limit = max_time_s if max_time_s is not None else (
             sim.plan.duration_s + st.time_limit_margin_s)
         cap_rows = int((limit + 10.0) * st.log_rate_hz * 3) + 16
-        log = np.zeros((cap_rows, K.LG_W + n))
+        log = new_log(cap_rows, K.LG_W + n)
         stats = np.zeros(6)
         stats[3] = np.inf
         sim.update_eod()

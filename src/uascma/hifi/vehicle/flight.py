@@ -34,6 +34,7 @@ from uascma.hifi.vehicle.battery import Battery, reachability_margin
 from uascma.hifi.vehicle.control import ControlGains
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.validate import check_size
 
 
 class ExitStatus(enum.Enum):
@@ -47,6 +48,13 @@ class ExitStatus(enum.Enum):
     FAILED_BATTERY = "failed-battery"  # terminal voltage at cut-off or power not deliverable
     COLLISION = "collision"  # below a roof inside a building footprint, or below the ground
     ERROR_NON_FINITE = "error-non-finite"  # the physics produced a NaN or an infinity
+
+
+def new_log(rows: int, columns: int) -> np.ndarray:
+    """The zeroed time-history array of a flight (``rows`` x ``columns`` float64), checked
+    against the memory budget first (:func:`uascma.validate.check_size`)."""
+    check_size(f"flight log of {rows:,} rows x {columns} columns", rows * columns, 8)
+    return np.zeros((rows, columns))
 
 
 @dataclass(frozen=True)
@@ -446,7 +454,7 @@ class FlightSim:
         limit = max_time_s if max_time_s is not None else (
             self.plan.duration_s + st.time_limit_margin_s)
         cap_rows = int((limit + 10.0) * st.log_rate_hz * 3) + 16
-        log = np.zeros((cap_rows, K.LG_W + n))
+        log = new_log(cap_rows, K.LG_W + n)
         seconds: list[list[float]] = []
         stats = np.zeros(6)
         stats[3] = np.inf
