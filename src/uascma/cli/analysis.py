@@ -259,7 +259,7 @@ def add_solve_cmdp(solve_subparsers: argparse._SubParsersAction) -> None:
 # --- calibrate -------------------------------------------------------------------------------
 
 def _cmd_calibrate_observations(args: argparse.Namespace) -> int:
-    """``uascma calibrate --observations DIR --out F.npz``: the observation model (issue 17)."""
+    """``uascma calibrate --observations DIR --out F.npz``: the observation model."""
     from uascma.campaign.store import open_existing
     from uascma.model.observations import ObservationModel
     from uascma.model.pomdp import OBSERVATION_NAMES
@@ -351,7 +351,7 @@ def add_calibrate(sub: argparse._SubParsersAction) -> None:
     cal.add_argument("--observations", action="store_true",
                      help="estimate the observation model P(o | s') per factor instead, from "
                           "the observations of a hifi campaign in the estimated observation "
-                          "mode (issue 17); solvers take it with --observation-model")
+                          "mode; solvers take it with --observation-model")
     cal.add_argument("--prior-p-obs", type=arg_float(), default=0.9, metavar="P",
                      help="with --observations: the prior rows are the paper's at this P_o "
                           "(default 0.9)")

@@ -17,6 +17,11 @@ from collections.abc import Sequence
 from uascma import __version__, aot, jitcache
 from uascma.cli import analysis, campaign, case_study, claims, fit, fly, model, reproduce, tmat
 from uascma.cli.common import EXIT_USAGE, Parser
+from uascma.cli.environment import (
+    check_environment,
+    check_third_party_config,
+    third_party_config_failure,
+)
 from uascma.errors import UascmaError
 from uascma.validate import prepare_outputs
 
@@ -53,8 +58,6 @@ def _expected_failure(exc: BaseException) -> str | None:
     ``None`` for a bug (which keeps its traceback)."""
     if isinstance(exc, UascmaError):
         return str(exc)
-    if isinstance(exc, BrokenPipeError):
-        return "the output was closed before everything was written (broken pipe)"
     if isinstance(exc, OSError):
         where = " -> ".join(str(f) for f in (exc.filename, exc.filename2) if f is not None)
         return f"{where + ': ' if where else ''}{exc.strerror or exc}"
@@ -73,45 +76,71 @@ def _expected_failure(exc: BaseException) -> str | None:
     zipfile = sys.modules.get("zipfile")
     if zipfile is not None and isinstance(exc, zipfile.BadZipFile):
         return f"not a valid .npz/zip file: {exc}"
-    return None
+    return third_party_config_failure(exc)  # numba's or Dask's settings, else a bug
 
 
-def _quiet_stdout() -> None:
-    """After a broken pipe: send what is left of stdout to /dev/null (no error at exit)."""
+#: The exit code after a broken pipe: 128 + SIGPIPE, that of a Unix tool the signal stopped.
+EXIT_BROKEN_PIPE = 128 + 13
+
+
+def _quiet_outputs() -> None:
+    """After a broken pipe: send what is left of stdout and stderr to /dev/null (nothing more
+    is printed, no error at exit when Python flushes them)."""
     import contextlib
     import os
 
-    with contextlib.suppress(OSError, ValueError):  # stdout is not a file
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError, AttributeError):  # not a file
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, stream.fileno())
+            os.close(devnull)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Run the CLI; returns the exit code (0 ok, 1 a check failed, 2 bad input).
 
-    Every expected failure (bad argument or config, a path that cannot be read or written, a
-    corrupt store or file, a broken pipe) is one line ``uascma: error: ...`` on stderr and exit
-    code 2; output locations are checked before the work starts.
+    Every expected failure (bad argument, config or environment variable, a path that cannot
+    be read or written, a corrupt store or file) is one line ``uascma: error: ...`` on stderr and
+    exit code 2; output locations are checked before the work starts. When the reader of the
+    output goes away (``uascma ... | head``), the command stops silently with exit code 141
+    (128 + SIGPIPE), as Unix tools do.
     """
-    jitcache.use_cli_opt_level()
-    aot.use_cli_default()
+    try:
+        return _main(argv)
+    except BrokenPipeError:
+        _quiet_outputs()
+        return EXIT_BROKEN_PIPE
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    try:
+        check_environment()  # before numba is imported: it reads its variables at import
+        jitcache.use_cli_opt_level()
+        aot.use_cli_default()
+    except UascmaError as exc:
+        print(f"uascma: error: {' '.join(str(exc).split())}", file=sys.stderr)
+        return EXIT_USAGE
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # a usage error (one line, already printed), --help, --version
+        sys.stdout.flush()
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
     try:
         prepare_outputs(args)
-        return int(args.handler(args))
+        check_third_party_config(args)
+        code = int(args.handler(args))
+        sys.stdout.flush()  # a closed pipe is noticed here, not at exit
+        return code
     except KeyboardInterrupt:
         print("uascma: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        raise
     except Exception as exc:
         message = _expected_failure(exc)
         if message is None:
             raise
-        if isinstance(exc, BrokenPipeError):
-            _quiet_stdout()
         print(f"uascma: error: {' '.join(message.split())}", file=sys.stderr)
         return EXIT_USAGE
 

@@ -76,8 +76,10 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
     campaign = sub.add_parser("campaign", help="Monte Carlo campaigns (resumable)")
     csub = campaign.add_subparsers(dest="campaign_command", required=True, metavar="COMMAND")
     run = csub.add_parser("run", help="run or resume a campaign into a folder")
-    run.add_argument("spec", type=Path, metavar="SPEC.toml")
-    run.add_argument("--out", type=out_dir, required=True, metavar="DIR")
+    run.add_argument("spec", type=Path, metavar="SPEC.toml",
+                     help="the campaign spec (e.g. configs/quick.toml)")
+    run.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                     help="the campaign folder (results.sqlite; a rerun resumes)")
     add_executor_args(run)
     run.add_argument("--force-new", action="store_true",
                      help="discard what DIR holds and start again")
@@ -86,8 +88,8 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
                           "campaigns) instead of DIR/policies")
     run.set_defaults(handler=_cmd_campaign_run)
     status = csub.add_parser("status", help="progress per cell of a campaign folder")
-    status.add_argument("dir", type=Path, metavar="DIR")
-    status.add_argument("--json", action="store_true")
+    status.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder")
+    status.add_argument("--json", action="store_true", help="print the progress as JSON")
     status.set_defaults(handler=_cmd_campaign_status)
 
 
@@ -102,7 +104,8 @@ def _cmd_report(args: argparse.Namespace) -> int:
 def add_report(sub: argparse._SubParsersAction) -> None:
     """Register ``report``: figures, tables and the HTML report of a campaign."""
     report = sub.add_parser("report", help="figures, tables and an HTML report of a campaign")
-    report.add_argument("dir", type=Path, metavar="DIR")
+    report.add_argument("dir", type=Path, metavar="DIR",
+                        help="a campaign folder; the report is written into it")
     report.set_defaults(handler=_cmd_report)
 
 
@@ -138,10 +141,11 @@ def add_compare(sub: argparse._SubParsersAction) -> None:
     """Register ``compare``: two campaigns side by side."""
     cmp = sub.add_parser("compare", help="two campaigns side by side: rates per cell with 95 %% "
                                          "intervals and the gaps")
-    cmp.add_argument("a", type=Path, metavar="DIR_A")
-    cmp.add_argument("b", type=Path, metavar="DIR_B")
+    cmp.add_argument("a", type=Path, metavar="DIR_A", help="the first campaign folder")
+    cmp.add_argument("b", type=Path, metavar="DIR_B", help="the second campaign folder")
     cmp.add_argument("--labels", metavar="A,B", help="column names (default: the folders')")
     cmp.add_argument("--out", type=out_file, metavar="FILE.md", help="also write the table")
-    cmp.add_argument("--json", action="store_true")
+    cmp.add_argument("--json", action="store_true",
+                     help="print the cells and the gaps as JSON (no table)")
     cmp.set_defaults(handler=_cmd_compare)
 

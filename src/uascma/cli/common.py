@@ -4,7 +4,9 @@ arguments (config, SARSOP, POMCP, executors) and the progress bar."""
 from __future__ import annotations
 
 import argparse
+import re
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from uascma.errors import UascmaError
@@ -33,12 +35,64 @@ class CLIError(UascmaError):
     """A bad command-line argument."""
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+$")
+
+
 class Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit code 2."""
+    """An ArgumentParser whose errors are one line and exit code 2.
+
+    Options are never abbreviated (``--algo`` is not ``--algorithm``), and an unknown option is
+    the first error reported, by name, with the closest known option suggested (before, for
+    example, a missing required option)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         """Print the one-line usage error and exit with code 2."""
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
+
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        """``argparse``'s, after refusing an option this (innermost) parser does not know."""
+        arg_list = sys.argv[1:] if args is None else list(args)
+        mine = arg_list
+        if any(isinstance(a, argparse._SubParsersAction) for a in self._actions):
+            # a group's own options come before its subcommand; the rest is the subcommand's
+            first = next((i for i, w in enumerate(arg_list) if not w.startswith("-")),
+                         len(arg_list))
+            mine = arg_list[:first]
+        unknown = self.unknown_options(mine)
+        if unknown:
+            self.error(self.unknown_option_message(unknown[0]))
+        return super().parse_known_args(arg_list, namespace)
+
+    def unknown_options(self, args: Sequence[str]) -> list[str]:
+        """The option-like words of ``args`` that name no option of this parser (``--x=1``
+        counts as ``--x``; words after ``--`` and negative numbers are values)."""
+        unknown = []
+        for word in args:
+            if word == "--":
+                break
+            if (not word.startswith("-") or word == "-" or " " in word
+                    or _NEGATIVE_NUMBER.match(word)):
+                continue
+            name = word.split("=", 1)[0] if word.startswith("--") else word
+            if name in self._option_string_actions:
+                continue
+            if not word.startswith("--") and word[:2] in self._option_string_actions:
+                continue  # a short option with its value attached (-j4)
+            unknown.append(name)
+        return unknown
+
+    def unknown_option_message(self, name: str) -> str:
+        """``unrecognized option --pobs (did you mean --p-obs?)``."""
+        import difflib
+
+        known = [o for o in self._option_string_actions if o.startswith("--")]
+        close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        return f"unrecognized option {name}{hint}"
 
 
 def print_json(data: object) -> None:

@@ -110,23 +110,28 @@ def add_fit(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--popsize", type=int, default=3, help="differential evolution's "
                      "population multiplier (default 3)")
     run.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
-    run.add_argument("--seed", type=int, default=0)
+    run.add_argument("--seed", type=int, default=0, metavar="S",
+                     help="seed of the search and the runs (default %(default)s)")
     run.set_defaults(handler=_cmd_fit_run)
 
     check = fsub.add_parser("check", help="every fingerprint of a config and its residual")
     add_config_arg(check)
     check.add_argument("--runs-per-cell", type=int, default=5000, metavar="N",
                        help="map-mdp runs per cell for P_MinMax (default 5000, the paper's)")
-    check.add_argument("--seed", type=int, default=0)
-    check.add_argument("--json", action="store_true")
+    check.add_argument("--seed", type=int, default=0, metavar="S",
+                       help="seed of the runs (default %(default)s)")
+    check.add_argument("--json", action="store_true", help="print the fingerprints as JSON")
     check.set_defaults(handler=_cmd_fit_check)
 
     ident = fsub.add_parser("identify", help="local sensitivity of the fingerprints to every "
                                              "open parameter (which ones they pin down)")
     add_config_arg(ident)
-    ident.add_argument("--out", type=Path, required=True, metavar="FILE.json")
-    ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N")
-    ident.add_argument("--seed", type=int, default=0)
+    ident.add_argument("--out", type=Path, required=True, metavar="FILE.json",
+                       help="the sensitivities as JSON")
+    ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N",
+                       help="map-mdp runs per cell (default %(default)s)")
+    ident.add_argument("--seed", type=int, default=0, metavar="S",
+                       help="seed of the runs (default %(default)s)")
     ident.set_defaults(handler=_cmd_fit_identify)
     add_fit_claims(fsub)
 
@@ -210,7 +215,9 @@ def add_fit_claims(fsub: argparse._SubParsersAction) -> None:
     claims.add_argument("--spec", type=Path, default=Path("configs/robustness.toml"),
                         metavar="SPEC.toml", help="where the cells are defined (its "
                         "[evaluation] table; default configs/robustness.toml)")
-    claims.add_argument("--runs-per-cell", type=int, default=2000, metavar="N")
-    claims.add_argument("--sarsop-timeout", type=float, default=20.0, metavar="S")
-    claims.add_argument("--json", action="store_true")
+    claims.add_argument("--runs-per-cell", type=int, default=2000, metavar="N",
+                        help="runs per cell (default %(default)s)")
+    claims.add_argument("--sarsop-timeout", type=float, default=20.0, metavar="S",
+                        help="time limit of each SARSOP solve in seconds (default %(default)s)")
+    claims.add_argument("--json", action="store_true", help="print the claims as JSON")
     claims.set_defaults(handler=_cmd_fit_claims)

@@ -32,14 +32,14 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--wind-speed", metavar="V", type=arg_float(0.0, 60.0), default=None,
                      help="steady wind speed (m/s, >= 0); default: the config's")
     fly.add_argument("--spall-time", metavar="T", type=arg_float(0.0, 1e6), default=None,
-                     help="a motor-bearing spall appears at T s (grows to a jam; issue 5)")
+                     help="a motor-bearing spall appears at T s and grows to a jam (default: none)")
     fly.add_argument("--spall-rotor", metavar="K", type=int, default=None,
                      help="the rotor (1-6) with the spall; default 1")
     fly.add_argument("--random-faults", action="store_true",
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=float,  # NaN refused by the checks default=None,
+    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # NaN: refused later
                      help="observation accuracy P_o of the logged MDP observations")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
@@ -49,7 +49,7 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--observation", choices=OBSERVATION_MODES, default=None,
                      help="the CMA's observations: synthetic (the paper's flips at P_o) or "
-                          "estimated (from the flight's estimators, issue 17; reference path); "
+                          "estimated (from the flight's estimators; reference path); "
                           "default: the fault config's")
     fly.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
                      help="with --policy: make the policy for this learned observation model "

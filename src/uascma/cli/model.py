@@ -126,7 +126,8 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     mdp = ssub.add_parser("mdp", help="optimal MDP policy (value iteration by default)")
     add_config_arg(mdp)
     mdp.add_argument("--algorithm", choices=MDP_SOLVERS, default="vi",
-                     help="vi: value iteration, pi: policy iteration, lp: linear program (HiGHS)")
+                     help="vi: value iteration, pi: policy iteration, lp: linear program (HiGHS) "
+                          "(default %(default)s)")
     mdp.add_argument("--json", action="store_true", help="print the policy as JSON")
     mdp.add_argument("--out", metavar="FILE", type=out_file, help="also write the JSON to FILE")
     mdp.add_argument("--explain", metavar="STATE",
@@ -141,7 +142,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     pomdp.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
                        help="the CMA POMDP with this learned observation model (uascma "
                             "calibrate --observations) instead of the paper's at --p-obs")
-    pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop")
+    pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop",
+                       help="sarsop (point-based, bounds), qmdp or fib (fast upper bounds) "
+                            "(default %(default)s)")
     pomdp.add_argument("--precision", metavar="E", type=arg_float(),
                        default=DEFAULT_SARSOP_PRECISION, help="SARSOP: stop when upper - lower "
                        f"<= E at b0 (default {DEFAULT_SARSOP_PRECISION:g})")
@@ -242,11 +245,13 @@ def add_export(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     model = esub.add_parser("model", help="the MDP as .npz: T (AxSxS), R (SxA), available, "
                                           "discount, states, actions")
     add_config_arg(model)
-    model.add_argument("--out", metavar="FILE.npz", type=out_file, required=True)
+    model.add_argument("--out", metavar="FILE.npz", type=out_file, required=True,
+                       help="the .npz file to write")
     model.set_defaults(handler=_cmd_export_model)
     pomdp = esub.add_parser("pomdp", help="the CMA POMDP as a Cassandra .pomdp file")
     add_cma_pomdp_args(pomdp, required=True)
-    pomdp.add_argument("--out", metavar="FILE.pomdp", type=out_file, required=True)
+    pomdp.add_argument("--out", metavar="FILE.pomdp", type=out_file, required=True,
+                       help="the .pomdp file to write")
     pomdp.set_defaults(handler=_cmd_export_pomdp)
     return esub
 
@@ -284,7 +289,10 @@ def add_sensitivity(sub: argparse._SubParsersAction) -> None:
     """Register ``sensitivity``: the paper's reward-sensitivity picture."""
     sens = sub.add_parser("sensitivity", help="the paper's reward-sensitivity picture")
     add_config_arg(sens)
-    sens.add_argument("--out", metavar="FIG.png", type=out_file, required=True)
-    sens.add_argument("--flight-status", choices=("N", "ELPract", "ELASAP"), default="N")
+    sens.add_argument("--out", metavar="FIG.png", type=out_file, required=True,
+                      help="the figure to write (.png, .svg or .pdf)")
+    sens.add_argument("--flight-status", choices=("N", "ELPract", "ELASAP"), default="N",
+                      help="the flight status the picture is drawn for: N (nominal), ELPract or "
+                           "ELASAP (emergency landing) (default %(default)s)")
     sens.set_defaults(handler=_cmd_sensitivity)
 

@@ -114,6 +114,17 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_run_counts(parser: argparse.ArgumentParser, per: str = "") -> None:
+    """``--runs``, ``--steps`` and ``--seed``."""
+    each = f" per {per}" if per else ""
+    parser.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N",
+                        help=f"simulated flights{each} (default %(default)s)")
+    parser.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K",
+                        help="decision steps of each flight at most (default %(default)s)")
+    parser.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S",
+                        help="seed of the runs (default %(default)s)")
+
+
 def add_tmat(sub: argparse._SubParsersAction) -> None:
     """Register ``tmat run`` and ``tmat sweep``."""
     from uascma.names import POLICY_NAMES
@@ -127,11 +138,9 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
                      help="observation accuracy in (0.5, 1]")
     run.add_argument("--battery", default="G", metavar="G|M|P|unknown",
                      help="battery health (unknown: drawn from the config's prior, which is "
-                          "also the policies' initial belief)")
-    run.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
-    run.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
-    run.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
-    run.add_argument("--json", action="store_true")
+                          "also the policies' initial belief; default %(default)s)")
+    _add_run_counts(run)
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--no-cache", action="store_true",
                      help="solve the POMDP policy afresh (default: cache it in "
                           "$UASCMA_CACHE_DIR or ~/.cache/uascma)")
@@ -142,15 +151,17 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
 
     sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health (a campaign); "
                                           "table and figures")
-    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR")
-    sweep.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
-    sweep.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
-    sweep.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
-    sweep.add_argument("--policies", metavar="A,B", help="comma-separated subset of policies")
+    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                       help="folder of the sweep's store, results.csv and figures (a rerun "
+                            "resumes)")
+    _add_run_counts(sweep, per="cell")
+    sweep.add_argument("--policies", metavar="A,B",
+                       help="comma-separated subset of policies (default: all but pomcp)")
     sweep.add_argument("--p-obs", metavar="P,Q", type=arg_float_list(0.5, 1.0, lo_open=True),
                        help="comma-separated P_o values "
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
-    sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
+    sweep.add_argument("--battery", metavar="G,M,P",
+                       help="comma-separated battery healths (default G,M,P)")
     sweep.add_argument("--force-new", action="store_true",
                        help="discard a sweep of other settings in --out and start again")
     add_sarsop_args(sweep)
