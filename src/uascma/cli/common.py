@@ -4,6 +4,7 @@ arguments (config, SARSOP, POMCP, executors) and the progress bar."""
 from __future__ import annotations
 
 import argparse
+import math
 import re
 import sys
 from collections.abc import Sequence
@@ -142,43 +143,118 @@ def add_pomcp_args(parser: argparse.ArgumentParser) -> None:
     add_pomcp_arguments(parser)
 
 
-def campaign_progress_bar(desc: str):
-    """A tqdm bar on stderr (tasks, with the ETA) and the ``progress(done, total)`` that
-    drives it. The bar appears at the first progress call, so that a run refused before it
-    starts (a locked folder, a bad spec) prints its one error line only."""
-    bar = LazyBar(desc)
+def campaign_progress_bar(desc: str, unit: str = "task"):
+    """A progress display on stderr (:class:`LazyBar`) and the ``progress(done, total)`` that
+    drives it. It appears at the first progress call, so that a run refused before it starts
+    (a locked folder, a bad spec) prints its one error line only."""
+    bar = LazyBar(desc, unit=unit)
     return bar, bar
 
 
-class LazyBar:
-    """A tqdm progress bar on stderr created at its first update (``bar(done, total)``)."""
+#: Not on a terminal, a progress line at every this fraction of the total...
+PLAIN_STEP_FRACTION = 0.1
+#: ... or when this many seconds passed since the last one, and at the end.
+PLAIN_INTERVAL_S = 30.0
 
-    def __init__(self, desc: str, unit: str = "task"):
+
+class LazyBar:
+    """The command line's one progress display, on ``stream`` (stderr), created at its first
+    update (``bar(done, total)``); ``write(line)`` prints a log line.
+
+    On a terminal it is a tqdm bar (with the ETA), and log lines are written above it. Anywhere
+    else (a log file, a pipe, CI) it prints plain lines, ``desc: done/total unit (pct %), ...``,
+    at every :data:`PLAIN_STEP_FRACTION` of the total or :data:`PLAIN_INTERVAL_S` seconds and
+    at the end, with no carriage returns; log lines are plain lines between them.
+    """
+
+    def __init__(self, desc: str, unit: str = "task", stream=None):
         self.desc = desc
         self.unit = unit
+        self.stream = stream
         self._bar = None
+        self._plain: dict | None = None
+
+    def _out(self):
+        return sys.stderr if self.stream is None else self.stream
+
+    def _terminal(self) -> bool:
+        isatty = getattr(self._out(), "isatty", None)
+        try:
+            return bool(isatty and isatty())
+        except ValueError:  # a closed stream
+            return False
 
     def _get(self):
         if self._bar is None:
             from tqdm import tqdm
 
-            self._bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr)
+            self._bar = tqdm(unit=self.unit, desc=self.desc, file=self._out())
         return self._bar
 
     def __call__(self, done: int, total: int) -> None:
+        if not self._terminal():
+            self._plain_update(done, total)
+            return
         bar = self._get()
         bar.total = total
         bar.n = done
         bar.refresh()
 
+    def _plain_update(self, done: int, total: int) -> None:
+        import time
+
+        now = time.monotonic()
+        if self._plain is None:
+            self._plain = {"t0": now, "shown_t": now, "shown": None, "last": None}
+        state = self._plain
+        state["last"] = (done, total)
+        step = max(1, math.ceil(total * PLAIN_STEP_FRACTION)) if total else 1
+        shown = state["shown"]
+        due = (shown is None or done // step > shown[0] // step or done >= total
+               or now - state["shown_t"] >= PLAIN_INTERVAL_S)
+        if due and (done, total) != shown:
+            self._plain_line(done, total, now)
+
+    def _plain_line(self, done: int, total: int, now: float) -> None:
+        state = self._plain
+        assert state is not None
+        elapsed = now - state["t0"]
+        pct = f" ({100 * done / total:.0f} %)" if total else ""
+        eta = ""
+        if 0 < done < total and elapsed > 0:
+            eta = f", about {_duration(elapsed * (total - done) / done)} left"
+        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{eta}",
+              file=self._out(), flush=True)
+        state["shown"], state["shown_t"] = (done, total), now
+
     def write(self, line: str) -> None:
-        """Print a line above the bar."""
-        self._get().write(line)
+        """Print a log line: above the bar on a terminal, a plain line elsewhere."""
+        if self._bar is not None:
+            self._bar.write(line, file=self._out())
+        else:
+            print(line, file=self._out(), flush=True)
 
     def close(self) -> None:
-        """Close the bar if it was shown."""
+        """Close the bar if it was shown (a plain display prints its last state if the last
+        line did not)."""
         if self._bar is not None:
             self._bar.close()
+            self._bar = None
+        elif self._plain is not None and self._plain["last"] != self._plain["shown"]:
+            import time
+
+            self._plain_line(*self._plain["last"], time.monotonic())
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0, round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    minutes, s = divmod(seconds, 60)
+    if minutes < 60:
+        return f"{minutes} min {s:02d} s"
+    hours, m = divmod(minutes, 60)
+    return f"{hours} h {m:02d} min"
 
 
 def check_executor_args(args: argparse.Namespace) -> None:

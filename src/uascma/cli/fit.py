@@ -147,8 +147,7 @@ def _cmd_robustness(args: argparse.Namespace) -> int:
     check_executor_args(args)
     spec = load_robustness_spec(args.spec)
     if not args.report_only:
-        bar, progress = campaign_progress_bar(f"robustness {spec.name}")
-        bar.unit = "model"
+        bar, progress = campaign_progress_bar(f"robustness {spec.name}", unit="model")
         try:
             counts = run_robustness(spec, args.out, workers=args.workers or default_workers(),
                                     scheduler=args.scheduler, dask_local=args.dask_local,

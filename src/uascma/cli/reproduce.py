@@ -7,8 +7,8 @@ import sys
 from pathlib import Path
 
 from uascma.cli.common import (
+    LazyBar,
     add_executor_args,
-    campaign_progress_bar,
     check_executor_args,
 )
 from uascma.validate import (
@@ -24,18 +24,26 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     compiled_flight.prebuild()  # the flights' kernels compile while the first steps run
 
     check_executor_args(args)
-    bars: dict[str, tuple] = {}
+    shown: dict[str, LazyBar] = {}  # the progress display of the step running now
 
     def progress(step: str, done: int, total: int) -> None:
-        if step not in bars:
-            bars[step] = campaign_progress_bar(f"{step} campaign")
-        bars[step][1](done, total)
+        if step not in shown:
+            close()
+            shown[step] = LazyBar(f"{step} campaign")
+        shown[step](done, total)
 
     def log(line: str) -> None:
-        for bar, _ in bars.values():
+        # above the running step's bar (a campaign logs its slow preparations while it runs)
+        bar = next(iter(shown.values()), None)
+        if bar is None:
+            print(line, file=sys.stderr, flush=True)
+        else:
+            bar.write(line)
+
+    def close() -> None:
+        for bar in shown.values():
             bar.close()
-        bars.clear()
-        print(line, file=sys.stderr, flush=True)
+        shown.clear()
 
     try:
         page = reproduce(args.out, quick=args.quick, workers=worker_count(args.workers),
@@ -43,8 +51,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
                          progress=progress,
                          specs={"tmat": args.tmat_spec, "hifi": args.hifi_spec})
     finally:
-        for bar, _ in bars.values():
-            bar.close()
+        close()
     print(f"wrote {page} (and {page.parent / 'summary.md'})")
     return 0
 
