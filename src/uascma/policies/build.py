@@ -3,9 +3,12 @@
 SARSOP solves are the slow part (seconds to a minute at low observability), so a solved POMDP
 policy is cached as an ``.npz`` keyed by everything it depends on: the config's SHA-256, the
 observation accuracy, the battery health of the initial belief, the solver's settings and
-search revision (:meth:`uascma.pomdp.sarsop.SARSOPSolver.cache_key`) and the package version.
-A policy solved with a timeout depends on the machine's speed; the cache makes a campaign
-reproducible once it has been solved.
+search revision (:meth:`uascma.pomdp.sarsop.SARSOPSolver.cache_key`), the SHA-256 of the POMDP's
+arrays (:func:`model_digest`) and the package version. The entry records that key inside the
+file (its header) as well as in its name: an entry whose recorded key is not the one asked for
+(a file copied over another, an entry of an older layout) is not used; it is solved again, with
+one line on stderr. A policy solved with a timeout depends on the machine's speed; the cache
+makes a campaign reproducible once it has been solved.
 """
 
 from __future__ import annotations
@@ -17,6 +20,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 import numpy as np
+from scipy import sparse
 
 from uascma import __version__
 from uascma.errors import ModelFileError, UascmaError
@@ -46,6 +50,7 @@ from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
 from uascma.pomdp.sarsop import SARSOPSolver
+from uascma.pomdp.tabular import TabularPOMDP
 
 
 @dataclass(frozen=True)
@@ -97,15 +102,53 @@ class PolicySettings:
                              seed=self.pomcp_seed)
 
 
+def model_digest(pomdp: TabularPOMDP) -> str:
+    """SHA-256 of a POMDP's arrays and names: two models with the same digest are the same
+    model (the policy cache's check that an entry was solved for the model asked for)."""
+    h = hashlib.sha256()
+    for matrix in (*pomdp.transitions, *pomdp.observations):
+        m = sparse.csr_array(matrix)
+        m.sort_indices()
+        for part in (m.shape, m.indptr.astype(np.int64), m.indices.astype(np.int64),
+                     m.data.astype(np.float64)):
+            h.update(np.ascontiguousarray(part).tobytes())
+    for array in (pomdp.rewards, pomdp.initial_belief, pomdp.available):
+        h.update(np.ascontiguousarray(array, dtype=np.float64).tobytes())
+    h.update(json.dumps([pomdp.discount, pomdp.states, pomdp.actions, pomdp.observation_names,
+                         list(pomdp.terminal)]).encode())
+    return h.hexdigest()
+
+
+def _key_differences(found: dict | None, key: dict) -> str:
+    """What a cache entry's recorded key says that the key asked for does not."""
+    if found is None:
+        return "it records no key"
+    def shown(value: object) -> str:
+        if isinstance(value, dict):
+            return "other settings"
+        text = repr(value)
+        return text[:13] + "...'" if isinstance(value, str) and len(value) > 16 else text
+
+    wanted = json.loads(json.dumps(key, sort_keys=True))
+    diff = [f"{k} {shown(found.get(k))}, not {shown(v)}" for k, v in wanted.items()
+            if found.get(k) != v]
+    diff += [f"{k} {shown(found[k])}" for k in found if k not in wanted]
+    return "it was solved for " + "; ".join(diff) if diff else "its key differs"
+
+
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
-                  settings: PolicySettings, observation_model: np.ndarray | None = None
-                  ) -> AlphaVectorPolicy:
+                  settings: PolicySettings, observation_model: np.ndarray | None = None,
+                  pomdp: TabularPOMDP | None = None) -> AlphaVectorPolicy:
     solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
                           verbose=settings.verbose)
+    if pomdp is None:
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
+                                observation_model=observation_model)
     # the solver's settings and search revision: a policy of another search is not this one's
     key = {"config_sha256": config.sha256, "p_obs": p_obs, "battery": battery,
-           "sarsop": solver.cache_key(), "version": __version__}
-    if observation_model is not None:  # a learned observation model (issue 17)
+           "sarsop": solver.cache_key(), "version": __version__,
+           "model_sha256": model_digest(pomdp)}
+    if observation_model is not None:  # a learned observation model
         key["observation_model_sha256"] = hashlib.sha256(
             np.ascontiguousarray(observation_model, dtype=float).tobytes()).hexdigest()
     path = None
@@ -115,18 +158,22 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
         path = Path(settings.cache_dir) / "policies" / f"sarsop-{digest}.npz"
         if path.exists():
             try:
-                return AlphaVectorPolicy.load(path)
+                cached, header = AlphaVectorPolicy.load_with_header(path)
             except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
                 print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
-    pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
-                            observation_model=observation_model)
+            else:
+                recorded = None if header is None else header.get("key")
+                if recorded == json.loads(json.dumps(key, sort_keys=True)):
+                    return cached
+                print(f"uascma: notice: the cached policy {path} is not the one asked for "
+                      f"({_key_differences(recorded, key)}); solving it again", file=sys.stderr)
     policy, info = solver.solve_info(pomdp)
     if settings.verbose:
         print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "
               f"in {info.time_s:.1f} s ({info.stopped_by})", file=sys.stderr)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
-        policy.save(path)
+        policy.save(path, header={"key": key})
         atomic_write_json(path.with_suffix(".json"), {**key, **info.as_dict()})
     return policy
 
@@ -169,7 +216,7 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
 
             alpha = QMDPSolver().solve(pomdp)
         else:
-            alpha = _solve_sarsop(config, p_obs, battery, settings, om)
+            alpha = _solve_sarsop(config, p_obs, battery, settings, om, pomdp)
         return AlphaVectorBeliefPolicy(alpha, pomdp.available, name=name)
     mdp_policy = ValueIteration().solve(build_cma_mdp(config))
     if name == "true-mdp":

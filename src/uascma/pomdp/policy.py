@@ -7,6 +7,7 @@ policy saves to an own ``.npz`` format (with names) and reads and writes the APP
 
 from __future__ import annotations
 
+import json
 import os
 import xml.etree.ElementTree as ET
 import zipfile
@@ -106,8 +107,10 @@ class AlphaVectorPolicy:
 
     # ------------------------------------------------------------------ own format
 
-    def save(self, path: str | os.PathLike) -> None:
-        """Save to ``path`` as ``.npz`` (vectors, actions, names), written atomically."""
+    def save(self, path: str | os.PathLike, *, header: dict | None = None) -> None:
+        """Save to ``path`` as ``.npz`` (vectors, actions, names), written atomically;
+        ``header``, a JSON-ready mapping (what the policy was solved for), is stored with it and
+        read back by :meth:`load_with_header`."""
         payload = {
             "format": np.array(_FORMAT_TAG),
             "alphas": self.alphas,
@@ -115,11 +118,18 @@ class AlphaVectorPolicy:
             "action_names": np.array(self.action_names, dtype=str),
             "state_names": np.array(self.state_names, dtype=str),
         }
+        if header is not None:
+            payload["header"] = np.array(json.dumps(header, sort_keys=True, allow_nan=False))
         _atomic_write_bytes(Path(path), lambda h: np.savez_compressed(h, **payload))
 
     @classmethod
     def load(cls, path: str | os.PathLike) -> AlphaVectorPolicy:
         """Load a policy written by :meth:`save`; raises ``ModelFileError`` if it is not one."""
+        return cls.load_with_header(path)[0]
+
+    @classmethod
+    def load_with_header(cls, path: str | os.PathLike) -> tuple[AlphaVectorPolicy, dict | None]:
+        """:meth:`load`, with the header :meth:`save` stored (``None`` when it stored none)."""
         try:
             with np.load(path, allow_pickle=False) as data:
                 if "format" not in data or str(data["format"]) != _FORMAT_TAG:
@@ -129,9 +139,13 @@ class AlphaVectorPolicy:
                 if alphas.dtype.kind != "f" or not np.isfinite(alphas).all():
                     raise ModelFileError("the alpha vectors are not finite numbers",
                                          path=str(path))
+                header = json.loads(str(data["header"][()])) if "header" in data else None
+                if header is not None and not isinstance(header, dict):
+                    raise ModelFileError("the policy's header is not a JSON object",
+                                         path=str(path))
                 return cls(alphas=alphas, alpha_actions=data["alpha_actions"],
                            action_names=tuple(str(x) for x in data["action_names"]),
-                           state_names=tuple(str(x) for x in data["state_names"]))
+                           state_names=tuple(str(x) for x in data["state_names"])), header
         except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:
             raise ModelFileError(f"cannot read policy: {exc}", path=str(path)) from None
 
