@@ -12,7 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
-from uascma.cli.common import CLIError, add_config_arg, print_json
+from uascma.cli.common import CLIError, add_config_arg, print_json, refuse_options
 from uascma.validate import arg_float, arg_int, out_file
 
 BATTERY_HEALTHS = ("G", "M", "P")
@@ -39,6 +39,11 @@ def _cmd_verify(args: argparse.Namespace) -> int:
 
     _check_p_obs(args.p_obs)
     _check_max_failure(args.max_failure)
+    if args.policy != "obs-mdp":
+        refuse_options(args, ("--p-obs",), f"only obs-mdp observes, not {args.policy}")
+    if args.policy != "constrained-mdp":
+        refuse_options(args, ("--max-failure",), f"only constrained-mdp has a bound, not "
+                                                 f"{args.policy}")
     if args.steps is not None and args.steps < 1:
         raise CLIError(f"--steps {args.steps}: must be >= 1")
     config = load_model_config(args.config)
@@ -178,6 +183,9 @@ def _cmd_solve_cmdp(args: argparse.Namespace) -> int:
             ".png", ".svg", ".pdf"):
         raise CLIError(f"--tradeoff-figure {args.tradeoff_figure}: use a .png, .svg or .pdf "
                        "file name")
+    if args.tradeoff_figure is None:
+        refuse_options(args, ("--monte-carlo-runs", "--monte-carlo-steps"),
+                       "the Monte Carlo points are drawn on --tradeoff-figure only")
     if args.monte_carlo_runs < 0 or args.monte_carlo_steps < 1:
         raise CLIError("--monte-carlo-runs must be >= 0 and --monte-carlo-steps >= 1")
     config = load_model_config(args.config)
@@ -305,6 +313,8 @@ def _cmd_calibrate_observations(args: argparse.Namespace) -> int:
 def _cmd_calibrate(args: argparse.Namespace) -> int:
     if args.observations:
         return _cmd_calibrate_observations(args)
+    refuse_options(args, ("--prior-p-obs",), "the prior of the observation model: only with "
+                   "--observations")
     if args.prior_strength is None:
         args.prior_strength = 100.0
     from uascma.campaign.store import open_existing

@@ -16,7 +16,7 @@ from collections.abc import Sequence
 
 from uascma import __version__, aot, jitcache
 from uascma.cli import analysis, campaign, case_study, claims, fit, fly, model, reproduce, tmat
-from uascma.cli.common import EXIT_USAGE, Parser
+from uascma.cli.common import EXIT_USAGE, Parser, given_options
 from uascma.cli.environment import (
     check_environment,
     check_third_party_config,
@@ -123,6 +123,7 @@ def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
+        args.given_options = given_options(sys.argv[1:] if argv is None else argv)
     except SystemExit as exc:  # a usage error (one line, already printed), --help, --version
         sys.stdout.flush()
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE

@@ -12,6 +12,7 @@ from uascma.cli.common import (
     campaign_progress_bar,
     check_executor_args,
     print_json,
+    refuse_options,
 )
 from uascma.errors import UascmaError
 from uascma.validate import (
@@ -127,6 +128,7 @@ def _cmd_compare(args: argparse.Namespace) -> int:
     if not rows:
         raise UascmaError(f"{args.a} and {args.b} have no cell (battery, policy, P_o) in common")
     if args.json:
+        refuse_options(args, ("--out",), "the table is written without --json only")
         print_json({"labels": list(labels), "cells": rows, "gaps": gap_summary(rows)})
     else:
         table = comparison_markdown(rows, labels)

@@ -96,6 +96,35 @@ class Parser(argparse.ArgumentParser):
         return f"unrecognized option {name}{hint}"
 
 
+#: The options of the POMCP planner (:mod:`uascma.cli.pomcp`).
+POMCP_FLAGS = ("--pomcp-sims", "--pomcp-seconds", "--pomcp-exploration", "--pomcp-rollout",
+               "--pomcp-prior-visits", "--pomcp-belief")
+#: The options of the SARSOP solves (:func:`add_sarsop_args`).
+SARSOP_FLAGS = ("--sarsop-precision", "--sarsop-timeout")
+
+
+def given_options(argv: Sequence[str]) -> frozenset[str]:
+    """The long options written on a command line (``--x=1`` counts as ``--x``; nothing after
+    ``--``). Options are never abbreviated (:class:`Parser`), so these are their full names."""
+    words = list(argv)
+    if "--" in words:
+        words = words[:words.index("--")]
+    return frozenset(w.split("=", 1)[0] for w in words if w.startswith("--") and len(w) > 2)
+
+
+def refuse_options(args: argparse.Namespace, flags: Sequence[str], why: str) -> None:
+    """Refuse the first of ``flags`` given on the command line (``args.given_options``, set
+    by :func:`uascma.cli.main`): it would do nothing here, and ``why`` says so.
+
+    Raises:
+        CLIError: ``--flag: why``.
+    """
+    given = getattr(args, "given_options", frozenset())
+    for flag in flags:
+        if flag in given:
+            raise CLIError(f"{flag}: {why}")
+
+
 def print_json(data: object) -> None:
     """Print ``data`` as strict JSON (no NaN), indented."""
     from uascma.io import dumps

@@ -69,8 +69,15 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
+    from uascma.cli.common import POMCP_FLAGS, refuse_options
     from uascma.hifi import compiled_flight
 
+    if args.policy != "pomcp":
+        refuse_options(args, POMCP_FLAGS, "only --policy pomcp plans online"
+                       + ("" if args.policy is None else f", not {args.policy}"))
+    if args.policy is None:
+        refuse_options(args, ("--observation-model",), "the policy is made for it: give "
+                       "--policy")
     compiled_flight.prebuild()  # a first flight compiles its kernels while it plans the mission
     if args.policy is not None:
         return _cmd_fly_cma(args)

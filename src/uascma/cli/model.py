@@ -13,6 +13,7 @@ from uascma.cli.common import (
     add_config_arg,
     cma_pomdp_from_args,
     print_json,
+    refuse_options,
 )
 from uascma.names import DEFAULT_SARSOP_PRECISION
 from uascma.validate import (
@@ -178,6 +179,8 @@ def _pomdp_from_args(args: argparse.Namespace):
     if args.file is not None:
         from uascma.pomdp.cassandra import read_pomdp
 
+        refuse_options(args, ("--battery", "--config"), f"{args.file} is the whole model "
+                       "(they build the CMA POMDP of --p-obs)")
         return read_pomdp(args.file)
     return cma_pomdp_from_args(args)
 
@@ -193,6 +196,9 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
         raise CLIError(f"--precision {args.precision}: must be > 0")
     if args.timeout is not None and not args.timeout > 0:
         raise CLIError(f"--timeout {args.timeout}: must be > 0 seconds")
+    if args.solver != "sarsop":
+        refuse_options(args, ("--precision", "--timeout", "--quiet"),
+                       f"only --solver sarsop takes it, not {args.solver}")
     pomdp = _pomdp_from_args(args)
     if args.solver == "sarsop":
         solver = SARSOPSolver(precision=args.precision, timeout=args.timeout,

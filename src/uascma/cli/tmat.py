@@ -7,6 +7,8 @@ import argparse
 from uascma.cli.common import (
     MAX_COUNT,
     MAX_SEED,
+    POMCP_FLAGS,
+    SARSOP_FLAGS,
     CLIError,
     LazyBar,
     add_config_arg,
@@ -15,6 +17,7 @@ from uascma.cli.common import (
     campaign_progress_bar,
     policy_settings,
     print_json,
+    refuse_options,
 )
 from uascma.errors import UascmaError
 from uascma.validate import (
@@ -35,6 +38,12 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
                                 allow_unknown=True)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
+    if args.policy != "pomcp":
+        refuse_options(args, POMCP_FLAGS, f"only --policy pomcp plans online, not "
+                                          f"{args.policy}")
+    if args.policy != "pomdp":
+        refuse_options(args, (*SARSOP_FLAGS, "--no-cache"),
+                       f"only --policy pomdp is solved by SARSOP, not {args.policy}")
     config = load_model_config(args.config)
     settings = policy_settings(args, None if args.no_cache else default_cache_dir(),
                                 verbose=not args.json)
@@ -84,6 +93,10 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
                     validate_cell_arguments(policy, p, battery, args.runs, args.steps)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
+    if "pomcp" not in policies:
+        refuse_options(args, POMCP_FLAGS, "the sweep has no pomcp policy (see --policies)")
+    if "pomdp" not in policies:
+        refuse_options(args, SARSOP_FLAGS, "the sweep has no pomdp policy (see --policies)")
     config = load_model_config(args.config)
     policy_settings(args, None, verbose=False)  # the --sarsop-* and --pomcp-* checks
     pomcp = {key: getattr(args, f"pomcp_{name}") for key, name in (
