@@ -33,7 +33,12 @@ from uascma.cma.abstraction import AbstractionLog
 from uascma.cma.executive import fly_with_cma, landing_context
 from uascma.hifi.config import load_config
 from uascma.hifi.contingency.config import load_landing_config
-from uascma.hifi.diagnosis.faults import FaultConfig, FaultPlan, load_fault_config
+from uascma.hifi.diagnosis.faults import (
+    FaultConfig,
+    FaultPlan,
+    check_vehicle,
+    load_fault_config,
+)
 from uascma.hifi.mission import build_mission
 from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
@@ -243,7 +248,9 @@ class CampaignFlights:
         dist = ScenarioDistribution(hifi.wind_speed_m_s, hifi.wind_from_deg,
                                     hifi.spall_probability, hifi.spall_onset_fraction,
                                     hifi.medium_fades)
-        return cls(cfg, load_fault_config(hifi.fault_config),
+        fc = load_fault_config(hifi.fault_config)
+        check_vehicle(fc, len(cfg.packs), cfg.path)
+        return cls(cfg, fc,
                    load_landing_config(hifi.landing_config), dist, build_mission(cfg),
                    getattr(hifi, "observation", None))
 
@@ -271,6 +278,6 @@ def check_campaign_configs(hifi: Any) -> None:
     """Load the simulator, fault and landing configs a ``[hifi]`` table names, so that a bad one
     is one :class:`~uascma.errors.ConfigError` before a campaign writes anything."""
 
-    load_config(hifi.config)
-    load_fault_config(hifi.fault_config)
+    cfg = load_config(hifi.config)
+    check_vehicle(load_fault_config(hifi.fault_config), len(cfg.packs), cfg.path)
     load_landing_config(hifi.landing_config)

@@ -21,6 +21,7 @@ from uascma.hifi.diagnosis.faults import (
     FaultConfig,
     FaultMonitor,
     FaultPlan,
+    check_vehicle,
     load_fault_config,
     low_voltage_event,
 )
@@ -165,6 +166,7 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     cfg = config if isinstance(config, HifiConfig) else load_config(config)
     fc = fault_config if isinstance(fault_config, FaultConfig) else load_fault_config(
         fault_config)
+    check_vehicle(fc, len(cfg.packs), cfg.path)
     if battery_fade is not None:
         if battery is not None:
             raise UascmaError("give either --battery or --battery-fade, not both")

@@ -265,6 +265,20 @@ class FaultPlan:
         return FaultPlan(rotor, float(t), low)
 
 
+def check_vehicle(cfg: FaultConfig, n_packs: int, vehicle: str = "the simulator config") -> None:
+    """The keys of a fault config that name a part of the vehicle: ``[low_voltage_event] pack``
+    must be one of its ``n_packs`` battery packs (``packs`` of the simulator config
+    ``vehicle``); the schema bounds it only by the most packs any config may have.
+
+    Raises:
+        ConfigError: naming the key and the allowed range.
+    """
+    pack = cfg.low_voltage.pack
+    if not 1 <= pack <= n_packs:
+        raise ConfigError(f"must be an integer in [1, {n_packs}] (the packs of {vehicle}), got "
+                          f"{pack}", key="low_voltage_event.pack", path=cfg.path)
+
+
 def low_voltage_event(cfg: FaultConfig) -> LowVoltageEvent | None:
     """The sudden low-voltage event the config's ``[low_voltage_event]`` injects, or None."""
     lv = cfg.low_voltage
