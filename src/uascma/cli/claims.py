@@ -10,11 +10,12 @@ from pathlib import Path
 def cmd_claims(args: argparse.Namespace) -> int:
     """Evaluate the ledger of ``args.dir`` and print it (Markdown or JSON)."""
     from uascma.claims.ledger import evaluate_folder
-    from uascma.io import atomic_write_json, atomic_write_text, dumps
+    from uascma.cli.common import print_json
+    from uascma.io import atomic_write_json, atomic_write_text
 
     ledger = evaluate_folder(args.dir, model=args.model, config=args.config)
     if args.json:
-        print(dumps(ledger.as_json(), indent=2))
+        print_json(ledger.as_json())
     else:
         print(ledger.markdown(), end="")
     if args.write is not None:

@@ -126,10 +126,56 @@ def refuse_options(args: argparse.Namespace, flags: Sequence[str], why: str) -> 
 
 
 def print_json(data: object) -> None:
-    """Print ``data`` as strict JSON (no NaN), indented."""
+    """Print ``data`` as strict JSON (no NaN), indented, with lists kept short
+    (:func:`format_json`)."""
+    print(format_json(data))
+
+
+def format_json(data: object) -> str:
+    """``data`` as strict JSON (no NaN), indented by two spaces, except that a list of scalars
+    is written on one line and a list of small records (lists or objects of scalars, such as a
+    flight's per-second ``[t, action]`` pairs) one record a line: long lists stay readable
+    without one line per number.
+
+    Raises:
+        UascmaError: a non-finite number, named with where it is (:func:`uascma.io.dumps`).
+    """
+    import json
+
     from uascma.io import dumps
 
-    print(dumps(data, indent=2))
+    dumps(data)  # the strict check, naming where a NaN is
+
+    def scalar(x: object) -> bool:
+        return x is None or isinstance(x, str | int | float | bool)
+
+    def flat(x: object) -> bool:
+        if isinstance(x, dict):
+            return all(scalar(v) for v in x.values())
+        if isinstance(x, list | tuple):
+            return all(scalar(v) for v in x)
+        return scalar(x)
+
+    def one_line(x: object) -> str:
+        return json.dumps(x, allow_nan=False, separators=(", ", ": "))
+
+    def render(x: object, depth: int) -> str:
+        pad, inner = "  " * depth, "  " * (depth + 1)
+        if isinstance(x, dict):
+            if not x:
+                return "{}"
+            items = [f"{inner}{json.dumps(str(k))}: {render(v, depth + 1)}" for k, v in x.items()]
+            return "{\n" + ",\n".join(items) + f"\n{pad}}}"
+        if isinstance(x, list | tuple):
+            if not x or all(scalar(v) for v in x):
+                return one_line(list(x))
+            if all(flat(v) for v in x):
+                return "[\n" + ",\n".join(inner + one_line(v) for v in x) + f"\n{pad}]"
+            return ("[\n" + ",\n".join(inner + render(v, depth + 1) for v in x)
+                    + f"\n{pad}]")
+        return one_line(x)
+
+    return render(data, 0)
 
 
 def add_config_arg(parser: argparse.ArgumentParser) -> None:

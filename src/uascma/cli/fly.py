@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.cli.common import print_json  # strict JSON (no NaN), lists kept short
 from uascma.names import OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
@@ -108,7 +108,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
     if args.json:
-        print(dumps(s, indent=2))
+        print_json(s)
     else:
         print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s, {s['distance_m']:.0f} m, "
               f"{s['energy_wh']:.2f} Wh, min voltage {s['min_voltage_v']:.2f} V, max tracking "
@@ -195,7 +195,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         _write_figures(rec, mission, mon, args.out)
     s = summary_document(rec)
     if args.json:
-        print(dumps(s, indent=2))
+        print_json(s)
     else:
         changes = [f"{t:g} s {a}" for (t, a), prev in zip(s["actions"], [None] + s["actions"],
                                                           strict=False)
