@@ -87,3 +87,34 @@ def test_the_key_holds_what_steers_the_search_and_not_the_output():
         assert SARSOPSolver(**change).cache_key() != key, change
     assert key["init_upper"]["class"] == "uascma.pomdp.fib.FIBSolver"
     assert SARSOPSolver(init_upper=FIBSolver()).cache_key() == key
+
+
+def test_an_entry_copied_over_another_is_solved_again_with_a_notice(tmp_path, solves, capsys):
+    """A valid policy of another cell copied onto an entry's file: the key the file records is
+    not the one asked for, so the policy is solved again (and the entry rewritten)."""
+    settings = PolicySettings(sarsop_precision=0.5, sarsop_timeout=5.0, cache_dir=tmp_path)
+    make_policy("pomdp", settings=settings, p_obs=0.9, battery="G")
+    other = _entries(tmp_path)[0]
+    make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")
+    target = next(p for p in _entries(tmp_path) if p != other)
+    assert len(solves) == 2
+    capsys.readouterr()
+    target.write_bytes(other.read_bytes())  # the P_o 0.9 policy in the P_o 1.0 entry
+    make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")
+    assert len(solves) == 3
+    notice = capsys.readouterr().err.strip().splitlines()
+    assert len(notice) == 1 and "uascma: notice: the cached policy" in notice[0]
+    assert "p_obs 0.9, not 1.0" in notice[0] and "solving it again" in notice[0]
+    make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")  # rewritten: a hit now
+    assert len(solves) == 3
+
+
+def test_an_entry_that_records_no_key_is_solved_again(tmp_path, solves, capsys):
+    settings = PolicySettings(sarsop_precision=0.5, sarsop_timeout=5.0, cache_dir=tmp_path)
+    policy = make_policy("pomdp", settings=settings, **CELL)
+    path = _entries(tmp_path)[0]
+    policy.alpha.save(path)  # the same vectors without the key (an older entry's layout)
+    capsys.readouterr()
+    make_policy("pomdp", settings=settings, **CELL)
+    assert len(solves) == 2
+    assert "it records no key" in capsys.readouterr().err
