@@ -81,15 +81,15 @@ def test_every_option_and_positional_has_help_and_names_its_default():
 
 def test_options_are_never_abbreviated(capsys):
     one_error(capsys, ["solve", "mdp", "--algo", "vi"],
-              "unrecognized option --algo", "did you mean --algorithm?")
+              "unrecognized arguments: --algo", "did you mean --algorithm?")
 
 
 def test_an_unknown_option_is_reported_first_with_a_close_match(capsys):
     line = one_error(capsys, ["tmat", "run", "--pobs", "0.8"], "--pobs", "did you mean --p-obs?")
     assert "required" not in line
     one_error(capsys, ["tmat", "run", "--policy", "map-mdp", "--pobs=0.8"], "--pobs")
-    one_error(capsys, ["--bogus", "model", "info"], "unrecognized option --bogus")
-    line = one_error(capsys, ["model", "info", "--zzzzzz"], "unrecognized option --zzzzzz")
+    one_error(capsys, ["--bogus", "model", "info"], "unrecognized arguments: --bogus")
+    line = one_error(capsys, ["model", "info", "--zzzzzz"], "unrecognized arguments: --zzzzzz")
     assert "did you mean" not in line
 
 

@@ -420,15 +420,14 @@ def test_bad_config_paths_are_one_error(special_paths, kind, command):
     assert_one_error(argv, path)
 
 
-def test_a_broken_pipe_is_one_line_not_a_traceback():
+def test_a_broken_pipe_is_silent_not_a_traceback():
     proc = subprocess.Popen([sys.executable, "-m", "uascma.cli", "model", "info", "--json"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()  # the reader went away (``| head -1``) before the output was written
     err = proc.stderr.read().decode()
     proc.wait(timeout=120)
-    assert "Traceback" not in err
-    assert err == "" or ONE_ERROR.match(err), err  # a small output may fit the pipe first
-    assert proc.returncode in (0, 2)
+    assert err == "", err  # like a Unix tool: nothing on stderr ...
+    assert proc.returncode in (0, 141)  # ... and 128 + SIGPIPE (a small output may fit first)
 
     class Closed(io.StringIO):
         def write(self, text):
@@ -437,7 +436,7 @@ def test_a_broken_pipe_is_one_line_not_a_traceback():
     err_buf = io.StringIO()
     with redirect_stdout(Closed()), redirect_stderr(err_buf):
         code = main(["model", "info", "--json"])
-    assert code == 2 and "broken pipe" in err_buf.getvalue()
+    assert code == 141 and err_buf.getvalue() == ""
 
 
 def test_dask_local_binds_loopback(monkeypatch):

@@ -83,17 +83,16 @@ def _expected_failure(exc: BaseException) -> str | None:
 EXIT_BROKEN_PIPE = 128 + 13
 
 
-def _quiet_outputs() -> None:
-    """After a broken pipe: send what is left of stdout and stderr to /dev/null (nothing more
-    is printed, no error at exit when Python flushes them)."""
+def _quiet_stdout() -> None:
+    """After a broken pipe: send what is left of stdout to /dev/null (nothing more is written,
+    no error at exit when Python flushes it)."""
     import contextlib
     import os
 
-    for stream in (sys.stdout, sys.stderr):
-        with contextlib.suppress(OSError, ValueError, AttributeError):  # not a file
-            devnull = os.open(os.devnull, os.O_WRONLY)
-            os.dup2(devnull, stream.fileno())
-            os.close(devnull)
+    with contextlib.suppress(OSError, ValueError, AttributeError):  # stdout is not a file
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -108,7 +107,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         return _main(argv)
     except BrokenPipeError:
-        _quiet_outputs()
+        _quiet_stdout()
         return EXIT_BROKEN_PIPE
 
 

@@ -87,13 +87,15 @@ class Parser(argparse.ArgumentParser):
         return unknown
 
     def unknown_option_message(self, name: str) -> str:
-        """``unrecognized option --pobs (did you mean --p-obs?)``."""
+        """``unrecognized arguments: --pobs (did you mean --p-obs?)``: the option it
+        abbreviates, else the closest by spelling (``difflib``), if any is close."""
         import difflib
 
         known = [o for o in self._option_string_actions if o.startswith("--")]
-        close = difflib.get_close_matches(name, known, n=1, cutoff=0.6)
+        close = sorted(o for o in known if o.startswith(name) and len(name) > 2)[:1]
+        close = close or difflib.get_close_matches(name, known, n=1, cutoff=0.75)
         hint = f" (did you mean {close[0]}?)" if close else ""
-        return f"unrecognized option {name}{hint}"
+        return f"unrecognized arguments: {name}{hint}"
 
 
 #: The options of the POMCP planner (:mod:`uascma.cli.pomcp`).
