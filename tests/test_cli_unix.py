@@ -345,3 +345,26 @@ def test_the_readme_commands_outputs_are_ignored_by_git():
     for name in ("reproduce/", "quick/", "quick-hifi/", "paper-hifi/", "paper/", "sweep/",
                  "flight/", "case/", "paper-run/", "cma.npz", "cma.pomdp", "sensitivity.png"):
         assert f"/{name}" in ignored, name
+
+
+def test_every_variable_is_in_the_docs_table():
+    text = (ROOT / "docs" / "cli.md").read_text()
+    rows = [line for line in text.splitlines() if line.startswith("| `")]
+    for name in [v.name for v in envvars.VARIABLES] + list(envvars.NUMBA_VARIABLES):
+        assert any(f"`{name}`" in row.split("|")[1] for row in rows), name
+
+
+def test_the_package_reads_environment_variables_only_through_envvars():
+    """``os.environ.get``, ``os.getenv`` and ``os.environ[...]`` reads live in uascma.envvars
+    alone (writes for child processes and copies of the environment are fine)."""
+    import re
+
+    read = re.compile(r"os\.environ\.get\(|os\.getenv\(|in os\.environ|=\s*os\.environ\[")
+    offenders = []
+    for path in (ROOT / "src" / "uascma").rglob("*.py"):
+        if path.name == "envvars.py":
+            continue
+        for n, line in enumerate(path.read_text().splitlines(), 1):
+            if read.search(line):
+                offenders.append(f"{path.relative_to(ROOT)}:{n}: {line.strip()}")
+    assert not offenders, "\n".join(offenders)
