@@ -35,14 +35,15 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import platform
 import sys
 from functools import cache
 from typing import Any
 
+from uascma import envvars
+
 #: ``portable`` (default) or ``native``
-ENV = "UASCMA_NUMERICS"
+ENV = envvars.NUMERICS
 MODES = ("portable", "native")
 
 #: NumPy's dispatch targets above x86-64-v3, under the names of NumPy 2.4 and later (the
@@ -62,12 +63,7 @@ def mode() -> str:
     Raises:
         UascmaError: any other value, naming the variable.
     """
-    value = os.environ.get(ENV, "").strip().lower() or "portable"
-    if value not in MODES:
-        from uascma.errors import UascmaError
-
-        raise UascmaError(f"{ENV}={os.environ[ENV]!r}: expected one of {', '.join(MODES)}")
-    return value
+    return envvars.choice(ENV, MODES, "portable")
 
 
 def _cpu_flags() -> set[str]:
@@ -109,7 +105,7 @@ def apply() -> bool:
     if "numpy" in sys.modules:
         return False
     for key, value in settings_for(platform.machine(), _cpu_flags()).items():
-        os.environ.setdefault(key, value)
+        envvars.set_default(key, value)
     return True
 
 

@@ -4,7 +4,10 @@ arguments (config, SARSOP, POMCP, executors) and the progress bar."""
 from __future__ import annotations
 
 import argparse
+import math
+import re
 import sys
+from collections.abc import Sequence
 from pathlib import Path
 
 from uascma.errors import UascmaError
@@ -33,19 +36,148 @@ class CLIError(UascmaError):
     """A bad command-line argument."""
 
 
+_NEGATIVE_NUMBER = re.compile(r"^-\d+$|^-\d*\.\d+$")
+
+
 class Parser(argparse.ArgumentParser):
-    """An ArgumentParser whose errors are one line and exit code 2."""
+    """An ArgumentParser whose errors are one line and exit code 2.
+
+    Options are never abbreviated (``--algo`` is not ``--algorithm``), and an unknown option is
+    the first error reported, by name, with the closest known option suggested (before, for
+    example, a missing required option)."""
+
+    def __init__(self, *args, **kwargs) -> None:
+        kwargs["allow_abbrev"] = False
+        super().__init__(*args, **kwargs)
 
     def error(self, message: str) -> None:  # type: ignore[override]
         """Print the one-line usage error and exit with code 2."""
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
+    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+        """``argparse``'s, after refusing an option this (innermost) parser does not know."""
+        arg_list = sys.argv[1:] if args is None else list(args)
+        mine = arg_list
+        if any(isinstance(a, argparse._SubParsersAction) for a in self._actions):
+            # a group's own options come before its subcommand; the rest is the subcommand's
+            first = next((i for i, w in enumerate(arg_list) if not w.startswith("-")),
+                         len(arg_list))
+            mine = arg_list[:first]
+        unknown = self.unknown_options(mine)
+        if unknown:
+            self.error(self.unknown_option_message(unknown[0]))
+        return super().parse_known_args(arg_list, namespace)
+
+    def unknown_options(self, args: Sequence[str]) -> list[str]:
+        """The option-like words of ``args`` that name no option of this parser (``--x=1``
+        counts as ``--x``; words after ``--`` and negative numbers are values)."""
+        unknown = []
+        for word in args:
+            if word == "--":
+                break
+            if (not word.startswith("-") or word == "-" or " " in word
+                    or _NEGATIVE_NUMBER.match(word)):
+                continue
+            name = word.split("=", 1)[0] if word.startswith("--") else word
+            if name in self._option_string_actions:
+                continue
+            if not word.startswith("--") and word[:2] in self._option_string_actions:
+                continue  # a short option with its value attached (-j4)
+            unknown.append(name)
+        return unknown
+
+    def unknown_option_message(self, name: str) -> str:
+        """``unrecognized arguments: --pobs (did you mean --p-obs?)``: the option it
+        abbreviates, else the closest by spelling (``difflib``), if any is close."""
+        import difflib
+
+        known = [o for o in self._option_string_actions if o.startswith("--")]
+        close = sorted(o for o in known if o.startswith(name) and len(name) > 2)[:1]
+        close = close or difflib.get_close_matches(name, known, n=1, cutoff=0.75)
+        hint = f" (did you mean {close[0]}?)" if close else ""
+        return f"unrecognized arguments: {name}{hint}"
+
+
+#: The options of the POMCP planner (:mod:`uascma.cli.pomcp`).
+POMCP_FLAGS = ("--pomcp-sims", "--pomcp-seconds", "--pomcp-exploration", "--pomcp-rollout",
+               "--pomcp-prior-visits", "--pomcp-belief")
+#: The options of the SARSOP solves (:func:`add_sarsop_args`).
+SARSOP_FLAGS = ("--sarsop-precision", "--sarsop-timeout")
+
+
+def given_options(argv: Sequence[str]) -> frozenset[str]:
+    """The long options written on a command line (``--x=1`` counts as ``--x``; nothing after
+    ``--``). Options are never abbreviated (:class:`Parser`), so these are their full names."""
+    words = list(argv)
+    if "--" in words:
+        words = words[:words.index("--")]
+    return frozenset(w.split("=", 1)[0] for w in words if w.startswith("--") and len(w) > 2)
+
+
+def refuse_options(args: argparse.Namespace, flags: Sequence[str], why: str) -> None:
+    """Refuse the first of ``flags`` given on the command line (``args.given_options``, set
+    by :func:`uascma.cli.main`): it would do nothing here, and ``why`` says so.
+
+    Raises:
+        CLIError: ``--flag: why``.
+    """
+    given = getattr(args, "given_options", frozenset())
+    for flag in flags:
+        if flag in given:
+            raise CLIError(f"{flag}: {why}")
+
 
 def print_json(data: object) -> None:
-    """Print ``data`` as strict JSON (no NaN), indented."""
+    """Print ``data`` as strict JSON (no NaN), indented, with lists kept short
+    (:func:`format_json`)."""
+    print(format_json(data))
+
+
+def format_json(data: object) -> str:
+    """``data`` as strict JSON (no NaN), indented by two spaces, except that a list of scalars
+    is written on one line and a list of small records (lists or objects of scalars, such as a
+    flight's per-second ``[t, action]`` pairs) one record a line: long lists stay readable
+    without one line per number.
+
+    Raises:
+        UascmaError: a non-finite number, named with where it is (:func:`uascma.io.dumps`).
+    """
+    import json
+
     from uascma.io import dumps
 
-    print(dumps(data, indent=2))
+    dumps(data)  # the strict check, naming where a NaN is
+
+    def scalar(x: object) -> bool:
+        return x is None or isinstance(x, str | int | float | bool)
+
+    def flat(x: object) -> bool:
+        if isinstance(x, dict):
+            return all(scalar(v) for v in x.values())
+        if isinstance(x, list | tuple):
+            return all(scalar(v) for v in x)
+        return scalar(x)
+
+    def one_line(x: object) -> str:
+        return json.dumps(x, allow_nan=False, separators=(", ", ": "))
+
+    def render(x: object, depth: int) -> str:
+        pad, inner = "  " * depth, "  " * (depth + 1)
+        if isinstance(x, dict):
+            if not x:
+                return "{}"
+            items = [f"{inner}{json.dumps(str(k))}: {render(v, depth + 1)}" for k, v in x.items()]
+            return "{\n" + ",\n".join(items) + f"\n{pad}}}"
+        if isinstance(x, list | tuple):
+            if not x or all(scalar(v) for v in x):
+                return one_line(list(x))
+            if all(flat(v) for v in x):
+                return "[\n" + ",\n".join(inner + one_line(v) for v in x) + f"\n{pad}]"
+            return ("[\n" + ",\n".join(inner + render(v, depth + 1) for v in x)
+                    + f"\n{pad}]")
+        return one_line(x)
+
+    return render(data, 0)
 
 
 def add_config_arg(parser: argparse.ArgumentParser) -> None:
@@ -88,43 +220,118 @@ def add_pomcp_args(parser: argparse.ArgumentParser) -> None:
     add_pomcp_arguments(parser)
 
 
-def campaign_progress_bar(desc: str):
-    """A tqdm bar on stderr (tasks, with the ETA) and the ``progress(done, total)`` that
-    drives it. The bar appears at the first progress call, so that a run refused before it
-    starts (a locked folder, a bad spec) prints its one error line only."""
-    bar = LazyBar(desc)
+def campaign_progress_bar(desc: str, unit: str = "task"):
+    """A progress display on stderr (:class:`LazyBar`) and the ``progress(done, total)`` that
+    drives it. It appears at the first progress call, so that a run refused before it starts
+    (a locked folder, a bad spec) prints its one error line only."""
+    bar = LazyBar(desc, unit=unit)
     return bar, bar
 
 
-class LazyBar:
-    """A tqdm progress bar on stderr created at its first update (``bar(done, total)``)."""
+#: Not on a terminal, a progress line at every this fraction of the total...
+PLAIN_STEP_FRACTION = 0.1
+#: ... or when this many seconds passed since the last one, and at the end.
+PLAIN_INTERVAL_S = 30.0
 
-    def __init__(self, desc: str, unit: str = "task"):
+
+class LazyBar:
+    """The command line's one progress display, on ``stream`` (stderr), created at its first
+    update (``bar(done, total)``); ``write(line)`` prints a log line.
+
+    On a terminal it is a tqdm bar (with the ETA), and log lines are written above it. Anywhere
+    else (a log file, a pipe, CI) it prints plain lines, ``desc: done/total unit (pct %), ...``,
+    at every :data:`PLAIN_STEP_FRACTION` of the total or :data:`PLAIN_INTERVAL_S` seconds and
+    at the end, with no carriage returns; log lines are plain lines between them.
+    """
+
+    def __init__(self, desc: str, unit: str = "task", stream=None):
         self.desc = desc
         self.unit = unit
+        self.stream = stream
         self._bar = None
+        self._plain: dict | None = None
+
+    def _out(self):
+        return sys.stderr if self.stream is None else self.stream
+
+    def _terminal(self) -> bool:
+        isatty = getattr(self._out(), "isatty", None)
+        try:
+            return bool(isatty and isatty())
+        except ValueError:  # a closed stream
+            return False
 
     def _get(self):
         if self._bar is None:
             from tqdm import tqdm
 
-            self._bar = tqdm(unit=self.unit, desc=self.desc, file=sys.stderr)
+            self._bar = tqdm(unit=self.unit, desc=self.desc, file=self._out())
         return self._bar
 
     def __call__(self, done: int, total: int) -> None:
+        if not self._terminal():
+            self._plain_update(done, total)
+            return
         bar = self._get()
         bar.total = total
         bar.n = done
         bar.refresh()
 
+    def _plain_update(self, done: int, total: int) -> None:
+        import time
+
+        now = time.monotonic()
+        if self._plain is None:
+            self._plain = {"t0": now, "shown_t": now, "shown": None, "last": None}
+        state = self._plain
+        state["last"] = (done, total)
+        step = max(1, math.ceil(total * PLAIN_STEP_FRACTION)) if total else 1
+        shown = state["shown"]
+        due = (shown is None or done // step > shown[0] // step or done >= total
+               or now - state["shown_t"] >= PLAIN_INTERVAL_S)
+        if due and (done, total) != shown:
+            self._plain_line(done, total, now)
+
+    def _plain_line(self, done: int, total: int, now: float) -> None:
+        state = self._plain
+        assert state is not None
+        elapsed = now - state["t0"]
+        pct = f" ({100 * done / total:.0f} %)" if total else ""
+        eta = ""
+        if 0 < done < total and elapsed > 0:
+            eta = f", about {_duration(elapsed * (total - done) / done)} left"
+        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{eta}",
+              file=self._out(), flush=True)
+        state["shown"], state["shown_t"] = (done, total), now
+
     def write(self, line: str) -> None:
-        """Print a line above the bar."""
-        self._get().write(line)
+        """Print a log line: above the bar on a terminal, a plain line elsewhere."""
+        if self._bar is not None:
+            self._bar.write(line, file=self._out())
+        else:
+            print(line, file=self._out(), flush=True)
 
     def close(self) -> None:
-        """Close the bar if it was shown."""
+        """Close the bar if it was shown (a plain display prints its last state if the last
+        line did not)."""
         if self._bar is not None:
             self._bar.close()
+            self._bar = None
+        elif self._plain is not None and self._plain["last"] != self._plain["shown"]:
+            import time
+
+            self._plain_line(*self._plain["last"], time.monotonic())
+
+
+def _duration(seconds: float) -> str:
+    seconds = max(0, round(seconds))
+    if seconds < 60:
+        return f"{seconds} s"
+    minutes, s = divmod(seconds, 60)
+    if minutes < 60:
+        return f"{minutes} min {s:02d} s"
+    hours, m = divmod(minutes, 60)
+    return f"{hours} h {m:02d} min"
 
 
 def check_executor_args(args: argparse.Namespace) -> None:

@@ -14,7 +14,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from uascma.io import dumps  # strict JSON (no NaN)
+from uascma.cli.common import print_json  # strict JSON (no NaN), lists kept short
 from uascma.names import OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
@@ -32,14 +32,14 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--wind-speed", metavar="V", type=arg_float(0.0, 60.0), default=None,
                      help="steady wind speed (m/s, >= 0); default: the config's")
     fly.add_argument("--spall-time", metavar="T", type=arg_float(0.0, 1e6), default=None,
-                     help="a motor-bearing spall appears at T s (grows to a jam; issue 5)")
+                     help="a motor-bearing spall appears at T s and grows to a jam (default: none)")
     fly.add_argument("--spall-rotor", metavar="K", type=int, default=None,
                      help="the rotor (1-6) with the spall; default 1")
     fly.add_argument("--random-faults", action="store_true",
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=float,  # NaN refused by the checks default=None,
+    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # NaN: refused later
                      help="observation accuracy P_o of the logged MDP observations")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
@@ -49,7 +49,7 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--observation", choices=OBSERVATION_MODES, default=None,
                      help="the CMA's observations: synthetic (the paper's flips at P_o) or "
-                          "estimated (from the flight's estimators, issue 17; reference path); "
+                          "estimated (from the flight's estimators; reference path); "
                           "default: the fault config's")
     fly.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
                      help="with --policy: make the policy for this learned observation model "
@@ -69,8 +69,15 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
 
 def cmd_fly(args: argparse.Namespace) -> int:
     """Run one flight; exit code 0 whatever the flight's outcome (it is in the summary)."""
+    from uascma.cli.common import POMCP_FLAGS, refuse_options
     from uascma.hifi import compiled_flight
 
+    if args.policy != "pomcp":
+        refuse_options(args, POMCP_FLAGS, "only --policy pomcp plans online"
+                       + ("" if args.policy is None else f", not {args.policy}"))
+    if args.policy is None:
+        refuse_options(args, ("--observation-model",), "the policy is made for it: give "
+                       "--policy")
     compiled_flight.prebuild()  # a first flight compiles its kernels while it plans the mission
     if args.policy is not None:
         return _cmd_fly_cma(args)
@@ -101,7 +108,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
     if args.json:
-        print(dumps(s, indent=2))
+        print_json(s)
     else:
         print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s, {s['distance_m']:.0f} m, "
               f"{s['energy_wh']:.2f} Wh, min voltage {s['min_voltage_v']:.2f} V, max tracking "
@@ -188,7 +195,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         _write_figures(rec, mission, mon, args.out)
     s = summary_document(rec)
     if args.json:
-        print(dumps(s, indent=2))
+        print_json(s)
     else:
         changes = [f"{t:g} s {a}" for (t, a), prev in zip(s["actions"], [None] + s["actions"],
                                                           strict=False)
