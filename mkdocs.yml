@@ -75,6 +75,7 @@ nav:
   - Architecture: architecture.md
   - Command line: cli.md
   - Reliability: reliability.md
+  - Reproducibility across machines: reproducibility.md
   - Examples:
       - examples/index.md
       - Solve the MDP: examples/solve_mdp.md
