@@ -31,6 +31,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
+from uascma import envvars
 from uascma.errors import ConfigError, ModelFileError, UascmaError
 
 #: the error a reader raises: :class:`ConfigError` (configs, maps) or :class:`ModelFileError`
@@ -44,11 +45,9 @@ MAX_DOCUMENT_BYTES = 64 * 2**20
 
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
-    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions)."""
-    if "UASCMA_CACHE_DIR" in os.environ:
-        return Path(os.environ["UASCMA_CACHE_DIR"])
-    base = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
-    return base / "uascma"
+    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions); read by
+    :func:`uascma.envvars.cache_dir` (empty is unset, ``~`` expanded, a bad value an error)."""
+    return envvars.cache_dir()
 
 
 def _kind(mode: int) -> str:

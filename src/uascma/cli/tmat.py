@@ -7,6 +7,8 @@ import argparse
 from uascma.cli.common import (
     MAX_COUNT,
     MAX_SEED,
+    POMCP_FLAGS,
+    SARSOP_FLAGS,
     CLIError,
     LazyBar,
     add_config_arg,
@@ -15,6 +17,7 @@ from uascma.cli.common import (
     campaign_progress_bar,
     policy_settings,
     print_json,
+    refuse_options,
 )
 from uascma.errors import UascmaError
 from uascma.validate import (
@@ -35,6 +38,12 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
                                 allow_unknown=True)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
+    if args.policy != "pomcp":
+        refuse_options(args, POMCP_FLAGS, f"only --policy pomcp plans online, not "
+                                          f"{args.policy}")
+    if args.policy != "pomdp":
+        refuse_options(args, (*SARSOP_FLAGS, "--no-cache"),
+                       f"only --policy pomdp is solved by SARSOP, not {args.policy}")
     config = load_model_config(args.config)
     settings = policy_settings(args, None if args.no_cache else default_cache_dir(),
                                 verbose=not args.json)
@@ -84,6 +93,10 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
                     validate_cell_arguments(policy, p, battery, args.runs, args.steps)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
+    if "pomcp" not in policies:
+        refuse_options(args, POMCP_FLAGS, "the sweep has no pomcp policy (see --policies)")
+    if "pomdp" not in policies:
+        refuse_options(args, SARSOP_FLAGS, "the sweep has no pomdp policy (see --policies)")
     config = load_model_config(args.config)
     policy_settings(args, None, verbose=False)  # the --sarsop-* and --pomcp-* checks
     pomcp = {key: getattr(args, f"pomcp_{name}") for key, name in (
@@ -114,6 +127,17 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
     return 0
 
 
+def _add_run_counts(parser: argparse.ArgumentParser, per: str = "") -> None:
+    """``--runs``, ``--steps`` and ``--seed``."""
+    each = f" per {per}" if per else ""
+    parser.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N",
+                        help=f"simulated flights{each} (default %(default)s)")
+    parser.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K",
+                        help="decision steps of each flight at most (default %(default)s)")
+    parser.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S",
+                        help="seed of the runs (default %(default)s)")
+
+
 def add_tmat(sub: argparse._SubParsersAction) -> None:
     """Register ``tmat run`` and ``tmat sweep``."""
     from uascma.names import POLICY_NAMES
@@ -127,11 +151,9 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
                      help="observation accuracy in (0.5, 1]")
     run.add_argument("--battery", default="G", metavar="G|M|P|unknown",
                      help="battery health (unknown: drawn from the config's prior, which is "
-                          "also the policies' initial belief)")
-    run.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
-    run.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
-    run.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
-    run.add_argument("--json", action="store_true")
+                          "also the policies' initial belief; default %(default)s)")
+    _add_run_counts(run)
+    run.add_argument("--json", action="store_true", help="print the summary as JSON")
     run.add_argument("--no-cache", action="store_true",
                      help="solve the POMDP policy afresh (default: cache it in "
                           "$UASCMA_CACHE_DIR or ~/.cache/uascma)")
@@ -142,15 +164,17 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
 
     sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health (a campaign); "
                                           "table and figures")
-    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR")
-    sweep.add_argument("--runs", type=arg_int(1, MAX_COUNT), default=5000, metavar="N")
-    sweep.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
-    sweep.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
-    sweep.add_argument("--policies", metavar="A,B", help="comma-separated subset of policies")
+    sweep.add_argument("--out", type=out_dir, required=True, metavar="DIR",
+                       help="folder of the sweep's store, results.csv and figures (a rerun "
+                            "resumes)")
+    _add_run_counts(sweep, per="cell")
+    sweep.add_argument("--policies", metavar="A,B",
+                       help="comma-separated subset of policies (default: all but pomcp)")
     sweep.add_argument("--p-obs", metavar="P,Q", type=arg_float_list(0.5, 1.0, lo_open=True),
                        help="comma-separated P_o values "
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
-    sweep.add_argument("--battery", metavar="G,M,P", help="comma-separated battery healths")
+    sweep.add_argument("--battery", metavar="G,M,P",
+                       help="comma-separated battery healths (default G,M,P)")
     sweep.add_argument("--force-new", action="store_true",
                        help="discard a sweep of other settings in --out and start again")
     add_sarsop_args(sweep)
