@@ -356,9 +356,9 @@ def test_the_reader_refuses_by_kind_and_size(tmp_path, fifo):
     sparse = tmp_path / "sparse"
     with open(sparse, "wb") as fh:
         fh.truncate(2**40)  # 1 TiB claimed, nothing on disk
-    with pytest.raises(ConfigError, match="more than"):
+    with pytest.raises(ConfigError, match=r"1,099,511,627,776 bytes.*exceeds the memory budget"):
         read_bytes(sparse)
-    with pytest.raises(ConfigError, match="more than"):
+    with pytest.raises(ConfigError, match="exceeds the memory budget"):
         file_sha256(sparse)
     loop = tmp_path / "loop"
     loop.symlink_to(loop)

@@ -74,23 +74,35 @@ def read_limit(max_bytes: int | None = None) -> int:
     return budget if max_bytes is None else min(int(max_bytes), budget)
 
 
-def _limit_text(limit: int, max_bytes: int | None) -> str:
-    from uascma.validate import BUDGET_ENV
+def _too_big(error: ReadError, verb: str, size: int | None, limit: int, max_bytes: int | None,
+             what: str, path: str | os.PathLike[str], key: str | None,
+             note: str = "") -> UascmaError:
+    """The error of a file over its limit (the reader's own, ``max_bytes``, or the memory
+    budget's); ``size`` is ``None`` when only "more than the limit" is known."""
+    from uascma.validate import BUDGET_ENV, _human
 
     if max_bytes is not None and limit == max_bytes:
-        return f"the {limit:,} bytes"
-    return f"the memory budget of {limit:,} bytes ({BUDGET_ENV})"
+        amount = f"{verb} {size:,} bytes, more than" if size is not None else f"{verb} more than"
+        text = f"{amount} the {limit:,} bytes a {what} file may have{note}"
+    else:
+        amount = (f"{verb} {size:,} bytes" if size is not None
+                  else f"{verb} more than {limit:,} bytes")
+        text = (f"{amount}, which exceeds the memory budget {_human(limit)} for a {what} file "
+                f"(set {BUDGET_ENV} to change the budget)")
+    return _fail(error, text, Path(path), key)
 
 
 @contextlib.contextmanager
 def open_regular(path: str | os.PathLike[str], *, what: str = "file",
                  error: ReadError = ConfigError, key: str | None = None,
-                 max_bytes: int | None = None) -> Iterator[tuple[IO[bytes], int]]:
+                 max_bytes: int | None = None,
+                 limit_note: str = "") -> Iterator[tuple[IO[bytes], int]]:
     """``with open_regular(path) as (fh, size):`` a binary handle on ``path`` and its size.
 
     The file is opened with ``O_NONBLOCK`` (opening a FIFO does not wait for a writer), then
     checked on the open descriptor: it must be a regular file of at most :func:`read_limit`
     bytes. A symbolic link is followed (a config may be a link); a dangling one is "not found".
+    ``limit_note`` is added to a too-large error (where ``max_bytes`` comes from).
 
     Raises:
         ConfigError or ModelFileError (``error``): missing, not a regular file (which kind it is),
@@ -116,8 +128,8 @@ def open_regular(path: str | os.PathLike[str], *, what: str = "file",
             raise _fail(error, f"cannot read {what}: not a regular file but "
                         f"{_kind(st.st_mode)}", path, key)
         if st.st_size > limit:
-            raise _fail(error, f"is {st.st_size:,} bytes, more than "
-                        f"{_limit_text(limit, max_bytes)} a {what} file may have", path, key)
+            raise _too_big(error, "is", st.st_size, limit, max_bytes, what, path, key,
+                           limit_note)
         os.set_blocking(fd, True)
         fh = os.fdopen(fd, "rb", closefd=True)
     except BaseException:
@@ -139,8 +151,7 @@ def read_bytes(path: str | os.PathLike[str], *, max_bytes: int | None = None,
     with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
         raw = fh.read(limit + 1)
     if len(raw) > limit:  # it grew, or claims a size it does not have (/proc)
-        raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file may "
-                    "have", Path(path), key)
+        raise _too_big(error, "is", None, limit, max_bytes, what, path, key)
     return raw
 
 
@@ -172,7 +183,7 @@ def read_json(path: str | os.PathLike[str], *, max_bytes: int | None = None,
 
 def read_maybe_gzip(path: str | os.PathLike[str], *, max_bytes: int | None = None,
                     what: str = "file", error: ReadError = ConfigError,
-                    key: str | None = None) -> bytes:
+                    key: str | None = None, limit_note: str = "") -> bytes:
     """The bytes of ``path``, decompressed if it is gzip data (recognised by its magic bytes).
 
     The limit (:func:`read_limit`) applies to the compressed file and to the **decompressed**
@@ -184,14 +195,14 @@ def read_maybe_gzip(path: str | os.PathLike[str], *, max_bytes: int | None = Non
 
     limit = read_limit(max_bytes)
     path = Path(path)
-    with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
+    with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes,
+                      limit_note=limit_note) as (fh, _):
         magic = fh.read(2)
         fh.seek(0)
         if magic != b"\x1f\x8b":
             raw = fh.read(limit + 1)
             if len(raw) > limit:
-                raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file "
-                            "may have", path, key)
+                raise _too_big(error, "is", None, limit, max_bytes, what, path, key)
             return raw
         parts: list[bytes] = []
         total = 0
@@ -201,9 +212,9 @@ def read_maybe_gzip(path: str | os.PathLike[str], *, max_bytes: int | None = Non
                     parts.append(chunk)
                     total += len(chunk)
                     if total > limit:
-                        raise _fail(error, f"gzip data decompressed to more than "
-                                    f"{_limit_text(limit, max_bytes)} a {what} file may have; "
-                                    "refusing the rest", path, key)
+                        raise _too_big(error, "gzip data decompressed to", None, limit,
+                                       max_bytes, what, path, key,
+                                       f"{limit_note}; the rest was refused unread")
         except (EOFError, zlib.error, gzip.BadGzipFile) as exc:
             raise _fail(error, f"corrupt gzip data: {exc}", path, key) from None
     return b"".join(parts)
@@ -223,8 +234,7 @@ def file_sha256(path: str | os.PathLike[str], *, max_bytes: int | None = None,
         while chunk := fh.read(_CHUNK):
             total += len(chunk)
             if total > limit:
-                raise _fail(error, f"is more than {_limit_text(limit, max_bytes)} a {what} file "
-                            "may have", Path(path), key)
+                raise _too_big(error, "is", None, limit, max_bytes, what, path, key)
             h.update(chunk)
     return h.hexdigest()
 
@@ -262,9 +272,8 @@ def load_npz(path: str | os.PathLike[str], *, max_bytes: int | None = None,
         with loaded as z:
             declared = sum(info.file_size for info in z.zip.infolist())
             if declared > limit:
-                raise _fail(error, f"its arrays unpack to {declared:,} bytes, more than "
-                            f"{_limit_text(limit, max_bytes)} a {what} file may have", path,
-                            None)
+                raise _too_big(error, "its arrays unpack to", declared, limit, max_bytes, what,
+                               path, None)
             try:
                 return {name: z[name] for name in z.files}
             except (ValueError, EOFError, OSError, zipfile.BadZipFile) as exc:

@@ -851,7 +851,8 @@ def read_pomdp(path: str | os.PathLike[str]) -> TabularPOMDP:
     # chunk at a time: a gzip bomb is never unpacked whole), and a folder, FIFO or device
     # (/dev/zero) is not read at all
     data = read_maybe_gzip(path, max_bytes=memory_budget_bytes() // 20, what=".pomdp",
-                           error=ModelFileError)
+                           error=ModelFileError, limit_note=" (1/20 of the memory budget, "
+                           "UASCMA_MEMORY_BUDGET)")
     # latin-1 never fails; a non-ASCII byte outside a comment is then refused as a bad token
     return parse_pomdp(data.decode("latin-1"), source=source)
 
