@@ -3,7 +3,7 @@
 numba's JIT charges every process about 0.75 s before the first kernel runs, even when every
 kernel is in its on-disk cache: numba's import, its type registries (which import
 ``scipy.linalg``) and loading the machine code. For a one-flight command that is most of the
-wall time (BENCHMARKS.md, "Where issue 15 stands"). So the kernels a command calls from Python
+wall time (BENCHMARKS.md, "Start-up and speed targets"). So the kernels a command calls from Python
 are also built, once, into a CPython extension module (``numba.pycc``), which a later process
 imports with NumPy alone.
 

@@ -12,7 +12,7 @@ stderr::
 at most once per process, and never when every kernel loads from the cache (numba's
 ``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
 ``UASCMA_COMPILE_NOTICE=1`` shows it always, ``=0`` never. The figures are the commands' cold
-starts on the 2-core reference machine (BENCHMARKS.md: ``fly``'s in "Where issue 15 stands",
+starts on the 2-core reference machine (BENCHMARKS.md: ``fly``'s in "Start-up and speed targets",
 where its build of the compiled flight kernels is timed; the others in "Cold start").
 
 The command line compiles at LLVM optimisation level 2 (:func:`use_cli_opt_level`, numba's

@@ -42,7 +42,7 @@ REWARD_TOLERANCE_FRACTION = 0.02
 RATE_RESOLUTION = 0.05
 #: the smallest rate difference that matters (strict signs: below it, "not reproduced")
 RATE_MARGIN = 0.01
-#: P_MinMax design and targets (paper: mean 0.991, std 0.031, min 0.5073; tolerances of issue 14)
+#: P_MinMax design and targets (paper: mean 0.991, std 0.031, min 0.5073; tolerances: docs/tmat.md)
 PMINMAX_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.6)
 PMINMAX_BATTERIES: tuple[str, ...] = ("G", "M", "P")
 PMINMAX_PAPER = {"mean": 0.991, "std": 0.031, "min": 0.5073, "runs": 60000}

@@ -41,7 +41,7 @@ estimators' outputs in the :class:`~uascma.hifi.diagnosis.epochs.Epoch`). Pass i
 unchanged. An observer that needs more than a different draw implements the
 :class:`~uascma.hifi.diagnosis.epochs.EpochObserver` protocol itself.
 
-**The estimated observation mode** (issue 17) is that second source:
+**The estimated observation mode** (docs/observations.md) is that second source:
 :class:`uascma.cma.estimated.EstimatedObservation` reads the observation off the estimates the
 monitor puts in each epoch (``Epoch.estimate``, from :mod:`uascma.hifi.diagnosis.estimators`).
 A source with ``columns`` (a :class:`RecordingSource`) also logs per epoch what it read

@@ -161,7 +161,7 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
     exit status and reason, flight time, landing site, actions taken); ``observations``
     (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
-    observation mode (``observation="estimated"``, issue 17; None: the fault config's), the
+    observation mode (``observation="estimated"``, docs/observations.md; None: the fault config's), the
     flight's per-factor observation accuracy in ``extra``.
     """
 
@@ -231,7 +231,7 @@ class CampaignFlights:
     LandPract database before the runs start (:meth:`prepare`). ``hifi`` in :meth:`load` is
     any object with the fields of a campaign spec's ``[hifi]`` table
     (:class:`uascma.campaign.spec.HifiCampaign`). ``observation``: the flights' observation
-    mode (``synthetic`` or ``estimated``, issue 17; None: the fault config's)."""
+    mode (``synthetic`` or ``estimated``, docs/observations.md; None: the fault config's)."""
 
     config: Any
     fault_config: FaultConfig

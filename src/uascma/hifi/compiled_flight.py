@@ -66,7 +66,7 @@ PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, str], ...]]] = {
 
 #: the two largest callees of ``fault_segment``, as it calls them: a build compiles them into
 #: numba's cache in two processes at once (two cores compile where the JIT used one) before it
-#: compiles the entries, which then load them (BENCHMARKS.md, "Where issue 15 stands")
+#: compiles the entries, which then load them (BENCHMARKS.md, "Start-up and speed targets")
 WARM_PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, str], ...]]] = {
     ("uascma.hifi.vehicle.kernels", "run_steps"): (I, (
         ("x", F1), ("integ", F1), ("step0", I), ("n_steps", I), ("dt", F), ("vp", F1),

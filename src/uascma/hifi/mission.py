@@ -3,7 +3,7 @@
 ``fly(cfg)`` is what ``uascma fly`` runs. :func:`build_flight` returns the :class:`FlightSim`
 before it runs, so later layers (faults, IMM, contingency management) can add hooks.
 Randomness: the run's seed spawns independent streams with ``numpy.random.SeedSequence``:
-stream 0 is the wind; streams 1.. are reserved for faults and sensors (issue 5).
+stream 0 is the wind; streams 1.. are reserved for faults and sensors (uascma.hifi.diagnosis).
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Input: ``C[s', o]``, how often a flight in state ``s'`` observed ``o``
 (:meth:`uascma.campaign.store.ResultStore.observation_counts`, recorded by high-fidelity flights
-in the estimated observation mode, issue 17). The model keeps the paper's structure
+in the estimated observation mode, docs/observations.md). The model keeps the paper's structure
 (:mod:`uascma.model.pomdp`, "Observation Probabilities"): FS is observed exactly, BH never, and
 the motor and RM readings are independent given the state, each depending only on its own
 features:

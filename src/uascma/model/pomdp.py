@@ -128,7 +128,7 @@ def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery:
         check: run :func:`~uascma.pomdp.tabular.check_pomdp` and raise on any problem.
         observation_model: a ``(112, 18)`` ``P(o | s')`` to use instead of the paper's model at
             ``p_obs`` (a learned one: :func:`uascma.model.observations.load_observation_model`;
-            issue 17).
+            docs/observations.md).
     """
     from scipy import sparse  # here, not at module top: a flight's abstraction imports this module
 

@@ -190,7 +190,7 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
         config: the model config (the paper's when ``None``).
         settings: how to solve the POMDP policies.
         observation_model: a ``(112, 18)`` observation matrix to make the belief-based policies
-            for instead of the paper's model at ``p_obs`` (a learned one, issue 17).
+            for instead of the paper's model at ``p_obs`` (a learned one, docs/observations.md).
     """
     om = observation_model
     if name not in POLICY_NAMES:

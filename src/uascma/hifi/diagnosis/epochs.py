@@ -14,7 +14,7 @@ the observation. The monitor reserves one random stream for its observer,
 :attr:`~uascma.hifi.diagnosis.faults.FaultMonitor.observation_seed`, independent of the sensor
 stream, so that whatever the observer draws changes no physics.
 
-In the ``estimated`` observation mode (issue 17) the monitor also runs the flight's own
+In the ``estimated`` observation mode (docs/observations.md) the monitor also runs the flight's own
 estimators (:mod:`uascma.hifi.diagnosis.estimators`) and the epoch carries their reading,
 :attr:`Epoch.estimate` (None in the paper's synthetic mode): the observer builds the observation
 from it instead of flipping the true state.

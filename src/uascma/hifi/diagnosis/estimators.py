@@ -1,4 +1,4 @@
-"""The flight's own estimators, for the ``estimated`` observation mode (issue 17).
+"""The flight's own estimators, for the ``estimated`` observation mode (docs/observations.md).
 
 Physics only (no decision model): each MDP epoch the fault monitor asks :class:`FlightEstimators`
 for an :class:`EpochEstimate` of the quantities the abstraction thresholds, computed from noisy

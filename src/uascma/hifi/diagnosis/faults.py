@@ -19,7 +19,7 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
    to its observer, if it has one (the decision layer's abstraction to the MDP state and
    observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); in the
-   ``estimated`` observation mode (issue 17) the epoch also carries what the flight's own
+   ``estimated`` observation mode (docs/observations.md) the epoch also carries what the flight's own
    estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
@@ -294,9 +294,9 @@ def opposite_rotor(k: int, n_rotors: int) -> int:
 
 
 IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
-#: what ``uascma fly --json`` adds to the flight summary (issue 5)
+#: what ``uascma fly --json`` adds to the flight summary (docs/faults.md)
 FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
-#: what it adds in the estimated observation mode (issue 17): the mode and sensor quality (the
+#: what it adds in the estimated observation mode (docs/observations.md): the mode and sensor quality (the
 #: monitor's) and the per-factor accuracy (the observer's, ``EpochObserver.summary``)
 ESTIMATED_SUMMARY_KEYS = ("observation", "observation_accuracy", "sensor_quality")
 SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
@@ -329,7 +329,7 @@ class FaultMonitor:
     ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
     paper's observations (the observer flips the true state with ``1 - P_o``), or
     ``estimated``: the monitor also runs the flight's estimators
-    (:mod:`uascma.hifi.diagnosis.estimators`, issue 17) on their own random stream and puts
+    (:mod:`uascma.hifi.diagnosis.estimators`, docs/observations.md) on their own random stream and puts
     their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
     :class:`~uascma.hifi.diagnosis.epochs.Epoch` (``Epoch.estimate``), from which the observer
     reads the observation (:class:`uascma.cma.estimated.EstimatedObservation`). The estimators

@@ -11,7 +11,7 @@ event: EOD when the terminal voltage reaches cut-off), re-implemented here for a
 Pack arrangement (series-parallel, after Sharma & Atkins 2021): each pack is ``cells_in_series``
 cells in series; the packs are connected in parallel and share the terminal voltage.
 
-Degradation hook (issue 5): :meth:`Battery.apply_fade` scales capacity (capacity fade) and
+Degradation hook (docs/faults.md): :meth:`Battery.apply_fade` scales capacity (capacity fade) and
 resistances (power fade) of each pack.
 """
 

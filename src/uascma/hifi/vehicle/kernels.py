@@ -780,7 +780,7 @@ def run_chunk(
 
     ``thrust_acc`` (float64[n + 1]) accumulates, per step, the thrust (N) each rotor gives if
     it follows the GNC's motor model (``kt`` times the modelled speed squared), and the step count
-    in its last entry: the input of the fault detector (issue 5), which resets it.
+    in its last entry: the input of the fault detector (uascma.hifi.diagnosis), which resets it.
 
     ``step0`` is the global step index at the start (time = step0 dt), so that time and the log
     grid do not depend on how the flight is cut into chunks.
