@@ -100,6 +100,24 @@ class FolderLock:
         self.release()
 
 
+def held_elsewhere(folder: str | Path) -> bool:
+    """Whether another process holds ``folder``'s lock, found without writing anything (a
+    reader of a folder it cannot write asks this before it reads the store as a snapshot)."""
+    try:
+        fd = os.open(Path(folder) / FolderLock.FILE, os.O_RDONLY)
+    except FileNotFoundError:
+        return False  # no run ever took it (and none can be holding it)
+    except OSError:
+        return True  # unreadable: assume the worst
+    try:
+        fcntl.flock(fd, fcntl.LOCK_SH | fcntl.LOCK_NB)
+    except BlockingIOError:
+        return True
+    finally:
+        os.close(fd)  # closing the descriptor drops a shared lock taken here
+    return False
+
+
 def _read_holder(fd: int) -> dict:
     try:
         return json.loads(os.pread(fd, 4096, 0).decode() or "{}")

@@ -13,8 +13,12 @@ and the campaign goes on.
 
 from __future__ import annotations
 
+import contextlib
 import os
+import signal
 import sys
+import threading
+import time
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
@@ -27,7 +31,7 @@ import numpy as np
 
 from uascma import __version__
 from uascma.campaign.spec import CampaignSpec
-from uascma.campaign.store import ResultStore
+from uascma.campaign.store import ResultStore, cell_name, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import UascmaError
 from uascma.lock import FolderLock
@@ -52,7 +56,12 @@ class Task:
 
     @property
     def cell(self) -> str:
-        return f"{self.policy}|{self.p_obs:g}|{self.battery}"
+        return cell_name(self.policy, self.p_obs, self.battery)
+
+    @property
+    def run_range(self) -> range:
+        """The run indices of the task."""
+        return range(self.first_run, self.first_run + self.runs)
 
 
 def campaign_tasks(spec: CampaignSpec) -> list[Task]:
@@ -218,38 +227,53 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
 
 def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = False
                   ) -> ResultStore:
-    """Open (or create) the campaign folder; refuse a changed spec unless ``force_new``."""
+    """Open (or create) the campaign folder; refuse a changed spec unless ``force_new``.
 
-    store = ResultStore(folder)
-    meta = store.meta()
-    config = load_model_config(spec.model_config)
-    if meta and not force_new and meta.get("spec_digest") != spec.digest:
+    The store's integrity is checked first and its rows against the spec
+    (:meth:`ResultStore.check_rows`): a damaged store is refused untouched (``force_new``
+    discards it). What a resume must find unchanged is one metadata key each
+    (:func:`_resume_keys`); a new key is a new entry there.
+    """
+
+    store = ResultStore(folder, discard_damaged=force_new)
+    try:
+        expected = _resume_keys(spec)
+        if force_new:
+            store.clear()
+        elif store.meta():
+            for key in store.meta_mismatches(expected):
+                what = (f"holds a campaign with a different spec "
+                        f"({store.meta().get('spec', {}).get('name', '?')!r})"
+                        if key == "spec_digest" else
+                        f"{_RESUME_CHANGES.get(key, key)} changed since the campaign started")
+                raise UascmaError(f"{folder}: {what}; use --force-new to discard it and start "
+                                  "again, or another --out folder")
+            store.check_rows(runs_per_cell=spec.runs_per_cell, cells=spec_cells(spec))
+        meta_new = {"spec": spec.to_mapping(), "version": __version__, **expected}
+        if meta_new.get("observation_model_sha256") is None:
+            meta_new.pop("observation_model_sha256", None)
+        store.set_meta(meta_new)
+    except BaseException:
         store.close()
-        raise UascmaError(f"{folder} holds a campaign with a different spec "
-                          f"({meta.get('spec', {}).get('name', '?')!r}); use --force-new to "
-                          "discard it and start again, or another --out folder")
-    if meta and not force_new and meta.get("config_sha256") != config.sha256:
-        store.close()
-        raise UascmaError(f"{folder}: the model config changed since the campaign started; "
-                          "use --force-new to start again")
-    simulator_sha = _simulator_configs_sha256(spec)
-    if meta and not force_new and meta.get("simulator_configs_sha256") != simulator_sha:
-        store.close()
-        raise UascmaError(f"{folder}: the simulator's configs (hifi, faults, landing) changed "
-                          "since the campaign started; use --force-new to start again")
-    om_sha = _observation_model_sha256(spec)
-    if meta and not force_new and meta.get("observation_model_sha256") != om_sha:
-        store.close()
-        raise UascmaError(f"{folder}: the observation model {spec.observation_model} changed "
-                          "since the campaign started; use --force-new to start again")
-    if force_new:
-        store.clear()
-    meta_new = {"spec": spec.to_mapping(), "spec_digest": spec.digest, "version": __version__,
-                "config_sha256": config.sha256, "simulator_configs_sha256": simulator_sha}
-    if om_sha is not None:
-        meta_new["observation_model_sha256"] = om_sha
-    store.set_meta(meta_new)
+        raise
     return store
+
+
+#: What a changed resume key means, as its refusal says it.
+_RESUME_CHANGES = {
+    "config_sha256": "the model config",
+    "simulator_configs_sha256": "the simulator's configs (hifi, faults, landing)",
+    "observation_model_sha256": "the observation model",
+}
+
+
+def _resume_keys(spec: CampaignSpec) -> dict[str, Any]:
+    """The metadata a resumed campaign must find as stored: the spec's digest, the hashes of
+    the configs and files its runs read (an absent one is ``None``)."""
+    config = load_model_config(spec.model_config)
+    return {"spec_digest": spec.digest, "config_sha256": config.sha256,
+            "simulator_configs_sha256": _simulator_configs_sha256(spec),
+            "observation_model_sha256": _observation_model_sha256(spec)}
 
 
 def _observation_model_sha256(spec: CampaignSpec) -> str | None:
@@ -279,12 +303,22 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     return h.hexdigest()
 
 
+#: How long ``--scheduler``'s connection may take to answer as a Dask scheduler (seconds), by
+#: default; also Dask's own connect timeout.
+DEFAULT_CONNECT_TIMEOUT_S = 20.0
+#: How long a Dask run waits with no worker (at the start, or after the last one left while
+#: tasks remain) before it stops with an error (seconds), by default.
+DEFAULT_NO_WORKER_TIMEOUT_S = 60.0
+
+
 def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, dask_local: int | None = None,
                  force_new: bool = False,
                  progress: Callable[[int, int], None] | None = None,
                  policy_cache: str | Path | None = None,
-                 log: Callable[[str], None] | None = None) -> dict[str, int]:
+                 log: Callable[[str], None] | None = None,
+                 connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
+                 no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S) -> dict[str, int]:
     """Run or resume a campaign; returns counts of tasks run and skipped.
 
     Args:
@@ -294,16 +328,62 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
         progress: called as ``progress(done_tasks, total_tasks)`` after each task.
         policy_cache: folder of solved policies (``policies/``) shared with other campaigns;
             default the campaign folder.
-        log: gets a line before each slow preparation (a POMDP solve, the LandPract database).
+        log: gets a line before each slow preparation (a POMDP solve, the LandPract database)
+            and a notice for each partly stored task, which is run again whole.
+        connect_timeout: seconds the Dask scheduler has to answer.
+        no_worker_timeout: seconds a Dask run waits while the scheduler has no worker.
+
+    Raises:
+        Stopped: SIGTERM or SIGHUP arrived (in the main thread): the workers were stopped, the
+            store holds every task finished before it (a rerun resumes).
     """
     folder = Path(folder)
     policy_dir = Path(policy_cache) if policy_cache is not None else folder
     check_campaign_size(spec)
     check_configs(spec)
+    timeouts = (connect_timeout, no_worker_timeout)
     # one writing run per folder: held until this function returns or the process dies
-    with FolderLock(folder, what="campaign folder"):
+    with stop_on_signals(), FolderLock(folder, what="campaign folder"):
         return _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new,
-                           progress, log)
+                           progress, log, timeouts)
+
+
+class Stopped(BaseException):
+    """SIGTERM or SIGHUP arrived while a campaign ran (a ``BaseException``, as
+    ``KeyboardInterrupt`` is, so that no ``except Exception`` records it as a run's error)."""
+
+    def __init__(self, signum: int):
+        super().__init__(signum)
+        self.signum = signum
+
+    @property
+    def name(self) -> str:
+        """The signal's name (``SIGTERM``)."""
+        return signal.Signals(self.signum).name
+
+
+@contextlib.contextmanager
+def stop_on_signals() -> Iterator[None]:
+    """While the block runs, SIGTERM and SIGHUP raise :class:`Stopped` in the main thread, as
+    SIGINT raises ``KeyboardInterrupt``: the run unwinds (its workers stopped, the lock given
+    back) instead of dying with its workers left running. Elsewhere than the main thread, a
+    no-op."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def stop(signum: int, frame: object) -> None:
+        raise Stopped(signum)
+
+    previous = {sig: signal.signal(sig, stop) for sig in _STOP_SIGNALS}
+    try:
+        yield
+    finally:
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+
+
+_STOP_SIGNALS = (signal.SIGTERM, signal.SIGHUP)
 
 
 def check_configs(spec: CampaignSpec) -> None:
@@ -333,90 +413,340 @@ def check_campaign_size(spec: CampaignSpec) -> None:
 
 
 def _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new, progress,
-                log) -> dict[str, int]:
+                log, timeouts) -> dict[str, int]:
+    log = log or (lambda line: None)
     store = open_campaign(spec, folder, force_new=force_new)
     try:
-        done = store.done_runs()
+        stored: dict[str, set[int]] = {}
+        for cell, run in store.done_runs():
+            stored.setdefault(cell, set()).add(run)
         tasks = campaign_tasks(spec)
-        todo = [t for t in tasks if (t.cell, t.first_run) not in done]
+        todo, partial = [], set()
+        for t in tasks:
+            have = len(stored.get(t.cell, set()).intersection(t.run_range))
+            if have < t.runs:
+                todo.append(t)
+            if 0 < have < t.runs:
+                partial.add(t)
+                log(f"notice: {t.cell} runs {t.first_run}-{t.first_run + t.runs - 1}: {have} of "
+                    f"{t.runs} stored (the rest lost or deleted); the task is run again whole")
         skipped = len(tasks) - len(todo)
         if progress:
             progress(skipped, len(tasks))
-        if todo:
-            _prepare(spec, policy_dir, log or (lambda line: None))
         count = skipped
-        for task, rows in _execute(spec, policy_dir, todo, workers, scheduler, dask_local):
-            store.add_runs(task.cell, rows)
-            count += 1
-            if progress:
-                progress(count, len(tasks))
+        with _executor(scheduler, dask_local, timeouts) as dask:
+            if todo:
+                _prepare(spec, policy_dir, log)
+            results = _execute(spec, policy_dir, todo, workers, dask)
+            try:
+                for task, rows in results:
+                    store.add_runs(task.cell, rows,
+                                   replace=task.run_range if task in partial else None)
+                    count += 1
+                    if progress:
+                        progress(count, len(tasks))
+            finally:
+                results.close()  # a stopped run stops its workers here, before the store closes
         return {"tasks": len(tasks), "run": len(todo), "skipped": skipped}
     finally:
         store.close()
 
 
 def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,
-             scheduler: str | None, dask_local: int | None) -> Iterator[tuple[Task, list]]:
-    yield from execute_tasks(partial(run_task, spec, str(folder)), tasks, workers=workers,
-                             scheduler=scheduler, dask_local=dask_local)
+             dask: DaskSession | None) -> Iterator[tuple[Task, list]]:
+    return execute_tasks(partial(run_task, spec, str(folder)), tasks, workers=workers,
+                         dask=dask)
 
 
 def execute_tasks(fn: Callable[[Any], Any], tasks: list, *, workers: int = 1,
-                  scheduler: str | None = None, dask_local: int | None = None
+                  scheduler: str | None = None, dask_local: int | None = None,
+                  dask: DaskSession | None = None,
+                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
+                  no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S
                   ) -> Iterator[tuple[Any, Any]]:
     """Yield ``(task, fn(task))`` as tasks finish: in this process (``workers`` 1), in a local
-    process pool, or on Dask (an existing ``scheduler`` or a LocalCluster of ``dask_local``
-    workers). ``fn`` must be picklable (a module-level function or a ``partial`` of one); any
-    campaign-like job (the robustness sweep) runs through here."""
+    process pool, or on Dask (an open ``dask`` session, an existing ``scheduler`` or a
+    LocalCluster of ``dask_local`` workers). ``fn`` must be picklable (a module-level function
+    or a ``partial`` of one); any campaign-like job (the robustness sweep) runs through here.
+
+    The pool's workers die with the process that started them, however it ends
+    (:func:`_worker_init`); closing the generator early (an exception in the caller, a signal)
+    terminates them at once."""
     if not tasks:
         return
+    if dask is not None:
+        yield from dask.run(fn, tasks)
+        return
     if scheduler or dask_local:
-        yield from _execute_dask(fn, tasks, scheduler, dask_local)
+        with _executor(scheduler, dask_local, (connect_timeout, no_worker_timeout)) as session:
+            assert session is not None
+            yield from session.run(fn, tasks)
         return
     workers = min(workers, len(tasks))  # never more processes than tasks
     if workers <= 1:
         for task in tasks:
             yield task, fn(task)
-    else:
-        with ProcessPoolExecutor(max_workers=workers) as pool:
-            pending: dict[Future, Any] = {}
-            queue = iter(tasks)
-            for task in queue:  # keep a bounded number of tasks in flight
-                pending[pool.submit(fn, task)] = task
-                if len(pending) >= 2 * workers:
-                    break
-            while pending:
-                finished, _ = wait(pending, return_when=FIRST_COMPLETED)
-                for future in finished:
-                    task = pending.pop(future)
-                    yield task, future.result()
-                    nxt = next(queue, None)
-                    if nxt is not None:
-                        pending[pool.submit(fn, nxt)] = nxt
-
-
-def _execute_dask(fn, tasks, scheduler, dask_local):
+        return
+    pool = ProcessPoolExecutor(max_workers=workers, initializer=_worker_init,
+                               initargs=(os.getpid(),))
+    finished = False
     try:
-        from dask.distributed import Client, LocalCluster, as_completed
-    except ImportError:
-        raise UascmaError("Dask is not installed: pip install 'uascma[dask]'") from None
-    cluster = None
-    if scheduler:
-        client = Client(scheduler, timeout="10s")
-    else:
-        cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1,
-                               host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                               processes=True)
-        client = Client(cluster)
-        print(f"Dask dashboard: {client.dashboard_link}", file=sys.stderr)
-    try:
-        futures = {client.submit(fn, t, pure=False): t for t in tasks}
-        for future in as_completed(futures):
-            yield futures[future], future.result()
+        pending: dict[Future, Any] = {}
+        queue = iter(tasks)
+        for task in queue:  # keep a bounded number of tasks in flight
+            pending[pool.submit(fn, task)] = task
+            if len(pending) >= 2 * workers:
+                break
+        while pending:
+            done, _ = wait(pending, return_when=FIRST_COMPLETED)
+            for future in done:
+                task = pending.pop(future)
+                yield task, future.result()
+                nxt = next(queue, None)
+                if nxt is not None:
+                    pending[pool.submit(fn, nxt)] = nxt
+        finished = True
     finally:
-        client.close()
-        if cluster is not None:
-            cluster.close()
+        if not finished:
+            _terminate_workers(pool)
+        pool.shutdown(wait=finished, cancel_futures=True)
+
+
+#: How often a pool worker checks that its parent is alive (seconds): the fallback where the
+#: kernel's parent-death signal is not available (not Linux).
+PARENT_POLL_S = 1.0
+
+
+def _worker_init(parent: int) -> None:
+    """Run in each pool worker as it starts: it dies with its parent.
+
+    On Linux the kernel sends the worker SIGKILL when the parent dies (``prctl``
+    ``PR_SET_PDEATHSIG``); the parent may have died before that was set, hence the check after
+    it. A daemon thread polls the parent (every :data:`PARENT_POLL_S`) wherever that is not
+    available. SIGTERM and SIGHUP get their default action back (the parent's handlers raise
+    :class:`Stopped`, which a worker would send back as a result instead of ending).
+    """
+    for sig in _STOP_SIGNALS:
+        signal.signal(sig, signal.SIG_DFL)
+    ppid = os.getppid()
+    if sys.platform.startswith("linux"):
+        with contextlib.suppress(OSError, AttributeError):
+            import ctypes
+
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(1, int(signal.SIGKILL), 0, 0, 0)  # 1: PR_SET_PDEATHSIG
+    if _parent_gone(parent, ppid):
+        os._exit(1)
+    threading.Thread(target=_watch_parent, args=(parent, ppid), daemon=True,
+                     name="uascma-parent-watch").start()
+
+
+def _parent_gone(parent: int, ppid: int) -> bool:
+    """Whether the worker was orphaned: its parent changed (reparented to init or a
+    subreaper) or the run's process ``parent`` no longer exists."""
+    if os.getppid() != ppid:
+        return True
+    try:
+        os.kill(parent, 0)
+    except ProcessLookupError:
+        return True
+    except OSError:
+        return False
+    return False
+
+
+def _watch_parent(parent: int, ppid: int) -> None:
+    while not _parent_gone(parent, ppid):
+        time.sleep(PARENT_POLL_S)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+
+def _terminate_workers(pool: ProcessPoolExecutor) -> None:
+    """Stop the pool's workers now (SIGTERM, then SIGKILL for any still alive after 5 s)."""
+    processes = list((getattr(pool, "_processes", None) or {}).values())
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError):
+            p.terminate()
+    deadline = time.monotonic() + 5.0
+    for p in processes:
+        with contextlib.suppress(OSError, ValueError, AssertionError):
+            p.join(max(0.0, deadline - time.monotonic()))
+            if p.is_alive():
+                p.kill()
+                p.join(5.0)
+
+
+class DaskError(UascmaError):
+    """A Dask scheduler cannot be reached, is not one, or has no worker to run the tasks."""
+
+
+@contextlib.contextmanager
+def _executor(scheduler: str | None, dask_local: int | None,
+              timeouts: tuple[float, float]) -> Iterator[DaskSession | None]:
+    """A connected :class:`DaskSession` for ``scheduler`` or ``dask_local`` (None for the
+    local pool), closed at the end."""
+    if not (scheduler or dask_local):
+        yield None
+        return
+    session = DaskSession.open(scheduler, dask_local, connect_timeout=timeouts[0],
+                               no_worker_timeout=timeouts[1])
+    try:
+        yield session
+    finally:
+        session.close()
+
+
+def _execute_dask(fn, tasks, scheduler, dask_local, *,
+                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
+                  no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S):
+    with _executor(scheduler, dask_local, (connect_timeout, no_worker_timeout)) as session:
+        assert session is not None
+        yield from session.run(fn, tasks)
+
+
+@dataclass
+class DaskSession:
+    """A Dask client (to an existing scheduler, or to a LocalCluster it started) that fails
+    fast: connecting is given ``connect_timeout`` seconds, and a run with no worker for
+    ``no_worker_timeout`` seconds (at the start, or after the last worker left with tasks
+    pending) stops with a :class:`DaskError` naming the scheduler."""
+
+    client: Any
+    cluster: Any
+    address: str
+    no_worker_timeout: float
+
+    @classmethod
+    def open(cls, scheduler: str | None, dask_local: int | None, *, connect_timeout: float,
+             no_worker_timeout: float) -> DaskSession:
+        try:
+            import dask
+            from dask.distributed import Client, LocalCluster
+        except ImportError:
+            raise UascmaError("Dask is not installed: pip install 'uascma[dask]'") from None
+        if scheduler:
+            _probe_scheduler(scheduler, connect_timeout)
+            with dask.config.set({"distributed.comm.timeouts.connect": f"{connect_timeout}s"}):
+                try:
+                    client = Client(scheduler, timeout=f"{connect_timeout}s")
+                except (OSError, TimeoutError) as exc:
+                    raise DaskError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
+            session = cls(client, None, scheduler, no_worker_timeout)
+        else:
+            cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1,
+                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                   processes=True)
+            client = Client(cluster)
+            _say(f"Dask dashboard: {client.dashboard_link}")
+            session = cls(client, cluster, cluster.scheduler_address, no_worker_timeout)
+        try:
+            session.wait_for_workers()
+        except BaseException:
+            session.close()
+            raise
+        return session
+
+    def _workers(self) -> int:
+        return len(self.client.nthreads())
+
+    def wait_for_workers(self) -> None:
+        """Return once the scheduler has a worker; :class:`DaskError` after
+        ``no_worker_timeout`` seconds without one."""
+        deadline = time.monotonic() + self.no_worker_timeout
+        while self._workers() == 0:
+            if time.monotonic() >= deadline:
+                raise self._no_worker("has no worker")
+            time.sleep(min(0.2, self.no_worker_timeout))
+
+    def _no_worker(self, what: str) -> DaskError:
+        return DaskError(f"the Dask scheduler {self.address} {what} (none for "
+                         f"{self.no_worker_timeout:g} s, --no-worker-timeout); start workers "
+                         f"(dask worker {self.address}) and run the same command again: it "
+                         "resumes")
+
+    def run(self, fn: Callable[[Any], Any], tasks: list) -> Iterator[tuple[Any, Any]]:
+        """Yield ``(task, fn(task))`` as the cluster finishes them."""
+        from distributed import wait as dask_wait
+
+        futures = {self.client.submit(fn, t, pure=False): t for t in tasks}
+        pending = set(futures)
+        last_worker = time.monotonic()
+        try:
+            while pending:
+                try:
+                    done, pending = dask_wait(pending, timeout=min(1.0, self.no_worker_timeout),
+                                              return_when="FIRST_COMPLETED")
+                except TimeoutError:
+                    done = set()
+                for future in done:
+                    yield futures[future], self._result(future, futures[future])
+                if not pending:
+                    break
+                now = time.monotonic()
+                if self._workers():
+                    last_worker = now
+                elif now - last_worker > self.no_worker_timeout:
+                    raise self._no_worker(f"lost its last worker with {len(pending)} tasks "
+                                          "left")
+        finally:
+            for future in pending:
+                with contextlib.suppress(Exception):
+                    future.cancel()
+
+    def _result(self, future: Any, task: Any) -> Any:
+        try:
+            return future.result()
+        except Exception as exc:
+            if type(exc).__name__ == "KilledWorker":  # the task's workers died under it
+                raise DaskError(f"the Dask scheduler {self.address}: the workers running "
+                                f"{task} died each time ({exc}); a rerun resumes") from None
+            raise
+
+    def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.client.close()
+        if self.cluster is not None:
+            with contextlib.suppress(Exception):
+                self.cluster.close()
+
+
+def _probe_scheduler(address: str, timeout: float) -> None:
+    """Connect to ``address`` and ask who it is, all within ``timeout`` seconds: a refused
+    connection, a server that says nothing, or one that speaks another protocol (an HTTP
+    server) is a :class:`DaskError` then, not a wait without end."""
+    import asyncio
+
+    from distributed.comm import connect
+    from distributed.security import Security
+
+    async def identity() -> Any:
+        args = Security().get_connection_args("client") if address.startswith("tls") else {}
+        comm = await connect(address, timeout=timeout, **args)
+        try:
+            await comm.write({"op": "identity"})
+            return await comm.read()
+        finally:
+            comm.abort()
+
+    try:
+        reply = asyncio.run(asyncio.wait_for(identity(), timeout))
+    except TimeoutError:
+        raise DaskError(f"--scheduler {address}: no Dask scheduler answered within "
+                        f"{timeout:g} s (--connect-timeout); check the address and that the "
+                        "scheduler runs") from None
+    except Exception as exc:  # a closed connection, a protocol error, a refusal
+        raise DaskError(f"--scheduler {address}: not a Dask scheduler, or it cannot be reached "
+                        f"({type(exc).__name__}: {' '.join(str(exc).split()) or 'no reply'})"
+                        ) from None
+    if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
+        raise DaskError(f"--scheduler {address}: the server there is not a Dask scheduler "
+                        "(it answered, but not as one)")
+
+
+def _say(line: str) -> None:
+    """A line on stderr that cannot fail the run (stderr may be closed or full)."""
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr)
 
 
 def default_workers() -> int:

@@ -17,13 +17,16 @@ occurred; they are written in the run's transaction, so a run's counts are compl
 from __future__ import annotations
 
 import json
+import os
 import sqlite3
+import sys
 from collections.abc import Iterable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
 from uascma.errors import UascmaError
 
 #: Per-run columns, in table order (after ``cell`` and ``run``).
@@ -73,21 +76,79 @@ CREATE TABLE IF NOT EXISTS observations (
 """
 
 
+#: Statuses a stored run may have: it finished (``ok``) or raised (``error``, with its traceback).
+STATUSES: tuple[str, ...] = ("ok", "error")
+
+#: Outcome flags (0 or 1) of a run.
+FLAG_COLUMNS: tuple[str, ...] = ("completed_original", "landed_emergency", "terminated",
+                                 "failed", "safe")
+
+#: What every stored value must be, as an SQL condition per column (true for a sound row); a
+#: read checks them all in one pass (:meth:`ResultStore.check_rows`) and names the first
+#: damaged value. A campaign's ``ok`` runs must moreover carry every outcome column
+#: (:data:`OUTCOME_COLUMNS`).
+_COLUMN_RULES: tuple[tuple[str, str, str], ...] = (
+    ("run", "typeof(run) = 'integer' AND run >= 0", "a whole number >= 0"),
+    ("policy", "typeof(policy) = 'text'", "text"),
+    ("p_obs", "typeof(p_obs) IN ('real', 'integer') AND p_obs >= 0 AND p_obs <= 1",
+     "a real in [0, 1]"),
+    ("battery", "typeof(battery) = 'text'", "text"),
+    ("status", "status IN ('ok', 'error')", "one of " + ", ".join(STATUSES)),
+    *((c, f"{c} IS NULL OR (typeof({c}) = 'integer' AND {c} IN (0, 1))", "0 or 1")
+      for c in FLAG_COLUMNS),
+    ("steps", "steps IS NULL OR (typeof(steps) = 'integer' AND steps >= 0)",
+     "a whole number >= 0"),
+    ("reward", "reward IS NULL OR (typeof(reward) IN ('real', 'integer') "
+     "AND reward > -9e999 AND reward < 9e999)", "a finite real"),
+    ("p_minmax", "p_minmax IS NULL OR (typeof(p_minmax) IN ('real', 'integer') "
+     "AND p_minmax >= 0 AND p_minmax <= 1)", "a real in [0, 1]"),
+    ("error", "error IS NULL OR typeof(error) = 'text'", "text"),
+    ("extra", "extra IS NULL OR typeof(extra) = 'text'", "JSON text"),
+)
+
+#: The columns every ``ok`` run of a campaign (a ``tmat`` or ``hifi`` spec) carries.
+OUTCOME_COLUMNS: tuple[str, ...] = (*FLAG_COLUMNS, "steps", "reward", "p_minmax")
+
+
 class ResultStore:
-    """The runs of one campaign, in ``DIR/results.sqlite``."""
+    """The runs of one campaign, in ``DIR/results.sqlite``.
+
+    ``readonly``: open an existing store for reading only (SQLite's ``mode=ro``; a folder the
+    reader cannot write, where SQLite cannot create the write-ahead log's index, is read as an
+    immutable snapshot when no run holds the folder's lock, with a notice on stderr). The
+    writer creates the folder and the store. Either checks the file's integrity first
+    (``PRAGMA quick_check``): a damaged store is one :class:`StoreError` and is left as it is,
+    unless the writer is told to ``discard_damaged`` it (``--force-new``).
+    """
 
     FILE = "results.sqlite"
 
-    def __init__(self, folder: str | Path):
+    def __init__(self, folder: str | Path, *, readonly: bool = False,
+                 discard_damaged: bool = False):
         self.folder = Path(folder)
-        self.folder.mkdir(parents=True, exist_ok=True)
         self.path = self.folder / self.FILE
+        self.readonly = readonly
+        #: how the store was opened when that is worth saying (a read-only snapshot), or None
+        self.notice: str | None = None
+        if readonly:
+            self._db = self._connect_readonly()
+            self._check_integrity()
+            return
+        self.folder.mkdir(parents=True, exist_ok=True)
         if self.path.exists() and not self.path.is_file():
             raise StoreError(f"{self.path}: is not a file (a campaign's result store is)")
-        try:
-            self._db = sqlite3.connect(self.path, timeout=30.0)
-        except sqlite3.Error as exc:
-            raise StoreError(f"{self.path}: cannot open the result store: {exc}") from None
+        existed = self.path.exists() and self.path.stat().st_size > 0
+        self._db = self._connect(self.path)
+        if existed:
+            try:
+                self._check_integrity()
+            except StoreError:
+                if not discard_damaged:
+                    raise
+                self._db.close()
+                for suffix in ("", "-wal", "-shm"):
+                    Path(f"{self.path}{suffix}").unlink(missing_ok=True)
+                self._db = self._connect(self.path)
         try:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
@@ -100,6 +161,59 @@ class ResultStore:
             self._db.close()
             raise StoreError(f"{self.path}: not a usable campaign result store ({exc}); move it "
                              "away or use another --out folder") from None
+
+    def _connect(self, target: str | Path, *, uri: bool = False) -> sqlite3.Connection:
+        try:
+            return sqlite3.connect(target, timeout=30.0, uri=uri)
+        except sqlite3.Error as exc:
+            raise StoreError(f"{self.path}: cannot open the result store: {exc}") from None
+
+    def _connect_readonly(self) -> sqlite3.Connection:
+        if not self.path.is_file():
+            raise StoreError(f"{self.path}: no result store here (not a file)")
+        if not os.access(self.path, os.R_OK):
+            raise StoreError(f"{self.path}: cannot read the result store (permission denied)")
+        uri = self.path.resolve().as_uri()
+        db = self._connect(f"{uri}?mode=ro", uri=True)
+        try:
+            db.execute("SELECT COUNT(*) FROM sqlite_master").fetchone()
+            return db
+        except sqlite3.DatabaseError as exc:
+            db.close()
+            if os.access(self.folder, os.W_OK):  # not the folder's fault: damage, or no access
+                raise self._damaged(exc) from None
+        # SQLite cannot create the write-ahead log's index beside a store in a folder it may
+        # not write: read the file as it is, provided no run is writing it
+        from uascma.lock import held_elsewhere
+
+        if held_elsewhere(self.folder):
+            raise StoreError(f"{self.path}: cannot be read from here: its folder is not "
+                             "writable and a campaign run is writing the store; read it when "
+                             "the run has finished")
+        wal = Path(f"{self.path}-wal")
+        unread = wal.stat().st_size if wal.is_file() else 0
+        self.notice = (f"{self.folder} is not writable: {self.FILE} read as an immutable "
+                       "snapshot" + (f" (its write-ahead log, {unread:,} bytes of the last "
+                                     "transactions, is not read)" if unread else ""))
+        _notify(self.notice)
+        return self._connect(f"{uri}?immutable=1", uri=True)
+
+    def _damaged(self, exc: BaseException | str) -> StoreError:
+        return StoreError(f"{self.path}: the result store is damaged ({exc}); nothing was "
+                          "changed: restore it from a copy, or start the campaign again with "
+                          "--force-new (which discards it)")
+
+    def _check_integrity(self) -> None:
+        """``PRAGMA quick_check`` (the file's structure, without the cost of matching every
+        index to its table): :class:`StoreError` naming the file if it is damaged."""
+        try:
+            found = [row[0] for row in self._db.execute("PRAGMA quick_check(5)")]
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise self._damaged(exc) from None
+        if found != ["ok"]:
+            self._db.close()
+            raise self._damaged("; ".join(str(f) for f in found))
 
     def close(self) -> None:
         """Close the database connection."""
@@ -129,6 +243,12 @@ class ResultStore:
                              "foreign database)")
         return meta
 
+    def meta_mismatches(self, expected: dict[str, Any]) -> list[str]:
+        """The keys of ``expected`` whose stored value differs (a key stored by no run counts
+        as ``None``): what a resume compares, key by key, before it adds runs."""
+        meta = self.meta()
+        return [key for key, value in expected.items() if meta.get(key) != value]
+
     def set_meta(self, values: dict[str, Any]) -> None:
         """Store metadata entries (JSON values), replacing existing keys, in one transaction."""
         with self._db:
@@ -146,8 +266,13 @@ class ResultStore:
 
     # -- runs -----------------------------------------------------------------------------
 
-    def add_runs(self, cell: str, rows: Sequence[dict[str, Any]]) -> None:
+    def add_runs(self, cell: str, rows: Sequence[dict[str, Any]], *,
+                 replace: range | None = None) -> None:
         """Insert one task's runs in a single transaction (all or nothing).
+
+        ``replace``: first delete the cell's runs in this range (and their transitions and
+        observations), in the same transaction: a task found partly stored is written again
+        whole.
 
         A row's ``extra`` (a dict) is stored as JSON; its ``transitions`` (optional, a list of
         ``(s, a, s2, n)``) go to the ``transitions`` table, its ``observations`` (optional, a
@@ -169,6 +294,10 @@ class ResultStore:
                         for s, o, n in r.get("observations") or ())
         placeholders = ", ".join("?" for _ in columns)
         with self._db:
+            if replace is not None:
+                for table in ("transitions", "observations", "runs"):
+                    self._db.execute(f"DELETE FROM {table} WHERE cell = ? AND run >= ? "
+                                     "AND run < ?", (cell, replace.start, replace.stop))
             self._db.executemany(
                 f"INSERT INTO runs ({', '.join(columns)}) VALUES ({placeholders})", values)
             self._db.executemany(
@@ -189,6 +318,77 @@ class ResultStore:
     def done_runs(self) -> set[tuple[str, int]]:
         """The (cell, run) pairs already stored."""
         return set(self._db.execute("SELECT cell, run FROM runs").fetchall())
+
+    def check_rows(self, *, runs_per_cell: int | None = None,
+                   cells: dict[str, tuple[str, float, str]] | None = None) -> None:
+        """Refuse stored rows a hand edit or damage made wrong, naming the first one (cell,
+        run, column, value) in one :class:`StoreError`.
+
+        Always: every column's type and range (:data:`_COLUMN_RULES`). With ``runs_per_cell``
+        (a campaign): run indices below it, no more runs per cell than that, no run twice, and
+        every ``ok`` run carrying its outcome (:data:`OUTCOME_COLUMNS`). With ``cells`` (the
+        campaign's cells, each ``(policy, p_obs, battery)``): no cell outside the spec, and each
+        row's policy, P_o and battery those of its cell.
+        """
+        rules = list(_COLUMN_RULES)
+        if runs_per_cell is not None:
+            rules.insert(1, ("run", f"run < {int(runs_per_cell)}",
+                             f"a run index below the spec's runs_per_cell {runs_per_cell}"))
+            rules += [(c, f"status != 'ok' OR {c} IS NOT NULL", "present in a run that ended "
+                       "'ok'") for c in OUTCOME_COLUMNS]
+        cases = " ".join(f"WHEN NOT coalesce(({cond}), 0) THEN {i}"
+                         for i, (_, cond, _) in enumerate(rules))
+        try:
+            bad = self._db.execute(f"SELECT cell, run, CASE {cases} END AS rule FROM runs "
+                                   "WHERE rule IS NOT NULL LIMIT 1").fetchone()
+            if bad is not None:
+                column, _, expected = rules[bad[2]]
+                value = self._db.execute(f"SELECT {column} FROM runs WHERE cell IS ? AND "
+                                         "run IS ?", bad[:2]).fetchone()[0]
+                raise StoreError(f"{self.path}: damaged row: cell {bad[0]!r}, run {bad[1]!r}, "
+                                 f"column {column} = {_shown(value)} (expected {expected}); "
+                                 "restore the store from a copy, or start the campaign again "
+                                 "with --force-new")
+            if runs_per_cell is not None:
+                self._check_counts(runs_per_cell)
+            if cells is not None:
+                self._check_cells(cells)
+        except sqlite3.DatabaseError as exc:
+            raise self._damaged(exc) from None
+
+    def _check_counts(self, runs_per_cell: int) -> None:
+        twice = self._db.execute("SELECT cell, run, COUNT(*) FROM runs GROUP BY cell, run "
+                                 "HAVING COUNT(*) > 1 LIMIT 1").fetchone()
+        if twice is not None:
+            raise StoreError(f"{self.path}: damaged store: cell {twice[0]!r} holds run "
+                             f"{twice[1]} {twice[2]} times; restore the store from a copy, or "
+                             "start the campaign again with --force-new")
+        over = self._db.execute("SELECT cell, COUNT(*) FROM runs GROUP BY cell HAVING "
+                                "COUNT(*) > ? LIMIT 1", (runs_per_cell,)).fetchone()
+        if over is not None:
+            raise StoreError(f"{self.path}: damaged store: cell {over[0]!r} holds {over[1]} "
+                             f"runs, more than the spec's runs_per_cell {runs_per_cell}; "
+                             "restore the store from a copy, or start the campaign again with "
+                             "--force-new")
+
+    def _check_cells(self, cells: dict[str, tuple[str, float, str]]) -> None:
+        for cell, policy, p_obs, battery in self._db.execute(
+                "SELECT DISTINCT cell, policy, p_obs, battery FROM runs"):
+            if cell not in cells:
+                raise StoreError(f"{self.path}: damaged store: cell {cell!r} is not one of the "
+                                 "campaign's (its spec's policies x p_obs x batteries); "
+                                 "restore the store from a copy, or start the campaign again "
+                                 "with --force-new")
+            for column, value, want in zip(("policy", "p_obs", "battery"),
+                                           (policy, p_obs, battery), cells[cell], strict=True):
+                if value != want:
+                    run = self._db.execute(f"SELECT run FROM runs WHERE cell = ? AND {column} "
+                                           "IS NOT ? ORDER BY run LIMIT 1",
+                                           (cell, want)).fetchone()[0]
+                    raise StoreError(f"{self.path}: damaged row: cell {cell!r}, run {run}, "
+                                     f"column {column} = {_shown(value)} (expected "
+                                     f"{_shown(want)}, the cell's); restore the store from a "
+                                     "copy, or start the campaign again with --force-new")
 
     def rows(self, where: str = "", params: Iterable[Any] = ()) -> list[dict[str, Any]]:
         """Every stored run as a dict, ordered by cell and run."""
@@ -261,10 +461,66 @@ class StoreError(UascmaError):
     """A campaign folder's result store is missing, corrupt or not a campaign's."""
 
 
+def _shown(value: Any) -> str:
+    """A stored value as an error shows it (NULL, a number, text cut to 40 characters)."""
+    if value is None:
+        return "NULL"
+    if isinstance(value, str):
+        return repr(value if len(value) <= 40 else value[:40] + "...")
+    if isinstance(value, bytes):
+        return f"a blob of {len(value)} bytes"
+    return repr(value)
+
+
+def _notify(line: str) -> None:
+    """A notice on stderr (never an error: a reader whose stderr is closed goes on)."""
+    try:
+        print(f"uascma: notice: {line}", file=sys.stderr)
+    except (OSError, ValueError):
+        pass
+
+
 def open_existing(folder: str | Path) -> ResultStore:
-    """Open a campaign folder that must already hold a store."""
+    """Open a folder that must already hold a store, for reading only.
+
+    The file's integrity is checked, and its rows (:meth:`ResultStore.check_rows`; a
+    campaign's against its stored spec): a damaged or hand-edited store is one
+    :class:`StoreError`, before anything is computed from it.
+    """
     if not Path(folder).is_dir():
         raise StoreError(f"{folder}: not a campaign folder (no such folder)")
     if not (Path(folder) / ResultStore.FILE).exists():
         raise StoreError(f"{folder}: not a campaign folder (no {ResultStore.FILE})")
-    return ResultStore(folder)
+    store = ResultStore(folder, readonly=True)
+    try:
+        spec = campaign_spec_of(store.meta())
+        if spec is None:
+            store.check_rows()
+        else:
+            store.check_rows(runs_per_cell=spec.runs_per_cell, cells=spec_cells(spec))
+    except BaseException:
+        store.close()
+        raise
+    return store
+
+
+def cell_name(policy: str, p_obs: float, battery: str) -> str:
+    """A cell's name in the store: ``policy|p_obs|battery``."""
+    return f"{policy}|{p_obs:g}|{battery}"
+
+
+def campaign_spec_of(meta: dict[str, Any]) -> CampaignSpec | None:
+    """The campaign spec a store's metadata holds (None for another job's store, such as the
+    robustness sweep's)."""
+    data = meta.get("spec")
+    if meta.get("kind") is not None or not isinstance(data, dict) \
+            or data.get("simulator") not in SIMULATORS:
+        return None
+    return parse_spec(data)
+
+
+def spec_cells(spec: CampaignSpec) -> dict[str, tuple[str, float, str]]:
+    """The campaign's cells by name (``policy|p_obs|battery``, as the runner names them), each
+    ``(policy, p_obs, battery)``."""
+    return {cell_name(policy, p, battery): (policy, p, battery)
+            for battery in spec.batteries for p in spec.p_obs for policy in spec.policies}
