@@ -22,6 +22,10 @@ VERIFIABLE_POLICIES: tuple[str, ...] = ("true-mdp", "noop", "constrained-mdp", "
 #: ``--sarsop-timeout`` and a campaign's absent ``[solver]`` keys
 DEFAULT_SARSOP_PRECISION = 1e-3
 DEFAULT_SARSOP_TIMEOUT_S = 60.0
+#: A Dask run's defaults (s): how long the scheduler has to answer (``--connect-timeout``), and
+#: how long a run waits while the scheduler has no worker (``--no-worker-timeout``)
+DEFAULT_CONNECT_TIMEOUT_S = 20.0
+DEFAULT_NO_WORKER_TIMEOUT_S = 60.0
 #: ``pomcp``'s default budget: simulations per decision
 DEFAULT_POMCP_SIMULATIONS = 1000
 #: ``pomcp``'s prior: new nodes start at the MDP's Q-values, worth this many simulations each.

@@ -38,6 +38,7 @@ from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
 from uascma.model.pomdp import build_cma_pomdp
+from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
 from uascma.tmat.simulator import TransitionMatrixSimulator
@@ -303,14 +304,6 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     return h.hexdigest()
 
 
-#: How long ``--scheduler``'s connection may take to answer as a Dask scheduler (seconds), by
-#: default; also Dask's own connect timeout.
-DEFAULT_CONNECT_TIMEOUT_S = 20.0
-#: How long a Dask run waits with no worker (at the start, or after the last one left while
-#: tasks remain) before it stops with an error (seconds), by default.
-DEFAULT_NO_WORKER_TIMEOUT_S = 60.0
-
-
 def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, dask_local: int | None = None,
                  force_new: bool = False,
@@ -403,53 +396,122 @@ def check_campaign_size(spec: CampaignSpec) -> None:
     200 bytes a task) and the set of stored runs a resume reads (about 120 bytes a run)."""
     cells = len(spec.policies) * len(spec.p_obs) * len(spec.batteries)
     tasks = cells * -(-spec.runs_per_cell // spec.task_size)
-    check_size(f"campaign {spec.name!r}: {tasks:,} tasks", tasks, 200)
-    check_size(f"campaign {spec.name!r}: {cells} cells x {spec.runs_per_cell:,} runs",
+    check_size(f"campaign {_short(spec.name)}: {tasks:,} tasks", tasks, 200)
+    check_size(f"campaign {_short(spec.name)}: {cells} cells x {spec.runs_per_cell:,} runs",
                cells * spec.runs_per_cell, 120)
     if spec.simulator == "tmat":
         # a task keeps its runs' records and per-step working arrays: ~100 bytes a run-step
-        check_size(f"campaign {spec.name!r}: a task of {spec.task_size:,} runs x "
+        check_size(f"campaign {_short(spec.name)}: a task of {spec.task_size:,} runs x "
                    f"{spec.steps:,} steps", spec.task_size * min(spec.steps, 1000), 100)
+
+
+#: Throughput of the transition-matrix simulator on one core, in run-steps per second
+#: (BENCHMARKS.md, "Transition-matrix simulator": 34 us for a 100-step MAP-MDP run).
+TMAT_RUN_STEPS_PER_S = 3.0e6
+#: Core-seconds of one high-fidelity flight (BENCHMARKS.md: 70.7 ms a flight on 2 workers).
+HIFI_FLIGHT_S = 0.15
+#: Core-seconds of one POMCP decision when the spec sets no time budget per decision.
+POMCP_DECISION_S = 0.01
+#: A campaign (or ``tmat run``) estimated to need more core-seconds than this, or a campaign of
+#: more tasks than :data:`CONFIRM_TASKS`, runs only when confirmed (``--yes``).
+CONFIRM_SECONDS = 4 * 3600.0
+CONFIRM_TASKS = 100_000
+
+
+def estimated_seconds(spec: CampaignSpec) -> float:
+    """Core-seconds the campaign's runs take, roughly (from the throughput constants above,
+    plus the SARSOP solves at their time limit), not counting what a resume skips."""
+    cells = len(spec.p_obs) * len(spec.batteries)
+    runs = float(spec.runs_per_cell) * cells
+    seconds = 0.0
+    for policy in spec.policies:
+        if spec.simulator == "hifi":
+            seconds += runs * HIFI_FLIGHT_S
+        else:
+            seconds += runs * spec.steps / TMAT_RUN_STEPS_PER_S
+        if policy == "pomcp":
+            per = (spec.pomcp.seconds if spec.pomcp is not None and spec.pomcp.seconds
+                   else POMCP_DECISION_S)
+            seconds += runs * spec.steps * per
+    if "pomdp" in spec.policies:
+        seconds += cells * (spec.sarsop_timeout_s or 60.0)
+    return seconds
+
+
+def _hours(seconds: float) -> str:
+    if seconds < 3600:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:,.0f} h" if seconds >= 36000 else f"{seconds / 3600:.1f} h"
+
+
+def check_duration(what: str, seconds: float, *, yes: bool, option: str = "--yes") -> None:
+    """Refuse a job estimated at more than :data:`CONFIRM_SECONDS` core-seconds unless
+    ``yes``: one :class:`~uascma.errors.UascmaError` saying how big and how long."""
+    if not yes and not seconds <= CONFIRM_SECONDS:
+        raise UascmaError(f"{what}: estimated {_hours(seconds)} of computing on one core, more "
+                          f"than {_hours(CONFIRM_SECONDS)}; give {option} to run it anyway")
+
+
+def check_campaign_duration(spec: CampaignSpec, *, yes: bool) -> None:
+    """:func:`check_duration` for a campaign, and its task count against
+    :data:`CONFIRM_TASKS`."""
+    cells = len(spec.policies) * len(spec.p_obs) * len(spec.batteries)
+    tasks = cells * -(-spec.runs_per_cell // spec.task_size)
+    size = f"campaign {_short(spec.name)}: {cells:,} cells x {spec.runs_per_cell:,} runs"
+    if not yes and tasks > CONFIRM_TASKS:
+        raise UascmaError(f"{size} in {tasks:,} tasks, more than {CONFIRM_TASKS:,} (estimated "
+                          f"{_hours(estimated_seconds(spec))} of computing on one core); give "
+                          "--yes to run it anyway")
+    check_duration(size, estimated_seconds(spec), yes=yes)
+
+
+def _short(name: str, width: int = 40) -> str:
+    """A campaign's name as a message shows it: quoted, cut to ``width`` characters."""
+    return repr(name if len(name) <= width else name[:width - 3] + "...")
 
 
 def _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new, progress,
                 log, timeouts) -> dict[str, int]:
     log = log or (lambda line: None)
-    store = open_campaign(spec, folder, force_new=force_new)
+    # a Dask scheduler is reached (with a worker) before the store is opened or written
+    with _executor(scheduler, dask_local, timeouts) as dask:
+        store = open_campaign(spec, folder, force_new=force_new)
+        try:
+            return _run_open(spec, store, policy_dir, workers, dask, progress, log)
+        finally:
+            store.close()
+
+
+def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str, int]:
+    stored: dict[str, set[int]] = {}
+    for cell, run in store.done_runs():
+        stored.setdefault(cell, set()).add(run)
+    tasks = campaign_tasks(spec)
+    todo, partial = [], set()
+    for t in tasks:
+        have = len(stored.get(t.cell, set()).intersection(t.run_range))
+        if have < t.runs:
+            todo.append(t)
+        if 0 < have < t.runs:
+            partial.add(t)
+            log(f"notice: {t.cell} runs {t.first_run}-{t.first_run + t.runs - 1}: {have} of "
+                f"{t.runs} stored (the rest lost or deleted); the task is run again whole")
+    skipped = len(tasks) - len(todo)
+    if progress:
+        progress(skipped, len(tasks))
+    count = skipped
+    if todo:
+        _prepare(spec, policy_dir, log)
+    results = _execute(spec, policy_dir, todo, workers, dask)
     try:
-        stored: dict[str, set[int]] = {}
-        for cell, run in store.done_runs():
-            stored.setdefault(cell, set()).add(run)
-        tasks = campaign_tasks(spec)
-        todo, partial = [], set()
-        for t in tasks:
-            have = len(stored.get(t.cell, set()).intersection(t.run_range))
-            if have < t.runs:
-                todo.append(t)
-            if 0 < have < t.runs:
-                partial.add(t)
-                log(f"notice: {t.cell} runs {t.first_run}-{t.first_run + t.runs - 1}: {have} of "
-                    f"{t.runs} stored (the rest lost or deleted); the task is run again whole")
-        skipped = len(tasks) - len(todo)
-        if progress:
-            progress(skipped, len(tasks))
-        count = skipped
-        with _executor(scheduler, dask_local, timeouts) as dask:
-            if todo:
-                _prepare(spec, policy_dir, log)
-            results = _execute(spec, policy_dir, todo, workers, dask)
-            try:
-                for task, rows in results:
-                    store.add_runs(task.cell, rows,
-                                   replace=task.run_range if task in partial else None)
-                    count += 1
-                    if progress:
-                        progress(count, len(tasks))
-            finally:
-                results.close()  # a stopped run stops its workers here, before the store closes
-        return {"tasks": len(tasks), "run": len(todo), "skipped": skipped}
+        for task, rows in results:
+            store.add_runs(task.cell, rows, replace=task.run_range if task in partial else None)
+            count += 1
+            if progress:
+                progress(count, len(tasks))
     finally:
-        store.close()
+        results.close()  # a stopped run stops its workers here, before the store closes
+    return {"tasks": len(tasks), "run": len(todo), "skipped": skipped}
 
 
 def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,

@@ -65,6 +65,7 @@ import hashlib
 import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -209,9 +210,10 @@ class CampaignSpec:
             out["observation_model"] = self.observation_model
         return out
 
-    @property
+    @cached_property
     def digest(self) -> str:
-        """SHA-256 of the content: a changed spec has a different digest."""
+        """SHA-256 of the content: a changed spec has a different digest (computed once: every
+        task of a worker asks for it)."""
         return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True,
                                          allow_nan=False).encode()).hexdigest()
 
@@ -224,6 +226,17 @@ def load_spec(path: str | Path) -> CampaignSpec:
 #: Largest count (runs per cell, steps, runs per task) a spec may ask for; the campaign's total
 #: is also checked against the memory budget when it starts (``runner.check_campaign_size``).
 MAX_COUNT = 10**12
+
+#: Most ``p_obs`` values a spec may list (a grid of 1000 P_o is already finer than any figure
+#: shows; the list is checked, expanded into tasks and sent with every task).
+MAX_P_OBS_VALUES = 1000
+
+#: Longest campaign ``name`` (characters): it is shown in the progress line and the report.
+MAX_NAME_LENGTH = 200
+
+#: The policies a spec's ``observation_model`` changes: those that read observations or the
+#: belief (``true-mdp`` and ``constrained-mdp`` act on the true state, ``noop`` on nothing).
+OBSERVATION_MODEL_POLICIES: tuple[str, ...] = ("obs-mdp", "map-mdp", "pomdp", "qmdp", "pomcp")
 
 
 def _count(doc: str) -> schema.Int:
@@ -250,11 +263,13 @@ SCHEMA = schema.Table(fields={
                        nonempty=True),
     "simulator": schema.Str(doc="tmat (transition matrix) or hifi (high fidelity)",
                             choices=SIMULATORS),
-    "policies": schema.List(doc="policies of the grid", min_len=1, unique=True,
-                            item=schema.Str(choices=POLICY_NAMES)),
-    "p_obs": schema.List(doc="observation accuracies P_o of the grid", min_len=1, unique=True,
+    "policies": schema.List(doc="policies of the grid", min_len=1, max_len=len(POLICY_NAMES),
+                            unique=True, item=schema.Str(choices=POLICY_NAMES)),
+    "p_obs": schema.List(doc="observation accuracies P_o of the grid", min_len=1,
+                         max_len=MAX_P_OBS_VALUES, unique=True,
                          item=schema.Num(unit="-", gt=0.5, le=1.0)),
-    "batteries": schema.List(doc="battery healths of the grid", min_len=1, unique=True,
+    "batteries": schema.List(doc="battery healths of the grid", min_len=1,
+                             max_len=len(BATTERIES), unique=True,
                              item=schema.Str(choices=BATTERIES)),
     "runs_per_cell": _count("runs per cell"),
     "master_seed": schema.Int(doc="master seed of every run's stream", ge=0, le=2**63 - 1),
@@ -279,7 +294,8 @@ SCHEMA = schema.Table(fields={
         "spall_onset_fraction": _pair("spall onset, fraction of the plan's duration", "-", 0.0,
                                       1.0, optional=True),
         "medium_fades": schema.List(doc="what BH = M means, one drawn uniformly", min_len=1,
-                                    unique=True, item=schema.Str(choices=MEDIUM_FADES)),
+                                    max_len=len(MEDIUM_FADES), unique=True,
+                                    item=schema.Str(choices=MEDIUM_FADES)),
         "runs_per_task": _count("flights per task"),
         "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips) or "
                                   "estimated (the flight's estimators, issue 17); absent: the "
@@ -329,6 +345,9 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     if d[simulator] is None:
         raise err(f"missing (a {simulator!r} campaign has a [{simulator}] table)", simulator)
     name = d["name"] if d["name"] is not None else Path(path).stem
+    if len(name) > MAX_NAME_LENGTH:
+        raise err(f"{len(name):,} characters; a campaign's name has at most {MAX_NAME_LENGTH}",
+                  "name")
     if simulator == "tmat":
         steps, per_task = d["tmat"]["steps"], d["tmat"]["runs_per_task"]
     else:
@@ -345,6 +364,15 @@ def parse_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> CampaignSpec
     timeout = solver.get("sarsop_timeout_s")
     timeout = own.sarsop_timeout if timeout is None else timeout
     obs_model = d["observation_model"]
+    if obs_model is not None:
+        if not obs_model.lower().endswith(".npz"):
+            raise err(f"{obs_model!r}: an observation model is a .npz file (uascma calibrate "
+                      "--observations)", "observation_model")
+        if not set(d["policies"]) & set(OBSERVATION_MODEL_POLICIES):
+            raise err("no policy of the spec uses it (the spec's: "
+                      f"{', '.join(d['policies'])}); only "
+                      f"{', '.join(OBSERVATION_MODEL_POLICIES)} would: remove the key or add "
+                      "one of them", "observation_model")
     if obs_model is not None and not Path(obs_model).is_absolute():
         obs_model = str((Path(path).parent / obs_model).resolve())
     return CampaignSpec(name, simulator, tuple(d["policies"]), tuple(d["p_obs"]),

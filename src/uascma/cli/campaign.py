@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import sys
 from pathlib import Path
 
@@ -14,7 +15,9 @@ from uascma.cli.common import (
     print_json,
 )
 from uascma.errors import UascmaError
+from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.validate import (
+    arg_float,
     out_dir,
     out_file,
     worker_count,
@@ -22,25 +25,56 @@ from uascma.validate import (
 
 
 def _cmd_campaign_run(args: argparse.Namespace) -> int:
+    check_executor_args(args)  # the executor flags first: a bad address costs nothing
     from uascma.campaign import load_spec, run_campaign
+    from uascma.campaign.runner import Stopped, check_campaign_duration
 
     spec = load_spec(args.spec)
-    check_executor_args(args)
+    check_campaign_duration(spec, yes=args.yes)
     if spec.simulator == "hifi":
         from uascma.hifi import compiled_flight
 
         compiled_flight.prebuild()  # compiled while the policies are solved
-    bar, progress = campaign_progress_bar(f"campaign {spec.name}")
+    desc = f"campaign {spec.name}"
+    if len(spec.name) > _NAME_IN_BAR:  # a long name is said once, not in every update
+        _say(f"{desc}")
+        desc = "campaign"
+    bar, progress = campaign_progress_bar(desc)
     try:
         counts = run_campaign(spec, args.out, workers=worker_count(args.workers),
                               scheduler=args.scheduler, dask_local=args.dask_local,
-                              force_new=args.force_new, progress=progress, log=bar.write,
-                              policy_cache=args.policy_cache)
+                              force_new=args.force_new, progress=_quietly(progress),
+                              log=_quietly(bar.write), policy_cache=args.policy_cache,
+                              connect_timeout=args.connect_timeout,
+                              no_worker_timeout=args.no_worker_timeout)
+    except Stopped as stop:
+        _quietly(bar.close)()
+        _say(f"uascma: stopped by {stop.name}: the tasks finished before it are stored in "
+             f"{args.out}; run the same command again to resume")
+        return 128 + stop.signum
     finally:
-        bar.close()
+        _quietly(bar.close)()
     print(f"{args.out}: {counts['run']} tasks run, {counts['skipped']} already done "
           f"({counts['tasks']} in all)")
     return 0
+
+
+#: Longest campaign name the progress line repeats (a longer one is printed once above it).
+_NAME_IN_BAR = 40
+
+
+def _quietly(fn):
+    """``fn`` (a progress update or line on stderr) with its output errors swallowed: a run
+    whose stderr is full or closed goes on and stores its results."""
+    def call(*args):
+        with contextlib.suppress(OSError, ValueError):
+            fn(*args)
+    return call
+
+
+def _say(line: str) -> None:
+    """A line on stderr that cannot fail the command."""
+    _quietly(lambda: print(line, file=sys.stderr))()
 
 
 def _cmd_campaign_status(args: argparse.Namespace) -> int:
@@ -84,6 +118,17 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--policy-cache", type=out_dir, metavar="DIR2",
                      help="keep the solved POMDP policies in DIR2/policies (shared between "
                           "campaigns) instead of DIR/policies")
+    run.add_argument("--yes", action="store_true",
+                     help="run a campaign estimated at more than 4 core-hours or 100 000 tasks "
+                          "(refused without it)")
+    run.add_argument("--connect-timeout", type=arg_float(0.0, 3600.0, lo_open=True),
+                     default=DEFAULT_CONNECT_TIMEOUT_S, metavar="S",
+                     help="seconds the --scheduler has to answer (default "
+                          f"{DEFAULT_CONNECT_TIMEOUT_S:g})")
+    run.add_argument("--no-worker-timeout", type=arg_float(0.0, 86400.0, lo_open=True),
+                     default=DEFAULT_NO_WORKER_TIMEOUT_S, metavar="S",
+                     help="stop a Dask run whose scheduler has no worker for S seconds, at the "
+                          f"start or with tasks left (default {DEFAULT_NO_WORKER_TIMEOUT_S:g})")
     run.set_defaults(handler=_cmd_campaign_run)
     status = csub.add_parser("status", help="progress per cell of a campaign folder")
     status.add_argument("dir", type=Path, metavar="DIR")
@@ -93,7 +138,15 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
 
 def _cmd_report(args: argparse.Namespace) -> int:
     from uascma.report.campaign import make_report
+    from uascma.validate import prepare_output
 
+    if (args.dir / "results.sqlite").is_file():  # else make_report says what the folder lacks
+        try:
+            prepare_output(args.dir / "report", folder=True, option="report")
+        except UascmaError as exc:
+            raise UascmaError(f"{exc}: the report is written in the campaign folder, which is "
+                              "not writable here; copy the folder somewhere writable and run "
+                              "the report there") from None
     path = make_report(args.dir)
     print(f"wrote {path} and {path.parent / 'summary.md'}")
     return 0

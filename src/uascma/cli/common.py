@@ -128,17 +128,79 @@ class LazyBar:
 
 
 def check_executor_args(args: argparse.Namespace) -> None:
-    """Refuse bad ``--workers``, ``--dask-local`` and ``--scheduler`` values."""
+    """Refuse bad ``--workers``, ``--dask-local`` and ``--scheduler`` values before any work:
+    a malformed scheduler address, flags that contradict each other (``--workers`` or
+    ``--dask-local`` with ``--scheduler``, ``--workers`` with ``--dask-local``), and Dask
+    asked for where its ``distributed`` package is not installed."""
     if args.workers is not None and args.workers < 1:
         raise CLIError(f"--workers {args.workers}: must be >= 1")
     if args.dask_local is not None and args.dask_local < 1:
         raise CLIError(f"--dask-local {args.dask_local}: must be >= 1")
-    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://")):
-        raise CLIError(f"--scheduler {args.scheduler}: expected tcp://HOST:PORT")
+    for a, b in (("scheduler", "workers"), ("scheduler", "dask_local"),
+                 ("dask_local", "workers")):
+        if getattr(args, a) is not None and getattr(args, b) is not None:
+            raise CLIError(f"--{b.replace('_', '-')} and --{a.replace('_', '-')} exclude each "
+                           f"other: the tasks run {_EXECUTORS[a]}, not {_EXECUTORS[b]}; give "
+                           "one of them")
+    if args.scheduler is not None or args.dask_local is not None:
+        import importlib.util
+
+        if importlib.util.find_spec("distributed") is None:
+            option = "--scheduler" if args.scheduler is not None else "--dask-local"
+            raise CLIError(f"{option} needs Dask's 'distributed' package, which is not "
+                           "installed: pip install 'uascma[dask]'")
+    if args.scheduler is not None:
+        check_scheduler_address(args.scheduler)
+
+
+_EXECUTORS = {"scheduler": "on the Dask scheduler's workers",
+              "dask_local": "on a local Dask cluster",
+              "workers": "in local worker processes"}
+
+
+def check_scheduler_address(address: str) -> None:
+    """Refuse a ``--scheduler`` that is not ``tcp://HOST:PORT`` or ``tls://HOST:PORT`` (a port
+    in 1-65535, no path, no user name or password); ``tls://`` needs Dask's TLS settings."""
+    from urllib.parse import urlsplit
+
+    shown = f"--scheduler {address}"
+    form = "expected tcp://HOST:PORT or tls://HOST:PORT"
+    try:
+        url = urlsplit(address)
+    except ValueError as exc:
+        raise CLIError(f"{shown}: not an address ({exc}); {form}") from None
+    if url.scheme not in ("tcp", "tls") or not address.lower().startswith(url.scheme + "://"):
+        raise CLIError(f"{shown}: {form}")
+    if "@" in url.netloc:
+        raise CLIError(f"{shown}: a user name or password has no place in a Dask address; "
+                       f"{form}")
+    if url.path or url.query or url.fragment or address.endswith(("?", "#")):
+        raise CLIError(f"{shown}: nothing may follow HOST:PORT (found "
+                       f"{address[len(url.scheme) + 3 + len(url.netloc):]!r}); {form}")
+    if not url.hostname:
+        raise CLIError(f"{shown}: no host; {form}")
+    try:
+        port = url.port
+    except ValueError:
+        port = -1
+    if port is None:
+        raise CLIError(f"{shown}: no port; {form} (a Dask scheduler listens on 8786 unless "
+                       "told otherwise)")
+    if not 1 <= port <= 65535:
+        raise CLIError(f"{shown}: the port must be a whole number in 1-65535; {form}")
+    if url.scheme == "tls":
+        import dask.config
+
+        if not (dask.config.get("distributed.comm.tls.ca-file", None)
+                and dask.config.get("distributed.comm.tls.client.cert", None)):
+            raise CLIError(f"{shown}: tls:// needs a security configuration: Dask's config "
+                           "must name the CA file and this client's certificate "
+                           "(distributed.comm.tls.ca-file, distributed.comm.tls.client.cert and "
+                           ".key); none is set, or use tcp://")
 
 
 def add_executor_args(parser: argparse.ArgumentParser) -> None:
-    """Add ``--workers``, ``--scheduler`` and ``--dask-local``."""
+    """Add ``--workers``, ``--scheduler`` and ``--dask-local`` (at most one of them)."""
     parser.add_argument("--workers", type=arg_int(1, MAX_WORKERS), default=None, metavar="N",
                         help="local worker processes (default: one per core)")
     parser.add_argument("--scheduler", metavar="tcp://HOST:PORT",
