@@ -22,7 +22,7 @@ import time
 import traceback
 from collections.abc import Callable, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import partial
 from pathlib import Path
 from typing import Any
@@ -677,6 +677,8 @@ class DaskSession:
     cluster: Any
     address: str
     no_worker_timeout: float
+    #: when the scheduler last had a worker (``time.monotonic()``)
+    _last_worker: float = field(default=0.0, init=False)
 
     @classmethod
     def open(cls, scheduler: str | None, dask_local: int | None, *, connect_timeout: float,
@@ -732,37 +734,47 @@ class DaskSession:
 
         futures = {self.client.submit(fn, t, pure=False): t for t in tasks}
         pending = set(futures)
-        last_worker = time.monotonic()
+        self._last_worker = time.monotonic()
+        poll = min(1.0, self.no_worker_timeout)
         try:
             while pending:
                 try:
-                    done, pending = dask_wait(pending, timeout=min(1.0, self.no_worker_timeout),
+                    done, pending = dask_wait(pending, timeout=poll,
                                               return_when="FIRST_COMPLETED")
                 except TimeoutError:
                     done = set()
                 for future in done:
-                    yield futures[future], self._result(future, futures[future])
-                if not pending:
-                    break
-                now = time.monotonic()
-                if self._workers():
-                    last_worker = now
-                elif now - last_worker > self.no_worker_timeout:
-                    raise self._no_worker(f"lost its last worker with {len(pending)} tasks "
-                                          "left")
+                    # a result held by a worker that died is computed again: wait for it
+                    # under the same watch
+                    yield futures[future], self._result(future, futures[future],
+                                                        len(pending) + 1)
+                if pending:
+                    self._check_workers(len(pending))
         finally:
             for future in pending:
                 with contextlib.suppress(Exception):
                     future.cancel()
 
-    def _result(self, future: Any, task: Any) -> Any:
-        try:
-            return future.result()
-        except Exception as exc:
-            if type(exc).__name__ == "KilledWorker":  # the task's workers died under it
-                raise DaskError(f"the Dask scheduler {self.address}: the workers running "
-                                f"{task} died each time ({exc}); a rerun resumes") from None
-            raise
+    def _check_workers(self, left: int) -> None:
+        """:class:`DaskError` when the scheduler has had no worker for ``no_worker_timeout``
+        seconds while ``left`` tasks remain."""
+        now = time.monotonic()
+        if self._workers():
+            self._last_worker = now
+        elif now - self._last_worker > self.no_worker_timeout:
+            raise self._no_worker(f"lost its last worker with {left} tasks left")
+
+    def _result(self, future: Any, task: Any, left: int) -> Any:
+        while True:
+            try:
+                return future.result(timeout=min(1.0, self.no_worker_timeout))
+            except TimeoutError:
+                self._check_workers(left)
+            except Exception as exc:
+                if type(exc).__name__ == "KilledWorker":  # the task's workers died under it
+                    raise DaskError(f"the Dask scheduler {self.address}: the workers running "
+                                    f"{task} died each time ({exc}); a rerun resumes") from None
+                raise
 
     def close(self) -> None:
         with contextlib.suppress(Exception):
