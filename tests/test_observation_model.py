@@ -178,7 +178,8 @@ def test_campaign_spec_observation_keys(tmp_path):
     # a spec without the new keys keeps its digest: the keys are absent from its content
     assert "observation" not in plain.as_dict()["hifi"]
     assert "observation_model" not in plain.as_dict()
-    est = parse_spec({**base, "hifi": {**hifi, "observation": "estimated"},
+    est = parse_spec({**base, "policies": ["map-mdp"],
+                      "hifi": {**hifi, "observation": "estimated"},
                       "observation_model": "m.npz"}, path=str(tmp_path / "s.toml"))
     assert est.hifi.observation == "estimated"
     assert est.observation_model == str(tmp_path / "m.npz")

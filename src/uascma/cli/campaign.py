@@ -27,9 +27,10 @@ from uascma.validate import (
 def _cmd_campaign_run(args: argparse.Namespace) -> int:
     check_executor_args(args)  # the executor flags first: a bad address costs nothing
     from uascma.campaign import load_spec, run_campaign
-    from uascma.campaign.runner import Stopped, check_campaign_duration
+    from uascma.campaign.runner import Stopped, check_campaign_duration, check_campaign_size
 
     spec = load_spec(args.spec)
+    check_campaign_size(spec)  # what cannot fit at all is refused, not asked about
     check_campaign_duration(spec, yes=args.yes)
     if spec.simulator == "hifi":
         from uascma.hifi import compiled_flight
