@@ -777,6 +777,7 @@ class DaskSession:
                 raise
 
     def close(self) -> None:
+        """Close the client (and the LocalCluster it started), whatever state they are in."""
         with contextlib.suppress(Exception):
             self.client.close()
         if self.cluster is not None:

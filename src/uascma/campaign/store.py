@@ -27,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
-from uascma.errors import UascmaError
+from uascma.errors import ConfigError, UascmaError
 
 #: Per-run columns, in table order (after ``cell`` and ``run``).
 RUN_COLUMNS: tuple[str, ...] = (
@@ -511,12 +511,16 @@ def cell_name(policy: str, p_obs: float, battery: str) -> str:
 
 def campaign_spec_of(meta: dict[str, Any]) -> CampaignSpec | None:
     """The campaign spec a store's metadata holds (None for another job's store, such as the
-    robustness sweep's)."""
+    robustness sweep's, or a spec that is not a whole campaign spec: the rows are then checked
+    without it, and a command that needs the spec says what is wrong with it)."""
     data = meta.get("spec")
     if meta.get("kind") is not None or not isinstance(data, dict) \
             or data.get("simulator") not in SIMULATORS:
         return None
-    return parse_spec(data)
+    try:
+        return parse_spec(data)
+    except ConfigError:
+        return None
 
 
 def spec_cells(spec: CampaignSpec) -> dict[str, tuple[str, float, str]]:
