@@ -341,9 +341,10 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                            progress, log, timeouts)
 
 
-class Stopped(BaseException):
-    """SIGTERM or SIGHUP arrived while a campaign ran (a ``BaseException``, as
-    ``KeyboardInterrupt`` is, so that no ``except Exception`` records it as a run's error)."""
+class Stopped(KeyboardInterrupt):
+    """SIGTERM or SIGHUP arrived while a campaign ran: handled as SIGINT is (a
+    ``KeyboardInterrupt``, so that no ``except Exception`` records it as a run's error, and a
+    command that does not look for it reports an interruption)."""
 
     def __init__(self, signum: int):
         super().__init__(signum)
