@@ -467,16 +467,20 @@ def test_a_long_name_is_refused_and_a_longish_one_shown_once(tmp_path, capsys):
 
 def test_huge_campaigns_and_tmat_runs_ask_for_yes(tmp_path, capsys, reference, monkeypatch):
     spec = tmp_path / "big.toml"
-    spec.write_text(SPEC.replace("runs_per_cell = 400", "runs_per_cell = 1000000000000")
-                    .replace("runs_per_task = 100", "runs_per_task = 1000000"))
+    spec.write_text(SPEC.replace("runs_per_cell = 400", "runs_per_cell = 1000000")
+                    .replace("runs_per_task = 100", "runs_per_task = 10"))
     line = one_error(capsys, ["campaign", "run", str(spec), "--out", str(tmp_path / "c")])
-    assert "campaign 'hostile': 2 cells x 1,000,000,000,000 runs in 2,000,000 tasks" in line
-    assert "give --yes to run it anyway" in line and " h of computing" in line
+    assert ("campaign 'hostile': 2 cells x 1,000,000 runs in 200,000 tasks, more than 100,000 "
+            "(estimated 13 s of computing on one core); give --yes to run it anyway") in line
     assert not (tmp_path / "c").exists()
-    spec.write_text(SPEC.replace("runs_per_cell = 400", "runs_per_cell = 10000000000")
-                    .replace("runs_per_task = 100", "runs_per_task = 1000000000"))
+    # long, yet within the memory budget (set high here: the budget is checked first)
+    monkeypatch.setenv("UASCMA_MEMORY_BUDGET", "1T")
+    spec.write_text(SPEC.replace("runs_per_cell = 400", "runs_per_cell = 1000000000")
+                    .replace("runs_per_task = 100", "runs_per_task = 1000000")
+                    .replace("steps = 20", "steps = 100"))
     line = one_error(capsys, ["campaign", "run", str(spec), "--out", str(tmp_path / "c")])
-    assert "estimated 37 h of computing on one core, more than 4.0 h; give --yes" in line
+    assert ("campaign 'hostile': 2 cells x 1,000,000,000 runs: estimated 19 h of computing on "
+            "one core, more than 4.0 h; give --yes to run it anyway") in line
     line = one_error(capsys, ["tmat", "run", "--policy", "map-mdp", "--p-obs", "0.9", "--runs",
                               "1000000000000"])
     assert ("tmat run: 1,000,000,000,000 runs x 100 steps: estimated 9,259 h of computing on "

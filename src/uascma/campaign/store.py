@@ -12,6 +12,13 @@ simulator-specific details (``extra``, JSON: the high-fidelity run's wind, fault
 status, ...) and the abstract transitions it went through: the ``transitions`` table counts, per
 run, how often each ``(s, a, s')`` (state and action indices of :mod:`uascma.model.states`)
 occurred; they are written in the run's transaction, so a run's counts are complete or absent.
+
+Nothing read is taken on trust: every open checks the file's integrity (``PRAGMA quick_check``),
+and the readers (:func:`open_existing`, read-only: a folder the reader cannot write is read as an
+immutable snapshot when no run holds its lock) check every row's columns and, for a campaign,
+the rows against its spec (:meth:`ResultStore.check_rows`), so that a damaged or hand-edited
+store is one error naming the culprit rather than a wrong table (docs/campaigns.md, "Hostile
+conditions").
 """
 
 from __future__ import annotations
