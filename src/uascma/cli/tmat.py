@@ -26,19 +26,18 @@ from uascma.validate import (
 
 
 def _cmd_tmat_run(args: argparse.Namespace) -> int:
+    from uascma.campaign.runner import TMAT_RUN_STEPS_PER_S, check_duration
     from uascma.model.config import load_model_config
     from uascma.policies.build import default_cache_dir
     from uascma.tmat.cell import CellSpec, run_cell, validate_cell_arguments
 
+    check_duration(f"tmat run: {args.runs:,} runs x {args.steps:,} steps",
+                   args.runs * args.steps / TMAT_RUN_STEPS_PER_S, yes=args.yes)
     try:
         validate_cell_arguments(args.policy, args.p_obs, args.battery, args.runs, args.steps,
                                 allow_unknown=True)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
-    from uascma.campaign.runner import TMAT_RUN_STEPS_PER_S, check_duration
-
-    check_duration(f"tmat run: {args.runs:,} runs x {args.steps:,} steps",
-                   args.runs * args.steps / TMAT_RUN_STEPS_PER_S, yes=args.yes)
     config = load_model_config(args.config)
     settings = policy_settings(args, None if args.no_cache else default_cache_dir(),
                                 verbose=not args.json)
@@ -136,15 +135,15 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--steps", type=arg_int(1, MAX_COUNT), default=100, metavar="K")
     run.add_argument("--seed", type=arg_int(0, MAX_SEED), default=0, metavar="S")
     run.add_argument("--json", action="store_true")
-    run.add_argument("--yes", action="store_true",
-                     help="run a simulation estimated at more than 4 core-hours (refused "
-                          "without it)")
     run.add_argument("--no-cache", action="store_true",
                      help="solve the POMDP policy afresh (default: cache it in "
                           "$UASCMA_CACHE_DIR or ~/.cache/uascma)")
     add_sarsop_args(run)
     add_pomcp_args(run)
     add_config_arg(run)
+    run.add_argument("--yes", action="store_true",
+                     help="run a simulation estimated at more than 4 core-hours (refused "
+                          "without it)")
     run.set_defaults(handler=_cmd_tmat_run)
 
     sweep = tsub.add_parser("sweep", help="every policy x P_o x battery health (a campaign); "
