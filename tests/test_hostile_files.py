@@ -141,11 +141,18 @@ def test_a_malformed_map_is_one_error_naming_the_file_and_the_problem(tmp_path, 
 # --- observation models -------------------------------------------------------------------
 
 @pytest.mark.parametrize("which", ["/dev/zero", "fifo"])
-def test_a_device_or_fifo_as_the_campaigns_observation_model_is_refused(tmp_path, capsys,
-                                                                         fifo, which):
-    target = str(fifo) if which == "fifo" else which
+def test_a_device_or_fifo_as_the_campaigns_observation_model_is_refused(tmp_path, capsys, which):
+    # named .npz and used by a policy of the spec (map-mdp), so that the spec itself is valid
+    # and the file's kind is what is refused
+    target = tmp_path / "model.npz"
+    if which == "fifo":
+        os.mkfifo(target)
+    else:
+        target.symlink_to(which)
     spec = tmp_path / "spec.toml"
-    spec.write_text(TMAT_SPEC.format(extra=f'observation_model = "{target}"\n'))
+    spec.write_text(TMAT_SPEC.replace('policies = ["noop"]', 'policies = ["map-mdp"]').format(
+        extra=f'observation_model = "{target}"\n'))
+    target = str(target)
     out = tmp_path / "camp"
     one_error(capsys, ["campaign", "run", str(spec), "--out", str(out)], target,
               "FIFO" if which == "fifo" else "character device")
