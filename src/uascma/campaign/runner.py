@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from uascma import __version__
+from uascma import __version__, numerics
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
@@ -242,11 +242,22 @@ def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = F
         if force_new:
             store.clear()
         elif store.meta():
+            stored = store.meta()
             for key in store.meta_mismatches(expected):
-                what = (f"holds a campaign with a different spec "
-                        f"({store.meta().get('spec', {}).get('name', '?')!r})"
-                        if key == "spec_digest" else
-                        f"{_RESUME_CHANGES.get(key, key)} changed since the campaign started")
+                if key == "numerics" and stored.get("numerics") is None:
+                    continue  # a store from before fingerprints were recorded: record ours
+                if key == "spec_digest":
+                    what = (f"holds a campaign with a different spec "
+                            f"({stored.get('spec', {}).get('name', '?')!r})")
+                elif key == "numerics":
+                    diff = numerics.describe_difference(stored["numerics"], expected["numerics"])
+                    what = ("its runs were computed under other numerics than this process's "
+                            f"({diff}), and a table mixing them would not be bit for bit "
+                            "reproducible (docs/reproducibility.md); resume it where it was "
+                            "started")
+                else:
+                    what = (f"{_RESUME_CHANGES.get(key, key)} changed since the campaign "
+                            "started")
                 raise UascmaError(f"{folder}: {what}; use --force-new to discard it and start "
                                   "again, or another --out folder")
             store.check_rows(runs_per_cell=spec.runs_per_cell, cells=spec_cells(spec))
@@ -270,11 +281,14 @@ _RESUME_CHANGES = {
 
 def _resume_keys(spec: CampaignSpec) -> dict[str, Any]:
     """The metadata a resumed campaign must find as stored: the spec's digest, the hashes of
-    the configs and files its runs read (an absent one is ``None``)."""
+    the configs and files its runs read (an absent one is ``None``), and the numerics
+    fingerprint of the process (:mod:`uascma.numerics`: the same inputs give the same bits only
+    under the same fingerprint)."""
     config = load_model_config(spec.model_config)
     return {"spec_digest": spec.digest, "config_sha256": config.sha256,
             "simulator_configs_sha256": _simulator_configs_sha256(spec),
-            "observation_model_sha256": _observation_model_sha256(spec)}
+            "observation_model_sha256": _observation_model_sha256(spec),
+            "numerics": numerics.fingerprint()}
 
 
 def _observation_model_sha256(spec: CampaignSpec) -> str | None:
@@ -733,7 +747,8 @@ class DaskSession:
         """Yield ``(task, fn(task))`` as the cluster finishes them."""
         from distributed import wait as dask_wait
 
-        futures = {self.client.submit(fn, t, pure=False): t for t in tasks}
+        ours = numerics.fingerprint()
+        futures = {self.client.submit(_with_fingerprint, fn, t, pure=False): t for t in tasks}
         pending = set(futures)
         self._last_worker = time.monotonic()
         poll = min(1.0, self.no_worker_timeout)
@@ -747,8 +762,17 @@ class DaskSession:
                 for future in done:
                     # a result held by a worker that died is computed again: wait for it
                     # under the same watch
-                    yield futures[future], self._result(future, futures[future],
-                                                        len(pending) + 1)
+                    theirs, worker, result = self._result(future, futures[future],
+                                                          len(pending) + 1)
+                    if theirs != ours:
+                        raise DaskError(
+                            f"the Dask worker {worker} computes with other numerics than this "
+                            f"process ({numerics.describe_difference(ours, theirs)}), so its "
+                            "results could differ in the last bits; none of its results was "
+                            "stored. Start the workers with the same versions and the portable "
+                            "numerics settings (docs/reproducibility.md) and run again: it "
+                            "resumes")
+                    yield futures[future], result
                 if pending:
                     self._check_workers(len(pending))
         finally:
@@ -784,6 +808,18 @@ class DaskSession:
         if self.cluster is not None:
             with contextlib.suppress(Exception):
                 self.cluster.close()
+
+
+def _with_fingerprint(fn: Callable[[Any], Any], task: Any) -> tuple[dict, str, Any]:
+    """``(numerics fingerprint, worker address, fn(task))`` on a Dask worker: the campaign
+    refuses a result computed under numerics other than its own."""
+    try:
+        from distributed import get_worker
+
+        where = str(get_worker().address)
+    except Exception:  # not on a worker (a test calling it directly)
+        where = "(not a Dask worker)"
+    return numerics.fingerprint(), where, fn(task)
 
 
 def _probe_scheduler(address: str, timeout: float) -> None:
