@@ -132,7 +132,15 @@ def _main(argv: Sequence[str] | None) -> int:
         code = int(args.handler(args))
         sys.stdout.flush()  # a closed pipe is noticed here, not at exit
         return code
-    except KeyboardInterrupt:
+    except KeyboardInterrupt as exc:
+        # SIGTERM or SIGHUP during a campaign arrives as a KeyboardInterrupt that names its
+        # signal (uascma.campaign.runner.Stopped): exit as a process that signal stopped
+        signum = getattr(exc, "signum", None)
+        if isinstance(signum, int):
+            import signal
+
+            print(f"uascma: stopped by {signal.Signals(signum).name}", file=sys.stderr)
+            return 128 + signum
         print("uascma: interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:
