@@ -50,6 +50,8 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_fit(sub)  # fit, robustness
     fit.add_robustness(sub)
     claims.add_claims_parser(sub)  # the claims ledger
+    from uascma.cli import mavlink  # serve --mavlink, replay (pymavlink: only when they run)
+    mavlink.add_mavlink(sub)
     return parser
 
 

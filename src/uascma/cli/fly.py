@@ -60,6 +60,10 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--json", action="store_true", help="print the flight summary as JSON")
     fly.add_argument("--out", metavar="DIR", type=out_dir, default=None,
                      help="write time histories and figures into DIR")
+    fly.add_argument("--mavlink", metavar="CONNECTION", default=None,
+                     help="be a MAVLink vehicle on CONNECTION (a pymavlink connection string): "
+                          "publish the telemetry, take the CMA's commands from a `uascma serve "
+                          "--lockstep` bridge (docs/mavlink.md)")
     from uascma.cli.pomcp import add_pomcp_arguments
 
     add_pomcp_arguments(fly)
@@ -79,6 +83,10 @@ def cmd_fly(args: argparse.Namespace) -> int:
         refuse_options(args, ("--observation-model",), "the policy is made for it: give "
                        "--policy")
     compiled_flight.prebuild()  # a first flight compiles its kernels while it plans the mission
+    if args.mavlink is not None:  # the decisions come from a bridge on the link
+        from uascma.cli.mavlink import cmd_fly_mavlink
+
+        return cmd_fly_mavlink(args)
     if args.policy is not None:
         return _cmd_fly_cma(args)
     from uascma.cma.abstraction import attach_abstraction
