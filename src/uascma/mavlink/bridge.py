@@ -224,6 +224,11 @@ class LinkCommander(Commander):
 # ---- the decision log -----------------------------------------------------------------------
 
 def _plain(v: Any) -> Any:
+    """``v`` with non-finite floats as null (NaN) or "inf"/"-inf": strict JSON."""
+    if isinstance(v, dict):
+        return {k: _plain(x) for k, x in v.items()}
+    if isinstance(v, (list, tuple)):
+        return [_plain(x) for x in v]
     if isinstance(v, float) and not math.isfinite(v):
         return None if math.isnan(v) else ("inf" if v > 0 else "-inf")
     if isinstance(v, (np.floating, np.integer)):
@@ -246,10 +251,10 @@ class DecisionLog:
 
     def write(self, record: dict[str, Any]) -> None:
         """Add one record (flushed at once)."""
-        rec = {k: _plain(v) for k, v in record.items()}
+        rec = _plain(record)
         self.records.append(rec)
         if self._fh is not None:
-            self._fh.write(json.dumps(rec, default=_plain) + "\n")
+            self._fh.write(json.dumps(rec, allow_nan=False) + "\n")
             self._fh.flush()
 
     def close(self) -> None:
