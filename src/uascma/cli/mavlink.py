@@ -168,7 +168,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         else:
             log.abort()
     _report(summary, args.json)
-    return 0
+    return 130 if summary["end"] == "interrupted" else 0
 
 
 def cmd_replay(args: argparse.Namespace) -> int:
@@ -181,7 +181,7 @@ def cmd_replay(args: argparse.Namespace) -> int:
     ok = False
     try:
         summary = replay(args.tlog, ex, _settings(args), log,
-                         say=(lambda _t: None) if args.json else _say)
+                         say=lambda _t: None)  # every decision is printed below
         ok = True
     finally:
         if ok:
@@ -203,6 +203,8 @@ def cmd_replay(args: argparse.Namespace) -> int:
 
 
 def _num(v) -> str:
+    if v is None:
+        return "n/a"
     return str(v) if not isinstance(v, float) else f"{v:.3g}"
 
 

@@ -417,6 +417,15 @@ class Bridge:
         next_epoch = t0 + st.period_s
         last_msg = t0
         end = "vehicle disarmed"
+        try:
+            end = self._loop(t0, next_epoch, last_msg) or end
+        except KeyboardInterrupt:
+            end = "interrupted"
+        return self.finish(end)
+
+    def _loop(self, t0: float, next_epoch: float, last_msg: float) -> str | None:
+        st = self.settings
+        end = None
         while True:
             now = self.clock()
             if st.max_time_s is not None and now - t0 >= st.max_time_s:
@@ -443,7 +452,7 @@ class Bridge:
             if self.ex.finished:
                 end = "flight termination carried out"
                 break
-        return self.finish(end)
+        return end
 
     def finish(self, end: str) -> dict[str, Any]:
         """The summary record: why the session ended, decisions, action changes, messages used,

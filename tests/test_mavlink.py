@@ -1,0 +1,518 @@
+"""The MAVLink bridge's parts (uascma.mavlink): the telemetry and the observation built from it,
+flight status per autopilot, the commands with their acknowledgements, retries and refusals,
+advisory mode, telemetry gaps, a fuzz of the message handling, the replay of a recorded log and
+the command line's errors. The end-to-end flights over real sockets are in
+tests/test_mavlink_e2e.py.
+
+The links here are in memory on a fake clock (:class:`FakeLink`): frames encoded and decoded by
+pymavlink, the bridge's own code in between, so that every test is exact and takes no real time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+from pymavlink.dialects.v20 import ardupilotmega as M
+
+from uascma.cli import main
+from uascma.mavlink import protocol as P
+from uascma.mavlink.bridge import (
+    Bridge,
+    BridgeSettings,
+    DecisionLog,
+    LinkCommander,
+    make_executive,
+    read_decision_log,
+)
+from uascma.mavlink.telemetry import Telemetry, VehicleIdentity, observation_of
+from uascma.model.config import load_model_config
+from uascma.model.pomdp import build_cma_pomdp
+from uascma.model.states import ACTION_INDEX
+
+DATA = Path(__file__).parent / "data"
+TLOG = DATA / "mavlink-spall30.tlog"
+
+
+# ---- an in-memory link on a fake clock ----------------------------------------------------------
+
+class Clock:
+    def __init__(self) -> None:
+        self.now = 0.0
+
+    def __call__(self) -> float:
+        return self.now
+
+
+def decoder() -> M.MAVLink:
+    d = M.MAVLink(None)
+    d.robust_parsing = True
+    return d
+
+
+class FakeLink:
+    """What :class:`uascma.mavlink.bridge.Bridge` needs of a pymavlink connection: scripted
+    incoming frames ``(t, bytes)`` delivered once the clock reaches ``t``; everything the bridge
+    sends decoded into :attr:`sent`; ``answer(command_long) -> [frames]`` plays the vehicle."""
+
+    def __init__(self, clock: Clock, script=(), answer=None) -> None:
+        self.clock = clock
+        self.incoming = sorted(script, key=lambda x: x[0])
+        self.dec, self._sent_dec = decoder(), decoder()
+        self.ready: list = []
+        self.sent: list = []
+        self.answer = answer
+        self.mav = M.MAVLink(self, srcSystem=245, srcComponent=191)
+
+    def write(self, buf) -> None:
+        for m in self._sent_dec.parse_buffer(bytes(buf)) or []:
+            self.sent.append(m)
+            if m.get_type() == "COMMAND_LONG" and self.answer is not None:
+                for reply in self.answer(m):
+                    self.incoming.insert(0, (self.clock.now, reply))
+
+    def recv_msg(self):
+        while not self.ready and self.incoming and self.incoming[0][0] <= self.clock.now:
+            self.ready.extend(self.dec.parse_buffer(self.incoming.pop(0)[1]) or [])
+        return self.ready.pop(0) if self.ready else None
+
+    def select(self, timeout: float) -> None:
+        self.clock.now += max(timeout, 1e-6)
+
+    def commands(self) -> list[tuple[int, int]]:
+        """``(command, confirmation)`` of every COMMAND_LONG sent."""
+        return [(m.command, m.confirmation) for m in self.sent if m.get_type() == "COMMAND_LONG"]
+
+
+VEHICLE = M.MAVLink(None, srcSystem=1, srcComponent=1)
+
+
+def heartbeat(mode: int = P.ARDUCOPTER_AUTO, *, armed: bool = True, vtype: int = 13,
+              autopilot: int = P.MAV_AUTOPILOT_ARDUPILOTMEGA, enc=VEHICLE) -> bytes:
+    base = P.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | (P.MAV_MODE_FLAG_SAFETY_ARMED if armed else 0)
+    return enc.heartbeat_encode(vtype, autopilot, base, mode, 4).pack(enc)
+
+
+def named(name: str, value: float, enc=VEHICLE) -> bytes:
+    return enc.named_value_float_encode(0, name.encode(), value).pack(enc)
+
+
+def sys_status(*, jammed: bool = False, remaining: int = 80, enc=VEHICLE) -> bytes:
+    bit = P.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+    return enc.sys_status_encode(bit, bit, 0 if jammed else bit, 0, 15000, 1500, remaining,
+                                 0, 0, 0, 0, 0, 0).pack(enc)
+
+
+def second(*, t_eod: float = 300.0, t_rem: float = 100.0, rul: float | None = None,
+           jammed: bool = False, mode: int = P.ARDUCOPTER_AUTO, enc=VEHICLE) -> bytes:
+    """One second of the vehicle's telemetry (what uascma.mavlink.vehicle publishes)."""
+    out = heartbeat(mode, enc=enc) + sys_status(jammed=jammed, enc=enc)
+    out += named("T_EOD", t_eod, enc) + named("T_REM", t_rem, enc)
+    if rul is not None:
+        out += named("MOT_RUL", rul, enc)
+    return out
+
+
+def feed(tel: Telemetry, data: bytes, now: float = 0.0) -> list:
+    msgs = decoder().parse_buffer(data) or []
+    for m in msgs:
+        tel.handle(m, now)
+    return msgs
+
+
+class Always:
+    """A scripted policy: the same action every second."""
+
+    def __init__(self, action: str) -> None:
+        self.a = ACTION_INDEX[action]
+        self.name = f"always-{action}"
+
+    def actions(self, states, beliefs, observations, map_states, **_):
+        return np.full(len(states), self.a)
+
+
+@pytest.fixture(scope="module")
+def pomdp():
+    return build_cma_pomdp(load_model_config(), p_obs=1.0, battery="G")
+
+
+def bridge_on(link: FakeLink, pomdp, policy, **kw) -> Bridge:
+    return Bridge(link, make_executive(policy, pomdp), BridgeSettings(**kw), DecisionLog(None),
+                  say=lambda _t: None, clock=link.clock)
+
+
+# ---- the telemetry and the observation ----------------------------------------------------------
+
+def test_flight_status_per_autopilot():
+    fs = P.flight_status
+    assert fs("ardupilot", "AUTO", None) == "N"
+    assert fs("ardupilot", "AUTO", "LandPract") == "ELPract"
+    assert fs("ardupilot", "LAND", None) == "ELASAP"
+    assert fs("ardupilot", "RTL", None) == "ELPract"
+    assert fs("ardupilot", "AUTO", "LandASAP") == "ELASAP"
+    px4 = {name: (P.PX4_MAIN_AUTO << 16) | (sub << 24) for sub, name in P.PX4_AUTO_SUB.items()}
+    assert P.mode_name("px4", px4["MISSION"]) == "AUTO.MISSION"
+    assert fs("px4", P.mode_name("px4", px4["MISSION"]), None) == "N"
+    assert fs("px4", P.mode_name("px4", px4["LAND"]), None) == "ELASAP"
+    assert fs("px4", P.mode_name("px4", px4["RTL"]), None) == "ELPract"
+    assert P.autopilot_family(P.MAV_AUTOPILOT_PX4) == "px4"
+    assert P.mode_name("ardupilot", 9) == "LAND" and P.mode_name("ardupilot", 99) == "MODE99"
+
+
+@pytest.mark.parametrize(("kw", "state"), [
+    ({}, "N|NF|MM1|G|RM1"),
+    ({"t_rem": 350.0}, "N|NF|MM1|G|RM0"),
+    ({"rul": 500.0}, "N|SF|MM1|G|RM1"),
+    ({"rul": 50.0}, "N|SF|MM0|G|RM1"),
+    ({"rul": 50.0, "jammed": True}, "N|JF|MM0|G|RM1"),
+    ({"mode": P.ARDUCOPTER_LAND, "t_rem": 20.0}, "ELASAP|NF|MM1|G|RM1"),
+])
+def test_the_row_is_the_abstraction_of_the_telemetry(kw, state):
+    tel = Telemetry(battery_health="G")
+    feed(tel, second(**kw))
+    row = tel.row(5.0, 0.0)
+    assert row.state == state and row.observation == observation_of(state)
+    assert row.t_s == 5.0 and row.BH == "G"
+    t_rem = kw.get("t_rem", 100.0)
+    assert row.reachability_margin == pytest.approx(1 - t_rem / 300.0, rel=1e-6)
+    if "rul" in kw and not kw.get("jammed"):
+        assert row.motor_margin == pytest.approx(1 - t_rem / kw["rul"], rel=1e-6)
+    if kw.get("jammed"):
+        assert row.motor_margin == -math.inf
+    assert tel.dropped_total == 0
+
+
+def test_accepted_landing_commands_set_the_flight_status():
+    tel = Telemetry()
+    feed(tel, second())
+    ack = VEHICLE.command_ack_encode(P.MAV_CMD_DO_LAND_START, P.MAV_RESULT_DENIED).pack(VEHICLE)
+    feed(tel, ack)
+    assert tel.flight_status() == "N"  # refused: no change
+    feed(tel, VEHICLE.command_ack_encode(P.MAV_CMD_DO_LAND_START, 0).pack(VEHICLE))
+    assert tel.row(1.0, 0.0).state.startswith("ELPract|")
+
+
+def test_battery_time_remaining_stands_in_for_t_eod():
+    tel = Telemetry()
+    bat = VEHICLE.battery_status_encode(0, 0, 1, 32767, [15000] + [65535] * 9, 1500, -1, -1,
+                                        70, 250, 1).pack(VEHICLE)
+    feed(tel, heartbeat() + sys_status() + bat + named("T_REM", 100.0))
+    row = tel.row(1.0, 0.0)
+    assert row.t_eod_s == 250.0 and row.state == "N|NF|MM1|G|RM1"
+    assert tel.battery["voltage_v"] == 15.0 and tel.battery["remaining_pct"] == 70.0
+
+
+def test_gaps_and_missing_prognosis_have_no_row():
+    tel = Telemetry(gap_s=2.0)
+    assert tel.row(1.0, 0.0) is None and "no telemetry" in tel.gap_reason
+    feed(tel, heartbeat() + sys_status() + named("T_EOD", 300.0), now=10.0)
+    assert tel.row(11.0, 11.0) is None and tel.gap_reason == "no T_REM"
+    feed(tel, named("T_REM", 100.0), now=10.5)
+    assert tel.row(12.0, 12.5) is not None
+    assert tel.row(13.0, 12.6) is None and tel.gap_reason.startswith("no telemetry for 2.1 s")
+
+
+# ---- the bridge: a live session on a fake clock -------------------------------------------------
+
+def test_a_telemetry_gap_is_a_second_without_observation_not_a_crash(pomdp):
+    clock = Clock()
+    script = [(0.5 * k, second()) for k in range(7)]  # 0 - 3 s, then silence
+    script.append((8.5, heartbeat(armed=False)))  # the vehicle disarms: the session ends
+    link = FakeLink(clock, script)
+    from uascma.policies import make_policy
+
+    policy = make_policy("map-mdp", p_obs=1.0, battery="G", config=load_model_config())
+    bridge = bridge_on(link, pomdp, policy, gap_s=2.0)
+    summary = bridge.run()
+    recs = bridge.log.records[:-1]
+    assert [r["t_s"] for r in recs] == [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0]
+    seen = [r for r in recs if "gap" not in r["telemetry"]]
+    gaps = [r for r in recs if "gap" in r["telemetry"]]
+    assert [r["t_s"] for r in seen] == [1.0, 2.0, 3.0, 4.0, 5.0]
+    assert all(r["telemetry"]["gap"].startswith("no telemetry for") for r in gaps)
+    assert {r["observation"] for r in seen} == {"N|MM1|RM1"}
+    # the belief is predicted through the gap; the nominal state stays the MAP state
+    assert {r["map_state"] for r in recs} == {"N|NF|MM1|G|RM1"}
+    assert {r["executed"] for r in recs} == {"NoOp"}
+    assert summary["end"] == "vehicle disarmed" and summary["decisions"] == 8
+    assert link.commands() == []
+
+
+def _vehicle_answers(*results):
+    """A vehicle that answers the n-th COMMAND_LONG with ``results[n]`` (None: silence)."""
+    queue = list(results)
+
+    def answer(m):
+        r = queue.pop(0) if queue else None
+        return [] if r is None else [VEHICLE.command_ack_encode(m.command, r).pack(VEHICLE)]
+    return answer
+
+
+def _armed_bridge(pomdp, action: str, answer, **kw) -> tuple[Bridge, FakeLink]:
+    link = FakeLink(Clock(), answer=answer)
+    bridge = bridge_on(link, pomdp, Always(action), arm_commands=True, ack_timeout_s=0.5,
+                       retries=2, **kw)
+    feed(bridge.telemetry, second(rul=50.0))  # N|SF|MM0: LandPract is available
+    return bridge, link
+
+
+def test_a_missing_acknowledgement_is_retried_then_executed_as_noop(pomdp):
+    bridge, link = _armed_bridge(pomdp, "LandPract", _vehicle_answers(None, None, None))
+    rec = bridge.decide(1.0, link.clock())
+    assert link.commands() == [(P.MAV_CMD_DO_LAND_START, 0), (P.MAV_CMD_DO_LAND_START, 1),
+                               (P.MAV_CMD_DO_LAND_START, 2)]
+    assert rec["chosen"] == "LandPract" and rec["executed"] == "NoOp"
+    assert "no acknowledgement after 3 attempt(s)" in rec["note"]
+    assert rec["commands"] == [{"command": "MAV_CMD_DO_LAND_START", "attempts": 3,
+                                "result": "no acknowledgement"}]
+
+
+def test_a_refusal_is_noop_and_the_next_decision_asks_again(pomdp):
+    bridge, link = _armed_bridge(pomdp, "LandPract",
+                                 _vehicle_answers(P.MAV_RESULT_DENIED, P.MAV_RESULT_ACCEPTED))
+    first = bridge.decide(1.0, link.clock())
+    assert first["executed"] == "NoOp" and "DENIED after 1 attempt(s)" in first["note"]
+    assert bridge.ex._prev == ACTION_INDEX["NoOp"]  # the belief is filtered with the NoOp
+    feed(bridge.telemetry, second(rul=50.0))
+    again = bridge.decide(2.0, link.clock())
+    assert again["executed"] == "LandPract" and again["note"] == ""
+    assert bridge.telemetry.flight_status() == "ELPract"  # the accepted landing plan
+
+
+def test_a_temporary_rejection_is_retried(pomdp):
+    bridge, link = _armed_bridge(pomdp, "LandASAP", _vehicle_answers(
+        P.MAV_RESULT_TEMPORARILY_REJECTED, P.MAV_RESULT_IN_PROGRESS))
+    link.answer = _vehicle_answers(P.MAV_RESULT_TEMPORARILY_REJECTED, P.MAV_RESULT_ACCEPTED)
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "LandASAP"
+    assert rec["commands"] == [{"command": "MAV_CMD_NAV_LAND", "attempts": 2,
+                                "result": "ACCEPTED"}]
+    assert [c for c, _ in link.commands()] == [P.MAV_CMD_NAV_LAND] * 2
+
+
+def test_terminate_falls_back_to_the_parachute_and_ends_the_decisions(pomdp):
+    bridge, link = _armed_bridge(pomdp, "Terminate", _vehicle_answers(
+        P.MAV_RESULT_UNSUPPORTED, P.MAV_RESULT_ACCEPTED))
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "Terminate"
+    assert [c["command"] for c in rec["commands"]] == ["MAV_CMD_DO_FLIGHTTERMINATION",
+                                                       "MAV_CMD_DO_PARACHUTE"]
+    sent = [m for m in link.sent if m.get_type() == "COMMAND_LONG"]
+    assert sent[0].param1 == 1.0 and sent[1].param1 == float(P.PARACHUTE_RELEASE)
+    assert bridge.ex.finished and bridge.decide(2.0, link.clock()) is None
+
+
+def test_without_arm_commands_the_bridge_only_advises(pomdp):
+    said: list[str] = []
+    link = FakeLink(Clock(), answer=_vehicle_answers(P.MAV_RESULT_ACCEPTED))
+    bridge = Bridge(link, make_executive(Always("LandPract"), pomdp), BridgeSettings(),
+                    DecisionLog(None), say=said.append, clock=link.clock)
+    feed(bridge.telemetry, second(rul=50.0))
+    rec = bridge.decide(1.0, link.clock())
+    assert link.commands() == []
+    assert rec["chosen"] == "LandPract" and rec["executed"] == "NoOp"
+    assert rec["note"] == "advisory only: would send MAV_CMD_DO_LAND_START"
+    assert any("advisory: LandPract would send MAV_CMD_DO_LAND_START" in s for s in said)
+
+
+def test_a_vehicle_of_another_system_or_type_is_refused(pomdp):
+    from uascma.errors import UascmaError
+
+    for frame, what in ((heartbeat(enc=M.MAVLink(None, srcSystem=7, srcComponent=1)),
+                         "system 7, HEXAROTOR"), (heartbeat(vtype=2), "system 1, QUADROTOR")):
+        link = FakeLink(Clock(), [(0.0, frame)])
+        bridge = bridge_on(link, pomdp, Always("NoOp"))
+        with pytest.raises(UascmaError, match=f"{what}; the bridge is configured for system 1, "
+                                              "HEXAROTOR: refusing to start"):
+            bridge.wait_for_vehicle()
+    gcs = heartbeat(vtype=6, autopilot=P.MAV_AUTOPILOT_INVALID,
+                    enc=M.MAVLink(None, srcSystem=255, srcComponent=190))
+    link = FakeLink(Clock(), [(0.0, gcs), (0.1, heartbeat())])
+    bridge_on(link, pomdp, Always("NoOp")).wait_for_vehicle()  # a ground station is not it
+
+
+# ---- fuzz: random, truncated, out-of-range and foreign frames -----------------------------------
+
+FOREIGN = M.MAVLink(None, srcSystem=66, srcComponent=1)
+
+
+def _out_of_range() -> list[bytes]:
+    e = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    return [
+        e.named_value_float_encode(0, b"T_EOD", float("nan")).pack(e),
+        e.named_value_float_encode(0, b"T_REM", -5.0).pack(e),
+        e.named_value_float_encode(0, b"MOT_RUL", float("inf")).pack(e),
+        e.sys_status_encode(0, 0, 0, 0, 15000, 1500, 120, 0, 0, 0, 0, 0, 0).pack(e),
+        e.battery_status_encode(0, 0, 1, 0, [61000] + [65535] * 9, 100, -1, -1, 50, 10, 1
+                                ).pack(e),
+        e.battery_status_encode(0, 0, 1, 0, [15000] + [65535] * 9, 100, -1, -1, 50, -3, 1
+                                ).pack(e),
+        e.global_position_int_encode(0, 950_000_000, 0, 0, 0, 0, 0, 0, 0).pack(e),
+        e.command_ack_encode(P.MAV_CMD_NAV_LAND, 77).pack(e),
+    ]
+
+
+def _foreign() -> list[bytes]:
+    e = FOREIGN
+    return [heartbeat(enc=e), sys_status(enc=e), named("T_EOD", 1.0, e), named("T_REM", 900.0, e),
+            e.command_ack_encode(P.MAV_CMD_DO_LAND_START, 0).pack(e),
+            e.statustext_encode(2, b"spoofed").pack(e)]
+
+
+BAD = {"out_of_range": _out_of_range(), "foreign": _foreign()}
+GOOD = second()
+
+item = st.one_of(
+    st.binary(min_size=1, max_size=300).map(lambda b: ("junk", b)),
+    st.tuples(st.sampled_from(_out_of_range() + _foreign() + [GOOD]), st.integers(1, 60)).map(
+        lambda fk: ("truncated", fk[0][:max(1, min(fk[1], len(fk[0]) - 1))])),
+    st.sampled_from(BAD["out_of_range"]).map(lambda b: ("out_of_range", b)),
+    st.sampled_from(BAD["foreign"]).map(lambda b: ("foreign", b)),
+    st.tuples(st.sampled_from(BAD["out_of_range"]), st.integers(0, 200), st.integers(0, 255)).map(
+        lambda t: ("flipped", t[0][:t[1] % len(t[0])] + bytes([t[2]])
+                   + t[0][t[1] % len(t[0]) + 1:])),
+)
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(st.lists(item, min_size=1, max_size=25))
+def test_fuzz_bad_messages_are_counted_and_dropped(items):
+    tel = Telemetry()
+    feed(tel, GOOD)
+    before = tel.row(1.0, 0.0)
+    dec = decoder()
+    decoded = 0
+    expected: dict[bytes, str] = {b: k for k, frames in BAD.items() for b in frames}
+    for _kind, data in items:
+        for m in dec.parse_buffer(data) or []:
+            decoded += 1
+            counts = dict(tel.dropped)
+            used = tel.handle(m, 0.0)
+            raw = bytes(m.get_msgbuf()) if m.get_type() != "BAD_DATA" else None
+            if m.get_type() == "BAD_DATA":
+                assert used is None and tel.dropped["malformed"] == counts.get("malformed", 0) + 1
+            elif raw in expected:  # a bad frame that arrived whole: dropped for its reason
+                reason = expected[raw]
+                assert used is None and tel.dropped[reason] == counts.get(reason, 0) + 1
+    # every message decoded is used, ignored or dropped (and counted): none is lost
+    assert tel.accepted + tel.ignored + tel.dropped_total == decoded + len(feed(Telemetry(), GOOD))
+    # nothing dropped reached the state: the second built from it is unchanged
+    if all(k in BAD for k, _ in items):
+        assert tel.row(1.0, 0.0) == before
+
+
+def test_every_whole_bad_frame_is_dropped_for_its_reason_and_changes_nothing():
+    tel = Telemetry()
+    feed(tel, GOOD)
+    before, used = tel.row(1.0, 0.0), tel.accepted
+    for frames in BAD.values():
+        for f in frames:
+            feed(tel, f)
+    assert dict(tel.dropped) == {"out_of_range": len(BAD["out_of_range"]),
+                                 "foreign": len(BAD["foreign"])}
+    assert tel.accepted == used and tel.row(1.0, 0.0) == before
+
+
+def test_fuzz_through_the_bridge_link_counts_parser_failures(pomdp):
+    class Raising(FakeLink):
+        def recv_msg(self):
+            if self.incoming and self.incoming[0][1] == b"boom":
+                self.incoming.pop(0)
+                raise ValueError("a parser error")
+            return super().recv_msg()
+
+    # the frame start in the garbage swallows the next second (pymavlink reads its length
+    # from it): that second is lost whole, counted as malformed, the one after gets through
+    link = Raising(Clock(), [(0.0, b"boom"), (0.0, b"\xfd\x09garbage"), (0.0, GOOD),
+                             (0.0, b"boom"), (0.0, GOOD)])
+    bridge = bridge_on(link, pomdp, Always("NoOp"))
+    for _ in range(30):
+        bridge.receive(0.1)
+    tel = bridge.telemetry
+    assert tel.dropped["malformed"] >= 3 and set(tel.dropped) == {"malformed"}
+    assert tel.row(1.0, link.clock()).state == "N|NF|MM1|G|RM1"
+
+
+# ---- replay ----------------------------------------------------------------------------------
+
+def test_replay_prints_and_writes_the_decision_sequence(tmp_path, capsys, monkeypatch,
+                                                        uascma_cache):
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    out = tmp_path / "replay.jsonl"
+    assert main(["replay", str(TLOG), "--out", str(out)]) == 0
+    lines = capsys.readouterr().out.splitlines()
+    decisions = [ln for ln in lines if ln.startswith("t=")]
+    assert len(decisions) == 57
+    assert decisions[0].startswith("t=1 s N|MM1|RM1 (MM n/a RM ")
+    assert decisions[29].startswith("t=30 s N|MM0|RM1 (MM -16.2 RM 0.392") and \
+        decisions[29].endswith(": LandPract")
+    assert decisions[30].startswith("t=31 s ELPract|MM0|RM1") and \
+        decisions[30].endswith(": LandASAP")
+    assert all(d.endswith(": NoOp") for d in decisions[:29] + decisions[31:])
+    assert "JF" in decisions[-1]  # the bearing seized before touchdown
+    assert lines[-2].startswith("end of the log: 57 decisions; actions: 1 s NoOp, 30 s "
+                                "LandPract, 31 s LandASAP, 32 s NoOp")
+    log = read_decision_log(out)
+    assert [r["executed"] for r in log[:-1] if r["executed"] != "NoOp"] == ["LandPract",
+                                                                          "LandASAP"]
+    assert log[29]["commands"] == [{"command": "MAV_CMD_DO_LAND_START", "result": "ACCEPTED",
+                                    "from": "log"}]
+    assert log[-1]["summary"]["messages_dropped"] == {}
+    json.dumps(log)  # strict JSON (no NaN)
+    assert main(["replay", str(TLOG), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["decisions"] == 57 and len(doc["decision_log"]) == 57
+
+
+def test_replay_refuses_a_log_of_another_vehicle(cli_error, uascma_cache, monkeypatch):
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    cli_error(["replay", str(TLOG), "--vehicle-system", "3"], "configured for system 3")
+    cli_error(["replay", str(TLOG), "--vehicle-type", "QUADROTOR"], "refusing to start")
+
+
+def test_bad_input_is_one_line_and_exit_2(cli_error, tmp_path, uascma_cache, monkeypatch):
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    text = tmp_path / "notes.tlog"
+    text.write_text("not a telemetry log\n" * 20)
+    cli_error(["replay", str(text)], "no MAVLink heartbeat")
+    cli_error(["replay", str(tmp_path / "missing.tlog")], "missing.tlog")
+    cli_error(["replay", str(TLOG), "--policy", "pomcp"], "--policy 'pomcp'")
+    cli_error(["replay", str(TLOG), "--p-obs", "0.3"], "--p-obs")
+    cli_error(["serve", "--mavlink", "udpin:127.0.0.1:0", "--retries", "-1"], "--retries")
+    cli_error(["serve", "--mavlink", "udpin:999.1.1.1:5", "--wait", "1"], "--mavlink")
+    cli_error(["fly", "--mavlink", "udpout:127.0.0.1:9", "--policy", "map-mdp"],
+              "the decisions come from the bridge")
+
+
+@pytest.mark.parametrize("argv", [("serve", "--help"), ("replay", "--help"),
+                                  ("fly", "--help"), ("--help",)])
+def test_mavlink_help_imports_neither_pymavlink_nor_numpy(argv):
+    probe = ("import contextlib, io, sys\nfrom uascma.cli import main\n"
+             "with contextlib.redirect_stdout(io.StringIO()):\n    main(sys.argv[1:])\n"
+             "print(sorted(m for m in ('pymavlink', 'numpy', 'uascma.mavlink.bridge') "
+             "if m in sys.modules))")
+    out = subprocess.run([sys.executable, "-c", probe, *argv], capture_output=True, text=True,
+                         check=True).stdout
+    assert out.strip().splitlines()[-1] == "[]"
+
+
+def test_link_commander_stops_at_the_first_accepted_command():
+    link = FakeLink(Clock(), answer=_vehicle_answers(P.MAV_RESULT_ACCEPTED))
+    c = LinkCommander(link, VehicleIdentity(), lambda t: _recv(link, t), link.clock, 0.5, 2)
+    assert c.carry_out("Terminate", 3.0) == (True, "")
+    assert link.commands() == [(P.MAV_CMD_DO_FLIGHTTERMINATION, 0)]
+    assert c.first_out == 0.0
+
+
+def _recv(link: FakeLink, timeout: float):
+    m = link.recv_msg()
+    if m is None:
+        link.select(timeout)
+    return m
