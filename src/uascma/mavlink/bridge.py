@@ -150,6 +150,8 @@ class Commander:
         self.first_out = None
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:  # pragma: no cover
+        """Carry out ``action`` (a name of ``ACTIONS``) decided at ``t_s``: whether it was
+        done, and the note saying why not."""
         raise NotImplementedError
 
 
@@ -165,6 +167,7 @@ class AdvisoryCommander(Commander):
         self.say = say
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
+        """Say and record what would be sent; never done."""
         text = _commands_text(action)
         self.records.append({"advisory": text})
         self.say(f"t={t_s:g} s: advisory: {action} would send {text}")
@@ -209,6 +212,7 @@ class LinkCommander(Commander):
         return None, self.retries + 1
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
+        """Send the action's commands in order until one is accepted."""
         why = []
         for command, params in P.ACTION_COMMANDS[action]:
             result, attempts = self._send(command, params)

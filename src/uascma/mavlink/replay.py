@@ -36,6 +36,7 @@ class LogCommander(Commander):
         self.system_id = 1
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
+        """Done when the window holds the vehicle's acceptance of one of the commands."""
         wanted = {c for c, _ in P.ACTION_COMMANDS[action]}
         for m in self.window:
             if m.get_type() == "COMMAND_ACK" and int(m.command) in wanted and \
