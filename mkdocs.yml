@@ -63,6 +63,7 @@ nav:
   - Faults and their detection: faults.md
   - Emergency landing: landing.md
   - The CMA in the loop: cma.md
+  - "The CMA beside an autopilot (MAVLink)": mavlink.md
   - Campaigns and reproduce: campaigns.md
   - The paper's results (full size): paper-results.md
   - "The claims API": claims-api.md
