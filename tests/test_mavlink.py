@@ -215,8 +215,16 @@ def test_gaps_and_missing_prognosis_have_no_row():
     feed(tel, heartbeat() + sys_status() + named("T_EOD", 300.0), now=10.0)
     assert tel.row(11.0, 11.0) is None and tel.gap_reason == "no T_REM"
     feed(tel, named("T_REM", 100.0), now=10.5)
-    assert tel.row(12.0, 12.5) is not None
+    assert tel.row(12.0, 11.9) is not None
     assert tel.row(13.0, 12.6) is None and tel.gap_reason.startswith("no telemetry for 2.1 s")
+    # a value that stopped coming is missing once it is older than the limit, even while the
+    # rest of the telemetry still comes
+    feed(tel, heartbeat() + named("T_REM", 100.0) + named("MOT_RUL", 40.0), now=12.4)
+    assert tel.row(14.0, 12.5) is None and tel.gap_reason == "no T_EOD or battery time remaining"
+    feed(tel, named("T_EOD", 300.0), now=13.0)
+    assert tel.row(14.0, 13.0).MH == "SF"
+    feed(tel, heartbeat() + named("T_REM", 100.0) + named("T_EOD", 300.0), now=15.0)
+    assert tel.row(15.0, 15.0).MH == "NF"  # the motor's remaining life is no longer reported
 
 
 # ---- the bridge: a live session on a fake clock -------------------------------------------------

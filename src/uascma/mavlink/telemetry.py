@@ -24,7 +24,8 @@ motor outputs unhealthy (``SYS_STATUS``), ``SF`` while a motor's remaining life 
 T_EOD (:func:`uascma.hifi.vehicle.battery.reachability_margin`). The row's state is this
 abstract state and its observation the state's reading at full accuracy
 (``observation_matrix(1)``): the bridge sees what the telemetry says. When the telemetry is
-older than the gap limit, or the prognosis values are missing, :meth:`Telemetry.row` returns
+older than the gap limit, or the prognosis values are missing (each value counts only as long as
+it is not older than the gap limit either), :meth:`Telemetry.row` returns
 None and says why (:attr:`Telemetry.gap_reason`): the executive then takes the second as one
 without an observation (:class:`uascma.mavlink.bridge.BridgeExecutive`).
 """
@@ -82,6 +83,7 @@ class Telemetry:
     motors_failed: bool = False
     landing_accepted: str | None = None
     values: dict[str, float] = field(default_factory=dict)
+    received_at: dict[str, float] = field(default_factory=dict)
     battery: dict[str, float] = field(default_factory=dict)
     position: dict[str, float] = field(default_factory=dict)
     esc_rpm: dict[int, float] = field(default_factory=dict)
@@ -173,6 +175,7 @@ class Telemetry:
                 return None
             if t_rem > 0:
                 self.battery["time_remaining_s"] = float(t_rem)
+                self.received_at["time_remaining_s"] = now
             if i != -1:
                 self.battery["current_a"] = i / 100.0
             known = [c for c in cells if c != 65535]
@@ -207,8 +210,7 @@ class Telemetry:
                 self.drop("out_of_range")
                 return None
             self.values[name] = value
-            if name == "MOT_RUL":
-                self.values["MOT_RUL_AT"] = now
+            self.received_at[name] = now
         elif kind == "STATUSTEXT":
             if not self._from_vehicle(src):
                 return None
@@ -252,11 +254,23 @@ class Telemetry:
         """FS now (:func:`uascma.mavlink.protocol.flight_status`)."""
         return P.flight_status(self.family, self.mode, self.landing_accepted)
 
-    def t_eod_s(self) -> float | None:
-        """T_EOD, else the battery's own time remaining, else None."""
-        if "T_EOD" in self.values:
+    def fresh(self, name: str, now: float) -> bool:
+        """Whether the value ``name`` (a prognosis value, or ``time_remaining_s``) arrived at
+        most the gap limit before ``now``: an older one counts as missing."""
+        at = self.received_at.get(name)
+        return at is not None and now - at <= self.gap_s
+
+    def value(self, name: str, now: float) -> float | None:
+        """The prognosis value ``name`` if it is fresh, else None."""
+        return self.values[name] if self.fresh(name, now) else None
+
+    def t_eod_s(self, now: float) -> float | None:
+        """T_EOD, else the battery's own time remaining, else None (fresh values only)."""
+        if self.fresh("T_EOD", now):
             return self.values["T_EOD"]
-        return self.battery.get("time_remaining_s")
+        if self.fresh("time_remaining_s", now):
+            return self.battery["time_remaining_s"]
+        return None
 
     def row(self, t_s: float, now: float):
         """The :class:`uascma.cma.abstraction.AbstractionRow` of the second ``t_s`` from the
@@ -273,14 +287,14 @@ class Telemetry:
         if age > self.gap_s:
             self.gap_reason = f"no telemetry for {age:.1f} s (limit {self.gap_s:g} s)"
             return None
-        t_eod, t_rem = self.t_eod_s(), self.values.get("T_REM")
+        t_eod, t_rem = self.t_eod_s(now), self.value("T_REM", now)
         if t_eod is None or t_rem is None:
             self.gap_reason = "no " + " and no ".join(
                 n for n, v in (("T_EOD or battery time remaining", t_eod), ("T_REM", t_rem))
                 if v is None)
             return None
         fs = self.flight_status()
-        t_rul = self.values.get("MOT_RUL")
+        t_rul = self.value("MOT_RUL", now)  # sent while a motor degrades
         if self.motors_failed:
             mh, t_rul = "JF", 0.0
         elif t_rul is not None:

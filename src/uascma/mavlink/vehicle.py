@@ -240,7 +240,8 @@ class MavlinkVehicle:
                 break
         else:
             raise UascmaError(f"the bridge did not answer the step at t = {t_s:g} s within "
-                              f"{self.timeout_s:g} s")
+                              f"{self.timeout_s:g} s (the simulated vehicle runs in lock-step: "
+                              "uascma serve --lockstep)")
         ex = self.flight.executive
         if ex.pending is not None:
             ex.act(self.flight.sim, ACTION_INDEX["NoOp"])
