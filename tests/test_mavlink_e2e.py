@@ -94,7 +94,8 @@ def seq(actions) -> list[tuple[float, str]]:
     return [(round(float(t), 6), a) for t, a in actions]
 
 
-def check_same_flight(vehicle: dict, log: list[dict], reference: dict) -> None:
+def check_same_flight(vehicle: dict, log: list[dict], reference: dict,
+                      dropped: dict | None = None) -> None:
     """The flight steered over MAVLink is the in-process one."""
     decisions = [r for r in log if "summary" not in r]
     expected = seq(reference["actions"])
@@ -112,18 +113,32 @@ def check_same_flight(vehicle: dict, log: list[dict], reference: dict) -> None:
                      {"command": "MAV_CMD_NAV_LAND", "attempts": 1, "result": "ACCEPTED"}]
     summary = log[-1]["summary"]
     assert summary["end"] == "vehicle disarmed"
-    assert summary["messages_dropped"] == {}
+    assert summary["messages_dropped"] == (dropped or {})
+
+
+def hostile_datagrams(port: int) -> dict[str, int]:
+    """Send the bridge garbage and another system's prognosis values; what it must count."""
+    from pymavlink.dialects.v20 import ardupilotmega as M
+
+    spoof = M.MAVLink(None, srcSystem=66, srcComponent=1)
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        for k in range(5):
+            s.sendto(b"not a MAVLink frame %d" % k, ("127.0.0.1", port))
+            s.sendto(spoof.named_value_float_encode(0, b"T_REM", 1e4).pack(spoof),
+                     ("127.0.0.1", port))
+    return {"malformed": 5, "foreign": 5}
 
 
 def test_loopback_flight_equals_the_in_process_cma_flight(in_process, cache, tmp_path):
     log_path = tmp_path / "decisions.jsonl"
     proc, port = start_bridge("--lockstep", "--arm-commands", "--log", str(log_path))
     try:
+        dropped = hostile_datagrams(port)  # before the vehicle: counted, dropped, no effect
         code, out = run_cli("fly", "--mavlink", f"udpout:127.0.0.1:{port}", *FLIGHT, "--json")
     finally:
         bridge_out, _ = finish(proc)
     assert code == 0
-    check_same_flight(json.loads(out), read_decision_log(log_path), in_process)
+    check_same_flight(json.loads(out), read_decision_log(log_path), in_process, dropped)
     assert "161 s LandPract" in bridge_out and "162 s LandASAP" in bridge_out
 
 
