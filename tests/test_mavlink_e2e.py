@@ -235,3 +235,44 @@ def test_a_vehicle_that_is_not_the_configured_one_is_refused(cache, tmp_path):
     assert "system 1, HEXAROTOR" in lines[0] and "configured for system 7" in lines[0]
     assert "refusing to start" in lines[0]
     assert not log_path.exists() and not list(tmp_path.glob("*.part"))
+
+
+def test_a_live_session_decides_each_second_and_keeps_its_log_when_stopped(cache, tmp_path):
+    """Wall-clock pacing (no --lockstep), advisory: a vehicle streaming its telemetry, the
+    bridge deciding once a second; SIGTERM ends the session with its log and summary."""
+    import signal
+    import time
+
+    from uascma.mavlink import protocol as P
+    from uascma.mavlink.vehicle import connect
+
+    log_path = tmp_path / "live.jsonl"
+    part = log_path.with_name(log_path.name + ".part")
+    proc, port = start_bridge("--log", str(log_path), "--gap", "30")
+    vehicle = connect(f"udpout:127.0.0.1:{port}", system_id=1, component_id=1)
+    try:
+        deadline = time.monotonic() + TIMEOUT_S
+        while time.monotonic() < deadline and proc.poll() is None:
+            mav = vehicle.mav
+            mav.heartbeat_send(P.MAV_TYPE["HEXAROTOR"], P.MAV_AUTOPILOT_ARDUPILOTMEGA,
+                               P.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | P.MAV_MODE_FLAG_SAFETY_ARMED,
+                               P.ARDUCOPTER_AUTO, P.MAV_STATE_ACTIVE)
+            mav.named_value_float_send(0, b"T_EOD", 300.0)
+            mav.named_value_float_send(0, b"T_REM", 100.0)
+            if part.exists() and part.read_text().count("\n") >= 2:
+                break  # two decisions logged: stop the service
+            vehicle.recv_match(blocking=True, timeout=0.1)  # the stream's pace, ~10 Hz
+        proc.send_signal(signal.SIGTERM)
+        out, err = proc.communicate(timeout=TIMEOUT_S)
+    finally:
+        vehicle.close()
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    log = read_decision_log(log_path)
+    assert log[-1]["summary"]["end"] == "interrupted"
+    decisions = log[:-1]
+    assert len(decisions) >= 2 and [r["t_s"] for r in decisions[:2]] == [1.0, 2.0]
+    assert {r["observation"] for r in decisions} == {"N|MM1|RM1"}
+    assert {r["executed"] for r in decisions} == {"NoOp"}
+    assert "interrupted: " in out and not part.exists()

@@ -9,6 +9,7 @@ pymavlink is imported only when one of them runs (the ``mavlink`` extra:
 from __future__ import annotations
 
 import argparse
+import signal
 from pathlib import Path
 
 from uascma.validate import arg_float, arg_int, out_file
@@ -133,8 +134,13 @@ def _report(summary: dict, as_json: bool) -> None:
           f"ms, 99th percentile {summary['latency_p99_s'] * 1e3:.2f} ms")
 
 
+def _interrupt(_signum, _frame) -> None:
+    raise KeyboardInterrupt
+
+
 def cmd_serve(args: argparse.Namespace) -> int:
-    """Run the bridge until the vehicle disarms after its flight (or ``--max-time``)."""
+    """Run the bridge until the vehicle disarms after its flight (or ``--max-time``, Ctrl-C,
+    SIGTERM: the log is kept, exit code 130)."""
     from uascma.mavlink.bridge import Bridge, DecisionLog
     from uascma.mavlink.vehicle import bound_address, connect
 
@@ -147,6 +153,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     tlog = None if args.tlog is None else open(args.tlog.with_name(args.tlog.name + ".part"),
                                                 "wb")
     ok = False
+    previous = signal.signal(signal.SIGTERM, _interrupt)  # a service's stop: as Ctrl-C
     try:
         addr = bound_address(conn)
         _say(f"bridge on {args.mavlink}" + (f" (bound to {addr[0]}:{addr[1]})" if addr else "")
@@ -155,6 +162,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         summary = bridge.run()
         ok = True
     finally:
+        signal.signal(signal.SIGTERM, previous)
         conn.close()
         if tlog is not None:
             tlog.close()
