@@ -400,6 +400,10 @@ class Bridge:
                                               "t_flight_remaining_s")}
                if row is not None else {"gap": tel.gap_reason, "FS": self.source.flight_status})
         obs.update(mode=tel.mode, **{k: round(v, 3) for k, v in tel.battery.items()})
+        if tel.position:
+            obs["position"] = {k: round(v, 7) for k, v in tel.position.items()}
+        if tel.esc_rpm:
+            obs["esc_rpm"] = [tel.esc_rpm[k] for k in sorted(tel.esc_rpm)]
         rec = {"t_s": d.t_s, "state": d.state, "observation": d.observation,
                "map_state": d.map_state, "p_map": round(d.p_map, 6), "chosen": d.chosen,
                "executed": d.executed, "note": d.note, "telemetry": obs,
