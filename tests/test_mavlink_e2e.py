@@ -181,13 +181,13 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
     master = _free_udp_port()
+    router_log = open(tmp_path / "mavproxy.out", "w")  # closed below, after MAVProxy
     router = subprocess.Popen([sys.executable, mavproxy, f"--master=udpin:127.0.0.1:{master}",
                                f"--out=udpout:127.0.0.1:{bridge_port}",
                                f"--out=udpout:127.0.0.1:{client_port}", "--daemon",
                                "--non-interactive", "--default-modules=",
                                f"--state-basedir={tmp_path}"],
-                              cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
-                              text=True)
+                              cwd=tmp_path, stdout=router_log, stderr=subprocess.STDOUT)
     try:
         code, out = run_cli("fly", "--mavlink", f"udpout:127.0.0.1:{master}", *FLIGHT,
                             "--json")
@@ -198,10 +198,11 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
         client.close()
         router.terminate()
         try:
-            router.communicate(timeout=30)
+            router.wait(timeout=30)
         except subprocess.TimeoutExpired:
             router.kill()
-            router.communicate()
+            router.wait()
+        router_log.close()
         if proc.poll() is None:
             proc.kill()
     assert code == 0
