@@ -212,6 +212,13 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
     assert seen.get("GLOBAL_POSITION_INT", 0) >= 200 and seen.get("HEARTBEAT", 0) >= 200
     assert seen.get("COMMAND_ACK", 0) >= 2
     assert any("flight over: landed" in t for t in texts)
+    # MAVProxy's own telemetry log of the flight replays to the same decisions
+    code, out = run_cli("replay", str(tmp_path / "mav.tlog"), "--json")
+    assert code == 0
+    replayed = json.loads(out)
+    assert replayed["actions"] == [[1.0, "NoOp", "NoOp"], [161.0, "LandPract", "LandPract"],
+                                   [162.0, "LandASAP", "LandASAP"], [163.0, "NoOp", "NoOp"]]
+    assert replayed["decisions"] == len(log) - 1
 
 
 def test_a_vehicle_that_is_not_the_configured_one_is_refused(cache, tmp_path):

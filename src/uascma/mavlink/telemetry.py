@@ -230,6 +230,9 @@ class Telemetry:
             for k, rpm in enumerate(m.rpm):
                 self.esc_rpm[base + k + 1] = float(rpm)
         elif kind in ("COMMAND_ACK", "TIMESYNC"):
+            if kind == "TIMESYNC" and src != self.identity.system_id:
+                self.ignored += 1  # a station's own time synchronisation
+                return None
             if not self._from_vehicle(src):
                 return None
             if kind == "COMMAND_ACK":
