@@ -524,3 +524,48 @@ def _recv(link: FakeLink, timeout: float):
     if m is None:
         link.select(timeout)
     return m
+
+
+def test_the_simulated_vehicle_answers_commands_as_the_executive_carried_them_out():
+    from types import SimpleNamespace
+
+    from uascma.cma.executive import Decision
+    from uascma.mavlink.vehicle import MavlinkVehicle
+    from uascma.model.states import ACTIONS
+
+    class Executive:  # what the vehicle uses of CMAExecutive: the pending decision and act()
+        def __init__(self) -> None:
+            self.pending = True
+            self.acted: list[str] = []
+
+        def act(self, sim, a: int) -> Decision:
+            self.pending = None
+            self.acted.append(ACTIONS[a])
+            masked = ACTIONS[a] == "LandPract"  # as in ELPract: not available, NoOp
+            return Decision(1.0, "s", "o", "s", 1.0, ACTIONS[a],
+                            "NoOp" if masked else ACTIONS[a], "masked" if masked else "")
+
+    link = FakeLink(Clock())
+    link.mav = M.MAVLink(link, srcSystem=1, srcComponent=1)
+    flight = SimpleNamespace(executive=Executive(), sim=SimpleNamespace(
+        airframe=SimpleNamespace(n_rotors=6)), mission=SimpleNamespace(frame=None))
+    v = MavlinkVehicle(link, flight)
+    bridge = M.MAVLink(None, srcSystem=245, srcComponent=191)
+
+    def command(cmd: int, confirmation: int = 0) -> int:
+        m = decoder().parse_buffer(bridge.command_long_encode(
+            1, 1, cmd, confirmation, 1, 0, 0, 0, 0, 0, 0).pack(bridge))[0]
+        v._command(m, 1.0)
+        acks = [s for s in link.sent if s.get_type() == "COMMAND_ACK"]
+        assert acks[-1].command == cmd and acks[-1].target_system == 245
+        return acks[-1].result
+
+    assert command(P.MAV_CMD_DO_LAND_START) == P.MAV_RESULT_DENIED  # masked by the executive
+    flight.executive.pending = True
+    v._acted = {}
+    assert command(P.MAV_CMD_NAV_LAND) == P.MAV_RESULT_ACCEPTED
+    assert command(P.MAV_CMD_NAV_LAND, 1) == P.MAV_RESULT_ACCEPTED  # a resend: same answer
+    assert command(P.MAV_CMD_DO_FLIGHTTERMINATION) == P.MAV_RESULT_DENIED  # one a second
+    assert command(400) == P.MAV_RESULT_UNSUPPORTED  # arm/disarm: not the CMA's
+    assert flight.executive.acted == ["LandPract", "LandASAP"]
+    assert v.commands == [(1.0, "LandPract", "DENIED"), (1.0, "LandASAP", "ACCEPTED")]
