@@ -495,6 +495,8 @@ def test_bad_input_is_one_line_and_exit_2(cli_error, tmp_path, uascma_cache, mon
     cli_error(["replay", str(TLOG), "--p-obs", "0.3"], "--p-obs")
     cli_error(["serve", "--mavlink", "udpin:127.0.0.1:0", "--retries", "-1"], "--retries")
     cli_error(["serve", "--mavlink", "udpin:999.1.1.1:5", "--wait", "1"], "--mavlink")
+    cli_error(["serve", "--mavlink", str(tmp_path / "no-such-port,57600")],
+              "cannot open the connection")
     cli_error(["fly", "--mavlink", "udpout:127.0.0.1:9", "--policy", "map-mdp"],
               "the decisions come from the bridge")
 

@@ -48,15 +48,20 @@ def vehicle_type_name(n_rotors: int) -> str:
 
 def connect(connection: str, *, system_id: int, component_id: int):
     """A pymavlink connection (MAVLink 2, ardupilotmega message set, robust parsing: a bad frame
-    becomes a ``BAD_DATA`` message instead of an exception). A connection string pymavlink cannot
-    open is a :class:`uascma.errors.UascmaError`."""
+    becomes a ``BAD_DATA`` message instead of an exception); ``DEVICE,BAUD`` opens a serial
+    device at that rate. A connection string pymavlink cannot open is a
+    :class:`uascma.errors.UascmaError`."""
     import os
 
     os.environ.setdefault("MAVLINK20", "1")
     from pymavlink import mavutil
 
+    device, baud = connection, 115200
+    head, _, tail = connection.rpartition(",")
+    if head and tail.isdigit():  # a serial device with its baud rate: /dev/ttyUSB0,57600
+        device, baud = head, int(tail)
     try:
-        conn = mavutil.mavlink_connection(connection, source_system=system_id,
+        conn = mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
                                           source_component=component_id, dialect="ardupilotmega",
                                           robust_parsing=True, autoreconnect=False)
     except (OSError, ValueError, IndexError) as e:
