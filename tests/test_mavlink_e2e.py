@@ -131,7 +131,9 @@ def hostile_datagrams(port: int) -> dict[str, int]:
 
 def test_loopback_flight_equals_the_in_process_cma_flight(in_process, cache, tmp_path):
     log_path = tmp_path / "decisions.jsonl"
-    proc, port = start_bridge("--lockstep", "--arm-commands", "--log", str(log_path))
+    tlog = tmp_path / "flight.tlog"
+    proc, port = start_bridge("--lockstep", "--arm-commands", "--log", str(log_path),
+                              "--tlog", str(tlog))
     try:
         dropped = hostile_datagrams(port)  # before the vehicle: counted, dropped, no effect
         code, out = run_cli("fly", "--mavlink", f"udpout:127.0.0.1:{port}", *FLIGHT, "--json")
@@ -140,6 +142,13 @@ def test_loopback_flight_equals_the_in_process_cma_flight(in_process, cache, tmp
     assert code == 0
     check_same_flight(json.loads(out), read_decision_log(log_path), in_process, dropped)
     assert "161 s LandPract" in bridge_out and "162 s LandASAP" in bridge_out
+    # what the bridge recorded replays to the same decisions (the garbage was not recorded)
+    code, out = run_cli("replay", str(tlog), "--json")
+    replayed = json.loads(out)
+    assert code == 0 and replayed["decisions"] == 230
+    assert [(r["t_s"], r["chosen"], r["executed"]) for r in replayed["decision_log"]] == [
+        (r["t_s"], r["chosen"], r["executed"]) for r in read_decision_log(log_path)[:-1]]
+    assert replayed["messages_dropped"] == {"foreign": 5}
 
 
 def _free_udp_port() -> int:

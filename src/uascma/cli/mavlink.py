@@ -149,31 +149,30 @@ def cmd_serve(args: argparse.Namespace) -> int:
                          ack_timeout_s=args.ack_timeout, retries=args.retries,
                          start_timeout_s=args.wait, max_time_s=args.max_time)
     conn = connect(args.mavlink, system_id=settings.system_id, component_id=191)
-    log = DecisionLog(args.log)
-    tlog = None if args.tlog is None else open(args.tlog.with_name(args.tlog.name + ".part"),
-                                                "wb")
+    tlog_part = None if args.tlog is None else args.tlog.with_name(args.tlog.name + ".part")
+    log = tlog = None
     ok = False
     previous = signal.signal(signal.SIGTERM, _interrupt)  # a service's stop: as Ctrl-C
     try:
+        log = DecisionLog(args.log)
+        tlog = None if tlog_part is None else open(tlog_part, "wb")  # closed below
         addr = bound_address(conn)
         _say(f"bridge on {args.mavlink}" + (f" (bound to {addr[0]}:{addr[1]})" if addr else "")
              + (", lock-step" if args.lockstep else "") + ": waiting for the vehicle")
-        bridge = Bridge(conn, ex, settings, log, say=_say, tlog=tlog)
-        summary = bridge.run()
+        summary = Bridge(conn, ex, settings, log, say=_say, tlog=tlog).run()
         ok = True
-    finally:
+    finally:  # a session that never started leaves nothing; one that ran keeps its logs
         signal.signal(signal.SIGTERM, previous)
         conn.close()
         if tlog is not None:
             tlog.close()
-            part = args.tlog.with_name(args.tlog.name + ".part")
             if ok:
-                part.replace(args.tlog)
-            else:
-                part.unlink(missing_ok=True)
-        if ok:
+                tlog_part.replace(args.tlog)
+        if tlog_part is not None and not ok:
+            tlog_part.unlink(missing_ok=True)
+        if log is not None and ok:
             log.close()
-        else:
+        elif log is not None:
             log.abort()
     _report(summary, args.json)
     return 130 if summary["end"] == "interrupted" else 0
