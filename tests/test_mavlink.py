@@ -479,6 +479,32 @@ def test_replay_prints_and_writes_the_decision_sequence(tmp_path, capsys, monkey
     assert doc["decisions"] == 57 and len(doc["decision_log"]) == 57
 
 
+def test_replay_of_an_autopilot_log_decides_every_second_of_log_time(tmp_path, capsys,
+                                                                     monkeypatch, uascma_cache):
+    """A log without the lock-step announcement (an autopilot's, recorded by a ground station):
+    one decision per second of log time; the autopilot's own TIMESYNC requests are no steps; a
+    stretch without telemetry is a gap."""
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    enc = M.MAVLink(None, srcSystem=1, srcComponent=1)
+    t0 = 1_700_000_000.0
+    records = []
+    for k in range(12):  # 2 Hz for 6 s, then silence until 11 s, then disarmed
+        t = t0 + 0.5 * k
+        frames = [enc.heartbeat_encode(13, 3, 129, 3, 4), enc.named_value_float_encode(
+            0, b"T_EOD", 300.0), enc.named_value_float_encode(0, b"T_REM", 100.0),
+            enc.timesync_encode(0, 123_456_789 + k)]
+        records += [(t, f.pack(enc)) for f in frames]
+    records.append((t0 + 11.2, enc.heartbeat_encode(13, 3, 1, 3, 3).pack(enc)))
+    log = tmp_path / "autopilot.tlog"
+    log.write_bytes(b"".join(int(t * 1e6).to_bytes(8, "big") + b for t, b in records))
+    assert main(["replay", str(log), "--gap", "2", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    recs = doc["decision_log"]
+    assert [r["t_s"] for r in recs] == [float(k) for k in range(1, 12)]
+    assert [("gap" in r["telemetry"]) for r in recs] == [False] * 7 + [True] * 4
+    assert {r["observation"] for r in recs[:7]} == {"N|MM1|RM1"}
+
+
 def test_replay_refuses_a_log_of_another_vehicle(cli_error, uascma_cache, monkeypatch):
     monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
     cli_error(["replay", str(TLOG), "--vehicle-system", "3"], "configured for system 3")

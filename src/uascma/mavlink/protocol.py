@@ -100,6 +100,10 @@ RETURN_MODES = {"ardupilot": frozenset({"RTL", "SMART_RTL"}),
 #: the mission mode: N, or ELPract once the mission's landing sequence was accepted
 MISSION_MODES = {"ardupilot": frozenset({"AUTO"}), "px4": frozenset({"AUTO.MISSION"})}
 
+#: the STATUSTEXT with which the simulated vehicle announces lock-step (a log holding it is
+#: replayed at its TIMESYNC step markers)
+LOCKSTEP_TEXT = "lock-step: TIMESYNC ts1 is the simulated time"
+
 #: NAMED_VALUE_FLOAT names of the prognosis (see the module docstring)
 NAMED_VALUES = ("T_EOD", "T_REM", "MOT_RUL")
 
@@ -144,5 +148,5 @@ def flight_status(family: str, mode: str, landing_accepted: str | None) -> str:
     return "N"
 
 
-__all__ = ["ACTION_COMMANDS", "COMMAND_ACTION", "COMMAND_NAMES", "MAV_RESULT", "MAV_TYPE",
-           "NAMED_VALUES", "autopilot_family", "flight_status", "mode_name"]
+__all__ = ["ACTION_COMMANDS", "COMMAND_ACTION", "COMMAND_NAMES", "LOCKSTEP_TEXT", "MAV_RESULT",
+           "MAV_TYPE", "NAMED_VALUES", "autopilot_family", "flight_status", "mode_name"]

@@ -3,9 +3,11 @@
 A ``.tlog`` (what ``uascma serve --tlog`` writes, and MAVProxy, QGroundControl and Mission
 Planner record: each message after an 8-byte microsecond time stamp) is read with pymavlink and
 fed, in order, to the same :class:`uascma.mavlink.bridge.Bridge` decision code as a live session,
-on the log's own clock. The decision instants are the lock-step markers when the log has them
-(``TIMESYNC`` requests of the vehicle: a log recorded from our simulator), else one every
-``period_s`` of log time from the vehicle's first heartbeat.
+on the log's own clock. The decision instants are the lock-step markers (the vehicle's
+``TIMESYNC`` requests) in a log of a lock-step flight (one in which the vehicle announced it,
+:data:`uascma.mavlink.protocol.LOCKSTEP_TEXT`: our simulator), else one every ``period_s`` of
+log time from the vehicle's first heartbeat (an autopilot's own ``TIMESYNC`` requests are no
+step markers).
 
 Nothing is sent. An action counts as executed when the log shows the vehicle accepting one of
 its commands before the next decision instant (a command some station sent during the recorded
@@ -15,6 +17,8 @@ replay thus retakes the recorded session's decisions.
 
 from __future__ import annotations
 
+from collections import deque
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
 
@@ -51,9 +55,10 @@ class LogCommander(Commander):
         return False, f"not in the log: would send {text}"
 
 
-def read_tlog(path) -> list[Any]:
-    """The messages of a telemetry log, in order (each with its log time ``_timestamp``); bad
-    frames are kept as pymavlink's ``BAD_DATA`` messages (the replay counts them)."""
+def iter_tlog(path) -> Iterator[Any]:
+    """The messages of a telemetry log, in order, read as they are needed (each with its log
+    time ``_timestamp``); bad frames come as pymavlink's ``BAD_DATA`` messages (the replay
+    counts them)."""
     import os
 
     from uascma.configio import read_regular_file
@@ -67,7 +72,6 @@ def read_tlog(path) -> list[Any]:
                                          notimestamps=False)
     except (OSError, ValueError) as e:
         raise UascmaError(f"{path}: cannot read the telemetry log ({e})") from e
-    out = []
     try:
         while True:
             try:
@@ -75,13 +79,46 @@ def read_tlog(path) -> list[Any]:
             except Exception:  # a record pymavlink refused outright: skipped like a bad frame
                 continue
             if m is None:
-                break
-            out.append(m)
+                return
+            yield m
     finally:
         log.close()
-    if not any(m.get_type() == "HEARTBEAT" for m in out):
-        raise UascmaError(f"{path}: no MAVLink heartbeat in the file (not a telemetry log?)")
-    return out
+
+
+class _Lookahead:
+    """A message stream with a look-ahead buffer (the messages up to the next decision)."""
+
+    def __init__(self, messages: Iterator[Any]) -> None:
+        self.messages = messages
+        self.buffer: deque = deque()
+
+    def pop(self):
+        if self.buffer:
+            return self.buffer.popleft()
+        return next(self.messages, None)
+
+    def until(self, stop) -> list[Any]:
+        """The buffered messages before the first for which ``stop(m)`` holds (or the end)."""
+        out = []
+        for m in self.buffer:
+            if stop(m):
+                return out
+            out.append(m)
+        for m in self.messages:
+            self.buffer.append(m)
+            if stop(m):
+                return out
+            out.append(m)
+        return out
+
+
+def _stamp(m) -> float:
+    return float(getattr(m, "_timestamp", 0.0) or 0.0)
+
+
+def _text(m) -> str:
+    t = m.text
+    return (t.decode("utf-8", "replace") if isinstance(t, bytes) else str(t)).rstrip("\x00")
 
 
 class _Clock:
@@ -96,51 +133,57 @@ def replay(path, executive: BridgeExecutive, settings: BridgeSettings, log: Deci
            say=print) -> dict[str, Any]:
     """Replay the log at ``path`` through the executive; returns the session summary (the
     decisions are in ``log`` and ``executive.decisions``)."""
-    messages = read_tlog(Path(path))
+    ident = settings.identity
+
+    def from_vehicle(m) -> bool:
+        return int(m.get_srcSystem()) == ident.system_id
+
+    def is_marker(m) -> bool:
+        return m.get_type() == "TIMESYNC" and int(m.tc1) == 0 and from_vehicle(m)
+
+    def is_vehicle_heartbeat(m) -> bool:
+        return (m.get_type() == "HEARTBEAT" and int(m.type) not in (
+            P.MAV_TYPE["GCS"], P.MAV_TYPE["ONBOARD_CONTROLLER"])
+            and int(m.autopilot) != P.MAV_AUTOPILOT_INVALID)
+
+    # a first pass: is it a log of a lock-step flight, and is there a vehicle at all
+    lockstep = heartbeat = False
+    for m in iter_tlog(Path(path)):
+        heartbeat = heartbeat or m.get_type() == "HEARTBEAT"
+        if m.get_type() == "STATUSTEXT" and from_vehicle(m) and _text(m) == P.LOCKSTEP_TEXT:
+            lockstep = True
+    if not heartbeat:
+        raise UascmaError(f"{path}: no MAVLink heartbeat in the file (not a telemetry log?)")
     clock = _Clock()
     commander = LogCommander()
-    commander.system_id = settings.identity.system_id
+    commander.system_id = ident.system_id
     bridge = Bridge(None, executive, settings, log, say=say, clock=clock)
     executive.commander = commander
     tel = bridge.telemetry
-    ident = settings.identity
-
-    def is_marker(m) -> bool:
-        return (m.get_type() == "TIMESYNC" and int(m.tc1) == 0
-                and int(m.get_srcSystem()) == ident.system_id)
-
-    markers = [k for k, m in enumerate(messages) if is_marker(m)]
-    lockstep = bool(markers)
-    started = False
-    t0 = None
-    next_epoch = None
-    k_marker = 0
-    for k, m in enumerate(messages):
-        clock.now = float(getattr(m, "_timestamp", 0.0) or 0.0)
-        if not started and m.get_type() == "HEARTBEAT" and int(m.type) not in (
-                P.MAV_TYPE["GCS"], P.MAV_TYPE["ONBOARD_CONTROLLER"]) and \
-                int(m.autopilot) != P.MAV_AUTOPILOT_INVALID:
+    stream = _Lookahead(iter_tlog(Path(path)))
+    t0 = next_epoch = None
+    while (m := stream.pop()) is not None:
+        t_m = _stamp(m)
+        while not lockstep and next_epoch is not None and next_epoch <= t_m:
+            clock.now = next_epoch  # decide at the instant, on what had arrived by then
+            horizon = next_epoch + settings.period_s
+            commander.window = [m, *stream.until(lambda x, h=horizon: _stamp(x) >= h)]
+            bridge.decide(round(next_epoch - t0, 6), clock.now)  # type: ignore[operator]
+            next_epoch += settings.period_s
+        clock.now = t_m
+        if t0 is None and is_vehicle_heartbeat(m):
             bridge.check_vehicle(m)
-            started = True
             t0 = clock.now
             next_epoch = t0 + settings.period_s
-        if not lockstep and started and clock.now >= next_epoch:  # type: ignore[operator]
-            commander.window = [x for x in messages[k:]
-                                if float(getattr(x, "_timestamp", 0.0) or 0.0)
-                                < next_epoch + settings.period_s]  # type: ignore[operator]
-            bridge.decide(round(next_epoch - t0, 6), clock.now)  # type: ignore[operator]
-            next_epoch += settings.period_s  # type: ignore[operator]
         tel.handle(m, clock.now)
-        if lockstep and started and is_marker(m):
-            k_marker += 1
-            end = markers[k_marker] if k_marker < len(markers) else len(messages)
-            commander.window = messages[k + 1:end]
+        if lockstep and t0 is not None and is_marker(m):
+            commander.window = stream.until(is_marker)  # up to the next step
             bridge.decide(int(m.ts1) / 1e9, clock.now)
         if bridge.ex.finished:
             break
-    if not started:
+    if t0 is None:
         raise UascmaError(f"{path}: no heartbeat of a vehicle in the log")
     return bridge.finish("end of the log")
 
 
-__all__ = ["LogCommander", "read_tlog", "replay"]
+__all__ = ["LogCommander", "iter_tlog", "replay"]

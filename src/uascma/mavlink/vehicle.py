@@ -18,12 +18,13 @@ flight (fault, plan switch, termination); that is the usual 1 Hz stream rate of 
 in simulated time.
 
 **Lock-step.** The simulator runs far faster than real time, so it paces itself on the bridge:
-after a second's telemetry it sends ``TIMESYNC`` (``tc1`` 0, ``ts1`` the simulated time in ns)
-and waits until the bridge answers it (``tc1`` non-zero, same ``ts1``), carrying out the commands
-that arrive meanwhile; a second without a command is a NoOp. The bridge is the first system
-whose heartbeat says it is an onboard controller; only its ``TIMESYNC`` answers count (a ground
-station or MAVProxy on the same link may answer too). Commands it does not know are answered
-``UNSUPPORTED``; a second command in the same second ``DENIED`` (one decision a second).
+after a second's telemetry it sends ``TIMESYNC`` (``tc1`` 0, ``ts1`` the simulated time in ns) and
+waits until the bridge answers it (``tc1`` non-zero, same ``ts1``), carrying out the commands that
+arrive meanwhile; a second without a command is a NoOp. It announces the mode once, before the
+flight, with the ``STATUSTEXT`` :data:`uascma.mavlink.protocol.LOCKSTEP_TEXT`. The bridge is the
+first system whose heartbeat says it is an onboard controller; only its ``TIMESYNC`` answers count
+(a ground station or MAVProxy on the same link may answer too). Commands it does not know are
+answered ``UNSUPPORTED``; a second command in the same second ``DENIED`` (one decision a second).
 """
 
 from __future__ import annotations
@@ -254,6 +255,7 @@ class MavlinkVehicle:
     def fly(self):
         """Fly the flight in lock-step with the bridge; returns the finished record."""
         self.wait_for_bridge()
+        self.statustext(P.LOCKSTEP_TEXT)  # what a replay of a recording of this flight reads
         flight = self.flight
         ex = flight.executive
         steps = flight.sim.steps()
