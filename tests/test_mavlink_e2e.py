@@ -171,7 +171,8 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
     from uascma.mavlink.vehicle import bound_address, connect
 
     log_path = tmp_path / "decisions.jsonl"
-    proc, bridge_port = start_bridge("--lockstep", "--arm-commands", "--log", str(log_path))
+    # no --lockstep: the bridge switches to it on the simulated vehicle's announcement
+    proc, bridge_port = start_bridge("--arm-commands", "--log", str(log_path))
     client = connect("udpin:127.0.0.1:0", system_id=200, component_id=190)
     client_port = bound_address(client)[1]
     seen: dict[str, int] = {}
@@ -200,7 +201,7 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
     try:
         code, out = run_cli("fly", "--mavlink", f"udpout:127.0.0.1:{master}", *FLIGHT,
                             "--json")
-        finish(proc)
+        bridge_out, _ = finish(proc)
     finally:
         stop.set()
         reader.join(timeout=10)
@@ -215,6 +216,7 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
         if proc.poll() is None:
             proc.kill()
     assert code == 0
+    assert "the vehicle runs in lock-step" in bridge_out
     log = read_decision_log(log_path)
     check_same_flight(json.loads(out), log, in_process)
     # the second client saw the whole flight: telemetry every second, the commands' answers

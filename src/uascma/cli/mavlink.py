@@ -51,7 +51,8 @@ def add_serve(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                         "prints and logs what it would send)")
     p.add_argument("--lockstep", action="store_true",
                    help="decide at the vehicle's TIMESYNC step markers instead of once a "
-                        "wall-clock second (the simulated vehicle of uascma fly --mavlink)")
+                        "wall-clock second (the simulated vehicle of uascma fly --mavlink, "
+                        "which announces it: the bridge then switches by itself)")
     p.add_argument("--ack-timeout", metavar="S", type=arg_float(0.0, 60.0, lo_open=True),
                    default=1.0, help="wait S seconds for a command's acknowledgement (default 1)")
     p.add_argument("--retries", metavar="N", type=arg_int(0, 10), default=2,

@@ -22,11 +22,12 @@ Two ways to pace the decisions (:class:`BridgeSettings.lockstep`):
 - *live* (a real vehicle, a SITL): a decision every ``period_s`` of wall-clock time, on the
   telemetry held at that instant (its latency is up to one telemetry message period);
 - *lock-step* (the simulator of :mod:`uascma.mavlink.vehicle`, which runs far faster than real
-  time): the vehicle ends each CMA second's telemetry with a ``TIMESYNC`` request whose ``ts1``
-  is the simulated time (ns) and waits; the bridge decides for that second on the telemetry
-  received up to it, sends its command (and waits for its acknowledgement), then answers the
-  ``TIMESYNC`` (same ``ts1``): "done, no more commands for this second". The decision then acts
-  at the very instant the in-process executive would (no latency).
+  time; ``--lockstep``, or on the vehicle's announcement
+  :data:`uascma.mavlink.protocol.LOCKSTEP_TEXT`): the vehicle ends each CMA second's telemetry with
+  a ``TIMESYNC`` request whose ``ts1`` is the simulated time (ns) and waits; the bridge decides for
+  that second on the telemetry received up to it, sends its command (and waits for its
+  acknowledgement), then answers the ``TIMESYNC`` (same ``ts1``): "done, no more commands for this
+  second". The decision then acts at the very instant the in-process executive would (no latency).
 
 Every decision, with the observation it was built from and the commands sent, goes to a
 :class:`DecisionLog` (JSON lines).
@@ -435,6 +436,9 @@ class Bridge:
         st = self.settings
         end = None
         while True:
+            if not st.lockstep and self.telemetry.lockstep_announced:
+                st.lockstep = True  # the simulated vehicle: it waits for the step answers
+                self.say("the vehicle runs in lock-step: deciding at its TIMESYNC step markers")
             now = self.clock()
             if st.max_time_s is not None and now - t0 >= st.max_time_s:
                 end = f"time limit of {st.max_time_s:g} s"

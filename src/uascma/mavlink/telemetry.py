@@ -88,6 +88,7 @@ class Telemetry:
     position: dict[str, float] = field(default_factory=dict)
     esc_rpm: dict[int, float] = field(default_factory=dict)
     texts: list[str] = field(default_factory=list)
+    lockstep_announced: bool = False
     last_rx: float | None = None
     gap_reason: str = ""
 
@@ -223,6 +224,7 @@ class Telemetry:
                 return None
             self.texts.append(text)
             del self.texts[:-50]
+            self.lockstep_announced = self.lockstep_announced or text == P.LOCKSTEP_TEXT
         elif kind in ("ESC_TELEMETRY_1_TO_4", "ESC_TELEMETRY_5_TO_8"):
             if not self._from_vehicle(src):
                 return None
