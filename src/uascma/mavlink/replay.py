@@ -27,7 +27,7 @@ from uascma.mavlink import protocol as P
 from uascma.mavlink.bridge import Bridge, BridgeExecutive, BridgeSettings, Commander, DecisionLog
 
 #: the largest log replayed (bytes)
-MAX_LOG_BYTES = 256 * 2**20
+MAX_LOG_BYTES = 128 * 2**20
 
 
 class LogCommander(Commander):
@@ -59,16 +59,10 @@ def iter_tlog(path) -> Iterator[Any]:
     """The messages of a telemetry log, in order, read as they are needed (each with its log
     time ``_timestamp``); bad frames come as pymavlink's ``BAD_DATA`` messages (the replay
     counts them)."""
-    import os
-
-    from uascma.configio import read_regular_file
-
-    read_regular_file(path, MAX_LOG_BYTES, what="telemetry log")  # a regular file, not too big
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
+    from uascma.mavlink.vehicle import mavutil
 
     try:
-        log = mavutil.mavlink_connection(str(path), dialect="ardupilotmega", robust_parsing=True,
+        log = mavutil().mavlink_connection(str(path), dialect="ardupilotmega", robust_parsing=True,
                                          notimestamps=False)
     except (OSError, ValueError) as e:
         raise UascmaError(f"{path}: cannot read the telemetry log ({e})") from e
@@ -146,6 +140,9 @@ def replay(path, executive: BridgeExecutive, settings: BridgeSettings, log: Deci
             P.MAV_TYPE["GCS"], P.MAV_TYPE["ONBOARD_CONTROLLER"])
             and int(m.autopilot) != P.MAV_AUTOPILOT_INVALID)
 
+    from uascma.configio import read_regular_file
+
+    read_regular_file(path, MAX_LOG_BYTES, what="telemetry log")  # a regular file, not too big
     # a first pass: is it a log of a lock-step flight, and is there a vehicle at all
     lockstep = heartbeat = False
     for m in iter_tlog(Path(path)):

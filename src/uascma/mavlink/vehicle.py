@@ -47,22 +47,34 @@ def vehicle_type_name(n_rotors: int) -> str:
     return _ROTOR_TYPES.get(int(n_rotors), "GENERIC")
 
 
+def mavutil():
+    """pymavlink's ``mavutil`` with MAVLink 2 (``MAVLINK20``, pymavlink's switch, set for it
+    unless the environment has it: the battery's ``time_remaining`` and the other extension
+    fields exist in MAVLink 2 only). A missing pymavlink is a :class:`uascma.errors.UascmaError`
+    naming the extra."""
+    import os
+
+    os.environ.setdefault("MAVLINK20", "1")
+    try:
+        from pymavlink import mavutil as util
+    except ImportError as e:
+        raise UascmaError("the MAVLink commands need pymavlink: pip install "
+                          "'uascma[mavlink]'") from e
+    return util
+
+
 def connect(connection: str, *, system_id: int, component_id: int):
     """A pymavlink connection (MAVLink 2, ardupilotmega message set, robust parsing: a bad frame
     becomes a ``BAD_DATA`` message instead of an exception); ``DEVICE,BAUD`` opens a serial
     device at that rate. A connection string pymavlink cannot open is a
     :class:`uascma.errors.UascmaError`."""
-    import os
-
-    os.environ.setdefault("MAVLINK20", "1")
-    from pymavlink import mavutil
-
+    util = mavutil()
     device, baud = connection, 115200
     head, _, tail = connection.rpartition(",")
     if head and tail.isdigit():  # a serial device with its baud rate: /dev/ttyUSB0,57600
         device, baud = head, int(tail)
     try:
-        conn = mavutil.mavlink_connection(device, baud=baud, source_system=system_id,
+        conn = util.mavlink_connection(device, baud=baud, source_system=system_id,
                                           source_component=component_id, dialect="ardupilotmega",
                                           robust_parsing=True, autoreconnect=False)
     except (OSError, ValueError, IndexError) as e:
@@ -293,4 +305,5 @@ def fly_vehicle(connection: str, flight, *, timeout_s: float = 60.0, say=print) 
     return rec, v
 
 
-__all__ = ["MavlinkVehicle", "bound_address", "connect", "fly_vehicle", "vehicle_type_name"]
+__all__ = ["MavlinkVehicle", "bound_address", "connect", "fly_vehicle", "mavutil",
+           "vehicle_type_name"]
