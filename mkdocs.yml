@@ -94,4 +94,5 @@ nav:
       - uascma.hifi: api/hifi.md
       - uascma.cma: api/cma.md
       - uascma.envs: api/envs.md
+      - uascma.mavlink: api/mavlink.md
       - verify, reproduce, report: api/analysis.md
