@@ -273,7 +273,7 @@ class MavlinkVehicle:
         steps = flight.sim.steps()
         while True:
             try:
-                t = next(steps)
+                next(steps)
             except StopIteration as stop:
                 rec = stop.value
                 break
@@ -285,7 +285,6 @@ class MavlinkVehicle:
         self.statustext(f"flight over: {rec.exit_status.value} at {rec.flight_time_s:.2f} s")
         for _ in range(3):
             self.heartbeat(armed=False, status=P.MAV_STATE_STANDBY)
-        del t
         return rec
 
 
