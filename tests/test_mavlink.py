@@ -296,8 +296,7 @@ def test_a_refusal_is_noop_and_the_next_decision_asks_again(pomdp):
 
 def test_a_temporary_rejection_is_retried(pomdp):
     bridge, link = _armed_bridge(pomdp, "LandASAP", _vehicle_answers(
-        P.MAV_RESULT_TEMPORARILY_REJECTED, P.MAV_RESULT_IN_PROGRESS))
-    link.answer = _vehicle_answers(P.MAV_RESULT_TEMPORARILY_REJECTED, P.MAV_RESULT_ACCEPTED)
+        P.MAV_RESULT_TEMPORARILY_REJECTED, P.MAV_RESULT_ACCEPTED))
     rec = bridge.decide(1.0, link.clock())
     assert rec["executed"] == "LandASAP"
     assert rec["commands"] == [{"command": "MAV_CMD_NAV_LAND", "attempts": 2,
