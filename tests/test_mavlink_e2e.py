@@ -166,8 +166,13 @@ def test_mavproxy_routes_the_vehicle_to_the_bridge_and_a_second_client(in_proces
                                                                       tmp_path):
     mavproxy = _mavproxy()
     if mavproxy is None:
-        pytest.skip("MAVProxy is not installed (it is in the test extra: pip install "
-                    "-e '.[test]')")
+        # not in the test extra: MAVProxy's own requirements include OpenCV and VTK (650 MB),
+        # which routing does not use; .ci/run installs it without them
+        message = ("MAVProxy is not installed: pip install --no-deps 'MAVProxy>=1.8.70' "
+                   "pynmeagps defusedxml pyserial (what .ci/run does)")
+        if os.environ.get("UASCMA_REQUIRE_ORACLES", "") not in ("", "0"):
+            pytest.fail(f"UASCMA_REQUIRE_ORACLES is set but {message}", pytrace=False)
+        pytest.skip(message)
     from uascma.mavlink.vehicle import bound_address, connect
 
     log_path = tmp_path / "decisions.jsonl"
