@@ -82,7 +82,7 @@ def test_system_diagram_follows_the_executive():
     assert calls["__call__"][:3] == ["self.observe", "self.policy.actions", "self.act"]
     assert "self.updater.update" in calls["observe"]
     assert {"self._terminate", "self._landpract", "self._landasap", "sim.set_plan"} <= set(
-        calls["_execute"])
+        calls["execute_action"])
     assert "parachute_descent" in calls["_terminate"]
     assert "plan_landasap" in calls["_landasap"]
 

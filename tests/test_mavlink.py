@@ -287,7 +287,7 @@ def test_a_refusal_is_noop_and_the_next_decision_asks_again(pomdp):
                                  _vehicle_answers(P.MAV_RESULT_DENIED, P.MAV_RESULT_ACCEPTED))
     first = bridge.decide(1.0, link.clock())
     assert first["executed"] == "NoOp" and "DENIED after 1 attempt(s)" in first["note"]
-    assert bridge.ex._prev == ACTION_INDEX["NoOp"]  # the belief is filtered with the NoOp
+    assert bridge.ex.last_executed == ACTION_INDEX["NoOp"]  # the belief is filtered with the NoOp
     feed(bridge.telemetry, second(rul=50.0))
     again = bridge.decide(2.0, link.clock())
     assert again["executed"] == "LandPract" and again["note"] == ""

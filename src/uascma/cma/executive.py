@@ -267,7 +267,7 @@ class CMAExecutive:
 
     # ---- the hook ----
     def __call__(self, sim: Simulator, t_s: float) -> None:
-        if self._done:
+        if self.finished:
             return
         t0 = time.perf_counter()
         p = self.observe(t_s)
@@ -314,7 +314,7 @@ class CMAExecutive:
             self.masked += 1
             note = f"{chosen} not available in {p.flight_status}: NoOp"
             a = NOOP
-        r = self._execute(sim, p.t_s, a)
+        r = self.execute_action(sim, p.t_s, a)
         note = note or r.note
         d = Decision(p.t_s, STATE_NAMES[p.state], OBSERVATION_NAMES[p.observation],
                      STATE_NAMES[p.map_state], float(self.belief[p.map_state]), chosen,
@@ -324,8 +324,28 @@ class CMAExecutive:
         self._prev = r.executed
         return d
 
+    @property
+    def last_executed(self) -> int:
+        """The action (index into ``ACTIONS``) executed at the previous decision (NoOp before
+        the first): the one the next belief update predicts with."""
+        return self._prev
+
+    @property
+    def finished(self) -> bool:
+        """Whether a Terminate was carried out (no decision follows)."""
+        return self._done
+
+    def mark_finished(self) -> None:
+        """No decision follows (a Terminate was carried out by :meth:`execute_action`)."""
+        self._done = True
+
     # ---- the actions ----
-    def _execute(self, sim: Simulator, t_s: float, a: int) -> ActionResult:
+    def execute_action(self, sim: Simulator, t_s: float, a: int) -> ActionResult:
+        """Carry out action ``a`` decided at ``t_s`` on ``sim`` (the masked choice of
+        :meth:`act`): LandPract and LandASAP plan and fly to a site, Terminate opens the
+        parachute; a landing that cannot be carried out (or one that failed less than
+        ``retry_after_s`` ago) is executed as NoOp with a note. The extension point of an
+        executive that acts elsewhere than in a simulator (the MAVLink bridge sends commands)."""
         if a == NOOP:
             return ActionResult(NOOP)
         last = self._failed_at.get(a)
@@ -358,7 +378,7 @@ class CMAExecutive:
                               self.landing.config.parachute, wind_m_s=sim.wind_mean_m_s,
                               heightmap=sim.heightmap)
         self.parachute = d
-        self._done = True
+        self.mark_finished()
         sim.terminate(f"CMA Terminate: parachute, touchdown at "
                       f"({d.touchdown_m[0]:.1f}, {d.touchdown_m[1]:.1f}, {d.touchdown_m[2]:.1f}) m "
                       f"after {d.descent_time_s:.1f} s")

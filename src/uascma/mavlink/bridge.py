@@ -108,30 +108,27 @@ class BridgeExecutive(CMAExecutive):
         conditioned on flying."""
         if self.abstraction.latest() is not None:
             return super().observe(t_s)
-        predicted = self.updater.predict(self.belief, self._prev)
+        predicted = self.updater.predict(self.belief, self.last_executed)
         kept = predicted * FLYING_MASK
         base = kept if kept.sum() > 0.0 else predicted
         self.belief = base / base.sum()
         m = int(np.argmax(self.belief))
-        o = int(np.argmax(self.belief @ self.updater.observations[self._prev]))
+        o = int(np.argmax(self.belief @ self.updater.observations[self.last_executed]))
         fs = getattr(self.abstraction, "flight_status", STATE_NAMES[m].split("|")[0])
         self.pending = PendingDecision(float(t_s), m, o, fs, m)
         return self.pending
 
-    def _execute(self, sim, t_s: float, a: int) -> ActionResult:
+    def execute_action(self, sim, t_s: float, a: int) -> ActionResult:
+        """Send action ``a``'s commands; executed when the vehicle accepted one of them, else
+        NoOp with the reason as note (module docstring)."""
         if a == NOOP:
             return ActionResult(NOOP)
         done, note = self.commander.carry_out(ACTIONS[a], t_s)
         if not done:
             return ActionResult(NOOP, note)
         if a == TERMINATE:
-            self._done = True
+            self.mark_finished()
         return ActionResult(a)
-
-    @property
-    def finished(self) -> bool:
-        """Whether a Terminate was carried out (no decision follows)."""
-        return self._done
 
 
 # ---- carrying out an action -----------------------------------------------------------------
