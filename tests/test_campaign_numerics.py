@@ -83,19 +83,20 @@ def test_a_store_from_before_fingerprints_resumes_and_records_ours(tmp_path, spe
 @pytest.mark.skipif(platform.machine() not in ("x86_64", "AMD64"),
                     reason="forces OpenBLAS's x86 kernel set Prescott on the worker")
 def test_a_dask_worker_under_other_numerics_is_refused_before_its_results_are_stored(
-        tmp_path, spec):
+        tmp_path, spec, monkeypatch):
     pytest.importorskip("distributed")
-    import dask
     from dask.distributed import LocalCluster
 
     # a worker whose BLAS runs other kernels (SSE3's, which every x86-64 CPU has): its results
-    # could differ in the last bits, and its fingerprint says so. The variable must be set
-    # before the worker process imports NumPy (Dask's pre-spawn environment)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.OPENBLAS_CORETYPE": "Prescott"}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None) as cluster:
+    # could differ in the last bits, and its fingerprint says so. This process's fingerprint is
+    # fixed already (its NumPy is loaded); the worker processes, started fresh, inherit the
+    # variable and load their NumPy under it
+    assert numerics.fingerprint()["blas_core"] != "Katmai"
+    monkeypatch.setenv("OPENBLAS_CORETYPE", "Prescott")  # reported by OpenBLAS as Katmai
+    with LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                      dashboard_address=None) as cluster:
         with pytest.raises(UascmaError) as err:
             run_campaign(spec, tmp_path / "c", scheduler=cluster.scheduler_address)
     message = str(err.value)
-    assert "Dask worker" in message and "blas_core" in message
+    assert "Dask worker" in message and "blas_core" in message and "Katmai" in message
     assert _rows(tmp_path / "c") == []

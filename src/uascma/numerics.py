@@ -124,18 +124,17 @@ def _numpy_dispatch() -> list[str]:
 
 
 def _openblas_core() -> str:
-    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told)."""
+    """The kernel set of the OpenBLAS libraries loaded in this process (NumPy's; SciPy's
+    when it is loaded too: both read ``OPENBLAS_CORETYPE``), ``unknown`` if there is none. The
+    same whichever of them are loaded, so that a fingerprint does not depend on import order."""
     try:
         from threadpoolctl import threadpool_info
 
-        for info in threadpool_info():
-            if info.get("internal_api") == "openblas" and "numpy" in info.get("filepath", ""):
-                return str(info.get("architecture") or "unknown")
-            if info.get("user_api") == "blas":
-                return f"{info.get('internal_api')}:{info.get('architecture')}"
+        cores = sorted({str(info.get("architecture") or "unknown")
+                        for info in threadpool_info() if info.get("internal_api") == "openblas"})
     except Exception:
-        pass
-    return "unknown"
+        return "unknown"
+    return "+".join(cores) or "unknown"
 
 
 @cache
