@@ -52,7 +52,7 @@ def test_mode_values(monkeypatch):
         monkeypatch.setenv(numerics.ENV, value)
         assert numerics.mode() == expect
     monkeypatch.setenv(numerics.ENV, "fast")
-    with pytest.raises(UascmaError, match="UASCMA_NUMERICS=.fast."):
+    with pytest.raises(UascmaError, match=r"UASCMA_NUMERICS=.fast."):
         numerics.mode()
 
 

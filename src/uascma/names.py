@@ -41,7 +41,7 @@ DEFAULT_POMCP_PRIOR_VISITS = 20
 #: at the paper's 12 cells (docs/pomcp.md)
 DEFAULT_POMCP_EXPLORATION = 4.0
 
-#: What the CMA observes in a high-fidelity flight (docs/observations.md): ``synthetic``, the paper's flips
-#: of the true state at ``P_o``; ``estimated``, readings of the flight's own estimators
-#: (:mod:`uascma.hifi.diagnosis.estimators`, :mod:`uascma.cma.estimated`).
+#: What the CMA observes in a high-fidelity flight (docs/observations.md): ``synthetic``, the
+#: paper's flips of the true state at ``P_o``; ``estimated``, readings of the flight's own
+#: estimators (:mod:`uascma.hifi.diagnosis.estimators`, :mod:`uascma.cma.estimated`).
 OBSERVATION_MODES: tuple[str, ...] = ("synthetic", "estimated")

@@ -1,4 +1,5 @@
-"""Observations from the flight's own estimators (docs/observations.md): the ``estimated`` observation mode.
+"""Observations from the flight's own estimators: the ``estimated`` observation mode
+(docs/observations.md).
 
 In the paper's (synthetic) mode the observation is the true abstract state's observation
 flipped at random with probability ``1 - P_o`` (:class:`uascma.cma.abstraction.

@@ -161,8 +161,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
     exit status and reason, flight time, landing site, actions taken); ``observations``
     (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
-    observation mode (``observation="estimated"``, docs/observations.md; None: the fault config's), the
-    flight's per-factor observation accuracy in ``extra``.
+    observation mode (``observation="estimated"``, docs/observations.md; None: the fault
+    config's), the flight's per-factor observation accuracy in ``extra``.
     """
 
     flight_cfg = scenario_config(config, scenario)

@@ -19,8 +19,8 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    the motor margin, and hands the epoch's physics (:class:`uascma.hifi.diagnosis.epochs.Epoch`)
    to its observer, if it has one (the decision layer's abstraction to the MDP state and
    observation, :class:`uascma.cma.abstraction.Abstraction`, attached by the caller); in the
-   ``estimated`` observation mode (docs/observations.md) the epoch also carries what the flight's own
-   estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
+   ``estimated`` observation mode (docs/observations.md) the epoch also carries what the
+   flight's own estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
 Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
 draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
@@ -296,8 +296,8 @@ def opposite_rotor(k: int, n_rotors: int) -> int:
 IMM_COLUMNS_PREFIX = ("t_s", "map_mode")
 #: what ``uascma fly --json`` adds to the flight summary (docs/faults.md)
 FAULT_SUMMARY_KEYS = ("spall_time_s", "jam_time_s", "jam_detected_s", "detected_rotor")
-#: what it adds in the estimated observation mode (docs/observations.md): the mode and sensor quality (the
-#: monitor's) and the per-factor accuracy (the observer's, ``EpochObserver.summary``)
+#: what it adds in the estimated observation mode (docs/observations.md): the mode and sensor
+#: quality (the monitor's) and the per-factor accuracy (the observer's, ``EpochObserver.summary``)
 ESTIMATED_SUMMARY_KEYS = ("observation", "observation_accuracy", "sensor_quality")
 SECOND_FAULT_COLUMNS = ("t_s", "spall_m", "t_rul_s", "motor_margin", "reachability_margin",
                         "t_eod_s")
@@ -329,8 +329,8 @@ class FaultMonitor:
     ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
     paper's observations (the observer flips the true state with ``1 - P_o``), or
     ``estimated``: the monitor also runs the flight's estimators
-    (:mod:`uascma.hifi.diagnosis.estimators`, docs/observations.md) on their own random stream and puts
-    their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
+    (:mod:`uascma.hifi.diagnosis.estimators`, docs/observations.md) on their own random stream
+    and puts their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
     :class:`~uascma.hifi.diagnosis.epochs.Epoch` (``Epoch.estimate``), from which the observer
     reads the observation (:class:`uascma.cma.estimated.EstimatedObservation`). The estimators
     run on the reference path only (``compiled`` is forced to False).
