@@ -35,6 +35,13 @@ def _add_cma_args(p: argparse.ArgumentParser) -> None:
                         "(default 3)")
     p.add_argument("--seed", metavar="S", type=arg_int(0, 2**63 - 1), default=0,
                    help="the stream of a randomised policy (default 0)")
+    p.add_argument("--config", metavar="F", type=Path, default=None,
+                   help="hifi config whose map and mission frame the landing sites are in "
+                        "(default: the packaged Manhattan delivery)")
+    p.add_argument("--landing-sites", metavar="F", type=Path, default=None,
+                   help="rooftop landing-site CSV, in the packaged file's columns (default: "
+                        "the packaged Midtown sites); LandASAP lands at the nearest usable one "
+                        "within reach")
     p.add_argument("--json", action="store_true", help="print the session summary as JSON")
 
 
@@ -108,6 +115,12 @@ def _executive(args: argparse.Namespace):
     return make_executive(policy, pomdp, seed=args.seed)
 
 
+def _sites(args: argparse.Namespace):
+    from uascma.mavlink.landing import LandingSites
+
+    return LandingSites.load(args.config, args.landing_sites)
+
+
 def _settings(args: argparse.Namespace, **kw):
     from uascma.mavlink.bridge import BridgeSettings
     from uascma.mavlink.telemetry import VehicleIdentity
@@ -146,6 +159,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
     from uascma.mavlink.vehicle import bound_address, connect
 
     ex = _executive(args)
+    sites = _sites(args)
     settings = _settings(args, arm_commands=args.arm_commands, lockstep=args.lockstep,
                          ack_timeout_s=args.ack_timeout, retries=args.retries,
                          start_timeout_s=args.wait, max_time_s=args.max_time)
@@ -160,7 +174,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         addr = bound_address(conn)
         _say(f"bridge on {args.mavlink}" + (f" (bound to {addr[0]}:{addr[1]})" if addr else "")
              + (", lock-step" if args.lockstep else "") + ": waiting for the vehicle")
-        summary = Bridge(conn, ex, settings, log, say=_say, tlog=tlog).run()
+        summary = Bridge(conn, ex, settings, log, say=_say, tlog=tlog, sites=sites).run()
         ok = True
     finally:  # a session that never started leaves nothing; one that ran keeps its logs
         signal.signal(signal.SIGTERM, previous)
@@ -185,10 +199,11 @@ def cmd_replay(args: argparse.Namespace) -> int:
     from uascma.mavlink.replay import replay
 
     ex = _executive(args)
+    sites = _sites(args)
     log = DecisionLog(args.out)
     ok = False
     try:
-        summary = replay(args.tlog, ex, _settings(args), log,
+        summary = replay(args.tlog, ex, _settings(args), log, sites=sites,
                          say=lambda _t: None)  # every decision is printed below
         ok = True
     finally:

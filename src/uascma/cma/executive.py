@@ -46,7 +46,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -61,18 +61,12 @@ from uascma.hifi.contingency.parachute import parachute_descent
 from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
 from uascma.hifi.fault_flights import prepare_fault_flight
 from uascma.hifi.mission import N_STREAMS, summary_json
-from uascma.hifi.mission_cache import cached_sites, file_sha256
+from uascma.hifi.mission_cache import mission_sites
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.flight import FlightSettings, HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory
-from uascma.hifi.world.landing_sites import (
-    CastagnoSites,
-    RoofSites,
-    default_castagno_path,
-    usable_sites,
-)
 from uascma.io import atomic_open
 from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import (
@@ -521,15 +515,7 @@ def landing_context(cfg, mission, cache_dir, landing_config=None, *,
            with_planner)
     if key in _CONTEXTS:
         return _CONTEXTS[key]
-    city = mission.city
-    rules = {"castagno_sha256": file_sha256(default_castagno_path()),
-             "roof_sites": asdict(lc.roof_sites), "sites": asdict(lc.sites),
-             "clearance_m": cfg.planner.clearance_m,
-             "vertical_clearance_m": cfg.planner.vertical_clearance_m}
-    sites = cached_sites(mission, rules, lambda: usable_sites(
-        CastagnoSites(mission.frame, city, datum_offset_m=lc.sites.castagno_datum_offset_m
-                      ).sites() + RoofSites(city, lc.roof_sites).sites(),
-        city, lc.sites, cfg.planner.clearance_m, cfg.planner.vertical_clearance_m))
+    sites = mission_sites(mission, lc, cfg.planner.clearance_m, cfg.planner.vertical_clearance_m)
     db = load_or_build(Path(cache_dir) / "landpract", mission.plan, sites,
                        lambda: mission.city_planner, cfg.airframe, lc.landpract, lc.sites,
                        cfg.planner, cfg.wind.mean_m_s)

@@ -339,3 +339,25 @@ def cached_sites(mission: Mission, settings: dict[str, Any],
                                str(a["source"][i])) for i in range(n)]
 
     return load_or_build("sites", key, build, encode, decode)
+
+
+def mission_sites(mission: Mission, landing_config, clearance_m: float,
+                  vertical_clearance_m: float, castagno_path: str | Path | None = None
+                  ) -> list[LandingSite]:
+    """The mission's usable landing sites (:func:`uascma.hifi.world.landing_sites.usable_sites`
+    of the Castagno pads, from ``castagno_path`` or the packaged file, and the city's flat roofs)
+    under a :class:`uascma.hifi.contingency.config.LandingConfig` and the planner's clearances
+    (m); cached (:func:`cached_sites`). What the in-process LandASAP and the MAVLink bridge
+    choose from."""
+
+    lc = landing_config
+    path = Path(castagno_path) if castagno_path is not None else ls.default_castagno_path()
+    rules = {"castagno_sha256": file_sha256(path),
+             "roof_sites": asdict(lc.roof_sites), "sites": asdict(lc.sites),
+             "clearance_m": clearance_m, "vertical_clearance_m": vertical_clearance_m}
+    city = mission.city
+    return cached_sites(mission, rules, lambda: ls.usable_sites(
+        ls.CastagnoSites(mission.frame, city, path,
+                         datum_offset_m=lc.sites.castagno_datum_offset_m).sites()
+        + ls.RoofSites(city, lc.roof_sites).sites(),
+        city, lc.sites, clearance_m, vertical_clearance_m))

@@ -128,7 +128,7 @@ class BridgeExecutive(CMAExecutive):
             return ActionResult(NOOP, note)
         if a == TERMINATE:
             self.mark_finished()
-        return ActionResult(a)
+        return ActionResult(a, note)
 
 
 # ---- carrying out an action -----------------------------------------------------------------
@@ -136,25 +136,53 @@ class BridgeExecutive(CMAExecutive):
 class Commander:
     """Carries out an action: ``carry_out(action, t_s) -> (done, note)``; what it sent goes in
     :attr:`records` (one dict per command) and the time of the first command in
-    :attr:`first_out` (clock seconds, None if it sent nothing)."""
+    :attr:`first_out` (clock seconds, None if it sent nothing).
+
+    ``landing``: where LandASAP gets its site (``() -> (SiteChoice | None, why)``, set by the
+    bridge from :meth:`uascma.mavlink.landing.LandingSites.choose` on the latest telemetry;
+    None: no site database, land in place); the site of the decision is :attr:`site` (its
+    record) and why there is none :attr:`site_note`."""
 
     def __init__(self) -> None:
         self.records: list[dict[str, Any]] = []
         self.first_out: float | None = None
+        self.landing: Callable[[], tuple[Any, str]] | None = None
+        self.site: dict[str, Any] | None = None
+        self.site_note = ""
 
     def start_decision(self) -> None:
         """Forget the previous decision's commands."""
         self.records = []
         self.first_out = None
+        self.site = None
+        self.site_note = ""
+
+    def commands_for(self, action: str) -> tuple[tuple[P.Command, ...], Any]:
+        """The commands of ``action`` and, for a LandASAP at a site, the
+        :class:`uascma.mavlink.landing.SiteChoice` (:func:`uascma.mavlink.protocol.
+        land_at_site_commands`); a LandASAP without a site within reach lands in place, with
+        :attr:`site_note` saying why."""
+        if action != "LandASAP":
+            return P.action_commands(action), None
+        choice, why = (None, "no landing-site database") if self.landing is None \
+            else self.landing()
+        if choice is None:
+            self.site_note = f"no landing site: {why}; landing where it is"
+            return (P.LAND_IN_PLACE,), None
+        self.site = choice.record()
+        return P.land_at_site_commands(choice.lat_deg, choice.lon_deg, choice.altitude_m,
+                                       choice.cruise_altitude_m), choice
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:  # pragma: no cover
         """Carry out ``action`` (a name of ``ACTIONS``) decided at ``t_s``: whether it was
-        done, and the note saying why not."""
+        done, and the note saying why not (or, done, what it was short of: a LandASAP in
+        place)."""
         raise NotImplementedError
 
 
-def _commands_text(action: str) -> str:
-    return " then ".join(P.COMMAND_NAMES[c] for c, _ in P.ACTION_COMMANDS[action])
+def _commands_text(commands: tuple[P.Command, ...]) -> str:
+    return " then ".join(c.name + (f" ({c.message})" if c.frame is not None else "")
+                         for c in commands)
 
 
 class AdvisoryCommander(Commander):
@@ -166,17 +194,25 @@ class AdvisoryCommander(Commander):
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
         """Say and record what would be sent; never done."""
-        text = _commands_text(action)
+        commands, choice = self.commands_for(action)
+        text = _commands_text(commands) + ("" if choice is None else
+                                           f" to site {choice.site_id} ({choice.lat_deg:.7f}, "
+                                           f"{choice.lon_deg:.7f})")
         self.records.append({"advisory": text})
         self.say(f"t={t_s:g} s: advisory: {action} would send {text}")
         return False, f"advisory only: would send {text}"
 
 
 class LinkCommander(Commander):
-    """Sends each command as ``COMMAND_LONG`` to the vehicle, waits for its ``COMMAND_ACK``
-    (``ack_timeout_s``), resends with the confirmation counter raised on a missing or
-    temporarily-rejected acknowledgement (up to ``retries`` times), and stops at the first
-    command of the action that is accepted."""
+    """Sends each command as ``COMMAND_LONG`` or ``COMMAND_INT`` (:class:`uascma.mavlink.
+    protocol.Command`) to the vehicle, waits for its ``COMMAND_ACK`` (``ack_timeout_s``), resends
+    on a missing or temporarily-rejected acknowledgement (up to ``retries`` times; a
+    ``COMMAND_LONG`` with its confirmation counter raised), and stops at the first command of the
+    action that is accepted.
+
+    A LandASAP whose ``MAV_CMD_DO_REPOSITION`` was accepted (the vehicle refused the positioned
+    ``NAV_LAND``) is finished by :meth:`follow_up`: once the vehicle is over the pad (within the
+    site's radius) the land-in-place ``NAV_LAND`` is sent."""
 
     def __init__(self, conn, identity: VehicleIdentity, receive: Callable[[float], Any],
                  clock: Callable[[], float], ack_timeout_s: float, retries: int,
@@ -185,20 +221,30 @@ class LinkCommander(Commander):
         self.conn, self.identity, self.receive, self.clock = conn, identity, receive, clock
         self.ack_timeout_s, self.retries = ack_timeout_s, retries
         self.target_component = target_component
+        #: the site a reposition is flying to (a SiteChoice), until its landing is accepted
+        self.approach: Any = None
 
-    def _send(self, command: int, params: tuple[float, ...]) -> tuple[int | None, int]:
+    def _transmit(self, c: P.Command, attempt: int) -> None:
+        mav, sysid, comp = self.conn.mav, self.identity.system_id, self.target_component
+        if c.frame is None:
+            mav.command_long_send(sysid, comp, c.command, attempt, *c.params)
+        else:
+            mav.command_int_send(sysid, comp, c.frame, c.command, 0, 0, *c.params, c.x, c.y,
+                                 c.z)
+
+    def _send(self, c: P.Command) -> tuple[int | None, int]:
         for attempt in range(self.retries + 1):
             if self.first_out is None:
                 self.first_out = self.clock()
-            self.conn.mav.command_long_send(self.identity.system_id, self.target_component,
-                                            command, attempt, *params)
+            self._transmit(c, attempt)
             deadline = self.clock() + self.ack_timeout_s
             while True:
                 left = deadline - self.clock()
                 if left <= 0:
                     break
                 msg = self.receive(left)
-                if msg is None or msg.get_type() != "COMMAND_ACK" or int(msg.command) != command:
+                if msg is None or msg.get_type() != "COMMAND_ACK" or \
+                        int(msg.command) != c.command:
                     continue
                 result = int(msg.result)
                 if result == P.MAV_RESULT_IN_PROGRESS:
@@ -209,18 +255,57 @@ class LinkCommander(Commander):
                 return result, attempt + 1
         return None, self.retries + 1
 
+    def _try(self, commands: tuple[P.Command, ...]) -> tuple[P.Command | None, list[str]]:
+        """Send ``commands`` in order until one is accepted (recorded); returns it (or None)
+        and why the others were not."""
+        why = []
+        for c in commands:
+            result, attempts = self._send(c)
+            text = "no acknowledgement" if result is None else P.MAV_RESULT[result]
+            rec: dict[str, Any] = {"command": c.name, "attempts": attempts, "result": text}
+            if c.frame is not None:
+                rec["message"] = c.message
+            self.records.append(rec)
+            if result == P.MAV_RESULT_ACCEPTED:
+                return c, why
+            why.append(f"{c.name}{' (' + c.message + ')' if c.frame is not None else ''}: "
+                       f"{text} after {attempts} attempt(s)")
+        return None, why
+
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
         """Send the action's commands in order until one is accepted."""
-        why = []
-        for command, params in P.ACTION_COMMANDS[action]:
-            result, attempts = self._send(command, params)
-            text = "no acknowledgement" if result is None else P.MAV_RESULT[result]
-            self.records.append({"command": P.COMMAND_NAMES[command], "attempts": attempts,
-                                 "result": text})
-            if result == P.MAV_RESULT_ACCEPTED:
-                return True, ""
-            why.append(f"{P.COMMAND_NAMES[command]}: {text} after {attempts} attempt(s)")
-        return False, f"{action} not carried out ({'; '.join(why)}): NoOp"
+        commands, choice = self.commands_for(action)
+        if action == "Terminate":
+            self.approach = None
+        done, why = self._try(commands)
+        if done is None:
+            return False, f"{action} not carried out ({'; '.join(why)}): NoOp"
+        if choice is not None and done.command == P.MAV_CMD_DO_REPOSITION:
+            self.approach = choice
+            return True, (f"{'; '.join(why)}: repositioning to site {choice.site_id}, the "
+                          "landing follows over the pad")
+        if choice is not None and done is P.LAND_IN_PLACE:
+            return True, f"{'; '.join(why)}: landing where it is"
+        return True, self.site_note
+
+    def follow_up(self, position: dict[str, float] | None) -> str:
+        """The second half of a LandASAP by reposition: once ``position`` (the telemetry's) is
+        within the site's radius of it, send the land-in-place ``NAV_LAND``; returns a note
+        (empty when there was nothing to do)."""
+        site = self.approach
+        if site is None or not position:
+            return ""
+        from uascma.mavlink.landing import horizontal_distance_m
+
+        d = horizontal_distance_m(position["lat_deg"], position["lon_deg"], site.lat_deg,
+                                  site.lon_deg)
+        if d > site.radius_m:
+            return ""
+        done, why = self._try((P.LAND_IN_PLACE,))
+        if done is None:
+            return f"over site {site.site_id}: {'; '.join(why)}"
+        self.approach = None
+        return f"over site {site.site_id} ({d:.1f} m from its centre): landing"
 
 
 # ---- the decision log -----------------------------------------------------------------------
@@ -288,14 +373,17 @@ class Bridge:
     :func:`make_executive` builds one); ``log``: a :class:`DecisionLog`; ``say``: where the
     one-line reports go; ``tlog``: an open binary file that receives every message the bridge
     reads, as a telemetry log (``.tlog``: an 8-byte big-endian microsecond time stamp before
-    each message as pymavlink encoded it).
+    each message as pymavlink encoded it); ``sites``: the
+    :class:`uascma.mavlink.landing.LandingSites` LandASAP chooses its site from (None: LandASAP
+    lands where the vehicle is).
     """
 
     def __init__(self, conn, executive: BridgeExecutive, settings: BridgeSettings,
                  log: DecisionLog, *, say: Callable[[str], None] = print, tlog=None,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, sites=None) -> None:
         self.conn, self.ex, self.settings, self.log = conn, executive, settings, log
         self.say, self.tlog, self.clock = say, tlog, clock
+        self.sites = sites
         self.source: TelemetrySource = executive.abstraction  # type: ignore[assignment]
         self.telemetry = Telemetry(settings.identity, settings.battery_health, settings.gap_s)
         if settings.arm_commands:
@@ -303,9 +391,24 @@ class Bridge:
                                                 settings.ack_timeout_s, settings.retries)
         else:
             executive.commander = AdvisoryCommander(say)
+        self.attach(executive.commander)
         self.latencies_s: list[float] = []
         self._last_heartbeat = -math.inf
         self._t0: float | None = None
+
+    def attach(self, commander: Commander) -> None:
+        """Give ``commander`` LandASAP's site choice on this bridge's telemetry (none without
+        a site database)."""
+        if self.sites is None:
+            commander.landing = None
+            return
+        tel = self.telemetry
+
+        def landing():
+            now = self.clock()
+            fresh = tel.position if tel.fresh("position", now) else None
+            return self.sites.choose(fresh, tel.t_eod_s(now))
+        commander.landing = landing
 
     # ---- the link ----
     def _read(self, timeout: float):
@@ -384,7 +487,11 @@ class Bridge:
         row = tel.row(t_s, self.clock())
         self.source.row = row
         self.source.flight_status = tel.flight_status()
-        self.ex.commander.start_decision()
+        cmd = self.ex.commander
+        cmd.start_decision()
+        follow = getattr(cmd, "follow_up", None)
+        landing_note = follow(tel.position if tel.fresh("position", self.clock()) else None) \
+            if follow is not None else ""
         n = len(self.ex.decisions)
         self.ex(None, t_s)
         if len(self.ex.decisions) == n:
@@ -405,10 +512,16 @@ class Bridge:
         rec = {"t_s": d.t_s, "state": d.state, "observation": d.observation,
                "map_state": d.map_state, "p_map": round(d.p_map, 6), "chosen": d.chosen,
                "executed": d.executed, "note": d.note, "telemetry": obs,
-               "commands": list(self.ex.commander.records), "latency_s": round(latency, 6)}
+               "commands": list(cmd.records), "latency_s": round(latency, 6)}
+        if cmd.site is not None:
+            rec["landing_site"] = cmd.site
+        if landing_note:
+            rec["landing"] = landing_note
+            self.say(f"t={d.t_s:g} s: LandASAP {landing_note}")
         self.log.write(rec)
         if d.chosen != "NoOp" or d.note:
-            self.say(f"t={d.t_s:g} s {d.observation}: {d.chosen} -> executed {d.executed}"
+            at = "" if cmd.site is None else f" at site {cmd.site['id']}"
+            self.say(f"t={d.t_s:g} s {d.observation}: {d.chosen} -> executed {d.executed}{at}"
                      + (f" ({d.note})" if d.note else ""))
         return rec
 

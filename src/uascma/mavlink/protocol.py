@@ -9,8 +9,14 @@ the parsing, mapping and checking code imports without it and the command line s
 - NoOp: nothing (the mission goes on);
 - LandPract: ``MAV_CMD_DO_LAND_START`` (switch the mission to its landing sequence: the landing
   plan uploaded with the delivery);
-- LandASAP: ``MAV_CMD_NAV_LAND`` with latitude and longitude NaN (land at the nearest safe site
-  the vehicle knows; ArduPilot and PX4 land where they are);
+- LandASAP: at the landing site the bridge chose (:mod:`uascma.mavlink.landing`),
+  :func:`land_at_site_commands`: ``MAV_CMD_NAV_LAND`` as ``COMMAND_INT`` in
+  ``MAV_FRAME_GLOBAL_RELATIVE_ALT`` with the site's latitude and longitude (degE7), else
+  ``MAV_CMD_DO_REPOSITION`` to the site (the bridge sends the land-in-place ``NAV_LAND`` once the
+  vehicle is over the pad), else the land-in-place command; without a site within reach only
+  the land-in-place command: ``MAV_CMD_NAV_LAND`` (``COMMAND_LONG``) with latitude and
+  longitude NaN (ArduPilot and PX4 land where they are; the simulator at the nearest safe site
+  it knows);
 - Terminate: ``MAV_CMD_DO_FLIGHTTERMINATION`` (param1 = 1), then, if that is refused,
   ``MAV_CMD_DO_PARACHUTE`` with ``PARACHUTE_RELEASE``.
 
@@ -27,6 +33,7 @@ is absent.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 # ---- message-set numbers (MAVLink common / ardupilotmega) ----------------------------------
 MAV_TYPE = {"GENERIC": 0, "FIXED_WING": 1, "QUADROTOR": 2, "GCS": 6, "HEXAROTOR": 13,
@@ -51,11 +58,13 @@ MAV_SEVERITY_WARNING = 4
 MAV_SEVERITY_INFO = 6
 
 MAV_CMD_NAV_LAND = 21
+MAV_CMD_DO_REPOSITION = 192
 MAV_CMD_DO_LAND_START = 189
 MAV_CMD_DO_FLIGHTTERMINATION = 185
 MAV_CMD_DO_PARACHUTE = 208
 PARACHUTE_RELEASE = 2
 COMMAND_NAMES = {MAV_CMD_NAV_LAND: "MAV_CMD_NAV_LAND",
+                 MAV_CMD_DO_REPOSITION: "MAV_CMD_DO_REPOSITION",
                  MAV_CMD_DO_LAND_START: "MAV_CMD_DO_LAND_START",
                  MAV_CMD_DO_FLIGHTTERMINATION: "MAV_CMD_DO_FLIGHTTERMINATION",
                  MAV_CMD_DO_PARACHUTE: "MAV_CMD_DO_PARACHUTE"}
@@ -77,8 +86,75 @@ ACTION_COMMANDS: dict[str, tuple[tuple[int, tuple[float, ...]], ...]] = {
                   (MAV_CMD_DO_PARACHUTE, (float(PARACHUTE_RELEASE), 0.0, 0.0, 0.0, 0.0, 0.0,
                                           0.0))),
 }
-#: the action a command carries out (the simulated vehicle's and the replay's reading)
+#: the action a command carries out (the simulated vehicle's and the replay's reading); a
+#: reposition is the first half of a LandASAP at a site (:func:`land_at_site_commands`)
 COMMAND_ACTION = {cmd: action for action, cmds in ACTION_COMMANDS.items() for cmd, _ in cmds}
+COMMAND_ACTION[MAV_CMD_DO_REPOSITION] = "LandASAP"
+
+# ---- LandASAP at a site: COMMAND_INT ----------------------------------------------------------
+#: ``COMMAND_INT``'s frame for a position: latitude and longitude in ``x``, ``y`` (degE7), the
+#: altitude ``z`` in metres above the home position (the ``_INT`` variant, 6, is deprecated in
+#: current MAVLink; its meaning in ``COMMAND_INT`` is the same)
+MAV_FRAME_GLOBAL_RELATIVE_ALT = 3
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT = 6
+#: ``MAV_CMD_DO_REPOSITION`` param2: switch to the mode that flies to the position (ArduPilot
+#: GUIDED, PX4 Hold)
+MAV_DO_REPOSITION_FLAGS_CHANGE_MODE = 1
+
+
+@dataclass(frozen=True)
+class Command:
+    """One command as sent: ``COMMAND_LONG`` (``frame`` None; ``params`` are param1-7) or
+    ``COMMAND_INT`` in ``frame`` (``params`` param1-4, ``x`` and ``y`` degE7, ``z`` m)."""
+
+    command: int
+    params: tuple[float, ...]
+    frame: int | None = None
+    x: int = 0
+    y: int = 0
+    z: float = 0.0
+
+    @property
+    def name(self) -> str:
+        """The command's MAVLink name."""
+        return COMMAND_NAMES[self.command]
+
+    @property
+    def message(self) -> str:
+        """``COMMAND_LONG`` or ``COMMAND_INT``."""
+        return "COMMAND_LONG" if self.frame is None else "COMMAND_INT"
+
+
+def action_commands(action: str) -> tuple[Command, ...]:
+    """The ``COMMAND_LONG`` commands of :data:`ACTION_COMMANDS` for ``action``."""
+    return tuple(Command(c, p) for c, p in ACTION_COMMANDS[action])
+
+
+def deg_e7(deg: float) -> int:
+    """Degrees as MAVLink's integer degE7 (the nearest integer of 1e7 x degrees: 1.1 cm of
+    latitude)."""
+    return round(float(deg) * 1e7)
+
+
+#: LandASAP's last resort: land where the vehicle is
+LAND_IN_PLACE = Command(MAV_CMD_NAV_LAND, ACTION_COMMANDS["LandASAP"][0][1])
+
+
+def land_at_site_commands(lat_deg: float, lon_deg: float, site_altitude_m: float,
+                          cruise_altitude_m: float) -> tuple[Command, ...]:
+    """LandASAP at the site (``lat_deg``, ``lon_deg``; pad ``site_altitude_m`` above the home
+    level), tried in order: ``MAV_CMD_NAV_LAND`` as ``COMMAND_INT`` (param4 yaw NaN: the
+    vehicle's own; ``z`` the pad's altitude), then ``MAV_CMD_DO_REPOSITION`` to the site at
+    ``cruise_altitude_m`` (param1 -1: the default speed; param2 change mode; yaw NaN), then
+    :data:`LAND_IN_PLACE` (``COMMAND_LONG``)."""
+    x, y = deg_e7(lat_deg), deg_e7(lon_deg)
+    frame = MAV_FRAME_GLOBAL_RELATIVE_ALT
+    return (Command(MAV_CMD_NAV_LAND, (0.0, 0.0, 0.0, math.nan), frame, x, y,
+                    float(site_altitude_m)),
+            Command(MAV_CMD_DO_REPOSITION, (-1.0, float(MAV_DO_REPOSITION_FLAGS_CHANGE_MODE),
+                                            0.0, math.nan), frame, x, y,
+                    float(cruise_altitude_m)),
+            LAND_IN_PLACE)
 
 # ---- flight modes -----------------------------------------------------------------------------
 #: ArduCopter's custom modes the bridge reads (``mode_name`` shows the rest by number)
@@ -148,5 +224,6 @@ def flight_status(family: str, mode: str, landing_accepted: str | None) -> str:
     return "N"
 
 
-__all__ = ["ACTION_COMMANDS", "COMMAND_ACTION", "COMMAND_NAMES", "LOCKSTEP_TEXT", "MAV_RESULT",
-           "MAV_TYPE", "NAMED_VALUES", "autopilot_family", "flight_status", "mode_name"]
+__all__ = ["ACTION_COMMANDS", "COMMAND_ACTION", "COMMAND_NAMES", "LAND_IN_PLACE", "LOCKSTEP_TEXT",
+           "MAV_RESULT", "MAV_TYPE", "NAMED_VALUES", "Command", "action_commands",
+           "autopilot_family", "deg_e7", "flight_status", "land_at_site_commands", "mode_name"]

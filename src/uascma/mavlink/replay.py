@@ -40,8 +40,13 @@ class LogCommander(Commander):
         self.system_id = 1
 
     def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
-        """Done when the window holds the vehicle's acceptance of one of the commands."""
-        wanted = {c for c, _ in P.ACTION_COMMANDS[action]}
+        """Done when the window holds the vehicle's acceptance of one of the commands (for a
+        LandASAP: a landing or a reposition, whatever its position; the site the bridge would
+        have chosen goes in the decision log)."""
+        commands, _choice = self.commands_for(action)
+        wanted = {c.command for c in commands}
+        if action == "LandASAP":
+            wanted |= {P.MAV_CMD_NAV_LAND, P.MAV_CMD_DO_REPOSITION}
         for m in self.window:
             if m.get_type() == "COMMAND_ACK" and int(m.command) in wanted and \
                     int(m.get_srcSystem()) == self.system_id:
@@ -49,8 +54,8 @@ class LogCommander(Commander):
                 self.records.append({"command": P.COMMAND_NAMES[int(m.command)],
                                      "result": res, "from": "log"})
                 if int(m.result) == P.MAV_RESULT_ACCEPTED:
-                    return True, ""
-        text = " then ".join(P.COMMAND_NAMES[c] for c, _ in P.ACTION_COMMANDS[action])
+                    return True, self.site_note
+        text = " then ".join(c.name for c in commands)
         self.records.append({"advisory": text})
         return False, f"not in the log: would send {text}"
 
@@ -124,9 +129,10 @@ class _Clock:
 
 
 def replay(path, executive: BridgeExecutive, settings: BridgeSettings, log: DecisionLog, *,
-           say=print) -> dict[str, Any]:
+           say=print, sites=None) -> dict[str, Any]:
     """Replay the log at ``path`` through the executive; returns the session summary (the
-    decisions are in ``log`` and ``executive.decisions``)."""
+    decisions are in ``log`` and ``executive.decisions``). ``sites``: the
+    :class:`uascma.mavlink.landing.LandingSites` a LandASAP's site is chosen from, as live."""
     ident = settings.identity
 
     def from_vehicle(m) -> bool:
@@ -154,8 +160,9 @@ def replay(path, executive: BridgeExecutive, settings: BridgeSettings, log: Deci
     clock = _Clock()
     commander = LogCommander()
     commander.system_id = ident.system_id
-    bridge = Bridge(None, executive, settings, log, say=say, clock=clock)
+    bridge = Bridge(None, executive, settings, log, say=say, clock=clock, sites=sites)
     executive.commander = commander
+    bridge.attach(commander)
     tel = bridge.telemetry
     stream = _Lookahead(iter_tlog(Path(path)))
     t0 = next_epoch = None

@@ -196,6 +196,7 @@ class Telemetry:
                              "relative_alt_m": int(m.relative_alt) / 1000.0,
                              "vn_m_s": int(m.vx) / 100.0, "ve_m_s": int(m.vy) / 100.0,
                              "vd_m_s": int(m.vz) / 100.0}
+            self.received_at["position"] = now
         elif kind == "NAMED_VALUE_FLOAT":
             if not self._from_vehicle(src):
                 return None
@@ -260,8 +261,8 @@ class Telemetry:
         return P.flight_status(self.family, self.mode, self.landing_accepted)
 
     def fresh(self, name: str, now: float) -> bool:
-        """Whether the value ``name`` (a prognosis value, or ``time_remaining_s``) arrived at
-        most the gap limit before ``now``: an older one counts as missing."""
+        """Whether the value ``name`` (a prognosis value, ``time_remaining_s`` or ``position``)
+        arrived at most the gap limit before ``now``: an older one counts as missing."""
         at = self.received_at.get(name)
         return at is not None and now - at <= self.gap_s
 
