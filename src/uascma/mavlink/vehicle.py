@@ -29,6 +29,7 @@ answered ``UNSUPPORTED``; a second command in the same second ``DENIED`` (one de
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from typing import Any
@@ -212,26 +213,65 @@ class MavlinkVehicle:
             self._last_heartbeat = now
             self.heartbeat()
 
+    def _site_at(self, msg):
+        """The landing site a positioned ``COMMAND_INT`` ``NAV_LAND`` points at: the executive's
+        usable site nearest to it, if the point is within that site's radius; else None."""
+        if int(msg.frame) not in (P.MAV_FRAME_GLOBAL_RELATIVE_ALT,
+                                  P.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT):
+            return None
+        sites = self.flight.executive.landing.sites
+        if not sites:
+            return None
+        x, y = self.frame.to_local(int(msg.y) * 1e-7, int(msg.x) * 1e-7)
+        d = np.hypot(np.array([s.x_m for s in sites]) - float(x),
+                     np.array([s.y_m for s in sites]) - float(y))
+        k = int(np.argmin(d))
+        return sites[k] if d[k] <= sites[k].radius_m else None
+
+    def _act(self, action: str, site=None):
+        """The executive's decision of this second: ``action``; a LandASAP at ``site`` chooses
+        among that site only (planned around the buildings as the executive's own)."""
+        ex = self.flight.executive
+        if site is None:
+            return ex.act(self.flight.sim, ACTION_INDEX[action])
+        landing = ex.landing
+        ex.landing = dataclasses.replace(landing, sites=[site])
+        try:
+            return ex.act(self.flight.sim, ACTION_INDEX[action])
+        finally:
+            ex.landing = landing
+
     def _command(self, msg, t_s: float) -> None:
-        """Answer a ``COMMAND_LONG`` addressed to this vehicle."""
+        """Answer a ``COMMAND_LONG`` or ``COMMAND_INT`` addressed to this vehicle: a
+        ``COMMAND_INT`` ``NAV_LAND`` lands at the site it points at (refused when it points at
+        no usable site); other ``COMMAND_INT`` commands (a reposition) are not supported."""
         from uascma.model.states import ACTIONS
 
         sysid = self.conn.mav.srcSystem
         if int(msg.target_system) not in (0, sysid) or int(msg.target_component) not in (0, 1):
             return
         cmd = int(msg.command)
+        positioned = msg.get_type() == "COMMAND_INT"
         action = P.COMMAND_ACTION.get(cmd)
+        if positioned and cmd != P.MAV_CMD_NAV_LAND:
+            action = None
+        key = (cmd, positioned)
         ex = self.flight.executive
+        site = self._site_at(msg) if positioned and action is not None else None
         if action is None:
             result = P.MAV_RESULT_UNSUPPORTED
-        elif cmd in self._acted:
-            result = self._acted[cmd]  # a resend of a command carried out: the same answer
+        elif key in self._acted:
+            result = self._acted[key]  # a resend of a command carried out: the same answer
         elif ex.pending is None:
             result = P.MAV_RESULT_DENIED  # this second's decision is taken already
+        elif positioned and site is None:
+            result = P.MAV_RESULT_DENIED
+            self.statustext("NAV_LAND: no landing site at that position",
+                            P.MAV_SEVERITY_WARNING)
         else:
-            d = ex.act(self.flight.sim, ACTION_INDEX[action])
+            d = self._act(action, site)
             result = P.MAV_RESULT_ACCEPTED if d.executed == action else P.MAV_RESULT_DENIED
-            self._acted[cmd] = result
+            self._acted[key] = result
             self.commands.append((t_s, action, P.MAV_RESULT[result]))
             if d.note:
                 self.statustext(f"{action}: {d.note}"[:50], P.MAV_SEVERITY_WARNING)
@@ -251,7 +291,7 @@ class MavlinkVehicle:
                 continue
             kind = msg.get_type()
             src = (int(msg.get_srcSystem()), int(msg.get_srcComponent()))
-            if kind == "COMMAND_LONG":
+            if kind in ("COMMAND_LONG", "COMMAND_INT"):
                 self._command(msg, t_s)
             elif kind == "TIMESYNC" and src == self.bridge and int(msg.tc1) != 0 \
                     and int(msg.ts1) == ts1:
