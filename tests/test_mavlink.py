@@ -74,7 +74,7 @@ class FakeLink:
     def write(self, buf) -> None:
         for m in self._sent_dec.parse_buffer(bytes(buf)) or []:
             self.sent.append(m)
-            if m.get_type() == "COMMAND_LONG" and self.answer is not None:
+            if m.get_type() in ("COMMAND_LONG", "COMMAND_INT") and self.answer is not None:
                 for reply in self.answer(m):
                     self.incoming.insert(0, (self.clock.now, reply))
 
@@ -596,3 +596,228 @@ def test_the_simulated_vehicle_answers_commands_as_the_executive_carried_them_ou
     assert command(400) == P.MAV_RESULT_UNSUPPORTED  # arm/disarm: not the CMA's
     assert flight.executive.acted == ["LandPract", "LandASAP"]
     assert v.commands == [(1.0, "LandPract", "DENIED"), (1.0, "LandASAP", "ACCEPTED")]
+
+
+# ---- LandASAP at the nearest usable site within reach ------------------------------------------
+
+FRAME_ORIGIN = (40.75, -73.99)  # lat, lon of the local frame of the test sites
+
+
+def _sites(*placed):
+    """A LandingSites database of sites ``(id, x_m, y_m, altitude_m, risk)`` (radius 5 m)."""
+    from uascma.hifi.contingency.config import default_landing_config
+    from uascma.hifi.world.city import LocalFrame
+    from uascma.hifi.world.landing_sites import LandingSite
+    from uascma.mavlink.landing import LandingSites
+
+    lc = default_landing_config()
+    sites = [LandingSite(i, x, y, alt, 5.0, risk, 0, "test") for i, x, y, alt, risk in placed]
+    return LandingSites(LocalFrame(*FRAME_ORIGIN), sites, lc.footprint,
+                        lc.sites.touchdown_height_m)
+
+
+def _position(db, x_m: float, y_m: float, alt_m: float = 60.0, ve: float = 0.0,
+              vn: float = 0.0) -> dict:
+    lon, lat = db.frame.to_lonlat(x_m, y_m)
+    return {"lat_deg": float(lat), "lon_deg": float(lon), "relative_alt_m": alt_m,
+            "ve_m_s": ve, "vn_m_s": vn}
+
+
+def test_landasap_chooses_the_nearest_usable_site_within_reach():
+    db = _sites(("far", 900.0, 0.0, 20.0, 0.1), ("near", 0.0, -300.0, 20.0, 0.5),
+                ("nearest", 150.0, 150.0, 20.0, 0.5))
+    choice, why = db.choose(_position(db, 0.0, 0.0), 300.0)
+    assert why == "" and choice.site_id == "nearest"
+    assert choice.distance_m == pytest.approx(math.hypot(150.0, 150.0), abs=0.01)
+    assert choice.sites_in_reach == 3 and choice.distance_m <= choice.reach_m
+    # the reachable range: the footprint at T_EOD, never beyond the top speed times T_EOD
+    assert choice.reach_m <= db.footprint.max_speed_m_s * 300.0 + 1e-6
+    lon, lat = db.frame.to_lonlat(150.0, 150.0)
+    assert (choice.lat_deg, choice.lon_deg) == pytest.approx((float(lat), float(lon)), abs=1e-9)
+    assert 0.0 < choice.reachability_margin < 1.0
+    assert choice.cruise_altitude_m == 60.0  # above the roof already: the same altitude
+    rec = choice.record()
+    assert {"id", "lat_deg", "lon_deg", "distance_m", "reach_m"} <= set(rec)
+
+
+def test_a_site_farther_than_the_range_is_never_chosen():
+    db = _sites(("beyond", 400.0, 0.0, 20.0, 0.0))
+    t_eod = 30.0  # 270 m at the 9 m/s top speed: 400 m is out of reach
+    assert 400.0 > db.footprint.max_speed_m_s * t_eod
+    choice, why = db.choose(_position(db, 0.0, 0.0), t_eod)
+    assert choice is None
+    assert why.startswith("no usable landing site within reach (reach ")
+    # at T_EOD 45 s: out of reach from rest (it takes 4.5 s to reach 9 m/s: 385 m), within
+    # reach flying towards it at top speed (405 m), and never beyond 9 m/s x T_EOD
+    assert db.choose(_position(db, 0.0, 0.0), 45.0)[0] is None
+    choice, _ = db.choose(_position(db, 0.0, 0.0, ve=9.0), 45.0)
+    assert choice is not None and choice.site_id == "beyond"
+    assert choice.distance_m <= choice.reach_m <= 9.0 * 45.0 + 1e-6
+    assert db.choose(None, 300.0) == (None, "no position from the vehicle")
+    assert db.choose(_position(db, 0.0, 0.0), None) == (None, "no T_EOD")
+
+
+def test_deg_e7_rounds_to_the_nearest_integer():
+    assert P.deg_e7(40.74896451) == 407489645
+    assert P.deg_e7(40.74896456) == 407489646
+    assert P.deg_e7(-73.99067099) == -739906710
+    assert P.deg_e7(0.0) == 0 and P.deg_e7(-90.0) == -900000000
+
+
+def _position_frames(db, x_m: float, y_m: float, alt_m: float = 60.0) -> bytes:
+    pos = _position(db, x_m, y_m, alt_m)
+    return VEHICLE.global_position_int_encode(
+        0, P.deg_e7(pos["lat_deg"]), P.deg_e7(pos["lon_deg"]), round(alt_m * 1000),
+        round(alt_m * 1000), 0, 0, 0, 65535).pack(VEHICLE)
+
+
+def _landasap_bridge(pomdp, db, answer, **kw) -> tuple[Bridge, FakeLink]:
+    link = FakeLink(Clock(), answer=answer)
+    bridge = Bridge(link, make_executive(Always("LandASAP"), pomdp),
+                    BridgeSettings(arm_commands=True, ack_timeout_s=0.5, retries=1, **kw),
+                    DecisionLog(None), say=lambda _t: None, clock=link.clock, sites=db)
+    feed(bridge.telemetry, second(rul=50.0) + _position_frames(db, 0.0, 0.0))
+    return bridge, link
+
+
+def test_landasap_is_nav_land_as_command_int_at_the_site(pomdp):
+    db = _sites(("roof", 100.0, 50.0, 30.0, 0.2))
+    bridge, link = _landasap_bridge(pomdp, db, _vehicle_answers(P.MAV_RESULT_ACCEPTED))
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "LandASAP" and rec["note"] == ""
+    sent = [m for m in link.sent if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")]
+    assert len(sent) == 1 and sent[0].get_type() == "COMMAND_INT"
+    m = sent[0]
+    lon, lat = db.frame.to_lonlat(100.0, 50.0)
+    assert (m.command, m.frame) == (P.MAV_CMD_NAV_LAND, P.MAV_FRAME_GLOBAL_RELATIVE_ALT)
+    assert (m.x, m.y) == (round(float(lat) * 1e7), round(float(lon) * 1e7))
+    assert math.isnan(m.param4) and m.z == pytest.approx(30.0)
+    assert (m.target_system, m.target_component) == (1, 1)
+    assert rec["commands"] == [{"command": "MAV_CMD_NAV_LAND", "attempts": 1,
+                                "result": "ACCEPTED", "message": "COMMAND_INT"}]
+    site = rec["landing_site"]
+    assert site["id"] == "roof" and site["lat_deg"] == round(float(lat), 7)
+    assert site["distance_m"] == pytest.approx(math.hypot(100.0, 50.0), abs=0.01)
+    assert site["distance_m"] <= site["reach_m"]
+    assert bridge.telemetry.flight_status() == "ELASAP"
+
+
+def test_a_refused_command_int_falls_back_to_reposition_then_land_over_the_pad(pomdp):
+    db = _sites(("roof", 100.0, 50.0, 30.0, 0.2))
+    bridge, link = _landasap_bridge(pomdp, db, _vehicle_answers(
+        P.MAV_RESULT_UNSUPPORTED, P.MAV_RESULT_ACCEPTED, P.MAV_RESULT_ACCEPTED))
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "LandASAP"
+    assert [(c["command"], c["result"]) for c in rec["commands"]] == [
+        ("MAV_CMD_NAV_LAND", "UNSUPPORTED"), ("MAV_CMD_DO_REPOSITION", "ACCEPTED")]
+    assert "repositioning to site roof" in rec["note"]
+    repo = [m for m in link.sent if m.get_type() == "COMMAND_INT"][-1]
+    assert repo.command == P.MAV_CMD_DO_REPOSITION and repo.param1 == -1.0
+    assert repo.param2 == P.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE and math.isnan(repo.param4)
+    assert repo.z == pytest.approx(60.0)  # the vehicle's altitude, above the 31 m touchdown
+    assert bridge.telemetry.flight_status() == "ELASAP"  # the accepted reposition
+    # on the way: nothing more is sent
+    feed(bridge.telemetry, second(rul=50.0) + _position_frames(db, 60.0, 30.0), link.clock())
+    rec = bridge.decide(2.0, link.clock())
+    assert "landing" not in rec and not [c for c in rec["commands"]
+                                         if c["command"] == "MAV_CMD_NAV_LAND"]
+    # over the pad (within its radius): the land-in-place NAV_LAND
+    feed(bridge.telemetry, second(rul=50.0) + _position_frames(db, 102.0, 51.0), link.clock())
+    rec = bridge.decide(3.0, link.clock())
+    assert rec["landing"].startswith("over site roof") and rec["landing"].endswith(": landing")
+    last = [m for m in link.sent if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")][-1]
+    assert last.get_type() == "COMMAND_LONG" and last.command == P.MAV_CMD_NAV_LAND
+    assert math.isnan(last.param5) and math.isnan(last.param6)
+    assert bridge.ex.commander.approach is None
+
+
+def test_a_vehicle_that_refuses_both_positioned_forms_lands_in_place(pomdp):
+    db = _sites(("roof", 100.0, 50.0, 30.0, 0.2))
+    bridge, link = _landasap_bridge(pomdp, db, _vehicle_answers(
+        P.MAV_RESULT_DENIED, P.MAV_RESULT_UNSUPPORTED, P.MAV_RESULT_ACCEPTED))
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "LandASAP" and rec["note"].endswith(": landing where it is")
+    assert [c["result"] for c in rec["commands"]] == ["DENIED", "UNSUPPORTED", "ACCEPTED"]
+
+
+def test_no_site_within_reach_lands_in_place_with_a_note(pomdp):
+    db = _sites(("beyond", 5000.0, 0.0, 30.0, 0.2))
+    bridge, link = _landasap_bridge(pomdp, db, _vehicle_answers(P.MAV_RESULT_ACCEPTED))
+    rec = bridge.decide(1.0, link.clock())
+    assert rec["executed"] == "LandASAP" and "landing_site" not in rec
+    assert rec["note"].startswith("no landing site: no usable landing site within reach")
+    assert rec["note"].endswith("landing where it is")
+    sent = [m for m in link.sent if m.get_type() in ("COMMAND_LONG", "COMMAND_INT")]
+    assert [m.get_type() for m in sent] == ["COMMAND_LONG"]
+    assert sent[0].command == P.MAV_CMD_NAV_LAND and math.isnan(sent[0].param5)
+
+
+def test_advisory_landasap_names_the_site_it_would_command(pomdp):
+    db = _sites(("roof", 100.0, 50.0, 30.0, 0.2))
+    said: list[str] = []
+    link = FakeLink(Clock())
+    bridge = Bridge(link, make_executive(Always("LandASAP"), pomdp), BridgeSettings(),
+                    DecisionLog(None), say=said.append, clock=link.clock, sites=db)
+    feed(bridge.telemetry, second(rul=50.0) + _position_frames(db, 0.0, 0.0))
+    rec = bridge.decide(1.0, link.clock())
+    assert link.sent == [] or all(m.get_type() == "HEARTBEAT" for m in link.sent)
+    assert rec["executed"] == "NoOp" and "to site roof" in rec["note"]
+    assert rec["note"].startswith("advisory only: would send MAV_CMD_NAV_LAND (COMMAND_INT)")
+
+
+def test_the_replay_of_the_vendored_log_records_the_site_landasap_chooses(uascma_cache,
+                                                                         monkeypatch, capsys):
+    monkeypatch.setenv("UASCMA_CACHE_DIR", str(uascma_cache))
+    assert main(["replay", str(TLOG), "--json"]) == 0
+    recs = json.loads(capsys.readouterr().out)["decision_log"]
+    (asap,) = [r for r in recs if r["executed"] == "LandASAP"]
+    assert asap["t_s"] == 31.0
+    assert asap["commands"] == [{"command": "MAV_CMD_NAV_LAND", "result": "ACCEPTED",
+                                 "from": "log"}]
+    site = asap["landing_site"]
+    assert site["id"].startswith(("roof:", "castagno:"))
+    assert site["distance_m"] <= site["reach_m"] and site["rm"] > 0
+
+
+def test_the_simulated_vehicle_lands_at_the_site_a_command_int_points_at():
+    from types import SimpleNamespace
+
+    from uascma.cma.executive import Decision, LandingContext
+    from uascma.mavlink.vehicle import MavlinkVehicle
+    from uascma.model.states import ACTIONS
+
+    db = _sites(("a", 100.0, 50.0, 30.0, 0.2), ("b", -200.0, 10.0, 30.0, 0.2))
+
+    class Executive:
+        def __init__(self) -> None:
+            self.pending = True
+            self.landing = LandingContext(db.sites, None, None, None)
+            self.seen: list[list[str]] = []
+
+        def act(self, sim, a: int) -> Decision:
+            self.pending = None
+            self.seen.append([s.id for s in self.landing.sites])
+            return Decision(1.0, "s", "o", "s", 1.0, ACTIONS[a], ACTIONS[a])
+
+    link = FakeLink(Clock())
+    link.mav = M.MAVLink(link, srcSystem=1, srcComponent=1)
+    ex = Executive()
+    flight = SimpleNamespace(executive=ex, sim=SimpleNamespace(
+        airframe=SimpleNamespace(n_rotors=6)), mission=SimpleNamespace(frame=db.frame))
+    v = MavlinkVehicle(link, flight)
+    bridge = M.MAVLink(None, srcSystem=245, srcComponent=191)
+
+    def land_at(x_m: float, y_m: float) -> int:
+        pos = _position(db, x_m, y_m)
+        m = decoder().parse_buffer(bridge.command_int_encode(
+            1, 1, P.MAV_FRAME_GLOBAL_RELATIVE_ALT, P.MAV_CMD_NAV_LAND, 0, 0, 0, 0, 0,
+            math.nan, P.deg_e7(pos["lat_deg"]), P.deg_e7(pos["lon_deg"]), 30.0).pack(bridge))[0]
+        v._command(m, 1.0)
+        return [s for s in link.sent if s.get_type() == "COMMAND_ACK"][-1].result
+
+    assert land_at(40.0, 40.0) == P.MAV_RESULT_DENIED  # no site there
+    assert ex.seen == [] and ex.pending is True
+    assert land_at(-199.0, 11.0) == P.MAV_RESULT_ACCEPTED  # within site b's radius
+    assert ex.seen == [["b"]]  # the executive's LandASAP chose among that site only
+    assert [s.id for s in ex.landing.sites] == ["a", "b"]  # and has all of them again
+    assert v.commands == [(1.0, "LandASAP", "ACCEPTED")]
