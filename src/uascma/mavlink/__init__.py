@@ -6,6 +6,7 @@
   CMA's observation built from it;
 - :mod:`uascma.mavlink.vehicle`: the high-fidelity simulator as a MAVLink vehicle
   (``uascma fly --mavlink``, lock-step);
+- :mod:`uascma.mavlink.landing`: LandASAP's landing site, the nearest usable one within reach;
 - :mod:`uascma.mavlink.replay`: the decisions over a recorded telemetry log (``uascma replay``);
 - :mod:`uascma.mavlink.protocol`: the MAVLink numbers and the action-to-command mapping.
 

@@ -7,7 +7,8 @@ The bridge is a thin layer over :class:`uascma.cma.executive.CMAExecutive`:
 - the executive's belief update, policy call, action-set mask, retry rule and decision record
   are its own; only the *execution* of an action differs (:class:`BridgeExecutive`): instead of
   handing a plan to a simulator, a :class:`Commander` sends the action's MAVLink commands
-  (:data:`uascma.mavlink.protocol.ACTION_COMMANDS`). An action is executed when the vehicle
+  (:data:`uascma.mavlink.protocol.ACTION_COMMANDS`; a LandASAP at the nearest usable landing
+  site within reach, :mod:`uascma.mavlink.landing`). An action is executed when the vehicle
   accepted one of its commands; a refusal or a missing acknowledgement (after the retries) is
   executed as NoOp and noted, the belief is filtered with that NoOp, and the policy decides again
   the next second from what the telemetry then shows (an unchanged state asks again, a worse one

@@ -3,8 +3,9 @@
 No pymavlink here (the numbers are MAVLink's, from its common and ardupilotmega message sets), so
 the parsing, mapping and checking code imports without it and the command line stays fast.
 
-**Actions to commands** (:data:`ACTION_COMMANDS`): each CMA action is one or more standard
-``COMMAND_LONG`` commands tried in order until one is accepted:
+**Actions to commands** (:data:`ACTION_COMMANDS`, :class:`Command`): each CMA action is one or
+more standard commands (``COMMAND_LONG``, or ``COMMAND_INT`` for a position) tried in order
+until one is accepted:
 
 - NoOp: nothing (the mission goes on);
 - LandPract: ``MAV_CMD_DO_LAND_START`` (switch the mission to its landing sequence: the landing

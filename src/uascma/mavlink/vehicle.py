@@ -24,7 +24,11 @@ arrive meanwhile; a second without a command is a NoOp. It announces the mode on
 flight, with the ``STATUSTEXT`` :data:`uascma.mavlink.protocol.LOCKSTEP_TEXT`. The bridge is the
 first system whose heartbeat says it is an onboard controller; only its ``TIMESYNC`` answers count
 (a ground station or MAVProxy on the same link may answer too). Commands it does not know are
-answered ``UNSUPPORTED``; a second command in the same second ``DENIED`` (one decision a second).
+answered ``UNSUPPORTED`` (so is ``MAV_CMD_DO_REPOSITION``); a second command in the same second
+``DENIED`` (one decision a second). A ``COMMAND_INT`` ``MAV_CMD_NAV_LAND`` lands at the usable
+site within whose radius its position falls, the executive's LandASAP choosing among that site
+only (planned around the buildings as usual); one that points at no usable site is ``DENIED``.
+The ``COMMAND_LONG`` ``NAV_LAND`` (no position) is the executive's own LandASAP.
 """
 
 from __future__ import annotations
