@@ -518,6 +518,11 @@ def test_bad_input_is_one_line_and_exit_2(cli_error, tmp_path, uascma_cache, mon
     cli_error(["replay", str(tmp_path / "missing.tlog")], "missing.tlog")
     cli_error(["replay", str(TLOG), "--policy", "pomcp"], "--policy 'pomcp'")
     cli_error(["replay", str(TLOG), "--p-obs", "0.3"], "--p-obs")
+    cli_error(["replay", str(TLOG), "--landing-sites", str(tmp_path / "none.csv")], "none.csv")
+    (tmp_path / "bad.csv").write_text("osm_id,gps.lat\n1,2\n")
+    cli_error(["replay", str(TLOG), "--landing-sites", str(tmp_path / "bad.csv")], "bad.csv")
+    cli_error(["serve", "--mavlink", "udpin:127.0.0.1:0", "--config", str(tmp_path / "no.toml")],
+              "no.toml")
     cli_error(["serve", "--mavlink", "udpin:127.0.0.1:0", "--retries", "-1"], "--retries")
     cli_error(["serve", "--mavlink", "udpin:999.1.1.1:5", "--wait", "1"], "--mavlink")
     cli_error(["serve", "--mavlink", str(tmp_path / "no-such-port,57600")],
