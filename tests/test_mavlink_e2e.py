@@ -99,26 +99,18 @@ def seq(actions) -> list[tuple[float, str]]:
 
 def check_same_flight(vehicle: dict, log: list[dict], reference: dict,
                       dropped: dict | None = None) -> None:
-    """The flight steered over MAVLink is the in-process one up to the landing site: the same
-    decisions, the same outcome, landed at the site the bridge commanded.
-
-    The two LandASAP site choices legitimately differ (docs/mavlink.md): the bridge takes the
-    nearest usable site within reach on the straight obstacle-free path (the footprint choice
-    without the city planner); the in-process LandASAP re-plans its best candidates around the
-    buildings, the bridge's among them, and keeps the best planned one. So the bridge's site is
-    checked to be usable and within reach, and no better on the planned path than the
-    in-process one; when it is the same site the flight is the in-process one to the end."""
-    from uascma.mavlink.landing import LandingSites
-
+    """The flight steered over MAVLink is the in-process one: the same decisions (chosen and
+    executed, second by second), the same outcome, the same landing site (the bridge chooses
+    LandASAP's site as the in-process executive does, planned around the buildings with the
+    map's city planner, from the position and T_EOD the telemetry carries) and the same
+    flight to the end."""
     decisions = [r for r in log if "summary" not in r]
     expected = seq(reference["actions"])
-    n = min(len(expected), len(decisions))
-    assert seq([r["t_s"], r["executed"]] for r in decisions)[:n] == expected[:n]
-    assert seq([r["t_s"], r["chosen"]] for r in decisions)[:n] == expected[:n]
-    assert seq(vehicle["actions"]) == seq([r["t_s"], r["executed"]] for r in decisions)
-    assert {a for _, a in expected[n:]} | {r["executed"] for r in decisions[n:]} <= {"NoOp"}
+    assert seq([r["t_s"], r["executed"]] for r in decisions) == expected
+    assert seq([r["t_s"], r["chosen"]] for r in decisions) == expected
+    assert seq(vehicle["actions"]) == expected
     for key in ("exit_status", "jam_time_s", "original_plan_completed", "safe",
-                "landed_emergency", "terminated"):
+                "landed_emergency", "terminated", "flight_time_s", "distance_m", "energy_wh"):
         assert vehicle[key] == reference[key], key
     changes = [(r["t_s"], r["executed"]) for r in decisions if r["executed"] != "NoOp"]
     assert changes == [(161.0, "LandPract"), (162.0, "LandASAP")]
@@ -128,15 +120,9 @@ def check_same_flight(vehicle: dict, log: list[dict], reference: dict,
                       "message": "COMMAND_INT"}]
     commanded = next(r["landing_site"] for r in decisions if r["executed"] == "LandASAP")
     landed = vehicle["landing_site"]
-    assert landed["id"] == commanded["id"] and landed["touchdown_error_m"] < landed["radius_m"]
+    assert commanded["id"] == landed["id"] == reference["landing_site"]["id"]
+    assert landed["touchdown_error_m"] < landed["radius_m"]
     assert commanded["distance_m"] <= commanded["reach_m"] and commanded["rm"] > 0
-    assert commanded["id"] in {s.id for s in LandingSites.load().sites}  # a usable site
-    assert landed["planned_rm"] > 0
-    if commanded["id"] == reference["landing_site"]["id"]:
-        for key in ("flight_time_s", "distance_m", "energy_wh"):
-            assert vehicle[key] == reference[key], key
-    else:  # the in-process planner planned the bridge's site too and kept a better one
-        assert landed["planned_rm"] <= reference["landing_site"]["planned_rm"]
     summary = log[-1]["summary"]
     assert summary["end"] == "vehicle disarmed"
     assert summary["messages_dropped"] == (dropped or {})

@@ -9,17 +9,14 @@ limits and touchdown height (``configs/landing.toml``).
 
 :meth:`LandingSites.choose` takes the vehicle's latest ``GLOBAL_POSITION_INT`` (latitude,
 longitude, altitude above home, north and east velocity) and the freshest T_EOD and runs the
-in-process LandASAP's site choice without the city planner
-(:func:`uascma.hifi.contingency.footprint.plan_landasap` with ``planner=None``): the sites
-inside the reachable footprint at T_EOD (double integrator at the footprint's accelerations,
-its speed limit ``max_speed_m_s``: never farther than ``max_speed_m_s`` x T_EOD), ranked by
-RM = 1 - t / T_EOD with ``t`` the obstacle-free minimum time to rest above the pad, descend to
-it and hold there 3 s (the end hold of every plan), so the nearest site in flight time (lowest
-risk on a tie). What is simplified against the simulator's own LandASAP: the time is that of
-the straight obstacle-free path, not of the path planned around the buildings (the simulator
-re-plans its best three candidates with its city planner and may take another one when the
-buildings lengthen the first one's path), and the vehicle's altitude is taken above a flat
-ground at the home level.
+in-process LandASAP's site choice
+(:func:`uascma.hifi.contingency.footprint.plan_landasap` with the mission's city planner): the
+sites inside the reachable footprint at T_EOD (double integrator at the footprint's
+accelerations, its speed limit ``max_speed_m_s``: never farther than ``max_speed_m_s`` x T_EOD),
+the best candidates' paths planned around the buildings, ranked by RM = 1 - t / T_EOD with ``t``
+the planned time to rest above the pad, descend to it and hold there 3 s (the end hold of every
+plan), the lowest risk on a tie. The vehicle's altitude is taken above a flat ground at the home
+level; the bridge commands the site, not the planned path.
 """
 
 from __future__ import annotations
@@ -71,10 +68,13 @@ class LandingSites:
     ``touchdown_height_m``: how far above the pad a landing plan ends (``[sites]``)."""
 
     def __init__(self, frame, sites: list, footprint, touchdown_height_m: float,
-                 source: str = "") -> None:
+                 source: str = "", planner: Any = None) -> None:
         self.frame, self.sites, self.footprint = frame, list(sites), footprint
         self.touchdown_height_m = float(touchdown_height_m)
         self.source = source
+        #: the map's city planner (the in-process LandASAP's): the candidates' paths are
+        #: planned around the buildings, as there; None: the straight obstacle-free path
+        self.planner = planner
 
     @classmethod
     def load(cls, config: str | Path | None = None,
@@ -100,7 +100,8 @@ class LandingSites:
                               cfg.planner.vertical_clearance_m, landing_sites)
         src = str(landing_sites) if landing_sites is not None else "the packaged sites"
         return cls(mission.frame, sites, lc.footprint, lc.sites.touchdown_height_m,
-                   f"{src} on {cfg.city_map or 'the packaged map'}")
+                   f"{src} on {cfg.city_map or 'the packaged map'}",
+                   planner=mission.city_planner)
 
     def choose(self, position: dict[str, float] | None, t_eod_s: float | None
                ) -> tuple[SiteChoice | None, str]:
@@ -120,7 +121,7 @@ class LandingSites:
         p = np.array([float(x), float(y), float(position["relative_alt_m"])])
         v = np.array([position.get("ve_m_s", 0.0), position.get("vn_m_s", 0.0), 0.0])
         st = self.footprint
-        ch = plan_landasap(p, v, float(t_eod_s), self.sites, st, planner=None,
+        ch = plan_landasap(p, v, float(t_eod_s), self.sites, st, planner=self.planner,
                            touchdown_height_m=self.touchdown_height_m)
         fp = ch.footprint if ch is not None else footprint(
             p, v, float(t_eod_s), ReachLimits.from_settings(st), st.n_directions)
