@@ -124,13 +124,19 @@ def _numpy_dispatch() -> list[str]:
 
 
 def _openblas_core() -> str:
-    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told)."""
+    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told).
+
+    NumPy's OpenBLAS is looked for among all the BLAS libraries loaded, whatever their order
+    (SciPy loads its own, before or after NumPy's depending on what was imported first); the
+    first other BLAS stands in only where NumPy's is not found."""
     try:
         from threadpoolctl import threadpool_info
 
-        for info in threadpool_info():
+        infos = threadpool_info()
+        for info in infos:
             if info.get("internal_api") == "openblas" and "numpy" in info.get("filepath", ""):
                 return str(info.get("architecture") or "unknown")
+        for info in infos:
             if info.get("user_api") == "blas":
                 return f"{info.get('internal_api')}:{info.get('architecture')}"
     except Exception:
