@@ -92,6 +92,11 @@ def settings_for(machine: str, flags: set[str]) -> dict[str, str]:
     return {}
 
 
+def portable_settings() -> dict[str, str]:
+    """:func:`settings_for` this machine (its architecture and CPU flags)."""
+    return settings_for(platform.machine(), _cpu_flags())
+
+
 def apply() -> bool:
     """Set the portable mode's variables for this process and the processes it starts, unless
     the mode is ``native``, NumPy is already imported, or the user set them. Returns whether
@@ -104,7 +109,7 @@ def apply() -> bool:
         return False
     if "numpy" in sys.modules:
         return False
-    for key, value in settings_for(platform.machine(), _cpu_flags()).items():
+    for key, value in portable_settings().items():
         envvars.set_default(key, value)
     return True
 

@@ -14,7 +14,9 @@ and the campaign goes on.
 from __future__ import annotations
 
 import contextlib
+import json
 import os
+import re
 import signal
 import sys
 import threading
@@ -323,7 +325,9 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                  policy_cache: str | Path | None = None,
                  log: Callable[[str], None] | None = None,
                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
-                 no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S) -> dict[str, int]:
+                 no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S,
+                 cluster: ClusterSpec | None = None,
+                 on_workers: Callable[[int], None] | None = None) -> dict[str, int]:
     """Run or resume a campaign; returns counts of tasks run and skipped.
 
     Args:
@@ -337,6 +341,9 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
             and a notice for each partly stored task, which is run again whole.
         connect_timeout: seconds the Dask scheduler has to answer.
         no_worker_timeout: seconds a Dask run waits while the scheduler has no worker.
+        cluster: a Dask cluster to start for the run (:class:`ClusterSpec`), closed at the end.
+        on_workers: on Dask, called with the number of live workers at the start and whenever
+            it changes.
 
     Raises:
         Stopped: SIGTERM or SIGHUP arrived (in the main thread): the workers were stopped, the
@@ -350,7 +357,7 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
     # one writing run per folder: held until this function returns or the process dies
     with stop_on_signals(), FolderLock(folder, what="campaign folder"):
         return _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new,
-                           progress, log, timeouts)
+                           progress, log, timeouts, cluster, on_workers)
 
 
 class Stopped(KeyboardInterrupt):
@@ -486,10 +493,10 @@ def _short(name: str, width: int = 40) -> str:
 
 
 def _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_new, progress,
-                log, timeouts) -> dict[str, int]:
+                log, timeouts, cluster=None, on_workers=None) -> dict[str, int]:
     log = log or (lambda line: None)
     # a Dask scheduler is reached (with a worker) before the store is opened or written
-    with _executor(scheduler, dask_local, timeouts) as dask:
+    with _executor(scheduler, dask_local, timeouts, cluster, on_workers) as dask:
         store = open_campaign(spec, folder, force_new=force_new)
         try:
             return _run_open(spec, store, policy_dir, workers, dask, progress, log)
@@ -657,16 +664,181 @@ class DaskError(UascmaError):
     """A Dask scheduler cannot be reached, is not one, or has no worker to run the tasks."""
 
 
+#: Largest ``scale`` of a cluster spec (workers, or jobs for dask-jobqueue).
+MAX_CLUSTER_SCALE = 100_000
+
+#: The keys of a cluster spec file.
+_CLUSTER_KEYS = ("class", "kwargs", "scale")
+
+#: Where the cluster classes of the documented deployments come from (for the hint of a
+#: missing one).
+_CLUSTER_PACKAGES = {"dask_jobqueue": "dask-jobqueue", "dask_kubernetes": "dask-kubernetes",
+                     "dask_gateway": "dask-gateway", "dask_cloudprovider": "dask-cloudprovider"}
+
+_CLASS_PATH = re.compile(r"[A-Za-z_]\w*(\.[A-Za-z_]\w*)+")
+
+
+@dataclass(frozen=True)
+class ClusterSpec:
+    """A Dask cluster the campaign starts, runs on and closes: a cluster class by its path
+    (``dask_jobqueue.SLURMCluster``, ``dask_kubernetes.operator.KubeCluster``,
+    ``distributed.LocalCluster``), the keyword arguments it is constructed with, and the number
+    of workers (dask-jobqueue: jobs) to :meth:`scale` it to (None: as constructed).
+
+    ``origin`` is how the user gave it (``--cluster X``), for the messages."""
+
+    class_path: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+    scale: int | None = None
+    origin: str = "--cluster"
+
+    def resolve(self) -> type:
+        """The cluster class: imported, and a subclass of ``distributed.deploy.Cluster``.
+
+        Raises:
+            DaskError: the module cannot be imported (with the package to install for the
+                documented ones), has no such class, or it is not a Dask cluster class.
+        """
+        import importlib
+
+        from distributed.deploy import Cluster
+
+        module_name, _, name = self.class_path.rpartition(".")
+        try:
+            module = importlib.import_module(module_name)
+        except ImportError as exc:
+            package = _CLUSTER_PACKAGES.get(module_name.split(".")[0])
+            hint = f": pip install {package}" if package else ""
+            raise DaskError(f"{self.origin}: cannot import {module_name} ({exc}){hint}"
+                            ) from None
+        except Exception as exc:  # the module itself raised on import
+            raise DaskError(f"{self.origin}: importing {module_name} failed "
+                            f"({type(exc).__name__}: {_one_line(exc)})") from None
+        cls = getattr(module, name, None)
+        if cls is None:
+            raise DaskError(f"{self.origin}: {module_name} has no {name}")
+        if not (isinstance(cls, type) and issubclass(cls, Cluster)):
+            raise DaskError(f"{self.origin}: {self.class_path} is not a Dask cluster class (a "
+                            "subclass of distributed.deploy.Cluster, such as "
+                            "distributed.LocalCluster or dask_jobqueue.SLURMCluster)")
+        return cls
+
+    def construct(self) -> Any:
+        """The cluster, constructed with the spec's keywords but not scaled (for a
+        LocalCluster, its scheduler and dashboard on 127.0.0.1 unless the keywords say
+        otherwise)."""
+        from distributed import LocalCluster
+
+        cls = self.resolve()
+        kwargs = dict(self.kwargs)
+        if issubclass(cls, LocalCluster):  # nothing listens beyond loopback unless asked
+            kwargs.setdefault("host", "127.0.0.1")
+            kwargs.setdefault("dashboard_address", "127.0.0.1:0")
+        try:
+            return cls(**kwargs)
+        except Exception as exc:
+            raise DaskError(f"{self.origin}: {self.class_path}(**{_short_json(self.kwargs)}) "
+                            f"failed: {type(exc).__name__}: {_one_line(exc)}") from None
+
+    def start(self) -> Any:
+        """The cluster, constructed and scaled to :attr:`scale` (closed again if scaling
+        fails)."""
+        cluster = self.construct()
+        if self.scale is not None:
+            try:
+                cluster.scale(self.scale)
+            except Exception as exc:
+                with contextlib.suppress(Exception):
+                    cluster.close()
+                raise DaskError(f"{self.origin}: scaling {self.class_path} to {self.scale} "
+                                f"failed: {type(exc).__name__}: {_one_line(exc)}") from None
+        return cluster
+
+
+def parse_cluster_spec(value: str, kwargs_json: str | None = None,
+                       scale: int | None = None) -> ClusterSpec:
+    """The :class:`ClusterSpec` of ``--cluster VALUE [--cluster-kwargs JSON]
+    [--cluster-scale N]``, checked for its form only (nothing is imported).
+
+    ``value`` is a class path (``module.Class``) or a TOML file (``FILE.toml``) with the keys
+    ``class`` (the path), ``scale`` and a ``[kwargs]`` table. ``kwargs_json`` (a JSON object)
+    is merged over the file's keywords, and ``scale`` replaces the file's.
+
+    Raises:
+        UascmaError: a value that is neither, a file that cannot be read or holds other keys
+            or values of the wrong kind, keywords that are not a JSON object, a bad scale.
+    """
+    from uascma.errors import ConfigError
+
+    origin = f"--cluster {value}"
+    kwargs: dict[str, Any] = {}
+    file_scale = None
+    if value.lower().endswith(".toml"):
+        from uascma.configio import read_toml
+
+        data = read_toml(value)
+        unknown = sorted(set(data) - set(_CLUSTER_KEYS))
+        if unknown:
+            raise ConfigError(f"unknown key {unknown[0]!r} (a cluster spec has "
+                              f"{', '.join(_CLUSTER_KEYS)})", path=value)
+        class_path = data.get("class")
+        if not isinstance(class_path, str):
+            raise ConfigError("class: the cluster class's path, a string such as "
+                              "\"dask_jobqueue.SLURMCluster\", is required", path=value)
+        if not isinstance(data.get("kwargs", {}), dict):
+            raise ConfigError("kwargs: a table of the class's keyword arguments", path=value)
+        kwargs = dict(data.get("kwargs", {}))
+        file_scale = data.get("scale")
+        if file_scale is not None:
+            _check_scale(file_scale, f"{value}: scale")
+        origin = f"--cluster {value} (class {class_path})"
+    else:
+        class_path = value
+    if not _CLASS_PATH.fullmatch(class_path):
+        raise UascmaError(f"{origin}: expected a cluster class as module.Class (e.g. "
+                          "dask_jobqueue.SLURMCluster) or a spec file FILE.toml")
+    if kwargs_json is not None:
+        try:
+            extra = json.loads(kwargs_json)
+        except ValueError as exc:
+            raise UascmaError(f"--cluster-kwargs: not valid JSON ({exc})") from None
+        if not isinstance(extra, dict):
+            raise UascmaError("--cluster-kwargs: expected a JSON object of keyword arguments, "
+                              f"such as '{{\"cores\": 8}}', got {type(extra).__name__}")
+        kwargs.update(extra)
+    if scale is not None:
+        _check_scale(scale, "--cluster-scale")
+    return ClusterSpec(class_path, kwargs, scale if scale is not None else file_scale, origin)
+
+
+def _check_scale(scale: Any, what: str) -> None:
+    if isinstance(scale, bool) or not isinstance(scale, int) or not (
+            1 <= scale <= MAX_CLUSTER_SCALE):
+        raise UascmaError(f"{what}: the number of workers (or jobs) to start, a whole number "
+                          f"in 1-{MAX_CLUSTER_SCALE:,}, got {scale!r}")
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or "no message"
+
+
+def _short_json(value: Any, width: int = 200) -> str:
+    text = json.dumps(value, sort_keys=True, default=str)
+    return text if len(text) <= width else text[:width - 3] + "..."
+
+
 @contextlib.contextmanager
-def _executor(scheduler: str | None, dask_local: int | None,
-              timeouts: tuple[float, float]) -> Iterator[DaskSession | None]:
-    """A connected :class:`DaskSession` for ``scheduler`` or ``dask_local`` (None for the
-    local pool), closed at the end."""
-    if not (scheduler or dask_local):
+def _executor(scheduler: str | None, dask_local: int | None, timeouts: tuple[float, float],
+              cluster: ClusterSpec | None = None,
+              on_workers: Callable[[int], None] | None = None) -> Iterator[DaskSession | None]:
+    """A connected :class:`DaskSession` for ``scheduler``, ``dask_local`` or ``cluster`` (None
+    for the local pool), closed at the end."""
+    if not (scheduler or dask_local or cluster):
         yield None
         return
     session = DaskSession.open(scheduler, dask_local, connect_timeout=timeouts[0],
-                               no_worker_timeout=timeouts[1])
+                               no_worker_timeout=timeouts[1], cluster=cluster,
+                               on_workers=on_workers)
     try:
         yield session
     finally:
@@ -675,29 +847,39 @@ def _executor(scheduler: str | None, dask_local: int | None,
 
 def _execute_dask(fn, tasks, scheduler, dask_local, *,
                   connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
-                  no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S):
-    with _executor(scheduler, dask_local, (connect_timeout, no_worker_timeout)) as session:
+                  no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S,
+                  cluster: ClusterSpec | None = None):
+    with _executor(scheduler, dask_local, (connect_timeout, no_worker_timeout),
+                   cluster) as session:
         assert session is not None
         yield from session.run(fn, tasks)
 
 
 @dataclass
 class DaskSession:
-    """A Dask client (to an existing scheduler, or to a LocalCluster it started) that fails
-    fast: connecting is given ``connect_timeout`` seconds, and a run with no worker for
-    ``no_worker_timeout`` seconds (at the start, or after the last worker left with tasks
-    pending) stops with a :class:`DaskError` naming the scheduler."""
+    """A Dask client (to an existing scheduler, or to a cluster it started: a LocalCluster or
+    a :class:`ClusterSpec`'s) that fails fast: connecting is given ``connect_timeout`` seconds,
+    a run with no worker for ``no_worker_timeout`` seconds (at the start, or after the last
+    worker left with tasks pending) stops with a :class:`DaskError` naming the scheduler, and so
+    does losing the scheduler itself."""
 
     client: Any
     cluster: Any
     address: str
     no_worker_timeout: float
+    #: called with the number of live workers at the start and whenever it changes
+    on_workers: Callable[[int], None] | None = None
     #: when the scheduler last had a worker (``time.monotonic()``)
     _last_worker: float = field(default=0.0, init=False)
+    #: the worker count last given to ``on_workers``
+    _shown_workers: int | None = field(default=None, init=False)
+    #: the levels of Dask's loggers before the session quietened them
+    _log_levels: dict[str, int] = field(default_factory=dict, init=False)
 
     @classmethod
     def open(cls, scheduler: str | None, dask_local: int | None, *, connect_timeout: float,
-             no_worker_timeout: float) -> DaskSession:
+             no_worker_timeout: float, cluster: ClusterSpec | None = None,
+             on_workers: Callable[[int], None] | None = None) -> DaskSession:
         try:
             import dask
             from dask.distributed import Client, LocalCluster
@@ -710,23 +892,65 @@ class DaskSession:
                     client = Client(scheduler, timeout=f"{connect_timeout}s")
                 except (OSError, TimeoutError) as exc:
                     raise DaskError(f"--scheduler {scheduler}: cannot connect ({exc})") from None
-            session = cls(client, None, scheduler, no_worker_timeout)
+            session = cls(client, None, scheduler, no_worker_timeout, on_workers)
         else:
-            cluster = LocalCluster(n_workers=dask_local, threads_per_worker=1,
-                                   host="127.0.0.1", dashboard_address="127.0.0.1:0",
-                                   processes=True)
-            client = Client(cluster)
-            _say(f"Dask dashboard: {client.dashboard_link}")
-            session = cls(client, cluster, cluster.scheduler_address, no_worker_timeout)
+            if cluster is not None:
+                started = cluster.start()
+            else:
+                started = LocalCluster(n_workers=dask_local, threads_per_worker=1,
+                                       host="127.0.0.1", dashboard_address="127.0.0.1:0",
+                                       processes=True)
+            try:
+                client = Client(started, timeout=f"{connect_timeout}s")
+            except BaseException as exc:
+                with contextlib.suppress(Exception):
+                    started.close()
+                if isinstance(exc, (OSError, TimeoutError)):
+                    raise DaskError(f"{cluster.origin if cluster else '--dask-local'}: cannot "
+                                    f"connect to its scheduler ({exc})") from None
+                raise
+            session = cls(client, started, str(started.scheduler_address), no_worker_timeout,
+                          on_workers)
+        session._quieten_dask()
         try:
+            session._show_dashboard()
             session.wait_for_workers()
         except BaseException:
             session.close()
             raise
         return session
 
+    def _show_dashboard(self) -> None:
+        """Print the scheduler's dashboard link, if it serves one and listens on a loopback
+        address (a link to another machine's port is not printed: it may not be reachable
+        from here, and it is not ours to advertise)."""
+        if not is_loopback(self.address):
+            return
+        try:
+            services = self.client.scheduler_info().get("services", {})
+            link = self.client.dashboard_link if "dashboard" in services else None
+        except Exception:  # no dashboard to show is no reason to stop
+            return
+        if link:
+            _say(f"Dask dashboard: {link}")
+
+    def _quieten_dask(self) -> None:
+        """Keep Dask's client from logging tracebacks on stderr while the session lasts (losing
+        the scheduler is reported once, as a :class:`DaskError`)."""
+        import logging
+
+        for name in _DASK_LOGGERS:
+            logger = logging.getLogger(name)
+            self._log_levels[name] = logger.level
+            logger.setLevel(logging.CRITICAL)
+
     def _workers(self) -> int:
-        return len(self.client.nthreads())
+        count = len(self.client.nthreads())
+        if self.on_workers is not None and count != self._shown_workers:
+            self._shown_workers = count
+            with contextlib.suppress(Exception):  # a display cannot fail the run
+                self.on_workers(count)
+        return count
 
     def wait_for_workers(self) -> None:
         """Return once the scheduler has a worker; :class:`DaskError` after
@@ -744,11 +968,16 @@ class DaskSession:
                          "resumes")
 
     def run(self, fn: Callable[[Any], Any], tasks: list) -> Iterator[tuple[Any, Any]]:
-        """Yield ``(task, fn(task))`` as the cluster finishes them."""
+        """Yield ``(task, fn(task))`` as the cluster finishes them.
+
+        Every result comes with the identity of the worker that computed it (the uascma
+        version and the numerics fingerprint, :func:`worker_identity`): a worker whose identity
+        differs from this process's stops the run before any of its results is yielded."""
         from distributed import wait as dask_wait
 
-        ours = numerics.fingerprint()
-        futures = {self.client.submit(_with_fingerprint, fn, t, pure=False): t for t in tasks}
+        ours = worker_identity()
+        futures = {self.client.submit(_with_fingerprint, fn, t, ours, pure=False): t
+                   for t in tasks}
         pending = set(futures)
         self._last_worker = time.monotonic()
         poll = min(1.0, self.no_worker_timeout)
@@ -764,21 +993,40 @@ class DaskSession:
                     # under the same watch
                     theirs, worker, result = self._result(future, futures[future],
                                                           len(pending) + 1)
-                    if theirs != ours:
-                        raise DaskError(
-                            f"the Dask worker {worker} computes with other numerics than this "
-                            f"process ({numerics.describe_difference(ours, theirs)}), so its "
-                            "results could differ in the last bits; none of its results was "
-                            "stored. Start the workers with the same versions and the portable "
-                            "numerics settings (docs/reproducibility.md) and run again: it "
-                            "resumes")
+                    refusal = _identity_refusal(ours, theirs, worker)
+                    if refusal is not None:
+                        raise DaskError(refusal)
                     yield futures[future], result
                 if pending:
                     self._check_workers(len(pending))
+        except BaseException as exc:
+            if self._scheduler_lost(exc):
+                raise DaskError(f"lost the connection to the Dask scheduler {self.address} "
+                                f"with {len(pending)} of {len(futures)} tasks left (it stopped "
+                                "or cannot be reached); the tasks finished before are stored: "
+                                "start a scheduler and its workers and run the same command "
+                                "again: it resumes") from None
+            raise
         finally:
             for future in pending:
                 with contextlib.suppress(Exception):
                     future.cancel()
+
+    def _scheduler_lost(self, exc: BaseException) -> bool:
+        """Whether ``exc`` says the scheduler went away (the client lost its connection),
+        rather than a task's own failure or an interruption."""
+        if isinstance(exc, (KeyboardInterrupt, SystemExit, GeneratorExit, DaskError)):
+            return False
+        if getattr(exc, "reason", None) == "scheduler-connection-lost":  # a cancelled future
+            return True
+        from distributed.comm.core import CommClosedError
+
+        if isinstance(exc, CommClosedError):
+            return True
+        import asyncio
+
+        return (isinstance(exc, (OSError, asyncio.CancelledError))
+                and getattr(self.client, "status", "running") != "running")
 
     def _check_workers(self, left: int) -> None:
         """:class:`DaskError` when the scheduler has had no worker for ``no_worker_timeout``
@@ -802,24 +1050,96 @@ class DaskSession:
                 raise
 
     def close(self) -> None:
-        """Close the client (and the LocalCluster it started), whatever state they are in."""
+        """Close the client (and the cluster it started), whatever state they are in."""
+        import logging
+
         with contextlib.suppress(Exception):
             self.client.close()
         if self.cluster is not None:
             with contextlib.suppress(Exception):
                 self.cluster.close()
+        for name, level in self._log_levels.items():
+            logging.getLogger(name).setLevel(level)
+        self._log_levels.clear()
 
 
-def _with_fingerprint(fn: Callable[[Any], Any], task: Any) -> tuple[dict, str, Any]:
-    """``(numerics fingerprint, worker address, fn(task))`` on a Dask worker: the campaign
-    refuses a result computed under numerics other than its own."""
+#: The loggers through which Dask's client reports a lost scheduler, with tracebacks.
+_DASK_LOGGERS = ("distributed.client", "distributed.utils", "distributed.core",
+                 "distributed.batched")
+
+
+def is_loopback(address: str) -> bool:
+    """Whether a Dask address (``tcp://HOST:PORT``) is on this machine's loopback interface
+    (``localhost``, 127.0.0.0/8, ``::1``); a host name other than ``localhost`` is not."""
+    import ipaddress
+    from urllib.parse import urlsplit
+
+    try:
+        host = urlsplit(address).hostname
+    except ValueError:
+        return False
+    if host is None:
+        return False
+    if host == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host).is_loopback
+    except ValueError:
+        return False
+
+
+def worker_identity() -> dict[str, Any]:
+    """What a Dask worker's results are accepted on: this process's uascma version (read
+    when called: what the process runs, not what the module saw at import) and its numerics
+    fingerprint (:mod:`uascma.numerics`), each of which must be the campaign's."""
+    import uascma
+
+    return {"uascma": str(uascma.__version__), "numerics": numerics.fingerprint()}
+
+
+def _identity_refusal(ours: dict[str, Any], theirs: Any, worker: str) -> str | None:
+    """Why a worker's results cannot be stored (None if they can): another uascma version,
+    or other numerics (docs/reproducibility.md)."""
+    if not isinstance(theirs, dict) or "uascma" not in theirs:  # an older uascma's answer
+        return (f"the Dask worker {worker} runs another uascma version than this process "
+                f"({ours['uascma']}) and none of its results was stored; install uascma "
+                f"{ours['uascma']} on every worker and run again: it resumes")
+    if theirs["uascma"] != ours["uascma"]:
+        extra = ""
+        if theirs.get("numerics") != ours["numerics"]:
+            diff = numerics.describe_difference(ours["numerics"], theirs.get("numerics") or {})
+            extra = f", and other numerics ({diff})"
+        return (f"the Dask worker {worker} runs uascma {theirs['uascma']} and this process "
+                f"uascma {ours['uascma']}{extra}: a table mixing their results could mix two "
+                "versions' behaviour, so none of its results was stored. Install the same "
+                f"uascma on every worker (pip install 'uascma=={ours['uascma']}', or the same "
+                "commit; docs/cluster.md) and run again: it resumes")
+    if theirs.get("numerics") != ours["numerics"]:
+        diff = numerics.describe_difference(ours["numerics"], theirs.get("numerics") or {})
+        return (f"the Dask worker {worker} computes with other numerics than this process "
+                f"({diff}), so its results could differ in the last bits; none of its results "
+                "was stored. Start the workers with the same versions and the portable "
+                "numerics settings (eval \"$(uascma numerics --env)\" before dask worker; "
+                "docs/reproducibility.md) and run again: it resumes")
+    return None
+
+
+def _with_fingerprint(fn: Callable[[Any], Any], task: Any,
+                      expected: dict[str, Any] | None = None) -> tuple[dict, str, Any]:
+    """``(identity, worker address, fn(task))`` on a Dask worker (:func:`worker_identity`):
+    the campaign refuses a result computed under another identity than its own. A worker
+    whose identity is not ``expected`` (the client's) does not compute the task at all and
+    returns None in place of its result."""
     try:
         from distributed import get_worker
 
         where = str(get_worker().address)
     except Exception:  # not on a worker (a test calling it directly)
         where = "(not a Dask worker)"
-    return numerics.fingerprint(), where, fn(task)
+    identity = worker_identity()
+    if expected is not None and identity != expected:
+        return identity, where, None
+    return identity, where, fn(task)
 
 
 def _probe_scheduler(address: str, timeout: float) -> None:

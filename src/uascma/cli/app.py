@@ -15,7 +15,18 @@ import sys
 from collections.abc import Sequence
 
 from uascma import __version__, aot, jitcache
-from uascma.cli import analysis, campaign, case_study, claims, fit, fly, model, reproduce, tmat
+from uascma.cli import (
+    analysis,
+    campaign,
+    case_study,
+    claims,
+    fit,
+    fly,
+    model,
+    numerics,
+    reproduce,
+    tmat,
+)
 from uascma.cli.common import EXIT_USAGE, Parser, given_options
 from uascma.cli.environment import (
     check_environment,
@@ -50,6 +61,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_fit(sub)  # fit, robustness
     fit.add_robustness(sub)
     claims.add_claims_parser(sub)  # the claims ledger
+    numerics.add_numerics(sub)  # the fingerprint, a Dask worker's environment
     from uascma.cli import mavlink  # serve --mavlink, replay (pymavlink: only when they run)
     mavlink.add_mavlink(sub)
     return parser
