@@ -1015,17 +1015,19 @@ class DaskSession:
     def _scheduler_lost(self, exc: BaseException) -> bool:
         """Whether ``exc`` says the scheduler went away (the client lost its connection),
         rather than a task's own failure or an interruption."""
-        if isinstance(exc, (KeyboardInterrupt, SystemExit, GeneratorExit, DaskError)):
-            return False
-        if getattr(exc, "reason", None) == "scheduler-connection-lost":  # a cancelled future
-            return True
-        from distributed.comm.core import CommClosedError
-
-        if isinstance(exc, CommClosedError):
-            return True
         import asyncio
 
-        return (isinstance(exc, (OSError, asyncio.CancelledError))
+        from distributed.comm.core import CommClosedError
+        from distributed.utils import CancelledError
+
+        if isinstance(exc, (KeyboardInterrupt, SystemExit, GeneratorExit, DaskError)):
+            return False
+        # cancelled futures (one, or a group as ``wait`` raises) say why
+        reasons = {getattr(exc, "reason", None)}
+        reasons.update(getattr(g, "reason", None) for g in getattr(exc, "error_groups", ()))
+        if "scheduler-connection-lost" in reasons or isinstance(exc, CommClosedError):
+            return True
+        return (isinstance(exc, (OSError, CancelledError, asyncio.CancelledError))
                 and getattr(self.client, "status", "running") != "running")
 
     def _check_workers(self, left: int) -> None:

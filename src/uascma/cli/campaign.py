@@ -5,13 +5,16 @@ from __future__ import annotations
 import argparse
 import contextlib
 import sys
+from functools import partial
 from pathlib import Path
 
 from uascma.cli.common import (
     CLIError,
+    add_cluster_args,
     add_executor_args,
     campaign_progress_bar,
     check_executor_args,
+    cluster_from_args,
     print_json,
     refuse_options,
 )
@@ -27,6 +30,7 @@ from uascma.validate import (
 
 def _cmd_campaign_run(args: argparse.Namespace) -> int:
     check_executor_args(args)  # the executor flags first: a bad address costs nothing
+    cluster = cluster_from_args(args)
     from uascma.campaign import load_spec, run_campaign
     from uascma.campaign.runner import Stopped, check_campaign_duration, check_campaign_size
 
@@ -48,7 +52,8 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
                               force_new=args.force_new, progress=_quietly(progress),
                               log=_quietly(bar.write), policy_cache=args.policy_cache,
                               connect_timeout=args.connect_timeout,
-                              no_worker_timeout=args.no_worker_timeout)
+                              no_worker_timeout=args.no_worker_timeout, cluster=cluster,
+                              on_workers=_quietly(partial(_show_workers, bar)))
     except Stopped as stop:
         _quietly(bar.close)()
         _say(f"uascma: stopped by {stop.name}: the tasks finished before it are stored in "
@@ -59,6 +64,11 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
     print(f"{args.out}: {counts['run']} tasks run, {counts['skipped']} already done "
           f"({counts['tasks']} in all)")
     return 0
+
+
+def _show_workers(bar, count: int) -> None:
+    """The live Dask worker count, after the progress counts."""
+    bar.set_postfix(f"{count} worker{'' if count == 1 else 's'}")
 
 
 #: Longest campaign name the progress line repeats (a longer one is printed once above it).
@@ -117,6 +127,7 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
     run.add_argument("--out", type=out_dir, required=True, metavar="DIR",
                      help="the campaign folder (results.sqlite; a rerun resumes)")
     add_executor_args(run)
+    add_cluster_args(run)
     run.add_argument("--force-new", action="store_true",
                      help="discard what DIR holds and start again")
     run.add_argument("--policy-cache", type=out_dir, metavar="DIR2",

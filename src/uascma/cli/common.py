@@ -250,6 +250,14 @@ class LazyBar:
         self.stream = stream
         self._bar = None
         self._plain: dict | None = None
+        self._postfix = ""
+
+    def set_postfix(self, text: str) -> None:
+        """Show ``text`` after the counts (``2 workers``): at once on a terminal, in the next
+        plain line elsewhere."""
+        self._postfix = text
+        if self._bar is not None:
+            self._bar.set_postfix_str(text)
 
     def _out(self):
         return sys.stderr if self.stream is None else self.stream
@@ -266,6 +274,8 @@ class LazyBar:
             from tqdm import tqdm
 
             self._bar = tqdm(unit=self.unit, desc=self.desc, file=self._out())
+            if self._postfix:
+                self._bar.set_postfix_str(self._postfix, refresh=False)
         return self._bar
 
     def __call__(self, done: int, total: int) -> None:
@@ -300,8 +310,9 @@ class LazyBar:
         eta = ""
         if 0 < done < total and elapsed > 0:
             eta = f", about {_duration(elapsed * (total - done) / done)} left"
-        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{eta}",
-              file=self._out(), flush=True)
+        postfix = f", {self._postfix}" if self._postfix else ""
+        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{eta}"
+              f"{postfix}", file=self._out(), flush=True)
         state["shown"], state["shown_t"] = (done, total), now
 
     def write(self, line: str) -> None:
@@ -343,24 +354,32 @@ def check_executor_args(args: argparse.Namespace) -> None:
         raise CLIError(f"--workers {args.workers}: must be >= 1")
     if args.dask_local is not None and args.dask_local < 1:
         raise CLIError(f"--dask-local {args.dask_local}: must be >= 1")
-    for a, b in (("scheduler", "workers"), ("scheduler", "dask_local"),
+    for option in ("cluster_kwargs", "cluster_scale"):
+        if getattr(args, option, None) is not None and getattr(args, "cluster", None) is None:
+            raise CLIError(f"--{option.replace('_', '-')} needs --cluster (the cluster class "
+                           "or spec file it applies to)")
+    for a, b in (("cluster", "scheduler"), ("cluster", "dask_local"), ("cluster", "workers"),
+                 ("scheduler", "workers"), ("scheduler", "dask_local"),
                  ("dask_local", "workers")):
-        if getattr(args, a) is not None and getattr(args, b) is not None:
+        if getattr(args, a, None) is not None and getattr(args, b, None) is not None:
             raise CLIError(f"--{b.replace('_', '-')} and --{a.replace('_', '-')} exclude each "
                            f"other: the tasks run {_EXECUTORS[a]}, not {_EXECUTORS[b]}; give "
                            "one of them")
-    if args.scheduler is not None or args.dask_local is not None:
+    dask_options = [f"--{o.replace('_', '-')}" for o in ("cluster", "scheduler", "dask_local")
+                    if getattr(args, o, None) is not None]
+    if dask_options:
         import importlib.util
 
         if importlib.util.find_spec("distributed") is None:
-            option = "--scheduler" if args.scheduler is not None else "--dask-local"
+            option = dask_options[0]
             raise CLIError(f"{option} needs Dask's 'distributed' package, which is not "
                            "installed: pip install 'uascma[dask]'")
     if args.scheduler is not None:
         check_scheduler_address(args.scheduler)
 
 
-_EXECUTORS = {"scheduler": "on the Dask scheduler's workers",
+_EXECUTORS = {"cluster": "on the Dask cluster --cluster starts",
+              "scheduler": "on the Dask scheduler's workers",
               "dask_local": "on a local Dask cluster",
               "workers": "in local worker processes"}
 
@@ -414,6 +433,35 @@ def add_executor_args(parser: argparse.ArgumentParser) -> None:
                         help="an existing Dask scheduler")
     parser.add_argument("--dask-local", type=arg_int(1, MAX_WORKERS), metavar="N",
                         help="start a Dask LocalCluster with N workers (dashboard link printed)")
+
+
+def add_cluster_args(parser: argparse.ArgumentParser) -> None:
+    """Add ``--cluster``, ``--cluster-kwargs`` and ``--cluster-scale``: a Dask cluster the
+    command starts, runs on and closes (:func:`cluster_from_args`)."""
+    parser.add_argument("--cluster", metavar="CLASS|FILE.toml",
+                        help="start a Dask cluster of this class (e.g. "
+                             "dask_jobqueue.SLURMCluster, dask_kubernetes.operator.KubeCluster) "
+                             "or of a spec file (class, kwargs, scale), run on it and close it "
+                             "(docs/cluster.md)")
+    parser.add_argument("--cluster-kwargs", metavar="JSON",
+                        help="the cluster class's keyword arguments, a JSON object (merged over "
+                             "a spec file's), e.g. '{\"cores\": 8, \"memory\": \"16GB\"}'")
+    parser.add_argument("--cluster-scale", type=arg_int(1, None), metavar="N",
+                        help="scale the cluster to N workers (dask-jobqueue: N jobs) before "
+                             "the run (default: as its keywords make it)")
+
+
+def cluster_from_args(args: argparse.Namespace):
+    """The :class:`~uascma.campaign.runner.ClusterSpec` of ``--cluster`` (None without it),
+    checked before any work: its form, and that the class imports and is a Dask cluster
+    class."""
+    if getattr(args, "cluster", None) is None:
+        return None
+    from uascma.campaign.runner import parse_cluster_spec
+
+    spec = parse_cluster_spec(args.cluster, args.cluster_kwargs, args.cluster_scale)
+    spec.resolve()
+    return spec
 
 
 def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
