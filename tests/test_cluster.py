@@ -163,12 +163,12 @@ class DaskProcesses:
         with distributed.Client(self.address, timeout=PATIENCE_S) as client:
             client.wait_for_workers(n, timeout=PATIENCE_S)
 
-    def worker_address(self, client, worker: subprocess.Popen) -> str:
-        """The Dask address of a worker process (``exec`` kept the shell's pid)."""
+    def worker_address(self, client, name: str) -> str:
+        """The Dask address of the worker started with ``--name NAME``."""
         for address, info in client.scheduler_info(n_workers=-1)["workers"].items():
-            if info.get("pid") == worker.pid:
+            if info.get("name") == name:
                 return address
-        raise AssertionError(f"no worker with pid {worker.pid}")
+        raise AssertionError(f"no worker named {name}")
 
     def kill_all(self) -> None:
         for proc in [*self.workers, self.scheduler]:
@@ -224,12 +224,12 @@ def test_a_worker_killed_with_tasks_in_flight_loses_and_duplicates_no_run(
         tmp_path, dask_processes, references, cache_env, kind):
     spec, reference = references(kind)
     address = dask_processes.start_scheduler()
-    victim = dask_processes.add_worker()
+    victim = dask_processes.add_worker("--name", "victim")  # its process is the worker (exec)
     dask_processes.add_worker()
     dask_processes.wait_for_workers(2)
     out = tmp_path / "c"
     with distributed.Client(address, timeout=PATIENCE_S) as client:
-        victim_address = dask_processes.worker_address(client, victim)
+        victim_address = dask_processes.worker_address(client, "victim")
         run = _uascma("campaign", "run", str(spec), "--out", str(out), "--scheduler", address)
         try:
             deadline = time.monotonic() + PATIENCE_S
