@@ -65,6 +65,7 @@ nav:
   - The CMA in the loop: cma.md
   - "The CMA beside an autopilot (MAVLink)": mavlink.md
   - Campaigns and reproduce: campaigns.md
+  - Campaigns on a cluster: cluster.md
   - The paper's results (full size): paper-results.md
   - "The claims API": claims-api.md
   - Verification, constrained MDP, calibration: verify.md

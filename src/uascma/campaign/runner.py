@@ -664,7 +664,7 @@ class DaskError(UascmaError):
     """A Dask scheduler cannot be reached, is not one, or has no worker to run the tasks."""
 
 
-#: Largest ``scale`` of a cluster spec (workers, or jobs for dask-jobqueue).
+#: Largest ``scale`` of a cluster spec (workers).
 MAX_CLUSTER_SCALE = 100_000
 
 #: The keys of a cluster spec file.
@@ -683,7 +683,8 @@ class ClusterSpec:
     """A Dask cluster the campaign starts, runs on and closes: a cluster class by its path
     (``dask_jobqueue.SLURMCluster``, ``dask_kubernetes.operator.KubeCluster``,
     ``distributed.LocalCluster``), the keyword arguments it is constructed with, and the number
-    of workers (dask-jobqueue: jobs) to :meth:`scale` it to (None: as constructed).
+    of workers to scale it to (None: as constructed; dask-jobqueue submits the jobs that hold
+    them).
 
     ``origin`` is how the user gave it (``--cluster X``), for the messages."""
 
@@ -814,7 +815,7 @@ def parse_cluster_spec(value: str, kwargs_json: str | None = None,
 def _check_scale(scale: Any, what: str) -> None:
     if isinstance(scale, bool) or not isinstance(scale, int) or not (
             1 <= scale <= MAX_CLUSTER_SCALE):
-        raise UascmaError(f"{what}: the number of workers (or jobs) to start, a whole number "
+        raise UascmaError(f"{what}: the number of workers to start, a whole number "
                           f"in 1-{MAX_CLUSTER_SCALE:,}, got {scale!r}")
 
 

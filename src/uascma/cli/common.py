@@ -447,8 +447,9 @@ def add_cluster_args(parser: argparse.ArgumentParser) -> None:
                         help="the cluster class's keyword arguments, a JSON object (merged over "
                              "a spec file's), e.g. '{\"cores\": 8, \"memory\": \"16GB\"}'")
     parser.add_argument("--cluster-scale", type=arg_int(1, None), metavar="N",
-                        help="scale the cluster to N workers (dask-jobqueue: N jobs) before "
-                             "the run (default: as its keywords make it)")
+                        help="scale the cluster to N workers before the run (dask-jobqueue "
+                             "submits the jobs that hold them; default: as its keywords make "
+                             "it)")
 
 
 def cluster_from_args(args: argparse.Namespace):
