@@ -4,14 +4,20 @@ runs computed under another one: on a resume, and from a Dask worker (docs/repro
 from __future__ import annotations
 
 import json
+import os
 import platform
 import sqlite3
+import subprocess
+import sys
 
 import pytest
 
 from uascma import numerics
 from uascma.campaign import ResultStore, load_spec, run_campaign
 from uascma.errors import UascmaError
+
+#: generous bound on starting a worker (only to never hang the suite)
+PATIENCE_S = 120.0
 
 SPEC = """
 name = "numerics"
@@ -84,18 +90,29 @@ def test_a_store_from_before_fingerprints_resumes_and_records_ours(tmp_path, spe
                     reason="forces OpenBLAS's x86 kernel set Prescott on the worker")
 def test_a_dask_worker_under_other_numerics_is_refused_before_its_results_are_stored(
         tmp_path, spec):
-    pytest.importorskip("distributed")
-    import dask
-    from dask.distributed import LocalCluster
+    distributed = pytest.importorskip("distributed")
 
     # a worker whose BLAS runs other kernels (SSE3's, which every x86-64 CPU has): its results
-    # could differ in the last bits, and its fingerprint says so. The variable must be set
-    # before the worker process imports NumPy (Dask's pre-spawn environment)
-    with dask.config.set({"distributed.nanny.pre-spawn-environ.OPENBLAS_CORETYPE": "Prescott"}), \
-            LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
-                         dashboard_address=None) as cluster:
-        with pytest.raises(UascmaError) as err:
-            run_campaign(spec, tmp_path / "c", scheduler=cluster.scheduler_address)
+    # could differ in the last bits, and its fingerprint says so. The variable must be in the
+    # worker process's environment before it imports NumPy (a nanny's pre-spawn environment
+    # does not replace a value the parent already has), so the worker is a `dask worker`
+    # process of its own
+    env = dict(os.environ, OPENBLAS_CORETYPE="Prescott")
+    with distributed.LocalCluster(n_workers=0, processes=False, protocol="tcp://",
+                                  host="127.0.0.1", dashboard_address=None) as cluster:
+        worker = subprocess.Popen(
+            [sys.executable, "-m", "distributed.cli.dask_worker", cluster.scheduler_address,
+             "--no-nanny", "--nthreads", "1", "--host", "127.0.0.1",
+             "--dashboard-address", "127.0.0.1:0"],
+            env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        try:
+            with distributed.Client(cluster.scheduler_address, timeout=PATIENCE_S) as client:
+                client.wait_for_workers(1, timeout=PATIENCE_S)
+            with pytest.raises(UascmaError) as err:
+                run_campaign(spec, tmp_path / "c", scheduler=cluster.scheduler_address)
+        finally:
+            worker.kill()
+            worker.wait(PATIENCE_S)
     message = str(err.value)
     assert "Dask worker" in message and "blas_core" in message
     assert _rows(tmp_path / "c") == []
