@@ -23,11 +23,12 @@ conditions").
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import sqlite3
 import sys
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +42,18 @@ RUN_COLUMNS: tuple[str, ...] = (
     "policy", "p_obs", "battery", "status", "completed_original", "landed_emergency",
     "terminated", "failed", "safe", "steps", "reward", "p_minmax", "error", "extra",
 )
+
+#: Each table's columns as :meth:`ResultStore.iter_table` returns them, and its key (the order).
+TABLE_COLUMNS: dict[str, tuple[str, ...]] = {
+    "runs": ("cell", "run", *RUN_COLUMNS),
+    "transitions": ("cell", "run", "s", "a", "s2", "n"),
+    "observations": ("cell", "run", "s", "o", "n"),
+}
+TABLE_KEYS: dict[str, tuple[str, ...]] = {
+    "runs": ("cell", "run"),
+    "transitions": ("cell", "run", "s", "a", "s2"),
+    "observations": ("cell", "run", "s", "o"),
+}
 
 _SCHEMA = """
 CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
@@ -412,6 +425,42 @@ class ResultStore:
                     raise StoreError(f"{self.path}: run {row['cell']}#{row['run']} has corrupt "
                                      f"details ({exc})") from None
         return out
+
+    @contextlib.contextmanager
+    def snapshot(self) -> Iterator[None]:
+        """Read inside one transaction: every query in the block sees the store as it was when
+        the block's first query ran, while a campaign run may go on writing (WAL)."""
+        self._db.execute("BEGIN")
+        try:
+            yield
+        finally:
+            self._db.rollback()
+
+    def run_ranges(self) -> dict[str, list[tuple[int, int]]]:
+        """Per cell, the stored run indices as ascending half-open ranges ``(lo, hi)`` of
+        consecutive runs (one query; a complete cell is one range)."""
+        out: dict[str, list[tuple[int, int]]] = {}
+        for cell, lo, hi in self._db.execute(
+                "SELECT cell, MIN(run), MAX(run) + 1 FROM (SELECT cell, run, run - ROW_NUMBER() "
+                "OVER (PARTITION BY cell ORDER BY run) AS island FROM runs) "
+                "GROUP BY cell, island ORDER BY cell, MIN(run)"):
+            out.setdefault(cell, []).append((lo, hi))
+        return out
+
+    def iter_table(self, table: str, cell: str, runs: range, *, batch: int = 65536
+                   ) -> Iterator[list[tuple[Any, ...]]]:
+        """The rows of one cell's runs in ``runs`` from ``table`` (``runs``, ``transitions`` or
+        ``observations``), in :data:`TABLE_COLUMNS` order (``extra`` as its stored JSON text),
+        ordered, ``batch`` rows at a time: memory bounded whatever the cell's size."""
+        columns = TABLE_COLUMNS[table]
+        cur = self._db.execute(
+            f"SELECT {', '.join(columns)} FROM {table} WHERE cell = ? AND run >= ? AND run < ? "
+            f"ORDER BY {', '.join(TABLE_KEYS[table])}", (cell, runs.start, runs.stop))
+        while True:
+            rows = cur.fetchmany(batch)
+            if not rows:
+                return
+            yield rows
 
     def transitions(self) -> list[tuple[str, int, int, int, int, int]]:
         """Every stored ``(cell, run, s, a, s2, n)``, ordered."""

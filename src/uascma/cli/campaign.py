@@ -1,4 +1,4 @@
-"""The campaign commands: ``campaign run|status``, ``report``, ``compare``."""
+"""The campaign commands: ``campaign run|status|export``, ``report``, ``compare``."""
 
 from __future__ import annotations
 
@@ -107,8 +107,44 @@ def _cmd_campaign_status(args: argparse.Namespace) -> int:
     return 0
 
 
+def _cmd_campaign_export(args: argparse.Namespace) -> int:
+    from uascma.campaign.export import export_parquet
+
+    result = export_parquet(args.dir, args.out, force=args.force,
+                            log=lambda line: _say(f"uascma: notice: {line}"))
+    if result.export is None:
+        print(f"{result.out}: nothing new to export (the {result.total_runs:,} runs stored are "
+              "all exported); nothing written")
+        return 0
+    counts = ", ".join(f"{result.rows[t]:,} {t} rows" for t in result.rows if result.rows[t])
+    print(f"{result.out}: export {result.export}: {result.runs:,} new runs of {result.cells} "
+          f"cells ({counts}) in {len(result.files)} files; {result.total_runs:,} runs exported "
+          "in all")
+    return 0
+
+
+def _add_export(csub: argparse._SubParsersAction) -> None:
+    export = csub.add_parser(
+        "export", help="the campaign's runs (and a high-fidelity campaign's per-run transition "
+                       "and observation counts) as Parquet files, adding what is new",
+        description="Write the runs stored since the last export as new Parquet part files "
+                    "(one per cell) in OUT/runs, OUT/transitions and OUT/observations, each a "
+                    "dataset pandas, polars and DuckDB read as one table; OUT/manifest.json "
+                    "records what is exported (docs/campaigns.md, \"Export\"). The per-cell "
+                    "summary table is uascma report's (DIR/report/summary.md).")
+    export.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder")
+    export.add_argument("--format", choices=("parquet",), default="parquet",
+                        help="the file format (default parquet)")
+    export.add_argument("--out", type=out_dir, metavar="OUT",
+                        help="the export folder (default DIR/export); a rerun adds what is new")
+    export.add_argument("--force", action="store_true",
+                        help="start the export over: rewrite everything, also over an export "
+                             "of another store")
+    export.set_defaults(handler=_cmd_campaign_export)
+
+
 def add_campaign(sub: argparse._SubParsersAction) -> None:
-    """Register ``campaign run`` and ``campaign status``."""
+    """Register ``campaign run``, ``campaign status`` and ``campaign export``."""
     campaign = sub.add_parser("campaign", help="Monte Carlo campaigns (resumable)")
     csub = campaign.add_subparsers(dest="campaign_command", required=True, metavar="COMMAND")
     run = csub.add_parser("run", help="run or resume a campaign into a folder")
@@ -138,6 +174,7 @@ def add_campaign(sub: argparse._SubParsersAction) -> None:
     status.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder")
     status.add_argument("--json", action="store_true", help="print the progress as JSON")
     status.set_defaults(handler=_cmd_campaign_status)
+    _add_export(csub)
 
 
 def _cmd_report(args: argparse.Namespace) -> int:
