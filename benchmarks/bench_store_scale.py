@@ -275,13 +275,27 @@ def bench_hifi(flights: int, real_per_cell: int, work: Path, workers: int, quick
     spec.write_text(hifi_spec("scale-hifi-real", real_per_cell, *grid))
     print(f"\n== high-fidelity store: {cells} cells; {real_per_cell} real flights a cell, "
           f"{per_cell * cells:,} flights in the store", flush=True)
+    warm = None
+    if real_per_cell > 1:  # one flight a cell first: the set-up, told apart from the flights
+        one = work / "hifi-one.toml"
+        one.write_text(hifi_spec("scale-hifi-one", 1, *grid))
+        warm = check(Measured(uascma("campaign", "run", str(one), "--out",
+                                     str(work / "hifi-one"), "--workers", str(workers),
+                                     "--yes")).wait(), "hifi campaign")
     flown = check(Measured(uascma("campaign", "run", str(spec), "--out", str(real),
                                   "--workers", str(workers), "--yes")).wait(), "hifi campaign")
     n_real = real_per_cell * cells
-    print(f"real campaign: {n_real} flights in {flown['wall_s']:.1f} s on {workers} workers "
-          f"(set-up included): {flown['wall_s'] / n_real:.3f} s a flight, so "
-          f"{per_cell * cells:,} flights would take "
-          f"{flown['wall_s'] / n_real * per_cell * cells / 60:,.0f} min", flush=True)
+    per_flight = flown["wall_s"] / n_real
+    setup = 0.0
+    if warm is not None:
+        per_flight = (flown["wall_s"] - warm["wall_s"]) / (n_real - cells)
+        setup = flown["wall_s"] - per_flight * n_real
+    print(f"real campaign: {n_real} flights in {flown['wall_s']:.1f} s on {workers} workers"
+          + (f" ({cells} in {warm['wall_s']:.1f} s): {per_flight:.3f} s a flight on "
+             f"{workers} workers after {setup:.1f} s of set-up" if warm else
+             f" (set-up included): {per_flight:.3f} s a flight")
+          + f", so {per_cell * cells:,} flights would take "
+          f"{(setup + per_flight * per_cell * cells) / 60:,.0f} min", flush=True)
 
     big = work / "hifi-big"
     if per_cell == real_per_cell:
@@ -378,7 +392,7 @@ def bench_hifi(flights: int, real_per_cell: int, work: Path, workers: int, quick
     if not same:
         raise SystemExit("the Parquet query and the store's disagree")
     return {"flights": n_runs, "real_flights": n_real, "real_wall_s": flown["wall_s"],
-            "per_flight_s": flown["wall_s"] / n_real, "build_s": build_s,
+            "per_flight_s": per_flight, "setup_s": setup, "build_s": build_s,
             "transition_rows": n_tr, "observation_rows": n_ob, "sqlite_mb": size,
             "export_s": export["wall_s"], "parquet_mb": pq_mb, "real_sqlite_mb": real_size,
             "real_parquet_mb": real_pq, "duckdb_ms": duck_s * 1000,
