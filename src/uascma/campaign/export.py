@@ -86,9 +86,10 @@ SCHEMAS: dict[str, tuple[tuple[str, str, str, str], ...]] = {
         ("status", "string", "", "ok, or error: the run raised (its traceback in error, its "
                                  "outcome columns null)"),
         ("completed_original", _FLAG, "0 or 1", "the original plan was completed"),
-        ("landed_emergency", _FLAG, "0 or 1", "landed at an emergency landing site"),
-        ("terminated", _FLAG, "0 or 1", "the flight was terminated (parachute)"),
-        ("failed", _FLAG, "0 or 1", "the run ended in the failure state FL"),
+        ("landed_emergency", _FLAG, "0 or 1", "landed at an emergency site (LandASAP, "
+                                              "LandPract)"),
+        ("terminated", _FLAG, "0 or 1", "the run ended in T: the flight was terminated"),
+        ("failed", _FLAG, "0 or 1", "the run ended in FL (unstable, battery, collision)"),
         ("safe", _FLAG, "0 or 1", "the run did not end in FL"),
         ("steps", "int64", "decisions", "decisions taken: model steps (tmat), decisions at "
                                         "1 Hz, i.e. seconds under the CMA (hifi)"),

@@ -9,13 +9,13 @@ from uascma.metrics import mean_with_sem, wilson_interval
 
 
 def cell_summaries(store: ResultStore) -> list[dict]:
-    """One summary per cell with the paper's metrics over the runs that finished without error."""
-    rows = store.rows()
-    cells: dict[str, list[dict]] = {}
-    for row in rows:
-        cells.setdefault(row["cell"], []).append(row)
+    """One summary per cell with the paper's metrics over the runs that finished without error.
+
+    The cells are read one at a time, so that memory holds one cell's rows, not the campaign's
+    (BENCHMARKS.md, "The store at scale": 1.1 GB for 10^6 runs read at once)."""
     out = []
-    for cell, runs in cells.items():
+    for cell in sorted(store.counts()):
+        runs = store.rows("WHERE cell = ?", (cell,))
         ok = [r for r in runs if r["status"] == "ok"]
         first = runs[0]
         summary = {"cell": cell, "policy": first["policy"], "p_obs": first["p_obs"],
