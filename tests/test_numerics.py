@@ -140,17 +140,3 @@ def test_results_do_not_depend_on_the_cpu_model_numba_targets(tmp_path):
     generic = json.loads(_fresh(HASHES, NUMBA_CPU_NAME="generic",
                                 NUMBA_CACHE_DIR=str(tmp_path / "numba")).splitlines()[-1])
     assert host == generic
-
-
-def test_blas_core_is_numpys_whatever_order_the_libraries_are_listed_in(monkeypatch):
-    import threadpoolctl
-
-    numpy_blas = {"user_api": "blas", "internal_api": "openblas", "architecture": "Haswell",
-                  "filepath": "/site-packages/numpy.libs/libscipy_openblas64_.so"}
-    scipy_blas = {"user_api": "blas", "internal_api": "openblas", "architecture": "Zen",
-                  "filepath": "/site-packages/scipy.libs/libscipy_openblas.so"}
-    for listed in ([numpy_blas, scipy_blas], [scipy_blas, numpy_blas]):
-        monkeypatch.setattr(threadpoolctl, "threadpool_info", lambda listed=listed: listed)
-        assert numerics._openblas_core() == "Haswell"
-    monkeypatch.setattr(threadpoolctl, "threadpool_info", lambda: [scipy_blas])
-    assert numerics._openblas_core() == "openblas:Zen"

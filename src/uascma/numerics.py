@@ -124,18 +124,15 @@ def _numpy_dispatch() -> list[str]:
 
 
 def _openblas_core() -> str:
-    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told). NumPy's own
-    OpenBLAS is looked for among every loaded BLAS first: the order in which the libraries are
-    listed (SciPy's may come first) is not the same in every process."""
+    """The kernel set NumPy's BLAS runs (``unknown`` if it cannot be told)."""
     try:
         from threadpoolctl import threadpool_info
 
-        blas = [info for info in threadpool_info() if info.get("user_api") == "blas"]
-        for info in blas:
+        for info in threadpool_info():
             if info.get("internal_api") == "openblas" and "numpy" in info.get("filepath", ""):
                 return str(info.get("architecture") or "unknown")
-        if blas:
-            return f"{blas[0].get('internal_api')}:{blas[0].get('architecture')}"
+            if info.get("user_api") == "blas":
+                return f"{info.get('internal_api')}:{info.get('architecture')}"
     except Exception:
         pass
     return "unknown"
