@@ -372,3 +372,18 @@ def test_the_export_section_shows_readers_the_layout():
     section = text[text.index("## Export"):]
     for reader in ("pd.read_parquet", "pl.read_parquet", "read_parquet('"):
         assert reader in section
+
+
+def test_run_ranges_and_runs_within_count_the_stored_runs(campaign):
+    from uascma.campaign.store import runs_within
+
+    with ResultStore(campaign) as store:
+        store.remove_runs("noop|1|G", [0, 5, 6, 29])
+        ranges = store.run_ranges()
+    assert ranges["noop|1|G"] == [(1, 5), (7, 29)]
+    assert ranges["noop|0.8|G"] == [(0, 30)]
+    held = {r for lo, hi in ranges["noop|1|G"] for r in range(lo, hi)}
+    for start in range(0, 31):
+        for stop in range(start, 32):
+            assert runs_within(ranges["noop|1|G"], range(start, stop)) == \
+                len(held & set(range(start, stop)))

@@ -31,7 +31,7 @@ import numpy as np
 
 from uascma import __version__, numerics
 from uascma.campaign.spec import CampaignSpec
-from uascma.campaign.store import ResultStore, cell_name, spec_cells
+from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import UascmaError
 from uascma.lock import FolderLock
@@ -498,13 +498,11 @@ def _run_locked(spec, folder, policy_dir, workers, scheduler, dask_local, force_
 
 
 def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str, int]:
-    stored: dict[str, set[int]] = {}
-    for cell, run in store.done_runs():
-        stored.setdefault(cell, set()).add(run)
+    stored = store.run_ranges()  # ranges, not a set of runs: memory bounded as runs grow
     tasks = campaign_tasks(spec)
     todo, partial = [], set()
     for t in tasks:
-        have = len(stored.get(t.cell, set()).intersection(t.run_range))
+        have = runs_within(stored.get(t.cell, []), t.run_range)
         if have < t.runs:
             todo.append(t)
         if 0 < have < t.runs:

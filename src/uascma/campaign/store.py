@@ -23,6 +23,7 @@ conditions").
 
 from __future__ import annotations
 
+import bisect
 import contextlib
 import json
 import os
@@ -558,6 +559,18 @@ def open_existing(folder: str | Path) -> ResultStore:
         store.close()
         raise
     return store
+
+
+def runs_within(ranges: Sequence[tuple[int, int]], runs: range) -> int:
+    """How many of ``runs`` the ascending, disjoint half-open ``ranges`` (a cell's
+    :meth:`ResultStore.run_ranges`) hold."""
+    i = bisect.bisect_right(ranges, runs.start, key=lambda r: r[1])
+    count = 0
+    while i < len(ranges) and ranges[i][0] < runs.stop:
+        lo, hi = ranges[i]
+        count += min(hi, runs.stop) - max(lo, runs.start)
+        i += 1
+    return count
 
 
 def cell_name(policy: str, p_obs: float, battery: str) -> str:
