@@ -171,6 +171,20 @@ def disk_mb(*paths: Path) -> float:
     return total / 2**20
 
 
+def parquet_data_mb(folder: Path) -> tuple[float, int]:
+    """The compressed bytes of the row groups of every Parquet file under ``folder`` (the
+    data, without each file's footer: schema and metadata), and the number of files."""
+    import pyarrow.parquet as pq
+
+    total, files = 0, 0
+    for path in folder.rglob("*.parquet"):
+        meta = pq.ParquetFile(path).metadata
+        files += 1
+        total += sum(meta.row_group(i).column(j).total_compressed_size
+                     for i in range(meta.num_row_groups) for j in range(meta.num_columns))
+    return total / 2**20, files
+
+
 def store_mb(folder: Path) -> float:
     return disk_mb(*(folder / f"results.sqlite{s}" for s in ("", "-wal", "-shm")))
 
@@ -351,10 +365,14 @@ def bench_hifi(flights: int, real_per_cell: int, work: Path, workers: int, quick
     check(Measured(uascma("campaign", "export", str(real), "--out", str(real_out))).wait(),
           "real export")
     real_pq = disk_mb(real_out)
+    real_data, real_files = parquet_data_mb(real_out)
     print(f"export: {export['wall_s']:.1f} s, peak {mb(export['coordinator_peak_mb'])}; Parquet "
           f"{mb(pq_mb)} against SQLite {mb(size)} ({pq_mb / size:.3f}x); on the real flights "
-          f"alone {mb(real_pq)} against {mb(real_size)} ({real_pq / real_size:.3f}x)",
-          flush=True)
+          f"alone {mb(real_pq)} against {mb(real_size)} ({real_pq / real_size:.3f}x), of which "
+          f"the row groups' data {real_data * 2**20 / n_real:,.0f} bytes a flight (the rest "
+          f"{(real_pq - real_data) * 2**20 / real_files / 1024:.1f} KiB a file of footer: "
+          f"schema and metadata, {real_files} files), SQLite "
+          f"{real_size * 2**20 / n_real:,.0f} bytes a flight", flush=True)
 
     policy, p_obs, battery = grid[0][0], grid[1][-1], grid[2][-1]
     query = (f"SELECT s, a, s2, SUM(n) AS n FROM read_parquet('{out}/transitions/*.parquet') "
@@ -395,7 +413,8 @@ def bench_hifi(flights: int, real_per_cell: int, work: Path, workers: int, quick
             "per_flight_s": per_flight, "setup_s": setup, "build_s": build_s,
             "transition_rows": n_tr, "observation_rows": n_ob, "sqlite_mb": size,
             "export_s": export["wall_s"], "parquet_mb": pq_mb, "real_sqlite_mb": real_size,
-            "real_parquet_mb": real_pq, "duckdb_ms": duck_s * 1000,
+            "real_parquet_mb": real_pq, "real_parquet_data_mb": real_data,
+            "real_parquet_files": real_files, "duckdb_ms": duck_s * 1000,
             "polars_ms": polars_s * 1000, "sqlite_ms": sqlite_s * 1000, "identical": same}
 
 
@@ -422,7 +441,11 @@ def main() -> None:
         if len(figures["tmat"]) > 1:
             small, large = figures["tmat"][0], figures["tmat"][-1]
             ratio = large["runs"] / small["runs"]
-            print(f"\n{large['runs']:,} against {small['runs']:,} runs ({ratio:g}x): write rate "
+            marginal = ((large["runs"] - small["runs"])
+                        / (large["write_s"] - small["write_s"]))
+            print(f"\nwrite rate beyond the fixed start-up (the runs between the two sizes over "
+                  f"the time between them): {marginal:,.0f} runs/s", flush=True)
+            print(f"{large['runs']:,} against {small['runs']:,} runs ({ratio:g}x): write rate "
                   f"{large['runs_per_s'] / small['runs_per_s']:.2f}x, coordinator peak RSS "
                   f"{large['coordinator_peak_mb'] / small['coordinator_peak_mb']:.2f}x, resume "
                   f"peak {large['resume_peak_mb'] / small['resume_peak_mb']:.2f}x, status "
