@@ -165,6 +165,8 @@ def test_the_plain_display_prints_its_last_state_at_close():
     progress = [line for line in lines if line.startswith("robustness:")]
     assert len(progress) == 11  # 0 %, 10 %, ..., 100 %
     assert progress[-1].startswith("robustness: 1000/1000 models (100 %)")
+    # the rate, once something is done (models per second here, or seconds per model)
+    assert re.search(r", [0-9.e+]+ (models/s|s/model)", progress[-1]), progress[-1]
 
 
 # --- JSON ---------------------------------------------------------------------------------

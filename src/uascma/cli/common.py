@@ -307,11 +307,15 @@ class LazyBar:
         assert state is not None
         elapsed = now - state["t0"]
         pct = f" ({100 * done / total:.0f} %)" if total else ""
-        eta = ""
+        eta = rate = ""
+        if done > 0 and elapsed > 0:
+            per_s = done / elapsed
+            rate = (f", {per_s:.3g} {self.unit}s/s" if per_s >= 1
+                    else f", {1 / per_s:.3g} s/{self.unit}")
         if 0 < done < total and elapsed > 0:
             eta = f", about {_duration(elapsed * (total - done) / done)} left"
         postfix = f", {self._postfix}" if self._postfix else ""
-        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{eta}"
+        print(f"{self.desc}: {done}/{total} {self.unit}s{pct}, {_duration(elapsed)}{rate}{eta}"
               f"{postfix}", file=self._out(), flush=True)
         state["shown"], state["shown_t"] = (done, total), now
 
