@@ -57,6 +57,7 @@ SLOW: dict[str, tuple[str, str] | None] = {
     "uascma campaign run configs/quick.toml --out quick/ --workers 2": None,
     "uascma campaign status quick/": None,
     "uascma report quick/": None,
+    "uascma campaign export quick/ --format parquet": None,
     "uascma campaign run configs/quick.toml --out quick/ --scheduler tcp://HOST:8786": (
         "campaign run configs/quick.toml --out quick/ --dask-local 2",
         "no Dask scheduler at HOST: the README's alternative, a local cluster"),
@@ -84,6 +85,8 @@ FILES = {
     "uascma tmat sweep --out sweep/": ["sweep/results.csv"],
     "uascma campaign run configs/quick.toml --out quick/ --workers 2": ["quick/results.sqlite"],
     "uascma report quick/": ["quick/report/report.html", "quick/report/summary.md"],
+    "uascma campaign export quick/ --format parquet": ["quick/export/manifest.json",
+                                                      "quick/export/runs"],
     "uascma campaign run configs/quick-hifi.toml --out quick-hifi/":
         ["quick-hifi/results.sqlite"],
     "uascma reproduce --out paper/": ["paper/report.html", "paper/summary.md"],
