@@ -4,7 +4,6 @@ worker needs to compute under the same one (docs/reproducibility.md)."""
 from __future__ import annotations
 
 import argparse
-import os
 import shlex
 
 
@@ -13,11 +12,11 @@ def worker_env_lines() -> list[str]:
     OpenBLAS settings: ``export NAME=VALUE`` for each variable of the portable mode
     (:func:`uascma.numerics.portable_settings`) this process runs under, ``unset NAME`` for one
     it does not (the native mode)."""
-    from uascma import numerics
+    from uascma import envvars, numerics
 
     lines = []
     for name in sorted(numerics.portable_settings()):
-        value = os.environ.get(name)
+        value = envvars.text(name)
         lines.append(f"unset {name}" if value is None
                      else f"export {name}={shlex.quote(value)}")
     return lines
