@@ -34,13 +34,14 @@ paths optional, ``spall_*`` optional: absent, the fault config's ``[spall]``)::
                                        # (default the fault config's [spall] onset window)
     medium_fades = ["capacity", "power"] # battery health M: one of these fades, uniformly
     runs_per_task = 1                  # flights per task
-    observation = "synthetic"          # or "estimated": the CMA observes its estimators (issue 17);
-                                       # optional, default the fault config's [abstraction] one
+    observation = "synthetic"          # or "estimated": the CMA observes its estimators
+                                       # (docs/observations.md); optional, default the fault
+                                       # config's [abstraction] one
 
 Either simulator's spec may name, at the top level, ``observation_model = "F.npz"``: a learned
-observation model (``uascma calibrate --observations``, issue 17) that the cells' policies are
-made for and, in a transition-matrix campaign, that the simulator draws observations from, in
-place of the paper's model at the cell's P_o (which then only labels the cell).
+observation model (``uascma calibrate --observations``, docs/observations.md) that the cells'
+policies are made for and, in a transition-matrix campaign, that the simulator draws observations
+from, in place of the paper's model at the cell's P_o (which then only labels the cell).
 
 A campaign with the online planner ``pomcp`` may set its budget in a ``[pomcp]`` table (every
 key optional; the defaults of :class:`uascma.policies.PolicySettings`)::
@@ -176,7 +177,7 @@ class CampaignSpec:
         d.pop("path")
         if d["hifi"] is None:  # a transition-matrix spec's digest is what it always was
             d.pop("hifi")
-        elif d["hifi"]["observation"] is None:  # so is a hifi spec's without it (issue 17)
+        elif d["hifi"]["observation"] is None:  # so is a hifi spec's without it
             d["hifi"].pop("observation")
         if d["observation_model"] is None:
             d.pop("observation_model")
@@ -298,8 +299,9 @@ SCHEMA = schema.Table(fields={
                                     item=schema.Str(choices=MEDIUM_FADES)),
         "runs_per_task": _count("flights per task"),
         "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips) or "
-                                  "estimated (the flight's estimators, issue 17); absent: the "
-                                  "fault config's", choices=OBSERVATION_MODES, optional=True),
+                                  "estimated (the flight's estimators, docs/observations.md); "
+                                  "absent: the fault config's", choices=OBSERVATION_MODES,
+                                  optional=True),
     }),
     "solver": schema.Table(doc="how the POMDP policies are solved; absent: the solver's own "
                            "settings (uascma.policies.PolicySettings)", optional=True, fields={

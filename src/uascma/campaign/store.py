@@ -91,7 +91,7 @@ CREATE TABLE IF NOT EXISTS observations (
     run INTEGER NOT NULL,
     s INTEGER NOT NULL,            -- state index the observation was made in
     o INTEGER NOT NULL,            -- observation index (uascma.model.pomdp.OBSERVATION_NAMES)
-    n INTEGER NOT NULL,            -- how many times (estimated-mode hifi flights; issue 17)
+    n INTEGER NOT NULL,            -- how many times (estimated-mode hifi flights)
     PRIMARY KEY (cell, run, s, o)
 );
 """
