@@ -10,11 +10,12 @@ tolerance.
 The tolerances: the two paths run the same compiled kernels, but the reference path also computes
 in NumPy, whose math functions (``cbrt``, ``power``) are dispatched by CPU. In the portable
 numerics mode (uascma.numerics, the default) both agree bit for bit on x86-64; with NumPy's native
-AVX-512 dispatch (``UASCMA_NUMERICS=native``, which CI also runs) they differ by a few units in the
-last place: measured worst 1.2e-15 relative in the abstraction's per-second values and 2.4e-15
-in the flight log over the case-study flight. ``ROW_RTOL`` (1e-12) leaves three orders of
-magnitude for error growth over a flight and still fails on any modelling difference (a changed
-formula moves these values by 1e-6 or more).
+AVX-512 dispatch (``UASCMA_NUMERICS=native``, which CI also runs) they differ in the last bits:
+measured worst 1.2e-15 relative in the abstraction's per-second values and 2.4e-15 in the
+flight log over the case-study flight, and 1.25e-12 over the 200 campaign flights of the slow
+test (a cumulative statistic of magnitude 1e4, 153 s into a flight: its rounding errors add up
+second by second). ``ROW_RTOL`` (1e-9) leaves about three orders of magnitude above that and
+still fails on any modelling difference (a changed formula moves these values by 1e-6 or more).
 """
 
 from __future__ import annotations
@@ -38,7 +39,7 @@ pytestmark = pytest.mark.cross_cpu
 
 
 #: relative tolerance of the per-second abstraction values (module docstring)
-ROW_RTOL = 1e-12
+ROW_RTOL = 1e-9
 #: relative tolerance of one closed-form Paris-law step: a pow and a cbrt, each within a few
 #: units in the last place of the C library's (measured worst 3.3 ulp, 7.4e-16 relative)
 STEP_RTOL = 1e-14
@@ -84,7 +85,10 @@ def assert_same_flight(ref, new, mon_ref=None, mon_new=None, ex_ref=None, ex_new
                            rtol=1e-7, atol=1e-9, equal_nan=True)
         assert np.allclose(np.asarray(mon_new.motor_current_log),
                            np.asarray(mon_ref.motor_current_log), rtol=1e-7, atol=1e-9)
-        assert mon_new.t_rul_s == mon_ref.t_rul_s
+        # the remaining useful life is a float computed from the spall (a closed form over the
+        # predicted load), not a discrete event: to ROW_RTOL like the per-second values
+        a, b = mon_new.t_rul_s, mon_ref.t_rul_s
+        assert (a is None and b is None) or math.isclose(a, b, rel_tol=ROW_RTOL, abs_tol=0.0)
     if ex_ref is not None:
         assert [(d.t_s, d.state, d.observation, d.executed) for d in ex_new.decisions] == [
             (d.t_s, d.state, d.observation, d.executed) for d in ex_ref.decisions]
