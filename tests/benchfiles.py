@@ -1,8 +1,9 @@
 """The project's shared folder and the benchmark .pomdp files the tests read.
 
-The shared folder holds data the repository does not carry (benchmark files under GPL or too
-large to vendor): ``$UASCMA_SHARED`` if set, else ``shared/`` beside the repository. A fresh clone
-has none, so every lookup here may come back empty, and a test that needs a missing file skips
+The shared folder holds data the repository does not carry (benchmark files under the GPL, which
+this MIT repository does not redistribute; the large redistributable ones are vendored gzipped):
+``$UASCMA_SHARED`` if set, else ``shared/`` beside the repository. A fresh clone has none, so
+every lookup here may come back empty, and a test that needs a missing file skips
 with a reason naming the file and why it is not in the repository. ``tests/conftest.py``'s
 ``shared_dir`` fixture is this lookup for tests; this module is where it lives because test
 modules read it at collection time, when a fixture cannot be asked (and pytest gives each
@@ -25,22 +26,14 @@ VENDORED = REPO / "tests" / "data"
 
 _SARSOP_GPL = ("from the AdaCompNUS/sarsop repository, GPL-2.0, which this MIT repository does not "
                "redistribute")
-_TOO_LARGE = "kept out of the repository for size"
-#: benchmark files that only the shared folder has, and why (tests/data/SOURCES.md says the same)
+#: benchmark files that only the shared folder has, and why (tests/data/SOURCES.md says the same):
+#: those that may not be redistributed. The large redistributable ones are vendored gzipped
+#: (``NAME.gz`` in tests/data, the same bytes once unpacked: :func:`benchmark_path`)
 NOT_VENDORED: dict[str, str] = {
     "Tiger.pomdp": _SARSOP_GPL,
     "Hallway.pomdp": _SARSOP_GPL,
     "Hallway2.pomdp": _SARSOP_GPL,
     "TagAvoid.pomdp": _SARSOP_GPL,
-    "mit.POMDP": _TOO_LARGE,
-    "pentagon.POMDP": _TOO_LARGE,
-    "cit.POMDP": _TOO_LARGE,
-    "sunysb.POMDP": _TOO_LARGE,
-    "fourth.POMDP": _TOO_LARGE,
-    "machine.POMDP": _TOO_LARGE,
-    "RockSample_5_5.pomdp": _TOO_LARGE,
-    "RockSample_5_7.pomdp": _TOO_LARGE,
-    "RockSample_7_8.pomdp.gz": _TOO_LARGE,
 }
 #: a shared file and the project's own file of the same model, read when the shared one is absent
 #: (tests/test_cassandra.py checks that both are the hand-written Tiger)
@@ -78,11 +71,12 @@ BENCHMARKS = shared_location() / "benchmarks" / "pomdp"
 
 
 def benchmark_path(name: str) -> Path:
-    """Where the benchmark file ``name`` is: in the repository, else in the shared folder, else
-    the project's own copy of the same model (which may not exist either)."""
-    vendored = VENDORED / name
-    if vendored.is_file():
-        return vendored
+    """Where the benchmark file ``name`` is: in the repository (as it is, or gzipped as
+    ``NAME.gz``: the reader unpacks it), else in the shared folder, else the project's own copy
+    of the same model (which may not exist either)."""
+    for vendored in (VENDORED / name, VENDORED / f"{name}.gz"):
+        if vendored.is_file():
+            return vendored
     shared = shared_path(f"benchmarks/pomdp/{name}")
     if shared is not None:
         return shared

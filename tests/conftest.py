@@ -67,7 +67,7 @@ def shared_dir() -> Path:
     folder = shared_folder()
     if folder is None:
         pytest.skip(missing_reason(str(shared_location()), "the project's data kept outside the "
-                                   "repository: GPL or too large to vendor"))
+                                   "repository: files that may not be redistributed"))
     return folder
 
 

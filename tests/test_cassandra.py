@@ -104,12 +104,14 @@ def test_files_not_vendored_are_named_with_their_reason():
 
 def test_shared_sources_table_lists_every_shared_file():
     if SHARED_SOURCES is None:
-        pytest.skip(missing_reason("benchmarks/pomdp/SOURCES.md", "the index of the benchmark "
-                                   "files that are GPL or too large to vendor"))
+        pytest.skip(missing_reason("benchmarks/pomdp/SOURCES.md", "the shared set's own index, "
+                                   "which also describes the GPL files not vendored"))
     folder = SHARED_SOURCES.parent
     on_disk = {p.name for p in folder.iterdir() if p.name != "SOURCES.md" and p.is_file()}
     assert on_disk == set(_table(SHARED_SOURCES))
-    assert on_disk <= {p.name for p in VENDORED.iterdir()} | set(NOT_VENDORED)
+    vendored = {p.name for p in VENDORED.iterdir()}
+    for name in on_disk - set(NOT_VENDORED):  # vendored as it is, or gzipped (NAME.gz)
+        assert name in vendored or f"{name}.gz" in vendored, name
 
 
 @pytest.mark.parametrize("name", FILES)

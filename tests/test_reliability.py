@@ -472,5 +472,17 @@ def test_vendored_benchmark_files_are_the_shared_ones():
         shared = BENCHMARKS / name
         if shared.is_file():
             assert shared.read_bytes() == (VENDORED / name).read_bytes(), name
+    # the large ones, gzipped: the same bytes unpacked (or the shared set's own gzip file)
+    import gzip
+
+    packed = sorted(p.name for p in VENDORED.iterdir() if p.name.lower().endswith(".pomdp.gz"))
+    assert len(packed) == 9
+    for name in packed:
+        assert f"| {name} |" in table, name
+        shared, original = BENCHMARKS / name, BENCHMARKS / name.removesuffix(".gz")
+        if shared.is_file():
+            assert shared.read_bytes() == (VENDORED / name).read_bytes(), name
+        elif original.is_file():
+            assert gzip.decompress((VENDORED / name).read_bytes()) == original.read_bytes(), name
     assert (VENDORED / "LICENSES" / "Apache-2.0-zmdp.txt").is_file()
     assert (VENDORED / "LICENSES" / "MIT-POMDPFiles.jl.txt").is_file()
