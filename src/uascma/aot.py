@@ -313,17 +313,11 @@ def _source_path(module: str) -> Path:
 
 def _cpu_identity() -> str:
     """The CPU's model and feature flags (Linux ``/proc/cpuinfo``), else ``platform``'s name."""
-    with contextlib.suppress(OSError):
-        wanted = {}
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            name, _, value = line.partition(":")
-            name = name.strip()
-            if name in ("model name", "flags", "Features", "CPU part") and name not in wanted:
-                wanted[name] = value.strip()
-            if not line.strip() and wanted:
-                break
-        if wanted:
-            return json.dumps(wanted, sort_keys=True)
+    from uascma.numerics import cpu_info
+
+    wanted = cpu_info()
+    if wanted:
+        return json.dumps(wanted, sort_keys=True)
     return f"{platform.processor()} {platform.machine()}"
 
 

@@ -52,3 +52,9 @@ class ModelFileError(UascmaError):
 
 class ModelConsistencyError(UascmaError):
     """A built model fails the consistency check (probabilities, absorbing states, actions)."""
+
+
+def one_line(exc: BaseException) -> str:
+    """The message of ``exc`` on one line (its whitespace collapsed), or its type's name when it
+    has none: how a third-party failure is quoted in a one-line error."""
+    return " ".join(str(exc).split()) or type(exc).__name__

@@ -43,6 +43,15 @@ _CHUNK = 1 << 20
 #: Largest JSON document (a manifest, a flight summary, a solve record) read back
 MAX_DOCUMENT_BYTES = 64 * 2**20
 
+def say(line: str) -> None:
+    """Print ``line`` on stderr, and never fail for it: a run whose stderr is closed or full
+    (``2>/dev/full``) goes on and stores its results."""
+    import sys
+
+    with contextlib.suppress(OSError, ValueError):
+        print(line, file=sys.stderr)
+
+
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
     ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions); read by

@@ -66,16 +66,33 @@ def mode() -> str:
     return envvars.choice(ENV, MODES, "portable")
 
 
-def _cpu_flags() -> set[str]:
+#: the fields of ``/proc/cpuinfo`` that say which CPU this is (x86 and Arm names)
+CPU_FIELDS = ("model name", "flags", "Features", "CPU part")
+
+
+@cache
+def cpu_info() -> dict[str, str]:
+    """The first processor's :data:`CPU_FIELDS` in ``/proc/cpuinfo`` (Linux; empty
+    elsewhere): the one reading of it, for the portable settings here and the compiled
+    kernels' cache key (:mod:`uascma.aot`)."""
+    wanted: dict[str, str] = {}
     try:
         with open("/proc/cpuinfo", encoding="utf-8", errors="replace") as fh:
             for line in fh:
                 name, _, value = line.partition(":")
-                if name.strip() in ("flags", "Features"):
-                    return set(value.split())
+                name = name.strip()
+                if name in CPU_FIELDS and name not in wanted:
+                    wanted[name] = value.strip()
+                if not line.strip() and wanted:
+                    break  # the end of the first processor's block
     except OSError:
-        pass
-    return set()
+        return {}
+    return wanted
+
+
+def _cpu_flags() -> set[str]:
+    info = cpu_info()
+    return set((info.get("flags") or info.get("Features") or "").split())
 
 
 def settings_for(machine: str, flags: set[str]) -> dict[str, str]:

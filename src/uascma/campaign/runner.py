@@ -35,7 +35,8 @@ from uascma import __version__, numerics
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
-from uascma.errors import UascmaError
+from uascma.errors import UascmaError, one_line
+from uascma.io import say
 from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
@@ -712,7 +713,7 @@ class ClusterSpec:
                             ) from None
         except Exception as exc:  # the module itself raised on import
             raise DaskError(f"{self.origin}: importing {module_name} failed "
-                            f"({type(exc).__name__}: {_one_line(exc)})") from None
+                            f"({type(exc).__name__}: {one_line(exc)})") from None
         cls = getattr(module, name, None)
         if cls is None:
             raise DaskError(f"{self.origin}: {module_name} has no {name}")
@@ -737,7 +738,7 @@ class ClusterSpec:
             return cls(**kwargs)
         except Exception as exc:
             raise DaskError(f"{self.origin}: {self.class_path}(**{_short_json(self.kwargs)}) "
-                            f"failed: {type(exc).__name__}: {_one_line(exc)}") from None
+                            f"failed: {type(exc).__name__}: {one_line(exc)}") from None
 
     def start(self) -> Any:
         """The cluster, constructed and scaled to :attr:`scale` (closed again if scaling
@@ -750,7 +751,7 @@ class ClusterSpec:
                 with contextlib.suppress(Exception):
                     cluster.close()
                 raise DaskError(f"{self.origin}: scaling {self.class_path} to {self.scale} "
-                                f"failed: {type(exc).__name__}: {_one_line(exc)}") from None
+                                f"failed: {type(exc).__name__}: {one_line(exc)}") from None
         return cluster
 
 
@@ -815,10 +816,6 @@ def _check_scale(scale: Any, what: str) -> None:
             1 <= scale <= MAX_CLUSTER_SCALE):
         raise UascmaError(f"{what}: the number of workers to start, a whole number "
                           f"in 1-{MAX_CLUSTER_SCALE:,}, got {scale!r}")
-
-
-def _one_line(exc: BaseException) -> str:
-    return " ".join(str(exc).split()) or "no message"
 
 
 def _short_json(value: Any, width: int = 200) -> str:
@@ -931,7 +928,7 @@ class DaskSession:
         except Exception:  # no dashboard to show is no reason to stop
             return
         if link:
-            _say(f"Dask dashboard: {link}")
+            say(f"Dask dashboard: {link}")
 
     def _quieten_dask(self) -> None:
         """Keep Dask's client from logging tracebacks on stderr while the session lasts (losing
@@ -1174,12 +1171,6 @@ def _probe_scheduler(address: str, timeout: float) -> None:
     if not (isinstance(reply, dict) and reply.get("type") == "Scheduler"):
         raise DaskError(f"--scheduler {address}: the server there is not a Dask scheduler "
                         "(it answered, but not as one)")
-
-
-def _say(line: str) -> None:
-    """A line on stderr that cannot fail the run (stderr may be closed or full)."""
-    with contextlib.suppress(OSError, ValueError):
-        print(line, file=sys.stderr)
 
 
 def default_workers() -> int:

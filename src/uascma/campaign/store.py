@@ -28,7 +28,6 @@ import contextlib
 import json
 import os
 import sqlite3
-import sys
 from collections.abc import Iterable, Iterator, Sequence
 from pathlib import Path
 from typing import Any
@@ -37,6 +36,7 @@ import numpy as np
 
 from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
 from uascma.errors import ConfigError, UascmaError
+from uascma.io import say
 
 #: Per-run columns, in table order (after ``cell`` and ``run``).
 RUN_COLUMNS: tuple[str, ...] = (
@@ -531,10 +531,7 @@ def _shown(value: Any) -> str:
 
 def _notify(line: str) -> None:
     """A notice on stderr (never an error: a reader whose stderr is closed goes on)."""
-    try:
-        print(f"uascma: notice: {line}", file=sys.stderr)
-    except (OSError, ValueError):
-        pass
+    say(f"uascma: notice: {line}")
 
 
 def open_existing(folder: str | Path) -> ResultStore:

@@ -19,6 +19,7 @@ from uascma.cli.common import (
     refuse_options,
 )
 from uascma.errors import UascmaError
+from uascma.io import say
 from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.validate import (
     arg_float,
@@ -43,7 +44,7 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
         compiled_flight.prebuild()  # compiled while the policies are solved
     desc = f"campaign {spec.name}"
     if len(spec.name) > _NAME_IN_BAR:  # a long name is said once, not in every update
-        _say(f"{desc}")
+        say(f"{desc}")
         desc = "campaign"
     bar, progress = campaign_progress_bar(desc)
     try:
@@ -56,7 +57,7 @@ def _cmd_campaign_run(args: argparse.Namespace) -> int:
                               on_workers=_quietly(partial(_show_workers, bar)))
     except Stopped as stop:
         _quietly(bar.close)()
-        _say(f"uascma: stopped by {stop.name}: the tasks finished before it are stored in "
+        say(f"uascma: stopped by {stop.name}: the tasks finished before it are stored in "
              f"{args.out}; run the same command again to resume")
         return 128 + stop.signum
     finally:
@@ -82,11 +83,6 @@ def _quietly(fn):
         with contextlib.suppress(OSError, ValueError):
             fn(*args)
     return call
-
-
-def _say(line: str) -> None:
-    """A line on stderr that cannot fail the command."""
-    _quietly(lambda: print(line, file=sys.stderr))()
 
 
 def _cmd_campaign_status(args: argparse.Namespace) -> int:
@@ -121,7 +117,7 @@ def _cmd_campaign_export(args: argparse.Namespace) -> int:
     from uascma.campaign.export import export_parquet
 
     result = export_parquet(args.dir, args.out, force=args.force,
-                            log=lambda line: _say(f"uascma: notice: {line}"))
+                            log=lambda line: say(f"uascma: notice: {line}"))
     if result.export is None:
         print(f"{result.out}: nothing new to export (the {result.total_runs:,} runs stored are "
               "all exported); nothing written")

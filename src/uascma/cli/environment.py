@@ -9,7 +9,7 @@ import os
 import traceback
 
 from uascma import envvars
-from uascma.errors import UascmaError
+from uascma.errors import UascmaError, one_line
 
 #: where a failure inside a third-party library's configuration loading comes from
 _CONFIG_LOADERS = {
@@ -38,8 +38,7 @@ def check_third_party_config(args: argparse.Namespace) -> None:
 
 
 def _first_line(exc: BaseException) -> str:
-    text = " ".join(str(exc).split()) or type(exc).__name__
-    return text[:300]
+    return one_line(exc)[:300]
 
 
 def check_dask_config() -> None:

@@ -39,6 +39,7 @@ from __future__ import annotations
 import json
 import math
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -134,7 +135,7 @@ class BridgeExecutive(CMAExecutive):
 
 # ---- carrying out an action -----------------------------------------------------------------
 
-class Commander:
+class Commander(ABC):
     """Carries out an action: ``carry_out(action, t_s) -> (done, note)``; what it sent goes in
     :attr:`records` (one dict per command) and the time of the first command in
     :attr:`first_out` (clock seconds, None if it sent nothing).
@@ -174,11 +175,11 @@ class Commander:
         return P.land_at_site_commands(choice.lat_deg, choice.lon_deg, choice.altitude_m,
                                        choice.cruise_altitude_m), choice
 
-    def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:  # pragma: no cover
+    @abstractmethod
+    def carry_out(self, action: str, t_s: float) -> tuple[bool, str]:
         """Carry out ``action`` (a name of ``ACTIONS``) decided at ``t_s``: whether it was
         done, and the note saying why not (or, done, what it was short of: a LandASAP in
         place)."""
-        raise NotImplementedError
 
 
 def _commands_text(commands: tuple[P.Command, ...]) -> str:
