@@ -133,15 +133,12 @@ def apply() -> bool:
 
 def _numpy_dispatch() -> list[str]:
     """NumPy's dispatch targets active in this process (the features it found and kept)."""
-    import numpy as np
-
     try:
         from numpy._core import _multiarray_umath as umath
     except ImportError:  # NumPy 1.x
         from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
     features = getattr(umath, "__cpu_features__", {})
     dispatch = getattr(umath, "__cpu_dispatch__", [])
-    del np
     return sorted(name for name in dispatch if features.get(name, False))
 
 
