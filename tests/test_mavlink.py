@@ -826,3 +826,9 @@ def test_the_simulated_vehicle_lands_at_the_site_a_command_int_points_at():
     assert ex.seen == [["b"]]  # the executive's LandASAP chose among that site only
     assert [s.id for s in ex.landing.sites] == ["a", "b"]  # and has all of them again
     assert v.commands == [(1.0, "LandASAP", "ACCEPTED")]
+
+
+def test_a_serial_link_without_pyserial_is_one_line_naming_it(tmp_path, cli_error, monkeypatch):
+    # pymavlink imports pyserial only when a serial device is opened, and does not require it
+    monkeypatch.setitem(sys.modules, "serial", None)  # import serial -> ImportError
+    cli_error(["serve", "--mavlink", str(tmp_path / "ttyUSB9,57600")], "needs pyserial")

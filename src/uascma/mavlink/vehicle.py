@@ -84,6 +84,9 @@ def connect(connection: str, *, system_id: int, component_id: int):
                                           robust_parsing=True, autoreconnect=False)
     except (OSError, ValueError, IndexError) as e:
         raise UascmaError(f"--mavlink {connection!r}: cannot open the connection ({e})") from e
+    except ImportError as e:  # a serial link without pyserial (pymavlink does not require it)
+        raise UascmaError(f"--mavlink {connection!r}: a serial link needs pyserial: pip install "
+                          f"'uascma[mavlink]' ({e})") from e
     if conn is None:
         raise UascmaError(f"--mavlink {connection!r}: not a pymavlink connection string")
     return conn
