@@ -45,6 +45,15 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
             bar.close()
         shown.clear()
 
+    variants = None
+    if args.counterfactuals is not None:  # a bad variant file is one error before anything runs
+        from uascma.reproduce.counterfactuals import select_variants
+
+        variants = select_variants(args.counterfactuals or None, args.only)
+    elif args.only:
+        from uascma.errors import UascmaError
+
+        raise UascmaError("--only names variants of --counterfactuals; give --counterfactuals")
     options = dict(quick=args.quick, workers=worker_count(args.workers),
                    scheduler=args.scheduler, dask_local=args.dask_local, log=log,
                    progress=progress, specs={"tmat": args.tmat_spec, "hifi": args.hifi_spec})
@@ -55,7 +64,25 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
         close()
     for page in pages:
         print(f"wrote {page} (and {page.parent / 'summary.md'})")
+    if variants is not None:
+        from uascma.claims.counterfactuals import COUNTERFACTUALS
+        from uascma.reproduce.counterfactuals import run_counterfactuals
+
+        try:
+            run_counterfactuals(args.out, variants, workers=options["workers"],
+                                scheduler=args.scheduler, dask_local=args.dask_local, log=log,
+                                progress=progress)
+        finally:
+            close()
+        print(f"wrote {args.out / COUNTERFACTUALS / 'matrix.md'} (and matrix.json)")
     return 0
+
+
+def _name_list(text: str) -> list[str]:
+    names = [n.strip() for n in text.split(",")]
+    if not all(names):
+        raise argparse.ArgumentTypeError(f"{text!r}: a comma-separated list of variant names")
+    return names
 
 
 def _config_list(text: str) -> list[str]:
@@ -86,6 +113,14 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
                           "paper,paper-fit, or files); several each into DIR/NAME/, which "
                           "`python -m uascma.report.results DIR docs` publishes together "
                           "(default: the paper's, into DIR)")
+    rep.add_argument("--counterfactuals", nargs="?", const="", type=str, metavar="FILE",
+                     help="then run the variants of FILE (default the packaged "
+                          "configs/counterfactuals.toml), each changing one mechanism against "
+                          "the run (its first config's), into DIR/counterfactuals/NAME/, and "
+                          "write the claims x variants matrix DIR/counterfactuals/matrix.md "
+                          "(docs/claims-api.md, 'Counterfactual runs'); a rerun resumes")
+    rep.add_argument("--only", type=_name_list, metavar="NAME[,NAME...]",
+                     help="with --counterfactuals: only these variants")
     add_executor_args(rep)
     rep.set_defaults(handler=_cmd_reproduce)
 
