@@ -11,13 +11,18 @@ counted as making the claim reproduced (a fitted number is not a reproduction).
 from __future__ import annotations
 
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 from uascma.claims.decide import INCONCLUSIVE, NOT_REPRODUCED, REPRODUCED
 from uascma.claims.table import READINGS
+from uascma.errors import ModelFileError
+from uascma.io import MAX_DOCUMENT_BYTES, read_json
 
 #: the folder of a reproduce run that holds its counterfactual runs, one folder per variant
 COUNTERFACTUALS = "counterfactuals"
+#: the file of that folder listing the variants in the order they were defined
+ORDER_FILE = "variants.json"
 #: the reading a verdict is headlined in (the ledger's, :data:`uascma.claims.ledger.
 #: HEADLINE_READING`)
 HEADLINE = "safe"
@@ -25,6 +30,34 @@ HEADLINE = "safe"
 SHORT = {REPRODUCED: "yes", NOT_REPRODUCED: "no", INCONCLUSIVE: "open"}
 #: the words the matrix uses when no variant makes a claim reproduced
 NONE_TRIED = "none of the variants tried"
+
+
+def variant_folders(run: str | Path) -> list[tuple[dict[str, Any], Path]]:
+    """The decided counterfactual runs of a reproduce folder, ``(variant.json, folder)``, in
+    the order the variants were defined (``RUN/counterfactuals/variants.json``; a folder not
+    listed there after them, by name); ``[]`` when it holds none. A variant's folder without
+    ``claims.json`` (not decided yet) is left out."""
+    root = Path(run) / COUNTERFACTUALS
+    if not root.is_dir():
+        return []
+    listed: list[str] = []
+    if (root / ORDER_FILE).exists():
+        doc = read_json(root / ORDER_FILE, max_bytes=MAX_DOCUMENT_BYTES,
+                        what="counterfactuals' order", error=ModelFileError)
+        listed = [n for n in (doc.get("variants") if isinstance(doc, dict) else None) or []
+                  if isinstance(n, str)]
+    names = [f.name for f in sorted(root.iterdir()) if (f / "variant.json").is_file()
+             and (f / "claims.json").is_file()]
+    out = []
+    for name in [*[n for n in listed if n in names], *[n for n in names if n not in listed]]:
+        doc = read_json(root / name / "variant.json", max_bytes=MAX_DOCUMENT_BYTES,
+                        what="variant definition", error=ModelFileError)
+        if not (isinstance(doc, dict) and doc.get("name") == name
+                and all(isinstance(doc.get(k), str) for k in ("mechanism", "why", "kind"))):
+            raise ModelFileError(f"{root / name / 'variant.json'}: not the definition of the "
+                                 f"variant {name!r} (name, mechanism, why, kind)")
+        out.append((doc, root / name))
+    return out
 
 
 def _verdicts(claim) -> dict[str, dict[str, Any]]:
@@ -97,9 +130,10 @@ def _cell(entry: dict[str, Any] | None) -> str:
     return f"fitted: {text}" if entry["fitted"] else text
 
 
-def matrix_markdown(matrix: dict[str, Any], heading: str = "##") -> str:
+def matrix_markdown(matrix: dict[str, Any], heading: str = "##", *, stamp: str = "") -> str:
     """The matrix as Markdown: the variants, the table (one row per claim, one column per
-    variant) and, per claim open in the base run, the variants that reproduce it."""
+    variant) and, per claim open in the base run, the variants that reproduce it; ``stamp``: a
+    paragraph after the first (what the published page says it was made from)."""
     variants = matrix["variants"]
     names = [v["name"] for v in variants]
     other = [r for r in matrix["readings"] if r != matrix["headline_reading"]]
@@ -108,7 +142,8 @@ def matrix_markdown(matrix: dict[str, Any], heading: str = "##") -> str:
            "", "Each variant changes one mechanism against the base run and decides the claims "
            "ledger again on its campaigns (`uascma reproduce --counterfactuals`; "
            "[how to read it](../claims-api.md#counterfactual-runs)).", "",
-           f"{sub} The variants", "", "| variant | kind | mechanism | why | claims reproduced |",
+           *([stamp, ""] if stamp else []), f"{sub} The variants", "",
+           "| variant | kind | mechanism | why | claims reproduced |",
            "|---|---|---|---|---|"]
     base_n = matrix["base"]["counts"][REPRODUCED]
     out += [f"| `{v['name']}` | {v['kind']} | {v['mechanism']} | {v['why']} | "
@@ -148,4 +183,5 @@ def matrix_markdown(matrix: dict[str, Any], heading: str = "##") -> str:
     return "\n".join(out) + "\n"
 
 
-__all__ = ["COUNTERFACTUALS", "NONE_TRIED", "build_matrix", "matrix_markdown"]
+__all__ = ["COUNTERFACTUALS", "NONE_TRIED", "ORDER_FILE", "build_matrix", "matrix_markdown",
+           "variant_folders"]

@@ -22,6 +22,12 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from uascma.claims.counterfactuals import (
+    COUNTERFACTUALS,
+    build_matrix,
+    matrix_markdown,
+    variant_folders,
+)
 from uascma.claims.ledger import evaluate_folder
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_json
@@ -161,6 +167,8 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
         atomic_write_text(results / f"claims-{ledger.model}.md", ledger.markdown("#"))
     atomic_write_text(results / "tmat-vs-hifi.md", table)
     atomic_write_json(results / "inputs.json", inputs)
+    counterfactuals = _publish_counterfactuals(folder, ledgers[0], records[runs[0][0]], inputs,
+                                               results, force=force)
 
     fig_lines = []
     for label, what, files in PAPER_FIGURES:
@@ -210,6 +218,7 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
         "[robustness of the findings](robustness.md).",
         "",
         *_ledger_sections(ledgers, [path for _, path in runs], folder),
+        *counterfactuals,
         "## Transition matrix vs high fidelity",
         "",
         "Completion and safety rates with 95 % Wilson intervals, per cell both campaigns hold "
@@ -223,6 +232,70 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
         *fig_lines,
     ]
     return atomic_write_text(docs / "paper-results.md", "\n".join(page))
+
+
+def _shared_part(part: str) -> bool:
+    """A part a counterfactual run must share with the base run it is compared with: the code
+    (but the publish-time parts) and the world data; its configs and specs are its own (the
+    change it makes)."""
+    return (part.startswith("code:") and part not in PUBLISH_TIME_PARTS) or part == "world-data"
+
+
+def check_variant_inputs(folder: Path, base: dict[str, Any] | None) -> dict[str, Any]:
+    """The inputs recorded in a counterfactual run's folder, checked against its base run's
+    (``base``, already checked against this code): one error naming the parts of the code that
+    differ, when the run was resumed by other code, or when it records none."""
+    rec = read_run_inputs(folder)
+    if rec is None:
+        raise UascmaError(f"{folder}: no inputs.json, so nothing says the counterfactual run was "
+                          "made by this code; run it again (`uascma reproduce --counterfactuals`"
+                          " into a new folder), or pass --force")
+    changed = sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
+                      if _shared_part(p)})
+    theirs = (base or {}).get("parts", {})
+    changed += [p for p, sha in rec["parts"].items() if _shared_part(p) and p in theirs
+                and theirs[p] != sha and p not in changed]
+    if changed:
+        raise UascmaError(f"{folder}: the counterfactual run was made or resumed by other code "
+                          f"than its base run (changed: {', '.join(changed)}); run it again, or "
+                          "pass --force")
+    return rec
+
+
+def _publish_counterfactuals(folder: Path, base, base_record: dict[str, Any] | None,
+                             inputs: dict[str, Any], results: Path, *, force: bool
+                             ) -> list[str]:
+    """Write ``results/counterfactuals.json`` and ``.md`` when the folder holds counterfactual
+    runs (``FOLDER/counterfactuals/``), stamped with the page's inputs digest; returns the
+    page's section linking them (``[]``, and no stale files left, when there are none)."""
+    runs = variant_folders(folder)
+    if not runs:
+        for suffix in (".json", ".md"):
+            (results / f"{COUNTERFACTUALS}{suffix}").unlink(missing_ok=True)
+        return []
+    records = {doc["name"]: (read_run_inputs(path) if force
+                             else check_variant_inputs(path, base_record))
+               for doc, path in runs}
+    matrix = build_matrix(base, [(doc, evaluate_folder(path, model=doc["name"]))
+                                 for doc, path in runs])
+    matrix["inputs"] = {"digest": inputs["digest"], "commit": inputs["commit"],
+                        "variants": {n: (r or {}).get("digest", "not recorded")
+                                     for n, r in records.items()}}
+    stamp = (f"Inputs digest `{inputs['digest'][:16]}`, the page's ([inputs.json](inputs.json));"
+             " each variant's own in [counterfactuals.json](counterfactuals.json).")
+    text = matrix_markdown(matrix, "#", stamp=stamp)
+    atomic_write_json(results / f"{COUNTERFACTUALS}.json", matrix)
+    atomic_write_text(results / f"{COUNTERFACTUALS}.md", text)
+    named = sum(1 for row in matrix["claims"] if any(row["reproduced_by"].values()))
+    still = sum(1 for row in matrix["claims"] if row["open"])
+    return ["## Counterfactuals", "",
+            f"{len(runs)} variants of the run under `{base.model}.toml`, each changing one "
+            f"mechanism (`uascma reproduce --out {folder.name} --counterfactuals`): of the "
+            f"{still} claims not reproduced or inconclusive in a reading, {named} are reproduced "
+            "under at least one variant, which names the mechanism. The claims x variants matrix:"
+            f" [counterfactuals.md](results/{COUNTERFACTUALS}.md) "
+            f"([JSON](results/{COUNTERFACTUALS}.json)); "
+            "[how to read it](claims-api.md#counterfactual-runs).", ""]
 
 
 def _ledger_sections(ledgers: list, folders: list[Path], folder: Path) -> list[str]:

@@ -67,8 +67,14 @@ from uascma.campaign.runner import check_configs
 from uascma.campaign.spec import SCHEMA as SPEC_SCHEMA
 from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
 from uascma.campaign.store import ResultStore, campaign_spec_of, open_existing, spec_cells
-from uascma.claims.counterfactuals import COUNTERFACTUALS, build_matrix, matrix_markdown
-from uascma.claims.ledger import evaluate_folder
+from uascma.claims.counterfactuals import (
+    COUNTERFACTUALS,
+    ORDER_FILE,
+    build_matrix,
+    matrix_markdown,
+    variant_folders,
+)
+from uascma.claims.ledger import Ledger, evaluate_folder
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
@@ -433,17 +439,20 @@ def run_counterfactuals(run: str | Path, variants: str | Path | Sequence[Variant
     for p in plans:  # a folder made by another definition of the variant is refused
         _check_definition(p)
     root.mkdir(parents=True, exist_ok=True)
-    times: dict[str, dict[str, float]] = {}
+    order = [v["name"] for v, _ in variant_folders(run)]
+    atomic_write_json(root / ORDER_FILE, {"variants": [
+        *order, *[p.variant.name for p in plans if p.variant.name not in order]]})
+    decided = {}
     for i, p in enumerate(plans, 1):
         log(f"variant {i}/{len(plans)} {p.variant.name} ({p.variant.kind}): "
             f"{p.variant.mechanism}; runs {', '.join(p.steps) or 'nothing'}"
             + (f", the base's {', '.join(p.linked)}" if p.linked else ""))
         t0 = time.perf_counter()
-        times[p.variant.name] = _run_plan(p, base, workers=workers, scheduler=scheduler,
-                                          dask_local=dask_local, log=log, progress=progress)
+        decided[p.variant.name] = _run_plan(p, base, workers=workers, scheduler=scheduler,
+                                            dask_local=dask_local, log=log, progress=progress)
         log(f"variant {i}/{len(plans)} {p.variant.name}: done in "
             f"{time.perf_counter() - t0:.0f} s")
-    return write_matrix(run)
+    return write_matrix(run, decided)
 
 
 def select_variants(variants: str | Path | Sequence[Variant] | None = None,
@@ -476,7 +485,8 @@ def _check_definition(plan: Plan) -> None:
                           "the variant another name")
 
 
-def _run_plan(p: Plan, base: Base, **run_options: Any) -> dict[str, float]:
+def _run_plan(p: Plan, base: Base, **run_options: Any) -> Ledger:
+    """Run a variant's steps (each resumed) and decide its ledger (``claims.json``)."""
     log: Callable[[str], None] = run_options.pop("log")
     progress = run_options.pop("progress")
     p.folder.mkdir(parents=True, exist_ok=True)
@@ -529,10 +539,9 @@ def _run_plan(p: Plan, base: Base, **run_options: Any) -> dict[str, float]:
     t0 = time.perf_counter()
     ledger = evaluate_folder(p.folder, model=name)
     atomic_write_json(p.folder / "claims.json", ledger.as_json())
-    seconds["ledger"] = round(time.perf_counter() - t0, 1)
-    log(f"  {name}/ledger: decided in {seconds['ledger']:.0f} s ("
+    log(f"  {name}/ledger: decided in {time.perf_counter() - t0:.0f} s ("
         + ", ".join(f"{n} {v}" for v, n in ledger.counts().items()) + ")")
-    return seconds
+    return ledger
 
 
 def _link(link: Path, target: Path) -> None:
@@ -554,29 +563,17 @@ def _link(link: Path, target: Path) -> None:
     os.replace(tmp, link)
 
 
-def variant_folders(run: str | Path) -> list[tuple[dict[str, Any], Path]]:
-    """The counterfactual runs of a reproduce folder, ``(variant.json, folder)``, in the order
-    they were defined (by name when no order is known); ``[]`` when it holds none."""
-    root = Path(run) / COUNTERFACTUALS
-    if not root.is_dir():
-        return []
-    out = []
-    for folder in sorted(root.iterdir()):
-        doc = folder / "variant.json"
-        if folder.is_dir() and doc.exists() and (folder / "claims.json").exists():
-            out.append((json.loads(doc.read_text()), folder))
-    return out
-
-
-def write_matrix(run: str | Path) -> dict[str, Any]:
-    """The claims x variants matrix of a reproduce folder's counterfactual runs, decided now on
-    their stores, written to ``RUN/counterfactuals/matrix.json`` and ``matrix.md``."""
+def write_matrix(run: str | Path, decided: Mapping[str, Ledger] | None = None
+                 ) -> dict[str, Any]:
+    """The claims x variants matrix of a reproduce folder's counterfactual runs, written to
+    ``RUN/counterfactuals/matrix.json`` and ``matrix.md``: the ledgers of ``decided`` (by
+    variant name), every other one decided now on its stores."""
     run = Path(run)
     base = base_run(run)
-    runs = variant_folders(run)
-    matrix = build_matrix(evaluate_folder(base.folder),
-                          [(doc, evaluate_folder(folder, model=doc["name"]))
-                           for doc, folder in runs])
+    decided = decided or {}
+    matrix = build_matrix(evaluate_folder(base.folder), [
+        (doc, decided.get(doc["name"]) or evaluate_folder(folder, model=doc["name"]))
+        for doc, folder in variant_folders(run)])
     root = run / COUNTERFACTUALS
     atomic_write_json(root / "matrix.json", matrix)
     atomic_write_text(root / "matrix.md", matrix_markdown(matrix, "#"))
@@ -585,5 +582,4 @@ def write_matrix(run: str | Path) -> dict[str, Any]:
 
 __all__ = ["CF_STEPS", "DEFAULT_VARIANTS", "KINDS", "VARIANTS_SCHEMA", "Base", "Plan", "Variant",
            "base_run", "default_variants_path", "load_variants", "parse_variants",
-           "plan_variant", "run_counterfactuals", "select_variants", "variant_folders",
-           "write_matrix"]
+           "plan_variant", "run_counterfactuals", "select_variants", "write_matrix"]
