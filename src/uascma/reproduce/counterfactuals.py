@@ -237,7 +237,10 @@ def parse_variants(data: Mapping[str, Any], *, path: str = "<variants>") -> list
         common = {"name": name, "mechanism": v["mechanism"], "why": v["why"], "kind": kind}
         if v["config"] is not None:
             config = _config_file(v["config"], here)
-            load_model_config(config)  # a bad config is its own error, naming its file
+            try:
+                load_model_config(config)
+            except ConfigError as exc:  # the variant's key, then what is wrong with the file
+                raise err(str(exc), "config") from None
             out.append(Variant(**common, config=config))
         elif v["open_numbers"] is not None:
             for key, value in v["open_numbers"].items():
