@@ -211,6 +211,40 @@ def test_publish_stamps_the_runs_digest_on_the_page(reproduced, tmp_path, capsys
     assert "## Claims ledger under `paper.toml`" in page
 
 
+def test_publish_writes_the_counterfactuals_matrix_under_the_pages_digest(reproduced, tmp_path,
+                                                                          capsys):
+    from uascma.reproduce.counterfactuals import parse_variants, run_counterfactuals
+
+    out = tmp_path / "run"
+    shutil.copytree(reproduced[0], out, symlinks=True)
+    variants = parse_variants({"variant": [{
+        "name": "seed", "mechanism": "other draws", "why": "the sample's luck",
+        "tmat_spec": {"master_seed": 4}}]}, path="v.toml")
+    run_counterfactuals(out, variants, log=lambda line: None)
+    # only the changed campaign ran; the others are the base run's
+    assert (out / "counterfactuals" / "seed" / "hifi").is_symlink()
+    assert (out / "counterfactuals" / "seed" / "case-study").is_symlink()
+    assert not (out / "counterfactuals" / "seed" / "tmat").is_symlink()
+    code, err = _publish([str(out), str(tmp_path / "docs")], capsys)
+    assert code == 0, err
+    results = tmp_path / "docs" / "results"
+    stamp = json.loads((results / "inputs.json").read_text())
+    matrix = json.loads((results / "counterfactuals.json").read_text())
+    assert matrix["inputs"]["digest"] == stamp["digest"]
+    assert [v["name"] for v in matrix["variants"]] == ["seed"]
+    assert f"Inputs digest `{stamp['digest'][:16]}`" in (results / "counterfactuals.md"
+                                                          ).read_text()
+    page = (tmp_path / "docs" / "paper-results.md").read_text()
+    assert "## Counterfactuals" in page and "(results/counterfactuals.md)" in page
+    # a counterfactual run made by other code is not published with the base
+    rec = json.loads((out / "counterfactuals" / "seed" / "inputs.json").read_text())
+    rec["parts"]["code:hifi"] = "0" * 64
+    (out / "counterfactuals" / "seed" / "inputs.json").write_text(json.dumps(rec))
+    code, err = _publish([str(out), str(tmp_path / "docs2")], capsys)
+    assert code == 2 and len(err) == 1 and "other code than its base run" in err[0], err
+    assert "(changed: code:hifi)" in err[0] and not (tmp_path / "docs2").exists()
+
+
 def _altered(folder: Path, part: str = "code:hifi"):
     from uascma.report.inputs import Inputs, read_run_inputs
 

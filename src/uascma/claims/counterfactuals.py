@@ -141,7 +141,7 @@ def matrix_markdown(matrix: dict[str, Any], heading: str = "##", *, stamp: str =
     out = [f"{heading} Counterfactuals: {len(names)} variants against `{matrix['base']['model']}`",
            "", "Each variant changes one mechanism against the base run and decides the claims "
            "ledger again on its campaigns (`uascma reproduce --counterfactuals`; "
-           "[how to read it](../claims-api.md#counterfactual-runs)).", "",
+           "[how to read it](../claims-api.md#7-counterfactual-runs)).", "",
            *([stamp, ""] if stamp else []), f"{sub} The variants", "",
            "| variant | kind | mechanism | why | claims reproduced |",
            "|---|---|---|---|---|"]

@@ -144,6 +144,10 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
     runs = run_folders(folder)
     records = {name: (read_run_inputs(run) if force else check_run_inputs(run))
                for name, run in runs}
+    # a counterfactual run made by other code than its base is refused before anything is written
+    variants = [(doc, path, read_run_inputs(path) if force
+                 else check_variant_inputs(path, records[runs[0][0]]))
+                for doc, path in variant_folders(folder)]
     run = runs[0][1]  # the first config's: the table and the figures
     ledgers = [evaluate_folder(path) for _, path in runs]
     tmat, tmat_meta = campaign_summaries(run / "tmat")
@@ -167,8 +171,7 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
         atomic_write_text(results / f"claims-{ledger.model}.md", ledger.markdown("#"))
     atomic_write_text(results / "tmat-vs-hifi.md", table)
     atomic_write_json(results / "inputs.json", inputs)
-    counterfactuals = _publish_counterfactuals(folder, ledgers[0], records[runs[0][0]], inputs,
-                                               results, force=force)
+    counterfactuals = _publish_counterfactuals(folder, ledgers[0], variants, inputs, results)
 
     fig_lines = []
     for label, what, files in PAPER_FIGURES:
@@ -262,22 +265,19 @@ def check_variant_inputs(folder: Path, base: dict[str, Any] | None) -> dict[str,
     return rec
 
 
-def _publish_counterfactuals(folder: Path, base, base_record: dict[str, Any] | None,
-                             inputs: dict[str, Any], results: Path, *, force: bool
-                             ) -> list[str]:
+def _publish_counterfactuals(folder: Path, base, variants: list[tuple[dict, Path, Any]],
+                             inputs: dict[str, Any], results: Path) -> list[str]:
     """Write ``results/counterfactuals.json`` and ``.md`` when the folder holds counterfactual
-    runs (``FOLDER/counterfactuals/``), stamped with the page's inputs digest; returns the
-    page's section linking them (``[]``, and no stale files left, when there are none)."""
-    runs = variant_folders(folder)
-    if not runs:
+    runs (``variants``: each one's ``variant.json``, folder and inputs record), stamped with the
+    page's inputs digest; returns the page's section linking them (``[]``, and no stale files
+    left, when there are none)."""
+    if not variants:
         for suffix in (".json", ".md"):
             (results / f"{COUNTERFACTUALS}{suffix}").unlink(missing_ok=True)
         return []
-    records = {doc["name"]: (read_run_inputs(path) if force
-                             else check_variant_inputs(path, base_record))
-               for doc, path in runs}
+    records = {doc["name"]: rec for doc, _, rec in variants}
     matrix = build_matrix(base, [(doc, evaluate_folder(path, model=doc["name"]))
-                                 for doc, path in runs])
+                                 for doc, path, _ in variants])
     matrix["inputs"] = {"digest": inputs["digest"], "commit": inputs["commit"],
                         "variants": {n: (r or {}).get("digest", "not recorded")
                                      for n, r in records.items()}}
@@ -289,13 +289,13 @@ def _publish_counterfactuals(folder: Path, base, base_record: dict[str, Any] | N
     named = sum(1 for row in matrix["claims"] if any(row["reproduced_by"].values()))
     still = sum(1 for row in matrix["claims"] if row["open"])
     return ["## Counterfactuals", "",
-            f"{len(runs)} variants of the run under `{base.model}.toml`, each changing one "
+            f"{len(variants)} variants of the run under `{base.model}.toml`, each changing one "
             f"mechanism (`uascma reproduce --out {folder.name} --counterfactuals`): of the "
             f"{still} claims not reproduced or inconclusive in a reading, {named} are reproduced "
             "under at least one variant, which names the mechanism. The claims x variants matrix:"
             f" [counterfactuals.md](results/{COUNTERFACTUALS}.md) "
             f"([JSON](results/{COUNTERFACTUALS}.json)); "
-            "[how to read it](claims-api.md#counterfactual-runs).", ""]
+            "[how to read it](claims-api.md#7-counterfactual-runs).", ""]
 
 
 def _ledger_sections(ledgers: list, folders: list[Path], folder: Path) -> list[str]:
