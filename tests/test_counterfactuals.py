@@ -19,9 +19,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from uascma.campaign import load_spec, run_campaign
-from uascma.claims.counterfactuals import NONE_TRIED, matrix_markdown
 from uascma.configio import packaged_config_path
 from uascma.errors import ConfigError, UascmaError
+from uascma.report.counterfactuals import NONE_TRIED, matrix_markdown
 from uascma.reproduce.counterfactuals import (
     load_variants,
     parse_variants,

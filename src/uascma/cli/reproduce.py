@@ -65,7 +65,7 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     for page in pages:
         print(f"wrote {page} (and {page.parent / 'summary.md'})")
     if variants is not None:
-        from uascma.claims.counterfactuals import COUNTERFACTUALS
+        from uascma.report.counterfactuals import COUNTERFACTUALS
         from uascma.reproduce.counterfactuals import run_counterfactuals
 
         try:

@@ -50,7 +50,8 @@ OBSERVATION_MODULE = "model/observations.py"
 #: and robustness studies: the fit's outcome is ``paper-fit.toml``, which is hashed) or the
 #: docs is read.
 NOT_HASHED: tuple[str, ...] = ("errors.py", "lock.py", "report/__init__.py",
-                               "report/campaign.py", "report/case_study.py", "report/faults.py",
+                               "report/campaign.py", "report/case_study.py",
+                               "report/counterfactuals.py", "report/faults.py",
                                "report/flight.py", "report/inputs.py", "report/landing.py",
                                "report/mdp.py", "report/model_figures.py",
                                "report/paper_figures.py", "report/results.py", "report/tmat.py",

@@ -22,16 +22,16 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from uascma.claims.counterfactuals import (
+from uascma.claims.ledger import evaluate_folder
+from uascma.errors import ModelFileError, UascmaError
+from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_json
+from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
+from uascma.report.counterfactuals import (
     COUNTERFACTUALS,
     build_matrix,
     matrix_markdown,
     variant_folders,
 )
-from uascma.claims.ledger import evaluate_folder
-from uascma.errors import ModelFileError, UascmaError
-from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_json
-from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
 from uascma.report.inputs import (
     PUBLISH_TIME_PARTS,
     PUBLISHED_CONFIGS,

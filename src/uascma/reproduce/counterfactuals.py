@@ -44,7 +44,7 @@ base run's, linked (``tmat``, ``hifi``, ``case-study``, ``policies``: the solved
 shared, a campaign solves only those its spec needs anew). Each campaign resumes from its store
 (a killed run loses and duplicates nothing), the case study from the folder's ``steps.json``.
 Then the ledger is decided on the folder, and the claims x variants matrix
-(:mod:`uascma.claims.counterfactuals`) is written to ``RUN/counterfactuals/matrix.json`` and
+(:mod:`uascma.report.counterfactuals`) is written to ``RUN/counterfactuals/matrix.json`` and
 ``matrix.md``.
 """
 
@@ -67,13 +67,6 @@ from uascma.campaign.runner import check_configs
 from uascma.campaign.spec import SCHEMA as SPEC_SCHEMA
 from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
 from uascma.campaign.store import ResultStore, campaign_spec_of, open_existing, spec_cells
-from uascma.claims.counterfactuals import (
-    COUNTERFACTUALS,
-    ORDER_FILE,
-    build_matrix,
-    matrix_markdown,
-    variant_folders,
-)
 from uascma.claims.ledger import Ledger, evaluate_folder
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError, UascmaError
@@ -86,6 +79,13 @@ from uascma.model.config import (
     resolve_config_path,
 )
 from uascma.model.open_params import PARAMETER_INDEX
+from uascma.report.counterfactuals import (
+    COUNTERFACTUALS,
+    ORDER_FILE,
+    build_matrix,
+    matrix_markdown,
+    variant_folders,
+)
 from uascma.report.inputs import record_run_inputs, run_inputs
 from uascma.report.results import run_folders
 from uascma.reproduce.pipeline import read_manifest
