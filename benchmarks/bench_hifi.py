@@ -124,7 +124,7 @@ def main() -> None:
             sim.battery.time_to_eod_s(load, 1.0, 1.0, 7200.0, kernels=k)
         eod[name] = (time.perf_counter() - t0) / n
 
-    # the general path: predict_eod before its Thevenin fast path (issue 15), battery_step
+    # the general path: predict_eod before its Thevenin fast path, battery_step
     # stepped; the same numbers (tests/hifi/test_fault_layer.py)
     # (best of 10 interleaved batches of 20: the machine is shared)
     step_eod = kernels.get(False).predict_eod_stepped

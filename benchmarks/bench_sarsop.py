@@ -1,4 +1,4 @@
-"""SARSOP speed against the C++ APPL ``pomdpsol`` reference figures of issue 10.
+"""SARSOP speed against the C++ APPL ``pomdpsol`` reference figures measured on this machine.
 
 Two measurements, as the issue asks:
 
@@ -8,7 +8,7 @@ Two measurements, as the issue asks:
   RockSample_5_5 (target: no wider than the C++ gap at 60 s), and for comparison (no target)
   on TagAvoid, RockSample_5_7 and RockSample_7_8.
 
-The reference figures are the C++ solver's, measured on this machine and quoted in issue 10;
+The reference figures are the C++ solver's, measured on this machine;
 they are not re-measured here. Times include compiling the model and the FIB/blind
 initialisation, as ``pomdpsol``'s do; a warm-up solve first loads the numba kernel from its
 cache so that JIT loading is not charged to the first model.
@@ -16,7 +16,7 @@ cache so that JIT loading is not charged to the first model.
 Usage::
 
     .venv/bin/python benchmarks/bench_sarsop.py [--timeout 60] [--numpy] [--only NAME ...]
-    .venv/bin/python benchmarks/bench_sarsop.py --export        # issue 15: P_o 1.0 and 0.6, P
+    .venv/bin/python benchmarks/bench_sarsop.py --export        # P_o 1.0 and 0.6, P
     .venv/bin/python benchmarks/bench_sarsop.py --export --marks-precision 1e-4  # run to 120 s
     .venv/bin/python benchmarks/bench_sarsop.py --export-all --timeout 20  # every export
     .venv/bin/python benchmarks/bench_sarsop.py --random-models 60 [--numpy]  # no solve hangs
@@ -24,7 +24,7 @@ Usage::
 "numba" is the compiled search (:mod:`uascma.pomdp.sarsop.compiled`), "numpy" the NumPy
 path; ``--numpy`` also runs the NumPy path on every model, in the same process. ``--cma``
 adds the CMA POMDP (``uascma.model.pomdp.build_cma_pomdp``, battery G) at every P_o of the
-paper: time to gap 1e-3 within the timeout, against the issue's guide figures for the C++
+paper: time to gap 1e-3 within the timeout, against the guide figures for the C++
 solver on a CMA-like 112-state model (not the same file: that comparison needs ``pomdpsol`` on
 our exported files).
 """
@@ -47,13 +47,13 @@ from uascma.pomdp.toy_models import tiger_pomdp
 REPO = Path(__file__).resolve().parents[1]
 BENCHMARKS = Path(os.environ.get("UASCMA_SHARED", REPO.parent / "shared")) / "benchmarks" / "pomdp"
 
-#: C++ pomdpsol on this machine (issue 10): (seconds, lower, upper) for the time-to-gap models.
+#: C++ pomdpsol on this machine: (seconds, lower, upper) for the time-to-gap models.
 CPP_TIME_TO_GAP = {
     "Tiger.pomdp": (0.01, 19.3711, 19.3721),
     "4x3.95.POMDP": (0.79, None, None),
     "RockSample_4_4.pomdp": (0.30, 17.9245, 17.9245),
 }
-#: C++ pomdpsol after 60 s (issue 10): (lower, upper).
+#: C++ pomdpsol after 60 s, this machine: (lower, upper).
 CPP_AT_60S = {
     "tiger-grid.pomdp": (2.2528, 2.5318),
     "Hallway.pomdp": (0.9937, 1.2064),
@@ -63,9 +63,9 @@ CPP_AT_60S = {
     "RockSample_5_7.pomdp": (24.383, 27.180),
     "RockSample_7_8.pomdp.gz": (20.352, 25.438),
 }
-#: The models of CPP_AT_60S with a target (issue 10); the others are compared, no target.
+#: The models of CPP_AT_60S with a speed target; the others are compared, no target.
 GAP_TARGETS = {"tiger-grid.pomdp", "Hallway.pomdp", "Hallway2.pomdp", "RockSample_5_5.pomdp"}
-#: C++ pomdpsol on a CMA-like 112-state model, discount 0.95 (issue 10's guide): P_o -> s.
+#: C++ pomdpsol on a CMA-like 112-state model, discount 0.95 (a guide figure): P_o -> s.
 CPP_CMA_GUIDE = {1.0: 0.01, 0.8: 1.1, 0.6: 22.0}
 
 #: The gap pomdpsol stopped at (its default precision 1e-3; RockSample_4_4 closed exactly, so
@@ -93,7 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--cma", action="store_true",
                         help="also solve the CMA POMDP at P_o = 1.0, 0.9, 0.8, 0.7, 0.6")
     parser.add_argument("--export", action="store_true",
-                        help="only the exported CMA POMDPs of issue 15 (battery P): P_o 1.0 to "
+                        help="only the exported CMA POMDPs (battery P): P_o 1.0 to "
                              "1e-3, P_o 0.6 bounds at 10, 30 and 120 s (--marks)")
     parser.add_argument("--marks", default="10,30,120", help="with --export: seconds")
     parser.add_argument("--marks-precision", type=float, default=1e-3,
@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
     def wanted(name: str) -> bool:
         return args.only is None or name in args.only
 
-    print("## time to reach the C++ gap (C++ figures from issue 10, this machine)\n")
+    print("## time to reach the C++ gap (C++ figures measured on this machine)\n")
     print("| model | kernel | our time s | C++ time s | ratio | target <= 2x | lower | upper |"
           " gap |")
     print("|---|---|---:|---:|---:|---|---:|---:|---:|")
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> int:
                   f"{cpp_time:.2f} | {ratio:.1f}x | {met} | {info.lower:.4f} | "
                   f"{info.upper:.4f} | {info.gap:.2g} |", flush=True)
 
-    print(f"\n## gap after {args.timeout:g} s (C++ figures at 60 s from issue 10, this machine)\n")
+    print(f"\n## gap after {args.timeout:g} s (C++ figures at 60 s, this machine)\n")
     print("| model | kernel | our lower | our upper | our gap | C++ gap | ratio | "
           "target <= 1x | trials | alphas | beliefs |")
     print("|---|---|---:|---:|---:|---:|---:|---|---:|---:|---:|")
@@ -170,7 +170,7 @@ def _bench_cma(timeout: float, with_numpy: bool) -> None:
     from uascma.model.pomdp import build_cma_pomdp
 
     print(f"\n## CMA POMDP, time to gap {TARGET_GAP:g} (timeout {timeout:g} s; C++ guide "
-          "figures for a CMA-like model from issue 10, target <= 2x)\n")
+          "figures for a CMA-like model, target <= 2x)\n")
     print("| P_o | kernel | our time s | stopped by | lower | upper | gap | C++ guide s | "
           "ratio | target | trials | alphas | beliefs |")
     print("|---:|---|---:|---|---:|---:|---:|---:|---:|---|---:|---:|---:|")
@@ -241,7 +241,7 @@ def _bounds_at(table: str, marks: list[float]) -> list[tuple[float, float, float
             for m in marks]
 
 
-#: The solver as it was before issue 15's changes, for the same-process baseline of
+#: The solver as it was before the corner sweeps and point pruning, for the same-process baseline of
 #: ``--export``: no periodic corner sweeps, no pruning of dominated sawtooth points, every
 #: action's lower bound backed up.
 PREVIOUS_SETTINGS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
@@ -357,7 +357,7 @@ def _random_shapes(n_models: int):
 
 def _bench_random(n_models: int, trials: int, with_numpy: bool) -> int:
     """Random models (:func:`uascma.pomdp.toy_models.random_pomdp`), precision 1e-3, a trial
-    budget and a 60 s timeout per solve (the hunt for a solve that does not end, issue 15):
+    budget and a 60 s timeout per solve (the hunt for a solve that does not end):
     the models that stop on the budget, with the previous settings at the same trials.
     Counts at the end; exit 1 if an interval misses the other or a timeout is overrun."""
     from uascma.pomdp.toy_models import random_pomdp

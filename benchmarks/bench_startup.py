@@ -8,7 +8,7 @@ prints the median, min and max wall time and the median minus the baseline's. ``
 ``uascma fly --battery G --seed 1 --json`` (warm: run it once first so that the compiled kernels
 and the mission cache exist) and the same flight with numba's JIT (``UASCMA_AOT=0``, the path
 before the compiled kernels, same run); ``--tmat`` adds the 60 000 x 100 map-mdp ``tmat run`` of
-the paper's design. Also prints the load average before and after. Targets (issue 15): ``--help``
+the paper's design. Also prints the load average before and after. Targets: ``--help``
 under 0.3 s, ``model info`` under 0.8 s, warm ``fly`` under 1.0 s, the ``tmat run`` under 2.5 s.
 ``--baseline-src DIR`` adds the same commands of another version of the package, same run.
 ``--floor`` adds the least a process that flies can take: import NumPy and numba and make the

@@ -1,7 +1,7 @@
 """What every shipped config loads to, as JSON: the regression record of the config layer.
 
 ``tests/data/config_snapshot.json`` was written by this module from the loaders as they were
-before the one config layer (issue 16, part 3) replaced them; ``tests/test_config_layer.py``
+before the one config layer replaced them; ``tests/test_config_layer.py``
 checks that the new layer gives the simulators exactly the same objects. Regenerate only when a
 shipped config's numbers change on purpose::
 
@@ -72,7 +72,7 @@ def snapshot() -> dict[str, Any]:
         else:
             spec = load_spec(f)
             # a spec naming a file holds its absolute path, so its digest depends on the folder
-            # of the checkout (issue 17's observation_model)
+            # of the checkout (the learned observation_model)
             digest = spec.digest if spec.observation_model is None else "(folder-dependent)"
             out[f"campaigns/{f.name}"] = {"spec": plain(spec), "digest": digest}
     return out

@@ -296,7 +296,7 @@ def test_hifi_claims_on_a_table_like_the_paper():
     assert about.verdict == INCONCLUSIVE and about.runs_needed > 35
     assert about.numbers["map-mdp completion ~ 40 %"]["verdict"] != NOT_REPRODUCED
     assert about.numbers["map-mdp completion ~ NoOp"]["verdict"] == INCONCLUSIVE
-    # every CMA policy safe in every cell (the issue's finding): the 40 % claim fails
+    # every CMA policy safe in every cell (a measured campaign's finding): the 40 % claim fails
     safe = {c.id: c.verdict for c in evaluate_hifi_claims(hifi_table(belief_completed=0,
                                                                      belief_safe=35))}
     assert safe["hifi.poor-low-obs-40"] == NOT_REPRODUCED
@@ -313,7 +313,7 @@ def test_mdp_claims_on_the_paper_model(paper_mdp, paper_policy, paper_config):
     assert worked.verdict == REPRODUCED and worked.numbers["q_gap"] > 0
     assert OTHER_CLAIMS["mdp.sensitivity-quadrants"].evaluate(facts).verdict == REPRODUCED
     lost = OTHER_CLAIMS["mdp.land-when-motor-lost"].evaluate(facts)
-    # issue 14: N|JF|MM0|G|RM1 and N|JF|MM0|M|RM1 give NoOp under paper.toml
+    # N|JF|MM0|G|RM1 and N|JF|MM0|M|RM1 give NoOp under paper.toml
     assert lost.verdict == NOT_REPRODUCED
     text, evidence = explain(lost, facts=facts, folder=None, stores={}, tables={})
     assert "N|JF|MM0|G|RM1" in text

@@ -41,7 +41,7 @@ def test_solve_file(capsys):
     tiger = Path(__file__).resolve().parents[1] / "examples" / "tiger.pomdp"  # the README's file
     assert main(["solve", "pomdp", str(tiger), "--json", "--quiet"]) == 0
     data = json.loads(capsys.readouterr().out)
-    # APPL pomdpsol: 19.3711 / 19.3721 (issue 10)
+    # APPL pomdpsol: 19.3711 / 19.3721 (measured on this machine)
     assert data["lower"] <= 19.3721 + 1e-9 and data["upper"] >= 19.3711 - 1e-9
     assert main(["solve", "pomdp", str(tiger), "--solver", "qmdp", "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["upper"] >= data["upper"] - 1e-9

@@ -1,4 +1,4 @@
-"""The one config layer (issue 16, part 3): every config kind through :mod:`uascma.schema`.
+"""The one config layer: every config kind through :mod:`uascma.schema`.
 
 * every shipped config loads to exactly what the loaders before the layer produced
   (``tests/data/config_snapshot.json``, written by ``tests/config_snapshot.py`` on the commit

@@ -1,4 +1,4 @@
-"""The observation model learned from flights (issue 17): ``uascma calibrate --observations``."""
+"""The observation model learned from flights: ``uascma calibrate --observations``."""
 
 from __future__ import annotations
 

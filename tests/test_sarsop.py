@@ -23,7 +23,7 @@ pytestmark = pytest.mark.cross_cpu
 TIGER_VALUE = 19.3714
 TIGER_EXACT = (19.371353, 19.371451)
 
-#: The C++ APPL pomdpsol figures of issue 10 (this machine, precision 1e-3, 60 s timeout):
+#: The C++ APPL pomdpsol figures measured on this machine ( precision 1e-3, 60 s timeout):
 #: (lower, upper) at b0. The truth lies in each interval, so ours must overlap it.
 CPP_BOUNDS = {
     "Tiger.pomdp": (19.3711, 19.3721),
@@ -210,9 +210,10 @@ def test_bad_settings_are_user_errors(kwargs):
         SARSOPSolver(**kwargs)
 
 
-# ------------------------------------------------- issue 15: corner sweeps, point pruning
+# ------------------------------------------------- corner sweeps, point pruning
 
-#: The solver before issue 15: corner sweeps only on a stall, every sawtooth point kept,
+#: The solver before corner sweeps and point pruning: corner sweeps only on a stall, every
+#: sawtooth point kept,
 #: every action's lower bound backed up.
 PREVIOUS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
 
@@ -284,7 +285,7 @@ def test_periodic_corner_sweeps_bracket_the_exact_value(seed):
             assert info.upper >= exact.lower - 1e-9
 
 
-#: The 8-state model of issue 15's hang: dense random beliefs, on which the sawtooth upper
+#: The 8-state model of a solve that once hung: dense random beliefs, on which the sawtooth upper
 #: bound converges slowly under any settings (gap about 3e-3 after 1500 trials, the previous
 #: settings 4e-3); a solve asked for 1e-4 without a budget runs for a very long time, which a
 #: budget must bound.

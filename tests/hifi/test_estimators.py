@@ -1,4 +1,4 @@
-"""The estimated observation mode (issue 17): the flight's estimators and their observations."""
+"""The estimated observation mode: the flight's estimators and their observations."""
 
 from __future__ import annotations
 
@@ -139,7 +139,7 @@ def test_packaged_config_is_synthetic_at_unit_sensor_quality():
 
 def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys, monkeypatch):
     """``uascma fly --random-faults --battery M --seed 3``: the abstraction CSV and the JSON
-    summary are those the base commit of issue 17 (47d94c1) wrote."""
+    summary are those commit 47d94c1, before the estimated mode, wrote."""
     import uascma.report.flight
     from uascma.cli import main
 
@@ -297,7 +297,7 @@ def test_soc_ekf_agrees_with_filterpys_unscented_filter():
 
 
 def test_the_estimated_mode_plugs_in_at_the_abstractions_observation_source():
-    """The seam (issue 16): the monitor of an estimated flight hands its estimators' reading in
+    """The seam: the monitor of an estimated flight hands its estimators' reading in
     the epoch; the abstraction it gets reads the observation from it (and logs the estimates);
     a synthetic monitor's abstraction is the paper's sampler with the paper's columns."""
     from uascma.cma.abstraction import ABSTRACT_COLUMNS, ObservationSampler, attach_abstraction

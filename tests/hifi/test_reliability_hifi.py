@@ -56,7 +56,7 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
     # 1 cm over 10 km: 10^12 raster cells
     with pytest.raises(SizeLimitError, match=r"height raster of 1,000,000 x 1,000,000 cells"):
         city.raster((0.0, 0.0, 10_000.0, 10_000.0), 0.01, 0.0, 0.0)
-    # a 1 cm lattice spacing (the planner config)
+    # a 1 cm lattice spacing (the planner config under test)
     fine = dataclasses.replace(default_config().planner, grid_m=0.01)
     with pytest.raises(SizeLimitError, match=r"planner lattice of .* nodes \(grid_m 0.01 m"):
         CityPlanner(city, fine, bbox_m=(0.0, 0.0, 3000.0, 3000.0))
