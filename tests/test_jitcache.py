@@ -83,3 +83,52 @@ def test_a_program_that_imports_uascma_keeps_numbas_default():
                            "from numba.core import config; print(int(config.OPT))"],
                           env=env, capture_output=True, text=True, check=True)
     assert int(done.stdout.split()[-1]) == 3
+
+
+CLOCK_PROBE = """
+import importlib.util, json, sys, time
+from uascma.jitcache import Deadline
+
+spec = importlib.util.spec_from_file_location(sys.argv[2], sys.argv[1])
+module = importlib.util.module_from_spec(spec)
+sys.modules[sys.argv[2]] = module
+spec.loader.exec_module(module)
+deadline = Deadline(None)
+module.twice(21)  # the first call compiles (or loads from the cache)
+elapsed = deadline.elapsed()
+wall = time.perf_counter() - deadline.start  # read after: at least the same instant
+print(json.dumps({"wall": wall, "compiling": deadline.compiling(), "elapsed": elapsed}))
+"""
+
+
+def clock(tmp_path, module_name):
+    env = dict(os.environ, UASCMA_COMPILE_NOTICE="0", NUMBA_CACHE_DIR=str(tmp_path / "nb"))
+    done = subprocess.run([sys.executable, "-c", CLOCK_PROBE, str(tmp_path / "kernel.py"),
+                           module_name], env=env, capture_output=True, text=True, check=True)
+    import json
+
+    return json.loads(done.stdout)
+
+
+def test_a_deadline_does_not_count_the_time_spent_compiling_uascma_kernels(tmp_path):
+    (tmp_path / "kernel.py").write_text(KERNEL)
+    first = clock(tmp_path, "uascma._probe_kernel")
+    # numba compiled the kernel: the compile clock holds that time, and the work clock is the
+    # wall time without it
+    assert 0 < first["compiling"] <= first["wall"]
+    assert first["elapsed"] <= first["wall"] - first["compiling"]
+    # loaded from the cache: nothing compiled, nothing subtracted
+    assert clock(tmp_path, "uascma._probe_kernel")["compiling"] == 0
+    # someone else's kernel compiling is not uascma's compilation
+    (tmp_path / "kernel.py").write_text(KERNEL + "\n# a new version of the source\n")
+    assert clock(tmp_path, "someone_else")["compiling"] == 0
+
+
+def test_a_deadline_without_compilation_is_the_wall_clock():
+    from uascma.jitcache import Deadline
+
+    assert Deadline(None).remaining() is None and not Deadline(None).passed()
+    d = Deadline(0.0)
+    assert d.passed() and d.remaining() <= 0
+    d = Deadline(3600.0)
+    assert not d.passed() and 0 < d.remaining() <= 3600.0 and d.compiling() == 0

@@ -19,11 +19,16 @@ The command line compiles at LLVM optimisation level 2 (:func:`use_cli_opt_level
 ``NUMBA_OPT``, unless the user has set it): a fifth less compilation than numba's default 3,
 kernels as fast, and results bit for bit the same (no fast-math at either level; BENCHMARKS.md,
 "Cold start"). A program that imports uascma keeps numba's default.
+
+A solver's time limit is on its own work, not on compilation: :func:`compile_seconds` is the wall
+time this process has spent compiling uascma's kernels so far (read off the same event), which a
+:class:`Deadline` subtracts from the time elapsed.
 """
 
 from __future__ import annotations
 
 import sys
+import time
 
 from uascma import envvars
 
@@ -35,7 +40,11 @@ COMPILE_SECONDS = {"fly": 25.0, "tmat": 7.0, "sarsop": 50.0}
 #: the command line's LLVM optimisation level (``NUMBA_OPT``) unless the user has set one
 CLI_OPT_LEVEL = "2"
 
-_state = {"listening": False, "announced": False, "wanted": False, "about_s": 10.0}
+_state = {"listening": False, "announced": False, "wanted": False, "clock": False,
+          "about_s": 10.0}
+#: the compile clock: seconds of finished compilations, the nesting depth of the one running
+#: and when its outermost compilation started
+_clock = {"seconds": 0.0, "depth": 0, "since": 0.0}
 
 
 def use_cli_opt_level() -> None:
@@ -69,8 +78,51 @@ def announce_compilation(what: str) -> None:
     and a build of compiled kernels (:mod:`uascma.aot`) prints it too (:func:`announce_build`)."""
     _state["about_s"] = COMPILE_SECONDS.get(what, 10.0)
     _state["wanted"] = True
+    track_compile_time()
+
+
+def track_compile_time() -> None:
+    """From now on in this process, :func:`compile_seconds` counts the compilations of uascma's
+    kernels (registered when numba is imported, if it is not yet: :func:`numba_ready`)."""
+    _state["clock"] = True
     if "numba" in sys.modules:
         numba_ready()
+
+
+def compile_seconds() -> float:
+    """Wall seconds this process has spent compiling uascma kernels since
+    :func:`track_compile_time` (a compilation that calls others counts once, the one running
+    up to now). Loading a kernel from numba's cache is not compiling: it does not count."""
+    running = time.perf_counter() - _clock["since"] if _clock["depth"] else 0.0
+    return float(_clock["seconds"]) + running
+
+
+class Deadline:
+    """A time limit on work, not on compilation: the seconds elapsed since its creation less
+    those spent compiling uascma's kernels meanwhile (:func:`compile_seconds`). ``timeout``
+    ``None``: no limit."""
+
+    def __init__(self, timeout: float | None) -> None:
+        track_compile_time()
+        self.timeout = timeout
+        self.start = time.perf_counter()
+        self._compiled_before = compile_seconds()
+
+    def compiling(self) -> float:
+        """Seconds spent compiling since the start."""
+        return compile_seconds() - self._compiled_before
+
+    def elapsed(self) -> float:
+        """Seconds of work since the start: wall time less :meth:`compiling`."""
+        return time.perf_counter() - self.start - self.compiling()
+
+    def remaining(self) -> float | None:
+        """Seconds of work left (negative once passed; ``None`` without a limit)."""
+        return None if self.timeout is None else self.timeout - self.elapsed()
+
+    def passed(self) -> bool:
+        """Whether the limit is reached."""
+        return self.timeout is not None and self.elapsed() >= self.timeout
 
 
 def announce_build(what: str) -> None:
@@ -84,7 +136,7 @@ def announce_build(what: str) -> None:
 
 def numba_ready() -> None:
     """numba is imported: listen for compilations if :func:`announce_compilation` asked to."""
-    if _state["listening"] or not _state["wanted"] or not _wanted():
+    if _state["listening"] or not (_state["clock"] or (_state["wanted"] and _wanted())):
         return
     try:
         from numba.core import event
@@ -93,12 +145,22 @@ def numba_ready() -> None:
 
     class _FirstCompile(event.Listener):
         def on_start(self, ev) -> None:
-            if not _state["announced"] and _is_ours(ev):
+            if not _is_ours(ev):
+                return
+            if _clock["depth"] == 0:
+                _clock["since"] = time.perf_counter()
+            _clock["depth"] += 1
+            if not _state["announced"] and _state["wanted"] and _wanted():
                 _state["announced"] = True
                 print(_notice(_state["about_s"]), file=sys.stderr, flush=True)
 
         def on_end(self, ev) -> None:
-            """Nothing to do when a compilation ends (the notice is printed once, at a start)."""
+            """A compilation ends: the compile clock counts it (the outermost one)."""
+            if not _is_ours(ev) or _clock["depth"] == 0:
+                return
+            _clock["depth"] -= 1
+            if _clock["depth"] == 0:
+                _clock["seconds"] += time.perf_counter() - _clock["since"]
 
     event.register("numba:compile", _FirstCompile())
     _state["listening"] = True

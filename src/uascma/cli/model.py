@@ -150,7 +150,8 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
                        default=DEFAULT_SARSOP_PRECISION, help="SARSOP: stop when upper - lower "
                        f"<= E at b0 (default {DEFAULT_SARSOP_PRECISION:g})")
     pomdp.add_argument("--timeout", metavar="S", type=arg_float(), default=None,
-                       help="SARSOP: stop after S seconds (default: none)")
+                       help="SARSOP: stop after S seconds of search; compiling the kernels, on "
+                            "a first run, does not count (default: none)")
     pomdp.add_argument("--json", action="store_true", help="print the bounds as JSON")
     pomdp.add_argument("--quiet", action="store_true", help="no progress table")
     pomdp.add_argument("--out", metavar="POLICY", type=out_file,

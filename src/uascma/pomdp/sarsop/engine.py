@@ -14,6 +14,7 @@ from collections.abc import Callable
 import numpy as np
 from scipy import sparse
 
+from uascma.jitcache import Deadline
 from uascma.pomdp.beliefs import CompiledPOMDP
 from uascma.pomdp.sarsop import compiled as k
 
@@ -226,14 +227,17 @@ class CompiledSearch:
         return max(decrease, 0.0)
 
     # ------------------------------------------------------------------ the loop
-    def search(self, *, deadline: float | None, max_trials: int | None, max_sweeps: int,
+    def search(self, *, deadline: Deadline | None, max_trials: int | None, max_sweeps: int,
                progress: Callable[[], None] | None = None,
                progress_interval: float = 1.0) -> str:
         """Run trials until the root gap reaches the precision (``"precision"``) or a limit
-        (``"timeout"``: the deadline or ``max_trials``). ``progress`` is called every
-        ``progress_interval`` seconds."""
+        (``"timeout"``: the deadline, on the search's work and not on compiling, or
+        ``max_trials``). ``progress`` is called every ``progress_interval`` seconds."""
+        if deadline is not None and deadline.timeout is None:
+            deadline = None
+
         def out_of_time() -> bool:
-            return deadline is not None and time.perf_counter() >= deadline
+            return deadline is not None and deadline.passed()
 
         trial_limit = _UNLIMITED if max_trials is None else int(max_trials)
         rate = None  # backups per second, measured
@@ -246,7 +250,8 @@ class CompiledSearch:
             if deadline is None and progress is None:
                 limit = _UNLIMITED
             else:
-                window = _SLICE_S if deadline is None else min(_SLICE_S, deadline - now)
+                left = None if deadline is None else deadline.remaining()
+                window = _SLICE_S if left is None else min(_SLICE_S, left)
                 if progress is not None:
                     window = min(window, progress_interval)
                 per_s = 2000.0 if rate is None else rate

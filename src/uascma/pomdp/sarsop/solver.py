@@ -19,7 +19,7 @@ from typing import Protocol, TextIO
 import numpy as np
 
 from uascma.errors import UascmaError
-from uascma.jitcache import announce_compilation
+from uascma.jitcache import Deadline, announce_compilation
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
@@ -159,13 +159,14 @@ class SARSOPSolver:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[AlphaVectorPolicy, SolveInfo]:
         """Policy and :class:`SolveInfo` (bounds at ``b0``, time, sizes, stop reason)."""
-        start = time.perf_counter()
-        deadline = None if self.timeout is None else start + self.timeout
-        stream = self.stream if self.stream is not None else sys.stderr
-        model = compile_pomdp(pomdp)
         use_numba = self.use_numba
         if use_numba:
             announce_compilation("sarsop")  # the first solve of an install compiles
+        # the time limit is on the search's work: a first solve's compilation does not count
+        deadline = Deadline(self.timeout)
+        start = deadline.start
+        stream = self.stream if self.stream is not None else sys.stderr
+        model = compile_pomdp(pomdp)
 
         lower_init = np.atleast_2d(self.init_lower.vectors(model))
         upper_init = np.atleast_2d(self._upper_vectors(model, use_numba))
@@ -186,7 +187,8 @@ class SARSOPSolver:
         info = SolveInfo(lower=policy.value(b0), upper=upper_b0, time_s=elapsed,
                          alpha_vectors=policy.n_vectors, beliefs=beliefs, iterations=trials,
                          backups=backups, stopped_by=stopped_by,
-                         extra={"solver": "sarsop", **extra, "numba": bool(use_numba)})
+                         extra={"solver": "sarsop", **extra, "numba": bool(use_numba),
+                                "compile_s": round(deadline.compiling(), 3)})
         return policy, info
 
     def _upper_vectors(self, model: CompiledPOMDP, use_numba: bool) -> np.ndarray:
@@ -204,7 +206,7 @@ class SARSOPSolver:
 
     def _search_compiled(self, model: CompiledPOMDP, lower_init: np.ndarray,
                          lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
-                         deadline: float | None, start: float, stream: TextIO):
+                         deadline: Deadline, start: float, stream: TextIO):
         from uascma.pomdp.sarsop.engine import CompiledSearch
 
         search = CompiledSearch(model, lower_init, lower_actions, upper_init, scale=scale,
@@ -237,7 +239,7 @@ class SARSOPSolver:
 
     def _search_numpy(self, model: CompiledPOMDP, lower_init: np.ndarray,
                       lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
-                      deadline: float | None, start: float, stream: TextIO):
+                      deadline: Deadline, start: float, stream: TextIO):
         lower = AlphaVectorSet(lower_init, lower_actions)
         upper = SawtoothUpperBound(upper_init, use_numba=False)
         tree = BeliefTree(model.n_states)
@@ -246,9 +248,7 @@ class SARSOPSolver:
                          float(upper.values(b0[None, :])[0]))
         root = tree.nodes[0]
 
-        def out_of_time() -> bool:
-            return deadline is not None and time.perf_counter() >= deadline
-
+        out_of_time = deadline.passed
         trials = backups = 0
         corner_sweeps = 0
         stall_upper, stall_since = root.upper, 0
