@@ -1,4 +1,12 @@
-"""The paper's CMA case study ("CMA Case Study") from one command: ``uascma case-study --out DIR``.
+"""The paper's CMA case study ("CMA Case Study"): the criterion a flight is judged by, and the
+case built by hand.
+
+``uascma case-study --out DIR`` flies the case as a seeded draw from the simulator's models
+(:mod:`uascma.campaign.case_study`: the seed and the criterion are in
+``configs/case-study.toml``). This module holds what that draw is judged by
+(:class:`CaseCriterion`, :func:`sequence_at_jam`, the latter also applied to the stored flights
+of a campaign) and the *constructed* case (``uascma case-study --case constructed``,
+:func:`run_case_study`), which reproduces the paper's sequence by construction:
 
 The default delivery (seed 0, default wind) with a spall on rotor 2 at 161 s and a jam of that
 motor at 179 s, the IMM's detection and the quadrotor reconfiguration, the current jump, the EOD
@@ -30,6 +38,90 @@ from pathlib import Path
 from typing import Any
 
 from uascma.io import atomic_write_json
+from uascma.model.states import STATE_NAMES
+
+#: the parts of :class:`CaseCriterion`, in the order it prints and counts them
+CRITERION_PARTS = ("spall", "jam", "noop", "rm0", "landpract", "landed")
+
+#: the in-flight states on the original plan with a jammed motor, by the sign of RM
+_JAMMED_RM0 = frozenset(i for i, s in enumerate(STATE_NAMES) if s.startswith("N|JF|")
+                        and s.endswith("|RM0"))
+_JAMMED_RM1 = frozenset(i for i, s in enumerate(STATE_NAMES) if s.startswith("N|JF|")
+                        and s.endswith("|RM1"))
+
+
+def sequence_at_jam(first_contingency, jam_detected_s: float | None,
+                    transitions, within_s: float) -> dict[str, bool]:
+    """What the CMA did around the jam of one flight, from what a campaign store keeps of it
+    (the run's ``extra`` ``first_contingency`` ``[t, action]`` or None and ``jam_detected_s``,
+    and its abstract transitions ``(s, a, s2, n)``, true states):
+
+    - ``noop``: no action other than NoOp before the IMM's detection of the jam;
+    - ``landpract``: ``noop``, and the first other action is LandPract, at most ``within_s``
+      after the detection;
+    - ``rm0``: the EOD too short for the original plan at the jam: the flight, still on its
+      original plan with the motor jammed (``N|JF|..``), reached RM0 after at most ``within_s``
+      decisions in ``N|JF|..|RM1`` (the 1 Hz decisions count the seconds).
+
+    All False when no jam was detected."""
+    if jam_detected_s is None:
+        return {"noop": False, "landpract": False, "rm0": False}
+    jam = float(jam_detected_s)
+    first = None if first_contingency is None else (float(first_contingency[0]),
+                                                    str(first_contingency[1]))
+    noop = first is None or first[0] >= jam - 1e-9
+    landpract = (noop and first is not None and first[1] == "LandPract"
+                 and first[0] <= jam + within_s + 1e-9)
+    reached = any(s in _JAMMED_RM0 or s2 in _JAMMED_RM0 for s, _, s2, _ in transitions)
+    before = sum(int(n) for s, _, _, n in transitions if s in _JAMMED_RM1)
+    return {"noop": bool(noop), "landpract": bool(landpract),
+            "rm0": bool(reached and before <= within_s)}
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseCriterion:
+    """When a flight is the paper's case study ("CMA Case Study": a spall detected at ~161 s,
+    NoOp through it, the motor's failure detected by the IMM at ~179 s, the EOD then too short
+    for the flight plan, LandPract, a landing at the emergency site). Times in seconds of
+    flight; the spall is fully observable (the abstraction shows SF from the first 1 Hz epoch
+    after its onset), so its time is the onset's."""
+
+    spall_s: tuple[float, float]
+    jam_detected_s: tuple[float, float]
+    landpract_within_s: float
+
+    def lines(self) -> list[str]:
+        """The criterion as printed, one line per part (:data:`CRITERION_PARTS`)."""
+        (a, b), (c, d), w = self.spall_s, self.jam_detected_s, self.landpract_within_s
+        return [f"spall: a spall starts at {a:g} s <= t <= {b:g} s (paper: detected at ~161 s)",
+                f"jam: the IMM detects the motor's jam at {c:g} s <= t <= {d:g} s "
+                "(paper: ~179 s)",
+                "noop: every decision before the jam's detection is NoOp",
+                f"rm0: the EOD falls short of the original plan (RM0) within {w:g} s of the "
+                "detection",
+                f"landpract: the first other action is LandPract, within {w:g} s of the detection",
+                "landed: the flight ends landed at the LandPract site, safe"]
+
+    def evaluate(self, outcome: dict[str, Any]) -> dict[str, bool]:
+        """Which parts a flown scenario meets; ``outcome``: what
+        :func:`uascma.cma.scenarios.scenario_outcome` returns for it (the run's row of a
+        campaign store)."""
+        x = outcome["extra"]
+        spall = x["scenario"].get("spall_time_s")
+        jam = x.get("jam_detected_s")
+        seq = sequence_at_jam(x.get("first_contingency"), jam, outcome["transitions"],
+                              self.landpract_within_s)
+        acts = x.get("action_counts", {})
+        return {
+            "spall": spall is not None and self.spall_s[0] <= spall <= self.spall_s[1],
+            "jam": jam is not None and self.jam_detected_s[0] <= jam <= self.jam_detected_s[1],
+            "noop": seq["noop"], "rm0": seq["rm0"], "landpract": seq["landpract"],
+            # landed on a LandPract plan: no LandASAP or Terminate was executed
+            "landed": (x["exit_status"] == "landed" and bool(outcome["safe"])
+                       and acts.get("LandPract", 0) > 0
+                       and not acts.get("LandASAP") and not acts.get("Terminate")),
+        }
+
 
 #: the scenario (docs/cma.md)
 CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,

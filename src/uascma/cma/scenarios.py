@@ -233,15 +233,35 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     config's), the flight's per-factor observation accuracy in ``extra``.
     """
 
+    flight = fly_scenario_flight(policy, pomdp, scenario, p_obs=p_obs, config=config,
+                                 fault_config=fault_config, landing_config=landing_config,
+                                 cache_dir=cache_dir, observation=observation)
+    return scenario_outcome(pomdp, scenario, flight[0], flight[2])
+
+
+def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
+                        landing_config, cache_dir, observation: str | None = None,
+                        out_dir=None) -> tuple[Any, Any, Any, Any]:
+    """The flight of :func:`fly_scenario` itself: ``(record, monitor, executive, mission)`` of
+    :func:`uascma.cma.executive.fly_with_cma` (``out_dir``: where it writes the flight's files).
+    A flight that ended in a non-finite state raises ``RuntimeError``."""
+
     flight_cfg = scenario_config(config, scenario)
-    rec, _, executive, _ = fly_with_cma(
+    rec, mon, executive, mission = fly_with_cma(
         policy, pomdp, cache_dir=cache_dir, config=flight_cfg,
         forecast_config=config.with_plan(scenario.plan), landing_config=landing_config,
         fault_config=scenario_fault_config(fault_config, scenario), seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor, observation=observation)
+        spall_rotor=scenario.spall_rotor, observation=observation, out_dir=out_dir)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
+    return rec, mon, executive, mission
+
+
+def scenario_outcome(pomdp, scenario: Scenario, rec, executive) -> dict[str, Any]:
+    """A flown scenario's outcome (the result of :func:`fly_scenario`, whose docstring lists
+    its keys) from its record and executive."""
+
     x = rec.extra
     log = executive.abstraction.log
     transitions = abstract_transitions(log, executive.decisions)
@@ -289,7 +309,8 @@ _END_INDICES = frozenset(STATE_INDEX[s] for s in ("C", "T", "FL"))
 
 __all__ = ["CampaignFlights", "Scenario", "ScenarioDistribution", "abstract_observations",
            "abstract_transitions", "campaign_plans", "check_campaign_configs", "draw_scenario",
-           "fly_scenario", "margins", "scenario_config", "scenario_fault_config"]
+           "fly_scenario", "fly_scenario_flight", "margins", "scenario_config",
+           "scenario_fault_config", "scenario_outcome"]
 
 
 @dataclass
@@ -349,6 +370,15 @@ class CampaignFlights:
         return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                             fault_config=self.fault_config, landing_config=self.landing_config,
                             cache_dir=cache_dir, observation=self.observation)
+
+    def flight(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir,
+               out_dir=None) -> tuple[Any, Any, Any, Any]:
+        """Fly ``scenario`` as :meth:`fly` does, returning the flight itself
+        (:func:`fly_scenario_flight`: record, monitor, executive, mission)."""
+        return fly_scenario_flight(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
+                                   fault_config=self.fault_config,
+                                   landing_config=self.landing_config, cache_dir=cache_dir,
+                                   observation=self.observation, out_dir=out_dir)
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract databases the flights share (one per flight plan),
