@@ -94,22 +94,23 @@ class CaseSpec:
 
 def load_case_spec(path: str | Path | None = None) -> CaseSpec:
     """Read and check a case-study file (default the packaged ``configs/case-study.toml``);
-    its ``campaign`` is a packaged spec name (``campaigns/paper-hifi.toml``) or a file,
-    relative to the case-study file's folder."""
+    its ``campaign`` is a file (a relative path from the case-study file's folder) or, when
+    there is no such file, a packaged spec (``campaigns/paper-hifi.toml``)."""
     p = Path(path) if path is not None else packaged_config_path(CASE_SPEC_FILE)
     d = schema.check(SCHEMA, read_toml(p), str(p))
-    camp = Path(d["campaign"])
-    if not camp.is_absolute():
-        camp = p.parent / camp
-    campaign = load_spec(camp)
-    if campaign.simulator != "hifi" or campaign.hifi is None:
-        raise ConfigError(f"{camp}: the case study is drawn from a 'hifi' campaign, not a "
-                          f"{campaign.simulator!r} one", key="campaign", path=str(p))
     c = d["criterion"]
     crit = CaseCriterion(schema.interval(c["spall_s"], "criterion.spall_s", str(p)),
                          schema.interval(c["jam_detected_s"], "criterion.jam_detected_s",
                                          str(p)),
                          float(c["landpract_within_s"]))
+    camp = Path(d["campaign"])
+    if not camp.is_absolute():
+        camp = (p.parent / camp if (p.parent / camp).exists()
+                else packaged_config_path(d["campaign"]))
+    campaign = load_spec(camp)
+    if campaign.simulator != "hifi" or campaign.hifi is None:
+        raise ConfigError(f"{camp}: the case study is drawn from a 'hifi' campaign, not a "
+                          f"{campaign.simulator!r} one", key="campaign", path=str(p))
     return CaseSpec(str(p), campaign, d["policy"], float(d["p_obs"]), d["battery"],
                     bool(d["spall"]), bool(d["low_voltage"]), bool(d["full_charge"]),
                     int(d["seed"]), crit)
@@ -276,13 +277,15 @@ def search(case: CaseSpec, seeds: range, *, cache_dir=None, config=None,
 
 
 def run_drawn_case(out_dir=None, *, seed: int | None = None, case: CaseSpec | None = None,
-                   cache_dir=None, policy: str | None = None, config=None):
+                   cache_dir=None, policy: str | None = None, config=None,
+                   reference_path: bool = False):
     """Fly the case study's seed (default the case-study file's) with its policy (``policy``
     another); with ``out_dir`` write the flight's files and ``flight.json`` (the ``fly
     --policy --json`` document, the reason, the events and ``case_study``: the seed, the
     scenario, the conditions, the criterion and which parts the flight meets). ``config``: the
-    model config the policy is made for. Returns ``(record, monitor, executive, mission)``, as
-    :func:`uascma.cma.case_study.run_case_study` does."""
+    model config the policy is made for; ``reference_path``: the fault monitor's reference path
+    (:func:`uascma.cma.scenarios.fly_scenario_flight`). Returns ``(record, monitor, executive,
+    mission)``, as :func:`uascma.cma.case_study.run_case_study` does."""
     from uascma.cma.executive import summary_document
     from uascma.cma.scenarios import scenario_outcome
 
@@ -292,7 +295,7 @@ def run_drawn_case(out_dir=None, *, seed: int | None = None, case: CaseSpec | No
     sc = case_scenario(case, seed, flights)
     pol, pomdp, cache = _cell(case, config, cache_dir, policy)
     rec, mon, ex, mission = flights.flight(pol, pomdp, sc, p_obs=case.p_obs, cache_dir=cache,
-                                           out_dir=out_dir)
+                                           out_dir=out_dir, reference_path=reference_path)
     parts = case.criterion.evaluate(scenario_outcome(pomdp, sc, rec, ex))
     rec.extra["case_study"] = {
         "case": "drawn", "seed": seed, "case_spec": case.path, "policy": policy or case.policy,

@@ -241,10 +241,12 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
 
 def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
                         landing_config, cache_dir, observation: str | None = None,
-                        out_dir=None) -> tuple[Any, Any, Any, Any]:
+                        out_dir=None, reference_path: bool = False
+                        ) -> tuple[Any, Any, Any, Any]:
     """The flight of :func:`fly_scenario` itself: ``(record, monitor, executive, mission)`` of
-    :func:`uascma.cma.executive.fly_with_cma` (``out_dir``: where it writes the flight's files).
-    A flight that ended in a non-finite state raises ``RuntimeError``."""
+    :func:`uascma.cma.executive.fly_with_cma` (``out_dir``: where it writes the flight's files;
+    ``reference_path``: the fault monitor as a Python hook, the compiled loop's reference). A
+    flight that ended in a non-finite state raises ``RuntimeError``."""
 
     flight_cfg = scenario_config(config, scenario)
     rec, mon, executive, mission = fly_with_cma(
@@ -252,7 +254,8 @@ def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, conf
         forecast_config=config.with_plan(scenario.plan), landing_config=landing_config,
         fault_config=scenario_fault_config(fault_config, scenario), seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor, observation=observation, out_dir=out_dir)
+        spall_rotor=scenario.spall_rotor, observation=observation, out_dir=out_dir,
+        reference_path=reference_path)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     return rec, mon, executive, mission
@@ -372,13 +375,14 @@ class CampaignFlights:
                             cache_dir=cache_dir, observation=self.observation)
 
     def flight(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir,
-               out_dir=None) -> tuple[Any, Any, Any, Any]:
+               out_dir=None, reference_path: bool = False) -> tuple[Any, Any, Any, Any]:
         """Fly ``scenario`` as :meth:`fly` does, returning the flight itself
         (:func:`fly_scenario_flight`: record, monitor, executive, mission)."""
         return fly_scenario_flight(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                                    fault_config=self.fault_config,
                                    landing_config=self.landing_config, cache_dir=cache_dir,
-                                   observation=self.observation, out_dir=out_dir)
+                                   observation=self.observation, out_dir=out_dir,
+                                   reference_path=reference_path)
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract databases the flights share (one per flight plan),

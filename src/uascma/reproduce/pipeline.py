@@ -8,7 +8,8 @@ The steps, in order (each can be resumed: a killed run picks up where it stopped
     DIR/policies/     the POMDP policies (SARSOP), solved once, used by both campaigns
     DIR/tmat/         the transition-matrix campaign and its report
     DIR/hifi/         the high-fidelity campaign and its report
-    DIR/case-study/   the paper's case study: flight.json, the flight's files and figures
+    DIR/case-study/   the paper's case study (the seeded draw of configs/case-study.toml):
+                      flight.json, the flight's files and figures
     DIR/model/        the Bayes net, the decomposed DDN and the system diagram, drawn from the
                       config's factors and the executive's source (report step)
     DIR/claims.json   the claims ledger: every finding of the paper, decided (report step)
@@ -149,11 +150,12 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
             finish(step, t0, spec=spec.name, tasks=counts["tasks"])
     t0 = time.perf_counter()
     if "case-study" not in manifest["steps"]:
-        from uascma.cma.case_study import run_case_study
+        from uascma.campaign.case_study import run_drawn_case
         from uascma.report.case_study import write_case_figures
 
-        log(f"[4/{len(STEPS)}] case-study: the paper's spall, jam and LandPract flight")
-        rec, mon, ex, mission = run_case_study(out / "case-study", config=model_config)
+        log(f"[4/{len(STEPS)}] case-study: the paper's spall, jam and LandPract flight "
+            "(the seeded draw of configs/case-study.toml)")
+        rec, mon, ex, mission = run_drawn_case(out / "case-study", config=model_config)
         write_case_figures(rec, mon, ex, mission, out / "case-study")
         finish("case-study", t0, exit_status=rec.exit_status.value,
                flight_time_s=round(rec.flight_time_s, 1))
