@@ -123,24 +123,28 @@ def synthetic_store(folder):
            row(3, "true-mdp", 1.0, 120.0, 200.0, None, FLY_ON, "completed"),
            row(4, "true-mdp", 1.0, 120.0, None, None, FLY_ON[:1], "completed"),  # no jam
            row(5, "true-mdp", 1.0, None, None, None, [], "completed")]  # no spall
+    early = [row(0, "obs-mdp", 0.6, 100.0, None, [30.0, "LandPract"], [])]  # landed: no jam
     noop = [row(0, "noop", 1.0, 161.0, 179.05, None, FLY_ON, "completed"),
             row(1, "noop", 1.0, 150.0, 180.1, None, LATE_RM0[:2], "failed-battery")]
     with ResultStore(folder) as store:
         store.add_runs(cell_name("true-mdp", 1.0, "G"), mdp)
         store.add_runs(cell_name("noop", 1.0, "G"), noop)
+        store.add_runs(cell_name("obs-mdp", 0.6, "G"), early)
 
 
 def test_the_shares_of_a_synthetic_store(tmp_path, capsys):
     synthetic_store(tmp_path / "c")
     rows = sequence_shares(tmp_path / "c", within_s=3.0)
     got = {r.policy: (r.flights, r.noop, r.landpract, r.rm0, r.rm0_landpract) for r in rows}
-    assert got == {"true-mdp": (4, 3, 2, 2, 2), "noop": (2, 2, 0, 1, 0)}
-    assert [r.policy for r in rows] == ["true-mdp", "noop"]
+    assert got == {"true-mdp": (4, 3, 2, 2, 2), "noop": (2, 2, 0, 1, 0),
+                   "obs-mdp": (0, 0, 0, 0, 0)}
+    assert [r.policy for r in rows] == ["true-mdp", "obs-mdp", "noop"]
     table = shares_markdown(rows)
     assert "| true-mdp | 1 | all | 4 | 3/4 = 0.75" in table
     assert main(["case-study", "--shares", str(tmp_path / "c")]) == 0
     out = capsys.readouterr().out
     assert "2/4 = 0.50" in out and "| noop | 1 | all | 2 |" in out
+    assert "| obs-mdp | 0.6 | all | 0 | - |" in out
     assert main(["case-study", "--shares", str(tmp_path / "nothing")]) == 2
     assert "uascma: error:" in capsys.readouterr().err
 

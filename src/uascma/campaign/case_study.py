@@ -338,6 +338,9 @@ def sequence_shares(folder: str | Path, *, within_s: float = 3.0,
         for cell, run, s, a, s2, n in store.transitions():
             trans.setdefault((cell, run), []).append((s, a, s2, n))
     groups: dict[tuple[str, float, str], list[int]] = {}
+    for r in rows:  # every stored group has a row, with or without such flights
+        groups.setdefault((r["policy"], float(r["p_obs"]),
+                           r["battery"] if by_battery else "all"), [0, 0, 0, 0, 0])
     for r in rows:
         x = r["extra"] or {}
         if (x.get("scenario") or {}).get("spall_time_s") is None \
