@@ -158,7 +158,8 @@ def _fly(args: argparse.Namespace) -> int:
     else:
         print("the constructed case (built by hand: docs/cma.md)")
     jam = s.get("jam_detected_s")
-    print(f"spall on rotor {s.get('spall_rotor')} at {s.get('spall_time_s')} s, jam at "
+    rotor = s.get("spall_rotor", cs.get("scenario", {}).get("spall_rotor"))
+    print(f"spall on rotor {rotor} at {s.get('spall_time_s')} s, jam at "
           f"{s.get('jam_time_s')} s, IMM declared rotor {s.get('detected_rotor')} at "
           f"{jam} s")
     prev = None
