@@ -199,6 +199,21 @@ CASE_DOC = {"spall_time_s": 161.0, "jam_detected_s": 179.4, "exit_status": "land
             "seconds": _seconds()}
 
 
+def test_the_current_rise_is_not_read_off_the_reconfigurations_transient_sample():
+    """The one-second sample just after the jam's detection can fall in the mixer's switch to
+    four rotors (about 1 A here); the draw is the median over the seconds around the jam."""
+    from uascma.claims.ledger import case_current_rise
+
+    seconds = _seconds(current_after=19.3)
+    next(r for r in seconds if r["t_s"] > 179.4)["current_a"] = 0.99
+    assert case_current_rise(dict(CASE_DOC, seconds=seconds)).verdict == REPRODUCED
+    # a dip that lasts is no rise
+    for r in seconds:
+        if 179.4 < r["t_s"] <= 182.0:
+            r["current_a"] = 0.99
+    assert case_current_rise(dict(CASE_DOC, seconds=seconds)).verdict == NOT_REPRODUCED
+
+
 def _transition_counts(nf_to_jf: int) -> np.ndarray:
     """A campaign's transition counts: 2 million nominal decisions (555 flight-hours) and
     ``nf_to_jf`` direct no-fault-to-jam ones."""

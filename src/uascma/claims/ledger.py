@@ -178,6 +178,10 @@ CASE_SECONDS = ("t_s", "t_eod_s", "t_remaining_s", "reachability_margin", "curre
 #: the case-study tests check), and how many times the nominal one-second EOD decline a one-epoch
 #: drop must be to be "unexpectedly low" (a step, not the steady fall)
 CURRENT_RISE, EOD_STEP = 0.10, 5.0
+#: the seconds on each side of the jam's detection whose median battery current is compared: a
+#: median, so that the one sample that falls in the reconfiguration's transient (the mixer
+#: switching to four rotors within a tenth of a second) does not stand for the draw
+CURRENT_WINDOW_S = 5.0
 
 
 def read_case_study(folder: Path) -> dict | None:
@@ -224,17 +228,25 @@ def _around_jam(doc: dict | None) -> tuple[dict, dict, list[dict]] | Decision:
 
 def case_current_rise(doc: dict | None) -> Decision:
     """After the jam the hexacopter flies on four rotors and draws more current from the
-    battery: at least :data:`CURRENT_RISE` more in the first second after the detection than
-    in the last one before."""
+    battery: the median one-second current of the :data:`CURRENT_WINDOW_S` seconds after the
+    detection at least :data:`CURRENT_RISE` above that of the same span before it."""
+    import statistics
+
     found = _around_jam(doc)
     if isinstance(found, Decision):
         return found
-    before, after, _ = found
-    rise = after["current_a"] / before["current_a"] - 1 if before["current_a"] > 0 else 0.0
+    _, after, rows = found
+    t = float((doc or {})["jam_detected_s"])  # there is one: _around_jam found it
+    level_before = statistics.median(r["current_a"] for r in rows
+                                     if t - CURRENT_WINDOW_S < r["t_s"] <= t)
+    level_after = statistics.median(r["current_a"] for r in rows
+                                    if t < r["t_s"] <= t + CURRENT_WINDOW_S)
+    rise = level_after / level_before - 1 if level_before > 0 else 0.0
     return all_of([
         ("four rotors after the jam", match(int(after["n_working_rotors"]), 4)),
         ("battery current rises", _at_least_exact(rise, CURRENT_RISE, {
-            "current_before_a": before["current_a"], "current_after_a": after["current_a"]})),
+            "median_current_before_a": level_before, "median_current_after_a": level_after,
+            "window_s": CURRENT_WINDOW_S})),
     ])
 
 
