@@ -23,7 +23,7 @@ pytestmark = pytest.mark.cross_cpu
 TIGER_VALUE = 19.3714
 TIGER_EXACT = (19.371353, 19.371451)
 
-#: The C++ APPL pomdpsol figures of issue 10 (this machine, precision 1e-3, 60 s timeout):
+#: The C++ APPL pomdpsol figures measured on this machine ( precision 1e-3, 60 s timeout):
 #: (lower, upper) at b0. The truth lies in each interval, so ours must overlap it.
 CPP_BOUNDS = {
     "Tiger.pomdp": (19.3711, 19.3721),
@@ -202,6 +202,23 @@ def test_timeout_setting_is_honoured():
     assert info.lower <= info.upper
 
 
+@pytest.mark.parametrize("use_numba", [False, True])
+def test_compiling_does_not_count_against_the_timeout(monkeypatch, use_numba):
+    """A first solve of an install compiles its kernels for half a minute; the timeout is on the
+    search. Here every second is reported as compilation (the compile clock runs with the wall
+    clock), so a timeout of a microsecond never passes and the solve ends at its precision; on
+    the wall clock it would have stopped at once."""
+    import time
+
+    from uascma import jitcache
+
+    monkeypatch.setattr(jitcache, "compile_seconds", time.perf_counter)
+    _, info = SARSOPSolver(precision=1e-3, timeout=1e-6, use_numba=use_numba).solve_info(
+        tiger_pomdp())
+    assert info.stopped_by == "precision" and info.gap <= 1e-3
+    assert info.extra["compile_s"] >= info.time_s * 0.99
+
+
 @pytest.mark.parametrize("kwargs", [{"precision": 0}, {"timeout": -1}, {"epsilon": 2},
                                     {"kappa": 0}, {"corner_period": 0},
                                     {"point_prune_growth": -0.1}])
@@ -210,9 +227,10 @@ def test_bad_settings_are_user_errors(kwargs):
         SARSOPSolver(**kwargs)
 
 
-# ------------------------------------------------- issue 15: corner sweeps, point pruning
+# ------------------------------------------------- corner sweeps, point pruning
 
-#: The solver before issue 15: corner sweeps only on a stall, every sawtooth point kept,
+#: The solver before corner sweeps and point pruning: corner sweeps only on a stall, every
+#: sawtooth point kept,
 #: every action's lower bound backed up.
 PREVIOUS = {"corner_period": None, "point_prune_growth": None, "skip_actions": False}
 
@@ -284,7 +302,7 @@ def test_periodic_corner_sweeps_bracket_the_exact_value(seed):
             assert info.upper >= exact.lower - 1e-9
 
 
-#: The 8-state model of issue 15's hang: dense random beliefs, on which the sawtooth upper
+#: The 8-state model of a solve that once hung: dense random beliefs, on which the sawtooth upper
 #: bound converges slowly under any settings (gap about 3e-3 after 1500 trials, the previous
 #: settings 4e-3); a solve asked for 1e-4 without a budget runs for a very long time, which a
 #: budget must bound.
