@@ -115,7 +115,7 @@ def add_reproduce(sub: argparse._SubParsersAction) -> None:
                           "(default: the paper's, into DIR)")
     rep.add_argument("--counterfactuals", nargs="?", const="", type=str, metavar="FILE",
                      help="then run the variants of FILE (default the packaged "
-                          "configs/counterfactuals.toml), each changing one mechanism against "
+                          "counterfactuals.toml), each changing one mechanism against "
                           "the run (its first config's), into DIR/counterfactuals/NAME/, and "
                           "write the claims x variants matrix DIR/counterfactuals/matrix.md "
                           "(docs/claims-api.md, 'Counterfactual runs'); a rerun resumes")

@@ -1,7 +1,7 @@
 """Counterfactual runs of a ``uascma reproduce`` folder: one mechanism changed per run, and the
 claims ledger decided on each (``uascma reproduce --out RUN --counterfactuals [FILE]``).
 
-A *variant file* (TOML; the packaged default is ``configs/counterfactuals.toml``) lists
+A *variant file* (TOML; the packaged default is ``src/uascma/configs/counterfactuals.toml``) lists
 variants, each with a ``name`` (its folder), a one-line ``mechanism``, a ``why`` and exactly one
 kind of change against the base run (the folder's run, or its first config's with
 ``--configs``)::
@@ -186,7 +186,7 @@ class Variant:
 
 
 def default_variants_path() -> Path:
-    """The packaged variant file (``configs/counterfactuals.toml``)."""
+    """The packaged variant file (``src/uascma/configs/counterfactuals.toml``)."""
     return packaged_config_path(DEFAULT_VARIANTS)
 
 
@@ -526,14 +526,14 @@ def _run_plan(p: Plan, base: Base, **run_options: Any) -> Ledger:
                          (lambda done, total, s=f"{name}/{step}": progress(s, done, total)),
                          **run_options)
         elif "case-study" not in manifest["steps"]:
-            from uascma.cma.case_study import run_case_study
+            from uascma.campaign.case_study import run_drawn_case
             from uascma.report.case_study import write_case_figures
 
             log(f"  [{j}/{len(p.steps)}] {name}/case-study: the paper's spall, jam and "
-                "LandPract flight")
+                "LandPract flight (the reproduce step's seeded draw)")
             model_config = None if p.config.resolve() == default_config_path().resolve() \
                 else p.config
-            rec, mon, ex, mission = run_case_study(p.folder / "case-study", config=model_config)
+            rec, mon, ex, mission = run_drawn_case(p.folder / "case-study", config=model_config)
             write_case_figures(rec, mon, ex, mission, p.folder / "case-study")
         seconds[step] = round(time.perf_counter() - t0, 1)
         manifest["steps"].setdefault(step, {"seconds": seconds[step]})
