@@ -11,6 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from uascma.readings import NAMES
+
 #: z for a two-sided 95 % interval.
 Z95 = 1.959963984540054
 
@@ -46,6 +48,17 @@ def wilson_interval(successes: int, trials: int, z: float = Z95) -> Rate:
     low = 0.0 if successes == 0 else max(0.0, centre - half)
     high = 1.0 if successes == trials else min(1.0, centre + half)
     return Rate(successes, trials, p, low, high)
+
+
+def reading_rates(counts: dict[str, int], trials: int) -> dict[str, float | list[float]]:
+    """Both readings of a safe flight (:mod:`uascma.readings`) as a summary carries them, from
+    their counts over ``trials`` flights: ``safe_rate``, ``safe_ci``, ``no_failure_rate``,
+    ``no_failure_ci`` (95 % Wilson bounds)."""
+    out: dict[str, float | list[float]] = {}
+    for name in NAMES:
+        r = wilson_interval(int(counts[name]), trials)
+        out[f"{name}_rate"], out[f"{name}_ci"] = r.rate, r.as_list()
+    return out
 
 
 @dataclass(frozen=True)

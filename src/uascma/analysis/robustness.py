@@ -309,7 +309,7 @@ def _discordance(a, b) -> dict[str, float]:
     (``p_a (1 - p_b) + p_b (1 - p_a)``)."""
     out = {}
     for name, x, y in (("completion", a.completed_original, b.completed_original),
-                       ("safety", a.safe, b.safe)):
+                       ("safety", a.no_failure, b.no_failure)):
         pa, pb = float(np.mean(x)), float(np.mean(y))
         out[name] = float(np.mean(x != y))
         out[f"{name}_independent"] = pa * (1 - pb) + pb * (1 - pa)
@@ -351,8 +351,10 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
                           ("noop", np.zeros(mdp.n_states, dtype=np.int64))):
         e = exact_outcomes(mdp, actions, b0, spec.steps)
         exact_cells.append(Cell(policy=name, p_obs=1.0, battery=b, runs=None,
-                                completed=e.completed_original, safe=1.0 - e.failed,
-                                reward_mean=e.expected_reward, reward_sem=0.0))
+                                completed=e.completed_original,
+                                safe=1.0 - e.failed - e.terminated, no_failure=1.0 - e.failed,
+                                reward_mean=e.expected_reward, reward_sem=0.0,
+                                reading="no_failure"))
     sarsop = []
     map_policy = MAPMDPPolicy(policy)
     pmm_sims: list[tuple[dict, Any]] = []
@@ -400,8 +402,9 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
 
     cells = [s for s, _ in sims]
     pmm_cells = [s for s, _ in pmm_sims]
-    figure = CellTable([*_paired_cells(sims), *exact_cells])
-    pmm_table = CellTable(_paired_cells(pmm_sims))
+    # the sweep measures safety as its outputs always have: no failure (a Terminate is not one)
+    figure = CellTable([*_paired_cells(sims), *exact_cells]).under("no_failure")
+    pmm_table = CellTable(_paired_cells(pmm_sims)).under("no_failure")
     pmm_ids = [i for i in TMAT_CLAIMS if i.startswith("tmat.pminmax")]
     fig_ids = [i for i in TMAT_CLAIMS if i not in pmm_ids]
     claims = (evaluate_tmat_claims(figure, model="robustness", ids=fig_ids)
@@ -416,7 +419,7 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
     n = np.array([c["runs"] for c in pmm_cells], dtype=float)
     pmm_mean = float((n * np.array([c["p_minmax"]["mean"] for c in pmm_cells])).sum() / n.sum())
     outputs = {"completion": at("map-mdp", "completion_rate"),
-               "safety": at("map-mdp", "safety_rate"),
+               "safety": at("map-mdp", "no_failure_rate"),
                "reward_gap": float(np.mean(gaps)),
                "p_minmax": pmm_mean}
     return {"values": dict(values), "seed": seed, "outputs": outputs,
@@ -432,7 +435,8 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
 #: Output names and what they are (the Sobol table's rows).
 OUTPUTS = {
     "completion": "MAP MDP original-plan completion, figure battery, mean over P_o",
-    "safety": "MAP MDP safe-flight rate, figure battery, mean over P_o",
+    "safety": "MAP MDP no-failure rate (a Terminate is not a failure), figure battery, mean "
+              "over P_o",
     "reward_gap": "POMDP minus MAP MDP mean reward, figure battery, mean over P_o",
     "p_minmax": "P_MinMax mean of the MAP MDP over the P_MinMax design",
 }

@@ -57,7 +57,7 @@ from uascma.model.states import ACTIONS, STATE_NAMES
 from uascma.validate import prepare_output
 
 #: The version of the export's layout and schema (in the manifest and every file).
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
 FORMAT = "uascma campaign export"
 MANIFEST = "manifest.json"
 #: The exported tables, in the order a cell's parts are written.
@@ -90,7 +90,10 @@ SCHEMAS: dict[str, tuple[tuple[str, str, str, str], ...]] = {
                                               "LandPract)"),
         ("terminated", _FLAG, "0 or 1", "the run ended in T: the flight was terminated"),
         ("failed", _FLAG, "0 or 1", "the run ended in FL (unstable, battery, collision)"),
-        ("safe", _FLAG, "0 or 1", "the run did not end in FL"),
+        ("safe", _FLAG, "0 or 1", "safe in the paper's reading (terminate action avoided, "
+                                  "landing successful): no_failure and not terminated"),
+        ("no_failure", _FLAG, "0 or 1", "the run did not end in FL (a Terminate under parachute "
+                                        "is not a failure)"),
         ("steps", "int64", "decisions", "decisions taken: model steps (tmat), decisions at "
                                         "1 Hz, i.e. seconds under the CMA (hifi)"),
         ("reward", "float64", "reward of the model config",

@@ -135,7 +135,8 @@ def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
              "battery": task.battery, "status": "ok",
              "completed_original": int(r.completed_original[i]),
              "landed_emergency": int(r.landed_emergency[i]), "terminated": int(r.terminated[i]),
-             "failed": int(r.failed[i]), "safe": int(r.safe[i]), "steps": int(r.steps[i]),
+             "failed": int(r.failed[i]), "safe": int(r.safe[i]), "no_failure": int(r.no_failure[i]),
+             "steps": int(r.steps[i]),
              "reward": float(r.reward[i]), "p_minmax": float(r.p_minmax[i]), "error": None}
             for i in range(len(r))]
 

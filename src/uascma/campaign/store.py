@@ -13,6 +13,14 @@ status, ...) and the abstract transitions it went through: the ``transitions`` t
 run, how often each ``(s, a, s')`` (state and action indices of :mod:`uascma.model.states`)
 occurred; they are written in the run's transaction, so a run's counts are complete or absent.
 
+Each run carries both readings of a safe flight (:mod:`uascma.readings`): ``safe``, the paper's
+"terminate action avoided, landing successful", and ``no_failure``, the run did not fail (a
+Terminate is not a failure). A store written before the two were stored apart (schema version
+below :data:`SCHEMA_VERSION`, no ``no_failure`` column) held the second under the name ``safe``:
+the writer migrates it when it opens it (one transaction: ``no_failure`` = the old ``safe``,
+``safe`` = the old ``safe`` and not ``terminated``); a reader derives the same values without
+writing (a temporary view over the stored table).
+
 Nothing read is taken on trust: every open checks the file's integrity (``PRAGMA quick_check``),
 and the readers (:func:`open_existing`, read-only: a folder the reader cannot write is read as an
 immutable snapshot when no run holds its lock) check every row's columns and, for a campaign,
@@ -41,7 +49,7 @@ from uascma.io import say
 #: Per-run columns, in table order (after ``cell`` and ``run``).
 RUN_COLUMNS: tuple[str, ...] = (
     "policy", "p_obs", "battery", "status", "completed_original", "landed_emergency",
-    "terminated", "failed", "safe", "steps", "reward", "p_minmax", "error", "extra",
+    "terminated", "failed", "safe", "no_failure", "steps", "reward", "p_minmax", "error", "extra",
 )
 
 #: Each table's columns as :meth:`ResultStore.iter_table` returns them, and its key (the order).
@@ -69,7 +77,8 @@ CREATE TABLE IF NOT EXISTS runs (
     landed_emergency INTEGER,
     terminated INTEGER,
     failed INTEGER,
-    safe INTEGER,
+    safe INTEGER,                  -- the paper's reading: no_failure and not terminated
+    no_failure INTEGER,            -- the run did not end in FL (a Terminate is not a failure)
     steps INTEGER,
     reward REAL,
     p_minmax REAL,
@@ -102,7 +111,20 @@ STATUSES: tuple[str, ...] = ("ok", "error")
 
 #: Outcome flags (0 or 1) of a run.
 FLAG_COLUMNS: tuple[str, ...] = ("completed_original", "landed_emergency", "terminated",
-                                 "failed", "safe")
+                                 "failed", "safe", "no_failure")
+
+#: The store's schema version (SQLite's ``user_version``): 2 stores both readings of a safe
+#: flight (``safe`` and ``no_failure``); a store below it (0: written before the version was
+#: recorded) is migrated on open (:meth:`ResultStore._migrate`).
+SCHEMA_VERSION = 2
+
+#: The readings of an old store's runs (``safe`` there meant no failure): the columns of the
+#: ``runs`` table as this version stores them, as SQL over the old table.
+_OLD_RUN_COLUMNS: dict[str, str] = {
+    "safe": "CASE WHEN safe IS NULL OR terminated IS NULL THEN NULL "
+            "ELSE (safe = 1 AND terminated = 0) END",
+    "no_failure": "safe",
+}
 
 #: What every stored value must be, as an SQL condition per column (true for a sound row); a
 #: read checks them all in one pass (:meth:`ResultStore.check_rows`) and names the first
@@ -123,6 +145,9 @@ _COLUMN_RULES: tuple[tuple[str, str, str], ...] = (
      "AND reward > -9e999 AND reward < 9e999)", "a finite real"),
     ("p_minmax", "p_minmax IS NULL OR (typeof(p_minmax) IN ('real', 'integer') "
      "AND p_minmax >= 0 AND p_minmax <= 1)", "a real in [0, 1]"),
+    ("safe", "safe IS NULL OR no_failure IS NULL OR terminated IS NULL "
+     "OR safe = (no_failure = 1 AND terminated = 0)",
+     "no_failure and not terminated (the paper's reading)"),
     ("error", "error IS NULL OR typeof(error) = 'text'", "text"),
     ("extra", "extra IS NULL OR typeof(extra) = 'text'", "JSON text"),
 )
@@ -154,6 +179,7 @@ class ResultStore:
         if readonly:
             self._db = self._connect_readonly()
             self._check_integrity()
+            self._read_old_schema()
             return
         self.folder.mkdir(parents=True, exist_ok=True)
         if self.path.exists() and not self.path.is_file():
@@ -174,14 +200,68 @@ class ResultStore:
             self._db.execute("PRAGMA journal_mode=WAL")
             self._db.execute("PRAGMA synchronous=NORMAL")
             self._db.executescript(_SCHEMA)
-            columns = {row[1] for row in self._db.execute("PRAGMA table_info(runs)")}
-            if "extra" not in columns:  # a store written before runs had details
-                self._db.execute("ALTER TABLE runs ADD COLUMN extra TEXT")
-            self._db.commit()
+            self._migrate()
         except sqlite3.Error as exc:
             self._db.close()
             raise StoreError(f"{self.path}: not a usable campaign result store ({exc}); move it "
                              "away or use another --out folder") from None
+
+    def _schema_version(self) -> int:
+        """The stored schema version; a :class:`StoreError` for one newer than this version
+        reads (the store was written by a later uascma)."""
+        version = int(self._db.execute("PRAGMA main.user_version").fetchone()[0])
+        if version > SCHEMA_VERSION:
+            self._db.close()
+            raise StoreError(f"{self.path}: written with store schema version {version}, newer "
+                             f"than this uascma reads ({SCHEMA_VERSION}); use the uascma that "
+                             "wrote it")
+        return version
+
+    def _run_columns(self) -> set[str]:
+        return {row[1] for row in self._db.execute("PRAGMA main.table_info(runs)")}
+
+    def _migrate(self) -> None:
+        """Bring an older store to :data:`SCHEMA_VERSION` in one transaction (all or nothing):
+        the ``extra`` column of a store written before runs had details, and the two readings
+        of a safe flight of a store that held only ``safe`` meaning "no failure"
+        (``no_failure`` = the old ``safe``, ``safe`` = the old ``safe`` and not
+        ``terminated``)."""
+        version = self._schema_version()
+        columns = self._run_columns()
+        if version == SCHEMA_VERSION and "no_failure" in columns:
+            return
+        self._db.execute("BEGIN IMMEDIATE")
+        try:
+            if "extra" not in columns:  # a store written before runs had details
+                self._db.execute("ALTER TABLE runs ADD COLUMN extra TEXT")
+            if "no_failure" not in columns:
+                self._db.execute("ALTER TABLE runs ADD COLUMN no_failure INTEGER")
+                self._db.execute(f"UPDATE runs SET no_failure = {_OLD_RUN_COLUMNS['no_failure']}, "
+                                 f"safe = {_OLD_RUN_COLUMNS['safe']}")
+            self._db.execute(f"PRAGMA user_version = {SCHEMA_VERSION}")
+            self._db.commit()
+        except BaseException:
+            self._db.rollback()
+            raise
+
+    def _read_old_schema(self) -> None:
+        """Read a store of an older schema as this version stores it, without writing: a
+        temporary view named ``runs`` (which every query then reads before the stored table)
+        derives the columns the old store lacks (:meth:`_migrate` writes the same values)."""
+        try:
+            version = self._schema_version()
+            columns = self._run_columns()
+            if not columns or (version == SCHEMA_VERSION and "no_failure" in columns):
+                return
+            derived = dict(_OLD_RUN_COLUMNS) if "no_failure" not in columns else {}
+            if "extra" not in columns:
+                derived["extra"] = "NULL"
+            select = ", ".join(f"{derived[c]} AS {c}" if c in derived else c
+                               for c in ("cell", "run", *RUN_COLUMNS))
+            self._db.execute(f"CREATE TEMP VIEW runs AS SELECT {select} FROM main.runs")
+        except sqlite3.DatabaseError as exc:
+            self._db.close()
+            raise self._damaged(exc) from None
 
     def _connect(self, target: str | Path, *, uri: bool = False) -> sqlite3.Connection:
         try:
@@ -427,14 +507,19 @@ class ResultStore:
                                      f"details ({exc})") from None
         return out
 
+    #: the columns of :meth:`outcomes`, in order
+    OUTCOMES: tuple[str, ...] = ("run", "completed_original", "safe", "no_failure", "reward",
+                                 "terminated")
+
     def outcomes(self, cell: str) -> np.ndarray:
-        """A cell's finished runs one by one, as an ``(n, 5)`` float array of run index,
-        completed (0/1), safe (0/1: not failed), reward and terminated (0/1), ordered by run
-        (what the paired tests of the claims ledger read)."""
+        """A cell's finished runs one by one, as an ``(n, 6)`` float array of the columns
+        :data:`OUTCOMES`: run index, completed (0/1), safe (0/1, the paper's reading), no
+        failure (0/1), reward and terminated (0/1), ordered by run (what the paired tests of
+        the claims ledger read)."""
         rows = self._db.execute(
-            "SELECT run, completed_original, safe, reward, terminated FROM runs WHERE cell = ? "
-            "AND status = 'ok' ORDER BY run", (cell,)).fetchall()
-        return np.array(rows, dtype=float).reshape(-1, 5)
+            f"SELECT {', '.join(self.OUTCOMES)} FROM runs WHERE cell = ? AND status = 'ok' "
+            "ORDER BY run", (cell,)).fetchall()
+        return np.array(rows, dtype=float).reshape(-1, len(self.OUTCOMES))
 
     @contextlib.contextmanager
     def snapshot(self) -> Iterator[None]:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 
 from uascma.campaign.store import ResultStore
-from uascma.metrics import mean_with_sem, wilson_interval
+from uascma.metrics import mean_with_sem, reading_rates, wilson_interval
+from uascma.readings import NAMES
 
 
 def cell_summaries(store: ResultStore) -> list[dict]:
@@ -24,12 +25,11 @@ def cell_summaries(store: ResultStore) -> list[dict]:
         if ok:
             n = len(ok)
             completion = wilson_interval(sum(r["completed_original"] for r in ok), n)
-            safety = wilson_interval(sum(r["safe"] for r in ok), n)
             reward = mean_with_sem(np.array([r["reward"] for r in ok]))
             pmm = np.array([r["p_minmax"] for r in ok])
             summary.update({
                 "completion_rate": completion.rate, "completion_ci": completion.as_list(),
-                "safety_rate": safety.rate, "safety_ci": safety.as_list(),
+                **reading_rates({k: sum(r[k] for r in ok) for k in NAMES}, n),
                 "mean_reward": reward.mean, "reward_sem": reward.sem,
                 "p_minmax": {"mean": float(pmm.mean()),
                              "std": float(pmm.std(ddof=1)) if n > 1 else 0.0,

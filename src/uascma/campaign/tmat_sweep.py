@@ -103,7 +103,8 @@ def sweep_summaries(store: ResultStore, spec: CampaignSpec) -> list[dict]:
 
 
 TABLE_COLUMNS = ("policy", "p_obs", "battery", "runs", "steps", "completion_rate",
-                 "completion_lo", "completion_hi", "safety_rate", "safety_lo", "safety_hi",
+                 "completion_lo", "completion_hi", "safe_rate", "safe_lo", "safe_hi",
+                 "no_failure_rate", "no_failure_lo", "no_failure_hi",
                  "mean_reward", "reward_sem", "p_minmax_mean", "p_minmax_std", "p_minmax_min",
                  "emergency_landing_rate", "termination_rate", "failure_rate", "mean_steps")
 
@@ -111,11 +112,12 @@ TABLE_COLUMNS = ("policy", "p_obs", "battery", "runs", "steps", "completion_rate
 def _row(summary: dict) -> dict:
     return {
         **{k: summary[k] for k in ("policy", "p_obs", "battery", "runs", "steps",
-                                   "completion_rate", "safety_rate", "mean_reward",
+                                   "completion_rate", "safe_rate", "no_failure_rate", "mean_reward",
                                    "reward_sem", "emergency_landing_rate", "termination_rate",
                                    "failure_rate", "mean_steps")},
         "completion_lo": summary["completion_ci"][0], "completion_hi": summary["completion_ci"][1],
-        "safety_lo": summary["safety_ci"][0], "safety_hi": summary["safety_ci"][1],
+        "safe_lo": summary["safe_ci"][0], "safe_hi": summary["safe_ci"][1],
+        "no_failure_lo": summary["no_failure_ci"][0], "no_failure_hi": summary["no_failure_ci"][1],
         "p_minmax_mean": summary["p_minmax"]["mean"], "p_minmax_std": summary["p_minmax"]["std"],
         "p_minmax_min": summary["p_minmax"]["min"],
     }
@@ -123,14 +125,17 @@ def _row(summary: dict) -> dict:
 
 def markdown_table(summaries: Sequence[dict]) -> str:
     """The sweep as a Markdown table, with the pooled MAP-MDP P_MinMax below it."""
-    lines = ["| battery | policy | P_o | completion [95 %] | safe flights [95 %] | emergency "
-             "landings | terminations | mean reward (2 SEM) | P_MinMax mean |",
-             "|---|---|---:|---|---|---:|---:|---|---:|"]
+    lines = ["| battery | policy | P_o | completion [95 %] | safe, the paper's (no Terminate) "
+             "[95 %] | no failure [95 %] | emergency landings | terminations | mean reward "
+             "(2 SEM) | P_MinMax mean |",
+             "|---|---|---:|---|---|---|---:|---:|---|---:|"]
     for s in summaries:
         lines.append(
             f"| {s['battery']} | {s['policy']} | {s['p_obs']:g} | {s['completion_rate']:.3f} "
             f"[{s['completion_ci'][0]:.3f}, {s['completion_ci'][1]:.3f}] | "
-            f"{s['safety_rate']:.3f} [{s['safety_ci'][0]:.3f}, {s['safety_ci'][1]:.3f}] | "
+            f"{s['safe_rate']:.3f} [{s['safe_ci'][0]:.3f}, {s['safe_ci'][1]:.3f}] | "
+            f"{s['no_failure_rate']:.3f} [{s['no_failure_ci'][0]:.3f}, "
+            f"{s['no_failure_ci'][1]:.3f}] | "
             f"{s['emergency_landing_rate']:.3f} | {s['termination_rate']:.3f} | "
             f"{s['mean_reward']:.2f} ({2 * s['reward_sem']:.2f}) | {s['p_minmax']['mean']:.3f} |")
     if any(s["policy"] == "map-mdp" for s in summaries):

@@ -286,7 +286,7 @@ def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
                              and any(abs(c.p_obs - p) < 1e-9 for p in p_obs)]
                     if not cells:
                         return Decision(INCONCLUSIVE, {"missing": f"{pol} P cells"})
-                    k = sum(round(c.completed if metric == "completion" else c.safe)
+                    k = sum(round(c.completed if metric == "completion" else c.safety_count)
                             for c in cells)
                     est.append(Estimate.rate(k, sum(c.runs for c in cells),  # type: ignore
                                              cell=(pol, -1.0, "P")))

@@ -20,6 +20,7 @@ import numpy as np
 from uascma.campaign.store import ResultStore, open_existing
 from uascma.campaign.summary import cell_summaries
 from uascma.claims.decide import Estimate
+from uascma.readings import NAMES, check_reading, safe_count
 
 
 @dataclass(frozen=True)
@@ -40,15 +41,18 @@ class RunOutcomes:
 
     run: np.ndarray
     completed: np.ndarray
+    #: safe in the paper's reading (no Terminate, no failure; :mod:`uascma.readings`)
     safe: np.ndarray
     reward: np.ndarray
     #: the runs that ended by the Terminate action (parachute), when known
     terminated: np.ndarray | None = None
+    #: the runs that did not fail (a Terminate is not a failure), when known
+    no_failure: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         n = len(self.run)
-        if any(len(a) != n for a in (self.completed, self.safe, self.reward,
-                                     *(() if self.terminated is None else (self.terminated,)))):
+        known = tuple(a for a in (self.terminated, self.no_failure) if a is not None)
+        if any(len(a) != n for a in (self.completed, self.safe, self.reward, *known)):
             raise ValueError("run outcomes of unequal lengths")
         if len(np.unique(self.run)) != n:
             raise ValueError("run outcomes with a repeated run index")
@@ -59,23 +63,33 @@ class RunOutcomes:
     @classmethod
     def from_records(cls, records: Any) -> RunOutcomes:
         """From a simulator's per-run records (anything with the arrays ``run``,
-        ``completed_original``, ``safe``, ``reward`` and optionally ``terminated``, as
-        :class:`uascma.tmat.simulator.RunRecords` has): the runs of a cell simulated in
-        process, paired with the other cells simulated from the same seed."""
+        ``completed_original``, ``safe``, ``reward`` and optionally ``terminated`` and
+        ``no_failure``, as :class:`uascma.tmat.simulator.RunRecords` has): the runs of a cell
+        simulated in process, paired with the other cells simulated from the same seed."""
         term = getattr(records, "terminated", None)
+        no_failure = getattr(records, "no_failure", None)
         return cls(np.asarray(records.run, dtype=np.int64),
                    np.asarray(records.completed_original, dtype=np.int8),
                    np.asarray(records.safe, dtype=np.int8),
                    np.asarray(records.reward, dtype=float),
-                   None if term is None else np.asarray(term, dtype=np.int8))
+                   None if term is None else np.asarray(term, dtype=np.int8),
+                   None if no_failure is None else np.asarray(no_failure, dtype=np.int8))
+
+    def in_reading(self, reading: str) -> np.ndarray | None:
+        """The runs safe in ``reading`` (:data:`READINGS`), ``None`` when not recorded."""
+        return self.safe if check_reading(reading) == "safe" else self.no_failure
 
 
 @dataclass(frozen=True)
 class Cell:
-    """One cell's summary. ``runs`` is ``None`` for exact values (then ``completed`` and
-    ``safe`` hold the probabilities, not counts, and ``reward_sem`` is 0). ``outcomes``, when
-    present, holds the runs one by one (a campaign store's cells have them; a summary does
-    not), which lets the tests pair two cells' runs."""
+    """One cell's summary. ``runs`` is ``None`` for exact values (then ``completed``, ``safe``
+    and ``no_failure`` hold the probabilities, not counts, and ``reward_sem`` is 0).
+    ``outcomes``, when present, holds the runs one by one (a campaign store's cells have them;
+    a summary does not), which lets the tests pair two cells' runs.
+
+    Both readings of a safe flight (:mod:`uascma.readings`): ``safe``, the paper's (no
+    Terminate, no failure), and ``no_failure`` (``None`` when not recorded); ``reading`` names
+    the one :attr:`safety` reports (:meth:`CellTable.under` sets it)."""
 
     policy: str
     p_obs: float
@@ -90,6 +104,20 @@ class Cell:
     #: flights ended by the Terminate action (a count, or a probability when ``runs`` is
     #: ``None``); ``None`` when unknown
     terminated: float | None = None
+    #: flights that did not fail (a count, or a probability when ``runs`` is ``None``);
+    #: ``None`` when unknown
+    no_failure: float | None = None
+    #: the reading of a safe flight :attr:`safety` reports: ``safe`` or ``no_failure``
+    reading: str = "safe"
+
+    @property
+    def safety_count(self) -> float:
+        """The flights safe in the cell's :attr:`reading` (a count, or a probability when
+        ``runs`` is ``None``)."""
+        value = self.safe if self.reading == "safe" else self.no_failure
+        if value is None:
+            raise ValueError(f"cell {self.key} does not record its {self.reading!r} flights")
+        return value
 
     @property
     def key(self) -> tuple[str, float, str]:
@@ -111,11 +139,11 @@ class Cell:
 
     @property
     def safety(self) -> Estimate:
-        """The safe-flight rate with its 95 % Wilson interval."""
+        """The safe-flight rate in the cell's :attr:`reading` with its 95 % Wilson interval."""
         if self.runs is None:
-            return Estimate.exactly(self.safe, cell=self.key)
-        return Estimate.rate(round(self.safe), self.runs, **self._runs(
-            None if self.outcomes is None else self.outcomes.safe))
+            return Estimate.exactly(self.safety_count, cell=self.key)
+        return Estimate.rate(round(self.safety_count), self.runs, **self._runs(
+            None if self.outcomes is None else self.outcomes.in_reading(self.reading)))
 
     def reward(self, k: float = 2.0) -> Estimate:
         """Mean undiscounted reward with ``k`` SEM either side."""
@@ -142,25 +170,20 @@ class Cell:
                 "p_minmax": None if self.p_minmax is None else vars(self.p_minmax)}
 
 
-#: the two readings of "safe": ``no_failure``, a flight that did not fail (a Terminate under
-#: parachute is not a failure); ``safe``, the paper's "terminate action avoided, landing
-#: successful" (no Terminate, no failure)
-READINGS: tuple[str, ...] = ("safe", "no_failure")
+#: the two readings of "safe" (:mod:`uascma.readings`, where they are defined): ``safe``, the
+#: paper's "terminate action avoided, landing successful" (no Terminate, no failure);
+#: ``no_failure``, a flight that did not fail (a Terminate under parachute is not a failure)
+READINGS: tuple[str, ...] = NAMES
 
 
-def _strict(cell: Cell) -> Cell | None:
-    """The cell with ``safe`` in the paper's reading (Terminate not safe), or ``None`` when the
-    cell does not say how many flights terminated."""
-    if cell.terminated is None:
+def _read_as(cell: Cell, reading: str) -> Cell | None:
+    """The cell read in ``reading``, or ``None`` when it does not record that reading (its
+    count, or its runs' column when it has its runs one by one)."""
+    count = cell.safe if reading == "safe" else cell.no_failure
+    if count is None or (cell.outcomes is not None
+                         and cell.outcomes.in_reading(reading) is None):
         return None
-    out = cell.outcomes
-    if out is not None:
-        if out.terminated is None:
-            return None
-        out = replace(out, safe=(out.safe.astype(bool) & ~out.terminated.astype(bool))
-                      .astype(np.int8))
-    safe = max(0.0, cell.safe - cell.terminated)
-    return replace(cell, safe=safe, outcomes=out)
+    return cell if cell.reading == reading else replace(cell, reading=reading)
 
 
 def _key(policy: str, p_obs: float, battery: str) -> tuple[str, float, str]:
@@ -203,22 +226,27 @@ class CellTable:
         return sum(c.runs or 0 for c in self)
 
     def under(self, reading: str) -> CellTable:
-        """The table with its safety in ``reading`` (:data:`READINGS`): ``no_failure`` is the
-        table as stored (a campaign's ``safe`` column: the run did not fail); ``safe`` also
-        counts a terminated flight as not safe. Cells that do not record their terminations
-        are left out of the ``safe`` reading (a claim reading them is then inconclusive)."""
-        if reading not in READINGS:
-            raise ValueError(f"unknown safety reading {reading!r}: one of {READINGS}")
-        if reading == "no_failure":
+        """The table with its safety in ``reading`` (:data:`READINGS`): each cell's
+        :attr:`Cell.safety` reads the column of that name (a campaign's ``safe``, the paper's
+        reading, or ``no_failure``). Cells that do not record the reading are left out (a
+        claim reading them is then inconclusive)."""
+        check_reading(reading)
+        cells = [_read_as(c, reading) for c in self]
+        if all(a is b for a, b in zip(cells, self, strict=True)):
             return self
-        return CellTable(c for c in map(_strict, self) if c is not None)
+        return CellTable(c for c in cells if c is not None)
 
     @classmethod
     def from_summaries(cls, rows: Sequence[Mapping[str, Any]]) -> CellTable:
         """From per-cell summary dicts (``cell_summaries``, ``uascma tmat run --json``): keys
-        ``policy, p_obs, battery, runs, completion_rate, safety_rate, mean_reward,
-        reward_sem`` and optionally ``p_minmax`` ``{mean, std, min}``. Cells without runs are
-        left out."""
+        ``policy, p_obs, battery, runs, completion_rate, safe_rate, no_failure_rate,
+        mean_reward, reward_sem`` and optionally ``termination_rate`` and ``p_minmax``
+        ``{mean, std, min}``. Cells without runs are left out.
+
+        A summary written before the two readings were named (its ``safety_rate`` counted the
+        flights that did not fail) is read as its ``no_failure_rate``, and its ``safe`` flights
+        derived from its ``termination_rate`` (:func:`uascma.readings.safe_from`); without
+        one, the cell does not record the paper's reading."""
         cells = []
         for r in rows:
             n = int(r["runs"])
@@ -226,14 +254,20 @@ class CellTable:
                 continue
             pmm = r.get("p_minmax")
             term = r.get("termination_rate")
+            terminated = None if term is None else round(float(term) * n)
+            no_failure = round(float(r.get("no_failure_rate", r.get("safety_rate"))) * n)
+            if "safe_rate" in r:
+                safe: int | None = round(float(r["safe_rate"]) * n)
+            else:
+                safe = None if terminated is None else safe_count(no_failure, terminated)
             cells.append(Cell(
                 policy=r["policy"], p_obs=float(r["p_obs"]), battery=r["battery"], runs=n,
                 completed=round(float(r["completion_rate"]) * n),
-                safe=round(float(r["safety_rate"]) * n),
+                safe=safe,  # type: ignore[arg-type]
                 reward_mean=float(r["mean_reward"]), reward_sem=float(r["reward_sem"]),
                 p_minmax=None if pmm is None else PMinMax(float(pmm["mean"]), float(pmm["std"]),
                                                           float(pmm["min"])),
-                terminated=None if term is None else round(float(term) * n)))
+                terminated=terminated, no_failure=no_failure))
         return cls(cells)
 
     @classmethod
@@ -243,9 +277,12 @@ class CellTable:
         cells = []
         for summary in cell_summaries(store):
             for cell in cls.from_summaries([summary]):
-                a = store.outcomes(summary["cell"])
-                out = RunOutcomes(a[:, 0].astype(np.int64), a[:, 1].astype(np.int8),
-                                  a[:, 2].astype(np.int8), a[:, 3], a[:, 4].astype(np.int8))
+                a = dict(zip(store.OUTCOMES, store.outcomes(summary["cell"]).T, strict=True))
+                out = RunOutcomes(a["run"].astype(np.int64),
+                                  a["completed_original"].astype(np.int8),
+                                  a["safe"].astype(np.int8), a["reward"],
+                                  a["terminated"].astype(np.int8),
+                                  a["no_failure"].astype(np.int8))
                 cells.append(replace(cell, outcomes=out) if len(out) == cell.runs else cell)
         return cls(cells)
 

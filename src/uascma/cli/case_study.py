@@ -48,5 +48,5 @@ def cmd_case_study(args: argparse.Namespace) -> int:
     site = s.get("landing_site")
     print(f"{rec.exit_status.value} at {rec.flight_time_s:.1f} s"
           + (f" on site {site['id']}" if site else "")
-          + f"; safe: {s['safe']}; wrote {args.out}")
+          + f"; safe: {s['safe']}, no failure: {s['no_failure']}; wrote {args.out}")
     return 0

@@ -265,8 +265,8 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
         site = s["landing_site"]
         print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s with policy {s['policy']} "
               f"(P_o {p_obs:g}); original plan completed: {s['original_plan_completed']}, safe: "
-              f"{s['safe']}" + (f", landing site {site['id']}" if site and s["landed_emergency"]
-                               else ""))
+              f"{s['safe']}, no failure: {s['no_failure']}"
+              + (f", landing site {site['id']}" if site and s["landed_emergency"] else ""))
         print("actions: " + ", ".join(changes))
         if args.out is not None:
             print(f"wrote {args.out}")

@@ -274,7 +274,8 @@ def cmd_fly_mavlink(args: argparse.Namespace) -> int:
         print_json(s)
     else:
         print(f"{s['exit_status']}: {s['flight_time_s']:.1f} s steered over MAVLink; original "
-              f"plan completed: {s['original_plan_completed']}, safe: {s['safe']}")
+              f"plan completed: {s['original_plan_completed']}, safe: {s['safe']}, no failure: "
+              f"{s['no_failure']}")
     return 0
 
 

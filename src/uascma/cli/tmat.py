@@ -65,8 +65,10 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
               f"{s['steps']} steps in {s['elapsed_s']:.2f} s")
         print(f"  original plan completed  {s['completion_rate']:.4f}  95% "
               f"[{s['completion_ci'][0]:.4f}, {s['completion_ci'][1]:.4f}]")
-        print(f"  safe flights             {s['safety_rate']:.4f}  95% "
-              f"[{s['safety_ci'][0]:.4f}, {s['safety_ci'][1]:.4f}]")
+        print(f"  safe (paper's reading)   {s['safe_rate']:.4f}  95% "
+              f"[{s['safe_ci'][0]:.4f}, {s['safe_ci'][1]:.4f}]")
+        print(f"  no failure               {s['no_failure_rate']:.4f}  95% "
+              f"[{s['no_failure_ci'][0]:.4f}, {s['no_failure_ci'][1]:.4f}]")
         print(f"  emergency landings {s['emergency_landing_rate']:.4f}, terminations "
               f"{s['termination_rate']:.4f}, failures {s['failure_rate']:.4f}")
         print(f"  mean reward {s['mean_reward']:.4f} +- {2 * s['reward_sem']:.4f} (2 SEM)")

@@ -33,8 +33,9 @@ observation of the latest epoch).
 Definitions of the outcome flags (the transition-matrix simulator's, :mod:`uascma.tmat.simulator`):
 *original flight plan completed*: the flight reached C on the nominal (delivery) plan, never
 diverted (exit status ``completed``); *landed at an emergency site*: C on a LandPract or LandASAP
-plan (``landed``); *terminated*: T; *safe*: the flight did not reach FL (unstable, battery,
-collision).
+plan (``landed``); *terminated*: T; *no_failure*: the flight did not reach FL (unstable,
+battery, collision); *safe*: the paper's reading, no failure and not terminated
+(:mod:`uascma.readings`).
 
 :func:`fly_with_cma` is the thin runner ``uascma fly --policy`` uses: the fault layer's flight
 (:func:`uascma.hifi.fault_flights.fly_with_faults`) with the executive added.
@@ -79,6 +80,7 @@ from uascma.model.states import (
 )
 from uascma.policies.policies import Policy
 from uascma.pomdp.updater import DiscreteUpdater
+from uascma.readings import outcomes
 
 NOOP = ACTION_INDEX["NoOp"]
 TERMINATE = ACTION_INDEX["Terminate"]
@@ -92,9 +94,9 @@ LANDPRACT_KIND = "landpract"
 LANDASAP_KIND = "landasap"
 
 #: what ``uascma fly --policy`` adds to the flight summary
-CMA_SUMMARY_KEYS = ("policy", "original_plan_completed", "safe", "landed_emergency",
-                    "terminated", "landing_site", "parachute_touchdown_m", "actions",
-                    "masked_actions", "belief_fallbacks")
+CMA_SUMMARY_KEYS = ("policy", "original_plan_completed", "safe", "no_failure",
+                    "landed_emergency", "terminated", "landing_site", "parachute_touchdown_m",
+                    "actions", "masked_actions", "belief_fallbacks")
 
 
 def outcome_flags(exit_status: str) -> dict[str, bool]:
@@ -103,7 +105,8 @@ def outcome_flags(exit_status: str) -> dict[str, bool]:
         "original_plan_completed": exit_status == "completed",
         "landed_emergency": exit_status == "landed",
         "terminated": exit_status == "terminated",
-        "safe": exit_status in ("completed", "landed", "terminated", "running"),
+        **outcomes(failed=exit_status not in ("completed", "landed", "terminated", "running"),
+                   terminated=exit_status == "terminated"),
     }
 
 
@@ -478,8 +481,8 @@ class CMAExecutive:
         return {
             "policy": ("external" if self.policy is None
                        else getattr(self.policy, "name", type(self.policy).__name__)),
-            **{k: flags[k] for k in ("original_plan_completed", "safe", "landed_emergency",
-                                     "terminated")},
+            **{k: flags[k] for k in ("original_plan_completed", "safe", "no_failure",
+                                     "landed_emergency", "terminated")},
             "landing_site": site,
             "parachute_touchdown_m": chute,
             "actions": [[round(d.t_s, 3), d.executed] for d in self.decisions],

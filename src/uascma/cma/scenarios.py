@@ -46,6 +46,7 @@ from uascma.hifi.diagnosis.faults import (
 from uascma.hifi.mission import build_mission
 from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
+from uascma.readings import outcomes
 
 if TYPE_CHECKING:
     from uascma.cma.executive import Decision
@@ -224,7 +225,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     decisions plus the reward of the end state reached). ``config``: the simulator config
     (:class:`uascma.hifi.config.HifiConfig`; its wind is the forecast the LandPract database is
     planned for). Keys of the result: the outcome flags ``completed_original``,
-    ``landed_emergency``, ``terminated``, ``failed``, ``safe`` (0/1), ``steps`` (decisions),
+    ``landed_emergency``, ``terminated``, ``failed``, ``safe``, ``no_failure`` (0/1: the two
+    readings of a safe flight, :mod:`uascma.readings`), ``steps`` (decisions),
     ``reward``, ``p_minmax`` (the smallest probability of the belief's most likely state over the
     decisions), ``transitions`` (:func:`abstract_transitions`) and ``extra`` (the scenario, the
     exit status and reason, flight time, landing site, actions taken); ``observations``
@@ -269,13 +271,14 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     }
     if "observation_accuracy" in x:
         extra["observation_accuracy"] = x["observation_accuracy"]
-    safe = bool(x["safe"])
+    no_failure = bool(x["no_failure"])
     return {
         "completed_original": int(bool(x["original_plan_completed"])),
         "landed_emergency": int(bool(x["landed_emergency"])),
         "terminated": int(bool(x["terminated"])),
-        "failed": int(not safe),
-        "safe": int(safe),
+        "failed": int(not no_failure),
+        **{k: int(v) for k, v in outcomes(failed=not no_failure,
+                                          terminated=x["terminated"]).items()},
         "steps": len(executive.decisions),
         "reward": reward,
         "p_minmax": min(p_map),

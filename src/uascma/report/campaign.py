@@ -92,13 +92,13 @@ def _cell_table_md(summaries: Sequence[dict]) -> str:
             lines.append(f"| {s['battery']} | {s['policy']} | {s['p_obs']:g} | 0 | "
                          f"{s['errors']} | | | | |")
             continue
-        safe, (slo, shi) = safety_in(s, "safe")
+        rates = " | ".join(f"{r:.3f} [{lo:.3f}, {hi:.3f}]"
+                           for r, (lo, hi) in (safety_in(s, name) for name, _ in READINGS))
         lines.append(
             f"| {s['battery']} | {s['policy']} | {s['p_obs']:g} | {s['runs']} | {s['errors']} | "
             f"{s['completion_rate']:.3f} [{s['completion_ci'][0]:.3f}, "
-            f"{s['completion_ci'][1]:.3f}] | {safe:.3f} [{slo:.3f}, {shi:.3f}] | "
-            f"{s['safety_rate']:.3f} [{s['safety_ci'][0]:.3f}, "
-            f"{s['safety_ci'][1]:.3f}] | {s['mean_reward']:.2f} ({2 * s['reward_sem']:.2f}) |")
+            f"{s['completion_ci'][1]:.3f}] | {rates} | "
+            f"{s['mean_reward']:.2f} ({2 * s['reward_sem']:.2f}) |")
     return "\n".join(lines) + "\n"
 
 

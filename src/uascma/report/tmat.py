@@ -14,7 +14,7 @@ from pathlib import Path
 from matplotlib.figure import Figure
 
 from uascma.io import atomic_write
-from uascma.metrics import wilson_interval
+from uascma.readings import LABELS, check_reading
 
 POLICY_STYLE = {
     "true-mdp": ("#1f77b4", "o", "True MDP"),
@@ -41,25 +41,18 @@ def _cells(summaries: Sequence[dict], battery: str) -> list[dict]:
     return [s for s in summaries if s["battery"] == battery]
 
 
-#: the two readings of a safe flight the figures draw, the paper's first: ``safe``, "terminate
-#: action avoided, landing successful" (a flight ended under parachute is not safe), and
-#: ``no_failure``, a flight that did not fail (a Terminate is not a failure)
-READINGS = (("safe", "safe-flight rate (no Terminate, no failure: the paper's)"),
-            ("no_failure", "no-failure rate (a Terminate is not a failure)"))
+#: the two readings of a safe flight the figures draw, the paper's first, with their axis labels
+#: (:mod:`uascma.readings`): ``safe``, "terminate action avoided, landing successful" (a flight
+#: ended under parachute is not safe), and ``no_failure``, a flight that did not fail (a
+#: Terminate is not a failure)
+READINGS = tuple(LABELS.items())
 
 
 def safety_in(s: dict, reading: str) -> tuple[float, tuple[float, float]]:
-    """A cell summary's safety rate and its 95 % Wilson bounds in ``reading``: ``no_failure`` is
-    the summary's ``safety_rate``; ``safe`` takes the terminated flights out of it (every
-    terminated flight is counted safe there, none failed)."""
-    if reading == "no_failure":
-        return s["safety_rate"], tuple(s["safety_ci"])
-    if reading != "safe":
-        raise ValueError(f"unknown safety reading {reading!r}")
-    n = s["runs"]
-    k = round((s["safety_rate"] - s["termination_rate"]) * n)
-    r = wilson_interval(max(0, k), n)
-    return r.rate, (r.low, r.high)
+    """A cell summary's safety rate and its 95 % Wilson bounds in ``reading``: the summary's
+    ``safe_rate`` / ``safe_ci`` or ``no_failure_rate`` / ``no_failure_ci``."""
+    check_reading(reading)
+    return s[f"{reading}_rate"], tuple(s[f"{reading}_ci"])
 
 
 def completion_vs_safety(summaries: Sequence[dict], battery: str, out: str | Path, *,

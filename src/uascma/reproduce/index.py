@@ -75,7 +75,8 @@ def write_index(folder: str | Path, *, quick: bool) -> Path:
     md += [f"- {q['action']}: {q['q_value']:.4f}{' (optimal)' if q['optimal'] else ''}"
            for q in explain["q_values"]]
     md += ["", "## Case study", "",
-           f"{case['exit_status']} after {case['flight_time_s']:.1f} s; safe: {case['safe']}; "
+           f"{case['exit_status']} after {case['flight_time_s']:.1f} s; safe: {case['safe']}, "
+           f"no failure: {case.get('no_failure')}; "
            f"actions: " + ", ".join(f"{a} at {t:g} s" for t, a in _changes(case["actions"])), "",
            "## Transition matrix vs high fidelity (rates with 95 % Wilson intervals)", "", table,
            ledger.markdown("##") if ledger is not None else "", "## Steps", ""]

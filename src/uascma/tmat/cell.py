@@ -17,7 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uascma.errors import UascmaError
-from uascma.metrics import mean_with_sem, wilson_interval
+from uascma.metrics import mean_with_sem, reading_rates, wilson_interval
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
@@ -50,7 +50,6 @@ def summarise(records: RunRecords, *, policy: str, p_obs: float, battery: str, s
     """The paper's metrics of a cell, as the JSON ``uascma tmat run --json`` prints."""
     n = len(records)
     completion = wilson_interval(int(records.completed_original.sum()), n)
-    safety = wilson_interval(int(records.safe.sum()), n)
     reward = mean_with_sem(records.reward)
     pmm = records.p_minmax
     return {
@@ -61,8 +60,8 @@ def summarise(records: RunRecords, *, policy: str, p_obs: float, battery: str, s
         "steps": steps,
         "completion_rate": completion.rate,
         "completion_ci": completion.as_list(),
-        "safety_rate": safety.rate,
-        "safety_ci": safety.as_list(),
+        **reading_rates({"safe": int(records.safe.sum()),
+                         "no_failure": int(records.no_failure.sum())}, n),
         "mean_reward": reward.mean,
         "reward_sem": reward.sem,
         "p_minmax": {"mean": float(pmm.mean()), "std": float(pmm.std(ddof=1)) if n > 1 else 0.0,
@@ -135,7 +134,8 @@ class RunningSummary:
 
     def __init__(self) -> None:
         self.n = 0
-        self.counts = {"completed": 0, "safe": 0, "landed": 0, "terminated": 0, "failed": 0}
+        self.counts = {"completed": 0, "safe": 0, "no_failure": 0, "landed": 0, "terminated": 0,
+                       "failed": 0}
         self.steps_total = 0
         self.fallbacks = 0
         self.reward = (0, 0.0, 0.0)  # n, mean, M2
@@ -156,6 +156,7 @@ class RunningSummary:
         """Fold one batch of runs into the statistics."""
         self.n += len(records)
         for key, column in (("completed", records.completed_original), ("safe", records.safe),
+                            ("no_failure", records.no_failure),
                             ("landed", records.landed_emergency),
                             ("terminated", records.terminated), ("failed", records.failed)):
             self.counts[key] += int(column.sum())
@@ -170,12 +171,11 @@ class RunningSummary:
         """The cell's summary, with the keys of :func:`summarise`."""
         n = self.n
         completion = wilson_interval(self.counts["completed"], n)
-        safety = wilson_interval(self.counts["safe"], n)
         reward_std = (self.reward[2] / (n - 1)) ** 0.5 if n > 1 else 0.0
         return {
             "policy": policy, "p_obs": p_obs, "battery": battery, "runs": n, "steps": steps,
             "completion_rate": completion.rate, "completion_ci": completion.as_list(),
-            "safety_rate": safety.rate, "safety_ci": safety.as_list(),
+            **reading_rates(self.counts, n),
             "mean_reward": self.reward[1], "reward_sem": reward_std / n**0.5,
             "p_minmax": {"mean": self.pmm[1],
                          "std": (self.pmm[2] / (n - 1)) ** 0.5 if n > 1 else 0.0,

@@ -15,8 +15,11 @@ Definitions used for every run record (and, later, by the high-fidelity simulato
 - **landed at an emergency site**: the run reached C on a LandPract or LandASAP plan;
 - **terminated**: the run reached T (the Terminate action, parachute);
 - **failed**: the run reached FL (instability or battery below threshold);
-- **safe flight**: the run did not fail (paper: safety rate = 1 - failure rate); a run still
-  flying at the step limit is safe and not completed;
+- **no failure** (``no_failure``): the run did not fail (the paper's results: safety rate = 1 -
+  failure rate; a Terminate is not a failure);
+- **safe flight** (``safe``): the paper's "terminate action avoided, landing successful": no
+  failure and not terminated (:mod:`uascma.readings`); a run still flying at the step limit
+  counts in both and is not completed;
 - **reward**: the undiscounted sum of ``R(s_t, a_t)`` plus the reward of the end state reached;
 - **P_MinMax**: ``min_t max_s b_t(s)`` over the beliefs the policy decided on (paper Eq. 10).
 
@@ -53,6 +56,7 @@ from uascma.policies.policies import (
 )
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.pomdp.updater import CompiledUpdater, _update_row
+from uascma.readings import outcomes
 
 C, T, FL, E = (STATE_INDEX[n] for n in END_STATES)
 NOOP = ACTION_INDEX["NoOp"]
@@ -279,8 +283,15 @@ class RunRecords:
     transitions: np.ndarray | None = None
 
     @property
+    def no_failure(self) -> np.ndarray:
+        """The runs that did not fail (bool)."""
+        return outcomes(failed=self.failed, terminated=self.terminated)["no_failure"] \
+            .astype(bool)
+
+    @property
     def safe(self) -> np.ndarray:
-        return ~self.failed
+        """The runs safe in the paper's reading: no failure, no Terminate (bool)."""
+        return outcomes(failed=self.failed, terminated=self.terminated)["safe"].astype(bool)
 
     def __len__(self) -> int:
         return len(self.run)
@@ -289,7 +300,8 @@ class RunRecords:
         """The per-run columns, for tables."""
         return {"run": self.run, "completed_original": self.completed_original,
                 "landed_emergency": self.landed_emergency, "terminated": self.terminated,
-                "failed": self.failed, "safe": self.safe, "steps": self.steps,
+                "failed": self.failed, "safe": self.safe, "no_failure": self.no_failure,
+                "steps": self.steps,
                 "reward": self.reward, "p_minmax": self.p_minmax,
                 "final_state": self.final_state}
 
