@@ -13,7 +13,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from uascma.claims import Cell, CellTable, Estimate, PMinMax, pooled_p_minmax
+from uascma.claims import READINGS, Cell, CellTable, Estimate, PMinMax, pooled_p_minmax
 from uascma.claims.decide import (
     INCONCLUSIVE,
     NOT_REPRODUCED,
@@ -425,23 +425,28 @@ def test_claims_cli_bad_folders_are_one_error(tmp_path, cli_error):
 # -- the mechanisms name only their claim's cells ---------------------------------------------
 
 def _write_world(folder, simulator, table: CellTable, terminate=lambda c, i: False) -> None:
-    """A campaign store of the table's runs; ``terminate(cell, i)``: run i of the cell ended by
-    the Terminate action (safe, not failed, in the stored ``safe`` column)."""
+    """A campaign store of the table's runs (the world's safe draw is the run's ``no_failure``);
+    ``terminate(cell, i)``: run i of the cell ended by the Terminate action (no failure, not
+    safe in the paper's reading)."""
     from uascma.campaign.store import ResultStore
+    from uascma.readings import outcomes
 
     with ResultStore(folder) as store:
         store.set_meta({"spec": {"name": f"world-{simulator}", "simulator": simulator}})
         for c in table:
             o = c.outcomes
-            rows = [{"run": int(o.run[i]), "policy": c.policy, "p_obs": c.p_obs,
-                     "battery": c.battery, "status": "ok",
-                     "completed_original": int(o.completed[i]), "landed_emergency": 0,
-                     "terminated": int(bool(terminate(c, i)) and not o.completed[i]
-                                       and bool(o.safe[i])),
-                     "failed": int(not o.safe[i]), "safe": int(o.safe[i]),
-                     "steps": 10, "reward": float(o.reward[i]), "p_minmax": 0.99,
-                     "extra": {"exit_status": "completed" if o.completed[i] else "failed"}}
-                    for i in range(len(o))]
+            rows = []
+            for i in range(len(o)):
+                term = bool(terminate(c, i)) and not o.completed[i] and bool(o.safe[i])
+                rows.append({
+                    "run": int(o.run[i]), "policy": c.policy, "p_obs": c.p_obs,
+                    "battery": c.battery, "status": "ok",
+                    "completed_original": int(o.completed[i]), "landed_emergency": 0,
+                    "terminated": int(term), "failed": int(not o.safe[i]),
+                    **{k: int(v) for k, v in outcomes(failed=not o.safe[i],
+                                                      terminated=term).items()},
+                    "steps": 10, "reward": float(o.reward[i]), "p_minmax": 0.99,
+                    "extra": {"exit_status": "completed" if o.completed[i] else "failed"}})
             store.add_runs(f"{c.policy}|{c.p_obs}|{c.battery}", rows)
 
 
@@ -484,8 +489,11 @@ def test_every_campaign_claim_is_decided_under_both_safety_readings(tmp_path):
     ledger = evaluate_folder(tmp_path)
     table = CellTable.from_campaign(tmp_path / "hifi")
     strict = table.under("safe").get("obs-mdp", 0.6, "G")
-    assert table.get("obs-mdp", 0.6, "G").safety.value > 0.95 and strict.safety.value < 0.05
-    assert table.under("no_failure") is table
+    loose = table.under("no_failure").get("obs-mdp", 0.6, "G")
+    assert loose.safety.value > 0.95 and strict.safety.value < 0.05
+    # a campaign's table is in the paper's reading as read: both columns are stored
+    assert table.under("safe") is table and table.get("obs-mdp", 0.6, "G") == strict
+    assert strict.no_failure == loose.no_failure == loose.safety_count
     claims = {c.id: c for c in ledger.claims}
     safest = claims["hifi.obs-safest-low-obs"]
     assert safest.reading == "safe" and safest.verdict == NOT_REPRODUCED
@@ -503,9 +511,11 @@ def test_every_campaign_claim_is_decided_under_both_safety_readings(tmp_path):
     with open_existing(tmp_path / "hifi") as store:
         summaries = cell_summaries(store)
     for s in summaries:
-        cell = table.under("safe").get(s["policy"], s["p_obs"], s["battery"])
-        assert safety_in(s, "safe")[0] == pytest.approx(cell.safety.value)
-        assert safety_in(s, "no_failure")[0] == pytest.approx(s["safety_rate"])
+        for reading in READINGS:
+            cell = table.under(reading).get(s["policy"], s["p_obs"], s["battery"])
+            assert safety_in(s, reading)[0] == pytest.approx(cell.safety.value)
+            assert s[f"{reading}_rate"] == pytest.approx(cell.safety.value)
+        assert s["safe_rate"] == pytest.approx(s["no_failure_rate"] - s["termination_rate"])
 
 
 def test_fit_targets_are_fitted_not_reproduced_under_the_fitted_config(claims_folder):

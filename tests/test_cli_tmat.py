@@ -21,8 +21,8 @@ def test_tmat_run_json(capsys):
     assert code == 0
     data = json.loads(capsys.readouterr().out)
     assert {"policy", "p_obs", "battery", "runs", "steps", "completion_rate", "completion_ci",
-            "safety_rate", "safety_ci", "mean_reward", "reward_sem", "p_minmax",
-            "elapsed_s"} <= set(data)
+            "safe_rate", "safe_ci", "no_failure_rate", "no_failure_ci", "mean_reward",
+            "reward_sem", "p_minmax", "elapsed_s"} <= set(data)
     assert data["runs"] == 500 and data["policy"] == "map-mdp" and data["battery"] == "P"
     lo, hi = data["completion_ci"]
     assert lo <= data["completion_rate"] <= hi
@@ -61,8 +61,8 @@ def test_tmat_sweep_writes_table_figures_and_resumes(capsys, cli_error, tmp_path
                  "--runs", "300", "--steps", "40", "--json"]) == 0
     single = json.loads(capsys.readouterr().out)
     (row,) = [r for r in rows if r["policy"] == "map-mdp" and r["p_obs"] == 0.6]
-    for key in ("completion_rate", "safety_rate", "mean_reward", "reward_sem", "mean_steps",
-                "emergency_landing_rate", "termination_rate", "failure_rate"):
+    for key in ("completion_rate", "safe_rate", "no_failure_rate", "mean_reward", "reward_sem",
+                "mean_steps", "emergency_landing_rate", "termination_rate", "failure_rate"):
         assert row[key] == single[key], key
     assert row["p_minmax_std"] == single["p_minmax"]["std"]
     # the folder is a campaign store: a rerun resumes it (nothing left to run)

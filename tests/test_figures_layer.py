@@ -90,7 +90,8 @@ from uascma.report.tmat import POLICY_STYLE, completion_vs_safety, reward_vs_pob
 from uascma.report.verify import tradeoff_figure
 
 cells = [dict(battery=b, policy=p, p_obs=po, runs=10, errors=0, completion_rate=0.5,
-              completion_ci=[0.4, 0.6], safety_rate=0.8, safety_ci=[0.7, 0.9], mean_reward=1.0,
+              completion_ci=[0.4, 0.6], safe_rate=0.7, safe_ci=[0.6, 0.8], no_failure_rate=0.8,
+              no_failure_ci=[0.7, 0.9], mean_reward=1.0,
               reward_sem=0.1, termination_rate=0.1)
          for b in "GM" for p in POLICY_STYLE for po in (0.8, 1.0)]
 paths = [completion_vs_safety(cells, "G", out / "cvs.png"),

@@ -109,7 +109,7 @@ def check_same_flight(vehicle: dict, log: list[dict], reference: dict,
     assert seq([r["t_s"], r["executed"]] for r in decisions) == expected
     assert seq([r["t_s"], r["chosen"]] for r in decisions) == expected
     assert seq(vehicle["actions"]) == expected
-    for key in ("exit_status", "jam_time_s", "original_plan_completed", "safe",
+    for key in ("exit_status", "jam_time_s", "original_plan_completed", "safe", "no_failure",
                 "landed_emergency", "terminated", "flight_time_s", "distance_m", "energy_wh"):
         assert vehicle[key] == reference[key], key
     changes = [(r["t_s"], r["executed"]) for r in decisions if r["executed"] != "NoOp"]

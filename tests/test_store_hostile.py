@@ -115,8 +115,8 @@ def test_a_damaged_store_is_refused_untouched_by_run_and_every_reader(campaign, 
 
 @pytest.mark.parametrize("sql, fragment", [
     ("INSERT INTO runs SELECT cell, 999, policy, p_obs, battery, status, completed_original, "
-     "landed_emergency, terminated, failed, safe, steps, reward, p_minmax, error, extra FROM runs "
-     "WHERE cell = 'noop|0.9|P' AND run = 0",
+     "landed_emergency, terminated, failed, safe, no_failure, steps, reward, p_minmax, error, "
+     "extra FROM runs WHERE cell = 'noop|0.9|P' AND run = 0",
      "cell 'noop|0.9|P', run 999, column run = 999 (expected a run index below the spec's "
      "runs_per_cell 400)"),
     ("UPDATE runs SET completed_original = 7 WHERE cell = 'map-mdp|0.9|P' AND run = 3",

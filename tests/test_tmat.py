@@ -78,7 +78,10 @@ def test_record_definitions_are_consistent():
     # at most one outcome per run; runs without one are still flying at the step limit
     assert not np.any(r.completed_original & r.landed_emergency)
     assert np.all((r.steps == 100) | ended)
-    assert np.array_equal(r.safe, ~r.failed)
+    # the two readings of a safe flight: no failure; and the paper's, no failure, no Terminate
+    assert np.array_equal(r.no_failure, ~r.failed)
+    assert np.array_equal(r.safe, r.no_failure & ~r.terminated)
+    assert r.terminated.any() and (r.no_failure & ~r.safe).sum() == r.terminated.sum()
     assert np.all((r.p_minmax > 0) & (r.p_minmax <= 1))
     # the paper's finding: Obs MDP at low observability lands early and completes almost nothing
     assert r.completed_original.mean() < 0.05

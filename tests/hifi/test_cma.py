@@ -65,7 +65,8 @@ def _check_flight(rec, ex) -> None:
     assert doc["actions"] == [[d.t_s, d.executed] for d in ex.decisions]
     st = rec.exit_status.value
     assert doc["original_plan_completed"] == (st == "completed")
-    assert doc["safe"] == (terminal_state(st) != "FL")
+    assert doc["no_failure"] == (terminal_state(st) != "FL")
+    assert doc["safe"] == (terminal_state(st) not in ("FL", "T"))
     assert doc["landed_emergency"] == (st == "landed")
     if st == "landed":
         assert doc["landing_site"]["touchdown_error_m"] < 2.0
@@ -147,7 +148,9 @@ def test_terminate_ends_the_flight_with_the_parachute(model, cma_cache):
     assert rec.flight_time_s == pytest.approx(60.0)
     assert ex.decisions[-1].executed == "Terminate"
     doc = summary_document(rec)
-    assert doc["terminated"] and doc["safe"] and not doc["original_plan_completed"]
+    # a Terminate under parachute is no failure, but not safe in the paper's reading
+    assert doc["terminated"] and doc["no_failure"] and not doc["safe"]
+    assert not doc["original_plan_completed"]
     assert doc["parachute_touchdown_m"] is not None
     assert doc["landing_site"] is None
     _check_flight(rec, ex)
@@ -232,7 +235,8 @@ def test_outcome_flags_are_the_transition_matrix_definitions():
             continue
         f = outcome_flags(st.value)
         end = terminal_state(st.value)
-        assert f["safe"] == (end != "FL")
+        assert f["no_failure"] == (end != "FL")
+        assert f["safe"] == (end not in ("FL", "T")) == (f["no_failure"] and not f["terminated"])
         assert f["terminated"] == (end == "T")
         assert f["original_plan_completed"] + f["landed_emergency"] == (end == "C")
 

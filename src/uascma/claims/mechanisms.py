@@ -342,8 +342,10 @@ def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None
 # -- the high-fidelity store ------------------------------------------------------------------
 
 def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str, Any]:
-    """Per cell: exit statuses, failure reasons, jams, first contingency actions and the true
-    abstract states the contingency actions were taken in (from the store's transitions)."""
+    """Per cell: safe flights in both readings (``safe``, the paper's, and ``no_failure``),
+    exit statuses, the reasons of the failed flights, jams, first contingency actions and the
+    true abstract states the contingency actions were taken in (from the store's
+    transitions)."""
 
     out = {}
     with open_existing(folder) as store:
@@ -365,12 +367,14 @@ def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str
             jammed = [r for r, e in zip(rows, x, strict=True) if e.get("jam_time_s") is not None]
             out[f"{pol} P_o {p:g} {bh}"] = {
                 "flights": len(rows), "safe": sum(r["safe"] for r in rows),
+                "no_failure": sum(r["no_failure"] for r in rows),
                 "completed": sum(r["completed_original"] for r in rows),
                 "exit_status": dict(Counter(e.get("exit_status") for e in x)),
                 "failure_reasons": dict(Counter(e.get("reason") for r, e in zip(rows, x,
                                                                                 strict=True)
-                                                if not r["safe"]).most_common(3)),
+                                                if not r["no_failure"]).most_common(3)),
                 "jammed": len(jammed), "jammed_safe": sum(r["safe"] for r in jammed),
+                "jammed_no_failure": sum(r["no_failure"] for r in jammed),
                 "first_contingency": dict(Counter(
                     (e.get("first_contingency") or [None, "none"])[1] for e in x)),
                 "contingency_decisions": dict(acted.most_common(4)),
@@ -421,7 +425,8 @@ def _hifi(claim, stores, facts=None, **_: Any) -> tuple[str, dict] | None:
         status = ", ".join(f"{k} {v}" for k, v in sorted(e["exit_status"].items(),
                                                          key=lambda kv: -kv[1]))
         acted = next(iter(e["contingency_decisions"]), "none")
-        sentences.append(f"{label}: safe {e['safe']}/{e['flights']}, completed "
+        sentences.append(f"{label}: safe {e['safe']}/{e['flights']} (no failure "
+                         f"{e['no_failure']}), completed "
                          f"{e['completed']}/{e['flights']}, exits {status}; {e['jammed']} "
                          f"jammed ({e['jammed_safe']} of them safe); most contingency "
                          f"decisions: {acted}")
