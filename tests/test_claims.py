@@ -348,8 +348,9 @@ def _write_store(folder, simulator, table: CellTable, p_minmax=0.99):
                              "battery": c.battery, "status": "ok",
                              "completed_original": int(done), "landed_emergency": 0,
                              "terminated": 0, "failed": int(not safe), "safe": int(safe),
-                             "steps": 10, "reward": c.reward_mean + (i % 2 - 0.5),
-                             "p_minmax": p_minmax, "extra": {"exit_status": "completed"}})
+                             "no_failure": int(safe), "steps": 10,
+                             "reward": c.reward_mean + (i % 2 - 0.5), "p_minmax": p_minmax,
+                             "extra": {"exit_status": "completed"}})
             store.add_runs(f"{c.policy}|{c.p_obs}|{c.battery}", rows)
 
 
