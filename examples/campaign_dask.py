@@ -27,7 +27,8 @@ def main(argv=None) -> list[dict]:
     with ResultStore(args.out) as store:
         cells = cell_summaries(store)
     for c in cells:
-        print(f"{c['cell']:<16} completion {c['completion_rate']:.3f}  safe {c['safety_rate']:.3f}"
+        print(f"{c['cell']:<16} completion {c['completion_rate']:.3f}  safe {c['safe_rate']:.3f}"
+              f"  no failure {c['no_failure_rate']:.3f}"
               f"  reward {c['mean_reward']:.2f}")
     return cells
 
