@@ -28,11 +28,13 @@ def main(argv=None) -> dict[str, float]:
         policy = make_policy(name, p_obs=args.p_obs, battery=args.battery, settings=settings)
         runs = simulator.simulate(policy, runs=args.runs, steps=100, seed=0)
         done = wilson_interval(int(runs.completed_original.sum()), len(runs))
-        safe = wilson_interval(int(runs.safe.sum()), len(runs))
+        safe = wilson_interval(int(runs.safe.sum()), len(runs))  # no Terminate, no failure
+        no_failure = wilson_interval(int(runs.no_failure.sum()), len(runs))
         reward = mean_with_sem(runs.reward)
         rewards[name] = reward.mean
         print(f"  {name:<9} completion {done.rate:.3f} [{done.low:.3f}, {done.high:.3f}]  "
               f"safe {safe.rate:.3f} [{safe.low:.3f}, {safe.high:.3f}]  "
+              f"no failure {no_failure.rate:.3f}  "
               f"reward {reward.mean:6.2f} +- {2 * reward.sem:.2f}")
     return rewards
 
