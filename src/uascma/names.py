@@ -55,3 +55,10 @@ GNC_PROFILE_NAMES: tuple[str, ...] = ("uascma", "paper")
 #: ``deterministic``, Paris' law with the fault config's constants to a fixed threshold;
 #: ``random``, a Paris C and a seizure size drawn per bearing from the flight's seed.
 SPALL_PROCESSES: tuple[str, ...] = ("deterministic", "random")
+
+#: What the CMA executive does with a landing already chosen (docs/terminations.md):
+#: ``redecide``, the CMA stays active during the landing with the flight status's reduced
+#: action set (the paper's case study; the default); ``commit``, a landing once chosen is flown
+#: to its end: during ELPract and ELASAP only NoOp and Terminate are executed (a LandASAP chosen
+#: during a LandPract landing is executed as NoOp).
+LANDING_MODES: tuple[str, ...] = ("redecide", "commit")

@@ -47,6 +47,13 @@ paths optional, ``spall_*`` optional: absent, the fault config's ``[spall]``)::
     spall_process = "random"           # or "deterministic": how a spall grows to the jam
                                        # (docs/faults.md); optional, default the fault
                                        # config's [spall] process
+    observation_hold_s = 1.0           # synthetic readings: mean time (s, >= 1) between fresh
+                                       # draws of a reading's error, same accuracy P_o each
+                                       # second; optional, default 1: independent (the paper's;
+                                       # docs/terminations.md)
+    landing = "redecide"               # or "commit": a landing once chosen is flown to its end
+                                       # (Terminate still allowed); optional, default redecide
+                                       # (the paper's; docs/terminations.md)
 
 Either simulator's spec may name, at the top level, ``observation_model = "F.npz"``: a learned
 observation model (``uascma calibrate --observations``, docs/observations.md) that the cells'
@@ -83,7 +90,7 @@ from typing import Any
 from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
-from uascma.names import GNC_PROFILE_NAMES, OBSERVATION_MODES, SPALL_PROCESSES
+from uascma.names import GNC_PROFILE_NAMES, LANDING_MODES, OBSERVATION_MODES, SPALL_PROCESSES
 from uascma.policies import POLICY_NAMES, PolicySettings
 
 SIMULATORS = ("tmat", "hifi")
@@ -128,6 +135,13 @@ class HifiCampaign:
     #: the simulator and fault configs' own settings
     profile: str | None = None
     spall_process: str | None = None
+    #: the synthetic readings' mean time (s) between fresh draws of their errors
+    #: (:class:`uascma.cma.abstraction.PersistentObservationSampler`); None: drawn afresh every
+    #: second, the paper's independent readings (a spec's 1 is read as None)
+    observation_hold_s: float | None = None
+    #: the executive's treatment of a landing already chosen (``commit``); None: ``redecide``,
+    #: the paper's (a spec's "redecide" is read as None)
+    landing: str | None = None
 
     def to_mapping(self) -> dict[str, Any]:
         """The ``[hifi]`` table."""
@@ -149,6 +163,10 @@ class HifiCampaign:
             out["profile"] = self.profile
         if self.spall_process is not None:  # else the fault config's
             out["spall_process"] = self.spall_process
+        if self.observation_hold_s is not None:  # else independent readings
+            out["observation_hold_s"] = self.observation_hold_s
+        if self.landing is not None:  # else redecide
+            out["landing"] = self.landing
         for key in ("config", "fault_config", "landing_config"):
             if getattr(self, key) is not None:
                 out[key] = getattr(self, key)
@@ -207,7 +225,7 @@ class CampaignSpec:
             d.pop("hifi")
         else:  # so is a hifi spec's without the optional keys
             for key in ("observation", "plans", "low_voltage_probability", "profile",
-                        "spall_process"):
+                        "spall_process", "observation_hold_s", "landing"):
                 if d["hifi"][key] is None:
                     d["hifi"].pop(key)
         if d["observation_model"] is None:
@@ -368,6 +386,14 @@ SCHEMA = schema.Table(fields={
         "spall_process": schema.Str(doc="how a spall grows to the jam: deterministic or random "
                                     "(docs/faults.md); absent: the fault config's [spall] "
                                     "process", choices=SPALL_PROCESSES, optional=True),
+        "observation_hold_s": schema.Num(doc="synthetic readings: mean time between fresh draws "
+                                         "of a reading's error (same accuracy P_o each second; "
+                                         "docs/terminations.md); absent or 1: independent "
+                                         "readings", unit="s", ge=1.0, optional=True),
+        "landing": schema.Str(doc="what the executive does with a landing already chosen: "
+                              "redecide (the CMA stays active) or commit (flown to its end, "
+                              "Terminate still allowed); absent: redecide",
+                              choices=LANDING_MODES, optional=True),
     }),
     "solver": schema.Table(doc="how the POMDP policies are solved; absent: the solver's own "
                            "settings (uascma.policies.PolicySettings)", optional=True, fields={
@@ -471,4 +497,8 @@ def _parse_hifi(tab: dict[str, Any], path: str) -> HifiCampaign:
         medium_fades=tuple(tab["medium_fades"]),
         runs_per_task=tab["runs_per_task"], observation=tab["observation"],
         plans=tab["plans"], low_voltage_probability=tab["low_voltage_probability"],
-        profile=tab["profile"], spall_process=tab["spall_process"])
+        profile=tab["profile"], spall_process=tab["spall_process"],
+        # the defaults are read as absent: a spec naming them is the same campaign (digest)
+        observation_hold_s=(None if tab["observation_hold_s"] in (None, 1.0)
+                            else float(tab["observation_hold_s"])),
+        landing=None if tab["landing"] in (None, "redecide") else tab["landing"])

@@ -17,7 +17,7 @@ import argparse
 from pathlib import Path
 
 from uascma.cli.common import print_json  # strict JSON (no NaN), lists kept short
-from uascma.names import GNC_PROFILE_NAMES, OBSERVATION_MODES
+from uascma.names import GNC_PROFILE_NAMES, LANDING_MODES, OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
 
@@ -60,6 +60,15 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
     fly.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
                      help="with --policy: make the policy for this learned observation model "
                           "(uascma calibrate --observations) instead of the paper's at --p-obs")
+    fly.add_argument("--observation-hold", metavar="S", type=arg_float(1.0), default=None,
+                     help="synthetic observations: mean time (s, >= 1) between fresh draws of "
+                          "a reading's error, the accuracy P_o each second unchanged; default "
+                          "1: drawn afresh every second, the paper's (docs/terminations.md)")
+    fly.add_argument("--landing", choices=LANDING_MODES, default=None,
+                     help="with --policy: what the executive does with a landing already "
+                          "chosen: redecide (the CMA stays active with the reduced action set, "
+                          "the paper's; default) or commit (flown to its end, Terminate still "
+                          "allowed; docs/terminations.md)")
     fly.add_argument("--sensor-quality", metavar="Q", type=arg_float(1e-3, 1e3), default=None,
                      help="estimated mode: divide every sensor noise level by Q; default: the "
                           "fault config's [sensors] sensor_quality")
@@ -100,6 +109,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     if args.policy is None:
         refuse_options(args, ("--observation-model",), "the policy is made for it: give "
                        "--policy")
+    if args.policy is None and args.mavlink is None:
+        refuse_options(args, ("--landing",), "it is the CMA executive's: give --policy")
     if args.mavlink is not None and args.profile is not None:
         from uascma.errors import UascmaError
 
@@ -123,7 +134,8 @@ def _cmd_fly(args: argparse.Namespace) -> int:
     flown = {}
 
     def setup(_sim, mon, mission) -> None:
-        attach_abstraction(mon)  # the MDP state and observation of each second: abstract.csv
+        # the MDP state and observation of each second: abstract.csv
+        attach_abstraction(mon, observation_hold_s=args.observation_hold)
         flown["mission"] = mission  # for the figures of --out, drawn after the flight
 
     rec, mon = fly_with_faults(args.hifi_config, battery=args.battery, seed=args.seed,
@@ -250,7 +262,9 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
                                         battery_fade=args.battery_fade, p_obs=p_obs,
                                         fault_config=args.fault_config,
                                         observation=args.observation,
-                                        sensor_quality=args.sensor_quality)
+                                        sensor_quality=args.sensor_quality,
+                                        observation_hold_s=args.observation_hold,
+                                        landing_mode=args.landing or "redecide")
     _refuse_non_finite(rec)
     if args.out is not None:
         _write_figures(rec, mission, mon, args.out)

@@ -261,7 +261,9 @@ def cmd_fly_mavlink(args: argparse.Namespace) -> int:
                                 spall_rotor=args.spall_rotor, random_faults=args.random_faults,
                                 battery_fade=args.battery_fade, p_obs=p_obs,
                                 fault_config=args.faults_config, observation=args.observation,
-                                sensor_quality=args.sensor_quality)
+                                sensor_quality=args.sensor_quality,
+                                observation_hold_s=args.observation_hold,
+                                landing_mode=args.landing or "redecide")
     rec, _vehicle = fly_vehicle(args.mavlink, flight, say=_say)
     _refuse_non_finite(rec)
     if args.out is not None:

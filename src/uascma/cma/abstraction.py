@@ -55,6 +55,7 @@ from __future__ import annotations
 
 import bisect
 import functools
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, NamedTuple, Protocol
@@ -62,10 +63,11 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from uascma.cma import estimated
+from uascma.errors import UascmaError
 from uascma.hifi.diagnosis.epochs import Epoch
 from uascma.io import atomic_open
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
-from uascma.model.states import STATE_INDEX, STATE_NAMES
+from uascma.model.states import END_STATES, STATE_INDEX, STATE_NAMES
 
 
 @functools.cache
@@ -141,6 +143,101 @@ class ObservationSampler:
         row = self._cum[STATE_INDEX[state]]
         k = bisect.bisect_right(row, self.rng.random() * row[-1])
         return OBSERVATION_NAMES[min(k, len(OBSERVATION_NAMES) - 1)]
+
+
+@dataclass
+class PersistentObservationSampler:
+    """The paper's observation model with time-correlated misreadings: the synthetic source of
+    a flight whose ``observation_hold_s`` is above one epoch (docs/terminations.md, "Persistent
+    readings").
+
+    Each of the two noisy readings (the motor margin and RM; FS and a jam are read exactly, as
+    in :func:`uascma.model.pomdp.observation_matrix`) has an error indicator that is a two-state
+    Markov chain: each epoch, with probability ``r = epoch_s / hold_s``, the indicator is drawn
+    afresh (wrong with probability ``1 - p_obs``), otherwise it keeps its value. Its stationary
+    error probability is ``1 - p_obs`` (the first epoch draws from it), so every epoch's reading
+    is wrong with the same marginal probability as the paper's; an error run lasts
+    ``1 / (r p_obs)`` epochs on average (``hold_s / p_obs`` seconds) and the indicator's
+    correlation after ``k`` epochs is ``(1 - r)^k``. The two indicators are independent of each
+    other. With ``hold_s`` equal to the epoch every reading is drawn afresh: the paper's
+    independent readings (:func:`synthetic_source` returns an :class:`ObservationSampler` then).
+
+    The terminal-path states (C, T, FL) emit an observation of ``observation_matrix``'s row,
+    drawn independently. The POMDP's filter and the policies still assume independent readings.
+    """
+
+    p_obs: float
+    rng: np.random.Generator
+    hold_s: float
+    epoch_s: float = 1.0
+    #: the current error indicators (motor reading, RM reading); None before the first epoch
+    errors: list[bool] | None = field(init=False, default=None)
+
+    def __post_init__(self) -> None:
+        if not 0.0 <= self.p_obs <= 1.0:
+            raise UascmaError(f"observation accuracy P_o = {self.p_obs} is outside [0, 1]")
+        check_observation_hold(self.hold_s)
+        if not (math.isfinite(self.epoch_s) and self.epoch_s > 0.0):
+            raise ValueError(f"epoch {self.epoch_s!r} s: a positive time")
+        #: probability per epoch that an indicator is drawn afresh
+        self.redraw = min(1.0, self.epoch_s / self.hold_s)
+        self._terminal = ObservationSampler(self.p_obs, self.rng)
+
+    def step(self) -> list[bool]:
+        """Advance both error indicators by one epoch; returns them (motor, RM)."""
+        q = 1.0 - self.p_obs
+        if self.errors is None:
+            self.errors = [bool(self.rng.random() < q), bool(self.rng.random() < q)]
+        else:
+            for k in range(2):
+                if self.rng.random() < self.redraw:
+                    self.errors[k] = bool(self.rng.random() < q)
+        return self.errors
+
+    def draw(self, state: str, epoch: Epoch | None = None) -> str:
+        """The observation name for the state name ``state`` (an end state: one drawn from its
+        row of the observation matrix, the indicators untouched)."""
+        if state in END_STATES:
+            return self._terminal.draw(state, epoch)
+        wrong_motor, wrong_rm = self.step()
+        fs, mh, mm, _bh, rm = state.split("|")
+        if mh == "JF":
+            motor = "JF"
+        elif mh == "SF":
+            motor = _FLIP[mm] if wrong_motor else mm
+        else:  # NF: the healthy motor reads MM1 unless the reading is wrong
+            motor = "MM0" if wrong_motor else "MM1"
+        return f"{fs}|{motor}|{_FLIP[rm] if wrong_rm else rm}"
+
+
+_FLIP = {"RM0": "RM1", "RM1": "RM0", "MM0": "MM1", "MM1": "MM0"}
+
+
+def synthetic_source(p_obs: float, rng: np.random.Generator, hold_s: float | None = None,
+                     epoch_s: float = 1.0) -> ObservationSource:
+    """The paper's synthetic observations at ``p_obs`` on ``rng``: an
+    :class:`ObservationSampler` (readings drawn afresh every epoch: the paper's, and the
+    default) when ``hold_s`` is None or at most one epoch, else a
+    :class:`PersistentObservationSampler` whose misreadings persist ``hold_s`` seconds on
+    average between fresh draws."""
+    if hold_s is None or check_observation_hold(hold_s) <= epoch_s:
+        return ObservationSampler(p_obs, rng)
+    return PersistentObservationSampler(p_obs, rng, hold_s, epoch_s)
+
+
+#: The smallest observation hold (s): one epoch of the 1 Hz abstraction, independent readings
+MIN_OBSERVATION_HOLD_S = 1.0
+
+
+def check_observation_hold(hold_s: Any, *, key: str = "observation hold") -> float:
+    """``hold_s`` as a float if it is a finite number of seconds >= 1, else a
+    :class:`~uascma.errors.UascmaError` naming ``key``."""
+    if (isinstance(hold_s, bool) or not isinstance(hold_s, int | float)
+            or not math.isfinite(hold_s) or hold_s < MIN_OBSERVATION_HOLD_S):
+        raise UascmaError(f"{key} {hold_s!r}: the mean time (s) between fresh draws of a "
+                          f"reading's error must be a finite number >= "
+                          f"{MIN_OBSERVATION_HOLD_S:g} (1: independent readings)")
+    return float(hold_s)
 
 
 class AbstractionRow(NamedTuple):
@@ -301,29 +398,43 @@ class Abstraction:
         return {"observation_accuracy": observation_accuracy(self.log)}
 
 
-def attach_abstraction(monitor, source: ObservationSource | None = None) -> Abstraction:
+def attach_abstraction(monitor, source: ObservationSource | None = None, *,
+                       observation_hold_s: float | None = None) -> Abstraction:
     """Attach a new :class:`Abstraction` to a fault monitor
     (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`) before its flight; returns it.
 
-    ``source`` (default: an :class:`ObservationSampler` at the monitor's ``p_obs`` on the
-    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``; when the
-    monitor runs its estimators, ``observation`` ``estimated``, an
+    ``source`` (default: the synthetic observations at the monitor's ``p_obs`` on the
+    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``:
+    :func:`synthetic_source` with ``observation_hold_s`` and the monitor's epoch, an
+    :class:`ObservationSampler` for None, the paper's independent readings; when the monitor
+    runs its estimators, ``observation`` ``estimated``, an
     :class:`uascma.cma.estimated.EstimatedObservation` reading them, with that sampler for the
-    end state).
+    end state, and no hold).
     """
     if monitor.observer is not None:
         raise ValueError("the fault monitor has an observer already")
     if source is None:
-        source = ObservationSampler(monitor.p_obs,
-                                    np.random.default_rng(monitor.observation_seed))
+        rng = np.random.default_rng(monitor.observation_seed)
         if getattr(monitor, "observation", "synthetic") == "estimated":
-            source = estimated.EstimatedObservation(terminal=source)
+            if observation_hold_s is not None and observation_hold_s != 1.0:
+                raise UascmaError(f"observation hold {observation_hold_s!r} s: the estimated "
+                                  "observations are the estimators' own readings; a hold "
+                                  "applies to the synthetic ones only")
+            source = estimated.EstimatedObservation(terminal=ObservationSampler(monitor.p_obs,
+                                                                                rng))
+        else:
+            rate = float(getattr(getattr(monitor, "cfg", None), "abstraction_rate_hz", 1.0))
+            source = synthetic_source(monitor.p_obs, rng, observation_hold_s, 1.0 / rate)
+    elif observation_hold_s is not None:
+        raise ValueError("an observation hold is for the default source only")
     ab = Abstraction(source)
     monitor.observer = ab
     return ab
 
 
-__all__ = ["ABSTRACT_COLUMNS", "STATE_NAMES", "Abstraction", "AbstractionLog", "AbstractionRow",
-           "ObservationSampler", "ObservationSource", "RecordingSource", "abstract_state",
-           "attach_abstraction", "flight_status_of_plan", "margin_level",
-           "observation_accuracy", "record_end", "record_epoch", "terminal_state"]
+__all__ = ["ABSTRACT_COLUMNS", "MIN_OBSERVATION_HOLD_S", "STATE_NAMES", "Abstraction",
+           "AbstractionLog", "AbstractionRow",
+           "ObservationSampler", "ObservationSource", "PersistentObservationSampler",
+           "RecordingSource", "abstract_state", "attach_abstraction", "check_observation_hold",
+           "flight_status_of_plan", "margin_level", "observation_accuracy", "record_end",
+           "record_epoch", "synthetic_source", "terminal_state"]

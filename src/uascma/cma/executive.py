@@ -25,6 +25,13 @@ A landing action that cannot be carried out (no stored trajectory ahead and no r
 the footprint) is executed as NoOp, noted, and not retried for ``retry_after_s``. Every action
 handler returns an :class:`ActionResult`.
 
+A landing already chosen (``landing_mode``, :data:`uascma.names.LANDING_MODES`): ``redecide``
+(the default, the paper's case study: "the CMA-MDP is still active but its available action set
+is reduced") lets the policy escalate from ELPract to LandASAP; ``commit`` flies a landing once
+chosen to its end: during ELPract and ELASAP a LandASAP choice is executed as NoOp, with a note
+(counted in ``kept_landings``), and Terminate stays available, as in the paper's action sets of
+both statuses.
+
 What the executive drives is typed by three protocols: the :class:`Simulator` (the part of
 :class:`uascma.hifi.vehicle.flight.FlightSim` it reads and commands), the policy
 (:class:`uascma.policies.policies.Policy`) and the :class:`AbstractionSource` (the state and
@@ -53,7 +60,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from uascma.cma.abstraction import Abstraction, AbstractionRow, attach_abstraction
-from uascma.errors import ConfigError
+from uascma.errors import ConfigError, UascmaError
 from uascma.hifi.contingency.config import LandingConfig, load_landing_config
 from uascma.hifi.contingency.footprint import plan_landasap
 from uascma.hifi.contingency.landpract import load_or_build, load_profile_w, per_second_mean, splice
@@ -77,6 +84,7 @@ from uascma.model.states import (
     STATE_INDEX,
     STATE_NAMES,
 )
+from uascma.names import LANDING_MODES
 from uascma.policies.policies import Policy
 from uascma.pomdp.updater import DiscreteUpdater
 
@@ -241,15 +249,19 @@ class CMAExecutive:
     policy_rng: np.random.Generator | None = None
     retry_after_s: float = 10.0
     period_s: float = 1.0
+    landing_mode: str = "redecide"
     belief: np.ndarray = field(init=False)
     decisions: list[Decision] = field(init=False, default_factory=list)
     masked: int = field(init=False, default=0)
+    #: landing choices executed as NoOp because a landing was under way (``commit``)
+    kept_landings: int = field(init=False, default=0)
     landing_choice: dict | None = field(init=False, default=None)
     parachute: Any = field(init=False, default=None)
     timings_s: dict[str, list[float]] = field(init=False, default_factory=dict)
     pending: PendingDecision | None = field(init=False, default=None)
 
     def __post_init__(self) -> None:
+        check_landing_mode(self.landing_mode)
         self.belief = np.asarray(self.initial_belief, dtype=float).copy()
         self._prev = NOOP
         self._failed_at: dict[int, float] = {}
@@ -307,6 +319,11 @@ class CMAExecutive:
         if chosen not in AVAILABLE_ACTIONS[p.flight_status]:
             self.masked += 1
             note = f"{chosen} not available in {p.flight_status}: NoOp"
+            a = NOOP
+        elif (self.landing_mode == "commit" and p.flight_status != "N"
+              and a not in (NOOP, TERMINATE)):
+            self.kept_landings += 1
+            note = f"{chosen}: the landing under way is flown to its end (commit): NoOp"
             a = NOOP
         r = self.execute_action(sim, p.t_s, a)
         note = note or r.note
@@ -559,8 +576,17 @@ class CMAFlight:
         record.extra.update(self.executive.summary(record))
 
 
+def check_landing_mode(mode: Any, *, key: str = "landing") -> str:
+    """``mode`` if it is one of :data:`uascma.names.LANDING_MODES`, else a
+    :class:`~uascma.errors.UascmaError` naming ``key``."""
+    if mode not in LANDING_MODES:
+        raise UascmaError(f"{key} {mode!r}: expected one of {', '.join(LANDING_MODES)}")
+    return str(mode)
+
+
 def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=None,
                        setup: Callable | None = None, forecast_config=None,
+                       observation_hold_s: float | None = None, landing_mode: str = "redecide",
                        **fault_kwargs) -> CMAFlight:
     """Build the flight :func:`fly_with_cma` flies, without flying it (same arguments).
 
@@ -575,9 +601,10 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
     # wind, faults, sensors, ...: uascma.hifi.mission.rng_streams)
     policy_rng = np.random.default_rng(
         np.random.SeedSequence(ff.config.seed, spawn_key=(N_STREAMS,)))
-    abstraction = attach_abstraction(ff.monitor)
+    abstraction = attach_abstraction(ff.monitor, observation_hold_s=observation_hold_s)
     ex = CMAExecutive(policy, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK),
-                      pomdp.initial_belief, abstraction, ctx, policy_rng=policy_rng)
+                      pomdp.initial_belief, abstraction, ctx, policy_rng=policy_rng,
+                      landing_mode=landing_mode)
     ff.sim.hooks.append(ex)  # after the monitor: it reads the abstraction's row of the instant
     if setup is not None:
         setup(ff.sim, ff.monitor, ff.mission)
@@ -586,7 +613,8 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
 
 def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
                  landing_config=None, setup: Callable | None = None,
-                 forecast_config=None, **fault_kwargs):
+                 forecast_config=None, observation_hold_s: float | None = None,
+                 landing_mode: str = "redecide", **fault_kwargs):
     """Fly the delivery with the fault layer and the CMA executive in the loop.
 
     ``policy``: a policy object (:func:`uascma.policies.make_policy`); ``pomdp``: the CMA POMDP
@@ -599,13 +627,19 @@ def fly_with_cma(policy, pomdp, *, cache_dir, config=None, out_dir=None,
     ``uascma fly --out``); ``forecast_config``: the
     config whose steady wind the LandPract database is planned for (default: the flight's own,
     overrides included; a Monte Carlo campaign passes the forecast so that one database serves
-    flights in every wind it draws). Returns ``(record,
+    flights in every wind it draws); ``observation_hold_s``: the synthetic readings' mean
+    time between fresh draws of their errors (None or 1: independent each second, the paper's;
+    :class:`uascma.cma.abstraction.PersistentObservationSampler`); ``landing_mode``: what the
+    executive does with a landing already chosen (:data:`uascma.names.LANDING_MODES`). Returns
+    ``(record,
     monitor, executive, mission)``; the record's ``extra`` holds the JSON additions of the
     fault layer and of the executive.
     """
     flight = prepare_cma_flight(policy, pomdp, cache_dir=cache_dir, config=config,
                                 landing_config=landing_config, setup=setup,
-                                forecast_config=forecast_config, **fault_kwargs)
+                                forecast_config=forecast_config,
+                                observation_hold_s=observation_hold_s,
+                                landing_mode=landing_mode, **fault_kwargs)
     rec = flight.sim.run()
     flight.finish(rec)
     mon, ex = flight.monitor, flight.executive
@@ -638,6 +672,7 @@ __all__ = [
     "LandingContext",
     "PendingDecision",
     "Simulator",
+    "check_landing_mode",
     "fly_with_cma",
     "landing_context",
     "outcome_flags",

@@ -216,7 +216,9 @@ def abstract_observations(log: AbstractionLog) -> list[tuple[int, int, int]]:
 
 
 def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
-                 landing_config, cache_dir, observation: str | None = None) -> dict[str, Any]:
+                 landing_config, cache_dir, observation: str | None = None,
+                 observation_hold_s: float | None = None, landing_mode: str = "redecide"
+                 ) -> dict[str, Any]:
     """Fly one scenario with ``policy`` in the loop; returns the run's outcome.
 
     ``pomdp``: the CMA POMDP the policy was made for (its rewards score the run, as the
@@ -231,6 +233,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
     observation mode (``observation="estimated"``, docs/observations.md; None: the fault
     config's), the flight's per-factor observation accuracy in ``extra``.
+    ``observation_hold_s`` and ``landing_mode``: :func:`uascma.cma.executive.fly_with_cma`'s
+    (a campaign spec's ``[hifi] observation_hold_s`` and ``landing``).
     """
 
     flight_cfg = scenario_config(config, scenario)
@@ -239,7 +243,8 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
         forecast_config=config.with_plan(scenario.plan), landing_config=landing_config,
         fault_config=scenario_fault_config(fault_config, scenario), seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor, observation=observation)
+        spall_rotor=scenario.spall_rotor, observation=observation,
+        observation_hold_s=observation_hold_s, landing_mode=landing_mode)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     x = rec.extra
@@ -313,6 +318,11 @@ class CampaignFlights:
     #: the missions of the flight plans a run draws one of (name -> Mission, the config's
     #: order); empty: every run flies ``mission``, the config's ``[route]``
     missions: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: the synthetic readings' mean time between fresh draws of their errors (s; None:
+    #: independent each second) and the executive's landing mode (``[hifi]
+    #: observation_hold_s`` and ``landing``; :func:`fly_scenario`)
+    observation_hold_s: float | None = None
+    landing_mode: str = "redecide"
 
     @classmethod
     def load(cls, hifi: Any) -> CampaignFlights:
@@ -332,7 +342,9 @@ class CampaignFlights:
         missions = {n: build_mission(cfg.with_plan(n)) for n in campaign_plans(hifi, cfg)}
         return cls(cfg, fc,
                    load_landing_config(hifi.landing_config), dist, build_mission(cfg),
-                   getattr(hifi, "observation", None), missions)
+                   getattr(hifi, "observation", None), missions,
+                   getattr(hifi, "observation_hold_s", None),
+                   getattr(hifi, "landing", None) or "redecide")
 
     def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
         """Run's scenario for battery health ``battery`` from the run's generator."""
@@ -348,7 +360,9 @@ class CampaignFlights:
         """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
         return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                             fault_config=self.fault_config, landing_config=self.landing_config,
-                            cache_dir=cache_dir, observation=self.observation)
+                            cache_dir=cache_dir, observation=self.observation,
+                            observation_hold_s=self.observation_hold_s,
+                            landing_mode=self.landing_mode)
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract databases the flights share (one per flight plan),
@@ -377,9 +391,13 @@ def check_campaign_configs(hifi: Any) -> None:
     applied), so that a bad one is one :class:`~uascma.errors.ConfigError` before a campaign
     writes anything."""
 
-    cfg, _ = _campaign_configs(hifi)
+    cfg, fc = _campaign_configs(hifi)
     load_landing_config(hifi.landing_config)
     campaign_plans(hifi, cfg)
+    observation = getattr(hifi, "observation", None) or fc.observation
+    if getattr(hifi, "observation_hold_s", None) is not None and observation == "estimated":
+        raise ConfigError("a hold applies to the synthetic observations; this campaign's are "
+                          "estimated (the estimators' own readings)", key="hifi.observation_hold_s")
 
 
 def campaign_plans(hifi: Any, cfg) -> tuple[str, ...]:
