@@ -15,12 +15,19 @@ python docs/cma/termination_trace.py fly --policy obs-mdp --p-obs 0.6 --battery 
 python docs/cma/termination_trace.py run STORE --cell 'obs-mdp|0.6|G' --run 5
 python docs/cma/termination_trace.py counts STORE    # terminations per cell, true state at T
 python docs/cma/termination_trace.py states --p-obs 0.6   # where the MDP terminates; Obs MDP odds
+python docs/cma/termination_trace.py no-jam    # no-jam Terminate states: configs, robustness box
 
-``fly`` takes the flight options of ``uascma fly --policy`` it needs (seed, battery, faults);
+``fly`` takes the flight options of ``uascma fly --policy`` it needs (seed, battery, faults,
+``--observation-hold``, ``--landing``);
 ``run`` flies a stored run of a hifi campaign again from its recorded scenario (the campaign's
 spec is read from the store, its SARSOP policies from ``--policy-dir``, default the store's
 parent folder, where ``uascma reproduce`` keeps them) and says whether the replay matches the
-stored outcome. The store is opened read-only.
+stored outcome (with the spec's ``[hifi] observation_hold_s`` and ``landing``). The store is
+opened read-only. ``no-jam`` lists, for model configs (default ``paper`` and ``paper-fit``) and
+for every model ``uascma robustness`` samples from a ranges spec (default the packaged
+``robustness.toml``, its sampler :meth:`uascma.analysis.robustness.RobustnessSpec.samples`),
+the ELPract and ELASAP states without a jam (MH != JF) in which the solved MDP chooses
+Terminate, and their gaps (Terminate's Q-value minus the best other available action's).
 """
 
 from __future__ import annotations
@@ -36,7 +43,7 @@ import numpy as np
 from uascma.campaign.store import campaign_spec_of, open_existing
 from uascma.cma.executive import FLYING_MASK, fly_with_cma
 from uascma.errors import UascmaError
-from uascma.model.config import load_model_config
+from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import (
     OBSERVATION_INDEX,
@@ -57,9 +64,27 @@ COLUMNS = ("t_s", "true state", "acted on", "FS", "available", "values", "chosen
 PERFECT = observation_matrix(1.0).argmax(axis=1)
 
 
-def solved_mdp():
-    """The paper config's MDP solved by value iteration (the one every MDP-based policy uses)."""
-    return ValueIteration().solve(build_cma_mdp(load_model_config()))
+def solved_mdp(config=None):
+    """A model config's MDP (default the paper's) solved by value iteration (the one every
+    MDP-based policy uses)."""
+    if not isinstance(config, ModelConfig):
+        config = load_model_config(config)
+    return ValueIteration().solve(build_cma_mdp(config))
+
+
+def no_jam_terminate(mdp) -> list[tuple[str, float]]:
+    """The ELPract and ELASAP states without a jam (MH != JF) in which the solved ``mdp``
+    chooses Terminate, each with its gap: Terminate's Q-value minus the best other action of
+    the state's action set."""
+    out = []
+    for s, name in enumerate(STATE_NAMES[:-4]):
+        fs, mh = name.split("|")[:2]
+        if fs == "N" or mh == "JF" or ACTIONS[mdp.actions[s]] != "Terminate":
+            continue
+        q = mdp.q_values[s]
+        other = max(q[ACTION_INDEX[a]] for a in AVAILABLE_ACTIONS[fs] if a != "Terminate")
+        out.append((name, float(q[ACTION_INDEX["Terminate"]] - other)))
+    return out
 
 
 def md(value) -> str:
@@ -154,7 +179,8 @@ def cmd_fly(args) -> dict:
     rec, _, ex, _ = fly_with_cma(policy, pomdp, cache_dir=cache, battery=args.battery,
                                  seed=args.seed, spall_time_s=args.spall_time,
                                  spall_rotor=args.spall_rotor, random_faults=args.random_faults,
-                                 p_obs=args.p_obs)
+                                 p_obs=args.p_obs, observation_hold_s=args.observation_hold,
+                                 landing_mode=args.landing)
     rows, mism = trace_rows(ex.decisions, policy, pomdp, args.battery)
     print(f"# {args.policy}, P_o {args.p_obs:g}, battery {args.battery}, seed {args.seed}\n")
     stats = print_trace(rows, mism, rec.exit_status.value, rec.flight_time_s)
@@ -205,7 +231,8 @@ def _replay(args, spec, flights, run: int) -> dict:
         fault_config=scenario_fault_config(flights.fault_config, scenario), seed=scenario.seed,
         p_obs=row["p_obs"], battery_fade=scenario.battery_fade,
         spall_time_s=scenario.spall_time_s, spall_rotor=scenario.spall_rotor,
-        observation=flights.observation)
+        observation=flights.observation, observation_hold_s=flights.observation_hold_s,
+        landing_mode=flights.landing_mode)
     rows, mism = trace_rows(ex.decisions, policy, pomdp, row["battery"])
     stored = row["extra"]
     counts = dict(sorted(Counter(d.executed for d in ex.decisions).items()))
@@ -329,6 +356,59 @@ def cmd_states(args) -> dict:
     return {"terminate_states": chooses, "obs_mdp_odds": odds}
 
 
+def cmd_no_jam(args) -> dict:
+    """No-jam Terminate states of ELPract and ELASAP (:func:`no_jam_terminate`) for model
+    configs and over the robustness sample of the open numbers."""
+    from uascma.analysis.robustness import load_robustness_spec
+    from uascma.configio import read_toml
+    from uascma.model.config import parse_model_config, resolve_config_path
+    from uascma.model.open_params import with_parameters
+
+    out: dict = {"configs": {}}
+    print("| config | no-jam ELPract/ELASAP states choosing Terminate | gap (Q_Terminate - "
+          "best other) |")
+    print("|---|---|---|")
+    for name in args.config:
+        found = no_jam_terminate(solved_mdp(name))
+        out["configs"][name] = found
+        states = ", ".join(md(s) for s, _ in found) or "none"
+        gaps = ", ".join(f"{g:.4f}" for _, g in found) or "-"
+        print(f"| {name} | {states} | {gaps} |")
+    ranges = args.ranges or resolve_config_path("paper").parent / "campaigns" / "robustness.toml"
+    spec = load_robustness_spec(ranges)
+    base = read_toml(resolve_config_path(spec.base_config))
+    per_model = []
+    for z in spec.samples():
+        config = parse_model_config(with_parameters(base, spec.values(z)),
+                                    path="<robustness model>")
+        per_model.append(no_jam_terminate(solved_mdp(config)))
+    n = len(per_model)
+    asap = [[(s, g) for s, g in m if s.startswith("ELASAP|")] for m in per_model]
+    pract = [[(s, g) for s, g in m if s.startswith("ELPract|")] for m in per_model]
+    k_asap = sum(bool(m) for m in asap)
+    k_pract = sum(bool(m) for m in pract)
+    print(f"\nrobustness sample ({Path(ranges).name}, base {spec.base_config}, {n} models, "
+          "its Saltelli design):")
+    print(f"- models with a no-jam ELASAP state choosing Terminate: {k_asap} of {n} "
+          f"({k_asap / n:.0%}); with a no-jam ELPract one: {k_pract} of {n} ({k_pract / n:.0%})")
+    counts = Counter(len(m) for m in asap)
+    print("- no-jam ELASAP Terminate states per model: " + ", ".join(
+        f"{k}: {counts[k]} models" for k in sorted(counts)))
+    gaps = np.array([g for m in asap for _, g in m])
+    if gaps.size:
+        q = np.quantile(gaps, [0.0, 0.5, 0.9, 1.0])
+        print(f"- their gaps: min {q[0]:.4f}, median {q[1]:.4f}, 90th percentile {q[2]:.4f}, "
+              f"max {q[3]:.4f} ({gaps.size} states in all)")
+    freq = Counter(s for m in asap + pract for s, _ in m)
+    print("\n| state | models where it chooses Terminate | median gap |")
+    print("|---|---:|---:|")
+    for s, k in freq.most_common():
+        g = np.median([gg for m in asap + pract for ss, gg in m if ss == s])
+        print(f"| {md(s)} | {k} of {n} | {g:.4f} |")
+    out.update(models=n, elasap_models=k_asap, elpract_models=k_pract, per_model=per_model)
+    return out
+
+
 def main(argv: list[str] | None = None) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     sub = ap.add_subparsers(dest="cmd", required=True)
@@ -341,6 +421,9 @@ def main(argv: list[str] | None = None) -> dict:
     f.add_argument("--spall-rotor", type=int)
     f.add_argument("--random-faults", action="store_true")
     f.add_argument("--cache-dir", help="LandPract database and policies (default: uascma's)")
+    f.add_argument("--observation-hold", type=float, default=None,
+                   help="mean time (s) between fresh draws of a reading's error (default 1)")
+    f.add_argument("--landing", default="redecide", choices=("redecide", "commit"))
     r = sub.add_parser("run", help="fly a stored hifi campaign run again and trace it")
     r.add_argument("store")
     r.add_argument("--cell", required=True, help="policy|p_obs|battery, e.g. 'obs-mdp|0.6|G'")
@@ -352,9 +435,13 @@ def main(argv: list[str] | None = None) -> dict:
     c.add_argument("store")
     s = sub.add_parser("states", help="the solved MDP's Terminate states; Obs MDP odds")
     s.add_argument("--p-obs", type=float, default=0.6)
+    j = sub.add_parser("no-jam", help="no-jam ELPract/ELASAP Terminate states: model configs "
+                       "and the robustness sample")
+    j.add_argument("--config", nargs="+", default=["paper", "paper-fit"])
+    j.add_argument("--ranges", help="ranges spec (default: the packaged robustness.toml)")
     args = ap.parse_args(argv)
-    return {"fly": cmd_fly, "run": cmd_run, "counts": cmd_counts, "states": cmd_states}[
-        args.cmd](args)
+    return {"fly": cmd_fly, "run": cmd_run, "counts": cmd_counts, "states": cmd_states,
+            "no-jam": cmd_no_jam}[args.cmd](args)
 
 
 if __name__ == "__main__":
