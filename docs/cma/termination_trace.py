@@ -279,6 +279,20 @@ def cmd_counts(args) -> dict:
         print(f"| {pol} | " + " | ".join(map(str, vals)) + f" | {sum(vals)} |")
     total = sum(c[1] for c in cells.values())
     print(f"\n{total} terminations in {sum(c[0] for c in cells.values())} runs")
+    # outcomes per policy and P_o over the batteries; failed: none of the other three ends
+    outcomes: dict[tuple, list[int]] = {}
+    for r in rows:
+        o = outcomes.setdefault((r["policy"], r["p_obs"]), [0, 0, 0, 0])
+        done = (int(r["completed_original"]), int(r["landed_emergency"]), int(r["terminated"]))
+        for k, v in enumerate(done):
+            o[k] += v
+        o[3] += 1 - sum(done)
+    print("\ncompleted / landed / terminated / failed, per P_o over the batteries:\n")
+    print("| policy | " + " | ".join(f"P_o {p:g}" for p in pobs) + " |")
+    print("|---|" + "---|" * len(pobs))
+    for pol in policies:
+        print(f"| {pol} | " + " | ".join(
+            " / ".join(map(str, outcomes.get((pol, p), [0, 0, 0, 0]))) for p in pobs) + " |")
     at: Counter = Counter()
     for cell, _run, s, a, _s2, n in trans:
         if a == term:
@@ -307,7 +321,7 @@ def cmd_counts(args) -> dict:
               f"solved MDP does not terminate ({no / (yes + no):.0%}); {via} flew ELPract "
               f"before ELASAP; {clean} had no fault (spall, low-voltage event) start before "
               "the flight ended")
-    return {"cells": cells, "at": at, "total": total}
+    return {"cells": cells, "at": at, "total": total, "outcomes": outcomes}
 
 
 def _no_fault_before(extra: dict) -> bool:
