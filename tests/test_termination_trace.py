@@ -63,3 +63,31 @@ def test_states_table_matches_the_mdp_and_the_observation_model(capsys):
     assert odds[("ELASAP", "P")][tt.ACTION_INDEX["Terminate"]] == pytest.approx(0.4)
     assert all(np.isclose(p.sum(), 1.0) for p in odds.values())
     assert "| state | Terminate |" in capsys.readouterr().out
+
+
+def test_no_jam_terminate_states_of_the_configs_and_the_robustness_sample(tmp_path, capsys):
+    tt = load()
+    packaged = Path(__file__).resolve().parents[1] / "configs" / "robustness.toml"
+    small = tmp_path / "ranges.toml"  # the packaged ranges, a smaller Saltelli design
+    small.write_text(packaged.read_text().replace("sobol_base_samples = 8",
+                                                  "sobol_base_samples = 1"))
+    out = tt.main(["no-jam", "--config", "paper", "--ranges", str(small)])
+    mdp = tt.solved_mdp()
+    # the paper's: the Terminate states of `states` outside nominal flight and without a jam
+    expected = [s for i, s in enumerate(tt.STATE_NAMES[:-4])
+                if tt.ACTIONS[mdp.actions[i]] == "Terminate"
+                and s.split("|")[0] != "N" and s.split("|")[1] != "JF"]
+    found = out["configs"]["paper"]
+    assert [s for s, _ in found] == expected and "ELASAP|SF|MM0|G|RM0" in expected
+    for s, gap in found:  # the gap is Terminate's Q-value over the best other available action
+        q = mdp.q_values[tt.STATE_INDEX[s]]
+        others = [q[tt.ACTION_INDEX[a]] for a in tt.AVAILABLE_ACTIONS[s.split("|")[0]]
+                  if a != "Terminate"]
+        assert gap == pytest.approx(q[tt.ACTION_INDEX["Terminate"]] - max(others)) and gap > 0
+    from uascma.analysis.robustness import load_robustness_spec
+
+    spec = load_robustness_spec(small)
+    assert out["models"] == spec.models == len(out["per_model"])
+    assert out["elasap_models"] == sum(any(s.startswith("ELASAP|") for s, _ in m)
+                                       for m in out["per_model"])
+    assert "models with a no-jam ELASAP state choosing Terminate" in capsys.readouterr().out
