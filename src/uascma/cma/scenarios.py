@@ -217,7 +217,9 @@ def abstract_observations(log: AbstractionLog) -> list[tuple[int, int, int]]:
 
 
 def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
-                 landing_config, cache_dir, observation: str | None = None) -> dict[str, Any]:
+                 landing_config, cache_dir, observation: str | None = None,
+                 observation_hold_s: float | None = None, landing_mode: str = "redecide"
+                 ) -> dict[str, Any]:
     """Fly one scenario with ``policy`` in the loop; returns the run's outcome.
 
     ``pomdp``: the CMA POMDP the policy was made for (its rewards score the run, as the
@@ -233,18 +235,23 @@ def fly_scenario(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fau
     (:func:`abstract_observations`; empty in the synthetic mode) and, in the estimated
     observation mode (``observation="estimated"``, docs/observations.md; None: the fault
     config's), the flight's per-factor observation accuracy in ``extra``.
+    ``observation_hold_s`` and ``landing_mode``: :func:`uascma.cma.executive.fly_with_cma`'s
+    (a campaign spec's ``[hifi] observation_hold_s`` and ``landing``).
     """
 
     flight = fly_scenario_flight(policy, pomdp, scenario, p_obs=p_obs, config=config,
                                  fault_config=fault_config, landing_config=landing_config,
-                                 cache_dir=cache_dir, observation=observation)
+                                 cache_dir=cache_dir, observation=observation,
+                                 observation_hold_s=observation_hold_s,
+                                 landing_mode=landing_mode)
     return scenario_outcome(pomdp, scenario, flight[0], flight[2])
 
 
 def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, config, fault_config,
                         landing_config, cache_dir, observation: str | None = None,
-                        out_dir=None, reference_path: bool = False
-                        ) -> tuple[Any, Any, Any, Any]:
+                        observation_hold_s: float | None = None,
+                        landing_mode: str = "redecide", out_dir=None,
+                        reference_path: bool = False) -> tuple[Any, Any, Any, Any]:
     """The flight of :func:`fly_scenario` itself: ``(record, monitor, executive, mission)`` of
     :func:`uascma.cma.executive.fly_with_cma` (``out_dir``: where it writes the flight's files;
     ``reference_path``: the fault monitor as a Python hook, the compiled loop's reference). A
@@ -256,7 +263,8 @@ def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, conf
         forecast_config=config.with_plan(scenario.plan), landing_config=landing_config,
         fault_config=scenario_fault_config(fault_config, scenario), seed=scenario.seed,
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
-        spall_rotor=scenario.spall_rotor, observation=observation, out_dir=out_dir,
+        spall_rotor=scenario.spall_rotor, observation=observation,
+        observation_hold_s=observation_hold_s, landing_mode=landing_mode, out_dir=out_dir,
         reference_path=reference_path)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
@@ -340,6 +348,11 @@ class CampaignFlights:
     #: the missions of the flight plans a run draws one of (name -> Mission, the config's
     #: order); empty: every run flies ``mission``, the config's ``[route]``
     missions: dict[str, Any] = dataclasses.field(default_factory=dict)
+    #: the synthetic readings' mean time between fresh draws of their errors (s; None:
+    #: independent each second) and the executive's landing mode (``[hifi]
+    #: observation_hold_s`` and ``landing``; :func:`fly_scenario`)
+    observation_hold_s: float | None = None
+    landing_mode: str = "redecide"
 
     @classmethod
     def load(cls, hifi: Any) -> CampaignFlights:
@@ -359,7 +372,9 @@ class CampaignFlights:
         missions = {n: build_mission(cfg.with_plan(n)) for n in campaign_plans(hifi, cfg)}
         return cls(cfg, fc,
                    load_landing_config(hifi.landing_config), dist, build_mission(cfg),
-                   getattr(hifi, "observation", None), missions)
+                   getattr(hifi, "observation", None), missions,
+                   getattr(hifi, "observation_hold_s", None),
+                   getattr(hifi, "landing", None) or "redecide")
 
     def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
         """Run's scenario for battery health ``battery`` from the run's generator."""
@@ -375,7 +390,9 @@ class CampaignFlights:
         """Fly ``scenario`` with ``policy`` in the loop (:func:`fly_scenario`)."""
         return fly_scenario(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                             fault_config=self.fault_config, landing_config=self.landing_config,
-                            cache_dir=cache_dir, observation=self.observation)
+                            cache_dir=cache_dir, observation=self.observation,
+                            observation_hold_s=self.observation_hold_s,
+                            landing_mode=self.landing_mode)
 
     def flight(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir,
                out_dir=None, reference_path: bool = False) -> tuple[Any, Any, Any, Any]:
@@ -414,9 +431,13 @@ def check_campaign_configs(hifi: Any) -> None:
     applied), so that a bad one is one :class:`~uascma.errors.ConfigError` before a campaign
     writes anything."""
 
-    cfg, _ = _campaign_configs(hifi)
+    cfg, fc = _campaign_configs(hifi)
     load_landing_config(hifi.landing_config)
     campaign_plans(hifi, cfg)
+    observation = getattr(hifi, "observation", None) or fc.observation
+    if getattr(hifi, "observation_hold_s", None) is not None and observation == "estimated":
+        raise ConfigError("a hold applies to the synthetic observations; this campaign's are "
+                          "estimated (the estimators' own readings)", key="hifi.observation_hold_s")
 
 
 def campaign_plans(hifi: Any, cfg) -> tuple[str, ...]:
