@@ -102,11 +102,12 @@ def test_the_packaged_variant_file_names_each_mechanism_once():
     variants = load_variants()
     names = [v.name for v in variants]
     assert names == ["gnc-profile", "spall-process", "flight-plans", "no-low-voltage",
-                     "open-numbers", "sample-size"]
+                     "landing-commit", "observation-hold", "open-numbers", "sample-size"]
     kinds = {v.name: v.kind for v in variants}
     assert kinds["open-numbers"] == "config" and kinds["sample-size"] == "sample-size"
     assert {v.specs["hifi"]["hifi"].popitem()[0] for v in variants if v.kind == "campaign"} == {
-        "profile", "spall_process", "plans", "low_voltage_probability"}
+        "profile", "spall_process", "plans", "low_voltage_probability", "landing",
+        "observation_hold_s"}
     sample = next(v for v in variants if v.kind == "sample-size")
     assert sample.runs_per_cell == 140 and sample.campaigns == ("hifi",)
     assert all(v.mechanism and v.why and "\n" not in v.mechanism for v in variants)
