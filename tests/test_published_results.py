@@ -142,3 +142,23 @@ def test_every_module_the_pipeline_imports_is_hashed_or_named_as_not():
                        "nor names in NOT_HASHED (uascma.report.inputs): decide which")
     assert not set(NOT_HASHED) & hashed
     assert all((root / m).is_file() for m in (*CODE_MODULES, *NOT_HASHED))
+
+
+def test_the_reproduced_share_counts_no_fit_target_and_takes_either_config():
+    from types import SimpleNamespace as NS
+
+    from uascma.report.results import reproduced_share
+
+    def ledger(model, *claims):
+        return NS(model=model, claims=[NS(id=i, verdict=v, fitted=f) for i, v, f in claims])
+
+    paper = ledger("paper", ("a", "reproduced", False), ("b", "not reproduced", False),
+                   ("c", "inconclusive", False), ("d", "not reproduced", False))
+    fit = ledger("paper-fit", ("a", "not reproduced", False), ("b", "reproduced", False),
+                 ("c", "reproduced", True), ("d", "not reproduced", False))
+    text = reproduced_share([paper, fit])
+    # paper: a of 4; paper-fit: b of the 3 that are not fit targets; either: a and b, never the
+    # fitted c
+    assert "`paper.toml` 1 of 4 (25 %)" in text
+    assert "`paper-fit.toml` 1 of 3 (33 %)" in text
+    assert "2 of 4 (50 %)" in text

@@ -22,6 +22,7 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from uascma.claims.decide import REPRODUCED
 from uascma.claims.ledger import evaluate_folder
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_json
@@ -298,6 +299,26 @@ def _publish_counterfactuals(folder: Path, base, variants: list[tuple[dict, Path
             "[how to read it](claims-api.md#7-counterfactual-runs).", ""]
 
 
+def reproduced_share(ledgers: list) -> str:
+    """One sentence: per config, the claims reproduced of those that are not its fit targets,
+    and the claims reproduced under at least one config where they are not a fit target."""
+    parts = []
+    for ledger in ledgers:
+        free = [c for c in ledger.claims if not c.fitted]
+        done = sum(c.verdict == REPRODUCED for c in free)
+        parts.append(f"`{ledger.model}.toml` {done} of {len(free)} "
+                     f"({100 * done / len(free):.0f} %)" if free else
+                     f"`{ledger.model}.toml` none (every claim a fit target)")
+    ids = [c.id for c in ledgers[0].claims]
+    either = sum(any(c.verdict == REPRODUCED and not c.fitted
+                     for ledger in ledgers for c in ledger.claims if c.id == cid)
+                 for cid in ids)
+    names = " or ".join(f"`{ledger.model}.toml`" for ledger in ledgers)
+    return ("Reproduced, of the claims that are not fit targets of the config (a number the code "
+            "fitted is never counted as reproduced): " + ", ".join(parts) + f"; under {names}, "
+            f"{either} of {len(ids)} ({100 * either / len(ids):.0f} %).")
+
+
 def _ledger_sections(ledgers: list, folders: list[Path], folder: Path) -> list[str]:
     """The counts of every ledger in one line, then each ledger's table under its heading."""
 
@@ -310,7 +331,8 @@ def _ledger_sections(ledgers: list, folders: list[Path], folder: Path) -> list[s
     lines = []
     if len(ledgers) > 1:
         lines += ["## Claims ledgers: " + "; ".join(
-            f"`{ledger.model}.toml` {counts(ledger)}" for ledger in ledgers), ""]
+            f"`{ledger.model}.toml` {counts(ledger)}" for ledger in ledgers), "",
+                  reproduced_share(ledgers), ""]
     for ledger, run in zip(ledgers, folders, strict=True):
         where = run.relative_to(folder.parent).as_posix()
         lines += [
