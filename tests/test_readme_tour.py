@@ -66,6 +66,10 @@ SLOW: dict[str, tuple[str, str] | None] = {
     "uascma reproduce --out paper/": None,
     "uascma claims paper/": None,
     "uascma claims paper/ --json": None,
+    "uascma reproduce --out paper/ --counterfactuals": (
+        "reproduce --out paper/ --counterfactuals --only no-low-voltage",
+        "the eight paper-size variants take about an hour on 2 cores; one of them, against the "
+        "paper-size run above, shows the runner and its matrix"),
     "uascma fly --battery M --seed 2 --out flight/": None,
     "uascma fly --random-faults --battery-fade both --p-obs 0.8 --seed 7 --out flight/": None,
     "uascma fly --policy map-mdp --p-obs 0.8 --battery P --random-faults --seed 3 --json": None,

@@ -39,7 +39,7 @@ def add_case_study_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentP
                     "the criterion and each seed's result; --shares STORE the case's sequence "
                     "in a campaign's spall-then-jam flights; --case constructed flies the case "
                     "built by hand (spall at 161 s, slowed spall growth, seizure forced at "
-                    "179 s, pack at 70 %%).")
+                    "179 s, pack at 70 %).")
     p.add_argument("--out", metavar="DIR", type=out_dir, default=None,
                    help="folder for flight.json, the flight's files and the figures (with "
                         "--search: search.json)")
