@@ -499,6 +499,14 @@ def test_every_campaign_claim_is_decided_under_both_safety_readings(tmp_path):
     safest = claims["hifi.obs-safest-low-obs"]
     assert safest.reading == "safe" and safest.verdict == NOT_REPRODUCED
     assert safest.readings["no_failure"]["verdict"] == REPRODUCED
+    # the other reading carries the numbers it was decided on (the headline's are the claim's)
+    assert "numbers" not in safest.readings["safe"]
+    other = safest.readings["no_failure"]["numbers"]
+    assert other != safest.numbers and set(other) == set(safest.numbers)
+    # and every claim says what it was decided on: the config and the campaign's settings
+    assert safest.decided_on["hifi"]["campaign"] == ledger.meta["hifi"]["campaign"]
+    assert {"landing", "observation_hold_s"} <= set(safest.decided_on["hifi"]["hifi"])
+    assert all(c.decided_on and c.decided_on["config"] for c in ledger.claims)
     doc = ledger.as_json()
     assert doc["meta"]["safety_reading"]["quotes"][0]["line"] == 438
     assert doc["counts_by_reading"]["no_failure"] != doc["counts_by_reading"]["safe"]

@@ -53,9 +53,15 @@ class Claim:
     #: every margin the claim's tests used
     margins: tuple[float, ...] = ()
     #: the safety reading the verdict is in (``None`` where no campaign is read), and the
-    #: verdict under every reading: ``{reading: {"verdict", "runs_needed", "p_value"}}``
+    #: verdict under every reading, each other reading with the numbers it was decided on (the
+    #: headline's are :attr:`numbers`): ``{reading: {"verdict", "runs_needed", "p_value"[,
+    #: "numbers"]}}``
     reading: str | None = None
     readings: dict[str, dict[str, Any]] | None = None
+    #: what the verdict was decided on: the model config, and per campaign read its name, size
+    #: and simulator settings (the high-fidelity campaign's GNC/diagnosis profile, spall
+    #: process, flight plans, low-voltage rate, landing mode, readings' hold ...)
+    decided_on: dict[str, Any] | None = None
 
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
@@ -79,8 +85,13 @@ class Claim:
     def with_readings(self, reading: str, claims: dict[str, Claim]) -> Claim:
         """A copy headlined in ``reading`` carrying every reading's verdict."""
         return replace(self, reading=reading, readings={
-            r: {"verdict": c.verdict, "runs_needed": c.runs_needed, "p_value": c.p_value}
+            r: {"verdict": c.verdict, "runs_needed": c.runs_needed, "p_value": c.p_value,
+                **({} if r == reading else {"numbers": c.numbers})}
             for r, c in claims.items()})
+
+    def with_decided_on(self, decided_on: dict[str, Any]) -> Claim:
+        """A copy saying what it was decided on (:attr:`decided_on`)."""
+        return replace(self, decided_on=_jsonable(decided_on))
 
     def as_fitted(self) -> Claim:
         """A copy marked as a fit target of its model config."""

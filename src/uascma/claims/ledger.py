@@ -47,6 +47,7 @@ from uascma.io import MAX_DOCUMENT_BYTES, read_json, read_text
 from uascma.model.config import load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.states import STATE_NAMES
+from uascma.names import LANDING_MODES
 from uascma.pomdp.mdpsolvers import ValueIteration
 
 LANDINGS = ("LandPract", "LandASAP")
@@ -519,6 +520,38 @@ def _evaluate_campaign_claim(d: ClaimDef, tables: dict[str, CellTable], folder: 
     return _missing(d, "needs both campaigns", label)
 
 
+#: the high-fidelity campaign settings a stored spec may leave out, with the value they then
+#: take (docs/campaigns.md): a spec that names the default is the same campaign
+HIFI_SETTING_DEFAULTS: dict[str, Any] = {"landing": LANDING_MODES[0], "observation_hold_s": 1.0}
+
+
+def campaign_settings(spec: dict[str, Any]) -> dict[str, Any]:
+    """What a stored campaign spec says its flights were flown with: its size, seed, P_o and
+    batteries, and its simulator's table (``[hifi]``, with the defaults of the keys it leaves
+    out, or ``[tmat]``)."""
+    sim = spec.get("simulator")
+    table = dict(spec.get(sim, {})) if sim in ("hifi", "tmat") else {}
+    if sim == "hifi":
+        table = {**HIFI_SETTING_DEFAULTS, **table}
+    return {"runs_per_cell": spec.get("runs_per_cell"), "master_seed": spec.get("master_seed"),
+            "p_obs": spec.get("p_obs"), "batteries": spec.get("batteries"), sim or "simulator":
+            table}
+
+
+def _decided_on(source: str, meta: dict[str, Any], case: dict | None) -> dict[str, Any]:
+    """A claim's :attr:`~uascma.claims.core.Claim.decided_on`: the model config and the
+    campaigns (or the case study) its source reads."""
+    out: dict[str, Any] = {"config": meta.get("config")}
+    for sim in ("tmat", "hifi"):
+        if sim in source.split("+") and sim in meta:
+            out[sim] = {"campaign": meta[sim]["campaign"], **meta[sim]["settings"]}
+    drawn = (case or {}).get("case_study")
+    if source == "case-study" and isinstance(drawn, dict):
+        out["case_study"] = {k: drawn[k] for k in ("case", "seed", "policy", "p_obs", "battery",
+                                                   "scenario") if k in drawn}
+    return out
+
+
 def evaluate_folder(folder: str | Path, model: str | None = None,
                     config: str | Path | None = None,
                     ids: Sequence[str] | None = None) -> Ledger:
@@ -551,7 +584,7 @@ def evaluate_folder(folder: str | Path, model: str | None = None,
         spec_config = spec_config or spec.get("model_config")
         meta[sim] = {"campaign": spec.get("name"), "runs": tables[sim].total_runs(),
                      "cells": len(tables[sim]), "config_sha256": m.get("config_sha256"),
-                     "version": m.get("version")}
+                     "version": m.get("version"), "settings": campaign_settings(spec)}
     if all(len(t) == 0 for t in tables.values()):
         raise UascmaError(f"{folder}: the campaigns hold no finished runs")
     facts = mdp_facts(config if config is not None else spec_config)
@@ -582,7 +615,7 @@ def evaluate_folder(folder: str | Path, model: str | None = None,
                 c = c.with_mechanism(*found)
         if cid in fit_targets:
             c = c.as_fitted()
-        claims.append(c)
+        claims.append(c.with_decided_on(_decided_on(d.source, meta, case)))
     meta["safety_reading"] = {"headline": HEADLINE_READING, "readings": list(READINGS),
                               "quotes": [{"line": q.line, "text": q.text}
                                          for q in HEADLINE_READING_QUOTES]}
