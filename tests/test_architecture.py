@@ -2,8 +2,10 @@
 no module-level cycle.
 
 The contracts live in ``pyproject.toml`` (``[tool.importlinter]``); ``docs/architecture.md``
-describes them. The cycle check reads every module's top-level imports (not those inside
-functions or under ``if TYPE_CHECKING``), which is what runs when a module is imported.
+describes them. One of them (``acyclic_siblings``) keeps the modules of every package free of
+import cycles, counting every import (inside functions and under ``if TYPE_CHECKING`` too). The
+cycle check here reads every module's top-level imports only, which is what runs when a module
+is imported, across packages as well.
 """
 
 from __future__ import annotations
@@ -24,6 +26,8 @@ def test_import_linter_contracts_are_kept():
     out = subprocess.run([str(lint), "--no-cache"], cwd=ROOT, capture_output=True, text=True)
     assert out.returncode == 0, out.stdout[-4000:] + out.stderr[-2000:]
     assert " 0 broken" in out.stdout  # every contract of pyproject.toml was checked and kept
+    # the contract against cycles inside a package is one of them
+    assert "no import cycle between the modules of a package KEPT" in " ".join(out.stdout.split())
 
 
 def _module_name(path: Path) -> str:

@@ -180,6 +180,21 @@ def format_json(data: object) -> str:
     return render(data, 0)
 
 
+def write_flight_figures(rec, mission, monitor, out: Path) -> None:
+    """The figures of a flight command's ``--out`` (:func:`uascma.report.flight.write_figures`),
+    drawn after the flight from its record, mission and fault monitor."""
+    from uascma.report.flight import write_figures
+
+    write_figures(rec, mission, out, monitor=monitor)
+
+
+def refuse_non_finite(rec) -> None:
+    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
+    if rec.exit_status.value == "error-non-finite":
+        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
+                          "check the config's numbers")
+
+
 def add_config_arg(parser: argparse.ArgumentParser) -> None:
     """Add ``--config F``, the decision-model config."""
     parser.add_argument("--config", metavar="F", type=Path, default=None,

@@ -16,7 +16,11 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from uascma.cli.common import print_json  # strict JSON (no NaN), lists kept short
+from uascma.cli.common import (  # print_json: strict JSON (no NaN), lists kept short
+    print_json,
+    refuse_non_finite,
+    write_flight_figures,
+)
 from uascma.names import GNC_PROFILE_NAMES, OBSERVATION_MODES
 from uascma.validate import arg_float, arg_int, out_dir
 
@@ -133,9 +137,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                p_obs=args.p_obs, fault_config=args.fault_config,
                                observation=args.observation,
                                sensor_quality=args.sensor_quality, setup=setup)
-    _refuse_non_finite(rec)
+    refuse_non_finite(rec)
     if args.out is not None:
-        _write_figures(rec, flown["mission"], mon, args.out)
+        write_flight_figures(rec, flown["mission"], mon, args.out)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
@@ -182,23 +186,6 @@ def _profile_summary(args: argparse.Namespace) -> dict:
     from uascma.hifi.config import gnc_profile
 
     return {"profile": args.profile, "profile_settings": gnc_profile(args.profile).settings()}
-
-
-def _write_figures(rec, mission, monitor, out: Path) -> None:
-    """The figures of ``--out`` (:func:`uascma.report.flight.write_figures`), drawn after the
-    flight from its record, mission and fault monitor."""
-    from uascma.report.flight import write_figures
-
-    write_figures(rec, mission, out, monitor=monitor)
-
-
-def _refuse_non_finite(rec) -> None:
-    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
-    from uascma.errors import UascmaError
-
-    if rec.exit_status.value == "error-non-finite":
-        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
-                          "check the config's numbers")
 
 
 def _cmd_fly_cma(args: argparse.Namespace) -> int:
@@ -251,9 +238,9 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
                                         fault_config=args.fault_config,
                                         observation=args.observation,
                                         sensor_quality=args.sensor_quality)
-    _refuse_non_finite(rec)
+    refuse_non_finite(rec)
     if args.out is not None:
-        _write_figures(rec, mission, mon, args.out)
+        write_flight_figures(rec, mission, mon, args.out)
     s = summary_document(rec)
     s.update(_profile_summary(args))
     if args.json:

@@ -234,8 +234,12 @@ def _num(v) -> str:
 def cmd_fly_mavlink(args: argparse.Namespace) -> int:
     """``uascma fly --mavlink CONNECTION``: the CMA flight with its decisions taken by a bridge
     over MAVLink, in lock-step (:mod:`uascma.mavlink.vehicle`)."""
-    from uascma.cli.common import print_json, refuse_options
-    from uascma.cli.fly import _refuse_non_finite, _write_figures
+    from uascma.cli.common import (
+        print_json,
+        refuse_non_finite,
+        refuse_options,
+        write_flight_figures,
+    )
     from uascma.cma.executive import prepare_cma_flight, summary_document
     from uascma.errors import UascmaError
     from uascma.hifi.config import load_config
@@ -263,12 +267,12 @@ def cmd_fly_mavlink(args: argparse.Namespace) -> int:
                                 fault_config=args.faults_config, observation=args.observation,
                                 sensor_quality=args.sensor_quality)
     rec, _vehicle = fly_vehicle(args.mavlink, flight, say=_say)
-    _refuse_non_finite(rec)
+    refuse_non_finite(rec)
     if args.out is not None:
         rec.save(args.out)
         flight.monitor.save(args.out)
         flight.executive.save(args.out)
-        _write_figures(rec, flight.mission, flight.monitor, args.out)
+        write_flight_figures(rec, flight.mission, flight.monitor, args.out)
     s = summary_document(rec)
     if args.json:
         print_json(s)

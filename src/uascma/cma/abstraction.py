@@ -32,8 +32,9 @@ draws are the same). At each epoch it maps the physics to the abstract state
 one :class:`AbstractionRow` to its :class:`AbstractionLog`, at the same instant, before the
 CMA executive's hook of that second reads it (:meth:`Abstraction.latest`).
 
-**A second observation source** plugs in at :class:`ObservationSource`: an object with
-``draw(state, epoch)`` returning an observation name. :class:`ObservationSampler` flips the true
+**A second observation source** plugs in at :class:`ObservationSource` (the protocols of
+:mod:`uascma.cma.sources`, which both sources implement): an object with ``draw(state, epoch)``
+returning an observation name. :class:`ObservationSampler` flips the true
 state with the POMDP's ``P(o | s')`` (it ignores the epoch); an estimated source would build the
 observation from the epoch's estimated quantities instead (the monitor then puts its
 estimators' outputs in the :class:`~uascma.hifi.diagnosis.epochs.Epoch`). Pass it as
@@ -57,11 +58,12 @@ import bisect
 import functools
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import Any, NamedTuple
 
 import numpy as np
 
 from uascma.cma import estimated
+from uascma.cma.sources import ObservationSource, RecordingSource
 from uascma.hifi.diagnosis.epochs import Epoch
 from uascma.io import atomic_open
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
@@ -98,27 +100,6 @@ def terminal_state(exit_status: str) -> str:
     if exit_status == "terminated":
         return "T"
     return "FL"
-
-
-class ObservationSource(Protocol):
-    """Where the observation of an epoch comes from (see the module docstring)."""
-
-    def draw(self, state: str, epoch: Epoch | None = None) -> str:
-        """The observation name for the true state name ``state`` at ``epoch`` (None: the
-        terminal state the flight ended in)."""
-        ...
-
-
-class RecordingSource(ObservationSource, Protocol):
-    """An :class:`ObservationSource` that also records, per epoch, the values behind its
-    observation (the estimated mode's :class:`uascma.cma.estimated.EstimatedObservation`)."""
-
-    #: the names of what :meth:`record` returns (the log's extra columns)
-    columns: tuple[str, ...]
-
-    def record(self, state: str, epoch: Epoch) -> tuple:
-        """The ``columns`` values of the epoch whose true state name is ``state``."""
-        ...
 
 
 @dataclass

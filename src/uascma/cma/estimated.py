@@ -20,7 +20,7 @@ the abstraction applies to the truth:
 :func:`true_observation` is the observation a perfect sensor gives (the synthetic mode at
 ``P_o = 1``); :func:`factor_accuracy` compares the two per factor over a flight's log
 (:func:`uascma.cma.abstraction.observation_accuracy`). :class:`EstimatedObservation` is the
-abstraction's :class:`~uascma.cma.abstraction.ObservationSource` of this mode (chosen by
+abstraction's :class:`~uascma.cma.sources.ObservationSource` of this mode (chosen by
 :func:`uascma.cma.abstraction.attach_abstraction` for a monitor whose ``observation`` is
 ``estimated``); it records :data:`ESTIMATED_COLUMNS` each epoch.
 """
@@ -31,10 +31,10 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Any
 
+from uascma.cma.sources import ObservationSource
 from uascma.model.states import END_STATES
 
 if TYPE_CHECKING:
-    from uascma.cma.abstraction import ObservationSource
     from uascma.hifi.diagnosis.epochs import Epoch
 
 #: the columns the estimated mode adds to ``abstract.csv`` (after ``ABSTRACT_COLUMNS``)
@@ -82,7 +82,7 @@ def estimate_columns(state: str, est: Any) -> tuple:
 
 @dataclass
 class EstimatedObservation:
-    """The estimated mode's observation source (:class:`uascma.cma.abstraction.
+    """The estimated mode's observation source (:class:`uascma.cma.sources.
     RecordingSource`): each epoch's observation is :func:`estimated_observation` of the epoch's
     estimate; the end state's (which the estimators do not observe) is ``terminal``'s draw
     (the paper's sampler on the monitor's observation stream, as in the synthetic mode)."""

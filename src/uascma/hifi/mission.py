@@ -74,7 +74,8 @@ def _mission_cached(map_path: str, height_property: str, route: tuple, planner: 
     if not path.is_file():  # let City.from_geojson say what is wrong with it
         return _plan_mission(map_path, height_property, route, planner)
     return cached_mission(path, height_property, route, planner,
-                          lambda: _plan_mission(map_path, height_property, route, planner))
+                          lambda: _plan_mission(map_path, height_property, route, planner),
+                          Mission)
 
 
 def _plan_mission(map_path: str, height_property: str, route: tuple, planner: PlannerSettings

@@ -30,6 +30,7 @@ user's uascma cache (:func:`uascma.io.default_cache_dir`: ``$UASCMA_CACHE_DIR``,
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import json
 import sys
 import zipfile
@@ -37,7 +38,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Protocol, TypeVar
 
 import numpy as np
 
@@ -53,10 +54,24 @@ from uascma.io import file_sha256 as _sha256_of_file
 from uascma.validate import check_size
 
 if TYPE_CHECKING:
-    from uascma.hifi.mission import Mission
-    from uascma.hifi.vehicle.flight import HeightMap
     from uascma.hifi.world.landing_sites import LandingSite
     from uascma.hifi.world.planner import PlannerSettings
+
+
+class PlannedMission(Protocol):
+    """What the cache reads of a mission (:class:`uascma.hifi.mission.Mission`, which builds on
+    this module and hands its constructor to :func:`cached_mission`)."""
+
+    frame: LocalFrame
+    city: City
+    plan: Trajectory
+    heightmap: HeightMap
+    start_m: np.ndarray
+    destination_m: np.ndarray
+    cache_key: str | None
+
+
+_M = TypeVar("_M", bound=PlannedMission)
 
 #: Version of the entries' layout; bump it when the encoding below changes.
 FORMAT = 1
@@ -106,9 +121,11 @@ def file_sha256(path: str | Path, *, what: str = "input") -> str:
 
 
 def _code_sha256(modules: tuple[str, ...]) -> str:
+    # the modules' files, found without importing them (this module is below uascma.hifi.mission)
     h = hashlib.sha256()
     for name in modules:
-        h.update(file_sha256(sys.modules[name].__file__ or "").encode())
+        spec = importlib.util.find_spec(name)
+        h.update(file_sha256((spec.origin if spec is not None else None) or "").encode())
     return h.hexdigest()
 
 
@@ -121,8 +138,6 @@ def digest(parts: dict[str, Any]) -> str:
 def mission_key(map_path: Path, height_property: str, route: tuple, planner: PlannerSettings
                 ) -> str:
     """The key of a mission entry."""
-    import uascma.hifi.mission  # noqa: F401  (its source is part of the key)
-
     return digest({"kind": "mission", "map_sha256": file_sha256(map_path, what="map"),
                    "height_property": height_property, "route": [float(x) for x in route],
                    "planner": asdict(planner), "code": _code_sha256(_MISSION_CODE)})
@@ -196,7 +211,7 @@ def _unpack_raster(name: str, a: dict[str, np.ndarray]) -> np.ndarray:
 
 # --- missions -------------------------------------------------------------------------------
 
-def _encode_mission(m: Mission) -> tuple[dict, dict[str, np.ndarray]]:
+def _encode_mission(m: PlannedMission) -> tuple[dict, dict[str, np.ndarray]]:
     import shapely
 
     kinds = set(shapely.get_type_id(m.city.polygons).tolist())
@@ -221,10 +236,8 @@ def _encode_mission(m: Mission) -> tuple[dict, dict[str, np.ndarray]]:
 
 
 def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
-                    planner: PlannerSettings, key: str) -> Mission:
+                    planner: PlannerSettings, key: str, make: Callable[..., _M]) -> _M:
     import shapely
-
-    from uascma.hifi.mission import Mission
 
     frame = LocalFrame(*header["frame"])
     polygons = list(shapely.from_ragged_array(
@@ -240,25 +253,29 @@ def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
                  if k.startswith("plan_meta.")})
     plan = Trajectory(a["plan_samples"], p["dt_s"], p["kind"], meta)
     hm = HeightMap(_unpack_raster("heightmap", a), *header["heightmap"])
-    return Mission(frame, city, plan, hm, a["start_m"], a["destination_m"], planner,
-                   cache_key=key)
+    return make(frame, city, plan, hm, a["start_m"], a["destination_m"], planner,
+                cache_key=key)
 
 
 def cached_mission(map_path: Path, height_property: str, route: tuple,
-                   planner: PlannerSettings, build: Callable[[], Mission]) -> Mission:
-    """The mission of this map, route and planner: from the cache, else ``build()``."""
+                   planner: PlannerSettings, build: Callable[[], _M], make: Callable[..., _M]
+                   ) -> _M:
+    """The mission of this map, route and planner: from the cache, else ``build()``. A cached
+    one is ``make(frame, city, plan, heightmap, start_m, destination_m, planner,
+    cache_key=key)`` (the :class:`uascma.hifi.mission.Mission` constructor)."""
     if cache_folder() is None:
         return build()
     key = mission_key(map_path, height_property, route, planner)
 
-    def built() -> Mission:
+    def built() -> _M:
         from dataclasses import replace
 
         return replace(build(), cache_key=key)
 
     return load_or_build("mission", key, built, _encode_mission,
                          lambda h, a: _decode_mission(h, a, source=str(map_path),
-                                                      planner=planner, key=key))
+                                                      planner=planner, key=key,
+                                                      make=make))
 
 
 # --- the wind's Dryden state filters ----------------------------------------------------------
@@ -291,7 +308,7 @@ def cached_wind_filters(params: _wind.WindParams, dt_s: float) -> None:
 
 # --- the city planner's fence raster --------------------------------------------------------
 
-def cached_fence(mission: Mission, bbox_m: tuple[float, float, float, float],
+def cached_fence(mission: PlannedMission, bbox_m: tuple[float, float, float, float],
                  build: Callable[[], HeightMap]) -> HeightMap:
     """The inflated-geofence raster of the mission's city planner over ``bbox_m``."""
 
@@ -310,7 +327,7 @@ def cached_fence(mission: Mission, bbox_m: tuple[float, float, float, float],
 _SITE_FLOATS = ("x_m", "y_m", "altitude_m", "radius_m", "risk")
 
 
-def cached_sites(mission: Mission, settings: dict[str, Any],
+def cached_sites(mission: PlannedMission, settings: dict[str, Any],
                  build: Callable[[], list[LandingSite]]) -> list[LandingSite]:
     """The mission's usable landing sites for these ``settings`` (everything else they are
     computed from, as JSON-able values: the site rules, the clearances, the sites file's
@@ -341,7 +358,7 @@ def cached_sites(mission: Mission, settings: dict[str, Any],
     return load_or_build("sites", key, build, encode, decode)
 
 
-def mission_sites(mission: Mission, landing_config, clearance_m: float,
+def mission_sites(mission: PlannedMission, landing_config, clearance_m: float,
                   vertical_clearance_m: float, castagno_path: str | Path | None = None
                   ) -> list[LandingSite]:
     """The mission's usable landing sites (:func:`uascma.hifi.world.landing_sites.usable_sites`

@@ -35,7 +35,7 @@ import numpy as np
 
 from uascma.errors import UascmaError
 from uascma.model.states import END_STATES, STATE_NAMES
-from uascma.policies.build import DEFAULT_POMCP_SIMULATIONS
+from uascma.names import DEFAULT_POMCP_SIMULATIONS
 from uascma.pomdp.pomcp import (
     BeliefUpdateInfo,
     ParticleBelief,

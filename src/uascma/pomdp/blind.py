@@ -1,7 +1,8 @@
 """The blind-policy lower bound: the value of repeating one action forever, whatever is observed.
 
 Each action's vector ``alpha_a = (I - gamma T[a])^-1 R[:, a]`` is the exact value of a real
-policy, so ``max_a alpha_a . b <= V*(b)``.
+policy, so ``max_a alpha_a . b <= V*(b)``. The vectors are
+:func:`uascma.pomdp.value_bounds.blind_vectors`.
 """
 
 from __future__ import annotations
@@ -10,36 +11,12 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import sparse
-from scipy.sparse import linalg as sparse_linalg
 
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.policy import AlphaVectorPolicy
-from uascma.pomdp.qmdp import qmdp_vectors
 from uascma.pomdp.solve_info import SolveInfo
 from uascma.pomdp.tabular import TabularPOMDP
-
-
-def blind_vectors(model: CompiledPOMDP) -> tuple[np.ndarray, float]:
-    """Lower-bounding blind vectors ``(A, S)`` and the largest margin subtracted.
-
-    Each vector is a sparse linear solve; its residual ``r = ||R_a + gamma T_a alpha - alpha||``
-    is turned into the margin ``r / (1 - gamma)`` subtracted from it, so round-off cannot lift
-    the vector above the true blind value.
-    """
-    gamma = model.discount
-    n_s = model.n_states
-    eye = sparse.identity(n_s, format="csc")
-    vectors = np.empty((model.n_actions, n_s))
-    worst = 0.0
-    for a, t in enumerate(model.transitions):
-        rhs = model.rewards[:, a]
-        alpha = np.atleast_1d(sparse_linalg.spsolve(sparse.csc_matrix(eye - gamma * t), rhs))
-        residual = float(np.max(np.abs(rhs + gamma * (t @ alpha) - alpha)))
-        margin = residual / (1.0 - gamma)
-        vectors[a] = alpha - margin
-        worst = max(worst, margin)
-    return vectors, worst
+from uascma.pomdp.value_bounds import blind_vectors, qmdp_vectors
 
 
 @dataclass(frozen=True)

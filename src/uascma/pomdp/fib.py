@@ -14,9 +14,10 @@ from scipy import sparse
 
 from uascma.pomdp.beliefs import CompiledPOMDP
 from uascma.pomdp.policy import AlphaVectorPolicy
-from uascma.pomdp.qmdp import bound_solve_info, qmdp_vectors
+from uascma.pomdp.qmdp import bound_solve_info
 from uascma.pomdp.solve_info import SolveInfo
 from uascma.pomdp.tabular import TabularPOMDP, check_residual
+from uascma.pomdp.value_bounds import qmdp_vectors
 
 #: Models with at most this many ``A * O * S * S`` entries use dense arrays in the sweeps.
 _DENSE_ENTRIES = 2_000_000

@@ -88,7 +88,7 @@ from uascma.report.counterfactuals import (
 )
 from uascma.report.inputs import record_run_inputs, run_inputs
 from uascma.report.results import run_folders
-from uascma.reproduce.pipeline import read_manifest
+from uascma.reproduce.manifest import read_manifest
 
 #: the packaged default variant file
 DEFAULT_VARIANTS = "counterfactuals.toml"

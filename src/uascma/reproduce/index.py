@@ -33,7 +33,7 @@ from uascma.report.campaign import markdown_table_html
 from uascma.report.compare import campaign_summaries, comparison_markdown, comparison_rows
 from uascma.report.model_figures import write_model_figures
 from uascma.report.paper_figures import NOT_COVERED, OSM_NOTICE, PAPER_FIGURES, missing_figures
-from uascma.reproduce.pipeline import read_manifest
+from uascma.reproduce.manifest import read_manifest
 
 
 def write_index(folder: str | Path, *, quick: bool) -> Path:

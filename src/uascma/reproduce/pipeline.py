@@ -33,7 +33,6 @@ into its own folder ``DIR/<name>/`` (listed in ``DIR/configs.json``), which
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -41,8 +40,8 @@ from typing import Any
 
 from uascma.campaign import load_spec, run_campaign
 from uascma.configio import packaged_config_path
-from uascma.errors import ModelFileError, UascmaError
-from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, read_text
+from uascma.errors import UascmaError
+from uascma.io import atomic_write_json, atomic_write_text
 from uascma.model.config import default_config_path, load_model_config, resolve_config_path
 from uascma.model.mdp import load_cma_mdp
 from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
@@ -50,6 +49,7 @@ from uascma.report.campaign import make_report
 from uascma.report.inputs import PUBLISH_TIME_PARTS, record_run_inputs, run_inputs
 from uascma.report.mdp import policy_document, policy_table, sensitivity_figure
 from uascma.report.results import CONFIGS_FILE, run_folders
+from uascma.reproduce.manifest import read_manifest
 
 STEPS = ("mdp", "tmat", "hifi", "case-study", "report")
 #: the campaign specs of each mode (in ``uascma/configs/campaigns``, linked as ``configs/``)
@@ -222,21 +222,3 @@ def solve_mdp_step(folder: Path, config: str | Path | None = None) -> dict[str, 
 
 __all__ = ["SPECS", "STEPS", "campaign_spec_path", "reproduce", "reproduce_configs",
            "solve_mdp_step"]
-
-
-def read_manifest(path: Path) -> dict[str, Any]:
-    """The steps a reproduction finished (``DIR/steps.json``; empty if absent), or one
-    :class:`~uascma.errors.UascmaError` naming the file if it is corrupt."""
-
-    if not path.exists():
-        return {}
-    try:
-        manifest = json.loads(read_text(path, max_bytes=MAX_DOCUMENT_BYTES,
-                                        what="reproduction manifest", error=ModelFileError))
-    except (ValueError, UnicodeDecodeError) as exc:
-        raise UascmaError(f"{path}: corrupt reproduction manifest ({exc}); delete it to redo "
-                          "the steps (the campaigns resume from their stores)") from None
-    if not isinstance(manifest, dict) or not isinstance(manifest.get("steps", {}), dict):
-        raise UascmaError(f"{path}: not a reproduction manifest (expected an object with "
-                          "'steps')")
-    return manifest
