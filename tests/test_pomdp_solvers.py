@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from benchfiles import read_benchmark
+from exact_pomdp import ExactSolverLimitError, ExactValueIteration, prune
 from uascma.errors import ModelFileError
 from uascma.pomdp.beliefs import compile_pomdp, update_belief
 from uascma.pomdp.blind import BlindLowerBound
-from uascma.pomdp.exact import ExactSolverLimitError, ExactValueIteration, prune
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.qmdp import QMDPSolver

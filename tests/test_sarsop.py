@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 from benchfiles import read_benchmark
+from exact_pomdp import ExactValueIteration
 from uascma.errors import UascmaError
 from uascma.pomdp.evaluation import simulate_policy
-from uascma.pomdp.exact import ExactValueIteration
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.sarsop import SARSOPSolver

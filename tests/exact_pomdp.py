@@ -1,4 +1,5 @@
-"""Exact POMDP value iteration with incremental pruning: a test oracle for small models.
+"""Exact POMDP value iteration with incremental pruning: the tests' oracle for small models
+(test_sarsop.py, test_pomdp_solvers.py check the solvers' bounds against it; not shipped).
 
 Each step applies the exact Bellman operator ``H`` to a set of alpha vectors (Cassandra, Littman
 & Zhang 1997, incremental pruning: prune every ``(a, o)`` projection, then each partial cross
@@ -21,11 +22,10 @@ from scipy.optimize import linprog
 
 from uascma.errors import UascmaError
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
-from uascma.pomdp.blind import blind_vectors
 from uascma.pomdp.policy import AlphaVectorPolicy
-from uascma.pomdp.qmdp import qmdp_vectors
 from uascma.pomdp.solve_info import SolveInfo
 from uascma.pomdp.tabular import TabularPOMDP
+from uascma.pomdp.value_bounds import blind_vectors, qmdp_vectors
 
 
 class ExactSolverLimitError(UascmaError):
