@@ -118,7 +118,7 @@ def test_prune_keeps_exactly_the_upper_envelope():
 
 
 def test_two_state_envelope_agrees_with_the_lp_filter():
-    from uascma.pomdp import exact
+    import exact_pomdp as exact
 
     rng = np.random.default_rng(0)
     grid = np.linspace(0.0, 1.0, 2001)
