@@ -58,13 +58,13 @@ def test_solve_file(capsys):
     [
         (["solve", "pomdp"], "either FILE.pomdp or --p-obs"),
         (["solve", "pomdp", "x.pomdp", "--p-obs", "0.9"], "either FILE.pomdp or --p-obs"),
-        (["solve", "pomdp", "--p-obs", "0.4"], "[0.5, 1]"),
+        (["solve", "pomdp", "--p-obs", "0.4"], "(0.5, 1]"),
         (["solve", "pomdp", "--p-obs", "0.9", "--precision", "0"], "--precision"),
         (["solve", "pomdp", "--p-obs", "0.9", "--timeout", "-1"], "--timeout"),
         (["solve", "pomdp", "--p-obs", "0.9", "--solver", "pbvi"], "invalid choice"),
         (["solve", "pomdp", "/nonexistent.pomdp"], "nonexistent"),
         (["export", "pomdp", "--out", "x.pomdp"], "--p-obs"),
-        (["export", "pomdp", "--p-obs", "1.5", "--out", "x.pomdp"], "[0.5, 1]"),
+        (["export", "pomdp", "--p-obs", "1.5", "--out", "x.pomdp"], "(0.5, 1]"),
     ],
 )
 def test_bad_arguments(cli_error, args, fragment):

@@ -38,6 +38,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from uascma.errors import ConfigError
+from uascma.validate import P_OBS_HIGH, P_OBS_LOW
 
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
 
@@ -130,6 +131,11 @@ class Num(Field):
 def Prob(doc: str = "", **kw: Any) -> Num:
     """A probability: a finite number in [0, 1]."""
     return Num(doc=doc, unit="-", ge=0.0, le=1.0, **kw)
+
+
+def PObs(doc: str = "", **kw: Any) -> Num:
+    """An observation accuracy ``P_o``: in :data:`uascma.validate.P_OBS_RANGE`, ``(0.5, 1]``."""
+    return Num(doc=doc, unit="-", gt=P_OBS_LOW, le=P_OBS_HIGH, **kw)
 
 
 @dataclass(frozen=True)

@@ -6,6 +6,9 @@ and the dotted key). Here, each raising one error whose message names the culpri
 
 * :func:`arg_float` / :func:`arg_int`: a finite number in its domain on the command line, as
   an ``argparse`` ``type=`` (a bad value is a usage error naming the option).
+* :func:`check_p_obs` / :func:`arg_p_obs`: the observation accuracy ``P_o``, in
+  :data:`P_OBS_RANGE` wherever it is given (the command line, campaign specs and flight configs
+  through :func:`uascma.schema.PObs`, the simulators, the POMDP builder), with one message.
 * :func:`check_size`: a count about to be allocated (runs, steps, states x actions x states,
   lattice or raster cells) fits the memory budget, before anything is allocated; the
   :class:`SizeLimitError` says how big the request was and what the limit is.
@@ -107,6 +110,66 @@ def arg_float_list(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False
         return values
     parse.__name__ = "list"
     return parse
+
+
+# --- the observation accuracy P_o -----------------------------------------------------------
+
+#: The observation accuracy ``P_o`` is in ``(P_OBS_LOW, P_OBS_HIGH]``. Each noisy reading of the
+#: CMA POMDP (RM, and the motor margin of a spalled or healthy motor) is right with probability
+#: ``P_o``: at 1 the readings are exact; at 0.5 a reading is a coin flip that carries no
+#: information (a belief ignores it, and a policy that takes it for the state acts on noise);
+#: below 0.5 a reading is more often wrong than right, the same information as the opposite
+#: reading at ``1 - P_o``, so not an accuracy. The paper sweeps 1 down to 0.6.
+P_OBS_LOW = 0.5
+P_OBS_HIGH = 1.0
+#: The range as messages and help print it.
+P_OBS_RANGE = "(0.5, 1]"
+
+
+def p_obs_valid(p_obs: Any) -> bool:
+    """Whether ``p_obs`` is a real number in :data:`P_OBS_RANGE` (never for a bool or NaN)."""
+    return (isinstance(p_obs, int | float) and not isinstance(p_obs, bool)
+            and P_OBS_LOW < p_obs <= P_OBS_HIGH)
+
+
+def p_obs_message(shown: str) -> str:
+    """The one message of an observation accuracy outside the range; ``shown`` is how the value
+    was given (``"--p-obs 0.4"``, ``"P_o = 0.4"``)."""
+    return (f"{shown} is outside {P_OBS_RANGE}, the range of the observation accuracy P_o "
+            "(at 0.5 a reading is pure noise)")
+
+
+def check_p_obs(p_obs: Any, what: str = "P_o =", *,
+                error: type[Exception] = UascmaError) -> float:
+    """``p_obs`` as a float if it is in :data:`P_OBS_RANGE`, else ``error`` (a
+    :class:`~uascma.errors.UascmaError` unless told) with :func:`p_obs_message` of
+    ``f"{what} {p_obs}"``."""
+    if not p_obs_valid(p_obs):
+        raise error(p_obs_message(f"{what} {p_obs}"))
+    return float(p_obs)
+
+
+def arg_p_obs(text: str) -> float:
+    """An ``argparse`` ``type=`` for one observation accuracy (:func:`check_p_obs`)."""
+    v = arg_float()(text)
+    if not p_obs_valid(v):
+        raise argparse.ArgumentTypeError(p_obs_message(text))
+    return v
+
+
+arg_p_obs.__name__ = "number"
+
+
+def arg_p_obs_list(text: str) -> list[float]:
+    """An ``argparse`` ``type=`` for a comma-separated list of observation accuracies."""
+    values = arg_float_list()(text)
+    for v in values:
+        if not p_obs_valid(v):
+            raise argparse.ArgumentTypeError(p_obs_message(f"{v:g}"))
+    return values
+
+
+arg_p_obs_list.__name__ = "list"
 
 
 # --- sizes -----------------------------------------------------------------------------------

@@ -202,7 +202,7 @@ def test_fly_with_faults_arguments_are_checked():
                     ({"spall_time_s": 10.0, "random_faults": True}, "not both"),
                     ({"battery_fade": "half"}, "none, power"),
                     ({"battery_fade": "power", "battery": "M"}, "not both"),
-                    ({"p_obs": 1.5}, r"\[0, 1\]")):
+                    ({"p_obs": 1.5}, r"outside \(0\.5, 1\]")):
         with pytest.raises(UascmaError, match=msg):
             fly_with_faults(**kw)
 

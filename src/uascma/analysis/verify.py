@@ -66,6 +66,7 @@ from uascma.policies import (
 from uascma.policies.constrained import solve_constrained
 from uascma.pomdp import markov, storm
 from uascma.pomdp.tabular import TabularMDP
+from uascma.validate import check_p_obs
 
 #: The outcome states of a verification chain, after the (state, memory) pairs.
 OUTCOMES: tuple[str, ...] = ("C_original", "C_landing", "T", "FL", "E")
@@ -355,8 +356,8 @@ def verify_policy(name: str, *, battery: str = "G", p_obs: float | None = None,
         raise UascmaError(f"battery health must be one of G, M, P, not {battery!r}")
     if name == "obs-mdp" and p_obs is None:
         raise UascmaError("obs-mdp acts on the observations: give the observation accuracy P_o")
-    if p_obs is not None and not 0.5 <= p_obs <= 1.0:
-        raise UascmaError(f"P_o = {p_obs} is outside [0.5, 1]")
+    if p_obs is not None:
+        check_p_obs(p_obs)
     config = load_model_config() if config is None else config
     settings = PolicySettings() if max_failure is None else PolicySettings(max_failure=max_failure)
     if policy is None:

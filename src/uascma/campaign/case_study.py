@@ -47,7 +47,7 @@ SCHEMA = schema.Table(fields={
     "campaign": schema.Str(doc="campaign spec whose scenario stream the case is drawn from "
                                "(a packaged name under configs/ or a file)", nonempty=True),
     "policy": schema.Str(doc="the policy in the loop", choices=POLICY_NAMES),
-    "p_obs": schema.Num(doc="observation accuracy P_o", unit="-", gt=0.5, le=1.0),
+    "p_obs": schema.PObs(doc="observation accuracy P_o"),
     "battery": schema.Str(doc="battery health", choices=BATTERIES),
     "spall": schema.Bool(doc="a spall happens (P(spall) = 1; its onset and rotor drawn)"),
     "low_voltage": schema.Bool(doc="the campaign's sudden low-voltage event may happen"),

@@ -322,7 +322,7 @@ SCHEMA = schema.Table(fields={
                             unique=True, item=schema.Str(choices=POLICY_NAMES)),
     "p_obs": schema.List(doc="observation accuracies P_o of the grid", min_len=1,
                          max_len=MAX_P_OBS_VALUES, unique=True,
-                         item=schema.Num(unit="-", gt=0.5, le=1.0)),
+                         item=schema.PObs()),
     "batteries": schema.List(doc="battery healths of the grid", min_len=1,
                              max_len=len(BATTERIES), unique=True,
                              item=schema.Str(choices=BATTERIES)),

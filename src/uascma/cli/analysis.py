@@ -13,17 +13,12 @@ import sys
 from pathlib import Path
 
 from uascma.cli.common import CLIError, add_config_arg, print_json, refuse_options
-from uascma.validate import arg_float, arg_int, out_file
+from uascma.validate import P_OBS_RANGE, arg_float, arg_int, arg_p_obs, out_file
 
 BATTERY_HEALTHS = ("G", "M", "P")
 
 #: the paper's observabilities the trade-off figure shows the observation-based policies at
 FIGURE_P_OBS = (1.0, 0.9, 0.8, 0.6)
-
-
-def _check_p_obs(p_obs: float | None) -> None:
-    if p_obs is not None and not 0.5 <= p_obs <= 1.0:
-        raise CLIError(f"--p-obs {p_obs}: the observation accuracy must be in [0.5, 1]")
 
 
 def _check_max_failure(value: float | None, flag: str = "--max-failure") -> None:
@@ -37,7 +32,6 @@ def _cmd_verify(args: argparse.Namespace) -> int:
     from uascma.analysis.verify import storm_verification, verify_policy
     from uascma.model.config import load_model_config
 
-    _check_p_obs(args.p_obs)
     _check_max_failure(args.max_failure)
     if args.policy != "obs-mdp":
         refuse_options(args, ("--p-obs",), f"only obs-mdp observes, not {args.policy}")
@@ -101,8 +95,8 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
                         help=f"one of {', '.join(VERIFIABLE_POLICIES)}")
     verify.add_argument("--battery", choices=BATTERY_HEALTHS, default="G",
                         help="battery health of the initial state (default G)")
-    verify.add_argument("--p-obs", type=arg_float(), metavar="P", default=None,
-                        help="observation accuracy (obs-mdp only)")
+    verify.add_argument("--p-obs", type=arg_p_obs, metavar="P", default=None,
+                        help=f"observation accuracy in {P_OBS_RANGE} (obs-mdp only)")
     verify.add_argument("--steps", type=arg_int(1, 10**12), metavar="K", default=None,
                         help="also within K decisions (the tmat step limit; the text output "
                              "shows 100 by default); with --json, print the K-step numbers")
@@ -326,7 +320,6 @@ def _cmd_calibrate(args: argparse.Namespace) -> int:
         raise CLIError(f"--prior-strength {args.prior_strength}: must be > 0")
     if args.out.suffix.lower() != ".toml":
         raise CLIError(f"--out {args.out}: the calibrated model is a .toml config")
-    _check_p_obs(args.p_obs)
     config = load_model_config(args.config)
     with open_existing(args.dir) as store:
         counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS), policy=args.policy,
@@ -371,8 +364,8 @@ def add_calibrate(sub: argparse._SubParsersAction) -> None:
     cal.add_argument("--policy", default=None, metavar="NAME", help="only runs of this policy")
     cal.add_argument("--battery", choices=BATTERY_HEALTHS, default=None,
                      help="only runs with this battery health")
-    cal.add_argument("--p-obs", type=arg_float(), default=None, metavar="P",
-                     help="only runs at this observation accuracy")
+    cal.add_argument("--p-obs", type=arg_p_obs, default=None, metavar="P",
+                     help=f"only runs at this observation accuracy (in {P_OBS_RANGE})")
     cal.add_argument("--json", action="store_true", help="print the mismatch report as JSON")
     add_config_arg(cal)
     cal.set_defaults(handler=_cmd_calibrate)

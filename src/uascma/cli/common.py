@@ -13,8 +13,10 @@ from pathlib import Path
 from uascma.errors import UascmaError
 from uascma.names import DEFAULT_SARSOP_PRECISION, DEFAULT_SARSOP_TIMEOUT_S
 from uascma.validate import (
+    P_OBS_RANGE,
     arg_float,
     arg_int,
+    arg_p_obs,
 )
 
 EXIT_USAGE = 2
@@ -486,8 +488,8 @@ def cluster_from_args(args: argparse.Namespace):
 
 def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
     """Add ``--p-obs`` and ``--battery``, which select one CMA POMDP."""
-    parser.add_argument("--p-obs", metavar="P", type=arg_float(), required=required,
-                        help="build the CMA POMDP with observation accuracy P in [0.5, 1]")
+    parser.add_argument("--p-obs", metavar="P", type=arg_p_obs, required=required,
+                        help=f"build the CMA POMDP with observation accuracy P in {P_OBS_RANGE}")
     parser.add_argument("--battery", choices=("G", "M", "P", "unknown"), default="G",
                         help="battery health of the CMA POMDP's initial belief (default G)")
     add_config_arg(parser)
@@ -498,8 +500,6 @@ def cma_pomdp_from_args(args: argparse.Namespace):
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
 
-    if not 0.5 <= args.p_obs <= 1.0:
-        raise CLIError(f"--p-obs {args.p_obs}: the observation accuracy must be in [0.5, 1]")
     return build_cma_pomdp(load_model_config(args.config), p_obs=args.p_obs,
                            battery=args.battery)
 

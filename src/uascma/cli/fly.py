@@ -22,7 +22,7 @@ from uascma.cli.common import (  # print_json: strict JSON (no NaN), lists kept 
     write_flight_figures,
 )
 from uascma.names import GNC_PROFILE_NAMES, OBSERVATION_MODES
-from uascma.validate import arg_float, arg_int, out_dir
+from uascma.validate import P_OBS_RANGE, arg_float, arg_int, check_p_obs, out_dir
 
 
 def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -45,12 +45,12 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # NaN: refused later
-                     help="observation accuracy P_o of the logged MDP observations")
+    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # checked by the command
+                     help=f"observation accuracy P_o of the logged MDP observations, in "
+                          f"{P_OBS_RANGE}")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
-                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive); "
-                          "--p-obs in (0.5, 1]")
+                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive)")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--profile", metavar="NAME", default=None,
@@ -204,10 +204,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     announce_compilation("fly")
     if args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
-    p_obs = 1.0 if args.p_obs is None else args.p_obs
-    if not 0.5 < p_obs <= 1.0:
-        raise UascmaError(f"--p-obs {p_obs}: with --policy the observation accuracy must be in "
-                          "(0.5, 1]")
+    p_obs = 1.0 if args.p_obs is None else check_p_obs(args.p_obs, "--p-obs")
     cfg = args.hifi_config if args.profile is not None else load_config(args.config)
     if args.battery_fade is not None:
         if args.battery_fade not in FADE_CHOICES:

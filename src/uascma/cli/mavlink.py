@@ -12,7 +12,7 @@ import argparse
 import signal
 from pathlib import Path
 
-from uascma.validate import arg_float, arg_int, out_file
+from uascma.validate import P_OBS_RANGE, arg_float, arg_int, arg_p_obs, check_p_obs, out_file
 
 _VEHICLE_TYPES = ("QUADROTOR", "HEXAROTOR", "OCTOROTOR")
 
@@ -21,9 +21,9 @@ def _add_cma_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--policy", metavar="NAME", default="map-mdp",
                    help="the CMA policy: true-mdp, obs-mdp, map-mdp, pomdp, qmdp, noop, "
                         "constrained-mdp (default map-mdp)")
-    p.add_argument("--p-obs", metavar="P", type=arg_float(0.5, 1.0, lo_open=True), default=1.0,
-                   help="observation accuracy P_o the policy and the belief assume, in (0.5, 1] "
-                        "(default 1)")
+    p.add_argument("--p-obs", metavar="P", type=arg_p_obs, default=1.0,
+                   help=f"observation accuracy P_o the policy and the belief assume, in "
+                        f"{P_OBS_RANGE} (default 1)")
     p.add_argument("--battery", choices=("G", "M", "P"), default="G",
                    help="the battery's health (BH of the CMA state; default G)")
     p.add_argument("--vehicle-system", metavar="N", type=arg_int(1, 255), default=1,
@@ -241,7 +241,6 @@ def cmd_fly_mavlink(args: argparse.Namespace) -> int:
         write_flight_figures,
     )
     from uascma.cma.executive import prepare_cma_flight, summary_document
-    from uascma.errors import UascmaError
     from uascma.hifi.config import load_config
     from uascma.jitcache import announce_compilation
     from uascma.mavlink.vehicle import fly_vehicle
@@ -252,10 +251,7 @@ def cmd_fly_mavlink(args: argparse.Namespace) -> int:
     refuse_options(args, ("--policy", "--observation-model"),
                    "with --mavlink the decisions come from the bridge on the link")
     announce_compilation("fly")
-    p_obs = 1.0 if args.p_obs is None else args.p_obs
-    if not 0.5 < p_obs <= 1.0:
-        raise UascmaError(f"--p-obs {p_obs}: with --mavlink the observation accuracy must be in "
-                          "(0.5, 1]")
+    p_obs = 1.0 if args.p_obs is None else check_p_obs(args.p_obs, "--p-obs")
     cfg = load_config(args.config)
     health = cfg.with_overrides(battery=args.battery).battery_health
     pomdp = build_cma_pomdp(load_model_config(), p_obs=p_obs, battery=health)

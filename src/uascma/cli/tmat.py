@@ -21,9 +21,10 @@ from uascma.cli.common import (
 )
 from uascma.errors import UascmaError
 from uascma.validate import (
-    arg_float,
-    arg_float_list,
+    P_OBS_RANGE,
     arg_int,
+    arg_p_obs,
+    arg_p_obs_list,
     out_dir,
 )
 
@@ -87,7 +88,7 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
     from uascma.tmat.cell import BATTERIES, PAPER_P_OBS, validate_cell_arguments
 
     policies = args.policies.split(",") if args.policies else SWEEP_POLICIES
-    p_obs = args.p_obs or PAPER_P_OBS  # a list of floats in (0.5, 1] (arg_float_list)
+    p_obs = args.p_obs or PAPER_P_OBS  # a list of floats in (0.5, 1] (arg_p_obs_list)
     batteries = args.battery.split(",") if args.battery else BATTERIES
     try:
         for battery in batteries:  # the cells' order: batteries, then P_o, then policies
@@ -150,8 +151,8 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
     run = tsub.add_parser("run", help="simulate one policy at one P_o and battery health")
     run.add_argument("--policy", required=True, metavar="NAME",
                      help=f"one of {', '.join(POLICY_NAMES)}")
-    run.add_argument("--p-obs", type=arg_float(), required=True, metavar="P",
-                     help="observation accuracy in (0.5, 1]")
+    run.add_argument("--p-obs", type=arg_p_obs, required=True, metavar="P",
+                     help=f"observation accuracy in {P_OBS_RANGE}")
     run.add_argument("--battery", default="G", metavar="G|M|P|unknown",
                      help="battery health (unknown: drawn from the config's prior, which is "
                           "also the policies' initial belief; default %(default)s)")
@@ -176,8 +177,8 @@ def add_tmat(sub: argparse._SubParsersAction) -> None:
     _add_run_counts(sweep, per="cell")
     sweep.add_argument("--policies", metavar="A,B",
                        help="comma-separated subset of policies (default: all but pomcp)")
-    sweep.add_argument("--p-obs", metavar="P,Q", type=arg_float_list(0.5, 1.0, lo_open=True),
-                       help="comma-separated P_o values "
+    sweep.add_argument("--p-obs", metavar="P,Q", type=arg_p_obs_list,
+                       help=f"comma-separated P_o values in {P_OBS_RANGE} "
                                                        "(default 1.0,0.9,0.8,0.7,0.6)")
     sweep.add_argument("--battery", metavar="G,M,P",
                        help="comma-separated battery healths (default G,M,P)")

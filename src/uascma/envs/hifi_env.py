@@ -60,6 +60,7 @@ from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import OBSERVATION_NAMES, build_cma_pomdp
 from uascma.model.states import ACTION_INDEX, ACTIONS, FEATURES, STATE_INDEX, STATE_NAMES
 from uascma.policies.build import default_cache_dir
+from uascma.validate import check_p_obs
 
 if TYPE_CHECKING:
     from uascma.hifi.config import HifiConfig
@@ -86,7 +87,7 @@ class CMAHighFidelityEnv(gym.Env):
     """The high-fidelity flight with the CMA's decision each second (see the module docstring).
 
     Args:
-        p_obs: observation accuracy in (0.5, 1].
+        p_obs: observation accuracy in (0.5, 1] (:data:`uascma.validate.P_OBS_RANGE`).
         battery: battery health ``G``, ``M`` or ``P`` (the hifi config's fades).
         battery_fade: ``none | power | capacity | both`` instead of ``battery``.
         random_faults: draw a spall per flight from the fault config (default: True unless
@@ -119,8 +120,7 @@ class CMAHighFidelityEnv(gym.Env):
                  landing_config: str | Path | LandingConfig | None = None,
                  model_config: ModelConfig | None = None,
                  render_mode: str | None = None):
-        if not 0.5 < p_obs <= 1.0:
-            raise ValueError(f"p_obs = {p_obs} is outside (0.5, 1]")
+        check_p_obs(p_obs, "p_obs =", error=ValueError)
         if max_steps <= 0:
             raise ValueError(f"max_steps must be > 0, got {max_steps}")
         if render_mode not in (None, "ansi"):

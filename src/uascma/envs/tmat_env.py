@@ -31,6 +31,7 @@ from gymnasium import spaces
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import OBSERVATION_NAMES, build_cma_pomdp
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, STATE_INDEX, STATE_NAMES
+from uascma.validate import check_p_obs
 
 _ENDS = frozenset(STATE_INDEX[n] for n in ("C", "T", "FL", "E"))
 _FS_INDEX = {fs: i for i, fs in enumerate(FEATURES["FS"])}
@@ -56,7 +57,7 @@ class CMATransitionMatrixEnv(gym.Env):
     """The CMA POMDP of the paper as an environment (see the module docstring).
 
     Args:
-        p_obs: observation accuracy in (0.5, 1].
+        p_obs: observation accuracy in (0.5, 1] (:data:`uascma.validate.P_OBS_RANGE`).
         battery: ``G``, ``M``, ``P`` (the run's battery health) or ``unknown`` (drawn from the
             config's prior at each reset).
         max_steps: decisions before truncation (the paper's simulations use 100).
@@ -70,8 +71,7 @@ class CMATransitionMatrixEnv(gym.Env):
     def __init__(self, p_obs: float = 0.8, battery: str = "G", max_steps: int = 100,
                  observe_state: bool = False, dict_observation: bool = False,
                  config: ModelConfig | None = None, render_mode: str | None = None):
-        if not 0.5 < p_obs <= 1.0:
-            raise ValueError(f"p_obs = {p_obs} is outside (0.5, 1]")
+        check_p_obs(p_obs, "p_obs =", error=ValueError)
         if max_steps <= 0:
             raise ValueError(f"max_steps must be > 0, got {max_steps}")
         if render_mode not in (None, "ansi"):

@@ -32,6 +32,7 @@ from uascma.hifi.vehicle.flight import FlightSim
 from uascma.hifi.vehicle.trajectory import time_parametrize
 from uascma.hifi.vehicle.wind import generate_wind
 from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
+from uascma.validate import check_p_obs
 
 
 @dataclass(frozen=True)
@@ -177,8 +178,8 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
         raise UascmaError("give either --spall-time or --random-faults, not both")
     if spall_rotor is not None and spall_time_s is None:
         raise UascmaError("--spall-rotor needs --spall-time")
-    if p_obs is not None and not 0.0 <= p_obs <= 1.0:
-        raise UascmaError(f"--p-obs {p_obs}: the observation accuracy must be in [0, 1]")
+    if p_obs is not None:
+        check_p_obs(p_obs, "--p-obs")
     if observation is not None and observation not in OBSERVATION_MODES:
         raise UascmaError(f"--observation must be one of {', '.join(OBSERVATION_MODES)}, not "
                           f"{observation!r}")

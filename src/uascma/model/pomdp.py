@@ -46,6 +46,7 @@ from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.states import END_STATES, FEATURES, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.tabular import TabularPOMDP, check_pomdp
+from uascma.validate import check_p_obs
 
 MOTOR_OBS: tuple[str, ...] = ("MM0", "MM1", "JF")
 
@@ -67,12 +68,12 @@ def observation_matrix(p_obs: float, terminal_observation: str | np.ndarray =
     """``P(o | s')`` as a dense ``(112, 18)`` array for observation accuracy ``p_obs``.
 
     Args:
-        p_obs: probability of observing RM, and the motor margin in SF/NF, correctly, in [0, 1].
+        p_obs: probability of observing RM, and the motor margin in SF/NF, correctly, in
+            ``(0.5, 1]`` (:data:`uascma.validate.P_OBS_RANGE`).
         terminal_observation: what C, T, FL and E emit: ``"uniform"`` (the default), one
             observation name, or a length-18 distribution.
     """
-    if not 0.0 <= p_obs <= 1.0:
-        raise UascmaError(f"observation accuracy P_o = {p_obs} is outside [0, 1]")
+    check_p_obs(p_obs)
     obs = np.zeros((len(STATE_NAMES), len(OBSERVATION_NAMES)))
     flip = {"RM0": "RM1", "RM1": "RM0", "MM0": "MM1", "MM1": "MM0"}
     for s, name in enumerate(STATE_NAMES[: -len(END_STATES)]):
@@ -122,7 +123,8 @@ def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery:
 
     Args:
         config: the model config; the paper's when ``None``.
-        p_obs: observation accuracy ``P_o`` in [0, 1] (the paper sweeps 1.0 down to 0.6).
+        p_obs: observation accuracy ``P_o`` in ``(0.5, 1]`` (:data:`uascma.validate.P_OBS_RANGE`;
+            the paper sweeps 1.0 down to 0.6); checked also with ``observation_model``.
         battery: ``G``, ``M``, ``P`` (known battery health) or ``unknown`` (the config's prior).
         terminal_observation: what C, T, FL and E emit (see the module docstring).
         check: run :func:`~uascma.pomdp.tabular.check_pomdp` and raise on any problem.
@@ -132,6 +134,7 @@ def build_cma_pomdp(config: ModelConfig | None = None, *, p_obs: float, battery:
     """
     from scipy import sparse  # here, not at module top: a flight's abstraction imports this module
 
+    check_p_obs(p_obs)
     config = load_model_config() if config is None else config
     mdp = build_cma_mdp(config, check=check)
     obs = sparse.csr_array(observation_matrix(p_obs, terminal_observation)

@@ -22,7 +22,7 @@ from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
 from uascma.tmat.simulator import RunRecords, TransitionMatrixSimulator
-from uascma.validate import check_size
+from uascma.validate import check_p_obs, check_size
 
 PAPER_P_OBS: tuple[float, ...] = (1.0, 0.9, 0.8, 0.7, 0.6)
 BATTERIES: tuple[str, ...] = ("G", "M", "P")
@@ -34,8 +34,7 @@ def validate_cell_arguments(policy: str, p_obs: float, battery: str, runs: int, 
     the battery health may also be ``unknown``, the config's prior, as for ``tmat run``)."""
     if policy not in POLICY_NAMES:
         raise UascmaError(f"unknown policy {policy!r} (expected one of {', '.join(POLICY_NAMES)})")
-    if not 0.5 < p_obs <= 1.0:
-        raise UascmaError(f"P_o = {p_obs} is outside (0.5, 1]")
+    check_p_obs(p_obs)
     allowed = (*BATTERIES, "unknown") if allow_unknown else BATTERIES
     if battery not in allowed:
         raise UascmaError(f"battery health must be one of {', '.join(allowed)}, not {battery!r}")

@@ -219,7 +219,7 @@ SCHEMA = schema.Table(fields={
     }),
     "abstraction": schema.Table(fields={
         "rate_hz": _n("rate of the MDP abstraction (the decision epoch)", "Hz", 0.01, 10.0),
-        "p_obs": _p("observation accuracy P_o of the logged observations"),
+        "p_obs": schema.PObs(doc="observation accuracy P_o of the logged observations"),
         "observation": schema.Str(doc="what the CMA observes: synthetic (the paper's flips at "
                                   "P_o) or estimated (the flight's estimators, [sensors])",
                                   choices=OBSERVATION_MODES),
