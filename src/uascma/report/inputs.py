@@ -36,11 +36,11 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 #: (it caps NumPy's CPU dispatch), the numerics and the kernels compiled from the simulator, the
 #: config readers and their schema, the defaults of ``names``, the environment variables read,
 #: the readers and writers of every file, the checks of numbers and sizes, the comparison table
-#: of the page and the reproduction's steps.
+#: of the page and the reproduction's steps (with the manifest of those finished).
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
                                  "schema.py", "validate.py", "report/compare.py",
-                                 "reproduce/pipeline.py")
+                                 "reproduce/pipeline.py", "reproduce/manifest.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
 OBSERVATION_MODULE = "model/observations.py"
