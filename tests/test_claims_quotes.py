@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from benchfiles import missing_reason
 from uascma.claims.ledger import ORDER
 from uascma.claims.quotes import (
     PAPER_LINES,
@@ -68,8 +69,7 @@ def test_quotes_are_sentences_at_a_line_of_the_paper():
 def paper_lines(shared_dir: Path) -> list[str]:
     path = shared_dir / PAPER
     if not path.is_file():
-        pytest.skip(f"{path}: not there (the paper is kept outside the repository, in the "
-                    "shared folder)")
+        pytest.skip(missing_reason(PAPER, "the paper is kept outside the repository"))
     data = path.read_bytes()
     assert hashlib.sha256(data).hexdigest() == PAPER_SHA256, (
         f"{path} is not the version the quotes' line numbers refer to")

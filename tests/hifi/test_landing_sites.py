@@ -27,7 +27,7 @@ from uascma.hifi.world.landing_sites import (
     usable_sites,
 )
 
-# sha256 of the upstream file, from /work/shared/data/manhattan/SOURCE.md
+# sha256 of the upstream file, from data/manhattan/SOURCE.md of the shared folder (benchfiles)
 UPSTREAM_SHA256 = "2a46788b1821a4beb0025a5ed8c4800cbd21b91947b2fba4ce017c06e6b43ddc"
 HEADER = ",".join(CASTAGNO_COLUMNS)
 
