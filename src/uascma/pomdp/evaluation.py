@@ -1,4 +1,12 @@
-"""Monte Carlo evaluation of an alpha-vector policy on a tabular POMDP (batched episodes)."""
+"""Monte Carlo evaluation of an alpha-vector policy on a tabular POMDP (batched episodes).
+
+:func:`simulate_policy` flies ``n`` episodes of a policy from the model's ``b0`` with a Bayes
+belief and returns the mean discounted return and its standard error: a check of a solver's
+claims that needs no second solver (a SARSOP policy's simulated value lies within its bounds up
+to the standard error, as ``tests/test_sarsop.py`` checks on Tiger and random models). It is for
+small models given as a :class:`~uascma.pomdp.tabular.TabularPOMDP` (dense arrays); the CMA's
+own policies are simulated by the transition-matrix simulator (:mod:`uascma.tmat`).
+"""
 
 from __future__ import annotations
 

@@ -1,4 +1,16 @@
-"""Small POMDPs built in code: the classic Tiger problem and random tiny models for tests."""
+"""Small POMDPs built in code, for examples, benchmarks and tests of the solvers.
+
+- :func:`tiger_pomdp`: the classic Tiger problem, with its listening accuracy and discount as
+  arguments. At the defaults it is the model of ``examples/tiger.pomdp`` (the same file as
+  ``tests/data/tiger.pomdp``, written for this project from the 1998 paper's definition;
+  ``tests/test_toy_models.py`` checks that the two are equal, array for array), so code can
+  have Tiger without a file; the POMCP docs' example and the SARSOP and POMCP benchmarks use it.
+- :func:`random_pomdp`: a random tiny model from a seeded generator (sparse Dirichlet rows), on
+  which the tests compare the solvers' bounds with exact value iteration and the benchmarks time
+  the solvers.
+
+Nothing here knows of drones, like the rest of :mod:`uascma.pomdp`.
+"""
 
 from __future__ import annotations
 
