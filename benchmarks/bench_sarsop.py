@@ -1,6 +1,6 @@
 """SARSOP speed against the C++ APPL ``pomdpsol`` reference figures measured on this machine.
 
-Two measurements, as the issue asks:
+Two measurements, each with its target:
 
 - time to reach the C++ solver's final gap on Tiger, 4x3.95 and RockSample_4_4 (target: at
   most 2x the C++ time);

@@ -2,13 +2,11 @@
 
 import os
 import signal
-import sqlite3
 import subprocess
-import sys
-import time
 
 import pytest
 
+from child_progress import CLI, start_child
 from uascma.campaign import ResultStore, load_spec, parse_spec, run_campaign
 from uascma.campaign import runner as runner_module
 from uascma.errors import ConfigError, UascmaError
@@ -87,24 +85,16 @@ def test_killed_campaign_resumes_without_loss_or_duplicates(tmp_path):
     reference = table(reference_dir)
 
     folder = tmp_path / "killed"
-    cmd = [sys.executable, "-m", "uascma.cli", "campaign", "run", str(spec_path), "--out",
-           str(folder), "--workers", "2"]
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True)
-    db = folder / ResultStore.FILE
-    stored = 0
-    for _ in range(600):  # wait until some, not all, tasks are stored
-        time.sleep(0.05)
-        if db.exists():
-            try:
-                with sqlite3.connect(db) as con:
-                    stored = con.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
-            except sqlite3.OperationalError:
-                continue
-            if stored >= 300:
-                break
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    child = start_child(CLI, ["campaign", "run", str(spec_path), "--out", str(folder),
+                              "--workers", "2"],
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                        start_new_session=True)
+    try:
+        child.wait_for_stored(3)  # some, not all, of the 180 tasks (100 runs each)
+    finally:
+        os.killpg(child.proc.pid, signal.SIGKILL)
+        child.proc.wait()
+        child.close()
     partial = len(table(folder))
     assert 0 < partial < len(reference), "the campaign was not killed mid-run"
     run_campaign(load_spec(spec_path), folder, workers=2)

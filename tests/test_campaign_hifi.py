@@ -273,10 +273,9 @@ def test_killed_hifi_campaign_resumes_with_every_flight_and_transition_once(
     transitions are exactly those of an uninterrupted campaign."""
     import os
     import signal
-    import sqlite3
     import subprocess
-    import sys
-    import time
+
+    from child_progress import CLI, start_child
 
     spec = tomllib.loads(SPEC)
     spec_path.write_text(SPEC.replace(f"policies = {json.dumps(spec['policies'])}",
@@ -286,22 +285,16 @@ def test_killed_hifi_campaign_resumes_with_every_flight_and_transition_once(
     reference = table(tmp_path / "reference")
     folder = tmp_path / "killed"
     env = dict(os.environ, UASCMA_CACHE_DIR=str(uascma_cache))
-    proc = subprocess.Popen([sys.executable, "-m", "uascma.cli", "campaign", "run",
-                             str(spec_path), "--out", str(folder), "--workers", "2"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                            start_new_session=True, env=env)
-    db = folder / ResultStore.FILE
-    for _ in range(1200):  # until some, not all, flights are stored
-        time.sleep(0.05)
-        if db.exists():
-            try:
-                with sqlite3.connect(db) as con:
-                    if con.execute("SELECT COUNT(*) FROM runs").fetchone()[0] >= 2:
-                        break
-            except sqlite3.OperationalError:
-                continue
-    os.killpg(proc.pid, signal.SIGKILL)
-    proc.wait()
+    child = start_child(CLI, ["campaign", "run", str(spec_path), "--out", str(folder),
+                              "--workers", "2"],
+                        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                        start_new_session=True, env=env)
+    try:
+        child.wait_for_stored(2)  # some, not all, of the 8 flights (one a task) stored
+    finally:
+        os.killpg(child.proc.pid, signal.SIGKILL)
+        child.proc.wait()
+        child.close()
     partial = table(folder)
     assert 0 < len(partial[0]) < len(reference[0]), "the campaign was not killed mid-run"
     run_campaign(load_spec(spec_path), folder, workers=2)

@@ -9,8 +9,6 @@ import os
 import signal
 import sqlite3
 import subprocess
-import sys
-import time
 import tomllib
 from pathlib import Path
 
@@ -18,6 +16,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
+from child_progress import start_child
 from uascma.campaign import load_spec, run_campaign
 from uascma.configio import packaged_config_path
 from uascma.errors import ConfigError, UascmaError
@@ -282,20 +281,22 @@ def test_a_killed_run_resumes_without_losing_or_duplicating_runs(base, tmp_path)
     variants = tmp_path / "v.toml"
     variants.write_text(f"[[variant]]\n{HEAD}tmat_spec.master_seed = 11\n"
                         "tmat_spec.tmat.runs_per_task = 2\n")
-    code = ("import sys; from uascma.reproduce.counterfactuals import run_counterfactuals; "
-            "run_counterfactuals(sys.argv[1], sys.argv[2])")
-    proc = subprocess.Popen([sys.executable, "-c", code, str(run), str(variants)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    code = ("from uascma.reproduce.counterfactuals import run_counterfactuals\n"
+            "run_counterfactuals(sys.argv[1], sys.argv[2])\n")
+    child = start_child(code, [str(run), str(variants)], stdout=subprocess.PIPE,
+                        stderr=subprocess.PIPE, text=True,
+                        env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    proc = child.proc
     store = run / "counterfactuals" / "v" / "tmat" / "results.sqlite"
-    deadline = time.monotonic() + 300  # only against hanging forever
-    while time.monotonic() < deadline and proc.poll() is None:
-        if store.exists() and _rows(store.parent)[0] > 0:
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
-    proc.send_signal(signal.SIGTERM)
-    proc.communicate(timeout=300)
+    try:
+        child.wait_for_stored(1)  # the variant's first task (its only campaign) is stored
+        proc.send_signal(signal.SIGTERM)
+        proc.communicate(timeout=300)  # only against hanging forever
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.communicate()
+        child.close()
     assert proc.returncode != 0
     n, _, _ = _rows(store.parent)
     assert 0 < n < 6 * 40

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import pytest
 
+from child_progress import CLI, Child, start_child
 from uascma.campaign import ResultStore, load_spec, run_campaign
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
@@ -75,36 +76,23 @@ def alive(pid: int) -> bool:
     return state not in ("Z", "X")
 
 
-def cpu_ticks(pid: int) -> int:
-    """User + system CPU time of ``pid`` in clock ticks (0 once it is gone)."""
-    try:
-        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except OSError:
-        return 0
-    return int(fields[11]) + int(fields[12])  # utime, stime (fields 14 and 15 of stat)
-
-
-def start_run(spec_path: Path, folder: Path, log: Path) -> subprocess.Popen:
-    cmd = [sys.executable, "-m", "uascma.cli", "campaign", "run", str(spec_path), "--out",
-           str(folder), "--workers", "2"]
+def start_run(spec_path: Path, folder: Path, log: Path) -> Child:
+    """``uascma campaign run SPEC --out FOLDER --workers 2`` in a session of its own, telling
+    the test each task it stores (:mod:`child_progress`)."""
     # stderr to a file: a pipe nobody reads would fill with the progress bar and block the run
     with open(log, "w") as err:
-        return subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=err,
-                                start_new_session=True)
+        return start_child(CLI, ["campaign", "run", str(spec_path), "--out", str(folder),
+                                 "--workers", "2"],
+                           stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
 
 
-def wait_for_workers_busy(proc: subprocess.Popen) -> set[int]:
-    """Wait until the run has two worker processes and one of them is computing a task (it
-    has used a fifth of a second of CPU: workers are forked ready, so that is task work)."""
-    deadline = time.monotonic() + PATIENCE_S
-    while time.monotonic() < deadline:
-        assert proc.poll() is None, "the campaign ended before its workers were seen"
-        workers = children(proc.pid)
-        if len(workers) >= 2 and any(cpu_ticks(w) >= os.sysconf("SC_CLK_TCK") // 5
-                                     for w in workers):
-            return workers
-        time.sleep(0.05)
-    raise AssertionError("the run's two workers never started computing")
+def wait_for_workers_busy(child: Child) -> set[int]:
+    """Wait until the run has stored its first task (its two workers are then on the next
+    ones: four tasks of about a second and a half each); returns the worker processes."""
+    child.wait_for_stored(1, timeout=PATIENCE_S)
+    workers = children(child.proc.pid)
+    assert len(workers) >= 2, f"the run has {len(workers)} worker processes, not 2"
+    return workers
 
 
 def assert_all_gone(pids: set[int], within: float = 10.0) -> None:
@@ -129,14 +117,16 @@ def rerun_resumes(spec_path: Path, folder: Path, reference: tuple[int, int]) -> 
 def test_sigterm_or_sighup_stops_the_run_and_its_workers(tmp_path, spec_and_reference, sig):
     spec_path, reference = spec_and_reference
     folder = tmp_path / "c"
-    proc = start_run(spec_path, folder, tmp_path / "stderr.txt")
+    child = start_run(spec_path, folder, tmp_path / "stderr.txt")
+    proc = child.proc
     try:
-        workers = wait_for_workers_busy(proc)
+        workers = wait_for_workers_busy(child)
         os.kill(proc.pid, sig)
         code = proc.wait(timeout=PATIENCE_S)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+        child.close()
     assert_all_gone(workers)
     assert code == 128 + sig
     lines = [ln for ln in (tmp_path / "stderr.txt").read_text().replace("\r", "\n").splitlines()
@@ -150,13 +140,15 @@ def test_sigterm_or_sighup_stops_the_run_and_its_workers(tmp_path, spec_and_refe
 def test_sigkill_takes_the_workers_with_the_run(tmp_path, spec_and_reference):
     spec_path, reference = spec_and_reference
     folder = tmp_path / "c"
-    proc = start_run(spec_path, folder, tmp_path / "stderr.txt")
+    child = start_run(spec_path, folder, tmp_path / "stderr.txt")
+    proc = child.proc
     try:
-        workers = wait_for_workers_busy(proc)
+        workers = wait_for_workers_busy(child)
         os.kill(proc.pid, signal.SIGKILL)
         assert proc.wait(timeout=PATIENCE_S) == -signal.SIGKILL
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
+        child.close()
     assert_all_gone(workers)
     rerun_resumes(spec_path, folder, reference)
