@@ -33,6 +33,18 @@ ResultStore.add_runs = _add_runs_and_say_so
 #: the body of a child that runs the command line (``python -m uascma.cli ARGS``)
 CLI = "from uascma.cli.app import main\nsys.exit(main())\n"
 
+#: put before a body: each task a pool worker *starts* also writes a byte (the workers are forked
+#: from the child with this in place), so a test can stop a run while its workers compute and
+#: its main thread waits for them
+TASK_STARTS = """\
+import uascma.campaign.runner as _runner
+_run_task = _runner.run_task
+def _say_so_and_run_task(*args, **kwargs):
+    os.write(_fd, b"w")
+    return _run_task(*args, **kwargs)
+_runner.run_task = _say_so_and_run_task
+"""
+
 
 class Child:
     """A started child and the reading end of its pipe."""
@@ -43,8 +55,9 @@ class Child:
         self.stored = 0
 
     def wait_for_stored(self, count: int, timeout: float = PATIENCE_S) -> int:
-        """Block until the child has stored ``count`` tasks (returns how many it has); fails if
-        it ends first or ``timeout`` passes."""
+        """Block until the child has written ``count`` bytes: stored ``count`` tasks (with
+        :data:`TASK_STARTS`, started or stored); returns how many it wrote. Fails if the child
+        ends first or ``timeout`` passes."""
         deadline = time.monotonic() + timeout
         while self.stored < count:
             left = deadline - time.monotonic()

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from child_progress import CLI, Child, start_child
+from child_progress import CLI, TASK_STARTS, Child, start_child
 from uascma.campaign import ResultStore, load_spec, run_campaign
 
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
@@ -78,18 +78,19 @@ def alive(pid: int) -> bool:
 
 def start_run(spec_path: Path, folder: Path, log: Path) -> Child:
     """``uascma campaign run SPEC --out FOLDER --workers 2`` in a session of its own, telling
-    the test each task it stores (:mod:`child_progress`)."""
+    the test each task its workers start (:mod:`child_progress`)."""
     # stderr to a file: a pipe nobody reads would fill with the progress bar and block the run
     with open(log, "w") as err:
-        return start_child(CLI, ["campaign", "run", str(spec_path), "--out", str(folder),
-                                 "--workers", "2"],
+        return start_child(TASK_STARTS + CLI, ["campaign", "run", str(spec_path), "--out",
+                                               str(folder), "--workers", "2"],
                            stdout=subprocess.DEVNULL, stderr=err, start_new_session=True)
 
 
 def wait_for_workers_busy(child: Child) -> set[int]:
-    """Wait until the run has stored its first task (its two workers are then on the next
-    ones: four tasks of about a second and a half each); returns the worker processes."""
-    child.wait_for_stored(1, timeout=PATIENCE_S)
+    """Wait until both workers have started a task (each start is a byte on the child's pipe:
+    :data:`child_progress.TASK_STARTS`; none is stored yet, four tasks of about a second and a
+    half each); returns the worker processes."""
+    child.wait_for_stored(2, timeout=PATIENCE_S)
     workers = children(child.proc.pid)
     assert len(workers) >= 2, f"the run has {len(workers)} worker processes, not 2"
     return workers

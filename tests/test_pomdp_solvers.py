@@ -16,7 +16,8 @@ from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
 #: Tiger's optimal value at the uniform belief, bracketed by our exact value iteration
-#: (``ExactValueIteration(precision=1e-4)``: [19.371353, 19.371451]); the value usually reported for Tiger is 19.37.
+#: (``ExactValueIteration(precision=1e-4)``: [19.371353, 19.371451]); the value usually
+#: reported for Tiger is 19.37.
 TIGER_VALUE = 19.3714
 
 
