@@ -49,6 +49,7 @@ class RowTable:
         return range(self.n_rows) if r < 0 else (r,)
 
     def set_entry(self, a: int, r: int, c: int, p: float, line: int) -> None:
+        """One element ``P[a][r, c] = p`` (-1: every action, row or column), set at ``line``."""
         if a >= 0 and r >= 0 and c >= 0:  # fast path: most entries of large files
             row = self.extra[a].get(r)
             if row is None:
@@ -74,6 +75,7 @@ class RowTable:
                     lines[ri] = line
 
     def set_row(self, a: int, r: int, values: float | np.ndarray, line: int) -> None:
+        """Row ``r`` of ``P[a]`` (-1: every action or row): a constant or a full vector."""
         for ai in self._actions(a):
             base, extra, lines = self.base[ai], self.extra[ai], self.line[ai]
             for ri in self._rows(r):
@@ -82,6 +84,7 @@ class RowTable:
                 lines[ri] = line
 
     def set_matrix(self, a: int, values: float | np.ndarray | str, line: int) -> None:
+        """The whole of ``P[a]`` (-1: every action): a constant, a matrix, or ``"identity"``."""
         for ai in self._actions(a):
             base, extra, lines = self.base[ai], self.extra[ai], self.line[ai]
             for ri in range(self.n_rows):
