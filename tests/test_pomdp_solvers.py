@@ -6,17 +6,18 @@ import numpy as np
 import pytest
 
 from benchfiles import read_benchmark
+from exact_pomdp import ExactSolverLimitError, ExactValueIteration, prune
 from uascma.errors import ModelFileError
 from uascma.pomdp.beliefs import compile_pomdp, update_belief
 from uascma.pomdp.blind import BlindLowerBound
-from uascma.pomdp.exact import ExactSolverLimitError, ExactValueIteration, prune
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
 #: Tiger's optimal value at the uniform belief, bracketed by our exact value iteration
-#: (``ExactValueIteration(precision=1e-4)``: [19.371353, 19.371451]); the issue quotes 19.37.
+#: (``ExactValueIteration(precision=1e-4)``: [19.371353, 19.371451]); the value usually
+#: reported for Tiger is 19.37.
 TIGER_VALUE = 19.3714
 
 
@@ -118,7 +119,7 @@ def test_prune_keeps_exactly_the_upper_envelope():
 
 
 def test_two_state_envelope_agrees_with_the_lp_filter():
-    from uascma.pomdp import exact
+    import exact_pomdp as exact
 
     rng = np.random.default_rng(0)
     grid = np.linspace(0.0, 1.0, 2001)

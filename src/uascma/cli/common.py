@@ -13,8 +13,10 @@ from pathlib import Path
 from uascma.errors import UascmaError
 from uascma.names import DEFAULT_SARSOP_PRECISION, DEFAULT_SARSOP_TIMEOUT_S
 from uascma.validate import (
+    P_OBS_RANGE,
     arg_float,
     arg_int,
+    arg_p_obs,
 )
 
 EXIT_USAGE = 2
@@ -178,6 +180,21 @@ def format_json(data: object) -> str:
         return one_line(x)
 
     return render(data, 0)
+
+
+def write_flight_figures(rec, mission, monitor, out: Path) -> None:
+    """The figures of a flight command's ``--out`` (:func:`uascma.report.flight.write_figures`),
+    drawn after the flight from its record, mission and fault monitor."""
+    from uascma.report.flight import write_figures
+
+    write_figures(rec, mission, out, monitor=monitor)
+
+
+def refuse_non_finite(rec) -> None:
+    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
+    if rec.exit_status.value == "error-non-finite":
+        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
+                          "check the config's numbers")
 
 
 def add_config_arg(parser: argparse.ArgumentParser) -> None:
@@ -471,8 +488,8 @@ def cluster_from_args(args: argparse.Namespace):
 
 def add_cma_pomdp_args(parser: argparse.ArgumentParser, *, required: bool) -> None:
     """Add ``--p-obs`` and ``--battery``, which select one CMA POMDP."""
-    parser.add_argument("--p-obs", metavar="P", type=arg_float(), required=required,
-                        help="build the CMA POMDP with observation accuracy P in [0.5, 1]")
+    parser.add_argument("--p-obs", metavar="P", type=arg_p_obs, required=required,
+                        help=f"build the CMA POMDP with observation accuracy P in {P_OBS_RANGE}")
     parser.add_argument("--battery", choices=("G", "M", "P", "unknown"), default="G",
                         help="battery health of the CMA POMDP's initial belief (default G)")
     add_config_arg(parser)
@@ -483,8 +500,6 @@ def cma_pomdp_from_args(args: argparse.Namespace):
     from uascma.model.config import load_model_config
     from uascma.model.pomdp import build_cma_pomdp
 
-    if not 0.5 <= args.p_obs <= 1.0:
-        raise CLIError(f"--p-obs {args.p_obs}: the observation accuracy must be in [0.5, 1]")
     return build_cma_pomdp(load_model_config(args.config), p_obs=args.p_obs,
                            battery=args.battery)
 

@@ -16,9 +16,13 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from uascma.cli.common import print_json  # strict JSON (no NaN), lists kept short
+from uascma.cli.common import (  # print_json: strict JSON (no NaN), lists kept short
+    print_json,
+    refuse_non_finite,
+    write_flight_figures,
+)
 from uascma.names import GNC_PROFILE_NAMES, LANDING_MODES, OBSERVATION_MODES
-from uascma.validate import arg_float, arg_int, out_dir
+from uascma.validate import P_OBS_RANGE, arg_float, arg_int, check_p_obs, out_dir
 
 
 def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
@@ -41,12 +45,12 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                      help="draw the spall from configs/faults.toml (P = 0.5, rotor, onset)")
     fly.add_argument("--battery-fade", metavar="none|power|capacity|both", default=None,
                      help="battery fades (sets BH: none G, one M, both P); not with --battery")
-    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # NaN: refused later
-                     help="observation accuracy P_o of the logged MDP observations")
+    fly.add_argument("--p-obs", metavar="P", type=float, default=None,  # checked by the command
+                     help=f"observation accuracy P_o of the logged MDP observations, in "
+                          f"{P_OBS_RANGE}")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
-                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive); "
-                          "--p-obs in (0.5, 1]")
+                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive)")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--profile", metavar="NAME", default=None,
@@ -145,9 +149,9 @@ def _cmd_fly(args: argparse.Namespace) -> int:
                                p_obs=args.p_obs, fault_config=args.fault_config,
                                observation=args.observation,
                                sensor_quality=args.sensor_quality, setup=setup)
-    _refuse_non_finite(rec)
+    refuse_non_finite(rec)
     if args.out is not None:
-        _write_figures(rec, flown["mission"], mon, args.out)
+        write_flight_figures(rec, flown["mission"], mon, args.out)
     s = summary_json(rec)
     s.update({k: rec.extra[k] for k in FAULT_SUMMARY_KEYS})
     s.update({k: rec.extra[k] for k in ESTIMATED_SUMMARY_KEYS if k in rec.extra})
@@ -196,23 +200,6 @@ def _profile_summary(args: argparse.Namespace) -> dict:
     return {"profile": args.profile, "profile_settings": gnc_profile(args.profile).settings()}
 
 
-def _write_figures(rec, mission, monitor, out: Path) -> None:
-    """The figures of ``--out`` (:func:`uascma.report.flight.write_figures`), drawn after the
-    flight from its record, mission and fault monitor."""
-    from uascma.report.flight import write_figures
-
-    write_figures(rec, mission, out, monitor=monitor)
-
-
-def _refuse_non_finite(rec) -> None:
-    """A flight whose physics went non-finite is an error (exit 2), not an outcome."""
-    from uascma.errors import UascmaError
-
-    if rec.exit_status.value == "error-non-finite":
-        raise UascmaError(f"the flight stopped at t = {rec.flight_time_s:.3f} s: {rec.reason}; "
-                          "check the config's numbers")
-
-
 def _cmd_fly_cma(args: argparse.Namespace) -> int:
     """``uascma fly --policy NAME``: the flight with the CMA executive (uascma.cma.executive)."""
     from uascma.cma.executive import fly_with_cma, summary_document
@@ -229,10 +216,7 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
     announce_compilation("fly")
     if args.policy not in POLICY_NAMES:
         raise UascmaError(f"--policy {args.policy!r}: expected one of {', '.join(POLICY_NAMES)}")
-    p_obs = 1.0 if args.p_obs is None else args.p_obs
-    if not 0.5 < p_obs <= 1.0:
-        raise UascmaError(f"--p-obs {p_obs}: with --policy the observation accuracy must be in "
-                          "(0.5, 1]")
+    p_obs = 1.0 if args.p_obs is None else check_p_obs(args.p_obs, "--p-obs")
     cfg = args.hifi_config if args.profile is not None else load_config(args.config)
     if args.battery_fade is not None:
         if args.battery_fade not in FADE_CHOICES:
@@ -265,9 +249,9 @@ def _cmd_fly_cma(args: argparse.Namespace) -> int:
                                         sensor_quality=args.sensor_quality,
                                         observation_hold_s=args.observation_hold,
                                         landing_mode=args.landing or "redecide")
-    _refuse_non_finite(rec)
+    refuse_non_finite(rec)
     if args.out is not None:
-        _write_figures(rec, mission, mon, args.out)
+        write_flight_figures(rec, mission, mon, args.out)
     s = summary_document(rec)
     s.update(_profile_summary(args))
     if args.json:
