@@ -30,8 +30,10 @@ function is a :class:`Kernel`; on its first call it becomes
 The two paths give the same numbers bit for bit: the entries are the same numba compilation of
 the same source, called through a C wrapper instead of the dispatcher
 (``tests/hifi/test_compiled_flight.py`` flies both). When the bundle is on but not built, the
-first call builds it in a child process (``python -m uascma.aot BUNDLE``, under a lock, so
-two processes never build the same key) and then loads it; :func:`prebuild` starts that child early,
+first call builds it in a child process (``python -m uascma.aot BUNDLE``, under a lock
+(:class:`uascma.persist.FileLock` on ``kernels/NAME.lock``), so two processes never build the
+same key; the folder is filled under a temporary name and renamed into place,
+:func:`uascma.persist.atomic_dir`) and then loads it; :func:`prebuild` starts that child early,
 so that a command can do other work while it compiles. A build that fails (no C compiler, say)
 is recorded beside the folder with its error, reported once, and the JIT is used from then on.
 """
@@ -39,8 +41,6 @@ is recorded beside the folder with its error, reported once, and the JIT is used
 from __future__ import annotations
 
 import contextlib
-import fcntl
-import hashlib
 import importlib
 import importlib.machinery
 import importlib.util
@@ -60,6 +60,16 @@ from typing import Any
 
 from uascma import envvars
 from uascma.io import default_cache_dir, package_version_bytes
+from uascma.persist import (
+    FileLock,
+    LockFileError,
+    LockUnsupportedError,
+    atomic_dir,
+    atomic_write_text,
+    hasher,
+    remove_leftovers,
+    sha256_hex,
+)
 
 ENV = envvars.AOT
 #: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
@@ -326,12 +336,12 @@ def bundle_key(bundle: str) -> str:
     import numpy as np
 
     spec = importlib.import_module(bundle)
-    h = hashlib.sha256(f"format {FORMAT}\n".encode())
+    h = hasher(f"format {FORMAT}\n".encode())
     for module in (bundle, __name__, *spec.MODULES):
         h.update(module.encode())
-        h.update(hashlib.sha256(_source_path(module).read_bytes()).digest())
+        h.update(hasher(_source_path(module).read_bytes()).digest())
     for package in ("numba", "llvmlite"):
-        h.update(hashlib.sha256(package_version_bytes(package)).digest())
+        h.update(hasher(package_version_bytes(package)).digest())
     for part in (np.__version__, sys.version, sysconfig.get_config_var("EXT_SUFFIX") or "",
                  platform.system(), platform.machine(), _cpu_identity()):
         h.update(str(part).encode() + b"\0")
@@ -353,7 +363,7 @@ def _failure_file(folder: Path) -> Path:
 
 
 def _sha256_file(path: Path) -> str:
-    return hashlib.sha256(path.read_bytes()).hexdigest()
+    return sha256_hex(path.read_bytes())
 
 
 def _notice(text: str) -> None:
@@ -395,12 +405,8 @@ def _build_lock(bundle: str):
     folder = kernel_folder()
     folder.mkdir(parents=True, exist_ok=True)
     name = importlib.import_module(bundle).NAME
-    with open(folder / f"{name}.lock", "a+") as fh:
-        fcntl.flock(fh.fileno(), fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh.fileno(), fcntl.LOCK_UN)
+    with FileLock(folder / f"{name}.lock", what="kernel build"):
+        yield
 
 
 def _child_env() -> dict[str, str]:
@@ -486,9 +492,10 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
             if proc is None:
                 _announce(bundle)
             _wait(bundle, _spawn(bundle, holding_lock=True))
-    except OSError as exc:  # a read-only or full cache
-        _notice(f"cannot build the compiled kernels in {kernel_folder()} "
-                f"({exc.strerror or exc}); using numba's JIT")
+    except (OSError, LockFileError, LockUnsupportedError) as exc:  # a read-only or full cache
+        reason = exc.strerror if isinstance(exc, OSError) and exc.strerror else exc
+        _notice(f"cannot build the compiled kernels in {kernel_folder()} ({reason}); using "
+                "numba's JIT")
         return None
     return _load(bundle, key)
 
@@ -506,10 +513,8 @@ def build(bundle: str, *, locked: bool = True) -> Path:
         spec = importlib.import_module(bundle)
         name = _module_name(bundle, key)
         kernel_folder().mkdir(parents=True, exist_ok=True)
-        for left in kernel_folder().glob(f".{spec.NAME}-*"):  # a killed build's (we hold the lock)
-            shutil.rmtree(left, ignore_errors=True)
-        tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}-", dir=kernel_folder()))
-        try:
+        remove_leftovers(kernel_folder(), spec.NAME)  # a killed build's (we hold the lock)
+        with atomic_dir(final) as tmp:
             start = time.perf_counter()
             stale = _compile(spec, name, tmp)
             files = [p for p in tmp.iterdir() if p.name.startswith(name)]
@@ -521,10 +526,6 @@ def build(bundle: str, *, locked: bool = True) -> Path:
                                                                spec.ENTRIES],
                         "build_s": round(time.perf_counter() - start, 1), "warm_unused": stale}
             (tmp / "manifest.json").write_text(json.dumps(manifest, indent=1))
-            shutil.rmtree(final, ignore_errors=True)
-            os.replace(tmp, final)
-        finally:
-            shutil.rmtree(tmp, ignore_errors=True)
     return final
 
 
@@ -596,7 +597,7 @@ def _main(argv: list[str]) -> int:
 
         text = traceback.format_exc()
         with contextlib.suppress(OSError):
-            _failure_file(bundle_folder(argv[0])).write_text(text)
+            atomic_write_text(_failure_file(bundle_folder(argv[0])), text)
         print(text, file=sys.stderr)
         return 1
     return 0

@@ -11,12 +11,13 @@ gives a tighter one; for a gzip file it applies to the decompressed bytes, decom
 chunks, so a gzip bomb is refused after at most the limit.
 
 Writing: :func:`atomic_write` (and :func:`atomic_open`, :func:`atomic_write_bytes`,
-:func:`atomic_write_text`, :func:`atomic_write_json`) writes a fresh temporary file beside the
-target (``mkstemp``: a unique name, created exclusively) and renames it onto the target, so an
-interrupted or failed write (a full disk) leaves the old file or nothing, never a truncated file
+:func:`atomic_write_text`, :func:`atomic_write_json`, :func:`dumps`) are those of
+:mod:`uascma.persist`, importable from here too: a fresh temporary file beside the target
+(``mkstemp``: a unique name, created exclusively), flushed to disk and renamed onto the target, so
+an interrupted or failed write (a full disk) leaves the old file or nothing, never a truncated file
 under the final name. A target that exists and is a symbolic link, folder, FIFO, socket or
-device is refused. :func:`open_append` opens a log for appending without following a symbolic
-link, and only if it is a regular file.
+device is refused. :func:`save_figure` and :func:`save_csv` write through them. :func:`open_append`
+opens a log for appending without following a symbolic link, and only if it is a regular file.
 """
 
 from __future__ import annotations
@@ -26,13 +27,22 @@ import errno
 import json
 import os
 import stat
-import tempfile
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Iterator, Sequence
 from pathlib import Path
 from typing import IO, Any
 
-from uascma import envvars
+from uascma import persist
 from uascma.errors import ConfigError, ModelFileError, UascmaError
+from uascma.persist import (  # noqa: F401  (the atomic writers, one source: re-exported)
+    FileWriteError,
+    atomic_open,
+    atomic_write,
+    atomic_write_bytes,
+    atomic_write_json,
+    atomic_write_text,
+    check_write_target,
+    dumps,
+)
 
 #: the error a reader raises: :class:`ConfigError` (configs, maps) or :class:`ModelFileError`
 #: (model files, policies, stores' manifests), or any subclass of either
@@ -54,19 +64,13 @@ def say(line: str) -> None:
 
 def default_cache_dir() -> Path:
     """The user's uascma cache: ``$UASCMA_CACHE_DIR``, else ``$XDG_CACHE_HOME/uascma``, else
-    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions); read by
-    :func:`uascma.envvars.cache_dir` (empty is unset, ``~`` expanded, a bad value an error)."""
-    return envvars.cache_dir()
+    ``~/.cache/uascma`` (solved policies, LandPract databases, planned missions, compiled
+    kernels): :func:`uascma.persist.cache_root`."""
+    return persist.cache_root()
 
 
-def _kind(mode: int) -> str:
-    """What a file that is not a regular file is, for an error message."""
-    for test, name in ((stat.S_ISDIR, "a folder"), (stat.S_ISFIFO, "a FIFO (named pipe)"),
-                       (stat.S_ISSOCK, "a socket"), (stat.S_ISCHR, "a character device"),
-                       (stat.S_ISBLK, "a block device"), (stat.S_ISLNK, "a symbolic link")):
-        if test(mode):
-            return name
-    return "of an unknown kind"
+#: what a file that is not a regular file is, for an error message
+_kind = persist.kind_of
 
 
 def _fail(error: ReadError, message: str, path: Path, key: str | None) -> UascmaError:
@@ -233,11 +237,10 @@ def file_sha256(path: str | os.PathLike[str], *, max_bytes: int | None = None,
                 what: str = "file", error: ReadError = ConfigError,
                 key: str | None = None) -> str:
     """The SHA-256 (hex) of the regular file ``path``, read a chunk at a time (for cache and
-    store keys); the same checks and errors as :func:`open_regular`."""
-    import hashlib
-
+    store keys; the SHA-256 of :func:`uascma.persist.hasher`); the same checks and errors as
+    :func:`open_regular`."""
     limit = read_limit(max_bytes)
-    h = hashlib.sha256()
+    h = persist.hasher()
     total = 0
     with open_regular(path, what=what, error=error, key=key, max_bytes=max_bytes) as (fh, _):
         while chunk := fh.read(_CHUNK):
@@ -289,119 +292,7 @@ def load_npz(path: str | os.PathLike[str], *, max_bytes: int | None = None,
                 raise _fail(error, f"not a valid {what} file: {exc}", path, None) from None
 
 
-# --- writing ---------------------------------------------------------------------------------
-
-class FileWriteError(UascmaError, OSError):
-    """A file cannot be written (its target is refused, or the write failed: a full disk, no
-    permission); also an :class:`OSError`, so that a caller that tolerates a failed cache write
-    (``except OSError``) still does."""
-
-
-def check_write_target(path: str | os.PathLike[str]) -> int | None:
-    """Refuse to write onto ``path`` if it exists and is not a regular file (a symbolic link,
-    folder, FIFO, socket or device); returns the mode bits of the regular file it replaces
-    (``None`` if there is none).
-
-    Raises:
-        FileWriteError: naming the path and what it is.
-    """
-    path = Path(path)
-    try:
-        st = os.lstat(path)
-    except FileNotFoundError:
-        return None
-    except OSError as exc:
-        raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}") from None
-    if stat.S_ISLNK(st.st_mode):
-        raise FileWriteError(f"{path}: exists and is a symbolic link; refusing to write through "
-                          "it (remove it or write elsewhere)")
-    if not stat.S_ISREG(st.st_mode):
-        raise FileWriteError(f"{path}: exists and is {_kind(st.st_mode)}, not a regular file; "
-                             "refusing to replace it")
-    return stat.S_IMODE(st.st_mode)
-
-
-def _default_mode() -> int:
-    umask = os.umask(0)
-    os.umask(umask)
-    return 0o666 & ~umask
-
-
-@contextlib.contextmanager
-def _atomic_target(path: str | os.PathLike[str]) -> Iterator[tuple[int, Path]]:
-    """A fresh temporary file beside ``path`` (descriptor, path), renamed onto ``path`` when the
-    ``with`` body ends normally and removed if it raises."""
-    path = Path(path)
-    mode = check_write_target(path)
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        # mkstemp: a unique name, O_CREAT | O_EXCL (never an existing file or a planted link)
-        fd, tmp_name = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    except OSError as exc:
-        raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}") from None
-    tmp = Path(tmp_name)
-    try:
-        try:
-            yield fd, tmp
-        finally:
-            with contextlib.suppress(OSError):
-                os.close(fd)
-        # mkstemp creates 0600; give the file the mode of the one it replaces, else the mode a
-        # plain open() would
-        os.chmod(tmp, _default_mode() if mode is None else mode)
-        check_write_target(path)  # nothing was planted there meanwhile
-        os.replace(tmp, path)
-    except BaseException as exc:
-        tmp.unlink(missing_ok=True)
-        if isinstance(exc, OSError) and not isinstance(exc, FileWriteError):
-            raise FileWriteError(f"{path}: cannot write it: {exc.strerror or exc}; the "
-                                 "file was left as it was") from exc
-        raise
-
-
-def atomic_write(path: str | Path, write: Callable[[Path], None]) -> Path:
-    """Call ``write(tmp)`` on a fresh temporary file beside ``path``, then rename it onto
-    ``path``.
-
-    The rename is atomic on POSIX file systems: readers see the old file or the new one, never a
-    partial one. On any error (a full disk) the temporary file is removed and ``path`` is left
-    untouched. A ``path`` that exists and is not a regular file is refused
-    (:func:`check_write_target`).
-    """
-    with _atomic_target(path) as (_fd, tmp):
-        write(tmp)
-    return Path(path)
-
-
-@contextlib.contextmanager
-def atomic_open(path: str | os.PathLike[str], mode: str = "w") -> Iterator[IO[Any]]:
-    """``with atomic_open(path, "w") as fh:`` a handle on a fresh temporary file (text, UTF-8,
-    or ``"wb"``) that replaces ``path`` when the block ends normally, flushed to disk first;
-    the same guarantees and checks as :func:`atomic_write`."""
-    if mode not in ("w", "wb"):
-        raise ValueError(f"atomic_open: mode {mode!r} is not 'w' or 'wb'")
-    with _atomic_target(path) as (fd, _tmp):
-        fh = (os.fdopen(os.dup(fd), "wb") if mode == "wb"
-              else os.fdopen(os.dup(fd), "w", encoding="utf-8", newline=""))
-        with fh:
-            yield fh
-            fh.flush()
-            os.fsync(fh.fileno())
-
-
-def atomic_write_bytes(path: str | Path, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically."""
-    with atomic_open(path, "wb") as fh:
-        fh.write(data)
-    return Path(path)
-
-
-def atomic_write_text(path: str | Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` atomically."""
-    with atomic_open(path, "w") as fh:
-        fh.write(text)
-    return Path(path)
-
+# --- writing: the atomic writers of uascma.persist (one source) -----------------------------
 
 def save_figure(fig: Any, path: str | Path, *, dpi: float = 110) -> Path:
     """Write a matplotlib Figure to ``path`` atomically, in the format of its suffix (PNG by
@@ -418,11 +309,6 @@ def save_csv(path: str | Path, rows: Any, columns: Sequence[str], *, fmt: str = 
     with atomic_open(path, "w") as fh:
         np.savetxt(fh, rows, delimiter=",", header=",".join(columns), comments="", fmt=fmt)
     return Path(path)
-
-
-def atomic_write_json(path: str | Path, data: Any) -> Path:
-    """Write ``data`` as indented, strict JSON to ``path`` atomically (see :func:`dumps`)."""
-    return atomic_write_text(path, dumps(data, indent=2, what=str(path)) + "\n")
 
 
 def open_append(path: str | os.PathLike[str]) -> IO[str]:
@@ -455,40 +341,6 @@ def open_append(path: str | os.PathLike[str]) -> IO[str]:
     except BaseException:
         os.close(fd)
         raise
-
-
-def dumps(data: Any, *, what: str = "JSON output", **kwargs: Any) -> str:
-    """``json.dumps`` that refuses NaN and infinity (they are not JSON).
-
-    Raises:
-        UascmaError: naming ``what`` and where in ``data`` the first non-finite number is.
-    """
-    try:
-        return json.dumps(data, allow_nan=False, **kwargs)
-    except ValueError as exc:
-        where = _non_finite_at(data)
-        if where is None:
-            raise
-        raise UascmaError(f"{what}: a non-finite number ({where[1]}) at {where[0] or 'the top'}; "
-                          "refusing to write it as JSON") from exc
-
-
-def _non_finite_at(data: Any, where: str = "") -> tuple[str, float] | None:
-    import math
-
-    if isinstance(data, float) and not math.isfinite(data):
-        return where, data
-    if isinstance(data, dict):
-        items = data.items()
-    elif isinstance(data, list | tuple):
-        items = enumerate(data)
-    else:
-        return None
-    for k, v in items:
-        found = _non_finite_at(v, f"{where}.{k}" if where else str(k))
-        if found is not None:
-            return found
-    return None
 
 
 def package_version_bytes(package: str) -> bytes:

@@ -33,14 +33,13 @@ different fingerprints (:mod:`uascma.campaign.store`).
 
 from __future__ import annotations
 
-import hashlib
-import json
 import platform
 import sys
 from functools import cache
 from typing import Any
 
 from uascma import envvars
+from uascma.persist import json_digest
 
 #: ``portable`` (default) or ``native``
 ENV = envvars.NUMERICS
@@ -184,8 +183,7 @@ def fingerprint() -> dict[str, Any]:
 
 def fingerprint_digest(fp: dict[str, Any] | None = None) -> str:
     """A short, stable digest of a :func:`fingerprint` (16 hex digits)."""
-    text = json.dumps(fingerprint() if fp is None else fp, sort_keys=True)
-    return hashlib.sha256(text.encode()).hexdigest()[:16]
+    return json_digest(fingerprint() if fp is None else fp)[:16]
 
 
 def describe_difference(a: dict[str, Any], b: dict[str, Any]) -> str:

@@ -40,8 +40,6 @@ per claim the share of models where it was inconclusive and the median runs need
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -77,6 +75,7 @@ from uascma.model.open_params import (
     with_parameters,
 )
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
+from uascma.persist import json_digest
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.sarsop import SARSOPSolver
@@ -146,7 +145,7 @@ class RobustnessSpec:
     @property
     def digest(self) -> str:
         """SHA-256 of the content: a changed spec has a different digest."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+        return json_digest(self.as_dict())
 
     def problem(self) -> dict[str, Any]:
         """The SALib problem: bounds in the sampling coordinates (log10 for ``log`` ranges),

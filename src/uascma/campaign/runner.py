@@ -308,12 +308,11 @@ def _observation_model_sha256(spec: CampaignSpec) -> str | None:
 
 def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
     """SHA-256 over the bytes of the high-fidelity simulator's three configs (None for tmat)."""
-    import hashlib
-
+    from uascma.persist import hasher
 
     if spec.hifi is None:
         return None
-    h = hashlib.sha256()
+    h = hasher()
     for path, default in ((spec.hifi.config, "hifi.toml"), (spec.hifi.fault_config, "faults.toml"),
                           (spec.hifi.landing_config, "landing.toml")):
         h.update(read_toml_bytes(path or packaged_config_path(default))[1])

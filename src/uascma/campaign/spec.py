@@ -72,8 +72,6 @@ file and the dotted key.
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass
 from functools import cached_property
@@ -84,6 +82,7 @@ from uascma import schema
 from uascma.configio import read_toml
 from uascma.errors import ConfigError
 from uascma.names import GNC_PROFILE_NAMES, OBSERVATION_MODES, SPALL_PROCESSES
+from uascma.persist import json_digest
 from uascma.policies import POLICY_NAMES, PolicySettings
 
 SIMULATORS = ("tmat", "hifi")
@@ -246,8 +245,7 @@ class CampaignSpec:
     def digest(self) -> str:
         """SHA-256 of the content: a changed spec has a different digest (computed once: every
         task of a worker asks for it)."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True,
-                                         allow_nan=False).encode()).hexdigest()
+        return json_digest(self.as_dict())
 
 
 def load_spec(path: str | Path) -> CampaignSpec:

@@ -16,11 +16,12 @@ inside holds the scalars and the key):
 The key is the SHA-256 of everything the entry is computed from: the map file's bytes, the
 settings read from the configs (route, planner, landing-site rules; the Castagno file's bytes),
 the package version, the source of the modules that compute it, and :data:`FORMAT`. A changed
-input is a new key, so a new entry. An entry that cannot be read (truncated, corrupt, another
-key) is never trusted: it is rebuilt and rewritten, with one line on stderr. Writes go to a
-temporary file renamed into place (:func:`uascma.io.atomic_open`), so concurrent campaign
-workers read the old file or the new one, never half of one; a cache folder that cannot be
-written costs the speed-up, not the flight.
+input is a new key, so a new entry (:func:`uascma.persist.content_key`). An entry that cannot
+be read (truncated, corrupt, another key) is never trusted: it is rebuilt and rewritten, with one
+line on stderr. Writes go to a temporary file renamed into place (:func:`uascma.io.atomic_open`),
+so concurrent campaign workers read the old file or the new one, never half of one, and an entry
+is built by one process at a time (:func:`uascma.persist.load_or_produce`: the others wait for
+it and load it); a cache folder that cannot be written costs the speed-up, not the flight.
 
 Where: ``$UASCMA_MISSION_CACHE`` if set (``off`` disables the cache), else ``missions/`` in the
 user's uascma cache (:func:`uascma.io.default_cache_dir`: ``$UASCMA_CACHE_DIR``,
@@ -29,7 +30,6 @@ user's uascma cache (:func:`uascma.io.default_cache_dir`: ``$UASCMA_CACHE_DIR``,
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 import zipfile
@@ -50,6 +50,7 @@ from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.city import City, LocalFrame
 from uascma.io import atomic_open, default_cache_dir, load_npz, package_version_bytes
 from uascma.io import file_sha256 as _sha256_of_file
+from uascma.persist import content_key, hasher, load_or_produce, sha256_hex
 from uascma.validate import check_size
 
 if TYPE_CHECKING:
@@ -106,7 +107,7 @@ def file_sha256(path: str | Path, *, what: str = "input") -> str:
 
 
 def _code_sha256(modules: tuple[str, ...]) -> str:
-    h = hashlib.sha256()
+    h = hasher()
     for name in modules:
         h.update(file_sha256(sys.modules[name].__file__ or "").encode())
     return h.hexdigest()
@@ -114,8 +115,7 @@ def _code_sha256(modules: tuple[str, ...]) -> str:
 
 def digest(parts: dict[str, Any]) -> str:
     """The key of an entry: SHA-256 of ``parts`` (JSON) with the format and package version."""
-    doc = {"format": FORMAT, "version": __version__, **parts}
-    return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()
+    return content_key({"format": FORMAT, "version": __version__, **parts}, default=str)
 
 
 def mission_key(map_path: Path, height_property: str, route: tuple, planner: PlannerSettings
@@ -159,21 +159,27 @@ def load_or_build(kind: str, key: str, build: Callable[[], Any],
                   encode: Callable[[Any], tuple[dict, dict[str, np.ndarray]]],
                   decode: Callable[[dict, dict[str, np.ndarray]], Any]) -> Any:
     """The value of entry ``kind-key``: decoded from the cache if a good entry is there, else
-    ``build()`` (then encoded and written). A damaged entry is reported and rebuilt."""
+    ``build()`` (then encoded and written), by one process at a time
+    (:func:`uascma.persist.load_or_produce`). A damaged entry is reported and rebuilt."""
     path = _entry_path(kind, key)
     if path is None:
         return build()
-    try:
-        found = _read(path, key)
-        if found is not None:
-            return decode(*found)
-    except _DAMAGED as exc:
-        reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"uascma: mission cache entry {path} is damaged ({reason}); rebuilding it",
-              file=sys.stderr)
-    value = build()
-    _write(path, key, *encode(value))
-    return value
+    reported: list[Path] = []
+
+    def load(p: Path) -> Any:
+        try:
+            found = _read(p, key)
+            return None if found is None else decode(*found)
+        except _DAMAGED as exc:
+            if not reported:
+                reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+                print(f"uascma: mission cache entry {p} is damaged ({reason}); rebuilding it",
+                      file=sys.stderr)
+            reported.append(p)
+            return None
+
+    return load_or_produce(path, load, build, lambda value, p: _write(p, key, *encode(value)),
+                           what="mission cache entry")
 
 
 # --- rasters: few distinct heights (one per building), so a table and a small index -----------
@@ -272,7 +278,7 @@ def cached_wind_filters(params: _wind.WindParams, dt_s: float) -> None:
     if cache_folder() is None or not keys or all(map(_wind.knows_state_filter, keys)):
         return
     key = digest({"kind": "wind", "filters": keys, "code": _code_sha256(_WIND_CODE),
-                  "scipy": hashlib.sha256(package_version_bytes("scipy")).hexdigest()})
+                  "scipy": sha256_hex(package_version_bytes("scipy"))})
 
     def encode(filters: dict) -> tuple[dict, dict[str, np.ndarray]]:
         arrays = {f"{name}_{i}": a for i, k in enumerate(keys)

@@ -11,7 +11,6 @@ partially loaded.
 
 from __future__ import annotations
 
-import hashlib
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +21,7 @@ from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import ConfigError
 from uascma.model.factors import Factor, FactorError
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, FLIGHT_ACTIONS
+from uascma.persist import sha256_hex
 
 #: Name of the default config shipped with the package.
 DEFAULT_CONFIG = "paper.toml"
@@ -127,7 +127,7 @@ def load_model_config(path: str | Path | None = None) -> ModelConfig:
     path = default_config_path() if path is None else resolve_config_path(path)
     data, raw_bytes = read_toml_bytes(path)
     return parse_model_config(data, path=str(path),
-                              sha256=hashlib.sha256(raw_bytes).hexdigest())
+                              sha256=sha256_hex(raw_bytes))
 
 
 def _numbers(names: tuple[str, ...], doc: str, field: schema.Field | None = None

@@ -7,17 +7,21 @@ search revision (:meth:`uascma.pomdp.sarsop.SARSOPSolver.cache_key`), the SHA-25
 arrays (:func:`model_digest`) and the package version. The entry records that key inside the
 file (its header) as well as in its name: an entry whose recorded key is not the one asked for
 (a file copied over another, an entry of an older layout) is not used; it is solved again, with
-one line on stderr. A policy solved with a timeout depends on the machine's speed; the cache
-makes a campaign reproducible once it has been solved.
+one line on stderr. Processes that ask for the same policy at once solve it once: the first
+solves it under the entry's lock, the others wait and load it
+(:func:`uascma.persist.load_or_produce`); a cache folder that cannot be written is one error
+before the solve starts. A policy solved
+with a timeout depends on the machine's speed; the cache makes a campaign reproducible once it
+has been solved.
 """
 
 from __future__ import annotations
 
-import hashlib
 import json
 import sys
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -36,6 +40,13 @@ from uascma.names import (  # the one source; re-exported here
     DEFAULT_SARSOP_PRECISION,
     DEFAULT_SARSOP_TIMEOUT_S,
     POLICY_NAMES,
+)
+from uascma.persist import (
+    content_key,
+    hasher,
+    load_or_produce,
+    sha256_hex,
+    writable_cache_folder,
 )
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
 from uascma.policies.policies import (
@@ -105,7 +116,7 @@ class PolicySettings:
 def model_digest(pomdp: TabularPOMDP) -> str:
     """SHA-256 of a POMDP's arrays and names: two models with the same digest are the same
     model (the policy cache's check that an entry was solved for the model asked for)."""
-    h = hashlib.sha256()
+    h = hasher()
     for matrix in (*pomdp.transitions, *pomdp.observations):
         m = sparse.csr_array(matrix)
         m.sort_indices()
@@ -149,33 +160,51 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
            "sarsop": solver.cache_key(), "version": __version__,
            "model_sha256": model_digest(pomdp)}
     if observation_model is not None:  # a learned observation model
-        key["observation_model_sha256"] = hashlib.sha256(
-            np.ascontiguousarray(observation_model, dtype=float).tobytes()).hexdigest()
-    path = None
-    if settings.cache_dir is not None:
-        digest = hashlib.sha256(json.dumps(key, sort_keys=True, allow_nan=False)
-                                .encode()).hexdigest()[:20]
-        path = Path(settings.cache_dir) / "policies" / f"sarsop-{digest}.npz"
-        if path.exists():
-            try:
-                cached, header = AlphaVectorPolicy.load_with_header(path)
-            except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
-                print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
-            else:
-                recorded = None if header is None else header.get("key")
-                if recorded == json.loads(json.dumps(key, sort_keys=True)):
-                    return cached
-                print(f"uascma: notice: the cached policy {path} is not the one asked for "
-                      f"({_key_differences(recorded, key)}); solving it again", file=sys.stderr)
-    policy, info = solver.solve_info(pomdp)
-    if settings.verbose:
-        print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "
-              f"in {info.time_s:.1f} s ({info.stopped_by})", file=sys.stderr)
-    if path is not None:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        policy.save(path, header={"key": key})
-        atomic_write_json(path.with_suffix(".json"), {**key, **info.as_dict()})
-    return policy
+        key["observation_model_sha256"] = sha256_hex(
+            np.ascontiguousarray(observation_model, dtype=float).tobytes())
+
+    def solve() -> tuple[AlphaVectorPolicy, Any]:
+        policy, info = solver.solve_info(pomdp)
+        if settings.verbose:
+            print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "
+                  f"in {info.time_s:.1f} s ({info.stopped_by})", file=sys.stderr)
+        return policy, info
+
+    if settings.cache_dir is None:
+        return solve()[0]
+    path = Path(settings.cache_dir) / "policies" / f"sarsop-{content_key(key)[:20]}.npz"
+    said: list[str] = []
+
+    def say_once(line: str) -> None:
+        if not said:
+            print(line, file=sys.stderr)
+        said.append(line)
+
+    def load(p: Path) -> tuple[AlphaVectorPolicy, Any] | None:
+        if not p.exists():
+            return None
+        try:
+            cached, header = AlphaVectorPolicy.load_with_header(p)
+        except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
+            say_once(f"uascma: warning: {exc}; solving the policy again")
+            return None
+        recorded = None if header is None else header.get("key")
+        if recorded == json.loads(json.dumps(key, sort_keys=True)):
+            return cached, None
+        say_once(f"uascma: notice: the cached policy {p} is not the one asked for "
+                 f"({_key_differences(recorded, key)}); solving it again")
+        return None
+
+    def produce() -> tuple[AlphaVectorPolicy, Any]:
+        writable_cache_folder(path.parent, what="policy cache")  # before a long solve
+        return solve()
+
+    def store(solved: tuple[AlphaVectorPolicy, Any], p: Path) -> None:
+        policy, info = solved
+        policy.save(p, header={"key": key})
+        atomic_write_json(p.with_suffix(".json"), {**key, **info.as_dict()})
+
+    return load_or_produce(path, load, produce, store, what="policy cache entry")[0]
 
 
 def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | None = None,

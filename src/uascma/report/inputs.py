@@ -15,8 +15,6 @@ reads its specs from, so a git checkout and an installed wheel give the same dig
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -26,6 +24,7 @@ from typing import Any
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, file_sha256, read_json
+from uascma.persist import hasher, json_digest
 
 #: The packages whose every ``.py`` file computes a published number (one part each,
 #: ``code:<package>``): the decision model, the generic solvers, the policies, both simulators,
@@ -101,7 +100,7 @@ class Inputs:
 
 def digest_of(parts: Mapping[str, str]) -> str:
     """The digest of a ``{part: sha256}`` breakdown."""
-    return hashlib.sha256(json.dumps(dict(parts), sort_keys=True).encode()).hexdigest()
+    return json_digest(dict(parts))
 
 
 def changed_parts(old: Mapping[str, str], new: Mapping[str, str]) -> list[str]:
@@ -138,7 +137,7 @@ def spec_path(name: str) -> Path:
 def _part(files: Iterable[tuple[str, Path]]) -> str:
     """SHA-256 over the ``(name, file)`` pairs, sorted by name: each line the name and the
     SHA-256 of the file's bytes."""
-    h = hashlib.sha256()
+    h = hasher()
     for name, path in sorted(files):
         h.update(f"{name}\0{file_sha256(path, what='input of the published results')}\n"
                  .encode())

@@ -27,13 +27,12 @@ RM = 1 - t_flight / t_EOD (Eq. 2).
   landing, to swap in with ``FlightSim.set_plan`` before the vehicle reaches the checkpoint.
 - :func:`load_or_build`: the database on disk (``.npz``, written atomically) under a key that
   hashes the plan, the sites, the settings and the airframe's power model, so a campaign builds
-  it once per route.
+  it once per route, in one process at a time (:func:`uascma.persist.load_or_produce`).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -48,6 +47,7 @@ from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
 from uascma.io import atomic_open, load_npz
+from uascma.persist import hasher, load_or_produce, writable_cache_folder
 
 FORMAT_VERSION = 1
 
@@ -302,7 +302,7 @@ def database_key(plan: Trajectory, sites: list[LandingSite], settings: LandPract
                  wind_mean_m_s: np.ndarray | None = None) -> str:
     """sha256 (hex) of everything a database depends on: the plan's samples, the sites, the
     LandPract, site and planner settings, the airframe's power model and the mean wind."""
-    h = hashlib.sha256()
+    h = hasher()
     h.update(f"landpract v{FORMAT_VERSION}".encode())
     h.update(np.ascontiguousarray(plan.samples, dtype=np.float64).tobytes())
     h.update(repr(float(plan.dt_s)).encode())
@@ -370,20 +370,33 @@ def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSi
                   wind_mean_m_s: np.ndarray | None = None) -> LandPractDatabase:
     """The database for this route and these sites from ``cache_dir`` if built before, else
     built (``planner_factory()`` gives the :class:`CityPlanner`, called only then) and saved as
-    ``cache_dir/landpract-<key[:16]>.npz``."""
+    ``cache_dir/landpract-<key[:16]>.npz``, by one process at a time (the others wait for it
+    and load it). A ``cache_dir`` that cannot be written is a
+    :class:`~uascma.persist.CacheFolderError` before the build starts."""
     st, ss = settings, site_settings
     key = database_key(plan, sites, st, ss, planner_settings, airframe, wind_mean_m_s)
     path = Path(cache_dir) / f"landpract-{key[:16]}.npz"
-    if path.exists():
-        try:
-            return LandPractDatabase.load(path, expected_key=key)
-        except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
-            import sys
+    warned: list[str] = []
 
-            print(f"uascma: warning: {exc}; building the database again", file=sys.stderr)
-    planner = planner_factory()
-    if planner.settings != planner_settings:
-        raise ValueError("planner_factory's planner settings differ from planner_settings")
-    db = build_landpract(plan, sites, planner, airframe, st, ss, wind_mean_m_s)
-    db.save(path)
-    return db
+    def load(p: Path) -> LandPractDatabase | None:
+        if not p.exists():
+            return None
+        try:
+            return LandPractDatabase.load(p, expected_key=key)
+        except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
+            if not warned:
+                import sys
+
+                print(f"uascma: warning: {exc}; building the database again", file=sys.stderr)
+            warned.append(str(exc))
+            return None
+
+    def build() -> LandPractDatabase:
+        writable_cache_folder(path.parent, what="LandPract database")
+        planner = planner_factory()
+        if planner.settings != planner_settings:
+            raise ValueError("planner_factory's planner settings differ from planner_settings")
+        return build_landpract(plan, sites, planner, airframe, st, ss, wind_mean_m_s)
+
+    return load_or_produce(path, load, build, lambda db, p: db.save(p),
+                           what="LandPract database")
