@@ -32,7 +32,8 @@ target (``mkstemp``: a unique name, created exclusively, so two writers never sh
 flushes it to disk (``fsync``) and renames it onto the target (``os.replace``): a reader sees the
 old file or the new one, never a part of one, and an interrupted or failed write leaves the old
 file or nothing. A target that exists and is a symbolic link, folder, FIFO, socket or device is
-refused. :func:`atomic_dir` does the same for a folder (the kernel bundles).
+refused. :func:`atomic_dir` does the same for a folder (the kernel bundles), and
+:func:`atomic_symlink` for a symbolic link.
 
 **The cache folder.** :func:`cache_root` is the user's uascma cache: ``$UASCMA_CACHE_DIR``, else
 ``$XDG_CACHE_HOME/uascma``, else ``~/.cache/uascma`` (the variables read and checked by
@@ -332,17 +333,21 @@ def load_or_produce(path: str | Path, load: Callable[[Path], T | None],
     The promise to concurrent processes: **exactly one computes**. A miss takes the entry's lock
     (:func:`entry_lock`) and loads again under it; the first process to get it produces and
     stores the entry, and every process that waited for it then loads that entry. Readers never
-    take the lock (an entry is renamed into place complete). Without a lock (module docstring)
-    every process that misses computes, and the last rename wins.
+    take the lock (an entry is renamed into place complete). The producer first removes the
+    temporary files a killed writer of the entry left (:func:`remove_leftovers`; it holds the
+    lock every writer holds). Without a lock (module docstring) every process that misses
+    computes, and the last rename wins.
     """
     path = Path(path)
     found = load(path)
     if found is not None:
         return found
-    with entry_lock(path, what=what):
+    with entry_lock(path, what=what) as locked:
         found = load(path)  # produced by another process while this one waited
         if found is not None:
             return found
+        if locked:
+            remove_leftovers(path.parent, path.name)
         value = produce()
         store(value, path)
         return value
@@ -498,6 +503,26 @@ def atomic_dir(path: str | Path) -> Iterator[Path]:
             os.replace(tmp, final)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def atomic_symlink(link: str | Path, target: str | Path) -> Path:
+    """Make ``link`` a symbolic link to ``target`` atomically: a link under a fresh, unique name
+    beside it (created exclusively: a name taken by another process is never reused), renamed
+    onto ``link``. Two processes doing it at once both succeed and leave one link."""
+    link = Path(link)
+    for _ in range(100):
+        tmp = link.with_name(f".{link.name}.{os.getpid()}.{os.urandom(6).hex()}.tmp")
+        try:
+            os.symlink(target, tmp)
+        except FileExistsError:
+            continue
+        try:
+            os.replace(tmp, link)
+        except BaseException:
+            tmp.unlink(missing_ok=True)
+            raise
+        return link
+    raise FileWriteError(f"{link}: cannot make the link: no free temporary name")
 
 
 def remove_leftovers(folder: str | Path, name: str) -> None:

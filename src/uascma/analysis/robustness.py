@@ -60,6 +60,7 @@ from uascma.claims.tmat import TMAT_CLAIMS
 from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
+from uascma.lock import FolderLock
 from uascma.metrics import wilson_interval
 from uascma.model.config import (
     default_config_path,
@@ -477,10 +478,21 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
                    scheduler: str | None = None, dask_local: int | None = None,
                    force_new: bool = False,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
-    """Run or resume the sweep into ``out_dir/campaign``; returns task counts."""
+    """Run or resume the sweep into ``out_dir/campaign``; returns task counts. The run holds the
+    store folder's lock (:class:`uascma.lock.FolderLock`): a second run on it is refused,
+    naming the first."""
 
     base = _base_data(spec)
     samples = spec.samples()
+    with FolderLock(Path(out_dir) / STORE_DIR, what="robustness sweep folder"):
+        return _run_locked(spec, out_dir, base, samples, workers=workers, scheduler=scheduler,
+                           dask_local=dask_local, force_new=force_new, progress=progress)
+
+
+def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
+                samples: np.ndarray, *, workers: int, scheduler: str | None,
+                dask_local: int | None, force_new: bool,
+                progress: Callable[[int, int], None] | None) -> dict[str, int]:
     store = ResultStore(Path(out_dir) / STORE_DIR)
     try:
         meta = store.meta()

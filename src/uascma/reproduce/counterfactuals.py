@@ -79,6 +79,7 @@ from uascma.model.config import (
     resolve_config_path,
 )
 from uascma.model.open_params import PARAMETER_INDEX
+from uascma.persist import atomic_symlink
 from uascma.report.counterfactuals import (
     COUNTERFACTUALS,
     ORDER_FILE,
@@ -560,10 +561,7 @@ def _link(link: Path, target: Path) -> None:
                           f"{target.name}; delete it")
     if not target.exists():
         target.mkdir(parents=True)  # the base's solved policies, as yet none
-    tmp = link.with_name(f".{link.name}.link")
-    tmp.unlink(missing_ok=True)
-    tmp.symlink_to(rel, target_is_directory=True)
-    os.replace(tmp, link)
+    atomic_symlink(link, rel)
 
 
 def write_matrix(run: str | Path, decided: Mapping[str, Ledger] | None = None
