@@ -216,8 +216,8 @@ def test_the_lock_excludes_another_holder_and_forked_children_drop_it(tmp_path):
     with FileLock(path, what="kernel build") as lock:
         fd = lock.fd
         # another open file of the same lock (as another process would have) is refused
-        with pytest.raises(LockBusyError, match="kernel build"):
-            FileLock(path).acquire(blocking=False)
+        with pytest.raises(LockBusyError, match="kernel build is locked by another process"):
+            FileLock(path, what="kernel build").acquire(blocking=False)
         assert persist.held_elsewhere(path)
         pid = os.fork()
         if pid == 0:  # the child: its copy of the descriptor was closed at fork
