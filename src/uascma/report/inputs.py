@@ -34,12 +34,12 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 #: Single modules the numbers depend on (one part each, ``code:<path>``): the package's import
 #: (it caps NumPy's CPU dispatch), the numerics and the kernels compiled from the simulator, the
 #: config readers and their schema, the defaults of ``names``, the environment variables read,
-#: the readers and writers of every file, the checks of numbers and sizes, the comparison table
-#: of the page and the reproduction's steps.
+#: the readers and writers of every file and the caches' keys (``persist.py``), the checks of
+#: numbers and sizes, the comparison table of the page and the reproduction's steps.
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
-                                 "readings.py", "schema.py", "validate.py", "report/compare.py",
-                                 "reproduce/pipeline.py")
+                                 "persist.py", "readings.py", "schema.py", "validate.py",
+                                 "report/compare.py", "reproduce/pipeline.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
 OBSERVATION_MODULE = "model/observations.py"
