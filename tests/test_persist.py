@@ -306,8 +306,8 @@ def test_concurrent_processes_compute_an_entry_once_and_all_get_it_whole(tmp_pat
     got = [json.loads(out) for out, _ in outs]
     assert got == [{"by": int(producers[0]), "n": 100_000}] * 4  # everyone got that entry, whole
     assert json.loads(entry.read_text())["by"] == int(producers[0])
-    # no temporary file left: the entry and its lock file only
-    assert sorted(p.name for p in entry.parent.iterdir()) == [".entry.json.lock", "entry.json"]
+    # no temporary file left, nor the lock file: the entry only
+    assert [p.name for p in entry.parent.iterdir()] == ["entry.json"]
 
 
 def test_a_killed_writer_leaves_no_entry_and_the_next_one_writes_it(tmp_path):
@@ -331,7 +331,7 @@ def test_a_killed_writer_leaves_no_entry_and_the_next_one_writes_it(tmp_path):
                             lambda v, p: persist.atomic_write_json(p, v))
     assert value == {"by": os.getpid(), "rows": [1, 2, 3]}
     assert json.loads(entry.read_text()) == value
-    assert sorted(p.name for p in entry.parent.iterdir()) == [".entry.json.lock", "entry.json"]
+    assert [p.name for p in entry.parent.iterdir()] == ["entry.json"]
 
 
 #: Processes asking for the same solved policy: each counts its own SARSOP solves.
@@ -371,5 +371,5 @@ def test_processes_asking_for_one_policy_solve_it_once(tmp_path):
     assert log.read_text().split() == ["solve"]
     assert len({out for out, _ in outs}) == 1  # the same policy for all three
     names = sorted(p.name for p in (tmp_path / "cache" / "policies").iterdir())
-    assert len(names) == 3 and names[0].startswith(".sarsop-") and names[0].endswith(".lock")
-    assert names[1].endswith(".json") and names[2].endswith(".npz")
+    assert len(names) == 2 and names[0].endswith(".json") and names[1].endswith(".npz")
+    assert names[0].removesuffix(".json") == names[1].removesuffix(".npz")

@@ -299,7 +299,8 @@ def held_elsewhere(path: str | Path) -> bool:
 
 
 def entry_lock_path(path: str | Path) -> Path:
-    """The lock file of the cache entry ``path``: ``.NAME.lock`` beside it."""
+    """The lock file of the cache entry ``path``: ``.NAME.lock`` beside it (while a process
+    produces the entry or waits for it; :func:`entry_lock`)."""
     path = Path(path)
     return path.with_name(f".{path.name}.lock")
 
@@ -310,17 +311,34 @@ def entry_lock(path: str | Path, *, what: str = "cache entry") -> Iterator[bool]
     (:func:`entry_lock_path`), waiting for it; ``locked`` is False when it cannot be had (no
     ``fcntl``, a folder that cannot be written, a planted lock file): the body then runs
     unlocked, which costs a duplicate computation at worst, never a torn entry (the writes are
-    atomic)."""
-    lock = FileLock(entry_lock_path(path), what=what)
+    atomic).
+
+    The lock file exists only while the lock is wanted: its holder removes it before letting it
+    go, and a process that got the lock of a file no longer at that name (removed, or replaced
+    by a newer one, meanwhile) lets it go and tries again, so the holder of the file at the name
+    is the only holder, and a cache folder keeps no lock files."""
+    lock_path = entry_lock_path(path)
+    lock = None
     try:
         Path(path).parent.mkdir(parents=True, exist_ok=True)
-        lock.acquire()
+        while lock is None:
+            candidate = FileLock(lock_path, what=what).acquire()
+            try:
+                here, mine = os.stat(lock_path), os.fstat(candidate.fd or -1)
+                if (here.st_dev, here.st_ino) == (mine.st_dev, mine.st_ino):
+                    lock = candidate
+            except FileNotFoundError:
+                pass
+            if lock is None:
+                candidate.release()
     except (OSError, LockFileError, LockUnsupportedError):
         yield False
         return
     try:
         yield True
     finally:
+        with contextlib.suppress(OSError):
+            lock_path.unlink()  # before the release: a waiter then sees it is gone, and retries
         lock.release()
 
 
