@@ -40,8 +40,6 @@ per claim the share of models where it was inconclusive and the median runs need
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
 from collections.abc import Callable, Iterable, Mapping, Sequence
@@ -62,6 +60,7 @@ from uascma.claims.tmat import TMAT_CLAIMS
 from uascma.configio import read_toml
 from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
+from uascma.lock import FolderLock
 from uascma.metrics import wilson_interval
 from uascma.model.config import (
     default_config_path,
@@ -77,6 +76,7 @@ from uascma.model.open_params import (
     with_parameters,
 )
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
+from uascma.persist import json_digest
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.sarsop import SARSOPSolver
@@ -146,7 +146,7 @@ class RobustnessSpec:
     @property
     def digest(self) -> str:
         """SHA-256 of the content: a changed spec has a different digest."""
-        return hashlib.sha256(json.dumps(self.as_dict(), sort_keys=True).encode()).hexdigest()
+        return json_digest(self.as_dict())
 
     def problem(self) -> dict[str, Any]:
         """The SALib problem: bounds in the sampling coordinates (log10 for ``log`` ranges),
@@ -478,10 +478,21 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
                    scheduler: str | None = None, dask_local: int | None = None,
                    force_new: bool = False,
                    progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
-    """Run or resume the sweep into ``out_dir/campaign``; returns task counts."""
+    """Run or resume the sweep into ``out_dir/campaign``; returns task counts. The run holds the
+    store folder's lock (:class:`uascma.lock.FolderLock`): a second run on it is refused,
+    naming the first."""
 
     base = _base_data(spec)
     samples = spec.samples()
+    with FolderLock(Path(out_dir) / STORE_DIR, what="robustness sweep folder"):
+        return _run_locked(spec, out_dir, base, samples, workers=workers, scheduler=scheduler,
+                           dask_local=dask_local, force_new=force_new, progress=progress)
+
+
+def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
+                samples: np.ndarray, *, workers: int, scheduler: str | None,
+                dask_local: int | None, force_new: bool,
+                progress: Callable[[int, int], None] | None) -> dict[str, int]:
     store = ResultStore(Path(out_dir) / STORE_DIR)
     try:
         meta = store.meta()

@@ -15,8 +15,6 @@ reads its specs from, so a git checkout and an installed wheel give the same dig
 
 from __future__ import annotations
 
-import hashlib
-import json
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
@@ -26,6 +24,7 @@ from typing import Any
 from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, file_sha256, read_json
+from uascma.persist import hasher, json_digest
 
 #: The packages whose every ``.py`` file computes a published number (one part each,
 #: ``code:<package>``): the decision model, the generic solvers, the policies, both simulators,
@@ -35,12 +34,14 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 #: Single modules the numbers depend on (one part each, ``code:<path>``): the package's import
 #: (it caps NumPy's CPU dispatch), the numerics and the kernels compiled from the simulator, the
 #: config readers and their schema, the defaults of ``names``, the environment variables read,
-#: the readers and writers of every file, the checks of numbers and sizes, the comparison table
-#: of the page and the reproduction's steps (with the manifest of those finished).
+#: the readers and writers of every file and the caches' keys (``persist.py``), the checks of
+#: numbers and sizes, the comparison table of the page and the reproduction's steps (with the
+#: manifest of those finished).
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
-                                 "readings.py", "schema.py", "validate.py", "report/compare.py",
-                                 "reproduce/pipeline.py", "reproduce/manifest.py")
+                                 "persist.py", "readings.py", "schema.py", "validate.py",
+                                 "report/compare.py", "reproduce/pipeline.py",
+                                 "reproduce/manifest.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
 OBSERVATION_MODULE = "model/observations.py"
@@ -101,7 +102,7 @@ class Inputs:
 
 def digest_of(parts: Mapping[str, str]) -> str:
     """The digest of a ``{part: sha256}`` breakdown."""
-    return hashlib.sha256(json.dumps(dict(parts), sort_keys=True).encode()).hexdigest()
+    return json_digest(dict(parts))
 
 
 def changed_parts(old: Mapping[str, str], new: Mapping[str, str]) -> list[str]:
@@ -138,7 +139,7 @@ def spec_path(name: str) -> Path:
 def _part(files: Iterable[tuple[str, Path]]) -> str:
     """SHA-256 over the ``(name, file)`` pairs, sorted by name: each line the name and the
     SHA-256 of the file's bytes."""
-    h = hashlib.sha256()
+    h = hasher()
     for name, path in sorted(files):
         h.update(f"{name}\0{file_sha256(path, what='input of the published results')}\n"
                  .encode())
