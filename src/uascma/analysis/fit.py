@@ -59,7 +59,7 @@ from __future__ import annotations
 import json
 import math
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -83,6 +83,7 @@ from uascma.model.open_params import (
     with_parameters,
 )
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
+from uascma.progress import ProgressCallback, report
 from uascma.model.states import FEATURES, REGIONS
 from uascma.policies.policies import MAPMDPPolicy
 from uascma.pomdp.mdpsolvers import MDPPolicy, ValueIteration, explain_state
@@ -504,12 +505,14 @@ class FitSettings:
 
 def fit(out_dir: str | Path, *, base_path: str | Path | None = None,
         settings: FitSettings | None = None,
-        progress: Callable[[str], None] | None = None) -> dict:
+        progress: ProgressCallback | None = None) -> dict:
     """Search the open parameters of :data:`FIT_BOUNDS` against the fingerprints.
 
     Writes ``out_dir/evaluations.jsonl`` (every evaluation, for resuming), ``out_dir/fit.json``
     (the best point, its residuals at the search's size and at the paper's size) and
-    ``out_dir/paper-fit.toml``. Returns the content of ``fit.json``.
+    ``out_dir/paper-fit.toml``. Returns the content of ``fit.json``. ``progress``
+    (:mod:`uascma.progress`): step ``fit``, one event per generation, the best point so far in
+    its ``note``.
     """
     from scipy.optimize import differential_evolution
 
@@ -521,17 +524,16 @@ def fit(out_dir: str | Path, *, base_path: str | Path | None = None,
     parse_model_config(base, path=str(base_path))
     fps = FingerprintSettings(runs_per_cell=settings.runs_per_cell, seed=settings.seed)
     obj = Objective(base, fps, out / "evaluations.jsonl")
-    say = progress or (lambda _m: None)
     start = time.perf_counter()
     generation = [0]
 
     def callback(xk, convergence=None):
         generation[0] += 1
         best = obj.evaluate(xk)
-        say(f"generation {generation[0]}/{settings.maxiter}: best {best['total']:.3f} "
-            f"(P_MinMax mean {best['p_minmax']['mean']:.4f}, std {best['p_minmax']['std']:.4f}, "
-            f"min {best['p_minmax']['min']:.4f}); {obj.evaluations} new evaluations, "
-            f"{time.perf_counter() - start:.0f} s")
+        report(progress, "fit", generation[0], settings.maxiter, "generation",
+               f"best {best['total']:.3f} (P_MinMax mean {best['p_minmax']['mean']:.4f}, "
+               f"std {best['p_minmax']['std']:.4f}, min {best['p_minmax']['min']:.4f}); "
+               f"{obj.evaluations} new evaluations, {time.perf_counter() - start:.0f} s")
 
     result = differential_evolution(
         obj, z_bounds(), x0=obj.z0, popsize=settings.popsize, maxiter=settings.maxiter,
@@ -675,14 +677,15 @@ def _perturbed(name: str, value: float) -> list[float]:
 
 
 def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
-                      progress: Callable[[str], None] | None = None) -> dict:
+                      progress: ProgressCallback | None = None) -> dict:
     """Identifiability at a config: each open parameter moved to its two neighbours (rates
     halved and doubled, probabilities of a replanned margin +- 0.05, the discount +- 0.01), all
     others held, with the same random numbers; the change of every residual and of the
     objective. A parameter whose moves change the objective by less than 0.05 and no discrete
-    fingerprint is *flat*: the fingerprints do not pin it down."""
+    fingerprint is *flat*: the fingerprints do not pin it down. ``progress``
+    (:mod:`uascma.progress`): step ``identifiability``, one event per parameter, its verdict in
+    the ``note``."""
 
-    say = progress or (lambda _m: None)
     base_fp = fingerprints(parse_model_config(data, path="<base>"), settings)
     base_obj = objective_value(base_fp.residuals)
     rows = []
@@ -704,7 +707,8 @@ def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
         rows.append({"parameter": p.name, "value": value, "moves": moves,
                      "objective_change": d_obj, "residual_change": d_res,
                      "discrete_changed": discrete, "verdict": verdict})
-        say(f"{i}/{len(OPEN_PARAMETERS)} {p.name}: {verdict} (objective change {d_obj:.3g})")
+        report(progress, "identifiability", i, len(OPEN_PARAMETERS), "parameter",
+               f"{p.name}: {verdict} (objective change {d_obj:.3g})")
     return {"objective": base_obj, "residuals": base_fp.residuals,
             "p_minmax": base_fp.p_minmax, "parameters": rows}
 
@@ -781,7 +785,7 @@ def _profile_range(name: str, values: Mapping[str, float]) -> tuple[float, float
 
 
 def profile(data: Mapping[str, Any], settings: FingerprintSettings, *, points: int = 25,
-            band: float = PROFILE_BAND, progress: Callable[[str], None] | None = None) -> dict:
+            band: float = PROFILE_BAND, progress: ProgressCallback | None = None) -> dict:
     """The objective (:func:`objective_value`, the targets only, no prior) along each searched
     parameter of :data:`FIT_BOUNDS`, one at a time, the others at ``data``'s values.
 
@@ -800,9 +804,9 @@ def profile(data: Mapping[str, Any], settings: FingerprintSettings, *, points: i
     :data:`FIT_BOUNDS` (in the search's coordinate, log10 for a rate, ``share_of_bounds``);
     ``loose`` when it is bounded but wider. The
     same random numbers at every point (common random numbers), so the profile is a
-    deterministic function of the parameter."""
+    deterministic function of the parameter. ``progress`` (:mod:`uascma.progress`): step
+    ``profile``, one event per parameter, its verdict in the ``note``."""
 
-    say = progress or (lambda _m: None)
     values = parameter_values(data)
     rows = []
     for i, name in enumerate(FIT_BOUNDS, 1):
@@ -849,7 +853,8 @@ def profile(data: Mapping[str, Any], settings: FingerprintSettings, *, points: i
             "allowed": [xs[first], xs[last]], "allowed_at_most": outer,
             "also_in_band_elsewhere": elsewhere,
             "ends": ends, "share_of_bounds": share, "verdict": verdict, "curve": curve})
-        say(f"{i}/{len(FIT_BOUNDS)} {name}: {verdict} ({ends}), allowed [{xs[first]:.4g}, "
-            f"{xs[last]:.4g}] of [{lo:.4g}, {hi:.4g}]")
+        report(progress, "profile", i, len(FIT_BOUNDS), "parameter",
+               f"{name}: {verdict} ({ends}), allowed [{xs[first]:.4g}, {xs[last]:.4g}] of "
+               f"[{lo:.4g}, {hi:.4g}]")
     return {"band": band, "points": points, "settings": settings.__dict__,
             "parameters": rows}

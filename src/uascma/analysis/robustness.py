@@ -80,6 +80,7 @@ from uascma.model.pomdp import build_cma_pomdp, initial_belief
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.sarsop import SARSOPSolver
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.cell import summarise
 from uascma.tmat.exact import exact_outcomes
 from uascma.tmat.simulator import TransitionMatrixSimulator
@@ -473,8 +474,9 @@ def _base_data(spec: RobustnessSpec) -> dict[str, Any]:
 def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 1,
                    scheduler: str | None = None, dask_local: int | None = None,
                    force_new: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
-    """Run or resume the sweep into ``out_dir/campaign``; returns task counts."""
+                   progress: ProgressCallback | None = None) -> dict[str, int]:
+    """Run or resume the sweep into ``out_dir/campaign``; returns task counts. ``progress``
+    (:mod:`uascma.progress`): step ``robustness``, models evaluated of all, after each task."""
 
     base = _base_data(spec)
     samples = spec.samples()
@@ -498,8 +500,7 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
         total = math.ceil(spec.models / spec.models_per_task)
         skipped = total - len(chunks)
         count = skipped
-        if progress:
-            progress(len(done), spec.models)
+        report(progress, "robustness", len(done), spec.models, "model")
         fn = partial(_task, spec, base, samples)
         finished = len(done)
         for _chunk, rows in execute_tasks(fn, chunks, workers=workers, scheduler=scheduler,
@@ -507,8 +508,7 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
             store.add_runs(CELL, rows)
             count += 1
             finished += len(rows)
-            if progress:
-                progress(finished, spec.models)
+            report(progress, "robustness", finished, spec.models, "model")
         return {"models": spec.models, "run": len(todo), "skipped": len(done)}
     finally:
         store.close()

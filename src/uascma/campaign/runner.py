@@ -44,6 +44,7 @@ from uascma.model.pomdp import build_cma_pomdp
 from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
 
@@ -322,7 +323,7 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
 def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, dask_local: int | None = None,
                  force_new: bool = False,
-                 progress: Callable[[int, int], None] | None = None,
+                 progress: ProgressCallback | None = None,
                  policy_cache: str | Path | None = None,
                  log: Callable[[str], None] | None = None,
                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
@@ -335,7 +336,8 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
         workers: local worker processes (1: in this process).
         scheduler: address of an existing Dask scheduler (``tcp://host:port``).
         dask_local: start a Dask LocalCluster with this many workers.
-        progress: called as ``progress(done_tasks, total_tasks)`` after each task.
+        progress: called with a :class:`~uascma.progress.ProgressEvent` (step ``campaign``,
+            tasks done of all) at the start and after each task.
         policy_cache: folder of solved policies (``policies/``) shared with other campaigns;
             default the campaign folder.
         log: gets a line before each slow preparation (a POMDP solve, the LandPract database)
@@ -518,8 +520,7 @@ def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str
             log(f"notice: {t.cell} runs {t.first_run}-{t.first_run + t.runs - 1}: {have} of "
                 f"{t.runs} stored (the rest lost or deleted); the task is run again whole")
     skipped = len(tasks) - len(todo)
-    if progress:
-        progress(skipped, len(tasks))
+    report(progress, "campaign", skipped, len(tasks))
     count = skipped
     if todo:
         _prepare(spec, policy_dir, log)
@@ -528,8 +529,7 @@ def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str
         for task, rows in results:
             store.add_runs(task.cell, rows, replace=task.run_range if task in partial else None)
             count += 1
-            if progress:
-                progress(count, len(tasks))
+            report(progress, "campaign", count, len(tasks))
     finally:
         results.close()  # a stopped run stops its workers here, before the store closes
     return {"tasks": len(tasks), "run": len(todo), "skipped": skipped}

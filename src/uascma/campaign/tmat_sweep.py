@@ -30,6 +30,7 @@ from uascma.campaign.summary import cell_summaries
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_text, read_text
 from uascma.names import POLICY_NAMES
+from uascma.progress import ProgressCallback
 from uascma.tmat.cell import BATTERIES, PAPER_P_OBS
 
 #: the sweep's default policies: all but the online planner ``pomcp`` (a search per run and
@@ -65,11 +66,11 @@ def sweep_spec(*, runs: int, steps: int, seed: int,
 
 
 def run_sweep(spec: CampaignSpec, out_dir: str | Path, *, force_new: bool = False,
-              progress: Callable[[int, int], None] | None = None,
+              progress: ProgressCallback | None = None,
               log: Callable[[str], None] | None = None) -> list[dict]:
     """Run (or resume) the sweep ``spec`` into ``out_dir``; write ``results.csv`` and
     ``results.md``; return the cells' summaries in the spec's cell order (batteries outermost,
-    then P_o, then policies). ``progress(done_tasks, total_tasks)`` after each task; ``log``
+    then P_o, then policies). ``progress`` as :func:`~uascma.campaign.run_campaign`'s; ``log``
     gets a line before each POMDP solve."""
     if spec.simulator != "tmat":
         raise UascmaError(f"a sweep is a transition-matrix campaign, not a {spec.simulator!r} one")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from uascma.errors import UascmaError
 from uascma.names import DEFAULT_SARSOP_PRECISION, DEFAULT_SARSOP_TIMEOUT_S
+from uascma.progress import ProgressEvent
 from uascma.validate import (
     arg_float,
     arg_int,
@@ -221,11 +222,12 @@ def add_pomcp_args(parser: argparse.ArgumentParser) -> None:
 
 
 def campaign_progress_bar(desc: str, unit: str = "task"):
-    """A progress display on stderr (:class:`LazyBar`) and the ``progress(done, total)`` that
-    drives it. It appears at the first progress call, so that a run refused before it starts
-    (a locked folder, a bad spec) prints its one error line only."""
+    """A progress display on stderr (:class:`LazyBar`) and the progress callback
+    (:data:`uascma.progress.ProgressCallback`) that drives it. It appears at the first progress
+    call, so that a run refused before it starts (a locked folder, a bad spec) prints its one
+    error line only."""
     bar = LazyBar(desc, unit=unit)
-    return bar, bar
+    return bar, bar.on_progress
 
 
 #: Not on a terminal, a progress line at every this fraction of the total...
@@ -277,6 +279,11 @@ class LazyBar:
             if self._postfix:
                 self._bar.set_postfix_str(self._postfix, refresh=False)
         return self._bar
+
+    def on_progress(self, event: ProgressEvent) -> None:
+        """The progress callback of a library function (:mod:`uascma.progress`): the event's
+        counts shown."""
+        self(event.done, event.total)
 
     def __call__(self, done: int, total: int) -> None:
         if not self._terminal():

@@ -12,6 +12,7 @@ import sys
 from pathlib import Path
 
 from uascma.cli.common import CLIError, add_config_arg, print_json
+from uascma.progress import ProgressEvent
 from uascma.validate import out_dir, out_file
 
 
@@ -22,6 +23,14 @@ def _positive(flag: str, value: int) -> None:
 
 # --- fit -------------------------------------------------------------------------------------
 
+def _print_progress(event: ProgressEvent) -> None:
+    """A fit's progress, one line on stderr per event: ``generation 3/10: best ...`` for the
+    search, ``3/12 NAME: VERDICT ...`` for the checks of each parameter."""
+    counts = (f"{event.unit} {event.done}/{event.total}:" if event.unit == "generation"
+              else f"{event.done}/{event.total}")
+    print(f"{counts} {event.note}", file=sys.stderr, flush=True)
+
+
 def _cmd_fit_run(args: argparse.Namespace) -> int:
     from uascma.analysis.fit import FitSettings, fit
 
@@ -31,7 +40,7 @@ def _cmd_fit_run(args: argparse.Namespace) -> int:
     settings = FitSettings(runs_per_cell=args.runs_per_cell, popsize=args.popsize,
                            maxiter=args.maxiter, seed=args.seed)
     doc = fit(args.out, base_path=args.config, settings=settings,
-              progress=lambda line: print(line, file=sys.stderr, flush=True))
+              progress=_print_progress)
     print(f"best objective {doc['search']['total']:.4f} after {doc['evaluations']} evaluations "
           f"({doc['elapsed_s']:.0f} s); wrote {Path(args.out) / 'paper-fit.toml'} and "
           f"{Path(args.out) / 'fit.json'}")
@@ -92,7 +101,7 @@ def _cmd_fit_identify(args: argparse.Namespace) -> int:
     path = default_config_path() if args.config is None else resolve_config_path(args.config)
     load_model_config(path)  # one-line error for a bad config
     doc = local_sensitivity(read_toml(path), _fingerprint_settings(args),
-                            progress=lambda line: print(line, file=sys.stderr, flush=True))
+                            progress=_print_progress)
     doc["config"] = str(path)
     atomic_write_json(args.out, doc)
     for row in doc["parameters"]:
@@ -122,7 +131,7 @@ def _cmd_fit_profile(args: argparse.Namespace) -> int:
     doc = profile(read_toml(path), FingerprintSettings(runs_per_cell=args.runs_per_cell,
                                                        seed=args.seed),
                   points=args.points, band=args.band,
-                  progress=lambda line: print(line, file=sys.stderr, flush=True))
+                  progress=_print_progress)
     doc["config"] = str(path)
     atomic_write_json(args.out, doc)
     print(f"| parameter | fitted | the targets allow (objective within {args.band:g} of the "

@@ -11,6 +11,7 @@ from uascma.cli.common import (
     add_executor_args,
     check_executor_args,
 )
+from uascma.progress import ProgressEvent
 from uascma.validate import (
     out_dir,
     worker_count,
@@ -26,11 +27,11 @@ def _cmd_reproduce(args: argparse.Namespace) -> int:
     check_executor_args(args)
     shown: dict[str, LazyBar] = {}  # the progress display of the step running now
 
-    def progress(step: str, done: int, total: int) -> None:
-        if step not in shown:
+    def progress(event: ProgressEvent) -> None:
+        if event.step not in shown:
             close()
-            shown[step] = LazyBar(f"{step} campaign")
-        shown[step](done, total)
+            shown[event.step] = LazyBar(f"{event.step} campaign")
+        shown[event.step].on_progress(event)
 
     def log(line: str) -> None:
         # above the running step's bar (a campaign logs its slow preparations while it runs)

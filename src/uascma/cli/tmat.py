@@ -54,7 +54,7 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
     try:
         summary, _ = run_cell(CellSpec(args.policy, args.p_obs, args.battery), runs=args.runs,
                               steps=args.steps, seed=args.seed, config=config,
-                              settings=settings, progress=bar)
+                              settings=settings, progress=bar.on_progress)
     finally:
         bar.close()
     if args.json:

@@ -79,6 +79,7 @@ from uascma.model.config import (
     resolve_config_path,
 )
 from uascma.model.open_params import PARAMETER_INDEX
+from uascma.progress import ProgressCallback, relabel
 from uascma.report.counterfactuals import (
     COUNTERFACTUALS,
     ORDER_FILE,
@@ -422,17 +423,17 @@ def run_counterfactuals(run: str | Path, variants: str | Path | Sequence[Variant
                         *, only: Sequence[str] | None = None, workers: int = 1,
                         scheduler: str | None = None, dask_local: int | None = None,
                         log: Callable[[str], None] = print,
-                        progress: Callable[[str, int, int], None] | None = None
+                        progress: ProgressCallback | None = None
                         ) -> dict[str, Any]:
     """Run every variant (or those named in ``only``) against the base run of ``run``, decide
     the ledger on each, and write the matrix (``RUN/counterfactuals/matrix.json`` and
     ``.md``); returns the matrix.
 
     ``variants``: a variant file (default the packaged one) or the variants; ``log`` gets a line
-    per variant and per step, with the step's time; ``progress(label, done, total)`` as the
-    campaigns' tasks finish (``label`` is ``NAME/tmat``, ``NAME/hifi``); the other arguments are
-    :func:`uascma.campaign.run_campaign`'s. Every variant is planned and checked before anything
-    runs.
+    per variant and per step, with the step's time; ``progress`` (:mod:`uascma.progress`) as
+    the campaigns' tasks finish (each event's ``step`` is ``NAME/tmat``, ``NAME/hifi``); the
+    other arguments are :func:`uascma.campaign.run_campaign`'s. Every variant is planned and
+    checked before anything runs.
     """
     listed = select_variants(variants, only)
     run = Path(run)
@@ -522,8 +523,7 @@ def _run_plan(p: Plan, base: Base, **run_options: Any) -> Ledger:
                 f"({len(spec.policies)} policies x {len(spec.p_obs)} P_o x "
                 f"{len(spec.batteries)} battery healths x {spec.runs_per_cell} runs)")
             run_campaign(spec, p.folder / step, policy_cache=p.folder, log=log,
-                         progress=None if progress is None else
-                         (lambda done, total, s=f"{name}/{step}": progress(s, done, total)),
+                         progress=relabel(progress, f"{name}/{step}"),
                          **run_options)
         elif "case-study" not in manifest["steps"]:
             from uascma.campaign.case_study import run_drawn_case

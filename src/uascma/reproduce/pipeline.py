@@ -46,6 +46,7 @@ from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_json, atomic_write_text, 
 from uascma.model.config import default_config_path, load_model_config, resolve_config_path
 from uascma.model.mdp import load_cma_mdp
 from uascma.pomdp.mdpsolvers import ValueIteration, explain_state
+from uascma.progress import ProgressCallback, relabel
 from uascma.report.campaign import make_report
 from uascma.report.inputs import PUBLISH_TIME_PARTS, record_run_inputs, run_inputs
 from uascma.report.mdp import policy_document, policy_table, sensitivity_figure
@@ -67,14 +68,15 @@ def campaign_spec_path(name: str) -> Path:
 def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
               scheduler: str | None = None, dask_local: int | None = None,
               log: Callable[[str], None] = print,
-              progress: Callable[[str, int, int], None] | None = None,
+              progress: ProgressCallback | None = None,
               specs: dict[str, str | Path] | None = None,
               config: str | Path | None = None) -> Path:
     """Run every step into ``out``; returns the path of ``report.html``.
 
     ``workers``, ``scheduler``, ``dask_local``: how the campaigns run
-    (:func:`uascma.campaign.run_campaign`); ``log`` gets one line per step; ``progress(step,
-    done, total)`` is called as the campaigns' tasks finish; ``specs``: campaign spec files
+    (:func:`uascma.campaign.run_campaign`); ``log`` gets one line per step; ``progress``
+    (:mod:`uascma.progress`) is called as the campaigns' tasks finish, each event's ``step`` the
+    reproduce step's name (``tmat``, ``hifi``); ``specs``: campaign spec files
     to use instead of the packaged ones (keys ``tmat``, ``hifi``; their simulators must match);
     ``config``: the model config of every step (a packaged name or a file; default the paper's,
     or the one a spec names for its campaign).
@@ -144,8 +146,7 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
         counts = run_campaign(
             spec, out / step, workers=workers, scheduler=scheduler, dask_local=dask_local,
             policy_cache=out, log=log,
-            progress=None if progress is None else
-            (lambda done, total, s=step: progress(s, done, total)))
+            progress=relabel(progress, step))
         if counts["run"] or step not in manifest["steps"]:
             finish(step, t0, spec=spec.name, tasks=counts["tasks"])
     t0 = time.perf_counter()

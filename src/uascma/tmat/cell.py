@@ -11,7 +11,6 @@ policies of a (P_o, battery) pair meet the same random draws run for run).
 from __future__ import annotations
 
 import time
-from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -21,6 +20,7 @@ from uascma.metrics import mean_with_sem, wilson_interval
 from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.simulator import RunRecords, TransitionMatrixSimulator
 from uascma.validate import check_size
 
@@ -92,10 +92,11 @@ class CellSpec:
 def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
              config: ModelConfig | None = None, settings: PolicySettings | None = None,
              batch_size: int | None = 20_000,
-             progress: Callable[[int, int], None] | None = None) -> tuple[dict, RunRecords | None]:
+             progress: ProgressCallback | None = None) -> tuple[dict, RunRecords | None]:
     """Simulate one cell; returns its summary and the per-run records (``None`` above
     :data:`STREAM_ABOVE_RUNS` runs, whose statistics are accumulated batch by batch, calling
-    ``progress(runs_done, runs)`` after each batch)."""
+    ``progress`` (:mod:`uascma.progress`: step ``tmat cell``, runs done of all) after each
+    batch)."""
     validate_cell_arguments(cell.policy, cell.p_obs, cell.battery, runs, steps,
                             allow_unknown=True)
     config = load_model_config() if config is None else config
@@ -111,8 +112,7 @@ def run_cell(cell: CellSpec, *, runs: int, steps: int, seed: int,
         for lo in range(0, runs, batch):
             stats.add(sim.simulate(policy, runs=min(batch, runs - lo), steps=steps, seed=seed,
                                    first_run=lo))
-            if progress is not None:
-                progress(min(lo + batch, runs), runs)
+            report(progress, "tmat cell", min(lo + batch, runs), runs, "run")
         return stats.summary(policy=cell.policy, p_obs=cell.p_obs, battery=cell.battery,
                              steps=steps, elapsed_s=time.perf_counter() - start), None
     check_size(f"{runs:,} runs kept in memory", runs, RUN_BYTES)
