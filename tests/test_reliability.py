@@ -71,8 +71,8 @@ HOLDER = textwrap.dedent("""\
     import sys
     from uascma.campaign import load_spec, run_campaign
 
-    def progress(done, total):  # called inside the lock, after the store is open
-        if done == 0:
+    def progress(event):  # called inside the lock, after the store is open
+        if event.done == 0:
             print("holding", flush=True)
             sys.stdin.readline()  # hold the folder until the test says so (or kills us)
 

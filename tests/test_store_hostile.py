@@ -373,9 +373,9 @@ def test_losing_the_last_worker_stops_the_run_and_a_rerun_resumes(tmp_path, refe
         client.wait_for_workers(1, timeout=PATIENCE_S)
     stored = []
 
-    def progress(count, total):
-        stored.append(count)
-        if count == 1:  # the first task is in: the only worker dies
+    def progress(event):
+        stored.append(event.done)
+        if event.done == 1:  # the first task is in: the only worker dies
             worker.kill()
 
     folder = tmp_path / "c"

@@ -30,9 +30,15 @@ The Gymnasium environments (the ``envs`` extra) are :class:`CMATransitionMatrixE
 from __future__ import annotations
 
 import importlib
+import logging as _logging
 from typing import Any
 
 from uascma import numerics as _numerics
+
+# a library's etiquette: its records go nowhere until the program configures logging (the
+# ``uascma`` command does: uascma.cli.app.logging_to_stderr); each module logs to its own
+# ``uascma.<module>`` logger
+_logging.getLogger(__name__).addHandler(_logging.NullHandler())
 
 # NumPy's CPU dispatch capped before anything imports NumPy, so that results do not depend on
 # which CPU computed them (uascma.numerics; UASCMA_NUMERICS=native keeps NumPy's own choice)

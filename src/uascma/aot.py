@@ -45,6 +45,7 @@ import importlib
 import importlib.machinery
 import importlib.util
 import json
+import logging
 import os
 import platform
 import shutil
@@ -60,6 +61,8 @@ from typing import Any
 
 from uascma import envvars
 from uascma.io import default_cache_dir, package_version_bytes
+
+logger = logging.getLogger(__name__)
 
 ENV = envvars.AOT
 #: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
@@ -357,7 +360,8 @@ def _sha256_file(path: Path) -> str:
 
 
 def _notice(text: str) -> None:
-    print(f"uascma: {text}", file=sys.stderr, flush=True)
+    """A build or load that went wrong and was worked around: a warning record."""
+    logger.warning("%s", text)
 
 
 def _load(bundle: str, key: str) -> dict[str, tuple[Callable, str]] | None:

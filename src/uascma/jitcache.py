@@ -10,10 +10,17 @@ stderr::
     uascma: compiling kernels, once (about 30 s)
 
 at most once per process, and never when every kernel loads from the cache (numba's
-``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal;
-``UASCMA_COMPILE_NOTICE=1`` shows it always, ``=0`` never. The figures are the commands' cold
-starts on the 2-core reference machine (BENCHMARKS.md: ``fly``'s in "Start-up and speed targets",
-where its build of the compiled flight kernels is timed; the others in "Cold start").
+``numba:compile`` event fires only on a cache miss). It is shown when stderr is a terminal
+(unless :func:`hush` was called: ``uascma -q``); ``UASCMA_COMPILE_NOTICE=1`` shows it always,
+``=0`` never.
+
+The figures are the commands' cold starts on the 2-core reference machine (BENCHMARKS.md:
+``fly``'s in "Start-up and speed targets", where its build of the compiled flight kernels is
+timed; the others in "Cold start").
+
+The notice is printed, not logged (:mod:`logging`): the variable's ``=1`` means "always", in a
+program that configured no logging as much as on the command line, and a program that imports
+uascma and asks for the notice gets it without configuring anything.
 
 The command line compiles at LLVM optimisation level 2 (:func:`use_cli_opt_level`, numba's
 ``NUMBA_OPT``, unless the user has set it): a fifth less compilation than numba's default 3,
@@ -41,7 +48,7 @@ COMPILE_SECONDS = {"fly": 25.0, "tmat": 7.0, "sarsop": 50.0}
 CLI_OPT_LEVEL = "2"
 
 _state = {"listening": False, "announced": False, "wanted": False, "clock": False,
-          "about_s": 10.0}
+          "hushed": False, "about_s": 10.0}
 #: the compile clock: seconds of finished compilations, the nesting depth of the one running
 #: and when its outermost compilation started
 _clock = {"seconds": 0.0, "depth": 0, "since": 0.0}
@@ -54,11 +61,17 @@ def use_cli_opt_level() -> None:
         envvars.set_default("NUMBA_OPT", CLI_OPT_LEVEL)
 
 
+def hush(on: bool = True) -> None:
+    """No notice on a terminal either (``uascma -q``), unless ``UASCMA_COMPILE_NOTICE=1`` asks
+    for it; ``hush(False)`` undoes it."""
+    _state["hushed"] = on
+
+
 def _wanted() -> bool:
     value = envvars.flag(ENV)
     if value is not None:
         return value
-    return sys.stderr is not None and sys.stderr.isatty()
+    return not _state["hushed"] and sys.stderr is not None and sys.stderr.isatty()
 
 
 def _is_ours(event) -> bool:

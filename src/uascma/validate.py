@@ -17,14 +17,16 @@ memory, or ``UASCMA_MEMORY_BUDGET`` (bytes, with an optional K/M/G/T suffix: ``4
 from __future__ import annotations
 
 import argparse
+import logging
 import math
 import os
-import sys
 from pathlib import Path
 from typing import Any
 
 from uascma import envvars
 from uascma.errors import UascmaError
+
+logger = logging.getLogger(__name__)
 
 #: Fraction of physical memory one uascma process may plan to allocate by default.
 DEFAULT_BUDGET_FRACTION = 0.5
@@ -160,8 +162,8 @@ def worker_count(requested: int | None, *, tasks: int | None = None) -> int:
     else:
         n = requested
         if n > cores:
-            print(f"uascma: warning: --workers {n} is more than the {cores} cores of this "
-                  "machine; the workers will share them", file=sys.stderr)
+            logger.warning("--workers %d is more than the %d cores of this machine; the "
+                           "workers will share them", n, cores)
     if tasks is not None:
         n = min(n, max(1, tasks))
     return max(1, n)

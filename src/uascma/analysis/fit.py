@@ -83,10 +83,10 @@ from uascma.model.open_params import (
     with_parameters,
 )
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
-from uascma.progress import ProgressCallback, report
 from uascma.model.states import FEATURES, REGIONS
 from uascma.policies.policies import MAPMDPPolicy
 from uascma.pomdp.mdpsolvers import MDPPolicy, ValueIteration, explain_state
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.exact import exact_outcomes
 from uascma.tmat.simulator import TransitionMatrixSimulator
 

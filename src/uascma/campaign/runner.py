@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import re
 import signal
@@ -36,7 +37,6 @@ from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import UascmaError, one_line
-from uascma.io import say
 from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
@@ -47,6 +47,8 @@ from uascma.policies.build import default_cache_dir
 from uascma.progress import ProgressCallback, report
 from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -928,17 +930,15 @@ class DaskSession:
         except Exception:  # no dashboard to show is no reason to stop
             return
         if link:
-            say(f"Dask dashboard: {link}")
+            logger.info("Dask dashboard: %s", link)
 
     def _quieten_dask(self) -> None:
         """Keep Dask's client from logging tracebacks on stderr while the session lasts (losing
         the scheduler is reported once, as a :class:`DaskError`)."""
-        import logging
-
         for name in _DASK_LOGGERS:
-            logger = logging.getLogger(name)
-            self._log_levels[name] = logger.level
-            logger.setLevel(logging.CRITICAL)
+            dask_logger = logging.getLogger(name)
+            self._log_levels[name] = dask_logger.level
+            dask_logger.setLevel(logging.CRITICAL)
 
     def _workers(self) -> int:
         count = len(self.client.nthreads())
@@ -1049,8 +1049,6 @@ class DaskSession:
 
     def close(self) -> None:
         """Close the client (and the cluster it started), whatever state they are in."""
-        import logging
-
         with contextlib.suppress(Exception):
             self.client.close()
         if self.cluster is not None:

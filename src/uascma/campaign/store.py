@@ -26,6 +26,7 @@ from __future__ import annotations
 import bisect
 import contextlib
 import json
+import logging
 import os
 import sqlite3
 from collections.abc import Iterable, Iterator, Sequence
@@ -36,7 +37,8 @@ import numpy as np
 
 from uascma.campaign.spec import SIMULATORS, CampaignSpec, parse_spec
 from uascma.errors import ConfigError, UascmaError
-from uascma.io import say
+
+logger = logging.getLogger(__name__)
 
 #: Per-run columns, in table order (after ``cell`` and ``run``).
 RUN_COLUMNS: tuple[str, ...] = (
@@ -539,8 +541,8 @@ def _shown(value: Any) -> str:
 
 
 def _notify(line: str) -> None:
-    """A notice on stderr (never an error: a reader whose stderr is closed goes on)."""
-    say(f"uascma: notice: {line}")
+    """A notice: an info record (the command line prints it on stderr)."""
+    logger.info("%s", line)
 
 
 def open_existing(folder: str | Path) -> ResultStore:

@@ -6,13 +6,20 @@ Every error a user can cause (bad config, bad model file, bad argument) prints o
 Each command group is one module of :mod:`uascma.cli` with an ``add_*`` function that registers
 its subcommands; each subcommand's handler takes the parsed arguments and returns the process
 exit code. The parser imports no numerical library (``uascma --help`` starts fast).
+
+The library logs (:mod:`logging`, the ``uascma`` loggers); :func:`main` sends those records to
+stderr while a command runs, one line each, ``uascma: notice: ...`` (info), ``uascma: warning:
+...``, ``uascma: error: ...`` (``uascma: debug: ...`` with ``-v``): notices and up by default,
+warnings and errors only with ``-q``, everything with ``-v`` (:func:`logging_to_stderr`).
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import logging
 import sys
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
 
 from uascma import __version__, aot, jitcache
 from uascma.cli import (
@@ -42,6 +49,16 @@ def build_parser() -> argparse.ArgumentParser:
     parser = Parser(prog="uascma", description="Risk-aware MDP and POMDP contingency management "
                     "autonomy for multirotor UAS.")
     parser.add_argument("--version", action="version", version=f"uascma {__version__}")
+    noise = parser.add_mutually_exclusive_group()
+    noise.add_argument("-v", "--verbose", dest="log_level", action="store_const",
+                       const=logging.DEBUG, default=logging.INFO,
+                       help="also the library's debug records on stderr (before the command: "
+                            "uascma -v COMMAND ...)")
+    noise.add_argument("-q", "--quiet", dest="log_level", action="store_const",
+                       const=logging.WARNING,
+                       help="only warnings and errors on stderr: no notices, no compile notice "
+                            "unless UASCMA_COMPILE_NOTICE=1 (before the command; a command's "
+                            "own --quiet, as solve pomdp's, is another option)")
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND",
                                 parser_class=Parser)
     model.add_model(sub)
@@ -125,6 +142,71 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_BROKEN_PIPE
 
 
+class _StderrHandler(logging.StreamHandler):
+    """Records to the ``sys.stderr`` of the moment (a redirection or a test's capture made after
+    the handler), never failing: a run whose stderr is closed or full goes on."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.setFormatter(_LineFormatter())
+
+    @property
+    def stream(self):  # type: ignore[override]
+        return sys.stderr
+
+    @stream.setter
+    def stream(self, _value) -> None:
+        pass
+
+    def handleError(self, record: logging.LogRecord) -> None:
+        if isinstance(sys.exc_info()[1], OSError | ValueError):  # stderr closed or full
+            return
+        super().handleError(record)
+
+
+#: how a record's level is worded on the command line (above WARNING: error; below: debug)
+_LEVEL_WORDS = {logging.DEBUG: "debug", logging.INFO: "notice", logging.WARNING: "warning"}
+
+
+class _LineFormatter(logging.Formatter):
+    """``uascma: LEVEL: message``, the level as the command line words it."""
+
+    def format(self, record: logging.LogRecord) -> str:
+        word = _LEVEL_WORDS.get(record.levelno, "error" if record.levelno > logging.WARNING
+                                else "debug")
+        text = " ".join(record.getMessage().split("\n"))
+        if record.exc_info:  # a record of a bug, traceback and all
+            text += "\n" + self.formatException(record.exc_info)
+        return f"uascma: {word}: {text}"
+
+
+@contextlib.contextmanager
+def logging_to_stderr(level: int) -> Iterator[None]:
+    """While it lasts, the ``uascma`` loggers' records of ``level`` and up go to stderr, one
+    line each (:class:`_LineFormatter`), and below ``INFO`` the compile notice is hushed
+    (:func:`uascma.jitcache.hush`); afterwards the loggers are as they were (a program that
+    calls :func:`main` keeps its own logging)."""
+    root = logging.getLogger("uascma")
+    handler = _StderrHandler()
+    before = root.level
+    root.addHandler(handler)
+    root.setLevel(level)
+    jitcache.hush(level > logging.INFO)
+    try:
+        yield
+    finally:
+        jitcache.hush(False)
+        root.setLevel(before)
+        root.removeHandler(handler)
+
+
+def _command_words(argv: Sequence[str]) -> list[str]:
+    """``argv`` from the command on: without ``uascma``'s own options (``-v``, ``-q``)."""
+    words = list(argv)
+    first = next((i for i, w in enumerate(words) if not w.startswith("-")), len(words))
+    return words[first:]
+
+
 def _main(argv: Sequence[str] | None) -> int:
     try:
         check_environment()  # before numba is imported: it reads its variables at import
@@ -136,10 +218,17 @@ def _main(argv: Sequence[str] | None) -> int:
     parser = build_parser()
     try:
         args = parser.parse_args(argv)
-        args.given_options = given_options(sys.argv[1:] if argv is None else argv)
+        args.given_options = given_options(_command_words(sys.argv[1:] if argv is None
+                                                          else argv))
     except SystemExit as exc:  # a usage error (one line, already printed), --help, --version
         sys.stdout.flush()
         return exc.code if isinstance(exc.code, int) else EXIT_USAGE
+    with logging_to_stderr(args.log_level):
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
+    """Run the parsed command: its exit code, an expected failure as one line."""
     try:
         prepare_outputs(args)
         check_third_party_config(args)

@@ -153,7 +153,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
                        help="SARSOP: stop after S seconds of search; compiling the kernels, on "
                             "a first run, does not count (default: none)")
     pomdp.add_argument("--json", action="store_true", help="print the bounds as JSON")
-    pomdp.add_argument("--quiet", action="store_true", help="no progress table")
+    pomdp.add_argument("--quiet", action="store_true",
+                       help="no SARSOP progress table (uascma -q, before the command, silences "
+                            "notices)")
     pomdp.add_argument("--out", metavar="POLICY", type=out_file,
                        help="write the policy: .npz (uascma) or .policy/.xml (APPL)")
     pomdp.set_defaults(handler=_cmd_solve_pomdp)

@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import sys
 import zipfile
 import zlib
@@ -51,6 +52,8 @@ from uascma.hifi.world.city import City, LocalFrame
 from uascma.io import atomic_open, default_cache_dir, load_npz, package_version_bytes
 from uascma.io import file_sha256 as _sha256_of_file
 from uascma.validate import check_size
+
+logger = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from uascma.hifi.mission import Mission
@@ -151,8 +154,8 @@ def _write(path: Path, key: str, header: dict, arrays: dict[str, np.ndarray]) ->
         with atomic_open(path, "wb") as fh:
             np.savez(fh, header=np.array(doc), **arrays)
     except OSError as exc:  # a read-only or full cache: fly anyway, uncached
-        print(f"uascma: could not write the mission cache {path} ({exc.strerror or exc}); "
-              "continuing without it", file=sys.stderr)
+        logger.warning("could not write the mission cache %s (%s); continuing without it",
+                       path, exc.strerror or exc)
 
 
 def load_or_build(kind: str, key: str, build: Callable[[], Any],
@@ -169,8 +172,7 @@ def load_or_build(kind: str, key: str, build: Callable[[], Any],
             return decode(*found)
     except _DAMAGED as exc:
         reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        print(f"uascma: mission cache entry {path} is damaged ({reason}); rebuilding it",
-              file=sys.stderr)
+        logger.warning("mission cache entry %s is damaged (%s); rebuilding it", path, reason)
     value = build()
     _write(path, key, *encode(value))
     return value

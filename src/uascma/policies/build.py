@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-import sys
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -51,6 +51,8 @@ from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.tabular import TabularPOMDP
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -160,17 +162,18 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
             try:
                 cached, header = AlphaVectorPolicy.load_with_header(path)
             except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
-                print(f"uascma: warning: {exc}; solving the policy again", file=sys.stderr)
+                logger.warning("%s; solving the policy again", exc)
             else:
                 recorded = None if header is None else header.get("key")
                 if recorded == json.loads(json.dumps(key, sort_keys=True)):
                     return cached
-                print(f"uascma: notice: the cached policy {path} is not the one asked for "
-                      f"({_key_differences(recorded, key)}); solving it again", file=sys.stderr)
+                logger.info("the cached policy %s is not the one asked for (%s); solving it "
+                            "again", path, _key_differences(recorded, key))
     policy, info = solver.solve_info(pomdp)
-    if settings.verbose:
-        print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "
-              f"in {info.time_s:.1f} s ({info.stopped_by})", file=sys.stderr)
+    # said when the settings ask for the solver's progress, a debug record otherwise
+    logger.log(logging.INFO if settings.verbose else logging.DEBUG,
+               "sarsop P_o=%s battery=%s: [%.5f, %.5f] in %.1f s (%s)", p_obs, battery,
+               info.lower, info.upper, info.time_s, info.stopped_by)
     if path is not None:
         path.parent.mkdir(parents=True, exist_ok=True)
         policy.save(path, header={"key": key})

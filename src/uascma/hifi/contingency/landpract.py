@@ -35,6 +35,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,6 +49,8 @@ from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
 from uascma.io import atomic_open, load_npz
+
+logger = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 
@@ -378,9 +381,7 @@ def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSi
         try:
             return LandPractDatabase.load(path, expected_key=key)
         except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
-            import sys
-
-            print(f"uascma: warning: {exc}; building the database again", file=sys.stderr)
+            logger.warning("%s; building the database again", exc)
     planner = planner_factory()
     if planner.settings != planner_settings:
         raise ValueError("planner_factory's planner settings differ from planner_settings")
