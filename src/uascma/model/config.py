@@ -12,6 +12,7 @@ partially loaded.
 from __future__ import annotations
 
 import hashlib
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,8 @@ from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import ConfigError
 from uascma.model.factors import Factor, FactorError
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, FLIGHT_ACTIONS
+
+logger = logging.getLogger(__name__)
 
 #: Name of the default config shipped with the package.
 DEFAULT_CONFIG = "paper.toml"
@@ -126,8 +129,9 @@ def load_model_config(path: str | Path | None = None) -> ModelConfig:
     """
     path = default_config_path() if path is None else resolve_config_path(path)
     data, raw_bytes = read_toml_bytes(path)
-    return parse_model_config(data, path=str(path),
-                              sha256=hashlib.sha256(raw_bytes).hexdigest())
+    digest = hashlib.sha256(raw_bytes).hexdigest()
+    logger.debug("model config %s (SHA-256 %s)", path, digest[:16])
+    return parse_model_config(data, path=str(path), sha256=digest)
 
 
 def _numbers(names: tuple[str, ...], doc: str, field: schema.Field | None = None
