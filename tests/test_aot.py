@@ -140,7 +140,8 @@ ENTRIES = {("probe_kernels", "weighted_sum"): "float64(float64[::1], float64)"}
 '''
 
 RUN = '''
-import sys
+import logging, sys
+logging.basicConfig(format="%(name)s: %(message)s")  # the library's warnings on stderr
 import numpy as np
 import probe_kernels
 a = np.arange(5.0) if sys.argv[1] == "float" else np.arange(5)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import functools
 import json
+import logging
 
 import pytest
 
@@ -89,7 +90,7 @@ def test_the_key_holds_what_steers_the_search_and_not_the_output():
     assert SARSOPSolver(init_upper=FIBSolver()).cache_key() == key
 
 
-def test_an_entry_copied_over_another_is_solved_again_with_a_notice(tmp_path, solves, capsys):
+def test_an_entry_copied_over_another_is_solved_again_with_a_notice(tmp_path, solves, caplog):
     """A valid policy of another cell copied onto an entry's file: the key the file records is
     not the one asked for, so the policy is solved again (and the entry rewritten)."""
     settings = PolicySettings(sarsop_precision=0.5, sarsop_timeout=5.0, cache_dir=tmp_path)
@@ -98,23 +99,23 @@ def test_an_entry_copied_over_another_is_solved_again_with_a_notice(tmp_path, so
     make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")
     target = next(p for p in _entries(tmp_path) if p != other)
     assert len(solves) == 2
-    capsys.readouterr()
     target.write_bytes(other.read_bytes())  # the P_o 0.9 policy in the P_o 1.0 entry
-    make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")
+    with caplog.at_level(logging.INFO, logger="uascma.policies"):
+        make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")
     assert len(solves) == 3
-    notice = capsys.readouterr().err.strip().splitlines()
-    assert len(notice) == 1 and "uascma: notice: the cached policy" in notice[0]
+    notice = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+    assert len(notice) == 1 and notice[0].startswith(f"the cached policy {target}")
     assert "p_obs 0.9, not 1.0" in notice[0] and "solving it again" in notice[0]
     make_policy("pomdp", settings=settings, p_obs=1.0, battery="G")  # rewritten: a hit now
     assert len(solves) == 3
 
 
-def test_an_entry_that_records_no_key_is_solved_again(tmp_path, solves, capsys):
+def test_an_entry_that_records_no_key_is_solved_again(tmp_path, solves, caplog):
     settings = PolicySettings(sarsop_precision=0.5, sarsop_timeout=5.0, cache_dir=tmp_path)
     policy = make_policy("pomdp", settings=settings, **CELL)
     path = _entries(tmp_path)[0]
     policy.alpha.save(path)  # the same vectors without the key (an older entry's layout)
-    capsys.readouterr()
-    make_policy("pomdp", settings=settings, **CELL)
+    with caplog.at_level(logging.INFO, logger="uascma.policies"):
+        make_policy("pomdp", settings=settings, **CELL)
     assert len(solves) == 2
-    assert "it records no key" in capsys.readouterr().err
+    assert "it records no key" in caplog.text

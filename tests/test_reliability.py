@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import math
 import os
 import re
@@ -170,7 +171,7 @@ def test_a_corrupt_reproduction_manifest_is_one_error(tmp_path):
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "nan"])
-def test_a_corrupt_cached_policy_is_rebuilt(tmp_path, capsys, damage):
+def test_a_corrupt_cached_policy_is_rebuilt(tmp_path, caplog, damage):
     from uascma.policies import PolicySettings, make_policy
 
     settings = PolicySettings(sarsop_precision=0.5, sarsop_timeout=5.0, cache_dir=tmp_path)
@@ -185,10 +186,10 @@ def test_a_corrupt_cached_policy_is_rebuilt(tmp_path, capsys, damage):
             arrays = {k: z[k] for k in z.files}
         arrays["alphas"] = np.full_like(arrays["alphas"], np.nan)
         np.savez(cached.with_suffix(""), **arrays)  # numpy adds the .npz back
-    capsys.readouterr()
+    caplog.clear()
     again = make_policy("pomdp", p_obs=0.9, battery="G", settings=settings)
-    err = capsys.readouterr().err
-    assert f"uascma: warning: {cached}" in err and "solving the policy again" in err
+    (warning,) = [r.getMessage() for r in caplog.records if r.levelno == logging.WARNING]
+    assert warning.startswith(str(cached)) and warning.endswith("; solving the policy again")
     assert np.allclose(again.alpha.alphas, first.alpha.alphas)  # same solve, same vectors
     from uascma.pomdp.policy import AlphaVectorPolicy
 
@@ -353,15 +354,16 @@ def test_counts_are_checked_against_the_budget(tmp_path, monkeypatch):
                      ": runs_per_cell: ")
 
 
-def test_workers_default_to_and_warn_above_the_cores(capsys):
+def test_workers_default_to_and_warn_above_the_cores(caplog):
     from uascma.validate import worker_count
 
     cores = os.cpu_count() or 1
     assert worker_count(None) == cores
     assert worker_count(None, tasks=1) == 1
-    assert capsys.readouterr().err == ""
+    assert not caplog.records
     assert worker_count(cores + 3) == cores + 3  # explicit: honoured, with a warning
-    assert "uascma: warning: --workers" in capsys.readouterr().err
+    (warning,) = caplog.records
+    assert warning.levelno == logging.WARNING and warning.getMessage().startswith("--workers")
 
 
 def test_large_runs_stream_into_the_same_statistics(monkeypatch):

@@ -1,5 +1,5 @@
 """The on-disk mission cache: a cached mission is the fresh one, a changed input rebuilds it,
-a damaged entry is rebuilt with one line on stderr and never trusted.
+a damaged entry is rebuilt with one warning (a log record) and never trusted.
 
 A small map of its own (six buildings around a 300 m route) keeps each build well under a
 second.
@@ -8,6 +8,7 @@ second.
 from __future__ import annotations
 
 import json
+import logging
 from dataclasses import replace
 from pathlib import Path
 
@@ -169,7 +170,7 @@ def test_changed_config_rebuilds(cache, small, tmp_path, old, new):
 
 
 @pytest.mark.parametrize("damage", ["truncate", "garbage", "empty", "other key"])
-def test_damaged_entry_is_rebuilt_with_a_notice(cache, small, capsys, damage):
+def test_damaged_entry_is_rebuilt_with_a_notice(cache, small, caplog, damage):
     cfg = load_config(small[1])
     build_mission(cfg)
     (path,) = entries(cache)
@@ -186,16 +187,18 @@ def test_damaged_entry_is_rebuilt_with_a_notice(cache, small, capsys, damage):
         load_fresh(load_config(other))
         (other_path,) = [p for p in entries(cache) if p != path]
         path.write_bytes(other_path.read_bytes())
-    capsys.readouterr()
+    caplog.clear()
     rebuilt = load_fresh(cfg)
-    err = capsys.readouterr().err.strip().splitlines()
+    err = [r.getMessage() for r in caplog.records]
     assert len(err) == 1, err
-    assert err[0].startswith(f"uascma: mission cache entry {path} is damaged (")
+    assert caplog.records[0].levelno == logging.WARNING
+    assert err[0].startswith(f"mission cache entry {path} is damaged (")
     assert err[0].endswith("); rebuilding it")
     assert_same_mission(rebuilt, planned_afresh(cfg))
     # the entry was rewritten whole: the next process reads it silently
+    caplog.clear()
     load_fresh(cfg)
-    assert capsys.readouterr().err == ""
+    assert not caplog.records
     assert not list(cache.glob(".*.tmp"))
 
 
@@ -229,7 +232,7 @@ def test_sites_round_trip(cache, small):
     assert mission_cache.cached_sites(m, {"none": 1}, build) == []
 
 
-def test_wind_filters_from_the_cache_are_scipys_bit_for_bit(cache, monkeypatch, capsys):
+def test_wind_filters_from_the_cache_are_scipys_bit_for_bit(cache, monkeypatch, caplog):
     """The Dryden state filters loaded from the cache are the computed arrays to the last bit, so
     the wind is the same; a damaged entry is rebuilt with one line."""
     from uascma.hifi.vehicle import wind
@@ -252,9 +255,9 @@ def test_wind_filters_from_the_cache_are_scipys_bit_for_bit(cache, monkeypatch, 
     assert w1.tobytes() == w2.tobytes()
     entry.write_bytes(entry.read_bytes()[:100])
     monkeypatch.setattr(wind, "_FILTERS", {})
-    capsys.readouterr()
+    caplog.clear()
     mission_cache.cached_wind_filters(params, 0.05)
-    assert capsys.readouterr().err.count("damaged") == 1
+    assert caplog.text.count("damaged") == 1
     assert wind._FILTERS[keys[0]][0].tobytes() == computed[keys[0]][0].tobytes()
     calm = replace(params, turbulence=False)
     assert wind.state_filter_keys(calm, 0.05) == []

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 import pytest
 from hifi_helpers import gnc, hover_plan, make_battery
@@ -65,7 +67,7 @@ def test_a_raster_or_lattice_too_big_is_refused_before_allocating():
     assert planner.shape[0] == 30
 
 
-def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, airframe):
+def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, caplog, airframe):
     """load_or_build reports a corrupt cached database in one warning line and builds it again
     (the build itself is replaced by a stand-in: it takes ~16 s and is tested elsewhere)."""
     from uascma.hifi.config import default_config
@@ -91,9 +93,9 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, capsys, 
     db = landpract.load_or_build(tmp_path, plan, [], Planner, airframe, landing.landpract,
                                  landing.sites, default_config().planner)
     assert isinstance(db, Stand) and built == [cached]
-    err = capsys.readouterr().err
-    assert err.count("\n") == 1 and f"uascma: warning: {cached}" in err
-    assert "building the database again" in err
+    (record,) = caplog.records
+    assert record.levelno == logging.WARNING and record.getMessage().startswith(str(cached))
+    assert record.getMessage().endswith("; building the database again")
 
 
 @pytest.mark.parametrize("reference_path", [False, True])
