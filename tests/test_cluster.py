@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import io
 import json
+import logging
 import os
 import re
 import shutil
@@ -287,7 +288,7 @@ def test_a_killed_scheduler_is_one_error_and_a_new_cluster_resumes_to_the_same_t
     assert run.returncode == 2, lines
     errors = [line for line in lines if line.startswith("uascma: error: ")]
     others = [line for line in lines if not line.startswith(("campaign cluster-tmat: ",
-                                                             "Dask dashboard: "))]
+                                                             "uascma: notice: Dask dashboard: "))]
     assert errors == others and len(errors) == 1, lines  # one line, no traceback
     assert f"lost the connection to the Dask scheduler {address}" in errors[0]
     assert "run the same command again: it resumes" in errors[0]
@@ -545,7 +546,7 @@ def test_loopback_addresses(address, loopback):
     assert is_loopback(address) is loopback
 
 
-def test_the_dashboard_link_is_printed_only_for_a_loopback_scheduler(capsys):
+def test_the_dashboard_link_is_printed_only_for_a_loopback_scheduler(caplog):
     class Client:
         dashboard_link = "http://HOST:8787/status"
 
@@ -553,9 +554,11 @@ def test_the_dashboard_link_is_printed_only_for_a_loopback_scheduler(capsys):
             return {"services": {"dashboard": 8787}}
 
     for address, shown in (("tcp://127.0.0.1:8786", True), ("tcp://10.1.2.3:8786", False)):
-        DaskSession(Client(), None, address, 1.0)._show_dashboard()
-        err = capsys.readouterr().err
-        assert ("Dask dashboard: http://HOST:8787/status" in err) is shown, (address, err)
+        caplog.clear()
+        with caplog.at_level(logging.INFO, logger="uascma.campaign"):
+            DaskSession(Client(), None, address, 1.0)._show_dashboard()
+        said = [r.getMessage() for r in caplog.records if r.levelno == logging.INFO]
+        assert (said == ["Dask dashboard: http://HOST:8787/status"]) is shown, (address, said)
 
 
 def test_the_session_reports_the_live_worker_count_as_it_changes():

@@ -78,9 +78,11 @@ def digest(path):
 
 
 def one_error(capsys, argv) -> str:
-    """Run the CLI; assert exit code 2 and one ``uascma: error:`` line; return it."""
+    """Run the CLI; assert exit code 2 and one ``uascma: error:`` line (besides notices, such
+    as a local scheduler's dashboard link); return it."""
     code = main(argv)
-    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("uascma:")]
+    err = [ln for ln in capsys.readouterr().err.splitlines()
+           if ln.startswith("uascma:") and not ln.startswith("uascma: notice: ")]
     assert code == 2, err
     assert len(err) == 1 and err[0].startswith("uascma: error: "), err
     return err[0]
