@@ -257,3 +257,16 @@ def test_the_command_lines_bar_takes_the_events(tmp_path):
     lines = (tmp_path / "err").read_text().splitlines()
     assert lines[0].startswith("campaign c: 0/4 tasks") and lines[-1].startswith(
         "campaign c: 4/4 tasks (100 %)")
+
+
+def test_a_fit_check_calls_it_once_per_parameter():
+    from uascma.analysis.fit import FIT_BOUNDS, FingerprintSettings, profile
+    from uascma.configio import packaged_config_path, read_toml
+
+    events: list[ProgressEvent] = []
+    profile(read_toml(packaged_config_path("paper-fit.toml")),
+            FingerprintSettings(runs_per_cell=5), points=2, progress=events.append)
+    names = list(FIT_BOUNDS)
+    assert [(e.step, e.done, e.total, e.unit) for e in events] == [
+        ("profile", i, len(names), "parameter") for i in range(1, len(names) + 1)]
+    assert all(e.note.startswith(f"{name}: ") for e, name in zip(events, names, strict=True))
