@@ -270,3 +270,25 @@ def test_a_fit_check_calls_it_once_per_parameter():
     assert [(e.step, e.done, e.total, e.unit) for e in events] == [
         ("profile", i, len(names), "parameter") for i in range(1, len(names) + 1)]
     assert all(e.note.startswith(f"{name}: ") for e, name in zip(events, names, strict=True))
+
+
+def test_reproduces_display_takes_the_events(tmp_path, monkeypatch, capsys):
+    """``uascma reproduce`` shows each step's campaign from the events the pipeline sends (the
+    pipeline replaced by one that only reports)."""
+    import uascma.reproduce as reproduce_module
+    from uascma.hifi import compiled_flight
+
+    def fake_reproduce(out, **options):
+        for step in ("tmat", "hifi"):
+            options["progress"](ProgressEvent(step, 0, 2))
+            options["log"](f"{step} is running")
+            options["progress"](ProgressEvent(step, 2, 2))
+        return out / "report.html"
+
+    monkeypatch.setattr(compiled_flight, "prebuild", lambda: None)
+    monkeypatch.setattr(reproduce_module, "reproduce", fake_reproduce)
+    assert main(["reproduce", "--quick", "--out", str(tmp_path / "r")]) == 0
+    err = capsys.readouterr().err.splitlines()
+    assert [ln.split(",")[0] for ln in err] == [
+        "tmat campaign: 0/2 tasks (0 %)", "tmat is running", "tmat campaign: 2/2 tasks (100 %)",
+        "hifi campaign: 0/2 tasks (0 %)", "hifi is running", "hifi campaign: 2/2 tasks (100 %)"]
