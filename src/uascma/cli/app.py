@@ -183,9 +183,9 @@ class _LineFormatter(logging.Formatter):
 @contextlib.contextmanager
 def logging_to_stderr(level: int) -> Iterator[None]:
     """While it lasts, the ``uascma`` loggers' records of ``level`` and up go to stderr, one
-    line each (:class:`_LineFormatter`), and below ``INFO`` the compile notice is hushed
-    (:func:`uascma.jitcache.hush`); afterwards the loggers are as they were (a program that
-    calls :func:`main` keeps its own logging)."""
+    line each (:class:`_LineFormatter`), and at a level above ``INFO`` (``-q``) the compile
+    notice is hushed (:func:`uascma.jitcache.hush`); afterwards the loggers are as they were
+    (a program that calls :func:`main` keeps its own logging)."""
     root = logging.getLogger("uascma")
     handler = _StderrHandler()
     before = root.level
