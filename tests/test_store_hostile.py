@@ -78,9 +78,11 @@ def digest(path):
 
 
 def one_error(capsys, argv) -> str:
-    """Run the CLI; assert exit code 2 and one ``uascma: error:`` line; return it."""
+    """Run the CLI; assert exit code 2 and one ``uascma: error:`` line (besides notices, such
+    as a local scheduler's dashboard link); return it."""
     code = main(argv)
-    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.startswith("uascma:")]
+    err = [ln for ln in capsys.readouterr().err.splitlines()
+           if ln.startswith("uascma:") and not ln.startswith("uascma: notice: ")]
     assert code == 2, err
     assert len(err) == 1 and err[0].startswith("uascma: error: "), err
     return err[0]
@@ -373,9 +375,9 @@ def test_losing_the_last_worker_stops_the_run_and_a_rerun_resumes(tmp_path, refe
         client.wait_for_workers(1, timeout=PATIENCE_S)
     stored = []
 
-    def progress(count, total):
-        stored.append(count)
-        if count == 1:  # the first task is in: the only worker dies
+    def progress(event):
+        stored.append(event.done)
+        if event.done == 1:  # the first task is in: the only worker dies
             worker.kill()
 
     folder = tmp_path / "c"

@@ -45,6 +45,7 @@ import importlib
 import importlib.machinery
 import importlib.util
 import json
+import logging
 import os
 import platform
 import shutil
@@ -70,6 +71,8 @@ from uascma.persist import (
     remove_leftovers,
     sha256_hex,
 )
+
+logger = logging.getLogger(__name__)
 
 ENV = envvars.AOT
 #: the folder of the built modules: ``$UASCMA_KERNEL_CACHE``, else ``kernels/`` of the user cache
@@ -367,7 +370,8 @@ def _sha256_file(path: Path) -> str:
 
 
 def _notice(text: str) -> None:
-    print(f"uascma: {text}", file=sys.stderr, flush=True)
+    """A build or load that went wrong and was worked around: a warning record."""
+    logger.warning("%s", text)
 
 
 def _load(bundle: str, key: str) -> dict[str, tuple[Callable, str]] | None:

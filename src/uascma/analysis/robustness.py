@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import asdict, dataclass, replace
 from functools import partial
 from pathlib import Path
@@ -80,6 +80,7 @@ from uascma.persist import json_digest
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.sarsop import SARSOPSolver
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.cell import summarise
 from uascma.tmat.exact import exact_outcomes
 from uascma.tmat.simulator import TransitionMatrixSimulator
@@ -477,10 +478,11 @@ def _base_data(spec: RobustnessSpec) -> dict[str, Any]:
 def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 1,
                    scheduler: str | None = None, dask_local: int | None = None,
                    force_new: bool = False,
-                   progress: Callable[[int, int], None] | None = None) -> dict[str, int]:
+                   progress: ProgressCallback | None = None) -> dict[str, int]:
     """Run or resume the sweep into ``out_dir/campaign``; returns task counts. The run holds the
     store folder's lock (:class:`uascma.lock.FolderLock`): a second run on it is refused,
-    naming the first."""
+    naming the first. ``progress`` (:mod:`uascma.progress`): step ``robustness``, models
+    evaluated of all, after each task."""
 
     base = _base_data(spec)
     samples = spec.samples()
@@ -492,7 +494,7 @@ def run_robustness(spec: RobustnessSpec, out_dir: str | Path, *, workers: int = 
 def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
                 samples: np.ndarray, *, workers: int, scheduler: str | None,
                 dask_local: int | None, force_new: bool,
-                progress: Callable[[int, int], None] | None) -> dict[str, int]:
+                progress: ProgressCallback | None) -> dict[str, int]:
     store = ResultStore(Path(out_dir) / STORE_DIR)
     try:
         meta = store.meta()
@@ -513,8 +515,7 @@ def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
         total = math.ceil(spec.models / spec.models_per_task)
         skipped = total - len(chunks)
         count = skipped
-        if progress:
-            progress(len(done), spec.models)
+        report(progress, "robustness", len(done), spec.models, "model")
         fn = partial(_task, spec, base, samples)
         finished = len(done)
         for _chunk, rows in execute_tasks(fn, chunks, workers=workers, scheduler=scheduler,
@@ -522,8 +523,7 @@ def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
             store.add_runs(CELL, rows)
             count += 1
             finished += len(rows)
-            if progress:
-                progress(finished, spec.models)
+            report(progress, "robustness", finished, spec.models, "model")
         return {"models": spec.models, "run": len(todo), "skipped": len(done)}
     finally:
         store.close()

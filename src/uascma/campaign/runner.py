@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import contextlib
 import json
+import logging
 import os
 import re
 import signal
@@ -36,7 +37,6 @@ from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
 from uascma.configio import packaged_config_path, read_toml_bytes
 from uascma.errors import UascmaError, one_line
-from uascma.io import say
 from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
@@ -44,8 +44,11 @@ from uascma.model.pomdp import build_cma_pomdp
 from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
+from uascma.progress import ProgressCallback, report
 from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -322,7 +325,7 @@ def _simulator_configs_sha256(spec: CampaignSpec) -> str | None:
 def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
                  scheduler: str | None = None, dask_local: int | None = None,
                  force_new: bool = False,
-                 progress: Callable[[int, int], None] | None = None,
+                 progress: ProgressCallback | None = None,
                  policy_cache: str | Path | None = None,
                  log: Callable[[str], None] | None = None,
                  connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
@@ -335,7 +338,8 @@ def run_campaign(spec: CampaignSpec, folder: str | Path, *, workers: int = 1,
         workers: local worker processes (1: in this process).
         scheduler: address of an existing Dask scheduler (``tcp://host:port``).
         dask_local: start a Dask LocalCluster with this many workers.
-        progress: called as ``progress(done_tasks, total_tasks)`` after each task.
+        progress: called with a :class:`~uascma.progress.ProgressEvent` (step ``campaign``,
+            tasks done of all) at the start and after each task.
         policy_cache: folder of solved policies (``policies/``) shared with other campaigns;
             default the campaign folder.
         log: gets a line before each slow preparation (a POMDP solve, the LandPract database)
@@ -518,8 +522,7 @@ def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str
             log(f"notice: {t.cell} runs {t.first_run}-{t.first_run + t.runs - 1}: {have} of "
                 f"{t.runs} stored (the rest lost or deleted); the task is run again whole")
     skipped = len(tasks) - len(todo)
-    if progress:
-        progress(skipped, len(tasks))
+    report(progress, "campaign", skipped, len(tasks))
     count = skipped
     if todo:
         _prepare(spec, policy_dir, log)
@@ -528,8 +531,7 @@ def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str
         for task, rows in results:
             store.add_runs(task.cell, rows, replace=task.run_range if task in partial else None)
             count += 1
-            if progress:
-                progress(count, len(tasks))
+            report(progress, "campaign", count, len(tasks))
     finally:
         results.close()  # a stopped run stops its workers here, before the store closes
     return {"tasks": len(tasks), "run": len(todo), "skipped": skipped}
@@ -928,17 +930,15 @@ class DaskSession:
         except Exception:  # no dashboard to show is no reason to stop
             return
         if link:
-            say(f"Dask dashboard: {link}")
+            logger.info("Dask dashboard: %s", link)
 
     def _quieten_dask(self) -> None:
         """Keep Dask's client from logging tracebacks on stderr while the session lasts (losing
         the scheduler is reported once, as a :class:`DaskError`)."""
-        import logging
-
         for name in _DASK_LOGGERS:
-            logger = logging.getLogger(name)
-            self._log_levels[name] = logger.level
-            logger.setLevel(logging.CRITICAL)
+            dask_logger = logging.getLogger(name)
+            self._log_levels[name] = dask_logger.level
+            dask_logger.setLevel(logging.CRITICAL)
 
     def _workers(self) -> int:
         count = len(self.client.nthreads())
@@ -1049,8 +1049,6 @@ class DaskSession:
 
     def close(self) -> None:
         """Close the client (and the cluster it started), whatever state they are in."""
-        import logging
-
         with contextlib.suppress(Exception):
             self.client.close()
         if self.cluster is not None:

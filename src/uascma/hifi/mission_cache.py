@@ -32,7 +32,7 @@ from __future__ import annotations
 
 import importlib.util
 import json
-import sys
+import logging
 import zipfile
 import zlib
 from collections.abc import Callable
@@ -53,6 +53,8 @@ from uascma.io import atomic_open, default_cache_dir, load_npz, package_version_
 from uascma.io import file_sha256 as _sha256_of_file
 from uascma.persist import content_key, hasher, load_or_produce, sha256_hex
 from uascma.validate import check_size
+
+logger = logging.getLogger(__name__)
 
 if TYPE_CHECKING:
     from uascma.hifi.world.landing_sites import LandingSite
@@ -166,8 +168,8 @@ def _write(path: Path, key: str, header: dict, arrays: dict[str, np.ndarray]) ->
         with atomic_open(path, "wb") as fh:
             np.savez(fh, header=np.array(doc), **arrays)
     except OSError as exc:  # a read-only or full cache: fly anyway, uncached
-        print(f"uascma: could not write the mission cache {path} ({exc.strerror or exc}); "
-              "continuing without it", file=sys.stderr)
+        logger.warning("could not write the mission cache %s (%s); continuing without it",
+                       path, exc.strerror or exc)
 
 
 def load_or_build(kind: str, key: str, build: Callable[[], Any],
@@ -188,8 +190,8 @@ def load_or_build(kind: str, key: str, build: Callable[[], Any],
         except _DAMAGED as exc:
             if not reported:
                 reason = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-                print(f"uascma: mission cache entry {p} is damaged ({reason}); rebuilding it",
-                      file=sys.stderr)
+                logger.warning("mission cache entry %s is damaged (%s); rebuilding it", p,
+                               reason)
             reported.append(p)
             return None
 

@@ -11,6 +11,7 @@ partially loaded.
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,8 @@ from uascma.errors import ConfigError
 from uascma.model.factors import Factor, FactorError
 from uascma.model.states import ACTIONS, END_STATES, FEATURES, FLIGHT_ACTIONS
 from uascma.persist import sha256_hex
+
+logger = logging.getLogger(__name__)
 
 #: Name of the default config shipped with the package.
 DEFAULT_CONFIG = "paper.toml"
@@ -126,8 +129,9 @@ def load_model_config(path: str | Path | None = None) -> ModelConfig:
     """
     path = default_config_path() if path is None else resolve_config_path(path)
     data, raw_bytes = read_toml_bytes(path)
-    return parse_model_config(data, path=str(path),
-                              sha256=sha256_hex(raw_bytes))
+    digest = sha256_hex(raw_bytes)
+    logger.debug("model config %s (SHA-256 %s)", path, digest[:16])
+    return parse_model_config(data, path=str(path), sha256=digest)
 
 
 def _numbers(names: tuple[str, ...], doc: str, field: schema.Field | None = None

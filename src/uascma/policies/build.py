@@ -18,7 +18,7 @@ has been solved.
 from __future__ import annotations
 
 import json
-import sys
+import logging
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
@@ -62,6 +62,8 @@ from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.tabular import TabularPOMDP
+
+logger = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -165,9 +167,10 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
 
     def solve() -> tuple[AlphaVectorPolicy, Any]:
         policy, info = solver.solve_info(pomdp)
-        if settings.verbose:
-            print(f"sarsop P_o={p_obs} battery={battery}: [{info.lower:.5f}, {info.upper:.5f}] "
-                  f"in {info.time_s:.1f} s ({info.stopped_by})", file=sys.stderr)
+        # said when the settings ask for the solver's progress, a debug record otherwise
+        logger.log(logging.INFO if settings.verbose else logging.DEBUG,
+                   "sarsop P_o=%s battery=%s: [%.5f, %.5f] in %.1f s (%s)", p_obs, battery,
+                   info.lower, info.upper, info.time_s, info.stopped_by)
         return policy, info
 
     if settings.cache_dir is None:
@@ -175,24 +178,23 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
     path = Path(settings.cache_dir) / "policies" / f"sarsop-{content_key(key)[:20]}.npz"
     said: list[str] = []
 
-    def say_once(line: str) -> None:
-        if not said:
-            print(line, file=sys.stderr)
-        said.append(line)
-
     def load(p: Path) -> tuple[AlphaVectorPolicy, Any] | None:
         if not p.exists():
             return None
         try:
             cached, header = AlphaVectorPolicy.load_with_header(p)
         except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
-            say_once(f"uascma: warning: {exc}; solving the policy again")
+            if not said:
+                logger.warning("%s; solving the policy again", exc)
+            said.append(str(exc))
             return None
         recorded = None if header is None else header.get("key")
         if recorded == json.loads(json.dumps(key, sort_keys=True)):
             return cached, None
-        say_once(f"uascma: notice: the cached policy {p} is not the one asked for "
-                 f"({_key_differences(recorded, key)}); solving it again")
+        if not said:
+            logger.info("the cached policy %s is not the one asked for (%s); solving it "
+                        "again", p, _key_differences(recorded, key))
+        said.append(str(p))
         return None
 
     def produce() -> tuple[AlphaVectorPolicy, Any]:

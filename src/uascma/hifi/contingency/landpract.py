@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import logging
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -48,6 +49,8 @@ from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
 from uascma.io import atomic_open, load_npz
 from uascma.persist import hasher, load_or_produce, writable_cache_folder
+
+logger = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 
@@ -385,9 +388,7 @@ def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSi
             return LandPractDatabase.load(p, expected_key=key)
         except ModelFileError as exc:  # a corrupt cache entry is rebuilt, not fatal
             if not warned:
-                import sys
-
-                print(f"uascma: warning: {exc}; building the database again", file=sys.stderr)
+                logger.warning("%s; building the database again", exc)
             warned.append(str(exc))
             return None
 
