@@ -70,6 +70,7 @@ def safe_count(no_failure: int, terminated: int) -> int:
 def outcomes(*, failed: Any, terminated: Any) -> dict[str, Any]:
     """Both readings of one flight (bools) or of many (int8 arrays) from whether it failed
     and whether it ended by the Terminate action: ``{"safe": ..., "no_failure": ...}``."""
+    no_failure: np.ndarray | bool
     if isinstance(failed, np.ndarray) or isinstance(terminated, np.ndarray):
         no_failure = (~np.asarray(failed).astype(bool)).astype(np.int8)
     else:

@@ -23,6 +23,7 @@ import argparse
 import logging
 import math
 import os
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -65,7 +66,7 @@ def finite_array(values: Any, what: str) -> None:
 # --- numbers on the command line -------------------------------------------------------------
 
 def arg_float(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False,
-              hi_open: bool = False):
+              hi_open: bool = False) -> Callable[[str], float]:
     """An ``argparse`` ``type=`` for a finite float in a range (a usage error otherwise)."""
     def parse(text: str) -> float:
         try:
@@ -82,7 +83,7 @@ def arg_float(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False,
     return parse
 
 
-def arg_int(lo: int | None = None, hi: int | None = None):
+def arg_int(lo: int | None = None, hi: int | None = None) -> Callable[[str], int]:
     """An ``argparse`` ``type=`` for an integer in ``[lo, hi]`` (a usage error otherwise)."""
     def parse(text: str) -> int:
         try:
@@ -98,7 +99,8 @@ def arg_int(lo: int | None = None, hi: int | None = None):
     return parse
 
 
-def arg_float_list(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False):
+def arg_float_list(lo: float = -_INF, hi: float = _INF, *, lo_open: bool = False
+                   ) -> Callable[[str], list[float]]:
     """An ``argparse`` ``type=`` for a comma-separated list of finite floats in a range."""
     one = arg_float(lo, hi, lo_open=lo_open)
 

@@ -14,6 +14,8 @@
 See ``docs/claims-api.md`` for the rules and what a robustness sweep calls.
 """
 
+from typing import Any
+
 # The names are loaded on first use (module ``__getattr__``), so that building the command line's
 # parser, which imports :mod:`uascma.cli.claims`, imports no NumPy (tests/test_startup.py).
 _EXPORTS = {
@@ -26,7 +28,7 @@ _EXPORTS = {
 }
 
 
-def __getattr__(name: str):
+def __getattr__(name: str) -> Any:
     if name in _EXPORTS:
         import importlib
 

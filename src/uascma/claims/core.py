@@ -19,7 +19,12 @@ from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
 from typing import Any
 
+import numpy as np
+
 from uascma.claims.decide import TEST_KINDS, VERDICTS, Decision
+from uascma.model.config import ModelConfig
+from uascma.pomdp.mdpsolvers import MDPPolicy
+from uascma.pomdp.tabular import TabularMDP
 
 #: what a claim is decided on
 SOURCES: tuple[str, ...] = ("tmat", "hifi", "tmat+hifi", "hifi+mdp", "mdp", "case-study")
@@ -71,7 +76,8 @@ class Claim:
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready (``uascma claims --json``)."""
-        return _jsonable(asdict(self))
+        doc: dict[str, Any] = _jsonable(asdict(self))
+        return doc
 
     @property
     def status(self) -> str:
@@ -102,7 +108,7 @@ class Claim:
 class ClaimDef:
     """A finding of the paper and the function that decides it from its data (``decide`` takes
     the data named by ``source``: a :class:`~uascma.claims.table.CellTable` for ``tmat`` or
-    ``hifi``, both tables for ``tmat+hifi``, a :class:`~uascma.claims.ledger.MDPFacts` for
+    ``hifi``, both tables for ``tmat+hifi``, a :class:`MDPFacts` for
     ``mdp``, the case study's flight document for ``case-study``)."""
 
     id: str
@@ -188,4 +194,24 @@ def registry(*defs: ClaimDef) -> dict[str, ClaimDef]:
     return out
 
 
-__all__ = ["SOURCES", "Claim", "ClaimDef", "registry"]
+@dataclass(frozen=True)
+class MDPFacts:
+    """The solved MDP of a model config: its policy (actions, values, Q-values) and arrays."""
+
+    label: str
+    config: ModelConfig
+    mdp: TabularMDP
+    policy: MDPPolicy
+
+    def action(self, state: str) -> str:
+        """The optimal action in ``state``."""
+        return self.policy.action_name(state)
+
+    def q_values(self, state: str) -> dict[str, float]:
+        """Q-value of every action available in ``state``."""
+        s = self.policy.states.index(state)
+        return {self.policy.action_names[a]: float(self.policy.q_values[s, a])
+                for a in np.flatnonzero(self.mdp.available[s]).tolist()}
+
+
+__all__ = ["SOURCES", "Claim", "ClaimDef", "MDPFacts", "registry"]

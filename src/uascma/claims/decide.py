@@ -89,6 +89,13 @@ class Estimate:
         return self.runs is None
 
     @property
+    def n(self) -> int:
+        """The runs behind a sampled value (an exact one has none)."""
+        if self.runs is None:
+            raise ValueError("an exact value has no runs")
+        return self.runs
+
+    @property
     def sem(self) -> float:
         """The standard error the interval was built from (a mean's ``k`` SEM are recorded as
         the interval; a rate's from its value)."""
@@ -222,12 +229,12 @@ def equivalence(a: Estimate, b: Estimate, *, margin: float, why: str | None = No
         r = stats.tost_paired_means(pair[0] - pair[1], margin, alpha=ALPHA,
                                     power_target=POWER)
     elif a.kind == "rate":
-        r = stats.tost_independent_rates(round(a.value * a.runs), a.runs,
-                                         round(b.value * b.runs), b.runs, margin,
+        r = stats.tost_independent_rates(round(a.value * a.n), a.n,
+                                         round(b.value * b.n), b.n, margin,
                                          alpha=ALPHA, power_target=POWER)
     else:
-        r = stats.tost_means(a.value, a.sem * math.sqrt(a.runs), a.runs, b.value,
-                             b.sem * math.sqrt(b.runs), b.runs, margin, alpha=ALPHA,
+        r = stats.tost_means(a.value, a.sem * math.sqrt(a.n), a.n, b.value,
+                             b.sem * math.sqrt(b.n), b.n, margin, alpha=ALPHA,
                              power_target=POWER)
     numbers = dict(_base("tost", a, b, margin, why, pair is not None), **r.as_dict())
     if r.different:
@@ -257,12 +264,12 @@ def non_inferiority(a: Estimate, b: Estimate, *, margin: float, why: str | None 
         r = stats.noninferiority_normal(*_paired_mean_se(pair[0] - pair[1]), margin,
                                         alpha=ALPHA, power_target=POWER)
     elif a.kind == "rate":
-        r = stats.noninferiority_independent_rates(round(a.value * a.runs), a.runs,
-                                                   round(b.value * b.runs), b.runs, margin,
+        r = stats.noninferiority_independent_rates(round(a.value * a.n), a.n,
+                                                   round(b.value * b.n), b.n, margin,
                                                    alpha=ALPHA, power_target=POWER)
     else:
         r = stats.noninferiority_normal(a.value - b.value, math.hypot(a.sem, b.sem),
-                                        min(a.runs, b.runs), margin, alpha=ALPHA,
+                                        min(a.n, b.n), margin, alpha=ALPHA,
                                         power_target=POWER)
     numbers = dict(_base("non-inferiority", a, b, margin, why, pair is not None),
                    **r.as_dict())
@@ -300,11 +307,11 @@ def greater(a: Estimate, b: Estimate, *, margin: float = 0.0, why: str | None = 
     elif pair is not None:
         r = stats.difference_paired_means(pair[0] - pair[1], margin)
     elif a.kind == "rate":
-        r = stats.difference_independent_rates(round(a.value * a.runs), a.runs,
-                                               round(b.value * b.runs), b.runs, margin)
+        r = stats.difference_independent_rates(round(a.value * a.n), a.n,
+                                               round(b.value * b.n), b.n, margin)
     else:
-        r = stats.difference_means(a.value, a.sem * math.sqrt(a.runs), a.runs, b.value,
-                                   b.sem * math.sqrt(b.runs), b.runs, margin)
+        r = stats.difference_means(a.value, a.sem * math.sqrt(a.n), a.n, b.value,
+                                   b.sem * math.sqrt(b.n), b.n, margin)
     numbers = dict(_base("difference", a, b, margin, why, pair is not None), **r.as_dict())
     if r.verdict_hint == "greater":
         return Decision(REPRODUCED, numbers)
@@ -339,7 +346,9 @@ def trend(points: Sequence[tuple[float, Estimate]], *, direction: int,
         steps = [direction * (b.value - a.value) for (_, a), (_, b) in itertools.pairwise(pts)]
         ok = bool(steps) and all(s > 0 for s in steps)
         return Decision(REPRODUCED if ok else NOT_REPRODUCED, dict(base, steps=steps))
-    ys, xs, cl = [], [], []
+    ys: list[np.ndarray] = []
+    xs: list[np.ndarray] = []
+    cl: list[np.ndarray] = []
     for x, e in pts:
         if e.values is not None and e.run_ids is not None:
             y, ids = np.asarray(e.values, dtype=float), np.asarray(e.run_ids)
@@ -350,9 +359,10 @@ def trend(points: Sequence[tuple[float, Estimate]], *, direction: int,
         ys.append(y)
         xs.append(np.full(len(y), float(x)))
         cl.append(ids)
-    y, x, c = np.concatenate(ys), np.concatenate(xs), np.concatenate(cl)
+    y_all, x_all, c_all = np.concatenate(ys), np.concatenate(xs), np.concatenate(cl)
     binary = all(e.kind == "rate" for _, e in pts)
-    r = stats.trend(y, x, c) if binary else stats.trend_means(y, x, c)
+    r = (stats.trend(y_all, x_all, c_all) if binary
+         else stats.trend_means(y_all, x_all, c_all))
     numbers = dict(base, **r.as_dict())
     if r.p_value < ALPHA and r.direction == direction:
         return Decision(REPRODUCED, numbers)
@@ -361,7 +371,7 @@ def trend(points: Sequence[tuple[float, Estimate]], *, direction: int,
     need = None
     if r.z and math.isfinite(r.z) and direction * r.z > 0:
         z_need = stats.Z975 + stats.z_quantile(POWER)
-        per_cell = len(y) / len(pts)
+        per_cell = len(y_all) / len(pts)
         need = max(math.ceil(per_cell) + 1, math.ceil(per_cell * (z_need / abs(r.z)) ** 2))
     return Decision(INCONCLUSIVE, numbers, need)
 
@@ -397,11 +407,12 @@ def _combined(numbers: dict[str, Any], parts: Sequence[tuple[str, Decision]], *,
     powered part's; a union's p-value is its smallest Holm-adjusted one, its power its best
     part's."""
     key = "holm_p_value" if union else "p_value"
-    p = [d.numbers.get(key, d.numbers.get("p_value")) for _, d in parts]
-    if p and all(isinstance(v, int | float) for v in p):
+    p = [v for _, d in parts
+         if isinstance(v := d.numbers.get(key, d.numbers.get("p_value")), int | float)]
+    if parts and len(p) == len(parts):
         numbers["p_value"] = min(p) if union else max(p)
-    power = [d.numbers.get("power") for _, d in parts]
-    if power and all(isinstance(v, int | float) for v in power):
+    power = [v for _, d in parts if isinstance(v := d.numbers.get("power"), int | float)]
+    if parts and len(power) == len(parts):
         numbers["power"] = max(power) if union else min(power)
 
 
@@ -430,9 +441,9 @@ def any_of(parts: Sequence[tuple[str, Decision]]) -> Decision:
     (runs needed: the smallest of the inconclusive parts')."""
     if not parts:
         return Decision(INCONCLUSIVE, {"parts": 0})
-    p = [d.numbers.get("p_value") for _, d in parts]
-    have = [i for i, v in enumerate(p) if isinstance(v, int | float)]
-    adjusted = dict(zip(have, stats.holm([float(p[i]) for i in have]), strict=True))
+    have = {i: float(v) for i, (_, d) in enumerate(parts)
+            if isinstance(v := d.numbers.get("p_value"), int | float)}
+    adjusted = dict(zip(have, stats.holm(list(have.values())), strict=True))
     checked = []
     for i, (label, d) in enumerate(parts):
         if i in adjusted and d.verdict == REPRODUCED and adjusted[i] >= ALPHA:
@@ -465,9 +476,10 @@ def ordering(chain: Sequence[tuple[str, Estimate]], *, margin: float = 0.0) -> D
 
 def _max_runs(decisions: Iterable[Decision]) -> int | None:
     runs = [d.runs_needed for d in decisions]
-    if any(r is None for r in runs) or not runs:
+    known = [r for r in runs if r is not None]
+    if not runs or len(known) < len(runs):
         return None
-    return max(runs)  # type: ignore[type-var]
+    return max(known)
 
 
 __all__ = [

@@ -118,7 +118,7 @@ def completion_falls_with_battery(table: CellTable) -> Decision:
     G completes more than P, and neither step goes the other way by more than the margin."""
     parts = []
     for pol in (*CMA, "noop"):
-        def one(pol=pol) -> Decision:
+        def one(pol: str = pol) -> Decision:
             g, m, p = (_cell(table, pol, 1.0, b).completion for b in "GMP")
             return all_of([("G > P", _more(g, p)), ("G >= M", _at_least(g, m)),
                            ("M >= P", _at_least(m, p))])

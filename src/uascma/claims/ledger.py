@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from uascma.campaign.store import ResultStore, open_existing
-from uascma.claims.core import Claim, ClaimDef, registry
+from uascma.claims.core import Claim, ClaimDef, MDPFacts, registry
 from uascma.claims.decide import (
     INCONCLUSIVE,
     NOT_REPRODUCED,
@@ -55,26 +55,6 @@ LANDINGS = ("LandPract", "LandASAP")
 WORKED_STATE = "N|NF|MM0|G|RM0"
 #: the case study's times (paper: spall detected at ~161 s, motor failure at ~179 s)
 CASE_SPALL_S, CASE_JAM_S, CASE_TOLERANCE_S = 161.0, 179.0, 5.0
-
-
-@dataclass(frozen=True)
-class MDPFacts:
-    """The solved MDP of a model config: its policy (actions, values, Q-values) and arrays."""
-
-    label: str
-    config: Any
-    mdp: Any
-    policy: Any
-
-    def action(self, state: str) -> str:
-        """The optimal action in ``state``."""
-        return self.policy.action_name(state)
-
-    def q_values(self, state: str) -> dict[str, float]:
-        """Q-value of every action available in ``state``."""
-        s = self.policy.states.index(state)
-        return {self.policy.action_names[a]: float(self.policy.q_values[s, a])
-                for a in np.flatnonzero(self.mdp.available[s])}
 
 
 def mdp_facts(config: str | Path | None = None) -> MDPFacts:
@@ -146,7 +126,7 @@ def jam_rm0_landpract(facts: MDPFacts) -> Decision:
     return _action_is(facts, "N|JF|MM0|G|RM0", "LandPract")
 
 
-def case_sequence(doc: dict | None) -> Decision:
+def case_sequence(doc: dict[str, Any] | None) -> Decision:
     """The case study: spall detected (~161 s), NoOp until the jam, jam detected by the IMM
     (~179 s), then LandPract, a safe landing."""
     if doc is None:
@@ -185,7 +165,7 @@ CURRENT_RISE, EOD_STEP = 0.10, 5.0
 CURRENT_WINDOW_S = 5.0
 
 
-def read_case_study(folder: Path) -> dict | None:
+def read_case_study(folder: Path) -> dict[str, Any] | None:
     """The case study's flight summary (``flight.json``) with its one-second record
     (``seconds.csv``, under ``seconds``: a list of rows of :data:`CASE_SECONDS`), or ``None``
     when the folder holds no case study. A malformed file is one error naming it."""
@@ -212,7 +192,8 @@ def read_case_study(folder: Path) -> dict | None:
     return doc
 
 
-def _around_jam(doc: dict | None) -> tuple[dict, dict, list[dict]] | Decision:
+def _around_jam(doc: dict[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any],
+                list[dict[str, Any]]] | Decision:
     """The one-second rows just before and just after the jam's detection, and all rows."""
     if doc is None or not doc.get("seconds"):
         return Decision(INCONCLUSIVE, {"missing": "case-study/flight.json and seconds.csv"})
@@ -227,7 +208,7 @@ def _around_jam(doc: dict | None) -> tuple[dict, dict, list[dict]] | Decision:
     return before[-1], after[0], rows
 
 
-def case_current_rise(doc: dict | None) -> Decision:
+def case_current_rise(doc: dict[str, Any] | None) -> Decision:
     """After the jam the hexacopter flies on four rotors and draws more current from the
     battery: the median one-second current of the :data:`CURRENT_WINDOW_S` seconds after the
     detection at least :data:`CURRENT_RISE` above that of the same span before it."""
@@ -251,13 +232,14 @@ def case_current_rise(doc: dict | None) -> Decision:
     ])
 
 
-def case_eod_drop(doc: dict | None) -> Decision:
+def case_eod_drop(doc: dict[str, Any] | None) -> Decision:
     """The jam drops the EOD in one step below the remaining flight time: RM goes from >= 0 to
     < 0 across the detection, and the one-second EOD drop is at least :data:`EOD_STEP` times
     the nominal one-second decline (the mean over the 10 s before the spall)."""
     found = _around_jam(doc)
     if isinstance(found, Decision):
         return found
+    assert doc is not None  # _around_jam found the jam in it
     before, after, rows = found
     spall = doc.get("spall_time_s") or before["t_s"]
     calm = [r for r in rows if spall - 11 <= r["t_s"] <= spall]
@@ -292,8 +274,9 @@ def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
     for pol in ("map-mdp", "pomdp", "true-mdp"):
         p_obs = shared[:1] if pol in BLIND else shared
         for metric in ("completion", "safety"):
-            def one(pol=pol, metric=metric, p_obs=p_obs) -> Decision:
-                est = []
+            def one(pol: str = pol, metric: str = metric, p_obs: list[float] = p_obs
+                    ) -> Decision:
+                est: list[Estimate] = []
                 for table in (tmat, hifi):
                     cells = [c for c in table if c.policy == pol and c.battery == "P" and c.runs
                              and any(abs(c.p_obs - p) < 1e-9 for p in p_obs)]
@@ -301,7 +284,7 @@ def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
                         return Decision(INCONCLUSIVE, {"missing": f"{pol} P cells"})
                     k = sum(round(c.completed if metric == "completion" else c.safety_count)
                             for c in cells)
-                    est.append(Estimate.rate(k, sum(c.runs for c in cells),  # type: ignore
+                    est.append(Estimate.rate(k, sum(c.runs or 0 for c in cells),
                                              cell=(pol, -1.0, "P")))
                 pooled = greater(est[0], est[1], margin=MARGIN, why=MARGIN_WHY)
                 reversed_at = []
@@ -440,7 +423,7 @@ class Ledger:
         claims' verdicts under that safety reading instead of their headline one."""
         def verdict(c: Claim) -> str:
             if reading and c.readings and reading in c.readings:
-                return c.readings[reading]["verdict"]
+                return str(c.readings[reading]["verdict"])
             return c.verdict
         out = {v: sum(verdict(c) == v and not c.fitted for c in self.claims) for v in VERDICTS}
         out["fitted"] = sum(c.fitted for c in self.claims)
@@ -538,7 +521,7 @@ def campaign_settings(spec: dict[str, Any]) -> dict[str, Any]:
             table}
 
 
-def _decided_on(source: str, meta: dict[str, Any], case: dict | None) -> dict[str, Any]:
+def _decided_on(source: str, meta: dict[str, Any], case: dict[str, Any] | None) -> dict[str, Any]:
     """A claim's :attr:`~uascma.claims.core.Claim.decided_on`: the model config and the
     campaigns (or the case study) its source reads."""
     out: dict[str, Any] = {"config": meta.get("config")}

@@ -9,6 +9,7 @@ function for a claim; a claim without one gets the parts that failed as its evid
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -16,6 +17,7 @@ import numpy as np
 
 from uascma.campaign.store import open_existing
 from uascma.campaign.summary import cell_summaries
+from uascma.claims.core import Claim, MDPFacts
 from uascma.errors import ModelFileError
 from uascma.io import MAX_DOCUMENT_BYTES, read_json
 from uascma.model.pomdp import build_cma_pomdp
@@ -27,14 +29,14 @@ from uascma.pomdp.updater import DiscreteUpdater
 _FLYING = np.array([n not in END_STATES for n in STATE_NAMES])
 
 
-def _failed_parts(claim) -> list[str]:
+def _failed_parts(claim: Claim) -> list[str]:
     return [k for k, v in claim.numbers.items()
             if isinstance(v, dict) and v.get("verdict") == "not reproduced"]
 
 
 # -- the MDP ----------------------------------------------------------------------------------
 
-def one_step(facts, state: str, action: str) -> dict[str, Any]:
+def one_step(facts: MDPFacts, state: str, action: str) -> dict[str, Any]:
     """What ``action`` does in ``state`` over one second: reward, P(fail), P(complete), the
     expected value of the state reached, and Q."""
     s, a = STATE_INDEX[state], ACTIONS.index(action)
@@ -48,19 +50,21 @@ def one_step(facts, state: str, action: str) -> dict[str, Any]:
             "q": float(facts.policy.q_values[s, a])}
 
 
-def _mdp_states(claim, facts, **_: Any) -> tuple[str, dict] | None:
+def _mdp_states(claim: Claim, facts: MDPFacts, **_: Any) -> tuple[str, dict[str, Any]] | None:
     bad = [v for v in claim.numbers.values() if isinstance(v, dict)
            and v.get("verdict") == "not reproduced" and "state" in v]
     if not bad and "state" in claim.numbers:
         bad = [claim.numbers]
     if not bad:
         return None
-    evidence, sentences = {}, []
+    evidence: dict[str, Any] = {}
+    sentences: list[str] = []
     for part in bad:
-        state, got = part["state"], part.get("action", part.get("observed"))
+        state = part["state"]
+        got = part["action"] if "action" in part else part["observed"]
         q = part["q_values"]
-        wanted = [a for a in (part.get("expected") if isinstance(part.get("expected"), list)
-                              else [part.get("expected")]) if a in q]
+        expected = part.get("expected")
+        wanted = [a for a in (expected if isinstance(expected, list) else [expected]) if a in q]
         best_wanted = max(wanted, key=lambda a: q[a]) if wanted else None
         e = {"action": got, "q_values": q, got: one_step(facts, state, got)}
         if best_wanted:
@@ -83,10 +87,11 @@ def _mdp_states(claim, facts, **_: Any) -> tuple[str, dict] | None:
 
 # -- beliefs ----------------------------------------------------------------------------------
 
-_SPREAD_CACHE: dict[tuple, dict[str, Any]] = {}
+_SPREAD_CACHE: dict[tuple[Any, ...], dict[str, Any]] = {}
 
 
-def belief_spread(facts, *, battery: str, p_obs: float, runs: int = 1000, steps: int = 100,
+def belief_spread(facts: MDPFacts, *, battery: str, p_obs: float, runs: int = 1000,
+                  steps: int = 100,
                   seed: int = 14) -> dict[str, Any]:
     """Simulate the MAP MDP on the model itself (the transition-matrix simulator's dynamics and
     observation model, the flying-conditioned Bayes filter) and report where the belief is
@@ -99,7 +104,7 @@ def belief_spread(facts, *, battery: str, p_obs: float, runs: int = 1000, steps:
     return _SPREAD_CACHE[key]
 
 
-def _belief_spread(facts, battery: str, p_obs: float, runs: int, steps: int, seed: int
+def _belief_spread(facts: MDPFacts, battery: str, p_obs: float, runs: int, steps: int, seed: int
                    ) -> dict[str, Any]:
     pomdp = build_cma_pomdp(facts.config, p_obs=p_obs, battery=battery)
     upd = DiscreteUpdater.for_pomdp(pomdp, flying=_FLYING)
@@ -149,30 +154,32 @@ def _differing(i: int, j: int) -> str:
     return "+".join(diff) or "none"
 
 
-def _factor_rows(facts, feature: str, battery: str) -> dict[str, Any]:
+def _factor_rows(facts: MDPFacts, feature: str, battery: str) -> dict[str, Any]:
     """The NoOp rows of the factor that moves ``feature``, for a healthy motor."""
     f = facts.config.factors
     if feature == "RM":
         rm = f["reachability_margin"]
-        return {f"NoOp|NF|{battery}|{r}": dict(zip(rm.child_values,
-                                                  map(float, rm.lookup(A="NoOp", MH="NF",
-                                                                       BH=battery, RM=r)),
+        return {f"NoOp|NF|{battery}|{r}": dict(zip(rm.child_values or (),
+                                                  map(float, np.asarray(rm.lookup(
+                                                      A="NoOp", MH="NF", BH=battery, RM=r))),
                                                   strict=True)) for r in FEATURES["RM"]}
     if feature in ("MM", "MH", "MH+MM"):
         mm = f["motor_margin"]
-        return {f"NoOp|{mh}|{m}": dict(zip(mm.child_values, map(float, mm.lookup(
-            A="NoOp", MH=mh, MM=m)), strict=True)) for mh in ("NF", "SF") for m in FEATURES["MM"]}
+        return {f"NoOp|{mh}|{m}": dict(zip(mm.child_values or (), map(float, np.asarray(
+            mm.lookup(A="NoOp", MH=mh, MM=m))), strict=True))
+            for mh in ("NF", "SF") for m in FEATURES["MM"]}
     return {}
 
 
-def _pminmax(claim, facts, **_: Any) -> tuple[str, dict]:
-    worst = None
-    evidence = {}
+def _pminmax(claim: Claim, facts: MDPFacts, **_: Any) -> tuple[str, dict[str, Any]]:
+    worst: dict[str, Any] | None = None
+    evidence: dict[str, Any] = {}
     for bh in "GMP":
         e = belief_spread(facts, battery=bh, p_obs=0.9, runs=400)
         evidence[f"{bh} P_o 0.9"] = e
         if worst is None or e["p_minmax_mean"] < worst["p_minmax_mean"]:
             worst = e
+    assert worst is not None  # one per battery
     feature = max(worst["differing_feature"], key=worst["differing_feature"].get,
                   default="none")
     rows = _factor_rows(facts, feature.split("+")[0], worst["battery"])
@@ -196,7 +203,8 @@ def _pminmax(claim, facts, **_: Any) -> tuple[str, dict]:
 
 # -- the POMDP policies -----------------------------------------------------------------------
 
-def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str):
+def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str
+                  ) -> tuple[AlphaVectorPolicy, dict[str, Any]] | None:
     """The folder's cached SARSOP policy for this config, P_o and battery, with its solve info
     (``None`` when the folder holds none)."""
 
@@ -209,7 +217,7 @@ def cached_sarsop(folder: Path, config_sha256: str, p_obs: float, battery: str):
     return None
 
 
-def expected_visits(facts, battery: str) -> np.ndarray:
+def expected_visits(facts: MDPFacts, battery: str) -> np.ndarray:
     """Expected number of decisions in each state of a flight from ``N|NF|MM1|<battery>|RM1``
     under the MDP's policy (the absorbing chain's fundamental matrix, ``b0 (I - Q)^-1``)."""
     n = len(STATE_NAMES)
@@ -217,13 +225,13 @@ def expected_visits(facts, battery: str) -> np.ndarray:
     flying = np.flatnonzero(_FLYING)
     q = p[np.ix_(flying, flying)]
     b0 = np.zeros(len(flying))
-    b0[list(flying).index(STATE_INDEX[f"N|NF|MM1|{battery}|RM1"])] = 1.0
+    b0[flying.tolist().index(STATE_INDEX[f"N|NF|MM1|{battery}|RM1"])] = 1.0
     out = np.zeros(n)
     out[flying] = np.linalg.solve((np.eye(len(flying)) - q).T, b0)
     return out
 
 
-def pomdp_vs_mdp_actions(folder: Path, facts, p_obs: float, battery: str
+def pomdp_vs_mdp_actions(folder: Path, facts: MDPFacts, p_obs: float, battery: str
                          ) -> dict[str, Any] | None:
     """The states where the SARSOP policy, at the belief concentrated on the state, picks
     another action than the MDP, with the MDP's Q-value loss of that action."""
@@ -255,7 +263,8 @@ def pomdp_vs_mdp_actions(folder: Path, facts, p_obs: float, battery: str
                                                "time_s", "alpha_vectors")}}
 
 
-def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
+def _tmat_pomdp(claim: Claim, folder: Path, facts: MDPFacts, **_: Any) -> tuple[str, dict[str,
+                Any]] | None:
     parts = _failed_parts(claim)
     contrary = claim.numbers.get("pomdp_completes_more_in") or []
     at_full = any("P_o 1 " in p + " " for p in parts)
@@ -296,7 +305,8 @@ def _tmat_pomdp(claim, folder, facts, **_: Any) -> tuple[str, dict] | None:
     return (head + "; ".join(bits) + ".", evidence)
 
 
-def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None:
+def _tmat_noop_reward(claim: Claim, stores: Mapping[str, Path], facts: MDPFacts, **_: Any
+                      ) -> tuple[str, dict[str, Any]] | None:
     """Reward gaps to NoOp at P_o 1: the end-state part of the gap from the outcome rates."""
 
     if "tmat" not in stores:
@@ -306,7 +316,7 @@ def _tmat_noop_reward(claim, stores, facts, **_: Any) -> tuple[str, dict] | None
                 for r in cell_summaries(store) if r["runs"]}
     cfg = facts.config.reward
     end = {k: cfg.w_E[k] * cfg.f_E[k] for k in ("C", "T", "FL")}
-    evidence = {"end_rewards": end}
+    evidence: dict[str, Any] = {"end_rewards": end}
     sentences = []
     for part in _failed_parts(claim):
         bh, rest = part.split(" ", 1)
@@ -356,7 +366,7 @@ def hifi_outcomes(folder: Path, cells: list[tuple[str, float, str]]) -> dict[str
                 continue
             counts = store.transition_counts(len(STATE_NAMES), len(ACTIONS), policy=pol,
                                              battery=bh, p_obs=p)
-            acted = Counter()
+            acted: Counter[str] = Counter()
             in_jam = 0
             for a in range(1, len(ACTIONS)):
                 for s in np.flatnonzero(counts[a].sum(axis=1)):
@@ -413,7 +423,8 @@ def cell_label(cell: tuple[str, float, str]) -> str:
     return f"{cell[0]} P_o {cell[1]:g} {cell[2]}"
 
 
-def _hifi(claim, stores, facts=None, **_: Any) -> tuple[str, dict] | None:
+def _hifi(claim: Claim, stores: Mapping[str, Path], facts: MDPFacts | None = None, **_: Any
+          ) -> tuple[str, dict[str, Any]] | None:
     if "hifi" not in stores:
         return None
     cells = cells_of(claim.numbers)
@@ -443,7 +454,7 @@ def _hifi(claim, stores, facts=None, **_: Any) -> tuple[str, dict] | None:
     if total and low and jam / total > 0.5:
         from uascma.model.pomdp import OBSERVATION_NAMES
 
-        label, (_, p, bh) = min(low, key=lambda kc: kc[1][1])
+        label, (_policy, p, bh) = min(low, key=lambda kc: kc[1][1])
         obs = build_cma_pomdp(None if facts is None else facts.config, p_obs=p,
                               battery=bh).dense_observations()[0]
         jf_obs = [i for i, o in enumerate(OBSERVATION_NAMES) if "|JF|" in o]
@@ -455,7 +466,7 @@ def _hifi(claim, stores, facts=None, **_: Any) -> tuple[str, dict] | None:
                    "contingency_decisions_in_jam": jam, "contingency_decisions": total})
 
 
-def _transitions(claim, **_: Any) -> tuple[str, dict]:
+def _transitions(claim: Claim, **_: Any) -> tuple[str, dict[str, Any]]:
     n = claim.numbers
     fams = n.get("zero_probability", {})
     others = "; ".join(f"{k}: {v['count']} ({v['per_flight_hour']:.3g}/h)"
@@ -471,7 +482,8 @@ def _transitions(claim, **_: Any) -> tuple[str, dict]:
             {"flight_hours": n["flight_hours"], "zero_probability": fams})
 
 
-def _tmat_vs_hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
+def _tmat_vs_hifi(claim: Claim, stores: Mapping[str, Path], **_: Any
+                  ) -> tuple[str, dict[str, Any]] | None:
     """The pooled poor-battery rates of both simulators, and what the flights did."""
     parts = _failed_parts(claim)
     if not parts or "hifi" not in stores:
@@ -485,7 +497,7 @@ def _tmat_vs_hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
     ev = hifi_outcomes(stores["hifi"], [(pol, q, "P") for pol in pols for q in (1.0, 0.6)])
     jam = sum(e["jammed"] for e in ev.values())
     jam_safe = sum(e["jammed_safe"] for e in ev.values())
-    fails = Counter()
+    fails: Counter[str] = Counter()
     for e in ev.values():
         fails.update(e["failure_reasons"])
     text = ("; ".join(gaps) + f". In the poor-battery flights of {', '.join(pols)} at P_o 1 and "
@@ -497,7 +509,7 @@ def _tmat_vs_hifi(claim, stores, **_: Any) -> tuple[str, dict] | None:
     return text, {"failed": parts, "cells": ev}
 
 
-_MECHANISMS = {
+_MECHANISMS: dict[str, Callable[..., tuple[str, dict[str, Any]] | None]] = {
     "tmat-vs-hifi": _tmat_vs_hifi,
     "hifi.unsupported-transitions": _transitions,
     "mdp.": _mdp_states,
@@ -509,7 +521,7 @@ _MECHANISMS = {
 }
 
 
-def explain(claim, **ctx: Any) -> tuple[str, dict] | None:
+def explain(claim: Claim, **ctx: Any) -> tuple[str, dict[str, Any]] | None:
     """The mechanism and evidence of a claim not reproduced (``None`` if nothing applies).
     ``ctx``: ``folder``, ``stores`` ({sim: campaign folder}), ``tables``, ``facts``."""
     for prefix, fn in _MECHANISMS.items():

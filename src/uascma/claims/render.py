@@ -3,9 +3,21 @@
 from __future__ import annotations
 
 import html
-from typing import Any
+from collections.abc import Callable
+from typing import Any, Protocol
 
 from uascma.claims.core import Claim
+
+
+class LedgerLike(Protocol):
+    """What the renderers read of a :class:`uascma.claims.ledger.Ledger` (which imports this
+    module, so it is described here rather than imported)."""
+
+    model: str
+    claims: list[Claim]
+    meta: dict[str, Any]
+
+    def counts(self, reading: str | None = None) -> dict[str, int]: ...
 
 
 def headline(c: Claim) -> str:
@@ -14,7 +26,7 @@ def headline(c: Claim) -> str:
     if "missing" in n:
         return f"missing: {n['missing']}"
     if c.source == "mdp" or c.id == "case.sequence":
-        return _parts_line(n, lambda p: p.get("action", p.get("observed")))
+        return _parts_line(n, lambda p: str(p.get("action", p.get("observed"))))
     if c.id.startswith("tmat.pminmax"):
         pooled = n.get("pooled", {})
         stat = c.id.rsplit("-", 1)[1]
@@ -73,7 +85,7 @@ def _status(c: Claim) -> str:
     return c.verdict + runs + other
 
 
-def _counts_line(ledger) -> str:
+def _counts_line(ledger: LedgerLike) -> str:
     counts = ledger.counts()
     fitted = counts.pop("fitted", 0)
     line = f"{len(ledger.claims)} claims: " + ", ".join(f"{n} {v}" for v, n in counts.items())
@@ -90,7 +102,7 @@ def _counts_line(ledger) -> str:
     return line
 
 
-def _parts_line(n: dict[str, Any], value) -> str:
+def _parts_line(n: dict[str, Any], value: Callable[[dict[str, Any]], str]) -> str:
     parts = [(k, v) for k, v in n.items() if isinstance(v, dict) and "verdict" in v]
     if not parts:
         return f"{n.get('state', '')}: {value(n)}"
@@ -99,7 +111,7 @@ def _parts_line(n: dict[str, Any], value) -> str:
                                                            if bad else "")
 
 
-def ledger_markdown(ledger, heading: str = "##") -> str:
+def ledger_markdown(ledger: LedgerLike, heading: str = "##") -> str:
     """The ledger: counts, the table (id, section, statement, verdict, numbers), then the
     mechanism of each claim not reproduced."""
     out = [f"{heading} Claims ledger (model {ledger.model})", "",
@@ -123,7 +135,7 @@ def _md(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def ledger_html(ledger) -> str:
+def ledger_html(ledger: LedgerLike) -> str:
     """The ledger as an HTML section."""
     rows = []
     for c in ledger.claims:

@@ -10,7 +10,7 @@ probability has no sampling error).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -158,7 +158,8 @@ class Cell:
             return self.reward()
         if name not in ("completion", "safety"):
             raise ValueError(f"unknown metric {name!r}")
-        return getattr(self, name)
+        rate: Estimate = getattr(self, name)
+        return rate
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: the rates with their intervals, reward, P_MinMax."""
@@ -201,7 +202,7 @@ class CellTable:
     def __len__(self) -> int:
         return len(self._cells)
 
-    def __iter__(self):
+    def __iter__(self) -> Iterator[Cell]:
         return iter(self._cells.values())
 
     def get(self, policy: str, p_obs: float, battery: str) -> Cell | None:

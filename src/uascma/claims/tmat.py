@@ -14,6 +14,7 @@ A cell the table does not hold makes its part ``inconclusive`` (listed under ``m
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
+from typing import Any
 
 from uascma.claims.core import Claim, ClaimDef, registry
 from uascma.claims.decide import (
@@ -72,8 +73,9 @@ def _cell(table: CellTable, policy: str, p_obs: float, battery: str) -> Cell:
     return c
 
 
-def _part(label: str, fn: Callable[[], Decision]) -> tuple[str, Decision]:
-    """A part of a claim; a missing cell makes it inconclusive instead of raising."""
+def _part(label: str, fn: Callable[..., Decision]) -> tuple[str, Decision]:
+    """A part of a claim; a missing cell makes it inconclusive instead of raising. ``fn`` is
+    called with no argument (a lambda's defaults bind the loop's values, hence ``...``)."""
     try:
         return label, fn()
     except _Missing as exc:
@@ -130,7 +132,7 @@ def map_pomdp_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIE
     cells, similar, need = [], [], []
     for b in batteries:
         for p in _p_obs(table):
-            def one(p=p, b=b) -> Decision:
+            def one(p: float = p, b: str = b) -> Decision:
                 m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
                 return any_of([("similar", _rates_equivalent(m, q)),
                                ("POMDP more conservative", _more_conservative(m, q))])
@@ -157,11 +159,11 @@ def pomdp_more_conservative(table: CellTable,
     exists, against = [], []
     for b in batteries:
         for p in _p_obs(table):
-            def conservative(p=p, b=b) -> Decision:
+            def conservative(p: float = p, b: str = b) -> Decision:
                 return _more_conservative(_cell(table, "map-mdp", p, b),
                                           _cell(table, "pomdp", p, b))
 
-            def aggressive(p=p, b=b) -> Decision:
+            def aggressive(p: float = p, b: str = b) -> Decision:
                 m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
                 return greater(q.completion, m.completion, margin=RATE_MARGIN)
             exists.append(_part(f"{b} P_o {p:g}", conservative))
@@ -203,7 +205,7 @@ def beat_obs_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIE
     for b in batteries:
         for p in _partial_p_obs(table):
             for pol in ("map-mdp", "pomdp"):
-                def one(p=p, b=b, pol=pol) -> Decision:
+                def one(p: float = p, b: str = b, pol: str = pol) -> Decision:
                     return greater(_cell(table, pol, p, b).reward(K_SEM),
                                    _cell(table, "obs-mdp", p, b).reward(K_SEM),
                                    margin=_reward_margin(table, b))
@@ -221,7 +223,7 @@ def reward_not_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERI
     parts = []
     for b in batteries:
         for p, x, y in pairs:
-            def one(p=p, x=x, y=y, b=b) -> Decision:
+            def one(p: float = p, x: str = x, y: str = y, b: str = b) -> Decision:
                 cx, cy = _cell(table, x, p, b), _cell(table, y, p, b)
                 rates = any_of([
                     (f"{m} differs", any_of([
@@ -236,7 +238,7 @@ def reward_not_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERI
     return any_of(parts)
 
 
-def _pooled(table: CellTable) -> tuple[dict, tuple | None]:
+def _pooled(table: CellTable) -> tuple[dict[str, Any], tuple[Any, ...] | None]:
     cells = [table.get("map-mdp", p, b) for p in PMINMAX_P_OBS for b in PMINMAX_BATTERIES]
     have = [c for c in cells if c is not None]
     pooled = pooled_p_minmax(have)

@@ -102,7 +102,7 @@ class FactorEstimate:
     is_event: bool
     config_row: np.ndarray
     prior_strength: float
-    counts: np.ndarray = field(default=None)  # type: ignore[assignment]
+    counts: np.ndarray = field(default=None)  # type: ignore[arg-type]  # zeros by __post_init__
 
     def __post_init__(self) -> None:
         if self.counts is None:
@@ -111,13 +111,15 @@ class FactorEstimate:
     @property
     def alpha(self) -> np.ndarray:
         """The Dirichlet posterior parameters ``K p_config + counts``."""
-        return self.prior_strength * self.config_row + self.counts
+        result: np.ndarray = self.prior_strength * self.config_row + self.counts
+        return result
 
     @property
     def posterior_mean(self) -> np.ndarray:
         """The calibrated rows (each sums to 1)."""
         a = self.alpha
-        return a / a.sum(axis=-1, keepdims=True)
+        result: np.ndarray = a / a.sum(axis=-1, keepdims=True)
+        return result
 
     def credible_interval(self, level: float = 0.95) -> tuple[np.ndarray, np.ndarray]:
         """Per entry, the central ``level`` interval of its Beta marginal posterior."""

@@ -12,7 +12,7 @@ partially loaded.
 from __future__ import annotations
 
 import logging
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -212,14 +212,15 @@ def parse_model_config(data: Mapping[str, Any], *, path: str = "<config>",
                        fit_fingerprints=tuple(fit["fingerprints"]))
 
 
-def _parse_reward(t: dict[str, Any], error) -> RewardConfig:
+def _parse_reward(t: dict[str, Any], error: Callable[[str, str], ConfigError]) -> RewardConfig:
     if t["f_E"]["E"] * t["w_E"]["E"] != 0.0:
         raise error("E is absorbing and must pay zero reward (f_E.E * w_E.E = 0)", "reward.w_E.E")
     return RewardConfig(t["f_E"], t["w_E"], t["f_A"], t["w_A"], t["w_S"], t["f_S"],
                         t["unavailable_action_penalty"], t["source"])
 
 
-def _parse_factors(table: dict[str, Any], error) -> dict[str, Factor]:
+def _parse_factors(table: dict[str, Any], error: Callable[[str, str], ConfigError]) -> dict[str,
+                   Factor]:
     factors = {}
     for name, (parents, child) in FACTOR_SPECS.items():
         where = f"factors.{name}"
@@ -237,7 +238,7 @@ def _parse_factors(table: dict[str, Any], error) -> dict[str, Factor]:
     return factors
 
 
-def _parse_initial(t: dict[str, Any], error) -> InitialConfig:
+def _parse_initial(t: dict[str, Any], error: Callable[[str, str], ConfigError]) -> InitialConfig:
     state = t["state"]
     parts = state.split("|")
     expected = ("N", "NF", "MM1", "*", "RM1")

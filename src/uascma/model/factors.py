@@ -98,7 +98,7 @@ class Factor:
                     f"row key {key!r} must have {len(parents)} part(s) of the form {key_form!r}",
                     key=key,
                 )
-            selections = []
+            selections: list[Sequence[int]] = []
             for part, parent, domain in zip(parts, parents, domains, strict=True):
                 if part == "*":
                     selections.append(range(len(domain)))

@@ -76,9 +76,11 @@ def _flight_step(config: ModelConfig, state: CMAState, action: str) -> np.ndarra
     p_complete = (1.0 - p_fail) * f["completion"].lookup(FS_next=fs_next)
     p_continue = 1.0 - p_fail - p_complete
 
-    mh_next = f["motor_health"].lookup(MH=state.MH)
-    mm_next = f["motor_margin"].lookup(A=action, MH=state.MH, MM=state.MM)
-    rm_next = f["reachability_margin"].lookup(A=action, MH=state.MH, BH=state.BH, RM=state.RM)
+    # distribution factors: their rows are arrays
+    mh_next = np.asarray(f["motor_health"].lookup(MH=state.MH))
+    mm_next = np.asarray(f["motor_margin"].lookup(A=action, MH=state.MH, MM=state.MM))
+    rm_next = np.asarray(f["reachability_margin"].lookup(A=action, MH=state.MH, BH=state.BH,
+                                                         RM=state.RM))
 
     row = np.zeros(len(STATE_NAMES))
     row[FL] = p_fail
@@ -120,7 +122,7 @@ def build_cma_mdp(config: ModelConfig | None = None, *, check: bool = True) -> T
                 transitions[a, s, T] = 1.0
             else:
                 transitions[a, s] = _flight_step(config, state, action)
-        for a in np.flatnonzero(~available[s]):
+        for a in np.flatnonzero(~available[s]).tolist():
             transitions[a, s] = transitions[NOOP, s]
             rewards[s, a] = rewards[s, NOOP] - penalty
 

@@ -16,7 +16,7 @@ rows before it (factor rows apply in order, :mod:`uascma.model.factors`).
 from __future__ import annotations
 
 import copy
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -90,7 +90,8 @@ def _covering_row(rows: Mapping[str, Any], key: str) -> str:
     return found
 
 
-def _p(name, factor, rows, child, meaning, domain=(0.0, 1.0)) -> OpenParameter:
+def _p(name: str, factor: str, rows: Iterable[str], child: str | None, meaning: str,
+       domain: tuple[float, float] = (0.0, 1.0)) -> OpenParameter:
     return OpenParameter(name, factor, tuple(rows), child, domain, meaning)
 
 

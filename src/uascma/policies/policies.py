@@ -38,7 +38,9 @@ class TrueMDPPolicy:
     name: str = "true-mdp"
     uses_belief: bool = False
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states: np.ndarray, beliefs: np.ndarray,
+                observations: np.ndarray | None, map_states: np.ndarray | None = None
+                ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         return self.mdp_policy.actions[np.asarray(states)]
 
@@ -51,7 +53,9 @@ class MAPMDPPolicy:
     name: str = "map-mdp"
     uses_belief: bool = True
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states: np.ndarray, beliefs: np.ndarray,
+                observations: np.ndarray | None, map_states: np.ndarray | None = None
+                ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         if map_states is None:
             map_states = np.argmax(beliefs, axis=1)
@@ -65,7 +69,9 @@ class NoOpPolicy:
     name: str = "noop"
     uses_belief: bool = False
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states: np.ndarray, beliefs: np.ndarray,
+                observations: np.ndarray | None, map_states: np.ndarray | None = None
+                ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         return np.full(len(states), ACTION_INDEX["NoOp"], dtype=np.int64)
 
@@ -91,7 +97,9 @@ class AlphaVectorBeliefPolicy:
     name: str = "pomdp"
     uses_belief: bool = True
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states: np.ndarray, beliefs: np.ndarray,
+                observations: np.ndarray | None, map_states: np.ndarray | None = None
+                ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         beliefs = np.asarray(beliefs)
         # beliefs are concentrated: restrict the products to the states the batch supports
@@ -146,7 +154,9 @@ class ObsMDPPolicy:
         """The state indices the policy acts on for these observation indices."""
         return self._table[np.asarray(observations)]  # type: ignore[attr-defined]
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states: np.ndarray, beliefs: np.ndarray,
+                observations: np.ndarray | None, map_states: np.ndarray | None = None
+                ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         if observations is None:
             return np.full(len(states), self.mdp_policy.actions[self._first])  # type: ignore

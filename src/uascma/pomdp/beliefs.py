@@ -50,13 +50,16 @@ class CompiledPOMDP:
 
     def predict_all(self, belief: np.ndarray) -> np.ndarray:
         """Predicted next-state distributions ``(A, S)`` from a dense belief ``(S,)``."""
-        return (self.stacked_transposed @ belief).reshape(self.n_actions, self.n_states)
+        result: np.ndarray = (self.stacked_transposed @ belief).reshape(self.n_actions,
+                                                                        self.n_states)
+        return result
 
     def joint_all(self, belief: np.ndarray) -> np.ndarray:
         """``P(s', o | b, a)`` as ``(S, A*O)``; column ``a*O + o`` is unnormalised ``b_ao``."""
         predicted = self.predict_all(belief)
         joint = predicted[:, :, None] * self.observations  # (A, S, O)
-        return joint.transpose(1, 0, 2).reshape(self.n_states, -1)
+        result: np.ndarray = joint.transpose(1, 0, 2).reshape(self.n_states, -1)
+        return result
 
 
 def compile_pomdp(pomdp: TabularPOMDP) -> CompiledPOMDP:
@@ -90,4 +93,5 @@ def update_belief(pomdp: TabularPOMDP | CompiledPOMDP, belief: np.ndarray, actio
     total = joint.sum()
     if total <= 0.0:
         raise ValueError(f"observation {observation} is impossible after action {action}")
-    return joint / total
+    result: np.ndarray = joint / total
+    return result

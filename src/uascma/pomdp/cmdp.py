@@ -25,6 +25,7 @@ Knows nothing of what the states mean; the CMA mapping lives in
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 from scipy import sparse  # scipy.optimize (HiGHS) is imported where a linear program runs
@@ -142,7 +143,9 @@ class OccupationMeasureLP:
         return ConstrainedSolution(x, policy, visited, float(np.sum(x * reward)),
                                    np.einsum("ksa,sa->k", costs, x), randomised)
 
-    def _linprog(self, c, a_ub, b_ub, a_eq, b_eq):
+    def _linprog(self, c: np.ndarray, a_ub: np.ndarray | None, b_ub: np.ndarray | None,
+                 a_eq: sparse.csr_array, b_eq: np.ndarray) -> Any:
+        """scipy's HiGHS linear program; its ``OptimizeResult`` (``status``, ``fun``, ``x``)."""
         from scipy.optimize import linprog
 
         tol = self.feasibility_tolerance

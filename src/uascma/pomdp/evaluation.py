@@ -32,7 +32,8 @@ def _sample_rows(rng: np.random.Generator, probabilities: np.ndarray) -> np.ndar
     """One index per row of ``probabilities`` ``(N, K)``."""
     cumulative = probabilities.cumsum(axis=1)
     draws = rng.random((probabilities.shape[0], 1)) * cumulative[:, -1:]
-    return np.minimum((cumulative < draws).sum(axis=1), probabilities.shape[1] - 1)
+    result: np.ndarray = np.minimum((cumulative < draws).sum(axis=1), probabilities.shape[1] - 1)
+    return result
 
 
 def simulate_policy(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, n_episodes: int,

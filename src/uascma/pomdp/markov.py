@@ -24,6 +24,7 @@ sum them.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TypeAlias
 
 import numpy as np
 from scipy import sparse
@@ -40,7 +41,11 @@ class ChainError(UascmaError):
     """A chain is malformed or its absorption is not certain; the message says which states."""
 
 
-def as_csr(matrix: np.ndarray | sparse.sparray | sparse.spmatrix) -> sparse.csr_array:
+#: a chain's transition matrix as the functions below take it: dense or sparse
+ChainMatrix: TypeAlias = np.ndarray | sparse.sparray | sparse.spmatrix
+
+
+def as_csr(matrix: ChainMatrix) -> sparse.csr_array:
     """``matrix`` as a CSR array of floats, checked square and row-stochastic."""
     m = sparse.csr_array(matrix, dtype=float)
     if m.shape[0] != m.shape[1]:
@@ -57,7 +62,8 @@ def as_csr(matrix: np.ndarray | sparse.sparray | sparse.spmatrix) -> sparse.csr_
 
 def absorbing_mask(P: sparse.csr_array) -> np.ndarray:
     """``(S,)`` bool: the states ``s`` with ``P[s, s] = 1``."""
-    return np.abs(P.diagonal() - 1.0) <= ROW_SUM_TOLERANCE
+    result: np.ndarray = np.abs(P.diagonal() - 1.0) <= ROW_SUM_TOLERANCE
+    return result
 
 
 def reachable_mask(P: sparse.csr_array, initial: np.ndarray) -> np.ndarray:
@@ -79,7 +85,7 @@ def can_reach_mask(P: sparse.csr_array, target: np.ndarray) -> np.ndarray:
     return reachable_mask(sparse.csr_array(P.T), np.asarray(target, dtype=float))
 
 
-def reach_probability(P, target: np.ndarray) -> np.ndarray:
+def reach_probability(P: ChainMatrix, target: np.ndarray) -> np.ndarray:
     """``x[s] = P(eventually in target | start in s)`` for every state, shape ``(S,)``."""
     P = as_csr(P)
     target = np.asarray(target, dtype=bool)
@@ -94,7 +100,8 @@ def reach_probability(P, target: np.ndarray) -> np.ndarray:
     return np.clip(x, 0.0, 1.0)
 
 
-def expected_visits(P, initial: np.ndarray, absorbing: np.ndarray | None = None) -> np.ndarray:
+def expected_visits(P: ChainMatrix, initial: np.ndarray,
+                    absorbing: np.ndarray | None = None) -> np.ndarray:
     """Expected number of visits ``v[s]`` to every non-absorbing state before absorption.
 
     ``absorbing`` defaults to the states with ``P[s, s] = 1``; their entries of the result are 0.
@@ -120,14 +127,14 @@ def expected_visits(P, initial: np.ndarray, absorbing: np.ndarray | None = None)
     return np.maximum(v, 0.0)
 
 
-def total_reward(P, rewards: np.ndarray, initial: np.ndarray,
+def total_reward(P: ChainMatrix, rewards: np.ndarray, initial: np.ndarray,
                  absorbing: np.ndarray | None = None) -> float:
     """Expected undiscounted reward ``sum_t r(S_t)`` until absorption (absorbing states pay
     nothing): ``expected_visits . rewards``."""
     return float(expected_visits(P, initial, absorbing) @ np.asarray(rewards, dtype=float))
 
 
-def propagate(P, initial: np.ndarray, steps: int) -> np.ndarray:
+def propagate(P: ChainMatrix, initial: np.ndarray, steps: int) -> np.ndarray:
     """The distributions ``p_t = p_0 P^t`` for ``t = 0 .. steps``, shape ``(steps + 1, S)``."""
     if steps < 0:
         raise ChainError(f"steps must be >= 0, got {steps}")
@@ -142,7 +149,8 @@ def propagate(P, initial: np.ndarray, steps: int) -> np.ndarray:
     return out
 
 
-def bounded_reach_probability(P, target: np.ndarray, initial: np.ndarray, steps: int) -> float:
+def bounded_reach_probability(P: ChainMatrix, target: np.ndarray, initial: np.ndarray,
+                              steps: int) -> float:
     """``P(F<=steps target)``: the probability of entering ``target`` within ``steps`` steps."""
     P = as_csr(P)
     target = np.asarray(target, dtype=bool)
@@ -152,7 +160,7 @@ def bounded_reach_probability(P, target: np.ndarray, initial: np.ndarray, steps:
     return float(propagate(keep + stop, initial, steps)[-1][target].sum())
 
 
-def bounded_total_reward(P, rewards: np.ndarray, initial: np.ndarray, steps: int,
+def bounded_total_reward(P: ChainMatrix, rewards: np.ndarray, initial: np.ndarray, steps: int,
                          final_rewards: np.ndarray | None = None) -> float:
     """``E[sum_{t<steps} r(S_t) + f(S_steps)]`` with ``f = final_rewards`` (0 when ``None``)."""
     p = propagate(P, initial, steps)

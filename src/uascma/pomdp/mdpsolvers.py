@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 from scipy import sparse  # scipy.optimize (HiGHS) is imported where a linear program runs
@@ -44,7 +45,7 @@ class MDPPolicy:
 
     def action_name(self, state: str) -> str:
         """Action name for the state called ``state``."""
-        return self.action_names[self.actions[self.states.index(state)]]
+        return self.action_names[int(self.actions[self.states.index(state)])]
 
     def as_mapping(self) -> dict[str, str]:
         """``{state name: action name}``."""
@@ -69,7 +70,7 @@ class SolveInfo:
     policy_loss_bound: float
     time_s: float
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """The diagnostics as a JSON-ready dict."""
         return asdict(self)
 
@@ -83,7 +84,8 @@ def q_values(mdp: TabularMDP, values: np.ndarray) -> np.ndarray:
 def greedy_actions(q: np.ndarray) -> np.ndarray:
     """Index of the best action per row, ties (within :data:`TIE_TOLERANCE`) to the lowest."""
     best = q.max(axis=1, keepdims=True)
-    return np.argmax(q >= best - TIE_TOLERANCE, axis=1)
+    result: np.ndarray = np.argmax(q >= best - TIE_TOLERANCE, axis=1)
+    return result
 
 
 def evaluate_policy(mdp: TabularMDP, actions: np.ndarray) -> np.ndarray:
@@ -227,7 +229,7 @@ class LinearProgram:
                                  time.perf_counter() - start)
 
 
-def explain_state(policy: MDPPolicy, available: np.ndarray, state: str) -> list[dict]:
+def explain_state(policy: MDPPolicy, available: np.ndarray, state: str) -> list[dict[str, Any]]:
     """Q-value of every available action in ``state``, best first."""
     s = policy.states.index(state)
     rows = [

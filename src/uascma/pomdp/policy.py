@@ -11,9 +11,10 @@ import json
 import os
 import xml.etree.ElementTree as ET
 import zipfile
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import IO, Any
 
 import numpy as np
 
@@ -23,7 +24,7 @@ from uascma.io import atomic_open, load_npz, read_bytes
 _FORMAT_TAG = "uascma-alpha-vector-policy-1"
 
 
-def _atomic_write_bytes(path: Path, write) -> None:
+def _atomic_write_bytes(path: Path, write: Callable[[IO[bytes]], object]) -> None:
     """Write ``write(binary handle)`` to ``path`` atomically (see :mod:`uascma.io`)."""
     with atomic_open(path, "wb") as handle:
         write(handle)
@@ -90,12 +91,14 @@ class AlphaVectorPolicy:
     def values(self, beliefs: np.ndarray) -> np.ndarray:
         """Batched :meth:`value`: ``(N, S)`` beliefs to ``(N,)`` values."""
         b = np.atleast_2d(self._check_beliefs(beliefs))
-        return np.max(b @ self.alphas.T, axis=1)
+        result: np.ndarray = np.max(b @ self.alphas.T, axis=1)
+        return result
 
     def actions(self, beliefs: np.ndarray) -> np.ndarray:
         """Batched :meth:`action`: ``(N, S)`` beliefs to ``(N,)`` action indices."""
         b = np.atleast_2d(self._check_beliefs(beliefs))
-        return self.alpha_actions[np.argmax(b @ self.alphas.T, axis=1)]
+        result: np.ndarray = self.alpha_actions[np.argmax(b @ self.alphas.T, axis=1)]
+        return result
 
     def action_name(self, belief: np.ndarray) -> str:
         """Name of :meth:`action` (needs ``action_names``)."""
@@ -103,7 +106,7 @@ class AlphaVectorPolicy:
 
     # ------------------------------------------------------------------ own format
 
-    def save(self, path: str | os.PathLike, *, header: dict | None = None) -> None:
+    def save(self, path: str | os.PathLike[str], *, header: dict[str, Any] | None = None) -> None:
         """Save to ``path`` as ``.npz`` (vectors, actions, names), written atomically;
         ``header``, a JSON-ready mapping (what the policy was solved for), is stored with it and
         read back by :meth:`load_with_header`."""
@@ -116,15 +119,18 @@ class AlphaVectorPolicy:
         }
         if header is not None:
             payload["header"] = np.array(json.dumps(header, sort_keys=True, allow_nan=False))
-        _atomic_write_bytes(Path(path), lambda h: np.savez_compressed(h, **payload))
+        # allow_pickle=False: every array here is numbers or text (load_npz reads no pickle)
+        _atomic_write_bytes(Path(path),
+                            lambda h: np.savez_compressed(h, allow_pickle=False, **payload))
 
     @classmethod
-    def load(cls, path: str | os.PathLike) -> AlphaVectorPolicy:
+    def load(cls, path: str | os.PathLike[str]) -> AlphaVectorPolicy:
         """Load a policy written by :meth:`save`; raises ``ModelFileError`` if it is not one."""
         return cls.load_with_header(path)[0]
 
     @classmethod
-    def load_with_header(cls, path: str | os.PathLike) -> tuple[AlphaVectorPolicy, dict | None]:
+    def load_with_header(cls, path: str | os.PathLike[str]) -> tuple[AlphaVectorPolicy, dict[str,
+                         Any] | None]:
         """:meth:`load`, with the header :meth:`save` stored (``None`` when it stored none)."""
         try:  # a regular file whose arrays fit the memory budget (uascma.io.load_npz)
             data = load_npz(path, what="policy")
@@ -160,13 +166,13 @@ class AlphaVectorPolicy:
         lines.append("</AlphaVector> </Policy>")
         return "\n".join(lines) + "\n"
 
-    def save_appl(self, path: str | os.PathLike, model_name: str = "") -> None:
+    def save_appl(self, path: str | os.PathLike[str], model_name: str = "") -> None:
         """Write :meth:`to_appl_xml` to ``path`` atomically."""
         text = self.to_appl_xml(model_name).encode("latin-1")
         _atomic_write_bytes(Path(path), lambda h: h.write(text))
 
     @classmethod
-    def load_appl(cls, path: str | os.PathLike, action_names: Sequence[str] = (),
+    def load_appl(cls, path: str | os.PathLike[str], action_names: Sequence[str] = (),
                   state_names: Sequence[str] = ()) -> AlphaVectorPolicy:
         """Read an APPL ``.policy`` file (dense ``Vector`` or ``SparseVector`` entries)."""
         raw = read_bytes(path, what="APPL policy", error=ModelFileError)  # regular, bounded

@@ -54,6 +54,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field, replace
+from typing import Any
 
 import numpy as np
 from scipy import sparse
@@ -69,7 +70,7 @@ BELIEFS = ("particle", "exact")
 ROLLOUTS = ("mdp", "random")
 
 
-def check_budget(value, what: str, *, integer: bool = False) -> None:
+def check_budget(value: Any, what: str, *, integer: bool = False) -> None:
     """Raise :class:`UascmaError` unless ``value`` is a positive finite number (a whole one when
     ``integer``); ``what`` names it in the message."""
     try:
@@ -147,7 +148,7 @@ class POMCPSettings:
             raise UascmaError(f"POMCP depth tolerance must be in (0, 1), not "
                               f"{self.depth_tolerance!r}")
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
         return {"simulations": self.simulations, "seconds": self.seconds,
                 "exploration": self.exploration, "rollout": self.rollout,
@@ -249,7 +250,7 @@ class _Tree:
             return
         new = max(want, 2 * have)
 
-        def pad(x: np.ndarray, fill, axis: int = 0) -> np.ndarray:
+        def pad(x: np.ndarray, fill: float, axis: int = 0) -> np.ndarray:
             shape = list(x.shape)
             shape[axis] = new - x.shape[axis]
             return np.concatenate([x, np.full(shape, fill, dtype=x.dtype)], axis=axis)
@@ -319,11 +320,12 @@ class POMCPPlanner:
     def root_mask(self, states: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         """Actions available in every state of ``states``; if none is, the actions of the most
         weighted state (the first one without weights)."""
-        mask = np.logical_and.reduce(self.available[np.unique(states)], axis=0)
+        mask: np.ndarray = np.logical_and.reduce(self.available[np.unique(states)], axis=0)
         if mask.any():
             return mask
         k = 0 if weights is None else int(np.argmax(weights))
-        return self.available[states[k]].copy()
+        result: np.ndarray = self.available[states[k]].copy()
+        return result
 
     def search(self, root: np.ndarray | ParticleBelief, seed: int) -> SearchResult:
         """Search from ``root`` (a probability vector ``(S,)``, or a :class:`ParticleBelief`)
@@ -346,7 +348,12 @@ class POMCPPlanner:
         s = self.settings
         budget = s.simulations
         n_a, n_o = self._n_a, self.pomdp.n_observations
-        first = budget if s.seconds is None else min(_FIRST_CHUNK, budget or _FIRST_CHUNK)
+        if s.seconds is not None:
+            first = min(_FIRST_CHUNK, budget or _FIRST_CHUNK)
+        elif budget is not None:
+            first = budget
+        else:  # POMCPSettings refuses this
+            raise UascmaError("POMCP needs a budget: simulations or seconds per decision")
         tree = _Tree(first + 1, n_a, n_o)
         tree.h_mask[0] = self.root_mask(states, weights)
         if s.prior_visits > 0:  # the root's prior: the belief's mean of the MDP's Q (QMDP)
@@ -417,7 +424,8 @@ class POMCPPlanner:
     def predict_distribution(self, particles: np.ndarray, action: int) -> np.ndarray:
         """``sum_i T[a][s_i, :] / K``: the exact prediction of the particles' distribution."""
         counts = np.bincount(particles, minlength=self.pomdp.n_states).astype(float)
-        return (self.pomdp.transitions[action].T @ counts) / len(particles)
+        result: np.ndarray = (self.pomdp.transitions[action].T @ counts) / len(particles)
+        return result
 
     def observation_column(self, action: int, observation: int) -> np.ndarray:
         """``P(o | s', a)`` for every reached state ``s'``."""

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import types
+from typing import Any
 
 import numba as _numba
 import numpy as np
@@ -221,7 +222,7 @@ _NAMES = ("next_uniform", "sample_row", "sample_row_dense", "_select", "_random_
           "rollout", "simulate", "propagate", "predict")
 
 
-def _compile() -> dict:
+def _compile() -> dict[str, Any]:
     """Compiled copies of the loops, each calling the compiled copies of the others."""
     namespace = dict(globals())
     for name in _NAMES:

@@ -29,7 +29,8 @@ def stormpy_module() -> Any:
     return stormpy
 
 
-def _labelling(stormpy, n: int, labels: Mapping[str, np.ndarray], initial_state: int):
+def _labelling(stormpy: Any, n: int, labels: Mapping[str, np.ndarray], initial_state: int
+               ) -> Any:
     labelling = stormpy.models.StateLabeling(n)
     labelling.add_label("init")
     labelling.add_label_to_state("init", int(initial_state))
@@ -40,8 +41,8 @@ def _labelling(stormpy, n: int, labels: Mapping[str, np.ndarray], initial_state:
     return labelling
 
 
-def build_dtmc(transitions, labels: Mapping[str, np.ndarray], initial_state: int,
-               state_rewards: np.ndarray | None = None):
+def build_dtmc(transitions: np.ndarray | sparse.sparray, labels: Mapping[str, np.ndarray],
+               initial_state: int, state_rewards: np.ndarray | None = None) -> Any:
     """A Storm DTMC from a row-stochastic ``(n, n)`` matrix, state labels and one state reward
     model called ``"reward"`` (collected on every visit)."""
     stormpy = stormpy_module()
@@ -57,12 +58,13 @@ def build_dtmc(transitions, labels: Mapping[str, np.ndarray], initial_state: int
 
 
 def build_mdp(transitions: np.ndarray, available: np.ndarray, labels: Mapping[str, np.ndarray],
-              initial_state: int):
+              initial_state: int) -> Any:
     """A Storm MDP from ``T[a, s, s']`` keeping, for each state, only its available actions."""
     stormpy = stormpy_module()
     t = np.asarray(transitions, dtype=float)
     n_a, n_s, _ = t.shape
-    rows, groups = [], []
+    rows: list[np.ndarray] = []
+    groups: list[int] = []
     for s in range(n_s):
         groups.append(len(rows))
         rows.extend(t[a, s] for a in range(n_a) if available[s, a])
@@ -72,7 +74,7 @@ def build_mdp(transitions: np.ndarray, available: np.ndarray, labels: Mapping[st
     return stormpy.models.SparseMdp(components)
 
 
-def exact_solver_environment():
+def exact_solver_environment() -> Any:
     """A Storm environment with direct solvers: sparse LU (Eigen) for linear systems and policy
     iteration for MDPs. Storm's default (value iteration to a relative 1e-6) would leave
     differences of that order against our linear solves."""
@@ -85,7 +87,7 @@ def exact_solver_environment():
     return env
 
 
-def check(model, formula: str, state: int | None = None) -> float:
+def check(model: Any, formula: str, state: int | None = None) -> float:
     """The value of a PCTL query such as ``Pmax=? [F "failure"]`` in ``state`` (default: the
     initial state), with :func:`exact_solver_environment`."""
     stormpy = stormpy_module()

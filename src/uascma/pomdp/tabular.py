@@ -21,7 +21,7 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -109,7 +109,7 @@ class TabularPOMDP:
     states: tuple[str, ...]
     actions: tuple[str, ...]
     observation_names: tuple[str, ...]
-    available: np.ndarray = field(default=None)  # type: ignore[assignment]
+    available: np.ndarray = field(default=None)  # type: ignore[arg-type]  # all, by __post_init__
     terminal: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
@@ -211,7 +211,7 @@ class ConsistencyReport:
                 "model is inconsistent: " + "; ".join(self.problems)
             )
 
-    def as_dict(self) -> dict:
+    def as_dict(self) -> dict[str, Any]:
         """The report as a JSON-ready dict."""
         return {
             "ok": self.ok,
@@ -223,7 +223,8 @@ class ConsistencyReport:
         }
 
 
-def _check_common(transitions: Sequence, rewards: np.ndarray, discount: float,
+def _check_common(transitions: Sequence[Any] | np.ndarray, rewards: np.ndarray,
+                  discount: float,
                   available: np.ndarray, states: Sequence[str], actions: Sequence[str],
                   terminal: Sequence[int], problems: list[str]) -> list[int]:
     n_s, n_a = len(states), len(actions)
@@ -326,7 +327,8 @@ class SolverError(UascmaError):
 MAX_VALUE_SCALE = 1e300
 
 
-def check_solvable(rewards: np.ndarray, transitions: Sequence, discount: float,
+def check_solvable(rewards: np.ndarray, transitions: Sequence[Any] | np.ndarray,
+                   discount: float,
                    what: str = "model") -> None:
     """Refuse a model whose values cannot be computed in floating point: a non-finite reward
     or transition probability, or a reward scale whose discounted sum overflows.

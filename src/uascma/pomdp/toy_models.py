@@ -48,7 +48,8 @@ def random_pomdp(rng: np.random.Generator, n_states: int = 3, n_actions: int = 2
         m[rng.random(m.shape) < sparsity] = 0.0
         empty = m.sum(axis=1) == 0
         m[empty, rng.integers(n_cols, size=int(empty.sum()))] = 1.0
-        return m / m.sum(axis=1, keepdims=True)
+        result: np.ndarray = m / m.sum(axis=1, keepdims=True)
+        return result
 
     return TabularPOMDP(
         transitions=tuple(sparse.csr_array(rows(n_states, n_states)) for _ in range(n_actions)),

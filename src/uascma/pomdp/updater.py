@@ -60,7 +60,8 @@ class DiscreteUpdater:
         kept = predicted * self._keep
         totals = kept.sum(axis=-1, keepdims=True)
         base = np.where(totals > 0.0, kept, predicted)
-        return base / base.sum(axis=-1, keepdims=True)
+        result: np.ndarray = base / base.sum(axis=-1, keepdims=True)
+        return result
 
     @classmethod
     def for_pomdp(cls, pomdp: TabularPOMDP, flying: np.ndarray | None = None
@@ -70,7 +71,8 @@ class DiscreteUpdater:
 
     def predict(self, belief: np.ndarray, action: int) -> np.ndarray:
         """``sum_s b(s) T[a][s, :]`` for one belief ``(S,)``."""
-        return belief @ self.transitions[action]
+        result: np.ndarray = belief @ self.transitions[action]
+        return result
 
     def update(self, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
         """The posterior belief ``(S,)`` after ``action`` and ``observation`` (indices)."""
@@ -78,7 +80,8 @@ class DiscreteUpdater:
         joint = predicted * self._likelihood[action, :, observation]
         total = joint.sum()
         if total > 0.0:
-            return joint / total
+            result: np.ndarray = joint / total
+            return result
         self.fallbacks += 1
         return self._fallback(predicted)
 
@@ -119,8 +122,10 @@ class DiscreteUpdater:
 
 
 
-def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, pred, touched,
-                       lo, hi):
+def _update_row_python(belief: np.ndarray, r: int, a: int, o: int, indptr: np.ndarray,
+                       indices: np.ndarray, data: np.ndarray, obs_prob: np.ndarray,
+                       keep: np.ndarray, pred: np.ndarray, touched: np.ndarray, lo: int, hi: int
+                       ) -> tuple[float, int, bool, int, int]:
     """Update ``belief[r]`` in place after action ``a`` and observation ``o``; returns
     ``(p_max, argmax, fell_back, lo, hi)``. The row's non-zero entries must lie in ``lo..hi``
     (``0, S - 1`` if unknown); the returned ``lo..hi`` bounds the updated row's (a belief
@@ -186,8 +191,10 @@ def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, p
 _update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
-def _update_rows_python(belief, rows, actions, observations, indptr, indices, data, obs_prob,
-                        keep, p_max, argmax, fallback):
+def _update_rows_python(belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
+                        observations: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
+                        data: np.ndarray, obs_prob: np.ndarray, keep: np.ndarray,
+                        p_max: np.ndarray, argmax: np.ndarray, fallback: np.ndarray) -> None:
     """Reference loop of :meth:`CompiledUpdater.update_rows` (the kernel numba compiles)."""
     n_s = belief.shape[1]
     n_rows = rows.shape[0]

@@ -9,6 +9,7 @@ P(o | b, a) V_U(b_ao)`` with ``V_U`` the sawtooth bound.
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import overload
 
 import numpy as np
 
@@ -23,12 +24,17 @@ from uascma.pomdp.sarsop.tree import BeliefNode
 _IMPROVEMENT_TOLERANCE = 1e-12
 
 
-def first_best(values: np.ndarray, tie: float, axis: int | None = None):
+@overload
+def first_best(values: np.ndarray, tie: float, axis: None = None) -> int: ...
+@overload
+def first_best(values: np.ndarray, tie: float, axis: int) -> np.ndarray: ...
+def first_best(values: np.ndarray, tie: float, axis: int | None = None) -> int | np.ndarray:
     """Index of the first entry within ``tie`` of the maximum (along ``axis``)."""
     values = np.asarray(values)
     if axis is None:
         return int(np.argmax(values >= values.max() - tie))
-    return np.argmax(values >= values.max(axis=axis, keepdims=True) - tie, axis=axis)
+    best: np.ndarray = np.argmax(values >= values.max(axis=axis, keepdims=True) - tie, axis=axis)
+    return best
 
 
 def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray:
@@ -42,7 +48,8 @@ def skipped_actions(q_upper: np.ndarray, lower: float, tie: float) -> np.ndarray
     valid bound, and both bounds stay monotone. The trial follows the action of the largest
     ``Q_U``, which the second condition never skips (``tie`` keeps round-off from deciding).
     """
-    return (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
+    result: np.ndarray = (q_upper < lower - tie) & (q_upper < q_upper.max() - tie)
+    return result
 
 
 def stale_actions(node: BeliefNode, n_actions: int, tie: float) -> np.ndarray:
@@ -58,7 +65,8 @@ def stale_actions(node: BeliefNode, n_actions: int, tie: float) -> np.ndarray:
     """
     if not node.expanded:
         return np.zeros(n_actions, dtype=bool)
-    stale = node.q_upper < node.lower - tie
+    assert node.q_upper is not None  # set by the backup that expanded it
+    stale: np.ndarray = node.q_upper < node.lower - tie
     return stale if not stale.all() else np.zeros(n_actions, dtype=bool)
 
 
@@ -94,6 +102,7 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     if skip_actions:
         stale = stale_actions(node, n_a, tie)
         if stale.any():  # their upper bounds stay as they were (the compiled path skips them)
+            assert node.child_upper is not None and node.q_upper is not None  # expanded
             child_upper[stale] = node.child_upper[stale]
             q_upper[stale] = node.q_upper[stale]
         skipped = stale | skipped_actions(q_upper, node.lower, tie)

@@ -46,7 +46,9 @@ def _sawtooth_correction_numpy(queries: np.ndarray, indptr: np.ndarray, indices:
     return out
 
 
-def _sawtooth_correction_loops(queries, indptr, indices, data, delta, masks):  # pragma: no cover
+def _sawtooth_correction_loops(queries: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
+                               data: np.ndarray, delta: np.ndarray, masks: np.ndarray
+                               ) -> np.ndarray:  # pragma: no cover
     # Same result as the NumPy kernel, written as loops for numba. A point whose support is
     # not inside the query's has phi = 0 and is skipped by a bitmask test (``masks[i]`` has
     # bit s set when b_i(s) > 0); otherwise it is abandoned as soon as its ratio can no longer
@@ -113,7 +115,8 @@ class AlphaVectorSet:
 
     def values(self, beliefs: np.ndarray) -> np.ndarray:
         """``max_k alpha_k . q`` for each column of ``beliefs`` ``(S, M)``; shape ``(M,)``."""
-        return (self.vectors @ beliefs).max(axis=0)
+        result: np.ndarray = (self.vectors @ beliefs).max(axis=0)
+        return result
 
     def add(self, vector: np.ndarray, action: int) -> bool:
         """Add ``vector`` unless an existing one dominates it pointwise; drop those it dominates.
@@ -275,9 +278,9 @@ class SawtoothUpperBound:
         rows = np.repeat(np.arange(n), np.diff(self._indptr))
         beliefs[rows, self._indices] = self._data
         first = max(0, n - POINT_PRUNE_WINDOW)  # the candidates: points first..n-1
-        entries = slice(self._indptr[first], self._indptr[-1])
-        indices = self._indices[entries]
-        inverse = 1.0 / self._data[entries]
+        span = slice(self._indptr[first], self._indptr[-1])
+        indices = self._indices[span]
+        inverse = 1.0 / self._data[span]
         starts = self._indptr[first:-1] - self._indptr[first]
         rows_per_chunk = max(1, _CHUNK_ENTRIES // max(indices.shape[0], 1))
         for lo in range(0, n, rows_per_chunk):
@@ -312,7 +315,8 @@ class SawtoothUpperBound:
         """Upper bound for each row of ``queries`` ``(M, S)`` (beliefs or joint vectors)."""
         self._flush()
         queries = np.ascontiguousarray(queries, dtype=float)
-        base = np.minimum(queries @ self.corners, (queries @ self.upper_vectors.T).max(axis=1))
+        base: np.ndarray = np.minimum(queries @ self.corners,
+                                      (queries @ self.upper_vectors.T).max(axis=1))
         if self.n_points == 0:
             return base
         # zero rows (impossible observations) have value 0 whatever the points say
@@ -325,4 +329,5 @@ class SawtoothUpperBound:
             correction[live] = kernel(live_queries, self._indptr, self._indices, self._data,
                                       self._delta, self._masks)
         # the point term improves on the corner interpolation c . b, never on the FIB envelope
-        return np.minimum(base, queries @ self.corners + correction)
+        result: np.ndarray = np.minimum(base, queries @ self.corners + correction)
+        return result

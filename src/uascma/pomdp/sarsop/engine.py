@@ -39,7 +39,7 @@ def stacked_transitions(model: CompiledPOMDP) -> tuple[np.ndarray, np.ndarray, n
             stacked.data.astype(float))
 
 
-def _grown(array: np.ndarray, rows: int, fill=0) -> np.ndarray:
+def _grown(array: np.ndarray, rows: int, fill: float = 0) -> np.ndarray:
     out = np.full((rows, *array.shape[1:]), fill, dtype=array.dtype)
     n = min(rows, array.shape[0])
     out[:n] = array[:n]
@@ -91,6 +91,9 @@ class CompiledSearch:
                       np.zeros(alpha.shape[0]))
         upper_vectors = np.ascontiguousarray(np.atleast_2d(np.asarray(upper_init, dtype=float)))
         n_words = (n_s + 63) // 64
+        # the compiled kernels' tuples of arrays (uascma.pomdp.sarsop.compiled)
+        self.upper: tuple[np.ndarray, ...]
+        self.tree: tuple[np.ndarray, ...]
         self.upper = (upper_vectors.max(axis=0), upper_vectors, np.zeros(cap + 1, np.int64),
                       np.zeros(entries, np.int64), np.zeros(entries), np.zeros(cap),
                       np.zeros(cap), np.zeros((cap, n_words), np.uint64),

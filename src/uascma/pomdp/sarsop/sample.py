@@ -60,6 +60,11 @@ def sample_trial(model: CompiledPOMDP, tree: BeliefTree, lower: AlphaVectorSet,
                 node.upper <= max(target_high, node.lower + excess):
             break
         path.append(index)
+        # a backed-up node: its per-action arrays are set
+        assert (node.q_upper is not None and node.q_lower is not None
+                and node.obs_probability is not None and node.child_upper is not None
+                and node.child_lower is not None and node.rewards is not None
+                and node.children is not None)
         a = first_best(node.q_upper, tie)
         best_q_lower = float(node.q_lower.max())
         target_low = max(target_low, best_q_lower)

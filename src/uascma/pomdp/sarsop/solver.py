@@ -14,7 +14,7 @@ from __future__ import annotations
 import sys
 import time
 from dataclasses import asdict, dataclass, field, fields, is_dataclass
-from typing import Protocol, TextIO
+from typing import Any, Protocol, TextIO
 
 import numpy as np
 
@@ -55,6 +55,9 @@ SARSOP_REVISION = 3
 
 #: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
 _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
+#: what a search returns: the lower bound's vectors and their actions, the upper bound at b0,
+#: why it stopped, its trials, backups and beliefs, and the engine's own counts
+_SearchResult = tuple[np.ndarray, np.ndarray, float, str, int, int, int, dict[str, Any]]
 
 #: Corner sweeps in a row when the upper bound stalls.
 _MAX_CORNER_SWEEPS = 20
@@ -137,10 +140,10 @@ class SARSOPSolver:
             raise SolverSettingsError(f"point_prune_growth must be >= 0 (or None), "
                                       f"got {self.point_prune_growth}")
 
-    def cache_key(self) -> dict:
+    def cache_key(self) -> dict[str, Any]:
         """What a solve's policy depends on besides the model, JSON-ready: every setting that
         steers the search (the initialisers by class and fields) and :data:`SARSOP_REVISION`."""
-        key: dict = {"revision": SARSOP_REVISION}
+        key: dict[str, Any] = {"revision": SARSOP_REVISION}
         for f in fields(self):
             if f.name in _OUTPUT_ONLY:
                 continue
@@ -149,7 +152,8 @@ class SARSOPSolver:
                 # a non-dataclass initialiser's repr names its address: a miss, never a
                 # wrong hit
                 value = {"class": f"{type(value).__module__}.{type(value).__qualname__}",
-                         **(asdict(value) if is_dataclass(value) else {"repr": repr(value)})}
+                         **(asdict(value) if is_dataclass(value) and not isinstance(value, type)
+                            else {"repr": repr(value)})}
             key[f.name] = value
         return key
 
@@ -198,15 +202,16 @@ class SARSOPSolver:
             from uascma.pomdp.sarsop.engine import stacked_transitions
 
             max_sweeps = self.init_upper.max_sweeps
-            return compiled.fib_vectors(*stacked_transitions(model), model.observations,
-                                        model.rewards,
-                                        model.discount, self.init_upper.tolerance,
-                                        -1 if max_sweeps is None else int(max_sweeps))
+            vectors: np.ndarray = compiled.fib_vectors(
+                *stacked_transitions(model), model.observations, model.rewards,
+                model.discount, self.init_upper.tolerance,
+                -1 if max_sweeps is None else int(max_sweeps))
+            return vectors
         return self.init_upper.vectors(model)
 
     def _search_compiled(self, model: CompiledPOMDP, lower_init: np.ndarray,
                          lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
-                         deadline: Deadline, start: float, stream: TextIO):
+                         deadline: Deadline, start: float, stream: TextIO) -> _SearchResult:
         from uascma.pomdp.sarsop.engine import CompiledSearch
 
         search = CompiledSearch(model, lower_init, lower_actions, upper_init, scale=scale,
@@ -239,7 +244,7 @@ class SARSOPSolver:
 
     def _search_numpy(self, model: CompiledPOMDP, lower_init: np.ndarray,
                       lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
-                      deadline: Deadline, start: float, stream: TextIO):
+                      deadline: Deadline, start: float, stream: TextIO) -> _SearchResult:
         lower = AlphaVectorSet(lower_init, lower_actions)
         upper = SawtoothUpperBound(upper_init, use_numba=False)
         tree = BeliefTree(model.n_states)

@@ -33,15 +33,21 @@ class BeliefNode:
                  "support", "upper")
 
     def __init__(self, support: np.ndarray, probabilities: np.ndarray, lower: float,
-                 upper: float):
+                 upper: float) -> None:
         self.support = support
         self.probabilities = probabilities
         self.lower = lower
         self.upper = upper
         self.expanded = False
         self.point = -1
-        self.rewards = self.obs_probability = self.child_lower = self.child_upper = None
-        self.q_lower = self.q_upper = self.children = None
+        # set by the first backup (None until the node is expanded)
+        self.rewards: np.ndarray | None = None
+        self.obs_probability: np.ndarray | None = None
+        self.child_lower: np.ndarray | None = None
+        self.child_upper: np.ndarray | None = None
+        self.q_lower: np.ndarray | None = None
+        self.q_upper: np.ndarray | None = None
+        self.children: np.ndarray | None = None
 
     def dense(self, n_states: int) -> np.ndarray:
         """The belief as a dense ``(S,)`` vector."""
