@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Protocol
 
 import numpy as np
@@ -16,9 +16,14 @@ from uascma.pomdp.policy import AlphaVectorPolicy
 class Policy(Protocol):
     """What the simulators call: one action index per run."""
 
-    name: str
-    #: whether the policy reads the belief (the simulator may skip belief updates otherwise)
-    uses_belief: bool
+    @property
+    def name(self) -> str: ...
+
+    @property
+    def uses_belief(self) -> bool:
+        """Whether the policy reads the belief (the simulator may skip belief updates
+        otherwise)."""
+        ...
 
     def actions(self, states: np.ndarray, beliefs: np.ndarray,
                 observations: np.ndarray | None, map_states: np.ndarray | None = None
@@ -141,6 +146,9 @@ class ObsMDPPolicy:
     initial_belief: np.ndarray
     name: str = "obs-mdp"
     uses_belief: bool = False
+    #: set by __post_init__: the state of each observation, and the first decision's state
+    _table: np.ndarray = field(init=False, repr=False)
+    _first: int = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         bh_mass = {bh: 0.0 for bh in FEATURES["BH"]}
@@ -152,12 +160,13 @@ class ObsMDPPolicy:
 
     def reconstructed_states(self, observations: np.ndarray) -> np.ndarray:
         """The state indices the policy acts on for these observation indices."""
-        return self._table[np.asarray(observations)]  # type: ignore[attr-defined]
+        result: np.ndarray = self._table[np.asarray(observations)]
+        return result
 
     def actions(self, states: np.ndarray, beliefs: np.ndarray,
                 observations: np.ndarray | None, map_states: np.ndarray | None = None
                 ) -> np.ndarray:
         """Action indices ``(N,)``; see :class:`Policy`."""
         if observations is None:
-            return np.full(len(states), self.mdp_policy.actions[self._first])  # type: ignore
+            return np.full(len(states), self.mdp_policy.actions[self._first])
         return self.mdp_policy.actions[self.reconstructed_states(observations)]

@@ -39,7 +39,7 @@ s')`` the runs went through (``RunRecords.transitions``), the counts a calibrati
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numba as _numba
 import numpy as np
@@ -249,19 +249,20 @@ _run_loop_parallel = _jit(_run_loop, parallel=True)
 PARALLEL_RUNS = 16_384
 
 
-def _policy_table(policy: Policy, n_states: int):
+def _policy_table(policy: Policy, n_states: int
+                  ) -> tuple[int, np.ndarray, np.ndarray, int] | None:
     """``(source, table, obs_table, first)`` of a policy the run loop can evaluate, else None."""
-    kind = type(policy)
+    kind = type(policy)  # these classes exactly (a subclass may act otherwise)
     none = np.zeros(1, dtype=np.int64)
-    if kind is TrueMDPPolicy or kind is MAPMDPPolicy:
+    if kind in (TrueMDPPolicy, MAPMDPPolicy) and isinstance(policy, TrueMDPPolicy | MAPMDPPolicy):
         source = _TRUE if kind is TrueMDPPolicy else _MAP
         return source, np.asarray(policy.mdp_policy.actions, dtype=np.int64), none, 0
     if kind is NoOpPolicy:
         return _TRUE, np.full(n_states, NOOP, dtype=np.int64), none, 0
-    if kind is ObsMDPPolicy:
+    if kind is ObsMDPPolicy and isinstance(policy, ObsMDPPolicy):
         table = np.asarray(policy.mdp_policy.actions, dtype=np.int64)
-        obs = np.asarray(policy._table, dtype=np.int64)  # type: ignore[attr-defined]
-        return _OBS, table, obs, int(table[policy._first])  # type: ignore[attr-defined]
+        obs = np.asarray(policy._table, dtype=np.int64)
+        return _OBS, table, obs, int(table[policy._first])
     return None
 
 
@@ -310,9 +311,13 @@ class RunRecords:
         names = ("run", "completed_original", "landed_emergency", "terminated", "failed",
                  "steps", "reward", "p_minmax", "final_state")
         transitions = None
-        if all(p.transitions is not None for p in parts):
-            transitions = np.concatenate([p.transitions for p in parts])
-        return cls(*(np.concatenate([getattr(p, n) for p in parts]) for n in names),
+        recorded = [p.transitions for p in parts if p.transitions is not None]
+        if len(recorded) == len(parts):
+            transitions = np.concatenate(recorded)
+        columns = {n: np.concatenate([getattr(p, n) for p in parts]) for n in names}
+        return cls(columns["run"], columns["completed_original"], columns["landed_emergency"],
+                   columns["terminated"], columns["failed"], columns["steps"], columns["reward"],
+                   columns["p_minmax"], columns["final_state"],
                    belief_fallbacks=sum(p.belief_fallbacks for p in parts),
                    transitions=transitions)
 
@@ -350,6 +355,12 @@ class TransitionMatrixSimulator:
     pomdp: TabularPOMDP
     initial_distribution: np.ndarray | None = None
     use_numba: bool = True
+    # set by __post_init__ from the model: dense T and O, their rows for sampling, and b0's
+    _t: np.ndarray = field(init=False, repr=False)
+    _o: np.ndarray = field(init=False, repr=False)
+    _t_rows: _CompactRows = field(init=False, repr=False)
+    _o_rows: _CompactRows = field(init=False, repr=False)
+    _start: _CompactRows = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         t = self.pomdp.dense_transitions()
@@ -394,7 +405,7 @@ class TransitionMatrixSimulator:
         """The compiled run loop (policies whose action is a table lookup)."""
         pomdp = self.pomdp
         n = len(run_ids)
-        updater = CompiledUpdater(self._t, self._o, _FLYING)  # type: ignore[attr-defined]
+        updater = CompiledUpdater(self._t, self._o, _FLYING)
         final = np.empty(n, dtype=np.int64)
         reward, p_minmax = np.empty(n), np.empty(n)
         completed = np.zeros(n, dtype=np.bool_)
@@ -403,7 +414,7 @@ class TransitionMatrixSimulator:
         bad = np.zeros(n, dtype=np.bool_)
         source, actions, obs_table, first = table
         kernel = _run_loop_parallel if n >= PARALLEL_RUNS else _run_loop_serial
-        rows = (self._start, self._t_rows, self._o_rows)  # type: ignore[attr-defined]
+        rows = (self._start, self._t_rows, self._o_rows)
         kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.uint64(key),
                rows[0].index, rows[0].cum, rows[1].index, rows[1].cum, rows[2].index,
                rows[2].cum, updater._indptr, updater._indices, updater._data, updater._obs,
@@ -425,22 +436,22 @@ class TransitionMatrixSimulator:
         pomdp = self.pomdp
         n, n_s = len(run_ids), pomdp.n_states
         rewards, available = pomdp.rewards, pomdp.available
-        updater = CompiledUpdater(self._t, self._o, _FLYING,  # type: ignore[attr-defined]
+        updater = CompiledUpdater(self._t, self._o, _FLYING,
                                   use_numba=self.use_numba)
         out = _Outputs(n)
         random_policy = bool(getattr(policy, "uses_random_stream", False))
         recorded: list[np.ndarray] = []
 
         # working arrays of the runs still in the batch (compacted as runs end)
-        pos = np.arange(n)
-        state = self._start.sample(np.zeros(n, dtype=np.int64),  # type: ignore[attr-defined]
-                                   uniforms(key, run_ids, 0, _INITIAL))
-        belief = np.tile(pomdp.initial_belief, (n, 1))
-        observation = np.zeros(n, dtype=np.int64)
-        total = np.zeros(n)
-        p_minmax = np.full(n, pomdp.initial_belief.max())
-        map_state = np.full(n, int(np.argmax(pomdp.initial_belief)), dtype=np.int64)
-        alive = ~np.isin(state, _ENDS)
+        pos: np.ndarray = np.arange(n)
+        state: np.ndarray = self._start.sample(np.zeros(n, dtype=np.int64),
+                                               uniforms(key, run_ids, 0, _INITIAL))
+        belief: np.ndarray = np.tile(pomdp.initial_belief, (n, 1))
+        observation: np.ndarray = np.zeros(n, dtype=np.int64)
+        total: np.ndarray = np.zeros(n)
+        p_minmax: np.ndarray = np.full(n, pomdp.initial_belief.max())
+        map_state: np.ndarray = np.full(n, int(np.argmax(pomdp.initial_belief)), dtype=np.int64)
+        alive: np.ndarray = ~np.isin(state, _ENDS)
         started_ended = np.flatnonzero(~alive)  # an initial distribution may include end states
         out.record(pos[started_ended], state[started_ended], total[started_ended],
                    p_minmax[started_ended], np.zeros(len(started_ended), dtype=bool))
@@ -457,12 +468,14 @@ class TransitionMatrixSimulator:
             live = np.flatnonzero(alive)
             if getattr(policy, "uses_run_ids", False):  # a per-run planner: live runs only
                 a = np.zeros(len(alive), dtype=np.int64)
-                a[live] = np.asarray(policy.actions(  # type: ignore[call-arg]
+                # a per-run planner's actions() also takes uniforms= and run_ids=
+                a[live] = np.asarray(policy.actions(  # type: ignore[call-arg]  # uses_run_ids
                     state[live], belief[live], None if last is None else last[live],
                     map_state[live], uniforms=uniforms(key, run_ids[pos[live]], t, _POLICY),
                     run_ids=run_ids[pos[live]]), dtype=np.int64)
             elif random_policy:
-                a = np.asarray(policy.actions(  # type: ignore[call-arg]
+                # a policy flagged uses_random_stream also takes uniforms=
+                a = np.asarray(policy.actions(  # type: ignore[call-arg]  # uses_random_stream
                     state, belief, last, map_state,
                     uniforms=uniforms(key, run_ids[pos], t, _POLICY)), dtype=np.int64)
             else:
@@ -474,9 +487,9 @@ class TransitionMatrixSimulator:
                                    f"in {pomdp.states[s[bad]]}, where it is not available")
             total[live] += rewards[s, a_live]
             runs_here = run_ids[pos[live]]
-            s_next = self._t_rows.sample(a_live * n_s + s,  # type: ignore[attr-defined]
+            s_next = self._t_rows.sample(a_live * n_s + s,
                                          uniforms(key, runs_here, t, _TRANSITION))
-            o_next = self._o_rows.sample(a_live * n_s + s_next,  # type: ignore[attr-defined]
+            o_next = self._o_rows.sample(a_live * n_s + s_next,
                                          uniforms(key, runs_here, t, _OBSERVATION))
             p_max, map_state[live] = updater.update_rows(belief, live, a_live, o_next)
             if record_transitions:
