@@ -438,7 +438,7 @@ def _spawn(bundle: str, *, holding_lock: bool) -> subprocess.Popen:
     cmd = [sys.executable, "-m", "uascma.aot", bundle, *(["--no-lock"] if holding_lock else [])]
     proc = subprocess.Popen(cmd, env=_child_env(), stdin=subprocess.DEVNULL, stdout=log,
                             stderr=log)
-    proc.log = log  # type: ignore[attr-defined]
+    proc.log = log  # type: ignore[attr-defined]  # the build's log goes with its child
     return proc
 
 
@@ -454,7 +454,7 @@ def _wait(bundle: str, proc: subprocess.Popen) -> None:
     """Wait for a build child; report its failure if it recorded one (a child that was killed or
     interrupted records none: the next command builds again)."""
     proc.wait()
-    proc.log.close()  # type: ignore[attr-defined]
+    proc.log.close()  # type: ignore[attr-defined]  # set by _spawn
     failed = _failure_file(bundle_folder(bundle))
     if failed.exists():
         text = failed.read_text(errors="replace")
@@ -588,7 +588,8 @@ def _main(argv: list[str]) -> int:
     os.environ[ENV] = "0"
     if len(argv) == 3 and argv[1] == "--warm":
         spec = importlib.import_module(argv[0])
-        _warm(spec, tuple(argv[2].split(":")))  # type: ignore[arg-type]
+        module, kernel = argv[2].split(":")
+        _warm(spec, (module, kernel))
         return 0
     if not argv or argv[1:] not in ([], ["--no-lock"]):
         print("usage: python -m uascma.aot BUNDLE [--no-lock | --warm MODULE:KERNEL]",

@@ -33,6 +33,7 @@ different fingerprints (:mod:`uascma.campaign.store`).
 
 from __future__ import annotations
 
+import importlib
 import platform
 import sys
 from functools import cache
@@ -133,9 +134,9 @@ def apply() -> bool:
 def _numpy_dispatch() -> list[str]:
     """NumPy's dispatch targets active in this process (the features it found and kept)."""
     try:
-        from numpy._core import _multiarray_umath as umath
+        umath = importlib.import_module("numpy._core._multiarray_umath")
     except ImportError:  # NumPy 1.x
-        from numpy.core import _multiarray_umath as umath  # type: ignore[no-redef]
+        umath = importlib.import_module("numpy.core._multiarray_umath")
     features = getattr(umath, "__cpu_features__", {})
     dispatch = getattr(umath, "__cpu_dispatch__", [])
     return sorted(name for name in dispatch if features.get(name, False))

@@ -64,7 +64,7 @@ from uascma.errors import UascmaError
 try:
     import fcntl
 except ImportError:  # pragma: no cover - not POSIX (Windows)
-    fcntl = None  # type: ignore[assignment]
+    fcntl = None  # type: ignore[assignment]  # no module there: the locks check for None
 
 T = TypeVar("T")
 

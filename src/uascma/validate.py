@@ -236,11 +236,11 @@ def worker_count(requested: int | None, *, tasks: int | None = None) -> int:
 
 # --- output locations ------------------------------------------------------------------------
 
-class OutFile(type(Path())):  # type: ignore[misc]
+class OutFile(type(Path())):  # type: ignore[misc]  # PosixPath or WindowsPath, at run time
     """An ``--out FILE`` argument (checked by :func:`prepare_outputs` before any work)."""
 
 
-class OutDir(type(Path())):  # type: ignore[misc]
+class OutDir(type(Path())):  # type: ignore[misc]  # PosixPath or WindowsPath, at run time
     """An ``--out DIR`` argument (created and checked by :func:`prepare_outputs`)."""
 
 

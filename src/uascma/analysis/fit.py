@@ -353,7 +353,7 @@ ORDERED_SEARCH: tuple[tuple[str, str, str], ...] = (
 #: base config's values (``"decreasing"``: a worse battery regains it less often).
 ORDERINGS: tuple[tuple[str, tuple[str, str, str]], ...] = (
     *(("increasing", t) for t in ORDERED_SEARCH),
-    *(("decreasing", tuple(f"rm.{plan}.{kind}.{bh}" for bh in "GMP"))  # type: ignore[misc]
+    *(("decreasing", (f"rm.{plan}.{kind}.G", f"rm.{plan}.{kind}.M", f"rm.{plan}.{kind}.P"))
       for plan in ("landpract", "landasap") for kind in ("regain", "jam_regain")),
 )
 

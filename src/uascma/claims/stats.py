@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass, fields
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy import stats as sps
@@ -58,9 +58,12 @@ def _plain(v: Any) -> Any:
 
 
 class _Result:
+    #: the results are dataclasses (declared for :func:`dataclasses.fields`)
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready: plain ints, floats and lists; infinities as ``"inf"``/``"-inf"``."""
-        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}  # type: ignore[arg-type]
+        return {f.name: _plain(getattr(self, f.name)) for f in fields(self)}
 
 
 # -- argument checks (each names the argument it rejects) ----------------------------------------

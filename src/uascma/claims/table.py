@@ -96,7 +96,8 @@ class Cell:
     battery: str
     runs: int | None
     completed: float
-    safe: float
+    #: ``None`` when a summary records neither it nor the terminated flights
+    safe: float | None
     reward_mean: float
     reward_sem: float
     p_minmax: PMinMax | None = None
@@ -264,7 +265,7 @@ class CellTable:
             cells.append(Cell(
                 policy=r["policy"], p_obs=float(r["p_obs"]), battery=r["battery"], runs=n,
                 completed=round(float(r["completion_rate"]) * n),
-                safe=safe,  # type: ignore[arg-type]
+                safe=safe,
                 reward_mean=float(r["mean_reward"]), reward_sem=float(r["reward_sem"]),
                 p_minmax=None if pmm is None else PMinMax(float(pmm["mean"]), float(pmm["std"]),
                                                           float(pmm["min"])),

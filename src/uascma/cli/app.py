@@ -20,6 +20,7 @@ import contextlib
 import logging
 import sys
 from collections.abc import Iterator, Sequence
+from typing import TextIO
 
 from uascma import __version__, aot, jitcache
 from uascma.cli import (
@@ -151,11 +152,11 @@ class _StderrHandler(logging.StreamHandler):
         self.setFormatter(_LineFormatter())
 
     @property
-    def stream(self):  # type: ignore[override]
+    def stream(self) -> TextIO:  # type: ignore[override]  # StreamHandler's is an attribute
         return sys.stderr
 
     @stream.setter
-    def stream(self, _value) -> None:
+    def stream(self, _value: object) -> None:
         pass
 
     def handleError(self, record: logging.LogRecord) -> None:

@@ -9,6 +9,7 @@ import re
 import sys
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, NoReturn
 
 from uascma.errors import UascmaError
 from uascma.names import DEFAULT_SARSOP_PRECISION, DEFAULT_SARSOP_TIMEOUT_S
@@ -53,11 +54,13 @@ class Parser(argparse.ArgumentParser):
         kwargs["allow_abbrev"] = False
         super().__init__(*args, **kwargs)
 
-    def error(self, message: str) -> None:  # type: ignore[override]
+    def error(self, message: str) -> NoReturn:
         """Print the one-line usage error and exit with code 2."""
         self.exit(EXIT_USAGE, f"{self.prog}: error: {message} (see '{self.prog} --help')\n")
 
-    def parse_known_args(self, args=None, namespace=None):  # type: ignore[override]
+    def parse_known_args(  # type: ignore[override]  # one body for argparse's overloads
+            self, args: Sequence[str] | None = None, namespace: Any = None
+    ) -> tuple[Any, list[str]]:
         """``argparse``'s, after refusing an option this (innermost) parser does not know."""
         arg_list = sys.argv[1:] if args is None else list(args)
         mine = arg_list

@@ -386,7 +386,8 @@ class Bridge:
         self.conn, self.ex, self.settings, self.log = conn, executive, settings, log
         self.say, self.tlog, self.clock = say, tlog, clock
         self.sites = sites
-        self.source: TelemetrySource = executive.abstraction  # type: ignore[assignment]
+        source = executive.abstraction
+        self.source: TelemetrySource = source  # type: ignore[assignment]  # make_executive's
         self.telemetry = Telemetry(settings.identity, settings.battery_health, settings.gap_s)
         if settings.arm_commands:
             executive.commander = LinkCommander(conn, settings.identity, self.receive, clock,
@@ -612,7 +613,8 @@ def make_executive(policy, pomdp, *, seed: int | None = None) -> BridgeExecutive
     from uascma.pomdp.updater import DiscreteUpdater
 
     return BridgeExecutive(policy, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK),
-                           pomdp.initial_belief, TelemetrySource(), None,  # type: ignore[arg-type]
+                           pomdp.initial_belief, TelemetrySource(),
+                           None,  # type: ignore[arg-type]  # no simulator: the link's vehicle
                            policy_rng=np.random.default_rng(seed), retry_after_s=0.0)
 
 

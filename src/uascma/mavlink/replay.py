@@ -165,14 +165,15 @@ def replay(path, executive: BridgeExecutive, settings: BridgeSettings, log: Deci
     bridge.attach(commander)
     tel = bridge.telemetry
     stream = _Lookahead(iter_tlog(Path(path)))
-    t0 = next_epoch = None
+    t0: float | None = None  # the first vehicle heartbeat's time, and the next decision's
+    next_epoch: float | None = None
     while (m := stream.pop()) is not None:
         t_m = _stamp(m)
-        while not lockstep and next_epoch is not None and next_epoch <= t_m:
+        while not lockstep and t0 is not None and next_epoch is not None and next_epoch <= t_m:
             clock.now = next_epoch  # decide at the instant, on what had arrived by then
             horizon = next_epoch + settings.period_s
             commander.window = [m, *stream.until(lambda x, h=horizon: _stamp(x) >= h)]
-            bridge.decide(round(next_epoch - t0, 6), clock.now)  # type: ignore[operator]
+            bridge.decide(round(next_epoch - t0, 6), clock.now)
             next_epoch += settings.period_s
         clock.now = t_m
         if t0 is None and is_vehicle_heartbeat(m):

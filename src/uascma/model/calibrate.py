@@ -264,8 +264,9 @@ def _estimate(config: ModelConfig, name: str, k: float) -> FactorEstimate:
         row = np.stack([factor.table, 1.0 - factor.table], axis=-1)
         child_values: tuple[str, ...] = ("event", "no_event")
     else:
+        assert child is not None  # a distribution factor names its child values
         row = factor.table.copy()
-        child_values = child  # type: ignore[assignment]
+        child_values = child
     return FactorEstimate(name, parents, tuple(VARIABLE_DOMAINS[p] for p in parents),
                           child_values, factor.is_event, row, k)
 

@@ -187,8 +187,9 @@ def _calls(fn) -> list[str]:
         if (isinstance(node, ast.Assign) and len(node.targets) == 1
                 and isinstance(node.targets[0], ast.Name) and isinstance(node.value, ast.IfExp)):
             options = [name(v) for v in (node.value.body, node.value.orelse)]
-            if all(options):
-                aliases[node.targets[0].id] = options  # type: ignore[assignment]
+            named = [o for o in options if o]
+            if len(named) == len(options):
+                aliases[node.targets[0].id] = named
     for node in ast.walk(tree):
         if isinstance(node, ast.Call):
             n = name(node.func)

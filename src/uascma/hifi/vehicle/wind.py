@@ -106,7 +106,8 @@ def _output_row(sigma: float, tc: float, order: int) -> np.ndarray:
 def _state_filter(tc: float, order: int, dt_s: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Phi, chol(Qd), chol(P0)) of the Dryden state filter, P0 its stationary covariance; copies
     of the remembered arrays (:func:`state_filter`)."""
-    return tuple(m.copy() for m in state_filter(tc, order, dt_s))  # type: ignore[return-value]
+    phi, q_chol, p0_chol = state_filter(tc, order, dt_s)
+    return phi.copy(), q_chol.copy(), p0_chol.copy()
 
 
 #: the state filters computed or loaded in this process, by (time constant, order, step)
@@ -135,8 +136,8 @@ def knows_state_filter(key: tuple[float, int, float]) -> bool:
 def remember_state_filters(filters: dict[tuple[float, int, float], tuple]) -> None:
     """Take state filters computed elsewhere (loaded from the mission cache) as this process's."""
     for (tc, order, dt_s), arrays in filters.items():
-        _FILTERS[(float(tc), int(order), float(dt_s))] = tuple(
-            np.ascontiguousarray(a, dtype=float) for a in arrays)  # type: ignore[assignment]
+        phi, q_chol, p0_chol = (np.ascontiguousarray(a, dtype=float) for a in arrays)
+        _FILTERS[(float(tc), int(order), float(dt_s))] = (phi, q_chol, p0_chol)
 
 
 def state_filter_keys(params: WindParams, dt_s: float) -> list[tuple[float, int, float]]:

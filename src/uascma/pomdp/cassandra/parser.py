@@ -450,8 +450,9 @@ class _Parser:
         for ai in actions:
             base, fine = self.r_base[ai], self.r_fine[ai]
             if whole_row and form == 0:
+                assert isinstance(value, float)  # form 0: one number
                 for si in states:
-                    base[si] = value  # type: ignore[assignment]
+                    base[si] = value
                     fine.pop(si, None)
             elif whole_row:
                 command = (sp, o, value, form)
