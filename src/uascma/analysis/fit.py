@@ -385,7 +385,7 @@ def z_bounds() -> list[tuple[float, float]]:
     return out
 
 
-def from_search(z: Sequence[float]) -> dict[str, float]:
+def from_search(z: Sequence[float] | np.ndarray) -> dict[str, float]:
     """Parameter values of a point of the search, each clipped into its FIT_BOUNDS range.
 
     For an ordered triple ``M = min(G 10**z_M, hi_M)`` and ``P = min(M 10**z_P, hi_P)``; with
@@ -460,25 +460,25 @@ class Objective:
                     continue
                 self.cache[rec["key"]] = rec
 
-    def values(self, z: Sequence[float]) -> dict[str, float]:
+    def values(self, z: Sequence[float] | np.ndarray) -> dict[str, float]:
         """Parameter values of a point of the search (:func:`from_search`)."""
         return from_search(z)
 
-    def config(self, z: Sequence[float]) -> ModelConfig:
+    def config(self, z: Sequence[float] | np.ndarray) -> ModelConfig:
         """The validated model config of a point of the search."""
         return parse_model_config(with_parameters(self.base, self.values(z)), path="<fit>")
 
-    def prior(self, z: Sequence[float]) -> float:
+    def prior(self, z: Sequence[float] | np.ndarray) -> float:
         """The weak prior's penalty: squared distance from the base config, per full range."""
         return float(PRIOR_WEIGHT * np.sum(((np.asarray(z) - self.z0) / self.span) ** 2))
 
-    def evaluate(self, z: Sequence[float]) -> dict:
+    def evaluate(self, z: Sequence[float] | np.ndarray) -> dict[str, Any]:
         """Fingerprints, residuals and objective of a point (from the log when it has it)."""
         key = json.dumps([round(float(v), 12) for v in z])
         if key in self.cache:
             return self.cache[key]
         fp = fingerprints(self.config(z), self.settings)
-        rec = {"key": key, "values": self.values(z), "residuals": fp.residuals,
+        rec: dict[str, Any] = {"key": key, "values": self.values(z), "residuals": fp.residuals,
                "p_minmax": fp.p_minmax, "objective": objective_value(fp.residuals),
                "prior": self.prior(z)}
         rec["total"] = rec["objective"] + rec["prior"]
@@ -691,7 +691,7 @@ def local_sensitivity(data: Mapping[str, Any], settings: FingerprintSettings,
     rows = []
     for i, p in enumerate(OPEN_PARAMETERS, 1):
         value = p.value(data)
-        moves = []
+        moves: list[dict[str, Any]] = []
         for v in _perturbed(p.name, value):
             fp = fingerprints(parse_model_config(with_parameters(data, {p.name: v}),
                                                  path="<move>"), settings)
@@ -816,7 +816,7 @@ def profile(data: Mapping[str, Any], settings: FingerprintSettings, *, points: i
                 else np.linspace(lo, hi, points))
         grid[0], grid[-1] = lo, hi  # the range's ends exactly, not 10**log10(x)
         xs = sorted({float(x) for x in grid} | {values[name]})
-        curve = []
+        curve: list[dict[str, Any]] = []
         for x in xs:
             fp = fingerprints(parse_model_config(with_parameters(data, {name: x}),
                                                  path="<profile>"), settings)

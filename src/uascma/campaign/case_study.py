@@ -122,6 +122,7 @@ def case_flights(case: CaseSpec):
     from uascma.cma.scenarios import CampaignFlights
 
     hifi = case.campaign.hifi
+    assert hifi is not None  # a case study's campaign is a high-fidelity one
     changes: dict[str, Any] = {}
     if case.spall:
         changes["spall_probability"] = 1.0
@@ -239,7 +240,7 @@ class SearchResult:
                                     if "partly charged" not in r.skipped),
                "flown": len(flown)}
         for p in CRITERION_PARTS:
-            out[p] = sum(1 for r in flown if r.parts[p])
+            out[p] = sum(1 for r in flown if r.parts is not None and r.parts[p])
         out["all"] = sum(1 for r in flown if r.meets)
         return out
 

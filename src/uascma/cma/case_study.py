@@ -35,10 +35,14 @@ from __future__ import annotations
 
 import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from uascma.io import atomic_write_json
 from uascma.model.states import STATE_NAMES
+
+if TYPE_CHECKING:
+    from uascma.hifi.config import HifiConfig
+    from uascma.hifi.diagnosis.faults import FaultConfig
 
 #: the parts of :class:`CaseCriterion`, in the order it prints and counts them
 CRITERION_PARTS = ("spall", "jam", "noop", "rm0", "landpract", "landed")
@@ -124,7 +128,7 @@ class CaseCriterion:
 
 
 #: the scenario (docs/cma.md)
-CASE = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
+CASE: dict[str, Any] = dict(seed=0, battery="G", soc_initial=0.7, spall_time_s=161.0, spall_rotor=2,
             jam_time_s=179.0, paris_c_scale=0.05, policy="true-mdp", p_obs=1.0)
 
 
@@ -153,7 +157,7 @@ class SeizeSpalledBearing:
                                           f"spalled bearing, spall {sp.spall_m * 1e3:.2f} mm)"))
 
 
-def case_configs(case: dict | None = None):
+def case_configs(case: dict[str, Any] | None = None) -> tuple[HifiConfig, FaultConfig]:
     """(hifi config, fault config) of the case study."""
     from uascma.hifi.config import load_config
     from uascma.hifi.diagnosis.faults import load_fault_config

@@ -529,6 +529,7 @@ class FaultMonitor:
                                                np.random.default_rng(s_est))
             self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
+            assert self.faults.spall_onset_s is not None  # a spalled rotor has its onset
             if self.cfg.spall.process == "random":
                 self.bearing_draw = self.faults.bearing or draw_bearing(
                     self.cfg, np.random.default_rng(bearing_seed(ss)))
@@ -544,7 +545,7 @@ class FaultMonitor:
         self._load: tuple[np.ndarray, np.ndarray] = (np.zeros(1), np.zeros(1))
         self.t_rul_s = self.cfg.bearing.healthy_rul_s
         self.motor_margin = 1.0
-        self._layer = None
+        self._layer: CompiledFaultLayer | None = None
 
     # ---- the hook ----
     def __call__(self, sim, t_s: float) -> None:
@@ -600,6 +601,7 @@ class FaultMonitor:
     def _declared(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
         without the failed rotor and its opposite."""
+        assert self.imm is not None  # only the IMM declares
         k = self.imm.declared_mode
         self.jam_detected_s = t_s
         self.detected_rotor = k

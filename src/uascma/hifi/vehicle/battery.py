@@ -154,7 +154,7 @@ class Battery:
             raise ValueError("at least one pack")
         if len({type(p) for p in packs}) != 1:
             raise ValueError("all packs must use the same cell model")
-        self.packs = list(packs)
+        self.packs: list[PackParams | CircuitPackParams] = list(packs)
         self.params = np.vstack([p.row() for p in self.packs])
         self.state = np.zeros((len(self.packs), K.BS_LEN))
         self.out = np.zeros(K.BO_LEN)

@@ -26,6 +26,7 @@ def pure_twin(module: ModuleType) -> ModuleType:
     """A kernel module's source executed as plain Python (once), as ``<module>_pure``."""
     name = f"{module.__name__}_pure"
     if name not in _pure:
+        assert module.__file__ is not None  # a kernel module is a file
         spec = importlib.util.spec_from_file_location(name, Path(module.__file__))
         assert spec is not None and spec.loader is not None
         mod = importlib.util.module_from_spec(spec)

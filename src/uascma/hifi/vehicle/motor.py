@@ -130,8 +130,12 @@ def integrate_spall_numerically(params: BearingParams, a0_m: float, cycles: floa
     constant Delta K, whose exact answer is linear growth).
     """
     if delta_k_fn is None:
+        if stress_mpa is None:
+            raise ValueError("integrate_spall_numerically needs stress_mpa or delta_k_fn")
+        stress = stress_mpa
+
         def delta_k_fn(a: float) -> float:
-            return float(delta_k(params, max(a, 0.0), stress_mpa))
+            return float(delta_k(params, max(a, 0.0), stress))
 
     def rate(a: float) -> float:
         return params.paris_c * delta_k_fn(a) ** params.paris_m

@@ -217,7 +217,7 @@ class CastagnoSites:
             out = []
             for r, x, y in zip(rows, xs, ys, strict=True):
                 b = self.city.building_at(float(x), float(y), 0.0) if self.city else None
-                alt = (float(self.city.heights_m[b]) if b is not None
+                alt = (float(self.city.heights_m[b]) if b is not None and self.city is not None
                        else r.alt_m - self.datum_offset_m)
                 out.append(LandingSite(f"castagno:{r.osm_id}", float(x), float(y), alt,
                                        r.radius_m, r.risk, b, self.name))

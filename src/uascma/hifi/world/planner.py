@@ -185,10 +185,10 @@ class CityPlanner:
             wts.append(np.full(int(ok.sum()), w))
         r = np.concatenate(rows)
         c = np.concatenate(cols)
-        w = np.concatenate(wts)
+        weights = np.concatenate(wts)
         from scipy.sparse import coo_matrix
 
-        return coo_matrix((np.concatenate([w, w]),
+        return coo_matrix((np.concatenate([weights, weights]),
                            (np.concatenate([r, c]), np.concatenate([c, r]))),
                           shape=(idx.size, idx.size)).tocsr()
 
