@@ -191,7 +191,7 @@ def guarded(entry: Callable, sig: str, fallback: Callable[[], Callable]) -> Call
             return entry(*args)
         return fallback()(*args)
 
-    call.__wrapped__ = entry
+    call.__wrapped__ = entry  # type: ignore[attr-defined]  # as functools.wraps records it
     return call
 
 
@@ -299,7 +299,7 @@ def drop_stale_cache(dispatcher, *modules: ModuleType) -> bool:
         index = dispatcher._cache._cache_file._index_path
         if not os.path.exists(index):
             return False
-        newest = max(os.path.getmtime(m.__file__) for m in modules)
+        newest = max(os.path.getmtime(f) for m in modules if (f := m.__file__) is not None)
         if newest <= os.path.getmtime(index):
             return False
         dispatcher._cache.flush()

@@ -282,6 +282,7 @@ def load_npz(path: str | os.PathLike[str], *, max_bytes: int | None = None,
         if not isinstance(loaded, np.lib.npyio.NpzFile):  # pragma: no cover - zip magic
             raise _fail(error, f"not a {what} archive", path, None)
         with loaded as z:
+            assert z.zip is not None  # an open archive
             declared = sum(info.file_size for info in z.zip.infolist())
             if declared > limit:
                 raise _too_big(error, "its arrays unpack to", declared, limit, max_bytes, what,

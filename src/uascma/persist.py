@@ -343,7 +343,7 @@ def entry_lock(path: str | Path, *, what: str = "cache entry") -> Iterator[bool]
 
 
 def load_or_produce(path: str | Path, load: Callable[[Path], T | None],
-                    produce: Callable[[], T], store: Callable[[T, Path], None], *,
+                    produce: Callable[[], T], store: Callable[[T, Path], object], *,
                     what: str = "cache entry") -> T:
     """The value of the cache entry ``path``: ``load(path)`` if that gives one (not ``None``),
     else ``produce()``, then ``store(value, path)`` (which writes atomically).

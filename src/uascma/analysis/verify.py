@@ -206,7 +206,7 @@ def induced_chain(mdp: TabularMDP, controller: FiniteMemoryController, initial: 
                               shape=(n, n)).tocsr()
     p0 = np.zeros(n)
     start = np.asarray(initial, dtype=float)
-    for s in np.flatnonzero(start):
+    for s in np.flatnonzero(start).tolist():
         if s < N_TRANSIENT:
             p0[s * n_mem + controller.initial_memory] += start[s]
         else:
@@ -367,6 +367,9 @@ def verify_policy(name: str, *, battery: str = "G", p_obs: float | None = None,
     mdp = build_cma_mdp(config)
     obs = None
     if needs_obs:
+        if p_obs is None:
+            raise UascmaError("the policy acts on the observations: give the observation "
+                              "accuracy P_o")
         obs = build_cma_pomdp(config, p_obs=p_obs, battery=battery).dense_observations()
     chain = induced_chain(mdp, controller, initial_belief(config, battery), obs)
     numbers = analyse_chain(chain, steps)
@@ -436,7 +439,7 @@ def storm_verification(name: str, *, battery: str = "G", p_obs: float | None = N
     controller, needs_obs = controller_for(policy)
     mdp = build_cma_mdp(config)
     obs = (build_cma_pomdp(config, p_obs=p_obs, battery=battery).dense_observations()
-           if needs_obs else None)
+           if needs_obs and p_obs is not None else None)
     chain = induced_chain(mdp, controller, initial_belief(config, battery), obs)
     labels = {"failure": chain.label("FL"), "terminated": chain.label("T"),
               "complete_original": chain.label("C_original"),

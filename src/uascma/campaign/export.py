@@ -36,7 +36,7 @@ from __future__ import annotations
 import json
 import re
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from itertools import chain
 from pathlib import Path
@@ -323,7 +323,7 @@ def _record_batch(table: str, rows: list[tuple[Any, ...]], cell_values: tuple[st
     pa, _ = _pyarrow()
     import pyarrow.compute as pc
 
-    columns = list(zip(*rows, strict=True))
+    columns: list[Sequence[Any]] = list(zip(*rows, strict=True))
     if table != "runs":  # the store's counts rows carry (cell, run, ...): add the cell's values
         n = len(rows)
         columns = [columns[0], columns[1], *([v] * n for v in cell_values), *columns[2:]]

@@ -382,9 +382,9 @@ class ResultStore:
         list of ``(s, o, n)``: the observation made in each state) to the ``observations`` table.
         """
         columns = ("cell", "run", *RUN_COLUMNS)
-        values = []
-        counts = []
-        seen = []
+        values: list[tuple[Any, ...]] = []
+        counts: list[tuple[Any, ...]] = []
+        seen: list[tuple[Any, ...]] = []
         for r in rows:
             run = int(r["run"])
             extra = r.get("extra")

@@ -271,7 +271,7 @@ class LazyBar:
         self.unit = unit
         self.stream = stream
         self._bar = None
-        self._plain: dict | None = None
+        self._plain: dict[str, Any] | None = None
         self._postfix = ""
 
     def set_postfix(self, text: str) -> None:

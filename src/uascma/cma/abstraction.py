@@ -306,7 +306,8 @@ def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -
     s = abstract_state(flight_status_of_plan(epoch.plan_kind), epoch.motor_health, mm,
                        epoch.battery_health, rm)
     o = source.draw(s, epoch)
-    log.append(AbstractionRow(epoch.t_s, s, o, *s.split("|"), float(mm), float(rm),
+    fs, mh, mm_level, bh, rm_level = s.split("|")
+    log.append(AbstractionRow(epoch.t_s, s, o, fs, mh, mm_level, bh, rm_level, float(mm), float(rm),
                               float(epoch.t_rul_s), float(epoch.t_eod_s),
                               float(epoch.t_remaining_s)),
                source.record(s, epoch) if log.extra_columns else ())  # a RecordingSource

@@ -38,7 +38,7 @@ import zlib
 from collections.abc import Callable
 from dataclasses import asdict
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Protocol, TypeVar
+from typing import TYPE_CHECKING, Any, ClassVar, Protocol, TypeVar
 
 import numpy as np
 
@@ -63,15 +63,24 @@ if TYPE_CHECKING:
 
 class PlannedMission(Protocol):
     """What the cache reads of a mission (:class:`uascma.hifi.mission.Mission`, which builds on
-    this module and hands its constructor to :func:`cached_mission`)."""
+    this module and hands its constructor to :func:`cached_mission`): a frozen dataclass."""
 
-    frame: LocalFrame
-    city: City
-    plan: Trajectory
-    heightmap: HeightMap
-    start_m: np.ndarray
-    destination_m: np.ndarray
-    cache_key: str | None
+    __dataclass_fields__: ClassVar[dict[str, Any]]
+
+    @property
+    def frame(self) -> LocalFrame: ...
+    @property
+    def city(self) -> City: ...
+    @property
+    def plan(self) -> Trajectory: ...
+    @property
+    def heightmap(self) -> HeightMap: ...
+    @property
+    def start_m(self) -> np.ndarray: ...
+    @property
+    def destination_m(self) -> np.ndarray: ...
+    @property
+    def cache_key(self) -> str | None: ...
 
 
 _M = TypeVar("_M", bound=PlannedMission)
@@ -165,8 +174,9 @@ def _write(path: Path, key: str, header: dict, arrays: dict[str, np.ndarray]) ->
     doc = json.dumps({**header, "key": key, "format": FORMAT})
 
     try:
+        named: dict[str, Any] = {"header": np.array(doc), **arrays}  # the arrays by name
         with atomic_open(path, "wb") as fh:
-            np.savez(fh, header=np.array(doc), **arrays)
+            np.savez(fh, **named)
     except OSError as exc:  # a read-only or full cache: fly anyway, uncached
         logger.warning("could not write the mission cache %s (%s); continuing without it",
                        path, exc.strerror or exc)
@@ -359,7 +369,8 @@ def cached_sites(mission: PlannedMission, settings: dict[str, Any],
         if any(len(a[f]) != n for f in (*_SITE_FLOATS, "building", "id", "source")):
             raise ValueError("the site columns differ in length")
         cols = {f: a[f].tolist() for f in _SITE_FLOATS}
-        return [ls.LandingSite(str(a["id"][i]), *(cols[f][i] for f in _SITE_FLOATS),
+        return [ls.LandingSite(str(a["id"][i]), cols["x_m"][i], cols["y_m"][i],
+                               cols["altitude_m"][i], cols["radius_m"][i], cols["risk"][i],
                                None if a["building"][i] < 0 else int(a["building"][i]),
                                str(a["source"][i])) for i in range(n)]
 

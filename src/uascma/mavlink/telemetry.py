@@ -310,8 +310,10 @@ class Telemetry:
         mm = motor_margin(t_rem, t_rul) if mh != "NF" else math.nan
         rm = reachability_margin(t_rem, t_eod)
         state = abstract_state(fs, mh, mm, self.battery_health, rm)
-        return AbstractionRow(float(t_s), state, observation_of(state), *state.split("|"),
-                              float(mm), float(rm), float(t_rul), float(t_eod), float(t_rem))
+        fs_s, mh_s, mm_s, bh_s, rm_s = state.split("|")
+        return AbstractionRow(float(t_s), state, observation_of(state), fs_s, mh_s, mm_s, bh_s,
+                              rm_s, float(mm), float(rm), float(t_rul), float(t_eod),
+                              float(t_rem))
 
 
 @functools.cache

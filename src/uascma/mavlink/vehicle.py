@@ -114,7 +114,7 @@ class MavlinkVehicle:
         self.frame = flight.mission.frame
         self.bridge: tuple[int, int] | None = None
         self._events_sent = 0
-        self._acted: dict[int, int] = {}
+        self._acted: dict[tuple[int, bool], int] = {}
         self._last_heartbeat = -math.inf
         self.commands: list[tuple[float, str, str]] = []
         self.ignored = 0

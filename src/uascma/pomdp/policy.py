@@ -110,7 +110,7 @@ class AlphaVectorPolicy:
         """Save to ``path`` as ``.npz`` (vectors, actions, names), written atomically;
         ``header``, a JSON-ready mapping (what the policy was solved for), is stored with it and
         read back by :meth:`load_with_header`."""
-        payload = {
+        payload: dict[str, Any] = {  # the arrays by name
             "format": np.array(_FORMAT_TAG),
             "alphas": self.alphas,
             "alpha_actions": self.alpha_actions,
@@ -119,9 +119,7 @@ class AlphaVectorPolicy:
         }
         if header is not None:
             payload["header"] = np.array(json.dumps(header, sort_keys=True, allow_nan=False))
-        # allow_pickle=False: every array here is numbers or text (load_npz reads no pickle)
-        _atomic_write_bytes(Path(path),
-                            lambda h: np.savez_compressed(h, allow_pickle=False, **payload))
+        _atomic_write_bytes(Path(path), lambda h: np.savez_compressed(h, **payload))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> AlphaVectorPolicy:

@@ -39,11 +39,12 @@ def heatmap_figure(doc: Mapping[str, Any]) -> Figure:
     for i, floor in enumerate(floors):
         if floor is None:
             continue
+        conf = confs[i]
         for j in range(len(names)):
             if mat[i, j] <= floor:
                 ax.add_patch(Rectangle((j - 0.5, i - 0.5), 1, 1, facecolor="0.82",
                                        edgecolor="0.55", hatch="///", linewidth=0))
-            elif confs[i] is not None and mat[i, j] - confs[i][j] <= floor:
+            elif conf is not None and mat[i, j] - conf[j] <= floor:
                 ax.plot([j], [i], "o", color="white", markersize=3)
     if noise in names:
         j = names.index(noise)
@@ -101,8 +102,10 @@ def write_figures(doc: Mapping[str, Any], out_dir: str | Path) -> list[Path]:
     out = Path(out_dir)
     paths = []
     for name, fig in (("heatmap.png", heatmap_figure(doc)), ("sobol.png", outputs_figure(doc))):
-        paths.append(atomic_write(out / name, lambda tmp, fig=fig: fig.savefig(
-            tmp, format="png", dpi=110)))
+        def save(tmp: Path, fig: Figure = fig) -> None:
+            fig.savefig(tmp, format="png", dpi=110)
+
+        paths.append(atomic_write(out / name, save))
     return paths
 
 

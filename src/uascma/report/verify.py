@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 from matplotlib.figure import Figure
 
@@ -45,7 +46,7 @@ def tradeoff_figure(curve: Sequence[dict], points: Sequence[dict], out: str | Pa
         mc = bool(p.get("monte_carlo"))
         key = (p["policy"], mc)
         name = label + (" (Monte Carlo)" if mc else "")
-        kwargs = {"color": colour, "marker": marker, "ms": 8, "linestyle": "none",
+        kwargs: dict[str, Any] = {"color": colour, "marker": marker, "ms": 8, "linestyle": "none",
                   "label": None if key in labelled else name, "zorder": 3}
         if mc:
             x, y = p["p_failure"], p["p_complete"]

@@ -39,6 +39,7 @@ import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -49,6 +50,9 @@ from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.world.landing_sites import LandingSite, SiteSettings
 from uascma.io import atomic_open, load_npz
 from uascma.persist import hasher, load_or_produce, writable_cache_folder
+
+if TYPE_CHECKING:
+    from uascma.hifi.world.planner import CityPlanner
 
 logger = logging.getLogger(__name__)
 
@@ -194,7 +198,7 @@ class LandPractDatabase:
     def save(self, path: str | Path) -> Path:
         """Write the database to ``path`` (``.npz``), atomically."""
         sites: dict[str, int] = {}
-        site_rows = []
+        site_rows: list[dict[str, Any]] = []
         for e in self.entries:
             if e.site.id not in sites:
                 sites[e.site.id] = len(site_rows)
@@ -220,8 +224,9 @@ class LandPractDatabase:
                    else np.zeros((2, 0))),
         )
 
+        named: dict[str, Any] = arrays  # the arrays by name
         with atomic_open(path, "wb") as f:
-            np.savez(f, **arrays)
+            np.savez(f, **named)
         return Path(path)
 
     @staticmethod
@@ -368,7 +373,7 @@ def build_landpract(plan: Trajectory, sites: list[LandingSite], planner, airfram
 
 
 def load_or_build(cache_dir: str | Path, plan: Trajectory, sites: list[LandingSite],
-                  planner_factory: Callable[[], object], airframe: Airframe,
+                  planner_factory: Callable[[], CityPlanner], airframe: Airframe,
                   settings: LandPractSettings, site_settings: SiteSettings, planner_settings,
                   wind_mean_m_s: np.ndarray | None = None) -> LandPractDatabase:
     """The database for this route and these sites from ``cache_dir`` if built before, else

@@ -205,7 +205,8 @@ class City:
         if not np.isfinite(ext[0]):
             raise ConfigError(f"map has no building footprints with a positive {height_key!r}",
                               key="city.map", path=str(p))
-        return City(polys, np.array(hs), names, frame, source=str(p), map_bounds_m=(ext[0], ext[1], ext[2], ext[3]))
+        return City(polys, np.array(hs), names, frame, source=str(p),
+                    map_bounds_m=(ext[0], ext[1], ext[2], ext[3]))
 
     def building_at(self, x_m: float, y_m: float, z_m: float = 0.0) -> int | None:
         """Index of the building whose prism contains (x, y, z), or None."""
