@@ -657,7 +657,7 @@ def sobol_indices(spec: RobustnessSpec, models: Mapping[int, Mapping[str, Any]],
                for k in OUTPUTS}
     targets.update({f"claim.{c}": np.array([float(models[i]["claims"].get(c) == "reproduced")
                                             for i in order]) for c in claim_ids})
-    out = {}
+    out: dict[str, dict[str, Any] | None] = {}
     for name, y in targets.items():
         if not np.all(np.isfinite(y)):
             out[name] = None

@@ -456,7 +456,7 @@ def storm_verification(name: str, *, battery: str = "G", p_obs: float | None = N
     return out
 
 
-def tradeoff_curve(deltas: Sequence[float], *, battery: str = "G",
+def tradeoff_curve(deltas: Sequence[float] | np.ndarray, *, battery: str = "G",
                    config: ModelConfig | None = None, steps: int | None = None) -> list[dict]:
     """The constrained policy for each failure bound, verified independently of its LP.
 

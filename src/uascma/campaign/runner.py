@@ -23,7 +23,7 @@ import sys
 import threading
 import time
 import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Generator, Iterator
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from dataclasses import dataclass, field
 from functools import partial
@@ -538,7 +538,7 @@ def _run_open(spec, store, policy_dir, workers, dask, progress, log) -> dict[str
 
 
 def _execute(spec: CampaignSpec, folder: Path, tasks: list[Task], workers: int,
-             dask: DaskSession | None) -> Iterator[tuple[Task, list]]:
+             dask: DaskSession | None) -> Generator[tuple[Task, list[Any]], None, None]:
     return execute_tasks(partial(run_task, spec, str(folder)), tasks, workers=workers,
                          dask=dask)
 
@@ -548,7 +548,7 @@ def execute_tasks(fn: Callable[[Any], Any], tasks: list, *, workers: int = 1,
                   dask: DaskSession | None = None,
                   connect_timeout: float = DEFAULT_CONNECT_TIMEOUT_S,
                   no_worker_timeout: float = DEFAULT_NO_WORKER_TIMEOUT_S
-                  ) -> Iterator[tuple[Any, Any]]:
+                  ) -> Generator[tuple[Any, Any], None, None]:
     """Yield ``(task, fn(task))`` as tasks finish: in this process (``workers`` 1), in a local
     process pool, or on Dask (an open ``dask`` session, an existing ``scheduler`` or a
     LocalCluster of ``dask_local`` workers). ``fn`` must be picklable (a module-level function

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import Any
 
 from uascma.cli.common import CLIError, add_config_arg, print_json, refuse_options
 from uascma.validate import P_OBS_RANGE, arg_float, arg_int, arg_p_obs, out_file
@@ -50,7 +51,7 @@ def _cmd_verify(args: argparse.Namespace) -> int:
         storm = storm_verification(args.policy, battery=args.battery, p_obs=args.p_obs,
                                    config=config)
     if args.json:
-        doc = (bounded if args.steps is not None else whole).as_json()
+        doc: dict[str, Any] = (bounded if args.steps is not None else whole).as_json()
         if storm is not None:
             doc["storm"] = storm
         print_json(doc)

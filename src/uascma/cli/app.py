@@ -152,7 +152,7 @@ class _StderrHandler(logging.StreamHandler):
         self.setFormatter(_LineFormatter())
 
     @property
-    def stream(self) -> TextIO:  # type: ignore[override]  # StreamHandler's is an attribute
+    def stream(self) -> TextIO:
         return sys.stderr
 
     @stream.setter

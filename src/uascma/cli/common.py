@@ -127,7 +127,7 @@ def refuse_options(args: argparse.Namespace, flags: Sequence[str], why: str) -> 
     Raises:
         CLIError: ``--flag: why``.
     """
-    given = getattr(args, "given_options", frozenset())
+    given: frozenset[str] = getattr(args, "given_options", frozenset())
     for flag in flags:
         if flag in given:
             raise CLIError(f"{flag}: {why}")
@@ -270,7 +270,7 @@ class LazyBar:
         self.desc = desc
         self.unit = unit
         self.stream = stream
-        self._bar = None
+        self._bar: Any = None  # a tqdm bar, once shown
         self._plain: dict[str, Any] | None = None
         self._postfix = ""
 
@@ -362,7 +362,8 @@ class LazyBar:
         elif self._plain is not None and self._plain["last"] != self._plain["shown"]:
             import time
 
-            self._plain_line(*self._plain["last"], time.monotonic())
+            done, total = self._plain["last"]
+            self._plain_line(done, total, time.monotonic())
 
 
 def _duration(seconds: float) -> str:

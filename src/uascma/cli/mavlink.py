@@ -181,7 +181,7 @@ def cmd_serve(args: argparse.Namespace) -> int:
         conn.close()
         if tlog is not None:
             tlog.close()
-            if ok:
+            if ok and tlog_part is not None:
                 tlog_part.replace(args.tlog)
         if tlog_part is not None and not ok:
             tlog_part.unlink(missing_ok=True)

@@ -203,6 +203,7 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
         refuse_options(args, ("--precision", "--timeout", "--quiet"),
                        f"only --solver sarsop takes it, not {args.solver}")
     pomdp = _pomdp_from_args(args)
+    solver: SARSOPSolver | QMDPSolver | FIBSolver
     if args.solver == "sarsop":
         solver = SARSOPSolver(precision=args.precision, timeout=args.timeout,
                               verbose=not args.quiet)

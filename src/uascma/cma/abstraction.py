@@ -59,7 +59,7 @@ import functools
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, NamedTuple, cast
 
 import numpy as np
 
@@ -310,7 +310,8 @@ def record_epoch(log: AbstractionLog, source: ObservationSource, epoch: Epoch) -
     log.append(AbstractionRow(epoch.t_s, s, o, fs, mh, mm_level, bh, rm_level, float(mm), float(rm),
                               float(epoch.t_rul_s), float(epoch.t_eod_s),
                               float(epoch.t_remaining_s)),
-               source.record(s, epoch) if log.extra_columns else ())  # a RecordingSource
+               # a source whose log has extra columns is a RecordingSource
+               cast(RecordingSource, source).record(s, epoch) if log.extra_columns else ())
     return s
 
 

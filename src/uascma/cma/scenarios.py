@@ -136,8 +136,9 @@ def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Gener
                            onset_fraction=dist.spall_onset_fraction)
     medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
     fade = medium if battery == "M" else _FADES[battery][0]
-    plans = (dict(plan_duration_s) if isinstance(plan_duration_s, Mapping)
-             else {None: float(plan_duration_s)})
+    plans: dict[str | None, float] = ({k: v for k, v in plan_duration_s.items()}
+                                      if isinstance(plan_duration_s, Mapping)
+                                      else {None: float(plan_duration_s)})
     names = list(plans)
     name = names[min(int(rng.random() * len(names)), len(names) - 1)]
     duration = plans[name]
@@ -148,6 +149,7 @@ def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Gener
     low = ((round(float(lv_time), 3), lv_pack) if lv_occurs else (None, None))
     if spall.spall_rotor is None:
         return Scenario(seed, speed, direction, None, None, fade, name, *low)
+    assert spall.spall_onset_s is not None  # a spall has its onset
     return Scenario(seed, speed, direction, spall.spall_rotor + 1,
                     round(float(spall.spall_onset_s * duration), 3), fade, name, *low)
 

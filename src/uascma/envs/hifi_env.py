@@ -107,7 +107,7 @@ class CMAHighFidelityEnv(gym.Env):
         model_config: the CMA model config (rewards and the executive's belief filter).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}  # type: ignore[misc]  # as gymnasium's
 
     def __init__(self, p_obs: float = 0.8, battery: str | None = "G",
                  battery_fade: str | None = None, random_faults: bool | None = None,
@@ -142,7 +142,7 @@ class CMAHighFidelityEnv(gym.Env):
         self.landing_config = (landing_config if isinstance(landing_config, LandingConfig)
                                else load_landing_config(landing_config))
         self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
-        self._fault_kwargs = dict(battery=battery, battery_fade=battery_fade,
+        self._fault_kwargs: dict[str, Any] = dict(battery=battery, battery_fade=battery_fade,
                                   random_faults=bool(random_faults), spall_time_s=spall_time_s,
                                   spall_rotor=spall_rotor, p_obs=p_obs,
                                   fault_config=self.fault_config)

@@ -109,7 +109,7 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
     mon = FaultMonitor(fc, FaultPlan(), hc.battery_health, seed=s_mon, imm_input=imm_input)
     hooks: list = [mon]
     jam_hook = None
-    if jammed_rotor is not None:
+    if jammed_rotor is not None and t_jam is not None:
         # the injection hook's period divides the IMM's, so that the flight loop's chunks
         # (its smallest hook period) still end on every IMM step
         jam_hook = _JamAt(jammed_rotor - 1, t_jam, period_s=fc.imm.dt_s / 5.0)

@@ -260,7 +260,7 @@ class LinkCommander(Commander):
     def _try(self, commands: tuple[P.Command, ...]) -> tuple[P.Command | None, list[str]]:
         """Send ``commands`` in order until one is accepted (recorded); returns it (or None)
         and why the others were not."""
-        why = []
+        why: list[str] = []
         for c in commands:
             result, attempts = self._send(c)
             text = "no acknowledgement" if result is None else P.MAV_RESULT[result]
@@ -351,6 +351,7 @@ class DecisionLog:
         if self._fh is not None:
             self._fh.close()
             self._fh = None
+            assert self.path is not None  # a log being written has its path
             self._part.replace(self.path)
 
     def abort(self) -> None:
@@ -496,13 +497,14 @@ class Bridge:
         landing_note = follow(tel.position if tel.fresh("position", self.clock()) else None) \
             if follow is not None else ""
         n = len(self.ex.decisions)
-        self.ex(None, t_s)
+        self.ex(None, t_s)  # type: ignore[arg-type]  # no simulator: the link's vehicle
         if len(self.ex.decisions) == n:
             return None
         d = self.ex.decisions[-1]
         out = self.ex.commander.first_out
         latency = (out if out is not None else self.clock()) - t_in
         self.latencies_s.append(latency)
+        obs: dict[str, Any]
         obs = ({k: getattr(row, k) for k in ("FS", "MH", "MM", "BH", "RM", "motor_margin",
                                               "reachability_margin", "t_rul_s", "t_eod_s",
                                               "t_flight_remaining_s")}

@@ -98,7 +98,7 @@ class _Lookahead:
 
     def until(self, stop) -> list[Any]:
         """The buffered messages before the first for which ``stop(m)`` holds (or the end)."""
-        out = []
+        out: list[Any] = []
         for m in self.buffer:
             if stop(m):
                 return out

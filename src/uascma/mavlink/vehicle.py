@@ -94,7 +94,7 @@ def connect(connection: str, *, system_id: int, component_id: int):
 
 def bound_address(conn) -> tuple[str, int] | None:
     """The local (host, port) a UDP or TCP connection is bound to (None for others)."""
-    sock = getattr(conn, "port", None)
+    sock: Any = getattr(conn, "port", None)  # a socket, or what the errors below catch
     try:
         host, port = sock.getsockname()[:2]
     except (AttributeError, OSError, TypeError, ValueError):

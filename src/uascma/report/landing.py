@@ -10,7 +10,7 @@ OSM extract.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import shapely
@@ -42,7 +42,7 @@ def figure_footprint_cone(path: str | Path, speed_m_s: float = 9.0,
     n = max(len(eods_s) - 1, 1)
     colors = [(0.1 + 0.8 * i / n, 0.3, 0.9 - 0.8 * i / n) for i in range(len(eods_s))]
     for t, c in zip(eods_s, colors, strict=True):
-        fp = footprint([0.0, 0.0], [speed_m_s, 0.0], float(t), lim, 144)
+        fp = footprint(np.zeros(2), np.array([speed_m_s, 0.0]), float(t), lim, 144)
         xy = np.asarray(fp.polygon.exterior.coords)
         ax3.plot(xy[:, 0], xy[:, 1], np.full(len(xy), t), color=c, lw=1.2)
     ax3.plot([0], [0], [0], "k^")
@@ -52,7 +52,7 @@ def figure_footprint_cone(path: str | Path, speed_m_s: float = 9.0,
     ax3.set_title(f"Reachable footprint, initial velocity {speed_m_s:g} m/s along +x")
     for row, t in enumerate((eods_s[0], eods_s[-1])):
         ax = fig.add_subplot(gs[row, 1])
-        fp = footprint([0.0, 0.0], [speed_m_s, 0.0], float(t), lim, 144)
+        fp = footprint(np.zeros(2), np.array([speed_m_s, 0.0]), float(t), lim, 144)
         xy = np.asarray(fp.polygon.exterior.coords)
         ax.fill(xy[:, 0], xy[:, 1], color="tab:blue", alpha=0.3)
         ax.plot(xy[:, 0], xy[:, 1], color="tab:blue")
@@ -144,10 +144,10 @@ def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
     pc.set_clim(0, 200)
     ax.add_collection(pc)
     fig.colorbar(pc, ax=ax, shrink=0.6, label="roof height (m, clipped at 200)")
-    for src, style, label in (("roofs", dict(color="tab:olive", ms=2, alpha=0.6),
-                               "flat-roof sites"),
-                              ("castagno", dict(color="tab:green", ms=3.5),
-                               "Castagno & Atkins rooftop sites")):
+    layers: tuple[tuple[str, dict[str, Any], str], ...] = (
+        ("roofs", dict(color="tab:olive", ms=2, alpha=0.6), "flat-roof sites"),
+        ("castagno", dict(color="tab:green", ms=3.5), "Castagno & Atkins rooftop sites"))
+    for src, style, label in layers:
         pts = np.array([[s.x_m, s.y_m] for s in sites if s.source == src]).reshape(-1, 2)
         keep = ((pts[:, 0] > x0) & (pts[:, 0] < x1) & (pts[:, 1] > y0) & (pts[:, 1] < y1))
         if keep.any():

@@ -411,6 +411,7 @@ def plan_variant(variant: Variant, base: Base, root: Path) -> Plan:
                 raise UascmaError(f"{where}: {exc}") from None
             specs[sim] = spec
         steps = tuple(specs)
+    linked: tuple[str, ...]
     linked = tuple(p for p in ("tmat", "hifi", "case-study") if p not in steps and (
         p in base.specs or (p == "case-study" and base.case_study)))
     if variant.kind != "config":

@@ -36,7 +36,7 @@ import dataclasses
 import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 from uascma.campaign import load_spec, run_campaign
 from uascma.configio import packaged_config_path
@@ -137,7 +137,8 @@ def reproduce(out: str | Path, *, quick: bool = False, workers: int = 1,
     if "mdp" not in manifest["steps"]:
         log(f"[1/{len(STEPS)}] mdp: solving the CMA MDP")
         finish("mdp", t0, **solve_mdp_step(out / "mdp", config=model_config))
-    for step in ("tmat", "hifi"):
+    sims: tuple[Literal["tmat", "hifi"], ...] = ("tmat", "hifi")
+    for step in sims:
         t0 = time.perf_counter()
         spec = campaigns[step]
         log(f"[{STEPS.index(step) + 1}/{len(STEPS)}] {step}: campaign {spec.name!r} "
