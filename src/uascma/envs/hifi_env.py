@@ -107,7 +107,7 @@ class CMAHighFidelityEnv(gym.Env):
         model_config: the CMA model config (rewards and the executive's belief filter).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}  # type: ignore[misc]  # as gymnasium's
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}  # type: ignore[misc]  # Env declares it per instance
 
     def __init__(self, p_obs: float = 0.8, battery: str | None = "G",
                  battery_fade: str | None = None, random_faults: bool | None = None,

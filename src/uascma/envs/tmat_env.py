@@ -66,7 +66,7 @@ class CMATransitionMatrixEnv(gym.Env):
         config: the model config (the paper's by default).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}  # type: ignore[misc]  # as gymnasium's
+    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}  # type: ignore[misc]  # Env declares it per instance
 
     def __init__(self, p_obs: float = 0.8, battery: str = "G", max_steps: int = 100,
                  observe_state: bool = False, dict_observation: bool = False,

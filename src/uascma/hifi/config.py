@@ -143,8 +143,9 @@ class HifiConfig:
                 raise ConfigError(f"seed must be >= 0, got {seed}", key="simulation.seed")
             cfg = dataclasses.replace(cfg, seed=int(seed))
         if wind_speed_m_s is not None:
-            speed = SCHEMA.fields["wind"].fields["speed_m_s"].check(  # type: ignore[attr-defined]
-                wind_speed_m_s, "wind.speed_m_s", None)
+            wind = SCHEMA.fields["wind"]
+            assert isinstance(wind, schema.Table)  # the [wind] section
+            speed = wind.fields["speed_m_s"].check(wind_speed_m_s, "wind.speed_m_s", None)
             cfg = dataclasses.replace(cfg, wind=dataclasses.replace(cfg.wind, speed_m_s=speed))
         return cfg
 
