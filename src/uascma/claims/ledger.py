@@ -192,8 +192,8 @@ def read_case_study(folder: Path) -> dict[str, Any] | None:
     return doc
 
 
-def _around_jam(doc: dict[str, Any] | None) -> tuple[dict[str, Any], dict[str, Any],
-                list[dict[str, Any]]] | Decision:
+def _around_jam(doc: dict[str, Any] | None
+                ) -> tuple[dict[str, Any], dict[str, Any], list[dict[str, Any]]] | Decision:
     """The one-second rows just before and just after the jam's detection, and all rows."""
     if doc is None or not doc.get("seconds"):
         return Decision(INCONCLUSIVE, {"missing": "case-study/flight.json and seconds.csv"})

@@ -263,8 +263,8 @@ def pomdp_vs_mdp_actions(folder: Path, facts: MDPFacts, p_obs: float, battery: s
                                                "time_s", "alpha_vectors")}}
 
 
-def _tmat_pomdp(claim: Claim, folder: Path, facts: MDPFacts, **_: Any) -> tuple[str, dict[str,
-                Any]] | None:
+def _tmat_pomdp(claim: Claim, folder: Path, facts: MDPFacts, **_: Any
+                ) -> tuple[str, dict[str, Any]] | None:
     parts = _failed_parts(claim)
     contrary = claim.numbers.get("pomdp_completes_more_in") or []
     at_full = any("P_o 1 " in p + " " for p in parts)

@@ -219,8 +219,8 @@ def _parse_reward(t: dict[str, Any], error: Callable[[str, str], ConfigError]) -
                         t["unavailable_action_penalty"], t["source"])
 
 
-def _parse_factors(table: dict[str, Any], error: Callable[[str, str], ConfigError]) -> dict[str,
-                   Factor]:
+def _parse_factors(table: dict[str, Any], error: Callable[[str, str], ConfigError]
+                   ) -> dict[str, Factor]:
     factors = {}
     for name, (parents, child) in FACTOR_SPECS.items():
         where = f"factors.{name}"

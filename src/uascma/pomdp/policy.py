@@ -127,8 +127,8 @@ class AlphaVectorPolicy:
         return cls.load_with_header(path)[0]
 
     @classmethod
-    def load_with_header(cls, path: str | os.PathLike[str]) -> tuple[AlphaVectorPolicy, dict[str,
-                         Any] | None]:
+    def load_with_header(cls, path: str | os.PathLike[str]
+                         ) -> tuple[AlphaVectorPolicy, dict[str, Any] | None]:
         """:meth:`load`, with the header :meth:`save` stored (``None`` when it stored none)."""
         try:  # a regular file whose arrays fit the memory budget (uascma.io.load_npz)
             data = load_npz(path, what="policy")

@@ -48,8 +48,8 @@ def _check_names(kind: str, names: Sequence[str]) -> None:
         raise ModelConsistencyError(f"{kind} names are not unique")
 
 
-def _check_distribution(what: str, matrix: sparse.csr_array | np.ndarray, shape: tuple[int,
-                        ...]) -> None:
+def _check_distribution(what: str, matrix: sparse.csr_array | np.ndarray,
+                        shape: tuple[int, ...]) -> None:
     m = sparse.csr_array(matrix)
     if m.shape != shape:
         raise ModelConsistencyError(f"{what} has shape {m.shape}, expected {shape}")
