@@ -21,6 +21,13 @@ from pathlib import Path
 
 #: the public API of named tuples, which happens to start with an underscore
 NAMEDTUPLE_API = frozenset({"_asdict", "_replace", "_fields", "_make", "_field_defaults"})
+#: private names of the standard library a module may use, and why
+STDLIB_ALLOWED = {
+    # the type argparse's add_subparsers returns, which has no public name
+    "argparse._SubParsersAction": "the only name of the subparsers' type",
+    # the documented exit of a forked child that must skip the parent's cleanup handlers
+    "os._exit": "documented in the os module, underscore and all",
+}
 #: the marker of a justified read, followed by its reason
 ALLOW_MARKER = "# private-read:"
 
@@ -78,6 +85,8 @@ def module_private_reads(path: Path, root: Path) -> list[PrivateRead]:
         if node.attr in owned or node.attr in NAMEDTUPLE_API:
             continue
         if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
+            continue
+        if ast.unparse(node) in STDLIB_ALLOWED:
             continue
         line = lines[node.lineno - 1]
         marker = line.find(ALLOW_MARKER)

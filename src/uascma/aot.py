@@ -283,13 +283,13 @@ def drop_stale_cache(dispatcher, *modules: ModuleType) -> bool:
     cached caller would go on running the old code. Returns True if flushed.
     """
     try:
-        index = dispatcher._cache._cache_file._index_path
+        index = dispatcher._cache._cache_file._index_path  # private-read: numba: no public API
         if not os.path.exists(index):
             return False
         newest = max(os.path.getmtime(m.__file__) for m in modules)
         if newest <= os.path.getmtime(index):
             return False
-        dispatcher._cache.flush()
+        dispatcher._cache.flush()  # private-read: numba: no public API
         return True
     except (AttributeError, OSError):  # pragma: no cover - numba without a file cache
         return False

@@ -311,7 +311,7 @@ class POMCPPlanner:
         self._n_a = n_a
 
         funcs = _kernel.COMPILED if s.use_numba else None
-        self._f = funcs if funcs is not None else {n: getattr(_kernel, n) for n in _kernel._NAMES}
+        self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
 
     # ---- the search ----

@@ -235,3 +235,5 @@ def _compile() -> dict:
 
 #: ``{name: compiled function}``
 COMPILED = _compile()
+#: ``{name: plain-Python function}``, the same loops interpreted (``use_numba=False``)
+PYTHON = {name: globals()[name] for name in _NAMES}

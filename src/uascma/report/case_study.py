@@ -135,7 +135,7 @@ def figure_flight_3d(rec, ex, mission, path) -> Path:
     ax.computed_zorder = False
     zone = shapely.LineString(plan[:, :2]).buffer(90.0).union(
         shapely.LineString(fl[:, :2]).buffer(90.0))
-    idx = mission.city._tree.query(zone, predicate="intersects")
+    idx = mission.city.intersecting(zone)
     ax.set_autoscale_on(False)
     ax.set_xlim(plan[:, 0].min() - 100.0, plan[:, 0].max() + 100.0)
     ax.set_ylim(plan[:, 1].min() - 100.0, plan[:, 1].max() + 100.0)

@@ -29,7 +29,7 @@ if TYPE_CHECKING:
 def _near_route(mission: Mission, route_xy: np.ndarray, dist_m: float) -> list[int]:
     line = shapely.LineString(route_xy)
     zone = line.buffer(dist_m)
-    idx = mission.city._tree.query(zone, predicate="intersects")
+    idx = mission.city.intersecting(zone)
     return sorted(int(i) for i in idx)
 
 

@@ -89,7 +89,7 @@ def figure_landasap_map(path: str | Path, city: City, sites: list[LandingSite],
     x1, y1 = max(x1, p[0]) + margin_m, max(y1, p[1]) + margin_m
     fig = Figure(figsize=(8, 8))
     ax = fig.subplots()
-    idx = city._tree.query(shapely.box(x0, y0, x1, y1), predicate="intersects")
+    idx = city.intersecting(shapely.box(x0, y0, x1, y1))
     polys = [np.asarray(city.polygons[i].exterior.coords) for i in idx]
     pc = PolyCollection(polys, array=np.minimum(city.heights_m[idx], 200.0), cmap="Greys",
                         edgecolors="0.5", linewidths=0.2)
@@ -137,7 +137,7 @@ def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
     x1, y1 = xy.max(axis=0) + margin_m
     fig = Figure(figsize=(9, 8.5))
     ax = fig.subplots()
-    idx = city._tree.query(shapely.box(x0, y0, x1, y1), predicate="intersects")
+    idx = city.intersecting(shapely.box(x0, y0, x1, y1))
     polys = [np.asarray(city.polygons[i].exterior.coords) for i in idx]
     pc = PolyCollection(polys, array=np.minimum(city.heights_m[idx], 200.0), cmap="Greys",
                         edgecolors="0.6", linewidths=0.1)

@@ -581,15 +581,13 @@ class FaultMonitor:
             acc[:] = 0.0
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
-            self._declared(sim, t_s)
+            self.declare_failure(sim, t_s)
         if self.estimators is not None:
             self.estimators.step(sim.battery, dt)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
-            lv.apply(sim.battery)
-            self._lv_done = True
-            sim.events.append((t_s, f"sudden low-voltage event on pack {lv.pack + 1}"))
+            self.apply_low_voltage(sim, t_s)
         # 4. the MDP epoch
         self._n += 1
         if self._n % self._steps_per_epoch == 0:
@@ -597,7 +595,7 @@ class FaultMonitor:
         if not self._use_model:
             self._u = sim.commanded_thrusts_n()
 
-    def _declared(self, sim, t_s: float) -> None:
+    def declare_failure(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
         without the failed rotor and its opposite."""
         k = self.imm.declared_mode
@@ -610,6 +608,24 @@ class FaultMonitor:
             wk[j] = False
             wk[opposite_rotor(j, sim.airframe.n_rotors)] = False
             sim.set_working_rotors(wk)
+
+    def apply_low_voltage(self, sim, t_s: float) -> None:
+        """The fault plan's sudden low-voltage event happens at ``t_s``: apply it to the
+        flight's battery (once) and log it."""
+        lv = self.faults.low_voltage
+        lv.apply(sim.battery)
+        self._lv_done = True
+        sim.events.append((t_s, f"sudden low-voltage event on pack {lv.pack + 1}"))
+
+    @property
+    def sensor_rng(self) -> np.random.Generator:
+        """The random stream of the IMM's measurement noise (it serves nothing else)."""
+        return self._rng_sensor
+
+    @property
+    def steps_per_epoch(self) -> int:
+        """Filter steps per MDP epoch (the abstraction's period over the filter's)."""
+        return self._steps_per_epoch
 
     def _check(self, sim) -> None:
         if self.imm_input not in ("motor-model", "command"):
@@ -677,6 +693,14 @@ class FaultMonitor:
 
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """Per-second (speed rad/s, thrust N) of one working rotor for the rest of the plan."""
+        w, f = self.plan_rotor_load(sim)
+        k = int(max(sim.plan_time_s, 0.0))
+        k = min(k, len(w) - 1)
+        return w[k:], f[k:]
+
+    def plan_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """Per-second (speed rad/s, thrust N) of one working rotor over the whole current plan
+        (cached per plan and number of working rotors)."""
         af = sim.airframe
         nw = int(sim.working.sum())
         key = (id(sim.plan), nw)
@@ -690,10 +714,7 @@ class FaultMonitor:
             f = pad.reshape(m, per_s).mean(axis=1) / nw
             self._load = (np.sqrt(f / af.kt), f)
             self._load_key = key
-        k = int(max(sim.plan_time_s, 0.0))
-        w, f = self._load
-        k = min(k, len(w) - 1)
-        return w[k:], f[k:]
+        return self._load
 
     def _epoch(self, sim, t_s: float) -> None:
         sp = self.spall

@@ -38,6 +38,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
@@ -181,6 +182,20 @@ class RotorFailureModel:
         return f, g, c
 
 
+class ImmWorkspace(NamedTuple):
+    """The working arrays of an :class:`IMM` beside its state (:attr:`IMM.workspace`): the last
+    measurement (9,), the allocation matrix, the linearised model's ``F``, ``G`` and ``c``, and
+    the diagonals of ``R`` and ``Q``."""
+
+    z_last: np.ndarray
+    alloc: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+    c: np.ndarray
+    r_diag: np.ndarray
+    q_diag: np.ndarray
+
+
 class IMM:
     """The IMM over the modes of a :class:`RotorFailureModel`.
 
@@ -258,6 +273,14 @@ class IMM:
     def estimate(self) -> np.ndarray:
         """The mode-probability-weighted state estimate (12,)."""
         return self.mu @ self.x
+
+    @property
+    def workspace(self) -> ImmWorkspace:
+        """The filter's working arrays as :func:`~uascma.hifi.diagnosis.imm_kernels.imm_cycle`
+        takes them (the compiled flight loop runs the same cycle on them); the IMM's own arrays,
+        not copies."""
+        return ImmWorkspace(self._z_last, self._alloc, self._f, self._g, self._c,
+                            self._r_diag, self._q_diag)
 
     def step(self, u_n: np.ndarray, z: np.ndarray, wind_mean_m_s: np.ndarray | None = None
              ) -> int:

@@ -361,7 +361,7 @@ class CompiledFaultLayer:
         # draws of the sensor stream in blocks: the same numbers, in the same order, as one
         # standard_normal(9) per filter step (the stream serves nothing else)
         rows = max(int(seconds * self.mon.cfg.imm.rate_hz) + 8, 64)
-        self.noise = self.mon._rng_sensor.standard_normal((rows, 9))
+        self.noise = self.mon.sensor_rng.standard_normal((rows, 9))
         self.fi[FI_NOISE] = 0
 
     def drain(self) -> None:
@@ -409,8 +409,7 @@ class CompiledFaultLayer:
         sim = self.sim
         key = (id(sim.plan), int(sim.working.sum()))
         if key != self._load_key:
-            self.mon.predicted_rotor_load(sim)  # fills its per-plan cache: the full arrays
-            self._w_full, self._f_full = self.mon._load
+            self._w_full, self._f_full = self.mon.plan_rotor_load(sim)  # cached per plan
             self._load_key = key
         return self._w_full, self._f_full
 
@@ -419,25 +418,26 @@ class CompiledFaultLayer:
         st = sim.settings
         mdl = imm.model
         w_load, f_load = self._rotor_load()
+        fa, ws = sim.loop_arrays(), imm.workspace
         return (
-            sim.x, sim._integ, sim.dt_s, sim._vp, sim._cg, sim._rotor_xy, sim._rotor_yaw,
-            sim._mixer, sim.working.astype(float), sim.thrust_scale, sim.power_scale,
-            sim.jammed, sim._ref, sim.plan.dt_s, sim.plan_t0_s, sim.wind, sim.wind_dt_s,
-            sim.battery.params, sim.battery.state, sim.battery.out, sim._hmap,
+            sim.x, fa.integ, sim.dt_s, fa.vehicle_params, fa.gains, fa.rotor_xy, fa.rotor_yaw,
+            fa.mixer, sim.working.astype(float), sim.thrust_scale, sim.power_scale,
+            sim.jammed, fa.reference, sim.plan.dt_s, sim.plan_t0_s, sim.wind, sim.wind_dt_s,
+            sim.battery.params, sim.battery.state, sim.battery.out, fa.heights,
             float(sim.heightmap.x0_m), float(sim.heightmap.y0_m), float(sim.heightmap.res_m),
             float(st.unstable_error_m), float(st.complete_tolerance_m), log, steps_per_log,
             stats, sim.thrust_model_acc,
             chunk_steps, eod_steps, self.imm_steps, py_steps, float(t_limit),
-            sim._load_1hz, sim.plan.duration_s, float(st.eod_step_s), float(st.eod_horizon_s),
+            fa.load_1hz, sim.plan.duration_s, float(st.eod_step_s), float(st.eod_horizon_s),
             self.sec_buf, self.fi, self.ff,
-            imm.x, imm.p, imm.mu, imm.pi, mdl.mask, imm._z_last, imm.dstate,
+            imm.x, imm.p, imm.mu, imm.pi, mdl.mask, ws.z_last, imm.dstate,
             np.asarray(sim.wind_mean_m_s, dtype=float), mdl.mass_kg, mdl.inv_j,
-            imm._alloc, mdl.drag, mdl.g, mdl.dt, imm._f, imm._g, imm._c, imm._r_diag,
-            imm._q_diag, self.meas_index, imm.log_likelihood, int(mon.cfg.imm.confirm_steps),
+            ws.alloc, mdl.drag, mdl.g, mdl.dt, ws.f, ws.g, ws.c, ws.r_diag,
+            ws.q_diag, self.meas_index, imm.log_likelihood, int(mon.cfg.imm.confirm_steps),
             self.sigmas, self.noise, self.imm_buf,
             self.br, self.spall_rotor, float(self.spall_onset_s), float(sim.airframe.kt),
             float(mon.cfg.spall.friction_power_at_threshold),
-            w_load, f_load, float(self.lv_time_s), int(mon._steps_per_epoch), self.ep_buf)
+            w_load, f_load, float(self.lv_time_s), int(mon.steps_per_epoch), self.ep_buf)
 
     def load_kernels(self) -> None:
         """Make numba load (or compile) the compiled loop for this flight's argument types now,
@@ -469,11 +469,11 @@ class CompiledFaultLayer:
         stats = np.zeros(6)
         stats[3] = np.inf
         sim.update_eod()
-        first = np.asarray([sim._second_row()], dtype=float)
+        first = np.asarray([sim.second_row()], dtype=float)
         self.ff[FF_T_EOD] = sim.t_eod_s
         self.ff[FF_T_REM] = sim.t_remaining_s
         self.ff[FF_RM] = sim.reachability_margin
-        self.fi[FI_STEP] = sim._step
+        self.fi[FI_STEP] = sim.gnc_step
         if not py_hooks:
             self._size_for(limit + 10.0)
         self._refill_noise(limit + 10.0 if not py_hooks else 60.0)
@@ -485,8 +485,7 @@ class CompiledFaultLayer:
             self._kind = sim.plan.kind  # a plan changes only between segments
             code = fault_segment(*self._args(log, stats, steps_per_log, chunk_steps, eod_steps,
                                              py_steps, t_limit))
-            sim._step = int(self.fi[FI_STEP])
-            sim.t_s = sim._step * sim.dt_s
+            sim.set_gnc_step(int(self.fi[FI_STEP]))
             sim.t_eod_s = float(self.ff[FF_T_EOD])
             sim.t_remaining_s = float(self.ff[FF_T_REM])
             sim.reachability_margin = float(self.ff[FF_RM])
@@ -505,23 +504,19 @@ class CompiledFaultLayer:
                 continue
             if code == RET_DECLARED:
                 tr = round(t_s, 9)
-                mon._declared(sim, tr)
+                mon.declare_failure(sim, tr)
                 continue
             if code == RET_LV:
-                tr = round(t_s, 9)
-                lv = mon.faults.low_voltage
-                lv.apply(sim.battery)
-                mon._lv_done = True
+                mon.apply_low_voltage(sim, round(t_s, 9))
                 self.fi[FI_LV_DONE] = 1
-                sim.events.append((tr, f"sudden low-voltage event on pack {lv.pack + 1}"))
                 continue
             # RET_HOOKS: the Python hooks of this instant, in their order
-            step = sim._step
+            step = sim.gnc_step
             for h, hs in zip(py_hooks, hook_steps, strict=True):
                 if step % hs == 0:
                     h(sim, t_s)
             yield t_s
-            if sim._terminated:
+            if sim.terminated:
                 exit_status, reason = "terminated", "flight termination commanded"
                 break
         seconds = np.vstack([first, *self.sec_rows]) if self.sec_rows else first

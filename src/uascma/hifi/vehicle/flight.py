@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
@@ -218,6 +218,23 @@ def _non_finite(sim: FlightSim, stats: np.ndarray) -> str | None:
     return None
 
 
+class FlightLoopArrays(NamedTuple):
+    """The arrays of a :class:`FlightSim` that the compiled flight loop reads and advances
+    (:meth:`FlightSim.loop_arrays`): the position-error integral and modelled rotor speeds,
+    the vehicle parameters, the control gains, the rotor geometry, the allocation, the plan's
+    samples, the height map and the predicted battery power of each second."""
+
+    integ: np.ndarray
+    vehicle_params: np.ndarray
+    gains: np.ndarray
+    rotor_xy: np.ndarray
+    rotor_yaw: np.ndarray
+    mixer: np.ndarray
+    reference: np.ndarray
+    heights: np.ndarray
+    load_1hz: np.ndarray
+
+
 class FlightSim:
     """One high-fidelity flight: vehicle + GNC + battery + wind over a city, with hooks.
 
@@ -359,6 +376,30 @@ class FlightSim:
         """True when the flight runs the plain-Python kernels (``FlightSim(pure=True)``)."""
         return self._pure
 
+    @property
+    def gnc_step(self) -> int:
+        """GNC steps flown since take-off (``t_s = gnc_step * dt_s``)."""
+        return self._step
+
+    def set_gnc_step(self, step: int) -> None:
+        """Set the GNC step count and the time after a loop outside this class (the compiled
+        fault layer, :mod:`uascma.hifi.diagnosis.loop`) flew the vehicle to ``step``."""
+        self._step = int(step)
+        self.t_s = self._step * self.dt_s
+
+    @property
+    def terminated(self) -> bool:
+        """True once :meth:`terminate` was called."""
+        return self._terminated
+
+    def loop_arrays(self) -> FlightLoopArrays:
+        """The controller's and the world's arrays the compiled flight loop works on, as they
+        are now (a plan switch or a reconfiguration replaces some: ask again after one). The
+        arrays are the flight's own, not copies: the loop advances ``integ`` in place."""
+        return FlightLoopArrays(self._integ, self._vp, self._cg, self._rotor_xy,
+                                self._rotor_yaw, self._mixer, self._ref, self._hmap,
+                                self._load_1hz)
+
     def motor_currents_a(self) -> np.ndarray:
         """Per-motor current (n,) A drawn from the battery bus: shaft power / efficiency /
         voltage."""
@@ -462,7 +503,7 @@ class FlightSim:
         exit_status = ExitStatus.RUNNING
         reason = ""
         self.update_eod()
-        seconds.append(self._second_row())
+        seconds.append(self.second_row())
         while True:
             t_limit = (max_time_s if max_time_s is not None
                        else self.plan_t0_s + self.plan.duration_s + st.time_limit_margin_s)
@@ -494,7 +535,7 @@ class FlightSim:
                 break
             if step % eod_steps == 0:
                 self.update_eod()
-                seconds.append(self._second_row())
+                seconds.append(self.second_row())
             for h, hs in zip(self.hooks, hook_steps, strict=True):
                 if step % hs == 0:
                     h(self, self.t_s)
@@ -504,7 +545,7 @@ class FlightSim:
                 break
         wall = time.perf_counter() - wall0
         if len(seconds) == 0 or seconds[-1][0] != self.t_s:
-            seconds.append(self._second_row())
+            seconds.append(self.second_row())
         return self._record(wall, exit_status, reason, log, stats, np.asarray(seconds,
                                                                                dtype=float))
 
@@ -543,7 +584,7 @@ class FlightSim:
             why = "plan not flown to its end within its duration plus margin"
         wall = time.perf_counter() - wall0
         if seconds[-1, 0] != self.t_s:
-            seconds = np.vstack([seconds, np.asarray([self._second_row()], dtype=float)])
+            seconds = np.vstack([seconds, np.asarray([self.second_row()], dtype=float)])
         return self._record(wall, es, why, log, stats, seconds)
 
     def _record(self, wall: float, exit_status: ExitStatus, reason: str, log: np.ndarray,
@@ -567,7 +608,8 @@ class FlightSim:
             plans=list(self.plans),
         )
 
-    def _second_row(self) -> list[float]:
+    def second_row(self) -> list[float]:
+        """The row of :attr:`FlightRecord.seconds` for the current instant."""
         bo = self.battery.out
         return [self.t_s, self.t_eod_s, self.t_remaining_s, self.reachability_margin,
                 float(bo[K.BO_V]), float(bo[K.BO_I]), self.battery.soc, float(self.working.sum())]

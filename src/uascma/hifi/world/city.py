@@ -207,6 +207,12 @@ class City:
                               key="city.map", path=str(p))
         return City(polys, np.array(hs), names, frame, source=str(p), map_bounds_m=tuple(ext))
 
+    def intersecting(self, geometry):
+        """The buildings whose footprint intersects ``geometry`` (local m): their indices for
+        one shapely geometry; for an array of geometries, ``(2, M)`` pairs (geometry index,
+        building index), as ``shapely.STRtree.query``."""
+        return self._tree.query(geometry, predicate="intersects")
+
     def building_at(self, x_m: float, y_m: float, z_m: float = 0.0) -> int | None:
         """Index of the building whose prism contains (x, y, z), or None."""
         idx = self._tree.query(shapely.Point(x_m, y_m), predicate="intersects")

@@ -270,7 +270,7 @@ class RoofSites:
         if pts:
             a = np.array(pts)
             x, y = fr.to_local(a[:, 0], a[:, 1])
-            _, bi = self.city._tree.query(shapely.points(x, y), predicate="intersects")
+            _, bi = self.city.intersecting(shapely.points(x, y))
             out.update(int(b) for b in bi)
         return out
 
