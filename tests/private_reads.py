@@ -48,6 +48,12 @@ def _is_private(name: str) -> bool:
     return name.startswith("_") and not (name.startswith("__") and name.endswith("__"))
 
 
+def _is_setattr(func: ast.expr) -> bool:
+    """``setattr(...)`` or ``object.__setattr__(...)``: the attribute is named by a string."""
+    return ((isinstance(func, ast.Name) and func.id == "setattr")
+            or (isinstance(func, ast.Attribute) and func.attr == "__setattr__"))
+
+
 def owned_names(tree: ast.Module) -> set[str]:
     """The private names a module defines (see the module docstring)."""
     owned: set[str] = set()
@@ -59,10 +65,7 @@ def owned_names(tree: ast.Module) -> set[str]:
         elif isinstance(node, ast.Attribute) and isinstance(node.ctx, ast.Store):
             if isinstance(node.value, ast.Name) and node.value.id in ("self", "cls"):
                 owned.add(node.attr)
-        elif (isinstance(node, ast.Call) and isinstance(node.func, ast.Attribute)
-              and node.func.attr in ("__setattr__", "setattr") or
-              isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-              and node.func.id == "setattr"):
+        elif isinstance(node, ast.Call) and _is_setattr(node.func):
             for arg in node.args[1:2]:
                 if isinstance(arg, ast.Constant) and isinstance(arg.value, str):
                     owned.add(arg.value)

@@ -255,9 +255,8 @@ class CMAExecutive:
         self._failed_at: dict[int, float] = {}
         self._done = False
         self._eod_kernels = kernel_paths.get(False)
-        reset = getattr(self.policy, "reset", None)
-        if callable(reset):  # a policy that keeps state per flight (pomcp) starts afresh
-            reset()
+        if self.policy is not None:  # a policy that keeps state per flight (pomcp) starts afresh
+            self.policy.reset()
 
     # ---- the hook ----
     def __call__(self, sim: Simulator, t_s: float) -> None:
@@ -268,7 +267,7 @@ class CMAExecutive:
         if self.policy is None:
             return  # an external decision: the caller calls act() before the next chunk
         extra = {}
-        if getattr(self.policy, "uses_random_stream", False) and self.policy_rng is not None:
+        if self.policy.uses_random_stream and self.policy_rng is not None:
             extra["uniforms"] = self.policy_rng.random(1)
         a = int(np.asarray(self.policy.actions(np.array([p.state]), self.belief[None, :],
                                                np.array([p.observation]),

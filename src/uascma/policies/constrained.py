@@ -127,6 +127,7 @@ class ConstrainedMDPPolicy:
     uses_belief: bool = False
     #: the simulator passes ``uniforms`` (one per run) when a policy asks for them
     uses_random_stream: bool = True
+    uses_run_ids: bool = False
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -143,11 +144,22 @@ class ConstrainedMDPPolicy:
         """Whether the policy picks one action in every state."""
         return bool(np.all(self.probabilities.max(axis=1) == 1.0))
 
-    def actions(self, states, beliefs, observations, map_states=None, uniforms=None):
-        """Action indices ``(N,)``; ``uniforms`` ``(N,)`` in [0, 1) drive the random choices."""
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; ``uniforms`` ``(N,)`` in [0, 1) drive the random choices
+        (see :class:`uascma.protocols.BatchPolicy`)."""
         states = np.asarray(states)
         u = self._rng.random(len(states)) if uniforms is None else np.asarray(uniforms)
         return (self._cumulative[states] <= u[:, None]).sum(axis=1).astype(np.int64)
+
+    def action(self, belief_or_state) -> int:
+        """The action at the true state index ``belief_or_state`` (one draw of the policy's own
+        generator)."""
+        return int(self.actions(np.array([int(belief_or_state)]), None, None)[0])
+
+    def reset(self) -> None:
+        """Nothing to forget: the fallback generator runs on across flights (a caller that
+        wants each flight's choices on its own stream passes ``uniforms``)."""
 
 
 def make_constrained_policy(config: ModelConfig, *, battery: str, max_failure: float,

@@ -119,10 +119,20 @@ class POMCPPolicy:
         self._runs[key] = _Run(particles)
         return particles
 
-    def actions(self, states, beliefs, observations, map_states=None, uniforms=None,
+    def action(self, belief_or_state) -> int:
+        """One search from the belief ``belief_or_state`` ``(S,)``, as the first decision of a
+        run (seeded from the policy's generator; the runs' particle sets are left alone)."""
+        belief = np.asarray(belief_or_state, dtype=float)
+        seed = stream_seed(self.planner.settings.seed, int(self._rng.random() * 2.0**53))
+        root = (self.planner.initial_particles(belief, stream_seed(seed, 2))
+                if self.planner.settings.belief == "particle" else belief)
+        return int(self.planner.search(root, seed).action)
+
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
                 run_ids=None):
-        """Action indices ``(N,)``; see :class:`uascma.policies.Policy`. ``uniforms`` ``(N,)``
-        seed each run's search; ``run_ids`` ``(N,)`` tell the runs apart (particle belief)."""
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`. ``uniforms``
+        ``(N,)`` seed each run's search; ``run_ids`` ``(N,)`` tell the runs apart (particle
+        belief)."""
         beliefs = np.asarray(beliefs, dtype=float)
         n = beliefs.shape[0]
         u = self._rng.random(n) if uniforms is None else np.asarray(uniforms, dtype=float)

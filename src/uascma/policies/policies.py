@@ -1,9 +1,14 @@
-"""The policy classes; see the package docstring for the definitions."""
+"""The policy classes; see the package docstring for the definitions.
+
+Every policy is a :class:`uascma.protocols.BatchPolicy` (``actions`` for a batch of runs, what
+the simulators call) and so a :class:`uascma.protocols.Policy` (``action`` for one decision);
+those whose every action is a table lookup are also :class:`uascma.protocols.TabularPolicy`
+(``policy_table``), which the transition-matrix simulator's compiled run loop evaluates.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Protocol
 
 import numpy as np
 
@@ -11,67 +16,96 @@ from uascma.model.pomdp import OBSERVATION_NAMES
 from uascma.model.states import ACTION_INDEX, FEATURES, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.mdpsolvers import MDPPolicy
 from uascma.pomdp.policy import AlphaVectorPolicy
+from uascma.protocols import BatchPolicy, PolicyTable
+
+#: what the simulators call: one action index per run (the one source is
+#: :class:`uascma.protocols.BatchPolicy`)
+Policy = BatchPolicy
+
+_NOOP = ACTION_INDEX["NoOp"]
 
 
-class Policy(Protocol):
-    """What the simulators call: one action index per run."""
+class _Stateless:
+    """What a policy that draws nothing and keeps nothing between decisions has in common."""
 
-    name: str
-    #: whether the policy reads the belief (the simulator may skip belief updates otherwise)
-    uses_belief: bool
+    uses_random_stream = False
+    uses_run_ids = False
 
-    def actions(self, states: np.ndarray, beliefs: np.ndarray,
-                observations: np.ndarray | None, map_states: np.ndarray | None = None
-                ) -> np.ndarray:
-        """Action indices ``(N,)`` for ``N`` runs.
-
-        ``map_states`` (optional) is ``argmax(beliefs, axis=1)`` when the caller already has it.
-        """
-        ...
+    def reset(self) -> None:
+        """Nothing to forget (see :meth:`uascma.protocols.BatchPolicy.reset`)."""
 
 
 @dataclass(frozen=True, eq=False)
-class TrueMDPPolicy:
-    """The MDP policy on the true state."""
+class TrueMDPPolicy(_Stateless):
+    """The MDP policy on the true state (``action(state)``: a state index)."""
 
     mdp_policy: MDPPolicy
     name: str = "true-mdp"
     uses_belief: bool = False
 
-    def actions(self, states, beliefs, observations, map_states=None):
-        """Action indices ``(N,)``; see :class:`Policy`."""
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`."""
         return self.mdp_policy.actions[np.asarray(states)]
+
+    def action(self, belief_or_state) -> int:
+        """The action at the true state index ``belief_or_state``."""
+        return self.mdp_policy.action(int(belief_or_state))
+
+    def policy_table(self) -> PolicyTable:
+        """``actions[s]`` at the true state."""
+        return PolicyTable("state", np.asarray(self.mdp_policy.actions, dtype=np.int64))
 
 
 @dataclass(frozen=True, eq=False)
-class MAPMDPPolicy:
-    """The MDP policy on the belief's most probable state (ties: lowest state index)."""
+class MAPMDPPolicy(_Stateless):
+    """The MDP policy on the belief's most probable state (ties: lowest state index;
+    ``action(belief)``: a belief ``(S,)``)."""
 
     mdp_policy: MDPPolicy
     name: str = "map-mdp"
     uses_belief: bool = True
 
-    def actions(self, states, beliefs, observations, map_states=None):
-        """Action indices ``(N,)``; see :class:`Policy`."""
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`."""
         if map_states is None:
             map_states = np.argmax(beliefs, axis=1)
         return self.mdp_policy.actions[map_states]
 
+    def action(self, belief_or_state) -> int:
+        """The action at the most probable state of the belief ``belief_or_state``."""
+        return self.mdp_policy.action(int(np.argmax(belief_or_state)))
+
+    def policy_table(self) -> PolicyTable:
+        """``actions[argmax b]``."""
+        return PolicyTable("map_state", np.asarray(self.mdp_policy.actions, dtype=np.int64))
+
 
 @dataclass(frozen=True, eq=False)
-class NoOpPolicy:
-    """NoOp at every step, whatever happens (the paper's Baseline NoOp)."""
+class NoOpPolicy(_Stateless):
+    """NoOp at every step, whatever happens (the paper's Baseline NoOp; ``action`` reads
+    nothing)."""
 
     name: str = "noop"
     uses_belief: bool = False
 
-    def actions(self, states, beliefs, observations, map_states=None):
-        """Action indices ``(N,)``; see :class:`Policy`."""
-        return np.full(len(states), ACTION_INDEX["NoOp"], dtype=np.int64)
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`."""
+        return np.full(len(states), _NOOP, dtype=np.int64)
+
+    def action(self, belief_or_state=None) -> int:
+        """NoOp."""
+        return _NOOP
+
+    def policy_table(self) -> PolicyTable:
+        """NoOp in every state."""
+        return PolicyTable("state", np.full(len(STATE_NAMES), _NOOP, dtype=np.int64))
 
 
 @dataclass(frozen=True, eq=False)
-class AlphaVectorBeliefPolicy:
+class AlphaVectorBeliefPolicy(_Stateless):
     """An alpha-vector policy (SARSOP's lower bound, QMDP) evaluated on the belief.
 
     The best vector is chosen among those whose action is available in every state the belief
@@ -91,8 +125,14 @@ class AlphaVectorBeliefPolicy:
     name: str = "pomdp"
     uses_belief: bool = True
 
-    def actions(self, states, beliefs, observations, map_states=None):
-        """Action indices ``(N,)``; see :class:`Policy`."""
+    def action(self, belief_or_state) -> int:
+        """The action at the belief ``belief_or_state`` ``(S,)`` (with the mask)."""
+        belief = np.asarray(belief_or_state, dtype=float)[None, :]
+        return int(self.actions(np.zeros(1, dtype=np.int64), belief, None)[0])
+
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`."""
         beliefs = np.asarray(beliefs)
         # beliefs are concentrated: restrict the products to the states the batch supports
         support = np.flatnonzero(beliefs.any(axis=0))
@@ -104,7 +144,7 @@ class AlphaVectorBeliefPolicy:
             chosen = self.alpha.alpha_actions[np.argmax(scores, axis=1)]
             # every vector blocked (a budgeted solve without a vector for any action available
             # here): fly NoOp, available in every flight status, as the executive would
-            return np.where(np.isneginf(scores).all(axis=1), ACTION_INDEX["NoOp"], chosen)
+            return np.where(np.isneginf(scores).all(axis=1), _NOOP, chosen)
         return self.alpha.alpha_actions[np.argmax(scores, axis=1)]
 
 
@@ -120,8 +160,9 @@ def observation_to_state_table(battery: str) -> np.ndarray:
 
 
 @dataclass(frozen=True, eq=False)
-class ObsMDPPolicy:
-    """The MDP policy on the state rebuilt from the last observation (paper's Obs MDP).
+class ObsMDPPolicy(_Stateless):
+    """The MDP policy on the state rebuilt from the last observation (paper's Obs MDP;
+    ``action(observation)``: the last observation index, ``None`` at the first decision).
 
     Attributes:
         mdp_policy: the solved MDP.
@@ -146,8 +187,23 @@ class ObsMDPPolicy:
         """The state indices the policy acts on for these observation indices."""
         return self._table[np.asarray(observations)]  # type: ignore[attr-defined]
 
-    def actions(self, states, beliefs, observations, map_states=None):
-        """Action indices ``(N,)``; see :class:`Policy`."""
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`."""
         if observations is None:
             return np.full(len(states), self.mdp_policy.actions[self._first])  # type: ignore
         return self.mdp_policy.actions[self.reconstructed_states(observations)]
+
+    def action(self, belief_or_state) -> int:
+        """The action after the observation index ``belief_or_state`` (``None``: the first
+        decision's, at the initial belief's most probable state)."""
+        if belief_or_state is None:
+            return self.mdp_policy.action(self._first)  # type: ignore[attr-defined]
+        return self.mdp_policy.action(int(self._table[int(belief_or_state)]))  # type: ignore
+
+    def policy_table(self) -> PolicyTable:
+        """``actions[observation_states[o]]``, and the first decision's action."""
+        actions = np.asarray(self.mdp_policy.actions, dtype=np.int64)
+        return PolicyTable("observation", actions,
+                           np.asarray(self._table, dtype=np.int64),  # type: ignore[attr-defined]
+                           int(actions[self._first]))  # type: ignore[attr-defined]

@@ -316,6 +316,12 @@ class POMCPPlanner:
 
     # ---- the search ----
 
+    def action(self, belief: np.ndarray | ParticleBelief) -> int:
+        """The action of one search from ``belief`` (a probability vector ``(S,)`` or a
+        :class:`ParticleBelief`) seeded by ``settings.seed``: the planner as a
+        :class:`uascma.protocols.Policy` (the same belief gives the same action)."""
+        return self.search(belief, self.settings.seed).action
+
     def root_mask(self, states: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         """Actions available in every state of ``states``; if none is, the actions of the most
         weighted state (the first one without weights)."""
@@ -559,6 +565,44 @@ class POMCPAgent:
         return np.asarray(self.belief)
 
 
+@dataclass(frozen=True)
+class PlannerInfo:
+    """What :meth:`POMCPSolver.solve_info` reports: an online planner computes nothing ahead of
+    its decisions, so the time to build it and its settings."""
+
+    time_s: float
+    settings: dict
+
+    def as_dict(self) -> dict:
+        """JSON-ready."""
+        return {"time_s": float(self.time_s), "solver": "pomcp", **self.settings}
+
+
+@dataclass(frozen=True)
+class POMCPSolver:
+    """POMCP as a :class:`uascma.protocols.Solver`: ``solve(pomdp)`` is the online
+    :class:`POMCPPlanner`, which searches at each decision (its ``action(belief)``).
+
+    Attributes:
+        settings: budget, exploration, rollouts, belief.
+        rollout_actions: ``(S,)`` the rollouts' action per state (``None``: see
+            :class:`POMCPPlanner`).
+    """
+
+    settings: POMCPSettings = field(default_factory=POMCPSettings)
+    rollout_actions: np.ndarray | None = None
+
+    def solve(self, pomdp: TabularPOMDP) -> POMCPPlanner:
+        """The planner of ``pomdp``."""
+        return POMCPPlanner(pomdp, self.settings, self.rollout_actions)
+
+    def solve_info(self, pomdp: TabularPOMDP) -> tuple[POMCPPlanner, PlannerInfo]:
+        """The planner and the time it took to build it."""
+        start = time.perf_counter()
+        planner = self.solve(pomdp)
+        return planner, PlannerInfo(time.perf_counter() - start, self.settings.as_dict())
+
+
 def with_budget(settings: POMCPSettings, simulations: int | None = None,
                 seconds: float | None = None) -> POMCPSettings:
     """``settings`` with another budget."""
@@ -572,7 +616,9 @@ __all__ = [
     "POMCPAgent",
     "POMCPPlanner",
     "POMCPSettings",
+    "POMCPSolver",
     "ParticleBelief",
+    "PlannerInfo",
     "SearchResult",
     "check_budget",
     "stream_seed",

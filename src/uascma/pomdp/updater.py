@@ -183,7 +183,7 @@ def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, p
 # calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
 # (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
 # writes every file anew, which invalidates them all
-_update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
+update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
 def _update_rows_python(belief, rows, actions, observations, indptr, indices, data, obs_prob,
@@ -196,7 +196,7 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
         pred = np.zeros(n_s)
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
-            p_max[i], argmax[i], fallback[i], _, _ = _update_row(
+            p_max[i], argmax[i], fallback[i], _, _ = update_row(
                 belief, rows[i], actions[i], observations[i], indptr, indices, data, obs_prob,
                 keep, pred, touched, 0, n_s - 1)
 
@@ -243,6 +243,22 @@ class CompiledUpdater:
                       else np.asarray(self.flying, dtype=np.float64))
         self._obs = np.ascontiguousarray(self.observations * self._keep[None, :, None],
                                          dtype=np.float64)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                     np.ndarray]:
+        """``(indptr, indices, data, observations, keep)``: the arrays the compiled row update
+        (:func:`update_row`) reads, for a compiled loop that updates beliefs itself (the
+        transition-matrix simulator's run loop). ``T[a]`` stacked as CSR rows ``a * S + s``,
+        ``O`` times the ``flying`` mask, and the mask (ones without one)."""
+        return self._indptr, self._indices, self._data, self._obs, self._keep
+
+    def update(self, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
+        """The posterior belief ``(S,)`` after ``action`` and ``observation`` (a new array; the
+        one-belief form of :meth:`update_rows`)."""
+        out = np.array(belief, dtype=np.float64, ndmin=2)
+        self.update_rows(out, np.zeros(1, dtype=np.int64), np.array([action]),
+                         np.array([observation]))
+        return out[0]
 
     def update_rows(self, belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
                     observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -23,12 +23,14 @@ Definitions used for every run record (and, later, by the high-fidelity simulato
 Randomness: every draw is a uniform ``u(run, t, k)`` computed by a counter-based hash
 (SplitMix64) of a key derived from the master seed (``numpy.random.SeedSequence``), the run's
 global index, the decision and the purpose; a run's trajectory therefore does not depend on the
-batch size, on which other runs share its batch or on the number of workers. A randomised policy
-(one with ``uses_random_stream = True``, such as ``constrained-mdp``) is passed its own uniform
-``u(run, t, policy)`` per run and decision as ``actions(..., uniforms=u)``, so its choices are
-reproducible in the same way; a policy that plans per run (``uses_run_ids = True``: ``pomcp``) is
-called for the runs still flying only, with their uniforms and their global indices as
-``run_ids``.
+batch size, on which other runs share its batch or on the number of workers. The policy is
+called through :class:`uascma.protocols.BatchPolicy` with the runs' global indices as
+``run_ids``; a policy that keeps state per run (``uses_run_ids``: ``pomcp``) is called for the
+runs still flying only, any other for every row of the batch. A randomised policy
+(``uses_random_stream``, such as ``constrained-mdp``) is also passed its own uniform
+``u(run, t, policy)`` per run and decision as ``uniforms``, so its choices are reproducible in
+the same way. A :class:`uascma.protocols.TabularPolicy` (every action a table lookup:
+``true-mdp``, ``map-mdp``, ``obs-mdp``, ``noop``) runs in a compiled loop instead.
 
 ``simulate(..., record_transitions=True)`` also returns every abstract transition ``(run, s, a,
 s')`` the runs went through (``RunRecords.transitions``), the counts a calibration reads.
@@ -44,15 +46,10 @@ from numba import prange as _prange
 
 from uascma.jitcache import announce_compilation
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
-from uascma.policies.policies import (
-    MAPMDPPolicy,
-    NoOpPolicy,
-    ObsMDPPolicy,
-    Policy,
-    TrueMDPPolicy,
-)
 from uascma.pomdp.tabular import TabularPOMDP
-from uascma.pomdp.updater import CompiledUpdater, _update_row
+from uascma.pomdp.updater import CompiledUpdater, update_row
+from uascma.protocols import BatchPolicy as Policy
+from uascma.protocols import TabularPolicy
 
 C, T, FL, E = (STATE_INDEX[n] for n in END_STATES)
 NOOP = ACTION_INDEX["NoOp"]
@@ -140,7 +137,7 @@ _sample_compiled = _jit(_sample_rows)
 # --- the compiled run loop: every run from start to end in one kernel -------------------------
 # The same draws and the same arithmetic as the array path (_simulate_arrays), run by run: the
 # counter-based uniforms make a run's draws independent of the others, the inverse-CDF sample
-# and the belief update (uascma.pomdp.updater._update_row) are the very same code, so the
+# and the belief update (uascma.pomdp.updater.update_row) are the very same code, so the
 # results are equal bit for bit (tests/test_tmat.py compares the two paths).
 
 
@@ -213,7 +210,7 @@ def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_ind
                     s2 = _draw(t_index, t_cum, a * n_s + s, _uniform_one(key, run, t, _TRANSITION))
                     o2 = _draw(o_index, o_cum, a * n_s + s2,
                                _uniform_one(key, run, t, _OBSERVATION))
-                    p_max, ms, fell_back, lo, hi = _update_row(
+                    p_max, ms, fell_back, lo, hi = update_row(
                         belief, 0, a, o2, indptr, indices, data, obs_prob, keep, pred, touched,
                         lo, hi)
                     if fell_back:
@@ -245,20 +242,22 @@ _run_loop_parallel = _jit(_run_loop, parallel=True)
 PARALLEL_RUNS = 16_384
 
 
+#: the run loop's code of what a policy table reads (uascma.protocols.PolicyTable.reads)
+_SOURCES = {"state": _TRUE, "map_state": _MAP, "observation": _OBS}
+
+
 def _policy_table(policy: Policy, n_states: int):
-    """``(source, table, obs_table, first)`` of a policy the run loop can evaluate, else None."""
-    kind = type(policy)
-    none = np.zeros(1, dtype=np.int64)
-    if kind is TrueMDPPolicy or kind is MAPMDPPolicy:
-        source = _TRUE if kind is TrueMDPPolicy else _MAP
-        return source, np.asarray(policy.mdp_policy.actions, dtype=np.int64), none, 0
-    if kind is NoOpPolicy:
-        return _TRUE, np.full(n_states, NOOP, dtype=np.int64), none, 0
-    if kind is ObsMDPPolicy:
-        table = np.asarray(policy.mdp_policy.actions, dtype=np.int64)
-        obs = np.asarray(policy._table, dtype=np.int64)  # type: ignore[attr-defined]
-        return _OBS, table, obs, int(table[policy._first])  # type: ignore[attr-defined]
-    return None
+    """``(source, table, obs_table, first)`` of a policy the run loop can evaluate (a
+    :class:`uascma.protocols.TabularPolicy` whose table fits the model), else None."""
+    if not isinstance(policy, TabularPolicy):
+        return None
+    table = policy.policy_table()
+    actions = np.ascontiguousarray(table.actions, dtype=np.int64)
+    if actions.shape != (n_states,):
+        return None
+    obs = (np.zeros(1, dtype=np.int64) if table.observation_states is None
+           else np.ascontiguousarray(table.observation_states, dtype=np.int64))
+    return _SOURCES[table.reads], actions, obs, int(table.first_action)
 
 
 @dataclass
@@ -394,8 +393,8 @@ class TransitionMatrixSimulator:
         rows = (self._start, self._t_rows, self._o_rows)  # type: ignore[attr-defined]
         kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.uint64(key),
                rows[0].index, rows[0].cum, rows[1].index, rows[1].cum, rows[2].index,
-               rows[2].cum, updater._indptr, updater._indices, updater._data, updater._obs,
-               updater._keep, np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
+               rows[2].cum, *updater.kernel_arrays(),
+               np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
                np.ascontiguousarray(pomdp.rewards, dtype=np.float64),
                np.ascontiguousarray(pomdp.available, dtype=np.bool_), source, actions,
                obs_table, first, np.isin(np.arange(pomdp.n_states), _ENDS), _NOMINAL, NOOP, C,
@@ -416,7 +415,7 @@ class TransitionMatrixSimulator:
         updater = CompiledUpdater(self._t, self._o, _FLYING,  # type: ignore[attr-defined]
                                   use_numba=self.use_numba)
         out = _Outputs(n)
-        random_policy = bool(getattr(policy, "uses_random_stream", False))
+        random_policy = bool(policy.uses_random_stream)
         recorded: list[np.ndarray] = []
 
         # working arrays of the runs still in the batch (compacted as runs end)
@@ -443,18 +442,16 @@ class TransitionMatrixSimulator:
                                       map_state, alive))
             last = None if t == 0 else observation
             live = np.flatnonzero(alive)
-            if getattr(policy, "uses_run_ids", False):  # a per-run planner: live runs only
-                a = np.zeros(len(alive), dtype=np.int64)
-                a[live] = np.asarray(policy.actions(  # type: ignore[call-arg]
-                    state[live], belief[live], None if last is None else last[live],
-                    map_state[live], uniforms=uniforms(key, run_ids[pos[live]], t, _POLICY),
-                    run_ids=run_ids[pos[live]]), dtype=np.int64)
-            elif random_policy:
-                a = np.asarray(policy.actions(  # type: ignore[call-arg]
-                    state, belief, last, map_state,
-                    uniforms=uniforms(key, run_ids[pos], t, _POLICY)), dtype=np.int64)
-            else:
-                a = np.asarray(policy.actions(state, belief, last, map_state), dtype=np.int64)
+            # a policy that keeps state per run sees the runs still flying only; any other
+            # sees every row of the batch (the actions of ended runs are not used)
+            rows = live if policy.uses_run_ids and len(live) < len(alive) else slice(None)
+            runs_here = run_ids[pos[rows]]
+            a = np.zeros(len(alive), dtype=np.int64)
+            a[rows] = np.asarray(policy.actions(
+                state[rows], belief[rows], None if last is None else last[rows],
+                map_state[rows], run_ids=runs_here,
+                uniforms=uniforms(key, runs_here, t, _POLICY) if random_policy else None),
+                dtype=np.int64)
             s, a_live = state[live], a[live]
             if not available[s, a_live].all():
                 bad = np.flatnonzero(~available[s, a_live])[0]
