@@ -39,7 +39,7 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 #: of the page and the reproduction's steps.
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
-                                 "schema.py", "validate.py", "report/compare.py",
+                                 "protocols.py", "schema.py", "validate.py", "report/compare.py",
                                  "reproduce/pipeline.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
@@ -163,7 +163,7 @@ def run_inputs(configs: Sequence[str | Path] = PUBLISHED_CONFIGS,
       cma, campaign, claims): every ``.py`` file under it (``__pycache__`` and ``.pyc`` are not
       read);
     - ``code:<module>`` for each of :data:`CODE_MODULES` (``__init__.py``, aot, configio,
-      envvars, io, jitcache, metrics, names, numerics, schema, validate,
+      envvars, io, jitcache, metrics, names, numerics, protocols, schema, validate,
       ``report/compare.py``, ``reproduce/pipeline.py``);
     - ``observation-model``: ``model/observations.py`` and any learned model (``.npz``) a spec
       names;
