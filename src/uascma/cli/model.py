@@ -16,6 +16,7 @@ from uascma.cli.common import (
     refuse_options,
 )
 from uascma.names import DEFAULT_SARSOP_PRECISION
+from uascma.pomdp.registry import MDP_SOLVERS, POMDP_SOLVERS, taking
 from uascma.validate import (
     arg_float,
     out_file,
@@ -73,19 +74,16 @@ def add_model(sub: argparse._SubParsersAction) -> None:
     info.set_defaults(handler=_cmd_model_info)
 
 
-MDP_SOLVERS = ("vi", "pi", "lp")
-
-
-def _mdp_solver(name: str):
-    from uascma.pomdp.mdpsolvers import LinearProgram, PolicyIteration, ValueIteration
-
-    return {"vi": ValueIteration(), "pi": PolicyIteration(), "lp": LinearProgram()}[name]
+def _solver_help(entries: dict) -> str:
+    """``name: summary`` of each solver, for an option's help."""
+    return "; ".join(f"{name}: {e.summary}" for name, e in entries.items())
 
 
 def _cmd_solve_mdp(args: argparse.Namespace) -> int:
     from uascma.io import atomic_write_json
     from uascma.model.mdp import load_cma_mdp
     from uascma.pomdp.mdpsolvers import explain_state
+    from uascma.protocols import solve_info
     from uascma.report.mdp import policy_document, policy_table
 
     mdp = load_cma_mdp(args.config)
@@ -96,7 +94,7 @@ def _cmd_solve_mdp(args: argparse.Namespace) -> int:
             CMAState.parse(args.explain)
         except ValueError as exc:
             raise CLIError(f"--explain: {exc}") from None
-    policy, info = _mdp_solver(args.algorithm).solve_info(mdp)
+    policy, info = solve_info(MDP_SOLVERS[args.algorithm].make(), mdp)
     result = policy_document(mdp, policy, info)
     if args.explain is not None:
         rows = explain_state(policy, mdp.available, args.explain)
@@ -126,9 +124,8 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     ssub = solve.add_subparsers(dest="solve_command", required=True, metavar="MODEL")
     mdp = ssub.add_parser("mdp", help="optimal MDP policy (value iteration by default)")
     add_config_arg(mdp)
-    mdp.add_argument("--algorithm", choices=MDP_SOLVERS, default="vi",
-                     help="vi: value iteration, pi: policy iteration, lp: linear program (HiGHS) "
-                          "(default %(default)s)")
+    mdp.add_argument("--algorithm", choices=tuple(MDP_SOLVERS), default=next(iter(MDP_SOLVERS)),
+                     help=f"{_solver_help(MDP_SOLVERS)} (default %(default)s)")
     mdp.add_argument("--json", action="store_true", help="print the policy as JSON")
     mdp.add_argument("--out", metavar="FILE", type=out_file, help="also write the JSON to FILE")
     mdp.add_argument("--explain", metavar="STATE",
@@ -143,9 +140,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     pomdp.add_argument("--observation-model", metavar="F.npz", type=Path, default=None,
                        help="the CMA POMDP with this learned observation model (uascma "
                             "calibrate --observations) instead of the paper's at --p-obs")
-    pomdp.add_argument("--solver", choices=POMDP_SOLVERS, default="sarsop",
-                       help="sarsop (point-based, bounds), qmdp or fib (fast upper bounds) "
-                            "(default %(default)s)")
+    pomdp.add_argument("--solver", choices=tuple(POMDP_SOLVERS),
+                       default=next(iter(POMDP_SOLVERS)),
+                       help=f"{_solver_help(POMDP_SOLVERS)} (default %(default)s)")
     pomdp.add_argument("--precision", metavar="E", type=arg_float(),
                        default=DEFAULT_SARSOP_PRECISION, help="SARSOP: stop when upper - lower "
                        f"<= E at b0 (default {DEFAULT_SARSOP_PRECISION:g})")
@@ -158,9 +155,6 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
                        help="write the policy: .npz (uascma) or .policy/.xml (APPL)")
     pomdp.set_defaults(handler=_cmd_solve_pomdp)
     return ssub
-
-
-POMDP_SOLVERS = ("sarsop", "qmdp", "fib")
 
 
 def _pomdp_from_args(args: argparse.Namespace):
@@ -186,10 +180,12 @@ def _pomdp_from_args(args: argparse.Namespace):
     return cma_pomdp_from_args(args)
 
 
+#: the options of ``solve pomdp`` that set a solver's settings (uascma.pomdp.registry.SETTINGS)
+_SETTING_OPTIONS = {"--precision": "precision", "--timeout": "timeout", "--quiet": "verbose"}
+
+
 def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
-    from uascma.pomdp.fib import FIBSolver
-    from uascma.pomdp.qmdp import QMDPSolver
-    from uascma.pomdp.sarsop import SARSOPSolver
+    from uascma.protocols import solve_info
 
     if args.out is not None and args.out.suffix.lower() not in (".npz", ".policy", ".xml"):
         raise CLIError(f"--out {args.out}: use a .npz, .policy or .xml file name")
@@ -197,16 +193,14 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
         raise CLIError(f"--precision {args.precision}: must be > 0")
     if args.timeout is not None and not args.timeout > 0:
         raise CLIError(f"--timeout {args.timeout}: must be > 0 seconds")
-    if args.solver != "sarsop":
-        refuse_options(args, ("--precision", "--timeout", "--quiet"),
-                       f"only --solver sarsop takes it, not {args.solver}")
+    entry = POMDP_SOLVERS[args.solver]
+    for flag, setting in _SETTING_OPTIONS.items():
+        if setting not in entry.settings:
+            takers = " or ".join(taking(POMDP_SOLVERS, setting))
+            refuse_options(args, (flag,), f"only --solver {takers} takes it, not {args.solver}")
     pomdp = _pomdp_from_args(args)
-    if args.solver == "sarsop":
-        solver = SARSOPSolver(precision=args.precision, timeout=args.timeout,
-                              verbose=not args.quiet)
-    else:
-        solver = QMDPSolver() if args.solver == "qmdp" else FIBSolver()
-    policy, info = solver.solve_info(pomdp)
+    solver = entry.make(precision=args.precision, timeout=args.timeout, verbose=not args.quiet)
+    policy, info = solve_info(solver, pomdp)
     result = info.as_dict()
     if args.json:
         print_json(result)
