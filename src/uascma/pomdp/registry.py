@@ -90,7 +90,7 @@ MDP_SOLVERS = _entries(
 
 #: the POMDP solvers, by name (the first is the default)
 POMDP_SOLVERS = _entries(
-    SolverEntry("sarsop", "point-based, lower and upper bounds", ("precision", "timeout", "verbose"), _sarsop),
+    SolverEntry("sarsop", "point-based, lower and upper bounds", SETTINGS, _sarsop),
     SolverEntry("qmdp", "a fast upper bound", (), _qmdp),
     SolverEntry("fib", "a tighter fast upper bound", (), _fib),
 )
