@@ -97,7 +97,7 @@ def module_private_reads(path: Path, root: Path) -> list[PrivateRead]:
             continue
         found.append(PrivateRead(path.relative_to(root).as_posix(), node.lineno,
                                  ast.unparse(node)))
-    return found
+    return sorted(found)
 
 
 def private_reads(package: Path) -> list[PrivateRead]:
