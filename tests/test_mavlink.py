@@ -130,12 +130,20 @@ def feed(tel: Telemetry, data: bytes, now: float = 0.0) -> list:
 class Always:
     """A scripted policy: the same action every second."""
 
+    uses_belief = uses_random_stream = uses_run_ids = False
+
     def __init__(self, action: str) -> None:
         self.a = ACTION_INDEX[action]
         self.name = f"always-{action}"
 
     def actions(self, states, beliefs, observations, map_states, **_):
         return np.full(len(states), self.a)
+
+    def action(self, belief_or_state=None) -> int:
+        return self.a
+
+    def reset(self) -> None:
+        pass
 
 
 @pytest.fixture(scope="module")

@@ -102,15 +102,23 @@ class _Scripted:
 
     name = "scripted"
     uses_belief = False
+    uses_random_stream = False
+    uses_run_ids = False
 
     def __init__(self, script: dict[float, str], default: str = "NoOp"):
         self.script = script
         self.default = default
         self.t = 0
 
-    def actions(self, states, beliefs, observations, map_states=None):
+    def actions(self, states, beliefs, observations, map_states=None, **_):
         self.t += 1
         return np.array([ACTION_INDEX[self.script.get(self.t, self.default)]])
+
+    def action(self, belief_or_state=None) -> int:
+        return int(self.actions(None, None, None)[0])
+
+    def reset(self) -> None:
+        pass
 
 
 def test_landpract_then_unavailable_choices_are_masked(model, cma_cache):
