@@ -14,6 +14,20 @@ from __future__ import annotations
 POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop",
                                  "constrained-mdp", "pomcp")
 
+#: The solver settings each policy is made with (the groups of
+#: :class:`uascma.policies.PolicySettings`): ``sarsop`` (``sarsop_*``: solved by SARSOP, slowly,
+#: and cached; a campaign solves it once before its runs) and ``pomcp`` (``pomcp_*``: an online
+#: planner, searching at every decision). A command refuses the options of a group for a policy
+#: that does not take it; a policy not named here takes none.
+POLICY_SETTINGS: dict[str, tuple[str, ...]] = {"pomdp": ("sarsop",), "pomcp": ("pomcp",)}
+
+
+def policies_taking(group: str, policies: tuple[str, ...] | list[str] = POLICY_NAMES
+                    ) -> tuple[str, ...]:
+    """The policies of ``policies`` made with the settings ``group`` (:data:`POLICY_SETTINGS`)."""
+    return tuple(p for p in policies if group in POLICY_SETTINGS.get(p, ()))
+
+
 #: Policies whose chain is finite and so can be verified exactly (:mod:`uascma.analysis.verify`).
 VERIFIABLE_POLICIES: tuple[str, ...] = ("true-mdp", "noop", "constrained-mdp", "obs-mdp")
 

@@ -41,7 +41,12 @@ from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
 from uascma.model.pomdp import build_cma_pomdp
-from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
+from uascma.names import (
+    DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_NO_WORKER_TIMEOUT_S,
+    POLICY_SETTINGS,
+    policies_taking,
+)
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
 from uascma.tmat.simulator import TransitionMatrixSimulator
@@ -217,16 +222,18 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
     if spec.simulator == "hifi":
         log(f"LandPract database (cached in {_landpract_cache()})")
         _hifi_setup(spec).prepare(_landpract_cache())
-    if "pomdp" not in spec.policies:
+    solved = policies_taking("sarsop", spec.policies)
+    if not solved:
         return
     config = load_model_config(spec.model_config)
     cells = [(b, p) for b in spec.batteries for p in spec.p_obs]
     for i, (battery, p) in enumerate(cells, 1):
         log(f"POMDP policy {i}/{len(cells)}: SARSOP at P_o {p:g}, battery {battery} (solved "
             f"once, cached in {folder / 'policies'})")
-        make_policy("pomdp", p_obs=p, battery=battery, config=config,
-                    settings=_policy_settings(spec, folder),
-                    observation_model=_observation_model(spec))
+        for name in solved:
+            make_policy(name, p_obs=p, battery=battery, config=config,
+                        settings=_policy_settings(spec, folder),
+                        observation_model=_observation_model(spec))
 
 
 def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = False
@@ -450,12 +457,12 @@ def estimated_seconds(spec: CampaignSpec) -> float:
             seconds += runs * HIFI_FLIGHT_S
         else:
             seconds += runs * spec.steps / TMAT_RUN_STEPS_PER_S
-        if policy == "pomcp":
+        if "pomcp" in POLICY_SETTINGS.get(policy, ()):  # an online planner: per decision
             per = (spec.pomcp.seconds if spec.pomcp is not None and spec.pomcp.seconds
                    else POMCP_DECISION_S)
             seconds += runs * spec.steps * per
-    if "pomdp" in spec.policies:
-        seconds += cells * (spec.sarsop_timeout_s or 60.0)
+        if "sarsop" in POLICY_SETTINGS.get(policy, ()):  # a SARSOP solve per cell
+            seconds += cells * (spec.sarsop_timeout_s or 60.0)
     return seconds
 
 

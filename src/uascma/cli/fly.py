@@ -93,9 +93,11 @@ def cmd_fly(args: argparse.Namespace) -> int:
 def _cmd_fly(args: argparse.Namespace) -> int:
     from uascma.cli.common import POMCP_FLAGS, refuse_options
     from uascma.hifi import compiled_flight
+    from uascma.names import policies_taking
 
-    if args.policy != "pomcp":
-        refuse_options(args, POMCP_FLAGS, "only --policy pomcp plans online"
+    if args.policy not in policies_taking("pomcp"):
+        refuse_options(args, POMCP_FLAGS, f"only --policy {' or '.join(policies_taking('pomcp'))}"
+                       " plans online"
                        + ("" if args.policy is None else f", not {args.policy}"))
     if args.policy is None:
         refuse_options(args, ("--observation-model",), "the policy is made for it: give "

@@ -20,6 +20,7 @@ from uascma.cli.common import (
     refuse_options,
 )
 from uascma.errors import UascmaError
+from uascma.names import policies_taking
 from uascma.validate import (
     arg_float,
     arg_float_list,
@@ -41,12 +42,13 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
                                 allow_unknown=True)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
-    if args.policy != "pomcp":
-        refuse_options(args, POMCP_FLAGS, f"only --policy pomcp plans online, not "
-                                          f"{args.policy}")
-    if args.policy != "pomdp":
-        refuse_options(args, (*SARSOP_FLAGS, "--no-cache"),
-                       f"only --policy pomdp is solved by SARSOP, not {args.policy}")
+    if args.policy not in policies_taking("pomcp"):
+        refuse_options(args, POMCP_FLAGS, f"only --policy {' or '.join(policies_taking('pomcp'))}"
+                                          f" plans online, not {args.policy}")
+    if args.policy not in policies_taking("sarsop"):
+        refuse_options(args, (*SARSOP_FLAGS, "--no-cache"), f"only --policy "
+                       f"{' or '.join(policies_taking('sarsop'))} is solved by SARSOP, not "
+                       f"{args.policy}")
     config = load_model_config(args.config)
     settings = policy_settings(args, None if args.no_cache else default_cache_dir(),
                                 verbose=not args.json)
@@ -96,9 +98,9 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
                     validate_cell_arguments(policy, p, battery, args.runs, args.steps)
     except UascmaError as exc:
         raise CLIError(str(exc)) from None
-    if "pomcp" not in policies:
+    if not policies_taking("pomcp", policies):
         refuse_options(args, POMCP_FLAGS, "the sweep has no pomcp policy (see --policies)")
-    if "pomdp" not in policies:
+    if not policies_taking("sarsop", policies):
         refuse_options(args, SARSOP_FLAGS, "the sweep has no pomdp policy (see --policies)")
     config = load_model_config(args.config)
     policy_settings(args, None, verbose=False)  # the --sarsop-* and --pomcp-* checks
