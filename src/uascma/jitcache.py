@@ -29,6 +29,8 @@ from __future__ import annotations
 
 import sys
 import time
+import types
+from collections.abc import Callable
 
 from uascma import envvars
 
@@ -164,3 +166,22 @@ def numba_ready() -> None:
 
     event.register("numba:compile", _FirstCompile())
     _state["listening"] = True
+
+
+def cache_twin(fn: Callable, suffix: str) -> Callable:
+    """A copy of ``fn`` named ``<name><suffix>``: the same code, globals, defaults and closure.
+
+    numba's disk cache keys a compiled function by its module, qualified name, source line and
+    argument types, not by the compile options: two dispatchers of one function, one compiled
+    with ``parallel=True`` and one without, would share their cache entries, and whichever was
+    written first would serve both (a serial kernel that runs OpenMP threads after all, which
+    makes a later ``fork()`` abort). Compiling the twin for the second gives it entries of its
+    own.
+    """
+    twin = types.FunctionType(fn.__code__, fn.__globals__, fn.__name__ + suffix,
+                              fn.__defaults__, fn.__closure__)
+    twin.__qualname__ = fn.__qualname__ + suffix
+    twin.__module__ = fn.__module__
+    twin.__doc__ = fn.__doc__
+    twin.__kwdefaults__ = fn.__kwdefaults__
+    return twin

@@ -31,6 +31,7 @@ import numba as _numba
 import numpy as np
 from numba import prange as _prange  # behaves as range when not compiled
 
+from uascma.jitcache import cache_twin
 from uascma.pomdp.tabular import TabularPOMDP
 
 
@@ -204,7 +205,8 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
 # rows are independent: for large batches the compiled kernel spreads them over the cores;
 # small batches run serially, where a parallel region per step costs more than it saves
 # (and stalls whenever another process holds a core)
-_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(_update_rows_python)
+_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(
+    cache_twin(_update_rows_python, "_parallel"))  # a cache entry of its own
 _update_rows_serial = _numba.njit(cache=True, nogil=True)(_update_rows_python)
 
 #: batches of at least this many rows use the parallel kernel

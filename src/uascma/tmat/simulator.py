@@ -44,7 +44,7 @@ import numba as _numba
 import numpy as np
 from numba import prange as _prange
 
-from uascma.jitcache import announce_compilation
+from uascma.jitcache import announce_compilation, cache_twin
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.pomdp.updater import CompiledUpdater, update_row
@@ -234,7 +234,7 @@ def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_ind
 
 
 _run_loop_serial = _jit(_run_loop)
-_run_loop_parallel = _jit(_run_loop, parallel=True)
+_run_loop_parallel = _jit(cache_twin(_run_loop, "_parallel"), parallel=True)  # own cache
 
 #: batches of at least this many runs use the parallel run loop (as the belief kernel's rows:
 #: numba's GNU OpenMP threads make a later fork() abort, and campaigns fork their workers, so
