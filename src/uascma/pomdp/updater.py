@@ -31,6 +31,7 @@ import numba as _numba
 import numpy as np
 from numba import prange as _prange  # behaves as range when not compiled
 
+from uascma.jitcache import cache_twin
 from uascma.pomdp.tabular import TabularPOMDP
 
 
@@ -183,7 +184,7 @@ def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, p
 # calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
 # (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
 # writes every file anew, which invalidates them all
-_update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
+update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
 def _update_rows_python(belief, rows, actions, observations, indptr, indices, data, obs_prob,
@@ -196,7 +197,7 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
         pred = np.zeros(n_s)
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
-            p_max[i], argmax[i], fallback[i], _, _ = _update_row(
+            p_max[i], argmax[i], fallback[i], _, _ = update_row(
                 belief, rows[i], actions[i], observations[i], indptr, indices, data, obs_prob,
                 keep, pred, touched, 0, n_s - 1)
 
@@ -204,7 +205,8 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
 # rows are independent: for large batches the compiled kernel spreads them over the cores;
 # small batches run serially, where a parallel region per step costs more than it saves
 # (and stalls whenever another process holds a core)
-_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(_update_rows_python)
+_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(
+    cache_twin(_update_rows_python, "_parallel"))  # a cache entry of its own
 _update_rows_serial = _numba.njit(cache=True, nogil=True)(_update_rows_python)
 
 #: batches of at least this many rows use the parallel kernel
@@ -243,6 +245,22 @@ class CompiledUpdater:
                       else np.asarray(self.flying, dtype=np.float64))
         self._obs = np.ascontiguousarray(self.observations * self._keep[None, :, None],
                                          dtype=np.float64)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                     np.ndarray]:
+        """``(indptr, indices, data, observations, keep)``: the arrays the compiled row update
+        (:func:`update_row`) reads, for a compiled loop that updates beliefs itself (the
+        transition-matrix simulator's run loop). ``T[a]`` stacked as CSR rows ``a * S + s``,
+        ``O`` times the ``flying`` mask, and the mask (ones without one)."""
+        return self._indptr, self._indices, self._data, self._obs, self._keep
+
+    def update(self, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
+        """The posterior belief ``(S,)`` after ``action`` and ``observation`` (a new array; the
+        one-belief form of :meth:`update_rows`)."""
+        out = np.array(belief, dtype=np.float64, ndmin=2)
+        self.update_rows(out, np.zeros(1, dtype=np.int64), np.array([action]),
+                         np.array([observation]))
+        return out[0]
 
     def update_rows(self, belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
                     observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
