@@ -107,37 +107,55 @@ _SCALARS = ("float64", "int64")
 _RETURNS = ("none", *_SCALARS)
 
 
-def parse_signature(sig: str) -> tuple[str, list[tuple[str, int]]]:
+def parse_signature(sig: str) -> tuple[str, list[tuple[str, Any]]]:
     """``"int64(float64[::1], float64, int64[:, ::1])"`` -> ``("int64", [("float64", 1),
     ("float64", 0), ("int64", 2)])``: the return type and each argument's dtype and dimensions
     (0 for a scalar). Arrays are C-ordered (``[:, ::1]``); scalars and dtypes are float64 or
-    int64; the return type is one of them or ``none``."""
+    int64; the return type is one of them or ``none``.
+
+    An argument may also be a *record*, a ``typing.NamedTuple`` of such scalars and arrays
+    named by its module and class: ``"none(pkg.mod.State(float64[::1], int64))"`` -> ``("none",
+    [("pkg.mod.State", [("float64", 1), ("int64", 0)])])``. A kernel reads its fields by name;
+    numba passes it as the fields' values (:func:`numba_signature`)."""
     sig = sig.replace(" ", "")
     head, _, rest = sig.partition("(")
     if head not in _RETURNS or not rest.endswith(")"):
         raise ValueError(f"signature {sig!r}: expected RETURN(ARG, ...), RETURN one of "
                          f"{', '.join(_RETURNS)}")
-    body = rest[:-1]
-    args: list[tuple[str, int]] = []
-    for tok in _split_args(body):
-        dtype, _, dims = tok.partition("[")
-        if dtype not in _SCALARS:
-            raise ValueError(f"signature {sig!r}: argument type {tok!r} is not float64 or int64")
-        if not dims:
-            args.append((dtype, 0))
+    args: list[tuple[str, Any]] = []
+    for tok in _split_args(rest[:-1]):
+        name, paren, fields = tok.partition("(")
+        if not paren:
+            args.append(_parse_value(sig, tok))
             continue
-        parts = dims.rstrip("]").split(",")
-        if parts[-1] != "::1" or any(p != ":" for p in parts[:-1]):
-            raise ValueError(f"signature {sig!r}: array {tok!r} is not C-ordered ([:, ::1])")
-        args.append((dtype, len(parts)))
+        parts = name.split(".")
+        if len(parts) < 2 or not all(p.isidentifier() for p in parts) \
+                or not fields.endswith(")"):
+            raise ValueError(f"signature {sig!r}: record {tok!r} is not MODULE.CLASS(ARG, ...)")
+        values = [_parse_value(sig, f) for f in _split_args(fields[:-1])]
+        if not values:
+            raise ValueError(f"signature {sig!r}: record {tok!r} has no fields")
+        args.append((name, values))
     return head, args
+
+
+def _parse_value(sig: str, tok: str) -> tuple[str, int]:
+    dtype, _, dims = tok.partition("[")
+    if dtype not in _SCALARS:
+        raise ValueError(f"signature {sig!r}: argument type {tok!r} is not float64 or int64")
+    if not dims:
+        return dtype, 0
+    parts = dims.rstrip("]").split(",")
+    if parts[-1] != "::1" or any(p != ":" for p in parts[:-1]):
+        raise ValueError(f"signature {sig!r}: array {tok!r} is not C-ordered ([:, ::1])")
+    return dtype, len(parts)
 
 
 def _split_args(body: str) -> list[str]:
     out, depth, cur = [], 0, ""
     for ch in body:
-        depth += ch == "["
-        depth -= ch == "]"
+        depth += ch in "[("
+        depth -= ch in "])"
         if ch == "," and depth == 0:
             out.append(cur)
             cur = ""
@@ -148,6 +166,43 @@ def _split_args(body: str) -> list[str]:
     return out
 
 
+def record_class(qualname: str) -> type:
+    """The ``typing.NamedTuple`` class a signature's record names (``"pkg.mod.Class"``)."""
+    module, _, name = qualname.rpartition(".")
+    cls = getattr(importlib.import_module(module), name)
+    if not (isinstance(cls, type) and issubclass(cls, tuple) and hasattr(cls, "_fields")):
+        raise TypeError(f"{qualname} is not a NamedTuple class")
+    return cls
+
+
+def _value_text(dtype: str, ndim: int) -> str:
+    return dtype if ndim == 0 else f"{dtype}[{', '.join([':'] * (ndim - 1) + ['::1'])}]"
+
+
+def numba_signature(sig: str):
+    """``sig`` as numba's ``Signature`` (numba is imported): a record is the named tuple type
+    numba gives an instance of its class (``NamedTuple`` or, fields all of one type,
+    ``NamedUniTuple``), as ``numba.typeof`` does."""
+    from numba.core import sigutils, types, typing
+
+    def value(dtype: str, ndim: int):
+        return sigutils.normalize_signature(f"none({_value_text(dtype, ndim)})")[0][0]
+
+    ret, args = parse_signature(sig)
+    out = []
+    for name, spec in args:
+        if isinstance(spec, int):
+            out.append(value(name, spec))
+        else:
+            cls = record_class(name)
+            if len(cls._fields) != len(spec):
+                raise ValueError(f"signature {sig!r}: {name} has {len(cls._fields)} fields, "
+                                 f"not {len(spec)}")
+            out.append(types.BaseTuple.from_types([value(*f) for f in spec], cls))
+    rtype = types.none if ret == "none" else getattr(types, ret)
+    return typing.signature(rtype, *out)
+
+
 #: ``ndarray.flags.num`` bits an entry's array needs: C-contiguous, aligned, writeable
 _FLAGS = 0x1 | 0x100 | 0x400
 
@@ -155,26 +210,34 @@ _FLAGS = 0x1 | 0x100 | 0x400
 def _accepts(sig: str) -> Callable[..., bool]:
     """A function of the arguments of a call: whether numba would type them exactly as ``sig``
     (scalars: Python's or NumPy's float64/int64, not bool; arrays: exactly ``ndarray``, the
-    dtype, the dimensions, C-ordered, aligned, writeable). Generated as one expression, since
-    it runs at every call of an entry (a flight's fault layer has 77 arguments): half the time
-    of a loop over one check per argument."""
+    dtype, the dimensions, C-ordered, aligned, writeable; a record: exactly its class, and each
+    field so). Generated as one expression, since it runs at every call of an entry: half the
+    time of a loop over one check per argument."""
     import numpy as np
 
     args = parse_signature(sig)[1]
     names = [f"a{i}" for i in range(len(args))]
-    terms = []
-    for a, (dtype, ndim) in zip(names, args, strict=True):
-        if ndim == 0:
-            py = "float" if dtype == "float64" else "int"
-            terms.append(f"(type({a}) is {py} or type({a}) is np_{dtype})")
-        else:
-            terms.append(f"(type({a}) is ndarray and {a}.dtype is dt_{dtype} and {a}.ndim == "
-                         f"{ndim} and {a}.flags.num & FLAGS == FLAGS)")
-    source = (f"def accepts({', '.join(names)}):\n"
-              f"    return {' and '.join(terms) or 'True'}\n")
     namespace: dict[str, Any] = {
         "ndarray": np.ndarray, "FLAGS": _FLAGS, "np_float64": np.float64, "np_int64": np.int64,
         "dt_float64": np.dtype(np.float64), "dt_int64": np.dtype(np.int64)}
+
+    def term(a: str, dtype: str, ndim: int) -> str:
+        if ndim == 0:
+            py = "float" if dtype == "float64" else "int"
+            return f"(type({a}) is {py} or type({a}) is np_{dtype})"
+        return (f"(type({a}) is ndarray and {a}.dtype is dt_{dtype} and {a}.ndim == {ndim} "
+                f"and {a}.flags.num & FLAGS == FLAGS)")
+
+    terms = []
+    for i, (a, (name, spec)) in enumerate(zip(names, args, strict=True)):
+        if isinstance(spec, int):
+            terms.append(term(a, name, spec))
+            continue
+        namespace[f"R{i}"] = record_class(name)
+        terms.append(f"type({a}) is R{i}")
+        terms.extend(term(f"{a}[{k}]", *f) for k, f in enumerate(spec))
+    source = (f"def accepts({', '.join(names)}):\n"
+              f"    return {' and '.join(terms) or 'True'}\n")
     exec(compile(source, f"<uascma.aot accepts {sig}>", "exec"), namespace)
     return namespace["accepts"]
 
@@ -556,7 +619,7 @@ def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
     cc.output_dir = str(out)
     cc.target_cpu = binding.get_host_cpu_name()  # as the JIT compiles (the key has the CPU)
     for (module, fn), sig in spec.ENTRIES.items():
-        cc.export(mangle(module, fn), sig)(_kernel(module, fn).py_func)
+        cc.export(mangle(module, fn), numba_signature(sig))(_kernel(module, fn).py_func)
     cc.compile()
     return [".".join(k) for k in warm if _args(spec.WARM[k]) not in
             _kernel(*k).dispatcher().overloads]
@@ -571,9 +634,7 @@ def _kernel(module: str, name: str) -> Kernel:
 
 
 def _args(sig: str) -> tuple:
-    from numba.core import sigutils
-
-    return tuple(sigutils.normalize_signature(sig)[0])
+    return tuple(numba_signature(sig).args)
 
 
 def _warm(spec: ModuleType, key: tuple[str, str]) -> None:

@@ -256,7 +256,7 @@ class Equivalence(_Result):
 
 
 def _tost(test: str, d: float, se: float, margin: float, alpha: float, power_target: float,
-          se0: float, var_run: float, n: int, df: float | None = None, min_runs: int = 1,
+          se0: float, var_run: float, n: int, *, df: float | None = None, min_runs: int = 1,
           clip: float = math.inf, score: tuple[float, float] | None = None) -> Equivalence:
     """The TOST of ``d`` with standard error ``se`` (t with ``df`` degrees of freedom, else
     normal). ``se0``: the standard error at this size if the true difference is 0, for the power

@@ -110,7 +110,7 @@ class CMAHighFidelityEnv(gym.Env):
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["ansi"]}
 
     def __init__(self, p_obs: float = 0.8, battery: str | None = "G",
-                 battery_fade: str | None = None, random_faults: bool | None = None,
+                 battery_fade: str | None = None, *, random_faults: bool | None = None,
                  spall_time_s: float | None = None, spall_rotor: int | None = None,
                  wind_speed_m_s: float | None = None, max_steps: int = 600,
                  observe_state: bool = False, dict_observation: bool = False,

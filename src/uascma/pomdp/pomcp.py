@@ -361,20 +361,22 @@ class POMCPPlanner:
         path_r = np.zeros(self.max_depth + 1)
         done, chunk = 0, first
         simulate = self._f["simulate"]
-        t_ptr, t_idx, t_cum = self.t_rows
-        o_ptr, o_idx, o_cum = self.o_rows
+        t_rows, o_rows = _kernel.Rows(*self.t_rows), _kernel.Rows(*self.o_rows)
+        search = _kernel.Search(
+            rewards=self.rewards, available=self.available, terminal=self.terminal,
+            rollout_actions=self.rollout_actions, random_rollout=s.rollout == "random",
+            discount=self.discount, max_depth=self.max_depth, exploration=self.exploration,
+            q_prior=self.q_prior, prior_visits=s.prior_visits)
+        path = _kernel.Path(h=path_h, a=path_a, r=path_r)
         while True:
             if budget is not None:
                 chunk = min(chunk, budget - done)
             tree.grow(chunk)
             with np.errstate(over="ignore"):
-                simulate(chunk, states, cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                         self.rewards, self.available, self.terminal, self.rollout_actions,
-                         s.rollout == "random", self.discount, self.max_depth,
-                         self.exploration, self.q_prior, s.prior_visits, tree.h_visits,
-                         tree.h_mask, tree.q_visits,
-                         tree.q_value, tree.child, tree.counters, rng, tree.rec[0],
-                         tree.rec[1], tree.rec[2], path_h, path_a, path_r)
+                simulate(chunk, states, cum, t_rows, o_rows, search, _kernel.Tree(
+                    h_visits=tree.h_visits, h_mask=tree.h_mask, q_visits=tree.q_visits,
+                    q_value=tree.q_value, child=tree.child, counters=tree.counters,
+                    rec_a=tree.rec[0], rec_o=tree.rec[1], rec_s=tree.rec[2]), rng, path)
             done += chunk
             if budget is not None and done >= budget:
                 break
@@ -466,16 +468,14 @@ class ParticleBelief:
         from_tree = have
         rng = np.array([seed & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64)
         f = planner._f
-        t_ptr, t_idx, t_cum = planner.t_rows
-        o_ptr, o_idx, o_cum = planner.o_rows
+        t_rows, o_rows = _kernel.Rows(*planner.t_rows), _kernel.Rows(*planner.o_rows)
         prev = np.asarray(self.particles, dtype=np.int64)
         importance = ignored = False
         with np.errstate(over="ignore"):
             if have < n:
                 have = int(f["propagate"](prev, int(action), int(observation),
                                           (n - have) * planner.settings.reinvigoration_draws,
-                                          keep_mask, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                                          rng, out, have, n))
+                                          keep_mask, t_rows, o_rows, rng, out, have, n))
             rejection = have - from_tree
             if have == 0:  # one exact Bayes step from the particles' empirical distribution
                 predicted = planner.predict_distribution(prev, action) * keep_mask

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 import types
+from typing import NamedTuple
 
 import numba as _numba
 import numpy as np
@@ -30,6 +31,59 @@ _MIX1 = np.uint64(0xBF58476D1CE4E5B9)
 _MIX2 = np.uint64(0x94D049BB133111EB)
 _S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
 _TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+
+
+# ---- the kernels' records (numba passes each as its fields; every kernel unpacks them
+# first, so its loop is the code it was with one argument each) ----
+
+
+class Rows(NamedTuple):
+    """Distribution rows as CSR with cumulative probabilities (the module docstring)."""
+
+    ptr: np.ndarray
+    idx: np.ndarray
+    cum: np.ndarray
+
+
+class Search(NamedTuple):
+    """The model and the settings of a search: rewards ``(S, A)``, available actions, terminal
+    states, the rollout policy (``rollout_actions[s]``, or uniform when ``random_rollout``),
+    the discount, the depth, the UCB constant and the prior (``q_prior[s, a]`` counted as
+    ``prior_visits`` tries)."""
+
+    rewards: np.ndarray
+    available: np.ndarray
+    terminal: np.ndarray
+    rollout_actions: np.ndarray
+    random_rollout: bool
+    discount: float
+    max_depth: int
+    exploration: float
+    q_prior: np.ndarray
+    prior_visits: int
+
+
+class Tree(NamedTuple):
+    """The tree's arrays (the module docstring), its ``counters`` ``[n_nodes, n_records]`` and
+    the records of every simulation's first step ``(a, o, s')``."""
+
+    h_visits: np.ndarray
+    h_mask: np.ndarray
+    q_visits: np.ndarray
+    q_value: np.ndarray
+    child: np.ndarray
+    counters: np.ndarray
+    rec_a: np.ndarray
+    rec_o: np.ndarray
+    rec_s: np.ndarray
+
+
+class Path(NamedTuple):
+    """Scratch of one simulation's path (``max_depth + 1`` each): nodes, actions, rewards."""
+
+    h: np.ndarray
+    a: np.ndarray
+    r: np.ndarray
 
 
 def next_uniform(rng):
@@ -93,10 +147,14 @@ def _random_action(available, s, rng):
     return 0
 
 
-def rollout(s, depth, max_depth, discount, rewards, available, terminal, rollout_actions,
-            random_rollout, t_ptr, t_idx, t_cum, rng):
+def rollout(s, depth, search, t_rows, rng):
     """Discounted return of the default policy from ``s`` at ``depth`` until ``max_depth`` or a
-    terminal state: ``rollout_actions[s]`` (the MDP policy), or a uniform available action."""
+    terminal state: ``rollout_actions[s]`` (the MDP policy), or a uniform available action
+    (``search`` a :class:`Search`, ``t_rows`` the transitions' :class:`Rows`)."""
+    max_depth, discount, rewards, available, terminal = (
+        search.max_depth, search.discount, search.rewards, search.available, search.terminal)
+    rollout_actions, random_rollout = search.rollout_actions, search.random_rollout
+    t_ptr, t_idx, t_cum = t_rows
     n_s = rewards.shape[0]
     g = 0.0
     w = 1.0
@@ -109,10 +167,7 @@ def rollout(s, depth, max_depth, discount, rewards, available, terminal, rollout
     return g
 
 
-def simulate(n_sims, root_states, root_cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-             rewards, available, terminal, rollout_actions, random_rollout, discount,
-             max_depth, exploration, q_prior, prior_visits, h_visits, h_mask, q_visits,
-             q_value, child, counters, rng, rec_a, rec_o, rec_s, path_h, path_a, path_r):
+def simulate(n_sims, root_states, root_cum, t_rows, o_rows, search, tree, rng, path):
     """Run ``n_sims`` POMCP simulations from the root (Silver and Veness 2010, Algorithm 1).
 
     Each simulation draws a root state from ``root_states`` with cumulative weights
@@ -124,7 +179,17 @@ def simulate(n_sims, root_states, root_cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o
     ``[n_nodes, n_records]``; the caller leaves room for ``n_sims`` more
     nodes and records. Every simulation's first step ``(a, o, s')`` is recorded (``rec_*``):
     the particles of the root's children, from which the real belief update draws.
+
+    Records: ``t_rows``, ``o_rows`` the transitions' and the observations' :class:`Rows`,
+    ``search`` a :class:`Search`, ``tree`` a :class:`Tree`, ``path`` a :class:`Path`.
     """
+    t_ptr, t_idx, t_cum = t_rows
+    o_ptr, o_idx, o_cum = o_rows
+    rewards, available, terminal = search.rewards, search.available, search.terminal
+    discount, max_depth, exploration = search.discount, search.max_depth, search.exploration
+    q_prior, prior_visits = search.q_prior, search.prior_visits
+    h_visits, h_mask, q_visits, q_value, child, counters, rec_a, rec_o, rec_s = tree
+    path_h, path_a, path_r = path
     n_s = rewards.shape[0]
     for _ in range(n_sims):
         s = root_states[sample_row_dense(root_cum, next_uniform(rng))]
@@ -167,8 +232,7 @@ def simulate(n_sims, root_states, root_cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o
                         q_value[c, b] = q_prior[s2, b]
                         q_visits[c, b] = prior_visits
                         h_visits[c] += prior_visits
-                leaf = rollout(s2, depth, max_depth, discount, rewards, available, terminal,
-                               rollout_actions, random_rollout, t_ptr, t_idx, t_cum, rng)
+                leaf = rollout(s2, depth, search, t_rows, rng)
                 break
             h = c
             s = s2
@@ -190,12 +254,15 @@ def sample_row_dense(cum, u):
     return k
 
 
-def propagate(prev, action, observation, n_draws, keep, t_ptr, t_idx, t_cum, o_ptr, o_idx,
-              o_cum, rng, out, n_have, n_target):
+def propagate(prev, action, observation, n_draws, keep, t_rows, o_rows, rng, out, n_have,
+              n_target):
     """Rejection reinvigoration: push particles drawn uniformly from ``prev`` through
     ``T[action]``, draw an observation from ``O[action]`` and keep the successor when it equals
     ``observation`` and ``keep[s']``; at most ``n_draws`` draws, until ``out`` holds
-    ``n_target`` particles. Returns the new count (starting from ``n_have``)."""
+    ``n_target`` particles. Returns the new count (starting from ``n_have``); ``t_rows``,
+    ``o_rows``: the transitions' and the observations' :class:`Rows`."""
+    t_ptr, t_idx, t_cum = t_rows
+    o_ptr, o_idx, o_cum = o_rows
     n_s = keep.shape[0]
     n_prev = prev.shape[0]
     for _ in range(n_draws):

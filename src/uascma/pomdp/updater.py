@@ -26,6 +26,7 @@ is the same as the one-at-a-time update (tested to 1e-12).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba as _numba
 import numpy as np
@@ -119,15 +120,30 @@ class DiscreteUpdater:
 
 
 
-def _update_row_python(belief, r, a, o, indptr, indices, data, obs_prob, keep, pred, touched,
-                       lo, hi):
-    """Update ``belief[r]`` in place after action ``a`` and observation ``o``; returns
+class BeliefModel(NamedTuple):
+    """The model of a compiled belief update, as one record (numba passes it as its fields):
+    the transition rows ``T[a, s, :]`` as CSR arrays (row ``a * S + s``), the observation
+    probabilities ``obs_prob[a, s', o]`` and the states ``keep`` (bool, S) an impossible
+    observation keeps."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    data: np.ndarray
+    obs_prob: np.ndarray
+    keep: np.ndarray
+
+
+def _update_row_python(belief, r, a, o, model, pred, touched, lo, hi):
+    """Update ``belief[r]`` in place after action ``a`` and observation ``o`` (``model`` a
+    :class:`BeliefModel`); returns
     ``(p_max, argmax, fell_back, lo, hi)``. The row's non-zero entries must lie in ``lo..hi``
     (``0, S - 1`` if unknown); the returned ``lo..hi`` bounds the updated row's (a belief
     tracked from update to update scans its few states, not all S). ``pred`` (S,) zeros and
     ``touched`` (S,) are scratch space (``pred`` is left all zeros again). One source for every
     compiled belief update: the batch kernel below and the transition-matrix simulator's run
     loop call it."""
+    indptr, indices, data, obs_prob, keep = (model.indptr, model.indices, model.data,
+                                             model.obs_prob, model.keep)
     n_s = belief.shape[1]
     n_touched = 0
     for s in range(lo, hi + 1):  # predict from the belief's non-zero entries, clearing them
@@ -197,8 +213,8 @@ def _update_rows_python(belief, rows, actions, observations, indptr, indices, da
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
             p_max[i], argmax[i], fallback[i], _, _ = _update_row(
-                belief, rows[i], actions[i], observations[i], indptr, indices, data, obs_prob,
-                keep, pred, touched, 0, n_s - 1)
+                belief, rows[i], actions[i], observations[i],
+                BeliefModel(indptr, indices, data, obs_prob, keep), pred, touched, 0, n_s - 1)
 
 
 # rows are independent: for large batches the compiled kernel spreads them over the cores;

@@ -40,6 +40,7 @@ s')`` the runs went through (``RunRecords.transitions``), the counts a calibrati
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numba as _numba
 import numpy as np
@@ -55,7 +56,7 @@ from uascma.policies.policies import (
     TrueMDPPolicy,
 )
 from uascma.pomdp.tabular import TabularPOMDP
-from uascma.pomdp.updater import CompiledUpdater, _update_row
+from uascma.pomdp.updater import BeliefModel, CompiledUpdater, _update_row
 from uascma.readings import outcomes
 
 C, T, FL, E = (STATE_INDEX[n] for n in END_STATES)
@@ -167,10 +168,64 @@ def _uniform_one(key, run, t, purpose):
     return np.float64(z >> np.uint64(11)) * _INV_2_53
 
 
-def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_index, o_cum,
-              indptr, indices, data, obs_prob, keep, b0, rewards, available, source, table,
-              obs_table, first, ends, nominal, noop, c_state, final, reward, p_minmax,
-              completed, n_steps, fallbacks, bad):
+class Draws(NamedTuple):
+    """The cumulative rows the run loop draws from (:class:`uascma.tmat` sampler rows): the
+    initial state, the transitions and the observations."""
+
+    start_index: np.ndarray
+    start_cum: np.ndarray
+    t_index: np.ndarray
+    t_cum: np.ndarray
+    o_index: np.ndarray
+    o_cum: np.ndarray
+
+
+class Chain(NamedTuple):
+    """What the run loop needs of the POMDP besides the belief model: the initial belief, the
+    rewards ``(S, A)``, the available actions, the end states and the nominal ones (bool, S),
+    the NoOp action and the completed state."""
+
+    b0: np.ndarray
+    rewards: np.ndarray
+    available: np.ndarray
+    ends: np.ndarray
+    nominal: np.ndarray
+    noop: int
+    c_state: int
+
+
+class PolicyTable(NamedTuple):
+    """A table-lookup policy (:func:`_policy_table`): the action is ``table[state]``,
+    ``table[MAP state]`` or ``table[obs_table[last observation]]`` (``first`` before any),
+    by ``source``."""
+
+    source: int
+    table: np.ndarray
+    obs_table: np.ndarray
+    first: int
+
+
+class RunOutputs(NamedTuple):
+    """The run loop's per-run outputs (arrays of length N), written in place."""
+
+    final: np.ndarray
+    reward: np.ndarray
+    p_minmax: np.ndarray
+    completed: np.ndarray
+    n_steps: np.ndarray
+    fallbacks: np.ndarray
+    bad: np.ndarray
+
+
+def _run_loop(run_ids, steps, key, draws, model, chain, policy, out):
+    """Runs ``run_ids`` for up to ``steps`` decisions each into ``out`` (records: ``draws`` a
+    :class:`Draws`, ``model`` a :class:`uascma.pomdp.updater.BeliefModel`, ``chain`` a
+    :class:`Chain`, ``policy`` a :class:`PolicyTable`, ``out`` a :class:`RunOutputs`); the
+    records are unpacked first, so the loop below is the code it was with one argument each."""
+    start_index, start_cum, t_index, t_cum, o_index, o_cum = draws
+    b0, rewards, available, ends, nominal, noop, c_state = chain
+    source, table, obs_table, first = policy
+    final, reward, p_minmax, completed, n_steps, fallbacks, bad = out
     n = run_ids.shape[0]
     n_s = b0.shape[0]
     b0_max = -1.0
@@ -218,8 +273,7 @@ def _run_loop(run_ids, steps, key, start_index, start_cum, t_index, t_cum, o_ind
                     o2 = _draw(o_index, o_cum, a * n_s + s2,
                                _uniform_one(key, run, t, _OBSERVATION))
                     p_max, ms, fell_back, lo, hi = _update_row(
-                        belief, 0, a, o2, indptr, indices, data, obs_prob, keep, pred, touched,
-                        lo, hi)
+                        belief, 0, a, o2, model, pred, touched, lo, hi)
                     if fell_back:
                         fallbacks[i] += 1
                     k = t + 1
@@ -405,13 +459,18 @@ class TransitionMatrixSimulator:
         kernel = _run_loop_parallel if n >= PARALLEL_RUNS else _run_loop_serial
         rows = (self._start, self._t_rows, self._o_rows)  # type: ignore[attr-defined]
         kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.uint64(key),
-               rows[0].index, rows[0].cum, rows[1].index, rows[1].cum, rows[2].index,
-               rows[2].cum, updater._indptr, updater._indices, updater._data, updater._obs,
-               updater._keep, np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
-               np.ascontiguousarray(pomdp.rewards, dtype=np.float64),
-               np.ascontiguousarray(pomdp.available, dtype=np.bool_), source, actions,
-               obs_table, first, np.isin(np.arange(pomdp.n_states), _ENDS), _NOMINAL, NOOP, C,
-               final, reward, p_minmax, completed, n_steps, fallbacks, bad)
+               Draws(start_index=rows[0].index, start_cum=rows[0].cum, t_index=rows[1].index,
+                     t_cum=rows[1].cum, o_index=rows[2].index, o_cum=rows[2].cum),
+               BeliefModel(indptr=updater._indptr, indices=updater._indices,
+                           data=updater._data, obs_prob=updater._obs, keep=updater._keep),
+               Chain(b0=np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
+                     rewards=np.ascontiguousarray(pomdp.rewards, dtype=np.float64),
+                     available=np.ascontiguousarray(pomdp.available, dtype=np.bool_),
+                     ends=np.isin(np.arange(pomdp.n_states), _ENDS), nominal=_NOMINAL,
+                     noop=NOOP, c_state=C),
+               PolicyTable(source=source, table=actions, obs_table=obs_table, first=first),
+               RunOutputs(final=final, reward=reward, p_minmax=p_minmax, completed=completed,
+                          n_steps=n_steps, fallbacks=fallbacks, bad=bad))
         if bad.any():  # the array path raises the error, naming the action and the state
             return self._simulate_arrays(policy, run_ids, steps, key)
         return RunRecords(run=run_ids, completed_original=completed,

@@ -26,6 +26,8 @@ Layout (``S`` states, ``A`` actions, ``O`` observations):
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numba
 import numpy as np
 
@@ -757,10 +759,23 @@ def corner_chunk(model, upper, cnt, par, scratch, lo, hi, out):
         out[s - lo] = best
 
 
+class Limits(NamedTuple):
+    """The limits of one :func:`run` call (its docstring): the trials' depth, the trials
+    without progress before a corner sweep (``-1``: never), the counters' ``BACKUPS`` and
+    ``TRIALS`` to stop at, and the free node and non-zero slots to keep."""
+
+    max_depth: int
+    stall_trials: int
+    backup_limit: int
+    trial_limit: int
+    headroom_nodes: int
+    headroom_nnz: int
+
+
 @_jit
-def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_trials,
-        backup_limit, trial_limit, headroom_nodes, headroom_nnz):
-    """Trials until the root gap reaches the precision or a limit; returns a ``STATUS_*``.
+def run(model, lower, upper, tree, cnt, par, scratch, path, limits):
+    """Trials until the root gap reaches the precision or a limit (``limits`` a
+    :class:`Limits`); returns a ``STATUS_*``.
 
     ``backup_limit`` and ``trial_limit`` are absolute values of the counters, checked between
     trials (a trial is never cut short, so the slices a caller asks for leave the result
@@ -768,6 +783,7 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, max_depth, stall_tri
     stops before a trial when fewer than ``headroom_*`` free slots remain (``STATUS_GROW``),
     and when the corners are due a sweep (``STATUS_CORNERS``, done by the caller).
     """
+    max_depth, stall_trials, backup_limit, trial_limit, headroom_nodes, headroom_nnz = limits
     n_lower, n_upper = tree[3], tree[4]
     alpha = lower[0]
     p_value, p_idx = upper[5], upper[3]

@@ -259,8 +259,10 @@ class CompiledSearch:
             nodes, entries = self._headroom()
             done_before, t0 = self.backups, time.perf_counter()
             status = k.run(self.model, self.lower, self.upper, self.tree, self.cnt, self.par,
-                           self.scratch, self.path, self.max_depth, self.stall_trials, limit,
-                           trial_limit, nodes, entries)
+                           self.scratch, self.path, k.Limits(
+                               max_depth=self.max_depth, stall_trials=self.stall_trials,
+                               backup_limit=limit, trial_limit=trial_limit,
+                               headroom_nodes=nodes, headroom_nnz=entries))
             spent = time.perf_counter() - t0
             if self.backups > done_before and spent > 0:
                 measured = (self.backups - done_before) / spent
