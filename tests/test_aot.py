@@ -266,3 +266,47 @@ def test_cli_default_and_the_folder(monkeypatch, tmp_path):
 def test_build_command_usage():
     done = subprocess.run([sys.executable, "-m", "uascma.aot"], capture_output=True, text=True)
     assert done.returncode == 2 and "usage" in done.stderr
+
+
+# ---- records ----
+
+
+def test_parse_signature_reads_a_record():
+    sig = "int64(float64, uascma.hifi.records.Ground(float64[:, ::1], float64, float64, " \
+          "float64))"
+    assert aot.parse_signature(sig) == ("int64", [
+        ("float64", 0),
+        ("uascma.hifi.records.Ground", [("float64", 2), ("float64", 0), ("float64", 0),
+                                        ("float64", 0)])])
+    for bad in ["none(Ground(float64))", "none(a.B())", "none(a.B(float32))",
+                "none(a.B(float64[:, :]))"]:
+        with pytest.raises(ValueError, match="signature"):
+            aot.parse_signature(bad)
+
+
+def test_guard_checks_a_records_class_and_each_field():
+    from uascma.hifi.records import Ground, Track
+
+    sig = "int64(uascma.hifi.records.Ground(float64[:, ::1], float64, float64, float64))"
+    calls = []
+    call = aot.guarded(lambda *a: calls.append("entry") or "entry", sig,
+                       lambda: (lambda *a: calls.append("jit") or "jit"))
+    heights = np.zeros((2, 3))
+    assert call(Ground(heights, 0.0, 1.0, 2.0)) == "entry"
+    for args in [(tuple(Ground(heights, 0.0, 1.0, 2.0)),),  # a plain tuple: another type
+                 (Ground(heights.T, 0.0, 1.0, 2.0),), (Ground(heights, 0, 1.0, 2.0),),
+                 (Track(heights, 0.0, 1.0),)]:
+        assert call(*args) == "jit", args
+    assert calls == ["entry", "jit", "jit", "jit", "jit"]
+
+
+def test_a_records_numba_type_is_numbas_own():
+    """The signature's type of a record is what numba's typeof gives an instance (so a call
+    with the record's exact types is the entry's signature)."""
+    import numba
+
+    from uascma.hifi.records import Ground
+
+    sig = "none(uascma.hifi.records.Ground(float64[:, ::1], float64, float64, float64))"
+    (want,) = aot.numba_signature(sig).args
+    assert numba.typeof(Ground(np.zeros((2, 2)), 0.0, 1.0, 2.0)) == want

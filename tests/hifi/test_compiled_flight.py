@@ -35,7 +35,10 @@ def test_the_tables_name_each_parameter_of_the_kernels(table):
         assert module in CF.MODULES
         want = list(inspect.signature(_kernel(module, name).py_func).parameters)
         assert [p for p, _ in params] == want, f"{module}.{name}"
-        aot.parse_signature(f"{ret}({', '.join(t for _, t in params)})")
+        aot.parse_signature(f"{ret}({', '.join(CF.type_text(t) for _, t in params)})")
+        for _, t in params:  # a record's fields, by name, in its class's order
+            if not isinstance(t, str):
+                assert [f for f, _ in t[1]] == list(aot.record_class(t[0])._fields), t[0]
 
 
 RECORD = """
@@ -73,8 +76,6 @@ print(json.dumps({k: sorted(v) for k, v in seen.items()}))
 def test_every_kernel_a_flight_calls_from_python_is_an_entry_with_its_types():
     """The command line's flights (faults, IMM, prognosis, a jam, fades, a parachute descent)
     flown with the JIT: each kernel called from Python is an entry, with those exact types."""
-    from numba.core import sigutils
-
     env = dict(os.environ, UASCMA_AOT="0")
     done = subprocess.run([sys.executable, "-c", RECORD], env=env, capture_output=True,
                           text=True, check=True)
@@ -82,7 +83,7 @@ def test_every_kernel_a_flight_calls_from_python_is_an_entry_with_its_types():
     entries = {f"{m}.{n}": sig for (m, n), sig in CF.ENTRIES.items()}
     assert set(seen) == set(entries)  # no entry that no flight calls, no call that is not one
     for key, calls in seen.items():
-        args, _ = sigutils.normalize_signature(entries[key])
+        args = aot.numba_signature(entries[key]).args
         assert calls == [[str(a) for a in args]], key
 
 

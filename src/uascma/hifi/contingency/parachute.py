@@ -28,6 +28,7 @@ import numpy as np
 
 from uascma.hifi.contingency import parachute_kernels as _kernels
 from uascma.hifi.contingency.config import ParachuteSettings, default_landing_config
+from uascma.hifi.records import Chute, Ground, Track
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.airframe import Airframe
 from uascma.hifi.vehicle.flight import HeightMap
@@ -93,12 +94,13 @@ def parachute_descent(position_m: np.ndarray, velocity_m_s: np.ndarray, airframe
     ts = np.empty(n_max + 2)
     ps = np.empty((n_max + 2, 3))
     vs = np.empty((n_max + 2, 3))
+    chute = Chute(c_body=c_body, k_chute=canopy_drag_kg_per_m(st, af.air_density_kg_m3),
+                  mass=af.mass_kg, g=af.gravity_m_s2, delay_s=st.deployment_delay_s)
+    ground = Ground(heights=np.ascontiguousarray(hm.heights_m, dtype=float), x0=float(hm.x0_m),
+                    y0=float(hm.y0_m), res=float(hm.res_m))
     n = kern.descend(np.asarray(position_m, dtype=float).reshape(3).copy(),
-                     np.asarray(velocity_m_s, dtype=float).reshape(3).copy(), wind, c_body,
-                     canopy_drag_kg_per_m(st, af.air_density_kg_m3), af.mass_kg,
-                     af.gravity_m_s2, st.deployment_delay_s, dt, n_max,
-                     np.ascontiguousarray(hm.heights_m, dtype=float), float(hm.x0_m),
-                     float(hm.y0_m), float(hm.res_m), ts, ps, vs)
+                     np.asarray(velocity_m_s, dtype=float).reshape(3).copy(), wind, chute, dt,
+                     n_max, ground, Track(ts=ts, ps=ps, vs=vs))
     if n < 0:
         raise RuntimeError(f"no touchdown within {max_time_s} s")
     return ParachuteDescent(ts[:n].copy(), ps[:n].copy(), vs[:n].copy(), ps[n - 1].copy(),

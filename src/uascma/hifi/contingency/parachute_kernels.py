@@ -48,16 +48,18 @@ def _accel(v, w, c, k: float, m: float, g: float, out) -> None:
 
 
 @_njit(cache=True, nogil=True)
-def descend(p0, v0, wind, c_body, k_chute: float, mass: float, g: float, delay_s: float,
-            dt: float, n_max: int, heights, x0: float, y0: float, res: float, ts, ps, vs) -> int:
-    """RK4 on (p, v) from ``p0``, ``v0`` (3,) until the height above the raster ``heights``
-    (``x0``, ``y0``, ``res``: :class:`uascma.hifi.vehicle.flight.HeightMap`) falls to zero,
-    the crossing interpolated within the last step; the canopy's drag ``k_chute`` on for the
-    steps that start at or after ``delay_s``. Writes times ``ts`` (n_max + 2,), positions and
-    velocities ``ps``, ``vs`` (n_max + 2, 3) and returns the number of rows written (the last
-    is the touchdown), or -1 if there is none within ``n_max`` steps. The start on or below
-    the ground is one row.
+def descend(p0, v0, wind, chute, dt: float, n_max: int, ground, track) -> int:
+    """RK4 on (p, v) from ``p0``, ``v0`` (3,) until the height above the raster of ``ground``
+    (a :class:`uascma.hifi.records.Ground`) falls to zero, the crossing interpolated within
+    the last step; ``chute`` (a :class:`uascma.hifi.records.Chute`) the body, its canopy's
+    drag on for the steps that start at or after its ``delay_s``. Writes the rows of ``track``
+    (a :class:`uascma.hifi.records.Track`: times (n_max + 2,), positions and velocities
+    (n_max + 2, 3)) and returns the number of rows written (the last is the touchdown), or -1
+    if there is none within ``n_max`` steps. The start on or below the ground is one row.
     """
+    c_body, k_chute, mass, g, delay_s = chute
+    heights, x0, y0, res = ground
+    ts, ps, vs = track
     p = p0.copy()
     v = v0.copy()
     ts[0] = 0.0

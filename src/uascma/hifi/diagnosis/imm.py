@@ -42,6 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from uascma.hifi.diagnosis import imm_kernels as IK
+from uascma.hifi.records import ImmFilter, ImmModel
 from uascma.hifi.vehicle import kernel_paths
 
 N_STATE = 12
@@ -270,12 +271,14 @@ class IMM:
         """
         mdl = self.model
         wind = np.zeros(3) if wind_mean_m_s is None else np.asarray(wind_mean_m_s, dtype=float)
-        return int(self._ik.imm_cycle(self.x, self.p, self.mu, self.pi, mdl.mask,
-                                      np.asarray(u_n, dtype=float), np.asarray(z, dtype=float),
-                                      self._z_last, self.dstate, wind, mdl.mass_kg, mdl.inv_j,
-                                      self._alloc, mdl.drag, mdl.g, mdl.dt, self._f, self._g,
-                                      self._c, self._r_diag, self._q_diag, MEAS_INDEX,
-                                      self.log_likelihood, self.params.confirm_steps))
+        filt = ImmFilter(x=self.x, p=self.p, mu=self.mu, pi=self.pi, mask=mdl.mask,
+                         z_last=self._z_last, dstate=self.dstate, ll=self.log_likelihood,
+                         confirm_steps=self.params.confirm_steps)
+        model = ImmModel(wind=wind, mass=mdl.mass_kg, inv_j=mdl.inv_j, alloc=self._alloc,
+                         drag=mdl.drag, grav=mdl.g, dt=mdl.dt, f=self._f, g=self._g, c=self._c,
+                         r_diag=self._r_diag, q_diag=self._q_diag, meas_index=MEAS_INDEX)
+        return int(self._ik.imm_cycle(filt, model, np.asarray(u_n, dtype=float),
+                                      np.asarray(z, dtype=float)))
 
 
 def measure(x: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:

@@ -41,15 +41,20 @@ def _wrap1(a: float) -> float:
 
 
 @_njit(cache=True, nogil=True, boundscheck=False)
-def imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out):
+def imm_step_kernel(filt, model, u, z):
     """Interaction, per-mode prediction and update, and the new mode probabilities: updates
-    ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) in place and writes the log-likelihoods
-    ``ll_out`` (M,).
+    ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) of ``filt`` (a
+    :class:`uascma.hifi.records.ImmFilter`) in place and writes its log-likelihoods ``ll``
+    (M,), with the model matrices ``f``, ``g``, ``c`` and the noise of ``model`` (a
+    :class:`uascma.hifi.records.ImmModel`).
 
     Every sum runs in a fixed order; the loops are nested so that the innermost one runs over
     independent entries (the CPU overlaps them), and the symmetric mixed covariance is formed
     on its upper triangle and mirrored (each entry the same sum as the full product).
     """
+    x, p, mu, pi, mask, ll_out = filt.x, filt.p, filt.mu, filt.pi, filt.mask, filt.ll
+    f, g, c, r_diag, q_diag, meas_index = (model.f, model.g, model.c, model.r_diag,
+                                           model.q_diag, model.meas_index)
     m = x.shape[0]
     ns = x.shape[1]
     nz = z.shape[0]
@@ -370,17 +375,22 @@ def quat_to_euler_kernel(q0: float, q1: float, q2: float, q3: float, out: np.nda
 
 
 @_njit(cache=True, nogil=True)
-def imm_cycle(x, p, mu, pi, mask, u, z, z_last, dstate, wind, mass, inv_j, alloc, drag, grav,
-              dt, f, g, c, r_diag, q_diag, meas_index, ll_out, confirm_steps) -> int:
+def imm_cycle(filt, model, u, z) -> int:
     """One IMM cycle (:meth:`uascma.hifi.diagnosis.imm.IMM.step`) on flat arrays, in place.
 
-    ``x`` (M, 12), ``p`` (M, 12, 12), ``mu`` (M,) the filter state; ``u`` (n, N) the rotor
-    thrusts over the step just ended, ``z`` (9) the measurement at its end; ``z_last`` (9) the
-    previous measurement (valid when ``dstate[DS_HAS_ZLAST]``), overwritten with ``z``;
-    ``dstate`` (DS_LEN, int64) the declaration rule's counters; ``wind`` (3) the forecast
-    wind the drag is evaluated against; ``f``, ``g``, ``c`` scratch for the model matrices.
-    Returns the MAP mode (0 nominal, k rotor k out).
+    ``filt`` (a :class:`uascma.hifi.records.ImmFilter`): ``x`` (M, 12), ``p`` (M, 12, 12),
+    ``mu`` (M,) the filter state; ``z_last`` (9) the previous measurement (valid when
+    ``dstate[DS_HAS_ZLAST]``), overwritten with ``z``; ``dstate`` (DS_LEN, int64) the
+    declaration rule's counters. ``model`` (a :class:`uascma.hifi.records.ImmModel`): ``wind``
+    (3) the forecast wind the drag is evaluated against; ``f``, ``g``, ``c`` scratch for the
+    model matrices. ``u`` (n, N) the rotor thrusts over the step just ended, ``z`` (9) the
+    measurement at its end. Returns the MAP mode (0 nominal, k rotor k out).
     """
+    x, mu, z_last, dstate, confirm_steps = (filt.x, filt.mu, filt.z_last, filt.dstate,
+                                            filt.confirm_steps)
+    wind, mass, inv_j, alloc, drag, grav, dt, f, g, c = (
+        model.wind, model.mass, model.inv_j, model.alloc, model.drag, model.grav, model.dt,
+        model.f, model.g, model.c)
     m = x.shape[0]
     ns = x.shape[1]
     # the combined estimate (= sum_j cbar_j x0_j, the rows of pi summing to 1): the
@@ -395,7 +405,7 @@ def imm_cycle(x, p, mu, pi, mask, u, z, z_last, dstate, wind, mass, inv_j, alloc
         att[a] = z_last[3 + a] if dstate[DS_HAS_ZLAST] else est[6 + a]
         v_air[a] = est[3 + a] - wind[a]
     model_matrices_kernel(att, v_air, mass, inv_j, alloc, drag, grav, dt, f, g, c)
-    imm_step_kernel(x, p, mu, pi, f, g, c, mask, u, z, r_diag, q_diag, meas_index, ll_out)
+    imm_step_kernel(filt, model, u, z)
     for a in range(z.shape[0]):
         z_last[a] = z[a]
     dstate[DS_HAS_ZLAST] = 1

@@ -33,6 +33,16 @@ from uascma.hifi.diagnosis import imm_kernels as IK
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.epochs import MOTOR_HEALTH, Epoch
 from uascma.hifi.diagnosis.imm import IMM, MEAS_INDEX, RotorFailureModel
+from uascma.hifi.records import (
+    Eod,
+    Epochs,
+    ImmFilter,
+    ImmModel,
+    Schedule,
+    Sensor,
+    Spall,
+    Work,
+)
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.flight import new_log
 
@@ -91,26 +101,7 @@ def _wrap(a: float) -> float:
 # numba's cache of fault_segment carries the machine code of its callees' files: flushed when
 # one of them is newer (aot.drop_stale_cache)
 @_njit(cache=True, nogil=True, on_dispatcher=lambda d: drop_stale_cache(d, K, IK, PG))
-def fault_segment(
-    # the closed loop (run_chunk's arguments)
-    x, integ, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working, thrust_scale, power_scale,
-    jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs, bo, hmap, hmap_x0, hmap_y0, hmap_res,
-    err_max_m, done_tol_m, log, log_every, stats, thrust_acc,
-    # scheduling
-    chunk_steps, eod_steps, imm_steps, py_steps, t_limit,
-    # EOD
-    load_1hz, plan_duration_s, eod_step_s, eod_horizon_s, sec_buf,
-    # state of the layer
-    fi, ff,
-    # IMM
-    ix, ip, imu, ipi, imask, iz_last, idstate, wind_mean, mass, inv_j, alloc, drag, grav,
-    imm_dt, fm, gm, cm, r_diag, q_diag, meas_index, ll, confirm_steps, sigmas, noise,
-    imm_buf,
-    # spall and prognosis
-    br, spall_rotor, spall_onset_s, kt, friction, w_load, f_load,
-    # low-voltage event, epochs
-    lv_time_s, steps_per_epoch, ep_buf,
-) -> int:
+def fault_segment(loop, sched, eod, fi, ff, filt, model, sensor, spall, epochs) -> int:
     """Fly until Python must act; returns a ``RET_*`` code (see the module docstring).
 
     Array layouts are those of :func:`uascma.hifi.vehicle.kernels.run_chunk` (the loop) and
@@ -118,7 +109,26 @@ def fault_segment(
     layer's state (``FI_*``, ``FF_*``); ``sec_buf``, ``imm_buf``, ``ep_buf`` receive the 1 Hz
     EOD rows, the IMM rows and the epoch rows (``EP_*``); ``noise`` (N, 9) the standard-normal
     draws of the sensor stream, one row per filter step.
+
+    The arrays and settings come in records (:mod:`uascma.hifi.records`): ``loop`` the closed
+    loop (``Loop``), ``sched`` the scheduling (``Schedule``), ``eod`` the EOD update (``Eod``),
+    ``filt`` and ``model`` the IMM (``ImmFilter``, ``ImmModel``), ``sensor`` the measurement
+    noise and the IMM rows (``Sensor``), ``spall`` the spall and the prognosis (``Spall``),
+    ``epochs`` the low-voltage event and the epochs (``Epochs``). They are unpacked first: the
+    code below is the code it was with one argument each.
     """
+    x, dt, vp, rotor_xy, working, power_scale, jammed, ref_t0 = (
+        loop.x, loop.dt, loop.vp, loop.rotor_xy, loop.working, loop.power_scale, loop.jammed,
+        loop.ref_t0)
+    bp, bs, bo, log, log_every, stats, thrust_acc = (
+        loop.bp, loop.bs, loop.bo, loop.log, loop.log_every, loop.stats, loop.thrust_acc)
+    chunk_steps, eod_steps, imm_steps, py_steps, t_limit = sched
+    load_1hz, plan_duration_s, eod_step_s, eod_horizon_s, sec_buf = eod
+    ix, imu, idstate = filt.x, filt.mu, filt.dstate
+    imm_dt = model.dt
+    sigmas, noise, imm_buf = sensor
+    br, spall_rotor, spall_onset_s, kt, friction, w_load, f_load = spall
+    lv_time_s, steps_per_epoch, ep_buf = epochs
     n = rotor_xy.shape[0]
     m = ix.shape[0]
     nl = load_1hz.shape[0]
@@ -134,6 +144,7 @@ def fault_segment(
     w_wrench = np.zeros(4)
     w_fcmd = np.zeros(n)
     w_ref3 = np.zeros((4, 3))
+    work = Work(w_s, w_w, w_r, w_ds, w_tau, w_wrench, w_fcmd, w_ref3)
     while True:
         phase = fi[FI_PHASE]
         step = fi[FI_STEP]
@@ -147,12 +158,7 @@ def fault_segment(
                     or fi[FI_EP_N] + 1 >= ep_buf.shape[0]
                     or fi[FI_NOISE] >= noise.shape[0]):
                 return RET_BUFFER
-            status = K.run_steps(
-                x, integ, step, chunk_steps, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working,
-                thrust_scale, power_scale, jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs,
-                bo, hmap, hmap_x0, hmap_y0, hmap_res, err_max_m, done_tol_m, log, log_every,
-                int(stats[1]), stats, thrust_acc, w_s, w_w, w_r, w_ds, w_tau, w_wrench, w_fcmd,
-                w_ref3)
+            status = K.run_steps(loop, step, chunk_steps, int(stats[1]), work)
             step = int(stats[2])
             fi[FI_STEP] = step
             t = step * dt
@@ -230,9 +236,7 @@ def fault_segment(
                     u[i] = thrust_acc[i] / thrust_acc[n]
                 for i in range(n + 1):
                     thrust_acc[i] = 0.0
-                kmap = IK.imm_cycle(ix, ip, imu, ipi, imask, u, z, iz_last, idstate, wind_mean,
-                                    mass, inv_j, alloc, drag, grav, imm_dt, fm, gm, cm, r_diag,
-                                    q_diag, meas_index, ll, confirm_steps)
+                kmap = IK.imm_cycle(filt, model, u, z)
                 r = fi[FI_IMM_N]
                 imm_buf[r, 0] = step
                 imm_buf[r, 1] = kmap
@@ -415,29 +419,37 @@ class CompiledFaultLayer:
         return self._w_full, self._f_full
 
     def _args(self, log, stats, steps_per_log, chunk_steps, eod_steps, py_steps, t_limit):
+        """The arguments of :func:`fault_segment` for this flight now (its records)."""
         sim, mon, imm = self.sim, self.mon, self.imm
         st = sim.settings
         mdl = imm.model
         w_load, f_load = self._rotor_load()
+        loop = sim.loop_record(log, steps_per_log, stats)._replace(
+            hmap_x0=float(sim.heightmap.x0_m), hmap_y0=float(sim.heightmap.y0_m),
+            hmap_res=float(sim.heightmap.res_m), err_max_m=float(st.unstable_error_m),
+            done_tol_m=float(st.complete_tolerance_m))
         return (
-            sim.x, sim._integ, sim.dt_s, sim._vp, sim._cg, sim._rotor_xy, sim._rotor_yaw,
-            sim._mixer, sim.working.astype(float), sim.thrust_scale, sim.power_scale,
-            sim.jammed, sim._ref, sim.plan.dt_s, sim.plan_t0_s, sim.wind, sim.wind_dt_s,
-            sim.battery.params, sim.battery.state, sim.battery.out, sim._hmap,
-            float(sim.heightmap.x0_m), float(sim.heightmap.y0_m), float(sim.heightmap.res_m),
-            float(st.unstable_error_m), float(st.complete_tolerance_m), log, steps_per_log,
-            stats, sim.thrust_model_acc,
-            chunk_steps, eod_steps, self.imm_steps, py_steps, float(t_limit),
-            sim._load_1hz, sim.plan.duration_s, float(st.eod_step_s), float(st.eod_horizon_s),
-            self.sec_buf, self.fi, self.ff,
-            imm.x, imm.p, imm.mu, imm.pi, mdl.mask, imm._z_last, imm.dstate,
-            np.asarray(sim.wind_mean_m_s, dtype=float), mdl.mass_kg, mdl.inv_j,
-            imm._alloc, mdl.drag, mdl.g, mdl.dt, imm._f, imm._g, imm._c, imm._r_diag,
-            imm._q_diag, self.meas_index, imm.log_likelihood, int(mon.cfg.imm.confirm_steps),
-            self.sigmas, self.noise, self.imm_buf,
-            self.br, self.spall_rotor, float(self.spall_onset_s), float(sim.airframe.kt),
-            float(mon.cfg.spall.friction_power_at_threshold),
-            w_load, f_load, float(self.lv_time_s), int(mon._steps_per_epoch), self.ep_buf)
+            loop,
+            Schedule(chunk_steps=chunk_steps, eod_steps=eod_steps, imm_steps=self.imm_steps,
+                     py_steps=py_steps, t_limit=float(t_limit)),
+            Eod(load_1hz=sim._load_1hz, plan_duration_s=sim.plan.duration_s,
+                eod_step_s=float(st.eod_step_s), eod_horizon_s=float(st.eod_horizon_s),
+                sec_buf=self.sec_buf),
+            self.fi, self.ff,
+            ImmFilter(x=imm.x, p=imm.p, mu=imm.mu, pi=imm.pi, mask=mdl.mask,
+                      z_last=imm._z_last, dstate=imm.dstate, ll=imm.log_likelihood,
+                      confirm_steps=int(mon.cfg.imm.confirm_steps)),
+            ImmModel(wind=np.asarray(sim.wind_mean_m_s, dtype=float), mass=mdl.mass_kg,
+                     inv_j=mdl.inv_j, alloc=imm._alloc, drag=mdl.drag, grav=mdl.g, dt=mdl.dt,
+                     f=imm._f, g=imm._g, c=imm._c, r_diag=imm._r_diag, q_diag=imm._q_diag,
+                     meas_index=self.meas_index),
+            Sensor(sigmas=self.sigmas, noise=self.noise, imm_buf=self.imm_buf),
+            Spall(br=self.br, spall_rotor=self.spall_rotor,
+                  spall_onset_s=float(self.spall_onset_s), kt=float(sim.airframe.kt),
+                  friction=float(mon.cfg.spall.friction_power_at_threshold),
+                  w_load=w_load, f_load=f_load),
+            Epochs(lv_time_s=float(self.lv_time_s), steps_per_epoch=int(mon._steps_per_epoch),
+                   ep_buf=self.ep_buf))
 
     def load_kernels(self) -> None:
         """Make numba load (or compile) the compiled loop for this flight's argument types now,

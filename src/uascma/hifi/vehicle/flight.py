@@ -27,6 +27,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from uascma.hifi.records import Gnc, Loop
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.airframe import Airframe
@@ -373,9 +374,10 @@ class FlightSim:
         rotor-speed feedback and allocation of the flight loop, evaluated on a copy of the
         controller state (nothing of the flight changes)."""
         f = np.zeros(self.airframe.n_rotors)
+        gnc = Gnc(vp=self._vp, cg=self._cg, mixer=self._mixer, working=self.working.astype(float),
+                  rotor_xy=self._rotor_xy, rotor_yaw=self._rotor_yaw)
         self._k.commanded_thrusts(self.x, self._integ, self._ref, self.plan.dt_s,
-                                  self.plan_time_s, self.dt_s, self._vp, self._cg, self._mixer,
-                                  self.working.astype(float), self._rotor_xy, self._rotor_yaw, f)
+                                  self.plan_time_s, self.dt_s, gnc, f)
         return f
 
     def predicted_load_w(self) -> np.ndarray:
@@ -476,14 +478,8 @@ class FlightSim:
             if int(stats[1]) + chunk_steps // steps_per_log + 2 >= log.shape[0]:
                 log = np.vstack([log, np.zeros_like(log)])
             status = self._k.run_chunk(
-                self.x, self._integ, self._step, chunk_steps, self.dt_s, self._vp, self._cg,
-                self._rotor_xy, self._rotor_yaw, self._mixer, self.working.astype(float),
-                self.thrust_scale, self.power_scale, self.jammed, self._ref, self.plan.dt_s,
-                self.plan_t0_s, self.wind, self.wind_dt_s, self.battery.params,
-                self.battery.state, self.battery.out, self._hmap, self.heightmap.x0_m,
-                self.heightmap.y0_m, self.heightmap.res_m, st.unstable_error_m,
-                st.complete_tolerance_m, log, steps_per_log, int(stats[1]), stats,
-                self.thrust_model_acc)
+                self.loop_record(log, steps_per_log, stats), self._step, chunk_steps,
+                int(stats[1]))
             self._step = int(stats[2])
             step = self._step
             self.t_s = step * self.dt_s
@@ -507,6 +503,23 @@ class FlightSim:
             seconds.append(self._second_row())
         return self._record(wall, exit_status, reason, log, stats, np.asarray(seconds,
                                                                                dtype=float))
+
+    def loop_record(self, log: np.ndarray, log_every: int, stats: np.ndarray) -> Loop:
+        """The closed loop's arrays and settings as the kernels take them (a
+        :class:`uascma.hifi.records.Loop`): this flight's own arrays, updated in place by the
+        kernel, with the log ``log`` (a row every ``log_every`` steps) and ``stats``."""
+        st = self.settings
+        return Loop(
+            x=self.x, integ=self._integ, dt=self.dt_s, vp=self._vp, cg=self._cg,
+            rotor_xy=self._rotor_xy, rotor_yaw=self._rotor_yaw, mixer=self._mixer,
+            working=self.working.astype(float), thrust_scale=self.thrust_scale,
+            power_scale=self.power_scale, jammed=self.jammed, ref=self._ref,
+            ref_dt=self.plan.dt_s, ref_t0=self.plan_t0_s, wind=self.wind,
+            wind_dt=self.wind_dt_s, bp=self.battery.params, bs=self.battery.state,
+            bo=self.battery.out, hmap=self._hmap, hmap_x0=self.heightmap.x0_m,
+            hmap_y0=self.heightmap.y0_m, hmap_res=self.heightmap.res_m,
+            err_max_m=st.unstable_error_m, done_tol_m=st.complete_tolerance_m, log=log,
+            log_every=log_every, stats=stats, thrust_acc=self.thrust_model_acc)
 
     def _kernel_exit(self, status: int, stats: np.ndarray) -> tuple[ExitStatus, str] | None:
         """How the flight ends after the kernel returned ``status`` (``None``: it flies on).

@@ -31,6 +31,8 @@ import math
 
 import numpy as np
 
+from uascma.hifi.records import Work
+
 _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
@@ -719,12 +721,12 @@ def rotor_speed_feedback(wrench: np.ndarray, integ: np.ndarray, w: np.ndarray, v
 
 @jit
 def commanded_thrusts(x: np.ndarray, integ: np.ndarray, ref: np.ndarray, ref_dt: float,
-                      t_plan: float, dt: float, vp: np.ndarray, cg: np.ndarray,
-                      mixer: np.ndarray, working: np.ndarray, rotor_xy: np.ndarray,
-                      rotor_yaw: np.ndarray, f_out: np.ndarray) -> None:
+                      t_plan: float, dt: float, gnc, f_out: np.ndarray) -> None:
     """The GNC's rotor-thrust command (N) at state ``x`` and plan time ``t_plan`` into
     ``f_out``: the control law, rotor-speed feedback and allocation of :func:`run_steps` on a
-    copy of the controller state ``integ`` (nothing is changed)."""
+    copy of the controller state ``integ`` (nothing is changed); ``gnc`` a
+    :class:`uascma.hifi.records.Gnc`."""
+    vp, cg, mixer, working, rotor_xy, rotor_yaw = gnc
     ref3 = np.empty((3, 3))
     yaw_ref = reference_at(ref, ref_dt, t_plan, ref3[0], ref3[1], ref3[2])
     s = x[:13].copy()
@@ -741,41 +743,7 @@ def commanded_thrusts(x: np.ndarray, integ: np.ndarray, ref: np.ndarray, ref_dt:
 
 
 @jit
-def run_chunk(
-    x: np.ndarray,
-    integ: np.ndarray,
-    step0: int,
-    n_steps: int,
-    dt: float,
-    vp: np.ndarray,
-    cg: np.ndarray,
-    rotor_xy: np.ndarray,
-    rotor_yaw: np.ndarray,
-    mixer: np.ndarray,
-    working: np.ndarray,
-    thrust_scale: np.ndarray,
-    power_scale: np.ndarray,
-    jammed: np.ndarray,
-    ref: np.ndarray,
-    ref_dt: float,
-    ref_t0: float,
-    wind: np.ndarray,
-    wind_dt: float,
-    bp: np.ndarray,
-    bs: np.ndarray,
-    bo: np.ndarray,
-    hmap: np.ndarray,
-    hmap_x0: float,
-    hmap_y0: float,
-    hmap_res: float,
-    err_max_m: float,
-    done_tol_m: float,
-    log: np.ndarray,
-    log_every: int,
-    log_i0: int,
-    stats: np.ndarray,
-    thrust_acc: np.ndarray,
-) -> int:
+def run_chunk(loop, step0: int, n_steps: int, log_i0: int) -> int:
     """Advance the closed loop (GNC, motors, rigid body, battery) by ``n_steps`` steps of ``dt``.
 
     ``thrust_acc`` (float64[n + 1]) accumulates, per step, the thrust (N) each rotor gives if
@@ -794,63 +762,27 @@ def run_chunk(
     index reached,
     [3] min filtered voltage (V), [4] distance flown (m), [5] mechanical energy of the rotors (J).
     Returns an exit code ST_*.
+
+    The loop's arrays and settings are the fields of ``loop``, a
+    :class:`uascma.hifi.records.Loop` (:mod:`uascma.hifi.records`).
     """
-    n = rotor_xy.shape[0]
-    return run_steps(
-        x, integ, step0, n_steps, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working, thrust_scale,
-        power_scale, jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs, bo, hmap, hmap_x0,
-        hmap_y0, hmap_res, err_max_m, done_tol_m, log, log_every, log_i0, stats, thrust_acc,
+    n = loop.rotor_xy.shape[0]
+    return run_steps(loop, step0, n_steps, log_i0, Work(
         np.zeros(13), np.zeros(n), np.zeros((3, 3)), np.zeros((5, 13)), np.zeros(3),
-        np.zeros(4), np.zeros(n), np.zeros((4, 3)))
+        np.zeros(4), np.zeros(n), np.zeros((4, 3))))
 
 
 @jit
-def run_steps(
-    x: np.ndarray,
-    integ: np.ndarray,
-    step0: int,
-    n_steps: int,
-    dt: float,
-    vp: np.ndarray,
-    cg: np.ndarray,
-    rotor_xy: np.ndarray,
-    rotor_yaw: np.ndarray,
-    mixer: np.ndarray,
-    working: np.ndarray,
-    thrust_scale: np.ndarray,
-    power_scale: np.ndarray,
-    jammed: np.ndarray,
-    ref: np.ndarray,
-    ref_dt: float,
-    ref_t0: float,
-    wind: np.ndarray,
-    wind_dt: float,
-    bp: np.ndarray,
-    bs: np.ndarray,
-    bo: np.ndarray,
-    hmap: np.ndarray,
-    hmap_x0: float,
-    hmap_y0: float,
-    hmap_res: float,
-    err_max_m: float,
-    done_tol_m: float,
-    log: np.ndarray,
-    log_every: int,
-    log_i0: int,
-    stats: np.ndarray,
-    thrust_acc: np.ndarray,
-    s: np.ndarray,
-    w: np.ndarray,
-    r: np.ndarray,
-    ds: np.ndarray,
-    tau: np.ndarray,
-    wrench: np.ndarray,
-    fcmd: np.ndarray,
-    ref3: np.ndarray,
-) -> int:
+def run_steps(loop, step0: int, n_steps: int, log_i0: int, work) -> int:
     """:func:`run_chunk` with its work arrays given (a loop that calls it often, as the
     compiled fault layer does every filter step, allocates them once): ``s`` (13), ``w`` (n),
-    ``r`` (3, 3), ``ds`` (5, 13), ``tau`` (3), ``wrench`` (4), ``fcmd`` (n), ``ref3`` (4, 3)."""
+    ``r`` (3, 3), ``ds`` (5, 13), ``tau`` (3), ``wrench`` (4), ``fcmd`` (n), ``ref3`` (4, 3),
+    the fields of ``work`` (a :class:`uascma.hifi.records.Work`). The records are unpacked
+    first: the loop is the code it was with one argument each."""
+    (x, integ, dt, vp, cg, rotor_xy, rotor_yaw, mixer, working, thrust_scale, power_scale,
+     jammed, ref, ref_dt, ref_t0, wind, wind_dt, bp, bs, bo, hmap, hmap_x0, hmap_y0, hmap_res,
+     err_max_m, done_tol_m, log, log_every, stats, thrust_acc) = loop
+    s, w, r, ds, tau, wrench, fcmd, ref3 = work
     n = rotor_xy.shape[0]
     for c in range(13):
         s[c] = x[c]
