@@ -5,7 +5,8 @@ checks in the same process.
 
 Every call of a compiled entry first checks that numba would type its arguments exactly as the
 entry's signature (``uascma.aot._accepts``); the flight's fault layer (``fault_segment``, 77
-arguments) is called once per segment, in a campaign flight about once per simulated second.
+values in 10 arguments, most of them records) is called once per segment, in a campaign
+flight about once per simulated second.
 The check is generated as one expression; the baseline here is the obvious loop over one check
 function per argument. Prints microseconds per call of each and their ratio, with the load.
 """
@@ -37,9 +38,24 @@ def per_argument(sig: str):
             return f.c_contiguous and f.writeable and f.aligned
         return ok
 
-    checks = [scalar(float if d == "float64" else int, getattr(np, d)) if n == 0 else array(d, n)
+    def one(d, n):
+        return scalar(float if d == "float64" else int, getattr(np, d)) if n == 0 \
+            else array(d, n)
+
+    def record(name, fields):
+        cls, field_checks = aot.record_class(name), [one(*f) for f in fields]
+        return lambda r: type(r) is cls and all(
+            ok(v) for ok, v in zip(field_checks, r, strict=True))
+
+    checks = [one(d, n) if isinstance(n, int) else record(d, n)
               for d, n in aot.parse_signature(sig)[1]]
     return lambda *args: all(ok(a) for ok, a in zip(checks, args, strict=True))
+
+
+def _value(d, n):
+    if isinstance(n, int):
+        return (1.5 if d == "float64" else 3) if n == 0 else np.zeros((3,) * n, dtype=d)
+    return aot.record_class(d)(*(_value(*f) for f in n))
 
 
 def main() -> None:
@@ -47,8 +63,7 @@ def main() -> None:
     parser.add_argument("--calls", type=int, default=20000)
     args = parser.parse_args()
     sig = ENTRIES[("uascma.hifi.diagnosis.loop", "fault_segment")]
-    values = [(1.5 if d == "float64" else 3) if n == 0 else np.zeros((3,) * n, dtype=d)
-              for d, n in aot.parse_signature(sig)[1]]
+    values = [_value(d, n) for d, n in aot.parse_signature(sig)[1]]
     print(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     results = {}
     for name, check in (("generated expression (uascma.aot)", aot._accepts(sig)),
