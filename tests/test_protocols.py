@@ -14,9 +14,9 @@ import pkgutil
 
 import numpy as np
 import pytest
-from uascma.pomdp.exact import ExactValueIteration
 
 import uascma.pomdp
+from exact_pomdp import ExactValueIteration
 from uascma import protocols
 from uascma.model.config import load_model_config
 from uascma.model.pomdp import build_cma_pomdp
@@ -65,7 +65,9 @@ def tiger():
 
 
 def test_every_solver_class_of_the_pomdp_package_is_checked():
-    checked = {_name(s) for s in MDP_SOLVER_OBJECTS + POMDP_SOLVER_OBJECTS}
+    # the package's solvers (the exact oracle is a test module: tests/exact_pomdp.py)
+    checked = {_name(s) for s in MDP_SOLVER_OBJECTS + POMDP_SOLVER_OBJECTS
+               if type(s).__module__.startswith("uascma.")}
     found = set()
     for info in pkgutil.walk_packages(uascma.pomdp.__path__, "uascma.pomdp."):
         module = importlib.import_module(info.name)
