@@ -81,6 +81,8 @@ from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsM
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.progress import ProgressCallback, report
+from uascma.streams import REVISION as STREAMS_REVISION
+from uascma.streams import named
 from uascma.tmat.cell import summarise
 from uascma.tmat.exact import exact_outcomes
 from uascma.tmat.simulator import TransitionMatrixSimulator
@@ -163,7 +165,8 @@ class RobustnessSpec:
         sobol_sample = _salib("sample")
 
         return sobol_sample.sample(self.problem(), self.sobol_base_samples,
-                                   calc_second_order=False, scramble=True, seed=self.seed)
+                                   calc_second_order=False, scramble=True,
+                                   seed=named(self.seed, "robustness", "design").integer(32))
 
     def values(self, z: Sequence[float]) -> dict[str, float]:
         """Parameter values of one model from its sampling coordinates (the open parameters'
@@ -182,7 +185,8 @@ class RobustnessSpec:
 
 
 def _run_seed(seed: int, z: float) -> int:
-    return int(np.random.SeedSequence([seed, int(z * 2**32)]).generate_state(1)[0])
+    """A 32-bit seed: the named stream ``(seed, "robustness", "model", int(z 2**32))``."""
+    return named(seed, "robustness", "model", int(z * 2**32)).integer(32)
 
 
 def load_robustness_spec(path: str | Path) -> RobustnessSpec:
@@ -502,10 +506,16 @@ def _run_locked(spec: RobustnessSpec, out_dir: str | Path, base: dict[str, Any],
             raise UascmaError(f"{out_dir} holds a robustness sweep of a different spec "
                               f"({meta.get('spec', {}).get('name', '?')!r}); use --force-new "
                               "to discard it, or another --out folder")
+        if meta and not force_new and meta.get("streams") != STREAMS_REVISION:
+            raise UascmaError(f"{out_dir} holds a robustness sweep drawn from random streams "
+                              "derived another way ("
+                              f"{meta.get('streams') or 'by position, before named streams'}; "
+                              f"this version: {STREAMS_REVISION}); use --force-new to discard "
+                              "it, or another --out folder")
         if force_new:
             store.clear()
         store.set_meta({"kind": "robustness", "spec": spec.as_dict(),
-                        "spec_digest": spec.digest})
+                        "spec_digest": spec.digest, "streams": STREAMS_REVISION})
         failed = [r["run"] for r in store.rows("WHERE cell = ? AND status != 'ok'", (CELL,))]
         store.remove_runs(CELL, failed)  # a model that raised is evaluated again on a rerun
         done = {run for cell, run in store.done_runs() if cell == CELL}
@@ -668,9 +678,10 @@ def sobol_indices(spec: RobustnessSpec, models: Mapping[int, Mapping[str, Any]],
                          "constant": float(y[0])}
             continue
         # 1000 bootstrap resamples (the intervals decide the heat map's marks); SALib leaves a
-        # seed of 0 unseeded, hence the offset
+        # seed of 0 unseeded, hence at least 1
         r = sobol_analyze.analyze(problem, y, calc_second_order=False, num_resamples=1000,
-                                  seed=spec.seed + 1)
+                                  seed=max(1, named(spec.seed, "robustness",
+                                                    "bootstrap").integer(32)))
         out[name] = {k: [float(v) for v in r[k]] for k in ("S1", "ST", "S1_conf", "ST_conf")}
     for ind in out.values():
         if ind is not None:

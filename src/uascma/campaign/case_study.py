@@ -8,9 +8,10 @@ low-voltage event, a fully charged pack), the seed, and the criterion
 (:class:`uascma.cma.case_study.CaseCriterion`) that seed was chosen by.
 
 - :func:`case_scenario`: seed ``S``'s scenario: the campaign's run ``S``
-  (:func:`uascma.campaign.runner.run_generator`), drawn with P(spall) = 1 and no low-voltage
-  event. The draws are made in a fixed order whatever their outcomes, so when run ``S`` of the
-  campaign itself drew a spall and no event, its scenario is this one.
+  (:func:`uascma.campaign.runner.run_stream`), drawn with P(spall) = 1 and no low-voltage
+  event. Each variable is drawn from its own named stream of the run
+  (:func:`uascma.cma.scenarios.draw_scenario`), so when run ``S`` of the campaign itself drew a
+  spall and no event, its scenario is this one.
 - :func:`search`: the deterministic scan of seeds; a seed is flown only when its draw can meet
   the criterion's spall window (a fully charged plan, an onset in the window: the criterion's
   first part, decided without a flight); every flown seed is judged part by part.
@@ -30,7 +31,7 @@ from pathlib import Path
 from typing import Any
 
 from uascma import schema
-from uascma.campaign.runner import run_generator
+from uascma.campaign.runner import run_stream
 from uascma.campaign.spec import BATTERIES, CampaignSpec, load_spec
 from uascma.campaign.store import open_existing
 from uascma.cma.case_study import CRITERION_PARTS, CaseCriterion, sequence_at_jam
@@ -139,7 +140,7 @@ def case_scenario(case: CaseSpec, seed: int, flights=None):
     """Seed ``seed``'s scenario (:class:`uascma.cma.scenarios.Scenario`): run ``seed`` of the
     campaign's scenario stream under the case's conditions."""
     flights = flights if flights is not None else case_flights(case)
-    return flights.draw(case.battery, run_generator(case.campaign, seed))
+    return flights.draw(case.battery, run_stream(case.campaign, seed))
 
 
 def _cell(case: CaseSpec, config=None, cache_dir=None, policy: str | None = None):

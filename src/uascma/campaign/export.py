@@ -70,8 +70,9 @@ BATCH_ROWS = 65536
 
 _CELL = (
     ("cell", "string", "", "the cell, as the store names it: policy|p_obs|battery"),
-    ("run", "int64", "", "the run's index in its cell; the run draws its scenario from "
-                         "SeedSequence([master_seed, run]), the same in every cell"),
+    ("run", "int64", "", "the run's index in its cell; the run draws its scenario from the "
+                         "named stream (master_seed, 'campaign', 'run', run), the same in "
+                         "every cell"),
     ("policy", "string", "", "the policy flown (uascma.policies.POLICY_NAMES)"),
     ("p_obs", "float64", "1 (probability)", "observation accuracy P_o of the cell"),
     ("battery", "string", "", "battery health of the cell: G, M or P"),

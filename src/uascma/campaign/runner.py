@@ -2,7 +2,7 @@
 
 The campaign is cut into *tasks*, each a run range of one cell (``runs_per_task`` runs). The
 cut depends only on the spec, and every run draws its randomness from the master seed and its own
-index (``uascma.tmat.simulator``; for the high-fidelity simulator, :func:`run_generator`), so the
+index (``uascma.tmat.simulator``; for the high-fidelity simulator, :func:`run_stream`), so the
 table is the same whether the tasks run in one process, in a pool of any size, on a Dask cluster,
 or across a kill and a resume.
 
@@ -30,8 +30,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uascma import __version__, numerics
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
@@ -45,6 +43,8 @@ from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
 from uascma.progress import ProgressCallback, report
+from uascma.streams import REVISION as STREAMS_REVISION
+from uascma.streams import Stream, named
 from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
 
@@ -144,11 +144,12 @@ def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
             for i in range(len(r))]
 
 
-def run_generator(spec: CampaignSpec, run: int) -> np.random.Generator:
-    """The generator a high-fidelity run draws its scenario from: a function of the master seed
-    and the run index only, so that every policy, P_o and battery health flies run ``run`` in
-    the same wind, with the same fault draw (common random numbers)."""
-    return np.random.default_rng(np.random.SeedSequence([spec.master_seed, run]))
+def run_stream(spec: CampaignSpec, run: int) -> Stream:
+    """The stream a high-fidelity run draws its scenario from, the named stream ``(master seed,
+    "campaign", "run", run)`` (:mod:`uascma.streams`): a function of the master seed and the
+    run index only, so that every policy, P_o and battery health flies run ``run`` in the same
+    wind, with the same fault draw (common random numbers)."""
+    return named(spec.master_seed, "campaign", "run", int(run))
 
 
 _HIFI: dict[tuple, Any] = {}
@@ -171,7 +172,7 @@ def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
     policy, pomdp = _cell_policy(spec, folder, task)
     rows = []
     for run in range(task.first_run, task.first_run + task.runs):
-        scenario = flights.draw(task.battery, run_generator(spec, run))
+        scenario = flights.draw(task.battery, run_stream(spec, run))
         try:
             out = flights.fly(policy, pomdp, scenario, p_obs=task.p_obs,
                               cache_dir=_landpract_cache())
@@ -256,6 +257,11 @@ def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = F
                 if key == "spec_digest":
                     what = (f"holds a campaign with a different spec "
                             f"({stored.get('spec', {}).get('name', '?')!r})")
+                elif key == "streams":
+                    what = ("its runs were drawn from random streams derived another way "
+                            f"({stored.get('streams') or 'by position, before named streams'}; "
+                            f"this version: {STREAMS_REVISION}), and a table mixing the two "
+                            "would mix draws (CHANGELOG.md)")
                 elif key == "numerics":
                     diff = numerics.describe_difference(stored["numerics"], expected["numerics"])
                     what = ("its runs were computed under other numerics than this process's "
@@ -290,12 +296,14 @@ def _resume_keys(spec: CampaignSpec) -> dict[str, Any]:
     """The metadata a resumed campaign must find as stored: the spec's digest, the hashes of
     the configs and files its runs read (an absent one is ``None``), and the numerics
     fingerprint of the process (:mod:`uascma.numerics`: the same inputs give the same bits only
-    under the same fingerprint)."""
+    under the same fingerprint) and the derivation of the random streams
+    (:data:`uascma.streams.REVISION`: a store drawn under another, or written before streams
+    were named, is not resumed)."""
     config = load_model_config(spec.model_config)
     return {"spec_digest": spec.digest, "config_sha256": config.sha256,
             "simulator_configs_sha256": _simulator_configs_sha256(spec),
             "observation_model_sha256": _observation_model_sha256(spec),
-            "numerics": numerics.fingerprint()}
+            "numerics": numerics.fingerprint(), "streams": STREAMS_REVISION}
 
 
 def _observation_model_sha256(spec: CampaignSpec) -> str | None:

@@ -23,6 +23,7 @@ from uascma.model.states import ACTIONS, END_STATES, FEATURES, STATE_INDEX, STAT
 from uascma.policies.policies import AlphaVectorBeliefPolicy
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.updater import DiscreteUpdater
+from uascma.streams import stream
 
 _FLYING = np.array([n not in END_STATES for n in STATE_NAMES])
 
@@ -104,7 +105,7 @@ def _belief_spread(facts, battery: str, p_obs: float, runs: int, steps: int, see
     pomdp = build_cma_pomdp(facts.config, p_obs=p_obs, battery=battery)
     upd = DiscreteUpdater.for_pomdp(pomdp, flying=_FLYING)
     t, o = upd.transitions, upd.observations
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, "claims", "belief-spread")
     b = np.tile(pomdp.initial_belief, (runs, 1))
     state = np.array([rng.choice(len(STATE_NAMES), p=pomdp.initial_belief) for _ in range(runs)])
     live = np.ones(runs, dtype=bool)

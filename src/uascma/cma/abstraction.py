@@ -26,8 +26,8 @@ t_EOD, remaining plan time, BH: one :class:`uascma.hifi.diagnosis.epochs.Epoch` 
 to the :class:`~uascma.hifi.diagnosis.epochs.EpochObserver` it was given. :class:`Abstraction`
 is that observer here: :func:`attach_abstraction` builds one for a monitor and attaches it
 before the flight; its observations are drawn from the stream the monitor reserves for them
-(``FaultMonitor.observation_seed``, spawned from the flight's seed as before the cut, so the
-draws are the same). At each epoch it maps the physics to the abstract state
+(``FaultMonitor.observation_seed``, the monitor's named stream ``observations``,
+:mod:`uascma.streams`). At each epoch it maps the physics to the abstract state
 (:func:`abstract_state`), asks its :class:`ObservationSource` for the observation and appends
 one :class:`AbstractionRow` to its :class:`AbstractionLog`, at the same instant, before the
 CMA executive's hook of that second reads it (:meth:`Abstraction.latest`).
@@ -385,7 +385,7 @@ def attach_abstraction(monitor, source: ObservationSource | None = None, *,
     (:class:`uascma.hifi.diagnosis.faults.FaultMonitor`) before its flight; returns it.
 
     ``source`` (default: the synthetic observations at the monitor's ``p_obs`` on the
-    monitor's observation stream, ``np.random.default_rng(monitor.observation_seed)``:
+    monitor's observation stream, ``monitor.observation_seed.generator()``:
     :func:`synthetic_source` with ``observation_hold_s`` and the monitor's epoch, an
     :class:`ObservationSampler` for None, the paper's independent readings; when the monitor
     runs its estimators, ``observation`` ``estimated``, an
@@ -395,7 +395,7 @@ def attach_abstraction(monitor, source: ObservationSource | None = None, *,
     if monitor.observer is not None:
         raise ValueError("the fault monitor has an observer already")
     if source is None:
-        rng = np.random.default_rng(monitor.observation_seed)
+        rng = monitor.observation_seed.generator()
         if getattr(monitor, "observation", "synthetic") == "estimated":
             if observation_hold_s is not None and observation_hold_s != 1.0:
                 raise UascmaError(f"observation hold {observation_hold_s!r} s: the estimated "

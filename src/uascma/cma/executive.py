@@ -68,7 +68,7 @@ from uascma.hifi.contingency.landpract import load_or_build, load_profile_w, per
 from uascma.hifi.contingency.parachute import parachute_descent
 from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
 from uascma.hifi.fault_flights import prepare_fault_flight
-from uascma.hifi.mission import N_STREAMS, summary_json
+from uascma.hifi.mission import flight_stream, summary_json
 from uascma.hifi.mission_cache import mission_sites
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle.airframe import Airframe
@@ -600,10 +600,8 @@ def prepare_cma_flight(policy, pomdp, *, cache_dir, config=None, landing_config=
     ff = prepare_fault_flight(config, **fault_kwargs)
     ctx = landing_context(ff.config if forecast_config is None else forecast_config, ff.mission,
                           cache_dir, landing_config)
-    # the policy's own stream: child N_STREAMS of the flight's seed (0..N_STREAMS-1 are the
-    # wind, faults, sensors, ...: uascma.hifi.mission.rng_streams)
-    policy_rng = np.random.default_rng(
-        np.random.SeedSequence(ff.config.seed, spawn_key=(N_STREAMS,)))
+    # the policy's own stream: the flight's named stream "policy" (uascma.hifi.mission)
+    policy_rng = flight_stream(ff.config.seed, "policy").generator()
     abstraction = attach_abstraction(ff.monitor, observation_hold_s=observation_hold_s)
     ex = CMAExecutive(policy, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK),
                       pomdp.initial_belief, abstraction, ctx, policy_rng=policy_rng,

@@ -6,14 +6,15 @@ wind, whether and when a bearing spall starts and on which rotor, which fade a p
 health has, and the seed of the flight's own streams (turbulence and gusts, sensors, the
 observations drawn at accuracy ``P_o``), and, where the campaign asks for them, which of the
 simulator config's flight plans it flies and whether (when, on which pack) a sudden low-voltage
-event strikes. :func:`draw_scenario` draws one from a generator;
+event strikes. :func:`draw_scenario` draws one from a run's named streams
+(:mod:`uascma.streams`);
 :func:`fly_scenario` flies it with a given policy in the loop
 (:func:`uascma.cma.executive.fly_with_cma`)
 and returns the run's outcome in the transition-matrix simulator's terms, with the abstract
 transitions ``(s, a, s')`` the flight went through (the input of ``uascma calibrate``).
 
 This module knows nothing of campaigns: the caller (``uascma.campaign.runner``) chooses the
-generator of each run from the master seed and the run index, so a run's scenario is the same
+stream of each run from the master seed and the run index, so a run's scenario is the same
 for every policy and P_o (common random numbers: the policies are compared on the same flights).
 
 The LandPract database is planned before the flight for the *forecast* wind (the simulator
@@ -47,9 +48,13 @@ from uascma.hifi.mission import build_mission
 from uascma.model.pomdp import OBSERVATION_INDEX
 from uascma.model.states import ACTION_INDEX, STATE_INDEX
 from uascma.readings import outcomes
+from uascma.streams import Stream
 
 if TYPE_CHECKING:
     from uascma.cma.executive import Decision
+
+#: the named streams a scenario is drawn from, under the run's stream (:func:`draw_scenario`)
+SCENARIO_STREAMS = ("flight-seed", "wind", "spall", "fade", "plan", "low-voltage")
 
 #: fades by battery health (M: one of the campaign's ``medium_fades``)
 _FADES = {"G": ("none",), "P": ("both",)}
@@ -106,42 +111,48 @@ class Scenario:
         return min(times) if times else None
 
 
-def draw_scenario(dist: ScenarioDistribution, battery: str, rng: np.random.Generator, *,
+def draw_scenario(dist: ScenarioDistribution, battery: str, streams: Stream, *,
                   plan_duration_s: float | Mapping[str, float], n_rotors: int,
                   fault_config: FaultConfig, n_packs: int = 2) -> Scenario:
     """Draw one scenario for a flight of battery health ``battery`` (G, M or P).
 
-    ``plan_duration_s``: the duration of the one plan every run flies, or the flight plans a run
-    draws one of, uniformly (name -> duration, in the config's order). The draws are made in a
-    fixed order and all of them every time (the flight's seed, the wind, the fault draw
+    ``streams``: the run's stream (:class:`uascma.streams.Stream`); each variable is drawn from
+    its own named stream under it (:data:`SCENARIO_STREAMS`): ``flight-seed`` (the flight's
+    seed), ``wind`` (speed, then direction), ``spall`` (the fault draw
     :meth:`~uascma.hifi.diagnosis.faults.FaultPlan.draw` with the distribution's spall
-    probability and onset window or ``fault_config``'s, the fade even for G and P, then the
-    plan even when there is one, then the low-voltage event's occurrence, time and pack even
-    when the distribution has none), so that a run's wind, spall, plan and seed do not depend
-    on the battery health or on the distribution of the other variables. The spall and the
-    low-voltage event fall at a fraction of the drawn plan's duration (the fault config's
-    ``[low_voltage_event]`` window for the event, uniform; its pack uniform over ``n_packs``).
-    The scenario numbers its rotor and pack 1..n, as users see them (the fault draw's are
-    0-based).
+    probability and onset window or ``fault_config``'s), ``fade`` (a medium pack's fade, drawn
+    even for G and P), ``plan`` (drawn even when there is one) and ``low-voltage``
+    (occurrence, time and pack, drawn even when the distribution has none). So a run's wind,
+    spall, plan and seed do not depend on the battery health, on the distribution of the other
+    variables or on a variable added later. ``plan_duration_s``: the duration of the one plan
+    every run flies, or the flight plans a run draws one of, uniformly (name -> duration, in
+    the config's order). The spall and the low-voltage event fall at a fraction of the drawn
+    plan's duration (the fault config's ``[low_voltage_event]`` window for the event, uniform;
+    its pack uniform over ``n_packs``). The scenario numbers its rotor and pack 1..n, as users
+    see them (the fault draw's are 0-based).
     """
     if battery not in ("G", "M", "P"):
         raise ValueError(f"battery health must be G, M or P, not {battery!r}")
-    seed = int(rng.integers(2**31 - 1))
+    seed = int(streams.child("flight-seed").generator().integers(2**31 - 1))
+    rng = streams.child("wind").generator()
     speed = float(rng.uniform(*dist.wind_speed_m_s))
     direction = float(rng.uniform(*dist.wind_from_deg)) % 360.0
     # the onset as a fraction of the plan (the plan is drawn below): fraction x duration is the
     # one multiplication FaultPlan.draw makes with the duration itself
-    spall = FaultPlan.draw(fault_config, 1.0, n_rotors, rng,
+    spall = FaultPlan.draw(fault_config, 1.0, n_rotors, streams.child("spall").generator(),
                            probability=dist.spall_probability,
                            onset_fraction=dist.spall_onset_fraction)
+    rng = streams.child("fade").generator()
     medium = dist.medium_fades[int(rng.integers(len(dist.medium_fades)))]
     fade = medium if battery == "M" else _FADES[battery][0]
     plans = (dict(plan_duration_s) if isinstance(plan_duration_s, Mapping)
              else {None: float(plan_duration_s)})
     names = list(plans)
+    rng = streams.child("plan").generator()
     name = names[min(int(rng.random() * len(names)), len(names) - 1)]
     duration = plans[name]
     lv = fault_config.low_voltage
+    rng = streams.child("low-voltage").generator()
     lv_occurs = rng.random() < (dist.low_voltage_probability or 0.0)
     lv_time = duration * rng.uniform(lv.onset_min_fraction, lv.onset_max_fraction)
     lv_pack = int(rng.integers(n_packs)) + 1
@@ -376,12 +387,12 @@ class CampaignFlights:
                    getattr(hifi, "observation_hold_s", None),
                    getattr(hifi, "landing", None) or "redecide")
 
-    def draw(self, battery: str, rng: np.random.Generator) -> Scenario:
-        """Run's scenario for battery health ``battery`` from the run's generator."""
+    def draw(self, battery: str, streams: Stream) -> Scenario:
+        """Run's scenario for battery health ``battery`` from the run's stream."""
         durations: float | dict[str, float] = (
             {n: m.plan.duration_s for n, m in self.missions.items()} if self.missions
             else self.mission.plan.duration_s)
-        return draw_scenario(self.distribution, battery, rng, plan_duration_s=durations,
+        return draw_scenario(self.distribution, battery, streams, plan_duration_s=durations,
                              n_rotors=self.config.airframe.n_rotors,
                              fault_config=self.fault_config, n_packs=len(self.config.packs))
 

@@ -25,13 +25,14 @@ from uascma.hifi.diagnosis.faults import (
     load_fault_config,
     low_voltage_event,
 )
-from uascma.hifi.mission import N_STREAMS, build_flight, build_mission
+from uascma.hifi.mission import build_flight, build_mission, flight_stream
 from uascma.hifi.vehicle.battery import Battery
 from uascma.hifi.vehicle.degradation import FADE_CHOICES, BatteryFade
 from uascma.hifi.vehicle.flight import FlightSim
 from uascma.hifi.vehicle.trajectory import time_parametrize
 from uascma.hifi.vehicle.wind import generate_wind
 from uascma.names import OBSERVATION_MODES  # ``[abstraction] observation``
+from uascma.streams import named
 from uascma.validate import check_p_obs
 
 
@@ -93,9 +94,8 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
     if wind_speed_m_s is not None:
         hc = hc.with_overrides(wind_speed_m_s=wind_speed_m_s)
     fc = fault_cfg or load_fault_config()
-    ss = np.random.SeedSequence([seed, 5])
-    s_route, s_wind, s_mon = ss.spawn(3)
-    rr = np.random.default_rng(s_route)
+    trial = named(seed, "detection-trial")
+    rr = trial.child("route").generator()
     heading = rr.uniform(0.0, 2.0 * math.pi)
     length = 9.0 * (duration_s + 10.0)
     pts = np.array([[0.0, 0.0, 1.0], [0.0, 0.0, 30.0],
@@ -105,8 +105,10 @@ def detection_trial(seed: int, jammed_rotor: int | None, *, hifi_cfg=None,
                             pl.accel_m_s2, pl.lateral_accel_m_s2, yaw_rad=heading)
     t_jam = float(rr.uniform(8.0, 20.0)) if jammed_rotor is not None else None
     t_end = (t_jam + after_jam_s) if t_jam is not None else duration_s
-    wind = generate_wind(hc.wind, t_end + 5.0, hc.wind_sample_dt_s, np.random.default_rng(s_wind))
-    mon = FaultMonitor(fc, FaultPlan(), hc.battery_health, seed=s_mon, imm_input=imm_input)
+    wind = generate_wind(hc.wind, t_end + 5.0, hc.wind_sample_dt_s,
+                         trial.child("wind").generator())
+    mon = FaultMonitor(fc, FaultPlan(), hc.battery_health, seed=trial.child("monitor"),
+                       imm_input=imm_input)
     hooks: list = [mon]
     jam_hook = None
     if jammed_rotor is not None:
@@ -203,15 +205,14 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
         cfg = cfg.with_overrides(battery=battery, seed=seed, wind_speed_m_s=wind_speed_m_s)
     health = fade.battery_health if fade is not None else cfg.battery_health
     mission = build_mission(cfg)
-    streams = np.random.SeedSequence(cfg.seed).spawn(N_STREAMS)
     if spall_time_s is not None:
         plan = FaultPlan(rotor - 1, float(spall_time_s), low_voltage_event(fc))
     elif random_faults:
         plan = FaultPlan.draw(fc, mission.plan.duration_s, n_rotors,
-                              np.random.default_rng(streams[1]))
+                              flight_stream(cfg.seed, "faults").generator())
     else:
         plan = FaultPlan(low_voltage=low_voltage_event(fc))
-    mon = FaultMonitor(fc, plan, health, p_obs, seed=streams[2],
+    mon = FaultMonitor(fc, plan, health, p_obs, seed=flight_stream(cfg.seed, "monitor"),
                        compiled=not (pure or reference_path), observation=observation)
     sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
     if fade is not None:
@@ -233,8 +234,8 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     ``random_faults``: draw the spall from the fault config (probability, rotor, onset window;
     not with ``spall_time_s``); ``battery_fade``: ``none | power | capacity | both`` (sets BH;
     not with ``battery``); ``p_obs``: observation accuracy of the logged observations.
-    Randomness: the run's seed streams 1 (fault draw) and 2 (sensors, observations), stream 0
-    being the wind (``uascma.hifi.mission``). Returns ``(record, monitor)``; the record's
+    Randomness: the flight's named streams ``faults`` (the fault draw) and ``monitor``
+    (sensors, observations), beside ``wind`` (:func:`uascma.hifi.mission.flight_stream`). Returns ``(record, monitor)``; the record's
     ``extra`` holds the JSON additions. ``out_dir`` gets the flight's files (``flight.json``,
     ``log.csv``, ``seconds.csv``), ``faults_1hz.csv``, ``imm.csv`` and the files of the
     monitor's observer (``abstract.csv`` when ``setup`` attached the abstraction,

@@ -2,8 +2,11 @@
 
 ``fly(cfg)`` is what ``uascma fly`` runs. :func:`build_flight` returns the :class:`FlightSim`
 before it runs, so later layers (faults, IMM, contingency management) can add hooks.
-Randomness: the run's seed spawns independent streams with ``numpy.random.SeedSequence``:
-stream 0 is the wind; streams 1.. are reserved for faults and sensors (uascma.hifi.diagnosis).
+Randomness: every consumer of a flight's randomness takes its named stream of the flight's
+seed (:mod:`uascma.streams`, :func:`flight_stream`): ``wind`` (turbulence and gusts),
+``faults`` (``uascma fly --random-faults``'s fault draw), ``monitor`` (the fault layer's sensors,
+observations, estimators and bearing draw, :mod:`uascma.hifi.diagnosis.faults`) and ``policy``
+(a randomised policy's choices, :mod:`uascma.cma.executive`).
 """
 
 from __future__ import annotations
@@ -24,13 +27,18 @@ from uascma.hifi.vehicle.trajectory import Trajectory
 from uascma.hifi.vehicle.wind import generate_wind
 from uascma.hifi.world.city import City, LocalFrame, default_map_path
 from uascma.hifi.world.planner import CityPlanner, PlannerSettings, plan_delivery
+from uascma.streams import Stream, named
 
-N_STREAMS = 8
+#: the named streams of a flight's seed (:func:`flight_stream`)
+FLIGHT_STREAMS = ("wind", "faults", "monitor", "policy")
 
 
-def rng_streams(seed: int, n: int = N_STREAMS) -> list[np.random.Generator]:
-    """Independent generators for one run, derived from its seed (stream 0: wind)."""
-    return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(n)]
+def flight_stream(seed: int, name: str) -> Stream:
+    """The stream ``name`` (one of :data:`FLIGHT_STREAMS`) of the flight of ``seed``: the named
+    stream ``(seed, "flight", name)``."""
+    if name not in FLIGHT_STREAMS:
+        raise ValueError(f"a flight's streams are {', '.join(FLIGHT_STREAMS)}, not {name!r}")
+    return named(seed, "flight", name)
 
 
 @dataclass(frozen=True)
@@ -116,10 +124,10 @@ def build_flight(cfg: HifiConfig, mission: Mission | None = None, hooks: tuple[H
     m = mission or build_mission(cfg)
     if decision is not None:
         hooks = (*hooks, PeriodicHook(decision, 1.0 / cfg.settings.decision_rate_hz))
-    streams = rng_streams(cfg.seed)
     duration = m.plan.duration_s + cfg.settings.time_limit_margin_s + 120.0
     cached_wind_filters(cfg.wind, cfg.wind_sample_dt_s)  # no SciPy when they are cached
-    wind = generate_wind(cfg.wind, duration, cfg.wind_sample_dt_s, streams[0])
+    wind = generate_wind(cfg.wind, duration, cfg.wind_sample_dt_s,
+                         flight_stream(cfg.seed, "wind").generator())
     battery = Battery(list(cfg.packs))
     return FlightSim(cfg.airframe, battery, m.plan, wind_m_s=wind, wind_dt_s=cfg.wind_sample_dt_s,
                      wind_mean_m_s=cfg.wind.mean_m_s, heightmap=m.heightmap,

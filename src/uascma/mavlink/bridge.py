@@ -59,6 +59,7 @@ from uascma.errors import UascmaError
 from uascma.mavlink import protocol as P
 from uascma.mavlink.telemetry import Telemetry, VehicleIdentity
 from uascma.model.states import ACTIONS, STATE_NAMES
+from uascma.streams import stream
 
 
 @dataclass
@@ -608,12 +609,15 @@ def _changes(decisions) -> list[list]:
 def make_executive(policy, pomdp, *, seed: int | None = None) -> BridgeExecutive:
     """A :class:`BridgeExecutive` for ``policy`` and the CMA POMDP ``pomdp`` it was made for
     (its filter conditioned on flying, as in the simulator; ``seed``: a randomised policy's
-    stream)."""
+    stream is the named stream ``(seed, "mavlink", "policy")`` of :mod:`uascma.streams`; None:
+    fresh entropy)."""
     from uascma.pomdp.updater import DiscreteUpdater
 
     return BridgeExecutive(policy, DiscreteUpdater.for_pomdp(pomdp, FLYING_MASK),
                            pomdp.initial_belief, TelemetrySource(), None,  # type: ignore[arg-type]
-                           policy_rng=np.random.default_rng(seed), retry_after_s=0.0)
+                           policy_rng=(np.random.default_rng() if seed is None
+                                       else stream(seed, "mavlink", "policy")),
+                           retry_after_s=0.0)
 
 
 __all__ = ["AdvisoryCommander", "Bridge", "BridgeExecutive", "BridgeSettings", "Commander",

@@ -42,6 +42,7 @@ from uascma.model.pomdp import initial_belief
 from uascma.model.states import ACTION_INDEX, N_TRANSIENT, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.cmdp import ConstrainedSolution, OccupationMeasureLP
 from uascma.pomdp.mdpsolvers import ValueIteration
+from uascma.streams import stream
 
 #: The default failure bound: one failure in a thousand flights.
 DEFAULT_MAX_FAILURE = 1e-3
@@ -136,7 +137,7 @@ class ConstrainedMDPPolicy:
         self.probabilities = p
         self._cumulative = np.cumsum(p, axis=1)
         self._cumulative[:, -1] = np.inf
-        self._rng = np.random.default_rng(np.random.SeedSequence(self.seed))
+        self._rng = stream(self.seed, "constrained-mdp", "uniforms")
 
     @property
     def deterministic(self) -> bool:

@@ -43,6 +43,7 @@ from uascma.pomdp.pomcp import (
     check_budget,
     stream_seed,
 )
+from uascma.streams import stream
 
 _FLYING = np.array([name not in END_STATES for name in STATE_NAMES])
 
@@ -80,7 +81,7 @@ class POMCPPolicy:
     _rng: np.random.Generator = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
-        self._rng = np.random.default_rng(np.random.SeedSequence(self.seed))
+        self._rng = stream(self.seed, "pomcp", "uniforms")
         self.update_counts = dict.fromkeys(("from_tree", "rejection", "importance",
                                             "ignored_observation"), 0)
         self.last_values = np.zeros(0)
@@ -107,15 +108,15 @@ class POMCPPolicy:
         planner = self.planner
         run = self._runs.get(key)
         if observation is None or run is None or run.action < 0:
-            particles = planner.initial_particles(belief, stream_seed(seed, 2))
+            particles = planner.initial_particles(belief, stream_seed(seed, "initial"))
         else:
             particles, info = run.particles.update(planner, run.steps, run.action,
-                                                   int(observation), stream_seed(seed, 1),
+                                                   int(observation), stream_seed(seed, "update"),
                                                    self._keep)
             self._count(info)
             if not np.any(belief[particles.particles] > 0):
                 self.resyncs += 1
-                particles = planner.initial_particles(belief, stream_seed(seed, 2))
+                particles = planner.initial_particles(belief, stream_seed(seed, "initial"))
         self._runs[key] = _Run(particles)
         return particles
 
@@ -132,7 +133,7 @@ class POMCPPolicy:
         values = np.zeros(n)
         base = self.planner.settings.seed
         for i in range(n):
-            seed = stream_seed(base, int(u[i] * 2.0**53))
+            seed = stream_seed(base, "decision", int(u[i] * 2.0**53))
             if particle:
                 obs = None if observations is None else int(observations[i])
                 root = self._root(int(keys[i]), beliefs[i], obs, seed)

@@ -16,6 +16,7 @@ import numpy as np
 
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.tabular import TabularPOMDP
+from uascma.streams import stream
 
 
 @dataclass(frozen=True)
@@ -43,7 +44,7 @@ def simulate_policy(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, n_episodes: 
     after ``horizon`` steps changes the return by at most ``gamma^H max|R| / (1 - gamma)``.
     Uses dense arrays: small models only.
     """
-    rng = np.random.default_rng(seed)
+    rng = stream(seed, "pomdp", "policy-evaluation")
     t = pomdp.dense_transitions()
     o = pomdp.dense_observations()
     r = np.asarray(pomdp.rewards)

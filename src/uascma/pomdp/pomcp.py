@@ -46,7 +46,9 @@ says which route it took.
 
 Reproducibility: every search is driven by one 64-bit seed (a SplitMix64 stream, see
 :mod:`uascma.pomdp.pomcp_kernel`); the same seed and budget in simulations give the same tree,
-compiled or interpreted. A budget in seconds depends on the machine's speed.
+compiled or interpreted. A budget in seconds depends on the machine's speed. The seeds are named
+streams (:func:`stream_seed`, :mod:`uascma.streams`): a decision's search, its particle update
+and its initial particles each take their own name under the decision's seed.
 """
 
 from __future__ import annotations
@@ -57,6 +59,8 @@ from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import sparse
+
+from uascma.streams import named
 
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
@@ -179,10 +183,10 @@ def _csr_cumulative(rows: np.ndarray | sparse.sparray) -> tuple[np.ndarray, np.n
             np.asarray(cum, dtype=np.float64))
 
 
-def stream_seed(*words: int) -> int:
-    """A 64-bit search seed from integers (``numpy.random.SeedSequence``)."""
-    return int(np.random.SeedSequence([int(w) & 0xFFFFFFFFFFFFFFFF for w in words])
-               .generate_state(1, dtype=np.uint64)[0])
+def stream_seed(seed: int, *names: str | int) -> int:
+    """The 64-bit seed of the named stream ``names`` of ``seed`` (taken modulo 2**64):
+    :meth:`uascma.streams.Stream.word`."""
+    return named(int(seed) & 0xFFFFFFFFFFFFFFFF, *names).word()
 
 
 @dataclass(frozen=True)
@@ -411,7 +415,7 @@ class POMCPPlanner:
                           ) -> ParticleBelief:
         """``particles`` states drawn from ``belief`` (the model's ``b0`` by default)."""
         b = self.pomdp.initial_belief if belief is None else np.asarray(belief, dtype=float)
-        rng = np.random.default_rng(np.random.SeedSequence(seed & 0xFFFFFFFFFFFFFFFF))
+        rng = named(seed & 0xFFFFFFFFFFFFFFFF, "initial-particles").generator()
         return ParticleBelief(rng.choice(len(b), size=self.settings.particles, p=b / b.sum()))
 
     def predict_distribution(self, particles: np.ndarray, action: int) -> np.ndarray:
@@ -486,12 +490,13 @@ class ParticleBelief:
                     ignored = True
                     posterior = predicted if predicted.sum() > 0 else \
                         planner.predict_distribution(prev, action)
-                choice = np.random.default_rng(seed & 0xFFFFFFFFFFFFFFFF).choice(
+                choice = named(seed & 0xFFFFFFFFFFFFFFFF, "importance").generator().choice(
                     n_s, size=n, p=posterior / posterior.sum())
                 return (ParticleBelief(choice.astype(np.int64)),
                         BeliefUpdateInfo(from_tree, 0, importance, ignored))
         if have < n:  # a short set: resample it with replacement up to the set size
-            fill = np.random.default_rng(seed & 0xFFFFFFFFFFFFFFFF).integers(0, have, n - have)
+            fill = named(seed & 0xFFFFFFFFFFFFFFFF, "refill").generator().integers(
+                0, have, n - have)
             out[have:] = out[fill]
         return ParticleBelief(out), BeliefUpdateInfo(from_tree, rejection)
 
@@ -501,7 +506,9 @@ class POMCPAgent:
 
     The loop a Gymnasium environment or a ``.pomdp`` benchmark drives:
     ``a = agent.act(); ...; agent.update(a, o)``. Decision ``k`` of episode ``e`` is searched
-    with the seed ``stream_seed(settings.seed, e, k)``, so an episode is reproducible.
+    with the seed ``stream_seed(settings.seed, "episode", e, "step", k, "search")`` (its
+    particle update ``... "update"``, the episode's initial particles ``"episode", e,
+    "initial"``), so an episode is reproducible.
 
     Args:
         planner: the planner.
@@ -531,19 +538,21 @@ class POMCPAgent:
             self._updater = DiscreteUpdater.for_pomdp(self.planner.pomdp, self.keep)
             self.belief: np.ndarray | ParticleBelief = b0 / b0.sum()
         else:
-            self.belief = self.planner.initial_particles(b0, stream_seed(seed, self.episode,
-                                                                         1 << 40))
+            self.belief = self.planner.initial_particles(
+                b0, stream_seed(seed, "episode", self.episode, "initial"))
 
     def act(self) -> int:
         """Search from the current belief and return the action."""
         self.last_result = self.planner.search(
-            self.belief, stream_seed(self.planner.settings.seed, self.episode, self.step))
+            self.belief, stream_seed(self.planner.settings.seed, "episode", self.episode,
+                                     "step", self.step, "search"))
         return self.last_result.action
 
     def update(self, action: int, observation: int) -> None:
         """Condition the belief on the real ``action`` and ``observation``."""
         if isinstance(self.belief, ParticleBelief):
-            seed = stream_seed(self.planner.settings.seed, self.episode, self.step, 1)
+            seed = stream_seed(self.planner.settings.seed, "episode", self.episode, "step",
+                               self.step, "update")
             self.belief, info = self.belief.update(self.planner, self.last_result, action,
                                                    observation, seed, self.keep)
             self.updates.append(info)

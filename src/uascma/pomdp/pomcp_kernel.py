@@ -6,8 +6,9 @@ pattern of :mod:`uascma.pomdp.updater`), and :class:`uascma.pomdp.pomcp.POMCPPla
 (identical trees and decisions for the same seed, tests/test_pomcp.py) and the baseline of
 ``benchmarks/bench_pomcp.py``.
 
-Randomness is a SplitMix64 counter (Steele, Lea and Flood 2014) in a one-element ``uint64``
-array, so that the interpreted and the compiled loops draw the same numbers.
+Randomness is a SplitMix64 generator (Steele, Lea and Flood 2014; the package's one
+implementation, :mod:`uascma.streams`) whose state is a one-element ``uint64`` array, so that
+the interpreted and the compiled loops draw the same numbers.
 
 The tree is a set of arrays indexed by history node ``h`` (node 0 is the root):
 ``h_visits[h]``, ``h_mask[h, a]`` (actions allowed at the node), ``q_visits[h, a]``,
@@ -23,23 +24,14 @@ import math
 import types
 
 import numba as _numba
-import numpy as np
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-_S30, _S27, _S31, _S11 = np.uint64(30), np.uint64(27), np.uint64(31), np.uint64(11)
-_TO_UNIT = 1.0 / 9007199254740992.0  # 2**-53
+from uascma import streams
+from uascma.streams import splitmix64_next, unit_double
 
 
 def next_uniform(rng):
     """The next uniform in [0, 1) of the SplitMix64 stream ``rng`` (one ``uint64``)."""
-    rng[0] += _GOLDEN
-    z = rng[0]
-    z = (z ^ (z >> _S30)) * _MIX1
-    z = (z ^ (z >> _S27)) * _MIX2
-    z = z ^ (z >> _S31)
-    return float(z >> _S11) * _TO_UNIT
+    return unit_double(splitmix64_next(rng))
 
 
 def sample_row(ptr, idx, cum, row, u):
@@ -224,6 +216,7 @@ _NAMES = ("next_uniform", "sample_row", "sample_row_dense", "_select", "_random_
 def _compile() -> dict:
     """Compiled copies of the loops, each calling the compiled copies of the others."""
     namespace = dict(globals())
+    namespace.update(streams.compiled())  # SplitMix64's compiled copies
     for name in _NAMES:
         f = globals()[name]
         copy = types.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)

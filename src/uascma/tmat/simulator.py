@@ -24,9 +24,11 @@ Definitions used for every run record (and, later, by the high-fidelity simulato
 - **P_MinMax**: ``min_t max_s b_t(s)`` over the beliefs the policy decided on (paper Eq. 10).
 
 Randomness: every draw is a uniform ``u(run, t, k)`` computed by a counter-based hash
-(SplitMix64) of a key derived from the master seed (``numpy.random.SeedSequence``), the run's
-global index, the decision and the purpose; a run's trajectory therefore does not depend on the
-batch size, on which other runs share its batch or on the number of workers. A randomised policy
+(SplitMix64, :mod:`uascma.streams`) of the run's global index and the decision under the key of
+the purpose ``k``: the named stream ``(master seed, "tmat", purpose)`` of :mod:`uascma.streams`
+(:func:`run_keys`; purposes ``initial-state``, ``transition``, ``observation``, ``policy``), so
+that a new purpose leaves the others' draws as they are. A run's trajectory therefore does not
+depend on the batch size, on which other runs share its batch or on the number of workers. A randomised policy
 (one with ``uses_random_stream = True``, such as ``constrained-mdp``) is passed its own uniform
 ``u(run, t, policy)`` per run and decision as ``actions(..., uniforms=u)``, so its choices are
 reproducible in the same way; a policy that plans per run (``uses_run_ids = True``: ``pomcp``) is
@@ -57,38 +59,33 @@ from uascma.policies.policies import (
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.pomdp.updater import CompiledUpdater, _update_row
 from uascma.readings import outcomes
+from uascma.streams import GAMMA, compiled, named, splitmix64_mix
 
 C, T, FL, E = (STATE_INDEX[n] for n in END_STATES)
 NOOP = ACTION_INDEX["NoOp"]
 _NOMINAL = np.array([name.startswith("N|") for name in STATE_NAMES])
 _FLYING = np.array([name not in END_STATES for name in STATE_NAMES])
 
-_GOLDEN = np.uint64(0x9E3779B97F4A7C15)
-_MIX1 = np.uint64(0xBF58476D1CE4E5B9)
-_MIX2 = np.uint64(0x94D049BB133111EB)
-
-#: purposes of the uniform draws
-_TRANSITION, _OBSERVATION, _INITIAL, _POLICY = 0, 1, 2, 3  # at most 4: the counter is 4 t + k
+#: the purposes of the uniform draws, each its own named stream (:func:`run_keys`): the index
+#: of its key in the keys array, and its name
+_TRANSITION, _OBSERVATION, _INITIAL, _POLICY = 0, 1, 2, 3
+PURPOSES = ("transition", "observation", "initial-state", "policy")
 
 
-def _splitmix64(x: np.ndarray) -> np.ndarray:
-    z = x + _GOLDEN
-    z = (z ^ (z >> np.uint64(30))) * _MIX1
-    z = (z ^ (z >> np.uint64(27))) * _MIX2
-    return z ^ (z >> np.uint64(31))
-
-
-def uniforms(key: np.uint64, runs: np.ndarray, t: int, purpose: int) -> np.ndarray:
-    """``u(run, t, purpose)`` in [0, 1) for an array of global run indices."""
-    counter = (runs.astype(np.uint64) << np.uint64(32)) + np.uint64(4 * t + purpose)
+def uniforms(keys: np.ndarray, runs: np.ndarray, t: int, purpose: int) -> np.ndarray:
+    """``u(run, t, purpose)`` in [0, 1) for an array of global run indices: two SplitMix64
+    steps from the state ``((run << 32) + t) ^ keys[purpose]``."""
+    counter = (runs.astype(np.uint64) << np.uint64(32)) + np.uint64(t)
     with np.errstate(over="ignore"):
-        z = _splitmix64(_splitmix64(counter ^ key))
+        z = splitmix64_mix((counter ^ keys[purpose]) + GAMMA)
+        z = splitmix64_mix(z + GAMMA)
     return (z >> np.uint64(11)).astype(np.float64) * (1.0 / (1 << 53))
 
 
-def master_key(seed: int) -> np.uint64:
-    """The 64-bit key of a master seed."""
-    return np.random.SeedSequence(seed).generate_state(1, dtype=np.uint64)[0]
+def run_keys(seed: int) -> np.ndarray:
+    """The ``uint64`` keys of a master seed's runs, one per purpose (:data:`PURPOSES`): the
+    64-bit words of the named streams ``(seed, "tmat", purpose)``."""
+    return np.array([named(seed, "tmat", p).word() for p in PURPOSES], dtype=np.uint64)
 
 
 @dataclass(frozen=True, eq=False)
@@ -150,6 +147,7 @@ _sample_compiled = _jit(_sample_rows)
 
 _MASK32 = np.uint64(32)
 _INV_2_53 = 1.0 / (1 << 53)
+_mix = compiled()["splitmix64_mix"]
 #: policy sources of the run loop: the action is table[state], table[MAP state] or
 #: table[obs_table[last observation]] (``first`` before any observation)
 _TRUE, _MAP, _OBS = 0, 1, 2
@@ -157,13 +155,10 @@ _TRUE, _MAP, _OBS = 0, 1, 2
 
 @_jit
 def _uniform_one(key, run, t, purpose):
-    """``uniforms`` for one run (the same bits)."""
-    z = ((np.uint64(run) << _MASK32) + np.uint64(4 * t + purpose)) ^ key
-    for _ in range(2):
-        z = z + _GOLDEN
-        z = (z ^ (z >> np.uint64(30))) * _MIX1
-        z = (z ^ (z >> np.uint64(27))) * _MIX2
-        z = z ^ (z >> np.uint64(31))
+    """``uniforms`` for one run (the same bits); ``key``: the keys array of :func:`run_keys`."""
+    z = ((np.uint64(run) << _MASK32) + np.uint64(t)) ^ key[purpose]
+    z = _mix(z + GAMMA)
+    z = _mix(z + GAMMA)
     return np.float64(z >> np.uint64(11)) * _INV_2_53
 
 
@@ -378,19 +373,19 @@ class TransitionMatrixSimulator:
             announce_compilation("tmat")  # the first simulation of an install compiles
         batch = runs if batch_size is None else max(1, int(batch_size))
         parts = [self._simulate_batch(policy, np.arange(lo, min(lo + batch, runs)) + first_run,
-                                      steps, master_key(seed), record_transitions)
+                                      steps, run_keys(seed), record_transitions)
                  for lo in range(0, runs, batch)]
         return parts[0] if len(parts) == 1 else RunRecords.concatenate(parts)
 
     def _simulate_batch(self, policy: Policy, run_ids: np.ndarray, steps: int,
-                        key: np.uint64, record_transitions: bool = False) -> RunRecords:
+                        key: np.ndarray, record_transitions: bool = False) -> RunRecords:
         table = _policy_table(policy, self.pomdp.n_states)
         if table is None or record_transitions or not self.use_numba:
             return self._simulate_arrays(policy, run_ids, steps, key, record_transitions)
         return self._simulate_compiled(policy, run_ids, steps, key, table)
 
     def _simulate_compiled(self, policy: Policy, run_ids: np.ndarray, steps: int,
-                           key: np.uint64, table) -> RunRecords:
+                           key: np.ndarray, table) -> RunRecords:
         """The compiled run loop (policies whose action is a table lookup)."""
         pomdp = self.pomdp
         n = len(run_ids)
@@ -404,7 +399,7 @@ class TransitionMatrixSimulator:
         source, actions, obs_table, first = table
         kernel = _run_loop_parallel if n >= PARALLEL_RUNS else _run_loop_serial
         rows = (self._start, self._t_rows, self._o_rows)  # type: ignore[attr-defined]
-        kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.uint64(key),
+        kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.asarray(key, dtype=np.uint64),
                rows[0].index, rows[0].cum, rows[1].index, rows[1].cum, rows[2].index,
                rows[2].cum, updater._indptr, updater._indices, updater._data, updater._obs,
                updater._keep, np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
@@ -420,7 +415,7 @@ class TransitionMatrixSimulator:
                           final_state=final, belief_fallbacks=int(fallbacks.sum()))
 
     def _simulate_arrays(self, policy: Policy, run_ids: np.ndarray, steps: int,
-                         key: np.uint64, record_transitions: bool = False) -> RunRecords:
+                         key: np.ndarray, record_transitions: bool = False) -> RunRecords:
         """The array path: all runs advanced together, step by step (any policy)."""
         pomdp = self.pomdp
         n, n_s = len(run_ids), pomdp.n_states

@@ -22,13 +22,15 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    ``estimated`` observation mode (docs/observations.md) the epoch also carries what the
    flight's own estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
-Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
-draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
-so changing ``P_o`` changes no physics. With the random spall process (``[spall] process =
+Randomness: the monitor takes named streams (:mod:`uascma.streams`) of its seed (a flight's
+``monitor`` stream, :func:`uascma.hifi.mission.flight_stream`): ``sensors`` (the sensor noise),
+``observations`` (the observer's, :attr:`FaultMonitor.observation_seed`), ``estimators`` (the
+``estimated`` mode's readings) and ``bearing`` (:func:`bearing_seed`), so changing ``P_o`` or
+the observation mode changes no physics. With the random spall process (``[spall] process =
 "random"``) the monitor draws its bearing (:func:`draw_bearing`: Paris C and seizure size) from
-one more stream of its seed, :func:`bearing_seed`, at a fixed spawn key: the same flight seed
-gives the same bearing whatever else is drawn (common random numbers across the policies of a
-campaign run), and the prognosis never reads the drawn numbers (:func:`prognosis_of`).
+its ``bearing`` stream: the same flight seed gives the same bearing whatever else is drawn
+(common random numbers across the policies of a campaign run), and the prognosis never reads the
+drawn numbers (:func:`prognosis_of`).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ from uascma.names import (
     OBSERVATION_MODES,  # ``[abstraction] observation``
     SPALL_PROCESSES,  # ``[spall] process``
 )
+from uascma.streams import Stream
 
 
 def default_fault_config_path() -> Path:
@@ -308,16 +311,16 @@ def draw_bearing(cfg: FaultConfig, rng: np.random.Generator) -> BearingDraw:
     return BearingDraw(c, size)
 
 
-#: the spawn-key index of the bearing's stream under the flight monitor's seed (fixed, far from
-#: the children the monitor spawns in order, so that no other stream moves it)
-BEARING_STREAM_KEY = 1 << 20
+def monitor_stream(seed: int | Stream) -> Stream:
+    """The stream a monitor of ``seed`` names its streams under: ``seed`` itself when it is a
+    :class:`~uascma.streams.Stream`, the root stream of an int."""
+    return seed if isinstance(seed, Stream) else Stream(int(seed))
 
 
-def bearing_seed(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
-    """The seed of the bearing draw of a flight whose monitor has ``seed``: its child at the
-    fixed spawn key :data:`BEARING_STREAM_KEY`."""
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    return np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, BEARING_STREAM_KEY))
+def bearing_seed(seed: int | Stream) -> Stream:
+    """The stream of the bearing draw of a flight whose monitor has ``seed``: its ``bearing``
+    stream."""
+    return monitor_stream(seed).child("bearing")
 
 
 def motor_bearing(cfg: FaultConfig, draw: BearingDraw | None) -> BearingParams:
@@ -458,8 +461,9 @@ class FaultMonitor:
 
     ``battery_health``: BH of the flight; ``p_obs``: observation accuracy of the flight
     (default the config's; the monitor only carries it for its observer and the summary);
-    ``seed``: an int or the flight's ``SeedSequence`` (spawned into the sensor stream and
-    :attr:`observation_seed`); ``observer``: an
+    ``seed``: the flight's ``monitor`` stream (a :class:`~uascma.streams.Stream`) or an int
+    (the root stream of that seed), under which the monitor names its streams (the module
+    docstring; :attr:`observation_seed` is the observer's); ``observer``: an
     :class:`uascma.hifi.diagnosis.epochs.EpochObserver` that receives every epoch and the end
     (None: nobody; may be set until the flight starts); ``reconfigure``: switch to the
     quadrotor allocation on a declared jam;
@@ -489,14 +493,14 @@ class FaultMonitor:
     faults: FaultPlan
     battery_health: str = "G"
     p_obs: float | None = None
-    seed: int | np.random.SeedSequence = 0
+    seed: int | Stream = 0
     reconfigure: bool = True
     imm_input: str = "motor-model"
     compiled: bool = True
     observer: EpochObserver | None = None
     observation: str | None = None
     period_s: float = field(init=False)
-    observation_seed: np.random.SeedSequence = field(init=False)
+    observation_seed: Stream = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     bearing_draw: BearingDraw | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
@@ -508,10 +512,9 @@ class FaultMonitor:
 
     def __post_init__(self) -> None:
         self.period_s = 1.0 / self.cfg.imm.rate_hz
-        ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else (
-            np.random.SeedSequence(self.seed))
-        s_sensor, self.observation_seed = ss.spawn(2)
-        self._rng_sensor = np.random.default_rng(s_sensor)
+        ss = monitor_stream(self.seed)
+        self.observation_seed = ss.child("observations")
+        self._rng_sensor = ss.child("sensors").generator()
         if self.p_obs is None:
             self.p_obs = self.cfg.p_obs
         if self.observation is None:
@@ -521,17 +524,15 @@ class FaultMonitor:
                              f"{self.observation!r}")
         self.estimators: FlightEstimators | None = None
         if self.observation == "estimated":
-            # a third stream, spawned after the two above: the synthetic mode's are unchanged
-            (s_est,) = ss.spawn(1)
             # the estimators know what the prognosis knows (the population's median bearing
             # under the random process), never the drawn one
             self.estimators = FlightEstimators(self.cfg.sensors, prognosis_bearing(self.cfg),
-                                               np.random.default_rng(s_est))
+                                               ss.child("estimators").generator())
             self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             if self.cfg.spall.process == "random":
                 self.bearing_draw = self.faults.bearing or draw_bearing(
-                    self.cfg, np.random.default_rng(bearing_seed(ss)))
+                    self.cfg, bearing_seed(ss).generator())
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
                                     BearingSpallModel(motor_bearing(self.cfg,
                                                                     self.bearing_draw)))

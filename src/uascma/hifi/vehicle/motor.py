@@ -34,6 +34,8 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from uascma.streams import stream
+
 
 @dataclass(frozen=True)
 class BearingParams:
@@ -217,7 +219,7 @@ class BearingSpallModel:
                               rng: np.random.Generator | None = None,
                               horizon_s: float | None = None) -> np.ndarray:
         """Samples (n_samples,) of the time of the jam (s) with ln C ~ N(ln C, sigma^2)."""
-        rng = rng or np.random.default_rng(0)
+        rng = rng or stream(0, "bearing", "time-of-event")
         c = self.params.paris_c * np.exp(self.params.paris_c_log_sigma
                                          * rng.standard_normal(n_samples))
         return self._toe(np.full(n_samples, x), speed_rad_s, thrust_n, dt_s, horizon_s, c)
