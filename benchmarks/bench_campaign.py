@@ -48,7 +48,6 @@ EXECUTORS = {"1": ("1 worker", {"workers": 1}), "2": ("2 workers", {"workers": 2
 
 def flight_cpu(n: int, cache: Path) -> None:
     """CPU time per campaign flight, compiled fault layer against the reference path."""
-    import numpy as np
 
     from uascma.cma.executive import fly_with_cma
     from uascma.cma.scenarios import ScenarioDistribution, draw_scenario, scenario_config
@@ -59,6 +58,7 @@ def flight_cpu(n: int, cache: Path) -> None:
     from uascma.model.pomdp import build_cma_pomdp
     from uascma.policies import make_policy
     from uascma.policies.build import PolicySettings
+    from uascma.streams import named
 
     hc, fc, mc = load_config(), load_fault_config(), load_model_config()
     duration = build_mission(hc).plan.duration_s
@@ -73,7 +73,7 @@ def flight_cpu(n: int, cache: Path) -> None:
     def fly(k: int, reference: bool):
         bh = "GMP"[k % 3]
         pomdp, pols = models[bh]
-        sc = draw_scenario(ScenarioDistribution(), bh, np.random.default_rng([2023, k]),
+        sc = draw_scenario(ScenarioDistribution(), bh, named(2023, "campaign", "run", k),
                            plan_duration_s=duration, n_rotors=hc.airframe.n_rotors,
                            fault_config=fc)
         c0 = time.process_time()

@@ -46,6 +46,7 @@ from uascma.hifi.diagnosis.faults import (
     with_spall_process,
 )
 from uascma.hifi.fault_flights import fly_with_faults, prepare_fault_flight
+from uascma.streams import named
 
 #: the paper's Table 2: P(JF | SF) per 1 s epoch
 PAPER_RATE = 0.002809
@@ -104,10 +105,10 @@ def flights(n: int, seed: int, fc, hc, dist: ScenarioDistribution) -> None:
     i = 0
     batteries = ("G", "M", "P")
     while len(rows) < n:
-        rng = np.random.default_rng([seed, i])
+        run = named(seed, "campaign", "run", i)
         bh = batteries[i % 3]
         i += 1
-        sc = draw_scenario(dist, bh, rng, plan_duration_s=dur,
+        sc = draw_scenario(dist, bh, run, plan_duration_s=dur,
                            n_rotors=hc.airframe.n_rotors,
                            fault_config=fc)
         if sc.spall_rotor is None:

@@ -24,7 +24,7 @@ from uascma.model.states import END_STATES, STATE_INDEX
 from uascma.policies import make_policy
 from uascma.pomdp.updater import DiscreteUpdater
 from uascma.tmat import TransitionMatrixSimulator
-from uascma.tmat.simulator import master_key
+from uascma.tmat.simulator import run_keys
 
 ENDS = [STATE_INDEX[n] for n in END_STATES]
 
@@ -66,7 +66,7 @@ def main() -> None:
     warm.simulate(policy, runs=50, steps=5, seed=0)  # compile the kernels
 
     sims = {cell: TransitionMatrixSimulator(models[cell]) for cell in cells}
-    key = master_key(1)
+    key = run_keys(1)
     ids = np.arange(per_cell)
     sims[cells[0]]._simulate_arrays(policy, ids[:50], 5, key)  # compile the array path's kernels
 

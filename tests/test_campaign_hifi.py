@@ -16,6 +16,7 @@ from uascma.cma.scenarios import ScenarioDistribution, draw_scenario
 from uascma.errors import ConfigError
 from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.model.states import ACTION_INDEX, STATE_INDEX, STATE_NAMES
+from uascma.streams import named
 
 SPEC = """
 name = "hifi-test"
@@ -161,10 +162,9 @@ def test_the_store_records_the_profile(spec_path, tmp_path):
 def test_scenario_draws_follow_their_distributions():
     dist = ScenarioDistribution(wind_speed_m_s=(3.0, 6.0), spall_probability=0.5,
                                 spall_onset_fraction=(0.2, 0.4))
-    rng = np.random.default_rng(5)
     fc = load_fault_config()
-    draws = [draw_scenario(dist, "M", rng, plan_duration_s=300.0, n_rotors=6, fault_config=fc)
-             for _ in range(4000)]
+    draws = [draw_scenario(dist, "M", named(5, i), plan_duration_s=300.0, n_rotors=6,
+                           fault_config=fc) for i in range(4000)]
     speeds = np.array([d.wind_speed_m_s for d in draws])
     assert speeds.min() >= 3.0 and speeds.max() <= 6.0
     assert abs(speeds.mean() - 4.5) < 4 * (3.0 / np.sqrt(12)) / np.sqrt(len(draws))
@@ -179,7 +179,7 @@ def test_scenario_draws_follow_their_distributions():
 
 def test_a_runs_scenario_is_the_same_for_every_battery_except_its_fade():
     dist = ScenarioDistribution()
-    by_battery = {b: draw_scenario(dist, b, np.random.default_rng(3), plan_duration_s=337.0,
+    by_battery = {b: draw_scenario(dist, b, named(3), plan_duration_s=337.0,
                                    n_rotors=6, fault_config=load_fault_config())
                   for b in "GMP"}
     assert by_battery["G"].battery_fade == "none" and by_battery["P"].battery_fade == "both"

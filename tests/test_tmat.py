@@ -125,16 +125,18 @@ def test_runs_may_start_anywhere_the_initial_distribution_says():
     assert np.all(r.final_state[began_done] == STATE_INDEX["C"])
 
 
-#: Outcomes of 2000 seeded runs (seed 11, 100 steps) by the simulator before its compiled run
-#: loop (commit e78fb7a, the array path): completed, emergency landings, terminated, failed,
-#: total steps, sum of rewards, sum of P_MinMax, belief fallbacks. The run loop must give them
-#: exactly (same draws, same arithmetic).
+#: Outcomes of 2000 seeded runs (seed 11, 100 steps) by the simulator's array path
+#: (``_simulate_arrays``), recorded when the draws became named streams (uascma.streams; each
+#: rate within the Wilson interval of the one recorded before, on commit e78fb7a, but true-mdp's
+#: terminations, 134 against 110: a two-proportion z of 1.6, a difference of draws): completed,
+#: emergency landings, terminated, failed, total steps, sum of rewards, sum of P_MinMax, belief
+#: fallbacks. The compiled run loop must give them exactly (same draws, same arithmetic).
 REFERENCE_RUNS = [
-    ("map-mdp", 0.8, "G", 1001, 24, 0, 2, 142583, 52541.74699999996, 1928.4585941022704, 662),
-    ("map-mdp", 0.6, "P", 886, 233, 14, 113, 133230, 35350.859000000026, 1520.0782091710753, 822),
-    ("obs-mdp", 0.7, "M", 28, 594, 1376, 2, 24648, 7730.040000000001, 1982.1737934532357, 1804),
-    ("true-mdp", 0.9, "P", 858, 293, 110, 6, 129959, 37106.66500000004, 1684.050682401742, 862),
-    ("noop", 1.0, "G", 1011, 0, 0, 8, 142806, 52418.45499999996, 1994.6941555713634, 660),
+    ("map-mdp", 0.8, "G", 1019, 17, 2, 3, 141814, 52241.94999999996, 1929.9364646262609, 730),
+    ("map-mdp", 0.6, "P", 912, 243, 21, 107, 131911, 34934.080500000025, 1514.22584753654, 878),
+    ("obs-mdp", 0.7, "M", 26, 574, 1400, 0, 25307, 7936.684, 1982.1598558290634, 1799),
+    ("true-mdp", 0.9, "P", 879, 263, 134, 2, 128267, 36620.72950000003, 1688.6098396217787, 928),
+    ("noop", 1.0, "G", 1026, 0, 0, 10, 141964, 52024.08399999996, 1994.7299966296227, 724),
 ]
 
 
@@ -159,7 +161,7 @@ def _loop_equals_arrays(name: str, p: float, bh: str, parallel: bool) -> None:
                                     initial_distribution=start)
     policy = make_policy(name, p_obs=p, battery=bh)
     runs = np.arange(900) + 1234
-    key = simulator.master_key(8)
+    key = simulator.run_keys(8)
     loop = sim._simulate_batch(policy, runs, 70, key)
     arrays = sim._simulate_arrays(policy, runs, 70, key)
     assert simulator._policy_table(policy, 112) is not None

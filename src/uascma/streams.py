@@ -101,10 +101,10 @@ class Stream:
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "seed", _check_seed(self.seed))
-        object.__setattr__(self, "path", tuple(
-            n if isinstance(n, str) else int(n) for n in self.path))
         for n in self.path:
             _component_words(n)  # a bad name fails here, not at the first draw
+        object.__setattr__(self, "path", tuple(
+            n if isinstance(n, str) else int(n) for n in self.path))
 
     def child(self, *names: Name) -> Stream:
         """The stream at this path extended by ``names``."""

@@ -28,6 +28,7 @@ from uascma.hifi.vehicle.trajectory import time_parametrize
 from uascma.hifi.vehicle.wind import generate_wind
 from uascma.model.pomdp import OBSERVATION_NAMES, observation_matrix
 from uascma.model.states import STATE_INDEX
+from uascma.streams import named
 
 #: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
 pytestmark = pytest.mark.cross_cpu
@@ -280,12 +281,11 @@ def test_abstract_csv_columns_are_the_records_fields(tmp_path, spall_flight):
 
 
 def test_observations_are_drawn_on_the_monitors_observation_stream(spall_flight):
-    """The observer's draws are those of P(o | s') on the stream spawned second from the
-    flight's seed (the derivation the monitor used before the cut), one draw per row."""
+    """The observer's draws are those of P(o | s') on the monitor's named stream
+    ``observations``, one draw per row."""
     _, mon, _ = spall_flight
     rows = mon.observer.log.rows
-    _, s_obs = np.random.SeedSequence(5).spawn(2)
-    again = ObservationSampler(0.7, np.random.default_rng(s_obs))
+    again = ObservationSampler(0.7, named(5, "observations").generator())
     assert [again.draw(r.state) for r in rows] == [r.observation for r in rows]
 
 

@@ -33,6 +33,7 @@ from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.hifi.fault_flights import fly_with_faults
 from uascma.hifi.vehicle.motor import BearingSpallModel
+from uascma.streams import named
 
 #: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
 pytestmark = pytest.mark.cross_cpu
@@ -195,7 +196,7 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
     duration = 336.955
     for k in range(200):
         bh = "GMP"[k % 3]
-        sc = draw_scenario(dist, bh, np.random.default_rng([2023, k]),
+        sc = draw_scenario(dist, bh, named(2023, "campaign", "run", k),
                            plan_duration_s=duration, n_rotors=6, fault_config=fc)
         runs = []
         for ref in (True, False):

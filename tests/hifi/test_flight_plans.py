@@ -25,6 +25,7 @@ from uascma.hifi.contingency.config import load_landing_config
 from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.hifi.mission import build_mission
 from uascma.hifi.mission_cache import mission_sites
+from uascma.streams import named
 
 CONFIGS = Path(default_config_path()).parent
 
@@ -196,7 +197,7 @@ DURATIONS = {"a": 200.0, "b": 300.0, "c": 400.0}
 
 
 def _draw(dist, battery, seed, plans=DURATIONS):
-    return draw_scenario(dist, battery, np.random.default_rng(seed), plan_duration_s=plans,
+    return draw_scenario(dist, battery, named(seed), plan_duration_s=plans,
                          n_rotors=6, fault_config=load_fault_config(), n_packs=2)
 
 
@@ -209,13 +210,13 @@ def test_the_plan_and_event_draws_depend_on_the_runs_generator_only():
         assert g.plan == m.plan == p.plan
         assert g.low_voltage_time_s == m.low_voltage_time_s == p.low_voltage_time_s
         assert g.low_voltage_pack == m.low_voltage_pack == p.low_voltage_pack
-        assert _draw(dist, "G", seed) == g  # the generator's draw, nothing global
+        assert _draw(dist, "G", seed) == g  # the stream's draw, nothing global
     # the draws before them are those of a campaign with one route and no event: a spec without
     # the new keys flies the runs it always did
     old = ScenarioDistribution(spall_probability=0.5)
     for seed in range(40):
         new = _draw(dist, "M", seed)
-        before = draw_scenario(old, "M", np.random.default_rng(seed),
+        before = draw_scenario(old, "M", named(seed),
                                plan_duration_s=DURATIONS[new.plan], n_rotors=6,
                                fault_config=load_fault_config())
         assert (before.plan, before.low_voltage_time_s) == (None, None)
@@ -227,10 +228,9 @@ def test_the_plan_and_event_draws_depend_on_the_runs_generator_only():
 def test_the_plan_and_event_draws_follow_their_distributions():
     dist = ScenarioDistribution(spall_probability=0.5, low_voltage_probability=0.3)
     lv = load_fault_config().low_voltage
-    rng = np.random.default_rng(11)
     n = 3000
-    draws = [draw_scenario(dist, "G", rng, plan_duration_s=DURATIONS, n_rotors=6,
-                           fault_config=load_fault_config(), n_packs=2) for _ in range(n)]
+    draws = [draw_scenario(dist, "G", named(11, i), plan_duration_s=DURATIONS, n_rotors=6,
+                           fault_config=load_fault_config(), n_packs=2) for i in range(n)]
     for name in DURATIONS:  # uniform over the plans: binomial 4-sigma bands
         k = sum(d.plan == name for d in draws)
         assert abs(k / n - 1 / 3) < 4 * np.sqrt(2 / 9 / n), (name, k)

@@ -32,7 +32,9 @@ from uascma.hifi.diagnosis.faults import (
     with_spall_process,
 )
 from uascma.hifi.fault_flights import fly_with_faults, prepare_fault_flight
+from uascma.hifi.mission import flight_stream
 from uascma.hifi.vehicle.motor import BearingSpallModel
+from uascma.streams import named
 
 #: the paper's Table 2, P(JF | SF) per second: a mean spall-to-jam time of 356 s
 PAPER_MEAN_S = 1.0 / 0.002809
@@ -53,38 +55,38 @@ def _monitor(fc, seed, **kw):
 
 
 def test_the_bearing_is_a_function_of_the_flight_seed_only(fc):
-    ss = np.random.SeedSequence(7).spawn(3)[2]  # as prepare_fault_flight seeds the monitor
+    ss = flight_stream(7, "monitor")  # as prepare_fault_flight seeds the monitor
     state = np.random.get_state()  # noqa: NPY002 - the global generator is not the source
     try:
         np.random.seed(1)  # noqa: NPY002 - reseeded on purpose, restored below
         a = _monitor(fc, ss).bearing_draw
         np.random.seed(2)  # noqa: NPY002
-        b = _monitor(fc, np.random.SeedSequence(7).spawn(3)[2]).bearing_draw
+        b = _monitor(fc, flight_stream(7, "monitor")).bearing_draw
     finally:
         np.random.set_state(state)  # noqa: NPY002
     assert a == b and a is not None
-    # nor does the observation mode (its estimators spawn one more stream) move it
-    assert _monitor(fc, np.random.SeedSequence(7).spawn(3)[2],
+    # nor does the observation mode (its estimators take one more named stream) move it
+    assert _monitor(fc, flight_stream(7, "monitor"),
                     observation="estimated").bearing_draw == a
     assert len({_monitor(fc, s).bearing_draw for s in range(50)}) == 50  # other seeds, others
     # the draw takes no number of the monitor's other streams: the sensor and observation
     # streams are those of the deterministic process
-    det = _monitor(load_fault_config(), np.random.SeedSequence(7).spawn(3)[2])
-    ran = _monitor(fc, np.random.SeedSequence(7).spawn(3)[2])
+    det = _monitor(load_fault_config(), flight_stream(7, "monitor"))
+    ran = _monitor(fc, flight_stream(7, "monitor"))
     assert det.bearing_draw is None
-    assert det.observation_seed.spawn_key == ran.observation_seed.spawn_key
+    assert det.observation_seed == ran.observation_seed
     assert det._rng_sensor.random() == ran._rng_sensor.random()
 
 
 def test_a_campaign_run_gives_every_policy_the_same_bearing(fc):
-    """The run's generator draws the scenario, whose seed seeds the flight: the same run, the
+    """The run's stream draws the scenario, whose seed seeds the flight: the same run, the
     same bearing (common random numbers); other runs, other bearings."""
     def bearing_of_run(run: int):
         while True:
             sc = draw_scenario(ScenarioDistribution(spall_probability=1.0), "G",
-                               np.random.default_rng([2023, run]), plan_duration_s=337.0,
+                               named(2023, "campaign", "run", run), plan_duration_s=337.0,
                                n_rotors=6, fault_config=fc)
-            seed = np.random.SeedSequence(sc.seed).spawn(3)[2]  # prepare_fault_flight's
+            seed = flight_stream(sc.seed, "monitor")  # prepare_fault_flight's
             return FaultMonitor(fc, FaultPlan(sc.spall_rotor - 1, sc.spall_time_s),
                                 seed=seed).bearing_draw
 
