@@ -139,7 +139,9 @@ def test_packaged_config_is_synthetic_at_unit_sensor_quality():
 
 def test_synthetic_mode_is_bit_for_bit_the_base_commits(tmp_path, capsys, monkeypatch):
     """``uascma fly --random-faults --battery M --seed 3``: the abstraction CSV and the JSON
-    summary are those commit 47d94c1, before the estimated mode, wrote."""
+    summary are the recorded ones (commit 47d94c1's, before the estimated mode, recorded again
+    when the draws became named streams, tests/data/SOURCES.md): the estimated mode's streams
+    move none of the synthetic mode's."""
     import uascma.report.flight
     from uascma.cli import main
 
