@@ -235,9 +235,10 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
     not with ``spall_time_s``); ``battery_fade``: ``none | power | capacity | both`` (sets BH;
     not with ``battery``); ``p_obs``: observation accuracy of the logged observations.
     Randomness: the flight's named streams ``faults`` (the fault draw) and ``monitor``
-    (sensors, observations), beside ``wind`` (:func:`uascma.hifi.mission.flight_stream`). Returns ``(record, monitor)``; the record's
-    ``extra`` holds the JSON additions. ``out_dir`` gets the flight's files (``flight.json``,
-    ``log.csv``, ``seconds.csv``), ``faults_1hz.csv``, ``imm.csv`` and the files of the
+    (sensors, observations), beside ``wind`` (:func:`uascma.hifi.mission.flight_stream`).
+    Returns ``(record, monitor)``; the record's ``extra`` holds the JSON additions.
+    ``out_dir`` gets the flight's files (``flight.json``, ``log.csv``, ``seconds.csv``),
+    ``faults_1hz.csv``, ``imm.csv`` and the files of the
     monitor's observer (``abstract.csv`` when ``setup`` attached the abstraction,
     :func:`uascma.cma.abstraction.attach_abstraction`); no figures:
     :func:`uascma.report.flight.write_figures` draws those of ``uascma fly --out``. Bad

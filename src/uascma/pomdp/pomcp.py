@@ -60,11 +60,10 @@ from dataclasses import dataclass, field, replace
 import numpy as np
 from scipy import sparse
 
-from uascma.streams import named
-
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
 from uascma.pomdp.tabular import TabularPOMDP
+from uascma.streams import named
 
 #: first chunk of simulations when the budget is in seconds (it doubles while time remains)
 _FIRST_CHUNK = 32

@@ -28,12 +28,12 @@ Randomness: every draw is a uniform ``u(run, t, k)`` computed by a counter-based
 the purpose ``k``: the named stream ``(master seed, "tmat", purpose)`` of :mod:`uascma.streams`
 (:func:`run_keys`; purposes ``initial-state``, ``transition``, ``observation``, ``policy``), so
 that a new purpose leaves the others' draws as they are. A run's trajectory therefore does not
-depend on the batch size, on which other runs share its batch or on the number of workers. A randomised policy
-(one with ``uses_random_stream = True``, such as ``constrained-mdp``) is passed its own uniform
-``u(run, t, policy)`` per run and decision as ``actions(..., uniforms=u)``, so its choices are
-reproducible in the same way; a policy that plans per run (``uses_run_ids = True``: ``pomcp``) is
-called for the runs still flying only, with their uniforms and their global indices as
-``run_ids``.
+depend on the batch size, on which other runs share its batch or on the number of workers. A
+randomised policy (one with ``uses_random_stream = True``, such as ``constrained-mdp``) is passed
+its own uniform ``u(run, t, policy)`` per run and decision as ``actions(..., uniforms=u)``, so its
+choices are reproducible in the same way; a policy that plans per run (``uses_run_ids = True``:
+``pomcp``) is called for the runs still flying only, with their uniforms and their global
+indices as ``run_ids``.
 
 ``simulate(..., record_transitions=True)`` also returns every abstract transition ``(run, s, a,
 s')`` the runs went through (``RunRecords.transitions``), the counts a calibration reads.
