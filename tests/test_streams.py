@@ -176,3 +176,58 @@ def test_the_flight_streams_are_named():
     assert mon.observation_seed == named(9, "flight", "monitor", "observations")
     assert np.array_equal(mon._rng_sensor.random(3),
                           stream(9, "flight", "monitor", "sensors").random(3))
+
+
+CAMPAIGN = """
+name = "streams"
+simulator = "tmat"
+policies = ["noop"]
+p_obs = [0.9]
+batteries = ["P"]
+runs_per_cell = 40
+master_seed = 3
+
+[tmat]
+steps = 20
+runs_per_task = 20
+"""
+
+
+def _set_stored_streams(folder, value):
+    import json
+    import sqlite3
+
+    db = sqlite3.connect(folder / "results.sqlite")
+    with db:
+        if value is None:
+            db.execute("DELETE FROM meta WHERE key = 'streams'")
+        else:
+            db.execute("UPDATE meta SET value = ? WHERE key = 'streams'", (json.dumps(value),))
+    db.close()
+
+
+@pytest.mark.parametrize("stored", [None, "positional-0"])
+def test_a_store_drawn_before_named_streams_is_refused_in_one_line(tmp_path, capsys, stored):
+    from uascma.campaign import ResultStore
+    from uascma.cli import main
+
+    spec = tmp_path / "spec.toml"
+    spec.write_text(CAMPAIGN)
+    folder = tmp_path / "c"
+    assert main(["campaign", "run", str(spec), "--out", str(folder)]) == 0
+    with ResultStore(folder) as store:
+        assert store.meta()["streams"] == streams.REVISION
+        before = store.rows()
+    _set_stored_streams(folder, stored)  # a store of before (no key), or of another derivation
+    capsys.readouterr()
+    assert main(["campaign", "run", str(spec), "--out", str(folder)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("uascma: error: ") and "\n" not in err
+    assert "random streams derived another way" in err and streams.REVISION in err
+    assert "--force-new" in err
+    with ResultStore(folder) as store:
+        assert store.rows() == before  # nothing added, nothing removed
+    # --force-new starts it again under named streams
+    assert main(["campaign", "run", str(spec), "--out", str(folder), "--force-new"]) == 0
+    with ResultStore(folder) as store:
+        assert store.meta()["streams"] == streams.REVISION
