@@ -112,8 +112,11 @@ def test_compiled_fault_layer_flies_the_reference_flight(hc, kw):
 
 def test_case_study_jam_and_detection(hc):
     rec, _ = fly_with_faults(hc, spall_time_s=161.0, spall_rotor=2)
-    assert rec.extra["jam_time_s"] == pytest.approx(178.95)
-    assert rec.extra["jam_detected_s"] == pytest.approx(179.0)
+    # the spall grows under the flight's load, which its turbulence draws (the flight's named
+    # stream "wind" of seed 0): recorded when the draws became named streams (178.95 s and
+    # 179.0 s before)
+    assert rec.extra["jam_time_s"] == pytest.approx(178.9)
+    assert rec.extra["jam_detected_s"] == pytest.approx(178.95)
     assert rec.extra["detected_rotor"] == 2
 
 
