@@ -314,10 +314,16 @@ class POMCPPlanner:
         self._n_a = n_a
 
         funcs = _kernel.COMPILED if s.use_numba else None
-        self._f = funcs if funcs is not None else {n: getattr(_kernel, n) for n in _kernel._NAMES}
+        self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
 
     # ---- the search ----
+
+    def action(self, belief: np.ndarray | ParticleBelief) -> int:
+        """The action of one search from ``belief`` (a probability vector ``(S,)`` or a
+        :class:`ParticleBelief`) seeded by ``settings.seed``: the planner as a
+        :class:`uascma.protocols.Policy` (the same belief gives the same action)."""
+        return self.search(belief, self.settings.seed).action
 
     def root_mask(self, states: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         """Actions available in every state of ``states``; if none is, the actions of the most
@@ -364,20 +370,22 @@ class POMCPPlanner:
         path_r = np.zeros(self.max_depth + 1)
         done, chunk = 0, first
         simulate = self._f["simulate"]
-        t_ptr, t_idx, t_cum = self.t_rows
-        o_ptr, o_idx, o_cum = self.o_rows
+        t_rows, o_rows = _kernel.Rows(*self.t_rows), _kernel.Rows(*self.o_rows)
+        search = _kernel.Search(
+            rewards=self.rewards, available=self.available, terminal=self.terminal,
+            rollout_actions=self.rollout_actions, random_rollout=s.rollout == "random",
+            discount=self.discount, max_depth=self.max_depth, exploration=self.exploration,
+            q_prior=self.q_prior, prior_visits=s.prior_visits)
+        path = _kernel.Path(h=path_h, a=path_a, r=path_r)
         while True:
             if budget is not None:
                 chunk = min(chunk, budget - done)
             tree.grow(chunk)
             with np.errstate(over="ignore"):
-                simulate(chunk, states, cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                         self.rewards, self.available, self.terminal, self.rollout_actions,
-                         s.rollout == "random", self.discount, self.max_depth,
-                         self.exploration, self.q_prior, s.prior_visits, tree.h_visits,
-                         tree.h_mask, tree.q_visits,
-                         tree.q_value, tree.child, tree.counters, rng, tree.rec[0],
-                         tree.rec[1], tree.rec[2], path_h, path_a, path_r)
+                simulate(chunk, states, cum, t_rows, o_rows, search, _kernel.Tree(
+                    h_visits=tree.h_visits, h_mask=tree.h_mask, q_visits=tree.q_visits,
+                    q_value=tree.q_value, child=tree.child, counters=tree.counters,
+                    rec_a=tree.rec[0], rec_o=tree.rec[1], rec_s=tree.rec[2]), rng, path)
             done += chunk
             if budget is not None and done >= budget:
                 break
@@ -469,16 +477,14 @@ class ParticleBelief:
         from_tree = have
         rng = np.array([seed & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64)
         f = planner._f
-        t_ptr, t_idx, t_cum = planner.t_rows
-        o_ptr, o_idx, o_cum = planner.o_rows
+        t_rows, o_rows = _kernel.Rows(*planner.t_rows), _kernel.Rows(*planner.o_rows)
         prev = np.asarray(self.particles, dtype=np.int64)
         importance = ignored = False
         with np.errstate(over="ignore"):
             if have < n:
                 have = int(f["propagate"](prev, int(action), int(observation),
                                           (n - have) * planner.settings.reinvigoration_draws,
-                                          keep_mask, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                                          rng, out, have, n))
+                                          keep_mask, t_rows, o_rows, rng, out, have, n))
             rejection = have - from_tree
             if have == 0:  # one exact Bayes step from the particles' empirical distribution
                 predicted = planner.predict_distribution(prev, action) * keep_mask
@@ -567,6 +573,44 @@ class POMCPAgent:
         return np.asarray(self.belief)
 
 
+@dataclass(frozen=True)
+class PlannerInfo:
+    """What :meth:`POMCPSolver.solve_info` reports: an online planner computes nothing ahead of
+    its decisions, so the time to build it and its settings."""
+
+    time_s: float
+    settings: dict
+
+    def as_dict(self) -> dict:
+        """JSON-ready."""
+        return {"time_s": float(self.time_s), "solver": "pomcp", **self.settings}
+
+
+@dataclass(frozen=True)
+class POMCPSolver:
+    """POMCP as a :class:`uascma.protocols.Solver`: ``solve(pomdp)`` is the online
+    :class:`POMCPPlanner`, which searches at each decision (its ``action(belief)``).
+
+    Attributes:
+        settings: budget, exploration, rollouts, belief.
+        rollout_actions: ``(S,)`` the rollouts' action per state (``None``: see
+            :class:`POMCPPlanner`).
+    """
+
+    settings: POMCPSettings = field(default_factory=POMCPSettings)
+    rollout_actions: np.ndarray | None = None
+
+    def solve(self, pomdp: TabularPOMDP) -> POMCPPlanner:
+        """The planner of ``pomdp``."""
+        return POMCPPlanner(pomdp, self.settings, self.rollout_actions)
+
+    def solve_info(self, pomdp: TabularPOMDP) -> tuple[POMCPPlanner, PlannerInfo]:
+        """The planner and the time it took to build it."""
+        start = time.perf_counter()
+        planner = self.solve(pomdp)
+        return planner, PlannerInfo(time.perf_counter() - start, self.settings.as_dict())
+
+
 def with_budget(settings: POMCPSettings, simulations: int | None = None,
                 seconds: float | None = None) -> POMCPSettings:
     """``settings`` with another budget."""
@@ -580,7 +624,9 @@ __all__ = [
     "POMCPAgent",
     "POMCPPlanner",
     "POMCPSettings",
+    "POMCPSolver",
     "ParticleBelief",
+    "PlannerInfo",
     "SearchResult",
     "check_budget",
     "stream_seed",

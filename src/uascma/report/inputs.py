@@ -39,8 +39,8 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 #: manifest of those finished).
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
-                                 "persist.py", "readings.py", "schema.py", "validate.py",
-                                 "report/compare.py", "reproduce/pipeline.py",
+                                 "persist.py", "protocols.py", "readings.py", "schema.py",
+                                 "validate.py", "report/compare.py", "reproduce/pipeline.py",
                                  "reproduce/manifest.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
@@ -164,8 +164,8 @@ def run_inputs(configs: Sequence[str | Path] = PUBLISHED_CONFIGS,
       cma, campaign, claims): every ``.py`` file under it (``__pycache__`` and ``.pyc`` are not
       read);
     - ``code:<module>`` for each of :data:`CODE_MODULES` (``__init__.py``, aot, configio,
-      envvars, io, jitcache, metrics, names, numerics, readings, schema, validate,
-      ``report/compare.py``, ``reproduce/pipeline.py``);
+      envvars, io, jitcache, metrics, names, numerics, persist, protocols, readings, schema,
+      validate, ``report/compare.py``, ``reproduce/pipeline.py``, ``reproduce/manifest.py``);
     - ``observation-model``: ``model/observations.py`` and any learned model (``.npz``) a spec
       names;
     - ``model-config:<name>`` for each model config (``paper.toml``, ``paper-fit.toml``);

@@ -38,10 +38,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from uascma.hifi.diagnosis import imm_kernels as IK
+from uascma.hifi.records import ImmFilter, ImmModel
 from uascma.hifi.vehicle import kernel_paths
 
 N_STATE = 12
@@ -181,6 +183,20 @@ class RotorFailureModel:
         return f, g, c
 
 
+class ImmWorkspace(NamedTuple):
+    """The working arrays of an :class:`IMM` beside its state (:attr:`IMM.workspace`): the last
+    measurement (9,), the allocation matrix, the linearised model's ``F``, ``G`` and ``c``, and
+    the diagonals of ``R`` and ``Q``."""
+
+    z_last: np.ndarray
+    alloc: np.ndarray
+    f: np.ndarray
+    g: np.ndarray
+    c: np.ndarray
+    r_diag: np.ndarray
+    q_diag: np.ndarray
+
+
 class IMM:
     """The IMM over the modes of a :class:`RotorFailureModel`.
 
@@ -259,6 +275,14 @@ class IMM:
         """The mode-probability-weighted state estimate (12,)."""
         return self.mu @ self.x
 
+    @property
+    def workspace(self) -> ImmWorkspace:
+        """The filter's working arrays as :func:`~uascma.hifi.diagnosis.imm_kernels.imm_cycle`
+        takes them (the compiled flight loop runs the same cycle on them); the IMM's own arrays,
+        not copies."""
+        return ImmWorkspace(self._z_last, self._alloc, self._f, self._g, self._c,
+                            self._r_diag, self._q_diag)
+
     def step(self, u_n: np.ndarray, z: np.ndarray, wind_mean_m_s: np.ndarray | None = None
              ) -> int:
         """One filter cycle with the rotor thrusts ``u_n`` (n, N) over the step just ended
@@ -270,12 +294,14 @@ class IMM:
         """
         mdl = self.model
         wind = np.zeros(3) if wind_mean_m_s is None else np.asarray(wind_mean_m_s, dtype=float)
-        return int(self._ik.imm_cycle(self.x, self.p, self.mu, self.pi, mdl.mask,
-                                      np.asarray(u_n, dtype=float), np.asarray(z, dtype=float),
-                                      self._z_last, self.dstate, wind, mdl.mass_kg, mdl.inv_j,
-                                      self._alloc, mdl.drag, mdl.g, mdl.dt, self._f, self._g,
-                                      self._c, self._r_diag, self._q_diag, MEAS_INDEX,
-                                      self.log_likelihood, self.params.confirm_steps))
+        filt = ImmFilter(x=self.x, p=self.p, mu=self.mu, pi=self.pi, mask=mdl.mask,
+                         z_last=self._z_last, dstate=self.dstate, ll=self.log_likelihood,
+                         confirm_steps=self.params.confirm_steps)
+        model = ImmModel(wind=wind, mass=mdl.mass_kg, inv_j=mdl.inv_j, alloc=self._alloc,
+                         drag=mdl.drag, grav=mdl.g, dt=mdl.dt, f=self._f, g=self._g, c=self._c,
+                         r_diag=self._r_diag, q_diag=self._q_diag, meas_index=MEAS_INDEX)
+        return int(self._ik.imm_cycle(filt, model, np.asarray(u_n, dtype=float),
+                                      np.asarray(z, dtype=float)))
 
 
 def measure(x: np.ndarray, noise: SensorNoise, rng: np.random.Generator) -> np.ndarray:
