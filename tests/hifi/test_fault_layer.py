@@ -33,6 +33,7 @@ from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.faults import load_fault_config
 from uascma.hifi.fault_flights import fly_with_faults
 from uascma.hifi.vehicle.motor import BearingSpallModel
+from uascma.streams import named
 
 #: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
 pytestmark = pytest.mark.cross_cpu
@@ -111,8 +112,11 @@ def test_compiled_fault_layer_flies_the_reference_flight(hc, kw):
 
 def test_case_study_jam_and_detection(hc):
     rec, _ = fly_with_faults(hc, spall_time_s=161.0, spall_rotor=2)
-    assert rec.extra["jam_time_s"] == pytest.approx(178.95)
-    assert rec.extra["jam_detected_s"] == pytest.approx(179.0)
+    # the spall grows under the flight's load, which its turbulence draws (the flight's named
+    # stream "wind" of seed 0): recorded when the draws became named streams (178.95 s and
+    # 179.0 s before)
+    assert rec.extra["jam_time_s"] == pytest.approx(178.9)
+    assert rec.extra["jam_detected_s"] == pytest.approx(178.95)
     assert rec.extra["detected_rotor"] == 2
 
 
@@ -195,7 +199,7 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
     duration = 336.955
     for k in range(200):
         bh = "GMP"[k % 3]
-        sc = draw_scenario(dist, bh, np.random.default_rng([2023, k]),
+        sc = draw_scenario(dist, bh, named(2023, "campaign", "run", k),
                            plan_duration_s=duration, n_rotors=6, fault_config=fc)
         runs = []
         for ref in (True, False):
