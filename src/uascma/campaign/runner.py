@@ -2,7 +2,7 @@
 
 The campaign is cut into *tasks*, each a run range of one cell (``runs_per_task`` runs). The
 cut depends only on the spec, and every run draws its randomness from the master seed and its own
-index (``uascma.tmat.simulator``; for the high-fidelity simulator, :func:`run_generator`), so the
+index (``uascma.tmat.simulator``; for the high-fidelity simulator, :func:`run_stream`), so the
 table is the same whether the tasks run in one process, in a pool of any size, on a Dask cluster,
 or across a kill and a resume.
 
@@ -30,8 +30,6 @@ from functools import partial
 from pathlib import Path
 from typing import Any
 
-import numpy as np
-
 from uascma import __version__, numerics
 from uascma.campaign.spec import CampaignSpec
 from uascma.campaign.store import ResultStore, cell_name, runs_within, spec_cells
@@ -41,10 +39,17 @@ from uascma.lock import FolderLock
 from uascma.model.config import load_model_config
 from uascma.model.observations import load_observation_model
 from uascma.model.pomdp import build_cma_pomdp
-from uascma.names import DEFAULT_CONNECT_TIMEOUT_S, DEFAULT_NO_WORKER_TIMEOUT_S
+from uascma.names import (
+    DEFAULT_CONNECT_TIMEOUT_S,
+    DEFAULT_NO_WORKER_TIMEOUT_S,
+    POLICY_SETTINGS,
+    policies_taking,
+)
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
 from uascma.progress import ProgressCallback, report
+from uascma.streams import REVISION as STREAMS_REVISION
+from uascma.streams import Stream, named
 from uascma.tmat.simulator import TransitionMatrixSimulator
 from uascma.validate import check_size
 
@@ -144,11 +149,12 @@ def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
             for i in range(len(r))]
 
 
-def run_generator(spec: CampaignSpec, run: int) -> np.random.Generator:
-    """The generator a high-fidelity run draws its scenario from: a function of the master seed
-    and the run index only, so that every policy, P_o and battery health flies run ``run`` in
-    the same wind, with the same fault draw (common random numbers)."""
-    return np.random.default_rng(np.random.SeedSequence([spec.master_seed, run]))
+def run_stream(spec: CampaignSpec, run: int) -> Stream:
+    """The stream a high-fidelity run draws its scenario from, the named stream ``(master seed,
+    "campaign", "run", run)`` (:mod:`uascma.streams`): a function of the master seed and the
+    run index only, so that every policy, P_o and battery health flies run ``run`` in the same
+    wind, with the same fault draw (common random numbers)."""
+    return named(spec.master_seed, "campaign", "run", int(run))
 
 
 _HIFI: dict[tuple, Any] = {}
@@ -171,7 +177,7 @@ def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[st
     policy, pomdp = _cell_policy(spec, folder, task)
     rows = []
     for run in range(task.first_run, task.first_run + task.runs):
-        scenario = flights.draw(task.battery, run_generator(spec, run))
+        scenario = flights.draw(task.battery, run_stream(spec, run))
         try:
             out = flights.fly(policy, pomdp, scenario, p_obs=task.p_obs,
                               cache_dir=_landpract_cache())
@@ -221,16 +227,18 @@ def _prepare(spec: CampaignSpec, folder: Path, log: Callable[[str], None]) -> No
     if spec.simulator == "hifi":
         log(f"LandPract database (cached in {_landpract_cache()})")
         _hifi_setup(spec).prepare(_landpract_cache())
-    if "pomdp" not in spec.policies:
+    solved = policies_taking("sarsop", spec.policies)
+    if not solved:
         return
     config = load_model_config(spec.model_config)
     cells = [(b, p) for b in spec.batteries for p in spec.p_obs]
     for i, (battery, p) in enumerate(cells, 1):
         log(f"POMDP policy {i}/{len(cells)}: SARSOP at P_o {p:g}, battery {battery} (solved "
             f"once, cached in {folder / 'policies'})")
-        make_policy("pomdp", p_obs=p, battery=battery, config=config,
-                    settings=_policy_settings(spec, folder),
-                    observation_model=_observation_model(spec))
+        for name in solved:
+            make_policy(name, p_obs=p, battery=battery, config=config,
+                        settings=_policy_settings(spec, folder),
+                        observation_model=_observation_model(spec))
 
 
 def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = False
@@ -256,6 +264,11 @@ def open_campaign(spec: CampaignSpec, folder: str | Path, *, force_new: bool = F
                 if key == "spec_digest":
                     what = (f"holds a campaign with a different spec "
                             f"({stored.get('spec', {}).get('name', '?')!r})")
+                elif key == "streams":
+                    what = ("its runs were drawn from random streams derived another way "
+                            f"({stored.get('streams') or 'by position, before named streams'}; "
+                            f"this version: {STREAMS_REVISION}), and a table mixing the two "
+                            "would mix draws (CHANGELOG.md)")
                 elif key == "numerics":
                     diff = numerics.describe_difference(stored["numerics"], expected["numerics"])
                     what = ("its runs were computed under other numerics than this process's "
@@ -290,12 +303,14 @@ def _resume_keys(spec: CampaignSpec) -> dict[str, Any]:
     """The metadata a resumed campaign must find as stored: the spec's digest, the hashes of
     the configs and files its runs read (an absent one is ``None``), and the numerics
     fingerprint of the process (:mod:`uascma.numerics`: the same inputs give the same bits only
-    under the same fingerprint)."""
+    under the same fingerprint) and the derivation of the random streams
+    (:data:`uascma.streams.REVISION`: a store drawn under another, or written before streams
+    were named, is not resumed)."""
     config = load_model_config(spec.model_config)
     return {"spec_digest": spec.digest, "config_sha256": config.sha256,
             "simulator_configs_sha256": _simulator_configs_sha256(spec),
             "observation_model_sha256": _observation_model_sha256(spec),
-            "numerics": numerics.fingerprint()}
+            "numerics": numerics.fingerprint(), "streams": STREAMS_REVISION}
 
 
 def _observation_model_sha256(spec: CampaignSpec) -> str | None:
@@ -454,12 +469,12 @@ def estimated_seconds(spec: CampaignSpec) -> float:
             seconds += runs * HIFI_FLIGHT_S
         else:
             seconds += runs * spec.steps / TMAT_RUN_STEPS_PER_S
-        if policy == "pomcp":
+        if "pomcp" in POLICY_SETTINGS.get(policy, ()):  # an online planner: per decision
             per = (spec.pomcp.seconds if spec.pomcp is not None and spec.pomcp.seconds
                    else POMCP_DECISION_S)
             seconds += runs * spec.steps * per
-    if "pomdp" in spec.policies:
-        seconds += cells * (spec.sarsop_timeout_s or 60.0)
+        if "sarsop" in POLICY_SETTINGS.get(policy, ()):  # a SARSOP solve per cell
+            seconds += cells * (spec.sarsop_timeout_s or 60.0)
     return seconds
 
 

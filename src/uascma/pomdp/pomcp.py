@@ -46,7 +46,9 @@ says which route it took.
 
 Reproducibility: every search is driven by one 64-bit seed (a SplitMix64 stream, see
 :mod:`uascma.pomdp.pomcp_kernel`); the same seed and budget in simulations give the same tree,
-compiled or interpreted. A budget in seconds depends on the machine's speed.
+compiled or interpreted. A budget in seconds depends on the machine's speed. The seeds are named
+streams (:func:`stream_seed`, :mod:`uascma.streams`): a decision's search, its particle update
+and its initial particles each take their own name under the decision's seed.
 """
 
 from __future__ import annotations
@@ -62,6 +64,7 @@ from scipy import sparse
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
 from uascma.pomdp.tabular import TabularPOMDP
+from uascma.streams import named
 
 #: first chunk of simulations when the budget is in seconds (it doubles while time remains)
 _FIRST_CHUNK = 32
@@ -180,10 +183,10 @@ def _csr_cumulative(rows: np.ndarray | sparse.sparray) -> tuple[np.ndarray, np.n
             np.asarray(cum, dtype=np.float64))
 
 
-def stream_seed(*words: int) -> int:
-    """A 64-bit search seed from integers (``numpy.random.SeedSequence``)."""
-    return int(np.random.SeedSequence([int(w) & 0xFFFFFFFFFFFFFFFF for w in words])
-               .generate_state(1, dtype=np.uint64)[0])
+def stream_seed(seed: int, *names: str | int) -> int:
+    """The 64-bit seed of the named stream ``names`` of ``seed`` (taken modulo 2**64):
+    :meth:`uascma.streams.Stream.word`."""
+    return named(int(seed) & 0xFFFFFFFFFFFFFFFF, *names).word()
 
 
 @dataclass(frozen=True)
@@ -312,10 +315,16 @@ class POMCPPlanner:
         self._n_a = n_a
 
         funcs = _kernel.COMPILED if s.use_numba else None
-        self._f = funcs if funcs is not None else {n: getattr(_kernel, n) for n in _kernel._NAMES}
+        self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
 
     # ---- the search ----
+
+    def action(self, belief: np.ndarray | ParticleBelief) -> int:
+        """The action of one search from ``belief`` (a probability vector ``(S,)`` or a
+        :class:`ParticleBelief`) seeded by ``settings.seed``: the planner as a
+        :class:`uascma.protocols.Policy` (the same belief gives the same action)."""
+        return self.search(belief, self.settings.seed).action
 
     def root_mask(self, states: np.ndarray, weights: np.ndarray | None = None) -> np.ndarray:
         """Actions available in every state of ``states``; if none is, the actions of the most
@@ -368,20 +377,22 @@ class POMCPPlanner:
         path_r = np.zeros(self.max_depth + 1)
         done, chunk = 0, first
         simulate = self._f["simulate"]
-        t_ptr, t_idx, t_cum = self.t_rows
-        o_ptr, o_idx, o_cum = self.o_rows
+        t_rows, o_rows = _kernel.Rows(*self.t_rows), _kernel.Rows(*self.o_rows)
+        search = _kernel.Search(
+            rewards=self.rewards, available=self.available, terminal=self.terminal,
+            rollout_actions=self.rollout_actions, random_rollout=s.rollout == "random",
+            discount=self.discount, max_depth=self.max_depth, exploration=self.exploration,
+            q_prior=self.q_prior, prior_visits=s.prior_visits)
+        path = _kernel.Path(h=path_h, a=path_a, r=path_r)
         while True:
             if budget is not None:
                 chunk = min(chunk, budget - done)
             tree.grow(chunk)
             with np.errstate(over="ignore"):
-                simulate(chunk, states, cum, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                         self.rewards, self.available, self.terminal, self.rollout_actions,
-                         s.rollout == "random", self.discount, self.max_depth,
-                         self.exploration, self.q_prior, s.prior_visits, tree.h_visits,
-                         tree.h_mask, tree.q_visits,
-                         tree.q_value, tree.child, tree.counters, rng, tree.rec[0],
-                         tree.rec[1], tree.rec[2], path_h, path_a, path_r)
+                simulate(chunk, states, cum, t_rows, o_rows, search, _kernel.Tree(
+                    h_visits=tree.h_visits, h_mask=tree.h_mask, q_visits=tree.q_visits,
+                    q_value=tree.q_value, child=tree.child, counters=tree.counters,
+                    rec_a=tree.rec[0], rec_o=tree.rec[1], rec_s=tree.rec[2]), rng, path)
             done += chunk
             if budget is not None and done >= budget:
                 break
@@ -418,7 +429,7 @@ class POMCPPlanner:
                           ) -> ParticleBelief:
         """``particles`` states drawn from ``belief`` (the model's ``b0`` by default)."""
         b = self.pomdp.initial_belief if belief is None else np.asarray(belief, dtype=float)
-        rng = np.random.default_rng(np.random.SeedSequence(seed & 0xFFFFFFFFFFFFFFFF))
+        rng = named(seed & 0xFFFFFFFFFFFFFFFF, "initial-particles").generator()
         return ParticleBelief(rng.choice(len(b), size=self.settings.particles, p=b / b.sum()))
 
     def predict_distribution(self, particles: np.ndarray, action: int) -> np.ndarray:
@@ -474,16 +485,14 @@ class ParticleBelief:
         from_tree = have
         rng = np.array([seed & 0xFFFFFFFFFFFFFFFF], dtype=np.uint64)
         f = planner._f
-        t_ptr, t_idx, t_cum = planner.t_rows
-        o_ptr, o_idx, o_cum = planner.o_rows
+        t_rows, o_rows = _kernel.Rows(*planner.t_rows), _kernel.Rows(*planner.o_rows)
         prev = np.asarray(self.particles, dtype=np.int64)
         importance = ignored = False
         with np.errstate(over="ignore"):
             if have < n:
                 have = int(f["propagate"](prev, int(action), int(observation),
                                           (n - have) * planner.settings.reinvigoration_draws,
-                                          keep_mask, t_ptr, t_idx, t_cum, o_ptr, o_idx, o_cum,
-                                          rng, out, have, n))
+                                          keep_mask, t_rows, o_rows, rng, out, have, n))
             rejection = have - from_tree
             if have == 0:  # one exact Bayes step from the particles' empirical distribution
                 predicted = planner.predict_distribution(prev, action) * keep_mask
@@ -494,12 +503,13 @@ class ParticleBelief:
                     ignored = True
                     posterior = predicted if predicted.sum() > 0 else \
                         planner.predict_distribution(prev, action)
-                choice = np.random.default_rng(seed & 0xFFFFFFFFFFFFFFFF).choice(
+                choice = named(seed & 0xFFFFFFFFFFFFFFFF, "importance").generator().choice(
                     n_s, size=n, p=posterior / posterior.sum())
                 return (ParticleBelief(choice.astype(np.int64)),
                         BeliefUpdateInfo(from_tree, 0, importance, ignored))
         if have < n:  # a short set: resample it with replacement up to the set size
-            fill = np.random.default_rng(seed & 0xFFFFFFFFFFFFFFFF).integers(0, have, n - have)
+            fill = named(seed & 0xFFFFFFFFFFFFFFFF, "refill").generator().integers(
+                0, have, n - have)
             out[have:] = out[fill]
         return ParticleBelief(out), BeliefUpdateInfo(from_tree, rejection)
 
@@ -509,7 +519,9 @@ class POMCPAgent:
 
     The loop a Gymnasium environment or a ``.pomdp`` benchmark drives:
     ``a = agent.act(); ...; agent.update(a, o)``. Decision ``k`` of episode ``e`` is searched
-    with the seed ``stream_seed(settings.seed, e, k)``, so an episode is reproducible.
+    with the seed ``stream_seed(settings.seed, "episode", e, "step", k, "search")`` (its
+    particle update ``... "update"``, the episode's initial particles ``"episode", e,
+    "initial"``), so an episode is reproducible.
 
     Args:
         planner: the planner.
@@ -539,19 +551,21 @@ class POMCPAgent:
             self._updater = DiscreteUpdater.for_pomdp(self.planner.pomdp, self.keep)
             self.belief: np.ndarray | ParticleBelief = b0 / b0.sum()
         else:
-            self.belief = self.planner.initial_particles(b0, stream_seed(seed, self.episode,
-                                                                         1 << 40))
+            self.belief = self.planner.initial_particles(
+                b0, stream_seed(seed, "episode", self.episode, "initial"))
 
     def act(self) -> int:
         """Search from the current belief and return the action."""
         self.last_result = self.planner.search(
-            self.belief, stream_seed(self.planner.settings.seed, self.episode, self.step))
+            self.belief, stream_seed(self.planner.settings.seed, "episode", self.episode,
+                                     "step", self.step, "search"))
         return self.last_result.action
 
     def update(self, action: int, observation: int) -> None:
         """Condition the belief on the real ``action`` and ``observation``."""
         if isinstance(self.belief, ParticleBelief):
-            seed = stream_seed(self.planner.settings.seed, self.episode, self.step, 1)
+            seed = stream_seed(self.planner.settings.seed, "episode", self.episode, "step",
+                               self.step, "update")
             self.belief, info = self.belief.update(self.planner, self.last_result, action,
                                                    observation, seed, self.keep)
             self.updates.append(info)
@@ -567,6 +581,44 @@ class POMCPAgent:
         return np.asarray(self.belief)
 
 
+@dataclass(frozen=True)
+class PlannerInfo:
+    """What :meth:`POMCPSolver.solve_info` reports: an online planner computes nothing ahead of
+    its decisions, so the time to build it and its settings."""
+
+    time_s: float
+    settings: dict[str, Any]
+
+    def as_dict(self) -> dict[str, Any]:
+        """JSON-ready."""
+        return {"time_s": float(self.time_s), "solver": "pomcp", **self.settings}
+
+
+@dataclass(frozen=True)
+class POMCPSolver:
+    """POMCP as a :class:`uascma.protocols.Solver`: ``solve(pomdp)`` is the online
+    :class:`POMCPPlanner`, which searches at each decision (its ``action(belief)``).
+
+    Attributes:
+        settings: budget, exploration, rollouts, belief.
+        rollout_actions: ``(S,)`` the rollouts' action per state (``None``: see
+            :class:`POMCPPlanner`).
+    """
+
+    settings: POMCPSettings = field(default_factory=POMCPSettings)
+    rollout_actions: np.ndarray | None = None
+
+    def solve(self, pomdp: TabularPOMDP) -> POMCPPlanner:
+        """The planner of ``pomdp``."""
+        return POMCPPlanner(pomdp, self.settings, self.rollout_actions)
+
+    def solve_info(self, pomdp: TabularPOMDP) -> tuple[POMCPPlanner, PlannerInfo]:
+        """The planner and the time it took to build it."""
+        start = time.perf_counter()
+        planner = self.solve(pomdp)
+        return planner, PlannerInfo(time.perf_counter() - start, self.settings.as_dict())
+
+
 def with_budget(settings: POMCPSettings, simulations: int | None = None,
                 seconds: float | None = None) -> POMCPSettings:
     """``settings`` with another budget."""
@@ -580,7 +632,9 @@ __all__ = [
     "POMCPAgent",
     "POMCPPlanner",
     "POMCPSettings",
+    "POMCPSolver",
     "ParticleBelief",
+    "PlannerInfo",
     "SearchResult",
     "check_budget",
     "stream_seed",

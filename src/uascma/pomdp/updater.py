@@ -26,11 +26,13 @@ is the same as the one-at-a-time update (tested to 1e-12).
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numba as _numba
 import numpy as np
 from numba import prange as _prange  # behaves as range when not compiled
 
+from uascma.jitcache import cache_twin
 from uascma.pomdp.tabular import TabularPOMDP
 
 
@@ -122,17 +124,32 @@ class DiscreteUpdater:
 
 
 
-def _update_row_python(belief: np.ndarray, r: int, a: int, o: int, indptr: np.ndarray,
-                       indices: np.ndarray, data: np.ndarray, obs_prob: np.ndarray,
-                       keep: np.ndarray, pred: np.ndarray, touched: np.ndarray, lo: int, hi: int
+class BeliefModel(NamedTuple):
+    """The model of a compiled belief update, as one record (numba passes it as its fields):
+    the transition rows ``T[a, s, :]`` as CSR arrays (row ``a * S + s``), the observation
+    probabilities ``obs_prob[a, s', o]`` and the states ``keep`` (bool, S) an impossible
+    observation keeps."""
+
+    indptr: np.ndarray
+    indices: np.ndarray
+    data: np.ndarray
+    obs_prob: np.ndarray
+    keep: np.ndarray
+
+
+def _update_row_python(belief: np.ndarray, r: int, a: int, o: int, model: BeliefModel,
+                       pred: np.ndarray, touched: np.ndarray, lo: int, hi: int
                        ) -> tuple[float, int, bool, int, int]:
-    """Update ``belief[r]`` in place after action ``a`` and observation ``o``; returns
+    """Update ``belief[r]`` in place after action ``a`` and observation ``o`` (``model`` a
+    :class:`BeliefModel`); returns
     ``(p_max, argmax, fell_back, lo, hi)``. The row's non-zero entries must lie in ``lo..hi``
     (``0, S - 1`` if unknown); the returned ``lo..hi`` bounds the updated row's (a belief
     tracked from update to update scans its few states, not all S). ``pred`` (S,) zeros and
     ``touched`` (S,) are scratch space (``pred`` is left all zeros again). One source for every
     compiled belief update: the batch kernel below and the transition-matrix simulator's run
     loop call it."""
+    indptr, indices, data, obs_prob, keep = (model.indptr, model.indices, model.data,
+                                             model.obs_prob, model.keep)
     n_s = belief.shape[1]
     n_touched = 0
     for s in range(lo, hi + 1):  # predict from the belief's non-zero entries, clearing them
@@ -188,7 +205,7 @@ def _update_row_python(belief: np.ndarray, r: int, a: int, o: int, indptr: np.nd
 # calls: after editing this function in a checkout, also touch uascma/tmat/simulator.py
 # (whose run kernel calls it) or delete the __pycache__/*.nbi files; an install or upgrade
 # writes every file anew, which invalidates them all
-_update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
+update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
 def _update_rows_python(belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
@@ -203,15 +220,16 @@ def _update_rows_python(belief: np.ndarray, rows: np.ndarray, actions: np.ndarra
         pred = np.zeros(n_s)
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
-            p_max[i], argmax[i], fallback[i], _, _ = _update_row(
-                belief, rows[i], actions[i], observations[i], indptr, indices, data, obs_prob,
-                keep, pred, touched, 0, n_s - 1)
+            p_max[i], argmax[i], fallback[i], _, _ = update_row(
+                belief, rows[i], actions[i], observations[i],
+                BeliefModel(indptr, indices, data, obs_prob, keep), pred, touched, 0, n_s - 1)
 
 
 # rows are independent: for large batches the compiled kernel spreads them over the cores;
 # small batches run serially, where a parallel region per step costs more than it saves
 # (and stalls whenever another process holds a core)
-_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(_update_rows_python)
+_update_rows_parallel = _numba.njit(cache=True, nogil=True, parallel=True)(
+    cache_twin(_update_rows_python, "_parallel"))  # a cache entry of its own
 _update_rows_serial = _numba.njit(cache=True, nogil=True)(_update_rows_python)
 
 #: batches of at least this many rows use the parallel kernel
@@ -250,6 +268,23 @@ class CompiledUpdater:
                       else np.asarray(self.flying, dtype=np.float64))
         self._obs = np.ascontiguousarray(self.observations * self._keep[None, :, None],
                                          dtype=np.float64)
+
+    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                     np.ndarray]:
+        """``(indptr, indices, data, observations, keep)``: the arrays the compiled row update
+        (:func:`update_row`) reads, for a compiled loop that updates beliefs itself (the
+        transition-matrix simulator's run loop). ``T[a]`` stacked as CSR rows ``a * S + s``,
+        ``O`` times the ``flying`` mask, and the mask (ones without one)."""
+        return self._indptr, self._indices, self._data, self._obs, self._keep
+
+    def update(self, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
+        """The posterior belief ``(S,)`` after ``action`` and ``observation`` (a new array; the
+        one-belief form of :meth:`update_rows`)."""
+        out = np.array(belief, dtype=np.float64, ndmin=2)
+        self.update_rows(out, np.zeros(1, dtype=np.int64), np.array([action]),
+                         np.array([observation]))
+        result: np.ndarray = out[0]
+        return result
 
     def update_rows(self, belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
                     observations: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -22,13 +22,15 @@ compiled flight loop (:mod:`uascma.hifi.diagnosis.loop`; on the reference path, 
    ``estimated`` observation mode (docs/observations.md) the epoch also carries what the
    flight's own estimators say (:class:`uascma.hifi.diagnosis.estimators.EpochEstimate`).
 
-Randomness: one ``numpy.random.SeedSequence`` per flight spawns independent streams for the fault
-draw, the sensor noise and the observer's observations (:attr:`FaultMonitor.observation_seed`),
-so changing ``P_o`` changes no physics. With the random spall process (``[spall] process =
+Randomness: the monitor takes named streams (:mod:`uascma.streams`) of its seed (a flight's
+``monitor`` stream, :func:`uascma.hifi.mission.flight_stream`): ``sensors`` (the sensor noise),
+``observations`` (the observer's, :attr:`FaultMonitor.observation_seed`), ``estimators`` (the
+``estimated`` mode's readings) and ``bearing`` (:func:`bearing_seed`), so changing ``P_o`` or
+the observation mode changes no physics. With the random spall process (``[spall] process =
 "random"``) the monitor draws its bearing (:func:`draw_bearing`: Paris C and seizure size) from
-one more stream of its seed, :func:`bearing_seed`, at a fixed spawn key: the same flight seed
-gives the same bearing whatever else is drawn (common random numbers across the policies of a
-campaign run), and the prognosis never reads the drawn numbers (:func:`prognosis_of`).
+its ``bearing`` stream: the same flight seed gives the same bearing whatever else is drawn
+(common random numbers across the policies of a campaign run), and the prognosis never reads the
+drawn numbers (:func:`prognosis_of`).
 """
 
 from __future__ import annotations
@@ -64,6 +66,7 @@ from uascma.names import (
     OBSERVATION_MODES,  # ``[abstraction] observation``
     SPALL_PROCESSES,  # ``[spall] process``
 )
+from uascma.streams import Stream
 
 
 def default_fault_config_path() -> Path:
@@ -308,16 +311,16 @@ def draw_bearing(cfg: FaultConfig, rng: np.random.Generator) -> BearingDraw:
     return BearingDraw(c, size)
 
 
-#: the spawn-key index of the bearing's stream under the flight monitor's seed (fixed, far from
-#: the children the monitor spawns in order, so that no other stream moves it)
-BEARING_STREAM_KEY = 1 << 20
+def monitor_stream(seed: int | Stream) -> Stream:
+    """The stream a monitor of ``seed`` names its streams under: ``seed`` itself when it is a
+    :class:`~uascma.streams.Stream`, the root stream of an int."""
+    return seed if isinstance(seed, Stream) else Stream(int(seed))
 
 
-def bearing_seed(seed: int | np.random.SeedSequence) -> np.random.SeedSequence:
-    """The seed of the bearing draw of a flight whose monitor has ``seed``: its child at the
-    fixed spawn key :data:`BEARING_STREAM_KEY`."""
-    ss = seed if isinstance(seed, np.random.SeedSequence) else np.random.SeedSequence(seed)
-    return np.random.SeedSequence(ss.entropy, spawn_key=(*ss.spawn_key, BEARING_STREAM_KEY))
+def bearing_seed(seed: int | Stream) -> Stream:
+    """The stream of the bearing draw of a flight whose monitor has ``seed``: its ``bearing``
+    stream."""
+    return monitor_stream(seed).child("bearing")
 
 
 def motor_bearing(cfg: FaultConfig, draw: BearingDraw | None) -> BearingParams:
@@ -458,8 +461,9 @@ class FaultMonitor:
 
     ``battery_health``: BH of the flight; ``p_obs``: observation accuracy of the flight
     (default the config's; the monitor only carries it for its observer and the summary);
-    ``seed``: an int or the flight's ``SeedSequence`` (spawned into the sensor stream and
-    :attr:`observation_seed`); ``observer``: an
+    ``seed``: the flight's ``monitor`` stream (a :class:`~uascma.streams.Stream`) or an int
+    (the root stream of that seed), under which the monitor names its streams (the module
+    docstring; :attr:`observation_seed` is the observer's); ``observer``: an
     :class:`uascma.hifi.diagnosis.epochs.EpochObserver` that receives every epoch and the end
     (None: nobody; may be set until the flight starts); ``reconfigure``: switch to the
     quadrotor allocation on a declared jam;
@@ -489,14 +493,14 @@ class FaultMonitor:
     faults: FaultPlan
     battery_health: str = "G"
     p_obs: float | None = None
-    seed: int | np.random.SeedSequence = 0
+    seed: int | Stream = 0
     reconfigure: bool = True
     imm_input: str = "motor-model"
     compiled: bool = True
     observer: EpochObserver | None = None
     observation: str | None = None
     period_s: float = field(init=False)
-    observation_seed: np.random.SeedSequence = field(init=False)
+    observation_seed: Stream = field(init=False)
     spall: SpallFault | None = field(init=False, default=None)
     bearing_draw: BearingDraw | None = field(init=False, default=None)
     imm: IMM | None = field(init=False, default=None)
@@ -508,10 +512,9 @@ class FaultMonitor:
 
     def __post_init__(self) -> None:
         self.period_s = 1.0 / self.cfg.imm.rate_hz
-        ss = self.seed if isinstance(self.seed, np.random.SeedSequence) else (
-            np.random.SeedSequence(self.seed))
-        s_sensor, self.observation_seed = ss.spawn(2)
-        self._rng_sensor = np.random.default_rng(s_sensor)
+        ss = monitor_stream(self.seed)
+        self.observation_seed = ss.child("observations")
+        self._rng_sensor = ss.child("sensors").generator()
         if self.p_obs is None:
             self.p_obs = self.cfg.p_obs
         if self.observation is None:
@@ -521,18 +524,16 @@ class FaultMonitor:
                              f"{self.observation!r}")
         self.estimators: FlightEstimators | None = None
         if self.observation == "estimated":
-            # a third stream, spawned after the two above: the synthetic mode's are unchanged
-            (s_est,) = ss.spawn(1)
             # the estimators know what the prognosis knows (the population's median bearing
             # under the random process), never the drawn one
             self.estimators = FlightEstimators(self.cfg.sensors, prognosis_bearing(self.cfg),
-                                               np.random.default_rng(s_est))
+                                               ss.child("estimators").generator())
             self.compiled = False  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             assert self.faults.spall_onset_s is not None  # a spalled rotor has its onset
             if self.cfg.spall.process == "random":
                 self.bearing_draw = self.faults.bearing or draw_bearing(
-                    self.cfg, np.random.default_rng(bearing_seed(ss)))
+                    self.cfg, bearing_seed(ss).generator())
             self.spall = SpallFault(self.faults.spall_rotor, float(self.faults.spall_onset_s),
                                     BearingSpallModel(motor_bearing(self.cfg,
                                                                     self.bearing_draw)))
@@ -582,15 +583,13 @@ class FaultMonitor:
             acc[:] = 0.0
         self.imm_log.append([t_s, float(imm.map_mode), *imm.mu.tolist()])
         if imm.declared_mode and self.jam_detected_s is None:
-            self._declared(sim, t_s)
+            self.declare_failure(sim, t_s)
         if self.estimators is not None:
             self.estimators.step(sim.battery, dt)
         # 3. sudden low-voltage event
         lv = self.faults.low_voltage
         if lv is not None and not self._lv_done and t_s + 1e-9 >= lv.time_s:
-            lv.apply(sim.battery)
-            self._lv_done = True
-            sim.events.append((t_s, f"sudden low-voltage event on pack {lv.pack + 1}"))
+            self.apply_low_voltage(sim, t_s)
         # 4. the MDP epoch
         self._n += 1
         if self._n % self._steps_per_epoch == 0:
@@ -598,7 +597,7 @@ class FaultMonitor:
         if not self._use_model:
             self._u = sim.commanded_thrusts_n()
 
-    def _declared(self, sim, t_s: float) -> None:
+    def declare_failure(self, sim, t_s: float) -> None:
         """The IMM has declared a failure at ``t_s``: log it and reconfigure to the quadrotor
         without the failed rotor and its opposite."""
         assert self.imm is not None  # only the IMM declares
@@ -612,6 +611,25 @@ class FaultMonitor:
             wk[j] = False
             wk[opposite_rotor(j, sim.airframe.n_rotors)] = False
             sim.set_working_rotors(wk)
+
+    def apply_low_voltage(self, sim, t_s: float) -> None:
+        """The fault plan's sudden low-voltage event happens at ``t_s``: apply it to the
+        flight's battery (once) and log it."""
+        lv = self.faults.low_voltage
+        assert lv is not None  # called when the fault plan has one
+        lv.apply(sim.battery)
+        self._lv_done = True
+        sim.events.append((t_s, f"sudden low-voltage event on pack {lv.pack + 1}"))
+
+    @property
+    def sensor_rng(self) -> np.random.Generator:
+        """The random stream of the IMM's measurement noise (it serves nothing else)."""
+        return self._rng_sensor
+
+    @property
+    def steps_per_epoch(self) -> int:
+        """Filter steps per MDP epoch (the abstraction's period over the filter's)."""
+        return self._steps_per_epoch
 
     def _check(self, sim) -> None:
         if self.imm_input not in ("motor-model", "command"):
@@ -679,6 +697,14 @@ class FaultMonitor:
 
     def predicted_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
         """Per-second (speed rad/s, thrust N) of one working rotor for the rest of the plan."""
+        w, f = self.plan_rotor_load(sim)
+        k = int(max(sim.plan_time_s, 0.0))
+        k = min(k, len(w) - 1)
+        return w[k:], f[k:]
+
+    def plan_rotor_load(self, sim) -> tuple[np.ndarray, np.ndarray]:
+        """Per-second (speed rad/s, thrust N) of one working rotor over the whole current plan
+        (cached per plan and number of working rotors)."""
         af = sim.airframe
         nw = int(sim.working.sum())
         key = (id(sim.plan), nw)
@@ -692,10 +718,7 @@ class FaultMonitor:
             f = pad.reshape(m, per_s).mean(axis=1) / nw
             self._load = (np.sqrt(f / af.kt), f)
             self._load_key = key
-        k = int(max(sim.plan_time_s, 0.0))
-        w, f = self._load
-        k = min(k, len(w) - 1)
-        return w[k:], f[k:]
+        return self._load
 
     def _epoch(self, sim, t_s: float) -> None:
         sp = self.spall

@@ -23,10 +23,11 @@ import time
 from collections.abc import Callable, Generator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from uascma.hifi.records import Gnc, Loop
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle import kernels as K
 from uascma.hifi.vehicle.airframe import Airframe
@@ -218,6 +219,23 @@ def _non_finite(sim: FlightSim, stats: np.ndarray) -> str | None:
     return None
 
 
+class FlightLoopArrays(NamedTuple):
+    """The arrays of a :class:`FlightSim` that the compiled flight loop reads and advances
+    (:meth:`FlightSim.loop_arrays`): the position-error integral and modelled rotor speeds,
+    the vehicle parameters, the control gains, the rotor geometry, the allocation, the plan's
+    samples, the height map and the predicted battery power of each second."""
+
+    integ: np.ndarray
+    vehicle_params: np.ndarray
+    gains: np.ndarray
+    rotor_xy: np.ndarray
+    rotor_yaw: np.ndarray
+    mixer: np.ndarray
+    reference: np.ndarray
+    heights: np.ndarray
+    load_1hz: np.ndarray
+
+
 class FlightSim:
     """One high-fidelity flight: vehicle + GNC + battery + wind over a city, with hooks.
 
@@ -359,6 +377,30 @@ class FlightSim:
         """True when the flight runs the plain-Python kernels (``FlightSim(pure=True)``)."""
         return self._pure
 
+    @property
+    def gnc_step(self) -> int:
+        """GNC steps flown since take-off (``t_s = gnc_step * dt_s``)."""
+        return self._step
+
+    def set_gnc_step(self, step: int) -> None:
+        """Set the GNC step count and the time after a loop outside this class (the compiled
+        fault layer, :mod:`uascma.hifi.diagnosis.loop`) flew the vehicle to ``step``."""
+        self._step = int(step)
+        self.t_s = self._step * self.dt_s
+
+    @property
+    def terminated(self) -> bool:
+        """True once :meth:`terminate` was called."""
+        return self._terminated
+
+    def loop_arrays(self) -> FlightLoopArrays:
+        """The controller's and the world's arrays the compiled flight loop works on, as they
+        are now (a plan switch or a reconfiguration replaces some: ask again after one). The
+        arrays are the flight's own, not copies: the loop advances ``integ`` in place."""
+        return FlightLoopArrays(self._integ, self._vp, self._cg, self._rotor_xy,
+                                self._rotor_yaw, self._mixer, self._ref, self._hmap,
+                                self._load_1hz)
+
     def motor_currents_a(self) -> np.ndarray:
         """Per-motor current (n,) A drawn from the battery bus: shaft power / efficiency /
         voltage."""
@@ -373,9 +415,10 @@ class FlightSim:
         rotor-speed feedback and allocation of the flight loop, evaluated on a copy of the
         controller state (nothing of the flight changes)."""
         f = np.zeros(self.airframe.n_rotors)
+        gnc = Gnc(vp=self._vp, cg=self._cg, mixer=self._mixer, working=self.working.astype(float),
+                  rotor_xy=self._rotor_xy, rotor_yaw=self._rotor_yaw)
         self._k.commanded_thrusts(self.x, self._integ, self._ref, self.plan.dt_s,
-                                  self.plan_time_s, self.dt_s, self._vp, self._cg, self._mixer,
-                                  self.working.astype(float), self._rotor_xy, self._rotor_yaw, f)
+                                  self.plan_time_s, self.dt_s, gnc, f)
         return f
 
     def predicted_load_w(self) -> np.ndarray:
@@ -462,7 +505,7 @@ class FlightSim:
         exit_status = ExitStatus.RUNNING
         reason = ""
         self.update_eod()
-        seconds.append(self._second_row())
+        seconds.append(self.second_row())
         while True:
             t_limit = (max_time_s if max_time_s is not None
                        else self.plan_t0_s + self.plan.duration_s + st.time_limit_margin_s)
@@ -476,14 +519,8 @@ class FlightSim:
             if int(stats[1]) + chunk_steps // steps_per_log + 2 >= log.shape[0]:
                 log = np.vstack([log, np.zeros_like(log)])
             status = self._k.run_chunk(
-                self.x, self._integ, self._step, chunk_steps, self.dt_s, self._vp, self._cg,
-                self._rotor_xy, self._rotor_yaw, self._mixer, self.working.astype(float),
-                self.thrust_scale, self.power_scale, self.jammed, self._ref, self.plan.dt_s,
-                self.plan_t0_s, self.wind, self.wind_dt_s, self.battery.params,
-                self.battery.state, self.battery.out, self._hmap, self.heightmap.x0_m,
-                self.heightmap.y0_m, self.heightmap.res_m, st.unstable_error_m,
-                st.complete_tolerance_m, log, steps_per_log, int(stats[1]), stats,
-                self.thrust_model_acc)
+                self.loop_record(log, steps_per_log, stats), self._step, chunk_steps,
+                int(stats[1]))
             self._step = int(stats[2])
             step = self._step
             self.t_s = step * self.dt_s
@@ -494,7 +531,7 @@ class FlightSim:
                 break
             if step % eod_steps == 0:
                 self.update_eod()
-                seconds.append(self._second_row())
+                seconds.append(self.second_row())
             for h, hs in zip(self.hooks, hook_steps, strict=True):
                 if step % hs == 0:
                     h(self, self.t_s)
@@ -504,9 +541,26 @@ class FlightSim:
                 break
         wall = time.perf_counter() - wall0
         if len(seconds) == 0 or seconds[-1][0] != self.t_s:
-            seconds.append(self._second_row())
+            seconds.append(self.second_row())
         return self._record(wall, exit_status, reason, log, stats, np.asarray(seconds,
                                                                                dtype=float))
+
+    def loop_record(self, log: np.ndarray, log_every: int, stats: np.ndarray) -> Loop:
+        """The closed loop's arrays and settings as the kernels take them (a
+        :class:`uascma.hifi.records.Loop`): this flight's own arrays, updated in place by the
+        kernel, with the log ``log`` (a row every ``log_every`` steps) and ``stats``."""
+        st = self.settings
+        return Loop(
+            x=self.x, integ=self._integ, dt=self.dt_s, vp=self._vp, cg=self._cg,
+            rotor_xy=self._rotor_xy, rotor_yaw=self._rotor_yaw, mixer=self._mixer,
+            working=self.working.astype(float), thrust_scale=self.thrust_scale,
+            power_scale=self.power_scale, jammed=self.jammed, ref=self._ref,
+            ref_dt=self.plan.dt_s, ref_t0=self.plan_t0_s, wind=self.wind,
+            wind_dt=self.wind_dt_s, bp=self.battery.params, bs=self.battery.state,
+            bo=self.battery.out, hmap=self._hmap, hmap_x0=self.heightmap.x0_m,
+            hmap_y0=self.heightmap.y0_m, hmap_res=self.heightmap.res_m,
+            err_max_m=st.unstable_error_m, done_tol_m=st.complete_tolerance_m, log=log,
+            log_every=log_every, stats=stats, thrust_acc=self.thrust_model_acc)
 
     def _kernel_exit(self, status: int, stats: np.ndarray) -> tuple[ExitStatus, str] | None:
         """How the flight ends after the kernel returned ``status`` (``None``: it flies on).
@@ -543,7 +597,7 @@ class FlightSim:
             why = "plan not flown to its end within its duration plus margin"
         wall = time.perf_counter() - wall0
         if seconds[-1, 0] != self.t_s:
-            seconds = np.vstack([seconds, np.asarray([self._second_row()], dtype=float)])
+            seconds = np.vstack([seconds, np.asarray([self.second_row()], dtype=float)])
         return self._record(wall, es, why, log, stats, seconds)
 
     def _record(self, wall: float, exit_status: ExitStatus, reason: str, log: np.ndarray,
@@ -567,7 +621,8 @@ class FlightSim:
             plans=list(self.plans),
         )
 
-    def _second_row(self) -> list[float]:
+    def second_row(self) -> list[float]:
+        """The row of :attr:`FlightRecord.seconds` for the current instant."""
         bo = self.battery.out
         return [self.t_s, self.t_eod_s, self.t_remaining_s, self.reachability_margin,
                 float(bo[K.BO_V]), float(bo[K.BO_I]), self.battery.soc, float(self.working.sum())]
