@@ -3,8 +3,8 @@ core packages are held to the strict flags, and every ``type: ignore`` names its
 says why on the same line.
 
 The whole-package run takes some 13 s from a cold cache (50 s when four jobs share two cores)
-and under a second from a warm one (mypy keeps ``.mypy_cache/`` in the repository root), so it is in the default
-suite; .ci/run runs the same check again after ruff (from the warm cache by then).
+and under a second from a warm one (mypy keeps ``.mypy_cache/`` in the repository root), so it
+is in the default suite; .ci/run runs the same check again after ruff (from the warm cache).
 """
 
 from __future__ import annotations
