@@ -166,13 +166,22 @@ def test_commit_keeps_terminate_available(cma_cache):
     """Under commit a Terminate chosen during a landing is still executed (the paper's action
     sets of ELPract and ELASAP both hold it)."""
 
-    class Scripted:
+    class Scripted:  # a BatchPolicy (uascma.protocols) that plays a script
         name = "scripted"
+        uses_belief = False
+        uses_random_stream = False
+        uses_run_ids = False
 
-        def actions(self, states, beliefs, observations, map_states):
+        def actions(self, states, beliefs, observations, map_states=None, **_):
             t = len(seen) + 1
             seen.append(t)
             return np.array([ACTION_INDEX[script.get(t, "NoOp")]])
+
+        def action(self, belief_or_state=None) -> int:
+            return int(self.actions(None, None, None)[0])
+
+        def reset(self) -> None:
+            """Nothing to forget between flights."""
 
     script = {2: "LandPract", 4: "LandASAP", 6: "Terminate"}
 
