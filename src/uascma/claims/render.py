@@ -17,7 +17,9 @@ class LedgerLike(Protocol):
     claims: list[Claim]
     meta: dict[str, Any]
 
-    def counts(self, reading: str | None = None) -> dict[str, int]: ...
+    def counts(self, reading: str | None = None) -> dict[str, int]:
+        """How many claims have each verdict (:meth:`uascma.claims.ledger.Ledger.counts`)."""
+        ...
 
 
 def headline(c: Claim) -> str:

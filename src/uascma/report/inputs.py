@@ -40,8 +40,8 @@ CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", 
 CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
                                  "jitcache.py", "metrics.py", "names.py", "numerics.py",
                                  "persist.py", "protocols.py", "readings.py", "schema.py",
-                                 "validate.py", "report/compare.py", "reproduce/pipeline.py",
-                                 "reproduce/manifest.py")
+                                 "streams.py", "validate.py", "report/compare.py",
+                                 "reproduce/pipeline.py", "reproduce/manifest.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
 OBSERVATION_MODULE = "model/observations.py"
@@ -56,7 +56,7 @@ NOT_HASHED: tuple[str, ...] = ("errors.py", "lock.py", "report/__init__.py",
                                "report/flight.py", "report/inputs.py", "report/landing.py",
                                "report/mdp.py", "report/model_figures.py",
                                "report/paper_figures.py", "report/results.py", "report/tmat.py",
-                               "reproduce/__init__.py", "reproduce/index.py")
+                               "reproduce/__init__.py", "reproduce/index.py", "progress.py")
 #: The simulator's configs, packaged (``configs/``): a hifi spec's ``[hifi]`` keys name others
 SIMULATOR_CONFIGS: dict[str, str] = {"config": "hifi.toml", "airframe": "hexacopter.toml",
                                      "fault_config": "faults.toml",
@@ -165,7 +165,8 @@ def run_inputs(configs: Sequence[str | Path] = PUBLISHED_CONFIGS,
       read);
     - ``code:<module>`` for each of :data:`CODE_MODULES` (``__init__.py``, aot, configio,
       envvars, io, jitcache, metrics, names, numerics, persist, protocols, readings, schema,
-      validate, ``report/compare.py``, ``reproduce/pipeline.py``, ``reproduce/manifest.py``);
+      streams, validate, ``report/compare.py``, ``reproduce/pipeline.py``,
+      ``reproduce/manifest.py``);
     - ``observation-model``: ``model/observations.py`` and any learned model (``.npz``) a spec
       names;
     - ``model-config:<name>`` for each model config (``paper.toml``, ``paper-fit.toml``);
