@@ -159,7 +159,8 @@ def publish(folder: str | Path, docs: str | Path, *, command: str | None = None,
     quick = steps.get("mode") == "quick"
     if command is None:
         command = ("uascma reproduce" + (" --quick" if quick else "") + f" --out {folder.name}"
-                   + (f" --configs {','.join(n for n, _ in runs)}" if len(runs) > 1 else ""))
+                   + (f" --configs {','.join(n for n, _ in runs)}" if len(runs) > 1 else "")
+                   + (" --counterfactuals" if variants else ""))
     commit = commit or _commit(docs.resolve().parent)
     inputs = stamp(records, commit=commit, forced=force)
     date = _dt.datetime.now(_dt.UTC).strftime("%Y-%m-%d")
