@@ -205,18 +205,21 @@ def test_timeout_setting_is_honoured():
 @pytest.mark.parametrize("use_numba", [False, True])
 def test_compiling_does_not_count_against_the_timeout(monkeypatch, use_numba):
     """A first solve of an install compiles its kernels for half a minute; the timeout is on the
-    search. Here every second is reported as compilation (the compile clock runs with the wall
-    clock), so a timeout of a microsecond never passes and the solve ends at its precision; on
-    the wall clock it would have stopped at once."""
-    import time
+    search. Here the compile clock says that a very long compilation happened as soon as the
+    solve started (it reads 0 s when the deadline is set, 10^9 s ever after), so a timeout of a
+    microsecond never passes and the solve ends at its precision; on the wall clock it would
+    have stopped at once."""
+    import itertools
 
     from uascma import jitcache
 
-    monkeypatch.setattr(jitcache, "compile_seconds", time.perf_counter)
+    reads = itertools.count()
+    monkeypatch.setattr(jitcache, "compile_seconds",
+                        lambda: 0.0 if next(reads) == 0 else 1e9)
     _, info = SARSOPSolver(precision=1e-3, timeout=1e-6, use_numba=use_numba).solve_info(
         tiger_pomdp())
     assert info.stopped_by == "precision" and info.gap <= 1e-3
-    assert info.extra["compile_s"] >= info.time_s * 0.99
+    assert info.extra["compile_s"] == 1e9
 
 
 @pytest.mark.parametrize("kwargs", [{"precision": 0}, {"timeout": -1}, {"epsilon": 2},
