@@ -22,12 +22,18 @@ def cma_cache(tmp_path_factory):
     return tmp_path_factory.getbasetemp() / "cma_cache"
 
 
-@pytest.fixture(scope="module")
-def case(tmp_path_factory, cma_cache):
-    out = tmp_path_factory.mktemp("case_study")
-    rec, mon, ex, mission = run_case_study(out, cache_dir=cma_cache)
+def _flown(tmp_path_factory, cma_cache, name, run):
+    """Fly a case with ``run`` into a new folder, draw its figures; the folder, its
+    flight.json, the record and the executive."""
+    out = tmp_path_factory.mktemp(name)
+    rec, mon, ex, mission = run(out, cache_dir=cma_cache)
     write_case_figures(rec, mon, ex, mission, out)
     return out, json.loads((out / "flight.json").read_text()), rec, ex
+
+
+@pytest.fixture(scope="module")
+def case(tmp_path_factory, cma_cache):
+    return _flown(tmp_path_factory, cma_cache, "case_study", run_case_study)
 
 
 def test_case_study_json_shows_the_papers_sequence(case):
@@ -95,10 +101,7 @@ def test_case_study_command(tmp_path, cma_cache, monkeypatch, capsys):
 
 @pytest.fixture(scope="module")
 def drawn(tmp_path_factory, cma_cache):
-    out = tmp_path_factory.mktemp("drawn_case")
-    rec, mon, ex, mission = run_drawn_case(out, cache_dir=cma_cache)
-    write_case_figures(rec, mon, ex, mission, out)
-    return out, json.loads((out / "flight.json").read_text()), rec, ex
+    return _flown(tmp_path_factory, cma_cache, "drawn_case", run_drawn_case)
 
 
 def test_the_drawn_case_meets_its_criterion(drawn):

@@ -19,6 +19,7 @@ import datetime as _dt
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,6 +74,13 @@ def run_folders(folder: str | Path) -> list[tuple[str, Path]]:
     return [(name if isinstance(name, str) else "paper", folder)]
 
 
+def resumed_changes(rec: dict[str, Any], counts: Callable[[str], bool]) -> list[str]:
+    """The parts an inputs record says changed when its run was resumed (``resumed_with``),
+    those ``counts`` keeps, sorted and each once."""
+    return sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
+                   if counts(p)})
+
+
 def check_run_inputs(folder: Path) -> dict[str, Any]:
     """The inputs recorded in a run's folder, checked against this code's: one error naming the
     parts that changed when they differ, when the run was resumed by other code, or when the
@@ -84,8 +92,7 @@ def check_run_inputs(folder: Path) -> dict[str, Any]:
         raise UascmaError(f"{folder}: no inputs.json (the run predates the inputs record), so "
                           "nothing says it was made by this code; rerun `uascma reproduce` into "
                           "a new folder, or pass --force to publish it anyway")
-    changed = sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
-                      if p not in PUBLISH_TIME_PARTS})
+    changed = resumed_changes(rec, lambda p: p not in PUBLISH_TIME_PARTS)
     if changed:
         raise UascmaError(f"{folder}: resumed by other code or configs than the run's start "
                           f"(changed: {', '.join(changed) or '?'}), so its results mix both; "
@@ -255,8 +262,7 @@ def check_variant_inputs(folder: Path, base: dict[str, Any] | None) -> dict[str,
         raise UascmaError(f"{folder}: no inputs.json, so nothing says the counterfactual run was "
                           "made by this code; run it again (`uascma reproduce --counterfactuals`"
                           " into a new folder), or pass --force")
-    changed = sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
-                      if _shared_part(p)})
+    changed = resumed_changes(rec, _shared_part)
     theirs = (base or {}).get("parts", {})
     changed += [p for p, sha in rec["parts"].items() if _shared_part(p) and p in theirs
                 and theirs[p] != sha and p not in changed]
