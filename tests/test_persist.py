@@ -373,3 +373,32 @@ def test_processes_asking_for_one_policy_solve_it_once(tmp_path):
     names = sorted(p.name for p in (tmp_path / "cache" / "policies").iterdir())
     assert len(names) == 2 and names[0].endswith(".json") and names[1].endswith(".npz")
     assert names[0].removesuffix(".json") == names[1].removesuffix(".npz")
+
+
+def test_only_persist_imports_hashlib_or_fcntl():
+    # one module holds the keys, the lock and the hashes: a second use of hashlib or fcntl in
+    # the package would be a second key function or a second lock
+    import ast
+
+    import uascma
+
+    root = Path(uascma.__file__).parent
+    users = set()
+    for path in root.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), filename=str(path))):
+            names = ([a.name for a in node.names] if isinstance(node, ast.Import)
+                     else [node.module or ""] if isinstance(node, ast.ImportFrom) else [])
+            if any(n.split(".")[0] in ("hashlib", "fcntl") for n in names):
+                users.add(path.relative_to(root).as_posix())
+    assert users == {"persist.py"}
+
+
+def test_blake2b_word_is_the_little_endian_8_byte_blake2b():
+    import hashlib
+
+    from uascma.persist import blake2b_word
+
+    for data, person in ((b"", b""), (b"sflight", b"uascma.streams"), (bytes(range(200)), b"x")):
+        digest = hashlib.blake2b(data, digest_size=8, person=person).digest()
+        assert blake2b_word(data, person=person) == int.from_bytes(digest, "little")
+        assert 0 <= blake2b_word(data, person=person) < 2 ** 64

@@ -13,7 +13,9 @@ either is refused (a programming error), since an entry could then never be told
 :func:`json_digest` is the same hash of a document that is not a cache key (a spec's digest);
 :func:`hasher` is the streaming SHA-256 of keys over large arrays or many files (the LandPract
 database, the kernel bundles, a POMDP's arrays), :func:`sha256_hex` that of one byte string.
-There is no other use of :mod:`hashlib` in the package.
+:func:`blake2b_word` is not a key but a stable 64-bit hash of a short byte string (the
+random streams hash their names with it, :mod:`uascma.streams`). There is no other use of
+:mod:`hashlib` in the package.
 
 **Locks.** :class:`FileLock` is the one file lock: ``fcntl.flock`` on a lock file, exclusive,
 blocking or not. It is held by the open file, so the kernel drops it when the holder exits,
@@ -88,6 +90,13 @@ def hasher(data: bytes = b"") -> Any:
 def sha256_hex(data: bytes | str) -> str:
     """The SHA-256 (hex) of ``data`` (a string is hashed as UTF-8)."""
     return hashlib.sha256(data.encode() if isinstance(data, str) else data).hexdigest()
+
+
+def blake2b_word(data: bytes, *, person: bytes) -> int:
+    """The BLAKE2b hash of ``data`` (8-byte digest, personalisation ``person``, at most 16
+    bytes) as an unsigned 64-bit integer, little-endian: the same on every platform and Python
+    version, unlike the salted ``hash()``."""
+    return int.from_bytes(hashlib.blake2b(data, digest_size=8, person=person).digest(), "little")
 
 
 def json_digest(document: Any, *, default: Callable[[Any], Any] | None = None) -> str:

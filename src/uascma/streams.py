@@ -17,8 +17,8 @@ every component, in path order, as its spawn key. The generator is
 ``numpy.random.Generator(numpy.random.PCG64(seed_sequence))``, named explicitly rather than
 ``default_rng``'s choice of the day. Why it is stable across versions and platforms:
 
-- BLAKE2b (``hashlib``) is a fixed, specified function of the bytes, unlike Python's salted
-  ``hash()``; the encoding is fixed here;
+- BLAKE2b (:func:`uascma.persist.blake2b_word`) is a fixed, specified function of the bytes,
+  unlike Python's salted ``hash()``; the encoding is fixed here;
 - numpy guarantees that ``SeedSequence`` and ``PCG64`` produce the same bits for the same input
   on every platform and in every version (its policy on reproducible streams, NEP 19); the
   *distribution* methods of ``Generator`` (``normal``, ``integers``, ...) carry no such promise
@@ -45,7 +45,6 @@ refuses (``uascma.campaign.runner``): draws of two derivations never mix in one 
 
 from __future__ import annotations
 
-import hashlib
 import types
 from dataclasses import dataclass
 from functools import cache
@@ -53,6 +52,7 @@ from functools import cache
 import numpy as np
 
 from uascma.errors import UascmaError
+from uascma.persist import blake2b_word
 
 #: The derivation of the streams, as a campaign store records it: a store recording another
 #: (or none: one written before streams were named) is not resumed.
@@ -76,7 +76,7 @@ def _component_words(name: Name) -> tuple[int, int]:
             raise UascmaError(f"a stream name is a string or a non-negative integer, not "
                               f"{int(name)}")
         data = b"i" + str(int(name)).encode("ascii")
-    word = int.from_bytes(hashlib.blake2b(data, digest_size=8, person=PERSON).digest(), "little")
+    word = blake2b_word(data, person=PERSON)
     return word & _MASK32, word >> 32
 
 

@@ -209,10 +209,12 @@ update_row = _numba.njit(cache=True, nogil=True)(_update_row_python)
 
 
 def _update_rows_python(belief: np.ndarray, rows: np.ndarray, actions: np.ndarray,
-                        observations: np.ndarray, indptr: np.ndarray, indices: np.ndarray,
-                        data: np.ndarray, obs_prob: np.ndarray, keep: np.ndarray,
-                        p_max: np.ndarray, argmax: np.ndarray, fallback: np.ndarray) -> None:
-    """Reference loop of :meth:`CompiledUpdater.update_rows` (the kernel numba compiles)."""
+                        observations: np.ndarray, model: BeliefModel, p_max: np.ndarray,
+                        argmax: np.ndarray, fallback: np.ndarray) -> None:
+    """Reference loop of :meth:`CompiledUpdater.update_rows` (the kernel numba compiles).
+
+    The model's record comes in built, once per updater (built per row in the inner loop it
+    cost a fifth of the kernel's time)."""
     n_s = belief.shape[1]
     n_rows = rows.shape[0]
     n_chunks = min(n_rows, 64)
@@ -221,8 +223,7 @@ def _update_rows_python(belief: np.ndarray, rows: np.ndarray, actions: np.ndarra
         touched = np.zeros(n_s, dtype=np.int64)
         for i in range(c * n_rows // n_chunks, (c + 1) * n_rows // n_chunks):
             p_max[i], argmax[i], fallback[i], _, _ = update_row(
-                belief, rows[i], actions[i], observations[i],
-                BeliefModel(indptr, indices, data, obs_prob, keep), pred, touched, 0, n_s - 1)
+                belief, rows[i], actions[i], observations[i], model, pred, touched, 0, n_s - 1)
 
 
 # rows are independent: for large batches the compiled kernel spreads them over the cores;
@@ -268,14 +269,14 @@ class CompiledUpdater:
                       else np.asarray(self.flying, dtype=np.float64))
         self._obs = np.ascontiguousarray(self.observations * self._keep[None, :, None],
                                          dtype=np.float64)
+        self._model = BeliefModel(self._indptr, self._indices, self._data, self._obs, self._keep)
 
-    def kernel_arrays(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                     np.ndarray]:
-        """``(indptr, indices, data, observations, keep)``: the arrays the compiled row update
-        (:func:`update_row`) reads, for a compiled loop that updates beliefs itself (the
-        transition-matrix simulator's run loop). ``T[a]`` stacked as CSR rows ``a * S + s``,
-        ``O`` times the ``flying`` mask, and the mask (ones without one)."""
-        return self._indptr, self._indices, self._data, self._obs, self._keep
+    def belief_model(self) -> BeliefModel:
+        """The record the compiled row update (:func:`update_row`) reads, for a compiled loop
+        that updates beliefs itself (the transition-matrix simulator's run loop): ``T[a]``
+        stacked as CSR rows ``a * S + s``, ``O`` times the ``flying`` mask, and the mask (ones
+        without one)."""
+        return self._model
 
     def update(self, belief: np.ndarray, action: int, observation: int) -> np.ndarray:
         """The posterior belief ``(S,)`` after ``action`` and ``observation`` (a new array; the
@@ -302,7 +303,6 @@ class CompiledUpdater:
         argmax = np.zeros(len(rows), dtype=np.int64)
         fallback = np.zeros(len(rows), dtype=np.bool_)
         kernel(belief, np.asarray(rows, dtype=np.int64), np.asarray(actions, dtype=np.int64),
-               np.asarray(observations, dtype=np.int64), self._indptr, self._indices,
-               self._data, self._obs, self._keep, p_max, argmax, fallback)
+               np.asarray(observations, dtype=np.int64), self._model, p_max, argmax, fallback)
         self.fallbacks += int(fallback.sum())
         return p_max, argmax

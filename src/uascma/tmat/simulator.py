@@ -465,7 +465,7 @@ class TransitionMatrixSimulator:
         kernel(np.asarray(run_ids, dtype=np.int64), int(steps), np.asarray(key, dtype=np.uint64),
                Draws(start_index=rows[0].index, start_cum=rows[0].cum, t_index=rows[1].index,
                      t_cum=rows[1].cum, o_index=rows[2].index, o_cum=rows[2].cum),
-               BeliefModel(*updater.kernel_arrays()),
+               updater.belief_model(),
                Chain(b0=np.ascontiguousarray(pomdp.initial_belief, dtype=np.float64),
                      rewards=np.ascontiguousarray(pomdp.rewards, dtype=np.float64),
                      available=np.ascontiguousarray(pomdp.available, dtype=np.bool_),
