@@ -12,6 +12,11 @@ class UascmaError(Exception):
     """Base class of all errors caused by user input."""
 
 
+def _located(message: str, *where: str | None) -> str:
+    """``message`` behind each given place (file, key, line), each followed by ``": "``."""
+    return "".join(f"{w}: " for w in where if w is not None) + message
+
+
 class ConfigError(UascmaError):
     """A config file is missing, unreadable, or fails validation.
 
@@ -22,12 +27,7 @@ class ConfigError(UascmaError):
     def __init__(self, message: str, *, key: str | None = None, path: str | None = None):
         self.key = key
         self.path = path
-        where = ""
-        if path is not None:
-            where += f"{path}: "
-        if key is not None:
-            where += f"{key}: "
-        super().__init__(f"{where}{message}")
+        super().__init__(_located(message, path, key))
 
 
 class ModelFileError(UascmaError):
@@ -39,15 +39,11 @@ class ModelFileError(UascmaError):
     def __init__(self, message: str, *, path: str | None = None, line: int | None = None):
         self.path = path
         self.line = line
-        where = ""
-        if path is not None:
-            where += f"{path}"
-            if line is not None:
-                where += f":{line}"
-            where += ": "
-        elif line is not None:
-            where += f"line {line}: "
-        super().__init__(f"{where}{message}")
+        if path is None:
+            where = None if line is None else f"line {line}"
+        else:
+            where = path if line is None else f"{path}:{line}"
+        super().__init__(_located(message, where))
 
 
 class ModelConsistencyError(UascmaError):
