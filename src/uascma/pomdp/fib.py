@@ -8,16 +8,14 @@ is not, which makes ``max_a Q(., a) . b >= V*(b)``.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 from scipy import sparse
 
 from uascma.pomdp.beliefs import CompiledPOMDP
-from uascma.pomdp.policy import AlphaVectorPolicy
-from uascma.pomdp.qmdp import bound_solve_info
-from uascma.pomdp.solve_info import SolveInfo
-from uascma.pomdp.tabular import TabularPOMDP, check_residual
-from uascma.pomdp.value_bounds import qmdp_vectors
+from uascma.pomdp.qmdp import UpperBoundSolver
+from uascma.pomdp.value_bounds import qmdp_vectors, sweep_to_margin
 
 #: Models with at most this many ``A * O * S * S`` entries use dense arrays in the sweeps.
 _DENSE_ENTRIES = 2_000_000
@@ -55,8 +53,9 @@ def fib_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
                                                 @ sparse.diags_array(column)))
             blocks.append(row)
     q = qmdp.copy()
-    sweeps, margin = 0, np.inf
-    while True:
+
+    def sweep() -> float:
+        nonlocal q
         q_states = q.T  # (S, A)
         if dense:
             future = (blocks_dense @ q_states).max(axis=3).sum(axis=1)  # (A, S)
@@ -70,35 +69,18 @@ def fib_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
                 new_q[a] = model.rewards[:, a] + gamma * total
         residual = float(np.max(np.abs(new_q - q)))
         q = new_q
-        sweeps += 1
-        check_residual(residual, "FIB iteration", sweeps)
-        margin = gamma * residual / (1.0 - gamma)
-        if margin <= tolerance or (max_sweeps is not None and sweeps >= max_sweeps):
-            break
+        return residual
+
+    sweeps, margin = sweep_to_margin(sweep, gamma, tolerance, max_sweeps, "FIB iteration")
     return np.minimum(q + margin, qmdp), sweeps, margin
 
 
 @dataclass(frozen=True)
-class FIBSolver:
-    """Fast Informed Bound; ``solve`` returns one upper-bounding alpha vector per action.
+class FIBSolver(UpperBoundSolver):
+    """Fast Informed Bound (:func:`fib_vectors`), tighter than QMDP; ``solve`` returns one
+    upper-bounding alpha vector per action (see :class:`UpperBoundSolver`)."""
 
-    Attributes:
-        tolerance: margin added to make the vectors a valid upper bound (reward units).
-        max_sweeps: cap on sweeps (``None``: until ``tolerance``); capped results stay valid.
-    """
+    name: ClassVar[str] = "fib"
 
-    tolerance: float = 1e-6
-    max_sweeps: int | None = None
-
-    def vectors(self, model: CompiledPOMDP) -> np.ndarray:
-        """The ``(A, S)`` upper-bounding vectors for a compiled model."""
-        return fib_vectors(model, self.tolerance, self.max_sweeps)[0]
-
-    def solve(self, pomdp: TabularPOMDP) -> AlphaVectorPolicy:
-        """The FIB policy (its value is an upper bound of ``V*``)."""
-        return self.solve_info(pomdp)[0]
-
-    def solve_info(self, pomdp: TabularPOMDP) -> tuple[AlphaVectorPolicy, SolveInfo]:
-        """Policy and info; ``info.lower`` is the blind-policy lower bound at ``b0``."""
-        return bound_solve_info(pomdp, "fib", lambda model: fib_vectors(
-            model, self.tolerance, self.max_sweeps))
+    def swept_vectors(self, model: CompiledPOMDP) -> tuple[np.ndarray, int, float]:
+        return fib_vectors(model, self.tolerance, self.max_sweeps)

@@ -10,6 +10,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import ClassVar
 
 import numpy as np
 
@@ -21,30 +22,48 @@ from uascma.pomdp.value_bounds import blind_vectors, qmdp_vectors
 
 
 @dataclass(frozen=True)
-class QMDPSolver:
-    """QMDP upper bound; ``solve`` returns one alpha vector per action.
+class UpperBoundSolver:
+    """An upper-bound solver (QMDP, FIB): one alpha vector per action, made a valid upper bound
+    of ``Q*`` by the margin its sweeps leave; a subclass names itself and its sweeps.
 
     Attributes:
         tolerance: margin added to make the vectors a valid upper bound (reward units).
-        max_sweeps: cap on value-iteration sweeps (``None``: until ``tolerance``); the result
-            stays a valid upper bound when capped, only looser.
+        max_sweeps: cap on sweeps (``None``: until ``tolerance``); the result stays a valid
+            upper bound when capped, only looser.
     """
+
+    #: the solver's name in its :class:`SolveInfo`
+    name: ClassVar[str]
 
     tolerance: float = 1e-6
     max_sweeps: int | None = None
 
+    def swept_vectors(self, model: CompiledPOMDP) -> tuple[np.ndarray, int, float]:
+        """The ``(A, S)`` upper-bounding vectors, the sweeps done and the margin added."""
+        raise NotImplementedError
+
     def vectors(self, model: CompiledPOMDP) -> np.ndarray:
         """The ``(A, S)`` upper-bounding vectors for a compiled model."""
-        return qmdp_vectors(model, self.tolerance, self.max_sweeps)[0]
+        return self.swept_vectors(model)[0]
 
     def solve(self, pomdp: TabularPOMDP) -> AlphaVectorPolicy:
-        """The QMDP policy (its value is an upper bound of ``V*``)."""
+        """The policy (its value is an upper bound of ``V*``)."""
         return self.solve_info(pomdp)[0]
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[AlphaVectorPolicy, SolveInfo]:
         """Policy and info; ``info.lower`` is the blind-policy lower bound at ``b0``."""
-        return bound_solve_info(pomdp, "qmdp", lambda model: qmdp_vectors(
-            model, self.tolerance, self.max_sweeps))
+        return bound_solve_info(pomdp, self.name, self.swept_vectors)
+
+
+@dataclass(frozen=True)
+class QMDPSolver(UpperBoundSolver):
+    """QMDP upper bound (:func:`uascma.pomdp.value_bounds.qmdp_vectors`); ``max_sweeps`` caps
+    the value-iteration sweeps (see :class:`UpperBoundSolver`)."""
+
+    name: ClassVar[str] = "qmdp"
+
+    def swept_vectors(self, model: CompiledPOMDP) -> tuple[np.ndarray, int, float]:
+        return qmdp_vectors(model, self.tolerance, self.max_sweeps)
 
 
 def bound_solve_info(pomdp: TabularPOMDP, name: str,

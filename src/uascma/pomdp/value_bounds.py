@@ -12,6 +12,8 @@ Each solver reports the other bound beside its own, so both live here.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 import numpy as np
 from scipy import sparse
 from scipy.sparse import linalg as sparse_linalg
@@ -23,6 +25,22 @@ from uascma.pomdp.tabular import check_residual
 _DENSE_ENTRIES = 2_000_000
 #: ... and at most this many states (larger models are sparse enough for sparse products).
 _DENSE_STATES = 128
+
+
+def sweep_to_margin(sweep: Callable[[], float], gamma: float, tolerance: float,
+                    max_sweeps: int | None, algorithm: str) -> tuple[int, float]:
+    """Call ``sweep`` (one sweep of a ``gamma``-contraction, returning the sup-norm change it
+    made) until the margin ``gamma * r / (1 - gamma)`` of its last change ``r`` is at most
+    ``tolerance`` or ``max_sweeps`` are done; the sweeps done and that margin. A non-finite
+    change stops the solve (:func:`uascma.pomdp.tabular.check_residual`)."""
+    sweeps = 0
+    while True:
+        residual = sweep()
+        sweeps += 1
+        check_residual(residual, algorithm, sweeps)
+        margin = gamma * residual / (1.0 - gamma)
+        if margin <= tolerance or (max_sweeps is not None and sweeps >= max_sweeps):
+            return sweeps, margin
 
 
 def qmdp_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
@@ -39,11 +57,12 @@ def qmdp_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
     n_s, n_a = rewards.shape
     value = rewards.max(axis=1).copy()
     q = np.empty((n_a, n_s))
-    sweeps, margin = 0, np.inf
     dense = n_s <= _DENSE_STATES and n_a * n_s * n_s <= _DENSE_ENTRIES
     if dense:
         t_dense = np.stack([t.toarray() for t in model.transitions])  # (A, S, S)
-    while True:
+
+    def sweep() -> float:
+        nonlocal q, value
         if dense:
             q = rewards.T + gamma * (t_dense @ value)
         else:
@@ -52,11 +71,10 @@ def qmdp_vectors(model: CompiledPOMDP, tolerance: float = 1e-6,
         new_value = q.max(axis=0)
         residual = float(np.max(np.abs(new_value - value)))
         value = new_value
-        sweeps += 1
-        check_residual(residual, "QMDP value iteration", sweeps)
-        margin = gamma * residual / (1.0 - gamma)
-        if margin <= tolerance or (max_sweeps is not None and sweeps >= max_sweeps):
-            break
+        return residual
+
+    sweeps, margin = sweep_to_margin(sweep, gamma, tolerance, max_sweeps,
+                                     "QMDP value iteration")
     return q + margin, sweeps, margin
 
 
