@@ -35,8 +35,24 @@ if TYPE_CHECKING:  # SciPy is imported by the code that builds sparse models, no
 PROBABILITY_TOLERANCE = 1e-9
 
 
+class _Named:
+    """The sizes of a model with named states and actions (:class:`TabularMDP`,
+    :class:`TabularPOMDP`)."""
+
+    states: tuple[str, ...]
+    actions: tuple[str, ...]
+
+    @property
+    def n_states(self) -> int:
+        return len(self.states)
+
+    @property
+    def n_actions(self) -> int:
+        return len(self.actions)
+
+
 @dataclass(frozen=True, eq=False)
-class TabularMDP:
+class TabularMDP(_Named):
     """A finite discounted MDP as dense arrays.
 
     Attributes:
@@ -56,14 +72,6 @@ class TabularMDP:
     states: tuple[str, ...]
     actions: tuple[str, ...]
     terminal: tuple[int, ...] = ()
-
-    @property
-    def n_states(self) -> int:
-        return len(self.states)
-
-    @property
-    def n_actions(self) -> int:
-        return len(self.actions)
 
     def state_index(self, name: str) -> int:
         """Index of the state called ``name``; raises ``KeyError`` naming it otherwise."""
@@ -86,7 +94,7 @@ class TabularMDP:
 
 
 @dataclass(frozen=True, eq=False)
-class TabularPOMDP:
+class TabularPOMDP(_Named):
     """A finite discounted POMDP as sparse arrays.
 
     Attributes:
@@ -117,14 +125,6 @@ class TabularPOMDP:
             object.__setattr__(
                 self, "available", np.ones((len(self.states), len(self.actions)), dtype=bool)
             )
-
-    @property
-    def n_states(self) -> int:
-        return len(self.states)
-
-    @property
-    def n_actions(self) -> int:
-        return len(self.actions)
 
     @property
     def n_observations(self) -> int:
