@@ -49,6 +49,7 @@ import hashlib
 import types
 from dataclasses import dataclass
 from functools import cache
+from typing import Any
 
 import numpy as np
 
@@ -187,16 +188,26 @@ def compiled() -> dict:
     """``{name: compiled function}`` of the three SplitMix64 functions, for compiled kernels
     (each compiled copy calls the others' compiled copies; numba compiles each at its first
     call and caches it on disk)."""
+    return compiled_copies(globals(), _SPLITMIX)
+
+
+def compiled_copies(module: dict[str, Any], names: tuple[str, ...],
+                    callees: dict[str, Any] | None = None) -> dict[str, Any]:
+    """``{name: compiled function}`` of the plain-Python functions ``names`` of a module (its
+    ``globals()``), each a copy compiled by numba (``njit(cache=True, nogil=True)``, at its
+    first call) whose calls of the others, and of ``callees`` (compiled functions by name),
+    go to the compiled copies; the module's own functions stay plain Python."""
     import numba
 
-    namespace = dict(globals())
-    for name in _SPLITMIX:
-        f = globals()[name]
+    namespace = dict(module)
+    namespace.update(callees or {})
+    for name in names:
+        f = module[name]
         copy = types.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
         copy.__qualname__ = f.__qualname__
         copy.__module__ = f.__module__
         namespace[name] = numba.njit(cache=True, nogil=True)(copy)
-    return {name: namespace[name] for name in _SPLITMIX}
+    return {name: namespace[name] for name in names}
 
 
 def splitmix64_outputs(seed: int, n: int) -> np.ndarray:

@@ -21,10 +21,8 @@ cumulative probabilities whose last entry per row is ``inf`` (rounding never fal
 from __future__ import annotations
 
 import math
-import types
 from typing import Any, NamedTuple
 
-import numba as _numba
 import numpy as np
 
 from uascma import streams
@@ -282,15 +280,7 @@ _NAMES = ("next_uniform", "sample_row", "sample_row_dense", "_select", "_random_
 
 def _compile() -> dict[str, Any]:
     """Compiled copies of the loops, each calling the compiled copies of the others."""
-    namespace = dict(globals())
-    namespace.update(streams.compiled())  # SplitMix64's compiled copies
-    for name in _NAMES:
-        f = globals()[name]
-        copy = types.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
-        copy.__qualname__ = f.__qualname__
-        copy.__module__ = f.__module__
-        namespace[name] = _numba.njit(cache=True, nogil=True)(copy)
-    return {name: namespace[name] for name in _NAMES}
+    return streams.compiled_copies(globals(), _NAMES, streams.compiled())  # SplitMix64's too
 
 
 #: ``{name: compiled function}``
