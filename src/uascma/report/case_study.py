@@ -47,6 +47,14 @@ def _vlines(ax, marks) -> None:
                 transform=ax.get_xaxis_transform())
 
 
+def _finish(fig, title: str, path) -> Path:
+    """Title ``fig``, lay it out and save it at ``path`` (110 dpi); the path."""
+    fig.suptitle(title)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    return Path(path)
+
+
 def figure_eod(rec, ex, path) -> Path:
     """EOD and remaining flight time (paper, fig. EODPolicy), with RM below."""
     fig = Figure(figsize=(9, 6))
@@ -63,10 +71,7 @@ def figure_eod(rec, ex, path) -> Path:
     for a in (ax, ax2):
         _vlines(a, _marks(rec, ex))
         a.grid(alpha=0.3)
-    fig.suptitle("EOD and remaining flight time")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    return Path(path)
+    return _finish(fig, "EOD and remaining flight time", path)
 
 
 def figure_currents(rec, mon, ex, path) -> Path:
@@ -84,10 +89,7 @@ def figure_currents(rec, mon, ex, path) -> Path:
     ax.legend(ncol=4, fontsize=7)
     _vlines(ax, _marks(rec, ex))
     ax.grid(alpha=0.3)
-    fig.suptitle("Motor currents (reconfiguration to a quadrotor after the jam)")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    return Path(path)
+    return _finish(fig, "Motor currents (reconfiguration to a quadrotor after the jam)", path)
 
 
 def figure_actions(rec, ex, path) -> Path:
@@ -118,10 +120,8 @@ def figure_actions(rec, ex, path) -> Path:
             _vlines(ax, marks if col else marks[:1] + marks[-1:])
         axs[3, col].set_xlabel("time (s)")
     axs[0, 1].set_xlim(t_c - 25.0, t_c + 15.0)
-    fig.suptitle(f"CMA policy ({rec.extra.get('policy')}): executed action and the abstract state")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-    return Path(path)
+    return _finish(fig, f"CMA policy ({rec.extra.get('policy')}): executed action and the "
+                   "abstract state", path)
 
 
 def figure_flight_3d(rec, ex, mission, path) -> Path:

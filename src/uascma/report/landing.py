@@ -87,15 +87,7 @@ def figure_landasap_map(path: str | Path, city: City, sites: list[LandingSite],
     p = np.asarray(position_m, dtype=float)
     x0, y0 = min(x0, p[0]) - margin_m, min(y0, p[1]) - margin_m
     x1, y1 = max(x1, p[0]) + margin_m, max(y1, p[1]) + margin_m
-    fig = Figure(figsize=(8, 8))
-    ax = fig.subplots()
-    idx = city.intersecting(shapely.box(x0, y0, x1, y1))
-    polys = [np.asarray(city.polygons[i].exterior.coords) for i in idx]
-    pc = PolyCollection(polys, array=np.minimum(city.heights_m[idx], 200.0), cmap="Greys",
-                        edgecolors="0.5", linewidths=0.2)
-    pc.set_clim(0, 200)
-    ax.add_collection(pc)
-    fig.colorbar(pc, ax=ax, shrink=0.6, label="roof height (m, clipped at 200)")
+    fig, ax = _site_map(city, (x0, y0, x1, y1), (8, 8), "0.5", 0.2)
     if plan_xy_m is not None:
         ax.plot(plan_xy_m[:, 0], plan_xy_m[:, 1], color="tab:blue", lw=1.0, label="nominal plan")
     fxy = np.asarray(fp.exterior.coords)
@@ -116,13 +108,7 @@ def figure_landasap_map(path: str | Path, city: City, sites: list[LandingSite],
     v = np.asarray(velocity_m_s, dtype=float)
     ax.annotate("", xy=(p[0] + 4 * v[0], p[1] + 4 * v[1]), xytext=(p[0], p[1]),
                 arrowprops=dict(arrowstyle="->", color="k"))
-    ax.set_xlim(x0, x1)
-    ax.set_ylim(y0, y1)
-    ax.set_aspect("equal")
-    ax.set_xlabel("east (m)")
-    ax.set_ylabel("north (m)")
-    ax.legend(loc="upper left", fontsize=8)
-    return _save_site_map(fig, city, path)
+    return _save_site_map(fig, ax, city, (x0, y0, x1, y1), path)
 
 
 def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
@@ -135,15 +121,7 @@ def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
     xy = np.asarray(plan_xy_m, dtype=float)
     x0, y0 = xy.min(axis=0) - margin_m
     x1, y1 = xy.max(axis=0) + margin_m
-    fig = Figure(figsize=(9, 8.5))
-    ax = fig.subplots()
-    idx = city.intersecting(shapely.box(x0, y0, x1, y1))
-    polys = [np.asarray(city.polygons[i].exterior.coords) for i in idx]
-    pc = PolyCollection(polys, array=np.minimum(city.heights_m[idx], 200.0), cmap="Greys",
-                        edgecolors="0.6", linewidths=0.1)
-    pc.set_clim(0, 200)
-    ax.add_collection(pc)
-    fig.colorbar(pc, ax=ax, shrink=0.6, label="roof height (m, clipped at 200)")
+    fig, ax = _site_map(city, (x0, y0, x1, y1), (9, 8.5), "0.6", 0.1)
     layers: tuple[tuple[str, dict[str, Any], str], ...] = (
         ("roofs", dict(color="tab:olive", ms=2, alpha=0.6), "flat-roof sites"),
         ("castagno", dict(color="tab:green", ms=3.5), "Castagno & Atkins rooftop sites"))
@@ -164,18 +142,40 @@ def figure_landpract_map(path: str | Path, city: City, plan_xy_m: np.ndarray,
         cp = np.array([c.position_m[:2] for c in database.checkpoints])
         ax.plot(cp[:, 0], cp[:, 1], "r*", ms=13, mec="k", mew=0.5,
                 label=f"checkpoints ({len(cp)})")
+    return _save_site_map(fig, ax, city, (x0, y0, x1, y1), path,
+                          "Route, landing sites and the LandPract database")
+
+
+def _site_map(city: City, bounds: tuple[float, float, float, float],
+              figsize: tuple[float, float], edgecolors: str, linewidths: float
+              ) -> tuple[Figure, Any]:
+    """A top-down map's figure and axes with the buildings inside ``bounds`` (x0, y0, x1, y1),
+    shaded by roof height, and its colour bar."""
+    fig = Figure(figsize=figsize)
+    ax = fig.subplots()
+    idx = city.intersecting(shapely.box(*bounds))
+    polys = [np.asarray(city.polygons[i].exterior.coords) for i in idx]
+    pc = PolyCollection(polys, array=np.minimum(city.heights_m[idx], 200.0), cmap="Greys",
+                        edgecolors=edgecolors, linewidths=linewidths)
+    pc.set_clim(0, 200)
+    ax.add_collection(pc)
+    fig.colorbar(pc, ax=ax, shrink=0.6, label="roof height (m, clipped at 200)")
+    return fig, ax
+
+
+def _save_site_map(fig: Figure, ax: Any, city: City, bounds: tuple[float, float, float, float],
+                   path: Path, title: str | None = None) -> Path:
+    """A map with landing sites framed to ``bounds`` (x0, y0, x1, y1), its legend, ``title``
+    and credits (the map's licence, the sites' sources), saved."""
+    x0, y0, x1, y1 = bounds
     ax.set_xlim(x0, x1)
     ax.set_ylim(y0, y1)
     ax.set_aspect("equal")
     ax.set_xlabel("east (m)")
     ax.set_ylabel("north (m)")
     ax.legend(loc="upper left", fontsize=8)
-    ax.set_title("Route, landing sites and the LandPract database")
-    return _save_site_map(fig, city, path)
-
-
-def _save_site_map(fig: Figure, city: City, path: Path) -> Path:
-    """The credits of a map with landing sites (the map's licence, the sites' sources), saved."""
+    if title is not None:
+        ax.set_title(title)
     add_map_attribution(fig, city)
     fig.text(0.01, 0.005, "Landing sites: Castagno & Atkins (MIT, pymultiastar) and flat roofs",
              ha="left", va="bottom", fontsize=7, color="0.3")

@@ -19,6 +19,7 @@ import datetime as _dt
 import shutil
 import subprocess
 import sys
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -73,19 +74,28 @@ def run_folders(folder: str | Path) -> list[tuple[str, Path]]:
     return [(name if isinstance(name, str) else "paper", folder)]
 
 
+def _recorded_inputs(folder: Path, none_recorded: str, counts: Callable[[str], bool]
+                     ) -> tuple[dict[str, Any], list[str]]:
+    """The inputs recorded in a run's folder (an error ``no inputs.json`` followed by
+    ``none_recorded`` when there are none) and, sorted, the parts that ``counts`` of those a
+    resume of the run changed."""
+    rec = read_run_inputs(folder)
+    if rec is None:
+        raise UascmaError(f"{folder}: no inputs.json{none_recorded}")
+    return rec, sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
+                        if counts(p)})
+
+
 def check_run_inputs(folder: Path) -> dict[str, Any]:
     """The inputs recorded in a run's folder, checked against this code's: one error naming the
     parts that changed when they differ, when the run was resumed by other code, or when the
     folder records none. The parts of :data:`PUBLISH_TIME_PARTS` (the ledger's and the table's
     code, which run now, on the run's stores) may differ: the record returned has this code's."""
 
-    rec = read_run_inputs(folder)
-    if rec is None:
-        raise UascmaError(f"{folder}: no inputs.json (the run predates the inputs record), so "
-                          "nothing says it was made by this code; rerun `uascma reproduce` into "
-                          "a new folder, or pass --force to publish it anyway")
-    changed = sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
-                      if p not in PUBLISH_TIME_PARTS})
+    rec, changed = _recorded_inputs(
+        folder, " (the run predates the inputs record), so nothing says it was made by this "
+        "code; rerun `uascma reproduce` into a new folder, or pass --force to publish it anyway",
+        lambda p: p not in PUBLISH_TIME_PARTS)
     if changed:
         raise UascmaError(f"{folder}: resumed by other code or configs than the run's start "
                           f"(changed: {', '.join(changed) or '?'}), so its results mix both; "
@@ -249,13 +259,9 @@ def check_variant_inputs(folder: Path, base: dict[str, Any] | None) -> dict[str,
     """The inputs recorded in a counterfactual run's folder, checked against its base run's
     (``base``, already checked against this code): one error naming the parts of the code that
     differ, when the run was resumed by other code, or when it records none."""
-    rec = read_run_inputs(folder)
-    if rec is None:
-        raise UascmaError(f"{folder}: no inputs.json, so nothing says the counterfactual run was "
-                          "made by this code; run it again (`uascma reproduce --counterfactuals`"
-                          " into a new folder), or pass --force")
-    changed = sorted({p for r in rec.get("resumed_with", []) for p in r.get("changed", [])
-                      if _shared_part(p)})
+    rec, changed = _recorded_inputs(
+        folder, ", so nothing says the counterfactual run was made by this code; run it again "
+        "(`uascma reproduce --counterfactuals` into a new folder), or pass --force", _shared_part)
     theirs = (base or {}).get("parts", {})
     changed += [p for p, sha in rec["parts"].items() if _shared_part(p) and p in theirs
                 and theirs[p] != sha and p not in changed]
