@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 from uascma.cli.common import CLIError, add_config_arg, print_json
 from uascma.progress import ProgressEvent
@@ -151,63 +153,62 @@ def _cmd_fit_profile(args: argparse.Namespace) -> int:
     return 0
 
 
+def _fit_command(fsub: argparse._SubParsersAction, name: str, help: str,
+                 handler: Callable[[argparse.Namespace], int], *, runs: tuple[int, str],
+                 out: tuple[Callable[[str], Any], str, str] | None = None,
+                 seed_help: str = "seed of the runs (default %(default)s)"
+                 ) -> argparse.ArgumentParser:
+    """A ``uascma fit`` subcommand with the arguments they share: the config, ``--out`` (its
+    type, metavar and help) when it writes one, ``--runs-per-cell`` (default and help) and
+    ``--seed``."""
+    cmd = fsub.add_parser(name, help=help)
+    add_config_arg(cmd)
+    if out is not None:
+        out_type, metavar, out_help = out
+        cmd.add_argument("--out", type=out_type, required=True, metavar=metavar, help=out_help)
+    cmd.add_argument("--runs-per-cell", type=int, default=runs[0], metavar="N", help=runs[1])
+    cmd.add_argument("--seed", type=int, default=0, metavar="S", help=seed_help)
+    cmd.set_defaults(handler=handler)
+    return cmd
+
+
 def add_fit(sub: argparse._SubParsersAction) -> None:
     """``uascma fit run|check|identify|profile|claims``."""
     fit = sub.add_parser("fit", help="infer the paper's open numbers from its fingerprints")
     fsub = fit.add_subparsers(dest="fit_command", required=True, metavar="SUBCOMMAND",
                               parser_class=type(fit))
-    run = fsub.add_parser("run", help="search the open numbers (differential evolution); "
-                                      "writes DIR/paper-fit.toml, fit.json, evaluations.jsonl")
-    add_config_arg(run)
-    run.add_argument("--out", type=out_dir, required=True, metavar="DIR",
-                     help="folder for the results (a rerun resumes from evaluations.jsonl)")
-    run.add_argument("--runs-per-cell", type=int, default=300, metavar="N",
-                     help="map-mdp runs per (battery, P_o) cell inside the objective "
-                          "(default 300)")
+    run = _fit_command(fsub, "run", "search the open numbers (differential evolution); writes "
+                       "DIR/paper-fit.toml, fit.json, evaluations.jsonl", _cmd_fit_run,
+                       out=(out_dir, "DIR", "folder for the results (a rerun resumes from "
+                            "evaluations.jsonl)"),
+                       runs=(300, "map-mdp runs per (battery, P_o) cell inside the objective "
+                             "(default 300)"),
+                       seed_help="seed of the search and the runs (default %(default)s)")
     run.add_argument("--popsize", type=int, default=3, help="differential evolution's "
                      "population multiplier (default 3)")
     run.add_argument("--maxiter", type=int, default=10, help="generations (default 10)")
-    run.add_argument("--seed", type=int, default=0, metavar="S",
-                     help="seed of the search and the runs (default %(default)s)")
-    run.set_defaults(handler=_cmd_fit_run)
 
-    check = fsub.add_parser("check", help="every fingerprint of a config and its residual")
-    add_config_arg(check)
-    check.add_argument("--runs-per-cell", type=int, default=5000, metavar="N",
-                       help="map-mdp runs per cell for P_MinMax (default 5000, the paper's)")
-    check.add_argument("--seed", type=int, default=0, metavar="S",
-                       help="seed of the runs (default %(default)s)")
+    check = _fit_command(fsub, "check", "every fingerprint of a config and its residual",
+                         _cmd_fit_check, runs=(5000, "map-mdp runs per cell for P_MinMax "
+                                               "(default 5000, the paper's)"))
     check.add_argument("--json", action="store_true", help="print the fingerprints as JSON")
-    check.set_defaults(handler=_cmd_fit_check)
 
-    ident = fsub.add_parser("identify", help="local sensitivity of the fingerprints to every "
-                                             "open parameter (which ones they pin down)")
-    add_config_arg(ident)
-    ident.add_argument("--out", type=out_file, required=True, metavar="FILE.json",
-                       help="the sensitivities as JSON (an existing file is replaced "
-                            "atomically; a folder, FIFO or device there is refused)")
-    ident.add_argument("--runs-per-cell", type=int, default=1000, metavar="N",
-                       help="map-mdp runs per cell (default %(default)s)")
-    ident.add_argument("--seed", type=int, default=0, metavar="S",
-                       help="seed of the runs (default %(default)s)")
-    ident.set_defaults(handler=_cmd_fit_identify)
+    _fit_command(fsub, "identify", "local sensitivity of the fingerprints to every open "
+                 "parameter (which ones they pin down)", _cmd_fit_identify,
+                 out=(out_file, "FILE.json", "the sensitivities as JSON (an existing file is "
+                      "replaced atomically; a folder, FIFO or device there is refused)"),
+                 runs=(1000, "map-mdp runs per cell (default %(default)s)"))
 
-    prof = fsub.add_parser("profile", help="the objective along each searched number, the "
-                                           "others held: the interval the targets allow")
-    add_config_arg(prof)
-    prof.add_argument("--out", type=out_file, required=True, metavar="FILE.json",
-                      help="the profiles as JSON (an existing file is replaced atomically; a "
-                           "folder, FIFO or device there is refused)")
-    prof.add_argument("--runs-per-cell", type=int, default=300, metavar="N",
-                      help="map-mdp runs per cell (default %(default)s, the search's)")
+    prof = _fit_command(fsub, "profile", "the objective along each searched number, the others "
+                        "held: the interval the targets allow", _cmd_fit_profile,
+                        out=(out_file, "FILE.json", "the profiles as JSON (an existing file is "
+                             "replaced atomically; a folder, FIFO or device there is refused)"),
+                        runs=(300, "map-mdp runs per cell (default %(default)s, the search's)"))
     prof.add_argument("--points", type=int, default=25, metavar="K",
                       help="values per parameter over its search range (default %(default)s)")
     prof.add_argument("--band", type=float, default=1.0, metavar="D",
                       help="the objective may exceed the profile's minimum by D inside the "
                            "allowed interval (default %(default)s)")
-    prof.add_argument("--seed", type=int, default=0, metavar="S",
-                      help="seed of the runs (default %(default)s)")
-    prof.set_defaults(handler=_cmd_fit_profile)
     add_fit_claims(fsub)
 
 
