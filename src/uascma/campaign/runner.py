@@ -45,8 +45,9 @@ from uascma.names import (
     POLICY_SETTINGS,
     policies_taking,
 )
-from uascma.policies import PolicySettings, make_policy
+from uascma.policies import Policy, PolicySettings, make_policy
 from uascma.policies.build import default_cache_dir
+from uascma.pomdp.tabular import TabularPOMDP
 from uascma.progress import ProgressCallback, report
 from uascma.streams import REVISION as STREAMS_REVISION
 from uascma.streams import Stream, named
@@ -124,19 +125,7 @@ _CACHE_CELLS = 128
 
 
 def _simulate_tmat(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
-    key = (spec.digest, task.policy, task.p_obs, task.battery)
-    if key not in _CACHE:  # a worker builds each cell's model and policy once
-        if len(_CACHE) >= _CACHE_CELLS:
-            _CACHE.pop(next(iter(_CACHE)))
-        config = load_model_config(spec.model_config)
-        om = _observation_model(spec)
-        policy = make_policy(task.policy, p_obs=task.p_obs, battery=task.battery, config=config,
-                             settings=_policy_settings(spec, folder), observation_model=om)
-        sim = TransitionMatrixSimulator(build_cma_pomdp(config, p_obs=task.p_obs,
-                                                        battery=task.battery,
-                                                        observation_model=om))
-        _CACHE[key] = (policy, sim)
-    policy, sim = _CACHE[key]
+    policy, sim = _cell(spec, folder, task, TransitionMatrixSimulator)
     r = sim.simulate(policy, runs=task.runs, steps=spec.steps, seed=spec.master_seed,
                      first_run=task.first_run)
     return [{"run": int(r.run[i]), "policy": task.policy, "p_obs": task.p_obs,
@@ -174,7 +163,7 @@ def _hifi_setup(spec: CampaignSpec):
 
 def _simulate_hifi(spec: CampaignSpec, folder: Path, task: Task) -> list[dict[str, Any]]:
     flights = _hifi_setup(spec)
-    policy, pomdp = _cell_policy(spec, folder, task)
+    policy, pomdp = _cell(spec, folder, task, lambda pomdp: pomdp)
     rows = []
     for run in range(task.first_run, task.first_run + task.runs):
         scenario = flights.draw(task.battery, run_stream(spec, run))
@@ -196,10 +185,12 @@ def _landpract_cache() -> Path:
     return default_cache_dir()
 
 
-def _cell_policy(spec: CampaignSpec, folder: Path, task: Task):
-    """The cell's policy and the POMDP it was made for (built once per worker)."""
+def _cell(spec: CampaignSpec, folder: Path, task: Task, simulator: Callable[[TabularPOMDP], Any]
+          ) -> tuple[Policy, Any]:
+    """The cell's policy and ``simulator`` of the POMDP it was made for (the POMDP itself for
+    ``lambda pomdp: pomdp``): a worker builds each cell's model and policy once."""
 
-    key = ("hifi", spec.digest, task.policy, task.p_obs, task.battery)
+    key = (spec.simulator, spec.digest, task.policy, task.p_obs, task.battery)
     if key not in _CACHE:
         if len(_CACHE) >= _CACHE_CELLS:
             _CACHE.pop(next(iter(_CACHE)))
@@ -207,8 +198,9 @@ def _cell_policy(spec: CampaignSpec, folder: Path, task: Task):
         om = _observation_model(spec)
         policy = make_policy(task.policy, p_obs=task.p_obs, battery=task.battery, config=config,
                              settings=_policy_settings(spec, folder), observation_model=om)
-        _CACHE[key] = (policy, build_cma_pomdp(config, p_obs=task.p_obs, battery=task.battery,
-                                               observation_model=om))
+        _CACHE[key] = (policy, simulator(build_cma_pomdp(config, p_obs=task.p_obs,
+                                                         battery=task.battery,
+                                                         observation_model=om)))
     return _CACHE[key]
 
 
