@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import tomllib
+from collections.abc import Callable
 from importlib import resources
 from pathlib import Path
 from typing import Any
@@ -53,3 +54,14 @@ def read_regular_file(path: str | Path, max_bytes: int, *, what: str = "file") -
 def read_toml(path: str | Path) -> dict[str, Any]:
     """Parse a TOML file (see :func:`read_toml_bytes`)."""
     return read_toml_bytes(path)[0]
+
+
+def read_checked(path: str | Path | None, default: Path,
+                 check: Callable[[dict[str, Any], str], dict[str, Any]]
+                 ) -> tuple[Path, dict[str, Any]]:
+    """A config file, ``path`` or (None) ``default``, parsed and checked: its path and
+    ``check(mapping, path)``, the checked mapping (``check`` is its schema's
+    :func:`uascma.schema.check`, which raises a :class:`ConfigError` naming the file and the
+    dotted key)."""
+    p = Path(path) if path is not None else default
+    return p, check(read_toml(p), str(p))

@@ -27,6 +27,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -35,7 +36,7 @@ from uascma.campaign.runner import run_stream
 from uascma.campaign.spec import BATTERIES, CampaignSpec, load_spec
 from uascma.campaign.store import open_existing
 from uascma.cma.case_study import CRITERION_PARTS, CaseCriterion, sequence_at_jam
-from uascma.configio import packaged_config_path, read_toml
+from uascma.configio import packaged_config_path, read_checked
 from uascma.errors import ConfigError
 from uascma.io import atomic_write_json
 from uascma.metrics import wilson_interval
@@ -97,8 +98,7 @@ def load_case_spec(path: str | Path | None = None) -> CaseSpec:
     """Read and check a case-study file (default the packaged ``configs/case-study.toml``);
     its ``campaign`` is a file (a relative path from the case-study file's folder) or, when
     there is no such file, a packaged spec (``campaigns/paper-hifi.toml``)."""
-    p = Path(path) if path is not None else packaged_config_path(CASE_SPEC_FILE)
-    d = schema.check(SCHEMA, read_toml(p), str(p))
+    p, d = read_checked(path, packaged_config_path(CASE_SPEC_FILE), partial(schema.check, SCHEMA))
     c = d["criterion"]
     crit = CaseCriterion(schema.interval(c["spall_s"], "criterion.spall_s", str(p)),
                          schema.interval(c["jam_detected_s"], "criterion.jam_detected_s",

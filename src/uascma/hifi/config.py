@@ -17,13 +17,13 @@ import dataclasses
 import math
 import re
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, partial
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
 from uascma import schema
-from uascma.configio import packaged_config_path, read_toml
+from uascma.configio import packaged_config_path, read_checked
 from uascma.errors import ConfigError
 from uascma.hifi.diagnosis.faults import FaultConfig
 from uascma.hifi.vehicle.airframe import Airframe, load_airframe
@@ -315,9 +315,8 @@ def load_config(path: str | Path | None = None) -> HifiConfig:
     Raises:
         ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
     """
-    p = Path(path) if path is not None else default_config_path()
+    p, data = read_checked(path, default_config_path(), partial(schema.check, SCHEMA))
     ps = str(p)
-    data = schema.check(SCHEMA, read_toml(p), ps)
     sim = data["simulation"]
     seed = sim.pop("seed")
     settings = FlightSettings(**sim)

@@ -8,11 +8,11 @@ naming the file and the dotted key.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 
 from uascma import schema
-from uascma.configio import packaged_config_path, read_toml
+from uascma.configio import packaged_config_path, read_checked
 from uascma.errors import ConfigError
 from uascma.hifi.world.landing_sites import RoofSiteSettings, SiteSettings
 
@@ -128,9 +128,8 @@ def load_landing_config(path: str | Path | None = None) -> LandingConfig:
     Raises:
         ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
     """
-    p = Path(path) if path is not None else default_landing_config_path()
+    p, data = read_checked(path, default_landing_config_path(), partial(schema.check, SCHEMA))
     ps = str(p)
-    data = schema.check(SCHEMA, read_toml(p), ps)
     cfg = LandingConfig(path=ps, **{name: cls(**data[name]) for name, cls in _CLASSES.items()})
     if cfg.roof_sites.max_pad_radius_m < cfg.roof_sites.min_pad_radius_m:
         raise ConfigError("must be at least min_pad_radius_m", key="roof_sites.max_pad_radius_m",

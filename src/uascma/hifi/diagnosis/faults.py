@@ -37,14 +37,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
-from functools import cache
+from functools import cache, partial
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uascma import schema
-from uascma.configio import packaged_config_path, read_toml
+from uascma.configio import packaged_config_path, read_checked
 from uascma.errors import ConfigError
 from uascma.hifi.diagnosis import prognosis as PG
 from uascma.hifi.diagnosis.epochs import Epoch, EpochObserver
@@ -238,9 +238,8 @@ def load_fault_config(path: str | Path | None = None) -> FaultConfig:
     Raises:
         ConfigError: naming the file and the dotted key (:mod:`uascma.schema`).
     """
-    p = Path(path) if path is not None else default_fault_config_path()
+    p, data = read_checked(path, default_fault_config_path(), partial(schema.check, SCHEMA))
     ps = str(p)
-    data = schema.check(SCHEMA, read_toml(p), ps)
     spall = SpallSettings(**data["spall"])
     if spall.onset_max_fraction < spall.onset_min_fraction:
         raise ConfigError("must be at least onset_min_fraction", key="spall.onset_max_fraction",
