@@ -9,14 +9,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from uascma import schema
-from uascma.configio import read_toml
+from uascma.configio import packaged_config_path, read_toml
 from uascma.errors import ConfigError
 from uascma.hifi.vehicle import kernels as K
 
@@ -59,7 +58,18 @@ SCHEMA = schema.Table(fields={"airframe": schema.Table(fields={
 
 def default_airframe_path() -> Path:
     """Path of the packaged hexacopter params file."""
-    return Path(str(resources.files("uascma") / "configs" / "hexacopter.toml"))
+    return packaged_config_path("hexacopter.toml")
+
+
+#: where :meth:`Airframe.vehicle_params` puts each attribute in ``vp`` (an index, or a slice
+#: for a vector)
+_VP_LAYOUT: tuple[tuple[int | slice, str], ...] = (
+    (K.VP_MASS, "mass_kg"), (slice(K.VP_JX, K.VP_JZ + 1), "inertia_kg_m2"), (K.VP_KT, "kt"),
+    (K.VP_KQ, "kq"), (K.VP_TAU_M, "motor_time_constant_s"), (K.VP_WMIN, "rotor_speed_min_rad_s"),
+    (K.VP_WMAX, "rotor_speed_max_rad_s"), (slice(K.VP_CDX, K.VP_CDZ + 1),
+                                           "drag_coefficient_kg_per_m"),
+    (K.VP_G, "gravity_m_s2"), (K.VP_KP, "power_coefficient"), (K.VP_ETA, "motor_esc_efficiency"),
+    (K.VP_PAVI, "avionics_power_w"))
 
 
 @dataclass(frozen=True)
@@ -136,18 +146,8 @@ class Airframe:
     def vehicle_params(self) -> np.ndarray:
         """The flat parameter vector ``vp`` of the kernels (layout ``kernels.VP_*``)."""
         vp = np.zeros(K.VP_LEN)
-        vp[K.VP_MASS] = self.mass_kg
-        vp[K.VP_JX : K.VP_JZ + 1] = self.inertia_kg_m2
-        vp[K.VP_KT] = self.kt
-        vp[K.VP_KQ] = self.kq
-        vp[K.VP_TAU_M] = self.motor_time_constant_s
-        vp[K.VP_WMIN] = self.rotor_speed_min_rad_s
-        vp[K.VP_WMAX] = self.rotor_speed_max_rad_s
-        vp[K.VP_CDX : K.VP_CDZ + 1] = self.drag_coefficient_kg_per_m
-        vp[K.VP_G] = self.gravity_m_s2
-        vp[K.VP_KP] = self.power_coefficient
-        vp[K.VP_ETA] = self.motor_esc_efficiency
-        vp[K.VP_PAVI] = self.avionics_power_w
+        for where, name in _VP_LAYOUT:
+            vp[where] = getattr(self, name)
         return vp
 
     def allocation_matrix(self) -> np.ndarray:
