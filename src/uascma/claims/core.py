@@ -31,8 +31,10 @@ SOURCES: tuple[str, ...] = ("tmat", "hifi", "tmat+hifi", "hifi+mdp", "mdp", "cas
 
 
 @dataclass(frozen=True)
-class Claim:
-    """One evaluated finding of the paper."""
+class _Finding:
+    """What names a finding of the paper, defined (:class:`ClaimDef`) or evaluated
+    (:class:`Claim`): its id, section, statement, metric, test (one of ``TEST_KINDS``) and the
+    data it is decided on (``source``)."""
 
     id: str
     section: str
@@ -40,6 +42,16 @@ class Claim:
     metric: str
     test: str
     source: str
+
+    def __post_init__(self) -> None:
+        if self.test not in TEST_KINDS:
+            raise ValueError(f"{self.id}: test {self.test!r} not in {TEST_KINDS}")
+
+
+@dataclass(frozen=True)
+class Claim(_Finding):
+    """One evaluated finding of the paper."""
+
     verdict: str
     numbers: dict[str, Any]
     runs_needed: int | None = None
@@ -71,8 +83,7 @@ class Claim:
     def __post_init__(self) -> None:
         if self.verdict not in VERDICTS:
             raise ValueError(f"{self.id}: verdict {self.verdict!r} not in {VERDICTS}")
-        if self.test not in TEST_KINDS:
-            raise ValueError(f"{self.id}: test {self.test!r} not in {TEST_KINDS}")
+        super().__post_init__()
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready (``uascma claims --json``)."""
@@ -105,24 +116,17 @@ class Claim:
 
 
 @dataclass(frozen=True)
-class ClaimDef:
+class ClaimDef(_Finding):
     """A finding of the paper and the function that decides it from its data (``decide`` takes
     the data named by ``source``: a :class:`~uascma.claims.table.CellTable` for ``tmat`` or
     ``hifi``, both tables for ``tmat+hifi``, a :class:`MDPFacts` for
     ``mdp``, the case study's flight document for ``case-study``)."""
 
-    id: str
-    section: str
-    statement: str
-    metric: str
-    test: str
-    source: str
     decide: Callable[..., Decision]
     note: str | None = None
 
     def __post_init__(self) -> None:
-        if self.test not in TEST_KINDS:
-            raise ValueError(f"{self.id}: test {self.test!r} not in {TEST_KINDS}")
+        super().__post_init__()
         if self.source not in SOURCES:
             raise ValueError(f"{self.id}: source {self.source!r} not in {SOURCES}")
 
