@@ -20,7 +20,7 @@ import socket
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from types import TracebackType
+from typing import Self
 
 from uascma import persist
 from uascma.errors import UascmaError
@@ -31,7 +31,7 @@ class FolderBusyError(UascmaError):
     """Another process holds the folder's lock."""
 
 
-class FolderLock:
+class FolderLock(persist.LockContext):
     """``with FolderLock(folder):`` holds the exclusive lock of ``folder`` (created if needed).
 
     Raises:
@@ -49,7 +49,7 @@ class FolderLock:
         self.what = what
         self._lock: persist.FileLock | None = None
 
-    def acquire(self) -> FolderLock:
+    def acquire(self) -> Self:
         """Take the lock (creating the folder); :class:`FolderBusyError` if it is held."""
         self.folder.mkdir(parents=True, exist_ok=True)
         lock = persist.FileLock(self.path, what=self.what)
@@ -85,12 +85,6 @@ class FolderLock:
         """Whether this object holds the lock."""
         return self._lock is not None and self._lock.held
 
-    def __enter__(self) -> FolderLock:
-        return self.acquire()
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.release()
 
 
 def held_elsewhere(folder: str | Path) -> bool:

@@ -56,7 +56,7 @@ import tempfile
 from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from types import TracebackType
-from typing import IO, Any, TypeVar
+from typing import IO, Any, Self, TypeVar
 
 from uascma import envvars
 from uascma.errors import UascmaError
@@ -176,7 +176,25 @@ def _kind_at(path: Path) -> str | None:
     return None if stat.S_ISREG(mode) else kind_of(mode)
 
 
-class FileLock:
+class LockContext:
+    """A lock taken by ``with``: :meth:`acquire` on entering (its default: waiting, or refusing
+    at once, as the lock does), :meth:`release` on leaving, however the block is left."""
+
+    def acquire(self) -> Self:
+        raise NotImplementedError
+
+    def release(self) -> None:
+        raise NotImplementedError
+
+    def __enter__(self) -> Self:
+        return self.acquire()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.release()
+
+
+class FileLock(LockContext):
     """``with FileLock(path):`` holds the exclusive lock of the lock file ``path`` (created if
     missing; its folder must exist), waiting for it; :meth:`acquire` with ``blocking=False``
     raises :class:`LockBusyError` instead of waiting. ``what`` names what is locked in errors
@@ -203,7 +221,7 @@ class FileLock:
         """Whether this object holds the lock."""
         return self._fd is not None
 
-    def acquire(self, *, blocking: bool = True) -> FileLock:
+    def acquire(self, *, blocking: bool = True) -> Self:
         """Take the lock (waiting for it unless ``blocking`` is false)."""
         if fcntl is None:  # pragma: no cover - not POSIX
             raise LockUnsupportedError(f"{self.path}: cannot lock this {self.what}: this "
@@ -267,12 +285,6 @@ class FileLock:
             os.close(self._fd)  # closing the descriptor releases the flock
             self._fd = None
 
-    def __enter__(self) -> FileLock:
-        return self.acquire()
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self.release()
 
 
 def held_elsewhere(path: str | Path) -> bool:
