@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import time
 from dataclasses import asdict, dataclass
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from scipy import sparse  # scipy.optimize (HiGHS) is imported where a linear program runs
@@ -111,8 +111,37 @@ def _check_available(mdp: TabularMDP) -> None:
     check_solvable(mdp.rewards, mdp.transitions, mdp.discount, "MDP")
 
 
+class _MDPSolver:
+    """What the MDP solvers share: ``solve_info`` checks the model, times the subclass's
+    :meth:`values` and reports the greedy policy of the values it returns; ``name`` is the
+    solver's in :class:`SolveInfo`."""
+
+    name: ClassVar[str]
+
+    def values(self, mdp: TabularMDP) -> tuple[np.ndarray, int, float | None]:
+        """The optimal values ``V*``, the iterations done and, where the stopping rule bounds
+        the policy loss by its own residual, that residual (None: the Bellman residual of
+        ``V*`` bounds it)."""
+        raise NotImplementedError
+
+    def solve(self, mdp: TabularMDP) -> MDPPolicy:
+        """The optimal policy of ``mdp``."""
+        return self.solve_info(mdp)[0]
+
+    def solve_info(self, mdp: TabularMDP) -> tuple[MDPPolicy, SolveInfo]:
+        """The optimal policy and the solve's diagnostics."""
+        _check_available(mdp)
+        start = time.perf_counter()
+        values, iterations, stop_residual = self.values(mdp)
+        policy, bellman = _result(mdp, values)
+        residual = bellman if stop_residual is None else stop_residual
+        loss = 2 * mdp.discount * residual / (1 - mdp.discount)
+        return policy, SolveInfo(self.name, iterations, bellman, loss,
+                                 time.perf_counter() - start)
+
+
 @dataclass(frozen=True)
-class ValueIteration:
+class ValueIteration(_MDPSolver):
     """Vectorised value iteration with a stopping rule that bounds the policy loss.
 
     It stops when the Bellman residual ``||V_{k+1} - V_k||_inf`` falls below
@@ -125,17 +154,12 @@ class ValueIteration:
         max_iterations: raise :class:`UascmaError` if not converged by then.
     """
 
+    name: ClassVar[str] = "value_iteration"
+
     epsilon: float = 1e-9
     max_iterations: int = 1_000_000
 
-    def solve(self, mdp: TabularMDP) -> MDPPolicy:
-        """The optimal policy of ``mdp``."""
-        return self.solve_info(mdp)[0]
-
-    def solve_info(self, mdp: TabularMDP) -> tuple[MDPPolicy, SolveInfo]:
-        """The optimal policy and the solve's diagnostics."""
-        _check_available(mdp)
-        start = time.perf_counter()
+    def values(self, mdp: TabularMDP) -> tuple[np.ndarray, int, float | None]:
         gamma = mdp.discount
         threshold = self.epsilon * (1 - gamma) / (2 * gamma) if gamma > 0 else np.inf
         values = np.zeros(mdp.n_states)
@@ -150,30 +174,22 @@ class ValueIteration:
         else:
             raise UascmaError(f"value iteration did not converge in {self.max_iterations} "
                               f"iterations (residual {residual:.3g})")
-        policy, bellman = _result(mdp, values)
-        loss = 2 * gamma * residual / (1 - gamma) if gamma < 1 else np.inf
-        return policy, SolveInfo("value_iteration", iteration, bellman, loss,
-                                 time.perf_counter() - start)
+        return values, iteration, residual
 
 
 @dataclass(frozen=True)
-class PolicyIteration:
+class PolicyIteration(_MDPSolver):
     """Howard's policy iteration with exact evaluation; an action changes only if strictly better.
 
     Attributes:
         max_iterations: raise :class:`UascmaError` if the policy is still changing by then.
     """
 
+    name: ClassVar[str] = "policy_iteration"
+
     max_iterations: int = 10_000
 
-    def solve(self, mdp: TabularMDP) -> MDPPolicy:
-        """The optimal policy of ``mdp``."""
-        return self.solve_info(mdp)[0]
-
-    def solve_info(self, mdp: TabularMDP) -> tuple[MDPPolicy, SolveInfo]:
-        """The optimal policy and the solve's diagnostics."""
-        _check_available(mdp)
-        start = time.perf_counter()
+    def values(self, mdp: TabularMDP) -> tuple[np.ndarray, int, float | None]:
         actions = np.argmax(mdp.available, axis=1)
         for iteration in range(1, self.max_iterations + 1):  # noqa: B007 (used after)
             values = evaluate_policy(mdp, actions)
@@ -186,31 +202,23 @@ class PolicyIteration:
         else:
             raise UascmaError(f"policy iteration did not converge in {self.max_iterations} "
                               "iterations")
-        # the stable policy is greedy up to the tie tolerance; report the canonical tie-break
-        policy, residual = _result(mdp, values)
-        loss = 2 * mdp.discount * residual / (1 - mdp.discount)
-        return policy, SolveInfo("policy_iteration", iteration, residual, loss,
-                                 time.perf_counter() - start)
+        # the stable policy is greedy up to the tie tolerance; the canonical tie-break reported
+        return values, iteration, None
 
 
 @dataclass(frozen=True)
-class LinearProgram:
+class LinearProgram(_MDPSolver):
     """The MDP's primal linear program, solved with HiGHS (scipy.optimize.linprog).
 
     minimise ``sum_s V(s)`` subject to ``V(s) >= R(s, a) + gamma sum_s' T(s'|s,a) V(s')`` for every
     available ``(s, a)``; its solution is ``V*``.
     """
 
-    def solve(self, mdp: TabularMDP) -> MDPPolicy:
-        """The optimal policy of ``mdp``."""
-        return self.solve_info(mdp)[0]
+    name: ClassVar[str] = "linear_program"
 
-    def solve_info(self, mdp: TabularMDP) -> tuple[MDPPolicy, SolveInfo]:
-        """The optimal policy and the solve's diagnostics."""
+    def values(self, mdp: TabularMDP) -> tuple[np.ndarray, int, float | None]:
         from scipy.optimize import linprog
 
-        _check_available(mdp)
-        start = time.perf_counter()
         n = mdp.n_states
         s_idx, a_idx = np.nonzero(mdp.available)
         # gamma T V - V <= -R   for each available (s, a)
@@ -223,10 +231,7 @@ class LinearProgram:
         )
         if res.status != 0:
             raise UascmaError(f"linear program failed: {res.message}")
-        policy, residual = _result(mdp, np.asarray(res.x))
-        loss = 2 * mdp.discount * residual / (1 - mdp.discount)
-        return policy, SolveInfo("linear_program", int(res.nit), residual, loss,
-                                 time.perf_counter() - start)
+        return np.asarray(res.x), int(res.nit), None
 
 
 def explain_state(policy: MDPPolicy, available: np.ndarray, state: str) -> list[dict[str, Any]]:
