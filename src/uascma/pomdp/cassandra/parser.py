@@ -348,60 +348,43 @@ class _Parser:
         self.r_fine = [{} for _ in range(n_a)]
 
     def transition(self, stmt: Statement) -> None:
-        table = self.trans
-        assert table is not None
+        assert self.trans is not None
+        self._probabilities(stmt, self.trans, "states", "next states", ("uniform", "identity"))
+
+    def observation(self, stmt: Statement) -> None:
+        assert self.obs is not None
+        self._probabilities(stmt, self.obs, "observations", "observations", ("uniform",))
+
+    def _probabilities(self, stmt: Statement, table: RowTable, columns: str, row_over: str,
+                       keywords: Sequence[str]) -> None:
+        """A ``T:`` or ``O:`` statement into ``table`` (per action, rows of states, columns of
+        ``columns``): one entry, one row (over ``row_over``) or a whole matrix, given as numbers
+        or by one of the matrix ``keywords``."""
         pos, k = self.fields(stmt, 3)
         line = stmt[1]
         a = self.element(stmt, pos[0], "actions")
-        n_s = table.n_rows
+        n_r, n_c = table.n_rows, table.n_cols
         if len(pos) == 3:
-            s = self.element(stmt, pos[1], "states")
-            sp = self.element(stmt, pos[2], "states")
-            table.set_entry(a, s, sp, self.probability(stmt, k), line)
+            r = self.element(stmt, pos[1], "states")
+            c = self.element(stmt, pos[2], columns)
+            table.set_entry(a, r, c, self.probability(stmt, k), line)
         elif len(pos) == 2:
-            s = self.element(stmt, pos[1], "states")
+            r = self.element(stmt, pos[1], "states")
             if self._keyword_value(stmt, k, ("uniform",)):
-                table.set_row(a, s, 1.0 / n_s, line)
+                table.set_row(a, r, 1.0 / n_c, line)
             else:
-                row = self.numbers(stmt, k, n_s, "probabilities (a row over next states)", True)
-                table.set_row(a, s, row, line)
+                row = self.numbers(stmt, k, n_c, f"probabilities (a row over {row_over})", True)
+                table.set_row(a, r, row, line)
         else:
-            word = self._keyword_value(stmt, k, ("uniform", "identity"))
+            word = self._keyword_value(stmt, k, keywords)
             if word == "uniform":
-                table.set_matrix(a, 1.0 / n_s, line)
+                table.set_matrix(a, 1.0 / n_c, line)
             elif word == "identity":
                 table.set_matrix(a, "identity", line)
             else:
-                values = self.numbers(stmt, k, n_s * n_s,
-                                      f"probabilities (a {n_s}x{n_s} matrix)", True)
-                table.set_matrix(a, values.reshape(n_s, n_s), line)
-
-    def observation(self, stmt: Statement) -> None:
-        table = self.obs
-        assert table is not None
-        pos, k = self.fields(stmt, 3)
-        line = stmt[1]
-        a = self.element(stmt, pos[0], "actions")
-        n_s, n_o = table.n_rows, table.n_cols
-        if len(pos) == 3:
-            sp = self.element(stmt, pos[1], "states")
-            o = self.element(stmt, pos[2], "observations")
-            table.set_entry(a, sp, o, self.probability(stmt, k), line)
-        elif len(pos) == 2:
-            sp = self.element(stmt, pos[1], "states")
-            if self._keyword_value(stmt, k, ("uniform",)):
-                table.set_row(a, sp, 1.0 / n_o, line)
-            else:
-                row = self.numbers(stmt, k, n_o, "probabilities (a row over observations)",
-                                   True)
-                table.set_row(a, sp, row, line)
-        else:
-            if self._keyword_value(stmt, k, ("uniform",)):
-                table.set_matrix(a, 1.0 / n_o, line)
-            else:
-                values = self.numbers(stmt, k, n_s * n_o,
-                                      f"probabilities (a {n_s}x{n_o} matrix)", True)
-                table.set_matrix(a, values.reshape(n_s, n_o), line)
+                values = self.numbers(stmt, k, n_r * n_c,
+                                      f"probabilities (a {n_r}x{n_c} matrix)", True)
+                table.set_matrix(a, values.reshape(n_r, n_c), line)
 
     def _keyword_value(self, stmt: Statement, k: int, allowed: Sequence[str]) -> str | None:
         """The matrix keyword at token ``k`` when the entry's value is one, else None."""
