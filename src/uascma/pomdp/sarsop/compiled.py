@@ -350,12 +350,8 @@ def _add_alpha(lower, cnt, vector, action):
                 dominated = False
                 break
         if not dominated:
-            if kept != k:
-                alpha[kept, :] = alpha[k, :]
-                alpha_action[kept] = alpha_action[k]
-            kept += 1
-    if kept != size:
-        _compact_transposed(lower, kept)
+            kept = _keep_vector(lower, k, kept)
+    _compact_transposed(lower, kept, size)
     if kept >= alpha.shape[0]:
         cnt[N_ALPHA] = kept
         return -1
@@ -367,8 +363,22 @@ def _add_alpha(lower, cnt, vector, action):
 
 
 @_jit
-def _compact_transposed(lower, kept):
-    """Rebuild the first ``kept`` columns of ``alpha_t`` from the rows of ``alpha``."""
+def _keep_vector(lower, k, kept):
+    """Keep vector ``k`` as the ``kept``-th (``kept <= k``) in ``alpha`` and ``alpha_action``
+    while they are compacted in order; the number kept with it."""
+    alpha, alpha_action = lower[0], lower[1]
+    if kept != k:
+        alpha[kept, :] = alpha[k, :]
+        alpha_action[kept] = alpha_action[k]
+    return kept + 1
+
+
+@_jit
+def _compact_transposed(lower, kept, size):
+    """Rebuild the first ``kept`` columns of ``alpha_t`` from the rows of ``alpha`` after
+    :func:`_keep_vector` kept ``kept`` of ``size`` vectors (nothing to do when it kept all)."""
+    if kept == size:
+        return
     alpha, alpha_t = lower[0], lower[2]
     for k in range(kept):
         for s in range(alpha.shape[1]):
@@ -424,24 +434,31 @@ def _lower_value(lower, cnt, idx, val, lo, hi, tie):
 @_jit
 def _predict(model, tree, node, scratch):
     """Scatter ``sum_s b(s) T[a][s, :]`` into ``pred`` for every action; records the support."""
+    pred, touched, n_touched, mark = scratch[0], scratch[1], scratch[2], scratch[3]
+    for a in range(pred.shape[0]):
+        n_touched[a] = _predict_action(model, tree, node, a, pred, mark, touched[a])
+
+
+@_jit
+def _predict_action(model, tree, node, a, pred, mark, support):
+    """Scatter ``sum_s b(s) T[a][s, :]`` into ``pred[a]``, ``b`` the belief of ``node``; the
+    states it reaches first (unmarked in ``mark[a]``) are marked and listed in ``support``, in
+    the order reached; returns how many."""
     t_ptr, t_idx, t_val = model[0], model[1], model[2]
     n_ptr, n_idx, n_val = tree[0], tree[1], tree[2]
-    pred, touched, n_touched, mark = scratch[0], scratch[1], scratch[2], scratch[3]
-    n_a, n_s = pred.shape
-    lo, hi = n_ptr[node], n_ptr[node + 1]
-    for a in range(n_a):
-        count = 0
-        for k in range(lo, hi):
-            row = a * n_s + n_idx[k]
-            p = n_val[k]
-            for j in range(t_ptr[row], t_ptr[row + 1]):
-                sp = t_idx[j]
-                if mark[a, sp] == 0:
-                    mark[a, sp] = 1
-                    touched[a, count] = sp
-                    count += 1
-                pred[a, sp] += p * t_val[j]
-        n_touched[a] = count
+    n_s = pred.shape[1]
+    count = 0
+    for k in range(n_ptr[node], n_ptr[node + 1]):
+        row = a * n_s + n_idx[k]
+        p = n_val[k]
+        for j in range(t_ptr[row], t_ptr[row + 1]):
+            sp = t_idx[j]
+            if mark[a, sp] == 0:
+                mark[a, sp] = 1
+                support[count] = sp
+                count += 1
+            pred[a, sp] += p * t_val[j]
+    return count
 
 
 @_jit
@@ -602,22 +619,10 @@ def _refresh(lower, upper, tree, cnt, scratch, node):
 @_jit
 def _child(model, tree, cnt, scratch, node, a, o, lower_bound, upper_bound):
     """Node index of ``b_ao`` (added with the given bounds); -1 when the arrays are full."""
-    n_ptr, n_idx, n_val = tree[0], tree[1], tree[2]
-    t_ptr, t_idx, t_val, obs = model[0], model[1], model[2], model[3]
+    obs = model[3]
     pred, mark = scratch[0], scratch[3]
     q_idx, q_val = scratch[4], scratch[5]
-    n_s = pred.shape[1]
-    count = 0
-    for k in range(n_ptr[node], n_ptr[node + 1]):
-        row = a * n_s + n_idx[k]
-        p = n_val[k]
-        for j in range(t_ptr[row], t_ptr[row + 1]):
-            sp = t_idx[j]
-            if mark[a, sp] == 0:
-                mark[a, sp] = 1
-                q_idx[count] = sp
-                count += 1
-            pred[a, sp] += p * t_val[j]
+    count = _predict_action(model, tree, node, a, pred, mark, q_idx)
     support = np.sort(q_idx[:count])
     n = 0
     total = 0.0
@@ -711,7 +716,6 @@ def _trial(model, lower, upper, tree, cnt, par, scratch, path, epsilon, max_dept
 @_jit
 def prune(lower, tree, cnt, par):
     """Keep only the vectors maximal at some tree belief (as :func:`.prune.prune_alpha_vectors`)."""
-    alpha, alpha_action = lower[0], lower[1]
     n_ptr, n_idx, n_val = tree[0], tree[1], tree[2]
     size = cnt[N_ALPHA]
     witness = np.zeros(size, dtype=np.bool_)
@@ -722,12 +726,8 @@ def prune(lower, tree, cnt, par):
     kept = 0
     for k in range(size):
         if witness[k]:
-            if kept != k:
-                alpha[kept, :] = alpha[k, :]
-                alpha_action[kept] = alpha_action[k]
-            kept += 1
-    if kept != size:
-        _compact_transposed(lower, kept)
+            kept = _keep_vector(lower, k, kept)
+    _compact_transposed(lower, kept, size)
     cnt[N_ALPHA] = kept
     return size - kept
 

@@ -46,6 +46,17 @@ def _grown(array: np.ndarray, rows: int, fill: float = 0) -> np.ndarray:
     return out
 
 
+class _Counter:
+    """A read-only ``int`` attribute of a :class:`CompiledSearch`: entry ``index`` of its
+    counters ``cnt`` (the kernels' ``TRIALS``, ``BACKUPS``, ...)."""
+
+    def __init__(self, index: int) -> None:
+        self.index = index
+
+    def __get__(self, search: CompiledSearch, owner: type | None = None) -> int:
+        return int(search.cnt[self.index])
+
+
 class CompiledSearch:
     """The belief tree and both bounds of one SARSOP solve, as arrays for the kernels.
 
@@ -136,25 +147,11 @@ class CompiledSearch:
     def root_upper(self) -> float:
         return float(self.tree[4][0])
 
-    @property
-    def trials(self) -> int:
-        return int(self.cnt[k.TRIALS])
-
-    @property
-    def backups(self) -> int:
-        return int(self.cnt[k.BACKUPS])
-
-    @property
-    def n_beliefs(self) -> int:
-        return int(self.cnt[k.N_NODES])
-
-    @property
-    def n_points(self) -> int:
-        return int(self.cnt[k.N_POINTS])
-
-    @property
-    def n_alpha(self) -> int:
-        return int(self.cnt[k.N_ALPHA])
+    trials = _Counter(k.TRIALS)
+    backups = _Counter(k.BACKUPS)
+    n_beliefs = _Counter(k.N_NODES)
+    n_points = _Counter(k.N_POINTS)
+    n_alpha = _Counter(k.N_ALPHA)
 
     def alpha_vectors(self) -> tuple[np.ndarray, np.ndarray]:
         """The lower bound's vectors ``(K, S)`` and actions ``(K,)`` (copies)."""
