@@ -416,6 +416,84 @@ def r0_cell(bp: np.ndarray, j: int, soc: float) -> float:
 
 
 @jit
+def pack_cutoff_voltage(bp: np.ndarray) -> float:
+    """The parallel packs' cut-off terminal voltage (V): the highest n_s times cell cut-off."""
+    vcut = 0.0
+    for j in range(bp.shape[0]):
+        vcut = max(vcut, bp[j, BP_NS] * bp[j, BP_VCUT])
+    return vcut
+
+
+@jit
+def thevenin_pack(bp: np.ndarray, bs: np.ndarray, j: int) -> tuple[float, float]:
+    """(E_j V, R_j ohm) of Thevenin pack j in state ``bs``: E_j = n_s (OCV(s_j) - v_rc,j),
+    R_j = n_s R0(s_j) (see :func:`thevenin_step`)."""
+    soc = bp[j, BP_SOC0] - bs[j, 0] / bp[j, BP_Q]
+    ns = bp[j, BP_NS]
+    return ns * (ocv_cell(bp, j, soc) - bs[j, 1]), ns * r0_cell(bp, j, soc)
+
+
+@jit
+def parallel_draw(e_sum: float, g_sum: float, power: float) -> tuple[float, float, bool]:
+    """(current I A, terminal voltage V, collapsed) when Thevenin packs in parallel, with
+    ``e_sum`` = sum(E_j/R_j) and ``g_sum`` = sum(1/R_j), deliver ``power`` (W): V I = P with
+    V = E_eq - R_eq I; collapsed when no real current delivers it (then the current at the
+    discriminant's zero)."""
+    e_eq = e_sum / g_sum
+    r_eq = 1.0 / g_sum
+    disc = e_eq * e_eq - 4.0 * r_eq * power
+    collapsed = False
+    if disc < 0.0:
+        disc = 0.0
+        collapsed = True
+    i_tot = (e_eq - math.sqrt(disc)) / (2.0 * r_eq)
+    return i_tot, e_eq - r_eq * i_tot, collapsed
+
+
+@jit
+def battery_outputs(bo: np.ndarray, v: float, i_tot: float, soc_sum: float, loss: float,
+                    ok: float, vcut: float, dt: float, npk: int) -> None:
+    """Write ``bo`` at the end of a battery step of ``dt`` (s) (see :func:`battery_step`):
+    terminal voltage ``v``, current ``i_tot``, the packs' mean SOC (``soc_sum`` over ``npk``),
+    the energies, the filtered voltage and the flags; ``ok`` 0 (a voltage collapse) or 1, and 0
+    as well when the filtered voltage is below ``vcut``."""
+    collapse = 1.0 - ok
+    af = 1.0 - math.exp(-dt / CUTOFF_FILTER_S)
+    vf = bo[BO_VF] + (v - bo[BO_VF]) * af
+    if vf < vcut:
+        ok = 0.0
+    bo[BO_V] = v
+    bo[BO_I] = i_tot
+    bo[BO_SOC] = soc_sum / npk
+    bo[BO_ETERM] += v * i_tot * dt
+    bo[BO_ELOSS] += loss
+    bo[BO_OK] = ok
+    bo[BO_VF] = vf
+    bo[BO_COLLAPSE] = collapse
+
+
+@jit
+def load_at(load_w: np.ndarray, t: float, dt_load: float) -> float:
+    """The predicted load (W) at ``t`` (s): ``load_w`` sampled every ``dt_load`` s, its last
+    value held past its end (0 when it is empty)."""
+    nl = load_w.shape[0]
+    k = int(t / dt_load)
+    if k >= nl:
+        k = nl - 1
+    return load_w[k] if nl > 0 else 0.0
+
+
+@jit
+def cutoff_time(t: float, dt: float, v_prev: float, v: float, vcut: float) -> float:
+    """When a prediction step of ``dt`` from ``t`` (s) that took the voltage from ``v_prev`` to
+    ``v`` crossed the cut-off ``vcut``: linear inside the step when it crossed it from above,
+    ``t`` otherwise (a collapse, or already below)."""
+    if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
+        return t + dt * (v_prev - vcut) / (v_prev - v)
+    return t
+
+
+@jit
 def battery_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: np.ndarray) -> None:
     """Advance the parallel packs by ``dt`` (s) under electrical load ``power`` (W).
 
@@ -442,6 +520,9 @@ def thevenin_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: n
     v_rc' = v_rc e^(-dt/tau) + R1 I_j (1 - e^(-dt/tau)), tau = R1 C1; charge drawn
     q_j' = q_j + I_j dt.
     """
+    # the pack's E_j, R_j and the parallel solve are written out here, not called
+    # (:func:`thevenin_pack`, :func:`parallel_draw`): compiled, the calls made this step, which
+    # every GNC step runs, a fifth slower (benchmarks/bench_hifi.py, the stepped EOD prediction)
     npk = bp.shape[0]
     g_sum = 0.0
     e_sum = 0.0
@@ -463,11 +544,6 @@ def thevenin_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: n
         ok = 0.0
     i_tot = (e_eq - math.sqrt(disc)) / (2.0 * r_eq)
     v = e_eq - r_eq * i_tot
-    collapse = 1.0 - ok
-    af = 1.0 - math.exp(-dt / CUTOFF_FILTER_S)
-    vf = bo[BO_VF] + (v - bo[BO_VF]) * af
-    if vf < vcut:
-        ok = 0.0
     loss = 0.0
     soc_mean = 0.0
     for j in range(npk):
@@ -485,14 +561,7 @@ def thevenin_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: n
         bs[j, 1] = vrc1
         bs[j, 0] += ij * dt
         soc_mean += bp[j, BP_SOC0] - bs[j, 0] / bp[j, BP_Q]
-    bo[BO_V] = v
-    bo[BO_I] = i_tot
-    bo[BO_SOC] = soc_mean / npk
-    bo[BO_ETERM] += v * i_tot * dt
-    bo[BO_ELOSS] += loss
-    bo[BO_OK] = ok
-    bo[BO_VF] = vf
-    bo[BO_COLLAPSE] = collapse
+    battery_outputs(bo, v, i_tot, soc_mean, loss, ok, vcut, dt, npk)
 
 
 @jit
@@ -516,13 +585,10 @@ def circuit_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: np
     V' = V e^(-dt/tau) + R ib (1 - e^(-dt/tau)).
     """
     npk = bp.shape[0]
-    vcut = 0.0
     ok = 1.0
     i_tot = 0.0
     loss = 0.0
     soc_mean = 0.0
-    for j in range(npk):
-        vcut = max(vcut, bp[j, BP_NS] * bp[j, BP_VCUT])
     for j in range(npk):
         ns = bp[j, BP_NS]
         vc, soc = circuit_cell_voltages(bp, bs, j)
@@ -551,19 +617,7 @@ def circuit_step(power: float, dt: float, bp: np.ndarray, bs: np.ndarray, bo: np
         for j in range(npk):
             vc, _ = circuit_cell_voltages(bp, bs, j)
             v += bp[j, BP_NS] * vc / npk
-    collapse = 1.0 - ok
-    af = 1.0 - math.exp(-dt / CUTOFF_FILTER_S)
-    vf = bo[BO_VF] + (v - bo[BO_VF]) * af
-    if vf < vcut:
-        ok = 0.0
-    bo[BO_V] = v
-    bo[BO_I] = i_tot
-    bo[BO_SOC] = soc_mean / npk
-    bo[BO_ETERM] += v * i_tot * dt
-    bo[BO_ELOSS] += loss
-    bo[BO_OK] = ok
-    bo[BO_VF] = vf
-    bo[BO_COLLAPSE] = collapse
+    battery_outputs(bo, v, i_tot, soc_mean, loss, ok, pack_cutoff_voltage(bp), dt, npk)
 
 
 @jit
@@ -597,22 +651,13 @@ def predict_eod_stepped(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt_l
     bsc = bs.copy()
     bo = np.zeros(BO_LEN)
     t = 0.0
-    nl = load_w.shape[0]
-    vcut = 0.0
-    for j in range(bp.shape[0]):
-        vcut = max(vcut, bp[j, BP_NS] * bp[j, BP_VCUT])
+    vcut = pack_cutoff_voltage(bp)
     v_prev = -1.0
     while t < horizon_s:
-        k = int(t / dt_load)
-        if k >= nl:
-            k = nl - 1
-        p = load_w[k] if nl > 0 else 0.0
-        battery_step(p, dt_pred, bp, bsc, bo)
+        battery_step(load_at(load_w, t, dt_load), dt_pred, bp, bsc, bo)
         v = bo[BO_V]
         if v < vcut or bo[BO_COLLAPSE] > 0.5:
-            if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
-                return t + dt_pred * (v_prev - vcut) / (v_prev - v)
-            return t
+            return cutoff_time(t, dt_pred, v_prev, v, vcut)
         v_prev = v
         t += dt_pred
     return horizon_s
@@ -630,38 +675,21 @@ def _predict_eod_thevenin(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt
     a_rc = np.empty(npk)
     e_j = np.empty(npk)
     r_j = np.empty(npk)
-    vcut = 0.0
+    vcut = pack_cutoff_voltage(bp)
     for j in range(npk):
-        vcut = max(vcut, bp[j, BP_NS] * bp[j, BP_VCUT])
         a_rc[j] = math.exp(-dt_pred / (bp[j, BP_R1] * bp[j, BP_C1]))
     t = 0.0
-    nl = load_w.shape[0]
     v_prev = -1.0
     while t < horizon_s:
-        k = int(t / dt_load)
-        if k >= nl:
-            k = nl - 1
-        p = load_w[k] if nl > 0 else 0.0
         g_sum = 0.0
         e_sum = 0.0
         for j in range(npk):
-            soc = bp[j, BP_SOC0] - bsc[j, 0] / bp[j, BP_Q]
-            ns = bp[j, BP_NS]
-            e = ns * (ocv_cell(bp, j, soc) - bsc[j, 1])
-            rj = ns * r0_cell(bp, j, soc)
+            e, rj = thevenin_pack(bp, bsc, j)
             e_j[j] = e
             r_j[j] = rj
             g_sum += 1.0 / rj
             e_sum += e / rj
-        e_eq = e_sum / g_sum
-        r_eq = 1.0 / g_sum
-        disc = e_eq * e_eq - 4.0 * r_eq * p
-        collapse = False
-        if disc < 0.0:
-            disc = 0.0
-            collapse = True
-        i_tot = (e_eq - math.sqrt(disc)) / (2.0 * r_eq)
-        v = e_eq - r_eq * i_tot
+        _, v, collapse = parallel_draw(e_sum, g_sum, load_at(load_w, t, dt_load))
         for j in range(npk):
             ij = (e_j[j] - v) / r_j[j]
             r1 = bp[j, BP_R1]
@@ -669,9 +697,7 @@ def _predict_eod_thevenin(bp: np.ndarray, bs: np.ndarray, load_w: np.ndarray, dt
             bsc[j, 1] = bsc[j, 1] * a + r1 * ij * (1.0 - a)
             bsc[j, 0] += ij * dt_pred
         if v < vcut or collapse:
-            if v_prev > vcut and v < vcut and v_prev - v > 1e-12:
-                return t + dt_pred * (v_prev - vcut) / (v_prev - v)
-            return t
+            return cutoff_time(t, dt_pred, v_prev, v, vcut)
         v_prev = v
         t += dt_pred
     return horizon_s
