@@ -48,15 +48,9 @@ from uascma.persist import (
     sha256_hex,
     writable_cache_folder,
 )
+from uascma.policies import policies as policy_classes
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
-from uascma.policies.policies import (
-    AlphaVectorBeliefPolicy,
-    MAPMDPPolicy,
-    NoOpPolicy,
-    ObsMDPPolicy,
-    Policy,
-    TrueMDPPolicy,
-)
+from uascma.policies.policies import Policy
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
@@ -229,7 +223,7 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
     config = load_model_config() if config is None else config
     settings = PolicySettings() if settings is None else settings
     if name == "noop":
-        return NoOpPolicy()
+        return policy_classes.NoOpPolicy()
     if name == "constrained-mdp":
         return make_constrained_policy(config, battery=battery, max_failure=settings.max_failure)
     if name == "pomcp":
@@ -248,14 +242,14 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
             alpha = QMDPSolver().solve(pomdp)
         else:
             alpha = _solve_sarsop(config, p_obs, battery, settings, om, pomdp)
-        return AlphaVectorBeliefPolicy(alpha, pomdp.available, name=name)
+        return policy_classes.AlphaVectorBeliefPolicy(alpha, pomdp.available, name=name)
     mdp_policy = ValueIteration().solve(build_cma_mdp(config))
     if name == "true-mdp":
-        return TrueMDPPolicy(mdp_policy)
+        return policy_classes.TrueMDPPolicy(mdp_policy)
     if name == "map-mdp":
-        return MAPMDPPolicy(mdp_policy)
+        return policy_classes.MAPMDPPolicy(mdp_policy)
     pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
-    return ObsMDPPolicy(mdp_policy, pomdp.initial_belief)
+    return policy_classes.ObsMDPPolicy(mdp_policy, pomdp.initial_belief)
 
 
 def settings_dict(settings: PolicySettings) -> dict:
