@@ -81,7 +81,7 @@ def flight_cpu(n: int, cache: Path) -> None:
             pols[names[k % len(names)]], pomdp, cache_dir=cache,
             config=scenario_config(hc, sc), forecast_config=hc, fault_config=fc, seed=sc.seed,
             p_obs=0.8, battery_fade=sc.battery_fade, spall_time_s=sc.spall_time_s,
-            spall_rotor=sc.spall_rotor, reference_path=reference)
+            spall_rotor=sc.spall_rotor, monitor_as_hook=reference)
         return time.process_time() - c0, rec, [(d.t_s, d.executed) for d in ex.decisions]
 
     fly(0, False)

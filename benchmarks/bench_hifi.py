@@ -102,7 +102,7 @@ def main() -> None:
     fast_wall = statistics.median(walls)
     sim_s = rec.flight_time_s
 
-    sim = build_flight(cfg, mission, pure=True)
+    sim = build_flight(cfg, mission, compiled=False)
     rec_p = sim.run(max_time_s=args.pure_seconds)
     pure_wall = rec_p.wall_s
     pure_sim_s = rec_p.flight_time_s
@@ -117,7 +117,7 @@ def main() -> None:
     load = sim.predicted_load_w()
     eod = {}
     for name, pure in (("fast", False), ("pure", True)):
-        k = kernels.get(pure)
+        k = kernels.get(compiled=not pure)
         n = 200 if not pure else 5
         t0 = time.perf_counter()
         for _ in range(n):

@@ -3,7 +3,7 @@
 Measured in one process (the machine is shared; ratios are steadier than absolute times):
 
 1. one IMM cycle (7 modes, 12 states, 9 measurements): the compiled cycle (the one the flights
-   run) against the same source interpreted (``IMM(pure=True)``, as ``kernel_paths`` runs the
+   run) against the same source interpreted (``IMM(compiled=False)``, as ``kernel_paths`` runs the
    flight kernels), with the mode probabilities of nominal flight (all on the nominal mode: the
    modes share one covariance update) and spread over the modes (every mode its own);
 2. one motor prognosis (t_RUL under the predicted load of the rest of the plan);
@@ -74,8 +74,8 @@ def bench_imm_step() -> None:
     print("|---|---|---|")
     for label, spread in (("nominal flight (mode probabilities on the nominal mode)", False),
                           ("mode probabilities spread over the modes", True)):
-        def make(spread=spread, pure=False):
-            imm = IMM(model, params, x0=imm_initial(x), pure=pure)
+        def make(spread=spread, compiled=True):
+            imm = IMM(model, params, x0=imm_initial(x), compiled=compiled)
             if spread:
                 imm.mu[:] = 1.0 / imm.mu.shape[0]
             return imm
@@ -87,7 +87,7 @@ def bench_imm_step() -> None:
 
         t_fast = _time(lambda: run(lambda imm, z: imm.step(u, z)), 20) / len(zs)
         t_loop = _time(lambda: run(lambda imm, z: imm.step(u, z),
-                                   lambda make=make: make(pure=True)), 1) / len(zs)
+                                   lambda make=make: make(compiled=False)), 1) / len(zs)
         print(f"| compiled cycle, {label} | {t_fast * 1e6:.1f} | {t_loop / t_fast:.0f}x |")
         print(f"| the same source interpreted, {label} | {t_loop * 1e6:.0f} | 1x |")
     print()
@@ -109,9 +109,9 @@ def bench_prognosis() -> None:
     print()
 
 
-def _fault_flight(cfg, reference: bool, pure: bool = False, max_time_s: float | None = None,
+def _fault_flight(cfg, reference: bool, compiled: bool = True, max_time_s: float | None = None,
                   **kw):
-    flight = prepare_fault_flight(cfg, reference_path=reference, pure=pure, **kw)
+    flight = prepare_fault_flight(cfg, monitor_as_hook=reference, compiled=compiled, **kw)
     attach_abstraction(flight.monitor)  # the MDP state and observation each second, as flown
     c0 = time.process_time()
     rec = flight.sim.run(max_time_s=max_time_s)
@@ -174,7 +174,7 @@ def bench_flight(repeats: int, pure_seconds: float) -> None:
         print(f"| | without the fault layer (`build_flight(cfg).run()`) | {t_base * 1e3:.0f} ms "
               f"| {base[0].flight_time_s / t_base:.0f}x | {c_base * 1e3:.0f} ms | "
               f"{base[0].flight_time_s / c_base:.0f}x |")
-    rec_p, _ = _fault_flight(base_cfg, True, pure=True, max_time_s=pure_seconds,
+    rec_p, _ = _fault_flight(base_cfg, True, compiled=False, max_time_s=pure_seconds,
                              **flights[0][1])
     print(f"| case study, first {pure_seconds:.0f} s | pure path (plain-Python flight kernels, "
           f"fault hook) | {rec_p.wall_s:.2f} s | {pure_seconds / rec_p.wall_s:.1f}x | "

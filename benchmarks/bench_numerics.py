@@ -44,9 +44,9 @@ import time
 from uascma.hifi.config import load_config
 from uascma.hifi.fault_flights import fly_with_faults
 hc = load_config()
-fly_with_faults(hc, reference_path=True, spall_time_s=161.0, spall_rotor=2)  # warm
+fly_with_faults(hc, monitor_as_hook=True, spall_time_s=161.0, spall_rotor=2)  # warm
 t = time.perf_counter()
-fly_with_faults(hc, reference_path=True, spall_time_s=161.0, spall_rotor=2)
+fly_with_faults(hc, monitor_as_hook=True, spall_time_s=161.0, spall_rotor=2)
 print(time.perf_counter() - t)
 """
 

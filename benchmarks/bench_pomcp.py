@@ -7,7 +7,7 @@
 1. Speed. One decision from the initial belief and from beliefs met along a simulated flight of
    the CMA POMDP (P_o 0.8, battery P), 1000 simulations, the default settings of ``pomcp``:
    the median wall time of the compiled search (numba) and of the same loops interpreted
-   (``use_numba=False``: the same source, run by CPython) in the same process, and the ratio.
+   (``compiled=False``: the same source, run by CPython) in the same process, and the ratio.
    The same for Tiger. A warm-up search loads the compiled kernels from their cache first.
 2. Convergence. For Tiger and the CMA POMDP (P_o 0.8, battery P; P_o 0.6, battery P), against
    the number of simulations per decision: the root value estimate at ``b0`` (mean and standard
@@ -105,7 +105,7 @@ def speed(args) -> None:
         beliefs = flight_beliefs(model, args.decisions, seed=1) if "E" in model.states else \
             [model.initial_belief] * args.decisions
         fast = POMCPPlanner(model, settings_for(model))
-        slow = POMCPPlanner(model, settings_for(model, use_numba=False))
+        slow = POMCPPlanner(model, settings_for(model, compiled=False))
         fast.search(model.initial_belief, seed=0)  # warm-up: load the compiled kernels
         t_fast = time_decisions(fast, beliefs)
         t_slow = time_decisions(slow, beliefs[: args.slow_decisions])

@@ -121,7 +121,7 @@ def main(argv: list[str] | None = None) -> int:
     if not BENCHMARKS.is_dir():
         print(f"benchmark folder {BENCHMARKS} not found", file=sys.stderr)
         return 2
-    SARSOPSolver(use_numba=True).solve(tiger_pomdp())  # warm-up: load the kernels
+    SARSOPSolver(compiled=True).solve(tiger_pomdp())  # warm-up: load the kernels
 
     def wanted(name: str) -> bool:
         return args.only is None or name in args.only
@@ -134,12 +134,12 @@ def main(argv: list[str] | None = None) -> int:
         if not wanted(name):
             continue
         pomdp = _load(name)
-        for use_numba in _kernels(args.numpy):
-            solver = SARSOPSolver(precision=TARGET_GAP, timeout=args.timeout, use_numba=use_numba)
+        for compiled in _kernels(args.numpy):
+            solver = SARSOPSolver(precision=TARGET_GAP, timeout=args.timeout, compiled=compiled)
             _, info = solver.solve_info(pomdp)
             ratio = info.time_s / cpp_time
             met = "met" if info.stopped_by == "precision" and ratio <= 2.0 else "not met"
-            print(f"| {name} | {'numba' if use_numba else 'numpy'} | {info.time_s:.2f} | "
+            print(f"| {name} | {'numba' if compiled else 'numpy'} | {info.time_s:.2f} | "
                   f"{cpp_time:.2f} | {ratio:.1f}x | {met} | {info.lower:.4f} | "
                   f"{info.upper:.4f} | {info.gap:.2g} |", flush=True)
 
@@ -152,12 +152,12 @@ def main(argv: list[str] | None = None) -> int:
             continue
         pomdp = _load(name)
         cpp_gap = cpp_upper - cpp_lower
-        for use_numba in _kernels(args.numpy):
-            solver = SARSOPSolver(precision=TARGET_GAP, timeout=args.timeout, use_numba=use_numba)
+        for compiled in _kernels(args.numpy):
+            solver = SARSOPSolver(precision=TARGET_GAP, timeout=args.timeout, compiled=compiled)
             _, info = solver.solve_info(pomdp)
             ratio = info.gap / cpp_gap
             met = ("met" if ratio <= 1.0 else "not met") if name in GAP_TARGETS else "(none)"
-            print(f"| {name} | {'numba' if use_numba else 'numpy'} | {info.lower:.4f} | "
+            print(f"| {name} | {'numba' if compiled else 'numpy'} | {info.lower:.4f} | "
                   f"{info.upper:.4f} | {info.gap:.4f} | {cpp_gap:.4f} | {ratio:.2f} | {met} | "
                   f"{info.iterations} | {info.alpha_vectors} | {info.beliefs} |", flush=True)
     if args.cma:
@@ -177,8 +177,8 @@ def _bench_cma(timeout: float, with_numpy: bool) -> None:
     config = load_model_config(None)
     for p_obs in (1.0, 0.9, 0.8, 0.7, 0.6):
         pomdp = build_cma_pomdp(config, p_obs=p_obs, battery="G")
-        for use_numba in _kernels(with_numpy):
-            solver = SARSOPSolver(precision=TARGET_GAP, timeout=timeout, use_numba=use_numba)
+        for compiled in _kernels(with_numpy):
+            solver = SARSOPSolver(precision=TARGET_GAP, timeout=timeout, compiled=compiled)
             _, info = solver.solve_info(pomdp)
             guide = CPP_CMA_GUIDE.get(p_obs)
             if guide is None:
@@ -187,7 +187,7 @@ def _bench_cma(timeout: float, with_numpy: bool) -> None:
                 ratio = f"{info.time_s / guide:.1f}x"
                 met = ("met" if info.stopped_by == "precision" and info.time_s <= 2 * guide
                        else "not met")
-            print(f"| {p_obs:.1f} | {'numba' if use_numba else 'numpy'} | {info.time_s:.2f} | "
+            print(f"| {p_obs:.1f} | {'numba' if compiled else 'numpy'} | {info.time_s:.2f} | "
                   f"{info.stopped_by} | {info.lower:.5f} | {info.upper:.5f} | {info.gap:.2g} | "
                   f"{'' if guide is None else guide} | {ratio} | {met} | {info.iterations} | "
                   f"{info.alpha_vectors} | {info.beliefs} |", flush=True)
@@ -372,13 +372,13 @@ def _bench_random(n_models: int, trials: int, with_numpy: bool) -> int:
     for seed, n_s, n_a, n_o, gamma in _random_shapes(n_models):
         pomdp = random_pomdp(np.random.default_rng(seed), n_states=n_s, n_actions=n_a,
                              n_observations=n_o, discount=gamma)
-        for use_numba in _kernels(with_numpy):
+        for compiled in _kernels(with_numpy):
             counts["models"] += 1
             infos, cpus = [], []
             for settings in ({}, PREVIOUS_SETTINGS):
                 cpu = time.process_time()
                 infos.append(SARSOPSolver(precision=1e-3, timeout=timeout, max_trials=trials,
-                                          use_numba=use_numba, **settings)
+                                          compiled=compiled, **settings)
                              .solve_info(pomdp)[1])
                 cpus.append(time.process_time() - cpu)
                 if infos[0].stopped_by == "precision":
@@ -394,7 +394,7 @@ def _bench_random(n_models: int, trials: int, with_numpy: bool) -> int:
             counts["bad"] += late or not overlap
             counts["worse"] += new.gap > old.gap
             print(f"| {seed} | {n_s}, {n_a}, {n_o}, {gamma:g} | "
-                  f"{'numba' if use_numba else 'numpy'} | {new.lower:.5f} | {new.upper:.5f} | "
+                  f"{'numba' if compiled else 'numpy'} | {new.lower:.5f} | {new.upper:.5f} | "
                   f"{new.gap:.2e} | {cpus[0]:.2f} | {old.gap:.2e} | {cpus[-1]:.2f} | "
                   f"{old.gap / new.gap:.2f}x{'' if overlap else ' NO OVERLAP'}"
                   f"{' LATE' if late else ''} |", flush=True)

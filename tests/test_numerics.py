@@ -115,7 +115,7 @@ def digest(*arrays):
 out = {}
 hc = load_config()
 for name, ref in (("compiled", False), ("reference", True)):
-    rec, mon = fly_with_faults(hc, reference_path=ref, spall_time_s=161.0, spall_rotor=2,
+    rec, mon = fly_with_faults(hc, monitor_as_hook=ref, spall_time_s=161.0, spall_rotor=2,
                                setup=lambda s, m, mi: attach_abstraction(m))
     rows = [[v for v in r if isinstance(v, float)] for r in mon.observer.log.rows]
     out[name] = digest(rec.log, rec.seconds, *rows)

@@ -83,7 +83,7 @@ def test_the_key_holds_what_steers_the_search_and_not_the_output():
     json.dumps(key, allow_nan=False)  # JSON-ready
     assert key == SARSOPSolver(verbose=True, progress_interval=0.1).cache_key()
     for change in ({"corner_period": None}, {"skip_actions": False}, {"epsilon": 0.25},
-                   {"point_prune_growth": None}, {"use_numba": False}, {"max_trials": 10},
+                   {"point_prune_growth": None}, {"compiled": False}, {"max_trials": 10},
                    {"init_upper": FIBSolver(tolerance=1e-3)}, {"init_upper": QMDPSolver()}):
         assert SARSOPSolver(**change).cache_key() != key, change
     assert key["init_upper"]["class"] == "uascma.pomdp.fib.FIBSolver"

@@ -100,7 +100,7 @@ def test_same_seed_same_tree_compiled_or_interpreted():
     kw = {"simulations": 300, "exploration": 20.0}
     a = POMCPPlanner(model, POMCPSettings(**kw)).search(model.initial_belief, seed=7)
     b = POMCPPlanner(model, POMCPSettings(**kw)).search(model.initial_belief, seed=7)
-    c = POMCPPlanner(model, POMCPSettings(use_numba=False, **kw)).search(model.initial_belief,
+    c = POMCPPlanner(model, POMCPSettings(compiled=False, **kw)).search(model.initial_belief,
                                                                          seed=7)
     for other in (b, c):
         assert other.action == a.action and other.nodes == a.nodes

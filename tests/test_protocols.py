@@ -45,7 +45,7 @@ MDP_SOLVER_OBJECTS = [ValueIteration(), PolicyIteration(), LinearProgram()]
 POMDP_SOLVER_OBJECTS = [
     QMDPSolver(), FIBSolver(), BlindLowerBound(), ExactValueIteration(max_horizon=8),
     SARSOPSolver(precision=1e-2, timeout=60.0),
-    POMCPSolver(POMCPSettings(simulations=200, particles=100, use_numba=False)),
+    POMCPSolver(POMCPSettings(simulations=200, particles=100, compiled=False)),
 ]
 #: classes of uascma.pomdp with a ``solve`` method that are not Solvers of one problem object,
 #: and why
@@ -112,11 +112,11 @@ def test_the_registry_makes_solvers():
     assert POMDP_SOLVERS["sarsop"].make(precision=0.25, timeout=3.0).precision == 0.25
 
 
-@pytest.mark.parametrize("use_numba", [False, True])
-def test_updaters_agree_through_the_protocol(use_numba, tiger):
+@pytest.mark.parametrize("kernels_compiled", [False, True])
+def test_updaters_agree_through_the_protocol(kernels_compiled, tiger):
     discrete = DiscreteUpdater.for_pomdp(tiger)
     compiled = CompiledUpdater(tiger.dense_transitions(), tiger.dense_observations(),
-                               use_numba=use_numba)
+                               compiled=kernels_compiled)
     b = tiger.initial_belief
     for updater in (discrete, compiled):
         assert isinstance(updater, Updater)

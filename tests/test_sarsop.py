@@ -42,9 +42,9 @@ CPP_ROUNDING = 5e-4
 KERNELS = [pytest.param(False, id="numpy"), pytest.param(True, id="numba")]
 
 
-@pytest.mark.parametrize("use_numba", KERNELS)
-def test_tiger_converges_to_precision_around_the_optimum(use_numba):
-    policy, info = SARSOPSolver(precision=1e-3, use_numba=use_numba).solve_info(tiger_pomdp())
+@pytest.mark.parametrize("compiled", KERNELS)
+def test_tiger_converges_to_precision_around_the_optimum(compiled):
+    policy, info = SARSOPSolver(precision=1e-3, compiled=compiled).solve_info(tiger_pomdp())
     assert info.stopped_by == "precision"
     assert info.gap <= 1e-3
     assert info.lower <= TIGER_VALUE <= info.upper
@@ -73,8 +73,8 @@ def _same_search(a, b):
 def test_numpy_and_numba_kernels_agree():
     pomdp = random_pomdp(np.random.default_rng(7), n_states=6, n_actions=3, n_observations=3,
                          discount=0.9)
-    a = SARSOPSolver(max_trials=40, use_numba=False).solve_info(pomdp)[1]
-    b = SARSOPSolver(max_trials=40, use_numba=True).solve_info(pomdp)[1]
+    a = SARSOPSolver(max_trials=40, compiled=False).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=40, compiled=True).solve_info(pomdp)[1]
     assert a.extra["engine"] == "numpy" and b.extra["engine"] == "compiled"
     _same_search(a, b)
 
@@ -90,8 +90,8 @@ def test_compiled_search_is_the_numpy_search(seed, shape, settings):
     n_s, n_a, n_o = shape
     pomdp = random_pomdp(np.random.default_rng(seed), n_states=n_s, n_actions=n_a,
                          n_observations=n_o, discount=0.9)
-    a = SARSOPSolver(use_numba=False, **settings).solve_info(pomdp)
-    b = SARSOPSolver(use_numba=True, **settings).solve_info(pomdp)
+    a = SARSOPSolver(compiled=False, **settings).solve_info(pomdp)
+    b = SARSOPSolver(compiled=True, **settings).solve_info(pomdp)
     _same_search(a[1], b[1])
     beliefs = np.random.default_rng(seed).dirichlet(np.ones(n_s), size=20)
     for belief in beliefs:
@@ -102,8 +102,8 @@ def test_compiled_search_is_the_numpy_search(seed, shape, settings):
                                   "RockSample_4_4.pomdp"])
 def test_compiled_search_is_the_numpy_search_on_benchmark_files(name):
     pomdp = read_benchmark(name)
-    a = SARSOPSolver(max_trials=25, use_numba=False).solve_info(pomdp)[1]
-    b = SARSOPSolver(max_trials=25, use_numba=True).solve_info(pomdp)[1]
+    a = SARSOPSolver(max_trials=25, compiled=False).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=25, compiled=True).solve_info(pomdp)[1]
     _same_search(a, b)
 
 
@@ -112,9 +112,9 @@ def test_compiled_search_grows_its_arrays(monkeypatch):
 
     pomdp = random_pomdp(np.random.default_rng(21), n_states=10, n_actions=3, n_observations=3,
                          discount=0.95)
-    roomy = SARSOPSolver(max_trials=80, use_numba=True).solve_info(pomdp)[1]
+    roomy = SARSOPSolver(max_trials=80, compiled=True).solve_info(pomdp)[1]
     monkeypatch.setattr(engine, "INITIAL_CAPACITY", 2)
-    tight = SARSOPSolver(max_trials=80, use_numba=True).solve_info(pomdp)[1]
+    tight = SARSOPSolver(max_trials=80, compiled=True).solve_info(pomdp)[1]
     assert tight.beliefs > 2 and tight.extra["sawtooth_points"] > 2
     _same_search(roomy, tight)
 
@@ -147,7 +147,7 @@ def test_random_models_bracket_exact_value(seed):
     pomdp = random_pomdp(np.random.default_rng(100 + seed), n_states=2, n_actions=3,
                          n_observations=2, discount=0.8)
     _, exact = ExactValueIteration(precision=1e-6).solve_info(pomdp)
-    _, info = SARSOPSolver(precision=1e-4, use_numba=False).solve_info(pomdp)
+    _, info = SARSOPSolver(precision=1e-4, compiled=False).solve_info(pomdp)
     assert info.stopped_by == "precision" and info.gap <= 1e-4
     assert info.lower <= exact.upper + 1e-9
     assert info.upper >= exact.lower - 1e-9
@@ -156,14 +156,14 @@ def test_random_models_bracket_exact_value(seed):
 def test_tiger_at_lower_discount_matches_exact_vi():
     tiger = tiger_pomdp(discount=0.75)
     _, exact = ExactValueIteration(precision=1e-6).solve_info(tiger)
-    _, info = SARSOPSolver(precision=1e-5, use_numba=False).solve_info(tiger)
+    _, info = SARSOPSolver(precision=1e-5, compiled=False).solve_info(tiger)
     assert info.lower <= exact.upper + 1e-9 and info.upper >= exact.lower - 1e-9
     assert info.gap <= 1e-5
 
 
 def test_lower_bound_is_a_real_policy_value():
     tiger = tiger_pomdp()
-    policy, info = SARSOPSolver(precision=1e-2, use_numba=False).solve_info(tiger)
+    policy, info = SARSOPSolver(precision=1e-2, compiled=False).solve_info(tiger)
     # horizon 250 truncates by 0.95^250 * 100 / 0.05 < 0.01
     estimate = simulate_policy(tiger, policy, n_episodes=20000, horizon=250, seed=3)
     assert info.lower <= estimate.mean + 4 * estimate.standard_error
@@ -171,21 +171,21 @@ def test_lower_bound_is_a_real_policy_value():
 
 def test_gap_shrinks_with_requested_precision():
     tiger = tiger_pomdp()
-    gaps = [SARSOPSolver(precision=p, use_numba=False).solve_info(tiger)[1].gap
+    gaps = [SARSOPSolver(precision=p, compiled=False).solve_info(tiger)[1].gap
             for p in (1.0, 1e-1, 1e-3)]
     assert gaps[0] <= 1.0 and gaps[1] <= 1e-1 and gaps[2] <= 1e-3
 
 
 def test_initialisers_are_swappable():
     tiger = tiger_pomdp()
-    _, info = SARSOPSolver(init_upper=QMDPSolver(), use_numba=False).solve_info(tiger)
+    _, info = SARSOPSolver(init_upper=QMDPSolver(), compiled=False).solve_info(tiger)
     assert info.lower <= TIGER_VALUE <= info.upper and info.gap <= 1e-3
 
 
 def test_max_trials_stops_with_valid_bounds_and_verbose_table():
     stream = io.StringIO()
     _, info = SARSOPSolver(max_trials=2, verbose=True, stream=stream,
-                           use_numba=False).solve_info(tiger_pomdp())
+                           compiled=False).solve_info(tiger_pomdp())
     assert info.stopped_by == "timeout" and info.iterations == 2
     assert info.lower <= TIGER_VALUE <= info.upper
     text = stream.getvalue().splitlines()
@@ -197,13 +197,13 @@ def test_max_trials_stops_with_valid_bounds_and_verbose_table():
 def test_timeout_setting_is_honoured():
     pomdp = random_pomdp(np.random.default_rng(1), n_states=30, n_actions=4, n_observations=5,
                          discount=0.99)
-    _, info = SARSOPSolver(precision=1e-9, timeout=0.5, use_numba=False).solve_info(pomdp)
+    _, info = SARSOPSolver(precision=1e-9, timeout=0.5, compiled=False).solve_info(pomdp)
     assert info.stopped_by == "timeout"
     assert info.lower <= info.upper
 
 
-@pytest.mark.parametrize("use_numba", [False, True])
-def test_compiling_does_not_count_against_the_timeout(monkeypatch, use_numba):
+@pytest.mark.parametrize("compiled", [False, True])
+def test_compiling_does_not_count_against_the_timeout(monkeypatch, compiled):
     """A first solve of an install compiles its kernels for half a minute; the timeout is on the
     search. Here every second is reported as compilation (the compile clock runs with the wall
     clock), so a timeout of a microsecond never passes and the solve ends at its precision; on
@@ -213,7 +213,7 @@ def test_compiling_does_not_count_against_the_timeout(monkeypatch, use_numba):
     from uascma import jitcache
 
     monkeypatch.setattr(jitcache, "compile_seconds", time.perf_counter)
-    _, info = SARSOPSolver(precision=1e-3, timeout=1e-6, use_numba=use_numba).solve_info(
+    _, info = SARSOPSolver(precision=1e-3, timeout=1e-6, compiled=compiled).solve_info(
         tiger_pomdp())
     assert info.stopped_by == "precision" and info.gap <= 1e-3
     assert info.extra["compile_s"] >= info.time_s * 0.99
@@ -270,12 +270,12 @@ def test_dropping_dominated_points_leaves_the_sawtooth_unchanged(seed):
     assert np.all(upper.prune_dominated(1e-12) == np.arange(upper.n_points))
 
 
-@pytest.mark.parametrize("use_numba", KERNELS)
-def test_point_pruning_does_not_change_the_search(use_numba):
+@pytest.mark.parametrize("compiled", KERNELS)
+def test_point_pruning_does_not_change_the_search(compiled):
     pomdp = random_pomdp(np.random.default_rng(31), n_states=12, n_actions=3,
                          n_observations=3, discount=0.95)
-    kept = SARSOPSolver(max_trials=80, point_prune_growth=None, use_numba=use_numba)
-    pruned = SARSOPSolver(max_trials=80, point_prune_growth=0.0, use_numba=use_numba)
+    kept = SARSOPSolver(max_trials=80, point_prune_growth=None, compiled=compiled)
+    pruned = SARSOPSolver(max_trials=80, point_prune_growth=0.0, compiled=compiled)
     a, b = kept.solve_info(pomdp)[1], pruned.solve_info(pomdp)[1]
     assert a.lower == pytest.approx(b.lower, abs=1e-9)
     assert a.upper == pytest.approx(b.upper, abs=1e-9)
@@ -293,9 +293,9 @@ def test_periodic_corner_sweeps_bracket_the_exact_value(seed):
     # 1e-6 would take ~50 steps). The cap is what made this case run for minutes before.
     _, exact = ExactValueIteration(precision=1e-6, max_horizon=8).solve_info(pomdp)
     # a sweep after every 0.1 |S| backups: many sweeps, each must keep the bound valid
-    for use_numba in (False, True):
+    for compiled in (False, True):
         for settings in ({"corner_period": 0.1}, PREVIOUS):
-            _, info = SARSOPSolver(precision=1e-4, use_numba=use_numba,
+            _, info = SARSOPSolver(precision=1e-4, compiled=compiled,
                                    **settings).solve_info(pomdp)
             assert info.stopped_by == "precision" and info.gap <= 1e-4
             assert info.lower <= exact.upper + 1e-9
@@ -313,13 +313,13 @@ def _eight_states():
     return random_pomdp(np.random.default_rng(0), **EIGHT_STATES)
 
 
-@pytest.mark.parametrize("use_numba", KERNELS)
-def test_the_eight_state_model_honours_its_budgets(use_numba):
+@pytest.mark.parametrize("compiled", KERNELS)
+def test_the_eight_state_model_honours_its_budgets(compiled):
     pomdp = _eight_states()
     b0 = np.asarray(pomdp.initial_belief)
     fib = FIBSolver().solve(pomdp).value(b0)
     for budget in ({"max_trials": 40}, {"timeout": 0.05}):
-        _, info = SARSOPSolver(precision=1e-4, use_numba=use_numba, **budget).solve_info(pomdp)
+        _, info = SARSOPSolver(precision=1e-4, compiled=compiled, **budget).solve_info(pomdp)
         assert info.stopped_by == "timeout" and info.lower <= info.upper <= fib + 1e-9
         if "max_trials" in budget:
             assert info.iterations == 40
@@ -327,8 +327,8 @@ def test_the_eight_state_model_honours_its_budgets(use_numba):
 
 def test_the_eight_state_model_is_the_same_search_in_both_engines():
     pomdp = _eight_states()
-    a = SARSOPSolver(max_trials=150, use_numba=False).solve_info(pomdp)[1]
-    b = SARSOPSolver(max_trials=150, use_numba=True).solve_info(pomdp)[1]
+    a = SARSOPSolver(max_trials=150, compiled=False).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=150, compiled=True).solve_info(pomdp)[1]
     _same_search(a, b)
     assert a.extra["corner_sweeps"] > 0  # the periodic sweeps ran
 
@@ -341,11 +341,11 @@ def test_the_eight_state_model_reaches_a_coarse_precision_with_both_settings():
     assert new.lower <= old.upper + 1e-9 and old.lower <= new.upper + 1e-9
 
 
-@pytest.mark.parametrize("use_numba", KERNELS)
-def test_a_tiny_timeout_returns_bounds_around_the_exact_value(use_numba):
+@pytest.mark.parametrize("compiled", KERNELS)
+def test_a_tiny_timeout_returns_bounds_around_the_exact_value(compiled):
     # Tiger's value is bracketed by exact value iteration (TIGER_EXACT)
     _, info = SARSOPSolver(precision=1e-9, timeout=1e-3,
-                           use_numba=use_numba).solve_info(tiger_pomdp())
+                           compiled=compiled).solve_info(tiger_pomdp())
     assert info.stopped_by == "timeout"
     assert info.lower <= TIGER_EXACT[1] and info.upper >= TIGER_EXACT[0]
 

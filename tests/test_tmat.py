@@ -64,7 +64,7 @@ def test_pure_python_filter_path_gives_the_same_runs():
     pomdp = build_cma_pomdp(p_obs=0.8, battery="P")
     policy = make_policy("map-mdp", p_obs=0.8, battery="P")
     fast = TransitionMatrixSimulator(pomdp).simulate(policy, runs=40, steps=40, seed=2)
-    slow = TransitionMatrixSimulator(pomdp, use_numba=False).simulate(policy, runs=40, steps=40,
+    slow = TransitionMatrixSimulator(pomdp, compiled=False).simulate(policy, runs=40, steps=40,
                                                                       seed=2)
     assert np.array_equal(fast.final_state, slow.final_state)
     assert np.allclose(fast.p_minmax, slow.p_minmax, atol=1e-12)

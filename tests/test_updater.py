@@ -35,11 +35,11 @@ def test_batched_equals_one_at_a_time(seed, n_s, n_a, n_o, n):
     batched = DiscreteUpdater(t, o)
     assert np.allclose(batched.update_batch(beliefs, actions, obs), expected, atol=1e-12, rtol=0)
     assert batched.fallbacks == single.fallbacks
-    for use_numba in (True, False):
-        compiled = CompiledUpdater(t, o, use_numba=use_numba)
+    for compiled in (True, False):
+        updater = CompiledUpdater(t, o, compiled=compiled)
         work = beliefs.copy()
         rows = np.arange(n)
-        p_max, map_state = compiled.update_rows(work, rows, actions, obs)
+        p_max, map_state = updater.update_rows(work, rows, actions, obs)
         assert np.allclose(work, expected, atol=1e-12, rtol=0)
         assert np.allclose(p_max, expected.max(axis=1), atol=1e-12)
         assert np.array_equal(map_state, np.argmax(work, axis=1))

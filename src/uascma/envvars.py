@@ -26,6 +26,7 @@ XDG_CACHE_HOME = "XDG_CACHE_HOME"
 KERNEL_CACHE = "UASCMA_KERNEL_CACHE"
 MISSION_CACHE = "UASCMA_MISSION_CACHE"
 AOT = "UASCMA_AOT"
+KERNELS = "UASCMA_KERNELS"
 MEMORY_BUDGET = "UASCMA_MEMORY_BUDGET"
 COMPILE_NOTICE = "UASCMA_COMPILE_NOTICE"
 NUMERICS = "UASCMA_NUMERICS"
@@ -63,7 +64,12 @@ VARIABLES: tuple[Variable, ...] = (
              "cache", "a folder path (~ expanded)"),
     Variable(MISSION_CACHE, "where planned missions are kept", "missions/ in the user cache",
              "a folder path (~ expanded), or off (no cache)"),
-    Variable(AOT, "use the compiled kernel bundles", "1 on the command line, 0 in a program",
+    Variable(KERNELS, "run the kernels compiled by numba or interpreted by Python (the slow "
+             "reference the compiled kernels are checked against); a keyword compiled= of a "
+             "solver, planner or flight overrides it", "compiled", "compiled or interpreted"),
+    Variable(AOT, "load the flight's compiled kernels from their ahead-of-time bundle instead "
+             "of numba's JIT cache (the same numbers; needs numba.pycc and a C compiler, "
+             "else the JIT is used)", "1 on the command line, 0 in a program",
              "0 or 1 (also true/false, yes/no, on/off)"),
     Variable(MEMORY_BUDGET, "the memory one process may plan to allocate; larger requests are "
              "refused before they start", "half the physical memory",
@@ -254,6 +260,7 @@ def check_all() -> None:
     cache_dir()
     path(KERNEL_CACHE)
     mission_cache()
+    choice(KERNELS, ("compiled", "interpreted"), "compiled")
     flag(AOT)
     size_bytes(MEMORY_BUDGET)
     flag(COMPILE_NOTICE)

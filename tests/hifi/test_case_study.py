@@ -136,7 +136,7 @@ def test_the_drawn_case_is_reproducible_and_both_paths_agree(drawn, cma_cache):
     again, _, ex2, _ = run_drawn_case(None, cache_dir=cma_cache)
     assert _sequence(ex2) == _sequence(ex)
     assert again.events == rec.events and again.flight_time_s == rec.flight_time_s
-    ref, _, ex3, _ = run_drawn_case(None, cache_dir=cma_cache, reference_path=True)
+    ref, _, ex3, _ = run_drawn_case(None, cache_dir=cma_cache, monitor_as_hook=True)
     assert _sequence(ex3) == _sequence(ex)
     assert ref.exit_status == rec.exit_status
     assert ref.extra["jam_detected_s"] == rec.extra["jam_detected_s"]

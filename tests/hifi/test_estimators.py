@@ -311,7 +311,7 @@ def test_the_estimated_mode_plugs_in_at_the_abstractions_observation_source():
     syn = attach_abstraction(FaultMonitor(fc, FaultPlan()))
     assert isinstance(syn.source, ObservationSampler) and syn.log.columns == ABSTRACT_COLUMNS
     mon = FaultMonitor(fc, FaultPlan(), observation="estimated")
-    assert mon.estimators is not None and not mon.compiled
+    assert mon.estimators is not None and mon.monitor_as_hook
     ab = attach_abstraction(mon)
     assert isinstance(ab.source, estimated.EstimatedObservation)
     assert ab.log.columns == ABSTRACT_COLUMNS + estimated.ESTIMATED_COLUMNS

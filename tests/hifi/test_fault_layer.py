@@ -1,7 +1,7 @@
 """The fault layer inside the compiled flight loop against the reference path, flight for flight.
 
 The reference path is the fault monitor as a Python hook between 0.05 s compiled chunks
-(``FaultMonitor(compiled=False)``, ``reference_path=True``): what every flight ran before
+(``FaultMonitor(monitor_as_hook=True)``, ``monitor_as_hook=True``): what every flight ran before
 :mod:`uascma.hifi.diagnosis.loop`. Both run the same compiled IMM cycle, so the two must give the
 same flight: the same exit, times, events, detection, abstraction and CMA decisions exactly
 (discrete outcomes and the times they happen at), and the same time histories to a stated
@@ -104,9 +104,9 @@ def hc():
                                 dict(battery="P", seed=3, random_faults=True)],
                          ids=["case-study", "random-faults-P-3"])
 def test_compiled_fault_layer_flies_the_reference_flight(hc, kw):
-    ref, mon_ref = fly_with_faults(hc, reference_path=True, setup=_abstraction, **kw)
+    ref, mon_ref = fly_with_faults(hc, monitor_as_hook=True, setup=_abstraction, **kw)
     new, mon_new = fly_with_faults(hc, setup=_abstraction, **kw)
-    assert not mon_ref.compiled and mon_new.compiled
+    assert mon_ref.monitor_as_hook and not mon_new.monitor_as_hook
     assert_same_flight(ref, new, mon_ref, mon_new)
 
 
@@ -134,10 +134,10 @@ def test_low_voltage_event_and_python_hooks_between_segments(hc):
     plan = time_parametrize(np.array([[0, 0, 1.0], [0, 0, 20.0], [200, 0, 20.0]]), 9.0, 3.0,
                             2.0, 2.0, 3.0)
     out = []
-    for compiled in (False, True):
+    for as_hook in (True, False):
         seen: list[float] = []
         mon = FaultMonitor(fc, FaultPlan(3, 6.0, LowVoltageEvent(5.0, 1, 5.0)), "G", seed=4,
-                           compiled=compiled)
+                           monitor_as_hook=as_hook)
         attach_abstraction(mon)
         hook = PeriodicHook(lambda sim, t, seen=seen: seen.append(round(t, 6)), 0.25)
         sim = FlightSim(hc.airframe, Battery(list(hc.packs)), plan, hooks=[mon, hook], **gnc(hc))
@@ -207,7 +207,7 @@ def test_two_hundred_seeded_cma_flights_agree_with_the_reference_path(tmp_path_f
                 policies[bh], pomdps[bh], cache_dir=cache, config=scenario_config(hc, sc),
                 forecast_config=hc, fault_config=fc, seed=sc.seed, p_obs=p_obs,
                 battery_fade=sc.battery_fade, spall_time_s=sc.spall_time_s,
-                spall_rotor=sc.spall_rotor, reference_path=ref))
+                spall_rotor=sc.spall_rotor, monitor_as_hook=ref))
         (r0, m0, e0, _), (r1, m1, e1, _) = runs
         assert_same_flight(r0, r1, m0, m1, e0, e1)
 
@@ -219,7 +219,7 @@ def test_eod_prediction_is_the_battery_step_integration(hc):
     from uascma.hifi.vehicle import kernels as K
     from uascma.hifi.vehicle.battery import Battery
 
-    pure = kernels.get(True)
+    pure = kernels.get(compiled=False)
     rng = np.random.default_rng(5)
     for bh in "GP":
         cfg = hc.with_overrides(battery=bh)

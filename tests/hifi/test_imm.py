@@ -187,10 +187,10 @@ def test_model_matrices_are_the_numpy_equations(model):
 
 
 def test_the_interpreted_cycle_is_the_compiled_one(model):
-    # one source, two paths (kernel_paths.pure_twin): the same steps to rounding
+    # one source, two paths (kernel_paths.interpreted_twin): the same steps to rounding
     xs, seq = _random_sequence(model)
     a = IMM(model, PARAMS, x0=initial_state(xs))
-    b = IMM(model, PARAMS, x0=initial_state(xs), pure=True)
+    b = IMM(model, PARAMS, x0=initial_state(xs), compiled=False)
     for u, z in seq:
         assert a.step(u, z) == b.step(u, z)
         np.testing.assert_allclose(a.mu, b.mu, rtol=1e-9, atol=1e-15)

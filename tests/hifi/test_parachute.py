@@ -158,7 +158,7 @@ def test_compiled_descent_is_the_numpy_descent_and_its_own_python_source(mission
         np.testing.assert_allclose(d.t_s, t_ref, rtol=0, atol=1e-12)
         np.testing.assert_allclose(d.positions_m, p_ref, rtol=1e-12, atol=1e-12)
         if k < 2:  # the same source run as plain Python (slow): the same numbers, bit for bit
-            dp = parachute_descent(p, v, airframe, ST, wind_m_s=w, heightmap=b0, pure=True)
+            dp = parachute_descent(p, v, airframe, ST, wind_m_s=w, heightmap=b0, compiled=False)
             np.testing.assert_array_equal(dp.positions_m, d.positions_m)
             np.testing.assert_array_equal(dp.velocities_m_s, d.velocities_m_s)
     # calm, on flat ground, starting on it: one row

@@ -1,4 +1,5 @@
-"""Physics checks of the vehicle, rotors and battery (numba path; one test checks the pure path)."""
+"""Physics checks of the vehicle, rotors and battery (compiled kernels; one test checks the
+interpreted ones)."""
 
 from __future__ import annotations
 
@@ -118,11 +119,11 @@ def test_quadrotor_draws_more_current_than_hexacopter(airframe):
     assert runs[1][1] < runs[0][1]
 
 
-def test_pure_and_compiled_paths_agree(airframe):
+def test_interpreted_and_compiled_paths_agree(airframe):
     plan = square_plan(side_m=20.0, z_m=10.0)
     recs = []
-    for pure in (False, True):
-        sim = FlightSim(airframe, make_battery(), plan, pure=pure, **gnc())
+    for compiled in (True, False):
+        sim = FlightSim(airframe, make_battery(), plan, compiled=compiled, **gnc())
         recs.append(sim.run(max_time_s=3.0))
     assert recs[0].log.shape == recs[1].log.shape
     np.testing.assert_allclose(recs[0].log, recs[1].log, rtol=1e-7, atol=1e-8)

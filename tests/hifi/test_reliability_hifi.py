@@ -98,13 +98,13 @@ def test_a_corrupt_landpract_database_is_rebuilt(tmp_path, monkeypatch, caplog, 
     assert record.getMessage().endswith("; building the database again")
 
 
-@pytest.mark.parametrize("reference_path", [False, True])
-def test_a_non_finite_delivery_is_an_error_on_both_fault_layer_paths(reference_path):
+@pytest.mark.parametrize("monitor_as_hook", [False, True])
+def test_a_non_finite_delivery_is_an_error_on_both_fault_layer_paths(monitor_as_hook):
     """The fault layer inside the compiled loop (uascma.hifi.diagnosis) ends such a flight as an
     error too, like its reference path: never as completed."""
     from uascma.hifi.fault_flights import prepare_fault_flight
 
-    ff = prepare_fault_flight(battery="G", seed=1, reference_path=reference_path)
+    ff = prepare_fault_flight(battery="G", seed=1, monitor_as_hook=monitor_as_hook)
     ff.sim.battery.state[:] = np.nan
     rec = ff.sim.run(max_time_s=3.0)
     assert rec.exit_status is ExitStatus.ERROR_NON_FINITE

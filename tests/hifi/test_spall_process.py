@@ -183,7 +183,7 @@ def test_a_random_flight_seizes_at_its_bearing_and_both_paths_agree(fc):
     same flight; the motor seizes once the spall reaches the drawn size, about when the fast draw
     says; the prognosis at onset is the population's, not this bearing's."""
     kw = dict(seed=5, spall_time_s=60.0, spall_rotor=3, fault_config=fc)
-    ref, mon_ref = fly_with_faults(reference_path=True, **kw)
+    ref, mon_ref = fly_with_faults(monitor_as_hook=True, **kw)
     new, mon_new = fly_with_faults(**kw)
     b = mon_new.bearing_draw
     assert b == mon_ref.bearing_draw and b is not None

@@ -280,12 +280,12 @@ def search(case: CaseSpec, seeds: range, *, cache_dir=None, config=None,
 
 def run_drawn_case(out_dir=None, *, seed: int | None = None, case: CaseSpec | None = None,
                    cache_dir=None, policy: str | None = None, config=None,
-                   reference_path: bool = False):
+                   monitor_as_hook: bool = False):
     """Fly the case study's seed (default the case-study file's) with its policy (``policy``
     another); with ``out_dir`` write the flight's files and ``flight.json`` (the ``fly
     --policy --json`` document, the reason, the events and ``case_study``: the seed, the
     scenario, the conditions, the criterion and which parts the flight meets). ``config``: the
-    model config the policy is made for; ``reference_path``: the fault monitor's reference path
+    model config the policy is made for; ``monitor_as_hook``: the fault monitor's reference path
     (:func:`uascma.cma.scenarios.fly_scenario_flight`). Returns ``(record, monitor, executive,
     mission)``, as :func:`uascma.cma.case_study.run_case_study` does."""
     from uascma.cma.executive import summary_document
@@ -297,7 +297,7 @@ def run_drawn_case(out_dir=None, *, seed: int | None = None, case: CaseSpec | No
     sc = case_scenario(case, seed, flights)
     pol, pomdp, cache = _cell(case, config, cache_dir, policy)
     rec, mon, ex, mission = flights.flight(pol, pomdp, sc, p_obs=case.p_obs, cache_dir=cache,
-                                           out_dir=out_dir, reference_path=reference_path)
+                                           out_dir=out_dir, monitor_as_hook=monitor_as_hook)
     parts = case.criterion.evaluate(scenario_outcome(pomdp, sc, rec, ex))
     rec.extra["case_study"] = {
         "case": "drawn", "seed": seed, "case_spec": case.path, "policy": policy or case.policy,

@@ -269,7 +269,7 @@ class CMAExecutive:
         self._prev = NOOP
         self._failed_at: dict[int, float] = {}
         self._done = False
-        self._eod_kernels = kernel_paths.get(False)
+        self._eod_kernels = kernel_paths.get()  # the UASCMA_KERNELS switch
         if self.policy is not None:  # a policy that keeps state per flight (pomcp) starts afresh
             self.policy.reset()
 

@@ -264,10 +264,10 @@ def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, conf
                         landing_config, cache_dir, observation: str | None = None,
                         observation_hold_s: float | None = None,
                         landing_mode: str = "redecide", out_dir=None,
-                        reference_path: bool = False) -> tuple[Any, Any, Any, Any]:
+                        monitor_as_hook: bool = False) -> tuple[Any, Any, Any, Any]:
     """The flight of :func:`fly_scenario` itself: ``(record, monitor, executive, mission)`` of
     :func:`uascma.cma.executive.fly_with_cma` (``out_dir``: where it writes the flight's files;
-    ``reference_path``: the fault monitor as a Python hook, the compiled loop's reference). A
+    ``monitor_as_hook``: the fault monitor as a Python hook, the compiled loop's reference). A
     flight that ended in a non-finite state raises ``RuntimeError``."""
 
     flight_cfg = scenario_config(config, scenario)
@@ -278,7 +278,7 @@ def fly_scenario_flight(policy, pomdp, scenario: Scenario, *, p_obs: float, conf
         p_obs=p_obs, battery_fade=scenario.battery_fade, spall_time_s=scenario.spall_time_s,
         spall_rotor=scenario.spall_rotor, observation=observation,
         observation_hold_s=observation_hold_s, landing_mode=landing_mode, out_dir=out_dir,
-        reference_path=reference_path)
+        monitor_as_hook=monitor_as_hook)
     if rec.exit_status.value == "error-non-finite":  # stored as an error run, never as flown
         raise RuntimeError(f"the flight ended at t = {rec.flight_time_s:.3f} s: {rec.reason}")
     return rec, mon, executive, mission
@@ -408,14 +408,14 @@ class CampaignFlights:
                             landing_mode=self.landing_mode)
 
     def flight(self, policy, pomdp, scenario: Scenario, *, p_obs: float, cache_dir,
-               out_dir=None, reference_path: bool = False) -> tuple[Any, Any, Any, Any]:
+               out_dir=None, monitor_as_hook: bool = False) -> tuple[Any, Any, Any, Any]:
         """Fly ``scenario`` as :meth:`fly` does, returning the flight itself
         (:func:`fly_scenario_flight`: record, monitor, executive, mission)."""
         return fly_scenario_flight(policy, pomdp, scenario, p_obs=p_obs, config=self.config,
                                    fault_config=self.fault_config,
                                    landing_config=self.landing_config, cache_dir=cache_dir,
                                    observation=self.observation, out_dir=out_dir,
-                                   reference_path=reference_path)
+                                   monitor_as_hook=monitor_as_hook)
 
     def prepare(self, cache_dir) -> None:
         """Build (or load) the LandPract databases the flights share (one per flight plan),

@@ -154,14 +154,16 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
                          wind_speed_m_s: float | None = None, spall_time_s: float | None = None,
                          spall_rotor: int | None = None, random_faults: bool = False,
                          battery_fade: str | None = None, p_obs: float | None = None,
-                         fault_config=None, pure: bool = False,
-                         reference_path: bool = False, observation: str | None = None,
+                         fault_config=None, compiled: bool | None = None,
+                         monitor_as_hook: bool = False, observation: str | None = None,
                          sensor_quality: float | None = None) -> FaultFlight:
     """Build the flight :func:`fly_with_faults` flies, without flying it (same arguments).
 
     Returns a :class:`FaultFlight`; bad arguments raise :class:`uascma.errors.UascmaError`.
-    ``reference_path``: run the fault monitor as a Python hook between 0.05 s chunks (the path
-    before the compiled fault layer; :class:`FaultMonitor` ``compiled=False``).
+    ``compiled``: the flight's kernels compiled or, ``False``, interpreted (``None``: the
+    ``UASCMA_KERNELS`` switch; interpreted kernels imply the monitor as a hook).
+    ``monitor_as_hook``: run the fault monitor as a Python hook between 0.05 s compiled chunks,
+    the loop before the compiled fault layer and its reference (:class:`FaultMonitor`).
     ``observation``: ``synthetic`` or ``estimated`` (default: the fault config's);
     ``sensor_quality``: overrides ``[sensors] sensor_quality``.
     """
@@ -213,8 +215,8 @@ def prepare_fault_flight(config=None, *, battery: str | None = None, seed: int |
     else:
         plan = FaultPlan(low_voltage=low_voltage_event(fc))
     mon = FaultMonitor(fc, plan, health, p_obs, seed=flight_stream(cfg.seed, "monitor"),
-                       compiled=not (pure or reference_path), observation=observation)
-    sim = build_flight(cfg, mission, hooks=(mon,), pure=pure)
+                       monitor_as_hook=monitor_as_hook, observation=observation)
+    sim = build_flight(cfg, mission, hooks=(mon,), compiled=compiled)
     if fade is not None:
         fade.apply(sim.battery)
     mon.load_kernels(sim)
@@ -225,8 +227,9 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                     wind_speed_m_s: float | None = None, out_dir=None,
                     spall_time_s: float | None = None, spall_rotor: int | None = None,
                     random_faults: bool = False, battery_fade: str | None = None,
-                    p_obs: float | None = None, fault_config=None, pure: bool = False,
-                    setup=None, reference_path: bool = False, observation: str | None = None,
+                    p_obs: float | None = None, fault_config=None,
+                    compiled: bool | None = None, setup=None, monitor_as_hook: bool = False,
+                    observation: str | None = None,
                     sensor_quality: float | None = None):
     """Fly the config's delivery with the fault layer: what ``uascma fly`` runs.
 
@@ -251,8 +254,8 @@ def fly_with_faults(config=None, *, battery: str | None = None, seed: int | None
                                   wind_speed_m_s=wind_speed_m_s, spall_time_s=spall_time_s,
                                   spall_rotor=spall_rotor, random_faults=random_faults,
                                   battery_fade=battery_fade, p_obs=p_obs,
-                                  fault_config=fault_config, pure=pure,
-                                  reference_path=reference_path, observation=observation,
+                                  fault_config=fault_config, compiled=compiled,
+                                  monitor_as_hook=monitor_as_hook, observation=observation,
                                   sensor_quality=sensor_quality)
     sim, mon, mission = flight.sim, flight.monitor, flight.mission
     if setup is not None:

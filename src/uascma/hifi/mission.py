@@ -114,12 +114,13 @@ def build_mission(cfg: HifiConfig) -> Mission:
 
 
 def build_flight(cfg: HifiConfig, mission: Mission | None = None, hooks: tuple[Hook, ...] = (),
-                 pure: bool = False,
+                 compiled: bool | None = None,
                  decision: Callable[[FlightSim, float], None] | None = None) -> FlightSim:
     """A ready-to-run :class:`FlightSim` for a config (wind drawn from the config's seed).
 
     ``decision(sim, t_s)``, if given, runs at the config's ``decision_rate_hz`` (1 Hz: the CMA's
-    slot), after the EOD update of the same instant and after ``hooks``.
+    slot), after the EOD update of the same instant and after ``hooks``. ``compiled``: the
+    flight's kernels compiled or, ``False``, interpreted (:class:`FlightSim`).
     """
     m = mission or build_mission(cfg)
     if decision is not None:
@@ -131,13 +132,14 @@ def build_flight(cfg: HifiConfig, mission: Mission | None = None, hooks: tuple[H
     battery = Battery(list(cfg.packs))
     return FlightSim(cfg.airframe, battery, m.plan, wind_m_s=wind, wind_dt_s=cfg.wind_sample_dt_s,
                      wind_mean_m_s=cfg.wind.mean_m_s, heightmap=m.heightmap,
-                     settings=cfg.settings, gains=cfg.gains, hooks=hooks, pure=pure)
+                     settings=cfg.settings, gains=cfg.gains, hooks=hooks,
+                     compiled=compiled)
 
 
 def fly(config: str | Path | HifiConfig | None = None, *, battery: str | None = None,
         seed: int | None = None, wind_speed_m_s: float | None = None,
         out_dir: str | Path | None = None, hooks: tuple[Hook, ...] = (),
-        pure: bool = False,
+        compiled: bool | None = None,
         decision: Callable[[FlightSim, float], None] | None = None) -> FlightRecord:
     """Fly the delivery of a config; with ``out_dir`` write the time histories (``flight.json``,
     ``log.csv``, ``seconds.csv``; the figures are :func:`uascma.report.flight.write_figures`'s).
@@ -148,7 +150,7 @@ def fly(config: str | Path | HifiConfig | None = None, *, battery: str | None = 
     cfg = config if isinstance(config, HifiConfig) else load_config(config)
     cfg = cfg.with_overrides(battery=battery, seed=seed, wind_speed_m_s=wind_speed_m_s)
     m = build_mission(cfg)
-    sim = build_flight(cfg, m, hooks=hooks, pure=pure, decision=decision)
+    sim = build_flight(cfg, m, hooks=hooks, compiled=compiled, decision=decision)
     rec = sim.run()
     rec.extra.update(battery_health=cfg.battery_health, seed=cfg.seed,
                      wind_speed_m_s=cfg.wind.speed_m_s)

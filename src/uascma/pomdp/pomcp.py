@@ -61,6 +61,7 @@ from typing import Any
 import numpy as np
 from scipy import sparse
 
+from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
 from uascma.pomdp.tabular import TabularPOMDP
@@ -104,7 +105,8 @@ class POMCPSettings:
         choose: the action taken: ``"value"`` (largest root ``Q``, Silver and Veness) or
             ``"visits"`` (most simulated at the root, the "robust child" of MCTS).
         seed: seed of the searches (each decision derives its own stream from it).
-        use_numba: run the compiled loops (``False``: the same loops interpreted, slow).
+        compiled: run the compiled loops (``False``: the same loops interpreted, slow;
+            ``None``: the ``UASCMA_KERNELS`` switch, :func:`uascma.compiled.use_compiled`).
     """
 
     simulations: int | None = 1000
@@ -118,7 +120,7 @@ class POMCPSettings:
     prior_visits: int = 0
     choose: str = "value"
     seed: int = 0
-    use_numba: bool = True
+    compiled: bool | None = None
 
     def __post_init__(self) -> None:
         if self.simulations is None and self.seconds is None:
@@ -314,7 +316,7 @@ class POMCPPlanner:
         self._obs_dense = None
         self._n_a = n_a
 
-        funcs = _kernel.COMPILED if s.use_numba else None
+        funcs = _kernel.COMPILED if use_compiled(s.compiled) else None
         self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
 

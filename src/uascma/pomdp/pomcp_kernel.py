@@ -2,7 +2,7 @@
 
 Every function here is plain Python over NumPy arrays; numba compiles the same source (the
 pattern of :mod:`uascma.pomdp.updater`), and :class:`uascma.pomdp.pomcp.POMCPPlanner` with
-``use_numba=False`` runs it interpreted: the reference the compiled path is checked against
+``compiled=False`` runs it interpreted: the reference the compiled path is checked against
 (identical trees and decisions for the same seed, tests/test_pomcp.py) and the baseline of
 ``benchmarks/bench_pomcp.py``.
 
@@ -295,5 +295,5 @@ def _compile() -> dict[str, Any]:
 
 #: ``{name: compiled function}``
 COMPILED = _compile()
-#: ``{name: plain-Python function}``, the same loops interpreted (``use_numba=False``)
+#: ``{name: plain-Python function}``, the same loops interpreted (``compiled=False``)
 PYTHON = {name: globals()[name] for name in _NAMES}

@@ -32,6 +32,7 @@ import numba as _numba
 import numpy as np
 from numba import prange as _prange  # behaves as range when not compiled
 
+from uascma.compiled import use_compiled
 from uascma.jitcache import cache_twin
 from uascma.pomdp.tabular import TabularPOMDP
 
@@ -247,16 +248,18 @@ class CompiledUpdater:
 
     Attributes:
         transitions, observations, flying: as :class:`DiscreteUpdater`.
-        use_numba: run the compiled kernel (``False``: the same loop in Python, for tests).
+        compiled: run the compiled kernel (``False``: the same loop in Python, for tests;
+            ``None``: the ``UASCMA_KERNELS`` switch, read when the updater is made).
     """
 
     transitions: np.ndarray
     observations: np.ndarray
     flying: np.ndarray | None = None
-    use_numba: bool = True
+    compiled: bool | None = None
     fallbacks: int = 0
 
     def __post_init__(self) -> None:
+        self._run_compiled = use_compiled(self.compiled)
         n_a, n_s, _ = self.transitions.shape
         from scipy import sparse
 
@@ -294,7 +297,7 @@ class CompiledUpdater:
             ``(p_max, map_state)``: each updated row's largest probability and its index (the
             lowest index among equal maxima, as ``numpy.argmax``).
         """
-        if not self.use_numba:
+        if not self._run_compiled:
             kernel = _update_rows_python
         else:
             kernel = _update_rows_parallel if len(rows) >= PARALLEL_ROWS else _update_rows_serial

@@ -50,6 +50,7 @@ import numba as _numba
 import numpy as np
 from numba import prange as _prange
 
+from uascma.compiled import use_compiled
 from uascma.jitcache import announce_compilation, cache_twin
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.tabular import TabularPOMDP
@@ -395,13 +396,16 @@ class TransitionMatrixSimulator:
     Attributes:
         pomdp: the model that drives the simulation (its T, O, R and b0).
         initial_distribution: where true states start; ``None`` draws them from ``b0``.
-        use_numba: update beliefs with the compiled kernel (``False``: the same loop in pure
-            Python, slow: the reference the tests check the compiled kernel against).
+        compiled: run the compiled kernels (``False``: the same loops in pure Python, slow:
+            the reference the tests check the compiled kernels against; ``None``: the
+            ``UASCMA_KERNELS`` switch, read when the simulator is made).
     """
 
     pomdp: TabularPOMDP
     initial_distribution: np.ndarray | None = None
-    use_numba: bool = True
+    compiled: bool | None = None
+    # set by __post_init__: whether the compiled kernels run (``compiled`` resolved)
+    _run_compiled: bool = field(init=False, repr=False)
     # set by __post_init__ from the model: dense T and O, their rows for sampling, and b0's
     _t: np.ndarray = field(init=False, repr=False)
     _o: np.ndarray = field(init=False, repr=False)
@@ -410,6 +414,7 @@ class TransitionMatrixSimulator:
     _start: _CompactRows = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "_run_compiled", use_compiled(self.compiled))
         t = self.pomdp.dense_transitions()
         o = self.pomdp.dense_observations()
         n_a, n_s, _ = t.shape
@@ -432,7 +437,7 @@ class TransitionMatrixSimulator:
         """
         if runs <= 0 or steps <= 0:
             raise ValueError(f"runs and steps must be > 0, got {runs} and {steps}")
-        if self.use_numba:
+        if self._run_compiled:
             announce_compilation("tmat")  # the first simulation of an install compiles
         batch = runs if batch_size is None else max(1, int(batch_size))
         parts = [self._simulate_batch(policy, np.arange(lo, min(lo + batch, runs)) + first_run,
@@ -443,7 +448,7 @@ class TransitionMatrixSimulator:
     def _simulate_batch(self, policy: Policy, run_ids: np.ndarray, steps: int,
                         key: np.ndarray, record_transitions: bool = False) -> RunRecords:
         table = _policy_table(policy, self.pomdp.n_states)
-        if table is None or record_transitions or not self.use_numba:
+        if table is None or record_transitions or not self._run_compiled:
             return self._simulate_arrays(policy, run_ids, steps, key, record_transitions)
         return self._simulate_compiled(policy, run_ids, steps, key, table)
 
@@ -487,8 +492,7 @@ class TransitionMatrixSimulator:
         pomdp = self.pomdp
         n, n_s = len(run_ids), pomdp.n_states
         rewards, available = pomdp.rewards, pomdp.available
-        updater = CompiledUpdater(self._t, self._o, _FLYING,
-                                  use_numba=self.use_numba)
+        updater = CompiledUpdater(self._t, self._o, _FLYING, compiled=self._run_compiled)
         out = _Outputs(n)
         random_policy = bool(policy.uses_random_stream)
         recorded: list[np.ndarray] = []

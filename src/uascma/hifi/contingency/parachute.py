@@ -74,17 +74,19 @@ def parachute_descent(position_m: np.ndarray, velocity_m_s: np.ndarray, airframe
                       settings: ParachuteSettings | None = None, *,
                       wind_m_s: np.ndarray | None = None,
                       heightmap: HeightMap | None = None, include_body_drag: bool = True,
-                      max_time_s: float = 1800.0, pure: bool = False) -> ParachuteDescent:
+                      max_time_s: float = 1800.0,
+                      compiled: bool | None = None) -> ParachuteDescent:
     """The parachute descent from the state at the Terminate command to the touchdown.
 
     ``wind_m_s``: the steady wind (3,) m/s; None is calm. ``heightmap``: the ground / roof
     heights below (None: flat ground at z = 0). The loop is
-    :func:`uascma.hifi.contingency.parachute_kernels.descend`, compiled (``pure=True``: the same
-    source as plain Python, the reference the tests check it against).
+    :func:`uascma.hifi.contingency.parachute_kernels.descend`, compiled (``compiled=False``: the
+    same source as plain Python, the reference the tests check it against; ``None``: the
+    ``UASCMA_KERNELS`` switch).
     """
     st = settings or default_landing_config().parachute
     af = airframe
-    kern = kernel_paths.pure_twin(_kernels) if pure else _kernels
+    kern = kernel_paths.twin(_kernels, compiled)
     c_body = (np.asarray(af.drag_coefficient_kg_per_m, dtype=float) if include_body_drag
               else np.zeros(3))
     wind = np.zeros(3) if wind_m_s is None else np.asarray(wind_m_s, dtype=float).reshape(3)

@@ -2,7 +2,7 @@
 (:func:`uascma.hifi.contingency.parachute.parachute_descent` calls it).
 
 Like the flight kernels (:mod:`uascma.hifi.vehicle.kernel_paths`), this file runs compiled by
-numba or, loaded by :func:`uascma.hifi.vehicle.kernel_paths.pure_twin`, as plain Python
+numba or, loaded by :func:`uascma.hifi.vehicle.kernel_paths.interpreted_twin`, as plain Python
 (``_USE_NUMBA``): the tests check the two paths agree bit for bit. Every expression keeps the
 order of the NumPy form it replaced (``|rel|`` as ``sqrt(x x + y y + z z)``, the sum NumPy's
 norm of a 3-vector forms), so the compiled descent is the same to the last bit.
@@ -18,7 +18,7 @@ _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
     from uascma.hifi.compiled_flight import jit as _njit
-else:  # executed as plain Python (kernel_paths.pure_twin)
+else:  # executed as plain Python (kernel_paths.interpreted_twin)
 
     def _njit(*a, **k):
         return lambda f: f

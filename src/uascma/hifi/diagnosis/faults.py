@@ -471,13 +471,15 @@ class FaultMonitor:
     the thrust each rotor gives if it follows the GNC's motor model, accumulated by the compiled
     loop) or ``command`` (the thrusts commanded at the start of the step, held over it).
 
-    ``compiled`` (default True): the monitor runs inside the compiled flight loop
+    ``monitor_as_hook`` (default False): the monitor runs inside the compiled flight loop
     (:mod:`uascma.hifi.diagnosis.loop`; :meth:`compiled_layer`), which leaves compiled code only
-    when Python must act. ``compiled=False`` is the **reference path**: the monitor is a Python
-    hook the flight calls between 0.05 s compiled chunks (:meth:`__call__`), as before the
-    compiled layer; the benchmark times the two and the tests check they agree flight for
-    flight. The reference path is also what runs with the plain-Python flight kernels
-    (``pure=True``) and with ``imm_input="command"``.
+    when Python must act. ``monitor_as_hook=True`` is the **reference path**: the monitor is a
+    Python hook the flight calls between 0.05 s compiled chunks (:meth:`__call__`), as before
+    the compiled layer; the benchmark times the two and the tests check they agree flight for
+    flight. This is a choice of loop structure, not of compiled or interpreted kernels (the
+    chunks between the hook's calls run the flight's kernels, compiled unless the flight says
+    otherwise: ``FlightSim(compiled=False)``, :mod:`uascma.compiled`). The reference path is
+    also what runs with the plain-Python flight kernels and with ``imm_input="command"``.
 
     ``observation`` (default: the config's ``[abstraction] observation``): ``synthetic``, the
     paper's observations (the observer flips the true state with ``1 - P_o``), or
@@ -486,7 +488,7 @@ class FaultMonitor:
     and puts their :class:`~uascma.hifi.diagnosis.estimators.EpochEstimate` in every
     :class:`~uascma.hifi.diagnosis.epochs.Epoch` (``Epoch.estimate``), from which the observer
     reads the observation (:class:`uascma.cma.estimated.EstimatedObservation`). The estimators
-    run on the reference path only (``compiled`` is forced to False).
+    run on the reference path only (``monitor_as_hook`` is forced to True).
     """
 
     cfg: FaultConfig
@@ -496,7 +498,7 @@ class FaultMonitor:
     seed: int | Stream = 0
     reconfigure: bool = True
     imm_input: str = "motor-model"
-    compiled: bool = True
+    monitor_as_hook: bool = False
     observer: EpochObserver | None = None
     observation: str | None = None
     period_s: float = field(init=False)
@@ -528,7 +530,7 @@ class FaultMonitor:
             # under the random process), never the drawn one
             self.estimators = FlightEstimators(self.cfg.sensors, prognosis_bearing(self.cfg),
                                                ss.child("estimators").generator())
-            self.compiled = False  # the estimators run on the reference path only
+            self.monitor_as_hook = True  # the estimators run on the reference path only
         if self.faults.spall_rotor is not None:
             assert self.faults.spall_onset_s is not None  # a spalled rotor has its onset
             if self.cfg.spall.process == "random":
@@ -650,10 +652,10 @@ class FaultMonitor:
     def compiled_layer(self, sim):
         """The :class:`uascma.hifi.diagnosis.loop.CompiledFaultLayer` that flies ``sim`` with
         this monitor inside the compiled loop, or None when the reference path must run
-        (``compiled=False``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
+        (``monitor_as_hook``, plain-Python kernels, ``imm_input="command"``, or a monitor that has
         already run)."""
-        if (not self.compiled or self.imm_input != "motor-model"
-                or sim.pure):
+        if (self.monitor_as_hook or self.imm_input != "motor-model"
+                or not sim.compiled):
             return None
         layer = self._layer
         if layer is not None and layer.sim is sim and not layer.used:
@@ -745,7 +747,7 @@ class FaultMonitor:
                 w, f = self.predicted_rotor_load(sim)
                 st = sim.settings
                 est = self.estimators.epoch(
-                    battery=sim.battery, kernels=kernel_paths.get(sim.pure),
+                    battery=sim.battery, kernels=kernel_paths.get(sim.compiled),
                     load_w=sim.predicted_load_w(), eod_step_s=st.eod_step_s,
                     eod_horizon_s=st.eod_horizon_s, t_remaining_s=t_rem, spall_m=spall_m,
                     rotor_speed_rad_s=w, rotor_thrust_n=f,

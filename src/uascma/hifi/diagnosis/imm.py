@@ -204,14 +204,15 @@ class IMM:
     probabilities, ``dstate`` the declaration rule's counters
     (:mod:`uascma.hifi.diagnosis.imm_kernels` ``DS_*``). :meth:`step` runs one interaction /
     prediction / update cycle: the compiled :func:`~uascma.hifi.diagnosis.imm_kernels.imm_cycle`,
-    the same code the compiled flight loop runs on these arrays (``pure=True``: the same source
-    interpreted, :func:`uascma.hifi.vehicle.kernel_paths.pure_twin`).
+    the same code the compiled flight loop runs on these arrays (``compiled=False``: the same
+    source interpreted, :func:`uascma.hifi.vehicle.kernel_paths.interpreted_twin`; ``None``: the
+    ``UASCMA_KERNELS`` switch).
     """
 
     def __init__(self, model: RotorFailureModel, params: ImmParams,
-                 x0: np.ndarray | None = None, *, pure: bool = False):
+                 x0: np.ndarray | None = None, *, compiled: bool | None = None):
         self.model = model
-        self._ik = kernel_paths.pure_twin(IK) if pure else IK
+        self._ik = kernel_paths.twin(IK, compiled)
         self.params = params
         pr = self.params
         m = model.n_modes

@@ -6,7 +6,7 @@ what :meth:`~uascma.hifi.diagnosis.imm.RotorFailureModel.matrices` returns), the
 prediction / update of every mode (:func:`imm_step_kernel`) and the MAP declaration rule - over
 flat arrays, so that both the Python-level filter object and the compiled flight loop
 (:mod:`uascma.hifi.diagnosis.loop`) run the same code. Like the flight kernels, this file runs
-compiled by numba or, loaded by :func:`uascma.hifi.vehicle.kernel_paths.pure_twin`, as plain
+compiled by numba or, loaded by :func:`uascma.hifi.vehicle.kernel_paths.interpreted_twin`, as plain
 Python (``_USE_NUMBA``). The tests check it against an independent per-mode NumPy loop
 (``tests/hifi/test_imm.py``). Equations and array layouts: :mod:`uascma.hifi.diagnosis.imm`.
 """
@@ -21,7 +21,7 @@ _USE_NUMBA = globals().get("_USE_NUMBA", True)
 
 if _USE_NUMBA:
     from uascma.hifi.compiled_flight import jit as _njit
-else:  # executed as plain Python (uascma.hifi.vehicle.kernel_paths.imm_kernels(pure=True))
+else:  # executed as plain Python (uascma.hifi.vehicle.kernel_paths.interpreted_twin)
 
     def _njit(*a, **k):
         return lambda f: f

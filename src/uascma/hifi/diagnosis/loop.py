@@ -17,7 +17,7 @@ recorded into the monitor's logs and its observer's epochs (the same rows and
 :class:`uascma.hifi.diagnosis.epochs.Epoch` records, in the same order, as the reference path),
 and drives :meth:`uascma.hifi.vehicle.flight.FlightSim.steps` when the monitor runs compiled. The
 reference path (the monitor as a Python hook every 0.05 s) stays selectable:
-``FaultMonitor(compiled=False)``, ``prepare_fault_flight(reference_path=True)``.
+``FaultMonitor(monitor_as_hook=True)``, ``prepare_fault_flight(monitor_as_hook=True)``.
 """
 
 from __future__ import annotations

@@ -27,6 +27,7 @@ from typing import Any, NamedTuple, Protocol
 
 import numpy as np
 
+from uascma.compiled import use_compiled
 from uascma.hifi.records import Gnc, Loop
 from uascma.hifi.vehicle import kernel_paths
 from uascma.hifi.vehicle import kernels as K
@@ -243,21 +244,22 @@ class FlightSim:
     :func:`uascma.hifi.vehicle.wind.generate_wind`); ``wind_mean_m_s`` is what the EOD predictor
     assumes
     (the forecast); ``hooks`` run between chunks at their periods (after the EOD update of the
-    same instant). ``pure=True`` runs the plain-Python kernels (slow; for tests and benchmarks).
+    same instant). ``compiled=False`` runs the plain-Python kernels (slow; for tests and
+    benchmarks; ``None``: the ``UASCMA_KERNELS`` switch, :func:`uascma.compiled.use_compiled`).
     """
 
     def __init__(self, airframe: Airframe, battery: Battery, plan: Trajectory, *,
                  wind_m_s: np.ndarray | None = None, wind_dt_s: float = 0.05,
                  wind_mean_m_s: np.ndarray | None = None, heightmap: HeightMap | None = None,
                  settings: FlightSettings, gains: ControlGains,
-                 hooks: Sequence[Hook] = (), pure: bool = False):
+                 hooks: Sequence[Hook] = (), compiled: bool | None = None):
         self.airframe = airframe
         self.battery = battery
         self.settings = settings
         self.gains = gains
         self.hooks = list(hooks)
-        self._k = kernel_paths.get(pure)
-        self._pure = pure
+        self._compiled = use_compiled(compiled)
+        self._k = kernel_paths.get(self._compiled)
         n = airframe.n_rotors
         self.dt_s = 1.0 / self.settings.gnc_rate_hz
         self._vp = airframe.vehicle_params()
@@ -373,9 +375,10 @@ class FlightSim:
         return self.t_s - self.plan_t0_s
 
     @property
-    def pure(self) -> bool:
-        """True when the flight runs the plain-Python kernels (``FlightSim(pure=True)``)."""
-        return self._pure
+    def compiled(self) -> bool:
+        """True when the flight runs the compiled kernels, False for the plain-Python ones
+        (``FlightSim(compiled=False)``)."""
+        return self._compiled
 
     @property
     def gnc_step(self) -> int:

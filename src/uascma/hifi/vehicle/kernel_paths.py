@@ -1,9 +1,10 @@
 """The two paths of the hot loops: compiled (numba) and plain Python, each from one source file.
 
-``fast`` is :mod:`uascma.hifi.vehicle.kernels` compiled with numba (``cache=True``); ``pure`` is
-the same file executed as plain Python, for tests that check the two agree and for the
-benchmark's ratio. Pick one with :func:`get`. The IMM's kernels
-(:mod:`uascma.hifi.diagnosis.imm_kernels`) are written the same way (:func:`pure_twin`).
+``fast`` is :mod:`uascma.hifi.vehicle.kernels` compiled with numba (``cache=True``); its
+*interpreted twin* is the same file executed as plain Python, for tests that check the two agree
+and for the benchmark's ratio. Pick one with :func:`get` (``compiled``: the package's one switch,
+:func:`uascma.compiled.use_compiled`). The IMM's and the parachute's kernels
+(:mod:`uascma.hifi.diagnosis.imm_kernels`) are written the same way (:func:`interpreted_twin`).
 
 The trick: a kernel file decorates its functions according to a module global ``_USE_NUMBA``
 (True when imported normally); the loader here executes the file again under another module
@@ -17,15 +18,16 @@ import sys
 from pathlib import Path
 from types import ModuleType
 
+from uascma.compiled import use_compiled
 from uascma.hifi.vehicle import kernels as fast
 
-_pure: dict[str, ModuleType] = {}
+_interpreted: dict[str, ModuleType] = {}
 
 
-def pure_twin(module: ModuleType) -> ModuleType:
-    """A kernel module's source executed as plain Python (once), as ``<module>_pure``."""
-    name = f"{module.__name__}_pure"
-    if name not in _pure:
+def interpreted_twin(module: ModuleType) -> ModuleType:
+    """A kernel module's source executed as plain Python (once), as ``<module>_interpreted``."""
+    name = f"{module.__name__}_interpreted"
+    if name not in _interpreted:
         assert module.__file__ is not None  # a kernel module is a file
         spec = importlib.util.spec_from_file_location(name, Path(module.__file__))
         assert spec is not None and spec.loader is not None
@@ -33,12 +35,18 @@ def pure_twin(module: ModuleType) -> ModuleType:
         mod.__dict__["_USE_NUMBA"] = False
         sys.modules[name] = mod
         spec.loader.exec_module(mod)
-        _pure[name] = mod
-    return _pure[name]
+        _interpreted[name] = mod
+    return _interpreted[name]
 
 
-def get(pure: bool = False) -> ModuleType:
-    """Return the flight kernel module: the numba-compiled one, or with ``pure=True`` plain
-    Python."""
-    return pure_twin(fast) if pure else fast
+def twin(module: ModuleType, compiled: bool | None = None) -> ModuleType:
+    """``module`` (a kernel module, compiled by numba) or, when the kernels run interpreted
+    (``compiled`` False, or None and the switch says so), its :func:`interpreted_twin`."""
+    return module if use_compiled(compiled) else interpreted_twin(module)
+
+
+def get(compiled: bool | None = None) -> ModuleType:
+    """The flight kernel module: the numba-compiled one, or its plain-Python twin when the
+    kernels run interpreted (:func:`twin`)."""
+    return twin(fast, compiled)
 

@@ -154,13 +154,14 @@ class SawtoothUpperBound:
     Args:
         upper_vectors: ``(A', S)`` vectors whose upper envelope bounds ``V*`` from above; the
             corner values are their maximum per state.
-        use_numba: use the compiled kernel; ``False`` for the NumPy kernel.
+        compiled: use the compiled kernel; ``False`` (the default: the bound of the NumPy
+            search) for the NumPy kernel.
     """
 
-    def __init__(self, upper_vectors: np.ndarray, use_numba: bool = False):
+    def __init__(self, upper_vectors: np.ndarray, compiled: bool = False):
         self.upper_vectors = np.atleast_2d(np.asarray(upper_vectors, dtype=float))
         self.corners = self.upper_vectors.max(axis=0)
-        self.use_numba = use_numba
+        self.compiled = compiled
         self._indptr_buf = np.zeros(1, dtype=np.int64)
         self._indices_buf = np.zeros(0, dtype=np.int64)
         self._data_buf = np.zeros(0)
@@ -323,7 +324,7 @@ class SawtoothUpperBound:
         live = np.flatnonzero(queries.sum(axis=1) > 0.0)
         correction = np.zeros(queries.shape[0])
         if live.size:
-            kernel = (_sawtooth_correction_compiled if self.use_numba
+            kernel = (_sawtooth_correction_compiled if self.compiled
                       else _sawtooth_correction_numpy)
             live_queries = queries if live.size == queries.shape[0] else queries[live]
             correction[live] = kernel(live_queries, self._indptr, self._indices, self._data,

@@ -18,6 +18,7 @@ from typing import Any, Protocol, TextIO
 
 import numpy as np
 
+from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
 from uascma.jitcache import Deadline, announce_compilation
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
@@ -97,9 +98,10 @@ class SARSOPSolver:
             interpolated value (``c . b`` plus one point's correction) with the corners.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
-        use_numba: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
+        compiled: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
             tree and pruning in numba, and the default FIB initialiser too); ``False`` runs
-            the NumPy path, the same algorithm step for step.
+            the NumPy path, the same algorithm step for step; ``None``: the
+            ``UASCMA_KERNELS`` switch (:func:`uascma.compiled.use_compiled`).
         verbose: print a progress table to ``stream`` (default stderr) while solving.
         progress_interval: seconds between progress rows.
         max_trials: stop after this many trials (``None``: no limit; ``stopped_by`` is then
@@ -118,7 +120,7 @@ class SARSOPSolver:
     skip_actions: bool = True
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
-    use_numba: bool = True
+    compiled: bool | None = None
     verbose: bool = False
     progress_interval: float = 1.0
     max_trials: int | None = None
@@ -148,6 +150,11 @@ class SARSOPSolver:
             if f.name in _OUTPUT_ONLY:
                 continue
             value = getattr(self, f.name)
+            if f.name == "compiled":
+                # the engine that runs, resolved; under the key's name from before the switch
+                # had one name, so that the policies cached then are still found
+                key["use_numba"] = use_compiled(value)
+                continue
             if f.name.startswith("init_"):
                 # a non-dataclass initialiser's repr names its address: a miss, never a
                 # wrong hit
@@ -163,8 +170,8 @@ class SARSOPSolver:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[AlphaVectorPolicy, SolveInfo]:
         """Policy and :class:`SolveInfo` (bounds at ``b0``, time, sizes, stop reason)."""
-        use_numba = self.use_numba
-        if use_numba:
+        run_compiled = use_compiled(self.compiled)
+        if run_compiled:
             announce_compilation("sarsop")  # the first solve of an install compiles
         # the time limit is on the search's work: a first solve's compilation does not count
         deadline = Deadline(self.timeout)
@@ -173,12 +180,12 @@ class SARSOPSolver:
         model = compile_pomdp(pomdp)
 
         lower_init = np.atleast_2d(self.init_lower.vectors(model))
-        upper_init = np.atleast_2d(self._upper_vectors(model, use_numba))
+        upper_init = np.atleast_2d(self._upper_vectors(model, run_compiled))
         lower_actions = np.arange(lower_init.shape[0]) % model.n_actions
         r = model.rewards
         scale = float((r.max() - r.min()) / (1.0 - model.discount)) or 1.0
         b0 = model.initial_belief
-        if use_numba:
+        if run_compiled:
             result = self._search_compiled(model, lower_init, lower_actions, upper_init, scale,
                                            deadline, start, stream)
         else:
@@ -191,13 +198,13 @@ class SARSOPSolver:
         info = SolveInfo(lower=policy.value(b0), upper=upper_b0, time_s=elapsed,
                          alpha_vectors=policy.n_vectors, beliefs=beliefs, iterations=trials,
                          backups=backups, stopped_by=stopped_by,
-                         extra={"solver": "sarsop", **extra, "numba": bool(use_numba),
+                         extra={"solver": "sarsop", **extra, "numba": run_compiled,
                                 "compile_s": round(deadline.compiling(), 3)})
         return policy, info
 
-    def _upper_vectors(self, model: CompiledPOMDP, use_numba: bool) -> np.ndarray:
+    def _upper_vectors(self, model: CompiledPOMDP, run_compiled: bool) -> np.ndarray:
         # the default FIB initialiser has a compiled twin (same sweeps, same margin)
-        if use_numba and type(self.init_upper) is FIBSolver:
+        if run_compiled and type(self.init_upper) is FIBSolver:
             from uascma.pomdp.sarsop import compiled
             from uascma.pomdp.sarsop.engine import stacked_transitions
 
@@ -246,7 +253,7 @@ class SARSOPSolver:
                       lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
                       deadline: Deadline, start: float, stream: TextIO) -> _SearchResult:
         lower = AlphaVectorSet(lower_init, lower_actions)
-        upper = SawtoothUpperBound(upper_init, use_numba=False)
+        upper = SawtoothUpperBound(upper_init, compiled=False)
         tree = BeliefTree(model.n_states)
         b0 = model.initial_belief
         tree.find_or_add(b0, float(lower.values(b0[:, None])[0]),
