@@ -95,6 +95,31 @@ def use_cli_default() -> None:
     envvars.set_default(ENV, "1")
 
 
+_pycc: dict[str, bool] = {}
+
+
+def pycc_available() -> bool:
+    """Whether ``numba.pycc``, which builds the bundles, can be imported (checked once per
+    process; numba has announced its removal). Without it nothing is built and the kernels use
+    numba's JIT and its on-disk cache, which give the same numbers: said in one debug record,
+    not as a warning, since nothing is wrong. Importing it imports numba: it is checked only
+    when a bundle must be built, never when a built one is loaded."""
+    if "ok" not in _pycc:
+        import warnings
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+                importlib.import_module("numba.pycc")
+            _pycc["ok"] = True
+        except ImportError as exc:
+            logger.debug("numba.pycc cannot be imported (%s): the compiled kernels come from "
+                         "numba's JIT and its on-disk cache, not from an ahead-of-time bundle",
+                         exc)
+            _pycc["ok"] = False
+    return _pycc["ok"]
+
+
 def kernel_folder() -> Path:
     """Where built bundles live (``$UASCMA_KERNEL_CACHE``, else the user cache's ``kernels``)."""
     folder = envvars.path(FOLDER_ENV)
@@ -488,7 +513,7 @@ def prebuild(bundle: str) -> None:
     if not enabled() or bundle in _loaded or bundle in _building:
         return
     folder = bundle_folder(bundle)
-    if folder.exists() or _failure_file(folder).exists():
+    if folder.exists() or _failure_file(folder).exists() or not pycc_available():
         return
     _announce(bundle)
     _building[bundle] = _spawn(bundle, holding_lock=False)
@@ -549,7 +574,7 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
     if entries is not None:
         return entries
     folder = bundle_folder(bundle, key)
-    if _failure_file(folder).exists():
+    if _failure_file(folder).exists() or not pycc_available():
         return None
     try:
         with _build_lock(bundle):
@@ -565,6 +590,17 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
                 "numba's JIT")
         return None
     return _load(bundle, key)
+
+
+def ensure(bundle: str) -> bool:
+    """Load ``bundle`` now, building it first if it is on (:func:`enabled`), not built and
+    ``numba.pycc`` can be imported (``uascma warm``); whether its compiled entries are loaded.
+    Idempotent: a built bundle is only loaded."""
+    if not enabled():
+        return False
+    if bundle not in _loaded:
+        _loaded[bundle] = _obtain(bundle)
+    return _loaded[bundle] is not None
 
 
 def build(bundle: str, *, locked: bool = True) -> Path:

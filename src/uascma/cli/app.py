@@ -34,6 +34,7 @@ from uascma.cli import (
     numerics,
     reproduce,
     tmat,
+    warm,
 )
 from uascma.cli.common import EXIT_USAGE, Parser, given_options
 from uascma.cli.environment import (
@@ -80,6 +81,7 @@ def build_parser() -> argparse.ArgumentParser:
     fit.add_robustness(sub)
     claims.add_claims_parser(sub)  # the claims ledger
     numerics.add_numerics(sub)  # the fingerprint, a Dask worker's environment
+    warm.add_warm(sub)  # compile the kernels now, once
     from uascma.cli import mavlink  # serve --mavlink, replay (pymavlink: only when they run)
     mavlink.add_mavlink(sub)
     return parser
