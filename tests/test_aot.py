@@ -310,3 +310,40 @@ def test_a_records_numba_type_is_numbas_own():
     sig = "none(uascma.hifi.records.Ground(float64[:, ::1], float64, float64, float64))"
     (want,) = aot.numba_signature(sig).args
     assert numba.typeof(Ground(np.zeros((2, 2)), 0.0, 1.0, 2.0)) == want
+
+
+# ---- without numba.pycc (announced for removal by numba) ----
+
+
+def test_pycc_missing_is_a_debug_record_not_a_warning(monkeypatch, caplog):
+    monkeypatch.setitem(sys.modules, "numba.pycc", None)  # its import fails
+    monkeypatch.setattr(aot, "_pycc", {})
+    with caplog.at_level("DEBUG", logger="uascma.aot"):
+        assert aot.pycc_available() is False
+        assert aot.pycc_available() is False  # checked once
+    assert [r.levelname for r in caplog.records] == ["DEBUG"]
+    assert "numba.pycc cannot be imported" in caplog.records[0].getMessage()
+
+
+def test_without_pycc_the_kernels_run_on_the_jit_cache_and_nothing_is_built(probe):
+    no_pycc = ('import sys; sys.modules["numba.pycc"] = None\n'
+               'import logging; logging.getLogger("uascma").setLevel(logging.DEBUG)\n')
+    run = probe / "run_no_pycc.py"
+    run.write_text(no_pycc + RUN)
+    env = dict(os.environ, PYTHONPATH=str(probe), UASCMA_AOT="1",
+               UASCMA_KERNEL_CACHE=str(probe / "kernels"), NUMBA_CACHE_DIR=str(probe / "nb"))
+    for _ in range(2):
+        done = subprocess.run([sys.executable, str(run), "float"], env=env, cwd=probe,
+                              capture_output=True, text=True)
+        assert done.returncode == 0, done.stderr
+        assert done.stdout.split() == ["20.0", "True"]  # numba's JIT: the same number
+        err = done.stderr.strip().splitlines()
+        assert err and all("numba.pycc cannot be imported" in ln for ln in err), err
+    assert not _folders(probe) and not list((probe / "kernels").glob("probe-*.failed"))
+    out, err = _probe(probe)  # with numba.pycc back, the bundle is built as before
+    assert out == ["20.0", "False"] and len(_folders(probe)) == 1
+
+
+def test_ensure_is_off_without_the_bundle_switch(monkeypatch):
+    monkeypatch.setenv("UASCMA_AOT", "0")
+    assert aot.ensure("uascma.hifi.compiled_flight") is False
