@@ -347,3 +347,19 @@ def test_without_pycc_the_kernels_run_on_the_jit_cache_and_nothing_is_built(prob
 def test_ensure_is_off_without_the_bundle_switch(monkeypatch):
     monkeypatch.setenv("UASCMA_AOT", "0")
     assert aot.ensure("uascma.hifi.compiled_flight") is False
+
+
+def test_a_build_child_without_pycc_is_a_debug_record(monkeypatch, tmp_path, caplog):
+    (tmp_path / "flight-0.failed").write_text(f"{aot._NO_PYCC}: No module named 'numba.pycc'\n")
+    monkeypatch.setattr(aot, "bundle_folder", lambda bundle, key=None: tmp_path / "flight-0")
+
+    class Child:  # a build child that has exited
+        log = open(os.devnull, "rb")  # closed by _wait
+
+        def wait(self) -> int:
+            return 1
+
+    with caplog.at_level("DEBUG", logger="uascma.aot"):
+        aot._wait("uascma.hifi.compiled_flight", Child())  # type: ignore[arg-type]
+    assert [r.levelname for r in caplog.records] == ["DEBUG"]
+    assert "numba's JIT" in caplog.records[0].getMessage()

@@ -96,28 +96,49 @@ def use_cli_default() -> None:
 
 
 _pycc: dict[str, bool] = {}
+#: the first line of a build's failure record when numba.pycc could not be imported
+_NO_PYCC = "numba.pycc cannot be imported"
 
 
 def pycc_available() -> bool:
-    """Whether ``numba.pycc``, which builds the bundles, can be imported (checked once per
-    process; numba has announced its removal). Without it nothing is built and the kernels use
-    numba's JIT and its on-disk cache, which give the same numbers: said in one debug record,
-    not as a warning, since nothing is wrong. Importing it imports numba: it is checked only
-    when a bundle must be built, never when a built one is loaded."""
+    """Whether ``numba.pycc``, which builds the bundles, can be had (checked once per process;
+    numba has announced its removal). Without it nothing is built and the kernels use numba's
+    JIT and its on-disk cache, which give the same numbers: said in one debug record, not as a
+    warning, since nothing is wrong.
+
+    numba is not imported for this (a flight's process that loads a built bundle never imports
+    it): when it is not loaded yet, the check is that its package has a ``pycc`` subpackage; a
+    build child that then cannot import it records so, and that too is a debug record
+    (:func:`_wait`). An import made to fail (``sys.modules["numba.pycc"] = None``) counts."""
     if "ok" not in _pycc:
+        reason = _pycc_missing()
+        if reason is not None:
+            logger.debug("%s (%s): the compiled kernels come from numba's JIT and its on-disk "
+                         "cache, not from an ahead-of-time bundle", _NO_PYCC, reason)
+        _pycc["ok"] = reason is None
+    return _pycc["ok"]
+
+
+def _pycc_missing() -> str | None:
+    """Why ``numba.pycc`` cannot be imported, or None when it can (as far as is known without
+    importing numba)."""
+    if "numba.pycc" in sys.modules:
+        return None if sys.modules["numba.pycc"] is not None else "its import is blocked"
+    if "numba" in sys.modules:
         import warnings
 
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
                 importlib.import_module("numba.pycc")
-            _pycc["ok"] = True
         except ImportError as exc:
-            logger.debug("numba.pycc cannot be imported (%s): the compiled kernels come from "
-                         "numba's JIT and its on-disk cache, not from an ahead-of-time bundle",
-                         exc)
-            _pycc["ok"] = False
-    return _pycc["ok"]
+            return str(exc) or type(exc).__name__
+        return None
+    spec = importlib.util.find_spec("numba")
+    folders = [] if spec is None else list(spec.submodule_search_locations or [])
+    if any((Path(f) / "pycc" / "__init__.py").is_file() for f in folders):
+        return None
+    return "numba has no pycc subpackage"
 
 
 def kernel_folder() -> Path:
@@ -546,6 +567,10 @@ def _wait(bundle: str, proc: subprocess.Popen) -> None:
     failed = _failure_file(bundle_folder(bundle))
     if failed.exists():
         text = failed.read_text(errors="replace")
+        if text.startswith(_NO_PYCC):
+            logger.debug("%s: the compiled kernels come from numba's JIT and its on-disk "
+                         "cache (recorded in %s)", text.strip(), failed)
+            return
         last = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["unknown error"]
         _notice(f"could not build the compiled kernels ({last[0][:200]}); using numba's JIT "
                 f"(details: {failed})")
@@ -640,7 +665,11 @@ def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
         from llvmlite import binding
-        from numba.pycc import CC
+
+        try:
+            from numba.pycc import CC
+        except ImportError as exc:
+            raise _PyccMissing(str(exc) or type(exc).__name__) from exc
 
     warm = list(getattr(spec, "WARM", {}))
     helpers = [subprocess.Popen([sys.executable, "-m", "uascma.aot", spec.__name__, "--warm",
@@ -659,6 +688,10 @@ def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
     cc.compile()
     return [".".join(k) for k in warm if _args(spec.WARM[k]) not in
             _kernel(*k).dispatcher().overloads]
+
+
+class _PyccMissing(RuntimeError):
+    """The build child could not import ``numba.pycc``."""
 
 
 def _kernel(module: str, name: str) -> Kernel:
@@ -694,6 +727,10 @@ def _main(argv: list[str]) -> int:
         return 2
     try:
         build(argv[0], locked=argv[1:] != ["--no-lock"])
+    except _PyccMissing as exc:  # not an error: recorded, the JIT is used (pycc_available)
+        with contextlib.suppress(OSError):
+            atomic_write_text(_failure_file(bundle_folder(argv[0])), f"{_NO_PYCC}: {exc}\n")
+        return 1
     except Exception:  # a build error (no C compiler, say), not an interruption: recorded
         import traceback
 
