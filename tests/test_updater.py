@@ -43,7 +43,7 @@ def test_batched_equals_one_at_a_time(seed, n_s, n_a, n_o, n):
         assert np.allclose(work, expected, atol=1e-12, rtol=0)
         assert np.allclose(p_max, expected.max(axis=1), atol=1e-12)
         assert np.array_equal(map_state, np.argmax(work, axis=1))
-        assert compiled.fallbacks == single.fallbacks
+        assert updater.fallbacks == single.fallbacks
     assert np.all(np.isfinite(expected)) and np.allclose(expected.sum(axis=1), 1.0)
 
 
