@@ -14,6 +14,12 @@ at most once per process, and never when every kernel loads from the cache (numb
 (unless :func:`hush` was called: ``uascma -q``); ``UASCMA_COMPILE_NOTICE=1`` shows it always,
 ``=0`` never.
 
+This on-disk cache is the package's one mechanism for compiled kernels; ``uascma warm``
+(:mod:`uascma.cli.warm`) fills it beforehand, for an image or a shared ``NUMBA_CACHE_DIR``. The
+flight's ahead-of-time bundle (:mod:`uascma.aot`) is a backup on top of it, where
+``numba.pycc`` can still be imported. Whether kernels run compiled at all is
+:mod:`uascma.compiled`'s switch.
+
 The figures are the commands' cold starts on the 2-core reference machine (BENCHMARKS.md:
 ``fly``'s in "Start-up and speed targets", where its build of the compiled flight kernels is
 timed; the others in "Cold start").

@@ -5,7 +5,8 @@ A new install compiles its kernels the first time a command needs them (the comp
 container or a cluster's shared cache (``NUMBA_CACHE_DIR``): it runs a small piece of work of
 each command with the compiled kernels and prints one line per command on stderr, with the
 seconds it compiled. A second run only loads what the first compiled: idempotent, and a line
-saying so (``0.0 s compiling``).
+saying so (``0.0 s compiling``). It warms the compiled kernels whatever ``UASCMA_KERNELS``
+says (:mod:`uascma.compiled`).
 
 What each target runs (the kernels and argument types of the command it warms):
 
@@ -22,6 +23,7 @@ What each target runs (the kernels and argument types of the command it warms):
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from collections.abc import Callable
@@ -89,7 +91,7 @@ _WARM: dict[str, Callable[[], str]] = {"fly": _warm_fly, "solve": _warm_solve,
 
 
 def _cmd_warm(args: argparse.Namespace) -> int:
-    from uascma import jitcache
+    from uascma import envvars, jitcache
     from uascma.cli.common import CLIError
 
     unknown = [t for t in args.targets if t not in TARGETS]
@@ -97,6 +99,8 @@ def _cmd_warm(args: argparse.Namespace) -> int:
         raise CLIError(f"warm: unknown target {unknown[0]!r}: expected any of "
                        f"{', '.join(TARGETS)}")
     targets = args.targets or list(TARGETS)
+    # the compiled kernels are what is warmed, whatever this process's switch says
+    os.environ[envvars.KERNELS] = "compiled"
     jitcache.track_compile_time()
     total = time.perf_counter()
     for name in TARGETS:
