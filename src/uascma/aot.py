@@ -36,6 +36,18 @@ same key; the folder is filled under a temporary name and renamed into place,
 :func:`uascma.persist.atomic_dir`) and then loads it; :func:`prebuild` starts that child early,
 so that a command can do other work while it compiles. A build that fails (no C compiler, say)
 is recorded beside the folder with its error, reported once, and the JIT is used from then on.
+
+**A backup, not a requirement.** The package's mechanism for compiled kernels is numba's JIT
+with its on-disk cache (``cache=True``), filled by the first command that needs a kernel (the
+notice of :mod:`uascma.jitcache`) or beforehand by ``uascma warm``. ``numba.pycc``, which builds
+the bundles, is deprecated by numba and announced for removal, so the bundle is kept only where
+it was measured to pay: the flight's (:mod:`uascma.hifi.compiled_flight`), whose warm one-flight
+``uascma fly`` does not import numba (BENCHMARKS.md, "Fresh install": the flight on the JIT cache
+alone takes about two seconds more of a whole process under load, 0.7 s on a quiet machine).
+:func:`pycc_available` is checked before anything is built, without importing numba; where
+``numba.pycc`` cannot be imported (or a build child finds it cannot), nothing is built, one
+debug record says so, and the kernels come from numba's cache with the same numbers. Where it
+goes away for good, deleting the bundle costs a warm ``fly`` that import and nothing else.
 """
 
 from __future__ import annotations
