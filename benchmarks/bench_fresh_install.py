@@ -1,7 +1,7 @@
 """First-run and warm whole-process times of the commands on a fresh install, with and without
 ``uascma warm`` first.
 
-    python benchmarks/bench_fresh_install.py [--quick] [--only fly|solve|tmat] [--venv DIR]
+    python benchmarks/bench_fresh_install.py [--quick] [--only PREFIX] [--venv DIR]
         [--source DIR] [--keep]
 
 Creates a virtual environment in a temporary folder (``python3 -m venv``) and installs the
@@ -22,9 +22,10 @@ and the largest resident set; for ``solve pomdp`` also the JSON's ``time_s`` (th
 cache alone (``UASCMA_AOT=0``), the figure the ahead-of-time bundle is kept for.
 
 ``--quick``: only the ``tmat run`` and ``solve pomdp --timeout 5`` rows (a few minutes on two
-cores instead of a quarter of an hour); ``--only WORD``: the rows of the commands that start with
-it (``fly``, ``solve``, ``tmat``). The script prints a Markdown table, the date and the
-load average before and after (``uptime``); it is not part of the test suite.
+cores instead of a quarter of an hour); ``--only PREFIX``: the rows of the commands whose label
+starts with it (``fly``, ``solve``, ``tmat``, ``"solve pomdp --p-obs 0.6 --battery P
+--timeout"``). The script prints a Markdown table, the date and the load average before and
+after (``uptime``); it is not part of the test suite.
 """
 
 from __future__ import annotations
@@ -113,8 +114,7 @@ def solve_figures(stdout: str) -> str:
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--quick", action="store_true", help="only tmat run and the timed solve")
-    ap.add_argument("--only", choices=("fly", "solve", "tmat"),
-                    help="only the commands that start with this word")
+    ap.add_argument("--only", help="only the commands whose label starts with this")
     ap.add_argument("--venv", type=Path, help="an existing environment: reinstall uascma only")
     ap.add_argument("--source", type=Path, default=REPO, help="the package to install")
     ap.add_argument("--keep", action="store_true", help="keep the temporary folder")
@@ -128,7 +128,8 @@ def main() -> int:
         base = {k: v for k, v in os.environ.items()
                 if not k.startswith(("UASCMA_", "NUMBA_", "VIRTUAL_ENV"))}
         for label, argv, target in COMMANDS:
-            if (args.quick and label not in QUICK) or (args.only and argv[0] != args.only):
+            skip = args.only is not None and not label.startswith(args.only)
+            if skip or (args.quick and label not in QUICK):
                 continue
             for way in ("plain", "warm first"):
                 run = Path(tempfile.mkdtemp(dir=folder))

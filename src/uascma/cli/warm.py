@@ -59,9 +59,17 @@ def _cma_pomdp():
 
 
 def _warm_solve() -> str:
+    from uascma.pomdp.sarsop import engine
     from uascma.pomdp.sarsop.solver import SARSOPSolver
 
-    SARSOPSolver(compiled=True, max_trials=20).solve_info(_cma_pomdp())
+    # arrays that start tiny grow within a few trials: the kernels of their growth (the belief
+    # tree's rehash) compile too, which a long solve reaches only after 1024 beliefs
+    capacity = engine.INITIAL_CAPACITY
+    engine.INITIAL_CAPACITY = 2
+    try:
+        SARSOPSolver(compiled=True, max_trials=20).solve_info(_cma_pomdp())
+    finally:
+        engine.INITIAL_CAPACITY = capacity
     return "numba's JIT cache"
 
 
