@@ -12,7 +12,9 @@ What each target runs (the kernels and argument types of the command it warms):
 
 - ``fly``: the flight of ``uascma fly`` with its default arguments (flown, nothing written;
   the planned mission goes to the mission cache, as a first ``fly`` does), after building the
-  flight's ahead-of-time bundle when the command line uses it (:mod:`uascma.aot`);
+  flight's ahead-of-time bundle when the command line uses it (:mod:`uascma.aot`), and then
+  once more in a child process on numba's JIT cache alone (``UASCMA_AOT=0``), so that the
+  kernels are in that cache too (the path without ``numba.pycc``);
 - ``solve``: SARSOP on the paper's POMDP (P_o 0.9, battery G) for a few trials, the kernels
   of ``solve pomdp`` and of the policies that ``tmat run`` and ``fly --policy`` solve;
 - ``tmat``: a ``tmat run`` of the ``map-mdp`` policy, with as many runs as the parallel loop
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import subprocess
 import sys
 import time
 from collections.abc import Callable
@@ -33,7 +36,7 @@ TARGETS = ("fly", "solve", "tmat", "pomcp")
 
 
 def _warm_fly() -> str:
-    from uascma import aot
+    from uascma import aot, envvars
     from uascma.cma.abstraction import attach_abstraction
     from uascma.hifi import compiled_flight
     from uascma.hifi.fault_flights import fly_with_faults
@@ -46,9 +49,15 @@ def _warm_fly() -> str:
     fly_with_faults(compiled=True, setup=lambda _sim, mon, _mission: attach_abstraction(mon))
     if not bundle:
         return "numba's JIT cache" + ("" if aot.enabled() else " (UASCMA_AOT=0)")
-    if built_before:
-        return "the ahead-of-time bundle loaded"
-    return f"the ahead-of-time bundle built in {build_s:.1f} s"
+    # the same flight on numba's JIT cache alone (UASCMA_AOT=0, or a numba without pycc): a
+    # process of its own, since a kernel here is bound to the bundle's entry now
+    start = time.perf_counter()
+    env = dict(os.environ, **{envvars.AOT: "0"})
+    subprocess.run([sys.executable, "-m", "uascma.cli", "-q", "warm", "fly"], env=env,
+                   check=True, stdin=subprocess.DEVNULL, stdout=subprocess.DEVNULL)
+    jit_s = time.perf_counter() - start
+    how = "loaded" if built_before else f"built in {build_s:.1f} s"
+    return f"the ahead-of-time bundle {how}; numba's JIT cache, in a child, {jit_s:.1f} s"
 
 
 def _cma_pomdp():
