@@ -42,8 +42,8 @@ with its on-disk cache (``cache=True``), filled by the first command that needs 
 notice of :mod:`uascma.jitcache`) or beforehand by ``uascma warm``. ``numba.pycc``, which builds
 the bundles, is deprecated by numba and announced for removal, so the bundle is kept only where
 it was measured to pay: the flight's (:mod:`uascma.hifi.compiled_flight`), whose warm one-flight
-``uascma fly`` does not import numba (BENCHMARKS.md, "Fresh install": the flight on the JIT cache
-alone takes about two seconds more of a whole process under load, 0.7 s on a quiet machine).
+``uascma fly`` does not import numba (BENCHMARKS.md, "Fresh install": 0.47-0.65 s and 97 MB of a
+whole process, against 1.38 s and 217 MB on the JIT cache alone).
 :func:`pycc_available` is checked before anything is built, without importing numba; where
 ``numba.pycc`` cannot be imported (or a build child finds it cannot), nothing is built, one
 debug record says so, and the kernels come from numba's cache with the same numbers. Where it
