@@ -36,6 +36,18 @@ same key; the folder is filled under a temporary name and renamed into place,
 :func:`uascma.persist.atomic_dir`) and then loads it; :func:`prebuild` starts that child early,
 so that a command can do other work while it compiles. A build that fails (no C compiler, say)
 is recorded beside the folder with its error, reported once, and the JIT is used from then on.
+
+**A backup, not a requirement.** The package's mechanism for compiled kernels is numba's JIT
+with its on-disk cache (``cache=True``), filled by the first command that needs a kernel (the
+notice of :mod:`uascma.jitcache`) or beforehand by ``uascma warm``. ``numba.pycc``, which builds
+the bundles, is deprecated by numba and announced for removal, so the bundle is kept only where
+it was measured to pay: the flight's (:mod:`uascma.hifi.compiled_flight`), whose warm one-flight
+``uascma fly`` does not import numba (BENCHMARKS.md, "Fresh install": 0.47-0.65 s and 97 MB of a
+whole process, against 1.38 s and 217 MB on the JIT cache alone).
+:func:`pycc_available` is checked before anything is built, without importing numba; where
+``numba.pycc`` cannot be imported (or a build child finds it cannot), nothing is built, one
+debug record says so, and the kernels come from numba's cache with the same numbers. Where it
+goes away for good, deleting the bundle costs a warm ``fly`` that import and nothing else.
 """
 
 from __future__ import annotations
@@ -93,6 +105,52 @@ def use_cli_default() -> None:
     """The command line's default: bundles on (``UASCMA_AOT=1``) unless the user set it, for
     this process and the worker processes it starts (an empty value counts as unset)."""
     envvars.set_default(ENV, "1")
+
+
+_pycc: dict[str, bool] = {}
+#: the first line of a build's failure record when numba.pycc could not be imported
+_NO_PYCC = "numba.pycc cannot be imported"
+
+
+def pycc_available() -> bool:
+    """Whether ``numba.pycc``, which builds the bundles, can be had (checked once per process;
+    numba has announced its removal). Without it nothing is built and the kernels use numba's
+    JIT and its on-disk cache, which give the same numbers: said in one debug record, not as a
+    warning, since nothing is wrong.
+
+    numba is not imported for this (a flight's process that loads a built bundle never imports
+    it): when it is not loaded yet, the check is that its package has a ``pycc`` subpackage; a
+    build child that then cannot import it records so, and that too is a debug record
+    (:func:`_wait`). An import made to fail (``sys.modules["numba.pycc"] = None``) counts."""
+    if "ok" not in _pycc:
+        reason = _pycc_missing()
+        if reason is not None:
+            logger.debug("%s (%s): the compiled kernels come from numba's JIT and its on-disk "
+                         "cache, not from an ahead-of-time bundle", _NO_PYCC, reason)
+        _pycc["ok"] = reason is None
+    return _pycc["ok"]
+
+
+def _pycc_missing() -> str | None:
+    """Why ``numba.pycc`` cannot be imported, or None when it can (as far as is known without
+    importing numba)."""
+    if "numba.pycc" in sys.modules:
+        return None if sys.modules["numba.pycc"] is not None else "its import is blocked"
+    if "numba" in sys.modules:
+        import warnings
+
+        try:
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
+                importlib.import_module("numba.pycc")
+        except ImportError as exc:
+            return str(exc) or type(exc).__name__
+        return None
+    spec = importlib.util.find_spec("numba")
+    folders = [] if spec is None else list(spec.submodule_search_locations or [])
+    if any((Path(f) / "pycc" / "__init__.py").is_file() for f in folders):
+        return None
+    return "numba has no pycc subpackage"
 
 
 def kernel_folder() -> Path:
@@ -488,7 +546,7 @@ def prebuild(bundle: str) -> None:
     if not enabled() or bundle in _loaded or bundle in _building:
         return
     folder = bundle_folder(bundle)
-    if folder.exists() or _failure_file(folder).exists():
+    if folder.exists() or _failure_file(folder).exists() or not pycc_available():
         return
     _announce(bundle)
     _building[bundle] = _spawn(bundle, holding_lock=False)
@@ -521,6 +579,10 @@ def _wait(bundle: str, proc: subprocess.Popen) -> None:
     failed = _failure_file(bundle_folder(bundle))
     if failed.exists():
         text = failed.read_text(errors="replace")
+        if text.startswith(_NO_PYCC):
+            logger.debug("%s: the compiled kernels come from numba's JIT and its on-disk "
+                         "cache (recorded in %s)", text.strip(), failed)
+            return
         last = [ln for ln in text.strip().splitlines() if ln.strip()][-1:] or ["unknown error"]
         _notice(f"could not build the compiled kernels ({last[0][:200]}); using numba's JIT "
                 f"(details: {failed})")
@@ -549,7 +611,7 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
     if entries is not None:
         return entries
     folder = bundle_folder(bundle, key)
-    if _failure_file(folder).exists():
+    if _failure_file(folder).exists() or not pycc_available():
         return None
     try:
         with _build_lock(bundle):
@@ -565,6 +627,17 @@ def _obtain(bundle: str) -> dict[str, tuple[Callable, str]] | None:
                 "numba's JIT")
         return None
     return _load(bundle, key)
+
+
+def ensure(bundle: str) -> bool:
+    """Load ``bundle`` now, building it first if it is on (:func:`enabled`), not built and
+    ``numba.pycc`` can be imported (``uascma warm``); whether its compiled entries are loaded.
+    Idempotent: a built bundle is only loaded."""
+    if not enabled():
+        return False
+    if bundle not in _loaded:
+        _loaded[bundle] = _obtain(bundle)
+    return _loaded[bundle] is not None
 
 
 def build(bundle: str, *, locked: bool = True) -> Path:
@@ -604,7 +677,11 @@ def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # numba.pycc's pending deprecation
         from llvmlite import binding
-        from numba.pycc import CC
+
+        try:
+            from numba.pycc import CC
+        except ImportError as exc:
+            raise _PyccMissing(str(exc) or type(exc).__name__) from exc
 
     warm = list(getattr(spec, "WARM", {}))
     helpers = [subprocess.Popen([sys.executable, "-m", "uascma.aot", spec.__name__, "--warm",
@@ -623,6 +700,10 @@ def _compile(spec: ModuleType, name: str, out: Path) -> list[str]:
     cc.compile()
     return [".".join(k) for k in warm if _args(spec.WARM[k]) not in
             _kernel(*k).dispatcher().overloads]
+
+
+class _PyccMissing(RuntimeError):
+    """The build child could not import ``numba.pycc``."""
 
 
 def _kernel(module: str, name: str) -> Kernel:
@@ -658,6 +739,10 @@ def _main(argv: list[str]) -> int:
         return 2
     try:
         build(argv[0], locked=argv[1:] != ["--no-lock"])
+    except _PyccMissing as exc:  # not an error: recorded, the JIT is used (pycc_available)
+        with contextlib.suppress(OSError):
+            atomic_write_text(_failure_file(bundle_folder(argv[0])), f"{_NO_PYCC}: {exc}\n")
+        return 1
     except Exception:  # a build error (no C compiler, say), not an interruption: recorded
         import traceback
 
