@@ -54,7 +54,7 @@ from uascma.compiled import use_compiled
 from uascma.jitcache import announce_compilation, cache_twin
 from uascma.model.states import ACTION_INDEX, END_STATES, STATE_INDEX, STATE_NAMES
 from uascma.pomdp.tabular import TabularPOMDP
-from uascma.pomdp.updater import BeliefModel, CompiledUpdater, update_row
+from uascma.pomdp.updater import CompiledUpdater, update_row
 from uascma.protocols import BatchPolicy as Policy
 from uascma.protocols import TabularPolicy
 from uascma.readings import outcomes
