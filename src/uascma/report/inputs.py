@@ -32,15 +32,16 @@ from uascma.persist import hasher, json_digest
 CODE_PACKAGES: tuple[str, ...] = ("model", "pomdp", "policies", "tmat", "hifi", "cma",
                                   "campaign", "claims")
 #: Single modules the numbers depend on (one part each, ``code:<path>``): the package's import
-#: (it caps NumPy's CPU dispatch), the numerics and the kernels compiled from the simulator, the
-#: config readers and their schema, the defaults of ``names``, the environment variables read,
-#: the readers and writers of every file and the caches' keys (``persist.py``), the checks of
-#: numbers and sizes, the comparison table of the page and the reproduction's steps (with the
-#: manifest of those finished).
-CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "configio.py", "envvars.py", "io.py",
-                                 "jitcache.py", "metrics.py", "names.py", "numerics.py",
-                                 "persist.py", "protocols.py", "readings.py", "schema.py",
-                                 "streams.py", "validate.py", "report/compare.py",
+#: (it caps NumPy's CPU dispatch), the numerics, the compiled-or-interpreted switch and the
+#: kernels compiled from the simulator, the config readers and their schema, the defaults of
+#: ``names``, the environment variables read, the readers and writers of every file and the
+#: caches' keys (``persist.py``), the random streams, the checks of numbers and sizes, the
+#: comparison table of the page and the reproduction's steps (with the manifest of those
+#: finished).
+CODE_MODULES: tuple[str, ...] = ("__init__.py", "aot.py", "compiled.py", "configio.py",
+                                 "envvars.py", "io.py", "jitcache.py", "metrics.py", "names.py",
+                                 "numerics.py", "persist.py", "protocols.py", "readings.py",
+                                 "schema.py", "streams.py", "validate.py", "report/compare.py",
                                  "reproduce/pipeline.py", "reproduce/manifest.py")
 #: The module of the observation model (its own part, ``observation-model``, with any learned
 #: model a spec names; not in ``code:model``).
@@ -163,9 +164,9 @@ def run_inputs(configs: Sequence[str | Path] = PUBLISHED_CONFIGS,
     - ``code:<package>`` for each of :data:`CODE_PACKAGES` (model, pomdp, policies, tmat, hifi,
       cma, campaign, claims): every ``.py`` file under it (``__pycache__`` and ``.pyc`` are not
       read);
-    - ``code:<module>`` for each of :data:`CODE_MODULES` (``__init__.py``, aot, configio,
-      envvars, io, jitcache, metrics, names, numerics, persist, protocols, readings, schema,
-      streams, validate, ``report/compare.py``, ``reproduce/pipeline.py``,
+    - ``code:<module>`` for each of :data:`CODE_MODULES` (``__init__.py``, aot, compiled,
+      configio, envvars, io, jitcache, metrics, names, numerics, persist, protocols, readings,
+      schema, streams, validate, ``report/compare.py``, ``reproduce/pipeline.py``,
       ``reproduce/manifest.py``);
     - ``observation-model``: ``model/observations.py`` and any learned model (``.npz``) a spec
       names;
