@@ -43,7 +43,7 @@ def level(rm: float) -> str:
 
 def paper_draws(spec_path: Path) -> list[dict]:
     """Every draw of the campaign with its RM at take-off and at the first fault."""
-    from uascma.campaign.runner import run_generator
+    from uascma.campaign.runner import run_stream
     from uascma.campaign.spec import load_spec
     from uascma.cma.scenarios import CampaignFlights, scenario_config
     from uascma.hifi.fault_flights import prepare_fault_flight
@@ -53,7 +53,7 @@ def paper_draws(spec_path: Path) -> list[dict]:
     out = []
     for battery in spec.batteries:
         for run in range(spec.runs_per_cell):
-            sc = flights.draw(battery, run_generator(spec, run))
+            sc = flights.draw(battery, run_stream(spec, run))
             cfg = scenario_config(flights.config, sc)
 
             def flight(sc=sc, cfg=cfg):
