@@ -30,7 +30,9 @@ def public_objects():
 
 
 def test_every_public_object_has_a_docstring():
-    missing = [name for name, obj in public_objects() if not (obj.__doc__ or "").strip()]
+    # a method that overrides a documented one is documented by it, as help() and pydoc show
+    # it (inspect.getdoc looks the name up along the class's bases)
+    missing = [name for name, obj in public_objects() if not (inspect.getdoc(obj) or "").strip()]
     assert not missing, "no docstring: " + ", ".join(missing)
 
 

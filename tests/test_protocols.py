@@ -52,6 +52,10 @@ POMDP_SOLVER_OBJECTS = [
 NOT_SOLVERS = {
     # the constrained MDP's linear program takes the arrays of its objective and constraints
     "OccupationMeasureLP": "solve(transitions, available, initial, transient, rewards, ...)",
+    # bases whose subclasses are the solvers (each checked below): the MDP solvers' solve and
+    # solve_info over their values, the upper bounds' over their swept vectors
+    "_MDPSolver": "the base of ValueIteration, PolicyIteration and LinearProgram",
+    "UpperBoundSolver": "the base of QMDPSolver and FIBSolver",
 }
 
 

@@ -190,9 +190,11 @@ class LockContext:
     at once, as the lock does), :meth:`release` on leaving, however the block is left."""
 
     def acquire(self) -> Self:
+        """Take the lock (the subclass says how: waiting or refusing at once) and return it."""
         raise NotImplementedError
 
     def release(self) -> None:
+        """Give the lock up (nothing when it is not held)."""
         raise NotImplementedError
 
     def __enter__(self) -> Self:
