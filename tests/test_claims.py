@@ -252,6 +252,38 @@ def test_a_missing_cell_makes_a_claim_inconclusive_not_an_error():
     assert "missing" in json.dumps(c.numbers)
 
 
+def test_the_claim_registry_keeps_declaration_order_and_refuses_a_second_id():
+    from uascma.claims.core import ClaimRegistry
+    from uascma.claims.decide import Decision
+
+    claim = ClaimRegistry()
+
+    def decide(_table: CellTable) -> Decision:
+        return Decision(REPRODUCED, {})
+
+    for i in ("b.second", "a.first", "c.third"):
+        assert claim(i, "S", "statement", "metric", "match", "tmat")(decide) is decide
+    assert list(claim.defs) == ["b.second", "a.first", "c.third"]
+    assert claim.defs["a.first"].evaluate(CellTable([])).verdict == REPRODUCED
+    with pytest.raises(ValueError, match="duplicate claim id 'a.first'"):
+        claim("a.first", "S", "again", "metric", "match", "tmat")(decide)
+    with pytest.raises(ValueError, match="source"):
+        claim("d.bad", "S", "statement", "metric", "match", "nowhere")(decide)
+
+
+def test_every_claim_is_declared_once_across_the_modules():
+    from uascma.claims.hifi import HIFI_CLAIMS
+    from uascma.claims.ledger import OTHER_CLAIMS
+
+    ids = [*TMAT_CLAIMS, *HIFI_CLAIMS, *OTHER_CLAIMS]
+    assert len(ids) == len(set(ids))
+    assert all(i.split(".")[0] in {"tmat", "hifi", "tmat-vs-hifi", "mdp", "case"} for i in ids)
+    # each definition decides with its own function, not a neighbour's
+    deciders = [d.decide for reg in (TMAT_CLAIMS, HIFI_CLAIMS, OTHER_CLAIMS)
+                for d in reg.values()]
+    assert len(set(deciders)) == len(deciders)
+
+
 def test_exact_cells_decide_without_sampling_error():
     t = CellTable([Cell(pol, p, "P", None, 0.4, 0.97, 18.5, 0.0)
                    for pol in POLICIES for p in (1.0, 0.9, 0.8, 0.6)])

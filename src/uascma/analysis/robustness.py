@@ -62,6 +62,7 @@ from uascma.errors import ConfigError, UascmaError
 from uascma.io import atomic_write_json, atomic_write_text
 from uascma.lock import FolderLock
 from uascma.metrics import wilson_interval
+from uascma.model import open_params
 from uascma.model.config import (
     default_config_path,
     load_model_config,
@@ -69,12 +70,6 @@ from uascma.model.config import (
     resolve_config_path,
 )
 from uascma.model.mdp import build_cma_mdp
-from uascma.model.open_params import (
-    OPEN_PARAMETERS,
-    PARAMETER_INDEX,
-    parameter_values,
-    with_parameters,
-)
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
 from uascma.persist import json_digest
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
@@ -199,9 +194,9 @@ def _p_list(doc: str) -> schema.List:
 
 
 def _range_key(name: str) -> str | None:
-    if name in PARAMETER_INDEX:
+    if name in open_params.PARAMETER_INDEX:
         return None
-    return f"unknown open parameter (expected one of: {', '.join(PARAMETER_INDEX)})"
+    return f"unknown open parameter (expected one of: {', '.join(open_params.PARAMETER_INDEX)})"
 
 
 #: The schema of a ranges spec (every key required).
@@ -255,7 +250,7 @@ def parse_robustness_spec(data: Mapping[str, Any], *, path: str = "<spec>") -> R
     pmm_p_obs = tuple(sorted(set(ev["pminmax_p_obs"]), reverse=True))
     table = d["ranges"]
     ranges = []
-    for p in OPEN_PARAMETERS:
+    for p in open_params.OPEN_PARAMETERS:
         where = schema.join("ranges", p.name)
         if p.name not in table:
             raise err("missing: every open parameter needs a range and its reason", where)
@@ -345,7 +340,8 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
 
     start = time.perf_counter()
     seed = spec.seed if seed is None else seed
-    config = parse_model_config(with_parameters(base, values), path="<robustness model>")
+    config = parse_model_config(open_params.with_parameters(base, values),
+                                path="<robustness model>")
     mdp = build_cma_mdp(config, check=False)
     policy = ValueIteration().solve(mdp)
     b = spec.battery
@@ -835,7 +831,7 @@ def claims_at_config(spec: RobustnessSpec, config: str | Path | None, *,
                 sarsop_timeout_s=sarsop_timeout_s or spec.sarsop_timeout_s,
                 p_obs=tuple(p_obs) if p_obs else spec.p_obs, steps=steps or spec.steps,
                 sarsop_precision=sarsop_precision or spec.sarsop_precision)
-    out = evaluate_model(s, base, parameter_values(base))
+    out = evaluate_model(s, base, open_params.parameter_values(base))
     out["config"] = str(path)
     out["config_name"] = cfg.name
     out["fit_targets"] = list(cfg.fit_targets)

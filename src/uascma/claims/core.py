@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, replace
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 
@@ -188,14 +188,29 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
-def registry(*defs: ClaimDef) -> dict[str, ClaimDef]:
-    """``{id: def}``, refusing duplicate ids."""
-    out: dict[str, ClaimDef] = {}
-    for d in defs:
-        if d.id in out:
-            raise ValueError(f"duplicate claim id {d.id!r}")
-        out[d.id] = d
-    return out
+_Decide = TypeVar("_Decide", bound=Callable[..., Decision])
+
+
+class ClaimRegistry:
+    """The claims of one module in the order they are declared: with ``claim =
+    ClaimRegistry()``, ``@claim(id, section, statement, metric, test, source)`` above the
+    function that decides a claim declares it, and :attr:`defs` is ``{id: ClaimDef}``. A
+    second declaration of an id is refused."""
+
+    def __init__(self) -> None:
+        self.defs: dict[str, ClaimDef] = {}
+
+    def __call__(self, id: str, section: str, statement: str, metric: str, test: str,
+                source: str, *, note: str | None = None) -> Callable[[_Decide], _Decide]:
+        """The decorator that declares the claim ``id`` decided by the function below it (the
+        function itself is returned unchanged)."""
+        def declare(decide: _Decide) -> _Decide:
+            if id in self.defs:
+                raise ValueError(f"duplicate claim id {id!r}")
+            self.defs[id] = ClaimDef(id, section, statement, metric, test, source, decide,
+                                     note=note)
+            return decide
+        return declare
 
 
 @dataclass(frozen=True)
@@ -218,4 +233,4 @@ class MDPFacts:
                 for a in np.flatnonzero(self.mdp.available[s]).tolist()}
 
 
-__all__ = ["SOURCES", "Claim", "ClaimDef", "MDPFacts", "registry"]
+__all__ = ["SOURCES", "Claim", "ClaimDef", "ClaimRegistry", "MDPFacts"]

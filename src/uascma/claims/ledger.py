@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from uascma.campaign.store import ResultStore, open_existing
-from uascma.claims.core import Claim, ClaimDef, MDPFacts, registry
+from uascma.claims.core import Claim, ClaimDef, ClaimRegistry, MDPFacts
 from uascma.claims.decide import (
     INCONCLUSIVE,
     NOT_REPRODUCED,
@@ -40,8 +40,8 @@ from uascma.claims.hifi import BLIND, HIFI_CLAIMS, MARGIN, MARGIN_WHY
 from uascma.claims.mechanisms import explain
 from uascma.claims.quotes import SAFETY_READINGS
 from uascma.claims.render import ledger_html, ledger_markdown
-from uascma.claims.table import READINGS, CellTable
-from uascma.claims.tmat import PAPER_P_OBS, TMAT_CLAIMS, _part
+from uascma.claims.table import READINGS, CellTable, part
+from uascma.claims.tmat import PAPER_P_OBS, TMAT_CLAIMS
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, read_json, read_text
 from uascma.model.config import load_model_config
@@ -49,6 +49,13 @@ from uascma.model.mdp import build_cma_mdp
 from uascma.model.states import STATE_NAMES
 from uascma.names import LANDING_MODES
 from uascma.pomdp.mdpsolvers import ValueIteration
+
+S_MDP = "Contingency Planning Models: Optimal MDP Solution (Fig. oneStateOptim)"
+S_SEN = "Contingency Planning Models: Reward Function (Fig. RewSen)"
+S_CASE = "Results: CMA Case Study (Figs. ECPolicy, CMAPolicy)"
+
+#: the claims of this module, in the order they are declared below
+claim = ClaimRegistry()
 
 LANDINGS = ("LandPract", "LandASAP")
 #: the paper's worked example (Fig. oneStateOptim)
@@ -78,6 +85,8 @@ def _action_is(facts: MDPFacts, state: str, expected: str) -> Decision:
     return Decision(d.verdict, dict(d.numbers, state=state, q_values=facts.q_values(state)))
 
 
+@claim("mdp.worked-example", S_MDP, "From N|NF|MM0|G|RM0 the optimal action is "
+       "LandPract", "optimal action and Q-values", "match", "mdp")
 def worked_example(facts: MDPFacts) -> Decision:
     """N|NF|MM0|G|RM0 -> LandPract, with the Q-value gap to the runner-up."""
     d = _action_is(facts, WORKED_STATE, "LandPract")
@@ -85,6 +94,10 @@ def worked_example(facts: MDPFacts) -> Decision:
     return Decision(d.verdict, dict(d.numbers, q_gap=q[0] - q[1] if len(q) > 1 else None))
 
 
+@claim("mdp.sensitivity-quadrants", S_SEN, "In the safe region (MM1, RM1) the policy "
+       "flies on (NoOp); in the hazardous region (one margin negative) the emergency "
+       "landing is LandASAP with a poor battery and LandPract with a good or medium one",
+       "optimal action per region", "match", "mdp")
 def sensitivity_quadrants(facts: MDPFacts) -> Decision:
     """The reward sensitivity's regions as the text gives them: in the safe region (MM1, RM1)
     of nominal flight the policy flies on (NoOp) for an NF or SF motor and every battery; in the
@@ -109,6 +122,9 @@ def sensitivity_quadrants(facts: MDPFacts) -> Decision:
     return Decision(d.verdict, dict(d.numbers, hazardous_quadrant=held), d.runs_needed)
 
 
+@claim("mdp.land-when-motor-lost", "Results: CMA Performance based on Battery Health",
+       "With MM < 0 and RM > 0 the policy lands, whether the motor is about to fail (SF) "
+       "or has failed (JF), every battery health", "optimal action", "match", "mdp")
 def land_when_motor_lost(facts: MDPFacts) -> Decision:
     """MM0 with RM1, the motor about to fail (SF) or failed (JF): a landing action, every
     battery health."""
@@ -116,16 +132,26 @@ def land_when_motor_lost(facts: MDPFacts) -> Decision:
                    for mh in ("SF", "JF") for bh in "GMP"])
 
 
+@claim("mdp.spall-noop", S_CASE, "In the case study's spalled state N|SF|MM1|G|RM1 the "
+       "optimal action is NoOp", "optimal action", "match", "mdp")
 def spall_noop(facts: MDPFacts) -> Decision:
     """The case study's spalled state N|SF|MM1|G|RM1: NoOp."""
     return _action_is(facts, "N|SF|MM1|G|RM1", "NoOp")
 
 
+@claim("mdp.jam-rm0-landpract", S_CASE, "After the case study's jam, with the EOD "
+       "too short (N|JF|MM0|G|RM0), the optimal action is LandPract", "optimal action",
+       "match", "mdp")
 def jam_rm0_landpract(facts: MDPFacts) -> Decision:
     """The case study's state after the jam, EOD too short: N|JF|MM0|G|RM0 -> LandPract."""
     return _action_is(facts, "N|JF|MM0|G|RM0", "LandPract")
 
 
+@claim("case.sequence", S_CASE, "Case study: spall detected at ~161 s, NoOp, jam "
+       "detected by the IMM at ~179 s, LandPract, safe landing",
+       "events and actions of the flight", "match", "case-study",
+       note="the spall and jam times are the scenario's inputs (docs/cma.md); the "
+       "detection, the actions and the outcome are the system's")
 def case_sequence(doc: dict[str, Any] | None) -> Decision:
     """The case study: spall detected (~161 s), NoOp until the jam, jam detected by the IMM
     (~179 s), then LandPract, a safe landing."""
@@ -208,6 +234,9 @@ def _around_jam(doc: dict[str, Any] | None
     return before[-1], after[0], rows
 
 
+@claim("case.quadrotor-current-rise", S_CASE, "After the jam the hexacopter flies on "
+       "as a quadrotor and draws more current from the battery (at least 10 % more)",
+       "working rotors and battery current around the jam", "threshold", "case-study")
 def case_current_rise(doc: dict[str, Any] | None) -> Decision:
     """After the jam the hexacopter flies on four rotors and draws more current from the
     battery: the median one-second current of the :data:`CURRENT_WINDOW_S` seconds after the
@@ -232,6 +261,10 @@ def case_current_rise(doc: dict[str, Any] | None) -> Decision:
     ])
 
 
+@claim("case.eod-drop-at-jam", S_CASE, "The jam drops the EOD in one step below the "
+       "remaining flight time: RM goes from >= 0 to < 0, by a drop at least five times the "
+       "nominal one-second decline", "EOD and RM around the jam", "threshold",
+       "case-study")
 def case_eod_drop(doc: dict[str, Any] | None) -> Decision:
     """The jam drops the EOD in one step below the remaining flight time: RM goes from >= 0 to
     < 0 across the detection, and the one-second EOD drop is at least :data:`EOD_STEP` times
@@ -262,6 +295,10 @@ def _at_least_exact(value: float, low: float, numbers: dict[str, Any]) -> Decisi
     return Decision(d.verdict, dict(d.numbers, **numbers))
 
 
+@claim("tmat-vs-hifi.rates", "Results: Transition Matrix Simulations",
+       "The transition-matrix simulations complete more missions and fly more safely "
+       "than the high-fidelity ones (the dynamics mismatch)",
+       "completion and safety rates", "difference", "tmat+hifi")
 def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
     """The transition-matrix simulator completes more and is safer than the high-fidelity one:
     poor battery, the MAP MDP and POMDP pooled over the P_o both simulators hold (the paper's
@@ -298,7 +335,7 @@ def tmat_rates_above_hifi(tables: tuple[CellTable, CellTable]) -> Decision:
                     return Decision(NOT_REPRODUCED, dict(pooled.numbers,
                                                          reversed_at_p_obs=reversed_at))
                 return pooled
-            parts.append(_part(f"{pol} {metric}", one))
+            parts.append(part(f"{pol} {metric}", one))
     return all_of(parts)
 
 
@@ -313,6 +350,11 @@ def _motor(s: int) -> str | None:
     return parts[1] if len(parts) == 5 else None
 
 
+@claim("hifi.unsupported-transitions", "Discussion: Policy Evaluation using High "
+       "Fidelity Simulations", "The high-fidelity simulator goes directly from no fault "
+       "to a jam fault, a transition the MDP's transition matrix does not allow: at "
+       "least one NF -> JF decision per 100 flight-hours",
+       "NF -> JF transitions per flight-hour", "threshold", "hifi+mdp")
 def unsupported_transitions(data: tuple[np.ndarray, MDPFacts]) -> Decision:
     """The high-fidelity flights go directly from no fault to a jam fault (NF -> JF), a
     transition the paper's model gives probability zero (its motor chain goes NF -> SF -> JF):
@@ -355,50 +397,7 @@ def unsupported_transitions(data: tuple[np.ndarray, MDPFacts]) -> Decision:
         "top": [{"count": n, "action": a, "from": s, "to": s2} for n, a, s, s2 in top]})
 
 
-S_MDP = "Contingency Planning Models: Optimal MDP Solution (Fig. oneStateOptim)"
-S_SEN = "Contingency Planning Models: Reward Function (Fig. RewSen)"
-S_CASE = "Results: CMA Case Study (Figs. ECPolicy, CMAPolicy)"
-
-OTHER_CLAIMS: dict[str, ClaimDef] = registry(
-    ClaimDef("mdp.worked-example", S_MDP, "From N|NF|MM0|G|RM0 the optimal action is "
-             "LandPract", "optimal action and Q-values", "match", "mdp", worked_example),
-    ClaimDef("mdp.sensitivity-quadrants", S_SEN, "In the safe region (MM1, RM1) the policy "
-             "flies on (NoOp); in the hazardous region (one margin negative) the emergency "
-             "landing is LandASAP with a poor battery and LandPract with a good or medium one",
-             "optimal action per region", "match", "mdp", sensitivity_quadrants),
-    ClaimDef("mdp.land-when-motor-lost", "Results: CMA Performance based on Battery Health",
-             "With MM < 0 and RM > 0 the policy lands, whether the motor is about to fail (SF) "
-             "or has failed (JF), every battery health", "optimal action", "match", "mdp",
-             land_when_motor_lost),
-    ClaimDef("mdp.spall-noop", S_CASE, "In the case study's spalled state N|SF|MM1|G|RM1 the "
-             "optimal action is NoOp", "optimal action", "match", "mdp", spall_noop),
-    ClaimDef("mdp.jam-rm0-landpract", S_CASE, "After the case study's jam, with the EOD "
-             "too short (N|JF|MM0|G|RM0), the optimal action is LandPract", "optimal action",
-             "match", "mdp", jam_rm0_landpract),
-    ClaimDef("case.sequence", S_CASE, "Case study: spall detected at ~161 s, NoOp, jam "
-             "detected by the IMM at ~179 s, LandPract, safe landing",
-             "events and actions of the flight", "match", "case-study", case_sequence,
-             note="the spall and jam times are the scenario's inputs (docs/cma.md); the "
-             "detection, the actions and the outcome are the system's"),
-    ClaimDef("case.quadrotor-current-rise", S_CASE, "After the jam the hexacopter flies on "
-             "as a quadrotor and draws more current from the battery (at least 10 % more)",
-             "working rotors and battery current around the jam", "threshold", "case-study",
-             case_current_rise),
-    ClaimDef("case.eod-drop-at-jam", S_CASE, "The jam drops the EOD in one step below the "
-             "remaining flight time: RM goes from >= 0 to < 0, by a drop at least five times the "
-             "nominal one-second decline", "EOD and RM around the jam", "threshold",
-             "case-study", case_eod_drop),
-    ClaimDef("tmat-vs-hifi.rates", "Results: Transition Matrix Simulations",
-             "The transition-matrix simulations complete more missions and fly more safely "
-             "than the high-fidelity ones (the dynamics mismatch)",
-             "completion and safety rates", "difference", "tmat+hifi", tmat_rates_above_hifi),
-    ClaimDef("hifi.unsupported-transitions", "Discussion: Policy Evaluation using High "
-             "Fidelity Simulations", "The high-fidelity simulator goes directly from no fault "
-             "to a jam fault, a transition the MDP's transition matrix does not allow: at "
-             "least one NF -> JF decision per 100 flight-hours",
-             "NF -> JF transitions per flight-hour", "threshold", "hifi+mdp",
-             unsupported_transitions),
-)
+OTHER_CLAIMS: dict[str, ClaimDef] = claim.defs
 
 #: every claim, in ledger order
 ALL_CLAIMS: dict[str, ClaimDef] = {**OTHER_CLAIMS, **TMAT_CLAIMS, **HIFI_CLAIMS}

@@ -10,7 +10,7 @@ probability has no sampling error).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
@@ -19,7 +19,7 @@ import numpy as np
 
 from uascma.campaign.store import ResultStore, open_existing
 from uascma.campaign.summary import cell_summaries
-from uascma.claims.decide import Estimate
+from uascma.claims.decide import INCONCLUSIVE, Decision, Estimate
 from uascma.readings import NAMES, check_reading, safe_count
 
 
@@ -192,6 +192,20 @@ def _key(policy: str, p_obs: float, battery: str) -> tuple[str, float, str]:
     return policy, round(float(p_obs), 9), battery
 
 
+class MissingCell(LookupError):
+    """A cell a claim needs is not in the table (the claim is then inconclusive)."""
+
+
+def part(label: str, fn: Callable[..., Decision]) -> tuple[str, Decision]:
+    """A labelled part of a claim; a missing cell (:meth:`CellTable.require`) makes it
+    inconclusive instead of raising. ``fn`` is called with no argument (a lambda's defaults
+    bind the loop's values, hence ``...``)."""
+    try:
+        return label, fn()
+    except MissingCell as exc:
+        return label, Decision(INCONCLUSIVE, {"missing": str(exc)})
+
+
 class CellTable:
     """Cells keyed by (policy, P_o, battery). P_o values match to 9 decimals."""
 
@@ -209,6 +223,14 @@ class CellTable:
     def get(self, policy: str, p_obs: float, battery: str) -> Cell | None:
         """The cell, or ``None`` when the table does not hold it (or it has no runs)."""
         return self._cells.get(_key(policy, p_obs, battery))
+
+    def require(self, policy: str, p_obs: float, battery: str) -> Cell:
+        """The cell, or :class:`MissingCell` when the table does not hold it (a claim's part
+        that needs it is then inconclusive: :func:`part`)."""
+        c = self.get(policy, p_obs, battery)
+        if c is None:
+            raise MissingCell(f"{policy} P_o {p_obs:g} {battery}")
+        return c
 
     @property
     def policies(self) -> tuple[str, ...]:
@@ -311,4 +333,5 @@ def pooled_p_minmax(cells: Sequence[Cell]) -> tuple[PMinMax, int] | None:
     return PMinMax(mean, std, min(p.min for _, p in data)), n_total
 
 
-__all__ = ["READINGS", "Cell", "CellTable", "PMinMax", "RunOutcomes", "pooled_p_minmax"]
+__all__ = ["READINGS", "Cell", "CellTable", "MissingCell", "PMinMax", "RunOutcomes", "part",
+           "pooled_p_minmax"]

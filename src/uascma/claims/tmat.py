@@ -13,10 +13,10 @@ A cell the table does not hold makes its part ``inconclusive`` (listed under ``m
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
 from typing import Any
 
-from uascma.claims.core import Claim, ClaimDef, registry
+from uascma.claims.core import Claim, ClaimDef, ClaimRegistry
 from uascma.claims.decide import (
     INCONCLUSIVE,
     NOT_REPRODUCED,
@@ -30,7 +30,13 @@ from uascma.claims.decide import (
     non_inferiority,
     threshold,
 )
-from uascma.claims.table import Cell, CellTable, pooled_p_minmax
+from uascma.claims.table import Cell, CellTable, part, pooled_p_minmax
+
+S_TMAT = "Results: Transition Matrix Simulations (Fig. tmat)"
+S_PMM = "Discussion: Policy Evaluation using Transition Matrix Simulations (Eq. 10)"
+
+#: the claims of this module, in the order they are declared below
+claim = ClaimRegistry()
 
 #: the battery health of the paper's transition-matrix figure
 FIGURE_BATTERIES: tuple[str, ...] = ("P",)
@@ -62,26 +68,6 @@ PMINMAX_PAPER = {"mean": 0.991, "std": 0.031, "min": 0.5073, "runs": 60000}
 PMINMAX_BANDS = {"mean": (0.986, 0.996), "std": (0.016, 0.046), "min": (0.40, 0.62)}
 
 
-class _Missing(Exception):
-    """A cell a claim needs is not in the table (the claim is then inconclusive)."""
-
-
-def _cell(table: CellTable, policy: str, p_obs: float, battery: str) -> Cell:
-    c = table.get(policy, p_obs, battery)
-    if c is None:
-        raise _Missing(f"{policy} P_o {p_obs:g} {battery}")
-    return c
-
-
-def _part(label: str, fn: Callable[..., Decision]) -> tuple[str, Decision]:
-    """A part of a claim; a missing cell makes it inconclusive instead of raising. ``fn`` is
-    called with no argument (a lambda's defaults bind the loop's values, hence ``...``)."""
-    try:
-        return label, fn()
-    except _Missing as exc:
-        return label, Decision(INCONCLUSIVE, {"missing": str(exc)})
-
-
 def _reward_margin(table: CellTable, battery: str) -> float:
     ref = [c for c in table if c.policy == "true-mdp" and c.battery == battery]
     return REWARD_MARGIN_FRACTION * abs(ref[0].reward_mean) if ref else 0.0
@@ -89,18 +75,18 @@ def _reward_margin(table: CellTable, battery: str) -> float:
 
 def _reward_pair(table: CellTable, a: tuple[str, float], b: tuple[str, float],
                  battery: str) -> Decision:
-    ca, cb = _cell(table, a[0], a[1], battery), _cell(table, b[0], b[1], battery)
+    ca, cb = table.require(a[0], a[1], battery), table.require(b[0], b[1], battery)
     return equivalence(ca.reward(K_SEM), cb.reward(K_SEM),
                        margin=_reward_margin(table, battery), why=REWARD_MARGIN_WHY)
 
 
-def _p_obs(table: CellTable) -> tuple[float, ...]:
+def paper_p_obs(table: CellTable) -> tuple[float, ...]:
     """The table's P_o values the paper reports (:data:`PAPER_P_OBS`), highest first."""
     return tuple(p for p in table.p_obs if any(abs(p - q) < 1e-9 for q in PAPER_P_OBS))
 
 
 def _partial_p_obs(table: CellTable) -> tuple[float, ...]:
-    return tuple(p for p in _p_obs(table) if p < 1.0)
+    return tuple(p for p in paper_p_obs(table) if p < 1.0)
 
 
 def _rates_equivalent(a: Cell, b: Cell) -> Decision:
@@ -117,13 +103,21 @@ def _more_conservative(a: Cell, b: Cell) -> Decision:
 
 # -- the predicates ---------------------------------------------------------------------------
 
+
+@claim("tmat.map-pomdp-reward", S_TMAT,
+       "MAP MDP and POMDP earn comparable mean reward at every P_o (poor battery)",
+       "mean undiscounted reward", "tost", "tmat")
 def map_pomdp_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """MAP MDP and POMDP: mean rewards equivalent (TOST, paired by run) at every P_o."""
-    return all_of([_part(f"{b} P_o {p:g}",
+    return all_of([part(f"{b} P_o {p:g}",
                          lambda p=p, b=b: _reward_pair(table, ("map-mdp", p), ("pomdp", p), b))
-                   for b in batteries for p in _p_obs(table)])
+                   for b in batteries for p in paper_p_obs(table)])
 
 
+@claim("tmat.map-pomdp-rates", S_TMAT,
+       "With a poor battery, at every P_o MAP MDP and POMDP have similar completion and "
+       "safety, except in cells where the POMDP is the more conservative (completes "
+       "fewer, at least as safe)", "completion and safety rates", "tost", "tmat")
 def map_pomdp_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """MAP MDP and POMDP have similar completion and safety at every P_o, except in cells where
     the POMDP is the more conservative (the paper's exception): each cell is either equivalent
@@ -131,15 +125,14 @@ def map_pomdp_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIE
     similar cells are the majority (similarity is the rule, the exception the exception)."""
     cells, similar, need = [], [], []
     for b in batteries:
-        for p in _p_obs(table):
+        for p in paper_p_obs(table):
             def one(p: float = p, b: str = b) -> Decision:
-                m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
+                m, q = table.require("map-mdp", p, b), table.require("pomdp", p, b)
                 return any_of([("similar", _rates_equivalent(m, q)),
                                ("POMDP more conservative", _more_conservative(m, q))])
-            label, d = _part(f"{b} P_o {p:g}", one)
+            label, d = part(f"{b} P_o {p:g}", one)
             cells.append((label, d))
-            part = d.numbers.get("similar", {})
-            similar.append(part.get("verdict", INCONCLUSIVE))
+            similar.append(d.numbers.get("similar", {}).get("verdict", INCONCLUSIVE))
             need.append(d.runs_needed)
     n = len(similar)
     shown, refuted = similar.count(REPRODUCED), similar.count(NOT_REPRODUCED)
@@ -151,6 +144,9 @@ def map_pomdp_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIE
         max(known) if majority == INCONCLUSIVE and known else None))])
 
 
+@claim("tmat.pomdp-conservative", S_TMAT,
+       "Where MAP MDP and POMDP differ, the POMDP is more conservative: fewer completions, "
+       "at least as safe", "completion and safety rates", "difference", "tmat")
 def pomdp_more_conservative(table: CellTable,
                             batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """Where MAP MDP and POMDP differ, the POMDP completes fewer and is at least as safe: some
@@ -158,16 +154,16 @@ def pomdp_more_conservative(table: CellTable,
     completing significantly more."""
     exists, against = [], []
     for b in batteries:
-        for p in _p_obs(table):
+        for p in paper_p_obs(table):
             def conservative(p: float = p, b: str = b) -> Decision:
-                return _more_conservative(_cell(table, "map-mdp", p, b),
-                                          _cell(table, "pomdp", p, b))
+                return _more_conservative(table.require("map-mdp", p, b),
+                                          table.require("pomdp", p, b))
 
             def aggressive(p: float = p, b: str = b) -> Decision:
-                m, q = _cell(table, "map-mdp", p, b), _cell(table, "pomdp", p, b)
+                m, q = table.require("map-mdp", p, b), table.require("pomdp", p, b)
                 return greater(q.completion, m.completion, margin=RATE_MARGIN)
-            exists.append(_part(f"{b} P_o {p:g}", conservative))
-            against.append(_part(f"{b} P_o {p:g}", aggressive))
+            exists.append(part(f"{b} P_o {p:g}", conservative))
+            against.append(part(f"{b} P_o {p:g}", aggressive))
     found = any_of(exists)
     contrary = [label for label, d in against if d.verdict == REPRODUCED]
     numbers = {"parts": found.numbers, "pomdp_completes_more_in": contrary}
@@ -176,15 +172,22 @@ def pomdp_more_conservative(table: CellTable,
     return Decision(found.verdict, numbers, found.runs_needed)
 
 
+@claim("tmat.obs-safe-inefficient", S_TMAT,
+       "Below full observability the Obs MDP is safe but inefficient: it completes fewer "
+       "missions than the MAP MDP and the POMDP and is at least as safe",
+       "completion and safety rates", "difference", "tmat")
 def obs_safe_inefficient(table: CellTable,
                          batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """At every P_o < 1 the Obs MDP completes fewer missions than the MAP MDP and the POMDP
     and is at least as safe as each."""
-    return all_of([_part(f"{b} P_o {p:g} vs {pol}", lambda p=p, b=b, pol=pol: _more_conservative(
-        _cell(table, pol, p, b), _cell(table, "obs-mdp", p, b)))
+    return all_of([part(f"{b} P_o {p:g} vs {pol}", lambda p=p, b=b, pol=pol: _more_conservative(
+        table.require(pol, p, b), table.require("obs-mdp", p, b)))
         for b in batteries for p in _partial_p_obs(table) for pol in ("map-mdp", "pomdp")])
 
 
+@claim("tmat.near-optimal", S_TMAT,
+       "At full observability MAP MDP and POMDP earn the reward of the True MDP and of "
+       "NoOp (near-optimal)", "mean undiscounted reward", "tost", "tmat")
 def near_optimal_full_obs(table: CellTable,
                           batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """At P_o 1 the MAP MDP and POMDP earn the reward of the True MDP and of NoOp (equivalent
@@ -193,11 +196,14 @@ def near_optimal_full_obs(table: CellTable,
     for b in batteries:
         for pol in ("map-mdp", "pomdp"):
             for ref in ("true-mdp", "noop"):
-                parts.append(_part(f"{b} {pol} vs {ref}", lambda pol=pol, ref=ref, b=b:
+                parts.append(part(f"{b} {pol} vs {ref}", lambda pol=pol, ref=ref, b=b:
                                    _reward_pair(table, (pol, 1.0), (ref, 1.0), b)))
     return all_of(parts)
 
 
+@claim("tmat.beat-obs-reward", S_TMAT,
+       "Below full observability MAP MDP and POMDP earn substantially more reward than "
+       "the Obs MDP", "mean undiscounted reward", "difference", "tmat")
 def beat_obs_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES) -> Decision:
     """At every P_o < 1 the MAP MDP and POMDP earn more reward than the Obs MDP (by more than
     the reward margin: "substantially")."""
@@ -206,25 +212,29 @@ def beat_obs_reward(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIE
         for p in _partial_p_obs(table):
             for pol in ("map-mdp", "pomdp"):
                 def one(p: float = p, b: str = b, pol: str = pol) -> Decision:
-                    return greater(_cell(table, pol, p, b).reward(K_SEM),
-                                   _cell(table, "obs-mdp", p, b).reward(K_SEM),
+                    return greater(table.require(pol, p, b).reward(K_SEM),
+                                   table.require("obs-mdp", p, b).reward(K_SEM),
                                    margin=_reward_margin(table, b))
-                parts.append(_part(f"{b} P_o {p:g} {pol}", one))
+                parts.append(part(f"{b} P_o {p:g} {pol}", one))
     return all_of(parts)
 
 
+@claim("tmat.reward-not-rates", S_TMAT,
+       "Comparable reward does not mean comparable safety or efficiency: some pair of "
+       "policies earns equivalent reward with different completion or safety rates",
+       "mean reward and rates", "tost", "tmat")
 def reward_not_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERIES
                      ) -> Decision:
     """Comparable reward does not mean comparable rates: in some cell two policies earn
     equivalent reward while their completion or safety rates differ (MAP MDP vs POMDP at every
     P_o; each of them vs the True MDP at P_o 1). A union over the pairs (Holm)."""
-    pairs = [(p, "map-mdp", "pomdp") for p in _p_obs(table)]
+    pairs = [(p, "map-mdp", "pomdp") for p in paper_p_obs(table)]
     pairs += [(1.0, pol, "true-mdp") for pol in ("map-mdp", "pomdp") if 1.0 in table.p_obs]
     parts = []
     for b in batteries:
         for p, x, y in pairs:
             def one(p: float = p, x: str = x, y: str = y, b: str = b) -> Decision:
-                cx, cy = _cell(table, x, p, b), _cell(table, y, p, b)
+                cx, cy = table.require(x, p, b), table.require(y, p, b)
                 rates = any_of([
                     (f"{m} differs", any_of([
                         (f"{x} more", greater(cx.metric(m), cy.metric(m),
@@ -234,7 +244,7 @@ def reward_not_rates(table: CellTable, batteries: Sequence[str] = FIGURE_BATTERI
                     for m in ("completion", "safety")])
                 return all_of([("reward equivalent", _reward_pair(table, (x, p), (y, p), b)),
                                ("rates differ", rates)])
-            parts.append(_part(f"{b} P_o {p:g} {x} vs {y}", one))
+            parts.append(part(f"{b} P_o {p:g} {x} vs {y}", one))
     return any_of(parts)
 
 
@@ -267,62 +277,31 @@ def _pminmax(table: CellTable, stat: str) -> Decision:
     return Decision(d.verdict, numbers, d.runs_needed)
 
 
+@claim("tmat.pminmax-mean", S_PMM,
+       "P_MinMax over the 60 000 MAP MDP runs has mean 0.991", "P_MinMax mean",
+       "threshold", "tmat")
 def pminmax_mean(table: CellTable) -> Decision:
     """P_MinMax mean over the paper's design in 0.991 +- 0.005."""
     return _pminmax(table, "mean")
 
 
+@claim("tmat.pminmax-std", S_PMM,
+       "P_MinMax over the 60 000 MAP MDP runs has standard deviation 0.031",
+       "P_MinMax standard deviation", "threshold", "tmat")
 def pminmax_std(table: CellTable) -> Decision:
     """P_MinMax standard deviation in 0.031 +- 0.015."""
     return _pminmax(table, "std")
 
 
+@claim("tmat.pminmax-min", S_PMM,
+       "P_MinMax over the 60 000 MAP MDP runs has minimum 0.5073", "P_MinMax minimum",
+       "threshold", "tmat")
 def pminmax_min(table: CellTable) -> Decision:
     """P_MinMax minimum in [0.40, 0.62] (the paper: 0.5073)."""
     return _pminmax(table, "min")
 
 
-S_TMAT = "Results: Transition Matrix Simulations (Fig. tmat)"
-S_PMM = "Discussion: Policy Evaluation using Transition Matrix Simulations (Eq. 10)"
-
-TMAT_CLAIMS: dict[str, ClaimDef] = registry(
-    ClaimDef("tmat.map-pomdp-reward", S_TMAT,
-             "MAP MDP and POMDP earn comparable mean reward at every P_o (poor battery)",
-             "mean undiscounted reward", "tost", "tmat", map_pomdp_reward),
-    ClaimDef("tmat.map-pomdp-rates", S_TMAT,
-             "With a poor battery, at every P_o MAP MDP and POMDP have similar completion and "
-             "safety, except in cells where the POMDP is the more conservative (completes "
-             "fewer, at least as safe)", "completion and safety rates", "tost", "tmat",
-             map_pomdp_rates),
-    ClaimDef("tmat.pomdp-conservative", S_TMAT,
-             "Where MAP MDP and POMDP differ, the POMDP is more conservative: fewer completions, "
-             "at least as safe", "completion and safety rates", "difference", "tmat",
-             pomdp_more_conservative),
-    ClaimDef("tmat.obs-safe-inefficient", S_TMAT,
-             "Below full observability the Obs MDP is safe but inefficient: it completes fewer "
-             "missions than the MAP MDP and the POMDP and is at least as safe",
-             "completion and safety rates", "difference", "tmat", obs_safe_inefficient),
-    ClaimDef("tmat.near-optimal", S_TMAT,
-             "At full observability MAP MDP and POMDP earn the reward of the True MDP and of "
-             "NoOp (near-optimal)", "mean undiscounted reward", "tost", "tmat",
-             near_optimal_full_obs),
-    ClaimDef("tmat.beat-obs-reward", S_TMAT,
-             "Below full observability MAP MDP and POMDP earn substantially more reward than "
-             "the Obs MDP", "mean undiscounted reward", "difference", "tmat", beat_obs_reward),
-    ClaimDef("tmat.reward-not-rates", S_TMAT,
-             "Comparable reward does not mean comparable safety or efficiency: some pair of "
-             "policies earns equivalent reward with different completion or safety rates",
-             "mean reward and rates", "tost", "tmat", reward_not_rates),
-    ClaimDef("tmat.pminmax-mean", S_PMM,
-             "P_MinMax over the 60 000 MAP MDP runs has mean 0.991", "P_MinMax mean",
-             "threshold", "tmat", pminmax_mean),
-    ClaimDef("tmat.pminmax-std", S_PMM,
-             "P_MinMax over the 60 000 MAP MDP runs has standard deviation 0.031",
-             "P_MinMax standard deviation", "threshold", "tmat", pminmax_std),
-    ClaimDef("tmat.pminmax-min", S_PMM,
-             "P_MinMax over the 60 000 MAP MDP runs has minimum 0.5073", "P_MinMax minimum",
-             "threshold", "tmat", pminmax_min),
-)
+TMAT_CLAIMS: dict[str, ClaimDef] = claim.defs
 
 
 def evaluate_tmat_claims(table: CellTable, model: str = "paper",
@@ -349,6 +328,7 @@ __all__ = [
     "map_pomdp_reward",
     "near_optimal_full_obs",
     "obs_safe_inefficient",
+    "paper_p_obs",
     "pminmax_mean",
     "pminmax_min",
     "pminmax_std",

@@ -13,7 +13,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from uascma.cli.common import CLIError, add_config_arg, print_json, refuse_options
+from uascma.cli.common import (
+    CLIError,
+    add_command,
+    add_config_arg,
+    print_json,
+    refuse_options,
+)
 from uascma.validate import P_OBS_RANGE, arg_float, arg_int, arg_p_obs, out_file
 
 BATTERY_HEALTHS = ("G", "M", "P")
@@ -30,6 +36,11 @@ def _check_max_failure(value: float | None, flag: str = "--max-failure") -> None
 # --- verify ----------------------------------------------------------------------------------
 
 def _cmd_verify(args: argparse.Namespace) -> int:
+    """Build the Markov chain a policy induces on the model and compute, exactly,
+    P(failure), P(termination), P(original plan completed), P(safe emergency landing) and
+    the expected undiscounted reward, over the whole flight and within --steps decisions.
+    Belief-based policies (map-mdp, pomdp, qmdp) do not induce a finite chain and are
+    refused."""
     from uascma.analysis.verify import storm_verification, verify_policy
     from uascma.model.config import load_model_config
 
@@ -85,13 +96,8 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
     """Register ``uascma verify``."""
     from uascma.names import VERIFIABLE_POLICIES
 
-    verify = sub.add_parser(
-        "verify", help="exact outcome probabilities of a policy (the chain it induces)",
-        description="Build the Markov chain a policy induces on the model and compute, exactly, "
-                    "P(failure), P(termination), P(original plan completed), P(safe emergency "
-                    "landing) and the expected undiscounted reward, over the whole flight and "
-                    "within --steps decisions. Belief-based policies (map-mdp, pomdp, qmdp) do "
-                    "not induce a finite chain and are refused.")
+    verify = add_command(sub, "verify", _cmd_verify,
+                         help="exact outcome probabilities of a policy (the chain it induces)")
     verify.add_argument("--policy", required=True, metavar="NAME",
                         help=f"one of {', '.join(VERIFIABLE_POLICIES)}")
     verify.add_argument("--battery", choices=BATTERY_HEALTHS, default="G",
@@ -109,7 +115,6 @@ def add_verify(sub: argparse._SubParsersAction) -> None:
                         help="print {p_failure, p_terminate, p_complete, p_safe_landing, "
                              "expected_reward} (whole flight, or --steps K)")
     add_config_arg(verify)
-    verify.set_defaults(handler=_cmd_verify)
 
 
 # --- solve cmdp ------------------------------------------------------------------------------
@@ -164,6 +169,10 @@ def _monte_carlo_points(args: argparse.Namespace, config) -> list[dict]:
 
 
 def _cmd_solve_cmdp(args: argparse.Namespace) -> int:
+    """Maximise P(original plan completed) subject to P(failure) <= DELTA over the whole
+    flight, by the occupation-measure linear program of constrained MDPs (HiGHS). The
+    policy may randomise; it is verified on the chain it induces. Used by the simulators as
+    policy 'constrained-mdp'."""
     from uascma.analysis.verify import verify_policy
     from uascma.io import atomic_write_json
     from uascma.model.config import load_model_config
@@ -234,12 +243,8 @@ def _cmd_solve_cmdp(args: argparse.Namespace) -> int:
 
 def add_solve_cmdp(solve_subparsers: argparse._SubParsersAction) -> None:
     """Register ``uascma solve cmdp`` under the ``solve`` group's subparsers."""
-    cmdp = solve_subparsers.add_parser(
-        "cmdp", help="safety-constrained policy: max completion s.t. P(failure) <= delta",
-        description="Maximise P(original plan completed) subject to P(failure) <= DELTA over "
-                    "the whole flight, by the occupation-measure linear program of constrained "
-                    "MDPs (HiGHS). The policy may randomise; it is verified on the chain it "
-                    "induces. Used by the simulators as policy 'constrained-mdp'.")
+    cmdp = add_command(solve_subparsers, "cmdp", _cmd_solve_cmdp,
+                       help="safety-constrained policy: max completion s.t. P(failure) <= delta")
     cmdp.add_argument("--max-failure", type=arg_float(), metavar="DELTA", default=None,
                       help="bound on P(failure), in [0, 1]")
     cmdp.add_argument("--battery", choices=BATTERY_HEALTHS, default="G",
@@ -256,7 +261,6 @@ def add_solve_cmdp(solve_subparsers: argparse._SubParsersAction) -> None:
                       help="step limit of those runs (default 2000, the whole flight in "
                            "practice)")
     add_config_arg(cmdp)
-    cmdp.set_defaults(handler=_cmd_solve_cmdp)
 
 
 # --- calibrate -------------------------------------------------------------------------------

@@ -11,6 +11,7 @@ from pathlib import Path
 from uascma.cli.common import (
     CLIError,
     add_cluster_args,
+    add_command,
     add_executor_args,
     campaign_progress_bar,
     check_executor_args,
@@ -114,6 +115,11 @@ def _cmd_campaign_status(args: argparse.Namespace) -> int:
 
 
 def _cmd_campaign_export(args: argparse.Namespace) -> int:
+    """Write the runs stored since the last export as new Parquet part files (one per cell)
+    in OUT/runs, OUT/transitions and OUT/observations, each a dataset pandas, polars and
+    DuckDB read as one table; OUT/manifest.json records what is exported
+    (docs/campaigns.md, "Export"). The per-cell summary table is uascma report's
+    (DIR/report/summary.md)."""
     from uascma.campaign.export import export_parquet
 
     result = export_parquet(args.dir, args.out, force=args.force,
@@ -130,14 +136,10 @@ def _cmd_campaign_export(args: argparse.Namespace) -> int:
 
 
 def _add_export(csub: argparse._SubParsersAction) -> None:
-    export = csub.add_parser(
-        "export", help="the campaign's runs (and a high-fidelity campaign's per-run transition "
-                       "and observation counts) as Parquet files, adding what is new",
-        description="Write the runs stored since the last export as new Parquet part files "
-                    "(one per cell) in OUT/runs, OUT/transitions and OUT/observations, each a "
-                    "dataset pandas, polars and DuckDB read as one table; OUT/manifest.json "
-                    "records what is exported (docs/campaigns.md, \"Export\"). The per-cell "
-                    "summary table is uascma report's (DIR/report/summary.md).")
+    export = add_command(csub, "export", _cmd_campaign_export,
+                         help="the campaign's runs (and a high-fidelity campaign's per-run "
+                              "transition and observation counts) as Parquet files, adding what "
+                              "is new")
     export.add_argument("dir", type=Path, metavar="DIR", help="a campaign folder")
     export.add_argument("--format", choices=("parquet",), default="parquet",
                         help="the file format (default parquet)")
@@ -146,7 +148,6 @@ def _add_export(csub: argparse._SubParsersAction) -> None:
     export.add_argument("--force", action="store_true",
                         help="start the export over: rewrite everything, also over an export "
                              "of another store")
-    export.set_defaults(handler=_cmd_campaign_export)
 
 
 def add_campaign(sub: argparse._SubParsersAction) -> None:

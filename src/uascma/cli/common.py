@@ -4,10 +4,11 @@ arguments (config, SARSOP, POMCP, executors) and the progress bar."""
 from __future__ import annotations
 
 import argparse
+import inspect
 import math
 import re
 import sys
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any, NoReturn
 
@@ -109,6 +110,17 @@ POMCP_FLAGS = ("--pomcp-sims", "--pomcp-seconds", "--pomcp-exploration", "--pomc
                "--pomcp-prior-visits", "--pomcp-belief")
 #: The options of the SARSOP solves (:func:`add_sarsop_args`).
 SARSOP_FLAGS = ("--sarsop-precision", "--sarsop-timeout")
+
+
+def add_command(sub: argparse._SubParsersAction, name: str,
+                handler: Callable[[argparse.Namespace], int], *,
+                help: str) -> argparse.ArgumentParser:
+    """Register the command ``name`` under ``sub``: ``help`` is its line in the group's list,
+    the handler's docstring is what ``name --help`` describes it with, and the handler is what
+    runs it. Returns the command's parser, for its arguments."""
+    parser = sub.add_parser(name, help=help, description=inspect.getdoc(handler))
+    parser.set_defaults(handler=handler)
+    return parser
 
 
 def given_options(argv: Sequence[str]) -> frozenset[str]:

@@ -6,6 +6,8 @@ from __future__ import annotations
 import argparse
 import shlex
 
+from uascma.cli.common import add_command
+
 
 def worker_env_lines() -> list[str]:
     """The shell lines that give another process (a ``dask worker``) this process's NumPy and
@@ -23,6 +25,10 @@ def worker_env_lines() -> list[str]:
 
 
 def _cmd_numerics(args: argparse.Namespace) -> int:
+    """Print what this process's results depend on besides their inputs (the numerics
+    fingerprint a campaign records and compares), or with --env the shell lines that give a
+    Dask worker the same numerics: eval "$(uascma numerics --env)"; dask worker
+    tcp://HOST:8786"""
     from uascma import __version__, numerics
     from uascma.cli.common import print_json
 
@@ -45,17 +51,12 @@ def _cmd_numerics(args: argparse.Namespace) -> int:
 
 def add_numerics(sub: argparse._SubParsersAction) -> None:
     """Register ``numerics``."""
-    cmd = sub.add_parser(
-        "numerics", help="this process's numerics fingerprint, and the environment a Dask "
-                         "worker needs to share it",
-        description="Print what this process's results depend on besides their inputs (the "
-                    "numerics fingerprint a campaign records and compares), or with --env the "
-                    "shell lines that give a Dask worker the same numerics: "
-                    "eval \"$(uascma numerics --env)\"; dask worker tcp://HOST:8786")
+    cmd = add_command(sub, "numerics", _cmd_numerics,
+                      help="this process's numerics fingerprint, and the environment a Dask "
+                           "worker needs to share it")
     what = cmd.add_mutually_exclusive_group()
     what.add_argument("--env", action="store_true",
                       help="print the export/unset lines for a worker's shell (NumPy's and "
                            "OpenBLAS's CPU settings of this process)")
     what.add_argument("--json", action="store_true",
                       help="print the version, mode, digest and fingerprint as JSON")
-    cmd.set_defaults(handler=_cmd_numerics)

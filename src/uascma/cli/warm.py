@@ -31,6 +31,8 @@ import sys
 import time
 from collections.abc import Callable
 
+from uascma.cli.common import add_command
+
 #: the targets in the order they run
 TARGETS = ("fly", "solve", "tmat", "pomcp")
 
@@ -108,6 +110,10 @@ _WARM: dict[str, Callable[[], str]] = {"fly": _warm_fly, "solve": _warm_solve,
 
 
 def _cmd_warm(args: argparse.Namespace) -> int:
+    """Compile every kernel the commands use into numba's on-disk cache (__pycache__ beside
+    the installed sources, or NUMBA_CACHE_DIR), and build the flight's ahead-of-time bundle
+    when the command line uses it, so that no later command compiles. One line per target on
+    stderr with the seconds it compiled; a second run only loads them."""
     from uascma import envvars, jitcache
     from uascma.cli.common import CLIError
 
@@ -136,14 +142,8 @@ def _cmd_warm(args: argparse.Namespace) -> int:
 
 def add_warm(sub: argparse._SubParsersAction) -> None:
     """Register ``warm``."""
-    cmd = sub.add_parser(
-        "warm", help="compile the kernels of the commands now, once (a new install, an image)",
-        description="Compile every kernel the commands use into numba's on-disk cache "
-                    "(__pycache__ beside the installed sources, or NUMBA_CACHE_DIR), and build "
-                    "the flight's ahead-of-time bundle when the command line uses it, so that "
-                    "no later command compiles. One line per target on stderr with the seconds "
-                    "it compiled; a second run only loads them. Targets: "
-                    f"{', '.join(TARGETS)} (default: all).")
+    cmd = add_command(sub, "warm", _cmd_warm,
+                      help="compile the kernels of the commands now, once (a new install, an "
+                           "image)")
     cmd.add_argument("targets", nargs="*", metavar="TARGET",
                      help=f"what to warm, any of {', '.join(TARGETS)} (default: all)")
-    cmd.set_defaults(handler=_cmd_warm)
