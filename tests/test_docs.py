@@ -114,3 +114,15 @@ def test_envs_page_python_runs(docs_scratch, capsys):
     namespace = run_page("envs.md")
     assert namespace["terminated"] or namespace["truncated"]
     assert namespace["info"]["outcome"] in ("C", "T", "FL")
+
+
+def test_the_claim_count_the_docs_give_is_the_ledgers():
+    from uascma.claims.hifi import HIFI_CLAIMS
+    from uascma.claims.ledger import OTHER_CLAIMS
+    from uascma.claims.tmat import TMAT_CLAIMS
+
+    n = len(TMAT_CLAIMS) + len(HIFI_CLAIMS) + len(OTHER_CLAIMS)
+    for page in ("claims-api.md", "campaigns.md"):
+        counts = re.findall(r"\((\d+) claims\b", (DOCS / page).read_text(encoding="utf-8"))
+        assert counts, f"docs/{page} gives no claim count"
+        assert {int(c) for c in counts} == {n}, f"docs/{page}: {counts} claims, the ledger {n}"
