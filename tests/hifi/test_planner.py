@@ -96,3 +96,63 @@ def test_a_failed_query_fails_again_from_memory(planner):
             planner.plan(inside, b, key_prefix="landasap")
         msgs.append((str(e.value), e.value.key))
     assert msgs[0] == msgs[1] and msgs[0][1] == "landasap.start"
+
+
+def test_a_bounded_search_on_its_box_is_the_whole_lattice_search_step_for_step(planner):
+    """Dijkstra within a limit on the box's graph gives every node of the box the distance and
+    the predecessor it gets on the whole lattice's graph, and no node outside the box is
+    reached on the whole graph (so the path found, ties included, is the same)."""
+    rng = np.random.default_rng(11)
+    free = np.flatnonzero(planner.free.ravel())
+    checked = 0
+    for _ in range(12):
+        s = int(free[rng.integers(len(free))])
+        limit = float(rng.choice([25.0, 60.0, 140.0, 333.3]))
+        whole, whole_pred = dijkstra(planner.graph, directed=True, indices=s,
+                                     return_predecessors=True, limit=limit)
+        graph, lo, shape = planner.box_graph(s, limit)
+        at = np.array(np.unravel_index(s, planner.shape)) - lo
+        sb = int(np.ravel_multi_index(tuple(at), shape))
+        box, box_pred = dijkstra(graph, directed=True, indices=sb, return_predecessors=True,
+                                 limit=limit)
+        # the box's nodes in the whole lattice's numbering
+        ii, jj, kk = np.unravel_index(np.arange(graph.shape[0]), shape)
+        ids = planner.idx[ii + lo[0], jj + lo[1], kk + lo[2]]
+        reached = np.isfinite(whole)
+        assert set(np.flatnonzero(reached)) <= set(ids.tolist())
+        np.testing.assert_array_equal(box, whole[ids])
+        got = np.where(box_pred >= 0, ids[np.maximum(box_pred, 0)], box_pred)
+        np.testing.assert_array_equal(got, whole_pred[ids])
+        checked += int(reached.sum())
+    assert checked > 1000
+
+
+def test_window_max_is_scipys_maximum_filter_sampled():
+    from scipy import ndimage
+
+    from uascma.hifi.world.planner import window_max
+
+    rng = np.random.default_rng(5)
+    for shape, k in (((40, 31), 1), ((17, 60), 4), ((5, 5), 7), ((64, 64), 0)):
+        h = np.round(rng.exponential(20.0, size=shape), 1) * (rng.random(shape) < 0.4)
+        ix = np.sort(rng.integers(0, shape[0], size=9))
+        iy = rng.integers(0, shape[1], size=7)
+        ref = ndimage.maximum_filter(h, size=2 * k + 1, mode="nearest")[np.ix_(ix, iy)]
+        np.testing.assert_array_equal(window_max(h, ix, iy, k), ref)
+
+
+def test_the_free_lattice_is_the_maximum_filtered_fence(planner):
+    """The mission's free nodes as the maximum filter of the whole fence raster gives them."""
+    import math
+
+    from scipy import ndimage
+
+    st, fence = planner.settings, planner.fence
+    k = math.ceil(0.75 * st.grid_m / st.raster_m)
+    fmax = ndimage.maximum_filter(fence.heights_m, size=2 * k + 1, mode="nearest")
+    gx, gy = np.meshgrid(planner.xs, planner.ys, indexing="ij")
+    ix = np.clip(((gx - fence.x0_m) / fence.res_m).astype(int), 0, fmax.shape[0] - 1)
+    iy = np.clip(((gy - fence.y0_m) / fence.res_m).astype(int), 0, fmax.shape[1] - 1)
+    expected = planner.zs[None, None, :] >= fmax[ix, iy][:, :, None]
+    np.testing.assert_array_equal(planner.free, expected)
+    assert 0 < planner.free.mean() < 1

@@ -4,8 +4,10 @@ Four kinds of entry, each one ``.npz`` file (read with ``allow_pickle=False``; a
 inside holds the scalars and the key):
 
 - ``mission-<key>.npz``: what :func:`uascma.hifi.mission.build_mission` computes: the city
-  (footprints as coordinate arrays, roof heights, names, local frame, map extent), the delivery
-  plan (samples and meta), the 1 m collision raster, the start and destination;
+  (footprints as coordinate arrays, roof heights, names, local frame, map extent, and the
+  footprints buffered by the planner's clearance: its geofences, as
+  :meth:`uascma.hifi.world.city.City.geofences` makes them), the delivery plan (samples and
+  meta), the 1 m collision raster, the start and destination;
 - ``fence-<key>.npz``: the inflated-geofence raster of the mission's city planner (the lattice
   of :attr:`uascma.hifi.mission.Mission.city_planner` is derived from it);
 - ``sites-<key>.npz``: the usable landing sites of the mission (Castagno's pads and flat roofs
@@ -80,13 +82,15 @@ class PlannedMission(Protocol):
     @property
     def destination_m(self) -> np.ndarray: ...
     @property
+    def planner(self) -> PlannerSettings: ...
+    @property
     def cache_key(self) -> str | None: ...
 
 
 _M = TypeVar("_M", bound=PlannedMission)
 
 #: Version of the entries' layout; bump it when the encoding below changes.
-FORMAT = 1
+FORMAT = 2
 ENV = envvars.MISSION_CACHE
 
 #: Modules whose code computes the entries: their source is part of the key.
@@ -250,6 +254,13 @@ def _encode_mission(m: PlannedMission) -> tuple[dict, dict[str, np.ndarray]]:
               "heights_m": m.city.heights_m, "names": np.array(m.city.names, dtype=str),
               "plan_samples": m.plan.samples, **_pack_raster("heightmap", m.heightmap.heights_m),
               "start_m": m.start_m, "destination_m": m.destination_m, **meta_arrays}
+    # the planner's geofences (the footprints buffered by its clearance), as computed
+    fences = m.city.geofences(m.planner.clearance_m)
+    if set(shapely.get_type_id(fences).tolist()) == {shapely.GeometryType.POLYGON.value}:
+        _, fc, (fr, fp) = shapely.to_ragged_array(fences)
+        header["geofence_clearance_m"] = m.planner.clearance_m
+        arrays.update({"geofence_coords": fc, "geofence_ring_offsets": fr,
+                       "geofence_polygon_offsets": fp})
     return header, arrays
 
 
@@ -265,6 +276,14 @@ def _decode_mission(header: dict, a: dict[str, np.ndarray], *, source: str,
     bounds = header["map_bounds_m"]
     city = City(polygons, a["heights_m"], [str(n) for n in a["names"]], frame, source=source,
                 map_bounds_m=tuple(bounds) if bounds is not None else None)
+    clearance = header.get("geofence_clearance_m")
+    if clearance is not None:
+        if clearance != planner.clearance_m:
+            raise ValueError(f"geofences of clearance {clearance} m, the planner's is "
+                             f"{planner.clearance_m} m")
+        city.adopt_geofences(clearance, list(shapely.from_ragged_array(
+            shapely.GeometryType.POLYGON, a["geofence_coords"],
+            (a["geofence_ring_offsets"], a["geofence_polygon_offsets"]))))
     p = header["plan"]
     meta = {k: (tuple(v) if k in p["meta_tuples"] else v) for k, v in p["meta"].items()}
     meta.update({k.removeprefix("plan_meta."): v for k, v in a.items()

@@ -157,7 +157,8 @@ class City:
         # a flight outside it would fly over terrain the map knows nothing of
         self.map_bounds_m = map_bounds_m
         self._tree = shapely.STRtree(polygons)
-        self._fence_cache: dict[tuple[float, float], tuple[shapely.STRtree, list]] = {}
+        # the footprints buffered by a clearance, and their tree, by clearance
+        self._fence_cache: dict[float, tuple[shapely.STRtree, list]] = {}
 
     @staticmethod
     def from_geojson(path: str | Path | None, frame: LocalFrame,
@@ -222,8 +223,24 @@ class City:
                 return int(i)
         return None
 
-    def _fences(self, clearance_m: float, vclear_m: float) -> tuple[shapely.STRtree, list]:
-        key = (clearance_m, vclear_m)
+    def geofences(self, clearance_m: float) -> list:
+        """The footprints buffered by ``clearance_m`` (shapely, 4 segments a quarter circle), in
+        the footprints' order: the geofences' outlines, made once per clearance (or adopted:
+        :meth:`adopt_geofences`)."""
+        return self._fences(clearance_m)[1]
+
+    def adopt_geofences(self, clearance_m: float, polygons: list) -> None:
+        """Take ``polygons`` as :meth:`geofences` of ``clearance_m`` instead of buffering the
+        footprints again (the mission cache keeps them: buffering a city's thousands of
+        footprints is the slow part of a process's first geofence check). They must be what
+        :meth:`geofences` computes, one per footprint in its order: the tree over them, and so
+        every check, is then the same."""
+        if len(polygons) != len(self.polygons):
+            raise ValueError(f"{len(polygons)} geofences for {len(self.polygons)} footprints")
+        self._fence_cache[float(clearance_m)] = (shapely.STRtree(polygons), list(polygons))
+
+    def _fences(self, clearance_m: float) -> tuple[shapely.STRtree, list]:
+        key = float(clearance_m)
         if key not in self._fence_cache:
             buf = list(shapely.buffer(np.array(self.polygons, dtype=object), clearance_m,
                                       quad_segs=4))
@@ -236,7 +253,7 @@ class City:
         """Indices of the points (N, 3) inside any geofence (exact polygon test), ignoring the
         buildings in ``exempt``."""
         pts = np.asarray(points_m, dtype=float)
-        tree, _ = self._fences(clearance_m, vertical_clearance_m)
+        tree, _ = self._fences(clearance_m)
         pi, bi = tree.query(shapely.points(pts[:, 0], pts[:, 1]), predicate="intersects")
         bad = pts[pi, 2] < self.heights_m[bi] + vertical_clearance_m
         if exempt:
@@ -246,7 +263,7 @@ class City:
     def nearest_fence(self, x_m: float, y_m: float, z_m: float, clearance_m: float,
                       vertical_clearance_m: float, exempt: tuple[int, ...] = ()) -> int | None:
         """Index of a building (not in ``exempt``) whose geofence contains (x, y, z), or None."""
-        tree, _ = self._fences(clearance_m, vertical_clearance_m)
+        tree, _ = self._fences(clearance_m)
         for i in tree.query(shapely.Point(x_m, y_m), predicate="intersects"):
             if int(i) not in exempt and z_m < self.heights_m[i] + vertical_clearance_m:
                 return int(i)
@@ -265,7 +282,7 @@ class City:
                    f"{x1 - x0:.0f} x {y1 - y0:.0f} m)", nx * ny, 16)
         hm = np.zeros((nx, ny))
         if clearance_m > 0:
-            _, polys = self._fences(clearance_m, vertical_clearance_m)
+            _, polys = self._fences(clearance_m)
         else:
             polys = self.polygons
         for poly, h in zip(polys, self.heights_m, strict=True):

@@ -15,7 +15,11 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    3 x the straight-line span + 500 m; then unbounded. Below its bound Dijkstra settles the
    same nodes in the same order, so every bound that reaches the destination returns the same
    path (nodes at exactly equal distances are ordered by scipy's heap, whose structure a bound
-   could change in principle: a test checks the paths against the unbounded search).
+   could change in principle: a test checks the paths against the unbounded search). A bounded
+   search runs on the graph of the box of nodes within its bound's reach
+   (:meth:`CityPlanner.box_graph`: the same search step for step, on thousands of nodes instead
+   of the lattice's hundreds of thousands, so a process's first emergency landing does not
+   build the whole graph); only an unbounded one builds and searches the whole lattice.
 3. The path is start (-> a straight braking leg when the plan starts mid-flight) -> straight
    up or down to the first free layer -> lattice path -> straight down to the destination; then
    greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
@@ -27,9 +31,9 @@ flights of a Monte Carlo campaign share their scenarios across policies and P_o 
 numbers), so the same LandASAP query from the same state recurs, and is answered from memory
 with the trajectory (a copy) or the error of the first time.
 
-SciPy (``ndimage``, ``sparse``, ``csgraph``) is imported where the planner first plans, not at
-module top: a flight that flies a cached mission never plans, and need not import them
-(BENCHMARKS.md, start-up).
+SciPy (``sparse``, ``csgraph``) is imported where the planner first plans, not at module top:
+a flight that flies a cached mission never plans, and need not import it (BENCHMARKS.md,
+start-up). The free nodes need no SciPy (:func:`window_max`).
 """
 
 from __future__ import annotations
@@ -95,6 +99,53 @@ def _shortcut(path: np.ndarray, fence: HeightMap) -> np.ndarray:
     return np.array(out)
 
 
+def window_max(heights: np.ndarray, ix: np.ndarray, iy: np.ndarray, k: int) -> np.ndarray:
+    """(len(ix), len(iy)): the maximum of ``heights`` over the square of half-width ``k``
+    cells around each cell (``ix[a]``, ``iy[b]``), the edges extended by their nearest cell.
+    Equal, value for value, to ``scipy.ndimage.maximum_filter(heights, size=2 k + 1,
+    mode="nearest")[np.ix_(ix, iy)]`` (a maximum is exact, and the square's is the maximum of
+    its rows' maxima), computed on the sampled cells alone and without SciPy."""
+    n0, n1 = heights.shape
+    rows = heights[np.clip(ix, 0, n0 - 1)]
+    for d in range(1, k + 1):
+        np.maximum(rows, heights[np.clip(ix - d, 0, n0 - 1)], out=rows)
+        np.maximum(rows, heights[np.clip(ix + d, 0, n0 - 1)], out=rows)
+    out = rows[:, np.clip(iy, 0, n1 - 1)]
+    for d in range(1, k + 1):
+        np.maximum(out, rows[:, np.clip(iy - d, 0, n1 - 1)], out=out)
+        np.maximum(out, rows[:, np.clip(iy + d, 0, n1 - 1)], out=out)
+    return out
+
+
+def lattice_graph(free: np.ndarray, settings: PlannerSettings):
+    """The edges between the free nodes of a lattice block ``free`` (nx, ny, nz) as a CSR
+    matrix, both directions: the 8 horizontal neighbours of a layer (``grid_m`` straight,
+    ``grid_m`` sqrt 2 diagonal) and the layer above and below (``layer_m`` x
+    ``climb_cost_factor``). Nodes are numbered in C order of (i, j, k)."""
+    g = settings.grid_m
+    nx, ny, nz = free.shape
+    idx = np.arange(free.size).reshape(free.shape)
+    rows, cols, wts = [], [], []
+    for di, dj, dk in ((1, 0, 0), (0, 1, 0), (1, 1, 0), (1, -1, 0), (0, 0, 1)):
+        sa = (slice(max(0, -di), nx - max(0, di)), slice(max(0, -dj), ny - max(0, dj)),
+              slice(0, nz - dk))
+        sb = (slice(max(0, di), nx - max(0, -di) or None),
+              slice(max(0, dj), ny - max(0, -dj) or None), slice(dk, None))
+        ok = free[sa] & free[sb]
+        w = (g * math.hypot(di, dj)) if dk == 0 else settings.layer_m * settings.climb_cost_factor
+        rows.append(idx[sa][ok])
+        cols.append(idx[sb][ok])
+        wts.append(np.full(int(ok.sum()), w))
+    r = np.concatenate(rows)
+    c = np.concatenate(cols)
+    weights = np.concatenate(wts)
+    from scipy.sparse import coo_matrix
+
+    return coo_matrix((np.concatenate([weights, weights]),
+                       (np.concatenate([r, c]), np.concatenate([c, r]))),
+                      shape=(idx.size, idx.size)).tocsr()
+
+
 class CityPlanner:
     """Reusable 3-D planner over one region of a city (the lattice and graph are built once).
 
@@ -139,6 +190,7 @@ class CityPlanner:
         self.shape = (nx, ny, nz)
         self._free: np.ndarray | None = None
         self._graph = None
+        self._box_nodes = 0  # nodes of the box graphs built so far
         self._memo: OrderedDict[tuple, Trajectory | ConfigError] = OrderedDict()
         self.memo_hits = 0
 
@@ -146,51 +198,49 @@ class CityPlanner:
     def free(self) -> np.ndarray:
         """(nx, ny, nz) bool: the lattice nodes clear of the inflated geofences (on first use)."""
         if self._free is None:
-            from scipy import ndimage  # imported here, not at top: the module docstring
-
             st, fence = self.settings, self.fence
             # max fence height over a square of half-width 0.75 g around each node
             k = math.ceil(0.75 * st.grid_m / st.raster_m)
-            fmax = ndimage.maximum_filter(fence.heights_m, size=2 * k + 1, mode="nearest")
-            gx, gy = np.meshgrid(self.xs, self.ys, indexing="ij")
-            ix = np.clip(((gx - fence.x0_m) / fence.res_m).astype(int), 0, fmax.shape[0] - 1)
-            iy = np.clip(((gy - fence.y0_m) / fence.res_m).astype(int), 0, fmax.shape[1] - 1)
-            top = fmax[ix, iy]  # (nx, ny)
+            ix = np.clip(((self.xs - fence.x0_m) / fence.res_m).astype(int), 0,
+                         fence.heights_m.shape[0] - 1)
+            iy = np.clip(((self.ys - fence.y0_m) / fence.res_m).astype(int), 0,
+                         fence.heights_m.shape[1] - 1)
+            top = window_max(fence.heights_m, ix, iy, k)  # (nx, ny)
             self._free = self.zs[None, None, :] >= top[:, :, None]
         return self._free
 
     @property
     def graph(self):
-        """The lattice's edges as a CSR matrix (both directions), built on the first query: a
-        planner made for its fence alone (LandPract database loaded from its cache) never
-        pays for it."""
+        """The whole lattice's edges as a CSR matrix (both directions), built on the first
+        unbounded query: a bounded one searches the graph of its box (:meth:`box_graph`), and a
+        planner made for its fence alone (LandPract database loaded from its cache) never pays
+        for either."""
         if self._graph is None:
-            self._graph = self._build_graph()
+            self._graph = lattice_graph(self.free, self.settings)
         return self._graph
 
-    def _build_graph(self):
-        st, free, idx = self.settings, self.free, self.idx
-        g = st.grid_m
-        nx, ny, nz = self.shape
-        rows, cols, wts = [], [], []
-        for di, dj, dk in ((1, 0, 0), (0, 1, 0), (1, 1, 0), (1, -1, 0), (0, 0, 1)):
-            sa = (slice(max(0, -di), nx - max(0, di)), slice(max(0, -dj), ny - max(0, dj)),
-                  slice(0, nz - dk))
-            sb = (slice(max(0, di), nx - max(0, -di) or None),
-                  slice(max(0, dj), ny - max(0, -dj) or None), slice(dk, None))
-            ok = free[sa] & free[sb]
-            w = (g * math.hypot(di, dj)) if dk == 0 else st.layer_m * st.climb_cost_factor
-            rows.append(idx[sa][ok])
-            cols.append(idx[sb][ok])
-            wts.append(np.full(int(ok.sum()), w))
-        r = np.concatenate(rows)
-        c = np.concatenate(cols)
-        weights = np.concatenate(wts)
-        from scipy.sparse import coo_matrix
+    def box_graph(self, node: int, limit: float
+                  ) -> tuple[object, tuple[int, int, int], tuple[int, int, int]]:
+        """The graph of the box of lattice nodes around ``node`` that holds every node whose
+        :meth:`lower_bound` from it is within ``limit``, the box's first corner (i, j, k) and its
+        shape.
 
-        return coo_matrix((np.concatenate([weights, weights]),
-                           (np.concatenate([r, c]), np.concatenate([c, r]))),
-                          shape=(idx.size, idx.size)).tocsr()
+        Its nodes are numbered in the whole lattice's order (C order of (i, j, k)) and its
+        edges are the lattice's between them, listed the same way, so Dijkstra from ``node``
+        bounded by ``limit`` does on it, step for step, what it does on :attr:`graph`: a node
+        outside the box is farther than ``limit`` (its lower bound is), so the bounded search
+        never reaches it on either graph, and every comparison between two nodes of the box
+        (distances, then indices for ties) comes out the same under the renumbering."""
+        st = self.settings
+        nx, ny, nz = self.shape
+        i, j, k = (int(v) for v in np.unravel_index(node, self.shape))
+        # octile >= grid x the larger column offset; the climb cost >= layer x factor x layers
+        r = int(limit // st.grid_m) + 1
+        rk = int(limit // (st.layer_m * st.climb_cost_factor)) + 1
+        lo = (max(i - r, 0), max(j - r, 0), max(k - rk, 0))
+        free = self.free[lo[0]:min(i + r + 1, nx), lo[1]:min(j + r + 1, ny),
+                         lo[2]:min(k + rk + 1, nz)]
+        return lattice_graph(free, st), lo, free.shape
 
     def _node_position(self, node: int) -> np.ndarray:
         """The (x, y, z) m of a lattice node."""
@@ -248,6 +298,42 @@ class CityPlanner:
                               f"{city.names[b]!r}", key=key)
         if p[2] > st.ceiling_m:
             raise ConfigError(f"altitude {p[2]} m is above the ceiling {st.ceiling_m} m", key=key)
+
+    def _search(self, s_node: int, d_node: int, limit: float
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+        """The lattice path from ``s_node`` to ``d_node`` Dijkstra finds within ``limit`` (its
+        nodes' (i, j, k) indices), or ``None`` if ``d_node`` is farther. A finite limit searches
+        the graph of its box (:meth:`box_graph`: the same search on fewer nodes) until the
+        planner has built the whole lattice's, an infinite one the whole lattice's. The graphs
+        hold both directions of every edge, so the directed search is the undirected one (same
+        distances and predecessors) without scipy's transposed copy."""
+        from scipy.sparse.csgraph import dijkstra
+
+        if math.isfinite(limit) and self._graph is None:
+            graph, lo, shape = self.box_graph(s_node, limit)
+            # a box's graph costs in proportion to its nodes: once the boxes built add up to
+            # the lattice, the whole graph is built once and searched from then on (at most
+            # twice the cheaper of the two over any sequence of queries)
+            self._box_nodes += graph.shape[0]
+            if self._box_nodes >= self.idx.size:
+                self._graph = lattice_graph(self.free, self.settings)
+        else:
+            graph, lo, shape = self.graph, (0, 0, 0), self.shape
+        s_at = np.array(np.unravel_index(s_node, self.shape)) - lo
+        d_at = np.array(np.unravel_index(d_node, self.shape)) - lo
+        if np.any(d_at < 0) or np.any(d_at >= shape):
+            return None  # outside the box: farther than the limit
+        s, d = (int(np.ravel_multi_index(tuple(a), shape)) for a in (s_at, d_at))
+        dist, pred = dijkstra(graph, directed=True, indices=s, return_predecessors=True,
+                              limit=limit)
+        if not np.isfinite(dist[d]):
+            return None
+        chain = [d]
+        while chain[-1] != s:
+            chain.append(int(pred[chain[-1]]))
+        chain.reverse()
+        ii, jj, kk = np.unravel_index(np.array(chain), shape)
+        return ii + lo[0], jj + lo[1], kk + lo[2]
 
     def plan(self, start_m: np.ndarray, destination_m: np.ndarray, *,
              exempt_buildings: tuple[int, ...] = (), initial_velocity_m_s: np.ndarray | None = None,
@@ -317,30 +403,22 @@ class CityPlanner:
         first = head[-1]
         s_node = self._entry(first, ks)
         d_node = self._entry(dest, kd)
-        # The graph holds both directions of every edge, so the directed search is the
-        # undirected one (same distances and predecessors) without scipy's transposed copy.
         # A shortest path is rarely longer than the lattice's lower bound, and rarely much
         # longer than the straight line: search within the lower bound first (plus rounding),
         # then within a generous bound, and over the whole lattice only if both fail
         # (Dijkstra settles nodes in the same order below a bound, so the path found is the
         # same: the module docstring).
-        from scipy.sparse.csgraph import dijkstra
-
         span = float(np.linalg.norm(self._node_position(d_node) - self._node_position(s_node)))
         tight = self.lower_bound(s_node, d_node) * (1.0 + 1e-9) + 1e-6
+        found = None
         for limit in sorted({tight, max(3.0 * span + 500.0, tight), np.inf}):
-            dist, pred = dijkstra(self.graph, directed=True, indices=s_node,
-                                  return_predecessors=True, limit=limit)
-            if np.isfinite(dist[d_node]):
+            found = self._search(s_node, d_node, limit)
+            if found is not None:
                 break
-        if not np.isfinite(dist[d_node]):
+        if found is None:
             raise ConfigError("destination unreachable: no path clears the geofences under the "
                               f"ceiling {st.ceiling_m} m", key=kd)
-        chain = [d_node]
-        while chain[-1] != s_node:
-            chain.append(int(pred[chain[-1]]))
-        chain.reverse()
-        ii, jj, kk = np.unravel_index(np.array(chain), self.shape)
+        ii, jj, kk = found
         lattice = np.column_stack([self.xs[ii], self.ys[jj], self.zs[kk]])
         path = np.vstack([first, [first[0], first[1], lattice[0, 2]], lattice,
                           [dest[0], dest[1], lattice[-1, 2]], dest])
