@@ -265,7 +265,7 @@ def test_the_claim_registry_keeps_declaration_order_and_refuses_a_second_id():
         assert claim(i, "S", "statement", "metric", "match", "tmat")(decide) is decide
     assert list(claim.defs) == ["b.second", "a.first", "c.third"]
     assert claim.defs["a.first"].evaluate(CellTable([])).verdict == REPRODUCED
-    with pytest.raises(ValueError, match="duplicate claim id 'a.first'"):
+    with pytest.raises(ValueError, match=r"duplicate claim id 'a\.first'"):
         claim("a.first", "S", "again", "metric", "match", "tmat")(decide)
     with pytest.raises(ValueError, match="source"):
         claim("d.bad", "S", "statement", "metric", "match", "nowhere")(decide)
