@@ -93,6 +93,8 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     best = first_best(scores, tie, axis=0)
     child_lower = scores[best, np.arange(scores.shape[1])].reshape(n_a, n_o)
     q_lower = rewards + gamma * child_lower.sum(axis=1)
+    # the vector found best at each possible b_ao, by id (kept by the pruning)
+    witnesses = np.where(probability > 0.0, lower.ids[best], -1).reshape(n_a, n_o)
 
     queries = np.zeros((n_a * n_o, n_s))
     queries[:, rows] = joint_rows.T
@@ -108,6 +110,7 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
         skipped = stale | skipped_actions(q_upper, node.lower, tie)
         child_lower[skipped] = -np.inf
         q_lower[skipped] = -np.inf
+        witnesses[skipped] = -1
     a_best = first_best(q_lower, tie)
     if q_lower[a_best] > node.lower + _IMPROVEMENT_TOLERANCE * scale or not node.expanded:
         chosen = best.reshape(n_a, n_o)[a_best].copy()
@@ -137,6 +140,7 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
     node.child_upper = child_upper
     node.q_lower = q_lower
     node.q_upper = q_upper
+    node.witnesses = witnesses
     if node.children is None:
         node.children = np.full((n_a, n_o), -1, dtype=np.int64)
 

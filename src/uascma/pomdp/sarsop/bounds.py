@@ -96,7 +96,10 @@ _sawtooth_correction_compiled = _numba.njit(cache=True, nogil=True)(_sawtooth_co
 class AlphaVectorSet:
     """A growing set of lower-bound alpha vectors with their actions.
 
-    Vectors are rows of ``vectors`` ``(K, S)`` (reward units); ``actions`` ``(K,)``.
+    Vectors are rows of ``vectors`` ``(K, S)`` (reward units); ``actions`` ``(K,)``; ``ids``
+    ``(K,)`` numbers each vector for the rest of the solve (the ``k``-th vector ever added
+    is ``k``, the initial ones first), so a vector can be named across the compactions of
+    :meth:`add` and :meth:`keep`, which keep the order (``ids`` stay ascending).
     """
 
     def __init__(self, vectors: np.ndarray, actions: np.ndarray):
@@ -104,6 +107,8 @@ class AlphaVectorSet:
         self._data = np.array(vectors, copy=True)
         self._actions = np.asarray(actions, dtype=np.int64).copy()
         self.size = vectors.shape[0]
+        self._ids = np.arange(self.size, dtype=np.int64)
+        self._next_id = self.size
 
     @property
     def vectors(self) -> np.ndarray:
@@ -112,6 +117,10 @@ class AlphaVectorSet:
     @property
     def actions(self) -> np.ndarray:
         return self._actions[:self.size]
+
+    @property
+    def ids(self) -> np.ndarray:
+        return self._ids[:self.size]
 
     def values(self, beliefs: np.ndarray) -> np.ndarray:
         """``max_k alpha_k . q`` for each column of ``beliefs`` ``(S, M)``; shape ``(M,)``."""
@@ -133,8 +142,11 @@ class AlphaVectorSet:
             grow = max(16, self.size)
             self._data = np.vstack([self._data, np.empty((grow, self._data.shape[1]))])
             self._actions = np.concatenate([self._actions, np.empty(grow, dtype=np.int64)])
+            self._ids = np.concatenate([self._ids, np.empty(grow, dtype=np.int64)])
         self._data[self.size] = vector
         self._actions[self.size] = action
+        self._ids[self.size] = self._next_id
+        self._next_id += 1
         self.size += 1
         return True
 
@@ -143,9 +155,11 @@ class AlphaVectorSet:
         indices = np.asarray(indices, dtype=np.int64)
         kept = self._data[indices]
         acts = self._actions[indices]
+        ids = self._ids[indices]
         self.size = kept.shape[0]
         self._data[:self.size] = kept
         self._actions[:self.size] = acts
+        self._ids[:self.size] = ids
 
 
 class SawtoothUpperBound:

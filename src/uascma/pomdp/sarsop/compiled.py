@@ -12,8 +12,8 @@ Layout (``S`` states, ``A`` actions, ``O`` observations):
 - model: ``T[a]`` rows as one CSR over ``a * S + s`` (``t_ptr``, ``t_idx``, ``t_val``),
   ``obs`` ``(A, S, O)``, ``rewards`` ``(S, A)``, ``upper_vectors`` ``(A', S)`` (FIB);
 - lower bound: ``alpha`` ``(K, S)``, ``alpha_action`` ``(K,)``, the transposed copy
-  ``alpha_t`` ``(S, K)`` (scoring all vectors at a sparse belief is then a contiguous loop)
-  and a ``(K,)`` buffer of scores;
+  ``alpha_t`` ``(S, K)`` (scoring all vectors at a sparse belief is then a contiguous loop),
+  a ``(K,)`` buffer of scores and the vectors' ids ``alpha_id`` ``(K,)`` (ascending);
 - upper bound: ``corners`` ``(S,)`` and the sawtooth points as a CSR (``p_ptr``, ``p_idx``,
   ``p_val``, support sorted by decreasing probability) with ``p_value``, ``p_delta``
   ``= v_i - c . b_i`` and the support bitmasks ``p_mask`` ``(P, ceil(S / 64))``; points with
@@ -21,7 +21,8 @@ Layout (``S`` states, ``A`` actions, ``O`` observations):
   hash table ``g_table``), so a query tests a support once per group, not once per point
   (a few distinct supports carry thousands of points on the CMA model);
 - tree: node beliefs as a CSR (support ascending), per-node bounds and cached backup results,
-  children ``(N, A, O)`` and an open-addressing hash table of node indices (rounded beliefs).
+  children ``(N, A, O)``, an open-addressing hash table of node indices (rounded beliefs) and
+  the successors' witnesses ``(N, A, O)`` (vector ids, as :attr:`.tree.BeliefNode.witnesses`).
 """
 
 from __future__ import annotations
@@ -41,7 +42,8 @@ N_NODES, NODE_NNZ, N_ALPHA, N_POINTS, POINT_NNZ = 0, 1, 2, 3, 4
 TRIALS, BACKUPS, LAST_PRUNE, STALL_SINCE, MAX_PATH, N_GROUPS = 5, 6, 7, 8, 9, 10
 LAST_CORNERS = 11  # backups at the last corner sweep
 LAST_POINT_PRUNE = 12  # sawtooth points left by the last point prune
-N_COUNTERS = 13
+NEXT_ID = 13  # id of the next alpha vector added (as :attr:`.bounds.AlphaVectorSet.ids`)
+N_COUNTERS = 14
 
 # float parameters (``par``)
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
@@ -141,6 +143,7 @@ def add_node(tree, cnt, idx, val, n, lower, upper):
     n_expanded[node] = 0
     n_point[node] = -1
     n_child[node, :, :] = -1
+    tree[15][node, :, :] = -1
     table[slot] = node
     cnt[N_NODES] = node + 1
     cnt[NODE_NNZ] = start + n
@@ -358,18 +361,21 @@ def _add_alpha(lower, cnt, vector, action):
     alpha[kept, :] = vector
     alpha_t[:, kept] = vector
     alpha_action[kept] = action
+    lower[4][kept] = cnt[NEXT_ID]
+    cnt[NEXT_ID] += 1
     cnt[N_ALPHA] = kept + 1
     return 1
 
 
 @_jit
 def _keep_vector(lower, k, kept):
-    """Keep vector ``k`` as the ``kept``-th (``kept <= k``) in ``alpha`` and ``alpha_action``
-    while they are compacted in order; the number kept with it."""
-    alpha, alpha_action = lower[0], lower[1]
+    """Keep vector ``k`` as the ``kept``-th (``kept <= k``) in ``alpha``, ``alpha_action`` and
+    ``alpha_id`` while they are compacted in order; the number kept with it."""
+    alpha, alpha_action, alpha_id = lower[0], lower[1], lower[4]
     if kept != k:
         alpha[kept, :] = alpha[k, :]
         alpha_action[kept] = alpha_action[k]
+        alpha_id[kept] = alpha_id[k]
     return kept + 1
 
 
@@ -494,7 +500,8 @@ def _joint(model, scratch, a, o, q_idx, q_val):
 def backup(model, lower, upper, tree, cnt, par, scratch, node):
     """Back up ``node``'s lower and upper bound (as :func:`.backup.backup`); False when full."""
     t_ptr, t_idx, t_val, obs, rewards = model[0], model[1], model[2], model[3], model[4]
-    alpha = lower[0]
+    alpha, alpha_id = lower[0], lower[4]
+    n_wit = tree[15]
     p_value, p_delta = upper[5], upper[6]
     (n_ptr, n_idx, n_val, n_lower, n_upper, n_expanded, n_point, n_rew, n_prob, n_cl, n_cu,
      n_ql, n_qu, n_child) = tree[:14]
@@ -548,13 +555,16 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
             for o in range(n_o):
                 n_cl[node, a, o] = -np.inf
                 best_k[a, o] = 0
+                n_wit[node, a, o] = -1
             continue
         child_lower_sum = 0.0
         for o in range(n_o):
             n, total = _joint(model, scratch, a, o, q_idx, q_val)
             best, arg = 0.0, 0
+            n_wit[node, a, o] = -1
             if n > 0:
                 _, arg, best = _lower_value(lower, cnt, q_idx, q_val, 0, n, tie)
+                n_wit[node, a, o] = alpha_id[arg]
             best_k[a, o] = arg
             n_cl[node, a, o] = best
             child_lower_sum += best
@@ -715,14 +725,24 @@ def _trial(model, lower, upper, tree, cnt, par, scratch, path, epsilon, max_dept
 
 @_jit
 def prune(lower, tree, cnt, par):
-    """Keep only the vectors maximal at some tree belief (as :func:`.prune.prune_alpha_vectors`)."""
+    """Keep only the vectors maximal at some tree belief or found best at a successor by its
+    node's last backup (as :func:`.prune.prune_alpha_vectors`)."""
     n_ptr, n_idx, n_val = tree[0], tree[1], tree[2]
+    n_wit = tree[15]
     size = cnt[N_ALPHA]
+    ids = lower[4][:size]
     witness = np.zeros(size, dtype=np.bool_)
     tie = par[IMPROVE] * par[SCALE]
     for node in range(cnt[N_NODES]):
         arg = _lower_value(lower, cnt, n_idx, n_val, n_ptr[node], n_ptr[node + 1], tie)[1]
         witness[arg] = True
+        for a in range(n_wit.shape[1]):
+            for o in range(n_wit.shape[2]):
+                wanted = n_wit[node, a, o]
+                if wanted >= 0:
+                    k = np.searchsorted(ids, wanted)  # ids ascending
+                    if k < size and ids[k] == wanted:
+                        witness[k] = True
     kept = 0
     for k in range(size):
         if witness[k]:

@@ -97,9 +97,12 @@ class CompiledSearch:
         alpha[:k0] = lower_init
         alpha_action = np.zeros(alpha.shape[0], dtype=np.int64)
         alpha_action[:k0] = lower_actions
+        alpha_id = np.zeros(alpha.shape[0], dtype=np.int64)
+        alpha_id[:k0] = np.arange(k0)
         self.cnt[k.N_ALPHA] = k0
+        self.cnt[k.NEXT_ID] = k0
         self.lower = (alpha, alpha_action, np.ascontiguousarray(alpha.T),
-                      np.zeros(alpha.shape[0]))
+                      np.zeros(alpha.shape[0]), alpha_id)
         upper_vectors = np.ascontiguousarray(np.atleast_2d(np.asarray(upper_init, dtype=float)))
         n_words = (n_s + 63) // 64
         # the compiled kernels' tuples of arrays (uascma.pomdp.sarsop.compiled)
@@ -117,7 +120,8 @@ class CompiledSearch:
                      np.zeros((cap, n_a, n_o)), np.zeros((cap, n_a, n_o)),
                      np.zeros((cap, n_a, n_o)), np.zeros((cap, n_a)), np.zeros((cap, n_a)),
                      np.full((cap, n_a, n_o), -1, np.int64),
-                     np.full(self._table_size(cap), -1, np.int64))
+                     np.full(self._table_size(cap), -1, np.int64),
+                     np.full((cap, n_a, n_o), -1, np.int64))
         self.scratch = (np.zeros((n_a, n_s)), np.zeros((n_a, n_s), np.int64),
                         np.zeros(n_a, np.int64), np.zeros((n_a, n_s), np.int8),
                         np.zeros(n_s, np.int64), np.zeros(n_s), np.zeros(n_s),
@@ -170,12 +174,12 @@ class CompiledSearch:
         nodes, entries = self._headroom()
         cnt = self.cnt
         # alpha vectors
-        alpha, alpha_action, _, _ = self.lower
+        alpha, alpha_action, _, _, alpha_id = self.lower
         if cnt[k.N_ALPHA] + nodes + 1 >= alpha.shape[0]:
             rows = max(2 * alpha.shape[0], int(cnt[k.N_ALPHA]) + 2 * nodes)
             alpha = _grown(alpha, rows)
             self.lower = (alpha, _grown(alpha_action, rows), np.ascontiguousarray(alpha.T),
-                          np.zeros(rows))
+                          np.zeros(rows), _grown(alpha_id, rows))
         # sawtooth points
         upper = list(self.upper)
         if cnt[k.N_POINTS] + nodes + 1 >= upper[5].shape[0]:
@@ -198,6 +202,7 @@ class CompiledSearch:
                 tree[i] = _grown(tree[i], rows)
             tree[6] = _grown(tree[6], rows, -1)
             tree[13] = _grown(tree[13], rows, -1)
+            tree[15] = _grown(tree[15], rows, -1)
             tree[14] = np.full(self._table_size(rows), -1, np.int64)
             k.rehash(tuple(tree), cnt[k.N_NODES])
         if cnt[k.NODE_NNZ] + entries + 1 > tree[1].shape[0]:

@@ -1,10 +1,16 @@
-"""Pruning of the lower bound's alpha vectors on the sampled beliefs.
+"""Pruning of the lower bound's alpha vectors on the sampled beliefs and their successors.
 
-A vector is kept if it is maximal at some belief of the tree (pointwise dominated vectors are
-already refused by :meth:`AlphaVectorSet.add`). SARSOP's delta-dominance keeps a vector if it is
-maximal within a delta-neighbourhood of a sampled belief; taking the neighbourhood as the
-sampled beliefs themselves (delta = 0) is the strictest form and never lowers the bound at
-any tree node, so the anytime bound at ``b0`` stays monotone.
+A vector is kept if it is maximal at some belief of the tree, or if the last backup of a tree
+node found it maximal at one of the node's successors ``b_ao`` (pointwise dominated vectors
+are already refused by :meth:`AlphaVectorSet.add`). SARSOP's delta-dominance keeps a vector if
+it is maximal within a delta-neighbourhood of a sampled belief; the successors are the
+neighbourhood that matters, since a backup scores every vector there: a node's ``Q_L(b, a)``
+sums the best values at all its ``b_ao``, and most of them are never sampled (on a model with
+30 observations, nearly all). Keeping only the tree's own witnesses would make the next backup
+of a node score fewer vectors at those successors than the last one did, so that its backed-up
+vector stops improving. With their witnesses kept, a prune never lowers the bound at a tree
+node (the anytime bound at ``b0`` stays monotone) and never drops the vector a node's last
+backup found best at one of its ``b_ao``.
 """
 
 from __future__ import annotations
@@ -46,14 +52,25 @@ def prune_due(size: int, last_size: int, growth: float, belief_entries: int,
         surplus * surplus * action_observations * _ENTRIES_PER_QUERY >= belief_entries * size
 
 
+def successor_witnesses(tree: BeliefTree) -> np.ndarray:
+    """The ids of the vectors the last backups found best at the nodes' successors, sorted."""
+    found = [node.witnesses.ravel() for node in tree.nodes if node.witnesses is not None]
+    ids = np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+    kept: np.ndarray = ids[ids >= 0]
+    return kept
+
+
 def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.0) -> int:
-    """Drop the vectors not maximal at any tree belief; returns how many were dropped.
+    """Drop the vectors that are neither maximal at a tree belief nor a successor's witness
+    (:func:`successor_witnesses`); returns how many were dropped.
 
     At each belief the witness is the first vector within ``tie`` of the best.
     """
     beliefs = tree_beliefs(tree)
     scores = beliefs @ lower.vectors.T  # (N, K)
-    witnesses = np.unique(first_best(scores, tie, axis=1))
+    at_nodes = first_best(scores, tie, axis=1)
+    at_successors = np.flatnonzero(np.isin(lower.ids, successor_witnesses(tree)))
+    witnesses = np.union1d(at_nodes, at_successors)
     dropped = lower.size - witnesses.shape[0]
     if dropped > 0:
         lower.keep(witnesses)

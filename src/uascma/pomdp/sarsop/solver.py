@@ -51,8 +51,9 @@ class BoundInitialiser(Protocol):
 #: that a policy solved by an older search is not served as this one's. 1: the first search;
 #: 2: periodic corner sweeps, skipped and stale actions, dominated points pruned; 3: a trial is
 #: never cut short by the time slices of the compiled search (whose sizes follow the measured
-#: speed), so a solve that ends at its precision gives the same policy on any machine and load.
-SARSOP_REVISION = 3
+#: speed), so a solve that ends at its precision gives the same policy on any machine and load;
+#: 4: a prune keeps the vectors the nodes' last backups found best at their successors.
+SARSOP_REVISION = 4
 
 #: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
 _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")

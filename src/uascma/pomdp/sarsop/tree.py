@@ -25,12 +25,15 @@ class BeliefNode:
         child_lower, child_upper: ``(A, O)`` ``P(o | b, a) * V(b_ao)`` for the two bounds.
         q_lower, q_upper: ``(A,)`` action-value bounds.
         children: ``(A, O)`` node index of ``b_ao``, ``-1`` until sampled.
+        witnesses: ``(A, O)`` id (:attr:`.bounds.AlphaVectorSet.ids`) of the vector the last
+            backup found best at ``b_ao``; ``-1`` where ``b_ao`` is impossible or the action
+            had no lower-bound backup.
         point: index of this belief in the sawtooth point set, ``-1`` if not stored.
     """
 
     __slots__ = ("child_lower", "child_upper", "children", "expanded", "lower",
                  "obs_probability", "point", "probabilities", "q_lower", "q_upper", "rewards",
-                 "support", "upper")
+                 "support", "upper", "witnesses")
 
     def __init__(self, support: np.ndarray, probabilities: np.ndarray, lower: float,
                  upper: float) -> None:
@@ -48,6 +51,7 @@ class BeliefNode:
         self.q_lower: np.ndarray | None = None
         self.q_upper: np.ndarray | None = None
         self.children: np.ndarray | None = None
+        self.witnesses: np.ndarray | None = None
 
     def dense(self, n_states: int) -> np.ndarray:
         """The belief as a dense ``(S,)`` vector."""
