@@ -457,3 +457,107 @@ def test_the_policy_does_not_depend_on_how_the_search_is_sliced():
     for other in runs[1:]:
         np.testing.assert_array_equal(other.alphas, runs[0].alphas)
         np.testing.assert_array_equal(other.alpha_actions, runs[0].alpha_actions)
+
+
+
+def _numpy_search(pomdp, trials):
+    """The NumPy search's pieces after ``trials`` trials, without its final prune."""
+    from uascma.pomdp.beliefs import compile_pomdp
+    from uascma.pomdp.blind import BlindLowerBound
+    from uascma.pomdp.sarsop.backup import backup
+    from uascma.pomdp.sarsop.bounds import AlphaVectorSet, SawtoothUpperBound
+    from uascma.pomdp.sarsop.sample import sample_trial
+    from uascma.pomdp.sarsop.tree import BeliefTree
+
+    model = compile_pomdp(pomdp)
+    init = BlindLowerBound().vectors(model)
+    lower = AlphaVectorSet(init, np.arange(init.shape[0]))
+    upper = SawtoothUpperBound(FIBSolver().vectors(model))
+    tree = BeliefTree(model.n_states)
+    b0 = model.initial_belief
+    tree.find_or_add(b0, float(lower.values(b0[:, None])[0]), float(upper.values(b0[None])[0]))
+    scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
+    for _ in range(trials):
+        root = tree.nodes[0]
+        path, _ = sample_trial(model, tree, lower, upper, 0.5 * (root.upper - root.lower), 0.5,
+                               200, scale, lambda: False, True)
+        for index in reversed(path):
+            backup(model, tree.nodes[index], lower, upper, scale, True)
+    return model, lower, tree, scale
+
+
+def _assert_successors_keep_their_values(model, vectors, beliefs, child_lower, scale):
+    """At every successor ``b_ao`` a node's last backup scored (finite ``child_lower``
+    ``(A, O)``), the ``vectors`` left find at least what it found: ``P(o|b,a) V_L(b_ao)``
+    recomputed from the model (``joint_all``), not from the search's own arrays."""
+    checked = 0
+    for belief, found in zip(beliefs, child_lower, strict=True):
+        joint = model.joint_all(belief)  # (S, A*O)
+        values = (vectors @ joint).max(axis=0).reshape(found.shape)
+        scored = np.isfinite(found)
+        assert np.all(values[scored] >= found[scored] - 1e-9 * scale)
+        checked += int(scored.sum())
+    assert checked > 0
+
+
+@pytest.mark.parametrize("name", ["tiger-grid.pomdp", "4x3.95.POMDP"])
+def test_pruning_keeps_the_values_the_backups_found_at_the_successors(name):
+    # A backup scores every vector at every successor b_ao of its node, sampled or not; a
+    # prune must leave the best of them there, or the next backup of the node finds less and
+    # its lower bound stops improving (nearly all successors are never sampled).
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE
+    from uascma.pomdp.sarsop.prune import prune_alpha_vectors
+
+    model, lower, tree, scale = _numpy_search(read_benchmark(name), 30)
+    before = lower.size
+    assert prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale) > 0
+    assert lower.size < before  # it still prunes
+    expanded = [node for node in tree.nodes if node.expanded]
+    _assert_successors_keep_their_values(
+        model, lower.vectors, [node.dense(model.n_states) for node in expanded],
+        [node.child_lower for node in expanded], scale)
+
+
+def test_vector_ids_follow_the_vectors_through_adds_and_keeps():
+    from uascma.pomdp.sarsop.bounds import AlphaVectorSet
+
+    vectors = AlphaVectorSet(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0, 1]))
+    assert vectors.add(np.array([2.0, 2.0]), 0)  # dominates both: they go
+    assert vectors.ids.tolist() == [2]
+    assert vectors.add(np.array([3.0, -1.0]), 1)
+    assert not vectors.add(np.array([1.0, 1.0]), 0)  # dominated: refused, no id used
+    assert vectors.add(np.array([-1.0, 3.0]), 1)
+    assert vectors.ids.tolist() == [2, 3, 4]
+    vectors.keep(np.array([0, 2]))
+    assert vectors.ids.tolist() == [2, 4]
+    assert vectors.vectors.tolist() == [[2.0, 2.0], [-1.0, 3.0]]
+
+
+def test_compiled_pruning_keeps_the_values_the_backups_found_at_the_successors():
+    # as the NumPy search's prune, on the compiled search's arrays
+    from uascma.pomdp.beliefs import compile_pomdp
+    from uascma.pomdp.blind import BlindLowerBound
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE
+    from uascma.pomdp.sarsop.engine import CompiledSearch
+
+    model = compile_pomdp(read_benchmark("tiger-grid.pomdp"))
+    init = BlindLowerBound().vectors(model)
+    scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
+    search = CompiledSearch(model, init, np.arange(init.shape[0]), FIBSolver().vectors(model),
+                            scale=scale, epsilon=0.5, kappa=0.5, precision=1e-3,
+                            improvement=_IMPROVEMENT_TOLERANCE, prune_growth=1e9,
+                            max_depth=200, corner_stall_trials=None, skip_actions=True)
+    search.search(deadline=None, max_trials=30, max_sweeps=1)
+    before = search.n_alpha
+    search.prune()
+    vectors, _ = search.alpha_vectors()
+    assert vectors.shape[0] < before
+    n_ptr, n_idx, n_val, expanded, child_lower = (search.tree[i] for i in (0, 1, 2, 5, 9))
+    beliefs, found = [], []
+    for node in np.flatnonzero(expanded[:search.n_beliefs]):
+        belief = np.zeros(model.n_states)
+        span = slice(n_ptr[node], n_ptr[node + 1])
+        belief[n_idx[span]] = n_val[span]
+        beliefs.append(belief)
+        found.append(child_lower[node])
+    _assert_successors_keep_their_values(model, vectors, beliefs, found, scale)
