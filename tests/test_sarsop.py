@@ -85,6 +85,7 @@ def test_numpy_and_numba_kernels_agree():
     (13, (12, 2, 5), {"max_trials": 60, "corner_stall_trials": 2}),
     (14, (5, 3, 4), {"max_trials": 60, "init_upper": QMDPSolver(), "corner_stall_trials": 3}),
     (15, (20, 3, 3), {"max_trials": 40, "prune_growth": 0.0, "epsilon": 1.0}),
+    (16, (20, 3, 6), {"max_trials": 60, "prune_growth": 0.0, "keep_successor_witnesses": True}),
 ])
 def test_compiled_search_is_the_numpy_search(seed, shape, settings):
     n_s, n_a, n_o = shape
@@ -486,6 +487,13 @@ def _numpy_search(pomdp, trials):
     return model, lower, tree, scale
 
 
+def _best_action_only(child_lower, action):
+    """``child_lower`` ``(A, O)`` with the rows of the other actions not scored (``-inf``)."""
+    only = np.full_like(child_lower, -np.inf)
+    only[action] = child_lower[action]
+    return only
+
+
 def _assert_successors_keep_their_values(model, vectors, beliefs, child_lower, scale):
     """At every successor ``b_ao`` a node's last backup scored (finite ``child_lower``
     ``(A, O)``), the ``vectors`` left find at least what it found: ``P(o|b,a) V_L(b_ao)``
@@ -502,20 +510,23 @@ def _assert_successors_keep_their_values(model, vectors, beliefs, child_lower, s
 
 @pytest.mark.parametrize("name", ["tiger-grid.pomdp", "4x3.95.POMDP"])
 def test_pruning_keeps_the_values_the_backups_found_at_the_successors(name):
-    # A backup scores every vector at every successor b_ao of its node, sampled or not; a
-    # prune must leave the best of them there, or the next backup of the node finds less and
-    # its lower bound stops improving (nearly all successors are never sampled).
-    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE
+    # A backup scores every vector at every successor b_ao of its node, sampled or not; with
+    # the successors' witnesses a prune leaves the best of them at those of the best action,
+    # so the next backup of the node finds no less there (nearly all are never sampled).
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, first_best
     from uascma.pomdp.sarsop.prune import prune_alpha_vectors
 
     model, lower, tree, scale = _numpy_search(read_benchmark(name), 30)
+    best = [first_best(node.q_lower, _IMPROVEMENT_TOLERANCE * scale) for node in tree.nodes
+            if node.expanded]
     before = lower.size
-    assert prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale) > 0
+    assert prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale, successors=True) > 0
     assert lower.size < before  # it still prunes
     expanded = [node for node in tree.nodes if node.expanded]
     _assert_successors_keep_their_values(
         model, lower.vectors, [node.dense(model.n_states) for node in expanded],
-        [node.child_lower for node in expanded], scale)
+        [_best_action_only(node.child_lower, a) for node, a in zip(expanded, best, strict=True)],
+        scale)
 
 
 def test_vector_ids_follow_the_vectors_through_adds_and_keeps():
@@ -537,7 +548,7 @@ def test_compiled_pruning_keeps_the_values_the_backups_found_at_the_successors()
     # as the NumPy search's prune, on the compiled search's arrays
     from uascma.pomdp.beliefs import compile_pomdp
     from uascma.pomdp.blind import BlindLowerBound
-    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, first_best
     from uascma.pomdp.sarsop.engine import CompiledSearch
 
     model = compile_pomdp(read_benchmark("tiger-grid.pomdp"))
@@ -546,18 +557,40 @@ def test_compiled_pruning_keeps_the_values_the_backups_found_at_the_successors()
     search = CompiledSearch(model, init, np.arange(init.shape[0]), FIBSolver().vectors(model),
                             scale=scale, epsilon=0.5, kappa=0.5, precision=1e-3,
                             improvement=_IMPROVEMENT_TOLERANCE, prune_growth=1e9,
-                            max_depth=200, corner_stall_trials=None, skip_actions=True)
+                            max_depth=200, corner_stall_trials=None, skip_actions=True,
+                            keep_successor_witnesses=True)
     search.search(deadline=None, max_trials=30, max_sweeps=1)
     before = search.n_alpha
     search.prune()
     vectors, _ = search.alpha_vectors()
     assert vectors.shape[0] < before
-    n_ptr, n_idx, n_val, expanded, child_lower = (search.tree[i] for i in (0, 1, 2, 5, 9))
+    n_ptr, n_idx, n_val, expanded, child_lower, q_lower = (search.tree[i]
+                                                           for i in (0, 1, 2, 5, 9, 11))
     beliefs, found = [], []
     for node in np.flatnonzero(expanded[:search.n_beliefs]):
         belief = np.zeros(model.n_states)
         span = slice(n_ptr[node], n_ptr[node + 1])
         belief[n_idx[span]] = n_val[span]
         beliefs.append(belief)
-        found.append(child_lower[node])
+        found.append(_best_action_only(
+            child_lower[node], first_best(q_lower[node], _IMPROVEMENT_TOLERANCE * scale)))
     _assert_successors_keep_their_values(model, vectors, beliefs, found, scale)
+
+
+def test_successor_witnesses_change_the_cache_key_only_when_on():
+    default = SARSOPSolver().cache_key()
+    assert "keep_successor_witnesses" not in default
+    assert SARSOPSolver(keep_successor_witnesses=False).cache_key() == default
+    on = SARSOPSolver(keep_successor_witnesses=True).cache_key()
+    assert on["keep_successor_witnesses"] is True
+
+
+def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark():
+    pomdp = read_benchmark("tiger-grid.pomdp")
+    a = SARSOPSolver(max_trials=25, compiled=False, keep_successor_witnesses=True,
+                     prune_growth=0.0).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=25, compiled=True, keep_successor_witnesses=True,
+                     prune_growth=0.0).solve_info(pomdp)[1]
+    _same_search(a, b)
+    assert a.alpha_vectors > SARSOPSolver(max_trials=25, compiled=False, prune_growth=0.0
+                                          ).solve_info(pomdp)[1].alpha_vectors

@@ -112,6 +112,7 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
         q_lower[skipped] = -np.inf
         witnesses[skipped] = -1
     a_best = first_best(q_lower, tie)
+    witnesses[np.arange(n_a) != a_best] = -1  # the witnesses of the best action's successors
     if q_lower[a_best] > node.lower + _IMPROVEMENT_TOLERANCE * scale or not node.expanded:
         chosen = best.reshape(n_a, n_o)[a_best].copy()
         unseen = probability.reshape(n_a, n_o)[a_best] <= 0.0

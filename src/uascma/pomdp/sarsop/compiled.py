@@ -50,7 +50,8 @@ GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = ra
 CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
 POINT_PRUNE_GROWTH = 9  # prune dominated points when their number grew by this (< 0: never)
 SKIP_ACTIONS = 10  # > 0: no lower-bound backup of actions whose upper Q is below the lower bound
-N_PARAMETERS = 11
+SUCCESSORS = 11  # > 0: a prune also keeps the successors' witnesses
+N_PARAMETERS = 12
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
@@ -572,6 +573,10 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
     _clear_prediction(scratch)
 
     a_best = _first_best(n_ql[node], n_a, tie)
+    for a in range(n_a):
+        if a != a_best:  # the witnesses of the best action's successors only
+            for o in range(n_o):
+                n_wit[node, a, o] = -1
     if n_ql[node, a_best] > n_lower[node] + tol * scale or n_expanded[node] == 0:
         here = -1
         for o in range(n_o):
@@ -725,8 +730,9 @@ def _trial(model, lower, upper, tree, cnt, par, scratch, path, epsilon, max_dept
 
 @_jit
 def prune(lower, tree, cnt, par):
-    """Keep only the vectors maximal at some tree belief or found best at a successor by its
-    node's last backup (as :func:`.prune.prune_alpha_vectors`)."""
+    """Keep only the vectors maximal at some tree belief, and with ``par[SUCCESSORS]`` those
+    found best at a successor by its node's last backup (as
+    :func:`.prune.prune_alpha_vectors`)."""
     n_ptr, n_idx, n_val = tree[0], tree[1], tree[2]
     n_wit = tree[15]
     size = cnt[N_ALPHA]
@@ -736,6 +742,8 @@ def prune(lower, tree, cnt, par):
     for node in range(cnt[N_NODES]):
         arg = _lower_value(lower, cnt, n_idx, n_val, n_ptr[node], n_ptr[node + 1], tie)[1]
         witness[arg] = True
+        if par[SUCCESSORS] <= 0.0:
+            continue
         for a in range(n_wit.shape[1]):
             for o in range(n_wit.shape[2]):
                 wanted = n_wit[node, a, o]

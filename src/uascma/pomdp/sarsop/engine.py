@@ -65,7 +65,8 @@ class CompiledSearch:
         lower_init: ``(K0, S)`` lower-bounding vectors, with ``lower_actions`` ``(K0,)``.
         upper_init: ``(A', S)`` upper-bounding vectors (the sawtooth corners are their max).
         parameters: ``gamma, scale, epsilon, kappa, precision, improvement tolerance, prune
-            growth, corner period, point prune growth, skip actions`` as in
+            growth, corner period, point prune growth, skip actions, keep successor
+            witnesses`` as in
             :class:`.solver.SARSOPSolver`.
     """
 
@@ -73,7 +74,8 @@ class CompiledSearch:
                  upper_init: np.ndarray, *, scale: float, epsilon: float, kappa: float,
                  precision: float, improvement: float, prune_growth: float, max_depth: int,
                  corner_stall_trials: int | None, corner_period: float | None = None,
-                 point_prune_growth: float | None = None, skip_actions: bool = False):
+                 point_prune_growth: float | None = None, skip_actions: bool = False,
+                 keep_successor_witnesses: bool = False):
         n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
         self.n_states = n_s
         self.model = (*stacked_transitions(model), np.ascontiguousarray(model.observations),
@@ -89,6 +91,7 @@ class CompiledSearch:
         self.par[k.POINT_PRUNE_GROWTH] = -1.0 if point_prune_growth is None else \
             point_prune_growth
         self.par[k.SKIP_ACTIONS] = 1.0 if skip_actions else 0.0
+        self.par[k.SUCCESSORS] = 1.0 if keep_successor_witnesses else 0.0
         cap = INITIAL_CAPACITY
         entries = cap * min(n_s, _INITIAL_ENTRIES_PER_BELIEF)
         lower_init = np.atleast_2d(np.asarray(lower_init, dtype=float))

@@ -1,16 +1,18 @@
-"""Pruning of the lower bound's alpha vectors on the sampled beliefs and their successors.
+"""Pruning of the lower bound's alpha vectors on the sampled beliefs (and their successors).
 
-A vector is kept if it is maximal at some belief of the tree, or if the last backup of a tree
-node found it maximal at one of the node's successors ``b_ao`` (pointwise dominated vectors
-are already refused by :meth:`AlphaVectorSet.add`). SARSOP's delta-dominance keeps a vector if
-it is maximal within a delta-neighbourhood of a sampled belief; the successors are the
-neighbourhood that matters, since a backup scores every vector there: a node's ``Q_L(b, a)``
-sums the best values at all its ``b_ao``, and most of them are never sampled (on a model with
-30 observations, nearly all). Keeping only the tree's own witnesses would make the next backup
-of a node score fewer vectors at those successors than the last one did, so that its backed-up
-vector stops improving. With their witnesses kept, a prune never lowers the bound at a tree
-node (the anytime bound at ``b0`` stays monotone) and never drops the vector a node's last
-backup found best at one of its ``b_ao``.
+A vector is kept if it is maximal at some belief of the tree (pointwise dominated vectors are
+already refused by :meth:`AlphaVectorSet.add`). SARSOP's delta-dominance keeps a vector if it is
+maximal within a delta-neighbourhood of a sampled belief; taking the neighbourhood as the
+sampled beliefs themselves (delta = 0) is the strictest form and never lowers the bound at
+any tree node, so the anytime bound at ``b0`` stays monotone.
+
+It can be too strict: a backup scores every vector at every successor ``b_ao`` of its node, and
+a node's ``Q_L(b, a)`` sums the best values there, but most successors are never sampled (on a
+model with 30 observations, nearly all). Once their best vectors are pruned, the next backup
+of the node finds less than the last one did and its vector stops improving: the lower bound
+stalls (TagAvoid, aloha.10). With ``successors`` a prune also keeps the vector each node's last
+backup found best at each successor of its best action (:attr:`.tree.BeliefNode.witnesses`), so
+it never drops a vector a backup's best action relied on; the price is larger vector sets.
 """
 
 from __future__ import annotations
@@ -60,17 +62,19 @@ def successor_witnesses(tree: BeliefTree) -> np.ndarray:
     return kept
 
 
-def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.0) -> int:
-    """Drop the vectors that are neither maximal at a tree belief nor a successor's witness
-    (:func:`successor_witnesses`); returns how many were dropped.
+def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.0,
+                        successors: bool = False) -> int:
+    """Drop the vectors not maximal at any tree belief, and with ``successors`` not a
+    successor's witness either (:func:`successor_witnesses`); returns how many were dropped.
 
     At each belief the witness is the first vector within ``tie`` of the best.
     """
     beliefs = tree_beliefs(tree)
     scores = beliefs @ lower.vectors.T  # (N, K)
-    at_nodes = first_best(scores, tie, axis=1)
-    at_successors = np.flatnonzero(np.isin(lower.ids, successor_witnesses(tree)))
-    witnesses = np.union1d(at_nodes, at_successors)
+    witnesses = np.unique(first_best(scores, tie, axis=1))
+    if successors:
+        at_successors = np.flatnonzero(np.isin(lower.ids, successor_witnesses(tree)))
+        witnesses = np.union1d(witnesses, at_successors)
     dropped = lower.size - witnesses.shape[0]
     if dropped > 0:
         lower.keep(witnesses)

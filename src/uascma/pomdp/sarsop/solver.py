@@ -51,12 +51,15 @@ class BoundInitialiser(Protocol):
 #: that a policy solved by an older search is not served as this one's. 1: the first search;
 #: 2: periodic corner sweeps, skipped and stale actions, dominated points pruned; 3: a trial is
 #: never cut short by the time slices of the compiled search (whose sizes follow the measured
-#: speed), so a solve that ends at its precision gives the same policy on any machine and load;
-#: 4: a prune keeps the vectors the nodes' last backups found best at their successors.
-SARSOP_REVISION = 4
+#: speed), so a solve that ends at its precision gives the same policy on any machine and load.
+#: ``keep_successor_witnesses``, added later, changes no policy at its default (off).
+SARSOP_REVISION = 3
 
 #: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
 _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
+#: Settings added after revision 3 whose default (``False``) is the search of revision 3: in
+#: :meth:`cache_key` only when on.
+_ADDED_OFF = ("keep_successor_witnesses",)
 #: what a search returns: the lower bound's vectors and their actions, the upper bound at b0,
 #: why it stopped, its trials, backups and beliefs, and the engine's own counts
 _SearchResult = tuple[np.ndarray, np.ndarray, float, str, int, int, int, dict[str, Any]]
@@ -97,6 +100,13 @@ class SARSOPSolver:
             time). The corners start at the FIB values and are never sampled; as the sawtooth
             points come down, the corners' own backups come down with them, and every
             interpolated value (``c . b`` plus one point's correction) with the corners.
+        keep_successor_witnesses: a prune also keeps, for every tree node, the vectors its
+            last backup found best at the successors ``b_ao`` of its best action (most of
+            them never sampled), not only the vectors best at the tree's beliefs
+            (:mod:`.prune`). The lower bound then keeps rising where the tree's witnesses
+            alone stall it (TagAvoid, aloha.10: ``benchmarks/bench_sarsop_lower.py``), at the
+            cost of larger vector sets, which slows the models whose bound the pruning does
+            not stall (Hallway, tiger-grid, the CMA model); so off by default.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
         compiled: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
@@ -119,6 +129,7 @@ class SARSOPSolver:
     corner_period: float | None = 1.0
     point_prune_growth: float | None = 0.2
     skip_actions: bool = True
+    keep_successor_witnesses: bool = False
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     compiled: bool | None = None
@@ -151,6 +162,10 @@ class SARSOPSolver:
             if f.name in _OUTPUT_ONLY:
                 continue
             value = getattr(self, f.name)
+            if f.name in _ADDED_OFF and value is False:
+                # a setting added since: at its default the search is the one the policies
+                # cached before it were solved by, under the same key
+                continue
             if f.name == "compiled":
                 # the engine that runs, resolved; under the key's name from before the switch
                 # had one name, so that the policies cached then are still found
@@ -229,7 +244,8 @@ class SARSOPSolver:
                                 corner_stall_trials=self.corner_stall_trials,
                                 corner_period=self.corner_period,
                                 point_prune_growth=self.point_prune_growth,
-                                skip_actions=self.skip_actions)
+                                skip_actions=self.skip_actions,
+                                keep_successor_witnesses=self.keep_successor_witnesses)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -311,13 +327,15 @@ class SARSOPSolver:
                 last_corners = backups
             if prune_due(lower.size, last_prune_size, self.prune_growth, tree.entries,
                          model.n_actions * model.n_observations):
-                prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
+                prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale,
+                                    self.keep_successor_witnesses)
                 last_prune_size = lower.size
             if self.point_prune_growth is not None and \
                     upper.n_points > (1.0 + self.point_prune_growth) * last_point_prune:
                 prune_points(upper, tree, _IMPROVEMENT_TOLERANCE * scale)
                 last_point_prune = upper.n_points
-        prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
+        prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale,
+                            self.keep_successor_witnesses)
         if self.verbose:
             self._print_row(stream, time.perf_counter() - start, trials, backups, root.lower,
                             root.upper, lower.size, len(tree))
