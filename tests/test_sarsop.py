@@ -85,6 +85,7 @@ def test_numpy_and_numba_kernels_agree():
     (13, (12, 2, 5), {"max_trials": 60, "corner_stall_trials": 2}),
     (14, (5, 3, 4), {"max_trials": 60, "init_upper": QMDPSolver(), "corner_stall_trials": 3}),
     (15, (20, 3, 3), {"max_trials": 40, "prune_growth": 0.0, "epsilon": 1.0}),
+    (16, (20, 3, 6), {"max_trials": 60, "prune_growth": 0.0, "keep_successor_witnesses": True}),
 ])
 def test_compiled_search_is_the_numpy_search(seed, shape, settings):
     n_s, n_a, n_o = shape
@@ -457,3 +458,139 @@ def test_the_policy_does_not_depend_on_how_the_search_is_sliced():
     for other in runs[1:]:
         np.testing.assert_array_equal(other.alphas, runs[0].alphas)
         np.testing.assert_array_equal(other.alpha_actions, runs[0].alpha_actions)
+
+
+
+def _numpy_search(pomdp, trials):
+    """The NumPy search's pieces after ``trials`` trials, without its final prune."""
+    from uascma.pomdp.beliefs import compile_pomdp
+    from uascma.pomdp.blind import BlindLowerBound
+    from uascma.pomdp.sarsop.backup import backup
+    from uascma.pomdp.sarsop.bounds import AlphaVectorSet, SawtoothUpperBound
+    from uascma.pomdp.sarsop.sample import sample_trial
+    from uascma.pomdp.sarsop.tree import BeliefTree
+
+    model = compile_pomdp(pomdp)
+    init = BlindLowerBound().vectors(model)
+    lower = AlphaVectorSet(init, np.arange(init.shape[0]))
+    upper = SawtoothUpperBound(FIBSolver().vectors(model))
+    tree = BeliefTree(model.n_states)
+    b0 = model.initial_belief
+    tree.find_or_add(b0, float(lower.values(b0[:, None])[0]), float(upper.values(b0[None])[0]))
+    scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
+    for _ in range(trials):
+        root = tree.nodes[0]
+        path, _ = sample_trial(model, tree, lower, upper, 0.5 * (root.upper - root.lower), 0.5,
+                               200, scale, lambda: False, True)
+        for index in reversed(path):
+            backup(model, tree.nodes[index], lower, upper, scale, True)
+    return model, lower, tree, scale
+
+
+def _best_action_only(child_lower, action):
+    """``child_lower`` ``(A, O)`` with the rows of the other actions not scored (``-inf``)."""
+    only = np.full_like(child_lower, -np.inf)
+    only[action] = child_lower[action]
+    return only
+
+
+def _assert_successors_keep_their_values(model, vectors, beliefs, child_lower, scale):
+    """At every successor ``b_ao`` a node's last backup scored (finite ``child_lower``
+    ``(A, O)``), the ``vectors`` left find at least what it found: ``P(o|b,a) V_L(b_ao)``
+    recomputed from the model (``joint_all``), not from the search's own arrays."""
+    checked = 0
+    for belief, found in zip(beliefs, child_lower, strict=True):
+        joint = model.joint_all(belief)  # (S, A*O)
+        values = (vectors @ joint).max(axis=0).reshape(found.shape)
+        scored = np.isfinite(found)
+        assert np.all(values[scored] >= found[scored] - 1e-9 * scale)
+        checked += int(scored.sum())
+    assert checked > 0
+
+
+@pytest.mark.parametrize("name", ["tiger-grid.pomdp", "4x3.95.POMDP"])
+def test_pruning_keeps_the_values_the_backups_found_at_the_successors(name):
+    # A backup scores every vector at every successor b_ao of its node, sampled or not; with
+    # the successors' witnesses a prune leaves the best of them at those of the best action,
+    # so the next backup of the node finds no less there (nearly all are never sampled).
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, first_best
+    from uascma.pomdp.sarsop.prune import prune_alpha_vectors
+
+    model, lower, tree, scale = _numpy_search(read_benchmark(name), 30)
+    best = [first_best(node.q_lower, _IMPROVEMENT_TOLERANCE * scale) for node in tree.nodes
+            if node.expanded]
+    before = lower.size
+    assert prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale, successors=True) > 0
+    assert lower.size < before  # it still prunes
+    expanded = [node for node in tree.nodes if node.expanded]
+    _assert_successors_keep_their_values(
+        model, lower.vectors, [node.dense(model.n_states) for node in expanded],
+        [_best_action_only(node.child_lower, a) for node, a in zip(expanded, best, strict=True)],
+        scale)
+
+
+def test_vector_ids_follow_the_vectors_through_adds_and_keeps():
+    from uascma.pomdp.sarsop.bounds import AlphaVectorSet
+
+    vectors = AlphaVectorSet(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0, 1]))
+    assert vectors.add(np.array([2.0, 2.0]), 0)  # dominates both: they go
+    assert vectors.ids.tolist() == [2]
+    assert vectors.add(np.array([3.0, -1.0]), 1)
+    assert not vectors.add(np.array([1.0, 1.0]), 0)  # dominated: refused, no id used
+    assert vectors.add(np.array([-1.0, 3.0]), 1)
+    assert vectors.ids.tolist() == [2, 3, 4]
+    vectors.keep(np.array([0, 2]))
+    assert vectors.ids.tolist() == [2, 4]
+    assert vectors.vectors.tolist() == [[2.0, 2.0], [-1.0, 3.0]]
+
+
+def test_compiled_pruning_keeps_the_values_the_backups_found_at_the_successors():
+    # as the NumPy search's prune, on the compiled search's arrays
+    from uascma.pomdp.beliefs import compile_pomdp
+    from uascma.pomdp.blind import BlindLowerBound
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE, first_best
+    from uascma.pomdp.sarsop.engine import CompiledSearch
+
+    model = compile_pomdp(read_benchmark("tiger-grid.pomdp"))
+    init = BlindLowerBound().vectors(model)
+    scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
+    search = CompiledSearch(model, init, np.arange(init.shape[0]), FIBSolver().vectors(model),
+                            scale=scale, epsilon=0.5, kappa=0.5, precision=1e-3,
+                            improvement=_IMPROVEMENT_TOLERANCE, prune_growth=1e9,
+                            max_depth=200, corner_stall_trials=None, skip_actions=True,
+                            keep_successor_witnesses=True)
+    search.search(deadline=None, max_trials=30, max_sweeps=1)
+    before = search.n_alpha
+    search.prune()
+    vectors, _ = search.alpha_vectors()
+    assert vectors.shape[0] < before
+    n_ptr, n_idx, n_val, expanded, child_lower, q_lower = (search.tree[i]
+                                                           for i in (0, 1, 2, 5, 9, 11))
+    beliefs, found = [], []
+    for node in np.flatnonzero(expanded[:search.n_beliefs]):
+        belief = np.zeros(model.n_states)
+        span = slice(n_ptr[node], n_ptr[node + 1])
+        belief[n_idx[span]] = n_val[span]
+        beliefs.append(belief)
+        found.append(_best_action_only(
+            child_lower[node], first_best(q_lower[node], _IMPROVEMENT_TOLERANCE * scale)))
+    _assert_successors_keep_their_values(model, vectors, beliefs, found, scale)
+
+
+def test_successor_witnesses_change_the_cache_key_only_when_on():
+    default = SARSOPSolver().cache_key()
+    assert "keep_successor_witnesses" not in default
+    assert SARSOPSolver(keep_successor_witnesses=False).cache_key() == default
+    on = SARSOPSolver(keep_successor_witnesses=True).cache_key()
+    assert on["keep_successor_witnesses"] is True
+
+
+def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark():
+    pomdp = read_benchmark("tiger-grid.pomdp")
+    a = SARSOPSolver(max_trials=25, compiled=False, keep_successor_witnesses=True,
+                     prune_growth=0.0).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=25, compiled=True, keep_successor_witnesses=True,
+                     prune_growth=0.0).solve_info(pomdp)[1]
+    _same_search(a, b)
+    assert a.alpha_vectors > SARSOPSolver(max_trials=25, compiled=False, prune_growth=0.0
+                                          ).solve_info(pomdp)[1].alpha_vectors

@@ -1,10 +1,18 @@
-"""Pruning of the lower bound's alpha vectors on the sampled beliefs.
+"""Pruning of the lower bound's alpha vectors on the sampled beliefs (and their successors).
 
 A vector is kept if it is maximal at some belief of the tree (pointwise dominated vectors are
 already refused by :meth:`AlphaVectorSet.add`). SARSOP's delta-dominance keeps a vector if it is
 maximal within a delta-neighbourhood of a sampled belief; taking the neighbourhood as the
 sampled beliefs themselves (delta = 0) is the strictest form and never lowers the bound at
 any tree node, so the anytime bound at ``b0`` stays monotone.
+
+It can be too strict: a backup scores every vector at every successor ``b_ao`` of its node, and
+a node's ``Q_L(b, a)`` sums the best values there, but most successors are never sampled (on a
+model with 30 observations, nearly all). Once their best vectors are pruned, the next backup
+of the node finds less than the last one did and its vector stops improving: the lower bound
+stalls (TagAvoid, aloha.10). With ``successors`` a prune also keeps the vector each node's last
+backup found best at each successor of its best action (:attr:`.tree.BeliefNode.witnesses`), so
+it never drops a vector a backup's best action relied on; the price is larger vector sets.
 """
 
 from __future__ import annotations
@@ -46,14 +54,27 @@ def prune_due(size: int, last_size: int, growth: float, belief_entries: int,
         surplus * surplus * action_observations * _ENTRIES_PER_QUERY >= belief_entries * size
 
 
-def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.0) -> int:
-    """Drop the vectors not maximal at any tree belief; returns how many were dropped.
+def successor_witnesses(tree: BeliefTree) -> np.ndarray:
+    """The ids of the vectors the last backups found best at the nodes' successors, sorted."""
+    found = [node.witnesses.ravel() for node in tree.nodes if node.witnesses is not None]
+    ids = np.unique(np.concatenate(found)) if found else np.zeros(0, dtype=np.int64)
+    kept: np.ndarray = ids[ids >= 0]
+    return kept
+
+
+def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.0,
+                        successors: bool = False) -> int:
+    """Drop the vectors not maximal at any tree belief, and with ``successors`` not a
+    successor's witness either (:func:`successor_witnesses`); returns how many were dropped.
 
     At each belief the witness is the first vector within ``tie`` of the best.
     """
     beliefs = tree_beliefs(tree)
     scores = beliefs @ lower.vectors.T  # (N, K)
     witnesses = np.unique(first_best(scores, tie, axis=1))
+    if successors:
+        at_successors = np.flatnonzero(np.isin(lower.ids, successor_witnesses(tree)))
+        witnesses = np.union1d(witnesses, at_successors)
     dropped = lower.size - witnesses.shape[0]
     if dropped > 0:
         lower.keep(witnesses)
