@@ -244,12 +244,12 @@ def _encode_mission(m: PlannedMission) -> tuple[dict, dict[str, np.ndarray]]:
                    if isinstance(v, np.ndarray)}
     meta_rest = {k: (list(v) if isinstance(v, tuple) else v) for k, v in m.plan.meta.items()
                  if not isinstance(v, np.ndarray)}
-    header = {"frame": [m.frame.lat0_deg, m.frame.lon0_deg],
-              "map_bounds_m": list(m.city.map_bounds_m) if m.city.map_bounds_m else None,
-              "plan": {"dt_s": m.plan.dt_s, "kind": m.plan.kind, "meta": meta_rest,
-                       "meta_tuples": [k for k, v in m.plan.meta.items()
-                                       if isinstance(v, tuple)]},
-              "heightmap": [m.heightmap.x0_m, m.heightmap.y0_m, m.heightmap.res_m]}
+    header: dict[str, Any] = {
+        "frame": [m.frame.lat0_deg, m.frame.lon0_deg],
+        "map_bounds_m": list(m.city.map_bounds_m) if m.city.map_bounds_m else None,
+        "plan": {"dt_s": m.plan.dt_s, "kind": m.plan.kind, "meta": meta_rest,
+                 "meta_tuples": [k for k, v in m.plan.meta.items() if isinstance(v, tuple)]},
+        "heightmap": [m.heightmap.x0_m, m.heightmap.y0_m, m.heightmap.res_m]}
     arrays = {"coords": coords, "ring_offsets": ring_offsets, "polygon_offsets": polygon_offsets,
               "heights_m": m.city.heights_m, "names": np.array(m.city.names, dtype=str),
               "plan_samples": m.plan.samples, **_pack_raster("heightmap", m.heightmap.heights_m),

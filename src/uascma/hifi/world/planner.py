@@ -41,6 +41,7 @@ from __future__ import annotations
 import math
 from collections import OrderedDict
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -220,7 +221,7 @@ class CityPlanner:
         return self._graph
 
     def box_graph(self, node: int, limit: float
-                  ) -> tuple[object, tuple[int, int, int], tuple[int, int, int]]:
+                  ) -> tuple[Any, tuple[int, int, int], tuple[int, int, int]]:
         """The graph of the box of lattice nodes around ``node`` that holds every node whose
         :meth:`lower_bound` from it is within ``limit``, the box's first corner (i, j, k) and its
         shape.
