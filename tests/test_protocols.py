@@ -21,12 +21,13 @@ from uascma import protocols
 from uascma.model.config import load_model_config
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.names import POLICY_NAMES
+from uascma.persist import LockContext
 from uascma.policies import PolicySettings, make_policy
 from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
-from uascma.pomdp.mdpsolvers import LinearProgram, PolicyIteration, ValueIteration
+from uascma.pomdp.mdpsolvers import LinearProgram, PolicyIteration, ValueIteration, _MDPSolver
 from uascma.pomdp.pomcp import POMCPSettings, POMCPSolver
-from uascma.pomdp.qmdp import QMDPSolver
+from uascma.pomdp.qmdp import QMDPSolver, UpperBoundSolver
 from uascma.pomdp.registry import MDP_SOLVERS, POMDP_SOLVERS
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.toy_models import tiger_pomdp
@@ -79,6 +80,15 @@ def test_every_solver_class_of_the_pomdp_package_is_checked():
             if cls.__module__ == info.name and callable(getattr(cls, "solve", None)):
                 found.add(name)
     assert found - set(NOT_SOLVERS) == checked
+
+
+def test_the_solver_bases_are_abstract():
+    # a subclass that forgets the method its base's solve is built on fails when it is made,
+    # not when it is first solved
+    for base in (_MDPSolver, UpperBoundSolver, LockContext):
+        assert inspect.isabstract(base), base
+        with pytest.raises(TypeError, match="abstract"):
+            base()
 
 
 @pytest.mark.parametrize("solver", MDP_SOLVER_OBJECTS, ids=_name)

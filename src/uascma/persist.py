@@ -48,6 +48,7 @@ LandPract database) asks for a writable folder before the slow work starts.
 
 from __future__ import annotations
 
+import abc
 import contextlib
 import hashlib
 import json
@@ -185,14 +186,16 @@ def _kind_at(path: Path) -> str | None:
     return None if stat.S_ISREG(mode) else kind_of(mode)
 
 
-class LockContext:
+class LockContext(abc.ABC):
     """A lock taken by ``with``: :meth:`acquire` on entering (its default: waiting, or refusing
     at once, as the lock does), :meth:`release` on leaving, however the block is left."""
 
+    @abc.abstractmethod
     def acquire(self) -> Self:
         """Take the lock (the subclass says how: waiting or refusing at once) and return it."""
         raise NotImplementedError
 
+    @abc.abstractmethod
     def release(self) -> None:
         """Give the lock up (nothing when it is not held)."""
         raise NotImplementedError

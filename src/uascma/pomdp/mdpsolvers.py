@@ -7,6 +7,7 @@ respect ``mdp.available``: an unavailable action is never chosen.
 
 from __future__ import annotations
 
+import abc
 import time
 from dataclasses import asdict, dataclass
 from typing import Any, ClassVar
@@ -111,13 +112,14 @@ def _check_available(mdp: TabularMDP) -> None:
     check_solvable(mdp.rewards, mdp.transitions, mdp.discount, "MDP")
 
 
-class _MDPSolver:
+class _MDPSolver(abc.ABC):
     """What the MDP solvers share: ``solve_info`` checks the model, times the subclass's
     :meth:`values` and reports the greedy policy of the values it returns; ``name`` is the
     solver's in :class:`SolveInfo`."""
 
     name: ClassVar[str]
 
+    @abc.abstractmethod
     def values(self, mdp: TabularMDP) -> tuple[np.ndarray, int, float | None]:
         """The optimal values ``V*``, the iterations done and, where the stopping rule bounds
         the policy loss by its own residual, that residual (None: the Bellman residual of

@@ -7,6 +7,7 @@ vectors are :func:`uascma.pomdp.value_bounds.qmdp_vectors`.
 
 from __future__ import annotations
 
+import abc
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -22,7 +23,7 @@ from uascma.pomdp.value_bounds import blind_vectors, qmdp_vectors
 
 
 @dataclass(frozen=True)
-class UpperBoundSolver:
+class UpperBoundSolver(abc.ABC):
     """An upper-bound solver (QMDP, FIB): one alpha vector per action, made a valid upper bound
     of ``Q*`` by the margin its sweeps leave; a subclass names itself and its sweeps.
 
@@ -38,6 +39,7 @@ class UpperBoundSolver:
     tolerance: float = 1e-6
     max_sweeps: int | None = None
 
+    @abc.abstractmethod
     def swept_vectors(self, model: CompiledPOMDP) -> tuple[np.ndarray, int, float]:
         """The ``(A, S)`` upper-bounding vectors, the sweeps done and the margin added."""
         raise NotImplementedError
