@@ -33,6 +33,7 @@ Usage::
 
     .venv/bin/python benchmarks/bench_appl.py [--limits 10,30,120] [--episodes 2000]
         [--only Tiger.pomdp cma_p0.6_G ...] [--jobs 1|2] [--out FILE] [--work DIR]
+        [--files F.pomdp ...]                            # these files instead
     .venv/bin/python benchmarks/bench_appl.py --quick   # a few vendored models, 1 s, 200 eps
 """
 
@@ -219,7 +220,9 @@ class Model:
 def models(args: argparse.Namespace, work: Path) -> list[Model]:
     """The rows: the benchmark files (or the quick ones), then the exported CMA cells."""
     rows: list[Model] = []
-    if args.quick:
+    if args.files:
+        files = list(args.files)
+    elif args.quick:
         files = [VENDORED / name for name in QUICK_MODELS]
     elif SHARED.is_dir():
         files = sorted((p for p in SHARED.iterdir() if p.is_file() and p.name != "SOURCES.md"),
@@ -235,7 +238,7 @@ def models(args: argparse.Namespace, work: Path) -> list[Model]:
             except UascmaError:
                 plain = path
         rows.append(Model(path.name, path, plain))
-    if not args.quick:
+    if not args.quick and not args.files:
         for p_obs, battery in CMA_CELLS:
             label = f"cma_p{p_obs:g}_{battery}"
             if args.only is not None and label not in args.only:
@@ -256,11 +259,16 @@ def ours(pomdp: TabularPOMDP, limit: float) -> Bounds:
     return Bounds(info.lower, info.upper, policy)
 
 
+def _cell(text: str) -> str:
+    """``text`` fit for one table cell (one line, no column bar)."""
+    return " ".join(text.replace("|", "/").split())
+
+
 def _bounds_cell(b: Bounds | None) -> str:
     if b is None:
         return "not run"
     if b.note and math.isnan(b.lower):
-        return b.note
+        return _cell(b.note)
     return f"{b.lower:.4f} / {b.upper:.4f}"
 
 
@@ -268,7 +276,7 @@ def _return_cell(r: Return | str | None) -> str:
     if r is None:
         return "not run"
     if isinstance(r, str):
-        return r
+        return _cell(r)
     low, high = r.interval()
     return f"{r.mean:.4f} [{low:.4f}, {high:.4f}]"
 
@@ -358,6 +366,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--work", type=Path, default=None,
                         help="folder for exported and unpacked models and APPL's policies "
                              "(default: a temporary folder)")
+    parser.add_argument("--files", type=Path, nargs="+", default=None,
+                        help="these model files instead of the benchmark folder and the CMA")
     parser.add_argument("--quick", action="store_true",
                         help="a few small vendored models, limit 1 s, 200 episodes")
     args = parser.parse_args(argv)
