@@ -307,9 +307,11 @@ def run(args: argparse.Namespace, work: Path, say) -> int:
     say(f"command: {' '.join(shlex.quote(a) for a in [sys.executable, *sys.argv])}")
     say(f"date: {datetime.datetime.now().astimezone().isoformat(timespec='seconds')}")
     say(f"load average before: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    appl = exe or "not run (APPL_POMDPSOL not set or not executable)"
+    jobs = ("pomdpsol and our solver at the same time" if args.jobs == 2
+            else "one after the other")
     say(f"Python {platform.python_version()}, numpy {np.__version__}, "
-        f"{os.cpu_count()} CPUs; APPL pomdpsol: {exe or 'not run (APPL_POMDPSOL not set or not executable)'}; "
-        f"jobs {args.jobs} ({'pomdpsol and our solver at the same time' if args.jobs == 2 else 'one after the other'})")
+        f"{os.cpu_count()} CPUs; APPL pomdpsol: {appl}; jobs {args.jobs} ({jobs})")
     SARSOPSolver(precision=PRECISION).solve(tiger_pomdp())  # warm-up: load the numba kernels
     say(f"our solver: numba kernels loaded by a warm-up solve first (compile time excluded); "
         f"precision {PRECISION:g}; returns: {args.episodes} episodes, the same seeds for both "

@@ -114,14 +114,14 @@ def test_appl_columns_come_from_pomdpsol_and_an_unreadable_model_gets_a_row(tmp_
                   "--episodes", "200", "--jobs", "1", "--work", str(tmp_path / "work"),
                   env={"APPL_POMDPSOL": str(fake)})
     rows = _rows(output)
-    limit, ours, appl, ours_return, appl_return, leads = rows["tiger.pomdp"]
+    _, ours, appl, _, appl_return, leads = rows["tiger.pomdp"]
     # the last row of the progress table, and the stand-in's policy (listen for ever: -20)
     assert appl == "-20.0000 / 19.4000"
     mean, error = _return(appl_return)
     assert abs(mean + 20.0) <= TRUNCATION and error < 1e-9
     assert leads == "ours"
     assert abs(_bounds(ours)[0] - TIGER_OPTIMUM) < 1e-2
-    limit, ours, appl, ours_return, appl_return, leads = rows["unreadable.pomdp"]
+    _, ours, appl, _, _, leads = rows["unreadable.pomdp"]
     assert ours.startswith("our reader cannot read it")
     assert appl.startswith("APPL failed (exit 1)") and "cannot parse" in appl
     assert leads == "-"
