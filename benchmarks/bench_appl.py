@@ -76,6 +76,8 @@ PRECISION = 1e-3
 TRUNCATION = 1e-3
 #: the memory of one call of the simulator (its ``(N, S, S)`` array): episodes are batched
 SIM_MEMORY = 256 * 2**20
+#: the relative resolution of the bounds ``pomdpsol`` prints (six significant digits)
+APPL_DIGITS = 5e-6
 #: 95 % normal interval
 Z95 = 1.959964
 
@@ -284,8 +286,11 @@ def _return_cell(r: Return | str | None) -> str:
 def _leader(a: Bounds | None, b: Bounds | None) -> str:
     if a is None or b is None or math.isnan(a.lower) or math.isnan(b.lower):
         return "-"
-    if a.lower >= b.lower:
-        return "ours" if a.lower > b.lower else "tie"
+    # pomdpsol prints six significant digits: closer than that is a tie
+    if abs(a.lower - b.lower) <= APPL_DIGITS * max(abs(b.lower), 1e-300):
+        return "tie"
+    if a.lower > b.lower:
+        return "ours"
     return f"APPL by {b.lower - a.lower:.4g}"
 
 
@@ -362,7 +367,7 @@ def main(argv: list[str] | None = None) -> int:
                         help="model labels to run (file names, or cma_p0.6_G and the like)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=2,
                         help="2: pomdpsol and our solver at the same time; 1: one after the other")
-    parser.add_argument("--sim-budget", type=float, default=4e10,
+    parser.add_argument("--sim-budget", type=float, default=2e10,
                         help="largest simulation cost, in array elements N H (S^2 + S K)")
     parser.add_argument("--out", type=Path, default=None, help="also write the report here")
     parser.add_argument("--work", type=Path, default=None,
