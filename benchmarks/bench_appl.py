@@ -175,6 +175,15 @@ def parse_pomdpsol(output: str) -> tuple[float, float] | None:
     return last
 
 
+def _why(output: str) -> str:
+    """The line of ``pomdpsol``'s output that says why it failed: its first error line, else
+    its last line (at most 100 characters)."""
+    lines = [line.strip() for line in output.splitlines() if line.strip()]
+    errors = [line for line in lines if "error" in line.lower()]
+    why = errors[0] if errors else (lines[-1] if lines else "no output")
+    return why[:100]
+
+
 class AppRun:
     """One ``pomdpsol`` run on ``path`` at ``limit`` s, started at construction."""
 
@@ -196,9 +205,8 @@ class AppRun:
             return Bounds(math.nan, math.nan, None, "APPL overran its limit (killed)")
         bounds = parse_pomdpsol(output)
         if self.proc.returncode != 0 or bounds is None:
-            tail = " ".join(output.strip().splitlines()[-2:])[-160:]
             return Bounds(math.nan, math.nan, None,
-                          f"APPL failed (exit {self.proc.returncode}): {tail}")
+                          f"APPL failed (exit {self.proc.returncode}): {_why(output)}")
         if pomdp is None or not self.policy_path.is_file():
             return Bounds(*bounds, None)
         try:
@@ -299,7 +307,7 @@ def _simulated(pomdp: TabularPOMDP, b: Bounds | None, episodes: int, budget: flo
     if b is None:
         return None
     if b.policy is None:
-        return b.note or "no policy"
+        return "-" if math.isnan(b.lower) else (b.note or "no policy")
     cost = simulation_cost(pomdp, b.policy, episodes)
     if cost > budget:
         return (f"not simulated ({pomdp.n_states} states, {len(b.policy.alphas)} vectors: "
