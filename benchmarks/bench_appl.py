@@ -15,9 +15,9 @@ For each model and each time limit of ``--limits`` (seconds, default ``10,30,120
   seeds for both policies (common random numbers: the same initial states and the same uniform
   draws; APPL's policy is read with :meth:`AlphaVectorPolicy.load_appl`). The horizon ``H`` of a
   model is the smallest with ``discount^H max|R| / (1 - discount) <= 1e-3``, so the truncation
-  moves a return by at most 1e-3 (reward units). The simulator works on dense arrays; a model
-  whose simulation would cost more than ``--sim-budget`` array elements is not simulated (its
-  row says so).
+  moves a return by at most 1e-3 (reward units). The simulator works on dense arrays; a policy
+  whose simulation would cost more than ``--sim-budget`` (:func:`simulation_cost`) is not
+  simulated (its row says so).
 
 The rows are the model files of the shared benchmark folder (``$UASCMA_SHARED``, else
 ``../shared``; ``benchmarks/pomdp``) and the CMA POMDP exported at four cells (P_o, battery)
@@ -78,6 +78,9 @@ TRUNCATION = 1e-3
 SIM_MEMORY = 256 * 2**20
 #: the relative resolution of the bounds ``pomdpsol`` prints (six significant digits)
 APPL_DIGITS = 5e-6
+#: how many times cheaper an element of the action choice's matrix product is than one of the
+#: belief update's gather and contraction (measured: about 50)
+MATMUL = 50.0
 #: 95 % normal interval
 Z95 = 1.959964
 
@@ -119,9 +122,11 @@ def horizon(pomdp: TabularPOMDP) -> int:
 
 
 def simulation_cost(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, episodes: int) -> float:
-    """Array elements the simulator touches: ``N H (S^2 + S K)``."""
+    """The simulator's work in elements of its belief update: ``N H (S^2 + S K / MATMUL)``
+    (the update gathers and contracts an ``(N, S, S)`` array each step; choosing the action is
+    a matrix product, ``MATMUL`` times cheaper per element on this machine)."""
     n = pomdp.n_states
-    return float(episodes) * horizon(pomdp) * (n * n + n * len(policy.alphas))
+    return float(episodes) * horizon(pomdp) * (n * n + n * len(policy.alphas) / MATMUL)
 
 
 def simulate(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, episodes: int, seed: int) -> Return:
@@ -376,7 +381,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=2,
                         help="2: pomdpsol and our solver at the same time; 1: one after the other")
     parser.add_argument("--sim-budget", type=float, default=2e10,
-                        help="largest simulation cost, in array elements N H (S^2 + S K)")
+                        help="largest simulation cost, N H (S^2 + S K / 50) elements "
+                             "(about 5e-9 s each here)")
     parser.add_argument("--out", type=Path, default=None, help="also write the report here")
     parser.add_argument("--work", type=Path, default=None,
                         help="folder for exported and unpacked models and APPL's policies "
