@@ -472,7 +472,9 @@ def _numpy_search(pomdp, trials):
 
     model = compile_pomdp(pomdp)
     init = BlindLowerBound().vectors(model)
-    lower = AlphaVectorSet(init, np.arange(init.shape[0]))
+    n = init.shape[0]  # a blind vector is its own successor
+    lower = AlphaVectorSet(init, np.arange(n),
+                           np.repeat(np.arange(n)[:, None], model.n_observations, axis=1))
     upper = SawtoothUpperBound(FIBSolver().vectors(model))
     tree = BeliefTree(model.n_states)
     b0 = model.initial_belief
@@ -533,11 +535,11 @@ def test_vector_ids_follow_the_vectors_through_adds_and_keeps():
     from uascma.pomdp.sarsop.bounds import AlphaVectorSet
 
     vectors = AlphaVectorSet(np.array([[0.0, 1.0], [1.0, 0.0]]), np.array([0, 1]))
-    assert vectors.add(np.array([2.0, 2.0]), 0)  # dominates both: they go
+    assert vectors.add(np.array([2.0, 2.0]), 0, np.array([0]))  # dominates both: they go
     assert vectors.ids.tolist() == [2]
-    assert vectors.add(np.array([3.0, -1.0]), 1)
-    assert not vectors.add(np.array([1.0, 1.0]), 0)  # dominated: refused, no id used
-    assert vectors.add(np.array([-1.0, 3.0]), 1)
+    assert vectors.add(np.array([3.0, -1.0]), 1, np.array([1]))
+    assert not vectors.add(np.array([1.0, 1.0]), 0, np.array([0]))  # dominated: refused, no id used
+    assert vectors.add(np.array([-1.0, 3.0]), 1, np.array([1]))
     assert vectors.ids.tolist() == [2, 3, 4]
     vectors.keep(np.array([0, 2]))
     assert vectors.ids.tolist() == [2, 4]
@@ -554,7 +556,9 @@ def test_compiled_pruning_keeps_the_values_the_backups_found_at_the_successors()
     model = compile_pomdp(read_benchmark("tiger-grid.pomdp"))
     init = BlindLowerBound().vectors(model)
     scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
-    search = CompiledSearch(model, init, np.arange(init.shape[0]), FIBSolver().vectors(model),
+    search = CompiledSearch(model, init, np.arange(init.shape[0]),
+                            np.full((init.shape[0], model.n_observations), -1),
+                            FIBSolver().vectors(model),
                             scale=scale, epsilon=0.5, kappa=0.5, precision=1e-3,
                             improvement=_IMPROVEMENT_TOLERANCE, prune_growth=1e9,
                             max_depth=200, corner_stall_trials=None, skip_actions=True,
@@ -592,5 +596,83 @@ def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark(
     b = SARSOPSolver(max_trials=25, compiled=True, keep_successor_witnesses=True,
                      prune_growth=0.0).solve_info(pomdp)[1]
     _same_search(a, b)
-    assert a.alpha_vectors > SARSOPSolver(max_trials=25, compiled=False, prune_growth=0.0
-                                          ).solve_info(pomdp)[1].alpha_vectors
+    pruned = {"max_trials": 25, "compiled": False, "prune_growth": 0.0, "closed_policy": False}
+    assert SARSOPSolver(**pruned, keep_successor_witnesses=True).solve_info(pomdp)[1]\
+        .alpha_vectors > SARSOPSolver(**pruned).solve_info(pomdp)[1].alpha_vectors
+
+
+def _plans_of_a_search(pomdp, trials, compiled):
+    """The closed set's vectors, actions, ids and successors after ``trials`` trials and the
+    final prune, from either engine's own search (as the solver runs it)."""
+    from uascma.pomdp.beliefs import compile_pomdp
+    from uascma.pomdp.blind import BlindLowerBound
+    from uascma.pomdp.sarsop.backup import _IMPROVEMENT_TOLERANCE
+    from uascma.pomdp.sarsop.engine import CompiledSearch
+    from uascma.pomdp.sarsop.prune import prune_alpha_vectors
+
+    if not compiled:
+        model, lower, tree, scale = _numpy_search(pomdp, trials)
+        prune_alpha_vectors(lower, tree, _IMPROVEMENT_TOLERANCE * scale)
+        return model, lower.plans(), lower.vectors
+    model = compile_pomdp(pomdp)
+    init = BlindLowerBound().vectors(model)
+    n = init.shape[0]
+    scale = float(np.ptp(model.rewards) / (1.0 - model.discount))
+    search = CompiledSearch(model, init, np.arange(n),
+                            np.repeat(np.arange(n)[:, None], model.n_observations, axis=1),
+                            FIBSolver().vectors(model), scale=scale, epsilon=0.5, kappa=0.5,
+                            precision=1e-9, improvement=_IMPROVEMENT_TOLERANCE,
+                            prune_growth=0.1, max_depth=200, corner_stall_trials=None,
+                            skip_actions=True)
+    search.search(deadline=None, max_trials=trials, max_sweeps=1)
+    search.prune()
+    return model, search.plans(), search.alpha_vectors()[0]
+
+
+@pytest.mark.parametrize("compiled", [False, True], ids=["numpy", "compiled"])
+@pytest.mark.parametrize("name", ["aloha.10.POMDP", "4x3.95.POMDP"])
+def test_the_closed_set_holds_every_plan_it_starts(name, compiled):
+    # Each vector of the closed set is its plan's value: alpha = R_a + gamma T_a sum_o
+    # O_ao alpha_{succ(o)}, recomputed from the model's dense arrays, with every successor in
+    # the set (a blind vector is its own successor: equality up to its round-off margin).
+    pomdp = read_benchmark(name)
+    model, (vectors, actions, ids, succ), kept = _plans_of_a_search(pomdp, 30, compiled)
+    t, o, r = pomdp.dense_transitions(), pomdp.dense_observations(), np.asarray(pomdp.rewards)
+    scale = float(np.ptp(r) / (1.0 - pomdp.discount))
+    assert np.all(np.diff(ids) > 0) and np.all(np.isin(succ, ids))
+    assert vectors.shape[0] > kept.shape[0]  # the pruned set alone is not closed here
+    assert {tuple(v) for v in kept} <= {tuple(v) for v in vectors}
+    row = {int(i): k for k, i in enumerate(ids)}
+    for alpha, a, successors in zip(vectors, actions, succ, strict=True):
+        future = sum(o[a, :, ob] * vectors[row[int(j)]] for ob, j in enumerate(successors))
+        plan = r[:, a] + pomdp.discount * t[a] @ future
+        assert np.all(alpha <= plan + 1e-9 * scale)
+        assert np.all(alpha >= plan - 1e-6 * scale)
+
+
+def test_both_engines_return_the_same_closed_policy():
+    pomdp = read_benchmark("aloha.10.POMDP")
+    a, b = (SARSOPSolver(max_trials=20, compiled=c).solve(pomdp) for c in (False, True))
+    np.testing.assert_array_equal(a.alpha_actions, b.alpha_actions)
+    np.testing.assert_allclose(a.alphas, b.alphas, rtol=0, atol=1e-9)
+
+
+def test_the_closed_policy_earns_its_lower_bound_where_the_pruned_set_does_not():
+    # aloha.10: after a few trials the pruned set claims 530.6 at b0 but its greedy policy
+    # repeats one poor action (about 184); the closed set's greedy policy earns the bound.
+    # Simulated returns: 300 episodes of 6000 steps, whose truncation can cost at most
+    # gamma^6000 max R / (1 - gamma) (22 here); the bar is 3 standard errors below that.
+    pomdp = read_benchmark("aloha.10.POMDP")
+    horizon = 6000
+    tail = pomdp.discount ** horizon * float(np.max(pomdp.rewards)) / (1.0 - pomdp.discount)
+    for closed, earns in ((True, True), (False, False)):
+        policy, info = SARSOPSolver(max_trials=3, closed_policy=closed).solve_info(pomdp)
+        estimate = simulate_policy(pomdp, policy, 300, horizon, seed=1)
+        reaches = estimate.mean + 3 * estimate.standard_error + tail >= info.lower
+        assert reaches is earns, (closed, estimate, info.lower)
+
+
+def test_the_closed_policy_is_in_the_cache_key_and_the_pruned_set_keeps_the_old_key():
+    # a policy cached before the closed set existed was the pruned set: found under its key
+    assert SARSOPSolver().cache_key()["closed_policy"] is True
+    assert "closed_policy" not in SARSOPSolver(closed_policy=False).cache_key()

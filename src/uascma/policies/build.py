@@ -59,6 +59,13 @@ from uascma.pomdp.tabular import TabularPOMDP
 
 logger = logging.getLogger(__name__)
 
+#: The CMA's POMDP policies are SARSOP's pruned lower-bound set, as APPL's ``pomdpsol`` writes
+#: a policy (:attr:`uascma.pomdp.sarsop.SARSOPSolver.closed_policy` off). On the CMA model
+#: its greedy policy simulates to its lower bound and takes the closed set's decisions on the
+#: beliefs a flight reaches, with 20 to 50 times fewer vectors to score at each decision
+#: (``benchmarks/bench_sarsop_closed.py``).
+CMA_CLOSED_POLICY = False
+
 
 @dataclass(frozen=True)
 class PolicySettings:
@@ -147,7 +154,7 @@ def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                   settings: PolicySettings, observation_model: np.ndarray | None = None,
                   pomdp: TabularPOMDP | None = None) -> AlphaVectorPolicy:
     solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
-                          verbose=settings.verbose)
+                          closed_policy=CMA_CLOSED_POLICY, verbose=settings.verbose)
     if pomdp is None:
         pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
                                 observation_model=observation_model)

@@ -122,7 +122,7 @@ def backup(model: CompiledPOMDP, node: BeliefNode, lower: AlphaVectorSet,
             chosen[unseen] = first_best(vectors[:, node.support] @ node.probabilities, tie)
         future = np.einsum("so,os->s", model.observations[a_best], vectors[chosen])
         alpha = model.rewards[:, a_best] + gamma * (model.transitions[a_best] @ future)
-        lower.add(alpha, a_best)
+        lower.add(alpha, a_best, lower.ids[chosen])
         node.lower = max(node.lower, float(q_lower[a_best]))
 
     new_upper = float(q_upper.max())

@@ -94,21 +94,47 @@ _sawtooth_correction_compiled = _numba.njit(cache=True, nogil=True)(_sawtooth_co
 
 
 class AlphaVectorSet:
-    """A growing set of lower-bound alpha vectors with their actions.
+    """A growing set of lower-bound alpha vectors with their actions, and the plans behind them.
 
     Vectors are rows of ``vectors`` ``(K, S)`` (reward units); ``actions`` ``(K,)``; ``ids``
     ``(K,)`` numbers each vector for the rest of the solve (the ``k``-th vector ever added
     is ``k``, the initial ones first), so a vector can be named across the compactions of
     :meth:`add` and :meth:`keep`, which keep the order (``ids`` stay ascending).
+
+    Each vector is the value of a conditional plan: take its action, then on observation ``o``
+    follow the plan of vector ``successors[o]`` (an id; a backup's vector is
+    ``R_a + gamma T_a sum_o O_ao alpha_{successors[o]}``; a blind vector is its own successor;
+    ``-1``: unknown, for an initial vector of another kind). The search scores and prunes
+    ``vectors`` only; every vector added also goes to a log that keeps it, with its action and
+    successors, for as long as a kept vector's plan reaches it, so that :meth:`plan_vectors`
+    can give a set *closed* under successors. The greedy policy of a closed set earns at least
+    ``max_k alpha_k . b`` from every belief ``b`` (``alpha . b <= R(b, a) + gamma sum_o
+    P(o | b, a) alpha_o . b_ao`` for the chosen vector, and the greedy choice at ``b_ao`` is
+    worth at least ``alpha_o . b_ao``); the pruned set alone can lose that: a pruned successor
+    may have been the only vector good at a ``b_ao`` never sampled.
+
+    Args:
+        vectors: ``(K0, S)`` initial vectors.
+        actions: ``(K0,)`` their actions.
+        successors: ``(K0, O)`` their successors' ids (default: unknown).
     """
 
-    def __init__(self, vectors: np.ndarray, actions: np.ndarray):
+    def __init__(self, vectors: np.ndarray, actions: np.ndarray,
+                 successors: np.ndarray | None = None):
         vectors = np.atleast_2d(np.asarray(vectors, dtype=float))
         self._data = np.array(vectors, copy=True)
         self._actions = np.asarray(actions, dtype=np.int64).copy()
         self.size = vectors.shape[0]
         self._ids = np.arange(self.size, dtype=np.int64)
         self._next_id = self.size
+        if successors is None:  # unknown: as -1, once the first backup says how many
+            successors = np.zeros((self.size, 0), dtype=np.int64)
+        succ = np.asarray(successors, dtype=np.int64)
+        if succ.ndim != 2 or succ.shape[0] != self.size or np.any(succ >= self.size):
+            raise ValueError(f"successors {succ.shape} for {self.size} initial vectors: one "
+                             "row per vector, each an initial vector's id or -1")
+        self._log = _PlanLog(self._data.copy(), self._actions.copy(), self._ids.copy(),
+                             succ.copy())
 
     @property
     def vectors(self) -> np.ndarray:
@@ -122,13 +148,19 @@ class AlphaVectorSet:
     def ids(self) -> np.ndarray:
         return self._ids[:self.size]
 
+    @property
+    def logged(self) -> int:
+        """How many vectors the plan log holds (the kept ones and those their plans reach)."""
+        return self._log.size
+
     def values(self, beliefs: np.ndarray) -> np.ndarray:
         """``max_k alpha_k . q`` for each column of ``beliefs`` ``(S, M)``; shape ``(M,)``."""
         result: np.ndarray = (self.vectors @ beliefs).max(axis=0)
         return result
 
-    def add(self, vector: np.ndarray, action: int) -> bool:
-        """Add ``vector`` unless an existing one dominates it pointwise; drop those it dominates.
+    def add(self, vector: np.ndarray, action: int, successors: np.ndarray) -> bool:
+        """Add ``vector`` (of ``action``, then the plans of the vectors ``successors``, by
+        id) unless an existing one dominates it pointwise; drop those it dominates.
 
         Returns whether the vector was added.
         """
@@ -146,6 +178,7 @@ class AlphaVectorSet:
         self._data[self.size] = vector
         self._actions[self.size] = action
         self._ids[self.size] = self._next_id
+        self._log.append(vector, action, self._next_id, successors)
         self._next_id += 1
         self.size += 1
         return True
@@ -160,6 +193,94 @@ class AlphaVectorSet:
         self._data[:self.size] = kept
         self._actions[:self.size] = acts
         self._ids[:self.size] = ids
+
+    def collect(self) -> None:
+        """Forget the logged vectors no kept vector's plan reaches (they can never be needed
+        again: a new vector's successors are kept vectors)."""
+        self._log.keep(self._log.closure(self.ids))
+
+    def plan_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept vectors and every vector their plans reach (a set closed under
+        successors), in id order: ``(vectors (K', S), actions (K',))``."""
+        vectors, actions, _, _ = self.plans()
+        return vectors, actions
+
+    def plans(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`plan_vectors` with the vectors' ids ``(K',)`` and successors ``(K', O)``."""
+        return self._log.rows(self._log.closure(self.ids))
+
+
+class _PlanLog:
+    """Every vector of an :class:`AlphaVectorSet` a kept vector's plan may reach, in id order
+    (ascending), with its action and successors' ids."""
+
+    def __init__(self, vectors: np.ndarray, actions: np.ndarray, ids: np.ndarray,
+                 successors: np.ndarray):
+        self._vectors, self._actions, self._ids, self._succ = vectors, actions, ids, successors
+        self.size: int = vectors.shape[0]
+
+    @property
+    def vectors(self) -> np.ndarray:
+        return self._vectors[:self.size]
+
+    @property
+    def actions(self) -> np.ndarray:
+        return self._actions[:self.size]
+
+    def append(self, vector: np.ndarray, action: int, vector_id: int,
+               successors: np.ndarray) -> None:
+        succ = np.asarray(successors, dtype=np.int64).reshape(-1)
+        if self._succ.shape[1] == 0:  # the initial vectors' successors were not given
+            self._succ = np.full((self._succ.shape[0], succ.shape[0]), -1, dtype=np.int64)
+        if self.size == self._vectors.shape[0]:
+            grow = max(16, self.size)
+            self._vectors = np.vstack([self._vectors,
+                                       np.empty((grow, self._vectors.shape[1]))])
+            self._actions = np.concatenate([self._actions, np.empty(grow, dtype=np.int64)])
+            self._ids = np.concatenate([self._ids, np.empty(grow, dtype=np.int64)])
+            self._succ = np.vstack([self._succ, np.empty((grow, self._succ.shape[1]),
+                                                         dtype=np.int64)])
+        self._vectors[self.size] = vector
+        self._actions[self.size] = action
+        self._ids[self.size] = vector_id
+        self._succ[self.size] = succ
+        self.size += 1
+
+    def rows(self, rows: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Copies of the vectors, actions, ids and successors at ``rows``."""
+        return (self._vectors[rows].copy(), self._actions[rows].copy(), self._ids[rows].copy(),
+                self._succ[rows].copy())
+
+    def closure(self, ids: np.ndarray) -> np.ndarray:
+        """Rows (ascending) of the vectors ``ids`` and of every vector their plans reach."""
+        return plan_closure(self._ids[:self.size], self._succ[:self.size], ids)
+
+    def keep(self, rows: np.ndarray) -> None:
+        n = rows.shape[0]
+        self._vectors[:n] = self._vectors[rows]
+        self._actions[:n] = self._actions[rows]
+        self._ids[:n] = self._ids[rows]
+        self._succ[:n] = self._succ[rows]
+        self.size = n
+
+
+def plan_closure(ids: np.ndarray, successors: np.ndarray, roots: np.ndarray) -> np.ndarray:
+    """Rows of ``ids`` (ascending) reached from the vectors ``roots`` through ``successors``.
+
+    A vector's successors were in the set when it was made, so their ids are smaller (a
+    blind vector's is its own): one pass from the largest id down marks the closure. The
+    compiled search's twin is :func:`.compiled.plan_closure`.
+    """
+    marked = np.zeros(ids.shape[0], dtype=bool)
+    marked[np.searchsorted(ids, roots)] = True
+    for row in range(ids.shape[0] - 1, -1, -1):
+        if marked[row]:
+            succ = successors[row]
+            succ = succ[succ >= 0]
+            if succ.size:
+                marked[np.searchsorted(ids, succ)] = True
+    rows: np.ndarray = np.flatnonzero(marked)
+    return rows
 
 
 class SawtoothUpperBound:

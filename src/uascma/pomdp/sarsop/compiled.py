@@ -13,7 +13,10 @@ Layout (``S`` states, ``A`` actions, ``O`` observations):
   ``obs`` ``(A, S, O)``, ``rewards`` ``(S, A)``, ``upper_vectors`` ``(A', S)`` (FIB);
 - lower bound: ``alpha`` ``(K, S)``, ``alpha_action`` ``(K,)``, the transposed copy
   ``alpha_t`` ``(S, K)`` (scoring all vectors at a sparse belief is then a contiguous loop),
-  a ``(K,)`` buffer of scores and the vectors' ids ``alpha_id`` ``(K,)`` (ascending);
+  a ``(K,)`` buffer of scores and the vectors' ids ``alpha_id`` ``(K,)`` (ascending); then
+  the plan log (:class:`.bounds.AlphaVectorSet`): every vector added, kept until no kept
+  vector's plan reaches it, as ``log_alpha`` ``(L, S)``, ``log_action``, ``log_id`` ``(L,)``
+  (ascending) and ``log_succ`` ``(L, O)`` (the successors' ids);
 - upper bound: ``corners`` ``(S,)`` and the sawtooth points as a CSR (``p_ptr``, ``p_idx``,
   ``p_val``, support sorted by decreasing probability) with ``p_value``, ``p_delta``
   ``= v_i - c . b_i`` and the support bitmasks ``p_mask`` ``(P, ceil(S / 64))``; points with
@@ -43,7 +46,8 @@ TRIALS, BACKUPS, LAST_PRUNE, STALL_SINCE, MAX_PATH, N_GROUPS = 5, 6, 7, 8, 9, 10
 LAST_CORNERS = 11  # backups at the last corner sweep
 LAST_POINT_PRUNE = 12  # sawtooth points left by the last point prune
 NEXT_ID = 13  # id of the next alpha vector added (as :attr:`.bounds.AlphaVectorSet.ids`)
-N_COUNTERS = 14
+N_LOG = 14  # vectors in the plan log
+N_COUNTERS = 15
 
 # float parameters (``par``)
 GAMMA, SCALE, EPSILON, KAPPA, PRECISION, IMPROVE, PRUNE_GROWTH, STALL_UPPER = range(8)
@@ -330,8 +334,10 @@ def lower_corners(upper, cnt, new_corners):
 
 
 @_jit
-def _add_alpha(lower, cnt, vector, action):
-    """Add ``vector`` unless one dominates it pointwise, dropping those it dominates (order kept).
+def _add_alpha(lower, cnt, vector, action, successors):
+    """Add ``vector`` (of ``action``, then the plans of the vectors ``successors``, by id)
+    unless one dominates it pointwise, dropping those it dominates (order kept); an added
+    vector also goes to the plan log.
 
     Returns 1 if added, 0 if dominated, -1 when the arrays are full.
     """
@@ -356,13 +362,19 @@ def _add_alpha(lower, cnt, vector, action):
         if not dominated:
             kept = _keep_vector(lower, k, kept)
     _compact_transposed(lower, kept, size)
-    if kept >= alpha.shape[0]:
+    if kept >= alpha.shape[0] or cnt[N_LOG] >= lower[5].shape[0]:
         cnt[N_ALPHA] = kept
         return -1
     alpha[kept, :] = vector
     alpha_t[:, kept] = vector
     alpha_action[kept] = action
     lower[4][kept] = cnt[NEXT_ID]
+    row = cnt[N_LOG]
+    lower[5][row, :] = vector
+    lower[6][row] = action
+    lower[7][row] = cnt[NEXT_ID]
+    lower[8][row, :] = successors
+    cnt[N_LOG] += 1
     cnt[NEXT_ID] += 1
     cnt[N_ALPHA] = kept + 1
     return 1
@@ -513,7 +525,8 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
     n_s, n_a = rewards.shape
     n_o = obs.shape[2]
     lo, hi = n_ptr[node], n_ptr[node + 1]
-    if cnt[N_ALPHA] + 1 >= alpha.shape[0] or cnt[N_POINTS] + 1 >= p_value.shape[0] or \
+    if cnt[N_ALPHA] + 1 >= alpha.shape[0] or cnt[N_LOG] + 1 >= lower[5].shape[0] or \
+            cnt[N_POINTS] + 1 >= p_value.shape[0] or \
             cnt[POINT_NNZ] + (hi - lo) > upper[3].shape[0]:
         return False
     _predict(model, tree, node, scratch)
@@ -597,7 +610,10 @@ def backup(model, lower, upper, tree, cnt, par, scratch, node):
             for j in range(t_ptr[row], t_ptr[row + 1]):
                 v += t_val[j] * future[t_idx[j]]
             vector[s] = rewards[s, a_best] + gamma * v
-        if _add_alpha(lower, cnt, vector, a_best) < 0:
+        successors = scratch[12]
+        for o in range(n_o):
+            successors[o] = alpha_id[best_k[a_best, o]]
+        if _add_alpha(lower, cnt, vector, a_best, successors) < 0:
             return False
         n_lower[node] = max(n_lower[node], n_ql[node, a_best])
 
@@ -761,6 +777,23 @@ def prune(lower, tree, cnt, par):
 
 
 @_jit
+def plan_closure(ids, successors, roots):
+    """Whether each row of ``ids`` (ascending) is reached from the vectors ``roots`` through
+    ``successors`` (as :func:`.bounds.plan_closure`: one pass from the largest id down)."""
+    n = ids.shape[0]
+    marked = np.zeros(n, dtype=np.bool_)
+    for r in range(roots.shape[0]):
+        marked[np.searchsorted(ids, roots[r])] = True
+    for row in range(n - 1, -1, -1):
+        if marked[row]:
+            for o in range(successors.shape[1]):
+                wanted = successors[row, o]
+                if wanted >= 0:
+                    marked[np.searchsorted(ids, wanted)] = True
+    return marked
+
+
+@_jit
 def corner_chunk(model, upper, cnt, par, scratch, lo, hi, out):
     """``max_a R(s, a) + gamma sum_o U(T[a][s, :] O[a][:, o])`` into ``out[s - lo]``."""
     t_ptr, t_idx, t_val, obs, rewards = model[0], model[1], model[2], model[3], model[4]
@@ -824,6 +857,7 @@ def run(model, lower, upper, tree, cnt, par, scratch, path, limits):
         if cnt[N_NODES] + headroom_nodes >= n_lower.shape[0] or \
                 cnt[NODE_NNZ] + headroom_nnz > n_idx.shape[0] or \
                 cnt[N_ALPHA] + headroom_nodes >= alpha.shape[0] or \
+                cnt[N_LOG] + headroom_nodes >= lower[5].shape[0] or \
                 cnt[N_POINTS] + headroom_nodes >= p_value.shape[0] or \
                 cnt[POINT_NNZ] + headroom_nnz > p_idx.shape[0]:
             return STATUS_GROW

@@ -62,7 +62,8 @@ class CompiledSearch:
 
     Args:
         model: the compiled POMDP.
-        lower_init: ``(K0, S)`` lower-bounding vectors, with ``lower_actions`` ``(K0,)``.
+        lower_init: ``(K0, S)`` lower-bounding vectors, with ``lower_actions`` ``(K0,)`` and
+            their plans' successors ``lower_successors`` ``(K0, O)`` (ids; ``-1``: unknown).
         upper_init: ``(A', S)`` upper-bounding vectors (the sawtooth corners are their max).
         parameters: ``gamma, scale, epsilon, kappa, precision, improvement tolerance, prune
             growth, corner period, point prune growth, skip actions, keep successor
@@ -71,8 +72,9 @@ class CompiledSearch:
     """
 
     def __init__(self, model: CompiledPOMDP, lower_init: np.ndarray, lower_actions: np.ndarray,
-                 upper_init: np.ndarray, *, scale: float, epsilon: float, kappa: float,
-                 precision: float, improvement: float, prune_growth: float, max_depth: int,
+                 lower_successors: np.ndarray, upper_init: np.ndarray, *, scale: float,
+                 epsilon: float, kappa: float, precision: float, improvement: float,
+                 prune_growth: float, max_depth: int,
                  corner_stall_trials: int | None, corner_period: float | None = None,
                  point_prune_growth: float | None = None, skip_actions: bool = False,
                  keep_successor_witnesses: bool = False):
@@ -104,8 +106,12 @@ class CompiledSearch:
         alpha_id[:k0] = np.arange(k0)
         self.cnt[k.N_ALPHA] = k0
         self.cnt[k.NEXT_ID] = k0
+        log_succ = np.full((alpha.shape[0], n_o), -1, dtype=np.int64)
+        log_succ[:k0] = lower_successors
+        self.cnt[k.N_LOG] = k0
         self.lower = (alpha, alpha_action, np.ascontiguousarray(alpha.T),
-                      np.zeros(alpha.shape[0]), alpha_id)
+                      np.zeros(alpha.shape[0]), alpha_id, alpha.copy(), alpha_action.copy(),
+                      alpha_id.copy(), log_succ)
         upper_vectors = np.ascontiguousarray(np.atleast_2d(np.asarray(upper_init, dtype=float)))
         n_words = (n_s + 63) // 64
         # the compiled kernels' tuples of arrays (uascma.pomdp.sarsop.compiled)
@@ -129,7 +135,7 @@ class CompiledSearch:
                         np.zeros(n_a, np.int64), np.zeros((n_a, n_s), np.int8),
                         np.zeros(n_s, np.int64), np.zeros(n_s), np.zeros(n_s),
                         np.zeros(n_words, np.uint64), np.zeros((n_a, n_o), np.int64),
-                        np.zeros(n_s), np.zeros(n_s), np.zeros(n_o))
+                        np.zeros(n_s), np.zeros(n_s), np.zeros(n_o), np.zeros(n_o, np.int64))
         self.path = np.zeros(self.max_depth + 2, np.int64)
         b0 = model.initial_belief
         support = np.flatnonzero(b0 > 0.0)
@@ -165,6 +171,32 @@ class CompiledSearch:
         n = self.n_alpha
         return self.lower[0][:n].copy(), self.lower[1][:n].copy()
 
+    def _plan_rows(self) -> np.ndarray:
+        n, n_log = self.n_alpha, int(self.cnt[k.N_LOG])
+        marked = k.plan_closure(self.lower[7][:n_log], self.lower[8][:n_log],
+                                self.lower[4][:n].copy())
+        rows: np.ndarray = np.flatnonzero(marked)
+        return rows
+
+    def plan_vectors(self) -> tuple[np.ndarray, np.ndarray]:
+        """The kept vectors and every vector their plans reach, in id order (as
+        :meth:`.bounds.AlphaVectorSet.plan_vectors`): ``(vectors, actions)``, copies."""
+        vectors, actions, _, _ = self.plans()
+        return vectors, actions
+
+    def plans(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`plan_vectors` with the vectors' ids ``(K',)`` and successors ``(K', O)``."""
+        rows = self._plan_rows()
+        return tuple(array[rows].copy() for array in self.lower[5:])  # type: ignore[return-value]
+
+    def _collect(self) -> None:
+        """Forget the logged vectors no kept vector's plan reaches."""
+        rows = self._plan_rows()
+        n = rows.shape[0]
+        for array in self.lower[5:]:
+            array[:n] = array[rows]
+        self.cnt[k.N_LOG] = n
+
     # ------------------------------------------------------------------ growth
     def _headroom(self) -> tuple[int, int]:
         nodes = max(64, 2 * int(self.cnt[k.MAX_PATH]) + 8)
@@ -177,12 +209,21 @@ class CompiledSearch:
         nodes, entries = self._headroom()
         cnt = self.cnt
         # alpha vectors
-        alpha, alpha_action, _, _, alpha_id = self.lower
+        alpha, alpha_action, _, _, alpha_id = self.lower[:5]
+        log = self.lower[5:]
         if cnt[k.N_ALPHA] + nodes + 1 >= alpha.shape[0]:
             rows = max(2 * alpha.shape[0], int(cnt[k.N_ALPHA]) + 2 * nodes)
             alpha = _grown(alpha, rows)
             self.lower = (alpha, _grown(alpha_action, rows), np.ascontiguousarray(alpha.T),
-                          np.zeros(rows), _grown(alpha_id, rows))
+                          np.zeros(rows), _grown(alpha_id, rows), *log)
+        # the plan log: first forget what no plan reaches, then grow if that is not enough
+        if cnt[k.N_LOG] + nodes + 1 >= log[0].shape[0]:
+            self._collect()
+            if cnt[k.N_LOG] + nodes + 1 >= 0.5 * log[0].shape[0]:
+                rows = max(2 * log[0].shape[0], int(cnt[k.N_LOG]) + 2 * nodes)
+                log = (_grown(log[0], rows), _grown(log[1], rows), _grown(log[2], rows),
+                       _grown(log[3], rows, -1))
+                self.lower = (*self.lower[:5], *log)
         # sawtooth points
         upper = list(self.upper)
         if cnt[k.N_POINTS] + nodes + 1 >= upper[5].shape[0]:

@@ -78,6 +78,7 @@ def prune_alpha_vectors(lower: AlphaVectorSet, tree: BeliefTree, tie: float = 0.
     dropped = lower.size - witnesses.shape[0]
     if dropped > 0:
         lower.keep(witnesses)
+        lower.collect()
     return int(dropped)
 
 

@@ -52,14 +52,15 @@ class BoundInitialiser(Protocol):
 #: 2: periodic corner sweeps, skipped and stale actions, dominated points pruned; 3: a trial is
 #: never cut short by the time slices of the compiled search (whose sizes follow the measured
 #: speed), so a solve that ends at its precision gives the same policy on any machine and load.
-#: ``keep_successor_witnesses``, added later, changes no policy at its default (off).
+#: The settings added since (:data:`_ADDED_SINCE`) are in the key only where they change it.
 SARSOP_REVISION = 3
 
 #: Settings that change what is printed, not what is solved (left out of :meth:`cache_key`).
 _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
-#: Settings added after revision 3 whose default (``False``) is the search of revision 3: in
-#: :meth:`cache_key` only when on.
-_ADDED_OFF = ("keep_successor_witnesses",)
+#: Settings added after revision 3, each with the value that solves as revision 3 did: in
+#: :meth:`cache_key` only at another value, so that the policies cached before them are found
+#: under the same key (``closed_policy``'s default, on, returns another policy: in the key).
+_ADDED_SINCE = {"keep_successor_witnesses": False, "closed_policy": False}
 #: what a search returns: the lower bound's vectors and their actions, the upper bound at b0,
 #: why it stopped, its trials, backups and beliefs, and the engine's own counts
 _SearchResult = tuple[np.ndarray, np.ndarray, float, str, int, int, int, dict[str, Any]]
@@ -69,6 +70,16 @@ _MAX_CORNER_SWEEPS = 20
 
 _HEADER = (f"{'time_s':>9} {'trials':>7} {'backups':>8} {'lower':>12} {'upper':>12} "
            f"{'gap':>10} {'alphas':>7} {'beliefs':>8}")
+
+
+def _initial_successors(init_lower: BoundInitialiser, n_vectors: int,
+                        n_observations: int) -> np.ndarray:
+    """The plans of the initial lower-bound vectors (:class:`.bounds.AlphaVectorSet`): a blind
+    vector repeats its action whatever is observed, so it is its own successor; another
+    initialiser's vectors are plans not known (``-1``)."""
+    if type(init_lower) is BlindLowerBound:
+        return np.repeat(np.arange(n_vectors, dtype=np.int64)[:, None], n_observations, axis=1)
+    return np.full((n_vectors, n_observations), -1, dtype=np.int64)
 
 
 @dataclass(frozen=True)
@@ -107,6 +118,14 @@ class SARSOPSolver:
             alone stall it (TagAvoid, aloha.10: ``benchmarks/bench_sarsop_lower.py``), at the
             cost of larger vector sets, which slows the models whose bound the pruning does
             not stall (Hallway, tiger-grid, the CMA model); so off by default.
+        closed_policy: return the kept vectors and every vector their plans reach
+            (:meth:`.bounds.AlphaVectorSet.plan_vectors`): the greedy policy of that set earns
+            at least its lower bound ``max_k alpha_k . b`` from every belief, which the pruned
+            set alone does not promise (on aloha.10 a 3 s solve's pruned set claims 534.4 at
+            ``b0`` and flies to about 185). The search is the same either way; ``False``
+            returns the pruned set, as APPL's ``pomdpsol`` writes its policy. The guarantee
+            needs initial vectors whose plans are known: the blind vectors (each its own
+            successor); another ``init_lower``'s vectors count as plans that end there.
         init_lower: lower-bound initialiser (default: blind policy).
         init_upper: upper-bound initialiser, also the sawtooth corners (default: FIB).
         compiled: run the whole search compiled (:mod:`.compiled`: trials, backups, sawtooth,
@@ -130,6 +149,7 @@ class SARSOPSolver:
     point_prune_growth: float | None = 0.2
     skip_actions: bool = True
     keep_successor_witnesses: bool = False
+    closed_policy: bool = True
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
     compiled: bool | None = None
@@ -162,7 +182,7 @@ class SARSOPSolver:
             if f.name in _OUTPUT_ONLY:
                 continue
             value = getattr(self, f.name)
-            if f.name in _ADDED_OFF and value is False:
+            if f.name in _ADDED_SINCE and value is _ADDED_SINCE[f.name]:
                 # a setting added since: at its default the search is the one the policies
                 # cached before it were solved by, under the same key
                 continue
@@ -198,14 +218,18 @@ class SARSOPSolver:
         lower_init = np.atleast_2d(self.init_lower.vectors(model))
         upper_init = np.atleast_2d(self._upper_vectors(model, run_compiled))
         lower_actions = np.arange(lower_init.shape[0]) % model.n_actions
+        lower_successors = _initial_successors(self.init_lower, lower_init.shape[0],
+                                               model.n_observations)
         r = model.rewards
         scale = float((r.max() - r.min()) / (1.0 - model.discount)) or 1.0
         b0 = model.initial_belief
         if run_compiled:
-            result = self._search_compiled(model, lower_init, lower_actions, upper_init, scale,
+            result = self._search_compiled(model, lower_init, lower_actions, lower_successors,
+                                           upper_init, scale,
                                            deadline, start, stream)
         else:
-            result = self._search_numpy(model, lower_init, lower_actions, upper_init, scale,
+            result = self._search_numpy(model, lower_init, lower_actions, lower_successors,
+                                        upper_init, scale,
                                         deadline, start, stream)
         vectors, actions, upper_b0, stopped_by, trials, backups, beliefs, extra = result
         elapsed = time.perf_counter() - start
@@ -233,11 +257,13 @@ class SARSOPSolver:
         return self.init_upper.vectors(model)
 
     def _search_compiled(self, model: CompiledPOMDP, lower_init: np.ndarray,
-                         lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
+                         lower_actions: np.ndarray, lower_successors: np.ndarray,
+                         upper_init: np.ndarray, scale: float,
                          deadline: Deadline, start: float, stream: TextIO) -> _SearchResult:
         from uascma.pomdp.sarsop.engine import CompiledSearch
 
-        search = CompiledSearch(model, lower_init, lower_actions, upper_init, scale=scale,
+        search = CompiledSearch(model, lower_init, lower_actions, lower_successors, upper_init,
+                                scale=scale,
                                 epsilon=self.epsilon, kappa=self.kappa,
                                 precision=self.precision, improvement=_IMPROVEMENT_TOLERANCE,
                                 prune_growth=self.prune_growth, max_depth=self.max_depth,
@@ -261,15 +287,17 @@ class SARSOPSolver:
         search.prune()
         if self.verbose:
             progress()
-        vectors, actions = search.alpha_vectors()
+        vectors, actions = search.plan_vectors() if self.closed_policy else \
+            search.alpha_vectors()
         return (vectors, actions, search.root_upper, stopped_by, search.trials, search.backups,
                 search.n_beliefs, {"sawtooth_points": search.n_points,
                                    "corner_sweeps": search.corner_sweeps, "engine": "compiled"})
 
     def _search_numpy(self, model: CompiledPOMDP, lower_init: np.ndarray,
-                      lower_actions: np.ndarray, upper_init: np.ndarray, scale: float,
+                      lower_actions: np.ndarray, lower_successors: np.ndarray,
+                      upper_init: np.ndarray, scale: float,
                       deadline: Deadline, start: float, stream: TextIO) -> _SearchResult:
-        lower = AlphaVectorSet(lower_init, lower_actions)
+        lower = AlphaVectorSet(lower_init, lower_actions, lower_successors)
         upper = SawtoothUpperBound(upper_init, compiled=False)
         tree = BeliefTree(model.n_states)
         b0 = model.initial_belief
@@ -339,7 +367,9 @@ class SARSOPSolver:
         if self.verbose:
             self._print_row(stream, time.perf_counter() - start, trials, backups, root.lower,
                             root.upper, lower.size, len(tree))
-        return (lower.vectors.copy(), lower.actions.copy(), float(root.upper), stopped_by,
+        vectors, actions = lower.plan_vectors() if self.closed_policy else \
+            (lower.vectors.copy(), lower.actions.copy())
+        return (vectors, actions, float(root.upper), stopped_by,
                 trials, backups, len(tree), {"sawtooth_points": upper.n_points,
                                              "corner_sweeps": corner_sweeps,
                                              "engine": "numpy"})
