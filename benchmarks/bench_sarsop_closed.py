@@ -12,7 +12,9 @@ For each model: the vectors of each set, the lower bound at ``b0``, the simulate
 each greedy policy (mean and 95 % interval over the same episodes, truncated where the rest
 can move a return by at most 1e-3 reward units, or at ``--max-horizon`` with that bound
 shown), the share of the beliefs reached by the closed policy's episodes at which the two
-policies decide differently, and the time of one decision (``actions`` on one belief).
+policies decide differently (beliefs on the model's declared terminal states left out: there
+the episode is over and every action is the same), and the time of one decision (``actions``
+on one belief).
 
 Usage::
 
@@ -61,17 +63,21 @@ def _horizon(pomdp: TabularPOMDP, max_horizon: int) -> tuple[int, float]:
 def _episodes(pomdp: TabularPOMDP, flown: AlphaVectorPolicy, other: AlphaVectorPolicy,
               n: int, horizon: int, seed: int) -> tuple[np.ndarray, int, int]:
     """Discounted returns of ``flown`` over ``n`` episodes, and at how many of the beliefs they
-    reach ``other`` decides differently (of how many)."""
+    reach before the episode is over ``other`` decides differently (of how many)."""
     rng = stream(seed, "benchmarks", "sarsop-closed")
     t, o = pomdp.dense_transitions(), pomdp.dense_observations()
     r = np.asarray(pomdp.rewards)
     b0 = np.asarray(pomdp.initial_belief, dtype=float)
     beliefs = np.tile(b0 / b0.sum(), (n, 1))
     states = rng.choice(b0.shape[0], size=n, p=b0 / b0.sum())
-    returns, weight, differ = np.zeros(n), 1.0, 0
+    live = np.ones(b0.shape[0], dtype=bool)
+    live[list(pomdp.terminal)] = False
+    returns, weight, differ, reached = np.zeros(n), 1.0, 0, 0
     for _ in range(horizon):
         actions = flown.actions(beliefs)
-        differ += int(np.count_nonzero(other.actions(beliefs) != actions))
+        on = beliefs[:, live].sum(axis=1) > 1e-12
+        differ += int(np.count_nonzero((other.actions(beliefs) != actions) & on))
+        reached += int(np.count_nonzero(on))
         returns += weight * r[states, actions]
         cum = np.cumsum(t[actions, states], axis=1)
         states = np.minimum((cum < rng.random((n, 1))).sum(axis=1), cum.shape[1] - 1)
@@ -80,7 +86,7 @@ def _episodes(pomdp: TabularPOMDP, flown: AlphaVectorPolicy, other: AlphaVectorP
         beliefs = np.einsum("ns,nst->nt", beliefs, t[actions]) * o[actions, :, obs]
         beliefs /= beliefs.sum(axis=1, keepdims=True)
         weight *= pomdp.discount
-    return returns, differ, n * horizon
+    return returns, differ, reached
 
 
 def _decision_us(policy: AlphaVectorPolicy, belief: np.ndarray, repeats: int = 200) -> float:
@@ -112,12 +118,12 @@ def row(name: str, pomdp: TabularPOMDP, timeout: float, episodes: int, max_horiz
             "pruned_return": _interval(pruned_returns), "closed_return": _interval(closed_returns),
             "pruned_mean": float(pruned_returns.mean()),
             "closed_mean": float(closed_returns.mean()),
-            "differ": differ / reached,
+            "differ": differ / max(reached, 1),
             "pruned_us": _decision_us(pruned, b0), "closed_us": _decision_us(closed, b0)}
 
 
 def models(quick: bool) -> list[tuple[str, TabularPOMDP]]:
-    """The models measured: the vendored files, then the CMA cells (in quick: two files and one cell)."""
+    """The models measured: the vendored files, then the CMA cells (quick: two files, one cell)."""
     chosen = []
     for name in (FILES[1:3] if quick else FILES):
         with warnings.catch_warnings():

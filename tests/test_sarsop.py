@@ -636,7 +636,7 @@ def test_the_closed_set_holds_every_plan_it_starts(name, compiled):
     # O_ao alpha_{succ(o)}, recomputed from the model's dense arrays, with every successor in
     # the set (a blind vector is its own successor: equality up to its round-off margin).
     pomdp = read_benchmark(name)
-    model, (vectors, actions, ids, succ), kept = _plans_of_a_search(pomdp, 30, compiled)
+    _, (vectors, actions, ids, succ), kept = _plans_of_a_search(pomdp, 30, compiled)
     t, o, r = pomdp.dense_transitions(), pomdp.dense_observations(), np.asarray(pomdp.rewards)
     scale = float(np.ptp(r) / (1.0 - pomdp.discount))
     assert np.all(np.diff(ids) > 0) and np.all(np.isin(succ, ids))
