@@ -61,9 +61,8 @@ logger = logging.getLogger(__name__)
 
 #: The CMA's POMDP policies are SARSOP's pruned lower-bound set, as APPL's ``pomdpsol`` writes
 #: a policy (:attr:`uascma.pomdp.sarsop.SARSOPSolver.closed_policy` off). On the CMA model
-#: its greedy policy simulates to its lower bound and takes the closed set's decisions on the
-#: beliefs a flight reaches, with 20 to 50 times fewer vectors to score at each decision
-#: (``benchmarks/bench_sarsop_closed.py``).
+#: its greedy policy earns what the closed set's does, episode by episode, with far fewer
+#: vectors to score at each decision (``benchmarks/bench_sarsop_closed.py``, BENCHMARKS.md).
 CMA_CLOSED_POLICY = False
 
 
