@@ -187,7 +187,8 @@ class CompiledSearch:
     def plans(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """:meth:`plan_vectors` with the vectors' ids ``(K',)`` and successors ``(K', O)``."""
         rows = self._plan_rows()
-        return tuple(array[rows].copy() for array in self.lower[5:])  # type: ignore[return-value]
+        vectors, actions, ids, successors = (array[rows].copy() for array in self.lower[5:])
+        return vectors, actions, ids, successors
 
     def _collect(self) -> None:
         """Forget the logged vectors no kept vector's plan reaches."""
