@@ -24,7 +24,8 @@ def test_the_quick_curves():
         final = re.search(r"final " + _BOUNDS + r", (\d+) backups, (\d+) vectors", row)
         assert at_1s and final, row
         for lower, upper in (at_1s.groups(), final.groups()[:2]):
-            # aloha.10's optimum lies in [535.07, 544.8] (APPL and ours, BENCHMARKS.md)
-            assert 500.0 < float(lower) <= 535.6 and 544.6 <= float(upper) < 560.0
+            # aloha.10's optimum lies within APPL's 30 s bounds, [535.073, 544.796]
+            # (BENCHMARKS.md): a valid lower bound is below their upper, an upper above their lower
+            assert 500.0 < float(lower) <= 544.796 and 535.073 <= float(upper) < 560.0
         assert int(final.group(3)) > 0 and int(final.group(4)) > 0
     assert any("pomdpsol at 30 s" in line for line in lines)
