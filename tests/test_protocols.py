@@ -26,7 +26,9 @@ from uascma.policies import PolicySettings, make_policy
 from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.mdpsolvers import LinearProgram, PolicyIteration, ValueIteration, _MDPSolver
+from uascma.pomdp.despot import DESPOTSettings, DESPOTSolver
 from uascma.pomdp.pomcp import POMCPSettings, POMCPSolver
+from uascma.pomdp.pomcpow import POMCPOWSettings, POMCPOWSolver
 from uascma.pomdp.qmdp import QMDPSolver, UpperBoundSolver
 from uascma.pomdp.registry import MDP_SOLVERS, POMDP_SOLVERS
 from uascma.pomdp.sarsop import SARSOPSolver
@@ -47,6 +49,8 @@ POMDP_SOLVER_OBJECTS = [
     QMDPSolver(), FIBSolver(), BlindLowerBound(), ExactValueIteration(max_horizon=8),
     SARSOPSolver(precision=1e-2, timeout=60.0),
     POMCPSolver(POMCPSettings(simulations=200, particles=100, compiled=False)),
+    DESPOTSolver(DESPOTSettings(trials=20, scenarios=50, compiled=False)),
+    POMCPOWSolver(POMCPOWSettings(simulations=200, compiled=False)),
 ]
 #: classes of uascma.pomdp with a ``solve`` method that are not Solvers of one problem object,
 #: and why

@@ -9,17 +9,21 @@ and numba); those modules re-export them, so each name has this one source.
 from __future__ import annotations
 
 #: The policies, in the order the figures show them; ``constrained-mdp`` (not in the paper) is
-#: the safety-constrained policy of :mod:`uascma.policies.constrained`, ``pomcp`` (not in the
-#: paper) the online planner of :mod:`uascma.policies.online`.
+#: the safety-constrained policy of :mod:`uascma.policies.constrained`, ``pomcp``, ``despot``
+#: and ``pomcpow`` (not in the paper) the online planners of :mod:`uascma.policies.online`.
 POLICY_NAMES: tuple[str, ...] = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop",
-                                 "constrained-mdp", "pomcp")
+                                 "constrained-mdp", "pomcp", "despot", "pomcpow")
+#: The policies that plan online, searching at every decision (no policy is solved ahead)
+ONLINE_POLICIES: tuple[str, ...] = ("pomcp", "despot", "pomcpow")
 
 #: The solver settings each policy is made with (the groups of
 #: :class:`uascma.policies.PolicySettings`): ``sarsop`` (``sarsop_*``: solved by SARSOP, slowly,
-#: and cached; a campaign solves it once before its runs) and ``pomcp`` (``pomcp_*``: an online
-#: planner, searching at every decision). A command refuses the options of a group for a policy
-#: that does not take it; a policy not named here takes none.
-POLICY_SETTINGS: dict[str, tuple[str, ...]] = {"pomdp": ("sarsop",), "pomcp": ("pomcp",)}
+#: and cached; a campaign solves it once before its runs), ``pomcp`` (``pomcp_*``: an online
+#: planner, searching at every decision), ``despot`` and ``pomcpow`` (``despot_trials``,
+#: ``pomcpow_simulations``: their budgets). A command refuses the options of a group for a
+#: policy that does not take it; a policy not named here takes none.
+POLICY_SETTINGS: dict[str, tuple[str, ...]] = {"pomdp": ("sarsop",), "pomcp": ("pomcp",),
+                                               "despot": ("despot",), "pomcpow": ("pomcpow",)}
 
 
 def policies_taking(group: str, policies: tuple[str, ...] | list[str] = POLICY_NAMES
@@ -54,6 +58,13 @@ DEFAULT_POMCP_PRIOR_VISITS = 20
 #: (with 5 prior visits: 6, 1, 0); the slow grid test checks the mean reward against SARSOP's
 #: at the paper's 12 cells (docs/pomcp.md)
 DEFAULT_POMCP_EXPLORATION = 4.0
+#: ``despot``'s budget on the CMA model: trials of its 500 scenarios per decision (a decision
+#: of 50 trials takes a few ms; its return over the six cells at P_o 0.6 and 0.8 is in
+#: BENCHMARKS.md, "Online planners against SARSOP")
+DEFAULT_DESPOT_TRIALS = 50
+#: ``pomcpow``'s budget on the CMA model: simulations per decision (its UCB constant is
+#: ``pomcp``'s, :data:`DEFAULT_POMCP_EXPLORATION`, for the same reason)
+DEFAULT_POMCPOW_SIMULATIONS = 2000
 
 #: What the CMA observes in a high-fidelity flight (docs/observations.md): ``synthetic``, the
 #: paper's flips of the true state at ``P_o``; ``estimated``, readings of the flight's own

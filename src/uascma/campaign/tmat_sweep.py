@@ -29,13 +29,13 @@ from uascma.campaign.store import ResultStore
 from uascma.campaign.summary import cell_summaries
 from uascma.errors import ModelFileError, UascmaError
 from uascma.io import MAX_DOCUMENT_BYTES, atomic_write_text, read_text
-from uascma.names import POLICY_NAMES
+from uascma.names import ONLINE_POLICIES, POLICY_NAMES
 from uascma.progress import ProgressCallback
 from uascma.tmat.cell import BATTERIES, PAPER_P_OBS
 
-#: the sweep's default policies: all but the online planner ``pomcp`` (a search per run and
-#: decision; ask for it with ``--policies``)
-SWEEP_POLICIES: tuple[str, ...] = tuple(p for p in POLICY_NAMES if p != "pomcp")
+#: the sweep's default policies: all but the online planners (a search per run and decision;
+#: ask for them with ``--policies``)
+SWEEP_POLICIES: tuple[str, ...] = tuple(p for p in POLICY_NAMES if p not in ONLINE_POLICIES)
 #: runs per task of a sweep's campaign (what a kill may lose; the numbers do not depend on it)
 RUNS_PER_TASK = 1000
 

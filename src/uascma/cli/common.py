@@ -108,8 +108,18 @@ class Parser(argparse.ArgumentParser):
 #: The options of the POMCP planner (:mod:`uascma.cli.pomcp`).
 POMCP_FLAGS = ("--pomcp-sims", "--pomcp-seconds", "--pomcp-exploration", "--pomcp-rollout",
                "--pomcp-prior-visits", "--pomcp-belief")
+#: The budget option of each online planner but POMCP (:mod:`uascma.cli.pomcp`), by policy.
+PLANNER_FLAGS = {"despot": ("--despot-trials",), "pomcpow": ("--pomcpow-sims",)}
 #: The options of the SARSOP solves (:func:`add_sarsop_args`).
 SARSOP_FLAGS = ("--sarsop-precision", "--sarsop-timeout")
+
+
+def refuse_planner_options(args: argparse.Namespace, policies: Sequence[str | None]) -> None:
+    """Refuse the budget option of an online planner (:data:`PLANNER_FLAGS`) that none of
+    ``policies`` is."""
+    for policy, flags in PLANNER_FLAGS.items():
+        if policy not in policies:
+            refuse_options(args, flags, f"only --policy {policy} takes it")
 
 
 def add_command(sub: argparse._SubParsersAction, name: str,

@@ -50,7 +50,8 @@ def add_fly_parser(sub: argparse._SubParsersAction) -> argparse.ArgumentParser:
                           f"{P_OBS_RANGE}")
     fly.add_argument("--policy", metavar="NAME", default=None,
                      help="fly with the CMA executive in the loop: true-mdp, obs-mdp, map-mdp, "
-                          "pomdp, qmdp, noop, constrained-mdp or pomcp (uascma.cma.executive)")
+                          "pomdp, qmdp, noop, constrained-mdp, pomcp, despot or pomcpow "
+                          "(uascma.cma.executive)")
     fly.add_argument("--faults-config", metavar="F", type=Path, default=None,
                      help="fault config (TOML); default: uascma/configs/faults.toml")
     fly.add_argument("--profile", metavar="NAME", default=None,
@@ -104,7 +105,7 @@ def cmd_fly(args: argparse.Namespace) -> int:
 
 
 def _cmd_fly(args: argparse.Namespace) -> int:
-    from uascma.cli.common import POMCP_FLAGS, refuse_options
+    from uascma.cli.common import POMCP_FLAGS, refuse_options, refuse_planner_options
     from uascma.hifi import compiled_flight
     from uascma.names import policies_taking
 
@@ -112,6 +113,7 @@ def _cmd_fly(args: argparse.Namespace) -> int:
         refuse_options(args, POMCP_FLAGS, f"only --policy {' or '.join(policies_taking('pomcp'))}"
                        " plans online"
                        + ("" if args.policy is None else f", not {args.policy}"))
+    refuse_planner_options(args, [args.policy])
     if args.policy is None:
         refuse_options(args, ("--observation-model",), "the policy is made for it: give "
                        "--policy")

@@ -8,15 +8,19 @@ from __future__ import annotations
 import argparse
 
 from uascma.names import (
+    DEFAULT_DESPOT_TRIALS,
     DEFAULT_POMCP_EXPLORATION,
     DEFAULT_POMCP_PRIOR_VISITS,
     DEFAULT_POMCP_SIMULATIONS,
+    DEFAULT_POMCPOW_SIMULATIONS,
 )
 
 
 def add_pomcp_arguments(parser: argparse.ArgumentParser) -> None:
     """Add ``--pomcp-sims``, ``--pomcp-seconds``, ``--pomcp-exploration``, ``--pomcp-rollout``
-    and ``--pomcp-belief`` to an ``argparse`` parser (they matter with ``--policy pomcp``)."""
+    and ``--pomcp-belief`` (they matter with ``--policy pomcp``), ``--despot-trials`` (with
+    ``--policy despot``) and ``--pomcpow-sims`` (with ``--policy pomcpow``) to an ``argparse``
+    parser."""
     group = parser.add_argument_group("pomcp (online planner)")
     group.add_argument("--pomcp-sims", metavar="N", type=float, default=None,
                        help=f"simulations per decision (default {DEFAULT_POMCP_SIMULATIONS}; "
@@ -33,3 +37,11 @@ def add_pomcp_arguments(parser: argparse.ArgumentParser) -> None:
     group.add_argument("--pomcp-belief", choices=("particle", "exact"), default=None,
                        help="particle belief (default), or the simulator's exact belief at "
                             "the root")
+    group = parser.add_argument_group("despot and pomcpow (online planners from the exact "
+                                      "belief)")
+    group.add_argument("--despot-trials", metavar="N", type=float, default=None,
+                       help=f"DESPOT's trials per decision (default {DEFAULT_DESPOT_TRIALS})")
+    group.add_argument("--pomcpow-sims", metavar="N", type=float, default=None,
+                       help=f"POMCPOW's simulations per decision (default "
+                            f"{DEFAULT_POMCPOW_SIMULATIONS}; its UCB constant is "
+                            f"--pomcp-exploration's)")

@@ -18,6 +18,7 @@ from uascma.cli.common import (
     policy_settings,
     print_json,
     refuse_options,
+    refuse_planner_options,
 )
 from uascma.errors import UascmaError
 from uascma.names import policies_taking
@@ -46,6 +47,7 @@ def _cmd_tmat_run(args: argparse.Namespace) -> int:
     if args.policy not in policies_taking("pomcp"):
         refuse_options(args, POMCP_FLAGS, f"only --policy {' or '.join(policies_taking('pomcp'))}"
                                           f" plans online, not {args.policy}")
+    refuse_planner_options(args, [args.policy])
     if args.policy not in policies_taking("sarsop"):
         refuse_options(args, (*SARSOP_FLAGS, "--no-cache"), f"only --policy "
                        f"{' or '.join(policies_taking('sarsop'))} is solved by SARSOP, not "
@@ -105,6 +107,7 @@ def _cmd_tmat_sweep(args: argparse.Namespace) -> int:
         refuse_options(args, POMCP_FLAGS, "the sweep has no pomcp policy (see --policies)")
     if not policies_taking("sarsop", policies):
         refuse_options(args, SARSOP_FLAGS, "the sweep has no pomdp policy (see --policies)")
+    refuse_planner_options(args, policies)
     config = load_model_config(args.config)
     policy_settings(args, None, verbose=False)  # the --sarsop-* and --pomcp-* checks
     pomcp = {key: getattr(args, f"pomcp_{name}") for key, name in (

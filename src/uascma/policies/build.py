@@ -34,9 +34,11 @@ from uascma.model.config import ModelConfig, load_model_config
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import build_cma_pomdp
 from uascma.names import (  # the one source; re-exported here
+    DEFAULT_DESPOT_TRIALS,
     DEFAULT_POMCP_EXPLORATION,
     DEFAULT_POMCP_PRIOR_VISITS,
     DEFAULT_POMCP_SIMULATIONS,
+    DEFAULT_POMCPOW_SIMULATIONS,
     DEFAULT_SARSOP_PRECISION,
     DEFAULT_SARSOP_TIMEOUT_S,
     POLICY_NAMES,
@@ -51,9 +53,11 @@ from uascma.persist import (
 from uascma.policies import policies as policy_classes
 from uascma.policies.constrained import DEFAULT_MAX_FAILURE, make_constrained_policy
 from uascma.policies.policies import Policy
+from uascma.pomdp.despot import DESPOTSettings
 from uascma.pomdp.mdpsolvers import ValueIteration
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.pomcp import POMCPSettings
+from uascma.pomdp.pomcpow import POMCPOWSettings
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.tabular import TabularPOMDP
 
@@ -85,6 +89,9 @@ class PolicySettings:
         pomcp_prior_visits: new tree nodes start at the MDP's Q-values as if tried this often.
         pomcp_choose: ``value`` (largest root Q) or ``visits`` (most simulated root action).
         pomcp_seed: seed of the searches (each run and decision derives its own).
+        despot_trials: ``despot``'s trials per decision (of its default 500 scenarios).
+        pomcpow_simulations: ``pomcpow``'s simulations per decision (with ``pomcp``'s UCB
+            constant ``pomcp_exploration``).
     """
 
     sarsop_precision: float = DEFAULT_SARSOP_PRECISION
@@ -102,9 +109,22 @@ class PolicySettings:
     pomcp_prior_visits: int = DEFAULT_POMCP_PRIOR_VISITS
     pomcp_choose: str = POMCPSettings.choose
     pomcp_seed: int = POMCPSettings.seed
+    despot_trials: int = DEFAULT_DESPOT_TRIALS
+    pomcpow_simulations: int = DEFAULT_POMCPOW_SIMULATIONS
 
     def __post_init__(self) -> None:
         self.pomcp_settings()  # a bad budget is an error when the settings are made
+        self.despot_settings()
+        self.pomcpow_settings()
+
+    def despot_settings(self) -> DESPOTSettings:
+        """The :class:`uascma.pomdp.despot.DESPOTSettings` of ``despot`` (validated)."""
+        return DESPOTSettings(trials=self.despot_trials, seed=self.pomcp_seed)
+
+    def pomcpow_settings(self) -> POMCPOWSettings:
+        """The :class:`uascma.pomdp.pomcpow.POMCPOWSettings` of ``pomcpow`` (validated)."""
+        return POMCPOWSettings(simulations=self.pomcpow_simulations,
+                               exploration=self.pomcp_exploration, seed=self.pomcp_seed)
 
     def pomcp_settings(self) -> POMCPSettings:
         """The :class:`uascma.pomdp.pomcp.POMCPSettings` of ``pomcp`` (validated)."""
@@ -240,6 +260,15 @@ def make_policy(name: str, *, p_obs: float, battery: str, config: ModelConfig | 
         rollout = ValueIteration().solve(build_cma_mdp(config)).actions
         return POMCPPolicy(POMCPPlanner(pomdp, settings.pomcp_settings(), rollout),
                            seed=settings.pomcp_seed)
+    if name in ("despot", "pomcpow"):
+        from uascma.policies.online import OnlinePlannerPolicy
+        from uascma.pomdp.despot import DESPOTPlanner
+        from uascma.pomdp.pomcpow import POMCPOWPlanner
+
+        pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
+        planner = (DESPOTPlanner(pomdp, settings.despot_settings()) if name == "despot"
+                   else POMCPOWPlanner(pomdp, settings.pomcpow_settings()))
+        return OnlinePlannerPolicy(planner, name=name)
     if name in ("pomdp", "qmdp"):
         pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery, observation_model=om)
         if name == "qmdp":

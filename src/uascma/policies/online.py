@@ -1,4 +1,7 @@
-"""``pomcp``: the online POMCP planner (:mod:`uascma.pomdp.pomcp`) behind the batch interface.
+"""The online planners behind the batch interface: ``pomcp`` (:mod:`uascma.pomdp.pomcp`, with
+its own particle beliefs, :class:`POMCPPolicy`), ``despot`` and ``pomcpow``
+(:mod:`uascma.pomdp.despot`, :mod:`uascma.pomdp.pomcpow`, from the simulators' exact belief,
+:class:`OnlinePlannerPolicy`).
 
 The simulators call ``actions(states, beliefs, observations, map_states, uniforms=...)`` for a
 batch of runs; POMCP plans one run at a time, so the call loops over the runs, each with its own
@@ -30,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -164,7 +168,64 @@ class POMCPPolicy:
         return out
 
 
-__all__ = ["POMCPPolicy"]
+@dataclass(eq=False)
+class OnlinePlannerPolicy:
+    """An online planner that searches from the caller's exact belief (``despot``:
+    :class:`uascma.pomdp.despot.DESPOTPlanner`, ``pomcpow``:
+    :class:`uascma.pomdp.pomcpow.POMCPOWPlanner`) behind the batch interface: one search per
+    run and decision, seeded from the caller's uniform for the run as ``pomcp``'s are, so a
+    run's choices depend on the master seed, the run and the decision only. Stateless: the
+    simulators' Bayes filter is the belief. The policy never reads the true state.
+
+    Attributes:
+        planner: anything with ``search(belief, seed)`` returning a result with ``action`` and
+            ``value``, and ``settings.seed``.
+        name: the policy's name.
+        seed: seed of the decisions when a caller passes no uniforms.
+    """
+
+    planner: Any
+    name: str
+    seed: int = 0
+    uses_belief: bool = True
+    uses_random_stream: bool = True
+    uses_run_ids: bool = False
+    #: the root value estimates ``(N,)`` of the last call's searches
+    last_values: np.ndarray = field(init=False, repr=False)
+    _rng: np.random.Generator = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self._rng = stream(self.seed, self.name, "uniforms")
+        self.last_values = np.zeros(0)
+
+    def reset(self) -> None:
+        """Nothing to forget: every search starts from the belief it is given."""
+
+    def action(self, belief_or_state) -> int:
+        """One search from the belief ``belief_or_state`` ``(S,)``."""
+        seed = stream_seed(self.planner.settings.seed, int(self._rng.random() * 2.0**53))
+        return int(self.planner.search(np.asarray(belief_or_state, dtype=float), seed).action)
+
+    def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
+                run_ids=None):
+        """Action indices ``(N,)``; see :class:`uascma.protocols.BatchPolicy`. ``uniforms``
+        ``(N,)`` seed each run's search."""
+        beliefs = np.asarray(beliefs, dtype=float)
+        n = beliefs.shape[0]
+        u = self._rng.random(n) if uniforms is None else np.asarray(uniforms, dtype=float)
+        out = np.zeros(n, dtype=np.int64)
+        values = np.zeros(n)
+        base = self.planner.settings.seed
+        for i in range(n):
+            result = self.planner.search(beliefs[i],
+                                         stream_seed(base, "decision", int(u[i] * 2.0**53)))
+            out[i] = result.action
+            values[i] = result.value
+        self.last_values = values
+        return out
+
+
+__all__ = ["OnlinePlannerPolicy", "POMCPPolicy"]
 
 
 # ---- command-line options (the parser's half: uascma.cli.pomcp, which imports nothing heavy)
@@ -192,4 +253,10 @@ def pomcp_options(args) -> dict:
         value = getattr(args, f"pomcp_{key}", None)
         if value is not None:
             out[f"pomcp_{key}"] = value
+    for flag, attr, key in (("--despot-trials", "despot_trials", "despot_trials"),
+                            ("--pomcpow-sims", "pomcpow_sims", "pomcpow_simulations")):
+        value = getattr(args, attr, None)
+        if value is not None:
+            check_budget(value, flag, integer=True)
+            out[key] = int(value)
     return out

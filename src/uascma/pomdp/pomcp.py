@@ -320,6 +320,12 @@ class POMCPPlanner:
         self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
 
+    @property
+    def seed(self) -> int:
+        """The settings' seed (what :class:`uascma.pomdp.online.ExactBeliefAgent` derives its
+        decisions' seeds from)."""
+        return self.settings.seed
+
     # ---- the search ----
 
     def action(self, belief: np.ndarray | ParticleBelief) -> int:
