@@ -1,7 +1,8 @@
 """The online planners against SARSOP's bounds: return and time per decision.
 
     python benchmarks/bench_online.py [--episodes 200] [--models tiger,rocksample,cma]
-                                      [--planners pomcp,despot,pomcpow] [--sarsop-timeout 30]
+                                      [--planners sarsop,pomcp,despot,pomcpow]
+                                      [--scales 1] [--sarsop-timeout 30]
                                       [--out table.md] [--quick]
 
 For each model (Tiger; RockSample(5,7) from tests/data; the CMA POMDP at P_o 0.6 and 0.8 with
@@ -20,8 +21,9 @@ planner and model; ``--budgets`` sets one per planner for every model), POMCP wi
 (``c`` = 20) elsewhere, as ``benchmarks/bench_pomcp.py``; POMCPOW with
 the CMA's ``c`` = 4 on the CMA model (its one-step reward range, 1.57, starves NoOp there as it
 does POMCP's, ``uascma.names.DEFAULT_POMCP_EXPLORATION``).
-``--quick`` runs two Tiger episodes per planner with tiny budgets and a 2 s SARSOP: what the
-test suite runs (the table's shape, not its numbers).
+``--scales 0.25,1,4`` plays every planner at each multiple of its budget (return against time
+per decision). ``--quick`` runs two Tiger episodes per planner with tiny budgets and a 2 s
+SARSOP: what the test suite runs (the table's shape, not its numbers).
 """
 
 from __future__ import annotations
@@ -146,12 +148,16 @@ def run(args) -> list[dict]:
     for item in args.budgets.split(",") if args.budgets else []:
         key, value = item.split("=")
         override[key] = int(value)
+    scales = [float(x) for x in args.scales.split(",")]
     for mname, model in models(args.models.split(",")):
-        budgets = {p: override.get(p, BUDGETS[p].get(kind(model), 0)) for p in BUDGETS}
+        base = {p: override.get(p, BUDGETS[p].get(kind(model), 0)) for p in BUDGETS}
         policy, lo, hi, t_sarsop = sarsop(model, args.sarsop_timeout)
         print(f"{mname}: SARSOP [{lo:.4f}, {hi:.4f}] in {t_sarsop:.1f} s", flush=True)
         reference = None
-        for pname in args.planners.split(","):
+        runs = [(p, 1.0) for p in args.planners.split(",") if p == "sarsop"] + [
+            (p, k) for p in args.planners.split(",") if p != "sarsop" for k in scales]
+        for pname, scale in runs:
+            budgets = {p: max(1, round(b * scale)) for p, b in base.items()}
             if pname == "sarsop":
                 agent = SARSOPAgent(policy, model, keep_mask(model))
             else:
@@ -218,6 +224,9 @@ def main(argv: list[str] | None = None) -> int:
                              "(default: BUDGETS, per model)")
     parser.add_argument("--sarsop-timeout", type=float, default=30.0)
     parser.add_argument("--seed", type=int, default=1)
+    parser.add_argument("--scales", default="1",
+                        help="budgets times these factors, e.g. 0.25,1,4: a row each (return "
+                             "against decision time)")
     parser.add_argument("--out", type=Path, default=None, help="write the table here")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)

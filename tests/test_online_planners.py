@@ -277,3 +277,70 @@ def test_model_arrays_mark_terminal_states_and_keep_the_rewards(paper_config):
     assert np.flatnonzero(arrays.terminal).tolist() == list(model.terminal)
     np.testing.assert_array_equal(arrays.rewards, model.rewards)
     assert arrays.t_rows.ptr.shape == (model.n_actions * model.n_states + 1,)
+
+
+# ---- despot and pomcpow as CMA policies ---------------------------------------------------------
+
+@pytest.mark.parametrize("name", ["despot", "pomcpow"])
+def test_tmat_online_policy_is_reproducible_and_batch_independent(paper_config, name):
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import PolicySettings, make_policy
+    from uascma.tmat.simulator import TransitionMatrixSimulator
+
+    pomdp = build_cma_pomdp(paper_config, p_obs=0.8, battery="P")
+    sim = TransitionMatrixSimulator(pomdp)
+    settings = PolicySettings(despot_trials=10, pomcpow_simulations=200)
+
+    def run(batch):
+        policy = make_policy(name, p_obs=0.8, battery="P", config=paper_config,
+                             settings=settings)
+        assert policy.name == name
+        return sim.simulate(policy, runs=6, steps=25, seed=11, batch_size=batch)
+
+    a, b = run(None), run(2)
+    np.testing.assert_array_equal(a.reward, b.reward)
+    np.testing.assert_array_equal(a.final_state, b.final_state)
+
+
+def test_online_policy_takes_sarsop_s_action_where_it_is_clear(paper_config):
+    """At the CMA model's b0 (P_o 0.8, battery P: nothing is wrong yet) every planner carries
+    on, as SARSOP's policy does."""
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import PolicySettings, make_policy
+
+    pomdp = build_cma_pomdp(paper_config, p_obs=0.8, battery="P")
+    noop = pomdp.actions.index("NoOp")
+    for name in ("despot", "pomcpow"):
+        policy = make_policy(name, p_obs=0.8, battery="P", config=paper_config,
+                             settings=PolicySettings())
+        assert policy.action(pomdp.initial_belief) == noop, name
+
+
+@pytest.mark.parametrize("kw", [{"despot_trials": 0}, {"pomcpow_simulations": -1},
+                                {"despot_trials": 2.5}])
+def test_bad_online_policy_budget_is_an_error(kw):
+    from uascma.policies import PolicySettings
+
+    with pytest.raises(UascmaError):
+        PolicySettings(**kw)
+
+
+@pytest.mark.parametrize("argv,flag", [
+    (["--policy", "despot", "--despot-trials", "0"], "--despot-trials"),
+    (["--policy", "pomcpow", "--pomcpow-sims", "nan"], "--pomcpow-sims"),
+    (["--policy", "pomcp", "--despot-trials", "20"], "--despot-trials"),
+    (["--policy", "despot", "--pomcpow-sims", "200"], "--pomcpow-sims")])
+def test_cli_bad_or_misplaced_planner_budget_exits_2_with_one_line(cli_error, argv, flag):
+    cli_error(["tmat", "run", "--p-obs", "0.8", "--battery", "P", "--runs", "2", "--steps", "2",
+               *argv], flag)
+
+
+def test_cli_tmat_run_with_despot(capsys):
+    import json
+
+    from uascma.cli import main
+
+    assert main(["tmat", "run", "--policy", "despot", "--p-obs", "0.8", "--battery", "P",
+                 "--runs", "3", "--steps", "20", "--despot-trials", "5", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["policy"] == "despot" and doc["runs"] == 3

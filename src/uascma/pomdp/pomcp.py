@@ -64,6 +64,7 @@ from scipy import sparse
 from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
+from uascma.pomdp.online import PlannerInfo, csr_cumulative
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.streams import named
 
@@ -160,29 +161,6 @@ class POMCPSettings:
                 "belief": self.belief, "particles": self.particles,
                 "depth_tolerance": self.depth_tolerance, "prior_visits": self.prior_visits,
                 "choose": self.choose, "seed": self.seed}
-
-
-def _csr_cumulative(rows: np.ndarray | sparse.sparray) -> tuple[np.ndarray, np.ndarray,
-                                                                  np.ndarray]:
-    """``(indptr, indices, cumulative)`` of each row's non-zero entries; the last cumulative
-    value of every row is ``inf``. A row with no entry gets one entry (column 0)."""
-    m = sparse.csr_array(rows)
-    m.eliminate_zeros()
-    ptr, idx, cum = [0], [], []
-    for r in range(m.shape[0]):
-        lo, hi = m.indptr[r], m.indptr[r + 1]
-        cols = m.indices[lo:hi]
-        vals = m.data[lo:hi]
-        if len(cols) == 0:
-            cols, vals = np.array([0]), np.array([1.0])
-        order = np.argsort(cols)
-        c = np.cumsum(vals[order])
-        c[-1] = np.inf
-        idx.extend(cols[order].tolist())
-        cum.extend(c.tolist())
-        ptr.append(len(idx))
-    return (np.asarray(ptr, dtype=np.int64), np.asarray(idx, dtype=np.int64),
-            np.asarray(cum, dtype=np.float64))
 
 
 def stream_seed(seed: int, *names: str | int) -> int:
@@ -284,8 +262,8 @@ class POMCPPlanner:
         self.settings = POMCPSettings() if settings is None else settings
         s = self.settings
         n_s, n_a = pomdp.n_states, pomdp.n_actions
-        self.t_rows = _csr_cumulative(sparse.vstack(list(pomdp.transitions), format="csr"))
-        self.o_rows = _csr_cumulative(sparse.vstack(list(pomdp.observations), format="csr"))
+        self.t_rows = csr_cumulative(sparse.vstack(list(pomdp.transitions), format="csr"))
+        self.o_rows = csr_cumulative(sparse.vstack(list(pomdp.observations), format="csr"))
         self.rewards = np.ascontiguousarray(pomdp.rewards, dtype=np.float64)
         self.available = np.ascontiguousarray(pomdp.available, dtype=np.bool_)
         self.terminal = np.zeros(n_s, dtype=np.bool_)
@@ -590,19 +568,6 @@ class POMCPAgent:
 
 
 @dataclass(frozen=True)
-class PlannerInfo:
-    """What :meth:`POMCPSolver.solve_info` reports: an online planner computes nothing ahead of
-    its decisions, so the time to build it and its settings."""
-
-    time_s: float
-    settings: dict[str, Any]
-
-    def as_dict(self) -> dict[str, Any]:
-        """JSON-ready."""
-        return {"time_s": float(self.time_s), "solver": "pomcp", **self.settings}
-
-
-@dataclass(frozen=True)
 class POMCPSolver:
     """POMCP as a :class:`uascma.protocols.Solver`: ``solve(pomdp)`` is the online
     :class:`POMCPPlanner`, which searches at each decision (its ``action(belief)``).
@@ -624,7 +589,8 @@ class POMCPSolver:
         """The planner and the time it took to build it."""
         start = time.perf_counter()
         planner = self.solve(pomdp)
-        return planner, PlannerInfo(time.perf_counter() - start, self.settings.as_dict())
+        return planner, PlannerInfo(time.perf_counter() - start, "pomcp",
+                                    self.settings.as_dict())
 
 
 def with_budget(settings: POMCPSettings, simulations: int | None = None,

@@ -1,0 +1,33 @@
+"""``benchmarks/bench_online.py --quick``: two Tiger episodes per planner with tiny budgets, its
+table's rows and columns and the SARSOP reference (no timing or return asserted)."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_the_quick_table(tmp_path):
+    out = tmp_path / "table.md"
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--quick", "--out", str(out)], capture_output=True, text=True,
+                          cwd=REPO)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
+    assert [r.split("|")[2].strip() for r in rows] == ["sarsop", "pomcp", "despot", "pomcpow"]
+    for row in rows:
+        cells = [c.strip() for c in row.strip("|").split("|")]
+        assert len(cells) == 9
+        assert cells[4] == "[19.3711, 19.3720]"  # SARSOP's bounds at b0 to 1e-3
+        assert cells[6] in ("yes", "no")
+        assert (cells[7] == "") == (cells[1] == "sarsop")  # paired against SARSOP's policy
+
+
+def test_unknown_model_is_refused():
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--models", "hallway", "--episodes", "1"], capture_output=True,
+                          text=True, cwd=REPO)
+    assert proc.returncode != 0 and "unknown model 'hallway'" in proc.stderr
