@@ -74,6 +74,7 @@ nav:
   - The open numbers, fitted: fit.md
   - Robustness of the findings: robustness.md
   - "POMCP: an online planner": pomcp.md
+  - "Online planners: DESPOT, POMCPOW": online.md
   - Gymnasium environments: envs.md
   - Architecture: architecture.md
   - Command line: cli.md

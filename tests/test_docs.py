@@ -116,6 +116,13 @@ def test_envs_page_python_runs(docs_scratch, capsys):
     assert namespace["info"]["outcome"] in ("C", "T", "FL")
 
 
+def test_online_page_python_runs(docs_scratch, capsys):
+    namespace = run_page("online.md")
+    assert namespace["result"].action == 0  # Tiger's b0: listen
+    assert namespace["result"].lower <= namespace["result"].upper
+    assert namespace["episode"].steps > 0
+
+
 def test_the_claim_count_the_docs_give_is_the_ledgers():
     from uascma.claims.hifi import HIFI_CLAIMS
     from uascma.claims.ledger import OTHER_CLAIMS

@@ -284,7 +284,8 @@ MAX_NAME_LENGTH = 200
 
 #: The policies a spec's ``observation_model`` changes: those that read observations or the
 #: belief (``true-mdp`` and ``constrained-mdp`` act on the true state, ``noop`` on nothing).
-OBSERVATION_MODEL_POLICIES: tuple[str, ...] = ("obs-mdp", "map-mdp", "pomdp", "qmdp", "pomcp")
+OBSERVATION_MODEL_POLICIES: tuple[str, ...] = ("obs-mdp", "map-mdp", "pomdp", "qmdp", "pomcp",
+                                               "despot", "pomcpow")
 
 
 _PLAN_NAME_LIST = schema.List(min_len=1, max_len=1000, unique=True,

@@ -19,7 +19,8 @@ What each target runs (the kernels and argument types of the command it warms):
   of ``solve pomdp`` and of the policies that ``tmat run`` and ``fly --policy`` solve;
 - ``tmat``: a ``tmat run`` of the ``map-mdp`` policy, with as many runs as the parallel loop
   needs and with a few (the serial loop);
-- ``pomcp``: a few POMCP searches on the paper's POMDP (``--policy pomcp``).
+- ``pomcp``: a few searches of each online planner on the paper's POMDP (``--policy pomcp``,
+  ``despot``, ``pomcpow``).
 """
 
 from __future__ import annotations
@@ -96,12 +97,18 @@ def _warm_tmat() -> str:
 
 
 def _warm_pomcp() -> str:
+    from uascma.pomdp.despot import DESPOTPlanner, DESPOTSettings
     from uascma.pomdp.pomcp import POMCPPlanner, POMCPSettings
+    from uascma.pomdp.pomcpow import POMCPOWPlanner, POMCPOWSettings
 
     model = _cma_pomdp()
     for belief in ("particle", "exact"):
         POMCPPlanner(model, POMCPSettings(simulations=20, particles=50, belief=belief,
                                           compiled=True)).search(model.initial_belief, seed=0)
+    DESPOTPlanner(model, DESPOTSettings(trials=5, compiled=True)).search(
+        model.initial_belief, seed=0)
+    POMCPOWPlanner(model, POMCPOWSettings(simulations=20, compiled=True)).search(
+        model.initial_belief, seed=0)
     return "numba's JIT cache"
 
 

@@ -219,14 +219,6 @@ class _PlanLog:
         self._vectors, self._actions, self._ids, self._succ = vectors, actions, ids, successors
         self.size: int = vectors.shape[0]
 
-    @property
-    def vectors(self) -> np.ndarray:
-        return self._vectors[:self.size]
-
-    @property
-    def actions(self) -> np.ndarray:
-        return self._actions[:self.size]
-
     def append(self, vector: np.ndarray, action: int, vector_id: int,
                successors: np.ndarray) -> None:
         succ = np.asarray(successors, dtype=np.int64).reshape(-1)
