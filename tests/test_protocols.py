@@ -24,9 +24,9 @@ from uascma.names import POLICY_NAMES
 from uascma.persist import LockContext
 from uascma.policies import PolicySettings, make_policy
 from uascma.pomdp.blind import BlindLowerBound
+from uascma.pomdp.despot import DESPOTSettings, DESPOTSolver
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.mdpsolvers import LinearProgram, PolicyIteration, ValueIteration, _MDPSolver
-from uascma.pomdp.despot import DESPOTSettings, DESPOTSolver
 from uascma.pomdp.pomcp import POMCPSettings, POMCPSolver
 from uascma.pomdp.pomcpow import POMCPOWSettings, POMCPOWSolver
 from uascma.pomdp.qmdp import QMDPSolver, UpperBoundSolver

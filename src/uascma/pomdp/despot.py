@@ -55,6 +55,8 @@ from uascma.pomdp.online import (
     check_belief,
     default_bounds,
     depth_limit,
+    first_chunk,
+    next_chunk,
 )
 from uascma.pomdp.pomcp import check_budget
 from uascma.pomdp.tabular import TabularPOMDP
@@ -280,8 +282,7 @@ class DESPOTPlanner:
         self._f["backup"](0, model, arrays.record())
         budget = s.trials
         done = 0
-        chunk = min(_FIRST_CHUNK, budget) if (s.seconds is not None and budget is not None) \
-            else (_FIRST_CHUNK if budget is None else budget)
+        chunk = first_chunk(budget, s.seconds, _FIRST_CHUNK, "DESPOT")
         trials = self._f["trials"]
         while True:
             if budget is not None:
@@ -293,11 +294,9 @@ class DESPOTPlanner:
             if status == 1 or (budget is not None and done >= budget):
                 break
             if s.seconds is not None and status != 2:
-                elapsed = time.perf_counter() - start
-                if elapsed >= s.seconds:
+                chunk = next_chunk(start, s.seconds, done, chunk)
+                if chunk == 0:
                     break
-                rate = done / max(elapsed, 1e-9)
-                chunk = int(max(1, min(2 * chunk, rate * (s.seconds - elapsed))))
         return self._result(model, arrays, done, time.perf_counter() - start)
 
     def _result(self, model: _kernel.Model, arrays: _Arrays, done: int, seconds: float

@@ -125,6 +125,27 @@ def default_bounds(pomdp: TabularPOMDP, lower: str = "blind", upper: str = "qmdp
     return np.ascontiguousarray(low), np.ascontiguousarray(up)
 
 
+def first_chunk(count: int | None, seconds: float | None, first: int, what: str) -> int:
+    """The first chunk of a decision's work: all ``count`` iterations (simulations, trials)
+    when the budget is a count, else ``first`` (capped by ``count``) to measure the rate by."""
+    if seconds is not None:
+        return min(first, count or first)
+    if count is not None:
+        return count
+    raise UascmaError(f"{what} needs a budget: a count or seconds per decision")
+
+
+def next_chunk(start: float, seconds: float, done: int, chunk: int) -> int:
+    """The next chunk of a budget of ``seconds`` from ``start`` (``time.perf_counter``) after
+    ``done`` iterations, the last ``chunk`` of them: at most twice that, at most what the rate
+    so far fits in the time left; 0 when the time is spent."""
+    elapsed = time.perf_counter() - start
+    if elapsed >= seconds:
+        return 0
+    rate = done / max(elapsed, 1e-9)
+    return int(max(1, min(2 * chunk, rate * (seconds - elapsed))))
+
+
 def check_belief(belief: Any, n_states: int) -> np.ndarray:
     """``belief`` as a probability vector ``(S,)`` (normalised), or a ``ValueError``."""
     b = np.asarray(belief, dtype=np.float64)
@@ -267,5 +288,7 @@ __all__ = [
     "dead_states",
     "default_bounds",
     "depth_limit",
+    "first_chunk",
+    "next_chunk",
     "play_episode",
 ]

@@ -64,7 +64,7 @@ from scipy import sparse
 from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
-from uascma.pomdp.online import PlannerInfo, csr_cumulative
+from uascma.pomdp.online import PlannerInfo, csr_cumulative, first_chunk, next_chunk
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.streams import named
 
@@ -343,12 +343,7 @@ class POMCPPlanner:
         s = self.settings
         budget = s.simulations
         n_a, n_o = self._n_a, self.pomdp.n_observations
-        if s.seconds is not None:
-            first = min(_FIRST_CHUNK, budget or _FIRST_CHUNK)
-        elif budget is not None:
-            first = budget
-        else:  # POMCPSettings refuses this
-            raise UascmaError("POMCP needs a budget: simulations or seconds per decision")
+        first = first_chunk(budget, s.seconds, _FIRST_CHUNK, "POMCP")
         tree = _Tree(first + 1, n_a, n_o)
         tree.h_mask[0] = self.root_mask(states, weights)
         if s.prior_visits > 0:  # the root's prior: the belief's mean of the MDP's Q (QMDP)
@@ -383,11 +378,9 @@ class POMCPPlanner:
             if budget is not None and done >= budget:
                 break
             if s.seconds is not None:
-                elapsed = time.perf_counter() - start
-                if elapsed >= s.seconds:
+                chunk = next_chunk(start, s.seconds, done, chunk)
+                if chunk == 0:
                     break
-                rate = done / max(elapsed, 1e-9)
-                chunk = int(max(1, min(2 * chunk, rate * (s.seconds - elapsed))))
         return self._result(tree, done, time.perf_counter() - start)
 
     def _result(self, tree: _Tree, done: int, seconds: float) -> SearchResult:

@@ -44,6 +44,8 @@ from uascma.pomdp.online import (
     check_belief,
     default_bounds,
     depth_limit,
+    first_chunk,
+    next_chunk,
 )
 from uascma.pomdp.pomcp import check_budget
 from uascma.pomdp.tabular import TabularPOMDP
@@ -260,12 +262,7 @@ class POMCPOWPlanner:
         widening = _kernel.Widening(k_action, float(s.alpha_action), float(s.k_observation),
                                     float(s.alpha_observation), order)
         budget = s.simulations
-        if s.seconds is not None:
-            chunk = min(_FIRST_CHUNK, budget or _FIRST_CHUNK)
-        elif budget is not None:
-            chunk = budget
-        else:  # POMCPOWSettings refuses this
-            raise UascmaError("POMCPOW needs a budget: simulations or seconds per decision")
+        chunk = first_chunk(budget, s.seconds, _FIRST_CHUNK, "POMCPOW")
         nodes, slots = (chunk + 1, 16 * (chunk + 1)) if capacity is None else capacity
         arrays = _Arrays(nodes, slots, n_a, n_o)
         arrays.h_mask[0] = self.root_mask(states)
@@ -294,11 +291,9 @@ class POMCPOWPlanner:
             if budget is not None and done >= budget:
                 break
             if s.seconds is not None:
-                elapsed = time.perf_counter() - start
-                if elapsed >= s.seconds:
+                chunk = next_chunk(start, s.seconds, done, chunk)
+                if chunk == 0:
                     break
-                rate = done / max(elapsed, 1e-9)
-                chunk = int(max(1, min(2 * chunk, rate * (s.seconds - elapsed))))
                 arrays.grow_nodes(chunk)
         return self._result(arrays, done, time.perf_counter() - start)
 
