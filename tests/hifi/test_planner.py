@@ -156,3 +156,190 @@ def test_the_free_lattice_is_the_maximum_filtered_fence(planner):
     expected = planner.zs[None, None, :] >= fmax[ix, iy][:, :, None]
     np.testing.assert_array_equal(planner.free, expected)
     assert 0 < planner.free.mean() < 1
+
+
+# ---- the compiled lattice search (uascma.hifi.world.lattice_kernels) ----------------------
+
+
+def _twins(planner):
+    """A compiled and a reference (SciPy) planner over the mission planner's region and fence."""
+    from uascma.hifi.world.planner import CityPlanner
+
+    box = (planner.lo[0], planner.lo[1], planner.hi[0], planner.hi[1])
+    return (CityPlanner(planner.city, planner.settings, box, fence=planner.fence, compiled=True),
+            CityPlanner(planner.city, planner.settings, box, fence=planner.fence,
+                        compiled=False))
+
+
+def _reference_search(ref, s, d):
+    """The reference path: SciPy's Dijkstra within the bounds plan_uncached tries in turn."""
+    span = float(np.linalg.norm(ref._node_position(d) - ref._node_position(s)))
+    tight = ref.lower_bound(s, d) * (1.0 + 1e-9) + 1e-6
+    for limit in sorted({tight, max(3.0 * span + 500.0, tight), np.inf}):
+        found = ref._search(s, d, limit)
+        if found is not None:
+            return found
+    return None
+
+
+@pytest.fixture(scope="module")
+def twins(planner):
+    return _twins(planner)
+
+
+def test_the_compiled_search_finds_scipys_path_node_for_node(twins):
+    """Hundreds of queries from free nodes to free nodes 0 to 60 columns and 0 to 4 layers
+    away, and a few across the whole region (the unbounded stage): the compiled search's path
+    is SciPy's, node for node, or it reports a tie (then the planner asks SciPy)."""
+    new, ref = twins
+    rng = np.random.default_rng(2024)
+    free = ref.free
+    nodes = np.flatnonzero(free.ravel())
+    compared = ties = 0
+    for q in range(420):
+        s = int(nodes[rng.integers(len(nodes))])
+        if q % 60 == 59:  # anywhere: across the region
+            d = int(nodes[rng.integers(len(nodes))])
+        else:
+            i, j, k = np.unravel_index(s, ref.shape)
+            r = (3, 15, 60)[q % 3]
+            di, dj = rng.integers(-r, r + 1, size=2)
+            c = (int(np.clip(i + di, 0, ref.shape[0] - 1)),
+                 int(np.clip(j + dj, 0, ref.shape[1] - 1)),
+                 int(np.clip(k + rng.integers(-4, 5), 0, ref.shape[2] - 1)))
+            if not free[c]:
+                continue
+            d = int(ref.idx[c])
+        found, tie = new._search_compiled(s, d)
+        if tie:
+            ties += 1
+            continue
+        expected = _reference_search(ref, s, d)
+        if expected is None:
+            assert found is None
+        else:
+            assert found is not None
+            for a, b in zip(found, expected, strict=True):
+                np.testing.assert_array_equal(a, b)
+        compared += 1
+    assert compared >= 250 and ties <= compared // 20
+    assert new.tie_fallbacks == ties
+
+
+def test_the_compiled_planner_plans_the_reference_trajectories(twins, planner):
+    """Whole emergency plans (braking leg, entry and exit columns, search, shortcutting,
+    smoothing) from both planners: the same samples and waypoints, bit for bit."""
+    new, ref = twins
+    rng = np.random.default_rng(17)
+    pts = _free_points(planner, rng, 24)
+    planned = 0
+    for a, b in zip(pts[::2], pts[1::2], strict=True):
+        b = a + (b - a) * rng.uniform(0.05, 0.5)
+        b[2] = max(b[2] - rng.uniform(0.0, 30.0), 35.0)
+        v = rng.normal(0.0, 4.0, size=3)
+        v[2] = 0.0
+        got = []
+        for p in (new, ref):
+            try:
+                got.append(p.plan_uncached(a, b, initial_velocity_m_s=v, kind="emergency"))
+            except ConfigError as e:
+                got.append((str(e), e.key))
+        if isinstance(got[0], tuple):
+            assert got[0] == got[1]
+            continue
+        np.testing.assert_array_equal(got[0].samples, got[1].samples)
+        np.testing.assert_array_equal(got[0].meta["waypoints_m"], got[1].meta["waypoints_m"])
+        np.testing.assert_array_equal(got[0].meta["lattice_m"], got[1].meta["lattice_m"])
+        planned += 1
+    assert planned >= 6
+
+
+def test_the_compiled_columns_are_the_free_lattice(twins):
+    """The column tops the compiled search computed on demand give the free nodes of the
+    whole-raster computation (``CityPlanner.free``)."""
+    new, ref = twins
+    new._search_compiled(int(ref.idx[40, 40, 3]), int(ref.idx[70, 90, 5]))
+    lat = new._lattice
+    known = lat.known.astype(bool)
+    assert known.sum() > 500
+    expected = ref.free[known]
+    np.testing.assert_array_equal(new.zs[None, :] >= lat.top[known][:, None], expected)
+
+
+def test_the_interpreted_kernel_is_the_compiled_one(twins):
+    """The kernel's source run as plain Python gives the compiled kernel's paths."""
+    from uascma.hifi.vehicle.kernel_paths import interpreted_twin
+    from uascma.hifi.world import lattice_kernels
+    from uascma.hifi.world.planner import CityPlanner
+
+    new, ref = twins
+    py = CityPlanner(ref.city, ref.settings, (ref.lo[0], ref.lo[1], ref.hi[0], ref.hi[1]),
+                     fence=ref.fence, compiled=True)
+    twin = interpreted_twin(lattice_kernels)
+    rng = np.random.default_rng(4)
+    nodes = np.flatnonzero(ref.free.ravel())
+    for _ in range(4):
+        s = int(nodes[rng.integers(len(nodes))])
+        i, j, k = np.unravel_index(s, ref.shape)
+        c = (int(np.clip(i + 6, 0, ref.shape[0] - 1)), int(np.clip(j - 4, 0, ref.shape[1] - 1)),
+             int(k))
+        if not ref.free[c]:
+            continue
+        d = int(ref.idx[c])
+        a, _ = new._search_compiled(s, d)
+        import uascma.hifi.world.lattice_kernels as lk
+
+        compiled_kernel = lk.shortest_path
+        try:
+            lk.shortest_path = twin.shortest_path
+            b, _ = py._search_compiled(s, d)
+        finally:
+            lk.shortest_path = compiled_kernel
+        assert (a is None) == (b is None)
+        if a is not None:
+            for x, y in zip(a, b, strict=True):
+                np.testing.assert_array_equal(x, y)
+
+
+def test_a_tie_on_the_path_is_reported():
+    """A wall across the middle of a one-layer lattice, the ends on its axis: the two ways
+    round are mirror images, equally long to the last bit, so the predecessor rule ties (the
+    order of SciPy's heap would decide) and the kernel says so."""
+    from uascma.hifi.records import Lattice, Search
+    from uascma.hifi.world.lattice_kernels import shortest_path
+
+    n = 9
+    heights = np.zeros((n, n))
+    heights[4, 3:6] = 100.0
+    lat = Lattice(heights=heights, ix=np.arange(n, dtype=np.int64),
+                  iy=np.arange(n, dtype=np.int64), k=0, zs=np.array([30.0]),
+                  top=np.zeros((n, n)), known=np.zeros((n, n), dtype=np.int64))
+    work = Search(dist=np.empty(n * n), stamp=np.zeros(n * n, dtype=np.int64),
+                  heap=np.empty(n * n, dtype=np.int64), pos=np.empty(n * n, dtype=np.int64))
+    w = (10.0, 10.0 * np.sqrt(2.0), 20.0)
+    assert shortest_path(lat, work, n, n, 1, 4 * n + 0, 4 * n + 8, *w, 1) == -1
+    # off the axis the way round one side is shorter: a path, from s to d
+    got = shortest_path(lat, work, n, n, 1, 2 * n + 0, 3 * n + 8, *w, 2)
+    assert got > 0 and work.heap[0] == 2 * n and work.heap[got - 1] == 3 * n + 8
+    # a walled-in destination: unreachable
+    heights[:] = 0.0
+    heights[6:9, 6:9] = 100.0
+    heights[7, 7] = 0.0
+    lat.known[:] = 0
+    assert shortest_path(lat, work, n, n, 1, 0, 7 * n + 7, *w, 3) == 0
+
+
+def test_a_tie_falls_back_to_scipys_search(planner, monkeypatch):
+    """When the kernel reports a tie, the planner plans with SciPy's search: the reference
+    trajectory, and the fallback counted."""
+    from uascma.hifi.world import lattice_kernels
+
+    new, ref = _twins(planner)
+    monkeypatch.setattr(lattice_kernels, "shortest_path", lambda *a: -1)
+    rng = np.random.default_rng(9)
+    a, b = _free_points(planner, rng, 2)
+    b = a + (b - a) * 0.3
+    got = new.plan_uncached(a, b, kind="emergency")
+    want = ref.plan_uncached(a, b, kind="emergency")
+    np.testing.assert_array_equal(got.samples, want.samples)
+    assert new.tie_fallbacks == 1

@@ -27,10 +27,12 @@ MODULES = (
     "uascma.hifi.diagnosis.prognosis",
     "uascma.hifi.diagnosis.loop",
     "uascma.hifi.contingency.parachute_kernels",
+    "uascma.hifi.world.lattice_kernels",
 )
 
 F, I = "float64", "int64"  # noqa: E741  (I: int64, as F: float64)
 F1, F2, F3, I1 = "float64[::1]", "float64[:, ::1]", "float64[:, :, ::1]", "int64[::1]"
+I2 = "int64[:, ::1]"
 
 #: a parameter's type: a scalar's or an array's (``F``, ``F1``, ...), or a record, a
 #: :mod:`uascma.hifi.records` class and its fields' names and types
@@ -85,6 +87,13 @@ PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, Type], ...]]] = {
         ("dt", F), ("n_max", I),
         ("ground", _record("Ground", ("heights", F2), ("x0", F), ("y0", F), ("res", F))),
         ("track", _record("Track", ("ts", F1), ("ps", F2), ("vs", F2))),
+    )),
+    ("uascma.hifi.world.lattice_kernels", "shortest_path"): (I, (
+        ("lat", _record("Lattice", ("heights", F2), ("ix", I1), ("iy", I1), ("k", I),
+                        ("zs", F1), ("top", F2), ("known", I2))),
+        ("work", _record("Search", ("dist", F1), ("stamp", I1), ("heap", I1), ("pos", I1))),
+        ("nx", I), ("ny", I), ("nz", I), ("s", I), ("d", I), ("w_straight", F), ("w_diag", F),
+        ("w_vert", F), ("query", I),
     )),
 }
 

@@ -211,3 +211,33 @@ class Track(NamedTuple):
     ts: Array
     ps: Array
     vs: Array
+
+
+class Lattice(NamedTuple):
+    """The city planner's lattice for its compiled search
+    (:mod:`uascma.hifi.world.lattice_kernels`): the inflated-fence raster (m), each lattice
+    column's raster cell (``ix`` (nx,), ``iy`` (ny,), int64), the window's half-width ``k``
+    (cells), the layers' altitudes ``zs`` (nz,) m, and each column's top (nx, ny) m (the
+    maximum of the raster over its window) with ``known`` (nx, ny) int64 (1 once computed):
+    node (i, j, k) is free when ``zs[k] >= top[i, j]``."""
+
+    heights: Array
+    ix: Array
+    iy: Array
+    k: int
+    zs: Array
+    top: Array
+    known: Array
+
+
+class Search(NamedTuple):
+    """A compiled lattice search's work arrays, one entry per lattice node (C order of (i, j,
+    k)), kept between queries: tentative distances ``dist`` (float64), ``stamp`` (int64:
+    2 q while node is reached by query q, 2 q + 1 once settled, anything smaller untouched),
+    the binary heap ``heap`` (int64, also where the path is written) and each node's place in
+    it ``pos`` (int64)."""
+
+    dist: Array
+    stamp: Array
+    heap: Array
+    pos: Array

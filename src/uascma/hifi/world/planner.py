@@ -45,7 +45,9 @@ from typing import Any
 
 import numpy as np
 
+from uascma.compiled import use_compiled
 from uascma.errors import ConfigError
+from uascma.hifi.records import Lattice, Search
 from uascma.hifi.vehicle.flight import HeightMap
 from uascma.hifi.vehicle.trajectory import Trajectory, time_parametrize
 from uascma.hifi.world.city import City
@@ -155,11 +157,15 @@ class CityPlanner:
     pre-planning many emergency trajectories (checkpoints x landing sites) stays cheap.
     ``fence``: the inflated-geofence raster of this city, settings and box, if already made
     (:mod:`uascma.hifi.mission_cache` keeps it on disk); else it is rasterised here.
+    ``compiled`` (:func:`uascma.compiled.use_compiled`): search the lattice with the compiled
+    kernel (:mod:`uascma.hifi.world.lattice_kernels`: no graph built, one search, SciPy asked
+    only where the kernel cannot tell a tie apart) or, interpreted, with SciPy's Dijkstra over
+    the box graphs (the reference); both give the same paths.
     """
 
     def __init__(self, city: City, settings: PlannerSettings,
                  bbox_m: tuple[float, float, float, float] | None = None,
-                 fence: HeightMap | None = None):
+                 fence: HeightMap | None = None, *, compiled: bool | None = None):
         self.city = city
         self.settings = st = settings
         if bbox_m is None:
@@ -194,21 +200,56 @@ class CityPlanner:
         self._box_nodes = 0  # nodes of the box graphs built so far
         self._memo: OrderedDict[tuple, Trajectory | ConfigError] = OrderedDict()
         self.memo_hits = 0
+        self.compiled = use_compiled(compiled)
+        self._lattice: Lattice | None = None  # the compiled search's lattice and work arrays
+        self._work: Search | None = None
+        self._queries = 0  # compiled searches made (their stamps)
+        #: compiled searches that met a tie on their path and were answered by SciPy's
+        self.tie_fallbacks = 0
 
     @property
     def free(self) -> np.ndarray:
         """(nx, ny, nz) bool: the lattice nodes clear of the inflated geofences (on first use)."""
         if self._free is None:
-            st, fence = self.settings, self.fence
-            # max fence height over a square of half-width 0.75 g around each node
-            k = math.ceil(0.75 * st.grid_m / st.raster_m)
-            ix = np.clip(((self.xs - fence.x0_m) / fence.res_m).astype(int), 0,
-                         fence.heights_m.shape[0] - 1)
-            iy = np.clip(((self.ys - fence.y0_m) / fence.res_m).astype(int), 0,
-                         fence.heights_m.shape[1] - 1)
-            top = window_max(fence.heights_m, ix, iy, k)  # (nx, ny)
+            k, ix, iy = self._windows()
+            top = window_max(self.fence.heights_m, ix, iy, k)  # (nx, ny)
             self._free = self.zs[None, None, :] >= top[:, :, None]
         return self._free
+
+    def _windows(self) -> tuple[int, np.ndarray, np.ndarray]:
+        """The half-width (raster cells) of the square over which a node's column must clear
+        the fence (0.75 grid), and each lattice column's raster cell along x (nx,) and y (ny,)."""
+        st, fence = self.settings, self.fence
+        k = math.ceil(0.75 * st.grid_m / st.raster_m)
+        ix = np.clip(((self.xs - fence.x0_m) / fence.res_m).astype(int), 0,
+                     fence.heights_m.shape[0] - 1)
+        iy = np.clip(((self.ys - fence.y0_m) / fence.res_m).astype(int), 0,
+                     fence.heights_m.shape[1] - 1)
+        return k, ix, iy
+
+    def _lattice_record(self) -> Lattice:
+        """The compiled search's lattice (columns' tops filled on demand), made on first use."""
+        if self._lattice is None:
+            k, ix, iy = self._windows()
+            nx, ny, _ = self.shape
+            self._lattice = Lattice(
+                heights=np.ascontiguousarray(self.fence.heights_m, dtype=np.float64),
+                ix=np.ascontiguousarray(ix, dtype=np.int64),
+                iy=np.ascontiguousarray(iy, dtype=np.int64), k=int(k),
+                zs=np.ascontiguousarray(self.zs, dtype=np.float64),
+                top=np.zeros((nx, ny)), known=np.zeros((nx, ny), dtype=np.int64))
+        return self._lattice
+
+    def _column_free(self, i: int, j: int) -> np.ndarray:
+        """(nz,) bool: the free nodes of lattice column (i, j), ``free[i, j]`` (the compiled
+        path computes the column alone, keeping its top for the compiled search)."""
+        if not self.compiled or self._free is not None:
+            return self.free[i, j]
+        lat = self._lattice_record()
+        if not lat.known[i, j]:
+            lat.top[i, j] = window_max(lat.heights, lat.ix[i:i + 1], lat.iy[j:j + 1], lat.k)[0, 0]
+            lat.known[i, j] = 1
+        return self.zs >= lat.top[i, j]
 
     @property
     def graph(self):
@@ -270,8 +311,9 @@ class CityPlanner:
         i = int(np.clip(round((p[0] - self.lo[0]) / st.grid_m), 0, nx - 1))
         j = int(np.clip(round((p[1] - self.lo[1]) / st.grid_m), 0, ny - 1))
         col = self.fence.height_at(np.array([p[0]]), np.array([p[1]]))[0]
+        free = self._column_free(i, j)
         for kz in range(nz):
-            if self.free[i, j, kz] and self.zs[kz] >= col:
+            if free[kz] and self.zs[kz] >= col:
                 return int(self.idx[i, j, kz])
         raise ConfigError(f"no free altitude under the ceiling {st.ceiling_m} m above "
                           f"({p[0]:.1f}, {p[1]:.1f})", key=key)
@@ -335,6 +377,37 @@ class CityPlanner:
         chain.reverse()
         ii, jj, kk = np.unravel_index(np.array(chain), shape)
         return ii + lo[0], jj + lo[1], kk + lo[2]
+
+    def _search_compiled(self, s_node: int, d_node: int
+                         ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, bool]:
+        """The lattice path from ``s_node`` to ``d_node`` by the compiled search
+        (:func:`uascma.hifi.world.lattice_kernels.shortest_path`: the path SciPy's Dijkstra
+        finds, within any bound that reaches ``d_node``) and False, or ``(None, False)`` if
+        ``d_node`` cannot be reached; ``(None, True)`` if a tie on the path leaves the path to
+        the order of SciPy's heap (the caller asks SciPy)."""
+        from uascma.hifi.world.lattice_kernels import shortest_path
+
+        st = self.settings
+        nx, ny, nz = self.shape
+        lat = self._lattice_record()
+        if self._work is None:
+            n = self.idx.size
+            self._work = Search(dist=np.empty(n), stamp=np.zeros(n, dtype=np.int64),
+                                heap=np.empty(n, dtype=np.int64),
+                                pos=np.empty(n, dtype=np.int64))
+        self._queries += 1
+        g = st.grid_m
+        # the weights of lattice_graph, the same floating-point numbers
+        n_path = shortest_path(lat, self._work, nx, ny, nz, int(s_node), int(d_node),
+                               g * math.hypot(1, 0), g * math.hypot(1, 1),
+                               st.layer_m * st.climb_cost_factor, self._queries)
+        if n_path < 0:
+            self.tie_fallbacks += 1
+            return None, True
+        if n_path == 0:
+            return None, False
+        ii, jj, kk = np.unravel_index(self._work.heap[:n_path].copy(), self.shape)
+        return (ii, jj, kk), False
 
     def plan(self, start_m: np.ndarray, destination_m: np.ndarray, *,
              exempt_buildings: tuple[int, ...] = (), initial_velocity_m_s: np.ndarray | None = None,
@@ -409,13 +482,16 @@ class CityPlanner:
         # then within a generous bound, and over the whole lattice only if both fail
         # (Dijkstra settles nodes in the same order below a bound, so the path found is the
         # same: the module docstring).
-        span = float(np.linalg.norm(self._node_position(d_node) - self._node_position(s_node)))
-        tight = self.lower_bound(s_node, d_node) * (1.0 + 1e-9) + 1e-6
-        found = None
-        for limit in sorted({tight, max(3.0 * span + 500.0, tight), np.inf}):
-            found = self._search(s_node, d_node, limit)
-            if found is not None:
-                break
+        # The compiled search finds that path in one search, unbounded (lattice_kernels).
+        found, tie = self._search_compiled(s_node, d_node) if self.compiled else (None, True)
+        if tie:
+            span = float(np.linalg.norm(self._node_position(d_node)
+                                        - self._node_position(s_node)))
+            tight = self.lower_bound(s_node, d_node) * (1.0 + 1e-9) + 1e-6
+            for limit in sorted({tight, max(3.0 * span + 500.0, tight), np.inf}):
+                found = self._search(s_node, d_node, limit)
+                if found is not None:
+                    break
         if found is None:
             raise ConfigError("destination unreachable: no path clears the geofences under the "
                               f"ceiling {st.ceiling_m} m", key=kd)
