@@ -317,16 +317,21 @@ def test_a_tie_on_the_path_is_reported():
     work = Search(dist=np.empty(n * n), stamp=np.zeros(n * n, dtype=np.int64),
                   heap=np.empty(n * n, dtype=np.int64), pos=np.empty(n * n, dtype=np.int64))
     w = (10.0, 10.0 * np.sqrt(2.0), 20.0)
-    assert shortest_path(lat, work, n, n, 1, 4 * n + 0, 4 * n + 8, *w, 1) == -1
+    assert shortest_path(lat, work, n, n, 1, 4 * n + 0, 4 * n + 8, *w, np.inf, 1) == -1
+    # within the straight route's length the wall is in the way: not reached within the bound
+    assert shortest_path(lat, work, n, n, 1, 4 * n + 0, 4 * n + 8, *w, 80.0 + 1e-6, 4) == 0
+    # reached at the bound itself: not sure of the path
+    assert shortest_path(lat, work, n, n, 1, 0, 8, *w, 80.0, 5) == -2
+    assert shortest_path(lat, work, n, n, 1, 0, 8, *w, 80.0 + 1e-6, 6) == 9
     # off the axis the way round one side is shorter: a path, from s to d
-    got = shortest_path(lat, work, n, n, 1, 2 * n + 0, 3 * n + 8, *w, 2)
+    got = shortest_path(lat, work, n, n, 1, 2 * n + 0, 3 * n + 8, *w, np.inf, 2)
     assert got > 0 and work.heap[0] == 2 * n and work.heap[got - 1] == 3 * n + 8
     # a walled-in destination: unreachable
     heights[:] = 0.0
     heights[6:9, 6:9] = 100.0
     heights[7, 7] = 0.0
     lat.known[:] = 0
-    assert shortest_path(lat, work, n, n, 1, 0, 7 * n + 7, *w, 3) == 0
+    assert shortest_path(lat, work, n, n, 1, 0, 7 * n + 7, *w, np.inf, 3) == 0
 
 
 def test_a_tie_falls_back_to_scipys_search(planner, monkeypatch):
@@ -343,3 +348,55 @@ def test_a_tie_falls_back_to_scipys_search(planner, monkeypatch):
     want = ref.plan_uncached(a, b, kind="emergency")
     np.testing.assert_array_equal(got.samples, want.samples)
     assert new.tie_fallbacks == 1
+
+
+def test_the_raster_prefilter_finds_the_exact_violations(twins):
+    """The compiled planner's geofence check (exact test only below the fence raster) gives
+    the exact test's indices: random points over the region, many close around buildings and
+    their roofs, some outside the raster, with and without exempt buildings."""
+    new, ref = twins
+    assert new._raster_covers
+    city, st = ref.city, ref.settings
+    rng = np.random.default_rng(31)
+    n = 60_000
+    lo, hi = ref.lo - 20.0, ref.hi + 20.0
+    pts = np.column_stack([rng.uniform(lo[0], hi[0], n), rng.uniform(lo[1], hi[1], n),
+                           rng.uniform(0.0, 130.0, n)])
+    # and points just around the geofences' edges and tops
+    near = rng.choice(len(city.polygons), 2000)
+    for b in near[:1000]:
+        x0, y0, x1, y1 = city.polygons[b].bounds
+        m = st.clearance_m + 1.5
+        q = np.column_stack([rng.uniform(x0 - m, x1 + m, 20), rng.uniform(y0 - m, y1 + m, 20),
+                             city.heights_m[b] + st.vertical_clearance_m
+                             + rng.uniform(-1.0, 1.0, 20)])
+        pts = np.vstack([pts, q])
+    for exempt in ((), tuple(int(b) for b in near[:5])):
+        want = city.geofence_violations(pts, st.clearance_m, st.vertical_clearance_m,
+                                        exempt=exempt)
+        got = new._violations(pts, exempt)
+        np.testing.assert_array_equal(got, want)
+        assert len(want) > 1000
+
+
+def test_the_acceleration_passes_are_the_numpy_scalar_loops():
+    """time_parametrize's forward and backward passes on Python floats give, bit for bit, the
+    loops over NumPy scalars they replaced (random speed limits, segment lengths, starts)."""
+    from uascma.hifi.vehicle.trajectory import _accel_passes
+
+    rng = np.random.default_rng(8)
+    for n in (2, 3, 17, 400, 2500):
+        for _ in range(5):
+            vmax = np.minimum(rng.uniform(0.0, 12.0, n), rng.exponential(6.0, n))
+            dl = rng.uniform(0.3, 0.7, n - 1) * (rng.random(n - 1) < 0.97)
+            a = float(rng.choice([2.0, 3.0, rng.uniform(0.5, 4.0)]))
+            v = vmax.copy()
+            v[0] = min(max(float(rng.uniform(-1.0, 10.0)), 0.0), vmax[0])
+            v[-1] = 0.0
+            want = v.copy()
+            for i in range(1, n):
+                want[i] = min(want[i], np.sqrt(want[i - 1] ** 2 + 2 * a * dl[i - 1]))
+            for i in range(n - 2, -1, -1):
+                want[i] = min(want[i], np.sqrt(want[i + 1] ** 2 + 2 * a * dl[i]))
+            got = np.array(_accel_passes(v.tolist(), dl.tolist(), a))
+            np.testing.assert_array_equal(got, want)

@@ -63,7 +63,7 @@ import numpy as np
 from uascma.cma.abstraction import Abstraction, AbstractionRow, attach_abstraction
 from uascma.errors import ConfigError, UascmaError
 from uascma.hifi.contingency.config import LandingConfig, load_landing_config
-from uascma.hifi.contingency.footprint import plan_landasap
+from uascma.hifi.contingency.footprint import SiteTable, plan_landasap, site_table
 from uascma.hifi.contingency.landpract import load_or_build, load_profile_w, per_second_mean, splice
 from uascma.hifi.contingency.parachute import parachute_descent
 from uascma.hifi.diagnosis.faults import ESTIMATED_SUMMARY_KEYS, FAULT_SUMMARY_KEYS
@@ -191,6 +191,15 @@ class LandingContext:
     database: Any
     planner: Any
     config: Any
+    _sites_table: Any = field(default=None, init=False, repr=False, compare=False)
+
+    @property
+    def sites_table(self) -> SiteTable:
+        """:func:`uascma.hifi.contingency.footprint.site_table` of :attr:`sites`, made on first
+        use (LandASAP ranks the sites by it at every query)."""
+        if self._sites_table is None or len(self._sites_table.x_m) != len(self.sites):
+            self._sites_table = site_table(self.sites)
+        return self._sites_table
 
 
 @dataclass
@@ -469,7 +478,8 @@ class CMAExecutive:
             return self._cannot(LANDASAP, "no energy left (t_EOD <= 0)")
         ch = plan_landasap(sim.position_m, sim.velocity_m_s, t_eod, self.landing.sites,
                            lc.footprint, planner=self.landing.planner,
-                           touchdown_height_m=lc.sites.touchdown_height_m)
+                           touchdown_height_m=lc.sites.touchdown_height_m,
+                           sites_table=self.landing.sites_table)
         if ch is None:
             return self._cannot(LANDASAP, "no plannable landing site inside the footprint")
         traj = Trajectory(ch.trajectory.samples, ch.trajectory.dt_s, kind=LANDASAP_KIND,

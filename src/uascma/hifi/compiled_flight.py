@@ -93,7 +93,7 @@ PARAMETERS: dict[tuple[str, str], tuple[str, tuple[tuple[str, Type], ...]]] = {
                         ("zs", F1), ("top", F2), ("known", I2))),
         ("work", _record("Search", ("dist", F1), ("stamp", I1), ("heap", I1), ("pos", I1))),
         ("nx", I), ("ny", I), ("nz", I), ("s", I), ("d", I), ("w_straight", F), ("w_diag", F),
-        ("w_vert", F), ("query", I),
+        ("w_vert", F), ("bound", F), ("query", I),
     )),
 }
 

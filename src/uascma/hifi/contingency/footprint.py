@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 import numpy as np
 import shapely
@@ -343,10 +344,28 @@ class LandASAPChoice:
     candidates: list[tuple[LandingSite, float, float]] = field(default_factory=list)
 
 
+class SiteTable(NamedTuple):
+    """The landing sites' coordinates (m), altitudes (m) and risks as arrays, in their order
+    (:func:`site_table`)."""
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    altitude_m: np.ndarray
+    risk: np.ndarray
+
+
+def site_table(sites: list[LandingSite]) -> SiteTable:
+    """The arrays :func:`plan_landasap` ranks ``sites`` by (the same numbers as the sites')."""
+    return SiteTable(np.array([s.x_m for s in sites], dtype=float),
+                     np.array([s.y_m for s in sites], dtype=float),
+                     np.array([s.altitude_m for s in sites], dtype=float),
+                     np.array([s.risk for s in sites], dtype=float))
+
+
 def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: float,
                   sites: list[LandingSite], settings: FootprintSettings | None = None, *,
-                  planner=None, touchdown_height_m: float | None = None
-                  ) -> LandASAPChoice | None:
+                  planner=None, touchdown_height_m: float | None = None,
+                  sites_table: SiteTable | None = None) -> LandASAPChoice | None:
     """LandASAP from the vehicle's state and the battery's EOD time (s).
 
     The sites inside the footprint are ranked by RM = 1 - t / t_EOD with ``t`` the obstacle-free
@@ -356,6 +375,8 @@ def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: flo
     order, stopping early once a planned RM is at least the next candidate's obstacle-free RM
     (an optimistic estimate), and the largest RM on the planned duration wins; sites the planner
     cannot reach are skipped. None if no site is inside the footprint (or none can be planned).
+    ``sites_table``: :func:`site_table` of ``sites``, if the caller keeps it (it does not
+    depend on the query; made here otherwise).
     """
     st = settings or default_landing_config().footprint
     if touchdown_height_m is None:
@@ -366,20 +387,23 @@ def plan_landasap(position_m: np.ndarray, velocity_m_s: np.ndarray, t_eod_s: flo
     fp = footprint(p, v, t_eod_s, lim, st.n_directions)
     if not sites:
         return None
-    xs = np.array([s.x_m for s in sites])
-    ys = np.array([s.y_m for s in sites])
+    table = site_table(sites) if sites_table is None else sites_table
+    if len(table.x_m) != len(sites):
+        raise ValueError(f"sites_table has {len(table.x_m)} sites, sites {len(sites)}")
+    xs, ys = table.x_m, table.y_m
     inside = np.flatnonzero(fp.contains(xs, ys))
     if not len(inside):
         return None
-    alt = np.array([sites[i].altitude_m for i in inside])
-    risk = np.array([sites[i].risk for i in inside], dtype=float)
+    alt = table.altitude_m[inside]
+    risk = table.risk[inside]
     tgt = np.column_stack([xs[inside], ys[inside], alt + touchdown_height_m])
     # on the same footing as trajectory durations (RM of a plan = 1 - duration / t_EOD)
     times = np.atleast_1d(landing_time_s(p, v, tgt, lim, END_HOLD_S))
     rms = 1.0 - times / t_eod_s
     # best RM first, then lowest risk, then the sites' order (a stable sort)
     order = np.lexsort((risk, -rms))
-    cands = [(sites[inside[k]], t, r)
+    at = inside.tolist()
+    cands = [(sites[at[k]], t, r)
              for k, t, r in zip(order.tolist(), times[order].tolist(), rms[order].tolist(),
                                 strict=True)]
     if planner is None:

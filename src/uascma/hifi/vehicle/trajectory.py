@@ -6,6 +6,7 @@ every ``dt_s`` from plan time 0. The flight loop can swap it mid-flight (emergen
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +65,19 @@ class Trajectory:
         return np.linalg.norm(f, axis=1)
 
 
+def _accel_passes(v: list[float], dl: list[float], accel_m_s2: float) -> list[float]:
+    """The forward and backward passes of :func:`time_parametrize` with the acceleration limit,
+    on Python floats (``v`` in place, returned): the arithmetic of the NumPy scalars they were
+    (``x ** 2`` and ``*`` in the same order, a correctly rounded square root, ``min``), each
+    step the same to the last bit, at a fraction of the time."""
+    two_a = 2 * accel_m_s2
+    for i in range(1, len(v)):
+        v[i] = min(v[i], math.sqrt(v[i - 1] ** 2 + two_a * dl[i - 1]))
+    for i in range(len(v) - 2, -1, -1):
+        v[i] = min(v[i], math.sqrt(v[i + 1] ** 2 + two_a * dl[i]))
+    return v
+
+
 def time_parametrize(points: np.ndarray, cruise_speed_m_s: float, climb_speed_m_s: float,
                      descent_speed_m_s: float, accel_m_s2: float, lateral_accel_m_s2: float,
                      dt_s: float = 0.05, ds_m: float = 0.5, smooth_m: float = 4.0,
@@ -119,10 +133,7 @@ def time_parametrize(points: np.ndarray, cruise_speed_m_s: float, climb_speed_m_
     v = vmax.copy()
     v[0] = min(max(initial_speed_m_s, 0.0), vmax[0])
     v[-1] = 0.0
-    for i in range(1, len(p)):
-        v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * accel_m_s2 * dl[i - 1]))
-    for i in range(len(p) - 2, -1, -1):
-        v[i] = min(v[i], np.sqrt(v[i + 1] ** 2 + 2 * accel_m_s2 * dl[i]))
+    v = np.array(_accel_passes(v.tolist(), dl.tolist(), float(accel_m_s2)))
     vm = np.maximum(0.5 * (v[1:] + v[:-1]), 1e-3)
     t_nodes = np.concatenate([[0.0], np.cumsum(dl / vm)])
     tt = np.arange(0.0, t_nodes[-1] + dt_s, dt_s)

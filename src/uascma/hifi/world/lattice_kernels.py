@@ -67,6 +67,16 @@ def column_top(lat, i: int, j: int) -> float:
 
 
 @_njit(cache=True, nogil=True)
+def _to_go(di: int, dj: int, dk: int, w_straight: float, w_diag: float, w_vert: float) -> float:
+    """A lower bound of the lattice distance over offsets (di, dj, dk): octile horizontally,
+    the climb cost vertically (:meth:`uascma.hifi.world.planner.CityPlanner.lower_bound`)."""
+    a = abs(di)
+    b = abs(dj)
+    lo = min(a, b)
+    return w_straight * (max(a, b) - lo) + w_diag * lo + w_vert * abs(dk)
+
+
+@_njit(cache=True, nogil=True)
 def _sift_up(heap, pos, dist, at: int) -> None:
     v = heap[at]
     dv = dist[v]
@@ -104,19 +114,31 @@ def _sift_down(heap, pos, dist, size: int, at: int) -> None:
 
 @_njit(cache=True, nogil=True)
 def shortest_path(lat, work, nx: int, ny: int, nz: int, s: int, d: int, w_straight: float,
-                  w_diag: float, w_vert: float, query: int) -> int:
+                  w_diag: float, w_vert: float, bound: float, query: int) -> int:
     """The lattice path from node ``s`` to node ``d`` (both free), written into
-    ``work.heap[:n]`` from ``s`` to ``d``: returns ``n``, 0 if ``d`` cannot be reached, -1 if
-    the predecessor rule ties on the path (the module docstring; the caller asks SciPy).
+    ``work.heap[:n]`` from ``s`` to ``d``: returns ``n``; 0 if ``d`` cannot be reached within
+    ``bound``; -1 if the predecessor rule ties on the path (the module docstring; the caller
+    asks SciPy); -2 if ``d`` is reached too close to ``bound`` to be sure of the path (the
+    caller searches again without it).
+
+    ``bound`` (cost units, ``inf`` for none) prunes the nodes whose distance plus the lower
+    bound of their distance to ``d`` (:func:`_to_go`) exceeds it: every node of a shortest path
+    to ``d`` (and every node that reaches one at its distance) has that sum at most the
+    distance of ``d`` (up to rounding, far below the 1e-7 m kept), so when ``d`` is found at
+    least 1e-7 below ``bound`` those nodes have the distances the unpruned search gives them,
+    and the pruned ones are on no shortest path: the same walk back, the same path.
     ``query`` (>= 1, one more than the last query's on the same ``work``) stamps the nodes this
     search reaches, so nothing is reset between queries."""
     dist, stamp, heap, pos = work
+    nyz = ny * nz
+    id_ = d // nyz
+    jd = (d // nz) % ny
+    kd = d % nz
     zs = lat.zs
     top = lat.top
     known = lat.known
     reached = 2 * query
     settled = reached + 1
-    nyz = ny * nz
     # a node's neighbours, the edges of lattice_graph (both directions): the 4 straight and 4
     # diagonal ones of its layer, the nodes above and below; their index offsets and weights
     di = np.array([1, -1, 0, 0, 1, -1, 1, -1, 0, 0])
@@ -158,6 +180,8 @@ def shortest_path(lat, work, nx: int, ny: int, nz: int, s: int, d: int, w_straig
                 continue
             nd = du + ws[q]
             if sv != reached:
+                if nd + _to_go(a - id_, b - jd, c - kd, w_straight, w_diag, w_vert) > bound:
+                    continue  # on no shortest path within the bound
                 if known[a, b] == 0:
                     column_top(lat, a, b)
                 if not zs[c] >= top[a, b]:  # not free
@@ -173,6 +197,8 @@ def shortest_path(lat, work, nx: int, ny: int, nz: int, s: int, d: int, w_straig
                 _sift_up(heap, pos, dist, pos[v])
     if not found:
         return 0
+    if bound < math.inf and dist[d] > bound - (1e-7 + 1e-11 * bound):
+        return -2
     # walk back from d: each node's predecessor is its settled neighbour of smallest distance
     # among those that reach it at its distance, if only one has that distance
     n = 0

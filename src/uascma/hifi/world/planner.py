@@ -378,6 +378,46 @@ class CityPlanner:
         ii, jj, kk = np.unravel_index(np.array(chain), shape)
         return ii + lo[0], jj + lo[1], kk + lo[2]
 
+    def _violations(self, points_m: np.ndarray, exempt: tuple[int, ...]) -> np.ndarray:
+        """Indices of the points (N, 3) inside a geofence not in ``exempt``
+        (:meth:`uascma.hifi.world.city.City.geofence_violations`, the exact polygon test).
+
+        Compiled, the exact test runs only on the points not above the fence raster: a point
+        inside a building's geofence (its footprint buffered by the clearance, below its roof
+        plus the vertical clearance) is within ``clearance_m`` of the footprint, so the centre
+        of its raster cell is within ``clearance_m`` + half the cell's diagonal, inside the
+        footprint buffered by ``clearance_m + planning_margin_m`` (shapely's 4 segments a
+        quarter circle reach at least cos(pi / 16) of that: :attr:`_raster_covers`), and the
+        raster there is at least the roof plus the vertical clearance plus the margin. A point
+        at or above its cell's raster height, inside the raster, is in no geofence; the others
+        get the exact test. The same indices either way."""
+        st = self.settings
+        pts = np.asarray(points_m, dtype=float)
+        if not (self.compiled and self._raster_covers):
+            return self.city.geofence_violations(pts, st.clearance_m, st.vertical_clearance_m,
+                                                 exempt=exempt)
+        f = self.fence
+        ix = np.floor((pts[:, 0] - f.x0_m) / f.res_m).astype(int)
+        iy = np.floor((pts[:, 1] - f.y0_m) / f.res_m).astype(int)
+        n0, n1 = f.heights_m.shape
+        inside = (ix >= 0) & (ix < n0) & (iy >= 0) & (iy < n1)
+        top = f.heights_m[np.where(inside, ix, 0), np.where(inside, iy, 0)]
+        cand = np.flatnonzero(~(inside & (pts[:, 2] >= top)))
+        if len(cand) == 0:
+            return cand
+        return cand[self.city.geofence_violations(pts[cand], st.clearance_m,
+                                                  st.vertical_clearance_m, exempt=exempt)]
+
+    @property
+    def _raster_covers(self) -> bool:
+        """Whether the fence raster bounds every geofence (:meth:`_violations`): the margin's
+        buffer, at 4 segments a quarter circle, still reaches a cell's centre from any point of
+        the cell within the clearance, and the raster's heights carry the margin on top."""
+        st = self.settings
+        c, m = st.clearance_m, st.planning_margin_m
+        return (m >= 0.0 and (c + m) * math.cos(math.pi / 16)
+                >= c + self.fence.res_m * math.sqrt(0.5) + 1e-3)
+
     def _search_compiled(self, s_node: int, d_node: int
                          ) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray] | None, bool]:
         """The lattice path from ``s_node`` to ``d_node`` by the compiled search
@@ -395,12 +435,18 @@ class CityPlanner:
             self._work = Search(dist=np.empty(n), stamp=np.zeros(n, dtype=np.int64),
                                 heap=np.empty(n, dtype=np.int64),
                                 pos=np.empty(n, dtype=np.int64))
-        self._queries += 1
         g = st.grid_m
-        # the weights of lattice_graph, the same floating-point numbers
-        n_path = shortest_path(lat, self._work, nx, ny, nz, int(s_node), int(d_node),
-                               g * math.hypot(1, 0), g * math.hypot(1, 1),
-                               st.layer_m * st.climb_cost_factor, self._queries)
+        # the weights of lattice_graph, the same floating-point numbers; first within the
+        # reference's first bound (pruned to the nodes that can be on a path within it: the
+        # straight lattice route, when it is free), then without a bound
+        w = (g * math.hypot(1, 0), g * math.hypot(1, 1), st.layer_m * st.climb_cost_factor)
+        tight = self.lower_bound(s_node, d_node) * (1.0 + 1e-9) + 1e-6
+        for bound in (tight, math.inf):
+            self._queries += 1
+            n_path = shortest_path(lat, self._work, nx, ny, nz, int(s_node), int(d_node), *w,
+                                   bound, self._queries)
+            if n_path > 0 or n_path == -1:
+                break
         if n_path < 0:
             self.tie_fallbacks += 1
             return None, True
@@ -455,7 +501,6 @@ class CityPlanner:
         ``<key_prefix>.start`` / ``<key_prefix>.destination``.
         """
         st = self.settings
-        city = self.city
         start = np.asarray(start_m, dtype=float)
         dest = np.asarray(destination_m, dtype=float)
         ks, kd = f"{key_prefix}.start", f"{key_prefix}.destination"
@@ -508,8 +553,7 @@ class CityPlanner:
             traj = time_parametrize(pts, st.cruise_speed_m_s, st.climb_speed_m_s,
                                     st.descent_speed_m_s, st.accel_m_s2, st.lateral_accel_m_s2,
                                     smooth_m=smooth, yaw_rad=yaw_rad, initial_speed_m_s=speed)
-            bad = city.geofence_violations(traj.positions, st.clearance_m,
-                                           st.vertical_clearance_m, exempt=exempt_buildings)
+            bad = self._violations(traj.positions, tuple(exempt_buildings))
             if len(bad) == 0:
                 break
         else:
