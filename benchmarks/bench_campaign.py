@@ -147,7 +147,7 @@ def campaign_cpu(runs: int, cache: Path, precision: float, timeout: float) -> No
     phases.append(("configs, mission, sites, LandPract database", time.process_time()))
     tasks = runner.campaign_tasks(spec)
     for t in tasks:
-        runner._cell_policy(spec, cache, t)
+        runner._cell(spec, cache, t, lambda pomdp: pomdp)
     phases.append(("the cells' policies and POMDPs", time.process_time()))
     runner.run_task(spec, str(cache), runner.Task("pomdp", 0.6, "P", runs, 1))  # warm: kernels
     setup = time.process_time()  # everything this process has spent so far: a worker's set-up

@@ -6,9 +6,11 @@ lattice's graph (770,880 nodes, 5.3 million edges on the default mission) and th
 (every footprint of the city buffered by the clearance). Now a bounded search builds the graph
 of its box alone (:meth:`uascma.hifi.world.planner.CityPlanner.box_graph`), the free nodes are
 the maximum over each node's window only (:func:`uascma.hifi.world.planner.window_max`), and
-the geofences come with the mission from its cache. This measures each piece both ways in one
-process, on the default mission and the emergency queries of its nominal plan (every 20 s of
-the cruise, to the nearest usable roof 100 to 400 m away), and checks the paths are the same.
+the geofences come with the mission from its cache. Since then the search is compiled
+(:mod:`uascma.hifi.world.lattice_kernels`: one Dijkstra over the implicit lattice, pruned to the
+first bound, no graph built). This measures each piece both ways in one process, on the default
+mission and the emergency queries of its nominal plan (every 20 s of the cruise, to a node 100
+to 400 m away), and checks the paths are the same (whole graph, box, compiled).
 
 Usage::
 
@@ -48,7 +50,7 @@ def main() -> None:
 
     from uascma.hifi.config import load_config
     from uascma.hifi.mission import build_mission
-    from uascma.hifi.world.planner import lattice_graph, window_max
+    from uascma.hifi.world.planner import CityPlanner, lattice_graph, window_max
 
     load = os.getloadavg()
     mission = build_mission(load_config())
@@ -95,7 +97,9 @@ def main() -> None:
                 queries.append((s, int(planner.idx[c])))
                 break
     t_graph, whole = _median(lambda: lattice_graph(free, st), 1)
-    old_ts, new_ts, same = [], [], 0
+    old_ts, new_ts, ref_ts, comp_ts, same = [], [], [], [], 0
+    compiled = CityPlanner(city, st, (planner.lo[0], planner.lo[1], planner.hi[0],
+                                      planner.hi[1]), fence=fence, compiled=True)
     for s, d in queries:
         limit = planner.lower_bound(s, d) * (1.0 + 1e-9) + 1e-6
         t0 = time.perf_counter()
@@ -105,19 +109,40 @@ def main() -> None:
         t0 = time.perf_counter()
         found = planner._search(s, d, limit)
         new_ts.append(time.perf_counter() - t0)
-        if found is None:
-            same += not np.isfinite(dist[d])
+        t0 = time.perf_counter()
+        staged = found
+        if staged is None:  # the reference's next bounds, as CityPlanner.plan_uncached tries them
+            span = float(np.linalg.norm(planner._node_position(d) - planner._node_position(s)))
+            for bound in sorted({max(3.0 * span + 500.0, limit), np.inf}):
+                staged = planner._search(s, d, bound)
+                if staged is not None:
+                    break
+        ref_ts.append(time.perf_counter() - t0 + new_ts[-1])
+        t0 = time.perf_counter()
+        fast, _ = compiled._search_compiled(s, d)
+        comp_ts.append(time.perf_counter() - t0)
+        if found is None:  # farther than the bound: the compiled search's path, unbounded
+            _, upred = dijkstra(whole, directed=True, indices=s, return_predecessors=True)
+            chain = [d]
+            while chain[-1] != s:
+                chain.append(int(upred[chain[-1]]))
+            same += bool(not np.isfinite(dist[d]) and fast is not None
+                         and np.array_equal(planner.idx[fast], np.array(chain[::-1])))
             continue
         chain = [d]
         while chain[-1] != s:
             chain.append(int(pred[chain[-1]]))
-        same += bool(np.array_equal(planner.idx[found], np.array(chain[::-1])))
+        same += bool(np.array_equal(planner.idx[found], np.array(chain[::-1]))
+                     and fast is not None and np.array_equal(planner.idx[fast], planner.idx[found]))
     rows.append((f"graph: the whole lattice's ({whole.shape[0]:,} nodes) / none", t_graph, 0.0))
     rows.append((f"search within the lower bound, median of {len(queries)}: whole graph / box",
                  statistics.median(old_ts), statistics.median(new_ts)))
+    rows.append((f"the query's search, median of {len(queries)}: SciPy's, bound after bound / "
+                 "compiled lattice search", statistics.median(ref_ts), statistics.median(comp_ts)))
     first_old = rows[0][1] + rows[1][1] + t_graph + old_ts[0]
-    first_new = rows[0][2] + rows[1][2] + new_ts[0]
-    rows.append(("a process's first query, these pieces summed", first_old, first_new))
+    first_new = rows[0][2] + rows[1][2] + comp_ts[0]
+    rows.append(("a process's first query, these pieces summed (the compiled search's first, "
+                 "its arrays made)", first_old, first_new))
 
     print(f"# bench_planner: Python {platform.python_version()}, numpy {np.__version__}, "
           f"load average {load[0]:.2f} -> {os.getloadavg()[0]:.2f}")
@@ -127,7 +152,7 @@ def main() -> None:
         ratio = f"{old / new:.0f}x" if new > 0 else "-"
         print(f"| {name} | {old:.4f} | {new:.4f} | {ratio} |")
     print(f"same paths: {same} of {len(queries)}")
-    assert same == len(queries), "a box search found another path than the whole graph's"
+    assert same == len(queries), "a box or compiled search found another path"
 
 
 if __name__ == "__main__":

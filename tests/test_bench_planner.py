@@ -1,5 +1,5 @@
 """``benchmarks/bench_planner.py`` on two queries, one repeat: its table and its check that the
-box search finds the whole lattice's paths (no timing asserted)."""
+box search and the compiled search find the whole lattice's paths (no timing asserted)."""
 
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ def test_the_quick_table():
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     rows = [line for line in proc.stdout.splitlines()
             if line.startswith("| ") and not line.startswith("| piece")]
-    assert len(rows) == 5
+    assert len(rows) == 6
     for row in rows:
         _, before, now, ratio = (c.strip() for c in row.strip("|").split("|"))
         assert float(before) >= 0.0 and float(now) >= 0.0
