@@ -59,9 +59,10 @@ class Mission:
     def city_planner(self) -> CityPlanner:
         """A :class:`CityPlanner` over the route's box plus 500 m, built on first use, for
         emergency trajectories from anywhere along the route. Its fence raster is kept in the
-        mission cache (the city's geofences in the mission's entry); a query searches the graph
-        of its own box of the lattice until the boxes add up to the whole lattice, whose graph
-        is then built once (:meth:`CityPlanner.box_graph`)."""
+        mission cache (the city's geofences in the mission's entry); a query searches the
+        lattice with the compiled search (:mod:`uascma.hifi.world.lattice_kernels`), or,
+        interpreted, the graph of its own box of the lattice until the boxes add up to the whole
+        lattice, whose graph is then built once (:meth:`CityPlanner.box_graph`)."""
 
         pos = self.plan.positions
         lo = pos[:, :2].min(axis=0) - 500.0

@@ -20,6 +20,10 @@ or emergency landings from mid-flight onto a rooftop); :func:`plan_delivery` is 
    (:meth:`CityPlanner.box_graph`: the same search step for step, on thousands of nodes instead
    of the lattice's hundreds of thousands, so a process's first emergency landing does not
    build the whole graph); only an unbounded one builds and searches the whole lattice.
+   That is the reference (``compiled=False``). Compiled, the planner searches the implicit
+   lattice (:mod:`uascma.hifi.world.lattice_kernels`: no graph, one search pruned to the first
+   bound, then one without) and walks the path back by the rule scipy's search follows, so it
+   finds scipy's path; where that rule ties (the heap's order would decide) it asks scipy.
 3. The path is start (-> a straight braking leg when the plan starts mid-flight) -> straight
    up or down to the first free layer -> lattice path -> straight down to the destination; then
    greedy line-of-sight shortcutting on a 2 m raster of the inflated geofences, then
