@@ -1,7 +1,8 @@
 """Whether uascma's kernels run compiled or interpreted: the one switch, read here.
 
 Every kernel of the package (the flight's, the fault layer's, the IMM's, the parachute's, the
-belief updater's, POMCP's loops, SARSOP's search) is plain Python that numba compiles. The
+city planner's lattice search, the belief updater's, POMCP's loops, SARSOP's search) is plain
+Python that numba compiles (the planner's reference, interpreted, is SciPy's Dijkstra). The
 same source executed by the interpreter is the *reference*: slow, but what the compiled path is
 checked against (the tests fly, simulate and solve both ways and compare).
 

@@ -95,8 +95,8 @@ ENV = envvars.MISSION_CACHE
 
 #: Modules whose code computes the entries: their source is part of the key.
 _MISSION_CODE = ("uascma.hifi.world.city", "uascma.hifi.world.planner",
-                 "uascma.hifi.vehicle.trajectory", "uascma.hifi.mission",
-                 "uascma.hifi.mission_cache")
+                 "uascma.hifi.world.lattice_kernels", "uascma.hifi.vehicle.trajectory",
+                 "uascma.hifi.mission", "uascma.hifi.mission_cache")
 _SITES_CODE = (*_MISSION_CODE, "uascma.hifi.world.landing_sites")
 _WIND_CODE = ("uascma.hifi.vehicle.wind", "uascma.hifi.mission_cache")
 
