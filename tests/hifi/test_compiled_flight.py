@@ -69,13 +69,21 @@ fly_with_faults(None, battery="M", seed=6, setup=lambda sim, mon, mission: flown
 sim = flown["sim"]
 parachute_descent(sim.position_m + [0.0, 0.0, 60.0], sim.velocity_m_s, sim.airframe,
                   wind_m_s=sim.wind_mean_m_s, heightmap=sim.heightmap)
+# the executive's LandASAP and LandPract re-plans: the city planner's compiled lattice search
+from uascma.hifi.config import load_config
+from uascma.hifi.mission import build_mission
+planner = build_mission(load_config()).city_planner
+mid = sim.plan.positions[len(sim.plan.positions) // 2]
+node = planner._entry(mid, "start")
+planner._search_compiled(node, node)
 print(json.dumps({k: sorted(v) for k, v in seen.items()}))
 """
 
 
 def test_every_kernel_a_flight_calls_from_python_is_an_entry_with_its_types():
-    """The command line's flights (faults, IMM, prognosis, a jam, fades, a parachute descent)
-    flown with the JIT: each kernel called from Python is an entry, with those exact types."""
+    """The command line's flights (faults, IMM, prognosis, a jam, fades, a parachute descent, a
+    city-planner search) flown with the JIT: each kernel called from Python is an entry, with
+    those exact types."""
     env = dict(os.environ, UASCMA_AOT="0")
     done = subprocess.run([sys.executable, "-c", RECORD], env=env, capture_output=True,
                           text=True, check=True)
