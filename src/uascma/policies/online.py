@@ -40,11 +40,11 @@ import numpy as np
 from uascma.errors import UascmaError
 from uascma.model.states import END_STATES, STATE_NAMES
 from uascma.names import DEFAULT_POMCP_SIMULATIONS
+from uascma.pomdp.online import check_budget
 from uascma.pomdp.pomcp import (
     BeliefUpdateInfo,
     ParticleBelief,
     POMCPPlanner,
-    check_budget,
     stream_seed,
 )
 from uascma.streams import stream

@@ -53,12 +53,16 @@ from uascma.pomdp.online import (
     ModelArrays,
     PlannerInfo,
     check_belief,
+    check_budget,
+    check_choice,
+    check_depth_tolerance,
+    check_search_budget,
     default_bounds,
     depth_limit,
     first_chunk,
     next_chunk,
+    timed_planner,
 )
-from uascma.pomdp.pomcp import check_budget
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.streams import named
 
@@ -99,14 +103,7 @@ class DESPOTSettings:
     compiled: bool | None = None
 
     def __post_init__(self) -> None:
-        if self.trials is None and self.seconds is None:
-            raise UascmaError("DESPOT needs a budget: trials or seconds per decision")
-        if self.trials is not None:
-            check_budget(self.trials, "DESPOT trials per decision", integer=True)
-            object.__setattr__(self, "trials", int(self.trials))
-        if self.seconds is not None:
-            check_budget(self.seconds, "DESPOT seconds per decision")
-            object.__setattr__(self, "seconds", float(self.seconds))
+        check_search_budget(self, "DESPOT", "trials")
         check_budget(self.scenarios, "DESPOT scenarios", integer=True)
         object.__setattr__(self, "scenarios", int(self.scenarios))
         lam = float(self.regularization)
@@ -115,15 +112,9 @@ class DESPOTSettings:
                               f"{self.regularization!r}")
         if not 0.0 < float(self.xi) < 1.0:
             raise UascmaError(f"DESPOT xi must be in (0, 1), not {self.xi!r}")
-        if self.lower not in LOWER_BOUNDS:
-            raise UascmaError(f"DESPOT lower bound {self.lower!r}: expected one of "
-                              f"{', '.join(LOWER_BOUNDS)}")
-        if self.upper not in UPPER_BOUNDS:
-            raise UascmaError(f"DESPOT upper bound {self.upper!r}: expected one of "
-                              f"{', '.join(UPPER_BOUNDS)}")
-        if not 0.0 < self.depth_tolerance < 1.0:
-            raise UascmaError(f"DESPOT depth tolerance must be in (0, 1), not "
-                              f"{self.depth_tolerance!r}")
+        check_choice(self.lower, LOWER_BOUNDS, "DESPOT lower bound")
+        check_choice(self.upper, UPPER_BOUNDS, "DESPOT upper bound")
+        check_depth_tolerance(self.depth_tolerance, "DESPOT")
         gap = float(self.gap_tolerance)
         if not math.isfinite(gap) or gap < 0:
             raise UascmaError(f"the DESPOT gap tolerance must be a finite number >= 0, not "
@@ -332,10 +323,7 @@ class DESPOTSolver:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[DESPOTPlanner, PlannerInfo]:
         """The planner and the time it took to build it."""
-        start = time.perf_counter()
-        planner = self.solve(pomdp)
-        return planner, PlannerInfo(time.perf_counter() - start, "despot",
-                                    self.settings.as_dict())
+        return timed_planner(lambda: self.solve(pomdp), "despot", self.settings)
 
 
 __all__ = ["DESPOTPlanner", "DESPOTResult", "DESPOTSettings", "DESPOTSolver"]

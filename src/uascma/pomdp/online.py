@@ -16,8 +16,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Any, Protocol, TypeVar
 
 import numpy as np
 from scipy import sparse
@@ -26,6 +27,8 @@ from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.streams import named
+
+P = TypeVar("P")
 
 #: the default lower bounds of a search node: the best blind action (repeated forever)
 LOWER_BOUNDS = ("blind",)
@@ -123,6 +126,66 @@ def default_bounds(pomdp: TabularPOMDP, lower: str = "blind", upper: str = "qmdp
         if upper == "mdp":
             up = up.max(axis=0, keepdims=True)
     return np.ascontiguousarray(low), np.ascontiguousarray(up)
+
+
+def check_budget(value: Any, what: str, *, integer: bool = False) -> None:
+    """Raise :class:`UascmaError` unless ``value`` is a positive finite number (a whole one when
+    ``integer``); ``what`` names it in the message."""
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise UascmaError(f"{what} must be a positive number, not {value!r}") from None
+    if isinstance(value, bool) or not math.isfinite(x) or x <= 0:
+        raise UascmaError(f"{what} must be a positive finite number, not {value!r}")
+    if integer and x != int(x):
+        raise UascmaError(f"{what} must be a whole number of simulations, not {value!r}")
+
+
+def check_search_budget(settings: Any, what: str, count: str) -> None:
+    """Check a frozen planner settings' budget per decision and store it normalised: the whole
+    number ``settings.<count>`` (simulations, trials) or ``settings.seconds``, at least one of
+    them; ``what`` (the planner's name) begins the messages."""
+    n = getattr(settings, count)
+    if n is None and settings.seconds is None:
+        raise UascmaError(f"{what} needs a budget: {count} or seconds per decision")
+    if n is not None:
+        check_budget(n, f"{what} {count} per decision", integer=True)
+        object.__setattr__(settings, count, int(n))
+    if settings.seconds is not None:
+        check_budget(settings.seconds, f"{what} seconds per decision")
+        object.__setattr__(settings, "seconds", float(settings.seconds))
+
+
+def check_exploration(value: Any, what: str) -> None:
+    """Raise :class:`UascmaError` unless the UCB constant ``value`` is ``None`` (the planner's
+    default) or a finite number >= 0."""
+    if value is not None:
+        c = float(value)
+        if not math.isfinite(c) or c < 0:
+            raise UascmaError(f"the {what} exploration constant must be a finite number "
+                              f">= 0, not {value!r}")
+
+
+def check_choice(value: Any, choices: tuple[str, ...], what: str) -> None:
+    """Raise :class:`UascmaError` unless ``value`` is one of ``choices``; ``what`` names the
+    setting ("POMCP rollout")."""
+    if value not in choices:
+        raise UascmaError(f"{what} {value!r}: expected one of {', '.join(choices)}")
+
+
+def check_depth_tolerance(value: Any, what: str) -> None:
+    """Raise :class:`UascmaError` unless the depth tolerance ``value`` (the search stops where
+    ``discount**depth`` falls below it) is in (0, 1); ``what`` is the planner's name."""
+    if not 0.0 < value < 1.0:
+        raise UascmaError(f"{what} depth tolerance must be in (0, 1), not {value!r}")
+
+
+def timed_planner(build: Callable[[], P], solver: str, settings: Any) -> tuple[P, PlannerInfo]:
+    """An online solver's ``solve_info``: the planner ``build()`` makes and a
+    :class:`PlannerInfo` with the time it took and ``settings.as_dict()``."""
+    start = time.perf_counter()
+    planner = build()
+    return planner, PlannerInfo(time.perf_counter() - start, solver, settings.as_dict())
 
 
 def first_chunk(count: int | None, seconds: float | None, first: int, what: str) -> int:
@@ -284,6 +347,11 @@ __all__ = [
     "OnlinePlanner",
     "PlannerInfo",
     "check_belief",
+    "check_budget",
+    "check_choice",
+    "check_depth_tolerance",
+    "check_exploration",
+    "check_search_budget",
     "csr_cumulative",
     "dead_states",
     "default_bounds",
@@ -291,4 +359,5 @@ __all__ = [
     "first_chunk",
     "next_chunk",
     "play_episode",
+    "timed_planner",
 ]

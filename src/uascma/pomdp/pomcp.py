@@ -64,7 +64,18 @@ from scipy import sparse
 from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
 from uascma.pomdp import pomcp_kernel as _kernel
-from uascma.pomdp.online import PlannerInfo, csr_cumulative, first_chunk, next_chunk
+from uascma.pomdp.online import (
+    PlannerInfo,
+    check_budget,
+    check_choice,
+    check_depth_tolerance,
+    check_exploration,
+    check_search_budget,
+    csr_cumulative,
+    first_chunk,
+    next_chunk,
+    timed_planner,
+)
 from uascma.pomdp.tabular import TabularPOMDP
 from uascma.streams import named
 
@@ -73,19 +84,6 @@ _FIRST_CHUNK = 32
 
 BELIEFS = ("particle", "exact")
 ROLLOUTS = ("mdp", "random")
-
-
-def check_budget(value: Any, what: str, *, integer: bool = False) -> None:
-    """Raise :class:`UascmaError` unless ``value`` is a positive finite number (a whole one when
-    ``integer``); ``what`` names it in the message."""
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise UascmaError(f"{what} must be a positive number, not {value!r}") from None
-    if isinstance(value, bool) or not math.isfinite(x) or x <= 0:
-        raise UascmaError(f"{what} must be a positive finite number, not {value!r}")
-    if integer and x != int(x):
-        raise UascmaError(f"{what} must be a whole number of simulations, not {value!r}")
 
 
 @dataclass(frozen=True)
@@ -124,25 +122,10 @@ class POMCPSettings:
     compiled: bool | None = None
 
     def __post_init__(self) -> None:
-        if self.simulations is None and self.seconds is None:
-            raise UascmaError("POMCP needs a budget: simulations or seconds per decision")
-        if self.simulations is not None:
-            check_budget(self.simulations, "POMCP simulations per decision", integer=True)
-            object.__setattr__(self, "simulations", int(self.simulations))
-        if self.seconds is not None:
-            check_budget(self.seconds, "POMCP seconds per decision")
-            object.__setattr__(self, "seconds", float(self.seconds))
-        if self.exploration is not None:
-            c = float(self.exploration)
-            if not math.isfinite(c) or c < 0:
-                raise UascmaError(f"the POMCP exploration constant must be a finite number "
-                                  f">= 0, not {self.exploration!r}")
-        if self.rollout not in ROLLOUTS:
-            raise UascmaError(f"POMCP rollout {self.rollout!r}: expected one of "
-                              f"{', '.join(ROLLOUTS)}")
-        if self.belief not in BELIEFS:
-            raise UascmaError(f"POMCP belief {self.belief!r}: expected one of "
-                              f"{', '.join(BELIEFS)}")
+        check_search_budget(self, "POMCP", "simulations")
+        check_exploration(self.exploration, "POMCP")
+        check_choice(self.rollout, ROLLOUTS, "POMCP rollout")
+        check_choice(self.belief, BELIEFS, "POMCP belief")
         check_budget(self.particles, "POMCP particles", integer=True)
         check_budget(self.reinvigoration_draws, "POMCP reinvigoration draws", integer=True)
         if not (isinstance(self.prior_visits, int) and self.prior_visits >= 0):
@@ -150,9 +133,7 @@ class POMCPSettings:
                               f"{self.prior_visits!r}")
         if self.choose not in ("value", "visits"):
             raise UascmaError(f"POMCP choose {self.choose!r}: expected value or visits")
-        if not 0.0 < self.depth_tolerance < 1.0:
-            raise UascmaError(f"POMCP depth tolerance must be in (0, 1), not "
-                              f"{self.depth_tolerance!r}")
+        check_depth_tolerance(self.depth_tolerance, "POMCP")
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -580,10 +561,7 @@ class POMCPSolver:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[POMCPPlanner, PlannerInfo]:
         """The planner and the time it took to build it."""
-        start = time.perf_counter()
-        planner = self.solve(pomdp)
-        return planner, PlannerInfo(time.perf_counter() - start, "pomcp",
-                                    self.settings.as_dict())
+        return timed_planner(lambda: self.solve(pomdp), "pomcp", self.settings)
 
 
 def with_budget(settings: POMCPSettings, simulations: int | None = None,

@@ -42,12 +42,17 @@ from uascma.pomdp.online import (
     ModelArrays,
     PlannerInfo,
     check_belief,
+    check_budget,
+    check_choice,
+    check_depth_tolerance,
+    check_exploration,
+    check_search_budget,
     default_bounds,
     depth_limit,
     first_chunk,
     next_chunk,
+    timed_planner,
 )
-from uascma.pomdp.pomcp import check_budget
 from uascma.pomdp.tabular import TabularPOMDP
 
 #: first chunk of simulations when the budget is in seconds (it doubles while time remains)
@@ -86,19 +91,8 @@ class POMCPOWSettings:
     compiled: bool | None = None
 
     def __post_init__(self) -> None:
-        if self.simulations is None and self.seconds is None:
-            raise UascmaError("POMCPOW needs a budget: simulations or seconds per decision")
-        if self.simulations is not None:
-            check_budget(self.simulations, "POMCPOW simulations per decision", integer=True)
-            object.__setattr__(self, "simulations", int(self.simulations))
-        if self.seconds is not None:
-            check_budget(self.seconds, "POMCPOW seconds per decision")
-            object.__setattr__(self, "seconds", float(self.seconds))
-        if self.exploration is not None:
-            c = float(self.exploration)
-            if not math.isfinite(c) or c < 0:
-                raise UascmaError(f"the POMCPOW exploration constant must be a finite number "
-                                  f">= 0, not {self.exploration!r}")
+        check_search_budget(self, "POMCPOW", "simulations")
+        check_exploration(self.exploration, "POMCPOW")
         for name in ("k_action", "k_observation"):
             value = getattr(self, name)
             if value is not None:
@@ -108,11 +102,8 @@ class POMCPOWSettings:
             if not 0.0 <= value <= 1.0:
                 raise UascmaError(f"POMCPOW {name} must be in [0, 1], not "
                                   f"{getattr(self, name)!r}")
-        if self.leaf not in LEAVES:
-            raise UascmaError(f"POMCPOW leaf {self.leaf!r}: expected one of {', '.join(LEAVES)}")
-        if not 0.0 < self.depth_tolerance < 1.0:
-            raise UascmaError(f"POMCPOW depth tolerance must be in (0, 1), not "
-                              f"{self.depth_tolerance!r}")
+        check_choice(self.leaf, LEAVES, "POMCPOW leaf")
+        check_depth_tolerance(self.depth_tolerance, "POMCPOW")
 
     def as_dict(self) -> dict[str, Any]:
         """JSON-ready."""
@@ -326,10 +317,7 @@ class POMCPOWSolver:
 
     def solve_info(self, pomdp: TabularPOMDP) -> tuple[POMCPOWPlanner, PlannerInfo]:
         """The planner and the time it took to build it."""
-        start = time.perf_counter()
-        planner = self.solve(pomdp)
-        return planner, PlannerInfo(time.perf_counter() - start, "pomcpow",
-                                    self.settings.as_dict())
+        return timed_planner(lambda: self.solve(pomdp), "pomcpow", self.settings)
 
 
 __all__ = ["LEAVES", "POMCPOWPlanner", "POMCPOWResult", "POMCPOWSettings", "POMCPOWSolver"]

@@ -39,6 +39,7 @@ else:  # executed as plain Python (kernel_paths.interpreted_twin)
     def _njit(*a, **k):
         return lambda f: f
 
+
 @_njit(cache=True, nogil=True)
 def column_top(lat, i: int, j: int) -> float:
     """The top of lattice column (i, j) (m): the maximum of the raster over the square of
