@@ -2,7 +2,7 @@
 
     python benchmarks/bench_online.py [--episodes 200] [--models tiger,rocksample,cma]
                                       [--planners sarsop,pomcp,despot,pomcpow]
-                                      [--scales 1] [--sarsop-timeout 30]
+                                      [--scales 1] [--seconds S] [--sarsop-timeout 30]
                                       [--out table.md] [--quick]
 
 For each model (Tiger; RockSample(5,7) from tests/data; the CMA POMDP at P_o 0.6 and 0.8 with
@@ -22,8 +22,11 @@ planner and model; ``--budgets`` sets one per planner for every model), POMCP wi
 the CMA's ``c`` = 4 on the CMA model (its one-step reward range, 1.57, starves NoOp there as it
 does POMCP's, ``uascma.names.DEFAULT_POMCP_EXPLORATION``).
 ``--scales 0.25,1,4`` plays every planner at each multiple of its budget (return against time
-per decision). ``--quick`` runs two Tiger episodes per planner with tiny budgets and a 2 s
-SARSOP: what the test suite runs (the table's shape, not its numbers).
+per decision). ``--seconds 0.04`` gives every online planner a wall-time budget per decision
+instead of a count (each searches until the time is spent, so a decision's time is bounded by
+construction and what varies is the work done in it, with the machine's load). ``--quick`` runs
+two Tiger episodes per planner with tiny budgets and a 2 s SARSOP: what the test suite runs
+(the table's shape, not its numbers).
 """
 
 from __future__ import annotations
@@ -111,7 +114,9 @@ class SARSOPAgent:
         self.belief = self._updater.update(self.belief, action, observation)
 
 
-def planner(name: str, model, budget: int, seed: int):
+def planner(name: str, model, budget: int | None, seed: int, seconds: float | None = None):
+    """The online planner ``name`` of ``model``: ``budget`` simulations (DESPOT: trials) per
+    decision, or, with ``seconds``, that wall time per decision and no count."""
     from uascma.names import DEFAULT_POMCP_EXPLORATION, DEFAULT_POMCP_PRIOR_VISITS
     from uascma.pomdp.despot import DESPOTPlanner, DESPOTSettings
     from uascma.pomdp.pomcp import POMCPPlanner, POMCPSettings
@@ -120,14 +125,15 @@ def planner(name: str, model, budget: int, seed: int):
     if name == "pomcp":
         cma = "E" in model.states
         return POMCPPlanner(model, POMCPSettings(
-            simulations=budget, belief="exact", seed=seed,
+            simulations=None if seconds else budget, seconds=seconds, belief="exact", seed=seed,
             prior_visits=DEFAULT_POMCP_PRIOR_VISITS if cma else 0,
             exploration=DEFAULT_POMCP_EXPLORATION if cma else 20.0))
     if name == "despot":
-        return DESPOTPlanner(model, DESPOTSettings(trials=budget, seed=seed))
+        return DESPOTPlanner(model, DESPOTSettings(trials=None if seconds else budget,
+                                                   seconds=seconds, seed=seed))
     if name == "pomcpow":  # the CMA's exploration constant, as pomcp's (uascma.names)
         return POMCPOWPlanner(model, POMCPOWSettings(
-            simulations=budget, seed=seed,
+            simulations=None if seconds else budget, seconds=seconds, seed=seed,
             exploration=DEFAULT_POMCP_EXPLORATION if "E" in model.states else None))
     raise SystemExit(f"bench_online: unknown planner {name!r} ({', '.join(PLANNERS)})")
 
@@ -161,7 +167,8 @@ def run(args) -> list[dict]:
             if pname == "sarsop":
                 agent = SARSOPAgent(policy, model, keep_mask(model))
             else:
-                p = planner(pname, model, budgets[pname], seed=args.seed)
+                p = planner(pname, model, budgets[pname], seed=args.seed,
+                            seconds=args.seconds)
                 agent = ExactBeliefAgent(p, keep_mask(model))
                 p.search(model.initial_belief, 0)  # warm-up: load the kernels
             start = time.perf_counter()
@@ -176,6 +183,7 @@ def run(args) -> list[dict]:
                 reference = g
             se = float(g.std(ddof=1) / math.sqrt(len(g))) if len(g) > 1 else math.nan
             row = {"model": mname, "planner": pname, "budget": budgets[pname],
+                   "seconds": args.seconds,
                    "sarsop_lower": lo, "sarsop_upper": hi, "mean": float(g.mean()), "se": se,
                    "margin": (float(g.mean()) - lo) / se if se and se > 0 else math.nan,
                    "median_ms": 1e3 * float(np.median(times)) if times else math.nan,
@@ -189,7 +197,8 @@ def run(args) -> list[dict]:
                 row["paired_se"] = float(d.std(ddof=1) / math.sqrt(len(d)))
             row["within_1se"] = bool(row["mean"] + se >= lo) if se == se else False
             rows.append(row)
-            print(f"  {pname:>8} ({budgets[pname]}): {row['mean']:.3f} +- {se:.3f} "
+            label = f"{1e3 * args.seconds:g} ms" if args.seconds else budgets[pname]
+            print(f"  {pname:>8} ({label}): {row['mean']:.3f} +- {se:.3f} "
                   f"(margin {row['margin']:+.2f} SE; minus SARSOP's policy {row['paired']:+.3f} "
                   f"+- {row['paired_se']:.3f}), decision median {row['median_ms']:.2f} ms "
                   f"max {row['max_ms']:.2f} ms, {len(times)} decisions in {row['wall_s']:.0f} s",
@@ -203,7 +212,8 @@ def table(rows: list[dict]) -> str:
              "|---|---|---:|---:|---|---:|---|---:|---:|"]
     for r in rows:
         unit = {"despot": " trials", "sarsop": ""}.get(r["planner"], " sims")
-        budget = "offline" if r["planner"] == "sarsop" else f"{r['budget']}{unit}"
+        budget = ("offline" if r["planner"] == "sarsop"
+                  else f"{1e3 * r['seconds']:g} ms" if r["seconds"] else f"{r['budget']}{unit}")
         paired = ("" if r["paired"] != r["paired"]
                   else f"{r['paired']:+.3f} +- {r['paired_se']:.3f}")
         lines.append(f"| {r['model']} | {r['planner']} | {budget} | "
@@ -227,9 +237,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--scales", default="1",
                         help="budgets times these factors, e.g. 0.25,1,4: a row each (return "
                              "against decision time)")
+    parser.add_argument("--seconds", type=float, default=None,
+                        help="a wall-time budget per decision (s) for every online planner, "
+                             "instead of the count budgets")
     parser.add_argument("--out", type=Path, default=None, help="write the table here")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
+    if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
+        parser.error(f"--seconds must be a positive number of seconds, not {args.seconds}")
     if args.quick:
         args.episodes, args.models, args.sarsop_timeout = 2, "tiger", 2.0
         args.budgets = args.budgets or "pomcp=50,despot=10,pomcpow=50"

@@ -31,3 +31,21 @@ def test_unknown_model_is_refused():
                            "--models", "hallway", "--episodes", "1"], capture_output=True,
                           text=True, cwd=REPO)
     assert proc.returncode != 0 and "unknown model 'hallway'" in proc.stderr
+
+
+def test_a_time_budget_per_decision(tmp_path):
+    """``--seconds``: every online planner searches for that wall time per decision (its row's
+    budget says so), SARSOP's row stays offline."""
+    out = tmp_path / "table.md"
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--quick", "--seconds", "0.002", "--planners", "sarsop,despot",
+                           "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
+    assert [[c.strip() for c in r.strip("|").split("|")][2] for r in rows] == ["offline", "2 ms"]
+
+
+def test_a_bad_time_budget_is_refused():
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--seconds", "-1"], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 2 and "--seconds must be a positive number" in proc.stderr
