@@ -988,6 +988,53 @@ def upper_at(upper, cnt, idx, val, scratch):
 
 
 @_jit
+def _fib_weights(t_ptr, t_idx, t_val, obs):
+    """The non-zero ``T[a][s, s'] O[a][s', o]`` of each row ``a * S + s`` (row pointers,
+    ``s'``, ``o``, weight; ``s'`` as stored in ``T``, then ``o`` ascending) and the observations
+    each row reaches (pointers, ``o`` ascending): :func:`fib_vectors`'s sweep, precomputed."""
+    n_a, n_s, n_o = obs.shape
+    n_rows = n_a * n_s
+    count = 0
+    for a in range(n_a):
+        for s in range(n_s):
+            row = a * n_s + s
+            for j in range(t_ptr[row], t_ptr[row + 1]):
+                for o in range(n_o):
+                    if t_val[j] * obs[a, t_idx[j], o] != 0.0:
+                        count += 1
+    f_ptr = np.zeros(n_rows + 1, np.int64)
+    f_sp = np.empty(count, np.int64)
+    f_o = np.empty(count, np.int64)
+    f_w = np.empty(count)
+    o_ptr = np.zeros(n_rows + 1, np.int64)
+    o_list = np.empty(n_rows * n_o, np.int64)
+    seen = np.zeros(n_o, dtype=np.bool_)
+    k = 0
+    m = 0
+    for a in range(n_a):
+        for s in range(n_s):
+            row = a * n_s + s
+            for j in range(t_ptr[row], t_ptr[row + 1]):
+                sp = t_idx[j]
+                for o in range(n_o):
+                    w = t_val[j] * obs[a, sp, o]
+                    if w != 0.0:
+                        f_sp[k] = sp
+                        f_o[k] = o
+                        f_w[k] = w
+                        seen[o] = True
+                        k += 1
+            f_ptr[row + 1] = k
+            for o in range(n_o):
+                if seen[o]:
+                    o_list[m] = o
+                    m += 1
+                    seen[o] = False
+            o_ptr[row + 1] = m
+    return f_ptr, f_sp, f_o, f_w, o_ptr, o_list[:m]
+
+
+@_jit
 def fib_vectors(t_ptr, t_idx, t_val, obs, rewards, gamma, tolerance, max_sweeps):
     """QMDP then FIB value iteration (as :func:`uascma.pomdp.fib.fib_vectors`); ``(A, S)``.
 
@@ -1021,35 +1068,37 @@ def fib_vectors(t_ptr, t_idx, t_val, obs, rewards, gamma, tolerance, max_sweeps)
     q = qmdp.copy()
     new_q = np.empty_like(q)
     sweeps = 0
-    # per (a, s): the observations that have a positive weight somewhere in the row, once
+    # the weights T[a][s, s'] O[a][s', o] that are not zero, listed once per row (a, s) in
+    # the order the sweep adds them (s' as stored, then o), with the observations they reach;
+    # q is kept as (S, A) so that the innermost loop over the actions is contiguous. The sums
+    # are the ones the plain loop over T and O does, term by term and in the same order.
+    f_ptr, f_sp, f_o, f_w, o_ptr, o_list = _fib_weights(t_ptr, t_idx, t_val, obs)
     inner = np.zeros((n_o, n_a))
-    seen = np.zeros(n_o, dtype=np.bool_)
+    q_t = np.ascontiguousarray(q.T)
     while True:
         for a in range(n_a):
             for s in range(n_s):
                 row = a * n_s + s
-                for j in range(t_ptr[row], t_ptr[row + 1]):
-                    sp = t_idx[j]
-                    for o in range(n_o):
-                        w = t_val[j] * obs[a, sp, o]
-                        if w != 0.0:
-                            seen[o] = True
-                            for b in range(n_a):
-                                inner[o, b] += w * q[b, sp]
+                for k in range(f_ptr[row], f_ptr[row + 1]):
+                    w = f_w[k]
+                    o = f_o[k]
+                    sp = f_sp[k]
+                    for b in range(n_a):
+                        inner[o, b] += w * q_t[sp, b]
                 total = 0.0
-                for o in range(n_o):
-                    if seen[o]:
-                        total += inner[o].max()
-                        inner[o, :] = 0.0
-                        seen[o] = False
+                for m in range(o_ptr[row], o_ptr[row + 1]):
+                    o = o_list[m]
+                    total += inner[o].max()
+                    inner[o, :] = 0.0
                 new_q[a, s] = rewards[s, a] + gamma * total
         residual = 0.0
         for a in range(n_a):
             for s in range(n_s):
-                residual = max(residual, abs(new_q[a, s] - q[a, s]))
-        q[:, :] = new_q
+                residual = max(residual, abs(new_q[a, s] - q_t[s, a]))
+                q_t[s, a] = new_q[a, s]
         sweeps += 1
         margin = gamma * residual / (1.0 - gamma)
         if margin <= tolerance or (max_sweeps >= 0 and sweeps >= max_sweeps):
             break
+    q[:, :] = q_t.T
     return np.minimum(q + margin, qmdp)
