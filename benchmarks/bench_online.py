@@ -197,7 +197,8 @@ def run(args) -> list[dict]:
                 row["paired_se"] = float(d.std(ddof=1) / math.sqrt(len(d)))
             row["within_1se"] = bool(row["mean"] + se >= lo) if se == se else False
             rows.append(row)
-            label = f"{1e3 * args.seconds:g} ms" if args.seconds else budgets[pname]
+            label = ("offline" if pname == "sarsop" else f"{1e3 * args.seconds:g} ms"
+                     if args.seconds else budgets[pname])
             print(f"  {pname:>8} ({label}): {row['mean']:.3f} +- {se:.3f} "
                   f"(margin {row['margin']:+.2f} SE; minus SARSOP's policy {row['paired']:+.3f} "
                   f"+- {row['paired_se']:.3f}), decision median {row['median_ms']:.2f} ms "
