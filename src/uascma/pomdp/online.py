@@ -239,9 +239,14 @@ class OnlinePlanner(Protocol):
     pomdp: TabularPOMDP
 
     @property
-    def seed(self) -> int: ...
+    def seed(self) -> int:
+        """The planner's own seed (its settings'), from which the agent names each search's."""
+        ...
 
-    def search(self, root: np.ndarray, seed: int) -> Any: ...
+    def search(self, root: np.ndarray, seed: int) -> Any:
+        """One decision's search from the belief ``root`` ``(S,)`` with the random stream
+        ``seed``: a result with the chosen ``action``."""
+        ...
 
 
 class ExactBeliefAgent:
