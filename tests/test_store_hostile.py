@@ -437,7 +437,7 @@ def test_observation_model_no_policy_uses_is_refused(tmp_path):
                    path="s.toml")
     message = str(info.value)
     assert "s.toml: observation_model: no policy of the spec uses it" in message
-    assert "obs-mdp, map-mdp, pomdp, qmdp, pomcp would" in message
+    assert "obs-mdp, map-mdp, pomdp, qmdp, pomcp, despot, pomcpow would" in message
     with pytest.raises(ConfigError) as info:
         parse_spec({**base, "observation_model": "m.txt"}, path="s.toml")
     assert "observation_model: 'm.txt': an observation model is a .npz file" in str(info.value)
