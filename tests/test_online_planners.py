@@ -316,7 +316,39 @@ def test_online_policy_takes_sarsop_s_action_where_it_is_clear(paper_config):
         assert policy.action(pomdp.initial_belief) == noop, name
 
 
+@pytest.mark.parametrize("name", ["despot", "pomcpow", "pomcp"])
+def test_one_belief_is_searched_as_a_batch_of_one(paper_config, name):
+    """``action(b)`` seeds its search as ``actions`` seeds a batch's first run: two fresh
+    policies, one asked for a single belief and one for a batch of one, search with the same
+    seed and find the same action and root value."""
+    from uascma.model.pomdp import build_cma_pomdp
+    from uascma.policies import PolicySettings, make_policy
+
+    pomdp = build_cma_pomdp(paper_config, p_obs=0.6, battery="M")
+    belief = np.random.default_rng(5).dirichlet(np.ones(pomdp.n_states))
+    settings = PolicySettings(despot_trials=20, pomcpow_simulations=300, pomcp_simulations=300)
+    found = []
+
+    def recorded():
+        policy = make_policy(name, p_obs=0.6, battery="M", config=paper_config,
+                             settings=settings)
+        search = policy.planner.search
+
+        def record(root, seed):
+            result = search(root, seed)
+            found.append((seed, result.action, result.value))
+            return result
+
+        policy.planner.search = record
+        return policy
+
+    recorded().action(belief)
+    recorded().actions(None, belief[None, :], None)
+    assert len(found) == 2 and found[0] == found[1]
+
+
 @pytest.mark.parametrize("kw", [{"despot_trials": 0}, {"pomcpow_simulations": -1},
+
                                 {"despot_trials": 2.5}])
 def test_bad_online_policy_budget_is_an_error(kw):
     from uascma.policies import PolicySettings

@@ -10,7 +10,7 @@ import pytest
 
 from uascma.policies import PolicySettings, make_policy
 from uascma.policies import build as build_module
-from uascma.policies.build import CMA_CLOSED_POLICY
+from uascma.policies.build import cma_sarsop_solver
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.sarsop import SARSOPSolver
@@ -46,8 +46,7 @@ def test_identical_settings_hit_the_cache(tmp_path, solves):
     assert (again.alpha.alphas == first.alpha.alphas).all()
     # the entry's record names the solver's settings and revision
     record = json.loads(_entries(tmp_path)[0].with_suffix(".json").read_text())
-    assert record["sarsop"] == SARSOPSolver(precision=0.5, timeout=5.0,
-                                            closed_policy=CMA_CLOSED_POLICY).cache_key()
+    assert record["sarsop"] == cma_sarsop_solver(0.5, 5.0).cache_key()
     assert record["sarsop"]["revision"] == solver_module.SARSOP_REVISION
 
 

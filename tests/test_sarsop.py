@@ -86,6 +86,8 @@ def test_numpy_and_numba_kernels_agree():
     (14, (5, 3, 4), {"max_trials": 60, "init_upper": QMDPSolver(), "corner_stall_trials": 3}),
     (15, (20, 3, 3), {"max_trials": 40, "prune_growth": 0.0, "epsilon": 1.0}),
     (16, (20, 3, 6), {"max_trials": 60, "prune_growth": 0.0, "keep_successor_witnesses": True}),
+    (17, (8, 4, 3), {"max_trials": 60, "descent_backups": False}),
+    (18, (20, 3, 6), {"max_trials": 40, "descent_backups": False, "prune_growth": 0.0}),
 ])
 def test_compiled_search_is_the_numpy_search(seed, shape, settings):
     n_s, n_a, n_o = shape
@@ -101,10 +103,11 @@ def test_compiled_search_is_the_numpy_search(seed, shape, settings):
 
 @pytest.mark.parametrize("name", ["Tiger.pomdp", "4x3.95.POMDP", "cheese.95.POMDP",
                                   "RockSample_4_4.pomdp"])
-def test_compiled_search_is_the_numpy_search_on_benchmark_files(name):
+@pytest.mark.parametrize("descent", [True, False])
+def test_compiled_search_is_the_numpy_search_on_benchmark_files(name, descent):
     pomdp = read_benchmark(name)
-    a = SARSOPSolver(max_trials=25, compiled=False).solve_info(pomdp)[1]
-    b = SARSOPSolver(max_trials=25, compiled=True).solve_info(pomdp)[1]
+    a = SARSOPSolver(max_trials=25, compiled=False, descent_backups=descent).solve_info(pomdp)[1]
+    b = SARSOPSolver(max_trials=25, compiled=True, descent_backups=descent).solve_info(pomdp)[1]
     _same_search(a, b)
 
 
@@ -587,6 +590,11 @@ def test_successor_witnesses_change_the_cache_key_only_when_on():
     assert SARSOPSolver(keep_successor_witnesses=False).cache_key() == default
     on = SARSOPSolver(keep_successor_witnesses=True).cache_key()
     assert on["keep_successor_witnesses"] is True
+
+
+def test_descent_backups_are_in_the_cache_key_and_the_old_search_keeps_the_old_key():
+    assert SARSOPSolver().cache_key()["descent_backups"] is True
+    assert "descent_backups" not in SARSOPSolver(descent_backups=False).cache_key()
 
 
 def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark():

@@ -1,12 +1,13 @@
 """SARSOP on a long horizon (machine.POMDP, discount 0.999) and the compiled FIB's sums.
 
-machine.POMDP's trials are 630 to 706 backups deep and its lower bound climbs from the blind
-policy's 37.5 through 128.79 (one trial) to about 390 in 40 trials. A benchmark run once
-reported it flat at 128.79 (the one-trial state) at 10 s and 30 s; these tests pin the climb
-to a count of trials, with no clock. The compiled FIB initialiser (4.5 s of a 10 s solve on
-this model: about 23 000 sweeps at discount 0.999, 2.9 s since it lists its non-zero weights
-once) must still sum term for term as the plain loop over ``T`` and ``O``, so that every solve
-it starts (the CMA policies among them) is the same bit for bit.
+machine.POMDP's trials are 630 to 706 steps deep. Without the descent backups its lower bound
+climbs from the blind policy's 37.5 through 128.79 (one trial) to about 390 in 40 trials; a
+benchmark run once reported it flat at 128.79 (the one-trial state) at 10 s and 30 s. With
+them (the default) it climbs as APPL's ``pomdpsol`` does, about 248 in four trials. These tests
+pin the climb to a count of trials, with no clock. The compiled FIB initialiser (4.5 s of a
+10 s solve on this model: about 23 000 sweeps at discount 0.999, 2.9 s since it lists its
+non-zero weights once) must still sum term for term as the plain loop over ``T`` and ``O``, so
+that every solve it starts (the CMA policies among them) is the same bit for bit.
 """
 
 from __future__ import annotations
@@ -27,8 +28,9 @@ pytestmark = pytest.mark.cross_cpu
 
 def test_machine_lower_bound_climbs_past_the_one_trial_state():
     pomdp = read_benchmark("machine.POMDP")
-    _, one = SARSOPSolver(max_trials=1, closed_policy=False).solve_info(pomdp)
-    _, four = SARSOPSolver(max_trials=4, closed_policy=False).solve_info(pomdp)
+    old = {"closed_policy": False, "descent_backups": False}
+    _, one = SARSOPSolver(max_trials=1, **old).solve_info(pomdp)
+    _, four = SARSOPSolver(max_trials=4, **old).solve_info(pomdp)
     # the figure a benchmark once showed as a stall is the state after one trial
     assert one.lower == pytest.approx(128.7894, abs=1e-3)
     assert one.iterations == 1
@@ -38,6 +40,26 @@ def test_machine_lower_bound_climbs_past_the_one_trial_state():
     assert four.lower <= four.upper
     # the upper bound is FIB's and the sawtooth's: below the QMDP-like start (645.98)
     assert four.upper < 645.98
+
+
+#: APPL's ``pomdpsol`` (AdaCompNUS/sarsop, built from source; precision 1e-3) on
+#: machine.POMDP: its progress table at the end of trials 2 and 4, ``(backups, lower bound)``
+APPL_TRIALS = {2: (2649, 176.633), 4: (5431, 248.928)}
+
+
+def test_descent_backups_make_appl_s_trials_on_machine():
+    """``pomdpsol`` backs up every node of a trial on the way down as well as on the way back:
+    with the descent backups ours does the same count of backups per trial, and its lower bound
+    climbs as fast; without them the trials after the first barely move it."""
+    pomdp = read_benchmark("machine.POMDP")
+    for trials, (backups, lower) in APPL_TRIALS.items():
+        _, info = SARSOPSolver(max_trials=trials, closed_policy=False).solve_info(pomdp)
+        assert info.iterations == trials
+        assert info.backups == backups
+        assert info.lower == pytest.approx(lower, rel=0.01)
+    _, old = SARSOPSolver(max_trials=4, closed_policy=False,
+                          descent_backups=False).solve_info(pomdp)
+    assert old.lower < 0.75 * APPL_TRIALS[4][1]
 
 
 def _fib_plain(t_ptr, t_idx, t_val, obs, rewards, gamma, tolerance):

@@ -72,10 +72,9 @@ from uascma.model.config import (
 from uascma.model.mdp import build_cma_mdp
 from uascma.model.pomdp import build_cma_pomdp, initial_belief
 from uascma.persist import json_digest
-from uascma.policies.build import CMA_CLOSED_POLICY
+from uascma.policies.build import cma_sarsop_solver
 from uascma.policies.policies import AlphaVectorBeliefPolicy, MAPMDPPolicy, ObsMDPPolicy
 from uascma.pomdp.mdpsolvers import ValueIteration
-from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.progress import ProgressCallback, report
 from uascma.streams import REVISION as STREAMS_REVISION
 from uascma.streams import named
@@ -391,9 +390,8 @@ def evaluate_model(spec: RobustnessSpec, base: Mapping[str, Any], values: Mappin
         obs = ObsMDPPolicy(policy, pomdp.initial_belief)
         r_obs = sim.simulate(obs, runs=spec.runs_per_cell, steps=spec.steps, seed=seed)
         sims.append((_cell_summary(r_obs, "obs-mdp", p, b, spec.steps), r_obs))
-        alpha, info = SARSOPSolver(precision=spec.sarsop_precision,
-                                   timeout=spec.sarsop_timeout_s,
-                                   closed_policy=CMA_CLOSED_POLICY).solve_info(pomdp)
+        alpha, info = cma_sarsop_solver(spec.sarsop_precision,
+                                        spec.sarsop_timeout_s).solve_info(pomdp)
         sarsop.append({"p_obs": p, "lower": info.lower, "upper": info.upper,
                        "gap": info.upper - info.lower, "stopped_by": info.stopped_by,
                        "time_s": info.time_s})

@@ -68,6 +68,19 @@ logger = logging.getLogger(__name__)
 #: its greedy policy earns what the closed set's does, episode by episode, with far fewer
 #: vectors to score at each decision (``benchmarks/bench_sarsop_closed.py``, BENCHMARKS.md).
 CMA_CLOSED_POLICY = False
+#: The CMA's policies are solved without the trials' descent backups
+#: (:attr:`uascma.pomdp.sarsop.SARSOPSolver.descent_backups` off): on the 12 paper cells both
+#: searches reach the precision with the same bounds to 1e-4, in times that differ both ways
+#: (P_o 0.6: 0.8 against 1.4 s with a good battery, 41 against 31 s with a poor one;
+#: BENCHMARKS.md), and the published results and the policy caches were made without them.
+CMA_DESCENT_BACKUPS = False
+
+
+def cma_sarsop_solver(precision: float, timeout: float | None,
+                      verbose: bool = False) -> SARSOPSolver:
+    """The SARSOP settings the CMA's POMDP policies are solved with."""
+    return SARSOPSolver(precision=precision, timeout=timeout, closed_policy=CMA_CLOSED_POLICY,
+                        descent_backups=CMA_DESCENT_BACKUPS, verbose=verbose)
 
 
 @dataclass(frozen=True)
@@ -172,8 +185,8 @@ def _key_differences(found: dict | None, key: dict) -> str:
 def _solve_sarsop(config: ModelConfig, p_obs: float, battery: str,
                   settings: PolicySettings, observation_model: np.ndarray | None = None,
                   pomdp: TabularPOMDP | None = None) -> AlphaVectorPolicy:
-    solver = SARSOPSolver(precision=settings.sarsop_precision, timeout=settings.sarsop_timeout,
-                          closed_policy=CMA_CLOSED_POLICY, verbose=settings.verbose)
+    solver = cma_sarsop_solver(settings.sarsop_precision, settings.sarsop_timeout,
+                               settings.verbose)
     if pomdp is None:
         pomdp = build_cma_pomdp(config, p_obs=p_obs, battery=battery,
                                 observation_model=observation_model)

@@ -52,6 +52,12 @@ from uascma.streams import stream
 _FLYING = np.array([name not in END_STATES for name in STATE_NAMES])
 
 
+def decision_seed(base: int, uniform: float) -> int:
+    """The seed of one search: the planner's seed and the caller's uniform for the run and
+    decision (``action`` draws its own), the same for a single belief and for a batch."""
+    return stream_seed(base, "decision", int(uniform * 2.0**53))
+
+
 @dataclass
 class _Run:
     particles: ParticleBelief
@@ -128,8 +134,8 @@ class POMCPPolicy:
         """One search from the belief ``belief_or_state`` ``(S,)``, as the first decision of a
         run (seeded from the policy's generator; the runs' particle sets are left alone)."""
         belief = np.asarray(belief_or_state, dtype=float)
-        seed = stream_seed(self.planner.settings.seed, int(self._rng.random() * 2.0**53))
-        root = (self.planner.initial_particles(belief, stream_seed(seed, 2))
+        seed = decision_seed(self.planner.settings.seed, self._rng.random())
+        root = (self.planner.initial_particles(belief, stream_seed(seed, "initial"))
                 if self.planner.settings.belief == "particle" else belief)
         return int(self.planner.search(root, seed).action)
 
@@ -147,7 +153,7 @@ class POMCPPolicy:
         values = np.zeros(n)
         base = self.planner.settings.seed
         for i in range(n):
-            seed = stream_seed(base, "decision", int(u[i] * 2.0**53))
+            seed = decision_seed(base, u[i])
             if particle:
                 obs = None if observations is None else int(observations[i])
                 root = self._root(int(keys[i]), beliefs[i], obs, seed)
@@ -203,7 +209,7 @@ class OnlinePlannerPolicy:
 
     def action(self, belief_or_state) -> int:
         """One search from the belief ``belief_or_state`` ``(S,)``."""
-        seed = stream_seed(self.planner.settings.seed, int(self._rng.random() * 2.0**53))
+        seed = decision_seed(self.planner.settings.seed, self._rng.random())
         return int(self.planner.search(np.asarray(belief_or_state, dtype=float), seed).action)
 
     def actions(self, states, beliefs, observations, map_states=None, *, uniforms=None,
@@ -217,8 +223,7 @@ class OnlinePlannerPolicy:
         values = np.zeros(n)
         base = self.planner.settings.seed
         for i in range(n):
-            result = self.planner.search(beliefs[i],
-                                         stream_seed(base, "decision", int(u[i] * 2.0**53)))
+            result = self.planner.search(beliefs[i], decision_seed(base, u[i]))
             out[i] = result.action
             values[i] = result.value
         self.last_values = values

@@ -55,7 +55,8 @@ CORNER_PERIOD = 8  # backups between periodic corner sweeps (<= 0: none)
 POINT_PRUNE_GROWTH = 9  # prune dominated points when their number grew by this (< 0: never)
 SKIP_ACTIONS = 10  # > 0: no lower-bound backup of actions whose upper Q is below the lower bound
 SUCCESSORS = 11  # > 0: a prune also keeps the successors' witnesses
-N_PARAMETERS = 12
+DESCENT = 12  # > 0: a trial also backs up the expanded nodes it passes on its way down
+N_PARAMETERS = 13
 
 #: why :func:`run` returned
 STATUS_PRECISION, STATUS_BUDGET, STATUS_GROW, STATUS_CORNERS = 0, 1, 2, 3
@@ -692,7 +693,7 @@ def _trial(model, lower, upper, tree, cnt, par, scratch, path, epsilon, max_dept
     length = 0
     index, depth = 0, 0
     while depth <= max_depth and cnt[BACKUPS] < backup_limit:
-        if n_expanded[index] == 0:
+        if n_expanded[index] == 0 or (depth > 0 and par[DESCENT] > 0.0):
             if not backup(model, lower, upper, tree, cnt, par, scratch, index):
                 return -1
         elif depth > 0:

@@ -67,7 +67,7 @@ class CompiledSearch:
         upper_init: ``(A', S)`` upper-bounding vectors (the sawtooth corners are their max).
         parameters: ``gamma, scale, epsilon, kappa, precision, improvement tolerance, prune
             growth, corner period, point prune growth, skip actions, keep successor
-            witnesses`` as in
+            witnesses, descent backups`` as in
             :class:`.solver.SARSOPSolver`.
     """
 
@@ -77,7 +77,7 @@ class CompiledSearch:
                  prune_growth: float, max_depth: int,
                  corner_stall_trials: int | None, corner_period: float | None = None,
                  point_prune_growth: float | None = None, skip_actions: bool = False,
-                 keep_successor_witnesses: bool = False):
+                 keep_successor_witnesses: bool = False, descent_backups: bool = False):
         n_s, n_a, n_o = model.n_states, model.n_actions, model.n_observations
         self.n_states = n_s
         self.model = (*stacked_transitions(model), np.ascontiguousarray(model.observations),
@@ -94,6 +94,7 @@ class CompiledSearch:
             point_prune_growth
         self.par[k.SKIP_ACTIONS] = 1.0 if skip_actions else 0.0
         self.par[k.SUCCESSORS] = 1.0 if keep_successor_witnesses else 0.0
+        self.par[k.DESCENT] = 1.0 if descent_backups else 0.0
         cap = INITIAL_CAPACITY
         entries = cap * min(n_s, _INITIAL_ENTRIES_PER_BELIEF)
         lower_init = np.atleast_2d(np.asarray(lower_init, dtype=float))

@@ -33,10 +33,17 @@ def refresh(model: CompiledPOMDP, tree: BeliefTree, index: int, lower: AlphaVect
 def sample_trial(model: CompiledPOMDP, tree: BeliefTree, lower: AlphaVectorSet,
                  upper: SawtoothUpperBound, epsilon: float, kappa: float, max_depth: int,
                  scale: float, out_of_time: Callable[[], bool],
-                 skip_actions: bool = False) -> tuple[list[int], int]:
+                 skip_actions: bool = False,
+                 descent_backups: bool = False) -> tuple[list[int], int]:
     """Run one trial from the root; returns the visited node indices (root first), backups done.
 
-    ``epsilon`` is the target gap at the root (reward units); ``scale`` the reward range.
+    ``epsilon`` is the target gap at the root (reward units); ``scale`` the reward range. A
+    node reached for the first time is backed up before the path leaves it (its action and
+    observation are chosen from the backup's ``Q`` values); with ``descent_backups`` every
+    node below the root is, as APPL's ``pomdpsol`` does, so that the choice and the targets use
+    the bounds the path's earlier backups left, and on a model whose beliefs recur along one
+    path (machine.POMDP) the values travel the cycle twice per trial. Otherwise a node already
+    expanded only has its stored bounds refreshed and keeps the ``Q`` of its last backup.
     """
     gamma = model.discount
     tie = _IMPROVEMENT_TOLERANCE * scale
@@ -48,7 +55,7 @@ def sample_trial(model: CompiledPOMDP, tree: BeliefTree, lower: AlphaVectorSet,
     index, depth = 0, 0
     while depth <= max_depth and not out_of_time():
         node = tree.nodes[index]
-        if not node.expanded:
+        if not node.expanded or (descent_backups and depth > 0):
             backup(model, node, lower, upper, scale, skip_actions)
             backups += 1
         elif depth > 0:

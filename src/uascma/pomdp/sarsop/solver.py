@@ -60,7 +60,8 @@ _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
 #: Settings added after revision 3, each with the value that solves as revision 3 did: in
 #: :meth:`cache_key` only at another value, so that the policies cached before them are found
 #: under the same key (``closed_policy``'s default, on, returns another policy: in the key).
-_ADDED_SINCE = {"keep_successor_witnesses": False, "closed_policy": False}
+_ADDED_SINCE = {"keep_successor_witnesses": False, "closed_policy": False,
+                "descent_backups": False}
 #: what a search returns: the lower bound's vectors and their actions, the upper bound at b0,
 #: why it stopped, its trials, backups and beliefs, and the engine's own counts
 _SearchResult = tuple[np.ndarray, np.ndarray, float, str, int, int, int, dict[str, Any]]
@@ -118,6 +119,15 @@ class SARSOPSolver:
             alone stall it (TagAvoid, aloha.10: ``benchmarks/bench_sarsop_lower.py``), at the
             cost of larger vector sets, which slows the models whose bound the pruning does
             not stall (Hallway, tiger-grid, the CMA model); so off by default.
+        descent_backups: a trial backs up every node below the root on its way down as well as
+            on its way back (:func:`.sample.sample_trial`), as APPL's ``pomdpsol`` does, not
+            only the nodes it reaches for the first time. Each step down then chooses its action
+            and observation, and carries its targets, from bounds that include the backups the
+            path has just made. Where one trial passes the same beliefs many times
+            (machine.POMDP, TagAvoid, aloha.10) the lower bound gains about as much per trial
+            as ``pomdpsol``'s, where without it the trials' gains stall; a trial costs up to
+            twice the backups (``benchmarks/bench_appl.py``). ``False`` is the search of the
+            policies solved before the setting existed.
         closed_policy: return the kept vectors and every vector their plans reach
             (:meth:`.bounds.AlphaVectorSet.plan_vectors`): the greedy policy of that set earns
             at least its lower bound ``max_k alpha_k . b`` from every belief, which the pruned
@@ -149,6 +159,7 @@ class SARSOPSolver:
     point_prune_growth: float | None = 0.2
     skip_actions: bool = True
     keep_successor_witnesses: bool = False
+    descent_backups: bool = True
     closed_policy: bool = True
     init_lower: BoundInitialiser = field(default_factory=BlindLowerBound)
     init_upper: BoundInitialiser = field(default_factory=FIBSolver)
@@ -271,7 +282,8 @@ class SARSOPSolver:
                                 corner_period=self.corner_period,
                                 point_prune_growth=self.point_prune_growth,
                                 skip_actions=self.skip_actions,
-                                keep_successor_witnesses=self.keep_successor_witnesses)
+                                keep_successor_witnesses=self.keep_successor_witnesses,
+                                descent_backups=self.descent_backups)
 
         def progress() -> None:
             self._print_row(stream, time.perf_counter() - start, search.trials, search.backups,
@@ -331,7 +343,8 @@ class SARSOPSolver:
                 break
             target = self.epsilon * (root.upper - root.lower)
             path, done = sample_trial(model, tree, lower, upper, target, self.kappa,
-                                      self.max_depth, scale, out_of_time, self.skip_actions)
+                                      self.max_depth, scale, out_of_time, self.skip_actions,
+                                      self.descent_backups)
             backups += done
             for index in reversed(path):
                 backup(model, tree.nodes[index], lower, upper, scale, self.skip_actions)
