@@ -114,9 +114,11 @@ class SARSOPAgent:
         self.belief = self._updater.update(self.belief, action, observation)
 
 
-def planner(name: str, model, budget: int | None, seed: int, seconds: float | None = None):
+def planner(name: str, model, budget: int | None, seed: int, seconds: float | None = None,
+            scenarios: int | None = None):
     """The online planner ``name`` of ``model``: ``budget`` simulations (DESPOT: trials) per
-    decision, or, with ``seconds``, that wall time per decision and no count."""
+    decision, or, with ``seconds``, that wall time per decision and no count; ``scenarios``:
+    DESPOT's ``K`` (``None``: its default)."""
     from uascma.names import DEFAULT_POMCP_EXPLORATION, DEFAULT_POMCP_PRIOR_VISITS
     from uascma.pomdp.despot import DESPOTPlanner, DESPOTSettings
     from uascma.pomdp.pomcp import POMCPPlanner, POMCPSettings
@@ -129,8 +131,9 @@ def planner(name: str, model, budget: int | None, seed: int, seconds: float | No
             prior_visits=DEFAULT_POMCP_PRIOR_VISITS if cma else 0,
             exploration=DEFAULT_POMCP_EXPLORATION if cma else 20.0))
     if name == "despot":
+        extra = {} if scenarios is None else {"scenarios": scenarios}
         return DESPOTPlanner(model, DESPOTSettings(trials=None if seconds else budget,
-                                                   seconds=seconds, seed=seed))
+                                                   seconds=seconds, seed=seed, **extra))
     if name == "pomcpow":  # the CMA's exploration constant, as pomcp's (uascma.names)
         return POMCPOWPlanner(model, POMCPOWSettings(
             simulations=None if seconds else budget, seconds=seconds, seed=seed,
@@ -168,7 +171,7 @@ def run(args) -> list[dict]:
                 agent = SARSOPAgent(policy, model, keep_mask(model))
             else:
                 p = planner(pname, model, budgets[pname], seed=args.seed,
-                            seconds=args.seconds)
+                            seconds=args.seconds, scenarios=args.despot_scenarios)
                 agent = ExactBeliefAgent(p, keep_mask(model))
                 p.search(model.initial_belief, 0)  # warm-up: load the kernels
             start = time.perf_counter()
@@ -190,7 +193,8 @@ def run(args) -> list[dict]:
                    "max_ms": 1e3 * float(np.max(times)) if times else math.nan,
                    "episodes": len(g), "decisions": len(times),
                    "wall_s": time.perf_counter() - start,
-                   "paired": math.nan, "paired_se": math.nan}
+                   "paired": math.nan, "paired_se": math.nan,
+                   "scenarios": args.despot_scenarios if pname == "despot" else None}
             if reference is not None and pname != "sarsop" and len(g) > 1:
                 d = g - reference
                 row["paired"] = float(d.mean())
@@ -215,6 +219,8 @@ def table(rows: list[dict]) -> str:
         unit = {"despot": " trials", "sarsop": ""}.get(r["planner"], " sims")
         budget = ("offline" if r["planner"] == "sarsop"
                   else f"{1e3 * r['seconds']:g} ms" if r["seconds"] else f"{r['budget']}{unit}")
+        if r.get("scenarios") is not None:
+            budget += f", K {r['scenarios']}"
         paired = ("" if r["paired"] != r["paired"]
                   else f"{r['paired']:+.3f} +- {r['paired_se']:.3f}")
         lines.append(f"| {r['model']} | {r['planner']} | {budget} | "
@@ -241,13 +247,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=None,
                         help="a wall-time budget per decision (s) for every online planner, "
                              "instead of the count budgets")
+    parser.add_argument("--despot-scenarios", type=int, default=None,
+                        help="DESPOT's number of sampled scenarios K (default: its own, 500)")
     parser.add_argument("--out", type=Path, default=None, help="write the table here")
     parser.add_argument("--quick", action="store_true")
     args = parser.parse_args(argv)
     if args.seconds is not None and not (math.isfinite(args.seconds) and args.seconds > 0):
         parser.error(f"--seconds must be a positive number of seconds, not {args.seconds}")
+    if args.despot_scenarios is not None and args.despot_scenarios < 1:
+        parser.error(f"--despot-scenarios must be at least 1, not {args.despot_scenarios}")
     if args.quick:
-        args.episodes, args.models, args.sarsop_timeout = 2, "tiger", 2.0
+        args.episodes, args.models = 2, "tiger"  # SARSOP stops at 1e-3 within 1 s
         args.budgets = args.budgets or "pomcp=50,despot=10,pomcpow=50"
     print(f"load average before: {os.getloadavg()}", flush=True)
     rows = run(args)

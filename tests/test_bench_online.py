@@ -21,7 +21,10 @@ def test_the_quick_table(tmp_path):
     for row in rows:
         cells = [c.strip() for c in row.strip("|").split("|")]
         assert len(cells) == 9
-        assert cells[4] == "[19.3711, 19.3720]"  # SARSOP's bounds at b0 to 1e-3
+        # SARSOP's bounds at b0 to 1e-3, overlapping APPL pomdpsol's [19.3711, 19.3721]
+        lower, upper = (float(x) for x in cells[4].strip("[]").split(","))
+        assert lower <= upper <= lower + 1e-3
+        assert lower <= 19.3721 and upper >= 19.3711
         assert cells[6] in ("yes", "no")
         assert (cells[7] == "") == (cells[1] == "sarsop")  # paired against SARSOP's policy
 
@@ -43,6 +46,19 @@ def test_a_time_budget_per_decision(tmp_path):
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
     assert [[c.strip() for c in r.strip("|").split("|")][2] for r in rows] == ["offline", "2 ms"]
+
+
+def test_despot_s_scenarios_are_set_and_shown(tmp_path):
+    out = tmp_path / "table.md"
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--quick", "--planners", "despot", "--despot-scenarios", "20",
+                           "--out", str(out)], capture_output=True, text=True, cwd=REPO)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
+    assert [[c.strip() for c in r.strip("|").split("|")][2] for r in rows] == ["10 trials, K 20"]
+    bad = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                          "--despot-scenarios", "0"], capture_output=True, text=True, cwd=REPO)
+    assert bad.returncode == 2 and "--despot-scenarios must be at least 1" in bad.stderr
 
 
 def test_a_bad_time_budget_is_refused():

@@ -156,6 +156,21 @@ def test_tree_does_not_depend_on_the_initial_capacity(which):
     same_result(ample, tiny)
 
 
+def test_despot_s_next_search_starts_at_the_size_the_last_reached():
+    """A planner's arrays start each search at the size its previous search grew them to;
+    the search is the one a fresh planner makes."""
+    model = tiger_pomdp()
+    used = planners(model, trials=60, simulations=600)[0]
+    first = used.search(model.initial_belief, seed=3)
+    grown = used._capacity
+    assert grown is not None and grown[0] > 64  # the first search grew them
+    again = used.search(model.initial_belief, seed=11)
+    assert used._capacity == grown  # started there and needed no more
+    fresh = planners(model, trials=60, simulations=600)[0].search(model.initial_belief, seed=11)
+    same_result(again, fresh)
+    assert first.nodes > 0
+
+
 def test_cma_masks_are_never_violated(paper_config):
     from uascma.model.pomdp import build_cma_pomdp
 

@@ -223,10 +223,17 @@ class DESPOTPlanner:
             if v.ndim != 2 or v.shape[1] != pomdp.n_states or not np.isfinite(v).all():
                 raise ValueError(f"the DESPOT {name} bound vectors must be a finite "
                                  f"(M, {pomdp.n_states}) array, not of shape {v.shape}")
+        self._all_available = bool(np.all(self.arrays.available))
+        self._lower_by_state = np.ascontiguousarray(self.lower_vectors.T)
+        self._upper_by_state = np.ascontiguousarray(self.upper_vectors.T)
         self.max_depth = depth_limit(self.arrays.discount, s.depth_tolerance)
         funcs = _kernel.COMPILED if use_compiled(s.compiled) else None
         self._f = funcs if funcs is not None else dict(_kernel.PYTHON)
         self.compiled = funcs is not None
+        #: the arrays' size the last search grew them to: the next one starts there, so that a
+        #: run of decisions does not grow them again at each (doubling by copies cost about a
+        #: third of a RockSample(5,7) decision)
+        self._capacity: tuple[int, int] | None = None
 
     @property
     def seed(self) -> int:
@@ -241,7 +248,8 @@ class DESPOTPlanner:
                ) -> DESPOTResult:
         """Search from the belief ``root`` ``(S,)`` with the settings' budget and ``seed``.
         ``capacity``: the initial ``(nodes, slots)`` of the arrays (they grow as needed; the
-        tree does not depend on it)."""
+        tree does not depend on it; ``None``: the size the previous search reached, or an
+        estimate from the model for the first)."""
         start = time.perf_counter()
         s = self.settings
         b = check_belief(root, self.pomdp.n_states)
@@ -253,8 +261,9 @@ class DESPOTPlanner:
         rng = np.array([named(seed, "uniforms").word()], dtype=np.uint64)
         with np.errstate(over="ignore"):
             self._f["fill_uniforms"](u, rng)
-        nodes, slots = ((max(64, 8 * n_a * min(n_o, k)), 4 * n_a * k + k) if capacity is None
-                        else capacity)
+        if capacity is None:
+            capacity = self._capacity or (max(64, 8 * n_a * min(n_o, k)), 4 * n_a * k + k)
+        nodes, slots = capacity
         arrays = _Arrays(max(nodes, 1), max(slots, k), n_a, n_o, k)
         arrays.slot_k[:k] = np.arange(k)
         arrays.slot_s[:k] = np.sort(states)
@@ -262,9 +271,10 @@ class DESPOTPlanner:
         a = self.arrays
         model = _kernel.Model(
             rewards=a.rewards, available=a.available, t_rows=a.t_rows, o_rows=a.o_rows,
-            lower_vectors=self.lower_vectors, upper_vectors=self.upper_vectors,
+            lower_by_state=self._lower_by_state, upper_by_state=self._upper_by_state,
             discount=a.discount, max_depth=self.max_depth, n_scenarios=k,
-            lam=float(s.regularization), xi=float(s.xi))
+            lam=float(s.regularization), xi=float(s.xi),
+            all_available=self._all_available)
         self._f["init_node"](0, 0, 0, k, -1, model, arrays.record())
         while not self._f["room_for"](0, model, arrays.record()):
             arrays.grow()
@@ -288,6 +298,7 @@ class DESPOTPlanner:
                 chunk = next_chunk(start, s.seconds, done, chunk)
                 if chunk == 0:
                     break
+        self._capacity = (arrays.depth.shape[0], arrays.slot_k.shape[0])
         return self._result(model, arrays, done, time.perf_counter() - start)
 
     def _result(self, model: _kernel.Model, arrays: _Arrays, done: int, seconds: float

@@ -34,22 +34,25 @@ from uascma.pomdp.pomcp_kernel import next_uniform, sample_row
 class Model(NamedTuple):
     """The model and the settings of a search: rewards ``(S, A)``, available actions, the
     transitions' and the observations' rows (:class:`uascma.pomdp.pomcp_kernel.Rows`), the
-    default bounds' vectors (``lower_vectors`` ``(M, S)``: a node's default lower bound is the
-    best of them summed over its scenarios' states; ``upper_vectors`` likewise), the discount,
-    the depth limit, the number of scenarios, the regularisation ``lam`` and the target gap
-    fraction ``xi``."""
+    default bounds' vectors by state (``lower_by_state`` ``(S, M)``: a node's default lower
+    bound is the best of the ``M`` vectors summed over its scenarios' states;
+    ``upper_by_state`` likewise), the discount,
+    the depth limit, the number of scenarios, the regularisation ``lam``, the target gap
+    fraction ``xi`` and whether every action is available everywhere."""
 
     rewards: np.ndarray
     available: np.ndarray
     t_rows: Any
     o_rows: Any
-    lower_vectors: np.ndarray
-    upper_vectors: np.ndarray
+    lower_by_state: np.ndarray
+    upper_by_state: np.ndarray
     discount: float
     max_depth: int
     n_scenarios: int
     lam: float
     xi: float
+    #: every action is available in every state (no node's mask needs its scenarios read)
+    all_available: bool
 
 
 class Tree(NamedTuple):
@@ -86,15 +89,20 @@ def fill_uniforms(u, rng):
             u[k, d, 1] = next_uniform(rng)
 
 
-def best_sum(vectors, slot_s, lo, n):
-    """``max_m sum_i vectors[m, slot_s[lo + i]]`` over the ``n`` slots from ``lo``."""
+def best_sum(vectors_t, slot_s, lo, n):
+    """``max_m sum_i vectors_t[slot_s[lo + i], m]`` over the ``n`` slots from ``lo``: the
+    vectors by state (``(S, M)``), each state's row read once, each ``m``'s sum in slot
+    order."""
+    n_m = vectors_t.shape[1]
+    totals = np.zeros(n_m)
+    for i in range(lo, lo + n):
+        row = vectors_t[slot_s[i]]
+        for m in range(n_m):
+            totals[m] += row[m]
     best = -np.inf
-    for m in range(vectors.shape[0]):
-        total = 0.0
-        for i in range(lo, lo + n):
-            total += vectors[m, slot_s[i]]
-        if total > best:
-            best = total
+    for m in range(n_m):
+        if totals[m] > best:
+            best = totals[m]
     return best
 
 
@@ -103,8 +111,8 @@ def init_node(b, depth, lo, n, parent, model, tree):
     (weighted), its current bounds equal to them and its action mask (the actions available in
     every state of its scenarios; if none is, the first scenario's)."""
     weight = model.discount ** depth / model.n_scenarios
-    low = weight * best_sum(model.lower_vectors, tree.slot_s, lo, n)
-    up = weight * best_sum(model.upper_vectors, tree.slot_s, lo, n)
+    low = weight * best_sum(model.lower_by_state, tree.slot_s, lo, n)
+    up = weight * best_sum(model.upper_by_state, tree.slot_s, lo, n)
     if up < low:
         up = low
     tree.depth[b] = depth
@@ -119,6 +127,10 @@ def init_node(b, depth, lo, n, parent, model, tree):
     tree.parent[b] = parent
     tree.expanded[b] = False
     n_a = model.available.shape[1]
+    if model.all_available:
+        for a in range(n_a):
+            tree.mask[b, a] = True
+        return
     any_allowed = False
     for a in range(n_a):
         ok = True
