@@ -28,6 +28,11 @@ Without ``$APPL_POMDPSOL`` (or when it is not executable) the APPL columns say "
 
 ``--jobs 2`` starts ``pomdpsol`` and then runs our solver on the same model at the same time
 (each on its own core of an otherwise idle machine); ``--jobs 1`` runs them one after the other.
+The two limits are not the same clock: ``pomdpsol``'s ``--timeout`` counts its process's CPU
+time, ours the wall clock. They agree when each solver has a core to itself; on a machine
+shared with other work ``pomdpsol`` runs for longer than the limit and ours does less work
+within it, so the last column gives each solve's CPU seconds (ours: this process's
+``time.process_time``; APPL's: the reaped child's user and system time).
 
 Usage::
 
@@ -45,10 +50,12 @@ import math
 import os
 import platform
 import re
+import resource
 import shlex
 import subprocess
 import sys
 import tempfile
+import time
 import warnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -93,6 +100,8 @@ class Bounds:
     upper: float
     policy: AlphaVectorPolicy | None
     note: str = ""
+    #: CPU seconds (user + system) the solve took
+    cpu_s: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -189,12 +198,21 @@ def _why(output: str) -> str:
     return why[:100]
 
 
+def _children_cpu() -> float:
+    """CPU seconds (user + system) of the reaped child processes so far."""
+    usage = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return usage.ru_utime + usage.ru_stime
+
+
 class AppRun:
-    """One ``pomdpsol`` run on ``path`` at ``limit`` s, started at construction."""
+    """One ``pomdpsol`` run on ``path`` at ``limit`` s, started at construction. Its
+    ``--timeout`` counts the CPU time of its process (APPL's ``CPTimer``: ``times()``, user
+    plus system), not the wall clock: on a loaded machine it runs longer than ``limit`` s."""
 
     def __init__(self, exe: str, path: Path, limit: float, policy_path: Path) -> None:
         self.policy_path = policy_path
         self.limit = limit
+        self.cpu_before = _children_cpu()
         self.command = [exe, "--timeout", f"{limit:g}", "--precision", f"{PRECISION:g}",
                         "--output", str(policy_path), str(path)]
         self.proc = subprocess.Popen(self.command, stdout=subprocess.PIPE,
@@ -208,19 +226,20 @@ class AppRun:
             self.proc.kill()
             self.proc.communicate()
             return Bounds(math.nan, math.nan, None, "APPL overran its limit (killed)")
+        cpu = _children_cpu() - self.cpu_before  # the one child this run waited for
         bounds = parse_pomdpsol(output)
         if self.proc.returncode != 0 or bounds is None:
             return Bounds(math.nan, math.nan, None,
-                          f"APPL failed (exit {self.proc.returncode}): {_why(output)}")
+                          f"APPL failed (exit {self.proc.returncode}): {_why(output)}", cpu)
         if pomdp is None or not self.policy_path.is_file():
-            return Bounds(*bounds, None)
+            return Bounds(*bounds, None, cpu_s=cpu)
         try:
             policy = AlphaVectorPolicy.load_appl(self.policy_path)
         except UascmaError as exc:
-            return Bounds(*bounds, None, f"APPL's policy unreadable: {exc}")
+            return Bounds(*bounds, None, f"APPL's policy unreadable: {exc}", cpu)
         if policy.alphas.shape[1] != pomdp.n_states:
-            return Bounds(*bounds, None, "APPL's policy has another state count")
-        return Bounds(*bounds, policy)
+            return Bounds(*bounds, None, "APPL's policy has another state count", cpu)
+        return Bounds(*bounds, policy, cpu_s=cpu)
 
 
 @dataclass(frozen=True)
@@ -269,9 +288,10 @@ def models(args: argparse.Namespace, work: Path) -> list[Model]:
 
 
 def ours(pomdp: TabularPOMDP, limit: float) -> Bounds:
-    """Our SARSOP at ``limit`` s, precision 1e-3."""
+    """Our SARSOP at ``limit`` s, precision 1e-3 (its timeout is wall-clock time)."""
+    start = time.process_time()
     policy, info = SARSOPSolver(precision=PRECISION, timeout=limit).solve_info(pomdp)
-    return Bounds(info.lower, info.upper, policy)
+    return Bounds(info.lower, info.upper, policy, cpu_s=time.process_time() - start)
 
 
 def _cell(text: str) -> str:
@@ -294,6 +314,12 @@ def _return_cell(r: Return | str | None) -> str:
         return _cell(r)
     low, high = r.interval()
     return f"{r.mean:.4f} [{low:.4f}, {high:.4f}]"
+
+
+def _cpu_cell(a: Bounds | None, b: Bounds | None) -> str:
+    def one(x: Bounds | None) -> str:
+        return "-" if x is None or math.isnan(x.cpu_s) else f"{x.cpu_s:.1f}"
+    return f"{one(a)} / {one(b)}"
 
 
 def _leader(a: Bounds | None, b: Bounds | None) -> str:
@@ -336,8 +362,8 @@ def run(args: argparse.Namespace, work: Path, say) -> int:
         f"policies, horizon H per model with discount^H max|R|/(1-discount) <= {TRUNCATION:g}")
     say("")
     say("| model | limit s | ours lower / upper | APPL lower / upper | ours return [95 % CI] | "
-        "APPL return [95 % CI] | lower bound leads |")
-    say("|---|---:|---:|---:|---:|---:|---|")
+        "APPL return [95 % CI] | lower bound leads | CPU s ours / APPL |")
+    say("|---|---:|---:|---:|---:|---:|---|---:|")
     for model in models(args, work):
         try:
             pomdp: TabularPOMDP | None = read_model(model.path)
@@ -365,7 +391,8 @@ def run(args: argparse.Namespace, work: Path, say) -> int:
             else:
                 r_mine = r_theirs = "-"
             say(f"| {model.label} | {limit:g} | {_bounds_cell(mine)} | {_bounds_cell(theirs)} | "
-                f"{_return_cell(r_mine)} | {_return_cell(r_theirs)} | {_leader(mine, theirs)} |")
+                f"{_return_cell(r_mine)} | {_return_cell(r_theirs)} | {_leader(mine, theirs)} | "
+                f"{_cpu_cell(mine, theirs)} |")
     say("")
     say(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0

@@ -1,4 +1,5 @@
-"""SARSOP's bounds over time on the models whose lower bound the pruning stalls, with and without
+"""SARSOP's bounds over time on the models whose lower bound stalled behind APPL's: the trials
+with and without their descent backups (``SARSOPSolver.descent_backups``), each with and without
 keeping the successors' witnesses (``SARSOPSolver.keep_successor_witnesses``).
 
 For each model and setting: the lower / upper bound at ``b0`` after 1, 3, 10 and 30 s (the
@@ -33,14 +34,22 @@ CPP_AT_30S = {"TagAvoid.pomdp": (-6.201, -1.983), "aloha.10.POMDP": (535.073, 54
 CHECKPOINTS = (1.0, 3.0, 10.0, 30.0)
 
 
-def curve(path: Path, timeout: float, keep: bool) -> tuple[list[str], str]:
+#: the settings compared, by label: (descent backups, successors' witnesses kept)
+SETTINGS = {"no descent, tree only": (False, False),
+            "no descent, successors kept": (False, True),
+            "descent, tree only (default)": (True, False),
+            "descent, successors kept": (True, True)}
+
+
+def curve(path: Path, timeout: float, descent: bool, keep: bool) -> tuple[list[str], str]:
     """The bounds at the checkpoints within ``timeout``, and a summary of the solve."""
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         pomdp = read_pomdp(path)
     stream = io.StringIO()
     _, info = SARSOPSolver(timeout=timeout, precision=1e-3, verbose=True, progress_interval=0.25,
-                           stream=stream, keep_successor_witnesses=keep).solve_info(pomdp)
+                           stream=stream, keep_successor_witnesses=keep,
+                           descent_backups=descent).solve_info(pomdp)
     rows = [line.split() for line in stream.getvalue().splitlines()[1:]]
     points = [(float(r[0]), float(r[3]), float(r[4])) for r in rows]
     cells = []
@@ -65,14 +74,13 @@ def main() -> None:
     for round_ in range(args.rounds):
         for name in names:
             path = MODELS.get(name, BENCHMARKS) / name
-            print(f"{name} (round {round_ + 1}){'':8}{header}")
-            for keep in (False, True):
-                cells, summary = curve(path, args.timeout, keep)
-                label = "successors kept" if keep else "tree only"
-                print(f"  {label:<26}" + " ".join(f"{c:>19}" for c in cells) + f"  {summary}")
+            print(f"{name} (round {round_ + 1}){'':12}{header}")
+            for label, (descent, keep) in SETTINGS.items():
+                cells, summary = curve(path, args.timeout, descent, keep)
+                print(f"  {label:<30}" + " ".join(f"{c:>19}" for c in cells) + f"  {summary}")
             if name in CPP_AT_30S:
                 lower, upper = CPP_AT_30S[name]
-                print(f"  {'pomdpsol at 30 s':<26}{lower:.3f} / {upper:.3f}")
+                print(f"  {'pomdpsol at 30 s':<30}{lower:.3f} / {upper:.3f}")
 
 
 if __name__ == "__main__":

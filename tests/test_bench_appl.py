@@ -70,9 +70,11 @@ def test_quick_run_without_appl_prints_consistent_bounds_and_returns(tmp_path):
     assert "numpy " in output and "compile time excluded" in output
     rows = _rows(output)
     assert set(rows) == {"tiger.pomdp", "shuttle.95.POMDP", "4x3.95.POMDP", "paint.95.POMDP"}
-    for label, (limit, ours, appl, ours_return, appl_return, leads) in rows.items():
+    for label, (limit, ours, appl, ours_return, appl_return, leads, cpu) in rows.items():
         assert limit == "1"
         assert appl == "not run" and appl_return == "not run" and leads == "-", label
+        ours_cpu, appl_cpu = cpu.split(" / ")
+        assert float(ours_cpu) >= 0.0 and appl_cpu == "-", label
         lower, upper = _bounds(ours)
         assert lower <= upper, label
         # the policy's value lies in [lower, upper]: its sample mean within a few errors
@@ -114,14 +116,16 @@ def test_appl_columns_come_from_pomdpsol_and_an_unreadable_model_gets_a_row(tmp_
                   "--episodes", "200", "--jobs", "1", "--work", str(tmp_path / "work"),
                   env={"APPL_POMDPSOL": str(fake)})
     rows = _rows(output)
-    _, ours, appl, _, appl_return, leads = rows["tiger.pomdp"]
+    _, ours, appl, _, appl_return, leads, cpu = rows["tiger.pomdp"]
+    # the stand-in's CPU time, measured from its process
+    assert all(float(x) >= 0.0 for x in cpu.split(" / "))
     # the last row of the progress table, and the stand-in's policy (listen for ever: -20)
     assert appl == "-20.0000 / 19.4000"
     mean, error = _return(appl_return)
     assert abs(mean + 20.0) <= TRUNCATION and error < 1e-9
     assert leads == "ours"
     assert abs(_bounds(ours)[0] - TIGER_OPTIMUM) < 1e-2
-    _, ours, appl, _, _, leads = rows["unreadable.pomdp"]
+    _, ours, appl, _, _, leads, _ = rows["unreadable.pomdp"]
     assert ours.startswith("our reader cannot read it")
     assert appl.startswith("APPL failed (exit 1)") and "cannot parse" in appl
     assert leads == "-"

@@ -2,8 +2,10 @@
 
 The script's ``--quick`` run (a subprocess, models of ``tests/data`` and one CMA cell): its
 table has a row per model, the closed set holds the pruned one, and each return's interval is
-consistent with its own figures; on aloha.10 the closed policy's return reaches the lower bound
-the truncation leaves (3 standard errors) and the pruned one's does not.
+consistent with its own figures, and the closed policy's return reaches its lower bound within 3
+standard errors and what the truncation leaves. (Whether the pruned set's does depends on the
+search: before the trials' descent backups its policy on aloha.10 earned about half its bound;
+with them, within a few standard errors of it, so that is not asserted.)
 """
 
 from __future__ import annotations
@@ -43,6 +45,3 @@ def test_the_quick_table():
         standard_error = (hi - lo) / (2 * Z95)
         # the closed policy earns its bound: within 3 standard errors and the truncation
         assert mean + 3 * standard_error + tail >= lower, model
-        if model == "aloha.10.POMDP":
-            mean, lo, hi = (float(v) for v in _INTERVAL.match(pruned).groups())
-            assert mean + 3 * (hi - lo) / (2 * Z95) + tail < lower

@@ -18,7 +18,8 @@ def test_the_quick_curves():
                           capture_output=True, text=True, cwd=REPO)
     assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
     lines = proc.stdout.splitlines()
-    for label in ("tree only", "successors kept"):
+    for label in ("no descent, tree only", "no descent, successors kept",
+                  "descent, tree only (default)", "descent, successors kept"):
         row = next(line for line in lines if line.strip().startswith(label))
         at_1s = re.search(_BOUNDS, row)
         final = re.search(r"final " + _BOUNDS + r", (\d+) backups, (\d+) vectors", row)
