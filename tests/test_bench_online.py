@@ -36,26 +36,27 @@ def test_unknown_model_is_refused():
     assert proc.returncode != 0 and "unknown model 'hallway'" in proc.stderr
 
 
+def _quick_budgets(tmp_path, *args: str) -> list[str]:
+    """The budget column of a ``--quick`` run's Tiger rows, with ``args`` added."""
+    out = tmp_path / "table.md"
+    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
+                           "--quick", *args, "--out", str(out)], capture_output=True, text=True,
+                          cwd=REPO)
+    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
+    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
+    return [[c.strip() for c in r.strip("|").split("|")][2] for r in rows]
+
+
 def test_a_time_budget_per_decision(tmp_path):
     """``--seconds``: every online planner searches for that wall time per decision (its row's
     budget says so), SARSOP's row stays offline."""
-    out = tmp_path / "table.md"
-    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
-                           "--quick", "--seconds", "0.002", "--planners", "sarsop,despot",
-                           "--out", str(out)], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
-    assert [[c.strip() for c in r.strip("|").split("|")][2] for r in rows] == ["offline", "2 ms"]
+    assert _quick_budgets(tmp_path, "--seconds", "0.002", "--planners", "sarsop,despot") == \
+        ["offline", "2 ms"]
 
 
 def test_despot_s_scenarios_are_set_and_shown(tmp_path):
-    out = tmp_path / "table.md"
-    proc = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
-                           "--quick", "--planners", "despot", "--despot-scenarios", "20",
-                           "--out", str(out)], capture_output=True, text=True, cwd=REPO)
-    assert proc.returncode == 0, proc.stdout[-2000:] + proc.stderr[-3000:]
-    rows = [line for line in out.read_text().splitlines() if line.startswith("| Tiger")]
-    assert [[c.strip() for c in r.strip("|").split("|")][2] for r in rows] == ["10 trials, K 20"]
+    assert _quick_budgets(tmp_path, "--planners", "despot", "--despot-scenarios", "20") == \
+        ["10 trials, K 20"]
     bad = subprocess.run([sys.executable, str(REPO / "benchmarks" / "bench_online.py"),
                           "--despot-scenarios", "0"], capture_output=True, text=True, cwd=REPO)
     assert bad.returncode == 2 and "--despot-scenarios must be at least 1" in bad.stderr
