@@ -8,6 +8,7 @@ import os
 from pathlib import Path
 
 import pytest
+from hypothesis import settings
 
 from benchfiles import missing_reason, shared_folder, shared_location
 from uascma.model.config import load_model_config
@@ -15,6 +16,11 @@ from uascma.model.mdp import build_cma_mdp
 from uascma.pomdp.mdpsolvers import ValueIteration
 
 REPO = Path(__file__).resolve().parents[1]
+
+# no wall-clock limit per example: on a loaded machine an example's time says nothing of its
+# correctness (a test's own @settings still chooses its number of examples)
+settings.register_profile("uascma", deadline=None)
+settings.load_profile("uascma")
 
 
 @pytest.fixture(scope="session", autouse=True)
