@@ -50,8 +50,11 @@ def _unresolved(page: Path) -> list[str]:
         elif first == "uascma" and path.split("/")[1] in SUBPACKAGES | {"configs"}:  # in src/
             if not (REPO / "src" / path).exists():
                 bad.append(raw)
-        elif first in TOP:
-            if not (REPO / path).exists():
+        elif first in TOP and not OUTPUTS.match(path):
+            # a subpackage's name can also be a top-level output folder (``reproduce/`` once the
+            # README's main command has run): either place will do
+            if not (REPO / path).exists() and not (first in SUBPACKAGES
+                                                   and (PACKAGE / path).exists()):
                 bad.append(raw)
         elif first in SUBPACKAGES and not OUTPUTS.match(path) and "/" in path:
             if not (PACKAGE / path).exists():
