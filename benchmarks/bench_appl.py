@@ -3,21 +3,24 @@
 For each model and each time limit of ``--limits`` (seconds, default ``10,30,120``):
 
 - our SARSOP (:class:`uascma.pomdp.sarsop.SARSOPSolver`, in this process) with ``timeout`` =
-  the limit and precision 1e-3; a warm-up solve of Tiger first loads (or compiles) the numba
-  kernels, so compile and JIT-loading time is excluded from every measured solve (the time of
-  compiling each model into the solver's arrays and of its initial bounds is included, as it is
-  in ``pomdpsol``'s);
-- APPL's ``pomdpsol --timeout LIMIT --precision 1e-3 --output F.policy`` (a subprocess; the
+  the limit, counted on the clock of ``--clock`` (default ``cpu``, as ``pomdpsol`` counts its
+  own), and precision ``--precision`` (default 1e-3); a warm-up solve of Tiger first loads (or
+  compiles) the numba kernels, so compile and JIT-loading time is excluded from every measured
+  solve (the time of compiling each model into the solver's arrays and of its initial bounds is
+  included, as it is in ``pomdpsol``'s);
+- APPL's ``pomdpsol --timeout LIMIT --precision P --output F.policy`` (a subprocess; the
   executable is ``$APPL_POMDPSOL``), its final lower and upper bound read from the last row of
   the progress table it prints;
 - each policy's discounted return from ``b0``, simulated by
-  :func:`uascma.pomdp.evaluation.simulate_policy` over ``--episodes`` episodes with the same
-  seeds for both policies (common random numbers: the same initial states and the same uniform
-  draws; APPL's policy is read with :meth:`AlphaVectorPolicy.load_appl`). The horizon ``H`` of a
-  model is the smallest with ``discount^H max|R| / (1 - discount) <= 1e-3``, so the truncation
-  moves a return by at most 1e-3 (reward units). The simulator works on dense arrays; a policy
-  whose simulation would cost more than ``--sim-budget`` (:func:`simulation_cost`) is not
-  simulated (its row says so).
+  :func:`uascma.pomdp.evaluation.simulate_sparse` (compiled, sparse beliefs, both cores) over
+  ``--episodes`` episodes with the same episode streams for both policies (common random
+  numbers: the same initial states and the same uniform draws; APPL's policy is read with
+  :meth:`AlphaVectorPolicy.load_appl`). The horizon ``H`` of a model is the smallest with
+  ``discount^H max|R| / (1 - discount) <= 1e-3``, so the truncation moves a return by at most
+  1e-3 (reward units). Two episodes are timed first (less the simulator's set-up, timed on a
+  one-step run); when ``--episodes`` of them would take more than ``--sim-seconds``, the cell
+  simulates as many as fit (it says how many; the first ``n`` episodes of the same streams), or
+  none when fewer than ``MIN_EPISODES`` fit.
 
 The rows are the model files of the shared benchmark folder (``$UASCMA_SHARED``, else
 ``../shared``; ``benchmarks/pomdp``) and the CMA POMDP exported at four cells (P_o, battery)
@@ -28,16 +31,18 @@ Without ``$APPL_POMDPSOL`` (or when it is not executable) the APPL columns say "
 
 ``--jobs 2`` starts ``pomdpsol`` and then runs our solver on the same model at the same time
 (each on its own core of an otherwise idle machine); ``--jobs 1`` runs them one after the other.
-The two limits are not the same clock: ``pomdpsol``'s ``--timeout`` counts its process's CPU
-time, ours the wall clock. They agree when each solver has a core to itself; on a machine
-shared with other work ``pomdpsol`` runs for longer than the limit and ours does less work
-within it, so the last column gives each solve's CPU seconds (ours: this process's
-``time.process_time``; APPL's: the reaped child's user and system time).
+``pomdpsol``'s ``--timeout`` counts its process's CPU time; ``--clock cpu`` (the default) makes
+ours count this process's CPU time too, so that on a machine shared with other work both get
+the same work out of a limit (``--clock wall``: ours counts wall seconds, which on a loaded
+machine buys it less work than ``pomdpsol``). The last column gives each solve's CPU seconds
+(ours: this process's ``time.process_time``; APPL's: the reaped child's user and system
+time).
 
 Usage::
 
     .venv/bin/python benchmarks/bench_appl.py [--limits 10,30,120] [--episodes 2000]
         [--only Tiger.pomdp cma_p0.6_G ...] [--jobs 1|2] [--out FILE] [--work DIR]
+        [--clock cpu|wall] [--precision 1e-3] [--sim-seconds 120]
         [--files F.pomdp ...]                            # these files instead
     .venv/bin/python benchmarks/bench_appl.py --quick   # a few vendored models, 1 s, 200 eps
 """
@@ -65,7 +70,7 @@ import numpy as np
 from uascma.errors import UascmaError
 from uascma.io import atomic_write_bytes, atomic_write_text, read_maybe_gzip
 from uascma.pomdp.cassandra import read_pomdp, write_pomdp
-from uascma.pomdp.evaluation import simulate_policy
+from uascma.pomdp.evaluation import simulate_sparse
 from uascma.pomdp.policy import AlphaVectorPolicy
 from uascma.pomdp.sarsop import SARSOPSolver
 from uascma.pomdp.tabular import TabularPOMDP
@@ -78,16 +83,16 @@ VENDORED = REPO / "tests" / "data"
 CMA_CELLS = ((0.6, "G"), (0.8, "P"), (0.6, "P"), (1.0, "G"))
 #: ``--quick``: small models vendored in tests/data
 QUICK_MODELS = ("tiger.pomdp", "shuttle.95.POMDP", "4x3.95.POMDP", "paint.95.POMDP")
+#: the default precision of both solvers
 PRECISION = 1e-3
 #: the largest change of a return the horizon's truncation may cause (reward units)
 TRUNCATION = 1e-3
-#: the memory of one call of the simulator (its ``(N, S, S)`` array): episodes are batched
-SIM_MEMORY = 256 * 2**20
+#: the fewest episodes a return is given for (fewer fit in ``--sim-seconds``: not simulated)
+MIN_EPISODES = 200
+#: ``pomdpsol`` is stopped after ``KILL_FACTOR`` times its limit plus 300 s of wall time
+KILL_FACTOR = 10
 #: the relative resolution of the bounds ``pomdpsol`` prints (six significant digits)
 APPL_DIGITS = 5e-6
-#: how many times cheaper an element of the action choice's matrix product is than one of the
-#: belief update's gather and contraction (measured: about 50)
-MATMUL = 50.0
 #: 95 % normal interval
 Z95 = 1.959964
 
@@ -130,34 +135,25 @@ def horizon(pomdp: TabularPOMDP) -> int:
     return max(1, math.ceil(math.log(TRUNCATION * (1 - gamma) / reward) / math.log(gamma)))
 
 
-def simulation_cost(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, episodes: int) -> float:
-    """The simulator's work in elements of its belief update: ``N H (S^2 + S K / MATMUL)``
-    (the update gathers and contracts an ``(N, S, S)`` array each step; choosing the action is
-    a matrix product, ``MATMUL`` times cheaper per element on this machine)."""
-    n = pomdp.n_states
-    return float(episodes) * horizon(pomdp) * (n * n + n * len(policy.alphas) / MATMUL)
-
-
-def simulate(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, episodes: int, seed: int) -> Return:
-    """:func:`simulate_policy` over ``episodes`` episodes in batches (seeds ``seed``,
-    ``seed + 1``, ... per batch, the same for every policy), pooled."""
+def simulate(pomdp: TabularPOMDP, policy: AlphaVectorPolicy, episodes: int, seed: int,
+             seconds: float) -> Return | str:
+    """:func:`simulate_sparse` over ``episodes`` episodes (the streams of ``seed``, the same for
+    every policy), or over as many as two timed episodes (less the set-up, timed on a one-step
+    run) say fit in ``seconds``: a :class:`Return`, or why not."""
     h = horizon(pomdp)
-    batch = max(2, min(episodes, SIM_MEMORY // (8 * pomdp.n_states ** 2)))
-    total = squares = 0.0
-    done = 0
-    index = 0
-    while done < episodes:
-        n = min(batch, episodes - done)
-        if n == 1:  # a batch of one has no standard error: fold it into the previous size
-            n = 2
-        estimate = simulate_policy(pomdp, policy, n, h, seed=seed + index)
-        total += n * estimate.mean
-        squares += (n - 1) * (estimate.standard_error ** 2 * n) + n * estimate.mean ** 2
-        done += n
-        index += 1
-    mean = total / done
-    variance = max(0.0, (squares - done * mean ** 2) / (done - 1))
-    return Return(mean, math.sqrt(variance / done), done, h)
+    start = time.perf_counter()
+    simulate_sparse(pomdp, policy, 2, 1, seed=seed)  # the set-up: the model's and policy's arrays
+    set_up = time.perf_counter() - start
+    start = time.perf_counter()
+    simulate_sparse(pomdp, policy, 2, h, seed=seed)
+    per_episode = max(time.perf_counter() - start - set_up, 1e-9) / 2
+    budget = seconds - set_up
+    n = episodes if per_episode * episodes <= budget else max(0, int(budget / per_episode))
+    if n < MIN_EPISODES:
+        return (f"not simulated (an episode of {h} steps takes {per_episode:.2g} s: "
+                f"{n} in {seconds:g} s)")
+    estimate = simulate_sparse(pomdp, policy, n, h, seed=seed)
+    return Return(estimate.mean, estimate.standard_error, n, h)
 
 
 def read_model(path: Path) -> TabularPOMDP:
@@ -209,11 +205,12 @@ class AppRun:
     ``--timeout`` counts the CPU time of its process (APPL's ``CPTimer``: ``times()``, user
     plus system), not the wall clock: on a loaded machine it runs longer than ``limit`` s."""
 
-    def __init__(self, exe: str, path: Path, limit: float, policy_path: Path) -> None:
+    def __init__(self, exe: str, path: Path, limit: float, policy_path: Path,
+                 precision: float = PRECISION) -> None:
         self.policy_path = policy_path
         self.limit = limit
         self.cpu_before = _children_cpu()
-        self.command = [exe, "--timeout", f"{limit:g}", "--precision", f"{PRECISION:g}",
+        self.command = [exe, "--timeout", f"{limit:g}", "--precision", f"{precision:g}",
                         "--output", str(policy_path), str(path)]
         self.proc = subprocess.Popen(self.command, stdout=subprocess.PIPE,
                                      stderr=subprocess.STDOUT, text=True)
@@ -221,11 +218,14 @@ class AppRun:
     def result(self, pomdp: TabularPOMDP | None) -> Bounds:
         """Wait for it; its bounds and policy, or a note saying why not."""
         try:
-            output, _ = self.proc.communicate(timeout=3 * self.limit + 120)
+            # its limit is CPU time: on a machine shared with other work it takes longer on
+            # the wall clock, so only a run far past it (a hung pomdpsol) is stopped
+            output, _ = self.proc.communicate(timeout=KILL_FACTOR * self.limit + 300)
         except subprocess.TimeoutExpired:
             self.proc.kill()
             self.proc.communicate()
-            return Bounds(math.nan, math.nan, None, "APPL overran its limit (killed)")
+            return Bounds(math.nan, math.nan, None,
+                          f"APPL still running after {KILL_FACTOR} x its limit + 300 s (killed)")
         cpu = _children_cpu() - self.cpu_before  # the one child this run waited for
         bounds = parse_pomdpsol(output)
         if self.proc.returncode != 0 or bounds is None:
@@ -287,10 +287,13 @@ def models(args: argparse.Namespace, work: Path) -> list[Model]:
     return rows
 
 
-def ours(pomdp: TabularPOMDP, limit: float) -> Bounds:
-    """Our SARSOP at ``limit`` s, precision 1e-3 (its timeout is wall-clock time)."""
+def ours(pomdp: TabularPOMDP, limit: float, precision: float = PRECISION,
+         clock: str = "cpu") -> Bounds:
+    """Our SARSOP at ``limit`` s on ``clock`` (``cpu``: this process's CPU seconds, as
+    ``pomdpsol`` counts; ``wall``) and ``precision``."""
     start = time.process_time()
-    policy, info = SARSOPSolver(precision=PRECISION, timeout=limit).solve_info(pomdp)
+    policy, info = SARSOPSolver(precision=precision, timeout=limit,
+                                timeout_clock=clock).solve_info(pomdp)
     return Bounds(info.lower, info.upper, policy, cpu_s=time.process_time() - start)
 
 
@@ -307,13 +310,14 @@ def _bounds_cell(b: Bounds | None) -> str:
     return f"{b.lower:.4f} / {b.upper:.4f}"
 
 
-def _return_cell(r: Return | str | None) -> str:
+def _return_cell(r: Return | str | None, episodes: int) -> str:
     if r is None:
         return "not run"
     if isinstance(r, str):
         return _cell(r)
     low, high = r.interval()
-    return f"{r.mean:.4f} [{low:.4f}, {high:.4f}]"
+    fewer = "" if r.n_episodes == episodes else f" ({r.n_episodes} episodes)"
+    return f"{r.mean:.4f} [{low:.4f}, {high:.4f}]{fewer}"
 
 
 def _cpu_cell(a: Bounds | None, b: Bounds | None) -> str:
@@ -333,17 +337,13 @@ def _leader(a: Bounds | None, b: Bounds | None) -> str:
     return f"APPL by {b.lower - a.lower:.4g}"
 
 
-def _simulated(pomdp: TabularPOMDP, b: Bounds | None, episodes: int, budget: float,
+def _simulated(pomdp: TabularPOMDP, b: Bounds | None, episodes: int, seconds: float,
                seed: int) -> Return | str | None:
     if b is None:
         return None
     if b.policy is None:
         return "-" if math.isnan(b.lower) else (b.note or "no policy")
-    cost = simulation_cost(pomdp, b.policy, episodes)
-    if cost > budget:
-        return (f"not simulated ({pomdp.n_states} states, {len(b.policy.alphas)} vectors: "
-                f"{cost:.1e} elements > budget)")
-    return simulate(pomdp, b.policy, episodes, seed)
+    return simulate(pomdp, b.policy, episodes, seed, seconds)
 
 
 def run(args: argparse.Namespace, work: Path, say) -> int:
@@ -356,10 +356,14 @@ def run(args: argparse.Namespace, work: Path, say) -> int:
             else "one after the other")
     say(f"Python {platform.python_version()}, numpy {np.__version__}, "
         f"{os.cpu_count()} CPUs; APPL pomdpsol: {appl}; jobs {args.jobs} ({jobs})")
-    SARSOPSolver(precision=PRECISION).solve(tiger_pomdp())  # warm-up: load the numba kernels
+    # warm-up: load (or compile) the solver's and the simulator's numba kernels
+    warm_policy = SARSOPSolver(precision=PRECISION).solve(tiger_pomdp())
+    simulate_sparse(tiger_pomdp(), warm_policy, 2, 2)
     say(f"our solver: numba kernels loaded by a warm-up solve first (compile time excluded); "
-        f"precision {PRECISION:g}; returns: {args.episodes} episodes, the same seeds for both "
-        f"policies, horizon H per model with discount^H max|R|/(1-discount) <= {TRUNCATION:g}")
+        f"its timeout on the {args.clock} clock; precision {args.precision:g} (both solvers); "
+        f"returns: {args.episodes} episodes (as many as fit in {args.sim_seconds:g} s per "
+        f"policy), the same episode streams for both policies, horizon H per model with "
+        f"discount^H max|R|/(1-discount) <= {TRUNCATION:g}")
     say("")
     say("| model | limit s | ours lower / upper | APPL lower / upper | ours return [95 % CI] | "
         "APPL return [95 % CI] | lower bound leads | CPU s ours / APPL |")
@@ -373,25 +377,28 @@ def run(args: argparse.Namespace, work: Path, say) -> int:
         for limit in args.limits:
             app = None
             if exe is not None and args.jobs == 2:
-                app = AppRun(exe, model.plain, limit, work / f"{model.label}-{limit:g}.policy")
+                app = AppRun(exe, model.plain, limit, work / f"{model.label}-{limit:g}.policy",
+                             args.precision)
             mine: Bounds | None = None
             if pomdp is not None:
                 try:
-                    mine = ours(pomdp, limit)
+                    mine = ours(pomdp, limit, args.precision, args.clock)
                 except UascmaError as exc:
                     mine = Bounds(math.nan, math.nan, None, f"our solver failed: {exc}")
             else:
                 mine = Bounds(math.nan, math.nan, None, why)
             if exe is not None and args.jobs == 1:
-                app = AppRun(exe, model.plain, limit, work / f"{model.label}-{limit:g}.policy")
+                app = AppRun(exe, model.plain, limit, work / f"{model.label}-{limit:g}.policy",
+                             args.precision)
             theirs = app.result(pomdp) if app is not None else None
             if pomdp is not None:
-                r_mine = _simulated(pomdp, mine, args.episodes, args.sim_budget, args.seed)
-                r_theirs = _simulated(pomdp, theirs, args.episodes, args.sim_budget, args.seed)
+                r_mine = _simulated(pomdp, mine, args.episodes, args.sim_seconds, args.seed)
+                r_theirs = _simulated(pomdp, theirs, args.episodes, args.sim_seconds, args.seed)
             else:
                 r_mine = r_theirs = "-"
             say(f"| {model.label} | {limit:g} | {_bounds_cell(mine)} | {_bounds_cell(theirs)} | "
-                f"{_return_cell(r_mine)} | {_return_cell(r_theirs)} | {_leader(mine, theirs)} | "
+                f"{_return_cell(r_mine, args.episodes)} | "
+                f"{_return_cell(r_theirs, args.episodes)} | {_leader(mine, theirs)} | "
                 f"{_cpu_cell(mine, theirs)} |")
     say("")
     say(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
@@ -407,9 +414,14 @@ def main(argv: list[str] | None = None) -> int:
                         help="model labels to run (file names, or cma_p0.6_G and the like)")
     parser.add_argument("--jobs", type=int, choices=(1, 2), default=2,
                         help="2: pomdpsol and our solver at the same time; 1: one after the other")
-    parser.add_argument("--sim-budget", type=float, default=2e10,
-                        help="largest simulation cost, N H (S^2 + S K / 50) elements "
-                             "(about 5e-9 s each here)")
+    parser.add_argument("--sim-seconds", type=float, default=120.0,
+                        help="the most seconds one policy's simulation may take (estimated from "
+                             "two timed episodes; fewer episodes when more would not fit)")
+    parser.add_argument("--clock", choices=("cpu", "wall"), default="cpu",
+                        help="what our solver's timeout counts: this process's CPU seconds, as "
+                             "pomdpsol's does (default), or wall seconds")
+    parser.add_argument("--precision", type=float, default=PRECISION,
+                        help="both solvers' target gap at b0 (default %(default)g)")
     parser.add_argument("--out", type=Path, default=None, help="also write the report here")
     parser.add_argument("--work", type=Path, default=None,
                         help="folder for exported and unpacked models and APPL's policies "
@@ -421,6 +433,10 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.quick:
         args.limits, args.episodes = "1", 200
+    if not args.precision > 0:
+        parser.error(f"--precision {args.precision}: must be > 0")
+    if not args.sim_seconds > 0:
+        parser.error(f"--sim-seconds {args.sim_seconds}: must be > 0")
     try:
         args.limits = [float(x) for x in str(args.limits).split(",")]
     except ValueError:

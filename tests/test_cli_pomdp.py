@@ -37,6 +37,14 @@ def test_solve_cma_pomdp_json(capsys, tmp_path):
     assert data["lower"] <= data["upper"] and out.exists()
 
 
+def test_solve_with_a_cpu_time_limit(capsys):
+    code = main(["solve", "pomdp", "--p-obs", "0.6", "--battery", "P", "--json", "--quiet",
+                 "--precision", "1e-9", "--timeout", "0.5", "--timeout-clock", "cpu"])
+    assert code == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["stopped_by"] == "timeout" and data["lower"] <= data["upper"]
+
+
 def test_solve_file(capsys):
     tiger = Path(__file__).resolve().parents[1] / "examples" / "tiger.pomdp"  # the README's file
     assert main(["solve", "pomdp", str(tiger), "--json", "--quiet"]) == 0
@@ -62,6 +70,9 @@ def test_solve_file(capsys):
         (["solve", "pomdp", "--p-obs", "0.9", "--precision", "0"], "--precision"),
         (["solve", "pomdp", "--p-obs", "0.9", "--timeout", "-1"], "--timeout"),
         (["solve", "pomdp", "--p-obs", "0.9", "--solver", "pbvi"], "invalid choice"),
+        (["solve", "pomdp", "--p-obs", "0.9", "--timeout-clock", "tsc"], "invalid choice"),
+        (["solve", "pomdp", "--p-obs", "0.9", "--solver", "qmdp", "--timeout-clock", "cpu"],
+         "only --solver sarsop takes it"),
         (["solve", "pomdp", "/nonexistent.pomdp"], "nonexistent"),
         (["export", "pomdp", "--out", "x.pomdp"], "--p-obs"),
         (["export", "pomdp", "--p-obs", "1.5", "--out", "x.pomdp"], "(0.5, 1]"),

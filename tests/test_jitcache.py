@@ -7,6 +7,8 @@ import os
 import subprocess
 import sys
 
+import pytest
+
 from uascma.jitcache import COMPILE_SECONDS
 
 PROBE = """
@@ -132,3 +134,21 @@ def test_a_deadline_without_compilation_is_the_wall_clock():
     assert d.passed() and d.remaining() <= 0
     d = Deadline(3600.0)
     assert not d.passed() and 0 < d.remaining() <= 3600.0 and d.compiling() == 0
+
+
+def test_a_cpu_deadline_counts_the_process_s_cpu_time_not_a_sleep():
+    import time
+
+    from uascma.jitcache import Deadline
+
+    wall, cpu = Deadline(3600.0), Deadline(3600.0, "cpu")
+    time.sleep(0.3)  # a sleeping process uses no CPU time
+    assert wall.elapsed() >= 0.3
+    assert cpu.elapsed() < 0.15
+    busy = Deadline(3600.0, "cpu")
+    start = spent = time.process_time()
+    while spent - start < 0.2:  # spin on this process's CPU for 0.2 s
+        spent = time.process_time()
+    assert busy.elapsed() >= 0.2 - 1e-3
+    with pytest.raises(ValueError, match="clock"):
+        Deadline(1.0, "monotonic")

@@ -14,6 +14,7 @@ from uascma.pomdp.evaluation import simulate_policy
 from uascma.pomdp.fib import FIBSolver
 from uascma.pomdp.qmdp import QMDPSolver
 from uascma.pomdp.sarsop import SARSOPSolver
+from uascma.pomdp.sarsop.solver import SolverSettingsError
 from uascma.pomdp.toy_models import random_pomdp, tiger_pomdp
 
 #: compared across code paths that may compute on different CPU code (docs/reproducibility.md)
@@ -595,6 +596,22 @@ def test_successor_witnesses_change_the_cache_key_only_when_on():
 def test_descent_backups_are_in_the_cache_key_and_the_old_search_keeps_the_old_key():
     assert SARSOPSolver().cache_key()["descent_backups"] is True
     assert "descent_backups" not in SARSOPSolver(descent_backups=False).cache_key()
+
+
+def test_the_timeout_clock_is_in_the_cache_key_only_when_it_counts_cpu_time():
+    assert "timeout_clock" not in SARSOPSolver().cache_key()
+    assert SARSOPSolver(timeout_clock="wall").cache_key() == SARSOPSolver().cache_key()
+    assert SARSOPSolver(timeout_clock="cpu").cache_key()["timeout_clock"] == "cpu"
+    with pytest.raises(SolverSettingsError, match="timeout_clock"):
+        SARSOPSolver(timeout_clock="monotonic")
+
+
+@pytest.mark.parametrize("compiled", [False, True])
+def test_a_cpu_time_limit_stops_the_search_with_valid_bounds(compiled):
+    pomdp = read_benchmark("tiger-grid.pomdp")
+    _, info = SARSOPSolver(timeout=0.5, timeout_clock="cpu", compiled=compiled,
+                           precision=1e-9).solve_info(pomdp)
+    assert info.stopped_by == "timeout" and info.lower <= info.upper
 
 
 def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark():

@@ -118,15 +118,26 @@ def compile_seconds() -> float:
     return float(_clock["seconds"]) + running
 
 
+#: the clocks a :class:`Deadline` can count: wall time, or this process's CPU time (user plus
+#: system, all its threads), as APPL's ``pomdpsol --timeout`` counts
+DEADLINE_CLOCKS = ("wall", "cpu")
+
+
 class Deadline:
     """A time limit on work, not on compilation: the seconds elapsed since its creation less
     those spent compiling uascma's kernels meanwhile (:func:`compile_seconds`). ``timeout``
-    ``None``: no limit."""
+    ``None``: no limit. ``clock="cpu"`` counts the process's CPU seconds instead of wall
+    seconds (a loaded machine then stretches the limit's wall time, not its work); the
+    compilation's wall seconds are taken off either clock."""
 
-    def __init__(self, timeout: float | None) -> None:
+    def __init__(self, timeout: float | None, clock: str = "wall") -> None:
+        if clock not in DEADLINE_CLOCKS:
+            raise ValueError(f"clock must be one of {', '.join(DEADLINE_CLOCKS)}, got {clock!r}")
         track_compile_time()
         self.timeout = timeout
+        self.clock = clock
         self.start = time.perf_counter()
+        self._cpu_start = time.process_time()
         self._compiled_before = compile_seconds()
 
     def compiling(self) -> float:
@@ -134,7 +145,9 @@ class Deadline:
         return compile_seconds() - self._compiled_before
 
     def elapsed(self) -> float:
-        """Seconds of work since the start: wall time less :meth:`compiling`."""
+        """Seconds of work since the start: wall (or CPU) time less :meth:`compiling`."""
+        if self.clock == "cpu":
+            return time.process_time() - self._cpu_start - self.compiling()
         return time.perf_counter() - self.start - self.compiling()
 
     def remaining(self) -> float | None:

@@ -15,6 +15,7 @@ from uascma.cli.common import (
     print_json,
     refuse_options,
 )
+from uascma.jitcache import DEADLINE_CLOCKS
 from uascma.names import DEFAULT_SARSOP_PRECISION
 from uascma.pomdp.registry import MDP_SOLVERS, POMDP_SOLVERS, taking
 from uascma.validate import (
@@ -150,6 +151,9 @@ def add_solve(sub: argparse._SubParsersAction) -> argparse._SubParsersAction:
     pomdp.add_argument("--timeout", metavar="S", type=arg_float(), default=None,
                        help="SARSOP: stop after S seconds of search; compiling the kernels, on "
                             "a first run, does not count (default: none)")
+    pomdp.add_argument("--timeout-clock", choices=DEADLINE_CLOCKS, default="wall",
+                       help="SARSOP: what --timeout counts, wall seconds or this process's CPU "
+                            "seconds (as APPL's pomdpsol --timeout does; default %(default)s)")
     pomdp.add_argument("--json", action="store_true", help="print the bounds as JSON")
     pomdp.add_argument("--quiet", action="store_true",
                        help="no SARSOP progress table (uascma -q, before the command, silences "
@@ -184,7 +188,8 @@ def _pomdp_from_args(args: argparse.Namespace):
 
 
 #: the options of ``solve pomdp`` that set a solver's settings (uascma.pomdp.registry.SETTINGS)
-_SETTING_OPTIONS = {"--precision": "precision", "--timeout": "timeout", "--quiet": "verbose"}
+_SETTING_OPTIONS = {"--precision": "precision", "--timeout": "timeout",
+                    "--timeout-clock": "timeout_clock", "--quiet": "verbose"}
 
 
 def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
@@ -204,7 +209,8 @@ def _cmd_solve_pomdp(args: argparse.Namespace) -> int:
             takers = " or ".join(taking(POMDP_SOLVERS, setting))
             refuse_options(args, (flag,), f"only --solver {takers} takes it, not {args.solver}")
     pomdp = _pomdp_from_args(args)
-    solver = entry.make(precision=args.precision, timeout=args.timeout, verbose=not args.quiet)
+    solver = entry.make(precision=args.precision, timeout=args.timeout,
+                        timeout_clock=args.timeout_clock, verbose=not args.quiet)
     policy, info = solve_info(solver, pomdp)
     # every offline POMDP solver's
     assert isinstance(policy, AlphaVectorPolicy) and isinstance(info, SolveInfo)

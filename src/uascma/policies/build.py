@@ -71,8 +71,8 @@ CMA_CLOSED_POLICY = False
 #: The CMA's policies are solved without the trials' descent backups
 #: (:attr:`uascma.pomdp.sarsop.SARSOPSolver.descent_backups` off): on the 12 paper cells both
 #: searches reach the precision with the same bounds to 1e-4, in times that differ both ways
-#: (P_o 0.6: 0.8 against 1.4 s with a good battery, 41 against 31 s with a poor one;
-#: BENCHMARKS.md), and the published results and the policy caches were made without them.
+#: (``benchmarks/bench_sarsop_descent.py``, its table in BENCHMARKS.md), and the published
+#: results and the policy caches were made without them.
 CMA_DESCENT_BACKUPS = False
 
 

@@ -17,7 +17,7 @@ if TYPE_CHECKING:
 
 #: the settings a solver entry may take (the command line's ``--precision``, ``--timeout``,
 #: ``--quiet``): the target gap at b0, a time limit in seconds, whether to show progress
-SETTINGS = ("precision", "timeout", "verbose")
+SETTINGS = ("precision", "timeout", "timeout_clock", "verbose")
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ import numpy as np
 
 from uascma.compiled import use_compiled
 from uascma.errors import UascmaError
-from uascma.jitcache import Deadline, announce_compilation
+from uascma.jitcache import DEADLINE_CLOCKS, Deadline, announce_compilation
 from uascma.pomdp.beliefs import CompiledPOMDP, compile_pomdp
 from uascma.pomdp.blind import BlindLowerBound
 from uascma.pomdp.fib import FIBSolver
@@ -60,8 +60,8 @@ _OUTPUT_ONLY = ("verbose", "progress_interval", "stream")
 #: Settings added after revision 3, each with the value that solves as revision 3 did: in
 #: :meth:`cache_key` only at another value, so that the policies cached before them are found
 #: under the same key (``closed_policy``'s default, on, returns another policy: in the key).
-_ADDED_SINCE = {"keep_successor_witnesses": False, "closed_policy": False,
-                "descent_backups": False}
+_ADDED_SINCE: dict[str, Any] = {"keep_successor_witnesses": False, "closed_policy": False,
+                                "descent_backups": False, "timeout_clock": "wall"}
 #: what a search returns: the lower bound's vectors and their actions, the upper bound at b0,
 #: why it stopped, its trials, backups and beliefs, and the engine's own counts
 _SearchResult = tuple[np.ndarray, np.ndarray, float, str, int, int, int, dict[str, Any]]
@@ -90,6 +90,10 @@ class SARSOPSolver:
     Attributes:
         precision: stop when ``upper - lower <= precision`` at ``b0`` (reward units).
         timeout: stop after this many seconds of solving (``None``: no limit).
+        timeout_clock: what ``timeout`` counts: ``"wall"`` seconds, or the process's ``"cpu"``
+            seconds, as APPL's ``pomdpsol --timeout`` does (on a loaded machine a CPU-time
+            limit buys the same work as on an idle one, so two solvers run side by side at
+            the same limit compare like with like: ``benchmarks/bench_appl.py --clock cpu``).
         epsilon: target gap of a trial at the root, as a fraction of the current root gap.
         kappa: a path stops where the gap is below ``kappa * epsilon * gamma^-depth``.
         max_depth: hard cap on the depth of one trial.
@@ -150,6 +154,7 @@ class SARSOPSolver:
 
     precision: float = 1e-3
     timeout: float | None = None
+    timeout_clock: str = "wall"
     epsilon: float = 0.5
     kappa: float = 0.5
     max_depth: int = 1000
@@ -174,6 +179,9 @@ class SARSOPSolver:
             raise SolverSettingsError(f"precision must be > 0, got {self.precision}")
         if self.timeout is not None and not self.timeout > 0:
             raise SolverSettingsError(f"timeout must be > 0 seconds, got {self.timeout}")
+        if self.timeout_clock not in DEADLINE_CLOCKS:
+            raise SolverSettingsError(f"timeout_clock must be one of "
+                                      f"{', '.join(DEADLINE_CLOCKS)}, got {self.timeout_clock!r}")
         if not 0 < self.epsilon <= 1:
             raise SolverSettingsError(f"epsilon must be in (0, 1], got {self.epsilon}")
         if not 0 < self.kappa <= 1:
@@ -193,7 +201,7 @@ class SARSOPSolver:
             if f.name in _OUTPUT_ONLY:
                 continue
             value = getattr(self, f.name)
-            if f.name in _ADDED_SINCE and value is _ADDED_SINCE[f.name]:
+            if f.name in _ADDED_SINCE and value == _ADDED_SINCE[f.name]:
                 # a setting added since: at its default the search is the one the policies
                 # cached before it were solved by, under the same key
                 continue
@@ -221,7 +229,7 @@ class SARSOPSolver:
         if run_compiled:
             announce_compilation("sarsop")  # the first solve of an install compiles
         # the time limit is on the search's work: a first solve's compilation does not count
-        deadline = Deadline(self.timeout)
+        deadline = Deadline(self.timeout, self.timeout_clock)
         start = deadline.start
         stream = self.stream if self.stream is not None else sys.stderr
         model = compile_pomdp(pomdp)
