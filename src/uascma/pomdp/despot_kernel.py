@@ -320,9 +320,8 @@ _NAMES = ("fill_uniforms", "best_sum", "init_node", "room_for", "expand",
 
 def _compile() -> dict[str, Any]:
     """Compiled copies of the loops, each calling the compiled copies of the others."""
-    callees = {**streams.compiled(), "next_uniform": pomcp_kernel.COMPILED["next_uniform"],
-               "sample_row": pomcp_kernel.COMPILED["sample_row"]}
-    return streams.compiled_copies(globals(), _NAMES, callees)
+    return streams.compiled_copies(globals(), _NAMES,
+                                   pomcp_kernel.callees("next_uniform", "sample_row"))
 
 
 #: ``{name: compiled function}``

@@ -212,9 +212,8 @@ _NAMES = ("best_action", "memo_action", "update", "episodes")
 
 def _compile() -> dict[str, Any]:
     """Compiled copies of the loops, calling the compiled SplitMix64 and row sampler."""
-    callees = {**streams.compiled(), "next_uniform": pomcp_kernel.COMPILED["next_uniform"],
-               "sample_row": pomcp_kernel.COMPILED["sample_row"]}
-    return streams.compiled_copies(globals(), _NAMES, callees)
+    return streams.compiled_copies(globals(), _NAMES,
+                                   pomcp_kernel.callees("next_uniform", "sample_row"))
 
 
 #: ``{name: compiled function}``

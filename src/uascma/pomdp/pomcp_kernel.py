@@ -287,3 +287,9 @@ def _compile() -> dict[str, Any]:
 COMPILED = _compile()
 #: ``{name: plain-Python function}``, the same loops interpreted (``compiled=False``)
 PYTHON = {name: globals()[name] for name in _NAMES}
+
+
+def callees(*names: str) -> dict[str, Any]:
+    """SplitMix64's compiled functions and this kernel's compiled ``names``: what a kernel that
+    samples with them passes to :func:`uascma.streams.compiled_copies`."""
+    return {**streams.compiled(), **{name: COMPILED[name] for name in names}}

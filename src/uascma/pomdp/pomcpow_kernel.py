@@ -298,10 +298,8 @@ _NAMES = ("widen_actions", "select_action", "pick_observation", "room", "append_
 def _compile() -> dict[str, Any]:
     """Compiled copies of the loops, each calling the compiled copies of the others (and of
     the POMCP kernel's sampling and rollout)."""
-    callees = {**streams.compiled()}
-    for name in ("next_uniform", "sample_row", "sample_row_dense", "rollout",
-                 "_random_action"):
-        callees[name] = pomcp_kernel.COMPILED[name]
+    callees = pomcp_kernel.callees("next_uniform", "sample_row", "sample_row_dense", "rollout",
+                                   "_random_action")
     return streams.compiled_copies(globals(), _NAMES, callees)
 
 

@@ -16,7 +16,8 @@ if TYPE_CHECKING:
     from uascma.protocols import Solver
 
 #: the settings a solver entry may take (the command line's ``--precision``, ``--timeout``,
-#: ``--quiet``): the target gap at b0, a time limit in seconds, whether to show progress
+#: ``--timeout-clock``, ``--quiet``): the target gap at b0, a time limit in seconds, whether
+#: the limit counts wall or CPU seconds, whether to show progress
 SETTINGS = ("precision", "timeout", "timeout_clock", "verbose")
 
 
