@@ -1,6 +1,7 @@
 """Compare the paper's policies on the transition-matrix simulator at one observability.
 
     python examples/compare_policies.py [--runs 5000] [--p-obs 0.8] [--battery P]
+                                        [--policies true-mdp,obs-mdp,...]
 """
 
 from __future__ import annotations
@@ -19,12 +20,20 @@ def main(argv=None) -> dict[str, float]:
     parser.add_argument("--p-obs", type=float, default=0.8)
     parser.add_argument("--battery", default="P")
     parser.add_argument("--sarsop-timeout", type=float, default=30.0)
+    parser.add_argument("--policies", default=",".join(POLICY_NAMES),
+                        help="comma-separated (default: every policy; the online planners "
+                             "search at every decision and take the longest)")
     args = parser.parse_args(argv)
     simulator = TransitionMatrixSimulator(build_cma_pomdp(p_obs=args.p_obs, battery=args.battery))
     settings = PolicySettings(sarsop_precision=1e-2, sarsop_timeout=args.sarsop_timeout)
     rewards = {}
     print(f"P_o = {args.p_obs}, battery {args.battery}, {args.runs} runs x 100 steps")
-    for name in POLICY_NAMES:
+    names = [name.strip() for name in args.policies.split(",") if name.strip()]
+    unknown = sorted(set(names) - set(POLICY_NAMES))
+    if unknown or not names:
+        parser.error(f"--policies: {', '.join(unknown) or 'none given'}; choose from "
+                     f"{', '.join(POLICY_NAMES)}")
+    for name in names:
         policy = make_policy(name, p_obs=args.p_obs, battery=args.battery, settings=settings)
         runs = simulator.simulate(policy, runs=args.runs, steps=100, seed=0)
         done = wilson_interval(int(runs.completed_original.sum()), len(runs))

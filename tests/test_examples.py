@@ -24,9 +24,17 @@ def test_solve_mdp(capsys):
 
 
 def test_compare_policies(capsys):
-    rewards = load("compare_policies").main(["--runs", "300", "--sarsop-timeout", "5"])
-    assert set(rewards) >= {"true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"}
+    paper = ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"]  # the paper's five
+    rewards = load("compare_policies").main(["--runs", "300", "--sarsop-timeout", "5",
+                                             "--policies", ",".join(paper)])
+    assert list(rewards) == paper
     assert rewards["obs-mdp"] < rewards["map-mdp"]  # the paper's finding at P_o 0.8
+
+
+def test_compare_policies_refuses_an_unknown_policy(capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        load("compare_policies").main(["--policies", "map-mdp,magic"])
+    assert exit_info.value.code == 2 and "magic" in capsys.readouterr().err
 
 
 def test_q_learning_agrees_with_value_iteration():

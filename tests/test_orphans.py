@@ -18,19 +18,19 @@ from uascma.campaign import ResultStore, load_spec, run_campaign
 pytestmark = pytest.mark.skipif(not sys.platform.startswith("linux"),
                                 reason="reads /proc to find the worker processes")
 
-# four tasks of about a second and a half each (60 000 runs x 100 steps)
+# four tasks of about a second of CPU each (15 000 runs x 100 steps)
 SPEC = """
 name = "orphans"
 simulator = "tmat"
 policies = ["map-mdp", "obs-mdp"]
 p_obs = [0.9]
 batteries = ["P"]
-runs_per_cell = 120000
+runs_per_cell = 30000
 master_seed = 11
 
 [tmat]
 steps = 100
-runs_per_task = 60000
+runs_per_task = 15000
 """
 
 #: generous bound on anything that should take seconds (only to never hang the suite)
@@ -88,8 +88,8 @@ def start_run(spec_path: Path, folder: Path, log: Path) -> Child:
 
 def wait_for_workers_busy(child: Child) -> set[int]:
     """Wait until both workers have started a task (each start is a byte on the child's pipe:
-    :data:`child_progress.TASK_STARTS`; none is stored yet, four tasks of about a second and a
-    half each); returns the worker processes."""
+    :data:`child_progress.TASK_STARTS`; none is stored yet, four tasks of about a second
+    each); returns the worker processes."""
     child.wait_for_stored(2, timeout=PATIENCE_S)
     workers = children(child.proc.pid)
     assert len(workers) >= 2, f"the run has {len(workers)} worker processes, not 2"
