@@ -1,7 +1,7 @@
 """Compare the paper's policies on the transition-matrix simulator at one observability.
 
     python examples/compare_policies.py [--runs 5000] [--p-obs 0.8] [--battery P]
-                                        [--policies true-mdp,obs-mdp,...]
+                                        [--policies true-mdp,obs-mdp,...,pomcp]
 """
 
 from __future__ import annotations
@@ -13,6 +13,9 @@ from uascma.model.pomdp import build_cma_pomdp
 from uascma.policies import POLICY_NAMES, PolicySettings, make_policy
 from uascma.tmat import TransitionMatrixSimulator
 
+#: the paper's five policies and QMDP
+DEFAULT_POLICIES = ("true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop")
+
 
 def main(argv=None) -> dict[str, float]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -20,9 +23,10 @@ def main(argv=None) -> dict[str, float]:
     parser.add_argument("--p-obs", type=float, default=0.8)
     parser.add_argument("--battery", default="P")
     parser.add_argument("--sarsop-timeout", type=float, default=30.0)
-    parser.add_argument("--policies", default=",".join(POLICY_NAMES),
-                        help="comma-separated (default: every policy; the online planners "
-                             "search at every decision and take the longest)")
+    parser.add_argument("--policies", default=",".join(DEFAULT_POLICIES),
+                        help="comma-separated names of uascma.policies.POLICY_NAMES (default: "
+                             "the paper's five and QMDP; the online planners search at every "
+                             "decision and take minutes)")
     args = parser.parse_args(argv)
     simulator = TransitionMatrixSimulator(build_cma_pomdp(p_obs=args.p_obs, battery=args.battery))
     settings = PolicySettings(sarsop_precision=1e-2, sarsop_timeout=args.sarsop_timeout)

@@ -24,10 +24,8 @@ def test_solve_mdp(capsys):
 
 
 def test_compare_policies(capsys):
-    paper = ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "noop"]  # the paper's five
-    rewards = load("compare_policies").main(["--runs", "300", "--sarsop-timeout", "5",
-                                             "--policies", ",".join(paper)])
-    assert list(rewards) == paper
+    rewards = load("compare_policies").main(["--runs", "300", "--sarsop-timeout", "5"])
+    assert list(rewards) == ["true-mdp", "obs-mdp", "map-mdp", "pomdp", "qmdp", "noop"]
     assert rewards["obs-mdp"] < rewards["map-mdp"]  # the paper's finding at P_o 0.8
 
 
@@ -35,6 +33,11 @@ def test_compare_policies_refuses_an_unknown_policy(capsys):
     with pytest.raises(SystemExit) as exit_info:
         load("compare_policies").main(["--policies", "map-mdp,magic"])
     assert exit_info.value.code == 2 and "magic" in capsys.readouterr().err
+
+
+def test_compare_policies_flies_an_online_planner_on_request(capsys):
+    rewards = load("compare_policies").main(["--runs", "20", "--policies", "noop,pomcp"])
+    assert list(rewards) == ["noop", "pomcp"] and "pomcp" in capsys.readouterr().out
 
 
 def test_q_learning_agrees_with_value_iteration():
