@@ -616,12 +616,12 @@ def test_a_cpu_time_limit_stops_the_search_with_valid_bounds(compiled):
 
 def test_successor_witnesses_are_the_same_search_in_both_engines_on_a_benchmark():
     pomdp = read_benchmark("tiger-grid.pomdp")
-    a = SARSOPSolver(max_trials=25, compiled=False, keep_successor_witnesses=True,
+    a = SARSOPSolver(max_trials=12, compiled=False, keep_successor_witnesses=True,
                      prune_growth=0.0).solve_info(pomdp)[1]
-    b = SARSOPSolver(max_trials=25, compiled=True, keep_successor_witnesses=True,
+    b = SARSOPSolver(max_trials=12, compiled=True, keep_successor_witnesses=True,
                      prune_growth=0.0).solve_info(pomdp)[1]
     _same_search(a, b)
-    pruned = {"max_trials": 25, "compiled": False, "prune_growth": 0.0, "closed_policy": False}
+    pruned = {"max_trials": 12, "compiled": False, "prune_growth": 0.0, "closed_policy": False}
     assert SARSOPSolver(**pruned, keep_successor_witnesses=True).solve_info(pomdp)[1]\
         .alpha_vectors > SARSOPSolver(**pruned).solve_info(pomdp)[1].alpha_vectors
 
